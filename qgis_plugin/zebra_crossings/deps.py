@@ -1,0 +1,74 @@
+"""Is the zebra_gis library importable from QGIS's Python? If not, say how to install it."""
+
+import importlib
+import platform
+import sys
+
+#: Oldest zebra_gis release this plugin works with.
+MIN_ZEBRA_GIS = "0.1.0"
+
+
+def install_instructions(error=None):
+    """A few lines telling the user how to install zebra_gis into *this* QGIS's Python."""
+    system = platform.system()
+    lines = ["The Python package 'zebra_gis' is not installed in QGIS's Python."]
+    if error is not None:
+        lines.append(f"(import failed: {error})")
+    lines.append("Install it, then restart QGIS:")
+    if system == "Windows":
+        lines.append("  Open the 'OSGeo4W Shell' (Start menu, QGIS folder) and run:")
+        lines.append("    python -m pip install zebra_gis")
+    elif system == "Darwin":
+        lines.append("  In a terminal run (adjust the QGIS application path if needed):")
+        lines.append("    /Applications/QGIS.app/Contents/MacOS/bin/python3 -m pip install zebra_gis")
+    else:
+        lines.append("  In a terminal, with QGIS's Python (Debian/Ubuntu: /usr/bin/python3) run:")
+        lines.append("    /usr/bin/python3 -m venv --system-site-packages ~/.venv-qgis")
+        lines.append("    ~/.venv-qgis/bin/pip install -c constraints-qgis.txt zebra_gis")
+        lines.append(
+            "  then start QGIS with PYTHONPATH=$(~/.venv-qgis/bin/python -c "
+            "\"import site; print(site.getsitepackages()[0])\")"
+        )
+        lines.append(
+            "  (or, without a venv: /usr/bin/python3 -m pip install --user "
+            "--break-system-packages -c constraints-qgis.txt zebra_gis)"
+        )
+    lines.append(
+        "Keep numpy below 2 where QGIS's own GDAL bindings were built against numpy 1 "
+        "(constraints-qgis.txt ships with the plugin). "
+        f"This QGIS runs Python {sys.version.split()[0]} ({sys.executable})."
+    )
+    return "\n".join(lines)
+
+
+def zebra_gis_error():
+    """``None`` when zebra_gis imports and is recent enough, else a message saying what to do."""
+    try:
+        mod = importlib.import_module("zebra_gis")
+    except Exception as exc:  # ImportError, or a binary mismatch (numpy ABI) raising anything
+        return install_instructions(exc)
+    version = getattr(mod, "__version__", "0")
+    if _version_tuple(version) < _version_tuple(MIN_ZEBRA_GIS):
+        return (
+            f"zebra_gis {version} is too old for this plugin (needs >= {MIN_ZEBRA_GIS}); "
+            "upgrade it with: python -m pip install --upgrade zebra_gis"
+        )
+    return None
+
+
+def require_zebra_gis():
+    """Import zebra_gis or raise ``QgsProcessingException`` with the install instructions."""
+    from qgis.core import QgsProcessingException
+
+    message = zebra_gis_error()
+    if message is not None:
+        raise QgsProcessingException(message)
+    return importlib.import_module("zebra_gis")
+
+
+def _version_tuple(version):
+    parts = []
+    for piece in str(version).split("."):
+        digits = "".join(ch for ch in piece if ch.isdigit())
+        parts.append(int(digits) if digits else 0)
+    return tuple(parts)

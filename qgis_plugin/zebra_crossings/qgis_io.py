@@ -1,0 +1,184 @@
+"""Moving data between QGIS and zebra_gis: extents, layers <-> GeoDataFrames, result loading.
+
+zebra_gis works on files and GeoDataFrames; QGIS on layers. A QGIS feature source is handed to
+the library by writing it to a temporary GeoPackage with QGIS's own writer and reading that back
+with geopandas: it works for every provider (memory layers, selections, PostGIS...), keeps the
+CRS, and needs no field-by-field conversion.
+"""
+
+import os
+import uuid
+from urllib.parse import parse_qs, unquote
+
+from qgis.core import (
+    QgsCoordinateReferenceSystem,
+    QgsCoordinateTransform,
+    QgsFeatureRequest,
+    QgsProcessingContext,
+    QgsProcessingException,
+    QgsProcessingLayerPostProcessorInterface,
+    QgsProcessingUtils,
+    QgsVectorFileWriter,
+)
+
+WGS84 = "EPSG:4326"
+
+
+def extent_bbox_wgs84(alg, parameters, name, context):
+    """An optional extent parameter as ``(W, S, E, N)`` in degrees (EPSG:4326), or ``None``."""
+    if parameters.get(name) in (None, ""):
+        return None
+    rect = alg.parameterAsExtent(parameters, name, context)
+    if rect is None or rect.isNull() or rect.isEmpty():
+        return None
+    crs = alg.parameterAsExtentCrs(parameters, name, context)
+    wgs84 = QgsCoordinateReferenceSystem(WGS84)
+    if crs.isValid() and crs != wgs84:
+        transform = QgsCoordinateTransform(crs, wgs84, context.transformContext())
+        rect = transform.transformBoundingBox(rect)
+    return (rect.xMinimum(), rect.yMinimum(), rect.xMaximum(), rect.yMaximum())
+
+
+def optional_number(alg, parameters, name, context):
+    """The value of an optional number parameter, ``None`` when it was left unset."""
+    if parameters.get(name) in (None, ""):
+        return None
+    return alg.parameterAsDouble(parameters, name, context)
+
+
+def imagery_from_layer(layer):
+    """What zebra_gis accepts as imagery for a raster layer: a file path or an XYZ URL template.
+
+    GDAL layers give their file (GeoTIFF, VRT...); QGIS XYZ tile layers (``type=xyz&url=...``)
+    give their URL template with ``{x}``, ``{y}``, ``{z}``.
+    """
+    if layer is None:
+        return None
+    source = layer.source()
+    if layer.providerType() == "gdal":
+        return source.split("|", 1)[0]
+    if layer.providerType() == "wms" and "type=xyz" in source:
+        query = parse_qs(source, keep_blank_values=True)
+        urls = query.get("url")
+        if urls:
+            return unquote(urls[0])
+    raise QgsProcessingException(
+        f"Imagery layer '{layer.name()}' ({layer.providerType()}) is neither a raster file nor an "
+        "XYZ tile layer; use a GeoTIFF or an XYZ layer (or give the XYZ URL template instead)."
+    )
+
+
+def temp_path(suffix=".gpkg"):
+    """A new file name in QGIS's processing temporary folder."""
+    return os.path.join(QgsProcessingUtils.tempFolder(), f"zebra_{uuid.uuid4().hex}{suffix}")
+
+
+def source_to_gdf(source, context, feedback=None, *, name="input"):
+    """Read a ``QgsProcessingFeatureSource`` (selection honoured) into a GeoDataFrame."""
+    import geopandas as gpd
+
+    if source is None:
+        raise QgsProcessingException(f"Could not read the {name} layer.")
+    path = temp_path()
+    options = QgsVectorFileWriter.SaveVectorOptions()
+    options.driverName = "GPKG"
+    options.layerName = name
+    options.fileEncoding = "UTF-8"
+    # A source field called "fid" would clash with the GeoPackage FID column.
+    if "fid" in [f.name().lower() for f in source.fields()]:
+        options.layerOptions = ["FID=zebra_fid"]
+    writer = QgsVectorFileWriter.create(
+        path, source.fields(), source.wkbType(), source.sourceCrs(), context.transformContext(), options
+    )
+    if writer.hasError() != QgsVectorFileWriter.NoError:
+        raise QgsProcessingException(f"Could not copy the {name} layer: {writer.errorMessage()}")
+    request = QgsFeatureRequest()
+    for feature in source.getFeatures(request):
+        if feedback is not None and feedback.isCanceled():
+            break
+        writer.addFeature(feature)
+    del writer  # flushes and closes the file
+    try:
+        gdf = gpd.read_file(path, layer=name)
+    finally:
+        _remove_gpkg(path)
+    if "zebra_fid" in gdf.columns:
+        gdf = gdf.drop(columns=["zebra_fid"])
+    if gdf.crs is None and source.sourceCrs().isValid():
+        gdf = gdf.set_crs(source.sourceCrs().toWkt())
+    return gdf
+
+
+def _remove_gpkg(path):
+    for suffix in ("", "-wal", "-shm", "-journal"):
+        try:
+            os.remove(path + suffix)
+        except OSError:
+            pass
+
+
+def split_layer_uri(uri, default_layer):
+    """``(path, layer_name)`` of an output like ``out.gpkg`` or ``out.gpkg|layername=x``."""
+    path, _, options = uri.partition("|")
+    layer = default_layer
+    for option in options.split("|"):
+        key, _, value = option.partition("=")
+        if key.strip().lower() == "layername" and value:
+            layer = value
+    if path.lower().startswith("ogr:"):
+        raise QgsProcessingException("Write the output to a GeoPackage file (.gpkg), not a database URI.")
+    if not path.lower().endswith(".gpkg"):
+        raise QgsProcessingException(f"Output '{path}' must be a GeoPackage file (.gpkg).")
+    return path, layer
+
+
+def layer_uri(path, layer):
+    return f"{path}|layername={layer}"
+
+
+class _StyleFromGeoPackage(QgsProcessingLayerPostProcessorInterface):
+    """After a result layer is added to the project, apply the default style stored with it."""
+
+    def postProcessLayer(self, layer, context, feedback):  # noqa: N802 - QGIS API
+        layer.loadDefaultStyle()
+        layer.triggerRepaint()
+
+
+_STYLE_POST_PROCESSOR = None
+
+
+def style_post_processor():
+    """One shared post-processor (kept alive here: QGIS does not own it)."""
+    global _STYLE_POST_PROCESSOR
+    if _STYLE_POST_PROCESSOR is None:
+        _STYLE_POST_PROCESSOR = _StyleFromGeoPackage()
+    return _STYLE_POST_PROCESSOR
+
+
+def load_on_completion(context, path, layer_names, output_name):
+    """Ask QGIS to load the GeoPackage's layers (with their stored styles) when the run ends.
+
+    Headless runs without a project (``qgis_process``) load nothing.
+    Returns the layer URIs.
+    """
+    uris = [layer_uri(path, name) for name in layer_names]
+    project = context.project()
+    if project is None:
+        return uris
+    for name, uri in zip(layer_names, uris):
+        details = QgsProcessingContext.LayerDetails(name, project, output_name)
+        details.forceName = True
+        details.setPostProcessor(style_post_processor())
+        context.addLayerToLoadOnCompletion(uri, details)
+    return uris
+
+
+def replace_load_on_completion(context, old, new):
+    """Point a pending result load (added by a destination parameter) at ``new`` instead."""
+    layers = context.layersToLoadOnCompletion()
+    if old not in layers:
+        return
+    details = layers.pop(old)
+    details.setPostProcessor(style_post_processor())
+    layers[new] = details
+    context.setLayersToLoadOnCompletion(layers)

@@ -1,0 +1,115 @@
+"""JOSM review export: crossings inserted into the nearest road way, re-parsed."""
+
+from __future__ import annotations
+
+import xml.etree.ElementTree as ET
+
+import geopandas as gpd
+import pyproj
+import pytest
+from shapely.geometry import Point
+
+from zebra_gis.export.osm import osm_review_xml, read_road_ways
+
+OSM = """<?xml version='1.0' encoding='UTF-8'?>
+<osm version="0.6" generator="test">
+  <node id="1" version="3" lat="48.8600000" lon="2.3500000"/>
+  <node id="2" version="1" lat="48.8600000" lon="2.3510000"><tag k="highway" v="traffic_signals"/></node>
+  <node id="3" version="2" lat="48.8600000" lon="2.3520000"/>
+  <node id="4" version="1" lat="48.8610000" lon="2.3500000"/>
+  <node id="5" version="1" lat="48.8620000" lon="2.3500000"/>
+  <way id="10" version="7">
+    <nd ref="1"/><nd ref="2"/><nd ref="3"/>
+    <tag k="highway" v="residential"/><tag k="name" v="Rue Test"/>
+  </way>
+  <way id="11" version="1">
+    <nd ref="4"/><nd ref="5"/><nd ref="999"/>
+    <tag k="highway" v="primary"/>
+  </way>
+  <way id="12" version="1">
+    <nd ref="4"/><nd ref="5"/>
+    <tag k="highway" v="footway"/>
+  </way>
+</osm>
+"""
+
+
+@pytest.fixture()
+def osm_file(tmp_path):
+    p = tmp_path / "t.osm"
+    p.write_text(OSM)
+    return p
+
+
+def test_read_road_ways_keeps_complete_road_ways_only(osm_file):
+    w = read_road_ways(osm_file)
+    assert set(w.ways) == {10}  # 11 is clipped (node 999 absent), 12 is a footway
+    assert w.ways[10][2] == 7 and w.ways[10][1]["name"] == "Rue Test"
+    assert set(w.nodes) == {1, 2, 3}
+
+
+def test_crossing_inserted_into_way(osm_file):
+    g = pyproj.Geod(ellps="WGS84")
+    # a crossing 3 m north of the road, 30 % along the first segment
+    lon, lat, _ = g.fwd(2.3503, 48.86, 0.0, 3.0)
+    cr = gpd.GeoDataFrame(
+        {"score": [0.9], "cls_score": [0.95], "crossing_bearing_deg": [0.5], "traffic_signals": [False]},
+        geometry=[Point(lon, lat)],
+        crs=4326,
+    )
+    xml, stats = osm_review_xml(cr, read_road_ways(osm_file))
+    assert stats == {"crossings": 1, "nodes_new": 1, "nodes_tagged": 0, "skipped_far": 0, "ways_modified": 1}
+    root = ET.fromstring(xml)
+    assert root.get("upload") == "never"
+    new = [n for n in root.iter("node") if int(n.get("id")) < 0]
+    assert len(new) == 1
+    node = new[0]
+    tags = {t.get("k"): t.get("v") for t in node.iter("tag")}
+    assert tags["highway"] == "crossing"
+    assert tags["crossing"] == "uncontrolled"
+    assert tags["crossing:markings"] == "zebra"
+    assert tags["source"] == "zebra_gis"
+    assert "review" in tags["note"]
+    # placed on the way: latitude of the road, longitude of the foot of the perpendicular
+    assert float(node.get("lat")) == pytest.approx(48.86, abs=1e-7)
+    _, _, d = g.inv(float(node.get("lon")), float(node.get("lat")), 2.3503, 48.86)
+    assert d < 0.05
+    way = next(root.iter("way"))
+    assert way.get("action") == "modify" and way.get("version") == "7"
+    refs = [int(nd.get("ref")) for nd in way.iter("nd")]
+    assert refs == [1, int(node.get("id")), 2, 3]
+    # every node the way references is in the file, and the way keeps its tags
+    ids = {int(n.get("id")) for n in root.iter("node")}
+    assert set(refs) <= ids
+    assert {t.get("k"): t.get("v") for t in way.iter("tag")}["name"] == "Rue Test"
+
+
+def test_signals_and_far_crossings(osm_file):
+    g = pyproj.Geod(ellps="WGS84")
+    lon, lat, _ = g.fwd(2.3515, 48.86, 180.0, 2.0)
+    far_lon, far_lat, _ = g.fwd(2.3515, 48.86, 180.0, 200.0)
+    cr = gpd.GeoDataFrame(
+        {"traffic_signals": [True, False], "score": [0.9, 0.9]},
+        geometry=[Point(lon, lat), Point(far_lon, far_lat)],
+        crs=4326,
+    )
+    xml, stats = osm_review_xml(cr, read_road_ways(osm_file))
+    assert stats["nodes_new"] == 1 and stats["skipped_far"] == 1
+    root = ET.fromstring(xml)
+    node = next(n for n in root.iter("node") if int(n.get("id")) < 0)
+    assert {t.get("k"): t.get("v") for t in node.iter("tag")}["crossing"] == "traffic_signals"
+    refs = [int(nd.get("ref")) for nd in next(root.iter("way")).iter("nd")]
+    assert refs == [1, 2, int(node.get("id")), 3]
+
+
+def test_two_crossings_same_segment_are_ordered(osm_file):
+    cr = gpd.GeoDataFrame(
+        geometry=[Point(2.3507, 48.86), Point(2.3502, 48.86)], crs=4326
+    )
+    xml, stats = osm_review_xml(cr, read_road_ways(osm_file))
+    root = ET.fromstring(xml)
+    lon = {int(n.get("id")): float(n.get("lon")) for n in root.iter("node")}
+    refs = [int(nd.get("ref")) for nd in next(root.iter("way")).iter("nd")]
+    assert stats["nodes_new"] == 2 and len(refs) == 5
+    lons = [lon[r] for r in refs]
+    assert lons == sorted(lons)  # inserted in order along the way

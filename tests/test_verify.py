@@ -1,0 +1,140 @@
+"""Location-wise verification (the paper's Algorithm 1) on hand-built blocks, in metres."""
+
+from __future__ import annotations
+
+import geopandas as gpd
+import numpy as np
+import pytest
+from shapely.geometry import LineString, Point, box
+
+from zebra_gis.verify import decide, direction_vector, verify_location
+
+CRS = "EPSG:32631"  # UTM 31N (Paris)
+X0, Y0 = 450_000.0, 5_411_000.0
+
+
+def _scene():
+    """A 10 m wide east-west street at y=Y0 between two blocks, and a north-south street at
+    x=X0+150 bordered by block 1 only (the other side is the edge of the data)."""
+    roads = gpd.GeoDataFrame(
+        {
+            "edge_id": [0, 1],
+            "width_m": [10.0, 8.0],
+            "bearing_deg": [90.0, 0.0],
+        },
+        geometry=[
+            LineString([(X0 - 200, Y0), (X0 + 150, Y0)]),
+            LineString([(X0 + 150, Y0 - 200), (X0 + 150, Y0 + 200)]),
+        ],
+        crs=CRS,
+    )
+    blocks = gpd.GeoDataFrame(
+        {"block_id": [1, 2]},
+        geometry=[
+            box(X0 - 200, Y0 + 5, X0 + 146, Y0 + 100),  # north of the street, west of road 1
+            box(X0 - 200, Y0 - 100, X0 + 146, Y0 - 5),  # south of the street
+        ],
+        crs=CRS,
+    )
+    return roads, blocks
+
+
+def _pts(xy, bearings=None):
+    data = {"crossing_bearing_deg": bearings} if bearings is not None else {}
+    return gpd.GeoDataFrame(data, geometry=[Point(x, y) for x, y in xy], crs=CRS)
+
+
+def test_crossing_between_two_blocks_passes():
+    roads, blocks = _scene()
+    res = verify_location(_pts([(X0, Y0 + 0.7)], [0.0]), blocks=blocks, roads=roads)
+    r = res.iloc[0]
+    assert bool(r.loc_valid) and bool(r.on_street)
+    assert r.n_blocks_near == 2
+    assert {r.block_a, r.block_b} == {1, 2}
+    # walking north: block_a is the one ahead (north)
+    assert r.block_a == 1 and r.block_b == 2
+    assert r.road_width_m == pytest.approx(10.0)
+    assert r.dist_to_road_m == pytest.approx(0.7, abs=1e-6)
+
+
+def test_crossing_in_a_car_park_fails():
+    roads, blocks = _scene()
+    r = verify_location(_pts([(X0 - 50, Y0 + 40)]), blocks=blocks, roads=roads).iloc[0]
+    assert not r.on_street
+    assert r.n_blocks_near == 1
+    assert not r.loc_valid
+
+
+def test_mid_block_crossing_with_one_block_fails():
+    roads, blocks = _scene()
+    # on road 1 (north-south, 8 m) where only block 1 borders it within the road width
+    r = verify_location(_pts([(X0 + 150, Y0 + 60)], [90.0]), blocks=blocks, roads=roads).iloc[0]
+    assert r.on_street
+    assert r.n_blocks_near == 1
+    assert r.block_a == 1 and r.block_b == -1
+    assert not r.loc_valid
+
+
+def test_off_street_detection_fails():
+    roads, blocks = _scene()
+    r = verify_location(_pts([(X0 + 400, Y0 + 300)]), blocks=blocks, roads=roads).iloc[0]
+    assert not r.on_street
+    assert r.n_blocks_near == 0
+    assert r.dist_to_road_m == pytest.approx(np.hypot(250, 100), rel=1e-6)
+    assert not r.loc_valid
+
+
+def test_radius_scales_with_road_width():
+    roads, blocks = _scene()
+    # 10 m road: the blocks are 5 m from the centre line; with width_factor 0.4 (4 m) none is near
+    r = verify_location(
+        _pts([(X0, Y0)]), blocks=blocks, roads=roads, width_factor=0.4, min_radius_m=0.0
+    ).iloc[0]
+    assert r.search_radius_m == pytest.approx(4.0)
+    assert r.n_blocks_near == 0 and not r.loc_valid
+
+
+def test_reprojection_is_announced_and_correct():
+    roads, blocks = _scene()
+    pts = _pts([(X0, Y0 + 0.7)]).to_crs(4326)
+    with pytest.warns(UserWarning, match="reprojecting"):
+        r = verify_location(pts, blocks=blocks, roads=roads)
+    assert r.crs.to_epsg() == 4326  # the caller's CRS is kept
+    assert bool(r.iloc[0].loc_valid)
+    assert r.iloc[0].dist_to_road_m == pytest.approx(0.7, abs=1e-3)
+
+
+def test_empty_input_gets_columns():
+    roads, blocks = _scene()
+    res = verify_location(_pts([]), blocks=blocks, roads=roads)
+    assert len(res) == 0
+    for c in ("loc_valid", "on_street", "block_a", "block_b", "n_blocks_near"):
+        assert c in res.columns
+
+
+def test_direction_vector_accounts_for_grid_convergence():
+    # far east in zone 31 at 60 N, grid north differs from true north by ~2.6 degrees
+    from pyproj import Transformer
+
+    x, y = Transformer.from_crs(4326, CRS, always_xy=True).transform(5.9, 60.0)
+    ux, uy = direction_vector(x, y, 0.0, CRS)
+    grid_angle = np.degrees(np.arctan2(ux, uy))
+    assert abs(grid_angle) > 2.0
+    assert np.hypot(ux, uy) == pytest.approx(1.0)
+
+
+def test_decide_statuses():
+    df = gpd.GeoDataFrame(
+        {
+            "loc_valid": [True, True, False, False],
+            "cls_valid": [True, False, True, False],
+        },
+        geometry=[Point(0, 0)] * 4,
+        crs=CRS,
+    )
+    d = decide(df)
+    assert list(d.status) == ["verified", "rejected_classifier", "rejected_location", "rejected_both"]
+    assert list(d.verified) == [True, False, False, False]
+    assert list(decide(df, rule="either").verified) == [True, True, True, False]
+    with pytest.raises(ValueError):
+        decide(df, rule="nope")

@@ -1,0 +1,110 @@
+"""City blocks: the faces of the street network minus the carriageway.
+
+Method (as in the paper's location-wise verification): node the road centre lines
+(:func:`shapely.union_all`, so crossing lines are split), polygonize them (every enclosed face of
+the network; dead-end streets form no face), subtract the carriageway (each road buffered by
+``width_m / 2``), split multipart remnants and drop slivers.
+
+Faces touching the data's outer boundary are *kept*: :func:`shapely.polygonize` never produces
+the unbounded outer face, and every face it produces is closed by mapped streets, so faces at a
+clipped edge are real (if partial) blocks. Bridges/tunnels crossing other streets are noded like
+at-grade crossings (OSM layers are not modelled), which can split a block in two.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Iterable
+
+import geopandas as gpd
+import numpy as np
+import shapely
+
+from zebra_gis.errors import CRSError
+
+log = logging.getLogger(__name__)
+
+__all__ = ["blocks_from_roads", "carriageway"]
+
+#: Extra distance (m) beyond half the road width within which a block "touches" a main road.
+TOUCH_MARGIN_M = 1.0
+
+
+def carriageway(roads: gpd.GeoDataFrame, *, cap_style: str = "round", quad_segs: int = 8) -> shapely.Geometry:
+    """Union of the roads buffered by ``width_m / 2`` (metres; the roads' CRS must be metric).
+
+    Round caps and joins (default) leave no wedge gaps where segments meet at an angle.
+    """
+    geoms = np.asarray(roads.geometry.values, dtype=object)
+    if len(geoms) == 0:
+        return shapely.Polygon()
+    bufs = shapely.buffer(geoms, roads["width_m"].to_numpy(dtype=float) / 2.0, cap_style=cap_style, quad_segs=quad_segs)
+    return shapely.union_all(bufs)
+
+
+def blocks_from_roads(
+    roads: gpd.GeoDataFrame,
+    *,
+    main_road_classes: Iterable[str] = ("motorway", "trunk", "primary", "secondary"),
+    min_area_m2: float = 20.0,
+    include_all_ways: bool = True,
+) -> gpd.GeoDataFrame:
+    """City blocks from road centre lines (with ``width_m`` and ``highway`` columns).
+
+    Parameters
+    ----------
+    roads
+        Road segments in a metric CRS (e.g. :attr:`RoadModel.roads`).
+    main_road_classes
+        ``highway`` classes that count as main roads for ``touches_main_road``.
+    min_area_m2
+        Remnants smaller than this (m²) are dropped as slivers.
+    include_all_ways
+        True (default): every road bounds faces. False: only roads of ``main_road_classes`` bound
+        faces (coarse "super-blocks"), minor streets inside are still subtracted as carriageway.
+
+    Returns
+    -------
+    geopandas.GeoDataFrame
+        Columns ``block_id`` (int), ``area_m2``, ``touches_main_road`` (bool: the block lies within
+        ``width_m / 2 + 1`` m of a main-road centre line), Polygon geometry; the roads' CRS.
+    """
+    crs = roads.crs
+    cols = {"block_id": np.zeros(0, "int64"), "area_m2": np.zeros(0), "touches_main_road": np.zeros(0, bool)}
+    if crs is None or crs.is_geographic:
+        raise CRSError("blocks need roads in a metric CRS (e.g. RoadModel.roads, local UTM); reproject them first")
+    if len(roads) == 0:
+        return gpd.GeoDataFrame(cols, geometry=[], crs=crs)
+    main = tuple(main_road_classes)
+    is_main = roads["highway"].isin(main).to_numpy()
+    lines = np.asarray(roads.geometry.values, dtype=object)
+    face_lines = lines if include_all_ways else lines[is_main]
+    if len(face_lines) == 0:
+        return gpd.GeoDataFrame(cols, geometry=[], crs=crs)
+    noded = shapely.union_all(face_lines)
+    faces = shapely.get_parts(shapely.polygonize(shapely.get_parts(noded)))
+    if len(faces) == 0:
+        return gpd.GeoDataFrame(cols, geometry=[], crs=crs)
+    area = shapely.union_all(faces)
+    remnant = shapely.difference(area, carriageway(roads))
+    parts = shapely.get_parts(remnant)
+    parts = parts[shapely.get_type_id(parts) == 3]  # polygons only
+    areas = shapely.area(parts)
+    keep = areas >= min_area_m2
+    parts, areas = parts[keep], areas[keep]
+    order = np.lexsort((shapely.get_coordinates(shapely.centroid(parts))[:, 0], -areas)) if len(parts) else np.zeros(0, int)
+    parts, areas = parts[order], areas[order]
+    touches = np.zeros(len(parts), dtype=bool)
+    if is_main.any() and len(parts):
+        main_lines = lines[is_main]
+        reach = roads["width_m"].to_numpy(dtype=float)[is_main] / 2.0 + TOUCH_MARGIN_M
+        tree = shapely.STRtree(parts)
+        for line, r in zip(main_lines, reach, strict=True):
+            hit = tree.query(line, predicate="dwithin", distance=r)
+            touches[hit] = True
+    log.info("blocks: %d faces -> %d blocks (>= %.0f m2)", len(faces), len(parts), min_area_m2)
+    return gpd.GeoDataFrame(
+        {"block_id": np.arange(len(parts), dtype="int64"), "area_m2": areas, "touches_main_road": touches},
+        geometry=list(parts),
+        crs=crs,
+    )

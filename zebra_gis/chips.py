@@ -1,0 +1,115 @@
+"""Where to look: chip footprints around intersections (the paper) and along road corridors.
+
+* :func:`intersection_chips` — one square chip centred on each intersection, sized in metres to
+  cover its arms (72 m by default, the paper's 640-px close-ups at ~0.11 m/px).
+* :func:`corridor_chips` — beyond the paper: a grid of overlapping chips covering every buffered
+  carriageway, so mid-block crossings are found too. Adjacent chips overlap by ``overlap_m``
+  (more than a crossing's length), so every crossing lies wholly inside at least one chip.
+
+Both return a GeoDataFrame of chip footprints (``chip_id``, ``kind``, ``cx``, ``cy``,
+``size_m``, ``intersection_id``) in the roads' metric CRS; the pipeline reads one chip at a time.
+"""
+
+from __future__ import annotations
+
+import geopandas as gpd
+import numpy as np
+import shapely
+from shapely.geometry import box
+
+__all__ = ["intersection_chips", "corridor_chips"]
+
+
+def _frame(rows: list[dict], crs) -> gpd.GeoDataFrame:
+    cols = ["chip_id", "kind", "cx", "cy", "size_m", "intersection_id"]
+    if not rows:
+        return gpd.GeoDataFrame({c: [] for c in cols}, geometry=gpd.GeoSeries([], crs=crs), crs=crs)
+    return gpd.GeoDataFrame(rows, geometry="geometry", crs=crs)
+
+
+def intersection_chips(intersections: gpd.GeoDataFrame, *, size_m: float = 72.0) -> gpd.GeoDataFrame:
+    """One chip centred on each intersection.
+
+    Parameters
+    ----------
+    intersections : geopandas.GeoDataFrame
+        Points with ``intersection_id`` in a metric CRS.
+    size_m : float, keyword-only
+        Side of the square chip in metres.
+    """
+    h = size_m / 2.0
+    rows = []
+    for r in intersections.itertuples(index=False):
+        p = r.geometry
+        iid = int(getattr(r, "intersection_id", len(rows)))
+        rows.append(
+            {
+                "chip_id": f"i{iid}",
+                "kind": "intersection",
+                "cx": float(p.x),
+                "cy": float(p.y),
+                "size_m": float(size_m),
+                "intersection_id": iid,
+                "geometry": box(p.x - h, p.y - h, p.x + h, p.y + h),
+            }
+        )
+    return _frame(rows, intersections.crs)
+
+
+def corridor_chips(
+    roads: gpd.GeoDataFrame,
+    *,
+    size_m: float = 64.0,
+    overlap_m: float = 16.0,
+    margin_m: float = 2.0,
+    area=None,
+) -> gpd.GeoDataFrame:
+    """A grid of overlapping chips covering the carriageways.
+
+    Parameters
+    ----------
+    roads : geopandas.GeoDataFrame
+        Road centre lines with ``width_m`` in a metric CRS.
+    size_m, overlap_m : float, keyword-only
+        Chip side and overlap between neighbours (stride = size_m - overlap_m).
+    margin_m : float, keyword-only
+        Extra buffer beyond half the road width (kerbs, mapping offsets).
+    area : shapely geometry, optional
+        Only chips intersecting it (e.g. the imagery footprint) are kept.
+    """
+    if overlap_m >= size_m:
+        raise ValueError("overlap_m must be smaller than size_m")
+    if len(roads) == 0:
+        return _frame([], roads.crs)
+    widths = roads["width_m"].to_numpy(dtype=float) if "width_m" in roads else np.full(len(roads), 7.0)
+    carriage = shapely.union_all(shapely.buffer(roads.geometry.to_numpy(), widths / 2.0 + margin_m))
+    if area is not None:
+        carriage = carriage.intersection(area)
+    if carriage.is_empty:
+        return _frame([], roads.crs)
+    minx, miny, maxx, maxy = carriage.bounds
+    stride = size_m - overlap_m
+    nx_ = max(1, int(np.ceil((maxx - minx - overlap_m) / stride)))
+    ny_ = max(1, int(np.ceil((maxy - miny - overlap_m) / stride)))
+    # centre the grid on the corridor bounds
+    x0 = (minx + maxx) / 2.0 - ((nx_ - 1) * stride) / 2.0
+    y0 = (maxy + miny) / 2.0 + ((ny_ - 1) * stride) / 2.0
+    h = size_m / 2.0
+    cx, cy = np.meshgrid(x0 + stride * np.arange(nx_), y0 - stride * np.arange(ny_))
+    cx, cy = cx.ravel(), cy.ravel()
+    cells = shapely.box(cx - h, cy - h, cx + h, cy + h)
+    shapely.prepare(carriage)
+    keep = shapely.intersects(carriage, cells)
+    rows = [
+        {
+            "chip_id": f"c{k}",
+            "kind": "corridor",
+            "cx": float(cx[k]),
+            "cy": float(cy[k]),
+            "size_m": float(size_m),
+            "intersection_id": -1,
+            "geometry": cells[k],
+        }
+        for k in np.flatnonzero(keep)
+    ]
+    return _frame(rows, roads.crs)

@@ -1,0 +1,140 @@
+"""Command-line interface: ``zebra-gis COMMAND``.
+
+Each command is a thin shell: parse options, call one library function, print a summary.
+Library errors (:class:`~zebra_gis.errors.ZebraGisError`) are shown as one line on stderr with
+exit status 1; no traceback unless ``--debug`` is given.
+"""
+
+from __future__ import annotations
+
+import functools
+import logging
+import sys
+from collections.abc import Callable
+from typing import Any
+
+import click
+
+from zebra_gis import __version__
+from zebra_gis.errors import ZebraGisError
+
+log = logging.getLogger(__name__)
+
+
+def _parse_bbox(ctx: click.Context, param: click.Parameter, value: str | None):
+    """Parse ``W,S,E,N`` (degrees, EPSG:4326) into a tuple of floats."""
+    if value is None:
+        return None
+    try:
+        parts = tuple(float(v) for v in value.replace(" ", "").split(","))
+    except ValueError:
+        raise click.BadParameter("expected W,S,E,N as four numbers, e.g. 2.35,48.86,2.36,48.87") from None
+    if len(parts) != 4:
+        raise click.BadParameter("expected four numbers W,S,E,N, e.g. 2.35,48.86,2.36,48.87")
+    w, s, e, n = parts
+    if not (w < e and s < n):
+        raise click.BadParameter("need W < E and S < N (order is W,S,E,N in degrees)")
+    if not (-180 <= w <= 180 and -180 <= e <= 180 and -90 <= s <= 90 and -90 <= n <= 90):
+        raise click.BadParameter("bbox must be in degrees (EPSG:4326): lon in [-180, 180], lat in [-90, 90]")
+    return parts
+
+
+class TqdmProgress:
+    """A progress callback drawing a tqdm bar per message (the CLI's :data:`ProgressCallback`)."""
+
+    def __init__(self, enabled: bool = True) -> None:
+        self.enabled = enabled
+        self._bar = None
+        self._msg = None
+
+    def __call__(self, done: int, total: int, message: str = "") -> bool:
+        if not self.enabled:
+            return True
+        from tqdm import tqdm
+
+        if self._bar is None or message != self._msg:
+            self.close()
+            self._bar = tqdm(total=total, desc=message or None, unit="", leave=False, file=sys.stderr)
+            self._msg = message
+        self._bar.total = total
+        self._bar.n = done
+        self._bar.refresh()
+        if done >= total:
+            self.close()
+        return True
+
+    def close(self) -> None:
+        if self._bar is not None:
+            self._bar.close()
+            self._bar = None
+
+
+def command_errors(func: Callable[..., Any]) -> Callable[..., Any]:
+    """Turn library errors into a one-line message and exit status 1."""
+
+    @functools.wraps(func)
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        ctx = click.get_current_context()
+        debug = bool(ctx.find_root().params.get("debug"))
+        try:
+            return func(*args, **kwargs)
+        except ZebraGisError as exc:
+            if debug:
+                raise
+            click.echo(f"Error: {exc}", err=True)
+            ctx.exit(1)
+        except KeyboardInterrupt:
+            click.echo("Error: interrupted; nothing was written.", err=True)
+            ctx.exit(130)
+
+    return wrapper
+
+
+@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(__version__, prog_name="zebra-gis")
+@click.option("-v", "--verbose", count=True, help="More log output (-v info, -vv debug).")
+@click.option("--debug", is_flag=True, help="Show full tracebacks on errors.")
+@click.option("--quiet", "-q", is_flag=True, help="No progress bars.")
+@click.pass_context
+def main(ctx: click.Context, verbose: int, debug: bool, quiet: bool) -> None:
+    """Find zebra crossings and their orientations in orthophotos using OpenStreetMap."""
+    level = logging.WARNING - 10 * min(verbose, 2)
+    logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
+    ctx.ensure_object(dict)
+    ctx.obj["progress"] = TqdmProgress(enabled=not quiet and sys.stderr.isatty())
+
+
+# --- commands are added below; keep each one a few lines calling one library function ---
+
+
+@main.command("roads")
+@click.option("--osm", "osm_path", required=True, type=click.Path(dir_okay=False), help="OSM file (.osm, .osm.bz2, .osm.gz, .osm.pbf).")
+@click.option("--bbox", callback=_parse_bbox, help="Clip to W,S,E,N (degrees); complete ways touching it are kept.")
+@click.option("--tolerance", default=10.0, show_default=True, type=float, help="Intersection consolidation tolerance (m).")
+@click.option("--crs", "out_crs", default="EPSG:4326", show_default=True, help="Output CRS; 'utm' keeps the model's metric CRS.")
+@click.option("--out", required=True, type=click.Path(dir_okay=False), help="Output GeoPackage.")
+@click.option("--overwrite", is_flag=True, help="Replace OUT if it exists.")
+@click.pass_context
+@command_errors
+def roads_command(ctx: click.Context, osm_path: str, bbox, tolerance: float, out_crs: str, out: str, overwrite: bool) -> None:
+    """Build the road model (roads, intersections, blocks, OSM crossings) and write a GeoPackage."""
+    import time
+    from pathlib import Path
+
+    from zebra_gis.errors import OutputExistsError
+    from zebra_gis.roads import export_road_model, road_model_from_file
+
+    t0 = time.perf_counter()
+    if Path(out).exists() and not overwrite:
+        raise OutputExistsError(f"{out!r} exists; pass --overwrite or choose another --out")
+    model = road_model_from_file(osm_path, bbox=bbox, tolerance_m=tolerance, progress=ctx.obj["progress"])
+    path = export_road_model(model, out, crs=out_crs, overwrite=overwrite, run_info={"command": "roads", "osm": str(osm_path), "bbox": bbox})
+    s = model.stats
+    click.echo(
+        f"{path}: {s['roads']} roads, {s['intersections']} intersections, {s['blocks']} blocks, "
+        f"{s['osm_crossings']} OSM crossings ({s['osm_crossing_nodes']} nodes + {s['osm_crossing_ways']} ways), "
+        f"{s['zebra_crossings']} zebra; repaired ways: {s.get('osm_ways_trimmed', 0)} trimmed, "
+        f"{s.get('osm_ways_split', 0)} split, {s.get('osm_ways_dropped', 0)} dropped; "
+        f"layers in {'the model CRS ' if out_crs.lower() in ('utm', 'model', 'metric') else ''}{out_crs if out_crs.lower() not in ('utm', 'model', 'metric') else model.crs.to_string()} "
+        f"(model CRS {model.crs.name}); {time.perf_counter() - t0:.1f} s"
+    )

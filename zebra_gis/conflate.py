@@ -1,0 +1,142 @@
+"""Conflation of detected crossings with the crossings OpenStreetMap already has.
+
+A detection is ``mapped`` when an OSM crossing (a ``highway=crossing`` node or a
+``footway|cycleway|path=crossing`` way, *any* tagging scheme, legacy ``crossing=zebra`` /
+``crossing_ref=zebra`` included) lies within ``near_m`` (5 m), or within ``far_m`` (15 m) with
+bearings agreeing within ``bearing_tol_deg`` (30°); otherwise it is ``new``. OSM crossing nodes
+carry no direction: their walking bearing is taken as perpendicular to the road they sit on
+(when ``roads`` are given), which is what a mapper means by a node on a street.
+
+Each OSM crossing is marked ``seen`` when some detection matched it, ``not_seen`` otherwise —
+useful to find crossings that are mapped but no longer painted (or hidden in the imagery).
+"""
+
+from __future__ import annotations
+
+import logging
+
+import geopandas as gpd
+import numpy as np
+import pyproj
+import shapely
+
+from zebra_gis.errors import CRSError
+
+log = logging.getLogger(__name__)
+
+__all__ = ["conflate_with_osm", "undirected_diff_deg"]
+
+
+def undirected_diff_deg(a, b):
+    """Smallest difference in degrees between undirected bearings (result in [0, 90])."""
+    d = np.abs((np.asarray(a, dtype=float) - np.asarray(b, dtype=float)) % 180.0)
+    return np.minimum(d, 180.0 - d)
+
+
+def _osm_bearings(osm: gpd.GeoDataFrame, roads: gpd.GeoDataFrame | None) -> np.ndarray:
+    """Walking bearing of each OSM crossing: the way's own, else ⟂ the nearest road."""
+    n = len(osm)
+    out = np.full(n, np.nan)
+    if "bearing_deg" in osm.columns:
+        out = osm["bearing_deg"].to_numpy(dtype=float, na_value=np.nan).copy()
+    missing = ~np.isfinite(out)
+    if roads is not None and len(roads) and missing.any() and "bearing_deg" in roads.columns:
+        geoms = osm.geometry.to_numpy()[missing]
+        in_idx, tree_idx = roads.sindex.nearest(geoms, return_all=False)
+        rb = roads["bearing_deg"].to_numpy(dtype=float)[tree_idx]
+        sub = out[missing]
+        sub[in_idx] = (rb + 90.0) % 180.0
+        out[missing] = sub
+    return out
+
+
+def conflate_with_osm(
+    detections: gpd.GeoDataFrame,
+    osm_crossings: gpd.GeoDataFrame,
+    *,
+    roads: gpd.GeoDataFrame | None = None,
+    near_m: float = 5.0,
+    far_m: float = 15.0,
+    bearing_tol_deg: float = 30.0,
+    bearing_column: str = "crossing_bearing_deg",
+) -> tuple[gpd.GeoDataFrame, gpd.GeoDataFrame]:
+    """Match detections to OSM crossings.
+
+    Parameters
+    ----------
+    detections : geopandas.GeoDataFrame
+        Detected crossings (points or footprints) in a projected metric CRS, with an optional
+        walking-bearing column ``bearing_column`` (degrees from true north, [0, 180)).
+    osm_crossings : geopandas.GeoDataFrame
+        OSM crossings (points and lines) from :func:`zebra_gis.roads.crossings_from_file`, in the
+        same CRS; ``osm_id`` and, for ways, ``bearing_deg`` are used.
+    roads : geopandas.GeoDataFrame, optional
+        Roads with ``bearing_deg``, same CRS: gives crossing *nodes* a bearing (⟂ road).
+    near_m, far_m, bearing_tol_deg : float, keyword-only
+        The matching rule (see the module docstring).
+
+    Returns
+    -------
+    (detections, osm_crossings) : tuple of geopandas.GeoDataFrame
+        Copies with ``osm_status`` ∈ {mapped, new}, ``osm_match_id`` (``-1`` when new) and
+        ``dist_to_osm_m`` (distance to the nearest OSM crossing, NaN when there is none within
+        ``far_m``) added to the detections, and ``seen`` (bool), ``status`` ∈ {seen, not_seen}
+        and ``match_count`` added to the OSM crossings.
+    """
+    if detections.crs is None or not pyproj.CRS.from_user_input(detections.crs).is_projected:
+        raise CRSError("detections must be in a projected metric CRS for conflation (metres)")
+    if osm_crossings.crs is not None and pyproj.CRS.from_user_input(osm_crossings.crs) != pyproj.CRS.from_user_input(detections.crs):
+        raise CRSError(
+            f"OSM crossings are in {osm_crossings.crs.to_string()} but detections in "
+            f"{detections.crs.to_string()}; reproject one with .to_crs(...) first"
+        )
+    det = detections.copy()
+    osm = osm_crossings.copy()
+    n = len(det)
+    status = np.array(["new"] * n, dtype=object)
+    match_id = np.full(n, -1, dtype=np.int64)
+    dist = np.full(n, np.nan)
+    osm_seen = np.zeros(len(osm), dtype=bool)
+    osm_count = np.zeros(len(osm), dtype=np.int64)
+    if n and len(osm):
+        osm_b = _osm_bearings(osm, roads)
+        osm_ids = osm["osm_id"].to_numpy() if "osm_id" in osm.columns else np.arange(len(osm))
+        det_b = (
+            det[bearing_column].to_numpy(dtype=float)
+            if bearing_column in det.columns
+            else np.full(n, np.nan)
+        )
+        pts = det.geometry.centroid.to_numpy()
+        geoms = osm.geometry.to_numpy()
+        in_idx, tree_idx = osm.sindex.query(pts, predicate="dwithin", distance=far_m)
+        d_all = shapely.distance(pts[in_idx], geoms[tree_idx])
+        for i in range(n):
+            sel = in_idx == i
+            if not sel.any():
+                continue
+            cand = tree_idx[sel]
+            d = d_all[sel]
+            dist[i] = float(d.min())
+            agree = undirected_diff_deg(det_b[i], osm_b[cand]) <= bearing_tol_deg
+            ok = (d <= near_m) | ((d <= far_m) & agree)
+            if ok.any():
+                # nearest acceptable candidate
+                k = np.flatnonzero(ok)[np.argmin(d[ok])]
+                status[i] = "mapped"
+                match_id[i] = int(osm_ids[cand[k]])
+                osm_seen[cand[k]] = True
+                osm_count[cand[k]] += 1
+    det["osm_status"] = status
+    det["osm_match_id"] = match_id
+    det["dist_to_osm_m"] = dist
+    osm["seen"] = osm_seen
+    osm["status"] = np.where(osm_seen, "seen", "not_seen")
+    osm["match_count"] = osm_count
+    log.info(
+        "conflation: %d mapped, %d new; %d of %d OSM crossings seen",
+        int((status == "mapped").sum()),
+        int((status == "new").sum()),
+        int(osm_seen.sum()),
+        len(osm),
+    )
+    return det, osm

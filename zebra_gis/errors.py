@@ -1,0 +1,90 @@
+"""Exception hierarchy of zebra_gis.
+
+Every error raised on purpose by the library derives from :class:`ZebraGisError` and
+also from the builtin exception that fits, so callers can catch either::
+
+    try:
+        roads = zebra_gis.roads_from_file("city.osm.pbf")
+    except FileNotFoundError:          # builtin
+        ...
+    except zebra_gis.ZebraGisError:    # everything of ours
+        ...
+
+Messages name the problem *and* the fix, in one line, so that the CLI and the QGIS plugin can
+show them as they are.
+"""
+
+from __future__ import annotations
+
+__all__ = [
+    "ZebraGisError",
+    "InputFileNotFoundError",
+    "UnsupportedFormatError",
+    "CorruptFileError",
+    "OSMError",
+    "EmptyAreaError",
+    "CRSError",
+    "ImageryError",
+    "NoGeoreferenceError",
+    "ServiceError",
+    "ModelError",
+    "OutputExistsError",
+    "OutputError",
+    "Cancelled",
+]
+
+
+class ZebraGisError(Exception):
+    """Root of all zebra_gis errors."""
+
+
+class InputFileNotFoundError(ZebraGisError, FileNotFoundError):
+    """An input path does not exist."""
+
+
+class UnsupportedFormatError(ZebraGisError, ValueError):
+    """A file has an extension / format the library cannot read."""
+
+
+class CorruptFileError(ZebraGisError, ValueError):
+    """A file exists but cannot be parsed."""
+
+
+class OSMError(ZebraGisError, ValueError):
+    """OpenStreetMap data could not be turned into a road model."""
+
+
+class EmptyAreaError(ZebraGisError, ValueError):
+    """The requested area holds no data (no roads, no overlap, empty bbox...)."""
+
+
+class CRSError(ZebraGisError, ValueError):
+    """A coordinate reference system is missing, unsuitable or inconsistent."""
+
+
+class ImageryError(ZebraGisError, OSError):
+    """Imagery could not be read."""
+
+
+class NoGeoreferenceError(ImageryError):
+    """A raster carries no CRS or no geotransform."""
+
+
+class ServiceError(ZebraGisError, ConnectionError):
+    """A network service (Overpass, a tile server) failed or is unreachable."""
+
+
+class ModelError(ZebraGisError, RuntimeError):
+    """A model file is missing, corrupt or lacks the metadata the runtime needs."""
+
+
+class OutputExistsError(ZebraGisError, FileExistsError):
+    """An output path exists and overwriting was not asked for."""
+
+
+class OutputError(ZebraGisError, OSError):
+    """An output could not be written."""
+
+
+class Cancelled(ZebraGisError, RuntimeError):
+    """Work was cancelled through a progress callback."""

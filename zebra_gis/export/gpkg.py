@@ -1,0 +1,405 @@
+"""Write many named layers (+ run info + QGIS styles) into one GeoPackage, atomically.
+
+The file is written to a temporary file next to ``path`` and moved into place with
+:func:`os.replace` only when every layer, the ``run_info`` table and the ``layer_styles`` table
+are complete; on any failure the temporary file is removed and an existing ``path`` is left
+untouched.
+
+GeoPackage version 1.2 is written by default (GDAL ≥ 3.9 would write 1.4, which QGIS 3.22 warns
+about). QGIS styles are stored the way QGIS itself stores them (the ``layer_styles`` attribute
+table, one default style per layer), so QGIS opens each layer with its style.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import importlib.metadata
+import json
+import logging
+import math
+import os
+import platform
+import sqlite3
+import sys
+import uuid
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from zebra_gis.errors import OutputError, OutputExistsError
+
+__all__ = [
+    "write_geopackage",
+    "collect_run_info",
+    "default_style",
+    "DEFAULT_GEOMETRY_TYPES",
+    "STYLES_DIR",
+]
+
+log = logging.getLogger(__name__)
+
+STYLES_DIR = Path(__file__).resolve().parent.parent / "styles"
+
+#: Geometry type used for *empty* layers of these names (non-empty layers are inferred).
+DEFAULT_GEOMETRY_TYPES: dict[str, str] = {
+    "roads": "LineString",
+    "crossing_links": "LineString",
+    "intersections": "Point",
+    "crossings": "Point",
+    "crossings_truth": "Point",
+    "labels": "Point",
+    "osm_crossings": "Point",
+    "blocks": "Polygon",
+    "crossing_footprints": "Polygon",
+    "chips": "Polygon",
+    "negatives": "Polygon",
+}
+_SUFFIX_TYPES = (
+    ("_points", "Point"), ("_pts", "Point"), ("_nodes", "Point"),
+    ("_lines", "LineString"), ("_links", "LineString"), ("_edges", "LineString"),
+    ("_polygons", "Polygon"), ("_footprints", "Polygon"), ("_blocks", "Polygon"),
+    ("_areas", "Polygon"),
+)
+
+# Same schema as QGIS' QgsOgrProviderMetadata::saveStyle creates through OGR (GPKG driver DDL).
+_LAYER_STYLES_DDL = """
+CREATE TABLE "layer_styles" (
+  "id" INTEGER PRIMARY KEY AUTOINCREMENT NOT NULL,
+  "f_table_catalog" TEXT(256),
+  "f_table_schema" TEXT(256),
+  "f_table_name" TEXT(256),
+  "f_geometry_column" TEXT(256),
+  "styleName" TEXT(30),
+  "styleQML" TEXT,
+  "styleSLD" TEXT,
+  "useAsDefault" BOOLEAN,
+  "description" TEXT,
+  "owner" TEXT(30),
+  "ui" TEXT(30),
+  "update_time" DATETIME DEFAULT (strftime('%Y-%m-%dT%H:%M:%fZ','now'))
+)
+"""
+
+_RESERVED = {"layer_styles", "run_info"}
+_PACKAGES = (
+    "zebra_gis", "osmnx", "geopandas", "rasterio", "shapely", "pyproj", "onnxruntime",
+    "pyogrio", "numpy", "pandas",
+)
+
+
+def _now_iso() -> str:
+    return _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%dT%H:%M:%S.%fZ")[:-4] + "Z"
+
+
+def collect_run_info(**extra: Any) -> dict[str, Any]:
+    """Provenance for a run: package versions, GDAL version, time (ISO UTC), platform, + ``extra``.
+
+    Parameters
+    ----------
+    **extra
+        Inputs, parameters... (any JSON-serialisable values); they override the defaults.
+
+    Returns
+    -------
+    dict
+        Keys like ``version.osmnx``, ``gdal``, ``time_utc``, ``platform``, ``python``.
+    """
+    info: dict[str, Any] = {"time_utc": _now_iso()}
+    for name in _PACKAGES:
+        try:
+            info[f"version.{name}"] = importlib.metadata.version(name)
+        except importlib.metadata.PackageNotFoundError:
+            info[f"version.{name}"] = None
+    try:
+        import rasterio
+
+        info["gdal"] = rasterio.__gdal_version__
+    except Exception:  # pragma: no cover - rasterio is a dependency
+        info["gdal"] = None
+    try:
+        import pyogrio
+
+        info["gdal.pyogrio"] = pyogrio.__gdal_version_string__
+    except Exception:  # pragma: no cover
+        pass
+    info["platform"] = platform.platform()
+    info["python"] = sys.version.split()[0]
+    info.update(extra)
+    return info
+
+
+def default_style(layer: str) -> str | None:
+    """The packaged QGIS style (QML text) for a layer name, or ``None`` when there is none."""
+    p = STYLES_DIR / f"{layer}.qml"
+    return p.read_text(encoding="utf-8") if p.is_file() else None
+
+
+# -- value conversion -------------------------------------------------------------------------------
+def _json_default(o: Any) -> Any:
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, (set, frozenset)):
+        return sorted(o, key=str)
+    if isinstance(o, (_dt.datetime, _dt.date)):
+        return o.isoformat()
+    if hasattr(o, "__geo_interface__"):
+        return o.__geo_interface__
+    return str(o)
+
+
+def _clean_nan(o: Any) -> Any:
+    if isinstance(o, float) and not math.isfinite(o):
+        return None
+    if isinstance(o, dict):
+        return {str(k): _clean_nan(v) for k, v in o.items()}
+    if isinstance(o, (list, tuple)):
+        return [_clean_nan(v) for v in o]
+    return o
+
+
+def _to_json(v: Any) -> Any:
+    if v is None:
+        return None
+    if isinstance(v, np.ndarray):
+        v = v.tolist()
+    return json.dumps(_clean_nan(v), default=_json_default, ensure_ascii=False)
+
+
+_CONTAINERS = (list, tuple, dict, set, frozenset, np.ndarray)
+
+
+def _prepare_frame(name: str, df: pd.DataFrame) -> pd.DataFrame:
+    """Copy of ``df`` with container columns as JSON text and a plain index."""
+    geom_name = getattr(df, "_geometry_column_name", None) if hasattr(df, "geometry") else None
+    out = df
+    if not isinstance(df.index, pd.RangeIndex) and any(n is not None for n in df.index.names):
+        out = out.reset_index()
+    changed = {}
+    for col in out.columns:
+        if col == geom_name:
+            continue
+        s = out[col]
+        if s.dtype == object and s.map(lambda v: isinstance(v, _CONTAINERS)).any():
+            changed[col] = s.map(lambda v: _to_json(v) if isinstance(v, _CONTAINERS) else v)
+            log.debug("layer %s: column %s written as JSON text", name, col)
+    if changed:
+        out = out.copy()
+        for col, s in changed.items():
+            out[col] = s
+    return out
+
+
+def _geometry_type_for(name: str, hint: str | None) -> str:
+    if hint:
+        return hint
+    if name in DEFAULT_GEOMETRY_TYPES:
+        return DEFAULT_GEOMETRY_TYPES[name]
+    for suffix, gt in _SUFFIX_TYPES:
+        if name.endswith(suffix):
+            return gt
+    return "Unknown"
+
+
+def _is_spatial(df: pd.DataFrame) -> bool:
+    try:
+        import geopandas as gpd
+    except ImportError:  # pragma: no cover
+        return False
+    return isinstance(df, gpd.GeoDataFrame) and df._geometry_column_name in df.columns
+
+
+def _unlink_all(tmp: Path) -> None:
+    for p in [tmp, *tmp.parent.glob(tmp.name + "-*")]:  # -journal, -wal, -shm
+        try:
+            p.unlink()
+        except FileNotFoundError:
+            pass
+
+
+# -- main entry point -------------------------------------------------------------------------------
+def write_geopackage(
+    path: str | os.PathLike,
+    layers: Mapping[str, pd.DataFrame],
+    *,
+    run_info: Mapping[str, Any] | None = None,
+    overwrite: bool = False,
+    styles: Mapping[str, str | None] | None = None,
+    default_styles: bool = True,
+    geometry_types: Mapping[str, str] | None = None,
+    gpkg_version: str = "1.2",
+) -> Path:
+    """Write named layers into one GeoPackage (atomically), with run info and QGIS styles.
+
+    Parameters
+    ----------
+    path : str or Path
+        Output ``.gpkg``.
+    layers : mapping of str to GeoDataFrame or DataFrame
+        Layer name → data. GeoDataFrames become feature layers (their CRS is written);
+        plain DataFrames become attribute tables. Empty GeoDataFrames still create the layer
+        with its columns; the geometry type comes from ``geometry_types``, else
+        :data:`DEFAULT_GEOMETRY_TYPES` / the name's suffix (``_points``, ``_lines``...), else
+        "Unknown". Columns of lists / tuples / dicts / sets / numpy arrays are stored as JSON
+        text; bool columns stay boolean.
+    run_info : mapping, optional
+        Written as an attribute table ``run_info`` with text columns ``key`` and ``value``
+        (non-string values JSON-encoded). See :func:`collect_run_info`.
+    overwrite : bool
+        Replace an existing file; otherwise :class:`~zebra_gis.errors.OutputExistsError`.
+    styles : mapping of str to str or None, optional
+        Layer name → QML text or path of a ``.qml`` file; ``None`` / ``""`` means no style for that
+        layer. Overrides the packaged defaults.
+    default_styles : bool
+        Use the packaged ``zebra_gis/styles/<layer>.qml`` for layers not in ``styles``.
+    geometry_types : mapping of str to str, optional
+        Geometry type for (empty) layers, e.g. ``{"crossings": "Point"}``.
+    gpkg_version : {"1.2", "1.3"}
+        GeoPackage version (QGIS 3.22 warns about 1.4).
+
+    Returns
+    -------
+    pathlib.Path
+        ``path``.
+
+    Raises
+    ------
+    OutputExistsError, OutputError, ValueError
+    """
+    import pyogrio
+
+    path = Path(path)
+    if gpkg_version not in ("1.2", "1.3"):
+        raise ValueError(f"gpkg_version must be '1.2' or '1.3', got {gpkg_version!r}")
+    if path.exists() and not overwrite:
+        raise OutputExistsError(
+            f"{str(path)!r} exists; pass overwrite=True / --overwrite or choose another path"
+        )
+    if not path.parent.exists():
+        raise OutputError(f"output folder {str(path.parent)!r} does not exist; create it first")
+    if not layers:
+        raise ValueError("write_geopackage needs at least one layer")
+    for name in layers:
+        if not isinstance(name, str) or not name:
+            raise ValueError(f"layer names must be non-empty strings, got {name!r}")
+        if name in _RESERVED:
+            raise ValueError(f"layer name {name!r} is reserved (used for run info / QGIS styles)")
+        if name.lower() in {n.lower() for n in layers if n != name}:
+            raise ValueError(f"layer names differ only by case ({name!r}); GeoPackage ignores case")
+    geometry_types = dict(geometry_types or {})
+    qml = _resolve_styles(layers, styles, default_styles)
+
+    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:8]}.tmp.gpkg")
+    dataset_options = {"VERSION": gpkg_version}
+    first = True
+    try:
+        for name, df in layers.items():
+            if not isinstance(df, pd.DataFrame):
+                raise ValueError(f"layer {name!r} must be a (Geo)DataFrame, got {type(df).__name__}")
+            frame = _prepare_frame(name, df)
+            kw: dict[str, Any] = {"layer": name, "driver": "GPKG"}
+            if first:
+                kw["dataset_options"] = dataset_options
+            if _is_spatial(frame):
+                if frame.crs is None:
+                    log.warning("layer %s has no CRS; QGIS will ask for one", name)
+                if name in geometry_types or len(frame) == 0 or frame.geometry.isna().all():
+                    kw["geometry_type"] = _geometry_type_for(name, geometry_types.get(name))
+                else:
+                    kw["promote_to_multi"] = None
+            else:
+                frame = pd.DataFrame(frame)
+            try:
+                pyogrio.write_dataframe(frame, tmp, **kw)
+            except Exception as exc:
+                raise OutputError(
+                    f"could not write layer {name!r} to {str(path)!r}: "
+                    f"{str(exc).splitlines()[0] if str(exc) else type(exc).__name__}; "
+                    "check the layer's column types (numbers, text, bool, datetime, JSON-able)"
+                ) from None
+            first = False
+        if run_info is not None:
+            rows = [
+                (str(k), v if (v is None or isinstance(v, str)) else _to_json(v))
+                for k, v in run_info.items()
+            ]
+            pyogrio.write_dataframe(
+                pd.DataFrame(rows, columns=["key", "value"], dtype=object).astype(
+                    {"key": str}
+                ),
+                tmp, layer="run_info", driver="GPKG",
+            )
+        if qml:
+            _write_layer_styles(tmp, qml)
+        os.replace(tmp, path)
+    except BaseException:
+        _unlink_all(tmp)
+        raise
+    log.info("wrote %s (%d layers%s)", path, len(layers), ", styled" if qml else "")
+    return path
+
+
+def _resolve_styles(
+    layers: Mapping[str, Any], styles: Mapping[str, str | None] | None, default_styles: bool
+) -> dict[str, str]:
+    styles = dict(styles or {})
+    unknown = set(styles) - set(layers)
+    if unknown:
+        log.warning("styles given for layers that are not written: %s", sorted(unknown))
+    out: dict[str, str] = {}
+    for name in layers:
+        if name in styles:
+            s = styles[name]
+            if not s:
+                continue
+            text = str(s)
+            if not text.lstrip().startswith("<"):
+                p = Path(text)
+                if not p.is_file():
+                    raise ValueError(f"style for layer {name!r} is neither QML text nor a .qml file: {text!r}")
+                text = p.read_text(encoding="utf-8")
+            out[name] = text
+        elif default_styles:
+            s = default_style(name)
+            if s is not None:
+                out[name] = s
+    return out
+
+
+def _write_layer_styles(gpkg: Path, qml: Mapping[str, str]) -> None:
+    """Create QGIS' ``layer_styles`` table in ``gpkg`` and add one default style per layer."""
+    now = _now_iso()
+    con = sqlite3.connect(gpkg)
+    try:
+        with con:
+            geom_cols = dict(
+                con.execute("SELECT table_name, column_name FROM gpkg_geometry_columns").fetchall()
+            )
+            con.execute(_LAYER_STYLES_DDL)
+            con.execute(
+                "INSERT INTO gpkg_contents (table_name, data_type, identifier, description, "
+                "last_change, srs_id) VALUES ('layer_styles', 'attributes', 'layer_styles', '', ?, 0)",
+                (now,),
+            )
+            has_ogr_contents = con.execute(
+                "SELECT 1 FROM sqlite_master WHERE type='table' AND name='gpkg_ogr_contents'"
+            ).fetchone()
+            for name, text in qml.items():
+                con.execute(
+                    'INSERT INTO layer_styles (f_table_catalog, f_table_schema, f_table_name, '
+                    'f_geometry_column, styleName, styleQML, styleSLD, useAsDefault, description, '
+                    'owner, ui, update_time) VALUES (?, ?, ?, ?, ?, ?, ?, 1, ?, ?, NULL, ?)',
+                    ("", "", name, geom_cols.get(name, ""), name, text, "",
+                     "zebra_gis default style", "", now),
+                )
+            if has_ogr_contents:
+                con.execute(
+                    "INSERT INTO gpkg_ogr_contents (table_name, feature_count) VALUES ('layer_styles', ?)",
+                    (len(qml),),
+                )
+    finally:
+        con.close()

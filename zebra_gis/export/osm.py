@@ -1,0 +1,302 @@
+"""Mapper export: a JOSM-readable OSM XML file proposing the crossings OSM does not have yet.
+
+Only verified crossings whose conflation status is ``new`` are exported. Each becomes a new node
+(negative id) inserted into the nearest road way, which is written with ``action="modify"`` and
+all of its nodes (JOSM needs a modified way complete). The file carries ``upload="never"`` so JOSM
+refuses to upload it as it is: a mapper reviews each proposal against imagery, then copies what
+is right into a real changeset. Nothing here talks to the network.
+
+Tags written on each new node::
+
+    highway=crossing
+    crossing=uncontrolled        (traffic_signals where the crossing's intersection has signals)
+    crossing:markings=zebra
+    source=zebra_gis
+    note=zebra_gis <version> detection: score 0.97, classifier 0.99, bearing 12.3 deg; please review
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from xml.sax.saxutils import quoteattr
+
+import geopandas as gpd
+import numpy as np
+import pyproj
+import shapely
+from shapely.geometry import LineString, Point
+
+from zebra_gis.errors import EmptyAreaError, OSMError, OutputExistsError
+
+log = logging.getLogger(__name__)
+
+__all__ = ["ROAD_CLASSES", "OsmWays", "read_road_ways", "osm_review_xml", "write_osm_review"]
+
+#: Highway values whose ways may receive a crossing node.
+ROAD_CLASSES = frozenset(
+    {
+        "motorway", "trunk", "primary", "secondary", "tertiary", "unclassified", "residential",
+        "living_street", "service", "road", "busway",
+        "motorway_link", "trunk_link", "primary_link", "secondary_link", "tertiary_link",
+    }
+)
+
+
+@dataclass
+class OsmWays:
+    """Raw road ways of an OSM file with everything needed to write them back unchanged."""
+
+    nodes: dict[int, tuple[float, float, int, dict[str, str]]] = field(default_factory=dict)
+    ways: dict[int, tuple[list[int], dict[str, str], int]] = field(default_factory=dict)
+
+
+def read_road_ways(path: str | os.PathLike[str]) -> OsmWays:
+    """Read road ways (complete ones only) and their nodes, with versions and tags, via pyosmium.
+
+    Ways of a clipped extract that reference absent nodes cannot be modified safely and are left
+    out (a crossing near one goes to the nearest complete way).
+    """
+    import osmium
+
+    from zebra_gis.osm import check_osm_path
+
+    p = check_osm_path(path)
+    out = OsmWays()
+    node_all: dict[int, tuple[float, float, int, dict[str, str]]] = {}
+    try:
+        for obj in osmium.FileProcessor(str(p), osmium.osm.NODE | osmium.osm.WAY):
+            if obj.is_node():
+                if obj.location.valid():
+                    node_all[obj.id] = (
+                        obj.location.lon,
+                        obj.location.lat,
+                        int(obj.version or 1),
+                        {t.k: t.v for t in obj.tags},
+                    )
+            elif obj.is_way():
+                tags = {t.k: t.v for t in obj.tags}
+                if tags.get("highway") in ROAD_CLASSES and tags.get("area") != "yes":
+                    out.ways[obj.id] = ([n.ref for n in obj.nodes], tags, int(obj.version or 1))
+    except (RuntimeError, OSError, ValueError) as exc:
+        raise OSMError(f"cannot read {p.name}: {str(exc).splitlines()[0]}; check the OSM file") from None
+    complete = {}
+    for wid, (refs, tags, ver) in out.ways.items():
+        if len(refs) >= 2 and all(r in node_all for r in refs):
+            complete[wid] = (refs, tags, ver)
+    out.ways = complete
+    used = {r for refs, _, _ in complete.values() for r in refs}
+    out.nodes = {n: node_all[n] for n in used}
+    return out
+
+
+def _crossing_tags(row, version: str) -> dict[str, str]:
+    signals = bool(row.get("traffic_signals", False)) if hasattr(row, "get") else False
+    score = row.get("score", math.nan)
+    cls = row.get("cls_score", math.nan)
+    bearing = row.get("crossing_bearing_deg", math.nan)
+    note = (
+        f"zebra_gis {version} detection: score {float(score):.2f}, classifier {float(cls):.2f}, "
+        f"walking bearing {float(bearing):.1f} deg; please review against imagery"
+    )
+    return {
+        "highway": "crossing",
+        "crossing": "traffic_signals" if signals else "uncontrolled",
+        "crossing:markings": "zebra",
+        "source": "zebra_gis",
+        "note": note,
+    }
+
+
+def osm_review_xml(
+    crossings: gpd.GeoDataFrame,
+    ways: OsmWays,
+    *,
+    max_dist_m: float = 15.0,
+    snap_m: float = 0.3,
+) -> tuple[str, dict[str, int]]:
+    """Build the JOSM review XML for ``crossings`` (already filtered to verified + new).
+
+    Parameters
+    ----------
+    crossings : geopandas.GeoDataFrame
+        Points (or footprints: the centroid is used) in any CRS with a set CRS.
+    ways : OsmWays
+        From :func:`read_road_ways`.
+    max_dist_m : float, keyword-only
+        A crossing farther than this from every road way is skipped (and counted).
+    snap_m : float, keyword-only
+        When the foot of the crossing on the way is this close to an existing node of the way,
+        that node is tagged instead of inserting a new one.
+
+    Returns
+    -------
+    (xml, stats)
+    """
+    from zebra_gis import __version__
+    from zebra_gis.geo import utm_crs_for
+
+    stats = {"crossings": len(crossings), "nodes_new": 0, "nodes_tagged": 0, "skipped_far": 0, "ways_modified": 0}
+    if len(crossings) == 0:
+        return _xml({}, {}, {}, set(), set()), stats
+    if not ways.ways:
+        raise EmptyAreaError("the OSM file has no complete road ways to insert crossings into")
+    pts_ll = crossings.geometry.centroid if crossings.crs.is_projected else crossings.geometry
+    pts_ll = gpd.GeoSeries(pts_ll, crs=crossings.crs).to_crs(4326)
+    c = pts_ll.union_all().centroid
+    crs = utm_crs_for(c.x, c.y)
+    to_xy = pyproj.Transformer.from_crs(4326, crs, always_xy=True)
+    to_ll = pyproj.Transformer.from_crs(crs, 4326, always_xy=True)
+    node_xy = {n: to_xy.transform(v[0], v[1]) for n, v in ways.nodes.items()}
+    seg_way, seg_idx, segs = [], [], []
+    for wid, (refs, _tags, _v) in ways.ways.items():
+        for k in range(len(refs) - 1):
+            a, b = node_xy[refs[k]], node_xy[refs[k + 1]]
+            if a != b:
+                seg_way.append(wid)
+                seg_idx.append(k)
+                segs.append(LineString([a, b]))
+    tree = shapely.STRtree(segs)
+    inserts: dict[int, list[tuple[int, float, int]]] = {}
+    new_nodes: dict[int, tuple[float, float, dict[str, str]]] = {}
+    tagged: dict[int, dict[str, str]] = {}
+    next_id = -1
+    for (_, row), p_ll in zip(crossings.iterrows(), pts_ll, strict=True):
+        x, y = to_xy.transform(p_ll.x, p_ll.y)
+        p = Point(x, y)
+        j = tree.nearest(p)
+        seg = segs[j]
+        if seg.distance(p) > max_dist_m:
+            stats["skipped_far"] += 1
+            continue
+        t = seg.project(p, normalized=True)
+        foot = seg.interpolate(t, normalized=True)
+        wid, k = seg_way[j], seg_idx[j]
+        refs = ways.ways[wid][0]
+        tags = _crossing_tags(row, __version__)
+        ends = (refs[k], refs[k + 1])
+        d_end = [foot.distance(Point(node_xy[e])) for e in ends]
+        if min(d_end) <= snap_m:
+            nid = ends[int(np.argmin(d_end))]
+            merged = dict(ways.nodes[nid][3])
+            merged.update(tags)
+            tagged[nid] = merged
+            stats["nodes_tagged"] += 1
+            continue
+        lon, lat = to_ll.transform(foot.x, foot.y)
+        new_nodes[next_id] = (lon, lat, tags)
+        inserts.setdefault(wid, []).append((k, t, next_id))
+        next_id -= 1
+        stats["nodes_new"] += 1
+    modified_ways: dict[int, list[int]] = {}
+    for wid, ins in inserts.items():
+        refs = list(ways.ways[wid][0])
+        # insert from the end so indices stay valid; within a segment, by position along it
+        for k, _t, nid in sorted(ins, key=lambda e: (e[0], e[1]), reverse=True):
+            refs.insert(k + 1, nid)
+        modified_ways[wid] = refs
+    stats["ways_modified"] = len(modified_ways)
+    needed = {r for refs in modified_ways.values() for r in refs if r > 0} | set(tagged)
+    xml = _xml(ways_data=ways, new_nodes=new_nodes, modified_ways=modified_ways, needed=needed, tagged=tagged)
+    return xml, stats
+
+
+def _tags_xml(tags: dict[str, str], indent: str = "    ") -> str:
+    return "".join(f"{indent}<tag k={quoteattr(k)} v={quoteattr(v)}/>\n" for k, v in sorted(tags.items()))
+
+
+def _xml(ways_data, new_nodes, modified_ways, needed, tagged) -> str:
+    from zebra_gis import __version__
+
+    parts = [
+        '<?xml version="1.0" encoding="UTF-8"?>\n',
+        f'<osm version="0.6" generator="zebra_gis {__version__}" upload="never">\n',
+    ]
+    if isinstance(ways_data, OsmWays):
+        for nid in sorted(needed):
+            lon, lat, ver, tags = ways_data.nodes[nid]
+            action = ' action="modify"' if nid in tagged else ""
+            t = tagged.get(nid, tags)
+            parts.append(f'  <node id="{nid}" version="{ver}"{action} lat="{lat:.8f}" lon="{lon:.8f}"')
+            parts.append(">\n" + _tags_xml(t) + "  </node>\n" if t else "/>\n")
+    for nid in sorted(new_nodes, reverse=True):
+        lon, lat, tags = new_nodes[nid]
+        parts.append(f'  <node id="{nid}" action="modify" visible="true" lat="{lat:.8f}" lon="{lon:.8f}">\n')
+        parts.append(_tags_xml(tags) + "  </node>\n")
+    for wid in sorted(modified_ways):
+        _refs, tags, ver = ways_data.ways[wid]
+        parts.append(f'  <way id="{wid}" version="{ver}" action="modify" visible="true">\n')
+        parts.extend(f'    <nd ref="{r}"/>\n' for r in modified_ways[wid])
+        parts.append(_tags_xml(tags) + "  </way>\n")
+    parts.append("</osm>\n")
+    return "".join(parts)
+
+
+def write_osm_review(
+    gpkg: str | os.PathLike[str],
+    out: str | os.PathLike[str],
+    *,
+    osm: str | os.PathLike[str] | None = None,
+    overwrite: bool = False,
+    max_dist_m: float = 15.0,
+) -> dict[str, int]:
+    """Write ``out`` (.osm) from the ``crossings`` layer of a zebra_gis GeoPackage.
+
+    Parameters
+    ----------
+    gpkg : path
+        A GeoPackage written by ``zebra-gis detect``.
+    out : path
+        The review file to write (atomically).
+    osm : path, optional
+        The OSM file the detection ran on; defaults to the ``osm`` input in the GeoPackage's
+        ``run_info`` table.
+    overwrite : bool, keyword-only
+        Replace an existing ``out``.
+
+    Returns
+    -------
+    dict
+        Counts: ``crossings`` exported, ``nodes_new``, ``nodes_tagged``, ``ways_modified``,
+        ``skipped_far``.
+    """
+    import pyogrio
+
+    from zebra_gis.errors import InputFileNotFoundError
+
+    gpkg = Path(gpkg)
+    out = Path(out)
+    if not gpkg.exists():
+        raise InputFileNotFoundError(f"{gpkg} does not exist; run `zebra-gis detect ... --out {gpkg.name}` first")
+    if out.exists() and not overwrite:
+        raise OutputExistsError(f"{out} exists; pass --overwrite or choose another path")
+    layers = {name for name, _ in pyogrio.list_layers(gpkg)}
+    if "crossings" not in layers:
+        raise OSMError(f"{gpkg.name} has no 'crossings' layer; is it a zebra-gis detect output?")
+    if osm is None:
+        if "run_info" not in layers:
+            raise OSMError(f"{gpkg.name} has no run_info; pass the OSM file with --osm")
+        info = pyogrio.read_dataframe(gpkg, layer="run_info")
+        kv = dict(zip(info["key"], info["value"], strict=False))
+        osm = kv.get("osm")
+        if not osm:
+            raise OSMError(f"{gpkg.name} does not record its OSM input; pass it with --osm FILE")
+    cr = pyogrio.read_dataframe(gpkg, layer="crossings")
+    sel = cr[(cr["verified"].astype(bool)) & (cr["osm_status"] == "new")]
+    ways = read_road_ways(osm)
+    xml, stats = osm_review_xml(sel, ways, max_dist_m=max_dist_m)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(xml)
+        os.replace(tmp, out)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    log.info("wrote %s: %s", out, stats)
+    return stats

@@ -1,0 +1,237 @@
+"""Small geodetic helpers: UTM choice, pixel ↔ world mappings, bearings and angles.
+
+All functions are pure and vectorised over numpy arrays (scalars work too and give numpy
+scalars / 0-d results).
+
+Conventions
+-----------
+* Pixel coordinates are ``(col, row)`` = ``(x, y)`` with the origin at the top-left corner of the
+  top-left pixel (rasterio's convention).
+* Geographic bearings are degrees clockwise from *true* north. Grid bearings are degrees clockwise
+  from *grid* north (the +y axis of a projected CRS). Undirected angles live in ``[0, 180)``.
+* Grid convergence ``γ`` (:func:`grid_convergence_deg`) is the angle, clockwise, from true north
+  to grid north, so that ``true_bearing = grid_bearing + γ``. For UTM in the northern hemisphere
+  ``γ > 0`` east of the central meridian.
+"""
+
+from __future__ import annotations
+
+import functools
+import logging
+import threading
+from typing import Any
+
+import numpy as np
+from affine import Affine
+from pyproj import CRS, Geod, Transformer
+
+__all__ = [
+    "utm_crs_for",
+    "transformer",
+    "pixel_to_world_exact",
+    "world_to_pixel_exact",
+    "pixel_to_lonlat_exact",
+    "lonlat_to_pixel_exact",
+    "pixel_to_lonlat_paper",
+    "lonlat_to_pixel_paper",
+    "grid_convergence_deg",
+    "grid_to_true_bearing",
+    "true_to_grid_bearing",
+    "bearing_deg",
+    "undirected",
+    "angle_diff_undirected",
+    "WGS84",
+]
+
+log = logging.getLogger(__name__)
+
+WGS84 = CRS.from_epsg(4326)
+_GEOD = Geod(ellps="WGS84")
+
+# Same limits as osmnx.projection.project_gdf (UPS beyond them).
+_UTM_NORTH_LIMIT = 84.0
+_UTM_SOUTH_LIMIT = -80.0
+
+
+def utm_crs_for(lon: float, lat: float) -> CRS:
+    """Return the WGS 84 / UTM zone CRS that osmnx would choose for a point.
+
+    This mirrors :func:`osmnx.projection.project_gdf` (osmnx 2.x), which calls
+    ``GeoDataFrame.estimate_utm_crs()`` on the data's centroid: the first UTM zone whose area of
+    use contains the point, i.e. zone ``floor((lon + 180) / 6) + 1`` except that a longitude
+    exactly on a zone boundary takes the *western* zone; north (EPSG:326xx) for ``lat >= 0``,
+    south (EPSG:327xx) otherwise. Beyond 84°N / 80°S osmnx uses UPS (EPSG:32661 / 32761) and so
+    does this function. The Norway/Svalbard zone exceptions are *not* applied (neither does
+    pyproj's UTM query).
+
+    Parameters
+    ----------
+    lon, lat : float
+        Longitude and latitude in degrees (EPSG:4326). Pass the centroid of the study area.
+
+    Returns
+    -------
+    pyproj.CRS
+    """
+    lon = float(lon)
+    lat = float(lat)
+    if not (np.isfinite(lon) and np.isfinite(lat)) or not (-90 <= lat <= 90):
+        raise ValueError(f"utm_crs_for needs finite lon/lat in degrees, got ({lon}, {lat})")
+    if lat < _UTM_SOUTH_LIMIT:
+        return CRS.from_epsg(32761)
+    if lat > _UTM_NORTH_LIMIT:
+        return CRS.from_epsg(32661)
+    lon = ((lon + 180.0) % 360.0) - 180.0 if not (-180.0 <= lon <= 180.0) else lon
+    q = (lon + 180.0) / 6.0
+    zone = int(np.floor(q)) + 1
+    if q == np.floor(q) and lon > -180.0:  # on a boundary: the western zone comes first
+        zone -= 1
+    zone = min(max(zone, 1), 60)
+    return CRS.from_epsg((32600 if lat >= 0 else 32700) + zone)
+
+
+@functools.lru_cache(maxsize=256)
+def _transformer_cached(src_wkt: str, dst_wkt: str, _thread: int) -> Transformer:
+    return Transformer.from_crs(CRS.from_wkt(src_wkt), CRS.from_wkt(dst_wkt), always_xy=True)
+
+
+def transformer(src_crs: Any, dst_crs: Any) -> Transformer:
+    """A cached ``pyproj.Transformer`` (``always_xy=True``: x/lon first) from ``src_crs`` to ``dst_crs``.
+
+    Cached per thread (pyproj transformers must not be shared between threads).
+    """
+    src = CRS.from_user_input(src_crs)
+    dst = CRS.from_user_input(dst_crs)
+    return _transformer_cached(src.to_wkt(), dst.to_wkt(), threading.get_ident())
+
+
+def _f(a) -> np.ndarray:
+    return np.asarray(a, dtype=float)
+
+
+def pixel_to_world_exact(col, row, transform: Affine):
+    """Map pixel ``(col, row)`` to world ``(x, y)`` with the affine ``transform`` (exact)."""
+    col, row = _f(col), _f(row)
+    t = transform
+    return t.a * col + t.b * row + t.c, t.d * col + t.e * row + t.f
+
+
+def world_to_pixel_exact(x, y, transform: Affine):
+    """Map world ``(x, y)`` to pixel ``(col, row)`` with the inverse of ``transform`` (exact)."""
+    x, y = _f(x), _f(y)
+    t = ~transform
+    return t.a * x + t.b * y + t.c, t.d * x + t.e * y + t.f
+
+
+def pixel_to_lonlat_exact(col, row, transform: Affine, crs: Any):
+    """Map pixel ``(col, row)`` of a raster in ``crs`` to ``(lon, lat)`` degrees (affine + pyproj)."""
+    x, y = pixel_to_world_exact(col, row, transform)
+    lon, lat = transformer(crs, WGS84).transform(x, y)
+    return np.asarray(lon, dtype=float), np.asarray(lat, dtype=float)
+
+
+def lonlat_to_pixel_exact(lon, lat, transform: Affine, crs: Any):
+    """Inverse of :func:`pixel_to_lonlat_exact`."""
+    x, y = transformer(WGS84, crs).transform(_f(lon), _f(lat))
+    return world_to_pixel_exact(x, y, transform)
+
+
+def _check_paper_args(width: float, height: float, bounds_lonlat) -> tuple[float, float, float, float]:
+    if width <= 0 or height <= 0:
+        raise ValueError(f"width and height must be positive, got {width} x {height}")
+    w, s, e, n = (float(v) for v in bounds_lonlat)
+    if not (w < e and s < n):
+        raise ValueError(f"bounds_lonlat must be (W, S, E, N) with W < E and S < N, got {bounds_lonlat}")
+    return w, s, e, n
+
+
+def pixel_to_lonlat_paper(col, row, *, width: float, height: float, bounds_lonlat):
+    """The paper's linear pixel → lon/lat approximation (equations 1–2).
+
+    ``lon = lon_min + (x / W) * (lon_max - lon_min)`` and
+    ``lat = lat_max - (y / H) * (lat_max - lat_min)``, where ``(x, y) = (col, row)``.
+
+    Parameters
+    ----------
+    col, row : array_like
+        Pixel coordinates (origin at the top-left corner of the image).
+    width, height : float
+        Image size ``W``, ``H`` in pixels.
+    bounds_lonlat : tuple of float
+        ``(lon_min, lat_min, lon_max, lat_max)`` = ``(W, S, E, N)`` of the image in degrees.
+    """
+    w, s, e, n = _check_paper_args(width, height, bounds_lonlat)
+    col, row = _f(col), _f(row)
+    return w + (col / width) * (e - w), n - (row / height) * (n - s)
+
+
+def lonlat_to_pixel_paper(lon, lat, *, width: float, height: float, bounds_lonlat):
+    """Inverse of :func:`pixel_to_lonlat_paper` (equations 3–4)."""
+    w, s, e, n = _check_paper_args(width, height, bounds_lonlat)
+    lon, lat = _f(lon), _f(lat)
+    return (lon - w) / (e - w) * width, (n - lat) / (n - s) * height
+
+
+def grid_convergence_deg(x, y, crs: Any, *, step_deg: float = 1e-5):
+    """Grid convergence ``γ`` in degrees at projected points ``(x, y)`` of ``crs``.
+
+    ``γ`` is the angle, clockwise, from true north to grid north: ``true = grid + γ``
+    (see :func:`grid_to_true_bearing`). Computed numerically: each point is taken to lon/lat,
+    moved ``step_deg`` north along its meridian and projected back; the direction of that step
+    in the grid is true north. Agrees with ``pyproj.Proj.get_factors().meridian_convergence``
+    for UTM (checked in the tests). For a geographic ``crs`` the result is 0.
+    """
+    crs = CRS.from_user_input(crs)
+    x, y = np.broadcast_arrays(_f(x), _f(y))
+    if crs.is_geographic:
+        return np.zeros_like(x)
+    to_ll = transformer(crs, WGS84)
+    from_ll = transformer(WGS84, crs)
+    lon, lat = to_ll.transform(x, y)
+    lon, lat = np.asarray(lon, float), np.asarray(lat, float)
+    # central difference along the meridian (stay away from the poles)
+    lat1 = np.clip(lat - step_deg, -90.0, 90.0)
+    lat2 = np.clip(lat + step_deg, -90.0, 90.0)
+    x1, y1 = from_ll.transform(lon, lat1)
+    x2, y2 = from_ll.transform(lon, lat2)
+    dx = np.asarray(x2, float) - np.asarray(x1, float)
+    dy = np.asarray(y2, float) - np.asarray(y1, float)
+    # direction of true north, clockwise from grid north, is atan2(dx, dy); γ is its negative
+    return -np.degrees(np.arctan2(dx, dy))
+
+
+def grid_to_true_bearing(grid_bearing_deg, x, y, crs: Any, *, undirected_result: bool = False):
+    """Convert a bearing clockwise from grid north at ``(x, y)`` to one clockwise from true north.
+
+    Returns values in ``[0, 360)``, or in ``[0, 180)`` with ``undirected_result=True``.
+    """
+    out = np.mod(_f(grid_bearing_deg) + grid_convergence_deg(x, y, crs), 360.0)
+    return undirected(out) if undirected_result else out
+
+
+def true_to_grid_bearing(true_bearing_deg, x, y, crs: Any, *, undirected_result: bool = False):
+    """Inverse of :func:`grid_to_true_bearing`."""
+    out = np.mod(_f(true_bearing_deg) - grid_convergence_deg(x, y, crs), 360.0)
+    return undirected(out) if undirected_result else out
+
+
+def bearing_deg(lon1, lat1, lon2, lat2):
+    """Forward azimuth (degrees clockwise from true north, in ``[0, 360)``) from point 1 to point 2.
+
+    Uses the WGS84 ellipsoid (``pyproj.Geod.inv``). Coincident points give 0.
+    """
+    az, _, _ = _GEOD.inv(_f(lon1), _f(lat1), _f(lon2), _f(lat2))
+    az = np.mod(np.asarray(az, dtype=float), 360.0)
+    return np.where(az >= 360.0, 0.0, az)
+
+
+def undirected(angle):
+    """Fold an angle in degrees to the undirected range ``[0, 180)``."""
+    a = np.mod(_f(angle), 180.0)
+    return np.where(a >= 180.0, 0.0, a)
+
+
+def angle_diff_undirected(a, b):
+    """Smallest difference between two undirected angles (degrees), in ``[0, 90]``."""
+    d = np.abs(undirected(a) - undirected(b))
+    return np.minimum(d, 180.0 - d)

@@ -1,0 +1,555 @@
+"""GeoTIFF / COG imagery: open any rasterio-readable raster, cut metric chips, write GeoTIFFs.
+
+:func:`open_imagery` returns a :class:`GeoTiffSource` (an :class:`~zebra_gis.imagery.source.
+ImagerySource`). :meth:`GeoTiffSource.read_chip` reads only the window of the file under the chip
+(at a suitable overview level) and warps it into an exact north-up grid in the requested metric
+CRS. :func:`write_geotiff` writes tiled Cloud-Optimised GeoTIFFs atomically.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+import uuid
+import warnings
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import rasterio
+import rasterio.errors
+import rasterio.warp
+from affine import Affine
+from pyproj import CRS
+from rasterio.enums import ColorInterp, Resampling
+from rasterio.windows import Window
+
+from zebra_gis.errors import (
+    ImageryError,
+    InputFileNotFoundError,
+    NoGeoreferenceError,
+    OutputError,
+    OutputExistsError,
+)
+from zebra_gis.geo import transformer
+from zebra_gis.imagery.chip import Chip
+from zebra_gis.imagery.source import ImagerySource
+
+__all__ = [
+    "GeoTiffSource",
+    "open_imagery",
+    "chip_transform",
+    "chip_footprint",
+    "source_window",
+    "write_geotiff",
+]
+
+log = logging.getLogger(__name__)
+
+_EDGE_PTS = 16  # points per chip edge when transforming footprints between CRSs
+
+
+def chip_transform(center: tuple[float, float], *, size_px: int, gsd: float) -> Affine:
+    """North-up affine transform of a square chip of ``size_px`` pixels centred on ``center``.
+
+    The chip origin (top-left corner) is ``(cx - size_px*gsd/2, cy + size_px*gsd/2)``.
+    """
+    cx, cy = float(center[0]), float(center[1])
+    half = size_px * gsd / 2.0
+    return Affine(gsd, 0.0, cx - half, 0.0, -gsd, cy + half)
+
+
+def chip_footprint(
+    center: tuple[float, float], size_m: float, *, n: int = _EDGE_PTS
+) -> tuple[np.ndarray, np.ndarray]:
+    """Densified outline ``(xs, ys)`` of a square chip footprint (closed ring not repeated)."""
+    cx, cy = float(center[0]), float(center[1])
+    h = size_m / 2.0
+    t = np.linspace(-h, h, n, endpoint=False)
+    xs = np.concatenate([cx + t, np.full(n, cx + h), cx - t, np.full(n, cx - h)])
+    ys = np.concatenate([np.full(n, cy + h), cy - t, np.full(n, cy - h), cy + t])
+    return xs, ys
+
+
+def source_window(
+    xs: np.ndarray,
+    ys: np.ndarray,
+    src_transform: Affine,
+    *,
+    margin_px: int = 2,
+) -> Window:
+    """Pixel window (unclipped, integer) of a raster covering points ``xs, ys`` in its CRS.
+
+    Works for rotated transforms too (the window is the pixel-space bounding box), and adds
+    ``margin_px`` pixels on every side for the resampling kernel.
+    """
+    inv = ~src_transform
+    cols = inv.a * xs + inv.b * ys + inv.c
+    rows = inv.d * xs + inv.e * ys + inv.f
+    c0 = math.floor(float(np.nanmin(cols))) - margin_px
+    r0 = math.floor(float(np.nanmin(rows))) - margin_px
+    c1 = math.ceil(float(np.nanmax(cols))) + margin_px
+    r1 = math.ceil(float(np.nanmax(rows))) + margin_px
+    return Window(c0, r0, c1 - c0, r1 - r0)
+
+
+def _clip_window(win: Window, width: int, height: int) -> Window | None:
+    c0 = max(int(win.col_off), 0)
+    r0 = max(int(win.row_off), 0)
+    c1 = min(int(win.col_off + win.width), width)
+    r1 = min(int(win.row_off + win.height), height)
+    if c1 <= c0 or r1 <= r0:
+        return None
+    return Window(c0, r0, c1 - c0, r1 - r0)
+
+
+def _to_pyproj(crs: Any) -> CRS:
+    if isinstance(crs, CRS):
+        return crs
+    if hasattr(crs, "to_wkt"):
+        return CRS.from_wkt(crs.to_wkt())
+    return CRS.from_user_input(crs)
+
+
+class GeoTiffSource:
+    """An :class:`ImagerySource` over a GeoTIFF / COG / any georeferenced raster rasterio reads.
+
+    Use :func:`open_imagery` to make one. Not thread-safe: open one per thread.
+
+    Parameters
+    ----------
+    path : str or Path
+        The raster.
+    resampling : rasterio.enums.Resampling or str
+        Resampling used when warping into chips (bilinear by default).
+    """
+
+    def __init__(self, path: str | os.PathLike, *, resampling: Resampling | str = "bilinear"):
+        self.path = Path(path)
+        self.name = str(path)
+        self.resampling = Resampling[resampling] if isinstance(resampling, str) else resampling
+        if not self.path.exists() and "://" not in str(path) and not str(path).startswith("/vsi"):
+            raise InputFileNotFoundError(
+                f"imagery file {str(path)!r} does not exist; check the path (GeoTIFF/COG expected)"
+            )
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", rasterio.errors.NotGeoreferencedWarning)
+                self._ds = rasterio.open(path)
+        except rasterio.errors.RasterioIOError as exc:
+            msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+            raise ImageryError(
+                f"{str(path)!r} is not a readable raster (corrupt or unsupported): {msg}; "
+                "check the file or re-export it as GeoTIFF"
+            ) from None
+        ds = self._ds
+        try:
+            if ds.crs is None or (ds.transform.is_identity and not ds.gcps[0]):
+                raise NoGeoreferenceError(
+                    f"{str(path)!r} has no georeference; add one (e.g. gdal_translate -a_srs / "
+                    "-a_ullr, or a world file) or use `zebra-gis detect-image` for plain images"
+                )
+            if ds.transform.is_identity:
+                raise NoGeoreferenceError(
+                    f"{str(path)!r} is georeferenced by GCPs only; warp it first "
+                    "(gdalwarp -r bilinear in.tif out.tif) and open the result"
+                )
+            self.crs: CRS = _to_pyproj(ds.crs)
+            self.bounds: tuple[float, float, float, float] = tuple(float(v) for v in ds.bounds)
+            self.transform: Affine = ds.transform
+            self.width = int(ds.width)
+            self.height = int(ds.height)
+            self._bands = self._pick_bands()
+            self._scale: tuple[float, float] | None = None
+            self._overview_factors = sorted(ds.overviews(1)) if ds.count else []
+        except Exception:
+            ds.close()
+            raise
+        log.debug(
+            "opened %s: %dx%d, %d bands, %s, overviews %s",
+            self.name, self.width, self.height, ds.count, self.crs.to_string(), self._overview_factors,
+        )
+
+    # -- metadata -----------------------------------------------------------------------------
+    def _pick_bands(self) -> list[int]:
+        ds = self._ds
+        if ds.count == 0:
+            raise ImageryError(f"{self.name!r} has no raster bands; re-export it as an RGB GeoTIFF")
+        ci = list(ds.colorinterp)
+        if ds.count >= 3:
+            try:
+                return [ci.index(ColorInterp.red) + 1, ci.index(ColorInterp.green) + 1,
+                        ci.index(ColorInterp.blue) + 1]
+            except ValueError:
+                return [1, 2, 3]
+        if ci and ci[0] == ColorInterp.palette:
+            log.warning("%s is a paletted raster; using palette indices as gray", self.name)
+        return [1, 1, 1]
+
+    @property
+    def dataset(self) -> rasterio.DatasetReader:
+        """The underlying open rasterio dataset."""
+        return self._ds
+
+    @property
+    def overview_factors(self) -> list[int]:
+        """Decimation factors of the raster's overviews (e.g. ``[2, 4, 8]``)."""
+        return list(self._overview_factors)
+
+    def bounds_lonlat(self) -> tuple[float, float, float, float]:
+        """``(W, S, E, N)`` in degrees."""
+        return tuple(
+            float(v)
+            for v in rasterio.warp.transform_bounds(self._ds.crs, "EPSG:4326", *self.bounds, densify_pts=21)
+        )
+
+    def native_gsd_m(self) -> float:
+        """Approximate native pixel size in metres at the raster centre."""
+        cx = (self.bounds[0] + self.bounds[2]) / 2
+        cy = (self.bounds[1] + self.bounds[3]) / 2
+        t = self.transform
+        px = math.hypot(t.a, t.d)
+        if self.crs.is_geographic:
+            from pyproj import Geod
+
+            _, _, d = Geod(ellps="WGS84").inv(cx, cy, cx + px, cy)
+            return float(d)
+        units = self.crs.axis_info[0].unit_conversion_factor if self.crs.axis_info else 1.0
+        return float(px * units)
+
+    # -- footprints -----------------------------------------------------------------------------
+    def _footprint_in_src(self, center, size_m: float, crs: Any) -> tuple[np.ndarray, np.ndarray]:
+        xs, ys = chip_footprint(center, size_m)
+        dst = _to_pyproj(crs)
+        if dst == self.crs:
+            return xs, ys
+        sx, sy = transformer(dst, self.crs).transform(xs, ys)
+        return np.asarray(sx, float), np.asarray(sy, float)
+
+    def chip_window(self, center, *, size_m: float, crs: Any, margin_px: int = 2) -> Window:
+        """The (unclipped) full-resolution pixel window of the raster under a chip footprint."""
+        xs, ys = self._footprint_in_src(center, size_m, crs)
+        if not (np.all(np.isfinite(xs)) and np.all(np.isfinite(ys))):
+            raise ImageryError(
+                f"chip at {tuple(center)} cannot be transformed into the raster CRS "
+                f"{self.crs.to_string()}; check the chip CRS and coordinates"
+            )
+        return source_window(xs, ys, self.transform, margin_px=margin_px)
+
+    def coverage_fraction(self, center, size_m: float, crs: Any) -> float:
+        """Fraction (0..1) of the chip footprint inside the raster's extent (ignores nodata)."""
+        from shapely.geometry import Polygon
+
+        xs, ys = self._footprint_in_src(center, size_m, crs)
+        inv = ~self.transform
+        cols = inv.a * xs + inv.b * ys + inv.c
+        rows = inv.d * xs + inv.e * ys + inv.f
+        fp = Polygon(np.column_stack([cols, rows]))
+        if not fp.is_valid or fp.area <= 0:
+            return 0.0
+        from shapely.geometry import box
+
+        return float(fp.intersection(box(0, 0, self.width, self.height)).area / fp.area)
+
+    def covers(self, center, size_m: float, crs: Any) -> bool:
+        """True when the chip footprint lies (to 1e-6) completely inside the raster's extent."""
+        return self.coverage_fraction(center, size_m, crs) >= 1.0 - 1e-6
+
+    # -- pixels -----------------------------------------------------------------------------------
+    def _uint8_scale(self) -> tuple[float, float]:
+        """Linear stretch (lo, hi) for non-uint8 rasters, from a decimated read (2–98 %)."""
+        if self._scale is None:
+            ds = self._ds
+            f = max(1, int(math.ceil(max(ds.width, ds.height) / 512)))
+            arr = ds.read(
+                sorted(set(self._bands)),
+                out_shape=(len(set(self._bands)), max(1, ds.height // f), max(1, ds.width // f)),
+                masked=True,
+            )
+            data = arr.compressed() if np.ma.isMaskedArray(arr) else arr.ravel()
+            data = data[np.isfinite(data)] if data.size else data
+            if data.size == 0:
+                self._scale = (0.0, 255.0)
+            else:
+                lo, hi = np.percentile(data, [2, 98])
+                self._scale = (float(lo), float(hi) if hi > lo else float(lo) + 1.0)
+            log.warning(
+                "%s has %s pixels; stretching %g..%g to 0..255 for chips",
+                self.name, ds.dtypes[0], *self._scale,
+            )
+        return self._scale
+
+    def _as_uint8(self, arr: np.ndarray) -> np.ndarray:
+        if arr.dtype == np.uint8:
+            return arr
+        lo, hi = self._uint8_scale()
+        out = (arr.astype(np.float32) - lo) * (255.0 / (hi - lo))
+        return np.clip(np.nan_to_num(out), 0, 255).astype(np.uint8)
+
+    def _decimation(self, win: Window, size_m: float, size_px: int) -> float:
+        """Source pixels per chip pixel along the window's longer side (≥ 1 means downsampling)."""
+        src_px = max(win.width, win.height)
+        return float(src_px) / max(size_px, 1) if size_m > 0 else 1.0
+
+    def read_chip(
+        self,
+        center: tuple[float, float],
+        *,
+        size_m: float,
+        gsd: float,
+        crs: Any,
+        id: str = "",
+        resampling: Resampling | str | None = None,
+    ) -> Chip:
+        """Cut a square north-up chip in the metric ``crs`` centred on ``center`` (x, y in ``crs``).
+
+        Only the window of the file under the chip footprint (plus a margin) is read; when the
+        raster has overviews and the chip's ``gsd`` is much coarser than the raster's, GDAL reads
+        from the matching overview. Pixels outside the raster (or nodata / alpha = 0) are 0 and
+        ``False`` in :attr:`Chip.valid`.
+
+        Parameters
+        ----------
+        center : (float, float)
+            Chip centre ``(x, y)`` in ``crs``.
+        size_m : float
+            Side of the chip in metres (``crs`` units).
+        gsd : float
+            Chip pixel size in metres; the chip has ``round(size_m / gsd)`` pixels per side.
+        crs : CRS-like
+            Target projected metric CRS (e.g. the local UTM zone).
+        id : str
+            Chip identifier.
+        resampling : Resampling or str, optional
+            Override the source's resampling for this chip.
+        """
+        if size_m <= 0 or gsd <= 0:
+            raise ValueError(f"size_m and gsd must be positive, got size_m={size_m}, gsd={gsd}")
+        dst_crs = _to_pyproj(crs)
+        if dst_crs.is_geographic:
+            raise ValueError(
+                f"read_chip needs a projected metric CRS, got {dst_crs.to_string()}; "
+                "use zebra_gis.geo.utm_crs_for(lon, lat)"
+            )
+        rs = self.resampling if resampling is None else (
+            Resampling[resampling] if isinstance(resampling, str) else resampling
+        )
+        size_px = max(1, int(round(size_m / gsd)))
+        dst_transform = chip_transform(center, size_px=size_px, gsd=gsd)
+        image = np.zeros((3, size_px, size_px), dtype=np.uint8)
+        valid = np.zeros((size_px, size_px), dtype=bool)
+        chip_kw = dict(
+            transform=dst_transform, crs=dst_crs, gsd=float(gsd),
+            center=(float(center[0]), float(center[1])), id=id, source=self.name,
+        )
+        full_win = self.chip_window(center, size_m=size_m, crs=dst_crs)
+        win = _clip_window(full_win, self.width, self.height)
+        if win is None:
+            log.debug("chip %s at %s lies outside %s", id, tuple(center), self.name)
+            return Chip(image=image.transpose(1, 2, 0), valid=valid, **chip_kw)
+
+        # decimate the read (GDAL then uses overviews) when the chip is much coarser
+        dec = self._decimation(full_win, size_m, size_px)
+        factor = 1.0
+        if dec >= 2.0:
+            factor = dec / 1.5  # keep ≥ 1.5 source px per chip px for a smooth bilinear warp
+        out_h = max(1, int(math.ceil(win.height / factor)))
+        out_w = max(1, int(math.ceil(win.width / factor)))
+        read_rs = Resampling.average if factor > 1.0 else Resampling.nearest
+        uniq = sorted(set(self._bands))
+        ds = self._ds
+        try:
+            data = ds.read(uniq, window=win, out_shape=(len(uniq), out_h, out_w), resampling=read_rs)
+            mask = ds.dataset_mask(window=win, out_shape=(out_h, out_w), resampling=Resampling.nearest)
+        except rasterio.errors.RasterioIOError as exc:
+            raise ImageryError(
+                f"reading {self.name!r} failed (corrupt tile?): {str(exc).splitlines()[0]}; "
+                "check the file or re-export it as GeoTIFF"
+            ) from None
+        data = self._as_uint8(data)
+        bands = np.stack([data[uniq.index(b)] for b in self._bands])
+        win_t = ds.window_transform(win) * Affine.scale(win.width / out_w, win.height / out_h)
+
+        src_crs = ds.crs
+        rasterio.warp.reproject(
+            source=bands, destination=image, src_transform=win_t, src_crs=src_crs,
+            dst_transform=dst_transform, dst_crs=dst_crs.to_wkt(), resampling=rs,
+            src_nodata=None, dst_nodata=None,
+        )
+        m = np.zeros((size_px, size_px), dtype=np.float32)
+        rasterio.warp.reproject(
+            source=(mask > 0).astype(np.float32), destination=m, src_transform=win_t,
+            src_crs=src_crs, dst_transform=dst_transform, dst_crs=dst_crs.to_wkt(),
+            resampling=rs, src_nodata=None, dst_nodata=None, init_dest_nodata=False,
+        )
+        valid = m > 0.999
+        image[:, ~valid] = 0
+        return Chip(image=np.ascontiguousarray(image.transpose(1, 2, 0)), valid=valid, **chip_kw)
+
+    # -- lifecycle --------------------------------------------------------------------------------
+    def close(self) -> None:
+        """Close the dataset."""
+        self._ds.close()
+
+    def __enter__(self) -> GeoTiffSource:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def __repr__(self) -> str:
+        return f"GeoTiffSource({self.name!r}, {self.width}x{self.height}, {self.crs.to_string()})"
+
+
+def open_imagery(
+    path_or_source: str | os.PathLike | ImagerySource, *, resampling: Resampling | str = "bilinear"
+) -> ImagerySource:
+    """Open imagery for chip cutting.
+
+    Parameters
+    ----------
+    path_or_source : str, Path or ImagerySource
+        A GeoTIFF / COG / any georeferenced raster rasterio can read (``/vsicurl/`` URLs work),
+        or an existing :class:`ImagerySource`, which is returned unchanged.
+    resampling : str or Resampling
+        Warp resampling for chips (``"bilinear"``, ``"nearest"``, ``"cubic"``...).
+
+    Raises
+    ------
+    InputFileNotFoundError, ImageryError, NoGeoreferenceError
+    """
+    if isinstance(path_or_source, ImagerySource) and not isinstance(path_or_source, (str, os.PathLike)):
+        return path_or_source
+    return GeoTiffSource(path_or_source, resampling=resampling)
+
+
+def write_geotiff(
+    path: str | os.PathLike,
+    image: np.ndarray,
+    transform: Affine,
+    crs: Any,
+    *,
+    cog: bool = True,
+    overviews: bool = True,
+    compress: str = "deflate",
+    quality: int = 90,
+    nodata: float | None = None,
+    tags: Mapping[str, Any] | None = None,
+    overwrite: bool = True,
+    blocksize: int = 512,
+) -> Path:
+    """Write an image as a tiled (Cloud-Optimised) GeoTIFF, atomically.
+
+    Parameters
+    ----------
+    path : str or Path
+        Output ``.tif``.
+    image : numpy.ndarray
+        ``(H, W, bands)`` or ``(H, W)``; ``uint8`` for ``compress="jpeg"``.
+    transform : affine.Affine
+        Pixel → world transform.
+    crs : CRS-like
+        CRS of ``transform``.
+    cog : bool
+        Use GDAL's COG driver (when available) — tiled, overviews inside, COG layout.
+        Otherwise (or if the driver is missing) a tiled GTiff with internal overviews.
+    overviews : bool
+        Build internal overviews (2, 4, 8... down to one tile).
+    compress : {"deflate", "jpeg", "lzw", "zstd", "none"}
+        JPEG uses YCbCr for 3-band uint8 images (small files for orthophotos).
+    quality : int
+        JPEG quality.
+    nodata : float, optional
+        Nodata value recorded in the file.
+    tags : mapping, optional
+        Dataset metadata tags.
+    overwrite : bool
+        Replace an existing file (default) or raise :class:`OutputExistsError`.
+    blocksize : int
+        Tile size.
+
+    Returns
+    -------
+    pathlib.Path
+    """
+    path = Path(path)
+    if path.exists() and not overwrite:
+        raise OutputExistsError(f"{str(path)!r} exists; pass overwrite=True / --overwrite or choose another path")
+    arr = np.asarray(image)
+    if arr.ndim == 2:
+        arr = arr[:, :, None]
+    if arr.ndim != 3:
+        raise ValueError(f"image must be (H, W) or (H, W, bands), got shape {arr.shape}")
+    h, w, count = arr.shape
+    comp = (compress or "none").lower()
+    if comp == "jpeg" and arr.dtype != np.uint8:
+        raise ValueError("compress='jpeg' needs a uint8 image; use 'deflate' for other dtypes")
+    if not path.parent.exists():
+        raise OutputError(f"output folder {str(path.parent)!r} does not exist; create it first")
+    crs_wkt = _to_pyproj(crs).to_wkt()
+
+    with rasterio.Env() as env:
+        have_cog = "COG" in env.drivers()
+    use_cog = cog and have_cog
+    if cog and not have_cog:
+        log.warning("GDAL has no COG driver; writing a tiled GTiff with overviews instead")
+
+    profile: dict[str, Any] = dict(
+        width=w, height=h, count=count, dtype=arr.dtype.name, crs=crs_wkt, transform=transform,
+        nodata=nodata,
+    )
+    if comp != "none":
+        profile["compress"] = comp.upper()
+    if comp == "jpeg":
+        profile["quality"] = int(quality)
+    if use_cog:
+        profile.update(driver="COG", blocksize=blocksize, bigtiff="IF_SAFER")
+        if not overviews:
+            profile["overviews"] = "NONE"
+        else:
+            profile["overview_resampling"] = "AVERAGE"
+    else:
+        profile.update(driver="GTiff", tiled=True, blockxsize=blocksize, blockysize=blocksize,
+                       bigtiff="IF_SAFER")
+        if comp == "jpeg" and count == 3:
+            profile["photometric"] = "YCBCR"
+        if count > 1:
+            profile["interleave"] = "pixel"
+
+    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:8]}.tmp.tif")
+    try:
+        with rasterio.open(tmp, "w", **profile) as dst:
+            dst.write(np.moveaxis(arr, 2, 0))
+            if tags:
+                dst.update_tags(**{str(k): str(v) for k, v in tags.items()})
+            if count == 3 and arr.dtype == np.uint8:
+                dst.colorinterp = [ColorInterp.red, ColorInterp.green, ColorInterp.blue]
+            if not use_cog and overviews:
+                factors = []
+                f = 2
+                while max(w, h) / f >= blocksize / 2 or not factors:
+                    factors.append(f)
+                    f *= 2
+                    if max(w, h) / f < 1:
+                        break
+                dst.build_overviews(factors, Resampling.average)
+                dst.update_tags(ns="rio_overview", resampling="average")
+        os.replace(tmp, path)
+    except rasterio.errors.RasterioError as exc:
+        _unlink(tmp)
+        raise OutputError(f"could not write {str(path)!r}: {str(exc).splitlines()[0]}; check disk space and permissions") from None
+    except BaseException:
+        _unlink(tmp)
+        raise
+    for aux in tmp.parent.glob(tmp.name + ".*"):  # e.g. .aux.xml from tags on a COG
+        _unlink(aux)
+    return path
+
+
+def _unlink(p: Path) -> None:
+    try:
+        p.unlink()
+    except FileNotFoundError:
+        pass

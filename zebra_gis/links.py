@@ -1,0 +1,142 @@
+"""Block-to-block pedestrian links through crossings, and the pedestrian graph they form.
+
+A link is a LineString from the kerb of ``block_a`` through the crossing's centre to the kerb of
+``block_b``, following the crossing's walking bearing — the connection the paper asks for ("which
+block leads to which"). The links and blocks together form a graph (blocks as nodes, crossings as
+edges) that a router or a robot can search before navigating.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+
+import geopandas as gpd
+import networkx as nx
+import numpy as np
+import pyproj
+import shapely
+from shapely.geometry import LineString, Point
+
+from zebra_gis.verify import direction_vector
+
+log = logging.getLogger(__name__)
+
+__all__ = ["links_from_crossings", "pedestrian_graph"]
+
+
+def _ray_hit(p: Point, ux: float, uy: float, block, max_len: float) -> tuple[float, float] | None:
+    """First point where the ray p + t*u (t > 0) meets ``block``, else None."""
+    ray = LineString([(p.x, p.y), (p.x + ux * max_len, p.y + uy * max_len)])
+    inter = ray.intersection(block.boundary)
+    if inter.is_empty:
+        return None
+    pts = [g for g in getattr(inter, "geoms", [inter])]
+    coords = [c for g in pts for c in g.coords]
+    if not coords:
+        return None
+    best = min(coords, key=lambda c: (c[0] - p.x) ** 2 + (c[1] - p.y) ** 2)
+    return float(best[0]), float(best[1])
+
+
+def links_from_crossings(
+    crossings: gpd.GeoDataFrame,
+    blocks: gpd.GeoDataFrame,
+    *,
+    bearing_column: str = "crossing_bearing_deg",
+    id_column: str = "crossing_id",
+    max_len_m: float = 60.0,
+) -> gpd.GeoDataFrame:
+    """Block-to-block links through each crossing that has both ``block_a`` and ``block_b``.
+
+    Parameters
+    ----------
+    crossings : geopandas.GeoDataFrame
+        Crossings in the blocks' metric CRS with ``block_a``, ``block_b`` (from
+        :func:`zebra_gis.verify.verify_location`) and a walking bearing column.
+    blocks : geopandas.GeoDataFrame
+        City blocks with ``block_id``.
+    max_len_m : float, keyword-only
+        Longest half-link searched along the bearing; beyond it the nearest kerb point is used.
+
+    Returns
+    -------
+    geopandas.GeoDataFrame
+        ``crossing_id``, ``block_a``, ``block_b``, ``crossing_bearing_deg``, ``length_m`` and a
+        LineString kerb → centre → kerb, in the blocks' CRS.
+    """
+    crs = pyproj.CRS.from_user_input(blocks.crs)
+    by_id = dict(zip(blocks["block_id"].to_numpy(), blocks.geometry.to_numpy(), strict=False))
+    rows = []
+    for idx, r in crossings.iterrows():
+        a, b = int(r.get("block_a", -1)), int(r.get("block_b", -1))
+        if a < 0 or b < 0 or a not in by_id or b not in by_id:
+            continue
+        p = r.geometry.centroid
+        bearing = float(r.get(bearing_column, math.nan))
+        ends = []
+        for sign, bid in ((1.0, a), (-1.0, b)):
+            hit = None
+            if math.isfinite(bearing):
+                ux, uy = direction_vector(p.x, p.y, bearing, crs)
+                hit = _ray_hit(p, sign * ux, sign * uy, by_id[bid], max_len_m)
+            if hit is None:
+                q = shapely.shortest_line(p, by_id[bid]).coords[-1]
+                hit = (float(q[0]), float(q[1]))
+            ends.append(hit)
+        line = LineString([ends[1], (p.x, p.y), ends[0]])
+        rows.append(
+            {
+                "crossing_id": r.get(id_column, idx),
+                "block_a": a,
+                "block_b": b,
+                "crossing_bearing_deg": bearing,
+                "length_m": float(line.length),
+                "geometry": line,
+            }
+        )
+    if not rows:
+        return gpd.GeoDataFrame(
+            {
+                "crossing_id": np.array([], dtype=np.int64),
+                "block_a": np.array([], dtype=np.int64),
+                "block_b": np.array([], dtype=np.int64),
+                "crossing_bearing_deg": np.array([], dtype=float),
+                "length_m": np.array([], dtype=float),
+            },
+            geometry=gpd.GeoSeries([], crs=crs),
+            crs=crs,
+        )
+    return gpd.GeoDataFrame(rows, geometry="geometry", crs=crs)
+
+
+def pedestrian_graph(blocks: gpd.GeoDataFrame, links: gpd.GeoDataFrame) -> nx.MultiGraph:
+    """A networkx graph with one node per block and one edge per crossing link.
+
+    Node attributes: ``x``, ``y`` (block representative point, blocks' CRS), ``area_m2``.
+    Edge attributes: ``crossing_id``, ``crossing_bearing_deg``, ``length_m``, ``wkt``.
+    The graph's ``crs`` attribute holds the CRS as WKT-free string (``EPSG:xxxx`` when known).
+    """
+    G = nx.MultiGraph()
+    crs = pyproj.CRS.from_user_input(blocks.crs)
+    G.graph["crs"] = crs.to_string()
+    G.graph["description"] = "zebra_gis pedestrian graph: blocks as nodes, crossings as edges"
+    for r in blocks.itertuples(index=False):
+        rp = r.geometry.representative_point()
+        G.add_node(
+            int(r.block_id),
+            x=float(rp.x),
+            y=float(rp.y),
+            area_m2=float(getattr(r, "area_m2", r.geometry.area)),
+        )
+    for r in links.itertuples(index=False):
+        G.add_edge(
+            int(r.block_a),
+            int(r.block_b),
+            key=str(r.crossing_id),
+            crossing_id=str(r.crossing_id),
+            crossing_bearing_deg=float(r.crossing_bearing_deg),
+            length_m=float(r.length_m),
+            wkt=r.geometry.wkt,
+        )
+    return G

@@ -1,0 +1,984 @@
+"""Orientation of zebra crossings: image-frame angle estimation and geographic bearings.
+
+Two estimators are offered by :func:`estimate_orientation`:
+
+``method="linescan"``
+    The paper's method, implemented as described: grayscale → K-means (k = 2, ``cv2.kmeans``)
+    binarisation, the bright cluster being paint → a line through the crossing centre rotated from
+    0° to 179° in 1° steps; for each angle the number ``S`` of paint runs the line crosses and the
+    paint length ``L`` on it; the lexicographic minimum of ``(S, L)`` is the fitted line, which
+    runs along a stripe (the traffic direction); the walking direction is that line + 90°.
+    Exact ties (several angles with the same minimal ``(S, L)``) are resolved by the centre of the
+    longest circular run of tied angles (the paper does not say; this is the symmetric choice).
+
+``method="default"``
+    A sub-degree estimator: local contrast normalisation (divide by a local standard deviation,
+    which removes fading, complete and partial shadow), a coarse angle from the energy of the 2-D
+    Fourier spectrum in the band of zebra stripe periods, then a fine angle maximising the
+    contrast (explained variance) of the projection profile across the stripes, with golden-section
+    search and Tukey re-weighting of pixels the 1-D stripe model does not explain (vehicles,
+    pedestrians, other markings). It also measures the stripe count, the stripe period (Fourier
+    peak of the profile), the walking length and the stripe length.
+
+Naming (see ``docs/orientation.md``): ``stripe_angle_deg`` is the direction of each stripe's long
+axis, which is the traffic direction; ``crossing_angle_deg`` is the walking direction,
+perpendicular to it. Stripes are repeated side by side *along* the walking direction, so the
+walking length (kerb to kerb) is about ``stripe_count × period`` and the crossing's width (of the
+walking band) is the stripe length.
+
+Angles in the image frame are degrees clockwise from image-up in ``[0, 180)``; pixel coordinates
+are ``(col, row)`` with the origin at the top-left corner of the top-left pixel.
+:func:`image_angle_to_bearing` / :func:`bearing_to_image_angle` convert to and from geographic
+bearings (clockwise from true north) for any affine transform and CRS, and
+:func:`orient_crossings` adds orientation attributes to a crossing layer.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+from dataclasses import dataclass
+from typing import Any
+
+import cv2
+import numpy as np
+from affine import Affine
+from pyproj import CRS, Geod, Transformer
+
+from zebra_gis.errors import CRSError, ImageryError
+from zebra_gis.imagery.chip import Chip
+from zebra_gis.progress import ProgressCallback, report
+
+log = logging.getLogger(__name__)
+
+__all__ = [
+    "OrientationResult",
+    "estimate_orientation",
+    "orient_in_chip",
+    "image_angle_to_bearing",
+    "bearing_to_image_angle",
+    "orient_crossings",
+    "METHODS",
+]
+
+METHODS = ("default", "linescan")
+
+#: Plausible zebra stripe periods (stripe + gap) in metres, used to find the stripe spectrum.
+PERIOD_BAND_M = (0.6, 2.4)
+
+_GEOD = Geod(ellps="WGS84")
+
+
+@dataclass(frozen=True)
+class OrientationResult:
+    """Orientation of one crossing in the image frame.
+
+    Attributes
+    ----------
+    stripe_angle_deg : float
+        Direction of the stripes' long axis (= traffic direction), degrees clockwise from
+        image-up in ``[0, 180)``; NaN when nothing was found.
+    crossing_angle_deg : float
+        Walking direction, perpendicular to the stripes, in ``[0, 180)``.
+    confidence : float
+        ``0..1``; below ~0.3 the angle should not be trusted.
+    stripe_count : int
+        Number of stripes found across the crossing.
+    stripe_period_m : float
+        Stripe + gap repetition distance in metres.
+    crossing_length_m : float
+        Extent of the stripe pattern along the walking direction (about kerb to kerb).
+    crossing_width_m : float
+        Extent along the traffic direction (the stripe length, i.e. the width of the walking band).
+    method : str
+        ``"default"`` or ``"linescan"``.
+    """
+
+    stripe_angle_deg: float
+    crossing_angle_deg: float
+    confidence: float
+    stripe_count: int
+    stripe_period_m: float
+    crossing_length_m: float
+    crossing_width_m: float
+    method: str
+
+    @property
+    def ok(self) -> bool:
+        """True when an angle was found."""
+        return bool(np.isfinite(self.stripe_angle_deg))
+
+
+# --------------------------------------------------------------------------------------------
+# small geometry helpers
+
+
+def _direction(angle_deg: float) -> tuple[float, float]:
+    """Unit vector (dcol, drow) of an image-frame angle (clockwise from image-up)."""
+    t = math.radians(angle_deg)
+    return math.sin(t), -math.cos(t)
+
+
+def _angle_of(dcol: float, drow: float) -> float:
+    """Image-frame undirected angle in [0, 180) of a (dcol, drow) vector."""
+    return _undirected(math.degrees(math.atan2(dcol, -drow)))
+
+
+def _undirected(a: float) -> float:
+    a = float(a) % 180.0
+    return 0.0 if a >= 180.0 - 1e-12 else a
+
+
+def _signed_half(a: float) -> float:
+    """Wrap an undirected angle difference into (-90, 90]."""
+    a = (float(a) + 90.0) % 180.0 - 90.0
+    return 90.0 if a <= -90.0 + 1e-12 else a
+
+
+def _nan_result(method: str) -> OrientationResult:
+    nan = float("nan")
+    return OrientationResult(nan, nan, 0.0, 0, nan, nan, nan, method)
+
+
+# --------------------------------------------------------------------------------------------
+# input preparation
+
+
+@dataclass
+class _Prepared:
+    gray: np.ndarray  # float32 (H, W)
+    gsd: float
+    cx: float
+    cy: float
+    mask: np.ndarray | None  # bool (H, W), None = whole crop
+    footprint_given: bool
+
+
+def _rasterize(footprint: Any, shape: tuple[int, int]) -> np.ndarray:
+    from rasterio.features import rasterize
+
+    if footprint is None or footprint.is_empty:
+        return np.zeros(shape, bool)
+    m = rasterize([(footprint, 1)], out_shape=shape, transform=Affine.identity(), fill=0,
+                  dtype="uint8")
+    if not m.any():  # a sliver: take every pixel it touches
+        m = rasterize([(footprint, 1)], out_shape=shape, transform=Affine.identity(), fill=0,
+                      dtype="uint8", all_touched=True)
+    return m.astype(bool)
+
+
+def _prepare(image: Any, gsd: float | None, center: Any, footprint: Any,
+             crop_m: float | None) -> _Prepared:
+    valid = None
+    if isinstance(image, Chip):
+        if gsd is not None and abs(float(gsd) - image.gsd) > 1e-9 * max(1.0, image.gsd):
+            raise ValueError(f"gsd={gsd} disagrees with the chip's gsd={image.gsd}; omit gsd for chips")
+        gsd = image.gsd
+        valid = image.valid
+        image = image.image
+    if gsd is None or not np.isfinite(gsd) or gsd <= 0:
+        raise ValueError(f"gsd must be a positive number of metres per pixel, got {gsd!r}")
+    arr = np.asarray(image)
+    if arr.ndim == 3 and arr.shape[2] in (3, 4):
+        if arr.dtype != np.uint8:
+            raise ImageryError(f"image must be uint8, got {arr.dtype}; convert it with np.clip(..).astype(np.uint8)")
+        gray = cv2.cvtColor(np.ascontiguousarray(arr[..., :3]), cv2.COLOR_RGB2GRAY)
+    elif arr.ndim == 2:
+        if arr.dtype != np.uint8:
+            raise ImageryError(f"image must be uint8, got {arr.dtype}; convert it with np.clip(..).astype(np.uint8)")
+        gray = arr
+    else:
+        raise ImageryError(f"image must be an (H, W) or (H, W, 3) uint8 array, got shape {arr.shape}")
+    gray = gray.astype(np.float32)
+    H, W = gray.shape
+    if H < 4 or W < 4:
+        raise ImageryError(f"image is too small ({W}x{H} px) to estimate an orientation")
+    if footprint is not None and not footprint.is_empty:
+        c = footprint.centroid
+        cx, cy = float(c.x), float(c.y)
+    else:
+        cx, cy = W / 2.0, H / 2.0
+    if center is not None:
+        cx, cy = float(center[0]), float(center[1])
+    fp = footprint if (footprint is not None and not footprint.is_empty) else None
+    if crop_m is not None:
+        half = float(crop_m) / (2.0 * gsd)
+        x0, x1 = max(0, int(math.floor(cx - half))), min(W, int(math.ceil(cx + half)))
+        y0, y1 = max(0, int(math.floor(cy - half))), min(H, int(math.ceil(cy + half)))
+        if x1 - x0 < 4 or y1 - y0 < 4:
+            raise ImageryError("the crop around the centre lies outside the image; pass a centre inside it")
+        gray = gray[y0:y1, x0:x1]
+        valid = None if valid is None else valid[y0:y1, x0:x1]
+        cx, cy = cx - x0, cy - y0
+        if fp is not None:
+            import shapely.affinity
+
+            fp = shapely.affinity.translate(fp, -x0, -y0)
+    mask = None
+    if fp is not None:
+        mask = _rasterize(fp, gray.shape)
+    if valid is not None and not np.all(valid):
+        mask = np.asarray(valid, bool) if mask is None else (mask & np.asarray(valid, bool))
+    return _Prepared(np.ascontiguousarray(gray), float(gsd), cx, cy, mask, fp is not None)
+
+
+# --------------------------------------------------------------------------------------------
+# the paper's line scan
+
+
+def _kmeans_paint(values: np.ndarray) -> tuple[float, np.ndarray]:
+    """K-means (k=2) on grey values; returns (threshold-like centre split, labels==paint)."""
+    data = values.reshape(-1, 1).astype(np.float32)
+    if data.shape[0] < 2 or float(data.max() - data.min()) < 1e-6:
+        return float("nan"), np.zeros(data.shape[0], bool)
+    cv2.setRNGSeed(12345)
+    criteria = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 50, 0.1)
+    _, labels, centers = cv2.kmeans(data, 2, None, criteria, 3, cv2.KMEANS_PP_CENTERS)
+    bright = int(np.argmax(centers.ravel()))
+    return float(np.mean(centers)), labels.ravel() == bright
+
+
+def _line_samples(binary: np.ndarray, region: np.ndarray, cx: float, cy: float,
+                  angles: np.ndarray, step: float = 1.0) -> np.ndarray:
+    """Binary values (angles × samples) along lines through (cx, cy); outside region = 0."""
+    H, W = binary.shape
+    R = math.hypot(W, H) / 2.0 + math.hypot(cx - W / 2.0, cy - H / 2.0)
+    s = np.arange(-R, R + step / 2, step)
+    t = np.radians(angles)[:, None]
+    cols = np.floor(cx + s[None, :] * np.sin(t)).astype(np.int64)
+    rows = np.floor(cy - s[None, :] * np.cos(t)).astype(np.int64)
+    inside = (cols >= 0) & (cols < W) & (rows >= 0) & (rows < H)
+    cc = np.clip(cols, 0, W - 1)
+    rr = np.clip(rows, 0, H - 1)
+    vals = binary[rr, cc] & region[rr, cc] & inside
+    return vals
+
+
+def _runs(v: np.ndarray) -> np.ndarray:
+    """(n, 2) array of [start, end) index pairs of True runs in a 1-D bool array."""
+    d = np.diff(np.concatenate([[0], v.astype(np.int8), [0]]))
+    return np.stack([np.flatnonzero(d == 1), np.flatnonzero(d == -1)], axis=1)
+
+
+def _tie_centre(angles: np.ndarray, tied: np.ndarray) -> float:
+    """Centre of the longest circular run of tied angles (1° grid over 180°)."""
+    n = len(tied)
+    if tied.all():
+        return float(angles[0])
+    # rotate so that index 0 is not tied, then find runs linearly
+    first_false = int(np.flatnonzero(~tied)[0])
+    order = (np.arange(n) + first_false) % n
+    runs = _runs(tied[order])
+    lengths = runs[:, 1] - runs[:, 0]
+    a, b = runs[int(np.argmax(lengths))]
+    centre_idx = first_false + (a + b - 1) / 2.0
+    step = float(angles[1] - angles[0]) if n > 1 else 1.0
+    return _undirected(float(angles[0]) + centre_idx * step)
+
+
+def linescan_scores(binary: np.ndarray, *, center: tuple[float, float], region: np.ndarray | None = None,
+                    angles: np.ndarray | None = None, step: float = 1.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Stripe crossings ``S`` and paint length ``L`` (pixels) of the rotating line of the paper.
+
+    Parameters
+    ----------
+    binary : numpy.ndarray
+        Boolean paint mask ``(H, W)``.
+    center : (float, float)
+        ``(col, row)`` the line turns about.
+    region : numpy.ndarray, optional
+        Boolean mask limiting the line (the crop or the crossing's footprint).
+    angles : numpy.ndarray, optional
+        Line angles in degrees (image frame); default ``0, 1, ..., 179``.
+    step : float
+        Sampling step along the line, in pixels.
+
+    Returns
+    -------
+    angles, S, L : numpy.ndarray
+        ``S`` counts paint runs on the line (0→1 transitions, a run starting at the line's end
+        included); ``L`` is the number of paint samples × ``step`` (pixels).
+    """
+    binary = np.asarray(binary, bool)
+    region = np.ones_like(binary) if region is None else np.asarray(region, bool)
+    angles = np.arange(0.0, 180.0, 1.0) if angles is None else np.asarray(angles, float)
+    vals = _line_samples(binary, region, float(center[0]), float(center[1]), angles, step)
+    starts = vals & ~np.concatenate([np.zeros((len(angles), 1), bool), vals[:, :-1]], axis=1)
+    S = starts.sum(axis=1)
+    L = vals.sum(axis=1) * step
+    return angles, S, L
+
+
+def _estimate_linescan(p: _Prepared) -> OrientationResult:
+    gray, gsd = p.gray, p.gsd
+    region = np.ones(gray.shape, bool) if p.mask is None else p.mask
+    if region.sum() < 16:
+        return _nan_result("linescan")
+    _, is_paint = _kmeans_paint(gray[region])
+    binary = np.zeros(gray.shape, bool)
+    binary[region] = is_paint
+    if not binary.any():
+        return _nan_result("linescan")
+    angles, S, L = linescan_scores(binary, center=(p.cx, p.cy), region=region)
+    smin = S.min()
+    cand = S == smin
+    lmin = L[cand].min()
+    tied = cand & (L == lmin)
+    line_angle = _tie_centre(angles, tied)
+    walk = _undirected(line_angle + 90.0)
+    # statistics along the walking line and the fitted line
+    vals = _line_samples(binary, region, p.cx, p.cy, np.array([walk, line_angle]))
+    runs_w = _runs(vals[0])
+    count = len(runs_w)
+    if count >= 1:
+        length_m = float(runs_w[-1, 1] - runs_w[0, 0]) * gsd
+    else:
+        length_m = float("nan")
+    period = float(np.median(np.diff(runs_w[:, 0]))) * gsd if count >= 2 else float("nan")
+    runs_l = _runs(vals[1])
+    width_m = float(np.max(runs_l[:, 1] - runs_l[:, 0])) * gsd if len(runs_l) else float("nan")
+    s_perp = count
+    conf = float(np.clip((s_perp - smin) / max(s_perp, 1), 0.0, 1.0)) if s_perp >= 2 else 0.0
+    return OrientationResult(line_angle, walk, conf, int(count), period, length_m, width_m,
+                             "linescan")
+
+
+# --------------------------------------------------------------------------------------------
+# the default estimator
+
+
+def _gauss(img: np.ndarray, sigma_px: float) -> np.ndarray:
+    sigma_px = max(float(sigma_px), 0.5)
+    return cv2.GaussianBlur(img, (0, 0), sigmaX=sigma_px, sigmaY=sigma_px,
+                            borderType=cv2.BORDER_REFLECT)
+
+
+def _normalise(gray: np.ndarray, gsd: float, region: np.ndarray | None) -> np.ndarray:
+    """Local contrast normalisation: (I - local mean) / local std, clipped to ±3.
+
+    Computed with normalised convolution inside ``region`` so that pixels outside the footprint
+    or without data do not leak in.
+    """
+    sig = max(0.7 / gsd, 1.5)
+    if region is None:
+        mu = _gauss(gray, sig)
+        d = gray - mu
+        var = _gauss(d * d, sig)
+    else:
+        m = region.astype(np.float32)
+        wm = _gauss(m, sig) + 1e-6
+        mu = _gauss(gray * m, sig) / wm
+        d = (gray - mu) * m
+        var = _gauss(d * d, sig) / wm
+    n = d / np.sqrt(var + 9.0)
+    return np.clip(n, -3.0, 3.0).astype(np.float32)
+
+
+def _window(p: _Prepared) -> np.ndarray:
+    """Analysis weights: a soft footprint, or a centred radial taper over the crop."""
+    H, W = p.gray.shape
+    if p.mask is not None and p.footprint_given:
+        r = max(int(round(0.4 / p.gsd)), 1)
+        k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
+        reg = cv2.dilate(p.mask.astype(np.uint8), k).astype(np.float32)
+        win = _gauss(reg, max(0.3 / p.gsd, 1.0)) * reg
+    else:
+        yy, xx = np.mgrid[0:H, 0:W].astype(np.float32)
+        d = np.hypot(xx + 0.5 - p.cx, yy + 0.5 - p.cy)
+        R = max(min(p.cx, p.cy, W - p.cx, H - p.cy), 4.0)
+        x = np.clip((d - 0.55 * R) / (0.45 * R), 0.0, 1.0)
+        win = (0.5 + 0.5 * np.cos(np.pi * x)).astype(np.float32)
+        if p.mask is not None:
+            win *= p.mask
+    return win
+
+
+def _spectrum_scores(a: np.ndarray, gsd: float, angles: np.ndarray) -> np.ndarray:
+    """Energy of the 2-D spectrum of ``a`` in the stripe band, per walking angle (image frame)."""
+    H, W = a.shape
+    N = cv2.getOptimalDFTSize(max(H, W, 64))
+    pad = np.zeros((N, N), np.float32)
+    pad[:H, :W] = a
+    F = np.fft.fftshift(np.fft.fft2(pad))
+    P = (F.real ** 2 + F.imag ** 2).astype(np.float64)
+    fmin = gsd / PERIOD_BAND_M[1]
+    fmax = min(gsd / PERIOD_BAND_M[0], 0.49)
+    if fmax <= fmin:
+        fmax = fmin * 1.01
+    nf = max(12, int(math.ceil((fmax - fmin) * N * 2)))
+    f = np.linspace(fmin, fmax, nf)
+    t = np.radians(angles)[:, None]
+    kx = f[None, :] * np.sin(t) * N + N // 2
+    ky = -f[None, :] * np.cos(t) * N + N // 2
+    x0 = np.floor(kx).astype(int)
+    y0 = np.floor(ky).astype(int)
+    fx = kx - x0
+    fy = ky - y0
+    x0 = np.clip(x0, 0, N - 2)
+    y0 = np.clip(y0, 0, N - 2)
+    v = (P[y0, x0] * (1 - fx) * (1 - fy) + P[y0, x0 + 1] * fx * (1 - fy)
+         + P[y0 + 1, x0] * (1 - fx) * fy + P[y0 + 1, x0 + 1] * fx * fy)
+    return v.sum(axis=1)
+
+
+class _Profile:
+    """Projection profile of weighted pixel values across stripes of a given angle."""
+
+    def __init__(self, xs: np.ndarray, ys: np.ndarray, vals: np.ndarray, binw: float):
+        self.xs, self.ys, self.vals, self.binw = xs, ys, vals, binw
+
+    def coords(self, stripe_deg: float) -> tuple[np.ndarray, np.ndarray]:
+        vx, vy = _direction(stripe_deg + 90.0)  # walking axis
+        ux, uy = _direction(stripe_deg)  # stripe axis
+        return self.xs * vx + self.ys * vy, self.xs * ux + self.ys * uy
+
+    def _bins(self, t: np.ndarray):
+        tb = t / self.binw
+        i0 = np.floor(tb)
+        fr = tb - i0
+        off = i0.min()
+        i0 = (i0 - off).astype(np.int64)
+        return i0, fr, off
+
+    def profile(self, stripe_deg: float, w: np.ndarray):
+        t, _ = self.coords(stripe_deg)
+        i0, fr, off = self._bins(t)
+        n = int(i0.max()) + 2
+        w0, w1 = w * (1 - fr), w * fr
+        Wb = np.bincount(i0, w0, n) + np.bincount(i0 + 1, w1, n)
+        Sb = np.bincount(i0, w0 * self.vals, n) + np.bincount(i0 + 1, w1 * self.vals, n)
+        p = np.where(Wb > 1e-9, Sb / np.maximum(Wb, 1e-9), 0.0)
+        return t, i0, fr, off, p, Wb
+
+    def objective(self, stripe_deg: float, w: np.ndarray) -> float:
+        _, _, _, _, p, Wb = self.profile(stripe_deg, w)
+        sw = Wb.sum()
+        if sw <= 0:
+            return 0.0
+        mean = (Wb * p).sum() / sw
+        return float((Wb * (p - mean) ** 2).sum() / sw)
+
+    def fitted(self, stripe_deg: float, w: np.ndarray) -> np.ndarray:
+        _, i0, fr, _, p, _ = self.profile(stripe_deg, w)
+        return p[i0] * (1 - fr) + p[i0 + 1] * fr
+
+
+def _golden_max(f, a: float, b: float, tol: float = 0.004) -> tuple[float, float]:
+    g = (math.sqrt(5.0) - 1.0) / 2.0
+    c, d = b - g * (b - a), a + g * (b - a)
+    fc, fd = f(c), f(d)
+    while b - a > tol:
+        if fc > fd:
+            b, d, fd = d, c, fc
+            c = b - g * (b - a)
+            fc = f(c)
+        else:
+            a, c, fc = c, d, fd
+            d = a + g * (b - a)
+            fd = f(d)
+    x = (a + b) / 2.0
+    return x, f(x)
+
+
+def _refine(prof: _Profile, w: np.ndarray, phi0: float, half: float, step: float) -> tuple[float, float]:
+    grid = phi0 + np.arange(-half, half + step / 2, step)
+    vals = np.array([prof.objective(g, w) for g in grid])
+    k = int(np.argmax(vals))
+    return _golden_max(lambda a: prof.objective(a, w), grid[k] - step, grid[k] + step)
+
+
+def _tukey(r: np.ndarray, w: np.ndarray) -> np.ndarray:
+    sel = w > 0
+    s = 1.4826 * float(np.median(np.abs(r[sel]))) if sel.any() else 1.0
+    c = 4.685 * max(s, 1e-3)
+    u = np.clip(np.abs(r) / c, 0.0, 1.0)
+    return (1.0 - u * u) ** 2
+
+
+def _stripe_stats(prof: _Profile, phi: float, w: np.ndarray, gsd: float):
+    """Stripe count, period, walking length, stripe length and R² at the final angle."""
+    t, u = prof.coords(phi)
+    vals = prof.vals
+    sel = w > 1e-3
+    t, u, vals, ws = t[sel], u[sel], vals[sel], w[sel]
+    if len(t) < 16:
+        return 0, float("nan"), float("nan"), float("nan"), 0.0
+    bt = max(0.5, 0.04 / gsd)  # px per t-bin
+    bu = max(1.0, 0.1 / gsd)  # px per u-bin
+    it = np.floor((t - t.min()) / bt).astype(int)
+    iu = np.floor((u - u.min()) / bu).astype(int)
+    nt, nu = it.max() + 1, iu.max() + 1
+    Wg = np.zeros((nu, nt))
+    Sg = np.zeros((nu, nt))
+    np.add.at(Wg, (iu, it), ws)
+    np.add.at(Sg, (iu, it), ws * vals)
+    t_c = t.min() + (np.arange(nt) + 0.5) * bt  # bin centres, px, relative to centre
+    u_c = u.min() + (np.arange(nu) + 0.5) * bu
+
+    def prof_t(rows):
+        Wt = Wg[rows].sum(axis=0)
+        return np.where(Wt > 1e-9, Sg[rows].sum(axis=0) / np.maximum(Wt, 1e-9), 0.0), Wt
+
+    rows_all = np.arange(nu)
+    p, Wt = prof_t(rows_all)
+    urange = rows_all
+    for _ in range(2):
+        # correlation of each u-row with the profile → rows that belong to the stripes
+        G = np.where(Wg > 1e-9, Sg / np.maximum(Wg, 1e-9), 0.0)
+        pc = p - (Wt * p).sum() / max(Wt.sum(), 1e-9)
+        num = (Wg * G * pc[None, :]).sum(axis=1)
+        den = np.sqrt((Wg * G * G).sum(axis=1) * (Wg * pc[None, :] ** 2).sum(axis=1)) + 1e-9
+        corr = num / den
+        k = max(1, int(round(0.3 / (bu * gsd))))
+        corr_s = np.convolve(corr, np.ones(2 * k + 1) / (2 * k + 1), mode="same")
+        thr = 0.5 * corr_s.max()
+        good = corr_s > thr
+        i_c = int(np.argmin(np.abs(u_c)))
+        if not good[i_c]:
+            i_c = int(np.argmax(corr_s))
+        runs = _runs(good)
+        r = runs[(runs[:, 0] <= i_c) & (runs[:, 1] > i_c)]
+        if len(r) == 0:
+            break
+        urange = np.arange(r[0, 0], r[0, 1])
+        p, Wt = prof_t(urange)
+    width_m = len(urange) * bu * gsd
+    # period from the Fourier peak of the profile
+    has = Wt > 1e-6 * max(Wt.max(), 1e-12)
+    idx = np.flatnonzero(has)
+    pp = np.zeros_like(p)
+    if len(idx) >= 8:
+        pp[idx[0]:idx[-1] + 1] = p[idx[0]:idx[-1] + 1] - p[has].mean()
+        pp[~has] = 0.0
+    nfft = int(2 ** math.ceil(math.log2(max(len(pp) * 8, 256))))
+    spec = np.abs(np.fft.rfft(pp, nfft)) ** 2
+    freqs = np.fft.rfftfreq(nfft, d=bt * gsd)  # cycles per metre
+    band = (freqs >= 1.0 / PERIOD_BAND_M[1]) & (freqs <= 1.0 / PERIOD_BAND_M[0])
+    period = float("nan")
+    if band.any() and spec[band].max() > 0:
+        j = int(np.flatnonzero(band)[np.argmax(spec[band])])
+        if 0 < j < len(spec) - 1:
+            a, b, c = spec[j - 1], spec[j], spec[j + 1]
+            den = a - 2 * b + c
+            dj = 0.5 * (a - c) / den if den < 0 else 0.0
+        else:
+            dj = 0.0
+        fpk = (j + dj) * freqs[1]
+        period = 1.0 / fpk if fpk > 0 else float("nan")
+    # stripes = runs of the profile above the mid level
+    if len(idx) < 4:
+        return 0, period, float("nan"), width_m, 0.0
+    seg = p[idx[0]:idx[-1] + 1]
+    hi, lo = np.percentile(seg, 90), np.percentile(seg, 10)
+    paint = np.zeros(len(p), bool)
+    paint[idx[0]:idx[-1] + 1] = seg > (hi + lo) / 2.0
+    runs = _runs(paint)
+    min_len = max(1, int(round(0.12 / (bt * gsd))))
+    runs = runs[(runs[:, 1] - runs[:, 0]) >= min_len]
+    if len(runs) == 0:
+        return 0, period, float("nan"), width_m, 0.0
+    per_px = (period / gsd) if np.isfinite(period) else 1.2 / gsd
+    centres = (t_c[runs[:, 0]] + t_c[runs[:, 1] - 1]) / 2.0
+    k0 = int(np.argmin(np.abs(centres)))
+    lo_i = hi_i = k0
+    while lo_i > 0 and centres[lo_i] - centres[lo_i - 1] <= 1.6 * per_px:
+        lo_i -= 1
+    while hi_i < len(runs) - 1 and centres[hi_i + 1] - centres[hi_i] <= 1.6 * per_px:
+        hi_i += 1
+    count = hi_i - lo_i + 1
+    length_m = float(t_c[runs[hi_i, 1] - 1] - t_c[runs[lo_i, 0]] + bt) * gsd
+    # R² of the 1-D stripe model inside the stripe box
+    t0, t1 = t_c[runs[lo_i, 0]] - bt, t_c[runs[hi_i, 1] - 1] + bt
+    u0, u1 = u_c[urange[0]] - bu / 2, u_c[urange[-1]] + bu / 2
+    inbox = (t >= t0) & (t <= t1) & (u >= u0) & (u <= u1)
+    r2 = 0.0
+    if inbox.sum() > 16:
+        Wb_i = np.interp(t[inbox], t_c, p)
+        v = vals[inbox]
+        ww = ws[inbox]
+        m = (ww * v).sum() / ww.sum()
+        sst = (ww * (v - m) ** 2).sum()
+        sse = (ww * (v - Wb_i) ** 2).sum()
+        r2 = float(max(0.0, 1.0 - sse / sst)) if sst > 0 else 0.0
+    return int(count), period, length_m, width_m, r2
+
+
+def _estimate_default(p: _Prepared) -> OrientationResult:
+    gsd = p.gsd
+    win = _window(p)
+    if float(win.sum()) < 16:
+        return _nan_result("default")
+    n = _normalise(p.gray, gsd, None if p.mask is None else (win > 0))
+    # coarse: stripe-band energy of the 2-D spectrum (walking direction)
+    angles = np.arange(0.0, 180.0, 0.5)
+    sc = _spectrum_scores(n * win, gsd, angles)
+    sc = np.convolve(np.concatenate([sc[-2:], sc, sc[:2]]), np.ones(5) / 5, mode="same")[2:-2]
+    peaks = [i for i in range(len(sc)) if sc[i] >= sc[i - 1] and sc[i] >= sc[(i + 1) % len(sc)]]
+    peaks = sorted(peaks, key=lambda i: -sc[i])
+    peaks = [i for i in peaks if sc[i] >= 0.3 * sc[peaks[0]]][:3] if peaks else [0]
+    # fine: projection-profile contrast
+    rows, cols = np.nonzero(win > 1e-3)
+    xs = (cols + 0.5 - p.cx).astype(np.float64)
+    ys = (rows + 0.5 - p.cy).astype(np.float64)
+    vals = n[rows, cols].astype(np.float64)
+    w0 = win[rows, cols].astype(np.float64)
+    binw = 0.25 if gsd >= 0.08 else 0.5
+    prof = _Profile(xs, ys, vals, binw)
+    best = None
+    for i in peaks:
+        phi0 = _undirected(angles[i] - 90.0)
+        phi, J = _refine(prof, w0, phi0, 3.0, 0.25)
+        if best is None or J > best[1]:
+            best = (phi, J)
+    phi = best[0]
+    w = w0
+    for _ in range(2):  # robust re-weighting against occluders and clutter
+        r = vals - prof.fitted(phi, w)
+        w = w0 * _tukey(r, w0)
+        phi, _ = _refine(prof, w, phi, 1.0, 0.125)
+    phi = _undirected(phi)
+    count, period, length_m, width_m, r2 = _stripe_stats(prof, phi, w, gsd)
+    conf = float(np.clip(r2 / 0.5, 0.0, 1.0) * np.clip((count - 1) / 3.0, 0.0, 1.0))
+    return OrientationResult(phi, _undirected(phi + 90.0), conf, count, period, length_m, width_m,
+                             "default")
+
+
+# --------------------------------------------------------------------------------------------
+# public API
+
+
+def estimate_orientation(
+    image: np.ndarray | Chip,
+    *,
+    gsd: float | None = None,
+    center: tuple[float, float] | None = None,
+    footprint: Any = None,
+    method: str = "default",
+    crop_m: float | None = None,
+) -> OrientationResult:
+    """Estimate the orientation of the zebra crossing in an image.
+
+    Parameters
+    ----------
+    image : numpy.ndarray or Chip
+        ``uint8`` ``(H, W, 3)`` RGB or ``(H, W)`` grey array, or a :class:`Chip` (its ``gsd`` and
+        ``valid`` mask are used).
+    gsd : float, optional
+        Metres per pixel; required for arrays, taken from the chip otherwise.
+    center : (float, float), optional
+        Crossing centre ``(col, row)`` in pixels; default the footprint's centroid, else the image
+        centre.
+    footprint : shapely geometry, optional
+        Polygon in pixel coordinates restricting the analysis (a detection box or mask outline).
+    method : {"default", "linescan"}
+        ``"default"``: the sub-degree spectral/projection estimator; ``"linescan"``: the paper's
+        K-means + rotating line method.
+    crop_m : float, optional
+        Analyse only a square of this side (metres) around ``center``.
+
+    Returns
+    -------
+    OrientationResult
+        NaN angles and ``confidence == 0`` when nothing could be measured.
+    """
+    if method not in METHODS:
+        raise ValueError(f"unknown orientation method {method!r}; use one of {', '.join(METHODS)}")
+    p = _prepare(image, gsd, center, footprint, crop_m)
+    if method == "linescan":
+        return _estimate_linescan(p)
+    return _estimate_default(p)
+
+
+def orient_in_chip(chip: Chip, footprint_px: Any = None, *, method: str = "default") -> OrientationResult:
+    """Orientation of the crossing in ``chip`` inside ``footprint_px`` (pixel-coordinate polygon).
+
+    The angles are in the chip's image frame; convert them with
+    ``image_angle_to_bearing(angle, chip.transform, chip.crs, at=(col, row))``.
+    """
+    return estimate_orientation(chip, footprint=footprint_px, method=method)
+
+
+# --------------------------------------------------------------------------------------------
+# geography
+
+
+def _lonlat_transformers(crs: Any) -> tuple[Transformer, Transformer]:
+    try:
+        c = CRS.from_user_input(crs)
+    except Exception as exc:  # pyproj raises CRSError of its own
+        raise CRSError(f"cannot interpret CRS {crs!r}: {exc}; pass an EPSG code or WKT") from None
+    if c is None:
+        raise CRSError("no CRS given; pass the raster's CRS (e.g. chip.crs)")
+    try:
+        from zebra_gis.geo import transformer
+
+        fwd = transformer(c, "EPSG:4326")
+        inv = transformer("EPSG:4326", c)
+    except Exception as exc:
+        raise CRSError(f"CRS {c.name!r} cannot be related to WGS 84 ({exc}); use a geodetic CRS") from None
+    return fwd, inv
+
+
+def _check_transform(transform: Any) -> Affine:
+    t = transform if isinstance(transform, Affine) else Affine(*tuple(transform)[:6])
+    if abs(t.a * t.e - t.b * t.d) < 1e-30:
+        raise ValueError("the affine transform is singular; pass the raster's geotransform")
+    return t
+
+
+def image_angle_to_bearing(angle_deg: float, transform: Any, crs: Any, *,
+                           at: tuple[float, float] | None = None) -> float:
+    """Convert an image-frame angle (clockwise from image-up) into a geographic bearing.
+
+    Two pixel points half a pixel either side of ``at`` along the angle are mapped through the
+    affine ``transform`` (any rotation or shear) into ``crs`` and then to longitude/latitude, and
+    the geodesic azimuth between them is taken (``pyproj.Geod.inv``). This accounts for rasters
+    that are not north-up, for the lon/lat scale difference of EPSG:4326 rasters and for the
+    grid-north / true-north convergence of projected CRSs such as UTM.
+
+    Parameters
+    ----------
+    angle_deg : float
+        Image-frame angle in degrees.
+    transform : affine.Affine
+        Pixel ``(col, row)`` → world ``(x, y)``.
+    crs : CRS-like
+        CRS of ``transform``.
+    at : (float, float), optional
+        Pixel ``(col, row)`` where the angle is measured (default ``(0, 0)``); convergence varies
+        with position.
+
+    Returns
+    -------
+    float
+        Undirected bearing in ``[0, 180)``, degrees clockwise from true north; NaN for NaN input.
+    """
+    if not np.isfinite(angle_deg):
+        return float("nan")
+    t = _check_transform(transform)
+    fwd, _ = _lonlat_transformers(crs)
+    col, row = (0.0, 0.0) if at is None else (float(at[0]), float(at[1]))
+    dc, dr = _direction(float(angle_deg))
+    h = 0.5
+    x1, y1 = t * (col - h * dc, row - h * dr)
+    x2, y2 = t * (col + h * dc, row + h * dr)
+    lon, lat = fwd.transform(np.array([x1, x2]), np.array([y1, y2]))
+    if not np.all(np.isfinite(lon)) or not np.all(np.isfinite(lat)):
+        raise CRSError("pixel position maps outside the CRS's valid area; check transform and CRS")
+    az, _, _ = _GEOD.inv(lon[0], lat[0], lon[1], lat[1])
+    return _undirected(az)
+
+
+def bearing_to_image_angle(bearing_deg: float, transform: Any, crs: Any, *,
+                           at: tuple[float, float] | None = None) -> float:
+    """Inverse of :func:`image_angle_to_bearing`: a geographic bearing → image-frame angle.
+
+    Returns an undirected angle in ``[0, 180)`` (clockwise from image-up).
+    """
+    if not np.isfinite(bearing_deg):
+        return float("nan")
+    t = _check_transform(transform)
+    fwd, inv = _lonlat_transformers(crs)
+    col, row = (0.0, 0.0) if at is None else (float(at[0]), float(at[1]))
+    xs, ys = [], []
+    for dc, dr in ((0.0, 0.0), (1.0, 0.0), (0.0, 1.0)):
+        x, y = t * (col + dc, row + dr)
+        xs.append(x)
+        ys.append(y)
+    lon, lat = fwd.transform(np.array(xs), np.array(ys))
+    if not np.all(np.isfinite(lon)):
+        raise CRSError("pixel position maps outside the CRS's valid area; check transform and CRS")
+    px_m = [
+        _GEOD.inv(lon[0], lat[0], lon[1], lat[1])[2],
+        _GEOD.inv(lon[0], lat[0], lon[2], lat[2])[2],
+    ]
+    d = 0.5 * min(px_m) if min(px_m) > 0 else 0.05
+    lo1, la1, _ = _GEOD.fwd(lon[0], lat[0], bearing_deg, d)
+    lo2, la2, _ = _GEOD.fwd(lon[0], lat[0], bearing_deg + 180.0, d)
+    wx, wy = inv.transform(np.array([lo2, lo1]), np.array([la2, la1]))
+    ti = ~t
+    c1, r1 = ti * (wx[0], wy[0])
+    c2, r2 = ti * (wx[1], wy[1])
+    return _angle_of(c2 - c1, r2 - r1)
+
+
+# --------------------------------------------------------------------------------------------
+# attributes for a crossing layer
+
+_OUT_COLS = [
+    "crossing_bearing_deg",
+    "stripe_bearing_deg",
+    "road_bearing_deg",
+    "skew_deg",
+    "orientation_method",
+    "orientation_confidence",
+    "stripe_count",
+    "stripe_period_m",
+    "crossing_length_m",
+    "crossing_width_m",
+]
+
+
+def _metric_crs(gdf) -> CRS:
+    crs = CRS.from_user_input(gdf.crs)
+    if crs.is_projected:
+        units = {ax.unit_name for ax in crs.axis_info}
+        if units <= {"metre", "meter"}:
+            return crs
+    c = gdf.to_crs(4326).geometry.union_all().centroid
+    try:
+        from zebra_gis.geo import utm_crs_for
+
+        out = utm_crs_for(c.x, c.y)
+    except ImportError:  # pragma: no cover - zebra_gis.geo is part of the package
+        out = gdf.estimate_utm_crs()
+    log.info("crossings are in %s; reading image chips in %s", crs.name, out.name)
+    return out
+
+
+def _local_road_bearing(line, pt, crs: CRS) -> float:
+    """Geodesic bearing of ``line`` near ``pt`` (both in the metric ``crs``)."""
+    if line is None or line.is_empty or line.geom_type not in ("LineString", "MultiLineString"):
+        return float("nan")
+    if line.geom_type == "MultiLineString":
+        line = min(line.geoms, key=lambda g: g.distance(pt))
+    s = line.project(pt)
+    a = line.interpolate(max(0.0, s - 1.0))
+    b = line.interpolate(min(line.length, s + 1.0))
+    fwd, _ = _lonlat_transformers(crs)
+    lon, lat = fwd.transform(np.array([a.x, b.x]), np.array([a.y, b.y]))
+    if a.distance(b) <= 0:
+        return float("nan")
+    return _undirected(_GEOD.inv(lon[0], lat[0], lon[1], lat[1])[0])
+
+
+def orient_crossings(
+    crossings,
+    imagery: Any,
+    *,
+    roads=None,
+    method: str = "default",
+    crop_m: float = 24.0,
+    gsd: float = 0.1,
+    progress: ProgressCallback | None = None,
+):
+    """Add orientation attributes to a crossing layer.
+
+    Parameters
+    ----------
+    crossings : geopandas.GeoDataFrame
+        Crossing points or footprint polygons, in any CRS (a CRS is required).
+    imagery : ImagerySource or str or os.PathLike
+        Anything with ``read_chip(center, *, size_m, gsd, crs, id="") -> Chip``, or a raster path
+        opened with :func:`zebra_gis.imagery.geotiff.open_imagery` (and closed afterwards).
+    roads : geopandas.GeoDataFrame, optional
+        Road edges (lines) with a ``bearing_deg`` column; the nearest edge of each crossing
+        gives ``road_bearing_deg`` and ``skew_deg``. Without the column the local bearing of the
+        nearest line near the crossing is used.
+    method : {"default", "linescan"}
+        Orientation estimator (see :func:`estimate_orientation`).
+    crop_m : float
+        Chip side in metres. For points the crossing should lie within it; for polygons the
+        polygon limits the analysis.
+    gsd : float
+        Chip pixel size in metres.
+    progress : ProgressCallback, optional
+        Called after each crossing; returning ``False`` cancels.
+
+    Returns
+    -------
+    geopandas.GeoDataFrame
+        A copy of ``crossings`` (same CRS and index) with the columns ``crossing_bearing_deg``
+        (walking direction, ``[0, 180)`` clockwise from true north), ``stripe_bearing_deg``,
+        ``road_bearing_deg`` (NaN without roads), ``skew_deg`` (walking direction minus the road's
+        perpendicular, in ``(-90, 90]``), ``orientation_method``, ``orientation_confidence``,
+        ``stripe_count``, ``stripe_period_m``, ``crossing_length_m``, ``crossing_width_m``.
+        Crossings whose chip cannot be read get NaN values (a warning is logged).
+    """
+    import geopandas as gpd
+    import shapely
+
+    if method not in METHODS:
+        raise ValueError(f"unknown orientation method {method!r}; use one of {', '.join(METHODS)}")
+    if not isinstance(crossings, gpd.GeoDataFrame):
+        raise TypeError("crossings must be a GeoDataFrame")
+    if crossings.crs is None:
+        raise CRSError("the crossings layer has no CRS; set one with gdf.set_crs(...)")
+    if crop_m <= 0 or gsd <= 0:
+        raise ValueError(f"crop_m and gsd must be positive, got crop_m={crop_m}, gsd={gsd}")
+    out = crossings.copy()
+    n = len(out)
+    cols = {c: np.full(n, np.nan) for c in _OUT_COLS if c != "orientation_method"}
+    cols["stripe_count"] = np.zeros(n, dtype=np.int64)
+    methods = [method] * n
+    if n == 0:
+        for c, v in cols.items():
+            out[c] = v
+        out["orientation_method"] = methods
+        return out[[c for c in out.columns if c not in _OUT_COLS] + _OUT_COLS]
+
+    owns = isinstance(imagery, (str, os.PathLike))
+    if owns:
+        from zebra_gis.imagery.geotiff import open_imagery
+
+        source = open_imagery(imagery)
+    else:
+        if not hasattr(imagery, "read_chip"):
+            raise TypeError("imagery must be a path or an object with read_chip(...)")
+        source = imagery
+    mcrs = _metric_crs(crossings)
+    geoms = crossings.geometry.to_crs(mcrs)
+    road_geoms = road_bear = None
+    if roads is not None and len(roads):
+        if roads.crs is None:
+            raise CRSError("the roads layer has no CRS; set one with gdf.set_crs(...)")
+        road_geoms = roads.geometry.to_crs(mcrs)
+        road_bear = roads["bearing_deg"].to_numpy(float) if "bearing_deg" in roads.columns else None
+    try:
+        report(progress, 0, n, "orienting crossings")
+        for i, g in enumerate(geoms):
+            if g is None or g.is_empty:
+                report(progress, i + 1, n, "orienting crossings")
+                continue
+            centre = g if g.geom_type == "Point" else g.centroid
+            try:
+                chip = source.read_chip((centre.x, centre.y), size_m=crop_m, gsd=gsd, crs=mcrs,
+                                        id=str(out.index[i]))
+            except ImageryError as exc:
+                log.warning("crossing %s: no imagery chip (%s)", out.index[i], exc)
+                report(progress, i + 1, n, "orienting crossings")
+                continue
+            fp = None
+            if g.geom_type in ("Polygon", "MultiPolygon"):
+                fp = shapely.transform(g, lambda xy, ch=chip: np.column_stack(ch.world_to_pixel(xy[:, 0], xy[:, 1])))
+            at = chip.world_to_pixel(centre.x, centre.y)
+            at = (float(at[0]), float(at[1]))
+            res = estimate_orientation(chip, footprint=fp, center=at, method=method)
+            if res.ok:
+                cols["crossing_bearing_deg"][i] = image_angle_to_bearing(
+                    res.crossing_angle_deg, chip.transform, chip.crs, at=at)
+                cols["stripe_bearing_deg"][i] = image_angle_to_bearing(
+                    res.stripe_angle_deg, chip.transform, chip.crs, at=at)
+            cols["orientation_confidence"][i] = res.confidence
+            cols["stripe_count"][i] = res.stripe_count
+            cols["stripe_period_m"][i] = res.stripe_period_m
+            cols["crossing_length_m"][i] = res.crossing_length_m
+            cols["crossing_width_m"][i] = res.crossing_width_m
+            if road_geoms is not None:
+                j = int(road_geoms.sindex.nearest(centre, return_all=False)[1][0])
+                rb = road_bear[j] if road_bear is not None else _local_road_bearing(
+                    road_geoms.iloc[j], centre, mcrs)
+                rb = _undirected(rb) if np.isfinite(rb) else float("nan")
+                cols["road_bearing_deg"][i] = rb
+                cb = cols["crossing_bearing_deg"][i]
+                if np.isfinite(cb) and np.isfinite(rb):
+                    cols["skew_deg"][i] = _signed_half(cb - (rb + 90.0))
+            report(progress, i + 1, n, "orienting crossings")
+    finally:
+        if owns:
+            source.close()
+    for c, v in cols.items():
+        out[c] = v
+    out["orientation_method"] = methods
+    return out

@@ -1,0 +1,792 @@
+"""Reading OpenStreetMap data: the only module of zebra_gis that parses OSM files or calls Overpass.
+
+Every OSM format pyosmium reads is accepted (``.osm``, ``.osm.bz2``, ``.osm.gz``, ``.osm.pbf``,
+``.pbf``). Files are read with pyosmium into memory, *repaired* (node references to nodes absent
+from the file are removed: a way is trimmed to, or split into, its runs of present nodes; a way
+left with fewer than two nodes is dropped), optionally clipped to a bounding box (keeping complete
+ways: every way with a node inside the box is kept with all of its present nodes), filtered, and
+written as a clean temporary OSM XML file that :func:`osmnx.graph_from_xml` /
+:func:`osmnx.features_from_xml` read. This lets clipped extracts load, whose ways reference
+nodes outside the clip (plain osmnx raises "Some edges missing nodes" on them).
+
+Public entry points:
+
+* :func:`read_osm` -> :class:`OsmData` (read once, then build several things from it);
+* :func:`graph_from_file` (drivable street graph, unprojected, EPSG:4326);
+* :func:`features_from_file` (any tagged features, e.g. ``{"building": True}``);
+* :func:`elements_from_file` (raw tagged nodes/ways with their tags, e.g. crossings);
+* :func:`graph_from_bbox` / :func:`graph_from_place` (online, through Overpass, only when asked);
+* :func:`clip_osm_file` (write a bbox clip as OSM XML, used to make fixtures and samples).
+"""
+
+from __future__ import annotations
+
+import bz2
+import gzip
+import logging
+import math
+import os
+import re
+import tempfile
+from collections.abc import Callable, Iterator, Mapping
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, TextIO
+from xml.sax.saxutils import quoteattr
+
+import geopandas as gpd
+import networkx as nx
+import numpy as np
+import shapely
+
+from zebra_gis.errors import (
+    CorruptFileError,
+    EmptyAreaError,
+    InputFileNotFoundError,
+    OSMError,
+    ServiceError,
+    UnsupportedFormatError,
+)
+
+log = logging.getLogger(__name__)
+
+__all__ = [
+    "SUPPORTED_SUFFIXES",
+    "BBox",
+    "WayFilter",
+    "OsmData",
+    "check_osm_path",
+    "read_osm",
+    "drive_filter",
+    "drive_service_filter",
+    "resolve_way_filter",
+    "graph_from_file",
+    "features_from_file",
+    "elements_from_file",
+    "graph_from_bbox",
+    "graph_from_place",
+    "clip_osm_file",
+]
+
+#: File name endings accepted by :func:`read_osm` (case-insensitive).
+SUPPORTED_SUFFIXES: tuple[str, ...] = (".osm", ".osm.bz2", ".osm.gz", ".osm.pbf", ".pbf")
+
+#: ``(west, south, east, north)`` in degrees (EPSG:4326).
+BBox = tuple[float, float, float, float]
+#: A predicate on a way's tags deciding whether the way is part of the street network.
+WayFilter = Callable[[Mapping[str, str]], bool]
+
+#: Extra way/node tags osmnx should keep as graph attributes (besides its defaults).
+EXTRA_WAY_TAGS: tuple[str, ...] = ("width:carriageway", "embedded_rails", "railway")
+EXTRA_NODE_TAGS: tuple[str, ...] = ("crossing", "traffic_signals")
+
+# --- network filters (Python versions of osmnx's Overpass filters) ------------------------------
+
+_DRIVE_HIGHWAY_EXCLUDE = re.compile(
+    "abandoned|bridleway|bus_guideway|construction|corridor|cycleway|elevator|escalator|footway|"
+    "no|path|pedestrian|planned|platform|proposed|raceway|razed|rest_area|service|services|steps|track"
+)
+_DRIVE_SERVICE_HIGHWAY_EXCLUDE = re.compile(
+    "abandoned|bridleway|bus_guideway|construction|corridor|cycleway|elevator|escalator|footway|"
+    "no|path|pedestrian|planned|platform|proposed|raceway|razed|rest_area|services|steps|track"
+)
+_DRIVE_SERVICE_VALUES = re.compile("alley|driveway|emergency_access|parking|parking_aisle|private")
+_DRIVE_SERVICE_SERVICE_VALUES = re.compile("emergency_access|parking|parking_aisle|private")
+
+
+def _common_drive(tags: Mapping[str, str]) -> bool:
+    if "highway" not in tags:
+        return False
+    for key, pattern in (("area", "yes"), ("access", "private"), ("motor_vehicle", "no"), ("motorcar", "no")):
+        if key in tags and re.search(pattern, tags[key]):
+            return False
+    return True
+
+
+def drive_filter(tags: Mapping[str, str]) -> bool:
+    """osmnx's ``network_type="drive"``: public drivable streets, service roads excluded.
+
+    Same rules as osmnx's Overpass filter (unanchored regular expressions on the values).
+    """
+    if not _common_drive(tags):
+        return False
+    if _DRIVE_HIGHWAY_EXCLUDE.search(tags["highway"]):
+        return False
+    return not ("service" in tags and _DRIVE_SERVICE_VALUES.search(tags["service"]))
+
+
+def drive_service_filter(tags: Mapping[str, str]) -> bool:
+    """osmnx's ``network_type="drive_service"``: like :func:`drive_filter` plus most service roads."""
+    if not _common_drive(tags):
+        return False
+    if _DRIVE_SERVICE_HIGHWAY_EXCLUDE.search(tags["highway"]):
+        return False
+    return not ("service" in tags and _DRIVE_SERVICE_SERVICE_VALUES.search(tags["service"]))
+
+
+def resolve_way_filter(network: str | WayFilter | None) -> WayFilter | None:
+    """Turn ``"drive"``, ``"drive_service"``, ``"all"``/None or a callable into a way predicate."""
+    if network is None or network == "all":
+        return None
+    if callable(network):
+        return network
+    if network == "drive":
+        return drive_filter
+    if network == "drive_service":
+        return drive_service_filter
+    raise ValueError(f"unknown network {network!r}; use 'drive', 'drive_service', 'all' or a callable on way tags")
+
+
+# --- reading -----------------------------------------------------------------------------------
+
+
+def check_osm_path(path: str | os.PathLike[str]) -> Path:
+    """Check that ``path`` exists and has a supported OSM extension; return it as a Path."""
+    p = Path(path)
+    if not p.exists():
+        raise InputFileNotFoundError(
+            f"OSM file not found: {p}; check the path (formats: {', '.join(SUPPORTED_SUFFIXES)})"
+        )
+    if p.is_dir():
+        raise InputFileNotFoundError(f"{p} is a folder, not an OSM file; give the path of a .osm/.osm.pbf file")
+    name = p.name.lower()
+    if not name.endswith(SUPPORTED_SUFFIXES):
+        raise UnsupportedFormatError(
+            f"unsupported OSM file format: {p.name}; convert it to one of {', '.join(SUPPORTED_SUFFIXES)}"
+            " (e.g. with osmium cat)"
+        )
+    return p
+
+
+@dataclass
+class OsmData:
+    """OSM data read from a file, repaired and (optionally) clipped; EPSG:4326 coordinates.
+
+    Attributes
+    ----------
+    nodes
+        ``{node_id: (lon, lat)}``.
+    node_tags
+        ``{node_id: {key: value}}`` for tagged nodes only.
+    ways
+        ``{way_id: (node_ids, tags)}``, every referenced node present in :attr:`nodes`.
+        Pieces of split ways after the first get new negative ids (see :attr:`split_from`).
+    relations
+        ``{relation_id: (members, tags)}``, ``members`` a list of ``(type, ref, role)`` with
+        type ``"n"``, ``"w"`` or ``"r"``, members absent from the data removed.
+    split_from
+        ``{new_way_id: original_way_id}`` for extra pieces of split ways.
+    stats
+        Counts: ``nodes``, ``ways``, ``relations``, ``ways_trimmed``, ``ways_split``,
+        ``ways_dropped``, ``missing_node_refs``, ``source``, ``bbox``...
+    """
+
+    nodes: dict[int, tuple[float, float]]
+    node_tags: dict[int, dict[str, str]]
+    ways: dict[int, tuple[list[int], dict[str, str]]]
+    relations: dict[int, tuple[list[tuple[str, int, str]], dict[str, str]]]
+    split_from: dict[int, int] = field(default_factory=dict)
+    stats: dict[str, Any] = field(default_factory=dict)
+
+    # -- building blocks ----------------------------------------------------------------------
+
+    def way_coords(self, way_id: int) -> list[tuple[float, float]]:
+        """Coordinates ``[(lon, lat), ...]`` of a way."""
+        return [self.nodes[n] for n in self.ways[way_id][0]]
+
+    def bounds(self) -> BBox:
+        """``(west, south, east, north)`` of all nodes."""
+        if not self.nodes:
+            raise EmptyAreaError("the OSM data holds no nodes; use a file (or bbox) that contains data")
+        xy = np.array(list(self.nodes.values()))
+        return (float(xy[:, 0].min()), float(xy[:, 1].min()), float(xy[:, 0].max()), float(xy[:, 1].max()))
+
+    def write_xml(
+        self,
+        out: str | os.PathLike[str] | TextIO,
+        *,
+        way_filter: WayFilter | None = None,
+        include_relations: bool = True,
+        only_way_nodes: bool = False,
+    ) -> int:
+        """Write the data (ways passing ``way_filter``) as OSM XML; return the number of ways written.
+
+        ``out`` is a path (``.bz2``/``.gz`` compressed by extension) or an open text stream.
+        With a ``way_filter`` or ``only_way_nodes``, only nodes used by the written ways are written
+        (and relations are left out when filtering).
+        """
+        if isinstance(out, str | os.PathLike):
+            name = str(out).lower()
+            opener: Any = bz2.open if name.endswith(".bz2") else gzip.open if name.endswith(".gz") else open
+            with opener(out, "wt", encoding="utf-8") as fh:
+                return self.write_xml(
+                    fh, way_filter=way_filter, include_relations=include_relations, only_way_nodes=only_way_nodes
+                )
+        fh = out
+        way_ids = [w for w, (_, tags) in self.ways.items() if way_filter is None or way_filter(tags)]
+        if way_filter is not None or only_way_nodes:
+            used: set[int] = set()
+            for w in way_ids:
+                used.update(self.ways[w][0])
+            node_ids = sorted(used)
+        else:
+            node_ids = sorted(self.nodes)
+        fh.write('<?xml version="1.0" encoding="UTF-8"?>\n<osm version="0.6" generator="zebra_gis">\n')
+        for n in node_ids:
+            lon, lat = self.nodes[n]
+            tags = self.node_tags.get(n)
+            head = f'  <node id="{n}" version="1" lat="{lat:.7f}" lon="{lon:.7f}"'
+            if tags:
+                fh.write(head + ">\n")
+                _write_tags(fh, tags)
+                fh.write("  </node>\n")
+            else:
+                fh.write(head + "/>\n")
+        for w in sorted(way_ids, key=_id_order):
+            refs, tags = self.ways[w]
+            fh.write(f'  <way id="{w}" version="1">\n')
+            for r in refs:
+                fh.write(f'    <nd ref="{r}"/>\n')
+            _write_tags(fh, tags)
+            fh.write("  </way>\n")
+        if include_relations and way_filter is None:
+            kinds = {"n": "node", "w": "way", "r": "relation"}
+            for r, (members, tags) in sorted(self.relations.items()):
+                fh.write(f'  <relation id="{r}" version="1">\n')
+                for t, ref, role in members:
+                    fh.write(f'    <member type="{kinds[t]}" ref="{ref}" role={quoteattr(role)}/>\n')
+                _write_tags(fh, tags)
+                fh.write("  </relation>\n")
+        fh.write("</osm>\n")
+        return len(way_ids)
+
+    @contextmanager
+    def temporary_xml(self, **kwargs: Any) -> Iterator[tuple[Path, int]]:
+        """Write :meth:`write_xml` output to a temporary ``.osm`` file; yield ``(path, n_ways)``."""
+        fd, name = tempfile.mkstemp(suffix=".osm", prefix="zebra_gis_")
+        try:
+            with os.fdopen(fd, "w", encoding="utf-8") as fh:
+                n = self.write_xml(fh, **kwargs)
+            yield Path(name), n
+        finally:
+            try:
+                os.remove(name)
+            except OSError:  # pragma: no cover - best effort
+                pass
+
+    # -- products -----------------------------------------------------------------------------
+
+    def graph(
+        self,
+        *,
+        network: str | WayFilter | None = "drive",
+        simplify: bool = True,
+        retain_all: bool = False,
+    ) -> nx.MultiDiGraph:
+        """The street graph (osmnx MultiDiGraph, EPSG:4326) of the ways passing ``network``."""
+        import osmnx as ox
+
+        way_filter = resolve_way_filter(network)
+        n_ways = sum(1 for _, tags in self.ways.values() if way_filter is None or way_filter(tags))
+        if n_ways == 0:
+            raise EmptyAreaError(
+                f"no roads of network {getattr(network, '__name__', network)!r} in {self.stats.get('source', 'the data')}"
+                f"{_bbox_note(self.stats.get('bbox'))}; choose an area (bbox) that contains streets"
+            )
+        with _osmnx_tags(), self.temporary_xml(way_filter=way_filter) as (tmp, _):
+            try:
+                G = ox.graph_from_xml(tmp, simplify=simplify, retain_all=retain_all)
+            except Exception as exc:  # osmnx has many failure types; report them as one
+                raise OSMError(
+                    f"osmnx could not build a street graph from {self.stats.get('source')}: {exc}; "
+                    "check the file (e.g. osmium fileinfo -e) or choose another area"
+                ) from exc
+        if G.number_of_edges() == 0:
+            raise EmptyAreaError(
+                f"no street segments in {self.stats.get('source', 'the data')}{_bbox_note(self.stats.get('bbox'))};"
+                " choose an area (bbox) that contains streets"
+            )
+        G.graph["zebra_gis_source"] = str(self.stats.get("source", ""))
+        log.info("street graph: %d nodes, %d edges from %d ways", len(G), G.number_of_edges(), n_ways)
+        return G
+
+    def features(self, tags: dict[str, bool | str | list[str]], *, bbox: BBox | None = None) -> gpd.GeoDataFrame:
+        """Features matching osmnx-style ``tags`` (EPSG:4326), columns ``osm_type``, ``osm_id`` + tags."""
+        import osmnx as ox
+        from osmnx._errors import InsufficientResponseError
+
+        polygon = shapely.box(*bbox) if bbox is not None else None
+        with self.temporary_xml() as (tmp, _):
+            try:
+                gdf = ox.features_from_xml(tmp, tags=tags, polygon=polygon)
+            except InsufficientResponseError:
+                gdf = gpd.GeoDataFrame({"osm_type": [], "osm_id": []}, geometry=[], crs="EPSG:4326")
+                return gdf
+            except Exception as exc:
+                raise OSMError(
+                    f"osmnx could not build features {tags} from {self.stats.get('source')}: {exc}; check the tags"
+                ) from exc
+        gdf = gdf.reset_index()
+        gdf = gdf.rename(columns={"element": "osm_type", "id": "osm_id"})
+        if gdf.crs is None:
+            gdf = gdf.set_crs("EPSG:4326")
+        return gdf
+
+    def elements(
+        self,
+        *,
+        node_filter: Callable[[Mapping[str, str]], bool] | None = None,
+        way_filter: Callable[[Mapping[str, str]], bool] | None = None,
+    ) -> gpd.GeoDataFrame:
+        """Tagged nodes (Points) and ways (LineStrings) passing the filters, EPSG:4326.
+
+        Columns: ``osm_type`` ("node"|"way"), ``osm_id`` (int), ``tags`` (dict), geometry.
+        A filter left as None selects nothing of that type.
+        """
+        rows_type: list[str] = []
+        rows_id: list[int] = []
+        rows_tags: list[dict[str, str]] = []
+        geoms: list[Any] = []
+        if node_filter is not None:
+            for n, tags in self.node_tags.items():
+                if node_filter(tags):
+                    rows_type.append("node")
+                    rows_id.append(n)
+                    rows_tags.append(dict(tags))
+                    geoms.append(shapely.Point(self.nodes[n]))
+        if way_filter is not None:
+            for w, (refs, tags) in self.ways.items():
+                if way_filter(tags):
+                    rows_type.append("way")
+                    rows_id.append(self.split_from.get(w, w))
+                    rows_tags.append(dict(tags))
+                    geoms.append(shapely.LineString([self.nodes[r] for r in refs]))
+        return gpd.GeoDataFrame(
+            {"osm_type": rows_type, "osm_id": np.array(rows_id, dtype="int64"), "tags": rows_tags},
+            geometry=geoms,
+            crs="EPSG:4326",
+        )
+
+
+def _id_order(i: int) -> tuple[int, int]:
+    return (0, i) if i >= 0 else (1, -i)
+
+
+def _bbox_note(bbox: Any) -> str:
+    return f" inside bbox {tuple(round(v, 6) for v in bbox)}" if bbox else ""
+
+
+def _write_tags(fh: TextIO, tags: Mapping[str, str]) -> None:
+    for k, v in tags.items():
+        fh.write(f"    <tag k={quoteattr(k)} v={quoteattr(v)}/>\n")
+
+
+@contextmanager
+def _osmnx_tags() -> Iterator[None]:
+    """Temporarily make osmnx keep the extra tags zebra_gis uses."""
+    import osmnx as ox
+
+    old_w, old_n = list(ox.settings.useful_tags_way), list(ox.settings.useful_tags_node)
+    ox.settings.useful_tags_way = old_w + [t for t in EXTRA_WAY_TAGS if t not in old_w]
+    ox.settings.useful_tags_node = old_n + [t for t in EXTRA_NODE_TAGS if t not in old_n]
+    try:
+        yield
+    finally:
+        ox.settings.useful_tags_way, ox.settings.useful_tags_node = old_w, old_n
+
+
+def _parse_raw(path: Path) -> tuple[dict, dict, dict, dict]:
+    """Read every node/way/relation with pyosmium (no repair)."""
+    import osmium
+
+    nodes: dict[int, tuple[float, float]] = {}
+    node_tags: dict[int, dict[str, str]] = {}
+    ways: dict[int, tuple[list[int], dict[str, str]]] = {}
+    relations: dict[int, tuple[list[tuple[str, int, str]], dict[str, str]]] = {}
+    try:
+        for obj in osmium.FileProcessor(str(path)):
+            if obj.is_node():
+                loc = obj.location
+                if not loc.valid():
+                    continue
+                nodes[obj.id] = (loc.lon, loc.lat)
+                if len(obj.tags):
+                    node_tags[obj.id] = {t.k: t.v for t in obj.tags}
+            elif obj.is_way():
+                ways[obj.id] = ([n.ref for n in obj.nodes], {t.k: t.v for t in obj.tags})
+            elif obj.is_relation():
+                relations[obj.id] = (
+                    [(m.type, m.ref, m.role) for m in obj.members],
+                    {t.k: t.v for t in obj.tags},
+                )
+    except (RuntimeError, OSError, ValueError, EOFError) as exc:
+        msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise CorruptFileError(
+            f"cannot parse OSM file {path.name}: {msg}; the file is corrupt or truncated, "
+            "download or export it again"
+        ) from None
+    return nodes, node_tags, ways, relations
+
+
+def _split_runs(refs: list[int], present: Mapping[int, Any]) -> list[list[int]]:
+    runs: list[list[int]] = []
+    cur: list[int] = []
+    for r in refs:
+        if r in present:
+            if not cur or cur[-1] != r:  # drop consecutive duplicates
+                cur.append(r)
+        else:
+            if cur:
+                runs.append(cur)
+            cur = []
+    if cur:
+        runs.append(cur)
+    return runs
+
+
+def read_osm(path: str | os.PathLike[str], *, bbox: BBox | None = None) -> OsmData:
+    """Read, repair and optionally clip an OSM file.
+
+    Parameters
+    ----------
+    path
+        ``.osm``, ``.osm.bz2``, ``.osm.gz``, ``.osm.pbf`` or ``.pbf`` file.
+    bbox
+        ``(west, south, east, north)`` in degrees. Keeps nodes inside it, every way with at least
+        one node inside it (with all its present nodes: complete ways), and relations with a
+        kept member.
+
+    Returns
+    -------
+    OsmData
+        With ``stats`` counting ``ways_trimmed`` (lost nodes at one or both ends), ``ways_split``
+        (broken into several pieces), ``split_pieces``, ``ways_dropped`` (fewer than 2 present
+        nodes) and ``missing_node_refs``.
+
+    Raises
+    ------
+    InputFileNotFoundError, UnsupportedFormatError, CorruptFileError, EmptyAreaError
+    """
+    p = check_osm_path(path)
+    nodes, node_tags, raw_ways, relations = _parse_raw(p)
+    if not nodes:
+        if not raw_ways:
+            raise CorruptFileError(
+                f"{p.name} holds no OSM nodes or ways; it is empty or not OSM data, export it again"
+            )
+        raise EmptyAreaError(f"{p.name} holds ways but no node coordinates; export it with nodes (complete ways)")
+
+    stats: dict[str, Any] = {
+        "source": str(p),
+        "bbox": list(bbox) if bbox is not None else None,
+        "nodes_in_file": len(nodes),
+        "ways_in_file": len(raw_ways),
+        "relations_in_file": len(relations),
+        "ways_trimmed": 0,
+        "ways_split": 0,
+        "split_pieces": 0,
+        "ways_dropped": 0,
+        "missing_node_refs": 0,
+    }
+    ways: dict[int, tuple[list[int], dict[str, str]]] = {}
+    split_from: dict[int, int] = {}
+    next_id = -1
+    for wid, (refs, tags) in raw_ways.items():
+        missing = sum(1 for r in refs if r not in nodes)
+        if missing == 0:
+            if len(refs) >= 2:
+                ways[wid] = (refs, tags)
+            else:
+                stats["ways_dropped"] += 1
+            continue
+        stats["missing_node_refs"] += missing
+        runs = [r for r in _split_runs(refs, nodes) if len(r) >= 2]
+        if not runs:
+            stats["ways_dropped"] += 1
+        elif len(runs) == 1:
+            stats["ways_trimmed"] += 1
+            ways[wid] = (runs[0], tags)
+        else:
+            stats["ways_split"] += 1
+            stats["split_pieces"] += len(runs)
+            ways[wid] = (runs[0], tags)
+            for run in runs[1:]:
+                while next_id in raw_ways:
+                    next_id -= 1
+                ways[next_id] = (run, tags)
+                split_from[next_id] = wid
+                next_id -= 1
+    if stats["missing_node_refs"]:
+        log.info(
+            "%s: repaired ways referencing %d absent nodes: %d trimmed, %d split (into %d pieces), %d dropped",
+            p.name,
+            stats["missing_node_refs"],
+            stats["ways_trimmed"],
+            stats["ways_split"],
+            stats["split_pieces"],
+            stats["ways_dropped"],
+        )
+
+    data = OsmData(nodes, node_tags, ways, {}, split_from, stats)
+    data.relations = _clean_relations(relations, data)
+    if bbox is not None:
+        data = _clip(data, bbox, p)
+    stats["nodes"], stats["ways"], stats["relations"] = len(data.nodes), len(data.ways), len(data.relations)
+    return data
+
+
+def _clean_relations(relations: dict, data: OsmData) -> dict:
+    out = {}
+    for rid, (members, tags) in relations.items():
+        kept = [
+            (t, ref, role)
+            for t, ref, role in members
+            if (t == "n" and ref in data.nodes) or (t == "w" and ref in data.ways) or (t == "r" and ref in relations)
+        ]
+        if kept:
+            out[rid] = (kept, tags)
+    return out
+
+
+def _check_bbox(bbox: BBox) -> None:
+    w, s, e, n = bbox
+    if not all(math.isfinite(v) for v in bbox) or not (w < e and s < n):
+        raise EmptyAreaError(f"invalid bbox {bbox}: need W < E and S < N in degrees (order W,S,E,N)")
+
+
+def _clip(data: OsmData, bbox: BBox, p: Path) -> OsmData:
+    _check_bbox(bbox)
+    w, s, e, n = bbox
+    inside = {i for i, (x, y) in data.nodes.items() if w <= x <= e and s <= y <= n}
+    if not inside:
+        bw, bs, be, bn = data.bounds()
+        raise EmptyAreaError(
+            f"bbox {tuple(bbox)} lies outside the data of {p.name} "
+            f"(which covers {bw:.5f},{bs:.5f},{be:.5f},{bn:.5f}); choose a bbox inside it"
+        )
+    ways = {wid: (refs, tags) for wid, (refs, tags) in data.ways.items() if any(r in inside for r in refs)}
+    # complete multipolygons etc.: keep member ways of relations touching the box
+    rel_keep = {}
+    for rid, (members, tags) in data.relations.items():
+        touches = any((t == "n" and ref in inside) or (t == "w" and ref in ways) for t, ref, _ in members)
+        if touches:
+            rel_keep[rid] = (members, tags)
+    for members, _ in rel_keep.values():
+        for t, ref, _ in members:
+            if t == "w" and ref in data.ways and ref not in ways:
+                ways[ref] = data.ways[ref]
+    used = set(inside)
+    for refs, _ in ways.values():
+        used.update(refs)
+    nodes = {i: data.nodes[i] for i in used}
+    node_tags = {i: t for i, t in data.node_tags.items() if i in used}
+    clipped = OsmData(nodes, node_tags, ways, {}, {k: v for k, v in data.split_from.items() if k in ways}, data.stats)
+    clipped.relations = {
+        rid: ([(t, ref, role) for t, ref, role in members if (t == "n" and ref in nodes) or (t == "w" and ref in ways) or (t == "r" and ref in rel_keep)], tags)
+        for rid, (members, tags) in rel_keep.items()
+    }
+    return clipped
+
+
+# --- convenience wrappers ----------------------------------------------------------------------
+
+
+def graph_from_file(
+    path: str | os.PathLike[str],
+    *,
+    bbox: BBox | None = None,
+    network: str | WayFilter | None = "drive",
+    simplify: bool = True,
+    retain_all: bool = False,
+) -> nx.MultiDiGraph:
+    """Street graph (osmnx MultiDiGraph, EPSG:4326) from an OSM file; clipped files are repaired.
+
+    ``network`` is ``"drive"`` (default: drivable, no service roads), ``"drive_service"``,
+    ``"all"`` (every way with a highway tag) or a predicate on way tags. The repair counts are in
+    ``G.graph["zebra_gis_osm_stats"]``.
+    """
+    data = read_osm(path, bbox=bbox)
+    if network == "all":
+        network = _has_highway
+    G = data.graph(network=network, simplify=simplify, retain_all=retain_all)
+    G.graph["zebra_gis_osm_stats"] = dict(data.stats)
+    return G
+
+
+def _has_highway(tags: Mapping[str, str]) -> bool:
+    return "highway" in tags
+
+
+def features_from_file(
+    path: str | os.PathLike[str],
+    tags: dict[str, bool | str | list[str]],
+    *,
+    bbox: BBox | None = None,
+) -> gpd.GeoDataFrame:
+    """OSM features matching ``tags`` from a file, as a GeoDataFrame in EPSG:4326.
+
+    Parameters
+    ----------
+    path
+        OSM file (any supported format; clipped extracts are repaired first).
+    tags
+        osmnx-style tag query, e.g. ``{"building": True}``, ``{"railway": "tram"}``,
+        ``{"landuse": ["grass", "forest"], "natural": "tree"}`` (a feature matching any is kept).
+    bbox
+        Optional ``(W, S, E, N)``: only features intersecting it.
+
+    Returns
+    -------
+    geopandas.GeoDataFrame
+        Columns ``osm_type`` ("node"|"way"|"relation"), ``osm_id``, one column per tag key seen,
+        geometry (Point/LineString/Polygon/MultiPolygon). Empty (with a geometry column) when
+        nothing matches.
+    """
+    return read_osm(path, bbox=bbox).features(tags, bbox=bbox)
+
+
+def elements_from_file(
+    path: str | os.PathLike[str],
+    *,
+    bbox: BBox | None = None,
+    node_filter: Callable[[Mapping[str, str]], bool] | None = None,
+    way_filter: Callable[[Mapping[str, str]], bool] | None = None,
+) -> gpd.GeoDataFrame:
+    """Raw tagged nodes/ways with their tags (see :meth:`OsmData.elements`), EPSG:4326."""
+    return read_osm(path, bbox=bbox).elements(node_filter=node_filter, way_filter=way_filter)
+
+
+def clip_osm_file(
+    src: str | os.PathLike[str],
+    dst: str | os.PathLike[str],
+    *,
+    bbox: BBox,
+    repair: bool = False,
+) -> dict[str, int]:
+    """Write the bbox clip of ``src`` as OSM XML (``dst`` ending ``.bz2``/``.gz`` is compressed).
+
+    Keeps every node inside ``bbox``, every way touching it with all its nodes present in the
+    source, and relations with a kept member (complete ways). With ``repair=False`` way node lists
+    are kept as in the source, so references to nodes absent from the *source* stay (useful for
+    test fixtures of clipped data); with ``repair=True`` they are removed.
+
+    Returns counts ``nodes``, ``ways``, ``relations`` written.
+    """
+    p = check_osm_path(src)
+    _check_bbox(bbox)
+    nodes, node_tags, ways, relations = _parse_raw(p)
+    w, s, e, n = bbox
+    inside = {i for i, (x, y) in nodes.items() if w <= x <= e and s <= y <= n}
+    if not inside:
+        raise EmptyAreaError(f"bbox {tuple(bbox)} lies outside the data of {p.name}; choose a bbox inside it")
+    if repair:
+        data = read_osm(p, bbox=bbox)
+    else:
+        kept_ways = {wid: v for wid, v in ways.items() if any(r in inside for r in v[0])}
+        rels = {
+            rid: (members, tags)
+            for rid, (members, tags) in relations.items()
+            if any((t == "n" and ref in inside) or (t == "w" and ref in kept_ways) for t, ref, _ in members)
+        }
+        for members, _ in rels.values():
+            for t, ref, _ in members:
+                if t == "w" and ref in ways:
+                    kept_ways.setdefault(ref, ways[ref])
+        used = set(inside)
+        for refs, _ in kept_ways.values():
+            used.update(r for r in refs if r in nodes)
+        data = OsmData(
+            {i: nodes[i] for i in used}, {i: t for i, t in node_tags.items() if i in used}, kept_ways, {}
+        )
+        data.relations = {
+            rid: ([(t, ref, role) for t, ref, role in members if (t == "n" and ref in data.nodes) or (t == "w" and ref in kept_ways) or (t == "r" and ref in rels)], tags)
+            for rid, (members, tags) in rels.items()
+        }
+        data.relations = {k: v for k, v in data.relations.items() if v[0]}
+    dst = Path(dst)
+    tmp = dst.with_name(dst.name + ".part")
+    # keep the compression extension on the temp name so write_xml picks the right opener
+    tmp = dst.with_name(".tmp_" + dst.name)
+    data.write_xml(tmp)
+    os.replace(tmp, dst)
+    return {"nodes": len(data.nodes), "ways": len(data.ways), "relations": len(data.relations)}
+
+
+# --- online (Overpass) -------------------------------------------------------------------------
+
+
+@contextmanager
+def _overpass_settings(endpoint: str | None, timeout: float | None, cache_folder: str | os.PathLike[str] | None):
+    import osmnx as ox
+
+    saved = (ox.settings.overpass_url, ox.settings.requests_timeout, ox.settings.cache_folder)
+    if endpoint:
+        ox.settings.overpass_url = endpoint.rstrip("/")
+    if timeout is not None:
+        ox.settings.requests_timeout = float(timeout)
+    if cache_folder is not None:
+        ox.settings.cache_folder = str(cache_folder)
+    try:
+        with _osmnx_tags():
+            yield ox
+    finally:
+        ox.settings.overpass_url, ox.settings.requests_timeout, ox.settings.cache_folder = saved
+
+
+def _online_error(exc: Exception, what: str) -> Exception:
+    import requests
+
+    if isinstance(exc, requests.exceptions.ConnectionError | requests.exceptions.Timeout):
+        return ServiceError(
+            f"cannot reach the Overpass API for {what} (offline or server down: {type(exc).__name__}); "
+            "use a local OSM file (--osm FILE) instead"
+        )
+    from osmnx._errors import InsufficientResponseError
+
+    if isinstance(exc, InsufficientResponseError):
+        return EmptyAreaError(f"Overpass returned no streets for {what}; choose an area that contains streets")
+    return ServiceError(f"Overpass request for {what} failed: {exc}; retry later or use a local OSM file")
+
+
+def graph_from_bbox(
+    bbox: BBox,
+    *,
+    network_type: str = "drive",
+    endpoint: str | None = None,
+    timeout: float | None = 180,
+    cache_folder: str | os.PathLike[str] | None = None,
+    retain_all: bool = False,
+) -> nx.MultiDiGraph:
+    """Download the street graph of ``bbox`` (W, S, E, N) through osmnx's Overpass support.
+
+    Uses the network. ``endpoint`` is an Overpass interpreter base URL (osmnx's
+    ``settings.overpass_url``, e.g. ``https://overpass-api.de/api``); ``cache_folder`` holds
+    osmnx's response cache. Raises :class:`ServiceError` when offline.
+    """
+    _check_bbox(bbox)
+    with _overpass_settings(endpoint, timeout, cache_folder) as ox:
+        try:
+            return ox.graph_from_bbox(tuple(bbox), network_type=network_type, retain_all=retain_all)
+        except Exception as exc:
+            raise _online_error(exc, f"bbox {tuple(bbox)}") from exc
+
+
+def graph_from_place(
+    place: str,
+    *,
+    network_type: str = "drive",
+    endpoint: str | None = None,
+    timeout: float | None = 180,
+    cache_folder: str | os.PathLike[str] | None = None,
+    retain_all: bool = False,
+) -> nx.MultiDiGraph:
+    """Download the street graph of a named place (geocoded by Nominatim) through osmnx/Overpass.
+
+    Uses the network; raises :class:`ServiceError` when offline.
+    """
+    with _overpass_settings(endpoint, timeout, cache_folder) as ox:
+        try:
+            return ox.graph_from_place(place, network_type=network_type, retain_all=retain_all)
+        except Exception as exc:
+            raise _online_error(exc, f"place {place!r}") from exc

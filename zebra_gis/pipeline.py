@@ -1,0 +1,511 @@
+"""The end-to-end job: OSM + imagery → verified, oriented crossings as GeoPackage layers.
+
+Stages (each usable alone from its own module)::
+
+    road model (roads, intersections, blocks, OSM crossings)      zebra_gis.roads
+      → chips (intersections | corridors)                          zebra_gis.chips
+      → detector on each chip, footprints in world coordinates     zebra_gis.detect
+      → duplicates across overlapping chips merged (polygon NMS)
+      → classifier probability on each detection                   zebra_gis.detect
+      → orientation in the chip                                    zebra_gis.orientation
+      → location-wise verification (Algorithm 1) + decision        zebra_gis.verify
+      → conflation with OSM crossings                              zebra_gis.conflate
+      → block-to-block links                                       zebra_gis.links
+
+Chips are read and processed one at a time, so memory does not grow with the area; only the
+detections (a few hundred bytes each) are kept.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import geopandas as gpd
+import numpy as np
+import pandas as pd
+import pyproj
+import shapely
+from shapely.geometry import Polygon
+
+from zebra_gis.chips import corridor_chips, intersection_chips
+from zebra_gis.conflate import conflate_with_osm
+from zebra_gis.errors import EmptyAreaError, ImageryError, NoGeoreferenceError
+from zebra_gis.links import links_from_crossings
+from zebra_gis.progress import ProgressCallback, report
+from zebra_gis.verify import classifier_decision, decide, verify_location
+
+log = logging.getLogger(__name__)
+
+__all__ = ["DetectionResult", "detect_crossings", "write_result", "LAYER_ORDER", "CROSSING_COLUMNS"]
+
+#: The layers of a detection GeoPackage, in writing order.
+LAYER_ORDER = (
+    "crossings",
+    "crossing_footprints",
+    "crossing_links",
+    "intersections",
+    "blocks",
+    "roads",
+    "chips",
+    "osm_crossings",
+)
+
+#: Attribute columns of the ``crossings`` layer (besides the geometry), in order.
+CROSSING_COLUMNS = (
+    "crossing_id",
+    "crossing_bearing_deg",
+    "stripe_bearing_deg",
+    "road_bearing_deg",
+    "skew_deg",
+    "orientation_method",
+    "orientation_confidence",
+    "stripe_count",
+    "stripe_period_m",
+    "crossing_length_m",
+    "crossing_width_m",
+    "score",
+    "cls_score",
+    "cls_valid",
+    "loc_valid",
+    "on_street",
+    "block_a",
+    "block_b",
+    "n_blocks_near",
+    "road_width_m",
+    "dist_to_road_m",
+    "status",
+    "verified",
+    "intersection_id",
+    "traffic_signals",
+    "osm_status",
+    "osm_match_id",
+    "dist_to_osm_m",
+    "chip_id",
+    "n_chips",
+    "source_image",
+    "model_version",
+)
+
+
+@dataclass
+class DetectionResult:
+    """What :func:`detect_crossings` returns.
+
+    Attributes
+    ----------
+    layers : dict of str → geopandas.GeoDataFrame
+        ``crossings``, ``crossing_footprints``, ``crossing_links``, ``intersections``, ``blocks``,
+        ``roads``, ``chips``, ``osm_crossings`` in the output CRS.
+    crs : pyproj.CRS
+        The metric CRS the work was done in (local UTM).
+    stats : dict
+        Counts and per-stage wall times (seconds).
+    run_info : dict
+        Inputs and parameters, for the GeoPackage's ``run_info`` table.
+    """
+
+    layers: dict[str, gpd.GeoDataFrame]
+    crs: pyproj.CRS
+    stats: dict[str, Any] = field(default_factory=dict)
+    run_info: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def crossings(self) -> gpd.GeoDataFrame:
+        """The ``crossings`` layer (points)."""
+        return self.layers["crossings"]
+
+    def summary(self) -> str:
+        """A short human-readable summary."""
+        c = self.layers["crossings"]
+        ver = int(c["verified"].sum()) if len(c) else 0
+        new = int(((c["osm_status"] == "new") & c["verified"]).sum()) if len(c) else 0
+        s = self.stats
+        return (
+            f"{s.get('chips', 0)} chips ({s.get('chips_no_imagery', 0)} without imagery), "
+            f"{len(c)} detections, {ver} verified ({new} not in OSM), "
+            f"{len(self.layers['crossing_links'])} block links; "
+            f"{s.get('time_total_s', 0):.1f} s"
+        )
+
+
+def _load_models(detector, classifier, threads: int):
+    from zebra_gis.detect import Classifier, Detector
+
+    det = detector if detector is not None and not isinstance(detector, str | os.PathLike) else (
+        Detector(detector, threads=threads) if detector is not None else Detector.from_package(threads=threads)
+    )
+    cls = classifier if classifier is not None and not isinstance(classifier, str | os.PathLike) else (
+        Classifier(classifier, threads=threads) if classifier is not None else Classifier.from_package(threads=threads)
+    )
+    return det, cls
+
+
+def _nms(rows: list[dict], *, iou_threshold: float = 0.3, center_tol_m: float = 1.5) -> list[dict]:
+    """Merge duplicates seen in several chips: keep the most complete (farthest from a chip
+    edge), then highest-scoring detection of each group."""
+    if not rows:
+        return rows
+    order = sorted(
+        range(len(rows)),
+        key=lambda i: (-min(rows[i]["edge_margin_m"], 3.0), -rows[i]["score"]),
+    )
+    polys = [rows[i]["footprint"] for i in range(len(rows))]
+    tree = shapely.STRtree(polys)
+    taken = np.zeros(len(rows), dtype=bool)
+    keep: list[dict] = []
+    for i in order:
+        if taken[i]:
+            continue
+        taken[i] = True
+        group = [i]
+        cand = tree.query(polys[i].buffer(center_tol_m))
+        for j in cand:
+            if taken[j]:
+                continue
+            a, b = polys[i], polys[j]
+            inter = a.intersection(b).area
+            union = a.union(b).area
+            iou = inter / union if union > 0 else 0.0
+            dc = a.centroid.distance(b.centroid)
+            # a crossing cut by a chip edge is a fragment contained in the full one
+            contained = inter >= 0.6 * min(a.area, b.area)
+            if iou >= iou_threshold or dc <= center_tol_m or contained:
+                taken[j] = True
+                group.append(j)
+        best = dict(rows[i])
+        best["n_chips"] = len({rows[k]["chip_id"] for k in group})
+        keep.append(best)
+    return keep
+
+
+def _skew(walk_bearing: float, road_bearing: float) -> float:
+    """Walking direction vs the road's perpendicular, in (-90, 90]."""
+    if not (math.isfinite(walk_bearing) and math.isfinite(road_bearing)):
+        return math.nan
+    d = (walk_bearing - (road_bearing + 90.0)) % 180.0
+    return d - 180.0 if d > 90.0 else d
+
+
+def detect_crossings(
+    *,
+    osm: str | os.PathLike | Any,
+    imagery: str | os.PathLike | Any,
+    mode: str = "intersections",
+    bbox: Sequence[float] | None = None,
+    crs: Any = "EPSG:4326",
+    chip_size_m: float | None = None,
+    overlap_m: float = 16.0,
+    score_threshold: float | None = None,
+    cls_threshold: float = 0.5,
+    rule: str = "both",
+    orientation_method: str = "default",
+    tolerance_m: float = 10.0,
+    detector: Any = None,
+    classifier: Any = None,
+    threads: int = 2,
+    max_chips: int | None = None,
+    progress: ProgressCallback | None = None,
+) -> DetectionResult:
+    """Detect, verify and orient zebra crossings.
+
+    Parameters
+    ----------
+    osm : path or RoadModel
+        An OSM file (``.osm``, ``.osm.bz2``, ``.osm.pbf``) or a :class:`zebra_gis.roads.RoadModel`.
+    imagery : path or ImagerySource
+        A georeferenced raster (GeoTIFF/COG) or an opened imagery source (XYZ tiles...).
+    mode : {"intersections", "corridors"}, keyword-only
+        ``intersections``: one chip around each intersection (the paper). ``corridors``: chips
+        covering every carriageway (also finds mid-block crossings).
+    bbox : (W, S, E, N), optional
+        Limit the area (degrees).
+    crs : CRS-like, keyword-only
+        CRS of the returned layers (EPSG:4326 by default; ``None`` keeps the metric UTM CRS).
+    chip_size_m : float, optional
+        Chip side in metres (72 for intersections, 64 for corridors by default).
+    overlap_m : float
+        Corridor chip overlap.
+    score_threshold : float, optional
+        Detector score threshold (the model's own by default).
+    cls_threshold : float
+        Classifier probability at or above which ``cls_valid`` is true.
+    rule : {"both", "classifier", "location", "either"}
+        How ``verified`` follows from the two checks (see :func:`zebra_gis.verify.decide`).
+    orientation_method : {"default", "linescan"}
+        Orientation estimator.
+    detector, classifier : path or model object, optional
+        Models other than the shipped ones.
+    threads : int
+        onnxruntime intra-op threads.
+    max_chips : int, optional
+        Stop after this many chips (for previews).
+    progress : callable, optional
+        ``progress(done, total, message)``; return False to cancel (raises ``Cancelled``).
+
+    Returns
+    -------
+    DetectionResult
+    """
+    from zebra_gis import __version__
+    from zebra_gis.imagery.geotiff import open_imagery
+    from zebra_gis.orientation import image_angle_to_bearing, orient_in_chip
+    from zebra_gis.roads import RoadModel, road_model_from_file
+
+    if mode not in ("intersections", "corridors"):
+        raise ValueError(f"mode must be 'intersections' or 'corridors', not {mode!r}")
+    t_start = time.perf_counter()
+    times: dict[str, float] = {}
+
+    # --- inputs ---------------------------------------------------------------------------------
+    t0 = time.perf_counter()
+    src = open_imagery(imagery)
+    if getattr(src, "crs", None) is None:
+        raise NoGeoreferenceError(f"{imagery} has no CRS; georeference it first")
+    img_bounds = src.bounds_lonlat()
+    report(progress, 0, 1, "loading OSM")
+    model = osm if isinstance(osm, RoadModel) else road_model_from_file(osm, bbox=bbox, tolerance_m=tolerance_m)
+    times["roads_s"] = time.perf_counter() - t0
+    mcrs = pyproj.CRS.from_user_input(model.crs)
+    to_m = pyproj.Transformer.from_crs(4326, mcrs, always_xy=True)
+    w, s, e, n = img_bounds
+    xs, ys = to_m.transform([w, e, e, w], [s, s, n, n])
+    img_area = Polygon(zip(xs, ys, strict=True))
+    if bbox is not None:
+        bx, by = to_m.transform([bbox[0], bbox[2], bbox[2], bbox[0]], [bbox[1], bbox[1], bbox[3], bbox[3]])
+        img_area = img_area.intersection(Polygon(zip(bx, by, strict=True)))
+    roads_bounds = shapely.box(*model.roads.total_bounds) if len(model.roads) else None
+    if roads_bounds is None or img_area.is_empty or not img_area.intersects(roads_bounds):
+        ow, os_, oe, on = (float(v) for v in gpd.GeoSeries([roads_bounds], crs=mcrs).to_crs(4326).total_bounds) if roads_bounds is not None else (math.nan,) * 4
+        raise EmptyAreaError(
+            f"the imagery (lon {w:.5f}..{e:.5f}, lat {s:.5f}..{n:.5f}) does not overlap the OSM roads "
+            f"(lon {ow:.5f}..{oe:.5f}, lat {os_:.5f}..{on:.5f}); use imagery and OSM data of the same place"
+        )
+
+    # --- chips ----------------------------------------------------------------------------------
+    if mode == "intersections":
+        size = chip_size_m or 72.0
+        inter = model.intersections
+        if len(inter):
+            inter = inter[inter.geometry.within(img_area.buffer(size / 2))]
+        if len(inter) == 0:
+            raise EmptyAreaError(
+                "no intersections inside the imagery; use --mode corridors for streets without "
+                "intersections, or imagery covering a street junction"
+            )
+        chips = intersection_chips(inter, size_m=size)
+    else:
+        size = chip_size_m or 64.0
+        chips = corridor_chips(model.roads, size_m=size, overlap_m=overlap_m, area=img_area)
+        if len(chips) == 0:
+            raise EmptyAreaError("no carriageway inside the imagery; check the bbox and the imagery extent")
+    if max_chips is not None:
+        chips = chips.iloc[:max_chips]
+    chips = chips.reset_index(drop=True)
+
+    det_model, cls_model = _load_models(detector, classifier, threads)
+    gsd = float(det_model.gsd)
+    model_version = str(getattr(det_model, "version", ""))
+
+    # --- per chip ---------------------------------------------------------------------------------
+    rows: list[dict] = []
+    chip_status: list[str] = []
+    chip_ndet: list[int] = []
+    t_read = t_det = t_cls = t_ori = 0.0
+    total = len(chips)
+    report(progress, 0, total, "detecting crossings")
+    for k, ch in enumerate(chips.itertuples(index=False)):
+        ta = time.perf_counter()
+        cov = src.coverage_fraction((ch.cx, ch.cy), ch.size_m, mcrs)
+        if cov <= 0.0:
+            chip_status.append("no_imagery")
+            chip_ndet.append(0)
+            report(progress, k + 1, total, "detecting crossings")
+            continue
+        try:
+            chip = src.read_chip((ch.cx, ch.cy), size_m=ch.size_m, gsd=gsd, crs=mcrs, id=ch.chip_id)
+        except ImageryError as exc:
+            log.warning("chip %s: %s", ch.chip_id, exc)
+            chip_status.append("no_imagery")
+            chip_ndet.append(0)
+            report(progress, k + 1, total, "detecting crossings")
+            continue
+        tb = time.perf_counter()
+        t_read += tb - ta
+        dets = det_model.detect_chip(chip, score_threshold=score_threshold)
+        tc = time.perf_counter()
+        t_det += tc - tb
+        if dets:
+            probs = np.asarray(cls_model.classify(chip, dets), dtype=float)
+        else:
+            probs = np.zeros(0)
+        td = time.perf_counter()
+        t_cls += td - tc
+        chip_status.append("processed" if cov >= 0.999 else "partial")
+        chip_ndet.append(len(dets))
+        for d, prob in zip(dets, probs, strict=True):
+            poly_px = d.polygon_px
+            cpx = poly_px.centroid
+            ori = orient_in_chip(chip, poly_px, method=orientation_method)
+            bearing = image_angle_to_bearing(ori.crossing_angle_deg, chip.transform, chip.crs, at=(cpx.x, cpx.y))
+            stripe_b = image_angle_to_bearing(ori.stripe_angle_deg, chip.transform, chip.crs, at=(cpx.x, cpx.y))
+            wx, wy = chip.pixel_to_world(*np.asarray(poly_px.exterior.coords).T)
+            fp = Polygon(zip(wx, wy, strict=True))
+            minx, miny, maxx, maxy = poly_px.bounds
+            edge_px = min(minx, miny, chip.width - maxx, chip.height - maxy)
+            rows.append(
+                {
+                    "footprint": fp,
+                    "score": float(d.score),
+                    "cls_score": float(prob),
+                    "crossing_bearing_deg": float(bearing),
+                    "stripe_bearing_deg": float(stripe_b),
+                    "orientation_method": ori.method,
+                    "orientation_confidence": float(ori.confidence),
+                    "stripe_count": int(ori.stripe_count),
+                    "stripe_period_m": float(ori.stripe_period_m),
+                    "crossing_length_m": float(ori.crossing_length_m),
+                    "crossing_width_m": float(ori.crossing_width_m),
+                    "chip_id": ch.chip_id,
+                    "edge_margin_m": float(edge_px * chip.gsd),
+                    "intersection_id": int(ch.intersection_id),
+                }
+            )
+        t_ori += time.perf_counter() - td
+        report(progress, k + 1, total, "detecting crossings")
+    times.update(read_s=t_read, detect_s=t_det, classify_s=t_cls, orient_s=t_ori)
+
+    # --- merge, verify, conflate ----------------------------------------------------------------
+    t0 = time.perf_counter()
+    rows = _nms(rows)
+    crossings = _crossings_frame(rows, mcrs, source=str(getattr(src, "name", imagery)), model_version=model_version)
+    crossings = verify_location(crossings, blocks=model.blocks, roads=model.roads)
+    crossings["cls_valid"] = classifier_decision(crossings["cls_score"], threshold=cls_threshold)
+    crossings = decide(crossings, rule=rule)
+    crossings["skew_deg"] = [
+        _skew(a, b) for a, b in zip(crossings["crossing_bearing_deg"], crossings["road_bearing_deg"], strict=True)
+    ]
+    _attach_intersections(crossings, model.intersections)
+    crossings, osm_cr = conflate_with_osm(crossings, model.osm_crossings, roads=model.roads)
+    links = links_from_crossings(crossings[crossings["verified"]], model.blocks)
+    times["verify_s"] = time.perf_counter() - t0
+
+    chips = chips.assign(status=chip_status + ["skipped"] * (len(chips) - len(chip_status)))
+    chips["n_detections"] = chip_ndet + [0] * (len(chips) - len(chip_ndet))
+    footprints = gpd.GeoDataFrame(
+        crossings.drop(columns="geometry"),
+        geometry=gpd.GeoSeries([r["footprint"] for r in rows], crs=mcrs) if rows else gpd.GeoSeries([], crs=mcrs),
+        crs=mcrs,
+    )
+    footprints = footprints[["crossing_id", "score", "cls_score", "status", "verified", "crossing_bearing_deg", "geometry"]]
+    layers = {
+        "crossings": crossings[list(CROSSING_COLUMNS) + ["geometry"]],
+        "crossing_footprints": footprints,
+        "crossing_links": links,
+        "intersections": model.intersections,
+        "blocks": model.blocks,
+        "roads": model.roads,
+        "chips": chips,
+        "osm_crossings": osm_cr,
+    }
+    out_crs = mcrs if crs is None else pyproj.CRS.from_user_input(crs)
+    if out_crs != mcrs:
+        layers = {k: v.to_crs(out_crs) for k, v in layers.items()}
+    times["total_s"] = time.perf_counter() - t_start
+    stats = {
+        "chips": int(len(chips)),
+        "chips_no_imagery": int((chips["status"] == "no_imagery").sum()),
+        "detections": int(len(crossings)),
+        "verified": int(crossings["verified"].sum()) if len(crossings) else 0,
+        "new": int(((crossings["osm_status"] == "new") & crossings["verified"]).sum()) if len(crossings) else 0,
+        "links": int(len(links)),
+        "megapixels": float(sum((c.size_m / gsd) ** 2 for c in chips.itertuples()) / 1e6),
+        **{f"time_{k}": round(v, 3) for k, v in times.items()},
+    }
+    run_info = {
+        "osm": str(osm) if not isinstance(osm, RoadModel) else "RoadModel",
+        "imagery": str(getattr(src, "name", imagery)),
+        "mode": mode,
+        "bbox": list(bbox) if bbox is not None else None,
+        "chip_size_m": size,
+        "gsd_m": gsd,
+        "score_threshold": score_threshold,
+        "cls_threshold": cls_threshold,
+        "rule": rule,
+        "orientation_method": orientation_method,
+        "model_version": model_version,
+        "metric_crs": mcrs.to_string(),
+        "output_crs": out_crs.to_string(),
+        "zebra_gis": __version__,
+        "attribution": getattr(src, "attribution", None),
+        **{f"stat_{k}": v for k, v in stats.items()},
+    }
+    return DetectionResult(layers=layers, crs=mcrs, stats=stats, run_info=run_info)
+
+
+def _crossings_frame(rows: list[dict], crs, *, source: str, model_version: str) -> gpd.GeoDataFrame:
+    cols = [c for c in CROSSING_COLUMNS]
+    if not rows:
+        df = pd.DataFrame({c: pd.Series(dtype=float) for c in cols})
+        return gpd.GeoDataFrame(df, geometry=gpd.GeoSeries([], crs=crs), crs=crs)
+    df = pd.DataFrame([{k: v for k, v in r.items() if k not in ("footprint",)} for r in rows])
+    df.insert(0, "crossing_id", np.arange(1, len(df) + 1, dtype=np.int64))
+    df["source_image"] = source
+    df["model_version"] = model_version
+    geom = gpd.GeoSeries([r["footprint"].centroid for r in rows], crs=crs)
+    return gpd.GeoDataFrame(df, geometry=geom, crs=crs)
+
+
+def _attach_intersections(crossings: gpd.GeoDataFrame, intersections: gpd.GeoDataFrame, max_m: float = 40.0) -> None:
+    """Nearest intersection (within ``max_m``) and its traffic-signal flag, in place."""
+    n = len(crossings)
+    iid = crossings["intersection_id"].to_numpy(dtype=np.int64, copy=True) if n else np.zeros(0, np.int64)
+    sig = np.zeros(n, dtype=bool)
+    if n and len(intersections):
+        in_idx, tree_idx = intersections.sindex.nearest(crossings.geometry.to_numpy(), max_distance=max_m, return_all=False)
+        ids = intersections["intersection_id"].to_numpy()
+        ts = intersections["traffic_signals"].to_numpy(dtype=bool) if "traffic_signals" in intersections else np.zeros(len(intersections), bool)
+        iid[in_idx] = ids[tree_idx]
+        sig[in_idx] = ts[tree_idx]
+        far = np.setdiff1d(np.arange(n), in_idx)
+        iid[far] = -1
+    crossings["intersection_id"] = iid
+    crossings["traffic_signals"] = sig
+
+
+def write_result(
+    result: DetectionResult,
+    path: str | os.PathLike,
+    *,
+    overwrite: bool = False,
+    graphml: str | os.PathLike | None = None,
+) -> Path:
+    """Write a :class:`DetectionResult` as one GeoPackage (atomically, styled, with run_info).
+
+    Parameters
+    ----------
+    graphml : path, optional
+        Also write the pedestrian graph (blocks as nodes, crossing links as edges) as GraphML.
+    """
+    from zebra_gis.export.gpkg import collect_run_info, write_geopackage
+
+    out = write_geopackage(
+        path,
+        {k: result.layers[k] for k in LAYER_ORDER},
+        run_info=collect_run_info(**result.run_info),
+        overwrite=overwrite,
+    )
+    if graphml is not None:
+        from zebra_gis.export.graph import write_graphml
+        from zebra_gis.links import pedestrian_graph
+
+        blocks = result.layers["blocks"].to_crs(result.crs)
+        links = result.layers["crossing_links"].to_crs(result.crs)
+        write_graphml(pedestrian_graph(blocks, links), graphml, overwrite=overwrite)
+    return out

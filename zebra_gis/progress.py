@@ -1,0 +1,36 @@
+"""Progress reporting and cancellation shared by the CLI (tqdm) and QGIS (QgsProcessingFeedback).
+
+Library functions accept ``progress: ProgressCallback | None``. A callback is called as
+``progress(done, total, message)`` and returns ``False`` to ask for cancellation (any other return
+value, ``None`` included, means go on). :func:`report` raises :class:`~zebra_gis.errors.Cancelled`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable, Iterator
+from typing import TypeVar
+
+from zebra_gis.errors import Cancelled
+
+__all__ = ["ProgressCallback", "report", "track"]
+
+ProgressCallback = Callable[[int, int, str], "bool | None"]
+T = TypeVar("T")
+
+
+def report(progress: ProgressCallback | None, done: int, total: int, message: str = "") -> None:
+    """Call ``progress`` and raise :class:`Cancelled` when it returns ``False``."""
+    if progress is None:
+        return
+    if progress(done, total, message) is False:
+        raise Cancelled(f"cancelled during: {message or 'work'}")
+
+
+def track(
+    items: Iterable[T], *, total: int, progress: ProgressCallback | None, message: str = ""
+) -> Iterator[T]:
+    """Iterate over ``items`` reporting progress after each one (and 0 before the first)."""
+    report(progress, 0, total, message)
+    for i, item in enumerate(items, 1):
+        yield item
+        report(progress, i, total, message)

@@ -1,0 +1,893 @@
+"""The road model: street segments, intersections, city blocks and OSM crossings in a metric CRS.
+
+Built from an OSM file (:func:`road_model_from_file`) or an osmnx graph
+(:func:`road_model_from_graph`). All layers share the graph's local UTM CRS (osmnx's choice).
+See ``docs/road_model.md`` for the width table and the conventions.
+
+Bearings are *geographic*: degrees clockwise from true north, computed on the WGS84 ellipsoid
+(:class:`pyproj.Geod`) from lon/lat end points, never from the UTM grid (grid north differs from
+true north by the meridian convergence, up to ~2 degrees at a UTM zone edge in Paris).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import os
+import re
+import time
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import geopandas as gpd
+import networkx as nx
+import numpy as np
+import pandas as pd
+import pyproj
+import shapely
+
+from zebra_gis import osm
+from zebra_gis.errors import CRSError, EmptyAreaError
+from zebra_gis.progress import ProgressCallback, report
+
+log = logging.getLogger(__name__)
+
+__all__ = [
+    "LANE_WIDTH_M",
+    "DEFAULT_WIDTHS_M",
+    "FALLBACK_WIDTH_M",
+    "MAIN_ROAD_CLASSES",
+    "ZEBRA_MARKINGS",
+    "RoadModel",
+    "parse_width_m",
+    "parse_lanes",
+    "estimate_width",
+    "normalise_crossing",
+    "geodesic_bearings",
+    "roads_from_graph",
+    "intersections_from_graph",
+    "crossings_from_osm",
+    "crossings_from_file",
+    "road_model_from_graph",
+    "road_model_from_file",
+    "export_road_model",
+]
+
+#: Width of one traffic lane (m) used when a way has ``lanes`` but no ``width``.
+LANE_WIDTH_M = 3.0
+#: Carriageway width (m) per ``highway`` class when neither ``width`` nor ``lanes`` is mapped.
+DEFAULT_WIDTHS_M: dict[str, float] = {
+    "motorway": 14.0,
+    "trunk": 12.0,
+    "primary": 11.0,
+    "secondary": 9.0,
+    "tertiary": 8.0,
+    "unclassified": 6.5,
+    "residential": 6.0,
+    "living_street": 5.0,
+    "service": 4.0,
+    "road": 6.0,
+    "busway": 6.0,
+    "motorway_link": 6.0,
+    "trunk_link": 6.0,
+    "primary_link": 6.0,
+    "secondary_link": 6.0,
+    "tertiary_link": 6.0,
+}
+#: Width (m) for classes missing from :data:`DEFAULT_WIDTHS_M`.
+FALLBACK_WIDTH_M = 6.0
+#: Default classes that count as "main roads" for ``touches_main_road``.
+MAIN_ROAD_CLASSES: tuple[str, ...] = ("motorway", "trunk", "primary", "secondary")
+#: ``crossing:markings`` values that mean zebra-like stripes (bars across the walking direction).
+ZEBRA_MARKINGS: frozenset[str] = frozenset(
+    {"zebra", "zebra:double", "zebra:paired", "zebra:bicolour", "zebra:bicolor", "ladder", "ladder:skewed", "ladder:paired"}
+)
+#: ``crossing_ref`` values of zebra-striped crossing types (UK tiger = zebra with a cycle lane).
+_ZEBRA_REFS = frozenset({"zebra", "tiger"})
+_SIGNAL_REFS = frozenset({"pelican", "toucan", "puffin", "pegasus"})
+_CROSSING_VALUES = frozenset({"uncontrolled", "traffic_signals", "marked", "unmarked", "no"})
+
+_GEOD = pyproj.Geod(ellps="WGS84")
+_NUM = re.compile(r"^\s*([0-9]+(?:[.,][0-9]+)?)\s*(m|meters?|metres?|ft|feet|'|\")?\s*$", re.IGNORECASE)
+_FEET_INCH = re.compile(r"^\s*([0-9]+)\s*'\s*([0-9]+(?:\.[0-9]+)?)\s*\"\s*$")
+
+
+# --- the model ---------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class RoadModel:
+    """Street network of an area with its derived layers, all in one metric CRS.
+
+    Attributes
+    ----------
+    graph
+        Projected osmnx MultiDiGraph (directed; two-way streets have two edges).
+    roads
+        One row per undirected street segment (see :func:`roads_from_graph`).
+    intersections
+        Consolidated intersections with >= 3 streets (see :func:`intersections_from_graph`).
+    blocks
+        City blocks: faces of the street network minus the carriageway (see
+        :func:`zebra_gis.blocks.blocks_from_roads`).
+    osm_crossings
+        Crossings mapped in OSM (see :func:`crossings_from_osm`); empty when none were given.
+    crs
+        The metric CRS of every layer and the graph (local UTM).
+    stats
+        Counts, repair statistics, timings and parameters.
+    """
+
+    graph: nx.MultiDiGraph
+    roads: gpd.GeoDataFrame
+    intersections: gpd.GeoDataFrame
+    blocks: gpd.GeoDataFrame
+    osm_crossings: gpd.GeoDataFrame
+    crs: pyproj.CRS
+    stats: dict[str, Any] = field(default_factory=dict)
+
+    def layers(self) -> dict[str, gpd.GeoDataFrame]:
+        """The four layers by name (``roads``, ``intersections``, ``blocks``, ``osm_crossings``)."""
+        return {
+            "roads": self.roads,
+            "intersections": self.intersections,
+            "blocks": self.blocks,
+            "osm_crossings": self.osm_crossings,
+        }
+
+
+# --- tag parsing -------------------------------------------------------------------------------
+
+
+def _first(value: Any) -> Any:
+    if isinstance(value, list | tuple):
+        return value[0] if value else None
+    return value
+
+
+def _is_missing(value: Any) -> bool:
+    if value is None:
+        return True
+    if isinstance(value, float) and math.isnan(value):
+        return True
+    return False
+
+
+def parse_width_m(value: Any) -> float | None:
+    """Parse an OSM ``width`` value in metres: ``"7"``, ``"7.5"``, ``"7,5"``, ``"7 m"``, ``"20 ft"``, ``6'6\"``.
+
+    Lists (osmnx merges ways) and ``"a;b"`` give the first parseable value. Implausible widths
+    (< 1 m or > 60 m) and unparseable text give None.
+    """
+    if _is_missing(value):
+        return None
+    if isinstance(value, list | tuple):
+        for v in value:
+            w = parse_width_m(v)
+            if w is not None:
+                return w
+        return None
+    if isinstance(value, int | float):
+        w = float(value)
+    else:
+        text = str(value).strip()
+        if ";" in text:
+            return parse_width_m(text.split(";"))
+        m = _FEET_INCH.match(text)
+        if m:
+            w = (float(m.group(1)) * 12 + float(m.group(2))) * 0.0254
+        else:
+            m = _NUM.match(text)
+            if not m:
+                return None
+            w = float(m.group(1).replace(",", "."))
+            unit = (m.group(2) or "m").lower()
+            if unit in ("ft", "feet", "'"):
+                w *= 0.3048
+            elif unit == '"':
+                w *= 0.0254
+    if not (1.0 <= w <= 60.0) or math.isnan(w):
+        return None
+    return w
+
+
+def parse_lanes(value: Any) -> float | None:
+    """Parse an OSM ``lanes`` value (``"2"``, ``"2;3"``, list) into a float; None if absent/invalid."""
+    if _is_missing(value):
+        return None
+    if isinstance(value, list | tuple):
+        vals = [parse_lanes(v) for v in value]
+        vals = [v for v in vals if v is not None]
+        return max(vals) if vals else None
+    if isinstance(value, int | float):
+        n = float(value)
+    else:
+        parts = [p.strip() for p in str(value).split(";")]
+        nums = []
+        for p in parts:
+            try:
+                nums.append(float(p.replace(",", ".")))
+            except ValueError:
+                continue
+        if not nums:
+            return None
+        n = max(nums)
+    if not (0.5 <= n <= 20) or math.isnan(n):
+        return None
+    return n
+
+
+def estimate_width(highway: str | None, width: Any = None, lanes: Any = None) -> tuple[float, str]:
+    """Carriageway width (m) and its source: ``"osm_width"``, ``"lanes"`` or ``"default"``.
+
+    ``width`` (parsed by :func:`parse_width_m`) wins; else ``lanes`` x :data:`LANE_WIDTH_M`; else
+    :data:`DEFAULT_WIDTHS_M` for the class (:data:`FALLBACK_WIDTH_M` for unknown classes).
+    """
+    w = parse_width_m(width)
+    if w is not None:
+        return w, "osm_width"
+    n = parse_lanes(lanes)
+    if n is not None:
+        return n * LANE_WIDTH_M, "lanes"
+    return DEFAULT_WIDTHS_M.get(str(highway), FALLBACK_WIDTH_M), "default"
+
+
+def normalise_crossing(tags: Mapping[str, str]) -> dict[str, Any]:
+    """Normalise OSM crossing tags (current and legacy schemes).
+
+    Returns a dict with ``crossing`` ("uncontrolled"|"traffic_signals"|"marked"|"unmarked"|"no"|
+    "unknown"), ``crossing_markings`` (str or None), ``crossing_ref`` (raw or None) and ``zebra``
+    (bool).
+
+    Rules: legacy ``crossing=zebra`` -> "uncontrolled" with markings "zebra"; ``crossing=island``
+    -> "uncontrolled"; ``crossing=informal`` -> "unmarked"; ``crossing=pelican|toucan|puffin|
+    pegasus`` or ``crossing_ref`` of those -> "traffic_signals"; missing/other values ->
+    "unknown" (or what ``crossing_ref`` implies). ``crossing_markings`` is the
+    ``crossing:markings`` tag, else "zebra" for legacy zebra tagging, else "yes" for
+    ``crossing=marked|uncontrolled`` (marked by definition), else "no" for ``crossing=unmarked``,
+    else None. ``zebra`` is True when the markings are zebra-like (:data:`ZEBRA_MARKINGS`), or
+    ``crossing=zebra``, or ``crossing_ref=zebra|tiger``; markings "yes" (stripes not described),
+    "lines", "dashes", "dots", "surface" are *not* zebra.
+    """
+    raw = (tags.get("crossing") or "").strip().lower()
+    ref = tags.get("crossing_ref")
+    ref_l = (ref or "").strip().lower()
+    markings = tags.get("crossing:markings")
+    markings = markings.strip().lower() if markings else None
+    legacy_zebra = raw == "zebra" or ref_l in _ZEBRA_REFS
+    if raw == "zebra":
+        kind = "uncontrolled"
+    elif raw in _CROSSING_VALUES:
+        kind = raw
+    elif raw in _SIGNAL_REFS or raw in ("traffic_lights", "signals"):
+        kind = "traffic_signals"
+    elif raw == "island":
+        kind = "uncontrolled"
+    elif raw == "informal":
+        kind = "unmarked"
+    elif ref_l in _SIGNAL_REFS:
+        kind = "traffic_signals"
+    elif ref_l in _ZEBRA_REFS:
+        kind = "uncontrolled"
+    else:
+        kind = "unknown"
+    if markings is None:
+        if legacy_zebra:
+            markings = "zebra"
+        elif kind in ("marked", "uncontrolled"):
+            markings = "yes"
+        elif kind == "unmarked":
+            markings = "no"
+    zebra = legacy_zebra or (markings is not None and markings in ZEBRA_MARKINGS)
+    return {"crossing": kind, "crossing_markings": markings, "crossing_ref": ref, "zebra": bool(zebra)}
+
+
+# --- geometry helpers --------------------------------------------------------------------------
+
+
+def geodesic_bearings(lon1: Any, lat1: Any, lon2: Any, lat2: Any, *, undirected: bool = True) -> np.ndarray:
+    """Forward azimuths (degrees clockwise from true north) from point 1 to point 2 on WGS84.
+
+    ``undirected=True`` folds into [0, 180); else [0, 360). Zero-length pairs give NaN.
+    """
+    lon1, lat1, lon2, lat2 = (np.asarray(a, dtype="float64") for a in (lon1, lat1, lon2, lat2))
+    if lon1.size == 0:
+        return np.zeros(0)
+    az, _, dist = _GEOD.inv(lon1, lat1, lon2, lat2)
+    az = np.asarray(az, dtype="float64")
+    mod = 180.0 if undirected else 360.0
+    out = np.mod(az, mod)
+    out[np.isclose(out, mod)] = 0.0
+    out[np.asarray(dist) == 0] = np.nan
+    return out
+
+
+def _to_lonlat(crs: pyproj.CRS) -> pyproj.Transformer:
+    return pyproj.Transformer.from_crs(crs, "EPSG:4326", always_xy=True)
+
+
+def _end_points(geoms: Sequence[Any]) -> tuple[np.ndarray, np.ndarray]:
+    geoms = np.asarray(geoms, dtype=object)
+    if len(geoms) == 0:
+        return np.zeros((0, 2)), np.zeros((0, 2))
+    start = shapely.get_coordinates(shapely.get_point(geoms, 0))
+    end = shapely.get_coordinates(shapely.get_point(geoms, -1))
+    return start, end
+
+
+def _line_bearings(geoms: Sequence[Any], crs: pyproj.CRS) -> np.ndarray:
+    start, end = _end_points(geoms)
+    if len(start) == 0:
+        return np.zeros(0)
+    if crs.is_geographic:
+        lon1, lat1, lon2, lat2 = start[:, 0], start[:, 1], end[:, 0], end[:, 1]
+    else:
+        tr = _to_lonlat(crs)
+        lon1, lat1 = tr.transform(start[:, 0], start[:, 1])
+        lon2, lat2 = tr.transform(end[:, 0], end[:, 1])
+    return geodesic_bearings(lon1, lat1, lon2, lat2)
+
+
+def _graph_crs(G: nx.MultiDiGraph) -> pyproj.CRS:
+    crs = G.graph.get("crs")
+    if crs is None:
+        raise CRSError("the graph has no 'crs' attribute; build it with osmnx (e.g. osm.graph_from_file)")
+    return pyproj.CRS.from_user_input(crs)
+
+
+def _projected(G: nx.MultiDiGraph) -> nx.MultiDiGraph:
+    import osmnx as ox
+
+    if _graph_crs(G).is_geographic:
+        G = ox.project_graph(G)
+        log.info("projected the street graph to %s", pyproj.CRS.from_user_input(G.graph["crs"]).name)
+    return G
+
+
+def _to_bool(value: Any) -> bool:
+    value = _first(value)
+    if isinstance(value, bool | np.bool_):
+        return bool(value)
+    if _is_missing(value):
+        return False
+    return str(value).lower() in ("yes", "true", "1", "-1")
+
+
+def _str_or_none(value: Any) -> str | None:
+    if isinstance(value, list | tuple):
+        vals = [str(v) for v in value if not _is_missing(v)]
+        return vals[0] if vals else None
+    return None if _is_missing(value) else str(value)
+
+
+# --- roads -------------------------------------------------------------------------------------
+
+
+def roads_from_graph(G: nx.MultiDiGraph, *, tram_lines: gpd.GeoSeries | gpd.GeoDataFrame | None = None) -> gpd.GeoDataFrame:
+    """One row per undirected street segment of an osmnx graph, in the graph's (metric) CRS.
+
+    A geographic graph is projected to UTM first. The two directions of a two-way street become
+    one row (:func:`osmnx.convert.to_undirected`).
+
+    Parameters
+    ----------
+    G
+        osmnx MultiDiGraph.
+    tram_lines
+        Optional tram tracks (``railway=tram`` ways, any CRS): a road is ``tram`` when at least half
+        of its length lies within ``width_m / 2 + 1`` m of a track. The tags ``railway=tram`` and
+        ``embedded_rails=*tram*`` on the street way also set it.
+
+    Returns
+    -------
+    geopandas.GeoDataFrame
+        Columns ``edge_id``, ``u``, ``v``, ``osmid`` (first OSM way id), ``osm_way_ids`` (list),
+        ``highway``, ``name``, ``lanes`` (float/NaN), ``oneway`` (bool), ``bearing_deg``
+        ([0, 180) geographic, end to end), ``length_m``, ``width_m``, ``width_source``, ``tram``,
+        geometry (LineString).
+    """
+    import osmnx as ox
+
+    G = _projected(G)
+    crs = _graph_crs(G)
+    cols = [
+        "edge_id", "u", "v", "osmid", "osm_way_ids", "highway", "name", "lanes", "oneway",
+        "bearing_deg", "length_m", "width_m", "width_source", "tram",
+    ]
+    if G.number_of_edges() == 0:
+        return gpd.GeoDataFrame({c: [] for c in cols}, geometry=[], crs=crs)
+    Gu = ox.convert.to_undirected(G)
+    edges = ox.graph_to_gdfs(Gu, nodes=False, fill_edge_geometry=True)
+    edges = edges.reset_index()
+    n = len(edges)
+
+    def col(name: str) -> list[Any]:
+        return list(edges[name]) if name in edges.columns else [None] * n
+
+    highway = [_str_or_none(h) or "road" for h in col("highway")]
+    widths, sources = [], []
+    for hw, w, wc, ln in zip(highway, col("width"), col("width:carriageway"), col("lanes"), strict=True):
+        wv, src = estimate_width(hw, wc if parse_width_m(wc) is not None else w, ln)
+        widths.append(wv)
+        sources.append(src)
+    osm_ids = []
+    for o in col("osmid"):
+        ids = [int(x) for x in (o if isinstance(o, list | tuple) else [o]) if not _is_missing(x)]
+        osm_ids.append(ids)
+    lanes = [parse_lanes(x) for x in col("lanes")]
+    u = edges["from"] if "from" in edges.columns else edges["u"]
+    v = edges["to"] if "to" in edges.columns else edges["v"]
+    tram_tag = [
+        any(str(r) == "tram" for r in (rw if isinstance(rw, list) else [rw]) if not _is_missing(r))
+        or any("tram" in str(e) for e in (er if isinstance(er, list) else [er]) if not _is_missing(e))
+        for rw, er in zip(col("railway"), col("embedded_rails"), strict=True)
+    ]
+    geoms = np.asarray(edges.geometry.values, dtype=object)
+    length = edges["length"].astype(float).to_numpy() if "length" in edges.columns else shapely.length(geoms)
+    roads = gpd.GeoDataFrame(
+        {
+            "edge_id": np.arange(n, dtype="int64"),
+            "u": np.asarray(u, dtype="int64"),
+            "v": np.asarray(v, dtype="int64"),
+            "osmid": np.array([ids[0] if ids else -1 for ids in osm_ids], dtype="int64"),
+            "osm_way_ids": osm_ids,
+            "highway": highway,
+            "name": [_str_or_none(x) for x in col("name")],
+            "lanes": np.array([np.nan if x is None else x for x in lanes], dtype="float64"),
+            "oneway": [_to_bool(x) for x in col("oneway")],
+            "bearing_deg": _line_bearings(geoms, crs),
+            "length_m": np.asarray(length, dtype="float64"),
+            "width_m": np.asarray(widths, dtype="float64"),
+            "width_source": sources,
+            "tram": tram_tag,
+        },
+        geometry=list(geoms),
+        crs=crs,
+    )
+    if tram_lines is not None and len(tram_lines):
+        roads["tram"] = roads["tram"].to_numpy() | _near_tram(roads, tram_lines)
+    return roads
+
+
+def _near_tram(roads: gpd.GeoDataFrame, tram_lines: gpd.GeoSeries | gpd.GeoDataFrame) -> np.ndarray:
+    tracks = tram_lines.geometry if isinstance(tram_lines, gpd.GeoDataFrame) else tram_lines
+    tracks = tracks.to_crs(roads.crs)
+    tracks_u = shapely.union_all(np.asarray(tracks.values, dtype=object))
+    if tracks_u.is_empty:
+        return np.zeros(len(roads), dtype=bool)
+    tree = shapely.STRtree(np.asarray(tracks.values, dtype=object))
+    out = np.zeros(len(roads), dtype=bool)
+    geoms = np.asarray(roads.geometry.values, dtype=object)
+    radius = roads["width_m"].to_numpy() / 2 + 1.0
+    cand_road, cand_track = tree.query(geoms, predicate="dwithin", distance=radius.max())
+    for i in np.unique(cand_road):
+        near = shapely.union_all(shapely.buffer(tree.geometries[cand_track[cand_road == i]], radius[i]))
+        inside = shapely.length(shapely.intersection(geoms[i], near))
+        out[i] = inside >= 0.5 * shapely.length(geoms[i])
+    return out
+
+
+# --- intersections -----------------------------------------------------------------------------
+
+
+def intersections_from_graph(
+    G: nx.MultiDiGraph,
+    *,
+    tolerance_m: float = 10.0,
+    signals: gpd.GeoDataFrame | gpd.GeoSeries | None = None,
+    signal_radius_m: float | None = None,
+    arm_sample_m: float | None = None,
+) -> gpd.GeoDataFrame:
+    """Street intersections: nodes consolidated within ``tolerance_m`` with >= 3 streets.
+
+    Uses :func:`osmnx.consolidate_intersections` (``rebuild_graph=True``, ``dead_ends=True`` so
+    that dead-end arms still count), then counts the arms of each consolidated node on the
+    undirected rebuilt graph (a self-loop gives two arms).
+
+    Parameters
+    ----------
+    G
+        osmnx MultiDiGraph (projected to UTM first if geographic).
+    tolerance_m
+        Consolidation tolerance (metres): nodes within it merge.
+    signals
+        Optional traffic-signal points (OSM nodes with ``highway=traffic_signals`` or
+        ``crossing=traffic_signals``, any CRS).
+    signal_radius_m
+        An intersection has ``traffic_signals`` when a merged graph node carries the tag or a
+        point of ``signals`` lies within this radius. Default ``1.5 * tolerance_m`` (signals are
+        often mapped at stop lines a few metres before the junction node).
+    arm_sample_m
+        Each arm's bearing points from the intersection to the point this far along the arm (or
+        its end if shorter). Default ``max(15, 1.5 * tolerance_m)``.
+
+    Returns
+    -------
+    geopandas.GeoDataFrame
+        Columns ``intersection_id``, ``street_count``, ``approach_bearings_deg`` (sorted list of
+        [0, 360) bearings of the arms leaving the intersection), ``highway_classes`` (sorted list),
+        ``traffic_signals`` (bool), ``osm_node_ids`` (list of int), Point geometry.
+    """
+    import osmnx as ox
+
+    G = _projected(G)
+    crs = _graph_crs(G)
+    cols = ["intersection_id", "street_count", "approach_bearings_deg", "highway_classes", "traffic_signals", "osm_node_ids"]
+    if G.number_of_edges() == 0:
+        return gpd.GeoDataFrame({c: [] for c in cols}, geometry=[], crs=crs)
+    radius = 1.5 * tolerance_m if signal_radius_m is None else signal_radius_m
+    sample = max(15.0, 1.5 * tolerance_m) if arm_sample_m is None else arm_sample_m
+    Gc = ox.consolidate_intersections(
+        G, tolerance=tolerance_m, rebuild_graph=True, dead_ends=True, reconnect_edges=True
+    )
+    Gu = ox.convert.to_undirected(Gc)
+    ids, pts, counts, bearings, classes, sig_tag, node_ids = [], [], [], [], [], [], []
+    tr = _to_lonlat(crs)
+    for node, data in Gu.nodes(data=True):
+        p = shapely.Point(data["x"], data["y"])
+        arm_pts: list[tuple[float, float]] = []
+        hw: set[str] = set()
+        for _, nbr, d in Gu.edges(node, data=True):
+            geom = d.get("geometry")
+            if geom is None:
+                geom = shapely.LineString([(data["x"], data["y"]), (Gu.nodes[nbr]["x"], Gu.nodes[nbr]["y"])])
+            ends = [geom, shapely.reverse(geom)] if nbr == node else [_oriented_from(geom, p)]
+            for g in ends:
+                length = g.length
+                if length == 0:
+                    continue
+                q = g.interpolate(min(sample, length))
+                arm_pts.append((q.x, q.y))
+            for h in d.get("highway") if isinstance(d.get("highway"), list) else [d.get("highway")]:
+                if not _is_missing(h):
+                    hw.add(str(h))
+        if len(arm_pts) < 3:
+            continue
+        arr = np.asarray(arm_pts)
+        lon0, lat0 = tr.transform(data["x"], data["y"])
+        lon1, lat1 = tr.transform(arr[:, 0], arr[:, 1])
+        b = geodesic_bearings(np.full(len(arr), lon0), np.full(len(arr), lat0), lon1, lat1, undirected=False)
+        b = sorted(float(x) for x in b if not math.isnan(x))
+        orig = data.get("osmid_original", node)
+        if isinstance(orig, str):  # osmnx may stringify lists when saving
+            orig = json.loads(orig) if orig.startswith("[") else int(orig)
+        orig_list = [int(o) for o in (orig if isinstance(orig, list | tuple) else [orig])]
+        tagged = False
+        for o in orig_list:
+            nd = G.nodes[o] if o in G.nodes else {}
+            vals = []
+            for key in ("highway", "crossing"):
+                v = nd.get(key)
+                vals.extend(v if isinstance(v, list) else [v])
+            if any(str(v) == "traffic_signals" for v in vals if not _is_missing(v)):
+                tagged = True
+        ids.append(len(ids))
+        pts.append(p)
+        counts.append(len(b))
+        bearings.append(b)
+        classes.append(sorted(hw))
+        sig_tag.append(tagged)
+        node_ids.append(sorted(orig_list))
+    out = gpd.GeoDataFrame(
+        {
+            "intersection_id": np.asarray(ids, dtype="int64"),
+            "street_count": np.asarray(counts, dtype="int64"),
+            "approach_bearings_deg": bearings,
+            "highway_classes": classes,
+            "traffic_signals": np.asarray(sig_tag, dtype=bool),
+            "osm_node_ids": node_ids,
+        },
+        geometry=pts,
+        crs=crs,
+    )
+    if signals is not None and len(signals) and len(out):
+        sg = signals.geometry if isinstance(signals, gpd.GeoDataFrame) else signals
+        sg = sg.to_crs(crs)
+        tree = shapely.STRtree(np.asarray(sg.values, dtype=object))
+        hit, _ = tree.query(np.asarray(out.geometry.values, dtype=object), predicate="dwithin", distance=radius)
+        flags = out["traffic_signals"].to_numpy().copy()
+        flags[np.unique(hit)] = True
+        out["traffic_signals"] = flags
+    return out
+
+
+def _oriented_from(geom: Any, p: Any) -> Any:
+    start = shapely.get_point(geom, 0)
+    end = shapely.get_point(geom, -1)
+    return geom if start.distance(p) <= end.distance(p) else shapely.reverse(geom)
+
+
+# --- crossings ---------------------------------------------------------------------------------
+
+_CROSSING_WAY_KEYS = ("footway", "cycleway", "path")
+
+
+def _is_crossing_node(tags: Mapping[str, str]) -> bool:
+    return tags.get("highway") == "crossing"
+
+
+def _is_crossing_way(tags: Mapping[str, str]) -> bool:
+    return any(tags.get(k) == "crossing" for k in _CROSSING_WAY_KEYS)
+
+
+def _is_signal_node(tags: Mapping[str, str]) -> bool:
+    return tags.get("highway") == "traffic_signals" or tags.get("crossing") == "traffic_signals"
+
+
+def _is_tram_way(tags: Mapping[str, str]) -> bool:
+    return tags.get("railway") == "tram"
+
+
+def crossings_from_osm(data: osm.OsmData, *, crs: Any = None) -> gpd.GeoDataFrame:
+    """OSM crossings of loaded data: ``highway=crossing`` nodes and ``footway|cycleway|path=crossing`` ways.
+
+    Parameters
+    ----------
+    data
+        From :func:`zebra_gis.osm.read_osm`.
+    crs
+        Output CRS (default EPSG:4326).
+
+    Returns
+    -------
+    geopandas.GeoDataFrame
+        Columns ``kind``/``osm_type`` ("node"|"way"), ``osm_id``, ``crossing``,
+        ``crossing_markings``, ``crossing_ref``, ``zebra`` (see :func:`normalise_crossing`),
+        ``bearing_deg`` (ways: walking direction end to end in [0, 180); nodes: NaN), ``tags``
+        (JSON text of all tags), geometry (Point for nodes, LineString for ways).
+    """
+    el = data.elements(node_filter=_is_crossing_node, way_filter=_is_crossing_way)
+    return _crossings_from_elements(el, crs=crs)
+
+
+def _crossings_from_elements(el: gpd.GeoDataFrame, *, crs: Any = None) -> gpd.GeoDataFrame:
+    norm = [normalise_crossing(t) for t in el["tags"]]
+    bearing = np.full(len(el), np.nan)
+    is_way = (el["osm_type"] == "way").to_numpy()
+    if is_way.any():
+        bearing[is_way] = _line_bearings(np.asarray(el.geometry.values, dtype=object)[is_way], pyproj.CRS("EPSG:4326"))
+    out = gpd.GeoDataFrame(
+        {
+            "kind": list(el["osm_type"]),
+            "osm_type": list(el["osm_type"]),
+            "osm_id": el["osm_id"].to_numpy(dtype="int64"),
+            "crossing": [n["crossing"] for n in norm],
+            "crossing_markings": [n["crossing_markings"] for n in norm],
+            "crossing_ref": [n["crossing_ref"] for n in norm],
+            "zebra": np.array([n["zebra"] for n in norm], dtype=bool),
+            "bearing_deg": bearing,
+            "tags": [json.dumps(dict(t), sort_keys=True, ensure_ascii=False) for t in el["tags"]],
+        },
+        geometry=list(el.geometry.values),
+        crs="EPSG:4326",
+    )
+    if crs is not None:
+        out = out.to_crs(crs)
+    return out
+
+
+def crossings_from_file(
+    path: str | os.PathLike[str], *, bbox: osm.BBox | None = None, crs: Any = None
+) -> gpd.GeoDataFrame:
+    """OSM crossings of a file (see :func:`crossings_from_osm`); EPSG:4326 unless ``crs`` is given."""
+    return crossings_from_osm(osm.read_osm(path, bbox=bbox), crs=crs)
+
+
+# --- the whole model ---------------------------------------------------------------------------
+
+
+def road_model_from_graph(
+    G: nx.MultiDiGraph,
+    *,
+    crossings: gpd.GeoDataFrame | None = None,
+    signals: gpd.GeoDataFrame | gpd.GeoSeries | None = None,
+    tram_lines: gpd.GeoDataFrame | gpd.GeoSeries | None = None,
+    tolerance_m: float = 10.0,
+    main_road_classes: Iterable[str] = MAIN_ROAD_CLASSES,
+    min_block_area_m2: float = 20.0,
+    progress: ProgressCallback | None = None,
+) -> RoadModel:
+    """Build a :class:`RoadModel` from an osmnx graph (projected to local UTM if geographic).
+
+    Parameters
+    ----------
+    G
+        osmnx MultiDiGraph of the streets.
+    crossings
+        OSM crossings (e.g. from :func:`crossings_from_file`, any CRS); reprojected to the model's
+        CRS. None gives an empty layer.
+    signals, tram_lines
+        See :func:`intersections_from_graph` and :func:`roads_from_graph`.
+    tolerance_m
+        Intersection consolidation tolerance (m).
+    main_road_classes
+        ``highway`` classes counted as main roads for the blocks' ``touches_main_road``.
+    min_block_area_m2
+        Blocks smaller than this are dropped as slivers.
+    progress
+        Progress callback (may cancel).
+    """
+    from zebra_gis.blocks import blocks_from_roads
+
+    t0 = time.perf_counter()
+    total = 4
+    report(progress, 0, total, "projecting graph")
+    G = _projected(G)
+    crs = _graph_crs(G)
+    report(progress, 1, total, "roads")
+    roads = roads_from_graph(G, tram_lines=tram_lines)
+    if roads.empty:
+        raise EmptyAreaError("the street graph has no road segments; choose an area that contains streets")
+    t_roads = time.perf_counter()
+    report(progress, 2, total, "intersections")
+    inter = intersections_from_graph(G, tolerance_m=tolerance_m, signals=signals)
+    t_inter = time.perf_counter()
+    report(progress, 3, total, "blocks")
+    blocks = blocks_from_roads(roads, main_road_classes=tuple(main_road_classes), min_area_m2=min_block_area_m2)
+    t_blocks = time.perf_counter()
+    if crossings is None:
+        cr = _crossings_from_elements(
+            gpd.GeoDataFrame({"osm_type": [], "osm_id": np.zeros(0, "int64"), "tags": []}, geometry=[], crs="EPSG:4326"),
+            crs=crs,
+        )
+    else:
+        cr = crossings.to_crs(crs)
+    report(progress, 4, total, "done")
+    stats: dict[str, Any] = {
+        "crs": crs.to_string(),
+        "tolerance_m": tolerance_m,
+        "main_road_classes": list(main_road_classes),
+        "min_block_area_m2": min_block_area_m2,
+        "graph_nodes": G.number_of_nodes(),
+        "graph_edges": G.number_of_edges(),
+        "roads": len(roads),
+        "road_length_km": float(roads["length_m"].sum() / 1000),
+        "width_sources": {k: int(v) for k, v in roads["width_source"].value_counts().items()},
+        "intersections": len(inter),
+        "intersections_with_signals": int(inter["traffic_signals"].sum()) if len(inter) else 0,
+        "blocks": len(blocks),
+        "osm_crossings": len(cr),
+        "osm_crossing_nodes": int((cr["osm_type"] == "node").sum()) if len(cr) else 0,
+        "osm_crossing_ways": int((cr["osm_type"] == "way").sum()) if len(cr) else 0,
+        "zebra_crossings": int(cr["zebra"].sum()) if len(cr) else 0,
+        "seconds_roads": round(t_roads - t0, 3),
+        "seconds_intersections": round(t_inter - t_roads, 3),
+        "seconds_blocks": round(t_blocks - t_inter, 3),
+    }
+    return RoadModel(graph=G, roads=roads, intersections=inter, blocks=blocks, osm_crossings=cr, crs=crs, stats=stats)
+
+
+def road_model_from_file(
+    path: str | os.PathLike[str],
+    *,
+    bbox: osm.BBox | None = None,
+    tolerance_m: float = 10.0,
+    main_road_classes: Iterable[str] = MAIN_ROAD_CLASSES,
+    network: str | osm.WayFilter = "drive",
+    retain_all: bool = True,
+    min_block_area_m2: float = 20.0,
+    progress: ProgressCallback | None = None,
+) -> RoadModel:
+    """Build a :class:`RoadModel` from an OSM file (read once, repaired if clipped).
+
+    Parameters
+    ----------
+    path
+        ``.osm``, ``.osm.bz2``, ``.osm.gz``, ``.osm.pbf`` file.
+    bbox
+        Optional ``(W, S, E, N)`` in degrees: complete ways touching it are used.
+    tolerance_m
+        Intersection consolidation tolerance (m).
+    main_road_classes
+        Classes counted as main roads for blocks.
+    network
+        ``"drive"`` (default; no service roads), ``"drive_service"``, ``"all"`` or a predicate on
+        way tags.
+    retain_all
+        Keep every connected component (default True: clipped extracts fall apart into several
+        components and each still has real intersections and blocks).
+    min_block_area_m2
+        Sliver threshold for blocks.
+    progress
+        Progress callback (may cancel).
+
+    Raises
+    ------
+    InputFileNotFoundError, UnsupportedFormatError, CorruptFileError, EmptyAreaError, OSMError
+    """
+    t0 = time.perf_counter()
+    report(progress, 0, 3, "reading OSM")
+    data = osm.read_osm(path, bbox=bbox)
+    report(progress, 1, 3, "building street graph")
+    if network == "all":
+        network = osm._has_highway
+    G = data.graph(network=network, retain_all=retain_all)
+    t_graph = time.perf_counter()
+    report(progress, 2, 3, "crossings")
+    extras = data.elements(node_filter=lambda t: _is_crossing_node(t) or _is_signal_node(t), way_filter=lambda t: _is_crossing_way(t) or _is_tram_way(t))
+    crossing_mask = [
+        (ty == "node" and _is_crossing_node(t)) or (ty == "way" and _is_crossing_way(t))
+        for ty, t in zip(extras["osm_type"], extras["tags"], strict=True)
+    ]
+    signal_mask = [ty == "node" and _is_signal_node(t) for ty, t in zip(extras["osm_type"], extras["tags"], strict=True)]
+    tram_mask = [ty == "way" and _is_tram_way(t) for ty, t in zip(extras["osm_type"], extras["tags"], strict=True)]
+    crossings = _crossings_from_elements(extras[np.asarray(crossing_mask, dtype=bool)].reset_index(drop=True))
+    signals = extras[np.asarray(signal_mask, dtype=bool)]
+    trams = extras[np.asarray(tram_mask, dtype=bool)]
+    report(progress, 3, 3, "crossings")
+    model = road_model_from_graph(
+        G,
+        crossings=crossings,
+        signals=signals,
+        tram_lines=trams,
+        tolerance_m=tolerance_m,
+        main_road_classes=main_road_classes,
+        min_block_area_m2=min_block_area_m2,
+        progress=progress,
+    )
+    osm_stats = {f"osm_{k}": v for k, v in data.stats.items()}
+    model.stats.update(osm_stats)
+    model.stats["network"] = getattr(network, "__name__", str(network))
+    model.stats["tram_roads"] = int(model.roads["tram"].sum())
+    model.stats["seconds_read_and_graph"] = round(t_graph - t0, 3)
+    model.stats["seconds_total"] = round(time.perf_counter() - t0, 3)
+    return model
+
+
+def _empty_like(columns: Sequence[str], crs: Any) -> gpd.GeoDataFrame:  # pragma: no cover - helper
+    return gpd.GeoDataFrame(pd.DataFrame({c: [] for c in columns}), geometry=[], crs=crs)
+
+
+def export_road_model(
+    model: RoadModel,
+    path: str | os.PathLike[str],
+    *,
+    crs: Any = "EPSG:4326",
+    overwrite: bool = False,
+    run_info: Mapping[str, Any] | None = None,
+) -> Any:
+    """Write the model's layers (``roads``, ``intersections``, ``blocks``, ``osm_crossings``) to a GeoPackage.
+
+    Parameters
+    ----------
+    model
+        The road model.
+    path
+        Output ``.gpkg`` (written atomically by :func:`zebra_gis.export.gpkg.write_geopackage`).
+    crs
+        Output CRS: ``"EPSG:4326"`` (default; layers are reprojected from the model's metric
+        CRS, which the run info records), ``None``/``"model"``/``"utm"`` to keep the model CRS, or
+        any pyproj CRS input.
+    overwrite
+        Replace an existing file.
+    run_info
+        Extra run-info entries (merged over the model's stats).
+
+    Returns
+    -------
+    pathlib.Path
+    """
+    from zebra_gis.export.gpkg import collect_run_info, write_geopackage
+
+    if crs is None or (isinstance(crs, str) and crs.lower() in ("model", "utm", "metric")):
+        out_crs = model.crs
+    else:
+        try:
+            out_crs = pyproj.CRS.from_user_input(crs)
+        except pyproj.exceptions.CRSError:
+            raise CRSError(f"unknown output CRS {crs!r}; use e.g. EPSG:4326, EPSG:2180 or 'utm'") from None
+    layers = {name: gdf.to_crs(out_crs) for name, gdf in model.layers().items()}
+    types = {}
+    cr = layers["osm_crossings"]
+    if len(cr) and cr.geom_type.nunique() > 1:
+        types["osm_crossings"] = "Unknown"  # Points (nodes) and LineStrings (ways) together
+    info = collect_run_info(**{f"road_model.{k}": v for k, v in model.stats.items()})
+    info["output_crs"] = out_crs.to_string()
+    info["model_crs"] = model.crs.to_string()
+    if run_info:
+        info.update(run_info)
+    if out_crs != model.crs:
+        log.info("writing layers reprojected from %s to %s", model.crs.name, out_crs.name)
+    return write_geopackage(path, layers, run_info=info, overwrite=overwrite, geometry_types=types)

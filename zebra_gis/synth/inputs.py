@@ -1,0 +1,425 @@
+"""Vector inputs of the renderer: roads, crossings and context features in one metric CRS.
+
+:func:`scene_inputs` accepts a road model (anything with ``.roads``, ``.intersections``,
+``.blocks``, ``.osm_crossings`` and ``.crs``, as made by :func:`zebra_gis.roads.road_model_from_file`)
+or a path to an OSM file. Context layers (buildings, trees, parks, tram lines, parking) come from
+:func:`zebra_gis.osm.features_from_file`. When those modules are not importable, a small pyosmium
+reader in this module is used instead (same columns).
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import geopandas as gpd
+import numpy as np
+import pandas as pd
+import shapely
+from pyproj import CRS, Transformer
+from shapely.geometry import LineString, Point, Polygon, box
+
+from zebra_gis.errors import (
+    CRSError,
+    EmptyAreaError,
+    InputFileNotFoundError,
+    OSMError,
+    UnsupportedFormatError,
+)
+
+__all__ = ["SceneInputs", "scene_inputs", "DRIVABLE"]
+
+log = logging.getLogger(__name__)
+
+#: highway values drawn as carriageways (with their default widths in metres).
+DRIVABLE = {
+    "motorway": 11.0, "trunk": 10.5, "primary": 10.0, "secondary": 9.0, "tertiary": 8.0,
+    "motorway_link": 6.0, "trunk_link": 6.0, "primary_link": 6.0, "secondary_link": 6.0,
+    "tertiary_link": 6.0, "unclassified": 6.5, "residential": 6.5, "living_street": 5.0,
+    "service": 4.5, "busway": 6.5, "road": 6.0,
+}
+#: highway values drawn as paved paths (pavement colour).
+PATHS = {"footway": 2.5, "pedestrian": 6.0, "path": 2.0, "cycleway": 2.2, "steps": 2.0}
+
+_FEATURE_TAGS = {
+    "buildings": {"building": True},
+    "green": {"natural": ["tree", "wood", "scrub"], "leisure": ["park", "garden"],
+              "landuse": ["grass", "forest"]},
+    "tram": {"railway": ["tram", "rail", "light_rail"]},
+    "parking": {"amenity": "parking"},
+}
+
+
+@dataclass
+class SceneInputs:
+    """Everything the scene builder reads, in one projected metric CRS.
+
+    Attributes
+    ----------
+    crs : pyproj.CRS
+    extent : tuple of float
+        ``(minx, miny, maxx, maxy)`` of the area to render, in ``crs``.
+    roads : GeoDataFrame
+        LineStrings with ``highway`` and ``width_m`` (carriageway width, metres), ``lanes``,
+        ``oneway``, ``tram`` (bool).
+    intersections : GeoDataFrame
+        Points where three or more road ends meet.
+    blocks : GeoDataFrame
+        Polygons between the roads.
+    crossings : GeoDataFrame
+        OSM crossings: Points (nodes) and LineStrings (crossing ways) with ``osm_id``, ``zebra``.
+    buildings, green, tram, parking : GeoDataFrame
+        Context layers (may be empty).
+    """
+
+    crs: CRS
+    extent: tuple[float, float, float, float]
+    roads: gpd.GeoDataFrame
+    intersections: gpd.GeoDataFrame
+    blocks: gpd.GeoDataFrame
+    crossings: gpd.GeoDataFrame
+    buildings: gpd.GeoDataFrame
+    green: gpd.GeoDataFrame
+    tram: gpd.GeoDataFrame
+    parking: gpd.GeoDataFrame
+    source: str = ""
+    notes: list[str] = field(default_factory=list)
+
+
+def _empty(crs: CRS, **cols: Any) -> gpd.GeoDataFrame:
+    return gpd.GeoDataFrame({k: pd.Series(dtype=v) for k, v in cols.items()},
+                            geometry=gpd.GeoSeries([], crs=crs), crs=crs)
+
+
+def _col(df: pd.DataFrame, name: str, default: Any) -> pd.Series:
+    if name in df.columns:
+        return df[name]
+    return pd.Series([default] * len(df), index=df.index)
+
+
+def _num(v: Any, default: float) -> float:
+    try:
+        if v is None or (isinstance(v, float) and np.isnan(v)):
+            return default
+        if isinstance(v, (list, tuple)):
+            v = v[0]
+        return float(str(v).split(";")[0].split()[0])
+    except (TypeError, ValueError, IndexError):
+        return default
+
+
+def _first(v: Any) -> Any:
+    return v[0] if isinstance(v, (list, tuple)) and v else v
+
+
+def _normalise_roads(roads: gpd.GeoDataFrame, crs: CRS) -> gpd.GeoDataFrame:
+    roads = roads[roads.geometry.notna() & ~roads.geometry.is_empty].copy()
+    roads = roads.explode(index_parts=False, ignore_index=True)
+    roads = roads[roads.geom_type == "LineString"]
+    hw = _col(roads, "highway", "residential").map(lambda v: str(_first(v)))
+    width = _col(roads, "width_m", np.nan)
+    lanes = _col(roads, "lanes", np.nan)
+    defaults = hw.map(lambda h: DRIVABLE.get(h, PATHS.get(h, 5.0)))
+    w = [_num(a, d) for a, d in zip(width, defaults, strict=True)]
+    lanes_n = [int(max(1, round(_num(v, 0)))) if _num(v, 0) > 0 else 0 for v in lanes]
+    oneway = [str(_first(v)).lower() in ("true", "yes", "1", "-1") for v in _col(roads, "oneway", False)]
+    tram = [bool(v) if not isinstance(v, float) or not np.isnan(v) else False
+            for v in _col(roads, "tram", False)]
+    names = [("" if v is None or (isinstance(v, float) and np.isnan(v)) else str(_first(v)))
+             for v in _col(roads, "name", "")]
+    out = gpd.GeoDataFrame(
+        {"highway": hw.to_numpy(), "width_m": np.clip(np.asarray(w, float), 1.5, 40.0),
+         "lanes": lanes_n, "oneway": oneway, "tram": tram, "name": names},
+        geometry=roads.geometry.to_numpy(), crs=crs,
+    )
+    return out.reset_index(drop=True)
+
+
+def _normalise_crossings(cr: gpd.GeoDataFrame | None, crs: CRS) -> gpd.GeoDataFrame:
+    if cr is None or len(cr) == 0:
+        return _empty(crs, osm_id="int64", zebra="bool", crossing="object")
+    cr = cr[cr.geometry.notna()].copy()
+    zebra = _col(cr, "zebra", None)
+    crossing = _col(cr, "crossing", None).map(lambda v: None if v is None else str(_first(v)))
+    markings = _col(cr, "crossing_markings", None)
+    if "crossing:markings" in cr.columns and "crossing_markings" not in cr.columns:
+        markings = cr["crossing:markings"]
+    ref = _col(cr, "crossing_ref", None)
+    painted = []
+    for z, c, m, r in zip(zebra, crossing, markings, ref, strict=True):
+        if isinstance(z, (bool, np.bool_)) and z:
+            painted.append(True)
+            continue
+        m = None if m is None or (isinstance(m, float) and np.isnan(m)) else str(m)
+        c = None if c is None or c == "nan" else c
+        if m is not None:
+            painted.append(m not in ("no", "none", "surface", "unmarked"))
+        elif str(r) == "zebra":
+            painted.append(True)
+        else:
+            painted.append(c in ("zebra", "marked", "uncontrolled", "traffic_signals"))
+    osm_id = [int(_num(v, -1)) for v in _col(cr, "osm_id", -1)]
+    return gpd.GeoDataFrame({"osm_id": osm_id, "zebra": painted, "crossing": crossing.to_numpy()},
+                            geometry=cr.geometry.to_numpy(), crs=crs)
+
+
+def _intersections_from_roads(roads: gpd.GeoDataFrame) -> gpd.GeoDataFrame:
+    ends: dict[tuple[float, float], int] = {}
+    for g in roads.geometry:
+        c = np.asarray(g.coords)
+        for p in (c[0], c[-1]):
+            k = (round(float(p[0]), 1), round(float(p[1]), 1))
+            ends[k] = ends.get(k, 0) + 1
+    pts = [Point(k) for k, n in ends.items() if n >= 3]
+    return gpd.GeoDataFrame({"degree": [ends[(p.x, p.y)] for p in pts]}, geometry=pts, crs=roads.crs)
+
+
+def _blocks_from_roads(roads: gpd.GeoDataFrame, extent) -> gpd.GeoDataFrame:
+    lines = list(roads.geometry) + [box(*extent).exterior]
+    merged = shapely.union_all(lines)
+    polys = [p for p in shapely.get_parts(shapely.polygonize(shapely.get_parts(merged))) if p.area > 50]
+    return gpd.GeoDataFrame({"block_id": np.arange(len(polys))}, geometry=polys, crs=roads.crs)
+
+
+def _to_crs(gdf: gpd.GeoDataFrame | None, crs: CRS) -> gpd.GeoDataFrame:
+    if gdf is None or len(gdf) == 0:
+        return _empty(crs)
+    if gdf.crs is None:
+        raise CRSError("a feature layer has no CRS; set it (EPSG:4326 for OSM) and retry")
+    return gdf.to_crs(crs)
+
+
+def scene_inputs(
+    source: Any,
+    *,
+    bbox: tuple[float, float, float, float] | None = None,
+    features: dict[str, gpd.GeoDataFrame] | None = None,
+) -> SceneInputs:
+    """Collect renderer inputs from a road model or an OSM file.
+
+    Parameters
+    ----------
+    source : road model, SceneInputs or path
+        A road model (``.roads``, ``.intersections``, ``.blocks``, ``.osm_crossings``, ``.crs``)
+        or a path to ``.osm``, ``.osm.bz2``, ``.osm.pbf``.
+    bbox : tuple of float, optional
+        ``(W, S, E, N)`` in degrees; limits the rendered extent.
+    features : dict, optional
+        Context layers ``{"buildings", "green", "tram", "parking"}`` (any CRS). Read from the OSM
+        file when ``source`` is a path and this is not given.
+
+    Returns
+    -------
+    SceneInputs
+    """
+    if isinstance(source, SceneInputs):
+        return source
+    path = None
+    if isinstance(source, (str, os.PathLike)):
+        path = Path(source)
+        if not path.exists():
+            raise InputFileNotFoundError(f"OSM file not found: {path}; check the path")
+        name = path.name.lower()
+        if not name.endswith((".osm", ".osm.bz2", ".osm.pbf", ".pbf", ".xml", ".osm.gz")):
+            raise UnsupportedFormatError(
+                f"{path.name} is not an OSM file; give a .osm, .osm.bz2 or .osm.pbf extract")
+        model = _road_model(path, bbox)
+        if features is None:
+            features = _features(path, bbox)
+    else:
+        model = source
+    for attr in ("roads", "crs"):
+        if not hasattr(model, attr):
+            raise OSMError(f"road model lacks .{attr}; pass a RoadModel or an OSM file path")
+    crs = CRS.from_user_input(model.crs)
+    if not crs.is_projected:
+        raise CRSError(f"road model CRS {crs.to_string()} is not projected; use a metric UTM CRS")
+    roads = _normalise_roads(model.roads.to_crs(crs), crs)
+    if len(roads) == 0:
+        raise EmptyAreaError("no roads in the area; choose a bbox inside the OSM extract")
+    if bbox is not None:
+        tr = Transformer.from_crs(4326, crs, always_xy=True)
+        w, s, e, n = bbox
+        xs, ys = tr.transform([w, e, e, w], [s, s, n, n])
+        extent = (min(xs), min(ys), max(xs), max(ys))
+    else:
+        extent = tuple(float(v) for v in roads.total_bounds)
+    ext_poly = box(*extent)
+    keep = roads.intersects(ext_poly.buffer(60))
+    roads = roads[keep].reset_index(drop=True)
+    if len(roads) == 0:
+        raise EmptyAreaError("the bbox holds no roads; check W,S,E,N order and that it overlaps the data")
+    inter = getattr(model, "intersections", None)
+    inter = _to_crs(inter, crs) if inter is not None and len(inter) else _intersections_from_roads(roads)
+    inter = inter[inter.geom_type == "Point"]
+    blocks = getattr(model, "blocks", None)
+    blocks = _to_crs(blocks, crs) if blocks is not None and len(blocks) else _blocks_from_roads(roads, extent)
+    blocks = blocks[blocks.geom_type.isin(["Polygon", "MultiPolygon"])]
+    crossings = _normalise_crossings(
+        _to_crs(getattr(model, "osm_crossings", None), crs) if getattr(model, "osm_crossings", None)
+        is not None else None, crs)
+    features = features or {}
+    layers = {}
+    for key in ("buildings", "green", "tram", "parking"):
+        layers[key] = _to_crs(features.get(key), crs)
+        g = layers[key]
+        if len(g):
+            layers[key] = g[g.intersects(ext_poly.buffer(80))].reset_index(drop=True)
+    return SceneInputs(
+        crs=crs, extent=extent, roads=roads,
+        intersections=inter[inter.intersects(ext_poly.buffer(60))].reset_index(drop=True),
+        blocks=blocks[blocks.intersects(ext_poly.buffer(60))].reset_index(drop=True),
+        crossings=crossings[crossings.intersects(ext_poly.buffer(20))].reset_index(drop=True),
+        source=str(path or getattr(model, "source", "")), **layers,
+    )
+
+
+# ------------------------------------------------------------------ OSM readers
+
+
+def _road_model(path: Path, bbox):
+    try:
+        from zebra_gis.roads import road_model_from_file  # type: ignore[attr-defined]
+    except ImportError:
+        log.info("zebra_gis.roads not available; reading %s with the built-in pyosmium reader", path)
+        return _fallback_model(path, bbox)
+    return road_model_from_file(path, bbox=bbox)
+
+
+def _features(path: Path, bbox) -> dict[str, gpd.GeoDataFrame]:
+    try:
+        from zebra_gis.osm import features_from_file  # type: ignore[attr-defined]
+    except ImportError:
+        return _fallback_features(path, bbox)
+    out = {}
+    for key, tags in _FEATURE_TAGS.items():
+        try:
+            out[key] = features_from_file(path, tags, bbox=bbox)
+        except EmptyAreaError:
+            out[key] = None
+    return out
+
+
+_CACHE: dict[tuple[str, float], dict] = {}
+
+
+def _read_osm(path: Path) -> dict:
+    """Read what the renderer needs from an OSM file with pyosmium (clipped files tolerated)."""
+    key = (str(path.resolve()), path.stat().st_mtime)
+    if key in _CACHE:
+        return _CACHE[key]
+    import osmium
+
+    data: dict[str, list] = {"roads": [], "crossings": [], "buildings": [], "green": [],
+                             "tram": [], "parking": []}
+
+    def coords(w):
+        out = []
+        for n in w.nodes:
+            try:
+                out.append((n.lon, n.lat))
+            except osmium.InvalidLocationError:
+                continue
+        return out
+
+    class H(osmium.SimpleHandler):
+        def node(self, n):
+            t = n.tags
+            if t.get("highway") == "crossing" or ("crossing" in t and t.get("highway") != "traffic_signals"
+                                                  and t.get("railway") is None):
+                data["crossings"].append({
+                    "osm_id": n.id, "osm_type": "node", "crossing": t.get("crossing"),
+                    "crossing_markings": t.get("crossing:markings"),
+                    "crossing_ref": t.get("crossing_ref"),
+                    "geometry": Point(n.location.lon, n.location.lat)})
+            elif t.get("natural") == "tree":
+                data["green"].append({"natural": "tree", "geometry": Point(n.location.lon, n.location.lat)})
+
+        def way(self, w):
+            t = w.tags
+            c = coords(w)
+            if len(c) < 2:
+                return
+            closed = len(c) >= 4 and c[0] == c[-1]
+            hw = t.get("highway")
+            if hw in DRIVABLE or hw in PATHS:
+                if hw in ("footway", "path", "cycleway") and t.get("footway") == "crossing" or \
+                        t.get("crossing") is not None and hw in PATHS:
+                    data["crossings"].append({
+                        "osm_id": w.id, "osm_type": "way", "crossing": t.get("crossing"),
+                        "crossing_markings": t.get("crossing:markings"),
+                        "crossing_ref": t.get("crossing_ref"), "geometry": LineString(c)})
+                    return
+                if t.get("area") == "yes":
+                    return
+                data["roads"].append({"highway": hw, "lanes": t.get("lanes"), "width": t.get("width"),
+                                      "oneway": t.get("oneway"), "name": t.get("name"),
+                                      "tram": t.get("railway") == "tram", "geometry": LineString(c)})
+            if t.get("railway") in ("tram", "rail", "light_rail") and not closed:
+                data["tram"].append({"railway": t.get("railway"), "geometry": LineString(c)})
+            if closed:
+                try:
+                    poly = Polygon(c)
+                except ValueError:
+                    return
+                if not poly.is_valid:
+                    poly = poly.buffer(0)
+                if "building" in t:
+                    data["buildings"].append({"building": t.get("building"), "height": t.get("height"),
+                                              "building:levels": t.get("building:levels"),
+                                              "geometry": poly})
+                elif t.get("amenity") == "parking":
+                    data["parking"].append({"amenity": "parking", "geometry": poly})
+                elif (t.get("leisure") in ("park", "garden") or t.get("landuse") in ("grass", "forest")
+                      or t.get("natural") in ("wood", "scrub")):
+                    data["green"].append({"natural": t.get("natural"), "leisure": t.get("leisure"),
+                                          "landuse": t.get("landuse"), "geometry": poly})
+
+    try:
+        H().apply_file(str(path), locations=True)
+    except RuntimeError as exc:
+        raise OSMError(f"could not read {path.name}: {exc}; check the file is a valid OSM extract") from None
+    _CACHE.clear()
+    _CACHE[key] = data
+    return data
+
+
+class _Model:
+    def __init__(self, **kw):
+        self.__dict__.update(kw)
+
+
+def _fallback_model(path: Path, bbox):
+    data = _read_osm(path)
+    if not data["roads"]:
+        raise OSMError(f"{path.name} holds no highway ways; give an extract with roads")
+    roads = gpd.GeoDataFrame(data["roads"], geometry="geometry", crs=4326)
+    if bbox is not None:
+        roads = roads[roads.intersects(box(*bbox).buffer(0.001))]
+        if len(roads) == 0:
+            raise EmptyAreaError("the bbox holds no roads; check W,S,E,N order and that it overlaps the data")
+    c = roads.union_all().centroid
+    from zebra_gis.geo import utm_crs_for
+
+    crs = utm_crs_for(c.x, c.y)
+    roads = roads.to_crs(crs)
+    roads["width_m"] = [
+        _num(w, np.nan) if _num(w, np.nan) == _num(w, np.nan) else
+        (max(DRIVABLE.get(h, 5.0), 3.0 * _num(ln, 0)) if h in DRIVABLE else PATHS.get(h, 2.0))
+        for w, h, ln in zip(roads["width"], roads["highway"], roads["lanes"], strict=True)]
+    cr = gpd.GeoDataFrame(data["crossings"], geometry="geometry", crs=4326) if data["crossings"] \
+        else _empty(4326, osm_id="int64")
+    return _Model(roads=roads, intersections=None, blocks=None, osm_crossings=cr.to_crs(crs), crs=crs,
+                  source=str(path))
+
+
+def _fallback_features(path: Path, bbox) -> dict[str, gpd.GeoDataFrame]:
+    data = _read_osm(path)
+    out = {}
+    for key in ("buildings", "green", "tram", "parking"):
+        rows = data[key]
+        out[key] = gpd.GeoDataFrame(rows, geometry="geometry", crs=4326) if rows else None
+    return out

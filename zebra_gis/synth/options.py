@@ -1,0 +1,117 @@
+"""Options of the synthetic orthophoto renderer (:class:`SynthOptions`)."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field, fields, replace
+
+__all__ = ["SynthOptions", "DEGRADATION_FLAGS"]
+
+#: Boolean fields of :class:`SynthOptions` that switch one degradation on/off (CLI ``--no-<flag>``).
+DEGRADATION_FLAGS = (
+    "wear",
+    "shadows",
+    "trees",
+    "vehicles",
+    "patches",
+    "color_cast",
+    "blur",
+    "noise",
+    "jpeg",
+)
+
+
+@dataclass(frozen=True)
+class SynthOptions:
+    """What to draw and which degradations to apply; every random draw is seeded by the scene seed.
+
+    Shares are probabilities in ``[0, 1]`` (per crossing, per arm, per road ...).
+
+    Parameters
+    ----------
+    arm_crossings : float
+        Share of intersection arms without an OSM crossing that get a zebra anyway.
+    diagonal_share : float
+        Share of crossings (without a skew given by an OSM crossing way) drawn skewed.
+    max_skew_deg : float
+        Largest skew (degrees) between the walking direction and the road normal.
+    stripe_width_m, gap_m, stripe_length_m : tuple of float
+        Uniform ranges of the zebra geometry.
+    wear : bool
+        Worn / faded paint (wheel tracks and patchy wear); ``wear_share`` of crossings are worn.
+    shadows : bool
+        Shadows cast by buildings, trees, railings and vehicles (sun given by ``sun_*``).
+    trees : bool
+        Tree canopies (OSM trees, street trees, and ``tree_on_crossing_share`` over crossings).
+    vehicles : bool
+        Parked and moving vehicles with shadows; ``vehicle_on_crossing_share`` stand on crossings.
+    patches : bool
+        Asphalt repair patches and cracks (some painted over crossings).
+    color_cast, blur, noise, jpeg : bool
+        Global camera degradations.
+    negatives : bool
+        Hard negatives (stop lines, parking bays, hatched areas, bicycle crossings, tram tracks,
+        railway sleepers, railing shadows, striped roofs). Dashed lane lines are always drawn.
+    sun_azimuth_deg, sun_elevation_deg : float or None
+        Fixed sun position, or ``None`` to draw it from the seed (azimuth 110–250°, elevation 25–60°).
+    supersample : int
+        Supersampling factor of the anti-aliased rasteriser for markings (≥ 2).
+    """
+
+    arm_crossings: float = 0.35
+    diagonal_share: float = 0.15
+    max_skew_deg: float = 35.0
+    stripe_width_m: tuple[float, float] = (0.4, 0.6)
+    gap_m: tuple[float, float] = (0.4, 0.8)
+    stripe_length_m: tuple[float, float] = (2.5, 6.0)
+    wear: bool = True
+    wear_share: float = 0.45
+    shadows: bool = True
+    trees: bool = True
+    tree_on_crossing_share: float = 0.12
+    vehicles: bool = True
+    vehicle_on_crossing_share: float = 0.2
+    patches: bool = True
+    patch_on_crossing_share: float = 0.1
+    color_cast: bool = True
+    blur: bool = True
+    noise: bool = True
+    jpeg: bool = True
+    negatives: bool = True
+    bicycle_crossing_share: float = 0.2
+    sun_azimuth_deg: float | None = None
+    sun_elevation_deg: float | None = None
+    supersample: int = 4
+    extra: dict = field(default_factory=dict, compare=False, hash=False)
+
+    def __post_init__(self) -> None:
+        for name in ("arm_crossings", "diagonal_share", "wear_share", "tree_on_crossing_share",
+                     "vehicle_on_crossing_share", "patch_on_crossing_share", "bicycle_crossing_share"):
+            v = getattr(self, name)
+            if not 0.0 <= float(v) <= 1.0:
+                raise ValueError(f"SynthOptions.{name} must be a share in [0, 1], got {v}")
+        if not 0.0 <= self.max_skew_deg <= 60.0:
+            raise ValueError(f"SynthOptions.max_skew_deg must be in [0, 60], got {self.max_skew_deg}")
+        if int(self.supersample) < 1 or int(self.supersample) > 8:
+            raise ValueError(f"SynthOptions.supersample must be 1..8, got {self.supersample}")
+        for name in ("stripe_width_m", "gap_m", "stripe_length_m"):
+            lo, hi = getattr(self, name)
+            if not 0 < lo <= hi:
+                raise ValueError(f"SynthOptions.{name} must be (low, high) with 0 < low <= high")
+
+    def without(self, *flags: str) -> SynthOptions:
+        """Return a copy with the named boolean options switched off."""
+        names = {f.name for f in fields(self)}
+        for f in flags:
+            if f not in names:
+                raise ValueError(f"unknown SynthOptions field {f!r}")
+        return replace(self, **{f: False for f in flags})
+
+    def clean(self) -> SynthOptions:
+        """A copy with every degradation off (for label-alignment checks)."""
+        return self.without(*DEGRADATION_FLAGS)
+
+    def to_dict(self) -> dict:
+        """Plain-dict form (for metadata)."""
+        d = asdict(self)
+        d.pop("extra", None)
+        return d

@@ -1,0 +1,298 @@
+"""Verification of detected crossings.
+
+Two independent checks, as in the paper (§3.2):
+
+* :func:`verify_location` — the paper's *location-wise* algorithm (Algorithm 1): a real crossing
+  lies on a street, and within one road width of at least two distinct city blocks (the kerbs it
+  connects). Blocks come from :func:`zebra_gis.blocks.blocks_from_roads`. We add an explicit
+  on-street test (the footprint centre lies on the carriageway) and, when the crossing's walking
+  bearing is known, pick the block on each side of the street (``block_a`` / ``block_b``), which
+  is what the block-to-block links are drawn from.
+* :func:`classifier_decision` — thresholding the classifier probability (``cls_score``).
+
+:func:`decide` combines both into ``verified`` and ``status``.
+
+Everything runs in the blocks' metric CRS with shapely 2 spatial indexes (STRtree via geopandas).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import warnings
+
+import geopandas as gpd
+import numpy as np
+import pandas as pd
+import pyproj
+import shapely
+from shapely.geometry import Point
+
+from zebra_gis.errors import CRSError, EmptyAreaError
+
+log = logging.getLogger(__name__)
+
+__all__ = [
+    "verify_location",
+    "classifier_decision",
+    "decide",
+    "STATUS_VALUES",
+    "direction_vector",
+]
+
+#: The values of the ``status`` column written by :func:`decide`.
+STATUS_VALUES = ("verified", "rejected_location", "rejected_classifier", "rejected_both")
+
+
+def _as_metric(gdf: gpd.GeoDataFrame, crs: pyproj.CRS, name: str) -> gpd.GeoDataFrame:
+    """Return ``gdf`` in ``crs``, warning (never silently) when a reprojection happens."""
+    if gdf.crs is None:
+        raise CRSError(
+            f"{name} has no CRS; set one first (e.g. gdf.set_crs('EPSG:4326')) so it can be "
+            "compared with the city blocks"
+        )
+    if pyproj.CRS.from_user_input(gdf.crs) == crs:
+        return gdf
+    warnings.warn(
+        f"{name} is in {gdf.crs.to_string()} but the blocks are in {crs.to_string()}; "
+        f"reprojecting {name} to {crs.to_string()} (pass it in that CRS to avoid this)",
+        stacklevel=3,
+    )
+    return gdf.to_crs(crs)
+
+
+def direction_vector(x: float, y: float, bearing_deg: float, crs: pyproj.CRS) -> tuple[float, float]:
+    """Unit vector in the grid of ``crs`` pointing along a true-north ``bearing_deg`` at (x, y).
+
+    Accounts for grid convergence (UTM grid north is not true north away from the central
+    meridian) by stepping 1 m along the geodesic and projecting back.
+    """
+    to_ll = pyproj.Transformer.from_crs(crs, 4326, always_xy=True)
+    to_xy = pyproj.Transformer.from_crs(4326, crs, always_xy=True)
+    lon, lat = to_ll.transform(x, y)
+    lon2, lat2, _ = pyproj.Geod(ellps="WGS84").fwd(lon, lat, bearing_deg, 1.0)
+    x2, y2 = to_xy.transform(lon2, lat2)
+    dx, dy = x2 - x, y2 - y
+    n = math.hypot(dx, dy)
+    return dx / n, dy / n
+
+
+def verify_location(
+    crossings: gpd.GeoDataFrame,
+    *,
+    blocks: gpd.GeoDataFrame,
+    roads: gpd.GeoDataFrame,
+    width_factor: float = 1.0,
+    min_radius_m: float = 4.0,
+    on_street_tolerance_m: float = 1.0,
+    min_blocks: int = 2,
+    bearing_column: str = "crossing_bearing_deg",
+) -> gpd.GeoDataFrame:
+    """Location-wise verification (the paper's Algorithm 1) of crossing detections.
+
+    For each crossing the nearest road edge gives the road width ``w`` (column ``width_m``). The
+    blocks within ``r = max(width_factor * w, min_radius_m)`` of the crossing's centre are
+    counted; the detection is location-valid when at least ``min_blocks`` distinct blocks are
+    that close **and** the centre lies on the carriageway (within ``w / 2 +
+    on_street_tolerance_m`` of the road centre line).
+
+    Parameters
+    ----------
+    crossings : geopandas.GeoDataFrame
+        Points or footprint polygons (the centroid is used). Any CRS: it is reprojected to the
+        blocks' CRS with a warning when it differs.
+    blocks : geopandas.GeoDataFrame
+        City blocks (polygons between kerbs) with a ``block_id`` column, in a metric CRS.
+    roads : geopandas.GeoDataFrame
+        Road centre lines with ``width_m`` (and ``edge_id``, ``bearing_deg`` when present), in
+        the blocks' CRS.
+    width_factor : float, keyword-only
+        Search radius as a multiple of the road width (the paper uses the road width: 1.0).
+    min_radius_m : float, keyword-only
+        Lower bound of the search radius, for very narrow or untagged streets.
+    on_street_tolerance_m : float, keyword-only
+        Slack added to half the road width in the on-street test (mapping offsets).
+    min_blocks : int, keyword-only
+        Distinct blocks required (2 in the paper).
+    bearing_column : str, keyword-only
+        Column with the walking bearing (degrees from true north). When present and finite,
+        ``block_a`` / ``block_b`` are the nearest blocks on either side along that direction.
+
+    Returns
+    -------
+    geopandas.GeoDataFrame
+        A copy of ``crossings`` (in its original CRS) with columns ``road_edge_id``,
+        ``road_width_m``, ``road_bearing_deg``, ``dist_to_road_m``, ``search_radius_m``,
+        ``n_blocks_near``, ``block_a``, ``block_b`` (``-1`` when none), ``on_street`` and
+        ``loc_valid``.
+    """
+    if blocks.crs is None or not pyproj.CRS.from_user_input(blocks.crs).is_projected:
+        raise CRSError(
+            "blocks must be in a projected metric CRS (e.g. the road model's UTM zone); "
+            "reproject them with blocks.to_crs(...)"
+        )
+    crs = pyproj.CRS.from_user_input(blocks.crs)
+    out = crossings.copy()
+    n = len(out)
+    cols = {
+        "road_edge_id": np.full(n, -1, dtype=np.int64),
+        "road_width_m": np.full(n, np.nan),
+        "road_bearing_deg": np.full(n, np.nan),
+        "dist_to_road_m": np.full(n, np.nan),
+        "search_radius_m": np.full(n, np.nan),
+        "n_blocks_near": np.zeros(n, dtype=np.int64),
+        "block_a": np.full(n, -1, dtype=np.int64),
+        "block_b": np.full(n, -1, dtype=np.int64),
+        "on_street": np.zeros(n, dtype=bool),
+        "loc_valid": np.zeros(n, dtype=bool),
+    }
+    if n == 0:
+        for k, v in cols.items():
+            out[k] = v
+        return out
+    if len(roads) == 0:
+        raise EmptyAreaError("no roads to verify against; load a road model covering the crossings")
+    roads_m = _as_metric(roads, crs, "roads")
+    pts = _as_metric(crossings, crs, "crossings").geometry.centroid
+    block_ids = (
+        blocks["block_id"].to_numpy() if "block_id" in blocks.columns else np.arange(len(blocks))
+    )
+    block_geoms = blocks.geometry.to_numpy()
+    widths = roads_m["width_m"].to_numpy(dtype=float) if "width_m" in roads_m else np.full(len(roads_m), 7.0)
+    edge_ids = roads_m["edge_id"].to_numpy() if "edge_id" in roads_m else np.arange(len(roads_m))
+    bearings = (
+        roads_m["bearing_deg"].to_numpy(dtype=float)
+        if "bearing_deg" in roads_m
+        else np.full(len(roads_m), np.nan)
+    )
+    # nearest road edge of each crossing
+    valid_pt = ~(pts.isna() | pts.is_empty).to_numpy()
+    nearest = np.full(n, -1, dtype=np.int64)
+    if valid_pt.any():
+        in_idx, tree_idx = roads_m.sindex.nearest(pts.values[valid_pt], return_all=False)
+        nearest[np.flatnonzero(valid_pt)[in_idx]] = tree_idx
+    walk = (
+        out[bearing_column].to_numpy(dtype=float)
+        if bearing_column in out.columns
+        else np.full(n, np.nan)
+    )
+    for i in range(n):
+        p: Point = pts.iloc[i]
+        j = nearest[i]
+        if p is None or p.is_empty or j < 0:
+            continue
+        w = float(widths[j]) if np.isfinite(widths[j]) else 7.0
+        d_road = float(shapely.distance(p, roads_m.geometry.iloc[j]))
+        radius = max(width_factor * w, min_radius_m)
+        cols["road_edge_id"][i] = int(edge_ids[j])
+        cols["road_width_m"][i] = w
+        cols["road_bearing_deg"][i] = bearings[j]
+        cols["dist_to_road_m"][i] = d_road
+        cols["search_radius_m"][i] = radius
+        cols["on_street"][i] = d_road <= w / 2.0 + on_street_tolerance_m
+        cand = blocks.sindex.query(p, predicate="dwithin", distance=radius)
+        if len(cand) == 0:
+            continue
+        # a crossing inside a block (car park, courtyard) is not between blocks
+        dists = shapely.distance(p, block_geoms[cand])
+        ids = block_ids[cand]
+        order = np.argsort(dists, kind="stable")
+        uniq: list[tuple[int, float, int]] = []
+        seen: set = set()
+        for k in order:
+            if ids[k] in seen:
+                continue
+            seen.add(ids[k])
+            uniq.append((int(ids[k]), float(dists[k]), int(cand[k])))
+        cols["n_blocks_near"][i] = len(uniq)
+        a, b = _pick_sides(p, uniq, block_geoms, walk[i], crs)
+        cols["block_a"][i] = a
+        cols["block_b"][i] = b
+    cols["loc_valid"] = (cols["n_blocks_near"] >= min_blocks) & cols["on_street"]
+    for k, v in cols.items():
+        out[k] = v
+    return out
+
+
+def _pick_sides(
+    p: Point,
+    uniq: list[tuple[int, float, int]],
+    block_geoms: np.ndarray,
+    walk_bearing: float,
+    crs: pyproj.CRS,
+) -> tuple[int, int]:
+    """Choose the block on each side of the street along the walking direction."""
+    if not uniq:
+        return -1, -1
+    if len(uniq) == 1:
+        return uniq[0][0], -1
+    if not np.isfinite(walk_bearing):
+        return uniq[0][0], uniq[1][0]
+    ux, uy = direction_vector(p.x, p.y, float(walk_bearing), crs)
+    best = {+1: (math.inf, -1), -1: (math.inf, -1)}
+    for bid, _dist, k in uniq:
+        near = shapely.shortest_line(p, block_geoms[k])
+        qx, qy = near.coords[-1]
+        along = (qx - p.x) * ux + (qy - p.y) * uy
+        across = abs(-(qx - p.x) * uy + (qy - p.y) * ux)
+        side = 1 if along >= 0 else -1
+        # prefer blocks straight ahead (small lateral offset), then near ones
+        cost = abs(along) + 2.0 * across
+        if cost < best[side][0]:
+            best[side] = (cost, bid)
+    a, b = best[1][1], best[-1][1]
+    if a < 0 or b < 0:
+        # all near blocks on one side: fall back to the two nearest
+        return uniq[0][0], uniq[1][0]
+    return a, b
+
+
+def classifier_decision(scores, *, threshold: float = 0.5) -> np.ndarray:
+    """``cls_valid``: classifier probability at or above ``threshold``."""
+    s = np.asarray(scores, dtype=float)
+    return np.nan_to_num(s, nan=0.0) >= threshold
+
+
+def decide(
+    crossings: pd.DataFrame,
+    *,
+    rule: str = "both",
+) -> pd.DataFrame:
+    """Add ``verified`` and ``status`` from ``loc_valid`` and ``cls_valid``.
+
+    Rules
+    -----
+    ``"both"`` (default)
+        verified = classifier accepts **and** location check passes (highest precision).
+    ``"classifier"``
+        verified = classifier accepts (location recorded but not required).
+    ``"location"``
+        verified = location check passes.
+    ``"either"``
+        verified = any of the two passes (highest recall).
+
+    ``status`` is always the combination of both checks, whatever the rule:
+    ``verified`` (both passed... or the rule accepted it), ``rejected_location``,
+    ``rejected_classifier`` or ``rejected_both``.
+    """
+    loc = crossings["loc_valid"].to_numpy(dtype=bool)
+    cls = crossings["cls_valid"].to_numpy(dtype=bool)
+    if rule == "both":
+        ver = loc & cls
+    elif rule == "classifier":
+        ver = cls
+    elif rule == "location":
+        ver = loc
+    elif rule == "either":
+        ver = loc | cls
+    else:
+        raise ValueError(f"unknown rule {rule!r}; use one of both, classifier, location, either")
+    status = np.where(
+        ver,
+        "verified",
+        np.where(~loc & ~cls, "rejected_both", np.where(~loc, "rejected_location", "rejected_classifier")),
+    )
+    out = crossings.copy()
+    out["verified"] = ver
+    out["status"] = status
+    return out
