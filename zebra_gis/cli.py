@@ -138,3 +138,73 @@ def roads_command(ctx: click.Context, osm_path: str, bbox, tolerance: float, out
         f"layers in {'the model CRS ' if out_crs.lower() in ('utm', 'model', 'metric') else ''}{out_crs if out_crs.lower() not in ('utm', 'model', 'metric') else model.crs.to_string()} "
         f"(model CRS {model.crs.name}); {time.perf_counter() - t0:.1f} s"
     )
+
+
+@main.command("detect")
+@click.option("--osm", "osm_path", required=True, type=click.Path(dir_okay=False), help="OSM file (.osm, .osm.bz2, .osm.pbf).")
+@click.option("--imagery", required=True, help="Georeferenced raster (GeoTIFF/COG) or an XYZ URL template ({z}/{x}/{y}).")
+@click.option("--bbox", callback=_parse_bbox, help="Limit to W,S,E,N (degrees).")
+@click.option("--mode", type=click.Choice(["intersections", "corridors"]), default="intersections", show_default=True,
+              help="intersections: a chip around each intersection (the paper); corridors: chips along every road.")
+@click.option("--crs", "out_crs", default="EPSG:4326", show_default=True, help="Output CRS; 'utm' keeps the metric CRS.")
+@click.option("--chip-size", type=float, default=None, help="Chip side in metres (72 intersections / 64 corridors).")
+@click.option("--score-threshold", type=float, default=None, help="Detector score threshold (model default).")
+@click.option("--cls-threshold", type=float, default=0.5, show_default=True, help="Classifier probability threshold.")
+@click.option("--rule", type=click.Choice(["both", "classifier", "location", "either"]), default="both", show_default=True,
+              help="How 'verified' follows from the classifier and the location check.")
+@click.option("--orientation", "orientation_method", type=click.Choice(["default", "linescan"]), default="default", show_default=True)
+@click.option("--threads", type=int, default=2, show_default=True, help="onnxruntime threads.")
+@click.option("--graphml", type=click.Path(dir_okay=False), default=None, help="Also write the pedestrian graph (GraphML).")
+@click.option("--out", required=True, type=click.Path(dir_okay=False), help="Output GeoPackage.")
+@click.option("--overwrite", is_flag=True, help="Replace OUT if it exists.")
+@click.pass_context
+@command_errors
+def detect_command(ctx, osm_path, imagery, bbox, mode, out_crs, chip_size, score_threshold, cls_threshold, rule,
+                   orientation_method, threads, graphml, out, overwrite) -> None:
+    """Detect, verify and orient zebra crossings; write the GeoPackage layers."""
+    from pathlib import Path
+
+    from zebra_gis.errors import OutputExistsError
+    from zebra_gis.pipeline import detect_crossings, write_result
+
+    if Path(out).exists() and not overwrite:
+        raise OutputExistsError(f"{out!r} exists; pass --overwrite or choose another --out")
+    res = detect_crossings(
+        osm=osm_path, imagery=imagery, mode=mode, bbox=bbox,
+        crs=None if out_crs.lower() in ("utm", "metric", "model") else out_crs,
+        chip_size_m=chip_size, score_threshold=score_threshold, cls_threshold=cls_threshold, rule=rule,
+        orientation_method=orientation_method, threads=threads, progress=ctx.obj["progress"],
+    )
+    write_result(res, out, overwrite=overwrite, graphml=graphml)
+    click.echo(f"{out}: {res.summary()}")
+
+
+@main.command("demo")
+@click.option("--out", default="demo.gpkg", show_default=True, type=click.Path(dir_okay=False), help="Output GeoPackage.")
+@click.option("--mode", type=click.Choice(["intersections", "corridors"]), default="corridors", show_default=True)
+@click.pass_context
+@command_errors
+def demo_command(ctx, out, mode) -> None:
+    """Run the whole pipeline on the embedded sample data and score it against its ground truth."""
+    from zebra_gis.demo import run_demo
+
+    summary = run_demo(out, mode=mode, progress=ctx.obj["progress"])
+    click.echo(summary)
+
+
+@main.command("export-osm")
+@click.argument("gpkg", type=click.Path(dir_okay=False))
+@click.option("--out", required=True, type=click.Path(dir_okay=False), help="JOSM review file (.osm).")
+@click.option("--osm", "osm_path", default=None, type=click.Path(dir_okay=False),
+              help="The OSM file the detection ran on (default: recorded in the GeoPackage).")
+@click.option("--overwrite", is_flag=True, help="Replace OUT if it exists.")
+@command_errors
+def export_osm_command(gpkg, out, osm_path, overwrite) -> None:
+    """Write verified crossings missing from OSM as a JOSM review file (never uploads)."""
+    from zebra_gis.export.osm import write_osm_review
+
+    s = write_osm_review(gpkg, out, osm=osm_path, overwrite=overwrite)
+    click.echo(
+        f"{out}: {s['nodes_new']} new crossing nodes in {s['ways_modified']} ways, {s['nodes_tagged']} existing "
+        f"nodes tagged, {s['skipped_far']} skipped (no road within reach); open it in JOSM to review"
+    )

@@ -82,11 +82,15 @@ def utm_crs_for(lon: float, lat: float) -> CRS:
     if lat > _UTM_NORTH_LIMIT:
         return CRS.from_epsg(32661)
     lon = ((lon + 180.0) % 360.0) - 180.0 if not (-180.0 <= lon <= 180.0) else lon
-    q = (lon + 180.0) / 6.0
-    zone = int(np.floor(q)) + 1
-    if q == np.floor(q) and lon > -180.0:  # on a boundary: the western zone comes first
-        zone -= 1
-    zone = min(max(zone, 1), 60)
+    # zone index k with exact comparisons against the (exactly representable) zone edges
+    k = int(np.floor((lon + 180.0) / 6.0))
+    while k > 0 and -180.0 + 6.0 * k > lon:
+        k -= 1
+    while -180.0 + 6.0 * (k + 1) <= lon:
+        k += 1
+    if lon == -180.0 + 6.0 * k and lon > -180.0:  # on an edge: the western zone comes first
+        k -= 1
+    zone = min(max(k + 1, 1), 60)
     return CRS.from_epsg((32600 if lat >= 0 else 32700) + zone)
 
 

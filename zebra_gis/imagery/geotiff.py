@@ -370,7 +370,7 @@ class GeoTiffSource:
             ) from None
         data = self._as_uint8(data)
         bands = np.stack([data[uniq.index(b)] for b in self._bands])
-        win_t = ds.window_transform(win) * Affine.scale(win.width / out_w, win.height / out_h)
+        win_t = ds.window_transform(win) @ Affine.scale(win.width / out_w, win.height / out_h)
 
         src_crs = ds.crs
         rasterio.warp.reproject(

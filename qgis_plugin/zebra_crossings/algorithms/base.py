@@ -1,0 +1,107 @@
+"""Shared plumbing of the algorithms: naming, help, the zebra_gis import check, error mapping."""
+
+import os
+
+from qgis.core import QgsProcessingAlgorithm, QgsProcessingParameterFile
+from qgis.PyQt.QtCore import QCoreApplication
+from qgis.PyQt.QtGui import QIcon
+
+from ..deps import require_zebra_gis
+from ..feedback import library_errors, progress_callback
+
+ICON_PATH = os.path.join(os.path.dirname(os.path.dirname(__file__)), "icon.svg")
+
+OSM_FILE_FILTER = (
+    "OpenStreetMap files (*.osm *.osm.bz2 *.osm.gz *.osm.pbf *.pbf *.OSM *.PBF);;All files (*.*)"
+)
+GPKG_FILE_FILTER = "GeoPackage (*.gpkg *.GPKG)"
+
+OSM_HELP = (
+    "OpenStreetMap extract of the area: .osm, .osm.bz2, .osm.gz or .osm.pbf (e.g. from "
+    "Geofabrik, the JOSM/Overpass export, or osmium extract). Clipped extracts are repaired. "
+    "OSM data © OpenStreetMap contributors (ODbL)."
+)
+BBOX_HELP = (
+    "Optional area of interest (any CRS; converted to WGS84). Only roads touching it are used. "
+    "Leave empty for the whole file."
+)
+
+
+class ZebraAlgorithm(QgsProcessingAlgorithm):
+    """Base class: subclasses set ``NAME``/``DISPLAY``/``HELP`` and implement :meth:`run`.
+
+    Algorithms are stateless: :meth:`processAlgorithm` reads parameters, makes one library call
+    and returns outputs. zebra_gis is imported only when an algorithm runs, so the provider
+    loads (and explains how to install the library) even when it is missing.
+    """
+
+    NAME = ""
+    DISPLAY = ""
+    HELP = ""
+
+    def tr(self, text):
+        return QCoreApplication.translate("ZebraCrossings", text)
+
+    def name(self):
+        return self.NAME
+
+    def displayName(self):  # noqa: N802 - QGIS API
+        return self.tr(self.DISPLAY)
+
+    def group(self):
+        return ""
+
+    def groupId(self):  # noqa: N802 - QGIS API
+        return ""
+
+    def shortHelpString(self):  # noqa: N802 - QGIS API
+        return self.tr(self.HELP)
+
+    def icon(self):
+        return QIcon(ICON_PATH)
+
+    def svgIconPath(self):  # noqa: N802 - QGIS API
+        return ICON_PATH
+
+    def createInstance(self):  # noqa: N802 - QGIS API
+        return type(self)()
+
+    # -- helpers -------------------------------------------------------------------------------
+
+    def add(self, parameter, help_text, *, advanced=False):
+        """Add ``parameter`` with its help text (tooltip / help panel)."""
+        parameter.setHelp(self.tr(help_text))
+        if advanced:
+            parameter.setFlags(parameter.flags() | parameter.FlagAdvanced)
+        self.addParameter(parameter)
+        return parameter
+
+    def add_osm_parameter(self, name="OSM", optional=False):
+        return self.add(
+            QgsProcessingParameterFile(
+                name,
+                self.tr("OpenStreetMap file"),
+                behavior=QgsProcessingParameterFile.File,
+                fileFilter=OSM_FILE_FILTER,
+                optional=optional,
+            ),
+            OSM_HELP,
+        )
+
+    # -- execution -----------------------------------------------------------------------------
+
+    def processAlgorithm(self, parameters, context, feedback):  # noqa: N802 - QGIS API
+        require_zebra_gis()
+        with library_errors():
+            return self.run(parameters, context, feedback, progress_callback(feedback))
+
+    def run(self, parameters, context, feedback, progress):
+        raise NotImplementedError
+
+    @staticmethod
+    def check_cancelled(feedback):
+        """Raise ``Cancelled`` (mapped to a processing error) when the user cancelled."""
+        if feedback is not None and feedback.isCanceled():
+            from zebra_gis.errors import Cancelled
+
+            raise Cancelled("cancelled before writing the output")

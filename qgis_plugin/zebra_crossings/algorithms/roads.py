@@ -1,0 +1,82 @@
+"""zebra_crossings:roads — intersections, city blocks and OSM crossings from an OSM file."""
+
+from qgis.core import (
+    QgsProcessingOutputMultipleLayers,
+    QgsProcessingOutputNumber,
+    QgsProcessingParameterExtent,
+    QgsProcessingParameterFileDestination,
+    QgsProcessingParameterNumber,
+)
+
+from ..qgis_io import extent_bbox_wgs84, load_on_completion
+from .base import BBOX_HELP, GPKG_FILE_FILTER, ZebraAlgorithm
+
+LAYERS = ("roads", "intersections", "blocks", "osm_crossings")
+
+
+class RoadModelAlgorithm(ZebraAlgorithm):
+    NAME = "roads"
+    DISPLAY = "Extract intersections and city blocks"
+    HELP = (
+        "Builds the road model of an OpenStreetMap extract: the drivable street network, its "
+        "intersections (nodes where three or more streets meet, with nearby nodes merged within "
+        "the tolerance), the city blocks (faces of the street network minus the carriageway) and "
+        "the crossings already mapped in OSM.<br><br>"
+        "Output: one GeoPackage with the layers <b>roads</b> (street segments with their "
+        "estimated width <i>width_m</i> and bearing), <b>intersections</b> (points with the "
+        "number of streets), <b>blocks</b> (polygons with <i>block_id</i>) and "
+        "<b>osm_crossings</b>, all in the local UTM zone, each loaded with its QGIS style.<br>"
+        "These layers are what 'Detect zebra crossings' uses to choose where to look and what "
+        "'Verify crossings against city blocks' checks detections against."
+    )
+
+    def initAlgorithm(self, config=None):  # noqa: N802 - QGIS API
+        self.add_osm_parameter("OSM")
+        self.add(QgsProcessingParameterExtent("BBOX", self.tr("Area of interest"), optional=True), BBOX_HELP)
+        self.add(
+            QgsProcessingParameterNumber(
+                "TOLERANCE",
+                self.tr("Intersection merge tolerance (m)"),
+                type=QgsProcessingParameterNumber.Double,
+                defaultValue=10.0,
+                minValue=0.0,
+                maxValue=100.0,
+            ),
+            "Street nodes closer than this (metres) are merged into one intersection, so that a "
+            "dual carriageway crossing gives one intersection rather than four.",
+        )
+        self.add(
+            QgsProcessingParameterFileDestination(
+                "OUTPUT", self.tr("Output GeoPackage"), fileFilter=GPKG_FILE_FILTER
+            ),
+            "GeoPackage to write (replaced if it exists) with the layers roads, intersections, "
+            "blocks and osm_crossings and a run_info table recording the inputs and versions.",
+        )
+        self.addOutput(QgsProcessingOutputMultipleLayers("OUTPUT_LAYERS", self.tr("Road model layers")))
+        for name in LAYERS:
+            self.addOutput(QgsProcessingOutputNumber(f"N_{name.upper()}", self.tr(f"Number of {name}")))
+
+    def run(self, parameters, context, feedback, progress):
+        from zebra_gis.export.gpkg import collect_run_info, write_geopackage
+        from zebra_gis.roads import road_model_from_file
+
+        osm_path = self.parameterAsFile(parameters, "OSM", context)
+        bbox = extent_bbox_wgs84(self, parameters, "BBOX", context)
+        tolerance = self.parameterAsDouble(parameters, "TOLERANCE", context)
+        output = self.parameterAsFileOutput(parameters, "OUTPUT", context)
+
+        model = road_model_from_file(osm_path, bbox=bbox, tolerance_m=tolerance, progress=progress)
+        layers = {name: getattr(model, name) for name in LAYERS}
+        self.check_cancelled(feedback)
+        feedback.pushInfo(
+            ", ".join(f"{len(gdf)} {name}" for name, gdf in layers.items()) + f" (CRS {model.crs.to_string()})"
+        )
+        run_info = collect_run_info(
+            tool="qgis:zebra_crossings:roads", osm=osm_path, bbox=bbox, tolerance_m=tolerance
+        )
+        write_geopackage(output, layers, run_info=run_info, overwrite=True)
+        uris = load_on_completion(context, output, list(LAYERS), "OUTPUT")
+        results = {"OUTPUT": output, "OUTPUT_LAYERS": uris}
+        for name, gdf in layers.items():
+            results[f"N_{name.upper()}"] = len(gdf)
+        return results

@@ -1,0 +1,108 @@
+"""Chip planning (intersections, corridors) and block-to-block links, in metres."""
+
+from __future__ import annotations
+
+import geopandas as gpd
+import networkx as nx
+import numpy as np
+import pytest
+import shapely
+from shapely.geometry import LineString, Point, box
+
+from zebra_gis.chips import corridor_chips, intersection_chips
+from zebra_gis.export.graph import write_graphml
+from zebra_gis.links import links_from_crossings, pedestrian_graph
+
+CRS = "EPSG:32631"
+X0, Y0 = 450_000.0, 5_411_000.0
+
+
+def test_intersection_chips_centred_and_sized():
+    inter = gpd.GeoDataFrame(
+        {"intersection_id": [3, 9]}, geometry=[Point(X0, Y0), Point(X0 + 100, Y0 + 50)], crs=CRS
+    )
+    ch = intersection_chips(inter, size_m=72.0)
+    assert list(ch.chip_id) == ["i3", "i9"]
+    for r, p in zip(ch.itertuples(), inter.geometry, strict=True):
+        minx, miny, maxx, maxy = r.geometry.bounds
+        assert maxx - minx == pytest.approx(72.0) and maxy - miny == pytest.approx(72.0)
+        assert r.geometry.centroid.distance(p) < 1e-9
+
+
+def test_corridor_chips_cover_every_crossing_wholly():
+    rng = np.random.default_rng(0)
+    roads = gpd.GeoDataFrame(
+        {"width_m": [10.0, 8.0, 6.0]},
+        geometry=[
+            LineString([(X0, Y0), (X0 + 400, Y0 + 30)]),
+            LineString([(X0 + 200, Y0 - 150), (X0 + 180, Y0 + 250)]),
+            LineString([(X0 - 50, Y0 + 200), (X0 + 300, Y0 + 320)]),
+        ],
+        crs=CRS,
+    )
+    size, overlap = 64.0, 16.0
+    ch = corridor_chips(roads, size_m=size, overlap_m=overlap)
+    assert len(ch) > 0
+    # every chip touches a carriageway
+    carriage = shapely.union_all(roads.buffer(roads.width_m / 2 + 2.0))
+    assert all(g.intersects(carriage) for g in ch.geometry)
+    # any 14 m crossing footprint centred on a road lies wholly inside at least one chip
+    cells = ch.geometry.to_numpy()
+    for _ in range(200):
+        line = roads.geometry.iloc[rng.integers(len(roads))]
+        p = line.interpolate(rng.uniform(0, line.length))
+        fp = p.buffer(7.0)
+        assert any(c.contains(fp) for c in cells)
+
+
+def test_corridor_chips_respect_area():
+    roads = gpd.GeoDataFrame({"width_m": [8.0]}, geometry=[LineString([(X0, Y0), (X0 + 1000, Y0)])], crs=CRS)
+    full = corridor_chips(roads, size_m=64, overlap_m=16)
+    part = corridor_chips(roads, size_m=64, overlap_m=16, area=box(X0, Y0 - 50, X0 + 200, Y0 + 50))
+    assert 0 < len(part) < len(full)
+    with pytest.raises(ValueError):
+        corridor_chips(roads, size_m=10, overlap_m=10)
+
+
+def _blocks():
+    return gpd.GeoDataFrame(
+        {"block_id": [1, 2], "area_m2": [1.0, 1.0]},
+        geometry=[box(X0 - 100, Y0 + 5, X0 + 100, Y0 + 80), box(X0 - 100, Y0 - 80, X0 + 100, Y0 - 5)],
+        crs=CRS,
+    )
+
+
+def test_link_goes_kerb_to_kerb_along_bearing():
+    cr = gpd.GeoDataFrame(
+        {"crossing_id": [1], "block_a": [1], "block_b": [2], "crossing_bearing_deg": [0.0]},
+        geometry=[Point(X0 + 10, Y0 + 1)],
+        crs=CRS,
+    )
+    links = links_from_crossings(cr, _blocks())
+    assert len(links) == 1
+    line = links.geometry.iloc[0]
+    (xa, ya), (xc, yc), (xb, yb) = line.coords[0], line.coords[1], line.coords[2]
+    assert (xc, yc) == pytest.approx((X0 + 10, Y0 + 1))
+    # walking due north (true north; UTM grid convergence near 2.3 E at this point is < 1 deg)
+    assert ya == pytest.approx(Y0 - 5, abs=1e-6) and yb == pytest.approx(Y0 + 5, abs=1e-6)
+    assert abs(xa - xc) < 0.1 and abs(xb - xc) < 0.1
+    assert links.length_m.iloc[0] == pytest.approx(10.0, abs=0.01)
+
+
+def test_diagonal_link_and_graph(tmp_path):
+    cr = gpd.GeoDataFrame(
+        {"crossing_id": [1, 2], "block_a": [1, 1], "block_b": [2, -1], "crossing_bearing_deg": [30.0, 0.0]},
+        geometry=[Point(X0, Y0), Point(X0 + 50, Y0)],
+        crs=CRS,
+    )
+    links = links_from_crossings(cr, _blocks())
+    assert len(links) == 1  # the second has only one block
+    # a 30-degree diagonal across a 10 m street is 10 / cos(30) long
+    assert links.length_m.iloc[0] == pytest.approx(10.0 / np.cos(np.radians(30)), rel=0.02)
+    G = pedestrian_graph(_blocks(), links)
+    assert G.number_of_nodes() == 2 and G.number_of_edges() == 1
+    p = write_graphml(G, tmp_path / "ped.graphml")
+    H = nx.read_graphml(p)
+    assert H.number_of_edges() == 1
+    e = next(iter(H.edges(data=True)))[2]
+    assert float(e["crossing_bearing_deg"]) == pytest.approx(30.0)

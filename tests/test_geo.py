@@ -1,0 +1,242 @@
+"""Tests of zebra_gis.geo: UTM choice, affine round trips, the paper's eq. 1–4, bearings."""
+
+from __future__ import annotations
+
+import math
+
+import geopandas as gpd
+import numpy as np
+import osmnx as ox
+import pytest
+import rasterio.transform
+import rasterio.warp
+from affine import Affine
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from pyproj import CRS, Geod, Proj
+from shapely.geometry import Point
+
+from zebra_gis import geo
+
+GEOD = Geod(ellps="WGS84")
+PARIS = (2.35, 48.85)
+POZNAN = (16.93, 52.41)
+
+
+# -- utm_crs_for ----------------------------------------------------------------------------------
+@settings(max_examples=40, deadline=None)
+@given(st.floats(-179.99, 179.99), st.floats(-79.9, 83.9))
+def test_utm_matches_geopandas_estimate(lon, lat):
+    gs = gpd.GeoSeries([Point(lon, lat)], crs=4326)
+    assert geo.utm_crs_for(lon, lat) == gs.estimate_utm_crs()
+
+
+@pytest.mark.parametrize(
+    ("lon", "lat", "epsg"),
+    [(2.35, 48.85, 32631), (6.0, 48.0, 32631), (6.0001, 48.0, 32632), (3.0, 0.0, 32631),
+     (3.0, -1e-4, 32731), (-180.0, 10.0, 32601), (180.0, 10.0, 32660), (24.94, 60.17, 32635),
+     (103.85, 1.29, 32648), (0.0, 85.0, 32661), (0.0, -81.0, 32761)],
+)
+def test_utm_zone_edges(lon, lat, epsg):
+    assert geo.utm_crs_for(lon, lat).to_epsg() == epsg
+
+
+@pytest.mark.parametrize("lonlat", [PARIS, (24.94, 60.17), (7.42, 43.74), (103.85, 1.29), (-58.4, -34.6)])
+def test_utm_matches_osmnx_project_gdf(lonlat):
+    gdf = gpd.GeoDataFrame(geometry=[Point(*lonlat)], crs=4326)
+    assert ox.projection.project_gdf(gdf).crs == geo.utm_crs_for(*lonlat)
+
+
+# -- affine ---------------------------------------------------------------------------------------
+transforms = st.builds(
+    lambda x0, y0, sx, sy, theta, shear: (
+        Affine.translation(x0, y0) @ Affine.rotation(theta) @ Affine.shear(shear, 0) @ Affine.scale(sx, -sy)
+    ),
+    st.floats(-1e6, 1e6), st.floats(-1e7, 1e7), st.floats(0.01, 100), st.floats(0.01, 100),
+    st.one_of(st.just(0.0), st.floats(-180, 180)), st.one_of(st.just(0.0), st.floats(-20, 20)),
+)
+
+
+@settings(max_examples=200, deadline=None)
+@given(transforms, st.lists(st.tuples(st.floats(-1e5, 1e5), st.floats(-1e5, 1e5)), min_size=1, max_size=20))
+def test_pixel_world_round_trip(t, pts):
+    col = np.array([p[0] for p in pts])
+    row = np.array([p[1] for p in pts])
+    x, y = geo.pixel_to_world_exact(col, row, t)
+    c2, r2 = geo.world_to_pixel_exact(x, y, t)
+    assert np.max(np.abs(c2 - col)) < 1e-6
+    assert np.max(np.abs(r2 - row)) < 1e-6
+    # agrees with affine's own multiplication
+    xa, ya = t @ (float(col[0]), float(row[0]))
+    assert math.isclose(float(x[0]), xa, rel_tol=0, abs_tol=1e-6 * max(1.0, abs(xa)))
+    assert math.isclose(float(y[0]), ya, rel_tol=0, abs_tol=1e-6 * max(1.0, abs(ya)))
+
+
+def test_pixel_lonlat_exact_round_trip():
+    crs = geo.utm_crs_for(*PARIS)
+    cx, cy = geo.transformer(4326, crs).transform(*PARIS)
+    t = rasterio.transform.from_origin(cx - 32, cy + 32, 0.1, 0.1)
+    lon, lat = geo.pixel_to_lonlat_exact(320, 320, t, crs)
+    assert abs(lon - PARIS[0]) < 1e-9 and abs(lat - PARIS[1]) < 1e-9
+    c, r = geo.lonlat_to_pixel_exact(lon, lat, t, crs)
+    assert abs(c - 320) < 1e-6 and abs(r - 320) < 1e-6
+
+
+# -- paper equations 1–4 --------------------------------------------------------------------------
+@settings(max_examples=50, deadline=None)
+@given(st.floats(0, 640), st.floats(0, 480))
+def test_paper_equations_inverse(col, row):
+    b = (2.34, 48.84, 2.36, 48.86)
+    lon, lat = geo.pixel_to_lonlat_paper(col, row, width=640, height=480, bounds_lonlat=b)
+    assert b[0] - 1e-12 <= lon <= b[2] + 1e-12 and b[1] - 1e-12 <= lat <= b[3] + 1e-12
+    c, r = geo.lonlat_to_pixel_paper(lon, lat, width=640, height=480, bounds_lonlat=b)
+    assert abs(c - col) < 1e-6 and abs(r - row) < 1e-6
+
+
+def test_paper_equations_corners():
+    b = (2.0, 48.0, 3.0, 49.0)
+    lon, lat = geo.pixel_to_lonlat_paper([0, 100, 50], [0, 200, 100], width=100, height=200, bounds_lonlat=b)
+    np.testing.assert_allclose(lon, [2.0, 3.0, 2.5])
+    np.testing.assert_allclose(lat, [49.0, 48.0, 48.5])
+    with pytest.raises(ValueError):
+        geo.pixel_to_lonlat_paper(0, 0, width=0, height=10, bounds_lonlat=b)
+    with pytest.raises(ValueError):
+        geo.pixel_to_lonlat_paper(0, 0, width=10, height=10, bounds_lonlat=(3, 48, 2, 49))
+
+
+def _paper_vs_exact(crs, n, gsd_m, lonlat):
+    """Max / mean ground distance (m) between the paper's mapping and the exact one.
+
+    The image is north-up in ``crs`` (``gsd_m`` metres, or the equivalent in degrees for
+    EPSG:4326), centred on ``lonlat``; its lat/lon bounds are the envelope of its footprint.
+    """
+    crs = CRS.from_user_input(crs)
+    lon0, lat0 = lonlat
+    if crs.is_geographic:
+        dlat = gsd_m / 111_320.0
+        dlon = dlat / math.cos(math.radians(lat0))
+        t = rasterio.transform.from_origin(lon0 - n * dlon / 2, lat0 + n * dlat / 2, dlon, dlat)
+    else:
+        cx, cy = geo.transformer(4326, crs).transform(lon0, lat0)
+        t = rasterio.transform.from_origin(cx - n * gsd_m / 2, cy + n * gsd_m / 2, gsd_m, gsd_m)
+    bounds = rasterio.warp.transform_bounds(
+        crs.to_wkt(), "EPSG:4326", *rasterio.transform.array_bounds(n, n, t), densify_pts=51
+    )
+    c, r = np.meshgrid(np.linspace(0, n, 81), np.linspace(0, n, 81))
+    lon_e, lat_e = geo.pixel_to_lonlat_exact(c, r, t, crs)
+    lon_p, lat_p = geo.pixel_to_lonlat_paper(c, r, width=n, height=n, bounds_lonlat=bounds)
+    _, _, d = GEOD.inv(lon_e, lat_e, lon_p, lat_p)
+    # and the other way (eq. 3–4): exact lon/lat → paper pixel, error in pixels
+    c_p, r_p = geo.lonlat_to_pixel_paper(lon_e, lat_e, width=n, height=n, bounds_lonlat=bounds)
+    px = np.hypot(c_p - c, r_p - r)
+    return float(d.max()), float(d.mean()), float(px.max())
+
+
+@pytest.mark.parametrize(
+    ("name", "crs", "lonlat"),
+    [("UTM31N@Paris", 32631, PARIS), ("PL-1992@Poznan", 2180, POZNAN)],
+)
+def test_paper_vs_exact_projected_grid(name, crs, lonlat, capsys):
+    """North-up imagery in a transverse-Mercator grid: the paper's eq. is off by ~L·|sin γ|."""
+    x, y = geo.transformer(4326, crs).transform(*lonlat)
+    gamma = float(geo.grid_convergence_deg(x, y, crs))
+    for n, gsd_m in [(640, 0.1), (5000, 1.0)]:
+        side = n * gsd_m
+        dmax, dmean, pxmax = _paper_vs_exact(crs, n, gsd_m, lonlat)
+        expected = side * abs(math.sin(math.radians(gamma)))
+        with capsys.disabled():
+            print(f"\n[paper eq.1-4 vs exact] {name} γ={gamma:+.3f}° {n}px@{gsd_m}m ({side:g} m): "
+                  f"max {dmax:.3f} m, mean {dmean:.3f} m, inverse max {pxmax:.2f} px "
+                  f"(L·|sin γ| = {expected:.3f} m)")
+        assert 0.8 * expected < dmax < 1.5 * expected + 0.05
+        assert pxmax == pytest.approx(dmax / gsd_m, rel=0.2)
+
+
+@pytest.mark.parametrize("crs", [4326, 3857])
+def test_paper_vs_exact_geographic_and_mercator(crs, capsys):
+    """Imagery north-up in lon/lat or Web Mercator: the paper's eq. is (nearly) exact."""
+    out = {}
+    for n, gsd_m in [(640, 0.1), (5000, 1.0)]:
+        dmax, dmean, _ = _paper_vs_exact(crs, n, gsd_m, PARIS)
+        out[n] = dmax
+        with capsys.disabled():
+            print(f"\n[paper eq.1-4 vs exact] EPSG:{crs}@Paris {n}px@{gsd_m}m: "
+                  f"max {dmax:.6f} m, mean {dmean:.6f} m")
+    if crs == 4326:
+        assert out[640] < 1e-6 and out[5000] < 1e-6
+    else:  # Mercator y is non-linear in lat: error grows ~ quadratically with size
+        assert out[640] < 1e-3
+        assert 0.05 < out[5000] < 1.0
+
+
+def test_paper_vs_exact_utm_on_central_meridian():
+    """On the central meridian γ = 0 and only the scale non-linearity is left."""
+    dmax_small, _, _ = _paper_vs_exact(32631, 640, 0.1, (3.0, 48.85))
+    dmax_big, _, _ = _paper_vs_exact(32631, 5000, 1.0, (3.0, 48.85))
+    assert dmax_small < 0.005
+    assert dmax_big < 5.0
+
+
+# -- bearings --------------------------------------------------------------------------------------
+@pytest.mark.parametrize("lonlat", [PARIS, (4.2, 48.85), (3.0, 48.85), (2.5, -33.0), (5.9, 70.0)])
+def test_grid_convergence_matches_proj_factors(lonlat):
+    crs = geo.utm_crs_for(*lonlat)
+    x, y = geo.transformer(4326, crs).transform(*lonlat)
+    gamma = float(geo.grid_convergence_deg(x, y, crs))
+    ref = Proj(crs).get_factors(*lonlat).meridian_convergence
+    assert gamma == pytest.approx(ref, abs=1e-6)
+    # sign convention: true = grid + γ. A segment pointing to grid north has true bearing γ.
+    lon2, lat2 = geo.transformer(crs, 4326).transform(x, y + 100.0)
+    assert float(geo.bearing_deg(*lonlat, lon2, lat2)) == pytest.approx(gamma % 360.0, abs=1e-3)
+
+
+def test_grid_convergence_signs_and_vectorised():
+    crs = geo.utm_crs_for(*PARIS)  # CM 3°E
+    lons = np.array([1.0, 3.0, 4.9])
+    x, y = geo.transformer(4326, crs).transform(lons, np.full(3, 48.85))
+    g = geo.grid_convergence_deg(x, y, crs)
+    assert g.shape == (3,)
+    assert g[0] < -1.0 and abs(g[1]) < 1e-9 and g[2] > 1.0
+    assert np.all(geo.grid_convergence_deg([0, 1e5], [0, 1e6], 3857) == pytest.approx(0, abs=1e-9))
+    assert np.all(geo.grid_convergence_deg([2.0], [48.0], 4326) == 0)
+
+
+def test_grid_true_bearing_round_trip():
+    crs = geo.utm_crs_for(*PARIS)
+    x, y = geo.transformer(4326, crs).transform(*PARIS)
+    for grid in [0.0, 45.0, 179.9, 270.0]:
+        true = geo.grid_to_true_bearing(grid, x, y, crs)
+        assert 0 <= true < 360
+        assert float(geo.true_to_grid_bearing(true, x, y, crs)) == pytest.approx(grid, abs=1e-9)
+    assert 0 <= float(geo.grid_to_true_bearing(0.1, x, y, crs, undirected_result=True)) < 180
+
+
+def test_bearing_cardinal():
+    lon, lat = PARIS
+    b = geo.bearing_deg([lon] * 4, [lat] * 4, [lon, lon + 0.01, lon, lon - 0.01],
+                        [lat + 0.01, lat, lat - 0.01, lat])
+    np.testing.assert_allclose(b, [0.0, 90.0, 180.0, 270.0], atol=0.01)
+    assert np.all((b >= 0) & (b < 360))
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.floats(-1e4, 1e4), st.floats(-1e4, 1e4))
+def test_undirected_properties(a, b):
+    ua = float(geo.undirected(a))
+    assert 0 <= ua < 180
+    assert float(geo.undirected(a + 180.0)) == pytest.approx(ua, abs=1e-6) or abs(
+        float(geo.undirected(a + 180.0)) - ua
+    ) > 180 - 1e-6
+    d = float(geo.angle_diff_undirected(a, b))
+    assert 0 <= d <= 90
+    assert d == pytest.approx(float(geo.angle_diff_undirected(b, a)), abs=1e-9)
+    assert float(geo.angle_diff_undirected(a, a + 180.0)) == pytest.approx(0, abs=1e-6)
+
+
+def test_angle_diff_examples():
+    np.testing.assert_allclose(geo.angle_diff_undirected([179, 10, 0, 45], [1, 100, 90, 225]), [2, 90, 90, 0])
+    np.testing.assert_allclose(geo.undirected([-10, 190, 180, 360]), [170, 10, 0, 0])
+
+
+def test_transformer_cached():
+    assert geo.transformer(4326, 32631) is geo.transformer("EPSG:4326", CRS.from_epsg(32631))

@@ -1,0 +1,230 @@
+"""Tests of zebra_gis.osm on real (clipped) OSM fixtures, read by real pyosmium + osmnx."""
+
+from __future__ import annotations
+
+import bz2
+import gzip
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import osmnx as ox
+import pytest
+import shapely
+
+from zebra_gis import osm
+from zebra_gis.errors import (
+    CorruptFileError,
+    EmptyAreaError,
+    InputFileNotFoundError,
+    ServiceError,
+    UnsupportedFormatError,
+    ZebraGisError,
+)
+
+DATA = Path(__file__).parent / "data"
+PARIS = Path(__file__).parent.parent / "sample_data" / "paris_sample.osm.bz2"
+HELSINKI = DATA / "helsinki_clip.osm.bz2"
+MONACO = DATA / "monaco_clip.osm.bz2"
+MONACO_PBF = DATA / "monaco_clip.osm.pbf"
+
+
+def _xml_root(path: Path) -> ET.Element:
+    with bz2.open(path, "rb") as fh:
+        return ET.parse(fh).getroot()
+
+
+@pytest.fixture(scope="module")
+def helsinki_root() -> ET.Element:
+    return _xml_root(HELSINKI)
+
+
+@pytest.fixture(scope="module")
+def monaco_root() -> ET.Element:
+    return _xml_root(MONACO)
+
+
+def test_fixtures_are_small() -> None:
+    for p in (PARIS, HELSINKI, MONACO, MONACO_PBF):
+        assert p.exists(), p
+        assert p.stat().st_size < 300_000, p
+
+
+def test_pbf_and_bz2_give_the_same_graph() -> None:
+    g_xml = osm.graph_from_file(MONACO)
+    g_pbf = osm.graph_from_file(MONACO_PBF)
+    assert g_xml.number_of_edges() > 100
+    assert set(g_xml.nodes) == set(g_pbf.nodes)
+    assert g_xml.number_of_edges() == g_pbf.number_of_edges()
+
+
+def test_plain_osm_and_gz(tmp_path: Path) -> None:
+    raw = bz2.decompress(PARIS.read_bytes())
+    plain = tmp_path / "paris.osm"
+    plain.write_bytes(raw)
+    gz = tmp_path / "paris.osm.gz"
+    gz.write_bytes(gzip.compress(raw))
+    ref = osm.read_osm(PARIS)
+    for p in (plain, gz):
+        d = osm.read_osm(p)
+        assert len(d.nodes) == len(ref.nodes) > 500
+        assert len(d.ways) == len(ref.ways)
+
+
+def test_clipped_extract_is_repaired(helsinki_root: ET.Element, tmp_path: Path) -> None:
+    # independent count of references to nodes absent from the file
+    node_ids = {int(n.get("id")) for n in helsinki_root.iter("node")}
+    missing = sum(1 for w in helsinki_root.iter("way") for nd in w.iter("nd") if int(nd.get("ref")) not in node_ids)
+    assert missing > 0  # the fixture does exercise the repair
+    plain = tmp_path / "h.osm"
+    plain.write_bytes(bz2.decompress(HELSINKI.read_bytes()))
+    with pytest.raises(Exception, match="missing nodes"):
+        ox.graph_from_xml(plain)  # plain osmnx cannot load it: the reason for the repair
+    d = osm.read_osm(HELSINKI)
+    s = d.stats
+    assert s["missing_node_refs"] == missing
+    assert s["ways_trimmed"] > 0 and s["ways_split"] > 0 and s["ways_dropped"] > 0
+    # every kept way references only present nodes and has >= 2 of them
+    for refs, _ in d.ways.values():
+        assert len(refs) >= 2
+        assert all(r in d.nodes for r in refs)
+    # split pieces carry new negative ids mapped to their original way
+    assert len(d.split_from) == s["split_pieces"] - s["ways_split"]
+    assert all(k < 0 and v > 0 for k, v in d.split_from.items())
+    G = d.graph()
+    assert G.number_of_edges() > 50
+
+
+def test_bbox_clip_keeps_complete_ways() -> None:
+    full = osm.read_osm(MONACO)
+    bbox = (7.420, 43.731, 7.423, 43.733)
+    d = osm.read_osm(MONACO, bbox=bbox)
+    inside = {i for i, (x, y) in full.nodes.items() if bbox[0] <= x <= bbox[2] and bbox[1] <= y <= bbox[3]}
+    assert inside <= set(d.nodes)
+    assert len(d.ways) < len(full.ways)
+    for wid, (refs, _) in d.ways.items():
+        assert any(r in inside for r in refs) or any(
+            m[0] == "w" and m[1] == wid for members, _ in d.relations.values() for m in members
+        )
+        assert refs == full.ways[wid][0]  # complete, not cut at the box
+
+
+def test_bbox_outside_data_is_empty_area() -> None:
+    with pytest.raises(EmptyAreaError, match="outside the data"):
+        osm.read_osm(MONACO, bbox=(10.0, 10.0, 10.1, 10.1))
+
+
+def test_no_roads_is_empty_area(tmp_path: Path) -> None:
+    p = tmp_path / "building.osm"
+    p.write_text(
+        '<?xml version="1.0"?><osm version="0.6">'
+        '<node id="1" lat="48.0" lon="2.0"/><node id="2" lat="48.0" lon="2.001"/>'
+        '<node id="3" lat="48.001" lon="2.001"/>'
+        '<way id="10"><nd ref="1"/><nd ref="2"/><nd ref="3"/><nd ref="1"/><tag k="building" v="yes"/></way>'
+        "</osm>"
+    )
+    with pytest.raises(EmptyAreaError, match="no roads"):
+        osm.graph_from_file(p)
+
+
+def test_error_messages(tmp_path: Path) -> None:
+    with pytest.raises(InputFileNotFoundError, match="not found"):
+        osm.read_osm(tmp_path / "nope.osm.pbf")
+    txt = tmp_path / "roads.shp"
+    txt.write_text("x")
+    with pytest.raises(UnsupportedFormatError, match="unsupported"):
+        osm.read_osm(txt)
+    bad = tmp_path / "bad.osm.bz2"
+    bad.write_bytes(PARIS.read_bytes()[: PARIS.stat().st_size // 2])  # truncated bz2
+    with pytest.raises(CorruptFileError) as ei:
+        osm.read_osm(bad)
+    assert "\n" not in str(ei.value) and "again" in str(ei.value)
+    xml = tmp_path / "cut.osm"
+    xml.write_bytes(bz2.decompress(PARIS.read_bytes())[:5000])  # truncated XML
+    with pytest.raises(CorruptFileError):
+        osm.read_osm(xml)
+    junk = tmp_path / "junk.osm.pbf"
+    junk.write_bytes(b"\x00\x01garbage" * 100)
+    with pytest.raises(CorruptFileError):
+        osm.read_osm(junk)
+    # all are ZebraGisError and builtin errors
+    assert issubclass(CorruptFileError, ValueError) and issubclass(CorruptFileError, ZebraGisError)
+
+
+def test_drive_filter() -> None:
+    assert osm.drive_filter({"highway": "residential"})
+    assert osm.drive_filter({"highway": "primary_link"})
+    assert not osm.drive_filter({"highway": "service"})
+    assert osm.drive_service_filter({"highway": "service"})
+    assert not osm.drive_service_filter({"highway": "service", "service": "parking_aisle"})
+    assert not osm.drive_filter({"highway": "footway"})
+    assert not osm.drive_filter({"highway": "residential", "access": "private"})
+    assert not osm.drive_filter({"highway": "residential", "area": "yes"})
+    assert not osm.drive_filter({"building": "yes"})
+
+
+def test_custom_network_filter() -> None:
+    n_drive = osm.graph_from_file(MONACO).number_of_edges()
+    n_service = osm.graph_from_file(MONACO, network="drive_service").number_of_edges()
+    only_primary = osm.graph_from_file(MONACO, network=lambda t: t.get("highway") in ("primary", "secondary"))
+    assert n_service > n_drive
+    hw = {d["highway"] if isinstance(d["highway"], str) else d["highway"][0] for *_, d in only_primary.edges(data=True)}
+    assert hw <= {"primary", "secondary"}
+
+
+def test_features_buildings_match_raw_count(monaco_root: ET.Element) -> None:
+    node_ids = {n.get("id") for n in monaco_root.iter("node")}
+    closed_buildings = set()
+    for w in monaco_root.iter("way"):
+        tags = {t.get("k"): t.get("v") for t in w.iter("tag")}
+        refs = [nd.get("ref") for nd in w.iter("nd")]
+        if "building" in tags and len(refs) >= 4 and refs[0] == refs[-1] and all(r in node_ids for r in refs):
+            closed_buildings.add(int(w.get("id")))
+    gdf = osm.features_from_file(MONACO, {"building": True})
+    assert gdf.crs.to_epsg() == 4326
+    ways = set(gdf.loc[gdf["osm_type"] == "way", "osm_id"].astype(int))
+    assert ways == closed_buildings
+    assert len(closed_buildings) > 100
+    assert gdf.loc[gdf["osm_type"] == "way"].geom_type.isin(["Polygon", "MultiPolygon"]).all()
+
+
+def test_features_bbox_and_nothing_found(helsinki_root: ET.Element) -> None:
+    trams = osm.features_from_file(HELSINKI, {"railway": "tram"})
+    assert len(trams) > 0 and set(trams["railway"]) == {"tram"}
+    bbox = (24.9360, 60.1665, 24.9400, 60.1690)
+    small = osm.features_from_file(HELSINKI, {"building": True}, bbox=bbox)
+    assert len(small) > 0
+    assert small.intersects(shapely.box(*bbox)).all()
+    none = osm.features_from_file(HELSINKI, {"aeroway": "runway"})
+    assert len(none) == 0 and none.crs.to_epsg() == 4326
+
+
+def test_elements_crossings_match_raw(monaco_root: ET.Element) -> None:
+    n_nodes = sum(
+        1 for n in monaco_root.iter("node") if any(t.get("k") == "highway" and t.get("v") == "crossing" for t in n.iter("tag"))
+    )
+    n_ways = sum(
+        1
+        for w in monaco_root.iter("way")
+        if any(t.get("k") in ("footway", "cycleway", "path") and t.get("v") == "crossing" for t in w.iter("tag"))
+    )
+    el = osm.elements_from_file(
+        MONACO,
+        node_filter=lambda t: t.get("highway") == "crossing",
+        way_filter=lambda t: any(t.get(k) == "crossing" for k in ("footway", "cycleway", "path")),
+    )
+    assert (el["osm_type"] == "node").sum() == n_nodes > 100
+    assert (el["osm_type"] == "way").sum() == n_ways > 10
+
+
+def test_clip_osm_file_roundtrip(tmp_path: Path) -> None:
+    out = tmp_path / "clip.osm.bz2"
+    counts = osm.clip_osm_file(MONACO, out, bbox=(7.420, 43.731, 7.423, 43.733))
+    d = osm.read_osm(out)
+    assert len(d.nodes) == counts["nodes"] and len(d.ways) == counts["ways"]
+    assert osm.graph_from_file(out).number_of_edges() > 0
+
+
+def test_online_offline_is_service_error(tmp_path: Path) -> None:
+    # an endpoint nobody listens on (local port 9): connection refused, no real network used
+    with pytest.raises(ServiceError, match="local OSM file"):
+        osm.graph_from_bbox((7.42, 43.73, 7.43, 43.74), endpoint="http://127.0.0.1:9/api", timeout=2, cache_folder=tmp_path)
