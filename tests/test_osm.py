@@ -224,7 +224,9 @@ def test_clip_osm_file_roundtrip(tmp_path: Path) -> None:
     assert osm.graph_from_file(out).number_of_edges() > 0
 
 
-def test_online_offline_is_service_error(tmp_path: Path) -> None:
+def test_online_offline_is_service_error(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    # osmnx would first wait up to 60 s for the (unreachable) server's rate-limit status
+    monkeypatch.setattr(ox.settings, "overpass_rate_limit", False)
     # an endpoint nobody listens on (local port 9): connection refused, no real network used
     with pytest.raises(ServiceError, match="local OSM file"):
         osm.graph_from_bbox((7.42, 43.73, 7.43, 43.74), endpoint="http://127.0.0.1:9/api", timeout=2, cache_folder=tmp_path)

@@ -394,8 +394,9 @@ def _window(p: _Prepared) -> np.ndarray:
     return win
 
 
-def _spectrum_scores(a: np.ndarray, gsd: float, angles: np.ndarray) -> np.ndarray:
-    """Energy of the 2-D spectrum of ``a`` in the stripe band, per walking angle (image frame)."""
+def _spectrum_scores(a: np.ndarray, gsd: float, angles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Energy of the 2-D spectrum of ``a`` in the stripe band per walking angle (image frame),
+    and the frequency (cycles/px) of the strongest component at each angle."""
     H, W = a.shape
     N = cv2.getOptimalDFTSize(max(H, W, 64))
     pad = np.zeros((N, N), np.float32)
@@ -419,7 +420,7 @@ def _spectrum_scores(a: np.ndarray, gsd: float, angles: np.ndarray) -> np.ndarra
     y0 = np.clip(y0, 0, N - 2)
     v = (P[y0, x0] * (1 - fx) * (1 - fy) + P[y0, x0 + 1] * fx * (1 - fy)
          + P[y0 + 1, x0] * (1 - fx) * fy + P[y0 + 1, x0 + 1] * fx * fy)
-    return v.sum(axis=1)
+    return v.sum(axis=1), f[np.argmax(v, axis=1)]
 
 
 class _Profile:
@@ -464,7 +465,7 @@ class _Profile:
         return p[i0] * (1 - fr) + p[i0 + 1] * fr
 
 
-def _golden_max(f, a: float, b: float, tol: float = 0.004) -> tuple[float, float]:
+def _golden_max(f, a: float, b: float, tol: float) -> tuple[float, float]:
     g = (math.sqrt(5.0) - 1.0) / 2.0
     c, d = b - g * (b - a), a + g * (b - a)
     fc, fd = f(c), f(d)
@@ -481,11 +482,47 @@ def _golden_max(f, a: float, b: float, tol: float = 0.004) -> tuple[float, float
     return x, f(x)
 
 
-def _refine(prof: _Profile, w: np.ndarray, phi0: float, half: float, step: float) -> tuple[float, float]:
-    grid = phi0 + np.arange(-half, half + step / 2, step)
-    vals = np.array([prof.objective(g, w) for g in grid])
+def _grid_golden(f, lo: float, hi: float, n: int, tol: float) -> tuple[float, float]:
+    """Maximise ``f`` on [lo, hi]: a grid of ``n`` points, then golden section around the best."""
+    grid = np.linspace(lo, hi, n)
+    vals = np.array([f(x) for x in grid])
     k = int(np.argmax(vals))
-    return _golden_max(lambda a: prof.objective(a, w), grid[k] - step, grid[k] + step)
+    step = grid[1] - grid[0]
+    return _golden_max(f, grid[k] - step, grid[k] + step, tol)
+
+
+class _Grating:
+    """Power of the pixel values at one spatial frequency across the stripes (a single-bin DFT).
+
+    ``power(phi, f, w)`` is ``|sum_i w_i v_i exp(-2πi f t_i)|² / (sum_i w_i)²`` where ``t_i`` is
+    the pixel's coordinate across stripes of angle ``phi``. Unlike a binned projection profile it
+    is a smooth function of the angle (no pixel-lattice artefacts), so it can be maximised to a
+    small fraction of a degree.
+    """
+
+    def __init__(self, xs: np.ndarray, ys: np.ndarray, vals: np.ndarray):
+        self.xs, self.ys, self.vals = xs, ys, vals
+
+    def power(self, phi: float, f: float, w: np.ndarray) -> float:
+        vx, vy = _direction(phi + 90.0)
+        ph = (2.0 * math.pi * f) * (self.xs * vx + self.ys * vy)
+        wv = w * self.vals
+        c = float(np.dot(wv, np.cos(ph)))
+        s = float(np.dot(wv, np.sin(ph)))
+        sw = float(w.sum())
+        return (c * c + s * s) / (sw * sw) if sw > 0 else 0.0
+
+    def refine(self, w: np.ndarray, phi0: float, f0: float, half_deg: float,
+               rel_f: float) -> tuple[float, float, float]:
+        """Coordinate ascent over (angle, frequency) from (phi0, f0)."""
+        phi, f = phi0, f0
+        for it in range(2):
+            f, _ = _grid_golden(lambda ff, a=phi: self.power(a, ff, w), f * (1 - rel_f),
+                                f * (1 + rel_f), 13, f * 2e-4)
+            phi, pw = _grid_golden(lambda a, ff=f: self.power(a, ff, w), phi - half_deg,
+                                   phi + half_deg, 13, 0.002)
+            half_deg, rel_f = half_deg / 4.0, rel_f / 4.0
+        return phi, f, pw
 
 
 def _tukey(r: np.ndarray, w: np.ndarray) -> np.ndarray:
@@ -604,41 +641,62 @@ def _stripe_stats(prof: _Profile, phi: float, w: np.ndarray, gsd: float):
     return int(count), period, length_m, width_m, r2
 
 
+#: The default estimator works at no finer than this GSD (finer images are area-averaged).
+_WORK_GSD = 0.08
+
+
+def _downsample(p: _Prepared) -> _Prepared:
+    if p.gsd >= _WORK_GSD * 0.999:
+        return p
+    s = p.gsd / _WORK_GSD
+    H, W = p.gray.shape
+    w2, h2 = max(4, int(round(W * s))), max(4, int(round(H * s)))
+    sx, sy = w2 / W, h2 / H
+    gray = cv2.resize(p.gray, (w2, h2), interpolation=cv2.INTER_AREA)
+    mask = None
+    if p.mask is not None:
+        mask = cv2.resize(p.mask.astype(np.float32), (w2, h2), interpolation=cv2.INTER_AREA) > 0.5
+    return _Prepared(gray, p.gsd / s, p.cx * sx, p.cy * sy, mask, p.footprint_given)
+
+
 def _estimate_default(p: _Prepared) -> OrientationResult:
+    p = _downsample(p)
     gsd = p.gsd
     win = _window(p)
     if float(win.sum()) < 16:
         return _nan_result("default")
     n = _normalise(p.gray, gsd, None if p.mask is None else (win > 0))
-    # coarse: stripe-band energy of the 2-D spectrum (walking direction)
+    # coarse: stripe-band energy of the 2-D spectrum per walking direction
     angles = np.arange(0.0, 180.0, 0.5)
-    sc = _spectrum_scores(n * win, gsd, angles)
+    sc, fpk = _spectrum_scores(n * win, gsd, angles)
     sc = np.convolve(np.concatenate([sc[-2:], sc, sc[:2]]), np.ones(5) / 5, mode="same")[2:-2]
-    peaks = [i for i in range(len(sc)) if sc[i] >= sc[i - 1] and sc[i] >= sc[(i + 1) % len(sc)]]
+    m = len(sc)
+    peaks = [i for i in range(m) if sc[i] >= sc[i - 1] and sc[i] >= sc[(i + 1) % m]]
     peaks = sorted(peaks, key=lambda i: -sc[i])
-    peaks = [i for i in peaks if sc[i] >= 0.3 * sc[peaks[0]]][:3] if peaks else [0]
-    # fine: projection-profile contrast
+    peaks = [i for i in peaks if sc[i] >= 0.25 * sc[peaks[0]]][:3] if peaks else [0]
     rows, cols = np.nonzero(win > 1e-3)
     xs = (cols + 0.5 - p.cx).astype(np.float64)
     ys = (rows + 0.5 - p.cy).astype(np.float64)
     vals = n[rows, cols].astype(np.float64)
     w0 = win[rows, cols].astype(np.float64)
-    binw = 0.25 if gsd >= 0.08 else 0.5
-    prof = _Profile(xs, ys, vals, binw)
+    grating = _Grating(xs, ys, vals)
+    prof = _Profile(xs, ys, vals, 0.25)
+    # fine: maximise the stripe grating's power over angle and frequency
     best = None
     for i in peaks:
         phi0 = _undirected(angles[i] - 90.0)
-        phi, J = _refine(prof, w0, phi0, 3.0, 0.25)
-        if best is None or J > best[1]:
-            best = (phi, J)
-    phi = best[0]
+        phi, f, pw = grating.refine(w0, phi0, float(fpk[i]), 3.0, 0.15)
+        if best is None or pw > best[2]:
+            best = (phi, f, pw)
+    phi, f, _ = best
     w = w0
     for _ in range(2):  # robust re-weighting against occluders and clutter
         r = vals - prof.fitted(phi, w)
         w = w0 * _tukey(r, w0)
-        phi, _ = _refine(prof, w, phi, 1.0, 0.125)
+        phi, f, _ = grating.refine(w, phi, f, 1.0, 0.05)
     phi = _undirected(phi)
     count, period, length_m, width_m, r2 = _stripe_stats(prof, phi, w, gsd)
+    period = gsd / f if f > 0 else period
     conf = float(np.clip(r2 / 0.5, 0.0, 1.0) * np.clip((count - 1) / 3.0, 0.0, 1.0))
     return OrientationResult(phi, _undirected(phi + 90.0), conf, count, period, length_m, width_m,
                              "default")

@@ -20,14 +20,16 @@ def install_instructions(error=None):
         lines.append("    python -m pip install zebra_gis")
     elif system == "Darwin":
         lines.append("  In a terminal run (adjust the QGIS application path if needed):")
-        lines.append("    /Applications/QGIS.app/Contents/MacOS/bin/python3 -m pip install zebra_gis")
+        lines.append(
+            "    /Applications/QGIS.app/Contents/MacOS/bin/python3 -m pip install zebra_gis"
+        )
     else:
         lines.append("  In a terminal, with QGIS's Python (Debian/Ubuntu: /usr/bin/python3) run:")
         lines.append("    /usr/bin/python3 -m venv --system-site-packages ~/.venv-qgis")
         lines.append("    ~/.venv-qgis/bin/pip install -c constraints-qgis.txt zebra_gis")
         lines.append(
             "  then start QGIS with PYTHONPATH=$(~/.venv-qgis/bin/python -c "
-            "\"import site; print(site.getsitepackages()[0])\")"
+            '"import site; print(site.getsitepackages()[0])")'
         )
         lines.append(
             "  (or, without a venv: /usr/bin/python3 -m pip install --user "

@@ -88,7 +88,12 @@ def source_to_gdf(source, context, feedback=None, *, name="input"):
     if "fid" in [f.name().lower() for f in source.fields()]:
         options.layerOptions = ["FID=zebra_fid"]
     writer = QgsVectorFileWriter.create(
-        path, source.fields(), source.wkbType(), source.sourceCrs(), context.transformContext(), options
+        path,
+        source.fields(),
+        source.wkbType(),
+        source.sourceCrs(),
+        context.transformContext(),
+        options,
     )
     if writer.hasError() != QgsVectorFileWriter.NoError:
         raise QgsProcessingException(f"Could not copy the {name} layer: {writer.errorMessage()}")
@@ -126,7 +131,9 @@ def split_layer_uri(uri, default_layer):
         if key.strip().lower() == "layername" and value:
             layer = value
     if path.lower().startswith("ogr:"):
-        raise QgsProcessingException("Write the output to a GeoPackage file (.gpkg), not a database URI.")
+        raise QgsProcessingException(
+            "Write the output to a GeoPackage file (.gpkg), not a database URI."
+        )
     if not path.lower().endswith(".gpkg"):
         raise QgsProcessingException(f"Output '{path}' must be a GeoPackage file (.gpkg).")
     return path, layer
@@ -144,15 +151,18 @@ class _StyleFromGeoPackage(QgsProcessingLayerPostProcessorInterface):
         layer.triggerRepaint()
 
 
-_STYLE_POST_PROCESSOR = None
+#: Post-processors handed to QGIS. The processing context owns and deletes them
+#: (``setPostProcessor`` transfers ownership), so each layer gets its own instance; the Python
+#: wrappers are also kept here so that the Python side never collects one QGIS still uses.
+_POST_PROCESSORS = []
 
 
 def style_post_processor():
-    """One shared post-processor (kept alive here: QGIS does not own it)."""
-    global _STYLE_POST_PROCESSOR
-    if _STYLE_POST_PROCESSOR is None:
-        _STYLE_POST_PROCESSOR = _StyleFromGeoPackage()
-    return _STYLE_POST_PROCESSOR
+    """A new post-processor applying the layer's stored default style (one per result layer)."""
+    processor = _StyleFromGeoPackage()
+    _POST_PROCESSORS.append(processor)
+    del _POST_PROCESSORS[:-100]
+    return processor
 
 
 def load_on_completion(context, path, layer_names, output_name):
@@ -165,7 +175,7 @@ def load_on_completion(context, path, layer_names, output_name):
     project = context.project()
     if project is None:
         return uris
-    for name, uri in zip(layer_names, uris):
+    for name, uri in zip(layer_names, uris, strict=True):
         details = QgsProcessingContext.LayerDetails(name, project, output_name)
         details.forceName = True
         details.setPostProcessor(style_post_processor())

@@ -49,6 +49,7 @@ __all__ = [
 log = logging.getLogger(__name__)
 
 _EDGE_PTS = 16  # points per chip edge when transforming footprints between CRSs
+_COMPRESS = {"deflate", "jpeg", "lzw", "zstd", "webp", "packbits", "none"}
 
 
 def chip_transform(center: tuple[float, float], *, size_px: int, gsd: float) -> Affine:
@@ -484,6 +485,8 @@ def write_geotiff(
         raise ValueError(f"image must be (H, W) or (H, W, bands), got shape {arr.shape}")
     h, w, count = arr.shape
     comp = (compress or "none").lower()
+    if comp not in _COMPRESS:
+        raise ValueError(f"compress must be one of {sorted(_COMPRESS)}, got {compress!r}")
     if comp == "jpeg" and arr.dtype != np.uint8:
         raise ValueError("compress='jpeg' needs a uint8 image; use 'deflate' for other dtypes")
     if not path.parent.exists():

@@ -28,7 +28,7 @@ BBOX_HELP = (
 
 
 class ZebraAlgorithm(QgsProcessingAlgorithm):
-    """Base class: subclasses set ``NAME``/``DISPLAY``/``HELP`` and implement :meth:`run`.
+    """Base class: subclasses set ``NAME``/``DISPLAY``/``HELP`` and implement :meth:`run_library`.
 
     Algorithms are stateless: :meth:`processAlgorithm` reads parameters, makes one library call
     and returns outputs. zebra_gis is imported only when an algorithm runs, so the provider
@@ -93,9 +93,9 @@ class ZebraAlgorithm(QgsProcessingAlgorithm):
     def processAlgorithm(self, parameters, context, feedback):  # noqa: N802 - QGIS API
         require_zebra_gis()
         with library_errors():
-            return self.run(parameters, context, feedback, progress_callback(feedback))
+            return self.run_library(parameters, context, feedback, progress_callback(feedback))
 
-    def run(self, parameters, context, feedback, progress):
+    def run_library(self, parameters, context, feedback, progress):
         raise NotImplementedError
 
     @staticmethod

@@ -32,7 +32,10 @@ class RoadModelAlgorithm(ZebraAlgorithm):
 
     def initAlgorithm(self, config=None):  # noqa: N802 - QGIS API
         self.add_osm_parameter("OSM")
-        self.add(QgsProcessingParameterExtent("BBOX", self.tr("Area of interest"), optional=True), BBOX_HELP)
+        self.add(
+            QgsProcessingParameterExtent("BBOX", self.tr("Area of interest"), optional=True),
+            BBOX_HELP,
+        )
         self.add(
             QgsProcessingParameterNumber(
                 "TOLERANCE",
@@ -52,11 +55,15 @@ class RoadModelAlgorithm(ZebraAlgorithm):
             "GeoPackage to write (replaced if it exists) with the layers roads, intersections, "
             "blocks and osm_crossings and a run_info table recording the inputs and versions.",
         )
-        self.addOutput(QgsProcessingOutputMultipleLayers("OUTPUT_LAYERS", self.tr("Road model layers")))
+        self.addOutput(
+            QgsProcessingOutputMultipleLayers("OUTPUT_LAYERS", self.tr("Road model layers"))
+        )
         for name in LAYERS:
-            self.addOutput(QgsProcessingOutputNumber(f"N_{name.upper()}", self.tr(f"Number of {name}")))
+            self.addOutput(
+                QgsProcessingOutputNumber(f"N_{name.upper()}", self.tr(f"Number of {name}"))
+            )
 
-    def run(self, parameters, context, feedback, progress):
+    def run_library(self, parameters, context, feedback, progress):
         from zebra_gis.export.gpkg import collect_run_info, write_geopackage
         from zebra_gis.roads import road_model_from_file
 
@@ -69,7 +76,8 @@ class RoadModelAlgorithm(ZebraAlgorithm):
         layers = {name: getattr(model, name) for name in LAYERS}
         self.check_cancelled(feedback)
         feedback.pushInfo(
-            ", ".join(f"{len(gdf)} {name}" for name, gdf in layers.items()) + f" (CRS {model.crs.to_string()})"
+            ", ".join(f"{len(gdf)} {name}" for name, gdf in layers.items())
+            + f" (CRS {model.crs.to_string()})"
         )
         run_info = collect_run_info(
             tool="qgis:zebra_crossings:roads", osm=osm_path, bbox=bbox, tolerance_m=tolerance

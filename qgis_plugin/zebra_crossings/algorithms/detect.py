@@ -1,0 +1,146 @@
+"""zebra_crossings:detect — the whole pipeline: OSM + orthophoto → verified, oriented crossings."""
+
+from qgis.core import (
+    QgsProcessingException,
+    QgsProcessingOutputMultipleLayers,
+    QgsProcessingOutputNumber,
+    QgsProcessingParameterEnum,
+    QgsProcessingParameterExtent,
+    QgsProcessingParameterFileDestination,
+    QgsProcessingParameterNumber,
+    QgsProcessingParameterRasterLayer,
+    QgsProcessingParameterString,
+)
+
+from ..qgis_io import extent_bbox_wgs84, imagery_from_layer, load_on_completion, optional_number
+from .base import BBOX_HELP, GPKG_FILE_FILTER, ZebraAlgorithm
+
+MODES = ("intersections", "corridors")
+
+
+class DetectCrossingsAlgorithm(ZebraAlgorithm):
+    NAME = "detect"
+    DISPLAY = "Detect zebra crossings"
+    HELP = (
+        "Finds zebra crossings in an orthophoto, guided by the OpenStreetMap road network.<br><br>"
+        "The road model (intersections, city blocks) is built from the OSM file; image chips are "
+        "cut around every intersection (mode <i>intersections</i>, as in the paper) or along every "
+        "carriageway (mode <i>corridors</i>, also finds mid-block crossings); the detector marks "
+        "crossing footprints, a classifier scores each one, and each detection is verified by "
+        "location (it must lie on the street within one road width of two distinct city blocks). "
+        "Each crossing's orientation (walking bearing, stripe bearing, skew to the road) is "
+        "estimated from the stripes.<br><br>"
+        "Output: one GeoPackage with the layers <b>crossings</b> (points: scores, "
+        "<i>cls_valid</i>, <i>loc_valid</i>, <i>verified</i>, bearings, OSM match), "
+        "<b>crossing_footprints</b>, <b>crossing_links</b> (block-to-block links), "
+        "<b>intersections</b>, <b>blocks</b>, <b>roads</b>, <b>chips</b> and <b>osm_crossings</b>, "
+        "each loaded into the project with its QGIS style, plus a run_info table.<br><br>"
+        "The imagery should be about 10 cm/px (it is resampled to the model's resolution) and "
+        "cover the OSM area of interest. OSM data © OpenStreetMap contributors (ODbL)."
+    )
+
+    def initAlgorithm(self, config=None):  # noqa: N802 - QGIS API
+        self.add_osm_parameter("OSM")
+        self.add(
+            QgsProcessingParameterRasterLayer("IMAGERY", self.tr("Orthophoto"), optional=True),
+            "Georeferenced aerial image (GeoTIFF/COG, any CRS) or an XYZ tile layer. Required "
+            "unless an XYZ URL is given.",
+        )
+        self.add(
+            QgsProcessingParameterString(
+                "XYZ_URL", self.tr("XYZ tile URL template"), optional=True
+            ),
+            "Instead of a raster layer: a tile URL template with {x}, {y}, {z}, e.g. "
+            "https://example.org/ortho/{z}/{x}/{y}.jpg. Used when set.",
+            advanced=True,
+        )
+        self.add(
+            QgsProcessingParameterEnum(
+                "MODE",
+                self.tr("Where to look"),
+                options=[self.tr("At intersections"), self.tr("Along streets (corridors)")],
+                defaultValue=0,
+            ),
+            "At intersections: one chip around each street intersection (fast; the paper's method). "
+            "Along streets: chips covering every carriageway (slower; also finds mid-block crossings).",
+        )
+        self.add(
+            QgsProcessingParameterNumber(
+                "SCORE_THRESHOLD",
+                self.tr("Detector score threshold"),
+                type=QgsProcessingParameterNumber.Double,
+                minValue=0.0,
+                maxValue=1.0,
+                optional=True,
+            ),
+            "Minimum detector confidence for a footprint to be kept (0..1). Leave empty for the "
+            "model's own calibrated threshold.",
+        )
+        self.add(
+            QgsProcessingParameterNumber(
+                "CLS_THRESHOLD",
+                self.tr("Classifier probability threshold"),
+                type=QgsProcessingParameterNumber.Double,
+                defaultValue=0.5,
+                minValue=0.0,
+                maxValue=1.0,
+            ),
+            "A detection is classifier-valid (cls_valid) when the classifier's probability that it "
+            "is a zebra crossing is at least this.",
+        )
+        self.add(
+            QgsProcessingParameterExtent("BBOX", self.tr("Area of interest"), optional=True),
+            BBOX_HELP,
+        )
+        self.add(
+            QgsProcessingParameterFileDestination(
+                "OUTPUT", self.tr("Output GeoPackage"), fileFilter=GPKG_FILE_FILTER
+            ),
+            "GeoPackage to write (replaced if it exists) with all result layers and their styles.",
+        )
+        self.addOutput(QgsProcessingOutputMultipleLayers("OUTPUT_LAYERS", self.tr("Result layers")))
+        self.addOutput(QgsProcessingOutputNumber("N_CROSSINGS", self.tr("Number of detections")))
+        self.addOutput(
+            QgsProcessingOutputNumber("N_VERIFIED", self.tr("Number of verified crossings"))
+        )
+
+    def run_library(self, parameters, context, feedback, progress):
+        from zebra_gis.pipeline import detect_crossings, write_result
+
+        osm_path = self.parameterAsFile(parameters, "OSM", context)
+        xyz = (self.parameterAsString(parameters, "XYZ_URL", context) or "").strip()
+        imagery = xyz or imagery_from_layer(
+            self.parameterAsRasterLayer(parameters, "IMAGERY", context)
+        )
+        if not imagery:
+            raise QgsProcessingException(
+                "Give an orthophoto raster layer or an XYZ tile URL template."
+            )
+        mode = MODES[self.parameterAsEnum(parameters, "MODE", context)]
+        score = optional_number(self, parameters, "SCORE_THRESHOLD", context)
+        cls_threshold = self.parameterAsDouble(parameters, "CLS_THRESHOLD", context)
+        bbox = extent_bbox_wgs84(self, parameters, "BBOX", context)
+        output = self.parameterAsFileOutput(parameters, "OUTPUT", context)
+
+        result = detect_crossings(
+            osm=osm_path,
+            imagery=imagery,
+            mode=mode,
+            bbox=bbox,
+            score_threshold=score,
+            cls_threshold=cls_threshold,
+            progress=progress,
+        )
+        self.check_cancelled(feedback)
+        feedback.pushInfo(result.summary())
+        write_result(result, output, overwrite=True)
+        names = list(result.layers)
+        uris = load_on_completion(context, output, names, "OUTPUT")
+        crossings = result.layers["crossings"]
+        n_verified = int(crossings["verified"].sum()) if len(crossings) else 0
+        return {
+            "OUTPUT": output,
+            "OUTPUT_LAYERS": uris,
+            "N_CROSSINGS": len(crossings),
+            "N_VERIFIED": n_verified,
+        }

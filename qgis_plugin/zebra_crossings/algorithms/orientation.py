@@ -1,0 +1,114 @@
+"""zebra_crossings:orientation — walking bearing and stripe geometry of given crossings."""
+
+from qgis.core import (
+    QgsProcessing,
+    QgsProcessingParameterEnum,
+    QgsProcessingParameterFeatureSource,
+    QgsProcessingParameterRasterLayer,
+    QgsProcessingParameterVectorDestination,
+)
+
+from ..qgis_io import (
+    imagery_from_layer,
+    layer_uri,
+    replace_load_on_completion,
+    source_to_gdf,
+    split_layer_uri,
+)
+from .base import ZebraAlgorithm
+
+METHODS = ("default", "linescan")
+
+
+class OrientationAlgorithm(ZebraAlgorithm):
+    NAME = "orientation"
+    DISPLAY = "Estimate crossing orientation"
+    HELP = (
+        "Estimates the orientation of known zebra crossings from the orthophoto: the image "
+        "around each crossing is binarised (K-means) and a rotating line scan finds the stripe "
+        "direction and period.<br><br>"
+        "Input: crossing points or footprint polygons (any CRS), e.g. OSM crossings, your own "
+        "mapping or the output of 'Detect zebra crossings'. For polygons only the pixels inside "
+        "the footprint are used.<br>"
+        "Output: the same features with <i>crossing_bearing_deg</i> (walking direction, degrees "
+        "clockwise from true north in [0, 180)), <i>stripe_bearing_deg</i>, "
+        "<i>road_bearing_deg</i> and <i>skew_deg</i> (when a road layer is given), "
+        "<i>orientation_confidence</i>, <i>stripe_count</i>, <i>stripe_period_m</i>, "
+        "<i>crossing_length_m</i>, <i>crossing_width_m</i>. Crossings outside the imagery get "
+        "empty (NaN) values."
+    )
+
+    def initAlgorithm(self, config=None):  # noqa: N802 - QGIS API
+        self.add(
+            QgsProcessingParameterFeatureSource(
+                "INPUT",
+                self.tr("Crossings"),
+                types=[QgsProcessing.TypeVectorPoint, QgsProcessing.TypeVectorPolygon],
+            ),
+            "Crossing points or footprint polygons. Only selected features are used when "
+            "'Selected features only' is ticked.",
+        )
+        self.add(
+            QgsProcessingParameterRasterLayer("IMAGERY", self.tr("Orthophoto")),
+            "Georeferenced aerial image (GeoTIFF/COG) covering the crossings, about 10 cm/px.",
+        )
+        self.add(
+            QgsProcessingParameterFeatureSource(
+                "ROADS",
+                self.tr("Roads (optional)"),
+                types=[QgsProcessing.TypeVectorLine],
+                optional=True,
+            ),
+            "Road centre lines (e.g. the roads layer of 'Extract intersections and city blocks'); "
+            "with them each crossing also gets road_bearing_deg and skew_deg.",
+        )
+        self.add(
+            QgsProcessingParameterEnum(
+                "METHOD",
+                self.tr("Method"),
+                options=[self.tr("Default"), self.tr("Line scan only")],
+                defaultValue=0,
+            ),
+            "Default: the library's best estimator. Line scan only: the paper's rotating line scan "
+            "without refinements.",
+            advanced=True,
+        )
+        self.add(
+            QgsProcessingParameterVectorDestination("OUTPUT", self.tr("Oriented crossings")),
+            "GeoPackage layer to write (named 'crossings' unless a layer name is given).",
+        )
+
+    def run_library(self, parameters, context, feedback, progress):
+        from zebra_gis.export.gpkg import collect_run_info, write_geopackage
+        from zebra_gis.orientation import orient_crossings
+
+        crossings = source_to_gdf(
+            self.parameterAsSource(parameters, "INPUT", context),
+            context,
+            feedback,
+            name="crossings",
+        )
+        imagery = imagery_from_layer(self.parameterAsRasterLayer(parameters, "IMAGERY", context))
+        roads_source = self.parameterAsSource(parameters, "ROADS", context)
+        roads = (
+            source_to_gdf(roads_source, context, feedback, name="roads")
+            if roads_source is not None
+            else None
+        )
+        method = METHODS[self.parameterAsEnum(parameters, "METHOD", context)]
+        output = self.parameterAsOutputLayer(parameters, "OUTPUT", context)
+        path, layer = split_layer_uri(output, "crossings")
+
+        oriented = orient_crossings(
+            crossings, imagery, roads=roads, method=method, progress=progress
+        )
+        self.check_cancelled(feedback)
+        n_ok = int(oriented["crossing_bearing_deg"].notna().sum()) if len(oriented) else 0
+        feedback.pushInfo(f"{n_ok} of {len(oriented)} crossings oriented")
+        run_info = collect_run_info(
+            tool="qgis:zebra_crossings:orientation", imagery=imagery, method=method
+        )
+        write_geopackage(path, {layer: oriented}, run_info=run_info, overwrite=True)
+        uri = layer_uri(path, layer)
+        replace_load_on_completion(context, output, uri)
+        return {"OUTPUT": uri}

@@ -1,0 +1,178 @@
+"""zebra_crossings:verify — location-wise verification of crossings against city blocks."""
+
+from qgis.core import (
+    QgsProcessing,
+    QgsProcessingException,
+    QgsProcessingOutputNumber,
+    QgsProcessingParameterExtent,
+    QgsProcessingParameterFeatureSource,
+    QgsProcessingParameterNumber,
+    QgsProcessingParameterVectorDestination,
+)
+
+from ..qgis_io import (
+    extent_bbox_wgs84,
+    layer_uri,
+    replace_load_on_completion,
+    source_to_gdf,
+    split_layer_uri,
+)
+from .base import BBOX_HELP, ZebraAlgorithm
+
+#: Margin (degrees, about 300 m) around the crossings when reading only part of an OSM file.
+OSM_MARGIN_DEG = 0.003
+
+
+class VerifyCrossingsAlgorithm(ZebraAlgorithm):
+    NAME = "verify"
+    DISPLAY = "Verify crossings against city blocks"
+    HELP = (
+        "Location-wise verification (the paper's Algorithm 1): a real crossing lies on the "
+        "street, and within one road width of at least two distinct city blocks (the kerbs it "
+        "connects).<br><br>"
+        "Give either the OpenStreetMap file of the area (the road model is built from it, only "
+        "around the crossings) or the <b>blocks</b> and <b>roads</b> layers of 'Extract "
+        "intersections and city blocks'.<br>"
+        "Output: the crossings with <i>loc_valid</i> (passes the test), <i>on_street</i>, "
+        "<i>n_blocks_near</i>, <i>block_a</i> / <i>block_b</i> (the blocks on either side, -1 "
+        "when none), <i>road_edge_id</i>, <i>road_width_m</i>, <i>road_bearing_deg</i>, "
+        "<i>dist_to_road_m</i> and <i>search_radius_m</i>."
+    )
+
+    def initAlgorithm(self, config=None):  # noqa: N802 - QGIS API
+        self.add(
+            QgsProcessingParameterFeatureSource(
+                "INPUT",
+                self.tr("Crossings"),
+                types=[QgsProcessing.TypeVectorPoint, QgsProcessing.TypeVectorPolygon],
+            ),
+            "Crossing points or footprints in any CRS (detections, OSM crossings, your own mapping). "
+            "Polygons are tested at their centroid. A crossing_bearing_deg field, when present, "
+            "picks the block on each side of the street.",
+        )
+        self.add_osm_parameter("OSM", optional=True)
+        self.add(
+            QgsProcessingParameterFeatureSource(
+                "BLOCKS",
+                self.tr("City blocks"),
+                types=[QgsProcessing.TypeVectorPolygon],
+                optional=True,
+            ),
+            "Instead of the OSM file: city block polygons with a block_id field, in a metric CRS "
+            "(the blocks layer of 'Extract intersections and city blocks').",
+        )
+        self.add(
+            QgsProcessingParameterFeatureSource(
+                "ROADS", self.tr("Roads"), types=[QgsProcessing.TypeVectorLine], optional=True
+            ),
+            "Instead of the OSM file: road centre lines with width_m, in the blocks' CRS (the roads "
+            "layer of 'Extract intersections and city blocks').",
+        )
+        self.add(
+            QgsProcessingParameterExtent(
+                "BBOX", self.tr("Area of the OSM file to read"), optional=True
+            ),
+            BBOX_HELP + " Default: the crossings' extent plus about 300 m.",
+            advanced=True,
+        )
+        self.add(
+            QgsProcessingParameterNumber(
+                "WIDTH_FACTOR",
+                self.tr("Search radius (× road width)"),
+                type=QgsProcessingParameterNumber.Double,
+                defaultValue=1.0,
+                minValue=0.1,
+                maxValue=10.0,
+            ),
+            "Blocks are counted within this multiple of the nearest road's width (the paper: 1).",
+            advanced=True,
+        )
+        self.add(
+            QgsProcessingParameterNumber(
+                "MIN_RADIUS",
+                self.tr("Minimum search radius (m)"),
+                type=QgsProcessingParameterNumber.Double,
+                defaultValue=4.0,
+                minValue=0.0,
+                maxValue=100.0,
+            ),
+            "Lower bound of the search radius, for narrow or untagged streets.",
+            advanced=True,
+        )
+        self.add(
+            QgsProcessingParameterNumber(
+                "MIN_BLOCKS",
+                self.tr("Blocks required"),
+                type=QgsProcessingParameterNumber.Integer,
+                defaultValue=2,
+                minValue=1,
+                maxValue=10,
+            ),
+            "Distinct blocks that must be near a valid crossing (the paper: 2).",
+            advanced=True,
+        )
+        self.add(
+            QgsProcessingParameterVectorDestination("OUTPUT", self.tr("Verified crossings")),
+            "GeoPackage layer to write (named 'crossings' unless a layer name is given).",
+        )
+        self.addOutput(QgsProcessingOutputNumber("N_CROSSINGS", self.tr("Number of crossings")))
+        self.addOutput(
+            QgsProcessingOutputNumber("N_VALID", self.tr("Number of location-valid crossings"))
+        )
+
+    def run_library(self, parameters, context, feedback, progress):
+        from zebra_gis.export.gpkg import collect_run_info, write_geopackage
+        from zebra_gis.verify import verify_location
+
+        crossings = source_to_gdf(
+            self.parameterAsSource(parameters, "INPUT", context),
+            context,
+            feedback,
+            name="crossings",
+        )
+        osm_path = self.parameterAsFile(parameters, "OSM", context) if parameters.get("OSM") else ""
+        blocks_source = self.parameterAsSource(parameters, "BLOCKS", context)
+        roads_source = self.parameterAsSource(parameters, "ROADS", context)
+        output = self.parameterAsOutputLayer(parameters, "OUTPUT", context)
+        path, layer = split_layer_uri(output, "crossings")
+
+        if blocks_source is not None and roads_source is not None:
+            blocks = source_to_gdf(blocks_source, context, feedback, name="blocks")
+            roads = source_to_gdf(roads_source, context, feedback, name="roads")
+            source = "layers"
+        elif osm_path:
+            from zebra_gis.roads import road_model_from_file
+
+            bbox = extent_bbox_wgs84(self, parameters, "BBOX", context) or _around(crossings)
+            model = road_model_from_file(osm_path, bbox=bbox, progress=progress)
+            blocks, roads = model.blocks, model.roads
+            source = osm_path
+        else:
+            raise QgsProcessingException(
+                "Give the OpenStreetMap file, or both the City blocks and the Roads layers."
+            )
+        self.check_cancelled(feedback)
+        verified = verify_location(
+            crossings,
+            blocks=blocks,
+            roads=roads,
+            width_factor=self.parameterAsDouble(parameters, "WIDTH_FACTOR", context),
+            min_radius_m=self.parameterAsDouble(parameters, "MIN_RADIUS", context),
+            min_blocks=self.parameterAsInt(parameters, "MIN_BLOCKS", context),
+        )
+        n_valid = int(verified["loc_valid"].sum()) if len(verified) else 0
+        feedback.pushInfo(f"{n_valid} of {len(verified)} crossings are location-valid")
+        run_info = collect_run_info(tool="qgis:zebra_crossings:verify", road_model=source)
+        write_geopackage(path, {layer: verified}, run_info=run_info, overwrite=True)
+        uri = layer_uri(path, layer)
+        replace_load_on_completion(context, output, uri)
+        return {"OUTPUT": uri, "N_VALID": n_valid, "N_CROSSINGS": len(verified)}
+
+
+def _around(crossings):
+    """WGS84 bbox of the crossings plus a margin (``None`` for an empty layer)."""
+    if len(crossings) == 0 or crossings.crs is None:
+        return None
+    w, s, e, n = crossings.to_crs("EPSG:4326").total_bounds
+    m = OSM_MARGIN_DEG
+    return (float(w) - m, float(s) - m, float(e) + m, float(n) + m)

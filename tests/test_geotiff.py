@@ -1,0 +1,316 @@
+"""Tests of zebra_gis.imagery.geotiff with real GeoTIFFs written and read by rasterio."""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+
+import numpy as np
+import pytest
+import rasterio
+import rasterio.warp
+from affine import Affine
+from rasterio.transform import from_origin
+from rasterio.windows import Window
+
+from zebra_gis.errors import (
+    ImageryError,
+    InputFileNotFoundError,
+    NoGeoreferenceError,
+    OutputExistsError,
+)
+from zebra_gis.geo import transformer, utm_crs_for
+from zebra_gis.imagery import (
+    Chip,
+    GeoTiffSource,
+    ImagerySource,
+    chip_transform,
+    open_imagery,
+    write_geotiff,
+)
+from zebra_gis.imagery.geotiff import source_window
+
+PARIS = (2.35, 48.85)
+UTM = utm_crs_for(*PARIS)
+CX, CY = (float(v) for v in transformer(4326, UTM).transform(*PARIS))
+SIGMA = 0.4  # m, marker blob
+MARKERS = [(CX, CY), (CX + 12.0, CY + 7.0), (CX - 9.0, CY - 15.0)]
+BG = 30
+
+
+def _paint(xu, yu, markers=MARKERS, sigma=SIGMA):
+    blob = np.zeros(xu.shape, dtype=np.float64)
+    for mx, my in markers:
+        blob += np.exp(-((xu - mx) ** 2 + (yu - my) ** 2) / (2 * sigma**2))
+    blob = np.clip(blob, 0, 1)
+    r = BG + 220 * blob
+    g = BG + 110 * blob
+    b = np.full_like(blob, BG)
+    return np.stack([r, g, b], axis=-1).round().astype(np.uint8)
+
+
+def _make_raster(path, epsg, *, half_m=50.0, gsd_m=0.1, markers=MARKERS, sigma=SIGMA, cog=True):
+    """A north-up raster in ``epsg`` covering the UTM square CX±half_m, CY±half_m."""
+    left, bottom, right, top = rasterio.warp.transform_bounds(
+        UTM.to_wkt(), f"EPSG:{epsg}", CX - half_m, CY - half_m, CX + half_m, CY + half_m, densify_pts=21
+    )
+    if epsg == 4326:
+        ry = gsd_m / 111_320.0
+        rx = ry / math.cos(math.radians(PARIS[1]))
+    elif epsg == 3857:
+        rx = ry = gsd_m / math.cos(math.radians(PARIS[1]))
+    else:
+        rx = ry = gsd_m
+    w = int(math.ceil((right - left) / rx))
+    h = int(math.ceil((top - bottom) / ry))
+    t = from_origin(left, top, rx, ry)
+    cols, rows = np.meshgrid(np.arange(w) + 0.5, np.arange(h) + 0.5)
+    xs, ys = t.c + cols * t.a, t.f + rows * t.e
+    if epsg != UTM.to_epsg():
+        xs, ys = transformer(epsg, UTM).transform(xs, ys)
+    write_geotiff(path, _paint(np.asarray(xs), np.asarray(ys), markers, sigma), t, epsg, cog=cog)
+    return path
+
+
+@pytest.fixture(scope="module")
+def rasters(tmp_path_factory):
+    d = tmp_path_factory.mktemp("rasters")
+    return {epsg: _make_raster(d / f"r{epsg}.tif", epsg) for epsg in (4326, 3857, UTM.to_epsg())}
+
+
+def _centroid(chip: Chip, x, y, radius_m=1.6):
+    """Intensity-weighted centroid (col, row) of the red channel near the expected world point."""
+    col0, row0 = chip.world_to_pixel(x, y)
+    r = chip.image[:, :, 0].astype(float) - BG
+    cols, rows = np.meshgrid(np.arange(chip.width) + 0.5, np.arange(chip.height) + 0.5)
+    near = np.hypot(cols - col0, rows - row0) <= radius_m / chip.gsd
+    wgt = np.where(near, np.clip(r, 0, None), 0)
+    assert wgt.sum() > 100, "marker not found near its expected position"
+    return (cols * wgt).sum() / wgt.sum(), (rows * wgt).sum() / wgt.sum(), float(col0), float(row0)
+
+
+@pytest.mark.parametrize("epsg", [4326, 3857, 32631])
+def test_read_chip_marker_at_centre(rasters, epsg):
+    with open_imagery(rasters[epsg]) as src:
+        assert isinstance(src, ImagerySource)
+        assert src.crs.to_epsg() == epsg
+        chip = src.read_chip((CX, CY), size_m=64, gsd=0.1, crs=UTM, id="c")
+    assert (chip.width, chip.height) == (640, 640)
+    assert chip.transform == chip_transform((CX, CY), size_px=640, gsd=0.1)
+    assert chip.crs == UTM and chip.id == "c" and chip.source == str(rasters[epsg])
+    assert chip.valid.all()
+    for mx, my in MARKERS:
+        c, r, c0, r0 = _centroid(chip, mx, my)
+        # measured: <= 0.02 px for 4326 / 3857, 0 for UTM (the brief asks for 0.5 px)
+        assert abs(c - c0) < 0.1 and abs(r - r0) < 0.1, (epsg, mx - CX, my - CY, c - c0, r - r0)
+    c, r, _, _ = _centroid(chip, CX, CY)
+    assert abs(c - 320) < 0.1 and abs(r - 320) < 0.1
+    # band order kept: marker red > green > blue
+    px = chip.image[int(r), int(c)]
+    assert px[0] > 200 and 100 < px[1] < 160 and abs(int(px[2]) - BG) <= 2
+
+
+@pytest.mark.parametrize("epsg", [4326, 3857])
+def test_read_chip_off_centre_subpixel(rasters, epsg):
+    """An arbitrary centre (not on the pixel grid): markers land at their exact sub-pixel spots."""
+    with open_imagery(rasters[epsg]) as src:
+        chip = src.read_chip((CX + 3.37, CY - 2.11), size_m=40, gsd=0.1, crs=UTM)
+    assert chip.width == 400
+    for mx, my in MARKERS[:2]:
+        c, r, c0, r0 = _centroid(chip, mx, my)
+        assert abs(c - c0) < 0.5 and abs(r - r0) < 0.5
+
+
+def test_read_chip_coarse_gsd_uses_decimated_read(tmp_path):
+    path = _make_raster(tmp_path / "ov.tif", 32631, half_m=60, markers=[(CX + 20, CY - 10)], sigma=2.0)
+    with open_imagery(path) as src:
+        assert src.overview_factors == [2, 4]
+        chip = src.read_chip((CX, CY), size_m=100, gsd=1.0, crs=UTM)
+        assert chip.width == 100
+        c, r, c0, r0 = _centroid(chip, CX + 20, CY - 10, radius_m=6)
+        assert abs(c - c0) < 0.5 and abs(r - r0) < 0.5
+
+
+def test_rotated_source_raster(tmp_path):
+    """A raster whose geotransform is rotated 30° (GTiff, not COG) still gives exact chips."""
+    t = Affine.translation(CX - 60, CY + 20) @ Affine.rotation(30) @ Affine.scale(0.1, -0.1)
+    n = 900
+    cols, rows = np.meshgrid(np.arange(n) + 0.5, np.arange(n) + 0.5)
+    xs, ys = t.a * cols + t.b * rows + t.c, t.d * cols + t.e * rows + t.f
+    path = tmp_path / "rot.tif"
+    write_geotiff(path, _paint(xs, ys), t, UTM, cog=False)
+    with open_imagery(path) as src:
+        assert src.transform.b != 0
+        chip = src.read_chip((CX, CY), size_m=30, gsd=0.1, crs=UTM)
+    c, r, c0, r0 = _centroid(chip, CX, CY)
+    assert abs(c - c0) < 0.5 and abs(r - r0) < 0.5
+
+
+def test_only_window_is_read_from_huge_sparse_raster(tmp_path):
+    """A 60000×60000 px (10.8 GB raw) sparse raster: a chip reads only its window."""
+    path = tmp_path / "huge.tif"
+    n = 60_000
+    t = from_origin(CX - 3000, CY + 3000, 0.1, 0.1)
+    mx, my = CX + 1234.56, CY - 987.65
+    with rasterio.open(path, "w", driver="GTiff", width=n, height=n, count=3, dtype="uint8",
+                       crs=UTM.to_wkt(), transform=t, tiled=True, blockxsize=512, blockysize=512,
+                       compress="deflate", sparse_ok=True, bigtiff="YES") as dst:
+        c0, r0 = (~t) * (mx, my)
+        win = Window(int(c0) - 100, int(r0) - 100, 200, 200)
+        wt = dst.window_transform(win)
+        cols, rows = np.meshgrid(np.arange(200) + 0.5, np.arange(200) + 0.5)
+        img = _paint(wt.c + cols * wt.a, wt.f + rows * wt.e, markers=[(mx, my)])
+        dst.write(np.moveaxis(img, 2, 0), window=win)
+    assert os.path.getsize(path) < 5_000_000
+    with open_imagery(path) as src:
+        w = src.chip_window((mx, my), size_m=20, crs=UTM)
+        assert w.width <= 210 and w.height <= 210
+        assert w.width * w.height < 1e-4 * src.width * src.height
+        t0 = time.perf_counter()
+        chip = src.read_chip((mx, my), size_m=20, gsd=0.1, crs=UTM)
+        elapsed = time.perf_counter() - t0
+    c, r, _, _ = _centroid(chip, mx, my)
+    assert abs(c - 100) < 0.5 and abs(r - 100) < 0.5
+    assert elapsed < 5.0  # reading the whole raster would take minutes and 10 GB
+
+
+def test_source_window_function():
+    t = from_origin(1000.0, 2000.0, 0.5, 0.5)
+    w = source_window(np.array([1010.0, 1020.0]), np.array([1990.0, 1980.0]), t, margin_px=2)
+    assert (w.col_off, w.row_off, w.width, w.height) == (18, 18, 24, 24)
+
+
+def test_partial_and_outside_coverage(rasters):
+    with open_imagery(rasters[32631]) as src:
+        minx, miny, maxx, maxy = src.bounds
+        corner = (maxx, maxy)
+        chip = src.read_chip(corner, size_m=20, gsd=0.1, crs=UTM)
+        assert chip.valid.mean() == pytest.approx(0.25, abs=0.01)
+        assert src.coverage_fraction(corner, 20, UTM) == pytest.approx(0.25, abs=1e-6)
+        assert not src.covers(corner, 20, UTM)
+        assert not chip.valid[0, -1] and chip.valid[-1, 0]
+        assert (chip.image[~chip.valid] == 0).all()
+        assert src.covers((CX, CY), 20, UTM)
+        far = src.read_chip((CX + 5000, CY), size_m=20, gsd=0.1, crs=UTM)
+        assert not far.valid.any() and far.image.max() == 0
+        assert src.coverage_fraction((CX + 5000, CY), 20, UTM) == 0.0
+        w, s, e, n = src.bounds_lonlat()
+        assert w < PARIS[0] < e and s < PARIS[1] < n
+
+
+def test_read_chip_rejects_geographic_target(rasters):
+    with open_imagery(rasters[4326]) as src, pytest.raises(ValueError, match="projected"):
+        src.read_chip(PARIS, size_m=10, gsd=0.1, crs=4326)
+
+
+def test_gray_rgba_and_uint16(tmp_path):
+    t = from_origin(CX - 10, CY + 10, 0.1, 0.1)
+    gray = np.tile(np.linspace(0, 250, 200, dtype=np.uint8), (200, 1))
+    write_geotiff(tmp_path / "g.tif", gray, t, UTM)
+    with open_imagery(tmp_path / "g.tif") as src:
+        chip = src.read_chip((CX, CY), size_m=10, gsd=0.1, crs=UTM, resampling="nearest")
+    assert (chip.image[:, :, 0] == chip.image[:, :, 1]).all() and (chip.image[:, :, 1] == chip.image[:, :, 2]).all()
+    assert chip.image[:, :, 0].max() > chip.image[:, :, 0].min()
+
+    rgba = np.zeros((200, 200, 4), dtype=np.uint8)
+    rgba[..., :3] = 120
+    rgba[:, 100:, 3] = 255  # left half transparent
+    with rasterio.open(tmp_path / "a.tif", "w", driver="GTiff", width=200, height=200, count=4, dtype="uint8",
+                       crs=UTM.to_wkt(), transform=t, photometric="RGB", alpha="YES") as dst:
+        dst.write(np.moveaxis(rgba, 2, 0))
+    with open_imagery(tmp_path / "a.tif") as src:
+        chip = src.read_chip((CX, CY), size_m=20, gsd=0.1, crs=UTM, resampling="nearest")
+    assert chip.valid[:, 110:].all() and not chip.valid[:, :90].any()
+    assert (chip.image[:, 110:] == 120).all() and (chip.image[:, :90] == 0).all()
+
+    u16 = (np.tile(np.linspace(0, 4000, 200), (200, 1))).astype(np.uint16)
+    write_geotiff(tmp_path / "u.tif", np.stack([u16] * 3, axis=-1), t, UTM)
+    with open_imagery(tmp_path / "u.tif") as src:
+        chip = src.read_chip((CX, CY), size_m=20, gsd=0.1, crs=UTM)
+    assert chip.image.dtype == np.uint8
+    assert chip.image[:, :10].mean() < 15 and chip.image[:, -10:].mean() > 240
+
+
+def test_open_errors(tmp_path):
+    with pytest.raises(InputFileNotFoundError, match="does not exist"):
+        open_imagery(tmp_path / "missing.tif")
+    with pytest.raises(FileNotFoundError):
+        open_imagery(tmp_path / "missing.tif")
+    bad = tmp_path / "bad.tif"
+    bad.write_text("not a raster at all")
+    with pytest.raises(ImageryError, match="not a readable raster") as ei:
+        open_imagery(bad)
+    assert "\n" not in str(ei.value)
+    plain = tmp_path / "plain.png"
+    with rasterio.open(plain, "w", driver="PNG", width=8, height=8, count=3, dtype="uint8") as dst:
+        dst.write(np.zeros((3, 8, 8), np.uint8))
+    with pytest.raises(NoGeoreferenceError, match="detect-image"):
+        open_imagery(plain)
+    nocrs = tmp_path / "nocrs.tif"
+    with rasterio.open(nocrs, "w", driver="GTiff", width=8, height=8, count=1, dtype="uint8",
+                       transform=from_origin(0, 10, 1, 1)) as dst:
+        dst.write(np.zeros((1, 8, 8), np.uint8))
+    with pytest.raises(NoGeoreferenceError, match="no georeference"):
+        open_imagery(nocrs)
+
+
+def test_open_imagery_passes_sources_through(rasters):
+    src = GeoTiffSource(rasters[32631])
+    try:
+        assert open_imagery(src) is src
+        assert src.native_gsd_m() == pytest.approx(0.1)
+    finally:
+        src.close()
+    with open_imagery(rasters[4326]) as s4326:
+        assert s4326.native_gsd_m() == pytest.approx(0.1, rel=0.01)
+
+
+# -- write_geotiff ----------------------------------------------------------------------------------
+def test_write_geotiff_cog_jpeg(tmp_path):
+    img = np.zeros((1500, 1300, 3), dtype=np.uint8)
+    img[..., 0] = np.linspace(0, 255, 1300, dtype=np.uint8)
+    img[200:400, 300:600] = (250, 250, 250)
+    t = from_origin(CX, CY, 0.1, 0.1)
+    p = write_geotiff(tmp_path / "o.tif", img, t, UTM, compress="jpeg", tags={"renderer": "test"})
+    assert sorted(os.listdir(tmp_path)) == ["o.tif"]
+    with rasterio.open(p) as src:
+        assert src.overviews(1) == [2, 4]
+        assert src.profile["tiled"] and src.block_shapes[0] == (512, 512)
+        assert src.tags(ns="IMAGE_STRUCTURE").get("LAYOUT") == "COG"
+        assert src.compression.name.lower() == "jpeg" and src.photometric.name.lower() == "ycbcr"
+        assert src.transform == t and src.crs.to_epsg() == UTM.to_epsg()
+        assert src.tags()["renderer"] == "test"
+        back = np.moveaxis(src.read(), 0, 2)
+    assert np.abs(back.astype(int) - img.astype(int)).mean() < 3
+
+
+def test_write_geotiff_gtiff_fallback_and_overwrite(tmp_path):
+    img = (np.arange(700 * 900) % 251).astype(np.uint8).reshape(700, 900)
+    t = from_origin(CX, CY, 0.5, 0.5)
+    p = write_geotiff(tmp_path / "g.tif", img, t, UTM, cog=False)
+    with rasterio.open(p) as src:
+        assert src.count == 1 and src.overviews(1) == [2] and src.profile["tiled"]
+        assert (src.read(1) == img).all()  # deflate is lossless
+    with pytest.raises(OutputExistsError, match="overwrite"):
+        write_geotiff(p, img, t, UTM, overwrite=False)
+
+
+def test_write_geotiff_atomic_on_failure(tmp_path):
+    class Boom:
+        def __str__(self):
+            raise RuntimeError("tag value cannot be converted")
+
+    p = tmp_path / "keep.tif"
+    p.write_bytes(b"old content")
+    img = np.zeros((600, 600, 3), np.uint8)
+    with pytest.raises(RuntimeError, match="tag value"):  # fails after the pixels were written
+        write_geotiff(p, img, from_origin(CX, CY, 1, 1), UTM, tags={"x": Boom()})
+    assert p.read_bytes() == b"old content"
+    assert sorted(os.listdir(tmp_path)) == ["keep.tif"]
+    for bad in [dict(compress="bogus"), dict(compress="jpeg", image=np.zeros((8, 8), np.float32))]:
+        kw = {"image": img, **bad}
+        with pytest.raises(ValueError):
+            write_geotiff(p, kw.pop("image"), from_origin(CX, CY, 1, 1), UTM, **kw)
+    assert p.read_bytes() == b"old content"
+    assert sorted(os.listdir(tmp_path)) == ["keep.tif"]

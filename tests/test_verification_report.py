@@ -1,0 +1,90 @@
+"""Matching against truth and the Fig. 5-style sweep, on hand-made geometry (metres)."""
+
+from __future__ import annotations
+
+import geopandas as gpd
+import numpy as np
+import pandas as pd
+import pytest
+from shapely.geometry import LineString, Point, box
+
+from zebra_gis.verification_report import (
+    match_to_truth,
+    score_against_truth,
+    verification_sweep,
+    write_verification_report,
+)
+
+CRS = "EPSG:32631"
+X0, Y0 = 450_000.0, 5_411_000.0
+
+
+def _fp(cx, cy, w=4.0, h=8.0):
+    return box(cx - w / 2, cy - h / 2, cx + w / 2, cy + h / 2)
+
+
+def test_greedy_one_to_one_by_score():
+    truth = gpd.GeoDataFrame(geometry=[_fp(X0, Y0), _fp(X0 + 50, Y0)], crs=CRS)
+    pred = gpd.GeoDataFrame(
+        {"score": [0.5, 0.9, 0.8]},
+        # two predictions on the first crossing (the higher score wins), one 1.2 m off the second
+        geometry=[_fp(X0 + 0.5, Y0), _fp(X0, Y0 + 0.2), Point(X0 + 51.2, Y0)],
+        crs=CRS,
+    )
+    m = match_to_truth(pred, truth)
+    assert list(m) == [-1, 0, 1]
+    far = gpd.GeoDataFrame({"score": [1.0]}, geometry=[Point(X0 + 52, Y0)], crs=CRS)
+    assert list(match_to_truth(far, truth)) == [-1]  # 2 m > 1.5 m and IoU 0 (a point)
+
+
+def test_score_against_truth_numbers():
+    truth = gpd.GeoDataFrame(
+        {"crossing_bearing_deg": [10.0, 100.0, 0.0]},
+        geometry=[_fp(X0, Y0), _fp(X0 + 50, Y0), _fp(X0 + 100, Y0)],
+        crs=CRS,
+    )
+    pred = gpd.GeoDataFrame(
+        {"score": [0.9, 0.8, 0.7], "verified": [True, True, True], "crossing_bearing_deg": [11.0, 97.0, 0.0]},
+        geometry=[_fp(X0 + 0.3, Y0), _fp(X0 + 50, Y0 + 0.4), _fp(X0 + 300, Y0)],
+        crs=CRS,
+    ).to_crs(4326)
+    s = score_against_truth(pred, truth, crs=CRS)
+    assert (s["tp"], s["fp"], s["fn"]) == (2, 1, 1)
+    assert s["precision"] == pytest.approx(2 / 3) and s["recall"] == pytest.approx(2 / 3)
+    assert s["center_err_median_m"] == pytest.approx(0.35, abs=1e-3)
+    assert s["bearing_err_median_deg"] == pytest.approx(2.0) and s["bearing_err_max_deg"] == pytest.approx(3.0)
+
+
+def test_sweep_and_report(tmp_path):
+    roads = gpd.GeoDataFrame(
+        {"edge_id": [0], "width_m": [10.0], "bearing_deg": [90.0]},
+        geometry=[LineString([(X0 - 200, Y0), (X0 + 200, Y0)])],
+        crs=CRS,
+    )
+    blocks = gpd.GeoDataFrame(
+        {"block_id": [1, 2]},
+        geometry=[box(X0 - 200, Y0 + 5, X0 + 200, Y0 + 80), box(X0 - 200, Y0 - 80, X0 + 200, Y0 - 5)],
+        crs=CRS,
+    )
+    truth = gpd.GeoDataFrame(geometry=[_fp(X0 - 100, Y0), _fp(X0, Y0)], crs=CRS)
+    det = gpd.GeoDataFrame(
+        {"score": [0.9, 0.9, 0.9], "cls_score": [0.95, 0.6, 0.3]},
+        # two true crossings on the street; a false positive in a block (car park)
+        geometry=[_fp(X0 - 100, Y0), _fp(X0, Y0), _fp(X0 + 100, Y0 + 40)],
+        crs=CRS,
+    )
+    sw = verification_sweep(det, truth, blocks=blocks, roads=roads, cls_thresholds=[0.5, 0.7])
+    none = sw[sw.method == "none"].iloc[0]
+    assert none.precision == pytest.approx(2 / 3) and none.recall == pytest.approx(1.0)
+    c = sw[(sw.method == "classifier")].set_index("threshold")
+    assert c.loc[0.5, "precision"] == pytest.approx(1.0) and c.loc[0.5, "recall"] == pytest.approx(1.0)
+    assert c.loc[0.7, "recall"] == pytest.approx(0.5)
+    loc = sw[(sw.method == "location") & (sw.threshold == 1.0)].iloc[0]
+    assert loc.precision == pytest.approx(1.0) and loc.recall == pytest.approx(1.0)
+    tiny = sw[(sw.method == "location") & (sw.threshold == 0.25)].iloc[0]
+    assert tiny.accepted == 0  # 2.5 m radius (clamped to 4 m) does not reach kerbs 5 m away
+    files = write_verification_report(sw, tmp_path, title="test")
+    back = pd.read_csv(files["csv"])
+    assert len(back) == len(sw) and set(back.method) == {"none", "classifier", "location", "both"}
+    assert files["png"].stat().st_size > 10_000
+    assert np.all(np.isfinite(back.recall))

@@ -1,0 +1,82 @@
+"""``zebra-gis demo``: the whole pipeline on the embedded sample data, scored against its truth.
+
+The sample (``sample_data/``) is a real OSM clip of central Paris (ODbL, © OpenStreetMap
+contributors) and a synthetic 0.10 m/px orthophoto rendered from it by
+``sample_data/make_sample.py``, with the exact painted crossings as labels. When the orthophoto
+is missing (e.g. a trimmed checkout) it is rendered again, deterministically, on first use.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import time
+from pathlib import Path
+
+import geopandas as gpd
+import pyogrio
+
+from zebra_gis.errors import InputFileNotFoundError
+from zebra_gis.progress import ProgressCallback
+
+log = logging.getLogger(__name__)
+
+__all__ = ["sample_paths", "run_demo"]
+
+
+def sample_dir() -> Path:
+    """The ``sample_data`` folder (next to the package in a source checkout)."""
+    env = os.environ.get("ZEBRA_GIS_SAMPLE_DATA")
+    if env:
+        return Path(env)
+    return Path(__file__).resolve().parent.parent / "sample_data"
+
+
+def sample_paths() -> dict[str, Path]:
+    """Paths of the sample OSM clip, orthophoto and labels (rendering the ortho if missing)."""
+    d = sample_dir()
+    osm = d / "paris_sample.osm.bz2"
+    ortho = d / "paris_sample_ortho.tif"
+    labels = d / "paris_sample_labels.gpkg"
+    if not osm.exists():
+        raise InputFileNotFoundError(
+            f"sample data not found in {d}; run from a source checkout of zebra_gis or set "
+            "ZEBRA_GIS_SAMPLE_DATA to the sample_data folder"
+        )
+    if not ortho.exists() or not labels.exists():
+        log.warning("sample orthophoto missing: rendering it (deterministic, about a minute)")
+        from zebra_gis.synth.sample import make_sample
+
+        make_sample(d)
+    return {"osm": osm, "ortho": ortho, "labels": labels}
+
+
+def run_demo(out: str | os.PathLike = "demo.gpkg", *, mode: str = "corridors",
+             progress: ProgressCallback | None = None) -> str:
+    """Run :func:`zebra_gis.detect_crossings` on the sample and return a printable summary.
+
+    The output GeoPackage is replaced if it exists (it is the demo's own file).
+    """
+    from zebra_gis.pipeline import detect_crossings, write_result
+    from zebra_gis.verification_report import score_against_truth
+
+    t0 = time.perf_counter()
+    p = sample_paths()
+    res = detect_crossings(osm=p["osm"], imagery=p["ortho"], mode=mode, progress=progress)
+    write_result(res, out, overwrite=True)
+    truth = pyogrio.read_dataframe(p["labels"], layer="crossings")
+    truth = gpd.GeoDataFrame(truth, geometry="geometry", crs=truth.crs)
+    sc = score_against_truth(res.layers["crossing_footprints"], truth, crs=res.crs)
+    dt = time.perf_counter() - t0
+    c = res.layers["crossings"]
+    lines = [
+        f"zebra-gis demo ({mode}) on {p['osm'].name} + {p['ortho'].name}",
+        f"  chips: {res.stats['chips']}  detections: {len(c)}  verified: {int(c['verified'].sum())}  "
+        f"new vs OSM: {res.stats['new']}  block links: {res.stats['links']}",
+        f"  ground truth: {sc['n_truth']} crossings; verified detections: precision {sc['precision']:.3f}, "
+        f"recall {sc['recall']:.3f}, F1 {sc['f1']:.3f}",
+        f"  centre error median {sc['center_err_median_m']:.2f} m; bearing error median "
+        f"{sc['bearing_err_median_deg']:.2f} deg, max {sc['bearing_err_max_deg']:.2f} deg",
+        f"  wrote {out} in {dt:.1f} s",
+    ]
+    return "\n".join(lines)

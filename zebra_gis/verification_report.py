@@ -1,0 +1,247 @@
+"""Scoring pipeline output against ground truth, and the paper's Fig. 5-style verification report.
+
+The paper (Fig. 5) compares its two verification approaches — the classifier and the
+location-wise algorithm — by precision and recall. :func:`verification_sweep` does the same
+across thresholds: the classifier probability threshold, and the location search radius (as a
+multiple of the road width), plus the combined rule, against a synthetic scene's exact labels or
+OSM crossings. :func:`write_verification_report` writes it as CSV + PNG.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+from pathlib import Path
+
+import geopandas as gpd
+import numpy as np
+import pandas as pd
+import pyproj
+
+from zebra_gis.conflate import undirected_diff_deg
+
+log = logging.getLogger(__name__)
+
+__all__ = ["match_to_truth", "score_against_truth", "verification_sweep", "write_verification_report"]
+
+
+def match_to_truth(
+    pred: gpd.GeoDataFrame,
+    truth: gpd.GeoDataFrame,
+    *,
+    iou_threshold: float = 0.3,
+    center_tol_m: float = 1.5,
+    score_column: str = "score",
+) -> np.ndarray:
+    """One-to-one greedy matching by score (metric CRS, polygons or points).
+
+    A prediction matches a truth crossing when their footprints' IoU ≥ ``iou_threshold`` or their
+    centres are within ``center_tol_m``. Returns, for each prediction (in ``pred`` order), the
+    positional index of its truth match or ``-1``.
+    """
+    out = np.full(len(pred), -1, dtype=np.int64)
+    if len(pred) == 0 or len(truth) == 0:
+        return out
+    pg = pred.geometry.to_numpy()
+    tg = truth.geometry.to_numpy()
+    tc = truth.geometry.centroid.to_numpy()
+    scores = pred[score_column].to_numpy(dtype=float) if score_column in pred else np.ones(len(pred))
+    order = np.argsort(-scores, kind="stable")
+    used = np.zeros(len(truth), dtype=bool)
+    tree = truth.sindex
+    for i in order:
+        g = pg[i]
+        c = g.centroid
+        cand = tree.query(g.buffer(center_tol_m))
+        best, best_key = -1, None
+        for j in cand:
+            if used[j]:
+                continue
+            d = c.distance(tc[j])
+            iou = 0.0
+            if g.geom_type.endswith("Polygon") and tg[j].geom_type.endswith("Polygon"):
+                inter = g.intersection(tg[j]).area
+                union = g.union(tg[j]).area
+                iou = inter / union if union > 0 else 0.0
+            if iou >= iou_threshold or d <= center_tol_m:
+                key = (-iou, d)
+                if best_key is None or key < best_key:
+                    best, best_key = j, key
+        if best >= 0:
+            used[best] = True
+            out[i] = best
+    return out
+
+
+def _metric(gdf: gpd.GeoDataFrame, crs) -> gpd.GeoDataFrame:
+    crs = pyproj.CRS.from_user_input(crs)
+    return gdf if gdf.crs is not None and pyproj.CRS.from_user_input(gdf.crs) == crs else gdf.to_crs(crs)
+
+
+def score_against_truth(
+    footprints: gpd.GeoDataFrame,
+    truth: gpd.GeoDataFrame,
+    *,
+    crs,
+    verified_only: bool = True,
+    iou_threshold: float = 0.3,
+    center_tol_m: float = 1.5,
+) -> dict[str, float]:
+    """Precision/recall/F1, centre and bearing errors of (verified) detections vs truth.
+
+    Parameters
+    ----------
+    footprints : geopandas.GeoDataFrame
+        The ``crossing_footprints`` layer (``verified``, ``score``, ``crossing_bearing_deg``).
+    truth : geopandas.GeoDataFrame
+        Truth footprints with ``crossing_bearing_deg`` (a synthetic scene's ``crossings`` layer).
+    crs : CRS-like
+        The metric CRS to compare in (both inputs are reprojected to it).
+    """
+    fp = _metric(footprints, crs)
+    tr = _metric(truth, crs)
+    if verified_only and "verified" in fp:
+        fp = fp[fp["verified"].astype(bool)]
+    m = match_to_truth(fp, tr, iou_threshold=iou_threshold, center_tol_m=center_tol_m)
+    tp = int((m >= 0).sum())
+    n_pred, n_truth = len(fp), len(tr)
+    prec = tp / n_pred if n_pred else float("nan")
+    rec = tp / n_truth if n_truth else float("nan")
+    f1 = 2 * prec * rec / (prec + rec) if tp else 0.0
+    ce = be = np.array([])
+    if tp:
+        sel = np.flatnonzero(m >= 0)
+        ce = np.array(
+            [fp.geometry.iloc[i].centroid.distance(tr.geometry.iloc[m[i]].centroid) for i in sel]
+        )
+        if "crossing_bearing_deg" in fp and "crossing_bearing_deg" in tr:
+            be = undirected_diff_deg(
+                fp["crossing_bearing_deg"].to_numpy(dtype=float)[sel],
+                tr["crossing_bearing_deg"].to_numpy(dtype=float)[m[sel]],
+            )
+            be = be[np.isfinite(be)]
+    def _q(a, f):
+        return float(f(a)) if len(a) else float("nan")
+
+    return {
+        "n_pred": n_pred,
+        "n_truth": n_truth,
+        "tp": tp,
+        "fp": n_pred - tp,
+        "fn": n_truth - tp,
+        "precision": prec,
+        "recall": rec,
+        "f1": f1,
+        "center_err_median_m": _q(ce, np.median),
+        "center_err_p95_m": _q(ce, lambda a: np.percentile(a, 95)),
+        "bearing_err_median_deg": _q(be, np.median),
+        "bearing_err_p95_deg": _q(be, lambda a: np.percentile(a, 95)),
+        "bearing_err_max_deg": _q(be, np.max),
+    }
+
+
+def verification_sweep(
+    detections: gpd.GeoDataFrame,
+    truth: gpd.GeoDataFrame,
+    *,
+    blocks: gpd.GeoDataFrame,
+    roads: gpd.GeoDataFrame,
+    cls_thresholds=None,
+    width_factors=(0.25, 0.5, 0.75, 1.0, 1.25, 1.5, 2.0, 3.0),
+    iou_threshold: float = 0.3,
+    center_tol_m: float = 1.5,
+) -> pd.DataFrame:
+    """Precision and recall of each verification approach across its threshold.
+
+    Parameters
+    ----------
+    detections : geopandas.GeoDataFrame
+        *All* detections (the ``crossing_footprints`` or ``crossings`` layer, rejected ones
+        included) with ``score`` and ``cls_score``.
+    truth : geopandas.GeoDataFrame
+        Ground-truth crossings (synthetic labels, or OSM crossings as points).
+    blocks, roads : geopandas.GeoDataFrame
+        The road model's layers (metric CRS) for the location check.
+
+    Returns
+    -------
+    pandas.DataFrame
+        Rows ``method`` ∈ {none, classifier, location, both}, ``threshold``, ``accepted``, ``tp``,
+        ``precision``, ``recall``, ``f1``.
+    """
+    from zebra_gis.verify import verify_location
+
+    crs = blocks.crs
+    det = _metric(detections, crs).reset_index(drop=True)
+    tr = _metric(truth, crs)
+    is_tp = match_to_truth(det, tr, iou_threshold=iou_threshold, center_tol_m=center_tol_m) >= 0
+    n_truth = len(tr)
+    cls = det["cls_score"].to_numpy(dtype=float)
+    rows = []
+
+    def add(method, thr, acc):
+        a = int(acc.sum())
+        tp = int((acc & is_tp).sum())
+        p = tp / a if a else float("nan")
+        r = tp / n_truth if n_truth else float("nan")
+        f1 = 2 * p * r / (p + r) if tp else 0.0
+        rows.append({"method": method, "threshold": float(thr), "accepted": a, "tp": tp,
+                     "precision": p, "recall": r, "f1": f1})
+
+    add("none", 0.0, np.ones(len(det), dtype=bool))
+    if cls_thresholds is None:
+        cls_thresholds = np.round(np.linspace(0.05, 0.95, 19), 3)
+    for t in cls_thresholds:
+        add("classifier", t, cls >= t)
+    loc_default = None
+    for wf in width_factors:
+        loc = verify_location(det, blocks=blocks, roads=roads, width_factor=float(wf))["loc_valid"].to_numpy(dtype=bool)
+        add("location", wf, loc)
+        if wf == 1.0:
+            loc_default = loc
+    if loc_default is None:
+        loc_default = verify_location(det, blocks=blocks, roads=roads)["loc_valid"].to_numpy(dtype=bool)
+    for t in cls_thresholds:
+        add("both", t, (cls >= t) & loc_default)
+    return pd.DataFrame(rows)
+
+
+def write_verification_report(sweep: pd.DataFrame, out_dir: str | os.PathLike, *, title: str = "") -> dict[str, Path]:
+    """Write ``verification.csv`` and ``verification.png`` (P and R vs threshold, like Fig. 5)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    csv = out / "verification.csv"
+    tmp = csv.with_suffix(".csv.tmp")
+    sweep.to_csv(tmp, index=False)
+    os.replace(tmp, csv)
+    fig, axes = plt.subplots(1, 3, figsize=(13, 4), constrained_layout=True)
+    base = sweep[sweep.method == "none"].iloc[0] if (sweep.method == "none").any() else None
+    for ax, method, xlabel in (
+        (axes[0], "classifier", "classifier probability threshold"),
+        (axes[1], "location", "search radius / road width"),
+        (axes[2], "both", "classifier threshold (with location check)"),
+    ):
+        d = sweep[sweep.method == method]
+        ax.plot(d.threshold, d.precision, "o-", label="precision")
+        ax.plot(d.threshold, d.recall, "s-", label="recall")
+        if base is not None:
+            ax.axhline(base.precision, color="grey", ls=":", label="precision, no verification")
+        ax.set_xlabel(xlabel)
+        ax.set_ylim(0, 1.02)
+        ax.grid(alpha=0.3)
+        ax.set_title(method)
+    axes[0].set_ylabel("precision / recall")
+    axes[0].legend(loc="lower left")
+    if title:
+        fig.suptitle(title)
+    png = out / "verification.png"
+    tmp_png = out / "verification.tmp.png"
+    fig.savefig(tmp_png, dpi=110)
+    plt.close(fig)
+    os.replace(tmp_png, png)
+    return {"csv": csv, "png": png}
