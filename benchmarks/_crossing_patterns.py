@@ -219,11 +219,11 @@ def render_crossing(spec: CrossingSpec, condition: str = "clean", *, seed: int =
         shade = np.clip(shade * np.where(band, 0.5, 1.0), 0.12, 1.0).astype(np.float32)
     elif condition == "pattern_b":
         a = math.radians(float(rng.uniform(0, 90)))
-        cell = float(rng.uniform(1.0, 2.5))
+        cell = float(rng.uniform(2.0, 4.0))
         xr = x * math.cos(a) + y * math.sin(a)
         yr = -x * math.sin(a) + y * math.cos(a)
         check = ((np.floor(xr / cell) + np.floor(yr / cell)) % 2).astype(np.float32)
-        check = cv2.GaussianBlur(check, (0, 0), 0.1 / gh)
+        check = cv2.GaussianBlur(check, (0, 0), 0.15 / gh)
         blot = (_smooth_noise(rng, (Nh, Nh), 0.8 / gh, 1.0) > 0.6).astype(np.float32)
         blot = cv2.GaussianBlur(blot, (0, 0), 0.1 / gh)
         shade = (1 - 0.5 * check) * (1 - 0.45 * blot)

@@ -7,7 +7,11 @@ the network; dead-end streets form no face), subtract the carriageway (each road
 
 Faces touching the data's outer boundary are *kept*: :func:`shapely.polygonize` never produces
 the unbounded outer face, and every face it produces is closed by mapped streets, so faces at a
-clipped edge are real (if partial) blocks. Bridges/tunnels crossing other streets are noded like
+clipped edge are real (if partial) blocks. With ``extent`` (the area the data covers, e.g. the
+extract's bounding box), the extent's boundary closes the network as well: the land between the
+outermost streets and the edge of the data becomes blocks flagged ``at_data_edge``. Without it,
+a crossing on a street at the edge of an extract has a block on one side only and fails the
+location check although the other side is simply not in the data. Bridges/tunnels crossing other streets are noded like
 at-grade crossings (OSM layers are not modelled), which can split a block in two.
 """
 
@@ -48,6 +52,7 @@ def blocks_from_roads(
     main_road_classes: Iterable[str] = ("motorway", "trunk", "primary", "secondary"),
     min_area_m2: float = 20.0,
     include_all_ways: bool = True,
+    extent: shapely.Geometry | None = None,
 ) -> gpd.GeoDataFrame:
     """City blocks from road centre lines (with ``width_m`` and ``highway`` columns).
 
@@ -62,15 +67,24 @@ def blocks_from_roads(
     include_all_ways
         True (default): every road bounds faces. False: only roads of ``main_road_classes`` bound
         faces (coarse "super-blocks"), minor streets inside are still subtracted as carriageway.
+    extent
+        Optional polygon (roads' CRS) of the area the data covers; its boundary closes the
+        network at the edge of the data (see the module docstring) and blocks are clipped to it.
 
     Returns
     -------
     geopandas.GeoDataFrame
         Columns ``block_id`` (int), ``area_m2``, ``touches_main_road`` (bool: the block lies within
-        ``width_m / 2 + 1`` m of a main-road centre line), Polygon geometry; the roads' CRS.
+        ``width_m / 2 + 1`` m of a main-road centre line), ``at_data_edge`` (bool: the block
+        is closed by the ``extent`` boundary, so it is partial), Polygon geometry; the roads' CRS.
     """
     crs = roads.crs
-    cols = {"block_id": np.zeros(0, "int64"), "area_m2": np.zeros(0), "touches_main_road": np.zeros(0, bool)}
+    cols = {
+        "block_id": np.zeros(0, "int64"),
+        "area_m2": np.zeros(0),
+        "touches_main_road": np.zeros(0, bool),
+        "at_data_edge": np.zeros(0, bool),
+    }
     if crs is None or crs.is_geographic:
         raise CRSError("blocks need roads in a metric CRS (e.g. RoadModel.roads, local UTM); reproject them first")
     if len(roads) == 0:
@@ -81,7 +95,13 @@ def blocks_from_roads(
     face_lines = lines if include_all_ways else lines[is_main]
     if len(face_lines) == 0:
         return gpd.GeoDataFrame(cols, geometry=[], crs=crs)
+    edge_line = None
+    if extent is not None and not extent.is_empty:
+        edge_line = extent.boundary
+        face_lines = np.concatenate([face_lines, [edge_line]])
     noded = shapely.union_all(face_lines)
+    if extent is not None and not extent.is_empty:
+        noded = shapely.intersection(noded, extent.buffer(1e-6))
     faces = shapely.get_parts(shapely.polygonize(shapely.get_parts(noded)))
     if len(faces) == 0:
         return gpd.GeoDataFrame(cols, geometry=[], crs=crs)
@@ -102,9 +122,17 @@ def blocks_from_roads(
         for line, r in zip(main_lines, reach, strict=True):
             hit = tree.query(line, predicate="dwithin", distance=r)
             touches[hit] = True
+    at_edge = np.zeros(len(parts), dtype=bool)
+    if edge_line is not None and len(parts):
+        at_edge = shapely.dwithin(parts, edge_line, 0.5)
     log.info("blocks: %d faces -> %d blocks (>= %.0f m2)", len(faces), len(parts), min_area_m2)
     return gpd.GeoDataFrame(
-        {"block_id": np.arange(len(parts), dtype="int64"), "area_m2": areas, "touches_main_road": touches},
+        {
+            "block_id": np.arange(len(parts), dtype="int64"),
+            "area_m2": areas,
+            "touches_main_road": touches,
+            "at_data_edge": at_edge,
+        },
         geometry=list(parts),
         crs=crs,
     )

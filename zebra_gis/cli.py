@@ -132,11 +132,10 @@ def roads_command(ctx: click.Context, osm_path: str, bbox, tolerance: float, out
     s = model.stats
     click.echo(
         f"{path}: {s['roads']} roads, {s['intersections']} intersections, {s['blocks']} blocks, "
-        f"{s['osm_crossings']} OSM crossings ({s['osm_crossing_nodes']} nodes + {s['osm_crossing_ways']} ways), "
-        f"{s['zebra_crossings']} zebra; repaired ways: {s.get('osm_ways_trimmed', 0)} trimmed, "
-        f"{s.get('osm_ways_split', 0)} split, {s.get('osm_ways_dropped', 0)} dropped; "
-        f"layers in {'the model CRS ' if out_crs.lower() in ('utm', 'model', 'metric') else ''}{out_crs if out_crs.lower() not in ('utm', 'model', 'metric') else model.crs.to_string()} "
-        f"(model CRS {model.crs.name}); {time.perf_counter() - t0:.1f} s"
+        f"{s['osm_crossings']} OSM crossings ({s['osm_crossing_nodes']} nodes + {s['osm_crossing_ways']} ways, "
+        f"{s['zebra_crossings']} zebra); repaired ways: {s['osm_ways_trimmed']} trimmed, "
+        f"{s['osm_ways_split']} split, {s['osm_ways_dropped']} dropped; layers in {s['output_crs']} "
+        f"(computed in {model.crs.name}); {time.perf_counter() - t0:.1f} s"
     )
 
 
@@ -208,3 +207,77 @@ def export_osm_command(gpkg, out, osm_path, overwrite) -> None:
         f"{out}: {s['nodes_new']} new crossing nodes in {s['ways_modified']} ways, {s['nodes_tagged']} existing "
         f"nodes tagged, {s['skipped_far']} skipped (no road within reach); open it in JOSM to review"
     )
+
+
+def _synth_options(func: Callable[..., Any]) -> Callable[..., Any]:
+    """Shared options of ``synth`` and ``synth-patches`` (one ``--no-X`` per degradation)."""
+    from zebra_gis.synth.options import DEGRADATION_FLAGS
+
+    for flag in reversed(DEGRADATION_FLAGS):
+        name = flag.replace("_", "-")
+        func = click.option(f"--{name}/--no-{name}", flag, default=True, show_default=True,
+                            help=f"Degradation: {flag.replace('_', ' ')}.")(func)
+    func = click.option("--negatives/--no-negatives", default=True, show_default=True,
+                        help="Draw hard negatives (stop lines, bays, hatching, bicycle crossings, tracks...).")(func)
+    func = click.option("--arm-crossings", type=click.FloatRange(0, 1), default=0.35, show_default=True,
+                        help="Share of intersection arms without an OSM crossing that get a zebra.")(func)
+    func = click.option("--diagonal-share", type=click.FloatRange(0, 1), default=0.15, show_default=True,
+                        help="Share of crossings drawn skewed (up to ±35°).")(func)
+    func = click.option("--sun-azimuth", type=float, default=None, help="Sun azimuth in degrees (default: random).")(func)
+    func = click.option("--sun-elevation", type=click.FloatRange(5, 90), default=None,
+                        help="Sun elevation in degrees (default: random 25–60).")(func)
+    return func
+
+
+def _make_synth_options(kw: dict):
+    from zebra_gis.synth.options import DEGRADATION_FLAGS, SynthOptions
+
+    return SynthOptions(arm_crossings=kw["arm_crossings"], diagonal_share=kw["diagonal_share"],
+                        negatives=kw["negatives"], sun_azimuth_deg=kw["sun_azimuth"],
+                        sun_elevation_deg=kw["sun_elevation"], **{f: kw[f] for f in DEGRADATION_FLAGS})
+
+
+@main.command("synth")
+@click.option("--osm", "osm_path", required=True, type=click.Path(dir_okay=False), help="OSM extract (.osm/.osm.bz2/.osm.pbf).")
+@click.option("--bbox", callback=_parse_bbox, default=None, help="W,S,E,N in degrees (default: whole extract).")
+@click.option("--gsd", type=click.FloatRange(0.05, 0.30), default=0.10, show_default=True, help="Metres per pixel.")
+@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--out", required=True, type=click.Path(dir_okay=False), help="Output orthophoto (.tif, COG).")
+@click.option("--labels", required=True, type=click.Path(dir_okay=False), help="Output labels GeoPackage.")
+@click.option("--compress", type=click.Choice(["jpeg", "deflate"]), default="jpeg", show_default=True)
+@click.option("--overwrite", is_flag=True, help="Replace existing outputs.")
+@_synth_options
+@click.pass_context
+@command_errors
+def synth_command(ctx, osm_path, bbox, gsd, seed, out, labels, compress, overwrite, **kw) -> None:
+    """Render a synthetic orthophoto of real OSM streets with exact zebra-crossing labels."""
+    from zebra_gis.synth import render_scene, write_scene
+
+    scene = render_scene(osm_path, bbox=bbox, gsd=gsd, seed=seed, options=_make_synth_options(kw),
+                         progress=ctx.obj["progress"])
+    write_scene(scene, out, labels, compress=compress, overwrite=overwrite)
+    md = scene.metadata
+    click.echo(f"{out}: {md['width']}x{md['height']} px at {gsd} m/px ({md['crs']}); {labels}: "
+               f"{md['n_crossings']} crossings, {md['n_negatives']} negatives")
+
+
+@main.command("synth-patches")
+@click.option("--osm", "osm_path", required=True, type=click.Path(dir_okay=False), help="OSM extract (.osm/.osm.bz2/.osm.pbf).")
+@click.option("--bbox", callback=_parse_bbox, default=None, help="W,S,E,N in degrees (default: whole extract).")
+@click.option("--n", "n", type=click.IntRange(1), default=1000, show_default=True, help="Number of patches.")
+@click.option("--size", type=click.IntRange(64, 4096), default=512, show_default=True, help="Patch side (px).")
+@click.option("--gsd", type=click.FloatRange(0.05, 0.30), default=0.10, show_default=True, help="Metres per pixel.")
+@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--out", required=True, type=click.Path(file_okay=False), help="Output folder (images/, labels/, orientation.json).")
+@click.option("--overwrite", is_flag=True, help="Write into a folder that already holds patches.")
+@_synth_options
+@click.pass_context
+@command_errors
+def synth_patches_command(ctx, osm_path, bbox, n, size, gsd, seed, out, overwrite, **kw) -> None:
+    """Render rotated synthetic training patches (YOLO-seg labels, class 2 = zebra, 1 = bicycle crossing)."""
+    from zebra_gis.synth import write_training_patches
+
+    s = write_training_patches(osm_path, out, n=n, size=size, gsd=gsd, seed=seed, bbox=bbox,
+                               options=_make_synth_options(kw), overwrite=overwrite, progress=ctx.obj["progress"])
+    click.echo(f"{out}: {s['patches']} patches ({s['pedestrian_labels']} zebra, {s['bicycle_labels']} bicycle "
+               f"labels) at {s['patches_per_s']} patches/s")

@@ -355,23 +355,27 @@ def _gauss(img: np.ndarray, sigma_px: float) -> np.ndarray:
 
 
 def _normalise(gray: np.ndarray, gsd: float, region: np.ndarray | None) -> np.ndarray:
-    """Local contrast normalisation: (I - local mean) / local std, clipped to ±3.
+    """Local contrast normalisation of log intensity: (log I - local mean) / local std, ±3.
 
-    Computed with normalised convolution inside ``region`` so that pixels outside the footprint
+    The logarithm turns shading (a multiplicative factor) into an additive offset that the local
+    mean removes; dividing by the local standard deviation equalises faded and fresh paint. It is
+    computed with normalised convolution inside ``region`` so that pixels outside the footprint
     or without data do not leak in.
     """
     sig = max(0.7 / gsd, 1.5)
+    lg = np.log(gray.astype(np.float32) + 10.0)
+    eps2 = np.float32(0.03 ** 2)  # ~3 grey levels at mid grey: noise floor of the local std
     if region is None:
-        mu = _gauss(gray, sig)
-        d = gray - mu
+        mu = _gauss(lg, sig)
+        d = lg - mu
         var = _gauss(d * d, sig)
     else:
         m = region.astype(np.float32)
         wm = _gauss(m, sig) + 1e-6
-        mu = _gauss(gray * m, sig) / wm
-        d = (gray - mu) * m
+        mu = _gauss(lg * m, sig) / wm
+        d = (lg - mu) * m
         var = _gauss(d * d, sig) / wm
-    n = d / np.sqrt(var + 9.0)
+    n = d / np.sqrt(var + eps2)
     return np.clip(n, -3.0, 3.0).astype(np.float32)
 
 
@@ -533,112 +537,91 @@ def _tukey(r: np.ndarray, w: np.ndarray) -> np.ndarray:
     return (1.0 - u * u) ** 2
 
 
-def _stripe_stats(prof: _Profile, phi: float, w: np.ndarray, gsd: float):
-    """Stripe count, period, walking length, stripe length and R² at the final angle."""
-    t, u = prof.coords(phi)
-    vals = prof.vals
-    sel = w > 1e-3
-    t, u, vals, ws = t[sel], u[sel], vals[sel], w[sel]
-    if len(t) < 16:
-        return 0, float("nan"), float("nan"), float("nan"), 0.0
-    bt = max(0.5, 0.04 / gsd)  # px per t-bin
-    bu = max(1.0, 0.1 / gsd)  # px per u-bin
-    it = np.floor((t - t.min()) / bt).astype(int)
-    iu = np.floor((u - u.min()) / bu).astype(int)
-    nt, nu = it.max() + 1, iu.max() + 1
-    Wg = np.zeros((nu, nt))
-    Sg = np.zeros((nu, nt))
-    np.add.at(Wg, (iu, it), ws)
-    np.add.at(Sg, (iu, it), ws * vals)
-    t_c = t.min() + (np.arange(nt) + 0.5) * bt  # bin centres, px, relative to centre
-    u_c = u.min() + (np.arange(nu) + 0.5) * bu
+def _stripe_stats(n: np.ndarray, win: np.ndarray, cx: float, cy: float, phi: float,
+                  gsd: float, period_m: float):
+    """Stripe count, walking length, stripe length and R² of the stripe model at angle ``phi``.
+
+    The normalised image is resampled in the stripe frame (rows along the stripes, columns across
+    them). Rows belonging to the crossing are those correlating with the mean across-stripe
+    profile; stripes are the runs of that profile above its mid level, chained from the one
+    nearest the centre while the spacing stays within 1.6 periods and the width plausible.
+    """
+    H, W = n.shape
+    Rp = 0.5 * math.hypot(H, W)
+    bt, bu = 0.25, max(1.0, 0.1 / gsd)
+    u = np.arange(-Rp, Rp + bu / 2, bu)
+    t = np.arange(-Rp, Rp + bt / 2, bt)
+    R = _rotated(n, cx, cy, phi, u, t)
+    Wr = _rotated(win, cx, cy, phi, u, t)
+    Wr = np.where(Wr > 0.2, Wr, 0.0)
+    nan = float("nan")
+    if Wr.sum() < 16:
+        return 0, nan, nan, 0.0
 
     def prof_t(rows):
-        Wt = Wg[rows].sum(axis=0)
-        return np.where(Wt > 1e-9, Sg[rows].sum(axis=0) / np.maximum(Wt, 1e-9), 0.0), Wt
+        Wt = Wr[rows].sum(axis=0)
+        return np.where(Wt > 1e-9, (R[rows] * Wr[rows]).sum(axis=0) / np.maximum(Wt, 1e-9), 0.0), Wt
 
-    rows_all = np.arange(nu)
+    rows_all = np.arange(len(u))
     p, Wt = prof_t(rows_all)
     urange = rows_all
+    i_c = int(np.argmin(np.abs(u)))
     for _ in range(2):
-        # correlation of each u-row with the profile → rows that belong to the stripes
-        G = np.where(Wg > 1e-9, Sg / np.maximum(Wg, 1e-9), 0.0)
         pc = p - (Wt * p).sum() / max(Wt.sum(), 1e-9)
-        num = (Wg * G * pc[None, :]).sum(axis=1)
-        den = np.sqrt((Wg * G * G).sum(axis=1) * (Wg * pc[None, :] ** 2).sum(axis=1)) + 1e-9
-        corr = num / den
+        num = (Wr * R * pc[None, :]).sum(axis=1)
+        den = np.sqrt((Wr * R * R).sum(axis=1) * (Wr * pc[None, :] ** 2).sum(axis=1)) + 1e-9
+        corr = np.where(Wr.sum(axis=1) > 0, num / den, 0.0)
         k = max(1, int(round(0.3 / (bu * gsd))))
         corr_s = np.convolve(corr, np.ones(2 * k + 1) / (2 * k + 1), mode="same")
-        thr = 0.5 * corr_s.max()
-        good = corr_s > thr
-        i_c = int(np.argmin(np.abs(u_c)))
-        if not good[i_c]:
-            i_c = int(np.argmax(corr_s))
+        good = corr_s > 0.5 * corr_s.max()
+        ic = i_c if good[i_c] else int(np.argmax(corr_s))
         runs = _runs(good)
-        r = runs[(runs[:, 0] <= i_c) & (runs[:, 1] > i_c)]
+        r = runs[(runs[:, 0] <= ic) & (runs[:, 1] > ic)]
         if len(r) == 0:
             break
         urange = np.arange(r[0, 0], r[0, 1])
         p, Wt = prof_t(urange)
     width_m = len(urange) * bu * gsd
-    # period from the Fourier peak of the profile
-    has = Wt > 1e-6 * max(Wt.max(), 1e-12)
+    has = Wt > 0.05 * max(Wt.max(), 1e-12)
     idx = np.flatnonzero(has)
-    pp = np.zeros_like(p)
-    if len(idx) >= 8:
-        pp[idx[0]:idx[-1] + 1] = p[idx[0]:idx[-1] + 1] - p[has].mean()
-        pp[~has] = 0.0
-    nfft = int(2 ** math.ceil(math.log2(max(len(pp) * 8, 256))))
-    spec = np.abs(np.fft.rfft(pp, nfft)) ** 2
-    freqs = np.fft.rfftfreq(nfft, d=bt * gsd)  # cycles per metre
-    band = (freqs >= 1.0 / PERIOD_BAND_M[1]) & (freqs <= 1.0 / PERIOD_BAND_M[0])
-    period = float("nan")
-    if band.any() and spec[band].max() > 0:
-        j = int(np.flatnonzero(band)[np.argmax(spec[band])])
-        if 0 < j < len(spec) - 1:
-            a, b, c = spec[j - 1], spec[j], spec[j + 1]
-            den = a - 2 * b + c
-            dj = 0.5 * (a - c) / den if den < 0 else 0.0
-        else:
-            dj = 0.0
-        fpk = (j + dj) * freqs[1]
-        period = 1.0 / fpk if fpk > 0 else float("nan")
-    # stripes = runs of the profile above the mid level
-    if len(idx) < 4:
-        return 0, period, float("nan"), width_m, 0.0
+    if len(idx) < 8:
+        return 0, nan, width_m, 0.0
     seg = p[idx[0]:idx[-1] + 1]
     hi, lo = np.percentile(seg, 90), np.percentile(seg, 10)
     paint = np.zeros(len(p), bool)
     paint[idx[0]:idx[-1] + 1] = seg > (hi + lo) / 2.0
+    paint &= has
     runs = _runs(paint)
-    min_len = max(1, int(round(0.12 / (bt * gsd))))
-    runs = runs[(runs[:, 1] - runs[:, 0]) >= min_len]
+    per_px = (period_m / gsd) if np.isfinite(period_m) else 1.2 / gsd
+    lens = (runs[:, 1] - runs[:, 0]) * bt
+    runs = runs[(lens >= 0.12 / gsd) & (lens <= 0.9 * per_px)]
     if len(runs) == 0:
-        return 0, period, float("nan"), width_m, 0.0
-    per_px = (period / gsd) if np.isfinite(period) else 1.2 / gsd
-    centres = (t_c[runs[:, 0]] + t_c[runs[:, 1] - 1]) / 2.0
+        return 0, nan, width_m, 0.0
+    lens = (runs[:, 1] - runs[:, 0]) * bt
+    centres = t[runs[:, 0]] + lens / 2.0
     k0 = int(np.argmin(np.abs(centres)))
+    typical = float(np.median(lens))
+    plausible = (lens >= 0.5 * typical) & (lens <= 1.8 * typical)
     lo_i = hi_i = k0
-    while lo_i > 0 and centres[lo_i] - centres[lo_i - 1] <= 1.6 * per_px:
+    while lo_i > 0 and centres[lo_i] - centres[lo_i - 1] <= 1.6 * per_px and plausible[lo_i - 1]:
         lo_i -= 1
-    while hi_i < len(runs) - 1 and centres[hi_i + 1] - centres[hi_i] <= 1.6 * per_px:
+    while (hi_i < len(runs) - 1 and centres[hi_i + 1] - centres[hi_i] <= 1.6 * per_px
+           and plausible[hi_i + 1]):
         hi_i += 1
     count = hi_i - lo_i + 1
-    length_m = float(t_c[runs[hi_i, 1] - 1] - t_c[runs[lo_i, 0]] + bt) * gsd
+    j0, j1 = runs[lo_i, 0], runs[hi_i, 1]
+    length_m = float((j1 - j0) * bt * gsd)
     # R² of the 1-D stripe model inside the stripe box
-    t0, t1 = t_c[runs[lo_i, 0]] - bt, t_c[runs[hi_i, 1] - 1] + bt
-    u0, u1 = u_c[urange[0]] - bu / 2, u_c[urange[-1]] + bu / 2
-    inbox = (t >= t0) & (t <= t1) & (u >= u0) & (u <= u1)
+    box = Wr[urange][:, j0:j1]
+    v = R[urange][:, j0:j1]
+    model = np.broadcast_to(p[j0:j1], v.shape)
     r2 = 0.0
-    if inbox.sum() > 16:
-        Wb_i = np.interp(t[inbox], t_c, p)
-        v = vals[inbox]
-        ww = ws[inbox]
-        m = (ww * v).sum() / ww.sum()
-        sst = (ww * (v - m) ** 2).sum()
-        sse = (ww * (v - Wb_i) ** 2).sum()
+    if box.sum() > 16:
+        m = (box * v).sum() / box.sum()
+        sst = (box * (v - m) ** 2).sum()
+        sse = (box * (v - model) ** 2).sum()
         r2 = float(max(0.0, 1.0 - sse / sst)) if sst > 0 else 0.0
-    return int(count), period, length_m, width_m, r2
+    return int(count), length_m, width_m, r2
 
 
 #: The default estimator works at no finer than this GSD (finer images are area-averaged).
@@ -659,6 +642,120 @@ def _downsample(p: _Prepared) -> _Prepared:
     return _Prepared(gray, p.gsd / s, p.cx * sx, p.cy * sy, mask, p.footprint_given)
 
 
+def _rotated(img: np.ndarray, cx: float, cy: float, phi: float, u: np.ndarray, t: np.ndarray,
+             interp: int = cv2.INTER_LINEAR) -> np.ndarray:
+    """Sample ``img`` on a grid ``R[i, j]`` at ``centre + u[i]·d(phi) + t[j]·d(phi+90)`` (px)."""
+    ux, uy = _direction(phi)
+    vx, vy = _direction(phi + 90.0)
+    U, T = np.meshgrid(u, t, indexing="ij")
+    mx = (cx - 0.5 + U * ux + T * vx).astype(np.float32)
+    my = (cy - 0.5 + U * uy + T * vy).astype(np.float32)
+    return cv2.remap(img.astype(np.float32), mx, my, interp, borderMode=cv2.BORDER_CONSTANT,
+                     borderValue=0.0)
+
+
+def _edge_fit(n: np.ndarray, win: np.ndarray, cx: float, cy: float, phi: float,
+              period_px: float) -> tuple[float, float]:
+    """Refine the stripe angle by a joint least-squares fit of all stripe edges.
+
+    The normalised image is resampled in the stripe frame (rows along the stripes, 1 px apart;
+    columns across them, 1/4 px apart). Every stripe edge of the mean profile is tracked row by
+    row as the sub-pixel extremum of the across-stripe derivative; one common slope (with one
+    offset per edge) is fitted with Tukey re-weighting, so rows hidden by vehicles, shadow
+    boundaries and other clutter drop out, as do whole edges whose own slope disagrees. Returns
+    ``(angle, score)``, the score being the summed strength of the edge samples kept.
+    """
+    H, W = n.shape
+    R_px = 0.5 * math.hypot(H, W)
+    step_t = 0.25
+    u = np.arange(-R_px, R_px + 0.5, 1.0)
+    t = np.arange(-R_px, R_px + step_t / 2, step_t)
+    score = 0.0
+    ns = _gauss(n, 1.0)  # a smooth image interpolates without locking edges to the pixel grid
+    for _ in range(6):
+        R = _rotated(ns, cx, cy, phi, u, t, cv2.INTER_CUBIC)
+        Wr = _rotated(win, cx, cy, phi, u, t)
+        R = cv2.GaussianBlur(R, (0, 0), sigmaX=max(0.5 / step_t, 1.0), sigmaY=0.01)
+        D = np.zeros_like(R)
+        D[:, 1:-1] = (R[:, 2:] - R[:, :-2]) / (2 * step_t)
+        D *= Wr > 0.7
+        wrow = Wr.sum(axis=1)
+        keep_rows = wrow > 0.05 * max(wrow.max(), 1e-9)
+        Wsum = Wr[keep_rows].sum(axis=0)
+        dp = np.where(Wsum > 1e-6, (D[keep_rows] * Wr[keep_rows]).sum(axis=0) / np.maximum(Wsum, 1e-6), 0.0)
+        # candidate edges: local extrema of the mean profile derivative
+        a = np.abs(dp)
+        half = max(2, int(0.2 * period_px / step_t))
+        loc = [j for j in range(1, len(a) - 1) if a[j] >= a[j - 1] and a[j] > a[j + 1]
+               and a[j] == a[max(0, j - half):j + half + 1].max()]
+        if not loc:
+            break
+        amax = max(a[j] for j in loc)
+        edges = [j for j in loc if a[j] >= 0.3 * amax]
+        if len(edges) < 2:
+            break
+        us, ts, ws, ks = [], [], [], []
+        win_half = max(2, int(0.2 * period_px / step_t))
+        for k, j in enumerate(edges):
+            sgn = 1.0 if dp[j] > 0 else -1.0
+            lo, hi = max(1, j - win_half), min(len(t) - 1, j + win_half + 1)
+            seg = sgn * D[:, lo:hi]
+            m = np.argmax(seg, axis=1)
+            pk = seg[np.arange(len(u)), m]
+            ok = (m > 0) & (m < seg.shape[1] - 1) & (pk > 0)
+            rr = np.flatnonzero(ok)
+            if len(rr) < 3:
+                continue
+            y0 = seg[rr, m[rr] - 1]
+            y1 = seg[rr, m[rr]]
+            y2 = seg[rr, m[rr] + 1]
+            den = y0 - 2 * y1 + y2
+            off = np.where(den < 0, 0.5 * (y0 - y2) / np.where(den < 0, den, -1.0), 0.0)
+            off = np.clip(off, -0.5, 0.5)
+            us.append(u[rr])
+            ts.append(t[lo + m[rr]] + off * step_t)
+            ws.append(pk[rr])
+            ks.append(np.full(len(rr), k))
+        if not us:
+            break
+        us, ts, ws, ks = (np.concatenate(v) for v in (us, ts, ws, ks))
+        strong = ws >= 0.3 * np.percentile(ws, 75)
+        us, ts, ws, ks = us[strong], ts[strong], ws[strong], ks[strong]
+        if len(us) < 6:
+            break
+        wt = ws.copy()
+        ne = len(edges)
+        s = 0.0
+        for _it in range(8):
+            sw = np.bincount(ks, wt, ne) + 1e-12
+            ub = np.bincount(ks, wt * us, ne) / sw
+            tb = np.bincount(ks, wt * ts, ne) / sw
+            du, dt = us - ub[ks], ts - tb[ks]
+            den = float((wt * du * du).sum())
+            if den <= 0:
+                break
+            s = float((wt * du * dt).sum()) / den
+            r = dt - s * du
+            sel = wt > 0
+            sig = 1.4826 * float(np.median(np.abs(r[sel]))) if sel.any() else 1.0
+            c = 4.685 * max(sig, 0.02)
+            z = np.clip(np.abs(r) / c, 0, 1)
+            wt = ws * (1 - z * z) ** 2
+            if _it >= 2:
+                # drop whole edges whose own slope disagrees (shadow / clutter edges)
+                den_k = np.bincount(ks, wt * du * du, ne)
+                s_k = np.where(den_k > 0, np.bincount(ks, wt * du * dt, ne) / np.maximum(den_k, 1e-12), s)
+                tol = max(math.tan(math.radians(1.5)), 3.0 * 1.4826 * float(np.median(np.abs(s_k - s))))
+                bad = np.abs(s_k - s) > tol
+                wt = np.where(bad[ks], 0.0, wt)
+        score = float(wt.sum())
+        dphi = math.degrees(math.atan(s))
+        phi = phi + dphi
+        if abs(dphi) < 0.01:
+            break
+    return _undirected(phi), score
+
+
 def _estimate_default(p: _Prepared) -> OrientationResult:
     p = _downsample(p)
     gsd = p.gsd
@@ -666,7 +763,7 @@ def _estimate_default(p: _Prepared) -> OrientationResult:
     if float(win.sum()) < 16:
         return _nan_result("default")
     n = _normalise(p.gray, gsd, None if p.mask is None else (win > 0))
-    # coarse: stripe-band energy of the 2-D spectrum per walking direction
+    # 1. coarse: stripe-band energy of the 2-D spectrum per walking direction
     angles = np.arange(0.0, 180.0, 0.5)
     sc, fpk = _spectrum_scores(n * win, gsd, angles)
     sc = np.convolve(np.concatenate([sc[-2:], sc, sc[:2]]), np.ones(5) / 5, mode="same")[2:-2]
@@ -680,23 +777,19 @@ def _estimate_default(p: _Prepared) -> OrientationResult:
     vals = n[rows, cols].astype(np.float64)
     w0 = win[rows, cols].astype(np.float64)
     grating = _Grating(xs, ys, vals)
-    prof = _Profile(xs, ys, vals, 0.25)
-    # fine: maximise the stripe grating's power over angle and frequency
+    # 2. intermediate: the strongest stripe grating near each candidate, over angle and frequency
+    # 3. fine: joint fit of all stripe edges; the candidate with the most stripe-edge evidence wins
     best = None
     for i in peaks:
         phi0 = _undirected(angles[i] - 90.0)
-        phi, f, pw = grating.refine(w0, phi0, float(fpk[i]), 3.0, 0.15)
-        if best is None or pw > best[2]:
-            best = (phi, f, pw)
+        phi, f, _pw = grating.refine(w0, phi0, float(fpk[i]), 3.0, 0.15)
+        phi, score = _edge_fit(n, win, p.cx, p.cy, phi, 1.0 / f if f > 0 else 1.1 / gsd)
+        score *= grating.power(phi, f, w0)
+        if best is None or score > best[2]:
+            best = (phi, f, score)
     phi, f, _ = best
-    w = w0
-    for _ in range(2):  # robust re-weighting against occluders and clutter
-        r = vals - prof.fitted(phi, w)
-        w = w0 * _tukey(r, w0)
-        phi, f, _ = grating.refine(w, phi, f, 1.0, 0.05)
-    phi = _undirected(phi)
-    count, period, length_m, width_m, r2 = _stripe_stats(prof, phi, w, gsd)
-    period = gsd / f if f > 0 else period
+    period = gsd / f if f > 0 else float("nan")
+    count, length_m, width_m, r2 = _stripe_stats(n, win, p.cx, p.cy, phi, gsd, period)
     conf = float(np.clip(r2 / 0.5, 0.0, 1.0) * np.clip((count - 1) / 3.0, 0.0, 1.0))
     return OrientationResult(phi, _undirected(phi + 90.0), conf, count, period, length_m, width_m,
                              "default")
@@ -819,8 +912,8 @@ def image_angle_to_bearing(angle_deg: float, transform: Any, crs: Any, *,
     col, row = (0.0, 0.0) if at is None else (float(at[0]), float(at[1]))
     dc, dr = _direction(float(angle_deg))
     h = 0.5
-    x1, y1 = t * (col - h * dc, row - h * dr)
-    x2, y2 = t * (col + h * dc, row + h * dr)
+    x1, y1 = t @ (col - h * dc, row - h * dr)
+    x2, y2 = t @ (col + h * dc, row + h * dr)
     lon, lat = fwd.transform(np.array([x1, x2]), np.array([y1, y2]))
     if not np.all(np.isfinite(lon)) or not np.all(np.isfinite(lat)):
         raise CRSError("pixel position maps outside the CRS's valid area; check transform and CRS")
@@ -841,7 +934,7 @@ def bearing_to_image_angle(bearing_deg: float, transform: Any, crs: Any, *,
     col, row = (0.0, 0.0) if at is None else (float(at[0]), float(at[1]))
     xs, ys = [], []
     for dc, dr in ((0.0, 0.0), (1.0, 0.0), (0.0, 1.0)):
-        x, y = t * (col + dc, row + dr)
+        x, y = t @ (col + dc, row + dr)
         xs.append(x)
         ys.append(y)
     lon, lat = fwd.transform(np.array(xs), np.array(ys))
@@ -856,8 +949,8 @@ def bearing_to_image_angle(bearing_deg: float, transform: Any, crs: Any, *,
     lo2, la2, _ = _GEOD.fwd(lon[0], lat[0], bearing_deg + 180.0, d)
     wx, wy = inv.transform(np.array([lo2, lo1]), np.array([la2, la1]))
     ti = ~t
-    c1, r1 = ti * (wx[0], wy[0])
-    c2, r2 = ti * (wx[1], wy[1])
+    c1, r1 = ti @ (wx[0], wy[0])
+    c2, r2 = ti @ (wx[1], wy[1])
     return _angle_of(c2 - c1, r2 - r1)
 
 

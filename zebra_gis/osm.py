@@ -308,6 +308,8 @@ class OsmData:
                 " choose an area (bbox) that contains streets"
             )
         G.graph["zebra_gis_source"] = str(self.stats.get("source", ""))
+        # pieces of split ways carry new negative way ids: remember their original ids
+        G.graph["zebra_gis_split_from"] = dict(self.split_from)
         log.info("street graph: %d nodes, %d edges from %d ways", len(G), G.number_of_edges(), n_ways)
         return G
 
@@ -705,7 +707,6 @@ def clip_osm_file(
         }
         data.relations = {k: v for k, v in data.relations.items() if v[0]}
     dst = Path(dst)
-    tmp = dst.with_name(dst.name + ".part")
     # keep the compression extension on the temp name so write_xml picks the right opener
     tmp = dst.with_name(".tmp_" + dst.name)
     data.write_xml(tmp)
@@ -716,22 +717,68 @@ def clip_osm_file(
 # --- online (Overpass) -------------------------------------------------------------------------
 
 
+def default_overpass_cache() -> Path:
+    """Per-user cache folder for Overpass responses (``$XDG_CACHE_HOME/zebra_gis/overpass``)."""
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / "zebra_gis" / "overpass"
+
+
+def _reachable(url: str, timeout: float) -> bool:
+    """Whether the endpoint's host accepts TCP connections (a quick check, no request sent)."""
+    import socket
+    from urllib.parse import urlparse
+
+    u = urlparse(url)
+    if not u.hostname:
+        raise ServiceError(f"invalid Overpass endpoint {url!r}; give a URL like https://overpass-api.de/api")
+    port = u.port or (443 if u.scheme == "https" else 80)
+    try:
+        with socket.create_connection((u.hostname, port), timeout=min(timeout, 10.0)):
+            return True
+    except OSError:
+        return False
+
+
 @contextmanager
-def _overpass_settings(endpoint: str | None, timeout: float | None, cache_folder: str | os.PathLike[str] | None):
+def _overpass_settings(
+    endpoint: str | None,
+    timeout: float | None,
+    cache_folder: str | os.PathLike[str] | None,
+    nominatim_endpoint: str | None = None,
+    check: bool = True,
+):
     import osmnx as ox
 
-    saved = (ox.settings.overpass_url, ox.settings.requests_timeout, ox.settings.cache_folder)
+    saved = (
+        ox.settings.overpass_url,
+        ox.settings.requests_timeout,
+        ox.settings.cache_folder,
+        ox.settings.nominatim_url,
+        ox.settings.overpass_rate_limit,
+    )
     if endpoint:
         ox.settings.overpass_url = endpoint.rstrip("/")
     if timeout is not None:
         ox.settings.requests_timeout = float(timeout)
-    if cache_folder is not None:
-        ox.settings.cache_folder = str(cache_folder)
+    ox.settings.cache_folder = str(cache_folder if cache_folder is not None else default_overpass_cache())
+    if nominatim_endpoint:
+        ox.settings.nominatim_url = nominatim_endpoint.rstrip("/")
     try:
+        if check and not _reachable(ox.settings.overpass_url, float(ox.settings.requests_timeout)):
+            # offline: skip osmnx's rate-limit status check (it would pause a minute before
+            # failing) so a cached response can still answer, and a miss fails at once
+            log.warning("Overpass endpoint %s unreachable; only cached responses can be used", ox.settings.overpass_url)
+            ox.settings.overpass_rate_limit = False
         with _osmnx_tags():
             yield ox
     finally:
-        ox.settings.overpass_url, ox.settings.requests_timeout, ox.settings.cache_folder = saved
+        (
+            ox.settings.overpass_url,
+            ox.settings.requests_timeout,
+            ox.settings.cache_folder,
+            ox.settings.nominatim_url,
+            ox.settings.overpass_rate_limit,
+        ) = saved
 
 
 def _online_error(exc: Exception, what: str) -> Exception:
@@ -762,7 +809,8 @@ def graph_from_bbox(
 
     Uses the network. ``endpoint`` is an Overpass interpreter base URL (osmnx's
     ``settings.overpass_url``, e.g. ``https://overpass-api.de/api``); ``cache_folder`` holds
-    osmnx's response cache. Raises :class:`ServiceError` when offline.
+    osmnx's response cache (default: :func:`default_overpass_cache`, never ``./cache``). Raises
+    :class:`ServiceError` when offline and the response is not cached.
     """
     _check_bbox(bbox)
     with _overpass_settings(endpoint, timeout, cache_folder) as ox:
@@ -780,12 +828,14 @@ def graph_from_place(
     timeout: float | None = 180,
     cache_folder: str | os.PathLike[str] | None = None,
     retain_all: bool = False,
+    nominatim_endpoint: str | None = None,
 ) -> nx.MultiDiGraph:
     """Download the street graph of a named place (geocoded by Nominatim) through osmnx/Overpass.
 
-    Uses the network; raises :class:`ServiceError` when offline.
+    Uses the network; raises :class:`ServiceError` when offline. ``nominatim_endpoint`` is the
+    geocoder's base URL (osmnx's ``settings.nominatim_url``).
     """
-    with _overpass_settings(endpoint, timeout, cache_folder) as ox:
+    with _overpass_settings(endpoint, timeout, cache_folder, nominatim_endpoint) as ox:
         try:
             return ox.graph_from_place(place, network_type=network_type, retain_all=retain_all)
         except Exception as exc:

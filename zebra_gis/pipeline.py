@@ -275,6 +275,12 @@ def detect_crossings(
     mcrs = pyproj.CRS.from_user_input(model.crs)
     to_m = pyproj.Transformer.from_crs(4326, mcrs, always_xy=True)
     w, s, e, n = img_bounds
+    if len(model.roads):
+        # an XYZ service covers the whole world: look only where the roads are
+        rw, rs, re_, rn = model.roads.to_crs(4326).total_bounds
+        w, s, e, n = max(w, rw - 0.01), max(s, rs - 0.01), min(e, re_ + 0.01), min(n, rn + 0.01)
+    if not (w < e and s < n):
+        w, s, e, n = img_bounds
     xs, ys = to_m.transform([w, e, e, w], [s, s, n, n])
     img_area = Polygon(zip(xs, ys, strict=True))
     if bbox is not None:
@@ -312,6 +318,10 @@ def detect_crossings(
     det_model, cls_model = _load_models(detector, classifier, threads)
     gsd = float(det_model.gsd)
     model_version = str(getattr(det_model, "version", ""))
+    if hasattr(src, "plan_chip") and len(chips):
+        # a tile service: fail once, clearly, when a chip would need too many tiles
+        c0 = chips.iloc[0]
+        src.plan_chip((c0.cx, c0.cy), size_m=c0.size_m, gsd=gsd, crs=mcrs)
 
     # --- per chip ---------------------------------------------------------------------------------
     rows: list[dict] = []
@@ -338,6 +348,12 @@ def detect_crossings(
             continue
         tb = time.perf_counter()
         t_read += tb - ta
+        valid_frac = float(chip.valid.mean()) if chip.valid is not None else cov
+        if valid_frac <= 0.0:
+            chip_status.append("no_imagery")
+            chip_ndet.append(0)
+            report(progress, k + 1, total, "detecting crossings")
+            continue
         dets = det_model.detect_chip(chip, score_threshold=score_threshold)
         tc = time.perf_counter()
         t_det += tc - tb
@@ -347,7 +363,7 @@ def detect_crossings(
             probs = np.zeros(0)
         td = time.perf_counter()
         t_cls += td - tc
-        chip_status.append("processed" if cov >= 0.999 else "partial")
+        chip_status.append("processed" if min(cov, valid_frac) >= 0.999 else "partial")
         chip_ndet.append(len(dets))
         for d, prob in zip(dets, probs, strict=True):
             poly_px = d.polygon_px
@@ -444,8 +460,11 @@ def detect_crossings(
         "output_crs": out_crs.to_string(),
         "zebra_gis": __version__,
         "attribution": getattr(src, "attribution", None),
+        "imagery_stats": dict(getattr(src, "stats", {}) or {}),
         **{f"stat_{k}": v for k, v in stats.items()},
     }
+    if src is not imagery:
+        src.close()
     return DetectionResult(layers=layers, crs=mcrs, stats=stats, run_info=run_info)
 
 

@@ -24,7 +24,6 @@ from typing import Any
 import geopandas as gpd
 import networkx as nx
 import numpy as np
-import pandas as pd
 import pyproj
 import shapely
 
@@ -330,6 +329,22 @@ def _line_bearings(geoms: Sequence[Any], crs: pyproj.CRS) -> np.ndarray:
     return geodesic_bearings(lon1, lat1, lon2, lat2)
 
 
+def _geodesic_lengths(geoms: Sequence[Any], crs: pyproj.CRS) -> np.ndarray:
+    """Lengths (m) of lines on the WGS84 ellipsoid (osmnx's ``length`` uses a sphere: ~0.2 % off)."""
+    geoms = np.asarray(geoms, dtype=object)
+    if len(geoms) == 0:
+        return np.zeros(0)
+    xy, idx = shapely.get_coordinates(geoms, return_index=True)
+    if not crs.is_geographic:
+        lon, lat = _to_lonlat(crs).transform(xy[:, 0], xy[:, 1])
+    else:
+        lon, lat = xy[:, 0], xy[:, 1]
+    lon, lat = np.asarray(lon), np.asarray(lat)
+    same = idx[1:] == idx[:-1]
+    _, _, d = _GEOD.inv(lon[:-1][same], lat[:-1][same], lon[1:][same], lat[1:][same])
+    return np.bincount(idx[1:][same], weights=np.asarray(d), minlength=len(geoms))
+
+
 def _graph_crs(G: nx.MultiDiGraph) -> pyproj.CRS:
     crs = G.graph.get("crs")
     if crs is None:
@@ -412,9 +427,11 @@ def roads_from_graph(G: nx.MultiDiGraph, *, tram_lines: gpd.GeoSeries | gpd.GeoD
         wv, src = estimate_width(hw, wc if parse_width_m(wc) is not None else w, ln)
         widths.append(wv)
         sources.append(src)
+    split_from = G.graph.get("zebra_gis_split_from") or {}
     osm_ids = []
     for o in col("osmid"):
         ids = [int(x) for x in (o if isinstance(o, list | tuple) else [o]) if not _is_missing(x)]
+        ids = list(dict.fromkeys(int(split_from.get(x, x)) for x in ids))  # pieces of split ways -> original id
         osm_ids.append(ids)
     lanes = [parse_lanes(x) for x in col("lanes")]
     u = edges["from"] if "from" in edges.columns else edges["u"]
@@ -425,7 +442,7 @@ def roads_from_graph(G: nx.MultiDiGraph, *, tram_lines: gpd.GeoSeries | gpd.GeoD
         for rw, er in zip(col("railway"), col("embedded_rails"), strict=True)
     ]
     geoms = np.asarray(edges.geometry.values, dtype=object)
-    length = edges["length"].astype(float).to_numpy() if "length" in edges.columns else shapely.length(geoms)
+    length = _geodesic_lengths(geoms, crs)
     roads = gpd.GeoDataFrame(
         {
             "edge_id": np.arange(n, dtype="int64"),
@@ -687,6 +704,7 @@ def road_model_from_graph(
     tolerance_m: float = 10.0,
     main_road_classes: Iterable[str] = MAIN_ROAD_CLASSES,
     min_block_area_m2: float = 20.0,
+    extent_lonlat: osm.BBox | None = None,
     progress: ProgressCallback | None = None,
 ) -> RoadModel:
     """Build a :class:`RoadModel` from an osmnx graph (projected to local UTM if geographic).
@@ -706,6 +724,10 @@ def road_model_from_graph(
         ``highway`` classes counted as main roads for the blocks' ``touches_main_road``.
     min_block_area_m2
         Blocks smaller than this are dropped as slivers.
+    extent_lonlat
+        ``(W, S, E, N)`` in degrees of the area the data covers; closes the blocks at the edge of
+        the data (see :func:`zebra_gis.blocks.blocks_from_roads`). None: blocks only where
+        streets enclose them.
     progress
         Progress callback (may cancel).
     """
@@ -725,7 +747,16 @@ def road_model_from_graph(
     inter = intersections_from_graph(G, tolerance_m=tolerance_m, signals=signals)
     t_inter = time.perf_counter()
     report(progress, 3, total, "blocks")
-    blocks = blocks_from_roads(roads, main_road_classes=tuple(main_road_classes), min_area_m2=min_block_area_m2)
+    extent = None
+    if extent_lonlat is not None:
+        w, s_, e, n = extent_lonlat
+        tr = pyproj.Transformer.from_crs(4326, crs, always_xy=True)
+        lon = np.concatenate([np.linspace(w, e, 21), np.full(21, e), np.linspace(e, w, 21), np.full(21, w)])
+        lat = np.concatenate([np.full(21, s_), np.linspace(s_, n, 21), np.full(21, n), np.linspace(n, s_, 21)])
+        extent = shapely.Polygon(np.column_stack(tr.transform(lon, lat)))
+    blocks = blocks_from_roads(
+        roads, main_road_classes=tuple(main_road_classes), min_area_m2=min_block_area_m2, extent=extent
+    )
     t_blocks = time.perf_counter()
     if crossings is None:
         cr = _crossings_from_elements(
@@ -768,6 +799,7 @@ def road_model_from_file(
     network: str | osm.WayFilter = "drive",
     retain_all: bool = True,
     min_block_area_m2: float = 20.0,
+    close_blocks_at_edge: bool = True,
     progress: ProgressCallback | None = None,
 ) -> RoadModel:
     """Build a :class:`RoadModel` from an OSM file (read once, repaired if clipped).
@@ -790,6 +822,10 @@ def road_model_from_file(
         components and each still has real intersections and blocks).
     min_block_area_m2
         Sliver threshold for blocks.
+    close_blocks_at_edge
+        True (default): the edge of the data (``bbox``, else the bounds of the file's nodes)
+        closes the blocks there, so streets at the edge of an extract have blocks on both sides
+        (flagged ``at_data_edge``).
     progress
         Progress callback (may cancel).
 
@@ -825,6 +861,7 @@ def road_model_from_file(
         tolerance_m=tolerance_m,
         main_road_classes=main_road_classes,
         min_block_area_m2=min_block_area_m2,
+        extent_lonlat=(tuple(bbox) if bbox is not None else data.bounds()) if close_blocks_at_edge else None,
         progress=progress,
     )
     osm_stats = {f"osm_{k}": v for k, v in data.stats.items()}
@@ -834,10 +871,6 @@ def road_model_from_file(
     model.stats["seconds_read_and_graph"] = round(t_graph - t0, 3)
     model.stats["seconds_total"] = round(time.perf_counter() - t0, 3)
     return model
-
-
-def _empty_like(columns: Sequence[str], crs: Any) -> gpd.GeoDataFrame:  # pragma: no cover - helper
-    return gpd.GeoDataFrame(pd.DataFrame({c: [] for c in columns}), geometry=[], crs=crs)
 
 
 def export_road_model(
@@ -884,7 +917,7 @@ def export_road_model(
     if len(cr) and cr.geom_type.nunique() > 1:
         types["osm_crossings"] = "Unknown"  # Points (nodes) and LineStrings (ways) together
     info = collect_run_info(**{f"road_model.{k}": v for k, v in model.stats.items()})
-    info["output_crs"] = out_crs.to_string()
+    info["output_crs"] = model.stats["output_crs"] = out_crs.to_string()
     info["model_crs"] = model.crs.to_string()
     if run_info:
         info.update(run_info)

@@ -94,7 +94,10 @@ def verify_location(
     blocks within ``r = max(width_factor * w, min_radius_m)`` of the crossing's centre are
     counted; the detection is location-valid when at least ``min_blocks`` distinct blocks are
     that close **and** the centre lies on the carriageway (within ``w / 2 +
-    on_street_tolerance_m`` of the road centre line).
+    on_street_tolerance_m`` of the road centre line). At the edge of the data, where one partial
+    block (``at_data_edge``, see :func:`zebra_gis.blocks.blocks_from_roads`) can wrap around a
+    street leaving the extract, blocks on both sides of the street are accepted instead
+    (``loc_rule = "data_edge"``; ``"two_blocks"`` is the paper's rule).
 
     Parameters
     ----------
@@ -123,8 +126,8 @@ def verify_location(
     geopandas.GeoDataFrame
         A copy of ``crossings`` (in its original CRS) with columns ``road_edge_id``,
         ``road_width_m``, ``road_bearing_deg``, ``dist_to_road_m``, ``search_radius_m``,
-        ``n_blocks_near``, ``block_a``, ``block_b`` (``-1`` when none), ``on_street`` and
-        ``loc_valid``.
+        ``n_blocks_near``, ``block_a``, ``block_b`` (``-1`` when none), ``on_street``,
+        ``loc_rule`` and ``loc_valid``.
     """
     if blocks.crs is None or not pyproj.CRS.from_user_input(blocks.crs).is_projected:
         raise CRSError(
@@ -144,6 +147,7 @@ def verify_location(
         "block_a": np.full(n, -1, dtype=np.int64),
         "block_b": np.full(n, -1, dtype=np.int64),
         "on_street": np.zeros(n, dtype=bool),
+        "loc_rule": np.full(n, "", dtype=object),
         "loc_valid": np.zeros(n, dtype=bool),
     }
     if n == 0:
@@ -158,6 +162,7 @@ def verify_location(
         blocks["block_id"].to_numpy() if "block_id" in blocks.columns else np.arange(len(blocks))
     )
     block_geoms = blocks.geometry.to_numpy()
+    edge = blocks["at_data_edge"].to_numpy(dtype=bool) if "at_data_edge" in blocks.columns else None
     widths = roads_m["width_m"].to_numpy(dtype=float) if "width_m" in roads_m else np.full(len(roads_m), 7.0)
     edge_ids = roads_m["edge_id"].to_numpy() if "edge_id" in roads_m else np.arange(len(roads_m))
     bearings = (
@@ -208,10 +213,41 @@ def verify_location(
         a, b = _pick_sides(p, uniq, block_geoms, walk[i], crs)
         cols["block_a"][i] = a
         cols["block_b"][i] = b
-    cols["loc_valid"] = (cols["n_blocks_near"] >= min_blocks) & cols["on_street"]
+        if len(uniq) >= min_blocks:
+            cols["loc_rule"][i] = "two_blocks"
+        elif edge is not None and any(edge[k] for _, _, k in uniq):
+            if _both_sides_edge(p, roads_m.geometry.iloc[j], w, radius, blocks, edge):
+                cols["loc_rule"][i] = "data_edge"
+    cols["loc_valid"] = (cols["loc_rule"] != "") & cols["on_street"]
     for k, v in cols.items():
         out[k] = v
     return out
+
+
+def _both_sides_edge(p: Point, road, width: float, radius: float, blocks: gpd.GeoDataFrame,
+                     edge: np.ndarray) -> bool:
+    """True when blocks at the edge of the data lie on *both* sides of the road at ``p``.
+
+    At the edge of an extract, one partial block can wrap around a street that leaves the data
+    (its far side is simply not mapped), so "two distinct blocks" cannot be required there.
+    """
+    t = road.project(p)
+    a = road.interpolate(max(t - 1.0, 0.0))
+    b = road.interpolate(min(t + 1.0, road.length))
+    dx, dy = b.x - a.x, b.y - a.y
+    nrm = math.hypot(dx, dy)
+    if nrm == 0:
+        return False
+    foot = road.interpolate(t)
+    nx_, ny_ = -dy / nrm, dx / nrm
+    off = width / 2.0 + 0.5
+    reach = max(radius - off, 1.0)
+    for sign in (1.0, -1.0):
+        q = Point(foot.x + sign * nx_ * off, foot.y + sign * ny_ * off)
+        hit = blocks.sindex.query(q, predicate="dwithin", distance=reach)
+        if not any(edge[k] for k in hit):
+            return False
+    return True
 
 
 def _pick_sides(

@@ -1,6 +1,8 @@
 """Bridges between the zebra_gis library and QGIS Processing: progress/cancel and errors."""
 
 import contextlib
+import os
+import traceback
 
 from qgis.core import QgsProcessingException
 
@@ -37,17 +39,20 @@ def progress_callback(feedback):
 
 
 @contextlib.contextmanager
-def library_errors():
+def library_errors(feedback=None):
     """Turn zebra_gis errors into ``QgsProcessingException`` with the library's one-line message.
 
     :class:`zebra_gis.errors.Cancelled` becomes "Cancelled: ..." (the library writes outputs
-    atomically, so a cancelled run leaves no output file).
+    atomically, so a cancelled run leaves no output file). With the environment variable
+    ``ZEBRA_GIS_DEBUG=1`` the full traceback is also written to the log.
     """
     from zebra_gis.errors import Cancelled, ZebraGisError
 
     try:
         yield
     except Cancelled as exc:
-        raise QgsProcessingException(f"Cancelled: {exc}") from exc
+        raise QgsProcessingException(f"Cancelled: {exc}") from None
     except ZebraGisError as exc:
-        raise QgsProcessingException(str(exc)) from exc
+        if feedback is not None and os.environ.get("ZEBRA_GIS_DEBUG"):
+            feedback.reportError(traceback.format_exc())
+        raise QgsProcessingException(str(exc)) from None

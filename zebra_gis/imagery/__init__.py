@@ -1,4 +1,4 @@
-"""Imagery: georeferenced chips, imagery sources (GeoTIFF/COG, later XYZ tiles), GeoTIFF writing."""
+"""Imagery: georeferenced chips, imagery sources (GeoTIFF/COG, XYZ tiles), GeoTIFF writing."""
 
 from __future__ import annotations
 
@@ -10,6 +10,7 @@ from zebra_gis.imagery.geotiff import (
     write_geotiff,
 )
 from zebra_gis.imagery.source import ImagerySource
+from zebra_gis.imagery.xyz import XYZSource, is_xyz_template, open_xyz
 
 __all__ = [
     "Chip",
@@ -18,4 +19,7 @@ __all__ = [
     "chip_transform",
     "open_imagery",
     "write_geotiff",
+    "XYZSource",
+    "is_xyz_template",
+    "open_xyz",
 ]

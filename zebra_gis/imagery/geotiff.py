@@ -413,7 +413,9 @@ def open_imagery(
     ----------
     path_or_source : str, Path or ImagerySource
         A GeoTIFF / COG / any georeferenced raster rasterio can read (``/vsicurl/`` URLs work),
-        or an existing :class:`ImagerySource`, which is returned unchanged.
+        an XYZ tile URL template (``https://host/{z}/{x}/{y}.png``, ``{-y}``, ``{q}``) or a local
+        ``z/x/y`` tile folder (see :mod:`zebra_gis.imagery.xyz`), or an existing
+        :class:`ImagerySource`, which is returned unchanged.
     resampling : str or Resampling
         Warp resampling for chips (``"bilinear"``, ``"nearest"``, ``"cubic"``...).
 
@@ -423,6 +425,12 @@ def open_imagery(
     """
     if isinstance(path_or_source, ImagerySource) and not isinstance(path_or_source, (str, os.PathLike)):
         return path_or_source
+    if isinstance(path_or_source, (str, os.PathLike)):
+        from zebra_gis.imagery.xyz import is_tile_folder, is_xyz_template, open_xyz
+
+        s = os.fspath(path_or_source)
+        if is_xyz_template(s) or is_tile_folder(s):
+            return open_xyz(s, resampling=resampling)
     return GeoTiffSource(path_or_source, resampling=resampling)
 
 

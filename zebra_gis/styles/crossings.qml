@@ -35,7 +35,7 @@
               <Option name="properties" type="Map">
                 <Option name="fillColor" type="Map">
                   <Option name="active" type="bool" value="true" />
-                  <Option name="expression" type="QString" value="CASE WHEN &quot;status&quot; IN ('verified','confirmed','accepted','detected') THEN '0,170,0,255' WHEN &quot;status&quot; IN ('rejected','false_positive','not_verified') THEN '220,30,30,255' WHEN &quot;status&quot; IN ('unverified','candidate','uncertain','unknown') THEN '255,160,0,255' ELSE '130,130,130,255' END" />
+                  <Option name="expression" type="QString" value="CASE WHEN &quot;status&quot; = 'verified' THEN '0,170,0,255' WHEN &quot;status&quot; = 'rejected_both' THEN '220,30,30,255' WHEN &quot;status&quot; IN ('rejected_location','rejected_classifier') THEN '255,160,0,255' ELSE '130,130,130,255' END" />
                   <Option name="type" type="int" value="3" />
                 </Option>
               </Option>

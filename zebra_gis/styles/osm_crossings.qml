@@ -35,7 +35,7 @@
               <Option name="properties" type="Map">
                 <Option name="fillColor" type="Map">
                   <Option name="active" type="bool" value="true" />
-                  <Option name="expression" type="QString" value="CASE WHEN coalesce(attribute(@feature, 'is_zebra'), false) OR coalesce(attribute(@feature, 'crossing'), '') = 'zebra' OR coalesce(attribute(@feature, 'crossing_ref'), '') = 'zebra' OR coalesce(attribute(@feature, 'crossing_markings'), '') IN ('zebra','yes','ladder','dashes') THEN '230,0,200,255' ELSE '150,150,150,255' END" />
+                  <Option name="expression" type="QString" value="CASE WHEN coalesce(attribute(@feature, 'zebra'), false) OR coalesce(attribute(@feature, 'crossing'), '') = 'zebra' OR coalesce(attribute(@feature, 'crossing_ref'), '') = 'zebra' OR coalesce(attribute(@feature, 'crossing_markings'), '') IN ('zebra','yes','ladder','dashes') THEN '230,0,200,255' ELSE '150,150,150,255' END" />
                   <Option name="type" type="int" value="3" />
                 </Option>
               </Option>

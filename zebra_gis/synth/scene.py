@@ -259,7 +259,8 @@ def _pick(rng: np.random.Generator, table):
 
 
 def _jitter(rgb, rng, amount: float = 10.0):
-    return tuple(float(np.clip(c + rng.normal(0, amount), 0, 255)) for c in rgb)
+    lum = rng.normal(0, amount)
+    return tuple(float(np.clip(c + lum + rng.normal(0, amount * 0.25), 0, 255)) for c in rgb)
 
 
 # ------------------------------------------------------------------ builder
@@ -806,20 +807,27 @@ class _Builder:
         bl = self.inp.buildings
         osm = [g for g in bl.geometry if g is not None and g.geom_type in ("Polygon", "MultiPolygon")] \
             if len(bl) else []
-        if osm:
-            for k, (geom, (_, row)) in enumerate(zip(osm, bl.iterrows(), strict=False)):
-                g = rng_for(self.seed, "bldg", k)
-                h = _num_tag(row.get("height"), None)
-                if h is None:
-                    lv = _num_tag(row.get("building:levels"), None)
-                    h = lv * 3.1 + 1.5 if lv else g.uniform(8, 22)
-                for p in shapely.get_parts(geom):
-                    if p.area > 4:
-                        self._roof(p, h, g, k)
-            return
+        osm_polys = []
+        for k, (geom, (_, row)) in enumerate(zip(osm, bl.iterrows(), strict=False)):
+            g = rng_for(self.seed, "bldg", k)
+            h = _num_tag(row.get("height"), None)
+            if h is None:
+                lv = _num_tag(row.get("building:levels"), None)
+                h = lv * 3.1 + 1.5 if lv else g.uniform(8, 22)
+            for p in shapely.get_parts(geom):
+                if p.area > 4:
+                    self._roof(p, h, g, k)
+                    osm_polys.append(p)
+        osm_union = shapely.union_all(osm_polys) if osm_polys else Polygon()
         # procedural: perimeter blocks inside OSM blocks, minus roads and pavements
         pav = self.pavement_union.buffer(0.3)
-        for k, blk in enumerate(self.inp.blocks.geometry):
+        blocks = [b for b in self.inp.blocks.geometry if b is not None]
+        try:  # land of the extent not covered by any block nor road (clipped data, map edges)
+            rest = self.ext_big.difference(shapely.union_all(blocks + [self.pavement_union]))
+            blocks += [p for p in shapely.get_parts(rest) if p.area > 200]
+        except shapely.errors.GEOSException:
+            pass
+        for k, blk in enumerate(blocks):
             if blk is None or not blk.intersects(self.ext_big):
                 continue
             g = rng_for(self.seed, "block", k)
@@ -830,8 +838,12 @@ class _Builder:
             avail = avail.buffer(-0.2).buffer(0.2)
             if avail.is_empty or avail.area < 60:
                 continue
+            if not osm_union.is_empty and avail.intersects(osm_union):
+                if avail.intersection(osm_union).area > 0.15 * avail.area:
+                    continue  # mapped buildings: keep them as they are
+                avail = avail.difference(osm_union.buffer(1.0))
             r = g.random()
-            if r < 0.08 or avail.area > 30000:
+            if r < 0.06:
                 self.layer("grass").add(avail.buffer(-1.0))
                 self._trees_in(avail.buffer(-2.0), g, density=1 / 80.0)
                 continue
@@ -841,7 +853,7 @@ class _Builder:
                 continue
             self._perimeter(avail, g, k)
 
-    def _perimeter(self, avail, g, k: int) -> None:
+    def _perimeter(self, avail, g, k: int, level: int = 0, emit: bool = True) -> list:
         depth = g.uniform(9, 16)
         built = []
         for poly in shapely.get_parts(avail):
@@ -882,13 +894,21 @@ class _Builder:
                     occupied = occupied.union(parcel)
                     built.append(parcel)
             yard = poly.difference(occupied.buffer(0.05))
+            if level < 2 and not yard.is_empty and yard.area > 1500:
+                inner_area = yard.buffer(-g.uniform(6, 12))
+                if not inner_area.is_empty and inner_area.area > 300:
+                    built += self._perimeter(inner_area, g, k + 100000 * (level + 1), level + 1, emit=False)
+                    yard = yard.difference(shapely.union_all(built).buffer(0.05))
             if not yard.is_empty and yard.area > 40:
                 if g.random() < 0.5:
                     self.layer("grass").add(yard.buffer(-1.5))
                 self._trees_in(yard.buffer(-2.5), g, density=1 / 150.0)
+        if not emit:
+            return built
         for j, parcel in enumerate(built):
             gh = rng_for(self.seed, "parcel", k * 4096 + j)
             self._roof(parcel, gh.uniform(9, 24), gh, k * 4096 + j)
+        return built
 
     def _roof(self, poly: Polygon, h: float, g, k: int) -> None:
         poly = poly.buffer(0)
@@ -1200,7 +1220,7 @@ class _Builder:
         for poly, h in getattr(self, "_casters", []):
             self.layer("shadow_building").add(_sweep(poly, sd * h * k))
         for poly, h, r in getattr(self, "_tree_casters", []):
-            c = np.asarray(poly.exterior.coords)[:-1]
+            c = np.asarray(poly, float)
             ctr = c.mean(axis=0)
             off = sd * (h - r) * k
             # crown projects to an ellipse stretched along the shadow direction

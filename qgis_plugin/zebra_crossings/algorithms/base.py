@@ -92,7 +92,7 @@ class ZebraAlgorithm(QgsProcessingAlgorithm):
 
     def processAlgorithm(self, parameters, context, feedback):  # noqa: N802 - QGIS API
         require_zebra_gis()
-        with library_errors():
+        with library_errors(feedback):
             return self.run_library(parameters, context, feedback, progress_callback(feedback))
 
     def run_library(self, parameters, context, feedback, progress):

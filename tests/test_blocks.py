@@ -1,0 +1,93 @@
+"""Tests of zebra_gis.blocks on real road models (OSM fixtures) and a generated grid."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import shapely
+from test_roads import write_grid_osm
+
+from zebra_gis import roads as R
+from zebra_gis.blocks import blocks_from_roads
+from zebra_gis.errors import CRSError
+
+DATA = Path(__file__).parent / "data"
+MONACO = DATA / "monaco_clip.osm.bz2"
+HELSINKI = DATA / "helsinki_clip.osm.bz2"
+
+
+@pytest.fixture(scope="module")
+def models() -> list[R.RoadModel]:
+    return [R.road_model_from_file(MONACO), R.road_model_from_file(HELSINKI)]
+
+
+def test_blocks_do_not_overlap_carriageway(models) -> None:
+    for m in models:
+        blocks, roads = m.blocks, m.roads
+        assert len(blocks) > 10
+        cw = shapely.union_all(shapely.buffer(np.asarray(roads.geometry.values), roads["width_m"].to_numpy() / 2))
+        overlap = shapely.area(shapely.intersection(np.asarray(blocks.geometry.values), cw))
+        assert overlap.max() < 1e-6
+        assert np.allclose(blocks["area_m2"], blocks.area)
+        assert (blocks["area_m2"] >= 20).all()
+        assert blocks.geom_type.eq("Polygon").all()
+        assert blocks.crs == m.crs
+        assert blocks["block_id"].tolist() == list(range(len(blocks)))
+        # blocks are disjoint
+        tree = shapely.STRtree(blocks.geometry.values)
+        a, b = tree.query(blocks.geometry.values, predicate="overlaps")
+        assert len(a) == 0
+
+
+def test_min_area_and_touches(models) -> None:
+    m = models[0]
+    big = blocks_from_roads(m.roads, min_area_m2=2000)
+    assert 0 < len(big) < len(m.blocks)
+    assert (big["area_m2"] >= 2000).all()
+    t = m.blocks["touches_main_road"]
+    assert t.any() and not t.all()
+    # independent check of touches_main_road
+    main = m.roads[m.roads["highway"].isin(R.MAIN_ROAD_CLASSES)]
+    for geom, flag in zip(m.blocks.geometry[:40], t[:40], strict=True):
+        d = main.distance(geom) - main["width_m"] / 2
+        assert flag == bool((d <= 1.0 + 1e-9).any())
+
+
+def test_grid_blocks_exact(tmp_path: Path) -> None:
+    p = tmp_path / "grid.osm"
+    write_grid_osm(p, spacing_m=100.0, overhang_m=30.0, way_tags={("v", 0): {"highway": "primary"}})
+    m = R.road_model_from_file(p, close_blocks_at_edge=False)
+    b = m.blocks.sort_values("area_m2")
+    assert len(b) == 4 and not b["at_data_edge"].any()
+    # residential 6 m, primary 11 m: blocks are squares 100 m minus half widths on each side
+    west = (100 - 11 / 2 - 6 / 2) * (100 - 6)
+    east = (100 - 6) * (100 - 6)
+    assert sorted(b["area_m2"]) == pytest.approx(sorted([west, west, east, east]), rel=2e-3)
+    assert b["touches_main_road"].sum() == 2
+    assert len(m.intersections) == 9 and (m.intersections["street_count"] == 4).all()
+    coarse = blocks_from_roads(m.roads, include_all_ways=False)
+    assert len(coarse) == 0  # a single main road encloses nothing
+    # closed at the edge of the data, the 30 m overhangs add 4 x 2 side and 4 corner blocks
+    closed = R.road_model_from_file(p).blocks
+    assert len(closed) == 16 and int(closed["at_data_edge"].sum()) == 12
+    inner = closed[~closed["at_data_edge"]]
+    assert sorted(inner["area_m2"]) == pytest.approx(sorted([west, west, east, east]), rel=2e-3)
+    corner = (30 - 11 / 2) * (30 - 6 / 2)  # overhang minus half the primary and half a residential road
+    assert closed["area_m2"].min() == pytest.approx(corner, rel=5e-3)
+
+
+def test_include_all_ways_false_makes_superblocks(models) -> None:
+    m = models[0]
+    fine = blocks_from_roads(m.roads)
+    coarse = blocks_from_roads(m.roads, include_all_ways=False)
+    assert len(coarse) < len(fine)
+    assert coarse["area_m2"].max() >= fine["area_m2"].max()
+
+
+def test_geographic_crs_rejected(models) -> None:
+    with pytest.raises(CRSError):
+        blocks_from_roads(models[0].roads.to_crs(4326))
+    empty = blocks_from_roads(models[0].roads.iloc[:0])
+    assert len(empty) == 0 and list(empty.columns[:3]) == ["block_id", "area_m2", "touches_main_road"]

@@ -1,0 +1,91 @@
+"""Tests of ``zebra-gis roads`` (click runner, real files, GeoPackage read back with pyogrio)."""
+
+from __future__ import annotations
+
+import bz2
+import sqlite3
+from pathlib import Path
+
+import pyogrio
+import pytest
+from click.testing import CliRunner
+
+from zebra_gis.cli import main
+
+PARIS = Path(__file__).parent.parent / "sample_data" / "paris_sample.osm.bz2"
+MONACO_PBF = Path(__file__).parent / "data" / "monaco_clip.osm.pbf"
+
+
+def _run(*args: str):
+    return CliRunner().invoke(main, ["-q", "roads", *args], catch_exceptions=False)
+
+
+def test_roads_writes_geopackage(tmp_path: Path) -> None:
+    out = tmp_path / "paris.gpkg"
+    res = _run("--osm", str(PARIS), "--out", str(out))
+    assert res.exit_code == 0, res.output
+    layers = dict(pyogrio.list_layers(out))
+    assert {"roads", "intersections", "blocks", "osm_crossings", "run_info"} <= set(layers)
+    assert layers["roads"] == "LineString" and layers["intersections"] == "Point" and layers["blocks"] == "Polygon"
+    fields = {name: set(pyogrio.read_info(out, layer=name)["fields"]) for name in ("roads", "intersections", "blocks", "osm_crossings")}
+    assert {"edge_id", "u", "v", "osmid", "highway", "name", "lanes", "oneway", "bearing_deg", "length_m", "width_m", "width_source", "tram"} <= fields["roads"]
+    assert {"intersection_id", "street_count", "approach_bearings_deg", "highway_classes", "traffic_signals", "osm_node_ids"} <= fields["intersections"]
+    assert {"block_id", "area_m2", "touches_main_road"} <= fields["blocks"]
+    assert {"osm_type", "osm_id", "crossing", "crossing_markings", "crossing_ref", "zebra", "bearing_deg", "tags"} <= fields["osm_crossings"]
+    for name in ("roads", "intersections", "blocks", "osm_crossings"):
+        assert pyogrio.read_info(out, layer=name)["crs"] == "EPSG:4326"
+    # counts in the summary equal the layers' feature counts
+    n = {name: pyogrio.read_info(out, layer=name)["features"] for name in ("roads", "intersections", "blocks", "osm_crossings")}
+    assert f"{n['roads']} roads, {n['intersections']} intersections, {n['blocks']} blocks, {n['osm_crossings']} OSM crossings" in res.output
+    assert "EPSG:4326" in res.output and "UTM zone 31N" in res.output
+    cr = pyogrio.read_dataframe(out, layer="osm_crossings")
+    assert f"{int(cr['zebra'].sum())} zebra" in res.output
+    with sqlite3.connect(out) as con:
+        keys = dict(con.execute("select key, value from run_info").fetchall())
+    assert keys["output_crs"] == "EPSG:4326"
+    # existing output without --overwrite: one-line error; with it: fine
+    res2 = CliRunner().invoke(main, ["-q", "roads", "--osm", str(PARIS), "--out", str(out)])
+    assert res2.exit_code == 1 and "--overwrite" in res2.output
+    res3 = _run("--osm", str(PARIS), "--out", str(out), "--overwrite", "--crs", "utm", "--tolerance", "15")
+    assert res3.exit_code == 0, res3.output
+    assert pyogrio.read_info(out, layer="roads")["crs"] == "EPSG:32631"
+
+
+def test_roads_pbf_with_bbox(tmp_path: Path) -> None:
+    out = tmp_path / "m.gpkg"
+    res = _run("--osm", str(MONACO_PBF), "--bbox", "7.420,43.731,7.424,43.734", "--out", str(out))
+    assert res.exit_code == 0, res.output
+    assert pyogrio.read_info(out, layer="roads")["features"] > 10
+
+
+def _bad_inputs(tmp_path: Path) -> dict[str, list[str]]:
+    shp = tmp_path / "roads.shp"
+    shp.write_text("x")
+    corrupt = tmp_path / "corrupt.osm.bz2"
+    corrupt.write_bytes(PARIS.read_bytes()[:4000])
+    noroads = tmp_path / "noroads.osm"
+    noroads.write_text(
+        '<?xml version="1.0"?><osm version="0.6"><node id="1" lat="48.0" lon="2.0"/>'
+        '<node id="2" lat="48.0" lon="2.001"/><way id="5"><nd ref="1"/><nd ref="2"/>'
+        '<tag k="highway" v="footway"/></way></osm>'
+    )
+    assert bz2.decompress(PARIS.read_bytes())  # the source itself is fine
+    return {
+        "not found": ["--osm", str(tmp_path / "missing.osm.pbf")],
+        "unsupported": ["--osm", str(shp)],
+        "corrupt": ["--osm", str(corrupt)],
+        "outside the data": ["--osm", str(PARIS), "--bbox", "10,10,10.1,10.1"],
+        "no roads": ["--osm", str(noroads)],
+    }
+
+
+@pytest.mark.parametrize("case", ["not found", "unsupported", "corrupt", "outside the data", "no roads"])
+def test_roads_errors_are_one_line(tmp_path: Path, case: str) -> None:
+    out = tmp_path / "out.gpkg"
+    args = _bad_inputs(tmp_path)[case]
+    res = CliRunner().invoke(main, ["-q", "roads", *args, "--out", str(out)])
+    assert res.exit_code == 1
+    text = res.output.strip()
+    assert "Traceback" not in text and len(text.splitlines()) == 1
+    assert text.startswith("Error:") and case in text
+    assert not out.exists()

@@ -1,0 +1,209 @@
+"""Tests of zebra_gis.export.gpkg: real GeoPackages read back with pyogrio and sqlite3."""
+
+from __future__ import annotations
+
+import json
+import os
+import sqlite3
+import xml.etree.ElementTree as ET
+
+import geopandas as gpd
+import numpy as np
+import pandas as pd
+import pyogrio
+import pytest
+from shapely.geometry import LineString, Point, box
+
+from zebra_gis.errors import OutputError, OutputExistsError
+from zebra_gis.export import collect_run_info, default_style, write_geopackage
+from zebra_gis.export.gpkg import STYLES_DIR
+
+CRS = "EPSG:32631"
+X0, Y0 = 452_000.0, 5_411_000.0
+
+
+def _layers():
+    crossings = gpd.GeoDataFrame(
+        {
+            "crossing_id": [1, 2, 3],
+            "status": ["verified", "rejected", "candidate"],
+            "crossing_bearing_deg": [12.5, 101.0, 179.0],
+            "verified": [True, False, True],
+            "block_ids": [[3, 4], (5,), np.array([7, 8, 9])],
+            "scores": [{"det": 0.9, "cls": np.float32(0.5)}, {"det": float("nan")}, None],
+            "when": pd.to_datetime(["2024-05-01T10:00:00Z"] * 3),
+        },
+        geometry=[Point(X0, Y0), Point(X0 + 10, Y0), Point(X0, Y0 + 10)],
+        crs=CRS,
+    )
+    roads = gpd.GeoDataFrame(
+        {"u": [1], "v": [2], "width_m": [7.5], "name": ["Rue de Rivoli"]},
+        geometry=[LineString([(X0, Y0), (X0 + 100, Y0)])],
+        crs=CRS,
+    )
+    blocks = gpd.GeoDataFrame({"block_id": [1]}, geometry=[box(X0, Y0, X0 + 50, Y0 + 50)], crs=CRS)
+    empty_links = gpd.GeoDataFrame(
+        {"crossing_id": pd.Series([], dtype="int64"), "length_m": pd.Series([], dtype=float)},
+        geometry=gpd.GeoSeries([], crs=CRS),
+    )
+    table = pd.DataFrame({"metric": ["precision", "recall"], "value": [0.9, 0.8]})
+    return {"crossings": crossings, "roads": roads, "blocks": blocks, "crossing_links": empty_links,
+            "metrics": table}
+
+
+def test_layers_round_trip(tmp_path):
+    p = write_geopackage(tmp_path / "out.gpkg", _layers(), run_info=collect_run_info(city="Paris", params={"gsd": 0.1}))
+    assert p == tmp_path / "out.gpkg"
+    layers = dict(pyogrio.list_layers(p))
+    assert layers == {"crossings": "Point", "roads": "LineString", "blocks": "Polygon",
+                      "crossing_links": "LineString", "metrics": None, "run_info": None,
+                      "layer_styles": None}
+    cr = pyogrio.read_dataframe(p, layer="crossings")
+    assert cr.crs.to_epsg() == 32631
+    assert len(cr) == 3 and cr["verified"].dtype == bool and cr["verified"].tolist() == [True, False, True]
+    assert [json.loads(v) for v in cr["block_ids"]] == [[3, 4], [5], [7, 8, 9]]
+    assert json.loads(cr["scores"][0]) == {"det": 0.9, "cls": 0.5}
+    assert json.loads(cr["scores"][1]) == {"det": None}  # NaN → null (valid JSON)
+    assert pd.isna(cr["scores"][2])  # None stays NULL
+    assert cr["when"].dt.year.tolist() == [2024] * 3
+    assert cr.geometry.x.tolist() == [X0, X0 + 10, X0]
+    info = pyogrio.read_info(p, layer="crossing_links")
+    assert info["features"] == 0 and info["geometry_type"] == "LineString"
+    assert list(info["fields"]) == ["crossing_id", "length_m"]
+    m = pyogrio.read_dataframe(p, layer="metrics")
+    assert "geometry" not in m.columns and m["value"].tolist() == [0.9, 0.8]
+    ri = pyogrio.read_dataframe(p, layer="run_info")
+    kv = dict(zip(ri["key"], ri["value"], strict=True))
+    assert kv["city"] == "Paris" and json.loads(kv["params"]) == {"gsd": 0.1}
+    for k in ["version.zebra_gis", "version.osmnx", "version.geopandas", "version.rasterio",
+              "version.shapely", "version.pyproj", "version.onnxruntime", "gdal", "time_utc", "platform"]:
+        assert k in kv
+    assert kv["time_utc"].endswith("Z") and kv["time_utc"][:2] == "20"
+
+
+@pytest.mark.parametrize(("version", "user_version"), [("1.2", 10200), ("1.3", 10300)])
+def test_gpkg_version_and_application_id(tmp_path, version, user_version):
+    p = write_geopackage(tmp_path / "v.gpkg", _layers(), gpkg_version=version)
+    con = sqlite3.connect(p)
+    try:
+        assert con.execute("PRAGMA application_id").fetchone()[0] == 0x47504B47
+        assert con.execute("PRAGMA user_version").fetchone()[0] == user_version
+        assert con.execute("PRAGMA integrity_check").fetchone()[0] == "ok"
+    finally:
+        con.close()
+    with pytest.raises(ValueError):
+        write_geopackage(tmp_path / "w.gpkg", _layers(), gpkg_version="1.4")
+
+
+def test_layer_styles_table(tmp_path):
+    p = write_geopackage(tmp_path / "s.gpkg", _layers())
+    con = sqlite3.connect(p)
+    try:
+        cols = [r[1] for r in con.execute("PRAGMA table_info(layer_styles)")]
+        assert cols == ["id", "f_table_catalog", "f_table_schema", "f_table_name", "f_geometry_column",
+                        "styleName", "styleQML", "styleSLD", "useAsDefault", "description", "owner",
+                        "ui", "update_time"]
+        rows = con.execute(
+            "SELECT f_table_name, f_geometry_column, styleName, useAsDefault, styleQML FROM layer_styles"
+        ).fetchall()
+        contents = dict(con.execute("SELECT table_name, data_type FROM gpkg_contents").fetchall())
+        ogr_count = con.execute(
+            "SELECT feature_count FROM gpkg_ogr_contents WHERE table_name='layer_styles'"
+        ).fetchone()
+    finally:
+        con.close()
+    styled = {r[0]: r for r in rows}
+    # metrics has no packaged style → no row; every other layer has one
+    assert set(styled) == {"crossings", "roads", "blocks", "crossing_links"}
+    assert all(r[1] == "geom" and r[3] == 1 and r[2] == r[0] for r in rows)
+    assert contents["layer_styles"] == "attributes" and contents["crossings"] == "features"
+    assert ogr_count == (4,)
+    # OGR (what QGIS uses) reads the table
+    ls = pyogrio.read_dataframe(p, layer="layer_styles")
+    assert len(ls) == 4 and ls["useAsDefault"].all()
+    # the crossings style rotates its marker by the bearing field
+    root = ET.fromstring(styled["crossings"][4].split("\n", 1)[1])
+    assert root.tag == "qgis" and root.get("version").startswith("3.22")
+    fields = [o.get("value") for o in root.iter("Option") if o.get("name") == "field"]
+    assert "crossing_bearing_deg" in fields
+    angle = [o for o in root.iter("Option") if o.get("name") == "angle" and o.get("type") == "Map"]
+    assert angle and any(c.get("value") == "crossing_bearing_deg" for c in angle[0])
+
+
+def test_custom_styles_and_no_styles(tmp_path):
+    qml = default_style("blocks")
+    p = write_geopackage(tmp_path / "c.gpkg", _layers(),
+                         styles={"metrics": qml, "roads": None}, default_styles=True)
+    con = sqlite3.connect(p)
+    names = {r[0]: r[1] for r in con.execute("SELECT f_table_name, f_geometry_column FROM layer_styles")}
+    con.close()
+    assert "roads" not in names and names["metrics"] == ""  # attribute table: no geometry column
+    p2 = write_geopackage(tmp_path / "n.gpkg", _layers(), default_styles=False)
+    assert "layer_styles" not in dict(pyogrio.list_layers(p2))
+    with pytest.raises(ValueError, match="QML"):
+        write_geopackage(tmp_path / "x.gpkg", _layers(), styles={"roads": "no/such/file.qml"})
+
+
+def test_packaged_qml_files_are_valid():
+    files = sorted(STYLES_DIR.glob("*.qml"))
+    names = {f.stem for f in files}
+    assert {"roads", "intersections", "blocks", "osm_crossings", "crossings", "crossing_footprints",
+            "crossing_links", "chips", "negatives", "labels", "crossings_truth"} <= names
+    for f in files:
+        text = f.read_text(encoding="utf-8")
+        root = ET.fromstring(text.split("\n", 1)[1])
+        assert root.tag == "qgis" and root.get("version").startswith("3.22")
+        r = root.find("renderer-v2")
+        assert r is not None and r.find("symbols/symbol/layer") is not None, f.name
+        assert root.findtext("layerGeometryType") in {"0", "1", "2"}
+    roads = ET.fromstring(default_style("roads").split("\n", 1)[1])
+    exprs = [o.get("value") for o in roads.iter("Option") if o.get("name") == "expression"]
+    assert any("width_m" in e for e in exprs)
+    assert default_style("no_such_layer") is None
+
+
+def test_exists_and_overwrite(tmp_path):
+    p = tmp_path / "e.gpkg"
+    write_geopackage(p, _layers())
+    with pytest.raises(OutputExistsError, match="overwrite") as ei:
+        write_geopackage(p, _layers())
+    assert isinstance(ei.value, FileExistsError)
+    layers = _layers()
+    layers["roads"] = layers["roads"].iloc[:0]
+    write_geopackage(p, {"roads": layers["roads"]}, overwrite=True)
+    assert dict(pyogrio.list_layers(p)).keys() == {"roads", "layer_styles"}
+
+
+def test_atomic_on_failure(tmp_path):
+    p = tmp_path / "keep.gpkg"
+    write_geopackage(p, {"roads": _layers()["roads"]})
+    before = p.read_bytes()
+    bad = _layers()
+    # a layer after the first ones fails to write (complex numbers are not a GeoPackage type)
+    bad["zz_bad"] = pd.DataFrame({"c": np.array([1 + 2j, 3 - 1j])})
+    with pytest.raises(OutputError, match="zz_bad"):
+        write_geopackage(p, bad, overwrite=True, run_info={"a": 1})
+    assert p.read_bytes() == before
+    assert sorted(os.listdir(tmp_path)) == ["keep.gpkg"]
+    # and when there was no file before, none is left
+    with pytest.raises(OutputError):
+        write_geopackage(tmp_path / "new.gpkg", bad)
+    assert sorted(os.listdir(tmp_path)) == ["keep.gpkg"]
+
+
+def test_bad_arguments(tmp_path):
+    with pytest.raises(ValueError, match="reserved"):
+        write_geopackage(tmp_path / "r.gpkg", {"run_info": pd.DataFrame({"a": [1]})})
+    with pytest.raises(ValueError, match="at least one"):
+        write_geopackage(tmp_path / "r.gpkg", {})
+    with pytest.raises(OutputError, match="does not exist"):
+        write_geopackage(tmp_path / "no" / "dir.gpkg", _layers())
+    assert os.listdir(tmp_path) == []
+
+
+def test_geometry_type_hints_for_empty_layers(tmp_path):
+    e = gpd.GeoDataFrame({"a": pd.Series([], dtype="int64")}, geometry=gpd.GeoSeries([], crs=CRS))
+    p = write_geopackage(tmp_path / "h.gpkg", {"intersections": e, "my_points": e, "whatever": e,
+                                                "custom": e}, geometry_types={"custom": "Polygon"}, default_styles=False)
+    assert dict(pyogrio.list_layers(p)) == {"intersections": "Point", "my_points": "Point",
+                                            "whatever": "Unknown", "custom": "Polygon"}

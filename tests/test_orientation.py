@@ -1,0 +1,338 @@
+"""Tests of zebra_gis.orientation: both estimators, geographic conversion and orient_crossings."""
+
+from __future__ import annotations
+
+import math
+import sys
+from pathlib import Path
+
+import cv2
+import geopandas as gpd
+import numpy as np
+import pyogrio
+import pytest
+from affine import Affine
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from pyproj import CRS, Geod, Proj, Transformer
+from shapely.geometry import LineString, Point, Polygon
+
+from zebra_gis.orientation import (
+    OrientationResult,
+    bearing_to_image_angle,
+    estimate_orientation,
+    image_angle_to_bearing,
+    linescan_scores,
+    orient_crossings,
+)
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from benchmarks._crossing_patterns import (  # noqa: E402
+    CrossingSpec,
+    angle_error,
+    random_spec,
+    render_crossing,
+)
+
+
+def _err(res: OrientationResult, spec: CrossingSpec) -> float:
+    return angle_error(res.stripe_angle_deg, spec.stripe_angle_deg)
+
+
+# ---------------------------------------------------------------------------------------------
+# default estimator on synthetic crossings
+
+
+@settings(max_examples=30, deadline=None)
+@given(
+    angle=st.floats(0.0, 179.99),
+    gsd=st.floats(0.05, 0.30),
+    seed=st.integers(0, 10_000),
+)
+def test_default_estimator_error_is_bounded_for_any_angle_and_gsd(angle, gsd, seed):
+    spec = random_spec(np.random.default_rng(seed), angle=angle, gsd=gsd)
+    img, info = render_crossing(spec, "clean", seed=seed)
+    res = estimate_orientation(img, gsd=gsd, footprint=info["bbox_px"])
+    assert _err(res, spec) <= 1.0
+    # naming: the walking direction is perpendicular to the stripes
+    assert angle_error(res.crossing_angle_deg, spec.crossing_angle_deg) <= 1.0
+    assert 0.0 <= res.stripe_angle_deg < 180.0 and 0.0 <= res.crossing_angle_deg < 180.0
+    assert res.confidence > 0.5
+
+
+# bound per condition (median, max) in degrees over the fixed sample below
+CONDITION_BOUNDS = {
+    "faded": (0.5, 2.0),
+    "shaded": (0.5, 2.0),
+    "partly_shaded": (0.5, 2.0),
+    "pattern_a": (0.5, 2.0),
+    "pattern_b": (0.5, 3.0),
+}
+
+
+@pytest.mark.parametrize("condition", list(CONDITION_BOUNDS))
+def test_default_estimator_meets_bound_under_each_paper_condition(condition):
+    rng = np.random.default_rng(2024)
+    errs = []
+    for i in range(8):
+        spec = random_spec(rng)
+        img, info = render_crossing(spec, condition, seed=100 + i)
+        res = estimate_orientation(img, gsd=spec.gsd, footprint=info["bbox_px"])
+        errs.append(_err(res, spec))
+    med_bound, max_bound = CONDITION_BOUNDS[condition]
+    assert np.median(errs) <= med_bound, errs
+    assert max(errs) <= max_bound, errs
+
+
+def test_default_estimator_measures_stripes_and_extent():
+    spec = CrossingSpec(stripe_angle_deg=63.0, gsd=0.08, n_stripes=8, stripe_width_m=0.5,
+                        gap_m=0.6, stripe_length_m=4.0, size_m=14.0)
+    img, info = render_crossing(spec, "clean", seed=3)
+    res = estimate_orientation(img, gsd=spec.gsd, footprint=info["footprint_px"])
+    assert _err(res, spec) < 0.3
+    assert res.stripe_period_m == pytest.approx(1.1, abs=0.03)
+    assert res.stripe_count == 8
+    assert res.crossing_length_m == pytest.approx(spec.crossing_length_m, abs=0.5)
+    assert res.crossing_width_m == pytest.approx(4.0, abs=0.5)
+    assert res.confidence > 0.8
+
+
+def test_default_estimator_works_without_footprint_and_on_occlusion():
+    spec = CrossingSpec(stripe_angle_deg=141.0, gsd=0.1, n_stripes=7, stripe_width_m=0.5,
+                        gap_m=0.5, stripe_length_m=3.5, size_m=14.0)
+    for cond in ("clean", "occluded", "noisy"):
+        img, _ = render_crossing(spec, cond, seed=11)
+        res = estimate_orientation(img, gsd=spec.gsd, crop_m=10.0)
+        assert _err(res, spec) < 1.0, cond
+
+
+def test_confidence_is_low_on_plain_asphalt():
+    rng = np.random.default_rng(0)
+    g = 95 + cv2.GaussianBlur(rng.normal(0, 6, (200, 200)).astype(np.float32), (0, 0), 5) * 4
+    g = g + rng.normal(0, 5, g.shape)
+    img = np.clip(g, 0, 255).astype(np.uint8)
+    res = estimate_orientation(img, gsd=0.1)
+    assert res.confidence < 0.4
+
+
+def test_chip_input_uses_its_gsd_and_rejects_a_conflicting_one():
+    from zebra_gis.imagery.chip import Chip
+
+    spec = CrossingSpec(20.0, 0.1, 6, 0.5, 0.5, 3.0, 10.0)
+    img, _ = render_crossing(spec, "clean", seed=1)
+    chip = Chip(img, Affine(0.1, 0, 500000, 0, -0.1, 6650000), CRS.from_epsg(32631), 0.1,
+                (500005.0, 6649995.0))
+    res = estimate_orientation(chip)
+    assert _err(res, spec) < 0.5
+    with pytest.raises(ValueError):
+        estimate_orientation(chip, gsd=0.2)
+    with pytest.raises(ValueError):
+        estimate_orientation(img, gsd=0.1, method="hough")
+
+
+# ---------------------------------------------------------------------------------------------
+# the paper's line scan on crafted images
+
+
+def _stripe_image(angle_deg, *, n=7, width=10, gap=10, length=80, size=201, offset=0.0):
+    """Binary stripes (long axis along angle_deg) centred in the image; offset across, px."""
+    yy, xx = np.mgrid[0:size, 0:size] + 0.5
+    t = math.radians(angle_deg)
+    ux, uy = math.sin(t), -math.cos(t)
+    vx, vy = math.cos(t), math.sin(t)
+    c = size / 2
+    u = (xx - c) * ux + (yy - c) * uy
+    v = (xx - c) * vx + (yy - c) * vy + offset
+    period = width + gap
+    total = n * period - gap
+    k = np.floor((v + total / 2) / period)
+    inside = (k >= 0) & (k < n) & (((v + total / 2) - k * period) < width) & (np.abs(u) <= length / 2)
+    return inside
+
+
+def test_linescan_prefers_fewest_stripes_and_adds_90():
+    # centre of the image in the gap between stripes: the line along the stripes crosses none
+    binary = _stripe_image(30.0, n=6)  # even count: the centre lies in the middle gap
+    angles, S, L = linescan_scores(binary, center=(100.5, 100.5))
+    assert S[30] == 0 and L[30] == 0
+    assert S[120] == 6  # across the stripes: all of them
+    img = np.where(binary, 220, 70).astype(np.uint8)
+    res = estimate_orientation(img, gsd=0.05, method="linescan")
+    assert res.method == "linescan"
+    assert angle_error(res.stripe_angle_deg, 30.0) <= 1.0
+    assert angle_error(res.crossing_angle_deg, 120.0) <= 1.0
+    assert res.stripe_count == 6
+    assert res.stripe_period_m == pytest.approx(20 * 0.05, abs=0.06)
+
+
+def test_linescan_breaks_stripe_ties_by_shortest_length():
+    # one bar through the centre: every line crosses exactly one stripe (S == 1), so the
+    # shortest intersected length decides: the line across the bar; orientation = line + 90
+    binary = _stripe_image(60.0, n=1, width=20, length=120)
+    angles, S, L = linescan_scores(binary, center=(100.5, 100.5))
+    assert S.min() == 1 and (S == 1).mean() > 0.9  # a few grazing pixel-staircase lines see 2
+    one = S == 1
+    assert angle_error(angles[one][np.argmin(L[one])], 150.0) <= 1.0
+    assert angle_error(angles[one][np.argmax(L[one])], 60.0) <= 1.0
+    img = np.where(binary, 230, 60).astype(np.uint8)
+    res = estimate_orientation(img, gsd=0.1, method="linescan")
+    assert angle_error(res.stripe_angle_deg, 150.0) <= 1.0  # the fitted line
+    assert angle_error(res.crossing_angle_deg, 60.0) <= 1.0  # + 90°
+
+
+def test_linescan_kmeans_follows_shading():
+    # the same stripes darkened to a third: K-means still separates paint from asphalt
+    binary = _stripe_image(100.0, n=6)
+    img = (np.where(binary, 220, 80) / 3).astype(np.uint8)
+    res = estimate_orientation(img, gsd=0.05, method="linescan")
+    assert angle_error(res.stripe_angle_deg, 100.0) <= 1.0
+
+
+# ---------------------------------------------------------------------------------------------
+# image ↔ geographic conversion
+
+_GEOD = Geod(ellps="WGS84")
+
+
+def _pixel_dir(angle_deg):
+    t = math.radians(angle_deg)
+    return math.sin(t), -math.cos(t)
+
+
+def _grid_bearing(transform, angle_deg):
+    dc, dr = _pixel_dir(angle_deg)
+    wx = transform.a * dc + transform.b * dr
+    wy = transform.d * dc + transform.e * dr
+    return math.degrees(math.atan2(wx, wy)) % 180.0
+
+
+def test_north_up_utm_on_central_meridian_is_identity():
+    # lon 3° is zone 31's central meridian: grid north == true north there
+    x, y = Transformer.from_crs(4326, 32631, always_xy=True).transform(3.0, 50.0)
+    t = Affine(0.1, 0, x, 0, -0.1, y)
+    for a in (0.0, 17.5, 90.0, 133.0, 179.0):
+        b = image_angle_to_bearing(a, t, "EPSG:32631", at=(0, 0))
+        assert angle_error(b, a) < 0.01
+        assert angle_error(bearing_to_image_angle(b, t, "EPSG:32631", at=(0, 0)), a) < 1e-4
+
+
+def test_rotated_raster_bearing_follows_the_affine():
+    x, y = Transformer.from_crs(4326, 32631, always_xy=True).transform(3.0, 45.0)
+    t = Affine.translation(x, y) * Affine.rotation(-25.0) * Affine.scale(0.2, -0.2)
+    for a in (0.0, 40.0, 95.0, 160.0):
+        b = image_angle_to_bearing(a, t, CRS.from_epsg(32631), at=(10, 10))
+        assert angle_error(b, _grid_bearing(t, a)) < 0.01
+        assert angle_error(bearing_to_image_angle(b, t, CRS.from_epsg(32631), at=(10, 10)), a) < 1e-4
+    # image-up is not north any more: the rotation shows
+    assert angle_error(image_angle_to_bearing(0.0, t, "EPSG:32631"), 0.0) > 20.0
+
+
+def test_epsg4326_raster_accounts_for_the_longitude_scale():
+    lat = 60.0
+    t = Affine(1e-5, 0, 24.9, 0, -1e-5, lat)
+    # on the ellipsoid a degree of longitude is N·cos(lat) and of latitude M long
+    e2 = 0.00669437999014
+    s2 = math.sin(math.radians(lat)) ** 2
+    n_over_m = (1 - e2 * s2) / (1 - e2)
+    for a in (30.0, 45.0, 120.0):
+        dc, dr = _pixel_dir(a)
+        expected = math.degrees(math.atan2(dc * math.cos(math.radians(lat)) * n_over_m, -dr)) % 180
+        b = image_angle_to_bearing(a, t, "EPSG:4326")
+        assert angle_error(b, expected) < 0.01
+        assert abs(b - a) > 5.0  # naive degrees would be wrong by much more than a degree
+        assert angle_error(bearing_to_image_angle(b, t, "EPSG:4326"), a) < 1e-4
+
+
+def test_utm_convergence_far_from_the_central_meridian():
+    # lon 5.9 in zone 31 (central meridian 3°) at lat 60: grid north is ~2.5° east of true north
+    x, y = Transformer.from_crs(4326, 32631, always_xy=True).transform(5.9, 60.0)
+    t = Affine(0.1, 0, x, 0, -0.1, y)
+    conv = Proj("EPSG:32631").get_factors(5.9, 60.0).meridian_convergence
+    assert conv > 2.4
+    for a in (0.0, 30.0, 100.0):
+        b = image_angle_to_bearing(a, t, "EPSG:32631")
+        assert angle_error(b, (a + conv) % 180) < 0.02
+        assert angle_error(b, a) > 2.4
+        assert angle_error(bearing_to_image_angle(b, t, "EPSG:32631"), a) < 1e-4
+    # and at lon 2.35 (Paris) in the same zone the correction is small
+    x2, y2 = Transformer.from_crs(4326, 32631, always_xy=True).transform(2.35, 48.85)
+    t2 = Affine(0.1, 0, x2, 0, -0.1, y2)
+    assert angle_error(image_angle_to_bearing(0.0, t2, "EPSG:32631"), 0.0) < 0.6
+
+
+def test_bad_crs_is_a_zebra_error():
+    from zebra_gis.errors import CRSError
+
+    with pytest.raises(CRSError):
+        image_angle_to_bearing(10.0, Affine.identity(), "not a crs")
+
+
+# ---------------------------------------------------------------------------------------------
+# orient_crossings on a real GeoTIFF
+
+
+@pytest.fixture(scope="module")
+def crossing_tif(tmp_path_factory):
+    from zebra_gis.imagery.geotiff import write_geotiff
+
+    spec = CrossingSpec(stripe_angle_deg=35.0, gsd=0.1, n_stripes=8, stripe_width_m=0.5,
+                        gap_m=0.6, stripe_length_m=4.0, size_m=40.0)
+    img, info = render_crossing(spec, "clean", seed=5)
+    x0, y0 = Transformer.from_crs(4326, 32631, always_xy=True).transform(5.9, 60.0)
+    t = Affine(0.1, 0, x0, 0, -0.1, y0)
+    path = tmp_path_factory.mktemp("ori") / "crossing.tif"
+    write_geotiff(path, img, t, "EPSG:32631", cog=False, overviews=False)
+    cx, cy = t @ info["center_px"]
+    fp_world = Polygon([t @ xy for xy in info["footprint_px"].exterior.coords])
+    return path, spec, (cx, cy), fp_world
+
+
+def test_orient_crossings_returns_true_bearings(crossing_tif, tmp_path):
+    path, spec, (cx, cy), fp_world = crossing_tif
+    to_ll = Transformer.from_crs(32631, 4326, always_xy=True)
+    lon, lat = to_ll.transform(cx, cy)
+    conv = Proj("EPSG:32631").get_factors(lon, lat).meridian_convergence
+    expected_walk = (spec.crossing_angle_deg + conv) % 180
+    expected_stripe = (spec.stripe_angle_deg + conv) % 180
+    # a road along the traffic direction (= stripes) through the crossing, a little skewed
+    ux, uy = math.sin(math.radians(spec.stripe_angle_deg)), math.cos(math.radians(spec.stripe_angle_deg))
+    road = LineString([(cx - 30 * ux, cy - 30 * uy), (cx + 30 * ux, cy + 30 * uy)])
+    roads = gpd.GeoDataFrame({"bearing_deg": [expected_stripe - 4.0]}, geometry=[road], crs=32631)
+    pts = gpd.GeoDataFrame({"name": ["a"]}, geometry=[Point(lon, lat)], crs=4326)
+    out = orient_crossings(pts, str(path), roads=roads, crop_m=16.0, gsd=0.1)
+    assert out.crs == pts.crs and list(out["name"]) == ["a"]
+    row = out.iloc[0]
+    assert angle_error(row.crossing_bearing_deg, expected_walk) < 0.5
+    assert angle_error(row.stripe_bearing_deg, expected_stripe) < 0.5
+    assert row.road_bearing_deg == pytest.approx(expected_stripe - 4.0)
+    assert row.skew_deg == pytest.approx(4.0, abs=0.5)
+    assert row.stripe_count == 8 and row.orientation_method == "default"
+    assert row.stripe_period_m == pytest.approx(1.1, abs=0.05)
+    # polygons in the raster CRS, the paper's method, and a round trip through a GeoPackage
+    polys = gpd.GeoDataFrame(geometry=[fp_world], crs=32631)
+    out2 = orient_crossings(polys, path, method="linescan", crop_m=16.0)
+    assert out2.iloc[0].orientation_method == "linescan"
+    assert np.isnan(out2.iloc[0].road_bearing_deg) and np.isnan(out2.iloc[0].skew_deg)
+    gpkg = tmp_path / "o.gpkg"
+    out.to_file(gpkg, layer="crossings", driver="GPKG")
+    back = pyogrio.read_dataframe(gpkg, layer="crossings")
+    assert angle_error(float(back.crossing_bearing_deg[0]), expected_walk) < 0.5
+
+
+def test_orient_crossings_local_road_bearing_and_progress(crossing_tif):
+    path, spec, (cx, cy), fp_world = crossing_tif
+    from zebra_gis.errors import Cancelled
+    from zebra_gis.imagery.geotiff import open_imagery
+
+    ux, uy = math.sin(math.radians(spec.stripe_angle_deg)), math.cos(math.radians(spec.stripe_angle_deg))
+    road = LineString([(cx - 30 * ux, cy - 30 * uy), (cx + 30 * ux, cy + 30 * uy)])
+    roads = gpd.GeoDataFrame(geometry=[road], crs=32631)  # no bearing_deg: local bearing
+    polys = gpd.GeoDataFrame(geometry=[fp_world, fp_world], crs=32631)
+    calls = []
+    with open_imagery(path) as src:
+        out = orient_crossings(polys, src, roads=roads, crop_m=16.0,
+                               progress=lambda d, t, m: calls.append((d, t)))
+        assert calls[0] == (0, 2) and calls[-1] == (2, 2)
+        assert np.all(np.abs(out.skew_deg.to_numpy()) < 0.5)
+        with pytest.raises(Cancelled):
+            orient_crossings(polys, src, crop_m=16.0, progress=lambda d, t, m: False)

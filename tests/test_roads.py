@@ -1,0 +1,361 @@
+"""Tests of zebra_gis.roads: real osmnx graphs from real OSM fixtures and small generated OSM XML."""
+
+from __future__ import annotations
+
+import bz2
+import json
+import math
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import numpy as np
+import pyproj
+import pytest
+
+from zebra_gis import roads as R
+from zebra_gis.errors import EmptyAreaError
+
+DATA = Path(__file__).parent / "data"
+PARIS = Path(__file__).parent.parent / "sample_data" / "paris_sample.osm.bz2"
+MONACO = DATA / "monaco_clip.osm.bz2"
+HELSINKI = DATA / "helsinki_clip.osm.bz2"
+GEOD = pyproj.Geod(ellps="WGS84")
+
+
+def write_grid_osm(
+    path: Path,
+    *,
+    n: int = 3,
+    spacing_m: float = 100.0,
+    lon0: float = 2.36,
+    lat0: float = 48.86,
+    way_tags: dict[tuple[str, int], dict[str, str]] | None = None,
+    extra_xml: str = "",
+    overhang_m: float = 0.0,
+) -> dict[tuple[int, int], tuple[float, float]]:
+    """Write an n x n street grid as OSM XML: ways ("h", row) west-east and ("v", col) south-north.
+
+    Node (i, j) is i*spacing east and j*spacing north of (lon0, lat0), placed with pyproj.Geod.
+    With ``overhang_m`` every street goes on that far beyond the grid (dead ends), so the corners
+    become 4-way junctions. Returns the node coordinates.
+    """
+    coords = {}
+    lo, hi = (-1, n) if overhang_m else (0, n - 1)
+    for i in range(lo, hi + 1):
+        for j in range(lo, hi + 1):
+            if not (0 <= i < n or 0 <= j < n):  # overhang corners: no node
+                continue
+            di = i * spacing_m if 0 <= i < n else (-overhang_m if i < 0 else (n - 1) * spacing_m + overhang_m)
+            dj = j * spacing_m if 0 <= j < n else (-overhang_m if j < 0 else (n - 1) * spacing_m + overhang_m)
+            lon_i, _, _ = GEOD.fwd(lon0, lat0, 90.0, di)
+            _, lat_j, _ = GEOD.fwd(lon0, lat0, 0.0, dj)
+            coords[(i, j)] = (lon_i, lat_j)
+    nid = {k: 1000 + 10 * k[0] + k[1] for k in coords}
+    span = range(lo, hi + 1)
+    parts = ['<?xml version="1.0" encoding="UTF-8"?>\n<osm version="0.6" generator="test">']
+    for k, (lon, lat) in coords.items():
+        parts.append(f'<node id="{nid[k]}" lat="{lat:.8f}" lon="{lon:.8f}"/>')
+    way_tags = way_tags or {}
+    wid = 1
+    for j in range(n):  # west-east streets
+        tags = {"highway": "residential", "name": f"H{j}"} | way_tags.get(("h", j), {})
+        parts.append(f'<way id="{wid}">' + "".join(f'<nd ref="{nid[(i, j)]}"/>' for i in span))
+        parts.extend(f'<tag k="{a}" v="{b}"/>' for a, b in tags.items())
+        parts.append("</way>")
+        wid += 1
+    for i in range(n):  # south-north streets
+        tags = {"highway": "residential", "name": f"V{i}"} | way_tags.get(("v", i), {})
+        parts.append(f'<way id="{wid}">' + "".join(f'<nd ref="{nid[(i, j)]}"/>' for j in span))
+        parts.extend(f'<tag k="{a}" v="{b}"/>' for a, b in tags.items())
+        parts.append("</way>")
+        wid += 1
+    parts.append(extra_xml)
+    parts.append("</osm>")
+    path.write_text("\n".join(parts))
+    return coords
+
+
+@pytest.fixture(scope="module")
+def paris() -> R.RoadModel:
+    return R.road_model_from_file(PARIS)
+
+
+@pytest.fixture(scope="module")
+def monaco() -> R.RoadModel:
+    return R.road_model_from_file(MONACO)
+
+
+@pytest.fixture(scope="module")
+def grid(tmp_path_factory: pytest.TempPathFactory) -> tuple[R.RoadModel, dict]:
+    p = tmp_path_factory.mktemp("grid") / "grid.osm"
+    # a traffic signal node 5 m east of the centre junction on street H1 (removed by simplification)
+    c = write_grid_osm(
+        p,
+        way_tags={("h", 0): {"width": "7.5 m"}, ("h", 2): {"lanes": "3", "oneway": "yes"}, ("v", 0): {"highway": "primary"}},
+    )
+    lon, lat, _ = GEOD.fwd(*c[(1, 1)], 90.0, 5.0)
+    txt = p.read_text().replace(
+        '<way id="2">', f'<node id="5000" lat="{lat:.8f}" lon="{lon:.8f}"><tag k="highway" v="traffic_signals"/></node><way id="2">'
+    )
+    txt = txt.replace('<nd ref="1011"/><nd ref="1021"/>', '<nd ref="1011"/><nd ref="5000"/><nd ref="1021"/>')
+    p.write_text(txt)
+    return R.road_model_from_file(p), c
+
+
+# --- tag parsing -------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("value", "expected"),
+    [("7", 7.0), ("7.5", 7.5), ("7,5", 7.5), ("7 m", 7.0), ("7m", 7.0), ("20 ft", 6.096), ("6'6\"", 1.9812),
+     (["8", "9"], 8.0), ("5;6", 5.0), ("wide", None), ("0.2", None), ("300", None), (None, None), (float("nan"), None)],
+)
+def test_parse_width(value, expected) -> None:
+    got = R.parse_width_m(value)
+    if expected is None:
+        assert got is None
+    else:
+        assert got == pytest.approx(expected, abs=1e-3)
+
+
+def test_estimate_width_sources() -> None:
+    assert R.estimate_width("residential", "7 m", "4") == (7.0, "osm_width")
+    assert R.estimate_width("residential", None, "2") == (2 * R.LANE_WIDTH_M, "lanes")
+    assert R.estimate_width("residential", "bad", "2;3") == (3 * R.LANE_WIDTH_M, "lanes")
+    assert R.estimate_width("primary", None, None) == (R.DEFAULT_WIDTHS_M["primary"], "default")
+    assert R.estimate_width("secondary_link", None, None) == (6.0, "default")
+    assert R.estimate_width("weird_class", None, None) == (R.FALLBACK_WIDTH_M, "default")
+    table = R.DEFAULT_WIDTHS_M
+    assert table["motorway"] > table["primary"] > table["secondary"] > table["tertiary"] > table["residential"]
+
+
+@pytest.mark.parametrize(
+    ("tags", "crossing", "markings", "zebra"),
+    [
+        ({"crossing": "zebra"}, "uncontrolled", "zebra", True),
+        ({"crossing": "uncontrolled", "crossing_ref": "zebra"}, "uncontrolled", "zebra", True),
+        ({"crossing_ref": "zebra"}, "uncontrolled", "zebra", True),
+        ({"crossing": "marked", "crossing:markings": "zebra"}, "marked", "zebra", True),
+        ({"crossing": "traffic_signals", "crossing:markings": "ladder"}, "traffic_signals", "ladder", True),
+        ({"crossing": "uncontrolled", "crossing:markings": "yes"}, "uncontrolled", "yes", False),
+        ({"crossing": "uncontrolled"}, "uncontrolled", "yes", False),
+        ({"crossing": "marked", "crossing:markings": "dashes"}, "marked", "dashes", False),
+        ({"crossing": "unmarked"}, "unmarked", "no", False),
+        ({"crossing": "traffic_signals"}, "traffic_signals", None, False),
+        ({"crossing": "pelican"}, "traffic_signals", None, False),
+        ({"crossing_ref": "toucan"}, "traffic_signals", None, False),
+        ({"crossing": "island"}, "uncontrolled", "yes", False),
+        ({"crossing": "no"}, "no", None, False),
+        ({}, "unknown", None, False),
+    ],
+)
+def test_normalise_crossing(tags, crossing, markings, zebra) -> None:
+    got = R.normalise_crossing({"highway": "crossing", **tags})
+    assert got["crossing"] == crossing
+    assert got["crossing_markings"] == markings
+    assert got["zebra"] is zebra
+
+
+# --- roads -------------------------------------------------------------------------------------
+
+
+def test_roads_are_undirected_and_complete(paris: R.RoadModel) -> None:
+    G = paris.graph
+    roads = paris.roads
+    assert roads.crs == paris.crs and not paris.crs.is_geographic
+    assert "UTM zone 31N" in paris.crs.name
+    # independent count: oneway edges once, two-way pairs (u->v and v->u of one way) once
+    directed = G.number_of_edges()
+    pairs = sum(1 for u, v, k in G.edges(keys=True) if G.has_edge(v, u) and u != v)
+    assert len(roads) == directed - pairs // 2
+    keys = {(min(u, v), max(u, v), o, round(length, 1)) for u, v, o, length in zip(roads.u, roads.v, roads.osmid, roads.length_m, strict=True)}
+    assert len(keys) == len(roads)
+    assert roads["edge_id"].is_unique
+    assert roads.geom_type.eq("LineString").all()
+    # length is the WGS84 geodesic length; the UTM grid length differs by the scale factor (~0.9996)
+    assert np.allclose(roads.length_m * 0.9996, roads.length, rtol=2e-4)
+    lonlat = roads.to_crs(4326)
+    assert np.allclose(roads.length_m, [GEOD.geometry_length(g) for g in lonlat.geometry], rtol=1e-9)
+    assert roads["highway"].map(type).eq(str).all()
+    assert roads["oneway"].map(type).eq(bool).all()
+    assert roads["lanes"].dtype == float
+    assert set(roads["width_source"]) <= {"osm_width", "lanes", "default"}
+
+
+def test_road_bearings_match_geod(monaco: R.RoadModel) -> None:
+    roads = monaco.roads.to_crs(4326)
+    start = np.array([g.coords[0] for g in roads.geometry])
+    end = np.array([g.coords[-1] for g in roads.geometry])
+    az, _, _ = GEOD.inv(start[:, 0], start[:, 1], end[:, 0], end[:, 1])
+    expected = np.mod(az, 180.0)
+    got = monaco.roads["bearing_deg"].to_numpy()
+    diff = np.abs(got - expected)
+    diff = np.minimum(diff, 180 - diff)
+    ok = ~np.isnan(got)
+    assert ok.sum() > 0.95 * len(got)
+    assert diff[ok].max() < 1e-6
+    assert ((got[ok] >= 0) & (got[ok] < 180)).all()
+
+
+def test_grid_widths_bearings_and_directions(grid) -> None:
+    model, _ = grid
+    # the four corners have 2 streets: simplification merges the two segments meeting there,
+    # except at the corners of the one-way street H2 (directions differ): 12 - 2 = 10 segments
+    assert len(model.roads) == 10
+    single = model.roads["osm_way_ids"].map(len) == 1
+    assert (~single).sum() == 2
+    roads = model.roads[single]
+    by_name = roads.groupby("name")
+    # width from OSM "7.5 m", from lanes 3 x 3 m, from the class table
+    h0 = model.roads[model.roads["osm_way_ids"].map(lambda ids: ids[0] == 1)]  # merged with V0 / V2
+    assert len(h0) == 2 and set(h0["width_m"]) == {7.5} and set(h0["width_source"]) == {"osm_width"}
+    assert set(by_name.get_group("H2")["width_m"]) == {9.0}
+    assert set(by_name.get_group("H2")["width_source"]) == {"lanes"}
+    assert by_name.get_group("H2")["oneway"].all()
+    assert not by_name.get_group("H1")["oneway"].any()
+    assert set(by_name.get_group("V0")["width_m"]) == {R.DEFAULT_WIDTHS_M["primary"]}
+    assert set(by_name.get_group("V1")["width_m"]) == {R.DEFAULT_WIDTHS_M["residential"]}
+    # a north-south street has bearing ~0 (true north), an east-west one ~90
+    ns = roads[roads["name"].str.startswith("V")]["bearing_deg"].to_numpy()
+    ew = roads[roads["name"].str.startswith("H")]["bearing_deg"].to_numpy()
+    assert np.all(np.minimum(ns, 180 - ns) < 0.01)
+    assert np.all(np.abs(ew - 90) < 0.05)
+    # single segments are 100 m (H1 was split by the signal node, simplification re-merged it)
+    assert np.allclose(roads["length_m"], 100.0, atol=0.05)
+    assert np.allclose(model.roads.loc[~single, "length_m"], 200.0, atol=0.05)
+
+
+# --- intersections -----------------------------------------------------------------------------
+
+
+def test_grid_intersections(grid) -> None:
+    model, coords = grid
+    inter = model.intersections
+    assert len(inter) == 5  # centre (4 arms) + 4 T-junctions; corners have 2 streets
+    assert sorted(inter["street_count"]) == [3, 3, 3, 3, 4]
+    centre = inter[inter["street_count"] == 4].iloc[0]
+    assert np.allclose(centre["approach_bearings_deg"], [0, 90, 180, 270], atol=0.1)
+    assert centre["highway_classes"] == ["residential"]
+    assert centre["traffic_signals"]  # signal node 5 m away, within 1.5 x tolerance
+    assert inter["traffic_signals"].sum() == 1
+    # V0 is primary: its T-junction, and the T-junction of H0 whose merged corner segment is V0+H0
+    west = inter[[("primary" in h) for h in inter["highway_classes"]]]
+    assert sorted(n for ids in west["osm_node_ids"] for n in ids) == [1001, 1010]
+    assert all(h == ["primary", "residential"] for h in west["highway_classes"])
+    # positions: the centre lies on node (1, 1)
+    lon, lat = pyproj.Transformer.from_crs(model.crs, 4326, always_xy=True).transform(centre.geometry.x, centre.geometry.y)
+    _, _, d = GEOD.inv(lon, lat, *coords[(1, 1)])
+    assert d < 0.01
+
+
+def test_intersections_on_real_data(paris: R.RoadModel, monaco: R.RoadModel) -> None:
+    for model in (paris, monaco):
+        inter = model.intersections
+        assert len(inter) > 20
+        assert (inter["street_count"] >= 3).all()
+        assert (inter["approach_bearings_deg"].map(len) == inter["street_count"]).all()
+        for b in inter["approach_bearings_deg"]:
+            assert b == sorted(b) and all(0 <= x < 360 for x in b)
+        assert inter["intersection_id"].is_unique
+        assert inter["osm_node_ids"].map(len).min() >= 1
+        assert inter.geom_type.eq("Point").all()
+    # Paris has signalised junctions mapped
+    assert paris.intersections["traffic_signals"].sum() > 5
+
+
+def test_tolerance_merges_more(monaco: R.RoadModel) -> None:
+    few = R.intersections_from_graph(monaco.graph, tolerance_m=20)
+    many = R.intersections_from_graph(monaco.graph, tolerance_m=2)
+    assert few["osm_node_ids"].map(len).mean() > many["osm_node_ids"].map(len).mean()
+
+
+# --- crossings ---------------------------------------------------------------------------------
+
+
+def _raw_crossings(path: Path) -> tuple[int, int, int]:
+    with bz2.open(path, "rb") as fh:
+        root = ET.parse(fh).getroot()
+    nodes = ways = zebra = 0
+    for n in root.iter("node"):
+        tags = {t.get("k"): t.get("v") for t in n.iter("tag")}
+        if tags.get("highway") == "crossing":
+            nodes += 1
+            zebra += (
+                tags.get("crossing") == "zebra"
+                or tags.get("crossing_ref") in ("zebra", "tiger")
+                or tags.get("crossing:markings", "").startswith(("zebra", "ladder"))
+            )
+    for w in root.iter("way"):
+        tags = {t.get("k"): t.get("v") for t in w.iter("tag")}
+        if any(tags.get(k) == "crossing" for k in ("footway", "cycleway", "path")):
+            ways += 1
+            zebra += (
+                tags.get("crossing") == "zebra"
+                or tags.get("crossing_ref") in ("zebra", "tiger")
+                or tags.get("crossing:markings", "").startswith(("zebra", "ladder"))
+            )
+    return nodes, ways, zebra
+
+
+@pytest.mark.parametrize("which", ["paris", "monaco"])
+def test_crossing_counts_match_raw_xml(which, paris, monaco) -> None:
+    model, path = (paris, PARIS) if which == "paris" else (monaco, MONACO)
+    nodes, ways, zebra = _raw_crossings(path)
+    cr = model.osm_crossings
+    assert (cr["osm_type"] == "node").sum() == nodes > 100
+    assert (cr["osm_type"] == "way").sum() == ways
+    assert cr["zebra"].sum() == zebra > 50
+    assert cr.crs == model.crs
+    assert set(cr["crossing"]) <= {"uncontrolled", "traffic_signals", "marked", "unmarked", "no", "unknown"}
+    tags = cr["tags"].map(json.loads)
+    assert (tags.map(lambda t: t.get("highway") == "crossing") | (cr["osm_type"] == "way")).all()
+
+
+def test_crossing_ways_walking_bearing(monaco: R.RoadModel) -> None:
+    cr = monaco.osm_crossings
+    ways = cr[cr["osm_type"] == "way"].to_crs(4326)
+    assert len(ways) > 10 and ways.geom_type.eq("LineString").all()
+    for geom, b in zip(ways.geometry, ways["bearing_deg"], strict=True):
+        (x0, y0), (x1, y1) = geom.coords[0], geom.coords[-1]
+        az, _, _ = GEOD.inv(x0, y0, x1, y1)
+        assert math.isclose(b, az % 180, abs_tol=1e-6)
+    assert cr.loc[cr["osm_type"] == "node", "bearing_deg"].isna().all()
+
+
+def test_crossings_from_file_bbox_and_crs() -> None:
+    allc = R.crossings_from_file(MONACO)
+    assert allc.crs.to_epsg() == 4326
+    some = R.crossings_from_file(MONACO, bbox=(7.420, 43.731, 7.423, 43.733), crs=32632)
+    assert 0 < len(some) < len(allc)
+    assert some.crs.to_epsg() == 32632
+
+
+def test_model_stats_and_repair(paris: R.RoadModel) -> None:
+    m = R.road_model_from_file(HELSINKI)
+    s = m.stats
+    assert s["osm_ways_trimmed"] > 0 and s["roads"] == len(m.roads)
+    assert s["osm_ways_split"] > 0 and (m.roads["osmid"] > 0).all()  # split pieces map to their way id
+    assert s["intersections"] == len(m.intersections) and s["blocks"] == len(m.blocks)
+    assert s["tram_roads"] > 0  # Helsinki's trams run on separately mapped tracks along streets
+    assert paris.stats["osm_crossings"] == len(paris.osm_crossings)
+
+
+def test_road_model_bbox_outside_and_from_graph(paris: R.RoadModel) -> None:
+    with pytest.raises(EmptyAreaError):
+        R.road_model_from_file(PARIS, bbox=(3.0, 49.0, 3.01, 49.01))
+    again = R.road_model_from_graph(paris.graph, crossings=paris.osm_crossings.to_crs(4326))
+    assert len(again.roads) == len(paris.roads)
+    assert len(again.intersections) == len(paris.intersections)
+    assert again.osm_crossings.crs == again.crs
+    with pytest.raises(Exception):  # noqa: B017 - frozen dataclass
+        paris.roads = None  # type: ignore[misc]
+
+
+def test_progress_and_cancel() -> None:
+    from zebra_gis.errors import Cancelled
+
+    calls = []
+    R.road_model_from_file(PARIS, progress=lambda d, t, m: calls.append((d, t, m)))
+    assert len(calls) >= 4 and any("intersections" in m for *_, m in calls)
+    with pytest.raises(Cancelled):
+        R.road_model_from_file(PARIS, progress=lambda d, t, m: "blocks" not in m)

@@ -1,0 +1,464 @@
+"""XYZ tile imagery: chips through a loopback tile server agree with the GeoTIFF they were cut from.
+
+Tiles are made by warping a synthetic UTM GeoTIFF (0.1 m/px, painted stripes and a marker at
+known world coordinates) into each Web-Mercator tile's ``mercantile.xy_bounds``, and served by
+``tests/tileserver.py`` on 127.0.0.1 (no network). Faults are injected at the server.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import cv2
+import mercantile
+import numpy as np
+import pytest
+import rasterio
+import rasterio.warp
+from affine import Affine
+from rasterio.enums import Resampling
+from tileserver import TileServer
+
+from zebra_gis.errors import ImageryError, ServiceError
+from zebra_gis.imagery.geotiff import GeoTiffSource, write_geotiff
+from zebra_gis.imagery.xyz import (
+    XYZSource,
+    ground_resolution,
+    is_tile_folder,
+    is_xyz_template,
+    open_xyz,
+    redact_url,
+    zoom_for_gsd,
+)
+
+UTM = "EPSG:32631"  # Paris
+GSD = 0.1
+SIZE_PX = 1000  # 100 m square
+X0, Y0 = 452_000.0, 5_411_000.0  # top-left corner of the raster (UTM 31N, near lat 48.85)
+CX, CY = X0 + 50.0, Y0 - 50.0  # raster centre
+MARKER_X = CX + 12.34  # left edge of a bright block (world x, m)
+MARKER_Y = CY - 8.76  # top edge of the block (world y, m)
+STRIPE_ANGLE = 30.0  # stripes' long axis, degrees clockwise from grid north
+STRIPE_C = (CX - 10.0, CY + 10.0)  # centre of the stripe pattern
+ZOOM = 20
+
+
+def _paint() -> np.ndarray:
+    rng = np.random.default_rng(7)
+    cols = np.arange(SIZE_PX) + 0.5
+    xs = X0 + cols * GSD
+    ys = Y0 - cols * GSD
+    X, Y = np.meshgrid(xs, ys)
+    # smooth "asphalt" texture
+    noise = cv2.GaussianBlur(rng.normal(0, 1, (SIZE_PX, SIZE_PX)).astype(np.float32), (0, 0), 6)
+    base = 90 + 40 * noise / noise.std()
+    img = np.repeat(base[:, :, None], 3, axis=2)
+    img[:, :, 2] += 15  # a bit bluish
+    # zebra: 0.5 m stripes, 1.0 m period, 3 m long, 8 periods, long axis at STRIPE_ANGLE
+    a = math.radians(STRIPE_ANGLE)
+    u = (X - STRIPE_C[0]) * math.sin(a) + (Y - STRIPE_C[1]) * math.cos(a)  # along the stripes
+    v = (X - STRIPE_C[0]) * math.cos(a) - (Y - STRIPE_C[1]) * math.sin(a)  # across
+    stripes = (np.abs(u) <= 1.5) & (np.abs(v) <= 4.0) & (np.mod(v, 1.0) < 0.5)
+    img[stripes] = 235
+    # marker block: x in [MARKER_X, MARKER_X + 6], y in [MARKER_Y - 6, MARKER_Y]
+    block = (X >= MARKER_X) & (X <= MARKER_X + 6) & (Y <= MARKER_Y) & (Y >= MARKER_Y - 6)
+    img[block] = (250, 40, 40)
+    return np.clip(img, 0, 255).astype(np.uint8)
+
+
+def _cut_tiles(tif, out_dir, zoom: int) -> int:
+    """Warp the GeoTIFF into every Web-Mercator tile it touches; RGBA PNGs (alpha = coverage)."""
+    with rasterio.open(tif) as ds:
+        src = ds.read()
+        w, s, e, n = rasterio.warp.transform_bounds(ds.crs, "EPSG:4326", *ds.bounds)
+        n_tiles = 0
+        for t in mercantile.tiles(w, s, e, n, [zoom]):
+            b = mercantile.xy_bounds(t)
+            dst_t = Affine((b.right - b.left) / 256, 0, b.left, 0, -(b.top - b.bottom) / 256, b.top)
+            rgb = np.zeros((3, 256, 256), np.uint8)
+            rasterio.warp.reproject(src, rgb, src_transform=ds.transform, src_crs=ds.crs, dst_transform=dst_t,
+                                    dst_crs="EPSG:3857", resampling=Resampling.bilinear)
+            alpha = np.zeros((256, 256), np.float32)
+            rasterio.warp.reproject(np.ones(src.shape[1:], np.float32), alpha, src_transform=ds.transform,
+                                    src_crs=ds.crs, dst_transform=dst_t, dst_crs="EPSG:3857",
+                                    resampling=Resampling.bilinear, init_dest_nodata=False)
+            bgra = np.dstack([rgb[2], rgb[1], rgb[0], np.where(alpha > 0.999, 255, 0).astype(np.uint8)])
+            f = out_dir / str(t.z) / str(t.x) / f"{t.y}.png"
+            f.parent.mkdir(parents=True, exist_ok=True)
+            cv2.imwrite(str(f), bgra)
+            n_tiles += 1
+    return n_tiles
+
+
+@pytest.fixture(scope="module")
+def ortho(tmp_path_factory):
+    d = tmp_path_factory.mktemp("xyz")
+    tif = d / "ortho.tif"
+    write_geotiff(tif, _paint(), Affine(GSD, 0, X0, 0, -GSD, Y0), UTM, cog=False, overviews=False)
+    tiles = d / "tiles"
+    n = _cut_tiles(tif, tiles, ZOOM)
+    return {"tif": tif, "tiles": tiles, "n_tiles": n, "dir": d}
+
+
+@pytest.fixture()
+def server(ortho):
+    with TileServer(ortho["tiles"]) as srv:
+        yield srv
+
+
+def _src(server, tmp_path, **kw) -> XYZSource:
+    opts = dict(cache_dir=tmp_path / "cache", max_zoom=ZOOM, timeout_s=2.0, retries=2, backoff_s=0.01)
+    opts.update(kw)
+    return XYZSource(server.template, **opts)
+
+
+def _edge_x(chip, row_from: int, row_to: int) -> float:
+    """World x of the dark→red rising edge (red minus green channel), averaged over rows, sub-pixel."""
+    img = chip.image.astype(float)
+    prof = (img[row_from:row_to, :, 0] - img[row_from:row_to, :, 1]).mean(axis=0)
+    half = (prof.max() + np.median(prof)) / 2
+    i = int(np.argmax(prof > half))
+    col = (i - 1) + (half - prof[i - 1]) / (prof[i] - prof[i - 1]) + 0.5  # pixel centres
+    x, _ = chip.pixel_to_world(col, 0)
+    return float(x)
+
+
+def _edge_y(chip, col_from: int, col_to: int) -> float:
+    img = chip.image.astype(float)
+    prof = (img[:, col_from:col_to, 0] - img[:, col_from:col_to, 1]).mean(axis=1)
+    half = (prof.max() + np.median(prof)) / 2
+    i = int(np.argmax(prof > half))
+    row = (i - 1) + (half - prof[i - 1]) / (prof[i] - prof[i - 1]) + 0.5
+    _, y = chip.pixel_to_world(0, row)
+    return float(y)
+
+
+def _tile_path(t: mercantile.Tile) -> str:
+    return f"/tiles/{t.z}/{t.x}/{t.y}.png"
+
+
+# --------------------------------------------------------------------------------------------
+# helpers
+
+
+def test_is_xyz_template_and_folder(ortho, tmp_path):
+    assert is_xyz_template("https://a.tile.example.org/{z}/{x}/{y}.png")
+    assert is_xyz_template("https://t.example.org/tms/{z}/{x}/{-y}.jpg")
+    assert is_xyz_template("https://ecn.t0.tiles.virtualearth.net/tiles/a{q}.jpeg?g=1")
+    assert not is_xyz_template("ortho.tif")
+    assert not is_xyz_template("https://example.org/{z}/{x}.png")
+    assert not is_xyz_template(None)
+    assert is_tile_folder(ortho["tiles"])
+    assert not is_tile_folder(tmp_path)
+    assert not is_tile_folder(ortho["tif"])
+
+
+def test_zoom_for_gsd_picks_smallest_sufficient_zoom():
+    for lat in (0.0, 48.85, 60.17, -33.9):
+        for gsd in (0.05, 0.1, 0.3, 1.0, 10.0):
+            z = zoom_for_gsd(gsd, lat, max_zoom=30)
+            assert ground_resolution(z, lat) <= gsd * (1 + 1e-9)
+            assert z == 0 or ground_resolution(z - 1, lat) > gsd
+    assert zoom_for_gsd(0.01, 48.85, max_zoom=19) == 19
+    assert zoom_for_gsd(5000.0, 48.85) == 5 and zoom_for_gsd(50000.0, 48.85, min_zoom=3) == 3
+    # 512-px tiles reach the same resolution one zoom earlier
+    assert zoom_for_gsd(0.1, 48.85, tile_size=512, max_zoom=30) == zoom_for_gsd(0.1, 48.85, max_zoom=30) - 1
+    # known value: Paris, 0.1 m/px -> zoom 20 (0.0982 m/px)
+    assert zoom_for_gsd(0.1, 48.85) == 20
+    assert ground_resolution(20, 48.85) == pytest.approx(0.0982, abs=1e-4)
+
+
+def test_tile_url_placeholders(tmp_path):
+    src = XYZSource("https://{s}.t.example.org/{z}/{x}/{y}.png?key=SECRET&style=x", cache_dir=False)
+    t = mercantile.Tile(3, 5, 3)
+    assert src.tile_url(t) in {f"https://{s}.t.example.org/3/3/5.png?key=SECRET&style=x" for s in "abc"}
+    assert "SECRET" not in src.name and "style=x" in src.name
+    assert XYZSource("https://t.example.org/{z}/{x}/{-y}.png", cache_dir=False).tile_url(t).endswith("/3/3/2.png")
+    # Bing's documented example: tile (3, 5) at level 3 has quadkey "213"
+    assert XYZSource("https://t.example.org/a{q}.jpeg", cache_dir=False).tile_url(t).endswith("/a213.jpeg")
+    assert redact_url("http://h/{z}/{x}/{y}.png?access_token=abc") == "http://h/{z}/{x}/{y}.png?access_token=***"
+    with pytest.raises(FileNotFoundError):
+        XYZSource(tmp_path / "nope")
+
+
+# --------------------------------------------------------------------------------------------
+# agreement with the GeoTIFF
+
+
+def test_chip_through_xyz_matches_geotiff(ortho, server, tmp_path):
+    with GeoTiffSource(ortho["tif"]) as tif, _src(server, tmp_path) as xyz:
+        kw = dict(size_m=40.0, gsd=GSD, crs=UTM)
+        c_tif = tif.read_chip((CX, CY), **kw)
+        c_xyz = xyz.read_chip((CX, CY), **kw)
+        assert xyz.attribution is None and xyz.crs.to_epsg() == 3857
+    assert c_xyz.image.shape == c_tif.image.shape == (400, 400, 3)
+    assert c_xyz.valid.all() and c_tif.valid.all()
+    assert c_xyz.transform == c_tif.transform and c_xyz.crs == c_tif.crs
+    diff = np.abs(c_xyz.image.astype(int) - c_tif.image.astype(int))
+    assert diff.mean() < 4.0, diff.mean()
+    # marker edges at known world coordinates (rows/cols through the block's middle)
+    col_l, row_t = c_tif.world_to_pixel(MARKER_X + 3, MARKER_Y - 3)
+    r0, r1 = int(row_t) - 15, int(row_t) + 15
+    c0, c1 = int(col_l) - 15, int(col_l) + 15
+    for chip in (c_tif, c_xyz):
+        assert abs(_edge_x(chip, r0, r1) - MARKER_X) < 0.1
+        assert abs(_edge_y(chip, c0, c1) - MARKER_Y) < 0.1
+    assert abs(_edge_x(c_xyz, r0, r1) - _edge_x(c_tif, r0, r1)) < 0.3
+    assert abs(_edge_y(c_xyz, c0, c1) - _edge_y(c_tif, c0, c1)) < 0.3
+    n_tiles = len(server.requests_for(prefix="/tiles/"))
+    assert 4 <= n_tiles <= 9  # 40 m at zoom 20 (25.1 m tiles): 2x2..3x3 tiles
+
+
+def test_orientation_through_both_paths_agrees(ortho, server, tmp_path):
+    from zebra_gis.orientation import estimate_orientation
+
+    with GeoTiffSource(ortho["tif"]) as tif, _src(server, tmp_path) as xyz:
+        kw = dict(size_m=14.0, gsd=GSD, crs=UTM)
+        c_tif = tif.read_chip(STRIPE_C, **kw)
+        c_xyz = xyz.read_chip(STRIPE_C, **kw)
+    a_tif = estimate_orientation(c_tif).stripe_angle_deg
+    a_xyz = estimate_orientation(c_xyz).stripe_angle_deg
+
+    def d(a, b):
+        return abs((a - b + 90) % 180 - 90)
+
+    assert d(a_tif, a_xyz) < 1.0, (a_tif, a_xyz)
+    assert d(a_tif, STRIPE_ANGLE) < 1.0 and d(a_xyz, STRIPE_ANGLE) < 1.0
+
+    # independent check with image moments of the bright stripe pixels
+    def moments_angle(chip):
+        g = chip.image[:, :, 1].astype(float)
+        rr, cc = np.nonzero(g > 200)
+        cov = np.cov(np.vstack([cc - cc.mean(), rr - rr.mean()]))
+        w, v = np.linalg.eigh(cov)
+        dc, dr = v[:, 1]  # major axis: across the stripe group (8 m) > along (3 m)
+        across = math.degrees(math.atan2(dc, -dr)) % 180
+        return (across + 90) % 180
+
+    assert d(moments_angle(c_tif), moments_angle(c_xyz)) < 1.0
+
+
+def test_local_tile_folder_gives_the_same_chip(ortho, server, tmp_path):
+    with _src(server, tmp_path) as net, open_xyz(ortho["tiles"]) as local:
+        assert local.max_zoom == ZOOM and local.cache_dir is None
+        a = net.read_chip((CX, CY), size_m=20.0, gsd=GSD, crs=UTM)
+        b = local.read_chip((CX, CY), size_m=20.0, gsd=GSD, crs=UTM)
+        assert np.array_equal(a.image, b.image)
+        assert local.stats["requests"] == 0 and local.stats["files"] > 0
+        # folder extent = the tiles present: a chip 1 km away lies outside, no file read
+        w, s, e, n = local.bounds_lonlat()
+        assert e - w < 0.01 and n - s < 0.01
+        files = local.stats["files"]
+        far = local.read_chip((CX + 1000, CY), size_m=20.0, gsd=GSD, crs=UTM)
+        assert not far.valid.any() and local.stats["files"] == files
+        assert local.coverage_fraction((CX + 1000, CY), 20.0, UTM) == 0.0
+        assert local.covers((CX, CY), 20.0, UTM)
+
+
+def test_edge_of_imagery_alpha_is_invalid(ortho, server, tmp_path):
+    with _src(server, tmp_path) as xyz, GeoTiffSource(ortho["tif"]) as tif:
+        # a chip half outside the GeoTIFF: the tiles there have alpha 0
+        c_x = xyz.read_chip((X0, CY), size_m=20.0, gsd=GSD, crs=UTM)
+        c_t = tif.read_chip((X0, CY), size_m=20.0, gsd=GSD, crs=UTM)
+    frac_x, frac_t = c_x.valid.mean(), c_t.valid.mean()
+    assert 0.4 < frac_x < 0.5 and abs(frac_x - frac_t) < 0.02
+    assert (c_x.image[~c_x.valid] == 0).all()
+
+
+# --------------------------------------------------------------------------------------------
+# cache, guard, headers, concurrency
+
+
+def test_cache_second_run_sends_no_request(server, tmp_path):
+    with _src(server, tmp_path) as a:
+        c1 = a.read_chip((CX, CY), size_m=30.0, gsd=GSD, crs=UTM)
+        n = len(server.log)
+        assert n > 0 and a.stats["requests"] == n and a.stats["cache_hits"] == 0 and a.stats["bytes"] > 0
+    cached = sorted((tmp_path / "cache").rglob("*.tile"))
+    assert len(cached) == n and not list((tmp_path / "cache").rglob("*.tmp"))
+    server.reset_log()
+    with _src(server, tmp_path) as b:  # a new source = a restart
+        c2 = b.read_chip((CX, CY), size_m=30.0, gsd=GSD, crs=UTM)
+        assert b.stats["requests"] == 0 and b.stats["cache_hits"] == n
+    assert server.log == []
+    assert np.array_equal(c1.image, c2.image)
+
+
+def test_max_tiles_guard(server, tmp_path):
+    with _src(server, tmp_path, max_tiles=16) as xyz:
+        with pytest.raises(ImageryError, match=r"needs \d+ tiles at zoom 20.*max_tiles=16") as ei:
+            xyz.read_chip((CX, CY), size_m=200.0, gsd=GSD, crs=UTM)
+        n = int(str(ei.value).split("needs ")[1].split()[0])
+        assert n > 16 and "\n" not in str(ei.value) and f"max_tiles={n}" in str(ei.value)
+        z, tiles = xyz.plan_chip((CX, CY), size_m=200.0, gsd=1.0, crs=UTM)  # coarser: fits
+        assert z == 17 and len(tiles) <= 16
+    assert server.log == []  # nothing downloaded
+
+
+def test_user_agent_headers_and_bounded_concurrency(ortho, server, tmp_path):
+    for t in mercantile.tiles(*_lonlat_box(40.0), [ZOOM]):
+        server.always(_tile_path(t), ("slow", 0.15))
+    with _src(server, tmp_path, user_agent="zebra-test/1.0", headers={"X-Api": "k"}, max_concurrency=2) as xyz:
+        xyz.read_chip((CX, CY), size_m=40.0, gsd=GSD, crs=UTM)
+    assert 4 <= len(server.log)
+    assert all(h.get("User-Agent") == "zebra-test/1.0" and h.get("X-Api") == "k" for *_, h in server.log)
+    assert server.max_inflight == 2
+
+
+def _lonlat_box(size_m: float, center=(CX, CY)):
+    from pyproj import Transformer
+
+    tr = Transformer.from_crs(UTM, 4326, always_xy=True)
+    h = size_m / 2 + 1.0
+    lon, lat = tr.transform([center[0] - h, center[0] + h], [center[1] - h, center[1] + h])
+    return min(lon), min(lat), max(lon), max(lat)
+
+
+# --------------------------------------------------------------------------------------------
+# faults
+
+
+def _center_tile(center=(CX, CY)) -> mercantile.Tile:
+    from pyproj import Transformer
+
+    lon, lat = Transformer.from_crs(UTM, 4326, always_xy=True).transform(*center)
+    return mercantile.tile(lon, lat, ZOOM)
+
+
+def _tile_mask_in_chip(chip, t: mercantile.Tile) -> np.ndarray:
+    """Chip pixels whose centres lie well inside tile ``t`` (1 px margin)."""
+    from pyproj import Transformer
+
+    cols, rows = np.meshgrid(np.arange(chip.width) + 0.5, np.arange(chip.height) + 0.5)
+    x, y = chip.pixel_to_world(cols, rows)
+    mx, my = Transformer.from_crs(UTM, 3857, always_xy=True).transform(x, y)
+    b = mercantile.xy_bounds(t)
+    m = 0.2
+    return (mx > b.left + m) & (mx < b.right - m) & (my > b.bottom + m) & (my < b.top - m)
+
+
+def test_404_tile_becomes_no_imagery(server, tmp_path):
+    t = _center_tile()
+    server.always(_tile_path(t), 404)
+    with _src(server, tmp_path) as xyz:
+        chip = xyz.read_chip((CX, CY), size_m=30.0, gsd=GSD, crs=UTM)
+        assert xyz.stats["failures"] == 1 and xyz.stats["missing"] == 1 and xyz.stats["retries"] == 0
+    inside = _tile_mask_in_chip(chip, t)
+    assert inside.sum() > 1000
+    assert not chip.valid[inside].any() and (chip.image[inside] == 0).all()
+    assert chip.valid[~inside].mean() > 0.95
+    # the 404 is remembered in the cache: a second run asks for nothing
+    server.reset_log()
+    with _src(server, tmp_path) as again:
+        chip2 = again.read_chip((CX, CY), size_m=30.0, gsd=GSD, crs=UTM)
+        assert again.stats["requests"] == 0 and again.stats["missing"] == 1
+    assert server.log == [] and np.array_equal(chip2.valid, chip.valid)
+
+
+def test_all_tiles_404_gives_a_chip_without_valid_pixels(server, tmp_path):
+    with _src(server, tmp_path) as xyz:
+        chip = xyz.read_chip((CX + 5000, CY), size_m=30.0, gsd=GSD, crs=UTM)  # no tiles there
+    assert not chip.valid.any() and chip.image.max() == 0
+    assert xyz.stats["missing"] == xyz.stats["failures"] == xyz.stats["tiles"] > 0
+
+
+def test_500_then_success_is_retried(server, tmp_path):
+    t = _center_tile()
+    with _src(server, tmp_path / "ref") as ref:
+        good = ref.read_chip((CX, CY), size_m=30.0, gsd=GSD, crs=UTM)
+    server.reset_log()
+    server.inject(_tile_path(t), 500, 503)
+    with _src(server, tmp_path, backoff_s=0.05) as xyz:
+        chip = xyz.read_chip((CX, CY), size_m=30.0, gsd=GSD, crs=UTM)
+        assert xyz.stats["retries"] == 2 and xyz.stats["failures"] == 0
+    assert len(server.requests_for(_tile_path(t))) == 3
+    times = [r[2] for r in server.requests_for(_tile_path(t))]
+    assert times[1] - times[0] >= 0.045 and times[2] - times[1] >= 0.095  # exponential backoff
+    assert np.array_equal(chip.image, good.image) and chip.valid.all()
+
+
+def test_429_retry_after_is_respected(server, tmp_path):
+    t = _center_tile()
+    server.inject(_tile_path(t), ("status", 429, {"Retry-After": "1"}))
+    with _src(server, tmp_path, backoff_s=0.01) as xyz:
+        chip = xyz.read_chip((CX, CY), size_m=10.0, gsd=GSD, crs=UTM)
+        assert xyz.stats["retries"] == 1 and xyz.stats["failures"] == 0
+    times = [r[2] for r in server.requests_for(_tile_path(t))]
+    assert len(times) == 2 and times[1] - times[0] >= 0.95
+    assert chip.valid.all()
+
+
+def test_slow_tile_is_retried_then_fails_cleanly(server, tmp_path):
+    t = _center_tile()
+    server.inject(_tile_path(t), ("slow", 1.0))  # once: the retry succeeds
+    with _src(server, tmp_path, timeout_s=0.3) as xyz:
+        t0 = time.monotonic()
+        chip = xyz.read_chip((CX, CY), size_m=30.0, gsd=GSD, crs=UTM)
+        assert time.monotonic() - t0 < 5.0
+        assert xyz.stats["retries"] == 1 and xyz.stats["failures"] == 0 and chip.valid.all()
+    # permanently slow: gives up after retries, the tile is blank, the rest is fine
+    server.always(_tile_path(t), ("slow", 1.0))
+    with _src(server, tmp_path / "other", timeout_s=0.3, retries=1) as xyz:
+        t0 = time.monotonic()
+        chip = xyz.read_chip((CX, CY), size_m=30.0, gsd=GSD, crs=UTM)
+        elapsed = time.monotonic() - t0
+        assert xyz.stats["failures"] == 1 and xyz.stats["retries"] == 1
+    assert elapsed < 3.0
+    inside = _tile_mask_in_chip(chip, t)
+    assert not chip.valid[inside].any() and chip.valid[~inside].mean() > 0.95
+
+
+def test_truncated_png_is_no_imagery_and_not_cached(server, tmp_path):
+    t = _center_tile()
+    server.inject(_tile_path(t), "truncate")
+    with _src(server, tmp_path) as xyz:
+        chip = xyz.read_chip((CX, CY), size_m=30.0, gsd=GSD, crs=UTM)
+        assert xyz.stats["corrupt"] == 1 and xyz.stats["failures"] == 1
+    inside = _tile_mask_in_chip(chip, t)
+    assert not chip.valid[inside].any()
+    assert not (tmp_path / "cache" / str(t.z) / str(t.x) / f"{t.y}.tile").exists()
+    server.reset_log()
+    with _src(server, tmp_path) as again:  # fetched again (and now fine)
+        chip2 = again.read_chip((CX, CY), size_m=30.0, gsd=GSD, crs=UTM)
+    assert [r[1] for r in server.log] == [_tile_path(t)] and chip2.valid.all()
+
+
+def test_unreachable_service_raises_service_error(tmp_path):
+    import socket
+
+    with socket.socket() as s:  # a free port nobody listens on
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    src = XYZSource(f"http://127.0.0.1:{port}/{{z}}/{{x}}/{{y}}.png", cache_dir=tmp_path / "c",
+                    retries=1, backoff_s=0.01, timeout_s=1.0)
+    t0 = time.monotonic()
+    with src, pytest.raises(ServiceError, match=r"cannot reach 127\.0\.0\.1: .*use a local GeoTIFF") as ei:
+        src.read_chip((CX, CY), size_m=20.0, gsd=GSD, crs=UTM)
+    assert "\n" not in str(ei.value) and time.monotonic() - t0 < 5.0
+    assert isinstance(ei.value, ConnectionError)
+
+
+def test_server_errors_after_first_success_blank_tiles_only(server, tmp_path):
+    with _src(server, tmp_path, retries=0) as xyz:
+        assert xyz.read_chip((CX, CY), size_m=10.0, gsd=GSD, crs=UTM).valid.all()
+        for t in mercantile.tiles(*_lonlat_box(20.0, (CX - 30, CY)), [ZOOM]):
+            server.always(_tile_path(t), 500)
+        chip = xyz.read_chip((CX - 30, CY), size_m=20.0, gsd=GSD, crs=UTM)  # no exception
+        assert not chip.valid.any() and xyz.stats["failures"] > 0
+
+
+def test_403_on_first_contact_is_a_service_error(server, tmp_path):
+    for t in mercantile.tiles(*_lonlat_box(20.0), [ZOOM]):
+        server.always(_tile_path(t), 403)
+    with _src(server, tmp_path) as xyz, pytest.raises(ServiceError, match="refused the tiles .HTTP 403"):
+        xyz.read_chip((CX, CY), size_m=20.0, gsd=GSD, crs=UTM)
+
+
+def test_short_read_is_retried(server, tmp_path):
+    t = _center_tile()
+    server.inject(_tile_path(t), "short_read")  # connection closed mid-body: transient
+    with _src(server, tmp_path) as xyz:
+        chip = xyz.read_chip((CX, CY), size_m=10.0, gsd=GSD, crs=UTM)
+        assert xyz.stats["retries"] == 1 and xyz.stats["failures"] == 0
+    assert len(server.requests_for(_tile_path(t))) == 2 and chip.valid.all()

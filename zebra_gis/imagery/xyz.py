@@ -1,0 +1,808 @@
+"""XYZ / TMS / quadkey tile services (and local tile folders) as an :class:`ImagerySource`.
+
+:class:`XYZSource` cuts the same north-up metric chips as
+:class:`~zebra_gis.imagery.geotiff.GeoTiffSource`, from Web-Mercator (EPSG:3857) tiles:
+
+1. the zoom is chosen from the chip's GSD at the chip's latitude (:func:`zoom_for_gsd`): the
+   smallest zoom whose ground resolution is at most the GSD, clamped to ``[min_zoom, max_zoom]``;
+2. the tiles under the chip footprint (plus a small margin for the resampling kernel) are listed
+   with :func:`mercantile.tiles`; more than ``max_tiles`` raises :class:`ImageryError`;
+3. missing tiles are fetched concurrently (at most ``max_concurrency`` at a time) with retries and
+   exponential backoff on 429 / 5xx / timeouts / connection errors (``Retry-After`` respected),
+   decoded with OpenCV, and kept in a per-source disk cache (``z/x/y``, atomic writes, survives
+   restarts; a second run over the same area sends no request);
+4. the tiles are mosaicked, georeferenced in EPSG:3857 from :func:`mercantile.xy_bounds`, and
+   warped with :func:`rasterio.warp.reproject` onto the chip grid
+   (:func:`~zebra_gis.imagery.geotiff.chip_transform`).
+
+A tile that is missing (HTTP 404/410/204, absent file) or undecodable (e.g. a truncated PNG)
+leaves its pixels 0 and ``False`` in :attr:`Chip.valid`; it is counted in :attr:`XYZSource.stats`
+(``failures``). :class:`ServiceError` is raised only when the service looks *unreachable*: every
+tile of a chip failed with a connection error / timeout / 5xx / 401 / 403 (after the retries)
+and the source has never delivered a tile (from the network or its cache). Once a service has
+answered, later transient failures only blank the affected tiles (and are logged), so one bad
+tile never aborts a long run.
+
+Helpers for the CLI / :func:`open_imagery`: :func:`is_xyz_template`, :func:`is_tile_folder`,
+:func:`open_xyz`.
+"""
+
+from __future__ import annotations
+
+import email.utils
+import hashlib
+import http.client
+import logging
+import math
+import os
+import re
+import socket
+import threading
+import time
+import urllib.error
+import urllib.parse
+import urllib.request
+import uuid
+from collections import OrderedDict
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import cv2
+import mercantile
+import numpy as np
+import rasterio.warp
+from affine import Affine
+from pyproj import CRS
+from rasterio.enums import Resampling
+
+from zebra_gis.errors import ImageryError, InputFileNotFoundError, ServiceError
+from zebra_gis.geo import transformer
+from zebra_gis.imagery.chip import Chip
+from zebra_gis.imagery.geotiff import chip_footprint, chip_transform
+
+__all__ = [
+    "XYZSource",
+    "TileFetchResult",
+    "is_xyz_template",
+    "is_tile_folder",
+    "open_xyz",
+    "ground_resolution",
+    "zoom_for_gsd",
+    "default_cache_dir",
+    "default_user_agent",
+    "redact_url",
+    "EARTH_CIRCUMFERENCE_RES",
+]
+
+log = logging.getLogger(__name__)
+
+#: Ground resolution (m/px) at the equator of a 256-px tile at zoom 0 (2πR / 256).
+EARTH_CIRCUMFERENCE_RES = 156543.03392804097
+_HALF_WORLD = 20037508.342789244  # half the Web-Mercator world width (m)
+_MAX_LAT = 85.0511287798066
+_WEB_MERCATOR = CRS.from_epsg(3857)
+
+_RETRY_STATUS = frozenset({408, 425, 429, 500, 502, 503, 504, 520, 521, 522, 523, 524})
+_MISSING_STATUS = frozenset({204, 404, 410})
+_DENIED_STATUS = frozenset({401, 403})
+_SECRET_PARAMS = re.compile(r"(?i)^(api[_-]?key|key|access[_-]?token|token|apikey|secret|sig|signature)$")
+_TILE_EXTS = (".png", ".jpg", ".jpeg", ".webp", ".tif", ".tiff")
+_DEFAULT_MAX_ZOOM_URL = 19
+_MEMORY_TILES = 128  # decoded tiles kept in memory per source (adjacent chips share tiles)
+
+
+# --------------------------------------------------------------------------------------------
+# small helpers
+
+
+def is_xyz_template(s: Any) -> bool:
+    """True when ``s`` is a tile URL / path template: ``{z}`` with ``{x}`` and ``{y}``/``{-y}``, or ``{q}``."""
+    if not isinstance(s, str):
+        return False
+    if "{q}" in s:
+        return True
+    return "{z}" in s and "{x}" in s and ("{y}" in s or "{-y}" in s)
+
+
+def is_tile_folder(path: Any) -> bool:
+    """True when ``path`` is a directory laid out as ``{z}/{x}/{y}.png|jpg`` (numeric sub-folders)."""
+    try:
+        p = Path(path)
+    except TypeError:
+        return False
+    if not p.is_dir():
+        return False
+    for z in p.iterdir():
+        if z.is_dir() and z.name.isdigit():
+            for x in z.iterdir():
+                if x.is_dir() and x.name.isdigit():
+                    return True
+    return False
+
+
+def open_xyz(s: str | os.PathLike, **options: Any) -> XYZSource:
+    """Open a tile URL template or a local tile folder as an :class:`XYZSource` (see its options)."""
+    return XYZSource(s, **options)
+
+
+def ground_resolution(zoom: int, lat: float, *, tile_size: int = 256) -> float:
+    """Web-Mercator ground resolution (m/px) at ``lat`` degrees for tiles of ``tile_size`` px."""
+    return EARTH_CIRCUMFERENCE_RES * math.cos(math.radians(lat)) / 2.0**zoom * (256.0 / tile_size)
+
+
+def zoom_for_gsd(gsd: float, lat: float, *, min_zoom: int = 0, max_zoom: int = 22, tile_size: int = 256) -> int:
+    """Smallest zoom whose ground resolution at ``lat`` is ≤ ``gsd``, clamped to ``[min_zoom, max_zoom]``."""
+    if gsd <= 0:
+        raise ValueError(f"gsd must be positive, got {gsd}")
+    base = EARTH_CIRCUMFERENCE_RES * math.cos(math.radians(lat)) * (256.0 / tile_size)
+    z = math.ceil(math.log2(base / gsd) - 1e-9) if base > gsd else 0
+    return int(min(max(z, min_zoom), max_zoom))
+
+
+def default_cache_dir(template: str) -> Path:
+    """Per-user tile cache of a template: ``$XDG_CACHE_HOME/zebra_gis/tiles/<sha1(template)[:16]>``."""
+    root = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(root) / "zebra_gis" / "tiles" / hashlib.sha1(template.encode("utf-8")).hexdigest()[:16]
+
+
+def default_user_agent() -> str:
+    """``zebra_gis/<version> (+https://github.com/zebra-gis/zebra_gis)`` (tile policies want one)."""
+    from zebra_gis import __version__
+
+    return f"zebra_gis/{__version__} (+https://github.com/zebra-gis/zebra_gis)"
+
+
+def redact_url(url: str) -> str:
+    """``url`` with the values of key/token-like query parameters replaced by ``***``."""
+    try:
+        parts = urllib.parse.urlsplit(url)
+    except ValueError:
+        return url
+    if not parts.query:
+        return url
+    q = []
+    for item in parts.query.split("&"):
+        k, sep, v = item.partition("=")
+        q.append(f"{k}{sep}***" if sep and _SECRET_PARAMS.match(k) and not v.startswith("{") else item)
+    return urllib.parse.urlunsplit(parts._replace(query="&".join(q)))
+
+
+def _to_pyproj(crs: Any) -> CRS:
+    if isinstance(crs, CRS):
+        return crs
+    if hasattr(crs, "to_wkt"):
+        return CRS.from_wkt(crs.to_wkt())
+    return CRS.from_user_input(crs)
+
+
+def _retry_after_s(value: str | None) -> float | None:
+    if not value:
+        return None
+    value = value.strip()
+    try:
+        return max(0.0, float(value))
+    except ValueError:
+        pass
+    try:
+        when = email.utils.parsedate_to_datetime(value)
+    except (TypeError, ValueError):
+        return None
+    return max(0.0, when.timestamp() - time.time())
+
+
+def _complete(data: bytes) -> bool:
+    """Cheap truncation check for PNG (IEND chunk) and JPEG (EOI marker); other formats pass."""
+    if data.startswith(b"\x89PNG\r\n\x1a\n"):
+        return b"IEND" in data[-32:]
+    if data.startswith(b"\xff\xd8"):
+        return b"\xff\xd9" in data[-32:]
+    return True
+
+
+def _decode(data: bytes) -> tuple[np.ndarray, np.ndarray] | None:
+    """Decode tile bytes to ``(rgb uint8 (H, W, 3), valid (H, W))``; None when undecodable."""
+    if not data or not _complete(data):
+        return None
+    arr = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
+    if arr is None or arr.size == 0:
+        return None
+    if arr.dtype != np.uint8:
+        arr = (arr.astype(np.float32) * (255.0 / float(np.iinfo(arr.dtype).max if arr.dtype.kind in "ui" else 1.0)))
+        arr = np.clip(arr, 0, 255).astype(np.uint8)
+    if arr.ndim == 2:
+        rgb = np.repeat(arr[:, :, None], 3, axis=2)
+        valid = np.ones(arr.shape, bool)
+    elif arr.shape[2] == 4:
+        rgb = cv2.cvtColor(arr, cv2.COLOR_BGRA2RGB)
+        valid = arr[:, :, 3] > 0
+    elif arr.shape[2] == 3:
+        rgb = cv2.cvtColor(arr, cv2.COLOR_BGR2RGB)
+        valid = np.ones(arr.shape[:2], bool)
+    elif arr.shape[2] == 2:  # grey + alpha
+        rgb = np.repeat(arr[:, :, :1], 3, axis=2)
+        valid = arr[:, :, 1] > 0
+    else:
+        return None
+    return np.ascontiguousarray(rgb), valid
+
+
+@dataclass(frozen=True)
+class TileFetchResult:
+    """Outcome of fetching one tile.
+
+    ``kind`` is ``"ok"``, ``"missing"`` (404/410/204 or absent file), ``"corrupt"``
+    (undecodable), ``"unreachable"`` (connection error / timeout / 5xx after retries) or
+    ``"denied"`` (401/403).
+    """
+
+    tile: mercantile.Tile
+    kind: str
+    rgb: np.ndarray | None = None
+    valid: np.ndarray | None = None
+    detail: str = ""
+    from_cache: bool = False
+
+
+class _Unreachable(Exception):
+    pass
+
+
+# --------------------------------------------------------------------------------------------
+# the source
+
+
+class XYZSource:
+    """An :class:`~zebra_gis.imagery.source.ImagerySource` over XYZ tiles (URL template or folder).
+
+    Parameters
+    ----------
+    url_or_folder : str or Path
+        A template with ``{z}``, ``{x}``, ``{y}`` (``{-y}`` for TMS row order, ``{q}`` for a Bing
+        quadkey, ``{s}`` for a subdomain), e.g. ``https://tile.example.org/{z}/{x}/{y}.png``; a
+        local template without scheme (``tiles/{z}/{x}/{y}.png``) or ``file://`` URL; or a folder
+        laid out as ``{z}/{x}/{y}.png|jpg``.
+    max_zoom : int, optional
+        Highest zoom to use (finer chips are upsampled from it). Default: the deepest zoom folder
+        for folders, 19 for URLs.
+    min_zoom : int
+        Lowest zoom to use.
+    tile_size : int
+        Tile side in pixels (256; 512 for "retina" services). Decoded tiles of another size are
+        resized to it.
+    cache_dir : str, Path, False or None
+        Disk cache folder; None: :func:`default_cache_dir` of the template; False: no disk cache.
+        Not used for local tiles. The cache never expires: delete the folder to refresh it.
+    user_agent : str, optional
+        HTTP User-Agent (default :func:`default_user_agent`). Many services (e.g. OSM's) block
+        anonymous clients: set one that identifies your application.
+    timeout_s : float
+        Socket timeout of one request (connect / each read).
+    retries : int
+        Extra attempts after a 429 / 5xx / timeout / connection error.
+    backoff_s : float
+        First retry delay; doubled at each retry. A ``Retry-After`` header (seconds or HTTP date,
+        capped at ``max_retry_after_s``) replaces it when longer.
+    max_concurrency : int
+        Parallel downloads.
+    max_tiles : int
+        Largest number of tiles one chip may need (a guard against huge downloads from a wrong
+        ``gsd`` / ``size_m``); more raises :class:`ImageryError`.
+    attribution : str, optional
+        Attribution text to show with results (recorded in the pipeline's ``run_info``). Default:
+        ``attribution.txt`` of a folder, "© OpenStreetMap contributors" for openstreetmap.org
+        tiles, else None.
+    headers : mapping, optional
+        Extra HTTP headers (e.g. ``{"Referer": ...}`` or an API key header).
+    subdomains : str or sequence of str
+        Values of ``{s}`` used in turn (default ``"abc"``).
+    bounds : (W, S, E, N), optional
+        Extent of the imagery in degrees, if known (URLs default to the whole Web-Mercator world,
+        folders to the extent of their deepest zoom).
+    resampling : str or Resampling
+        Warp resampling into chips (bilinear by default, as :class:`GeoTiffSource`).
+    max_retry_after_s : float
+        Longest ``Retry-After`` wait honoured.
+
+    Attributes
+    ----------
+    stats : dict
+        ``requests`` (HTTP requests sent, retries included), ``cache_hits`` (tiles from the disk
+        cache), ``memory_hits``, ``files`` (local tile files read), ``retries``, ``failures``
+        (tiles left blank), ``missing`` (404-like), ``corrupt`` (undecodable), ``bytes``
+        (downloaded), ``tiles`` (tiles used in chips).
+    """
+
+    def __init__(
+        self,
+        url_or_folder: str | os.PathLike,
+        *,
+        max_zoom: int | None = None,
+        min_zoom: int = 0,
+        tile_size: int = 256,
+        cache_dir: str | os.PathLike | bool | None = None,
+        user_agent: str | None = None,
+        timeout_s: float = 10.0,
+        retries: int = 3,
+        backoff_s: float = 0.5,
+        max_concurrency: int = 4,
+        max_tiles: int = 256,
+        attribution: str | None = None,
+        headers: dict[str, str] | None = None,
+        subdomains: str | list[str] | tuple[str, ...] = "abc",
+        bounds: tuple[float, float, float, float] | None = None,
+        resampling: Resampling | str = "bilinear",
+        max_retry_after_s: float = 60.0,
+    ):
+        src = os.fspath(url_or_folder)
+        self._local = False
+        if is_xyz_template(src):
+            template = src
+            scheme = urllib.parse.urlsplit(src).scheme.lower()
+            if scheme == "file":
+                template = urllib.parse.unquote(urllib.parse.urlsplit(src).path)
+                self._local = True
+            elif scheme in ("http", "https"):
+                pass
+            elif len(scheme) > 1:
+                raise ImageryError(f"unsupported tile URL scheme {scheme!r} in {src!r}; use http(s):// or a local folder")
+            else:
+                self._local = True
+        else:
+            p = Path(src)
+            if not p.exists():
+                raise InputFileNotFoundError(
+                    f"tile folder {src!r} does not exist and is not a tile URL template; give a folder laid out as "
+                    "{z}/{x}/{y}.png or a URL with {z}/{x}/{y}"
+                )
+            if not is_tile_folder(p):
+                raise ImageryError(
+                    f"{src!r} is not a tile folder (no {{z}}/{{x}}/{{y}}.png|jpg inside); give a GeoTIFF or a tile folder"
+                )
+            template = str(p / "{z}" / "{x}" / ("{y}" + self._folder_ext(p)))
+            self._local = True
+        if tile_size <= 0 or max_tiles <= 0 or max_concurrency <= 0 or retries < 0 or timeout_s <= 0:
+            raise ValueError("tile_size, max_tiles, max_concurrency and timeout_s must be positive and retries >= 0")
+        self.template = template
+        self.name = redact_url(src if not self._local else template)
+        self.crs: CRS = _WEB_MERCATOR
+        self.tile_size = int(tile_size)
+        self.min_zoom = int(min_zoom)
+        folder_zooms = self._folder_zooms() if self._local else []
+        if max_zoom is None:
+            max_zoom = max(folder_zooms) if folder_zooms else _DEFAULT_MAX_ZOOM_URL
+        if max_zoom < min_zoom:
+            raise ValueError(f"max_zoom ({max_zoom}) is below min_zoom ({min_zoom})")
+        self.max_zoom = int(max_zoom)
+        self.timeout_s = float(timeout_s)
+        self.retries = int(retries)
+        self.backoff_s = float(backoff_s)
+        self.max_retry_after_s = float(max_retry_after_s)
+        self.max_concurrency = int(max_concurrency)
+        self.max_tiles = int(max_tiles)
+        self.resampling = Resampling[resampling] if isinstance(resampling, str) else resampling
+        self.user_agent = user_agent or default_user_agent()
+        self.headers = {"User-Agent": self.user_agent, **(headers or {})}
+        self.subdomains = list(subdomains) if subdomains else ["a"]
+        self.host = "" if self._local else (urllib.parse.urlsplit(template).hostname or "")
+        if cache_dir is False or self._local:
+            self.cache_dir: Path | None = None
+        elif cache_dir is None or cache_dir is True:
+            self.cache_dir = default_cache_dir(template)
+        else:
+            self.cache_dir = Path(cache_dir)
+        self.attribution = attribution if attribution is not None else self._default_attribution()
+        if bounds is None and self._local and folder_zooms:
+            bounds = self._folder_bounds(max(folder_zooms))
+        if bounds is None:
+            bounds = (-180.0, -_MAX_LAT, 180.0, _MAX_LAT)
+        w, s, e, n = (float(v) for v in bounds)
+        s, n = max(s, -_MAX_LAT), min(n, _MAX_LAT)
+        self._bounds_ll = (w, s, e, n)
+        x0, y0 = mercantile.xy(w, s)
+        x1, y1 = mercantile.xy(e, n)
+        self.bounds: tuple[float, float, float, float] = (float(x0), float(y0), float(x1), float(y1))
+        self.stats: dict[str, int] = dict(
+            requests=0, cache_hits=0, memory_hits=0, files=0, retries=0, failures=0, missing=0, corrupt=0,
+            bytes=0, tiles=0,
+        )
+        self._lock = threading.Lock()
+        self._mem: OrderedDict[tuple[int, int, int], tuple[np.ndarray, np.ndarray]] = OrderedDict()
+        self._pool: ThreadPoolExecutor | None = None
+        self._ever_ok = False
+        self._closed = False
+        log.debug("XYZ source %s (zoom %d..%d, cache %s)", self.name, self.min_zoom, self.max_zoom, self.cache_dir)
+
+    # -- folder helpers ---------------------------------------------------------------------------
+    @staticmethod
+    def _folder_ext(p: Path) -> str:
+        for z in sorted((d for d in p.iterdir() if d.is_dir() and d.name.isdigit()), key=lambda d: -int(d.name)):
+            for x in z.iterdir():
+                if x.is_dir():
+                    for f in x.iterdir():
+                        if f.suffix.lower() in _TILE_EXTS and f.stem.isdigit():
+                            return f.suffix
+        raise ImageryError(f"tile folder {str(p)!r} holds no .png/.jpg tiles; check the folder")
+
+    def _folder_root(self) -> Path | None:
+        if "{z}" not in self.template:
+            return None
+        return Path(self.template.split("{z}")[0])
+
+    def _folder_zooms(self) -> list[int]:
+        root = self._folder_root()
+        if root is None or not root.is_dir():
+            return []
+        return sorted(int(d.name) for d in root.iterdir() if d.is_dir() and d.name.isdigit())
+
+    def _folder_bounds(self, z: int) -> tuple[float, float, float, float] | None:
+        root = self._folder_root()
+        tms = "{-y}" in self.template
+        xs, ys = [], []
+        for xd in (root / str(z)).iterdir():
+            if xd.is_dir() and xd.name.isdigit():
+                for f in xd.iterdir():
+                    if f.stem.isdigit():
+                        xs.append(int(xd.name))
+                        y = int(f.stem)
+                        ys.append((2**z - 1 - y) if tms else y)
+        if not xs:
+            return None
+        ul = mercantile.bounds(min(xs), min(ys), z)
+        lr = mercantile.bounds(max(xs), max(ys), z)
+        return (ul.west, lr.south, lr.east, ul.north)
+
+    def _default_attribution(self) -> str | None:
+        if self._local:
+            root = self._folder_root()
+            f = root / "attribution.txt" if root is not None else None
+            if f is not None and f.is_file():
+                return f.read_text(encoding="utf-8").strip() or None
+            return None
+        if self.host.endswith("openstreetmap.org"):
+            return "© OpenStreetMap contributors"
+        return None
+
+    # -- metadata ----------------------------------------------------------------------------------
+    def bounds_lonlat(self) -> tuple[float, float, float, float]:
+        """``(W, S, E, N)`` in degrees (the whole Web-Mercator world for URLs without ``bounds``)."""
+        return self._bounds_ll
+
+    def tile_url(self, tile: mercantile.Tile) -> str:
+        """The URL (or path) of one tile."""
+        x, y, z = tile.x, tile.y, tile.z
+        s = self.subdomains[(x + y) % len(self.subdomains)]
+        out = self.template.replace("{z}", str(z)).replace("{x}", str(x)).replace("{y}", str(y))
+        out = out.replace("{-y}", str(2**z - 1 - y)).replace("{s}", s)
+        if "{q}" in out:
+            out = out.replace("{q}", mercantile.quadkey(x, y, z))
+        return out
+
+    def _footprint_lonlat(self, center, size_m: float, crs: CRS) -> tuple[np.ndarray, np.ndarray]:
+        xs, ys = chip_footprint(center, size_m)
+        lon, lat = transformer(crs, "EPSG:4326").transform(xs, ys)
+        lon, lat = np.asarray(lon, float), np.asarray(lat, float)
+        if not (np.all(np.isfinite(lon)) and np.all(np.isfinite(lat))):
+            raise ImageryError(
+                f"chip at {tuple(center)} cannot be transformed to lon/lat from {crs.to_string()}; "
+                "check the chip CRS and coordinates"
+            )
+        return lon, lat
+
+    def plan_chip(self, center, *, size_m: float, gsd: float, crs: Any) -> tuple[int, list[mercantile.Tile]]:
+        """The zoom and the tiles a chip needs (no download). Raises :class:`ImageryError` over ``max_tiles``."""
+        dst = _to_pyproj(crs)
+        lon, lat = self._footprint_lonlat(center, size_m, dst)
+        if np.max(np.abs(lat)) > _MAX_LAT:
+            raise ImageryError(
+                f"chip at lat {float(np.mean(lat)):.3f} lies beyond Web Mercator's ±85.05°; use a GeoTIFF there"
+            )
+        clat = float(np.mean(lat))
+        z = zoom_for_gsd(gsd, clat, min_zoom=self.min_zoom, max_zoom=self.max_zoom, tile_size=self.tile_size)
+        # margin: 2 tile pixels for the resampling kernel
+        m_deg = 2 * ground_resolution(z, clat, tile_size=self.tile_size) / 111_320.0
+        w, e = float(lon.min()) - m_deg / max(math.cos(math.radians(clat)), 1e-6), float(lon.max())
+        e += m_deg / max(math.cos(math.radians(clat)), 1e-6)
+        s, n = max(float(lat.min()) - m_deg, -_MAX_LAT), min(float(lat.max()) + m_deg, _MAX_LAT)
+        tiles = list(mercantile.tiles(w, s, e, n, [z]))
+        if len(tiles) > self.max_tiles:
+            raise ImageryError(
+                f"a {size_m:g} m chip at {gsd:g} m/px needs {len(tiles)} tiles at zoom {z}, more than "
+                f"max_tiles={self.max_tiles}; use a coarser gsd or a smaller chip, or raise max_tiles "
+                f"(XYZSource(..., max_tiles={len(tiles)}))"
+            )
+        return z, tiles
+
+    def _footprint_merc(self, center, size_m: float, crs: Any) -> tuple[np.ndarray, np.ndarray]:
+        dst = _to_pyproj(crs)
+        xs, ys = chip_footprint(center, size_m)
+        mx, my = transformer(dst, _WEB_MERCATOR).transform(xs, ys)
+        return np.asarray(mx, float), np.asarray(my, float)
+
+    def coverage_fraction(self, center, size_m: float, crs: Any) -> float:
+        """Fraction (0..1) of the chip footprint inside :attr:`bounds` (missing tiles not counted)."""
+        from shapely.geometry import Polygon, box
+
+        mx, my = self._footprint_merc(center, size_m, crs)
+        if not (np.all(np.isfinite(mx)) and np.all(np.isfinite(my))):
+            return 0.0
+        fp = Polygon(np.column_stack([mx, my]))
+        if not fp.is_valid or fp.area <= 0:
+            return 0.0
+        return float(fp.intersection(box(*self.bounds)).area / fp.area)
+
+    def covers(self, center, size_m: float, crs: Any) -> bool:
+        """True when the chip footprint lies (to 1e-6) inside :attr:`bounds`."""
+        return self.coverage_fraction(center, size_m, crs) >= 1.0 - 1e-6
+
+    # -- fetching ----------------------------------------------------------------------------------
+    def _count(self, key: str, n: int = 1) -> None:
+        with self._lock:
+            self.stats[key] += n
+
+    def _cache_path(self, t: mercantile.Tile) -> Path | None:
+        if self.cache_dir is None:
+            return None
+        return self.cache_dir / str(t.z) / str(t.x) / f"{t.y}.tile"
+
+    def _cache_put(self, path: Path, data: bytes) -> None:
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:8]}.tmp")
+            with open(tmp, "wb") as fh:
+                fh.write(data)
+            os.replace(tmp, path)
+        except OSError as exc:  # a read-only / full cache must not break the run
+            log.warning("cannot write tile cache %s: %s", path, exc)
+
+    def _download(self, url: str) -> tuple[str, bytes]:
+        """GET with retries; returns ``(kind, bytes)``; raises :class:`_Unreachable`."""
+        attempt = 0
+        while True:
+            delay = self.backoff_s * (2**attempt)
+            req = urllib.request.Request(url, headers=self.headers)
+            self._count("requests")
+            try:
+                with urllib.request.urlopen(req, timeout=self.timeout_s) as resp:
+                    status = resp.status
+                    data = resp.read()
+                if status in _MISSING_STATUS:
+                    return "missing", b""
+                self._count("bytes", len(data))
+                return "ok", data
+            except urllib.error.HTTPError as exc:
+                status = exc.code
+                try:
+                    exc.read()
+                finally:
+                    exc.close()
+                if status in _MISSING_STATUS:
+                    return "missing", b""
+                if status in _DENIED_STATUS:
+                    return "denied", f"HTTP {status}".encode()
+                if status not in _RETRY_STATUS and not 500 <= status < 600:
+                    return "missing", f"HTTP {status}".encode()
+                ra = _retry_after_s(exc.headers.get("Retry-After") if exc.headers else None)
+                if ra is not None:
+                    delay = max(delay, min(ra, self.max_retry_after_s))
+                why = f"HTTP {status}"
+            except TimeoutError as exc:
+                why = f"timeout after {self.timeout_s:g} s ({exc})"
+            except (urllib.error.URLError, ConnectionError, http.client.HTTPException, OSError) as exc:
+                reason = getattr(exc, "reason", exc)
+                if isinstance(reason, TimeoutError | socket.timeout):
+                    why = f"timeout after {self.timeout_s:g} s"
+                else:
+                    why = f"{type(reason).__name__}: {reason}"
+            if attempt >= self.retries or self._closed:
+                raise _Unreachable(why)
+            attempt += 1
+            self._count("retries")
+            log.debug("tile %s: %s; retry %d/%d in %.2f s", redact_url(url), why, attempt, self.retries, delay)
+            time.sleep(delay)
+
+    def fetch_tile(self, tile: mercantile.Tile) -> TileFetchResult:
+        """Get one decoded tile (memory, disk cache, file or network), never raising for a bad tile."""
+        key = (tile.z, tile.x, tile.y)
+        with self._lock:
+            hit = self._mem.get(key)
+            if hit is not None:
+                self._mem.move_to_end(key)
+                self.stats["memory_hits"] += 1
+        if hit is not None:
+            return TileFetchResult(tile, "ok", hit[0], hit[1], from_cache=True)
+        url = self.tile_url(tile)
+        cpath = self._cache_path(tile)
+        data: bytes | None = None
+        from_cache = False
+        if self._local:
+            self._count("files")
+            try:
+                data = Path(url).read_bytes()
+            except FileNotFoundError:
+                return self._fail(tile, "missing", "no tile file")
+            except OSError as exc:
+                return self._fail(tile, "corrupt", str(exc))
+        else:
+            if cpath is not None:
+                if cpath.with_suffix(".missing").exists():
+                    self._count("cache_hits")
+                    return self._fail(tile, "missing", "404 (cached)")
+                if cpath.exists():
+                    try:
+                        data = cpath.read_bytes()
+                        from_cache = True
+                    except OSError:
+                        data = None
+            if data is None:
+                try:
+                    kind, data = self._download(url)
+                except _Unreachable as exc:
+                    return self._fail(tile, "unreachable", str(exc))
+                if kind == "missing":
+                    if cpath is not None and not data:  # a real 404/410/204: remember it
+                        self._cache_put(cpath.with_suffix(".missing"), b"")
+                    return self._fail(tile, "missing", data.decode() or "404")
+                if kind == "denied":
+                    return self._fail(tile, "denied", data.decode())
+        dec = _decode(data)
+        if dec is None:
+            if from_cache and cpath is not None:  # a damaged cache file: drop it
+                try:
+                    cpath.unlink()
+                except OSError:
+                    pass
+            return self._fail(tile, "corrupt", f"undecodable tile ({len(data)} bytes)")
+        rgb, valid = dec
+        T = self.tile_size
+        if rgb.shape[:2] != (T, T):
+            rgb = cv2.resize(rgb, (T, T), interpolation=cv2.INTER_AREA if rgb.shape[0] > T else cv2.INTER_LINEAR)
+            valid = cv2.resize(valid.astype(np.uint8), (T, T), interpolation=cv2.INTER_NEAREST) > 0
+        if from_cache:
+            self._count("cache_hits")
+        elif cpath is not None:
+            self._cache_put(cpath, data)
+        with self._lock:
+            self._ever_ok = True
+            self._mem[key] = (rgb, valid)
+            while len(self._mem) > _MEMORY_TILES:
+                self._mem.popitem(last=False)
+        return TileFetchResult(tile, "ok", rgb, valid, from_cache=from_cache)
+
+    def _fail(self, tile: mercantile.Tile, kind: str, detail: str) -> TileFetchResult:
+        self._count("failures")
+        if kind in ("missing", "corrupt"):
+            self._count(kind)
+        log.debug("tile %d/%d/%d %s: %s", tile.z, tile.x, tile.y, kind, detail)
+        return TileFetchResult(tile, kind, detail=detail)
+
+    def fetch_tiles(self, tiles: list[mercantile.Tile]) -> list[TileFetchResult]:
+        """Fetch tiles concurrently (at most ``max_concurrency`` at a time), in input order."""
+        if self._closed:
+            raise ImageryError(f"the XYZ source {self.name!r} is closed; open a new one")
+        if len(tiles) <= 1 or self.max_concurrency == 1:
+            return [self.fetch_tile(t) for t in tiles]
+        with self._lock:
+            if self._pool is None:
+                self._pool = ThreadPoolExecutor(max_workers=self.max_concurrency, thread_name_prefix="zebra_gis_xyz")
+            pool = self._pool
+        return list(pool.map(self.fetch_tile, tiles))
+
+    # -- chips -------------------------------------------------------------------------------------
+    def read_chip(
+        self,
+        center: tuple[float, float],
+        *,
+        size_m: float,
+        gsd: float,
+        crs: Any,
+        id: str = "",
+        resampling: Resampling | str | None = None,
+    ) -> Chip:
+        """Cut a square north-up chip of ``round(size_m / gsd)`` pixels centred on ``center`` (in ``crs``).
+
+        Pixels of missing / undecodable tiles (and outside :attr:`bounds`) are 0 and ``False`` in
+        :attr:`Chip.valid`.
+
+        Raises
+        ------
+        ImageryError
+            The chip needs more than ``max_tiles`` tiles, or lies beyond ±85.05° latitude.
+        ServiceError
+            The service is unreachable (see the module docstring).
+        """
+        if size_m <= 0 or gsd <= 0:
+            raise ValueError(f"size_m and gsd must be positive, got size_m={size_m}, gsd={gsd}")
+        dst_crs = _to_pyproj(crs)
+        if dst_crs.is_geographic:
+            raise ValueError(
+                f"read_chip needs a projected metric CRS, got {dst_crs.to_string()}; use zebra_gis.geo.utm_crs_for(lon, lat)"
+            )
+        rs = self.resampling if resampling is None else (
+            Resampling[resampling] if isinstance(resampling, str) else resampling
+        )
+        size_px = max(1, int(round(size_m / gsd)))
+        dst_transform = chip_transform(center, size_px=size_px, gsd=gsd)
+        chip_kw = dict(
+            transform=dst_transform, crs=dst_crs, gsd=float(gsd),
+            center=(float(center[0]), float(center[1])), id=id, source=self.name,
+        )
+        image = np.zeros((3, size_px, size_px), dtype=np.uint8)
+        if self.coverage_fraction(center, size_m, dst_crs) <= 0.0:
+            return Chip(image=image.transpose(1, 2, 0), valid=np.zeros((size_px, size_px), bool), **chip_kw)
+        z, tiles = self.plan_chip(center, size_m=size_m, gsd=gsd, crs=dst_crs)
+        # keep tiles inside the source bounds only (no requests outside a known extent)
+        bx0, by0, bx1, by1 = self.bounds
+        inside = []
+        for t in tiles:
+            xb = mercantile.xy_bounds(t)
+            if xb.right > bx0 and xb.left < bx1 and xb.top > by0 and xb.bottom < by1:
+                inside.append(t)
+        results = self.fetch_tiles(inside)
+        self._count("tiles", len(inside))
+        hard = [r for r in results if r.kind in ("unreachable", "denied")]
+        if results and len(hard) == len(results) and not self._ever_ok:
+            r = hard[0]
+            target = self.host or self.name
+            if r.kind == "denied":
+                raise ServiceError(
+                    f"{target} refused the tiles ({r.detail}); check the URL's API key and the service's "
+                    "terms (set user_agent=/headers=), or use a local GeoTIFF"
+                )
+            raise ServiceError(
+                f"cannot reach {target}: {r.detail}; check the URL or your connection, or use a local GeoTIFF"
+            )
+        if hard:
+            log.warning(
+                "chip %s: %d of %d tiles failed (%s); their pixels are marked invalid",
+                id, len(hard), len(results), hard[0].detail,
+            )
+        T = self.tile_size
+        xs = [t.x for t in tiles]
+        ys = [t.y for t in tiles]
+        x0, y0 = min(xs), min(ys)
+        nx, ny = max(xs) - x0 + 1, max(ys) - y0 + 1
+        mosaic = np.zeros((3, ny * T, nx * T), np.uint8)
+        mvalid = np.zeros((ny * T, nx * T), np.float32)
+        for r in results:
+            if r.kind != "ok":
+                continue
+            i, j = r.tile.x - x0, r.tile.y - y0
+            mosaic[:, j * T:(j + 1) * T, i * T:(i + 1) * T] = np.moveaxis(r.rgb, 2, 0)
+            mvalid[j * T:(j + 1) * T, i * T:(i + 1) * T] = r.valid
+        ul = mercantile.xy_bounds(mercantile.Tile(x0, y0, z))
+        res = 2 * _HALF_WORLD / (2**z * T)
+        src_t = Affine(res, 0.0, ul.left, 0.0, -res, ul.top)
+        dst_wkt = dst_crs.to_wkt()
+        rasterio.warp.reproject(
+            source=mosaic, destination=image, src_transform=src_t, src_crs="EPSG:3857",
+            dst_transform=dst_transform, dst_crs=dst_wkt, resampling=rs, src_nodata=None, dst_nodata=None,
+        )
+        m = np.zeros((size_px, size_px), np.float32)
+        rasterio.warp.reproject(
+            source=mvalid, destination=m, src_transform=src_t, src_crs="EPSG:3857",
+            dst_transform=dst_transform, dst_crs=dst_wkt, resampling=rs, src_nodata=None, dst_nodata=None,
+            init_dest_nodata=False,
+        )
+        valid = m > 0.999
+        image[:, ~valid] = 0
+        return Chip(image=np.ascontiguousarray(image.transpose(1, 2, 0)), valid=valid, **chip_kw)
+
+    # -- lifecycle ---------------------------------------------------------------------------------
+    def close(self) -> None:
+        """Stop the download threads and drop the in-memory tiles (the disk cache stays)."""
+        self._closed = True
+        pool, self._pool = self._pool, None
+        if pool is not None:
+            pool.shutdown(wait=True, cancel_futures=True)
+        self._mem.clear()
+
+    def __enter__(self) -> XYZSource:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def __repr__(self) -> str:
+        return f"XYZSource({self.name!r}, zoom {self.min_zoom}..{self.max_zoom})"
