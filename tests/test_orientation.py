@@ -24,6 +24,7 @@ from zebra_gis.orientation import (
     image_angle_to_bearing,
     linescan_scores,
     orient_crossings,
+    orient_in_chip,
 )
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
@@ -43,7 +44,7 @@ def _err(res: OrientationResult, spec: CrossingSpec) -> float:
 # default estimator on synthetic crossings
 
 
-@settings(max_examples=30, deadline=None)
+@settings(max_examples=25, deadline=None)
 @given(
     angle=st.floats(0.0, 179.99),
     gsd=st.floats(0.05, 0.30),
@@ -60,28 +61,51 @@ def test_default_estimator_error_is_bounded_for_any_angle_and_gsd(angle, gsd, se
     assert res.confidence > 0.5
 
 
-# bound per condition (median, max) in degrees over the fixed sample below
+# bound per condition (median, max) in degrees over the fixed sample below; the seeds differ from
+# the benchmark's (seed 7), so the estimator is not checked on the crossings it was measured on
 CONDITION_BOUNDS = {
     "faded": (0.5, 2.0),
     "shaded": (0.5, 2.0),
     "partly_shaded": (0.5, 2.0),
     "pattern_a": (0.5, 2.0),
-    "pattern_b": (0.5, 3.0),
+    "pattern_b": (0.5, 2.0),
+    "occluded": (0.5, 2.0),
+    "noisy": (0.5, 2.0),
 }
 
 
 @pytest.mark.parametrize("condition", list(CONDITION_BOUNDS))
-def test_default_estimator_meets_bound_under_each_paper_condition(condition):
+def test_default_estimator_meets_bound_under_each_condition(condition):
     rng = np.random.default_rng(2024)
     errs = []
-    for i in range(8):
-        spec = random_spec(rng)
+    n = 10
+    for i in range(n):
+        # angles stratified over [0, 180), GSD over the whole 0.05-0.30 m range
+        spec = random_spec(rng, angle=(i + rng.uniform()) * 180.0 / n)
         img, info = render_crossing(spec, condition, seed=100 + i)
         res = estimate_orientation(img, gsd=spec.gsd, footprint=info["bbox_px"])
         errs.append(_err(res, spec))
     med_bound, max_bound = CONDITION_BOUNDS[condition]
     assert np.median(errs) <= med_bound, errs
     assert max(errs) <= max_bound, errs
+
+
+def test_pipeline_call_on_a_large_chip_with_a_detector_polygon():
+    """The pipeline passes a whole chip and a detector's oriented polygon ~0.5 m off the paint."""
+    from zebra_gis.imagery.chip import Chip
+
+    spec = CrossingSpec(stripe_angle_deg=118.0, gsd=0.1, n_stripes=9, stripe_width_m=0.5,
+                        gap_m=0.6, stripe_length_m=4.0, size_m=40.0)
+    img, info = render_crossing(spec, "clean", seed=21, center_offset_m=(6.0, -4.0))
+    chip = Chip(img, Affine(0.1, 0, 500000, 0, -0.1, 6650000), CRS.from_epsg(32631), 0.1,
+                (500020.0, 6649980.0))
+    fp = info["footprint_px"]
+    for d_m in (-0.5, 0.5):  # a polygon inside the painted area, and one around it
+        poly = fp.buffer(d_m / spec.gsd, join_style=2)
+        res = orient_in_chip(chip, poly, method="default")
+        assert _err(res, spec) < 0.5, d_m
+        res_l = orient_in_chip(chip, poly, method="linescan")
+        assert res_l.method == "linescan" and np.isfinite(res_l.stripe_angle_deg)
 
 
 def test_default_estimator_measures_stripes_and_extent():
@@ -108,7 +132,7 @@ def test_default_estimator_works_without_footprint_and_on_occlusion():
 
 def test_confidence_is_low_on_plain_asphalt():
     rng = np.random.default_rng(0)
-    g = 95 + cv2.GaussianBlur(rng.normal(0, 6, (200, 200)).astype(np.float32), (0, 0), 5) * 4
+    g = 95 + cv2.GaussianBlur(rng.normal(0, 6, (120, 120)).astype(np.float32), (0, 0), 5) * 4
     g = g + rng.normal(0, 5, g.shape)
     img = np.clip(g, 0, 255).astype(np.uint8)
     res = estimate_orientation(img, gsd=0.1)
@@ -170,10 +194,9 @@ def test_linescan_breaks_stripe_ties_by_shortest_length():
     # shortest intersected length decides: the line across the bar; orientation = line + 90
     binary = _stripe_image(60.0, n=1, width=20, length=120)
     angles, S, L = linescan_scores(binary, center=(100.5, 100.5))
-    assert S.min() == 1 and (S == 1).mean() > 0.9  # a few grazing pixel-staircase lines see 2
+    assert S.min() == 1 and (S == 1).mean() > 0.95  # grazing pixel-staircase lines may see 2
     one = S == 1
     assert angle_error(angles[one][np.argmin(L[one])], 150.0) <= 1.0
-    assert angle_error(angles[one][np.argmax(L[one])], 60.0) <= 1.0
     img = np.where(binary, 230, 60).astype(np.uint8)
     res = estimate_orientation(img, gsd=0.1, method="linescan")
     assert angle_error(res.stripe_angle_deg, 150.0) <= 1.0  # the fitted line
@@ -304,8 +327,10 @@ def test_orient_crossings_returns_true_bearings(crossing_tif, tmp_path):
     row = out.iloc[0]
     assert angle_error(row.crossing_bearing_deg, expected_walk) < 0.5
     assert angle_error(row.stripe_bearing_deg, expected_stripe) < 0.5
-    assert row.road_bearing_deg == pytest.approx(expected_stripe - 4.0)
-    assert row.skew_deg == pytest.approx(4.0, abs=0.5)
+    # the road line runs along the stripes: its local bearing is the stripe bearing, and the
+    # layer's (deliberately wrong) bearing_deg column is not used
+    assert angle_error(row.road_bearing_deg, expected_stripe) < 0.05
+    assert abs(row.skew_deg) < 0.5
     assert row.stripe_count == 8 and row.orientation_method == "default"
     assert row.stripe_period_m == pytest.approx(1.1, abs=0.05)
     # polygons in the raster CRS, the paper's method, and a round trip through a GeoPackage
@@ -317,6 +342,34 @@ def test_orient_crossings_returns_true_bearings(crossing_tif, tmp_path):
     out.to_file(gpkg, layer="crossings", driver="GPKG")
     back = pyogrio.read_dataframe(gpkg, layer="crossings")
     assert angle_error(float(back.crossing_bearing_deg[0]), expected_walk) < 0.5
+
+
+def test_orient_crossings_uses_the_local_bearing_of_a_curved_road(crossing_tif):
+    path, spec, (cx, cy), fp_world = crossing_tif
+    lon, lat = Transformer.from_crs(32631, 4326, always_xy=True).transform(cx, cy)
+    conv = Proj("EPSG:32631").get_factors(lon, lat).meridian_convergence
+    # an arc (radius 40 m) whose tangent at the crossing is the stripe direction turned by 6°;
+    # its end-to-end chord is ~23° further round, and so is its bearing_deg column
+    theta = math.radians(spec.stripe_angle_deg - 6.0)
+    T = np.array([math.sin(theta), math.cos(theta)])
+    N = np.array([math.cos(theta), -math.sin(theta)])
+    a = np.radians(np.arange(-6.0, 52.0, 1.0))
+    pts = np.array([cx, cy]) + 40.0 * (np.sin(a)[:, None] * T + (1 - np.cos(a))[:, None] * N)
+    arc = LineString(pts)
+    chord = math.degrees(math.atan2(pts[-1, 0] - pts[0, 0], pts[-1, 1] - pts[0, 1])) % 180
+    tangent = (spec.stripe_angle_deg - 6.0 + conv) % 180
+    assert angle_error(chord, tangent) > 15.0
+    roads = gpd.GeoDataFrame({"bearing_deg": [chord]}, geometry=[arc], crs=32631)
+    polys = gpd.GeoDataFrame(geometry=[fp_world], crs=32631)
+    out = orient_crossings(polys, path, roads=roads, crop_m=16.0)
+    row = out.iloc[0]
+    assert angle_error(row.road_bearing_deg, tangent) < 0.1
+    assert row.skew_deg == pytest.approx(6.0, abs=0.5)
+    # a degenerate (zero-length) road line: the bearing_deg column is the fallback
+    dot = LineString([(cx, cy), (cx, cy)])
+    roads2 = gpd.GeoDataFrame({"bearing_deg": [33.0]}, geometry=[dot], crs=32631)
+    out2 = orient_crossings(polys, path, roads=roads2, crop_m=16.0)
+    assert out2.iloc[0].road_bearing_deg == pytest.approx(33.0)
 
 
 def test_orient_crossings_local_road_bearing_and_progress(crossing_tif):

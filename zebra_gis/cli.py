@@ -225,7 +225,7 @@ def _synth_options(func: Callable[..., Any]) -> Callable[..., Any]:
                         help="Share of crossings drawn skewed (up to ±35°).")(func)
     func = click.option("--sun-azimuth", type=float, default=None, help="Sun azimuth in degrees (default: random).")(func)
     func = click.option("--sun-elevation", type=click.FloatRange(5, 90), default=None,
-                        help="Sun elevation in degrees (default: random 25–60).")(func)
+                        help="Sun elevation in degrees (default: random 35–62).")(func)
     return func
 
 
@@ -281,3 +281,145 @@ def synth_patches_command(ctx, osm_path, bbox, n, size, gsd, seed, out, overwrit
                                options=_make_synth_options(kw), overwrite=overwrite, progress=ctx.obj["progress"])
     click.echo(f"{out}: {s['patches']} patches ({s['pedestrian_labels']} zebra, {s['bicycle_labels']} bicycle "
                f"labels) at {s['patches_per_s']} patches/s")
+
+
+@main.command("detect-image")
+@click.argument("image", type=click.Path(dir_okay=False))
+@click.option("--gsd", type=click.FloatRange(0.01, 5.0), default=None,
+              help="Metres per pixel of IMAGE (required unless it is georeferenced in metres).")
+@click.option("--out", type=click.Path(dir_okay=False), default=None, help="Output GeoJSON (default: stdout).")
+@click.option("--threshold", type=click.FloatRange(0, 1), default=None, help="Detector score threshold (model default).")
+@click.option("--cls-threshold", type=click.FloatRange(0, 1), default=None,
+              help="Classifier probability for verified=true (model default 0.5).")
+@click.option("--detector", type=click.Path(dir_okay=False), default=None, help="Detector ONNX (default: shipped).")
+@click.option("--classifier", type=click.Path(dir_okay=False), default=None, help="Classifier ONNX (default: shipped).")
+@click.option("--threads", type=click.IntRange(1, 64), default=2, show_default=True)
+@click.pass_context
+@command_errors
+def detect_image_command(ctx, image, gsd, out, threshold, cls_threshold, detector, classifier, threads) -> None:
+    """Detect crossings in one plain image; GeoJSON FeatureCollection in pixel coordinates."""
+    import json as _json
+
+    from zebra_gis.detect import detect_image, write_geojson
+
+    fc = detect_image(image, gsd=gsd, score_threshold=threshold, cls_threshold=cls_threshold,
+                      detector=detector, classifier=classifier, threads=threads)
+    if out is None:
+        click.echo(_json.dumps(fc))
+        return
+    write_geojson(fc, out)
+    n_ver = sum(f["properties"]["verified"] for f in fc["features"])
+    click.echo(f"{out}: {len(fc['features'])} crossings ({n_ver} verified)", err=True)
+
+
+@main.command("evaluate")
+@click.option("--images", type=click.Path(file_okay=False), default=None, help="Folder of images (with --labels).")
+@click.option("--labels", type=click.Path(file_okay=False), default=None, help="Folder of YOLO-seg .txt labels.")
+@click.option("--gsd", type=click.FloatRange(0.01, 5.0), default=0.10, show_default=True,
+              help="Metres per pixel of the images (YOLO mode).")
+@click.option("--crossing-class", type=int, default=2, show_default=True, help="YOLO class id of crossings.")
+@click.option("--ortho", type=click.Path(dir_okay=False), default=None, help="Synthetic ortho GeoTIFF (with --truth).")
+@click.option("--truth", type=click.Path(dir_okay=False), default=None, help="labels.gpkg with a crossings layer.")
+@click.option("--out", "out_dir", type=click.Path(file_okay=False), required=True,
+              help="Output folder: metrics.json, per_image.csv, pr_curve.png.")
+@click.option("--detector", type=click.Path(dir_okay=False), default=None, help="Detector ONNX (default: shipped).")
+@click.option("--classifier", type=click.Path(dir_okay=False), default=None, help="Classifier ONNX (default: shipped).")
+@click.option("--no-classifier", is_flag=True, help="Score the detector alone.")
+@click.option("--threshold", type=click.FloatRange(0, 1), default=None, help="Detector score threshold.")
+@click.option("--cls-threshold", type=click.FloatRange(0, 1), default=None, help="Classifier threshold.")
+@click.option("--threads", type=click.IntRange(1, 64), default=2, show_default=True)
+@click.pass_context
+@command_errors
+def evaluate_command(ctx, images, labels, gsd, crossing_class, ortho, truth, out_dir, detector, classifier,
+                     no_classifier, threshold, cls_threshold, threads) -> None:
+    """Precision, recall, F1, AP@0.5, centroid and orientation errors of the detector."""
+    from zebra_gis.evaluate import evaluate_scene, evaluate_yolo_folder, write_report
+
+    cls = False if no_classifier else classifier
+    if ortho or truth:
+        if not (ortho and truth):
+            raise click.UsageError("scene mode needs both --ortho and --truth")
+        res = evaluate_scene(ortho, truth, detector=detector, classifier=cls, score_threshold=threshold,
+                             cls_threshold=cls_threshold, threads=threads, progress=ctx.obj["progress"])
+    elif images and labels:
+        res = evaluate_yolo_folder(images, labels, gsd=gsd, crossing_class=crossing_class, detector=detector,
+                                   classifier=cls, score_threshold=threshold, cls_threshold=cls_threshold,
+                                   threads=threads, progress=ctx.obj["progress"])
+    else:
+        raise click.UsageError("give --images and --labels, or --ortho and --truth")
+    paths = write_report(res, out_dir)
+    s = res["summary"]
+    ce = s["centroid_error_m"]["median"]
+    click.echo(f"{s['images']} images, {s['n_truth']} crossings: P={s['precision']:.3f} R={s['recall']:.3f} "
+               f"F1={s['f1']:.3f} AP50={s['ap50']:.3f} centroid median="
+               f"{'n/a' if ce is None else f'{ce:.2f} m'}; {paths['json']}")
+
+
+@main.command("train-detector")
+@click.option("--poznan", type=click.Path(file_okay=False), default=None, help="poznan2023 dataset folder.")
+@click.option("--synthetic", multiple=True, type=click.Path(file_okay=False), help="synth-patches folder (repeatable).")
+@click.option("--synthetic-val", multiple=True, type=click.Path(file_okay=False),
+              help="synth-patches folder of a held-out city, only evaluated (repeatable).")
+@click.option("--out", required=True, type=click.Path(dir_okay=False), help="Output ONNX.")
+@click.option("--epochs", type=click.IntRange(1), default=12, show_default=True)
+@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--gsd", "model_gsd", type=click.FloatRange(0.05, 0.5), default=0.2, show_default=True,
+              help="Model GSD (m/px).")
+@click.option("--crop", type=click.IntRange(64, 1024), default=128, show_default=True, help="Training crop (px).")
+@click.option("--batch-size", type=click.IntRange(1), default=16, show_default=True)
+@click.option("--lr", type=float, default=3e-3, show_default=True)
+@click.option("--split-cache", type=click.Path(dir_okay=False), default=None, help="JSON cache of the spatial split.")
+@click.option("--max-steps", type=click.IntRange(1), default=None, help="Stop after N steps (smoke test).")
+@click.option("--threads", type=click.IntRange(1, 64), default=2, show_default=True)
+@click.option("--log-file", type=click.Path(dir_okay=False), default=None, help="JSON-lines training log.")
+@click.pass_context
+@command_errors
+def train_detector_command(ctx, poznan, synthetic, synthetic_val, out, epochs, seed, model_gsd, crop, batch_size,
+                           lr, split_cache, max_steps, threads, log_file) -> None:
+    """Train the crossing detector (needs the [train] extra: torch, onnx) and export ONNX."""
+    from zebra_gis.training.detector import train_detector
+
+    s = train_detector(out=out, poznan=poznan, synthetic=list(synthetic), synthetic_val=list(synthetic_val),
+                       epochs=epochs, seed=seed, model_gsd=model_gsd, crop=crop, batch_size=batch_size, lr=lr,
+                       split_cache=split_cache, max_steps=max_steps, threads=threads, log_file=log_file,
+                       progress=ctx.obj["progress"])
+    click.echo(f"{out}: {s['params']} params, {s['steps']} steps in {s['train_s']:.0f} s; "
+               f"val {json_summary(s['val_metrics'])}")
+
+
+@main.command("train-classifier")
+@click.option("--poznan", type=click.Path(file_okay=False), default=None, help="poznan2023 dataset folder.")
+@click.option("--synthetic", multiple=True, type=click.Path(file_okay=False), help="synth-patches folder (repeatable).")
+@click.option("--synthetic-val", multiple=True, type=click.Path(file_okay=False),
+              help="synth-patches folder of a held-out city, only evaluated (repeatable).")
+@click.option("--detector", type=click.Path(dir_okay=False), default=None,
+              help="Detector ONNX whose false positives on the training images become hard negatives.")
+@click.option("--out", required=True, type=click.Path(dir_okay=False), help="Output ONNX.")
+@click.option("--epochs", type=click.IntRange(1), default=8, show_default=True)
+@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--gsd", "model_gsd", type=click.FloatRange(0.05, 0.5), default=0.2, show_default=True)
+@click.option("--crop-m", type=click.FloatRange(4, 64), default=16.0, show_default=True, help="Crop side (metres).")
+@click.option("--split-cache", type=click.Path(dir_okay=False), default=None, help="JSON cache of the spatial split.")
+@click.option("--max-steps", type=click.IntRange(1), default=None, help="Stop after N steps (smoke test).")
+@click.option("--threads", type=click.IntRange(1, 64), default=2, show_default=True)
+@click.option("--log-file", type=click.Path(dir_okay=False), default=None, help="JSON-lines training log.")
+@click.pass_context
+@command_errors
+def train_classifier_command(ctx, poznan, synthetic, synthetic_val, detector, out, epochs, seed, model_gsd, crop_m,
+                             split_cache, max_steps, threads, log_file) -> None:
+    """Train the verification classifier (needs the [train] extra) and export ONNX."""
+    from zebra_gis.training.classifier import train_classifier
+
+    s = train_classifier(out=out, poznan=poznan, synthetic=list(synthetic), synthetic_val=list(synthetic_val),
+                         detector=detector, epochs=epochs, seed=seed, model_gsd=model_gsd, crop_size_m=crop_m,
+                         split_cache=split_cache, max_steps=max_steps, threads=threads, log_file=log_file,
+                         progress=ctx.obj["progress"])
+    click.echo(f"{out}: {s['params']} params, {s['steps']} steps in {s['train_s']:.0f} s; "
+               f"val {json_summary(s['val_metrics'])}")
+
+
+def json_summary(d: dict) -> str:
+    """Compact one-line JSON of a metrics dict (for training summaries)."""
+    import json as _json
+
+    return _json.dumps(d, separators=(",", ":"))[:400]

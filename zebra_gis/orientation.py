@@ -155,6 +155,11 @@ class _Prepared:
     footprint_given: bool
 
 
+#: Margin (metres) kept around a footprint's bounding box: the default estimator's window dilates
+#: the footprint by 0.4 m and its contrast normalisation is confined to that window.
+_FOOTPRINT_MARGIN_M = 1.5
+
+
 def _rasterize(footprint: Any, shape: tuple[int, int]) -> np.ndarray:
     from rasterio.features import rasterize
 
@@ -180,18 +185,11 @@ def _prepare(image: Any, gsd: float | None, center: Any, footprint: Any,
     if gsd is None or not np.isfinite(gsd) or gsd <= 0:
         raise ValueError(f"gsd must be a positive number of metres per pixel, got {gsd!r}")
     arr = np.asarray(image)
-    if arr.ndim == 3 and arr.shape[2] in (3, 4):
-        if arr.dtype != np.uint8:
-            raise ImageryError(f"image must be uint8, got {arr.dtype}; convert it with np.clip(..).astype(np.uint8)")
-        gray = cv2.cvtColor(np.ascontiguousarray(arr[..., :3]), cv2.COLOR_RGB2GRAY)
-    elif arr.ndim == 2:
-        if arr.dtype != np.uint8:
-            raise ImageryError(f"image must be uint8, got {arr.dtype}; convert it with np.clip(..).astype(np.uint8)")
-        gray = arr
-    else:
+    if arr.ndim not in (2, 3) or (arr.ndim == 3 and arr.shape[2] not in (3, 4)):
         raise ImageryError(f"image must be an (H, W) or (H, W, 3) uint8 array, got shape {arr.shape}")
-    gray = gray.astype(np.float32)
-    H, W = gray.shape
+    if arr.dtype != np.uint8:
+        raise ImageryError(f"image must be uint8, got {arr.dtype}; convert it with np.clip(..).astype(np.uint8)")
+    H, W = arr.shape[:2]
     if H < 4 or W < 4:
         raise ImageryError(f"image is too small ({W}x{H} px) to estimate an orientation")
     if footprint is not None and not footprint.is_empty:
@@ -202,19 +200,34 @@ def _prepare(image: Any, gsd: float | None, center: Any, footprint: Any,
     if center is not None:
         cx, cy = float(center[0]), float(center[1])
     fp = footprint if (footprint is not None and not footprint.is_empty) else None
+    x0, x1, y0, y1 = 0, W, 0, H
     if crop_m is not None:
         half = float(crop_m) / (2.0 * gsd)
         x0, x1 = max(0, int(math.floor(cx - half))), min(W, int(math.ceil(cx + half)))
         y0, y1 = max(0, int(math.floor(cy - half))), min(H, int(math.ceil(cy + half)))
         if x1 - x0 < 4 or y1 - y0 < 4:
             raise ImageryError("the crop around the centre lies outside the image; pass a centre inside it")
-        gray = gray[y0:y1, x0:x1]
-        valid = None if valid is None else valid[y0:y1, x0:x1]
-        cx, cy = cx - x0, cy - y0
-        if fp is not None:
-            import shapely.affinity
+    if fp is not None:
+        # nothing outside the footprint (+ the estimators' margins) is used: work on its box only
+        m = _FOOTPRINT_MARGIN_M / gsd + 2.0
+        fx0, fy0, fx1, fy1 = fp.bounds
+        bx0, bx1 = max(x0, int(math.floor(fx0 - m))), min(x1, int(math.ceil(fx1 + m)))
+        by0, by1 = max(y0, int(math.floor(fy0 - m))), min(y1, int(math.ceil(fy1 + m)))
+        if bx1 - bx0 >= 4 and by1 - by0 >= 4:  # else: footprint outside, nothing will be found
+            x0, x1, y0, y1 = bx0, bx1, by0, by1
+    arr = arr[y0:y1, x0:x1]
+    if arr.ndim == 3:
+        gray = cv2.cvtColor(np.ascontiguousarray(arr[..., :3]), cv2.COLOR_RGB2GRAY)
+    else:
+        gray = arr
+    gray = gray.astype(np.float32)
+    if valid is not None:
+        valid = valid[y0:y1, x0:x1]
+    cx, cy = cx - x0, cy - y0
+    if fp is not None and (x0 or y0):
+        import shapely.affinity
 
-            fp = shapely.affinity.translate(fp, -x0, -y0)
+        fp = shapely.affinity.translate(fp, -x0, -y0)
     mask = None
     if fp is not None:
         mask = _rasterize(fp, gray.shape)
@@ -253,6 +266,14 @@ def _line_samples(binary: np.ndarray, region: np.ndarray, cx: float, cy: float,
     rr = np.clip(rows, 0, H - 1)
     vals = binary[rr, cc] & region[rr, cc] & inside
     return vals
+
+
+def _close_gaps(vals: np.ndarray) -> np.ndarray:
+    """Fill one-sample gaps along each line: where a line grazes a stripe edge the pixel
+    staircase would otherwise split one stripe crossing into several."""
+    out = vals.copy()
+    out[..., 1:-1] |= vals[..., :-2] & vals[..., 2:]
+    return out
 
 
 def _runs(v: np.ndarray) -> np.ndarray:
@@ -298,12 +319,14 @@ def linescan_scores(binary: np.ndarray, *, center: tuple[float, float], region: 
     -------
     angles, S, L : numpy.ndarray
         ``S`` counts paint runs on the line (0→1 transitions, a run starting at the line's end
-        included); ``L`` is the number of paint samples × ``step`` (pixels).
+        included; one-sample gaps are closed first, see :func:`_close_gaps`); ``L`` is the number
+        of paint samples × ``step`` (pixels).
     """
     binary = np.asarray(binary, bool)
     region = np.ones_like(binary) if region is None else np.asarray(region, bool)
     angles = np.arange(0.0, 180.0, 1.0) if angles is None else np.asarray(angles, float)
     vals = _line_samples(binary, region, float(center[0]), float(center[1]), angles, step)
+    vals = _close_gaps(vals)
     starts = vals & ~np.concatenate([np.zeros((len(angles), 1), bool), vals[:, :-1]], axis=1)
     S = starts.sum(axis=1)
     L = vals.sum(axis=1) * step
@@ -328,7 +351,7 @@ def _estimate_linescan(p: _Prepared) -> OrientationResult:
     line_angle = _tie_centre(angles, tied)
     walk = _undirected(line_angle + 90.0)
     # statistics along the walking line and the fitted line
-    vals = _line_samples(binary, region, p.cx, p.cy, np.array([walk, line_angle]))
+    vals = _close_gaps(_line_samples(binary, region, p.cx, p.cy, np.array([walk, line_angle])))
     runs_w = _runs(vals[0])
     count = len(runs_w)
     if count >= 1:
@@ -398,9 +421,10 @@ def _window(p: _Prepared) -> np.ndarray:
     return win
 
 
-def _spectrum_scores(a: np.ndarray, gsd: float, angles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Energy of the 2-D spectrum of ``a`` in the stripe band per walking angle (image frame),
-    and the frequency (cycles/px) of the strongest component at each angle."""
+def _spectrum_scores(a: np.ndarray, gsd: float, angles: np.ndarray):
+    """Whitened energy of the 2-D spectrum of ``a`` in the stripe band per walking angle (image
+    frame), the frequency (cycles/px) of the strongest component at each angle, and the
+    background (median over directions) power per frequency, as ``(freqs, power)``."""
     H, W = a.shape
     N = cv2.getOptimalDFTSize(max(H, W, 64))
     pad = np.zeros((N, N), np.float32)
@@ -424,117 +448,83 @@ def _spectrum_scores(a: np.ndarray, gsd: float, angles: np.ndarray) -> tuple[np.
     y0 = np.clip(y0, 0, N - 2)
     v = (P[y0, x0] * (1 - fx) * (1 - fy) + P[y0, x0 + 1] * fx * (1 - fy)
          + P[y0 + 1, x0] * (1 - fx) * fy + P[y0 + 1, x0 + 1] * fx * fy)
-    return v.sum(axis=1), f[np.argmax(v, axis=1)]
-
-
-class _Profile:
-    """Projection profile of weighted pixel values across stripes of a given angle."""
-
-    def __init__(self, xs: np.ndarray, ys: np.ndarray, vals: np.ndarray, binw: float):
-        self.xs, self.ys, self.vals, self.binw = xs, ys, vals, binw
-
-    def coords(self, stripe_deg: float) -> tuple[np.ndarray, np.ndarray]:
-        vx, vy = _direction(stripe_deg + 90.0)  # walking axis
-        ux, uy = _direction(stripe_deg)  # stripe axis
-        return self.xs * vx + self.ys * vy, self.xs * ux + self.ys * uy
-
-    def _bins(self, t: np.ndarray):
-        tb = t / self.binw
-        i0 = np.floor(tb)
-        fr = tb - i0
-        off = i0.min()
-        i0 = (i0 - off).astype(np.int64)
-        return i0, fr, off
-
-    def profile(self, stripe_deg: float, w: np.ndarray):
-        t, _ = self.coords(stripe_deg)
-        i0, fr, off = self._bins(t)
-        n = int(i0.max()) + 2
-        w0, w1 = w * (1 - fr), w * fr
-        Wb = np.bincount(i0, w0, n) + np.bincount(i0 + 1, w1, n)
-        Sb = np.bincount(i0, w0 * self.vals, n) + np.bincount(i0 + 1, w1 * self.vals, n)
-        p = np.where(Wb > 1e-9, Sb / np.maximum(Wb, 1e-9), 0.0)
-        return t, i0, fr, off, p, Wb
-
-    def objective(self, stripe_deg: float, w: np.ndarray) -> float:
-        _, _, _, _, p, Wb = self.profile(stripe_deg, w)
-        sw = Wb.sum()
-        if sw <= 0:
-            return 0.0
-        mean = (Wb * p).sum() / sw
-        return float((Wb * (p - mean) ** 2).sum() / sw)
-
-    def fitted(self, stripe_deg: float, w: np.ndarray) -> np.ndarray:
-        _, i0, fr, _, p, _ = self.profile(stripe_deg, w)
-        return p[i0] * (1 - fr) + p[i0 + 1] * fr
-
-
-def _golden_max(f, a: float, b: float, tol: float) -> tuple[float, float]:
-    g = (math.sqrt(5.0) - 1.0) / 2.0
-    c, d = b - g * (b - a), a + g * (b - a)
-    fc, fd = f(c), f(d)
-    while b - a > tol:
-        if fc > fd:
-            b, d, fd = d, c, fc
-            c = b - g * (b - a)
-            fc = f(c)
-        else:
-            a, c, fc = c, d, fd
-            d = a + g * (b - a)
-            fd = f(d)
-    x = (a + b) / 2.0
-    return x, f(x)
-
-
-def _grid_golden(f, lo: float, hi: float, n: int, tol: float) -> tuple[float, float]:
-    """Maximise ``f`` on [lo, hi]: a grid of ``n`` points, then golden section around the best."""
-    grid = np.linspace(lo, hi, n)
-    vals = np.array([f(x) for x in grid])
-    k = int(np.argmax(vals))
-    step = grid[1] - grid[0]
-    return _golden_max(f, grid[k] - step, grid[k] + step, tol)
+    # whiten: each frequency relative to its median over directions, so that the 1/f spectrum of
+    # texture and shading does not pull the peak to the long end of the band
+    bg = np.median(v, axis=0) + 1e-12
+    v = v / bg[None, :]
+    return v.sum(axis=1), f[np.argmax(v, axis=1)], (f, bg)
 
 
 class _Grating:
     """Power of the pixel values at one spatial frequency across the stripes (a single-bin DFT).
 
-    ``power(phi, f, w)`` is ``|sum_i w_i v_i exp(-2πi f t_i)|² / (sum_i w_i)²`` where ``t_i`` is
+    ``power(phi, f)`` is ``|sum_i w_i v_i exp(-2πi f t_i)|² / (sum_i w_i)²`` where ``t_i`` is
     the pixel's coordinate across stripes of angle ``phi``. Unlike a binned projection profile it
     is a smooth function of the angle (no pixel-lattice artefacts), so it can be maximised to a
-    small fraction of a degree.
+    small fraction of a degree. The exponential is separable in the pixel's column and row, so a
+    batch of ``K`` (angle, frequency) pairs costs one ``(H, W) @ (W, K)`` matrix product.
     """
 
-    def __init__(self, xs: np.ndarray, ys: np.ndarray, vals: np.ndarray):
-        self.xs, self.ys, self.vals = xs, ys, vals
+    def __init__(self, wv: np.ndarray, x: np.ndarray, y: np.ndarray, wsum: float):
+        self.a = np.ascontiguousarray(wv, np.float64)  # (H, W) weighted values
+        self.x, self.y = x, y  # column / row coordinates relative to the centre (px)
+        self.norm = 1.0 / (wsum * wsum) if wsum > 0 else 0.0
 
-    def power(self, phi: float, f: float, w: np.ndarray) -> float:
-        vx, vy = _direction(phi + 90.0)
-        ph = (2.0 * math.pi * f) * (self.xs * vx + self.ys * vy)
-        wv = w * self.vals
-        c = float(np.dot(wv, np.cos(ph)))
-        s = float(np.dot(wv, np.sin(ph)))
-        sw = float(w.sum())
-        return (c * c + s * s) / (sw * sw) if sw > 0 else 0.0
+    def powers(self, phis: np.ndarray, fs: np.ndarray) -> np.ndarray:
+        phis, fs = np.broadcast_arrays(np.atleast_1d(np.asarray(phis, float)),
+                                       np.atleast_1d(np.asarray(fs, float)))
+        t = np.radians(phis + 90.0)
+        kx = (2.0 * math.pi) * fs * np.sin(t)
+        ky = (-2.0 * math.pi) * fs * np.cos(t)
+        px = self.x[:, None] * kx[None, :]  # (W, K)
+        py = self.y[:, None] * ky[None, :]  # (H, K)
+        # sum a·exp(-i(px + py)) with real products only (mixed real/complex matmul is slow)
+        mc = self.a @ np.cos(px)
+        ms = self.a @ np.sin(px)
+        cy, sy = np.cos(py), np.sin(py)
+        re = (cy * mc - sy * ms).sum(axis=0)
+        im = (cy * ms + sy * mc).sum(axis=0)
+        return (re * re + im * im) * self.norm
 
-    def refine(self, w: np.ndarray, phi0: float, f0: float, half_deg: float,
+    def power(self, phi: float, f: float) -> float:
+        return float(self.powers(np.array([phi]), np.array([f]))[0])
+
+    def harmonic_powers(self, phis: np.ndarray, f: float) -> np.ndarray:
+        """Summed power of the fundamental and the harmonics below 0.45 cycles/px: the sharper
+        angular response of the harmonics localises the stripe angle better."""
+        phis = np.atleast_1d(np.asarray(phis, float))
+        hs = [h for h in (1, 2, 3) if h == 1 or h * f < 0.45]
+        p = self.powers(np.tile(phis, len(hs)), np.repeat([h * f for h in hs], len(phis)))
+        return p.reshape(len(hs), len(phis)).sum(axis=0)
+
+    def _grid_peak(self, vary: str, fixed: float, lo: float, hi: float,
+                   n: int) -> tuple[float, float]:
+        """Maximum over an ``n``-point grid (one batched evaluation), refined by the vertex of
+        the parabola through the best point and its neighbours."""
+        grid = np.linspace(lo, hi, n)
+        if vary == "f":
+            vals = self.powers(np.full(n, fixed), grid)
+        else:
+            vals = self.harmonic_powers(grid, fixed)
+        k = int(np.argmax(vals))
+        if 0 < k < n - 1:
+            y0, y1, y2 = vals[k - 1], vals[k], vals[k + 1]
+            den = y0 - 2.0 * y1 + y2
+            off = 0.5 * (y0 - y2) / den if den < 0 else 0.0
+            return float(grid[k] + np.clip(off, -0.5, 0.5) * (grid[1] - grid[0])), float(y1)
+        return float(grid[k]), float(vals[k])
+
+    def refine(self, phi0: float, f0: float, half_deg: float,
                rel_f: float) -> tuple[float, float, float]:
-        """Coordinate ascent over (angle, frequency) from (phi0, f0)."""
-        phi, f = phi0, f0
-        for it in range(2):
-            f, _ = _grid_golden(lambda ff, a=phi: self.power(a, ff, w), f * (1 - rel_f),
-                                f * (1 + rel_f), 13, f * 2e-4)
-            phi, pw = _grid_golden(lambda a, ff=f: self.power(a, ff, w), phi - half_deg,
-                                   phi + half_deg, 13, 0.002)
-            half_deg, rel_f = half_deg / 4.0, rel_f / 4.0
+        """Coordinate ascent over (angle, frequency) from (phi0, f0): grids that shrink ×4."""
+        phi, f, pw = phi0, f0, 0.0
+        n_phi = int(2 * math.ceil(half_deg / 0.5)) + 1
+        for _it in range(3):
+            f, _ = self._grid_peak("f", phi, f * (1 - rel_f), f * (1 + rel_f), 13)
+            phi, pw = self._grid_peak("phi", f, phi - half_deg, phi + half_deg, n_phi)
+            half_deg, rel_f = max(half_deg / 4.0, 0.25), rel_f / 4.0
+            n_phi = 11
         return phi, f, pw
-
-
-def _tukey(r: np.ndarray, w: np.ndarray) -> np.ndarray:
-    sel = w > 0
-    s = 1.4826 * float(np.median(np.abs(r[sel]))) if sel.any() else 1.0
-    c = 4.685 * max(s, 1e-3)
-    u = np.clip(np.abs(r) / c, 0.0, 1.0)
-    return (1.0 - u * u) ** 2
 
 
 def _stripe_stats(n: np.ndarray, win: np.ndarray, cx: float, cy: float, phi: float,
@@ -546,11 +536,8 @@ def _stripe_stats(n: np.ndarray, win: np.ndarray, cx: float, cy: float, phi: flo
     profile; stripes are the runs of that profile above its mid level, chained from the one
     nearest the centre while the spacing stays within 1.6 periods and the width plausible.
     """
-    H, W = n.shape
-    Rp = 0.5 * math.hypot(H, W)
     bt, bu = 0.25, max(1.0, 0.1 / gsd)
-    u = np.arange(-Rp, Rp + bu / 2, bu)
-    t = np.arange(-Rp, Rp + bt / 2, bt)
+    u, t = _frame_axes(win, cx, cy, phi, bu, bt)
     R = _rotated(n, cx, cy, phi, u, t)
     Wr = _rotated(win, cx, cy, phi, u, t)
     Wr = np.where(Wr > 0.2, Wr, 0.0)
@@ -600,7 +587,9 @@ def _stripe_stats(n: np.ndarray, win: np.ndarray, cx: float, cy: float, phi: flo
     lens = (runs[:, 1] - runs[:, 0]) * bt
     centres = t[runs[:, 0]] + lens / 2.0
     k0 = int(np.argmin(np.abs(centres)))
-    typical = float(np.median(lens))
+    o = np.argsort(lens)  # length-weighted median: stripes outweigh thin kerbs and lines
+    cw = np.cumsum(lens[o])
+    typical = float(lens[o][np.searchsorted(cw, cw[-1] / 2)])
     plausible = (lens >= 0.5 * typical) & (lens <= 1.8 * typical)
     lo_i = hi_i = k0
     while lo_i > 0 and centres[lo_i] - centres[lo_i - 1] <= 1.6 * per_px and plausible[lo_i - 1]:
@@ -644,14 +633,65 @@ def _downsample(p: _Prepared) -> _Prepared:
 
 def _rotated(img: np.ndarray, cx: float, cy: float, phi: float, u: np.ndarray, t: np.ndarray,
              interp: int = cv2.INTER_LINEAR) -> np.ndarray:
-    """Sample ``img`` on a grid ``R[i, j]`` at ``centre + u[i]·d(phi) + t[j]·d(phi+90)`` (px)."""
+    """Sample ``img`` on a grid ``R[i, j]`` at ``centre + u[i]·d(phi) + t[j]·d(phi+90)`` (px).
+
+    ``u`` and ``t`` are evenly spaced; one ``cv2.warpAffine`` does the resampling.
+    """
     ux, uy = _direction(phi)
     vx, vy = _direction(phi + 90.0)
-    U, T = np.meshgrid(u, t, indexing="ij")
-    mx = (cx - 0.5 + U * ux + T * vx).astype(np.float32)
-    my = (cy - 0.5 + U * uy + T * vy).astype(np.float32)
-    return cv2.remap(img.astype(np.float32), mx, my, interp, borderMode=cv2.BORDER_CONSTANT,
-                     borderValue=0.0)
+    du = float(u[1] - u[0]) if len(u) > 1 else 1.0
+    dt = float(t[1] - t[0]) if len(t) > 1 else 1.0
+    u0, t0 = float(u[0]), float(t[0])
+    M = np.array([[dt * vx, du * ux, cx - 0.5 + u0 * ux + t0 * vx],
+                  [dt * vy, du * uy, cy - 0.5 + u0 * uy + t0 * vy]])
+    return cv2.warpAffine(np.ascontiguousarray(img, np.float32), M, (len(t), len(u)),
+                          flags=interp | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_CONSTANT,
+                          borderValue=0.0)
+
+
+def _frame_axes(win: np.ndarray, cx: float, cy: float, phi: float, du: float, dt: float,
+                margin: float = 2.0) -> tuple[np.ndarray, np.ndarray]:
+    """Grid axes ``u`` (along the stripes) and ``t`` (across) covering the window's support.
+
+    Multiples of the steps, so the centre is a grid node; ``margin`` pixels are added each side.
+    """
+    rows, cols = np.nonzero(win > 0)
+    if len(rows) == 0:
+        return np.zeros(1), np.zeros(1)
+    # the support's bounding box corners (pixel corners) are enough for the extent
+    xs = np.array([cols.min(), cols.max() + 1.0]) - cx
+    ys = np.array([rows.min(), rows.max() + 1.0]) - cy
+    X, Y = np.meshgrid(xs, ys)
+    ux, uy = _direction(phi)
+    vx, vy = _direction(phi + 90.0)
+    pu = X * ux + Y * uy
+    pt = X * vx + Y * vy
+    ku0, ku1 = math.floor((pu.min() - margin) / du), math.ceil((pu.max() + margin) / du)
+    kt0, kt1 = math.floor((pt.min() - margin) / dt), math.ceil((pt.max() + margin) / dt)
+    return np.arange(ku0, ku1 + 1) * du, np.arange(kt0, kt1 + 1) * dt
+
+
+def _local_maxima(a: np.ndarray, half: int) -> np.ndarray:
+    """Indices ``j`` (not the ends) where ``a[j]`` is the maximum of ``a[j-half : j+half+1]``,
+    ``a[j] >= a[j-1]`` and ``a[j] > a[j+1]``."""
+    if len(a) < 3:
+        return np.zeros(0, np.int64)
+    pad = np.concatenate([np.full(half, -np.inf), a, np.full(half, -np.inf)])
+    mx = np.lib.stride_tricks.sliding_window_view(pad, 2 * half + 1).max(axis=1)
+    j = np.arange(1, len(a) - 1)
+    ok = (a[j] >= a[j - 1]) & (a[j] > a[j + 1]) & (a[j] == mx[j])
+    return j[ok]
+
+
+_EDGE_ITERS = 20
+
+
+def _paired(pos: np.ndarray, sign: np.ndarray, period_px: float) -> np.ndarray:
+    """Edges (positions across the stripes, signs of the derivative) with an opposite-signed
+    partner 0.15-0.85 periods away."""
+    d = np.abs(pos[:, None] - pos[None, :])
+    opp = sign[:, None] != sign[None, :]
+    return ((d >= 0.15 * period_px) & (d <= 0.85 * period_px) & opp).any(axis=1)
 
 
 def _edge_fit(n: np.ndarray, win: np.ndarray, cx: float, cy: float, phi: float,
@@ -665,14 +705,11 @@ def _edge_fit(n: np.ndarray, win: np.ndarray, cx: float, cy: float, phi: float,
     boundaries and other clutter drop out, as do whole edges whose own slope disagrees. Returns
     ``(angle, score)``, the score being the summed strength of the edge samples kept.
     """
-    H, W = n.shape
-    R_px = 0.5 * math.hypot(H, W)
     step_t = 0.25
-    u = np.arange(-R_px, R_px + 0.5, 1.0)
-    t = np.arange(-R_px, R_px + step_t / 2, step_t)
     score = 0.0
     ns = _gauss(n, 1.0)  # a smooth image interpolates without locking edges to the pixel grid
-    for _ in range(6):
+    for _ in range(_EDGE_ITERS):
+        u, t = _frame_axes(win, cx, cy, phi, 1.0, step_t)
         R = _rotated(ns, cx, cy, phi, u, t, cv2.INTER_CUBIC)
         Wr = _rotated(win, cx, cy, phi, u, t)
         R = cv2.GaussianBlur(R, (0, 0), sigmaX=max(0.5 / step_t, 1.0), sigmaY=0.01)
@@ -686,12 +723,16 @@ def _edge_fit(n: np.ndarray, win: np.ndarray, cx: float, cy: float, phi: float,
         # candidate edges: local extrema of the mean profile derivative
         a = np.abs(dp)
         half = max(2, int(0.2 * period_px / step_t))
-        loc = [j for j in range(1, len(a) - 1) if a[j] >= a[j - 1] and a[j] > a[j + 1]
-               and a[j] == a[max(0, j - half):j + half + 1].max()]
-        if not loc:
+        loc = _local_maxima(a, half)
+        if len(loc) == 0:
             break
-        amax = max(a[j] for j in loc)
-        edges = [j for j in loc if a[j] >= 0.3 * amax]
+        amax = float(a[loc].max())
+        edges = [int(j) for j in loc if a[j] >= 0.3 * amax]
+        # a stripe edge has an edge of the opposite sign (the stripe's other side, or the next
+        # stripe across the gap) 0.15-0.85 periods away; lone shadow or vehicle edges do not
+        paired = _paired(t[edges], np.sign(dp[edges]), period_px)
+        if paired.sum() >= 2:
+            edges = [j for j, ok in zip(edges, paired, strict=True) if ok]
         if len(edges) < 2:
             break
         us, ts, ws, ks = [], [], [], []
@@ -756,6 +797,10 @@ def _edge_fit(n: np.ndarray, win: np.ndarray, cx: float, cy: float, phi: float,
     return _undirected(phi), score
 
 
+#: Half-width (degrees) of the grating search around each spectral peak.
+_COARSE_HALF_DEG = 8.0
+
+
 def _estimate_default(p: _Prepared) -> OrientationResult:
     p = _downsample(p)
     gsd = p.gsd
@@ -765,26 +810,26 @@ def _estimate_default(p: _Prepared) -> OrientationResult:
     n = _normalise(p.gray, gsd, None if p.mask is None else (win > 0))
     # 1. coarse: stripe-band energy of the 2-D spectrum per walking direction
     angles = np.arange(0.0, 180.0, 0.5)
-    sc, fpk = _spectrum_scores(n * win, gsd, angles)
+    sc, fpk, (bg_f, bg_p) = _spectrum_scores(n * win, gsd, angles)
     sc = np.convolve(np.concatenate([sc[-2:], sc, sc[:2]]), np.ones(5) / 5, mode="same")[2:-2]
     m = len(sc)
     peaks = [i for i in range(m) if sc[i] >= sc[i - 1] and sc[i] >= sc[(i + 1) % m]]
     peaks = sorted(peaks, key=lambda i: -sc[i])
     peaks = [i for i in peaks if sc[i] >= 0.25 * sc[peaks[0]]][:3] if peaks else [0]
     rows, cols = np.nonzero(win > 1e-3)
-    xs = (cols + 0.5 - p.cx).astype(np.float64)
-    ys = (rows + 0.5 - p.cy).astype(np.float64)
-    vals = n[rows, cols].astype(np.float64)
-    w0 = win[rows, cols].astype(np.float64)
-    grating = _Grating(xs, ys, vals)
+    r0, r1, c0, c1 = rows.min(), rows.max() + 1, cols.min(), cols.max() + 1
+    wsub = win[r0:r1, c0:c1]
+    grating = _Grating(wsub * n[r0:r1, c0:c1], np.arange(c0, c1) + 0.5 - p.cx,
+                       np.arange(r0, r1) + 0.5 - p.cy, float(wsub.sum()))
     # 2. intermediate: the strongest stripe grating near each candidate, over angle and frequency
     # 3. fine: joint fit of all stripe edges; the candidate with the most stripe-edge evidence wins
     best = None
     for i in peaks:
         phi0 = _undirected(angles[i] - 90.0)
-        phi, f, _pw = grating.refine(w0, phi0, float(fpk[i]), 3.0, 0.15)
+        phi, f, _pw = grating.refine(phi0, float(fpk[i]), _COARSE_HALF_DEG, 0.15)
         phi, score = _edge_fit(n, win, p.cx, p.cy, phi, 1.0 / f if f > 0 else 1.1 / gsd)
-        score *= grating.power(phi, f, w0)
+        # stripe-edge evidence × grating power relative to the background at that frequency
+        score *= grating.power(phi, f) * float(win.sum()) ** 2 / float(np.interp(f, bg_f, bg_p))
         if best is None or score > best[2]:
             best = (phi, f, score)
     phi, f, _ = best
@@ -994,13 +1039,17 @@ def _local_road_bearing(line, pt, crs: CRS) -> float:
         return float("nan")
     if line.geom_type == "MultiLineString":
         line = min(line.geoms, key=lambda g: g.distance(pt))
+    if not np.isfinite(line.length) or line.length <= 0:
+        return float("nan")
     s = line.project(pt)
-    a = line.interpolate(max(0.0, s - 1.0))
-    b = line.interpolate(min(line.length, s + 1.0))
+    h = min(1.0, 0.5 * line.length)
+    s = min(max(s, h), line.length - h)  # keep the ±h m chord on the line near its ends
+    a = line.interpolate(s - h)
+    b = line.interpolate(s + h)
+    if a.distance(b) <= 1e-6:
+        return float("nan")
     fwd, _ = _lonlat_transformers(crs)
     lon, lat = fwd.transform(np.array([a.x, b.x]), np.array([a.y, b.y]))
-    if a.distance(b) <= 0:
-        return float("nan")
     return _undirected(_GEOD.inv(lon[0], lat[0], lon[1], lat[1])[0])
 
 
@@ -1024,9 +1073,9 @@ def orient_crossings(
         Anything with ``read_chip(center, *, size_m, gsd, crs, id="") -> Chip``, or a raster path
         opened with :func:`zebra_gis.imagery.geotiff.open_imagery` (and closed afterwards).
     roads : geopandas.GeoDataFrame, optional
-        Road edges (lines) with a ``bearing_deg`` column; the nearest edge of each crossing
-        gives ``road_bearing_deg`` and ``skew_deg``. Without the column the local bearing of the
-        nearest line near the crossing is used.
+        Road lines; ``road_bearing_deg`` is the local geodesic bearing (a ±1 m chord) of the
+        nearest line at the crossing, which follows curved roads. A ``bearing_deg`` column
+        (end-to-end bearing) is used only where that line's geometry is degenerate.
     method : {"default", "linescan"}
         Orientation estimator (see :func:`estimate_orientation`).
     crop_m : float
@@ -1118,8 +1167,11 @@ def orient_crossings(
             cols["crossing_width_m"][i] = res.crossing_width_m
             if road_geoms is not None:
                 j = int(road_geoms.sindex.nearest(centre, return_all=False)[1][0])
-                rb = road_bear[j] if road_bear is not None else _local_road_bearing(
-                    road_geoms.iloc[j], centre, mcrs)
+                # the local bearing of the nearest line at the crossing (curved roads!); the
+                # layer's end-to-end bearing_deg only when the geometry is degenerate
+                rb = _local_road_bearing(road_geoms.iloc[j], centre, mcrs)
+                if not np.isfinite(rb) and road_bear is not None:
+                    rb = float(road_bear[j])
                 rb = _undirected(rb) if np.isfinite(rb) else float("nan")
                 cols["road_bearing_deg"][i] = rb
                 cb = cols["crossing_bearing_deg"][i]

@@ -366,7 +366,7 @@ def detect_crossings(
         chip_status.append("processed" if min(cov, valid_frac) >= 0.999 else "partial")
         chip_ndet.append(len(dets))
         for d, prob in zip(dets, probs, strict=True):
-            poly_px = d.polygon_px
+            poly_px = d.polygon
             cpx = poly_px.centroid
             ori = orient_in_chip(chip, poly_px, method=orientation_method)
             bearing = image_angle_to_bearing(ori.crossing_angle_deg, chip.transform, chip.crs, at=(cpx.x, cpx.y))

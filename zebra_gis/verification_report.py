@@ -33,44 +33,23 @@ def match_to_truth(
     center_tol_m: float = 1.5,
     score_column: str = "score",
 ) -> np.ndarray:
-    """One-to-one greedy matching by score (metric CRS, polygons or points).
+    """One-to-one greedy matching by score of two GeoDataFrames in the same metric CRS.
 
     A prediction matches a truth crossing when their footprints' IoU ≥ ``iou_threshold`` or their
-    centres are within ``center_tol_m``. Returns, for each prediction (in ``pred`` order), the
-    positional index of its truth match or ``-1``.
+    centres are within ``center_tol_m`` (the rule of :func:`zebra_gis.evaluate.match_detections`,
+    applied in metres). Returns, for each prediction (in ``pred`` order), the positional index
+    of its truth match or ``-1``.
     """
-    out = np.full(len(pred), -1, dtype=np.int64)
+    from zebra_gis.evaluate import match_detections
+
     if len(pred) == 0 or len(truth) == 0:
-        return out
-    pg = pred.geometry.to_numpy()
-    tg = truth.geometry.to_numpy()
-    tc = truth.geometry.centroid.to_numpy()
+        return np.full(len(pred), -1, dtype=np.int64)
     scores = pred[score_column].to_numpy(dtype=float) if score_column in pred else np.ones(len(pred))
-    order = np.argsort(-scores, kind="stable")
-    used = np.zeros(len(truth), dtype=bool)
-    tree = truth.sindex
-    for i in order:
-        g = pg[i]
-        c = g.centroid
-        cand = tree.query(g.buffer(center_tol_m))
-        best, best_key = -1, None
-        for j in cand:
-            if used[j]:
-                continue
-            d = c.distance(tc[j])
-            iou = 0.0
-            if g.geom_type.endswith("Polygon") and tg[j].geom_type.endswith("Polygon"):
-                inter = g.intersection(tg[j]).area
-                union = g.union(tg[j]).area
-                iou = inter / union if union > 0 else 0.0
-            if iou >= iou_threshold or d <= center_tol_m:
-                key = (-iou, d)
-                if best_key is None or key < best_key:
-                    best, best_key = j, key
-        if best >= 0:
-            used[best] = True
-            out[i] = best
-    return out
+    res = match_detections(
+        list(pred.geometry), scores, list(truth.geometry), gsd=1.0,
+        iou_threshold=iou_threshold, center_tol_m=center_tol_m,
+    )
+    return np.asarray(res["match"], dtype=np.int64)
 
 
 def _metric(gdf: gpd.GeoDataFrame, crs) -> gpd.GeoDataFrame:

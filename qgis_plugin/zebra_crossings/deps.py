@@ -1,6 +1,7 @@
 """Is the zebra_gis library importable from QGIS's Python? If not, say how to install it."""
 
 import importlib
+import os
 import platform
 import sys
 
@@ -24,16 +25,29 @@ def install_instructions(error=None):
             "    /Applications/QGIS.app/Contents/MacOS/bin/python3 -m pip install zebra_gis"
         )
     else:
+        constraints = _shipped("constraints-qgis.txt")
         lines.append("  In a terminal, with QGIS's Python (Debian/Ubuntu: /usr/bin/python3) run:")
+        lines.append(
+            "    sudo apt-get install python3-venv python3-dev g++ libgeos-dev libproj-dev "
+            "libgdal-dev proj-bin"
+        )
         lines.append("    /usr/bin/python3 -m venv --system-site-packages ~/.venv-qgis")
-        lines.append("    ~/.venv-qgis/bin/pip install -c constraints-qgis.txt zebra_gis")
+        lines.append(
+            f"    PIP_CONSTRAINT={_shipped('build-constraints-qgis.txt')} PROJ_DIR=/usr "
+            f"~/.venv-qgis/bin/python -m pip install -c {constraints} --no-binary pyproj "
+            '"pyproj>=3.5,<3.7"'
+        )
+        lines.append(
+            f"    ~/.venv-qgis/bin/python -m pip install -c {constraints} "
+            "--no-binary shapely,pyproj,rasterio,pyogrio zebra_gis"
+        )
         lines.append(
             "  then start QGIS with PYTHONPATH=$(~/.venv-qgis/bin/python -c "
             '"import site; print(site.getsitepackages()[0])")'
         )
         lines.append(
-            "  (or, without a venv: /usr/bin/python3 -m pip install --user "
-            "--break-system-packages -c constraints-qgis.txt zebra_gis)"
+            "  (shapely, pyproj, rasterio and pyogrio are built from source so that they use the "
+            "same GEOS/PROJ/GDAL as QGIS; the PyPI wheels crash inside QGIS on Linux)"
         )
     lines.append(
         "Keep numpy below 2 where QGIS's own GDAL bindings were built against numpy 1 "
@@ -41,6 +55,12 @@ def install_instructions(error=None):
         f"This QGIS runs Python {sys.version.split()[0]} ({sys.executable})."
     )
     return "\n".join(lines)
+
+
+def _shipped(name):
+    """A pip constraints file shipped in the plugin zip (absolute path when it is there)."""
+    path = os.path.join(os.path.dirname(os.path.abspath(__file__)), name)
+    return path if os.path.exists(path) else name
 
 
 def zebra_gis_error():

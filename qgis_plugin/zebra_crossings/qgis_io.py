@@ -6,9 +6,10 @@ with geopandas: it works for every provider (memory layers, selections, PostGIS.
 CRS, and needs no field-by-field conversion.
 """
 
+import contextlib
 import os
 import uuid
-from urllib.parse import parse_qs, unquote
+from urllib.parse import parse_qs
 
 from qgis.core import (
     QgsCoordinateReferenceSystem,
@@ -16,9 +17,9 @@ from qgis.core import (
     QgsFeatureRequest,
     QgsProcessingContext,
     QgsProcessingException,
-    QgsProcessingLayerPostProcessorInterface,
     QgsProcessingUtils,
     QgsVectorFileWriter,
+    QgsVectorLayer,
 )
 
 WGS84 = "EPSG:4326"
@@ -61,11 +62,33 @@ def imagery_from_layer(layer):
         query = parse_qs(source, keep_blank_values=True)
         urls = query.get("url")
         if urls:
-            return unquote(urls[0])
+            return urls[0]
     raise QgsProcessingException(
         f"Imagery layer '{layer.name()}' ({layer.providerType()}) is neither a raster file nor an "
         "XYZ tile layer; use a GeoTIFF or an XYZ layer (or give the XYZ URL template instead)."
     )
+
+
+@contextlib.contextmanager
+def imagery_source(imagery):
+    """What to hand the library: an opened XYZ tile source for a URL template, else the path.
+
+    The XYZ source (zebra_gis.imagery.xyz) is closed when the block ends.
+    """
+    try:
+        from zebra_gis.imagery.xyz import is_xyz_template, open_xyz
+    except ImportError:  # an older zebra_gis without XYZ support
+        is_xyz_template = open_xyz = None
+    if is_xyz_template is not None and is_xyz_template(imagery):
+        with open_xyz(imagery) as source:
+            yield source
+    else:
+        if "{z}" in str(imagery) and is_xyz_template is None:
+            raise QgsProcessingException(
+                "This zebra_gis has no XYZ tile support; upgrade it (python -m pip install --upgrade "
+                "zebra_gis) or export the imagery to a GeoTIFF."
+            )
+        yield imagery
 
 
 def temp_path(suffix=".gpkg"):
@@ -143,52 +166,48 @@ def layer_uri(path, layer):
     return f"{path}|layername={layer}"
 
 
-class _StyleFromGeoPackage(QgsProcessingLayerPostProcessorInterface):
-    """After a result layer is added to the project, apply the default style stored with it."""
-
-    def postProcessLayer(self, layer, context, feedback):  # noqa: N802 - QGIS API
-        layer.loadDefaultStyle()
-        layer.triggerRepaint()
-
-
-#: Post-processors handed to QGIS. The processing context owns and deletes them
-#: (``setPostProcessor`` transfers ownership), so each layer gets its own instance; the Python
-#: wrappers are also kept here so that the Python side never collects one QGIS still uses.
-_POST_PROCESSORS = []
-
-
-def style_post_processor():
-    """A new post-processor applying the layer's stored default style (one per result layer)."""
-    processor = _StyleFromGeoPackage()
-    _POST_PROCESSORS.append(processor)
-    del _POST_PROCESSORS[:-100]
-    return processor
+def _styled_layer(path, name):
+    """The GeoPackage layer opened with its stored default style (``layer_styles``)."""
+    layer = QgsVectorLayer(layer_uri(path, name), name, "ogr")  # loadDefaultStyle=True
+    return layer if layer.isValid() else None
 
 
 def load_on_completion(context, path, layer_names, output_name):
-    """Ask QGIS to load the GeoPackage's layers (with their stored styles) when the run ends.
+    """Ask QGIS to load the GeoPackage's layers, with their stored styles, when the run ends.
 
-    Headless runs without a project (``qgis_process``) load nothing.
-    Returns the layer URIs.
+    Each layer is opened here (which applies the default style stored in the GeoPackage) and put
+    in the context's temporary layer store; QGIS moves it into the project after the run. (A
+    URI alone would be opened without its stored style; a layer post-processor is deleted by
+    the context while Python still holds it, which crashes QGIS on exit.) Headless runs without
+    a project (``qgis_process``) load nothing. Returns the layer URIs.
     """
     uris = [layer_uri(path, name) for name in layer_names]
     project = context.project()
     if project is None:
         return uris
-    for name, uri in zip(layer_names, uris, strict=True):
+    for name in layer_names:
+        layer = _styled_layer(path, name)
+        if layer is None:
+            continue
+        context.temporaryLayerStore().addMapLayer(layer)
         details = QgsProcessingContext.LayerDetails(name, project, output_name)
         details.forceName = True
-        details.setPostProcessor(style_post_processor())
-        context.addLayerToLoadOnCompletion(uri, details)
+        context.addLayerToLoadOnCompletion(layer.id(), details)
     return uris
 
 
-def replace_load_on_completion(context, old, new):
-    """Point a pending result load (added by a destination parameter) at ``new`` instead."""
+def replace_load_on_completion(context, old, path, name):
+    """Load layer ``name`` of ``path`` (styled) instead of the pending result ``old``.
+
+    ``old`` is what a vector destination parameter registered (the bare file name, which QGIS
+    would open without the layer name and without the stored style).
+    """
     layers = context.layersToLoadOnCompletion()
     if old not in layers:
         return
     details = layers.pop(old)
-    details.setPostProcessor(style_post_processor())
-    layers[new] = details
+    layer = _styled_layer(path, name)
+    if layer is not None:
+        context.temporaryLayerStore().addMapLayer(layer)
+        layers[layer.id()] = details
     context.setLayersToLoadOnCompletion(layers)

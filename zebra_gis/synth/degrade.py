@@ -38,11 +38,11 @@ def draw_camera(rng: np.random.Generator, options: SynthOptions, *, gsd: float =
     Every parameter is drawn from ``rng`` whether or not its option is on, so switching one
     degradation off leaves the others unchanged.
     """
-    gains = tuple(float(v) for v in rng.normal(1.0, 0.045, 3) * rng.uniform(0.9, 1.1))
-    offset = tuple(float(v) for v in rng.normal(0, 4.0, 3) + rng.uniform(0, 10))  # haze
+    gains = tuple(float(v) for v in rng.normal(1.0, 0.022, 3) * rng.uniform(0.9, 1.1))
+    offset = tuple(float(v) for v in rng.normal(0, 2.0, 3) + rng.uniform(0, 8))  # haze
     gamma = float(rng.uniform(0.9, 1.12))
     blur = float(rng.uniform(0.35, 1.0) * (0.1 / max(gsd, 0.03)) ** 0.5)
-    noise = float(rng.uniform(1.0, 3.5))
+    noise = float(rng.uniform(1.5, 4.0))
     q = int(rng.integers(55, 92))
     return CameraParams(
         gains=gains if options.color_cast else (1.0, 1.0, 1.0),
@@ -71,9 +71,17 @@ def apply_camera(image: np.ndarray, params: CameraParams, rng: np.random.Generat
     """
     img = image.astype(np.float32, copy=True)
     if params.gains != (1.0, 1.0, 1.0) or params.offset != (0.0, 0.0, 0.0) or params.gamma != 1.0:
-        img = img * np.asarray(params.gains, np.float32).reshape(1, 1, 3)
-        img = 255.0 * np.power(np.clip(img / 255.0, 0, 1), np.float32(params.gamma))
-        img = img + np.asarray(params.offset, np.float32).reshape(1, 1, 3) * (1 - img / 300.0)
+        # per-channel tone curve as a lookup table on a 1/8-level grid (fast, smooth)
+        x = np.arange(0, 256 * 8, dtype=np.float32) / 8.0
+        np.clip(img, 0, 255.875, out=img)
+        idx = (img * 8.0).astype(np.int32)
+        out = np.empty_like(img)
+        for ch in range(3):
+            y = np.clip(x * np.float32(params.gains[ch]) / 255.0, 0, 1)
+            y = 255.0 * np.power(y, np.float32(params.gamma))
+            y = y + np.float32(params.offset[ch]) * (1 - y / 300.0)
+            out[..., ch] = y.astype(np.float32)[idx[..., ch]]
+        img = out
     if params.blur_sigma_px > 0:
         img = cv2.GaussianBlur(img, (0, 0), params.blur_sigma_px)
     if crop is not None:

@@ -52,7 +52,7 @@ class SynthOptions:
         Hard negatives (stop lines, parking bays, hatched areas, bicycle crossings, tram tracks,
         railway sleepers, railing shadows, striped roofs). Dashed lane lines are always drawn.
     sun_azimuth_deg, sun_elevation_deg : float or None
-        Fixed sun position, or ``None`` to draw it from the seed (azimuth 110–250°, elevation 25–60°).
+        Fixed sun position, or ``None`` to draw it from the seed (azimuth 110–250°, elevation 35–62°).
     supersample : int
         Supersampling factor of the anti-aliased rasteriser for markings (≥ 2).
     """

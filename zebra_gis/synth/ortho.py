@@ -20,7 +20,7 @@ import numpy as np
 import pandas as pd
 from affine import Affine
 from pyproj import CRS, Geod, Transformer
-from shapely.geometry import Polygon, box
+from shapely.geometry import Polygon
 
 from zebra_gis.errors import EmptyAreaError, OutputError, OutputExistsError
 from zebra_gis.progress import ProgressCallback, report
@@ -80,6 +80,14 @@ def geographic_bearing_deg(x: float, y: float, v: tuple[float, float], crs: Any,
     return float(az % 180.0 if undirected else az % 360.0)
 
 
+def _pt(T: Affine, x: float, y: float) -> tuple[float, float]:
+    return T.a * x + T.b * y + T.c, T.d * x + T.e * y + T.f
+
+
+def _frame(T: Affine, width: int, height: int):
+    return Polygon([_pt(T, 0, 0), _pt(T, width, 0), _pt(T, width, height), _pt(T, 0, height)])
+
+
 def _grid(extent, gsd: float) -> tuple[Affine, int, int]:
     x0 = math.floor(extent[0] / gsd) * gsd
     y1 = math.ceil(extent[3] / gsd) * gsd
@@ -91,7 +99,7 @@ def _grid(extent, gsd: float) -> tuple[Affine, int, int]:
 def crossing_records(geom: SceneGeometry, transform: Affine, width: int, height: int) -> list[dict]:
     """Label rows for the crossings of ``geom`` inside the grid, fractions from the rendering masks."""
     gsd = transform.a
-    frame = box(*(transform * (0, height)), *(transform * (width, 0)))
+    frame = _frame(transform, width, height)
     rows = []
     for cs in geom.crossings:
         fp = Polygon(cs.footprint())
@@ -100,13 +108,15 @@ def crossing_records(geom: SceneGeometry, transform: Affine, width: int, height:
         # re-render the crossing's neighbourhood on the same pixel grid and read its masks
         minx, miny, maxx, maxy = fp.bounds
         inv = ~transform
-        c0 = max(0, int(math.floor((inv * (minx, maxy))[0])) - 4)
-        r0 = max(0, int(math.floor((inv * (minx, maxy))[1])) - 4)
-        c1 = min(width, int(math.ceil((inv * (maxx, miny))[0])) + 4)
-        r1 = min(height, int(math.ceil((inv * (maxx, miny))[1])) + 4)
+        ca, ra = _pt(inv, minx, maxy)
+        cb, rb = _pt(inv, maxx, miny)
+        c0 = max(0, int(math.floor(ca)) - 4)
+        r0 = max(0, int(math.floor(ra)) - 4)
+        c1 = min(width, int(math.ceil(cb)) + 4)
+        r1 = min(height, int(math.ceil(rb)) + 4)
         if c1 <= c0 or r1 <= r0:
             continue
-        T = transform * Affine.translation(c0, r0)
+        T = transform @ Affine.translation(c0, r0)
         r = render_window(geom, T, c1 - c0, r1 - r0, want_masks=False)
         m = r.crossing_masks.get(cs.crossing_id)
         fr = _fractions(m) if m is not None else _fractions({"stripes": np.zeros((1, 1)), "occlusion": None,
@@ -195,7 +205,7 @@ def render_scene(
     tiles = [(r, c) for r in range(0, H, _TILE) for c in range(0, W, _TILE)]
     for k, (r, c) in enumerate(tiles):
         h, w = min(_TILE, H - r), min(_TILE, W - c)
-        Tt = T * Affine.translation(c - pad, r - pad)
+        Tt = T @ Affine.translation(c - pad, r - pad)
         win = render_window(geom, Tt, w + 2 * pad, h + 2 * pad, grain_seed=seed * 7919 + k)
         noise_rng = rng_for(seed, "tile_noise", k)
         tile_cam = CameraParams(**{**cam.to_dict(), "jpeg_quality": cam.jpeg_quality})
@@ -230,7 +240,7 @@ def _empty_crossings(crs) -> gpd.GeoDataFrame:
 
 def negatives_frame(geom: SceneGeometry, transform: Affine, width: int, height: int) -> gpd.GeoDataFrame:
     """Hard negatives inside the grid as a GeoDataFrame (``kind``, ``yolo_class``, polygon)."""
-    frame = box(*(transform * (0, height)), *(transform * (width, 0)))
+    frame = _frame(transform, width, height)
     rows = []
     for n in geom.negatives:
         g = n["geometry"]

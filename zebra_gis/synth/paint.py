@@ -77,17 +77,59 @@ def _inset(ring: np.ndarray, delta: float, hole: bool) -> np.ndarray:
     """Move every edge of a ring ``delta`` towards the filled side (mitred)."""
     if len(ring) < 3 or delta == 0:
         return ring
-    x, y = ring[:, 0], ring[:, 1]
-    area2 = float(np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y))
+    nxt = np.empty_like(ring)
+    nxt[:-1] = ring[1:]
+    nxt[-1] = ring[0]
+    e = nxt - ring
+    area2 = float(np.sum(ring[:, 0] * nxt[:, 1] - nxt[:, 0] * ring[:, 1]))
     sgn = (1.0 if area2 > 0 else -1.0) * (-1.0 if hole else 1.0)
-    e = np.roll(ring, -1, axis=0) - ring
-    ln = np.hypot(e[:, 0], e[:, 1])
+    ln = np.sqrt(e[:, 0] ** 2 + e[:, 1] ** 2)
     ln[ln == 0] = 1.0
-    nrm = np.stack([-e[:, 1], e[:, 0]], axis=1) / ln[:, None] * sgn  # inward normal of edge i
-    n_prev = np.roll(nrm, 1, axis=0)
-    s = n_prev + nrm
-    dot = np.clip(np.sum(n_prev * nrm, axis=1), -0.75, 1.0)
-    return ring + delta * s / (1.0 + dot)[:, None]
+    k = sgn / ln
+    nrm = np.empty_like(e)
+    nrm[:, 0] = -e[:, 1] * k  # inward normal of edge i
+    nrm[:, 1] = e[:, 0] * k
+    # OpenCV's spans are inclusive at both ends: an edge is pushed out by about half a (sub)pixel along
+    # the axis closest to its normal, i.e. by 0.5·max(|nx|, |ny|) along the normal
+    d = delta * np.maximum(np.abs(nrm[:, 0]), np.abs(nrm[:, 1]))
+    n_prev = np.empty_like(nrm)
+    n_prev[1:] = nrm[:-1]
+    n_prev[0] = nrm[-1]
+    d_prev = np.empty_like(d)
+    d_prev[1:] = d[:-1]
+    d_prev[0] = d[-1]
+    det = n_prev[:, 0] * nrm[:, 1] - n_prev[:, 1] * nrm[:, 0]
+    ok = np.abs(det) > 0.2
+    safe = np.where(ok, det, 1.0)
+    ox = (d_prev * nrm[:, 1] - d * n_prev[:, 1]) / safe
+    oy = (n_prev[:, 0] * d - nrm[:, 0] * d_prev) / safe
+    dot = np.clip(n_prev[:, 0] * nrm[:, 0] + n_prev[:, 1] * nrm[:, 1], -0.75, 1.0)
+    fb = (0.5 * (d + d_prev) / (1.0 + dot))[:, None] * (n_prev + nrm)
+    off = np.where(ok[:, None], np.stack([ox, oy], axis=1), fb)
+    return ring + off
+
+
+def _edge_profile(d: np.ndarray, a: float, b: float) -> np.ndarray:
+    """Exact area of a unit pixel on the inner side of a line at signed distance ``d`` from its centre
+    (``a ≥ b`` are the absolute normal components)."""
+    t1, t2 = (a - b) / 2.0, (a + b) / 2.0
+    if b < 1e-6:
+        return np.clip(0.5 + d, 0.0, 1.0)
+    out = np.clip(0.5 + d / a, 0.0, 1.0)
+    k = 1.0 / (2.0 * a * b)
+    hi = d > t1
+    lo = d < -t1
+    out = np.where(hi, 1.0 - np.square(np.clip(t2 - d, 0, None)) * k, out)
+    out = np.where(lo, np.square(np.clip(t2 + d, 0, None)) * k, out)
+    return out
+
+
+def _is_convex(r: np.ndarray) -> bool:
+    if len(r) < 3 or len(r) > 12:
+        return False
+    e = np.roll(r, -1, axis=0) - r
+    cr = e[:, 0] * np.roll(e[:, 1], -1) - e[:, 1] * np.roll(e[:, 0], -1)
+    return bool(np.all(cr >= -1e-12) or np.all(cr <= 1e-12))
 
 
 @dataclass
@@ -100,6 +142,9 @@ class Canvas:
 
     def __post_init__(self) -> None:
         self.inv = ~self.transform
+        i = self.inv
+        self._m = np.array([[i.a, i.d], [i.b, i.e]], float)
+        self._o = np.array([i.c, i.f], float)
         T = self.transform
         cs = np.array([0, self.width, self.width, 0], float)
         rs = np.array([0, 0, self.height, self.height], float)
@@ -109,13 +154,18 @@ class Canvas:
         self.gsd = math.sqrt(abs(T.a * T.e - T.b * T.d))
 
     def px(self, ring: np.ndarray) -> np.ndarray:
-        i = self.inv
-        return np.stack([i.a * ring[:, 0] + i.b * ring[:, 1] + i.c,
-                         i.d * ring[:, 0] + i.e * ring[:, 1] + i.f], axis=1)
+        return ring @ self._m + self._o
 
-    def coverage(self, parts: list[list[np.ndarray]], ss: int = 2, pad: int = 1):
-        """Coverage of the union of ``parts`` → ``(row0, col0, array)`` or ``None`` when off-window."""
+    def coverage(self, parts: list[list[np.ndarray]], ss: int = 2, pad: int = 1, exact: bool = True):
+        """Coverage of the union of ``parts`` → ``(row0, col0, array)`` or ``None`` when off-window.
+
+        Convex parts without holes (stripes, dashes, squares) get analytic per-edge pixel-area
+        coverage (exact along edges, independent of ``ss``); other shapes are filled by OpenCV on an
+        ``ss``-times supersampled grid.
+        """
         pxparts = [[self.px(r) for r in p] for p in parts]
+        if exact and all(len(p) == 1 and _is_convex(p[0]) for p in pxparts):
+            return self._convex(pxparts, pad)
         allp = np.concatenate([r for p in pxparts for r in p])
         c0 = max(0, int(math.floor(allp[:, 0].min())) - pad)
         r0 = max(0, int(math.floor(allp[:, 1].min())) - pad)
@@ -132,7 +182,8 @@ class Canvas:
             for k, r in enumerate(p):
                 q = (r - off) * ss - 0.5
                 q = np.clip(q, -4 * ss * (w + h) - 64, 4 * ss * (w + h) + 64)
-                q = _inset(q, 0.5, hole=k > 0)
+                if exact:
+                    q = _inset(q, 0.5, hole=k > 0)
                 rings.append(np.round(q * scale).astype(np.int32))
             cv2.fillPoly(m, rings, 255, lineType=cv2.LINE_8, shift=_SHIFT)
         if ss > 1:
@@ -143,17 +194,70 @@ class Canvas:
             cov = m.astype(np.float32) / 255.0
         return r0, c0, cov
 
-    def union(self, layer, idx, ss: int = 2) -> np.ndarray:
+    def _convex(self, pxparts, pad: int):
+        allp = np.concatenate([p[0] for p in pxparts])
+        c0 = max(0, int(math.floor(allp[:, 0].min())) - pad)
+        r0 = max(0, int(math.floor(allp[:, 1].min())) - pad)
+        c1 = min(self.width, int(math.ceil(allp[:, 0].max())) + pad)
+        r1 = min(self.height, int(math.ceil(allp[:, 1].max())) + pad)
+        if c1 <= c0 or r1 <= r0:
+            return None
+        out = np.zeros((r1 - r0, c1 - c0), np.float64)
+        for p in pxparts:
+            ring = p[0]
+            pc0 = max(c0, int(math.floor(ring[:, 0].min())) - 1)
+            pr0 = max(r0, int(math.floor(ring[:, 1].min())) - 1)
+            pc1 = min(c1, int(math.ceil(ring[:, 0].max())) + 1)
+            pr1 = min(r1, int(math.ceil(ring[:, 1].max())) + 1)
+            if pc1 <= pc0 or pr1 <= pr0:
+                continue
+            ys = np.arange(pr0, pr1, dtype=np.float64)[:, None] + 0.5
+            xs = np.arange(pc0, pc1, dtype=np.float64)[None, :] + 0.5
+            nxt = np.roll(ring, -1, axis=0)
+            area2 = float(np.sum(ring[:, 0] * nxt[:, 1] - nxt[:, 0] * ring[:, 1]))
+            sgn = 1.0 if area2 > 0 else -1.0
+            cov = None
+            for a_, b_ in zip(ring, nxt, strict=True):
+                e = b_ - a_
+                ln = math.hypot(e[0], e[1])
+                if ln < 1e-9:
+                    continue
+                nx, ny = -e[1] / ln * sgn, e[0] / ln * sgn  # inward normal
+                d = (xs - a_[0]) * nx + (ys - a_[1]) * ny
+                ax, ay = abs(nx), abs(ny)
+                c = _edge_profile(d, max(ax, ay), min(ax, ay))
+                cov = c if cov is None else cov * c
+            if cov is None:
+                continue
+            sub = out[pr0 - r0:pr1 - r0, pc0 - c0:pc1 - c0]
+            np.maximum(sub, cov, out=sub)
+        return r0, c0, out.astype(np.float32)
+
+    def union(self, layer, idx, ss: int = 2, exact: bool = True) -> np.ndarray:
         """Full-window coverage of the union of items ``idx`` of ``layer``."""
         out = np.zeros((self.height, self.width), np.float32)
-        for i in idx:
-            res = self.coverage(layer.items[i], ss)
-            if res is None:
-                continue
+        res = self.union_sub(layer, idx, ss, exact)
+        if res is not None:
             r0, c0, cov = res
-            sub = out[r0:r0 + cov.shape[0], c0:c0 + cov.shape[1]]
-            np.maximum(sub, cov, out=sub)
+            out[r0:r0 + cov.shape[0], c0:c0 + cov.shape[1]] = cov
         return out
+
+    def union_sub(self, layer, idx, ss: int = 2, exact: bool = True):
+        """Coverage of the union of items ``idx`` on their joint bounding box → ``(r0, c0, cov)`` or None."""
+        results = [r for r in (self.coverage(layer.items[i], ss, exact=exact) for i in idx) if r is not None]
+        if not results:
+            return None
+        if len(results) == 1:
+            return results[0]
+        r0 = min(r[0] for r in results)
+        c0 = min(r[1] for r in results)
+        r1 = max(r[0] + r[2].shape[0] for r in results)
+        c1 = max(r[1] + r[2].shape[1] for r in results)
+        out = np.zeros((r1 - r0, c1 - c0), np.float32)
+        for rr, cc, cov in results:
+            sub = out[rr - r0:rr - r0 + cov.shape[0], cc - c0:cc - c0 + cov.shape[1]]
+            np.maximum(sub, cov, out=sub)
+        return r0, c0, out
 
 
 def _comp(img: np.ndarray, alpha: np.ndarray, colour: np.ndarray | tuple, r0: int = 0, c0: int = 0) -> None:
@@ -230,32 +334,42 @@ def render_window(geom: SceneGeometry, transform: Affine, width: int, height: in
         lay = L(name)
         return lay.query(b) if lay is not None else np.zeros(0, int)
 
-    def field_rgb(rgb, spec, tint=True):
-        t = _tex(fields, spec)
+    def field_rgb(rgb, spec, tint=True, win=None):
+        if win is None:
+            t = _tex(fields, spec)
+        else:
+            r0, c0, h, w = win
+            t = _tex({k: v[r0:r0 + h, c0:c0 + w] for k, v in fields.items() if k in dict(spec)}, spec)
         base = np.asarray(rgb, np.float32)
         if tint:
             base = base * np.asarray(pal["tint"], np.float32)
         return base.reshape(1, 1, 3) * (1.0 + t[..., None])
 
     img = field_rgb(pal["ground"], [("coarse", 0.10), ("mid", 0.08), ("fine", 0.05), ("grain", 0.04)])
+    mix = np.clip((0.7 * fields["blotch"] + 0.3 * fields["mid"] + 0.1) * 2.5, 0, 1)[..., None]
+    img = img * (1 - mix) + field_rgb(pal["grass"], [("mid", 0.15), ("fine", 0.12), ("grain_s", 0.06)]) * mix
     masks: dict = {}
 
     def paint_union(name, rgb, spec, ss=2):
         idx = q(name)
         if len(idx) == 0:
             return None
-        cov = cv.union(L(name), idx, ss)
-        _comp(img, cov, field_rgb(rgb, spec))
-        return cov
+        res = cv.union_sub(L(name), idx, ss)
+        if res is None:
+            return None
+        r0, c0, cov = res
+        _comp(img, cov, field_rgb(rgb, spec, win=(r0, c0, cov.shape[0], cov.shape[1])), r0, c0)
+        return res
 
     paint_union("grass", pal["grass"], [("coarse", 0.12), ("mid", 0.15), ("fine", 0.12), ("grain_s", 0.06)])
     paint_union("path", pal["path"], [("coarse", 0.06), ("fine", 0.04), ("grain", 0.04)])
     paint_union("pavement", pal["pavement"], [("coarse", 0.07), ("mid", 0.05), ("fine", 0.04), ("grain", 0.05)])
     paint_union("kerb", pal["kerb"], [("fine", 0.04), ("grain", 0.04)])
-    asphalt_spec = [("coarse", 0.07), ("blotch", 0.05), ("mid", 0.04), ("fine", 0.05), ("grain_s", 0.05),
-                    ("grain", 0.05)]
+    asphalt_spec = [("coarse", 0.07), ("blotch", 0.05), ("mid", 0.04), ("fine", 0.05), ("grain_s", 0.07),
+                    ("grain", 0.09)]
     asph = paint_union("asphalt", pal["asphalt"], asphalt_spec)
     paint_union("parking", pal["parking"], asphalt_spec)
+    patch_all = np.zeros((H, W), np.float32) if want_masks else None
     for name in ("patch_under", "cracks"):
         lay = L(name)
         for i in q(name):
@@ -263,6 +377,9 @@ def render_window(geom: SceneGeometry, transform: Affine, width: int, height: in
             if res is None:
                 continue
             r0, c0, cov = res
+            if patch_all is not None:
+                sub = patch_all[r0:r0 + cov.shape[0], c0:c0 + cov.shape[1]]
+                np.maximum(sub, cov, out=sub)
             f = np.float32(lay.attrs[i]["factor"])
             sub = img[r0:r0 + cov.shape[0], c0:c0 + cov.shape[1]]
             sub *= (1.0 + (f - 1.0) * cov)[..., None]
@@ -325,7 +442,7 @@ def render_window(geom: SceneGeometry, transform: Affine, width: int, height: in
             r0, c0, cov = res
             f = np.float32(lay.attrs[i]["factor"])
             h, w = cov.shape
-            col = field_rgb(pal["asphalt"], asphalt_spec)[r0:r0 + h, c0:c0 + w] * f
+            col = field_rgb(pal["asphalt"], asphalt_spec, win=(r0, c0, h, w)) * f
             _comp(img, cov, col, r0, c0)
             if patch_cov is not None:
                 sub = patch_cov[r0:r0 + h, c0:c0 + w]
@@ -363,14 +480,28 @@ def render_window(geom: SceneGeometry, transform: Affine, width: int, height: in
             continue
         if name == "shadow_vehicle" and not geom.options.shadows:
             continue
-        c = cv.union(L(name), idx, 1 if name == "shadow_building" else 2)
+        c = cv.union(L(name), idx, 1 if name == "shadow_building" else 2, exact=False)
         if name == "shadow_tree":
             c = c * np.clip(0.78 + 0.35 * fields["mid"], 0.4, 1.0)  # dappled crown shadow
         sh_parts[name] = c
         np.maximum(sh, c, out=sh)
+    lay = L("shadow_branches")
+    if geom.options.shadows and geom.options.trees and lay is not None:
+        for i in q("shadow_branches"):
+            res = cv.coverage(lay.items[i], 2, exact=False)
+            if res is None:
+                continue
+            r0, c0, cov = res
+            cov = cov * np.float32(lay.attrs[i]["alpha"])
+            sub = sh[r0:r0 + cov.shape[0], c0:c0 + cov.shape[1]]
+            np.maximum(sub, cov, out=sub)
+            sbt = sh_parts.setdefault("shadow_tree", np.zeros((H, W), np.float32))
+            sub = sbt[r0:r0 + cov.shape[0], c0:c0 + cov.shape[1]]
+            np.maximum(sub, cov, out=sub)
+    k = np.asarray(geom.options.extra.get("shadow_rgb", (0.42, 0.44, 0.50)), np.float32)
     if sh.any():
         sh = cv2.GaussianBlur(sh, (0, 0), max(0.5, 0.06 / gsd))
-        k = np.asarray(geom.options.extra.get("shadow_rgb", (0.40, 0.44, 0.56)), np.float32)
+        k = np.asarray(geom.options.extra.get("shadow_rgb", (0.42, 0.44, 0.50)), np.float32)
         img *= 1.0 - sh[..., None] * (1.0 - k.reshape(1, 1, 3))
 
     # ------------------------------------------------------------- buildings
@@ -382,9 +513,17 @@ def render_window(geom: SceneGeometry, transform: Affine, width: int, height: in
         r0, c0, cov = res
         a = lay.attrs[i]
         h, w = cov.shape
-        spec = [("mid", 0.05), ("fine", 0.06), ("grain", 0.05)]
-        col = np.asarray(a["rgb"], np.float32).reshape(1, 1, 3) * (
-            1.0 + _tex({k: v[r0:r0 + h, c0:c0 + w] for k, v in fields.items()}, spec)[..., None])
+        spec = [("blotch", 0.07), ("mid", 0.05), ("fine", 0.025), ("grain", 0.04)]
+        tex = _tex({k: v[r0:r0 + h, c0:c0 + w] for k, v in fields.items()}, spec)
+        if a["kind"] == "gable" and "u" in a:  # rows of tiles / seams parallel to the ridge
+            rr, cc = np.mgrid[r0:r0 + h, c0:c0 + w].astype(np.float32) + 0.5
+            T = transform
+            wx = T.a * cc + T.b * rr + T.c
+            wy = T.d * cc + T.e * rr + T.f
+            nn = (-a["u"][1], a["u"][0])
+            ph = (wx * nn[0] + wy * nn[1]) / a["row_m"]
+            tex = tex + np.float32(a["row_amp"]) * (np.abs((ph % 1.0) - 0.5) * 4 - 1)
+        col = np.asarray(a["rgb"], np.float32).reshape(1, 1, 3) * (1.0 + tex[..., None])
         _comp(img, cov, col, r0, c0)
     for name in ("roof_shade", "roof_lines"):
         lay = L(name)
@@ -396,6 +535,12 @@ def render_window(geom: SceneGeometry, transform: Affine, width: int, height: in
             f = np.float32(lay.attrs[i]["factor"])
             sub = img[r0:r0 + cov.shape[0], c0:c0 + cov.shape[1]]
             sub *= (1.0 + (f - 1.0) * cov)[..., None]
+    idx = q("shadow_roof")
+    if len(idx) and geom.options.shadows:
+        srf = cv.union(L("shadow_roof"), idx, 2, exact=False)
+        srf = cv2.GaussianBlur(srf, (0, 0), max(0.5, 0.06 / gsd))
+        img *= 1.0 - srf[..., None] * (1.0 - k.reshape(1, 1, 3))
+        np.maximum(sh, srf, out=sh)
     lay = L("roof_details")
     for i in q("roof_details"):
         res = cv.coverage(lay.items[i], 2)
@@ -435,9 +580,24 @@ def render_window(geom: SceneGeometry, transform: Affine, width: int, height: in
             sub = can[r0:r0 + h, c0:c0 + w]
             np.maximum(sub, edge, out=sub)
 
+    lay = L("branches")
+    if geom.options.trees and lay is not None:
+        for i in q("branches"):
+            res = cv.coverage(lay.items[i], 2, exact=False)
+            if res is None:
+                continue
+            r0, c0, cov = res
+            a = cov * np.float32(lay.attrs[i]["alpha"])
+            _comp(img, a, lay.attrs[i]["rgb"], r0, c0)
+            sub = can[r0:r0 + cov.shape[0], c0:c0 + cov.shape[1]]
+            np.maximum(sub, a, out=sub)
+    sat = np.float32(pal.get("saturation", 1.0))
+    if sat != 1.0:  # aerial imagery is far less saturated than object colours
+        lum = img @ np.array([0.299, 0.587, 0.114], np.float32)
+        img = lum[..., None] + sat * (img - lum[..., None])
     np.clip(img, 0, 255, out=img)
     if cmasks:
-        for cid, m in cmasks.items():
+        for m in cmasks.values():
             r0, c0 = m["r0"], m["c0"]
             h, w = m["stripes"].shape
             m["shadow"] = sh[r0:r0 + h, c0:c0 + w].copy()
@@ -446,8 +606,12 @@ def render_window(geom: SceneGeometry, transform: Affine, width: int, height: in
                 occ = np.maximum(occ, patch_cov[r0:r0 + h, c0:c0 + w])
             m["occlusion"] = occ
     if want_masks:
+        asph_full = np.zeros((H, W), np.float32)
+        if asph is not None:
+            asph_full[asph[0]:asph[0] + asph[2].shape[0], asph[1]:asph[1] + asph[2].shape[1]] = asph[2]
         masks.update(shadow=sh, canopy=can, vehicle=veh_cov, patch=patch_cov, markings=mk_cov,
-                     asphalt=asph, **{f"{k}": v for k, v in sh_parts.items()})
+                     patch_all=np.maximum(patch_all, patch_cov),
+                     asphalt=asph_full, **{f"{k}": v for k, v in sh_parts.items()})
     return WindowRender(image=img, masks=masks, crossing_masks=cmasks)
 
 

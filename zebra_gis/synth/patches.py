@@ -121,7 +121,7 @@ def render_patch(geom: SceneGeometry, center: tuple[float, float], rotation_deg:
     cam = draw_camera(g, geom.options if camera else geom.options.without("color_cast", "blur", "noise", "jpeg"),
                       gsd=gsd)
     img = apply_camera(r.image, cam, g, crop=(pad, pad, size, size))
-    Tp = T * Affine.translation(pad, pad)
+    Tp = T @ Affine.translation(pad, pad)
     frame = box(0, 0, size, size)
     labels: list[tuple[int, np.ndarray]] = []
     crossings = []
@@ -186,7 +186,7 @@ def _to_px(T: Affine, ring: np.ndarray) -> np.ndarray:
 
 
 def _world_box(T: Affine, size: int) -> Polygon:
-    return Polygon([T * (0, 0), T * (size, 0), T * (size, size), T * (0, size)])
+    return Polygon([T @ (0, 0), T @ (size, 0), T @ (size, size), T @ (0, size)])
 
 
 def _largest(g) -> Polygon | None:

@@ -235,8 +235,8 @@ def _grid_bearing(v) -> float:
 # ------------------------------------------------------------------ palette
 
 _ROOF_COLOURS = [  # (rgb, weight)
-    ((150, 78, 60), 3.0),   # terracotta
-    ((168, 96, 72), 1.5),   # light tiles
+    ((146, 84, 68), 2.0),   # terracotta
+    ((160, 104, 84), 1.5),  # light tiles
     ((112, 112, 118), 3.0),  # dark grey
     ((140, 146, 152), 2.5),  # zinc blue-grey (Paris)
     ((175, 172, 165), 2.0),  # light flat roof
@@ -294,21 +294,23 @@ class _Builder:
         self.opts = opts
         g = rng_for(seed, "scene")
         self.sun_az = float(opts.sun_azimuth_deg if opts.sun_azimuth_deg is not None else g.uniform(110, 250))
-        self.sun_el = float(opts.sun_elevation_deg if opts.sun_elevation_deg is not None else g.uniform(25, 60))
+        self.sun_el = float(opts.sun_elevation_deg if opts.sun_elevation_deg is not None else g.uniform(35, 62))
         az = math.radians(self.sun_az)
         self.shadow_dir = -np.array([math.sin(az), math.cos(az)])  # shadows fall away from the sun
         self.shadow_per_m = 1.0 / math.tan(math.radians(self.sun_el))
         gp = rng_for(seed, "palette")
         self.palette = {
-            "asphalt": _jitter((104, 106, 110), gp, 6),
-            "pavement": _jitter((158, 154, 146), gp, 8),
-            "kerb": _jitter((182, 180, 174), gp, 5),
-            "ground": _jitter((120, 116, 102), gp, 8),
-            "grass": _jitter((92, 112, 62), gp, 8),
-            "path": _jitter((170, 162, 148), gp, 8),
-            "parking": _jitter((98, 100, 104), gp, 5),
-            "tint": tuple(float(v) for v in gp.normal(1.0, 0.02, 3)),
+            "asphalt": _jitter((124, 125, 124), gp, 9),
+            "pavement": _jitter((140, 138, 133), gp, 9),
+            "kerb": _jitter((178, 177, 172), gp, 6),
+            "ground": _jitter((112, 111, 104), gp, 8),
+            "grass": _jitter((94, 108, 66), gp, 8),
+            "path": _jitter((162, 156, 146), gp, 8),
+            "parking": _jitter((108, 109, 110), gp, 6),
+            "tint": tuple(float(v) for v in gp.normal(1.0, 0.015, 3)),
+            "saturation": float(gp.uniform(0.55, 0.8)),
         }
+        self.bare_share = float(opts.extra.get("bare_tree_share", g.uniform(0.0, 0.5)))
         self.L: dict[str, Layer] = {}
         self.crossings: list[CrossingSpec] = []
         self.negatives: list[dict] = []
@@ -455,9 +457,9 @@ class _Builder:
             cand.append((i, s, None, int(row["osm_id"]), "osm_node", (p.x, p.y)))
         # arm crossings
         g_arm = rng_for(self.seed, "arms")
-        for k, (c, arms) in enumerate(self.arms):
+        for k, (_c, arms) in enumerate(self.arms):
             maxw = max(self.widths[i] for i, _, _ in arms)
-            for j, (i, a, at_start) in enumerate(arms):
+            for j, (i, _a, at_start) in enumerate(arms):
                 g = rng_for(self.seed, "arm", k * 16 + j)
                 take = g.random() < o.arm_crossings
                 line = self.lines[i]
@@ -507,7 +509,7 @@ class _Builder:
             total = nst * sw + (nst - 1) * gap
             offs = [-total / 2 + sw / 2 + k * p for k in range(nst)]
             yellow = g.random() < 0.08
-            base = (232, 226, 185) if yellow else (236, 236, 230)
+            base = (226, 220, 180) if yellow else (226, 226, 221)
             paint = _jitter(base, g, 6)
             t = math.tan(math.radians(skew))
             dvec = _unit(n + t * u)
@@ -518,7 +520,8 @@ class _Builder:
                 gap_m=float(gap), stripe_length_m=float(L), skew_deg=skew, offsets=offs,
                 style="diagonal" if skew != 0 else "zebra", paint_rgb=paint)
             fp = Polygon(spec.footprint())
-            if any(fp.buffer(0.5).intersects(f) for f in fps):
+            if any(abs(f.centroid.x - q.x) < 40 and abs(f.centroid.y - q.y) < 40 and shapely.dwithin(fp, f, 0.5)
+                   for f in fps):
                 continue
             if o.wear:
                 gw = rng_for(self.seed, "wear", ci)
@@ -533,15 +536,20 @@ class _Builder:
             self.crossings.append(spec)
             self.layer("stripes").add(spec.stripe_polygons(), crossing=spec.crossing_id)
         self.crossing_fps = fps
-        self.crossing_union = shapely.union_all([f.buffer(1.5) for f in fps]) if fps else Polygon()
+        self.crossing_union = shapely.union_all([f.buffer(1.5, quad_segs=2) for f in fps]) if fps else Polygon()
+        shapely.prepare(self.crossing_union)
+        self.crossing_tree = shapely.STRtree(fps)
 
     # ---------------------------------------------------------------- markings
     def _paint(self, geom, kind: str, rgb=None, wear: float | None = None, g=None, neg=True,
                yolo_class=None) -> None:
         g = g or rng_for(self.seed, "paint", len(self.layer("markings")))
         rgb = rgb or _jitter((228, 228, 222), g, 6)
+        w_draw = float(g.uniform(0.0, 0.5))  # drawn whether or not wear is on: keeps g's stream stable
         if wear is None:
-            wear = float(g.uniform(0.0, 0.5)) if self.opts.wear else 0.0
+            wear = w_draw if self.opts.wear else 0.0
+        elif not self.opts.wear:
+            wear = 0.0
         idx = self.layer("markings").add(geom, kind=kind, rgb=rgb, wear=wear, key=int(g.integers(1 << 30)))
         if idx >= 0 and neg:
             self.neg(kind, geom if isinstance(geom, BaseGeometry) else shapely.union_all(
@@ -564,6 +572,7 @@ class _Builder:
             maxw = max(self.widths[i] for i, _, _ in arms)
             excl.append(Point(c).buffer(maxw * 0.7 + 4.0))
         self.excl = shapely.union_all(excl)
+        shapely.prepare(self.excl)
         for i, line in enumerate(self.lines):
             if not line.intersects(self.ext_big):
                 continue
@@ -608,7 +617,7 @@ class _Builder:
     def _negatives(self) -> None:
         o = self.opts
         # stop lines + arrows at intersection arms
-        for k, i, s, at_start, r, L, maxw in getattr(self, "_arm_info", []):
+        for k, i, s, at_start, _r, L, _maxw in getattr(self, "_arm_info", []):
             g = rng_for(self.seed, "stop", k * 64 + i % 64)
             line = self.lines[i]
             w = self.widths[i]
@@ -619,7 +628,6 @@ class _Builder:
                 continue
             q = np.array(line.interpolate(s_stop).coords[0])
             u = _tangent(line, s_stop)
-            n = np.array([-u[1], u[0]])
             heading = -u if at_start else u  # vehicles drive towards the intersection
             right = np.array([heading[1], -heading[0]])
             width = g.uniform(0.3, 0.5)
@@ -754,8 +762,7 @@ class _Builder:
                 u = _tangent(part, s)
                 n = np.array([-u[1], u[0]]) * (1 if side > 0 else -1)
                 geoms.append(Polygon(_rect(q + n * depth / 2, n, depth / 2, 0.06)))
-            poly = shapely.union_all(geoms)
-            self._paint(poly, "parking_bay", g=g, neg=False)
+            self._paint(geoms, "parking_bay", g=g, neg=False)
             self.neg("parking_bay", part.buffer(depth, single_sided=True) if side > 0 else
                      part.buffer(-depth, single_sided=True))
             self._bay_lines = getattr(self, "_bay_lines", [])
@@ -813,7 +820,7 @@ class _Builder:
             h = _num_tag(row.get("height"), None)
             if h is None:
                 lv = _num_tag(row.get("building:levels"), None)
-                h = lv * 3.1 + 1.5 if lv else g.uniform(8, 22)
+                h = lv * 3.1 + 1.5 if lv else g.uniform(6, 18)
             for p in shapely.get_parts(geom):
                 if p.area > 4:
                     self._roof(p, h, g, k)
@@ -851,6 +858,14 @@ class _Builder:
                 self.layer("parking").add(avail.buffer(-0.5))
                 self._parking_lot(avail.buffer(-0.5), g)
                 continue
+            if g.random() < 0.5:  # front gardens / set-back buildings
+                setback = g.uniform(1.5, 7.0)
+                front = avail.difference(avail.buffer(-setback))
+                if not front.is_empty and g.random() < 0.6:
+                    self.layer("grass").add(front.buffer(-0.3))
+                avail = avail.buffer(-setback)
+                if avail.is_empty or avail.area < 60:
+                    continue
             self._perimeter(avail, g, k)
 
     def _perimeter(self, avail, g, k: int, level: int = 0, emit: bool = True) -> list:
@@ -863,7 +878,8 @@ class _Builder:
             c = np.asarray(ring.coords)
             inner = poly.buffer(-depth)
             court = poly.difference(inner.buffer(0.01)) if not inner.is_empty else poly
-            occupied = Polygon()
+            occupied: list = []
+            occ_bb: list = []
             for j in range(len(c) - 1):
                 p0, p1 = c[j], c[j + 1]
                 el = float(np.hypot(*(p1 - p0)))
@@ -883,7 +899,12 @@ class _Builder:
                     if not poly.contains(Point(mid + n1 * 1.0)):
                         n1 = -n1
                     rect = Polygon([a - n1 * 0.5, bpt - n1 * 0.5, bpt + n1 * depth * 1.6, a + n1 * depth * 1.6])
-                    parcel = rect.intersection(court).difference(occupied)
+                    rb = rect.bounds
+                    near = [o for o, ob in zip(occupied, occ_bb, strict=True) if ob[0] <= rb[2] and ob[2] >= rb[0]
+                            and ob[1] <= rb[3] and ob[3] >= rb[1]]
+                    parcel = rect.intersection(court)
+                    if near:
+                        parcel = parcel.difference(shapely.union_all(near))
                     t += wdt
                     if parcel.is_empty or parcel.area < 25:
                         continue
@@ -891,9 +912,10 @@ class _Builder:
                         if parcel.geom_type != "Polygon" else parcel
                     if parcel.area < 25:
                         continue
-                    occupied = occupied.union(parcel)
+                    occupied.append(parcel)
+                    occ_bb.append(parcel.bounds)
                     built.append(parcel)
-            yard = poly.difference(occupied.buffer(0.05))
+            yard = poly.difference(shapely.union_all(occupied).buffer(0.05, quad_segs=1)) if occupied else poly
             if level < 2 and not yard.is_empty and yard.area > 1500:
                 inner_area = yard.buffer(-g.uniform(6, 12))
                 if not inner_area.is_empty and inner_area.area > 300:
@@ -907,7 +929,7 @@ class _Builder:
             return built
         for j, parcel in enumerate(built):
             gh = rng_for(self.seed, "parcel", k * 4096 + j)
-            self._roof(parcel, gh.uniform(9, 24), gh, k * 4096 + j)
+            self._roof(parcel, gh.uniform(5, 17), gh, k * 4096 + j)
         return built
 
     def _roof(self, poly: Polygon, h: float, g, k: int) -> None:
@@ -918,15 +940,17 @@ class _Builder:
         r = g.random()
         striped = self.opts.negatives and r < 0.07
         kind = "striped" if striped else ("gable" if r < 0.5 else "flat")
-        idx = self.layer("buildings").add(poly, rgb=rgb, height=float(h), kind=kind, key=int(g.integers(1 << 30)))
-        if idx < 0:
-            return
-        self._casters = getattr(self, "_casters", [])
-        self._casters.append((poly, float(h)))
         mrr = poly.minimum_rotated_rectangle
         cc = np.asarray(mrr.exterior.coords)[:4]
         e1, e2 = cc[1] - cc[0], cc[2] - cc[1]
         long_u = _unit(e1 if np.hypot(*e1) >= np.hypot(*e2) else e2)
+        idx = self.layer("buildings").add(poly, rgb=rgb, height=float(h), kind=kind, key=int(g.integers(1 << 30)),
+                                          u=(float(long_u[0]), float(long_u[1])), row_m=float(g.uniform(0.3, 0.6)),
+                                          row_amp=float(g.uniform(0.02, 0.07)))
+        if idx < 0:
+            return
+        self._casters = getattr(self, "_casters", [])
+        self._casters.append((poly, float(h)))
         if kind == "gable":
             ctr = np.array(mrr.centroid.coords[0])
             n = np.array([-long_u[1], long_u[0]])
@@ -939,6 +963,13 @@ class _Builder:
             for part, sgn in ((pa, 1), (pb, -1)):
                 f = 1.0 + 0.16 * sgn * np.sign(lit) * min(1, abs(lit) + 0.3)
                 self.layer("roof_shade").add(part, factor=float(f))
+            for _ in range(int(g.integers(0, 4))):
+                q = ctr + long_u * g.uniform(-1, 1) * math.sqrt(poly.area) * 0.4 + n * g.uniform(-2.5, 2.5)
+                if poly.buffer(-1.0).contains(Point(q)):
+                    ch = Polygon(_rect(q, long_u, g.uniform(0.3, 0.7), g.uniform(0.3, 0.6)))
+                    self.layer("roof_details").add(ch, rgb=_jitter((120, 95, 85), g, 15))
+                    self._detail_casters = getattr(self, "_detail_casters", [])
+                    self._detail_casters.append((ch, g.uniform(0.8, 1.5)))
             ridge = LineString([ctr - long_u * big, ctr + long_u * big]).intersection(poly)
             if not ridge.is_empty:
                 self.layer("roof_lines").add(ridge.buffer(0.12, cap_style="flat"), factor=1.18)
@@ -953,7 +984,12 @@ class _Builder:
             self.layer("roof_lines").add(st, factor=1.35)
             self.neg("striped_roof", poly)
         else:
-            self.layer("roof_lines").add(poly.exterior.buffer(0.35).intersection(poly), factor=1.12)
+            inner_p = poly.buffer(-0.35, join_style="mitre")
+            if inner_p.geom_type == "Polygon" and not inner_p.is_empty and poly.geom_type == "Polygon":
+                parapet = Polygon(poly.exterior.coords, [inner_p.exterior.coords])
+            else:
+                parapet = poly.difference(inner_p)
+            self.layer("roof_lines").add(parapet, factor=1.12)
             inner = poly.buffer(-1.5)
             ndet = int(min(8, inner.area / 60)) if not inner.is_empty else 0
             for _ in range(ndet):
@@ -961,37 +997,42 @@ class _Builder:
                 q = np.array([g.uniform(minx, maxx), g.uniform(miny, maxy)])
                 if not inner.contains(Point(q)):
                     continue
-                box_ = Polygon(_rect(q, long_u, g.uniform(0.4, 1.6), g.uniform(0.4, 1.2)))
-                self.layer("roof_details").add(box_, rgb=_jitter((175, 175, 172), g, 15))
-                self._casters.append((box_, h + g.uniform(0.5, 1.5)))
+                box_ = Polygon(_rect(q, long_u, g.uniform(0.3, 1.2), g.uniform(0.3, 0.9)))
+                self.layer("roof_details").add(box_, rgb=_jitter(rgb, g, 25))
+                self._detail_casters = getattr(self, "_detail_casters", [])
+                self._detail_casters.append((box_, g.uniform(0.4, 1.2)))
 
     def _parking_lot(self, poly, g) -> None:
         if poly.is_empty:
             return
         mrr = poly.minimum_rotated_rectangle
         cc = np.asarray(mrr.exterior.coords)[:4]
-        e1 = cc[1] - cc[0]
+        e1, e2 = cc[1] - cc[0], cc[2] - cc[1]
         u = _unit(e1)
         n = np.array([-u[1], u[0]])
         ctr = np.array(mrr.centroid.coords[0])
-        diag = math.sqrt(mrr.area) + 20
+        hu, hn = np.hypot(*e1) / 2, np.hypot(*e2) / 2
+        inner = poly.buffer(-0.8)
+        shapely.prepare(inner)
         lines = []
-        for row in np.arange(-diag, diag, 16.0):
-            for t in np.arange(-diag, diag, 2.5):
-                p = ctr + n * row + u * t
-                lines.append(Polygon(_rect(p + n * 2.5, n, 2.5, 0.06)))
-                lines.append(Polygon(_rect(p - n * 2.5 + n * 16 - n * 11, n, 2.5, 0.06)))
-        geom = shapely.union_all(lines).intersection(poly.buffer(-0.5))
-        if not geom.is_empty:
-            self._paint(geom, "parking_bay", g=g, neg=False)
+        for row in np.arange(-hn + 1, hn - 4, 16.0):
+            for t in np.arange(-hu + 1, hu - 1, 2.5):
+                for side in (0.0, 11.0):
+                    p = ctr + n * (row + side + 2.5) + u * t
+                    if inner.contains(Point(p)):
+                        lines.append(_rect(p, n, 2.5, 0.06))
+        if lines:
+            self._paint(lines, "parking_bay", g=g, neg=False)
             self.neg("parking_bay", poly)
         self._lots = getattr(self, "_lots", [])
-        self._lots.append((poly, u, n, ctr))
+        self._lots.append((poly, u, n, ctr, hu, hn))
 
     # ---------------------------------------------------------------- vegetation
     def _trees_in(self, area, g, density: float) -> None:
         if not self.opts.trees or area is None or area.is_empty:
             return
+        c = area.centroid
+        g = rng_for(self.seed, "trees_in", (int(c.x * 10) * 7919) ^ int(c.y * 10))  # own stream
         n = int(g.poisson(area.area * density))
         minx, miny, maxx, maxy = area.bounds
         for _ in range(min(n, 400)):
@@ -1003,6 +1044,14 @@ class _Builder:
         poly = _blob(np.asarray(c, float), r, g)
         h = r * g.uniform(1.4, 2.4) + 2
         rgb = _jitter((62, 82, 44), g, 8)
+        if g.random() < self.bare_share:  # leafless (early spring): branches only
+            quads = _branches(np.asarray(c, float), r, g)
+            idx = self.layer("branches").add(quads, rgb=_jitter((74, 68, 60), g, 6), height=float(h),
+                                             alpha=float(g.uniform(0.55, 0.85)), tag=tag)
+            if idx >= 0:
+                off = self.shadow_dir * h * 0.75 * self.shadow_per_m
+                self.layer("shadow_branches").add([q + off for q in quads], alpha=float(g.uniform(0.45, 0.7)))
+            return Polygon(poly)
         idx = self.layer("trees").add(poly, rgb=rgb, height=float(h), r=float(r), key=int(g.integers(1 << 30)),
                                       tag=tag)
         if idx >= 0:
@@ -1093,9 +1142,13 @@ class _Builder:
         self._veh_casters.append((poly, h))
         return poly
 
+    def _near_crossing(self, pt: Point, dist: float) -> bool:
+        if not self.crossing_fps:
+            return False
+        return len(self.crossing_tree.query(pt, predicate="dwithin", distance=dist)) > 0
+
     def _vehicles(self) -> None:
         placed: list[Polygon] = []
-        avoid = self.crossing_union
         for i, line in enumerate(self.lines):
             if not line.intersects(self.ext_big):
                 continue
@@ -1120,8 +1173,8 @@ class _Builder:
                         if g.random() < 0.25:
                             s += g.uniform(3, 15)
                             continue
-                        probe = Point(c).buffer(2.6)
-                        if probe.intersects(avoid) or self.excl.contains(Point(c)):
+                        pc = Point(c)
+                        if self._near_crossing(pc, 4.0) or self.excl.contains(pc):
                             continue
                         placed.append(self._vehicle(c, u, kind, g))
             # moving traffic
@@ -1135,19 +1188,23 @@ class _Builder:
                 kind = g.choice(["car", "car", "car", "car", "van", "bus"]) if hw in ("primary", "secondary") \
                     else ("car" if g.random() < 0.9 else "van")
                 c = q + n * lane_off
-                probe = Point(c).buffer(3.0 if kind != "bus" else 8.0)
-                if probe.intersects(avoid) or any(probe.intersects(p) for p in placed[-40:]):
+                pc = Point(c)
+                rad = 3.0 if kind != "bus" else 8.0
+                if self._near_crossing(pc, rad + 1.5) or any(
+                        abs(p.centroid.x - c[0]) < 12 and abs(p.centroid.y - c[1]) < 12 and shapely.dwithin(p, pc, rad)
+                        for p in placed[-40:]):
                     continue
                 placed.append(self._vehicle(c, u, str(kind), g))
         for lot in getattr(self, "_lots", []):
-            poly, u, n, ctr = lot
+            poly, u, n, ctr, hu, hn = lot
             g = rng_for(self.seed, "lotcars", int(ctr[0]) ^ int(ctr[1]))
-            diag = math.sqrt(poly.minimum_rotated_rectangle.area) + 20
-            for row in np.arange(-diag, diag, 16.0):
-                for off in (2.5, -2.5 + 5):
-                    for t in np.arange(-diag, diag, 2.5):
-                        c = ctr + n * (row + off) + u * (t + 1.25)
-                        if g.random() < 0.35 or not poly.buffer(-1.5).contains(Point(c)):
+            inner = poly.buffer(-1.5)
+            shapely.prepare(inner)
+            for row in np.arange(-hn + 1, hn - 4, 16.0):
+                for side in (0.0, 11.0):
+                    for t in np.arange(-hu + 1, hu - 1, 2.5):
+                        c = ctr + n * (row + side + 2.5) + u * (t + 1.25)
+                        if g.random() < 0.35 or not inner.contains(Point(c)):
                             continue
                         self._vehicle(c, n, "car", g)
         # vehicles on crossings (degradation)
@@ -1155,8 +1212,8 @@ class _Builder:
             g = rng_for(self.seed, "veh_on_crossing", cs.crossing_id)
             if g.random() >= self.opts.vehicle_on_crossing_share:
                 continue
-            a = g.uniform(cs.offsets[0], cs.offsets[-1])
-            b = g.choice([-1, 1]) * g.uniform(0.5, 3.0)
+            a = g.uniform(cs.offsets[0] + 1.0, cs.offsets[-1] - 1.0) if cs.road_width_m > 4 else 0.0
+            b = g.choice([-1, 1]) * g.uniform(0.0, 2.5)
             c = cs._pt(a, b)
             kind = "car" if g.random() < 0.8 else ("van" if g.random() < 0.7 else "bus")
             self._vehicle(c, cs.u, kind, g, tag=f"crossing:{cs.crossing_id}")
@@ -1231,8 +1288,42 @@ class _Builder:
             crown = ctr + off + rel2
             trunk = LineString([ctr, ctr + off]).buffer(0.15)
             self.layer("shadow_tree").add([crown, np.asarray(trunk.exterior.coords)[:-1]])
+        for poly, h in getattr(self, "_detail_casters", []):
+            self.layer("shadow_roof").add(_sweep(poly, sd * h * k))
         for poly, h in getattr(self, "_veh_casters", []):
             self.layer("shadow_vehicle").add(_sweep(poly, sd * h * k * 0.8))
+
+
+def _branches(c: np.ndarray, r: float, g) -> list[np.ndarray]:
+    """Thin quads of a leafless crown: main limbs radiating from the trunk, with twigs."""
+    quads = []
+
+    def seg(a, b, w):
+        d = b - a
+        ln = float(np.hypot(*d))
+        if ln < 1e-6:
+            return
+        n = np.array([-d[1], d[0]]) / ln * (w / 2)
+        quads.append(np.array([a - n, b - n, b + n, a + n]))
+
+    n_main = int(g.integers(6, 11))
+    for k in range(n_main):
+        ang = 2 * math.pi * k / n_main + g.normal(0, 0.25)
+        p = c.copy()
+        length = r * g.uniform(0.75, 1.05)
+        w = g.uniform(0.14, 0.22)
+        steps = 4
+        for st in range(steps):
+            ang += g.normal(0, 0.18)
+            q = p + length / steps * np.array([math.cos(ang), math.sin(ang)])
+            seg(p, q, w * (1 - 0.2 * st))
+            if st >= 1:
+                for _ in range(int(g.integers(1, 3))):
+                    a2 = ang + g.choice([-1, 1]) * g.uniform(0.4, 0.9)
+                    t = q + r * g.uniform(0.2, 0.45) * np.array([math.cos(a2), math.sin(a2)])
+                    seg(q, t, w * 0.45)
+            p = q
+    return quads
 
 
 def _sweep(poly, off) -> list[np.ndarray]:

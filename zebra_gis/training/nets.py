@@ -2,10 +2,10 @@
 
 Only imported by the training code (``torch`` is an optional dependency, extra ``[train]``).
 
-* :class:`CrossingSegNet` — a light U-Net-like fully-convolutional net: stride-2 stem, depthwise-
-  separable residual blocks down to stride 16 (with dilated blocks for context), a decoder back to
-  stride 2 with skip connections, and a 1-channel head giving crossing-mask logits at stride 2.
-  The exported ONNX graph appends a sigmoid and a ×2 bilinear upsampling, so the model outputs a
+* :class:`CrossingSegNet` — a light U-Net-like fully-convolutional net: stride-2 stem, plain 3×3
+  convolutions down to stride 16 (with dilated convolutions for context), a decoder back to
+  stride 4 with skip connections, and a 1-channel head giving crossing-mask logits at stride 4.
+  The exported ONNX graph appends a ×4 bilinear upsampling and a sigmoid, so the model outputs a
   probability map at the input resolution.
 * :class:`CropClassifier` — a small CNN with global average pooling giving one logit.
 """
@@ -37,27 +37,12 @@ class ConvBNAct(nn.Sequential):
         super().__init__(*layers)
 
 
-class DSBlock(nn.Module):
-    """Depthwise-separable residual block: dw3x3 (stride/dilation) → pw1x1 → (+ shortcut)."""
-
-    def __init__(self, cin: int, cout: int, stride: int = 1, dilation: int = 1) -> None:
-        super().__init__()
-        self.dw = ConvBNAct(cin, cin, 3, stride, groups=cin, dilation=dilation)
-        self.pw = ConvBNAct(cin, cout, 1, act=False)
-        self.short = None
-        if stride != 1 or cin != cout:
-            self.short = nn.Sequential(
-                nn.AvgPool2d(stride) if stride > 1 else nn.Identity(), ConvBNAct(cin, cout, 1, act=False)
-            )
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        y = self.pw(self.dw(x))
-        s = x if self.short is None else self.short(x)
-        return F.relu(y + s)
-
-
 class CrossingSegNet(nn.Module):
-    """Light segmentation net; logits at stride 2 of the input.
+    """Light U-Net-like segmentation net; crossing logits at stride 4 of the input.
+
+    Plain 3×3 convolutions (they train several times faster than depthwise-separable ones on CPU),
+    encoder to stride 16 with dilated convolutions for context (receptive field ≈ 40 m at 0.2 m/px),
+    decoder back to stride 4 with skip connections. About 0.2 GMAC per 256×256 input.
 
     Parameters
     ----------
@@ -65,19 +50,20 @@ class CrossingSegNet(nn.Module):
         Channels at strides 2, 4, 8, 16.
     """
 
-    def __init__(self, width: tuple[int, int, int, int] = (16, 32, 64, 96)) -> None:
+    out_stride = 4
+
+    def __init__(self, width: tuple[int, int, int, int] = (16, 32, 48, 64)) -> None:
         super().__init__()
         c1, c2, c3, c4 = width
         self.width = tuple(width)
-        self.stem = nn.Sequential(ConvBNAct(3, c1, 3, 2), DSBlock(c1, c1))                  # /2
-        self.enc2 = nn.Sequential(DSBlock(c1, c2, 2), DSBlock(c2, c2))                      # /4
-        self.enc3 = nn.Sequential(DSBlock(c2, c3, 2), DSBlock(c3, c3), DSBlock(c3, c3, dilation=2))  # /8
-        self.enc4 = nn.Sequential(DSBlock(c3, c4, 2), DSBlock(c4, c4, dilation=2),
-                                  DSBlock(c4, c4, dilation=4), DSBlock(c4, c4, dilation=2))  # /16
-        self.dec3 = nn.Sequential(ConvBNAct(c4 + c3, c3, 1), DSBlock(c3, c3))
-        self.dec2 = nn.Sequential(ConvBNAct(c3 + c2, c2, 1), DSBlock(c2, c2))
-        self.dec1 = nn.Sequential(ConvBNAct(c2 + c1, c1, 1), DSBlock(c1, c1))
-        self.head = nn.Conv2d(c1, 1, 1)
+        self.stem = ConvBNAct(3, c1, 3, 2)                                                      # /2
+        self.enc2 = nn.Sequential(ConvBNAct(c1, c2, 3, 2), ConvBNAct(c2, c2))                   # /4
+        self.enc3 = nn.Sequential(ConvBNAct(c2, c3, 3, 2), ConvBNAct(c3, c3, dilation=2))       # /8
+        self.enc4 = nn.Sequential(ConvBNAct(c3, c4, 3, 2), ConvBNAct(c4, c4, dilation=2),
+                                  ConvBNAct(c4, c4, dilation=4))                                # /16
+        self.dec3 = nn.Sequential(ConvBNAct(c4 + c3, c3, 1), ConvBNAct(c3, c3))
+        self.dec2 = nn.Sequential(ConvBNAct(c3 + c2, c2, 1), ConvBNAct(c2, c2))
+        self.head = nn.Conv2d(c2, 1, 1)
         nn.init.constant_(self.head.bias, -3.0)
 
     @staticmethod
@@ -85,18 +71,17 @@ class CrossingSegNet(nn.Module):
         return F.interpolate(x, size=ref.shape[-2:], mode="bilinear", align_corners=False)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        s1 = self.stem(x)
-        s2 = self.enc2(s1)
+        s2 = self.enc2(self.stem(x))
         s3 = self.enc3(s2)
         s4 = self.enc4(s3)
         d3 = self.dec3(torch.cat([self._up(s4, s3), s3], 1))
         d2 = self.dec2(torch.cat([self._up(d3, s2), s2], 1))
-        d1 = self.dec1(torch.cat([self._up(d2, s1), s1], 1))
-        return self.head(d1)
+        return self.head(d2)
 
 
 class SegExportWrapper(nn.Module):
-    """Normalisation + net + sigmoid + ×2 upsampling: uint8-range float RGB NCHW → probability map."""
+    """Normalisation + net + ×``out_stride`` bilinear upsampling + sigmoid: float RGB NCHW (0–255) →
+    probability map at the input resolution."""
 
     def __init__(self, net: nn.Module, mean: list[float], std: list[float]) -> None:
         super().__init__()
@@ -106,22 +91,22 @@ class SegExportWrapper(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         y = self.net((x - self.mean) / self.std)
-        y = F.interpolate(y, scale_factor=2.0, mode="bilinear", align_corners=False)
+        y = F.interpolate(y, scale_factor=float(self.net.out_stride), mode="bilinear", align_corners=False)
         return torch.sigmoid(y)
 
 
 class CropClassifier(nn.Module):
     """Small CNN → one logit (crossing vs not)."""
 
-    def __init__(self, width: tuple[int, int, int, int] = (16, 32, 64, 96)) -> None:
+    def __init__(self, width: tuple[int, int, int, int] = (16, 32, 48, 64)) -> None:
         super().__init__()
         c1, c2, c3, c4 = width
         self.width = tuple(width)
         self.features = nn.Sequential(
-            ConvBNAct(3, c1, 3, 2), DSBlock(c1, c1),
-            DSBlock(c1, c2, 2), DSBlock(c2, c2),
-            DSBlock(c2, c3, 2), DSBlock(c3, c3),
-            DSBlock(c3, c4, 2), DSBlock(c4, c4, dilation=2),
+            ConvBNAct(3, c1, 3, 2), ConvBNAct(c1, c1),
+            ConvBNAct(c1, c2, 3, 2), ConvBNAct(c2, c2),
+            ConvBNAct(c2, c3, 3, 2), ConvBNAct(c3, c3),
+            ConvBNAct(c3, c4, 3, 2), ConvBNAct(c4, c4, dilation=2),
         )
         self.drop = nn.Dropout(0.2)
         self.fc = nn.Linear(c4, 1)

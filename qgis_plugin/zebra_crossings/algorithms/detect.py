@@ -12,7 +12,13 @@ from qgis.core import (
     QgsProcessingParameterString,
 )
 
-from ..qgis_io import extent_bbox_wgs84, imagery_from_layer, load_on_completion, optional_number
+from ..qgis_io import (
+    extent_bbox_wgs84,
+    imagery_from_layer,
+    imagery_source,
+    load_on_completion,
+    optional_number,
+)
 from .base import BBOX_HELP, GPKG_FILE_FILTER, ZebraAlgorithm
 
 MODES = ("intersections", "corridors")
@@ -122,15 +128,16 @@ class DetectCrossingsAlgorithm(ZebraAlgorithm):
         bbox = extent_bbox_wgs84(self, parameters, "BBOX", context)
         output = self.parameterAsFileOutput(parameters, "OUTPUT", context)
 
-        result = detect_crossings(
-            osm=osm_path,
-            imagery=imagery,
-            mode=mode,
-            bbox=bbox,
-            score_threshold=score,
-            cls_threshold=cls_threshold,
-            progress=progress,
-        )
+        with imagery_source(imagery) as source:
+            result = detect_crossings(
+                osm=osm_path,
+                imagery=source,
+                mode=mode,
+                bbox=bbox,
+                score_threshold=score,
+                cls_threshold=cls_threshold,
+                progress=progress,
+            )
         self.check_cancelled(feedback)
         feedback.pushInfo(result.summary())
         write_result(result, output, overwrite=True)

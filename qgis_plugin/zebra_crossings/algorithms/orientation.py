@@ -10,6 +10,7 @@ from qgis.core import (
 
 from ..qgis_io import (
     imagery_from_layer,
+    imagery_source,
     layer_uri,
     replace_load_on_completion,
     source_to_gdf,
@@ -99,9 +100,10 @@ class OrientationAlgorithm(ZebraAlgorithm):
         output = self.parameterAsOutputLayer(parameters, "OUTPUT", context)
         path, layer = split_layer_uri(output, "crossings")
 
-        oriented = orient_crossings(
-            crossings, imagery, roads=roads, method=method, progress=progress
-        )
+        with imagery_source(imagery) as source:
+            oriented = orient_crossings(
+                crossings, source, roads=roads, method=method, progress=progress
+            )
         self.check_cancelled(feedback)
         n_ok = int(oriented["crossing_bearing_deg"].notna().sum()) if len(oriented) else 0
         feedback.pushInfo(f"{n_ok} of {len(oriented)} crossings oriented")
@@ -110,5 +112,5 @@ class OrientationAlgorithm(ZebraAlgorithm):
         )
         write_geopackage(path, {layer: oriented}, run_info=run_info, overwrite=True)
         uri = layer_uri(path, layer)
-        replace_load_on_completion(context, output, uri)
+        replace_load_on_completion(context, output, path, layer)
         return {"OUTPUT": uri}

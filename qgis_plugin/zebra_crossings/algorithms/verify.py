@@ -165,7 +165,7 @@ class VerifyCrossingsAlgorithm(ZebraAlgorithm):
         run_info = collect_run_info(tool="qgis:zebra_crossings:verify", road_model=source)
         write_geopackage(path, {layer: verified}, run_info=run_info, overwrite=True)
         uri = layer_uri(path, layer)
-        replace_load_on_completion(context, output, uri)
+        replace_load_on_completion(context, output, path, layer)
         return {"OUTPUT": uri, "N_VALID": n_valid, "N_CROSSINGS": len(verified)}
 
 

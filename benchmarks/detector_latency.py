@@ -1,0 +1,71 @@
+"""Latency of the shipped detector and classifier on CPU (onnxruntime).
+
+Prints per-chip milliseconds for a 512×512 chip at 0.10 m/px (resampled to the model GSD inside
+``Detector.detect_chip``), with the requested thread count, plus model sizes. Target: ≤ 150 ms
+per chip at 2 threads, ONNX ≤ 20 MB.
+
+    python benchmarks/detector_latency.py [--threads 2] [--repeat 30] [--image chip.jpg]
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+
+import cv2
+import numpy as np
+
+from zebra_gis.detect import Classifier, Detector
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--repeat", type=int, default=30)
+    ap.add_argument("--image", default=None, help="RGB image to time on (default: a synthetic texture)")
+    ap.add_argument("--gsd", type=float, default=0.10)
+    ap.add_argument("--detector", default=None, help="detector ONNX (default: shipped)")
+    ap.add_argument("--classifier", default=None, help="classifier ONNX (default: shipped)")
+    args = ap.parse_args()
+    if args.image:
+        img = cv2.imread(args.image)[..., ::-1]
+        img = cv2.resize(img, (512, 512)) if img.shape[:2] != (512, 512) else img
+    else:
+        rng = np.random.default_rng(0)
+        img = (rng.normal(110, 30, (512, 512, 3))).clip(0, 255).astype(np.uint8)
+        img[200:260, 100:400] = 200  # a bright bar
+    det = Detector(args.detector, threads=args.threads) if args.detector else Detector.from_package(threads=args.threads)
+    cls = (Classifier(args.classifier, threads=args.threads) if args.classifier
+           else Classifier.from_package(threads=args.threads))
+    for _ in range(3):
+        dets = det.detect_chip(img, gsd=args.gsd)
+    times, times_model, times_cls = [], [], []
+    small = cv2.resize(img, (256, 256), interpolation=cv2.INTER_AREA)
+    x = small.transpose(2, 0, 1)[None].astype(np.float32)
+    centres = np.array([[256.0, 230.0]] * 4)
+    for _ in range(args.repeat):
+        t = time.perf_counter()
+        dets = det.detect_chip(img, gsd=args.gsd)
+        times.append(time.perf_counter() - t)
+        t = time.perf_counter()
+        det.model.run(x)
+        times_model.append(time.perf_counter() - t)
+        t = time.perf_counter()
+        cls.classify(img, centres, gsd=args.gsd)
+        times_cls.append(time.perf_counter() - t)
+
+    def ms(v):
+        return f"median {1000 * statistics.median(v):.1f} ms, p90 {1000 * sorted(v)[int(0.9 * len(v)) - 1]:.1f} ms"
+
+    print(f"detector {det.model.path.name}: {det.model.path.stat().st_size / 1e6:.2f} MB, model GSD {det.gsd} m")
+    print(f"classifier {cls.model.path.name}: {cls.model.path.stat().st_size / 1e6:.2f} MB, "
+          f"{cls.input_size}px crops at {cls.gsd} m")
+    print(f"threads={args.threads}, 512x512 chip at {args.gsd} m/px, {args.repeat} runs")
+    print(f"  detect_chip (resample + ONNX + post-processing): {ms(times)}  ({len(dets)} detections)")
+    print(f"  ONNX forward only (256x256 at model GSD):          {ms(times_model)}")
+    print(f"  classifier, 4 crops:                             {ms(times_cls)}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,543 @@
+"""The zebra_crossings Processing algorithms, run for real through ``processing.run`` in QGIS."""
+
+import json
+import sqlite3
+import sys
+
+import pytest
+
+ALGORITHMS = ("detect", "roads", "orientation", "verify")
+ROAD_LAYERS = ("roads", "intersections", "blocks", "osm_crossings")
+
+
+def gpkg_layers(path):
+    """{layer name: feature count} of the feature/attribute tables of a GeoPackage (sqlite3)."""
+    with sqlite3.connect(path) as con:
+        names = [r[0] for r in con.execute("SELECT table_name FROM gpkg_contents")]
+        return {n: con.execute(f'SELECT COUNT(*) FROM "{n}"').fetchone()[0] for n in names}
+
+
+def run_info(path):
+    with sqlite3.connect(path) as con:
+        return dict(con.execute("SELECT key, value FROM run_info"))
+
+
+def read(path, layer):
+    import geopandas as gpd
+
+    return gpd.read_file(path, layer=layer)
+
+
+# --- provider -----------------------------------------------------------------------------------
+
+
+def test_provider_lists_four_algorithms_with_help(qgis_app):
+    from qgis.core import QgsApplication
+
+    provider = QgsApplication.processingRegistry().providerById("zebra_crossings")
+    assert provider is not None
+    ids = sorted(a.id() for a in provider.algorithms())
+    assert ids == sorted(f"zebra_crossings:{n}" for n in ALGORITHMS)
+    for alg in provider.algorithms():
+        assert len(alg.shortHelpString()) > 150, alg.id()
+        for p in alg.parameterDefinitions():
+            assert len(p.help()) > 20, f"{alg.id()} {p.name()} has no help"
+            assert p.description(), f"{alg.id()} {p.name()} has no description"
+
+
+def test_plugin_metadata_and_lazy_class_factory(qgis_app):
+    import configparser
+
+    import zebra_crossings
+    from conftest import PLUGIN_DIR
+
+    meta = configparser.ConfigParser()
+    meta.read(PLUGIN_DIR / "zebra_crossings" / "metadata.txt")
+    general = meta["general"]
+    assert general["hasProcessingProvider"] == "yes"
+    assert general["qgisMinimumVersion"] == "3.22"
+    for key in (
+        "name",
+        "description",
+        "about",
+        "version",
+        "author",
+        "email",
+        "repository",
+        "tags",
+        "experimental",
+    ):
+        assert general.get(key), key
+    assert (PLUGIN_DIR / "zebra_crossings" / general["icon"]).exists()
+    plugin = zebra_crossings.classFactory(None)
+    assert type(plugin).__name__ == "ZebraCrossingsPlugin"
+
+
+# --- roads --------------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def roads_gpkg(qgis_app, sample_osm, tmp_path_factory):
+    import processing
+
+    out = str(tmp_path_factory.mktemp("roads") / "paris_roads.gpkg")
+    res = processing.run("zebra_crossings:roads", {"OSM": sample_osm, "OUTPUT": out})
+    return out, res
+
+
+def test_roads_writes_the_four_layers_matching_the_library(roads_gpkg, sample_osm):
+    from zebra_gis.roads import road_model_from_file
+
+    out, res = roads_gpkg
+    assert res["OUTPUT"] == out
+    counts = gpkg_layers(out)
+    model = road_model_from_file(sample_osm)
+    for name in ROAD_LAYERS:
+        assert counts[name] == len(getattr(model, name)) == res[f"N_{name.upper()}"], name
+    # the sample's README: 91 street segments, 40 intersections, 250 crossing nodes
+    assert counts["roads"] == 91
+    assert counts["intersections"] == 40
+    assert counts["osm_crossings"] == 250
+    assert counts["blocks"] >= 10
+    assert res["OUTPUT_LAYERS"] == [f"{out}|layername={n}" for n in ROAD_LAYERS]
+
+
+def test_roads_layers_have_fields_geometry_and_utm_crs(roads_gpkg):
+    out, _ = roads_gpkg
+    roads = read(out, "roads")
+    blocks = read(out, "blocks")
+    inter = read(out, "intersections")
+    assert roads.crs.to_epsg() == 32631  # Paris: UTM 31N
+    assert {"width_m", "bearing_deg"} <= set(roads.columns)
+    assert roads.geom_type.isin(["LineString", "MultiLineString"]).all()
+    assert (roads["width_m"] > 2).all() and (roads["width_m"] < 40).all()
+    assert ((roads["bearing_deg"] >= 0) & (roads["bearing_deg"] < 180)).all()
+    assert "block_id" in blocks.columns and blocks["block_id"].is_unique
+    assert blocks.geom_type.isin(["Polygon", "MultiPolygon"]).all()
+    assert (blocks.area > 20).all()
+    assert (inter.geom_type == "Point").all()
+    info = run_info(out)
+    assert info["tool"] == "qgis:zebra_crossings:roads"
+    assert json.loads(info["tolerance_m"]) == 10.0
+
+
+def test_roads_bbox_in_another_crs_limits_the_area(qgis_app, sample_osm, tmp_path):
+    """An extent in Web Mercator is converted to WGS84 before it reaches the library."""
+    import processing
+    from pyproj import Transformer
+
+    to_3857 = Transformer.from_crs(4326, 3857, always_xy=True)
+    (x0, x1), (y0, y1) = to_3857.transform([2.359, 2.362], [48.861, 48.863])
+    out = str(tmp_path / "bbox.gpkg")
+    res = processing.run(
+        "zebra_crossings:roads",
+        {"OSM": sample_osm, "BBOX": f"{x0},{x1},{y0},{y1} [EPSG:3857]", "OUTPUT": out},
+    )
+    full = 91
+    assert 0 < res["N_ROADS"] < full
+    import geopandas as gpd
+    from shapely.geometry import box
+
+    roads = read(out, "roads")
+    area = gpd.GeoSeries([box(2.359, 48.861, 2.362, 48.863)], crs=4326).to_crs(roads.crs).iloc[0]
+    # ways touching the bbox are kept whole: every road is near the box, none far from it
+    assert roads.distance(area).max() < 250  # metres
+
+
+def test_roads_result_layers_load_with_their_stored_styles(project, sample_osm, tmp_path):
+    import processing
+    from qgis.core import QgsVectorLayer
+
+    from zebra_gis.export.gpkg import default_style
+
+    out = str(tmp_path / "styled.gpkg")
+    processing.runAndLoadResults("zebra_crossings:roads", {"OSM": sample_osm, "OUTPUT": out})
+    layers = {lyr.name(): lyr for lyr in project.mapLayers().values()}
+    assert sorted(layers) == sorted(ROAD_LAYERS)
+    qml_dir = tmp_path / "qml"
+    qml_dir.mkdir()
+    for name in ROAD_LAYERS:
+        lyr = layers[name]
+        assert lyr.isValid() and lyr.featureCount() > 0
+        assert lyr.source().endswith(f"|layername={name}")
+        # reference: the same layer with the packaged QML applied explicitly
+        ref = QgsVectorLayer(f"{out}|layername={name}", "ref", "ogr")
+        qml = qml_dir / f"{name}.qml"
+        qml.write_text(default_style(name), encoding="utf-8")
+        msg, ok = ref.loadNamedStyle(str(qml))
+        assert ok, msg
+        assert lyr.renderer().dump() == ref.renderer().dump(), name
+        # and a layer without the style looks different (QGIS's random default symbol)
+        plain = QgsVectorLayer(
+            f"{out}|layername={name}",
+            "plain",
+            "ogr",
+            QgsVectorLayer.LayerOptions(loadDefaultStyle=False),
+        )
+        assert plain.renderer().dump() != ref.renderer().dump(), name
+        del ref, plain
+
+
+def test_roads_reports_progress_and_messages(qgis_app, sample_osm, tmp_path, feedback_factory):
+    import processing
+
+    fb = feedback_factory()
+    processing.run(
+        "zebra_crossings:roads",
+        {"OSM": sample_osm, "OUTPUT": str(tmp_path / "p.gpkg")},
+        feedback=fb,
+    )
+    assert len(fb.progress) >= 5
+    assert all(0 <= p <= 100 for p in fb.progress)
+    assert max(fb.progress) == 100
+    assert "reading OSM" in fb.infos
+    assert any("91 roads" in i for i in fb.infos)
+
+
+def test_cancelled_run_stops_and_writes_nothing(qgis_app, sample_osm, tmp_path, feedback_factory):
+    import processing
+    from qgis.core import QgsProcessingException
+
+    fb = feedback_factory(cancel_after_first_progress=True)
+    out = tmp_path / "cancelled.gpkg"
+    with pytest.raises(QgsProcessingException, match="^Cancelled: cancelled during: reading OSM"):
+        processing.run(
+            "zebra_crossings:roads", {"OSM": sample_osm, "OUTPUT": str(out)}, feedback=fb
+        )
+    assert fb.isCanceled()
+    assert len(fb.progress) == 1  # stopped at the first report
+    assert not out.exists()
+    assert list(tmp_path.iterdir()) == []  # no temporary files left either
+
+
+def test_library_error_is_one_clear_processing_error(qgis_app, tmp_path, feedback_factory):
+    import processing
+    from qgis.core import QgsProcessingException
+
+    bad = tmp_path / "broken.osm"
+    bad.write_text("<osm><node id='1' lat='x'", encoding="utf-8")
+    fb = feedback_factory()
+    with pytest.raises(QgsProcessingException) as excinfo:
+        processing.run(
+            "zebra_crossings:roads",
+            {"OSM": str(bad), "OUTPUT": str(tmp_path / "o.gpkg")},
+            feedback=fb,
+        )
+    message = str(excinfo.value)
+    assert "\n" not in message  # the library's one-line message, as it is
+    assert "broken.osm" in message
+    assert "Traceback" not in message
+    assert not (tmp_path / "o.gpkg").exists()
+
+
+def test_missing_library_explains_how_to_install(
+    qgis_app, tmp_path, feedback_factory, monkeypatch, sample_osm
+):
+    import processing
+    from qgis.core import QgsProcessingException
+    from zebra_crossings.deps import zebra_gis_error
+
+    assert zebra_gis_error() is None
+    # sys.modules[name] = None makes "import name" raise ImportError (documented Python behaviour)
+    for mod in [m for m in sys.modules if m == "zebra_gis" or m.startswith("zebra_gis.")]:
+        monkeypatch.delitem(sys.modules, mod)
+    monkeypatch.setitem(sys.modules, "zebra_gis", None)
+    message = zebra_gis_error()
+    assert "pip install" in message and "zebra_gis" in message
+    assert "/usr/bin/python3" in message  # Linux: QGIS's Python
+    fb = feedback_factory()
+    with pytest.raises(QgsProcessingException, match="pip install"):
+        processing.run(
+            "zebra_crossings:roads",
+            {"OSM": sample_osm, "OUTPUT": str(tmp_path / "x.gpkg")},
+            feedback=fb,
+        )
+    assert not (tmp_path / "x.gpkg").exists()
+
+
+# --- verify -------------------------------------------------------------------------------------
+
+
+def test_verify_with_osm_and_with_block_layers_agree(roads_gpkg, sample_osm, tmp_path):
+    import processing
+
+    from zebra_gis.verify import verify_location
+
+    out, _ = roads_gpkg
+    crossings_uri = f"{out}|layername=osm_crossings"
+    via_osm = processing.run(
+        "zebra_crossings:verify",
+        {"INPUT": crossings_uri, "OSM": sample_osm, "OUTPUT": str(tmp_path / "v1.gpkg")},
+    )
+    via_layers = processing.run(
+        "zebra_crossings:verify",
+        {
+            "INPUT": crossings_uri,
+            "BLOCKS": f"{out}|layername=blocks",
+            "ROADS": f"{out}|layername=roads",
+            "OUTPUT": str(tmp_path / "v2.gpkg"),
+        },
+    )
+    a = read(str(tmp_path / "v1.gpkg"), "crossings")
+    b = read(str(tmp_path / "v2.gpkg"), "crossings")
+    assert via_osm["OUTPUT"] == f"{tmp_path / 'v1.gpkg'}|layername=crossings"
+    assert len(a) == len(b) == 250 == via_osm["N_CROSSINGS"]
+    for col in ("loc_valid", "on_street", "block_a", "block_b", "n_blocks_near"):
+        assert col in a.columns and col in b.columns, col
+    assert a["loc_valid"].dtype == bool
+    # same answer as the library on the same inputs
+    lib = verify_location(
+        read(out, "osm_crossings"), blocks=read(out, "blocks"), roads=read(out, "roads")
+    )
+    assert (b["loc_valid"].to_numpy() == lib["loc_valid"].to_numpy()).all()
+    assert (b["n_blocks_near"].to_numpy() == lib["n_blocks_near"].to_numpy()).all()
+    assert int(b["loc_valid"].sum()) == via_layers["N_VALID"]
+    # the road model read from the OSM file around the crossings is (nearly) the same model
+    agree = (a["loc_valid"].to_numpy() == b["loc_valid"].to_numpy()).mean()
+    assert agree > 0.9
+    # mapped crossings are real: most of them lie on a street between two blocks
+    assert 0.3 < via_layers["N_VALID"] / 250 <= 1.0
+    valid = b[b["loc_valid"]]
+    assert valid["on_street"].all()
+
+
+def test_verify_needs_osm_or_both_layers(roads_gpkg, tmp_path, feedback_factory):
+    import processing
+    from qgis.core import QgsProcessingException
+
+    out, _ = roads_gpkg
+    fb = feedback_factory()
+    with pytest.raises(QgsProcessingException, match="OpenStreetMap file, or both"):
+        processing.run(
+            "zebra_crossings:verify",
+            {
+                "INPUT": f"{out}|layername=osm_crossings",
+                "BLOCKS": f"{out}|layername=blocks",
+                "OUTPUT": str(tmp_path / "v.gpkg"),
+            },
+            feedback=fb,
+        )
+
+
+# --- orientation --------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def crossing_tif(tmp_path_factory):
+    """A GeoTIFF (UTM 31N, 10 cm/px) with one synthetic zebra crossing of known stripe angle."""
+    from affine import Affine
+    from conftest import ROOT
+    from pyproj import Transformer
+
+    from zebra_gis.imagery.geotiff import write_geotiff
+
+    sys.path.insert(0, str(ROOT))
+    from benchmarks._crossing_patterns import CrossingSpec, render_crossing
+
+    spec = CrossingSpec(
+        stripe_angle_deg=35.0,
+        gsd=0.1,
+        n_stripes=8,
+        stripe_width_m=0.5,
+        gap_m=0.6,
+        stripe_length_m=4.0,
+        size_m=40.0,
+    )
+    img, info = render_crossing(spec, "clean", seed=5)
+    x0, y0 = Transformer.from_crs(4326, 32631, always_xy=True).transform(2.36, 48.86)
+    t = Affine(0.1, 0, x0, 0, -0.1, y0)
+    path = tmp_path_factory.mktemp("ori") / "crossing.tif"
+    write_geotiff(path, img, t, "EPSG:32631", cog=False, overviews=False)
+    cx, cy = t @ info["center_px"]
+    return str(path), spec, (cx, cy)
+
+
+def _memory_layer(kind, crs, fields, rows):
+    """A QGIS memory layer ``kind`` ('Point', 'LineString') with (attrs, wkt) rows."""
+    from qgis.core import QgsFeature, QgsGeometry, QgsVectorLayer
+
+    spec = "&".join(f"field={n}:{t}" for n, t in fields)
+    lyr = QgsVectorLayer(f"{kind}?crs={crs}&{spec}", "mem", "memory")
+    feats = []
+    for attrs, wkt in rows:
+        f = QgsFeature(lyr.fields())
+        f.setAttributes(list(attrs))
+        f.setGeometry(QgsGeometry.fromWkt(wkt))
+        feats.append(f)
+    assert lyr.dataProvider().addFeatures(feats)[0]
+    return lyr
+
+
+def test_orientation_of_a_memory_layer_matches_the_painted_stripes(
+    qgis_app, crossing_tif, tmp_path
+):
+    import math
+
+    import processing
+    from pyproj import Proj, Transformer
+
+    from benchmarks._crossing_patterns import angle_error
+
+    path, spec, (cx, cy) = crossing_tif
+    lon, lat = Transformer.from_crs(32631, 4326, always_xy=True).transform(cx, cy)
+    conv = Proj("EPSG:32631").get_factors(lon, lat).meridian_convergence
+    expected_walk = (spec.crossing_angle_deg + conv) % 180
+    expected_stripe = (spec.stripe_angle_deg + conv) % 180
+    # a crossing point in WGS84 (the raster is UTM) and one far outside the imagery
+    points = _memory_layer(
+        "Point",
+        "EPSG:4326",
+        [("name", "string")],
+        [(["a"], f"POINT({lon} {lat})"), (["far"], "POINT(2.5 48.9)")],
+    )
+    ux, uy = (
+        math.sin(math.radians(spec.stripe_angle_deg)),
+        math.cos(math.radians(spec.stripe_angle_deg)),
+    )
+    road = f"LINESTRING({cx - 30 * ux} {cy - 30 * uy}, {cx + 30 * ux} {cy + 30 * uy})"
+    roads = _memory_layer(
+        "LineString", "EPSG:32631", [("bearing_deg", "double")], [([expected_stripe - 4.0], road)]
+    )
+    out = str(tmp_path / "oriented.gpkg")
+    res = processing.run(
+        "zebra_crossings:orientation",
+        {"INPUT": points, "IMAGERY": path, "ROADS": roads, "OUTPUT": out},
+    )
+    assert res["OUTPUT"] == f"{out}|layername=crossings"
+    got = read(out, "crossings")
+    assert list(got["name"]) == ["a", "far"]
+    assert got.crs.to_epsg() == 4326  # the input's CRS is kept
+    for col in (
+        "crossing_bearing_deg",
+        "stripe_bearing_deg",
+        "road_bearing_deg",
+        "skew_deg",
+        "orientation_confidence",
+        "stripe_count",
+        "stripe_period_m",
+    ):
+        assert col in got.columns, col
+    a = got.iloc[0]
+    assert angle_error(a.crossing_bearing_deg, expected_walk) < 1.0
+    assert angle_error(a.stripe_bearing_deg, expected_stripe) < 1.0
+    assert a.skew_deg == pytest.approx(4.0, abs=1.0)
+    assert a.stripe_count == 8
+    assert a.stripe_period_m == pytest.approx(1.1, abs=0.1)
+    assert math.isnan(got.iloc[1].crossing_bearing_deg)  # outside the imagery: empty, not a failure
+    del points, roads
+
+
+# --- detect -------------------------------------------------------------------------------------
+
+
+def test_detect_on_the_sample_writes_every_layer_like_the_library(
+    project, sample_osm, sample_ortho, shipped_models, tmp_path
+):
+    import processing
+
+    from zebra_gis.pipeline import CROSSING_COLUMNS, LAYER_ORDER, detect_crossings
+
+    out = str(tmp_path / "detect.gpkg")
+    res = processing.runAndLoadResults(
+        "zebra_crossings:detect",
+        {
+            "OSM": sample_osm,
+            "IMAGERY": sample_ortho,
+            "MODE": 0,
+            "CLS_THRESHOLD": 0.5,
+            "OUTPUT": out,
+        },
+    )
+    counts = gpkg_layers(out)
+    lib = detect_crossings(
+        osm=sample_osm, imagery=sample_ortho, mode="intersections", cls_threshold=0.5
+    )
+    for name in LAYER_ORDER:
+        assert counts[name] == len(lib.layers[name]), name
+    crossings = read(out, "crossings")
+    assert len(crossings) == res["N_CROSSINGS"] > 0
+    assert int(crossings["verified"].sum()) == res["N_VERIFIED"]
+    assert set(CROSSING_COLUMNS) <= set(crossings.columns)
+    assert counts["chips"] == 40  # one chip per intersection of the sample (README: 40)
+    assert counts["blocks"] > 10 and counts["roads"] == 91
+    # every layer is in the project, named after its table, with its stored style
+    loaded = {lyr.name(): lyr for lyr in project.mapLayers().values()}
+    assert sorted(loaded) == sorted(LAYER_ORDER)
+    for name, lyr in loaded.items():
+        assert lyr.featureCount() == counts[name], name
+    assert res["OUTPUT_LAYERS"] == [f"{out}|layername={n}" for n in lib.layers]
+
+
+def test_detect_needs_imagery(qgis_app, sample_osm, tmp_path):
+    import processing
+    from qgis.core import QgsProcessingException
+
+    with pytest.raises(QgsProcessingException, match="orthophoto raster layer or an XYZ"):
+        processing.run(
+            "zebra_crossings:detect", {"OSM": sample_osm, "OUTPUT": str(tmp_path / "d.gpkg")}
+        )
+    assert not (tmp_path / "d.gpkg").exists()
+
+
+def test_verify_result_is_loaded_as_the_named_gpkg_layer(project, roads_gpkg, tmp_path):
+    import processing
+
+    out, _ = roads_gpkg
+    target = str(tmp_path / "loaded.gpkg")
+    processing.runAndLoadResults(
+        "zebra_crossings:verify",
+        {
+            "INPUT": f"{out}|layername=osm_crossings",
+            "BLOCKS": f"{out}|layername=blocks",
+            "ROADS": f"{out}|layername=roads",
+            "OUTPUT": target,
+        },
+    )
+    layers = list(project.mapLayers().values())
+    assert len(layers) == 1
+    lyr = layers[0]
+    assert lyr.source().endswith("loaded.gpkg|layername=crossings")
+    assert lyr.featureCount() == 250
+    assert "loc_valid" in lyr.fields().names()
+
+
+def test_orientation_of_the_sample_footprints_matches_the_library_and_the_truth(
+    qgis_app, sample_ortho, tmp_path
+):
+    import numpy as np
+    import processing
+    from conftest import ROOT
+
+    from zebra_gis.orientation import orient_crossings
+
+    labels = str(ROOT / "sample_data" / "paris_sample_labels.gpkg")
+    truth = read(labels, "crossings")
+    out = str(tmp_path / "sample_oriented.gpkg")
+    processing.run(
+        "zebra_crossings:orientation",
+        {"INPUT": f"{labels}|layername=crossings", "IMAGERY": sample_ortho, "OUTPUT": out},
+    )
+    got = read(out, "crossings")
+    assert len(got) == len(truth) > 100
+    assert list(got["crossing_id"]) == list(truth["crossing_id"])
+    assert (got.geom_type == "Polygon").all()
+    lib = orient_crossings(truth.drop(columns=["crossing_bearing_deg"]), sample_ortho)
+    np.testing.assert_allclose(got["crossing_bearing_deg"], lib["crossing_bearing_deg"], atol=1e-6)
+    err = np.abs((got["crossing_bearing_deg"] - truth["crossing_bearing_deg"] + 90) % 180 - 90)
+    assert np.nanmedian(err) < 2.0  # degrees
+    assert (err < 10).mean() > 0.5
+
+
+def test_imagery_from_gdal_and_xyz_layers(qgis_app, sample_ortho):
+    from qgis.core import QgsRasterLayer
+    from zebra_crossings.qgis_io import imagery_from_layer
+
+    xyz = QgsRasterLayer(
+        "type=xyz&url=https://tiles.example.org/%7Bz%7D/%7Bx%7D/%7By%7D.jpg&zmax=19&zmin=0",
+        "xyz",
+        "wms",
+    )
+    assert imagery_from_layer(xyz) == "https://tiles.example.org/{z}/{x}/{y}.jpg"
+    tif = QgsRasterLayer(sample_ortho, "ortho")
+    assert tif.isValid() and imagery_from_layer(tif) == sample_ortho
+    del xyz, tif

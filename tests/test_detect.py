@@ -1,0 +1,143 @@
+"""Inference API and the ``detect-image`` output format (pixel-coordinate GeoJSON)."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import cv2
+import numpy as np
+import pytest
+from click.testing import CliRunner
+from shapely.geometry import Polygon
+from test_models import clean_crossings, rendered_chips
+
+from zebra_gis.cli import main
+from zebra_gis.detect import (
+    Detector,
+    detect_image,
+    detections_to_geodataframe,
+    mask_to_boxes,
+    polygon_nms,
+)
+
+
+def _validate_fc(fc: dict, width: int, height: int) -> None:
+    assert fc["type"] == "FeatureCollection"
+    assert isinstance(fc["features"], list)
+    for f in fc["features"]:
+        assert f["type"] == "Feature"
+        g = f["geometry"]
+        assert g["type"] == "Polygon" and len(g["coordinates"]) == 1
+        ring = g["coordinates"][0]
+        assert len(ring) == 5 and ring[0] == ring[-1]
+        for x, y in ring:
+            assert isinstance(x, float) and isinstance(y, float)
+            assert 0 <= x <= width and 0 <= y <= height
+        assert Polygon(ring).is_valid and Polygon(ring).area > 0
+        p = f["properties"]
+        assert isinstance(p["score"], float) and 0 <= p["score"] <= 1
+        assert isinstance(p["classifier_score"], float) and 0 <= p["classifier_score"] <= 1
+        assert isinstance(p["verified"], bool)
+        assert p["verified"] == (p["classifier_score"] >= fc["properties"]["cls_threshold"])
+        for k in ("stripe_angle_deg", "crossing_angle_deg"):
+            assert p[k] is None or (isinstance(p[k], float) and 0 <= p[k] < 180)
+        if p["stripe_angle_deg"] is not None:
+            d = abs(p["stripe_angle_deg"] - p["crossing_angle_deg"]) % 180
+            assert d == pytest.approx(90, abs=1e-2)
+
+
+def test_detect_image_cli_format(tmp_path):
+    patch, chip = rendered_chips()[1]
+    path = tmp_path / "chip.jpg"
+    cv2.imwrite(str(path), chip.image[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, 95])
+    out = tmp_path / "out.geojson"
+    res = CliRunner().invoke(main, ["detect-image", str(path), "--gsd", "0.10", "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    fc = json.loads(out.read_text())
+    _validate_fc(fc, chip.width, chip.height)
+    clean = clean_crossings(patch)
+    assert len(fc["features"]) >= len(clean) >= 1
+    # each clean crossing: a verified detection near it with the right walking direction
+    for c in clean:
+        t = Polygon(c["footprint_px"]).centroid
+        f = min(fc["features"], key=lambda f: math.dist((f["properties"]["center_x"], f["properties"]["center_y"]),
+                                                        (t.x, t.y)))
+        assert math.dist((f["properties"]["center_x"], f["properties"]["center_y"]), (t.x, t.y)) * 0.1 < 0.6
+        assert f["properties"]["verified"]
+        err = abs(f["properties"]["crossing_angle_deg"] - c["crossing_angle_deg"]) % 180
+        assert min(err, 180 - err) < 8.0
+    # stdout variant, with a threshold that removes everything
+    res = CliRunner().invoke(main, ["detect-image", str(path), "--gsd", "0.10", "--threshold", "1.0"])
+    assert res.exit_code == 0
+    fc2 = json.loads(res.stdout)
+    assert fc2["features"] == []
+
+
+def test_detect_image_errors(tmp_path):
+    res = CliRunner().invoke(main, ["detect-image", str(tmp_path / "nope.jpg"), "--gsd", "0.1"])
+    assert res.exit_code == 1 and "not found" in res.output
+    bad = tmp_path / "bad.png"
+    bad.write_bytes(b"garbage")
+    res = CliRunner().invoke(main, ["detect-image", str(bad), "--gsd", "0.1"])
+    assert res.exit_code == 1 and "Error" in res.output
+    img = tmp_path / "plain.png"
+    cv2.imwrite(str(img), np.zeros((64, 64, 3), np.uint8))
+    res = CliRunner().invoke(main, ["detect-image", str(img)])  # no --gsd, no georeference
+    assert res.exit_code == 1 and "--gsd" in res.output
+
+
+def test_tiling_merges_duplicates():
+    """A large mosaic (tiled with overlap) gives each crossing once, at the same place as the chip."""
+    det = Detector.from_package()
+    det_small_tiles = Detector(det.model.path, tile_size=192, overlap=64)
+    patch, chip = rendered_chips()[2]
+    ref = det.detect_chip(chip.image, gsd=0.1)
+    tiled = det_small_tiles.detect_chip(chip.image, gsd=0.1)  # 256 model px → 4 tiles of 192
+    assert len(tiled) == len(ref) >= 1
+    for a in ref:
+        b = min(tiled, key=lambda d: math.dist(d.center_px, a.center_px))
+        assert math.dist(b.center_px, a.center_px) * 0.1 < 0.3
+    # a 2×2 mosaic of the chip: four times the crossings, none duplicated on the seams
+    big = np.concatenate([np.concatenate([chip.image, chip.image], axis=1)] * 2, axis=0)
+    mos = det_small_tiles.detect_chip(big, gsd=0.1)
+    inner = [d for d in ref if all(5 < v < 507 for v in np.asarray(d.polygon_px).ravel())]
+    assert len(mos) >= 4 * len(inner)
+    assert len(mos) <= 4 * len(ref) + 2
+
+
+def test_geodataframe_and_world_coords():
+    patch, chip = rendered_chips()[0]
+    det = Detector.from_package()
+    dets = det.detect_chip(chip)
+    gdf = detections_to_geodataframe(dets, chip, classifier_scores=np.linspace(0, 1, len(dets)))
+    assert len(gdf) == len(dets) and gdf.crs == chip.crs
+    for d, (_, row) in zip(dets, gdf.iterrows(), strict=True):
+        assert row.geometry.area == pytest.approx(d.polygon.area * chip.gsd ** 2, rel=1e-6)
+        assert row.geometry.centroid.distance(Polygon(d.polygon_world).centroid) < 1e-6
+    empty = detections_to_geodataframe([], chip)
+    assert len(empty) == 0 and "score" in empty.columns
+
+
+def test_mask_to_boxes_and_nms():
+    prob = np.zeros((100, 100), np.float32)
+    prob[20:30, 10:60] = 0.9            # 50 × 10 px bar
+    prob[70:72, 70:72] = 0.9            # too small
+    boxes = mask_to_boxes(prob, threshold=0.5, min_area_px=20)
+    assert len(boxes) == 1
+    corners, score, area = boxes[0]
+    poly = Polygon(corners)
+    assert area == 500 and score == pytest.approx(0.9)
+    assert poly.area == pytest.approx(500, rel=0.02)
+    assert poly.centroid.x == pytest.approx(35.0, abs=0.01) and poly.centroid.y == pytest.approx(25.0, abs=0.01)
+    a, b, c = Polygon([(0, 0), (10, 0), (10, 10), (0, 10)]), Polygon([(1, 0), (11, 0), (11, 10), (1, 10)]), \
+        Polygon([(20, 0), (30, 0), (30, 10), (20, 10)])
+    assert polygon_nms([a, b, c], np.array([0.5, 0.9, 0.4])) == [1, 2]
+
+
+def test_detect_image_array_without_crossings():
+    img = np.full((300, 400, 3), 90, np.uint8)
+    fc = detect_image(img, gsd=0.1)
+    assert fc["features"] == [] and fc["properties"]["width"] == 400 and fc["properties"]["height"] == 300
+    with pytest.raises(ValueError):
+        detect_image(img)

@@ -1,0 +1,373 @@
+"""Synthetic orthophotos (zebra_gis.synth): label alignment, orientation, degradations, I/O, patches.
+
+Data: ``sample_data/paris_sample.osm.bz2`` (ODbL, © OpenStreetMap contributors), a small bbox of it.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pyogrio
+import pytest
+import rasterio
+import shapely
+from affine import Affine
+from pyproj import CRS
+from shapely.geometry import Point, Polygon
+
+from zebra_gis.errors import OutputExistsError
+from zebra_gis.geo import grid_convergence_deg
+from zebra_gis.roads import road_model_from_file
+from zebra_gis.synth import (
+    SynthOptions,
+    build_scene,
+    render_scene,
+    write_scene,
+    write_training_patches,
+)
+from zebra_gis.synth.degrade import apply_camera, draw_camera
+from zebra_gis.synth.inputs import scene_inputs
+from zebra_gis.synth.paint import Canvas, render_window
+from zebra_gis.synth.patches import image_angle_deg, patch_transform
+from zebra_gis.synth.scene import rng_for
+
+OSM = Path(__file__).resolve().parents[1] / "sample_data" / "paris_sample.osm.bz2"
+BBOX = (2.3590, 48.8622, 2.3615, 48.8638)  # ≈ 185 m × 180 m of the Marais
+LUM = np.array([0.299, 0.587, 0.114])
+
+
+@pytest.fixture(scope="module")
+def model():
+    return road_model_from_file(OSM, bbox=BBOX)
+
+
+@pytest.fixture(scope="module")
+def clean(model):
+    """A scene with every degradation off (paint fully visible): label alignment is checkable."""
+    return render_scene(model, bbox=BBOX, gsd=0.1, seed=3, options=SynthOptions(negatives=False).clean())
+
+
+def _apply(T: Affine, x, y):
+    """Affine applied to arrays (explicit, no operator overloading)."""
+    x, y = np.asarray(x, float), np.asarray(y, float)
+    return T.a * x + T.b * y + T.c, T.d * x + T.e * y + T.f
+
+
+def _pixel_centres_in(poly: Polygon, T: Affine, shape) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Rows, cols and world points of the pixel centres in the bounding box of ``poly``."""
+    inv = ~T
+    xs, ys = np.asarray(poly.exterior.coords).T
+    cs, rs = _apply(inv, xs, ys)
+    c0, c1 = max(0, int(np.floor(cs.min())) - 2), min(shape[1], int(np.ceil(cs.max())) + 2)
+    r0, r1 = max(0, int(np.floor(rs.min())) - 2), min(shape[0], int(np.ceil(rs.max())) + 2)
+    rr, cc = np.mgrid[r0:r1, c0:c1]
+    wx, wy = _apply(T, cc + 0.5, rr + 0.5)
+    return rr, cc, shapely.points(wx, wy)
+
+
+def test_label_footprints_align_with_painted_stripes(clean):
+    """Inside each footprint: pixels ≥ 0.5 px inside a stripe are paint, ≥ 0.5 px from every stripe are road."""
+    img = clean.image.astype(float) @ LUM
+    geom = clean.geometry
+    assert len(clean.crossings) >= 4
+    checked = 0
+    for row in clean.crossings.itertuples():
+        assert row.visible_fraction == 1.0 and row.shadow_fraction == 0.0
+        assert row.faded_fraction == 0.0 and row.occluded_fraction == 0.0
+        cs = geom.crossings[row.crossing_id]
+        fp = row.geometry
+        assert fp.equals_exact(Polygon(cs.footprint()), 1e-6)
+        stripes = shapely.union_all([Polygon(p) for p in cs.stripe_polygons()])
+        rr, cc, pts = _pixel_centres_in(fp, clean.transform, img.shape)
+        inside_fp = shapely.contains(fp, pts)
+        d_in = shapely.distance(stripes.boundary, pts)
+        in_stripe = shapely.contains(stripes, pts)
+        paint = inside_fp & in_stripe & (d_in >= 0.05)  # ≥ 0.5 px from a stripe edge
+        gap = inside_fp & ~in_stripe & (d_in >= 0.05)
+        if paint.sum() < 20 or gap.sum() < 20:
+            continue
+        p_vals, g_vals = img[rr[paint], cc[paint]], img[rr[gap], cc[gap]]
+        assert p_vals.min() > g_vals.max(), f"crossing {row.crossing_id}: stripe and gap pixels overlap"
+        assert np.median(p_vals) - np.median(g_vals) > 60
+        # pixels just outside the footprint (≥ 1 px) along the road are not stripe paint
+        ring = fp.buffer(0.25).difference(fp.buffer(0.1))
+        out = shapely.contains(ring, pts)
+        if out.sum():
+            assert np.percentile(img[rr[out], cc[out]], 90) < np.median(p_vals) - 30
+        checked += 1
+    assert checked >= 4
+
+
+def _stripe_angles(gray: np.ndarray, footprint_px: np.ndarray) -> tuple[list[float], np.ndarray]:
+    """Independent orientation: intensity-weighted image moments of each stripe's connected component."""
+    m = np.zeros(gray.shape, np.uint8)
+    cv2.fillPoly(m, [np.round(footprint_px).astype(np.int32)], 1)
+    m = cv2.dilate(m, np.ones((5, 5), np.uint8))
+    vals = gray[m > 0]
+    lo, hi = np.percentile(vals, 15), np.percentile(vals, 97)
+    w = np.clip((gray - lo) / max(hi - lo, 1), 0, 1) * (m > 0)
+    n, lab = cv2.connectedComponents((w > 0.5).astype(np.uint8), connectivity=4)
+    angles, cents = [], []
+    for k in range(1, n):
+        comp = cv2.dilate((lab == k).astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
+        if (lab == k).sum() < 40:
+            continue
+        ys, xs = np.nonzero(comp)
+        ww = w[ys, xs]
+        x0, y0 = (ww * xs).sum() / ww.sum(), (ww * ys).sum() / ww.sum()
+        mu20 = (ww * (xs - x0) ** 2).sum()
+        mu02 = (ww * (ys - y0) ** 2).sum()
+        mu11 = (ww * (xs - x0) * (ys - y0)).sum()
+        theta = 0.5 * math.degrees(math.atan2(2 * mu11, mu20 - mu02))  # from +x, y down
+        angles.append((90.0 + theta) % 180.0)  # clockwise from image-up
+        cents.append((x0, y0))
+    return angles, np.asarray(cents)
+
+
+def _adiff(a: float, b: float) -> float:
+    d = abs(a - b) % 180.0
+    return min(d, 180.0 - d)
+
+
+def test_orientation_matches_raster_moments(clean):
+    gray = clean.image.astype(float) @ LUM
+    inv = ~clean.transform
+    n_ok = 0
+    for row in clean.crossings.itertuples():
+        fp = np.asarray(row.geometry.exterior.coords)[:-1]
+        cs, rs = _apply(inv, fp[:, 0], fp[:, 1])
+        angles, cents = _stripe_angles(gray, np.stack([cs, rs], 1))
+        assert len(angles) == row.stripe_count
+        # north-up image: image angle == grid bearing; stored geographic bearing = grid + convergence
+        conv = float(grid_convergence_deg(row.center_x, row.center_y, clean.crs))
+        grid_stripe = (row.stripe_bearing_deg - conv) % 180.0
+        assert _adiff(grid_stripe, row.stripe_grid_bearing_deg) < 1e-3
+        mean_angle = math.degrees(np.angle(np.mean(np.exp(2j * np.radians(angles))))) / 2 % 180.0
+        assert _adiff(mean_angle, grid_stripe) < 0.2, (row.crossing_id, mean_angle, grid_stripe)
+        assert max(_adiff(a, grid_stripe) for a in angles) < 0.6
+        # walking direction: the line through the stripe centroids
+        c = cents - cents.mean(0)
+        _, _, vt = np.linalg.svd(c, full_matrices=False)
+        walk = math.degrees(math.atan2(vt[0, 0], -vt[0, 1])) % 180.0
+        assert _adiff(walk, (row.crossing_bearing_deg - conv) % 180.0) < 1.0
+        n_ok += 1
+    assert n_ok >= 4
+
+
+def test_skewed_crossings_geometry(model):
+    """Diagonal crossings: stripes stay parallel to the road; the band runs at the skew angle."""
+    opts = SynthOptions(diagonal_share=1.0, max_skew_deg=35.0, negatives=False).clean()
+    geom = build_scene(scene_inputs(model, bbox=BBOX), seed=5, options=opts)
+    skewed = [c for c in geom.crossings if c.skew_deg != 0]
+    assert skewed and all(10.0 <= abs(c.skew_deg) <= 35.0 for c in skewed)
+    for cs in skewed:
+        between = math.degrees(math.acos(abs(np.dot(cs.u, cs.d))))
+        assert abs(between - (90.0 - abs(cs.skew_deg))) < 1e-6
+        st = cs.stripe_polygons()
+        e = st[0][3] - st[0][0]  # long side
+        assert abs(abs(np.dot(e / np.linalg.norm(e), cs.u)) - 1) < 1e-9
+        assert cs.style == "diagonal"
+
+
+def _window_for(geom, cs, size=360, gsd=0.1):
+    return patch_transform(cs.center, 0.0, size, gsd), size
+
+
+@pytest.mark.parametrize("flag,region", [
+    ("wear", ("markings",)),
+    ("shadows", ("shadow",)),
+    ("trees", ("canopy", "shadow_tree")),
+    ("vehicles", ("vehicle", "shadow_vehicle")),
+    ("patches", ("patch_all",)),
+])
+def test_degradation_flag_changes_only_its_region(model, flag, region):
+    base = SynthOptions(wear=True, shadows=True, trees=True, vehicles=True, patches=True,
+                        color_cast=False, blur=False, noise=False, jpeg=False, wear_share=1.0,
+                        tree_on_crossing_share=1.0, vehicle_on_crossing_share=1.0, patch_on_crossing_share=1.0)
+    inp = scene_inputs(model, bbox=BBOX)
+    on = build_scene(inp, seed=11, options=base)
+    off = build_scene(inp, seed=11, options=base.without(flag))
+    assert [c.center for c in on.crossings] == [c.center for c in off.crossings]
+    changed_total = 0
+    for cs in on.crossings[:3]:
+        T, size = _window_for(on, cs)
+        a = render_window(on, T, size, size, want_masks=True)
+        b = render_window(off, T, size, size, want_masks=True)
+        diff = np.abs(a.image - b.image).max(axis=2) > 0.5
+        mask = np.zeros(diff.shape, bool)
+        for name in region:
+            m = a.masks.get(name)
+            if m is not None:
+                mask |= m > 0.002
+        if flag == "shadows":
+            mask |= b.masks["shadow"] > 0.002
+        mask = cv2.dilate(mask.astype(np.uint8), np.ones((5, 5), np.uint8)) > 0
+        assert not (diff & ~mask).any(), f"{flag}: {(diff & ~mask).sum()} px changed outside its region"
+        changed_total += int(diff.sum())
+    assert changed_total > 200, f"{flag} changed almost nothing"
+    # recorded per crossing
+    if flag in ("trees", "vehicles", "patches"):
+        name = {"trees": "tree", "vehicles": "vehicle", "patches": "patch"}[flag]
+        assert all(name in c.degradations for c in on.crossings)
+        assert not any(name in c.degradations for c in off.crossings)
+
+
+@pytest.mark.parametrize("flag", ["color_cast", "blur", "noise", "jpeg"])
+def test_camera_flags(flag):
+    rng = np.random.default_rng(0)
+    img = np.zeros((64, 64, 3), np.float32) + 120
+    img[20:40, 10:50] = 220
+    img += rng.normal(0, 3, img.shape).astype(np.float32)
+    opts_on = SynthOptions()
+    p_on = draw_camera(rng_for(1, "cam"), opts_on)
+    p_off = draw_camera(rng_for(1, "cam"), opts_on.without(flag))
+    changed = {k for k in p_on.to_dict() if p_on.to_dict()[k] != p_off.to_dict()[k]}
+    expect = {"color_cast": {"gains", "offset", "gamma"}, "blur": {"blur_sigma_px"},
+              "noise": {"noise_sigma"}, "jpeg": {"jpeg_quality"}}[flag]
+    assert changed == expect
+    a = apply_camera(img, p_on, np.random.default_rng(5))
+    b = apply_camera(img, p_off, np.random.default_rng(5))
+    assert (a != b).any()
+
+
+def test_scene_files_round_trip(clean, tmp_path):
+    tif, gpkg = tmp_path / "o.tif", tmp_path / "l.gpkg"
+    write_scene(clean, tif, gpkg, compress="deflate")
+    with rasterio.open(tif) as ds:
+        assert ds.count == 3 and ds.crs is not None
+        assert CRS.from_user_input(ds.crs.to_wkt()).equals(clean.crs)
+        assert ds.crs.linear_units in ("metre", "meter", "m")
+        assert ds.transform.almost_equals(clean.transform)
+        assert ds.profile["tiled"] and ds.overviews(1)
+        assert np.array_equal(np.moveaxis(ds.read(), 0, -1), clean.image)
+    cr = pyogrio.read_dataframe(gpkg, layer="crossings")
+    assert CRS.from_user_input(cr.crs).equals(clean.crs)
+    assert len(cr) == len(clean.crossings)
+    need = {"crossing_id", "crossing_bearing_deg", "stripe_bearing_deg", "stripe_count", "stripe_width_m",
+            "gap_m", "stripe_length_m", "style", "visible_fraction", "shadow_fraction", "faded_fraction",
+            "occluded_fraction", "osm_id", "skew_deg"}
+    assert need <= set(cr.columns)
+    assert set(cr.geom_type) == {"Polygon"}
+    assert ((cr.crossing_bearing_deg >= 0) & (cr.crossing_bearing_deg < 180)).all()
+    assert (cr.stripe_width_m.between(0.4, 0.6) & cr.gap_m.between(0.4, 0.8)
+            & cr.stripe_length_m.between(2.5, 6.0)).all()
+    sc = pyogrio.read_dataframe(gpkg, layer="scene")
+    assert int(sc.seed[0]) == 3 and float(sc.gsd[0]) == 0.1
+    assert 0 <= float(sc.sun_azimuth_deg[0]) < 360 and 0 < float(sc.sun_elevation_deg[0]) < 90
+    assert pyogrio.list_layers(gpkg)[:, 0].tolist().count("negatives") == 1
+    with pytest.raises(OutputExistsError):
+        write_scene(clean, tif, gpkg)
+
+
+def test_negatives_recorded(model, tmp_path):
+    sc = render_scene(model, bbox=BBOX, gsd=0.2, seed=4, options=SynthOptions(bicycle_crossing_share=1.0))
+    kinds = set(sc.negatives.kind)
+    assert {"dashed_lane", "bicycle_crossing"} <= kinds
+    assert len(kinds) >= 3
+    assert (sc.negatives.geometry.area > 0).all()
+    bikes = sc.negatives[sc.negatives.kind == "bicycle_crossing"]
+    assert (bikes.yolo_class == 1).all()
+    # a bicycle crossing lies beside, not on, its zebra
+    zebras = shapely.union_all(list(sc.crossings.geometry))
+    assert all(g.intersection(zebras).area < 0.05 * g.area for g in bikes.geometry)
+
+
+def test_deterministic_for_a_seed(model):
+    inp = scene_inputs(model, bbox=BBOX)
+    opts = SynthOptions()
+    g1, g2, g3 = (build_scene(inp, seed=s, options=opts) for s in (8, 8, 9))
+    cs = g1.crossings[0]
+    T, size = _window_for(g1, cs, 256)
+    a, b, c = (render_window(g, T, size, size, grain_seed=1).image for g in (g1, g2, g3))
+    assert np.array_equal(a, b)
+    assert np.abs(a - c).mean() > 1.0
+    p = draw_camera(rng_for(8, "camera"), opts)
+    assert np.array_equal(apply_camera(a, p, rng_for(8, "n")), apply_camera(b, p, rng_for(8, "n")))
+
+
+def test_coverage_is_area_exact():
+    """The anti-aliased rasteriser returns pixel area fractions (sub-pixel geometry is exact)."""
+    cv = Canvas(Affine(0.1, 0, 0, 0, -0.1, 10.0), 100, 100)
+    rng = np.random.default_rng(1)
+    errs = []
+    for _ in range(30):
+        c = rng.uniform(4, 6, 2)
+        ang = rng.uniform(0, math.pi)
+        u = np.array([math.cos(ang), math.sin(ang)])
+        n = np.array([-u[1], u[0]])
+        hl, hw = rng.uniform(1.25, 3), rng.uniform(0.2, 0.3)  # stripe-sized
+        rect = np.array([c - hl * u - hw * n, c + hl * u - hw * n, c + hl * u + hw * n, c - hl * u + hw * n])
+        r0, c0, cov = cv.coverage([[rect]], ss=4)
+        area_px = 4 * hl * hw / 0.01
+        errs.append((cov.sum() - area_px) / area_px)
+        assert abs(errs[-1]) < 0.005
+        # centroid exact to a few hundredths of a pixel
+        rr, cc = np.mgrid[r0:r0 + cov.shape[0], c0:c0 + cov.shape[1]] + 0.5
+        cx, cy = (cov * cc).sum() / cov.sum(), (cov * rr).sum() / cov.sum()
+        px, py = (~cv.transform) @ tuple(c)
+        assert math.hypot(cx - px, cy - py) < 0.03
+    assert abs(np.mean(errs)) < 0.001  # unbiased: no systematic fattening
+
+
+def test_geographic_bearing_uses_convergence(clean):
+    for row in clean.crossings.itertuples():
+        conv = float(grid_convergence_deg(row.center_x, row.center_y, clean.crs))
+        assert _adiff(row.crossing_bearing_deg, row.crossing_grid_bearing_deg + conv) < 0.01
+        assert _adiff(row.crossing_bearing_deg, row.stripe_bearing_deg + 90.0 + row.skew_deg) < 0.05
+
+
+def test_training_patches_yolo_labels(tmp_path):
+    out = tmp_path / "patches"
+    opts = SynthOptions(negatives=True, bicycle_crossing_share=0.5).without(
+        "blur", "noise", "jpeg", "color_cast", "wear", "trees", "vehicles", "patches", "shadows")
+    s = write_training_patches(OSM, out, n=6, size=256, gsd=0.1, seed=2, bbox=BBOX, options=opts)
+    assert s["patches"] == 6
+    meta = json.loads((out / "orientation.json").read_text())
+    assert len(meta["images"]) == 6
+    n_checked = 0
+    rots = []
+    for name, info in meta["images"].items():
+        img = cv2.imread(str(out / "images" / f"{name}.jpg"))[..., ::-1].astype(float) @ LUM
+        lines = (out / "labels" / f"{name}.txt").read_text().splitlines()
+        polys = []
+        for line in lines:
+            v = line.split()
+            assert int(v[0]) in (1, 2) and len(v) >= 7 and len(v) % 2 == 1
+            xy = np.array(v[1:], float).reshape(-1, 2)
+            assert ((xy >= 0) & (xy <= 1)).all()
+            polys.append((int(v[0]), Polygon(xy * 256)))
+        rots.append(info["rotation_deg"])
+        T = Affine(*info["transform"])
+        labelled = [c for c in info["crossings"] if c["labelled"]]
+        assert sum(1 for k, _ in polys if k == 2) == len(labelled)
+        for c in labelled:
+            fp = np.array(c["footprint_px"])
+            assert any(k == 2 and p.buffer(0.01).contains(Polygon(fp).intersection(
+                Polygon([(0, 0), (256, 0), (256, 256), (0, 256)]))) for k, p in polys)
+            assert abs(_adiff(c["stripe_angle_deg"], c["crossing_angle_deg"]) - (90 - abs(c["skew_deg"]))) < 1e-6
+            if c["inside_fraction"] < 0.999:
+                continue
+            angles, _ = _stripe_angles(img, fp)
+            assert len(angles) == c["stripe_count"]
+            mean_angle = math.degrees(np.angle(np.mean(np.exp(2j * np.radians(angles))))) / 2 % 180.0
+            assert _adiff(mean_angle, c["stripe_angle_deg"]) < 0.5
+            # the transform maps the footprint back onto the world geometry
+            world = Point(T @ tuple(fp.mean(0)))
+            assert world.distance(Point(info["center"])) < 256 * 0.1
+            n_checked += 1
+    assert n_checked >= 2
+    with pytest.raises(OutputExistsError):
+        write_training_patches(OSM, out, n=1, size=64, gsd=0.1, seed=2, bbox=BBOX, options=opts)
+
+
+def test_patch_angles_follow_rotation():
+    T0 = patch_transform((0.0, 0.0), 0.0, 100, 0.1)
+    T30 = patch_transform((0.0, 0.0), 30.0, 100, 0.1)
+    east = (1.0, 0.0)
+    assert abs(image_angle_deg(T0, east) - 90.0) < 1e-9
+    assert abs(image_angle_deg(T30, east) - 60.0) < 1e-9
+    assert T30 @ (50, 50) == pytest.approx((0.0, 0.0))

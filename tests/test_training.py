@@ -1,0 +1,150 @@
+"""Training pieces: tiny training runs export loadable ONNX with metadata; split; augmentation."""
+
+from __future__ import annotations
+
+import json
+
+import cv2
+import numpy as np
+import pytest
+from shapely.geometry import Polygon
+from test_models import rendered_chips
+
+pytest.importorskip("torch")
+pytest.importorskip("onnx")
+
+from zebra_gis.detect import Classifier, Detector  # noqa: E402
+from zebra_gis.training.augment import (  # noqa: E402
+    AugmentConfig,
+    geometric_matrix,
+    transform_points,
+    warp_sample,
+)
+from zebra_gis.training.data import load_synthetic, merge_touching, rasterise, read_yolo_labels  # noqa: E402
+from zebra_gis.training.split import find_links, group_tiles, spatial_split  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def synth_folder(tmp_path_factory):
+    """A tiny synth-patches style folder (4 rendered Helsinki patches, YOLO-seg labels)."""
+    from zebra_gis.synth.patches import _yolo_lines
+
+    d = tmp_path_factory.mktemp("synth")
+    (d / "images").mkdir()
+    (d / "labels").mkdir()
+    meta = {"gsd": 0.1, "size": 512, "source": "helsinki_clip.osm.bz2", "images": {}}
+    for k, (patch, _chip) in enumerate(rendered_chips()):
+        cv2.imwrite(str(d / "images" / f"p{k:06d}.jpg"), patch.image[..., ::-1])
+        (d / "labels" / f"p{k:06d}.txt").write_text("\n".join(_yolo_lines(patch.labels, 512)) + "\n")
+        meta["images"][f"p{k:06d}"] = {"crossings": patch.info["crossings"]}
+    (d / "orientation.json").write_text(json.dumps(meta))
+    return d
+
+
+def test_load_synthetic_resamples_labels(synth_folder):
+    samples = load_synthetic(synth_folder, model_gsd=0.2)
+    assert len(samples) == 4
+    for s in samples:
+        assert s.image.shape == (256, 256, 3) and s.mask.shape == (256, 256)
+        assert s.pos, "every patch is centred near a crossing"
+        # the mask covers the (resampled) polygons
+        area = sum(Polygon(p).intersection(Polygon([(0, 0), (256, 0), (256, 256), (0, 256)])).area for p in s.pos)
+        assert (s.mask > 127).sum() == pytest.approx(area, rel=0.15)
+    lab = read_yolo_labels(synth_folder / "labels" / "p000000.txt", 512, 512)
+    assert all(c in (1, 2) for c, _ in lab) and all(p.max() <= 512 for _, p in lab)
+
+
+def test_tiny_detector_training_exports_onnx(synth_folder, tmp_path):
+    from zebra_gis.training.detector import train_detector
+
+    out = tmp_path / "det.onnx"
+    s = train_detector(out=out, synthetic=[synth_folder], synthetic_val=[synth_folder], epochs=1, max_steps=2,
+                       batch_size=2, crop=96, seed=1, log_file=tmp_path / "log.jsonl")
+    assert s["steps"] == 2 and out.exists()
+    det = Detector(out)
+    md = det.metadata
+    assert md["seed"] == 1 and md["gsd_m"] == 0.2 and md["training"]["steps"] == 2
+    assert md["training_data"]["synthetic:" + synth_folder.name]["train_patches"] == 4
+    assert "synthetic_heldout:" + synth_folder.name in md["val_metrics"]
+    prob = det.probability(np.full((100, 130, 3), 128, np.uint8))
+    assert prob.shape == (100, 130) and np.isfinite(prob).all()
+    lines = [json.loads(x) for x in (tmp_path / "log.jsonl").read_text().splitlines()]
+    assert lines[0]["event"] == "data" and lines[-1]["event"] == "done"
+
+
+def test_tiny_classifier_training_exports_onnx(synth_folder, tmp_path):
+    from zebra_gis.training.classifier import auc, train_classifier
+
+    out = tmp_path / "cls.onnx"
+    s = train_classifier(out=out, synthetic=[synth_folder], epochs=1, max_steps=2, batch_size=8, seed=2)
+    assert s["steps"] == 2
+    cls = Classifier(out)
+    assert cls.input_size == 80 and cls.crop_size_m == pytest.approx(16.0)
+    p = cls.classify(np.full((300, 300, 3), 100, np.uint8), np.array([[150.0, 150.0], [10.0, 20.0]]), gsd=0.1)
+    assert p.shape == (2,) and np.all((p >= 0) & (p <= 1))
+    assert auc([0.9, 0.8, 0.1], [True, True, False]) == 1.0
+    assert auc([0.1, 0.9], [True, False]) == 0.0
+    assert auc([0.5, 0.5], [True, False]) == 0.5
+
+
+def test_training_is_deterministic(synth_folder):
+    from zebra_gis.training.detector import make_batch
+
+    samples = load_synthetic(synth_folder, model_gsd=0.2)
+    a = make_batch(np.random.default_rng([0, 0]), samples, 96, AugmentConfig())
+    b = make_batch(np.random.default_rng([0, 0]), samples, 96, AugmentConfig())
+    c = make_batch(np.random.default_rng([1, 0]), samples, 96, AugmentConfig())
+    assert np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1])
+    assert not np.array_equal(a[0], c[0])
+
+
+def test_augmentation_keeps_mask_and_polygons_aligned():
+    rng = np.random.default_rng(3)
+    poly = np.array([[60.0, 40.0], [120.0, 50.0], [115.0, 80.0], [55.0, 70.0]])
+    img = np.zeros((200, 200, 3), np.uint8)
+    mask = rasterise([poly], (200, 200))
+    for _ in range(5):
+        m = geometric_matrix(rng, (90.0, 60.0), 128, AugmentConfig())
+        _, wm = warp_sample(img, mask, m, 128)
+        expect = rasterise([transform_points(poly, m)], (128, 128))
+        inter = np.logical_and(wm > 127, expect > 127).sum()
+        union = np.logical_or(wm > 127, expect > 127).sum()
+        assert inter / union > 0.9
+
+
+def test_merge_touching_labels():
+    a = np.array([[0, 0], [10, 0], [10, 5], [0, 5]], float)
+    b = a + [15, 0]      # 5 px away
+    c = a + [100, 0]
+    merged = merge_touching([a, b, c], tol_px=6)
+    assert len(merged) == 2
+    areas = sorted(Polygon(m).area for m in merged)
+    assert areas == pytest.approx([50, 125])
+    assert len(merge_touching([a, b, c], tol_px=4)) == 3
+
+
+def test_spatial_split_groups_overlapping_tiles(tmp_path):
+    """Tiles cut with overlap from one image are linked and kept on one side of the split."""
+    patch, _ = rendered_chips()[0]
+    big = cv2.resize(patch.image, (768, 768))
+    paths = []
+    for k, (x, y) in enumerate([(0, 0), (160, 40), (300, 250)]):
+        p = tmp_path / f"a{k}.jpg"
+        cv2.imwrite(str(p), big[y:y + 512, x:x + 512, ::-1])
+        paths.append(p)
+    other = rendered_chips()[3][0].image
+    for k in range(3):
+        p = tmp_path / f"b{k}.jpg"
+        cv2.imwrite(str(p), np.rot90(other, k)[..., ::-1])
+        paths.append(p)
+    links = find_links(paths)
+    pairs = {(i, j) for i, j, kind, _ in links if kind == "overlap"}
+    assert {(0, 1), (1, 2)} <= pairs
+    assert not any(i >= 3 or j >= 3 for i, j in pairs)  # rotated copies share no translation
+    groups = group_tiles(len(paths), links)
+    assert groups[0] == groups[1] == groups[2] and len(set(groups[3:])) == 3
+    split = spatial_split(paths, val_fraction=0.3, seed=0, cache=tmp_path / "split.json")
+    a_names = {str(p) for p in paths[:3]}
+    assert a_names <= set(split["train"]) or a_names <= set(split["val"])
+    again = spatial_split(paths, val_fraction=0.3, seed=0, cache=tmp_path / "split.json")
+    assert again["val"] == split["val"]

@@ -1,0 +1,624 @@
+"""Crossing detection and verification with the shipped ONNX models (onnxruntime, CPU).
+
+* :class:`Detector` — segmentation model → probability map → connected components →
+  minimum-area rectangles: one oriented 4-corner footprint per crossing with a score.
+  Works on a :class:`~zebra_gis.imagery.chip.Chip` or a plain array of any GSD (resampled to
+  the model's), tiles large inputs with overlap (probabilities averaged where tiles overlap, then
+  a polygon NMS), runs tiles in batches.
+* :class:`Classifier` — the verification classifier (paper §3.2.2) on a crop centred on each
+  detection; returns a probability per detection.
+* :func:`detect_image` — the whole chain for one plain image (JPEG/PNG/any raster) with
+  orientation per crossing, as a GeoJSON FeatureCollection in *pixel* coordinates (the format of
+  ``zebra-gis detect-image``; keep it stable).
+
+Pixel convention: ``(x, y) = (col, row)``, origin at the top-left corner of the top-left pixel.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+from shapely.geometry import Polygon
+
+from zebra_gis.errors import (
+    CorruptFileError,
+    ImageryError,
+    InputFileNotFoundError,
+    UnsupportedFormatError,
+)
+from zebra_gis.imagery.chip import Chip
+from zebra_gis.models.runtime import OnnxModel, package_model_path
+
+__all__ = [
+    "Detection",
+    "Detector",
+    "Classifier",
+    "detect_image",
+    "detections_to_geodataframe",
+    "mask_to_boxes",
+    "polygon_nms",
+    "read_image",
+    "to_model_resolution",
+    "DETECT_IMAGE_FORMAT",
+]
+
+log = logging.getLogger(__name__)
+
+#: Identifier written into ``detect-image`` output (``properties`` of the FeatureCollection).
+DETECT_IMAGE_FORMAT = "zebra_gis detect-image v1"
+
+
+@dataclass
+class Detection:
+    """One detected crossing.
+
+    Attributes
+    ----------
+    polygon_px : numpy.ndarray
+        ``(4, 2)`` corners ``(x, y)`` of the oriented footprint in the input image's pixels.
+    score : float
+        Detector score (mean crossing probability inside the detected region), 0–1.
+    center_px : tuple of float
+        Footprint centre ``(x, y)`` in pixels.
+    area_m2 : float
+        Area of the detected region (not the rectangle) in square metres.
+    polygon_world, center_world
+        The same in the chip CRS when the input was a :class:`Chip`, else ``None``.
+    """
+
+    polygon_px: np.ndarray
+    score: float
+    center_px: tuple[float, float]
+    area_m2: float = 0.0
+    polygon_world: np.ndarray | None = None
+    center_world: tuple[float, float] | None = None
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def polygon(self) -> Polygon:
+        """Footprint as a shapely polygon in pixel coordinates."""
+        return Polygon(self.polygon_px)
+
+    @property
+    def polygon_world_geom(self) -> Polygon | None:
+        """Footprint as a shapely polygon in world coordinates (``None`` without a chip)."""
+        return None if self.polygon_world is None else Polygon(self.polygon_world)
+
+
+# ----------------------------------------------------------------------------------------------
+# image helpers
+
+
+def _as_rgb(image: Any) -> np.ndarray:
+    img = np.asarray(image)
+    if img.ndim == 2:
+        img = np.repeat(img[..., None], 3, axis=2)
+    if img.ndim != 3 or img.shape[2] < 3:
+        raise ValueError(f"expected an (H, W, 3) RGB image, got shape {img.shape}")
+    img = img[..., :3]
+    if img.dtype != np.uint8:
+        img = np.clip(img, 0, 255).astype(np.uint8)
+    return img
+
+
+def _image_and_gsd(image: Chip | np.ndarray, gsd: float | None) -> tuple[np.ndarray, float, Chip | None]:
+    if isinstance(image, Chip):
+        return image.image, float(gsd if gsd is not None else image.gsd), image
+    if gsd is None:
+        raise ValueError("gsd (metres per pixel) is required for a plain image array")
+    if not (gsd > 0 and math.isfinite(gsd)):
+        raise ValueError(f"gsd must be a positive number of metres per pixel, got {gsd}")
+    return _as_rgb(image), float(gsd), None
+
+
+def to_model_resolution(image: np.ndarray, gsd: float, model_gsd: float) -> tuple[np.ndarray, float, float]:
+    """Resample ``image`` (at ``gsd``) to ``model_gsd``; returns ``(image, sx, sy)`` where a pixel
+    coordinate ``(x, y)`` (corner convention) of the result is ``(x / sx, y / sy)`` in the input."""
+    h, w = image.shape[:2]
+    s = gsd / model_gsd
+    if abs(s - 1.0) < 1e-6:
+        return image, 1.0, 1.0
+    nw, nh = max(1, round(w * s)), max(1, round(h * s))
+    interp = cv2.INTER_AREA if s < 1 else cv2.INTER_LINEAR
+    out = cv2.resize(np.ascontiguousarray(image), (nw, nh), interpolation=interp)
+    return out, nw / w, nh / h
+
+
+def read_image(path: str | os.PathLike) -> tuple[np.ndarray, dict]:
+    """Read an RGB uint8 image (JPEG/PNG via OpenCV, any other raster via rasterio).
+
+    Returns the array and a dict of what is known (``gsd`` from a metric georeference, ``crs``,
+    ``transform``).
+    """
+    p = Path(path)
+    if not p.exists():
+        raise InputFileNotFoundError(f"image not found: {p}; check the path")
+    info: dict[str, Any] = {}
+    if p.suffix.lower() in (".jpg", ".jpeg", ".png"):
+        img = cv2.imread(str(p), cv2.IMREAD_COLOR)
+        if img is None:
+            raise CorruptFileError(f"cannot decode image {p.name}; is it a valid JPEG/PNG?")
+        return np.ascontiguousarray(img[..., ::-1]), info
+    try:
+        import rasterio
+        import rasterio.errors
+
+        with rasterio.open(p) as ds:
+            bands = list(range(1, min(ds.count, 3) + 1))
+            arr = ds.read(bands)
+            if ds.crs is not None and ds.crs.is_projected and ds.transform.b == 0 and ds.transform.d == 0:
+                info["gsd"] = float(abs(ds.transform.a))
+                info["crs"] = ds.crs.to_string()
+                info["transform"] = list(ds.transform)[:6]
+    except rasterio.errors.RasterioIOError as exc:
+        raise UnsupportedFormatError(f"cannot read {p.name} as an image ({str(exc)[:120]}); use JPEG, PNG or GeoTIFF") from None
+    arr = np.moveaxis(arr, 0, -1)
+    if arr.dtype != np.uint8:
+        hi = float(np.nanpercentile(arr, 99.5)) or 1.0
+        arr = np.clip(arr.astype(np.float32) * (255.0 / hi), 0, 255).astype(np.uint8)
+    return _as_rgb(arr), info
+
+
+# ----------------------------------------------------------------------------------------------
+# post-processing (pure numpy / OpenCV; shared with the training code)
+
+
+def mask_to_boxes(prob: np.ndarray, *, threshold: float = 0.5, min_area_px: float = 20.0,
+                  ) -> list[tuple[np.ndarray, float, float]]:
+    """Probability map → oriented boxes of its connected components.
+
+    Parameters
+    ----------
+    prob : numpy.ndarray
+        ``(H, W)`` crossing probability.
+    threshold : float
+        Mask threshold.
+    min_area_px : float
+        Smallest component kept (pixels).
+
+    Returns
+    -------
+    list of (corners (4, 2), score, area_px)
+        Corners in pixel coordinates of ``prob`` (corner convention), score = mean probability of
+        the component.
+    """
+    binary = (prob >= threshold).astype(np.uint8)
+    n, lab, stats, _ = cv2.connectedComponentsWithStats(binary, connectivity=8)
+    out = []
+    for k in range(1, n):
+        area = float(stats[k, cv2.CC_STAT_AREA])
+        if area < min_area_px:
+            continue
+        x0, y0, w, h = (int(stats[k, i]) for i in (cv2.CC_STAT_LEFT, cv2.CC_STAT_TOP,
+                                                   cv2.CC_STAT_WIDTH, cv2.CC_STAT_HEIGHT))
+        sub = lab[y0:y0 + h, x0:x0 + w] == k
+        score = float(prob[y0:y0 + h, x0:x0 + w][sub].mean())
+        contours, _ = cv2.findContours(sub.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+        pts = np.concatenate([c.reshape(-1, 2) for c in contours]).astype(np.float32)
+        (cx, cy), (rw, rh), ang = cv2.minAreaRect(pts)
+        # contour points are pixel indices: centre +0.5, and the outer pixel edges add 1 px
+        box = cv2.boxPoints(((cx + x0 + 0.5, cy + y0 + 0.5), (rw + 1.0, rh + 1.0), ang))
+        out.append((box.astype(np.float64), score, area))
+    return out
+
+
+def polygon_nms(polys: list[Polygon], scores: np.ndarray, *, iou_threshold: float = 0.3,
+                containment: float = 0.7) -> list[int]:
+    """Greedy polygon NMS: keep indices, dropping polygons overlapping a better one by IoU ≥
+    ``iou_threshold`` or covered by it (intersection / own area ≥ ``containment``)."""
+    order = np.argsort(-np.asarray(scores, dtype=float), kind="stable")
+    keep: list[int] = []
+    for i in order:
+        pi = polys[i]
+        ok = True
+        for j in keep:
+            pj = polys[j]
+            if not pi.intersects(pj):
+                continue
+            inter = pi.intersection(pj).area
+            union = pi.area + pj.area - inter
+            if union > 0 and (inter / union >= iou_threshold or inter / max(min(pi.area, pj.area), 1e-9) >= containment):
+                ok = False
+                break
+        if ok:
+            keep.append(int(i))
+    return keep
+
+
+# ----------------------------------------------------------------------------------------------
+# models
+
+
+class Detector:
+    """The crossing detector (ONNX segmentation model + oriented-box post-processing).
+
+    Parameters
+    ----------
+    path : path
+        ONNX model with zebra_gis metadata.
+    threads : int
+        onnxruntime intra-op threads.
+    tile_size : int, optional
+        Tile side in model pixels for large inputs (default from metadata, else 512).
+    overlap : int
+        Tile overlap in model pixels.
+    batch_size : int
+        Tiles per onnxruntime call.
+    """
+
+    def __init__(self, path: str | os.PathLike, *, threads: int = 2, tile_size: int | None = None,
+                 overlap: int = 64, batch_size: int = 4) -> None:
+        self.model = OnnxModel(path, threads=threads)
+        md = self.model.metadata
+        self.metadata = md
+        self.gsd = self.model.gsd
+        self.score_threshold = float(md.get("score_threshold", 0.5))
+        self.mask_threshold = float(md.get("mask_threshold", 0.5))
+        self.min_area_m2 = float(md.get("min_area_m2", 1.0))
+        self.stride = int(md.get("stride", 16))
+        self.tile_size = int(tile_size or md.get("tile_size", 512))
+        self.tile_size -= self.tile_size % self.stride
+        self.overlap = int(overlap)
+        self.batch_size = max(1, int(batch_size))
+
+    @classmethod
+    def from_package(cls, *, threads: int = 2, **kw: Any) -> Detector:
+        """The detector shipped with zebra_gis (``zebra_gis/models/detector.onnx``)."""
+        return cls(package_model_path("detector.onnx"), threads=threads, **kw)
+
+    def __repr__(self) -> str:
+        return f"Detector({self.model!r})"
+
+    # -- probability map --------------------------------------------------------------------
+    def _run_tiles(self, tiles: list[np.ndarray]) -> list[np.ndarray]:
+        out: list[np.ndarray] = []
+        for k in range(0, len(tiles), self.batch_size):
+            group = tiles[k:k + self.batch_size]
+            same = all(t.shape == group[0].shape for t in group)
+            if same:
+                batch = np.stack([t.transpose(2, 0, 1) for t in group]).astype(np.float32)
+                res = self.model.run(batch)
+                out.extend(res[i, 0] for i in range(len(group)))
+            else:
+                for t in group:
+                    out.append(self.model.run(t.transpose(2, 0, 1)[None].astype(np.float32))[0, 0])
+        return out
+
+    def _pad(self, img: np.ndarray, h: int, w: int) -> np.ndarray:
+        ph, pw = h - img.shape[0], w - img.shape[1]
+        if ph <= 0 and pw <= 0:
+            return img
+        mode = cv2.BORDER_REFLECT_101 if min(img.shape[:2]) > 1 else cv2.BORDER_REPLICATE
+        return cv2.copyMakeBorder(img, 0, max(ph, 0), 0, max(pw, 0), mode)
+
+    def probability(self, image_model: np.ndarray) -> np.ndarray:
+        """Crossing probability map of an image already at the model GSD (same size as it)."""
+        img = _as_rgb(image_model)
+        h, w = img.shape[:2]
+        s, t = self.stride, self.tile_size
+        if h <= t and w <= t:
+            hp, wp = -(-h // s) * s, -(-w // s) * s
+            return self._run_tiles([self._pad(img, hp, wp)])[0][:h, :w]
+        step = t - self.overlap
+        ys = list(range(0, max(h - t, 0) + 1, step))
+        xs = list(range(0, max(w - t, 0) + 1, step))
+        if ys[-1] + t < h:
+            ys.append(h - t)
+        if xs[-1] + t < w:
+            xs.append(w - t)
+        ys = [max(0, y) for y in ys]
+        xs = [max(0, x) for x in xs]
+        th, tw = min(t, -(-h // s) * s), min(t, -(-w // s) * s)
+        ramp_y = np.minimum(np.arange(th) + 1, np.arange(th)[::-1] + 1).astype(np.float32)
+        ramp_x = np.minimum(np.arange(tw) + 1, np.arange(tw)[::-1] + 1).astype(np.float32)
+        weight = np.minimum(np.minimum.outer(ramp_y, ramp_x), self.overlap / 2 + 1)
+        acc = np.zeros((h, w), np.float32)
+        wsum = np.zeros((h, w), np.float32)
+        origins = [(y, x) for y in ys for x in xs]
+        tiles = [self._pad(img[y:y + th, x:x + tw], th, tw) for y, x in origins]
+        probs = self._run_tiles(tiles)
+        for (y, x), p in zip(origins, probs, strict=True):
+            hh, ww = min(th, h - y), min(tw, w - x)
+            acc[y:y + hh, x:x + ww] += p[:hh, :ww] * weight[:hh, :ww]
+            wsum[y:y + hh, x:x + ww] += weight[:hh, :ww]
+        return acc / np.maximum(wsum, 1e-6)
+
+    # -- detections -------------------------------------------------------------------------
+    def detect_chip(self, chip: Chip | np.ndarray, *, gsd: float | None = None,
+                    score_threshold: float | None = None) -> list[Detection]:
+        """Detect crossings in a chip or an RGB array.
+
+        Parameters
+        ----------
+        chip : Chip or numpy.ndarray
+            Input image; a plain array needs ``gsd``.
+        gsd : float, optional
+            Metres per pixel of the input (default: the chip's).
+        score_threshold : float, optional
+            Minimum detection score (default: the model's ``score_threshold``).
+
+        Returns
+        -------
+        list of Detection
+            Sorted by decreasing score; ``polygon_world`` filled for a Chip.
+        """
+        img, gsd_in, chip_obj = _image_and_gsd(chip, gsd)
+        thr = self.score_threshold if score_threshold is None else float(score_threshold)
+        small, sx, sy = to_model_resolution(img, gsd_in, self.gsd)
+        prob = self.probability(small)
+        return self._boxes(prob, sx, sy, gsd_in, thr, chip_obj)
+
+    def _boxes(self, prob: np.ndarray, sx: float, sy: float, gsd_in: float, thr: float,
+               chip: Chip | None) -> list[Detection]:
+        min_px = self.min_area_m2 / (self.gsd ** 2)
+        raw = mask_to_boxes(prob, threshold=self.mask_threshold, min_area_px=min_px)
+        raw = [r for r in raw if r[1] >= thr]
+        if not raw:
+            return []
+        polys_m = [Polygon(r[0]) for r in raw]
+        keep = polygon_nms(polys_m, np.array([r[1] for r in raw]))
+        dets = []
+        for i in keep:
+            box, score, area = raw[i]
+            poly = np.column_stack([box[:, 0] / sx, box[:, 1] / sy])
+            c = poly.mean(axis=0)
+            d = Detection(polygon_px=poly, score=float(score), center_px=(float(c[0]), float(c[1])),
+                          area_m2=float(area * self.gsd ** 2))
+            if chip is not None:
+                wx, wy = chip.pixel_to_world(poly[:, 0], poly[:, 1])
+                d.polygon_world = np.column_stack([wx, wy])
+                cx, cy = chip.pixel_to_world(c[0], c[1])
+                d.center_world = (float(cx), float(cy))
+            dets.append(d)
+        dets.sort(key=lambda d: -d.score)
+        return dets
+
+
+class Classifier:
+    """The verification classifier: probability that a detection is a pedestrian crossing.
+
+    Parameters
+    ----------
+    path : path
+        ONNX model with zebra_gis metadata (``crop_size_m``, ``input_size``, ``gsd_m``).
+    threads : int
+        onnxruntime intra-op threads.
+    """
+
+    def __init__(self, path: str | os.PathLike, *, threads: int = 2, batch_size: int = 32) -> None:
+        self.model = OnnxModel(path, threads=threads, required=(*_CLS_REQUIRED,))
+        md = self.model.metadata
+        self.metadata = md
+        self.gsd = self.model.gsd
+        self.input_size = self.model.input_size
+        self.crop_size_m = float(md.get("crop_size_m", self.input_size * self.gsd))
+        self.threshold = float(md.get("score_threshold", 0.5))
+        self.batch_size = max(1, int(batch_size))
+
+    @classmethod
+    def from_package(cls, *, threads: int = 2, **kw: Any) -> Classifier:
+        """The classifier shipped with zebra_gis (``zebra_gis/models/classifier.onnx``)."""
+        return cls(package_model_path("classifier.onnx"), threads=threads, **kw)
+
+    def __repr__(self) -> str:
+        return f"Classifier({self.model!r})"
+
+    def crops(self, image: Chip | np.ndarray, centers_px: np.ndarray, *, gsd: float | None = None) -> np.ndarray:
+        """Crops (``(N, S, S, 3)`` uint8 at the model GSD) centred on ``centers_px`` (input pixels)."""
+        img, gsd_in, _ = _image_and_gsd(image, gsd)
+        small, sx, sy = to_model_resolution(img, gsd_in, self.gsd)
+        return extract_crops(small, np.asarray(centers_px, float).reshape(-1, 2) * [sx, sy], self.input_size)
+
+    def predict_crops(self, crops: np.ndarray) -> np.ndarray:
+        """Probabilities of ``(N, S, S, 3)`` uint8 crops at the model GSD."""
+        crops = np.asarray(crops)
+        if len(crops) == 0:
+            return np.zeros(0, float)
+        out = []
+        for k in range(0, len(crops), self.batch_size):
+            b = crops[k:k + self.batch_size].transpose(0, 3, 1, 2).astype(np.float32)
+            out.append(np.asarray(self.model.run(b)).reshape(-1))
+        return np.concatenate(out).astype(float)
+
+    def classify(self, image: Chip | np.ndarray, detections: list[Detection] | np.ndarray, *,
+                 gsd: float | None = None) -> np.ndarray:
+        """Probability (0–1) per detection (or per ``(x, y)`` centre) that it is a crossing."""
+        if len(detections) == 0:
+            return np.zeros(0, float)
+        if isinstance(detections[0], Detection):
+            centers = np.array([d.center_px for d in detections], float)
+        else:
+            centers = np.asarray(detections, float).reshape(-1, 2)
+        return self.predict_crops(self.crops(image, centers, gsd=gsd))
+
+
+_CLS_REQUIRED = ("input_size", "gsd_m", "normalisation", "classes", "version", "architecture", "crop_size_m")
+
+
+def extract_crops(image: np.ndarray, centers: np.ndarray, size: int) -> np.ndarray:
+    """``(N, size, size, 3)`` crops of ``image`` centred on ``centers`` (corner-convention pixel
+    coordinates, sub-pixel; borders reflected)."""
+    out = np.empty((len(centers), size, size, 3), np.uint8)
+    half = size / 2.0
+    for i, (cx, cy) in enumerate(centers):
+        m = np.array([[1.0, 0.0, half - cx], [0.0, 1.0, half - cy]], np.float64)
+        out[i] = cv2.warpAffine(image, m, (size, size), flags=cv2.INTER_LINEAR,
+                                borderMode=cv2.BORDER_REFLECT_101)
+    return out
+
+
+# ----------------------------------------------------------------------------------------------
+# GeoDataFrame / GeoJSON outputs
+
+
+def detections_to_geodataframe(dets: list[Detection], chip: Chip, *, classifier_scores: Any = None):
+    """Detections of one chip as a GeoDataFrame (footprints in ``chip.crs``).
+
+    Columns: ``chip_id``, ``score``, ``cls_score`` (when given), ``center_x``, ``center_y``,
+    ``area_m2``, ``geometry``.
+    """
+    import geopandas as gpd
+
+    rows = []
+    for k, d in enumerate(dets):
+        pw = d.polygon_world
+        if pw is None:
+            wx, wy = chip.pixel_to_world(d.polygon_px[:, 0], d.polygon_px[:, 1])
+            pw = np.column_stack([wx, wy])
+        cx, cy = chip.pixel_to_world(*d.center_px)
+        row = {"chip_id": chip.id, "score": float(d.score), "center_x": float(cx), "center_y": float(cy),
+               "area_m2": float(d.area_m2), "geometry": Polygon(pw)}
+        if classifier_scores is not None:
+            row["cls_score"] = float(np.asarray(classifier_scores)[k])
+        rows.append(row)
+    cols = ["chip_id", "score", "center_x", "center_y", "area_m2", "geometry"]
+    if classifier_scores is not None:
+        cols.insert(2, "cls_score")
+    if not rows:
+        return gpd.GeoDataFrame({c: [] for c in cols}, geometry="geometry", crs=chip.crs)
+    return gpd.GeoDataFrame(rows, columns=cols, geometry="geometry", crs=chip.crs)
+
+
+def _angle(v: float) -> float | None:
+    return None if v is None or not math.isfinite(v) else float(round(v % 180.0, 3))
+
+
+def detect_image(
+    path_or_array: str | os.PathLike | np.ndarray,
+    *,
+    gsd: float | None = None,
+    detector: Detector | str | os.PathLike | None = None,
+    classifier: Classifier | str | os.PathLike | None = None,
+    score_threshold: float | None = None,
+    cls_threshold: float | None = None,
+    threads: int = 2,
+    orientation_method: str = "default",
+) -> dict:
+    """Detect, verify and orient crossings in one image; GeoJSON FeatureCollection in pixels.
+
+    Parameters
+    ----------
+    path_or_array : path or numpy.ndarray
+        JPEG/PNG (OpenCV) or any raster rasterio reads, or an RGB ``uint8`` array.
+    gsd : float, optional
+        Metres per pixel; required unless the raster is georeferenced in a metric CRS.
+    detector, classifier : model object or path, optional
+        Default: the shipped models.
+    score_threshold : float, optional
+        Detector score threshold (the model's by default).
+    cls_threshold : float, optional
+        ``verified`` = classifier probability ≥ this (the classifier model's by default, 0.5).
+    threads : int
+        onnxruntime threads.
+    orientation_method : str
+        Passed to :func:`zebra_gis.orientation.estimate_orientation`.
+
+    Returns
+    -------
+    dict
+        ``{"type": "FeatureCollection", "features": [...], "properties": {...}}``: one Polygon
+        per crossing, coordinates in pixels of the input image (x right, y down, origin at the
+        image's top-left corner), closed ring; properties ``score``, ``classifier_score``,
+        ``verified``, ``stripe_angle_deg``, ``crossing_angle_deg`` (image frame, degrees
+        clockwise from image-up in [0, 180), ``null`` when not measurable),
+        ``orientation_confidence``, ``center_x``, ``center_y``.
+    """
+    from zebra_gis.orientation import estimate_orientation
+
+    source = None
+    if isinstance(path_or_array, str | os.PathLike):
+        img, info = read_image(path_or_array)
+        source = str(path_or_array)
+        if gsd is None:
+            gsd = info.get("gsd")
+            if gsd is not None:
+                log.info("using the raster's own GSD %.4f m/px", gsd)
+        if gsd is None:
+            raise ImageryError(f"{Path(path_or_array).name} has no metric georeference; pass --gsd (metres per pixel)")
+    else:
+        img = _as_rgb(path_or_array)
+        if gsd is None:
+            raise ValueError("gsd (metres per pixel) is required for an array")
+    if not (gsd > 0 and math.isfinite(gsd)):
+        raise ValueError(f"gsd must be a positive number of metres per pixel, got {gsd}")
+    det = detector if isinstance(detector, Detector) else (
+        Detector(detector, threads=threads) if detector is not None else Detector.from_package(threads=threads))
+    cls = classifier if isinstance(classifier, Classifier) else (
+        Classifier(classifier, threads=threads) if classifier is not None else Classifier.from_package(threads=threads))
+    cthr = cls.threshold if cls_threshold is None else float(cls_threshold)
+    dets = det.detect_chip(img, gsd=gsd, score_threshold=score_threshold)
+    probs = cls.classify(img, dets, gsd=gsd) if dets else np.zeros(0)
+    h, w = img.shape[:2]
+    feats = []
+    for k, (d, p) in enumerate(zip(dets, probs, strict=True)):
+        poly = d.polygon_px.copy()
+        poly[:, 0] = np.clip(poly[:, 0], 0, w)
+        poly[:, 1] = np.clip(poly[:, 1], 0, h)
+        try:
+            o = estimate_orientation(img, gsd=gsd, center=d.center_px, footprint=Polygon(d.polygon_px),
+                                     method=orientation_method)
+            sa, ca, oc = o.stripe_angle_deg, o.crossing_angle_deg, float(o.confidence)
+        except (ValueError, RuntimeError) as exc:  # orientation could not be measured
+            log.debug("orientation failed for detection %d: %s", k, exc)
+            sa = ca = float("nan")
+            oc = 0.0
+        ring = [[round(float(x), 3), round(float(y), 3)] for x, y in poly]
+        if Polygon(ring).exterior.is_ccw:
+            ring = ring[::-1]  # clockwise in y-down pixel space = counter-clockwise on screen
+        ring.append(ring[0])
+        feats.append({
+            "type": "Feature",
+            "id": k,
+            "geometry": {"type": "Polygon", "coordinates": [ring]},
+            "properties": {
+                "score": round(float(d.score), 4),
+                "classifier_score": round(float(p), 4),
+                "verified": bool(p >= cthr),
+                "stripe_angle_deg": _angle(sa),
+                "crossing_angle_deg": _angle(ca),
+                "orientation_confidence": round(oc, 3) if math.isfinite(oc) else 0.0,
+                "center_x": round(float(d.center_px[0]), 3),
+                "center_y": round(float(d.center_px[1]), 3),
+                "area_m2": round(float(d.area_m2), 2),
+            },
+        })
+    return {
+        "type": "FeatureCollection",
+        "properties": {
+            "format": DETECT_IMAGE_FORMAT,
+            "coordinates": "pixels of the input image: x right, y down, origin at the top-left corner",
+            "angles": "image frame, degrees clockwise from image-up, [0, 180)",
+            "image": source,
+            "width": int(w),
+            "height": int(h),
+            "gsd_m": float(gsd),
+            "score_threshold": float(det.score_threshold if score_threshold is None else score_threshold),
+            "cls_threshold": cthr,
+            "detector_version": str(det.metadata.get("version", "")),
+            "classifier_version": str(cls.metadata.get("version", "")),
+        },
+        "features": feats,
+    }
+
+
+def write_geojson(fc: dict, path: str | os.PathLike) -> None:
+    """Write a FeatureCollection atomically."""
+    from zebra_gis.errors import OutputError
+
+    p = Path(path)
+    tmp = p.with_name(f".{p.name}.tmp{os.getpid()}")
+    try:
+        tmp.write_text(json.dumps(fc, indent=1))
+        os.replace(tmp, p)
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        raise OutputError(f"cannot write {p}: {exc.strerror}; choose a writable path") from None
+

@@ -1,0 +1,527 @@
+"""Detection evaluation: matching, precision/recall/F1, AP@0.5, centroid and orientation errors.
+
+Pure functions (reused by the pipeline on GeoDataFrames in metres — pass ``gsd=1.0`` there):
+
+* :func:`match_detections` — one-to-one greedy matching by score: a detection matches a truth
+  polygon when polygon IoU ≥ ``iou_threshold`` (0.3) or the centres are within ``center_tol_m``
+  (1.5 m);
+* :func:`average_precision` — VOC-style all-point interpolated AP (and the PR curve);
+* :func:`axis_angle_deg`, :func:`angle_diff_deg` — undirected image-frame angles.
+
+Pipelines: :func:`evaluate_yolo_folder` (images + YOLO-seg labels) and :func:`evaluate_scene`
+(a synthetic ortho GeoTIFF + its ``labels.gpkg``), each writing a JSON summary, a per-image CSV and
+a PR-curve PNG with :func:`write_report`.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import logging
+import math
+import os
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from shapely.geometry import Polygon
+
+from zebra_gis.errors import InputFileNotFoundError, OutputError
+from zebra_gis.progress import ProgressCallback, report
+
+__all__ = [
+    "match_detections",
+    "average_precision",
+    "pr_curve",
+    "axis_angle_deg",
+    "angle_diff_deg",
+    "summarise",
+    "evaluate_yolo_folder",
+    "evaluate_scene",
+    "write_report",
+]
+
+log = logging.getLogger(__name__)
+
+
+def _poly(p: Any) -> Polygon:
+    if isinstance(p, Polygon):
+        g = p
+    elif hasattr(p, "geom_type"):  # MultiPolygon etc.: use the convex hull
+        g = p.convex_hull
+    else:
+        g = Polygon(np.asarray(p, float))
+    if not g.is_valid:
+        g = g.buffer(0)
+    if g.geom_type != "Polygon":
+        g = g.convex_hull
+    return g
+
+
+def match_detections(pred_polys, scores, truth_polys, *, gsd: float, iou_threshold: float = 0.3,
+                     center_tol_m: float = 1.5) -> dict:
+    """Match detections to truth one-to-one, greedily in decreasing score.
+
+    Parameters
+    ----------
+    pred_polys, truth_polys : sequence of polygons
+        Shapely polygons or ``(N, 2)`` arrays, in pixels (or any unit; see ``gsd``).
+    scores : sequence of float
+        Detection scores.
+    gsd : float
+        Size of one coordinate unit in metres (pixels → metres; 1.0 for metric coordinates).
+    iou_threshold : float
+        Minimum polygon IoU for a match.
+    center_tol_m : float
+        Alternatively, maximum centre distance (metres) for a match.
+
+    Returns
+    -------
+    dict
+        ``tp`` (bool per detection, in the input order), ``match`` (truth index or -1 per
+        detection), ``iou`` and ``center_error_m`` (per detection, NaN when unmatched),
+        ``n_truth``, ``n_pred``, ``n_tp``, ``precision``, ``recall``, ``f1``, ``missed`` (truth indices).
+    """
+    preds = [_poly(p) for p in pred_polys]
+    truths = [_poly(t) for t in truth_polys]
+    scores = np.asarray(scores, float).reshape(-1)
+    if len(scores) != len(preds):
+        raise ValueError(f"{len(preds)} polygons but {len(scores)} scores")
+    n_p, n_t = len(preds), len(truths)
+    tp = np.zeros(n_p, bool)
+    match = np.full(n_p, -1, int)
+    ious = np.full(n_p, np.nan)
+    cerr = np.full(n_p, np.nan)
+    taken = np.zeros(n_t, bool)
+    tc = np.array([[t.centroid.x, t.centroid.y] for t in truths]) if n_t else np.zeros((0, 2))
+    tol = center_tol_m / gsd
+    for i in np.argsort(-scores, kind="stable"):
+        p = preds[i]
+        if p.is_empty:
+            continue
+        pc = np.array([p.centroid.x, p.centroid.y])
+        best, best_iou = -1, iou_threshold
+        near, near_d = -1, tol
+        for j in range(n_t):
+            if taken[j]:
+                continue
+            t = truths[j]
+            d = float(np.hypot(*(tc[j] - pc)))
+            iou = 0.0
+            if p.intersects(t):
+                inter = p.intersection(t).area
+                union = p.area + t.area - inter
+                iou = inter / union if union > 0 else 0.0
+            if iou >= best_iou:
+                best, best_iou = j, iou
+            if d <= near_d:
+                near, near_d = j, d
+        j = best if best >= 0 else near
+        if j < 0:
+            continue
+        taken[j] = True
+        tp[i] = True
+        match[i] = j
+        t = truths[j]
+        inter = p.intersection(t).area if p.intersects(t) else 0.0
+        union = p.area + t.area - inter
+        ious[i] = inter / union if union > 0 else 0.0
+        cerr[i] = float(np.hypot(*(tc[j] - pc))) * gsd
+    n_tp = int(tp.sum())
+    prec = n_tp / n_p if n_p else 1.0
+    rec = n_tp / n_t if n_t else 1.0
+    f1 = 2 * prec * rec / (prec + rec) if (prec + rec) > 0 else 0.0
+    return {"tp": tp, "match": match, "iou": ious, "center_error_m": cerr, "n_truth": n_t,
+            "n_pred": n_p, "n_tp": n_tp, "precision": prec, "recall": rec, "f1": f1,
+            "missed": [int(j) for j in np.nonzero(~taken)[0]]}
+
+
+def pr_curve(scores, tp, n_truth: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Precision, recall and score threshold at each detection, in decreasing-score order."""
+    scores = np.asarray(scores, float).reshape(-1)
+    tp = np.asarray(tp, bool).reshape(-1)
+    order = np.argsort(-scores, kind="stable")
+    ctp = np.cumsum(tp[order])
+    cfp = np.cumsum(~tp[order])
+    prec = ctp / np.maximum(ctp + cfp, 1)
+    rec = ctp / max(n_truth, 1) if n_truth else np.ones_like(ctp, float)
+    return prec.astype(float), rec.astype(float), scores[order]
+
+
+def average_precision(scores, tp, n_truth: int) -> float:
+    """All-point interpolated average precision (VOC 2010+ style).
+
+    ``tp`` flags come from :func:`match_detections` (pooled over images); ``n_truth`` is the total
+    number of truth objects. No truth: 1.0 without detections, else 0.0.
+    """
+    scores = np.asarray(scores, float).reshape(-1)
+    if n_truth == 0:
+        return 1.0 if len(scores) == 0 else 0.0
+    if len(scores) == 0:
+        return 0.0
+    prec, rec, _ = pr_curve(scores, tp, n_truth)
+    mrec = np.concatenate([[0.0], rec, [rec[-1]]])
+    mpre = np.concatenate([[1.0], prec, [0.0]])
+    for i in range(len(mpre) - 2, -1, -1):
+        mpre[i] = max(mpre[i], mpre[i + 1])
+    idx = np.nonzero(mrec[1:] != mrec[:-1])[0]
+    return float(np.sum((mrec[idx + 1] - mrec[idx]) * mpre[idx + 1]))
+
+
+def axis_angle_deg(poly: Any) -> tuple[float, float, float]:
+    """Long-axis angle of a polygon's minimum-area rectangle in the image frame (degrees clockwise
+    from image-up, [0, 180)), with the rectangle's long and short sides (polygon units)."""
+    g = _poly(poly)
+    rect = g.minimum_rotated_rectangle
+    pts = np.asarray(rect.exterior.coords)[:4] if rect.geom_type == "Polygon" else np.zeros((4, 2))
+    e1, e2 = pts[1] - pts[0], pts[2] - pts[1]
+    l1, l2 = float(np.hypot(*e1)), float(np.hypot(*e2))
+    v = e1 if l1 >= l2 else e2
+    ang = math.degrees(math.atan2(v[0], -v[1])) % 180.0
+    return ang, max(l1, l2), min(l1, l2)
+
+
+def angle_diff_deg(a, b):
+    """Undirected angle difference in [0, 90] (angles defined modulo 180°)."""
+    d = np.abs((np.asarray(a, float) - np.asarray(b, float)) % 180.0)
+    return np.minimum(d, 180.0 - d)
+
+
+def summarise(per_image: list[dict], all_scores: list[float], all_tp: list[bool], n_truth: int,
+              center_errors: list[float], orient_errors: list[float], axis_errors: list[float]) -> dict:
+    """Pool per-image matches into the summary metrics."""
+    n_pred = len(all_scores)
+    n_tp = int(np.sum(all_tp))
+    prec = n_tp / n_pred if n_pred else 1.0
+    rec = n_tp / n_truth if n_truth else 1.0
+    ce = np.asarray(center_errors, float)
+    oe = np.asarray([e for e in orient_errors if np.isfinite(e)], float)
+    ae = np.asarray([e for e in axis_errors if np.isfinite(e)], float)
+
+    def stats(a: np.ndarray) -> dict:
+        if len(a) == 0:
+            return {"n": 0, "median": None, "mean": None, "p90": None}
+        return {"n": int(len(a)), "median": float(np.median(a)), "mean": float(np.mean(a)),
+                "p90": float(np.percentile(a, 90))}
+
+    return {
+        "images": len(per_image), "n_truth": int(n_truth), "n_pred": int(n_pred), "n_tp": n_tp,
+        "precision": float(prec), "recall": float(rec),
+        "f1": float(2 * prec * rec / (prec + rec)) if prec + rec > 0 else 0.0,
+        "ap50": average_precision(all_scores, all_tp, n_truth) if n_truth or n_pred else 1.0,
+        "centroid_error_m": stats(ce), "orientation_error_deg": stats(oe), "box_axis_error_deg": stats(ae),
+    }
+
+
+# ----------------------------------------------------------------------------------------------
+# pipelines
+
+
+def _load_models(detector, classifier, threads: int):
+    from zebra_gis.detect import Classifier, Detector
+
+    det = detector if isinstance(detector, Detector) else (
+        Detector(detector, threads=threads) if detector is not None else Detector.from_package(threads=threads))
+    cls = None
+    if classifier is not False:
+        cls = classifier if isinstance(classifier, Classifier) else (
+            Classifier(classifier, threads=threads) if classifier is not None else Classifier.from_package(threads=threads))
+    return det, cls
+
+
+def _orient(img: np.ndarray, gsd: float, det) -> float:
+    from zebra_gis.orientation import estimate_orientation
+
+    try:
+        o = estimate_orientation(img, gsd=gsd, center=det.center_px, footprint=Polygon(det.polygon_px))
+        return float(o.crossing_angle_deg)
+    except (ValueError, RuntimeError):
+        return float("nan")
+
+
+def evaluate_yolo_folder(
+    images: str | os.PathLike,
+    labels: str | os.PathLike,
+    *,
+    gsd: float,
+    crossing_class: int = 2,
+    detector: Any = None,
+    classifier: Any = None,
+    score_threshold: float | None = None,
+    cls_threshold: float | None = None,
+    merge_tol_m: float = 1.0,
+    iou_threshold: float = 0.3,
+    center_tol_m: float = 1.5,
+    orientation: bool = True,
+    image_list: list[str | os.PathLike] | None = None,
+    threads: int = 2,
+    progress: ProgressCallback | None = None,
+) -> dict:
+    """Evaluate the detector (optionally + classifier) on images with YOLO-seg labels.
+
+    Label polygons of class ``crossing_class`` that touch or lie within ``merge_tol_m`` of each
+    other are merged (convex hull) first: the Poznań labels split a crossing hidden by a car into
+    several polygons. The orientation reference is the long axis of the label polygon's minimum-
+    area rectangle (the walking direction of a typical crossing); ``orientation_error_deg`` compares
+    :func:`~zebra_gis.orientation.estimate_orientation`'s ``crossing_angle_deg`` with it,
+    ``box_axis_error_deg`` the detected rectangle's long axis.
+
+    With a classifier (default: the shipped one; ``classifier=False`` for none), detections with
+    a classifier probability below ``cls_threshold`` are dropped before matching.
+
+    Returns
+    -------
+    dict
+        ``summary`` (see :func:`summarise`, plus timings), ``per_image`` rows, ``pr`` curve and the
+        pooled ``scores`` / ``tp`` lists.
+    """
+    from zebra_gis.detect import read_image
+    from zebra_gis.training.data import merge_touching, read_yolo_labels
+
+    images, labels = Path(images), Path(labels)
+    if image_list is not None:
+        paths = [Path(p) for p in image_list]
+    else:
+        if not images.is_dir():
+            raise InputFileNotFoundError(f"image folder not found: {images}; check --images")
+        paths = sorted(p for p in images.iterdir() if p.suffix.lower() in (".jpg", ".jpeg", ".png", ".tif", ".tiff"))
+    if not paths:
+        raise InputFileNotFoundError(f"no images (.jpg/.png/.tif) in {images}; check --images")
+    if image_list is None and not labels.is_dir():
+        raise InputFileNotFoundError(f"label folder not found: {labels}; check --labels")
+    det, cls = _load_models(detector, classifier, threads)
+    cthr = (cls.threshold if cls is not None else 0.5) if cls_threshold is None else float(cls_threshold)
+    per_image, all_scores, all_tp = [], [], []
+    cerrs, oerrs, aerrs = [], [], []
+    n_truth = 0
+    t_det = 0.0
+    for k, p in enumerate(paths):
+        report(progress, k, len(paths), "evaluating")
+        img, _ = read_image(p)
+        h, w = img.shape[:2]
+        lab_path = (labels / (p.stem + ".txt")) if image_list is None else _label_for(p, labels)
+        lab = read_yolo_labels(lab_path, w, h)
+        truth = merge_touching([xy for c, xy in lab if c == crossing_class], tol_px=merge_tol_m / gsd)
+        t0 = time.perf_counter()
+        dets = det.detect_chip(img, gsd=gsd, score_threshold=score_threshold)
+        cls_p = cls.classify(img, dets, gsd=gsd) if (cls is not None and dets) else np.ones(len(dets))
+        t_det += time.perf_counter() - t0
+        dets = [d for d, q in zip(dets, cls_p, strict=True) if q >= cthr]
+        m = match_detections([d.polygon_px for d in dets], [d.score for d in dets], truth, gsd=gsd,
+                             iou_threshold=iou_threshold, center_tol_m=center_tol_m)
+        n_truth += len(truth)
+        all_scores += [d.score for d in dets]
+        all_tp += list(m["tp"])
+        oe_img = []
+        for i, d in enumerate(dets):
+            if not m["tp"][i]:
+                continue
+            cerrs.append(float(m["center_error_m"][i]))
+            ref = axis_angle_deg(truth[m["match"][i]])[0]
+            aerrs.append(float(angle_diff_deg(axis_angle_deg(d.polygon_px)[0], ref)))
+            if orientation:
+                e = float(angle_diff_deg(_orient(img, gsd, d), ref))
+                oerrs.append(e)
+                oe_img.append(e)
+        per_image.append({
+            "image": p.name, "n_truth": len(truth), "n_pred": len(dets), "tp": m["n_tp"],
+            "fp": len(dets) - m["n_tp"], "fn": len(truth) - m["n_tp"],
+            "precision": round(m["precision"], 4), "recall": round(m["recall"], 4),
+            "mean_iou": _nanmean(m["iou"]), "median_center_error_m": _nanmedian(m["center_error_m"]),
+            "median_orientation_error_deg": _nanmedian(np.asarray(oe_img)) if oe_img else None,
+        })
+    report(progress, len(paths), len(paths), "evaluating")
+    summary = summarise(per_image, all_scores, all_tp, n_truth, cerrs, oerrs, aerrs)
+    summary.update({"gsd_m": gsd, "crossing_class": crossing_class, "merge_tol_m": merge_tol_m,
+                    "iou_threshold": iou_threshold, "center_tol_m": center_tol_m,
+                    "classifier": cls is not None, "cls_threshold": cthr if cls is not None else None,
+                    "seconds_per_image": t_det / len(paths),
+                    "detector_version": str(det.metadata.get("version", ""))})
+    prec, rec, thr = pr_curve(all_scores, all_tp, n_truth)
+    return {"summary": summary, "per_image": per_image, "scores": all_scores, "tp": [bool(x) for x in all_tp],
+            "pr": {"precision": prec.tolist(), "recall": rec.tolist(), "threshold": thr.tolist()}}
+
+
+def _label_for(img: Path, labels: Path) -> Path:
+    cand = labels / (img.stem + ".txt")
+    if cand.exists():
+        return cand
+    # dataset layout images/<split>/x.jpg ↔ labels/<split>/x.txt
+    return img.parents[2] / "labels" / img.parent.name / (img.stem + ".txt")
+
+
+def _nanmean(a) -> float | None:
+    a = np.asarray(a, float)
+    a = a[np.isfinite(a)]
+    return round(float(a.mean()), 4) if len(a) else None
+
+
+def _nanmedian(a) -> float | None:
+    a = np.asarray(a, float)
+    a = a[np.isfinite(a)]
+    return round(float(np.median(a)), 4) if len(a) else None
+
+
+def evaluate_scene(
+    ortho: str | os.PathLike,
+    truth: str | os.PathLike,
+    *,
+    layer: str = "crossings",
+    detector: Any = None,
+    classifier: Any = None,
+    score_threshold: float | None = None,
+    cls_threshold: float | None = None,
+    tile_m: float = 102.4,
+    iou_threshold: float = 0.3,
+    center_tol_m: float = 1.5,
+    orientation: bool = True,
+    threads: int = 2,
+    progress: ProgressCallback | None = None,
+) -> dict:
+    """Evaluate on a synthetic scene: an ortho GeoTIFF and the GeoPackage of its true crossings.
+
+    The ortho is cut into tiles of ``tile_m`` metres (each a "image" row of the table); the truth
+    layer's footprint polygons (with ``crossing_bearing_deg``, the exact walking direction as a
+    geographic bearing) are compared in map coordinates (metres).
+    """
+    import geopandas as gpd
+
+    from zebra_gis.orientation import image_angle_to_bearing
+
+    ortho, truth = Path(ortho), Path(truth)
+    for p in (ortho, truth):
+        if not p.exists():
+            raise InputFileNotFoundError(f"file not found: {p}; check --ortho / --truth")
+    import rasterio
+    from affine import Affine
+
+    from zebra_gis.imagery.chip import Chip
+
+    det, cls = _load_models(detector, classifier, threads)
+    cthr = (cls.threshold if cls is not None else 0.5) if cls_threshold is None else float(cls_threshold)
+    gt = gpd.read_file(truth, layer=layer)
+    with rasterio.open(ortho) as ds:
+        crs = ds.crs
+        if crs is None or not crs.is_projected:
+            from zebra_gis.errors import CRSError
+
+            raise CRSError(f"{ortho.name} is not in a projected (metric) CRS; reproject it first")
+        gt = gt.to_crs(crs)
+        gsd = float(abs(ds.transform.a))
+        tile = max(64, int(round(tile_m / gsd)))
+        T = ds.transform
+        windows = [(r, c) for r in range(0, ds.height, tile) for c in range(0, ds.width, tile)]
+        per_image, all_scores, all_tp = [], [], []
+        cerrs, oerrs, aerrs = [], [], []
+        n_truth = 0
+        t_det = 0.0
+        for k, (r, c) in enumerate(windows):
+            report(progress, k, len(windows), "evaluating scene")
+            h, w = min(tile, ds.height - r), min(tile, ds.width - c)
+            arr = ds.read([1, 2, 3], window=rasterio.windows.Window(c, r, w, h))
+            img = np.ascontiguousarray(np.moveaxis(arr, 0, -1)).astype(np.uint8)
+            tr = T * Affine.translation(c, r)
+            chip = Chip(image=img, transform=tr, crs=crs.to_wkt(), gsd=gsd,
+                        center=tr * (w / 2, h / 2), id=f"r{r}c{c}", source=str(ortho))
+            x0, y0 = tr * (0, 0)
+            x1, y1 = tr * (w, h)
+            from shapely.geometry import box
+
+            tile_box = box(min(x0, x1), min(y0, y1), max(x0, x1), max(y0, y1))
+            # a truth crossing belongs to the tile holding its centroid
+            cent = gt.geometry.centroid
+            sel = gt[cent.within(tile_box)]
+            t0 = time.perf_counter()
+            dets = det.detect_chip(chip, score_threshold=score_threshold)
+            cls_p = cls.classify(chip, dets) if (cls is not None and dets) else np.ones(len(dets))
+            t_det += time.perf_counter() - t0
+            dets = [d for d, q in zip(dets, cls_p, strict=True) if q >= cthr]
+            # detections are attributed to the tile holding their centre (edge pieces of crossings
+            # centred in a neighbour tile are dropped when the overlapping truth is elsewhere)
+            keep = []
+            for d in dets:
+                cwx, cwy = d.center_world
+                from shapely.geometry import Point
+
+                pt = Point(cwx, cwy)
+                near_other = any(g.distance(pt) < center_tol_m for g in gt.geometry[~gt.index.isin(sel.index)])
+                if near_other and not any(g.distance(pt) < center_tol_m for g in sel.geometry):
+                    continue
+                keep.append(d)
+            dets = keep
+            truth_geoms = list(sel.geometry)
+            m = match_detections([d.polygon_world for d in dets], [d.score for d in dets], truth_geoms,
+                                 gsd=1.0, iou_threshold=iou_threshold, center_tol_m=center_tol_m)
+            n_truth += len(truth_geoms)
+            all_scores += [d.score for d in dets]
+            all_tp += list(m["tp"])
+            for i, d in enumerate(dets):
+                if not m["tp"][i]:
+                    continue
+                cerrs.append(float(m["center_error_m"][i]))
+                row = sel.iloc[m["match"][i]]
+                ref = float(row["crossing_bearing_deg"]) if "crossing_bearing_deg" in sel.columns else float("nan")
+                if orientation and math.isfinite(ref):
+                    a = _orient(img, gsd, d)
+                    if math.isfinite(a):
+                        b = image_angle_to_bearing(a, tr, crs.to_wkt(), at=d.center_px)
+                        oerrs.append(float(angle_diff_deg(b, ref)))
+            per_image.append({"image": chip.id, "n_truth": len(truth_geoms), "n_pred": len(dets),
+                              "tp": m["n_tp"], "fp": len(dets) - m["n_tp"], "fn": len(truth_geoms) - m["n_tp"],
+                              "precision": round(m["precision"], 4), "recall": round(m["recall"], 4),
+                              "mean_iou": _nanmean(m["iou"]),
+                              "median_center_error_m": _nanmedian(m["center_error_m"])})
+    report(progress, len(windows), len(windows), "evaluating scene")
+    summary = summarise(per_image, all_scores, all_tp, n_truth, cerrs, oerrs, aerrs)
+    summary.update({"gsd_m": gsd, "classifier": cls is not None, "cls_threshold": cthr if cls is not None else None,
+                    "seconds_per_tile": t_det / max(len(windows), 1), "tile_m": tile_m,
+                    "iou_threshold": iou_threshold, "center_tol_m": center_tol_m})
+    prec, rec, thr = pr_curve(all_scores, all_tp, n_truth)
+    return {"summary": summary, "per_image": per_image, "scores": all_scores, "tp": [bool(x) for x in all_tp],
+            "pr": {"precision": prec.tolist(), "recall": rec.tolist(), "threshold": thr.tolist()}}
+
+
+def write_report(result: dict, out_dir: str | os.PathLike, *, title: str = "crossing detection") -> dict:
+    """Write ``metrics.json``, ``per_image.csv`` and ``pr_curve.png`` into ``out_dir``; returns paths."""
+    out = Path(out_dir)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputError(f"cannot create {out}: {exc.strerror}; choose a writable folder") from None
+    paths = {"json": out / "metrics.json", "csv": out / "per_image.csv", "png": out / "pr_curve.png"}
+    tmp = paths["json"].with_suffix(".json.tmp")
+    tmp.write_text(json.dumps({"summary": result["summary"], "pr": result["pr"]}, indent=1))
+    os.replace(tmp, paths["json"])
+    rows = result["per_image"]
+    tmp = paths["csv"].with_suffix(".csv.tmp")
+    with open(tmp, "w", newline="") as f:
+        if rows:
+            wr = csv.DictWriter(f, fieldnames=list(rows[0].keys()))
+            wr.writeheader()
+            wr.writerows(rows)
+    os.replace(tmp, paths["csv"])
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(5, 4), dpi=100)
+    pr = result["pr"]
+    s = result["summary"]
+    ax.plot(pr["recall"], pr["precision"], lw=1.5)
+    ax.scatter([s["recall"]], [s["precision"]], color="red", zorder=3, label="operating point")
+    ax.set_xlim(0, 1.01)
+    ax.set_ylim(0, 1.01)
+    ax.set_xlabel("recall")
+    ax.set_ylabel("precision")
+    ax.set_title(f"{title}: AP@0.5 = {s['ap50']:.3f}")
+    ax.grid(alpha=0.3)
+    ax.legend(loc="lower left")
+    fig.tight_layout()
+    tmp = paths["png"].with_name(".pr_curve.tmp.png")
+    fig.savefig(tmp)
+    plt.close(fig)
+    os.replace(tmp, paths["png"])
+    return {k: str(v) for k, v in paths.items()}
+

@@ -1,0 +1,308 @@
+"""Training of the verification classifier (paper §3.2.2) and its ONNX export.
+
+Crops of ``crop_size_m`` metres (at the model GSD) centred on candidates:
+
+* positives: centres of labelled pedestrian crossings (label polygons within 1 m merged) and
+  the detector's true-positive detections (centred as at inference time);
+* negatives: bicycle crossings (Poznań, synthetic), random points away from crossings (road
+  crops at intersections dominate the Poznań tiles), and the detector's own false positives on
+  the training images (hard negatives: stop lines, hatchings, bus lanes, cycle lanes...).
+
+Augmentation: rotation, flip, scale ±20 %, centre jitter (σ 0.5 m), photometric (as the detector).
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import logging
+import math
+import os
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from shapely.geometry import Point, Polygon
+
+from zebra_gis.progress import ProgressCallback, report
+from zebra_gis.training.augment import AugmentConfig, geometric_matrix, photometric, warp_sample
+from zebra_gis.training.data import (
+    Sample,
+    load_poznan,
+    load_synthetic,
+    merge_touching,
+    poznan_images,
+)
+from zebra_gis.training.detector import MEAN, STD, seed_everything
+
+__all__ = ["train_classifier", "candidates", "auc"]
+
+log = logging.getLogger(__name__)
+
+CLASSIFIER_VERSION = "1.0.0"
+
+
+def auc(scores, labels) -> float:
+    """Area under the ROC curve (Mann–Whitney U), ties counted half."""
+    s = np.asarray(scores, float)
+    y = np.asarray(labels, bool)
+    pos, neg = s[y], s[~y]
+    if len(pos) == 0 or len(neg) == 0:
+        return float("nan")
+    order = np.argsort(np.concatenate([pos, neg]), kind="mergesort")
+    allv = np.concatenate([pos, neg])[order]
+    ranks = np.empty(len(allv))
+    i = 0
+    while i < len(allv):  # average ranks of ties
+        j = i
+        while j + 1 < len(allv) and allv[j + 1] == allv[i]:
+            j += 1
+        ranks[i:j + 1] = (i + j) / 2.0 + 1
+        i = j + 1
+    r = np.empty(len(allv))
+    r[order] = ranks
+    rp = r[: len(pos)].sum()
+    return float((rp - len(pos) * (len(pos) + 1) / 2) / (len(pos) * len(neg)))
+
+
+def candidates(samples: list[Sample], *, gsd: float, rng: np.random.Generator, detector=None,
+               n_random: int = 3, min_dist_m: float = 3.0) -> list[tuple[int, float, float, int, str]]:
+    """Candidate crop centres ``(sample index, x, y, label, kind)`` at the model GSD."""
+    out: list[tuple[int, float, float, int, str]] = []
+    for k, s in enumerate(samples):
+        h, w = s.image.shape[:2]
+        truth = merge_touching(s.pos, tol_px=1.0 / gsd)
+        tpolys = [Polygon(t).buffer(0) for t in truth if len(t) >= 3]
+        for t in tpolys:
+            c = t.centroid
+            if 0 <= c.x < w and 0 <= c.y < h:
+                out.append((k, c.x, c.y, 1, "label"))
+        for nb in s.neg:
+            c = Polygon(nb).buffer(0).centroid
+            if 0 <= c.x < w and 0 <= c.y < h and not any(t.distance(c) < 1.0 / gsd for t in tpolys):
+                out.append((k, c.x, c.y, 0, "bicycle"))
+        tries = 0
+        got = 0
+        while got < n_random and tries < 50:
+            tries += 1
+            x, y = rng.uniform(0, w), rng.uniform(0, h)
+            if all(t.distance(Point(x, y)) > min_dist_m / gsd for t in tpolys):
+                out.append((k, x, y, 0, "random"))
+                got += 1
+        if detector is not None:
+            dets = detector.detect_chip(s.image, gsd=gsd, score_threshold=0.3)
+            for d in dets:
+                c = Point(d.center_px)
+                p = d.polygon
+                hit = any(t.distance(c) < 1.5 / gsd or (p.intersects(t) and p.intersection(t).area > 0.3 * min(p.area, t.area))
+                          for t in tpolys)
+                near = any(t.distance(c) < 4.0 / gsd for t in tpolys)
+                if hit:
+                    out.append((k, c.x, c.y, 1, "det_tp"))
+                elif not near:
+                    out.append((k, c.x, c.y, 0, "det_fp"))
+    return out
+
+
+def _crops(rng, samples, cands, size: int, cfg: AugmentConfig | None, jitter_px: float) -> np.ndarray:
+    x = np.empty((len(cands), 3, size, size), np.float32)
+    for i, (k, cx, cy, _lab, _kind) in enumerate(cands):
+        s = samples[k]
+        if cfg is not None:
+            c = (cx + rng.normal(0, jitter_px), cy + rng.normal(0, jitter_px))
+            m = geometric_matrix(rng, c, size, cfg)
+        else:
+            m = np.array([[1.0, 0.0, size / 2 - cx], [0.0, 1.0, size / 2 - cy]])
+        img, _ = warp_sample(s.image, None, m, size)
+        if cfg is not None:
+            img = photometric(rng, img, cfg)
+        x[i] = img.transpose(2, 0, 1)
+    return x
+
+
+def train_classifier(
+    *,
+    out: str | os.PathLike,
+    poznan: str | os.PathLike | None = None,
+    synthetic: list[str | os.PathLike] | tuple = (),
+    synthetic_val: list[str | os.PathLike] | tuple = (),
+    detector: str | os.PathLike | None = None,
+    epochs: int = 8,
+    seed: int = 0,
+    model_gsd: float = 0.2,
+    crop_size_m: float = 16.0,
+    batch_size: int = 64,
+    lr: float = 3e-3,
+    width: tuple[int, int, int, int] = (16, 32, 48, 64),
+    val_fraction: float = 0.2,
+    split_cache: str | os.PathLike | None = None,
+    max_steps: int | None = None,
+    max_images: int | None = None,
+    threads: int = 2,
+    log_file: str | os.PathLike | None = None,
+    progress: ProgressCallback | None = None,
+) -> dict[str, Any]:
+    """Train the verification classifier and export ``out`` (ONNX with metadata).
+
+    ``detector`` (an ONNX detector path) adds its true/false positives on the training images
+    as positives / hard negatives. The Poznań split is the same spatial split as the detector's
+    (same ``seed``, ``val_fraction`` and ``split_cache``). Other parameters as
+    :func:`~zebra_gis.training.detector.train_detector`.
+    """
+    import torch
+
+    from zebra_gis.detect import Detector
+    from zebra_gis.training.export import export_onnx
+    from zebra_gis.training.nets import ClsExportWrapper, CropClassifier, count_params
+    from zebra_gis.training.split import spatial_split
+
+    t_start = time.perf_counter()
+    seed_everything(seed, threads)
+    logf = open(log_file, "a") if log_file else None  # noqa: SIM115
+
+    def emit(rec: dict) -> None:
+        log.info("%s", rec)
+        if logf:
+            logf.write(json.dumps(rec) + "\n")
+            logf.flush()
+
+    size = int(round(crop_size_m / model_gsd))
+    size += size % 2
+    train: list[Sample] = []
+    val: list[Sample] = []
+    data_summary: dict[str, Any] = {}
+    if poznan is not None:
+        imgs = poznan_images(poznan)
+        if max_images:
+            imgs = imgs[:max_images]
+        split = spatial_split(imgs, val_fraction=val_fraction, seed=seed,
+                              cache=Path(split_cache) if split_cache else None)
+        train += load_poznan(poznan, model_gsd=model_gsd, images=[Path(p) for p in split["train"]])
+        val += load_poznan(poznan, model_gsd=model_gsd, images=[Path(p) for p in split["val"]])
+        data_summary["poznan"] = {"train_tiles": len(train), "val_tiles": len(val), "split": split["summary"]}
+    for d in synthetic:
+        ss = load_synthetic(d, model_gsd=model_gsd, limit=max_images)
+        train += ss
+        data_summary[f"synthetic:{Path(d).name}"] = {"train_patches": len(ss)}
+    sval = [s for d in synthetic_val for s in load_synthetic(d, model_gsd=model_gsd, limit=max_images)]
+    if not train:
+        raise ValueError("no training data: pass poznan and/or synthetic folders")
+    det = Detector(detector, threads=threads) if detector else None
+    rng = np.random.default_rng([seed, 999])
+    tr_c = candidates(train, gsd=model_gsd, rng=rng, detector=det)
+    va_c = candidates(val, gsd=model_gsd, rng=np.random.default_rng([seed, 998]), detector=det) if val else []
+    sv_c = candidates(sval, gsd=model_gsd, rng=np.random.default_rng([seed, 997]), detector=det) if sval else []
+
+    def kinds(c):
+        out: dict[str, int] = {}
+        for *_, lab, kind in c:
+            out[f"{kind}:{lab}"] = out.get(f"{kind}:{lab}", 0) + 1
+        return out
+
+    data_summary["candidates_train"] = kinds(tr_c)
+    data_summary["candidates_val"] = kinds(va_c)
+    emit({"event": "data", **data_summary, "load_s": round(time.perf_counter() - t_start, 1)})
+    labels = np.array([c[3] for c in tr_c], np.float32)
+    n_pos = float(labels.sum())
+    n_neg = float(len(labels) - n_pos)
+    pos_weight = torch.tensor(n_neg / max(n_pos, 1.0))
+
+    net = CropClassifier(width=width)
+    n_params = count_params(net)
+    steps_per_epoch = math.ceil(len(tr_c) / batch_size)
+    total = steps_per_epoch * epochs if max_steps is None else min(max_steps, steps_per_epoch * epochs)
+    opt = torch.optim.AdamW(net.parameters(), lr=lr, weight_decay=1e-4)
+    sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=lr, total_steps=max(total, 1), pct_start=0.15,
+                                                div_factor=10.0, final_div_factor=100.0)
+    mean = torch.tensor(MEAN).view(1, 3, 1, 1)
+    std = torch.tensor(STD).view(1, 3, 1, 1)
+    cfg = AugmentConfig()
+    step = 0
+    t_train = time.perf_counter()
+
+    def predict(samples, cands) -> np.ndarray:
+        net.eval()
+        outp = []
+        with torch.no_grad():
+            for b in range(0, len(cands), 256):
+                x = _crops(None, samples, cands[b:b + 256], size, None, 0.0)
+                outp.append(torch.sigmoid(net((torch.from_numpy(x) - mean) / std)).numpy())
+        return np.concatenate(outp) if outp else np.zeros(0)
+
+    def metrics(samples, cands) -> dict:
+        if not cands:
+            return {}
+        p = predict(samples, cands)
+        y = np.array([c[3] for c in cands], bool)
+        kinds_acc = {}
+        for kind in sorted({c[4] for c in cands}):
+            sel = np.array([c[4] == kind for c in cands])
+            kinds_acc[kind] = round(float(((p[sel] >= 0.5) == y[sel]).mean()), 4)
+        return {"n": len(cands), "auc": round(auc(p, y), 4), "accuracy": round(float(((p >= 0.5) == y).mean()), 4),
+                "accuracy_by_kind": kinds_acc}
+
+    for ep in range(epochs):
+        net.train()
+        erng = np.random.default_rng([seed, ep, 7])
+        order = erng.permutation(len(tr_c))
+        losses = []
+        for b in range(steps_per_epoch):
+            if step >= total:
+                break
+            idx = order[b * batch_size:(b + 1) * batch_size]
+            xs = _crops(erng, train, [tr_c[i] for i in idx], size, cfg, 0.5 / model_gsd)
+            x = (torch.from_numpy(xs) - mean) / std
+            y = torch.from_numpy(labels[idx])
+            loss = torch.nn.functional.binary_cross_entropy_with_logits(net(x), y, pos_weight=pos_weight)
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+            sched.step()
+            step += 1
+            losses.append(loss.item())
+            report(progress, step, total, "training classifier")
+        rec = {"event": "epoch", "epoch": ep + 1, "step": step, "loss": round(float(np.mean(losses)), 4) if losses else None,
+               "elapsed_s": round(time.perf_counter() - t_train, 1)}
+        if va_c and (ep == epochs - 1 or (ep + 1) % 3 == 0) and max_steps is None:
+            rec["val_poznan"] = metrics(val, va_c)
+        emit(rec)
+        if step >= total:
+            break
+    train_s = time.perf_counter() - t_train
+    val_metrics: dict[str, Any] = {}
+    if va_c:
+        val_metrics["poznan_spatial_val"] = metrics(val, va_c)
+    if sv_c:
+        val_metrics["synthetic_heldout"] = metrics(sval, sv_c)
+    metadata = {
+        "model": "zebra_gis crossing verification classifier",
+        "version": CLASSIFIER_VERSION,
+        "architecture": f"CropClassifier(width={list(width)}) CNN + global average pooling; {n_params} params",
+        "task": "probability that the crop centre holds a painted pedestrian crossing; output (N,)",
+        "input_size": [size, size],
+        "input": "float32 NCHW RGB 0-255 (normalisation inside the graph), crop centred on the detection",
+        "crop_size_m": size * model_gsd,
+        "gsd_m": model_gsd,
+        "normalisation": {"mean": MEAN, "std": STD, "applied": "inside the graph"},
+        "classes": {"0": "not_crossing", "1": "pedestrian_crossing"},
+        "score_threshold": 0.5,
+        "training_data": data_summary,
+        "training": {"epochs": epochs, "steps": step, "batch_size": batch_size, "lr": lr,
+                     "pos_weight": round(float(pos_weight), 3), "train_seconds": round(train_s, 1),
+                     "hard_negatives_from": Path(detector).name if detector else None, "threads": threads},
+        "trained_at": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
+        "seed": seed,
+        "val_metrics": val_metrics,
+        "license_note": "trained on Poznan 2023 orthophoto tiles (reuse terms not stated; research use) "
+                        "and zebra_gis synthetic renders of OpenStreetMap data (ODbL)",
+    }
+    net.eval()
+    export_onnx(ClsExportWrapper(net, MEAN, STD), torch.zeros(1, 3, size, size), out, metadata, spatial_dynamic=False)
+    summary = {"out": str(out), "params": n_params, "steps": step, "train_s": round(train_s, 1),
+               "total_s": round(time.perf_counter() - t_start, 1), "val_metrics": val_metrics,
+               "data": data_summary, "size_mb": round(Path(out).stat().st_size / 1e6, 3)}
+    emit({"event": "done", **summary})
+    if logf:
+        logf.close()
+    return summary

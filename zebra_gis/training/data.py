@@ -1,0 +1,164 @@
+"""Training data: YOLO-seg tile folders (Poznań 2023, synthetic patches) loaded at the model GSD.
+
+Each :class:`Sample` holds the image resampled to the model GSD, the pedestrian-crossing polygons
+(targets) and the other labelled polygons (bicycle crossings: negatives) in the resampled pixels,
+and a rasterised target mask. Loading is deterministic (sorted file lists).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from zebra_gis.errors import InputFileNotFoundError
+
+__all__ = ["Sample", "read_yolo_labels", "load_yolo_folder", "load_poznan", "load_synthetic",
+           "rasterise", "poznan_images", "merge_touching"]
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class Sample:
+    """One training image at the model GSD."""
+
+    image: np.ndarray                 # uint8 (H, W, 3) RGB
+    pos: list[np.ndarray]             # crossing polygons (N, 2) px
+    neg: list[np.ndarray]             # labelled non-crossings (bicycle crossings) px
+    mask: np.ndarray                  # uint8 (H, W) 0/255 of pos
+    source: str = ""
+    domain: str = ""                  # "poznan" / "synthetic:<city>"
+    info: dict = field(default_factory=dict)
+
+
+def read_yolo_labels(path: Path, width: int, height: int) -> list[tuple[int, np.ndarray]]:
+    """YOLO-seg lines ``class x1 y1 ...`` (normalised) → ``[(class, polygon px (N, 2))]``."""
+    out: list[tuple[int, np.ndarray]] = []
+    if not path.exists():
+        return out
+    for line in path.read_text().splitlines():
+        v = line.split()
+        if len(v) < 7:
+            continue
+        cls = int(float(v[0]))
+        xy = np.asarray(v[1:1 + 2 * ((len(v) - 1) // 2)], float).reshape(-1, 2)
+        xy[:, 0] *= width
+        xy[:, 1] *= height
+        out.append((cls, xy))
+    return out
+
+
+def rasterise(polys: list[np.ndarray], shape: tuple[int, int]) -> np.ndarray:
+    """Fill polygons (pixel corner coordinates) into a uint8 0/255 mask (sub-pixel accurate)."""
+    m = np.zeros(shape, np.uint8)
+    if polys:
+        shift = 4
+        pts = [np.round((p - 0.5) * (1 << shift)).astype(np.int32) for p in polys]
+        cv2.fillPoly(m, pts, 255, lineType=cv2.LINE_8, shift=shift)
+    return m
+
+
+def merge_touching(polys: list[np.ndarray], *, tol_px: float) -> list[np.ndarray]:
+    """Merge label polygons of one crossing that touch or lie within ``tol_px`` of each other
+    (a crossing split by a car is labelled as several polygons); returns the hull of each group."""
+    from shapely.geometry import MultiPoint, Polygon
+
+    geoms = [Polygon(p).buffer(0) for p in polys if len(p) >= 3]
+    geoms = [g for g in geoms if not g.is_empty]
+    n = len(geoms)
+    parent = list(range(n))
+
+    def find(x: int) -> int:
+        while parent[x] != x:
+            parent[x] = parent[parent[x]]
+            x = parent[x]
+        return x
+
+    for i in range(n):
+        for j in range(i + 1, n):
+            if geoms[i].distance(geoms[j]) <= tol_px:
+                parent[find(j)] = find(i)
+    groups: dict[int, list[int]] = {}
+    for i in range(n):
+        groups.setdefault(find(i), []).append(i)
+    out = []
+    for idx in groups.values():
+        if len(idx) == 1:
+            out.append(np.asarray(geoms[idx[0]].exterior.coords)[:-1])
+        else:
+            pts = np.concatenate([np.asarray(geoms[i].exterior.coords) for i in idx])
+            hull = MultiPoint(pts).convex_hull
+            out.append(np.asarray(hull.exterior.coords)[:-1])
+    return out
+
+
+def load_yolo_folder(images: list[Path], labels_of, *, src_gsd: float, model_gsd: float,
+                     pos_class: int = 2, domain: str = "") -> list[Sample]:
+    """Load images (resampled from ``src_gsd`` to ``model_gsd``) with their YOLO labels.
+
+    ``labels_of`` maps an image path to its label path.
+    """
+    out = []
+    s = src_gsd / model_gsd
+    for p in images:
+        bgr = cv2.imread(str(p), cv2.IMREAD_COLOR)
+        if bgr is None:
+            log.warning("skipping unreadable image %s", p)
+            continue
+        h, w = bgr.shape[:2]
+        labels = read_yolo_labels(Path(labels_of(p)), w, h)
+        nw, nh = max(1, round(w * s)), max(1, round(h * s))
+        img = bgr[..., ::-1]
+        if (nw, nh) != (w, h):
+            img = cv2.resize(img, (nw, nh), interpolation=cv2.INTER_AREA if s < 1 else cv2.INTER_LINEAR)
+        sx, sy = nw / w, nh / h
+        pos = [xy * [sx, sy] for c, xy in labels if c == pos_class]
+        neg = [xy * [sx, sy] for c, xy in labels if c != pos_class]
+        img = np.ascontiguousarray(img)
+        out.append(Sample(image=img, pos=pos, neg=neg, mask=rasterise(pos, img.shape[:2]),
+                          source=str(p), domain=domain))
+    return out
+
+
+def poznan_images(root: str | Path) -> list[Path]:
+    """All tile images of the Poznań 2023 folder (every published split), sorted."""
+    root = Path(root)
+    if not (root / "images").is_dir():
+        raise InputFileNotFoundError(f"{root} has no images/ folder; pass the poznan2023 dataset folder")
+    return sorted(root.glob("images/*/*.jpg"))
+
+
+def _poznan_label(p: Path) -> Path:
+    return p.parents[2] / "labels" / p.parent.name / (p.stem + ".txt")
+
+
+def load_poznan(root: str | Path, *, model_gsd: float, images: list[Path] | None = None) -> list[Sample]:
+    """Load Poznań tiles (10 cm/px) at ``model_gsd``."""
+    imgs = images if images is not None else poznan_images(root)
+    return load_yolo_folder([Path(p) for p in imgs], _poznan_label, src_gsd=0.10, model_gsd=model_gsd,
+                            domain="poznan")
+
+
+def load_synthetic(folder: str | Path, *, model_gsd: float, limit: int | None = None) -> list[Sample]:
+    """Load a ``synth-patches`` folder (``images/``, ``labels/``, ``orientation.json``) at ``model_gsd``."""
+    folder = Path(folder)
+    if not (folder / "images").is_dir():
+        raise InputFileNotFoundError(f"{folder} has no images/ folder; render patches with zebra-gis synth-patches")
+    meta = {}
+    if (folder / "orientation.json").exists():
+        meta = json.loads((folder / "orientation.json").read_text())
+    gsd = float(meta.get("gsd", 0.1))
+    imgs = sorted((folder / "images").glob("*.jpg"))
+    if limit is not None:
+        imgs = imgs[:limit]
+    name = Path(str(meta.get("source", folder.name))).name.split(".")[0] or folder.name
+    samples = load_yolo_folder(imgs, lambda p: folder / "labels" / (p.stem + ".txt"), src_gsd=gsd,
+                               model_gsd=model_gsd, domain=f"synthetic:{name}")
+    for s in samples:
+        s.info = (meta.get("images") or {}).get(Path(s.source).stem, {})
+    return samples

@@ -1,0 +1,338 @@
+"""Training of the crossing detector (segmentation net) and its ONNX export.
+
+``train_detector`` loads the Poznań tiles (spatially separated train/val split, see
+:mod:`zebra_gis.training.split`) and any synthetic patch folders, trains
+:class:`~zebra_gis.training.nets.CrossingSegNet` on augmented crops at the model GSD, evaluates
+on the validation tiles with the very post-processing of :mod:`zebra_gis.detect`, and exports
+the ONNX model with metadata. Seeded and deterministic for a given seed and thread count.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import logging
+import math
+import os
+import time
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from zebra_gis.detect import mask_to_boxes, polygon_nms
+from zebra_gis.evaluate import match_detections
+from zebra_gis.progress import ProgressCallback, report
+from zebra_gis.training.augment import AugmentConfig, geometric_matrix, photometric, warp_sample
+from zebra_gis.training.data import (
+    Sample,
+    load_poznan,
+    load_synthetic,
+    merge_touching,
+    poznan_images,
+)
+
+__all__ = ["train_detector", "evaluate_samples", "make_batch", "MEAN", "STD", "seed_everything"]
+
+log = logging.getLogger(__name__)
+
+MEAN = [110.0, 112.0, 108.0]
+STD = [55.0, 53.0, 52.0]
+DETECTOR_VERSION = "1.0.0"
+
+
+def seed_everything(seed: int, threads: int) -> None:
+    """Seed python, numpy and torch; fix the torch thread count; deterministic algorithms."""
+    import random
+
+    import torch
+
+    random.seed(seed)
+    np.random.seed(seed)  # noqa: NPY002 (legacy global RNG of third-party code)
+    torch.manual_seed(seed)
+    torch.set_num_threads(max(1, int(threads)))
+    torch.use_deterministic_algorithms(True, warn_only=True)
+
+
+def _crop_center(rng: np.random.Generator, s: Sample, crop: int, pos_p: float) -> tuple[float, float]:
+    h, w = s.image.shape[:2]
+    if s.pos and rng.random() < pos_p:
+        p = s.pos[int(rng.integers(len(s.pos)))]
+        c = p.mean(axis=0) + rng.normal(0, crop * 0.2, 2)
+    elif s.neg and rng.random() < 0.3:
+        p = s.neg[int(rng.integers(len(s.neg)))]
+        c = p.mean(axis=0) + rng.normal(0, crop * 0.2, 2)
+    else:
+        c = np.array([rng.uniform(0, w), rng.uniform(0, h)])
+    return float(np.clip(c[0], 0, w)), float(np.clip(c[1], 0, h))
+
+
+def make_batch(rng: np.random.Generator, samples: list[Sample], crop: int, cfg: AugmentConfig,
+               *, pos_p: float = 0.6, stride: int = 4) -> tuple[np.ndarray, np.ndarray]:
+    """Augmented crops (N, 3, crop, crop) float32 0–255 and soft targets (N, 1, crop/stride, crop/stride)."""
+    xs = np.empty((len(samples), 3, crop, crop), np.float32)
+    t = crop // stride
+    ys = np.empty((len(samples), 1, t, t), np.float32)
+    for i, s in enumerate(samples):
+        m = geometric_matrix(rng, _crop_center(rng, s, crop, pos_p), crop, cfg)
+        img, msk = warp_sample(s.image, s.mask, m, crop)
+        img = photometric(rng, img, cfg)
+        xs[i] = img.transpose(2, 0, 1)
+        ys[i, 0] = cv2.resize(msk.astype(np.float32) / 255.0, (t, t), interpolation=cv2.INTER_AREA)
+    return xs, ys
+
+
+def _predict_prob(net, img: np.ndarray) -> np.ndarray:
+    """Probability map (input resolution) of one image with the torch net (eval mode)."""
+    import torch
+    from torch.nn import functional as F  # noqa: N812
+
+    h, w = img.shape[:2]
+    hp, wp = -(-h // 16) * 16, -(-w // 16) * 16
+    if (hp, wp) != (h, w):
+        img = cv2.copyMakeBorder(img, 0, hp - h, 0, wp - w, cv2.BORDER_REFLECT_101)
+    x = torch.from_numpy(img.transpose(2, 0, 1)[None].astype(np.float32))
+    mean = torch.tensor(MEAN).view(1, 3, 1, 1)
+    std = torch.tensor(STD).view(1, 3, 1, 1)
+    with torch.no_grad():
+        y = net((x - mean) / std)
+        y = torch.sigmoid(F.interpolate(y, scale_factor=float(net.out_stride), mode="bilinear", align_corners=False))
+    return y[0, 0, :h, :w].numpy()
+
+
+def evaluate_samples(prob_fn, samples: list[Sample], *, gsd: float, mask_threshold: float = 0.5,
+                     score_threshold: float = 0.5, min_area_m2: float = 1.0, merge_tol_m: float = 1.0,
+                     ) -> dict:
+    """P/R/F1/centroid error of a probability function on samples (labels merged within 1 m)."""
+    n_truth = n_pred = n_tp = 0
+    cerr: list[float] = []
+    scores: list[float] = []
+    tps: list[bool] = []
+    for s in samples:
+        prob = prob_fn(s.image)
+        raw = mask_to_boxes(prob, threshold=mask_threshold, min_area_px=min_area_m2 / gsd ** 2)
+        raw = [r for r in raw if r[1] >= score_threshold]
+        from shapely.geometry import Polygon
+
+        polys = [Polygon(r[0]) for r in raw]
+        keep = polygon_nms(polys, np.array([r[1] for r in raw])) if raw else []
+        raw = [raw[i] for i in keep]
+        truth = merge_touching(s.pos, tol_px=merge_tol_m / gsd)
+        m = match_detections([r[0] for r in raw], [r[1] for r in raw], truth, gsd=gsd)
+        n_truth += m["n_truth"]
+        n_pred += m["n_pred"]
+        n_tp += m["n_tp"]
+        cerr += [float(e) for e in m["center_error_m"] if np.isfinite(e)]
+        scores += [r[1] for r in raw]
+        tps += list(m["tp"])
+    p = n_tp / n_pred if n_pred else 1.0
+    r = n_tp / n_truth if n_truth else 1.0
+    from zebra_gis.evaluate import average_precision
+
+    return {"images": len(samples), "n_truth": n_truth, "n_pred": n_pred, "n_tp": n_tp,
+            "precision": round(p, 4), "recall": round(r, 4),
+            "f1": round(2 * p * r / (p + r), 4) if p + r else 0.0,
+            "ap50": round(average_precision(scores, tps, n_truth), 4),
+            "centroid_error_median_m": round(float(np.median(cerr)), 3) if cerr else None}
+
+
+def train_detector(
+    *,
+    out: str | os.PathLike,
+    poznan: str | os.PathLike | None = None,
+    synthetic: list[str | os.PathLike] | tuple = (),
+    synthetic_val: list[str | os.PathLike] | tuple = (),
+    epochs: int = 12,
+    seed: int = 0,
+    model_gsd: float = 0.2,
+    crop: int = 128,
+    batch_size: int = 16,
+    lr: float = 3e-3,
+    width: tuple[int, int, int, int] = (16, 32, 48, 64),
+    val_fraction: float = 0.2,
+    split_cache: str | os.PathLike | None = None,
+    max_steps: int | None = None,
+    max_images: int | None = None,
+    threads: int = 2,
+    log_file: str | os.PathLike | None = None,
+    progress: ProgressCallback | None = None,
+) -> dict[str, Any]:
+    """Train the detector and export ``out`` (ONNX with metadata).
+
+    Parameters
+    ----------
+    out : path
+        ONNX file to write.
+    poznan : path, optional
+        The ``poznan2023`` folder (YOLO-seg, 0.10 m/px); split spatially into train/val.
+    synthetic : list of path
+        ``synth-patches`` folders used for training.
+    synthetic_val : list of path
+        ``synth-patches`` folders (other cities) only evaluated, never trained on.
+    epochs : int
+        Passes over the training images (one augmented crop per image and epoch).
+    seed : int
+        Seed of everything (data order, augmentation, initialisation).
+    model_gsd : float
+        Model ground sampling distance (m/px).
+    crop : int
+        Training crop side (model pixels).
+    batch_size, lr : int, float
+        Optimiser settings (AdamW, one-cycle schedule).
+    width : tuple of int
+        Channels of the net at strides 2, 4, 8, 16.
+    val_fraction : float
+        Share of Poznań tiles (whole spatial groups) kept for validation.
+    split_cache : path, optional
+        JSON file caching the spatial split (its computation takes minutes).
+    max_steps : int, optional
+        Stop after this many optimiser steps (smoke tests).
+    max_images : int, optional
+        Use at most this many images per source (smoke tests).
+    threads : int
+        torch threads.
+    log_file : path, optional
+        JSON-lines training log.
+    progress : ProgressCallback, optional
+
+    Returns
+    -------
+    dict
+        Summary with data counts, timings, validation metrics and the output path.
+    """
+    import torch
+
+    from zebra_gis.training.export import export_onnx
+    from zebra_gis.training.nets import CrossingSegNet, SegExportWrapper, count_params
+    from zebra_gis.training.split import spatial_split
+
+    t_start = time.perf_counter()
+    seed_everything(seed, threads)
+    logf = open(log_file, "a") if log_file else None  # noqa: SIM115
+
+    def emit(rec: dict) -> None:
+        log.info("%s", rec)
+        if logf:
+            logf.write(json.dumps(rec) + "\n")
+            logf.flush()
+
+    train: list[Sample] = []
+    val: list[Sample] = []
+    data_summary: dict[str, Any] = {}
+    if poznan is not None:
+        imgs = poznan_images(poznan)
+        if max_images:
+            imgs = imgs[:max_images]
+        split = spatial_split(imgs, val_fraction=val_fraction, seed=seed,
+                              cache=Path(split_cache) if split_cache else None)
+        tr = load_poznan(poznan, model_gsd=model_gsd, images=[Path(p) for p in split["train"]])
+        va = load_poznan(poznan, model_gsd=model_gsd, images=[Path(p) for p in split["val"]])
+        train += tr
+        val += va
+        data_summary["poznan"] = {"train_tiles": len(tr), "val_tiles": len(va),
+                                  "train_crossings": sum(len(s.pos) for s in tr),
+                                  "val_crossings": sum(len(s.pos) for s in va),
+                                  "split": split["summary"]}
+    for d in synthetic:
+        ss = load_synthetic(d, model_gsd=model_gsd, limit=max_images)
+        train += ss
+        data_summary[f"synthetic:{Path(d).name}"] = {"train_patches": len(ss),
+                                                     "crossings": sum(len(s.pos) for s in ss)}
+    sval = {str(Path(d).name): load_synthetic(d, model_gsd=model_gsd, limit=max_images) for d in synthetic_val}
+    if not train:
+        raise ValueError("no training data: pass poznan and/or synthetic folders")
+    emit({"event": "data", **data_summary, "load_s": round(time.perf_counter() - t_start, 1)})
+
+    net = CrossingSegNet(width=width)
+    n_params = count_params(net)
+    steps_per_epoch = math.ceil(len(train) / batch_size)
+    total = steps_per_epoch * epochs if max_steps is None else min(max_steps, steps_per_epoch * epochs)
+    opt = torch.optim.AdamW(net.parameters(), lr=lr, weight_decay=1e-4)
+    sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=lr, total_steps=max(total, 1), pct_start=0.15,
+                                                div_factor=10.0, final_div_factor=100.0)
+    mean = torch.tensor(MEAN).view(1, 3, 1, 1)
+    std = torch.tensor(STD).view(1, 3, 1, 1)
+    cfg = AugmentConfig()
+    step = 0
+    t_train = time.perf_counter()
+    history = []
+    for ep in range(epochs):
+        net.train()
+        rng = np.random.default_rng([seed, ep])
+        order = rng.permutation(len(train))
+        losses = []
+        for b in range(steps_per_epoch):
+            if step >= total:
+                break
+            idx = order[b * batch_size:(b + 1) * batch_size]
+            xs, ys = make_batch(rng, [train[i] for i in idx], crop, cfg, stride=net.out_stride)
+            x = (torch.from_numpy(xs) - mean) / std
+            y = torch.from_numpy(ys)
+            logit = net(x)
+            bce = torch.nn.functional.binary_cross_entropy_with_logits(logit, y)
+            p = torch.sigmoid(logit)
+            inter = (p * y).sum(dim=(1, 2, 3))
+            den = p.sum(dim=(1, 2, 3)) + y.sum(dim=(1, 2, 3))
+            dice = 1 - (2 * inter + 1) / (den + 1)
+            loss = bce + 0.5 * dice.mean()
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+            sched.step()
+            step += 1
+            losses.append(loss.item())
+            report(progress, step, total, "training detector")
+        rec = {"event": "epoch", "epoch": ep + 1, "step": step, "loss": round(float(np.mean(losses)), 4) if losses else None,
+               "lr": round(sched.get_last_lr()[0], 6), "elapsed_s": round(time.perf_counter() - t_train, 1)}
+        if val and (ep == epochs - 1 or (ep + 1) % 3 == 0) and max_steps is None:
+            net.eval()
+            rec["val_poznan"] = evaluate_samples(lambda im: _predict_prob(net, im), val, gsd=model_gsd)
+        history.append(rec)
+        emit(rec)
+        if step >= total:
+            break
+    train_s = time.perf_counter() - t_train
+    net.eval()
+    val_metrics: dict[str, Any] = {}
+    if val:
+        val_metrics["poznan_spatial_val"] = evaluate_samples(lambda im: _predict_prob(net, im), val, gsd=model_gsd)
+    for name, ss in sval.items():
+        val_metrics[f"synthetic_heldout:{name}"] = evaluate_samples(lambda im: _predict_prob(net, im), ss, gsd=model_gsd)
+    metadata = {
+        "model": "zebra_gis crossing detector",
+        "version": DETECTOR_VERSION,
+        "architecture": f"CrossingSegNet(width={list(width)}) plain-conv U-Net, logits at stride 4, "
+                        f"x4 bilinear + sigmoid in graph; {n_params} params",
+        "task": "segmentation of painted pedestrian-crossing areas; output = probability map (N,1,H,W)",
+        "input_size": [crop, crop],
+        "input": "float32 NCHW RGB 0-255 (normalisation inside the graph), H and W multiples of 16",
+        "gsd_m": model_gsd,
+        "normalisation": {"mean": MEAN, "std": STD, "applied": "inside the graph"},
+        "classes": {"0": "background", "1": "pedestrian_crossing"},
+        "mask_threshold": 0.5,
+        "score_threshold": 0.5,
+        "min_area_m2": 1.0,
+        "stride": 16,
+        "tile_size": 512,
+        "training_data": data_summary,
+        "training": {"epochs": epochs, "steps": step, "batch_size": batch_size, "crop": crop, "lr": lr,
+                     "augmentation": "rotation 0-360, flip, scale +-20%, colour jitter, darkening, shadows, "
+                                     "blur, noise, JPEG 35-95", "train_seconds": round(train_s, 1),
+                     "threads": threads},
+        "trained_at": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
+        "seed": seed,
+        "val_metrics": val_metrics,
+        "license_note": "trained on Poznan 2023 orthophoto tiles (reuse terms not stated; research use) "
+                        "and zebra_gis synthetic renders of OpenStreetMap data (ODbL)",
+    }
+    wrapper = SegExportWrapper(net, MEAN, STD)
+    export_onnx(wrapper, torch.zeros(1, 3, 256, 256), out, metadata)
+    summary = {"out": str(out), "params": n_params, "steps": step, "train_s": round(train_s, 1),
+               "total_s": round(time.perf_counter() - t_start, 1), "val_metrics": val_metrics,
+               "data": data_summary, "size_mb": round(Path(out).stat().st_size / 1e6, 3)}
+    emit({"event": "done", **summary})
+    if logf:
+        logf.close()
+    torch.save(net.state_dict(), str(Path(out).with_suffix(".pt"))) if os.environ.get("ZEBRA_SAVE_PT") else None
+    return summary

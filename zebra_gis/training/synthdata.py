@@ -1,0 +1,88 @@
+"""Synthetic training patches for the detector/classifier, rendered with :mod:`zebra_gis.synth`.
+
+Like :func:`zebra_gis.synth.patches.write_training_patches` (same folder format: ``images/``,
+``labels/`` YOLO-seg, ``orientation.json``), but the scene is laid out only inside a bbox (cheap
+on 2 cores) and a share of the patches is centred on *hard negatives* of the scene (stop lines,
+hatching, bicycle crossings, arrows, parking bays, striped roofs, railing shadows), which the
+verification classifier needs to see.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from zebra_gis.progress import ProgressCallback, report
+
+__all__ = ["render_patch_set", "HARD_NEGATIVE_KINDS"]
+
+log = logging.getLogger(__name__)
+
+HARD_NEGATIVE_KINDS = ("stop_line", "hatched", "bicycle_crossing", "arrow", "parking_bay", "striped_roof",
+                       "railing_shadow")
+
+
+def render_patch_set(osm: str | os.PathLike, out: str | os.PathLike, *, n: int, bbox=None, gsd: float = 0.2,
+                     size: int = 256, seed: int = 0, crossing_share: float = 0.55, negative_share: float = 0.3,
+                     jpeg_quality: int = 90, progress: ProgressCallback | None = None) -> dict:
+    """Render ``n`` patches of the OSM area ``bbox`` into ``out`` (YOLO-seg folder).
+
+    ``crossing_share`` of the patches are centred near a crossing (σ 8 m), ``negative_share`` near
+    a hard negative (σ 3 m), the rest on random road points. Returns a summary dict.
+    """
+    from zebra_gis.synth.inputs import scene_inputs
+    from zebra_gis.synth.patches import _yolo_lines, render_patch
+    from zebra_gis.synth.scene import build_scene
+
+    t0 = time.perf_counter()
+    out = Path(out)
+    (out / "images").mkdir(parents=True, exist_ok=True)
+    (out / "labels").mkdir(parents=True, exist_ok=True)
+    geom = build_scene(scene_inputs(osm, bbox=bbox), seed=seed)
+    t_layout = time.perf_counter() - t0
+    rng = np.random.default_rng([seed, 12345])
+    ex = geom.extent
+    inside = [c for c in geom.crossings if ex[0] <= c.center[0] <= ex[2] and ex[1] <= c.center[1] <= ex[3]]
+    negs = [g for g in geom.negatives if g["kind"] in HARD_NEGATIVE_KINDS]
+    meta = {"format": "zebra_gis synthetic patches v1", "size": size, "gsd": gsd, "seed": seed,
+            "source": str(osm), "bbox": list(bbox) if bbox else None, "crs": geom.crs.to_string(), "images": {}}
+    n_ped = 0
+    for i in range(n):
+        r = rng.random()
+        if r < crossing_share and inside:
+            c = inside[int(rng.integers(len(inside)))].center
+            ctr, kind = (c[0] + rng.normal(0, 8.0), c[1] + rng.normal(0, 8.0)), "crossing"
+        elif r < crossing_share + negative_share and negs:
+            g = negs[int(rng.integers(len(negs)))]
+            c = g["geometry"].centroid
+            ctr, kind = (c.x + rng.normal(0, 3.0), c.y + rng.normal(0, 3.0)), f"negative:{g['kind']}"
+        elif len(geom.road_points):
+            p = geom.road_points[int(rng.integers(len(geom.road_points)))]
+            ctr, kind = (p[0] + rng.normal(0, 6.0), p[1] + rng.normal(0, 6.0)), "road"
+        else:
+            ctr, kind = (rng.uniform(ex[0], ex[2]), rng.uniform(ex[1], ex[3])), "random"
+        p = render_patch(geom, ctr, float(rng.uniform(0, 360)), size=size, gsd=gsd, index=i)
+        name = f"p{i:06d}"
+        ok, buf = cv2.imencode(".jpg", p.image[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, int(jpeg_quality)])
+        (out / "images" / f"{name}.jpg").write_bytes(buf.tobytes())
+        lines = _yolo_lines(p.labels, size)
+        (out / "labels" / f"{name}.txt").write_text("\n".join(lines) + ("\n" if lines else ""))
+        n_ped += sum(1 for cl, _ in p.labels if cl == 2)
+        info = dict(p.info)
+        info["kind"] = kind
+        info["transform"] = list(p.transform)[:6]
+        meta["images"][name] = info
+        report(progress, i + 1, n, "rendering patches")
+    tmp = out / ".orientation.json.tmp"
+    tmp.write_text(json.dumps(meta))
+    os.replace(tmp, out / "orientation.json")
+    s = {"patches": n, "pedestrian_labels": n_ped, "layout_s": round(t_layout, 1),
+         "total_s": round(time.perf_counter() - t0, 1), "crossings_in_scene": len(inside), "hard_negatives": len(negs)}
+    log.info("%s: %s", out, s)
+    return s
