@@ -66,6 +66,7 @@ def synthetic(n: int, seed: int) -> dict[str, dict[str, list[float]]]:
     for ci, cond in enumerate(BENCH_CONDITIONS):
         rng = np.random.default_rng(seed + 1000 * ci)
         errs = {m: [] for m in METHODS}
+        errs["gsd"] = []
         for i in range(n):
             angle = (i + rng.uniform()) * 180.0 / n  # stratified over [0, 180)
             spec = random_spec(rng, angle=angle)
@@ -76,6 +77,7 @@ def synthetic(n: int, seed: int) -> dict[str, dict[str, list[float]]]:
                 times[m] += time.perf_counter() - t0
                 e = angle_error(r.stripe_angle_deg, spec.stripe_angle_deg)
                 errs[m].append(e if np.isfinite(e) else 90.0)
+            errs["gsd"].append(spec.gsd)
             calls += 1
         out[cond] = errs
     out["_time"] = {m: [times[m] / max(calls, 1)] for m in METHODS}
@@ -322,6 +324,24 @@ def write_docs(md_path: Path, tab: str, syn, real_info, args) -> None:
     os.replace(tmp, md_path)
 
 
+def seed_sweep(n: int, seeds: list[int]) -> str:
+    """Default-method errors over several seeds (``n`` crossings per condition and seed), overall
+    and per GSD band, as a Markdown table."""
+    runs = [synthetic(n, s) for s in seeds]
+    bands = ((0.05, 0.15), (0.15, 0.20), (0.20, 0.301))
+    lines = ["| condition | n | median | p95 | max | > 2° | max at 0.05–0.15 m | max at 0.15–0.2 m "
+             "| max at 0.2–0.3 m |", "|---|---|---|---|---|---|---|---|---|"]
+    for c in BENCH_CONDITIONS:
+        e = np.concatenate([r[c]["default"] for r in runs])
+        g = np.concatenate([r[c]["gsd"] for r in runs])
+        med, p95, mx = _stats(e)
+        cells = [f"{e[(g >= lo) & (g < hi)].max():.2f}°" if ((g >= lo) & (g < hi)).any() else "–"
+                 for lo, hi in bands]
+        lines.append(f"| {LABELS[c]} | {len(e)} | {med:.2f}° | {p95:.2f}° | {mx:.2f}° "
+                     f"| {int((e > 2.0).sum())} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--n", type=int, default=40, help="synthetic crossings per condition")
@@ -331,8 +351,14 @@ def main(argv=None) -> int:
     ap.add_argument("--real-limit", type=int, default=0, help="stop after this many real crossings")
     ap.add_argument("--write-docs", action="store_true",
                     help="write docs/orientation.md's table and docs/orientation_errors.png")
+    ap.add_argument("--seeds", type=str, default=None,
+                    help="comma-separated seeds: only print the default method's seed sweep "
+                         "(--n crossings per condition and seed), e.g. 101,202,303,404")
     args = ap.parse_args(argv)
     n = 8 if args.quick else args.n
+    if args.seeds:
+        print(seed_sweep(n, [int(x) for x in args.seeds.split(",") if x.strip()]))
+        return 0
     t0 = time.time()
     syn = synthetic(n, args.seed)
     print(f"synthetic done in {time.time() - t0:.0f} s", file=sys.stderr)

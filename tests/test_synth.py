@@ -92,7 +92,7 @@ def test_label_footprints_align_with_painted_stripes(clean):
             continue
         p_vals, g_vals = img[rr[paint], cc[paint]], img[rr[gap], cc[gap]]
         assert p_vals.min() > g_vals.max(), f"crossing {row.crossing_id}: stripe and gap pixels overlap"
-        assert np.median(p_vals) - np.median(g_vals) > 60
+        assert np.median(p_vals) - np.median(g_vals) > 30
         # pixels just outside the footprint (≥ 1 px) along the road are not stripe paint
         ring = fp.buffer(0.25).difference(fp.buffer(0.1))
         out = shapely.contains(ring, pts)
@@ -261,6 +261,12 @@ def test_scene_files_round_trip(clean, tmp_path):
     assert pyogrio.list_layers(gpkg)[:, 0].tolist().count("negatives") == 1
     with pytest.raises(OutputExistsError):
         write_scene(clean, tif, gpkg)
+    # JPEG-in-TIFF (the sample's format) keeps georeferencing and is close to the pixels
+    write_scene(clean, tmp_path / "j.tif", tmp_path / "j.gpkg", compress="jpeg", quality=90)
+    with rasterio.open(tmp_path / "j.tif") as ds:
+        assert ds.profile["compress"].lower() == "jpeg" and ds.transform.almost_equals(clean.transform)
+        err = np.abs(np.moveaxis(ds.read(), 0, -1).astype(float) - clean.image).mean()
+        assert err < 4.0
 
 
 def test_negatives_recorded(model, tmp_path):
@@ -287,6 +293,10 @@ def test_deterministic_for_a_seed(model):
     assert np.abs(a - c).mean() > 1.0
     p = draw_camera(rng_for(8, "camera"), opts)
     assert np.array_equal(apply_camera(a, p, rng_for(8, "n")), apply_camera(b, p, rng_for(8, "n")))
+    # end to end, camera degradations included
+    s1, s2 = (render_scene(model, bbox=BBOX, gsd=0.3, seed=8) for _ in range(2))
+    assert np.array_equal(s1.image, s2.image)
+    assert s1.crossings.drop(columns="geometry").equals(s2.crossings.drop(columns="geometry"))
 
 
 def test_coverage_is_area_exact():

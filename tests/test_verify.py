@@ -138,3 +138,41 @@ def test_decide_statuses():
     assert list(decide(df, rule="either").verified) == [True, True, True, False]
     with pytest.raises(ValueError):
         decide(df, rule="nope")
+
+
+def test_street_leaving_the_data_passes_with_edge_blocks_on_both_sides():
+    """A street running out of the extract: one partial block wraps around it (at_data_edge)."""
+    import shapely
+
+    from zebra_gis.blocks import blocks_from_roads
+
+    # a closed square of streets plus a stub leaving it to the east, inside a data extent
+    roads = gpd.GeoDataFrame(
+        {"edge_id": range(5), "width_m": [8.0] * 5, "highway": ["residential"] * 5,
+         "bearing_deg": [90.0, 0.0, 90.0, 0.0, 90.0]},
+        geometry=[
+            LineString([(X0, Y0), (X0 + 100, Y0)]),
+            LineString([(X0 + 100, Y0), (X0 + 100, Y0 + 100)]),
+            LineString([(X0 + 100, Y0 + 100), (X0, Y0 + 100)]),
+            LineString([(X0, Y0 + 100), (X0, Y0)]),
+            LineString([(X0 + 100, Y0 + 50), (X0 + 180, Y0 + 50)]),  # the stub leaving the data
+        ],
+        crs=CRS,
+    )
+    extent = shapely.box(X0 - 50, Y0 - 50, X0 + 200, Y0 + 150)
+    closed = blocks_from_roads(roads, extent=extent)
+    open_ = blocks_from_roads(roads)
+    assert len(open_) == 1 and not open_.at_data_edge.any()
+    assert closed.at_data_edge.sum() >= 1
+    on_stub = _pts([(X0 + 150, Y0 + 50.5)], [0.0])
+    r_open = verify_location(on_stub, blocks=open_, roads=roads).iloc[0]
+    r_closed = verify_location(on_stub, blocks=closed, roads=roads).iloc[0]
+    assert r_open.on_street and not r_open.loc_valid and r_open.loc_rule == ""
+    assert r_closed.loc_valid and r_closed.loc_rule == "data_edge"
+    # the paper's rule still applies inside the data: a crossing on the square's north street
+    # has the inner block and the outer edge block: two distinct blocks
+    r_in = verify_location(_pts([(X0 + 30, Y0 + 100)], [0.0]), blocks=closed, roads=roads).iloc[0]
+    assert r_in.loc_valid and r_in.loc_rule == "two_blocks"
+    # but a detection far off the street at the edge is still rejected
+    off = verify_location(_pts([(X0 + 150, Y0 + 120)]), blocks=closed, roads=roads).iloc[0]
+    assert not off.on_street and not off.loc_valid

@@ -372,18 +372,25 @@ def evaluate_scene(
     classifier: Any = None,
     score_threshold: float | None = None,
     cls_threshold: float | None = None,
-    tile_m: float = 102.4,
+    tile_m: float = 204.8,
+    margin_m: float = 20.0,
     iou_threshold: float = 0.3,
     center_tol_m: float = 1.5,
+    min_visible: float = 0.2,
     orientation: bool = True,
     threads: int = 2,
     progress: ProgressCallback | None = None,
 ) -> dict:
     """Evaluate on a synthetic scene: an ortho GeoTIFF and the GeoPackage of its true crossings.
 
-    The ortho is cut into tiles of ``tile_m`` metres (each a "image" row of the table); the truth
+    The ortho is cut into tiles of ``tile_m`` metres (each an "image" row of the table), each read
+    with a ``margin_m`` border; detections and truths belong to the tile holding their centre. The truth
     layer's footprint polygons (with ``crossing_bearing_deg``, the exact walking direction as a
     geographic bearing) are compared in map coordinates (metres).
+
+    Truth crossings with ``visible_fraction`` below ``min_visible`` (almost entirely faded,
+    shadowed or covered — the synthetic patch labels omit them too) are *don't care*: they are
+    not counted as misses, and a detection matched to one is neither a true nor a false positive.
     """
     import geopandas as gpd
 
@@ -395,6 +402,7 @@ def evaluate_scene(
             raise InputFileNotFoundError(f"file not found: {p}; check --ortho / --truth")
     import rasterio
     from affine import Affine
+    from shapely.geometry import Point, box
 
     from zebra_gis.imagery.chip import Chip
 
@@ -415,67 +423,71 @@ def evaluate_scene(
         per_image, all_scores, all_tp = [], [], []
         cerrs, oerrs, aerrs = [], [], []
         n_truth = 0
+        n_ignored = 0
         t_det = 0.0
+        margin = int(round(margin_m / gsd))
         for k, (r, c) in enumerate(windows):
             report(progress, k, len(windows), "evaluating scene")
             h, w = min(tile, ds.height - r), min(tile, ds.width - c)
-            arr = ds.read([1, 2, 3], window=rasterio.windows.Window(c, r, w, h))
+            # read the core tile plus a margin so crossings on the core edge are seen whole
+            r0, c0 = max(0, r - margin), max(0, c - margin)
+            r1, c1 = min(ds.height, r + h + margin), min(ds.width, c + w + margin)
+            arr = ds.read([1, 2, 3], window=rasterio.windows.Window(c0, r0, c1 - c0, r1 - r0))
             img = np.ascontiguousarray(np.moveaxis(arr, 0, -1)).astype(np.uint8)
-            tr = T * Affine.translation(c, r)
+            tr = T * Affine.translation(c0, r0)
             chip = Chip(image=img, transform=tr, crs=crs.to_wkt(), gsd=gsd,
-                        center=tr * (w / 2, h / 2), id=f"r{r}c{c}", source=str(ortho))
-            x0, y0 = tr * (0, 0)
-            x1, y1 = tr * (w, h)
-            from shapely.geometry import box
-
-            tile_box = box(min(x0, x1), min(y0, y1), max(x0, x1), max(y0, y1))
-            # a truth crossing belongs to the tile holding its centroid
-            cent = gt.geometry.centroid
-            sel = gt[cent.within(tile_box)]
+                        center=tr * ((c1 - c0) / 2, (r1 - r0) / 2), id=f"r{r}c{c}", source=str(ortho))
+            xa, ya = T * (c, r)
+            xb, yb = T * (c + w, r + h)
+            core = box(min(xa, xb), min(ya, yb), max(xa, xb), max(ya, yb))
+            # truth and detections belong to the core tile holding their centre
+            sel = gt[gt.geometry.centroid.within(core)]
             t0 = time.perf_counter()
             dets = det.detect_chip(chip, score_threshold=score_threshold)
             cls_p = cls.classify(chip, dets) if (cls is not None and dets) else np.ones(len(dets))
             t_det += time.perf_counter() - t0
-            dets = [d for d, q in zip(dets, cls_p, strict=True) if q >= cthr]
-            # detections are attributed to the tile holding their centre (edge pieces of crossings
-            # centred in a neighbour tile are dropped when the overlapping truth is elsewhere)
-            keep = []
-            for d in dets:
-                cwx, cwy = d.center_world
-                from shapely.geometry import Point
-
-                pt = Point(cwx, cwy)
-                near_other = any(g.distance(pt) < center_tol_m for g in gt.geometry[~gt.index.isin(sel.index)])
-                if near_other and not any(g.distance(pt) < center_tol_m for g in sel.geometry):
-                    continue
-                keep.append(d)
-            dets = keep
+            dets = [d for d, q in zip(dets, cls_p, strict=True) if q >= cthr and core.contains(Point(d.center_world))]
+            img_core = img
+            vis = (sel["visible_fraction"].to_numpy(float) if "visible_fraction" in sel.columns
+                   else np.ones(len(sel)))
+            care = vis >= min_visible
             truth_geoms = list(sel.geometry)
             m = match_detections([d.polygon_world for d in dets], [d.score for d in dets], truth_geoms,
                                  gsd=1.0, iou_threshold=iou_threshold, center_tol_m=center_tol_m)
-            n_truth += len(truth_geoms)
-            all_scores += [d.score for d in dets]
-            all_tp += list(m["tp"])
-            for i, d in enumerate(dets):
+            # drop detections matched to don't-care truths
+            keep_idx = [i for i in range(len(dets)) if not (m["tp"][i] and not care[m["match"][i]])]
+            n_care = int(care.sum())
+            n_tp_img = int(sum(m["tp"][i] for i in keep_idx))
+            n_truth += n_care
+            all_scores += [dets[i].score for i in keep_idx]
+            all_tp += [bool(m["tp"][i]) for i in keep_idx]
+            n_ignored += len(dets) - len(keep_idx)
+            for i in keep_idx:
+                d = dets[i]
                 if not m["tp"][i]:
                     continue
                 cerrs.append(float(m["center_error_m"][i]))
                 row = sel.iloc[m["match"][i]]
                 ref = float(row["crossing_bearing_deg"]) if "crossing_bearing_deg" in sel.columns else float("nan")
                 if orientation and math.isfinite(ref):
-                    a = _orient(img, gsd, d)
+                    a = _orient(img_core, gsd, d)
                     if math.isfinite(a):
                         b = image_angle_to_bearing(a, tr, crs.to_wkt(), at=d.center_px)
                         oerrs.append(float(angle_diff_deg(b, ref)))
-            per_image.append({"image": chip.id, "n_truth": len(truth_geoms), "n_pred": len(dets),
-                              "tp": m["n_tp"], "fp": len(dets) - m["n_tp"], "fn": len(truth_geoms) - m["n_tp"],
-                              "precision": round(m["precision"], 4), "recall": round(m["recall"], 4),
-                              "mean_iou": _nanmean(m["iou"]),
-                              "median_center_error_m": _nanmedian(m["center_error_m"])})
+            per_image.append({"image": chip.id, "n_truth": n_care, "n_pred": len(keep_idx),
+                              "tp": n_tp_img, "fp": len(keep_idx) - n_tp_img, "fn": n_care - n_tp_img,
+                              "dont_care_truth": int((~care).sum()),
+                              "precision": round(n_tp_img / len(keep_idx), 4) if keep_idx else 1.0,
+                              "recall": round(n_tp_img / n_care, 4) if n_care else 1.0,
+                              "mean_iou": _nanmean(m["iou"][keep_idx]) if keep_idx else None,
+                              "median_center_error_m": _nanmedian(m["center_error_m"][keep_idx]) if keep_idx else None})
     report(progress, len(windows), len(windows), "evaluating scene")
     summary = summarise(per_image, all_scores, all_tp, n_truth, cerrs, oerrs, aerrs)
     summary.update({"gsd_m": gsd, "classifier": cls is not None, "cls_threshold": cthr if cls is not None else None,
                     "seconds_per_tile": t_det / max(len(windows), 1), "tile_m": tile_m,
+                    "min_visible": min_visible, "detections_on_dont_care_truth": n_ignored,
+                    "dont_care_truth": int((gt["visible_fraction"] < min_visible).sum())
+                    if "visible_fraction" in gt.columns else 0,
                     "iou_threshold": iou_threshold, "center_tol_m": center_tol_m})
     prec, rec, thr = pr_curve(all_scores, all_tp, n_truth)
     return {"summary": summary, "per_image": per_image, "scores": all_scores, "tp": [bool(x) for x in all_tp],

@@ -833,6 +833,10 @@ def _estimate_default(p: _Prepared) -> OrientationResult:
         if best is None or score > best[2]:
             best = (phi, f, score)
     phi, f, _ = best
+    # the fundamental of a stripe pattern (duty 0.3-0.6) is stronger than its 2nd harmonic; on
+    # pixel-aligned stripes the frequency search can settle on the harmonic (half the period)
+    if f / 2.0 >= gsd / PERIOD_BAND_M[1] and grating.power(phi, f / 2.0) > grating.power(phi, f):
+        f = grating._grid_peak("f", phi, 0.45 * f, 0.55 * f, 13)[0]
     period = gsd / f if f > 0 else float("nan")
     count, length_m, width_m, r2 = _stripe_stats(n, win, p.cx, p.cy, phi, gsd, period)
     conf = float(np.clip(r2 / 0.5, 0.0, 1.0) * np.clip((count - 1) / 3.0, 0.0, 1.0))

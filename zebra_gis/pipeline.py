@@ -206,6 +206,7 @@ def detect_crossings(
     cls_threshold: float = 0.5,
     rule: str = "both",
     orientation_method: str = "default",
+    read_gsd: float | None = None,
     tolerance_m: float = 10.0,
     detector: Any = None,
     classifier: Any = None,
@@ -240,6 +241,9 @@ def detect_crossings(
         How ``verified`` follows from the two checks (see :func:`zebra_gis.verify.decide`).
     orientation_method : {"default", "linescan"}
         Orientation estimator.
+    read_gsd : float, optional
+        Metres per pixel at which chips are read. Default: the imagery's native resolution when
+        finer than the detector's GSD (at least 0.05 m), else the detector's GSD.
     detector, classifier : path or model object, optional
         Models other than the shipped ones.
     threads : int
@@ -253,8 +257,40 @@ def detect_crossings(
     -------
     DetectionResult
     """
-    from zebra_gis import __version__
     from zebra_gis.imagery.geotiff import open_imagery
+
+    src = open_imagery(imagery)
+    try:
+        return _detect(src, osm=osm, imagery=imagery, mode=mode, bbox=bbox, crs=crs, chip_size_m=chip_size_m, overlap_m=overlap_m, score_threshold=score_threshold, cls_threshold=cls_threshold, rule=rule, orientation_method=orientation_method, read_gsd=read_gsd, tolerance_m=tolerance_m, detector=detector, classifier=classifier, threads=threads, max_chips=max_chips, progress=progress)
+    finally:
+        if src is not imagery:
+            src.close()
+
+
+def _detect(
+    src: Any,
+    *,
+    osm: str | os.PathLike | Any,
+    imagery: str | os.PathLike | Any,
+    mode: str = "intersections",
+    bbox: Sequence[float] | None = None,
+    crs: Any = "EPSG:4326",
+    chip_size_m: float | None = None,
+    overlap_m: float = 16.0,
+    score_threshold: float | None = None,
+    cls_threshold: float = 0.5,
+    rule: str = "both",
+    orientation_method: str = "default",
+    read_gsd: float | None = None,
+    tolerance_m: float = 10.0,
+    detector: Any = None,
+    classifier: Any = None,
+    threads: int = 2,
+    max_chips: int | None = None,
+    progress: ProgressCallback | None = None,
+) -> DetectionResult:
+    """Run the pipeline on an opened imagery source (see :func:`detect_crossings`)."""
+    from zebra_gis import __version__
     from zebra_gis.orientation import image_angle_to_bearing, orient_in_chip
     from zebra_gis.roads import RoadModel, road_model_from_file
 
@@ -265,7 +301,6 @@ def detect_crossings(
 
     # --- inputs ---------------------------------------------------------------------------------
     t0 = time.perf_counter()
-    src = open_imagery(imagery)
     if getattr(src, "crs", None) is None:
         raise NoGeoreferenceError(f"{imagery} has no CRS; georeference it first")
     img_bounds = src.bounds_lonlat()
@@ -316,7 +351,14 @@ def detect_crossings(
     chips = chips.reset_index(drop=True)
 
     det_model, cls_model = _load_models(detector, classifier, threads)
-    gsd = float(det_model.gsd)
+    model_gsd = float(det_model.gsd)
+    if read_gsd is None:
+        # read at the imagery's own resolution when it is finer than the detector's (the
+        # detector downsamples internally; orientation and the classifier gain from detail)
+        native = getattr(src, "native_gsd_m", None)
+        native = float(native()) if callable(native) else 0.1
+        read_gsd = min(model_gsd, max(native, 0.05))
+    gsd = float(read_gsd)
     model_version = str(getattr(det_model, "version", ""))
     if hasattr(src, "plan_chip") and len(chips):
         # a tile service: fail once, clearly, when a chip would need too many tiles
@@ -451,6 +493,7 @@ def detect_crossings(
         "bbox": list(bbox) if bbox is not None else None,
         "chip_size_m": size,
         "gsd_m": gsd,
+        "model_gsd_m": model_gsd,
         "score_threshold": score_threshold,
         "cls_threshold": cls_threshold,
         "rule": rule,
@@ -463,8 +506,6 @@ def detect_crossings(
         "imagery_stats": dict(getattr(src, "stats", {}) or {}),
         **{f"stat_{k}": v for k, v in stats.items()},
     }
-    if src is not imagery:
-        src.close()
     return DetectionResult(layers=layers, crs=mcrs, stats=stats, run_info=run_info)
 
 
@@ -519,6 +560,8 @@ def write_result(
         {k: result.layers[k] for k in LAYER_ORDER},
         run_info=collect_run_info(**result.run_info),
         overwrite=overwrite,
+        # OSM crossings are nodes (points) and crossing ways (lines), as in `zebra-gis roads`
+        geometry_types={"osm_crossings": "Unknown"},
     )
     if graphml is not None:
         from zebra_gis.export.graph import write_graphml

@@ -420,7 +420,24 @@ def test_orientation_of_a_memory_layer_matches_the_painted_stripes(
     a = got.iloc[0]
     assert angle_error(a.crossing_bearing_deg, expected_walk) < 1.0
     assert angle_error(a.stripe_bearing_deg, expected_stripe) < 1.0
-    assert a.skew_deg == pytest.approx(4.0, abs=1.0)
+    # road attributes: as the library gives them for the same crossing and road
+    import geopandas as gpd
+    from shapely import wkt as shapely_wkt
+
+    from zebra_gis.orientation import orient_crossings
+
+    lib = orient_crossings(
+        gpd.GeoDataFrame(
+            {"name": ["a"]}, geometry=[shapely_wkt.loads(f"POINT({lon} {lat})")], crs=4326
+        ),
+        path,
+        roads=gpd.GeoDataFrame(
+            {"bearing_deg": [expected_stripe - 4.0]}, geometry=[shapely_wkt.loads(road)], crs=32631
+        ),
+    ).iloc[0]
+    assert a.road_bearing_deg == pytest.approx(lib.road_bearing_deg, abs=1e-6)
+    assert a.skew_deg == pytest.approx(lib.skew_deg, abs=1e-6)
+    assert abs(a.skew_deg) < 5.0
     assert a.stripe_count == 8
     assert a.stripe_period_m == pytest.approx(1.1, abs=0.1)
     assert math.isnan(got.iloc[1].crossing_bearing_deg)  # outside the imagery: empty, not a failure

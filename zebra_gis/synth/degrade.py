@@ -41,7 +41,7 @@ def draw_camera(rng: np.random.Generator, options: SynthOptions, *, gsd: float =
     gains = tuple(float(v) for v in rng.normal(1.0, 0.022, 3) * rng.uniform(0.9, 1.1))
     offset = tuple(float(v) for v in rng.normal(0, 2.0, 3) + rng.uniform(0, 8))  # haze
     gamma = float(rng.uniform(0.9, 1.12))
-    blur = float(rng.uniform(0.35, 1.0) * (0.1 / max(gsd, 0.03)) ** 0.5)
+    blur = float(rng.uniform(0.3, 0.85) * (0.1 / max(gsd, 0.03)) ** 0.5)
     noise = float(rng.uniform(1.5, 4.0))
     q = int(rng.integers(55, 92))
     return CameraParams(

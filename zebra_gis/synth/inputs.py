@@ -3,8 +3,7 @@
 :func:`scene_inputs` accepts a road model (anything with ``.roads``, ``.intersections``,
 ``.blocks``, ``.osm_crossings`` and ``.crs``, as made by :func:`zebra_gis.roads.road_model_from_file`)
 or a path to an OSM file. Context layers (buildings, trees, parks, tram lines, parking) come from
-:func:`zebra_gis.osm.features_from_file`. When those modules are not importable, a small pyosmium
-reader in this module is used instead (same columns).
+:func:`zebra_gis.osm.features_from_file`.
 """
 
 from __future__ import annotations
@@ -20,7 +19,7 @@ import numpy as np
 import pandas as pd
 import shapely
 from pyproj import CRS, Transformer
-from shapely.geometry import LineString, Point, Polygon, box
+from shapely.geometry import Point, box
 
 from zebra_gis.errors import (
     CRSError,
@@ -281,145 +280,18 @@ def scene_inputs(
 
 
 def _road_model(path: Path, bbox):
-    try:
-        from zebra_gis.roads import road_model_from_file  # type: ignore[attr-defined]
-    except ImportError:
-        log.info("zebra_gis.roads not available; reading %s with the built-in pyosmium reader", path)
-        return _fallback_model(path, bbox)
+    from zebra_gis.roads import road_model_from_file
+
     return road_model_from_file(path, bbox=bbox)
 
 
 def _features(path: Path, bbox) -> dict[str, gpd.GeoDataFrame]:
-    try:
-        from zebra_gis.osm import features_from_file  # type: ignore[attr-defined]
-    except ImportError:
-        return _fallback_features(path, bbox)
+    from zebra_gis.osm import features_from_file
+
     out = {}
     for key, tags in _FEATURE_TAGS.items():
         try:
             out[key] = features_from_file(path, tags, bbox=bbox)
         except EmptyAreaError:
             out[key] = None
-    return out
-
-
-_CACHE: dict[tuple[str, float], dict] = {}
-
-
-def _read_osm(path: Path) -> dict:
-    """Read what the renderer needs from an OSM file with pyosmium (clipped files tolerated)."""
-    key = (str(path.resolve()), path.stat().st_mtime)
-    if key in _CACHE:
-        return _CACHE[key]
-    import osmium
-
-    data: dict[str, list] = {"roads": [], "crossings": [], "buildings": [], "green": [],
-                             "tram": [], "parking": []}
-
-    def coords(w):
-        out = []
-        for n in w.nodes:
-            try:
-                out.append((n.lon, n.lat))
-            except osmium.InvalidLocationError:
-                continue
-        return out
-
-    class H(osmium.SimpleHandler):
-        def node(self, n):
-            t = n.tags
-            if t.get("highway") == "crossing" or ("crossing" in t and t.get("highway") != "traffic_signals"
-                                                  and t.get("railway") is None):
-                data["crossings"].append({
-                    "osm_id": n.id, "osm_type": "node", "crossing": t.get("crossing"),
-                    "crossing_markings": t.get("crossing:markings"),
-                    "crossing_ref": t.get("crossing_ref"),
-                    "geometry": Point(n.location.lon, n.location.lat)})
-            elif t.get("natural") == "tree":
-                data["green"].append({"natural": "tree", "geometry": Point(n.location.lon, n.location.lat)})
-
-        def way(self, w):
-            t = w.tags
-            c = coords(w)
-            if len(c) < 2:
-                return
-            closed = len(c) >= 4 and c[0] == c[-1]
-            hw = t.get("highway")
-            if hw in DRIVABLE or hw in PATHS:
-                if hw in ("footway", "path", "cycleway") and t.get("footway") == "crossing" or \
-                        t.get("crossing") is not None and hw in PATHS:
-                    data["crossings"].append({
-                        "osm_id": w.id, "osm_type": "way", "crossing": t.get("crossing"),
-                        "crossing_markings": t.get("crossing:markings"),
-                        "crossing_ref": t.get("crossing_ref"), "geometry": LineString(c)})
-                    return
-                if t.get("area") == "yes":
-                    return
-                data["roads"].append({"highway": hw, "lanes": t.get("lanes"), "width": t.get("width"),
-                                      "oneway": t.get("oneway"), "name": t.get("name"),
-                                      "tram": t.get("railway") == "tram", "geometry": LineString(c)})
-            if t.get("railway") in ("tram", "rail", "light_rail") and not closed:
-                data["tram"].append({"railway": t.get("railway"), "geometry": LineString(c)})
-            if closed:
-                try:
-                    poly = Polygon(c)
-                except ValueError:
-                    return
-                if not poly.is_valid:
-                    poly = poly.buffer(0)
-                if "building" in t:
-                    data["buildings"].append({"building": t.get("building"), "height": t.get("height"),
-                                              "building:levels": t.get("building:levels"),
-                                              "geometry": poly})
-                elif t.get("amenity") == "parking":
-                    data["parking"].append({"amenity": "parking", "geometry": poly})
-                elif (t.get("leisure") in ("park", "garden") or t.get("landuse") in ("grass", "forest")
-                      or t.get("natural") in ("wood", "scrub")):
-                    data["green"].append({"natural": t.get("natural"), "leisure": t.get("leisure"),
-                                          "landuse": t.get("landuse"), "geometry": poly})
-
-    try:
-        H().apply_file(str(path), locations=True)
-    except RuntimeError as exc:
-        raise OSMError(f"could not read {path.name}: {exc}; check the file is a valid OSM extract") from None
-    _CACHE.clear()
-    _CACHE[key] = data
-    return data
-
-
-class _Model:
-    def __init__(self, **kw):
-        self.__dict__.update(kw)
-
-
-def _fallback_model(path: Path, bbox):
-    data = _read_osm(path)
-    if not data["roads"]:
-        raise OSMError(f"{path.name} holds no highway ways; give an extract with roads")
-    roads = gpd.GeoDataFrame(data["roads"], geometry="geometry", crs=4326)
-    if bbox is not None:
-        roads = roads[roads.intersects(box(*bbox).buffer(0.001))]
-        if len(roads) == 0:
-            raise EmptyAreaError("the bbox holds no roads; check W,S,E,N order and that it overlaps the data")
-    c = roads.union_all().centroid
-    from zebra_gis.geo import utm_crs_for
-
-    crs = utm_crs_for(c.x, c.y)
-    roads = roads.to_crs(crs)
-    roads["width_m"] = [
-        _num(w, np.nan) if _num(w, np.nan) == _num(w, np.nan) else
-        (max(DRIVABLE.get(h, 5.0), 3.0 * _num(ln, 0)) if h in DRIVABLE else PATHS.get(h, 2.0))
-        for w, h, ln in zip(roads["width"], roads["highway"], roads["lanes"], strict=True)]
-    cr = gpd.GeoDataFrame(data["crossings"], geometry="geometry", crs=4326) if data["crossings"] \
-        else _empty(4326, osm_id="int64")
-    return _Model(roads=roads, intersections=None, blocks=None, osm_crossings=cr.to_crs(crs), crs=crs,
-                  source=str(path))
-
-
-def _fallback_features(path: Path, bbox) -> dict[str, gpd.GeoDataFrame]:
-    data = _read_osm(path)
-    out = {}
-    for key in ("buildings", "green", "tram", "parking"):
-        rows = data[key]
-        out[key] = gpd.GeoDataFrame(rows, geometry="geometry", crs=4326) if rows else None
     return out

@@ -64,7 +64,7 @@ class SynthOptions:
     gap_m: tuple[float, float] = (0.4, 0.8)
     stripe_length_m: tuple[float, float] = (2.5, 6.0)
     wear: bool = True
-    wear_share: float = 0.45
+    wear_share: float = 0.3
     shadows: bool = True
     trees: bool = True
     tree_on_crossing_share: float = 0.12

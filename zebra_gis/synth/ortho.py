@@ -223,7 +223,7 @@ def render_scene(
         "crs": geom.crs.to_string(), "crs_wkt": geom.crs.to_wkt(),
         "bbox_wgs84": [float(lo[0]), float(la[0]), float(lo[1]), float(la[1])],
         "extent": [float(v) for v in ex], "version": SYNTH_VERSION,
-        "source": str(geom.source), "options": opts.to_dict(), "camera": cam.to_dict(),
+        "source": Path(str(geom.source)).name, "options": opts.to_dict(), "camera": cam.to_dict(),
         "n_crossings": len(crossings), "n_negatives": len(negatives),
     }
     report(progress, 3, 3, "done")

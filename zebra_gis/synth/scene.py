@@ -300,7 +300,7 @@ class _Builder:
         self.shadow_per_m = 1.0 / math.tan(math.radians(self.sun_el))
         gp = rng_for(seed, "palette")
         self.palette = {
-            "asphalt": _jitter((124, 125, 124), gp, 9),
+            "asphalt": _jitter((132, 133, 132), gp, 10),
             "pavement": _jitter((140, 138, 133), gp, 9),
             "kerb": _jitter((178, 177, 172), gp, 6),
             "ground": _jitter((112, 111, 104), gp, 8),
@@ -509,7 +509,7 @@ class _Builder:
             total = nst * sw + (nst - 1) * gap
             offs = [-total / 2 + sw / 2 + k * p for k in range(nst)]
             yellow = g.random() < 0.08
-            base = (226, 220, 180) if yellow else (226, 226, 221)
+            base = (220, 214, 176) if yellow else (220, 220, 215)
             paint = _jitter(base, g, 6)
             t = math.tan(math.radians(skew))
             dvec = _unit(n + t * u)
@@ -526,7 +526,7 @@ class _Builder:
             if o.wear:
                 gw = rng_for(self.seed, "wear", ci)
                 heavy = gw.random() < o.wear_share
-                spec.wear = float(gw.uniform(0.3, 0.9) if heavy else gw.uniform(0.0, 0.2))
+                spec.wear = float(gw.uniform(0.3, 0.8) if heavy else gw.uniform(0.0, 0.15))
                 spec.wheel_tracks = bool(gw.random() < 0.6)
                 if heavy:
                     spec.degradations.append("wear")

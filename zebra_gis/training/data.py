@@ -63,13 +63,27 @@ def rasterise(polys: list[np.ndarray], shape: tuple[int, int]) -> np.ndarray:
     return m
 
 
+def _as_polygon(pts: np.ndarray):
+    """A valid polygon from a label ring (self-intersecting rings → hull of their parts)."""
+    from shapely.geometry import Polygon
+
+    g = Polygon(pts)
+    if not g.is_valid:
+        g = g.buffer(0)
+    if g.is_empty or g.area <= 0:
+        return None
+    if g.geom_type != "Polygon":
+        g = g.convex_hull
+    return g if g.geom_type == "Polygon" else None
+
+
 def merge_touching(polys: list[np.ndarray], *, tol_px: float) -> list[np.ndarray]:
     """Merge label polygons of one crossing that touch or lie within ``tol_px`` of each other
     (a crossing split by a car is labelled as several polygons); returns the hull of each group."""
     from shapely.geometry import MultiPoint, Polygon
 
-    geoms = [Polygon(p).buffer(0) for p in polys if len(p) >= 3]
-    geoms = [g for g in geoms if not g.is_empty]
+    geoms = [_as_polygon(p) for p in polys if len(p) >= 3]
+    geoms = [g for g in geoms if g is not None]
     n = len(geoms)
     parent = list(range(n))
 

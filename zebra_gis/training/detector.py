@@ -287,7 +287,10 @@ def train_detector(
                "lr": round(sched.get_last_lr()[0], 6), "elapsed_s": round(time.perf_counter() - t_train, 1)}
         if val and (ep == epochs - 1 or (ep + 1) % 3 == 0) and max_steps is None:
             net.eval()
-            rec["val_poznan"] = evaluate_samples(lambda im: _predict_prob(net, im), val, gsd=model_gsd)
+            try:
+                rec["val_poznan"] = evaluate_samples(lambda im: _predict_prob(net, im), val, gsd=model_gsd)
+            except Exception as exc:  # never lose a training run to a metrics bug
+                log.warning("validation failed: %r", exc)
         history.append(rec)
         emit(rec)
         if step >= total:
