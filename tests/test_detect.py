@@ -65,8 +65,10 @@ def test_detect_image_cli_format(tmp_path):
                                                         (t.x, t.y)))
         assert math.dist((f["properties"]["center_x"], f["properties"]["center_y"]), (t.x, t.y)) * 0.1 < 0.6
         assert f["properties"]["verified"]
-        err = abs(f["properties"]["crossing_angle_deg"] - c["crossing_angle_deg"]) % 180
-        assert min(err, 180 - err) < 8.0
+        # stripes' long axis (traffic direction); the walking direction of a skewed crossing is not
+        # perpendicular to it, so compare the stripe direction
+        err = abs(f["properties"]["stripe_angle_deg"] - c["stripe_angle_deg"]) % 180
+        assert min(err, 180 - err) < 5.0
     # stdout variant, with a threshold that removes everything
     res = CliRunner().invoke(main, ["detect-image", str(path), "--gsd", "0.10", "--threshold", "1.0"])
     assert res.exit_code == 0

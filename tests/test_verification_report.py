@@ -88,3 +88,18 @@ def test_sweep_and_report(tmp_path):
     assert len(back) == len(sw) and set(back.method) == {"none", "classifier", "location", "both"}
     assert files["png"].stat().st_size > 10_000
     assert np.all(np.isfinite(back.recall))
+
+
+def test_invisible_truth_is_dont_care():
+    truth = gpd.GeoDataFrame(
+        {"visible_fraction": [1.0, 0.05, 0.9]},
+        geometry=[_fp(X0, Y0), _fp(X0 + 50, Y0), _fp(X0 + 100, Y0)],
+        crs=CRS,
+    )
+    # finds the visible one and the worn-away one, misses the third
+    pred = gpd.GeoDataFrame({"score": [0.9, 0.8]}, geometry=[_fp(X0, Y0), _fp(X0 + 50, Y0)], crs=CRS)
+    s = score_against_truth(pred, truth, crs=CRS, verified_only=False)
+    assert (s["n_truth"], s["n_dont_care"], s["n_pred"], s["tp"]) == (2, 1, 1, 1)
+    assert s["precision"] == pytest.approx(1.0) and s["recall"] == pytest.approx(0.5)
+    strict = score_against_truth(pred, truth, crs=CRS, verified_only=False, min_visible=0.0)
+    assert strict["recall"] == pytest.approx(2 / 3)

@@ -423,3 +423,7 @@ def json_summary(d: dict) -> str:
     import json as _json
 
     return _json.dumps(d, separators=(",", ":"))[:400]
+
+
+if __name__ == "__main__":  # python -m zebra_gis.cli
+    main()

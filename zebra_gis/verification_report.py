@@ -65,8 +65,13 @@ def score_against_truth(
     verified_only: bool = True,
     iou_threshold: float = 0.3,
     center_tol_m: float = 1.5,
+    min_visible: float = 0.3,
 ) -> dict[str, float]:
     """Precision/recall/F1, centre and bearing errors of (verified) detections vs truth.
+
+    Truth crossings with less than ``min_visible`` of their paint visible (column
+    ``visible_fraction`` of synthetic labels: worn away, hidden under vehicles or trees) are
+    *don't care*: finding one is not a false positive, missing one is not a false negative.
 
     Parameters
     ----------
@@ -82,8 +87,15 @@ def score_against_truth(
     if verified_only and "verified" in fp:
         fp = fp[fp["verified"].astype(bool)]
     m = match_to_truth(fp, tr, iou_threshold=iou_threshold, center_tol_m=center_tol_m)
+    care = (
+        tr["visible_fraction"].to_numpy(dtype=float) >= min_visible
+        if "visible_fraction" in tr.columns
+        else np.ones(len(tr), dtype=bool)
+    )
+    ignored = np.array([mi >= 0 and not care[mi] for mi in m], dtype=bool)
+    m = np.where(ignored, -2, m)  # -2: matched a don't-care crossing
     tp = int((m >= 0).sum())
-    n_pred, n_truth = len(fp), len(tr)
+    n_pred, n_truth = len(fp) - int(ignored.sum()), int(care.sum())
     prec = tp / n_pred if n_pred else float("nan")
     rec = tp / n_truth if n_truth else float("nan")
     f1 = 2 * prec * rec / (prec + rec) if tp else 0.0
@@ -105,6 +117,7 @@ def score_against_truth(
     return {
         "n_pred": n_pred,
         "n_truth": n_truth,
+        "n_dont_care": int((~care).sum()),
         "tp": tp,
         "fp": n_pred - tp,
         "fn": n_truth - tp,
@@ -129,6 +142,7 @@ def verification_sweep(
     width_factors=(0.25, 0.5, 0.75, 1.0, 1.25, 1.5, 2.0, 3.0),
     iou_threshold: float = 0.3,
     center_tol_m: float = 1.5,
+    min_visible: float = 0.3,
 ) -> pd.DataFrame:
     """Precision and recall of each verification approach across its threshold.
 
@@ -141,6 +155,8 @@ def verification_sweep(
         Ground-truth crossings (synthetic labels, or OSM crossings as points).
     blocks, roads : geopandas.GeoDataFrame
         The road model's layers (metric CRS) for the location check.
+    min_visible : float
+        Truth crossings less visible than this are don't care (see :func:`score_against_truth`).
 
     Returns
     -------
@@ -153,12 +169,20 @@ def verification_sweep(
     crs = blocks.crs
     det = _metric(detections, crs).reset_index(drop=True)
     tr = _metric(truth, crs)
-    is_tp = match_to_truth(det, tr, iou_threshold=iou_threshold, center_tol_m=center_tol_m) >= 0
-    n_truth = len(tr)
+    m = match_to_truth(det, tr, iou_threshold=iou_threshold, center_tol_m=center_tol_m)
+    care = (
+        tr["visible_fraction"].to_numpy(dtype=float) >= min_visible
+        if "visible_fraction" in tr.columns
+        else np.ones(len(tr), dtype=bool)
+    )
+    dont_care = np.array([mi >= 0 and not care[mi] for mi in m], dtype=bool)
+    is_tp = (m >= 0) & ~dont_care
+    n_truth = int(care.sum())
     cls = det["cls_score"].to_numpy(dtype=float)
     rows = []
 
     def add(method, thr, acc):
+        acc = acc & ~dont_care
         a = int(acc.sum())
         tp = int((acc & is_tp).sum())
         p = tp / a if a else float("nan")

@@ -1,0 +1,234 @@
+"""End-to-end pipeline on the shipped sample (real OSM clip + its synthetic orthophoto).
+
+Real components throughout: osmnx road model from the OSM file, rasterio chips from the COG, the
+shipped ONNX models in onnxruntime, GeoPackage read back with pyogrio and sqlite3.
+"""
+
+from __future__ import annotations
+
+import sqlite3
+import subprocess
+import sys
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import geopandas as gpd
+import networkx as nx
+import numpy as np
+import pyogrio
+import pytest
+import rasterio
+from rasterio.warp import Resampling, calculate_default_transform, reproject
+
+from zebra_gis.errors import EmptyAreaError, ImageryError, NoGeoreferenceError
+from zebra_gis.pipeline import CROSSING_COLUMNS, LAYER_ORDER, detect_crossings, write_result
+from zebra_gis.verification_report import score_against_truth
+
+ROOT = Path(__file__).resolve().parent.parent
+SAMPLE = ROOT / "sample_data"
+OSM = SAMPLE / "paris_sample.osm.bz2"
+ORTHO = SAMPLE / "paris_sample_ortho.tif"
+LABELS = SAMPLE / "paris_sample_labels.gpkg"
+# a ~180 m x 150 m part of the sample with several intersections and crossings
+BBOX = (2.3595, 48.8615, 2.3620, 48.8628)
+
+
+@pytest.fixture(scope="module")
+def result():
+    return detect_crossings(osm=OSM, imagery=ORTHO, mode="corridors", bbox=BBOX, crs=None)
+
+
+@pytest.fixture(scope="module")
+def truth(result):
+    t = pyogrio.read_dataframe(LABELS, layer="crossings").to_crs(result.crs)
+    w, s, e, n = BBOX
+    area = gpd.GeoSeries.from_xy([w, e], [s, n], crs=4326).to_crs(result.crs).total_bounds
+    c = t.geometry.centroid
+    inside = (c.x > area[0] + 8) & (c.x < area[2] - 8) & (c.y > area[1] + 8) & (c.y < area[3] - 8)
+    return t[inside.to_numpy()]
+
+
+def test_finds_the_sample_crossings(result, truth):
+    assert len(truth) >= 5
+    fp = result.layers["crossing_footprints"]
+    s = score_against_truth(fp, truth, crs=result.crs)
+    # only truth well inside the bbox counts; detections near its edge may match truth outside
+    w, s_, e, n = BBOX
+    area = gpd.GeoSeries.from_xy([w, e], [s_, n], crs=4326).to_crs(result.crs).total_bounds
+    c = fp.geometry.centroid
+    inner = fp[((c.x > area[0] + 8) & (c.x < area[2] - 8) & (c.y > area[1] + 8) & (c.y < area[3] - 8)).to_numpy()]
+    s_inner = score_against_truth(inner, truth, crs=result.crs)
+    assert s["recall"] >= 0.9, s
+    assert s_inner["precision"] >= 0.9, s_inner
+    assert s["center_err_median_m"] <= 0.5
+    assert s["bearing_err_median_deg"] <= 2.0
+
+
+def test_crossing_attributes(result):
+    c = result.layers["crossings"]
+    assert list(c.columns) == [*CROSSING_COLUMNS, "geometry"]
+    assert c.crossing_id.is_unique
+    ver = c[c.verified]
+    assert len(ver) > 0
+    assert ver.loc_valid.all() and ver.cls_valid.all() and (ver.status == "verified").all()
+    assert set(c.status) <= {"verified", "rejected_location", "rejected_classifier", "rejected_both"}
+    assert ((ver.crossing_bearing_deg >= 0) & (ver.crossing_bearing_deg < 180)).all()
+    # stripes run along the traffic, perpendicular to the walking direction
+    d = np.abs(((ver.crossing_bearing_deg - ver.stripe_bearing_deg) % 180) - 90)
+    assert (d < 1.0).all()
+    # verified crossings lie on streets and link two distinct blocks
+    assert (ver.block_a >= 0).all() and (ver.block_a != ver.block_b).sum() >= len(ver) - (ver.block_b < 0).sum()
+    assert (ver.dist_to_road_m <= ver.road_width_m / 2 + 1.0).all()
+    assert set(c.osm_status) <= {"mapped", "new"}
+    # the sample's crossings come from OSM nodes: most verified ones are already mapped
+    assert (ver.osm_status == "mapped").mean() >= 0.7
+    assert ver.stripe_period_m.between(0.6, 1.6).mean() >= 0.8
+
+
+def test_no_duplicates_across_overlapping_chips(result):
+    c = result.layers["crossings"]
+    xy = np.column_stack([c.geometry.x, c.geometry.y])
+    if len(xy) > 1:
+        d = np.hypot(*(xy[:, None, :] - xy[None, :, :]).transpose(2, 0, 1))
+        np.fill_diagonal(d, np.inf)
+        assert d.min() > 1.5
+    assert (c.n_chips >= 1).all()
+    assert (result.layers["chips"].status.isin(["processed", "partial", "no_imagery"])).all()
+
+
+def test_geopackage_layers_fields_styles(result, tmp_path):
+    out = write_result(result, tmp_path / "out.gpkg", graphml=tmp_path / "ped.graphml")
+    layers = dict(pyogrio.list_layers(out))
+    for name in (*LAYER_ORDER, "run_info"):
+        assert name in layers
+    cr = pyogrio.read_dataframe(out, layer="crossings")
+    assert set(CROSSING_COLUMNS) <= set(cr.columns)
+    assert len(cr) == len(result.layers["crossings"])
+    links = pyogrio.read_dataframe(out, layer="crossing_links")
+    assert {"crossing_id", "block_a", "block_b", "length_m"} <= set(links.columns)
+    assert len(links) >= 1 and (links.length_m > 3).all()
+    with sqlite3.connect(out) as con:
+        ver = con.execute("PRAGMA user_version").fetchone()[0]
+        styled = {r[0] for r in con.execute("SELECT f_table_name FROM layer_styles")}
+        info = dict(con.execute("SELECT key, value FROM run_info").fetchall())
+    assert ver in (10200, 10300)
+    assert {"crossings", "crossing_footprints", "roads", "blocks"} <= styled
+    assert info["mode"] == "corridors" and "zebra_gis" in info
+    G = nx.read_graphml(tmp_path / "ped.graphml")
+    assert G.number_of_edges() == len(links)
+
+
+def test_intersection_mode_is_a_subset(result):
+    res = detect_crossings(osm=OSM, imagery=ORTHO, mode="intersections", bbox=BBOX, crs=None)
+    ci = res.layers["crossings"]
+    cc = result.layers["crossings"]
+    assert 0 < len(ci) <= len(cc)
+    assert (res.layers["chips"].kind == "intersection").all()
+    # every crossing found at intersections is also found by the corridors, at the same place
+    from shapely import STRtree
+
+    tree = STRtree(cc.geometry.to_numpy())
+    d = [cc.geometry.iloc[tree.nearest(p)].distance(p) for p in ci.geometry]
+    assert max(d) < 0.5
+
+
+def _crop(tmp_path, name, crs=None, drop_crs=False, shift=None):
+    """Write part of the sample ortho: reprojected to ``crs``, without CRS, or moved away."""
+    with rasterio.open(ORTHO) as src:
+        win = rasterio.windows.from_bounds(
+            *rasterio.warp.transform_bounds(4326, src.crs, *BBOX), transform=src.transform
+        ).round_offsets().round_lengths()
+        data = src.read(window=win)
+        tr = src.window_transform(win)
+        prof = src.profile | {"driver": "GTiff", "width": data.shape[2], "height": data.shape[1],
+                              "transform": tr, "compress": "deflate", "photometric": "RGB"}
+        prof.pop("blockxsize", None), prof.pop("blockysize", None), prof.pop("tiled", None)
+        p = tmp_path / name
+        if crs is not None:
+            t2, w2, h2 = calculate_default_transform(src.crs, crs, data.shape[2], data.shape[1],
+                                                     *rasterio.transform.array_bounds(data.shape[1], data.shape[2], tr))
+            out = np.zeros((3, h2, w2), np.uint8)
+            reproject(data, out, src_transform=tr, src_crs=src.crs, dst_transform=t2, dst_crs=crs,
+                      resampling=Resampling.bilinear)
+            prof |= {"crs": crs, "transform": t2, "width": w2, "height": h2}
+            data = out
+        if shift is not None:
+            prof["transform"] = rasterio.Affine(tr.a, tr.b, tr.c + shift, tr.d, tr.e, tr.f)
+        if drop_crs:
+            prof.pop("crs", None)
+            prof["transform"] = rasterio.Affine.identity()
+        with rasterio.open(p, "w", **prof) as dst:
+            dst.write(data)
+    return p
+
+
+def test_raster_in_degrees_gives_the_same_crossings(result, tmp_path):
+    p = _crop(tmp_path, "deg.tif", crs="EPSG:4326")
+    res = detect_crossings(osm=OSM, imagery=p, mode="corridors", bbox=BBOX, crs=None)
+    a = result.layers["crossings"]
+    b = res.layers["crossings"]
+    a = a[a.verified]
+    b = b[b.verified]
+    assert len(b) >= 0.8 * len(a)
+    from shapely import STRtree
+
+    tree = STRtree(a.geometry.to_numpy())
+    for p_, bb in zip(b.geometry, b.crossing_bearing_deg, strict=True):
+        j = tree.nearest(p_)
+        if a.geometry.iloc[j].distance(p_) < 2.0:
+            assert a.geometry.iloc[j].distance(p_) < 0.5
+            diff = abs(((bb - a.crossing_bearing_deg.iloc[j]) + 90) % 180 - 90)
+            assert diff < 2.0
+
+
+def test_bad_inputs_one_line_errors(tmp_path):
+    far = _crop(tmp_path, "far.tif", shift=50_000.0)
+    with pytest.raises(EmptyAreaError, match="does not overlap"):
+        detect_crossings(osm=OSM, imagery=far)
+    nocrs = _crop(tmp_path, "nocrs.tif", drop_crs=True)
+    with pytest.raises(NoGeoreferenceError, match="georeference"):
+        detect_crossings(osm=OSM, imagery=nocrs)
+    bad = tmp_path / "corrupt.tif"
+    bad.write_bytes(ORTHO.read_bytes()[:5000])
+    with pytest.raises(ImageryError):
+        detect_crossings(osm=OSM, imagery=bad)
+    # a bbox holding a single street without intersections
+    with pytest.raises(EmptyAreaError, match="intersections"):
+        detect_crossings(osm=OSM, imagery=ORTHO, mode="intersections", bbox=(2.3600, 48.8600, 2.36005, 48.86005))
+
+
+def test_cli_detect_errors_and_export(tmp_path, result):
+    out = tmp_path / "d.gpkg"
+    cmd = [sys.executable, "-m", "zebra_gis.cli", "detect", "--osm", str(OSM), "--imagery", str(ORTHO),
+           "--bbox", ",".join(map(str, BBOX)), "--mode", "corridors", "--out", str(out)]
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    assert out.exists() and "verified" in r.stdout
+    before = out.stat().st_mtime_ns
+    r2 = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert r2.returncode == 1 and "exists" in r2.stderr and "Traceback" not in r2.stderr
+    assert len(r2.stderr.strip().splitlines()) == 1
+    assert out.stat().st_mtime_ns == before  # nothing lost
+    missing = subprocess.run(
+        [sys.executable, "-m", "zebra_gis.cli", "detect", "--osm", str(OSM), "--imagery", "nope.tif",
+         "--out", str(tmp_path / "x.gpkg")],
+        capture_output=True, text=True, timeout=300,
+    )
+    assert missing.returncode == 1 and "Traceback" not in missing.stderr and "nope.tif" in missing.stderr
+    assert not (tmp_path / "x.gpkg").exists()
+    # mapper export: only verified crossings that OSM lacks
+    osm_out = tmp_path / "review.osm"
+    r3 = subprocess.run([sys.executable, "-m", "zebra_gis.cli", "export-osm", str(out), "--out", str(osm_out)],
+                        capture_output=True, text=True, timeout=300)
+    assert r3.returncode == 0, r3.stderr
+    root = ET.parse(osm_out).getroot()
+    assert root.get("upload") == "never"
+    cr = pyogrio.read_dataframe(out, layer="crossings")
+    n_new = int((cr.verified & (cr.osm_status == "new")).sum())
+    new_nodes = [n for n in root.iter("node") if int(n.get("id")) < 0]
+    tagged = [n for n in root.iter("node") if n.get("action") == "modify" and int(n.get("id")) > 0]
+    assert len(new_nodes) + len(tagged) <= n_new
+    for n in new_nodes:
+        tags = {t.get("k"): t.get("v") for t in n.iter("tag")}
+        assert tags["highway"] == "crossing" and tags["crossing:markings"] == "zebra"
+        assert any(int(nd.get("ref")) == int(n.get("id")) for w in root.iter("way") for nd in w.iter("nd"))
