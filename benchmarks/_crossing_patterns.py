@@ -7,7 +7,11 @@ plus vehicle occlusion and noise/blur/JPEG. Geometry is rendered with 4× (coars
 super-sampling and area-averaged, so stripe edges are anti-aliased.
 
 Conventions: image-frame angles clockwise from image-up; ``stripe_angle_deg`` is the stripes' long
-axis (= traffic direction), the walking direction is perpendicular to it.
+axis (= traffic direction); the walking direction is perpendicular to it, except on a diagonal
+(skewed) crossing (``skew_deg != 0``, condition ``"diagonal"``): the stripes stay parallel to the
+traffic but each is shifted along it, so the painted band, and the walking direction along it, is
+``stripe_angle_deg + 90 + skew_deg`` (the same signed, clockwise convention as
+``OrientationResult.skew_deg``).
 
 This module is deliberately independent from ``zebra_gis.synth`` (the full scene renderer).
 """
@@ -30,10 +34,14 @@ CONDITIONS = (
     "pattern_b",
     "occluded",
     "noisy",
+    "diagonal",
 )
 
-#: The paper's five conditions (1-5) plus occlusion (6) and noise/blur/JPEG (7).
+#: The paper's five conditions (1-5) plus occlusion (6), noise/blur/JPEG (7) and diagonal (8).
 BENCH_CONDITIONS = CONDITIONS[1:]
+
+#: Skew range (absolute degrees) of the "diagonal" condition.
+DIAGONAL_SKEW_DEG = (10.0, 35.0)
 
 
 @dataclass(frozen=True)
@@ -47,6 +55,7 @@ class CrossingSpec:
     gap_m: float
     stripe_length_m: float
     size_m: float
+    skew_deg: float = 0.0
 
     @property
     def period_m(self) -> float:
@@ -58,7 +67,21 @@ class CrossingSpec:
 
     @property
     def crossing_angle_deg(self) -> float:
-        return (self.stripe_angle_deg + 90.0) % 180.0
+        """Walking direction (the band through the stripe centres)."""
+        return (self.stripe_angle_deg + 90.0 + self.skew_deg) % 180.0
+
+
+def with_skew(spec: CrossingSpec, skew_deg: float) -> CrossingSpec:
+    """``spec`` as a diagonal crossing with the given skew; the chip grows to hold the band."""
+    shift = spec.crossing_length_m * abs(math.tan(math.radians(skew_deg)))
+    size = max(spec.crossing_length_m, spec.stripe_length_m + shift) + 5.0
+    return CrossingSpec(spec.stripe_angle_deg, spec.gsd, spec.n_stripes, spec.stripe_width_m,
+                        spec.gap_m, spec.stripe_length_m, max(size, spec.size_m), float(skew_deg))
+
+
+def random_skew(rng: np.random.Generator) -> float:
+    """A skew of ±10–35° (the "diagonal" condition)."""
+    return float(rng.choice([-1.0, 1.0]) * rng.uniform(*DIAGONAL_SKEW_DEG))
 
 
 def random_spec(rng: np.random.Generator, *, angle: float | None = None,
@@ -139,7 +162,11 @@ def render_crossing(spec: CrossingSpec, condition: str = "clean", *, seed: int =
     ux, uy = _dir(phi)
     vx, vy = _dir(phi + 90)
     u = (x - cx) * ux + (y - cy) * uy  # along stripes (traffic)
-    t = (x - cx) * vx + (y - cy) * vy  # along walking direction
+    t = (x - cx) * vx + (y - cy) * vy  # across the stripes
+    # a diagonal crossing's stripe centres lie at u = -tan(skew)·t: the walking direction
+    # cos(skew)·d(phi+90) - sin(skew)·d(phi) = d(phi + 90 + skew)
+    tan_s = math.tan(math.radians(spec.skew_deg))
+    ub = u + tan_s * t  # along the stripes, relative to the band's centre line
 
     # --- ground: asphalt, sidewalks, kerbs
     base = float(rng.uniform(80, 110))
@@ -155,7 +182,7 @@ def render_crossing(spec: CrossingSpec, condition: str = "clean", *, seed: int =
     grey = grey * (1 - kerb) + 175 * kerb
     # --- road markings other than the crossing (white, along the traffic direction)
     marks = np.zeros((Nh, Nh), np.float32)
-    beyond = np.abs(u) > spec.stripe_length_m / 2 + 1.0
+    beyond = np.abs(ub) > spec.stripe_length_m / 2 + 1.0
     edge = (np.abs(np.abs(t) - (road_half - 0.3)) < 0.06) & beyond
     marks = np.maximum(marks, edge.astype(np.float32))
     dash = (np.abs(t) < 0.06) & beyond & (np.mod(u, 6.0) < 3.0)
@@ -165,7 +192,7 @@ def render_crossing(spec: CrossingSpec, condition: str = "clean", *, seed: int =
     k = np.floor((t + cl / 2) / spec.period_m)
     tk = (t + cl / 2) - k * spec.period_m
     stripes = ((k >= 0) & (k < spec.n_stripes) & (tk < spec.stripe_width_m)
-               & (np.abs(u) <= spec.stripe_length_m / 2)).astype(np.float32)
+               & (np.abs(ub) <= spec.stripe_length_m / 2)).astype(np.float32)
     paint = float(rng.uniform(200, 240))
     fade = np.ones((Nh, Nh), np.float32)
     if condition == "faded":
@@ -179,7 +206,7 @@ def render_crossing(spec: CrossingSpec, condition: str = "clean", *, seed: int =
     rgb = np.stack([grey * 1.0, grey * 1.0, grey * 1.02], axis=-1)
 
     # --- vehicles (occlusion): coloured box with windows and a shadow, along traffic
-    if condition == "occluded":
+    if condition == "occluded":  # (vehicles placed on the unskewed rectangle)
         for _ in range(int(rng.integers(1, 3))):
             va = phi + float(rng.uniform(-8, 8))
             vcx_t = float(rng.uniform(-cl / 2, cl / 2))
@@ -249,7 +276,8 @@ def render_crossing(spec: CrossingSpec, condition: str = "clean", *, seed: int =
     hl, hw = spec.stripe_length_m / 2 / gsd, cl / 2 / gsd
     corners = []
     for su, st in ((-1, -1), (1, -1), (1, 1), (-1, 1)):
-        corners.append((c_px[0] + su * hl * ux + st * hw * vx, c_px[1] + su * hl * uy + st * hw * vy))
+        a = su * hl - tan_s * st * hw  # along the stripes (a parallelogram when skewed)
+        corners.append((c_px[0] + a * ux + st * hw * vx, c_px[1] + a * uy + st * hw * vy))
     fp = Polygon(corners)
     m = 0.5 / gsd
     x0, y0, x1, y1 = fp.bounds

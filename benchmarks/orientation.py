@@ -41,8 +41,10 @@ sys.path.insert(0, str(ROOT))
 from benchmarks._crossing_patterns import (  # noqa: E402
     BENCH_CONDITIONS,
     angle_error,
+    random_skew,
     random_spec,
     render_crossing,
+    with_skew,
 )
 from zebra_gis.orientation import estimate_orientation  # noqa: E402
 
@@ -55,21 +57,25 @@ LABELS = {
     "pattern_b": "(5) artificial shading B (checker + blotches)",
     "occluded": "(6) vehicle occlusion",
     "noisy": "(7) noise + blur + JPEG",
+    "diagonal": "(8) diagonal (skew ±10–35°)",
 }
 
 
 def synthetic(n: int, seed: int) -> dict[str, dict[str, list[float]]]:
-    """Errors per condition and method."""
+    """Stripe-angle errors per condition and method (``errs[method]``) and walking-direction
+    errors (``errs[method + "_walk"]``)."""
     out: dict[str, dict[str, list[float]]] = {}
     times = {m: 0.0 for m in METHODS}
     calls = 0
     for ci, cond in enumerate(BENCH_CONDITIONS):
         rng = np.random.default_rng(seed + 1000 * ci)
-        errs = {m: [] for m in METHODS}
+        errs = {k: [] for m in METHODS for k in (m, m + "_walk")}
         errs["gsd"] = []
         for i in range(n):
             angle = (i + rng.uniform()) * 180.0 / n  # stratified over [0, 180)
             spec = random_spec(rng, angle=angle)
+            if cond == "diagonal":
+                spec = with_skew(spec, random_skew(rng))
             img, info = render_crossing(spec, cond, seed=seed + 7919 * ci + i)
             for m in METHODS:
                 t0 = time.perf_counter()
@@ -77,6 +83,8 @@ def synthetic(n: int, seed: int) -> dict[str, dict[str, list[float]]]:
                 times[m] += time.perf_counter() - t0
                 e = angle_error(r.stripe_angle_deg, spec.stripe_angle_deg)
                 errs[m].append(e if np.isfinite(e) else 90.0)
+                e = angle_error(r.crossing_angle_deg, spec.crossing_angle_deg)
+                errs[m + "_walk"].append(e if np.isfinite(e) else 90.0)
             errs["gsd"].append(spec.gsd)
             calls += 1
         out[cond] = errs
@@ -243,18 +251,25 @@ def _stats(e) -> tuple[float, float, float]:
 
 
 def table(syn, real) -> str:
-    lines = [
-        "| condition | n | default median | default p95 | default max | linescan median | linescan p95 | linescan max |",
-        "|---|---|---|---|---|---|---|---|",
-    ]
-    rows = [(LABELS[c], syn[c]) for c in BENCH_CONDITIONS]
-    if real is not None:
-        rows.append(("real crossings (Poznań 2023, 10 cm)", real))
-    for name, errs in rows:
-        d, ls = _stats(errs["default"]), _stats(errs["linescan"])
-        lines.append(f"| {name} | {len(errs['default'])} | {d[0]:.2f}° | {d[1]:.2f}° | {d[2]:.2f}° "
-                     f"| {ls[0]:.2f}° | {ls[1]:.2f}° | {ls[2]:.2f}° |")
-    return "\n".join(lines)
+    """Two Markdown tables: the stripe-angle error and the walking-direction error."""
+    out = []
+    for key, title in (("", "**Stripe angle** (traffic direction) error:"),
+                       ("_walk", "**Walking direction** (the band through the stripe centres) "
+                                 "error:")):
+        lines = [
+            title, "",
+            "| condition | n | default median | default p95 | default max | linescan median | linescan p95 | linescan max |",
+            "|---|---|---|---|---|---|---|---|",
+        ]
+        rows = [(LABELS[c], syn[c]) for c in BENCH_CONDITIONS]
+        if real is not None and not key:  # real crossings: no walking-direction reference
+            rows.append(("real crossings (Poznań 2023, 10 cm)", real))
+        for name, errs in rows:
+            d, ls = _stats(errs["default" + key]), _stats(errs["linescan" + key])
+            lines.append(f"| {name} | {len(errs['default'])} | {d[0]:.2f}° | {d[1]:.2f}° | {d[2]:.2f}° "
+                         f"| {ls[0]:.2f}° | {ls[1]:.2f}° | {ls[2]:.2f}° |")
+        out.append("\n".join(lines))
+    return "\n\n".join(out)
 
 
 def plot(syn, real, path: Path) -> None:

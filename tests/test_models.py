@@ -22,7 +22,7 @@ from zebra_gis.models.runtime import OnnxModel, package_model_path
 
 DATA = Path(__file__).parent / "data"
 HELSINKI = DATA / "helsinki_clip.osm.bz2"
-BBOX = (24.9370, 60.1670, 24.9410, 60.1690)  # © OpenStreetMap contributors (ODbL)
+BBOX = (24.9360, 60.1665, 24.9420, 60.1695)  # © OpenStreetMap contributors (ODbL)
 
 
 @functools.lru_cache(maxsize=1)
@@ -42,14 +42,14 @@ def rendered_chips(n: int = 4, size: int = 512, gsd: float = 0.1):
     g = synthetic_scene()
     rng = np.random.default_rng(7)
     ex = g.extent
-    inside = [c for c in g.crossings if ex[0] + 40 < c.center[0] < ex[2] - 40 and ex[1] + 40 < c.center[1] < ex[3] - 40]
+    inside = [c for c in g.crossings if ex[0] + 30 < c.center[0] < ex[2] - 30 and ex[1] + 30 < c.center[1] < ex[3] - 30]
     picks = [inside[i] for i in rng.choice(len(inside), size=min(n, len(inside)), replace=False)]
     out = []
     for k, c in enumerate(picks):
         p = render_patch(g, (c.center[0] + rng.normal(0, 4), c.center[1] + rng.normal(0, 4)),
                          float(rng.uniform(0, 360)), size=size, gsd=gsd, index=100 + k)
         chip = Chip(image=p.image, transform=p.transform, crs=g.crs, gsd=gsd,
-                    center=p.transform * (size / 2, size / 2), id=f"t{k}")
+                    center=tuple(p.transform @ (size / 2, size / 2)), id=f"t{k}")
         out.append((p, chip))
     return tuple(out)
 

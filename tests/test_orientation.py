@@ -31,8 +31,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from benchmarks._crossing_patterns import (  # noqa: E402
     CrossingSpec,
     angle_error,
+    random_skew,
     random_spec,
     render_crossing,
+    with_skew,
 )
 
 
@@ -398,3 +400,115 @@ def test_orient_crossings_local_road_bearing_and_progress(crossing_tif):
         assert np.all(np.abs(out.skew_deg.to_numpy()) < 0.5)
         with pytest.raises(Cancelled):
             orient_crossings(polys, src, crop_m=16.0, progress=lambda d, t, m: False)
+
+
+# ---------------------------------------------------------------------------------------------
+# diagonal (skewed) crossings: the walking direction follows the painted band
+
+
+def _signed(a):
+    return (a + 90.0) % 180.0 - 90.0
+
+
+def test_diagonal_crossings_walking_direction_and_skew():
+    rng = np.random.default_rng(4242)  # not the benchmark's seed
+    walk, skew_err = [], []
+    n = 12
+    for i in range(n):
+        gsd = float(rng.uniform(0.05, 0.15))
+        spec = with_skew(random_spec(rng, angle=(i + rng.uniform()) * 180.0 / n, gsd=gsd),
+                         random_skew(rng))
+        img, info = render_crossing(spec, "diagonal", seed=300 + i)
+        fp = info["bbox_px"] if i % 2 else info["footprint_px"]
+        res = estimate_orientation(img, gsd=gsd, footprint=fp)
+        assert _err(res, spec) <= 1.0  # the stripes are still found
+        walk.append(angle_error(res.crossing_angle_deg, spec.crossing_angle_deg))
+        skew_err.append(abs(res.skew_deg - spec.skew_deg))
+        # skew_deg is the walking direction relative to the stripes' perpendicular
+        assert abs(_signed(res.crossing_angle_deg - res.stripe_angle_deg - 90.0) - res.skew_deg) < 1e-6
+    walk, skew_err = np.array(walk), np.array(skew_err)
+    assert np.median(walk) <= 0.5 and walk.max() <= 2.0, walk
+    assert np.median(skew_err) <= 0.5 and skew_err.max() <= 2.0, skew_err
+
+
+def test_ordinary_crossings_report_no_skew():
+    rng = np.random.default_rng(77)
+    conds = ("clean", "faded", "partly_shaded", "pattern_b", "occluded", "noisy")
+    skews = []
+    for i in range(12):
+        spec = random_spec(rng, angle=float(rng.uniform(0, 180)), gsd=float(rng.uniform(0.05, 0.30)))
+        img, info = render_crossing(spec, conds[i % len(conds)], seed=400 + i)
+        res = estimate_orientation(img, gsd=spec.gsd, footprint=info["bbox_px"])
+        skews.append(abs(res.skew_deg))
+        assert angle_error(res.crossing_angle_deg, res.stripe_angle_deg + 90.0 + res.skew_deg) < 1e-6
+    assert max(skews) <= 0.5, skews
+
+
+def test_linescan_cannot_see_skew():
+    rng = np.random.default_rng(9)
+    spec = with_skew(random_spec(rng, angle=50.0, gsd=0.1), 25.0)
+    img, info = render_crossing(spec, "diagonal", seed=1)
+    ls = estimate_orientation(img, gsd=0.1, footprint=info["bbox_px"], method="linescan")
+    assert ls.skew_deg == 0.0
+    assert angle_error(ls.crossing_angle_deg, ls.stripe_angle_deg + 90.0) < 1e-9
+    d = estimate_orientation(img, gsd=0.1, footprint=info["bbox_px"])
+    assert abs(d.skew_deg - 25.0) <= 1.0
+
+
+SAMPLE = Path(__file__).resolve().parents[1] / "sample_data"
+
+
+@pytest.fixture(scope="module")
+def sample_scene():
+    from zebra_gis.imagery.geotiff import open_imagery
+
+    labels = gpd.read_file(SAMPLE / "paris_sample_labels.gpkg", layer="crossings")
+    src = open_imagery(SAMPLE / "paris_sample_ortho.tif")
+    yield labels, src
+    src.close()
+
+
+def test_sample_scene_walking_bearings(sample_scene):
+    import shapely
+
+    labels, src = sample_scene
+    vis = labels[labels.visible_fraction >= 0.5]
+    assert len(vis) >= 10 and (vis["style"] == "diagonal").sum() >= 10
+    errs, diag = [], []
+    for _, r in vis.iterrows():
+        c = r.geometry.centroid
+        chip = src.read_chip((c.x, c.y), size_m=30, gsd=0.1, crs=labels.crs)
+        fp = shapely.transform(r.geometry, lambda xy, ch=chip: np.column_stack(ch.world_to_pixel(xy[:, 0], xy[:, 1])))
+        res = orient_in_chip(chip, fp)
+        at = (fp.centroid.x, fp.centroid.y)
+        b = image_angle_to_bearing(res.crossing_angle_deg, chip.transform, chip.crs, at=at)
+        e = angle_error(b, r.crossing_bearing_deg) if np.isfinite(b) else 90.0
+        errs.append(e)
+        if r["style"] == "diagonal":
+            diag.append(e)
+    errs, diag = np.array(errs), np.array(diag)
+    assert np.median(errs) <= 0.5 and np.percentile(errs, 90) <= 2.0, np.round(errs, 2)
+    # the diagonal ones on their own (before the band fit they were 10-34° off: their skew)
+    assert np.median(diag) <= 0.5 and (diag <= 2.0).mean() >= 0.8, np.round(diag, 2)
+
+
+def test_orient_crossings_skew_of_diagonal_sample_crossings(sample_scene):
+    labels, _src = sample_scene
+    sel = labels[(labels["style"] == "diagonal") & (labels.visible_fraction >= 0.95)].head(5)
+    assert len(sel) == 5
+    roads = []
+    for _, r in sel.iterrows():  # a straight road along the stripes through each crossing
+        a = math.radians(r.stripe_grid_bearing_deg)
+        c = r.geometry.centroid
+        roads.append(LineString([(c.x - 20 * math.sin(a), c.y - 20 * math.cos(a)),
+                                 (c.x + 20 * math.sin(a), c.y + 20 * math.cos(a))]))
+    out = orient_crossings(sel, SAMPLE / "paris_sample_ortho.tif",
+                           roads=gpd.GeoDataFrame(geometry=roads, crs=labels.crs), crop_m=30.0)
+    for (_, r), (_, o) in zip(sel.iterrows(), out.iterrows(), strict=True):
+        assert angle_error(o.crossing_bearing_deg, r.crossing_bearing_deg) <= 2.0
+        assert angle_error(o.stripe_bearing_deg, r.stripe_bearing_deg) <= 1.0
+        # skew_deg = walking bearing - (road bearing + 90): the painted skew (its magnitude; the
+        # renderer's sign follows its own road normal)
+        assert abs(abs(o.skew_deg) - abs(r.skew_deg)) <= 2.0, (o.skew_deg, r.skew_deg)
+        expected = _signed(r.crossing_bearing_deg - (r.stripe_bearing_deg + 90.0))
+        assert abs(o.skew_deg - expected) <= 2.0

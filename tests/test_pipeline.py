@@ -73,9 +73,13 @@ def test_crossing_attributes(result):
     assert ver.loc_valid.all() and ver.cls_valid.all() and (ver.status == "verified").all()
     assert set(c.status) <= {"verified", "rejected_location", "rejected_classifier", "rejected_both"}
     assert ((ver.crossing_bearing_deg >= 0) & (ver.crossing_bearing_deg < 180)).all()
-    # stripes run along the traffic, perpendicular to the walking direction
+    # stripes run along the traffic, perpendicular to the walking direction except on diagonal
+    # crossings (skewed up to 35 degrees, as in the paper's Fig. 6)
     d = np.abs(((ver.crossing_bearing_deg - ver.stripe_bearing_deg) % 180) - 90)
-    assert (d < 1.0).all()
+    assert (d <= 36.0).all() and (d < 1.0).mean() >= 0.6
+    # the stripes follow the road they lie on
+    along = np.abs(((ver.stripe_bearing_deg - ver.road_bearing_deg) + 90) % 180 - 90)
+    assert np.nanmedian(along) < 5.0
     # verified crossings lie on streets and link two distinct blocks
     assert (ver.block_a >= 0).all() and (ver.block_a != ver.block_b).sum() >= len(ver) - (ver.block_b < 0).sum()
     assert (ver.dist_to_road_m <= ver.road_width_m / 2 + 1.0).all()

@@ -128,7 +128,7 @@ def test_spatial_split_groups_overlapping_tiles(tmp_path):
     patch, _ = rendered_chips()[0]
     big = cv2.resize(patch.image, (768, 768))
     paths = []
-    for k, (x, y) in enumerate([(0, 0), (160, 40), (300, 250)]):
+    for k, (x, y) in enumerate([(0, 0), (120, 40), (220, 160)]):
         p = tmp_path / f"a{k}.jpg"
         cv2.imwrite(str(p), big[y:y + 512, x:x + 512, ::-1])
         paths.append(p)

@@ -21,8 +21,10 @@ Two estimators are offered by :func:`estimate_orientation`:
     peak of the profile), the walking length and the stripe length.
 
 Naming (see ``docs/orientation.md``): ``stripe_angle_deg`` is the direction of each stripe's long
-axis, which is the traffic direction; ``crossing_angle_deg`` is the walking direction,
-perpendicular to it. Stripes are repeated side by side *along* the walking direction, so the
+axis, which is the traffic direction; ``crossing_angle_deg`` is the walking direction: the
+direction of the painted band through the stripe centres, perpendicular to the stripes except on a
+diagonal (skewed) crossing, where the default estimator measures the band (``skew_deg``; the
+paper's line scan cannot see skew). Stripes are repeated side by side *along* the walking direction, so the
 walking length (kerb to kerb) is about ``stripe_count × period`` and the crossing's width (of the
 walking band) is the stripe length.
 
@@ -80,7 +82,9 @@ class OrientationResult:
         Direction of the stripes' long axis (= traffic direction), degrees clockwise from
         image-up in ``[0, 180)``; NaN when nothing was found.
     crossing_angle_deg : float
-        Walking direction, perpendicular to the stripes, in ``[0, 180)``.
+        Walking direction in ``[0, 180)``: the direction of the painted band (the line through
+        the stripe centres). Perpendicular to the stripes on an ordinary crossing; on a diagonal
+        (skewed) crossing it differs from the perpendicular by ``skew_deg``.
     confidence : float
         ``0..1``; below ~0.3 the angle should not be trusted.
     stripe_count : int
@@ -93,6 +97,12 @@ class OrientationResult:
         Extent along the traffic direction (the stripe length, i.e. the width of the walking band).
     method : str
         ``"default"`` or ``"linescan"``.
+    skew_deg : float
+        Image-frame skew of the walking direction relative to the stripes' perpendicular,
+        ``crossing_angle_deg − (stripe_angle_deg + 90)`` wrapped to ``(-90, 90]`` (positive =
+        clockwise). Exactly 0 when the band direction is not measurably skewed (fewer than three
+        stripes, a poor fit, or ``|skew| < 1.5°`` / within noise) and always 0 for
+        ``"linescan"``, which cannot see skew; NaN when nothing was found.
     """
 
     stripe_angle_deg: float
@@ -103,6 +113,7 @@ class OrientationResult:
     crossing_length_m: float
     crossing_width_m: float
     method: str
+    skew_deg: float = 0.0
 
     @property
     def ok(self) -> bool:
@@ -138,7 +149,7 @@ def _signed_half(a: float) -> float:
 
 def _nan_result(method: str) -> OrientationResult:
     nan = float("nan")
-    return OrientationResult(nan, nan, 0.0, 0, nan, nan, nan, method)
+    return OrientationResult(nan, nan, 0.0, 0, nan, nan, nan, method, nan)
 
 
 # --------------------------------------------------------------------------------------------
@@ -153,6 +164,7 @@ class _Prepared:
     cy: float
     mask: np.ndarray | None  # bool (H, W), None = whole crop
     footprint_given: bool
+    valid: np.ndarray | None = None  # bool (H, W): pixels with data; None = all
 
 
 #: Margin (metres) kept around a footprint's bounding box: the default estimator's window dilates
@@ -233,7 +245,8 @@ def _prepare(image: Any, gsd: float | None, center: Any, footprint: Any,
         mask = _rasterize(fp, gray.shape)
     if valid is not None and not np.all(valid):
         mask = np.asarray(valid, bool) if mask is None else (mask & np.asarray(valid, bool))
-    return _Prepared(np.ascontiguousarray(gray), float(gsd), cx, cy, mask, fp is not None)
+    valid = None if valid is None or np.all(valid) else np.asarray(valid, bool)
+    return _Prepared(np.ascontiguousarray(gray), float(gsd), cx, cy, mask, fp is not None, valid)
 
 
 # --------------------------------------------------------------------------------------------
@@ -528,18 +541,20 @@ class _Grating:
 
 
 def _stripe_stats(n: np.ndarray, win: np.ndarray, cx: float, cy: float, phi: float,
-                  gsd: float, period_m: float):
+                  gsd: float, period_m: float, shear: float = 0.0):
     """Stripe count, walking length, stripe length and R² of the stripe model at angle ``phi``.
 
     The normalised image is resampled in the stripe frame (rows along the stripes, columns across
     them). Rows belonging to the crossing are those correlating with the mean across-stripe
     profile; stripes are the runs of that profile above its mid level, chained from the one
     nearest the centre while the spacing stays within 1.6 periods and the width plausible.
+    With ``shear`` (a diagonal crossing, see :func:`_band_shear`) the frame is sheared along the
+    band; the walking length is then measured along the band.
     """
     bt, bu = 0.25, max(1.0, 0.1 / gsd)
-    u, t = _frame_axes(win, cx, cy, phi, bu, bt)
-    R = _rotated(n, cx, cy, phi, u, t)
-    Wr = _rotated(win, cx, cy, phi, u, t)
+    u, t = _frame_axes(win, cx, cy, phi, bu, bt, shear=shear)
+    R = _rotated(n, cx, cy, phi, u, t, shear=shear)
+    Wr = _rotated(win, cx, cy, phi, u, t, shear=shear)
     Wr = np.where(Wr > 0.2, Wr, 0.0)
     nan = float("nan")
     if Wr.sum() < 16:
@@ -599,7 +614,7 @@ def _stripe_stats(n: np.ndarray, win: np.ndarray, cx: float, cy: float, phi: flo
         hi_i += 1
     count = hi_i - lo_i + 1
     j0, j1 = runs[lo_i, 0], runs[hi_i, 1]
-    length_m = float((j1 - j0) * bt * gsd)
+    length_m = float((j1 - j0) * bt * gsd) * math.hypot(1.0, shear)
     # R² of the 1-D stripe model inside the stripe box
     box = Wr[urange][:, j0:j1]
     v = R[urange][:, j0:j1]
@@ -628,17 +643,24 @@ def _downsample(p: _Prepared) -> _Prepared:
     mask = None
     if p.mask is not None:
         mask = cv2.resize(p.mask.astype(np.float32), (w2, h2), interpolation=cv2.INTER_AREA) > 0.5
-    return _Prepared(gray, p.gsd / s, p.cx * sx, p.cy * sy, mask, p.footprint_given)
+    valid = None
+    if p.valid is not None:
+        valid = cv2.resize(p.valid.astype(np.float32), (w2, h2), interpolation=cv2.INTER_AREA) > 0.999
+    return _Prepared(gray, p.gsd / s, p.cx * sx, p.cy * sy, mask, p.footprint_given, valid)
 
 
 def _rotated(img: np.ndarray, cx: float, cy: float, phi: float, u: np.ndarray, t: np.ndarray,
-             interp: int = cv2.INTER_LINEAR) -> np.ndarray:
-    """Sample ``img`` on a grid ``R[i, j]`` at ``centre + u[i]·d(phi) + t[j]·d(phi+90)`` (px).
+             interp: int = cv2.INTER_LINEAR, shear: float = 0.0) -> np.ndarray:
+    """Sample ``img`` on a grid ``R[i, j]`` at ``centre + (u[i] + shear·t[j])·d(phi) +
+    t[j]·d(phi+90)`` (px).
 
-    ``u`` and ``t`` are evenly spaced; one ``cv2.warpAffine`` does the resampling.
+    ``u`` and ``t`` are evenly spaced; one ``cv2.warpAffine`` does the resampling. A non-zero
+    ``shear`` makes the columns follow a diagonal crossing's band (stripe centres at
+    ``u = shear·t``), so its stripes line up as on an ordinary crossing.
     """
     ux, uy = _direction(phi)
     vx, vy = _direction(phi + 90.0)
+    vx, vy = vx + shear * ux, vy + shear * uy
     du = float(u[1] - u[0]) if len(u) > 1 else 1.0
     dt = float(t[1] - t[0]) if len(t) > 1 else 1.0
     u0, t0 = float(u[0]), float(t[0])
@@ -650,7 +672,7 @@ def _rotated(img: np.ndarray, cx: float, cy: float, phi: float, u: np.ndarray, t
 
 
 def _frame_axes(win: np.ndarray, cx: float, cy: float, phi: float, du: float, dt: float,
-                margin: float = 2.0) -> tuple[np.ndarray, np.ndarray]:
+                margin: float = 2.0, shear: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """Grid axes ``u`` (along the stripes) and ``t`` (across) covering the window's support.
 
     Multiples of the steps, so the centre is a grid node; ``margin`` pixels are added each side.
@@ -664,8 +686,8 @@ def _frame_axes(win: np.ndarray, cx: float, cy: float, phi: float, du: float, dt
     X, Y = np.meshgrid(xs, ys)
     ux, uy = _direction(phi)
     vx, vy = _direction(phi + 90.0)
-    pu = X * ux + Y * uy
     pt = X * vx + Y * vy
+    pu = X * ux + Y * uy - shear * pt
     ku0, ku1 = math.floor((pu.min() - margin) / du), math.ceil((pu.max() + margin) / du)
     kt0, kt1 = math.floor((pt.min() - margin) / dt), math.ceil((pt.max() + margin) / dt)
     return np.arange(ku0, ku1 + 1) * du, np.arange(kt0, kt1 + 1) * dt
@@ -797,6 +819,194 @@ def _edge_fit(n: np.ndarray, win: np.ndarray, cx: float, cy: float, phi: float,
     return _undirected(phi), score
 
 
+#: Skews below this (degrees) are reported as 0: ordinary crossings keep the exact perpendicular.
+_MIN_SKEW_DEG = 1.5
+
+
+def _stripe_columns(p: np.ndarray, has: np.ndarray, t: np.ndarray, bt: float, gsd: float,
+                    per_px: float) -> np.ndarray:
+    """``[start, end)`` column runs of the stripes in an across-stripe profile ``p``: runs above
+    its mid level of plausible width, chained from the one nearest the centre (``t = 0``) while
+    the spacing stays within 1.6 periods."""
+    idx = np.flatnonzero(has)
+    if len(idx) < 8:
+        return np.zeros((0, 2), np.int64)
+    seg = p[idx[0]:idx[-1] + 1]
+    hi, lo = np.percentile(seg, 90), np.percentile(seg, 10)
+    paint = np.zeros(len(p), bool)
+    paint[idx[0]:idx[-1] + 1] = seg > (hi + lo) / 2.0
+    paint &= has
+    runs = _runs(paint)
+    lens = (runs[:, 1] - runs[:, 0]) * bt
+    runs = runs[(lens >= 0.12 / gsd) & (lens <= 0.9 * per_px)]
+    if len(runs) == 0:
+        return runs
+    lens = (runs[:, 1] - runs[:, 0]) * bt
+    centres = t[runs[:, 0]] + lens / 2.0
+    k0 = int(np.argmin(np.abs(centres)))
+    o = np.argsort(lens)
+    cw = np.cumsum(lens[o])
+    typical = float(lens[o][np.searchsorted(cw, cw[-1] / 2)])
+    plausible = (lens >= 0.5 * typical) & (lens <= 1.8 * typical)
+    lo_i = hi_i = k0
+    while lo_i > 0 and centres[lo_i] - centres[lo_i - 1] <= 1.6 * per_px and plausible[lo_i - 1]:
+        lo_i -= 1
+    while (hi_i < len(runs) - 1 and centres[hi_i + 1] - centres[hi_i] <= 1.6 * per_px
+           and plausible[hi_i + 1]):
+        hi_i += 1
+    return runs[lo_i:hi_i + 1]
+
+
+def _stripe_extent(q: np.ndarray, ok: np.ndarray, close: int) -> tuple[float, float] | None:
+    """Sub-pixel ``(start, end)`` row positions of the longest run of ``q`` above half its high
+    level among the valid rows ``ok`` (gaps up to ``close`` rows bridged); None when there is no
+    contrast or the run touches the edge of the valid rows (a cut stripe: centre unknown)."""
+    if ok.sum() < 4:
+        return None
+    hi = float(np.percentile(q[ok], 90))
+    if hi < 0.3:  # normalised units: no paint-vs-gap contrast
+        return None
+    thr = 0.5 * hi
+    runs = _runs((q > thr) & ok)
+    if len(runs) == 0:
+        return None
+    merged = [list(runs[0])]
+    for a, b in runs[1:]:  # bridge short gaps (wear, small occluders)
+        if a - merged[-1][1] <= close and ok[merged[-1][1]:a].all():
+            merged[-1][1] = b
+        else:
+            merged.append([a, b])
+    lens = [b - a for a, b in merged]
+    a, b = merged[int(np.argmax(lens))]
+    if a == 0 or b >= len(q) or not ok[a - 1] or not ok[b]:
+        return None
+    d0 = q[a] - q[a - 1]
+    s = (a - 1) + (float(np.clip((thr - q[a - 1]) / d0, 0.0, 1.0)) if d0 > 1e-9 else 0.5)
+    d1 = q[b - 1] - q[b]
+    e = (b - 1) + (float(np.clip((q[b - 1] - thr) / d1, 0.0, 1.0)) if d1 > 1e-9 else 0.5)
+    return s, e
+
+
+def _robust_line(x: np.ndarray, y: np.ndarray, floor: float):
+    """Theil–Sen line ``y = a + b·x``, then least squares on the inliers (``|r| ≤ max(3σ,
+    floor)``, σ from the MAD). Returns ``(b, se_b, rms, inliers)``."""
+    i, j = np.triu_indices(len(x), 1)
+    dx = x[j] - x[i]
+    good = np.abs(dx) > 1e-9
+    b = float(np.median((y[j] - y[i])[good] / dx[good]))
+    a = float(np.median(y - b * x))
+    r = y - a - b * x
+    sig = 1.4826 * float(np.median(np.abs(r - np.median(r))))
+    inl = np.abs(r) <= max(3.0 * sig, floor)
+    if inl.sum() >= 3:
+        xi, yi = x[inl], y[inl]
+        xm = xi - xi.mean()
+        sxx = float((xm * xm).sum())
+        if sxx > 0:
+            b = float((xm * (yi - yi.mean())).sum() / sxx)
+            a = float(yi.mean() - b * xi.mean())
+    r = y - a - b * x
+    xi = x[inl]
+    sxx = float(((xi - xi.mean()) ** 2).sum()) if inl.any() else 0.0
+    dof = max(int(inl.sum()) - 2, 1)
+    rms = math.sqrt(float((r[inl] ** 2).sum()) / dof) if inl.any() else float("inf")
+    se = rms / math.sqrt(sxx) if sxx > 0 else float("inf")
+    return b, se, rms, inl
+
+
+def _band_shear(n: np.ndarray, win: np.ndarray, cx: float, cy: float, phi: float, gsd: float,
+                period_px: float, valid: np.ndarray | None = None) -> float:
+    """Shear ``b`` of a diagonal crossing's band: stripe centres at ``u = a + b·t`` in the stripe
+    frame (``u`` along the stripes, ``t`` across), so the walking direction is
+    ``d(phi + 90) + b·d(phi)``; 0 when the evidence is weak.
+
+    Each stripe's columns (runs of the across-stripe profile) minus the adjacent gaps' columns
+    give a paint-contrast profile along the stripe (shading and the local background cancel);
+    its half-level run gives the stripe's ends and centre. A Theil–Sen line through the centres,
+    refitted on the inliers, gives ``b``. Reported only with ≥ 3 inlier stripes, a residual rms
+    ≤ 0.25 m, ``|atan b| ≥ 1.5°``, ``|b| ≥ 3`` standard errors, stripes of one length and
+    the lines through the stripe starts and through the stripe ends parallel (a parallelogram;
+    a stripe set cut by an image edge, a tree or a footprint edge is not). ``valid`` (pixels
+    with data) keeps stripe ends from being taken at the edge of the image data.
+    """
+    bt = 0.25
+    u, t = _frame_axes(win, cx, cy, phi, 1.0, bt)
+    if len(u) < 8 or len(t) < 8:
+        return 0.0
+    R = _rotated(n, cx, cy, phi, u, t)
+    V = _rotated(win, cx, cy, phi, u, t) > 0.2
+    if valid is not None:
+        V &= _rotated(valid.astype(np.float32), cx, cy, phi, u, t) > 0.999
+    cnt = V.sum(axis=0)
+    p = np.where(cnt > 0, (R * V).sum(axis=0) / np.maximum(cnt, 1), 0.0)
+    has = cnt >= max(3.0, 0.05 * float(cnt.max()))
+    runs = _stripe_columns(p, has, t, bt, gsd, period_px)
+    if len(runs) < 3:
+        return 0.0
+    close = max(1, int(round(0.4 / gsd)))
+    sm = max(0.1 / gsd, 0.5)
+    tc, uc, lens, st, en = [], [], [], [], []
+    for k, (j0, j1) in enumerate(runs):
+        w = j1 - j0
+        c0, c1 = j0 + int(round(0.2 * w)), j1 - int(round(0.2 * w))
+        if c1 <= c0:
+            c0, c1 = j0, j1
+        gaps = []
+        if k > 0:
+            g0, g1 = runs[k - 1][1], j0
+            gaps.append((g0 + int(round(0.2 * (g1 - g0))), g1 - int(round(0.2 * (g1 - g0)))))
+        if k < len(runs) - 1:
+            g0, g1 = j1, runs[k + 1][0]
+            gaps.append((g0 + int(round(0.2 * (g1 - g0))), g1 - int(round(0.2 * (g1 - g0)))))
+        gaps = [(a, b) for a, b in gaps if b > a]
+        if not gaps:
+            continue
+        vs = V[:, c0:c1]
+        ns = vs.sum(axis=1)
+        ms = (R[:, c0:c1] * vs).sum(axis=1) / np.maximum(ns, 1)
+        gv = np.concatenate([V[:, a:b] for a, b in gaps], axis=1)
+        gr = np.concatenate([R[:, a:b] for a, b in gaps], axis=1)
+        ng = gv.sum(axis=1)
+        mg = (gr * gv).sum(axis=1) / np.maximum(ng, 1)
+        ok = (ns >= 0.5 * (c1 - c0)) & (ng >= 0.5 * gv.shape[1])
+        q = np.where(ok, ms - mg, 0.0).astype(np.float32)
+        wq = _gauss(ok.astype(np.float32)[:, None], sm)[:, 0]
+        q = np.where(ok, _gauss(q[:, None], sm)[:, 0] / np.maximum(wq, 1e-6), 0.0)
+        ext = _stripe_extent(q, ok, close)
+        if ext is None:
+            continue
+        s, e = ext
+        tc.append(float(t[j0] + t[j1 - 1]) / 2.0)
+        uc.append(float(u[0]) + 0.5 * (s + e) * float(u[1] - u[0]))
+        st.append(float(u[0]) + s * float(u[1] - u[0]))
+        en.append(float(u[0]) + e * float(u[1] - u[0]))
+        lens.append(e - s)
+    if len(tc) < 3:
+        return 0.0
+    tc, uc, lens, st, en = (np.array(v) for v in (tc, uc, lens, st, en))
+    ml = float(np.median(lens))
+    keep = (lens >= 0.75 * ml) & (lens <= 1.33 * ml)  # shortened (occluded) or merged stripes
+    if keep.sum() < 3:
+        return 0.0
+    tc, uc, st, en = tc[keep], uc[keep], st[keep], en[keep]
+    b, se, rms, inl = _robust_line(tc, uc, floor=0.15 / gsd)
+    if inl.sum() < 3 or rms > 0.25 / gsd or not np.isfinite(se):
+        return 0.0
+    if abs(math.degrees(math.atan(b))) < _MIN_SKEW_DEG or abs(b) < 3.0 * se:
+        return 0.0
+    # both band edges (stripe starts, stripe ends) must follow the band, a parallelogram: each
+    # skewed alike (a stripe set cut by an image edge, a tree or a vehicle has one edge straight)
+    bs, ses = _robust_line(tc[inl], st[inl], floor=0.15 / gsd)[:2]
+    be, see = _robust_line(tc[inl], en[inl], floor=0.15 / gsd)[:2]
+    ang = [math.degrees(math.atan(v)) for v in (b, bs, be)]
+    if min(abs(a) for a in ang) < _MIN_SKEW_DEG or len({a > 0 for a in ang}) > 1:
+        return 0.0
+    tol = max(3.0, 2.0 * math.degrees(math.hypot(ses, see)) / (1.0 + b * b))
+    if max(ang) - min(ang) > tol:
+        return 0.0
+    return float(b)
+
+
 #: Half-width (degrees) of the grating search around each spectral peak.
 _COARSE_HALF_DEG = 8.0
 
@@ -838,10 +1048,18 @@ def _estimate_default(p: _Prepared) -> OrientationResult:
     if f / 2.0 >= gsd / PERIOD_BAND_M[1] and grating.power(phi, f / 2.0) > grating.power(phi, f):
         f = grating._grid_peak("f", phi, 0.45 * f, 0.55 * f, 13)[0]
     period = gsd / f if f > 0 else float("nan")
-    count, length_m, width_m, r2 = _stripe_stats(n, win, p.cx, p.cy, phi, gsd, period)
+    # 4. the walking direction: the band through the stripe centres (diagonal crossings)
+    shear = _band_shear(n, win, p.cx, p.cy, phi, gsd, 1.0 / f if f > 0 else 1.1 / gsd, p.valid)
+    count, length_m, width_m, r2 = _stripe_stats(n, win, p.cx, p.cy, phi, gsd, period, shear)
     conf = float(np.clip(r2 / 0.5, 0.0, 1.0) * np.clip((count - 1) / 3.0, 0.0, 1.0))
-    return OrientationResult(phi, _undirected(phi + 90.0), conf, count, period, length_m, width_m,
-                             "default")
+    if shear == 0.0:
+        walk, skew = _undirected(phi + 90.0), 0.0
+    else:
+        ux, uy = _direction(phi)
+        vx, vy = _direction(phi + 90.0)
+        walk = _angle_of(vx + shear * ux, vy + shear * uy)
+        skew = _signed_half(walk - (phi + 90.0))
+    return OrientationResult(phi, walk, conf, count, period, length_m, width_m, "default", skew)
 
 
 # --------------------------------------------------------------------------------------------
