@@ -140,7 +140,7 @@ def test_decide_statuses():
         decide(df, rule="nope")
 
 
-def test_street_leaving_the_data_passes_with_edge_blocks_on_both_sides():
+def test_street_leaving_the_data_passes_with_a_block_on_both_sides():
     """A street running out of the extract: one partial block wraps around it (at_data_edge)."""
     import shapely
 
@@ -168,7 +168,9 @@ def test_street_leaving_the_data_passes_with_edge_blocks_on_both_sides():
     r_open = verify_location(on_stub, blocks=open_, roads=roads).iloc[0]
     r_closed = verify_location(on_stub, blocks=closed, roads=roads).iloc[0]
     assert r_open.on_street and not r_open.loc_valid and r_open.loc_rule == ""
-    assert r_closed.loc_valid and r_closed.loc_rule == "data_edge"
+    assert r_closed.loc_valid and r_closed.loc_rule == "both_sides"
+    paper = verify_location(on_stub, blocks=closed, roads=roads, rule="paper").iloc[0]
+    assert not paper.loc_valid
     # the paper's rule still applies inside the data: a crossing on the square's north street
     # has the inner block and the outer edge block: two distinct blocks
     r_in = verify_location(_pts([(X0 + 30, Y0 + 100)], [0.0]), blocks=closed, roads=roads).iloc[0]

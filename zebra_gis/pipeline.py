@@ -74,6 +74,7 @@ CROSSING_COLUMNS = (
     "cls_score",
     "cls_valid",
     "loc_valid",
+    "loc_rule",
     "on_street",
     "block_a",
     "block_b",
@@ -147,7 +148,9 @@ def _load_models(detector, classifier, threads: int):
     return det, cls
 
 
-def _nms(rows: list[dict], *, iou_threshold: float = 0.3, center_tol_m: float = 1.5) -> list[dict]:
+def _nms(
+    rows: list[dict], *, iou_threshold: float = 0.3, center_tol_m: float = 1.5, fragment_gap_m: float = 1.0
+) -> list[dict]:
     """Merge duplicates seen in several chips: keep the most complete (farthest from a chip
     edge), then highest-scoring detection of each group."""
     if not rows:
@@ -165,7 +168,7 @@ def _nms(rows: list[dict], *, iou_threshold: float = 0.3, center_tol_m: float = 
             continue
         taken[i] = True
         group = [i]
-        cand = tree.query(polys[i].buffer(center_tol_m))
+        cand = tree.query(polys[i].buffer(max(center_tol_m, fragment_gap_m)))
         for j in cand:
             if taken[j]:
                 continue
@@ -174,9 +177,12 @@ def _nms(rows: list[dict], *, iou_threshold: float = 0.3, center_tol_m: float = 
             union = a.union(b).area
             iou = inter / union if union > 0 else 0.0
             dc = a.centroid.distance(b.centroid)
-            # a crossing cut by a chip edge is a fragment contained in the full one
-            contained = inter >= 0.6 * min(a.area, b.area)
-            if iou >= iou_threshold or dc <= center_tol_m or contained:
+            # a crossing cut by a chip edge is a fragment contained in the full one; a crossing
+            # split by a vehicle or a tree leaves a small piece next to the main detection
+            small, large = sorted((a.area, b.area))
+            contained = inter >= 0.6 * small
+            fragment = small <= 0.5 * large and a.distance(b) <= fragment_gap_m
+            if iou >= iou_threshold or dc <= center_tol_m or contained or fragment:
                 taken[j] = True
                 group.append(j)
         best = dict(rows[i])

@@ -87,6 +87,7 @@ def verify_location(
     on_street_tolerance_m: float = 1.0,
     min_blocks: int = 2,
     bearing_column: str = "crossing_bearing_deg",
+    rule: str = "sides",
 ) -> gpd.GeoDataFrame:
     """Location-wise verification (the paper's Algorithm 1) of crossing detections.
 
@@ -94,10 +95,13 @@ def verify_location(
     blocks within ``r = max(width_factor * w, min_radius_m)`` of the crossing's centre are
     counted; the detection is location-valid when at least ``min_blocks`` distinct blocks are
     that close **and** the centre lies on the carriageway (within ``w / 2 +
-    on_street_tolerance_m`` of the road centre line). At the edge of the data, where one partial
-    block (``at_data_edge``, see :func:`zebra_gis.blocks.blocks_from_roads`) can wrap around a
-    street leaving the extract, blocks on both sides of the street are accepted instead
-    (``loc_rule = "data_edge"``; ``"two_blocks"`` is the paper's rule).
+    on_street_tolerance_m`` of the road centre line) — ``loc_rule = "two_blocks"``.
+
+    With ``rule="sides"`` (default) a detection with one block near is also accepted when that
+    block lies on *both* sides of the street (``loc_rule = "both_sides"``): one block wraps
+    around a dead-end street, a street continuing as a footpath (outside the vehicle network the
+    blocks are made from) or a street leaving the data (see ``at_data_edge`` in
+    :func:`zebra_gis.blocks.blocks_from_roads`). ``rule="paper"`` keeps Algorithm 1 alone.
 
     Parameters
     ----------
@@ -120,6 +124,9 @@ def verify_location(
     bearing_column : str, keyword-only
         Column with the walking bearing (degrees from true north). When present and finite,
         ``block_a`` / ``block_b`` are the nearest blocks on either side along that direction.
+    rule : {"sides", "paper"}, keyword-only
+        ``"paper"``: at least ``min_blocks`` distinct blocks (Algorithm 1). ``"sides"``: that, or
+        one block on both sides of the street.
 
     Returns
     -------
@@ -162,7 +169,9 @@ def verify_location(
         blocks["block_id"].to_numpy() if "block_id" in blocks.columns else np.arange(len(blocks))
     )
     block_geoms = blocks.geometry.to_numpy()
-    edge = blocks["at_data_edge"].to_numpy(dtype=bool) if "at_data_edge" in blocks.columns else None
+    if rule not in ("sides", "paper"):
+        raise ValueError(f"rule must be 'sides' or 'paper', not {rule!r}")
+    sides = rule == "sides"
     widths = roads_m["width_m"].to_numpy(dtype=float) if "width_m" in roads_m else np.full(len(roads_m), 7.0)
     edge_ids = roads_m["edge_id"].to_numpy() if "edge_id" in roads_m else np.arange(len(roads_m))
     bearings = (
@@ -215,21 +224,20 @@ def verify_location(
         cols["block_b"][i] = b
         if len(uniq) >= min_blocks:
             cols["loc_rule"][i] = "two_blocks"
-        elif edge is not None and any(edge[k] for _, _, k in uniq):
-            if _both_sides_edge(p, roads_m.geometry.iloc[j], w, radius, blocks, edge):
-                cols["loc_rule"][i] = "data_edge"
+        elif sides and _both_sides(p, roads_m.geometry.iloc[j], w, radius, blocks):
+            cols["loc_rule"][i] = "both_sides"
     cols["loc_valid"] = (cols["loc_rule"] != "") & cols["on_street"]
     for k, v in cols.items():
         out[k] = v
     return out
 
 
-def _both_sides_edge(p: Point, road, width: float, radius: float, blocks: gpd.GeoDataFrame,
-                     edge: np.ndarray) -> bool:
-    """True when blocks at the edge of the data lie on *both* sides of the road at ``p``.
+def _both_sides(p: Point, road, width: float, radius: float, blocks: gpd.GeoDataFrame) -> bool:
+    """True when a block lies on *both* sides of the road at ``p`` (just beyond each kerb).
 
-    At the edge of an extract, one partial block can wrap around a street that leaves the data
-    (its far side is simply not mapped), so "two distinct blocks" cannot be required there.
+    One block wraps around a dead-end street, a street that continues as a footpath (not part of
+    the vehicle network the blocks come from) or a street leaving the data; its two sides are
+    still the two kerbs a crossing connects.
     """
     t = road.project(p)
     a = road.interpolate(max(t - 1.0, 0.0))
@@ -244,8 +252,7 @@ def _both_sides_edge(p: Point, road, width: float, radius: float, blocks: gpd.Ge
     reach = max(radius - off, 1.0)
     for sign in (1.0, -1.0):
         q = Point(foot.x + sign * nx_ * off, foot.y + sign * ny_ * off)
-        hit = blocks.sindex.query(q, predicate="dwithin", distance=reach)
-        if not any(edge[k] for k in hit):
+        if len(blocks.sindex.query(q, predicate="dwithin", distance=reach)) == 0:
             return False
     return True
 
