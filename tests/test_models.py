@@ -105,11 +105,13 @@ def test_model_errors(tmp_path):
 
 def test_detector_finds_rendered_crossings():
     det = Detector.from_package(threads=2)
+    cls = Classifier.from_package(threads=2)
     n_clean = n_found = 0
     ious, errs = [], []
     false_pos = 0
     for patch, chip in rendered_chips():
         dets = det.detect_chip(chip)
+        probs = cls.classify(chip, dets)
         all_fp = [Polygon(c["footprint_px"]) for c in patch.info["crossings"]]
         for c in clean_crossings(patch):
             n_clean += 1
@@ -124,8 +126,10 @@ def test_detector_finds_rendered_crossings():
                 n_found += 1
             ious.append(iou)
             errs.append(err_m)
-        for d in dets:  # every detection lies on some crossing of the scene
-            if not any(f.distance(Point(d.center_px)) * chip.gsd < 1.5 for f in all_fp):
+        for d, p in zip(dets, probs, strict=True):
+            # every verified detection lies on some crossing of the scene (the detector alone also
+            # fires on hard negatives such as striped roofs; the classifier removes those)
+            if p >= cls.threshold and not any(f.distance(Point(d.center_px)) * chip.gsd < 1.5 for f in all_fp):
                 false_pos += 1
             # world coordinates follow the chip transform
             wx, wy = chip.pixel_to_world(*d.center_px)
@@ -144,7 +148,7 @@ def test_detector_resamples_other_gsd():
     d1 = det.detect_chip(chip)
     s = 0.10 / 0.15
     small = cv2.resize(chip.image, (round(chip.width * s), round(chip.height * s)), interpolation=cv2.INTER_AREA)
-    chip2 = Chip(image=small, transform=chip.transform * Affine.scale(1 / s), crs=chip.crs, gsd=0.15,
+    chip2 = Chip(image=small, transform=chip.transform @ Affine.scale(1 / s), crs=chip.crs, gsd=0.15,
                  center=chip.center)
     d2 = det.detect_chip(chip2)
     assert len(d1) >= 1 and len(d2) == len(d1)

@@ -30,7 +30,7 @@ OSM = SAMPLE / "paris_sample.osm.bz2"
 ORTHO = SAMPLE / "paris_sample_ortho.tif"
 LABELS = SAMPLE / "paris_sample_labels.gpkg"
 # a ~180 m x 150 m part of the sample with several intersections and crossings
-BBOX = (2.3595, 48.8615, 2.3620, 48.8628)
+BBOX = (2.3622, 48.8609, 2.3649, 48.8623)
 
 
 @pytest.fixture(scope="module")
@@ -122,17 +122,21 @@ def test_geopackage_layers_fields_styles(result, tmp_path):
     assert G.number_of_edges() == len(links)
 
 
-def test_intersection_mode_is_a_subset(result):
+def test_intersection_mode_finds_the_same_crossings(result):
     res = detect_crossings(osm=OSM, imagery=ORTHO, mode="intersections", bbox=BBOX, crs=None)
     ci = res.layers["crossings"]
     cc = result.layers["crossings"]
-    assert 0 < len(ci) <= len(cc)
+    assert len(ci) > 0
     assert (res.layers["chips"].kind == "intersection").all()
-    # every crossing found at intersections is also found by the corridors, at the same place
+    # crossings found at intersections, inside the area the corridors covered, are found by the
+    # corridors too, at the same place
     from shapely import STRtree
 
+    covered = result.layers["chips"].union_all().buffer(-8.0)
+    inside = ci[ci.geometry.within(covered) & ci.verified]
+    assert len(inside) >= 3
     tree = STRtree(cc.geometry.to_numpy())
-    d = [cc.geometry.iloc[tree.nearest(p)].distance(p) for p in ci.geometry]
+    d = [cc.geometry.iloc[tree.nearest(p)].distance(p) for p in inside.geometry]
     assert max(d) < 0.5
 
 
@@ -196,9 +200,13 @@ def test_bad_inputs_one_line_errors(tmp_path):
     bad.write_bytes(ORTHO.read_bytes()[:5000])
     with pytest.raises(ImageryError):
         detect_crossings(osm=OSM, imagery=bad)
-    # a bbox holding a single street without intersections
-    with pytest.raises(EmptyAreaError, match="intersections"):
-        detect_crossings(osm=OSM, imagery=ORTHO, mode="intersections", bbox=(2.3600, 48.8600, 2.36005, 48.86005))
+    # a bbox on the middle of a long street, 138 m from the nearest intersection
+    mid_block = (2.3595, 48.8624, 2.3598, 48.8626)
+    with pytest.raises(EmptyAreaError, match="no intersections"):
+        detect_crossings(osm=OSM, imagery=ORTHO, mode="intersections", bbox=mid_block)
+    # ...which corridor mode handles
+    res = detect_crossings(osm=OSM, imagery=ORTHO, mode="corridors", bbox=mid_block, crs=None)
+    assert len(res.layers["chips"]) >= 1
 
 
 def test_cli_detect_errors_and_export(tmp_path, result):

@@ -85,7 +85,7 @@ def test_sweep_and_report(tmp_path):
     assert tiny.accepted == 0  # 2.5 m radius (clamped to 4 m) does not reach kerbs 5 m away
     files = write_verification_report(sw, tmp_path, title="test")
     back = pd.read_csv(files["csv"])
-    assert len(back) == len(sw) and set(back.method) == {"none", "classifier", "location", "both"}
+    assert len(back) == len(sw) and set(back.method) == {"none", "classifier", "location", "location_paper", "both"}
     assert files["png"].stat().st_size > 10_000
     assert np.all(np.isfinite(back.recall))
 

@@ -366,6 +366,7 @@ def evaluate_command(ctx, images, labels, gsd, crossing_class, ortho, truth, out
 @click.option("--gsd", "model_gsd", type=click.FloatRange(0.05, 0.5), default=0.2, show_default=True,
               help="Model GSD (m/px).")
 @click.option("--crop", type=click.IntRange(64, 1024), default=128, show_default=True, help="Training crop (px).")
+@click.option("--width", default="16,32,48,64", show_default=True, help="Net channels at strides 2,4,8,16.")
 @click.option("--batch-size", type=click.IntRange(1), default=16, show_default=True)
 @click.option("--lr", type=float, default=3e-3, show_default=True)
 @click.option("--split-cache", type=click.Path(dir_okay=False), default=None, help="JSON cache of the spatial split.")
@@ -374,13 +375,19 @@ def evaluate_command(ctx, images, labels, gsd, crossing_class, ortho, truth, out
 @click.option("--log-file", type=click.Path(dir_okay=False), default=None, help="JSON-lines training log.")
 @click.pass_context
 @command_errors
-def train_detector_command(ctx, poznan, synthetic, synthetic_val, out, epochs, seed, model_gsd, crop, batch_size,
-                           lr, split_cache, max_steps, threads, log_file) -> None:
+def train_detector_command(ctx, poznan, synthetic, synthetic_val, out, epochs, seed, model_gsd, crop, width,
+                           batch_size, lr, split_cache, max_steps, threads, log_file) -> None:
     """Train the crossing detector (needs the [train] extra: torch, onnx) and export ONNX."""
     from zebra_gis.training.detector import train_detector
 
+    try:
+        widths = tuple(int(v) for v in width.split(","))
+        assert len(widths) == 4
+    except (ValueError, AssertionError):
+        raise click.BadParameter("--width needs four integers, e.g. 16,32,48,64") from None
     s = train_detector(out=out, poznan=poznan, synthetic=list(synthetic), synthetic_val=list(synthetic_val),
-                       epochs=epochs, seed=seed, model_gsd=model_gsd, crop=crop, batch_size=batch_size, lr=lr,
+                       epochs=epochs, seed=seed, model_gsd=model_gsd, crop=crop, width=widths,
+                       batch_size=batch_size, lr=lr,
                        split_cache=split_cache, max_steps=max_steps, threads=threads, log_file=log_file,
                        progress=ctx.obj["progress"])
     click.echo(f"{out}: {s['params']} params, {s['steps']} steps in {s['train_s']:.0f} s; "

@@ -277,6 +277,11 @@ class Detector:
     def __repr__(self) -> str:
         return f"Detector({self.model!r})"
 
+    @property
+    def version(self) -> str:
+        """Model version from the metadata."""
+        return str(self.metadata.get("version", ""))
+
     # -- probability map --------------------------------------------------------------------
     def _run_tiles(self, tiles: list[np.ndarray]) -> list[np.ndarray]:
         out: list[np.ndarray] = []
@@ -410,6 +415,11 @@ class Classifier:
 
     def __repr__(self) -> str:
         return f"Classifier({self.model!r})"
+
+    @property
+    def version(self) -> str:
+        """Model version from the metadata."""
+        return str(self.metadata.get("version", ""))
 
     def crops(self, image: Chip | np.ndarray, centers_px: np.ndarray, *, gsd: float | None = None) -> np.ndarray:
         """Crops (``(N, S, S, 3)`` uint8 at the model GSD) centred on ``centers_px`` (input pixels)."""

@@ -564,7 +564,7 @@ def _clip(data: OsmData, bbox: BBox, p: Path) -> OsmData:
     if not inside:
         bw, bs, be, bn = data.bounds()
         raise EmptyAreaError(
-            f"bbox {tuple(bbox)} lies outside the data of {p.name} "
+            f"bbox {tuple(bbox)} holds no OSM data of {p.name} "
             f"(which covers {bw:.5f},{bs:.5f},{be:.5f},{bn:.5f}); choose a bbox inside it"
         )
     ways = {wid: (refs, tags) for wid, (refs, tags) in data.ways.items() if any(r in inside for r in refs)}

@@ -149,10 +149,22 @@ def _load_models(detector, classifier, threads: int):
 
 
 def _nms(
-    rows: list[dict], *, iou_threshold: float = 0.3, center_tol_m: float = 1.5, fragment_gap_m: float = 1.0
+    rows: list[dict],
+    *,
+    iou_threshold: float = 0.3,
+    center_tol_m: float = 1.5,
+    fragment_gap_m: float = 1.5,
+    band_fill: float = 0.75,
 ) -> list[dict]:
-    """Merge duplicates seen in several chips: keep the most complete (farthest from a chip
-    edge), then highest-scoring detection of each group."""
+    """Merge duplicates and pieces of one crossing.
+
+    Duplicates (the same crossing seen in overlapping chips: IoU ≥ ``iou_threshold``, centres
+    within ``center_tol_m``, or one mostly inside the other) are merged, keeping the most complete
+    (farthest from a chip edge), then highest-scoring detection. Pieces of one crossing split by a
+    tree, a shadow or a vehicle (within ``fragment_gap_m`` of each other, and together filling at
+    least ``band_fill`` of the oriented rectangle around both) are joined: the kept footprint grows
+    to that rectangle.
+    """
     if not rows:
         return rows
     order = sorted(
@@ -168,25 +180,35 @@ def _nms(
             continue
         taken[i] = True
         group = [i]
-        cand = tree.query(polys[i].buffer(max(center_tol_m, fragment_gap_m)))
-        for j in cand:
-            if taken[j]:
-                continue
-            a, b = polys[i], polys[j]
-            inter = a.intersection(b).area
-            union = a.union(b).area
-            iou = inter / union if union > 0 else 0.0
-            dc = a.centroid.distance(b.centroid)
-            # a crossing cut by a chip edge is a fragment contained in the full one; a crossing
-            # split by a vehicle or a tree leaves a small piece next to the main detection
-            small, large = sorted((a.area, b.area))
-            contained = inter >= 0.6 * small
-            fragment = small <= 0.5 * large and a.distance(b) <= fragment_gap_m
-            if iou >= iou_threshold or dc <= center_tol_m or contained or fragment:
-                taken[j] = True
-                group.append(j)
+        fp = polys[i]
+        changed = True
+        while changed:  # grow until no more pieces join
+            changed = False
+            for j in tree.query(fp.buffer(max(center_tol_m, fragment_gap_m))):
+                if taken[j]:
+                    continue
+                a, b = fp, polys[j]
+                inter = a.intersection(b).area
+                union_g = a.union(b)
+                iou = inter / union_g.area if union_g.area > 0 else 0.0
+                dc = a.centroid.distance(b.centroid)
+                small = min(a.area, b.area)
+                if iou >= iou_threshold or dc <= center_tol_m or inter >= 0.6 * small:
+                    taken[j] = True
+                    group.append(j)
+                    continue
+                if a.distance(b) <= fragment_gap_m:
+                    rect = union_g.minimum_rotated_rectangle
+                    if rect.area > 0 and union_g.area / rect.area >= band_fill:
+                        taken[j] = True
+                        group.append(j)
+                        fp = rect
+                        changed = True
         best = dict(rows[i])
+        best["footprint"] = fp
         best["n_chips"] = len({rows[k]["chip_id"] for k in group})
+        best["score"] = max(rows[k]["score"] for k in group)
+        best["cls_score"] = max(rows[k]["cls_score"] for k in group)
         keep.append(best)
     return keep
 
@@ -376,6 +398,7 @@ def _detect(
     chip_status: list[str] = []
     chip_ndet: list[int] = []
     t_read = t_det = t_cls = t_ori = 0.0
+    read_errors: list[str] = []
     total = len(chips)
     report(progress, 0, total, "detecting crossings")
     for k, ch in enumerate(chips.itertuples(index=False)):
@@ -390,6 +413,7 @@ def _detect(
             chip = src.read_chip((ch.cx, ch.cy), size_m=ch.size_m, gsd=gsd, crs=mcrs, id=ch.chip_id)
         except ImageryError as exc:
             log.warning("chip %s: %s", ch.chip_id, exc)
+            read_errors.append(str(exc))
             chip_status.append("no_imagery")
             chip_ndet.append(0)
             report(progress, k + 1, total, "detecting crossings")
@@ -444,6 +468,8 @@ def _detect(
         t_ori += time.perf_counter() - td
         report(progress, k + 1, total, "detecting crossings")
     times.update(read_s=t_read, detect_s=t_det, classify_s=t_cls, orient_s=t_ori)
+    if read_errors and len(read_errors) == sum(st != "no_imagery" for st in chip_status) + len(read_errors):
+        raise ImageryError(f"no chip could be read from the imagery ({len(read_errors)} failed): {read_errors[0]}")
 
     # --- merge, verify, conflate ----------------------------------------------------------------
     t0 = time.perf_counter()

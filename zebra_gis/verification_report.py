@@ -161,7 +161,8 @@ def verification_sweep(
     Returns
     -------
     pandas.DataFrame
-        Rows ``method`` ∈ {none, classifier, location, both}, ``threshold``, ``accepted``, ``tp``,
+        Rows ``method`` ∈ {none, classifier, location, location_paper, both}, ``threshold``,
+        ``accepted``, ``tp``,
         ``precision``, ``recall``, ``f1``.
     """
     from zebra_gis.verify import verify_location
@@ -200,6 +201,8 @@ def verification_sweep(
     for wf in width_factors:
         loc = verify_location(det, blocks=blocks, roads=roads, width_factor=float(wf))["loc_valid"].to_numpy(dtype=bool)
         add("location", wf, loc)
+        paper = verify_location(det, blocks=blocks, roads=roads, width_factor=float(wf), rule="paper")
+        add("location_paper", wf, paper["loc_valid"].to_numpy(dtype=bool))
         if wf == 1.0:
             loc_default = loc
     if loc_default is None:
@@ -232,6 +235,11 @@ def write_verification_report(sweep: pd.DataFrame, out_dir: str | os.PathLike, *
         d = sweep[sweep.method == method]
         ax.plot(d.threshold, d.precision, "o-", label="precision")
         ax.plot(d.threshold, d.recall, "s-", label="recall")
+        if method == "location" and (sweep.method == "location_paper").any():
+            d2 = sweep[sweep.method == "location_paper"]
+            ax.plot(d2.threshold, d2.precision, "o--", color="C0", alpha=0.6, label="precision, Algorithm 1 only")
+            ax.plot(d2.threshold, d2.recall, "s--", color="C1", alpha=0.6, label="recall, Algorithm 1 only")
+            ax.legend(loc="lower right", fontsize=7)
         if base is not None:
             ax.axhline(base.precision, color="grey", ls=":", label="precision, no verification")
         ax.set_xlabel(xlabel)
@@ -248,3 +256,71 @@ def write_verification_report(sweep: pd.DataFrame, out_dir: str | os.PathLike, *
     plt.close(fig)
     os.replace(tmp_png, png)
     return {"csv": csv, "png": png}
+
+
+def evaluate_verification(
+    detections_gpkg: str | os.PathLike,
+    out_dir: str | os.PathLike,
+    *,
+    truth: str | os.PathLike | None = None,
+    truth_layer: str = "crossings",
+) -> dict:
+    """The Fig. 5-style report for a ``zebra-gis detect`` GeoPackage.
+
+    Parameters
+    ----------
+    detections_gpkg : path
+        Output of ``zebra-gis detect`` (layers ``crossing_footprints``, ``blocks``, ``roads``,
+        ``osm_crossings``, ``run_info``).
+    out_dir : path
+        Folder for ``verification.csv`` and ``verification.png``.
+    truth : path, optional
+        A labels GeoPackage (a synthetic scene's ``crossings`` footprints). Without it, the OSM
+        crossings of the detection GeoPackage (``zebra=True`` when any, else all) are the truth.
+
+    Returns
+    -------
+    dict
+        ``csv``, ``png`` paths and ``truth`` (what was used), ``n_truth``, ``n_detections``.
+    """
+    import pyogrio
+
+    from zebra_gis.errors import InputFileNotFoundError
+
+    p = Path(detections_gpkg)
+    if not p.exists():
+        raise InputFileNotFoundError(f"{p} does not exist; run `zebra-gis detect ... --out {p.name}` first")
+    layers = {n for n, _ in pyogrio.list_layers(p)}
+    missing = {"crossing_footprints", "blocks", "roads"} - layers
+    if missing:
+        from zebra_gis.errors import CorruptFileError
+
+        raise CorruptFileError(f"{p.name} lacks layers {sorted(missing)}; is it a zebra-gis detect output?")
+    info = {}
+    if "run_info" in layers:
+        ri = pyogrio.read_dataframe(p, layer="run_info")
+        info = dict(zip(ri["key"], ri["value"], strict=False))
+    det = pyogrio.read_dataframe(p, layer="crossing_footprints")
+    metric = info.get("metric_crs")
+    if not metric:
+        from zebra_gis.geo import utm_crs_for
+
+        c = det.to_crs(4326).union_all().centroid if len(det) else None
+        metric = utm_crs_for(c.x, c.y) if c is not None else "EPSG:3857"
+    blocks = pyogrio.read_dataframe(p, layer="blocks").to_crs(metric)
+    roads = pyogrio.read_dataframe(p, layer="roads").to_crs(metric)
+    if truth is not None:
+        tr = pyogrio.read_dataframe(truth, layer=truth_layer)
+        used = f"{Path(truth).name}:{truth_layer}"
+    else:
+        tr = pyogrio.read_dataframe(p, layer="osm_crossings")
+        if "zebra" in tr.columns and tr["zebra"].astype(bool).any():
+            tr = tr[tr["zebra"].astype(bool)]
+            used = "OSM zebra crossings"
+        else:
+            used = "OSM crossings"
+        # OSM crossings are points: match by the centre distance
+    tr = tr.to_crs(metric)
+    sweep = verification_sweep(det.to_crs(metric), tr, blocks=blocks, roads=roads)
+    files = write_verification_report(sweep, out_dir, title=f"verification vs {used}")
+    return {**files, "truth": used, "n_truth": int(len(tr)), "n_detections": int(len(det)), "sweep": sweep}

@@ -520,7 +520,8 @@ class _Builder:
                 gap_m=float(gap), stripe_length_m=float(L), skew_deg=skew, offsets=offs,
                 style="diagonal" if skew != 0 else "zebra", paint_rgb=paint)
             fp = Polygon(spec.footprint())
-            if any(abs(f.centroid.x - q.x) < 40 and abs(f.centroid.y - q.y) < 40 and shapely.dwithin(fp, f, 0.5)
+            # painted crossings keep a few metres apart (real ones never touch end to end)
+            if any(abs(f.centroid.x - q.x) < 40 and abs(f.centroid.y - q.y) < 40 and shapely.dwithin(fp, f, 3.0)
                    for f in fps):
                 continue
             if o.wear:

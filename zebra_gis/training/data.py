@@ -80,7 +80,7 @@ def _as_polygon(pts: np.ndarray):
 def merge_touching(polys: list[np.ndarray], *, tol_px: float) -> list[np.ndarray]:
     """Merge label polygons of one crossing that touch or lie within ``tol_px`` of each other
     (a crossing split by a car is labelled as several polygons); returns the hull of each group."""
-    from shapely.geometry import MultiPoint, Polygon
+    from shapely.geometry import MultiPoint
 
     geoms = [_as_polygon(p) for p in polys if len(p) >= 3]
     geoms = [g for g in geoms if g is not None]

@@ -154,6 +154,9 @@ def train_detector(
     split_cache: str | os.PathLike | None = None,
     max_steps: int | None = None,
     max_images: int | None = None,
+    mask_threshold: float = 0.4,
+    score_threshold: float = 0.7,
+    min_area_m2: float = 2.0,
     threads: int = 2,
     log_file: str | os.PathLike | None = None,
     progress: ProgressCallback | None = None,
@@ -190,6 +193,10 @@ def train_detector(
         Stop after this many optimiser steps (smoke tests).
     max_images : int, optional
         Use at most this many images per source (smoke tests).
+    mask_threshold, score_threshold, min_area_m2 : float
+        Post-processing written into the metadata (probability threshold of the mask, minimum
+        mean probability of a component, minimum component area). The defaults were chosen by a
+        grid search of F1 on every third Poznań *training* tile (not on the validation split).
     threads : int
         torch threads.
     log_file : path, optional
@@ -209,6 +216,7 @@ def train_detector(
 
     t_start = time.perf_counter()
     seed_everything(seed, threads)
+    pp = {"mask_threshold": mask_threshold, "score_threshold": score_threshold, "min_area_m2": min_area_m2}
     logf = open(log_file, "a") if log_file else None  # noqa: SIM115
 
     def emit(rec: dict) -> None:
@@ -288,7 +296,7 @@ def train_detector(
         if val and (ep == epochs - 1 or (ep + 1) % 3 == 0) and max_steps is None:
             net.eval()
             try:
-                rec["val_poznan"] = evaluate_samples(lambda im: _predict_prob(net, im), val, gsd=model_gsd)
+                rec["val_poznan"] = evaluate_samples(lambda im: _predict_prob(net, im), val, gsd=model_gsd, **pp)
             except Exception as exc:  # never lose a training run to a metrics bug
                 log.warning("validation failed: %r", exc)
         history.append(rec)
@@ -299,9 +307,11 @@ def train_detector(
     net.eval()
     val_metrics: dict[str, Any] = {}
     if val:
-        val_metrics["poznan_spatial_val"] = evaluate_samples(lambda im: _predict_prob(net, im), val, gsd=model_gsd)
+        val_metrics["poznan_spatial_val"] = evaluate_samples(lambda im: _predict_prob(net, im), val,
+                                                             gsd=model_gsd, **pp)
     for name, ss in sval.items():
-        val_metrics[f"synthetic_heldout:{name}"] = evaluate_samples(lambda im: _predict_prob(net, im), ss, gsd=model_gsd)
+        val_metrics[f"synthetic_heldout:{name}"] = evaluate_samples(lambda im: _predict_prob(net, im), ss,
+                                                                    gsd=model_gsd, **pp)
     metadata = {
         "model": "zebra_gis crossing detector",
         "version": DETECTOR_VERSION,
@@ -313,9 +323,9 @@ def train_detector(
         "gsd_m": model_gsd,
         "normalisation": {"mean": MEAN, "std": STD, "applied": "inside the graph"},
         "classes": {"0": "background", "1": "pedestrian_crossing"},
-        "mask_threshold": 0.5,
-        "score_threshold": 0.5,
-        "min_area_m2": 1.0,
+        "mask_threshold": mask_threshold,
+        "score_threshold": score_threshold,
+        "min_area_m2": min_area_m2,
         "stride": 16,
         "tile_size": 512,
         "training_data": data_summary,
