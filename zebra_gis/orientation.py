@@ -1224,7 +1224,8 @@ def bearing_to_image_angle(bearing_deg: float, transform: Any, crs: Any, *,
 # --------------------------------------------------------------------------------------------
 # attributes for a crossing layer
 
-_OUT_COLS = [
+#: The orientation attributes :func:`orient_crossings` adds (the pipeline's crossings carry them too).
+ORIENTATION_COLUMNS = (
     "crossing_bearing_deg",
     "stripe_bearing_deg",
     "road_bearing_deg",
@@ -1235,7 +1236,8 @@ _OUT_COLS = [
     "stripe_period_m",
     "crossing_length_m",
     "crossing_width_m",
-]
+)
+_OUT_COLS = list(ORIENTATION_COLUMNS)
 
 
 def _metric_crs(gdf) -> CRS:

@@ -563,9 +563,11 @@ def _clip(data: OsmData, bbox: BBox, p: Path) -> OsmData:
     inside = {i for i, (x, y) in data.nodes.items() if w <= x <= e and s <= y <= n}
     if not inside:
         bw, bs, be, bn = data.bounds()
+        overlaps = w <= be and e >= bw and s <= bn and n >= bs
+        where = "holds no OSM data of" if overlaps else "lies outside the data of"
         raise EmptyAreaError(
-            f"bbox {tuple(bbox)} holds no OSM data of {p.name} "
-            f"(which covers {bw:.5f},{bs:.5f},{be:.5f},{bn:.5f}); choose a bbox inside it"
+            f"bbox {tuple(bbox)} {where} {p.name} "
+            f"(which covers {bw:.5f},{bs:.5f},{be:.5f},{bn:.5f}); choose a larger bbox or one inside it"
         )
     ways = {wid: (refs, tags) for wid, (refs, tags) in data.ways.items() if any(r in inside for r in refs)}
     # complete multipolygons etc.: keep member ways of relations touching the box

@@ -18,6 +18,7 @@ detections (a few hundred bytes each) are kept.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import math
 import os
@@ -38,7 +39,9 @@ from zebra_gis.chips import corridor_chips, intersection_chips
 from zebra_gis.conflate import conflate_with_osm
 from zebra_gis.errors import EmptyAreaError, ImageryError, NoGeoreferenceError
 from zebra_gis.links import links_from_crossings
+from zebra_gis.orientation import ORIENTATION_COLUMNS, image_angle_to_bearing, orient_in_chip
 from zebra_gis.progress import ProgressCallback, report
+from zebra_gis.roads import RoadModel, road_model_from_file
 from zebra_gis.verify import classifier_decision, decide, verify_location
 
 log = logging.getLogger(__name__)
@@ -60,16 +63,7 @@ LAYER_ORDER = (
 #: Attribute columns of the ``crossings`` layer (besides the geometry), in order.
 CROSSING_COLUMNS = (
     "crossing_id",
-    "crossing_bearing_deg",
-    "stripe_bearing_deg",
-    "road_bearing_deg",
-    "skew_deg",
-    "orientation_method",
-    "orientation_confidence",
-    "stripe_count",
-    "stripe_period_m",
-    "crossing_length_m",
-    "crossing_width_m",
+    *ORIENTATION_COLUMNS,
     "score",
     "cls_score",
     "cls_valid",
@@ -285,260 +279,230 @@ def detect_crossings(
     -------
     DetectionResult
     """
+    from zebra_gis import __version__
     from zebra_gis.imagery.geotiff import open_imagery
 
     src = open_imagery(imagery)
-    try:
-        return _detect(src, osm=osm, imagery=imagery, mode=mode, bbox=bbox, crs=crs, chip_size_m=chip_size_m, overlap_m=overlap_m, score_threshold=score_threshold, cls_threshold=cls_threshold, rule=rule, orientation_method=orientation_method, read_gsd=read_gsd, tolerance_m=tolerance_m, detector=detector, classifier=classifier, threads=threads, max_chips=max_chips, progress=progress)
-    finally:
+    with contextlib.ExitStack() as stack:
         if src is not imagery:
-            src.close()
+            stack.callback(src.close)  # close what we opened, also on errors
+        if mode not in ("intersections", "corridors"):
+            raise ValueError(f"mode must be 'intersections' or 'corridors', not {mode!r}")
+        t_start = time.perf_counter()
+        times: dict[str, float] = {}
 
-
-def _detect(
-    src: Any,
-    *,
-    osm: str | os.PathLike | Any,
-    imagery: str | os.PathLike | Any,
-    mode: str = "intersections",
-    bbox: Sequence[float] | None = None,
-    crs: Any = "EPSG:4326",
-    chip_size_m: float | None = None,
-    overlap_m: float = 16.0,
-    score_threshold: float | None = None,
-    cls_threshold: float = 0.5,
-    rule: str = "both",
-    orientation_method: str = "default",
-    read_gsd: float | None = None,
-    tolerance_m: float = 10.0,
-    detector: Any = None,
-    classifier: Any = None,
-    threads: int = 2,
-    max_chips: int | None = None,
-    progress: ProgressCallback | None = None,
-) -> DetectionResult:
-    """Run the pipeline on an opened imagery source (see :func:`detect_crossings`)."""
-    from zebra_gis import __version__
-    from zebra_gis.orientation import image_angle_to_bearing, orient_in_chip
-    from zebra_gis.roads import RoadModel, road_model_from_file
-
-    if mode not in ("intersections", "corridors"):
-        raise ValueError(f"mode must be 'intersections' or 'corridors', not {mode!r}")
-    t_start = time.perf_counter()
-    times: dict[str, float] = {}
-
-    # --- inputs ---------------------------------------------------------------------------------
-    t0 = time.perf_counter()
-    if getattr(src, "crs", None) is None:
-        raise NoGeoreferenceError(f"{imagery} has no CRS; georeference it first")
-    img_bounds = src.bounds_lonlat()
-    report(progress, 0, 1, "loading OSM")
-    model = osm if isinstance(osm, RoadModel) else road_model_from_file(osm, bbox=bbox, tolerance_m=tolerance_m)
-    times["roads_s"] = time.perf_counter() - t0
-    mcrs = pyproj.CRS.from_user_input(model.crs)
-    to_m = pyproj.Transformer.from_crs(4326, mcrs, always_xy=True)
-    w, s, e, n = img_bounds
-    if len(model.roads):
-        # an XYZ service covers the whole world: look only where the roads are
-        rw, rs, re_, rn = model.roads.to_crs(4326).total_bounds
-        w, s, e, n = max(w, rw - 0.01), max(s, rs - 0.01), min(e, re_ + 0.01), min(n, rn + 0.01)
-    if not (w < e and s < n):
+        # --- inputs ---------------------------------------------------------------------------------
+        t0 = time.perf_counter()
+        if getattr(src, "crs", None) is None:
+            raise NoGeoreferenceError(f"{imagery} has no CRS; georeference it first")
+        img_bounds = src.bounds_lonlat()
+        report(progress, 0, 1, "loading OSM")
+        model = osm if isinstance(osm, RoadModel) else road_model_from_file(osm, bbox=bbox, tolerance_m=tolerance_m)
+        times["roads_s"] = time.perf_counter() - t0
+        mcrs = pyproj.CRS.from_user_input(model.crs)
+        to_m = pyproj.Transformer.from_crs(4326, mcrs, always_xy=True)
         w, s, e, n = img_bounds
-    xs, ys = to_m.transform([w, e, e, w], [s, s, n, n])
-    img_area = Polygon(zip(xs, ys, strict=True))
-    if bbox is not None:
-        bx, by = to_m.transform([bbox[0], bbox[2], bbox[2], bbox[0]], [bbox[1], bbox[1], bbox[3], bbox[3]])
-        img_area = img_area.intersection(Polygon(zip(bx, by, strict=True)))
-    roads_bounds = shapely.box(*model.roads.total_bounds) if len(model.roads) else None
-    if roads_bounds is None or img_area.is_empty or not img_area.intersects(roads_bounds):
-        ow, os_, oe, on = (float(v) for v in gpd.GeoSeries([roads_bounds], crs=mcrs).to_crs(4326).total_bounds) if roads_bounds is not None else (math.nan,) * 4
-        raise EmptyAreaError(
-            f"the imagery (lon {w:.5f}..{e:.5f}, lat {s:.5f}..{n:.5f}) does not overlap the OSM roads "
-            f"(lon {ow:.5f}..{oe:.5f}, lat {os_:.5f}..{on:.5f}); use imagery and OSM data of the same place"
-        )
-
-    # --- chips ----------------------------------------------------------------------------------
-    if mode == "intersections":
-        size = chip_size_m or 72.0
-        inter = model.intersections
-        if len(inter):
-            inter = inter[inter.geometry.within(img_area.buffer(size / 2))]
-        if len(inter) == 0:
+        if len(model.roads):
+            # an XYZ service covers the whole world: look only where the roads are
+            rw, rs, re_, rn = model.roads.to_crs(4326).total_bounds
+            w, s, e, n = max(w, rw - 0.01), max(s, rs - 0.01), min(e, re_ + 0.01), min(n, rn + 0.01)
+        if not (w < e and s < n):
+            w, s, e, n = img_bounds
+        xs, ys = to_m.transform([w, e, e, w], [s, s, n, n])
+        img_area = Polygon(zip(xs, ys, strict=True))
+        if bbox is not None:
+            bx, by = to_m.transform([bbox[0], bbox[2], bbox[2], bbox[0]], [bbox[1], bbox[1], bbox[3], bbox[3]])
+            img_area = img_area.intersection(Polygon(zip(bx, by, strict=True)))
+        roads_bounds = shapely.box(*model.roads.total_bounds) if len(model.roads) else None
+        if roads_bounds is None or img_area.is_empty or not img_area.intersects(roads_bounds):
+            ow, os_, oe, on = (float(v) for v in gpd.GeoSeries([roads_bounds], crs=mcrs).to_crs(4326).total_bounds) if roads_bounds is not None else (math.nan,) * 4
             raise EmptyAreaError(
-                "no intersections inside the imagery; use --mode corridors for streets without "
-                "intersections, or imagery covering a street junction"
+                f"the imagery (lon {w:.5f}..{e:.5f}, lat {s:.5f}..{n:.5f}) does not overlap the OSM roads "
+                f"(lon {ow:.5f}..{oe:.5f}, lat {os_:.5f}..{on:.5f}); use imagery and OSM data of the same place"
             )
-        chips = intersection_chips(inter, size_m=size)
-    else:
-        size = chip_size_m or 64.0
-        chips = corridor_chips(model.roads, size_m=size, overlap_m=overlap_m, area=img_area)
-        if len(chips) == 0:
-            raise EmptyAreaError("no carriageway inside the imagery; check the bbox and the imagery extent")
-    if max_chips is not None:
-        chips = chips.iloc[:max_chips]
-    chips = chips.reset_index(drop=True)
 
-    det_model, cls_model = _load_models(detector, classifier, threads)
-    model_gsd = float(det_model.gsd)
-    if read_gsd is None:
-        # read at the imagery's own resolution when it is finer than the detector's (the
-        # detector downsamples internally; orientation and the classifier gain from detail)
-        native = getattr(src, "native_gsd_m", None)
-        native = float(native()) if callable(native) else 0.1
-        read_gsd = min(model_gsd, max(native, 0.05))
-    gsd = float(read_gsd)
-    model_version = str(getattr(det_model, "version", ""))
-    if hasattr(src, "plan_chip") and len(chips):
-        # a tile service: fail once, clearly, when a chip would need too many tiles
-        c0 = chips.iloc[0]
-        src.plan_chip((c0.cx, c0.cy), size_m=c0.size_m, gsd=gsd, crs=mcrs)
-
-    # --- per chip ---------------------------------------------------------------------------------
-    rows: list[dict] = []
-    chip_status: list[str] = []
-    chip_ndet: list[int] = []
-    t_read = t_det = t_cls = t_ori = 0.0
-    read_errors: list[str] = []
-    total = len(chips)
-    report(progress, 0, total, "detecting crossings")
-    for k, ch in enumerate(chips.itertuples(index=False)):
-        ta = time.perf_counter()
-        cov = src.coverage_fraction((ch.cx, ch.cy), ch.size_m, mcrs)
-        if cov <= 0.0:
-            chip_status.append("no_imagery")
-            chip_ndet.append(0)
-            report(progress, k + 1, total, "detecting crossings")
-            continue
-        try:
-            chip = src.read_chip((ch.cx, ch.cy), size_m=ch.size_m, gsd=gsd, crs=mcrs, id=ch.chip_id)
-        except ImageryError as exc:
-            log.warning("chip %s: %s", ch.chip_id, exc)
-            read_errors.append(str(exc))
-            chip_status.append("no_imagery")
-            chip_ndet.append(0)
-            report(progress, k + 1, total, "detecting crossings")
-            continue
-        tb = time.perf_counter()
-        t_read += tb - ta
-        valid_frac = float(chip.valid.mean()) if chip.valid is not None else cov
-        if valid_frac <= 0.0:
-            chip_status.append("no_imagery")
-            chip_ndet.append(0)
-            report(progress, k + 1, total, "detecting crossings")
-            continue
-        dets = det_model.detect_chip(chip, score_threshold=score_threshold)
-        tc = time.perf_counter()
-        t_det += tc - tb
-        if dets:
-            probs = np.asarray(cls_model.classify(chip, dets), dtype=float)
+        # --- chips ----------------------------------------------------------------------------------
+        if mode == "intersections":
+            size = chip_size_m or 72.0
+            inter = model.intersections
+            if len(inter):
+                inter = inter[inter.geometry.within(img_area.buffer(size / 2))]
+            if len(inter) == 0:
+                raise EmptyAreaError(
+                    "no intersections inside the imagery; use --mode corridors for streets without "
+                    "intersections, or imagery covering a street junction"
+                )
+            chips = intersection_chips(inter, size_m=size)
         else:
-            probs = np.zeros(0)
-        td = time.perf_counter()
-        t_cls += td - tc
-        chip_status.append("processed" if min(cov, valid_frac) >= 0.999 else "partial")
-        chip_ndet.append(len(dets))
-        for d, prob in zip(dets, probs, strict=True):
-            poly_px = d.polygon
-            cpx = poly_px.centroid
-            ori = orient_in_chip(chip, poly_px, method=orientation_method)
-            bearing = image_angle_to_bearing(ori.crossing_angle_deg, chip.transform, chip.crs, at=(cpx.x, cpx.y))
-            stripe_b = image_angle_to_bearing(ori.stripe_angle_deg, chip.transform, chip.crs, at=(cpx.x, cpx.y))
-            wx, wy = chip.pixel_to_world(*np.asarray(poly_px.exterior.coords).T)
-            fp = Polygon(zip(wx, wy, strict=True))
-            minx, miny, maxx, maxy = poly_px.bounds
-            edge_px = min(minx, miny, chip.width - maxx, chip.height - maxy)
-            rows.append(
-                {
-                    "footprint": fp,
-                    "score": float(d.score),
-                    "cls_score": float(prob),
-                    "crossing_bearing_deg": float(bearing),
-                    "stripe_bearing_deg": float(stripe_b),
-                    "orientation_method": ori.method,
-                    "orientation_confidence": float(ori.confidence),
-                    "stripe_count": int(ori.stripe_count),
-                    "stripe_period_m": float(ori.stripe_period_m),
-                    "crossing_length_m": float(ori.crossing_length_m),
-                    "crossing_width_m": float(ori.crossing_width_m),
-                    "chip_id": ch.chip_id,
-                    "edge_margin_m": float(edge_px * chip.gsd),
-                    "intersection_id": int(ch.intersection_id),
-                }
-            )
-        t_ori += time.perf_counter() - td
-        report(progress, k + 1, total, "detecting crossings")
-    times.update(read_s=t_read, detect_s=t_det, classify_s=t_cls, orient_s=t_ori)
-    if read_errors and len(read_errors) == sum(st != "no_imagery" for st in chip_status) + len(read_errors):
-        raise ImageryError(f"no chip could be read from the imagery ({len(read_errors)} failed): {read_errors[0]}")
+            size = chip_size_m or 64.0
+            chips = corridor_chips(model.roads, size_m=size, overlap_m=overlap_m, area=img_area)
+            if len(chips) == 0:
+                raise EmptyAreaError("no carriageway inside the imagery; check the bbox and the imagery extent")
+        if max_chips is not None:
+            chips = chips.iloc[:max_chips]
+        chips = chips.reset_index(drop=True)
 
-    # --- merge, verify, conflate ----------------------------------------------------------------
-    t0 = time.perf_counter()
-    rows = _nms(rows)
-    crossings = _crossings_frame(rows, mcrs, source=str(getattr(src, "name", imagery)), model_version=model_version)
-    crossings = verify_location(crossings, blocks=model.blocks, roads=model.roads)
-    crossings["cls_valid"] = classifier_decision(crossings["cls_score"], threshold=cls_threshold)
-    crossings = decide(crossings, rule=rule)
-    crossings["skew_deg"] = [
-        _skew(a, b) for a, b in zip(crossings["crossing_bearing_deg"], crossings["road_bearing_deg"], strict=True)
-    ]
-    _attach_intersections(crossings, model.intersections)
-    crossings, osm_cr = conflate_with_osm(crossings, model.osm_crossings, roads=model.roads)
-    links = links_from_crossings(crossings[crossings["verified"]], model.blocks)
-    times["verify_s"] = time.perf_counter() - t0
+        det_model, cls_model = _load_models(detector, classifier, threads)
+        model_gsd = float(det_model.gsd)
+        if read_gsd is None:
+            # read at the imagery's own resolution when it is finer than the detector's (the
+            # detector downsamples internally; orientation and the classifier gain from detail)
+            native = getattr(src, "native_gsd_m", None)
+            native = float(native()) if callable(native) else 0.1
+            read_gsd = min(model_gsd, max(native, 0.05))
+        gsd = float(read_gsd)
+        model_version = str(getattr(det_model, "version", ""))
+        if hasattr(src, "plan_chip") and len(chips):
+            # a tile service: fail once, clearly, when a chip would need too many tiles
+            c0 = chips.iloc[0]
+            src.plan_chip((c0.cx, c0.cy), size_m=c0.size_m, gsd=gsd, crs=mcrs)
 
-    chips = chips.assign(status=chip_status + ["skipped"] * (len(chips) - len(chip_status)))
-    chips["n_detections"] = chip_ndet + [0] * (len(chips) - len(chip_ndet))
-    footprints = gpd.GeoDataFrame(
-        crossings.drop(columns="geometry"),
-        geometry=gpd.GeoSeries([r["footprint"] for r in rows], crs=mcrs) if rows else gpd.GeoSeries([], crs=mcrs),
-        crs=mcrs,
-    )
-    footprints = footprints[["crossing_id", "score", "cls_score", "status", "verified", "crossing_bearing_deg", "geometry"]]
-    layers = {
-        "crossings": crossings[list(CROSSING_COLUMNS) + ["geometry"]],
-        "crossing_footprints": footprints,
-        "crossing_links": links,
-        "intersections": model.intersections,
-        "blocks": model.blocks,
-        "roads": model.roads,
-        "chips": chips,
-        "osm_crossings": osm_cr,
-    }
-    out_crs = mcrs if crs is None else pyproj.CRS.from_user_input(crs)
-    if out_crs != mcrs:
-        layers = {k: v.to_crs(out_crs) for k, v in layers.items()}
-    times["total_s"] = time.perf_counter() - t_start
-    stats = {
-        "chips": int(len(chips)),
-        "chips_no_imagery": int((chips["status"] == "no_imagery").sum()),
-        "detections": int(len(crossings)),
-        "verified": int(crossings["verified"].sum()) if len(crossings) else 0,
-        "new": int(((crossings["osm_status"] == "new") & crossings["verified"]).sum()) if len(crossings) else 0,
-        "links": int(len(links)),
-        "megapixels": float(sum((c.size_m / gsd) ** 2 for c in chips.itertuples()) / 1e6),
-        **{f"time_{k}": round(v, 3) for k, v in times.items()},
-    }
-    run_info = {
-        "osm": str(osm) if not isinstance(osm, RoadModel) else "RoadModel",
-        "imagery": str(getattr(src, "name", imagery)),
-        "mode": mode,
-        "bbox": list(bbox) if bbox is not None else None,
-        "chip_size_m": size,
-        "gsd_m": gsd,
-        "model_gsd_m": model_gsd,
-        "score_threshold": score_threshold,
-        "cls_threshold": cls_threshold,
-        "rule": rule,
-        "orientation_method": orientation_method,
-        "model_version": model_version,
-        "metric_crs": mcrs.to_string(),
-        "output_crs": out_crs.to_string(),
-        "zebra_gis": __version__,
-        "attribution": getattr(src, "attribution", None),
-        "imagery_stats": dict(getattr(src, "stats", {}) or {}),
-        **{f"stat_{k}": v for k, v in stats.items()},
-    }
-    return DetectionResult(layers=layers, crs=mcrs, stats=stats, run_info=run_info)
+        # --- per chip ---------------------------------------------------------------------------------
+        rows: list[dict] = []
+        chip_status: list[str] = []
+        chip_ndet: list[int] = []
+        t_read = t_det = t_cls = t_ori = 0.0
+        read_errors: list[str] = []
+        total = len(chips)
+        report(progress, 0, total, "detecting crossings")
+        for k, ch in enumerate(chips.itertuples(index=False)):
+            ta = time.perf_counter()
+            cov = src.coverage_fraction((ch.cx, ch.cy), ch.size_m, mcrs)
+            if cov <= 0.0:
+                chip_status.append("no_imagery")
+                chip_ndet.append(0)
+                report(progress, k + 1, total, "detecting crossings")
+                continue
+            try:
+                chip = src.read_chip((ch.cx, ch.cy), size_m=ch.size_m, gsd=gsd, crs=mcrs, id=ch.chip_id)
+            except ImageryError as exc:
+                log.warning("chip %s: %s", ch.chip_id, exc)
+                read_errors.append(str(exc))
+                chip_status.append("no_imagery")
+                chip_ndet.append(0)
+                report(progress, k + 1, total, "detecting crossings")
+                continue
+            tb = time.perf_counter()
+            t_read += tb - ta
+            valid_frac = float(chip.valid.mean()) if chip.valid is not None else cov
+            if valid_frac <= 0.0:
+                chip_status.append("no_imagery")
+                chip_ndet.append(0)
+                report(progress, k + 1, total, "detecting crossings")
+                continue
+            dets = det_model.detect_chip(chip, score_threshold=score_threshold)
+            tc = time.perf_counter()
+            t_det += tc - tb
+            if dets:
+                probs = np.asarray(cls_model.classify(chip, dets), dtype=float)
+            else:
+                probs = np.zeros(0)
+            td = time.perf_counter()
+            t_cls += td - tc
+            chip_status.append("processed" if min(cov, valid_frac) >= 0.999 else "partial")
+            chip_ndet.append(len(dets))
+            for d, prob in zip(dets, probs, strict=True):
+                poly_px = d.polygon
+                cpx = poly_px.centroid
+                ori = orient_in_chip(chip, poly_px, method=orientation_method)
+                bearing = image_angle_to_bearing(ori.crossing_angle_deg, chip.transform, chip.crs, at=(cpx.x, cpx.y))
+                stripe_b = image_angle_to_bearing(ori.stripe_angle_deg, chip.transform, chip.crs, at=(cpx.x, cpx.y))
+                wx, wy = chip.pixel_to_world(*np.asarray(poly_px.exterior.coords).T)
+                fp = Polygon(zip(wx, wy, strict=True))
+                minx, miny, maxx, maxy = poly_px.bounds
+                edge_px = min(minx, miny, chip.width - maxx, chip.height - maxy)
+                rows.append(
+                    {
+                        "footprint": fp,
+                        "score": float(d.score),
+                        "cls_score": float(prob),
+                        "crossing_bearing_deg": float(bearing),
+                        "stripe_bearing_deg": float(stripe_b),
+                        "orientation_method": ori.method,
+                        "orientation_confidence": float(ori.confidence),
+                        "stripe_count": int(ori.stripe_count),
+                        "stripe_period_m": float(ori.stripe_period_m),
+                        "crossing_length_m": float(ori.crossing_length_m),
+                        "crossing_width_m": float(ori.crossing_width_m),
+                        "chip_id": ch.chip_id,
+                        "edge_margin_m": float(edge_px * chip.gsd),
+                        "intersection_id": int(ch.intersection_id),
+                    }
+                )
+            t_ori += time.perf_counter() - td
+            report(progress, k + 1, total, "detecting crossings")
+        times.update(read_s=t_read, detect_s=t_det, classify_s=t_cls, orient_s=t_ori)
+        if read_errors and len(read_errors) == sum(st != "no_imagery" for st in chip_status) + len(read_errors):
+            raise ImageryError(f"no chip could be read from the imagery ({len(read_errors)} failed): {read_errors[0]}")
+
+        # --- merge, verify, conflate ----------------------------------------------------------------
+        t0 = time.perf_counter()
+        rows = _nms(rows)
+        crossings = _crossings_frame(rows, mcrs, source=str(getattr(src, "name", imagery)), model_version=model_version)
+        crossings = verify_location(crossings, blocks=model.blocks, roads=model.roads)
+        crossings["cls_valid"] = classifier_decision(crossings["cls_score"], threshold=cls_threshold)
+        crossings = decide(crossings, rule=rule)
+        crossings["skew_deg"] = [
+            _skew(a, b) for a, b in zip(crossings["crossing_bearing_deg"], crossings["road_bearing_deg"], strict=True)
+        ]
+        _attach_intersections(crossings, model.intersections)
+        crossings, osm_cr = conflate_with_osm(crossings, model.osm_crossings, roads=model.roads)
+        links = links_from_crossings(crossings[crossings["verified"]], model.blocks)
+        times["verify_s"] = time.perf_counter() - t0
+
+        chips = chips.assign(status=chip_status + ["skipped"] * (len(chips) - len(chip_status)))
+        chips["n_detections"] = chip_ndet + [0] * (len(chips) - len(chip_ndet))
+        footprints = gpd.GeoDataFrame(
+            crossings.drop(columns="geometry"),
+            geometry=gpd.GeoSeries([r["footprint"] for r in rows], crs=mcrs) if rows else gpd.GeoSeries([], crs=mcrs),
+            crs=mcrs,
+        )
+        footprints = footprints[["crossing_id", "score", "cls_score", "status", "verified", "crossing_bearing_deg", "geometry"]]
+        layers = {
+            "crossings": crossings[list(CROSSING_COLUMNS) + ["geometry"]],
+            "crossing_footprints": footprints,
+            "crossing_links": links,
+            "intersections": model.intersections,
+            "blocks": model.blocks,
+            "roads": model.roads,
+            "chips": chips,
+            "osm_crossings": osm_cr,
+        }
+        out_crs = mcrs if crs is None else pyproj.CRS.from_user_input(crs)
+        if out_crs != mcrs:
+            layers = {k: v.to_crs(out_crs) for k, v in layers.items()}
+        times["total_s"] = time.perf_counter() - t_start
+        stats = {
+            "chips": int(len(chips)),
+            "chips_no_imagery": int((chips["status"] == "no_imagery").sum()),
+            "detections": int(len(crossings)),
+            "verified": int(crossings["verified"].sum()) if len(crossings) else 0,
+            "new": int(((crossings["osm_status"] == "new") & crossings["verified"]).sum()) if len(crossings) else 0,
+            "links": int(len(links)),
+            "megapixels": float(sum((c.size_m / gsd) ** 2 for c in chips.itertuples()) / 1e6),
+            **{f"time_{k}": round(v, 3) for k, v in times.items()},
+        }
+        run_info = {
+            "osm": str(osm) if not isinstance(osm, RoadModel) else "RoadModel",
+            "imagery": str(getattr(src, "name", imagery)),
+            "mode": mode,
+            "bbox": list(bbox) if bbox is not None else None,
+            "chip_size_m": size,
+            "gsd_m": gsd,
+            "model_gsd_m": model_gsd,
+            "score_threshold": score_threshold,
+            "cls_threshold": cls_threshold,
+            "rule": rule,
+            "orientation_method": orientation_method,
+            "model_version": model_version,
+            "metric_crs": mcrs.to_string(),
+            "output_crs": out_crs.to_string(),
+            "zebra_gis": __version__,
+            "attribution": getattr(src, "attribution", None),
+            "imagery_stats": dict(getattr(src, "stats", {}) or {}),
+            **{f"stat_{k}": v for k, v in stats.items()},
+        }
+        return DetectionResult(layers=layers, crs=mcrs, stats=stats, run_info=run_info)
 
 
 def _crossings_frame(rows: list[dict], crs, *, source: str, model_version: str) -> gpd.GeoDataFrame:
