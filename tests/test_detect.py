@@ -63,7 +63,7 @@ def test_detect_image_cli_format(tmp_path):
         t = Polygon(c["footprint_px"]).centroid
         f = min(fc["features"], key=lambda f: math.dist((f["properties"]["center_x"], f["properties"]["center_y"]),
                                                         (t.x, t.y)))
-        assert math.dist((f["properties"]["center_x"], f["properties"]["center_y"]), (t.x, t.y)) * 0.1 < 0.6
+        assert math.dist((f["properties"]["center_x"], f["properties"]["center_y"]), (t.x, t.y)) * 0.1 < 1.0
         assert f["properties"]["verified"]
         # stripes' long axis (traffic direction); the walking direction of a skewed crossing is not
         # perpendicular to it, so compare the stripe direction

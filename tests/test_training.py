@@ -43,7 +43,7 @@ def synth_folder(tmp_path_factory):
 
 def test_load_synthetic_resamples_labels(synth_folder):
     samples = load_synthetic(synth_folder, model_gsd=0.2)
-    assert len(samples) == 4
+    assert len(samples) == len(rendered_chips())
     for s in samples:
         assert s.image.shape == (256, 256, 3) and s.mask.shape == (256, 256)
         assert s.pos, "every patch is centred near a crossing"
@@ -64,7 +64,7 @@ def test_tiny_detector_training_exports_onnx(synth_folder, tmp_path):
     det = Detector(out)
     md = det.metadata
     assert md["seed"] == 1 and md["gsd_m"] == 0.2 and md["training"]["steps"] == 2
-    assert md["training_data"]["synthetic:" + synth_folder.name]["train_patches"] == 4
+    assert md["training_data"]["synthetic:" + synth_folder.name]["train_patches"] == len(rendered_chips())
     assert "synthetic_heldout:" + synth_folder.name in md["val_metrics"]
     prob = det.probability(np.full((100, 130, 3), 128, np.uint8))
     assert prob.shape == (100, 130) and np.isfinite(prob).all()
