@@ -320,8 +320,12 @@ def detect_image_command(ctx, image, gsd, out, threshold, cls_threshold, detecto
 @click.option("--crossing-class", type=int, default=2, show_default=True, help="YOLO class id of crossings.")
 @click.option("--ortho", type=click.Path(dir_okay=False), default=None, help="Synthetic ortho GeoTIFF (with --truth).")
 @click.option("--truth", type=click.Path(dir_okay=False), default=None, help="labels.gpkg with a crossings layer.")
+@click.option("--detections", type=click.Path(dir_okay=False), default=None,
+              help="A `zebra-gis detect` GeoPackage: write the Fig. 5-style verification report (precision and "
+                   "recall of the classifier and location checks across thresholds) against --truth, or against "
+                   "the OSM crossings it holds when --truth is not given.")
 @click.option("--out", "out_dir", type=click.Path(file_okay=False), required=True,
-              help="Output folder: metrics.json, per_image.csv, pr_curve.png.")
+              help="Output folder: metrics.json, per_image.csv, pr_curve.png (or verification.csv/.png).")
 @click.option("--detector", type=click.Path(dir_okay=False), default=None, help="Detector ONNX (default: shipped).")
 @click.option("--classifier", type=click.Path(dir_okay=False), default=None, help="Classifier ONNX (default: shipped).")
 @click.option("--no-classifier", is_flag=True, help="Score the detector alone.")
@@ -330,11 +334,24 @@ def detect_image_command(ctx, image, gsd, out, threshold, cls_threshold, detecto
 @click.option("--threads", type=click.IntRange(1, 64), default=2, show_default=True)
 @click.pass_context
 @command_errors
-def evaluate_command(ctx, images, labels, gsd, crossing_class, ortho, truth, out_dir, detector, classifier,
-                     no_classifier, threshold, cls_threshold, threads) -> None:
-    """Precision, recall, F1, AP@0.5, centroid and orientation errors of the detector."""
+def evaluate_command(ctx, images, labels, gsd, crossing_class, ortho, truth, detections, out_dir, detector,
+                     classifier, no_classifier, threshold, cls_threshold, threads) -> None:
+    """Precision, recall, F1, AP@0.5, centroid and orientation errors of the detector; or (with
+    --detections) the verification report of a detection run."""
     from zebra_gis.evaluate import evaluate_scene, evaluate_yolo_folder, write_report
 
+    if detections:
+        from zebra_gis.verification_report import evaluate_verification
+
+        r = evaluate_verification(detections, out_dir, truth=truth)
+        sw = r["sweep"]
+        base = sw[sw.method == "none"].iloc[0]
+        both = sw[(sw.method == "both") & (sw.threshold.round(3) == 0.5)]
+        tail = (f"; classifier 0.5 + location: P={both.iloc[0].precision:.3f} R={both.iloc[0].recall:.3f}"
+                if len(both) else "")
+        click.echo(f"{r['n_detections']} detections vs {r['n_truth']} truth ({r['truth']}): unverified "
+                   f"P={base.precision:.3f} R={base.recall:.3f}{tail}; {r['csv']}, {r['png']}")
+        return
     cls = False if no_classifier else classifier
     if ortho or truth:
         if not (ortho and truth):
