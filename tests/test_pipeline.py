@@ -244,3 +244,34 @@ def test_cli_detect_errors_and_export(tmp_path, result):
         tags = {t.get("k"): t.get("v") for t in n.iter("tag")}
         assert tags["highway"] == "crossing" and tags["crossing:markings"] == "zebra"
         assert any(int(nd.get("ref")) == int(n.get("id")) for w in root.iter("way") for nd in w.iter("nd"))
+
+
+def test_verification_report_from_a_detection_geopackage(result, tmp_path):
+    from zebra_gis.verification_report import evaluate_verification
+
+    gpkg = write_result(result, tmp_path / "d.gpkg")
+    r = evaluate_verification(gpkg, tmp_path / "report", truth=LABELS)
+    sw = r["sweep"]
+    assert set(sw.method) == {"none", "classifier", "location", "location_paper", "both"}
+    assert r["png"].stat().st_size > 10_000 and r["csv"].exists()
+    none = sw[sw.method == "none"].iloc[0]
+    both = sw[(sw.method == "both") & (sw.threshold.round(3) == 0.5)].iloc[0]
+    loc = sw[(sw.method == "location") & (sw.threshold == 1.0)].iloc[0]
+    # verification removes false positives without losing true ones
+    assert both.precision >= none.precision and loc.precision >= none.precision
+    assert both.recall >= none.recall - 0.1
+    # against OSM crossings instead of labels (points): the report still runs
+    r2 = evaluate_verification(gpkg, tmp_path / "report_osm")
+    assert r2["truth"].startswith("OSM") and r2["n_truth"] > 0
+
+
+def test_no_detections_still_writes_every_layer(tmp_path):
+    res = detect_crossings(osm=OSM, imagery=ORTHO, mode="intersections", bbox=BBOX, score_threshold=1.01)
+    assert len(res.layers["crossings"]) == 0 and len(res.layers["crossing_links"]) == 0
+    assert len(res.layers["chips"]) > 0 and (res.layers["chips"].n_detections == 0).all()
+    out = write_result(res, tmp_path / "empty.gpkg")
+    layers = dict(pyogrio.list_layers(out))
+    assert {"crossings", "crossing_footprints", "crossing_links"} <= set(layers)
+    cr = pyogrio.read_dataframe(out, layer="crossings")
+    assert len(cr) == 0 and set(CROSSING_COLUMNS) <= set(cr.columns)
+    assert layers["crossings"] == "Point" and layers["crossing_footprints"] == "Polygon"

@@ -1,0 +1,50 @@
+"""Crossings found through an XYZ tile service agree with those found through the GeoTIFF.
+
+The tiles are cut from (a part of) the sample orthophoto into Web-Mercator tiles at zoom 20 and
+served by a loopback server started here; the whole pipeline (shipped models) runs on both.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import rasterio
+from shapely import STRtree
+from test_pipeline import BBOX, OSM, _crop
+from test_xyz import _cut_tiles
+from tileserver import TileServer
+
+from zebra_gis.imagery.xyz import XYZSource
+from zebra_gis.pipeline import detect_crossings
+
+
+def test_crossings_through_xyz_match_the_geotiff(tmp_path):
+    tif = _crop(tmp_path, "part.tif")
+    tiles = tmp_path / "tiles"
+    n = _cut_tiles(tif, tiles, 20)
+    assert n > 10
+    with rasterio.open(tif) as ds:
+        w, s, e, n_ = rasterio.warp.transform_bounds(ds.crs, 4326, *ds.bounds)
+    ref = detect_crossings(osm=OSM, imagery=tif, mode="corridors", bbox=BBOX, crs=None)
+    with TileServer(tiles) as srv:
+        src = XYZSource(srv.template, cache_dir=tmp_path / "cache", max_zoom=20, bounds=(w, s, e, n_),
+                        attribution="synthetic test tiles")
+        res = detect_crossings(osm=OSM, imagery=src, mode="corridors", bbox=BBOX, crs=None)
+        assert srv.requests_for(prefix="/tiles/")
+    assert res.run_info["attribution"] == "synthetic test tiles"
+    a = ref.layers["crossings"]
+    b = res.layers["crossings"]
+    a, b = a[a.verified], b[b.verified]
+    assert len(a) >= 3 and abs(len(a) - len(b)) <= 1
+    tree = STRtree(b.geometry.to_numpy())
+    d, db = [], []
+    for p, bearing in zip(a.geometry, a.crossing_bearing_deg, strict=True):
+        j = tree.nearest(p)
+        d.append(b.geometry.iloc[j].distance(p))
+        db.append(abs(((b.crossing_bearing_deg.iloc[j] - bearing) + 90) % 180 - 90))
+    d, db = np.array(d), np.array(db)
+    print("XYZ vs GeoTIFF: distance m", np.round(d, 3), "bearing deg", np.round(db, 3))
+    # every crossing is found through both paths; the footprint (a segmentation) may shift a
+    # little after the double resampling UTM -> Web Mercator tiles -> UTM chip
+    assert (d < 1.5).all()
+    assert np.percentile(d, 90) <= 0.3 and d.max() <= 0.5, d
+    assert db.max() <= 1.0, db
