@@ -42,7 +42,11 @@ def _child(args: argparse.Namespace) -> None:
     wall = time.perf_counter() - t0
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     # raw onnxruntime time on the same chips (detector forward passes only)
+    import rasterio
+
     det = Detector.from_package(threads=args.threads)
+    stack = rasterio.Env(GDAL_CACHEMAX=256)
+    stack.__enter__()
     src = open_imagery(args.ortho)
     chips = res.layers["chips"]
     gsd = res.run_info["gsd_m"]

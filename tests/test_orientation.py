@@ -67,8 +67,9 @@ def test_default_estimator_error_is_bounded_for_any_angle_and_gsd(angle, gsd, se
 # benchmark's (7) and from the seed sweep's (101-808), so the estimator is not checked on the
 # crossings it was measured on. The claimed bound (median <= 0.5°, max <= 2°) holds at GSD
 # 0.05-0.15 m; at coarser GSD (stripes 1.5-3 px wide) the documented, looser bound is: median
-# <= 0.5°, at most one crossing in ten above 2°, none above 10° (docs/orientation.md, "Known
-# limit": in the seed sweep a few coarse crossings are 2-4° off, one noisy one 89°).
+# <= 0.5°, at most one crossing in ten above 2°, none above 5° (docs/orientation.md, "Known
+# limit": in the seed sweep 0-3 of 160 coarse crossings per condition are 2-4.2° off; the 89°
+# walking/stripe swap is gone since the run-length check).
 FINE_GSD, COARSE_GSD = (0.05, 0.15), (0.15, 0.30)
 CONDITIONS = ("faded", "shaded", "partly_shaded", "pattern_a", "pattern_b", "occluded", "noisy")
 
@@ -98,7 +99,7 @@ def test_default_estimator_looser_bound_at_coarse_gsd(condition):
     errs = _condition_errors(condition, COARSE_GSD, 10, 200)
     assert np.median(errs) <= 0.5, errs
     assert (errs > 2.0).sum() <= 1, errs
-    assert errs.max() <= 10.0, errs
+    assert errs.max() <= 5.0, errs
 
 
 def test_pipeline_call_on_a_large_chip_with_a_detector_polygon():

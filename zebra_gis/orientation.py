@@ -717,8 +717,9 @@ def _paired(pos: np.ndarray, sign: np.ndarray, period_px: float) -> np.ndarray:
 
 
 def _edge_fit(n: np.ndarray, win: np.ndarray, cx: float, cy: float, phi: float,
-              period_px: float) -> tuple[float, float]:
-    """Refine the stripe angle by a joint least-squares fit of all stripe edges.
+              period_px: float, max_iter: int = 20) -> tuple[float, float]:
+    """Refine the stripe angle by a joint least-squares fit of all stripe edges (at most
+    ``max_iter`` iterations).
 
     The normalised image is resampled in the stripe frame (rows along the stripes, 1 px apart;
     columns across them, 1/4 px apart). Every stripe edge of the mean profile is tracked row by
@@ -730,7 +731,7 @@ def _edge_fit(n: np.ndarray, win: np.ndarray, cx: float, cy: float, phi: float,
     step_t = 0.25
     score = 0.0
     ns = _gauss(n, 1.0)  # a smooth image interpolates without locking edges to the pixel grid
-    for _ in range(_EDGE_ITERS):
+    for _ in range(min(_EDGE_ITERS, max_iter)):
         u, t = _frame_axes(win, cx, cy, phi, 1.0, step_t)
         R = _rotated(ns, cx, cy, phi, u, t, cv2.INTER_CUBIC)
         Wr = _rotated(win, cx, cy, phi, u, t)
@@ -1007,8 +1008,53 @@ def _band_shear(n: np.ndarray, win: np.ndarray, cx: float, cy: float, phi: float
     return float(b)
 
 
+def _run_length_ratio(n: np.ndarray, win: np.ndarray, cx: float, cy: float, phi: float) -> float:
+    """Length-weighted mean run length of paint (normalised value > 0.5) along ``phi`` over
+    that along ``phi + 90``: stripes are much longer than wide, so > 1 on the stripe direction
+    and < 1 on the walking direction (a 90°-swapped estimate)."""
+    u, t = _frame_axes(win, cx, cy, phi, 1.0, 1.0)
+    if len(u) < 4 or len(t) < 4:
+        return 1.0
+    paint = (_rotated(n, cx, cy, phi, u, t) > 0.5) & (_rotated(win, cx, cy, phi, u, t) > 0.5)
+
+    def mean_run(b: np.ndarray) -> float:  # runs along axis 1
+        z = np.zeros((b.shape[0], 1), np.int8)
+        d = np.diff(np.concatenate([z, b.astype(np.int8), z], axis=1), axis=1)
+        lens = (np.flatnonzero(d.ravel() == -1) - np.flatnonzero(d.ravel() == 1)).astype(float)
+        return float((lens * lens).sum() / lens.sum()) if lens.size else 0.0
+
+    along, across = mean_run(paint.T), mean_run(paint)
+    return along / across if across > 0 else 1.0
+
+
+def _end_sharpness(n: np.ndarray, win: np.ndarray, cx: float, cy: float, phi: float) -> float:
+    """Sharpness of the band's long sides (the stripe ends) in the stripe frame at ``phi``: the
+    stripe-correlation profile along the stripes rises and falls steeply at the stripe ends when
+    ``phi`` is the stripe direction of an ordinary (unskewed) crossing."""
+    u, t = _frame_axes(win, cx, cy, phi, 1.0, 0.5)
+    if len(u) < 8 or len(t) < 8:
+        return 0.0
+    R = _rotated(n, cx, cy, phi, u, t)
+    W = _rotated(win, cx, cy, phi, u, t)
+    wt = W.sum(axis=0)
+    pt = np.where(wt > 1e-6, (R * W).sum(axis=0) / np.maximum(wt, 1e-6), 0.0)
+    pc = (pt - (pt * wt).sum() / max(wt.sum(), 1e-9)) * (wt > 0.05 * wt.max())
+    q = (R * W * pc[None, :]).sum(axis=1) / max(float((W * np.abs(pc)[None, :]).sum(axis=1).max()), 1e-9)
+    q = _gauss(q.astype(np.float32)[:, None], 0.7)[:, 0]
+    d = np.diff(q)
+    hi = float(np.percentile(q, 90))
+    if hi <= 0 or len(d) < 2:
+        return 0.0
+    return float((d.max() - d.min()) / hi)
+
+
 #: Half-width (degrees) of the grating search around each spectral peak.
 _COARSE_HALF_DEG = 8.0
+#: At or above this working GSD (m/px), a band skew of at most ``_BAND_CHECK_DEG`` is taken as
+#: evidence of a biased stripe angle (see :func:`_estimate_default`).
+_BAND_CHECK_GSD = 0.15
+_BAND_CHECK_DEG = 6.0
+_END_MARGIN = 1.15
 
 
 def _estimate_default(p: _Prepared) -> OrientationResult:
@@ -1042,6 +1088,17 @@ def _estimate_default(p: _Prepared) -> OrientationResult:
         score *= grating.power(phi, f) * float(win.sum()) ** 2 / float(np.interp(f, bg_f, bg_p))
         if best is None or score > best[2]:
             best = (phi, f, score)
+    # a sanity check against the 90°-swapped gross error (the spectral candidates may hold the
+    # walking direction only): along the stripes, paint runs are long
+    ratio = _run_length_ratio(n, win, p.cx, p.cy, best[0])
+    if ratio < 0.6:  # the true stripe direction gives 2.5-10 on the synthetic crossings
+        phi0 = _undirected(best[0] + 90.0)
+        f0 = grating._grid_peak("f", phi0, gsd / PERIOD_BAND_M[1], min(gsd / PERIOD_BAND_M[0], 0.49), 25)[0]
+        phi2, f2, _pw = grating.refine(phi0, f0, _COARSE_HALF_DEG, 0.15)
+        phi2, score2 = _edge_fit(n, win, p.cx, p.cy, phi2, 1.0 / f2 if f2 > 0 else 1.1 / gsd)
+        ratio2 = _run_length_ratio(n, win, p.cx, p.cy, phi2)
+        if ratio2 > 1.5 and ratio2 >= 3.0 * ratio:
+            best = (phi2, f2, score2)
     phi, f, _ = best
     # the fundamental of a stripe pattern (duty 0.3-0.6) is stronger than its 2nd harmonic; on
     # pixel-aligned stripes the frequency search can settle on the harmonic (half the period)
@@ -1050,6 +1107,35 @@ def _estimate_default(p: _Prepared) -> OrientationResult:
     period = gsd / f if f > 0 else float("nan")
     # 4. the walking direction: the band through the stripe centres (diagonal crossings)
     shear = _band_shear(n, win, p.cx, p.cy, phi, gsd, 1.0 / f if f > 0 else 1.1 / gsd, p.valid)
+    if shear != 0.0 and gsd >= _BAND_CHECK_GSD and abs(math.degrees(math.atan(shear))) <= _BAND_CHECK_DEG:
+        # coarse GSD: a small "skew" is more likely a biased stripe angle than a skewed crossing
+        # (those are skewed by 10-35°); the band's straight long sides are then perpendicular to
+        # the stripes: accept the edge fit started there if it stays there
+        ux, uy = _direction(phi)
+        vx, vy = _direction(phi + 90.0)
+        phi_b = _undirected(_angle_of(vx + shear * ux, vy + shear * uy) - 90.0)
+        phi2, _ = _edge_fit(n, win, p.cx, p.cy, phi_b, 1.0 / f if f > 0 else 1.1 / gsd)
+        if abs(_signed_half(phi2 - phi_b)) <= 0.75:
+            shear2 = _band_shear(n, win, p.cx, p.cy, phi2, gsd, 1.0 / f if f > 0 else 1.1 / gsd,
+                                 p.valid)
+            if abs(shear2) < abs(shear):
+                phi, shear = phi2, shear2
+    if shear == 0.0 and gsd >= _BAND_CHECK_GSD:
+        # coarse GSD: the edge fit has several fixed points; of those started 3° either side
+        # take the one with the sharpest band sides (stripe ends) if clearly sharper
+        per_px = 1.0 / f if f > 0 else 1.1 / gsd
+        s0 = _end_sharpness(n, win, p.cx, p.cy, phi)
+        best_c = (phi, s0)
+        for dphi in (-3.0, 3.0):
+            c = _edge_fit(n, win, p.cx, p.cy, phi + dphi, per_px, max_iter=5)[0]
+            if abs(_signed_half(c - phi)) < 0.3 or abs(_signed_half(c - phi)) > 6.0:
+                continue
+            sc_c = _end_sharpness(n, win, p.cx, p.cy, c)
+            if sc_c > best_c[1]:
+                best_c = (c, sc_c)
+        if best_c[1] > _END_MARGIN * s0:
+            phi = _edge_fit(n, win, p.cx, p.cy, best_c[0], per_px)[0]
+            shear = _band_shear(n, win, p.cx, p.cy, phi, gsd, per_px, p.valid)
     count, length_m, width_m, r2 = _stripe_stats(n, win, p.cx, p.cy, phi, gsd, period, shear)
     conf = float(np.clip(r2 / 0.5, 0.0, 1.0) * np.clip((count - 1) / 3.0, 0.0, 1.0))
     if shear == 0.0:

@@ -234,6 +234,7 @@ def detect_crossings(
     classifier: Any = None,
     threads: int = 2,
     max_chips: int | None = None,
+    gdal_cache_mb: int = 256,
     progress: ProgressCallback | None = None,
 ) -> DetectionResult:
     """Detect, verify and orient zebra crossings.
@@ -272,6 +273,8 @@ def detect_crossings(
         onnxruntime intra-op threads.
     max_chips : int, optional
         Stop after this many chips (for previews).
+    gdal_cache_mb : int
+        GDAL raster block cache while reading chips (MB); bounds memory on large rasters.
     progress : callable, optional
         ``progress(done, total, message)``; return False to cancel (raises ``Cancelled``).
 
@@ -279,11 +282,15 @@ def detect_crossings(
     -------
     DetectionResult
     """
+    import rasterio
+
     from zebra_gis import __version__
     from zebra_gis.imagery.geotiff import open_imagery
 
-    src = open_imagery(imagery)
     with contextlib.ExitStack() as stack:
+        # bound GDAL's block cache (5 % of RAM by default): memory must not grow with the area
+        stack.enter_context(rasterio.Env(GDAL_CACHEMAX=int(gdal_cache_mb)))
+        src = open_imagery(imagery)
         if src is not imagery:
             stack.callback(src.close)  # close what we opened, also on errors
         if mode not in ("intersections", "corridors"):
