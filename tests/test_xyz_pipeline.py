@@ -48,3 +48,34 @@ def test_crossings_through_xyz_match_the_geotiff(tmp_path):
     assert (d < 1.5).all()
     assert np.percentile(d, 90) <= 0.3 and d.max() <= 0.5, d
     assert db.max() <= 1.0, db
+
+
+def test_cli_detect_with_a_tile_url_and_the_max_tiles_guard(tmp_path):
+    import subprocess
+    import sys
+
+    tif = _crop(tmp_path, "part.tif")
+    tiles = tmp_path / "tiles"
+    _cut_tiles(tif, tiles, 20)
+    with TileServer(tiles) as srv:
+        base = [sys.executable, "-m", "zebra_gis.cli", "detect", "--osm", str(OSM), "--imagery", srv.template,
+                "--bbox", ",".join(map(str, BBOX)), "--mode", "intersections", "--max-zoom", "20",
+                "--tile-cache", str(tmp_path / "cache")]
+        guard = subprocess.run([*base, "--max-tiles", "4", "--out", str(tmp_path / "g.gpkg")],
+                               capture_output=True, text=True, timeout=300)
+        assert guard.returncode == 1 and "tiles" in guard.stderr and "Traceback" not in guard.stderr
+        assert not srv.requests_for(prefix="/tiles/")  # refused before any download
+        assert not (tmp_path / "g.gpkg").exists()
+        ok = subprocess.run([*base, "--attribution", "test tiles", "--out", str(tmp_path / "x.gpkg")],
+                            capture_output=True, text=True, timeout=300)
+        assert ok.returncode == 0, ok.stderr
+        n_first = len(srv.requests_for(prefix="/tiles/"))
+        assert n_first > 0
+        again = subprocess.run([*base, "--out", str(tmp_path / "y.gpkg")], capture_output=True, text=True, timeout=300)
+        assert again.returncode == 0, again.stderr
+        assert len(srv.requests_for(prefix="/tiles/")) == n_first  # the cache answered everything
+    import sqlite3
+
+    with sqlite3.connect(tmp_path / "x.gpkg") as con:
+        info = dict(con.execute("SELECT key, value FROM run_info").fetchall())
+    assert info["attribution"] == "test tiles"

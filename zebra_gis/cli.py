@@ -154,26 +154,41 @@ def roads_command(ctx: click.Context, osm_path: str, bbox, tolerance: float, out
 @click.option("--orientation", "orientation_method", type=click.Choice(["default", "linescan"]), default="default", show_default=True)
 @click.option("--threads", type=int, default=2, show_default=True, help="onnxruntime threads.")
 @click.option("--graphml", type=click.Path(dir_okay=False), default=None, help="Also write the pedestrian graph (GraphML).")
+@click.option("--max-tiles", type=int, default=256, show_default=True,
+              help="XYZ imagery: most tiles one chip may request (guards against huge downloads).")
+@click.option("--tile-cache", type=click.Path(file_okay=False), default=None,
+              help="XYZ imagery: tile cache folder (default: per-user cache; a second run sends no request).")
+@click.option("--user-agent", default=None, help="XYZ imagery: User-Agent sent to the tile server.")
+@click.option("--attribution", default=None, help="XYZ imagery: attribution recorded in run_info.")
+@click.option("--max-zoom", type=int, default=None, help="XYZ imagery: highest zoom the service has.")
 @click.option("--out", required=True, type=click.Path(dir_okay=False), help="Output GeoPackage.")
 @click.option("--overwrite", is_flag=True, help="Replace OUT if it exists.")
 @click.pass_context
 @command_errors
 def detect_command(ctx, osm_path, imagery, bbox, mode, out_crs, chip_size, score_threshold, cls_threshold, rule,
-                   orientation_method, threads, graphml, out, overwrite) -> None:
+                   orientation_method, threads, graphml, max_tiles, tile_cache, user_agent, attribution, max_zoom,
+                   out, overwrite) -> None:
     """Detect, verify and orient zebra crossings; write the GeoPackage layers."""
     from pathlib import Path
 
     from zebra_gis.errors import OutputExistsError
+    from zebra_gis.imagery.xyz import is_tile_folder, is_xyz_template, open_xyz
     from zebra_gis.pipeline import detect_crossings, write_result
 
     if Path(out).exists() and not overwrite:
         raise OutputExistsError(f"{out!r} exists; pass --overwrite or choose another --out")
+    if is_xyz_template(imagery) or is_tile_folder(imagery):
+        opts = {"max_tiles": max_tiles, "cache_dir": tile_cache, "user_agent": user_agent,
+                "attribution": attribution, "max_zoom": max_zoom}
+        imagery = open_xyz(imagery, **{k: v for k, v in opts.items() if v is not None})
     res = detect_crossings(
         osm=osm_path, imagery=imagery, mode=mode, bbox=bbox,
         crs=None if out_crs.lower() in ("utm", "metric", "model") else out_crs,
         chip_size_m=chip_size, score_threshold=score_threshold, cls_threshold=cls_threshold, rule=rule,
         orientation_method=orientation_method, threads=threads, progress=ctx.obj["progress"],
     )
+    if hasattr(imagery, "close"):
+        imagery.close()
     write_result(res, out, overwrite=overwrite, graphml=graphml)
     click.echo(f"{out}: {res.summary()}")
 
