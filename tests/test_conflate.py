@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 from shapely.geometry import LineString, Point
 
-from zebra_gis.conflate import conflate_with_osm, undirected_diff_deg
+from zebra_gis.conflate import conflate_with_osm
+from zebra_gis.geo import angle_diff_undirected as undirected_diff_deg
 
 CRS = "EPSG:32631"
 X0, Y0 = 450_000.0, 5_411_000.0

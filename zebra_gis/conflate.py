@@ -21,16 +21,11 @@ import pyproj
 import shapely
 
 from zebra_gis.errors import CRSError
+from zebra_gis.geo import angle_diff_undirected
 
 log = logging.getLogger(__name__)
 
-__all__ = ["conflate_with_osm", "undirected_diff_deg"]
-
-
-def undirected_diff_deg(a, b):
-    """Smallest difference in degrees between undirected bearings (result in [0, 90])."""
-    d = np.abs((np.asarray(a, dtype=float) - np.asarray(b, dtype=float)) % 180.0)
-    return np.minimum(d, 180.0 - d)
+__all__ = ["conflate_with_osm"]
 
 
 def _osm_bearings(osm: gpd.GeoDataFrame, roads: gpd.GeoDataFrame | None) -> np.ndarray:
@@ -117,7 +112,7 @@ def conflate_with_osm(
             cand = tree_idx[sel]
             d = d_all[sel]
             dist[i] = float(d.min())
-            agree = undirected_diff_deg(det_b[i], osm_b[cand]) <= bearing_tol_deg
+            agree = angle_diff_undirected(det_b[i], osm_b[cand]) <= bearing_tol_deg
             ok = (d <= near_m) | ((d <= far_m) & agree)
             if ok.any():
                 # nearest acceptable candidate

@@ -28,6 +28,7 @@ import numpy as np
 from shapely.geometry import Polygon
 
 from zebra_gis.errors import InputFileNotFoundError, OutputError
+from zebra_gis.geo import angle_diff_undirected
 from zebra_gis.progress import ProgressCallback, report
 
 __all__ = [
@@ -182,10 +183,8 @@ def axis_angle_deg(poly: Any) -> tuple[float, float, float]:
     return ang, max(l1, l2), min(l1, l2)
 
 
-def angle_diff_deg(a, b):
-    """Undirected angle difference in [0, 90] (angles defined modulo 180°)."""
-    d = np.abs((np.asarray(a, float) - np.asarray(b, float)) % 180.0)
-    return np.minimum(d, 180.0 - d)
+#: Undirected angle difference in [0, 90] (angles defined modulo 180°).
+angle_diff_deg = angle_diff_undirected
 
 
 def summarise(per_image: list[dict], all_scores: list[float], all_tp: list[bool], n_truth: int,

@@ -147,6 +147,17 @@ def _signed_half(a: float) -> float:
     return 90.0 if a <= -90.0 + 1e-12 else a
 
 
+def skew_to_road_deg(walk_bearing_deg: float, road_bearing_deg: float) -> float:
+    """Walking bearing relative to the road's perpendicular, in (-90, 90] (NaN if either is NaN).
+
+    0 for a crossing straight across the road; the diagonal crossings of the paper's Fig. 6 are
+    skewed by up to ±35°.
+    """
+    if not (np.isfinite(walk_bearing_deg) and np.isfinite(road_bearing_deg)):
+        return float("nan")
+    return _signed_half(walk_bearing_deg - (road_bearing_deg + 90.0))
+
+
 def _nan_result(method: str) -> OrientationResult:
     nan = float("nan")
     return OrientationResult(nan, nan, 0.0, 0, nan, nan, nan, method, nan)
@@ -1484,9 +1495,7 @@ def orient_crossings(
                     rb = float(road_bear[j])
                 rb = _undirected(rb) if np.isfinite(rb) else float("nan")
                 cols["road_bearing_deg"][i] = rb
-                cb = cols["crossing_bearing_deg"][i]
-                if np.isfinite(cb) and np.isfinite(rb):
-                    cols["skew_deg"][i] = _signed_half(cb - (rb + 90.0))
+                cols["skew_deg"][i] = skew_to_road_deg(cols["crossing_bearing_deg"][i], rb)
             report(progress, i + 1, n, "orienting crossings")
     finally:
         if owns:

@@ -39,7 +39,12 @@ from zebra_gis.chips import corridor_chips, intersection_chips
 from zebra_gis.conflate import conflate_with_osm
 from zebra_gis.errors import EmptyAreaError, ImageryError, NoGeoreferenceError
 from zebra_gis.links import links_from_crossings
-from zebra_gis.orientation import ORIENTATION_COLUMNS, image_angle_to_bearing, orient_in_chip
+from zebra_gis.orientation import (
+    ORIENTATION_COLUMNS,
+    image_angle_to_bearing,
+    orient_in_chip,
+    skew_to_road_deg,
+)
 from zebra_gis.progress import ProgressCallback, report
 from zebra_gis.roads import RoadModel, road_model_from_file
 from zebra_gis.verify import classifier_decision, decide, verify_location
@@ -207,14 +212,6 @@ def _nms(
     return keep
 
 
-def _skew(walk_bearing: float, road_bearing: float) -> float:
-    """Walking direction vs the road's perpendicular, in (-90, 90]."""
-    if not (math.isfinite(walk_bearing) and math.isfinite(road_bearing)):
-        return math.nan
-    d = (walk_bearing - (road_bearing + 90.0)) % 180.0
-    return d - 180.0 if d > 90.0 else d
-
-
 def detect_crossings(
     *,
     osm: str | os.PathLike | Any,
@@ -368,78 +365,21 @@ def detect_crossings(
         rows: list[dict] = []
         chip_status: list[str] = []
         chip_ndet: list[int] = []
-        t_read = t_det = t_cls = t_ori = 0.0
         read_errors: list[str] = []
+        times.update(read_s=0.0, detect_s=0.0, classify_s=0.0, orient_s=0.0)
         total = len(chips)
         report(progress, 0, total, "detecting crossings")
         for k, ch in enumerate(chips.itertuples(index=False)):
-            ta = time.perf_counter()
-            cov = src.coverage_fraction((ch.cx, ch.cy), ch.size_m, mcrs)
-            if cov <= 0.0:
-                chip_status.append("no_imagery")
-                chip_ndet.append(0)
-                report(progress, k + 1, total, "detecting crossings")
-                continue
-            try:
-                chip = src.read_chip((ch.cx, ch.cy), size_m=ch.size_m, gsd=gsd, crs=mcrs, id=ch.chip_id)
-            except ImageryError as exc:
-                log.warning("chip %s: %s", ch.chip_id, exc)
-                read_errors.append(str(exc))
-                chip_status.append("no_imagery")
-                chip_ndet.append(0)
-                report(progress, k + 1, total, "detecting crossings")
-                continue
-            tb = time.perf_counter()
-            t_read += tb - ta
-            valid_frac = float(chip.valid.mean()) if chip.valid is not None else cov
-            if valid_frac <= 0.0:
-                chip_status.append("no_imagery")
-                chip_ndet.append(0)
-                report(progress, k + 1, total, "detecting crossings")
-                continue
-            dets = det_model.detect_chip(chip, score_threshold=score_threshold)
-            tc = time.perf_counter()
-            t_det += tc - tb
-            if dets:
-                probs = np.asarray(cls_model.classify(chip, dets), dtype=float)
-            else:
-                probs = np.zeros(0)
-            td = time.perf_counter()
-            t_cls += td - tc
-            chip_status.append("processed" if min(cov, valid_frac) >= 0.999 else "partial")
-            chip_ndet.append(len(dets))
-            for d, prob in zip(dets, probs, strict=True):
-                poly_px = d.polygon
-                cpx = poly_px.centroid
-                ori = orient_in_chip(chip, poly_px, method=orientation_method)
-                bearing = image_angle_to_bearing(ori.crossing_angle_deg, chip.transform, chip.crs, at=(cpx.x, cpx.y))
-                stripe_b = image_angle_to_bearing(ori.stripe_angle_deg, chip.transform, chip.crs, at=(cpx.x, cpx.y))
-                wx, wy = chip.pixel_to_world(*np.asarray(poly_px.exterior.coords).T)
-                fp = Polygon(zip(wx, wy, strict=True))
-                minx, miny, maxx, maxy = poly_px.bounds
-                edge_px = min(minx, miny, chip.width - maxx, chip.height - maxy)
-                rows.append(
-                    {
-                        "footprint": fp,
-                        "score": float(d.score),
-                        "cls_score": float(prob),
-                        "crossing_bearing_deg": float(bearing),
-                        "stripe_bearing_deg": float(stripe_b),
-                        "orientation_method": ori.method,
-                        "orientation_confidence": float(ori.confidence),
-                        "stripe_count": int(ori.stripe_count),
-                        "stripe_period_m": float(ori.stripe_period_m),
-                        "crossing_length_m": float(ori.crossing_length_m),
-                        "crossing_width_m": float(ori.crossing_width_m),
-                        "chip_id": ch.chip_id,
-                        "edge_margin_m": float(edge_px * chip.gsd),
-                        "intersection_id": int(ch.intersection_id),
-                    }
-                )
-            t_ori += time.perf_counter() - td
+            status, found = _process_chip(
+                src, ch, crs=mcrs, gsd=gsd, det_model=det_model, cls_model=cls_model,
+                score_threshold=score_threshold, orientation_method=orientation_method,
+                times=times, read_errors=read_errors,
+            )
+            chip_status.append(status)
+            chip_ndet.append(len(found))
+            rows.extend(found)
             report(progress, k + 1, total, "detecting crossings")
-        times.update(read_s=t_read, detect_s=t_det, classify_s=t_cls, orient_s=t_ori)
-        if read_errors and len(read_errors) == sum(st != "no_imagery" for st in chip_status) + len(read_errors):
+        if read_errors and all(st == "no_imagery" for st in chip_status):
             raise ImageryError(f"no chip could be read from the imagery ({len(read_errors)} failed): {read_errors[0]}")
 
         # --- merge, verify, conflate ----------------------------------------------------------------
@@ -450,7 +390,7 @@ def detect_crossings(
         crossings["cls_valid"] = classifier_decision(crossings["cls_score"], threshold=cls_threshold)
         crossings = decide(crossings, rule=rule)
         crossings["skew_deg"] = [
-            _skew(a, b) for a, b in zip(crossings["crossing_bearing_deg"], crossings["road_bearing_deg"], strict=True)
+            skew_to_road_deg(a, b) for a, b in zip(crossings["crossing_bearing_deg"], crossings["road_bearing_deg"], strict=True)
         ]
         _attach_intersections(crossings, model.intersections)
         crossings, osm_cr = conflate_with_osm(crossings, model.osm_crossings, roads=model.roads)
@@ -510,6 +450,77 @@ def detect_crossings(
             **{f"stat_{k}": v for k, v in stats.items()},
         }
         return DetectionResult(layers=layers, crs=mcrs, stats=stats, run_info=run_info)
+
+
+def _process_chip(
+    src: Any,
+    ch: Any,
+    *,
+    crs: pyproj.CRS,
+    gsd: float,
+    det_model: Any,
+    cls_model: Any,
+    score_threshold: float | None,
+    orientation_method: str,
+    times: dict[str, float],
+    read_errors: list[str],
+) -> tuple[str, list[dict]]:
+    """Read one chip, detect, classify and orient; return its status and detection rows.
+
+    Adds the stage wall times to ``times``; a read failure is logged and appended to
+    ``read_errors`` (the chip is then ``no_imagery``).
+    """
+    ta = time.perf_counter()
+    cov = src.coverage_fraction((ch.cx, ch.cy), ch.size_m, crs)
+    if cov <= 0.0:
+        return "no_imagery", []
+    try:
+        chip = src.read_chip((ch.cx, ch.cy), size_m=ch.size_m, gsd=gsd, crs=crs, id=ch.chip_id)
+    except ImageryError as exc:
+        log.warning("chip %s: %s", ch.chip_id, exc)
+        read_errors.append(str(exc))
+        return "no_imagery", []
+    tb = time.perf_counter()
+    times["read_s"] += tb - ta
+    valid_frac = float(chip.valid.mean()) if chip.valid is not None else cov
+    if valid_frac <= 0.0:
+        return "no_imagery", []
+    dets = det_model.detect_chip(chip, score_threshold=score_threshold)
+    tc = time.perf_counter()
+    times["detect_s"] += tc - tb
+    probs = np.asarray(cls_model.classify(chip, dets), dtype=float) if dets else np.zeros(0)
+    td = time.perf_counter()
+    times["classify_s"] += td - tc
+    found = []
+    for d, prob in zip(dets, probs, strict=True):
+        poly_px = d.polygon
+        cpx = poly_px.centroid
+        ori = orient_in_chip(chip, poly_px, method=orientation_method)
+        bearing = image_angle_to_bearing(ori.crossing_angle_deg, chip.transform, chip.crs, at=(cpx.x, cpx.y))
+        stripe_b = image_angle_to_bearing(ori.stripe_angle_deg, chip.transform, chip.crs, at=(cpx.x, cpx.y))
+        wx, wy = chip.pixel_to_world(*np.asarray(poly_px.exterior.coords).T)
+        minx, miny, maxx, maxy = poly_px.bounds
+        edge_px = min(minx, miny, chip.width - maxx, chip.height - maxy)
+        found.append(
+            {
+                "footprint": Polygon(zip(wx, wy, strict=True)),
+                "score": float(d.score),
+                "cls_score": float(prob),
+                "crossing_bearing_deg": float(bearing),
+                "stripe_bearing_deg": float(stripe_b),
+                "orientation_method": ori.method,
+                "orientation_confidence": float(ori.confidence),
+                "stripe_count": int(ori.stripe_count),
+                "stripe_period_m": float(ori.stripe_period_m),
+                "crossing_length_m": float(ori.crossing_length_m),
+                "crossing_width_m": float(ori.crossing_width_m),
+                "chip_id": ch.chip_id,
+                "edge_margin_m": float(edge_px * chip.gsd),
+                "intersection_id": int(ch.intersection_id),
+            }
+        )
+    times["orient_s"] += time.perf_counter() - td
+    return ("processed" if min(cov, valid_frac) >= 0.999 else "partial"), found
 
 
 def _crossings_frame(rows: list[dict], crs, *, source: str, model_version: str) -> gpd.GeoDataFrame:

@@ -18,7 +18,7 @@ import numpy as np
 import pandas as pd
 import pyproj
 
-from zebra_gis.conflate import undirected_diff_deg
+from zebra_gis.geo import angle_diff_undirected
 
 log = logging.getLogger(__name__)
 
@@ -50,6 +50,17 @@ def match_to_truth(
         iou_threshold=iou_threshold, center_tol_m=center_tol_m,
     )
     return np.asarray(res["match"], dtype=np.int64)
+
+
+def _care(truth: gpd.GeoDataFrame, match: np.ndarray, min_visible: float) -> tuple[np.ndarray, np.ndarray]:
+    """Which truth crossings count (visible enough), and which predictions matched one that does not."""
+    care = (
+        truth["visible_fraction"].to_numpy(dtype=float) >= min_visible
+        if "visible_fraction" in truth.columns
+        else np.ones(len(truth), dtype=bool)
+    )
+    dont_care = np.array([mi >= 0 and not care[mi] for mi in match], dtype=bool)
+    return care, dont_care
 
 
 def _metric(gdf: gpd.GeoDataFrame, crs) -> gpd.GeoDataFrame:
@@ -87,12 +98,7 @@ def score_against_truth(
     if verified_only and "verified" in fp:
         fp = fp[fp["verified"].astype(bool)]
     m = match_to_truth(fp, tr, iou_threshold=iou_threshold, center_tol_m=center_tol_m)
-    care = (
-        tr["visible_fraction"].to_numpy(dtype=float) >= min_visible
-        if "visible_fraction" in tr.columns
-        else np.ones(len(tr), dtype=bool)
-    )
-    ignored = np.array([mi >= 0 and not care[mi] for mi in m], dtype=bool)
+    care, ignored = _care(tr, m, min_visible)
     m = np.where(ignored, -2, m)  # -2: matched a don't-care crossing
     tp = int((m >= 0).sum())
     n_pred, n_truth = len(fp) - int(ignored.sum()), int(care.sum())
@@ -106,7 +112,7 @@ def score_against_truth(
             [fp.geometry.iloc[i].centroid.distance(tr.geometry.iloc[m[i]].centroid) for i in sel]
         )
         if "crossing_bearing_deg" in fp and "crossing_bearing_deg" in tr:
-            be = undirected_diff_deg(
+            be = angle_diff_undirected(
                 fp["crossing_bearing_deg"].to_numpy(dtype=float)[sel],
                 tr["crossing_bearing_deg"].to_numpy(dtype=float)[m[sel]],
             )
@@ -171,12 +177,7 @@ def verification_sweep(
     det = _metric(detections, crs).reset_index(drop=True)
     tr = _metric(truth, crs)
     m = match_to_truth(det, tr, iou_threshold=iou_threshold, center_tol_m=center_tol_m)
-    care = (
-        tr["visible_fraction"].to_numpy(dtype=float) >= min_visible
-        if "visible_fraction" in tr.columns
-        else np.ones(len(tr), dtype=bool)
-    )
-    dont_care = np.array([mi >= 0 and not care[mi] for mi in m], dtype=bool)
+    care, dont_care = _care(tr, m, min_visible)
     is_tp = (m >= 0) & ~dont_care
     n_truth = int(care.sum())
     cls = det["cls_score"].to_numpy(dtype=float)

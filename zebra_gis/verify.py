@@ -67,8 +67,10 @@ def direction_vector(x: float, y: float, bearing_deg: float, crs: pyproj.CRS) ->
     Accounts for grid convergence (UTM grid north is not true north away from the central
     meridian) by stepping 1 m along the geodesic and projecting back.
     """
-    to_ll = pyproj.Transformer.from_crs(crs, 4326, always_xy=True)
-    to_xy = pyproj.Transformer.from_crs(4326, crs, always_xy=True)
+    from zebra_gis.geo import transformer
+
+    to_ll = transformer(crs, 4326)
+    to_xy = transformer(4326, crs)
     lon, lat = to_ll.transform(x, y)
     lon2, lat2, _ = pyproj.Geod(ellps="WGS84").fwd(lon, lat, bearing_deg, 1.0)
     x2, y2 = to_xy.transform(lon2, lat2)
