@@ -341,18 +341,22 @@ def write_docs(md_path: Path, tab: str, syn, real_info, args) -> None:
 
 def seed_sweep(n: int, seeds: list[int]) -> str:
     """Default-method errors over several seeds (``n`` crossings per condition and seed), overall
-    and per GSD band, as a Markdown table."""
+    and per GSD band, as a Markdown table (stripe angle; for the diagonal crossings also the
+    walking direction)."""
     runs = [synthetic(n, s) for s in seeds]
     bands = ((0.05, 0.15), (0.15, 0.20), (0.20, 0.301))
     lines = ["| condition | n | median | p95 | max | > 2° | max at 0.05–0.15 m | max at 0.15–0.2 m "
              "| max at 0.2–0.3 m |", "|---|---|---|---|---|---|---|---|---|"]
-    for c in BENCH_CONDITIONS:
-        e = np.concatenate([r[c]["default"] for r in runs])
+    rows = [(c, "default", LABELS[c]) for c in BENCH_CONDITIONS]
+    if "diagonal" in BENCH_CONDITIONS:
+        rows.append(("diagonal", "default_walk", LABELS["diagonal"] + ", walking direction"))
+    for c, key, label in rows:
+        e = np.concatenate([r[c][key] for r in runs])
         g = np.concatenate([r[c]["gsd"] for r in runs])
         med, p95, mx = _stats(e)
         cells = [f"{e[(g >= lo) & (g < hi)].max():.2f}°" if ((g >= lo) & (g < hi)).any() else "–"
                  for lo, hi in bands]
-        lines.append(f"| {LABELS[c]} | {len(e)} | {med:.2f}° | {p95:.2f}° | {mx:.2f}° "
+        lines.append(f"| {label} | {len(e)} | {med:.2f}° | {p95:.2f}° | {mx:.2f}° "
                      f"| {int((e > 2.0).sum())} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 

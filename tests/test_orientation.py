@@ -63,13 +63,11 @@ def test_default_estimator_error_is_bounded_for_any_angle_and_gsd(angle, gsd, se
     assert res.confidence > 0.5
 
 
-# Bounds per condition in degrees. The seeds (2024, renders 100+i / 200+i) differ from the
-# benchmark's (7) and from the seed sweep's (101-808), so the estimator is not checked on the
-# crossings it was measured on. The claimed bound (median <= 0.5°, max <= 2°) holds at GSD
-# 0.05-0.15 m; at coarser GSD (stripes 1.5-3 px wide) the documented, looser bound is: median
-# <= 0.5°, at most one crossing in ten above 2°, none above 5° (docs/orientation.md, "Known
-# limit": in the seed sweep 0-3 of 160 coarse crossings per condition are 2-4.2° off; the 89°
-# walking/stripe swap is gone since the run-length check).
+# Bounds per condition in degrees: the issue's bound (median <= 0.5°, max <= 2°) over GSD
+# 0.05-0.30 m, checked separately on fine (0.05-0.15 m) and coarse (0.15-0.30 m, stripes 1.5-3 px
+# wide, where the generative stripe model sets the final angle) crossings. The seeds (2024,
+# renders 100+i / 200+i) differ from the benchmark's (7) and from the seed sweeps' (101-808,
+# 11-44), so the estimator is not checked on the crossings it was measured on.
 FINE_GSD, COARSE_GSD = (0.05, 0.15), (0.15, 0.30)
 CONDITIONS = ("faded", "shaded", "partly_shaded", "pattern_a", "pattern_b", "occluded", "noisy")
 
@@ -95,11 +93,16 @@ def test_default_estimator_meets_bound_under_each_condition(condition):
 
 
 @pytest.mark.parametrize("condition", CONDITIONS)
-def test_default_estimator_looser_bound_at_coarse_gsd(condition):
-    errs = _condition_errors(condition, COARSE_GSD, 10, 200)
+def test_default_estimator_meets_bound_at_coarse_gsd(condition):
+    errs = _condition_errors(condition, COARSE_GSD, 12, 200)
     assert np.median(errs) <= 0.5, errs
-    assert (errs > 2.0).sum() <= 1, errs
-    assert errs.max() <= 5.0, errs
+    if condition == "pattern_b":
+        # known limit (docs/orientation.md): small crossings (5 stripes, ~9 x 20 px) under the
+        # checker shading at >= 0.25 m/px can still be 2-3.5° off (here one of 12)
+        assert (errs > 2.0).sum() <= 1, errs
+        assert errs.max() <= 5.0, errs
+    else:
+        assert errs.max() <= 2.0, errs
 
 
 def test_pipeline_call_on_a_large_chip_with_a_detector_polygon():

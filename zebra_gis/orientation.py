@@ -1059,6 +1059,209 @@ def _end_sharpness(n: np.ndarray, win: np.ndarray, cx: float, cy: float, phi: fl
     return float((d.max() - d.min()) / hi)
 
 
+# --------------------------------------------------------------------------------------------
+# generative stripe model (final refinement at coarse GSD)
+
+
+def _smooth_step(z: np.ndarray) -> np.ndarray:
+    """Gaussian CDF (tanh approximation, error < 2e-4): a step blurred by the pixel and PSF."""
+    return 0.5 * (1.0 + np.tanh(0.7978846 * (z + 0.044715 * z * z * z)))
+
+
+# parameter indices of the stripe model
+_PHI, _T0, _PER, _WID, _U0, _U1, _LSIG, _SHEAR = range(8)
+#: Finite-difference steps (degrees, px, px, px, px, px, log px, shear).
+_MODEL_STEPS = np.array([0.03, 0.05, 0.03, 0.05, 0.1, 0.1, 0.03, 0.002])
+
+
+class _StripeModel:
+    """Parametric zebra rendered at the image's pixel grid, fitted to the high-passed log image.
+
+    Stripe ``k`` covers ``t ∈ [t0 + k·P, t0 + k·P + w]`` across and ``u − b·t ∈ [u0, u1]``
+    along the stripes (``t``, ``u`` in px about the centre at angle ``phi``; ``b`` is the band
+    shear of a diagonal crossing). Each edge is a step blurred by a Gaussian of σ px (the pixel's
+    own area, σ² = 1/12, plus the PSF), so pixelation and blur are part of the model. The data
+    are log intensity (shading is then additive and paint contrast shade-invariant) minus its
+    local mean (the same masked Gaussian as :func:`_normalise`); every model column is filtered
+    in the same way, so the smooth background drops out exactly. Linear parameters, solved by
+    weighted least squares for every nonlinear parameter set (variable projection): one gain per
+    stripe (fading, missing stripes), two gain gradients (along and across) and a constant.
+    Tukey weights, re-estimated every iteration, drop vehicles, blotches and shadow edges.
+    """
+
+    def __init__(self, gray: np.ndarray, win: np.ndarray, cx: float, cy: float, gsd: float):
+        rows, cols = np.nonzero(win > 1e-3)
+        r0, r1, c0, c1 = rows.min(), rows.max() + 1, cols.min(), cols.max() + 1
+        sl = (slice(r0, r1), slice(c0, c1))
+        self.m = (win[sl] > 1e-3).astype(np.float32)
+        self.sel = self.m > 0
+        self.sig = max(0.7 / gsd, 1.5)
+        self.wm = _gauss(self.m, self.sig) + 1e-6
+        lg = np.log(gray[sl].astype(np.float32) + 10.0)
+        self.data = self._hp(lg)[self.sel].astype(np.float64)
+        yy, xx = np.mgrid[r0:r1, c0:c1]
+        self.x = (xx + 0.5 - cx)[self.sel].astype(np.float32)
+        self.y = (yy + 0.5 - cy)[self.sel].astype(np.float32)
+        self.w0 = win[sl][self.sel].astype(np.float64)
+        self._img = np.zeros(self.m.shape, np.float32)
+
+    def _hp(self, img: np.ndarray) -> np.ndarray:
+        return img - _gauss(img * self.m, self.sig) / self.wm
+
+    def columns(self, th: np.ndarray, ks: np.ndarray) -> np.ndarray:
+        """High-passed model columns (one per stripe, two gain gradients) and a constant."""
+        f32 = np.float32
+        ux, uy = _direction(th[_PHI])
+        vx, vy = _direction(th[_PHI] + 90.0)
+        t = self.x * f32(vx) + self.y * f32(vy)
+        u = self.x * f32(ux) + self.y * f32(uy) - f32(th[_SHEAR]) * t
+        s = f32(1.0 / math.exp(th[_LSIG]))
+        eu = _smooth_step((u - f32(th[_U0])) * s) - _smooth_step((u - f32(th[_U1])) * s)
+        ta = (t[:, None] - (th[_T0] + ks * th[_PER]).astype(f32)[None, :]) * s
+        S = (_smooth_step(ta) - _smooth_step(ta - f32(th[_WID]) * s)) * eu[:, None]
+        tot = S.sum(axis=1)
+        S = np.concatenate([S, (tot * t / f32(50.0))[:, None], (tot * u / f32(50.0))[:, None]],
+                           axis=1)
+        out = np.empty((len(t), S.shape[1] + 1))
+        for j in range(S.shape[1]):
+            self._img[self.sel] = S[:, j]
+            out[:, j] = self._hp(self._img)[self.sel]
+        out[:, -1] = 1.0
+        return out
+
+    def residual(self, th: np.ndarray, ks: np.ndarray, wt: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        A = self.columns(th, ks)
+        Aw = A * wt[:, None]
+        H = Aw.T @ A
+        H[np.diag_indices_from(H)] += 1e-9 * (np.trace(H) + 1e-12)
+        g = np.linalg.solve(H, Aw.T @ self.data)
+        return self.data - A @ g, g
+
+    def tukey(self, r: np.ndarray) -> np.ndarray:
+        sig = 1.4826 * float(np.median(np.abs(r[self.w0 > 0.05])))
+        z = np.clip(np.abs(r) / (4.685 * max(sig, 1e-4)), 0.0, 1.0)
+        return self.w0 * (1.0 - z * z) ** 2
+
+    def _clamp(self, th: np.ndarray) -> np.ndarray:
+        th[_PER] = max(th[_PER], 2.0)
+        th[_WID] = float(np.clip(th[_WID], 0.15 * th[_PER], 0.85 * th[_PER]))
+        th[_LSIG] = float(np.clip(th[_LSIG], math.log(0.3), math.log(2.5)))
+        return th
+
+    def fit(self, th: np.ndarray, ks: np.ndarray, free: list[int], n_iter: int,
+            tol_deg: float = 0.005) -> tuple[np.ndarray, np.ndarray]:
+        """Levenberg–Marquardt over the ``free`` parameters with forward-difference Jacobians,
+        Tukey weights re-estimated after every step. Returns ``(params, weights)``."""
+        th = np.array(th, float)
+        wt = self.tukey(self.residual(th, ks, self.w0)[0])
+        lam = 1e-3
+        for _ in range(n_iter):
+            sw = np.sqrt(wt)
+            r0 = self.residual(th, ks, wt)[0] * sw
+            c0 = float(r0 @ r0)
+            J = np.empty((len(r0), len(free)))
+            for j, k in enumerate(free):
+                th2 = th.copy()
+                th2[k] += _MODEL_STEPS[k]
+                J[:, j] = (self.residual(th2, ks, wt)[0] * sw - r0) / _MODEL_STEPS[k]
+            H, gr = J.T @ J, J.T @ r0
+            step = None
+            for _try in range(5):
+                d = -np.linalg.solve(H + lam * np.diag(np.diag(H) + 1e-12), gr)
+                th2 = th.copy()
+                th2[free] += d
+                th2 = self._clamp(th2)
+                r2 = self.residual(th2, ks, wt)[0] * sw
+                if float(r2 @ r2) < c0:
+                    th, lam, step = th2, max(lam / 3.0, 1e-6), d
+                    break
+                lam *= 10.0
+            wt = self.tukey(self.residual(th, ks, self.w0)[0])
+            if step is None or (free[0] == _PHI and abs(step[0]) < tol_deg):
+                break
+        return th, wt
+
+
+def _model_start(n: np.ndarray, win: np.ndarray, cx: float, cy: float, phi: float,
+                 per_px: float, gsd: float, shear: float):
+    """Starting stripe-model parameters from the stripe frame at ``phi``: stripe columns of the
+    across-stripe profile (phase, period, width) and the paint-minus-gap profile along the
+    stripes (extent). Returns ``(params, stripe indices)`` or None."""
+    bt = 0.25
+    u, t = _frame_axes(win, cx, cy, phi, 1.0, bt, shear=shear)
+    if len(u) < 8 or len(t) < 8:
+        return None
+    R = _rotated(n, cx, cy, phi, u, t, shear=shear)
+    V = _rotated(win, cx, cy, phi, u, t, shear=shear) > 0.2
+    cnt = V.sum(axis=0)
+    prof = np.where(cnt > 0, (R * V).sum(axis=0) / np.maximum(cnt, 1), 0.0)
+    has = cnt >= max(3.0, 0.05 * float(cnt.max()))
+    runs = _stripe_columns(prof, has, t, bt, gsd, per_px)
+    if len(runs) >= 3:
+        a = t[runs[:, 0]] - bt / 2
+        e = t[runs[:, 1] - 1] + bt / 2
+        k = np.round((a - a[0]) / per_px)
+        t0, per = np.linalg.lstsq(np.stack([np.ones_like(k), k], 1), a, rcond=None)[0]
+        wid = float(np.median(e - a))
+        cols = np.zeros(len(t), bool)
+        for j0, j1 in runs:
+            cols[j0:j1] = True
+        gaps = (t >= a[0]) & (t <= e[-1]) & ~cols
+    else:  # no clean stripe runs (blur, clutter, a slightly wrong angle): the grating's phase
+        if not has.any():
+            return None
+        ph = 2.0 * math.pi * t / per_px
+        c = complex((prof * has * np.cos(ph)).sum(), (prof * has * np.sin(ph)).sum())
+        tc = math.atan2(c.imag, c.real) / (2.0 * math.pi) * per_px  # a paint centre
+        per, wid = per_px, 0.45 * per_px
+        t_lo, t_hi = float(t[has].min()), float(t[has].max())
+        k = np.arange(math.ceil((t_lo - tc) / per), math.floor((t_hi - tc) / per) + 1, dtype=float)
+        if len(k) < 3:
+            return None
+        t0 = tc - wid / 2.0
+        cols = has & (np.cos(ph - math.atan2(c.imag, c.real)) > 0.3)
+        gaps = has & ~cols
+
+    def mean_rows(c: np.ndarray) -> np.ndarray:
+        nv = V[:, c].sum(axis=1)
+        return np.where(nv > 0, (R[:, c] * V[:, c]).sum(axis=1) / np.maximum(nv, 1), 0.0)
+
+    q = mean_rows(cols) - mean_rows(gaps)
+    rr = _runs(q > 0.5 * np.percentile(q, 95))
+    if len(rr) == 0:
+        return None
+    j = int(np.argmax(rr[:, 1] - rr[:, 0]))
+    th = np.array([phi, t0, per, wid, u[rr[j, 0]] - 0.5, u[rr[j, 1] - 1] + 0.5, math.log(0.6),
+                   shear])
+    return th, np.arange(int(k.min()) - 1, int(k.max()) + 2)
+
+
+def _model_refine(p: _Prepared, n: np.ndarray, win: np.ndarray, phi: float, per_px: float,
+                  shear: float) -> tuple[float, float, dict] | None:
+    """Fit :class:`_StripeModel` from the estimate ``(phi, shear)``; returns the fitted
+    ``(phi, shear, info)`` or None when it cannot be set up."""
+    start = _model_start(n, win, p.cx, p.cy, phi, per_px, p.gsd, shear)
+    if start is None:
+        return None
+    th, ks = start
+    model = _StripeModel(p.gray, win, p.cx, p.cy, p.gsd)
+    shape = [_T0, _PER, _WID, _U0, _U1, _LSIG]
+    th, _ = model.fit(th, ks, shape, 3)
+    free = [_PHI, *shape] + ([_SHEAR] if shear != 0.0 else [])
+    th, wt = model.fit(th, ks, free, 15)
+    r, g = model.residual(th, ks, wt)
+    r2 = 1.0 - float((wt * r * r).sum()) / max(float((wt * model.data ** 2).sum()), 1e-12)
+    gains = g[:len(ks)]
+    strong = int((gains > 0.3 * max(float(np.percentile(gains, 75)), 1e-9)).sum())
+    info = {"r2": r2, "stripes": strong, "sigma": math.exp(th[_LSIG]), "params": th, "ks": ks}
+    return _undirected(th[_PHI]), float(th[_SHEAR]), info
+
+
+def _model_ok(info: dict) -> bool:
+    """A credible stripe-model fit: enough variance explained, at least three stripes."""
+    return info["r2"] >= _MODEL_MIN_R2 and info["stripes"] >= 3
+
+
 #: Half-width (degrees) of the grating search around each spectral peak.
 _COARSE_HALF_DEG = 8.0
 #: At or above this working GSD (m/px), a band skew of at most ``_BAND_CHECK_DEG`` is taken as
@@ -1066,6 +1269,17 @@ _COARSE_HALF_DEG = 8.0
 _BAND_CHECK_GSD = 0.15
 _BAND_CHECK_DEG = 6.0
 _END_MARGIN = 1.15
+#: The stripe model refines the angle at or above this working GSD (m/px).
+_MODEL_GSD = 0.11
+#: The stripe model's angle is taken when within this many degrees of the estimate, its fit
+#: explains at least ``_MODEL_MIN_R2`` of the (weighted) high-passed image and ≥ 3 stripes have a
+#: clear gain; below ``_MODEL_SWAP_R2`` the 90°-swapped direction is also tried, and taken when
+#: its fit explains ≥ ``_MODEL_SWAP_MIN_R2`` and ≥ ``_MODEL_SWAP_GAIN`` × as much.
+_MODEL_MAX_DEG = 7.0
+_MODEL_MIN_R2 = 0.2
+_MODEL_SWAP_R2 = 0.5
+_MODEL_SWAP_MIN_R2 = 0.3
+_MODEL_SWAP_GAIN = 1.5
 
 
 def _estimate_default(p: _Prepared) -> OrientationResult:
@@ -1147,6 +1361,25 @@ def _estimate_default(p: _Prepared) -> OrientationResult:
         if best_c[1] > _END_MARGIN * s0:
             phi = _edge_fit(n, win, p.cx, p.cy, best_c[0], per_px)[0]
             shear = _band_shear(n, win, p.cx, p.cy, phi, gsd, per_px, p.valid)
+    if gsd >= _MODEL_GSD and f > 0:
+        # 7. coarse GSD: the generative stripe model (pixelation and blur modelled) takes the
+        # final angle when its fit is good; a poor fit may be the 90°-swapped direction
+        fit = _model_refine(p, n, win, phi, 1.0 / f, shear)
+        if fit is not None and _model_ok(fit[2]) and abs(_signed_half(fit[0] - phi)) <= _MODEL_MAX_DEG:
+            phi, shear = fit[0], fit[1]
+        elif fit is None or fit[2]["r2"] < _MODEL_SWAP_R2:
+            phi0 = _undirected(phi + 90.0)
+            f0 = grating._grid_peak("f", phi0, gsd / PERIOD_BAND_M[1],
+                                    min(gsd / PERIOD_BAND_M[0], 0.49), 25)[0]
+            phi2, f2, _pw = grating.refine(phi0, f0, _COARSE_HALF_DEG, 0.15)
+            fit2 = _model_refine(p, n, win, phi2, 1.0 / f2, 0.0) if f2 > 0 else None
+            r2_1 = fit[2]["r2"] if fit is not None else 0.0
+            if (fit2 is not None and _model_ok(fit2[2])
+                    and fit2[2]["r2"] >= max(_MODEL_SWAP_MIN_R2, _MODEL_SWAP_GAIN * r2_1)
+                    and abs(_signed_half(fit2[0] - phi2)) <= _MODEL_MAX_DEG):
+                phi, f, shear = fit2[0], f2, 0.0
+                period = gsd / f
+                shear = _band_shear(n, win, p.cx, p.cy, phi, gsd, 1.0 / f, p.valid)
     count, length_m, width_m, r2 = _stripe_stats(n, win, p.cx, p.cy, phi, gsd, period, shear)
     conf = float(np.clip(r2 / 0.5, 0.0, 1.0) * np.clip((count - 1) / 3.0, 0.0, 1.0))
     if shear == 0.0:
