@@ -61,15 +61,15 @@ LABELS = {
 }
 
 
-def synthetic(n: int, seed: int) -> dict[str, dict[str, list[float]]]:
+def synthetic(n: int, seed: int, methods: tuple[str, ...] = METHODS) -> dict[str, dict[str, list[float]]]:
     """Stripe-angle errors per condition and method (``errs[method]``) and walking-direction
     errors (``errs[method + "_walk"]``)."""
     out: dict[str, dict[str, list[float]]] = {}
-    times = {m: 0.0 for m in METHODS}
+    times = {m: 0.0 for m in methods}
     calls = 0
     for ci, cond in enumerate(BENCH_CONDITIONS):
         rng = np.random.default_rng(seed + 1000 * ci)
-        errs = {k: [] for m in METHODS for k in (m, m + "_walk")}
+        errs = {k: [] for m in methods for k in (m, m + "_walk")}
         errs["gsd"] = []
         for i in range(n):
             angle = (i + rng.uniform()) * 180.0 / n  # stratified over [0, 180)
@@ -77,7 +77,7 @@ def synthetic(n: int, seed: int) -> dict[str, dict[str, list[float]]]:
             if cond == "diagonal":
                 spec = with_skew(spec, random_skew(rng))
             img, info = render_crossing(spec, cond, seed=seed + 7919 * ci + i)
-            for m in METHODS:
+            for m in methods:
                 t0 = time.perf_counter()
                 r = estimate_orientation(img, gsd=spec.gsd, footprint=info["bbox_px"], method=m)
                 times[m] += time.perf_counter() - t0
@@ -88,7 +88,7 @@ def synthetic(n: int, seed: int) -> dict[str, dict[str, list[float]]]:
             errs["gsd"].append(spec.gsd)
             calls += 1
         out[cond] = errs
-    out["_time"] = {m: [times[m] / max(calls, 1)] for m in METHODS}
+    out["_time"] = {m: [times[m] / max(calls, 1)] for m in methods}
     return out
 
 
@@ -322,7 +322,8 @@ def write_docs(md_path: Path, tab: str, syn, real_info, args) -> None:
                   f"{real_info['se_med']:.2f}° (p95 {real_info['se_p95']:.2f}°), and it deviates from "
                   f"the label polygon's minimum-area rectangle by median {real_info['rect_med']:.1f}°.")
     timing_md = ("\n\n**Time per crossing** (median over 20 crossings on 24 m × 24 m chips at 0.1 m/px, "
-             "BLAS limited to one thread, on the shared 2-core machine):\n\n"
+             "BLAS limited to one thread, on the shared 2-core machine, 1-min load average "
+             f"{os.getloadavg()[0]:.1f} when written):\n\n"
              "| method | with a detector polygon (pipeline) | without a footprint (whole chip) |\n"
              "|---|---|---|\n"
              + "".join(f"| {m} | {tm[m]['polygon']:.1f} ms | {tm[m]['point']:.1f} ms |\n"
@@ -343,10 +344,10 @@ def seed_sweep(n: int, seeds: list[int]) -> str:
     """Default-method errors over several seeds (``n`` crossings per condition and seed), overall
     and per GSD band, as a Markdown table (stripe angle; for the diagonal crossings also the
     walking direction)."""
-    runs = [synthetic(n, s) for s in seeds]
+    runs = [synthetic(n, s, ("default",)) for s in seeds]
     bands = ((0.05, 0.15), (0.15, 0.20), (0.20, 0.301))
     lines = ["| condition | n | median | p95 | max | > 2° | max at 0.05–0.15 m | max at 0.15–0.2 m "
-             "| max at 0.2–0.3 m |", "|---|---|---|---|---|---|---|---|---|"]
+             "| max at 0.2–0.3 m | walking direction max |", "|---|---|---|---|---|---|---|---|---|---|"]
     rows = [(c, "default", LABELS[c]) for c in BENCH_CONDITIONS]
     if "diagonal" in BENCH_CONDITIONS:
         rows.append(("diagonal", "default_walk", LABELS["diagonal"] + ", walking direction"))
@@ -356,8 +357,10 @@ def seed_sweep(n: int, seeds: list[int]) -> str:
         med, p95, mx = _stats(e)
         cells = [f"{e[(g >= lo) & (g < hi)].max():.2f}°" if ((g >= lo) & (g < hi)).any() else "–"
                  for lo, hi in bands]
+        walk = (f"{np.concatenate([r[c]['default_walk'] for r in runs]).max():.2f}°"
+                if key == "default" else "–")
         lines.append(f"| {label} | {len(e)} | {med:.2f}° | {p95:.2f}° | {mx:.2f}° "
-                     f"| {int((e > 2.0).sum())} | " + " | ".join(cells) + " |")
+                     f"| {int((e > 2.0).sum())} | " + " | ".join(cells) + f" | {walk} |")
     return "\n".join(lines)
 
 

@@ -435,6 +435,20 @@ def test_diagonal_crossings_walking_direction_and_skew():
     assert np.median(skew_err) <= 0.5 and skew_err.max() <= 2.0, skew_err
 
 
+def test_small_real_skews_are_kept():
+    # a skew below 10° must beat the stripe model refitted without skew by 10 % of its robust
+    # cost (false skews on faded or occluded crossings gained <= 5 %, real 4.5-10° ones >= 20 %)
+    rng = np.random.default_rng(515)
+    for i in range(4):
+        gsd = (0.07, 0.14, 0.2, 0.27)[i]
+        skew = float(rng.choice([-1.0, 1.0]) * rng.uniform(5.0, 9.0))
+        spec = with_skew(random_spec(rng, angle=float(rng.uniform(0, 180)), gsd=gsd), skew)
+        img, info = render_crossing(spec, "diagonal", seed=600 + i)
+        res = estimate_orientation(img, gsd=gsd, footprint=info["bbox_px"])
+        assert _err(res, spec) <= 1.0
+        assert abs(res.skew_deg - spec.skew_deg) <= 1.0, (gsd, res.skew_deg, spec.skew_deg)
+
+
 def test_ordinary_crossings_report_no_skew():
     rng = np.random.default_rng(77)
     conds = ("clean", "faded", "partly_shaded", "pattern_b", "occluded", "noisy")

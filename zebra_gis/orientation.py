@@ -643,10 +643,11 @@ def _stripe_stats(n: np.ndarray, win: np.ndarray, cx: float, cy: float, phi: flo
 _WORK_GSD = 0.08
 
 
-def _downsample(p: _Prepared) -> _Prepared:
-    if p.gsd >= _WORK_GSD * 0.999:
+def _downsample(p: _Prepared, work_gsd: float = _WORK_GSD) -> _Prepared:
+    """``p`` area-averaged to ``work_gsd`` (m/px) when finer; unchanged otherwise."""
+    if p.gsd >= work_gsd * 0.999:
         return p
-    s = p.gsd / _WORK_GSD
+    s = p.gsd / work_gsd
     H, W = p.gray.shape
     w2, h2 = max(4, int(round(W * s))), max(4, int(round(H * s)))
     sx, sy = w2 / W, h2 / H
@@ -1104,12 +1105,14 @@ class _StripeModel:
         self.y = (yy + 0.5 - cy)[self.sel].astype(np.float32)
         self.w0 = win[sl][self.sel].astype(np.float64)
         self._img = np.zeros(self.m.shape, np.float32)
+        self._key: bytes | None = None
+        self._cols = np.empty((0, 0))
 
     def _hp(self, img: np.ndarray) -> np.ndarray:
         return img - _gauss(img * self.m, self.sig) / self.wm
 
-    def columns(self, th: np.ndarray, ks: np.ndarray) -> np.ndarray:
-        """High-passed model columns (one per stripe, two gain gradients) and a constant."""
+    def raw(self, th: np.ndarray, ks: np.ndarray) -> np.ndarray:
+        """Unfiltered model columns at the footprint pixels: one per stripe, two gain gradients."""
         f32 = np.float32
         ux, uy = _direction(th[_PHI])
         vx, vy = _direction(th[_PHI] + 90.0)
@@ -1117,25 +1120,60 @@ class _StripeModel:
         u = self.x * f32(ux) + self.y * f32(uy) - f32(th[_SHEAR]) * t
         s = f32(1.0 / math.exp(th[_LSIG]))
         eu = _smooth_step((u - f32(th[_U0])) * s) - _smooth_step((u - f32(th[_U1])) * s)
-        ta = (t[:, None] - (th[_T0] + ks * th[_PER]).astype(f32)[None, :]) * s
-        S = (_smooth_step(ta) - _smooth_step(ta - f32(th[_WID]) * s)) * eu[:, None]
+        per, wid, sig = float(th[_PER]), float(th[_WID]), 1.0 / float(s)
+        reach = int(math.ceil((wid + 8.0 * sig) / per)) + 1  # stripes within 4 σ of a pixel
+        K = len(ks)
+        if reach >= K:
+            ta = (t[:, None] - (th[_T0] + ks * th[_PER]).astype(f32)[None, :]) * s
+            S = (_smooth_step(ta) - _smooth_step(ta - f32(wid) * s)) * eu[:, None]
+        else:  # only the stripes next to each pixel (the others contribute < 1e-4)
+            S = np.zeros((len(t), K + 2), np.float32)
+            kmin = np.floor((t - f32(th[_T0] + wid + 4.0 * sig)) / f32(per)).astype(np.int64)
+            rows = np.arange(len(t))
+            for o in range(reach + 1):
+                k = kmin + o
+                j = k - int(ks[0])
+                ok = (j >= 0) & (j < K)
+                ta = (t[ok] - (f32(th[_T0]) + k[ok].astype(f32) * f32(per))) * s
+                S[rows[ok], j[ok]] = (_smooth_step(ta) - _smooth_step(ta - f32(wid) * s)) * eu[ok]
+            tot = S[:, :K].sum(axis=1)
+            S[:, K] = tot * t / f32(50.0)
+            S[:, K + 1] = tot * u / f32(50.0)
+            return S
         tot = S.sum(axis=1)
-        S = np.concatenate([S, (tot * t / f32(50.0))[:, None], (tot * u / f32(50.0))[:, None]],
-                           axis=1)
-        out = np.empty((len(t), S.shape[1] + 1))
+        return np.concatenate([S, (tot * t / f32(50.0))[:, None], (tot * u / f32(50.0))[:, None]],
+                              axis=1)
+
+    def _hp_sel(self, v: np.ndarray) -> np.ndarray:
+        self._img[self.sel] = v
+        return self._hp(self._img)[self.sel]
+
+    def columns(self, th: np.ndarray, ks: np.ndarray) -> np.ndarray:
+        """High-passed model columns (one per stripe, two gain gradients) and a constant; the
+        last parameter set's columns are cached (the fit asks for them up to three times)."""
+        key = np.asarray(th, float).tobytes() + np.asarray(ks).tobytes()
+        if key == self._key:
+            return self._cols
+        S = self.raw(th, ks)
+        out = np.empty((S.shape[0], S.shape[1] + 1))
         for j in range(S.shape[1]):
-            self._img[self.sel] = S[:, j]
-            out[:, j] = self._hp(self._img)[self.sel]
+            out[:, j] = self._hp_sel(S[:, j])
         out[:, -1] = 1.0
+        self._key, self._cols = key, out
         return out
 
-    def residual(self, th: np.ndarray, ks: np.ndarray, wt: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def solve(self, th: np.ndarray, ks: np.ndarray, wt: np.ndarray):
+        """Linear gains by weighted least squares: ``(residual, gains, columns, normal matrix)``."""
         A = self.columns(th, ks)
         Aw = A * wt[:, None]
         H = Aw.T @ A
         H[np.diag_indices_from(H)] += 1e-9 * (np.trace(H) + 1e-12)
         g = np.linalg.solve(H, Aw.T @ self.data)
-        return self.data - A @ g, g
+        return self.data - A @ g, g, A, H
+
+    def residual(self, th: np.ndarray, ks: np.ndarray, wt: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        r, g = self.solve(th, ks, wt)[:2]
+        return r, g
 
     def tukey(self, r: np.ndarray) -> np.ndarray:
         sig = 1.4826 * float(np.median(np.abs(r[self.w0 > 0.05])))
@@ -1150,20 +1188,28 @@ class _StripeModel:
 
     def fit(self, th: np.ndarray, ks: np.ndarray, free: list[int], n_iter: int,
             tol_deg: float = 0.005) -> tuple[np.ndarray, np.ndarray]:
-        """Levenberg–Marquardt over the ``free`` parameters with forward-difference Jacobians,
-        Tukey weights re-estimated after every step. Returns ``(params, weights)``."""
+        """Levenberg–Marquardt over the ``free`` parameters with Kaufman's variable-projection
+        Jacobian (forward differences of the combined model at the current gains, filtered once
+        per parameter), Tukey weights re-estimated after every step; stops when the angle step
+        is below ``tol_deg``. Returns ``(params, weights)``."""
         th = np.array(th, float)
         wt = self.tukey(self.residual(th, ks, self.w0)[0])
         lam = 1e-3
         for _ in range(n_iter):
             sw = np.sqrt(wt)
-            r0 = self.residual(th, ks, wt)[0] * sw
+            r0, g, A, Hl = self.solve(th, ks, wt)
+            r0 = r0 * sw
             c0 = float(r0 @ r0)
-            J = np.empty((len(r0), len(free)))
+            # Kaufman's variable-projection Jacobian: d(model)/d(param) at the current gains
+            # (one filtered image per parameter), projected off the span of the linear columns
+            m0 = self.raw(th, ks) @ g[:-1]
+            V = np.empty((len(r0), len(free)))
             for j, k in enumerate(free):
                 th2 = th.copy()
                 th2[k] += _MODEL_STEPS[k]
-                J[:, j] = (self.residual(th2, ks, wt)[0] * sw - r0) / _MODEL_STEPS[k]
+                V[:, j] = self._hp_sel((self.raw(th2, ks) @ g[:-1] - m0) / _MODEL_STEPS[k])
+            C = np.linalg.solve(Hl, (A * wt[:, None]).T @ V)
+            J = -(V - A @ C) * sw[:, None]
             H, gr = J.T @ J, J.T @ r0
             step = None
             for _try in range(5):
@@ -1237,7 +1283,8 @@ def _model_start(n: np.ndarray, win: np.ndarray, cx: float, cy: float, phi: floa
 
 
 def _model_refine(p: _Prepared, n: np.ndarray, win: np.ndarray, phi: float, per_px: float,
-                  shear: float) -> tuple[float, float, dict] | None:
+                  shear: float, n_iter: int = 15, tol_deg: float = 0.005
+                  ) -> tuple[float, float, dict] | None:
     """Fit :class:`_StripeModel` from the estimate ``(phi, shear)``; returns the fitted
     ``(phi, shear, info)`` or None when it cannot be set up."""
     start = _model_start(n, win, p.cx, p.cy, phi, per_px, p.gsd, shear)
@@ -1248,13 +1295,54 @@ def _model_refine(p: _Prepared, n: np.ndarray, win: np.ndarray, phi: float, per_
     shape = [_T0, _PER, _WID, _U0, _U1, _LSIG]
     th, _ = model.fit(th, ks, shape, 3)
     free = [_PHI, *shape] + ([_SHEAR] if shear != 0.0 else [])
-    th, wt = model.fit(th, ks, free, 15)
+    th, wt = model.fit(th, ks, free, n_iter, tol_deg)
     r, g = model.residual(th, ks, wt)
     r2 = 1.0 - float((wt * r * r).sum()) / max(float((wt * model.data ** 2).sum()), 1e-12)
-    gains = g[:len(ks)]
+    # a fit of inverted polarity (the gaps as dark stripes) is as good a grating: gains by sign
+    inverted = float(np.median(g[:len(ks)])) < 0.0
+    gains = g[:len(ks)] * (-1.0 if inverted else 1.0)
     strong = int((gains > 0.3 * max(float(np.percentile(gains, 75)), 1e-9)).sum())
-    info = {"r2": r2, "stripes": strong, "sigma": math.exp(th[_LSIG]), "params": th, "ks": ks}
+    info = {"r2": r2, "stripes": strong, "sigma": math.exp(th[_LSIG]), "params": th, "ks": ks,
+            "skew_gain": float("inf"), "inverted": inverted, "angle_gain": float("inf")}
+    c = (4.685 * 1.4826 * float(np.median(np.abs(r[model.w0 > 0.05])))) ** 2
+    cost1 = float((model.w0 * np.minimum(r * r, c)).sum())
+    if _MODEL_INV_MAX_DEG < abs(_signed_half(th[_PHI] - phi)) <= _MODEL_MAX_DEG and inverted:
+        # an inverted fit's larger change must clearly beat the model held at the start
+        thf = th.copy()
+        thf[_PHI] = phi
+        thf, _ = model.fit(thf, ks, shape + ([_SHEAR] if shear != 0.0 else []), 8)
+        rf = model.residual(thf, ks, wt)[0]
+        info["angle_gain"] = float((model.w0 * np.minimum(rf * rf, c)).sum()) / max(cost1, 1e-12) - 1.0
+    if shear != 0.0 and abs(math.degrees(math.atan(th[_SHEAR]))) < _MODEL_SKEW_TEST_DEG:
+        # a small skew must clearly beat the unskewed model (same robust cost, common scale)
+        th0 = th.copy()
+        th0[_SHEAR] = 0.0
+        th0, _ = model.fit(th0, ks, [_PHI, *shape], 8)
+        r0 = model.residual(th0, ks, wt)[0]
+        cost0 = float((model.w0 * np.minimum(r0 * r0, c)).sum())
+        info["skew_gain"] = cost0 / max(cost1, 1e-12) - 1.0
+        info["unskewed_phi"] = _undirected(th0[_PHI])
     return _undirected(th[_PHI]), float(th[_SHEAR]), info
+
+
+def _model_take(fit: tuple[float, float, dict]) -> tuple[float, float]:
+    """The accepted fit's ``(phi, shear)``; unskewed when a small skew does not clearly help."""
+    if fit[2]["skew_gain"] < _MODEL_SKEW_GAIN:
+        return fit[2]["unskewed_phi"], 0.0
+    return fit[0], fit[1]
+
+
+def _model_near(info: dict, dphi: float) -> bool:
+    """Whether a fit's angle change ``dphi`` may be taken: ≤ ``_MODEL_MAX_DEG`` (≤
+    ``_MODEL_FEW_MAX_DEG`` with only three strong stripes); for a fit of
+    inverted polarity ≤ ``_MODEL_INV_MAX_DEG``, or a change that lowers the robust cost by
+    ``_MODEL_INV_GAIN`` against the model held at the starting angle."""
+    d = abs(_signed_half(dphi))
+    if info["stripes"] < 4 and d > _MODEL_FEW_MAX_DEG:
+        return False  # three stripes give little leverage for a large correction
+    if not info["inverted"]:
+        return d <= _MODEL_MAX_DEG
+    return d <= _MODEL_INV_MAX_DEG or (d <= _MODEL_MAX_DEG and info["angle_gain"] >= _MODEL_INV_GAIN)
 
 
 def _model_ok(info: dict) -> bool:
@@ -1269,17 +1357,47 @@ _COARSE_HALF_DEG = 8.0
 _BAND_CHECK_GSD = 0.15
 _BAND_CHECK_DEG = 6.0
 _END_MARGIN = 1.15
-#: The stripe model refines the angle at or above this working GSD (m/px).
+#: A stripe-model skew below this (degrees) is kept only when it lowers the robust cost by
+#: ``_MODEL_SKEW_GAIN`` (relative) against the model refitted without skew.
+_MODEL_SKEW_TEST_DEG = 10.0
+_MODEL_SKEW_GAIN = 0.1
+#: The stripe model refines the angle at the working GSD at or above this GSD (m/px); finer
+#: images are fitted on a copy at ``_MODEL_FINE_GSD`` (see ``_MODEL_FINE``).
 _MODEL_GSD = 0.11
 #: The stripe model's angle is taken when within this many degrees of the estimate, its fit
 #: explains at least ``_MODEL_MIN_R2`` of the (weighted) high-passed image and ≥ 3 stripes have a
 #: clear gain; below ``_MODEL_SWAP_R2`` the 90°-swapped direction is also tried, and taken when
 #: its fit explains ≥ ``_MODEL_SWAP_MIN_R2`` and ≥ ``_MODEL_SWAP_GAIN`` × as much.
 _MODEL_MAX_DEG = 7.0
+#: ... or within this many degrees when the fit has inverted polarity (gaps as dark stripes).
+_MODEL_INV_MAX_DEG = 1.5
+#: ... or within ``_MODEL_MAX_DEG`` when it lowers the robust cost by this fraction against the
+#: model held at the starting angle.
+_MODEL_INV_GAIN = 0.1
+#: With fewer than four strong stripes the change may be at most this many degrees.
+_MODEL_FEW_MAX_DEG = 2.5
 _MODEL_MIN_R2 = 0.2
 _MODEL_SWAP_R2 = 0.5
 _MODEL_SWAP_MIN_R2 = 0.3
 _MODEL_SWAP_GAIN = 1.5
+
+
+#: Below ``_MODEL_GSD``: "all" runs the stripe model at every crossing, "skew" only where the
+#: band fit found a skew (the lattice ambiguity of a sheared stripe set), "none" never.
+_MODEL_FINE = "all"
+#: ... and on a copy area-averaged to this GSD (m/px).
+_MODEL_FINE_GSD = 0.15
+#: Below ``_MODEL_GSD`` the stripe model only chooses the basin: when its angle is more than this
+#: many degrees from the estimate, the edge fit is restarted there (its result is taken when it
+#: stays within as many degrees of the model's).
+_MODEL_FINE_SWITCH_DEG = 1.0
+#: ... with at most this many full iterations (it needs only the basin, not the last 0.05°).
+_MODEL_FINE_ITER = 6
+
+
+def _model_fine(shear: float) -> bool:
+    """Whether the stripe model runs on a crossing finer than ``_MODEL_GSD`` (band shear ``shear``)."""
+    return _MODEL_FINE == "all" or (_MODEL_FINE == "skew" and shear != 0.0)
 
 
 def _estimate_default(p: _Prepared) -> OrientationResult:
@@ -1361,12 +1479,33 @@ def _estimate_default(p: _Prepared) -> OrientationResult:
         if best_c[1] > _END_MARGIN * s0:
             phi = _edge_fit(n, win, p.cx, p.cy, best_c[0], per_px)[0]
             shear = _band_shear(n, win, p.cx, p.cy, phi, gsd, per_px, p.valid)
-    if gsd >= _MODEL_GSD and f > 0:
-        # 7. coarse GSD: the generative stripe model (pixelation and blur modelled) takes the
-        # final angle when its fit is good; a poor fit may be the 90°-swapped direction
-        fit = _model_refine(p, n, win, phi, 1.0 / f, shear)
-        if fit is not None and _model_ok(fit[2]) and abs(_signed_half(fit[0] - phi)) <= _MODEL_MAX_DEG:
-            phi, shear = fit[0], fit[1]
+    fine = gsd < _MODEL_GSD
+    if f > 0 and (not fine or _model_fine(shear)):
+        # 7. the generative stripe model (pixelation and blur modelled) takes the final angle
+        # when its fit is good; a poor fit may be the 90°-swapped direction. Finer images are
+        # fitted on an area-averaged copy at _MODEL_GSD (stripes stay >= 3 px wide)
+        if fine:
+            p7 = _downsample(p, _MODEL_FINE_GSD)
+            s7 = p7.gsd / gsd
+            win7 = _window(p7)
+            n7 = _normalise(p7.gray, p7.gsd, None if p7.mask is None else (win7 > 0))
+            fit = _model_refine(p7, n7, win7, phi, 1.0 / (f * s7), shear, _MODEL_FINE_ITER, 0.05)
+            if fit is not None and _model_ok(fit[2]) and _model_near(fit[2], fit[0] - phi):
+                phi7, shear7 = _model_take(fit)
+                if abs(_signed_half(phi7 - phi)) > _MODEL_FINE_SWITCH_DEG:
+                    # another basin: the native-resolution edge fit started there gives the angle
+                    phi_e = _edge_fit(n, win, p.cx, p.cy, phi7, 1.0 / f)[0]
+                    phi = phi_e if abs(_signed_half(phi_e - phi7)) <= _MODEL_FINE_SWITCH_DEG else phi7
+                    shear = shear7
+                elif shear7 == 0.0:
+                    shear = 0.0
+            fit = None
+        else:
+            fit = _model_refine(p, n, win, phi, 1.0 / f, shear)
+        if fine:
+            pass
+        elif fit is not None and _model_ok(fit[2]) and _model_near(fit[2], fit[0] - phi):
+            phi, shear = _model_take(fit)
         elif fit is None or fit[2]["r2"] < _MODEL_SWAP_R2:
             phi0 = _undirected(phi + 90.0)
             f0 = grating._grid_peak("f", phi0, gsd / PERIOD_BAND_M[1],
@@ -1376,7 +1515,7 @@ def _estimate_default(p: _Prepared) -> OrientationResult:
             r2_1 = fit[2]["r2"] if fit is not None else 0.0
             if (fit2 is not None and _model_ok(fit2[2])
                     and fit2[2]["r2"] >= max(_MODEL_SWAP_MIN_R2, _MODEL_SWAP_GAIN * r2_1)
-                    and abs(_signed_half(fit2[0] - phi2)) <= _MODEL_MAX_DEG):
+                    and _model_near(fit2[2], fit2[0] - phi2)):
                 phi, f, shear = fit2[0], f2, 0.0
                 period = gsd / f
                 shear = _band_shear(n, win, p.cx, p.cy, phi, gsd, 1.0 / f, p.valid)
