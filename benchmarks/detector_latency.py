@@ -27,6 +27,8 @@ def main() -> None:
     ap.add_argument("--gsd", type=float, default=0.10)
     ap.add_argument("--detector", default=None, help="detector ONNX (default: shipped)")
     ap.add_argument("--classifier", default=None, help="classifier ONNX (default: shipped)")
+    ap.add_argument("--tta", type=int, default=None,
+                    help="test-time augmentation views for both models (default: the models' metadata)")
     args = ap.parse_args()
     if args.image:
         img = cv2.imread(args.image)[..., ::-1]
@@ -35,9 +37,9 @@ def main() -> None:
         rng = np.random.default_rng(0)
         img = (rng.normal(110, 30, (512, 512, 3))).clip(0, 255).astype(np.uint8)
         img[200:260, 100:400] = 200  # a bright bar
-    det = Detector(args.detector, threads=args.threads) if args.detector else Detector.from_package(threads=args.threads)
-    cls = (Classifier(args.classifier, threads=args.threads) if args.classifier
-           else Classifier.from_package(threads=args.threads))
+    kw = {"threads": args.threads, "tta": args.tta}
+    det = Detector(args.detector, **kw) if args.detector else Detector.from_package(**kw)
+    cls = Classifier(args.classifier, **kw) if args.classifier else Classifier.from_package(**kw)
     for _ in range(3):
         dets = det.detect_chip(img, gsd=args.gsd)
     times, times_model, times_cls = [], [], []
@@ -61,6 +63,7 @@ def main() -> None:
     print(f"detector {det.model.path.name}: {det.model.path.stat().st_size / 1e6:.2f} MB, model GSD {det.gsd} m")
     print(f"classifier {cls.model.path.name}: {cls.model.path.stat().st_size / 1e6:.2f} MB, "
           f"{cls.input_size}px crops at {cls.gsd} m")
+    print(f"test-time augmentation: detector {det.tta} views, classifier {cls.tta} views")
     print(f"threads={args.threads}, 512x512 chip at {args.gsd} m/px, {args.repeat} runs")
     print(f"  detect_chip (resample + ONNX + post-processing): {ms(times)}  ({len(dets)} detections)")
     print(f"  ONNX forward only (256x256 at model GSD):          {ms(times_model)}")

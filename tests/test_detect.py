@@ -145,3 +145,42 @@ def test_detect_image_array_without_crossings():
     assert fc["features"] == [] and fc["properties"]["width"] == 400 and fc["properties"]["height"] == 300
     with pytest.raises(ValueError):
         detect_image(img)
+
+
+def test_test_time_augmentation():
+    """TTA averages the probability maps of the flipped views, mapped back to the input frame."""
+    from zebra_gis.detect import Classifier
+
+    det = Detector.from_package(tta=1)
+    patch, chip = rendered_chips()[1]
+    small = cv2.resize(chip.image, (256, 256), interpolation=cv2.INTER_AREA)
+    p1 = det.probability(small)
+    p_lr = det.probability(np.ascontiguousarray(small[:, ::-1]))[:, ::-1]
+    p_rot = det.probability(np.ascontiguousarray(np.rot90(small)))  # counter-clockwise view
+    p2 = Detector(det.model.path, tta=2).probability(small)
+    np.testing.assert_allclose(p2, (p1 + p_lr) / 2, atol=1e-5)
+    p8 = Detector(det.model.path, tta=8).probability(small)
+    assert p8.shape == p1.shape
+    # the rotated view, mapped back, agrees with the plain map where the crossing is
+    back = np.rot90(p_rot, -1)
+    core = p1 > 0.7
+    assert core.sum() > 50 and np.mean(np.abs(back[core] - p1[core])) < 0.15
+    # detections with TTA: the same clean crossings, within 0.3 m
+    clean = clean_crossings(patch)
+    ref = det.detect_chip(chip)
+    aug = Detector(det.model.path, tta=8).detect_chip(chip)
+    assert len(aug) >= len(clean) >= 1
+    for a in ref:
+        if a.score < 0.85:
+            continue
+        b = min(aug, key=lambda d: math.dist(d.center_px, a.center_px))
+        assert math.dist(b.center_px, a.center_px) * chip.gsd < 0.3
+    # classifier TTA: mean over the symmetries of the crop; a square crop's views are exact
+    cls = Classifier.from_package(tta=1)
+    crops = cls.crops(chip, np.array([d.center_px for d in ref]))
+    views = [crops, crops[:, :, ::-1], crops[:, ::-1], crops[:, ::-1, ::-1]]
+    want = np.mean([cls.predict_crops(np.ascontiguousarray(v)) for v in views], axis=0)
+    got = Classifier(cls.model.path, tta=4).predict_crops(crops)
+    np.testing.assert_allclose(got, want, atol=1e-5)
+    with pytest.raises(ValueError, match="tta"):
+        Detector(det.model.path, tta=3)

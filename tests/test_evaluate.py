@@ -104,3 +104,39 @@ def test_write_report(tmp_path):
     assert open(paths["csv"]).read().splitlines()[0] == "image,tp,fp"
     png = open(paths["png"], "rb").read()
     assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 2000
+
+
+def test_evaluate_cli_on_synthetic_patches(tmp_path):
+    """`zebra-gis evaluate --images/--labels` on freshly rendered patches of a real OSM street
+    network: the shipped models find the crossings, and don't-care labels (little paint in the
+    image) are excluded from the score but counted."""
+    from click.testing import CliRunner
+    from test_models import BBOX, HELSINKI
+
+    from zebra_gis.cli import main
+    from zebra_gis.training.synthdata import render_patch_set
+
+    d = tmp_path / "patches"
+    render_patch_set(HELSINKI, d, n=12, bbox=BBOX, gsd=0.1, size=384, seed=5, crossing_share=0.9,
+                     negative_share=0.1)
+    meta = json.loads((d / "orientation.json").read_text())["images"]
+    labelled = [c for im in meta.values() for c in im["crossings"] if c["labelled"] and c["class"] == 2]
+    low = [c for c in labelled if c["visible_fraction"] * c["inside_fraction"] < 0.2]
+    assert len(labelled) >= 10
+    out = tmp_path / "rep"
+    res = CliRunner().invoke(main, ["evaluate", "--images", str(d / "images"), "--labels", str(d / "labels"),
+                                    "--gsd", "0.1", "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    s = json.loads((out / "metrics.json").read_text())["summary"]
+    assert s["images"] == 12 and s["min_visible"] == 0.2
+    assert s["dont_care_truth"] >= len(low) - 1          # labels may merge, never more missing
+    assert s["precision"] >= 0.8 and s["recall"] >= 0.8, s
+    assert s["centroid_error_m"]["median"] < 0.6
+    # every label scored: more truths, recall cannot rise
+    out0 = tmp_path / "rep0"
+    res = CliRunner().invoke(main, ["evaluate", "--images", str(d / "images"), "--labels", str(d / "labels"),
+                                    "--gsd", "0.1", "--out", str(out0), "--min-visible", "0"])
+    assert res.exit_code == 0, res.output
+    s0 = json.loads((out0 / "metrics.json").read_text())["summary"]
+    assert s0["dont_care_truth"] == 0 and s0["n_truth"] == s["n_truth"] + s["dont_care_truth"]
+    assert s0["recall"] <= s["recall"] + 1e-9

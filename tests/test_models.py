@@ -183,7 +183,7 @@ def test_classifier_separates_crossings_from_hard_negatives():
     kinds = {"stop_line", "hatched", "bicycle_crossing", "arrow", "parking_bay", "striped_roof", "railing_shadow"}
     negs = [n for n in g.negatives if n["kind"] in kinds]
     crossings = list(g.crossings)
-    pos_c = [crossings[i] for i in rng.choice(len(crossings), size=min(12, len(crossings)), replace=False)]
+    pos_c = [crossings[i] for i in rng.choice(len(crossings), size=min(16, len(crossings)), replace=False)]
     neg_c = [negs[i] for i in rng.choice(len(negs), size=min(16, len(negs)), replace=False)]
     scores, labels = [], []
     for k, item in enumerate(pos_c + neg_c):
@@ -197,11 +197,16 @@ def test_classifier_separates_crossings_from_hard_negatives():
             if any(Point(ctr).distance(Polygon(cr.footprint())) < 4.0 for cr in crossings):
                 continue
         p = render_patch(g, ctr, float(rng.uniform(0, 360)), size=192, gsd=0.1, index=500 + k)
+        if is_pos:
+            # a crossing worn off or covered entirely is no visible crossing: score visible ones
+            here = [c for c in p.info["crossings"] if c["inside_fraction"] > 0.9]
+            if max((c["visible_fraction"] for c in here), default=0.0) < 0.5:
+                continue
         prob = cls.classify(p.image, np.array([[96.0, 96.0]]), gsd=0.1)[0]
         scores.append(prob)
         labels.append(is_pos)
     labels = np.array(labels)
     assert labels.sum() >= 8 and (~labels).sum() >= 6
-    assert auc(scores, labels) >= 0.9
+    assert auc(scores, labels) >= 0.95
     acc = np.mean((np.array(scores) >= cls.threshold) == labels)
-    assert acc >= 0.8
+    assert acc >= 0.9

@@ -346,11 +346,15 @@ def detect_image_command(ctx, image, gsd, out, threshold, cls_threshold, detecto
 @click.option("--no-classifier", is_flag=True, help="Score the detector alone.")
 @click.option("--threshold", type=click.FloatRange(0, 1), default=None, help="Detector score threshold.")
 @click.option("--cls-threshold", type=click.FloatRange(0, 1), default=None, help="Classifier threshold.")
+@click.option("--min-visible", type=click.FloatRange(0, 1), default=0.2, show_default=True,
+              help="Synthetic truth showing less of its paint (in the image) is don't care; 0 scores all.")
+@click.option("--tta", type=click.Choice(["1", "2", "4", "8"]), default=None,
+              help="Test-time augmentation views of both models (default: the models' metadata).")
 @click.option("--threads", type=click.IntRange(1, 64), default=2, show_default=True)
 @click.pass_context
 @command_errors
 def evaluate_command(ctx, images, labels, gsd, crossing_class, ortho, truth, detections, out_dir, detector,
-                     classifier, no_classifier, threshold, cls_threshold, threads) -> None:
+                     classifier, no_classifier, threshold, cls_threshold, min_visible, tta, threads) -> None:
     """Precision, recall, F1, AP@0.5, centroid and orientation errors of the detector; or (with
     --detections) the verification report of a detection run."""
     from zebra_gis.evaluate import evaluate_scene, evaluate_yolo_folder, write_report
@@ -368,15 +372,23 @@ def evaluate_command(ctx, images, labels, gsd, crossing_class, ortho, truth, det
                    f"P={base.precision:.3f} R={base.recall:.3f}{tail}; {r['csv']}, {r['png']}")
         return
     cls = False if no_classifier else classifier
+    if tta is not None:
+        from zebra_gis.detect import Classifier, Detector
+
+        kw = {"threads": threads, "tta": int(tta)}
+        detector = Detector(detector, **kw) if detector else Detector.from_package(**kw)
+        if cls is not False:
+            cls = Classifier(cls, **kw) if cls else Classifier.from_package(**kw)
     if ortho or truth:
         if not (ortho and truth):
             raise click.UsageError("scene mode needs both --ortho and --truth")
         res = evaluate_scene(ortho, truth, detector=detector, classifier=cls, score_threshold=threshold,
-                             cls_threshold=cls_threshold, threads=threads, progress=ctx.obj["progress"])
+                             cls_threshold=cls_threshold, min_visible=min_visible, threads=threads,
+                             progress=ctx.obj["progress"])
     elif images and labels:
         res = evaluate_yolo_folder(images, labels, gsd=gsd, crossing_class=crossing_class, detector=detector,
                                    classifier=cls, score_threshold=threshold, cls_threshold=cls_threshold,
-                                   threads=threads, progress=ctx.obj["progress"])
+                                   min_visible=min_visible, threads=threads, progress=ctx.obj["progress"])
     else:
         raise click.UsageError("give --images and --labels, or --ortho and --truth")
     paths = write_report(res, out_dir)
@@ -404,11 +416,15 @@ def evaluate_command(ctx, images, labels, gsd, crossing_class, ortho, truth, det
 @click.option("--split-cache", type=click.Path(dir_okay=False), default=None, help="JSON cache of the spatial split.")
 @click.option("--max-steps", type=click.IntRange(1), default=None, help="Stop after N steps (smoke test).")
 @click.option("--threads", type=click.IntRange(1, 64), default=2, show_default=True)
+@click.option("--val-every", type=click.IntRange(1), default=3, show_default=True,
+              help="Validate on the Poznań split every N epochs.")
+@click.option("--tta", type=click.Choice(["1", "2", "4", "8"]), default="1", show_default=True,
+              help="Test-time augmentation views stored as the model's inference default.")
 @click.option("--log-file", type=click.Path(dir_okay=False), default=None, help="JSON-lines training log.")
 @click.pass_context
 @command_errors
 def train_detector_command(ctx, poznan, synthetic, synthetic_val, out, epochs, seed, model_gsd, crop, width,
-                           batch_size, lr, split_cache, max_steps, threads, log_file) -> None:
+                           batch_size, lr, split_cache, max_steps, threads, val_every, tta, log_file) -> None:
     """Train the crossing detector (needs the [train] extra: torch, onnx) and export ONNX."""
     from zebra_gis.training.detector import train_detector
 
@@ -420,8 +436,8 @@ def train_detector_command(ctx, poznan, synthetic, synthetic_val, out, epochs, s
     s = train_detector(out=out, poznan=poznan, synthetic=list(synthetic), synthetic_val=list(synthetic_val),
                        epochs=epochs, seed=seed, model_gsd=model_gsd, crop=crop, width=widths,
                        batch_size=batch_size, lr=lr,
-                       split_cache=split_cache, max_steps=max_steps, threads=threads, log_file=log_file,
-                       progress=ctx.obj["progress"])
+                       split_cache=split_cache, max_steps=max_steps, threads=threads, val_every=val_every,
+                       tta=int(tta), log_file=log_file, progress=ctx.obj["progress"])
     click.echo(f"{out}: {s['params']} params, {s['steps']} steps in {s['train_s']:.0f} s; "
                f"val {json_summary(s['val_metrics'])}")
 

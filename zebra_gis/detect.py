@@ -252,10 +252,14 @@ class Detector:
         Tile overlap in model pixels.
     batch_size : int
         Tiles per onnxruntime call.
+    tta : int, optional
+        Test-time augmentation: average the probability maps of the tile and its flips
+        (1 = off, 2 = + left-right flip, 4 = + up-down flips, 8 = + transposes). Default: the
+        model's ``tta`` metadata, else 1. Cost grows linearly with it.
     """
 
     def __init__(self, path: str | os.PathLike, *, threads: int = 2, tile_size: int | None = None,
-                 overlap: int = 64, batch_size: int = 4) -> None:
+                 overlap: int = 64, batch_size: int = 4, tta: int | None = None) -> None:
         self.model = OnnxModel(path, threads=threads)
         md = self.model.metadata
         self.metadata = md
@@ -268,6 +272,7 @@ class Detector:
         self.tile_size -= self.tile_size % self.stride
         self.overlap = int(overlap)
         self.batch_size = max(1, int(batch_size))
+        self.tta = _check_tta(md.get("tta", 1) if tta is None else tta, (1, 2, 4, 8))
 
     @classmethod
     def from_package(cls, *, threads: int = 2, **kw: Any) -> Detector:
@@ -284,6 +289,14 @@ class Detector:
 
     # -- probability map --------------------------------------------------------------------
     def _run_tiles(self, tiles: list[np.ndarray]) -> list[np.ndarray]:
+        if self.tta == 1:
+            return self._run_plain(tiles)
+        ops = _FLIPS[:self.tta]
+        res = self._run_plain([np.ascontiguousarray(fwd(t)) for t in tiles for fwd, _ in ops])
+        n = len(ops)
+        return [np.mean([ops[j][1](res[i * n + j]) for j in range(n)], axis=0) for i in range(len(tiles))]
+
+    def _run_plain(self, tiles: list[np.ndarray]) -> list[np.ndarray]:
         out: list[np.ndarray] = []
         for k in range(0, len(tiles), self.batch_size):
             group = tiles[k:k + self.batch_size]
@@ -387,6 +400,30 @@ class Detector:
         return dets
 
 
+def _check_tta(value: Any, allowed: tuple[int, ...]) -> int:
+    try:
+        v = int(value)
+    except (TypeError, ValueError):
+        v = -1
+    if v not in allowed:
+        raise ValueError(f"tta={value!r} is not supported; use one of {', '.join(map(str, allowed))}")
+    return v
+
+
+# (view, inverse view) pairs of an (H, W[, C]) array for test-time augmentation: the identity,
+# the flips, the transposes and the two 90° rotations (the eight symmetries of the square).
+_FLIPS = (
+    (lambda a: a, lambda a: a),
+    (lambda a: a[:, ::-1], lambda a: a[:, ::-1]),
+    (lambda a: a[::-1, :], lambda a: a[::-1, :]),
+    (lambda a: a[::-1, ::-1], lambda a: a[::-1, ::-1]),
+    (lambda a: a.swapaxes(0, 1), lambda a: a.swapaxes(0, 1)),
+    (lambda a: a.swapaxes(0, 1)[::-1, ::-1], lambda a: a.swapaxes(0, 1)[::-1, ::-1]),
+    (lambda a: a[:, ::-1].swapaxes(0, 1), lambda a: a.swapaxes(0, 1)[:, ::-1]),
+    (lambda a: a[::-1, :].swapaxes(0, 1), lambda a: a.swapaxes(0, 1)[::-1, :]),
+)
+
+
 class Classifier:
     """The verification classifier: probability that a detection is a pedestrian crossing.
 
@@ -396,9 +433,15 @@ class Classifier:
         ONNX model with zebra_gis metadata (``crop_size_m``, ``input_size``, ``gsd_m``).
     threads : int
         onnxruntime intra-op threads.
+    batch_size : int
+        Crops per onnxruntime call.
+    tta : int, optional
+        Test-time augmentation: mean probability over the crop and its symmetries
+        (1 = off, 2, 4 or 8 of the square's symmetries). Default: the model's ``tta`` metadata, else 1.
     """
 
-    def __init__(self, path: str | os.PathLike, *, threads: int = 2, batch_size: int = 32) -> None:
+    def __init__(self, path: str | os.PathLike, *, threads: int = 2, batch_size: int = 32,
+                 tta: int | None = None) -> None:
         self.model = OnnxModel(path, threads=threads, required=(*_CLS_REQUIRED,))
         md = self.model.metadata
         self.metadata = md
@@ -407,6 +450,7 @@ class Classifier:
         self.crop_size_m = float(md.get("crop_size_m", self.input_size * self.gsd))
         self.threshold = float(md.get("score_threshold", 0.5))
         self.batch_size = max(1, int(batch_size))
+        self.tta = _check_tta(md.get("tta", 1) if tta is None else tta, (1, 2, 4, 8))
 
     @classmethod
     def from_package(cls, *, threads: int = 2, **kw: Any) -> Classifier:
@@ -432,6 +476,14 @@ class Classifier:
         crops = np.asarray(crops)
         if len(crops) == 0:
             return np.zeros(0, float)
+        if self.tta > 1:
+            hwn = np.moveaxis(crops, 0, 2)  # (S, S, N, 3): the views act on the first two axes
+            views = [self._predict(np.ascontiguousarray(np.moveaxis(fwd(hwn), 2, 0)))
+                     for fwd, _ in _FLIPS[:self.tta]]
+            return np.mean(views, axis=0)
+        return self._predict(crops)
+
+    def _predict(self, crops: np.ndarray) -> np.ndarray:
         out = []
         for k in range(0, len(crops), self.batch_size):
             b = crops[k:k + self.batch_size].transpose(0, 3, 1, 2).astype(np.float32)

@@ -254,6 +254,7 @@ def evaluate_yolo_folder(
     center_tol_m: float = 1.5,
     orientation: bool = True,
     image_list: list[str | os.PathLike] | None = None,
+    min_visible: float = 0.2,
     threads: int = 2,
     progress: ProgressCallback | None = None,
 ) -> dict:
@@ -268,6 +269,14 @@ def evaluate_yolo_folder(
 
     With a classifier (default: the shipped one; ``classifier=False`` for none), detections with
     a classifier probability below ``cls_threshold`` are dropped before matching.
+
+    For a synthetic patch folder (``zebra-gis synth-patches``: an ``orientation.json`` beside
+    ``labels`` records every crossing's ``visible_fraction`` and ``inside_fraction``), labels whose
+    visible paint inside the image (``visible_fraction × inside_fraction``) is below
+    ``min_visible`` are *don't care*, as in :func:`evaluate_scene`: crossings mostly outside the
+    patch or almost entirely worn, shadowed or covered count neither as misses nor, when
+    detected, as false positives. ``summary["dont_care_truth"]`` counts them; pass
+    ``min_visible=0`` to score every label. Folders without that file (e.g. Poznań) score every label.
 
     Returns
     -------
@@ -293,8 +302,9 @@ def evaluate_yolo_folder(
     cthr = (cls.threshold if cls is not None else 0.5) if cls_threshold is None else float(cls_threshold)
     per_image, all_scores, all_tp = [], [], []
     cerrs, oerrs, aerrs = [], [], []
-    n_truth = 0
+    n_truth = n_dont_care = n_ignored = 0
     t_det = 0.0
+    patch_info = _patch_metadata(labels) if image_list is None else {}
     for k, p in enumerate(paths):
         report(progress, k, len(paths), "evaluating")
         img, _ = read_image(p)
@@ -307,8 +317,17 @@ def evaluate_yolo_folder(
         cls_p = cls.classify(img, dets, gsd=gsd) if (cls is not None and dets) else np.ones(len(dets))
         t_det += time.perf_counter() - t0
         dets = [d for d, q in zip(dets, cls_p, strict=True) if q >= cthr]
+        care = _care_mask(truth, patch_info.get(p.stem), min_visible)
         m = match_detections([d.polygon_px for d in dets], [d.score for d in dets], truth, gsd=gsd,
                              iou_threshold=iou_threshold, center_tol_m=center_tol_m)
+        if not care.all():  # drop don't-care truths and the detections matched to them
+            ignored = [i for i in range(len(dets)) if m["tp"][i] and not care[m["match"][i]]]
+            n_ignored += len(ignored)
+            dets = [d for i, d in enumerate(dets) if i not in ignored]
+            truth = [t for t, c in zip(truth, care, strict=True) if c]
+            n_dont_care += int((~care).sum())
+            m = match_detections([d.polygon_px for d in dets], [d.score for d in dets], truth, gsd=gsd,
+                                 iou_threshold=iou_threshold, center_tol_m=center_tol_m)
         n_truth += len(truth)
         all_scores += [d.score for d in dets]
         all_tp += list(m["tp"])
@@ -335,11 +354,42 @@ def evaluate_yolo_folder(
     summary.update({"gsd_m": gsd, "crossing_class": crossing_class, "merge_tol_m": merge_tol_m,
                     "iou_threshold": iou_threshold, "center_tol_m": center_tol_m,
                     "classifier": cls is not None, "cls_threshold": cthr if cls is not None else None,
+                    "min_visible": min_visible if patch_info else None, "dont_care_truth": n_dont_care,
+                    "detections_on_dont_care_truth": n_ignored,
                     "seconds_per_image": t_det / len(paths),
                     "detector_version": str(det.metadata.get("version", ""))})
     prec, rec, thr = pr_curve(all_scores, all_tp, n_truth)
     return {"summary": summary, "per_image": per_image, "scores": all_scores, "tp": [bool(x) for x in all_tp],
             "pr": {"precision": prec.tolist(), "recall": rec.tolist(), "threshold": thr.tolist()}}
+
+
+def _patch_metadata(labels: Path) -> dict:
+    """Per-image crossing records of a synthetic patch folder (``orientation.json``), else {}."""
+    meta = labels.parent / "orientation.json"
+    if not meta.is_file():
+        return {}
+    try:
+        return dict(json.loads(meta.read_text()).get("images", {}))
+    except (OSError, ValueError, AttributeError):
+        log.warning("unreadable %s: every label is scored", meta)
+        return {}
+
+
+def _care_mask(truth: list[np.ndarray], info: dict | None, min_visible: float) -> np.ndarray:
+    """True for the labels to score: those whose crossing shows ≥ ``min_visible`` of its paint."""
+    care = np.ones(len(truth), bool)
+    if not info or min_visible <= 0 or not truth:
+        return care
+
+    recs = [(Polygon(c["footprint_px"]).buffer(0),
+             float(c.get("visible_fraction", 1.0)) * float(c.get("inside_fraction", 1.0)))
+            for c in info.get("crossings", []) if c.get("labelled") and c.get("footprint_px")]
+    for j, t in enumerate(truth):
+        tp = Polygon(t).buffer(0)
+        shown = [v for poly, v in recs if poly.intersects(tp)]
+        if shown:
+            care[j] = max(shown) >= min_visible
+    return care
 
 
 def _label_for(img: Path, labels: Path) -> Path:

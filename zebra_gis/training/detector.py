@@ -158,6 +158,8 @@ def train_detector(
     score_threshold: float = 0.7,
     min_area_m2: float = 2.0,
     threads: int = 2,
+    val_every: int = 3,
+    tta: int = 1,
     log_file: str | os.PathLike | None = None,
     progress: ProgressCallback | None = None,
 ) -> dict[str, Any]:
@@ -199,6 +201,11 @@ def train_detector(
         grid search of F1 on every third Poznań *training* tile (not on the validation split).
     threads : int
         torch threads.
+    val_every : int
+        Evaluate on the Poznań validation tiles every this many epochs (and after the last).
+    tta : int
+        Test-time augmentation views (1, 2, 4 or 8 flips/transposes) written into the metadata as
+        the inference default (:class:`zebra_gis.detect.Detector`); training is unaffected.
     log_file : path, optional
         JSON-lines training log.
     progress : ProgressCallback, optional
@@ -293,7 +300,7 @@ def train_detector(
             report(progress, step, total, "training detector")
         rec = {"event": "epoch", "epoch": ep + 1, "step": step, "loss": round(float(np.mean(losses)), 4) if losses else None,
                "lr": round(sched.get_last_lr()[0], 6), "elapsed_s": round(time.perf_counter() - t_train, 1)}
-        if val and (ep == epochs - 1 or (ep + 1) % 3 == 0) and max_steps is None:
+        if val and (ep == epochs - 1 or (ep + 1) % max(1, val_every) == 0) and max_steps is None:
             net.eval()
             try:
                 rec["val_poznan"] = evaluate_samples(lambda im: _predict_prob(net, im), val, gsd=model_gsd, **pp)
@@ -328,6 +335,7 @@ def train_detector(
         "min_area_m2": min_area_m2,
         "stride": 16,
         "tile_size": 512,
+        "tta": int(tta),
         "training_data": data_summary,
         "training": {"epochs": epochs, "steps": step, "batch_size": batch_size, "crop": crop, "lr": lr,
                      "augmentation": "rotation 0-360, flip, scale +-20%, colour jitter, darkening, shadows, "
