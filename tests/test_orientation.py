@@ -96,13 +96,7 @@ def test_default_estimator_meets_bound_under_each_condition(condition):
 def test_default_estimator_meets_bound_at_coarse_gsd(condition):
     errs = _condition_errors(condition, COARSE_GSD, 12, 200)
     assert np.median(errs) <= 0.5, errs
-    if condition == "pattern_b":
-        # known limit (docs/orientation.md): small crossings (5 stripes, ~9 x 20 px) under the
-        # checker shading at >= 0.25 m/px can still be 2-3.5° off (here one of 12)
-        assert (errs > 2.0).sum() <= 1, errs
-        assert errs.max() <= 5.0, errs
-    else:
-        assert errs.max() <= 2.0, errs
+    assert errs.max() <= 2.0, errs
 
 
 def test_pipeline_call_on_a_large_chip_with_a_detector_polygon():

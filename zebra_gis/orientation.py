@@ -1303,16 +1303,26 @@ def _model_refine(p: _Prepared, n: np.ndarray, win: np.ndarray, phi: float, per_
     gains = g[:len(ks)] * (-1.0 if inverted else 1.0)
     strong = int((gains > 0.3 * max(float(np.percentile(gains, 75)), 1e-9)).sum())
     info = {"r2": r2, "stripes": strong, "sigma": math.exp(th[_LSIG]), "params": th, "ks": ks,
-            "skew_gain": float("inf"), "inverted": inverted, "angle_gain": float("inf")}
+            "skew_gain": float("inf"), "inverted": inverted, "polarity_agree": False}
     c = (4.685 * 1.4826 * float(np.median(np.abs(r[model.w0 > 0.05])))) ** 2
     cost1 = float((model.w0 * np.minimum(r * r, c)).sum())
-    if _MODEL_INV_MAX_DEG < abs(_signed_half(th[_PHI] - phi)) <= _MODEL_MAX_DEG and inverted:
-        # an inverted fit's larger change must clearly beat the model held at the start
-        thf = th.copy()
-        thf[_PHI] = phi
-        thf, _ = model.fit(thf, ks, shape + ([_SHEAR] if shear != 0.0 else []), 8)
-        rf = model.residual(thf, ks, wt)[0]
-        info["angle_gain"] = float((model.w0 * np.minimum(rf * rf, c)).sum()) / max(cost1, 1e-12) - 1.0
+    d_inv = _signed_half(th[_PHI] - phi)
+    if _MODEL_INV_MAX_DEG < abs(d_inv) <= _MODEL_MAX_DEG and inverted:
+        # the other polarity hypothesis from the same grating: paint in the fitted gaps, refitted
+        # with the angle free; the correction is confirmed when it also moves the angle the same
+        # way by more than _MODEL_INV_MAX_DEG and ends within as many degrees of the inverted fit
+        thn = th.copy()
+        thn[_T0], thn[_WID] = th[_T0] + th[_WID], th[_PER] - th[_WID]
+        thn = model._clamp(thn)
+        ksn = np.arange(int(ks[0]) - 1, int(ks[-1]) + 1)
+        thn, _ = model.fit(thn, ksn, shape, 3)
+        thn, wtn = model.fit(thn, ksn, free, n_iter, tol_deg)
+        gn = model.residual(thn, ksn, wtn)[1]
+        d_n = _signed_half(thn[_PHI] - phi)
+        info["polarity_agree"] = bool(
+            float(np.median(gn[:len(ksn)])) > 0.0 and d_n * d_inv > 0.0
+            and abs(d_n) > _MODEL_INV_MAX_DEG
+            and abs(_signed_half(thn[_PHI] - th[_PHI])) <= _MODEL_INV_MAX_DEG)
     if shear != 0.0 and abs(math.degrees(math.atan(th[_SHEAR]))) < _MODEL_SKEW_TEST_DEG:
         # a small skew must clearly beat the unskewed model (same robust cost, common scale)
         th0 = th.copy()
@@ -1334,15 +1344,16 @@ def _model_take(fit: tuple[float, float, dict]) -> tuple[float, float]:
 
 def _model_near(info: dict, dphi: float) -> bool:
     """Whether a fit's angle change ``dphi`` may be taken: ≤ ``_MODEL_MAX_DEG`` (≤
-    ``_MODEL_FEW_MAX_DEG`` with only three strong stripes); for a fit of
-    inverted polarity ≤ ``_MODEL_INV_MAX_DEG``, or a change that lowers the robust cost by
-    ``_MODEL_INV_GAIN`` against the model held at the starting angle."""
+    ``_MODEL_FEW_MAX_DEG`` with only three strong stripes); for a fit of inverted polarity ≤
+    ``_MODEL_INV_MAX_DEG``, or ≤ ``_MODEL_MAX_DEG`` when the normal-polarity refit confirms the
+    correction (``polarity_agree``, see :func:`_model_refine`): two fits on complementary edge
+    sets then make the same change, so the three-stripe limit does not apply."""
     d = abs(_signed_half(dphi))
+    if info["inverted"] and info["polarity_agree"]:
+        return d <= _MODEL_MAX_DEG
     if info["stripes"] < 4 and d > _MODEL_FEW_MAX_DEG:
         return False  # three stripes give little leverage for a large correction
-    if not info["inverted"]:
-        return d <= _MODEL_MAX_DEG
-    return d <= _MODEL_INV_MAX_DEG or (d <= _MODEL_MAX_DEG and info["angle_gain"] >= _MODEL_INV_GAIN)
+    return d <= (_MODEL_INV_MAX_DEG if info["inverted"] else _MODEL_MAX_DEG)
 
 
 def _model_ok(info: dict) -> bool:
@@ -1369,11 +1380,9 @@ _MODEL_GSD = 0.11
 #: clear gain; below ``_MODEL_SWAP_R2`` the 90°-swapped direction is also tried, and taken when
 #: its fit explains ≥ ``_MODEL_SWAP_MIN_R2`` and ≥ ``_MODEL_SWAP_GAIN`` × as much.
 _MODEL_MAX_DEG = 7.0
-#: ... or within this many degrees when the fit has inverted polarity (gaps as dark stripes).
+#: ... or within this many degrees when the fit has inverted polarity (gaps as dark stripes),
+#: unless the normal-polarity refit confirms the larger change (see :func:`_model_near`).
 _MODEL_INV_MAX_DEG = 1.5
-#: ... or within ``_MODEL_MAX_DEG`` when it lowers the robust cost by this fraction against the
-#: model held at the starting angle.
-_MODEL_INV_GAIN = 0.1
 #: With fewer than four strong stripes the change may be at most this many degrees.
 _MODEL_FEW_MAX_DEG = 2.5
 _MODEL_MIN_R2 = 0.2
