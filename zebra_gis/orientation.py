@@ -596,35 +596,12 @@ def _stripe_stats(n: np.ndarray, win: np.ndarray, cx: float, cy: float, phi: flo
         p, Wt = prof_t(urange)
     width_m = len(urange) * bu * gsd
     has = Wt > 0.05 * max(Wt.max(), 1e-12)
-    idx = np.flatnonzero(has)
-    if len(idx) < 8:
-        return 0, nan, width_m, 0.0
-    seg = p[idx[0]:idx[-1] + 1]
-    hi, lo = np.percentile(seg, 90), np.percentile(seg, 10)
-    paint = np.zeros(len(p), bool)
-    paint[idx[0]:idx[-1] + 1] = seg > (hi + lo) / 2.0
-    paint &= has
-    runs = _runs(paint)
     per_px = (period_m / gsd) if np.isfinite(period_m) else 1.2 / gsd
-    lens = (runs[:, 1] - runs[:, 0]) * bt
-    runs = runs[(lens >= 0.12 / gsd) & (lens <= 0.9 * per_px)]
+    runs = _stripe_columns(p, has, t, bt, gsd, per_px)
     if len(runs) == 0:
         return 0, nan, width_m, 0.0
-    lens = (runs[:, 1] - runs[:, 0]) * bt
-    centres = t[runs[:, 0]] + lens / 2.0
-    k0 = int(np.argmin(np.abs(centres)))
-    o = np.argsort(lens)  # length-weighted median: stripes outweigh thin kerbs and lines
-    cw = np.cumsum(lens[o])
-    typical = float(lens[o][np.searchsorted(cw, cw[-1] / 2)])
-    plausible = (lens >= 0.5 * typical) & (lens <= 1.8 * typical)
-    lo_i = hi_i = k0
-    while lo_i > 0 and centres[lo_i] - centres[lo_i - 1] <= 1.6 * per_px and plausible[lo_i - 1]:
-        lo_i -= 1
-    while (hi_i < len(runs) - 1 and centres[hi_i + 1] - centres[hi_i] <= 1.6 * per_px
-           and plausible[hi_i + 1]):
-        hi_i += 1
-    count = hi_i - lo_i + 1
-    j0, j1 = runs[lo_i, 0], runs[hi_i, 1]
+    count = len(runs)
+    j0, j1 = runs[0, 0], runs[-1, 1]
     length_m = float((j1 - j0) * bt * gsd) * math.hypot(1.0, shear)
     # R² of the 1-D stripe model inside the stripe box
     box = Wr[urange][:, j0:j1]
