@@ -372,23 +372,18 @@ def evaluate_command(ctx, images, labels, gsd, crossing_class, ortho, truth, det
                    f"P={base.precision:.3f} R={base.recall:.3f}{tail}; {r['csv']}, {r['png']}")
         return
     cls = False if no_classifier else classifier
-    if tta is not None:
-        from zebra_gis.detect import Classifier, Detector
-
-        kw = {"threads": threads, "tta": int(tta)}
-        detector = Detector(detector, **kw) if detector else Detector.from_package(**kw)
-        if cls is not False:
-            cls = Classifier(cls, **kw) if cls else Classifier.from_package(**kw)
+    tta = None if tta is None else int(tta)
     if ortho or truth:
         if not (ortho and truth):
             raise click.UsageError("scene mode needs both --ortho and --truth")
         res = evaluate_scene(ortho, truth, detector=detector, classifier=cls, score_threshold=threshold,
                              cls_threshold=cls_threshold, min_visible=min_visible, threads=threads,
-                             progress=ctx.obj["progress"])
+                             tta=tta, progress=ctx.obj["progress"])
     elif images and labels:
         res = evaluate_yolo_folder(images, labels, gsd=gsd, crossing_class=crossing_class, detector=detector,
                                    classifier=cls, score_threshold=threshold, cls_threshold=cls_threshold,
-                                   min_visible=min_visible, threads=threads, progress=ctx.obj["progress"])
+                                   min_visible=min_visible, threads=threads, tta=tta,
+                                   progress=ctx.obj["progress"])
     else:
         raise click.UsageError("give --images and --labels, or --ortho and --truth")
     paths = write_report(res, out_dir)

@@ -272,7 +272,7 @@ class Detector:
         self.tile_size -= self.tile_size % self.stride
         self.overlap = int(overlap)
         self.batch_size = max(1, int(batch_size))
-        self.tta = _check_tta(md.get("tta", 1) if tta is None else tta, (1, 2, 4, 8))
+        self.tta = _check_tta(md.get("tta", 1) if tta is None else tta)
 
     @classmethod
     def from_package(cls, *, threads: int = 2, **kw: Any) -> Detector:
@@ -400,13 +400,13 @@ class Detector:
         return dets
 
 
-def _check_tta(value: Any, allowed: tuple[int, ...]) -> int:
+def _check_tta(value: Any) -> int:
     try:
         v = int(value)
     except (TypeError, ValueError):
         v = -1
-    if v not in allowed:
-        raise ValueError(f"tta={value!r} is not supported; use one of {', '.join(map(str, allowed))}")
+    if v not in (1, 2, 4, 8):
+        raise ValueError(f"tta={value!r} is not supported; use one of 1, 2, 4, 8")
     return v
 
 
@@ -450,7 +450,7 @@ class Classifier:
         self.crop_size_m = float(md.get("crop_size_m", self.input_size * self.gsd))
         self.threshold = float(md.get("score_threshold", 0.5))
         self.batch_size = max(1, int(batch_size))
-        self.tta = _check_tta(md.get("tta", 1) if tta is None else tta, (1, 2, 4, 8))
+        self.tta = _check_tta(md.get("tta", 1) if tta is None else tta)
 
     @classmethod
     def from_package(cls, *, threads: int = 2, **kw: Any) -> Classifier:

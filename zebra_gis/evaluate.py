@@ -217,15 +217,16 @@ def summarise(per_image: list[dict], all_scores: list[float], all_tp: list[bool]
 # pipelines
 
 
-def _load_models(detector, classifier, threads: int):
+def _load_models(detector, classifier, threads: int, tta: int | None = None):
     from zebra_gis.detect import Classifier, Detector
 
+    kw = {"threads": threads, "tta": tta}
     det = detector if isinstance(detector, Detector) else (
-        Detector(detector, threads=threads) if detector is not None else Detector.from_package(threads=threads))
+        Detector(detector, **kw) if detector is not None else Detector.from_package(**kw))
     cls = None
     if classifier is not False:
         cls = classifier if isinstance(classifier, Classifier) else (
-            Classifier(classifier, threads=threads) if classifier is not None else Classifier.from_package(threads=threads))
+            Classifier(classifier, **kw) if classifier is not None else Classifier.from_package(**kw))
     return det, cls
 
 
@@ -256,6 +257,7 @@ def evaluate_yolo_folder(
     image_list: list[str | os.PathLike] | None = None,
     min_visible: float = 0.2,
     threads: int = 2,
+    tta: int | None = None,
     progress: ProgressCallback | None = None,
 ) -> dict:
     """Evaluate the detector (optionally + classifier) on images with YOLO-seg labels.
@@ -268,7 +270,8 @@ def evaluate_yolo_folder(
     ``box_axis_error_deg`` the detected rectangle's long axis.
 
     With a classifier (default: the shipped one; ``classifier=False`` for none), detections with
-    a classifier probability below ``cls_threshold`` are dropped before matching.
+    a classifier probability below ``cls_threshold`` are dropped before matching. ``tta`` sets the
+    test-time augmentation views of the models loaded here (default: their metadata).
 
     For a synthetic patch folder (``zebra-gis synth-patches``: an ``orientation.json`` beside
     ``labels`` records every crossing's ``visible_fraction`` and ``inside_fraction``), labels whose
@@ -298,7 +301,7 @@ def evaluate_yolo_folder(
         raise InputFileNotFoundError(f"no images (.jpg/.png/.tif) in {images}; check --images")
     if image_list is None and not labels.is_dir():
         raise InputFileNotFoundError(f"label folder not found: {labels}; check --labels")
-    det, cls = _load_models(detector, classifier, threads)
+    det, cls = _load_models(detector, classifier, threads, tta)
     cthr = (cls.threshold if cls is not None else 0.5) if cls_threshold is None else float(cls_threshold)
     per_image, all_scores, all_tp = [], [], []
     cerrs, oerrs, aerrs = [], [], []
@@ -428,6 +431,7 @@ def evaluate_scene(
     min_visible: float = 0.2,
     orientation: bool = True,
     threads: int = 2,
+    tta: int | None = None,
     progress: ProgressCallback | None = None,
 ) -> dict:
     """Evaluate on a synthetic scene: an ortho GeoTIFF and the GeoPackage of its true crossings.
@@ -440,6 +444,7 @@ def evaluate_scene(
     Truth crossings with ``visible_fraction`` below ``min_visible`` (almost entirely faded,
     shadowed or covered — the synthetic patch labels omit them too) are *don't care*: they are
     not counted as misses, and a detection matched to one is neither a true nor a false positive.
+    ``tta`` sets the test-time augmentation views of the models loaded here (default: their metadata).
     """
     import geopandas as gpd
 
@@ -455,7 +460,7 @@ def evaluate_scene(
 
     from zebra_gis.imagery.chip import Chip
 
-    det, cls = _load_models(detector, classifier, threads)
+    det, cls = _load_models(detector, classifier, threads, tta)
     cthr = (cls.threshold if cls is not None else 0.5) if cls_threshold is None else float(cls_threshold)
     gt = gpd.read_file(truth, layer=layer)
     with rasterio.open(ortho) as ds:
