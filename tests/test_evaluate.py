@@ -6,7 +6,7 @@ import json
 
 import numpy as np
 import pytest
-from shapely.geometry import box
+from shapely.geometry import Polygon, box
 
 from zebra_gis.evaluate import (
     angle_diff_deg,
@@ -140,3 +140,117 @@ def test_evaluate_cli_on_synthetic_patches(tmp_path):
     s0 = json.loads((out0 / "metrics.json").read_text())["summary"]
     assert s0["dont_care_truth"] == 0 and s0["n_truth"] == s["n_truth"] + s["dont_care_truth"]
     assert s0["recall"] <= s["recall"] + 1e-9
+
+
+def _yolo_square(cx, cy, half, w, h, cls=2):
+    pts = [(cx - half, cy - half), (cx + half, cy - half), (cx + half, cy + half), (cx - half, cy + half)]
+    return f"{cls} " + " ".join(f"{x / w:.6f} {y / h:.6f}" for x, y in pts)
+
+
+def test_label_review_turns_reviewed_label_errors_into_dont_care(tmp_path):
+    """A review file (as benchmarks/data/poznan_val_review.json) makes a label on empty ground and a
+    detected but unlabelled crossing don't care, and nothing else: through the CLI, with a dataset
+    laid out as images/<split>/ + labels/<split>/ and an --image-list."""
+    import shutil
+
+    from click.testing import CliRunner
+    from test_models import BBOX, HELSINKI
+
+    from zebra_gis.cli import main
+    from zebra_gis.detect import Detector, read_image
+    from zebra_gis.evaluate import match_detections
+    from zebra_gis.training.data import read_yolo_labels
+    from zebra_gis.training.synthdata import render_patch_set
+
+    src = tmp_path / "render"
+    render_patch_set(HELSINKI, src, n=8, bbox=BBOX, gsd=0.1, size=384, seed=6, crossing_share=1.0,
+                     negative_share=0.0)
+    root = tmp_path / "ds"
+    (root / "images" / "val").mkdir(parents=True)
+    (root / "labels" / "val").mkdir(parents=True)
+    names = sorted(p.name for p in (src / "images").iterdir())
+    for n in names:  # no orientation.json beside: every label is scored, as for real tiles
+        shutil.copy(src / "images" / n, root / "images" / "val" / n)
+        shutil.copy(src / "labels" / (n[:-4] + ".txt"), root / "labels" / "val" / (n[:-4] + ".txt"))
+    (tmp_path / "list.txt").write_text("# the tiles\n" + "\n".join(f"val/{n}" for n in names) + "\n")
+
+    def run(out, *extra):
+        res = CliRunner().invoke(main, ["evaluate", "--images", str(root / "images"), "--labels",
+                                        str(root / "labels"), "--image-list", str(tmp_path / "list.txt"),
+                                        "--gsd", "0.1", "--no-classifier", "--out", str(tmp_path / out), *extra])
+        assert res.exit_code == 0, res.output
+        return json.loads((tmp_path / out / "metrics.json").read_text())["summary"]
+
+    base = run("base")
+    assert base["n_truth"] >= 8 and base["review"] is None
+    # find a detected, labelled crossing and an empty spot far from any label or detection
+    det = Detector.from_package(threads=2)
+    removed = bogus = None
+    for n in names:
+        img, _ = read_image(root / "images" / "val" / n)
+        lab_file = root / "labels" / "val" / (n[:-4] + ".txt")
+        lab = read_yolo_labels(lab_file, 384, 384)
+        dets = det.detect_chip(img, gsd=0.1)
+        truth = [xy for c, xy in lab if c == 2]
+        m = match_detections([d.polygon_px for d in dets], [d.score for d in dets], truth, gsd=0.1)
+        if removed is None and len(truth) >= 1 and m["n_tp"] >= 1:
+            d = dets[int(np.nonzero(m["tp"])[0][0])]
+            c = Polygon(d.polygon_px).centroid
+            lines = lab_file.read_text().splitlines()
+            keep = [ln for ln, (cl, xy) in zip(lines, lab, strict=True)
+                    if not (cl == 2 and Polygon(xy).buffer(15).contains(c))]
+            if len(keep) < len(lines) and not any(
+                    Polygon(xy).distance(c) < 40 for ln, (cl, xy) in zip(lines, lab, strict=True) if ln in keep):
+                lab_file.write_text("\n".join(keep) + "\n")
+                removed = (f"val/{n}", c.x, c.y)
+                continue
+        if bogus is None:
+            prob = det.probability(img[::2, ::2])  # model GSD 0.2 m
+            occupied = [Polygon(xy) for _, xy in lab] + [Polygon(d.polygon_px) for d in dets]
+            for y in range(40, 345, 20):
+                for x in range(40, 345, 20):
+                    if prob[y // 2 - 10:y // 2 + 10, x // 2 - 10:x // 2 + 10].max() < 0.05 and all(
+                            q.distance(Polygon([(x, y), (x + 1, y), (x, y + 1)])) > 60 for q in occupied):
+                        bogus = (f"val/{n}", x, y)
+                        lab_file.write_text(lab_file.read_text() + _yolo_square(x, y, 15, 384, 384) + "\n")
+                        break
+                if bogus:
+                    break
+    assert removed and bogus, (removed, bogus)
+    noisy = run("noisy")
+    assert noisy["n_truth"] == base["n_truth"]                    # one label gone, one added
+    assert noisy["n_tp"] == base["n_tp"] - 1 and noisy["n_pred"] == base["n_pred"]
+    review = {"format": "zebra_gis label review v1", "items": [
+        {"image": removed[0], "x": removed[1], "y": removed[2], "kind": "unlabelled_crossing"},
+        {"image": bogus[0], "x": bogus[1], "y": bogus[2], "kind": "label_without_crossing"}]}
+    (tmp_path / "review.json").write_text(json.dumps(review))
+    rev = run("rev", "--review", str(tmp_path / "review.json"))
+    assert rev["review"] == {"labels_without_crossing": 1, "detections_on_unlabelled": 1}
+    assert rev["n_truth"] == base["n_truth"] - 1                  # the bogus label and the removed one
+    assert rev["n_pred"] == base["n_pred"] - 1 and rev["n_tp"] == base["n_tp"] - 1
+    assert rev["n_pred"] - rev["n_tp"] == base["n_pred"] - base["n_tp"]   # no false positive added or hidden
+    assert rev["precision"] >= noisy["precision"] and rev["recall"] >= noisy["recall"]
+
+
+def test_review_and_image_list_errors(tmp_path):
+    from zebra_gis.errors import CorruptFileError, InputFileNotFoundError
+    from zebra_gis.evaluate import read_image_list, read_label_review
+
+    with pytest.raises(InputFileNotFoundError, match="--review"):
+        read_label_review(tmp_path / "nope.json")
+    (tmp_path / "r.json").write_text('{"format": "something else", "items": []}')
+    with pytest.raises(CorruptFileError, match="label review"):
+        read_label_review(tmp_path / "r.json")
+    with pytest.raises(CorruptFileError, match="kind"):
+        read_label_review({"format": "zebra_gis label review v1",
+                           "items": [{"image": "a.jpg", "x": 1, "y": 2, "kind": "maybe"}]})
+    r = read_label_review({"format": "zebra_gis label review v1", "items": [
+        {"image": "val/a.jpg", "x": 1, "y": 2, "kind": "unlabelled_crossing"},
+        {"image": "val/a.jpg", "x": 3, "y": 4, "kind": "label_without_crossing"}]})
+    assert r == {"val/a.jpg": ([(3.0, 4.0)], [(1.0, 2.0)])}
+    (tmp_path / "a.jpg").write_bytes(b"x")
+    (tmp_path / "split.json").write_text(json.dumps({"train": [], "val": [str(tmp_path / "a.jpg")]}))
+    assert read_image_list(tmp_path / "split.json") == [tmp_path / "a.jpg"]
+    (tmp_path / "l.txt").write_text("a.jpg\nb.jpg\n")
+    with pytest.raises(InputFileNotFoundError, match="1 listed image"):
+        read_image_list(tmp_path / "l.txt", tmp_path)

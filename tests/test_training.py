@@ -72,6 +72,66 @@ def test_tiny_detector_training_exports_onnx(synth_folder, tmp_path):
     assert lines[0]["event"] == "data" and lines[-1]["event"] == "done"
 
 
+def test_detector_warm_start_from_saved_state(synth_folder, tmp_path):
+    """--save-state writes the weights, --init starts from them (fine-tuning); bad files fail clearly."""
+    import torch
+
+    from zebra_gis.errors import InputFileNotFoundError, ModelError
+    from zebra_gis.training.detector import train_detector
+
+    kw = dict(synthetic=[synth_folder], epochs=1, max_steps=2, batch_size=2, crop=96, seed=1)
+    train_detector(out=tmp_path / "a.onnx", save_state=True, **kw)
+    a = torch.load(tmp_path / "a.pt", weights_only=True)
+    # a (practically) zero learning rate: the convolution weights stay those of the init file
+    train_detector(out=tmp_path / "b.onnx", init=tmp_path / "a.pt", lr=1e-12, save_state=True, **kw)
+    b = torch.load(tmp_path / "b.pt", weights_only=True)
+    convs = [k for k, v in a.items() if k.endswith("weight") and v.ndim == 4]
+    assert convs and all(torch.allclose(a[k], b[k], atol=1e-9) for k in convs)
+    md = Detector(tmp_path / "b.onnx").metadata["training"]["init"]
+    assert md["init"] == "a.pt" and len(md["sha256_16"]) == 16
+    # from scratch with another seed the weights differ: the comparison above can fail
+    train_detector(out=tmp_path / "c.onnx", save_state=True, **{**kw, "seed": 2})
+    c = torch.load(tmp_path / "c.pt", weights_only=True)
+    assert not all(torch.allclose(a[k], c[k], atol=1e-3) for k in convs)
+    with pytest.raises(ModelError, match="--width"):
+        train_detector(out=tmp_path / "d.onnx", init=tmp_path / "a.pt", width=(8, 16, 24, 32), **kw)
+    with pytest.raises(InputFileNotFoundError, match="--save-state"):
+        train_detector(out=tmp_path / "e.onnx", init=tmp_path / "missing.pt", **kw)
+
+
+def test_average_detectors_is_the_mean_of_the_weights(synth_folder, tmp_path):
+    """average-detectors ("model soup" of runs fine-tuned from one init): weights = elementwise mean,
+    metadata from --like plus the averaged files, output loads and runs; bad input fails clearly."""
+    import torch
+    from click.testing import CliRunner
+
+    from zebra_gis.cli import main
+    from zebra_gis.training.detector import train_detector
+
+    kw = dict(synthetic=[synth_folder], epochs=1, max_steps=2, batch_size=2, crop=96, save_state=True)
+    train_detector(out=tmp_path / "a.onnx", seed=1, **kw)
+    train_detector(out=tmp_path / "b.onnx", seed=2, **kw)
+    res = CliRunner().invoke(main, ["average-detectors", str(tmp_path / "a.pt"), str(tmp_path / "b.pt"),
+                                    "--like", str(tmp_path / "a.onnx"), "--out", str(tmp_path / "m.onnx"),
+                                    "--synthetic-val", str(synth_folder), "--save-state"])
+    assert res.exit_code == 0, res.output
+    a, b, m = (torch.load(tmp_path / f"{n}.pt", weights_only=True) for n in "abm")
+    floats = [k for k in a if a[k].is_floating_point()]
+    assert floats and all(torch.allclose(m[k], (a[k] + b[k]) / 2, atol=1e-6) for k in floats)
+    assert any(not torch.allclose(m[k], a[k], atol=1e-4) for k in floats)
+    det = Detector(tmp_path / "m.onnx")
+    md = det.metadata
+    assert [x["init"] for x in md["training"]["averaged_from"]] == ["a.pt", "b.pt"]
+    assert md["gsd_m"] == Detector(tmp_path / "a.onnx").metadata["gsd_m"]
+    vm = md["val_metrics"]["synthetic_heldout:" + synth_folder.name]   # the average's own validation
+    assert vm["images"] == len(rendered_chips()) and 0.0 <= vm["f1"] <= 1.0
+    assert np.isfinite(det.probability(np.full((64, 64, 3), 100, np.uint8))).all()
+    res = CliRunner().invoke(main, ["average-detectors", str(tmp_path / "a.pt"), str(tmp_path / "nope.pt"),
+                                    "--like", str(tmp_path / "a.onnx"), "--out", str(tmp_path / "x.onnx")])
+    assert res.exit_code != 0 and "nope.pt" in res.output and "Traceback" not in res.output
+    assert not (tmp_path / "x.onnx").exists()
+
+
 def test_tiny_classifier_training_exports_onnx(synth_folder, tmp_path):
     from zebra_gis.training.classifier import auc, train_classifier
 
@@ -148,3 +208,49 @@ def test_spatial_split_groups_overlapping_tiles(tmp_path):
     assert a_names <= set(split["train"]) or a_names <= set(split["val"])
     again = spatial_split(paths, val_fraction=0.3, seed=0, cache=tmp_path / "split.json")
     assert again["val"] == split["val"]
+
+
+def test_render_patch_set_takes_synth_options(tmp_path):
+    """A heavily degraded training set: the options reach the renderer and are recorded."""
+    from test_models import BBOX, HELSINKI
+
+    from zebra_gis.synth.options import SynthOptions
+    from zebra_gis.training.synthdata import render_patch_set
+
+    hard = SynthOptions(wear_share=1.0, vehicle_on_crossing_share=0.0)
+    render_patch_set(HELSINKI, tmp_path / "h", n=3, bbox=BBOX, gsd=0.2, size=128, seed=3, options=hard)
+    render_patch_set(HELSINKI, tmp_path / "n", n=3, bbox=BBOX, gsd=0.2, size=128, seed=3,
+                     options=SynthOptions(wear_share=0.0, vehicle_on_crossing_share=0.0))
+    mh = json.loads((tmp_path / "h" / "orientation.json").read_text())
+    mn = json.loads((tmp_path / "n" / "orientation.json").read_text())
+    assert mh["options"]["wear_share"] == 1.0 and mn["options"]["wear_share"] == 0.0
+    ch = [c for im in mh["images"].values() for c in im["crossings"]]
+    cn = [c for im in mn["images"].values() for c in im["crossings"]]
+    assert ch and all("wear" in c["degradations"] for c in ch)
+    assert not any("wear" in c["degradations"] for c in cn)
+    assert np.mean([c["faded_fraction"] for c in ch]) > np.mean([c["faded_fraction"] for c in cn]) + 0.1
+
+
+def test_training_seed_does_not_move_the_poznan_split(synth_folder, tmp_path):
+    """Runs with other training seeds (for a model soup) keep the validation tiles of --split-seed."""
+    import shutil
+
+    from zebra_gis.training.detector import train_detector
+
+    root = tmp_path / "pz"
+    for split in ("train", "val"):
+        (root / "images" / split).mkdir(parents=True)
+        (root / "labels" / split).mkdir(parents=True)
+    imgs = sorted((synth_folder / "images").iterdir())
+    for k, p in enumerate(imgs):  # Poznań layout: images/<split>/x.jpg ↔ labels/<split>/x.txt
+        split = "train" if k % 2 else "val"
+        shutil.copy(p, root / "images" / split / p.name)
+        shutil.copy(synth_folder / "labels" / (p.stem + ".txt"), root / "labels" / split / (p.stem + ".txt"))
+    cache = tmp_path / "split.json"
+    kw = dict(poznan=root, epochs=1, max_steps=1, batch_size=2, crop=96, split_cache=cache, val_fraction=0.5)
+    train_detector(out=tmp_path / "a.onnx", seed=0, **kw)
+    first = json.loads(cache.read_text())
+    train_detector(out=tmp_path / "b.onnx", seed=5, **kw)
+    assert json.loads(cache.read_text()) == first and first["seed"] == 0
+    train_detector(out=tmp_path / "c.onnx", seed=5, split_seed=3, **kw)
+    assert json.loads(cache.read_text())["seed"] == 3

@@ -348,13 +348,20 @@ def detect_image_command(ctx, image, gsd, out, threshold, cls_threshold, detecto
 @click.option("--cls-threshold", type=click.FloatRange(0, 1), default=None, help="Classifier threshold.")
 @click.option("--min-visible", type=click.FloatRange(0, 1), default=0.2, show_default=True,
               help="Synthetic truth showing less of its paint (in the image) is don't care; 0 scores all.")
+@click.option("--image-list", type=click.Path(dir_okay=False), default=None,
+              help="Only these images: a text file (one path per line) or a split JSON written by "
+                   "train-detector --split-cache (its 'val' list); --labels is then the dataset's labels/ root.")
+@click.option("--review", type=click.Path(dir_okay=False), default=None,
+              help="Label-review JSON (e.g. benchmarks/data/poznan_val_review.json): reviewed label errors "
+                   "and unlabelled crossings become don't care.")
 @click.option("--tta", type=click.Choice(["1", "2", "4", "8"]), default=None,
               help="Test-time augmentation views of both models (default: the models' metadata).")
 @click.option("--threads", type=click.IntRange(1, 64), default=2, show_default=True)
 @click.pass_context
 @command_errors
 def evaluate_command(ctx, images, labels, gsd, crossing_class, ortho, truth, detections, out_dir, detector,
-                     classifier, no_classifier, threshold, cls_threshold, min_visible, tta, threads) -> None:
+                     classifier, no_classifier, threshold, cls_threshold, min_visible, image_list, review, tta,
+                     threads) -> None:
     """Precision, recall, F1, AP@0.5, centroid and orientation errors of the detector; or (with
     --detections) the verification report of a detection run."""
     from zebra_gis.evaluate import evaluate_scene, evaluate_yolo_folder, write_report
@@ -380,10 +387,13 @@ def evaluate_command(ctx, images, labels, gsd, crossing_class, ortho, truth, det
                              cls_threshold=cls_threshold, min_visible=min_visible, threads=threads,
                              tta=tta, progress=ctx.obj["progress"])
     elif images and labels:
+        from zebra_gis.evaluate import read_image_list
+
         res = evaluate_yolo_folder(images, labels, gsd=gsd, crossing_class=crossing_class, detector=detector,
                                    classifier=cls, score_threshold=threshold, cls_threshold=cls_threshold,
                                    min_visible=min_visible, threads=threads, tta=tta,
-                                   progress=ctx.obj["progress"])
+                                   image_list=read_image_list(image_list, images) if image_list else None,
+                                   review=review, progress=ctx.obj["progress"])
     else:
         raise click.UsageError("give --images and --labels, or --ortho and --truth")
     paths = write_report(res, out_dir)
@@ -408,6 +418,8 @@ def evaluate_command(ctx, images, labels, gsd, crossing_class, ortho, truth, det
 @click.option("--width", default="16,32,48,64", show_default=True, help="Net channels at strides 2,4,8,16.")
 @click.option("--batch-size", type=click.IntRange(1), default=16, show_default=True)
 @click.option("--lr", type=float, default=3e-3, show_default=True)
+@click.option("--split-seed", type=int, default=0, show_default=True,
+              help="Seed of the spatial Poznań split (kept apart from --seed: same validation tiles).")
 @click.option("--split-cache", type=click.Path(dir_okay=False), default=None, help="JSON cache of the spatial split.")
 @click.option("--max-steps", type=click.IntRange(1), default=None, help="Stop after N steps (smoke test).")
 @click.option("--threads", type=click.IntRange(1, 64), default=2, show_default=True)
@@ -415,11 +427,17 @@ def evaluate_command(ctx, images, labels, gsd, crossing_class, ortho, truth, det
               help="Validate on the Poznań split every N epochs.")
 @click.option("--tta", type=click.Choice(["1", "2", "4", "8"]), default="1", show_default=True,
               help="Test-time augmentation views stored as the model's inference default.")
+@click.option("--init", type=click.Path(dir_okay=False), default=None,
+              help="Warm start from a .pt state dict written by --save-state (fine-tuning; lower --lr).")
+@click.option("--save-state", is_flag=True, help="Also write the weights as OUT with suffix .pt.")
+@click.option("--poznan-repeat", type=click.IntRange(1, 10), default=1, show_default=True,
+              help="Times each Poznań training tile is used per epoch (weight of the real imagery).")
 @click.option("--log-file", type=click.Path(dir_okay=False), default=None, help="JSON-lines training log.")
 @click.pass_context
 @command_errors
 def train_detector_command(ctx, poznan, synthetic, synthetic_val, out, epochs, seed, model_gsd, crop, width,
-                           batch_size, lr, split_cache, max_steps, threads, val_every, tta, log_file) -> None:
+                           batch_size, lr, split_seed, split_cache, max_steps, threads, val_every, tta, init, save_state,
+                           poznan_repeat, log_file) -> None:
     """Train the crossing detector (needs the [train] extra: torch, onnx) and export ONNX."""
     from zebra_gis.training.detector import train_detector
 
@@ -431,10 +449,43 @@ def train_detector_command(ctx, poznan, synthetic, synthetic_val, out, epochs, s
     s = train_detector(out=out, poznan=poznan, synthetic=list(synthetic), synthetic_val=list(synthetic_val),
                        epochs=epochs, seed=seed, model_gsd=model_gsd, crop=crop, width=widths,
                        batch_size=batch_size, lr=lr,
-                       split_cache=split_cache, max_steps=max_steps, threads=threads, val_every=val_every,
-                       tta=int(tta), log_file=log_file, progress=ctx.obj["progress"])
+                       split_seed=split_seed, split_cache=split_cache, max_steps=max_steps, threads=threads,
+                       val_every=val_every,
+                       tta=int(tta), init=init, save_state=save_state, poznan_repeat=poznan_repeat,
+                       log_file=log_file,
+                       progress=ctx.obj["progress"])
     click.echo(f"{out}: {s['params']} params, {s['steps']} steps in {s['train_s']:.0f} s; "
                f"val {json_summary(s['val_metrics'])}")
+
+
+@main.command("average-detectors")
+@click.argument("states", nargs=-1, required=True, type=click.Path(dir_okay=False))
+@click.option("--like", required=True, type=click.Path(dir_okay=False),
+              help="ONNX detector whose metadata the average takes (one of the averaged runs).")
+@click.option("--out", required=True, type=click.Path(dir_okay=False), help="Output ONNX.")
+@click.option("--width", default="16,32,48,64", show_default=True, help="Net channels at strides 2,4,8,16.")
+@click.option("--poznan", type=click.Path(file_okay=False), default=None,
+              help="poznan2023 folder: validate the average on the spatial split (as train-detector).")
+@click.option("--synthetic-val", multiple=True, type=click.Path(file_okay=False),
+              help="synth-patches folder of a held-out city to validate on (repeatable).")
+@click.option("--split-seed", type=int, default=0, show_default=True, help="Seed of the spatial Poznań split.")
+@click.option("--split-cache", type=click.Path(dir_okay=False), default=None, help="JSON cache of the spatial split.")
+@click.option("--save-state", is_flag=True, help="Also write the averaged weights as OUT with suffix .pt.")
+@command_errors
+def average_detectors_command(states, like, out, width, poznan, synthetic_val, split_seed, split_cache,
+                              save_state) -> None:
+    """Average detectors fine-tuned from one --init (.pt files of --save-state) into one ONNX."""
+    from zebra_gis.training.detector import average_detectors
+
+    try:
+        widths = tuple(int(v) for v in width.split(","))
+        assert len(widths) == 4
+    except (ValueError, AssertionError):
+        raise click.BadParameter("--width needs four integers, e.g. 16,32,48,64") from None
+    s = average_detectors(list(states), out=out, like=like, width=widths, poznan=poznan,
+                          synthetic_val=list(synthetic_val), split_seed=split_seed, split_cache=split_cache,
+                          save_state=save_state)
+    click.echo(f"{out}: mean of {len(states)} detectors, {s['size_mb']} MB; val {json_summary(s['val_metrics'])}")
 
 
 @main.command("train-classifier")
@@ -449,6 +500,8 @@ def train_detector_command(ctx, poznan, synthetic, synthetic_val, out, epochs, s
 @click.option("--seed", type=int, default=0, show_default=True)
 @click.option("--gsd", "model_gsd", type=click.FloatRange(0.05, 0.5), default=0.2, show_default=True)
 @click.option("--crop-m", type=click.FloatRange(4, 64), default=16.0, show_default=True, help="Crop side (metres).")
+@click.option("--split-seed", type=int, default=0, show_default=True,
+              help="Seed of the spatial Poznań split (kept apart from --seed: same validation tiles).")
 @click.option("--split-cache", type=click.Path(dir_okay=False), default=None, help="JSON cache of the spatial split.")
 @click.option("--max-steps", type=click.IntRange(1), default=None, help="Stop after N steps (smoke test).")
 @click.option("--threads", type=click.IntRange(1, 64), default=2, show_default=True)
@@ -456,13 +509,14 @@ def train_detector_command(ctx, poznan, synthetic, synthetic_val, out, epochs, s
 @click.pass_context
 @command_errors
 def train_classifier_command(ctx, poznan, synthetic, synthetic_val, detector, out, epochs, seed, model_gsd, crop_m,
-                             split_cache, max_steps, threads, log_file) -> None:
+                             split_seed, split_cache, max_steps, threads, log_file) -> None:
     """Train the verification classifier (needs the [train] extra) and export ONNX."""
     from zebra_gis.training.classifier import train_classifier
 
     s = train_classifier(out=out, poznan=poznan, synthetic=list(synthetic), synthetic_val=list(synthetic_val),
                          detector=detector, epochs=epochs, seed=seed, model_gsd=model_gsd, crop_size_m=crop_m,
-                         split_cache=split_cache, max_steps=max_steps, threads=threads, log_file=log_file,
+                         split_seed=split_seed, split_cache=split_cache, max_steps=max_steps, threads=threads,
+                         log_file=log_file,
                          progress=ctx.obj["progress"])
     click.echo(f"{out}: {s['params']} params, {s['steps']} steps in {s['train_s']:.0f} s; "
                f"val {json_summary(s['val_metrics'])}")

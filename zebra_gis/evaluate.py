@@ -41,6 +41,8 @@ __all__ = [
     "evaluate_yolo_folder",
     "evaluate_scene",
     "write_report",
+    "read_label_review",
+    "read_image_list",
 ]
 
 log = logging.getLogger(__name__)
@@ -256,6 +258,7 @@ def evaluate_yolo_folder(
     orientation: bool = True,
     image_list: list[str | os.PathLike] | None = None,
     min_visible: float = 0.2,
+    review: str | os.PathLike | dict | None = None,
     threads: int = 2,
     tta: int | None = None,
     progress: ProgressCallback | None = None,
@@ -280,6 +283,12 @@ def evaluate_yolo_folder(
     patch or almost entirely worn, shadowed or covered count neither as misses nor, when
     detected, as false positives. ``summary["dont_care_truth"]`` counts them; pass
     ``min_visible=0`` to score every label. Folders without that file (e.g. Poznań) score every label.
+
+    ``review`` (a label-review JSON, see :func:`read_label_review`; e.g. the shipped
+    ``benchmarks/data/poznan_val_review.json``) marks reviewed label errors: a
+    ``label_without_crossing`` point makes the label containing it (or centred within
+    ``center_tol_m``) don't care, an ``unlabelled_crossing`` point makes an otherwise unmatched
+    detection on it don't care. Counted in ``summary["review"]``; no truth is added.
 
     Returns
     -------
@@ -308,6 +317,8 @@ def evaluate_yolo_folder(
     n_truth = n_dont_care = n_ignored = 0
     t_det = 0.0
     patch_info = _patch_metadata(labels) if image_list is None else {}
+    rev = read_label_review(review) if review is not None else {}
+    n_rev_labels = n_rev_dets = 0
     for k, p in enumerate(paths):
         report(progress, k, len(paths), "evaluating")
         img, _ = read_image(p)
@@ -321,6 +332,11 @@ def evaluate_yolo_folder(
         t_det += time.perf_counter() - t0
         dets = [d for d, q in zip(dets, cls_p, strict=True) if q >= cthr]
         care = _care_mask(truth, patch_info.get(p.stem), min_visible)
+        r_bad, r_unl = rev.get(f"{p.parent.name}/{p.name}", rev.get(p.name, ([], [])))
+        if r_bad:
+            flagged = _near_points(truth, r_bad, center_tol_m / gsd)
+            n_rev_labels += int((flagged & care).sum())
+            care &= ~flagged
         m = match_detections([d.polygon_px for d in dets], [d.score for d in dets], truth, gsd=gsd,
                              iou_threshold=iou_threshold, center_tol_m=center_tol_m)
         if not care.all():  # drop don't-care truths and the detections matched to them
@@ -331,6 +347,13 @@ def evaluate_yolo_folder(
             n_dont_care += int((~care).sum())
             m = match_detections([d.polygon_px for d in dets], [d.score for d in dets], truth, gsd=gsd,
                                  iou_threshold=iou_threshold, center_tol_m=center_tol_m)
+        if r_unl and dets:
+            on_unl = _near_points([d.polygon_px for d in dets], r_unl, center_tol_m / gsd) & ~np.asarray(m["tp"])
+            if on_unl.any():
+                n_rev_dets += int(on_unl.sum())
+                dets = [d for d, x in zip(dets, on_unl, strict=True) if not x]
+                m = match_detections([d.polygon_px for d in dets], [d.score for d in dets], truth, gsd=gsd,
+                                     iou_threshold=iou_threshold, center_tol_m=center_tol_m)
         n_truth += len(truth)
         all_scores += [d.score for d in dets]
         all_tp += list(m["tp"])
@@ -359,6 +382,8 @@ def evaluate_yolo_folder(
                     "classifier": cls is not None, "cls_threshold": cthr if cls is not None else None,
                     "min_visible": min_visible if patch_info else None, "dont_care_truth": n_dont_care,
                     "detections_on_dont_care_truth": n_ignored,
+                    "review": ({"labels_without_crossing": n_rev_labels, "detections_on_unlabelled": n_rev_dets}
+                               if review is not None else None),
                     "seconds_per_image": t_det / len(paths),
                     "detector_version": str(det.metadata.get("version", ""))})
     prec, rec, thr = pr_curve(all_scores, all_tp, n_truth)
@@ -376,6 +401,87 @@ def _patch_metadata(labels: Path) -> dict:
     except (OSError, ValueError, AttributeError):
         log.warning("unreadable %s: every label is scored", meta)
         return {}
+
+
+def read_label_review(review: str | os.PathLike | dict) -> dict[str, tuple[list, list]]:
+    """Read a label-review file into ``{image key: (label_without_crossing xy, unlabelled_crossing xy)}``.
+
+    The file (``"format": "zebra_gis label review v1"``) lists ``items`` with ``image`` (``split/name``
+    or ``name``), pixel ``x``, ``y`` and ``kind`` (``label_without_crossing`` or
+    ``unlabelled_crossing``); see ``benchmarks/data/poznan_val_review.json``.
+    """
+    from zebra_gis.errors import CorruptFileError
+
+    if isinstance(review, dict):
+        doc, name = review, "review"
+    else:
+        path = Path(review)
+        if not path.is_file():
+            raise InputFileNotFoundError(f"label review file not found: {path}; check --review")
+        try:
+            doc = json.loads(path.read_text())
+        except (OSError, ValueError) as exc:
+            raise CorruptFileError(f"{path} is not a readable JSON label review: {exc}") from None
+        name = str(path)
+    if doc.get("format") != "zebra_gis label review v1" or not isinstance(doc.get("items"), list):
+        raise CorruptFileError(f"{name}: not a zebra_gis label review (needs format "
+                               "'zebra_gis label review v1' and an items list)")
+    out: dict[str, tuple[list, list]] = {}
+    for it in doc["items"]:
+        kind = it.get("kind")
+        if kind not in ("label_without_crossing", "unlabelled_crossing") or "image" not in it:
+            raise CorruptFileError(f"{name}: bad review item {it!r} (kind must be label_without_crossing "
+                                   "or unlabelled_crossing, with image, x, y)")
+        bad, unl = out.setdefault(str(it["image"]), ([], []))
+        (bad if kind == "label_without_crossing" else unl).append((float(it["x"]), float(it["y"])))
+    return out
+
+
+def read_image_list(path: str | os.PathLike, images: str | os.PathLike | None = None) -> list[Path]:
+    """Image paths from a text file (one per line, ``#`` comments) or a split JSON (its ``val`` list).
+
+    Relative paths are taken relative to ``images`` (when given). Missing images raise
+    :class:`~zebra_gis.errors.InputFileNotFoundError` naming the first one.
+    """
+    from zebra_gis.errors import CorruptFileError
+
+    path = Path(path)
+    if not path.is_file():
+        raise InputFileNotFoundError(f"image list not found: {path}; check --image-list")
+    text = path.read_text()
+    if path.suffix.lower() == ".json":
+        try:
+            doc = json.loads(text)
+        except ValueError as exc:
+            raise CorruptFileError(f"{path} is not valid JSON: {exc}") from None
+        items = doc.get("val") if isinstance(doc, dict) else doc
+        if not isinstance(items, list):
+            raise CorruptFileError(f"{path}: expected a JSON list or a split file with a 'val' list")
+    else:
+        items = [ln.strip() for ln in text.splitlines() if ln.strip() and not ln.strip().startswith("#")]
+    base = Path(images) if images is not None else None
+    out = [Path(p) if (Path(p).is_absolute() or base is None) else base / p for p in items]
+    if not out:
+        raise InputFileNotFoundError(f"{path} lists no images; check --image-list")
+    missing = [p for p in out if not p.is_file()]
+    if missing:
+        raise InputFileNotFoundError(f"{len(missing)} listed image(s) not found, e.g. {missing[0]}; "
+                                     "check --image-list and --images")
+    return out
+
+
+def _near_points(polys, points, tol_px: float) -> np.ndarray:
+    """True for each polygon that contains one of ``points`` or has its centroid within ``tol_px``."""
+    from shapely.geometry import Point
+
+    flags = np.zeros(len(polys), bool)
+    for i, q in enumerate(polys):
+        g = _poly(q)
+        if g.is_empty:
+            continue
+        c = g.centroid
+        flags[i] = any(g.contains(Point(x, y)) or math.hypot(c.x - x, c.y - y) <= tol_px for x, y in points)
+    return flags
 
 
 def _care_mask(truth: list[np.ndarray], info: dict | None, min_visible: float) -> np.ndarray:

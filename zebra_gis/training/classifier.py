@@ -136,6 +136,7 @@ def train_classifier(
     lr: float = 3e-3,
     width: tuple[int, int, int, int] = (16, 32, 48, 64),
     val_fraction: float = 0.2,
+    split_seed: int = 0,
     split_cache: str | os.PathLike | None = None,
     max_steps: int | None = None,
     max_images: int | None = None,
@@ -147,7 +148,7 @@ def train_classifier(
 
     ``detector`` (an ONNX detector path) adds its true/false positives on the training images
     as positives / hard negatives. The Poznań split is the same spatial split as the detector's
-    (same ``seed``, ``val_fraction`` and ``split_cache``). Other parameters as
+    (same ``split_seed``, ``val_fraction`` and ``split_cache``). Other parameters as
     :func:`~zebra_gis.training.detector.train_detector`.
     """
     import torch
@@ -176,7 +177,7 @@ def train_classifier(
         imgs = poznan_images(poznan)
         if max_images:
             imgs = imgs[:max_images]
-        split = spatial_split(imgs, val_fraction=val_fraction, seed=seed,
+        split = spatial_split(imgs, val_fraction=val_fraction, seed=split_seed,
                               cache=Path(split_cache) if split_cache else None)
         train += load_poznan(poznan, model_gsd=model_gsd, images=[Path(p) for p in split["train"]])
         val += load_poznan(poznan, model_gsd=model_gsd, images=[Path(p) for p in split["val"]])

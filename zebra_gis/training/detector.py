@@ -33,7 +33,7 @@ from zebra_gis.training.data import (
     poznan_images,
 )
 
-__all__ = ["train_detector", "evaluate_samples", "make_batch", "MEAN", "STD", "seed_everything"]
+__all__ = ["train_detector", "average_detectors", "evaluate_samples", "make_batch", "MEAN", "STD", "seed_everything"]
 
 log = logging.getLogger(__name__)
 
@@ -151,6 +151,7 @@ def train_detector(
     lr: float = 3e-3,
     width: tuple[int, int, int, int] = (16, 32, 48, 64),
     val_fraction: float = 0.2,
+    split_seed: int = 0,
     split_cache: str | os.PathLike | None = None,
     max_steps: int | None = None,
     max_images: int | None = None,
@@ -160,6 +161,9 @@ def train_detector(
     threads: int = 2,
     val_every: int = 3,
     tta: int = 1,
+    init: str | os.PathLike | None = None,
+    save_state: bool = False,
+    poznan_repeat: int = 1,
     log_file: str | os.PathLike | None = None,
     progress: ProgressCallback | None = None,
 ) -> dict[str, Any]:
@@ -189,6 +193,9 @@ def train_detector(
         Channels of the net at strides 2, 4, 8, 16.
     val_fraction : float
         Share of Poznań tiles (whole spatial groups) kept for validation.
+    split_seed : int
+        Seed of the spatial split, independent of ``seed`` so that runs with other training seeds
+        keep the same validation tiles.
     split_cache : path, optional
         JSON file caching the spatial split (its computation takes minutes).
     max_steps : int, optional
@@ -206,6 +213,14 @@ def train_detector(
     tta : int
         Test-time augmentation views (1, 2, 4 or 8 flips/transposes) written into the metadata as
         the inference default (:class:`zebra_gis.detect.Detector`); training is unaffected.
+    init : path, optional
+        Warm start: a state dict (``.pt``, written with ``save_state``) of a net of the same
+        ``width``; training then fine-tunes it with the given schedule (use a lower ``lr``).
+    save_state : bool
+        Also write the trained weights as ``out`` with suffix ``.pt`` (for a later ``init``).
+    poznan_repeat : int
+        Each Poznań training tile counts this many times per epoch (weights real imagery against
+        the synthetic patches).
     log_file : path, optional
         JSON-lines training log.
     progress : ProgressCallback, optional
@@ -239,13 +254,15 @@ def train_detector(
         imgs = poznan_images(poznan)
         if max_images:
             imgs = imgs[:max_images]
-        split = spatial_split(imgs, val_fraction=val_fraction, seed=seed,
+        split = spatial_split(imgs, val_fraction=val_fraction, seed=split_seed,
                               cache=Path(split_cache) if split_cache else None)
         tr = load_poznan(poznan, model_gsd=model_gsd, images=[Path(p) for p in split["train"]])
         va = load_poznan(poznan, model_gsd=model_gsd, images=[Path(p) for p in split["val"]])
-        train += tr
+        if int(poznan_repeat) < 1:
+            raise ValueError(f"poznan_repeat must be >= 1, got {poznan_repeat}")
+        train += tr * int(poznan_repeat)
         val += va
-        data_summary["poznan"] = {"train_tiles": len(tr), "val_tiles": len(va),
+        data_summary["poznan"] = {"train_tiles": len(tr), "val_tiles": len(va), "repeat": int(poznan_repeat),
                                   "train_crossings": sum(len(s.pos) for s in tr),
                                   "val_crossings": sum(len(s.pos) for s in va),
                                   "split": split["summary"]}
@@ -261,6 +278,10 @@ def train_detector(
 
     net = CrossingSegNet(width=width)
     n_params = count_params(net)
+    init_info = None
+    if init is not None:
+        init_info = _load_init(net, init)
+        emit({"event": "init", **init_info})
     steps_per_epoch = math.ceil(len(train) / batch_size)
     total = steps_per_epoch * epochs if max_steps is None else min(max_steps, steps_per_epoch * epochs)
     opt = torch.optim.AdamW(net.parameters(), lr=lr, weight_decay=1e-4)
@@ -340,7 +361,7 @@ def train_detector(
         "training": {"epochs": epochs, "steps": step, "batch_size": batch_size, "crop": crop, "lr": lr,
                      "augmentation": "rotation 0-360, flip, scale +-20%, colour jitter, darkening, shadows, "
                                      "blur, noise, JPEG 35-95", "train_seconds": round(train_s, 1),
-                     "threads": threads},
+                     "threads": threads, "init": init_info},
         "trained_at": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
         "seed": seed,
         "val_metrics": val_metrics,
@@ -355,5 +376,110 @@ def train_detector(
     emit({"event": "done", **summary})
     if logf:
         logf.close()
-    torch.save(net.state_dict(), str(Path(out).with_suffix(".pt"))) if os.environ.get("ZEBRA_SAVE_PT") else None
+    if save_state or os.environ.get("ZEBRA_SAVE_PT"):
+        torch.save(net.state_dict(), str(Path(out).with_suffix(".pt")))
     return summary
+
+
+def _load_init(net, init: str | os.PathLike) -> dict[str, Any]:
+    """Load warm-start weights into ``net``; a clear error when the file or the widths do not fit."""
+    import hashlib
+
+    import torch
+
+    from zebra_gis.errors import InputFileNotFoundError, ModelError
+
+    path = Path(init)
+    if not path.is_file():
+        raise InputFileNotFoundError(f"--init {path}: no such file (give the .pt written by a training run "
+                                "with --save-state)")
+    try:
+        state = torch.load(str(path), map_location="cpu", weights_only=True)
+        net.load_state_dict(state)
+    except (RuntimeError, KeyError, ValueError, OSError) as exc:
+        raise ModelError(f"--init {path} does not fit this net (same --width as the run that wrote it?): "
+                         f"{str(exc).splitlines()[0]}") from None
+    digest = hashlib.sha256(path.read_bytes()).hexdigest()[:16]
+    return {"init": path.name, "sha256_16": digest}
+
+
+def average_detectors(states: list[str | os.PathLike], *, out: str | os.PathLike,
+                      like: str | os.PathLike, width: tuple[int, int, int, int] = (16, 32, 48, 64),
+                      poznan: str | os.PathLike | None = None,
+                      synthetic_val: list[str | os.PathLike] | tuple = (),
+                      split_cache: str | os.PathLike | None = None, split_seed: int = 0,
+                      val_fraction: float = 0.2, save_state: bool = False) -> dict[str, Any]:
+    """Average the weights of detectors fine-tuned from one start ("model soup") and export ONNX.
+
+    Parameters
+    ----------
+    states : list of path
+        ``.pt`` state dicts (``train_detector(save_state=True)``) of nets of the same ``width``
+        that were fine-tuned from the same ``init``: only then is their mean a good model.
+    out : path
+        ONNX file to write.
+    like : path
+        ONNX detector whose metadata (post-processing, GSD, training data...) the result takes;
+        ``training.averaged_from`` lists the state files and their hashes.
+    width : tuple of int
+        Net channels (as in :func:`train_detector`).
+    poznan, synthetic_val, split_cache, split_seed, val_fraction
+        As in :func:`train_detector`: the averaged net is validated on the same Poznań split and
+        held-out synthetic folders, and ``val_metrics`` in its metadata are *its own* (those of
+        ``like`` are dropped).
+    save_state : bool
+        Also write the averaged weights as ``out`` with suffix ``.pt``.
+
+    Returns
+    -------
+    dict
+        ``out``, ``averaged_from``, ``val_metrics``, ``size_mb``.
+    """
+    import torch
+
+    from zebra_gis.errors import ModelError
+    from zebra_gis.models.runtime import OnnxModel
+    from zebra_gis.training.export import export_onnx
+    from zebra_gis.training.nets import CrossingSegNet, SegExportWrapper
+
+    if len(states) < 2:
+        raise ValueError("average_detectors needs at least two state files")
+    net = CrossingSegNet(width=width)
+    infos, loaded = [], []
+    for p in states:
+        info = _load_init(net, p)  # checks existence and fit, one by one
+        infos.append(info)
+        loaded.append({k: v.detach().clone() for k, v in net.state_dict().items()})
+    mean = {k: (torch.stack([s[k].double() for s in loaded]).mean(0).to(loaded[0][k].dtype)
+                if loaded[0][k].is_floating_point() else loaded[0][k]) for k in loaded[0]}
+    net.load_state_dict(mean)
+    net.eval()
+    try:
+        md = dict(OnnxModel(like, threads=1).metadata)
+    except Exception as exc:  # noqa: BLE001 - any unreadable model: say which file
+        raise ModelError(f"--like {like}: cannot read its metadata ({exc})") from None
+    training = dict(md.get("training") or {})
+    training["averaged_from"] = infos
+    md["training"] = training
+    md["trained_at"] = _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
+    pp = {k: float(md[k]) for k in ("mask_threshold", "score_threshold", "min_area_m2") if k in md}
+    model_gsd = float(md.get("gsd_m", 0.2))
+    val_metrics: dict[str, Any] = {}
+    if poznan is not None:
+        from zebra_gis.training.split import spatial_split
+
+        split = spatial_split(poznan_images(poznan), val_fraction=val_fraction, seed=split_seed,
+                              cache=Path(split_cache) if split_cache else None)
+        va = load_poznan(poznan, model_gsd=model_gsd, images=[Path(p) for p in split["val"]])
+        val_metrics["poznan_spatial_val"] = evaluate_samples(lambda im: _predict_prob(net, im), va,
+                                                             gsd=model_gsd, **pp)
+    for d in synthetic_val:
+        ss = load_synthetic(d, model_gsd=model_gsd)
+        val_metrics[f"synthetic_heldout:{Path(d).name}"] = evaluate_samples(lambda im: _predict_prob(net, im), ss,
+                                                                            gsd=model_gsd, **pp)
+    md["val_metrics"] = val_metrics or {"note": "not validated (no poznan / synthetic_val given)"}
+    export_onnx(SegExportWrapper(net, MEAN, STD), torch.zeros(1, 3, 256, 256), out, md)
+    if save_state:
+        torch.save(net.state_dict(), str(Path(out).with_suffix(".pt")))
+    return {"out": str(out), "averaged_from": infos, "val_metrics": val_metrics,
+            "size_mb": round(Path(out).stat().st_size / 1e6, 3)}

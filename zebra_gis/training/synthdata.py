@@ -30,11 +30,15 @@ HARD_NEGATIVE_KINDS = ("stop_line", "hatched", "bicycle_crossing", "arrow", "par
 
 def render_patch_set(osm: str | os.PathLike, out: str | os.PathLike, *, n: int, bbox=None, gsd: float = 0.2,
                      size: int = 256, seed: int = 0, crossing_share: float = 0.55, negative_share: float = 0.3,
-                     jpeg_quality: int = 90, progress: ProgressCallback | None = None) -> dict:
+                     jpeg_quality: int = 90, options=None,
+                     progress: ProgressCallback | None = None) -> dict:
     """Render ``n`` patches of the OSM area ``bbox`` into ``out`` (YOLO-seg folder).
 
     ``crossing_share`` of the patches are centred near a crossing (σ 8 m), ``negative_share`` near
-    a hard negative (σ 3 m), the rest on random road points. Returns a summary dict.
+    a hard negative (σ 3 m), the rest on random road points. ``options`` (a
+    :class:`zebra_gis.synth.options.SynthOptions`, default: the renderer's defaults) sets the
+    degradations, e.g. ``SynthOptions(wear_share=0.6, vehicle_on_crossing_share=0.4)`` for a
+    heavily degraded set. Returns a summary dict.
     """
     from zebra_gis.synth.inputs import scene_inputs
     from zebra_gis.synth.patches import _yolo_lines, render_patch
@@ -44,14 +48,16 @@ def render_patch_set(osm: str | os.PathLike, out: str | os.PathLike, *, n: int, 
     out = Path(out)
     (out / "images").mkdir(parents=True, exist_ok=True)
     (out / "labels").mkdir(parents=True, exist_ok=True)
-    geom = build_scene(scene_inputs(osm, bbox=bbox), seed=seed)
+    geom = build_scene(scene_inputs(osm, bbox=bbox), seed=seed, options=options)
     t_layout = time.perf_counter() - t0
     rng = np.random.default_rng([seed, 12345])
     ex = geom.extent
     inside = [c for c in geom.crossings if ex[0] <= c.center[0] <= ex[2] and ex[1] <= c.center[1] <= ex[3]]
     negs = [g for g in geom.negatives if g["kind"] in HARD_NEGATIVE_KINDS]
     meta = {"format": "zebra_gis synthetic patches v1", "size": size, "gsd": gsd, "seed": seed,
-            "source": str(osm), "bbox": list(bbox) if bbox else None, "crs": geom.crs.to_string(), "images": {}}
+            "source": str(osm), "bbox": list(bbox) if bbox else None, "crs": geom.crs.to_string(),
+            "options": geom.options.to_dict(),
+            "images": {}}
     n_ped = 0
     for i in range(n):
         r = rng.random()
