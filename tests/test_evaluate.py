@@ -244,6 +244,12 @@ def test_review_and_image_list_errors(tmp_path):
     with pytest.raises(CorruptFileError, match="kind"):
         read_label_review({"format": "zebra_gis label review v1",
                            "items": [{"image": "a.jpg", "x": 1, "y": 2, "kind": "maybe"}]})
+    with pytest.raises(CorruptFileError, match="bad review item"):
+        read_label_review({"format": "zebra_gis label review v1",
+                           "items": [{"image": "a.jpg", "y": 2, "kind": "unlabelled_crossing"}]})
+    (tmp_path / "l.json").write_text("[1, 2]")
+    with pytest.raises(CorruptFileError, match="not a zebra_gis label review"):
+        read_label_review(tmp_path / "l.json")
     r = read_label_review({"format": "zebra_gis label review v1", "items": [
         {"image": "val/a.jpg", "x": 1, "y": 2, "kind": "unlabelled_crossing"},
         {"image": "val/a.jpg", "x": 3, "y": 4, "kind": "label_without_crossing"}]})

@@ -130,6 +130,9 @@ def test_average_detectors_is_the_mean_of_the_weights(synth_folder, tmp_path):
                                     "--like", str(tmp_path / "a.onnx"), "--out", str(tmp_path / "x.onnx")])
     assert res.exit_code != 0 and "nope.pt" in res.output and "Traceback" not in res.output
     assert not (tmp_path / "x.onnx").exists()
+    res = CliRunner().invoke(main, ["average-detectors", str(tmp_path / "a.pt"), "--like", str(tmp_path / "a.onnx"),
+                                    "--out", str(tmp_path / "x.onnx")])
+    assert res.exit_code == 2 and "at least two" in res.output
 
 
 def test_tiny_classifier_training_exports_onnx(synth_folder, tmp_path):

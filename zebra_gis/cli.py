@@ -477,6 +477,8 @@ def average_detectors_command(states, like, out, width, poznan, synthetic_val, s
     """Average detectors fine-tuned from one --init (.pt files of --save-state) into one ONNX."""
     from zebra_gis.training.detector import average_detectors
 
+    if len(states) < 2:
+        raise click.UsageError("give at least two .pt state files to average")
     try:
         widths = tuple(int(v) for v in width.split(","))
         assert len(widths) == 4

@@ -423,17 +423,22 @@ def read_label_review(review: str | os.PathLike | dict) -> dict[str, tuple[list,
         except (OSError, ValueError) as exc:
             raise CorruptFileError(f"{path} is not a readable JSON label review: {exc}") from None
         name = str(path)
-    if doc.get("format") != "zebra_gis label review v1" or not isinstance(doc.get("items"), list):
+    if (not isinstance(doc, dict) or doc.get("format") != "zebra_gis label review v1"
+            or not isinstance(doc.get("items"), list)):
         raise CorruptFileError(f"{name}: not a zebra_gis label review (needs format "
                                "'zebra_gis label review v1' and an items list)")
     out: dict[str, tuple[list, list]] = {}
     for it in doc["items"]:
-        kind = it.get("kind")
-        if kind not in ("label_without_crossing", "unlabelled_crossing") or "image" not in it:
+        kind = it.get("kind") if isinstance(it, dict) else None
+        try:
+            xy = (float(it["x"]), float(it["y"]))
+        except (KeyError, TypeError, ValueError):
+            xy = None
+        if kind not in ("label_without_crossing", "unlabelled_crossing") or "image" not in it or xy is None:
             raise CorruptFileError(f"{name}: bad review item {it!r} (kind must be label_without_crossing "
                                    "or unlabelled_crossing, with image, x, y)")
         bad, unl = out.setdefault(str(it["image"]), ([], []))
-        (bad if kind == "label_without_crossing" else unl).append((float(it["x"]), float(it["y"])))
+        (bad if kind == "label_without_crossing" else unl).append(xy)
     return out
 
 

@@ -398,7 +398,7 @@ def _load_init(net, init: str | os.PathLike) -> dict[str, Any]:
         net.load_state_dict(state)
     except (RuntimeError, KeyError, ValueError, OSError) as exc:
         raise ModelError(f"--init {path} does not fit this net (same --width as the run that wrote it?): "
-                         f"{str(exc).splitlines()[0]}") from None
+                         f"{' '.join(ln.strip() for ln in str(exc).splitlines()[:2])[:300]}") from None
     digest = hashlib.sha256(path.read_bytes()).hexdigest()[:16]
     return {"init": path.name, "sha256_16": digest}
 
