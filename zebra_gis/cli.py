@@ -404,6 +404,16 @@ def evaluate_command(ctx, images, labels, gsd, crossing_class, ortho, truth, det
                f"{'n/a' if ce is None else f'{ce:.2f} m'}; {paths['json']}")
 
 
+def _parse_width(width: str) -> tuple[int, int, int, int]:
+    """``--width "16,32,48,64"`` → the four channel counts of the detector net."""
+    try:
+        widths = tuple(int(v) for v in width.split(","))
+        assert len(widths) == 4
+    except (ValueError, AssertionError):
+        raise click.BadParameter("--width needs four integers, e.g. 16,32,48,64") from None
+    return widths  # type: ignore[return-value]
+
+
 @main.command("train-detector")
 @click.option("--poznan", type=click.Path(file_okay=False), default=None, help="poznan2023 dataset folder.")
 @click.option("--synthetic", multiple=True, type=click.Path(file_okay=False), help="synth-patches folder (repeatable).")
@@ -441,11 +451,7 @@ def train_detector_command(ctx, poznan, synthetic, synthetic_val, out, epochs, s
     """Train the crossing detector (needs the [train] extra: torch, onnx) and export ONNX."""
     from zebra_gis.training.detector import train_detector
 
-    try:
-        widths = tuple(int(v) for v in width.split(","))
-        assert len(widths) == 4
-    except (ValueError, AssertionError):
-        raise click.BadParameter("--width needs four integers, e.g. 16,32,48,64") from None
+    widths = _parse_width(width)
     s = train_detector(out=out, poznan=poznan, synthetic=list(synthetic), synthetic_val=list(synthetic_val),
                        epochs=epochs, seed=seed, model_gsd=model_gsd, crop=crop, width=widths,
                        batch_size=batch_size, lr=lr,
@@ -479,11 +485,7 @@ def average_detectors_command(states, like, out, width, poznan, synthetic_val, s
 
     if len(states) < 2:
         raise click.UsageError("give at least two .pt state files to average")
-    try:
-        widths = tuple(int(v) for v in width.split(","))
-        assert len(widths) == 4
-    except (ValueError, AssertionError):
-        raise click.BadParameter("--width needs four integers, e.g. 16,32,48,64") from None
+    widths = _parse_width(width)
     s = average_detectors(list(states), out=out, like=like, width=widths, poznan=poznan,
                           synthetic_val=list(synthetic_val), split_seed=split_seed, split_cache=split_cache,
                           save_state=save_state)

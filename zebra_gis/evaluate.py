@@ -339,21 +339,22 @@ def evaluate_yolo_folder(
             care &= ~flagged
         m = match_detections([d.polygon_px for d in dets], [d.score for d in dets], truth, gsd=gsd,
                              iou_threshold=iou_threshold, center_tol_m=center_tol_m)
-        if not care.all():  # drop don't-care truths and the detections matched to them
-            ignored = [i for i in range(len(dets)) if m["tp"][i] and not care[m["match"][i]]]
-            n_ignored += len(ignored)
-            dets = [d for i, d in enumerate(dets) if i not in ignored]
+        # don't care: detections matched to a don't-care truth, unmatched ones on a reviewed unlabelled
+        # crossing; dropping them (and those truths) leaves every other match as it was, so one re-match
+        tp = np.asarray(m["tp"], bool)
+        drop = np.zeros(len(dets), bool)
+        drop[tp] = ~care[np.asarray(m["match"])[tp]]
+        n_ignored += int(drop.sum())
+        if r_unl and len(dets):
+            on_unl = _near_points([d.polygon_px for d in dets], r_unl, center_tol_m / gsd) & ~tp
+            n_rev_dets += int(on_unl.sum())
+            drop |= on_unl
+        if drop.any() or not care.all():
+            dets = [d for d, x in zip(dets, drop, strict=True) if not x]
             truth = [t for t, c in zip(truth, care, strict=True) if c]
             n_dont_care += int((~care).sum())
             m = match_detections([d.polygon_px for d in dets], [d.score for d in dets], truth, gsd=gsd,
                                  iou_threshold=iou_threshold, center_tol_m=center_tol_m)
-        if r_unl and dets:
-            on_unl = _near_points([d.polygon_px for d in dets], r_unl, center_tol_m / gsd) & ~np.asarray(m["tp"])
-            if on_unl.any():
-                n_rev_dets += int(on_unl.sum())
-                dets = [d for d, x in zip(dets, on_unl, strict=True) if not x]
-                m = match_detections([d.polygon_px for d in dets], [d.score for d in dets], truth, gsd=gsd,
-                                     iou_threshold=iou_threshold, center_tol_m=center_tol_m)
         n_truth += len(truth)
         all_scores += [d.score for d in dets]
         all_tp += list(m["tp"])

@@ -333,13 +333,7 @@ def train_detector(
             break
     train_s = time.perf_counter() - t_train
     net.eval()
-    val_metrics: dict[str, Any] = {}
-    if val:
-        val_metrics["poznan_spatial_val"] = evaluate_samples(lambda im: _predict_prob(net, im), val,
-                                                             gsd=model_gsd, **pp)
-    for name, ss in sval.items():
-        val_metrics[f"synthetic_heldout:{name}"] = evaluate_samples(lambda im: _predict_prob(net, im), ss,
-                                                                    gsd=model_gsd, **pp)
+    val_metrics = _val_metrics(net, val, sval, gsd=model_gsd, pp=pp)
     metadata = {
         "model": "zebra_gis crossing detector",
         "version": DETECTOR_VERSION,
@@ -379,6 +373,17 @@ def train_detector(
     if save_state or os.environ.get("ZEBRA_SAVE_PT"):
         torch.save(net.state_dict(), str(Path(out).with_suffix(".pt")))
     return summary
+
+
+def _val_metrics(net, val: list[Sample], sval: dict[str, list[Sample]], *, gsd: float,
+                 pp: dict[str, float]) -> dict[str, Any]:
+    """Validation metrics of ``net`` on the Poznań validation tiles and held-out synthetic folders."""
+    out: dict[str, Any] = {}
+    if val:
+        out["poznan_spatial_val"] = evaluate_samples(lambda im: _predict_prob(net, im), val, gsd=gsd, **pp)
+    for name, ss in sval.items():
+        out[f"synthetic_heldout:{name}"] = evaluate_samples(lambda im: _predict_prob(net, im), ss, gsd=gsd, **pp)
+    return out
 
 
 def _load_init(net, init: str | os.PathLike) -> dict[str, Any]:
@@ -464,19 +469,15 @@ def average_detectors(states: list[str | os.PathLike], *, out: str | os.PathLike
     md["trained_at"] = _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
     pp = {k: float(md[k]) for k in ("mask_threshold", "score_threshold", "min_area_m2") if k in md}
     model_gsd = float(md.get("gsd_m", 0.2))
-    val_metrics: dict[str, Any] = {}
+    va: list[Sample] = []
     if poznan is not None:
         from zebra_gis.training.split import spatial_split
 
         split = spatial_split(poznan_images(poznan), val_fraction=val_fraction, seed=split_seed,
                               cache=Path(split_cache) if split_cache else None)
         va = load_poznan(poznan, model_gsd=model_gsd, images=[Path(p) for p in split["val"]])
-        val_metrics["poznan_spatial_val"] = evaluate_samples(lambda im: _predict_prob(net, im), va,
-                                                             gsd=model_gsd, **pp)
-    for d in synthetic_val:
-        ss = load_synthetic(d, model_gsd=model_gsd)
-        val_metrics[f"synthetic_heldout:{Path(d).name}"] = evaluate_samples(lambda im: _predict_prob(net, im), ss,
-                                                                            gsd=model_gsd, **pp)
+    sval = {str(Path(d).name): load_synthetic(d, model_gsd=model_gsd) for d in synthetic_val}
+    val_metrics = _val_metrics(net, va, sval, gsd=model_gsd, pp=pp)
     md["val_metrics"] = val_metrics or {"note": "not validated (no poznan / synthetic_val given)"}
     export_onnx(SegExportWrapper(net, MEAN, STD), torch.zeros(1, 3, 256, 256), out, md)
     if save_state:
