@@ -135,6 +135,32 @@ def test_average_detectors_is_the_mean_of_the_weights(synth_folder, tmp_path):
     assert res.exit_code == 2 and "at least two" in res.output
 
 
+def test_training_options_fail_clearly_before_loading(synth_folder, tmp_path):
+    """No data, a crop the stride-4 head cannot predict, or poznan_repeat 0: one-line errors
+    (exit 1, no traceback, nothing written) — before, a crop of 90 px died inside torch."""
+    from click.testing import CliRunner
+
+    from zebra_gis.cli import main
+    from zebra_gis.errors import OptionError, ZebraGisError
+    from zebra_gis.training.detector import train_detector
+
+    out = tmp_path / "x.onnx"
+    cases = [(["train-detector", "--out", str(out)], "no training data"),
+             (["train-classifier", "--out", str(out)], "no training data"),
+             (["train-detector", "--out", str(out), "--synthetic", str(synth_folder), "--crop", "90"],
+              "--crop 88 or --crop 92")]
+    for args, msg in cases:
+        res = CliRunner().invoke(main, args)
+        assert res.exit_code == 1 and msg in res.output and "Traceback" not in res.output, res.output
+    assert not out.exists()
+    with pytest.raises(OptionError, match="poznan_repeat"):
+        train_detector(out=out, synthetic=[synth_folder], poznan_repeat=0)
+    assert issubclass(OptionError, ZebraGisError) and issubclass(OptionError, ValueError)
+    # a crop that is a multiple of 4 but not of 16 trains (the decoder output is exactly crop / 4)
+    train_detector(out=out, synthetic=[synth_folder], epochs=1, max_steps=1, batch_size=2, crop=100)
+    assert out.is_file()
+
+
 def test_tiny_classifier_training_exports_onnx(synth_folder, tmp_path):
     from zebra_gis.training.classifier import auc, train_classifier
 

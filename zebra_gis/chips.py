@@ -17,6 +17,8 @@ import numpy as np
 import shapely
 from shapely.geometry import box
 
+from zebra_gis.errors import OptionError
+
 __all__ = ["intersection_chips", "corridor_chips"]
 
 
@@ -78,7 +80,7 @@ def corridor_chips(
         Only chips intersecting it (e.g. the imagery footprint) are kept.
     """
     if overlap_m >= size_m:
-        raise ValueError("overlap_m must be smaller than size_m")
+        raise OptionError("overlap_m must be smaller than size_m")
     if len(roads) == 0:
         return _frame([], roads.crs)
     widths = roads["width_m"].to_numpy(dtype=float) if "width_m" in roads else np.full(len(roads), 7.0)

@@ -32,6 +32,7 @@ from zebra_gis.errors import (
     CorruptFileError,
     ImageryError,
     InputFileNotFoundError,
+    OptionError,
     UnsupportedFormatError,
 )
 from zebra_gis.imagery.chip import Chip
@@ -102,7 +103,7 @@ def _as_rgb(image: Any) -> np.ndarray:
     if img.ndim == 2:
         img = np.repeat(img[..., None], 3, axis=2)
     if img.ndim != 3 or img.shape[2] < 3:
-        raise ValueError(f"expected an (H, W, 3) RGB image, got shape {img.shape}")
+        raise OptionError(f"expected an (H, W, 3) RGB image, got shape {img.shape}")
     img = img[..., :3]
     if img.dtype != np.uint8:
         img = np.clip(img, 0, 255).astype(np.uint8)
@@ -113,9 +114,9 @@ def _image_and_gsd(image: Chip | np.ndarray, gsd: float | None) -> tuple[np.ndar
     if isinstance(image, Chip):
         return image.image, float(gsd if gsd is not None else image.gsd), image
     if gsd is None:
-        raise ValueError("gsd (metres per pixel) is required for a plain image array")
+        raise OptionError("gsd (metres per pixel) is required for a plain image array")
     if not (gsd > 0 and math.isfinite(gsd)):
-        raise ValueError(f"gsd must be a positive number of metres per pixel, got {gsd}")
+        raise OptionError(f"gsd must be a positive number of metres per pixel, got {gsd}")
     return _as_rgb(image), float(gsd), None
 
 
@@ -406,7 +407,7 @@ def _check_tta(value: Any) -> int:
     except (TypeError, ValueError):
         v = -1
     if v not in (1, 2, 4, 8):
-        raise ValueError(f"tta={value!r} is not supported; use one of 1, 2, 4, 8")
+        raise OptionError(f"tta={value!r} is not supported; use one of 1, 2, 4, 8")
     return v
 
 
@@ -608,9 +609,9 @@ def detect_image(
     else:
         img = _as_rgb(path_or_array)
         if gsd is None:
-            raise ValueError("gsd (metres per pixel) is required for an array")
+            raise OptionError("gsd (metres per pixel) is required for an array")
     if not (gsd > 0 and math.isfinite(gsd)):
-        raise ValueError(f"gsd must be a positive number of metres per pixel, got {gsd}")
+        raise OptionError(f"gsd must be a positive number of metres per pixel, got {gsd}")
     det = detector if isinstance(detector, Detector) else (
         Detector(detector, threads=threads) if detector is not None else Detector.from_package(threads=threads))
     cls = classifier if isinstance(classifier, Classifier) else (

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 __all__ = [
     "ZebraGisError",
+    "OptionError",
     "InputFileNotFoundError",
     "UnsupportedFormatError",
     "CorruptFileError",
@@ -36,6 +37,10 @@ __all__ = [
 
 class ZebraGisError(Exception):
     """Root of all zebra_gis errors."""
+
+
+class OptionError(ZebraGisError, ValueError):
+    """An argument or option has a value the function cannot use (out of range, wrong type, unknown name)."""
 
 
 class InputFileNotFoundError(ZebraGisError, FileNotFoundError):

@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 from shapely.geometry import Polygon
 
-from zebra_gis.errors import InputFileNotFoundError, OutputError
+from zebra_gis.errors import InputFileNotFoundError, OptionError, OutputError
 from zebra_gis.geo import angle_diff_undirected
 from zebra_gis.progress import ProgressCallback, report
 
@@ -90,7 +90,7 @@ def match_detections(pred_polys, scores, truth_polys, *, gsd: float, iou_thresho
     truths = [_poly(t) for t in truth_polys]
     scores = np.asarray(scores, float).reshape(-1)
     if len(scores) != len(preds):
-        raise ValueError(f"{len(preds)} polygons but {len(scores)} scores")
+        raise OptionError(f"{len(preds)} polygons but {len(scores)} scores")
     n_p, n_t = len(preds), len(truths)
     tp = np.zeros(n_p, bool)
     match = np.full(n_p, -1, int)

@@ -25,6 +25,8 @@ import numpy as np
 from affine import Affine
 from pyproj import CRS, Geod, Transformer
 
+from zebra_gis.errors import OptionError
+
 __all__ = [
     "utm_crs_for",
     "transformer",
@@ -76,7 +78,7 @@ def utm_crs_for(lon: float, lat: float) -> CRS:
     lon = float(lon)
     lat = float(lat)
     if not (np.isfinite(lon) and np.isfinite(lat)) or not (-90 <= lat <= 90):
-        raise ValueError(f"utm_crs_for needs finite lon/lat in degrees, got ({lon}, {lat})")
+        raise OptionError(f"utm_crs_for needs finite lon/lat in degrees, got ({lon}, {lat})")
     if lat < _UTM_SOUTH_LIMIT:
         return CRS.from_epsg(32761)
     if lat > _UTM_NORTH_LIMIT:
@@ -142,10 +144,10 @@ def lonlat_to_pixel_exact(lon, lat, transform: Affine, crs: Any):
 
 def _check_paper_args(width: float, height: float, bounds_lonlat) -> tuple[float, float, float, float]:
     if width <= 0 or height <= 0:
-        raise ValueError(f"width and height must be positive, got {width} x {height}")
+        raise OptionError(f"width and height must be positive, got {width} x {height}")
     w, s, e, n = (float(v) for v in bounds_lonlat)
     if not (w < e and s < n):
-        raise ValueError(f"bounds_lonlat must be (W, S, E, N) with W < E and S < N, got {bounds_lonlat}")
+        raise OptionError(f"bounds_lonlat must be (W, S, E, N) with W < E and S < N, got {bounds_lonlat}")
     return w, s, e, n
 
 

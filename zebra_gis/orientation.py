@@ -48,7 +48,7 @@ import numpy as np
 from affine import Affine
 from pyproj import CRS, Geod, Transformer
 
-from zebra_gis.errors import CRSError, ImageryError
+from zebra_gis.errors import CRSError, ImageryError, OptionError
 from zebra_gis.imagery.chip import Chip
 from zebra_gis.progress import ProgressCallback, report
 
@@ -201,12 +201,12 @@ def _prepare(image: Any, gsd: float | None, center: Any, footprint: Any,
     valid = None
     if isinstance(image, Chip):
         if gsd is not None and abs(float(gsd) - image.gsd) > 1e-9 * max(1.0, image.gsd):
-            raise ValueError(f"gsd={gsd} disagrees with the chip's gsd={image.gsd}; omit gsd for chips")
+            raise OptionError(f"gsd={gsd} disagrees with the chip's gsd={image.gsd}; omit gsd for chips")
         gsd = image.gsd
         valid = image.valid
         image = image.image
     if gsd is None or not np.isfinite(gsd) or gsd <= 0:
-        raise ValueError(f"gsd must be a positive number of metres per pixel, got {gsd!r}")
+        raise OptionError(f"gsd must be a positive number of metres per pixel, got {gsd!r}")
     arr = np.asarray(image)
     if arr.ndim not in (2, 3) or (arr.ndim == 3 and arr.shape[2] not in (3, 4)):
         raise ImageryError(f"image must be an (H, W) or (H, W, 3) uint8 array, got shape {arr.shape}")
@@ -1556,7 +1556,7 @@ def estimate_orientation(
         NaN angles and ``confidence == 0`` when nothing could be measured.
     """
     if method not in METHODS:
-        raise ValueError(f"unknown orientation method {method!r}; use one of {', '.join(METHODS)}")
+        raise OptionError(f"unknown orientation method {method!r}; use one of {', '.join(METHODS)}")
     p = _prepare(image, gsd, center, footprint, crop_m)
     if method == "linescan":
         return _estimate_linescan(p)
@@ -1596,7 +1596,7 @@ def _lonlat_transformers(crs: Any) -> tuple[Transformer, Transformer]:
 def _check_transform(transform: Any) -> Affine:
     t = transform if isinstance(transform, Affine) else Affine(*tuple(transform)[:6])
     if abs(t.a * t.e - t.b * t.d) < 1e-30:
-        raise ValueError("the affine transform is singular; pass the raster's geotransform")
+        raise OptionError("the affine transform is singular; pass the raster's geotransform")
     return t
 
 
@@ -1779,13 +1779,13 @@ def orient_crossings(
     import shapely
 
     if method not in METHODS:
-        raise ValueError(f"unknown orientation method {method!r}; use one of {', '.join(METHODS)}")
+        raise OptionError(f"unknown orientation method {method!r}; use one of {', '.join(METHODS)}")
     if not isinstance(crossings, gpd.GeoDataFrame):
         raise TypeError("crossings must be a GeoDataFrame")
     if crossings.crs is None:
         raise CRSError("the crossings layer has no CRS; set one with gdf.set_crs(...)")
     if crop_m <= 0 or gsd <= 0:
-        raise ValueError(f"crop_m and gsd must be positive, got crop_m={crop_m}, gsd={gsd}")
+        raise OptionError(f"crop_m and gsd must be positive, got crop_m={crop_m}, gsd={gsd}")
     out = crossings.copy()
     n = len(out)
     cols = {c: np.full(n, np.nan) for c in _OUT_COLS if c != "orientation_method"}

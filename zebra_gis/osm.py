@@ -44,6 +44,7 @@ from zebra_gis.errors import (
     CorruptFileError,
     EmptyAreaError,
     InputFileNotFoundError,
+    OptionError,
     OSMError,
     ServiceError,
     UnsupportedFormatError,
@@ -135,7 +136,7 @@ def resolve_way_filter(network: str | WayFilter | None) -> WayFilter | None:
         return drive_filter
     if network == "drive_service":
         return drive_service_filter
-    raise ValueError(f"unknown network {network!r}; use 'drive', 'drive_service', 'all' or a callable on way tags")
+    raise OptionError(f"unknown network {network!r}; use 'drive', 'drive_service', 'all' or a callable on way tags")
 
 
 # --- reading -----------------------------------------------------------------------------------

@@ -37,7 +37,7 @@ from shapely.geometry import Polygon
 
 from zebra_gis.chips import corridor_chips, intersection_chips
 from zebra_gis.conflate import conflate_with_osm
-from zebra_gis.errors import EmptyAreaError, ImageryError, NoGeoreferenceError
+from zebra_gis.errors import EmptyAreaError, ImageryError, NoGeoreferenceError, OptionError
 from zebra_gis.links import links_from_crossings
 from zebra_gis.orientation import (
     ORIENTATION_COLUMNS,
@@ -291,7 +291,7 @@ def detect_crossings(
         if src is not imagery:
             stack.callback(src.close)  # close what we opened, also on errors
         if mode not in ("intersections", "corridors"):
-            raise ValueError(f"mode must be 'intersections' or 'corridors', not {mode!r}")
+            raise OptionError(f"mode must be 'intersections' or 'corridors', not {mode!r}")
         t_start = time.perf_counter()
         times: dict[str, float] = {}
 

@@ -28,7 +28,7 @@ import pyproj
 import shapely
 from shapely.geometry import Point
 
-from zebra_gis.errors import CRSError, EmptyAreaError
+from zebra_gis.errors import CRSError, EmptyAreaError, OptionError
 
 log = logging.getLogger(__name__)
 
@@ -172,7 +172,7 @@ def verify_location(
     )
     block_geoms = blocks.geometry.to_numpy()
     if rule not in ("sides", "paper"):
-        raise ValueError(f"rule must be 'sides' or 'paper', not {rule!r}")
+        raise OptionError(f"rule must be 'sides' or 'paper', not {rule!r}")
     sides = rule == "sides"
     widths = roads_m["width_m"].to_numpy(dtype=float) if "width_m" in roads_m else np.full(len(roads_m), 7.0)
     edge_ids = roads_m["edge_id"].to_numpy() if "edge_id" in roads_m else np.arange(len(roads_m))
@@ -331,7 +331,7 @@ def decide(
     elif rule == "either":
         ver = loc | cls
     else:
-        raise ValueError(f"unknown rule {rule!r}; use one of both, classifier, location, either")
+        raise OptionError(f"unknown rule {rule!r}; use one of both, classifier, location, either")
     status = np.where(
         ver,
         "verified",

@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from zebra_gis.errors import OutputError, OutputExistsError
+from zebra_gis.errors import OptionError, OutputError, OutputExistsError
 
 __all__ = [
     "write_geopackage",
@@ -274,7 +274,7 @@ def write_geopackage(
 
     path = Path(path)
     if gpkg_version not in ("1.2", "1.3"):
-        raise ValueError(f"gpkg_version must be '1.2' or '1.3', got {gpkg_version!r}")
+        raise OptionError(f"gpkg_version must be '1.2' or '1.3', got {gpkg_version!r}")
     if path.exists() and not overwrite:
         raise OutputExistsError(
             f"{str(path)!r} exists; pass overwrite=True / --overwrite or choose another path"
@@ -282,14 +282,14 @@ def write_geopackage(
     if not path.parent.exists():
         raise OutputError(f"output folder {str(path.parent)!r} does not exist; create it first")
     if not layers:
-        raise ValueError("write_geopackage needs at least one layer")
+        raise OptionError("write_geopackage needs at least one layer")
     for name in layers:
         if not isinstance(name, str) or not name:
-            raise ValueError(f"layer names must be non-empty strings, got {name!r}")
+            raise OptionError(f"layer names must be non-empty strings, got {name!r}")
         if name in _RESERVED:
-            raise ValueError(f"layer name {name!r} is reserved (used for run info / QGIS styles)")
+            raise OptionError(f"layer name {name!r} is reserved (used for run info / QGIS styles)")
         if name.lower() in {n.lower() for n in layers if n != name}:
-            raise ValueError(f"layer names differ only by case ({name!r}); GeoPackage ignores case")
+            raise OptionError(f"layer names differ only by case ({name!r}); GeoPackage ignores case")
     geometry_types = dict(geometry_types or {})
     qml = _resolve_styles(layers, styles, default_styles)
 
@@ -299,7 +299,7 @@ def write_geopackage(
     try:
         for name, df in layers.items():
             if not isinstance(df, pd.DataFrame):
-                raise ValueError(f"layer {name!r} must be a (Geo)DataFrame, got {type(df).__name__}")
+                raise OptionError(f"layer {name!r} must be a (Geo)DataFrame, got {type(df).__name__}")
             frame = _prepare_frame(name, df)
             kw: dict[str, Any] = {"layer": name, "driver": "GPKG"}
             if first:
@@ -360,7 +360,7 @@ def _resolve_styles(
             if not text.lstrip().startswith("<"):
                 p = Path(text)
                 if not p.is_file():
-                    raise ValueError(f"style for layer {name!r} is neither QML text nor a .qml file: {text!r}")
+                    raise OptionError(f"style for layer {name!r} is neither QML text nor a .qml file: {text!r}")
                 text = p.read_text(encoding="utf-8")
             out[name] = text
         elif default_styles:

@@ -17,6 +17,8 @@ import numpy as np
 from affine import Affine
 from pyproj import CRS
 
+from zebra_gis.errors import OptionError
+
 __all__ = ["Chip"]
 
 
@@ -57,7 +59,7 @@ class Chip:
     def __post_init__(self) -> None:
         img = np.asarray(self.image)
         if img.ndim != 3 or img.shape[2] != 3 or img.dtype != np.uint8:
-            raise ValueError(f"Chip.image must be uint8 (H, W, 3); got {img.dtype} {img.shape}")
+            raise OptionError(f"Chip.image must be uint8 (H, W, 3); got {img.dtype} {img.shape}")
         img = img.copy() if img.flags.writeable and img.base is not None else img
         img.setflags(write=False)
         object.__setattr__(self, "image", img)

@@ -30,6 +30,7 @@ from zebra_gis.errors import (
     ImageryError,
     InputFileNotFoundError,
     NoGeoreferenceError,
+    OptionError,
     OutputError,
     OutputExistsError,
 )
@@ -327,10 +328,10 @@ class GeoTiffSource:
             Override the source's resampling for this chip.
         """
         if size_m <= 0 or gsd <= 0:
-            raise ValueError(f"size_m and gsd must be positive, got size_m={size_m}, gsd={gsd}")
+            raise OptionError(f"size_m and gsd must be positive, got size_m={size_m}, gsd={gsd}")
         dst_crs = _to_pyproj(crs)
         if dst_crs.is_geographic:
-            raise ValueError(
+            raise OptionError(
                 f"read_chip needs a projected metric CRS, got {dst_crs.to_string()}; "
                 "use zebra_gis.geo.utm_crs_for(lon, lat)"
             )
@@ -490,13 +491,13 @@ def write_geotiff(
     if arr.ndim == 2:
         arr = arr[:, :, None]
     if arr.ndim != 3:
-        raise ValueError(f"image must be (H, W) or (H, W, bands), got shape {arr.shape}")
+        raise OptionError(f"image must be (H, W) or (H, W, bands), got shape {arr.shape}")
     h, w, count = arr.shape
     comp = (compress or "none").lower()
     if comp not in _COMPRESS:
-        raise ValueError(f"compress must be one of {sorted(_COMPRESS)}, got {compress!r}")
+        raise OptionError(f"compress must be one of {sorted(_COMPRESS)}, got {compress!r}")
     if comp == "jpeg" and arr.dtype != np.uint8:
-        raise ValueError("compress='jpeg' needs a uint8 image; use 'deflate' for other dtypes")
+        raise OptionError("compress='jpeg' needs a uint8 image; use 'deflate' for other dtypes")
     if not path.parent.exists():
         raise OutputError(f"output folder {str(path.parent)!r} does not exist; create it first")
     crs_wkt = _to_pyproj(crs).to_wkt()

@@ -57,7 +57,7 @@ from affine import Affine
 from pyproj import CRS
 from rasterio.enums import Resampling
 
-from zebra_gis.errors import ImageryError, InputFileNotFoundError, ServiceError
+from zebra_gis.errors import ImageryError, InputFileNotFoundError, OptionError, ServiceError
 from zebra_gis.geo import transformer
 from zebra_gis.imagery.chip import Chip
 from zebra_gis.imagery.geotiff import chip_footprint, chip_transform
@@ -135,7 +135,7 @@ def ground_resolution(zoom: int, lat: float, *, tile_size: int = 256) -> float:
 def zoom_for_gsd(gsd: float, lat: float, *, min_zoom: int = 0, max_zoom: int = 22, tile_size: int = 256) -> int:
     """Smallest zoom whose ground resolution at ``lat`` is ≤ ``gsd``, clamped to ``[min_zoom, max_zoom]``."""
     if gsd <= 0:
-        raise ValueError(f"gsd must be positive, got {gsd}")
+        raise OptionError(f"gsd must be positive, got {gsd}")
     base = EARTH_CIRCUMFERENCE_RES * math.cos(math.radians(lat)) * (256.0 / tile_size)
     z = math.ceil(math.log2(base / gsd) - 1e-9) if base > gsd else 0
     return int(min(max(z, min_zoom), max_zoom))
@@ -363,7 +363,7 @@ class XYZSource:
             template = str(p / "{z}" / "{x}" / ("{y}" + self._folder_ext(p)))
             self._local = True
         if tile_size <= 0 or max_tiles <= 0 or max_concurrency <= 0 or retries < 0 or timeout_s <= 0:
-            raise ValueError("tile_size, max_tiles, max_concurrency and timeout_s must be positive and retries >= 0")
+            raise OptionError("tile_size, max_tiles, max_concurrency and timeout_s must be positive and retries >= 0")
         self.template = template
         self.name = redact_url(src if not self._local else template)
         self.crs: CRS = _WEB_MERCATOR
@@ -373,7 +373,7 @@ class XYZSource:
         if max_zoom is None:
             max_zoom = max(folder_zooms) if folder_zooms else _DEFAULT_MAX_ZOOM_URL
         if max_zoom < min_zoom:
-            raise ValueError(f"max_zoom ({max_zoom}) is below min_zoom ({min_zoom})")
+            raise OptionError(f"max_zoom ({max_zoom}) is below min_zoom ({min_zoom})")
         self.max_zoom = int(max_zoom)
         self.timeout_s = float(timeout_s)
         self.retries = int(retries)
@@ -713,10 +713,10 @@ class XYZSource:
             The service is unreachable (see the module docstring).
         """
         if size_m <= 0 or gsd <= 0:
-            raise ValueError(f"size_m and gsd must be positive, got size_m={size_m}, gsd={gsd}")
+            raise OptionError(f"size_m and gsd must be positive, got size_m={size_m}, gsd={gsd}")
         dst_crs = _to_pyproj(crs)
         if dst_crs.is_geographic:
-            raise ValueError(
+            raise OptionError(
                 f"read_chip needs a projected metric CRS, got {dst_crs.to_string()}; use zebra_gis.geo.utm_crs_for(lon, lat)"
             )
         rs = self.resampling if resampling is None else (

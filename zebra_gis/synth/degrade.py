@@ -12,6 +12,7 @@ from dataclasses import asdict, dataclass
 import cv2
 import numpy as np
 
+from zebra_gis.errors import OptionError
 from zebra_gis.synth.options import SynthOptions
 
 __all__ = ["CameraParams", "draw_camera", "apply_camera"]
@@ -89,7 +90,7 @@ def apply_camera(image: np.ndarray, params: CameraParams, rng: np.random.Generat
         img = img[r0:r0 + h, c0:c0 + w]
     if params.noise_sigma > 0:
         if rng is None:
-            raise ValueError("apply_camera needs rng when noise_sigma > 0")
+            raise OptionError("apply_camera needs rng when noise_sigma > 0")
         lum = rng.standard_normal(img.shape[:2], dtype=np.float32)[..., None]
         chroma = rng.standard_normal(img.shape, dtype=np.float32) * np.float32(0.35)
         img = img + np.float32(params.noise_sigma) * (lum + chroma)

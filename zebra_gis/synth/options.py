@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field, fields, replace
 
+from zebra_gis.errors import OptionError
+
 __all__ = ["SynthOptions", "DEGRADATION_FLAGS"]
 
 #: Boolean fields of :class:`SynthOptions` that switch one degradation on/off (CLI ``--no-<flag>``).
@@ -88,22 +90,22 @@ class SynthOptions:
                      "vehicle_on_crossing_share", "patch_on_crossing_share", "bicycle_crossing_share"):
             v = getattr(self, name)
             if not 0.0 <= float(v) <= 1.0:
-                raise ValueError(f"SynthOptions.{name} must be a share in [0, 1], got {v}")
+                raise OptionError(f"SynthOptions.{name} must be a share in [0, 1], got {v}")
         if not 0.0 <= self.max_skew_deg <= 60.0:
-            raise ValueError(f"SynthOptions.max_skew_deg must be in [0, 60], got {self.max_skew_deg}")
+            raise OptionError(f"SynthOptions.max_skew_deg must be in [0, 60], got {self.max_skew_deg}")
         if int(self.supersample) < 1 or int(self.supersample) > 8:
-            raise ValueError(f"SynthOptions.supersample must be 1..8, got {self.supersample}")
+            raise OptionError(f"SynthOptions.supersample must be 1..8, got {self.supersample}")
         for name in ("stripe_width_m", "gap_m", "stripe_length_m"):
             lo, hi = getattr(self, name)
             if not 0 < lo <= hi:
-                raise ValueError(f"SynthOptions.{name} must be (low, high) with 0 < low <= high")
+                raise OptionError(f"SynthOptions.{name} must be (low, high) with 0 < low <= high")
 
     def without(self, *flags: str) -> SynthOptions:
         """Return a copy with the named boolean options switched off."""
         names = {f.name for f in fields(self)}
         for f in flags:
             if f not in names:
-                raise ValueError(f"unknown SynthOptions field {f!r}")
+                raise OptionError(f"unknown SynthOptions field {f!r}")
         return replace(self, **{f: False for f in flags})
 
     def clean(self) -> SynthOptions:

@@ -22,7 +22,7 @@ from affine import Affine
 from pyproj import CRS, Geod, Transformer
 from shapely.geometry import Polygon
 
-from zebra_gis.errors import EmptyAreaError, OutputError, OutputExistsError
+from zebra_gis.errors import EmptyAreaError, OptionError, OutputError, OutputExistsError
 from zebra_gis.progress import ProgressCallback, report
 from zebra_gis.synth.degrade import CameraParams, apply_camera, draw_camera
 from zebra_gis.synth.inputs import scene_inputs
@@ -190,7 +190,7 @@ def render_scene(
         ``occluded_fraction`` and more; geometry: the painted footprint polygon.
     """
     if not 0.05 <= float(gsd) <= 0.30:
-        raise ValueError(f"gsd must be within 0.05–0.30 m/px, got {gsd}")
+        raise OptionError(f"gsd must be within 0.05–0.30 m/px, got {gsd}")
     opts = options or SynthOptions()
     report(progress, 0, 3, "reading roads")
     inputs = scene_inputs(road_model_or_path, bbox=bbox)

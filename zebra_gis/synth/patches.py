@@ -28,7 +28,7 @@ import shapely
 from affine import Affine
 from shapely.geometry import Polygon, box
 
-from zebra_gis.errors import EmptyAreaError, OutputError, OutputExistsError
+from zebra_gis.errors import EmptyAreaError, OptionError, OutputError, OutputExistsError
 from zebra_gis.progress import ProgressCallback, report
 from zebra_gis.synth.degrade import apply_camera, draw_camera
 from zebra_gis.synth.inputs import scene_inputs
@@ -275,9 +275,9 @@ def write_training_patches(
         Summary: counts of patches, labelled crossings, bicycle crossings, seconds, patches/s.
     """
     if n < 1:
-        raise ValueError("n must be >= 1")
+        raise OptionError("n must be >= 1")
     if not 0.05 <= gsd <= 0.30:
-        raise ValueError(f"gsd must be within 0.05–0.30 m/px, got {gsd}")
+        raise OptionError(f"gsd must be within 0.05–0.30 m/px, got {gsd}")
     out = Path(out_dir)
     if (out / "orientation.json").exists() and not overwrite:
         raise OutputExistsError(f"{out} already holds patches; pass overwrite=True (--overwrite) or another folder")

@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 from shapely.geometry import Point, Polygon
 
+from zebra_gis.errors import EmptyAreaError, OptionError
 from zebra_gis.progress import ProgressCallback, report
 from zebra_gis.training.augment import AugmentConfig, geometric_matrix, photometric, warp_sample
 from zebra_gis.training.data import (
@@ -158,6 +159,8 @@ def train_classifier(
     from zebra_gis.training.nets import ClsExportWrapper, CropClassifier, count_params
     from zebra_gis.training.split import spatial_split
 
+    if poznan is None and not synthetic:
+        raise OptionError("no training data: pass --poznan and/or --synthetic folders")
     t_start = time.perf_counter()
     seed_everything(seed, threads)
     logf = open(log_file, "a") if log_file else None  # noqa: SIM115
@@ -188,7 +191,7 @@ def train_classifier(
         data_summary[f"synthetic:{Path(d).name}"] = {"train_patches": len(ss)}
     sval = [s for d in synthetic_val for s in load_synthetic(d, model_gsd=model_gsd, limit=max_images)]
     if not train:
-        raise ValueError("no training data: pass poznan and/or synthetic folders")
+        raise EmptyAreaError("no training images in the given --poznan/--synthetic folders; check the paths")
     det = Detector(detector, threads=threads) if detector else None
     rng = np.random.default_rng([seed, 999])
     tr_c = candidates(train, gsd=model_gsd, rng=rng, detector=det)

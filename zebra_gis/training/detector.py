@@ -22,6 +22,7 @@ import cv2
 import numpy as np
 
 from zebra_gis.detect import mask_to_boxes, polygon_nms
+from zebra_gis.errors import EmptyAreaError, OptionError
 from zebra_gis.evaluate import match_detections
 from zebra_gis.progress import ProgressCallback, report
 from zebra_gis.training.augment import AugmentConfig, geometric_matrix, photometric, warp_sample
@@ -236,6 +237,15 @@ def train_detector(
     from zebra_gis.training.nets import CrossingSegNet, SegExportWrapper, count_params
     from zebra_gis.training.split import spatial_split
 
+    # check the options before minutes of data loading
+    if int(crop) % 4 or int(crop) < 32:
+        lo = max(32, int(crop) - int(crop) % 4)
+        raise OptionError(f"crop={crop} must be a multiple of 4 px, at least 32 (the net predicts at stride 4); "
+                          f"use e.g. --crop {lo} or --crop {lo + 4}")
+    if int(poznan_repeat) < 1:
+        raise OptionError(f"poznan_repeat must be >= 1, got {poznan_repeat}")
+    if poznan is None and not synthetic:
+        raise OptionError("no training data: pass --poznan and/or --synthetic folders")
     t_start = time.perf_counter()
     seed_everything(seed, threads)
     pp = {"mask_threshold": mask_threshold, "score_threshold": score_threshold, "min_area_m2": min_area_m2}
@@ -258,8 +268,6 @@ def train_detector(
                               cache=Path(split_cache) if split_cache else None)
         tr = load_poznan(poznan, model_gsd=model_gsd, images=[Path(p) for p in split["train"]])
         va = load_poznan(poznan, model_gsd=model_gsd, images=[Path(p) for p in split["val"]])
-        if int(poznan_repeat) < 1:
-            raise ValueError(f"poznan_repeat must be >= 1, got {poznan_repeat}")
         train += tr * int(poznan_repeat)
         val += va
         data_summary["poznan"] = {"train_tiles": len(tr), "val_tiles": len(va), "repeat": int(poznan_repeat),
@@ -273,7 +281,7 @@ def train_detector(
                                                      "crossings": sum(len(s.pos) for s in ss)}
     sval = {str(Path(d).name): load_synthetic(d, model_gsd=model_gsd, limit=max_images) for d in synthetic_val}
     if not train:
-        raise ValueError("no training data: pass poznan and/or synthetic folders")
+        raise EmptyAreaError("no training images in the given --poznan/--synthetic folders; check the paths")
     emit({"event": "data", **data_summary, "load_s": round(time.perf_counter() - t_start, 1)})
 
     net = CrossingSegNet(width=width)
@@ -448,7 +456,7 @@ def average_detectors(states: list[str | os.PathLike], *, out: str | os.PathLike
     from zebra_gis.training.nets import CrossingSegNet, SegExportWrapper
 
     if len(states) < 2:
-        raise ValueError("average_detectors needs at least two state files")
+        raise OptionError("average_detectors needs at least two state files")
     net = CrossingSegNet(width=width)
     infos, loaded = [], []
     for p in states:

@@ -26,6 +26,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from zebra_gis.errors import CorruptFileError
+
 __all__ = ["find_links", "verify_overlaps", "group_tiles", "spatial_split"]
 
 log = logging.getLogger(__name__)
@@ -36,7 +38,7 @@ _METHOD = "phasecorr-v2"
 def _load_grey(path: Path, size: int = 512) -> np.ndarray:
     g = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
     if g is None:
-        raise ValueError(f"cannot read {path}")
+        raise CorruptFileError(f"cannot read the image {path}; is it a valid JPEG/PNG?")
     if g.shape != (size, size):
         g = cv2.resize(g, (size, size), interpolation=cv2.INTER_AREA)
     return g.astype(np.float32)
