@@ -13,6 +13,7 @@ from zebra_gis.evaluate import (
     average_precision,
     axis_angle_deg,
     match_detections,
+    match_with_dont_care,
     pr_curve,
     write_report,
 )
@@ -59,6 +60,24 @@ def test_match_empty_cases():
     assert m["precision"] == 0.0 and m["recall"] == 1.0
     with pytest.raises(ValueError):
         match_detections([box(0, 0, 1, 1)], [0.5, 0.1], [], gsd=1.0)
+
+
+def test_dont_care_drops_pairs_and_keeps_every_other_match():
+    truth = [box(0, 0, 40, 20), box(100, 0, 140, 20), box(200, 0, 240, 20)]
+    care = [True, False, True]                       # truth 1 is don't care (e.g. < 20 % visible)
+    preds = [box(1, 0, 41, 20), box(101, 0, 141, 20), box(500, 0, 540, 20), box(300, 0, 340, 20)]
+    scores = [0.9, 0.8, 0.7, 0.6]
+    # detection 3 sits on a reviewed unlabelled crossing; detection 2 is a plain false positive
+    m, on_dc, extra = match_with_dont_care(preds, scores, truth, care, gsd=0.1,
+                                           also_drop=[False, True, False, True])
+    assert on_dc.tolist() == [False, True, False, False]      # matched to the don't-care truth
+    assert extra.tolist() == [False, False, False, True]      # also_drop only where unmatched
+    assert m["n_pred"] == 2 and m["n_truth"] == 2 and m["n_tp"] == 1
+    assert m["tp"].tolist() == [True, False] and m["missed"] == [1]   # truth 2 is still a miss
+    # without don't care the same call is plain matching
+    m0, d0, e0 = match_with_dont_care(preds, scores, truth, [True] * 3, gsd=0.1)
+    ref = match_detections(preds, scores, truth, gsd=0.1)
+    assert not d0.any() and not e0.any() and m0["tp"].tolist() == ref["tp"].tolist() == [True, True, False, False]
 
 
 def test_average_precision_exact():

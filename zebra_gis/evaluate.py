@@ -140,6 +140,37 @@ def match_detections(pred_polys, scores, truth_polys, *, gsd: float, iou_thresho
             "missed": [int(j) for j in np.nonzero(~taken)[0]]}
 
 
+def match_with_dont_care(pred_polys, scores, truth_polys, care, *, gsd: float, also_drop=None,
+                         iou_threshold: float = 0.3, center_tol_m: float = 1.5) -> tuple[dict, np.ndarray]:
+    """:func:`match_detections` with *don't care* truths (``care`` False) and detections.
+
+    A detection matched to a don't-care truth, or flagged in ``also_drop`` while unmatched (e.g. one
+    on a reviewed unlabelled crossing), is neither a true nor a false positive; a don't-care truth
+    is never a miss. Greedy matching in score order makes dropping such pairs leave every other
+    match as it was, so the kept detections are matched once more against the kept truths.
+
+    Returns
+    -------
+    (dict, numpy.ndarray, numpy.ndarray)
+        The :func:`match_detections` result on the kept detections and truths; boolean masks (in
+        the input order) of the detections dropped for matching a don't-care truth and of those
+        dropped by ``also_drop``.
+    """
+    care = np.asarray(care, bool).reshape(-1)
+    kw = {"gsd": gsd, "iou_threshold": iou_threshold, "center_tol_m": center_tol_m}
+    m = match_detections(pred_polys, scores, truth_polys, **kw)
+    tp = np.asarray(m["tp"], bool)
+    on_dc = np.zeros(len(tp), bool)
+    on_dc[tp] = ~care[np.asarray(m["match"])[tp]]
+    extra = (np.asarray(also_drop, bool) & ~tp) if also_drop is not None else np.zeros(len(tp), bool)
+    drop = on_dc | extra
+    if drop.any() or not care.all():
+        m = match_detections([p for p, x in zip(pred_polys, drop, strict=True) if not x],
+                             np.asarray(scores, float)[~drop],
+                             [t for t, c in zip(truth_polys, care, strict=True) if c], **kw)
+    return m, on_dc, extra
+
+
 def pr_curve(scores, tp, n_truth: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Precision, recall and score threshold at each detection, in decreasing-score order."""
     scores = np.asarray(scores, float).reshape(-1)
@@ -337,24 +368,16 @@ def evaluate_yolo_folder(
             flagged = _near_points(truth, r_bad, center_tol_m / gsd)
             n_rev_labels += int((flagged & care).sum())
             care &= ~flagged
-        m = match_detections([d.polygon_px for d in dets], [d.score for d in dets], truth, gsd=gsd,
-                             iou_threshold=iou_threshold, center_tol_m=center_tol_m)
-        # don't care: detections matched to a don't-care truth, unmatched ones on a reviewed unlabelled
-        # crossing; dropping them (and those truths) leaves every other match as it was, so one re-match
-        tp = np.asarray(m["tp"], bool)
-        drop = np.zeros(len(dets), bool)
-        drop[tp] = ~care[np.asarray(m["match"])[tp]]
-        n_ignored += int(drop.sum())
-        if r_unl and len(dets):
-            on_unl = _near_points([d.polygon_px for d in dets], r_unl, center_tol_m / gsd) & ~tp
-            n_rev_dets += int(on_unl.sum())
-            drop |= on_unl
-        if drop.any() or not care.all():
-            dets = [d for d, x in zip(dets, drop, strict=True) if not x]
-            truth = [t for t, c in zip(truth, care, strict=True) if c]
-            n_dont_care += int((~care).sum())
-            m = match_detections([d.polygon_px for d in dets], [d.score for d in dets], truth, gsd=gsd,
-                                 iou_threshold=iou_threshold, center_tol_m=center_tol_m)
+        on_unl = (_near_points([d.polygon_px for d in dets], r_unl, center_tol_m / gsd)
+                  if (r_unl and dets) else None)
+        m, on_dc, on_rev = match_with_dont_care([d.polygon_px for d in dets], [d.score for d in dets], truth,
+                                                care, gsd=gsd, also_drop=on_unl, iou_threshold=iou_threshold,
+                                                center_tol_m=center_tol_m)
+        n_ignored += int(on_dc.sum())
+        n_rev_dets += int(on_rev.sum())
+        n_dont_care += int((~care).sum())
+        dets = [d for d, x in zip(dets, on_dc | on_rev, strict=True) if not x]
+        truth = [t for t, c in zip(truth, care, strict=True) if c]
         n_truth += len(truth)
         all_scores += [d.score for d in dets]
         all_tp += list(m["tp"])
@@ -618,35 +641,34 @@ def evaluate_scene(
                    else np.ones(len(sel)))
             care = vis >= min_visible
             truth_geoms = list(sel.geometry)
-            m = match_detections([d.polygon_world for d in dets], [d.score for d in dets], truth_geoms,
-                                 gsd=1.0, iou_threshold=iou_threshold, center_tol_m=center_tol_m)
-            # drop detections matched to don't-care truths
-            keep_idx = [i for i in range(len(dets)) if not (m["tp"][i] and not care[m["match"][i]])]
-            n_care = int(care.sum())
-            n_tp_img = int(sum(m["tp"][i] for i in keep_idx))
+            m, on_dc, _ = match_with_dont_care([d.polygon_world for d in dets], [d.score for d in dets],
+                                               truth_geoms, care, gsd=1.0, iou_threshold=iou_threshold,
+                                               center_tol_m=center_tol_m)
+            dets = [d for d, x in zip(dets, on_dc, strict=True) if not x]
+            truth_rows = sel[care]
+            n_care, n_tp_img, n_kept = int(care.sum()), m["n_tp"], len(dets)
             n_truth += n_care
-            all_scores += [dets[i].score for i in keep_idx]
-            all_tp += [bool(m["tp"][i]) for i in keep_idx]
-            n_ignored += len(dets) - len(keep_idx)
-            for i in keep_idx:
-                d = dets[i]
+            all_scores += [d.score for d in dets]
+            all_tp += [bool(x) for x in m["tp"]]
+            n_ignored += int(on_dc.sum())
+            for i, d in enumerate(dets):
                 if not m["tp"][i]:
                     continue
                 cerrs.append(float(m["center_error_m"][i]))
-                row = sel.iloc[m["match"][i]]
+                row = truth_rows.iloc[m["match"][i]]
                 ref = float(row["crossing_bearing_deg"]) if "crossing_bearing_deg" in sel.columns else float("nan")
                 if orientation and math.isfinite(ref):
                     a = _orient(img_core, gsd, d)
                     if math.isfinite(a):
                         b = image_angle_to_bearing(a, tr, crs.to_wkt(), at=d.center_px)
                         oerrs.append(float(angle_diff_deg(b, ref)))
-            per_image.append({"image": chip.id, "n_truth": n_care, "n_pred": len(keep_idx),
-                              "tp": n_tp_img, "fp": len(keep_idx) - n_tp_img, "fn": n_care - n_tp_img,
+            per_image.append({"image": chip.id, "n_truth": n_care, "n_pred": n_kept,
+                              "tp": n_tp_img, "fp": n_kept - n_tp_img, "fn": n_care - n_tp_img,
                               "dont_care_truth": int((~care).sum()),
-                              "precision": round(n_tp_img / len(keep_idx), 4) if keep_idx else 1.0,
+                              "precision": round(n_tp_img / n_kept, 4) if n_kept else 1.0,
                               "recall": round(n_tp_img / n_care, 4) if n_care else 1.0,
-                              "mean_iou": _nanmean(m["iou"][keep_idx]) if keep_idx else None,
-                              "median_center_error_m": _nanmedian(m["center_error_m"][keep_idx]) if keep_idx else None})
+                              "mean_iou": _nanmean(m["iou"]) if n_kept else None,
+                              "median_center_error_m": _nanmedian(m["center_error_m"]) if n_kept else None})
     report(progress, len(windows), len(windows), "evaluating scene")
     summary = summarise(per_image, all_scores, all_tp, n_truth, cerrs, oerrs, aerrs)
     summary.update({"gsd_m": gsd, "classifier": cls is not None, "cls_threshold": cthr if cls is not None else None,
