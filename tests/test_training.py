@@ -106,14 +106,14 @@ def test_average_detectors_is_the_mean_of_the_weights(synth_folder, tmp_path):
     from click.testing import CliRunner
 
     from zebra_gis.cli import main
-    from zebra_gis.training.detector import train_detector
+    from zebra_gis.training.detector import DETECTOR_VERSION, train_detector
 
     kw = dict(synthetic=[synth_folder], epochs=1, max_steps=2, batch_size=2, crop=96, save_state=True)
     train_detector(out=tmp_path / "a.onnx", seed=1, **kw)
     train_detector(out=tmp_path / "b.onnx", seed=2, **kw)
     res = CliRunner().invoke(main, ["average-detectors", str(tmp_path / "a.pt"), str(tmp_path / "b.pt"),
                                     "--like", str(tmp_path / "a.onnx"), "--out", str(tmp_path / "m.onnx"),
-                                    "--synthetic-val", str(synth_folder), "--save-state"])
+                                    "--synthetic-val", str(synth_folder), "--save-state", "--threshold", "0.75"])
     assert res.exit_code == 0, res.output
     a, b, m = (torch.load(tmp_path / f"{n}.pt", weights_only=True) for n in "abm")
     floats = [k for k in a if a[k].is_floating_point()]
@@ -123,6 +123,9 @@ def test_average_detectors_is_the_mean_of_the_weights(synth_folder, tmp_path):
     md = det.metadata
     assert [x["init"] for x in md["training"]["averaged_from"]] == ["a.pt", "b.pt"]
     assert md["gsd_m"] == Detector(tmp_path / "a.onnx").metadata["gsd_m"]
+    assert md["score_threshold"] == 0.75 and Detector(tmp_path / "m.onnx").score_threshold == 0.75
+    assert Detector(tmp_path / "a.onnx").metadata["score_threshold"] != 0.75   # --like's was replaced
+    assert md["version"] == DETECTOR_VERSION
     vm = md["val_metrics"]["synthetic_heldout:" + synth_folder.name]   # the average's own validation
     assert vm["images"] == len(rendered_chips()) and 0.0 <= vm["f1"] <= 1.0
     assert np.isfinite(det.probability(np.full((64, 64, 3), 100, np.uint8))).all()

@@ -477,9 +477,11 @@ def train_detector_command(ctx, poznan, synthetic, synthetic_val, out, epochs, s
 @click.option("--split-seed", type=int, default=0, show_default=True, help="Seed of the spatial Poznań split.")
 @click.option("--split-cache", type=click.Path(dir_okay=False), default=None, help="JSON cache of the spatial split.")
 @click.option("--save-state", is_flag=True, help="Also write the averaged weights as OUT with suffix .pt.")
+@click.option("--threshold", "score_threshold", type=click.FloatRange(0, 1, min_open=True, max_open=True),
+              default=None, help="Operating score threshold for the metadata (default: that of --like).")
 @command_errors
 def average_detectors_command(states, like, out, width, poznan, synthetic_val, split_seed, split_cache,
-                              save_state) -> None:
+                              save_state, score_threshold) -> None:
     """Average detectors fine-tuned from one --init (.pt files of --save-state) into one ONNX."""
     from zebra_gis.training.detector import average_detectors
 
@@ -488,7 +490,7 @@ def average_detectors_command(states, like, out, width, poznan, synthetic_val, s
     widths = _parse_width(width)
     s = average_detectors(list(states), out=out, like=like, width=widths, poznan=poznan,
                           synthetic_val=list(synthetic_val), split_seed=split_seed, split_cache=split_cache,
-                          save_state=save_state)
+                          save_state=save_state, score_threshold=score_threshold)
     click.echo(f"{out}: mean of {len(states)} detectors, {s['size_mb']} MB; val {json_summary(s['val_metrics'])}")
 
 

@@ -40,7 +40,9 @@ log = logging.getLogger(__name__)
 
 MEAN = [110.0, 112.0, 108.0]
 STD = [55.0, 53.0, 52.0]
-DETECTOR_VERSION = "1.0.0"
+#: written into the metadata of every detector trained or averaged by this code; bump it with the
+#: shipped weights (1.1.0: fine-tuned at 0.15 m/px instead of 0.20)
+DETECTOR_VERSION = "1.1.0"
 
 
 def seed_everything(seed: int, threads: int) -> None:
@@ -421,7 +423,8 @@ def average_detectors(states: list[str | os.PathLike], *, out: str | os.PathLike
                       poznan: str | os.PathLike | None = None,
                       synthetic_val: list[str | os.PathLike] | tuple = (),
                       split_cache: str | os.PathLike | None = None, split_seed: int = 0,
-                      val_fraction: float = 0.2, save_state: bool = False) -> dict[str, Any]:
+                      val_fraction: float = 0.2, save_state: bool = False,
+                      score_threshold: float | None = None) -> dict[str, Any]:
     """Average the weights of detectors fine-tuned from one start ("model soup") and export ONNX.
 
     Parameters
@@ -442,11 +445,15 @@ def average_detectors(states: list[str | os.PathLike], *, out: str | os.PathLike
         ``like`` are dropped).
     save_state : bool
         Also write the averaged weights as ``out`` with suffix ``.pt``.
+    score_threshold : float, optional
+        Operating score threshold written into the metadata (default: that of ``like``); choose it
+        on training tiles, not on the validation split.
 
     Returns
     -------
     dict
-        ``out``, ``averaged_from``, ``val_metrics``, ``size_mb``.
+        ``out``, ``averaged_from``, ``val_metrics``, ``size_mb``. The metadata ``version`` is
+        :data:`DETECTOR_VERSION`.
     """
     import torch
 
@@ -475,6 +482,11 @@ def average_detectors(states: list[str | os.PathLike], *, out: str | os.PathLike
     training["averaged_from"] = infos
     md["training"] = training
     md["trained_at"] = _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
+    md["version"] = DETECTOR_VERSION
+    if score_threshold is not None:
+        if not 0.0 < float(score_threshold) < 1.0:
+            raise OptionError(f"score_threshold must be in (0, 1), got {score_threshold}")
+        md["score_threshold"] = float(score_threshold)
     pp = {k: float(md[k]) for k in ("mask_threshold", "score_threshold", "min_area_m2") if k in md}
     model_gsd = float(md.get("gsd_m", 0.2))
     va: list[Sample] = []
