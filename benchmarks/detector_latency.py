@@ -43,7 +43,9 @@ def main() -> None:
     for _ in range(3):
         dets = det.detect_chip(img, gsd=args.gsd)
     times, times_model, times_cls = [], [], []
-    small = cv2.resize(img, (256, 256), interpolation=cv2.INTER_AREA)
+    # one forward pass on the chip at the model GSD (padded to the stride, as the detector does)
+    side = -(-round(512 * args.gsd / det.gsd) // det.stride) * det.stride
+    small = cv2.resize(img, (side, side), interpolation=cv2.INTER_AREA)
     x = small.transpose(2, 0, 1)[None].astype(np.float32)
     centres = np.array([[256.0, 230.0]] * 4)
     for _ in range(args.repeat):
@@ -66,7 +68,7 @@ def main() -> None:
     print(f"test-time augmentation: detector {det.tta} views, classifier {cls.tta} views")
     print(f"threads={args.threads}, 512x512 chip at {args.gsd} m/px, {args.repeat} runs")
     print(f"  detect_chip (resample + ONNX + post-processing): {ms(times)}  ({len(dets)} detections)")
-    print(f"  ONNX forward only (256x256 at model GSD):          {ms(times_model)}")
+    print(f"  ONNX forward only ({side}x{side} at model GSD):          {ms(times_model)}")
     print(f"  classifier, 4 crops:                             {ms(times_cls)}")
 
 

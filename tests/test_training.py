@@ -145,7 +145,7 @@ def test_training_options_fail_clearly_before_loading(synth_folder, tmp_path):
 
     from zebra_gis.cli import main
     from zebra_gis.errors import OptionError, ZebraGisError
-    from zebra_gis.training.detector import train_detector
+    from zebra_gis.training.detector import DETECTOR_VERSION, train_detector
 
     out = tmp_path / "x.onnx"
     cases = [(["train-detector", "--out", str(out)], "no training data"),
@@ -159,9 +159,15 @@ def test_training_options_fail_clearly_before_loading(synth_folder, tmp_path):
     with pytest.raises(OptionError, match="poznan_repeat"):
         train_detector(out=out, synthetic=[synth_folder], poznan_repeat=0)
     assert issubclass(OptionError, ZebraGisError) and issubclass(OptionError, ValueError)
-    # a crop that is a multiple of 4 but not of 16 trains (the decoder output is exactly crop / 4)
-    train_detector(out=out, synthetic=[synth_folder], epochs=1, max_steps=1, batch_size=2, crop=100)
-    assert out.is_file()
+    # a crop that is a multiple of 4 but not of 16 trains (the decoder output is exactly crop / 4);
+    # model GSD and operating threshold reach the metadata the Detector reads
+    res = CliRunner().invoke(main, ["train-detector", "--out", str(out), "--synthetic", str(synth_folder),
+                                    "--epochs", "1", "--max-steps", "1", "--batch-size", "2", "--crop", "100",
+                                    "--gsd", "0.15", "--threshold", "0.75"])
+    assert res.exit_code == 0, res.output
+    det = Detector(out)
+    assert det.gsd == pytest.approx(0.15) and det.score_threshold == pytest.approx(0.75)
+    assert det.metadata["input_size"] == [100, 100] and det.metadata["version"] == DETECTOR_VERSION
 
 
 def test_tiny_classifier_training_exports_onnx(synth_folder, tmp_path):

@@ -442,12 +442,15 @@ def _parse_width(width: str) -> tuple[int, int, int, int]:
 @click.option("--save-state", is_flag=True, help="Also write the weights as OUT with suffix .pt.")
 @click.option("--poznan-repeat", type=click.IntRange(1, 10), default=1, show_default=True,
               help="Times each Poznań training tile is used per epoch (weight of the real imagery).")
+@click.option("--threshold", "score_threshold", type=click.FloatRange(0, 1, min_open=True, max_open=True),
+              default=0.7, show_default=True,
+              help="Operating score threshold stored in the metadata (and used for the validation figures).")
 @click.option("--log-file", type=click.Path(dir_okay=False), default=None, help="JSON-lines training log.")
 @click.pass_context
 @command_errors
 def train_detector_command(ctx, poznan, synthetic, synthetic_val, out, epochs, seed, model_gsd, crop, width,
                            batch_size, lr, split_seed, split_cache, max_steps, threads, val_every, tta, init, save_state,
-                           poznan_repeat, log_file) -> None:
+                           poznan_repeat, score_threshold, log_file) -> None:
     """Train the crossing detector (needs the [train] extra: torch, onnx) and export ONNX."""
     from zebra_gis.training.detector import train_detector
 
@@ -458,7 +461,7 @@ def train_detector_command(ctx, poznan, synthetic, synthetic_val, out, epochs, s
                        split_seed=split_seed, split_cache=split_cache, max_steps=max_steps, threads=threads,
                        val_every=val_every,
                        tta=int(tta), init=init, save_state=save_state, poznan_repeat=poznan_repeat,
-                       log_file=log_file,
+                       score_threshold=score_threshold, log_file=log_file,
                        progress=ctx.obj["progress"])
     click.echo(f"{out}: {s['params']} params, {s['steps']} steps in {s['train_s']:.0f} s; "
                f"val {json_summary(s['val_metrics'])}")
