@@ -184,3 +184,28 @@ def test_test_time_augmentation():
     np.testing.assert_allclose(got, want, atol=1e-5)
     with pytest.raises(ValueError, match="tta"):
         Detector(det.model.path, tta=3)
+
+
+def test_tta_option_reaches_the_models(tmp_path):
+    """--tta on detect-image (and detect_image / load_models) sets the views of the models it loads;
+    one view is the plain map: same crossings, footprints equal to Detector(tta=1)'s."""
+    from zebra_gis.detect import load_models
+
+    det, cls = load_models(threads=1, tta=1)
+    assert det.tta == 1 and cls.tta == 1
+    d8, c8 = load_models(threads=1)
+    assert d8.tta == d8.metadata["tta"] == 8 and c8.tta == c8.metadata.get("tta", 1)
+    assert load_models(det, False)[1] is None and load_models(det, cls)[0] is det
+    patch, chip = rendered_chips()[1]
+    path = tmp_path / "chip.png"
+    cv2.imwrite(str(path), chip.image[..., ::-1])
+    res = CliRunner().invoke(main, ["detect-image", str(path), "--gsd", "0.10", "--tta", "1"])
+    assert res.exit_code == 0, res.output
+    fc = json.loads(res.stdout)
+    ref = det.detect_chip(chip.image, gsd=0.1)   # detect-image keeps every detection (verified or not)
+    got = sorted((f["properties"]["center_x"], f["properties"]["center_y"]) for f in fc["features"])
+    want = sorted(d.center_px for d in ref)
+    assert len(got) == len(want) >= len(clean_crossings(patch)) >= 1
+    assert max(math.dist(a, b) for a, b in zip(got, want, strict=True)) < 1e-3
+    res = CliRunner().invoke(main, ["detect-image", str(path), "--gsd", "0.10", "--tta", "3"])
+    assert res.exit_code == 2 and "3" in res.output

@@ -153,6 +153,8 @@ def roads_command(ctx: click.Context, osm_path: str, bbox, tolerance: float, out
               help="How 'verified' follows from the classifier and the location check.")
 @click.option("--orientation", "orientation_method", type=click.Choice(["default", "linescan"]), default="default", show_default=True)
 @click.option("--threads", type=int, default=2, show_default=True, help="onnxruntime threads.")
+@click.option("--tta", type=click.Choice(["1", "2", "4", "8"]), default=None,
+              help="Test-time augmentation views (default: the model's, 8); fewer = faster, a little less precise.")
 @click.option("--graphml", type=click.Path(dir_okay=False), default=None, help="Also write the pedestrian graph (GraphML).")
 @click.option("--max-tiles", type=int, default=256, show_default=True,
               help="XYZ imagery: most tiles one chip may request (guards against huge downloads).")
@@ -166,8 +168,8 @@ def roads_command(ctx: click.Context, osm_path: str, bbox, tolerance: float, out
 @click.pass_context
 @command_errors
 def detect_command(ctx, osm_path, imagery, bbox, mode, out_crs, chip_size, score_threshold, cls_threshold, rule,
-                   orientation_method, threads, graphml, max_tiles, tile_cache, user_agent, attribution, max_zoom,
-                   out, overwrite) -> None:
+                   orientation_method, threads, tta, graphml, max_tiles, tile_cache, user_agent, attribution,
+                   max_zoom, out, overwrite) -> None:
     """Detect, verify and orient zebra crossings; write the GeoPackage layers."""
     from pathlib import Path
 
@@ -185,7 +187,8 @@ def detect_command(ctx, osm_path, imagery, bbox, mode, out_crs, chip_size, score
         osm=osm_path, imagery=imagery, mode=mode, bbox=bbox,
         crs=None if out_crs.lower() in ("utm", "metric", "model") else out_crs,
         chip_size_m=chip_size, score_threshold=score_threshold, cls_threshold=cls_threshold, rule=rule,
-        orientation_method=orientation_method, threads=threads, progress=ctx.obj["progress"],
+        orientation_method=orientation_method, threads=threads, tta=int(tta) if tta else None,
+        progress=ctx.obj["progress"],
     )
     if hasattr(imagery, "close"):
         imagery.close()
@@ -309,16 +312,18 @@ def synth_patches_command(ctx, osm_path, bbox, n, size, gsd, seed, out, overwrit
 @click.option("--detector", type=click.Path(dir_okay=False), default=None, help="Detector ONNX (default: shipped).")
 @click.option("--classifier", type=click.Path(dir_okay=False), default=None, help="Classifier ONNX (default: shipped).")
 @click.option("--threads", type=click.IntRange(1, 64), default=2, show_default=True)
+@click.option("--tta", type=click.Choice(["1", "2", "4", "8"]), default=None,
+              help="Test-time augmentation views (default: the model's, 8); fewer = faster, a little less precise.")
 @click.pass_context
 @command_errors
-def detect_image_command(ctx, image, gsd, out, threshold, cls_threshold, detector, classifier, threads) -> None:
+def detect_image_command(ctx, image, gsd, out, threshold, cls_threshold, detector, classifier, threads, tta) -> None:
     """Detect crossings in one plain image; GeoJSON FeatureCollection in pixel coordinates."""
     import json as _json
 
     from zebra_gis.detect import detect_image, write_geojson
 
     fc = detect_image(image, gsd=gsd, score_threshold=threshold, cls_threshold=cls_threshold,
-                      detector=detector, classifier=classifier, threads=threads)
+                      detector=detector, classifier=classifier, threads=threads, tta=int(tta) if tta else None)
     if out is None:
         click.echo(_json.dumps(fc))
         return

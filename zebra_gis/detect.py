@@ -43,6 +43,7 @@ __all__ = [
     "Detector",
     "Classifier",
     "detect_image",
+    "load_models",
     "detections_to_geodataframe",
     "mask_to_boxes",
     "polygon_nms",
@@ -522,6 +523,24 @@ def extract_crops(image: np.ndarray, centers: np.ndarray, size: int) -> np.ndarr
 # GeoDataFrame / GeoJSON outputs
 
 
+def load_models(detector: Detector | str | os.PathLike | None = None,
+                classifier: Classifier | str | os.PathLike | bool | None = None, *,
+                threads: int = 2, tta: int | None = None) -> tuple[Detector, Classifier | None]:
+    """The detector and classifier to run: given objects as they are, paths loaded, ``None`` = shipped.
+
+    ``classifier=False`` gives ``None`` (no classifier). ``tta`` (1, 2, 4 or 8) sets the test-time
+    augmentation views of the models loaded here (default: their metadata); objects keep theirs.
+    """
+    kw = {"threads": threads, "tta": tta}
+    det = detector if isinstance(detector, Detector) else (
+        Detector(detector, **kw) if detector is not None else Detector.from_package(**kw))
+    if classifier is False:
+        return det, None
+    cls = classifier if isinstance(classifier, Classifier) else (
+        Classifier(classifier, **kw) if classifier is not None else Classifier.from_package(**kw))
+    return det, cls
+
+
 def detections_to_geodataframe(dets: list[Detection], chip: Chip, *, classifier_scores: Any = None):
     """Detections of one chip as a GeoDataFrame (footprints in ``chip.crs``).
 
@@ -563,6 +582,7 @@ def detect_image(
     score_threshold: float | None = None,
     cls_threshold: float | None = None,
     threads: int = 2,
+    tta: int | None = None,
     orientation_method: str = "default",
 ) -> dict:
     """Detect, verify and orient crossings in one image; GeoJSON FeatureCollection in pixels.
@@ -581,6 +601,8 @@ def detect_image(
         ``verified`` = classifier probability ≥ this (the classifier model's by default, 0.5).
     threads : int
         onnxruntime threads.
+    tta : int, optional
+        Test-time augmentation views (1, 2, 4, 8) of the models loaded here (default: metadata).
     orientation_method : str
         Passed to :func:`zebra_gis.orientation.estimate_orientation`.
 
@@ -612,10 +634,7 @@ def detect_image(
             raise OptionError("gsd (metres per pixel) is required for an array")
     if not (gsd > 0 and math.isfinite(gsd)):
         raise OptionError(f"gsd must be a positive number of metres per pixel, got {gsd}")
-    det = detector if isinstance(detector, Detector) else (
-        Detector(detector, threads=threads) if detector is not None else Detector.from_package(threads=threads))
-    cls = classifier if isinstance(classifier, Classifier) else (
-        Classifier(classifier, threads=threads) if classifier is not None else Classifier.from_package(threads=threads))
+    det, cls = load_models(detector, classifier, threads=threads, tta=tta)
     cthr = cls.threshold if cls_threshold is None else float(cls_threshold)
     dets = det.detect_chip(img, gsd=gsd, score_threshold=score_threshold)
     probs = cls.classify(img, dets, gsd=gsd) if dets else np.zeros(0)

@@ -250,19 +250,6 @@ def summarise(per_image: list[dict], all_scores: list[float], all_tp: list[bool]
 # pipelines
 
 
-def _load_models(detector, classifier, threads: int, tta: int | None = None):
-    from zebra_gis.detect import Classifier, Detector
-
-    kw = {"threads": threads, "tta": tta}
-    det = detector if isinstance(detector, Detector) else (
-        Detector(detector, **kw) if detector is not None else Detector.from_package(**kw))
-    cls = None
-    if classifier is not False:
-        cls = classifier if isinstance(classifier, Classifier) else (
-            Classifier(classifier, **kw) if classifier is not None else Classifier.from_package(**kw))
-    return det, cls
-
-
 def _orient(img: np.ndarray, gsd: float, det) -> float:
     from zebra_gis.orientation import estimate_orientation
 
@@ -327,7 +314,7 @@ def evaluate_yolo_folder(
         ``summary`` (see :func:`summarise`, plus timings), ``per_image`` rows, ``pr`` curve and the
         pooled ``scores`` / ``tp`` lists.
     """
-    from zebra_gis.detect import read_image
+    from zebra_gis.detect import load_models, read_image
     from zebra_gis.training.data import merge_touching, read_yolo_labels
 
     images, labels = Path(images), Path(labels)
@@ -341,7 +328,7 @@ def evaluate_yolo_folder(
         raise InputFileNotFoundError(f"no images (.jpg/.png/.tif) in {images}; check --images")
     if image_list is None and not labels.is_dir():
         raise InputFileNotFoundError(f"label folder not found: {labels}; check --labels")
-    det, cls = _load_models(detector, classifier, threads, tta)
+    det, cls = load_models(detector, classifier, threads=threads, tta=tta)
     cthr = (cls.threshold if cls is not None else 0.5) if cls_threshold is None else float(cls_threshold)
     per_image, all_scores, all_tp = [], [], []
     cerrs, oerrs, aerrs = [], [], []
@@ -593,9 +580,10 @@ def evaluate_scene(
     from affine import Affine
     from shapely.geometry import Point, box
 
+    from zebra_gis.detect import load_models
     from zebra_gis.imagery.chip import Chip
 
-    det, cls = _load_models(detector, classifier, threads, tta)
+    det, cls = load_models(detector, classifier, threads=threads, tta=tta)
     cthr = (cls.threshold if cls is not None else 0.5) if cls_threshold is None else float(cls_threshold)
     gt = gpd.read_file(truth, layer=layer)
     with rasterio.open(ortho) as ds:

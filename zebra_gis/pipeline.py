@@ -135,18 +135,6 @@ class DetectionResult:
         )
 
 
-def _load_models(detector, classifier, threads: int):
-    from zebra_gis.detect import Classifier, Detector
-
-    det = detector if detector is not None and not isinstance(detector, str | os.PathLike) else (
-        Detector(detector, threads=threads) if detector is not None else Detector.from_package(threads=threads)
-    )
-    cls = classifier if classifier is not None and not isinstance(classifier, str | os.PathLike) else (
-        Classifier(classifier, threads=threads) if classifier is not None else Classifier.from_package(threads=threads)
-    )
-    return det, cls
-
-
 def _nms(
     rows: list[dict],
     *,
@@ -230,6 +218,7 @@ def detect_crossings(
     detector: Any = None,
     classifier: Any = None,
     threads: int = 2,
+    tta: int | None = None,
     max_chips: int | None = None,
     gdal_cache_mb: int = 256,
     progress: ProgressCallback | None = None,
@@ -268,6 +257,9 @@ def detect_crossings(
         Models other than the shipped ones.
     threads : int
         onnxruntime intra-op threads.
+    tta : int, optional
+        Test-time augmentation views (1, 2, 4, 8) of the models loaded here (default: their
+        metadata; the shipped detector uses 8). Fewer views are faster and a little less precise.
     max_chips : int, optional
         Stop after this many chips (for previews).
     gdal_cache_mb : int
@@ -346,7 +338,9 @@ def detect_crossings(
             chips = chips.iloc[:max_chips]
         chips = chips.reset_index(drop=True)
 
-        det_model, cls_model = _load_models(detector, classifier, threads)
+        from zebra_gis.detect import load_models
+
+        det_model, cls_model = load_models(detector, classifier, threads=threads, tta=tta)
         model_gsd = float(det_model.gsd)
         if read_gsd is None:
             # read at the imagery's own resolution when it is finer than the detector's (the
@@ -442,6 +436,7 @@ def detect_crossings(
             "rule": rule,
             "orientation_method": orientation_method,
             "model_version": model_version,
+            "detector_tta": int(getattr(det_model, "tta", 1)),
             "metric_crs": mcrs.to_string(),
             "output_crs": out_crs.to_string(),
             "zebra_gis": __version__,
