@@ -69,6 +69,13 @@ class TqdmProgress:
             self._bar = None
 
 
+#: --tta of the commands that run the models (detect, detect-image, evaluate)
+_tta_option = click.option(
+    "--tta", type=click.Choice(["1", "2", "4", "8"]), default=None,
+    help="Test-time augmentation views of both models (default: their metadata, 8 for the shipped "
+         "detector); fewer = faster, a little less precise.")
+
+
 def command_errors(func: Callable[..., Any]) -> Callable[..., Any]:
     """Turn library errors into a one-line message and exit status 1."""
 
@@ -153,8 +160,7 @@ def roads_command(ctx: click.Context, osm_path: str, bbox, tolerance: float, out
               help="How 'verified' follows from the classifier and the location check.")
 @click.option("--orientation", "orientation_method", type=click.Choice(["default", "linescan"]), default="default", show_default=True)
 @click.option("--threads", type=int, default=2, show_default=True, help="onnxruntime threads.")
-@click.option("--tta", type=click.Choice(["1", "2", "4", "8"]), default=None,
-              help="Test-time augmentation views (default: the model's, 8); fewer = faster, a little less precise.")
+@_tta_option
 @click.option("--graphml", type=click.Path(dir_okay=False), default=None, help="Also write the pedestrian graph (GraphML).")
 @click.option("--max-tiles", type=int, default=256, show_default=True,
               help="XYZ imagery: most tiles one chip may request (guards against huge downloads).")
@@ -312,8 +318,7 @@ def synth_patches_command(ctx, osm_path, bbox, n, size, gsd, seed, out, overwrit
 @click.option("--detector", type=click.Path(dir_okay=False), default=None, help="Detector ONNX (default: shipped).")
 @click.option("--classifier", type=click.Path(dir_okay=False), default=None, help="Classifier ONNX (default: shipped).")
 @click.option("--threads", type=click.IntRange(1, 64), default=2, show_default=True)
-@click.option("--tta", type=click.Choice(["1", "2", "4", "8"]), default=None,
-              help="Test-time augmentation views (default: the model's, 8); fewer = faster, a little less precise.")
+@_tta_option
 @click.pass_context
 @command_errors
 def detect_image_command(ctx, image, gsd, out, threshold, cls_threshold, detector, classifier, threads, tta) -> None:
@@ -359,8 +364,7 @@ def detect_image_command(ctx, image, gsd, out, threshold, cls_threshold, detecto
 @click.option("--review", type=click.Path(dir_okay=False), default=None,
               help="Label-review JSON (e.g. benchmarks/data/poznan_val_review.json): reviewed label errors "
                    "and unlabelled crossings become don't care.")
-@click.option("--tta", type=click.Choice(["1", "2", "4", "8"]), default=None,
-              help="Test-time augmentation views of both models (default: the models' metadata).")
+@_tta_option
 @click.option("--threads", type=click.IntRange(1, 64), default=2, show_default=True)
 @click.pass_context
 @command_errors
