@@ -27,7 +27,13 @@ from typing import Any
 import numpy as np
 from shapely.geometry import Polygon
 
-from zebra_gis.errors import InputFileNotFoundError, OptionError, OutputError
+from zebra_gis.errors import (
+    CorruptFileError,
+    CRSError,
+    InputFileNotFoundError,
+    OptionError,
+    OutputError,
+)
 from zebra_gis.geo import angle_diff_undirected
 from zebra_gis.progress import ProgressCallback, report
 
@@ -141,7 +147,7 @@ def match_detections(pred_polys, scores, truth_polys, *, gsd: float, iou_thresho
 
 
 def match_with_dont_care(pred_polys, scores, truth_polys, care, *, gsd: float, also_drop=None,
-                         iou_threshold: float = 0.3, center_tol_m: float = 1.5) -> tuple[dict, np.ndarray]:
+                         iou_threshold: float = 0.3, center_tol_m: float = 1.5) -> tuple[dict, np.ndarray, np.ndarray]:
     """:func:`match_detections` with *don't care* truths (``care`` False) and detections.
 
     A detection matched to a don't-care truth, or flagged in ``also_drop`` while unmatched (e.g. one
@@ -421,8 +427,6 @@ def read_label_review(review: str | os.PathLike | dict) -> dict[str, tuple[list,
     or ``name``), pixel ``x``, ``y`` and ``kind`` (``label_without_crossing`` or
     ``unlabelled_crossing``); see ``benchmarks/data/poznan_val_review.json``.
     """
-    from zebra_gis.errors import CorruptFileError
-
     if isinstance(review, dict):
         doc, name = review, "review"
     else:
@@ -459,8 +463,6 @@ def read_image_list(path: str | os.PathLike, images: str | os.PathLike | None = 
     Relative paths are taken relative to ``images`` (when given). Missing images raise
     :class:`~zebra_gis.errors.InputFileNotFoundError` naming the first one.
     """
-    from zebra_gis.errors import CorruptFileError
-
     path = Path(path)
     if not path.is_file():
         raise InputFileNotFoundError(f"image list not found: {path}; check --image-list")
@@ -589,8 +591,6 @@ def evaluate_scene(
     with rasterio.open(ortho) as ds:
         crs = ds.crs
         if crs is None or not crs.is_projected:
-            from zebra_gis.errors import CRSError
-
             raise CRSError(f"{ortho.name} is not in a projected (metric) CRS; reproject it first")
         gt = gt.to_crs(crs)
         gsd = float(abs(ds.transform.a))

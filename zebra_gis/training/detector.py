@@ -22,7 +22,7 @@ import cv2
 import numpy as np
 
 from zebra_gis.detect import mask_to_boxes, polygon_nms
-from zebra_gis.errors import EmptyAreaError, OptionError
+from zebra_gis.errors import EmptyAreaError, InputFileNotFoundError, ModelError, OptionError
 from zebra_gis.evaluate import match_detections
 from zebra_gis.progress import ProgressCallback, report
 from zebra_gis.training.augment import AugmentConfig, geometric_matrix, photometric, warp_sample
@@ -402,8 +402,6 @@ def _load_init(net, init: str | os.PathLike) -> dict[str, Any]:
 
     import torch
 
-    from zebra_gis.errors import InputFileNotFoundError, ModelError
-
     path = Path(init)
     if not path.is_file():
         raise InputFileNotFoundError(f"--init {path}: no such file (give the .pt written by a training run "
@@ -457,7 +455,6 @@ def average_detectors(states: list[str | os.PathLike], *, out: str | os.PathLike
     """
     import torch
 
-    from zebra_gis.errors import ModelError
     from zebra_gis.models.runtime import OnnxModel
     from zebra_gis.training.export import export_onnx
     from zebra_gis.training.nets import CrossingSegNet, SegExportWrapper
