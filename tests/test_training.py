@@ -99,6 +99,51 @@ def test_detector_warm_start_from_saved_state(synth_folder, tmp_path):
         train_detector(out=tmp_path / "e.onnx", init=tmp_path / "missing.pt", **kw)
 
 
+def test_widened_warm_start_computes_the_same_function(synth_folder, tmp_path):
+    """--init of a narrower net into a wider --width: the wider net starts as exactly the old function
+    (eval mode, on a rendered chip), its extra channels are live (not all zero), and the metadata say so."""
+    import torch
+
+    from zebra_gis.errors import ModelError
+    from zebra_gis.training.detector import train_detector
+    from zebra_gis.training.nets import CrossingSegNet, width_of_state
+
+    kw = dict(synthetic=[synth_folder], epochs=1, max_steps=2, batch_size=2, crop=96, seed=1)
+    train_detector(out=tmp_path / "a.onnx", save_state=True, **kw)
+    state = torch.load(tmp_path / "a.pt", weights_only=True)
+    assert width_of_state(state) == (16, 32, 48, 64)
+    old = CrossingSegNet()
+    old.load_state_dict(state)
+    with torch.no_grad():  # two steps leave the head near its -3 bias: give it weights that matter
+        old.head.weight.normal_(0.0, 1.0, generator=torch.Generator().manual_seed(0))
+    state = old.state_dict()
+    wide = CrossingSegNet(width=(24, 40, 64, 80))
+    assert wide.load_widened(state) == (16, 32, 48, 64)
+    img = rendered_chips()[0][0].image
+    x = torch.from_numpy(np.ascontiguousarray(img[:192, :192].transpose(2, 0, 1)[None], dtype=np.float32))
+    x = (x - 110.0) / 55.0
+    with torch.no_grad():
+        y_old, y_wide = old.eval()(x), wide.eval()(x)
+        feats = wide.enc4(wide.enc3(wide.enc2(wide.stem(x))))
+    assert float(y_old.std()) > 0.02  # an output that varies over the chip, not a constant
+    assert float((y_old - y_wide).abs().max()) < 1e-5
+    assert float(feats[:, 64:].abs().mean()) > 1e-3  # the 16 extra stride-16 channels compute something
+    # a different start: the widened output would differ, so the comparison above can fail
+    other = CrossingSegNet(width=(24, 40, 64, 80))
+    with torch.no_grad():
+        assert float((y_old - other.eval()(x)).abs().max()) > 0.02
+    # through the trainer: recorded in the metadata; a training step changes the weights from there
+    train_detector(out=tmp_path / "w.onnx", init=tmp_path / "a.pt", width=(24, 40, 64, 80), **kw)
+    init = Detector(tmp_path / "w.onnx").metadata["training"]["init"]
+    assert init["widened_from"] == [16, 32, 48, 64] and init["init"] == "a.pt"
+    # a state of another net (the classifier's) is refused with a clear error
+    from zebra_gis.training.nets import CropClassifier
+    torch.save(CropClassifier().state_dict(), tmp_path / "cls.pt")
+    with pytest.raises(ModelError, match="CrossingSegNet"):
+        train_detector(out=tmp_path / "x.onnx", init=tmp_path / "cls.pt", **kw)
+    assert not (tmp_path / "x.onnx").exists()
+
+
 def test_average_detectors_is_the_mean_of_the_weights(synth_folder, tmp_path):
     """average-detectors ("model soup" of runs fine-tuned from one init): weights = elementwise mean,
     metadata from --like plus the averaged files, output loads and runs; bad input fails clearly."""

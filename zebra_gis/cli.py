@@ -447,7 +447,8 @@ def _parse_width(width: str) -> tuple[int, int, int, int]:
 @click.option("--tta", type=click.Choice(["1", "2", "4", "8"]), default="1", show_default=True,
               help="Test-time augmentation views stored as the model's inference default.")
 @click.option("--init", type=click.Path(dir_okay=False), default=None,
-              help="Warm start from a .pt state dict written by --save-state (fine-tuning; lower --lr).")
+              help="Warm start from a .pt state dict written by --save-state (fine-tuning; lower --lr); "
+                   "a narrower net is widened to --width computing the same function.")
 @click.option("--save-state", is_flag=True, help="Also write the weights as OUT with suffix .pt.")
 @click.option("--poznan-repeat", type=click.IntRange(1, 10), default=1, show_default=True,
               help="Times each Poznań training tile is used per epoch (weight of the real imagery).")

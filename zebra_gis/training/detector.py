@@ -14,6 +14,7 @@ import json
 import logging
 import math
 import os
+import pickle
 import time
 from pathlib import Path
 from typing import Any
@@ -218,7 +219,9 @@ def train_detector(
         the inference default (:class:`zebra_gis.detect.Detector`); training is unaffected.
     init : path, optional
         Warm start: a state dict (``.pt``, written with ``save_state``) of a net of the same
-        ``width``; training then fine-tunes it with the given schedule (use a lower ``lr``).
+        ``width`` or a narrower one (then widened so that the start computes exactly the old
+        function, see :meth:`~zebra_gis.training.nets.CrossingSegNet.load_widened`); training then
+        fine-tunes it with the given schedule (use a lower ``lr``).
     save_state : bool
         Also write the trained weights as ``out`` with suffix ``.pt`` (for a later ``init``).
     poznan_repeat : int
@@ -406,14 +409,25 @@ def _load_init(net, init: str | os.PathLike) -> dict[str, Any]:
     if not path.is_file():
         raise InputFileNotFoundError(f"--init {path}: no such file (give the .pt written by a training run "
                                 "with --save-state)")
+    from zebra_gis.training.nets import width_of_state
+
+    widened = None
     try:
         state = torch.load(str(path), map_location="cpu", weights_only=True)
-        net.load_state_dict(state)
-    except (RuntimeError, KeyError, ValueError, OSError) as exc:
-        raise ModelError(f"--init {path} does not fit this net (same --width as the run that wrote it?): "
+        old_w = width_of_state(state)
+        if old_w != tuple(net.width):
+            widened = list(net.load_widened(state))
+        else:
+            net.load_state_dict(state)
+    except (RuntimeError, KeyError, ValueError, OSError, pickle.UnpicklingError) as exc:
+        raise ModelError(f"--init {path} does not fit this net (a CrossingSegNet .pt of --save-state, at most "
+                         f"as wide as --width {','.join(map(str, net.width))}): "
                          f"{' '.join(ln.strip() for ln in str(exc).splitlines()[:2])[:300]}") from None
     digest = hashlib.sha256(path.read_bytes()).hexdigest()[:16]
-    return {"init": path.name, "sha256_16": digest}
+    info: dict[str, Any] = {"init": path.name, "sha256_16": digest}
+    if widened is not None:
+        info["widened_from"] = widened
+    return info
 
 
 def average_detectors(states: list[str | os.PathLike], *, out: str | os.PathLike,

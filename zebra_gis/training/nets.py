@@ -16,7 +16,8 @@ import torch
 from torch import nn
 from torch.nn import functional as F  # noqa: N812
 
-__all__ = ["CrossingSegNet", "CropClassifier", "SegExportWrapper", "ClsExportWrapper", "count_params"]
+__all__ = ["CrossingSegNet", "CropClassifier", "SegExportWrapper", "ClsExportWrapper", "count_params",
+           "width_of_state"]
 
 
 def count_params(model: nn.Module) -> int:
@@ -70,6 +71,70 @@ class CrossingSegNet(nn.Module):
     def _up(x: torch.Tensor, ref: torch.Tensor) -> torch.Tensor:
         return F.interpolate(x, size=ref.shape[-2:], mode="bilinear", align_corners=False)
 
+    # per convolution: the width indices (0-3 = c1..c4, None = RGB / the 1-channel head) of its
+    # input channel groups (decoder inputs are concatenations) and of its output channels
+    _LAYERS = {
+        "stem.0": ([None], 0), "enc2.0.0": ([0], 1), "enc2.1.0": ([1], 1), "enc3.0.0": ([1], 2),
+        "enc3.1.0": ([2], 2), "enc4.0.0": ([2], 3), "enc4.1.0": ([3], 3), "enc4.2.0": ([3], 3),
+        "dec3.0.0": ([3, 2], 2), "dec3.1.0": ([2], 2), "dec2.0.0": ([2, 1], 1), "dec2.1.0": ([1], 1),
+        "head": ([1], None),
+    }
+
+    def load_widened(self, state: dict[str, torch.Tensor]) -> tuple[int, int, int, int]:
+        """Load the weights of a *narrower* net so that this net computes exactly the same function.
+
+        The old channels take the old weights; the extra channels keep their random initialisation
+        but every weight from an extra channel into an old channel is zero, so the extra channels are
+        silent until training makes use of them (function-preserving widening, as in Net2WiderNet).
+        Batch-norm statistics of the old channels are copied too, so the eval-mode output is identical.
+
+        Parameters
+        ----------
+        state : dict
+            ``state_dict()`` of a :class:`CrossingSegNet` whose channels are all ≤ this net's.
+
+        Returns
+        -------
+        tuple of int
+            The width of the loaded net.
+
+        Raises
+        ------
+        ValueError
+            If the state is not a CrossingSegNet state or is wider than this net anywhere.
+        """
+        old_w = width_of_state(state)
+        if any(o > n for o, n in zip(old_w, self.width, strict=True)):
+            raise ValueError(f"cannot widen a net of width {list(old_w)} to the narrower {list(self.width)}")
+        new = {k: v.clone() for k, v in self.state_dict().items()}
+
+        def index(groups: list[int | None], width: tuple[int, ...], base: tuple[int, ...]) -> list[int]:
+            # positions, in a layout of ``width`` group sizes, of the channels that exist in ``base``
+            out, start = [], 0
+            for g in groups:
+                n = 3 if g is None else width[g]
+                o = 3 if g is None else base[g]
+                out += list(range(start, start + o))
+                start += n
+            return out
+
+        for name, (groups, out_g) in self._LAYERS.items():
+            w_old = state[f"{name}.weight"]
+            w_new = new[f"{name}.weight"]
+            cols = index(groups, self.width, old_w)
+            n_out_old = 1 if out_g is None else old_w[out_g]
+            w_new[:n_out_old] = 0.0
+            w_new[:n_out_old, cols] = w_old
+            if name == "head":
+                new["head.bias"] = state["head.bias"].clone()
+                continue
+            bn = name[:-1] + "1"  # ConvBNAct: index 0 = conv, 1 = batch norm
+            for key in ("weight", "bias", "running_mean", "running_var"):
+                new[f"{bn}.{key}"][:n_out_old] = state[f"{bn}.{key}"]
+            new[f"{bn}.num_batches_tracked"] = state[f"{bn}.num_batches_tracked"].clone()
+        self.load_state_dict(new)
+        return old_w
+
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         s2 = self.enc2(self.stem(x))
         s3 = self.enc3(s2)
@@ -77,6 +142,21 @@ class CrossingSegNet(nn.Module):
         d3 = self.dec3(torch.cat([self._up(s4, s3), s3], 1))
         d2 = self.dec2(torch.cat([self._up(d3, s2), s2], 1))
         return self.head(d2)
+
+
+def width_of_state(state: dict[str, torch.Tensor]) -> tuple[int, int, int, int]:
+    """Channels at strides 2, 4, 8, 16 of the :class:`CrossingSegNet` that wrote ``state``.
+
+    Raises
+    ------
+    ValueError
+        If ``state`` is not a CrossingSegNet state dict.
+    """
+    try:
+        return tuple(int(state[k].shape[0]) for k in ("stem.0.weight", "enc2.0.0.weight", "enc3.0.0.weight",
+                                                        "enc4.0.0.weight"))  # type: ignore[return-value]
+    except (KeyError, AttributeError, IndexError):
+        raise ValueError("not the state dict of a CrossingSegNet (no stem/enc2/enc3/enc4 weights)") from None
 
 
 class SegExportWrapper(nn.Module):
