@@ -132,10 +132,12 @@ def test_widened_warm_start_computes_the_same_function(synth_folder, tmp_path):
     other = CrossingSegNet(width=(24, 40, 64, 80))
     with torch.no_grad():
         assert float((y_old - other.eval()(x)).abs().max()) > 0.02
-    # through the trainer: recorded in the metadata; a training step changes the weights from there
+    # through the trainer: the widening is recorded in the metadata
     train_detector(out=tmp_path / "w.onnx", init=tmp_path / "a.pt", width=(24, 40, 64, 80), **kw)
     init = Detector(tmp_path / "w.onnx").metadata["training"]["init"]
     assert init["widened_from"] == [16, 32, 48, 64] and init["init"] == "a.pt"
+    with pytest.raises(ModelError, match="cannot widen"):  # wider to narrower is refused
+        CrossingSegNet(width=(8, 32, 48, 64)).load_widened(state)
     # a state of another net (the classifier's) is refused with a clear error
     from zebra_gis.training.nets import CropClassifier
     torch.save(CropClassifier().state_dict(), tmp_path / "cls.pt")

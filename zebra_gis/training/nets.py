@@ -16,6 +16,8 @@ import torch
 from torch import nn
 from torch.nn import functional as F  # noqa: N812
 
+from zebra_gis.errors import ModelError
+
 __all__ = ["CrossingSegNet", "CropClassifier", "SegExportWrapper", "ClsExportWrapper", "count_params",
            "width_of_state"]
 
@@ -100,12 +102,12 @@ class CrossingSegNet(nn.Module):
 
         Raises
         ------
-        ValueError
+        ModelError
             If the state is not a CrossingSegNet state or is wider than this net anywhere.
         """
         old_w = width_of_state(state)
         if any(o > n for o, n in zip(old_w, self.width, strict=True)):
-            raise ValueError(f"cannot widen a net of width {list(old_w)} to the narrower {list(self.width)}")
+            raise ModelError(f"cannot widen a net of width {list(old_w)} to the narrower {list(self.width)}")
         new = {k: v.clone() for k, v in self.state_dict().items()}
 
         def index(groups: list[int | None], width: tuple[int, ...], base: tuple[int, ...]) -> list[int]:
@@ -149,14 +151,14 @@ def width_of_state(state: dict[str, torch.Tensor]) -> tuple[int, int, int, int]:
 
     Raises
     ------
-    ValueError
+    ModelError
         If ``state`` is not a CrossingSegNet state dict.
     """
     try:
         return tuple(int(state[k].shape[0]) for k in ("stem.0.weight", "enc2.0.0.weight", "enc3.0.0.weight",
                                                         "enc4.0.0.weight"))  # type: ignore[return-value]
     except (KeyError, AttributeError, IndexError):
-        raise ValueError("not the state dict of a CrossingSegNet (no stem/enc2/enc3/enc4 weights)") from None
+        raise ModelError("not the state dict of a CrossingSegNet (no stem/enc2/enc3/enc4 weights)") from None
 
 
 class SegExportWrapper(nn.Module):
