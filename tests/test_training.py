@@ -133,9 +133,16 @@ def test_widened_warm_start_computes_the_same_function(synth_folder, tmp_path):
     with torch.no_grad():
         assert float((y_old - other.eval()(x)).abs().max()) > 0.02
     # through the trainer: the widening is recorded in the metadata
-    train_detector(out=tmp_path / "w.onnx", init=tmp_path / "a.pt", width=(24, 40, 64, 80), **kw)
+    train_detector(out=tmp_path / "w.onnx", init=tmp_path / "a.pt", width=(24, 40, 64, 80), save_state=True,
+                   **kw)
     init = Detector(tmp_path / "w.onnx").metadata["training"]["init"]
     assert init["widened_from"] == [16, 32, 48, 64] and init["init"] == "a.pt"
+    # averaging never widens: a soup needs runs of one width from one start
+    from zebra_gis.training.detector import average_detectors
+    with pytest.raises(ModelError, match="--width"):
+        average_detectors([tmp_path / "w.pt", tmp_path / "a.pt"], out=tmp_path / "soup.onnx",
+                          like=tmp_path / "w.onnx", width=(24, 40, 64, 80))
+    assert not (tmp_path / "soup.onnx").exists()
     with pytest.raises(ModelError, match="cannot widen"):  # wider to narrower is refused
         CrossingSegNet(width=(8, 32, 48, 64)).load_widened(state)
     # a state of another net (the classifier's) is refused with a clear error

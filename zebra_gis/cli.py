@@ -72,6 +72,7 @@ class TqdmProgress:
 #: --tta of the commands that run the models (detect, detect-image, evaluate)
 _tta_option = click.option(
     "--tta", type=click.Choice(["1", "2", "4", "8"]), default=None,
+    callback=lambda _ctx, _param, value: None if value is None else int(value),
     help="Test-time augmentation views of both models (default: their metadata, 8 for the shipped "
          "detector); fewer = faster, a little less precise.")
 
@@ -193,7 +194,7 @@ def detect_command(ctx, osm_path, imagery, bbox, mode, out_crs, chip_size, score
         osm=osm_path, imagery=imagery, mode=mode, bbox=bbox,
         crs=None if out_crs.lower() in ("utm", "metric", "model") else out_crs,
         chip_size_m=chip_size, score_threshold=score_threshold, cls_threshold=cls_threshold, rule=rule,
-        orientation_method=orientation_method, threads=threads, tta=int(tta) if tta else None,
+        orientation_method=orientation_method, threads=threads, tta=tta,
         progress=ctx.obj["progress"],
     )
     if hasattr(imagery, "close"):
@@ -328,7 +329,7 @@ def detect_image_command(ctx, image, gsd, out, threshold, cls_threshold, detecto
     from zebra_gis.detect import detect_image, write_geojson
 
     fc = detect_image(image, gsd=gsd, score_threshold=threshold, cls_threshold=cls_threshold,
-                      detector=detector, classifier=classifier, threads=threads, tta=int(tta) if tta else None)
+                      detector=detector, classifier=classifier, threads=threads, tta=tta)
     if out is None:
         click.echo(_json.dumps(fc))
         return
@@ -388,7 +389,6 @@ def evaluate_command(ctx, images, labels, gsd, crossing_class, ortho, truth, det
                    f"P={base.precision:.3f} R={base.recall:.3f}{tail}; {r['csv']}, {r['png']}")
         return
     cls = False if no_classifier else classifier
-    tta = None if tta is None else int(tta)
     if ortho or truth:
         if not (ortho and truth):
             raise click.UsageError("scene mode needs both --ortho and --truth")

@@ -293,7 +293,7 @@ def train_detector(
     n_params = count_params(net)
     init_info = None
     if init is not None:
-        init_info = _load_init(net, init)
+        init_info = _load_init(net, init, widen=True)
         emit({"event": "init", **init_info})
     steps_per_epoch = math.ceil(len(train) / batch_size)
     total = steps_per_epoch * epochs if max_steps is None else min(max_steps, steps_per_epoch * epochs)
@@ -399,8 +399,12 @@ def _val_metrics(net, val: list[Sample], sval: dict[str, list[Sample]], *, gsd: 
     return out
 
 
-def _load_init(net, init: str | os.PathLike) -> dict[str, Any]:
-    """Load warm-start weights into ``net``; a clear error when the file or the widths do not fit."""
+def _load_init(net, init: str | os.PathLike, *, widen: bool = False) -> dict[str, Any]:
+    """Load warm-start weights into ``net``; a clear error when the file or the widths do not fit.
+
+    With ``widen`` a narrower net's weights are widened into ``net``
+    (:meth:`~zebra_gis.training.nets.CrossingSegNet.load_widened`); without it the widths must match.
+    """
     import hashlib
 
     import torch
@@ -415,7 +419,7 @@ def _load_init(net, init: str | os.PathLike) -> dict[str, Any]:
     try:
         state = torch.load(str(path), map_location="cpu", weights_only=True)
         old_w = width_of_state(state)
-        if old_w != tuple(net.width):
+        if widen and old_w != tuple(net.width):
             widened = list(net.load_widened(state))
         else:
             net.load_state_dict(state)
@@ -478,7 +482,7 @@ def average_detectors(states: list[str | os.PathLike], *, out: str | os.PathLike
     net = CrossingSegNet(width=width)
     infos, loaded = [], []
     for p in states:
-        info = _load_init(net, p)  # checks existence and fit, one by one
+        info = _load_init(net, p)  # checks existence and fit (same width: no widening), one by one
         infos.append(info)
         loaded.append({k: v.detach().clone() for k, v in net.state_dict().items()})
     mean = {k: (torch.stack([s[k].double() for s in loaded]).mean(0).to(loaded[0][k].dtype)
