@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -12,11 +13,14 @@ from zebra_gis.evaluate import (
     angle_diff_deg,
     average_precision,
     axis_angle_deg,
+    granularity_matches,
     match_detections,
     match_with_dont_care,
     pr_curve,
     write_report,
 )
+
+ROOT = Path(__file__).resolve().parent.parent
 
 
 def test_match_iou_and_centre_rule():
@@ -78,6 +82,36 @@ def test_dont_care_drops_pairs_and_keeps_every_other_match():
     m0, d0, e0 = match_with_dont_care(preds, scores, truth, [True] * 3, gsd=0.1)
     ref = match_detections(preds, scores, truth, gsd=0.1)
     assert not d0.any() and not e0.any() and m0["tp"].tolist() == ref["tp"].tolist() == [True, True, False, False]
+
+
+def test_granularity_counts_split_parts_and_merged_truths():
+    """Metric coordinates (gsd 1 m): the one-to-one match leaves split parts and merged truths,
+    which granularity_matches finds, and leaves real errors alone."""
+    kw = {"gsd": 1.0}
+
+    def gm(preds, truths, scores=None):
+        scores = scores or [0.9 - 0.1 * k for k in range(len(preds))]
+        m = match_detections(preds, scores, truths, **kw)
+        return m, granularity_matches(preds, truths, m)
+
+    # one label over a zebra interrupted by an island, two detections (halves): one matches (IoU 0.5)
+    m, g = gm([box(0, 0, 5, 3), box(5, 0, 10, 3)], [box(0, 0, 10, 3)])
+    assert m["n_tp"] == 1 and (g["split_parts"], g["tp_pred"], g["found_truth"]) == (1, 2, 1)
+    # two labels 4 m apart, one detection over both: IoU 9/44 = 0.20, centres 3.5 m away -> no match
+    m, g = gm([box(-0.5, -0.5, 10.5, 3.5)], [box(0, 0, 3, 3), box(7, 0, 10, 3)])
+    assert m["n_tp"] == 0
+    assert (g["merged_truths"], g["merge_detections"], g["tp_pred"], g["found_truth"]) == (2, 1, 1, 2)
+    # a matched detection that also holds a small neighbouring label
+    m, g = gm([box(0, 0, 10, 3)], [box(0, 0, 8, 3), box(8.5, 0.5, 9.8, 2.5)])
+    assert m["n_tp"] == 1 and (g["merged_truths"], g["merge_detections"], g["found_truth"]) == (1, 0, 2)
+    # real errors stay errors: a far false positive, a detection half outside the matched truth,
+    # and a loose box over one truth only (IoU 0.09, centre 4 m off)
+    m, g = gm([box(0, 0, 10, 3), box(50, 50, 55, 53), box(8, 0, 14, 3)], [box(0, 0, 10, 3)])
+    assert (m["n_tp"], g["split_parts"], g["merged_truths"], g["tp_pred"]) == (1, 0, 0, 1)
+    m, g = gm([box(-2, -10, 18, 10)], [box(0, 0, 3, 3)])
+    assert m["n_tp"] == 0 and (g["merged_truths"], g["merge_detections"], g["found_truth"]) == (0, 0, 0)
+    m, g = gm([], [box(0, 0, 3, 3)])
+    assert (g["tp_pred"], g["found_truth"]) == (0, 0)
 
 
 def test_average_precision_exact():
@@ -151,6 +185,13 @@ def test_evaluate_cli_on_synthetic_patches(tmp_path):
     assert s["dont_care_truth"] >= len(low) - 1          # labels may merge, never more missing
     assert s["precision"] >= 0.8 and s["recall"] >= 0.8, s
     assert s["centroid_error_m"]["median"] < 0.6
+    g = s["granularity_tolerant"]
+    rows = (out / "per_image.csv").read_text().splitlines()
+    assert "split_parts" in rows[0] and len(rows) == 13
+    assert g["precision"] >= s["precision"] - 1e-9 and g["recall"] >= s["recall"] - 1e-9
+    extra_tp = g["split_parts"] + g["merge_detections"]
+    assert g["precision"] == pytest.approx((s["n_tp"] + extra_tp) / s["n_pred"])
+    assert g["recall"] == pytest.approx((s["n_tp"] + g["merged_truths"]) / s["n_truth"])
     # every label scored: more truths, recall cannot rise
     out0 = tmp_path / "rep0"
     res = CliRunner().invoke(main, ["evaluate", "--images", str(d / "images"), "--labels", str(d / "labels"),
@@ -159,6 +200,60 @@ def test_evaluate_cli_on_synthetic_patches(tmp_path):
     s0 = json.loads((out0 / "metrics.json").read_text())["summary"]
     assert s0["dont_care_truth"] == 0 and s0["n_truth"] == s["n_truth"] + s["dont_care_truth"]
     assert s0["recall"] <= s["recall"] + 1e-9
+
+
+def test_evaluate_cli_on_a_synthetic_scene(tmp_path):
+    """`zebra-gis evaluate --ortho/--truth` on a 205 m x 160 m window of the shipped sample ortho
+    (a real OSM street network rendered to a COG) and its truth GeoPackage: counts, positions in
+    metres, walking directions in degrees; a geographic-CRS copy gets a one-line CRS error."""
+    import pyogrio
+    import rasterio
+    from click.testing import CliRunner
+    from rasterio.windows import Window
+    from shapely.geometry import box as sbox
+
+    from zebra_gis.cli import main
+
+    sample = ROOT / "sample_data"
+    src = sample / "paris_sample_ortho.tif"
+    clip = tmp_path / "clip.tif"
+    with rasterio.open(src) as ds:
+        win = Window(5000, 3800, 2048, 1600)
+        prof = ds.profile | {"width": win.width, "height": win.height, "transform": ds.window_transform(win),
+                             "driver": "GTiff"}
+        prof.pop("blockxsize", None), prof.pop("blockysize", None), prof.pop("tiled", None)
+        data = ds.read(window=win)
+        bounds = rasterio.windows.bounds(win, ds.transform)
+    with rasterio.open(clip, "w", **prof) as out:
+        out.write(data)
+    truth = pyogrio.read_dataframe(sample / "paris_sample_labels.gpkg", layer="crossings")
+    inner = sbox(*bounds).buffer(-4)
+    inside = truth[truth.geometry.within(inner) & (truth["visible_fraction"] >= 0.2)]
+    assert len(inside) >= 8
+    rep = tmp_path / "rep"
+    res = CliRunner().invoke(main, ["evaluate", "--ortho", str(clip), "--truth", str(sample / "paris_sample_labels.gpkg"),
+                                    "--out", str(rep)])
+    assert res.exit_code == 0, res.output
+    s = json.loads((rep / "metrics.json").read_text())["summary"]
+    # truths cut by the window edge may be missed; every truth well inside must be counted
+    assert s["n_truth"] >= len(inside)
+    assert s["precision"] >= 0.9 and s["recall"] >= 0.85, s
+    assert s["centroid_error_m"]["median"] < 0.2
+    assert s["orientation_error_deg"]["n"] >= 0.8 * s["n_tp"] and s["orientation_error_deg"]["median"] < 0.5
+    # don't-care truths (under 20 % of the paint visible) are those of this window, not of the file
+    in_window = truth[truth.geometry.centroid.within(sbox(*bounds))]
+    assert s["dont_care_truth"] == int((in_window["visible_fraction"] < 0.2).sum()) < len(truth) // 4
+    assert s["granularity_tolerant"]["precision"] >= s["precision"] - 1e-9
+    assert "P=" in res.output and (rep / "pr_curve.png").stat().st_size > 2000
+    # the same pixels in a geographic CRS: refused with the fix, nothing written
+    geo = tmp_path / "geo.tif"
+    with rasterio.open(geo, "w", **(prof | {"crs": "EPSG:4326", "transform": rasterio.transform.from_bounds(
+            2.36, 48.86, 2.363, 48.862, win.width, win.height)})) as out:
+        out.write(data)
+    res = CliRunner().invoke(main, ["evaluate", "--ortho", str(geo), "--truth", str(sample / "paris_sample_labels.gpkg"),
+                                    "--out", str(tmp_path / "rep_geo")])
+    assert res.exit_code != 0 and "projected" in res.output and "Traceback" not in res.output
+    assert not (tmp_path / "rep_geo" / "metrics.json").exists()
 
 
 def _yolo_square(cx, cy, half, w, h, cls=2):

@@ -411,6 +411,10 @@ def evaluate_command(ctx, images, labels, gsd, crossing_class, ortho, truth, det
     click.echo(f"{s['images']} images, {s['n_truth']} crossings: P={s['precision']:.3f} R={s['recall']:.3f} "
                f"F1={s['f1']:.3f} AP50={s['ap50']:.3f} centroid median="
                f"{'n/a' if ce is None else f'{ce:.2f} m'}; {paths['json']}")
+    g = s.get("granularity_tolerant")
+    if g and (g["split_parts"] or g["merged_truths"]):
+        click.echo(f"  split/merged crossings: {g['split_parts']} split parts, {g['merged_truths']} merged truths; "
+                   f"granularity-tolerant P={g['precision']:.3f} R={g['recall']:.3f} F1={g['f1']:.3f}")
 
 
 def _parse_width(width: str) -> tuple[int, int, int, int]:
@@ -455,12 +459,18 @@ def _parse_width(width: str) -> tuple[int, int, int, int]:
 @click.option("--threshold", "score_threshold", type=click.FloatRange(0, 1, min_open=True, max_open=True),
               default=0.7, show_default=True,
               help="Operating score threshold stored in the metadata (and used for the validation figures).")
+@click.option("--separation-weight", type=click.FloatRange(0, 100), default=0.0, show_default=True,
+              help="U-Net-style extra loss weight on the background between nearby crossings (and cycle "
+                   "crossings), so adjacent ones come out separate; 0 = off.")
+@click.option("--separation-sigma", "separation_sigma_m", type=click.FloatRange(0.1, 20), default=1.5,
+              show_default=True, help="Its distance scale (metres).")
 @click.option("--log-file", type=click.Path(dir_okay=False), default=None, help="JSON-lines training log.")
 @click.pass_context
 @command_errors
 def train_detector_command(ctx, poznan, synthetic, synthetic_val, out, epochs, seed, model_gsd, crop, width,
                            batch_size, lr, split_seed, split_cache, max_steps, threads, val_every, tta, init, save_state,
-                           poznan_repeat, score_threshold, log_file) -> None:
+                           poznan_repeat, score_threshold, separation_weight, separation_sigma_m,
+                           log_file) -> None:
     """Train the crossing detector (needs the [train] extra: torch, onnx) and export ONNX."""
     from zebra_gis.training.detector import train_detector
 
@@ -471,7 +481,8 @@ def train_detector_command(ctx, poznan, synthetic, synthetic_val, out, epochs, s
                        split_seed=split_seed, split_cache=split_cache, max_steps=max_steps, threads=threads,
                        val_every=val_every,
                        tta=int(tta), init=init, save_state=save_state, poznan_repeat=poznan_repeat,
-                       score_threshold=score_threshold, log_file=log_file,
+                       score_threshold=score_threshold, separation_weight=separation_weight,
+                       separation_sigma_m=separation_sigma_m, log_file=log_file,
                        progress=ctx.obj["progress"])
     click.echo(f"{out}: {s['params']} params, {s['steps']} steps in {s['train_s']:.0f} s; "
                f"val {json_summary(s['val_metrics'])}")

@@ -54,6 +54,11 @@ __all__ = [
 log = logging.getLogger(__name__)
 
 
+#: Fraction of a split part's (merged truth's) area that must lie inside the whole, see
+#: :func:`granularity_matches`.
+GRANULARITY_COVER = 0.7
+
+
 def _poly(p: Any) -> Polygon:
     if isinstance(p, Polygon):
         g = p
@@ -177,6 +182,67 @@ def match_with_dont_care(pred_polys, scores, truth_polys, care, *, gsd: float, a
     return m, on_dc, extra
 
 
+def granularity_matches(pred_polys, truth_polys, m: dict, *, cover: float = GRANULARITY_COVER) -> dict:
+    """Split and merged crossings left unmatched by the one-to-one :func:`match_detections`.
+
+    Labels and detectors disagree on granularity: a zebra interrupted by a refuge island may be
+    one label and two detections, or two labels and one detection. The official metrics count the
+    extra part as a false positive (or miss); these counts, in the spirit of DetEval's one-to-many
+    and many-to-one matches (Wolf & Jolion 2006), say how many of them are only that:
+
+    * a **split part** is an unmatched detection with at least ``cover`` of its area inside a truth
+      that another detection matched;
+    * a **merged truth** is an unmatched truth with at least ``cover`` of its area inside a
+      detection that matched another truth, or inside an unmatched detection that covers two or
+      more truths that way (that detection then counts as a **merge detection**).
+
+    Parameters
+    ----------
+    pred_polys, truth_polys : sequence of polygons
+        As given to :func:`match_detections`.
+    m : dict
+        Its result.
+    cover : float
+        Fraction of the part's area that must lie inside the whole.
+
+    Returns
+    -------
+    dict
+        ``split_parts``, ``merged_truths``, ``merge_detections`` (ints), ``tp_pred`` (detections that
+        are true positives, split parts or merge detections) and ``found_truth`` (truths matched or
+        merged).
+    """
+    preds = [_poly(p) for p in pred_polys]
+    truths = [_poly(t) for t in truth_polys]
+    tp = np.asarray(m["tp"], bool).reshape(-1)
+    matched_truth = np.zeros(len(truths), bool)
+    matched_truth[np.asarray(m["match"], int)[tp]] = True
+
+    def inside(a: Polygon, b: Polygon) -> float:
+        if a.is_empty or a.area <= 0 or not a.intersects(b):
+            return 0.0
+        return a.intersection(b).area / a.area
+
+    split_idx = {int(i) for i in np.nonzero(~tp)[0]
+                 if any(matched_truth[j] and inside(preds[i], truths[j]) >= cover for j in range(len(truths)))}
+    split = len(split_idx)
+    merged, merge_dets = set(), set()
+    for i in range(len(preds)):
+        if i in split_idx:
+            continue
+        held = [j for j in range(len(truths)) if inside(truths[j], preds[i]) >= cover]
+        free = [j for j in held if not matched_truth[j]]
+        if not free:
+            continue
+        if tp[i] or len(held) >= 2:
+            merged.update(free)
+            if not tp[i]:
+                merge_dets.add(i)
+    return {"split_parts": int(split), "merged_truths": len(merged), "merge_detections": len(merge_dets),
+            "tp_pred": int(tp.sum()) + int(split) + len(merge_dets),
+            "found_truth": int(matched_truth.sum()) + len(merged)}
+
+
 def pr_curve(scores, tp, n_truth: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Precision, recall and score threshold at each detection, in decreasing-score order."""
     scores = np.asarray(scores, float).reshape(-1)
@@ -228,7 +294,12 @@ angle_diff_deg = angle_diff_undirected
 
 def summarise(per_image: list[dict], all_scores: list[float], all_tp: list[bool], n_truth: int,
               center_errors: list[float], orient_errors: list[float], axis_errors: list[float]) -> dict:
-    """Pool per-image matches into the summary metrics."""
+    """Pool per-image matches into the summary metrics.
+
+    ``granularity_tolerant`` (when the rows carry :func:`granularity_matches` counts) repeats
+    precision, recall and F1 with split parts and merge detections as true positives and merged
+    truths as found; the official metrics above stay one-to-one.
+    """
     n_pred = len(all_scores)
     n_tp = int(np.sum(all_tp))
     prec = n_tp / n_pred if n_pred else 1.0
@@ -243,12 +314,23 @@ def summarise(per_image: list[dict], all_scores: list[float], all_tp: list[bool]
         return {"n": int(len(a)), "median": float(np.median(a)), "mean": float(np.mean(a)),
                 "p90": float(np.percentile(a, 90))}
 
+    gran = None
+    if per_image and all("split_parts" in r for r in per_image):
+        sp = sum(int(r["split_parts"]) for r in per_image)
+        mt = sum(int(r["merged_truths"]) for r in per_image)
+        md = sum(int(r["merge_detections"]) for r in per_image)
+        gp = (n_tp + sp + md) / n_pred if n_pred else 1.0
+        gr = (n_tp + mt) / n_truth if n_truth else 1.0
+        gran = {"split_parts": sp, "merged_truths": mt, "merge_detections": md, "cover": GRANULARITY_COVER,
+                "precision": float(gp), "recall": float(gr),
+                "f1": float(2 * gp * gr / (gp + gr)) if gp + gr > 0 else 0.0}
     return {
         "images": len(per_image), "n_truth": int(n_truth), "n_pred": int(n_pred), "n_tp": n_tp,
         "precision": float(prec), "recall": float(rec),
         "f1": float(2 * prec * rec / (prec + rec)) if prec + rec > 0 else 0.0,
         "ap50": average_precision(all_scores, all_tp, n_truth) if n_truth or n_pred else 1.0,
         "centroid_error_m": stats(ce), "orientation_error_deg": stats(oe), "box_axis_error_deg": stats(ae),
+        "granularity_tolerant": gran,
     }
 
 
@@ -385,9 +467,12 @@ def evaluate_yolo_folder(
                 e = float(angle_diff_deg(_orient(img, gsd, d), ref))
                 oerrs.append(e)
                 oe_img.append(e)
+        g = granularity_matches([d.polygon_px for d in dets], truth, m)
         per_image.append({
             "image": p.name, "n_truth": len(truth), "n_pred": len(dets), "tp": m["n_tp"],
             "fp": len(dets) - m["n_tp"], "fn": len(truth) - m["n_tp"],
+            "split_parts": g["split_parts"], "merged_truths": g["merged_truths"],
+            "merge_detections": g["merge_detections"],
             "precision": round(m["precision"], 4), "recall": round(m["recall"], 4),
             "mean_iou": _nanmean(m["iou"]), "median_center_error_m": _nanmedian(m["center_error_m"]),
             "median_orientation_error_deg": _nanmedian(np.asarray(oe_img)) if oe_img else None,
@@ -650,8 +735,11 @@ def evaluate_scene(
                     if math.isfinite(a):
                         b = image_angle_to_bearing(a, tr, crs.to_wkt(), at=d.center_px)
                         oerrs.append(float(angle_diff_deg(b, ref)))
+            g = granularity_matches([d.polygon_world for d in dets], list(truth_rows.geometry), m)
             per_image.append({"image": chip.id, "n_truth": n_care, "n_pred": n_kept,
                               "tp": n_tp_img, "fp": n_kept - n_tp_img, "fn": n_care - n_tp_img,
+                              "split_parts": g["split_parts"], "merged_truths": g["merged_truths"],
+                              "merge_detections": g["merge_detections"],
                               "dont_care_truth": int((~care).sum()),
                               "precision": round(n_tp_img / n_kept, 4) if n_kept else 1.0,
                               "recall": round(n_tp_img / n_care, 4) if n_care else 1.0,
@@ -662,8 +750,7 @@ def evaluate_scene(
     summary.update({"gsd_m": gsd, "classifier": cls is not None, "cls_threshold": cthr if cls is not None else None,
                     "seconds_per_tile": t_det / max(len(windows), 1), "tile_m": tile_m,
                     "min_visible": min_visible, "detections_on_dont_care_truth": n_ignored,
-                    "dont_care_truth": int((gt["visible_fraction"] < min_visible).sum())
-                    if "visible_fraction" in gt.columns else 0,
+                    "dont_care_truth": sum(int(r["dont_care_truth"]) for r in per_image),
                     "iou_threshold": iou_threshold, "center_tol_m": center_tol_m})
     prec, rec, thr = pr_curve(all_scores, all_tp, n_truth)
     return {"summary": summary, "per_image": per_image, "scores": all_scores, "tp": [bool(x) for x in all_tp],
