@@ -250,6 +250,56 @@ def test_training_is_deterministic(synth_folder):
     assert not np.array_equal(a[0], c[0])
 
 
+def test_separation_map_marks_the_gap_between_nearby_crossings():
+    """U-Net border weight: high on the background between two zebras 1.5 m apart (and between a
+    zebra and its cycle crossing), zero inside the crossings and far away, none for a lone crossing;
+    crossing pieces within 1 m count as one object (the evaluation merges them)."""
+    from zebra_gis.training.data import separation_map
+
+    gsd = 0.2
+    a = np.array([[20.0, 40.0], [60.0, 40.0], [60.0, 60.0], [20.0, 60.0]])    # 8 x 4 m
+    b = a + [47.5, 0.0]                                                       # 1.5 m to the right
+    m = separation_map([a, b], [], (100, 140), gsd=gsd)
+    assert m is not None and m.dtype == np.uint8
+    gap = m[45:55, 61:67]                       # the 1.5 m strip between them: d1 + d2 ≈ 1.5 m
+    assert gap.min() >= 0.55 * 255, gap.min()   # exp(-1.5² / 4.5) = 0.61
+    assert m[41:59, 21:59].max() == 0           # inside a crossing
+    assert m[:, :5].max() < 0.02 * 255 and m[95:, :].max() < 0.05 * 255   # far from both
+    assert separation_map([a], [], (100, 140), gsd=gsd) is None
+    # a piece 0.6 m away is the same crossing: nothing to separate
+    assert separation_map([a, a + [43.0, 0.0]], [], (100, 140), gsd=gsd) is None
+    # a cycle crossing beside the zebra is an object: its own pixels next to the zebra are weighted
+    bike = np.array([[20.0, 61.0], [60.0, 61.0], [60.0, 71.0], [20.0, 71.0]])
+    mb = separation_map([a], [bike], (100, 140), gsd=gsd)
+    assert mb is not None and mb[62:64, 25:55].min() >= 0.9 * 255
+
+
+def test_separation_weight_in_batches_and_training(synth_folder, tmp_path):
+    from zebra_gis.errors import OptionError
+    from zebra_gis.training.data import separation_map
+    from zebra_gis.training.detector import make_batch, train_detector
+
+    samples = load_synthetic(synth_folder, model_gsd=0.2)
+    for smp in samples:
+        smp.sep = separation_map(smp.pos, smp.neg, smp.image.shape[:2], gsd=0.2)
+    assert any(smp.sep is not None for smp in samples)
+    a = make_batch(np.random.default_rng([0, 0]), samples, 96, AugmentConfig())
+    b = make_batch(np.random.default_rng([0, 0]), samples, 96, AugmentConfig(), sep_weight=5.0)
+    # same crops and targets (the weights draw no random numbers); weights 1 .. 6, above 1 off the crossings
+    assert np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1]) and np.all(a[2] == 1.0)
+    w, y = b[2], b[1]
+    assert w.min() >= 1.0 and w.max() <= 6.0 + 1e-6 and (w > 1.5).any()
+    assert np.all(w[y >= 0.999] == 1.0)
+    out = tmp_path / "sep.onnx"
+    s = train_detector(out=out, synthetic=[synth_folder], epochs=1, max_steps=2, batch_size=2, crop=96,
+                       separation_weight=5.0)
+    sep = Detector(out).metadata["training_data"]["separation"]
+    assert s["steps"] == 2 and sep["weight"] == 5.0 and sep["images_with_map"] >= 1
+    with pytest.raises(OptionError, match="separation_weight"):
+        train_detector(out=tmp_path / "x.onnx", synthetic=[synth_folder], separation_weight=-1)
+    assert not (tmp_path / "x.onnx").exists()
+
+
 def test_augmentation_keeps_mask_and_polygons_aligned():
     rng = np.random.default_rng(3)
     poly = np.array([[60.0, 40.0], [120.0, 50.0], [115.0, 80.0], [55.0, 70.0]])

@@ -34,6 +34,7 @@ class Sample:
     source: str = ""
     domain: str = ""                  # "poznan" / "synthetic:<city>"
     info: dict = field(default_factory=dict)
+    sep: np.ndarray | None = None     # uint8 (H, W) separation term × 255 (see separation_map), or None
 
 
 def read_yolo_labels(path: Path, width: int, height: int) -> list[tuple[int, np.ndarray]]:
@@ -61,6 +62,33 @@ def rasterise(polys: list[np.ndarray], shape: tuple[int, int]) -> np.ndarray:
         pts = [np.round((p - 0.5) * (1 << shift)).astype(np.int32) for p in polys]
         cv2.fillPoly(m, pts, 255, lineType=cv2.LINE_8, shift=shift)
     return m
+
+
+def separation_map(pos: list[np.ndarray], neg: list[np.ndarray], shape: tuple[int, int], *, gsd: float,
+                   sigma_m: float = 1.5, merge_m: float = 1.0) -> np.ndarray | None:
+    """Where two labelled objects nearly touch: ``exp(-(d1 + d2)² / 2σ²)`` as uint8 × 255, or None.
+
+    The border weight of U-Net (Ronneberger et al. 2015) for separating touching instances: ``d1``
+    and ``d2`` are the distances (metres) to the nearest and second-nearest object, objects being the
+    crossings (pieces within ``merge_m`` merged, as the evaluation merges them) and each labelled
+    non-crossing (cycle crossing). It is set on background pixels only (outside every crossing), so
+    weighting the loss with ``1 + w0 · map`` teaches the net to keep the gap between two crossings, or
+    between a zebra and its cycle crossing, below the mask threshold. None when there are fewer than
+    two objects (the map would be zero).
+    """
+    objs = [p for p in merge_touching(pos, tol_px=merge_m / gsd)] + [p for p in neg if len(p) >= 3]
+    if len(objs) < 2:
+        return None
+    h, w = shape
+    d = np.empty((len(objs), h, w), np.float32)
+    for k, p in enumerate(objs):
+        inside = rasterise([np.asarray(p, float)], (h, w))
+        d[k] = cv2.distanceTransform((inside == 0).astype(np.uint8), cv2.DIST_L2, 3)
+    d.partition(1, axis=0)
+    dd = (d[0] + d[1]) * float(gsd)
+    term = np.exp(-(dd ** 2) / (2.0 * float(sigma_m) ** 2))
+    term[rasterise(pos, (h, w)) > 0] = 0.0
+    return np.round(term * 255.0).astype(np.uint8)
 
 
 def _as_polygon(pts: np.ndarray):

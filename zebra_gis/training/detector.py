@@ -33,6 +33,7 @@ from zebra_gis.training.data import (
     load_synthetic,
     merge_touching,
     poznan_images,
+    separation_map,
 )
 
 __all__ = ["train_detector", "average_detectors", "evaluate_samples", "make_batch", "MEAN", "STD", "seed_everything"]
@@ -73,18 +74,26 @@ def _crop_center(rng: np.random.Generator, s: Sample, crop: int, pos_p: float) -
 
 
 def make_batch(rng: np.random.Generator, samples: list[Sample], crop: int, cfg: AugmentConfig,
-               *, pos_p: float = 0.6, stride: int = 4) -> tuple[np.ndarray, np.ndarray]:
-    """Augmented crops (N, 3, crop, crop) float32 0–255 and soft targets (N, 1, crop/stride, crop/stride)."""
+               *, pos_p: float = 0.6, stride: int = 4, sep_weight: float = 0.0,
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Augmented crops (N, 3, crop, crop) float32 0–255, soft targets (N, 1, crop/stride, crop/stride)
+    and per-pixel loss weights of the same shape: ``1 + sep_weight · separation map`` (all ones when
+    ``sep_weight`` is 0 or a sample has no map; see :func:`zebra_gis.training.data.separation_map`).
+    The weights draw no random numbers, so they leave the crops of a seed unchanged."""
     xs = np.empty((len(samples), 3, crop, crop), np.float32)
     t = crop // stride
     ys = np.empty((len(samples), 1, t, t), np.float32)
+    ws = np.ones((len(samples), 1, t, t), np.float32)
     for i, s in enumerate(samples):
         m = geometric_matrix(rng, _crop_center(rng, s, crop, pos_p), crop, cfg)
         img, msk = warp_sample(s.image, s.mask, m, crop)
         img = photometric(rng, img, cfg)
         xs[i] = img.transpose(2, 0, 1)
         ys[i, 0] = cv2.resize(msk.astype(np.float32) / 255.0, (t, t), interpolation=cv2.INTER_AREA)
-    return xs, ys
+        if sep_weight > 0 and s.sep is not None:
+            _, sep = warp_sample(s.image[:1, :1], s.sep, m, crop)
+            ws[i, 0] += sep_weight * cv2.resize(sep.astype(np.float32) / 255.0, (t, t), interpolation=cv2.INTER_AREA)
+    return xs, ys, ws
 
 
 def _predict_prob(net, img: np.ndarray) -> np.ndarray:
@@ -168,6 +177,8 @@ def train_detector(
     init: str | os.PathLike | None = None,
     save_state: bool = False,
     poznan_repeat: int = 1,
+    separation_weight: float = 0.0,
+    separation_sigma_m: float = 1.5,
     log_file: str | os.PathLike | None = None,
     progress: ProgressCallback | None = None,
 ) -> dict[str, Any]:
@@ -227,6 +238,11 @@ def train_detector(
     poznan_repeat : int
         Each Poznań training tile counts this many times per epoch (weights real imagery against
         the synthetic patches).
+    separation_weight, separation_sigma_m : float
+        U-Net-style loss weight on the background between two nearby labelled objects (crossings,
+        and cycle crossings): ``1 + separation_weight · exp(-(d1 + d2)² / 2σ²)`` with σ =
+        ``separation_sigma_m`` (:func:`~zebra_gis.training.data.separation_map`), so that adjacent
+        crossings come out as separate components. 0 (default) = plain BCE.
     log_file : path, optional
         JSON-lines training log.
     progress : ProgressCallback, optional
@@ -251,6 +267,9 @@ def train_detector(
         raise OptionError(f"poznan_repeat must be >= 1, got {poznan_repeat}")
     if poznan is None and not synthetic:
         raise OptionError("no training data: pass --poznan and/or --synthetic folders")
+    if not (0 <= float(separation_weight) <= 100) or not (0 < float(separation_sigma_m) <= 20):
+        raise OptionError(f"separation_weight must be in [0, 100] and separation_sigma_m in (0, 20] m, got "
+                          f"{separation_weight} and {separation_sigma_m}")
     t_start = time.perf_counter()
     seed_everything(seed, threads)
     pp = {"mask_threshold": mask_threshold, "score_threshold": score_threshold, "min_area_m2": min_area_m2}
@@ -287,6 +306,17 @@ def train_detector(
     sval = {str(Path(d).name): load_synthetic(d, model_gsd=model_gsd, limit=max_images) for d in synthetic_val}
     if not train:
         raise EmptyAreaError("no training images in the given --poznan/--synthetic folders; check the paths")
+    if separation_weight > 0:
+        t_sep = time.perf_counter()
+        done: dict[int, Any] = {}
+        for smp in train:  # Poznań tiles repeat by reference: one map each
+            if id(smp) not in done:
+                smp.sep = separation_map(smp.pos, smp.neg, smp.image.shape[:2], gsd=model_gsd,
+                                         sigma_m=separation_sigma_m)
+                done[id(smp)] = smp.sep
+        data_summary["separation"] = {"weight": float(separation_weight), "sigma_m": float(separation_sigma_m),
+                                      "images_with_map": sum(v is not None for v in done.values()),
+                                      "seconds": round(time.perf_counter() - t_sep, 1)}
     emit({"event": "data", **data_summary, "load_s": round(time.perf_counter() - t_start, 1)})
 
     net = CrossingSegNet(width=width)
@@ -315,11 +345,15 @@ def train_detector(
             if step >= total:
                 break
             idx = order[b * batch_size:(b + 1) * batch_size]
-            xs, ys = make_batch(rng, [train[i] for i in idx], crop, cfg, stride=net.out_stride)
+            xs, ys, ws = make_batch(rng, [train[i] for i in idx], crop, cfg, stride=net.out_stride,
+                                    sep_weight=separation_weight)
             x = (torch.from_numpy(xs) - mean) / std
             y = torch.from_numpy(ys)
             logit = net(x)
-            bce = torch.nn.functional.binary_cross_entropy_with_logits(logit, y)
+            if separation_weight > 0:
+                bce = torch.nn.functional.binary_cross_entropy_with_logits(logit, y, weight=torch.from_numpy(ws))
+            else:
+                bce = torch.nn.functional.binary_cross_entropy_with_logits(logit, y)
             p = torch.sigmoid(logit)
             inter = (p * y).sum(dim=(1, 2, 3))
             den = p.sum(dim=(1, 2, 3)) + y.sum(dim=(1, 2, 3))
