@@ -50,14 +50,13 @@ def _to_index_convention(m: np.ndarray) -> np.ndarray:
 def warp_sample(image: np.ndarray, mask: np.ndarray | None, m: np.ndarray, out_size: int,
                 ) -> tuple[np.ndarray, np.ndarray | None]:
     """Warp image (bilinear) and mask (bilinear → soft 0–255) by the corner-convention matrix ``m``."""
-    mi = _to_index_convention(m)
-    img = cv2.warpAffine(image, mi, (out_size, out_size), flags=cv2.INTER_LINEAR,
-                         borderMode=cv2.BORDER_REFLECT_101)
-    msk = None
-    if mask is not None:
-        msk = cv2.warpAffine(mask, mi, (out_size, out_size), flags=cv2.INTER_LINEAR,
-                             borderMode=cv2.BORDER_REFLECT_101)
-    return img, msk
+    return warp_map(image, m, out_size), (warp_map(mask, m, out_size) if mask is not None else None)
+
+
+def warp_map(arr: np.ndarray, m: np.ndarray, out_size: int) -> np.ndarray:
+    """Warp one image or per-pixel map (bilinear, reflected border) by the corner-convention matrix ``m``."""
+    return cv2.warpAffine(arr, _to_index_convention(m), (out_size, out_size), flags=cv2.INTER_LINEAR,
+                          borderMode=cv2.BORDER_REFLECT_101)
 
 
 def transform_points(pts: np.ndarray, m: np.ndarray) -> np.ndarray:

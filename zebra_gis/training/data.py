@@ -76,7 +76,7 @@ def separation_map(pos: list[np.ndarray], neg: list[np.ndarray], shape: tuple[in
     between a zebra and its cycle crossing, below the mask threshold. None when there are fewer than
     two objects (the map would be zero).
     """
-    objs = [p for p in merge_touching(pos, tol_px=merge_m / gsd)] + [p for p in neg if len(p) >= 3]
+    objs = list(merge_touching(pos, tol_px=merge_m / gsd)) + [p for p in neg if len(p) >= 3]
     if len(objs) < 2:
         return None
     h, w = shape

@@ -26,7 +26,13 @@ from zebra_gis.detect import mask_to_boxes, polygon_nms
 from zebra_gis.errors import EmptyAreaError, InputFileNotFoundError, ModelError, OptionError
 from zebra_gis.evaluate import match_detections
 from zebra_gis.progress import ProgressCallback, report
-from zebra_gis.training.augment import AugmentConfig, geometric_matrix, photometric, warp_sample
+from zebra_gis.training.augment import (
+    AugmentConfig,
+    geometric_matrix,
+    photometric,
+    warp_map,
+    warp_sample,
+)
 from zebra_gis.training.data import (
     Sample,
     load_poznan,
@@ -91,7 +97,7 @@ def make_batch(rng: np.random.Generator, samples: list[Sample], crop: int, cfg: 
         xs[i] = img.transpose(2, 0, 1)
         ys[i, 0] = cv2.resize(msk.astype(np.float32) / 255.0, (t, t), interpolation=cv2.INTER_AREA)
         if sep_weight > 0 and s.sep is not None:
-            _, sep = warp_sample(s.image[:1, :1], s.sep, m, crop)
+            sep = warp_map(s.sep, m, crop)
             ws[i, 0] += sep_weight * cv2.resize(sep.astype(np.float32) / 255.0, (t, t), interpolation=cv2.INTER_AREA)
     return xs, ys, ws
 
