@@ -110,6 +110,9 @@ def test_granularity_counts_split_parts_and_merged_truths():
     assert (m["n_tp"], g["split_parts"], g["merged_truths"], g["tp_pred"]) == (1, 0, 0, 1)
     m, g = gm([box(-2, -10, 18, 10)], [box(0, 0, 3, 3)])
     assert m["n_tp"] == 0 and (g["merged_truths"], g["merge_detections"], g["found_truth"]) == (0, 0, 0)
+    # an overlapping duplicate of the matched detection is no split part
+    m, g = gm([box(0, 0, 10, 3), box(0.5, 0, 9.5, 3)], [box(0, 0, 10, 3)])
+    assert (m["n_tp"], g["split_parts"], g["tp_pred"]) == (1, 0, 1)
     m, g = gm([], [box(0, 0, 3, 3)])
     assert (g["tp_pred"], g["found_truth"]) == (0, 0)
 
@@ -157,6 +160,14 @@ def test_write_report(tmp_path):
     assert open(paths["csv"]).read().splitlines()[0] == "image,tp,fp"
     png = open(paths["png"], "rb").read()
     assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 2000
+    # a write that fails (here: a folder where the CSV goes) is a one-line OutputError, no temp file left
+    from zebra_gis.errors import OutputError
+
+    bad = tmp_path / "bad"
+    (bad / "per_image.csv").mkdir(parents=True)
+    with pytest.raises(OutputError, match="per_image.csv"):
+        write_report(res, bad)
+    assert sorted(p.name for p in bad.iterdir()) == ["metrics.json", "per_image.csv"]
 
 
 def test_evaluate_cli_on_synthetic_patches(tmp_path):
@@ -254,6 +265,22 @@ def test_evaluate_cli_on_a_synthetic_scene(tmp_path):
                                     "--out", str(tmp_path / "rep_geo")])
     assert res.exit_code != 0 and "projected" in res.output and "Traceback" not in res.output
     assert not (tmp_path / "rep_geo" / "metrics.json").exists()
+    # feet, one band, a truth file without the layer: one-line errors naming the fix
+    feet = tmp_path / "feet.tif"
+    with rasterio.open(feet, "w", **(prof | {"crs": "EPSG:2263"})) as out:
+        out.write(data)
+    gray = tmp_path / "gray.tif"
+    with rasterio.open(gray, "w", **({k: v for k, v in prof.items() if k not in ("photometric", "compress")} | {"count": 1})) as out:
+        out.write(data[:1])
+    other = tmp_path / "other.gpkg"
+    truth.to_file(other, layer="roads", driver="GPKG")
+    for ortho, gpkg, msg in ((feet, sample / "paris_sample_labels.gpkg", "not metres"),
+                             (gray, sample / "paris_sample_labels.gpkg", "8-bit RGB"),
+                             (clip, other, "crossings layer")):
+        res = CliRunner().invoke(main, ["evaluate", "--ortho", str(ortho), "--truth", str(gpkg),
+                                        "--out", str(tmp_path / "rep_bad")])
+        assert res.exit_code == 1 and msg in res.output and "Traceback" not in res.output, res.output
+    assert not (tmp_path / "rep_bad").exists()
 
 
 def _yolo_square(cx, cy, half, w, h, cls=2):
@@ -374,3 +401,17 @@ def test_review_and_image_list_errors(tmp_path):
     (tmp_path / "l.txt").write_text("a.jpg\nb.jpg\n")
     with pytest.raises(InputFileNotFoundError, match="1 listed image"):
         read_image_list(tmp_path / "l.txt", tmp_path)
+    # a wrong --labels folder: every label file missing is an error before any detection runs, even
+    # with an image list of a shallow folder (the dataset-layout fallback has no parents[2] there)
+    import cv2
+
+    from zebra_gis.evaluate import evaluate_yolo_folder
+
+    flat = tmp_path / "flat"
+    flat.mkdir()
+    cv2.imwrite(str(flat / "a.jpg"), np.zeros((64, 64, 3), np.uint8))
+    (tmp_path / "one.txt").write_text("a.jpg\n")
+    with pytest.raises(InputFileNotFoundError, match="label folder not found.*--labels"):
+        evaluate_yolo_folder(flat, tmp_path / "no_labels", gsd=0.1)
+    with pytest.raises(InputFileNotFoundError, match="none of the 1 images has a label file.*--labels"):
+        evaluate_yolo_folder(flat, flat, gsd=0.1, image_list=read_image_list(tmp_path / "one.txt", flat))

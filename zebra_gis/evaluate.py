@@ -30,6 +30,7 @@ from shapely.geometry import Polygon
 from zebra_gis.errors import (
     CorruptFileError,
     CRSError,
+    ImageryError,
     InputFileNotFoundError,
     OptionError,
     OutputError,
@@ -39,6 +40,8 @@ from zebra_gis.progress import ProgressCallback, report
 
 __all__ = [
     "match_detections",
+    "match_with_dont_care",
+    "granularity_matches",
     "average_precision",
     "pr_curve",
     "axis_angle_deg",
@@ -191,7 +194,8 @@ def granularity_matches(pred_polys, truth_polys, m: dict, *, cover: float = GRAN
     and many-to-one matches (Wolf & Jolion 2006), say how many of them are only that:
 
     * a **split part** is an unmatched detection with at least ``cover`` of its area inside a truth
-      that another detection matched;
+      that another detection matched, and less than half of it inside that detection (a duplicate
+      stays a false positive);
     * a **merged truth** is an unmatched truth with at least ``cover`` of its area inside a
       detection that matched another truth, or inside an unmatched detection that covers two or
       more truths that way (that detection then counts as a **merge detection**).
@@ -215,16 +219,24 @@ def granularity_matches(pred_polys, truth_polys, m: dict, *, cover: float = GRAN
     preds = [_poly(p) for p in pred_polys]
     truths = [_poly(t) for t in truth_polys]
     tp = np.asarray(m["tp"], bool).reshape(-1)
-    matched_truth = np.zeros(len(truths), bool)
-    matched_truth[np.asarray(m["match"], int)[tp]] = True
+    if len(tp) != len(preds) or m.get("n_truth", len(truths)) != len(truths):
+        raise OptionError(f"the match result is for {len(tp)} detections / {m.get('n_truth')} truths, "
+                          f"not {len(preds)} / {len(truths)}")
+    match = np.asarray(m["match"], int)
+    matcher = {int(match[k]): int(k) for k in np.nonzero(tp)[0]}   # truth → the detection that matched it
 
     def inside(a: Polygon, b: Polygon) -> float:
         if a.is_empty or a.area <= 0 or not a.intersects(b):
             return 0.0
         return a.intersection(b).area / a.area
 
+    # a split part lies in the matched truth but mostly outside the detection that matched it
+    # (a duplicate of that detection is a false positive, not a part)
     split_idx = {int(i) for i in np.nonzero(~tp)[0]
-                 if any(matched_truth[j] and inside(preds[i], truths[j]) >= cover for j in range(len(truths)))}
+                 if any(inside(preds[i], truths[j]) >= cover and inside(preds[i], preds[k]) < 0.5
+                        for j, k in matcher.items())}
+    matched_truth = np.zeros(len(truths), bool)
+    matched_truth[list(matcher)] = True
     split = len(split_idx)
     merged, merge_dets = set(), set()
     for i in range(len(preds)):
@@ -416,6 +428,14 @@ def evaluate_yolo_folder(
         raise InputFileNotFoundError(f"no images (.jpg/.png/.tif) in {images}; check --images")
     if image_list is None and not labels.is_dir():
         raise InputFileNotFoundError(f"label folder not found: {labels}; check --labels")
+    lab_paths = [(labels / (p.stem + ".txt")) if image_list is None else _label_for(p, labels) for p in paths]
+    n_missing = sum(not q.exists() for q in lab_paths)
+    if n_missing == len(paths):
+        raise InputFileNotFoundError(f"none of the {len(paths)} images has a label file (e.g. {lab_paths[0]}); "
+                                     "check --labels")
+    if n_missing:
+        log.warning("%d of %d images have no label file (scored as images without crossings), e.g. %s",
+                    n_missing, len(paths), next(q for q in lab_paths if not q.exists()))
     det, cls = load_models(detector, classifier, threads=threads, tta=tta)
     cthr = (cls.threshold if cls is not None else 0.5) if cls_threshold is None else float(cls_threshold)
     per_image, all_scores, all_tp = [], [], []
@@ -429,8 +449,7 @@ def evaluate_yolo_folder(
         report(progress, k, len(paths), "evaluating")
         img, _ = read_image(p)
         h, w = img.shape[:2]
-        lab_path = (labels / (p.stem + ".txt")) if image_list is None else _label_for(p, labels)
-        lab = read_yolo_labels(lab_path, w, h)
+        lab = read_yolo_labels(lab_paths[k], w, h)
         truth = merge_touching([xy for c, xy in lab if c == crossing_class], tol_px=merge_tol_m / gsd)
         t0 = time.perf_counter()
         dets = det.detect_chip(img, gsd=gsd, score_threshold=score_threshold)
@@ -606,10 +625,18 @@ def _care_mask(truth: list[np.ndarray], info: dict | None, min_visible: float) -
 
 def _label_for(img: Path, labels: Path) -> Path:
     cand = labels / (img.stem + ".txt")
-    if cand.exists():
+    if cand.exists() or len(img.parents) < 3:
         return cand
     # dataset layout images/<split>/x.jpg ↔ labels/<split>/x.txt
     return img.parents[2] / "labels" / img.parent.name / (img.stem + ".txt")
+
+
+def _linear_unit_m(crs: Any) -> float:
+    """Metres per unit of a projected CRS's first axis (1 for metres, 0.3048 for feet)."""
+    from pyproj import CRS
+
+    info = CRS.from_user_input(crs.to_wkt() if hasattr(crs, "to_wkt") else crs).axis_info
+    return float(info[0].unit_conversion_factor) if info else 1.0
 
 
 def _nanmean(a) -> float | None:
@@ -670,14 +697,36 @@ def evaluate_scene(
     from zebra_gis.detect import load_models
     from zebra_gis.imagery.chip import Chip
 
+    import rasterio.errors
+
     det, cls = load_models(detector, classifier, threads=threads, tta=tta)
     cthr = (cls.threshold if cls is not None else 0.5) if cls_threshold is None else float(cls_threshold)
-    gt = gpd.read_file(truth, layer=layer)
-    with rasterio.open(ortho) as ds:
+    try:
+        gt = gpd.read_file(truth, layer=layer)
+    except Exception as exc:  # pyogrio raises several types (no such layer, not a dataset)
+        raise CorruptFileError(f"cannot read layer '{layer}' of {truth.name} ({str(exc)[:120]}); the truth "
+                               "must be a GeoPackage with a crossings layer, as zebra-gis synth --labels writes") from None
+    if gt.crs is None:
+        raise CRSError(f"{truth.name} layer '{layer}' has no CRS; assign one (e.g. ogr2ogr -a_srs) first")
+    try:
+        ds = rasterio.open(ortho)
+    except rasterio.errors.RasterioIOError as exc:
+        raise CorruptFileError(f"cannot open {ortho.name} as a raster ({str(exc)[:120]}); pass a GeoTIFF") from None
+    with ds:
         crs = ds.crs
         if crs is None or not crs.is_projected:
             raise CRSError(f"{ortho.name} is not in a projected (metric) CRS; reproject it first")
-        gt = gt.to_crs(crs)
+        unit = _linear_unit_m(crs)
+        if abs(unit - 1.0) > 1e-9:
+            raise CRSError(f"{ortho.name} is in a CRS whose unit is {unit:g} m, not metres; reproject it to a "
+                           "metric CRS (e.g. its UTM zone) first")
+        if ds.count < 3 or ds.dtypes[0] != "uint8":
+            raise ImageryError(f"{ortho.name} has {ds.count} band(s) of {ds.dtypes[0]}; evaluation needs 8-bit "
+                               "RGB (convert with gdal_translate -ot Byte -scale -b 1 -b 2 -b 3)")
+        if gt.crs != crs:
+            log.warning("reprojecting the truth of %s from %s to the ortho's CRS %s", truth.name,
+                        gt.crs.to_string(), crs.to_string())
+            gt = gt.to_crs(crs)
         gsd = float(abs(ds.transform.a))
         tile = max(64, int(round(tile_m / gsd)))
         T = ds.transform
@@ -758,24 +807,39 @@ def evaluate_scene(
 
 
 def write_report(result: dict, out_dir: str | os.PathLike, *, title: str = "crossing detection") -> dict:
-    """Write ``metrics.json``, ``per_image.csv`` and ``pr_curve.png`` into ``out_dir``; returns paths."""
+    """Write ``metrics.json``, ``per_image.csv`` and ``pr_curve.png`` into ``out_dir``; returns paths.
+
+    Each file is written to a temporary name and moved into place, so a failed write (full disk,
+    read-only folder) leaves no partial file and raises :class:`~zebra_gis.errors.OutputError`.
+    """
     out = Path(out_dir)
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise OutputError(f"cannot create {out}: {exc.strerror}; choose a writable folder") from None
     paths = {"json": out / "metrics.json", "csv": out / "per_image.csv", "png": out / "pr_curve.png"}
-    tmp = paths["json"].with_suffix(".json.tmp")
-    tmp.write_text(json.dumps({"summary": result["summary"], "pr": result["pr"]}, indent=1))
-    os.replace(tmp, paths["json"])
+
+    def atomic(path: Path, write) -> None:
+        tmp = path.with_name(f".{path.stem}.tmp{os.getpid()}{path.suffix}")
+        try:
+            write(tmp)
+            os.replace(tmp, path)
+        except OSError as exc:
+            tmp.unlink(missing_ok=True)
+            raise OutputError(f"cannot write {path}: {exc.strerror or exc}; choose a writable folder") from None
+
+    atomic(paths["json"], lambda t: t.write_text(json.dumps({"summary": result["summary"], "pr": result["pr"]},
+                                                            indent=1)))
     rows = result["per_image"]
-    tmp = paths["csv"].with_suffix(".csv.tmp")
-    with open(tmp, "w", newline="") as f:
-        if rows:
-            wr = csv.DictWriter(f, fieldnames=list(rows[0].keys()))
-            wr.writeheader()
-            wr.writerows(rows)
-    os.replace(tmp, paths["csv"])
+
+    def write_csv(t: Path) -> None:
+        with open(t, "w", newline="") as f:
+            if rows:
+                wr = csv.DictWriter(f, fieldnames=list(rows[0].keys()))
+                wr.writeheader()
+                wr.writerows(rows)
+
+    atomic(paths["csv"], write_csv)
     import matplotlib
 
     matplotlib.use("Agg")
@@ -794,9 +858,9 @@ def write_report(result: dict, out_dir: str | os.PathLike, *, title: str = "cros
     ax.grid(alpha=0.3)
     ax.legend(loc="lower left")
     fig.tight_layout()
-    tmp = paths["png"].with_name(".pr_curve.tmp.png")
-    fig.savefig(tmp)
-    plt.close(fig)
-    os.replace(tmp, paths["png"])
+    try:
+        atomic(paths["png"], lambda t: fig.savefig(t, format="png"))
+    finally:
+        plt.close(fig)
     return {k: str(v) for k, v in paths.items()}
 
