@@ -691,13 +691,12 @@ def evaluate_scene(
         if not p.exists():
             raise InputFileNotFoundError(f"file not found: {p}; check --ortho / --truth")
     import rasterio
+    import rasterio.errors
     from affine import Affine
     from shapely.geometry import Point, box
 
     from zebra_gis.detect import load_models
     from zebra_gis.imagery.chip import Chip
-
-    import rasterio.errors
 
     det, cls = load_models(detector, classifier, threads=threads, tta=tta)
     cthr = (cls.threshold if cls is not None else 0.5) if cls_threshold is None else float(cls_threshold)
