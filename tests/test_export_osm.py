@@ -113,3 +113,37 @@ def test_two_crossings_same_segment_are_ordered(osm_file):
     assert stats["nodes_new"] == 2 and len(refs) == 5
     lons = [lon[r] for r in refs]
     assert lons == sorted(lons)  # inserted in order along the way
+
+
+def test_existing_nodes_keep_their_tags(tmp_path):
+    """A crossing on an untagged node of one way tags that node; on an existing crossing node the
+    node's own tags win; on a signals node or a junction a new crossing node is inserted and the
+    existing node is left exactly as it was."""
+    osm = tmp_path / "n.osm"
+    osm.write_text("""<?xml version='1.0' encoding='UTF-8'?>
+<osm version="0.6" generator="test">
+  <node id="1" version="1" lat="48.8600000" lon="2.3500000"/>
+  <node id="2" version="1" lat="48.8600000" lon="2.3510000"><tag k="highway" v="traffic_signals"/></node>
+  <node id="3" version="1" lat="48.8600000" lon="2.3520000"/>
+  <node id="4" version="1" lat="48.8600000" lon="2.3530000"><tag k="highway" v="crossing"/><tag k="crossing" v="traffic_signals"/></node>
+  <node id="5" version="1" lat="48.8600000" lon="2.3540000"/>
+  <node id="6" version="1" lat="48.8610000" lon="2.3520000"/>
+  <way id="10" version="1"><nd ref="1"/><nd ref="2"/><nd ref="3"/><nd ref="4"/><nd ref="5"/><tag k="highway" v="residential"/></way>
+  <way id="11" version="1"><nd ref="3"/><nd ref="6"/><tag k="highway" v="residential"/></way>
+</osm>
+""")
+    # on node 1 (untagged, one way), node 2 (signals), node 3 (junction of 10 and 11), node 4 (a crossing)
+    cr = gpd.GeoDataFrame({"traffic_signals": [False] * 4},
+                          geometry=[Point(2.35, 48.86), Point(2.351, 48.86), Point(2.352, 48.86), Point(2.353, 48.86)],
+                          crs=4326)
+    xml, stats = osm_review_xml(cr, read_road_ways(osm))
+    assert stats["nodes_tagged"] == 2 and stats["nodes_new"] == 2
+    root = ET.fromstring(xml)
+    nodes = {int(n.get("id")): n for n in root.iter("node")}
+    tags = {i: {t.get("k"): t.get("v") for t in n.iter("tag")} for i, n in nodes.items()}
+    assert tags[1]["highway"] == "crossing" and nodes[1].get("action") == "modify"
+    assert tags[2] == {"highway": "traffic_signals"} and nodes[2].get("action") is None
+    assert tags[3] == {} and nodes[3].get("action") is None
+    assert tags[4]["crossing"] == "traffic_signals" and tags[4]["crossing:markings"] == "zebra"
+    new = [i for i in nodes if i < 0]
+    assert len(new) == 2 and all(tags[i]["highway"] == "crossing" for i in new)

@@ -130,8 +130,10 @@ def osm_review_xml(
     max_dist_m : float, keyword-only
         A crossing farther than this from every road way is skipped (and counted).
     snap_m : float, keyword-only
-        When the foot of the crossing on the way is this close to an existing node of the way,
-        that node is tagged instead of inserting a new one.
+        When the foot of the crossing on the way is this close to an existing node of the way that
+        belongs to that way only and is untagged or already a crossing, that node is tagged instead
+        of inserting a new one (its own tags are kept where they differ); a signal, stop or junction
+        node gets a new crossing node beside it.
 
     Returns
     -------
@@ -161,6 +163,10 @@ def osm_review_xml(
                 seg_idx.append(k)
                 segs.append(LineString([a, b]))
     tree = shapely.STRtree(segs)
+    n_ways: dict[int, int] = {}
+    for refs, _tags, _v in ways.ways.values():
+        for r in set(refs):
+            n_ways[r] = n_ways.get(r, 0) + 1
     inserts: dict[int, list[tuple[int, float, int]]] = {}
     new_nodes: dict[int, tuple[float, float, dict[str, str]]] = {}
     tagged: dict[int, dict[str, str]] = {}
@@ -180,11 +186,10 @@ def osm_review_xml(
         tags = _crossing_tags(row, __version__)
         ends = (refs[k], refs[k + 1])
         d_end = [foot.distance(Point(node_xy[e])) for e in ends]
-        if min(d_end) <= snap_m:
-            nid = ends[int(np.argmin(d_end))]
-            merged = dict(ways.nodes[nid][3])
-            merged.update(tags)
-            tagged[nid] = merged
+        nid = ends[int(np.argmin(d_end))]
+        if min(d_end) <= snap_m and _can_tag(ways.nodes[nid][3], n_ways.get(nid, 0)):
+            # the node's own tags win: an existing crossing keeps its crossing=* etc.
+            tagged[nid] = {**tags, **tagged.get(nid, {}), **ways.nodes[nid][3]}
             stats["nodes_tagged"] += 1
             continue
         lon, lat = to_ll.transform(foot.x, foot.y)
@@ -203,6 +208,15 @@ def osm_review_xml(
     needed = {r for refs in modified_ways.values() for r in refs if r > 0} | set(tagged)
     xml = _xml(ways_data=ways, new_nodes=new_nodes, modified_ways=modified_ways, needed=needed, tagged=tagged)
     return xml, stats
+
+
+def _can_tag(node_tags: dict[str, str], n_ways: int) -> bool:
+    """Whether a crossing may be put on this existing node rather than on a new one.
+
+    Only a node of one way (not a junction) that is untagged or already ``highway=crossing``: a
+    traffic signal, stop or give-way node, a barrier and the like keep their tags to themselves.
+    """
+    return n_ways <= 1 and (not node_tags or node_tags.get("highway") == "crossing")
 
 
 def _tags_xml(tags: dict[str, str], indent: str = "    ") -> str:
