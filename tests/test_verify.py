@@ -178,3 +178,17 @@ def test_street_leaving_the_data_passes_with_a_block_on_both_sides():
     # but a detection far off the street at the edge is still rejected
     off = verify_location(_pts([(X0 + 150, Y0 + 120)]), blocks=closed, roads=roads).iloc[0]
     assert not off.on_street and not off.loc_valid
+
+
+def test_road_bearing_is_the_local_direction_of_a_curved_edge():
+    """One osmnx edge can bend (simplified graph): 100 m east, then 100 m north. A crossing on the
+    east-west part gets the road bearing there (90°), not the edge's end-to-end bearing (≈ 45°)."""
+    roads = gpd.GeoDataFrame({"edge_id": [0], "width_m": [10.0], "bearing_deg": [45.0]},
+                             geometry=[LineString([(X0, Y0), (X0 + 100, Y0), (X0 + 100, Y0 + 100)])], crs=CRS)
+    blocks = gpd.GeoDataFrame({"block_id": [1, 2]},
+                              geometry=[box(X0, Y0 + 5, X0 + 95, Y0 + 100), box(X0, Y0 - 100, X0 + 200, Y0 - 5)],
+                              crs=CRS)
+    r = verify_location(_pts([(X0 + 40, Y0 + 1), (X0 + 101, Y0 + 60)], [0.0, 90.0]), blocks=blocks, roads=roads)
+    # UTM grid north is ~1.3° off true north here (grid convergence): bearings within 2°
+    assert r.road_bearing_deg.iloc[0] == pytest.approx(90.0, abs=2.0)
+    assert r.road_bearing_deg.iloc[1] == pytest.approx(0.0, abs=2.0) or r.road_bearing_deg.iloc[1] > 178.0

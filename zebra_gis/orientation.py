@@ -1712,8 +1712,9 @@ def _metric_crs(gdf) -> CRS:
     return out
 
 
-def _local_road_bearing(line, pt, crs: CRS) -> float:
-    """Geodesic bearing of ``line`` near ``pt`` (both in the metric ``crs``)."""
+def road_bearing_at(line, pt, crs: CRS) -> float:
+    """Geodesic bearing (undirected, [0, 180)) of ``line`` within ±1 m of the point of it nearest
+    ``pt`` (both in the metric ``crs``); NaN for an empty or degenerate line."""
     if line is None or line.is_empty or line.geom_type not in ("LineString", "MultiLineString"):
         return float("nan")
     if line.geom_type == "MultiLineString":
@@ -1848,7 +1849,7 @@ def orient_crossings(
                 j = int(road_geoms.sindex.nearest(centre, return_all=False)[1][0])
                 # the local bearing of the nearest line at the crossing (curved roads!); the
                 # layer's end-to-end bearing_deg only when the geometry is degenerate
-                rb = _local_road_bearing(road_geoms.iloc[j], centre, mcrs)
+                rb = road_bearing_at(road_geoms.iloc[j], centre, mcrs)
                 if not np.isfinite(rb) and road_bear is not None:
                     rb = float(road_bear[j])
                 rb = _undirected(rb) if np.isfinite(rb) else float("nan")

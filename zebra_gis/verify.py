@@ -29,6 +29,7 @@ import shapely
 from shapely.geometry import Point
 
 from zebra_gis.errors import CRSError, EmptyAreaError, OptionError
+from zebra_gis.orientation import road_bearing_at
 
 log = logging.getLogger(__name__)
 
@@ -202,14 +203,15 @@ def verify_location(
         radius = max(width_factor * w, min_radius_m)
         cols["road_edge_id"][i] = int(edge_ids[j])
         cols["road_width_m"][i] = w
-        cols["road_bearing_deg"][i] = bearings[j]
+        # the road's direction at the crossing, not the end-to-end bearing of a (curved) edge
+        local = road_bearing_at(roads_m.geometry.iloc[j], p, crs)
+        cols["road_bearing_deg"][i] = local if np.isfinite(local) else bearings[j]
         cols["dist_to_road_m"][i] = d_road
         cols["search_radius_m"][i] = radius
         cols["on_street"][i] = d_road <= w / 2.0 + on_street_tolerance_m
         cand = blocks.sindex.query(p, predicate="dwithin", distance=radius)
         if len(cand) == 0:
             continue
-        # a crossing inside a block (car park, courtyard) is not between blocks
         dists = shapely.distance(p, block_geoms[cand])
         ids = block_ids[cand]
         order = np.argsort(dists, kind="stable")
