@@ -203,6 +203,14 @@ def test_bad_inputs_one_line_errors(tmp_path):
     nocrs = _crop(tmp_path, "nocrs.tif", drop_crs=True)
     with pytest.raises(NoGeoreferenceError, match="georeference"):
         detect_crossings(osm=OSM, imagery=nocrs)
+    # bad options fail at once (before the road model and the detector run), with the fix
+    from zebra_gis.errors import CRSError, OptionError
+
+    for kw, err, msg in (({"crs": "EPSG:99999"}, CRSError, "EPSG code"), ({"rule": "any"}, OptionError, "either"),
+                         ({"orientation_method": "hough"}, OptionError, "linescan"),
+                         ({"cls_threshold": 1.5}, OptionError, r"\[0, 1\]")):
+        with pytest.raises(err, match=msg):
+            detect_crossings(osm=OSM, imagery=ORTHO, bbox=BBOX, **kw)
     bad = tmp_path / "corrupt.tif"
     bad.write_bytes(ORTHO.read_bytes()[:5000])
     with pytest.raises(ImageryError):

@@ -37,8 +37,15 @@ from shapely.geometry import Polygon
 
 from zebra_gis.chips import corridor_chips, intersection_chips
 from zebra_gis.conflate import conflate_with_osm
-from zebra_gis.errors import EmptyAreaError, ImageryError, NoGeoreferenceError, OptionError
+from zebra_gis.errors import (
+    CRSError,
+    EmptyAreaError,
+    ImageryError,
+    NoGeoreferenceError,
+    OptionError,
+)
 from zebra_gis.links import links_from_crossings
+from zebra_gis.orientation import METHODS as ORIENTATION_METHODS
 from zebra_gis.orientation import (
     ORIENTATION_COLUMNS,
     image_angle_to_bearing,
@@ -284,6 +291,20 @@ def detect_crossings(
             stack.callback(src.close)  # close what we opened, also on errors
         if mode not in ("intersections", "corridors"):
             raise OptionError(f"mode must be 'intersections' or 'corridors', not {mode!r}")
+        # every option is checked before minutes of work, not when the result is assembled
+        if rule not in ("both", "classifier", "location", "either"):
+            raise OptionError(f"unknown rule {rule!r}; use one of both, classifier, location, either")
+        if orientation_method not in ORIENTATION_METHODS:
+            raise OptionError(f"unknown orientation method {orientation_method!r}; "
+                              f"use one of {', '.join(ORIENTATION_METHODS)}")
+        if not 0.0 <= float(cls_threshold) <= 1.0:
+            raise OptionError(f"cls_threshold must be in [0, 1], got {cls_threshold}")
+        if crs is not None:
+            try:
+                pyproj.CRS.from_user_input(crs)
+            except pyproj.exceptions.CRSError:
+                raise CRSError(f"cannot interpret the output CRS {crs!r}; pass an EPSG code (e.g. EPSG:32633) "
+                               "or WKT") from None
         t_start = time.perf_counter()
         times: dict[str, float] = {}
 
