@@ -253,6 +253,21 @@ def test_open_errors(tmp_path):
         dst.write(np.zeros((1, 8, 8), np.uint8))
     with pytest.raises(NoGeoreferenceError, match="no georeference"):
         open_imagery(nocrs)
+    # georeferenced by GCPs only (rasterio reports no CRS then): told to warp it
+    from rasterio.control import GroundControlPoint as GCP
+
+    gcps = [GCP(0, 0, 2.35, 48.87), GCP(0, 8, 2.35, 48.86), GCP(8, 0, 2.36, 48.87), GCP(8, 8, 2.36, 48.86)]
+    gcp = tmp_path / "gcp.tif"
+    with rasterio.open(gcp, "w", driver="GTiff", width=8, height=8, count=1, dtype="uint8",
+                       gcps=gcps, crs="EPSG:4326") as dst:
+        dst.write(np.zeros((1, 8, 8), np.uint8))
+    with pytest.raises(NoGeoreferenceError, match="GCPs only.*gdalwarp"):
+        open_imagery(gcp)
+    # an unknown resampling name is an option error naming the valid ones
+    from zebra_gis.errors import OptionError
+
+    with pytest.raises(OptionError, match="bilinear"):
+        GeoTiffSource(gcp, resampling="smooth")
 
 
 def test_open_imagery_passes_sources_through(rasters):

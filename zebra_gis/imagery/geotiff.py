@@ -115,6 +115,17 @@ def _to_pyproj(crs: Any) -> CRS:
     return CRS.from_user_input(crs)
 
 
+
+def resampling_from(value: Any) -> Resampling:
+    """A :class:`rasterio.enums.Resampling` from its name (``"bilinear"``) or itself; OptionError else."""
+    if isinstance(value, Resampling):
+        return value
+    try:
+        return Resampling[str(value)]
+    except KeyError:
+        names = ", ".join(r.name for r in Resampling if r.value < 8)
+        raise OptionError(f"unknown resampling {value!r}; use one of {names}") from None
+
 class GeoTiffSource:
     """An :class:`ImagerySource` over a GeoTIFF / COG / any georeferenced raster rasterio reads.
 
@@ -131,7 +142,7 @@ class GeoTiffSource:
     def __init__(self, path: str | os.PathLike, *, resampling: Resampling | str = "bilinear"):
         self.path = Path(path)
         self.name = str(path)
-        self.resampling = Resampling[resampling] if isinstance(resampling, str) else resampling
+        self.resampling = resampling_from(resampling)
         if not self.path.exists() and "://" not in str(path) and not str(path).startswith("/vsi"):
             raise InputFileNotFoundError(
                 f"imagery file {str(path)!r} does not exist; check the path (GeoTIFF/COG expected)"
@@ -148,15 +159,16 @@ class GeoTiffSource:
             ) from None
         ds = self._ds
         try:
-            if ds.crs is None or (ds.transform.is_identity and not ds.gcps[0]):
-                raise NoGeoreferenceError(
-                    f"{str(path)!r} has no georeference; add one (e.g. gdal_translate -a_srs / "
-                    "-a_ullr, or a world file) or use `zebra-gis detect-image` for plain images"
-                )
-            if ds.transform.is_identity:
+            # GCP-only rasters report crs None (their CRS is the GCPs'): check them first
+            if ds.transform.is_identity and ds.gcps[0]:
                 raise NoGeoreferenceError(
                     f"{str(path)!r} is georeferenced by GCPs only; warp it first "
                     "(gdalwarp -r bilinear in.tif out.tif) and open the result"
+                )
+            if ds.crs is None or ds.transform.is_identity:
+                raise NoGeoreferenceError(
+                    f"{str(path)!r} has no georeference; add one (e.g. gdal_translate -a_srs / "
+                    "-a_ullr, or a world file) or use `zebra-gis detect-image` for plain images"
                 )
             self.crs: CRS = _to_pyproj(ds.crs)
             self.bounds: tuple[float, float, float, float] = tuple(float(v) for v in ds.bounds)
@@ -336,7 +348,7 @@ class GeoTiffSource:
                 "use zebra_gis.geo.utm_crs_for(lon, lat)"
             )
         rs = self.resampling if resampling is None else (
-            Resampling[resampling] if isinstance(resampling, str) else resampling
+            resampling_from(resampling)
         )
         size_px = max(1, int(round(size_m / gsd)))
         dst_transform = chip_transform(center, size_px=size_px, gsd=gsd)

@@ -60,7 +60,7 @@ from rasterio.enums import Resampling
 from zebra_gis.errors import ImageryError, InputFileNotFoundError, OptionError, ServiceError
 from zebra_gis.geo import transformer
 from zebra_gis.imagery.chip import Chip
-from zebra_gis.imagery.geotiff import chip_footprint, chip_transform
+from zebra_gis.imagery.geotiff import chip_footprint, chip_transform, resampling_from
 
 __all__ = [
     "XYZSource",
@@ -381,7 +381,7 @@ class XYZSource:
         self.max_retry_after_s = float(max_retry_after_s)
         self.max_concurrency = int(max_concurrency)
         self.max_tiles = int(max_tiles)
-        self.resampling = Resampling[resampling] if isinstance(resampling, str) else resampling
+        self.resampling = resampling_from(resampling)
         self.user_agent = user_agent or default_user_agent()
         self.headers = {"User-Agent": self.user_agent, **(headers or {})}
         self.subdomains = list(subdomains) if subdomains else ["a"]
@@ -720,7 +720,7 @@ class XYZSource:
                 f"read_chip needs a projected metric CRS, got {dst_crs.to_string()}; use zebra_gis.geo.utm_crs_for(lon, lat)"
             )
         rs = self.resampling if resampling is None else (
-            Resampling[resampling] if isinstance(resampling, str) else resampling
+            resampling_from(resampling)
         )
         size_px = max(1, int(round(size_m / gsd)))
         dst_transform = chip_transform(center, size_px=size_px, gsd=gsd)
