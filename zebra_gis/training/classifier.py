@@ -163,13 +163,12 @@ def train_classifier(
         raise OptionError("no training data: pass --poznan and/or --synthetic folders")
     t_start = time.perf_counter()
     seed_everything(seed, threads)
-    logf = open(log_file, "a") if log_file else None  # noqa: SIM115
 
     def emit(rec: dict) -> None:
         log.info("%s", rec)
-        if logf:
-            logf.write(json.dumps(rec) + "\n")
-            logf.flush()
+        if log_file:  # opened per record: nothing left open when training fails
+            with open(log_file, "a") as logf:
+                logf.write(json.dumps(rec) + "\n")
 
     size = int(round(crop_size_m / model_gsd))
     size += size % 2
@@ -307,6 +306,4 @@ def train_classifier(
                "total_s": round(time.perf_counter() - t_start, 1), "val_metrics": val_metrics,
                "data": data_summary, "size_mb": round(Path(out).stat().st_size / 1e6, 3)}
     emit({"event": "done", **summary})
-    if logf:
-        logf.close()
     return summary

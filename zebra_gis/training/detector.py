@@ -23,7 +23,13 @@ import cv2
 import numpy as np
 
 from zebra_gis.detect import mask_to_boxes, polygon_nms
-from zebra_gis.errors import EmptyAreaError, InputFileNotFoundError, ModelError, OptionError
+from zebra_gis.errors import (
+    EmptyAreaError,
+    InputFileNotFoundError,
+    ModelError,
+    OptionError,
+    OutputError,
+)
 from zebra_gis.evaluate import match_detections
 from zebra_gis.progress import ProgressCallback, report
 from zebra_gis.training.augment import (
@@ -279,13 +285,12 @@ def train_detector(
     t_start = time.perf_counter()
     seed_everything(seed, threads)
     pp = {"mask_threshold": mask_threshold, "score_threshold": score_threshold, "min_area_m2": min_area_m2}
-    logf = open(log_file, "a") if log_file else None  # noqa: SIM115
 
     def emit(rec: dict) -> None:
         log.info("%s", rec)
-        if logf:
-            logf.write(json.dumps(rec) + "\n")
-            logf.flush()
+        if log_file:  # opened per record: nothing left open when training fails
+            with open(log_file, "a") as logf:
+                logf.write(json.dumps(rec) + "\n")
 
     train: list[Sample] = []
     val: list[Sample] = []
@@ -421,10 +426,8 @@ def train_detector(
                "total_s": round(time.perf_counter() - t_start, 1), "val_metrics": val_metrics,
                "data": data_summary, "size_mb": round(Path(out).stat().st_size / 1e6, 3)}
     emit({"event": "done", **summary})
-    if logf:
-        logf.close()
     if save_state or os.environ.get("ZEBRA_SAVE_PT"):
-        torch.save(net.state_dict(), str(Path(out).with_suffix(".pt")))
+        _save_state(net, Path(out).with_suffix(".pt"))
     return summary
 
 
@@ -437,6 +440,19 @@ def _val_metrics(net, val: list[Sample], sval: dict[str, list[Sample]], *, gsd: 
     for name, ss in sval.items():
         out[f"synthetic_heldout:{name}"] = evaluate_samples(lambda im: _predict_prob(net, im), ss, gsd=gsd, **pp)
     return out
+
+
+def _save_state(net, path: Path) -> None:
+    """Write the weights for a later ``init`` atomically (a temporary file moved into place)."""
+    import torch
+
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    try:
+        torch.save(net.state_dict(), str(tmp))
+        os.replace(tmp, path)
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        raise OutputError(f"cannot write {path}: {exc.strerror or exc}; choose a writable path") from None
 
 
 def _load_init(net, init: str | os.PathLike, *, widen: bool = False) -> dict[str, Any]:
@@ -556,6 +572,6 @@ def average_detectors(states: list[str | os.PathLike], *, out: str | os.PathLike
     md["val_metrics"] = val_metrics or {"note": "not validated (no poznan / synthetic_val given)"}
     export_onnx(SegExportWrapper(net, MEAN, STD), torch.zeros(1, 3, 256, 256), out, md)
     if save_state:
-        torch.save(net.state_dict(), str(Path(out).with_suffix(".pt")))
+        _save_state(net, Path(out).with_suffix(".pt"))
     return {"out": str(out), "averaged_from": infos, "val_metrics": val_metrics,
             "size_mb": round(Path(out).stat().st_size / 1e6, 3)}
