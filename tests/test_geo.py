@@ -240,3 +240,22 @@ def test_angle_diff_examples():
 
 def test_transformer_cached():
     assert geo.transformer(4326, 32631) is geo.transformer("EPSG:4326", CRS.from_epsg(32631))
+
+
+def test_linear_unit_and_pixel_size_of_a_feet_crs(tmp_path):
+    """A raster in US-feet State Plane: its pixel size is converted to metres (0.328 ft = 0.1 m)."""
+    import rasterio
+    from rasterio.transform import from_origin
+
+    from zebra_gis.detect import read_image
+    from zebra_gis.geo import linear_unit_m
+
+    assert linear_unit_m("EPSG:32631") == 1.0
+    assert linear_unit_m("EPSG:2263") == pytest.approx(1200 / 3937, rel=1e-9)   # US survey foot
+    p = tmp_path / "ft.tif"
+    px_ft = 0.1 / linear_unit_m("EPSG:2263")
+    with rasterio.open(p, "w", driver="GTiff", width=16, height=16, count=3, dtype="uint8", crs="EPSG:2263",
+                       transform=from_origin(980000, 200000, px_ft, px_ft)) as dst:
+        dst.write(np.zeros((3, 16, 16), np.uint8))
+    _, info = read_image(p)
+    assert info["gsd"] == pytest.approx(0.1, rel=1e-9)

@@ -157,7 +157,9 @@ def read_image(path: str | os.PathLike) -> tuple[np.ndarray, dict]:
             bands = list(range(1, min(ds.count, 3) + 1))
             arr = ds.read(bands)
             if ds.crs is not None and ds.crs.is_projected and ds.transform.b == 0 and ds.transform.d == 0:
-                info["gsd"] = float(abs(ds.transform.a))
+                from zebra_gis.geo import linear_unit_m
+
+                info["gsd"] = float(abs(ds.transform.a)) * linear_unit_m(ds.crs)  # metres, also for feet
                 info["crs"] = ds.crs.to_string()
                 info["transform"] = list(ds.transform)[:6]
     except rasterio.errors.RasterioIOError as exc:

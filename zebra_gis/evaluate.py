@@ -35,7 +35,7 @@ from zebra_gis.errors import (
     OptionError,
     OutputError,
 )
-from zebra_gis.geo import angle_diff_undirected
+from zebra_gis.geo import angle_diff_undirected, linear_unit_m
 from zebra_gis.progress import ProgressCallback, report
 
 __all__ = [
@@ -631,14 +631,6 @@ def _label_for(img: Path, labels: Path) -> Path:
     return img.parents[2] / "labels" / img.parent.name / (img.stem + ".txt")
 
 
-def _linear_unit_m(crs: Any) -> float:
-    """Metres per unit of a projected CRS's first axis (1 for metres, 0.3048 for feet)."""
-    from pyproj import CRS
-
-    info = CRS.from_user_input(crs.to_wkt() if hasattr(crs, "to_wkt") else crs).axis_info
-    return float(info[0].unit_conversion_factor) if info else 1.0
-
-
 def _nanmean(a) -> float | None:
     a = np.asarray(a, float)
     a = a[np.isfinite(a)]
@@ -715,7 +707,7 @@ def evaluate_scene(
         crs = ds.crs
         if crs is None or not crs.is_projected:
             raise CRSError(f"{ortho.name} is not in a projected (metric) CRS; reproject it first")
-        unit = _linear_unit_m(crs)
+        unit = linear_unit_m(crs)
         if abs(unit - 1.0) > 1e-9:
             raise CRSError(f"{ortho.name} is in a CRS whose unit is {unit:g} m, not metres; reproject it to a "
                            "metric CRS (e.g. its UTM zone) first")

@@ -96,6 +96,12 @@ def utm_crs_for(lon: float, lat: float) -> CRS:
     return CRS.from_epsg((32600 if lat >= 0 else 32700) + zone)
 
 
+def linear_unit_m(crs: Any) -> float:
+    """Metres per unit of a projected CRS's first axis (1 for metres, 0.3048 for international feet)."""
+    info = CRS.from_user_input(crs.to_wkt() if hasattr(crs, "to_wkt") else crs).axis_info
+    return float(info[0].unit_conversion_factor) if info else 1.0
+
+
 @functools.lru_cache(maxsize=256)
 def _transformer_cached(src_wkt: str, dst_wkt: str, _thread: int) -> Transformer:
     return Transformer.from_crs(CRS.from_wkt(src_wkt), CRS.from_wkt(dst_wkt), always_xy=True)
