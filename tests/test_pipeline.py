@@ -120,6 +120,12 @@ def test_geopackage_layers_fields_styles(result, tmp_path):
     assert info["mode"] == "corridors" and "zebra_gis" in info
     G = nx.read_graphml(tmp_path / "ped.graphml")
     assert G.number_of_edges() == len(links)
+    # an existing GraphML is refused before the GeoPackage is written: both outputs or neither
+    from zebra_gis.errors import OutputExistsError
+
+    with pytest.raises(OutputExistsError, match="ped.graphml"):
+        write_result(result, tmp_path / "out2.gpkg", graphml=tmp_path / "ped.graphml")
+    assert not (tmp_path / "out2.gpkg").exists()
 
 
 def test_intersection_mode_finds_the_same_crossings(result):

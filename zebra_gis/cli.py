@@ -184,8 +184,9 @@ def detect_command(ctx, osm_path, imagery, bbox, mode, out_crs, chip_size, score
     from zebra_gis.imagery.xyz import is_tile_folder, is_xyz_template, open_xyz
     from zebra_gis.pipeline import detect_crossings, write_result
 
-    if Path(out).exists() and not overwrite:
-        raise OutputExistsError(f"{out!r} exists; pass --overwrite or choose another --out")
+    for path, opt in ((out, "--out"), (graphml, "--graphml")):
+        if path is not None and Path(path).exists() and not overwrite:
+            raise OutputExistsError(f"{path!r} exists; pass --overwrite or choose another {opt}")
     if is_xyz_template(imagery) or is_tile_folder(imagery):
         opts = {"max_tiles": max_tiles, "cache_dir": tile_cache, "user_agent": user_agent,
                 "attribution": attribution, "max_zoom": max_zoom}

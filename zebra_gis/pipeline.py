@@ -314,7 +314,8 @@ def detect_crossings(
             raise NoGeoreferenceError(f"{imagery} has no CRS; georeference it first")
         img_bounds = src.bounds_lonlat()
         report(progress, 0, 1, "loading OSM")
-        model = osm if isinstance(osm, RoadModel) else road_model_from_file(osm, bbox=bbox, tolerance_m=tolerance_m)
+        model = osm if isinstance(osm, RoadModel) else road_model_from_file(osm, bbox=bbox, tolerance_m=tolerance_m,
+                                                                            progress=progress)
         times["roads_s"] = time.perf_counter() - t0
         mcrs = pyproj.CRS.from_user_input(model.crs)
         to_m = pyproj.Transformer.from_crs(4326, mcrs, always_xy=True)
@@ -583,8 +584,12 @@ def write_result(
     graphml : path, optional
         Also write the pedestrian graph (blocks as nodes, crossing links as edges) as GraphML.
     """
+    from zebra_gis.errors import OutputExistsError
     from zebra_gis.export.gpkg import collect_run_info, write_geopackage
 
+    # both outputs or neither: refuse an existing GraphML before the GeoPackage is written
+    if graphml is not None and Path(graphml).exists() and not overwrite:
+        raise OutputExistsError(f"{graphml} exists; pass --overwrite or choose another path")
     out = write_geopackage(
         path,
         {k: result.layers[k] for k in LAYER_ORDER},
