@@ -147,3 +147,18 @@ def test_existing_nodes_keep_their_tags(tmp_path):
     assert tags[4]["crossing"] == "traffic_signals" and tags[4]["crossing:markings"] == "zebra"
     new = [i for i in nodes if i < 0]
     assert len(new) == 2 and all(tags[i]["highway"] == "crossing" for i in new)
+
+
+def test_footprints_in_lonlat_and_no_crs(osm_file):
+    """Footprint polygons in EPSG:4326 are exported at their centroid; a layer without CRS is refused."""
+    from shapely.geometry import box
+
+    from zebra_gis.errors import CRSError
+
+    fp = box(2.35028, 48.85998, 2.35032, 48.86002)   # ~3 x 4 m around (2.3503, 48.86)
+    cr = gpd.GeoDataFrame({"traffic_signals": [False]}, geometry=[fp], crs=4326)
+    xml, stats = osm_review_xml(cr, read_road_ways(osm_file))
+    node = next(n for n in ET.fromstring(xml).iter("node") if int(n.get("id")) < 0)
+    assert stats["nodes_new"] == 1 and float(node.get("lon")) == pytest.approx(2.3503, abs=2e-7)
+    with pytest.raises(CRSError, match="no CRS"):
+        osm_review_xml(gpd.GeoDataFrame(geometry=[fp]), read_road_ways(osm_file))

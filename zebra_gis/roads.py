@@ -764,6 +764,8 @@ def road_model_from_graph(
             crs=crs,
         )
     else:
+        if crossings.crs is None:
+            raise CRSError("the given crossings have no CRS; set it (GeoDataFrame.set_crs) first")
         cr = crossings.to_crs(crs)
     report(progress, 4, total, "done")
     stats: dict[str, Any] = {

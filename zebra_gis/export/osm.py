@@ -31,7 +31,7 @@ import pyproj
 import shapely
 from shapely.geometry import LineString, Point
 
-from zebra_gis.errors import EmptyAreaError, OSMError, OutputExistsError
+from zebra_gis.errors import CRSError, EmptyAreaError, OSMError, OutputExistsError
 
 log = logging.getLogger(__name__)
 
@@ -147,8 +147,11 @@ def osm_review_xml(
         return _xml({}, {}, {}, set(), set()), stats
     if not ways.ways:
         raise EmptyAreaError("the OSM file has no complete road ways to insert crossings into")
-    pts_ll = crossings.geometry.centroid if crossings.crs.is_projected else crossings.geometry
-    pts_ll = gpd.GeoSeries(pts_ll, crs=crossings.crs).to_crs(4326)
+    if crossings.crs is None:
+        raise CRSError("the crossings have no CRS; set it (GeoDataFrame.set_crs) before exporting")
+    # footprints → their centroid (a few metres across: lon/lat centroids are exact enough)
+    pts_ll = gpd.GeoSeries([g if g is None or g.geom_type == "Point" else g.centroid
+                            for g in crossings.geometry.to_crs(4326)], crs=4326)
     c = pts_ll.union_all().centroid
     crs = utm_crs_for(c.x, c.y)
     to_xy = pyproj.Transformer.from_crs(4326, crs, always_xy=True)
