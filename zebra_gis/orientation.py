@@ -635,7 +635,8 @@ def _downsample(p: _Prepared, work_gsd: float = _WORK_GSD) -> _Prepared:
     valid = None
     if p.valid is not None:
         valid = cv2.resize(p.valid.astype(np.float32), (w2, h2), interpolation=cv2.INTER_AREA) > 0.999
-    return _Prepared(gray, p.gsd / s, p.cx * sx, p.cy * sy, mask, p.footprint_given, valid)
+    # the pixel size of the image actually made (w2, h2 are rounded), not of the nominal factor
+    return _Prepared(gray, p.gsd / sx, p.cx * sx, p.cy * sy, mask, p.footprint_given, valid)
 
 
 def _rotated(img: np.ndarray, cx: float, cy: float, phi: float, u: np.ndarray, t: np.ndarray,

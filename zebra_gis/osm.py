@@ -711,9 +711,13 @@ def clip_osm_file(
         data.relations = {k: v for k, v in data.relations.items() if v[0]}
     dst = Path(dst)
     # keep the compression extension on the temp name so write_xml picks the right opener
-    tmp = dst.with_name(".tmp_" + dst.name)
-    data.write_xml(tmp)
-    os.replace(tmp, dst)
+    tmp = dst.with_name(f".tmp{os.getpid()}_{dst.name}")
+    try:
+        data.write_xml(tmp)
+        os.replace(tmp, dst)
+    except BaseException:
+        tmp.unlink(missing_ok=True)  # nothing half-written left behind (disk full, Ctrl-C)
+        raise
     return {"nodes": len(data.nodes), "ways": len(data.ways), "relations": len(data.relations)}
 
 

@@ -80,9 +80,12 @@ def separation_map(pos: list[np.ndarray], neg: list[np.ndarray], shape: tuple[in
     if len(objs) < 2:
         return None
     h, w = shape
-    d = np.empty((len(objs), h, w), np.float32)
-    for k, p in enumerate(objs):
-        inside = rasterise([np.asarray(p, float)], (h, w))
+    masks = [rasterise([np.asarray(p, float)], (h, w)) for p in objs]
+    masks = [m for m in masks if m.any()]  # an object outside the image (or sub-pixel) has no distance
+    if len(masks) < 2:
+        return None
+    d = np.empty((len(masks), h, w), np.float32)
+    for k, inside in enumerate(masks):
         d[k] = cv2.distanceTransform((inside == 0).astype(np.uint8), cv2.DIST_L2, 3)
     d.partition(1, axis=0)
     dd = (d[0] + d[1]) * float(gsd)
