@@ -105,7 +105,7 @@ def test_granularity_counts_split_parts_and_merged_truths():
     m, g = gm([box(0, 0, 10, 3)], [box(0, 0, 8, 3), box(8.5, 0.5, 9.8, 2.5)])
     assert m["n_tp"] == 1 and (g["merged_truths"], g["merge_detections"], g["found_truth"]) == (1, 0, 2)
     # real errors stay errors: a far false positive, a detection half outside the matched truth,
-    # and a loose box over one truth only (IoU 0.09, centre 4 m off)
+    # and a loose box over one truth only (IoU 0.02, centre 6.7 m off)
     m, g = gm([box(0, 0, 10, 3), box(50, 50, 55, 53), box(8, 0, 14, 3)], [box(0, 0, 10, 3)])
     assert (m["n_tp"], g["split_parts"], g["merged_truths"], g["tp_pred"]) == (1, 0, 0, 1)
     m, g = gm([box(-2, -10, 18, 10)], [box(0, 0, 3, 3)])
@@ -373,7 +373,7 @@ def test_label_review_turns_reviewed_label_errors_into_dont_care(tmp_path):
     assert rev["precision"] >= noisy["precision"] and rev["recall"] >= noisy["recall"]
 
 
-def test_review_and_image_list_errors(tmp_path):
+def test_review_and_image_list_errors(tmp_path, monkeypatch):
     from zebra_gis.errors import CorruptFileError, InputFileNotFoundError
     from zebra_gis.evaluate import read_image_list, read_label_review
 
@@ -415,3 +415,7 @@ def test_review_and_image_list_errors(tmp_path):
         evaluate_yolo_folder(flat, tmp_path / "no_labels", gsd=0.1)
     with pytest.raises(InputFileNotFoundError, match="none of the 1 images has a label file.*--labels"):
         evaluate_yolo_folder(flat, flat, gsd=0.1, image_list=read_image_list(tmp_path / "one.txt", flat))
+    # relative paths one folder deep (no parents[2] for the dataset-layout fallback)
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(InputFileNotFoundError, match="none of the 1 images"):
+        evaluate_yolo_folder("flat", "flat", gsd=0.1, image_list=[Path("flat/a.jpg")])

@@ -147,6 +147,12 @@ def test_existing_nodes_keep_their_tags(tmp_path):
     assert tags[4]["crossing"] == "traffic_signals" and tags[4]["crossing:markings"] == "zebra"
     new = [i for i in nodes if i < 0]
     assert len(new) == 2 and all(tags[i]["highway"] == "crossing" for i in new)
+    # the new nodes sit on the way 1 m from the signal / junction node, not on top of it
+    g = pyproj.Geod(ellps="WGS84")
+    ll = {i: (float(n.get("lon")), float(n.get("lat"))) for i, n in nodes.items()}
+    gaps = sorted(min(g.inv(*ll[i], *ll[e])[2] for e in (2, 3)) for i in new)
+    assert gaps == [pytest.approx(1.0, abs=0.02)] * 2
+    assert all(ll[i][1] == pytest.approx(48.86, abs=1e-7) for i in new)
 
 
 def test_footprints_in_lonlat_and_no_crs(osm_file):

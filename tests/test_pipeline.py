@@ -215,8 +215,10 @@ def test_bad_inputs_one_line_errors(tmp_path):
     for kw, err, msg in (({"crs": "EPSG:99999"}, CRSError, "EPSG code"), ({"rule": "any"}, OptionError, "either"),
                          ({"orientation_method": "hough"}, OptionError, "linescan"),
                          ({"cls_threshold": 1.5}, OptionError, r"\[0, 1\]")):
+        seen: list[str] = []
         with pytest.raises(err, match=msg):
-            detect_crossings(osm=OSM, imagery=ORTHO, bbox=BBOX, **kw)
+            detect_crossings(osm=OSM, imagery=ORTHO, bbox=BBOX, progress=lambda d, t, m, s=seen: s.append(m), **kw)
+        assert seen == [], seen   # nothing was loaded or detected
     bad = tmp_path / "corrupt.tif"
     bad.write_bytes(ORTHO.read_bytes()[:5000])
     with pytest.raises(ImageryError):

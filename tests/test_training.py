@@ -396,3 +396,13 @@ def test_training_seed_does_not_move_the_poznan_split(synth_folder, tmp_path):
     assert json.loads(cache.read_text()) == first and first["seed"] == 0
     train_detector(out=tmp_path / "c.onnx", seed=5, split_seed=3, **kw)
     assert json.loads(cache.read_text())["seed"] == 3
+
+
+def test_unwritable_log_file_fails_before_training(synth_folder, tmp_path):
+    from zebra_gis.errors import OutputError
+    from zebra_gis.training.detector import train_detector
+
+    with pytest.raises(OutputError, match="training log.*--log-file"):
+        train_detector(out=tmp_path / "x.onnx", synthetic=[synth_folder], max_steps=1,
+                       log_file=tmp_path / "no" / "such" / "dir" / "log.jsonl")
+    assert not (tmp_path / "x.onnx").exists()

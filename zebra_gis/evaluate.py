@@ -623,6 +623,11 @@ def _care_mask(truth: list[np.ndarray], info: dict | None, min_visible: float) -
     return care
 
 
+def _first_line(exc: BaseException, limit: int = 120) -> str:
+    text = str(exc).strip()
+    return (text.splitlines()[0] if text else type(exc).__name__)[:limit]
+
+
 def _label_for(img: Path, labels: Path) -> Path:
     cand = labels / (img.stem + ".txt")
     if cand.exists() or len(img.parents) < 3:
@@ -690,19 +695,17 @@ def evaluate_scene(
     from zebra_gis.detect import load_models
     from zebra_gis.imagery.chip import Chip
 
-    det, cls = load_models(detector, classifier, threads=threads, tta=tta)
-    cthr = (cls.threshold if cls is not None else 0.5) if cls_threshold is None else float(cls_threshold)
     try:
         gt = gpd.read_file(truth, layer=layer)
     except Exception as exc:  # pyogrio raises several types (no such layer, not a dataset)
-        raise CorruptFileError(f"cannot read layer '{layer}' of {truth.name} ({str(exc)[:120]}); the truth "
+        raise CorruptFileError(f"cannot read layer '{layer}' of {truth.name} ({_first_line(exc)}); the truth "
                                "must be a GeoPackage with a crossings layer, as zebra-gis synth --labels writes") from None
     if gt.crs is None:
         raise CRSError(f"{truth.name} layer '{layer}' has no CRS; assign one (e.g. ogr2ogr -a_srs) first")
     try:
         ds = rasterio.open(ortho)
     except rasterio.errors.RasterioIOError as exc:
-        raise CorruptFileError(f"cannot open {ortho.name} as a raster ({str(exc)[:120]}); pass a GeoTIFF") from None
+        raise CorruptFileError(f"cannot open {ortho.name} as a raster ({_first_line(exc)}); pass a GeoTIFF") from None
     with ds:
         crs = ds.crs
         if crs is None or not crs.is_projected:
@@ -718,6 +721,8 @@ def evaluate_scene(
             log.warning("reprojecting the truth of %s from %s to the ortho's CRS %s", truth.name,
                         gt.crs.to_string(), crs.to_string())
             gt = gt.to_crs(crs)
+        det, cls = load_models(detector, classifier, threads=threads, tta=tta)
+        cthr = (cls.threshold if cls is not None else 0.5) if cls_threshold is None else float(cls_threshold)
         gsd = float(abs(ds.transform.a))
         tile = max(64, int(round(tile_m / gsd)))
         T = ds.transform
@@ -818,6 +823,9 @@ def write_report(result: dict, out_dir: str | os.PathLike, *, title: str = "cros
         except OSError as exc:
             tmp.unlink(missing_ok=True)
             raise OutputError(f"cannot write {path}: {exc.strerror or exc}; choose a writable folder") from None
+        except BaseException:
+            tmp.unlink(missing_ok=True)
+            raise
 
     atomic(paths["json"], lambda t: t.write_text(json.dumps({"summary": result["summary"], "pr": result["pr"]},
                                                             indent=1)))

@@ -247,3 +247,39 @@ def angle_diff_undirected(a, b):
     """Smallest difference between two undirected angles (degrees), in ``[0, 90]``."""
     d = np.abs(undirected(a) - undirected(b))
     return np.minimum(d, 180.0 - d)
+
+
+def road_bearing_at(line, pt, crs: Any, *, half_m: float = 1.0) -> float:
+    """Direction of a road line where it passes a point, as a geodesic bearing.
+
+    Parameters
+    ----------
+    line : shapely LineString or MultiLineString
+        The road centreline (a MultiLineString: its part nearest ``pt``), in the metric ``crs``.
+    pt : shapely Point
+        The point (e.g. a crossing), in ``crs``.
+    crs : CRS-like
+        A projected CRS.
+    half_m : float, keyword-only
+        Half-length of the chord along the line around the point nearest ``pt``.
+
+    Returns
+    -------
+    float
+        Undirected bearing in degrees clockwise from true north, in ``[0, 180)``; NaN for an empty
+        or degenerate line.
+    """
+    if line is None or line.is_empty or line.geom_type not in ("LineString", "MultiLineString"):
+        return float("nan")
+    if line.geom_type == "MultiLineString":
+        line = min(line.geoms, key=lambda g: g.distance(pt))
+    if not np.isfinite(line.length) or line.length <= 0:
+        return float("nan")
+    s = line.project(pt)
+    h = min(half_m, 0.5 * line.length)
+    s = min(max(s, h), line.length - h)  # keep the ±h chord on the line near its ends
+    a, b = line.interpolate(s - h), line.interpolate(s + h)
+    if a.distance(b) <= 1e-6:
+        return float("nan")
+    lon, lat = transformer(crs, "EPSG:4326").transform(np.array([a.x, b.x]), np.array([a.y, b.y]))
+    return float(undirected(_GEOD.inv(lon[0], lat[0], lon[1], lat[1])[0]))

@@ -49,6 +49,7 @@ from affine import Affine
 from pyproj import CRS, Geod, Transformer
 
 from zebra_gis.errors import CRSError, ImageryError, OptionError
+from zebra_gis.geo import road_bearing_at
 from zebra_gis.imagery.chip import Chip
 from zebra_gis.progress import ProgressCallback, report
 
@@ -1711,27 +1712,6 @@ def _metric_crs(gdf) -> CRS:
         out = gdf.estimate_utm_crs()
     log.info("crossings are in %s; reading image chips in %s", crs.name, out.name)
     return out
-
-
-def road_bearing_at(line, pt, crs: CRS) -> float:
-    """Geodesic bearing (undirected, [0, 180)) of ``line`` within ±1 m of the point of it nearest
-    ``pt`` (both in the metric ``crs``); NaN for an empty or degenerate line."""
-    if line is None or line.is_empty or line.geom_type not in ("LineString", "MultiLineString"):
-        return float("nan")
-    if line.geom_type == "MultiLineString":
-        line = min(line.geoms, key=lambda g: g.distance(pt))
-    if not np.isfinite(line.length) or line.length <= 0:
-        return float("nan")
-    s = line.project(pt)
-    h = min(1.0, 0.5 * line.length)
-    s = min(max(s, h), line.length - h)  # keep the ±h m chord on the line near its ends
-    a = line.interpolate(s - h)
-    b = line.interpolate(s + h)
-    if a.distance(b) <= 1e-6:
-        return float("nan")
-    fwd, _ = _lonlat_transformers(crs)
-    lon, lat = fwd.transform(np.array([a.x, b.x]), np.array([a.y, b.y]))
-    return _undirected(_GEOD.inv(lon[0], lat[0], lon[1], lat[1])[0])
 
 
 def orient_crossings(

@@ -54,7 +54,7 @@ from zebra_gis.orientation import (
 )
 from zebra_gis.progress import ProgressCallback, report
 from zebra_gis.roads import RoadModel, road_model_from_file
-from zebra_gis.verify import classifier_decision, decide, verify_location
+from zebra_gis.verify import RULES, classifier_decision, decide, verify_location
 
 log = logging.getLogger(__name__)
 
@@ -292,8 +292,8 @@ def detect_crossings(
         if mode not in ("intersections", "corridors"):
             raise OptionError(f"mode must be 'intersections' or 'corridors', not {mode!r}")
         # every option is checked before minutes of work, not when the result is assembled
-        if rule not in ("both", "classifier", "location", "either"):
-            raise OptionError(f"unknown rule {rule!r}; use one of both, classifier, location, either")
+        if rule not in RULES:
+            raise OptionError(f"unknown rule {rule!r}; use one of {', '.join(RULES)}")
         if orientation_method not in ORIENTATION_METHODS:
             raise OptionError(f"unknown orientation method {orientation_method!r}; "
                               f"use one of {', '.join(ORIENTATION_METHODS)}")
@@ -589,7 +589,7 @@ def write_result(
 
     # both outputs or neither: refuse an existing GraphML before the GeoPackage is written
     if graphml is not None and Path(graphml).exists() and not overwrite:
-        raise OutputExistsError(f"{graphml} exists; pass --overwrite or choose another path")
+        raise OutputExistsError(f"{graphml} exists; pass overwrite=True (--overwrite) or choose another path")
     out = write_geopackage(
         path,
         {k: result.layers[k] for k in LAYER_ORDER},

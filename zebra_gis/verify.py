@@ -29,9 +29,12 @@ import shapely
 from shapely.geometry import Point
 
 from zebra_gis.errors import CRSError, EmptyAreaError, OptionError
-from zebra_gis.orientation import road_bearing_at
+from zebra_gis.geo import road_bearing_at, undirected
 
 log = logging.getLogger(__name__)
+
+#: Verification rules of :func:`decide`.
+RULES = ("both", "classifier", "location", "either")
 
 __all__ = [
     "verify_location",
@@ -205,7 +208,7 @@ def verify_location(
         cols["road_width_m"][i] = w
         # the road's direction at the crossing, not the end-to-end bearing of a (curved) edge
         local = road_bearing_at(roads_m.geometry.iloc[j], p, crs)
-        cols["road_bearing_deg"][i] = local if np.isfinite(local) else bearings[j]
+        cols["road_bearing_deg"][i] = local if np.isfinite(local) else float(undirected(bearings[j]))
         cols["dist_to_road_m"][i] = d_road
         cols["search_radius_m"][i] = radius
         cols["on_street"][i] = d_road <= w / 2.0 + on_street_tolerance_m
@@ -333,7 +336,7 @@ def decide(
     elif rule == "either":
         ver = loc | cls
     else:
-        raise OptionError(f"unknown rule {rule!r}; use one of both, classifier, location, either")
+        raise OptionError(f"unknown rule {rule!r}; use one of {', '.join(RULES)}")
     status = np.where(
         ver,
         "verified",

@@ -133,7 +133,8 @@ def osm_review_xml(
         When the foot of the crossing on the way is this close to an existing node of the way that
         belongs to that way only and is untagged or already a crossing, that node is tagged instead
         of inserting a new one (its own tags are kept where they differ); a signal, stop or junction
-        node gets a new crossing node beside it.
+        node gets a new crossing node beside it, 1 m along the way. No new node is put closer than
+        1 m to an existing one.
 
     Returns
     -------
@@ -189,12 +190,18 @@ def osm_review_xml(
         tags = _crossing_tags(row, __version__)
         ends = (refs[k], refs[k + 1])
         d_end = [foot.distance(Point(node_xy[e])) for e in ends]
-        nid = ends[int(np.argmin(d_end))]
-        if min(d_end) <= snap_m and _can_tag(ways.nodes[nid][3], n_ways.get(nid, 0)):
-            # the node's own tags win: an existing crossing keeps its crossing=* etc.
-            tagged[nid] = {**tags, **tagged.get(nid, {}), **ways.nodes[nid][3]}
-            stats["nodes_tagged"] += 1
-            continue
+        near = int(np.argmin(d_end))
+        nid = ends[near]
+        if d_end[near] < _MIN_GAP_M:
+            if d_end[near] <= snap_m and _can_tag(ways.nodes[nid][3], n_ways.get(nid, 0)):
+                # the node's own tags win: an existing crossing keeps its crossing=* etc.
+                tagged[nid] = {**tags, **tagged.get(nid, {}), **ways.nodes[nid][3]}
+                stats["nodes_tagged"] += 1
+                continue
+            # a new node beside the existing one, not on top of it (JOSM: "duplicated nodes")
+            step = min(_MIN_GAP_M, 0.5 * seg.length) / seg.length
+            t = step if near == 0 else 1.0 - step
+            foot = seg.interpolate(t, normalized=True)
         lon, lat = to_ll.transform(foot.x, foot.y)
         new_nodes[next_id] = (lon, lat, tags)
         inserts.setdefault(wid, []).append((k, t, next_id))
@@ -211,6 +218,10 @@ def osm_review_xml(
     needed = {r for refs in modified_ways.values() for r in refs if r > 0} | set(tagged)
     xml = _xml(ways_data=ways, new_nodes=new_nodes, modified_ways=modified_ways, needed=needed, tagged=tagged)
     return xml, stats
+
+
+#: A new crossing node is put at least this far (m) from an existing node of its way.
+_MIN_GAP_M = 1.0
 
 
 def _can_tag(node_tags: dict[str, str], n_ways: int) -> bool:

@@ -115,16 +115,35 @@ def _to_pyproj(crs: Any) -> CRS:
     return CRS.from_user_input(crs)
 
 
+#: Resampling methods that rasterio's reprojection accepts (``gauss`` is overview-only).
+RESAMPLING_NAMES = tuple(r.name for r in Resampling if r.name != "gauss")
+
 
 def resampling_from(value: Any) -> Resampling:
-    """A :class:`rasterio.enums.Resampling` from its name (``"bilinear"``) or itself; OptionError else."""
-    if isinstance(value, Resampling):
-        return value
+    """The :class:`rasterio.enums.Resampling` named (or numbered) by ``value``.
+
+    Parameters
+    ----------
+    value : str, int or Resampling
+        ``"bilinear"``, ``Resampling.bilinear`` or its number.
+
+    Returns
+    -------
+    Resampling
+
+    Raises
+    ------
+    OptionError
+        For an unknown name or a method reprojection does not support.
+    """
     try:
-        return Resampling[str(value)]
-    except KeyError:
-        names = ", ".join(r.name for r in Resampling if r.value < 8)
-        raise OptionError(f"unknown resampling {value!r}; use one of {names}") from None
+        r = value if isinstance(value, Resampling) else (
+            Resampling(int(value)) if isinstance(value, int) else Resampling[str(value)])
+    except (KeyError, ValueError):
+        r = None
+    if r is None or r.name not in RESAMPLING_NAMES:
+        raise OptionError(f"unknown resampling {value!r}; use one of {', '.join(RESAMPLING_NAMES)}")
+    return r
 
 class GeoTiffSource:
     """An :class:`ImagerySource` over a GeoTIFF / COG / any georeferenced raster rasterio reads.

@@ -14,7 +14,6 @@ Augmentation: rotation, flip, scale ±20 %, centre jitter (σ 0.5 m), photometri
 from __future__ import annotations
 
 import datetime as _dt
-import json
 import logging
 import math
 import os
@@ -35,7 +34,7 @@ from zebra_gis.training.data import (
     merge_touching,
     poznan_images,
 )
-from zebra_gis.training.detector import MEAN, STD, seed_everything
+from zebra_gis.training.detector import MEAN, STD, jsonl_emitter, seed_everything
 
 __all__ = ["train_classifier", "candidates", "auc"]
 
@@ -163,12 +162,7 @@ def train_classifier(
         raise OptionError("no training data: pass --poznan and/or --synthetic folders")
     t_start = time.perf_counter()
     seed_everything(seed, threads)
-
-    def emit(rec: dict) -> None:
-        log.info("%s", rec)
-        if log_file:  # opened per record: nothing left open when training fails
-            with open(log_file, "a") as logf:
-                logf.write(json.dumps(rec) + "\n")
+    emit = jsonl_emitter(log_file, log)
 
     size = int(round(crop_size_m / model_gsd))
     size += size % 2

@@ -59,6 +59,36 @@ STD = [55.0, 53.0, 52.0]
 DETECTOR_VERSION = "1.2.0"
 
 
+def jsonl_emitter(log_file: str | os.PathLike | None, logger: logging.Logger):
+    """A function that logs a record and appends it as one JSON line to ``log_file`` (if given).
+
+    The file is checked (created) now, so a bad path fails before minutes of data loading, and is
+    opened per record, so nothing is left open when training fails.
+
+    Raises
+    ------
+    OutputError
+        When ``log_file`` cannot be written.
+    """
+    def write(text: str) -> None:
+        try:
+            with open(log_file, "a") as f:
+                f.write(text)
+        except OSError as exc:
+            raise OutputError(f"cannot write the training log {log_file}: {exc.strerror or exc}; "
+                              "choose a writable --log-file") from None
+
+    if log_file:
+        write("")
+
+    def emit(rec: dict) -> None:
+        logger.info("%s", rec)
+        if log_file:
+            write(json.dumps(rec) + "\n")
+
+    return emit
+
+
 def seed_everything(seed: int, threads: int) -> None:
     """Seed python, numpy and torch; fix the torch thread count; deterministic algorithms."""
     import random
@@ -285,12 +315,7 @@ def train_detector(
     t_start = time.perf_counter()
     seed_everything(seed, threads)
     pp = {"mask_threshold": mask_threshold, "score_threshold": score_threshold, "min_area_m2": min_area_m2}
-
-    def emit(rec: dict) -> None:
-        log.info("%s", rec)
-        if log_file:  # opened per record: nothing left open when training fails
-            with open(log_file, "a") as logf:
-                logf.write(json.dumps(rec) + "\n")
+    emit = jsonl_emitter(log_file, log)
 
     train: list[Sample] = []
     val: list[Sample] = []
@@ -448,11 +473,15 @@ def _save_state(net, path: Path) -> None:
 
     tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
     try:
-        torch.save(net.state_dict(), str(tmp))
+        torch.save(net.state_dict(), str(tmp))   # torch reports write errors as RuntimeError
         os.replace(tmp, path)
-    except OSError as exc:
+    except (OSError, RuntimeError) as exc:
         tmp.unlink(missing_ok=True)
-        raise OutputError(f"cannot write {path}: {exc.strerror or exc}; choose a writable path") from None
+        msg = (getattr(exc, "strerror", None) or str(exc)).splitlines()[0]
+        raise OutputError(f"cannot write {path}: {msg}; choose a writable path") from None
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
 
 
 def _load_init(net, init: str | os.PathLike, *, widen: bool = False) -> dict[str, Any]:
