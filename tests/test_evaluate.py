@@ -255,6 +255,8 @@ def test_evaluate_cli_on_a_synthetic_scene(tmp_path):
     in_window = truth[truth.geometry.centroid.within(sbox(*bounds))]
     assert s["dont_care_truth"] == int((in_window["visible_fraction"] < 0.2).sum()) < len(truth) // 4
     assert s["granularity_tolerant"]["precision"] >= s["precision"] - 1e-9
+    # the footprint rectangle's long axis against the truth footprint's (both in metres)
+    assert s["box_axis_error_deg"]["n"] == s["n_tp"] and s["box_axis_error_deg"]["median"] < 3.0
     assert "P=" in res.output and (rep / "pr_curve.png").stat().st_size > 2000
     # the same pixels in a geographic CRS: refused with the fix, nothing written
     geo = tmp_path / "geo.tif"

@@ -774,6 +774,9 @@ def evaluate_scene(
                     continue
                 cerrs.append(float(m["center_error_m"][i]))
                 row = truth_rows.iloc[m["match"][i]]
+                # both rectangles in map coordinates: the y flip of the image frame cancels out
+                aerrs.append(float(angle_diff_deg(axis_angle_deg(d.polygon_world)[0],
+                                                  axis_angle_deg(row.geometry)[0])))
                 ref = float(row["crossing_bearing_deg"]) if "crossing_bearing_deg" in sel.columns else float("nan")
                 if orientation and math.isfinite(ref):
                     a = _orient(img_core, gsd, d)
