@@ -695,14 +695,7 @@ def detect_image(
 
 def write_geojson(fc: dict, path: str | os.PathLike) -> None:
     """Write a FeatureCollection atomically."""
-    from zebra_gis.errors import OutputError
+    from zebra_gis.export.atomic import write_atomically
 
-    p = Path(path)
-    tmp = p.with_name(f".{p.name}.tmp{os.getpid()}")
-    try:
-        tmp.write_text(json.dumps(fc, indent=1))
-        os.replace(tmp, p)
-    except OSError as exc:
-        tmp.unlink(missing_ok=True)
-        raise OutputError(f"cannot write {p}: {exc.strerror}; choose a writable path") from None
+    write_atomically(path, lambda t: t.write_text(json.dumps(fc, indent=1)))
 

@@ -817,18 +817,10 @@ def write_report(result: dict, out_dir: str | os.PathLike, *, title: str = "cros
     except OSError as exc:
         raise OutputError(f"cannot create {out}: {exc.strerror}; choose a writable folder") from None
     paths = {"json": out / "metrics.json", "csv": out / "per_image.csv", "png": out / "pr_curve.png"}
+    from zebra_gis.export.atomic import write_atomically
 
     def atomic(path: Path, write) -> None:
-        tmp = path.with_name(f".{path.stem}.tmp{os.getpid()}{path.suffix}")
-        try:
-            write(tmp)
-            os.replace(tmp, path)
-        except OSError as exc:
-            tmp.unlink(missing_ok=True)
-            raise OutputError(f"cannot write {path}: {exc.strerror or exc}; choose a writable folder") from None
-        except BaseException:
-            tmp.unlink(missing_ok=True)
-            raise
+        write_atomically(path, write, fix="choose a writable folder")
 
     atomic(paths["json"], lambda t: t.write_text(json.dumps({"summary": result["summary"], "pr": result["pr"]},
                                                             indent=1)))

@@ -709,15 +709,10 @@ def clip_osm_file(
             for rid, (members, tags) in rels.items()
         }
         data.relations = {k: v for k, v in data.relations.items() if v[0]}
-    dst = Path(dst)
-    # keep the compression extension on the temp name so write_xml picks the right opener
-    tmp = dst.with_name(f".tmp{os.getpid()}_{dst.name}")
-    try:
-        data.write_xml(tmp)
-        os.replace(tmp, dst)
-    except BaseException:
-        tmp.unlink(missing_ok=True)  # nothing half-written left behind (disk full, Ctrl-C)
-        raise
+    from zebra_gis.export.atomic import write_atomically
+
+    # the temp name keeps the compression extension, so write_xml picks the right opener
+    write_atomically(dst, data.write_xml)
     return {"nodes": len(data.nodes), "ways": len(data.ways), "relations": len(data.relations)}
 
 

@@ -29,6 +29,7 @@ from affine import Affine
 from shapely.geometry import Polygon, box
 
 from zebra_gis.errors import EmptyAreaError, OptionError, OutputError, OutputExistsError
+from zebra_gis.export.atomic import write_atomically
 from zebra_gis.progress import ProgressCallback, report
 from zebra_gis.synth.degrade import apply_camera, draw_camera
 from zebra_gis.synth.inputs import scene_inputs
@@ -335,10 +336,4 @@ def write_training_patches(
 
 
 def _atomic_write(path: Path, data: bytes) -> None:
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    try:
-        tmp.write_bytes(data)
-        os.replace(tmp, path)
-    except OSError as exc:
-        tmp.unlink(missing_ok=True)
-        raise OutputError(f"cannot write {path}: {exc.strerror}; check the folder is writable") from None
+    write_atomically(path, lambda t: t.write_bytes(data), fix="check the folder is writable")
