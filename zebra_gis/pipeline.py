@@ -54,7 +54,7 @@ from zebra_gis.orientation import (
 )
 from zebra_gis.progress import ProgressCallback, report
 from zebra_gis.roads import RoadModel, road_model_from_file
-from zebra_gis.verify import RULES, classifier_decision, decide, verify_location
+from zebra_gis.verify import check_rule, classifier_decision, decide, verify_location
 
 log = logging.getLogger(__name__)
 
@@ -292,16 +292,16 @@ def detect_crossings(
         if mode not in ("intersections", "corridors"):
             raise OptionError(f"mode must be 'intersections' or 'corridors', not {mode!r}")
         # every option is checked before minutes of work, not when the result is assembled
-        if rule not in RULES:
-            raise OptionError(f"unknown rule {rule!r}; use one of {', '.join(RULES)}")
+        check_rule(rule)
         if orientation_method not in ORIENTATION_METHODS:
             raise OptionError(f"unknown orientation method {orientation_method!r}; "
                               f"use one of {', '.join(ORIENTATION_METHODS)}")
         if not 0.0 <= float(cls_threshold) <= 1.0:
             raise OptionError(f"cls_threshold must be in [0, 1], got {cls_threshold}")
+        out_crs = None
         if crs is not None:
             try:
-                pyproj.CRS.from_user_input(crs)
+                out_crs = pyproj.CRS.from_user_input(crs)
             except pyproj.exceptions.CRSError:
                 raise CRSError(f"cannot interpret the output CRS {crs!r}; pass an EPSG code (e.g. EPSG:32633) "
                                "or WKT") from None
@@ -431,7 +431,7 @@ def detect_crossings(
             "chips": chips,
             "osm_crossings": osm_cr,
         }
-        out_crs = mcrs if crs is None else pyproj.CRS.from_user_input(crs)
+        out_crs = mcrs if out_crs is None else out_crs
         if out_crs != mcrs:
             layers = {k: v.to_crs(out_crs) for k, v in layers.items()}
         times["total_s"] = time.perf_counter() - t_start

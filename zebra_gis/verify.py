@@ -33,16 +33,25 @@ from zebra_gis.geo import road_bearing_at, undirected
 
 log = logging.getLogger(__name__)
 
-#: Verification rules of :func:`decide`.
-RULES = ("both", "classifier", "location", "either")
-
 __all__ = [
     "verify_location",
     "classifier_decision",
     "decide",
+    "check_rule",
+    "RULES",
     "STATUS_VALUES",
     "direction_vector",
 ]
+
+#: Verification rules of :func:`decide`.
+RULES = ("both", "classifier", "location", "either")
+
+
+def check_rule(rule: str) -> None:
+    """Raise :class:`~zebra_gis.errors.OptionError` unless ``rule`` is one of :data:`RULES`."""
+    if rule not in RULES:
+        raise OptionError(f"unknown rule {rule!r}; use one of {', '.join(RULES)}")
+
 
 #: The values of the ``status`` column written by :func:`decide`.
 STATUS_VALUES = ("verified", "rejected_location", "rejected_classifier", "rejected_both")
@@ -325,6 +334,7 @@ def decide(
     ``verified`` (both passed... or the rule accepted it), ``rejected_location``,
     ``rejected_classifier`` or ``rejected_both``.
     """
+    check_rule(rule)
     loc = crossings["loc_valid"].to_numpy(dtype=bool)
     cls = crossings["cls_valid"].to_numpy(dtype=bool)
     if rule == "both":
@@ -333,10 +343,8 @@ def decide(
         ver = cls
     elif rule == "location":
         ver = loc
-    elif rule == "either":
+    else:  # "either"
         ver = loc | cls
-    else:
-        raise OptionError(f"unknown rule {rule!r}; use one of {', '.join(RULES)}")
     status = np.where(
         ver,
         "verified",

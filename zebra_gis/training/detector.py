@@ -344,14 +344,12 @@ def train_detector(
         raise EmptyAreaError("no training images in the given --poznan/--synthetic folders; check the paths")
     if separation_weight > 0:
         t_sep = time.perf_counter()
-        done: dict[int, Any] = {}
-        for smp in train:  # Poznań tiles repeat by reference: one map each
-            if id(smp) not in done:
-                smp.sep = separation_map(smp.pos, smp.neg, smp.image.shape[:2], gsd=model_gsd,
-                                         sigma_m=separation_sigma_m)
-                done[id(smp)] = smp.sep
+        unique = list({id(smp): smp for smp in train}.values())  # Poznań tiles repeat by reference
+        for smp in unique:
+            smp.sep = separation_map(smp.pos, smp.neg, smp.image.shape[:2], gsd=model_gsd,
+                                     sigma_m=separation_sigma_m)
         data_summary["separation"] = {"weight": float(separation_weight), "sigma_m": float(separation_sigma_m),
-                                      "images_with_map": sum(v is not None for v in done.values()),
+                                      "images_with_map": sum(smp.sep is not None for smp in unique),
                                       "seconds": round(time.perf_counter() - t_sep, 1)}
     emit({"event": "data", **data_summary, "load_s": round(time.perf_counter() - t_start, 1)})
 
@@ -471,17 +469,10 @@ def _save_state(net, path: Path) -> None:
     """Write the weights for a later ``init`` atomically (a temporary file moved into place)."""
     import torch
 
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    try:
-        torch.save(net.state_dict(), str(tmp))   # torch reports write errors as RuntimeError
-        os.replace(tmp, path)
-    except (OSError, RuntimeError) as exc:
-        tmp.unlink(missing_ok=True)
-        msg = (getattr(exc, "strerror", None) or str(exc)).splitlines()[0]
-        raise OutputError(f"cannot write {path}: {msg}; choose a writable path") from None
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
+    from zebra_gis.export.atomic import write_atomically
+
+    # torch reports write errors as RuntimeError
+    write_atomically(path, lambda t: torch.save(net.state_dict(), str(t)), errors=(OSError, RuntimeError))
 
 
 def _load_init(net, init: str | os.PathLike, *, widen: bool = False) -> dict[str, Any]:
