@@ -30,3 +30,17 @@ def test_write_atomically(tmp_path):
     seen = []
     write_atomically(tmp_path / "b.osm.bz2", lambda t: (seen.append(t.name), t.write_bytes(b"x")))
     assert seen[0].endswith(".bz2") and seen[0].startswith(".")
+
+
+def test_exception_summary_is_one_line_even_for_blank_messages(tmp_path):
+    from zebra_gis.errors import exception_summary
+
+    assert exception_summary(RuntimeError("\n  first\nsecond")) == "first"
+    assert exception_summary(RuntimeError("a\n\tb\nc"), lines=2) == "a b"
+    assert exception_summary(ValueError("x" * 500), 50) == "x" * 50
+    assert exception_summary(RuntimeError("")) == "RuntimeError"
+    assert exception_summary(RuntimeError("  \n ")) == "RuntimeError"
+    assert exception_summary(OSError(28, "No space left on device")) == "No space left on device"
+    # a writer failing with a blank message still gives the one-line OutputError (it was an IndexError)
+    with pytest.raises(OutputError, match=r"cannot write .*b\.txt: OSError; "):
+        write_atomically(tmp_path / "b.txt", lambda t: (_ for _ in ()).throw(OSError(" ")))

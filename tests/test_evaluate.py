@@ -421,3 +421,26 @@ def test_review_and_image_list_errors(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     with pytest.raises(InputFileNotFoundError, match="none of the 1 images"):
         evaluate_yolo_folder("flat", "flat", gsd=0.1, image_list=[Path("flat/a.jpg")])
+
+
+def test_scene_tiles_are_half_open():
+    """Each point of the raster belongs to exactly one evaluation tile, also on the line between
+    two tiles (it was in neither) and on the far raster edge; points off the raster to none."""
+    from affine import Affine
+
+    from zebra_gis.evaluate import _tile_of
+
+    T = Affine(0.1, 0, 500_000.0, 0, -0.1, 5_800_000.0)  # 0.1 m pixels, north up
+    inv = ~T
+    # 250 × 130 px raster in 100 px tiles: tile origins r in {0, 100}, c in {0, 100, 200}
+    pts = {  # (x, y) -> expected (row, col) origin
+        (500_005.0, 5_799_995.0): (0, 0),       # inside the first tile
+        (500_010.0, 5_799_995.0): (0, 100),     # on the vertical tile line x = 100 px: the right tile
+        (500_005.0, 5_799_990.0): (100, 0),     # on the horizontal line y = 100 px: the tile below
+        (500_020.0, 5_799_990.0): (100, 200),   # on both lines
+        (500_025.0, 5_799_987.0): (100, 200),   # the far corner of the raster: the last tile
+        (500_025.1, 5_799_995.0): (-1, -1),     # off the raster
+        (499_999.0, 5_799_995.0): (-1, -1),
+    }
+    got = _tile_of(inv, np.array([p[0] for p in pts]), np.array([p[1] for p in pts]), 100, 130, 250)
+    assert [tuple(map(int, g)) for g in got] == list(pts.values())

@@ -259,3 +259,21 @@ def test_linear_unit_and_pixel_size_of_a_feet_crs(tmp_path):
         dst.write(np.zeros((3, 16, 16), np.uint8))
     _, info = read_image(p)
     assert info["gsd"] == pytest.approx(0.1, rel=1e-9)
+
+
+def test_road_bearing_at_is_local_and_falls_back():
+    """The local direction of an L-shaped road at a point on each leg; the fallback only for lines
+    that give none."""
+    from shapely.geometry import LineString
+
+    crs = "EPSG:32633"  # UTM 33N; x = 500 km is its central meridian: grid north = true north there
+    x0, y0 = 500_000.0, 5_800_000.0
+    ell = LineString([(x0, y0), (x0 + 100, y0), (x0 + 100, y0 + 100)])
+    assert geo.road_bearing_at(ell, Point(x0 + 40, y0 + 1), crs) == pytest.approx(90.0, abs=0.01)
+    assert geo.road_bearing_at(ell, Point(x0 + 99, y0 + 60), crs) == pytest.approx(0.0, abs=0.01)
+    # the fallback is not used when the line gives a bearing
+    assert geo.road_bearing_at(ell, Point(x0 + 40, y0), crs, fallback_deg=45.0) == pytest.approx(90.0, abs=0.01)
+    empty = LineString()
+    assert math.isnan(geo.road_bearing_at(empty, Point(x0, y0), crs))
+    assert geo.road_bearing_at(empty, Point(x0, y0), crs, fallback_deg=225.0) == 45.0  # folded to [0, 180)
+    assert math.isnan(geo.road_bearing_at(empty, Point(x0, y0), crs, fallback_deg=float("nan")))

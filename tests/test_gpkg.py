@@ -191,6 +191,17 @@ def test_atomic_on_failure(tmp_path):
     assert sorted(os.listdir(tmp_path)) == ["keep.gpkg"]
 
 
+def test_final_move_failure_is_an_output_error(tmp_path):
+    """The last step (the finished temp file moved onto the output) failing, here because the output
+    path is a directory: a one-line OutputError, the directory untouched, no temp file left."""
+    p = tmp_path / "x.gpkg"
+    p.mkdir()
+    (p / "keep.txt").write_text("1")
+    with pytest.raises(OutputError, match=r"could not move the finished file onto .*x\.gpkg.*: Is a directory"):
+        write_geopackage(p, {"roads": _layers()["roads"]}, overwrite=True, run_info={"a": 1})
+    assert sorted(os.listdir(tmp_path)) == ["x.gpkg"] and (p / "keep.txt").read_text() == "1"
+
+
 def test_bad_arguments(tmp_path):
     with pytest.raises(ValueError, match="reserved"):
         write_geopackage(tmp_path / "r.gpkg", {"run_info": pd.DataFrame({"a": [1]})})

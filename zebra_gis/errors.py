@@ -28,6 +28,7 @@ __all__ = [
     "ImageryError",
     "NoGeoreferenceError",
     "ServiceError",
+    "exception_summary",
     "ModelError",
     "OutputExistsError",
     "OutputError",
@@ -93,3 +94,27 @@ class OutputError(ZebraGisError, OSError):
 
 class Cancelled(ZebraGisError, RuntimeError):
     """Work was cancelled through a progress callback."""
+
+
+def exception_summary(exc: BaseException, limit: int = 200, *, lines: int = 1) -> str:
+    """The part of a library's exception that goes into one of our one-line messages.
+
+    Parameters
+    ----------
+    exc : BaseException
+        The exception; its ``strerror`` is used when it has one (OS errors).
+    limit : int
+        At most this many characters.
+    lines : int
+        Join this many non-blank lines of the message (some libraries put the useful part on the
+        second line).
+
+    Returns
+    -------
+    str
+        One line: the first ``lines`` non-blank lines of the message, or the exception's type
+        name when the message is empty or blank.
+    """
+    text = str(getattr(exc, "strerror", None) or exc)
+    found = [ln.strip() for ln in text.splitlines() if ln.strip()]
+    return (" ".join(found[:max(1, lines)]) if found else type(exc).__name__)[:limit]

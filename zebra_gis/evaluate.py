@@ -22,7 +22,7 @@ import math
 import os
 import time
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from shapely.geometry import Polygon
@@ -34,9 +34,13 @@ from zebra_gis.errors import (
     InputFileNotFoundError,
     OptionError,
     OutputError,
+    exception_summary,
 )
 from zebra_gis.geo import angle_diff_undirected, linear_unit_m
 from zebra_gis.progress import ProgressCallback, report
+
+if TYPE_CHECKING:
+    from affine import Affine
 
 __all__ = [
     "match_detections",
@@ -623,11 +627,6 @@ def _care_mask(truth: list[np.ndarray], info: dict | None, min_visible: float) -
     return care
 
 
-def _first_line(exc: BaseException, limit: int = 120) -> str:
-    text = str(exc).strip()
-    return (text.splitlines()[0] if text else type(exc).__name__)[:limit]
-
-
 def _label_for(img: Path, labels: Path) -> Path:
     cand = labels / (img.stem + ".txt")
     if cand.exists() or len(img.parents) < 3:
@@ -646,6 +645,20 @@ def _nanmedian(a) -> float | None:
     a = np.asarray(a, float)
     a = a[np.isfinite(a)]
     return round(float(np.median(a)), 4) if len(a) else None
+
+
+def _tile_of(inv: Affine, x: np.ndarray, y: np.ndarray, tile: int, height: int, width: int) -> np.ndarray:
+    """(row, col) pixel origin of the evaluation tile holding each map point, half-open
+    (``[r, r + tile)``); points on the far raster edge belong to the last tile; points outside
+    the raster get (-1, -1)."""
+    col, row = inv * (np.asarray(x, float), np.asarray(y, float))
+    col, row = np.asarray(col, float), np.asarray(row, float)
+    inside = (col >= 0) & (col <= width) & (row >= 0) & (row <= height)
+    ci = np.clip(np.floor(np.where(inside, col, 0) / tile), 0, (width - 1) // tile) * tile
+    ri = np.clip(np.floor(np.where(inside, row, 0) / tile), 0, (height - 1) // tile) * tile
+    out = np.stack([ri, ci], axis=1).astype(np.int64)
+    out[~inside] = -1
+    return out.reshape(-1, 2)
 
 
 def evaluate_scene(
@@ -690,7 +703,6 @@ def evaluate_scene(
     import rasterio
     import rasterio.errors
     from affine import Affine
-    from shapely.geometry import Point, box
 
     from zebra_gis.detect import load_models
     from zebra_gis.imagery.chip import Chip
@@ -698,14 +710,14 @@ def evaluate_scene(
     try:
         gt = gpd.read_file(truth, layer=layer)
     except Exception as exc:  # pyogrio raises several types (no such layer, not a dataset)
-        raise CorruptFileError(f"cannot read layer '{layer}' of {truth.name} ({_first_line(exc)}); the truth "
+        raise CorruptFileError(f"cannot read layer '{layer}' of {truth.name} ({exception_summary(exc, 120)}); the truth "
                                "must be a GeoPackage with a crossings layer, as zebra-gis synth --labels writes") from None
     if gt.crs is None:
         raise CRSError(f"{truth.name} layer '{layer}' has no CRS; assign one (e.g. ogr2ogr -a_srs) first")
     try:
         ds = rasterio.open(ortho)
     except rasterio.errors.RasterioIOError as exc:
-        raise CorruptFileError(f"cannot open {ortho.name} as a raster ({_first_line(exc)}); pass a GeoTIFF") from None
+        raise CorruptFileError(f"cannot open {ortho.name} as a raster ({exception_summary(exc, 120)}); pass a GeoTIFF") from None
     with ds:
         crs = ds.crs
         if crs is None or not crs.is_projected:
@@ -733,6 +745,9 @@ def evaluate_scene(
         n_ignored = 0
         t_det = 0.0
         margin = int(round(margin_m / gsd))
+        inv = ~T
+        cen = gt.geometry.centroid
+        gt_tile = _tile_of(inv, cen.x.to_numpy(float), cen.y.to_numpy(float), tile, ds.height, ds.width)
         for k, (r, c) in enumerate(windows):
             report(progress, k, len(windows), "evaluating scene")
             h, w = min(tile, ds.height - r), min(tile, ds.width - c)
@@ -744,16 +759,18 @@ def evaluate_scene(
             tr = T * Affine.translation(c0, r0)
             chip = Chip(image=img, transform=tr, crs=crs.to_wkt(), gsd=gsd,
                         center=tr * ((c1 - c0) / 2, (r1 - r0) / 2), id=f"r{r}c{c}", source=str(ortho))
-            xa, ya = T * (c, r)
-            xb, yb = T * (c + w, r + h)
-            core = box(min(xa, xb), min(ya, yb), max(xa, xb), max(ya, yb))
-            # truth and detections belong to the core tile holding their centre
-            sel = gt[gt.geometry.centroid.within(core)]
+            # truth and detections belong to the core tile holding their centre, half-open (a
+            # centre on the line between two tiles belongs to the one right of / below it)
+            sel = gt[(gt_tile[:, 0] == r) & (gt_tile[:, 1] == c)]
             t0 = time.perf_counter()
             dets = det.detect_chip(chip, score_threshold=score_threshold)
             cls_p = cls.classify(chip, dets) if (cls is not None and dets) else np.ones(len(dets))
             t_det += time.perf_counter() - t0
-            dets = [d for d, q in zip(dets, cls_p, strict=True) if q >= cthr and core.contains(Point(d.center_world))]
+            if dets:
+                d_tile = _tile_of(inv, np.array([d.center_world[0] for d in dets]),
+                                  np.array([d.center_world[1] for d in dets]), tile, ds.height, ds.width)
+                dets = [d for d, q, (tr_, tc_) in zip(dets, cls_p, d_tile, strict=True)
+                        if q >= cthr and tr_ == r and tc_ == c]
             img_core = img
             vis = (sel["visible_fraction"].to_numpy(float) if "visible_fraction" in sel.columns
                    else np.ones(len(sel)))

@@ -249,7 +249,7 @@ def angle_diff_undirected(a, b):
     return np.minimum(d, 180.0 - d)
 
 
-def road_bearing_at(line, pt, crs: Any, *, half_m: float = 1.0) -> float:
+def road_bearing_at(line, pt, crs: Any, *, half_m: float = 1.0, fallback_deg: float | None = None) -> float:
     """Direction of a road line where it passes a point, as a geodesic bearing.
 
     Parameters
@@ -262,13 +262,24 @@ def road_bearing_at(line, pt, crs: Any, *, half_m: float = 1.0) -> float:
         A projected CRS.
     half_m : float, keyword-only
         Half-length of the chord along the line around the point nearest ``pt``.
+    fallback_deg : float, optional, keyword-only
+        Bearing to return (folded to ``[0, 180)``) when the line gives none, e.g. the layer's
+        end-to-end ``bearing_deg`` of the edge.
 
     Returns
     -------
     float
-        Undirected bearing in degrees clockwise from true north, in ``[0, 180)``; NaN for an empty
-        or degenerate line.
+        Undirected bearing in degrees clockwise from true north, in ``[0, 180)``; for an empty
+        or degenerate line ``fallback_deg`` folded, or NaN without one (or with a NaN one).
     """
+    local = _road_bearing_at(line, pt, crs, half_m)
+    if np.isfinite(local) or fallback_deg is None:
+        return local
+    fb = float(fallback_deg)
+    return float(undirected(fb)) if np.isfinite(fb) else float("nan")
+
+
+def _road_bearing_at(line, pt, crs: Any, half_m: float) -> float:
     if line is None or line.is_empty or line.geom_type not in ("LineString", "MultiLineString"):
         return float("nan")
     if line.geom_type == "MultiLineString":

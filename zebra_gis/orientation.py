@@ -1830,10 +1830,8 @@ def orient_crossings(
                 j = int(road_geoms.sindex.nearest(centre, return_all=False)[1][0])
                 # the local bearing of the nearest line at the crossing (curved roads!); the
                 # layer's end-to-end bearing_deg only when the geometry is degenerate
-                rb = road_bearing_at(road_geoms.iloc[j], centre, mcrs)
-                if not np.isfinite(rb) and road_bear is not None:
-                    rb = float(road_bear[j])
-                rb = _undirected(rb) if np.isfinite(rb) else float("nan")
+                rb = road_bearing_at(road_geoms.iloc[j], centre, mcrs,
+                                     fallback_deg=None if road_bear is None else road_bear[j])
                 cols["road_bearing_deg"][i] = rb
                 cols["skew_deg"][i] = skew_to_road_deg(cols["crossing_bearing_deg"][i], rb)
             report(progress, i + 1, n, "orienting crossings")

@@ -48,6 +48,7 @@ from zebra_gis.errors import (
     OSMError,
     ServiceError,
     UnsupportedFormatError,
+    exception_summary,
 )
 
 log = logging.getLogger(__name__)
@@ -424,9 +425,8 @@ def _parse_raw(path: Path) -> tuple[dict, dict, dict, dict]:
                     {t.k: t.v for t in obj.tags},
                 )
     except (RuntimeError, OSError, ValueError, EOFError) as exc:
-        msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         raise CorruptFileError(
-            f"cannot parse OSM file {path.name}: {msg}; the file is corrupt or truncated, "
+            f"cannot parse OSM file {path.name}: {exception_summary(exc)}; the file is corrupt or truncated, "
             "download or export it again"
         ) from None
     return nodes, node_tags, ways, relations

@@ -29,7 +29,7 @@ import shapely
 from shapely.geometry import Point
 
 from zebra_gis.errors import CRSError, EmptyAreaError, OptionError
-from zebra_gis.geo import road_bearing_at, undirected
+from zebra_gis.geo import road_bearing_at
 
 log = logging.getLogger(__name__)
 
@@ -216,8 +216,7 @@ def verify_location(
         cols["road_edge_id"][i] = int(edge_ids[j])
         cols["road_width_m"][i] = w
         # the road's direction at the crossing, not the end-to-end bearing of a (curved) edge
-        local = road_bearing_at(roads_m.geometry.iloc[j], p, crs)
-        cols["road_bearing_deg"][i] = local if np.isfinite(local) else float(undirected(bearings[j]))
+        cols["road_bearing_deg"][i] = road_bearing_at(roads_m.geometry.iloc[j], p, crs, fallback_deg=bearings[j])
         cols["dist_to_road_m"][i] = d_road
         cols["search_radius_m"][i] = radius
         cols["on_street"][i] = d_road <= w / 2.0 + on_street_tolerance_m

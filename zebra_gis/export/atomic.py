@@ -6,7 +6,7 @@ import os
 from collections.abc import Callable
 from pathlib import Path
 
-from zebra_gis.errors import OutputError
+from zebra_gis.errors import OutputError, exception_summary
 
 __all__ = ["write_atomically"]
 
@@ -45,8 +45,7 @@ def write_atomically(path: str | os.PathLike, write: Callable[[Path], object], *
         os.replace(tmp, path)
     except errors as exc:
         tmp.unlink(missing_ok=True)
-        text = (getattr(exc, "strerror", None) or str(exc) or type(exc).__name__).strip()
-        raise OutputError(f"cannot write {path}: {text.splitlines()[0]}; {fix}") from None
+        raise OutputError(f"cannot write {path}: {exception_summary(exc)}; {fix}") from None
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise

@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from zebra_gis.errors import OptionError, OutputError, OutputExistsError
+from zebra_gis.errors import OptionError, OutputError, OutputExistsError, ZebraGisError, exception_summary
 
 __all__ = [
     "write_geopackage",
@@ -318,24 +318,33 @@ def write_geopackage(
             except Exception as exc:
                 raise OutputError(
                     f"could not write layer {name!r} to {str(path)!r}: "
-                    f"{str(exc).splitlines()[0] if str(exc) else type(exc).__name__}; "
+                    f"{exception_summary(exc)}; "
                     "check the layer's column types (numbers, text, bool, datetime, JSON-able)"
                 ) from None
             first = False
-        if run_info is not None:
-            rows = [
-                (str(k), v if (v is None or isinstance(v, str)) else _to_json(v))
-                for k, v in run_info.items()
-            ]
-            pyogrio.write_dataframe(
-                pd.DataFrame(rows, columns=["key", "value"], dtype=object).astype(
-                    {"key": str}
-                ),
-                tmp, layer="run_info", driver="GPKG",
-            )
-        if qml:
-            _write_layer_styles(tmp, qml)
-        os.replace(tmp, path)
+        step = "write the run_info table of"
+        try:
+            if run_info is not None:
+                rows = [
+                    (str(k), v if (v is None or isinstance(v, str)) else _to_json(v))
+                    for k, v in run_info.items()
+                ]
+                pyogrio.write_dataframe(
+                    pd.DataFrame(rows, columns=["key", "value"], dtype=object).astype(
+                        {"key": str}
+                    ),
+                    tmp, layer="run_info", driver="GPKG",
+                )
+            step = "write the layer_styles table of"
+            if qml:
+                _write_layer_styles(tmp, qml)
+            step = "move the finished file onto"
+            os.replace(tmp, path)
+        except (OSError, sqlite3.Error, pyogrio.errors.DataSourceError, pyogrio.errors.DataLayerError) as exc:
+            if isinstance(exc, ZebraGisError):
+                raise
+            raise OutputError(f"could not {step} {str(path)!r}: {exception_summary(exc)}; "
+                              "check the path, disk space and permissions (an existing file is unchanged)") from None
     except BaseException:
         _unlink_all(tmp)
         raise

@@ -31,7 +31,13 @@ import pyproj
 import shapely
 from shapely.geometry import LineString, Point
 
-from zebra_gis.errors import CRSError, EmptyAreaError, OSMError, OutputExistsError
+from zebra_gis.errors import (
+    CRSError,
+    EmptyAreaError,
+    OSMError,
+    OutputExistsError,
+    exception_summary,
+)
 
 log = logging.getLogger(__name__)
 
@@ -83,7 +89,7 @@ def read_road_ways(path: str | os.PathLike[str]) -> OsmWays:
                 if tags.get("highway") in ROAD_CLASSES and tags.get("area") != "yes":
                     out.ways[obj.id] = ([n.ref for n in obj.nodes], tags, int(obj.version or 1))
     except (RuntimeError, OSError, ValueError) as exc:
-        raise OSMError(f"cannot read {p.name}: {str(exc).splitlines()[0]}; check the OSM file") from None
+        raise OSMError(f"cannot read {p.name}: {exception_summary(exc)}; check the OSM file") from None
     complete = {}
     for wid, (refs, tags, ver) in out.ways.items():
         if len(refs) >= 2 and all(r in node_all for r in refs):

@@ -33,6 +33,7 @@ from zebra_gis.errors import (
     OptionError,
     OutputError,
     OutputExistsError,
+    exception_summary,
 )
 from zebra_gis.geo import transformer
 from zebra_gis.imagery.chip import Chip
@@ -171,7 +172,7 @@ class GeoTiffSource:
                 warnings.simplefilter("ignore", rasterio.errors.NotGeoreferencedWarning)
                 self._ds = rasterio.open(path)
         except rasterio.errors.RasterioIOError as exc:
-            msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+            msg = exception_summary(exc)
             raise ImageryError(
                 f"{str(path)!r} is not a readable raster (corrupt or unsupported): {msg}; "
                 "check the file or re-export it as GeoTIFF"
@@ -398,7 +399,7 @@ class GeoTiffSource:
             mask = ds.dataset_mask(window=win, out_shape=(out_h, out_w), resampling=Resampling.nearest)
         except rasterio.errors.RasterioIOError as exc:
             raise ImageryError(
-                f"reading {self.name!r} failed (corrupt tile?): {str(exc).splitlines()[0]}; "
+                f"reading {self.name!r} failed (corrupt tile?): {exception_summary(exc)}; "
                 "check the file or re-export it as GeoTIFF"
             ) from None
         data = self._as_uint8(data)
@@ -582,7 +583,7 @@ def write_geotiff(
         os.replace(tmp, path)
     except rasterio.errors.RasterioError as exc:
         _unlink(tmp)
-        raise OutputError(f"could not write {str(path)!r}: {str(exc).splitlines()[0]}; check disk space and permissions") from None
+        raise OutputError(f"could not write {str(path)!r}: {exception_summary(exc)}; check disk space and permissions") from None
     except BaseException:
         _unlink(tmp)
         raise

@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from zebra_gis.errors import InputFileNotFoundError, ModelError
+from zebra_gis.errors import InputFileNotFoundError, ModelError, exception_summary
 
 __all__ = ["OnnxModel", "package_model_path", "REQUIRED_METADATA"]
 
@@ -70,7 +70,7 @@ class OnnxModel:
             self.session = ort.InferenceSession(str(self.path), sess_options=opts,
                                                 providers=["CPUExecutionProvider"])
         except Exception as exc:  # onnxruntime raises its own exception types
-            raise ModelError(f"cannot load ONNX model {self.path.name}: {str(exc).splitlines()[0][:200]}; "
+            raise ModelError(f"cannot load ONNX model {self.path.name}: {exception_summary(exc)}; "
                              "the file is corrupt or not an ONNX model") from None
         raw = self.session.get_modelmeta().custom_metadata_map
         self.metadata: dict[str, Any] = {k: _decode(v) for k, v in raw.items()}
