@@ -153,6 +153,70 @@ def test_widened_warm_start_computes_the_same_function(synth_folder, tmp_path):
     assert not (tmp_path / "x.onnx").exists()
 
 
+def test_stride2_net_starts_from_a_stride4_state_and_trains(synth_folder, tmp_path):
+    """--out-stride 2: a stride-4 state of the same width starts the stride-2 net at exactly its
+    upsampled logits; the stride-2 stage then learns (its head leaves zero), the ONNX outputs a map at
+    the input resolution, the metadata say stride 2, and mismatched starts are refused."""
+    import torch
+    from torch.nn import functional as F  # noqa: N812
+
+    from zebra_gis.errors import ModelError, OptionError
+    from zebra_gis.training.detector import average_detectors, train_detector
+    from zebra_gis.training.nets import CrossingSegNet, stride_of_state
+
+    kw = dict(synthetic=[synth_folder], epochs=1, max_steps=2, batch_size=2, crop=96, seed=1)
+    train_detector(out=tmp_path / "a.onnx", save_state=True, **kw)
+    old = CrossingSegNet()
+    old.load_state_dict(torch.load(tmp_path / "a.pt", weights_only=True))
+    with torch.no_grad():  # give the head weights that matter (two steps leave it near its bias)
+        old.head.weight.normal_(0.0, 1.0, generator=torch.Generator().manual_seed(0))
+    state = old.state_dict()
+    assert stride_of_state(state) == 4
+    fine = CrossingSegNet(out_stride=2)
+    fine.load_stride4(state)
+    img = rendered_chips()[0][0].image
+    x = torch.from_numpy(np.ascontiguousarray(img[:192, :192].transpose(2, 0, 1)[None], dtype=np.float32))
+    x = (x - 110.0) / 55.0
+    with torch.no_grad():
+        y4, y2 = old.eval()(x), fine.eval()(x)
+    assert y4.shape[-1] == 48 and y2.shape[-1] == 96
+    assert float(y4.std()) > 0.02
+    up = F.interpolate(y4, scale_factor=2.0, mode="bilinear", align_corners=False)
+    assert float((up - y2).abs().max()) < 1e-5
+    # a randomly initialised stride-4 part would give other logits: the comparison can fail
+    with torch.no_grad():
+        assert float((up - CrossingSegNet(out_stride=2).eval()(x)).abs().max()) > 0.02
+    # through the trainer: the stride-2 stage trains, the ONNX map has the input's size
+    s = train_detector(out=tmp_path / "s2.onnx", init=tmp_path / "a.pt", out_stride=2, save_state=True, **kw)
+    assert s["params"] > sum(v.numel() for k, v in state.items() if not k.endswith(("running_mean", "running_var",
+                                                                                 "num_batches_tracked")))
+    s2 = torch.load(tmp_path / "s2.pt", weights_only=True)
+    assert stride_of_state(s2) == 2 and float(s2["head1.weight"].abs().max()) > 0
+    det = Detector(tmp_path / "s2.onnx")
+    assert det.metadata["out_stride"] == 2 and det.metadata["training"]["init"]["from_stride"] == 4
+    assert "out_stride=2" in det.metadata["architecture"]
+    prob = det.probability(np.full((100, 130, 3), 128, np.uint8))
+    assert prob.shape == (100, 130) and np.isfinite(prob).all()
+    # a stride-2 state does not start a stride-4 net; a stride-4 one of another width no stride-2 net
+    with pytest.raises(ModelError, match="stride-2 net"):
+        train_detector(out=tmp_path / "x.onnx", init=tmp_path / "s2.pt", **kw)
+    with pytest.raises(ModelError, match="same width"):
+        train_detector(out=tmp_path / "y.onnx", init=tmp_path / "a.pt", out_stride=2, width=(24, 40, 64, 80),
+                       **kw)
+    with pytest.raises(OptionError, match="out_stride"):
+        train_detector(out=tmp_path / "z.onnx", out_stride=8, **kw)
+    assert not any((tmp_path / n).exists() for n in ("x.onnx", "y.onnx", "z.onnx"))
+    # two stride-2 states average into a stride-2 net
+    train_detector(out=tmp_path / "s2b.onnx", init=tmp_path / "a.pt", out_stride=2, save_state=True,
+                   **{**kw, "seed": 2})
+    r = average_detectors([tmp_path / "s2.pt", tmp_path / "s2b.pt"], out=tmp_path / "soup.onnx",
+                          like=tmp_path / "s2.onnx", save_state=True)
+    soup = torch.load(tmp_path / "soup.pt", weights_only=True)
+    s2b = torch.load(tmp_path / "s2b.pt", weights_only=True)
+    assert torch.allclose(soup["head1.weight"], (s2["head1.weight"] + s2b["head1.weight"]) / 2, atol=1e-6)
+    assert Detector(r["out"]).probability(np.full((64, 64, 3), 100, np.uint8)).shape == (64, 64)
+
+
 def test_average_detectors_is_the_mean_of_the_weights(synth_folder, tmp_path):
     """average-detectors ("model soup" of runs fine-tuned from one init): weights = elementwise mean,
     metadata from --like plus the averaged files, output loads and runs; bad input fails clearly."""

@@ -465,13 +465,16 @@ def _parse_width(width: str) -> tuple[int, int, int, int]:
                    "crossings), so adjacent ones come out separate; 0 = off.")
 @click.option("--separation-sigma", "separation_sigma_m", type=click.FloatRange(0.1, 20), default=1.5,
               show_default=True, help="Its distance scale (metres).")
+@click.option("--out-stride", type=click.Choice(["2", "4"]), default="4", show_default=True,
+              help="Stride of the net's logits: 2 adds a decoder stage on the stem features (finer masks); "
+                   "a stride-4 --init of the same width starts it at the same output.")
 @click.option("--log-file", type=click.Path(dir_okay=False), default=None, help="JSON-lines training log.")
 @click.pass_context
 @command_errors
 def train_detector_command(ctx, poznan, synthetic, synthetic_val, out, epochs, seed, model_gsd, crop, width,
                            batch_size, lr, split_seed, split_cache, max_steps, threads, val_every, tta, init, save_state,
                            poznan_repeat, score_threshold, separation_weight, separation_sigma_m,
-                           log_file) -> None:
+                           out_stride, log_file) -> None:
     """Train the crossing detector (needs the [train] extra: torch, onnx) and export ONNX."""
     from zebra_gis.training.detector import train_detector
 
@@ -483,7 +486,7 @@ def train_detector_command(ctx, poznan, synthetic, synthetic_val, out, epochs, s
                        val_every=val_every,
                        tta=int(tta), init=init, save_state=save_state, poznan_repeat=poznan_repeat,
                        score_threshold=score_threshold, separation_weight=separation_weight,
-                       separation_sigma_m=separation_sigma_m, log_file=log_file,
+                       separation_sigma_m=separation_sigma_m, out_stride=int(out_stride), log_file=log_file,
                        progress=ctx.obj["progress"])
     click.echo(f"{out}: {s['params']} params, {s['steps']} steps in {s['train_s']:.0f} s; "
                f"val {json_summary(s['val_metrics'])}")

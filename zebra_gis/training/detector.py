@@ -29,6 +29,7 @@ from zebra_gis.errors import (
     ModelError,
     OptionError,
     OutputError,
+    exception_summary,
 )
 from zebra_gis.evaluate import match_detections
 from zebra_gis.progress import ProgressCallback, report
@@ -221,6 +222,7 @@ def train_detector(
     poznan_repeat: int = 1,
     separation_weight: float = 0.0,
     separation_sigma_m: float = 1.5,
+    out_stride: int = 4,
     log_file: str | os.PathLike | None = None,
     progress: ProgressCallback | None = None,
 ) -> dict[str, Any]:
@@ -285,6 +287,11 @@ def train_detector(
         and cycle crossings): ``1 + separation_weight · exp(-(d1 + d2)² / 2σ²)`` with σ =
         ``separation_sigma_m`` (:func:`~zebra_gis.training.data.separation_map`), so that adjacent
         crossings come out as separate components. 0 (default) = plain BCE.
+    out_stride : int
+        Stride of the net's logits: 4 (default) or 2 (one more decoder stage on the stem's
+        features, finer masks; about 25 % more compute). A stride-4 ``init`` of the same width
+        starts a stride-2 net at exactly its upsampled logits
+        (:meth:`~zebra_gis.training.nets.CrossingSegNet.load_stride4`).
     log_file : path, optional
         JSON-lines training log.
     progress : ProgressCallback, optional
@@ -307,6 +314,8 @@ def train_detector(
                           f"use e.g. --crop {lo} or --crop {lo + 4}")
     if int(poznan_repeat) < 1:
         raise OptionError(f"poznan_repeat must be >= 1, got {poznan_repeat}")
+    if int(out_stride) not in (2, 4):
+        raise OptionError(f"out_stride must be 2 or 4, got {out_stride}")
     if poznan is None and not synthetic:
         raise OptionError("no training data: pass --poznan and/or --synthetic folders")
     if not (0 <= float(separation_weight) <= 100) or not (0 < float(separation_sigma_m) <= 20):
@@ -353,7 +362,7 @@ def train_detector(
                                       "seconds": round(time.perf_counter() - t_sep, 1)}
     emit({"event": "data", **data_summary, "load_s": round(time.perf_counter() - t_start, 1)})
 
-    net = CrossingSegNet(width=width)
+    net = CrossingSegNet(width=width, out_stride=int(out_stride))
     n_params = count_params(net)
     init_info = None
     if init is not None:
@@ -418,8 +427,10 @@ def train_detector(
     metadata = {
         "model": "zebra_gis crossing detector",
         "version": DETECTOR_VERSION,
-        "architecture": f"CrossingSegNet(width={list(width)}) plain-conv U-Net, logits at stride 4, "
-                        f"x4 bilinear + sigmoid in graph; {n_params} params",
+        "architecture": f"CrossingSegNet(width={list(width)}, out_stride={net.out_stride}) plain-conv U-Net, "
+                        f"logits at stride {net.out_stride}, x{net.out_stride} bilinear + sigmoid in graph; "
+                        f"{n_params} params",
+        "out_stride": net.out_stride,
         "task": "segmentation of painted pedestrian-crossing areas; output = probability map (N,1,H,W)",
         "input_size": [crop, crop],
         "input": "float32 NCHW RGB 0-255 (normalisation inside the graph), H and W multiples of 16",
@@ -480,6 +491,8 @@ def _load_init(net, init: str | os.PathLike, *, widen: bool = False) -> dict[str
 
     With ``widen`` a narrower net's weights are widened into ``net``
     (:meth:`~zebra_gis.training.nets.CrossingSegNet.load_widened`); without it the widths must match.
+    A stride-4 state of the same width also loads into a stride-2 net
+    (:meth:`~zebra_gis.training.nets.CrossingSegNet.load_stride4`).
     """
     import hashlib
 
@@ -489,24 +502,35 @@ def _load_init(net, init: str | os.PathLike, *, widen: bool = False) -> dict[str
     if not path.is_file():
         raise InputFileNotFoundError(f"--init {path}: no such file (give the .pt written by a training run "
                                 "with --save-state)")
-    from zebra_gis.training.nets import width_of_state
+    from zebra_gis.training.nets import stride_of_state, width_of_state
 
     widened = None
     try:
         state = torch.load(str(path), map_location="cpu", weights_only=True)
         old_w = width_of_state(state)
-        if widen and old_w != tuple(net.width):
+        old_stride = stride_of_state(state)
+        if old_stride != net.out_stride:
+            if not (old_stride == 4 and net.out_stride == 2 and old_w == tuple(net.width)):
+                raise ModelError(f"--init {path} is a stride-{old_stride} net of width {list(old_w)}; this net "
+                                 f"is stride {net.out_stride}, width {list(net.width)} (only a stride-4 net of the "
+                                 "same width can start a stride-2 one)")
+            net.load_stride4(state)
+        elif widen and old_w != tuple(net.width):
             widened = list(net.load_widened(state))
         else:
             net.load_state_dict(state)
+    except ModelError:
+        raise
     except (RuntimeError, KeyError, ValueError, OSError, pickle.UnpicklingError) as exc:
         raise ModelError(f"--init {path} does not fit this net (a CrossingSegNet .pt of --save-state, at most "
                          f"as wide as --width {','.join(map(str, net.width))}): "
-                         f"{' '.join(ln.strip() for ln in str(exc).splitlines()[:2])[:300]}") from None
+                         f"{exception_summary(exc, 300, lines=2)}") from None
     digest = hashlib.sha256(path.read_bytes()).hexdigest()[:16]
     info: dict[str, Any] = {"init": path.name, "sha256_16": digest}
     if widened is not None:
         info["widened_from"] = widened
+    if old_stride != net.out_stride:
+        info["from_stride"] = old_stride
     return info
 
 
@@ -551,11 +575,16 @@ def average_detectors(states: list[str | os.PathLike], *, out: str | os.PathLike
 
     from zebra_gis.models.runtime import OnnxModel
     from zebra_gis.training.export import export_onnx
-    from zebra_gis.training.nets import CrossingSegNet, SegExportWrapper
+    from zebra_gis.training.nets import CrossingSegNet, SegExportWrapper, stride_of_state
 
     if len(states) < 2:
         raise OptionError("average_detectors needs at least two state files")
-    net = CrossingSegNet(width=width)
+    first = Path(states[0])
+    try:
+        stride = stride_of_state(torch.load(str(first), map_location="cpu", weights_only=True))
+    except (RuntimeError, ValueError, OSError, pickle.UnpicklingError):
+        stride = 4  # _load_init below names the problem
+    net = CrossingSegNet(width=width, out_stride=stride)
     infos, loaded = [], []
     for p in states:
         info = _load_init(net, p)  # checks existence and fit (same width: no widening), one by one

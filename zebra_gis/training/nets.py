@@ -4,9 +4,10 @@ Only imported by the training code (``torch`` is an optional dependency, extra `
 
 * :class:`CrossingSegNet` — a light U-Net-like fully-convolutional net: stride-2 stem, plain 3×3
   convolutions down to stride 16 (with dilated convolutions for context), a decoder back to
-  stride 4 with skip connections, and a 1-channel head giving crossing-mask logits at stride 4.
-  The exported ONNX graph appends a ×4 bilinear upsampling and a sigmoid, so the model outputs a
-  probability map at the input resolution.
+  stride 4 with skip connections, and a 1-channel head giving crossing-mask logits at stride 4
+  (optionally one more decoder stage refining them at stride 2, ``out_stride=2``).
+  The exported ONNX graph appends a ×``out_stride`` bilinear upsampling and a sigmoid, so the model
+  outputs a probability map at the input resolution.
 * :class:`CropClassifier` — a small CNN with global average pooling giving one logit.
 """
 
@@ -19,7 +20,7 @@ from torch.nn import functional as F  # noqa: N812
 from zebra_gis.errors import ModelError
 
 __all__ = ["CrossingSegNet", "CropClassifier", "SegExportWrapper", "ClsExportWrapper", "count_params",
-           "width_of_state"]
+           "stride_of_state", "width_of_state"]
 
 
 def count_params(model: nn.Module) -> int:
@@ -47,18 +48,26 @@ class CrossingSegNet(nn.Module):
     encoder to stride 16 with dilated convolutions for context (receptive field ≈ 40 m at 0.2 m/px),
     decoder back to stride 4 with skip connections. About 0.2 GMAC per 256×256 input.
 
+    With ``out_stride=2`` a last decoder stage (the stride-4 features upsampled and joined with
+    the stem's stride-2 features) adds a residual to the bilinearly upsampled stride-4 logits. Its
+    last convolution starts at zero, so a net that loads stride-4 weights
+    (:meth:`load_stride4`) starts from exactly the stride-4 net's logits, upsampled.
+
     Parameters
     ----------
     width : tuple of int
         Channels at strides 2, 4, 8, 16.
+    out_stride : int
+        Stride of the output logits: 4 (default) or 2.
     """
 
-    out_stride = 4
-
-    def __init__(self, width: tuple[int, int, int, int] = (16, 32, 48, 64)) -> None:
+    def __init__(self, width: tuple[int, int, int, int] = (16, 32, 48, 64), out_stride: int = 4) -> None:
         super().__init__()
+        if out_stride not in (2, 4):
+            raise ModelError(f"out_stride must be 2 or 4, got {out_stride}")
         c1, c2, c3, c4 = width
         self.width = tuple(width)
+        self.out_stride = int(out_stride)
         self.stem = ConvBNAct(3, c1, 3, 2)                                                      # /2
         self.enc2 = nn.Sequential(ConvBNAct(c1, c2, 3, 2), ConvBNAct(c2, c2))                   # /4
         self.enc3 = nn.Sequential(ConvBNAct(c2, c3, 3, 2), ConvBNAct(c3, c3, dilation=2))       # /8
@@ -68,6 +77,11 @@ class CrossingSegNet(nn.Module):
         self.dec2 = nn.Sequential(ConvBNAct(c3 + c2, c2, 1), ConvBNAct(c2, c2))
         self.head = nn.Conv2d(c2, 1, 1)
         nn.init.constant_(self.head.bias, -3.0)
+        if self.out_stride == 2:
+            self.dec1 = nn.Sequential(ConvBNAct(c2 + c1, c1, 1), ConvBNAct(c1, c1))
+            self.head1 = nn.Conv2d(c1, 1, 1)
+            nn.init.zeros_(self.head1.weight)
+            nn.init.zeros_(self.head1.bias)
 
     @staticmethod
     def _up(x: torch.Tensor, ref: torch.Tensor) -> torch.Tensor:
@@ -137,13 +151,38 @@ class CrossingSegNet(nn.Module):
         self.load_state_dict(new)
         return old_w
 
+    def load_stride4(self, state: dict[str, torch.Tensor]) -> None:
+        """Load a stride-4 net's weights (same width) into this stride-2 net; the stride-2 stage
+        keeps its initialisation (a zero last convolution), so the logits start as the stride-4
+        net's, bilinearly upsampled ×2.
+
+        Raises
+        ------
+        ModelError
+            If this net is not a stride-2 net or ``state`` has other keys than a stride-4 net's.
+        """
+        if self.out_stride != 2:
+            raise ModelError("load_stride4 needs a net with out_stride=2")
+        own = self.state_dict()
+        extra = {k for k in own if k.startswith(("dec1.", "head1."))}
+        missing = set(own) - extra - set(state)
+        unexpected = set(state) - set(own)
+        if missing or unexpected:
+            raise ModelError(f"not a stride-4 CrossingSegNet state of width {list(self.width)} "
+                             f"(missing {sorted(missing)[:3]}, unexpected {sorted(unexpected)[:3]})")
+        self.load_state_dict({**own, **state})
+
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        s2 = self.enc2(self.stem(x))
+        s1 = self.stem(x)
+        s2 = self.enc2(s1)
         s3 = self.enc3(s2)
         s4 = self.enc4(s3)
         d3 = self.dec3(torch.cat([self._up(s4, s3), s3], 1))
         d2 = self.dec2(torch.cat([self._up(d3, s2), s2], 1))
-        return self.head(d2)
+        if self.out_stride == 4:
+            return self.head(d2)
+        u = self._up(d2, s1)
+        return self.head(u) + self.head1(self.dec1(torch.cat([u, s1], 1)))
 
 
 def width_of_state(state: dict[str, torch.Tensor]) -> tuple[int, int, int, int]:
@@ -159,6 +198,11 @@ def width_of_state(state: dict[str, torch.Tensor]) -> tuple[int, int, int, int]:
                                                         "enc4.0.0.weight"))  # type: ignore[return-value]
     except (KeyError, AttributeError, IndexError):
         raise ModelError("not the state dict of a CrossingSegNet (no stem/enc2/enc3/enc4 weights)") from None
+
+
+def stride_of_state(state: dict[str, torch.Tensor]) -> int:
+    """Output stride (2 or 4) of the :class:`CrossingSegNet` that wrote ``state``."""
+    return 2 if "head1.weight" in state else 4
 
 
 class SegExportWrapper(nn.Module):
