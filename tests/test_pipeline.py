@@ -20,7 +20,7 @@ import pytest
 import rasterio
 from rasterio.warp import Resampling, calculate_default_transform, reproject
 
-from zebra_gis.errors import EmptyAreaError, ImageryError, NoGeoreferenceError
+from zebra_gis.errors import EmptyAreaError, ImageryError, NoGeoreferenceError, OptionError
 from zebra_gis.pipeline import CROSSING_COLUMNS, LAYER_ORDER, detect_crossings, write_result
 from zebra_gis.verification_report import score_against_truth
 
@@ -200,6 +200,35 @@ def test_raster_in_degrees_gives_the_same_crossings(result, tmp_path):
     dist = np.array(dist)
     assert len(dist) >= 0.8 * len(a)
     assert np.percentile(dist, 90) <= 0.3 and dist.max() <= 1.0, dist
+
+
+def test_osm_clipped_to_the_imagery_by_default(result, tmp_path):
+    """Without a bbox only the OSM data within osm_margin_m of a small raster is used: the same
+    verified crossings as from the whole file, fewer roads, and the clip recorded in run_info."""
+    from pyproj import Geod
+
+    p = _crop(tmp_path, "part.tif")
+    near = detect_crossings(osm=OSM, imagery=p, mode="corridors", crs=None, osm_margin_m=60.0)
+    whole = detect_crossings(osm=OSM, imagery=p, mode="corridors", crs=None, osm_margin_m=None)
+    assert whole.run_info["osm_bbox"] is None
+    w, s, e, n = near.run_info["osm_bbox"]
+    with rasterio.open(p) as src:
+        iw, is_, ie, in_ = rasterio.warp.transform_bounds(src.crs, 4326, *src.bounds)
+    g = Geod(ellps="WGS84")
+    mid = (is_ + in_) / 2
+    for d in (g.inv(w, mid, iw, mid)[2], g.inv(ie, mid, e, mid)[2], g.inv(iw, s, iw, is_)[2], g.inv(iw, in_, iw, n)[2]):
+        assert 60.0 <= d <= 60.5, d   # at least the margin on every side, and hardly more
+    assert len(near.layers["roads"]) < 0.8 * len(whole.layers["roads"])
+    a = near.layers["crossings"][near.layers["crossings"].verified]
+    b = whole.layers["crossings"][whole.layers["crossings"].verified]
+    assert len(a) >= 5 and len(a) == len(b)
+    d = [a.geometry.distance(pt).min() for pt in b.geometry]
+    assert max(d) < 0.01, d
+    # the default margin is 300 m
+    dw = detect_crossings(osm=OSM, imagery=p, mode="corridors", crs=None, max_chips=1).run_info["osm_bbox"][0]
+    assert 299.0 <= g.inv(dw, mid, iw, mid)[2] <= 301.0
+    with pytest.raises(OptionError, match="osm_margin_m"):
+        detect_crossings(osm=OSM, imagery=p, osm_margin_m=-5)
 
 
 def test_bad_inputs_one_line_errors(tmp_path):

@@ -151,6 +151,9 @@ def roads_command(ctx: click.Context, osm_path: str, bbox, tolerance: float, out
 @click.option("--osm", "osm_path", required=True, type=click.Path(dir_okay=False), help="OSM file (.osm, .osm.bz2, .osm.pbf).")
 @click.option("--imagery", required=True, help="Georeferenced raster (GeoTIFF/COG) or an XYZ URL template ({z}/{x}/{y}).")
 @click.option("--bbox", callback=_parse_bbox, help="Limit to W,S,E,N (degrees).")
+@click.option("--osm-margin", "osm_margin", default="300", show_default=True,
+              help="Without --bbox: use the OSM data within this many metres of a raster covering < 0.5 degrees "
+                   "(fast on city extracts); 'all' reads the whole file.")
 @click.option("--mode", type=click.Choice(["intersections", "corridors"]), default="intersections", show_default=True,
               help="intersections: a chip around each intersection (the paper); corridors: chips along every road.")
 @click.option("--crs", "out_crs", default="EPSG:4326", show_default=True, help="Output CRS; 'utm' keeps the metric CRS.")
@@ -174,7 +177,7 @@ def roads_command(ctx: click.Context, osm_path: str, bbox, tolerance: float, out
 @click.option("--overwrite", is_flag=True, help="Replace OUT if it exists.")
 @click.pass_context
 @command_errors
-def detect_command(ctx, osm_path, imagery, bbox, mode, out_crs, chip_size, score_threshold, cls_threshold, rule,
+def detect_command(ctx, osm_path, imagery, bbox, osm_margin, mode, out_crs, chip_size, score_threshold, cls_threshold, rule,
                    orientation_method, threads, tta, graphml, max_tiles, tile_cache, user_agent, attribution,
                    max_zoom, out, overwrite) -> None:
     """Detect, verify and orient zebra crossings; write the GeoPackage layers."""
@@ -184,6 +187,13 @@ def detect_command(ctx, osm_path, imagery, bbox, mode, out_crs, chip_size, score
     from zebra_gis.imagery.xyz import is_tile_folder, is_xyz_template, open_xyz
     from zebra_gis.pipeline import detect_crossings, write_result
 
+    if osm_margin.strip().lower() in ("all", "none"):
+        margin = None
+    else:
+        try:
+            margin = float(osm_margin)
+        except ValueError:
+            raise click.BadParameter(f"{osm_margin!r} is neither metres nor 'all'", param_hint="--osm-margin") from None
     for path, opt in ((out, "--out"), (graphml, "--graphml")):
         if path is not None and Path(path).exists() and not overwrite:
             raise OutputExistsError(f"{path!r} exists; pass --overwrite or choose another {opt}")
@@ -192,7 +202,7 @@ def detect_command(ctx, osm_path, imagery, bbox, mode, out_crs, chip_size, score
                 "attribution": attribution, "max_zoom": max_zoom}
         imagery = open_xyz(imagery, **{k: v for k, v in opts.items() if v is not None})
     res = detect_crossings(
-        osm=osm_path, imagery=imagery, mode=mode, bbox=bbox,
+        osm=osm_path, imagery=imagery, mode=mode, bbox=bbox, osm_margin_m=margin,
         crs=None if out_crs.lower() in ("utm", "metric", "model") else out_crs,
         chip_size_m=chip_size, score_threshold=score_threshold, cls_threshold=cls_threshold, rule=rule,
         orientation_method=orientation_method, threads=threads, tta=tta,

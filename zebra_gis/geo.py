@@ -42,6 +42,8 @@ __all__ = [
     "bearing_deg",
     "undirected",
     "angle_diff_undirected",
+    "road_bearing_at",
+    "bbox_buffered_m",
     "WGS84",
 ]
 
@@ -247,6 +249,34 @@ def angle_diff_undirected(a, b):
     """Smallest difference between two undirected angles (degrees), in ``[0, 90]``."""
     d = np.abs(undirected(a) - undirected(b))
     return np.minimum(d, 180.0 - d)
+
+
+def bbox_buffered_m(bbox, margin_m: float) -> tuple[float, float, float, float]:
+    """A ``(W, S, E, N)`` box in degrees grown by ``margin_m`` metres on every side.
+
+    The margin is converted at the box's most poleward latitude (where a degree of longitude is
+    shortest), so the grown box holds at least ``margin_m`` on each side; latitudes are clamped
+    to ±90°.
+
+    Parameters
+    ----------
+    bbox : (W, S, E, N)
+        Degrees.
+    margin_m : float
+        Metres, ≥ 0.
+
+    Returns
+    -------
+    tuple of float
+        The grown ``(W, S, E, N)``.
+    """
+    w, s, e, n = (float(v) for v in bbox)
+    if not margin_m >= 0:
+        raise OptionError(f"margin_m must be >= 0, got {margin_m}")
+    dlat = margin_m / 110_574.0  # metres per degree of latitude at the equator (the fewest)
+    lat = min(89.0, max(abs(s), abs(n)) + dlat)
+    dlon = margin_m / (111_320.0 * np.cos(np.radians(lat)))
+    return (max(-180.0, w - dlon), max(-90.0, s - dlat), min(180.0, e + dlon), min(90.0, n + dlat))
 
 
 def road_bearing_at(line, pt, crs: Any, *, half_m: float = 1.0, fallback_deg: float | None = None) -> float:

@@ -44,6 +44,7 @@ from zebra_gis.errors import (
     NoGeoreferenceError,
     OptionError,
 )
+from zebra_gis.geo import bbox_buffered_m
 from zebra_gis.links import links_from_crossings
 from zebra_gis.orientation import METHODS as ORIENTATION_METHODS
 from zebra_gis.orientation import (
@@ -213,6 +214,7 @@ def detect_crossings(
     imagery: str | os.PathLike | Any,
     mode: str = "intersections",
     bbox: Sequence[float] | None = None,
+    osm_margin_m: float | None = 300.0,
     crs: Any = "EPSG:4326",
     chip_size_m: float | None = None,
     overlap_m: float = 16.0,
@@ -243,6 +245,12 @@ def detect_crossings(
         covering every carriageway (also finds mid-block crossings).
     bbox : (W, S, E, N), optional
         Limit the area (degrees).
+    osm_margin_m : float or None, keyword-only
+        Without ``bbox``, an OSM file is clipped to the imagery's bounds grown by this many metres
+        (default 300) when the imagery covers less than 0.5° × 0.5°: a city extract and a small
+        orthophoto build the street graph and blocks of the imaged area only. The clip keeps
+        whole ways, and blocks cut by its edge are closed there (``at_data_edge``), so streets in the
+        imagery keep blocks on both sides. ``None`` uses the whole file.
     crs : CRS-like, keyword-only
         CRS of the returned layers (EPSG:4326 by default; ``None`` keeps the metric UTM CRS).
     chip_size_m : float, optional
@@ -313,9 +321,29 @@ def detect_crossings(
         if getattr(src, "crs", None) is None:
             raise NoGeoreferenceError(f"{imagery} has no CRS; georeference it first")
         img_bounds = src.bounds_lonlat()
+        if osm_margin_m is not None and not (0 <= float(osm_margin_m) < 100_000):
+            raise OptionError(f"osm_margin_m must be in [0, 100000) m or None, got {osm_margin_m}")
+        osm_bbox = bbox
+        if bbox is None and osm_margin_m is not None and not isinstance(osm, RoadModel):
+            iw, is_, ie, in_ = img_bounds
+            if ie - iw < 0.5 and in_ - is_ < 0.5:
+                osm_bbox = bbox_buffered_m(img_bounds, float(osm_margin_m))
+                log.info("using the OSM data within %g m of the imagery: bbox %s", osm_margin_m,
+                         ",".join(f"{v:.5f}" for v in osm_bbox))
         report(progress, 0, 1, "loading OSM")
-        model = osm if isinstance(osm, RoadModel) else road_model_from_file(osm, bbox=bbox, tolerance_m=tolerance_m,
-                                                                            progress=progress)
+        if isinstance(osm, RoadModel):
+            model = osm
+        else:
+            try:
+                model = road_model_from_file(osm, bbox=osm_bbox, tolerance_m=tolerance_m, progress=progress)
+            except EmptyAreaError:
+                if osm_bbox is bbox:
+                    raise
+                iw, is_, ie, in_ = img_bounds
+                raise EmptyAreaError(
+                    f"the imagery (lon {iw:.5f}..{ie:.5f}, lat {is_:.5f}..{in_:.5f}) does not overlap the streets "
+                    f"of {Path(osm).name} (none within {float(osm_margin_m):g} m); use imagery and OSM data of the "
+                    "same place, or a larger osm_margin_m (--osm-margin)") from None
         times["roads_s"] = time.perf_counter() - t0
         mcrs = pyproj.CRS.from_user_input(model.crs)
         to_m = pyproj.Transformer.from_crs(4326, mcrs, always_xy=True)
@@ -450,6 +478,7 @@ def detect_crossings(
             "imagery": str(getattr(src, "name", imagery)),
             "mode": mode,
             "bbox": list(bbox) if bbox is not None else None,
+            "osm_bbox": [round(v, 7) for v in osm_bbox] if osm_bbox is not None else None,
             "chip_size_m": size,
             "gsd_m": gsd,
             "model_gsd_m": model_gsd,

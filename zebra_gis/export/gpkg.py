@@ -29,7 +29,13 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from zebra_gis.errors import OptionError, OutputError, OutputExistsError, ZebraGisError, exception_summary
+from zebra_gis.errors import (
+    OptionError,
+    OutputError,
+    OutputExistsError,
+    ZebraGisError,
+    exception_summary,
+)
 
 __all__ = [
     "write_geopackage",
