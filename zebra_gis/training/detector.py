@@ -505,26 +505,26 @@ def _load_init(net, init: str | os.PathLike, *, widen: bool = False) -> dict[str
     from zebra_gis.training.nets import stride_of_state, width_of_state
 
     widened = None
+    old_stride = net.out_stride
     try:
         state = torch.load(str(path), map_location="cpu", weights_only=True)
         old_w = width_of_state(state)
         old_stride = stride_of_state(state)
         if old_stride != net.out_stride:
-            if not (old_stride == 4 and net.out_stride == 2 and old_w == tuple(net.width)):
-                raise ModelError(f"--init {path} is a stride-{old_stride} net of width {list(old_w)}; this net "
-                                 f"is stride {net.out_stride}, width {list(net.width)} (only a stride-4 net of the "
-                                 "same width can start a stride-2 one)")
-            net.load_stride4(state)
+            if old_stride == 4 and net.out_stride == 2 and old_w == tuple(net.width):
+                net.load_stride4(state)
         elif widen and old_w != tuple(net.width):
             widened = list(net.load_widened(state))
         else:
             net.load_state_dict(state)
-    except ModelError:
-        raise
     except (RuntimeError, KeyError, ValueError, OSError, pickle.UnpicklingError) as exc:
         raise ModelError(f"--init {path} does not fit this net (a CrossingSegNet .pt of --save-state, at most "
                          f"as wide as --width {','.join(map(str, net.width))}): "
                          f"{exception_summary(exc, 300, lines=2)}") from None
+    if old_stride != net.out_stride and not (old_stride == 4 and net.out_stride == 2 and old_w == tuple(net.width)):
+        raise ModelError(f"--init {path} is a stride-{old_stride} net of width {list(old_w)}; this net is stride "
+                         f"{net.out_stride}, width {list(net.width)} (only a stride-4 net of the same width can "
+                         "start a stride-2 one)")
     digest = hashlib.sha256(path.read_bytes()).hexdigest()[:16]
     info: dict[str, Any] = {"init": path.name, "sha256_16": digest}
     if widened is not None:
