@@ -37,7 +37,7 @@ def test_exception_summary_is_one_line_even_for_blank_messages(tmp_path):
 
     assert exception_summary(RuntimeError("\n  first\nsecond")) == "first"
     assert exception_summary(RuntimeError("a\n\tb\nc"), lines=2) == "a b"
-    assert exception_summary(ValueError("x" * 500), 50) == "x" * 50
+    assert exception_summary(ValueError("x" * 500), limit=50) == "x" * 50
     assert exception_summary(RuntimeError("")) == "RuntimeError"
     assert exception_summary(RuntimeError("  \n ")) == "RuntimeError"
     assert exception_summary(OSError(28, "No space left on device")) == "No space left on device"

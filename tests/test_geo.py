@@ -277,3 +277,28 @@ def test_road_bearing_at_is_local_and_falls_back():
     assert math.isnan(geo.road_bearing_at(empty, Point(x0, y0), crs))
     assert geo.road_bearing_at(empty, Point(x0, y0), crs, fallback_deg=225.0) == 45.0  # folded to [0, 180)
     assert math.isnan(geo.road_bearing_at(empty, Point(x0, y0), crs, fallback_deg=float("nan")))
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.floats(-170, 170), st.floats(-80, 80), st.floats(0, 0.3), st.floats(0, 0.3), st.floats(0, 5000))
+def test_bbox_buffered_m_holds_the_margin_on_every_side(w, s, dw, dh, margin):
+    g = Geod(ellps="WGS84")
+    e, n = w + dw, min(s + dh, 85.0)
+    W, S, E, N = geo.bbox_buffered_m((w, s, e, n), margin)
+    assert all(isinstance(v, float) for v in (W, S, E, N))
+    assert g.inv(w, s, w, S)[2] >= margin - 1e-6 and g.inv(w, n, w, N)[2] >= margin - 1e-6
+    for lat in (s, n):  # at either edge latitude the longitude margin is at least the margin
+        assert g.inv(W, lat, w, lat)[2] >= margin * (1 - 1e-6) - 1e-6
+        assert g.inv(e, lat, E, lat)[2] >= margin * (1 - 1e-6) - 1e-6
+    # and not much more at the box's most poleward edge (where it is converted)
+    lat = max(abs(s), abs(N if abs(N) > abs(S) else S))
+    assert g.inv(0.0, lat, 0.0 + (w - W), lat)[2] <= margin * 1.2 + 1.0
+
+
+def test_bbox_buffered_m_poles_and_bad_boxes():
+    assert geo.bbox_buffered_m((10.0, 89.5, 10.1, 89.6), 300.0)[0::2] == (-180.0, 180.0)
+    assert geo.bbox_buffered_m((10.0, 89.999, 10.1, 90.0), 300.0)[3] == 90.0
+    with pytest.raises(geo.OptionError, match="antimeridian"):
+        geo.bbox_buffered_m((179.99, 60.0, -179.99, 60.01), 300.0)
+    with pytest.raises(geo.OptionError, match="margin_m"):
+        geo.bbox_buffered_m((0.0, 0.0, 1.0, 1.0), float("nan"))

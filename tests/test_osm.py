@@ -101,11 +101,34 @@ def test_bbox_clip_keeps_complete_ways() -> None:
     inside = {i for i, (x, y) in full.nodes.items() if bbox[0] <= x <= bbox[2] and bbox[1] <= y <= bbox[3]}
     assert inside <= set(d.nodes)
     assert len(d.ways) < len(full.ways)
+    import shapely
+
+    box = shapely.box(*bbox)
     for wid, (refs, _) in d.ways.items():
+        line = [full.nodes[r] for r in refs if r in full.nodes]
         assert any(r in inside for r in refs) or any(
             m[0] == "w" and m[1] == wid for members, _ in d.relations.values() for m in members
-        )
+        ) or (len(line) >= 2 and shapely.LineString(line).intersects(box))
         assert refs == full.ways[wid][0]  # complete, not cut at the box
+
+
+def test_bbox_clip_keeps_ways_passing_between_sparse_nodes(tmp_path: Path) -> None:
+    """A 2.2 km straight road with nodes only at its ends crosses a 150 m box: it is kept (it was
+    dropped: no node inside); a road beside the box is not."""
+    p = tmp_path / "sparse.osm"
+    p.write_text(
+        '<?xml version="1.0"?><osm version="0.6">'
+        '<node id="1" lat="48.0" lon="2.0"/><node id="2" lat="48.0" lon="2.03"/>'
+        '<node id="3" lat="48.01" lon="2.0"/><node id="4" lat="48.01" lon="2.03"/>'
+        '<node id="5" lat="48.0007" lon="2.0150"/>'
+        '<way id="10"><nd ref="1"/><nd ref="2"/><tag k="highway" v="primary"/></way>'
+        '<way id="11"><nd ref="3"/><nd ref="4"/><tag k="highway" v="primary"/></way>'
+        "</osm>"
+    )
+    d = osm.read_osm(p, bbox=(2.0145, 47.9995, 2.0165, 48.0005))
+    assert set(d.ways) == {10} and d.ways[10][0] == [1, 2] and set(d.nodes) == {1, 2}
+    with pytest.raises(EmptyAreaError, match="holds no OSM data"):  # between the roads: nothing
+        osm.read_osm(p, bbox=(2.0145, 48.004, 2.0165, 48.005))
 
 
 def test_bbox_outside_data_is_empty_area() -> None:

@@ -283,6 +283,12 @@ def test_cli_detect_errors_and_export(tmp_path, result):
     )
     assert missing.returncode == 1 and "Traceback" not in missing.stderr and "nope.tif" in missing.stderr
     assert not (tmp_path / "x.gpkg").exists()
+    for bad in ("-5", "lots"):  # a bad --osm-margin names the option, before any work
+        r4 = subprocess.run([sys.executable, "-m", "zebra_gis.cli", "detect", "--osm", str(OSM), "--imagery",
+                             str(ORTHO), "--osm-margin", bad, "--out", str(tmp_path / "m.gpkg")],
+                            capture_output=True, text=True, timeout=300)
+        assert r4.returncode == 2 and "--osm-margin" in r4.stderr and "Traceback" not in r4.stderr
+    assert not (tmp_path / "m.gpkg").exists()
     # mapper export: only verified crossings that OSM lacks
     osm_out = tmp_path / "review.osm"
     r3 = subprocess.run([sys.executable, "-m", "zebra_gis.cli", "export-osm", str(out), "--out", str(osm_out)],

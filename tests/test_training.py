@@ -215,6 +215,17 @@ def test_stride2_net_starts_from_a_stride4_state_and_trains(synth_folder, tmp_pa
     s2b = torch.load(tmp_path / "s2b.pt", weights_only=True)
     assert torch.allclose(soup["head1.weight"], (s2["head1.weight"] + s2b["head1.weight"]) / 2, atol=1e-6)
     assert Detector(r["out"]).probability(np.full((64, 64, 3), 100, np.uint8)).shape == (64, 64)
+    # runs of different strides are not averaged, in either order (the stride-2 stage would be
+    # taken from one run only)
+    for mixed in ([tmp_path / "s2.pt", tmp_path / "a.pt"], [tmp_path / "a.pt", tmp_path / "s2.pt"]):
+        with pytest.raises(ModelError, match="stride"):
+            average_detectors(mixed, out=tmp_path / "mixed.onnx", like=tmp_path / "s2.onnx")
+    assert not (tmp_path / "mixed.onnx").exists()
+    # widening is for stride-4 nets only (its layer map has no stride-2 stage)
+    with pytest.raises(ModelError, match="stride-4 nets can be widened"):
+        CrossingSegNet(width=(24, 40, 64, 80), out_stride=2).load_widened(s2)
+    with pytest.raises(ModelError, match="stride-4 nets can be widened"):
+        CrossingSegNet(width=(24, 40, 64, 80)).load_widened(s2)
 
 
 def test_average_detectors_is_the_mean_of_the_weights(synth_folder, tmp_path):

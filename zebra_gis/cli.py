@@ -193,7 +193,10 @@ def detect_command(ctx, osm_path, imagery, bbox, osm_margin, mode, out_crs, chip
         try:
             margin = float(osm_margin)
         except ValueError:
-            raise click.BadParameter(f"{osm_margin!r} is neither metres nor 'all'", param_hint="--osm-margin") from None
+            margin = float("nan")
+        if not 0 <= margin < 100_000:
+            raise click.BadParameter(f"{osm_margin!r} is neither metres (0 to 100000) nor 'all'",
+                                     param_hint="--osm-margin")
     for path, opt in ((out, "--out"), (graphml, "--graphml")):
         if path is not None and Path(path).exists() and not overwrite:
             raise OutputExistsError(f"{path!r} exists; pass --overwrite or choose another {opt}")

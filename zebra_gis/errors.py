@@ -96,7 +96,7 @@ class Cancelled(ZebraGisError, RuntimeError):
     """Work was cancelled through a progress callback."""
 
 
-def exception_summary(exc: BaseException, limit: int = 200, *, lines: int = 1) -> str:
+def exception_summary(exc: BaseException, *, limit: int = 200, lines: int = 1) -> str:
     """The part of a library's exception that goes into one of our one-line messages.
 
     Parameters

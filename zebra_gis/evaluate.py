@@ -710,14 +710,14 @@ def evaluate_scene(
     try:
         gt = gpd.read_file(truth, layer=layer)
     except Exception as exc:  # pyogrio raises several types (no such layer, not a dataset)
-        raise CorruptFileError(f"cannot read layer '{layer}' of {truth.name} ({exception_summary(exc, 120)}); the truth "
+        raise CorruptFileError(f"cannot read layer '{layer}' of {truth.name} ({exception_summary(exc, limit=120)}); the truth "
                                "must be a GeoPackage with a crossings layer, as zebra-gis synth --labels writes") from None
     if gt.crs is None:
         raise CRSError(f"{truth.name} layer '{layer}' has no CRS; assign one (e.g. ogr2ogr -a_srs) first")
     try:
         ds = rasterio.open(ortho)
     except rasterio.errors.RasterioIOError as exc:
-        raise CorruptFileError(f"cannot open {ortho.name} as a raster ({exception_summary(exc, 120)}); pass a GeoTIFF") from None
+        raise CorruptFileError(f"cannot open {ortho.name} as a raster ({exception_summary(exc, limit=120)}); pass a GeoTIFF") from None
     with ds:
         crs = ds.crs
         if crs is None or not crs.is_projected:

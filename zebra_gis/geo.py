@@ -256,7 +256,7 @@ def bbox_buffered_m(bbox, margin_m: float) -> tuple[float, float, float, float]:
 
     The margin is converted at the box's most poleward latitude (where a degree of longitude is
     shortest), so the grown box holds at least ``margin_m`` on each side; latitudes are clamped
-    to ±90°.
+    to ±90°, and a box reaching beyond ±89° spans every longitude.
 
     Parameters
     ----------
@@ -269,13 +269,24 @@ def bbox_buffered_m(bbox, margin_m: float) -> tuple[float, float, float, float]:
     -------
     tuple of float
         The grown ``(W, S, E, N)``.
+
+    Raises
+    ------
+    OptionError
+        If ``margin_m`` is negative or not a number, or the box has W > E (one crossing the
+        antimeridian) or S > N.
     """
     w, s, e, n = (float(v) for v in bbox)
     if not margin_m >= 0:
         raise OptionError(f"margin_m must be >= 0, got {margin_m}")
+    if not (w <= e and s <= n):
+        raise OptionError(f"bbox {tuple(bbox)} needs W <= E and S <= N (boxes across the antimeridian are "
+                          "not supported)")
     dlat = margin_m / 110_574.0  # metres per degree of latitude at the equator (the fewest)
-    lat = min(89.0, max(abs(s), abs(n)) + dlat)
-    dlon = margin_m / (111_320.0 * np.cos(np.radians(lat)))
+    lat = max(abs(s), abs(n)) + dlat
+    if lat >= 89.0:
+        return (-180.0, max(-90.0, s - dlat), 180.0, min(90.0, n + dlat))
+    dlon = margin_m / (111_319.0 * float(np.cos(np.radians(lat))))  # ≤ a degree of longitude there
     return (max(-180.0, w - dlon), max(-90.0, s - dlat), min(180.0, e + dlon), min(90.0, n + dlat))
 
 

@@ -457,8 +457,8 @@ def read_osm(path: str | os.PathLike[str], *, bbox: BBox | None = None) -> OsmDa
         ``.osm``, ``.osm.bz2``, ``.osm.gz``, ``.osm.pbf`` or ``.pbf`` file.
     bbox
         ``(west, south, east, north)`` in degrees. Keeps nodes inside it, every way with at least
-        one node inside it (with all its present nodes: complete ways), and relations with a
-        kept member.
+        one node inside it or a segment crossing it (with all its present nodes: complete ways),
+        and relations with a kept member.
 
     Returns
     -------
@@ -562,7 +562,23 @@ def _clip(data: OsmData, bbox: BBox, p: Path) -> OsmData:
     _check_bbox(bbox)
     w, s, e, n = bbox
     inside = {i for i, (x, y) in data.nodes.items() if w <= x <= e and s <= y <= n}
-    if not inside:
+    # ways with a node in the box, and ways passing through it between two nodes outside it
+    # (a long straight road with sparse nodes)
+    area = shapely.box(w, s, e, n)
+    ways = {}
+    for wid, (refs, tags) in data.ways.items():
+        if any(r in inside for r in refs):
+            ways[wid] = (refs, tags)
+            continue
+        pts = [data.nodes[r] for r in refs if r in data.nodes]
+        if len(pts) < 2:
+            continue
+        xs, ys = [q[0] for q in pts], [q[1] for q in pts]
+        if max(xs) < w or min(xs) > e or max(ys) < s or min(ys) > n:
+            continue
+        if shapely.LineString(pts).intersects(area):
+            ways[wid] = (refs, tags)
+    if not inside and not ways:
         bw, bs, be, bn = data.bounds()
         overlaps = w <= be and e >= bw and s <= bn and n >= bs
         where = "holds no OSM data of" if overlaps else "lies outside the data of"
@@ -570,7 +586,6 @@ def _clip(data: OsmData, bbox: BBox, p: Path) -> OsmData:
             f"bbox {tuple(bbox)} {where} {p.name} "
             f"(which covers {bw:.5f},{bs:.5f},{be:.5f},{bn:.5f}); choose a larger bbox or one inside it"
         )
-    ways = {wid: (refs, tags) for wid, (refs, tags) in data.ways.items() if any(r in inside for r in refs)}
     # complete multipolygons etc.: keep member ways of relations touching the box
     rel_keep = {}
     for rid, (members, tags) in data.relations.items():

@@ -43,6 +43,7 @@ from zebra_gis.errors import (
     ImageryError,
     NoGeoreferenceError,
     OptionError,
+    exception_summary,
 )
 from zebra_gis.geo import bbox_buffered_m
 from zebra_gis.links import links_from_crossings
@@ -249,8 +250,9 @@ def detect_crossings(
         Without ``bbox``, an OSM file is clipped to the imagery's bounds grown by this many metres
         (default 300) when the imagery covers less than 0.5° × 0.5°: a city extract and a small
         orthophoto build the street graph and blocks of the imaged area only. The clip keeps
-        whole ways, and blocks cut by its edge are closed there (``at_data_edge``), so streets in the
-        imagery keep blocks on both sides. ``None`` uses the whole file.
+        whole ways (also those passing through it between two nodes outside), and blocks cut by its
+        edge are closed there (``at_data_edge``), so streets in the imagery keep blocks on both
+        sides. ``None`` uses the whole file; rasters across the antimeridian always do.
     crs : CRS-like, keyword-only
         CRS of the returned layers (EPSG:4326 by default; ``None`` keeps the metric UTM CRS).
     chip_size_m : float, optional
@@ -326,7 +328,8 @@ def detect_crossings(
         osm_bbox = bbox
         if bbox is None and osm_margin_m is not None and not isinstance(osm, RoadModel):
             iw, is_, ie, in_ = img_bounds
-            if ie - iw < 0.5 and in_ - is_ < 0.5:
+            # (W > E: a raster across the antimeridian, whose OSM data is read whole)
+            if 0 < ie - iw < 0.5 and 0 < in_ - is_ < 0.5:
                 osm_bbox = bbox_buffered_m(img_bounds, float(osm_margin_m))
                 log.info("using the OSM data within %g m of the imagery: bbox %s", osm_margin_m,
                          ",".join(f"{v:.5f}" for v in osm_bbox))
@@ -336,14 +339,14 @@ def detect_crossings(
         else:
             try:
                 model = road_model_from_file(osm, bbox=osm_bbox, tolerance_m=tolerance_m, progress=progress)
-            except EmptyAreaError:
+            except EmptyAreaError as exc:
                 if osm_bbox is bbox:
                     raise
                 iw, is_, ie, in_ = img_bounds
                 raise EmptyAreaError(
                     f"the imagery (lon {iw:.5f}..{ie:.5f}, lat {is_:.5f}..{in_:.5f}) does not overlap the streets "
-                    f"of {Path(osm).name} (none within {float(osm_margin_m):g} m); use imagery and OSM data of the "
-                    "same place, or a larger osm_margin_m (--osm-margin)") from None
+                    f"of {Path(osm).name}: none within {float(osm_margin_m):g} m of it ({exception_summary(exc)}); "
+                    "use imagery and OSM data of the same place, or a larger osm_margin_m (--osm-margin)") from None
         times["roads_s"] = time.perf_counter() - t0
         mcrs = pyproj.CRS.from_user_input(model.crs)
         to_m = pyproj.Transformer.from_crs(4326, mcrs, always_xy=True)

@@ -484,6 +484,11 @@ def test_detect_on_the_sample_writes_every_layer_like_the_library(
     for name, lyr in loaded.items():
         assert lyr.featureCount() == counts[name], name
     assert res["OUTPUT_LAYERS"] == [f"{out}|layername={n}" for n in lib.layers]
+    # the OSM margin's default (300 m around the orthophoto) reaches the library, as from the CLI
+    with sqlite3.connect(out) as con:
+        info = dict(con.execute("SELECT key, value FROM run_info").fetchall())
+    assert lib.run_info["osm_bbox"] is not None
+    assert json.loads(info["osm_bbox"]) == pytest.approx(lib.run_info["osm_bbox"], abs=1e-9)
 
 
 def test_detect_needs_imagery(qgis_app, sample_osm, tmp_path):

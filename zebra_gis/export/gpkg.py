@@ -346,7 +346,7 @@ def write_geopackage(
                 _write_layer_styles(tmp, qml)
             step = "move the finished file onto"
             os.replace(tmp, path)
-        except (OSError, sqlite3.Error, pyogrio.errors.DataSourceError, pyogrio.errors.DataLayerError) as exc:
+        except (OSError, RuntimeError, sqlite3.Error) as exc:  # pyogrio's errors are RuntimeErrors
             if isinstance(exc, ZebraGisError):
                 raise
             raise OutputError(f"could not {step} {str(path)!r}: {exception_summary(exc)}; "

@@ -520,7 +520,7 @@ def _load_init(net, init: str | os.PathLike, *, widen: bool = False) -> dict[str
     except (RuntimeError, KeyError, ValueError, OSError, pickle.UnpicklingError) as exc:
         raise ModelError(f"--init {path} does not fit this net (a CrossingSegNet .pt of --save-state, at most "
                          f"as wide as --width {','.join(map(str, net.width))}): "
-                         f"{exception_summary(exc, 300, lines=2)}") from None
+                         f"{exception_summary(exc, limit=300, lines=2)}") from None
     if old_stride != net.out_stride and not (old_stride == 4 and net.out_stride == 2 and old_w == tuple(net.width)):
         raise ModelError(f"--init {path} is a stride-{old_stride} net of width {list(old_w)}; this net is stride "
                          f"{net.out_stride}, width {list(net.width)} (only a stride-4 net of the same width can "
@@ -588,6 +588,9 @@ def average_detectors(states: list[str | os.PathLike], *, out: str | os.PathLike
     infos, loaded = [], []
     for p in states:
         info = _load_init(net, p)  # checks existence and fit (same width: no widening), one by one
+        if "from_stride" in info:
+            raise ModelError(f"{Path(p).name} is a stride-{info['from_stride']} net, {first.name} a stride-"
+                             f"{stride} one; average runs of one stride (and one width) from one start")
         infos.append(info)
         loaded.append({k: v.detach().clone() for k, v in net.state_dict().items()})
     mean = {k: (torch.stack([s[k].double() for s in loaded]).mean(0).to(loaded[0][k].dtype)

@@ -117,9 +117,13 @@ class CrossingSegNet(nn.Module):
         Raises
         ------
         ModelError
-            If the state is not a CrossingSegNet state or is wider than this net anywhere.
+            If the state is not a CrossingSegNet state, is wider than this net anywhere, or either
+            net has ``out_stride`` 2.
         """
         old_w = width_of_state(state)
+        if self.out_stride != 4 or stride_of_state(state) != 4:
+            raise ModelError("only stride-4 nets can be widened; widen the stride-4 net first, then start the "
+                             "stride-2 net from it (--out-stride 2 with --init of the same width)")
         if any(o > n for o, n in zip(old_w, self.width, strict=True)):
             raise ModelError(f"cannot widen a net of width {list(old_w)} to the narrower {list(self.width)}")
         new = {k: v.clone() for k, v in self.state_dict().items()}
@@ -155,6 +159,11 @@ class CrossingSegNet(nn.Module):
         """Load a stride-4 net's weights (same width) into this stride-2 net; the stride-2 stage
         keeps its initialisation (a zero last convolution), so the logits start as the stride-4
         net's, bilinearly upsampled ×2.
+
+        Parameters
+        ----------
+        state : dict
+            ``state_dict()`` of a stride-4 :class:`CrossingSegNet` of this net's width.
 
         Raises
         ------
@@ -201,7 +210,18 @@ def width_of_state(state: dict[str, torch.Tensor]) -> tuple[int, int, int, int]:
 
 
 def stride_of_state(state: dict[str, torch.Tensor]) -> int:
-    """Output stride (2 or 4) of the :class:`CrossingSegNet` that wrote ``state``."""
+    """Output stride of the :class:`CrossingSegNet` that wrote ``state``.
+
+    Parameters
+    ----------
+    state : dict
+        A ``state_dict()``.
+
+    Returns
+    -------
+    int
+        2 when it holds the stride-2 stage (``head1``), else 4.
+    """
     return 2 if "head1.weight" in state else 4
 
 

@@ -19,7 +19,7 @@ from ..qgis_io import (
     load_on_completion,
     optional_number,
 )
-from .base import BBOX_HELP, GPKG_FILE_FILTER, ZebraAlgorithm
+from .base import GPKG_FILE_FILTER, ZebraAlgorithm
 
 MODES = ("intersections", "corridors")
 
@@ -96,7 +96,22 @@ class DetectCrossingsAlgorithm(ZebraAlgorithm):
         )
         self.add(
             QgsProcessingParameterExtent("BBOX", self.tr("Area of interest"), optional=True),
-            BBOX_HELP,
+            "Optional area of interest (any CRS; converted to WGS84). Only roads touching it are used. "
+            "Leave empty for the orthophoto's area (see the OSM margin).",
+        )
+        self.add(
+            QgsProcessingParameterNumber(
+                "OSM_MARGIN",
+                self.tr("OSM margin around the orthophoto (m)"),
+                type=QgsProcessingParameterNumber.Double,
+                defaultValue=300.0,
+                minValue=0.0,
+                maxValue=99999.0,
+            ),
+            "Without an area of interest, only the OSM data within this distance of the orthophoto "
+            "builds the street graph and the city blocks (fast on city extracts; blocks cut by the "
+            "edge are closed there). Not used for XYZ imagery covering the whole world.",
+            advanced=True,
         )
         self.add(
             QgsProcessingParameterFileDestination(
@@ -126,6 +141,7 @@ class DetectCrossingsAlgorithm(ZebraAlgorithm):
         score = optional_number(self, parameters, "SCORE_THRESHOLD", context)
         cls_threshold = self.parameterAsDouble(parameters, "CLS_THRESHOLD", context)
         bbox = extent_bbox_wgs84(self, parameters, "BBOX", context)
+        osm_margin = self.parameterAsDouble(parameters, "OSM_MARGIN", context)
         output = self.parameterAsFileOutput(parameters, "OUTPUT", context)
 
         with imagery_source(imagery) as source:
@@ -134,6 +150,7 @@ class DetectCrossingsAlgorithm(ZebraAlgorithm):
                 imagery=source,
                 mode=mode,
                 bbox=bbox,
+                osm_margin_m=osm_margin,
                 score_threshold=score,
                 cls_threshold=cls_threshold,
                 progress=progress,
