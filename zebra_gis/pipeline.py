@@ -326,8 +326,8 @@ def detect_crossings(
         if osm_margin_m is not None and not (0 <= float(osm_margin_m) < 100_000):
             raise OptionError(f"osm_margin_m must be in [0, 100000) m or None, got {osm_margin_m}")
         osm_bbox = bbox
+        iw, is_, ie, in_ = img_bounds
         if bbox is None and osm_margin_m is not None and not isinstance(osm, RoadModel):
-            iw, is_, ie, in_ = img_bounds
             # (W > E: a raster across the antimeridian, whose OSM data is read whole)
             if 0 < ie - iw < 0.5 and 0 < in_ - is_ < 0.5:
                 osm_bbox = bbox_buffered_m(img_bounds, float(osm_margin_m))
@@ -342,7 +342,6 @@ def detect_crossings(
             except EmptyAreaError as exc:
                 if osm_bbox is bbox:
                     raise
-                iw, is_, ie, in_ = img_bounds
                 raise EmptyAreaError(
                     f"the imagery (lon {iw:.5f}..{ie:.5f}, lat {is_:.5f}..{in_:.5f}) does not overlap the streets "
                     f"of {Path(osm).name}: none within {float(osm_margin_m):g} m of it ({exception_summary(exc)}); "

@@ -505,13 +505,15 @@ def _load_init(net, init: str | os.PathLike, *, widen: bool = False) -> dict[str
     from zebra_gis.training.nets import stride_of_state, width_of_state
 
     widened = None
-    old_stride = net.out_stride
     try:
         state = torch.load(str(path), map_location="cpu", weights_only=True)
         old_w = width_of_state(state)
         old_stride = stride_of_state(state)
+        # a stride-4 state of the same width starts a stride-2 net; any other stride change is refused
+        # below (outside this try: a ModelError is a RuntimeError)
+        stride4_start = old_stride == 4 and net.out_stride == 2 and old_w == tuple(net.width)
         if old_stride != net.out_stride:
-            if old_stride == 4 and net.out_stride == 2 and old_w == tuple(net.width):
+            if stride4_start:
                 net.load_stride4(state)
         elif widen and old_w != tuple(net.width):
             widened = list(net.load_widened(state))
@@ -521,7 +523,7 @@ def _load_init(net, init: str | os.PathLike, *, widen: bool = False) -> dict[str
         raise ModelError(f"--init {path} does not fit this net (a CrossingSegNet .pt of --save-state, at most "
                          f"as wide as --width {','.join(map(str, net.width))}): "
                          f"{exception_summary(exc, limit=300, lines=2)}") from None
-    if old_stride != net.out_stride and not (old_stride == 4 and net.out_stride == 2 and old_w == tuple(net.width)):
+    if old_stride != net.out_stride and not stride4_start:
         raise ModelError(f"--init {path} is a stride-{old_stride} net of width {list(old_w)}; this net is stride "
                          f"{net.out_stride}, width {list(net.width)} (only a stride-4 net of the same width can "
                          "start a stride-2 one)")
