@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 import json
 from pathlib import Path
 
@@ -150,6 +151,26 @@ def test_axis_angles():
     assert angle_diff_deg(10.0, 100.0) == pytest.approx(90.0)
 
 
+def test_error_rows_list_false_positives_and_misses_with_distances():
+    from zebra_gis.evaluate import error_rows
+
+    sq = lambda cx, cy, h=10: [(cx - h, cy - h), (cx + h, cy - h), (cx + h, cy + h), (cx - h, cy + h)]  # noqa: E731
+    preds = [sq(100, 100), sq(300, 100), sq(100, 140)]   # a hit, an isolated FP, a second part 40 px away
+    truths = [sq(100, 100, 12), sq(500, 500)]             # the hit, and a miss 400 px from the FP
+    m = match_detections(preds, [0.9, 0.8, 0.7], truths, gsd=0.1)
+    rows = error_rows("a.jpg", preds, [0.9, 0.8, 0.7], [0.95, 0.6, None], truths, m, scale_m=0.1,
+                      truth_info=[{"visible_fraction": 0.9}, {"visible_fraction": 0.3}])
+    fp = {(r["x"], r["y"]): r for r in rows if r["kind"] == "false_positive"}
+    assert set(fp) == {(300.0, 100.0), (100.0, 140.0)}
+    assert fp[(300.0, 100.0)]["nearest_m"] == pytest.approx(20.0)      # 200 px to the hit truth at 0.1 m
+    assert fp[(100.0, 140.0)]["nearest_m"] == pytest.approx(4.0)
+    assert fp[(300.0, 100.0)]["classifier_score"] == 0.6 and fp[(100.0, 140.0)]["classifier_score"] is None
+    (miss,) = [r for r in rows if r["kind"] == "missed"]
+    assert (miss["x"], miss["y"], miss["visible_fraction"]) == (500.0, 500.0, 0.3)
+    assert miss["nearest_m"] == pytest.approx(np.hypot(200, 400) * 0.1, abs=1e-3)
+    assert error_rows("b", [], [], [], [], match_detections([], [], [], gsd=0.1), scale_m=1.0) == []
+
+
 def test_write_report(tmp_path):
     res = {"summary": {"precision": 0.5, "recall": 0.25, "ap50": 0.2, "images": 1},
            "per_image": [{"image": "a.jpg", "tp": 1, "fp": 1}],
@@ -203,6 +224,16 @@ def test_evaluate_cli_on_synthetic_patches(tmp_path):
     extra_tp = g["split_parts"] + g["merge_detections"]
     assert g["precision"] == pytest.approx((s["n_tp"] + extra_tp) / s["n_pred"])
     assert g["recall"] == pytest.approx((s["n_tp"] + g["merged_truths"]) / s["n_truth"])
+    # every false positive and every scored miss is listed, inside its image, misses with their paint
+    with open(out / "errors.csv", newline="") as f:
+        errs = list(csv.DictReader(f))
+    fps = [e for e in errs if e["kind"] == "false_positive"]
+    misses = [e for e in errs if e["kind"] == "missed"]
+    assert len(fps) == s["n_pred"] - s["n_tp"] and len(misses) == s["n_truth"] - s["n_tp"]
+    assert all(0 <= float(e["x"]) <= 384 and 0 <= float(e["y"]) <= 384 for e in errs)
+    assert all(float(e["visible_fraction"]) >= 0.2 for e in misses if e["visible_fraction"])
+    assert all(0 < float(e["score"]) <= 1 and 0 <= float(e["classifier_score"]) <= 1 for e in fps)
+    assert f"{len(fps)} false positives and {len(misses)} misses" in res.output
     # every label scored: more truths, recall cannot rise
     out0 = tmp_path / "rep0"
     res = CliRunner().invoke(main, ["evaluate", "--images", str(d / "images"), "--labels", str(d / "labels"),
@@ -258,6 +289,16 @@ def test_evaluate_cli_on_a_synthetic_scene(tmp_path):
     # the footprint rectangle's long axis against the truth footprint's (both in metres)
     assert s["box_axis_error_deg"]["n"] == s["n_tp"] and s["box_axis_error_deg"]["median"] < 3.0
     assert "P=" in res.output and (rep / "pr_curve.png").stat().st_size > 2000
+    # the errors as points in the ortho's CRS: each miss on the centroid of a truth of the window
+    errs = pyogrio.read_dataframe(rep / "errors.gpkg", layer="errors")
+    with rasterio.open(clip) as ds:
+        assert errs.crs == ds.crs
+    assert len(errs) == (s["n_pred"] - s["n_tp"]) + (s["n_truth"] - s["n_tp"])
+    assert set(errs["kind"]) <= {"false_positive", "missed"}
+    cen = truth.to_crs(errs.crs).geometry.centroid
+    for row in errs[errs["kind"] == "missed"].itertuples():
+        assert cen.distance(row.geometry).min() < 0.01 and sbox(*bounds).contains(row.geometry)
+        assert row.visible_fraction >= 0.2 and row.crossing_id >= 0
     # the same pixels in a geographic CRS: refused with the fix, nothing written
     geo = tmp_path / "geo.tif"
     with rasterio.open(geo, "w", **(prof | {"crs": "EPSG:4326", "transform": rasterio.transform.from_bounds(

@@ -429,6 +429,10 @@ def evaluate_command(ctx, images, labels, gsd, crossing_class, ortho, truth, det
     if g and (g["split_parts"] or g["merged_truths"]):
         click.echo(f"  split/merged crossings: {g['split_parts']} split parts, {g['merged_truths']} merged truths; "
                    f"granularity-tolerant P={g['precision']:.3f} R={g['recall']:.3f} F1={g['f1']:.3f}")
+    if "errors_csv" in paths:
+        nfp = sum(e["kind"] == "false_positive" for e in res["errors"])
+        click.echo(f"  {nfp} false positives and {len(res['errors']) - nfp} misses listed in "
+                   f"{paths.get('errors_gpkg', paths['errors_csv'])}")
 
 
 def _parse_width(width: str) -> tuple[int, int, int, int]:

@@ -443,6 +443,7 @@ def evaluate_yolo_folder(
     det, cls = load_models(detector, classifier, threads=threads, tta=tta)
     cthr = (cls.threshold if cls is not None else 0.5) if cls_threshold is None else float(cls_threshold)
     per_image, all_scores, all_tp = [], [], []
+    errors: list[dict] = []
     cerrs, oerrs, aerrs = [], [], []
     n_truth = n_dont_care = n_ignored = 0
     t_det = 0.0
@@ -459,7 +460,9 @@ def evaluate_yolo_folder(
         dets = det.detect_chip(img, gsd=gsd, score_threshold=score_threshold)
         cls_p = cls.classify(img, dets, gsd=gsd) if (cls is not None and dets) else np.ones(len(dets))
         t_det += time.perf_counter() - t0
-        dets = [d for d, q in zip(dets, cls_p, strict=True) if q >= cthr]
+        kept = [(d, q) for d, q in zip(dets, cls_p, strict=True) if q >= cthr]
+        dets = [d for d, _ in kept]
+        det_q = [float(q) if cls is not None else None for _, q in kept]
         care = _care_mask(truth, patch_info.get(p.stem), min_visible)
         r_bad, r_unl = rev.get(f"{p.parent.name}/{p.name}", rev.get(p.name, ([], [])))
         if r_bad:
@@ -474,9 +477,14 @@ def evaluate_yolo_folder(
         n_ignored += int(on_dc.sum())
         n_rev_dets += int(on_rev.sum())
         n_dont_care += int((~care).sum())
-        dets = [d for d, x in zip(dets, on_dc | on_rev, strict=True) if not x]
+        dropped = on_dc | on_rev
+        dets = [d for d, x in zip(dets, dropped, strict=True) if not x]
+        det_q = [q for q, x in zip(det_q, dropped, strict=True) if not x]
         truth = [t for t, c in zip(truth, care, strict=True) if c]
         n_truth += len(truth)
+        info = _patch_truth_info(truth, patch_info.get(p.stem))
+        errors += error_rows(p.name, [d.polygon_px for d in dets], [d.score for d in dets], det_q, truth, m,
+                             scale_m=gsd, truth_info=info)
         all_scores += [d.score for d in dets]
         all_tp += list(m["tp"])
         oe_img = []
@@ -513,7 +521,7 @@ def evaluate_yolo_folder(
                     "detector_version": str(det.metadata.get("version", ""))})
     prec, rec, thr = pr_curve(all_scores, all_tp, n_truth)
     return {"summary": summary, "per_image": per_image, "scores": all_scores, "tp": [bool(x) for x in all_tp],
-            "pr": {"precision": prec.tolist(), "recall": rec.tolist(), "threshold": thr.tolist()}}
+            "pr": {"precision": prec.tolist(), "recall": rec.tolist(), "threshold": thr.tolist()}, "errors": errors}
 
 
 def _patch_metadata(labels: Path) -> dict:
@@ -635,6 +643,93 @@ def _label_for(img: Path, labels: Path) -> Path:
     return img.parents[2] / "labels" / img.parent.name / (img.stem + ".txt")
 
 
+def error_rows(image: str, det_polys: list, det_scores: list, det_cls: list, truth_polys: list, m: dict, *,
+               scale_m: float, truth_info: list[dict] | None = None) -> list[dict]:
+    """One row per false positive and per missed truth of one image, for review.
+
+    Parameters
+    ----------
+    image : str
+        Image (or scene tile) name.
+    det_polys, det_scores, det_cls : list
+        The scored detections (after the don't-care filter): polygons, detector scores and
+        classifier probabilities (``None`` without a classifier).
+    truth_polys : list
+        The scored truths (don't-care ones removed).
+    m : dict
+        :func:`match_detections` result for them.
+    scale_m : float
+        Metres per coordinate unit (the GSD for pixel polygons, 1 for map coordinates).
+    truth_info : list of dict, optional
+        Extra columns for each truth (e.g. the synthetic ``visible_fraction``).
+
+    Returns
+    -------
+    list of dict
+        ``image``, ``kind`` (``false_positive`` or ``missed``), ``x``, ``y`` (the polygon centroid in
+        the polygons' coordinates), ``score``, ``classifier_score`` (false positives), ``nearest_m``
+        (distance to the nearest truth centre for a false positive, to the nearest detection centre
+        for a miss: a short one is typically a crossing split or merged differently from its label),
+        then the ``truth_info`` columns of a miss.
+    """
+    def centre(poly) -> tuple[float, float]:
+        g = poly if hasattr(poly, "centroid") else Polygon(np.asarray(poly, float)).buffer(0)
+        c = g.centroid
+        return (float(c.x), float(c.y)) if not c.is_empty else (float("nan"), float("nan"))
+
+    dc = np.array([centre(p) for p in det_polys], float).reshape(-1, 2)
+    tc = np.array([centre(p) for p in truth_polys], float).reshape(-1, 2)
+
+    def nearest(pt: np.ndarray, others: np.ndarray) -> float | None:
+        if not len(others):
+            return None
+        return round(float(np.min(np.hypot(*(others - pt).T))) * scale_m, 3)
+
+    rows = []
+    tp = np.asarray(m["tp"], bool).reshape(-1)
+    matched = {int(m["match"][i]) for i in np.flatnonzero(tp)}
+    for i in np.flatnonzero(~tp):
+        q = det_cls[i]
+        rows.append({"image": image, "kind": "false_positive", "x": round(dc[i, 0], 3), "y": round(dc[i, 1], 3),
+                     "score": round(float(det_scores[i]), 4),
+                     "classifier_score": None if q is None else round(float(q), 4),
+                     "nearest_m": nearest(dc[i], tc)})
+    for j in range(len(truth_polys)):
+        if j in matched:
+            continue
+        row = {"image": image, "kind": "missed", "x": round(tc[j, 0], 3), "y": round(tc[j, 1], 3),
+               "score": None, "classifier_score": None, "nearest_m": nearest(tc[j], dc)}
+        if truth_info is not None:
+            row.update(truth_info[j])
+        rows.append(row)
+    return rows
+
+
+def _plain(v: Any) -> Any:
+    """A JSON/CSV-friendly Python scalar (numpy scalars unwrapped, NaN as None)."""
+    if isinstance(v, np.generic):
+        v = v.item()
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    return v
+
+
+def _patch_truth_info(truth: list[np.ndarray], info: dict | None) -> list[dict] | None:
+    """Synthetic attributes (visibility, degradations) of each truth, from the patch metadata."""
+    if not info:
+        return None
+    recs = [(Polygon(c["footprint_px"]).buffer(0), c) for c in info.get("crossings", [])
+            if c.get("labelled") and c.get("footprint_px")]
+    out = []
+    for t in truth:
+        tp = Polygon(t).buffer(0)
+        hits = [c for poly, c in recs if poly.intersects(tp)]
+        c = max(hits, key=lambda c: Polygon(c["footprint_px"]).buffer(0).intersection(tp).area) if hits else {}
+        out.append({"visible_fraction": c.get("visible_fraction"),
+                    "degradations": ",".join(c.get("degradations", [])) if c else None})
+    return out
+
+
 def _nanmean(a) -> float | None:
     a = np.asarray(a, float)
     a = a[np.isfinite(a)]
@@ -740,6 +835,7 @@ def evaluate_scene(
         T = ds.transform
         windows = [(r, c) for r in range(0, ds.height, tile) for c in range(0, ds.width, tile)]
         per_image, all_scores, all_tp = [], [], []
+        errors: list[dict] = []
         cerrs, oerrs, aerrs = [], [], []
         n_truth = 0
         n_ignored = 0
@@ -766,11 +862,14 @@ def evaluate_scene(
             dets = det.detect_chip(chip, score_threshold=score_threshold)
             cls_p = cls.classify(chip, dets) if (cls is not None and dets) else np.ones(len(dets))
             t_det += time.perf_counter() - t0
+            det_q: list = []
             if dets:
                 d_tile = _tile_of(inv, np.array([d.center_world[0] for d in dets]),
                                   np.array([d.center_world[1] for d in dets]), tile, ds.height, ds.width)
-                dets = [d for d, q, (tr_, tc_) in zip(dets, cls_p, d_tile, strict=True)
+                kept = [(d, q) for d, q, (tr_, tc_) in zip(dets, cls_p, d_tile, strict=True)
                         if q >= cthr and tr_ == r and tc_ == c]
+                dets = [d for d, _ in kept]
+                det_q = [float(q) if cls is not None else None for _, q in kept]
             img_core = img
             vis = (sel["visible_fraction"].to_numpy(float) if "visible_fraction" in sel.columns
                    else np.ones(len(sel)))
@@ -780,7 +879,13 @@ def evaluate_scene(
                                                truth_geoms, care, gsd=1.0, iou_threshold=iou_threshold,
                                                center_tol_m=center_tol_m)
             dets = [d for d, x in zip(dets, on_dc, strict=True) if not x]
+            det_q = [q for q, x in zip(det_q, on_dc, strict=True) if not x]
             truth_rows = sel[care]
+            info_cols = [k for k in ("crossing_id", "visible_fraction", "degradations") if k in sel.columns]
+            errors += error_rows(chip.id, [d.polygon_world for d in dets], [d.score for d in dets], det_q,
+                                 list(truth_rows.geometry), m, scale_m=1.0,
+                                 truth_info=[{k: _plain(row[k]) for k in info_cols}
+                                             for _, row in truth_rows.iterrows()])
             n_care, n_tp_img, n_kept = int(care.sum()), m["n_tp"], len(dets)
             n_truth += n_care
             all_scores += [d.score for d in dets]
@@ -819,11 +924,16 @@ def evaluate_scene(
                     "iou_threshold": iou_threshold, "center_tol_m": center_tol_m})
     prec, rec, thr = pr_curve(all_scores, all_tp, n_truth)
     return {"summary": summary, "per_image": per_image, "scores": all_scores, "tp": [bool(x) for x in all_tp],
-            "pr": {"precision": prec.tolist(), "recall": rec.tolist(), "threshold": thr.tolist()}}
+            "pr": {"precision": prec.tolist(), "recall": rec.tolist(), "threshold": thr.tolist()}, "errors": errors,
+            "crs": crs.to_wkt()}
 
 
 def write_report(result: dict, out_dir: str | os.PathLike, *, title: str = "crossing detection") -> dict:
-    """Write ``metrics.json``, ``per_image.csv`` and ``pr_curve.png`` into ``out_dir``; returns paths.
+    """Write ``metrics.json``, ``per_image.csv``, ``errors.csv`` and ``pr_curve.png`` into ``out_dir``.
+
+    ``errors.csv`` lists every false positive and missed crossing (:func:`error_rows`; x, y in image
+    pixels, or in the ortho's CRS for a scene); a scene evaluation also writes them as the point layer
+    ``errors`` of ``errors.gpkg``, to review over the ortho in QGIS. Returns the paths written.
 
     Each file is written to a temporary name and moved into place, so a failed write (full disk,
     read-only folder) leaves no partial file and raises :class:`~zebra_gis.errors.OutputError`.
@@ -851,6 +961,29 @@ def write_report(result: dict, out_dir: str | os.PathLike, *, title: str = "cros
                 wr.writerows(rows)
 
     atomic(paths["csv"], write_csv)
+    errors = result.get("errors")
+    if errors is not None:
+        paths["errors_csv"] = out / "errors.csv"
+        cols = ["image", "kind", "x", "y", "score", "classifier_score", "nearest_m"]
+        cols += sorted({k for e in errors for k in e} - set(cols))
+
+        def write_errors(t: Path) -> None:
+            with open(t, "w", newline="") as f:
+                wr = csv.DictWriter(f, fieldnames=cols)
+                wr.writeheader()
+                wr.writerows(errors)
+
+        atomic(paths["errors_csv"], write_errors)
+        if result.get("crs"):
+            import geopandas as gpd
+
+            paths["errors_gpkg"] = out / "errors.gpkg"
+            gdf = gpd.GeoDataFrame([{k: e.get(k) for k in cols if k not in ("x", "y")} for e in errors],
+                                   columns=[k for k in cols if k not in ("x", "y")],
+                                   geometry=gpd.points_from_xy([e["x"] for e in errors], [e["y"] for e in errors]),
+                                   crs=result["crs"])
+            write_atomically(paths["errors_gpkg"], lambda t: gdf.to_file(t, layer="errors", driver="GPKG"),
+                             fix="choose a writable folder", errors=(OSError, RuntimeError))
     import matplotlib
 
     matplotlib.use("Agg")
