@@ -171,6 +171,31 @@ def test_error_rows_list_false_positives_and_misses_with_distances():
     assert error_rows("b", [], [], [], [], match_detections([], [], [], gsd=0.1), scale_m=1.0) == []
 
 
+def test_scene_false_positives_name_the_synthetic_negative_they_lie_on(tmp_path):
+    import geopandas as gpd
+    from shapely.geometry import box as sbox
+
+    from zebra_gis.evaluate import _label_false_positives
+
+    neg = gpd.GeoDataFrame({"kind": ["railway", "striped_roof"]},
+                           geometry=[sbox(0, 0, 100, 2), sbox(200, 200, 210, 210)], crs="EPSG:32634")
+    gpkg = tmp_path / "labels.gpkg"
+    neg.to_file(gpkg, layer="negatives", driver="GPKG")
+    errs = [{"kind": "false_positive", "x": 50.0, "y": 2.5}, {"kind": "false_positive", "x": 205.0, "y": 205.0},
+            {"kind": "false_positive", "x": 150.0, "y": 150.0}, {"kind": "missed", "x": 50.0, "y": 1.0}]
+    _label_false_positives(errs, gpkg, neg.crs)
+    assert [e.get("negative_kind") for e in errs] == ["railway", "striped_roof", None, None]
+    # the same negatives stored in another CRS are reprojected; a truth without the layer adds nothing
+    neg.to_crs(4326).to_file(tmp_path / "geo.gpkg", layer="negatives", driver="GPKG")
+    errs2 = [{"kind": "false_positive", "x": 50.0, "y": 2.5}]
+    _label_false_positives(errs2, tmp_path / "geo.gpkg", neg.crs)
+    assert errs2[0]["negative_kind"] == "railway"
+    neg.to_file(tmp_path / "other.gpkg", layer="crossings", driver="GPKG")
+    errs3 = [{"kind": "false_positive", "x": 50.0, "y": 2.5}]
+    _label_false_positives(errs3, tmp_path / "other.gpkg", neg.crs)
+    assert "negative_kind" not in errs3[0]
+
+
 def test_write_report(tmp_path):
     res = {"summary": {"precision": 0.5, "recall": 0.25, "ap50": 0.2, "images": 1},
            "per_image": [{"image": "a.jpg", "tp": 1, "fp": 1}],

@@ -714,6 +714,38 @@ def _plain(v: Any) -> Any:
     return v
 
 
+def _label_false_positives(errors: list[dict], truth: Path, crs: Any, *, within_m: float = 1.0) -> None:
+    """Add ``negative_kind`` to scene false positives: the kind of the synthetic hard negative
+    (``negatives`` layer of the truth GeoPackage: railway, striped roof, hatching...) within
+    ``within_m`` of the detection centre, the nearest one; nothing when the truth has no such layer."""
+    fps = [e for e in errors if e["kind"] == "false_positive"]
+    if not fps:
+        return
+    import geopandas as gpd
+    import pyogrio
+    from shapely import STRtree
+    from shapely.geometry import Point
+
+    try:
+        if "negatives" not in set(pyogrio.list_layers(truth)[:, 0]):
+            return
+        neg = gpd.read_file(truth, layer="negatives")
+    except Exception as exc:  # an unreadable extra layer only loses the annotation
+        log.warning("cannot read the negatives layer of %s (%s)", truth.name, exception_summary(exc, limit=120))
+        return
+    if neg.empty or "kind" not in neg.columns or neg.crs is None:
+        return
+    if neg.crs != crs:
+        neg = neg.to_crs(crs)
+    geoms = list(neg.geometry)
+    tree = STRtree(geoms)
+    kinds = neg["kind"].astype(str).to_numpy()
+    for e in fps:
+        pt = Point(e["x"], e["y"])
+        idx = tree.query(pt, predicate="dwithin", distance=within_m)
+        e["negative_kind"] = (str(kinds[min(idx, key=lambda i: geoms[i].distance(pt))]) if len(idx) else None)
+
+
 def _patch_truth_info(truth: list[np.ndarray], info: dict | None) -> list[dict] | None:
     """Synthetic attributes (visibility, degradations) of each truth, from the patch metadata."""
     if not info:
@@ -916,6 +948,7 @@ def evaluate_scene(
                               "mean_iou": _nanmean(m["iou"]) if n_kept else None,
                               "median_center_error_m": _nanmedian(m["center_error_m"]) if n_kept else None})
     report(progress, len(windows), len(windows), "evaluating scene")
+    _label_false_positives(errors, truth, crs)
     summary = summarise(per_image, all_scores, all_tp, n_truth, cerrs, oerrs, aerrs)
     summary.update({"gsd_m": gsd, "classifier": cls is not None, "cls_threshold": cthr if cls is not None else None,
                     "seconds_per_tile": t_det / max(len(windows), 1), "tile_m": tile_m,
@@ -932,7 +965,8 @@ def write_report(result: dict, out_dir: str | os.PathLike, *, title: str = "cros
     """Write ``metrics.json``, ``per_image.csv``, ``errors.csv`` and ``pr_curve.png`` into ``out_dir``.
 
     ``errors.csv`` lists every false positive and missed crossing (:func:`error_rows`; x, y in image
-    pixels, or in the ortho's CRS for a scene); a scene evaluation also writes them as the point layer
+    pixels, or in the ortho's CRS for a scene, where a false positive on a synthetic hard negative of
+    the truth file also names its ``negative_kind``); a scene evaluation also writes them as the point layer
     ``errors`` of ``errors.gpkg``, to review over the ortho in QGIS. Returns the paths written.
 
     Each file is written to a temporary name and moved into place, so a failed write (full disk,
