@@ -53,6 +53,7 @@ __all__ = [
     "summarise",
     "evaluate_yolo_folder",
     "evaluate_scene",
+    "error_rows",
     "write_report",
     "read_label_review",
     "read_image_list",
