@@ -56,8 +56,9 @@ log = logging.getLogger(__name__)
 MEAN = [110.0, 112.0, 108.0]
 STD = [55.0, 53.0, 52.0]
 #: written into the metadata of every detector trained or averaged by this code; bump it with the
-#: shipped weights (1.1.0: fine-tuned at 0.15 m/px instead of 0.20; 1.2.0: two more fine-tunes at 0.15 m)
-DETECTOR_VERSION = "1.2.0"
+#: shipped weights (1.1.0: fine-tuned at 0.15 m/px instead of 0.20; 1.2.0: two more fine-tunes at 0.15 m;
+#: 1.3.0: three generations of fine-tunes at 0.125 m)
+DETECTOR_VERSION = "1.3.0"
 
 
 def jsonl_emitter(log_file: str | os.PathLike | None, logger: logging.Logger):
