@@ -47,6 +47,31 @@ def _validate_fc(fc: dict, width: int, height: int) -> None:
             assert d == pytest.approx(90, abs=1e-2)
 
 
+def test_an_intersection_chip_runs_whole():
+    """A 72 m chip (576 px at the shipped 0.125 m) is one forward pass, not four 512-px tiles, and
+    finds the same crossings at the same places as the tiled run."""
+    from zebra_gis.training.detector import single_tile_max_for
+
+    det = Detector.from_package()
+    assert det.gsd == 0.125 and det.tile_size == 512
+    assert det.single_tile_max == single_tile_max_for(det.gsd) == 624 and 624 * 0.125 >= 72.0
+    tiled = Detector(det.model.path, tile_size=512)
+    assert tiled.single_tile_max == 512
+    patch, chip = rendered_chips()[2]
+    big = cv2.resize(chip.image, (720, 720), interpolation=cv2.INTER_LINEAR)  # read as 0.1 m: a 72 m chip, crossings 1.4x larger
+    seen = []
+    for d in (det, tiled):
+        run = d._run_tiles
+        d._run_tiles = lambda tiles, run=run: (seen.append([t.shape[:2] for t in tiles]), run(tiles))[1]
+    a = det.detect_chip(big, gsd=0.1)
+    b = tiled.detect_chip(big, gsd=0.1)
+    assert seen[0] == [(576, 576)] and len(seen[1]) == 4
+    assert len(a) == len(b) >= 1
+    for x in a:
+        y = min(b, key=lambda d: math.dist(d.center_px, x.center_px))
+        assert math.dist(y.center_px, x.center_px) * 0.1 < 0.3
+
+
 def test_detect_image_cli_format(tmp_path):
     patch, chip = rendered_chips()[1]
     path = tmp_path / "chip.jpg"

@@ -251,7 +251,10 @@ class Detector:
     threads : int
         onnxruntime intra-op threads.
     tile_size : int, optional
-        Tile side in model pixels for large inputs (default from metadata, else 512).
+        Tile side in model pixels for large inputs (default from metadata, else 512). An input no
+        larger than the metadata's ``single_tile_max`` (default: the tile size; 624 px = 78 m for the
+        0.125 m detector, so a 72 m intersection chip is one forward pass, not four) runs whole;
+        passing ``tile_size`` sets both.
     overlap : int
         Tile overlap in model pixels.
     batch_size : int
@@ -274,6 +277,8 @@ class Detector:
         self.stride = int(md.get("stride", 16))
         self.tile_size = int(tile_size or md.get("tile_size", 512))
         self.tile_size -= self.tile_size % self.stride
+        single = self.tile_size if tile_size else int(md.get("single_tile_max", self.tile_size))
+        self.single_tile_max = max(self.tile_size, single - single % self.stride)
         self.overlap = int(overlap)
         self.batch_size = max(1, int(batch_size))
         self.tta = _check_tta(md.get("tta", 1) if tta is None else tta)
@@ -326,7 +331,7 @@ class Detector:
         img = _as_rgb(image_model)
         h, w = img.shape[:2]
         s, t = self.stride, self.tile_size
-        if h <= t and w <= t:
+        if h <= self.single_tile_max and w <= self.single_tile_max:
             hp, wp = -(-h // s) * s, -(-w // s) * s
             return self._run_tiles([self._pad(img, hp, wp)])[0][:h, :w]
         step = t - self.overlap

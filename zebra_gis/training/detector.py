@@ -59,6 +59,16 @@ STD = [55.0, 53.0, 52.0]
 #: shipped weights (1.1.0: fine-tuned at 0.15 m/px instead of 0.20; 1.2.0: two more fine-tunes at 0.15 m;
 #: 1.3.0: three generations of fine-tunes at 0.125 m)
 DETECTOR_VERSION = "1.3.0"
+#: inputs up to this many metres a side run whole, untiled (512 px at 0.15 m): a 72 m intersection
+#: chip is then one forward pass, not four overlapping 512-px tiles
+SINGLE_TILE_M = 76.8
+
+
+def single_tile_max_for(gsd: float) -> int:
+    """``single_tile_max`` of a detector's metadata: the largest input side (model pixels) run as one
+    tile, at least 512 px and :data:`SINGLE_TILE_M` metres, a multiple of the stride 16
+    (0.125 m → 624 px)."""
+    return max(512, -(-math.ceil(SINGLE_TILE_M / gsd - 1e-9) // 16) * 16)
 
 
 def jsonl_emitter(log_file: str | os.PathLike | None, logger: logging.Logger):
@@ -443,6 +453,7 @@ def train_detector(
         "min_area_m2": min_area_m2,
         "stride": 16,
         "tile_size": 512,
+        "single_tile_max": single_tile_max_for(model_gsd),
         "tta": int(tta),
         "training_data": data_summary,
         "training": {"epochs": epochs, "steps": step, "batch_size": batch_size, "crop": crop, "lr": lr,
