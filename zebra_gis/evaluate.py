@@ -464,7 +464,8 @@ def evaluate_yolo_folder(
         kept = [(d, q) for d, q in zip(dets, cls_p, strict=True) if q >= cthr]
         dets = [d for d, _ in kept]
         det_q = [float(q) if cls is not None else None for _, q in kept]
-        care = _care_mask(truth, patch_info.get(p.stem), min_visible)
+        recs = _patch_records(patch_info.get(p.stem))
+        care = _care_mask(truth, recs, min_visible)
         r_bad, r_unl = rev.get(f"{p.parent.name}/{p.name}", rev.get(p.name, ([], [])))
         if r_bad:
             flagged = _near_points(truth, r_bad, center_tol_m / gsd)
@@ -483,7 +484,7 @@ def evaluate_yolo_folder(
         det_q = [q for q, x in zip(det_q, dropped, strict=True) if not x]
         truth = [t for t, c in zip(truth, care, strict=True) if c]
         n_truth += len(truth)
-        info = _patch_truth_info(truth, patch_info.get(p.stem))
+        info = _patch_truth_info(truth, recs)
         errors += error_rows(p.name, [d.polygon_px for d in dets], [d.score for d in dets], det_q, truth, m,
                              scale_m=gsd, truth_info=info)
         all_scores += [d.score for d in dets]
@@ -619,18 +620,25 @@ def _near_points(polys, points, tol_px: float) -> np.ndarray:
     return flags
 
 
-def _care_mask(truth: list[np.ndarray], info: dict | None, min_visible: float) -> np.ndarray:
-    """True for the labels to score: those whose crossing shows ≥ ``min_visible`` of its paint."""
+def _patch_records(info: dict | None) -> list[tuple[Polygon, dict]] | None:
+    """(footprint polygon, record) of each labelled crossing of one synthetic patch's metadata."""
+    if not info:
+        return None
+    return [(Polygon(c["footprint_px"]).buffer(0), c) for c in info.get("crossings", [])
+            if c.get("labelled") and c.get("footprint_px")]
+
+
+def _care_mask(truth: list[np.ndarray], recs: list[tuple[Polygon, dict]] | None, min_visible: float) -> np.ndarray:
+    """True for the labels to score: those whose crossing (``recs``, :func:`_patch_records`) shows
+    ≥ ``min_visible`` of its paint."""
     care = np.ones(len(truth), bool)
-    if not info or min_visible <= 0 or not truth:
+    if not recs or min_visible <= 0 or not truth:
         return care
 
-    recs = [(Polygon(c["footprint_px"]).buffer(0),
-             float(c.get("visible_fraction", 1.0)) * float(c.get("inside_fraction", 1.0)))
-            for c in info.get("crossings", []) if c.get("labelled") and c.get("footprint_px")]
     for j, t in enumerate(truth):
         tp = Polygon(t).buffer(0)
-        shown = [v for poly, v in recs if poly.intersects(tp)]
+        shown = [float(c.get("visible_fraction", 1.0)) * float(c.get("inside_fraction", 1.0))
+                 for poly, c in recs if poly.intersects(tp)]
         if shown:
             care[j] = max(shown) >= min_visible
     return care
@@ -674,8 +682,7 @@ def error_rows(image: str, det_polys: list, det_scores: list, det_cls: list, tru
         then the ``truth_info`` columns of a miss.
     """
     def centre(poly) -> tuple[float, float]:
-        g = poly if hasattr(poly, "centroid") else Polygon(np.asarray(poly, float)).buffer(0)
-        c = g.centroid
+        c = _poly(poly).centroid  # as match_detections reads the polygon
         return (float(c.x), float(c.y)) if not c.is_empty else (float("nan"), float("nan"))
 
     dc = np.array([centre(p) for p in det_polys], float).reshape(-1, 2)
@@ -688,16 +695,13 @@ def error_rows(image: str, det_polys: list, det_scores: list, det_cls: list, tru
 
     rows = []
     tp = np.asarray(m["tp"], bool).reshape(-1)
-    matched = {int(m["match"][i]) for i in np.flatnonzero(tp)}
     for i in np.flatnonzero(~tp):
         q = det_cls[i]
         rows.append({"image": image, "kind": "false_positive", "x": round(dc[i, 0], 3), "y": round(dc[i, 1], 3),
                      "score": round(float(det_scores[i]), 4),
                      "classifier_score": None if q is None else round(float(q), 4),
                      "nearest_m": nearest(dc[i], tc)})
-    for j in range(len(truth_polys)):
-        if j in matched:
-            continue
+    for j in m["missed"]:
         row = {"image": image, "kind": "missed", "x": round(tc[j, 0], 3), "y": round(tc[j, 1], 3),
                "score": None, "classifier_score": None, "nearest_m": nearest(tc[j], dc)}
         if truth_info is not None:
@@ -747,17 +751,16 @@ def _label_false_positives(errors: list[dict], truth: Path, crs: Any, *, within_
         e["negative_kind"] = (str(kinds[min(idx, key=lambda i: geoms[i].distance(pt))]) if len(idx) else None)
 
 
-def _patch_truth_info(truth: list[np.ndarray], info: dict | None) -> list[dict] | None:
-    """Synthetic attributes (visibility, degradations) of each truth, from the patch metadata."""
-    if not info:
+def _patch_truth_info(truth: list[np.ndarray], recs: list[tuple[Polygon, dict]] | None) -> list[dict] | None:
+    """Synthetic attributes (visibility, degradations) of each truth, from the patch records
+    (:func:`_patch_records`): those of the crossing overlapping it most."""
+    if recs is None:
         return None
-    recs = [(Polygon(c["footprint_px"]).buffer(0), c) for c in info.get("crossings", [])
-            if c.get("labelled") and c.get("footprint_px")]
     out = []
     for t in truth:
         tp = Polygon(t).buffer(0)
-        hits = [c for poly, c in recs if poly.intersects(tp)]
-        c = max(hits, key=lambda c: Polygon(c["footprint_px"]).buffer(0).intersection(tp).area) if hits else {}
+        hits = [(poly, c) for poly, c in recs if poly.intersects(tp)]
+        c = max(hits, key=lambda pc: pc[0].intersection(tp).area)[1] if hits else {}
         out.append({"visible_fraction": c.get("visible_fraction"),
                     "degradations": ",".join(c.get("degradations", [])) if c else None})
     return out
