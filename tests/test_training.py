@@ -228,6 +228,119 @@ def test_stride2_net_starts_from_a_stride4_state_and_trains(synth_folder, tmp_pa
         CrossingSegNet(width=(24, 40, 64, 80)).load_widened(s2)
 
 
+def _chip_batch():
+    """Two rendered chips with crossings, 192² RGB float32 NCHW 0–255."""
+    imgs = [rendered_chips()[k][0].image[:192, :192] for k in (0, 1)]
+    return np.ascontiguousarray(np.stack(imgs).transpose(0, 3, 1, 2), dtype=np.float32)
+
+
+def test_state_from_onnx_reads_the_shipped_detector_back(tmp_path):
+    """The shipped ONNX read back into torch computes the same probabilities (folded batch norms);
+    batch-norm calibration keeps that eval-mode function and makes training mode agree with it;
+    files that are no detector export fail clearly."""
+    import copy
+
+    import onnxruntime as ort
+    import torch
+
+    from zebra_gis.errors import ModelError
+    from zebra_gis.models.runtime import package_model_path
+    from zebra_gis.training.detector import MEAN, STD
+    from zebra_gis.training.nets import (
+        CrossingSegNet,
+        SegExportWrapper,
+        calibrate_batchnorm,
+        state_from_onnx,
+    )
+
+    state, width, stride = state_from_onnx(package_model_path("detector.onnx"))
+    assert width == (16, 32, 48, 64) and stride == 4
+    net = CrossingSegNet(width=width, out_stride=stride)
+    net.load_state_dict(state)
+    wrap = SegExportWrapper(net, MEAN, STD).eval()
+    x = _chip_batch()
+    ref = ort.InferenceSession(str(package_model_path("detector.onnx")), providers=["CPUExecutionProvider"]).run(
+        None, {"image": x})[0]
+    with torch.no_grad():
+        got = wrap(torch.from_numpy(x)).numpy()
+    assert ref.max() > 0.9 and ref.min() < 0.05   # the chips hold crossings and background
+    assert float(np.abs(got - ref).max()) < 1e-4
+    # a fresh net of the same shape computes something else: the comparison above can fail
+    with torch.no_grad():
+        assert float(np.abs(SegExportWrapper(CrossingSegNet(), MEAN, STD).eval()(torch.from_numpy(x)).numpy()
+                            - ref).max()) > 0.3
+    xn = (torch.from_numpy(x) - torch.tensor(MEAN).view(1, 3, 1, 1)) / torch.tensor(STD).view(1, 3, 1, 1)
+
+    def train_mode_logits(model):
+        m = copy.deepcopy(model).train()   # training mode normalises by the batch's own statistics
+        with torch.no_grad():
+            return m(xn)
+
+    with torch.no_grad():
+        eval_logits = net.eval()(xn)
+    before = float((train_mode_logits(net) - eval_logits).abs().max())
+    info = calibrate_batchnorm(net, [xn])
+    assert info["layers"] == 12 and info["max_rel_change"] > 0.5
+    with torch.no_grad():
+        assert float((net.eval()(xn) - eval_logits).abs().max()) < 1e-3   # eval-mode function kept
+    after = float((train_mode_logits(net) - eval_logits).abs().max())
+    assert before > 1.0 and after < 1e-2, (before, after)
+    with pytest.raises(ModelError, match="not a zebra_gis detector export"):
+        state_from_onnx(package_model_path("classifier.onnx"))
+    bad = tmp_path / "corrupt.onnx"
+    bad.write_bytes(b"\x08\x07not a protobuf" * 10)
+    with pytest.raises(ModelError, match="not a readable ONNX"):
+        state_from_onnx(bad)
+
+
+def test_fine_tune_and_average_from_the_shipped_onnx(synth_folder, tmp_path):
+    """--init with the shipped detector .onnx: a (practically) frozen fine-tune still computes the
+    shipped model's probabilities (batch norms calibrated first, recorded in the metadata); an average
+    of the .onnx and a .pt fine-tuned from it is taken in folded form and computes the same."""
+    import torch
+    from click.testing import CliRunner
+
+    from zebra_gis.cli import main
+    from zebra_gis.errors import ModelError
+    from zebra_gis.models.runtime import package_model_path
+    from zebra_gis.training.detector import train_detector
+    from zebra_gis.training.nets import CrossingSegNet, fold_batchnorm, state_from_onnx
+
+    shipped = package_model_path("detector.onnx")
+    kw = dict(synthetic=[synth_folder], epochs=1, max_steps=1, batch_size=2, crop=96, seed=3, save_state=True)
+    train_detector(out=tmp_path / "ft.onnx", init=shipped, lr=1e-12, **kw)
+    init = Detector(tmp_path / "ft.onnx").metadata["training"]["init"]
+    assert init["init"] == "detector.onnx"
+    assert init["batchnorm_calibration"]["batches"] == 8 and init["batchnorm_calibration"]["layers"] == 12
+    img = rendered_chips()[0][0].image[:256, :256]
+    p_ship = Detector(shipped, tta=1).probability(img)
+    p_ft = Detector(tmp_path / "ft.onnx", tta=1).probability(img)
+    assert p_ship.max() > 0.9
+    # one training step moves the running statistics a little (momentum 0.1), nothing else
+    assert float(np.abs(p_ft - p_ship).max()) < 0.05
+    # the fine-tune's own .pt is in calibrated (unfolded) form; folded it equals the ONNX weights
+    net = CrossingSegNet()
+    net.load_state_dict(torch.load(tmp_path / "ft.pt", weights_only=True))
+    assert not torch.allclose(net.enc2[0][1].running_var, torch.ones(32))
+    fold_batchnorm(net)
+    ref = state_from_onnx(shipped)[0]
+    assert torch.allclose(net.state_dict()["enc4.2.0.weight"], ref["enc4.2.0.weight"], rtol=0.05, atol=1e-3)
+    res = CliRunner().invoke(main, ["average-detectors", str(shipped), str(tmp_path / "ft.pt"),
+                                    "--like", str(shipped), "--out", str(tmp_path / "m.onnx")])
+    assert res.exit_code == 0, res.output
+    p_m = Detector(tmp_path / "m.onnx", tta=1).probability(img)
+    assert float(np.abs(p_m - p_ship).max()) < 0.05
+    # averaging the unfolded .pt with the folded .onnx as they are would mix two forms of the weights
+    mixed = {k: (v + torch.load(tmp_path / "ft.pt", weights_only=True)[k]) / 2 if v.is_floating_point() else v
+             for k, v in ref.items()}
+    raw = CrossingSegNet()
+    raw.load_state_dict(mixed)
+    assert not torch.allclose(raw.state_dict()["stem.1.running_var"], net.state_dict()["stem.1.running_var"])
+    with pytest.raises(ModelError, match="not a zebra_gis detector export"):
+        train_detector(out=tmp_path / "x.onnx", init=package_model_path("classifier.onnx"), **kw)
+    assert not (tmp_path / "x.onnx").exists()
+
+
 def test_average_detectors_is_the_mean_of_the_weights(synth_folder, tmp_path):
     """average-detectors ("model soup" of runs fine-tuned from one init): weights = elementwise mean,
     metadata from --like plus the averaged files, output loads and runs; bad input fails clearly."""

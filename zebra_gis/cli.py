@@ -469,8 +469,9 @@ def _parse_width(width: str) -> tuple[int, int, int, int]:
 @click.option("--tta", type=click.Choice(["1", "2", "4", "8"]), default="1", show_default=True,
               help="Test-time augmentation views stored as the model's inference default.")
 @click.option("--init", type=click.Path(dir_okay=False), default=None,
-              help="Warm start from a .pt state dict written by --save-state (fine-tuning; lower --lr); "
-                   "a narrower net is widened to --width computing the same function.")
+              help="Warm start from a .pt state dict written by --save-state, or from a detector .onnx such "
+                   "as the shipped one (fine-tuning; lower --lr); a narrower net is widened to --width "
+                   "computing the same function.")
 @click.option("--save-state", is_flag=True, help="Also write the weights as OUT with suffix .pt.")
 @click.option("--poznan-repeat", type=click.IntRange(1, 10), default=1, show_default=True,
               help="Times each Poznań training tile is used per epoch (weight of the real imagery).")
@@ -527,7 +528,8 @@ def train_detector_command(ctx, poznan, synthetic, synthetic_val, out, epochs, s
 @command_errors
 def average_detectors_command(states, like, out, width, poznan, synthetic_val, split_seed, split_cache,
                               save_state, score_threshold) -> None:
-    """Average detectors fine-tuned from one --init (.pt files of --save-state) into one ONNX."""
+    """Average detectors fine-tuned from one --init (.pt files of --save-state, or detector .onnx files)
+    into one ONNX."""
     from zebra_gis.training.detector import average_detectors
 
     if len(states) < 2:

@@ -284,10 +284,14 @@ def train_detector(
         Test-time augmentation views (1, 2, 4 or 8 flips/transposes) written into the metadata as
         the inference default (:class:`zebra_gis.detect.Detector`); training is unaffected.
     init : path, optional
-        Warm start: a state dict (``.pt``, written with ``save_state``) of a net of the same
-        ``width`` or a narrower one (then widened so that the start computes exactly the old
-        function, see :meth:`~zebra_gis.training.nets.CrossingSegNet.load_widened`); training then
-        fine-tunes it with the given schedule (use a lower ``lr``).
+        Warm start: a state dict (``.pt``, written with ``save_state``) or a detector ``.onnx``
+        (such as the shipped model; :func:`~zebra_gis.training.nets.state_from_onnx`) of a net of
+        the same ``width`` or a narrower one (then widened so that the start computes exactly the
+        old function, see :meth:`~zebra_gis.training.nets.CrossingSegNet.load_widened`); training
+        then fine-tunes it with the given schedule (use a lower ``lr``). Folded weights (an ONNX
+        file stores its batch norms inside the convolutions) get batch-norm statistics from
+        8 batches of augmented training crops first
+        (:func:`~zebra_gis.training.nets.calibrate_batchnorm`; the eval-mode start is unchanged).
     save_state : bool
         Also write the trained weights as ``out`` with suffix ``.pt`` (for a later ``init``).
     poznan_repeat : int
@@ -315,7 +319,12 @@ def train_detector(
     import torch
 
     from zebra_gis.training.export import export_onnx
-    from zebra_gis.training.nets import CrossingSegNet, SegExportWrapper, count_params
+    from zebra_gis.training.nets import (
+        CrossingSegNet,
+        SegExportWrapper,
+        calibrate_batchnorm,
+        count_params,
+    )
     from zebra_gis.training.split import spatial_split
 
     # check the options before minutes of data loading
@@ -375,18 +384,28 @@ def train_detector(
 
     net = CrossingSegNet(width=width, out_stride=int(out_stride))
     n_params = count_params(net)
+    mean = torch.tensor(MEAN).view(1, 3, 1, 1)
+    std = torch.tensor(STD).view(1, 3, 1, 1)
+    cfg = AugmentConfig()
     init_info = None
     if init is not None:
         init_info = _load_init(net, init, widen=True)
+        if Path(init).suffix.lower() == ".onnx" or _has_folded_batchnorm(net):
+            # folded weights (an ONNX file, or a .pt of an average of them): batch norms are identities;
+            # give them the statistics of augmented training crops, keeping the eval-mode function
+            calib_rng = np.random.default_rng([seed, _CALIBRATION_STREAM])
+            batches = []
+            for _ in range(_CALIBRATION_BATCHES):
+                idx = calib_rng.choice(len(train), size=min(batch_size, len(train)), replace=False)
+                xs, _, _ = make_batch(calib_rng, [train[i] for i in idx], crop, cfg, stride=net.out_stride)
+                batches.append((torch.from_numpy(xs) - mean) / std)
+            init_info["batchnorm_calibration"] = {"batches": len(batches), **calibrate_batchnorm(net, batches)}
         emit({"event": "init", **init_info})
     steps_per_epoch = math.ceil(len(train) / batch_size)
     total = steps_per_epoch * epochs if max_steps is None else min(max_steps, steps_per_epoch * epochs)
     opt = torch.optim.AdamW(net.parameters(), lr=lr, weight_decay=1e-4)
     sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=lr, total_steps=max(total, 1), pct_start=0.15,
                                                 div_factor=10.0, final_div_factor=100.0)
-    mean = torch.tensor(MEAN).view(1, 3, 1, 1)
-    std = torch.tensor(STD).view(1, 3, 1, 1)
-    cfg = AugmentConfig()
     step = 0
     t_train = time.perf_counter()
     history = []
@@ -498,9 +517,25 @@ def _save_state(net, path: Path) -> None:
     write_atomically(path, lambda t: torch.save(net.state_dict(), str(t)), errors=(OSError, RuntimeError))
 
 
+_CALIBRATION_STREAM = 7919  # random stream (beside the seed) of the batch-norm calibration crops
+_CALIBRATION_BATCHES = 8
+
+
+def _has_folded_batchnorm(net) -> bool:
+    """True when every batch norm of ``net`` is an identity in eval mode (folded weights)."""
+    import torch
+
+    bns = [m for m in net.modules() if isinstance(m, torch.nn.BatchNorm2d)]
+    return bool(bns) and all(bool((bn.running_mean == 0).all() and (bn.weight == 1).all()
+                                  and torch.allclose(bn.running_var, torch.full_like(bn.running_var, 1 - bn.eps)))
+                             for bn in bns)
+
+
 def _load_init(net, init: str | os.PathLike, *, widen: bool = False) -> dict[str, Any]:
     """Load warm-start weights into ``net``; a clear error when the file or the widths do not fit.
 
+    ``init`` is a ``.pt`` state dict (``save_state``) or a detector ``.onnx`` (read back with
+    :func:`~zebra_gis.training.nets.state_from_onnx`: folded weights, identity batch norms).
     With ``widen`` a narrower net's weights are widened into ``net``
     (:meth:`~zebra_gis.training.nets.CrossingSegNet.load_widened`); without it the widths must match.
     A stride-4 state of the same width also loads into a stride-2 net
@@ -513,12 +548,15 @@ def _load_init(net, init: str | os.PathLike, *, widen: bool = False) -> dict[str
     path = Path(init)
     if not path.is_file():
         raise InputFileNotFoundError(f"--init {path}: no such file (give the .pt written by a training run "
-                                "with --save-state)")
-    from zebra_gis.training.nets import stride_of_state, width_of_state
+                                "with --save-state, or a detector .onnx)")
+    from zebra_gis.training.nets import state_from_onnx, stride_of_state, width_of_state
 
     widened = None
+    # an ONNX file is read outside the try below: its ModelError (a RuntimeError) names the problem itself
+    state = state_from_onnx(path)[0] if path.suffix.lower() == ".onnx" else None
     try:
-        state = torch.load(str(path), map_location="cpu", weights_only=True)
+        if state is None:
+            state = torch.load(str(path), map_location="cpu", weights_only=True)
         old_w = width_of_state(state)
         old_stride = stride_of_state(state)
         # a stride-4 state of the same width starts a stride-2 net; any other stride change is refused
@@ -560,8 +598,11 @@ def average_detectors(states: list[str | os.PathLike], *, out: str | os.PathLike
     Parameters
     ----------
     states : list of path
-        ``.pt`` state dicts (``train_detector(save_state=True)``) of nets of the same ``width``
-        that were fine-tuned from the same ``init``: only then is their mean a good model.
+        ``.pt`` state dicts (``train_detector(save_state=True)``) or detector ``.onnx`` files of
+        nets of the same ``width`` that were fine-tuned from the same ``init`` (one of them may be
+        that init): only then is their mean a good model. When any is an ONNX file, all are
+        averaged in folded form (:func:`~zebra_gis.training.nets.fold_batchnorm`, the form an ONNX
+        file stores).
     out : path
         ONNX file to write.
     like : path
@@ -589,15 +630,27 @@ def average_detectors(states: list[str | os.PathLike], *, out: str | os.PathLike
 
     from zebra_gis.models.runtime import OnnxModel
     from zebra_gis.training.export import export_onnx
-    from zebra_gis.training.nets import CrossingSegNet, SegExportWrapper, stride_of_state
+    from zebra_gis.training.nets import (
+        CrossingSegNet,
+        SegExportWrapper,
+        fold_batchnorm,
+        state_from_onnx,
+        stride_of_state,
+    )
 
     if len(states) < 2:
         raise OptionError("average_detectors needs at least two state files")
     first = Path(states[0])
     try:
-        stride = stride_of_state(torch.load(str(first), map_location="cpu", weights_only=True))
+        if first.suffix.lower() == ".onnx":
+            stride = state_from_onnx(first)[2]
+        else:
+            stride = stride_of_state(torch.load(str(first), map_location="cpu", weights_only=True))
     except (RuntimeError, ValueError, OSError, pickle.UnpicklingError):
         stride = 4  # _load_init below names the problem
+    # weights read back from an ONNX file are folded (batch norms inside the convolutions): average all
+    # runs in that form then, so that like is averaged with like
+    folded = any(Path(p).suffix.lower() == ".onnx" for p in states)
     net = CrossingSegNet(width=width, out_stride=stride)
     infos, loaded = [], []
     for p in states:
@@ -605,6 +658,8 @@ def average_detectors(states: list[str | os.PathLike], *, out: str | os.PathLike
         if "from_stride" in info:
             raise ModelError(f"{Path(p).name} is a stride-{info['from_stride']} net, {first.name} a stride-"
                              f"{stride} one; average runs of one stride (and one width) from one start")
+        if folded:
+            fold_batchnorm(net)
         infos.append(info)
         loaded.append({k: v.detach().clone() for k, v in net.state_dict().items()})
     mean = {k: (torch.stack([s[k].double() for s in loaded]).mean(0).to(loaded[0][k].dtype)

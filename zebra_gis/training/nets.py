@@ -13,14 +13,18 @@ Only imported by the training code (``torch`` is an optional dependency, extra `
 
 from __future__ import annotations
 
+from pathlib import Path
+from typing import Any
+
+import numpy as np
 import torch
 from torch import nn
 from torch.nn import functional as F  # noqa: N812
 
 from zebra_gis.errors import ModelError
 
-__all__ = ["CrossingSegNet", "CropClassifier", "SegExportWrapper", "ClsExportWrapper", "count_params",
-           "stride_of_state", "width_of_state"]
+__all__ = ["CrossingSegNet", "CropClassifier", "SegExportWrapper", "ClsExportWrapper", "calibrate_batchnorm",
+           "count_params", "fold_batchnorm", "state_from_onnx", "stride_of_state", "width_of_state"]
 
 
 def count_params(model: nn.Module) -> int:
@@ -223,6 +227,205 @@ def stride_of_state(state: dict[str, torch.Tensor]) -> int:
         2 when it holds the stride-2 stage (``head1``), else 4.
     """
     return 2 if "head1.weight" in state else 4
+
+
+def _conv_bn_pairs(net: nn.Module) -> list[tuple[nn.Conv2d, nn.BatchNorm2d]]:
+    return [(m[0], m[1]) for m in net.modules() if isinstance(m, ConvBNAct)]
+
+
+@torch.no_grad()
+def fold_batchnorm(net: nn.Module) -> None:
+    """Fold every batch norm's eval-mode affine map into the convolution before it, in place.
+
+    Afterwards each batch norm is the identity in eval mode (weight 1, running mean 0, running
+    variance ``1 - eps``) and its bias holds the folded shift, so the eval-mode function of ``net``
+    is unchanged. This is the form in which the ONNX export stores the net (the exporter folds
+    batch norms), and the form in which weights read back from an ONNX file
+    (:func:`state_from_onnx`) and those of a ``.pt`` can be compared or averaged.
+
+    Parameters
+    ----------
+    net : nn.Module
+        A net built of ``ConvBNAct`` blocks (:class:`CrossingSegNet`, :class:`CropClassifier`).
+    """
+    for conv, bn in _conv_bn_pairs(net):
+        a = bn.weight / torch.sqrt(bn.running_var + bn.eps)
+        c = bn.bias - bn.running_mean * a
+        conv.weight.mul_(a.view(-1, 1, 1, 1))
+        bn.weight.fill_(1.0)
+        bn.bias.copy_(c)
+        bn.running_mean.zero_()
+        bn.running_var.fill_(1.0 - bn.eps)
+
+
+@torch.no_grad()
+def calibrate_batchnorm(net: nn.Module, batches: list[torch.Tensor]) -> dict[str, float]:
+    """Set every batch norm's running statistics to those of its input on ``batches``, keeping the
+    eval-mode function of ``net`` exactly as it is.
+
+    Each batch norm computes ``a·z + c`` in eval mode. Its running mean and variance become the
+    per-channel mean ``m`` and variance ``v`` of its input ``z`` over ``batches`` (one eval-mode
+    pass, so the inputs are those of the unchanged net), and its weight and bias become
+    ``a·sqrt(v + eps)`` and ``c + a·m``: the same eval-mode map. In training mode, which normalises
+    by each batch's own statistics, the net then starts close to that function. This is what a
+    warm start from folded weights (:func:`state_from_onnx`, whose batch norms are identities)
+    needs before fine-tuning; without it the first training-mode steps see rescaled activations.
+
+    Parameters
+    ----------
+    net : nn.Module
+        A net built of ``ConvBNAct`` blocks.
+    batches : list of torch.Tensor
+        Normalised NCHW input batches representative of the training data.
+
+    Returns
+    -------
+    dict
+        ``layers`` (batch norms calibrated) and ``max_rel_change`` (the largest relative change
+        of a running standard deviation: how far the old statistics were from the data's).
+    """
+    pairs = _conv_bn_pairs(net)
+    if not batches:
+        raise ModelError("calibrate_batchnorm needs at least one batch")
+    sums: dict[int, list[torch.Tensor]] = {}
+
+    def hook(idx: int):
+        def fn(_module, inputs, _output):
+            z = inputs[0].double()
+            s = sums.setdefault(idx, [torch.zeros(z.shape[1], dtype=torch.float64),
+                                      torch.zeros(z.shape[1], dtype=torch.float64), 0])
+            s[0] += z.sum(dim=(0, 2, 3))
+            s[1] += (z * z).sum(dim=(0, 2, 3))
+            s[2] += z.shape[0] * z.shape[2] * z.shape[3]
+        return fn
+
+    was_training = net.training
+    net.eval()
+    handles = [bn.register_forward_hook(hook(i)) for i, (_, bn) in enumerate(pairs)]
+    try:
+        for x in batches:
+            net(x)
+    finally:
+        for h in handles:
+            h.remove()
+    worst = 0.0
+    for i, (_, bn) in enumerate(pairs):
+        total, sq, n = sums[i]
+        m = total / n
+        v = (sq / n - m * m).clamp_min(0.0)
+        a = bn.weight.double() / torch.sqrt(bn.running_var.double() + bn.eps)
+        c = bn.bias.double() - bn.running_mean.double() * a
+        old_sd = torch.sqrt(bn.running_var.double() + bn.eps)
+        new_sd = torch.sqrt(v + bn.eps)
+        worst = max(worst, float(((new_sd - old_sd).abs() / old_sd).max()))
+        bn.running_mean.copy_(m.float())
+        bn.running_var.copy_(v.float())
+        bn.weight.copy_((a * new_sd).float())
+        bn.bias.copy_((c + a * m).float())
+    net.train(was_training)
+    return {"layers": len(pairs), "max_rel_change": round(worst, 4)}
+
+
+def state_from_onnx(path: str | Path) -> tuple[dict[str, torch.Tensor], tuple[int, int, int, int], int]:
+    """Read a :class:`CrossingSegNet` state dict back from an exported detector ONNX file.
+
+    The exporter folds each batch norm into its convolution, so the state holds the folded
+    convolutions and identity batch norms (see :func:`fold_batchnorm`): the net computes exactly
+    the ONNX model's function in eval mode. Before fine-tuning it, give the batch norms data
+    statistics with :func:`calibrate_batchnorm` (``train_detector`` does, for an ``.onnx`` init).
+
+    Convolutions are matched to the net's layers by their shape, stride and dilation, in graph
+    order (the encoder before the decoder).
+
+    Parameters
+    ----------
+    path : path
+        A detector ONNX written by ``train-detector`` / ``average-detectors`` (for instance the
+        shipped ``zebra_gis/models/detector.onnx``).
+
+    Returns
+    -------
+    state : dict
+        ``state_dict()`` of a CrossingSegNet.
+    width : tuple of int
+        Its channels at strides 2, 4, 8, 16.
+    out_stride : int
+        Its logit stride (2 or 4).
+
+    Raises
+    ------
+    ModelError
+        If the file is not an ONNX model or not a CrossingSegNet detector export.
+    """
+    import re
+
+    import onnx
+    from onnx import numpy_helper
+
+    path = Path(path)
+    try:
+        model = onnx.load(str(path))
+    except Exception as exc:  # noqa: BLE001 - protobuf / IO errors of any kind: name the file
+        raise ModelError(f"{path}: not a readable ONNX model ({type(exc).__name__}); give a detector .onnx "
+                         "written by train-detector or a .pt of --save-state") from None
+    meta = {p.key: p.value for p in model.metadata_props}
+    arch = meta.get("architecture", "")
+    found = re.search(r"CrossingSegNet\(width=\[([\d,\s]+)\],\s*out_stride=(\d)\)", arch)
+    if not found:
+        raise ModelError(f"{path}: not a zebra_gis detector export (its metadata 'architecture' does not name a "
+                         "CrossingSegNet width and stride)")
+    width = tuple(int(v) for v in found.group(1).split(","))
+    out_stride = int(found.group(2))
+    if len(width) != 4:
+        raise ModelError(f"{path}: architecture width {list(width)} does not have 4 entries")
+    inits = {t.name: numpy_helper.to_array(t) for t in model.graph.initializer}
+    consts = {}
+    for node in model.graph.node:  # some exporters store weights as Constant nodes
+        if node.op_type == "Constant":
+            for a in node.attribute:
+                if a.name == "value":
+                    consts[node.output[0]] = numpy_helper.to_array(a.t)
+    tensors = {**consts, **inits}
+
+    def signature(shape, stride, dilation) -> tuple:
+        return tuple(int(v) for v in shape), int(stride), int(dilation)
+
+    found_convs: dict[tuple, list[tuple[Any, Any]]] = {}
+    for node in model.graph.node:
+        if node.op_type != "Conv":
+            continue
+        attrs = {a.name: list(a.ints) for a in node.attribute if a.ints}
+        w = tensors.get(node.input[1])
+        b = tensors.get(node.input[2]) if len(node.input) > 2 else None
+        if w is None:
+            raise ModelError(f"{path}: convolution {node.name!r} has no stored weights")
+        sig = signature(w.shape, attrs.get("strides", [1])[0], attrs.get("dilations", [1])[0])
+        found_convs.setdefault(sig, []).append((w, b))
+    net = CrossingSegNet(width=width, out_stride=out_stride)  # type: ignore[arg-type]
+    fold_batchnorm(net)  # identity batch norms: their bias takes the folded shift
+    state = {k: v.clone() for k, v in net.state_dict().items()}
+    used: dict[tuple, int] = {}
+    for name, mod in net.named_modules():
+        if not isinstance(mod, nn.Conv2d):
+            continue
+        sig = signature(mod.weight.shape, mod.stride[0], mod.dilation[0])
+        k = used.get(sig, 0)
+        if k >= len(found_convs.get(sig, [])):
+            raise ModelError(f"{path}: no convolution of shape {list(sig[0])} for layer {name} of "
+                             f"CrossingSegNet(width={list(width)}, out_stride={out_stride})")
+        w, b = found_convs[sig][k]
+        used[sig] = k + 1
+        state[f"{name}.weight"] = torch.from_numpy(np.array(w, dtype=np.float32))
+        bias = np.zeros(w.shape[0], np.float32) if b is None else np.array(b, dtype=np.float32)
+        if mod.bias is not None:
+            state[f"{name}.bias"] = torch.from_numpy(bias)
+        else:  # a ConvBNAct convolution: the folded shift is the identity batch norm's bias
+            state[f"{name.rsplit('.', 1)[0]}.1.bias"] = torch.from_numpy(bias)
+    extra = sum(len(v) for v in found_convs.values()) - sum(used.values())
+    if extra:
+        raise ModelError(f"{path}: {extra} convolution(s) left over after matching the layers of "
+                         f"CrossingSegNet(width={list(width)}, out_stride={out_stride})")
+    return state, width, out_stride  # type: ignore[return-value]
 
 
 class SegExportWrapper(nn.Module):
