@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import math
+import sqlite3
 from pathlib import Path
 
 import cv2
@@ -259,6 +260,9 @@ def test_scene_files_round_trip(clean, tmp_path):
     assert int(sc.seed[0]) == 3 and float(sc.gsd[0]) == 0.1
     assert 0 <= float(sc.sun_azimuth_deg[0]) < 360 and 0 < float(sc.sun_elevation_deg[0]) < 90
     assert pyogrio.list_layers(gpkg)[:, 0].tolist().count("negatives") == 1
+    with sqlite3.connect(gpkg) as con:
+        info = dict(con.execute("select key, value from run_info").fetchall())
+    assert info["seed"] == "3" and info["version.opencv-python-headless"].startswith(cv2.__version__)
     with pytest.raises(OutputExistsError):
         write_scene(clean, tif, gpkg)
     # JPEG-in-TIFF (the sample's format) keeps georeferencing and is close to the pixels
@@ -338,6 +342,9 @@ def test_training_patches_yolo_labels(tmp_path):
     assert s["patches"] == 6
     meta = json.loads((out / "orientation.json").read_text())
     assert len(meta["images"]) == 6
+    # renders depend on the library versions (OpenCV draws and resamples): recorded beside the seed
+    assert meta["library_versions"]["opencv-python-headless"].startswith(cv2.__version__)
+    assert meta["library_versions"]["numpy"] == np.__version__
     n_checked = 0
     rots = []
     for name, info in meta["images"].items():

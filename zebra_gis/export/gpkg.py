@@ -92,8 +92,24 @@ CREATE TABLE "layer_styles" (
 _RESERVED = {"layer_styles", "run_info"}
 _PACKAGES = (
     "zebra_gis", "osmnx", "geopandas", "rasterio", "shapely", "pyproj", "onnxruntime",
-    "pyogrio", "numpy", "pandas",
+    "pyogrio", "numpy", "pandas", "opencv-python-headless",
 )
+
+
+def library_versions() -> dict[str, str | None]:
+    """Installed versions of zebra_gis and the libraries its results depend on (None: not installed).
+
+    Synthetic renders depend on them (OpenCV draws and resamples, shapely lays out), so the
+    patch and scene writers record them beside the seed: the same seed gives the same images
+    only with the same versions.
+    """
+    out: dict[str, str | None] = {}
+    for name in _PACKAGES:
+        try:
+            out[name] = importlib.metadata.version(name)
+        except importlib.metadata.PackageNotFoundError:
+            out[name] = None
+    return out
 
 
 def _now_iso() -> str:
@@ -114,11 +130,7 @@ def collect_run_info(**extra: Any) -> dict[str, Any]:
         Keys like ``version.osmnx``, ``gdal``, ``time_utc``, ``platform``, ``python``.
     """
     info: dict[str, Any] = {"time_utc": _now_iso()}
-    for name in _PACKAGES:
-        try:
-            info[f"version.{name}"] = importlib.metadata.version(name)
-        except importlib.metadata.PackageNotFoundError:
-            info[f"version.{name}"] = None
+    info.update({f"version.{name}": v for name, v in library_versions().items()})
     try:
         import rasterio
 

@@ -287,7 +287,7 @@ def write_scene(
     overwrite : bool
         Replace existing outputs.
     """
-    from zebra_gis.export.gpkg import write_geopackage
+    from zebra_gis.export.gpkg import library_versions, write_geopackage
     from zebra_gis.imagery.geotiff import write_geotiff
 
     ortho_path, labels_path = Path(ortho_path), Path(labels_path)
@@ -306,7 +306,8 @@ def write_scene(
     table = {k: (v if isinstance(v, (int, float, str)) else __import__("json").dumps(v)) for k, v in md.items()}
     scene_df = pd.DataFrame([table])
     write_geopackage(labels_path, {"crossings": scene.crossings, "negatives": scene.negatives, "scene": scene_df},
-                     run_info={"tool": "zebra_gis.synth", "version": SYNTH_VERSION, "seed": md["seed"]},
+                     run_info={"tool": "zebra_gis.synth", "version": SYNTH_VERSION, "seed": md["seed"],
+                               **{f"version.{k}": v for k, v in library_versions().items()}},
                      overwrite=overwrite, geometry_types={"crossings": "Polygon", "negatives": "MultiPolygon"},
                      styles={"crossings": None, "negatives": None})
     return ortho_path, labels_path

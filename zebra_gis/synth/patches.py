@@ -30,6 +30,7 @@ from shapely.geometry import Polygon, box
 
 from zebra_gis.errors import EmptyAreaError, OptionError, OutputError, OutputExistsError
 from zebra_gis.export.atomic import write_atomically
+from zebra_gis.export.gpkg import library_versions
 from zebra_gis.progress import ProgressCallback, report
 from zebra_gis.synth.degrade import apply_camera, draw_camera
 from zebra_gis.synth.inputs import scene_inputs
@@ -304,7 +305,7 @@ def write_training_patches(
                             "crs": geoms[0].crs.to_string(), "source": str(osm_path),
                             "classes": {"1": "bicycle_crossing", "2": "pedestrian_crossing"},
                             "angle_convention": "degrees clockwise from image-up, [0, 180)",
-                            "images": {}}
+                            "library_versions": library_versions(), "images": {}}
     n_ped = n_bike = 0
     t1 = time.perf_counter()
     for i, (kind, c) in enumerate(centres):

@@ -62,13 +62,16 @@ DETECTOR_VERSION = "1.3.0"
 #: inputs up to this many metres a side run whole, untiled (512 px at 0.15 m): a 72 m intersection
 #: chip is then one forward pass, not four overlapping 512-px tiles
 SINGLE_TILE_M = 76.8
+#: inference tile side (model pixels) and the net's total stride, as written into the metadata
+TILE_SIZE = 512
+NET_STRIDE = 16
 
 
 def single_tile_max_for(gsd: float) -> int:
     """``single_tile_max`` of a detector's metadata: the largest input side (model pixels) run as one
-    tile, at least 512 px and :data:`SINGLE_TILE_M` metres, a multiple of the stride 16
-    (0.125 m → 624 px)."""
-    return max(512, -(-math.ceil(SINGLE_TILE_M / gsd - 1e-9) // 16) * 16)
+    tile, at least :data:`TILE_SIZE` and :data:`SINGLE_TILE_M` metres, a multiple of
+    :data:`NET_STRIDE` (0.125 m → 624 px)."""
+    return max(TILE_SIZE, -(-math.ceil(SINGLE_TILE_M / gsd - 1e-9) // NET_STRIDE) * NET_STRIDE)
 
 
 def jsonl_emitter(log_file: str | os.PathLike | None, logger: logging.Logger):
@@ -470,8 +473,8 @@ def train_detector(
         "mask_threshold": mask_threshold,
         "score_threshold": score_threshold,
         "min_area_m2": min_area_m2,
-        "stride": 16,
-        "tile_size": 512,
+        "stride": NET_STRIDE,
+        "tile_size": TILE_SIZE,
         "single_tile_max": single_tile_max_for(model_gsd),
         "tta": int(tta),
         "training_data": data_summary,

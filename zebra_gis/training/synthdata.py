@@ -18,6 +18,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from zebra_gis.export.gpkg import library_versions
 from zebra_gis.progress import ProgressCallback, report
 
 __all__ = ["render_patch_set", "HARD_NEGATIVE_KINDS"]
@@ -56,7 +57,7 @@ def render_patch_set(osm: str | os.PathLike, out: str | os.PathLike, *, n: int, 
     negs = [g for g in geom.negatives if g["kind"] in HARD_NEGATIVE_KINDS]
     meta = {"format": "zebra_gis synthetic patches v1", "size": size, "gsd": gsd, "seed": seed,
             "source": str(osm), "bbox": list(bbox) if bbox else None, "crs": geom.crs.to_string(),
-            "options": geom.options.to_dict(),
+            "options": geom.options.to_dict(), "library_versions": library_versions(),
             "images": {}}
     n_ped = 0
     for i in range(n):
