@@ -651,20 +651,24 @@ def average_detectors(states: list[str | os.PathLike], *, out: str | os.PathLike
             stride = stride_of_state(torch.load(str(first), map_location="cpu", weights_only=True))
     except (RuntimeError, ValueError, OSError, pickle.UnpicklingError):
         stride = 4  # _load_init below names the problem
-    # weights read back from an ONNX file are folded (batch norms inside the convolutions): average all
-    # runs in that form then, so that like is averaged with like
-    folded = any(Path(p).suffix.lower() == ".onnx" for p in states)
     net = CrossingSegNet(width=width, out_stride=stride)
     infos, loaded = [], []
+    folded = False
     for p in states:
         info = _load_init(net, p)  # checks existence and fit (same width: no widening), one by one
         if "from_stride" in info:
             raise ModelError(f"{Path(p).name} is a stride-{info['from_stride']} net, {first.name} a stride-"
                              f"{stride} one; average runs of one stride (and one width) from one start")
-        if folded:
-            fold_batchnorm(net)
+        folded = folded or Path(p).suffix.lower() == ".onnx" or _has_folded_batchnorm(net)
         infos.append(info)
         loaded.append({k: v.detach().clone() for k, v in net.state_dict().items()})
+    if folded:
+        # weights read back from an ONNX file (or a .pt of such an average) are folded, batch norms inside
+        # the convolutions: average every run in that form, so that like is averaged with like
+        for i, state in enumerate(loaded):
+            net.load_state_dict(state)
+            fold_batchnorm(net)
+            loaded[i] = {k: v.detach().clone() for k, v in net.state_dict().items()}
     mean = {k: (torch.stack([s[k].double() for s in loaded]).mean(0).to(loaded[0][k].dtype)
                 if loaded[0][k].is_floating_point() else loaded[0][k]) for k in loaded[0]}
     net.load_state_dict(mean)
