@@ -326,10 +326,18 @@ def test_fine_tune_and_average_from_the_shipped_onnx(synth_folder, tmp_path):
     ref = state_from_onnx(shipped)[0]
     assert torch.allclose(net.state_dict()["enc4.2.0.weight"], ref["enc4.2.0.weight"], rtol=0.05, atol=1e-3)
     res = CliRunner().invoke(main, ["average-detectors", str(shipped), str(tmp_path / "ft.pt"),
-                                    "--like", str(shipped), "--out", str(tmp_path / "m.onnx")])
+                                    "--like", str(shipped), "--out", str(tmp_path / "m.onnx"), "--save-state"])
     assert res.exit_code == 0, res.output
     p_m = Detector(tmp_path / "m.onnx", tta=1).probability(img)
     assert float(np.abs(p_m - p_ship).max()) < 0.05
+    # that average's .pt holds folded weights: averaged with the unfolded ft.pt it is folded too
+    res = CliRunner().invoke(main, ["average-detectors", str(tmp_path / "m.pt"), str(tmp_path / "ft.pt"),
+                                    "--like", str(shipped), "--out", str(tmp_path / "m2.onnx"), "--save-state"])
+    assert res.exit_code == 0, res.output
+    assert float(np.abs(Detector(tmp_path / "m2.onnx", tta=1).probability(img) - p_ship).max()) < 0.05
+    m2 = torch.load(tmp_path / "m2.pt", weights_only=True)
+    bn_vars = [v for k, v in m2.items() if k.endswith("running_var")]
+    assert len(bn_vars) == 12 and all(torch.allclose(v, torch.full_like(v, 1 - 1e-5)) for v in bn_vars)
     # averaging the unfolded .pt with the folded .onnx as they are would mix two forms of the weights
     mixed = {k: (v + torch.load(tmp_path / "ft.pt", weights_only=True)[k]) / 2 if v.is_floating_point() else v
              for k, v in ref.items()}
