@@ -327,6 +327,7 @@ def train_detector(
         SegExportWrapper,
         calibrate_batchnorm,
         count_params,
+        has_folded_batchnorm,
     )
     from zebra_gis.training.split import spatial_split
 
@@ -393,9 +394,10 @@ def train_detector(
     init_info = None
     if init is not None:
         init_info = _load_init(net, init, widen=True)
-        if Path(init).suffix.lower() == ".onnx" or _has_folded_batchnorm(net):
-            # folded weights (an ONNX file, or a .pt of an average of them): batch norms are identities;
-            # give them the statistics of augmented training crops, keeping the eval-mode function
+        if Path(init).suffix.lower() == ".onnx" or has_folded_batchnorm(net):
+            # folded weights (an ONNX file, or a .pt of an average of them): batch norms are identities
+            # (a widened net's extra channels are not, hence the suffix test); give them the statistics of
+            # augmented training crops, keeping the eval-mode function
             calib_rng = np.random.default_rng([seed, _CALIBRATION_STREAM])
             batches = []
             for _ in range(_CALIBRATION_BATCHES):
@@ -524,16 +526,6 @@ _CALIBRATION_STREAM = 7919  # random stream (beside the seed) of the batch-norm 
 _CALIBRATION_BATCHES = 8
 
 
-def _has_folded_batchnorm(net) -> bool:
-    """True when every batch norm of ``net`` is an identity in eval mode (folded weights)."""
-    import torch
-
-    bns = [m for m in net.modules() if isinstance(m, torch.nn.BatchNorm2d)]
-    return bool(bns) and all(bool((bn.running_mean == 0).all() and (bn.weight == 1).all()
-                                  and torch.allclose(bn.running_var, torch.full_like(bn.running_var, 1 - bn.eps)))
-                             for bn in bns)
-
-
 def _load_init(net, init: str | os.PathLike, *, widen: bool = False) -> dict[str, Any]:
     """Load warm-start weights into ``net``; a clear error when the file or the widths do not fit.
 
@@ -637,6 +629,7 @@ def average_detectors(states: list[str | os.PathLike], *, out: str | os.PathLike
         CrossingSegNet,
         SegExportWrapper,
         fold_batchnorm,
+        has_folded_batchnorm,
         state_from_onnx,
         stride_of_state,
     )
@@ -659,7 +652,7 @@ def average_detectors(states: list[str | os.PathLike], *, out: str | os.PathLike
         if "from_stride" in info:
             raise ModelError(f"{Path(p).name} is a stride-{info['from_stride']} net, {first.name} a stride-"
                              f"{stride} one; average runs of one stride (and one width) from one start")
-        folded = folded or Path(p).suffix.lower() == ".onnx" or _has_folded_batchnorm(net)
+        folded = folded or has_folded_batchnorm(net)  # an ONNX file always loads folded (no widening here)
         infos.append(info)
         loaded.append({k: v.detach().clone() for k, v in net.state_dict().items()})
     if folded:

@@ -24,7 +24,8 @@ from torch.nn import functional as F  # noqa: N812
 from zebra_gis.errors import ModelError
 
 __all__ = ["CrossingSegNet", "CropClassifier", "SegExportWrapper", "ClsExportWrapper", "calibrate_batchnorm",
-           "count_params", "fold_batchnorm", "state_from_onnx", "stride_of_state", "width_of_state"]
+           "count_params", "fold_batchnorm", "has_folded_batchnorm", "state_from_onnx", "stride_of_state",
+           "width_of_state"]
 
 
 def count_params(model: nn.Module) -> int:
@@ -256,6 +257,16 @@ def fold_batchnorm(net: nn.Module) -> None:
         bn.bias.copy_(c)
         bn.running_mean.zero_()
         bn.running_var.fill_(1.0 - bn.eps)
+
+
+def has_folded_batchnorm(net: nn.Module) -> bool:
+    """True when every batch norm of ``net`` is the identity that :func:`fold_batchnorm` leaves
+    (weight 1, running mean 0, running variance ``1 - eps``): the net holds folded weights."""
+    pairs = _conv_bn_pairs(net)
+    return bool(pairs) and all(
+        bool((bn.running_mean == 0).all() and (bn.weight == 1).all()
+             and torch.allclose(bn.running_var, torch.full_like(bn.running_var, 1.0 - bn.eps)))
+        for _, bn in pairs)
 
 
 @torch.no_grad()
