@@ -15,6 +15,7 @@ from pathlib import Path
 import geopandas as gpd
 import networkx as nx
 import numpy as np
+import pandas as pd
 import pyogrio
 import pytest
 import rasterio
@@ -321,9 +322,51 @@ def test_verification_report_from_a_detection_geopackage(result, tmp_path):
     # verification removes false positives without losing true ones
     assert both.precision >= none.precision and loc.precision >= none.precision
     assert both.recall >= none.recall - 0.1
+    # the sample labels hold 28 crossings under 30 % visible (21 under 20 %): don't care by min_visible
+    assert r["min_visible"] == 0.3 and (sw.n_truth == 122 - 28).all()
+    r0 = evaluate_verification(gpkg, tmp_path / "report_all", truth=LABELS, min_visible=0.0)
+    n0 = r0["sweep"][r0["sweep"].method == "none"].iloc[0]
+    assert n0.n_truth == 122 and n0.recall < none.recall
+    cli = subprocess.run([sys.executable, "-m", "zebra_gis.cli", "evaluate", "--detections", str(gpkg), "--truth",
+                          str(LABELS), "--min-visible", "0.2", "--out", str(tmp_path / "report_cli")],
+                         capture_output=True, text=True, timeout=300)
+    assert cli.returncode == 0, cli.stderr
+    assert "122 truth" in cli.stdout and "101 scored, min visible 0.2" in cli.stdout
+    assert pd.read_csv(tmp_path / "report_cli" / "verification.csv").n_truth.eq(101).all()
     # against OSM crossings instead of labels (points): the report still runs
     r2 = evaluate_verification(gpkg, tmp_path / "report_osm")
     assert r2["truth"].startswith("OSM") and r2["n_truth"] > 0
+
+
+def test_streets_on_the_bbox_edge_keep_blocks_on_both_sides():
+    """The OSM clip is the bbox grown by osm_margin_m: a crossing on a street bounding the bbox
+    needs the block beyond it for the location check (with the bbox itself as the clip, i.e. a
+    0 m margin, such crossings have a block on one side only and are rejected)."""
+    # east edge 2.5 m east of a crossing on a north-south street
+    edge = (2.3625, 48.8605, 2.364625, 48.8625)
+    grown = detect_crossings(osm=OSM, imagery=ORTHO, mode="corridors", bbox=edge, crs=None)
+    clipped = detect_crossings(osm=OSM, imagery=ORTHO, mode="corridors", bbox=edge, crs=None, osm_margin_m=0.0)
+    g, c = grown.layers["crossings"], clipped.layers["crossings"]
+    assert len(g) >= 8
+    # the same detections either way (detection stays inside the bbox) ...
+    xy_g, xy_c = np.column_stack([g.geometry.x, g.geometry.y]), np.column_stack([c.geometry.x, c.geometry.y])
+    d = np.hypot(*(xy_g[:, None, :] - xy_c[None, :, :]).transpose(2, 0, 1))
+    assert len(g) == len(c) and (d.min(axis=1) < 0.5).all()
+    # ... but only with the margin are all on-street crossings location-valid
+    assert g.loc_valid.all() and g.verified.all(), g[["loc_rule", "n_blocks_near"]]
+    rejected = c[~c.loc_valid]
+    assert len(rejected) >= 3 and (rejected.n_blocks_near <= 1).all()
+    # the crossing 2.5 m inside the east edge: two blocks or one on both sides with the margin
+    east = np.argmin(np.hypot(*(xy_g - xy_g[np.argmax(xy_g[:, 0])]).T))
+    assert g.iloc[east].loc_rule in ("two_blocks", "both_sides")
+    w, s, e, n = grown.run_info["osm_bbox"]
+    lon_m = 111_320 * np.cos(np.radians(48.8625))
+    assert (edge[0] - w) * lon_m >= 299 and (e - edge[2]) * lon_m >= 299 and (s - edge[1]) * -111_320 >= 299
+    assert np.allclose(clipped.run_info["osm_bbox"], edge, atol=1e-7)
+    assert len(grown.layers["blocks"]) > len(clipped.layers["blocks"])
+    # chips stay inside the bbox (grown by half a chip at most)
+    cb = grown.layers["chips"].to_crs(4326).total_bounds
+    assert cb[2] <= edge[2] + 40 / lon_m and cb[0] >= edge[0] - 40 / lon_m
 
 
 def test_no_detections_still_writes_every_layer(tmp_path):

@@ -152,8 +152,9 @@ def roads_command(ctx: click.Context, osm_path: str, bbox, tolerance: float, out
 @click.option("--imagery", required=True, help="Georeferenced raster (GeoTIFF/COG) or an XYZ URL template ({z}/{x}/{y}).")
 @click.option("--bbox", callback=_parse_bbox, help="Limit to W,S,E,N (degrees).")
 @click.option("--osm-margin", "osm_margin", default="300", show_default=True,
-              help="Without --bbox: use the OSM data within this many metres of a raster covering < 0.5 degrees "
-                   "(fast on city extracts); 'all' reads the whole file.")
+              help="Use the OSM data within this many metres of --bbox, or without it of a raster covering "
+                   "< 0.5 degrees (fast on city extracts; streets on the edge keep their blocks on both sides "
+                   "for the location check); 'all' reads the whole file.")
 @click.option("--mode", type=click.Choice(["intersections", "corridors"]), default="intersections", show_default=True,
               help="intersections: a chip around each intersection (the paper); corridors: chips along every road.")
 @click.option("--crs", "out_crs", default="EPSG:4326", show_default=True, help="Output CRS; 'utm' keeps the metric CRS.")
@@ -372,7 +373,8 @@ def detect_image_command(ctx, image, gsd, out, threshold, cls_threshold, detecto
 @click.option("--threshold", type=click.FloatRange(0, 1), default=None, help="Detector score threshold.")
 @click.option("--cls-threshold", type=click.FloatRange(0, 1), default=None, help="Classifier threshold.")
 @click.option("--min-visible", type=click.FloatRange(0, 1), default=0.2, show_default=True,
-              help="Synthetic truth showing less of its paint (in the image) is don't care; 0 scores all.")
+              help="Synthetic truth showing less of its paint (in the image) is don't care; 0 scores all "
+                   "(also with --detections).")
 @click.option("--image-list", type=click.Path(dir_okay=False), default=None,
               help="Only these images: a text file (one path per line) or a split JSON written by "
                    "train-detector --split-cache (its 'val' list); --labels is then the dataset's labels/ root.")
@@ -393,13 +395,14 @@ def evaluate_command(ctx, images, labels, gsd, crossing_class, ortho, truth, det
     if detections:
         from zebra_gis.verification_report import evaluate_verification
 
-        r = evaluate_verification(detections, out_dir, truth=truth)
+        r = evaluate_verification(detections, out_dir, truth=truth, min_visible=min_visible)
         sw = r["sweep"]
         base = sw[sw.method == "none"].iloc[0]
         both = sw[(sw.method == "both") & (sw.threshold.round(3) == 0.5)]
         tail = (f"; classifier 0.5 + location: P={both.iloc[0].precision:.3f} R={both.iloc[0].recall:.3f}"
                 if len(both) else "")
-        click.echo(f"{r['n_detections']} detections vs {r['n_truth']} truth ({r['truth']}): unverified "
+        click.echo(f"{r['n_detections']} detections vs {r['n_truth']} truth ({r['truth']}; {int(base.n_truth)} "
+                   f"scored, min visible {r['min_visible']:g}): unverified "
                    f"P={base.precision:.3f} R={base.recall:.3f}{tail}; {r['csv']}, {r['png']}")
         return
     cls = False if no_classifier else classifier

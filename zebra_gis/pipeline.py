@@ -247,12 +247,15 @@ def detect_crossings(
     bbox : (W, S, E, N), optional
         Limit the area (degrees).
     osm_margin_m : float or None, keyword-only
-        Without ``bbox``, an OSM file is clipped to the imagery's bounds grown by this many metres
-        (default 300) when the imagery covers less than 0.5° × 0.5°: a city extract and a small
-        orthophoto build the street graph and blocks of the imaged area only. The clip keeps
-        whole ways (also those passing through it between two nodes outside), and blocks cut by its
-        edge are closed there (``at_data_edge``), so streets in the imagery keep blocks on both
-        sides. ``None`` uses the whole file; rasters across the antimeridian always do.
+        An OSM file is clipped to ``bbox`` grown by this many metres (default 300), or without
+        ``bbox`` to the imagery's bounds grown by it when the imagery covers less than
+        0.5° × 0.5°: a city extract and a small orthophoto build the street graph and blocks of
+        the imaged area only. The clip keeps whole ways (also those passing through it between two
+        nodes outside), and blocks cut by its edge are closed there (``at_data_edge``). The margin
+        gives the streets on the edge of the area their blocks on both sides, which the location
+        check needs; detection stays inside ``bbox`` and the imagery, while the road-model layers
+        (roads, intersections, blocks) cover the clipped OSM area. ``None`` uses the whole file;
+        rasters across the antimeridian always do.
     crs : CRS-like, keyword-only
         CRS of the returned layers (EPSG:4326 by default; ``None`` keeps the metric UTM CRS).
     chip_size_m : float, optional
@@ -327,7 +330,16 @@ def detect_crossings(
             raise OptionError(f"osm_margin_m must be in [0, 100000) m or None, got {osm_margin_m}")
         osm_bbox = bbox
         iw, is_, ie, in_ = img_bounds
-        if bbox is None and osm_margin_m is not None and not isinstance(osm, RoadModel):
+        if bbox is not None and not isinstance(osm, RoadModel):
+            # the streets bounding the bbox need the blocks beyond it: without them a crossing on
+            # such a street has a block on one side only and fails the location check
+            if osm_margin_m is None:
+                osm_bbox = None
+            elif bbox[0] < bbox[2] and bbox[1] < bbox[3]:
+                osm_bbox = bbox_buffered_m(bbox, float(osm_margin_m))
+                log.info("using the OSM data within %g m of the bbox: %s", osm_margin_m,
+                         ",".join(f"{v:.5f}" for v in osm_bbox))
+        elif osm_margin_m is not None and not isinstance(osm, RoadModel):
             # (W > E: a raster across the antimeridian, whose OSM data is read whole)
             if 0 < ie - iw < 0.5 and 0 < in_ - is_ < 0.5:
                 osm_bbox = bbox_buffered_m(img_bounds, float(osm_margin_m))
@@ -340,7 +352,12 @@ def detect_crossings(
             try:
                 model = road_model_from_file(osm, bbox=osm_bbox, tolerance_m=tolerance_m, progress=progress)
             except EmptyAreaError as exc:
-                if osm_bbox is bbox:
+                if bbox is not None:
+                    raise EmptyAreaError(
+                        f"no streets of {Path(osm).name} in the bbox {','.join(f'{v:.5f}' for v in bbox)} "
+                        f"(nor within {float(osm_margin_m or 0):g} m of it; {exception_summary(exc)}); check "
+                        "the bbox (W,S,E,N in degrees) against the OSM file") from None
+                if osm_bbox is None:
                     raise
                 raise EmptyAreaError(
                     f"the imagery (lon {iw:.5f}..{ie:.5f}, lat {is_:.5f}..{in_:.5f}) does not overlap the streets "

@@ -169,7 +169,8 @@ def verification_sweep(
     pandas.DataFrame
         Rows ``method`` ∈ {none, classifier, location, location_paper, both}, ``threshold``,
         ``accepted``, ``tp``,
-        ``precision``, ``recall``, ``f1``.
+        ``precision``, ``recall``, ``f1`` and ``n_truth`` (the truth crossings scored: those visible
+        enough).
     """
     from zebra_gis.verify import verify_location
 
@@ -191,7 +192,7 @@ def verification_sweep(
         r = tp / n_truth if n_truth else float("nan")
         f1 = 2 * p * r / (p + r) if tp else 0.0
         rows.append({"method": method, "threshold": float(thr), "accepted": a, "tp": tp,
-                     "precision": p, "recall": r, "f1": f1})
+                     "precision": p, "recall": r, "f1": f1, "n_truth": n_truth})
 
     add("none", 0.0, np.ones(len(det), dtype=bool))
     if cls_thresholds is None:
@@ -265,6 +266,7 @@ def evaluate_verification(
     *,
     truth: str | os.PathLike | None = None,
     truth_layer: str = "crossings",
+    min_visible: float = 0.3,
 ) -> dict:
     """The Fig. 5-style report for a ``zebra-gis detect`` GeoPackage.
 
@@ -278,11 +280,15 @@ def evaluate_verification(
     truth : path, optional
         A labels GeoPackage (a synthetic scene's ``crossings`` footprints). Without it, the OSM
         crossings of the detection GeoPackage (``zebra=True`` when any, else all) are the truth.
+    min_visible : float, keyword-only
+        Synthetic truth crossings showing less of their paint (``visible_fraction``) are don't
+        care (see :func:`score_against_truth`); truth without that column counts whole.
 
     Returns
     -------
     dict
-        ``csv``, ``png`` paths and ``truth`` (what was used), ``n_truth``, ``n_detections``.
+        ``csv``, ``png`` paths and ``truth`` (what was used), ``n_truth`` (all truth features),
+        ``n_detections``, ``min_visible`` and the ``sweep`` table.
     """
     import pyogrio
 
@@ -322,6 +328,7 @@ def evaluate_verification(
             used = "OSM crossings"
         # OSM crossings are points: match by the centre distance
     tr = tr.to_crs(metric)
-    sweep = verification_sweep(det.to_crs(metric), tr, blocks=blocks, roads=roads)
+    sweep = verification_sweep(det.to_crs(metric), tr, blocks=blocks, roads=roads, min_visible=float(min_visible))
     files = write_verification_report(sweep, out_dir, title=f"verification vs {used}")
-    return {**files, "truth": used, "n_truth": int(len(tr)), "n_detections": int(len(det)), "sweep": sweep}
+    return {**files, "truth": used, "n_truth": int(len(tr)), "n_detections": int(len(det)),
+            "min_visible": float(min_visible), "sweep": sweep}

@@ -102,7 +102,7 @@ class DetectCrossingsAlgorithm(ZebraAlgorithm):
         self.add(
             QgsProcessingParameterNumber(
                 "OSM_MARGIN",
-                self.tr("OSM margin around the orthophoto (m)"),
+                self.tr("OSM margin around the orthophoto or extent (m)"),
                 type=QgsProcessingParameterNumber.Double,
                 defaultValue=300.0,
                 minValue=0.0,
