@@ -81,6 +81,12 @@ def test_shipped_model_metadata(name):
     assert "poznan" in md["training_data"] and any(k.startswith("synthetic") for k in md["training_data"])
     if name == "classifier.onnx":
         assert md["crop_size_m"] == pytest.approx(md["input_size"][0] * md["gsd_m"])
+    else:
+        # the pipeline's threshold when both verifications follow is at most the plain one
+        det = Detector(path)
+        assert det.score_threshold == pytest.approx(0.65)
+        assert det.score_threshold_verified == pytest.approx(0.60) == md["score_threshold_verified"]
+        assert "score_threshold_verified" in md["changes"]
 
 
 def test_detector_input_axes_are_dynamic():

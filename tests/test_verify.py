@@ -192,3 +192,47 @@ def test_road_bearing_is_the_local_direction_of_a_curved_edge():
     # UTM grid north is ~1.3° off true north here (grid convergence): bearings within 2°
     assert r.road_bearing_deg.iloc[0] == pytest.approx(90.0, abs=2.0)
     assert r.road_bearing_deg.iloc[1] == pytest.approx(0.0, abs=2.0) or r.road_bearing_deg.iloc[1] > 178.0
+
+
+def test_dual_carriageway_crossing_walks_across_to_the_block_beyond():
+    """A zebra on one carriageway of a dual carriageway: the median (2 m) is too narrow to be a
+    block, so one block is near; walking across, the other block lies beyond the second
+    carriageway, over carriageway only."""
+    def roads_with(*lines):
+        return gpd.GeoDataFrame({"edge_id": range(len(lines)), "width_m": [8.0] * len(lines),
+                                 "bearing_deg": [90.0] * len(lines)}, geometry=list(lines), crs=CRS)
+
+    def blocks_of(*geoms):
+        return gpd.GeoDataFrame({"block_id": range(1, len(geoms) + 1)}, geometry=list(geoms), crs=CRS)
+
+    north_cw = LineString([(X0 - 200, Y0), (X0 + 200, Y0)])
+    south_cw = LineString([(X0 + 200, Y0 - 10), (X0 - 200, Y0 - 10)])  # one-way, drawn the other way
+    north_block = box(X0 - 200, Y0 + 4, X0 + 200, Y0 + 80)
+    south_block = box(X0 - 200, Y0 - 86, X0 + 200, Y0 - 14)
+    blocks = blocks_of(north_block, south_block)
+    zebra = _pts([(X0, Y0 + 0.5)], [0.0])
+    r = verify_location(zebra, blocks=blocks, roads=roads_with(north_cw, south_cw)).iloc[0]
+    assert r.on_street and r.n_blocks_near == 1
+    assert r.loc_valid and r.loc_rule == "across_carriageways"
+    # without a walking bearing the walk goes square to the road: the same here
+    r_nb = verify_location(_pts([(X0, Y0 + 0.5)]), blocks=blocks, roads=roads_with(north_cw, south_cw)).iloc[0]
+    assert r_nb.loc_valid and r_nb.loc_rule == "across_carriageways"
+    # Algorithm 1 alone rejects it, as before
+    assert not verify_location(zebra, blocks=blocks, roads=roads_with(north_cw, south_cw), rule="paper").iloc[0].loc_valid
+    # without the second carriageway the walk crosses 9 m of land that is neither road nor block
+    assert not verify_location(zebra, blocks=blocks, roads=roads_with(north_cw)).iloc[0].loc_valid
+    # nor with no block beyond the second carriageway
+    assert not verify_location(zebra, blocks=blocks_of(north_block), roads=roads_with(north_cw, south_cw)).iloc[0].loc_valid
+    # a 10 m median without a block of its own (8 m off road) is not crossed either
+    far_cw = LineString([(X0 - 200, Y0 - 18), (X0 + 200, Y0 - 18)])
+    far_block = box(X0 - 200, Y0 - 90, X0 + 200, Y0 - 22)
+    assert not verify_location(zebra, blocks=blocks_of(north_block, far_block),
+                               roads=roads_with(north_cw, far_cw)).iloc[0].loc_valid
+    # three carriageways side by side (a service lane beside the two): the walk crosses them all
+    lane = LineString([(X0 - 200, Y0 - 18), (X0 + 200, Y0 - 18)])
+    r3 = verify_location(zebra, blocks=blocks_of(north_block, far_block),
+                         roads=roads_with(north_cw, south_cw, lane)).iloc[0]
+    assert r3.loc_valid and r3.loc_rule == "across_carriageways"
+    # the walk follows the crossing's bearing: walking along the street (90°) reaches no block
+    along = verify_location(_pts([(X0, Y0 + 0.5)], [90.0]), blocks=blocks, roads=roads_with(north_cw, south_cw)).iloc[0]
+    assert not along.loc_valid

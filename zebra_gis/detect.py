@@ -272,6 +272,9 @@ class Detector:
         self.metadata = md
         self.gsd = self.model.gsd
         self.score_threshold = float(md.get("score_threshold", 0.5))
+        #: the score threshold for detections that both verifications (classifier and location
+        #: check) follow, as in the pipeline's rule "both"; the plain threshold when not in the metadata
+        self.score_threshold_verified = float(md.get("score_threshold_verified", self.score_threshold))
         self.mask_threshold = float(md.get("mask_threshold", 0.5))
         self.min_area_m2 = float(md.get("min_area_m2", 1.0))
         self.stride = int(md.get("stride", 16))

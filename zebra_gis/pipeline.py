@@ -263,7 +263,10 @@ def detect_crossings(
     overlap_m : float
         Corridor chip overlap.
     score_threshold : float, optional
-        Detector score threshold (the model's own by default).
+        Detector score threshold. Default: the model's ``score_threshold_verified`` metadata
+        with ``rule="both"`` (both verifications follow, so the detector may be more permissive;
+        0.60 for model 1.3.1, chosen on a rendered scene of a training city), else its
+        ``score_threshold`` (0.65). ``run_info.score_threshold`` records the value used.
     cls_threshold : float
         Classifier probability at or above which ``cls_valid`` is true.
     rule : {"both", "classifier", "location", "either"}
@@ -410,6 +413,8 @@ def detect_crossings(
         from zebra_gis.detect import load_models
 
         det_model, cls_model = load_models(detector, classifier, threads=threads, tta=tta)
+        if score_threshold is None:
+            score_threshold = float(det_model.score_threshold_verified if rule == "both" else det_model.score_threshold)
         model_gsd = float(det_model.gsd)
         if read_gsd is None:
             # read at the imagery's own resolution when it is finer than the detector's (the

@@ -26,7 +26,7 @@ import numpy as np
 import pandas as pd
 import pyproj
 import shapely
-from shapely.geometry import Point
+from shapely.geometry import LineString, Point
 
 from zebra_gis.errors import CRSError, EmptyAreaError, OptionError
 from zebra_gis.geo import road_bearing_at
@@ -116,7 +116,11 @@ def verify_location(
     block lies on *both* sides of the street (``loc_rule = "both_sides"``): one block wraps
     around a dead-end street, a street continuing as a footpath (outside the vehicle network the
     blocks are made from) or a street leaving the data (see ``at_data_edge`` in
-    :func:`zebra_gis.blocks.blocks_from_roads`). ``rule="paper"`` keeps Algorithm 1 alone.
+    :func:`zebra_gis.blocks.blocks_from_roads`). Failing that, a detection with a block near is
+    accepted when the walk across the street (along ``bearing_column``, else square to the road) reaches a block on
+    each side over carriageway only (``loc_rule = "across_carriageways"``): a dual carriageway
+    whose median is too narrow to be a block, a parallel service lane, a zebra inside a large
+    junction whose ways OSM draws apart. ``rule="paper"`` keeps Algorithm 1 alone.
 
     Parameters
     ----------
@@ -141,7 +145,7 @@ def verify_location(
         ``block_a`` / ``block_b`` are the nearest blocks on either side along that direction.
     rule : {"sides", "paper"}, keyword-only
         ``"paper"``: at least ``min_blocks`` distinct blocks (Algorithm 1). ``"sides"``: that, or
-        one block on both sides of the street.
+        a block on both sides of the street, or blocks reached on both sides across carriageway.
 
     Returns
     -------
@@ -241,6 +245,15 @@ def verify_location(
             cols["loc_rule"][i] = "two_blocks"
         elif sides and _both_sides(p, roads_m.geometry.iloc[j], w, radius, blocks):
             cols["loc_rule"][i] = "both_sides"
+        elif sides:
+            # the walk across the street: along the crossing's own bearing when known, else
+            # square to the road
+            if np.isfinite(walk[i]):
+                direction = direction_vector(p.x, p.y, float(walk[i]), crs)
+            else:
+                direction = _road_normal(roads_m.geometry.iloc[j], p)
+            if direction is not None and _walk_reaches_blocks(p, direction, roads_m, widths, blocks):
+                cols["loc_rule"][i] = "across_carriageways"
     cols["loc_valid"] = (cols["loc_rule"] != "") & cols["on_street"]
     for k, v in cols.items():
         out[k] = v
@@ -268,6 +281,51 @@ def _both_sides(p: Point, road, width: float, radius: float, blocks: gpd.GeoData
     for sign in (1.0, -1.0):
         q = Point(foot.x + sign * nx_ * off, foot.y + sign * ny_ * off)
         if len(blocks.sindex.query(q, predicate="dwithin", distance=reach)) == 0:
+            return False
+    return True
+
+
+def _road_normal(road, p: Point) -> tuple[float, float] | None:
+    """Unit normal of ``road`` at the point nearest to ``p`` (``None`` on a degenerate edge)."""
+    t = road.project(p)
+    a = road.interpolate(max(t - 1.0, 0.0))
+    b = road.interpolate(min(t + 1.0, road.length))
+    dx, dy = b.x - a.x, b.y - a.y
+    nrm = math.hypot(dx, dy)
+    return None if nrm == 0 else (-dy / nrm, dx / nrm)
+
+
+#: Farthest (m) the walk from a crossing's centre looks for a block on each side (see :func:`_walk_reaches_blocks`).
+WALK_MAX_M = 30.0
+#: Most walk length (m) per side allowed off every carriageway before the block (kerb, mapping offsets).
+WALK_OFF_ROAD_M = 1.0
+#: Slack (m) added to half of each road's width for the carriageway the walk may cross.
+WALK_KERB_SLACK_M = 1.0
+
+
+def _walk_reaches_blocks(p: Point, direction: tuple[float, float], roads_m: gpd.GeoDataFrame, widths: np.ndarray,
+                         blocks: gpd.GeoDataFrame) -> bool:
+    """True when walking from ``p`` both ways along ``direction`` reaches a block on each side
+    within :data:`WALK_MAX_M`, over carriageway only (at most :data:`WALK_OFF_ROAD_M` off the
+    roads' carriageways, each ``width / 2 + WALK_KERB_SLACK_M`` wide, before the block)."""
+    ux, uy = direction
+    near_roads = roads_m.sindex.query(p, predicate="dwithin", distance=WALK_MAX_M + 15.0)
+    near_blocks = blocks.sindex.query(p, predicate="dwithin", distance=WALK_MAX_M)
+    if len(near_roads) == 0 or len(near_blocks) == 0:
+        return False
+    w = np.where(np.isfinite(widths[near_roads]), widths[near_roads], 7.0)
+    carriage = shapely.union_all(shapely.buffer(roads_m.geometry.to_numpy()[near_roads], w / 2.0 + WALK_KERB_SLACK_M))
+    land = shapely.union_all(blocks.geometry.to_numpy()[near_blocks])
+    for sign in (1.0, -1.0):
+        ray = LineString([(p.x, p.y), (p.x + sign * ux * WALK_MAX_M, p.y + sign * uy * WALK_MAX_M)])
+        hit = ray.intersection(land)
+        if hit.is_empty:
+            return False
+        first = min(ray.project(Point(c)) for c in shapely.get_coordinates(hit))
+        if first <= 0.0:
+            return False  # the centre is inside a block: not on a street
+        walk = LineString([(p.x, p.y), (p.x + sign * ux * first, p.y + sign * uy * first)])
+        if walk.difference(carriage).length > WALK_OFF_ROAD_M:
             return False
     return True
 
