@@ -267,15 +267,11 @@ def _both_sides(p: Point, road, width: float, radius: float, blocks: gpd.GeoData
     the vehicle network the blocks come from) or a street leaving the data; its two sides are
     still the two kerbs a crossing connects.
     """
-    t = road.project(p)
-    a = road.interpolate(max(t - 1.0, 0.0))
-    b = road.interpolate(min(t + 1.0, road.length))
-    dx, dy = b.x - a.x, b.y - a.y
-    nrm = math.hypot(dx, dy)
-    if nrm == 0:
+    normal = _road_normal(road, p)
+    if normal is None:
         return False
-    foot = road.interpolate(t)
-    nx_, ny_ = -dy / nrm, dx / nrm
+    foot = road.interpolate(road.project(p))
+    nx_, ny_ = normal
     off = width / 2.0 + 0.5
     reach = max(radius - off, 1.0)
     for sign in (1.0, -1.0):
