@@ -103,3 +103,37 @@ def test_invisible_truth_is_dont_care():
     assert s["precision"] == pytest.approx(1.0) and s["recall"] == pytest.approx(0.5)
     strict = score_against_truth(pred, truth, crs=CRS, verified_only=False, min_visible=0.0)
     assert strict["recall"] == pytest.approx(2 / 3)
+
+
+def test_truth_cut_by_the_image_edge_counts_by_its_share_inside(tmp_path):
+    """Scene labels give the visible share of the paint inside the render grid: a crossing 90 %
+    outside the image reads as fully visible, and scores by the 10 % inside (don't care)."""
+    import json
+
+    import pyogrio
+    from shapely.geometry import box as sbox
+
+    from zebra_gis.verification_report import inside_fraction, scene_extent
+
+    truth = gpd.GeoDataFrame(
+        {"visible_fraction": [1.0, 1.0, 1.0]},
+        # inside; 90 % outside the right edge; half outside
+        geometry=[_fp(X0, Y0), _fp(X0 + 100 + 1.6, Y0), _fp(X0 + 100, Y0 + 40)],
+        crs=CRS,
+    )
+    extent = sbox(X0 - 50, Y0 - 50, X0 + 100, Y0 + 50)
+    assert inside_fraction(truth, extent) == pytest.approx([1.0, 0.1, 0.5])
+    assert (inside_fraction(truth, None) == 1).all()
+    pred = gpd.GeoDataFrame({"score": [0.9]}, geometry=[_fp(X0, Y0)], crs=CRS)
+    whole = score_against_truth(pred, truth, crs=CRS, verified_only=False, min_visible=0.2)
+    cut = score_against_truth(pred, truth, crs=CRS, verified_only=False, min_visible=0.2, extent=extent)
+    assert (whole["n_truth"], whole["recall"]) == (3, pytest.approx(1 / 3))
+    assert (cut["n_truth"], cut["n_dont_care"], cut["recall"]) == (2, 1, pytest.approx(0.5))
+    # the extent comes with the labels GeoPackage (its scene layer), as zebra-gis synth writes it
+    gpkg = tmp_path / "labels.gpkg"
+    pyogrio.write_dataframe(truth, gpkg, layer="crossings")
+    pyogrio.write_dataframe(pd.DataFrame({"seed": [1], "extent": [json.dumps(list(extent.bounds))]}), gpkg,
+                            layer="scene")
+    assert scene_extent(gpkg).equals(extent)
+    pyogrio.write_dataframe(truth, tmp_path / "plain.gpkg", layer="crossings")
+    assert scene_extent(tmp_path / "plain.gpkg") is None

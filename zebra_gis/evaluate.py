@@ -25,7 +25,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from shapely.geometry import Polygon
+from shapely.geometry import Polygon, box
 
 from zebra_gis.errors import (
     CorruptFileError,
@@ -818,8 +818,9 @@ def evaluate_scene(
     layer's footprint polygons (with ``crossing_bearing_deg``, the exact walking direction as a
     geographic bearing) are compared in map coordinates (metres).
 
-    Truth crossings with ``visible_fraction`` below ``min_visible`` (almost entirely faded,
-    shadowed or covered — the synthetic patch labels omit them too) are *don't care*: they are
+    Truth crossings with ``visible_fraction`` (times the share of the footprint inside the
+    ortho) below ``min_visible`` (almost entirely faded, shadowed, covered or outside the image —
+    the synthetic patch labels omit them too) are *don't care*: they are
     not counted as misses, and a detection matched to one is neither a true nor a false positive.
     ``tta`` sets the test-time augmentation views of the models loaded here (default: their metadata).
     """
@@ -880,6 +881,11 @@ def evaluate_scene(
         inv = ~T
         cen = gt.geometry.centroid
         gt_tile = _tile_of(inv, cen.x.to_numpy(float), cen.y.to_numpy(float), tile, ds.height, ds.width)
+        # the labels' visible fractions describe the paint inside the render grid: a crossing cut
+        # by the image edge counts by the share of it inside, as the patches' labels do
+        from zebra_gis.verification_report import inside_fraction
+
+        gt_inside = inside_fraction(gt, box(*ds.bounds))
         for k, (r, c) in enumerate(windows):
             report(progress, k, len(windows), "evaluating scene")
             h, w = min(tile, ds.height - r), min(tile, ds.width - c)
@@ -893,7 +899,8 @@ def evaluate_scene(
                         center=tr * ((c1 - c0) / 2, (r1 - r0) / 2), id=f"r{r}c{c}", source=str(ortho))
             # truth and detections belong to the core tile holding their centre, half-open (a
             # centre on the line between two tiles belongs to the one right of / below it)
-            sel = gt[(gt_tile[:, 0] == r) & (gt_tile[:, 1] == c)]
+            sel_idx = np.flatnonzero((gt_tile[:, 0] == r) & (gt_tile[:, 1] == c))
+            sel = gt.iloc[sel_idx]
             t0 = time.perf_counter()
             dets = det.detect_chip(chip, score_threshold=score_threshold)
             cls_p = cls.classify(chip, dets) if (cls is not None and dets) else np.ones(len(dets))
@@ -908,7 +915,7 @@ def evaluate_scene(
                 det_q = [float(q) if cls is not None else None for _, q in kept]
             img_core = img
             vis = (sel["visible_fraction"].to_numpy(float) if "visible_fraction" in sel.columns
-                   else np.ones(len(sel)))
+                   else np.ones(len(sel))) * gt_inside[sel_idx]
             care = vis >= min_visible
             truth_geoms = list(sel.geometry)
             m, on_dc, _ = match_with_dont_care([d.polygon_world for d in dets], [d.score for d in dets],

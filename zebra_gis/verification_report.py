@@ -22,7 +22,8 @@ from zebra_gis.geo import angle_diff_undirected
 
 log = logging.getLogger(__name__)
 
-__all__ = ["match_to_truth", "score_against_truth", "verification_sweep", "write_verification_report"]
+__all__ = ["inside_fraction", "match_to_truth", "scene_extent", "score_against_truth", "verification_sweep",
+           "write_verification_report"]
 
 
 def match_to_truth(
@@ -52,13 +53,50 @@ def match_to_truth(
     return np.asarray(res["match"], dtype=np.int64)
 
 
-def _care(truth: gpd.GeoDataFrame, match: np.ndarray, min_visible: float) -> tuple[np.ndarray, np.ndarray]:
-    """Which truth crossings count (visible enough), and which predictions matched one that does not."""
-    care = (
-        truth["visible_fraction"].to_numpy(dtype=float) >= min_visible
-        if "visible_fraction" in truth.columns
-        else np.ones(len(truth), dtype=bool)
-    )
+def inside_fraction(truth: gpd.GeoDataFrame, extent) -> np.ndarray:
+    """Fraction of each truth footprint's area inside ``extent`` (a polygon in the truth's CRS).
+
+    Points (OSM crossings) and ``extent=None`` give 1. A synthetic scene's labels describe the
+    paint inside the render grid (``visible_fraction``), so a crossing cut by the image edge
+    reads as fully visible; multiplied by this fraction it scores like the patches' labels
+    (``visible_fraction × inside_fraction``).
+    """
+    if extent is None or len(truth) == 0:
+        return np.ones(len(truth))
+    geoms = truth.geometry
+    area = geoms.area.to_numpy(dtype=float)
+    inside = geoms.intersection(extent).area.to_numpy(dtype=float)
+    return np.where(area > 0, inside / np.where(area > 0, area, 1.0), 1.0)
+
+
+def scene_extent(truth_path: str | os.PathLike):
+    """The render extent (a polygon in the labels' CRS) from a ``zebra-gis synth --labels``
+    GeoPackage's ``scene`` layer, or ``None`` when it has none."""
+    import json
+
+    import pyogrio
+    import shapely
+
+    try:
+        if "scene" not in {n for n, _ in pyogrio.list_layers(truth_path)}:
+            return None
+        sc = pyogrio.read_dataframe(truth_path, layer="scene")
+        ext = sc["extent"].iloc[0]
+        x0, y0, x1, y1 = (float(v) for v in (json.loads(ext) if isinstance(ext, str) else ext))
+    except (KeyError, IndexError, TypeError, ValueError):
+        return None
+    return shapely.box(x0, y0, x1, y1)
+
+
+def _care(truth: gpd.GeoDataFrame, match: np.ndarray, min_visible: float,
+          inside: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Which truth crossings count (visible enough, inside the image), and which predictions
+    matched one that does not."""
+    vis = (truth["visible_fraction"].to_numpy(dtype=float) if "visible_fraction" in truth.columns
+           else np.ones(len(truth)))
+    if inside is not None:
+        vis = vis * inside
+    care = vis >= min_visible
     dont_care = np.array([mi >= 0 and not care[mi] for mi in match], dtype=bool)
     return care, dont_care
 
@@ -77,6 +115,7 @@ def score_against_truth(
     iou_threshold: float = 0.3,
     center_tol_m: float = 1.5,
     min_visible: float = 0.3,
+    extent=None,
 ) -> dict[str, float]:
     """Precision/recall/F1, centre and bearing errors of (verified) detections vs truth.
 
@@ -92,13 +131,16 @@ def score_against_truth(
         Truth footprints with ``crossing_bearing_deg`` (a synthetic scene's ``crossings`` layer).
     crs : CRS-like
         The metric CRS to compare in (both inputs are reprojected to it).
+    extent : shapely Polygon, optional
+        The image extent in ``crs``: a truth footprint's visible fraction is scaled by the share
+        of it inside (see :func:`inside_fraction`).
     """
     fp = _metric(footprints, crs)
     tr = _metric(truth, crs)
     if verified_only and "verified" in fp:
         fp = fp[fp["verified"].astype(bool)]
     m = match_to_truth(fp, tr, iou_threshold=iou_threshold, center_tol_m=center_tol_m)
-    care, ignored = _care(tr, m, min_visible)
+    care, ignored = _care(tr, m, min_visible, inside_fraction(tr, extent))
     m = np.where(ignored, -2, m)  # -2: matched a don't-care crossing
     tp = int((m >= 0).sum())
     n_pred, n_truth = len(fp) - int(ignored.sum()), int(care.sum())
@@ -149,6 +191,7 @@ def verification_sweep(
     iou_threshold: float = 0.3,
     center_tol_m: float = 1.5,
     min_visible: float = 0.3,
+    extent=None,
 ) -> pd.DataFrame:
     """Precision and recall of each verification approach across its threshold.
 
@@ -163,6 +206,8 @@ def verification_sweep(
         The road model's layers (metric CRS) for the location check.
     min_visible : float
         Truth crossings less visible than this are don't care (see :func:`score_against_truth`).
+    extent : shapely Polygon, optional
+        The image extent in the blocks' CRS (see :func:`inside_fraction`).
 
     Returns
     -------
@@ -178,7 +223,7 @@ def verification_sweep(
     det = _metric(detections, crs).reset_index(drop=True)
     tr = _metric(truth, crs)
     m = match_to_truth(det, tr, iou_threshold=iou_threshold, center_tol_m=center_tol_m)
-    care, dont_care = _care(tr, m, min_visible)
+    care, dont_care = _care(tr, m, min_visible, inside_fraction(tr, extent))
     is_tp = (m >= 0) & ~dont_care
     n_truth = int(care.sum())
     cls = det["cls_score"].to_numpy(dtype=float)
@@ -278,8 +323,10 @@ def evaluate_verification(
     out_dir : path
         Folder for ``verification.csv`` and ``verification.png``.
     truth : path, optional
-        A labels GeoPackage (a synthetic scene's ``crossings`` footprints). Without it, the OSM
-        crossings of the detection GeoPackage (``zebra=True`` when any, else all) are the truth.
+        A labels GeoPackage (a synthetic scene's ``crossings`` footprints; the render extent in
+        its ``scene`` layer scales each visible fraction by the share inside the image, see
+        :func:`inside_fraction`). Without it, the OSM crossings of the detection GeoPackage
+        (``zebra=True`` when any, else all) are the truth.
     min_visible : float, keyword-only
         Synthetic truth crossings showing less of their paint (``visible_fraction``) are don't
         care (see :func:`score_against_truth`); truth without that column counts whole.
@@ -316,9 +363,14 @@ def evaluate_verification(
         metric = utm_crs_for(c.x, c.y) if c is not None else "EPSG:3857"
     blocks = pyogrio.read_dataframe(p, layer="blocks").to_crs(metric)
     roads = pyogrio.read_dataframe(p, layer="roads").to_crs(metric)
+    extent = None
     if truth is not None:
         tr = pyogrio.read_dataframe(truth, layer=truth_layer)
         used = f"{Path(truth).name}:{truth_layer}"
+        ext = scene_extent(truth)
+        if ext is not None and tr.crs is not None:
+            # the render extent is in the labels' CRS: take it to the metric CRS with them
+            extent = gpd.GeoSeries([ext], crs=tr.crs).to_crs(metric).iloc[0]
     else:
         tr = pyogrio.read_dataframe(p, layer="osm_crossings")
         if "zebra" in tr.columns and tr["zebra"].astype(bool).any():
@@ -328,7 +380,8 @@ def evaluate_verification(
             used = "OSM crossings"
         # OSM crossings are points: match by the centre distance
     tr = tr.to_crs(metric)
-    sweep = verification_sweep(det.to_crs(metric), tr, blocks=blocks, roads=roads, min_visible=float(min_visible))
+    sweep = verification_sweep(det.to_crs(metric), tr, blocks=blocks, roads=roads, min_visible=float(min_visible),
+                               extent=extent)
     files = write_verification_report(sweep, out_dir, title=f"verification vs {used}")
     return {**files, "truth": used, "n_truth": int(len(tr)), "n_detections": int(len(det)),
             "min_visible": float(min_visible), "sweep": sweep}
