@@ -330,6 +330,10 @@ def test_fine_tune_and_average_from_the_shipped_onnx(synth_folder, tmp_path):
     assert res.exit_code == 0, res.output
     p_m = Detector(tmp_path / "m.onnx", tta=1).probability(img)
     assert float(np.abs(p_m - p_ship).max()) < 0.05
+    # the shipped release's own keys are not inherited through --like
+    m_md = Detector(tmp_path / "m.onnx").metadata
+    assert "score_threshold_verified" not in m_md and "changes" not in m_md
+    assert Detector(tmp_path / "m.onnx").score_threshold_verified == Detector(shipped).score_threshold
     # that average's .pt holds folded weights: averaged with the unfolded ft.pt it is folded too
     res = CliRunner().invoke(main, ["average-detectors", str(tmp_path / "m.pt"), str(tmp_path / "ft.pt"),
                                     "--like", str(shipped), "--out", str(tmp_path / "m2.onnx"), "--save-state"])

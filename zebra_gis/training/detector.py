@@ -671,6 +671,10 @@ def average_detectors(states: list[str | os.PathLike], *, out: str | os.PathLike
         md = dict(OnnxModel(like, threads=1).metadata)
     except Exception as exc:  # noqa: BLE001 - any unreadable model: say which file
         raise ModelError(f"--like {like}: cannot read its metadata ({exc})") from None
+    # keys that describe --like's own release, not this average: its pipeline threshold was chosen
+    # for its weights (a model without the key uses score_threshold everywhere)
+    for key in ("score_threshold_verified", "changes"):
+        md.pop(key, None)
     training = dict(md.get("training") or {})
     training["averaged_from"] = infos
     md["training"] = training
