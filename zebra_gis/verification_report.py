@@ -89,14 +89,12 @@ def scene_extent(truth_path: str | os.PathLike):
 
 
 def _care(truth: gpd.GeoDataFrame, match: np.ndarray, min_visible: float,
-          inside: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Which truth crossings count (visible enough, inside the image), and which predictions
-    matched one that does not."""
+          inside: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Which truth crossings count (visible enough, by their share ``inside`` the image, see
+    :func:`inside_fraction`), and which predictions matched one that does not."""
     vis = (truth["visible_fraction"].to_numpy(dtype=float) if "visible_fraction" in truth.columns
            else np.ones(len(truth)))
-    if inside is not None:
-        vis = vis * inside
-    care = vis >= min_visible
+    care = vis * inside >= min_visible
     dont_care = np.array([mi >= 0 and not care[mi] for mi in match], dtype=bool)
     return care, dont_care
 

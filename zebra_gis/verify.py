@@ -192,6 +192,7 @@ def verify_location(
         raise OptionError(f"rule must be 'sides' or 'paper', not {rule!r}")
     sides = rule == "sides"
     widths = roads_m["width_m"].to_numpy(dtype=float) if "width_m" in roads_m else np.full(len(roads_m), 7.0)
+    widths = np.where(np.isfinite(widths), widths, 7.0)  # untagged width: a two-lane street
     edge_ids = roads_m["edge_id"].to_numpy() if "edge_id" in roads_m else np.arange(len(roads_m))
     bearings = (
         roads_m["bearing_deg"].to_numpy(dtype=float)
@@ -214,7 +215,7 @@ def verify_location(
         j = nearest[i]
         if p is None or p.is_empty or j < 0:
             continue
-        w = float(widths[j]) if np.isfinite(widths[j]) else 7.0
+        w = float(widths[j])
         d_road = float(shapely.distance(p, roads_m.geometry.iloc[j]))
         radius = max(width_factor * w, min_radius_m)
         cols["road_edge_id"][i] = int(edge_ids[j])
@@ -309,8 +310,8 @@ def _walk_reaches_blocks(p: Point, direction: tuple[float, float], roads_m: gpd.
     near_blocks = blocks.sindex.query(p, predicate="dwithin", distance=WALK_MAX_M)
     if len(near_roads) == 0 or len(near_blocks) == 0:
         return False
-    w = np.where(np.isfinite(widths[near_roads]), widths[near_roads], 7.0)
-    carriage = shapely.union_all(shapely.buffer(roads_m.geometry.to_numpy()[near_roads], w / 2.0 + WALK_KERB_SLACK_M))
+    carriage = shapely.union_all(shapely.buffer(roads_m.geometry.to_numpy()[near_roads],
+                                                widths[near_roads] / 2.0 + WALK_KERB_SLACK_M))
     land = shapely.union_all(blocks.geometry.to_numpy()[near_blocks])
     for sign in (1.0, -1.0):
         ray = LineString([(p.x, p.y), (p.x + sign * ux * WALK_MAX_M, p.y + sign * uy * WALK_MAX_M)])
