@@ -510,3 +510,38 @@ def test_scene_tiles_are_half_open():
     }
     got = _tile_of(inv, np.array([p[0] for p in pts]), np.array([p[1] for p in pts]), 100, 130, 250)
     assert [tuple(map(int, g)) for g in got] == list(pts.values())
+
+
+def test_labels_merge_only_when_they_overlap_unless_a_tolerance_is_given(tmp_path):
+    """Crossing labels drawn apart are distinct crossings (two zebras at a corner, one per carriageway
+    across a median): by default only overlapping pieces merge; ``--merge-tol 1`` restores the 1 m
+    merge of releases <= 1.3.1. Through the CLI, on an image without crossings (every label a miss)."""
+    import cv2
+    from click.testing import CliRunner
+
+    from zebra_gis.cli import main
+    from zebra_gis.evaluate import evaluate_yolo_folder
+
+    (tmp_path / "img").mkdir()
+    (tmp_path / "lab").mkdir()
+    cv2.imwrite(str(tmp_path / "img" / "a.jpg"), np.full((256, 256, 3), 110, np.uint8))
+    # two 3 m squares 0.6 m apart (6 px at 0.1 m), a third overlapping the second by 1 m, a fourth far off
+    lines = [_yolo_square(40, 60, 15, 256, 256), _yolo_square(76, 60, 15, 256, 256),
+             _yolo_square(96, 60, 15, 256, 256), _yolo_square(200, 200, 15, 256, 256)]
+    (tmp_path / "lab" / "a.txt").write_text("\n".join(lines) + "\n")
+
+    def n_truth(*extra):
+        out = tmp_path / f"out{len(extra)}"
+        res = CliRunner().invoke(main, ["evaluate", "--images", str(tmp_path / "img"), "--labels",
+                                        str(tmp_path / "lab"), "--gsd", "0.1", "--no-classifier",
+                                        "--out", str(out), *extra])
+        assert res.exit_code == 0, res.output
+        s = json.loads((out / "metrics.json").read_text())["summary"]
+        assert s["n_tp"] == 0 and s["recall"] == 0.0
+        return s["n_truth"], s["merge_tol_m"]
+
+    assert n_truth() == (3, 0.0)                        # the overlapping pair is one label
+    assert n_truth("--merge-tol", "0.5") == (3, 0.5)    # 0.6 m apart: still two
+    assert n_truth("--merge-tol", "1") == (2, 1.0)      # the old protocol joins them
+    r = evaluate_yolo_folder(tmp_path / "img", tmp_path / "lab", gsd=0.1, classifier=False, merge_tol_m=20)
+    assert r["summary"]["n_truth"] == 1                 # 20 m joins all four

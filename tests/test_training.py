@@ -453,7 +453,7 @@ def test_training_is_deterministic(synth_folder):
 def test_separation_map_marks_the_gap_between_nearby_crossings():
     """U-Net border weight: high on the background between two zebras 1.5 m apart (and between a
     zebra and its cycle crossing), zero inside the crossings and far away, none for a lone crossing;
-    crossing pieces within 1 m count as one object (the evaluation merges them)."""
+    only overlapping crossing pieces count as one object (as the evaluation merges them)."""
     from zebra_gis.training.data import separation_map
 
     gsd = 0.2
@@ -466,8 +466,12 @@ def test_separation_map_marks_the_gap_between_nearby_crossings():
     assert m[41:59, 21:59].max() == 0           # inside a crossing
     assert m[:, :5].max() < 0.02 * 255 and m[95:, :].max() < 0.05 * 255   # far from both
     assert separation_map([a], [], (100, 140), gsd=gsd) is None
-    # a piece 0.6 m away is the same crossing: nothing to separate
-    assert separation_map([a, a + [43.0, 0.0]], [], (100, 140), gsd=gsd) is None
+    # a label 0.6 m away is another crossing (one per carriageway across a median): its gap is
+    # weighted highest; merging labels within 1 m (the evaluation's protocol up to 1.3.1) leaves
+    # nothing to separate, which is why the map no longer merges them by default
+    near = separation_map([a, a + [43.0, 0.0]], [], (100, 140), gsd=gsd)
+    assert near is not None and near[45:55, 61:63].min() >= 0.9 * 255   # exp(-0.6² / 4.5) = 0.92
+    assert separation_map([a, a + [43.0, 0.0]], [], (100, 140), gsd=gsd, merge_m=1.0) is None
     # a cycle crossing beside the zebra is an object: its own pixels next to the zebra are weighted
     bike = np.array([[20.0, 61.0], [60.0, 61.0], [60.0, 71.0], [20.0, 71.0]])
     mb = separation_map([a], [bike], (100, 140), gsd=gsd)

@@ -381,13 +381,16 @@ def detect_image_command(ctx, image, gsd, out, threshold, cls_threshold, detecto
 @click.option("--review", type=click.Path(dir_okay=False), default=None,
               help="Label-review JSON (e.g. benchmarks/data/poznan_val_review.json): reviewed label errors "
                    "and unlabelled crossings become don't care.")
+@click.option("--merge-tol", "merge_tol", type=click.FloatRange(0, 10), default=0.0, show_default=True,
+              help="YOLO mode: also merge crossing labels lying within this many metres of each other "
+                   "(overlapping pieces are always merged; 1 = the protocol of releases <= 1.3.1).")
 @_tta_option
 @click.option("--threads", type=click.IntRange(1, 64), default=2, show_default=True)
 @click.pass_context
 @command_errors
 def evaluate_command(ctx, images, labels, gsd, crossing_class, ortho, truth, detections, out_dir, detector,
-                     classifier, no_classifier, threshold, cls_threshold, min_visible, image_list, review, tta,
-                     threads) -> None:
+                     classifier, no_classifier, threshold, cls_threshold, min_visible, image_list, review,
+                     merge_tol, tta, threads) -> None:
     """Precision, recall, F1, AP@0.5, centroid and orientation errors of the detector; or (with
     --detections) the verification report of a detection run."""
     from zebra_gis.evaluate import evaluate_scene, evaluate_yolo_folder, write_report
@@ -419,7 +422,7 @@ def evaluate_command(ctx, images, labels, gsd, crossing_class, ortho, truth, det
                                    classifier=cls, score_threshold=threshold, cls_threshold=cls_threshold,
                                    min_visible=min_visible, threads=threads, tta=tta,
                                    image_list=read_image_list(image_list, images) if image_list else None,
-                                   review=review, progress=ctx.obj["progress"])
+                                   review=review, merge_tol_m=merge_tol, progress=ctx.obj["progress"])
     else:
         raise click.UsageError("give --images and --labels, or --ortho and --truth")
     paths = write_report(res, out_dir)

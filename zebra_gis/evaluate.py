@@ -375,7 +375,7 @@ def evaluate_yolo_folder(
     classifier: Any = None,
     score_threshold: float | None = None,
     cls_threshold: float | None = None,
-    merge_tol_m: float = 1.0,
+    merge_tol_m: float = 0.0,
     iou_threshold: float = 0.3,
     center_tol_m: float = 1.5,
     orientation: bool = True,
@@ -388,9 +388,13 @@ def evaluate_yolo_folder(
 ) -> dict:
     """Evaluate the detector (optionally + classifier) on images with YOLO-seg labels.
 
-    Label polygons of class ``crossing_class`` that touch or lie within ``merge_tol_m`` of each
-    other are merged (convex hull) first: the Poznań labels split a crossing hidden by a car into
-    several polygons. The orientation reference is the long axis of the label polygon's minimum-
+    Label polygons of class ``crossing_class`` that overlap or touch are merged (convex hull) first
+    (duplicate pieces of one label); ``merge_tol_m`` > 0 also merges polygons lying within that
+    distance of each other. It is 0 by default because separately drawn polygons that close are
+    almost always distinct crossings: of the 51 Poznań label pairs within 1 m, looked at one by
+    one, 47 are two crossings at a corner or one per carriageway across a median, tram track or
+    cycle lane, and 3 are one crossing in pieces (see ``docs/model_card.md``; the evaluation of
+    releases up to 1.3.1 merged them all, ``merge_tol_m=1``). The orientation reference is the long axis of the label polygon's minimum-
     area rectangle (the walking direction of a typical crossing); ``orientation_error_deg`` compares
     :func:`~zebra_gis.orientation.estimate_orientation`'s ``crossing_angle_deg`` with it,
     ``box_axis_error_deg`` the detected rectangle's long axis.

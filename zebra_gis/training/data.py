@@ -65,12 +65,13 @@ def rasterise(polys: list[np.ndarray], shape: tuple[int, int]) -> np.ndarray:
 
 
 def separation_map(pos: list[np.ndarray], neg: list[np.ndarray], shape: tuple[int, int], *, gsd: float,
-                   sigma_m: float = 1.5, merge_m: float = 1.0) -> np.ndarray | None:
+                   sigma_m: float = 1.5, merge_m: float = 0.0) -> np.ndarray | None:
     """Where two labelled objects nearly touch: ``exp(-(d1 + d2)² / 2σ²)`` as uint8 × 255, or None.
 
     The border weight of U-Net (Ronneberger et al. 2015) for separating touching instances: ``d1``
     and ``d2`` are the distances (metres) to the nearest and second-nearest object, objects being the
-    crossings (pieces within ``merge_m`` merged, as the evaluation merges them) and each labelled
+    crossings (overlapping pieces merged, as the evaluation merges them; ``merge_m`` > 0 also merges
+    pieces that close) and each labelled
     non-crossing (cycle crossing). It is set on background pixels only (outside every crossing), so
     weighting the loss with ``1 + w0 · map`` teaches the net to keep the gap between two crossings, or
     between a zebra and its cycle crossing, below the mask threshold. None when there are fewer than

@@ -173,9 +173,9 @@ def _predict_prob(net, img: np.ndarray) -> np.ndarray:
 
 
 def evaluate_samples(prob_fn, samples: list[Sample], *, gsd: float, mask_threshold: float = 0.5,
-                     score_threshold: float = 0.5, min_area_m2: float = 1.0, merge_tol_m: float = 1.0,
+                     score_threshold: float = 0.5, min_area_m2: float = 1.0, merge_tol_m: float = 0.0,
                      ) -> dict:
-    """P/R/F1/centroid error of a probability function on samples (labels merged within 1 m)."""
+    """P/R/F1/centroid error of a probability function on samples (overlapping label pieces merged)."""
     n_truth = n_pred = n_tp = 0
     cerr: list[float] = []
     scores: list[float] = []
