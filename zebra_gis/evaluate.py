@@ -394,8 +394,10 @@ def evaluate_yolo_folder(
     almost always distinct crossings: of the 51 Poznań label pairs within 1 m, looked at one by
     one, 47 are two crossings at a corner or one per carriageway across a median, tram track or
     cycle lane, and 3 are one crossing in pieces (see ``docs/model_card.md``; the evaluation of
-    releases up to 1.3.1 merged them all, ``merge_tol_m=1``). The orientation reference is the long axis of the label polygon's minimum-
-    area rectangle (the walking direction of a typical crossing); ``orientation_error_deg`` compares
+    releases up to 1.3.1 merged them all, ``merge_tol_m=1``).
+
+    The orientation reference is the long axis of the label polygon's minimum-area rectangle (the
+    walking direction of a typical crossing); ``orientation_error_deg`` compares
     :func:`~zebra_gis.orientation.estimate_orientation`'s ``crossing_angle_deg`` with it,
     ``box_axis_error_deg`` the detected rectangle's long axis.
 

@@ -71,8 +71,7 @@ def separation_map(pos: list[np.ndarray], neg: list[np.ndarray], shape: tuple[in
     The border weight of U-Net (Ronneberger et al. 2015) for separating touching instances: ``d1``
     and ``d2`` are the distances (metres) to the nearest and second-nearest object, objects being the
     crossings (overlapping pieces merged, as the evaluation merges them; ``merge_m`` > 0 also merges
-    pieces that close) and each labelled
-    non-crossing (cycle crossing). It is set on background pixels only (outside every crossing), so
+    pieces that close) and each labelled non-crossing (cycle crossing). It is set on background pixels only (outside every crossing), so
     weighting the loss with ``1 + w0 · map`` teaches the net to keep the gap between two crossings, or
     between a zebra and its cycle crossing, below the mask threshold. None when there are fewer than
     two objects (the map would be zero).
