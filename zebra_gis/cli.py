@@ -381,9 +381,9 @@ def detect_image_command(ctx, image, gsd, out, threshold, cls_threshold, detecto
 @click.option("--review", type=click.Path(dir_okay=False), default=None,
               help="Label-review JSON (e.g. benchmarks/data/poznan_val_review.json): reviewed label errors "
                    "and unlabelled crossings become don't care.")
-@click.option("--merge-tol", "merge_tol", type=click.FloatRange(0, 10), default=0.0, show_default=True,
+@click.option("--merge-tol", "merge_tol", type=click.FloatRange(0, 10), default=None,
               help="YOLO mode: also merge crossing labels lying within this many metres of each other "
-                   "(overlapping pieces are always merged; 1 = the protocol of releases <= 1.3.1).")
+                   "(default 0: overlapping pieces only; 1 = the protocol of releases <= 1.3.1).")
 @_tta_option
 @click.option("--threads", type=click.IntRange(1, 64), default=2, show_default=True)
 @click.pass_context
@@ -422,7 +422,8 @@ def evaluate_command(ctx, images, labels, gsd, crossing_class, ortho, truth, det
                                    classifier=cls, score_threshold=threshold, cls_threshold=cls_threshold,
                                    min_visible=min_visible, threads=threads, tta=tta,
                                    image_list=read_image_list(image_list, images) if image_list else None,
-                                   review=review, merge_tol_m=merge_tol, progress=ctx.obj["progress"])
+                                   review=review, progress=ctx.obj["progress"],
+                                   **({} if merge_tol is None else {"merge_tol_m": merge_tol}))
     else:
         raise click.UsageError("give --images and --labels, or --ortho and --truth")
     paths = write_report(res, out_dir)

@@ -38,6 +38,7 @@ from zebra_gis.errors import (
 )
 from zebra_gis.geo import angle_diff_undirected, linear_unit_m
 from zebra_gis.progress import ProgressCallback, report
+from zebra_gis.training.data import LABEL_MERGE_TOL_M
 
 if TYPE_CHECKING:
     from affine import Affine
@@ -375,7 +376,7 @@ def evaluate_yolo_folder(
     classifier: Any = None,
     score_threshold: float | None = None,
     cls_threshold: float | None = None,
-    merge_tol_m: float = 0.0,
+    merge_tol_m: float = LABEL_MERGE_TOL_M,
     iou_threshold: float = 0.3,
     center_tol_m: float = 1.5,
     orientation: bool = True,

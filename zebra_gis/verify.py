@@ -117,10 +117,10 @@ def verify_location(
     around a dead-end street, a street continuing as a footpath (outside the vehicle network the
     blocks are made from) or a street leaving the data (see ``at_data_edge`` in
     :func:`zebra_gis.blocks.blocks_from_roads`). Failing that, a detection with a block near is
-    accepted when the walk across the street (along ``bearing_column``, else square to the road) reaches a block on
-    each side over carriageway only (``loc_rule = "across_carriageways"``): a dual carriageway
-    whose median is too narrow to be a block, a parallel service lane, a zebra inside a large
-    junction whose ways OSM draws apart. ``rule="paper"`` keeps Algorithm 1 alone.
+    accepted when the walk across the street (along ``bearing_column``, else square to the road)
+    reaches a block on each side over carriageway only (``loc_rule = "across_carriageways"``): a
+    dual carriageway whose median is too narrow to be a block, a parallel service lane, a zebra
+    inside a large junction whose ways OSM draws apart. ``rule="paper"`` keeps Algorithm 1 alone.
 
     Parameters
     ----------

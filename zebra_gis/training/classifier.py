@@ -72,6 +72,8 @@ def candidates(samples: list[Sample], *, gsd: float, rng: np.random.Generator, d
     out: list[tuple[int, float, float, int, str]] = []
     for k, s in enumerate(samples):
         h, w = s.image.shape[:2]
+        # 1 m, not LABEL_MERGE_TOL_M: the shipped classifier was trained so (a centre between two
+        # close crossings still shows both in the 16 m crop)
         truth = merge_touching(s.pos, tol_px=1.0 / gsd)
         tpolys = [Polygon(t).buffer(0) for t in truth if len(t) >= 3]
         for t in tpolys:

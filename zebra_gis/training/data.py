@@ -64,14 +64,21 @@ def rasterise(polys: list[np.ndarray], shape: tuple[int, int]) -> np.ndarray:
     return m
 
 
+#: Crossing labels closer than this (metres) are merged (convex hull) before they are scored: 0 =
+#: only overlapping or touching pieces, because separately drawn labels that close are distinct
+#: crossings (a corner's two zebras, one per carriageway; see docs/model_card.md). Shared by
+#: ``zebra-gis evaluate``, the validation of ``train-detector`` and :func:`separation_map`.
+LABEL_MERGE_TOL_M = 0.0
+
+
 def separation_map(pos: list[np.ndarray], neg: list[np.ndarray], shape: tuple[int, int], *, gsd: float,
-                   sigma_m: float = 1.5, merge_m: float = 0.0) -> np.ndarray | None:
+                   sigma_m: float = 1.5, merge_m: float = LABEL_MERGE_TOL_M) -> np.ndarray | None:
     """Where two labelled objects nearly touch: ``exp(-(d1 + d2)² / 2σ²)`` as uint8 × 255, or None.
 
     The border weight of U-Net (Ronneberger et al. 2015) for separating touching instances: ``d1``
     and ``d2`` are the distances (metres) to the nearest and second-nearest object, objects being the
-    crossings (overlapping pieces merged, as the evaluation merges them; ``merge_m`` > 0 also merges
-    pieces that close) and each labelled non-crossing (cycle crossing). It is set on background pixels only (outside every crossing), so
+    crossings (merged as the evaluation merges them, :data:`LABEL_MERGE_TOL_M`) and each labelled
+    non-crossing (cycle crossing). It is set on background pixels only (outside every crossing), so
     weighting the loss with ``1 + w0 · map`` teaches the net to keep the gap between two crossings, or
     between a zebra and its cycle crossing, below the mask threshold. None when there are fewer than
     two objects (the map would be zero).

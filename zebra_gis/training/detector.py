@@ -41,6 +41,7 @@ from zebra_gis.training.augment import (
     warp_sample,
 )
 from zebra_gis.training.data import (
+    LABEL_MERGE_TOL_M,
     Sample,
     load_poznan,
     load_synthetic,
@@ -173,7 +174,7 @@ def _predict_prob(net, img: np.ndarray) -> np.ndarray:
 
 
 def evaluate_samples(prob_fn, samples: list[Sample], *, gsd: float, mask_threshold: float = 0.5,
-                     score_threshold: float = 0.5, min_area_m2: float = 1.0, merge_tol_m: float = 0.0,
+                     score_threshold: float = 0.5, min_area_m2: float = 1.0, merge_tol_m: float = LABEL_MERGE_TOL_M,
                      ) -> dict:
     """P/R/F1/centroid error of a probability function on samples (overlapping label pieces merged)."""
     n_truth = n_pred = n_tp = 0
