@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 from shapely.geometry import Polygon
-from test_models import clean_crossings, rendered_chips
+from test_models import border_cut_crop, clean_crossings, rendered_chips
 
 from zebra_gis.cli import main
 from zebra_gis.detect import (
@@ -39,7 +39,15 @@ def _validate_fc(fc: dict, width: int, height: int) -> None:
         assert isinstance(p["score"], float) and 0 <= p["score"] <= 1
         assert isinstance(p["classifier_score"], float) and 0 <= p["classifier_score"] <= 1
         assert isinstance(p["verified"], bool)
-        assert p["verified"] == (p["classifier_score"] >= fc["properties"]["cls_threshold"])
+        # cut_by_border: the footprint reaches within 0.25 m of the image border
+        tol = 0.25 / fc["properties"]["gsd_m"]
+        xs, ys = [x for x, _ in ring], [y for _, y in ring]
+        assert p["cut_by_border"] == (min(min(xs), min(ys), width - max(xs), height - max(ys)) <= tol)
+        judged = p["classifier_score"] >= fc["properties"]["cls_threshold"]
+        if fc["properties"]["classify_border_cuts"]:
+            assert p["verified"] == judged
+        else:
+            assert p["verified"] == (judged or p["cut_by_border"])
         for k in ("stripe_angle_deg", "crossing_angle_deg"):
             assert p[k] is None or (isinstance(p[k], float) and 0 <= p[k] < 180)
         if p["stripe_angle_deg"] is not None:
@@ -99,6 +107,32 @@ def test_detect_image_cli_format(tmp_path):
     assert res.exit_code == 0
     fc2 = json.loads(res.stdout)
     assert fc2["features"] == []
+
+
+def test_a_crossing_cut_by_the_image_border_is_kept_whatever_the_classifier_says():
+    """The classifier's crop of a crossing cut by the border mirrors the visible part: its score
+    drops, so by default the border-cut detection stays verified; --classify-border-cuts lets the
+    classifier veto it."""
+    crop, visible, chip, fp = border_cut_crop()
+
+    def at(fc, x, y):
+        return min(fc["features"], key=lambda f: math.dist((f["properties"]["center_x"], f["properties"]["center_y"]),
+                                                           (x, y)))
+
+    whole = at(detect_image(chip.image, gsd=0.1), fp.centroid.x, fp.centroid.y)["properties"]
+    assert not whole["cut_by_border"] and whole["classifier_score"] > 0.95
+    runs = {}
+    for strict in (False, True):
+        fc = detect_image(crop, gsd=0.1, cls_threshold=0.95, classify_border_cuts=strict)
+        _validate_fc(fc, crop.shape[1], crop.shape[0])
+        assert fc["properties"]["classify_border_cuts"] is strict
+        f = at(fc, visible.centroid.x, visible.centroid.y)["properties"]
+        assert math.dist((f["center_x"], f["center_y"]), (visible.centroid.x, visible.centroid.y)) * 0.1 < 3.0
+        runs[strict] = f
+    cut = runs[False]
+    assert cut["cut_by_border"] and cut["classifier_score"] < whole["classifier_score"] - 0.1 < 0.95
+    assert cut["verified"] and not runs[True]["verified"]
+    assert runs[True]["classifier_score"] == cut["classifier_score"]
 
 
 def test_detect_image_errors(tmp_path):

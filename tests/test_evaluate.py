@@ -545,3 +545,36 @@ def test_labels_merge_only_when_they_overlap_unless_a_tolerance_is_given(tmp_pat
     assert n_truth("--merge-tol", "1") == (2, 1.0)      # the old protocol joins them
     r = evaluate_yolo_folder(tmp_path / "img", tmp_path / "lab", gsd=0.1, classifier=False, merge_tol_m=20)
     assert r["summary"]["n_truth"] == 1                 # 20 m joins all four
+
+
+def test_evaluate_keeps_crossings_cut_by_the_image_border_unless_asked(tmp_path):
+    """YOLO mode drops detections the classifier rejects, but not a crossing cut by the image
+    border (as detect-image keeps it), unless --classify-border-cuts; through the CLI, on a rendered
+    chip cut through a crossing (its visible part labelled)."""
+    import cv2
+    from click.testing import CliRunner
+    from test_models import border_cut_crop
+
+    from zebra_gis.cli import main
+
+    crop, visible, _, _ = border_cut_crop()
+    h, w = crop.shape[:2]
+    (tmp_path / "img").mkdir()
+    (tmp_path / "lab").mkdir()
+    cv2.imwrite(str(tmp_path / "img" / "cut.png"), crop[..., ::-1])
+    ring = list(visible.exterior.coords)[:-1]
+    (tmp_path / "lab" / "cut.txt").write_text("2 " + " ".join(f"{x / w:.6f} {y / h:.6f}" for x, y in ring) + "\n")
+
+    def summary(*extra):
+        out = tmp_path / f"out{len(extra)}"
+        res = CliRunner().invoke(main, ["evaluate", "--images", str(tmp_path / "img"), "--labels",
+                                        str(tmp_path / "lab"), "--gsd", "0.1", "--cls-threshold", "0.95",
+                                        "--out", str(out), *extra])
+        assert res.exit_code == 0, res.output
+        return json.loads((out / "metrics.json").read_text())["summary"]
+
+    kept, vetoed = summary(), summary("--classify-border-cuts")
+    assert kept["n_truth"] == vetoed["n_truth"] == 1
+    assert kept["classify_border_cuts"] is False and vetoed["classify_border_cuts"] is True
+    assert kept["n_tp"] == 1 and kept["recall"] == 1.0
+    assert vetoed["n_tp"] == 0 and vetoed["n_pred"] == kept["n_pred"] - 1

@@ -54,6 +54,21 @@ def rendered_chips(n: int = 6, size: int = 512, gsd: float = 0.1):
     return tuple(out)
 
 
+def border_cut_crop():
+    """A rendered chip cropped through a clean crossing, 30 % of its width left at the left border:
+    ``(crop, visible part of the footprint in crop pixels, whole chip, whole footprint)`` at 0.1 m."""
+    from shapely.affinity import translate
+    from shapely.geometry import Polygon
+
+    patch, chip = rendered_chips()[0]
+    c = next(c for c in clean_crossings(patch) if 100 < Polygon(c["footprint_px"]).centroid.x < 412)
+    fp = Polygon(c["footprint_px"])
+    x_cut = int(fp.bounds[0] + 0.7 * (fp.bounds[2] - fp.bounds[0]))
+    crop = np.ascontiguousarray(chip.image[:, x_cut:])
+    visible = fp.intersection(Polygon([(x_cut, 0), (chip.width, 0), (chip.width, chip.height), (x_cut, chip.height)]))
+    return crop, translate(visible, -x_cut, 0), chip, fp
+
+
 def clean_crossings(patch) -> list[dict]:
     """Crossings fully inside the patch and mostly visible (the ones a detector must find)."""
     return [c for c in patch.info["crossings"]

@@ -334,17 +334,22 @@ def synth_patches_command(ctx, osm_path, bbox, n, size, gsd, seed, out, overwrit
 @click.option("--detector", type=click.Path(dir_okay=False), default=None, help="Detector ONNX (default: shipped).")
 @click.option("--classifier", type=click.Path(dir_okay=False), default=None, help="Classifier ONNX (default: shipped).")
 @click.option("--threads", type=click.IntRange(1, 64), default=2, show_default=True)
+@click.option("--classify-border-cuts", is_flag=True,
+              help="Let the classifier reject crossings cut by the image border too (by default they are kept "
+                   "whatever it says: its crop there is mostly the mirrored border).")
 @_tta_option
 @click.pass_context
 @command_errors
-def detect_image_command(ctx, image, gsd, out, threshold, cls_threshold, detector, classifier, threads, tta) -> None:
+def detect_image_command(ctx, image, gsd, out, threshold, cls_threshold, detector, classifier, threads,
+                         classify_border_cuts, tta) -> None:
     """Detect crossings in one plain image; GeoJSON FeatureCollection in pixel coordinates."""
     import json as _json
 
     from zebra_gis.detect import detect_image, write_geojson
 
     fc = detect_image(image, gsd=gsd, score_threshold=threshold, cls_threshold=cls_threshold,
-                      detector=detector, classifier=classifier, threads=threads, tta=tta)
+                      detector=detector, classifier=classifier, threads=threads, tta=tta,
+                      classify_border_cuts=classify_border_cuts)
     if out is None:
         click.echo(_json.dumps(fc))
         return
@@ -384,13 +389,16 @@ def detect_image_command(ctx, image, gsd, out, threshold, cls_threshold, detecto
 @click.option("--merge-tol", "merge_tol", type=click.FloatRange(0, 10), default=None,
               help="YOLO mode: also merge crossing labels lying within this many metres of each other "
                    "(default 0: overlapping pieces only; 1 = the protocol of releases <= 1.3.1).")
+@click.option("--classify-border-cuts", is_flag=True,
+              help="Let the classifier reject crossings cut by the image border (the ortho's in scene mode) "
+                   "too; by default they are kept whatever it says, as detect-image keeps them.")
 @_tta_option
 @click.option("--threads", type=click.IntRange(1, 64), default=2, show_default=True)
 @click.pass_context
 @command_errors
 def evaluate_command(ctx, images, labels, gsd, crossing_class, ortho, truth, detections, out_dir, detector,
                      classifier, no_classifier, threshold, cls_threshold, min_visible, image_list, review,
-                     merge_tol, tta, threads) -> None:
+                     merge_tol, classify_border_cuts, tta, threads) -> None:
     """Precision, recall, F1, AP@0.5, centroid and orientation errors of the detector; or (with
     --detections) the verification report of a detection run."""
     from zebra_gis.evaluate import evaluate_scene, evaluate_yolo_folder, write_report
@@ -414,7 +422,7 @@ def evaluate_command(ctx, images, labels, gsd, crossing_class, ortho, truth, det
             raise click.UsageError("scene mode needs both --ortho and --truth")
         res = evaluate_scene(ortho, truth, detector=detector, classifier=cls, score_threshold=threshold,
                              cls_threshold=cls_threshold, min_visible=min_visible, threads=threads,
-                             tta=tta, progress=ctx.obj["progress"])
+                             tta=tta, progress=ctx.obj["progress"], classify_border_cuts=classify_border_cuts)
     elif images and labels:
         from zebra_gis.evaluate import read_image_list
 
@@ -423,6 +431,7 @@ def evaluate_command(ctx, images, labels, gsd, crossing_class, ortho, truth, det
                                    min_visible=min_visible, threads=threads, tta=tta,
                                    image_list=read_image_list(image_list, images) if image_list else None,
                                    review=review, progress=ctx.obj["progress"],
+                                   classify_border_cuts=classify_border_cuts,
                                    **({} if merge_tol is None else {"merge_tol_m": merge_tol}))
     else:
         raise click.UsageError("give --images and --labels, or --ortho and --truth")

@@ -42,6 +42,7 @@ __all__ = [
     "Detection",
     "Detector",
     "Classifier",
+    "cut_by_border",
     "detect_image",
     "load_models",
     "detections_to_geodataframe",
@@ -56,6 +57,9 @@ log = logging.getLogger(__name__)
 
 #: Identifier written into ``detect-image`` output (``properties`` of the FeatureCollection).
 DETECT_IMAGE_FORMAT = "zebra_gis detect-image v1"
+
+#: a footprint reaching this close (metres) to the image border is a crossing cut by the border
+BORDER_CUT_M = 0.25
 
 
 @dataclass
@@ -579,6 +583,44 @@ def detections_to_geodataframe(dets: list[Detection], chip: Chip, *, classifier_
     return gpd.GeoDataFrame(rows, columns=cols, geometry="geometry", crs=chip.crs)
 
 
+def cut_by_border(detections: list[Detection], width: int, height: int, *, gsd: float,
+                  tol_m: float = BORDER_CUT_M, offset_px: tuple[float, float] = (0.0, 0.0)) -> np.ndarray:
+    """Which detections the image border cuts: footprint within ``tol_m`` of an image edge.
+
+    The verification classifier judges a crop centred on the detection with the border
+    mirrored (``BORDER_REFLECT_101``); for a crossing cut by the border that crop shows a
+    mirror image of the visible part, not the crossing's surroundings, and the classifier
+    rejects true crossings there (on every third Poznań training tile it vetoed 3 crossings
+    and no false positive). Callers keep such detections whatever the classifier says, unless
+    asked otherwise (``classify_border_cuts``).
+
+    Parameters
+    ----------
+    detections : list of Detection
+        Detections in pixel coordinates of the image.
+    width, height : int
+        Image size in pixels (of the whole raster when ``offset_px`` is given).
+    gsd : float
+        Metres per pixel of the image.
+    tol_m : float
+        Distance to the border, in metres, at which a footprint counts as cut.
+    offset_px : tuple of float
+        Column and row of the detections' image inside a larger raster of ``width × height``
+        (a window read from it): only that raster's border cuts.
+
+    Returns
+    -------
+    numpy.ndarray
+        Boolean, one per detection.
+    """
+    tol = float(tol_m) / float(gsd)
+    out = np.zeros(len(detections), bool)
+    for i, d in enumerate(detections):
+        x, y = d.polygon_px[:, 0] + offset_px[0], d.polygon_px[:, 1] + offset_px[1]
+        out[i] = min(x.min(), y.min(), width - x.max(), height - y.max()) <= tol
+    return out
+
+
 def _angle(v: float) -> float | None:
     return None if v is None or not math.isfinite(v) else float(round(v % 180.0, 3))
 
@@ -594,6 +636,7 @@ def detect_image(
     threads: int = 2,
     tta: int | None = None,
     orientation_method: str = "default",
+    classify_border_cuts: bool = False,
 ) -> dict:
     """Detect, verify and orient crossings in one image; GeoJSON FeatureCollection in pixels.
 
@@ -615,6 +658,9 @@ def detect_image(
         Test-time augmentation views (1, 2, 4, 8) of the models loaded here (default: metadata).
     orientation_method : str
         Passed to :func:`zebra_gis.orientation.estimate_orientation`.
+    classify_border_cuts : bool
+        Let the classifier reject crossings cut by the image border too. By default those are
+        ``verified`` whatever their ``classifier_score`` (see :func:`cut_by_border`).
 
     Returns
     -------
@@ -624,7 +670,9 @@ def detect_image(
         image's top-left corner), closed ring; properties ``score``, ``classifier_score``,
         ``verified``, ``stripe_angle_deg``, ``crossing_angle_deg`` (image frame, degrees
         clockwise from image-up in [0, 180), ``null`` when not measurable),
-        ``orientation_confidence``, ``center_x``, ``center_y``.
+        ``orientation_confidence``, ``center_x``, ``center_y``, ``area_m2`` and
+        ``cut_by_border``; ``verified`` = ``classifier_score ≥ cls_threshold``, or
+        ``cut_by_border`` unless ``classify_border_cuts``.
     """
     from zebra_gis.orientation import estimate_orientation
 
@@ -649,6 +697,7 @@ def detect_image(
     dets = det.detect_chip(img, gsd=gsd, score_threshold=score_threshold)
     probs = cls.classify(img, dets, gsd=gsd) if dets else np.zeros(0)
     h, w = img.shape[:2]
+    cut = cut_by_border(dets, w, h, gsd=gsd)
     feats = []
     for k, (d, p) in enumerate(zip(dets, probs, strict=True)):
         poly = d.polygon_px.copy()
@@ -673,13 +722,14 @@ def detect_image(
             "properties": {
                 "score": round(float(d.score), 4),
                 "classifier_score": round(float(p), 4),
-                "verified": bool(p >= cthr),
+                "verified": bool(p >= cthr or (cut[k] and not classify_border_cuts)),
                 "stripe_angle_deg": _angle(sa),
                 "crossing_angle_deg": _angle(ca),
                 "orientation_confidence": round(oc, 3) if math.isfinite(oc) else 0.0,
                 "center_x": round(float(d.center_px[0]), 3),
                 "center_y": round(float(d.center_px[1]), 3),
                 "area_m2": round(float(d.area_m2), 2),
+                "cut_by_border": bool(cut[k]),
             },
         })
     return {
@@ -694,6 +744,7 @@ def detect_image(
             "gsd_m": float(gsd),
             "score_threshold": float(det.score_threshold if score_threshold is None else score_threshold),
             "cls_threshold": cthr,
+            "classify_border_cuts": bool(classify_border_cuts),
             "detector_version": str(det.metadata.get("version", "")),
             "classifier_version": str(cls.metadata.get("version", "")),
         },

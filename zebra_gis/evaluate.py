@@ -386,6 +386,7 @@ def evaluate_yolo_folder(
     threads: int = 2,
     tta: int | None = None,
     progress: ProgressCallback | None = None,
+    classify_border_cuts: bool = False,
 ) -> dict:
     """Evaluate the detector (optionally + classifier) on images with YOLO-seg labels.
 
@@ -403,8 +404,10 @@ def evaluate_yolo_folder(
     ``box_axis_error_deg`` the detected rectangle's long axis.
 
     With a classifier (default: the shipped one; ``classifier=False`` for none), detections with
-    a classifier probability below ``cls_threshold`` are dropped before matching. ``tta`` sets the
-    test-time augmentation views of the models loaded here (default: their metadata).
+    a classifier probability below ``cls_threshold`` are dropped before matching, except those cut
+    by the image border (:func:`~zebra_gis.detect.cut_by_border`, as ``detect-image`` keeps them)
+    unless ``classify_border_cuts``. ``tta`` sets the test-time augmentation views of the models
+    loaded here (default: their metadata).
 
     For a synthetic patch folder (``zebra-gis synth-patches``: an ``orientation.json`` beside
     ``labels`` records every crossing's ``visible_fraction`` and ``inside_fraction``), labels whose
@@ -426,7 +429,7 @@ def evaluate_yolo_folder(
         ``summary`` (see :func:`summarise`, plus timings), ``per_image`` rows, ``pr`` curve and the
         pooled ``scores`` / ``tp`` lists.
     """
-    from zebra_gis.detect import load_models, read_image
+    from zebra_gis.detect import cut_by_border, load_models, read_image
     from zebra_gis.training.data import merge_touching, read_yolo_labels
 
     images, labels = Path(images), Path(labels)
@@ -468,7 +471,10 @@ def evaluate_yolo_folder(
         dets = det.detect_chip(img, gsd=gsd, score_threshold=score_threshold)
         cls_p = cls.classify(img, dets, gsd=gsd) if (cls is not None and dets) else np.ones(len(dets))
         t_det += time.perf_counter() - t0
-        kept = [(d, q) for d, q in zip(dets, cls_p, strict=True) if q >= cthr]
+        keep = cls_p >= cthr
+        if not classify_border_cuts:
+            keep |= cut_by_border(dets, w, h, gsd=gsd)
+        kept = [(d, q) for d, q, k in zip(dets, cls_p, keep, strict=True) if k]
         dets = [d for d, _ in kept]
         det_q = [float(q) if cls is not None else None for _, q in kept]
         recs = _patch_records(patch_info.get(p.stem))
@@ -522,6 +528,7 @@ def evaluate_yolo_folder(
     summary.update({"gsd_m": gsd, "crossing_class": crossing_class, "merge_tol_m": merge_tol_m,
                     "iou_threshold": iou_threshold, "center_tol_m": center_tol_m,
                     "classifier": cls is not None, "cls_threshold": cthr if cls is not None else None,
+                    "classify_border_cuts": bool(classify_border_cuts) if cls is not None else None,
                     "min_visible": min_visible if patch_info else None, "dont_care_truth": n_dont_care,
                     "detections_on_dont_care_truth": n_ignored,
                     "review": ({"labels_without_crossing": n_rev_labels, "detections_on_unlabelled": n_rev_dets}
@@ -817,6 +824,7 @@ def evaluate_scene(
     threads: int = 2,
     tta: int | None = None,
     progress: ProgressCallback | None = None,
+    classify_border_cuts: bool = False,
 ) -> dict:
     """Evaluate on a synthetic scene: an ortho GeoTIFF and the GeoPackage of its true crossings.
 
@@ -830,6 +838,9 @@ def evaluate_scene(
     the synthetic patch labels omit them too) are *don't care*: they are
     not counted as misses, and a detection matched to one is neither a true nor a false positive.
     ``tta`` sets the test-time augmentation views of the models loaded here (default: their metadata).
+    Detections the classifier rejects are dropped, except those cut by the ortho's border (not a
+    tile's: tiles are read with a margin) unless ``classify_border_cuts``, as in
+    :func:`evaluate_yolo_folder`.
     """
     import geopandas as gpd
 
@@ -843,7 +854,7 @@ def evaluate_scene(
     import rasterio.errors
     from affine import Affine
 
-    from zebra_gis.detect import load_models
+    from zebra_gis.detect import cut_by_border, load_models
     from zebra_gis.imagery.chip import Chip
 
     try:
@@ -916,8 +927,11 @@ def evaluate_scene(
             if dets:
                 d_tile = _tile_of(inv, np.array([d.center_world[0] for d in dets]),
                                   np.array([d.center_world[1] for d in dets]), tile, ds.height, ds.width)
-                kept = [(d, q) for d, q, (tr_, tc_) in zip(dets, cls_p, d_tile, strict=True)
-                        if q >= cthr and tr_ == r and tc_ == c]
+                ok = cls_p >= cthr
+                if not classify_border_cuts:
+                    ok |= cut_by_border(dets, ds.width, ds.height, gsd=gsd, offset_px=(c0, r0))
+                kept = [(d, q) for d, q, k_, (tr_, tc_) in zip(dets, cls_p, ok, d_tile, strict=True)
+                        if k_ and tr_ == r and tc_ == c]
                 dets = [d for d, _ in kept]
                 det_q = [float(q) if cls is not None else None for _, q in kept]
             img_core = img
@@ -969,6 +983,7 @@ def evaluate_scene(
     _label_false_positives(errors, truth, crs)
     summary = summarise(per_image, all_scores, all_tp, n_truth, cerrs, oerrs, aerrs)
     summary.update({"gsd_m": gsd, "classifier": cls is not None, "cls_threshold": cthr if cls is not None else None,
+                    "classify_border_cuts": bool(classify_border_cuts) if cls is not None else None,
                     "seconds_per_tile": t_det / max(len(windows), 1), "tile_m": tile_m,
                     "min_visible": min_visible, "detections_on_dont_care_truth": n_ignored,
                     "dont_care_truth": sum(int(r["dont_care_truth"]) for r in per_image),
