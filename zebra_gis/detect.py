@@ -42,6 +42,7 @@ __all__ = [
     "Detection",
     "Detector",
     "Classifier",
+    "classifier_verdicts",
     "cut_by_border",
     "detect_image",
     "load_models",
@@ -621,6 +622,40 @@ def cut_by_border(detections: list[Detection], width: int, height: int, *, gsd: 
     return out
 
 
+def classifier_verdicts(probs: np.ndarray, detections: list[Detection], width: int, height: int, *,
+                        gsd: float, threshold: float, classify_border_cuts: bool = False,
+                        offset_px: tuple[float, float] = (0.0, 0.0)) -> tuple[np.ndarray, np.ndarray]:
+    """Which detections pass the classifier check, and which the image border cuts.
+
+    A detection passes when its classifier probability is ≥ ``threshold``, or when the border
+    cuts it (:func:`cut_by_border`; the classifier cannot judge those) unless
+    ``classify_border_cuts``. The one rule of ``detect-image`` and ``evaluate``.
+
+    Parameters
+    ----------
+    probs : numpy.ndarray
+        Classifier probability per detection.
+    detections : list of Detection
+        The detections, in pixel coordinates of the image.
+    width, height, gsd, offset_px
+        As in :func:`cut_by_border`.
+    threshold : float
+        Classifier probability needed.
+    classify_border_cuts : bool
+        Let the classifier reject border-cut detections too.
+
+    Returns
+    -------
+    (numpy.ndarray, numpy.ndarray)
+        Boolean ``passed`` and ``cut``, one per detection.
+    """
+    cut = cut_by_border(detections, width, height, gsd=gsd, offset_px=offset_px)
+    passed = np.asarray(probs, float).reshape(-1) >= threshold
+    if not classify_border_cuts:
+        passed |= cut
+    return passed, cut
+
+
 def _angle(v: float) -> float | None:
     return None if v is None or not math.isfinite(v) else float(round(v % 180.0, 3))
 
@@ -697,7 +732,8 @@ def detect_image(
     dets = det.detect_chip(img, gsd=gsd, score_threshold=score_threshold)
     probs = cls.classify(img, dets, gsd=gsd) if dets else np.zeros(0)
     h, w = img.shape[:2]
-    cut = cut_by_border(dets, w, h, gsd=gsd)
+    verified, cut = classifier_verdicts(probs, dets, w, h, gsd=gsd, threshold=cthr,
+                                        classify_border_cuts=classify_border_cuts)
     feats = []
     for k, (d, p) in enumerate(zip(dets, probs, strict=True)):
         poly = d.polygon_px.copy()
@@ -722,7 +758,7 @@ def detect_image(
             "properties": {
                 "score": round(float(d.score), 4),
                 "classifier_score": round(float(p), 4),
-                "verified": bool(p >= cthr or (cut[k] and not classify_border_cuts)),
+                "verified": bool(verified[k]),
                 "stripe_angle_deg": _angle(sa),
                 "crossing_angle_deg": _angle(ca),
                 "orientation_confidence": round(oc, 3) if math.isfinite(oc) else 0.0,

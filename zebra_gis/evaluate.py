@@ -405,7 +405,7 @@ def evaluate_yolo_folder(
 
     With a classifier (default: the shipped one; ``classifier=False`` for none), detections with
     a classifier probability below ``cls_threshold`` are dropped before matching, except those cut
-    by the image border (:func:`~zebra_gis.detect.cut_by_border`, as ``detect-image`` keeps them)
+    by the image border (:func:`~zebra_gis.detect.classifier_verdicts`, as ``detect-image`` keeps them)
     unless ``classify_border_cuts``. ``tta`` sets the test-time augmentation views of the models
     loaded here (default: their metadata).
 
@@ -429,7 +429,7 @@ def evaluate_yolo_folder(
         ``summary`` (see :func:`summarise`, plus timings), ``per_image`` rows, ``pr`` curve and the
         pooled ``scores`` / ``tp`` lists.
     """
-    from zebra_gis.detect import cut_by_border, load_models, read_image
+    from zebra_gis.detect import classifier_verdicts, load_models, read_image
     from zebra_gis.training.data import merge_touching, read_yolo_labels
 
     images, labels = Path(images), Path(labels)
@@ -471,9 +471,8 @@ def evaluate_yolo_folder(
         dets = det.detect_chip(img, gsd=gsd, score_threshold=score_threshold)
         cls_p = cls.classify(img, dets, gsd=gsd) if (cls is not None and dets) else np.ones(len(dets))
         t_det += time.perf_counter() - t0
-        keep = cls_p >= cthr
-        if not classify_border_cuts:
-            keep |= cut_by_border(dets, w, h, gsd=gsd)
+        keep, _ = classifier_verdicts(cls_p, dets, w, h, gsd=gsd, threshold=cthr,
+                                      classify_border_cuts=classify_border_cuts)
         kept = [(d, q) for d, q, k in zip(dets, cls_p, keep, strict=True) if k]
         dets = [d for d, _ in kept]
         det_q = [float(q) if cls is not None else None for _, q in kept]
@@ -854,7 +853,7 @@ def evaluate_scene(
     import rasterio.errors
     from affine import Affine
 
-    from zebra_gis.detect import cut_by_border, load_models
+    from zebra_gis.detect import classifier_verdicts, load_models
     from zebra_gis.imagery.chip import Chip
 
     try:
@@ -927,9 +926,8 @@ def evaluate_scene(
             if dets:
                 d_tile = _tile_of(inv, np.array([d.center_world[0] for d in dets]),
                                   np.array([d.center_world[1] for d in dets]), tile, ds.height, ds.width)
-                ok = cls_p >= cthr
-                if not classify_border_cuts:
-                    ok |= cut_by_border(dets, ds.width, ds.height, gsd=gsd, offset_px=(c0, r0))
+                ok, _ = classifier_verdicts(cls_p, dets, ds.width, ds.height, gsd=gsd, threshold=cthr,
+                                            classify_border_cuts=classify_border_cuts, offset_px=(c0, r0))
                 kept = [(d, q) for d, q, k_, (tr_, tc_) in zip(dets, cls_p, ok, d_tile, strict=True)
                         if k_ and tr_ == r and tc_ == c]
                 dets = [d for d, _ in kept]
