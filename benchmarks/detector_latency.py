@@ -42,22 +42,26 @@ def main() -> None:
     cls = Classifier(args.classifier, **kw) if args.classifier else Classifier.from_package(**kw)
     for _ in range(3):
         dets = det.detect_chip(img, gsd=args.gsd)
-    times, times_model, times_cls = [], [], []
+    times, times_model, times_cls, times_both = [], [], [], []
     # one forward pass on the chip at the model GSD (padded to the stride, as the detector does)
     side = -(-round(512 * args.gsd / det.gsd) // det.stride) * det.stride
     small = cv2.resize(img, (side, side), interpolation=cv2.INTER_AREA)
     x = small.transpose(2, 0, 1)[None].astype(np.float32)
     centres = np.array([[256.0, 230.0]] * 4)
-    for _ in range(args.repeat):
-        t = time.perf_counter()
-        dets = det.detect_chip(img, gsd=args.gsd)
-        times.append(time.perf_counter() - t)
-        t = time.perf_counter()
-        det.model.run(x)
-        times_model.append(time.perf_counter() - t)
-        t = time.perf_counter()
-        cls.classify(img, centres, gsd=args.gsd)
-        times_cls.append(time.perf_counter() - t)
+
+    def timed(fn, into):
+        for _ in range(args.repeat):
+            t = time.perf_counter()
+            out = fn()
+            into.append(time.perf_counter() - t)
+        return out
+
+    # each part on its own, then detector and classifier in turn on every chip, as the pipeline
+    # calls them (two onnxruntime sessions sharing the cores)
+    dets = timed(lambda: det.detect_chip(img, gsd=args.gsd), times)
+    timed(lambda: det.model.run(x), times_model)
+    timed(lambda: cls.classify(img, centres, gsd=args.gsd), times_cls)
+    timed(lambda: (det.detect_chip(img, gsd=args.gsd), cls.classify(img, centres, gsd=args.gsd)), times_both)
 
     def ms(v):
         return f"median {1000 * statistics.median(v):.1f} ms, p90 {1000 * sorted(v)[int(0.9 * len(v)) - 1]:.1f} ms"
@@ -70,6 +74,7 @@ def main() -> None:
     print(f"  detect_chip (resample + ONNX + post-processing): {ms(times)}  ({len(dets)} detections)")
     print(f"  ONNX forward only ({side}x{side} at model GSD):          {ms(times_model)}")
     print(f"  classifier, 4 crops:                             {ms(times_cls)}")
+    print(f"  detect_chip + classifier in turn, per chip:      {ms(times_both)}")
 
 
 if __name__ == "__main__":

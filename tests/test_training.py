@@ -68,6 +68,10 @@ def test_tiny_detector_training_exports_onnx(synth_folder, tmp_path):
     assert "synthetic_heldout:" + synth_folder.name in md["val_metrics"]
     prob = det.probability(np.full((100, 130, 3), 128, np.uint8))
     assert prob.shape == (100, 130) and np.isfinite(prob).all()
+    # the export ends the head's blocked layout before the final upsampling (single_channel_head)
+    import onnx
+    nodes = onnx.load(str(out)).graph.node
+    assert [n.op_type for n in nodes[-3:]] == ["Reshape", "Resize", "Sigmoid"]
     lines = [json.loads(x) for x in (tmp_path / "log.jsonl").read_text().splitlines()]
     assert lines[0]["event"] == "data" and lines[-1]["event"] == "done"
 
@@ -194,6 +198,10 @@ def test_stride2_net_starts_from_a_stride4_state_and_trains(synth_folder, tmp_pa
     assert stride_of_state(s2) == 2 and float(s2["head1.weight"].abs().max()) > 0
     det = Detector(tmp_path / "s2.onnx")
     assert det.metadata["out_stride"] == 2 and det.metadata["training"]["init"]["from_stride"] == 4
+    import onnx  # the two heads' sum is reshaped to one channel before the final upsampling too
+    nodes = onnx.load(str(tmp_path / "s2.onnx")).graph.node
+    assert [n.op_type for n in nodes[-3:]] == ["Reshape", "Resize", "Sigmoid"]
+    assert next(n for n in nodes if n.output[0] == nodes[-3].input[0]).op_type == "Add"
     assert "out_stride=2" in det.metadata["architecture"]
     prob = det.probability(np.full((100, 130, 3), 128, np.uint8))
     assert prob.shape == (100, 130) and np.isfinite(prob).all()
@@ -610,3 +618,37 @@ def test_unwritable_log_file_fails_before_training(synth_folder, tmp_path):
         train_detector(out=tmp_path / "x.onnx", synthetic=[synth_folder], max_steps=1,
                        log_file=tmp_path / "no" / "such" / "dir" / "log.jsonl")
     assert not (tmp_path / "x.onnx").exists()
+
+
+def test_single_channel_head_leaves_the_probabilities_as_they_were(tmp_path):
+    """The shipped detector's graph has the one-channel reshape before its final upsampling; taking
+    it out gives the graph as exported before 1.3.2, which computes the same map on a rendered chip
+    (and which ``single_channel_head`` turns back into the shipped graph)."""
+    import onnx
+    import onnxruntime as ort
+
+    from zebra_gis.models.runtime import package_model_path
+    from zebra_gis.training.export import single_channel_head
+
+    shipped = onnx.load(str(package_model_path("detector.onnx")))
+    assert not single_channel_head(shipped)  # already there: nothing inserted twice
+    old = onnx.load(str(package_model_path("detector.onnx")))
+    g = old.graph
+    reshape = next(n for n in g.node if n.name == "/SingleChannelHead")
+    resize = next(n for n in g.node if n.op_type == "Resize" and n.input[0] == reshape.output[0])
+    resize.input[0] = reshape.input[0]
+    g.node.remove(reshape)
+    onnx.checker.check_model(old)
+    img = rendered_chips()[0][0].image[:416, :416]
+    x = np.ascontiguousarray(img.transpose(2, 0, 1)[None], dtype=np.float32)
+
+    def run(model):
+        sess = ort.InferenceSession(model.SerializeToString(), providers=["CPUExecutionProvider"])
+        return sess.run(None, {"image": x})[0]
+
+    p_old, p_new = run(old), run(shipped)
+    assert p_new.shape == (1, 1, 416, 416) and p_old.max() > 0.9
+    assert float(np.abs(p_new - p_old).max()) < 1e-5
+    assert single_channel_head(old)
+    assert float(np.abs(run(old) - p_old).max()) < 1e-5
+    assert [n.op_type for n in old.graph.node[-3:]] == ["Reshape", "Resize", "Sigmoid"]

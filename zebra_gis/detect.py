@@ -309,9 +309,19 @@ class Detector:
         if self.tta == 1:
             return self._run_plain(tiles)
         ops = _FLIPS[:self.tta]
-        res = self._run_plain([np.ascontiguousarray(fwd(t)) for t in tiles for fwd, _ in ops])
+        # views of a float32 copy (flipping the float array once costs less than flipping the uint8
+        # one and converting every view); _run_plain copies each into its batch
+        floats = [t.astype(np.float32) for t in tiles]
+        res = self._run_plain([fwd(f) for f in floats for fwd, _ in ops])
         n = len(ops)
-        return [np.mean([ops[j][1](res[i * n + j]) for j in range(n)], axis=0) for i in range(len(tiles))]
+        out = []
+        for i in range(len(tiles)):
+            acc = np.array(res[i * n], dtype=np.float32)
+            for j in range(1, n):
+                acc += ops[j][1](res[i * n + j])
+            acc /= n
+            out.append(acc)
+        return out
 
     def _run_plain(self, tiles: list[np.ndarray]) -> list[np.ndarray]:
         out: list[np.ndarray] = []
@@ -319,7 +329,7 @@ class Detector:
             group = tiles[k:k + self.batch_size]
             same = all(t.shape == group[0].shape for t in group)
             if same:
-                batch = np.stack([t.transpose(2, 0, 1) for t in group]).astype(np.float32)
+                batch = np.stack([t.transpose(2, 0, 1) for t in group]).astype(np.float32, copy=False)
                 res = self.model.run(batch)
                 out.extend(res[i, 0] for i in range(len(group)))
             else:

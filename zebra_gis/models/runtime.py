@@ -66,6 +66,10 @@ class OnnxModel:
         opts.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
         opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
         opts.log_severity_level = 3
+        # No busy-waiting of idle pool threads: the detector and the classifier each hold a session,
+        # and with spinning on, one session's idle threads keep the cores busy while the other runs
+        # (on 2 cores a detector call interleaved with classifier calls took 169 ms instead of 107).
+        opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
         try:
             self.session = ort.InferenceSession(str(self.path), sess_options=opts,
                                                 providers=["CPUExecutionProvider"])

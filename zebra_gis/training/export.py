@@ -9,11 +9,12 @@ import warnings
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import torch
 
 from zebra_gis.errors import OutputError
 
-__all__ = ["export_onnx", "set_metadata"]
+__all__ = ["export_onnx", "set_metadata", "single_channel_head"]
 
 log = logging.getLogger(__name__)
 
@@ -34,6 +35,51 @@ def set_metadata(path: str | os.PathLike, metadata: dict[str, Any]) -> None:
         p.value = _value(v)
     m.producer_name = "zebra_gis"
     onnx.save(m, str(path))
+
+
+def single_channel_head(model: Any) -> bool:
+    """Make the detector's final upsampling and sigmoid run on one channel, not eight; in place.
+
+    onnxruntime's CPU layout optimiser stores convolution outputs in blocks of 8 channels, and
+    the graph's last bilinear upsampling (×``out_stride``) and sigmoid inherit that layout from the
+    one-channel head convolution: they then compute 8 full-resolution channels of which 7 are
+    padding (a fifth of the run time of a 416×416 batch). A ``Reshape`` to ``(N, 1, H, W)`` between
+    the head and the upsampling ends the blocked layout there. The output is unchanged (the
+    reshape keeps every value where it is).
+
+    Parameters
+    ----------
+    model : onnx.ModelProto
+        A graph whose one-channel output ``(N, 1, H, W)`` comes from ``Resize`` → ``Sigmoid``
+        (after the head convolution at stride 4, or the sum of the two heads at stride 2).
+
+    Returns
+    -------
+    bool
+        True when the reshape was inserted; False when the graph does not end that way or already
+        has it.
+    """
+    from onnx import helper, numpy_helper
+
+    g = model.graph
+    producer = {o: n for n in g.node for o in n.output}
+    out = producer.get(g.output[0].name)
+    if out is None or out.op_type != "Sigmoid":
+        return False
+    resize = producer.get(out.input[0])
+    if resize is None or resize.op_type != "Resize":
+        return False
+    head = producer.get(resize.input[0])
+    dims = g.output[0].type.tensor_type.shape.dim
+    if head is None or head.op_type == "Reshape" or len(dims) != 4 or dims[1].dim_value != 1:
+        return False  # already reshaped, or not a one-channel map (Resize keeps the channel count)
+    shape_name = "zebra_gis_single_channel_shape"
+    g.initializer.append(numpy_helper.from_array(np.array([0, 1, 0, 0], np.int64), shape_name))
+    flat = f"{head.output[0]}_nchw"
+    node = helper.make_node("Reshape", [head.output[0], shape_name], [flat], name="/SingleChannelHead")
+    resize.input[0] = flat
+    g.node.insert(list(g.node).index(resize), node)
+    return True
 
 
 def export_onnx(module: torch.nn.Module, example: torch.Tensor, out: str | os.PathLike,
@@ -65,6 +111,9 @@ def export_onnx(module: torch.nn.Module, example: torch.Tensor, out: str | os.Pa
         except TypeError:  # very old torch without the dynamo switch
             torch.onnx.export(module, (example,), str(tmp), input_names=["image"], output_names=["output"],
                               dynamic_axes={"image": axes, "output": out_axes}, opset_version=opset)
+    model = onnx.load(str(tmp))
+    if single_channel_head(model):
+        onnx.save(model, str(tmp))
     onnx.checker.check_model(str(tmp))
     set_metadata(tmp, metadata)
     os.replace(tmp, out)
