@@ -383,3 +383,44 @@ def test_no_detections_still_writes_every_layer(tmp_path):
     cr = pyogrio.read_dataframe(out, layer="crossings")
     assert len(cr) == 0 and set(CROSSING_COLUMNS) <= set(cr.columns)
     assert layers["crossings"] == "Point" and layers["crossing_footprints"] == "Polygon"
+
+
+def test_cli_detect_runs_the_models_it_is_given(tmp_path, result):
+    """``detect --detector/--classifier``: the pipeline runs those files (run_info names them) with
+    their own metadata thresholds; a missing model fails at once with a one-line error."""
+    pytest.importorskip("onnx")
+    import shutil
+
+    from zebra_gis.models.runtime import OnnxModel, package_model_path
+    from zebra_gis.training.export import set_metadata
+
+    det, cls = tmp_path / "my_detector.onnx", tmp_path / "my_classifier.onnx"
+    shutil.copy(package_model_path("detector.onnx"), det)
+    shutil.copy(package_model_path("classifier.onnx"), cls)
+    md = dict(OnnxModel(det).metadata)
+    md.update(version="9.9.9-test", score_threshold_verified=0.9)
+    set_metadata(det, md)
+    out = tmp_path / "mine.gpkg"
+    cmd = [sys.executable, "-m", "zebra_gis.cli", "-q", "detect", "--osm", str(OSM), "--imagery", str(ORTHO),
+           "--bbox", ",".join(map(str, BBOX)), "--mode", "corridors", "--crs", "utm",
+           "--detector", str(det), "--classifier", str(cls), "--out", str(out)]
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    with sqlite3.connect(out) as con:
+        info = dict(con.execute("SELECT key, value FROM run_info").fetchall())
+    assert info["model_version"] == "9.9.9-test" and info["detector_file"] == "my_detector.onnx"
+    assert info["classifier_file"] == "my_classifier.onnx"
+    assert float(info["score_threshold"]) == pytest.approx(0.9)  # the given model's rule-both threshold
+    mine = pyogrio.read_dataframe(out, layer="crossings")
+    ref = result.layers["crossings"]
+    assert result.run_info["detector_file"] == "detector.onnx" and result.run_info["score_threshold"] == 0.6
+    # the same weights at a higher threshold: exactly the default run's detections scoring >= 0.9
+    assert len(mine) == int((ref["score"] >= 0.9).sum()) < len(ref)
+    assert mine["score"].min() >= 0.9
+    d = mine.geometry.distance(ref[ref["score"] >= 0.9].geometry.union_all()) if len(mine) else []
+    assert len(mine) == 0 or float(np.max(d)) < 0.01
+    # a wrong path: one line naming the file, before any road model is built, nothing written
+    bad = subprocess.run([*cmd[:-4], "--detector", str(tmp_path / "missing.onnx"), "--out", str(tmp_path / "x.gpkg")],
+                         capture_output=True, text=True, timeout=600)
+    assert bad.returncode != 0 and "missing.onnx" in bad.stderr and "Traceback" not in bad.stderr
+    assert not (tmp_path / "x.gpkg").exists()

@@ -164,6 +164,10 @@ def roads_command(ctx: click.Context, osm_path: str, bbox, tolerance: float, out
 @click.option("--rule", type=click.Choice(["both", "classifier", "location", "either"]), default="both", show_default=True,
               help="How 'verified' follows from the classifier and the location check.")
 @click.option("--orientation", "orientation_method", type=click.Choice(["default", "linescan"]), default="default", show_default=True)
+@click.option("--detector", type=click.Path(dir_okay=False), default=None,
+              help="Detector ONNX (default: shipped), e.g. one written by train-detector.")
+@click.option("--classifier", type=click.Path(dir_okay=False), default=None,
+              help="Classifier ONNX (default: shipped), e.g. one written by train-classifier.")
 @click.option("--threads", type=int, default=2, show_default=True, help="onnxruntime threads.")
 @_tta_option
 @click.option("--graphml", type=click.Path(dir_okay=False), default=None, help="Also write the pedestrian graph (GraphML).")
@@ -179,7 +183,7 @@ def roads_command(ctx: click.Context, osm_path: str, bbox, tolerance: float, out
 @click.pass_context
 @command_errors
 def detect_command(ctx, osm_path, imagery, bbox, osm_margin, mode, out_crs, chip_size, score_threshold, cls_threshold, rule,
-                   orientation_method, threads, tta, graphml, max_tiles, tile_cache, user_agent, attribution,
+                   orientation_method, detector, classifier, threads, tta, graphml, max_tiles, tile_cache, user_agent, attribution,
                    max_zoom, out, overwrite) -> None:
     """Detect, verify and orient zebra crossings; write the GeoPackage layers."""
     from pathlib import Path
@@ -209,7 +213,7 @@ def detect_command(ctx, osm_path, imagery, bbox, osm_margin, mode, out_crs, chip
         osm=osm_path, imagery=imagery, mode=mode, bbox=bbox, osm_margin_m=margin,
         crs=None if out_crs.lower() in ("utm", "metric", "model") else out_crs,
         chip_size_m=chip_size, score_threshold=score_threshold, cls_threshold=cls_threshold, rule=rule,
-        orientation_method=orientation_method, threads=threads, tta=tta,
+        orientation_method=orientation_method, detector=detector, classifier=classifier, threads=threads, tta=tta,
         progress=ctx.obj["progress"],
     )
     if hasattr(imagery, "close"):

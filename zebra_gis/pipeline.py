@@ -265,7 +265,7 @@ def detect_crossings(
     score_threshold : float, optional
         Detector score threshold. Default: the model's ``score_threshold_verified`` metadata
         with ``rule="both"`` (both verifications follow, so the detector may be more permissive;
-        0.60 for model 1.3.1, chosen on a rendered scene of a training city), else its
+        0.60 for models 1.3.1 and 1.3.2, chosen on a rendered scene of a training city), else its
         ``score_threshold`` (0.65). ``run_info.score_threshold`` records the value used.
     cls_threshold : float
         Classifier probability at or above which ``cls_valid`` is true.
@@ -321,6 +321,10 @@ def detect_crossings(
             except pyproj.exceptions.CRSError:
                 raise CRSError(f"cannot interpret the output CRS {crs!r}; pass an EPSG code (e.g. EPSG:32633) "
                                "or WKT") from None
+        from zebra_gis.detect import load_models
+
+        # the models too (a wrong --detector path fails here, before the road model is built)
+        det_model, cls_model = load_models(detector, classifier, threads=threads, tta=tta)
         t_start = time.perf_counter()
         times: dict[str, float] = {}
 
@@ -410,9 +414,6 @@ def detect_crossings(
             chips = chips.iloc[:max_chips]
         chips = chips.reset_index(drop=True)
 
-        from zebra_gis.detect import load_models
-
-        det_model, cls_model = load_models(detector, classifier, threads=threads, tta=tta)
         if score_threshold is None:
             score_threshold = float(det_model.score_threshold_verified if rule == "both" else det_model.score_threshold)
         model_gsd = float(det_model.gsd)
@@ -511,6 +512,9 @@ def detect_crossings(
             "rule": rule,
             "orientation_method": orientation_method,
             "model_version": model_version,
+            "detector_file": _model_file(det_model),
+            "classifier_file": _model_file(cls_model),
+            "classifier_version": str(getattr(cls_model, "version", "")) if cls_model is not None else None,
             "detector_tta": int(getattr(det_model, "tta", 1)),
             "metric_crs": mcrs.to_string(),
             "output_crs": out_crs.to_string(),
@@ -520,6 +524,12 @@ def detect_crossings(
             **{f"stat_{k}": v for k, v in stats.items()},
         }
         return DetectionResult(layers=layers, crs=mcrs, stats=stats, run_info=run_info)
+
+
+def _model_file(model: Any) -> str | None:
+    """File name of a loaded model (``None`` without one), for ``run_info``."""
+    path = getattr(getattr(model, "model", None), "path", None)
+    return Path(path).name if path is not None else None
 
 
 def _process_chip(

@@ -109,6 +109,9 @@ def test_run_with_bad_input_fails_cleanly(qgis_env, tmp_path):
 
 def test_run_detect_writes_geopackage(qgis_env, sample_osm, sample_ortho, shipped_models, tmp_path):
     out = tmp_path / "detect.gpkg"
+    # a detector given as a file (here a copy of the shipped one) is the one the pipeline runs
+    mine = tmp_path / "my_detector.onnx"
+    shutil.copy(shipped_models / "detector.onnx", mine)
     res = qgis_process(
         qgis_env,
         "--json",
@@ -117,6 +120,7 @@ def test_run_detect_writes_geopackage(qgis_env, sample_osm, sample_ortho, shippe
         "--",
         f"OSM={sample_osm}",
         f"IMAGERY={sample_ortho}",
+        f"DETECTOR={mine}",
         f"OUTPUT={out}",
     )
     assert res.returncode == 0, res.stdout[-2000:] + res.stderr[-2000:]
@@ -126,6 +130,9 @@ def test_run_detect_writes_geopackage(qgis_env, sample_osm, sample_ortho, shippe
         n = con.execute('SELECT COUNT(*) FROM "crossings"').fetchone()[0]
         n_verified = con.execute('SELECT COUNT(*) FROM "crossings" WHERE verified').fetchone()[0]
         cols = {r[1] for r in con.execute('PRAGMA table_info("crossings")')}
+        info = dict(con.execute("SELECT key, value FROM run_info").fetchall())
+    assert info["detector_file"] == "my_detector.onnx"
+    assert info["classifier_file"] == "classifier.onnx"
     assert {
         "crossings",
         "crossing_footprints",

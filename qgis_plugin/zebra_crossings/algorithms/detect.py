@@ -6,6 +6,7 @@ from qgis.core import (
     QgsProcessingOutputNumber,
     QgsProcessingParameterEnum,
     QgsProcessingParameterExtent,
+    QgsProcessingParameterFile,
     QgsProcessingParameterFileDestination,
     QgsProcessingParameterNumber,
     QgsProcessingParameterRasterLayer,
@@ -113,6 +114,23 @@ class DetectCrossingsAlgorithm(ZebraAlgorithm):
             "edge are closed there). Not used for XYZ imagery covering the whole world.",
             advanced=True,
         )
+        for name, label, command in (
+            ("DETECTOR", "Detector model (ONNX)", "train-detector"),
+            ("CLASSIFIER", "Classifier model (ONNX)", "train-classifier"),
+        ):
+            self.add(
+                QgsProcessingParameterFile(
+                    name,
+                    self.tr(label),
+                    behavior=QgsProcessingParameterFile.File,
+                    fileFilter="ONNX models (*.onnx)",
+                    optional=True,
+                ),
+                f"Leave empty for the model shipped with zebra_gis; or a model written by "
+                f"'zebra-gis {command}'. Its metadata set its resolution and thresholds; the "
+                "run_info table records the file used.",
+                advanced=True,
+            )
         self.add(
             QgsProcessingParameterFileDestination(
                 "OUTPUT", self.tr("Output GeoPackage"), fileFilter=GPKG_FILE_FILTER
@@ -143,6 +161,10 @@ class DetectCrossingsAlgorithm(ZebraAlgorithm):
         bbox = extent_bbox_wgs84(self, parameters, "BBOX", context)
         osm_margin = self.parameterAsDouble(parameters, "OSM_MARGIN", context)
         output = self.parameterAsFileOutput(parameters, "OUTPUT", context)
+        models = {
+            key: self.parameterAsFile(parameters, name, context) or None
+            for key, name in (("detector", "DETECTOR"), ("classifier", "CLASSIFIER"))
+        }
 
         with imagery_source(imagery) as source:
             result = detect_crossings(
@@ -154,6 +176,7 @@ class DetectCrossingsAlgorithm(ZebraAlgorithm):
                 score_threshold=score,
                 cls_threshold=cls_threshold,
                 progress=progress,
+                **models,
             )
         self.check_cancelled(feedback)
         feedback.pushInfo(result.summary())
