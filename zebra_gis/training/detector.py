@@ -59,7 +59,8 @@ STD = [55.0, 53.0, 52.0]
 #: written into the metadata of every detector trained or averaged by this code; bump it with the
 #: shipped weights (1.1.0: fine-tuned at 0.15 m/px instead of 0.20; 1.2.0: two more fine-tunes at 0.15 m;
 #: 1.3.0: three generations of fine-tunes at 0.125 m; 1.3.1: 1.3.0's weights with the metadata key
-#: ``score_threshold_verified`` added, which training does not write)
+#: ``score_threshold_verified`` added, which training does not write; 1.3.2: 1.3.1's weights with the
+#: one-channel reshape of :func:`~zebra_gis.training.export.single_channel_head`, which exports now add)
 DETECTOR_VERSION = "1.3.2"
 #: inputs up to this many metres a side run whole, untiled (512 px at 0.15 m): a 72 m intersection
 #: chip is then one forward pass, not four overlapping 512-px tiles
