@@ -115,6 +115,17 @@ def test_detector_input_axes_are_dynamic():
         assert np.all((out >= 0) & (out <= 1))
 
 
+def test_sessions_do_not_busy_wait():
+    """Both shipped models' sessions run without spinning pool threads: the tools call the detector
+    and the classifier in turn, and on 2 cores one session's spinning threads took the cores from the
+    other (detector + classifier per 512×512 chip: 163 ms with spinning, 104 ms without; see
+    ``benchmarks/detector_latency.py``)."""
+    for model in (Detector.from_package().model, Classifier.from_package().model):
+        opts = model.session.get_session_options()
+        assert opts.get_session_config_entry("session.intra_op.allow_spinning") == "0"
+        assert opts.intra_op_num_threads == 2
+
+
 def test_model_errors(tmp_path):
     with pytest.raises(InputFileNotFoundError):
         Detector(tmp_path / "missing.onnx")
