@@ -133,6 +133,10 @@ def test_model_errors(tmp_path):
     bad.write_bytes(b"not an onnx file")
     with pytest.raises(ModelError):
         Detector(bad)
+    with pytest.raises(ModelError, match="is a folder"):
+        Detector(tmp_path)
+    with pytest.raises(ModelError, match="path is empty"):
+        Classifier("")
 
 
 def test_detector_finds_rendered_crossings():

@@ -57,9 +57,14 @@ class OnnxModel:
                  required: tuple[str, ...] = REQUIRED_METADATA) -> None:
         import onnxruntime as ort
 
+        if not str(path).strip():
+            raise ModelError("the model path is empty; give an .onnx file, or no path for the shipped model")
         self.path = Path(path)
         if not self.path.exists():
             raise InputFileNotFoundError(f"model file not found: {self.path}; check the path or use the shipped model")
+        if not self.path.is_file():
+            raise ModelError(f"{self.path} is a folder, not an ONNX model file; give the "
+                             ".onnx file itself, or no path for the shipped model")
         opts = ort.SessionOptions()
         opts.intra_op_num_threads = max(1, int(threads))
         opts.inter_op_num_threads = 1
