@@ -56,8 +56,8 @@ def main() -> None:
             into.append(time.perf_counter() - t)
         return out
 
-    # each part on its own, then detector and classifier in turn on every chip, as the pipeline
-    # calls them (two onnxruntime sessions sharing the cores)
+    # each part on its own, then detector and classifier in turn on every chip, as detect-image,
+    # evaluate and the pipeline call them (two onnxruntime sessions sharing the cores)
     dets = timed(lambda: det.detect_chip(img, gsd=args.gsd), times)
     timed(lambda: det.model.run(x), times_model)
     timed(lambda: cls.classify(img, centres, gsd=args.gsd), times_cls)
