@@ -620,7 +620,7 @@ def test_unwritable_log_file_fails_before_training(synth_folder, tmp_path):
     assert not (tmp_path / "x.onnx").exists()
 
 
-def test_single_channel_head_leaves_the_probabilities_as_they_were(tmp_path):
+def test_single_channel_head_leaves_the_probabilities_as_they_were():
     """The shipped detector's graph has the one-channel reshape before its final upsampling; taking
     it out gives the graph as exported before 1.3.2, which computes the same map on a rendered chip
     (and which ``single_channel_head`` turns back into the shipped graph)."""
@@ -650,5 +650,7 @@ def test_single_channel_head_leaves_the_probabilities_as_they_were(tmp_path):
     assert p_new.shape == (1, 1, 416, 416) and p_old.max() > 0.9
     assert float(np.abs(p_new - p_old).max()) < 1e-5
     assert single_channel_head(old)
+    onnx.checker.check_model(old)
+    assert [t.name for t in old.graph.initializer].count("zebra_gis_single_channel_shape") == 1
     assert float(np.abs(run(old) - p_old).max()) < 1e-5
     assert [n.op_type for n in old.graph.node[-3:]] == ["Reshape", "Resize", "Sigmoid"]

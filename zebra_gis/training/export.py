@@ -74,7 +74,8 @@ def single_channel_head(model: Any) -> bool:
     if head is None or head.op_type == "Reshape" or len(dims) != 4 or dims[1].dim_value != 1:
         return False  # already reshaped, or not a one-channel map (Resize keeps the channel count)
     shape_name = "zebra_gis_single_channel_shape"
-    g.initializer.append(numpy_helper.from_array(np.array([0, 1, 0, 0], np.int64), shape_name))
+    if shape_name not in {t.name for t in g.initializer}:
+        g.initializer.append(numpy_helper.from_array(np.array([0, 1, 0, 0], np.int64), shape_name))
     flat = f"{head.output[0]}_nchw"
     node = helper.make_node("Reshape", [head.output[0], shape_name], [flat], name="/SingleChannelHead")
     resize.input[0] = flat
