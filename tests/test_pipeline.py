@@ -401,9 +401,9 @@ def test_cli_detect_runs_the_models_it_is_given(tmp_path, result):
     md.update(version="9.9.9-test", score_threshold_verified=0.9)
     set_metadata(det, md)
     out = tmp_path / "mine.gpkg"
-    cmd = [sys.executable, "-m", "zebra_gis.cli", "-q", "detect", "--osm", str(OSM), "--imagery", str(ORTHO),
-           "--bbox", ",".join(map(str, BBOX)), "--mode", "corridors", "--crs", "utm",
-           "--detector", str(det), "--classifier", str(cls), "--out", str(out)]
+    base = [sys.executable, "-m", "zebra_gis.cli", "-q", "detect", "--osm", str(OSM), "--imagery", str(ORTHO),
+            "--bbox", ",".join(map(str, BBOX)), "--mode", "corridors", "--crs", "utm"]
+    cmd = [*base, "--detector", str(det), "--classifier", str(cls), "--out", str(out)]
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr
     with sqlite3.connect(out) as con:
@@ -420,7 +420,7 @@ def test_cli_detect_runs_the_models_it_is_given(tmp_path, result):
     d = mine.geometry.distance(ref[ref["score"] >= 0.9].geometry.union_all()) if len(mine) else []
     assert len(mine) == 0 or float(np.max(d)) < 0.01
     # a wrong path: one line naming the file, before any road model is built, nothing written
-    bad = subprocess.run([*cmd[:-4], "--detector", str(tmp_path / "missing.onnx"), "--out", str(tmp_path / "x.gpkg")],
+    bad = subprocess.run([*base, "--detector", str(tmp_path / "missing.onnx"), "--out", str(tmp_path / "x.gpkg")],
                          capture_output=True, text=True, timeout=600)
     assert bad.returncode != 0 and "missing.onnx" in bad.stderr and "Traceback" not in bad.stderr
     assert not (tmp_path / "x.gpkg").exists()

@@ -316,7 +316,7 @@ class Detector:
         n = len(ops)
         out = []
         for i in range(len(tiles)):
-            acc = np.array(res[i * n], dtype=np.float32)
+            acc = np.array(ops[0][1](res[i * n]), dtype=np.float32)
             for j in range(1, n):
                 acc += ops[j][1](res[i * n + j])
             acc /= n

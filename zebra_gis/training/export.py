@@ -28,13 +28,18 @@ def set_metadata(path: str | os.PathLike, metadata: dict[str, Any]) -> None:
     import onnx
 
     m = onnx.load(str(path))
-    del m.metadata_props[:]
+    _put_metadata(m, metadata)
+    onnx.save(m, str(path))
+
+
+def _put_metadata(model: Any, metadata: dict[str, Any]) -> None:
+    """Replace the ``metadata_props`` of an ``onnx.ModelProto`` in place."""
+    del model.metadata_props[:]
     for k, v in metadata.items():
-        p = m.metadata_props.add()
+        p = model.metadata_props.add()
         p.key = str(k)
         p.value = _value(v)
-    m.producer_name = "zebra_gis"
-    onnx.save(m, str(path))
+    model.producer_name = "zebra_gis"
 
 
 def single_channel_head(model: Any) -> bool:
@@ -112,11 +117,12 @@ def export_onnx(module: torch.nn.Module, example: torch.Tensor, out: str | os.Pa
         except TypeError:  # very old torch without the dynamo switch
             torch.onnx.export(module, (example,), str(tmp), input_names=["image"], output_names=["output"],
                               dynamic_axes={"image": axes, "output": out_axes}, opset_version=opset)
+    # one read and one write of the exported graph: the head reshape and the metadata together
     model = onnx.load(str(tmp))
-    if single_channel_head(model):
-        onnx.save(model, str(tmp))
-    onnx.checker.check_model(str(tmp))
-    set_metadata(tmp, metadata)
+    single_channel_head(model)
+    _put_metadata(model, metadata)
+    onnx.checker.check_model(model)
+    onnx.save(model, str(tmp))
     os.replace(tmp, out)
     log.info("exported %s (%.2f MB)", out, out.stat().st_size / 1e6)
     return out
