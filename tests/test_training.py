@@ -16,6 +16,7 @@ pytest.importorskip("onnx")
 from zebra_gis.detect import Classifier, Detector  # noqa: E402
 from zebra_gis.training.augment import (  # noqa: E402
     AugmentConfig,
+    degrade_crossings,
     geometric_matrix,
     transform_points,
     warp_sample,
@@ -512,6 +513,29 @@ def test_separation_weight_in_batches_and_training(synth_folder, tmp_path):
     assert not (tmp_path / "x.onnx").exists()
 
 
+def test_crossing_degradations_in_batches_and_training(synth_folder, tmp_path):
+    """``wear_p`` / ``canopy_p`` change the crops and reach the metadata; the label of a degraded
+    crop stays as it was; 0 leaves every crop of a seed as it was."""
+    from zebra_gis.errors import OptionError
+    from zebra_gis.training.detector import make_batch, train_detector
+
+    samples = load_synthetic(synth_folder, model_gsd=0.2)
+    a = make_batch(np.random.default_rng([0, 0]), samples, 96, AugmentConfig())
+    b = make_batch(np.random.default_rng([0, 0]), samples, 96, AugmentConfig(wear_p=0.0, canopy_p=0.0))
+    c = make_batch(np.random.default_rng([0, 0]), samples, 96, AugmentConfig(wear_p=1.0, canopy_p=1.0))
+    assert np.array_equal(a[0], b[0])
+    assert not np.array_equal(a[0], c[0])
+    assert np.array_equal(a[1][0], c[1][0])    # the first crop's geometry is drawn before, its label kept
+    out = tmp_path / "wc.onnx"
+    train_detector(out=out, synthetic=[synth_folder], epochs=1, max_steps=1, batch_size=2, crop=96,
+                   wear_p=0.3, canopy_p=0.5)
+    aug = Detector(out).metadata["training"]["augmentation"]
+    assert "worn p=0.3" in aug and "canopy shadow p=0.5" in aug
+    with pytest.raises(OptionError, match="wear_p and canopy_p"):
+        train_detector(out=tmp_path / "x.onnx", synthetic=[synth_folder], canopy_p=1.5)
+    assert not (tmp_path / "x.onnx").exists()
+
+
 def test_augmentation_keeps_mask_and_polygons_aligned():
     rng = np.random.default_rng(3)
     poly = np.array([[60.0, 40.0], [120.0, 50.0], [115.0, 80.0], [55.0, 70.0]])
@@ -524,6 +548,48 @@ def test_augmentation_keeps_mask_and_polygons_aligned():
         inter = np.logical_and(wm > 127, expect > 127).sum()
         union = np.logical_or(wm > 127, expect > 127).sum()
         assert inter / union > 0.9
+
+
+def _painted_zebra(size: int = 256) -> tuple[np.ndarray, np.ndarray]:
+    """Grey asphalt (value 90 ± noise) with a zebra of seven 4-px stripes (value 220) at 0.125 m/px,
+    and its label mask (the painted area, 255)."""
+    rng = np.random.default_rng(5)
+    img = np.clip(rng.normal(90, 4, (size, size, 3)), 0, 255).astype(np.uint8)
+    y0, y1 = 100, 148                                  # 6 m long stripes
+    for k in range(7):                                 # 0.5 m stripes, 0.5 m gaps
+        img[y0:y1, 100 + 8 * k:104 + 8 * k] = 220
+    mask = np.zeros((size, size), np.uint8)
+    mask[y0:y1, 100:156] = 255
+    return img, mask
+
+
+def test_degrade_crossings_wears_and_shades_only_the_labelled_crossing():
+    """Worn paint and canopy shadow act on and around the labelled crossing, nowhere else; off,
+    they return the crop as it was and draw no random number (a seed's crops stay as before)."""
+    img, mask = _painted_zebra()
+    stripes = (img[..., 0] > 200) & (mask > 0)
+    far = np.zeros(mask.shape, bool)
+    far[:, :20] = True                                 # 80 px (10 m) from the crossing
+    rng = np.random.default_rng(0)
+    assert degrade_crossings(rng, img, mask, AugmentConfig()) is img
+    assert rng.random() == np.random.default_rng(0).random()
+    assert degrade_crossings(rng, img, np.zeros_like(mask), AugmentConfig(wear_p=1, canopy_p=1)) is img
+
+    contrast0 = img[stripes].mean() - img[~stripes & (mask > 0)].mean()
+    worn_contrast, shade = [], []
+    for seed in range(8):
+        w = degrade_crossings(np.random.default_rng(seed), img, mask, AugmentConfig(wear_p=1))
+        assert w.dtype == np.uint8 and w.shape == img.shape
+        assert np.array_equal(w[far], img[far])        # wear stays on the paint
+        worn_contrast.append(w[stripes].mean() - w[~stripes & (mask > 0)].mean())
+        c = degrade_crossings(np.random.default_rng(seed), img, mask, AugmentConfig(canopy_p=1))
+        assert np.abs(c[:, :8].astype(int) - img[:, :8]).max() <= 1   # crowns ≤ 10 m across, near the paint
+        shade.append(1 - c[mask > 0].astype(float).mean() / img[mask > 0].astype(float).mean())
+    # the paint loses 10-90 % of its contrast against the asphalt (blotches, 40-90 % strength)
+    lost = 1 - np.array(worn_contrast) / contrast0
+    assert lost.min() > 0.05 and lost.max() < 0.95 and np.median(lost) > 0.15, lost
+    # the shadow darkens the crossing (to 25-55 % where it falls) somewhere on it in every draw
+    assert min(shade) > 0.03 and max(shade) < 0.8, shade
 
 
 def test_merge_touching_labels():

@@ -506,13 +506,18 @@ def _parse_width(width: str) -> tuple[int, int, int, int]:
 @click.option("--out-stride", type=click.Choice(["2", "4"]), default="4", show_default=True,
               help="Stride of the net's logits: 2 adds a decoder stage on the stem features (finer masks); "
                    "a stride-4 --init of the same width starts it at the same output.")
+@click.option("--wear-p", type=click.FloatRange(0, 1), default=0.0, show_default=True,
+              help="Probability of wearing the paint of the crossings in a training crop (blotches blended "
+                   "towards the asphalt); 0 = off.")
+@click.option("--canopy-p", type=click.FloatRange(0, 1), default=0.0, show_default=True,
+              help="Probability of casting a tree canopy's shadow over the crossings in a training crop; 0 = off.")
 @click.option("--log-file", type=click.Path(dir_okay=False), default=None, help="JSON-lines training log.")
 @click.pass_context
 @command_errors
 def train_detector_command(ctx, poznan, synthetic, synthetic_val, out, epochs, seed, model_gsd, crop, width,
                            batch_size, lr, split_seed, split_cache, max_steps, threads, val_every, tta, init, save_state,
                            poznan_repeat, score_threshold, separation_weight, separation_sigma_m,
-                           out_stride, log_file) -> None:
+                           out_stride, wear_p, canopy_p, log_file) -> None:
     """Train the crossing detector (needs the [train] extra: torch, onnx) and export ONNX."""
     from zebra_gis.training.detector import train_detector
 
@@ -524,7 +529,8 @@ def train_detector_command(ctx, poznan, synthetic, synthetic_val, out, epochs, s
                        val_every=val_every,
                        tta=int(tta), init=init, save_state=save_state, poznan_repeat=poznan_repeat,
                        score_threshold=score_threshold, separation_weight=separation_weight,
-                       separation_sigma_m=separation_sigma_m, out_stride=int(out_stride), log_file=log_file,
+                       separation_sigma_m=separation_sigma_m, out_stride=int(out_stride), wear_p=wear_p,
+                       canopy_p=canopy_p, log_file=log_file,
                        progress=ctx.obj["progress"])
     click.echo(f"{out}: {s['params']} params, {s['steps']} steps in {s['train_s']:.0f} s; "
                f"val {json_summary(s['val_metrics'])}")

@@ -13,7 +13,7 @@ import math
 import cv2
 import numpy as np
 
-__all__ = ["geometric_matrix", "warp_sample", "photometric", "AugmentConfig"]
+__all__ = ["geometric_matrix", "warp_sample", "photometric", "degrade_crossings", "AugmentConfig"]
 
 
 class AugmentConfig:
@@ -21,10 +21,14 @@ class AugmentConfig:
 
     def __init__(self, *, rotate: bool = True, flip: bool = True, scale: float = 0.2,
                  jitter: float = 1.0, darken_p: float = 0.35, shadow_p: float = 0.35,
-                 blur_p: float = 0.2, noise_p: float = 0.3, jpeg_p: float = 0.5) -> None:
+                 blur_p: float = 0.2, noise_p: float = 0.3, jpeg_p: float = 0.5,
+                 wear_p: float = 0.0, canopy_p: float = 0.0) -> None:
         self.rotate, self.flip, self.scale = rotate, flip, scale
         self.jitter, self.darken_p, self.shadow_p = jitter, darken_p, shadow_p
         self.blur_p, self.noise_p, self.jpeg_p = blur_p, noise_p, jpeg_p
+        # degradations of the labelled crossings themselves (:func:`degrade_crossings`); off by
+        # default, and when off they draw no random numbers (a seed's crops stay as they were)
+        self.wear_p, self.canopy_p = wear_p, canopy_p
 
 
 def geometric_matrix(rng: np.random.Generator, center: tuple[float, float], out_size: int,
@@ -103,3 +107,64 @@ def photometric(rng: np.random.Generator, img: np.ndarray, cfg: AugmentConfig) -
         if ok:
             out = np.ascontiguousarray(cv2.imdecode(buf, cv2.IMREAD_COLOR)[..., ::-1])
     return out
+
+
+def _blotches(rng: np.random.Generator, h: int, w: int, cell: float) -> np.ndarray:
+    """Smooth random field in [0, 1] with blobs about ``cell`` px across (bicubic up-sampled noise)."""
+    gh, gw = max(2, int(round(h / cell)) + 1), max(2, int(round(w / cell)) + 1)
+    f = cv2.resize(rng.random((gh, gw), dtype=np.float32), (w, h), interpolation=cv2.INTER_CUBIC)
+    f -= f.min()
+    return f / max(float(f.max()), 1e-6)
+
+
+def degrade_crossings(rng: np.random.Generator, img: np.ndarray, mask: np.ndarray,
+                      cfg: AugmentConfig) -> np.ndarray:
+    """Wear the paint of the labelled crossings in a crop, or cast a tree canopy's shadow on them.
+
+    The two failure modes behind most missed real crossings (worn paint, deep tree shadow over the
+    stripes), applied where ``mask`` (uint8, 255 = crossing, same size as ``img``) says a crossing
+    is; the label is left as it is.
+
+    * **wear** (probability ``cfg.wear_p``): in blotches covering part of the crossing, the paint is
+      blended towards the asphalt around it (a grey-level opening of the crop, 9 px, which removes
+      the bright stripes) by 40–90 %;
+    * **canopy** (``cfg.canopy_p``): one to three ragged tree crowns (4–10 m across at the model's
+      0.125 m/px) near a crossing pixel cast a shadow that darkens to 25–55 %, a little blue,
+      with light through the leaves.
+
+    Crops without a crossing pixel are returned unchanged, and neither step draws a random number
+    when its probability is 0.
+    """
+    if (cfg.wear_p <= 0 and cfg.canopy_p <= 0) or mask is None:
+        return img
+    inside = mask > 127
+    if not inside.any():
+        return img
+    h, w = img.shape[:2]
+    x = img.astype(np.float32)
+    if cfg.wear_p > 0 and rng.random() < cfg.wear_p:
+        region = cv2.dilate(inside.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(np.float32)
+        bg = cv2.morphologyEx(img, cv2.MORPH_OPEN, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (9, 9)))
+        bg = cv2.GaussianBlur(bg.astype(np.float32), (0, 0), 1.5)
+        blot = _blotches(rng, h, w, rng.uniform(6, 20))
+        cut = rng.uniform(0.2, 0.6)  # the share of the blotch field left untouched
+        wgt = np.clip((blot - cut) / max(1 - cut, 1e-3) * 2.0, 0, 1) * rng.uniform(0.4, 0.9)
+        wgt = cv2.GaussianBlur(wgt * region, (0, 0), 1.0)[..., None]
+        x = x * (1 - wgt) + bg * wgt
+    if cfg.canopy_p > 0 and rng.random() < cfg.canopy_p:
+        ys, xs = np.nonzero(inside)
+        k = int(rng.integers(len(ys)))
+        anchor = np.array([xs[k], ys[k]], np.float64)
+        gy, gx = np.mgrid[0:h, 0:w].astype(np.float32)
+        ragged = _blotches(rng, h, w, 6.0) - 0.5
+        crown = np.zeros((h, w), bool)
+        for _ in range(int(rng.integers(1, 4))):  # one to three tree crowns, 4-10 m across at 0.125 m
+            cx, cy = anchor + rng.normal(0, 12, 2)
+            r = rng.uniform(16, 40)
+            crown |= np.hypot(gx - cx, gy - cy) < r * (1 + 0.5 * ragged)
+        sm = cv2.GaussianBlur(crown.astype(np.float32), (0, 0), rng.uniform(0.7, 2.0))
+        sm *= 1 - rng.uniform(0, 0.5) * _blotches(rng, h, w, 3.0)  # light through the leaves
+        f = rng.uniform(0.25, 0.55)
+        x *= (1 - sm * (1 - f))[..., None]
+        x[..., 2] += sm * rng.uniform(0, 10)
+    return np.clip(x + 0.5, 0, 255).astype(np.uint8)

@@ -35,6 +35,7 @@ from zebra_gis.evaluate import match_detections
 from zebra_gis.progress import ProgressCallback, report
 from zebra_gis.training.augment import (
     AugmentConfig,
+    degrade_crossings,
     geometric_matrix,
     photometric,
     warp_map,
@@ -147,6 +148,7 @@ def make_batch(rng: np.random.Generator, samples: list[Sample], crop: int, cfg: 
     for i, s in enumerate(samples):
         m = geometric_matrix(rng, _crop_center(rng, s, crop, pos_p), crop, cfg)
         img, msk = warp_sample(s.image, s.mask, m, crop)
+        img = degrade_crossings(rng, img, msk, cfg)
         img = photometric(rng, img, cfg)
         xs[i] = img.transpose(2, 0, 1)
         ys[i, 0] = cv2.resize(msk.astype(np.float32) / 255.0, (t, t), interpolation=cv2.INTER_AREA)
@@ -240,6 +242,8 @@ def train_detector(
     separation_weight: float = 0.0,
     separation_sigma_m: float = 1.5,
     out_stride: int = 4,
+    wear_p: float = 0.0,
+    canopy_p: float = 0.0,
     log_file: str | os.PathLike | None = None,
     progress: ProgressCallback | None = None,
 ) -> dict[str, Any]:
@@ -313,6 +317,10 @@ def train_detector(
         features, finer masks; about 25 % more compute). A stride-4 ``init`` of the same width
         starts a stride-2 net at exactly its upsampled logits
         (:meth:`~zebra_gis.training.nets.CrossingSegNet.load_stride4`).
+    wear_p, canopy_p : float
+        Probabilities of wearing the paint of the labelled crossings in a crop, and of casting a
+        tree canopy's shadow on them (:func:`~zebra_gis.training.augment.degrade_crossings`);
+        0 (default) = off, and the crops of a seed are then those of earlier versions.
     log_file : path, optional
         JSON-lines training log.
     progress : ProgressCallback, optional
@@ -348,6 +356,8 @@ def train_detector(
     if not (0 <= float(separation_weight) <= 100) or not (0 < float(separation_sigma_m) <= 20):
         raise OptionError(f"separation_weight must be in [0, 100] and separation_sigma_m in (0, 20] m, got "
                           f"{separation_weight} and {separation_sigma_m}")
+    if not (0 <= float(wear_p) <= 1) or not (0 <= float(canopy_p) <= 1):
+        raise OptionError(f"wear_p and canopy_p are probabilities in [0, 1], got {wear_p} and {canopy_p}")
     t_start = time.perf_counter()
     seed_everything(seed, threads)
     pp = {"mask_threshold": mask_threshold, "score_threshold": score_threshold, "min_area_m2": min_area_m2}
@@ -393,7 +403,7 @@ def train_detector(
     n_params = count_params(net)
     mean = torch.tensor(MEAN).view(1, 3, 1, 1)
     std = torch.tensor(STD).view(1, 3, 1, 1)
-    cfg = AugmentConfig()
+    cfg = AugmentConfig(wear_p=float(wear_p), canopy_p=float(canopy_p))
     init_info = None
     if init is not None:
         init_info = _load_init(net, init, widen=True)
@@ -485,7 +495,10 @@ def train_detector(
         "training_data": data_summary,
         "training": {"epochs": epochs, "steps": step, "batch_size": batch_size, "crop": crop, "lr": lr,
                      "augmentation": "rotation 0-360, flip, scale +-20%, colour jitter, darkening, shadows, "
-                                     "blur, noise, JPEG 35-95", "train_seconds": round(train_s, 1),
+                                     "blur, noise, JPEG 35-95"
+                                     + (f"; crossings worn p={cfg.wear_p:g}, under canopy shadow "
+                                        f"p={cfg.canopy_p:g}" if cfg.wear_p or cfg.canopy_p else ""),
+                     "train_seconds": round(train_s, 1),
                      "threads": threads, "init": init_info},
         "trained_at": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
         "seed": seed,
