@@ -651,6 +651,32 @@ def test_render_patch_set_takes_synth_options(tmp_path):
     assert np.mean([c["faded_fraction"] for c in ch]) > np.mean([c["faded_fraction"] for c in cn]) + 0.1
 
 
+def test_render_patch_set_centres_patches_on_the_hard_negatives_asked_for(tmp_path):
+    """``negative_kinds`` restricts the hard negatives patches are centred on; balanced, every kind
+    present gets its share (by default an instance is drawn, so common kinds dominate); an unknown
+    kind is a one-line error before any rendering."""
+    from test_models import BBOX, HELSINKI
+
+    from zebra_gis.errors import OptionError
+    from zebra_gis.training.synthdata import render_patch_set
+
+    kw = dict(bbox=BBOX, gsd=0.2, size=96, crossing_share=0.0, negative_share=1.0)
+    render_patch_set(HELSINKI, tmp_path / "s", n=4, seed=3, negative_kinds=("striped_roof",), **kw)
+    ms = json.loads((tmp_path / "s" / "orientation.json").read_text())
+    assert ms["negative_kinds"] == ["striped_roof"] and ms["negatives_available"]["striped_roof"] >= 1
+    assert [im["kind"] for im in ms["images"].values()] == ["negative:striped_roof"] * 4
+    render_patch_set(HELSINKI, tmp_path / "b", n=20, seed=4, balance_negative_kinds=True, **kw)
+    mb = json.loads((tmp_path / "b" / "orientation.json").read_text())
+    avail = mb["negatives_available"]
+    assert len(avail) >= 3 and mb["balance_negative_kinds"] is True
+    kinds = [im["kind"].split(":")[1] for im in mb["images"].values()]
+    assert set(kinds) <= set(avail) and len(set(kinds)) >= 3
+    assert max(kinds.count(k) for k in set(kinds)) <= 10      # no kind takes half of 20 draws
+    with pytest.raises(OptionError, match="negative_kinds"):
+        render_patch_set(HELSINKI, tmp_path / "x", n=1, negative_kinds=("zebra",), **kw)
+    assert not (tmp_path / "x").exists()
+
+
 def test_training_seed_does_not_move_the_poznan_split(synth_folder, tmp_path):
     """Runs with other training seeds (for a model soup) keep the validation tiles of --split-seed."""
     import shutil

@@ -18,6 +18,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from zebra_gis.errors import OptionError
 from zebra_gis.export.gpkg import library_versions
 from zebra_gis.progress import ProgressCallback, report
 
@@ -31,7 +32,8 @@ HARD_NEGATIVE_KINDS = ("stop_line", "hatched", "bicycle_crossing", "arrow", "par
 
 def render_patch_set(osm: str | os.PathLike, out: str | os.PathLike, *, n: int, bbox=None, gsd: float = 0.2,
                      size: int = 256, seed: int = 0, crossing_share: float = 0.55, negative_share: float = 0.3,
-                     jpeg_quality: int = 90, options=None,
+                     jpeg_quality: int = 90, options=None, negative_kinds=HARD_NEGATIVE_KINDS,
+                     balance_negative_kinds: bool = False,
                      progress: ProgressCallback | None = None) -> dict:
     """Render ``n`` patches of the OSM area ``bbox`` into ``out`` (YOLO-seg folder).
 
@@ -39,8 +41,15 @@ def render_patch_set(osm: str | os.PathLike, out: str | os.PathLike, *, n: int, 
     a hard negative (σ 3 m), the rest on random road points. ``options`` (a
     :class:`zebra_gis.synth.options.SynthOptions`, default: the renderer's defaults) sets the
     degradations, e.g. ``SynthOptions(wear_share=0.6, vehicle_on_crossing_share=0.4)`` for a
-    heavily degraded set. Returns a summary dict.
+    heavily degraded set. ``negative_kinds`` (a subset of :data:`HARD_NEGATIVE_KINDS`) are the
+    hard negatives the patches may be centred on; with ``balance_negative_kinds`` a kind is drawn
+    first, uniformly among those present in the area, then one of its instances (by default an
+    instance is drawn, so common kinds such as stop lines dominate). Returns a summary dict.
     """
+    unknown = sorted(set(negative_kinds) - set(HARD_NEGATIVE_KINDS))
+    if unknown or not negative_kinds:
+        raise OptionError(f"negative_kinds must be a non-empty subset of {', '.join(HARD_NEGATIVE_KINDS)}; "
+                          f"got {list(negative_kinds)}")
     from zebra_gis.synth.inputs import scene_inputs
     from zebra_gis.synth.patches import _yolo_lines, render_patch
     from zebra_gis.synth.scene import build_scene
@@ -54,10 +63,16 @@ def render_patch_set(osm: str | os.PathLike, out: str | os.PathLike, *, n: int, 
     rng = np.random.default_rng([seed, 12345])
     ex = geom.extent
     inside = [c for c in geom.crossings if ex[0] <= c.center[0] <= ex[2] and ex[1] <= c.center[1] <= ex[3]]
-    negs = [g for g in geom.negatives if g["kind"] in HARD_NEGATIVE_KINDS]
+    negs = [g for g in geom.negatives if g["kind"] in negative_kinds]
+    by_kind: dict[str, list] = {}
+    for g in negs:
+        by_kind.setdefault(g["kind"], []).append(g)
+    kinds = sorted(by_kind)
     meta = {"format": "zebra_gis synthetic patches v1", "size": size, "gsd": gsd, "seed": seed,
             "source": str(osm), "bbox": list(bbox) if bbox else None, "crs": geom.crs.to_string(),
             "options": geom.options.to_dict(), "library_versions": library_versions(),
+            "negative_kinds": list(negative_kinds), "balance_negative_kinds": bool(balance_negative_kinds),
+            "negatives_available": {k: len(v) for k, v in sorted(by_kind.items())},
             "images": {}}
     n_ped = 0
     for i in range(n):
@@ -66,7 +81,11 @@ def render_patch_set(osm: str | os.PathLike, out: str | os.PathLike, *, n: int, 
             c = inside[int(rng.integers(len(inside)))].center
             ctr, kind = (c[0] + rng.normal(0, 8.0), c[1] + rng.normal(0, 8.0)), "crossing"
         elif r < crossing_share + negative_share and negs:
-            g = negs[int(rng.integers(len(negs)))]
+            if balance_negative_kinds:
+                pool = by_kind[kinds[int(rng.integers(len(kinds)))]]
+                g = pool[int(rng.integers(len(pool)))]
+            else:
+                g = negs[int(rng.integers(len(negs)))]
             c = g["geometry"].centroid
             ctr, kind = (c.x + rng.normal(0, 3.0), c.y + rng.normal(0, 3.0)), f"negative:{g['kind']}"
         elif len(geom.road_points):
