@@ -32,7 +32,8 @@ HARD_NEGATIVE_KINDS = ("stop_line", "hatched", "bicycle_crossing", "arrow", "par
 
 def render_patch_set(osm: str | os.PathLike, out: str | os.PathLike, *, n: int, bbox=None, gsd: float = 0.2,
                      size: int = 256, seed: int = 0, crossing_share: float = 0.55, negative_share: float = 0.3,
-                     jpeg_quality: int = 90, options=None, negative_kinds=HARD_NEGATIVE_KINDS,
+                     jpeg_quality: int = 90, options=None,
+                     negative_kinds: tuple[str, ...] | list[str] = HARD_NEGATIVE_KINDS,
                      balance_negative_kinds: bool = False,
                      progress: ProgressCallback | None = None) -> dict:
     """Render ``n`` patches of the OSM area ``bbox`` into ``out`` (YOLO-seg folder).
