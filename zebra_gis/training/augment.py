@@ -117,7 +117,7 @@ def _blotches(rng: np.random.Generator, h: int, w: int, cell: float) -> np.ndarr
     return f / max(float(f.max()), 1e-6)
 
 
-def degrade_crossings(rng: np.random.Generator, img: np.ndarray, mask: np.ndarray,
+def degrade_crossings(rng: np.random.Generator, img: np.ndarray, mask: np.ndarray | None,
                       cfg: AugmentConfig) -> np.ndarray:
     """Wear the paint of the labelled crossings in a crop, or cast a tree canopy's shadow on them.
 
@@ -132,8 +132,8 @@ def degrade_crossings(rng: np.random.Generator, img: np.ndarray, mask: np.ndarra
       0.125 m/px) near a crossing pixel cast a shadow that darkens to 25–55 %, a little blue,
       with light through the leaves.
 
-    Crops without a crossing pixel are returned unchanged, and neither step draws a random number
-    when its probability is 0.
+    Crops without a crossing pixel (or without a mask, ``None``) are returned unchanged, and
+    neither step draws a random number when its probability is 0.
     """
     if (cfg.wear_p <= 0 and cfg.canopy_p <= 0) or mask is None:
         return img
