@@ -14,9 +14,11 @@ from zebra_gis.evaluate import (
     angle_diff_deg,
     average_precision,
     axis_angle_deg,
+    bootstrap_intervals,
     granularity_matches,
     match_detections,
     match_with_dont_care,
+    paired_bootstrap,
     pr_curve,
     write_report,
 )
@@ -134,6 +136,87 @@ def test_average_precision_exact():
     assert average_precision([], [], 4) == 0.0
     # order of the inputs does not matter
     assert average_precision(scores[::-1], tp[::-1], 3) == pytest.approx(ap)
+
+
+def _rows(hits: np.ndarray, fp: np.ndarray | None = None) -> list[dict]:
+    """Per-image rows from an (images, crossings) boolean array of found crossings."""
+    fp = np.zeros(len(hits), int) if fp is None else fp
+    return [{"image": f"t{i}.jpg", "tp": int(h.sum()), "fp": int(f), "fn": int((~h).sum())}
+            for i, (h, f) in enumerate(zip(hits, fp, strict=True))]
+
+
+def test_bootstrap_intervals_cover_the_true_rates():
+    """Images of 3 independent crossings each, found with probability 0.9 and 0.5 false positives
+    per image: the 95 % intervals of recall and precision hold the true rates in about 95 % of 300
+    simulated evaluations, their width is the binomial one (n = 300 crossings), and the same rows and
+    seed give the same interval."""
+    rng = np.random.default_rng(7)
+    covered_r = covered_p = 0
+    widths = []
+    for _ in range(300):
+        hits = rng.random((100, 3)) < 0.9
+        fp = rng.poisson(0.5, 100)
+        ci = bootstrap_intervals(_rows(hits, fp), resamples=400, seed=1)
+        covered_r += ci["recall"][0] <= 0.9 <= ci["recall"][1]
+        p_true = 270 / (270 + 50)      # expected TP / expected detections
+        covered_p += ci["precision"][0] <= p_true <= ci["precision"][1]
+        widths.append(ci["recall"][1] - ci["recall"][0])
+    assert 0.90 <= covered_r / 300 <= 0.99, covered_r
+    assert 0.88 <= covered_p / 300 <= 0.99, covered_p
+    binomial = 2 * 1.96 * np.sqrt(0.9 * 0.1 / 300)          # 0.068
+    assert abs(np.median(widths) / binomial - 1) < 0.15, (np.median(widths), binomial)
+    rows = _rows(hits, fp)
+    assert bootstrap_intervals(rows, seed=3) == bootstrap_intervals(rows, seed=3)
+    assert bootstrap_intervals([]) is None
+
+
+def test_bootstrap_intervals_widen_when_the_misses_share_images():
+    """The same 300 crossings and 30 misses: spread over 30 images, or 10 images missed whole. The
+    image is the resampling unit, so the clustered misses give a wider recall interval."""
+    spread = np.ones((100, 3), bool)
+    spread[:30, 0] = False
+    whole = np.ones((100, 3), bool)
+    whole[:10] = False
+    a = bootstrap_intervals(_rows(spread), seed=0)
+    b = bootstrap_intervals(_rows(whole), seed=0)
+    wa, wb = a["recall"][1] - a["recall"][0], b["recall"][1] - b["recall"][0]
+    assert a["recall"][0] < 0.9 < a["recall"][1] and b["recall"][0] < 0.9 < b["recall"][1]
+    assert wb > 1.5 * wa, (wa, wb)
+    assert a["precision"] == [1.0, 1.0]
+
+
+def test_paired_bootstrap_tells_a_real_gain_from_noise():
+    """Detector B finds what A finds plus some: 2 more crossings of 300 are within the noise, 25 more
+    are not; and as the two share their misses, the interval of the small difference is far narrower
+    than the recall's own. Images are paired by name (order does not matter); different image sets are refused."""
+    from zebra_gis.errors import OptionError
+
+    rng = np.random.default_rng(3)
+    a = rng.random((100, 3)) < 0.85
+    missed = np.argwhere(~a)
+    b2, b25 = a.copy(), a.copy()
+    b2[tuple(missed[:2].T)] = True
+    b25[tuple(missed[:25].T)] = True
+    ra = _rows(a)
+    small = paired_bootstrap(ra, _rows(b2)[::-1], seed=0)
+    big = paired_bootstrap(ra, _rows(b25), seed=0)
+    assert small["recall"]["difference"] == pytest.approx(2 / 300)
+    assert small["recall"]["interval"][0] <= 0 < small["recall"]["interval"][1]
+    assert big["recall"]["difference"] == pytest.approx(25 / 300)
+    assert big["recall"]["interval"][0] > 0.04 and big["recall"]["share_b_better"] == 1.0
+    assert big["counts"]["b"]["tp"] - big["counts"]["a"]["tp"] == 25
+    own = bootstrap_intervals(ra, seed=0)["recall"]
+    d = small["recall"]["interval"]
+    assert d[1] - d[0] < 0.3 * (own[1] - own[0]), (d, own)
+    assert big["precision"]["difference"] == 0.0
+    with pytest.raises(OptionError, match="different images"):
+        paired_bootstrap(ra, ra[:-1])
+    with pytest.raises(OptionError, match="appears twice"):
+        paired_bootstrap(ra + ra[:1], ra)
+    with pytest.raises(OptionError, match="tp, fp and fn"):
+        bootstrap_intervals([{"image": "x", "tp": 1}])
+    with pytest.raises(OptionError, match="level"):
+        bootstrap_intervals(ra, level=95)
 
 
 def test_axis_angles():
@@ -267,6 +350,23 @@ def test_evaluate_cli_on_synthetic_patches(tmp_path):
     s0 = json.loads((out0 / "metrics.json").read_text())["summary"]
     assert s0["dont_care_truth"] == 0 and s0["n_truth"] == s["n_truth"] + s["dont_care_truth"]
     assert s0["recall"] <= s["recall"] + 1e-9
+    # the summary's bootstrap interval holds its own point estimate; the paired comparison of the two
+    # runs (same images) reads their per_image.csv and gives their counts and the recall they differ by
+    ci = s["confidence"]
+    assert ci["images"] == 12 and ci["level"] == 0.95
+    for k in ("precision", "recall", "f1"):
+        assert ci[k][0] - 1e-9 <= s[k] <= ci[k][1] + 1e-9
+    assert "95% intervals (images resampled" in res.output
+    res = CliRunner().invoke(main, ["compare-evaluations", str(out), str(out0 / "per_image.csv"), "--json"])
+    assert res.exit_code == 0, res.output
+    cmp_ = json.loads(res.output)
+    assert cmp_["images"] == 12
+    assert cmp_["counts"]["a"] == {"tp": s["n_tp"], "fp": s["n_pred"] - s["n_tp"], "fn": s["n_truth"] - s["n_tp"]}
+    assert cmp_["counts"]["b"]["fn"] == s0["n_truth"] - s0["n_tp"]
+    assert cmp_["recall"]["difference"] == pytest.approx(s0["recall"] - s["recall"])
+    assert cmp_["recall"]["interval"][0] <= cmp_["recall"]["difference"] <= cmp_["recall"]["interval"][1] + 1e-12
+    res = CliRunner().invoke(main, ["compare-evaluations", str(out), str(tmp_path / "nowhere")])
+    assert res.exit_code == 1 and "no such file" in res.output and "Traceback" not in res.output
 
 
 def test_evaluate_cli_on_a_synthetic_scene(tmp_path):
@@ -439,6 +539,40 @@ def test_label_review_turns_reviewed_label_errors_into_dont_care(tmp_path):
     assert rev["n_pred"] == base["n_pred"] - 1 and rev["n_tp"] == base["n_tp"] - 1
     assert rev["n_pred"] - rev["n_tp"] == base["n_pred"] - base["n_tp"]   # no false positive added or hidden
     assert rev["precision"] >= noisy["precision"] and rev["recall"] >= noisy["recall"]
+
+
+def test_rows_name_the_folder_when_an_image_list_repeats_a_file_name(tmp_path):
+    """Poznań's train/ and val/ each hold an image29.jpg: an image list mixing the two names the
+    rows folder/name (as the label review does), so two evaluations pair up image by image; a list
+    of distinct names keeps the plain file names."""
+    import shutil
+
+    from test_models import BBOX, HELSINKI
+
+    from zebra_gis.evaluate import evaluate_yolo_folder
+    from zebra_gis.training.synthdata import render_patch_set
+
+    src = tmp_path / "render"
+    render_patch_set(HELSINKI, src, n=2, bbox=BBOX, gsd=0.1, size=256, seed=8, crossing_share=1.0,
+                     negative_share=0.0)
+    a, b = sorted((src / "images").iterdir())
+    root = tmp_path / "ds"
+    for split, img in (("train", a), ("val", b)):
+        (root / "images" / split).mkdir(parents=True)
+        (root / "labels" / split).mkdir(parents=True)
+        shutil.copy(img, root / "images" / split / "tile.png")
+        shutil.copy(src / "labels" / (img.stem + ".txt"), root / "labels" / split / "tile.txt")
+    both = [root / "images" / "train" / "tile.png", root / "images" / "val" / "tile.png"]
+    res = evaluate_yolo_folder(root / "images", root / "labels", gsd=0.1, image_list=both, classifier=False,
+                               orientation=False)
+    assert [r["image"] for r in res["per_image"]] == ["train/tile.png", "val/tile.png"]
+    assert {e["image"] for e in res["errors"]} <= {"train/tile.png", "val/tile.png"}
+    cmp_ = paired_bootstrap(res["per_image"], res["per_image"][::-1], resamples=200)
+    assert cmp_["images"] == 2 and cmp_["f1"]["difference"] == 0.0 and cmp_["f1"]["interval"] == [0.0, 0.0]
+    one = evaluate_yolo_folder(root / "images", root / "labels", gsd=0.1, image_list=both[1:], classifier=False,
+                               orientation=False)
+    assert [r["image"] for r in one["per_image"]] == ["tile.png"]
+    assert one["per_image"][0]["tp"] == res["per_image"][1]["tp"]
 
 
 def test_review_and_image_list_errors(tmp_path, monkeypatch):

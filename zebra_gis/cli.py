@@ -445,6 +445,11 @@ def evaluate_command(ctx, images, labels, gsd, crossing_class, ortho, truth, det
     click.echo(f"{s['images']} images, {s['n_truth']} crossings: P={s['precision']:.3f} R={s['recall']:.3f} "
                f"F1={s['f1']:.3f} AP50={s['ap50']:.3f} centroid median="
                f"{'n/a' if ce is None else f'{ce:.2f} m'}; {paths['json']}")
+    ci = s.get("confidence")
+    if ci:
+        click.echo(f"  {ci['level']:.0%} intervals (images resampled, {ci['resamples']} times): "
+                   f"P {ci['precision'][0]:.3f}–{ci['precision'][1]:.3f}, R {ci['recall'][0]:.3f}–"
+                   f"{ci['recall'][1]:.3f}, F1 {ci['f1'][0]:.3f}–{ci['f1'][1]:.3f}")
     g = s.get("granularity_tolerant")
     if g and (g["split_parts"] or g["merged_truths"]):
         click.echo(f"  split/merged crossings: {g['split_parts']} split parts, {g['merged_truths']} merged truths; "
@@ -453,6 +458,43 @@ def evaluate_command(ctx, images, labels, gsd, crossing_class, ortho, truth, det
         nfp = sum(e["kind"] == "false_positive" for e in res["errors"])
         click.echo(f"  {nfp} false positives and {len(res['errors']) - nfp} misses listed in "
                    f"{paths.get('errors_gpkg', paths['errors_csv'])}")
+
+
+@main.command("compare-evaluations")
+@click.argument("eval_a", type=click.Path())
+@click.argument("eval_b", type=click.Path())
+@click.option("--resamples", type=click.IntRange(100, 100000), default=2000, show_default=True,
+              help="Bootstrap resamples of the images.")
+@click.option("--level", type=click.FloatRange(0.5, 0.999), default=0.95, show_default=True,
+              help="Coverage of the intervals.")
+@click.option("--seed", type=int, default=0, show_default=True, help="Seed of the resampling.")
+@click.option("--json", "as_json", is_flag=True, help="Print the comparison as JSON.")
+@command_errors
+def compare_evaluations_command(eval_a, eval_b, resamples, level, seed, as_json) -> None:
+    """Is B better than A? Paired bootstrap of two `evaluate` runs on the same images.
+
+    EVAL_A and EVAL_B are `zebra-gis evaluate --out` folders (or their per_image.csv). The images are
+    resampled with the same draws for both, so the intervals are those of the difference B − A.
+    """
+    import json as _json
+
+    from zebra_gis.evaluate import paired_bootstrap, read_per_image_csv
+
+    res = paired_bootstrap(read_per_image_csv(eval_a), read_per_image_csv(eval_b), resamples=resamples,
+                           level=level, seed=seed)
+    if as_json:
+        click.echo(_json.dumps(res, indent=1))
+        return
+    ca, cb = res["counts"]["a"], res["counts"]["b"]
+    click.echo(f"{res['images']} images; A: {ca['tp']} TP / {ca['fp']} FP / {ca['fn']} FN, "
+               f"B: {cb['tp']} TP / {cb['fp']} FP / {cb['fn']} FN")
+    for k in ("precision", "recall", "f1"):
+        r = res[k]
+        lo, hi = r["interval"]
+        verdict = ("B higher" if lo > 0 else "B lower" if hi < 0 else "no clear difference")
+        click.echo(f"  {k:9s} A {r['a']:.4f}  B {r['b']:.4f}  B−A {r['difference']:+.4f} "
+                   f"[{lo:+.4f}, {hi:+.4f}] ({res['level']:.0%}); B higher in {r['share_b_better']:.0%} "
+                   f"of resamples: {verdict}")
 
 
 def _parse_width(width: str) -> tuple[int, int, int, int]:

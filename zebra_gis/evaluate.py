@@ -6,7 +6,10 @@ Pure functions (reused by the pipeline on GeoDataFrames in metres — pass ``gsd
   polygon when polygon IoU ≥ ``iou_threshold`` (0.3) or the centres are within ``center_tol_m``
   (1.5 m);
 * :func:`average_precision` — VOC-style all-point interpolated AP (and the PR curve);
-* :func:`axis_angle_deg`, :func:`angle_diff_deg` — undirected image-frame angles.
+* :func:`axis_angle_deg`, :func:`angle_diff_deg` — undirected image-frame angles;
+* :func:`bootstrap_intervals`, :func:`paired_bootstrap` — confidence intervals of precision, recall
+  and F1, and of the difference between two evaluations of the same images (images resampled:
+  the crossings of one image are not independent).
 
 Pipelines: :func:`evaluate_yolo_folder` (images + YOLO-seg labels) and :func:`evaluate_scene`
 (a synthetic ortho GeoTIFF + its ``labels.gpkg``), each writing a JSON summary, a per-image CSV and
@@ -52,6 +55,9 @@ __all__ = [
     "axis_angle_deg",
     "angle_diff_deg",
     "summarise",
+    "bootstrap_intervals",
+    "paired_bootstrap",
+    "read_per_image_csv",
     "evaluate_yolo_folder",
     "evaluate_scene",
     "error_rows",
@@ -62,6 +68,9 @@ __all__ = [
 
 log = logging.getLogger(__name__)
 
+
+#: Resamples of :func:`bootstrap_intervals` in every summary (``summary["confidence"]``).
+BOOTSTRAP_RESAMPLES = 2000
 
 #: Fraction of a split part's (merged truth's) area that must lie inside the whole, see
 #: :func:`granularity_matches`.
@@ -342,14 +351,180 @@ def summarise(per_image: list[dict], all_scores: list[float], all_tp: list[bool]
         gran = {"split_parts": sp, "merged_truths": mt, "merge_detections": md, "cover": GRANULARITY_COVER,
                 "precision": float(gp), "recall": float(gr),
                 "f1": float(2 * gp * gr / (gp + gr)) if gp + gr > 0 else 0.0}
+    conf = bootstrap_intervals(per_image) if per_image and all(
+        k in r for r in per_image for k in ("tp", "fp", "fn")) else None
     return {
         "images": len(per_image), "n_truth": int(n_truth), "n_pred": int(n_pred), "n_tp": n_tp,
         "precision": float(prec), "recall": float(rec),
         "f1": float(2 * prec * rec / (prec + rec)) if prec + rec > 0 else 0.0,
         "ap50": average_precision(all_scores, all_tp, n_truth) if n_truth or n_pred else 1.0,
         "centroid_error_m": stats(ce), "orientation_error_deg": stats(oe), "box_axis_error_deg": stats(ae),
-        "granularity_tolerant": gran,
+        "granularity_tolerant": gran, "confidence": conf,
     }
+
+
+def _counts(per_image: list[dict]) -> np.ndarray:
+    """(n_images, 3) array of the rows' true positives, false positives and misses."""
+    try:
+        c = np.array([[float(r["tp"]), float(r["fp"]), float(r["fn"])] for r in per_image], float)
+    except (KeyError, TypeError, ValueError) as exc:
+        raise OptionError(f"per-image rows need numeric tp, fp and fn counts ({exc!s}); give the "
+                          "per_image rows of an evaluation (or its per_image.csv)") from None
+    if len(c) and (not np.isfinite(c).all() or (c < 0).any()):
+        raise OptionError("per-image tp, fp and fn counts must be finite and ≥ 0")
+    return c.reshape(-1, 3)
+
+
+def _prf(tp: np.ndarray, fp: np.ndarray, fn: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Precision, recall and F1 of pooled counts (arrays), with the conventions of :func:`summarise`:
+    no detection = precision 1, no truth = recall 1."""
+    npred, ntruth = tp + fp, tp + fn
+    with np.errstate(divide="ignore", invalid="ignore"):
+        p = np.where(npred > 0, tp / np.where(npred > 0, npred, 1), 1.0)
+        r = np.where(ntruth > 0, tp / np.where(ntruth > 0, ntruth, 1), 1.0)
+        f = np.where(p + r > 0, 2 * p * r / np.where(p + r > 0, p + r, 1), 0.0)
+    return p, r, f
+
+
+def _resample_weights(n: int, resamples: int, seed: int) -> np.ndarray:
+    """(resamples, n) counts of how often each image is drawn (n draws with replacement)."""
+    if int(resamples) < 1:
+        raise OptionError(f"resamples={resamples!r}: give at least 1 (1000 or more for a 95 % interval)")
+    rng = np.random.default_rng(seed)
+    return rng.multinomial(n, np.full(n, 1.0 / n), size=int(resamples)).astype(float)
+
+
+def _check_level(level: float) -> float:
+    if not (isinstance(level, (int, float)) and 0.0 < float(level) < 1.0):
+        raise OptionError(f"level={level!r}: give the interval's coverage as a fraction in (0, 1), e.g. 0.95")
+    return float(level)
+
+
+def bootstrap_intervals(per_image: list[dict], *, resamples: int = BOOTSTRAP_RESAMPLES, level: float = 0.95,
+                        seed: int = 0) -> dict | None:
+    """Percentile bootstrap confidence intervals of pooled precision, recall and F1.
+
+    The images are resampled with replacement (a cluster bootstrap): the crossings of one image,
+    and one street's errors, are not independent, so resampling crossings would give intervals
+    that are too narrow.
+
+    Parameters
+    ----------
+    per_image : list of dict
+        Rows with ``tp``, ``fp`` and ``fn`` counts (``result["per_image"]`` of
+        :func:`evaluate_yolo_folder` or :func:`evaluate_scene`, or :func:`read_per_image_csv`).
+    resamples : int
+        Bootstrap resamples (default 2000).
+    level : float
+        Coverage of the interval (default 0.95).
+    seed : int
+        Seed of the resampling: the same rows give the same intervals.
+
+    Returns
+    -------
+    dict or None
+        ``precision``, ``recall``, ``f1`` (each ``[low, high]``), ``level``, ``resamples``,
+        ``seed``, ``unit`` ("image") and ``images``; None for no rows.
+    """
+    level = _check_level(level)
+    c = _counts(per_image)
+    if len(c) == 0:
+        return None
+    w = _resample_weights(len(c), resamples, seed)
+    tp, fp, fn = (w @ c).T
+    a = (1.0 - level) / 2.0
+    out: dict[str, Any] = {"level": level, "resamples": int(resamples), "seed": int(seed), "unit": "image",
+                           "images": int(len(c))}
+    for k, v in zip(("precision", "recall", "f1"), _prf(tp, fp, fn), strict=True):
+        out[k] = [float(np.quantile(v, a)), float(np.quantile(v, 1.0 - a))]
+    return out
+
+
+def paired_bootstrap(per_image_a: list[dict], per_image_b: list[dict], *,
+                     resamples: int = BOOTSTRAP_RESAMPLES, level: float = 0.95, seed: int = 0) -> dict:
+    """How much evaluation ``b`` differs from ``a`` on the same images, with confidence intervals.
+
+    Both evaluations are resampled with the *same* draws of images (a paired bootstrap), so the
+    difference is measured against the variation between images that both share: two detectors
+    that miss the same hard crossings differ far less than their separate intervals suggest.
+
+    Parameters
+    ----------
+    per_image_a, per_image_b : list of dict
+        Per-image rows (``image``, ``tp``, ``fp``, ``fn``) of two evaluations of the same images,
+        e.g. two detectors on one split; the rows are paired by ``image``.
+    resamples, level, seed
+        As in :func:`bootstrap_intervals`.
+
+    Returns
+    -------
+    dict
+        For ``precision``, ``recall`` and ``f1``: ``a``, ``b``, ``difference`` (b − a),
+        ``interval`` ([low, high] of the difference) and ``share_b_better`` (fraction of resamples
+        in which b is higher); ``tp`` / ``fp`` / ``fn`` totals of both; ``images``, ``level``,
+        ``resamples``, ``seed``.
+
+    Raises
+    ------
+    OptionError
+        When the two evaluations do not cover the same images, or an image appears twice.
+    """
+    level = _check_level(level)
+
+    def by_image(rows: list[dict], which: str) -> dict[str, dict]:
+        out: dict[str, dict] = {}
+        for r in rows:
+            name = str(r.get("image", ""))
+            if not name or name in out:
+                raise OptionError(f"evaluation {which}: image {name!r} is missing or appears twice; give the "
+                                  "per_image rows of one evaluation")
+            out[name] = r
+        return out
+
+    ra, rb = by_image(per_image_a, "a"), by_image(per_image_b, "b")
+    if set(ra) != set(rb):
+        only_a, only_b = sorted(set(ra) - set(rb)), sorted(set(rb) - set(ra))
+        raise OptionError(f"the two evaluations cover different images ({len(only_a)} only in a, e.g. "
+                          f"{only_a[:2]}; {len(only_b)} only in b, e.g. {only_b[:2]}); evaluate both on "
+                          "the same image list")
+    if not ra:
+        raise OptionError("no images to compare: both evaluations are empty")
+    names = sorted(ra)
+    ca, cb = _counts([ra[n] for n in names]), _counts([rb[n] for n in names])
+    w = _resample_weights(len(names), resamples, seed)
+    va, vb = _prf(*(w @ ca).T), _prf(*(w @ cb).T)
+    pa, pb = _prf(*ca.sum(0)), _prf(*cb.sum(0))
+    a = (1.0 - level) / 2.0
+    out: dict[str, Any] = {"images": len(names), "level": level, "resamples": int(resamples), "seed": int(seed),
+                           "counts": {"a": dict(zip(("tp", "fp", "fn"), map(int, ca.sum(0)), strict=True)),
+                                      "b": dict(zip(("tp", "fp", "fn"), map(int, cb.sum(0)), strict=True))}}
+    for k, xa, xb, sa, sb in zip(("precision", "recall", "f1"), va, vb, pa, pb, strict=True):
+        d = xb - xa
+        out[k] = {"a": float(sa), "b": float(sb), "difference": float(sb - sa),
+                  "interval": [float(np.quantile(d, a)), float(np.quantile(d, 1.0 - a))],
+                  "share_b_better": float(np.mean(d > 0))}
+    return out
+
+
+def read_per_image_csv(path: str | os.PathLike) -> list[dict]:
+    """The per-image rows of an evaluation from the ``per_image.csv`` that :func:`write_report` wrote
+    (or from its folder), for :func:`paired_bootstrap` and :func:`bootstrap_intervals`."""
+    p = Path(path)
+    if p.is_dir():
+        p = p / "per_image.csv"
+    if not p.is_file():
+        raise InputFileNotFoundError(f"{p}: no such file; give an evaluation's output folder (zebra-gis "
+                                     "evaluate --out-dir) or its per_image.csv")
+    try:
+        with open(p, newline="") as f:
+            rows = list(csv.DictReader(f))
+    except (OSError, UnicodeDecodeError, csv.Error) as exc:
+        raise CorruptFileError(f"{p}: cannot read it as a CSV ({exc!s}); give the per_image.csv written by "
+                               "zebra-gis evaluate") from None
+    if rows and not {"image", "tp", "fp", "fn"} <= set(rows[0]):
+        raise CorruptFileError(f"{p}: no image / tp / fp / fn columns; give the per_image.csv written by "
+                               "zebra-gis evaluate")
+    return rows
 
 
 # ----------------------------------------------------------------------------------------------
@@ -461,7 +636,11 @@ def evaluate_yolo_folder(
     patch_info = _patch_metadata(labels) if image_list is None else {}
     rev = read_label_review(review) if review is not None else {}
     n_rev_labels = n_rev_dets = 0
+    # the rows' image names: the file name, or folder/name when an image list mixes folders holding
+    # equal names (Poznań's train/val/test each have an image29.jpg), as the label review names them
+    unique = len({p.name for p in paths}) == len(paths)
     for k, p in enumerate(paths):
+        name = p.name if unique else f"{p.parent.name}/{p.name}"
         report(progress, k, len(paths), "evaluating")
         img, _ = read_image(p)
         h, w = img.shape[:2]
@@ -497,7 +676,7 @@ def evaluate_yolo_folder(
         truth = [t for t, c in zip(truth, care, strict=True) if c]
         n_truth += len(truth)
         info = _patch_truth_info(truth, recs)
-        errors += error_rows(p.name, [d.polygon_px for d in dets], [d.score for d in dets], det_q, truth, m,
+        errors += error_rows(name, [d.polygon_px for d in dets], [d.score for d in dets], det_q, truth, m,
                              scale_m=gsd, truth_info=info)
         all_scores += [d.score for d in dets]
         all_tp += list(m["tp"])
@@ -514,7 +693,7 @@ def evaluate_yolo_folder(
                 oe_img.append(e)
         g = granularity_matches([d.polygon_px for d in dets], truth, m)
         per_image.append({
-            "image": p.name, "n_truth": len(truth), "n_pred": len(dets), "tp": m["n_tp"],
+            "image": name, "n_truth": len(truth), "n_pred": len(dets), "tp": m["n_tp"],
             "fp": len(dets) - m["n_tp"], "fn": len(truth) - m["n_tp"],
             "split_parts": g["split_parts"], "merged_truths": g["merged_truths"],
             "merge_detections": g["merge_detections"],
