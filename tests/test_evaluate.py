@@ -365,6 +365,13 @@ def test_evaluate_cli_on_synthetic_patches(tmp_path):
     assert cmp_["counts"]["b"]["fn"] == s0["n_truth"] - s0["n_tp"]
     assert cmp_["recall"]["difference"] == pytest.approx(s0["recall"] - s["recall"])
     assert cmp_["recall"]["interval"][0] <= cmp_["recall"]["difference"] <= cmp_["recall"]["interval"][1] + 1e-12
+    res = CliRunner().invoke(main, ["compare-evaluations", str(out), str(out0), "--resamples", "500"])
+    assert res.exit_code == 0, res.output
+    lines = res.output.splitlines()
+    assert lines[0].startswith(f"12 images; A: {s['n_tp']} TP / ") and len(lines) == 4
+    rec_line = next(ln for ln in lines if ln.strip().startswith("recall"))
+    assert f"B−A {s0['recall'] - s['recall']:+.4f}" in rec_line
+    assert rec_line.endswith(("B higher", "B lower", "no clear difference"))
     res = CliRunner().invoke(main, ["compare-evaluations", str(out), str(tmp_path / "nowhere")])
     assert res.exit_code == 1 and "no such file" in res.output and "Traceback" not in res.output
 
