@@ -325,7 +325,9 @@ def summarise(per_image: list[dict], all_scores: list[float], all_tp: list[bool]
 
     ``granularity_tolerant`` (when the rows carry :func:`granularity_matches` counts) repeats
     precision, recall and F1 with split parts and merge detections as true positives and merged
-    truths as found; the official metrics above stay one-to-one.
+    truths as found; the official metrics above stay one-to-one. ``confidence`` holds the 95 %
+    image-bootstrap intervals of precision, recall and F1 (:func:`bootstrap_intervals`, seed 0),
+    or None when the rows carry no tp / fp / fn counts.
     """
     n_pred = len(all_scores)
     n_tp = int(np.sum(all_tp))
