@@ -331,8 +331,7 @@ def summarise(per_image: list[dict], all_scores: list[float], all_tp: list[bool]
     """
     n_pred = len(all_scores)
     n_tp = int(np.sum(all_tp))
-    prec = n_tp / n_pred if n_pred else 1.0
-    rec = n_tp / n_truth if n_truth else 1.0
+    prec, rec, f1 = (float(v) for v in _prf(np.float64(n_tp), np.float64(n_pred - n_tp), np.float64(n_truth - n_tp)))
     ce = np.asarray(center_errors, float)
     oe = np.asarray([e for e in orient_errors if np.isfinite(e)], float)
     ae = np.asarray([e for e in axis_errors if np.isfinite(e)], float)
@@ -357,8 +356,7 @@ def summarise(per_image: list[dict], all_scores: list[float], all_tp: list[bool]
         k in r for r in per_image for k in ("tp", "fp", "fn")) else None
     return {
         "images": len(per_image), "n_truth": int(n_truth), "n_pred": int(n_pred), "n_tp": n_tp,
-        "precision": float(prec), "recall": float(rec),
-        "f1": float(2 * prec * rec / (prec + rec)) if prec + rec > 0 else 0.0,
+        "precision": prec, "recall": rec, "f1": f1,
         "ap50": average_precision(all_scores, all_tp, n_truth) if n_truth or n_pred else 1.0,
         "centroid_error_m": stats(ce), "orientation_error_deg": stats(oe), "box_axis_error_deg": stats(ae),
         "granularity_tolerant": gran, "confidence": conf,
@@ -394,6 +392,12 @@ def _resample_weights(n: int, resamples: int, seed: int) -> np.ndarray:
         raise OptionError(f"resamples={resamples!r}: give at least 1 (1000 or more for a 95 % interval)")
     rng = np.random.default_rng(seed)
     return rng.multinomial(n, np.full(n, 1.0 / n), size=int(resamples)).astype(float)
+
+
+def _percentile_interval(v: np.ndarray, level: float) -> list[float]:
+    """[low, high] percentile interval of bootstrap values ``v`` with coverage ``level``."""
+    a = (1.0 - level) / 2.0
+    return [float(np.quantile(v, a)), float(np.quantile(v, 1.0 - a))]
 
 
 def _check_level(level: float) -> float:
@@ -434,11 +438,10 @@ def bootstrap_intervals(per_image: list[dict], *, resamples: int = BOOTSTRAP_RES
         return None
     w = _resample_weights(len(c), resamples, seed)
     tp, fp, fn = (w @ c).T
-    a = (1.0 - level) / 2.0
     out: dict[str, Any] = {"level": level, "resamples": int(resamples), "seed": int(seed), "unit": "image",
                            "images": int(len(c))}
     for k, v in zip(("precision", "recall", "f1"), _prf(tp, fp, fn), strict=True):
-        out[k] = [float(np.quantile(v, a)), float(np.quantile(v, 1.0 - a))]
+        out[k] = _percentile_interval(v, level)
     return out
 
 
@@ -496,14 +499,13 @@ def paired_bootstrap(per_image_a: list[dict], per_image_b: list[dict], *,
     w = _resample_weights(len(names), resamples, seed)
     va, vb = _prf(*(w @ ca).T), _prf(*(w @ cb).T)
     pa, pb = _prf(*ca.sum(0)), _prf(*cb.sum(0))
-    a = (1.0 - level) / 2.0
     out: dict[str, Any] = {"images": len(names), "level": level, "resamples": int(resamples), "seed": int(seed),
                            "counts": {"a": dict(zip(("tp", "fp", "fn"), map(int, ca.sum(0)), strict=True)),
                                       "b": dict(zip(("tp", "fp", "fn"), map(int, cb.sum(0)), strict=True))}}
     for k, xa, xb, sa, sb in zip(("precision", "recall", "f1"), va, vb, pa, pb, strict=True):
         d = xb - xa
         out[k] = {"a": float(sa), "b": float(sb), "difference": float(sb - sa),
-                  "interval": [float(np.quantile(d, a)), float(np.quantile(d, 1.0 - a))],
+                  "interval": _percentile_interval(d, level),
                   "share_b_better": float(np.mean(d > 0))}
     return out
 
@@ -516,7 +518,7 @@ def read_per_image_csv(path: str | os.PathLike) -> list[dict]:
         p = p / "per_image.csv"
     if not p.is_file():
         raise InputFileNotFoundError(f"{p}: no such file; give an evaluation's output folder (zebra-gis "
-                                     "evaluate --out-dir) or its per_image.csv")
+                                     "evaluate --out) or its per_image.csv")
     try:
         with open(p, newline="") as f:
             rows = list(csv.DictReader(f))
