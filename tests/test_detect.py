@@ -56,13 +56,15 @@ def _validate_fc(fc: dict, width: int, height: int) -> None:
 
 
 def test_an_intersection_chip_runs_whole():
-    """A 72 m chip (576 px at the shipped 0.125 m) is one forward pass, not four 512-px tiles, and
-    finds the same crossings at the same places as the tiled run."""
+    """A 72 m chip (720 px at the shipped 0.10 m, 576 px at 0.125 m) is one forward pass, not four
+    512-px tiles, and finds the same crossings at the same places as the tiled run."""
     from zebra_gis.training.detector import single_tile_max_for
 
     det = Detector.from_package()
-    assert det.gsd == 0.125 and det.tile_size == 512
-    assert det.single_tile_max == single_tile_max_for(det.gsd) == 624 and 624 * 0.125 >= 72.0
+    assert det.gsd in (0.1, 0.125) and det.tile_size == 512
+    side = round(72.0 / det.gsd)  # the 72 m chip in model pixels (a multiple of 16 at both GSDs)
+    assert det.single_tile_max == single_tile_max_for(det.gsd) >= side
+    assert single_tile_max_for(0.1) == 768 and single_tile_max_for(0.125) == 624
     tiled = Detector(det.model.path, tile_size=512)
     assert tiled.single_tile_max == 512
     patch, chip = rendered_chips()[2]
@@ -73,7 +75,7 @@ def test_an_intersection_chip_runs_whole():
         d._run_tiles = lambda tiles, run=run: (seen.append([t.shape[:2] for t in tiles]), run(tiles))[1]
     a = det.detect_chip(big, gsd=0.1)
     b = tiled.detect_chip(big, gsd=0.1)
-    assert seen[0] == [(576, 576)] and len(seen[1]) == 4
+    assert seen[0] == [(side, side)] and len(seen[1]) == 4
     assert len(a) == len(b) >= 1
     for x in a:
         y = min(b, key=lambda d: math.dist(d.center_px, x.center_px))
