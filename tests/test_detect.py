@@ -56,8 +56,8 @@ def _validate_fc(fc: dict, width: int, height: int) -> None:
 
 
 def test_an_intersection_chip_runs_whole():
-    """A 72 m chip (720 px at the shipped 0.10 m, 576 px at 0.125 m) is one forward pass, not four
-    512-px tiles, and finds the same crossings at the same places as the tiled run."""
+    """A 72 m chip (576 px at the shipped 0.125 m, 720 px for a 0.10 m model) is one forward pass, not
+    four 512-px tiles, and finds the same crossings at the same places as the tiled run."""
     from zebra_gis.training.detector import single_tile_max_for
 
     det = Detector.from_package()
