@@ -21,7 +21,13 @@ from zebra_gis.training.augment import (  # noqa: E402
     transform_points,
     warp_sample,
 )
-from zebra_gis.training.data import load_synthetic, merge_touching, rasterise, read_yolo_labels  # noqa: E402
+from zebra_gis.training.data import (  # noqa: E402
+    Sample,
+    load_synthetic,
+    merge_touching,
+    rasterise,
+    read_yolo_labels,
+)
 from zebra_gis.training.split import find_links, group_tiles, spatial_split  # noqa: E402
 
 
@@ -448,6 +454,31 @@ def test_tiny_classifier_training_exports_onnx(synth_folder, tmp_path):
     assert auc([0.5, 0.5], [True, False]) == 0.5
 
 
+def test_classifier_mines_the_detector_at_the_source_resolution(synth_folder):
+    """Hard-negative mining runs the detector on each file as stored (0.10 m here) and maps its
+    detections to the classifier's 0.20 m pixels: the same crossings as when it runs on the
+    resampled image, at the same places in metres; a bad ``mine_at`` is a clear error."""
+    from zebra_gis.errors import OptionError
+    from zebra_gis.training.classifier import _mining_image, candidates
+
+    det = Detector.from_package(threads=1, tta=1)
+    samples = load_synthetic(synth_folder, model_gsd=0.2)
+    img, g = _mining_image(samples[0], 0.2, "source")
+    assert g == pytest.approx(0.1) and img.shape[:2] == (512, 512) and samples[0].image.shape[:2] == (256, 256)
+    assert _mining_image(samples[0], 0.2, "model")[1] == 0.2
+    got = {}
+    for mode in ("source", "model"):
+        c = candidates(samples, gsd=0.2, rng=np.random.default_rng(0), detector=det, n_random=0, mine_at=mode)
+        got[mode] = [(k, x, y) for k, x, y, _lab, kind in c if kind == "det_tp"]
+    n_labels = sum(len(s.pos) for s in samples)
+    assert len(got["source"]) >= 0.8 * n_labels and abs(len(got["source"]) - len(got["model"])) <= 2
+    for k, x, y in got["source"]:
+        d_m = min(np.hypot(x - x2, y - y2) for k2, x2, y2 in got["model"] if k2 == k) * 0.2
+        assert d_m < 0.5
+    with pytest.raises(OptionError, match="mine_at"):
+        candidates(samples, gsd=0.2, rng=np.random.default_rng(0), detector=det, mine_at="tile")
+
+
 def test_training_is_deterministic(synth_folder):
     from zebra_gis.training.detector import make_batch
 
@@ -675,6 +706,45 @@ def test_render_patch_set_centres_patches_on_the_hard_negatives_asked_for(tmp_pa
     with pytest.raises(OptionError, match="negative_kinds"):
         render_patch_set(HELSINKI, tmp_path / "x", n=1, negative_kinds=("zebra",), **kw)
     assert not (tmp_path / "x").exists()
+
+
+def test_classifier_candidates_include_the_rendered_hard_negatives(tmp_path):
+    """Patches rendered near a hard negative record it (``target_xy``); the classifier's candidates
+    then hold a negative crop centred on it, mapped through the patch's affine at the model GSD."""
+    from shapely.geometry import Point
+    from test_models import BBOX, HELSINKI
+
+    from zebra_gis.training.classifier import _target_px, candidates
+    from zebra_gis.training.synthdata import render_patch_set
+
+    render_patch_set(HELSINKI, tmp_path / "r", n=6, bbox=BBOX, gsd=0.2, size=128, seed=5, crossing_share=0.5,
+                     negative_share=0.5, negative_kinds=("striped_roof",))
+    meta = json.loads((tmp_path / "r" / "orientation.json").read_text())
+    kinds = [im["kind"] for im in meta["images"].values()]
+    assert set(kinds) == {"crossing", "negative:striped_roof"}
+    for model_gsd in (0.2, 0.1):
+        samples = load_synthetic(tmp_path / "r", model_gsd=model_gsd)
+        for s in samples:
+            x, y = _target_px(s, model_gsd)
+            # the patch centre is the target plus the renderer's jitter: the same offset in metres
+            cx, cy = s.info["center"]
+            off_m = float(np.hypot(s.info["target_xy"][0] - cx, s.info["target_xy"][1] - cy))
+            off_px = float(np.hypot(x - s.image.shape[1] / 2, y - s.image.shape[0] / 2))
+            assert off_px * model_gsd == pytest.approx(off_m, abs=0.05)
+            if s.info["kind"] == "crossing" and 0 <= x < s.image.shape[1] and 0 <= y < s.image.shape[0]:
+                assert min(Polygon(p).distance(Point(x, y)) for p in s.pos) * model_gsd < 0.3
+    cands = candidates(samples, gsd=0.1, rng=np.random.default_rng(0), n_random=0)
+    neg = [c for c in cands if c[4] == "synth_negative"]
+    n_roof_inside = sum(1 for s in samples if s.info["kind"] == "negative:striped_roof"
+                        and all(0 <= v < n for v, n in zip(_target_px(s, 0.1), s.image.shape[1::-1], strict=True)))
+    assert 1 <= len(neg) <= n_roof_inside and all(c[3] == 0 for c in neg)
+    for k, x, y, _lab, _kind in neg:
+        assert samples[k].info["kind"] == "negative:striped_roof"
+        assert all(Polygon(p).distance(Point(x, y)) * 0.1 > 3.0 for p in samples[k].pos)
+    # folders rendered before targets were recorded (and Poznań tiles) add none
+    bare = Sample(image=samples[0].image, pos=[], neg=[], mask=samples[0].mask)
+    assert _target_px(bare, 0.1) is None
+    assert [c for c in candidates([bare], gsd=0.1, rng=np.random.default_rng(0)) if c[4] == "synth_negative"] == []
 
 
 def test_training_seed_does_not_move_the_poznan_split(synth_folder, tmp_path):

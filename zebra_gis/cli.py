@@ -627,17 +627,20 @@ def average_detectors_command(states, like, out, width, poznan, synthetic_val, s
 @click.option("--max-steps", type=click.IntRange(1), default=None, help="Stop after N steps (smoke test).")
 @click.option("--threads", type=click.IntRange(1, 64), default=2, show_default=True)
 @click.option("--log-file", type=click.Path(dir_okay=False), default=None, help="JSON-lines training log.")
+@click.option("--mine-at", type=click.Choice(["source", "model"]), default="source", show_default=True,
+              help="Run --detector on the images at their stored resolution (as on an orthophoto) or "
+                   "after resampling to the classifier's --gsd.")
 @click.pass_context
 @command_errors
 def train_classifier_command(ctx, poznan, synthetic, synthetic_val, detector, out, epochs, seed, model_gsd, crop_m,
-                             split_seed, split_cache, max_steps, threads, log_file) -> None:
+                             split_seed, split_cache, max_steps, threads, log_file, mine_at) -> None:
     """Train the verification classifier (needs the [train] extra) and export ONNX."""
     from zebra_gis.training.classifier import train_classifier
 
     s = train_classifier(out=out, poznan=poznan, synthetic=list(synthetic), synthetic_val=list(synthetic_val),
                          detector=detector, epochs=epochs, seed=seed, model_gsd=model_gsd, crop_size_m=crop_m,
                          split_seed=split_seed, split_cache=split_cache, max_steps=max_steps, threads=threads,
-                         log_file=log_file,
+                         log_file=log_file, mine_at=mine_at,
                          progress=ctx.obj["progress"])
     click.echo(f"{out}: {s['params']} params, {s['steps']} steps in {s['train_s']:.0f} s; "
                f"val {json_summary(s['val_metrics'])}")

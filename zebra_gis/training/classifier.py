@@ -21,7 +21,9 @@ import time
 from pathlib import Path
 from typing import Any
 
+import cv2
 import numpy as np
+import shapely.affinity
 from shapely.geometry import Point, Polygon
 
 from zebra_gis.errors import EmptyAreaError, OptionError
@@ -67,8 +69,19 @@ def auc(scores, labels) -> float:
 
 
 def candidates(samples: list[Sample], *, gsd: float, rng: np.random.Generator, detector=None,
-               n_random: int = 3, min_dist_m: float = 3.0) -> list[tuple[int, float, float, int, str]]:
-    """Candidate crop centres ``(sample index, x, y, label, kind)`` at the model GSD."""
+               n_random: int = 3, min_dist_m: float = 3.0,
+               mine_at: str = "source") -> list[tuple[int, float, float, int, str]]:
+    """Candidate crop centres ``(sample index, x, y, label, kind)`` at the model GSD.
+
+    With a ``detector``, its detections become positives (``det_tp``) or hard negatives
+    (``det_fp``). ``mine_at="source"`` runs it on each image file as stored (a Poznań tile at
+    0.10 m, a render at its own GSD), resampled to the detector's GSD by the detector itself, as
+    at inference on an orthophoto; ``"model"`` runs it on the image already resampled to ``gsd``
+    (the classifier's, coarser than a fine detector's: it then misses the false positives that
+    only fine detail raises). Samples without a readable source fall back to ``"model"``.
+    """
+    if mine_at not in ("source", "model"):
+        raise OptionError(f"mine_at must be 'source' or 'model', got {mine_at!r}")
     out: list[tuple[int, float, float, int, str]] = []
     for k, s in enumerate(samples):
         h, w = s.image.shape[:2]
@@ -84,6 +97,11 @@ def candidates(samples: list[Sample], *, gsd: float, rng: np.random.Generator, d
             c = Polygon(nb).buffer(0).centroid
             if 0 <= c.x < w and 0 <= c.y < h and not any(t.distance(c) < 1.0 / gsd for t in tpolys):
                 out.append((k, c.x, c.y, 0, "bicycle"))
+        px = _target_px(s, gsd)
+        if px is not None and str(s.info.get("kind", "")).startswith("negative:"):
+            x, y = px
+            if 0 <= x < w and 0 <= y < h and all(t.distance(Point(x, y)) > min_dist_m / gsd for t in tpolys):
+                out.append((k, x, y, 0, "synth_negative"))
         tries = 0
         got = 0
         while got < n_random and tries < 50:
@@ -93,10 +111,12 @@ def candidates(samples: list[Sample], *, gsd: float, rng: np.random.Generator, d
                 out.append((k, x, y, 0, "random"))
                 got += 1
         if detector is not None:
-            dets = detector.detect_chip(s.image, gsd=gsd, score_threshold=0.3)
+            img, img_gsd = _mining_image(s, gsd, mine_at)
+            k_px = img_gsd / gsd   # mining-image px -> model px
+            dets = detector.detect_chip(img, gsd=img_gsd, score_threshold=0.3)
             for d in dets:
-                c = Point(d.center_px)
-                p = d.polygon
+                c = Point(d.center_px[0] * k_px, d.center_px[1] * k_px)
+                p = shapely.affinity.scale(d.polygon, k_px, k_px, origin=(0, 0)) if k_px != 1 else d.polygon
                 hit = any(t.distance(c) < 1.5 / gsd or (p.intersects(t) and p.intersection(t).area > 0.3 * min(p.area, t.area))
                           for t in tpolys)
                 near = any(t.distance(c) < 4.0 / gsd for t in tpolys)
@@ -105,6 +125,34 @@ def candidates(samples: list[Sample], *, gsd: float, rng: np.random.Generator, d
                 elif not near:
                     out.append((k, c.x, c.y, 0, "det_fp"))
     return out
+
+
+def _mining_image(s: Sample, gsd: float, mine_at: str) -> tuple[np.ndarray, float]:
+    """The image the detector mines ``s`` on, and its GSD (see :func:`candidates`)."""
+    if mine_at == "source" and s.src_gsd and s.source and abs(s.src_gsd - gsd) > 1e-9:
+        bgr = cv2.imread(s.source, cv2.IMREAD_COLOR)
+        if bgr is not None:
+            return np.ascontiguousarray(bgr[..., ::-1]), float(s.src_gsd)
+    return s.image, gsd
+
+
+def _target_px(s: Sample, gsd: float) -> tuple[float, float] | None:
+    """Pixel (at ``gsd``) of the crossing / hard negative a synthetic patch was centred near, or None.
+
+    :func:`~zebra_gis.training.synthdata.render_patch_set` records it as ``target_xy`` (world) with
+    the patch's ``transform`` (pixels of the rendered ``gsd``).
+    """
+    info = s.info or {}
+    if "target_xy" not in info or "transform" not in info:
+        return None
+    a, b, c, d, e, f = (float(v) for v in info["transform"][:6])
+    det = a * e - b * d
+    if det == 0:
+        return None
+    dx, dy = float(info["target_xy"][0]) - c, float(info["target_xy"][1]) - f
+    col, row = (e * dx - b * dy) / det, (a * dy - d * dx) / det
+    k = float(info.get("gsd", gsd)) / gsd
+    return col * k, row * k
 
 
 def _crops(rng, samples, cands, size: int, cfg: AugmentConfig | None, jitter_px: float) -> np.ndarray:
@@ -144,12 +192,14 @@ def train_classifier(
     max_images: int | None = None,
     threads: int = 2,
     log_file: str | os.PathLike | None = None,
+    mine_at: str = "source",
     progress: ProgressCallback | None = None,
 ) -> dict[str, Any]:
     """Train the verification classifier and export ``out`` (ONNX with metadata).
 
     ``detector`` (an ONNX detector path) adds its true/false positives on the training images
-    as positives / hard negatives. The Poznań split is the same spatial split as the detector's
+    as positives / hard negatives, mined on the images at their source resolution by default
+    (``mine_at``, see :func:`candidates`). The Poznań split is the same spatial split as the detector's
     (same ``split_seed``, ``val_fraction`` and ``split_cache``). Other parameters as
     :func:`~zebra_gis.training.detector.train_detector`.
     """
@@ -162,6 +212,8 @@ def train_classifier(
 
     if poznan is None and not synthetic:
         raise OptionError("no training data: pass --poznan and/or --synthetic folders")
+    if mine_at not in ("source", "model"):
+        raise OptionError(f"mine_at must be 'source' or 'model', got {mine_at!r}")
     t_start = time.perf_counter()
     seed_everything(seed, threads)
     emit = jsonl_emitter(log_file, log)
@@ -189,9 +241,11 @@ def train_classifier(
         raise EmptyAreaError("no training images in the given --poznan/--synthetic folders; check the paths")
     det = Detector(detector, threads=threads) if detector else None
     rng = np.random.default_rng([seed, 999])
-    tr_c = candidates(train, gsd=model_gsd, rng=rng, detector=det)
-    va_c = candidates(val, gsd=model_gsd, rng=np.random.default_rng([seed, 998]), detector=det) if val else []
-    sv_c = candidates(sval, gsd=model_gsd, rng=np.random.default_rng([seed, 997]), detector=det) if sval else []
+    tr_c = candidates(train, gsd=model_gsd, rng=rng, detector=det, mine_at=mine_at)
+    va_c = candidates(val, gsd=model_gsd, rng=np.random.default_rng([seed, 998]), detector=det,
+                      mine_at=mine_at) if val else []
+    sv_c = candidates(sval, gsd=model_gsd, rng=np.random.default_rng([seed, 997]), detector=det,
+                      mine_at=mine_at) if sval else []
 
     def kinds(c):
         out: dict[str, int] = {}
@@ -289,7 +343,8 @@ def train_classifier(
         "training_data": data_summary,
         "training": {"epochs": epochs, "steps": step, "batch_size": batch_size, "lr": lr,
                      "pos_weight": round(float(pos_weight), 3), "train_seconds": round(train_s, 1),
-                     "hard_negatives_from": Path(detector).name if detector else None, "threads": threads},
+                     "hard_negatives_from": Path(detector).name if detector else None,
+                     "hard_negatives_mined_at": mine_at if detector else None, "threads": threads},
         "trained_at": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
         "seed": seed,
         "val_metrics": val_metrics,

@@ -35,6 +35,7 @@ class Sample:
     domain: str = ""                  # "poznan" / "synthetic:<city>"
     info: dict = field(default_factory=dict)
     sep: np.ndarray | None = None     # uint8 (H, W) separation term × 255 (see separation_map), or None
+    src_gsd: float | None = None      # GSD of the file ``source`` (before resampling to the model GSD)
 
 
 def read_yolo_labels(path: Path, width: int, height: int) -> list[tuple[int, np.ndarray]]:
@@ -173,7 +174,7 @@ def load_yolo_folder(images: list[Path], labels_of, *, src_gsd: float, model_gsd
         neg = [xy * [sx, sy] for c, xy in labels if c != pos_class]
         img = np.ascontiguousarray(img)
         out.append(Sample(image=img, pos=pos, neg=neg, mask=rasterise(pos, img.shape[:2]),
-                          source=str(p), domain=domain))
+                          source=str(p), domain=domain, src_gsd=float(src_gsd)))
     return out
 
 

@@ -80,7 +80,7 @@ def render_patch_set(osm: str | os.PathLike, out: str | os.PathLike, *, n: int, 
         r = rng.random()
         if r < crossing_share and inside:
             c = inside[int(rng.integers(len(inside)))].center
-            ctr, kind = (c[0] + rng.normal(0, 8.0), c[1] + rng.normal(0, 8.0)), "crossing"
+            ctr, kind, target = (c[0] + rng.normal(0, 8.0), c[1] + rng.normal(0, 8.0)), "crossing", c
         elif r < crossing_share + negative_share and negs:
             if balance_negative_kinds:
                 pool = by_kind[kinds[int(rng.integers(len(kinds)))]]
@@ -88,12 +88,13 @@ def render_patch_set(osm: str | os.PathLike, out: str | os.PathLike, *, n: int, 
             else:
                 g = negs[int(rng.integers(len(negs)))]
             c = g["geometry"].centroid
-            ctr, kind = (c.x + rng.normal(0, 3.0), c.y + rng.normal(0, 3.0)), f"negative:{g['kind']}"
+            ctr, kind, target = ((c.x + rng.normal(0, 3.0), c.y + rng.normal(0, 3.0)), f"negative:{g['kind']}",
+                                 (c.x, c.y))
         elif len(geom.road_points):
             p = geom.road_points[int(rng.integers(len(geom.road_points)))]
-            ctr, kind = (p[0] + rng.normal(0, 6.0), p[1] + rng.normal(0, 6.0)), "road"
+            ctr, kind, target = (p[0] + rng.normal(0, 6.0), p[1] + rng.normal(0, 6.0)), "road", None
         else:
-            ctr, kind = (rng.uniform(ex[0], ex[2]), rng.uniform(ex[1], ex[3])), "random"
+            ctr, kind, target = (rng.uniform(ex[0], ex[2]), rng.uniform(ex[1], ex[3])), "random", None
         p = render_patch(geom, ctr, float(rng.uniform(0, 360)), size=size, gsd=gsd, index=i)
         name = f"p{i:06d}"
         ok, buf = cv2.imencode(".jpg", p.image[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, int(jpeg_quality)])
@@ -103,6 +104,8 @@ def render_patch_set(osm: str | os.PathLike, out: str | os.PathLike, *, n: int, 
         n_ped += sum(1 for cl, _ in p.labels if cl == 2)
         info = dict(p.info)
         info["kind"] = kind
+        if target is not None:  # the crossing / hard negative the patch was centred near (world x, y)
+            info["target_xy"] = [float(target[0]), float(target[1])]
         info["transform"] = list(p.transform)[:6]
         meta["images"][name] = info
         report(progress, i + 1, n, "rendering patches")
