@@ -440,12 +440,20 @@ def test_training_options_fail_clearly_before_loading(synth_folder, tmp_path):
 
 
 def test_tiny_classifier_training_exports_onnx(synth_folder, tmp_path):
+    from zebra_gis.errors import OptionError
     from zebra_gis.training.classifier import auc, train_classifier
 
     out = tmp_path / "cls.onnx"
-    s = train_classifier(out=out, synthetic=[synth_folder], epochs=1, max_steps=2, batch_size=8, seed=2)
+    s = train_classifier(out=out, synthetic=[synth_folder], epochs=1, max_steps=2, batch_size=8, seed=2,
+                         hard_negative_weight=3.0)
     assert s["steps"] == 2
     cls = Classifier(out)
+    tr = cls.metadata["training"]
+    assert tr["hard_negative_weight"] == 3.0 and tr["hard_negatives_mined_at"] is None
+    for bad in ({"hard_negative_weight": 0.0}, {"mine_at": "tile"}):
+        with pytest.raises(OptionError, match=next(iter(bad))):
+            train_classifier(out=tmp_path / "bad.onnx", synthetic=[synth_folder], max_steps=1, **bad)
+    assert not (tmp_path / "bad.onnx").exists()
     assert cls.input_size == 80 and cls.crop_size_m == pytest.approx(16.0)
     p = cls.classify(np.full((300, 300, 3), 100, np.uint8), np.array([[150.0, 150.0], [10.0, 20.0]]), gsd=0.1)
     assert p.shape == (2,) and np.all((p >= 0) & (p <= 1))

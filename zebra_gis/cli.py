@@ -630,17 +630,20 @@ def average_detectors_command(states, like, out, width, poznan, synthetic_val, s
 @click.option("--mine-at", type=click.Choice(["source", "model"]), default="source", show_default=True,
               help="Run --detector on the images at their stored resolution (as on an orthophoto) or "
                    "after resampling to the classifier's --gsd.")
+@click.option("--hard-negative-weight", type=click.FloatRange(0, min_open=True), default=1.0, show_default=True,
+              help="Loss weight of the hard negatives (the detector's false positives, rendered hard negatives).")
 @click.pass_context
 @command_errors
 def train_classifier_command(ctx, poznan, synthetic, synthetic_val, detector, out, epochs, seed, model_gsd, crop_m,
-                             split_seed, split_cache, max_steps, threads, log_file, mine_at) -> None:
+                             split_seed, split_cache, max_steps, threads, log_file, mine_at,
+                             hard_negative_weight) -> None:
     """Train the verification classifier (needs the [train] extra) and export ONNX."""
     from zebra_gis.training.classifier import train_classifier
 
     s = train_classifier(out=out, poznan=poznan, synthetic=list(synthetic), synthetic_val=list(synthetic_val),
                          detector=detector, epochs=epochs, seed=seed, model_gsd=model_gsd, crop_size_m=crop_m,
                          split_seed=split_seed, split_cache=split_cache, max_steps=max_steps, threads=threads,
-                         log_file=log_file, mine_at=mine_at,
+                         log_file=log_file, mine_at=mine_at, hard_negative_weight=hard_negative_weight,
                          progress=ctx.obj["progress"])
     click.echo(f"{out}: {s['params']} params, {s['steps']} steps in {s['train_s']:.0f} s; "
                f"val {json_summary(s['val_metrics'])}")

@@ -68,6 +68,10 @@ def auc(scores, labels) -> float:
     return float((rp - len(pos) * (len(pos) + 1) / 2) / (len(pos) * len(neg)))
 
 
+#: candidate kinds (see :func:`candidates`) that ``hard_negative_weight`` applies to
+HARD_NEGATIVE_CANDIDATES = ("det_fp", "synth_negative")
+
+
 def candidates(samples: list[Sample], *, gsd: float, rng: np.random.Generator, detector=None,
                n_random: int = 3, min_dist_m: float = 3.0,
                mine_at: str = "source") -> list[tuple[int, float, float, int, str]]:
@@ -193,13 +197,16 @@ def train_classifier(
     threads: int = 2,
     log_file: str | os.PathLike | None = None,
     mine_at: str = "source",
+    hard_negative_weight: float = 1.0,
     progress: ProgressCallback | None = None,
 ) -> dict[str, Any]:
     """Train the verification classifier and export ``out`` (ONNX with metadata).
 
     ``detector`` (an ONNX detector path) adds its true/false positives on the training images
     as positives / hard negatives, mined on the images at their source resolution by default
-    (``mine_at``, see :func:`candidates`). The Poznań split is the same spatial split as the detector's
+    (``mine_at``, see :func:`candidates`). ``hard_negative_weight`` multiplies the loss of the hard
+    negatives (the detector's false positives and the synthetic patches' recorded hard negatives),
+    which are few beside the random crops. The Poznań split is the same spatial split as the detector's
     (same ``split_seed``, ``val_fraction`` and ``split_cache``). Other parameters as
     :func:`~zebra_gis.training.detector.train_detector`.
     """
@@ -214,6 +221,8 @@ def train_classifier(
         raise OptionError("no training data: pass --poznan and/or --synthetic folders")
     if mine_at not in ("source", "model"):
         raise OptionError(f"mine_at must be 'source' or 'model', got {mine_at!r}")
+    if not hard_negative_weight > 0:
+        raise OptionError(f"hard_negative_weight must be > 0, got {hard_negative_weight}")
     t_start = time.perf_counter()
     seed_everything(seed, threads)
     emit = jsonl_emitter(log_file, log)
@@ -257,6 +266,7 @@ def train_classifier(
     data_summary["candidates_val"] = kinds(va_c)
     emit({"event": "data", **data_summary, "load_s": round(time.perf_counter() - t_start, 1)})
     labels = np.array([c[3] for c in tr_c], np.float32)
+    weights = np.array([hard_negative_weight if c[4] in HARD_NEGATIVE_CANDIDATES else 1.0 for c in tr_c], np.float32)
     n_pos = float(labels.sum())
     n_neg = float(len(labels) - n_pos)
     pos_weight = torch.tensor(n_neg / max(n_pos, 1.0))
@@ -307,7 +317,8 @@ def train_classifier(
             xs = _crops(erng, train, [tr_c[i] for i in idx], size, cfg, 0.5 / model_gsd)
             x = (torch.from_numpy(xs) - mean) / std
             y = torch.from_numpy(labels[idx])
-            loss = torch.nn.functional.binary_cross_entropy_with_logits(net(x), y, pos_weight=pos_weight)
+            loss = torch.nn.functional.binary_cross_entropy_with_logits(net(x), y, pos_weight=pos_weight,
+                                                                        weight=torch.from_numpy(weights[idx]))
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
@@ -344,7 +355,8 @@ def train_classifier(
         "training": {"epochs": epochs, "steps": step, "batch_size": batch_size, "lr": lr,
                      "pos_weight": round(float(pos_weight), 3), "train_seconds": round(train_s, 1),
                      "hard_negatives_from": Path(detector).name if detector else None,
-                     "hard_negatives_mined_at": mine_at if detector else None, "threads": threads},
+                     "hard_negatives_mined_at": mine_at if detector else None,
+                     "hard_negative_weight": hard_negative_weight, "threads": threads},
         "trained_at": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
         "seed": seed,
         "val_metrics": val_metrics,
