@@ -132,7 +132,9 @@ def test_a_crossing_cut_by_the_image_border_is_kept_whatever_the_classifier_says
         assert math.dist((f["center_x"], f["center_y"]), (visible.centroid.x, visible.centroid.y)) * 0.1 < 3.0
         runs[strict] = f
     cut = runs[False]
-    assert cut["cut_by_border"] and cut["classifier_score"] < whole["classifier_score"] - 0.1 < 0.95
+    # the mirrored crop scores lower (classifier 1.0.0: 0.997 -> 0.61; 1.1.0: 0.999 -> 0.94), under
+    # the 0.95 threshold this test sets to make the classifier's veto visible
+    assert cut["cut_by_border"] and cut["classifier_score"] < min(whole["classifier_score"] - 0.03, 0.95)
     assert cut["verified"] and not runs[True]["verified"]
     assert runs[True]["classifier_score"] == cut["classifier_score"]
 
@@ -254,8 +256,8 @@ def test_tta_option_reaches_the_models(tmp_path):
 
     det, cls = load_models(threads=1, tta=1)
     assert det.tta == 1 and cls.tta == 1
-    d8, c8 = load_models(threads=1)
-    assert d8.tta == d8.metadata["tta"] == 8 and c8.tta == c8.metadata.get("tta", 1)
+    dm, cm = load_models(threads=1)   # the shipped detector's own views (1.4.0: the four flips)
+    assert dm.tta == dm.metadata["tta"] == 4 and cm.tta == cm.metadata.get("tta", 1)
     assert load_models(det, False)[1] is None and load_models(det, cls)[0] is det
     patch, chip = rendered_chips()[1]
     path = tmp_path / "chip.png"

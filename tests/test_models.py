@@ -99,8 +99,8 @@ def test_shipped_model_metadata(name):
     else:
         # the pipeline's threshold when both verifications follow is at most the plain one
         det = Detector(path)
-        assert det.score_threshold == pytest.approx(0.65)
-        assert det.score_threshold_verified == pytest.approx(0.60) == md["score_threshold_verified"]
+        assert det.score_threshold == pytest.approx(0.55)
+        assert det.score_threshold_verified == pytest.approx(0.50) == md["score_threshold_verified"]
         assert "score_threshold_verified" in md["changes"]
 
 

@@ -271,11 +271,11 @@ def test_cli_detect_errors_and_export(tmp_path, result):
     assert out.exists() and "verified" in r.stdout
     with sqlite3.connect(out) as con:   # the models ran with the --tta asked for, recorded in run_info
         info = dict(con.execute("SELECT key, value FROM run_info").fetchall())
-    assert info["detector_tta"] == "2" and info["model_version"] == "1.3.2"
+    assert info["detector_tta"] == "2" and info["model_version"] == "1.4.0"
     # rule both: the model's threshold for doubly verified detections; other rules its plain one
-    assert float(info["score_threshold"]) == pytest.approx(0.60)
+    assert float(info["score_threshold"]) == pytest.approx(0.50)
     single = detect_crossings(osm=OSM, imagery=ORTHO, mode="corridors", bbox=BBOX, rule="classifier", max_chips=1)
-    assert single.run_info["score_threshold"] == pytest.approx(0.65)
+    assert single.run_info["score_threshold"] == pytest.approx(0.55)
     before = out.stat().st_mtime_ns
     r2 = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
     assert r2.returncode == 1 and "exists" in r2.stderr and "Traceback" not in r2.stderr
@@ -413,7 +413,7 @@ def test_cli_detect_runs_the_models_it_is_given(tmp_path, result):
     assert float(info["score_threshold"]) == pytest.approx(0.9)  # the given model's rule-both threshold
     mine = pyogrio.read_dataframe(out, layer="crossings")
     ref = result.layers["crossings"]
-    assert result.run_info["detector_file"] == "detector.onnx" and result.run_info["score_threshold"] == 0.6
+    assert result.run_info["detector_file"] == "detector.onnx" and result.run_info["score_threshold"] == 0.5
     # the same weights at a higher threshold: exactly the default run's detections scoring >= 0.9
     assert len(mine) == int((ref["score"] >= 0.9).sum()) < len(ref)
     assert mine["score"].min() >= 0.9

@@ -627,9 +627,9 @@ def average_detectors_command(states, like, out, width, poznan, synthetic_val, s
 @click.option("--max-steps", type=click.IntRange(1), default=None, help="Stop after N steps (smoke test).")
 @click.option("--threads", type=click.IntRange(1, 64), default=2, show_default=True)
 @click.option("--log-file", type=click.Path(dir_okay=False), default=None, help="JSON-lines training log.")
-@click.option("--mine-at", type=click.Choice(["source", "model"]), default="source", show_default=True,
-              help="Run --detector on the images at their stored resolution (as on an orthophoto) or "
-                   "after resampling to the classifier's --gsd.")
+@click.option("--mine-at", type=click.Choice(["model", "source"]), default="model", show_default=True,
+              help="Run --detector on the images after resampling to the classifier's --gsd, or at "
+                   "their stored resolution (as on an orthophoto).")
 @click.option("--hard-negative-weight", type=click.FloatRange(0, min_open=True), default=1.0, show_default=True,
               help="Loss weight of the hard negatives (the detector's false positives, rendered hard negatives).")
 @click.pass_context

@@ -74,15 +74,15 @@ HARD_NEGATIVE_CANDIDATES = ("det_fp", "synth_negative")
 
 def candidates(samples: list[Sample], *, gsd: float, rng: np.random.Generator, detector=None,
                n_random: int = 3, min_dist_m: float = 3.0,
-               mine_at: str = "source") -> list[tuple[int, float, float, int, str]]:
+               mine_at: str = "model") -> list[tuple[int, float, float, int, str]]:
     """Candidate crop centres ``(sample index, x, y, label, kind)`` at the model GSD.
 
     With a ``detector``, its detections become positives (``det_tp``) or hard negatives
-    (``det_fp``). ``mine_at="source"`` runs it on each image file as stored (a Poznań tile at
-    0.10 m, a render at its own GSD), resampled to the detector's GSD by the detector itself, as
-    at inference on an orthophoto; ``"model"`` runs it on the image already resampled to ``gsd``
-    (the classifier's, coarser than a fine detector's: it then misses the false positives that
-    only fine detail raises). Samples without a readable source fall back to ``"model"``.
+    (``det_fp``). ``mine_at="model"`` (the shipped classifiers' recipe) runs it on the image
+    already resampled to ``gsd``, the classifier's; ``"source"`` runs it on each image file as
+    stored (a Poznań tile at 0.10 m, a render at its own GSD), resampled to the detector's GSD by
+    the detector itself, as at inference on an orthophoto. Samples without a readable source
+    fall back to ``"model"``.
     """
     if mine_at not in ("source", "model"):
         raise OptionError(f"mine_at must be 'source' or 'model', got {mine_at!r}")
@@ -196,15 +196,15 @@ def train_classifier(
     max_images: int | None = None,
     threads: int = 2,
     log_file: str | os.PathLike | None = None,
-    mine_at: str = "source",
+    mine_at: str = "model",
     hard_negative_weight: float = 1.0,
     progress: ProgressCallback | None = None,
 ) -> dict[str, Any]:
     """Train the verification classifier and export ``out`` (ONNX with metadata).
 
     ``detector`` (an ONNX detector path) adds its true/false positives on the training images
-    as positives / hard negatives, mined on the images at their source resolution by default
-    (``mine_at``, see :func:`candidates`). ``hard_negative_weight`` multiplies the loss of the hard
+    as positives / hard negatives, mined on the images at the classifier's GSD or at their stored
+    resolution (``mine_at``, see :func:`candidates`). ``hard_negative_weight`` multiplies the loss of the hard
     negatives (the detector's false positives and the synthetic patches' recorded hard negatives),
     which are few beside the random crops. The Poznań split is the same spatial split as the detector's
     (same ``split_seed``, ``val_fraction`` and ``split_cache``). Other parameters as
