@@ -424,3 +424,30 @@ def test_cli_detect_runs_the_models_it_is_given(tmp_path, result):
                          capture_output=True, text=True, timeout=600)
     assert bad.returncode != 0 and "missing.onnx" in bad.stderr and "Traceback" not in bad.stderr
     assert not (tmp_path / "x.gpkg").exists()
+
+
+def test_a_piece_half_inside_another_detection_of_the_crossing_is_merged():
+    """A chip-edge piece of a crossing (here 56 % of it inside the full detection from the next
+    chip, askew, so the two do not fill one rectangle) is the same crossing: merged. (At the
+    earlier 0.6 share it stayed a second, false detection: Helsinki small scene, detector 1.4.0.)
+    A neighbouring crossing 2 m away is not merged."""
+    from shapely import affinity
+    from shapely.geometry import box
+
+    from zebra_gis.pipeline import _nms
+
+    full = box(0, 0, 10, 3)
+    piece = affinity.rotate(box(7.0, 0.3, 12.0, 2.6), 25, origin="centroid")
+    inside = full.intersection(piece).area / piece.area
+    union = full.union(piece)
+    assert 0.5 < inside < 0.6 and union.area / union.minimum_rotated_rectangle.area < 0.75
+    neighbour = box(0, 5.0, 10, 8.0)
+
+    def row(fp, chip, score, margin):
+        return {"footprint": fp, "chip_id": chip, "score": score, "cls_score": 0.9, "edge_margin_m": margin}
+
+    rows = [row(full, 1, 0.8, 10.0), row(piece, 2, 0.9, 0.0), row(neighbour, 1, 0.7, 10.0)]
+    kept = _nms(rows)
+    assert len(kept) == 2 and kept[0]["footprint"].equals(full)   # the complete one, not the edge piece
+    assert kept[0]["n_chips"] == 2 and kept[0]["score"] == pytest.approx(0.9)
+    assert len(_nms(rows, contain_share=0.6)) == 3

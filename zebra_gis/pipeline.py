@@ -151,11 +151,12 @@ def _nms(
     center_tol_m: float = 1.5,
     fragment_gap_m: float = 1.5,
     band_fill: float = 0.75,
+    contain_share: float = 0.5,
 ) -> list[dict]:
     """Merge duplicates and pieces of one crossing.
 
     Duplicates (the same crossing seen in overlapping chips: IoU ≥ ``iou_threshold``, centres
-    within ``center_tol_m``, or one mostly inside the other) are merged, keeping the most complete
+    within ``center_tol_m``, or at least ``contain_share`` of the smaller one inside the other) are merged, keeping the most complete
     (farthest from a chip edge), then highest-scoring detection. Pieces of one crossing split by a
     tree, a shadow or a vehicle (within ``fragment_gap_m`` of each other, and together filling at
     least ``band_fill`` of the oriented rectangle around both) are joined: the kept footprint grows
@@ -189,7 +190,7 @@ def _nms(
                 iou = inter / union_g.area if union_g.area > 0 else 0.0
                 dc = a.centroid.distance(b.centroid)
                 small = min(a.area, b.area)
-                if iou >= iou_threshold or dc <= center_tol_m or inter >= 0.6 * small:
+                if iou >= iou_threshold or dc <= center_tol_m or inter >= contain_share * small:
                     taken[j] = True
                     group.append(j)
                     continue
