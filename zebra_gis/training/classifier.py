@@ -24,6 +24,7 @@ from typing import Any
 import cv2
 import numpy as np
 import shapely.affinity
+from affine import Affine
 from shapely.geometry import Point, Polygon
 
 from zebra_gis.errors import EmptyAreaError, OptionError
@@ -70,6 +71,13 @@ def auc(scores, labels) -> float:
 
 #: candidate kinds (see :func:`candidates`) that ``hard_negative_weight`` applies to
 HARD_NEGATIVE_CANDIDATES = ("det_fp", "synth_negative")
+#: where :func:`candidates` runs the detector (see there)
+MINE_AT = ("model", "source")
+
+
+def _check_mine_at(mine_at: str) -> None:
+    if mine_at not in MINE_AT:
+        raise OptionError(f"mine_at must be 'source' or 'model', got {mine_at!r}")
 
 
 def candidates(samples: list[Sample], *, gsd: float, rng: np.random.Generator, detector=None,
@@ -84,8 +92,7 @@ def candidates(samples: list[Sample], *, gsd: float, rng: np.random.Generator, d
     the detector itself, as at inference on an orthophoto. Samples without a readable source
     fall back to ``"model"``.
     """
-    if mine_at not in ("source", "model"):
-        raise OptionError(f"mine_at must be 'source' or 'model', got {mine_at!r}")
+    _check_mine_at(mine_at)
     out: list[tuple[int, float, float, int, str]] = []
     for k, s in enumerate(samples):
         h, w = s.image.shape[:2]
@@ -101,8 +108,8 @@ def candidates(samples: list[Sample], *, gsd: float, rng: np.random.Generator, d
             c = Polygon(nb).buffer(0).centroid
             if 0 <= c.x < w and 0 <= c.y < h and not any(t.distance(c) < 1.0 / gsd for t in tpolys):
                 out.append((k, c.x, c.y, 0, "bicycle"))
-        px = _target_px(s, gsd)
-        if px is not None and str(s.info.get("kind", "")).startswith("negative:"):
+        px = _target_px(s, gsd) if str(s.info.get("kind", "")).startswith("negative:") else None
+        if px is not None:
             x, y = px
             if 0 <= x < w and 0 <= y < h and all(t.distance(Point(x, y)) > min_dist_m / gsd for t in tpolys):
                 out.append((k, x, y, 0, "synth_negative"))
@@ -149,12 +156,10 @@ def _target_px(s: Sample, gsd: float) -> tuple[float, float] | None:
     info = s.info or {}
     if "target_xy" not in info or "transform" not in info:
         return None
-    a, b, c, d, e, f = (float(v) for v in info["transform"][:6])
-    det = a * e - b * d
-    if det == 0:
+    t = Affine(*(float(v) for v in info["transform"][:6]))
+    if t.is_degenerate:
         return None
-    dx, dy = float(info["target_xy"][0]) - c, float(info["target_xy"][1]) - f
-    col, row = (e * dx - b * dy) / det, (a * dy - d * dx) / det
+    col, row = ~t * (float(info["target_xy"][0]), float(info["target_xy"][1]))
     k = float(info.get("gsd", gsd)) / gsd
     return col * k, row * k
 
@@ -219,8 +224,7 @@ def train_classifier(
 
     if poznan is None and not synthetic:
         raise OptionError("no training data: pass --poznan and/or --synthetic folders")
-    if mine_at not in ("source", "model"):
-        raise OptionError(f"mine_at must be 'source' or 'model', got {mine_at!r}")
+    _check_mine_at(mine_at)
     if not hard_negative_weight > 0:
         raise OptionError(f"hard_negative_weight must be > 0, got {hard_negative_weight}")
     t_start = time.perf_counter()
