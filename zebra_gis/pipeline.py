@@ -158,10 +158,9 @@ def _nms(
     Duplicates (the same crossing seen in overlapping chips: IoU ≥ ``iou_threshold``, centres
     within ``center_tol_m``, or at least ``contain_share`` of the smaller one inside the other)
     are merged, keeping the most complete (farthest from a chip edge), then highest-scoring
-    detection. Pieces of one crossing split by a
-    tree, a shadow or a vehicle (within ``fragment_gap_m`` of each other, and together filling at
-    least ``band_fill`` of the oriented rectangle around both) are joined: the kept footprint grows
-    to that rectangle.
+    detection. Pieces of one crossing split by a tree, a shadow or a vehicle (within
+    ``fragment_gap_m`` of each other, and together filling at least ``band_fill`` of the oriented
+    rectangle around both) are joined: the kept footprint grows to that rectangle.
     """
     if not rows:
         return rows
