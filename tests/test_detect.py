@@ -256,7 +256,7 @@ def test_tta_option_reaches_the_models(tmp_path):
 
     det, cls = load_models(threads=1, tta=1)
     assert det.tta == 1 and cls.tta == 1
-    dm, cm = load_models(threads=1)   # the shipped detector's own views (1.4.0: the four flips)
+    dm, cm = load_models(threads=1)   # the shipped detector's own views (1.5.0: the four flips)
     assert dm.tta == dm.metadata["tta"] == 4 and cm.tta == cm.metadata.get("tta", 1)
     assert load_models(det, False)[1] is None and load_models(det, cls)[0] is det
     patch, chip = rendered_chips()[1]

@@ -271,7 +271,7 @@ def test_cli_detect_errors_and_export(tmp_path, result):
     assert out.exists() and "verified" in r.stdout
     with sqlite3.connect(out) as con:   # the models ran with the --tta asked for, recorded in run_info
         info = dict(con.execute("SELECT key, value FROM run_info").fetchall())
-    assert info["detector_tta"] == "2" and info["model_version"] == "1.4.0"
+    assert info["detector_tta"] == "2" and info["model_version"] == "1.5.0"
     # rule both: the model's threshold for doubly verified detections; other rules its plain one
     assert float(info["score_threshold"]) == pytest.approx(0.50)
     single = detect_crossings(osm=OSM, imagery=ORTHO, mode="corridors", bbox=BBOX, rule="classifier", max_chips=1)
@@ -417,8 +417,12 @@ def test_cli_detect_runs_the_models_it_is_given(tmp_path, result):
     # the same weights at a higher threshold: exactly the default run's detections scoring >= 0.9
     assert len(mine) == int((ref["score"] >= 0.9).sum()) < len(ref)
     assert mine["score"].min() >= 0.9
+    # at the same places: a crossing seen in two chips keeps its most complete view, and the group's
+    # best score, so the default run can hold a view scoring < 0.9 where this one keeps another
+    # chip's (1.5.0: one crossing 0.14 m apart); never farther than a footprint's few decimetres
     d = mine.geometry.distance(ref[ref["score"] >= 0.9].geometry.union_all()) if len(mine) else []
-    assert len(mine) == 0 or float(np.max(d)) < 0.01
+    assert len(mine) == 0 or float(np.max(d)) < 0.5
+    assert len(mine) == 0 or float(np.median(d)) < 0.01
     # a wrong path: one line naming the file, before any road model is built, nothing written
     bad = subprocess.run([*base, "--detector", str(tmp_path / "missing.onnx"), "--out", str(tmp_path / "x.gpkg")],
                          capture_output=True, text=True, timeout=600)
