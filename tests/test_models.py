@@ -94,6 +94,11 @@ def test_shipped_model_metadata(name):
     assert isinstance(md["seed"], int)
     assert isinstance(md["val_metrics"], dict) and md["val_metrics"]
     assert "poznan" in md["training_data"] and any(k.startswith("synthetic") for k in md["training_data"])
+    # the training code's version constants follow the shipped weights (bumped with each release;
+    # importing the training modules needs neither torch nor onnx)
+    from zebra_gis.training.classifier import CLASSIFIER_VERSION
+    from zebra_gis.training.detector import DETECTOR_VERSION
+    assert md["version"] == (CLASSIFIER_VERSION if name == "classifier.onnx" else DETECTOR_VERSION)
     if name == "classifier.onnx":
         assert md["crop_size_m"] == pytest.approx(md["input_size"][0] * md["gsd_m"])
     else:

@@ -43,7 +43,9 @@ __all__ = ["train_classifier", "candidates", "auc"]
 
 log = logging.getLogger(__name__)
 
-CLASSIFIER_VERSION = "1.0.0"
+#: written into the metadata of every classifier trained by this code; bump it with the shipped
+#: weights (1.1.0: also trained on striped-roof renders). The shipped ``classifier.onnx`` carries it
+CLASSIFIER_VERSION = "1.1.0"
 
 
 def auc(scores, labels) -> float:
