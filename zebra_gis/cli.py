@@ -73,7 +73,7 @@ class TqdmProgress:
 _tta_option = click.option(
     "--tta", type=click.Choice(["1", "2", "4", "8"]), default=None,
     callback=lambda _ctx, _param, value: None if value is None else int(value),
-    help="Test-time augmentation views of both models (default: their metadata, 8 for the shipped "
+    help="Test-time augmentation views of both models (default: their metadata, 4 for the shipped "
          "detector); fewer = faster, a little less precise.")
 
 

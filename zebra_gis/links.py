@@ -56,6 +56,12 @@ def links_from_crossings(
         :func:`zebra_gis.verify.verify_location`) and a walking bearing column.
     blocks : geopandas.GeoDataFrame
         City blocks with ``block_id``.
+    bearing_column : str, keyword-only
+        Column of the walking bearing (degrees from true north, ``[0, 180)``); each half-link is
+        cast along it. A crossing without one (NaN) links to the nearest kerb point of each block.
+    id_column : str, keyword-only
+        Column copied into the links' ``crossing_id`` (default ``crossing_id``; the row index when
+        the column is absent).
     max_len_m : float, keyword-only
         Longest half-link searched along the bearing; beyond it the nearest kerb point is used.
 

@@ -278,13 +278,16 @@ def detect_crossings(
     read_gsd : float, optional
         Metres per pixel at which chips are read. Default: the imagery's native resolution when
         finer than the detector's GSD (at least 0.05 m), else the detector's GSD.
+    tolerance_m : float
+        Intersection consolidation tolerance (m) of the road model built from an OSM file
+        (:func:`zebra_gis.roads.road_model_from_file`); ignored for a ``RoadModel``.
     detector, classifier : path or model object, optional
         Models other than the shipped ones.
     threads : int
         onnxruntime intra-op threads.
     tta : int, optional
         Test-time augmentation views (1, 2, 4, 8) of the models loaded here (default: their
-        metadata; the shipped detector uses 8). Fewer views are faster and a little less precise.
+        metadata; the shipped detector uses 4, the four flips). Fewer views are faster and a little less precise.
     max_chips : int, optional
         Stop after this many chips (for previews).
     gdal_cache_mb : int
@@ -646,8 +649,20 @@ def write_result(
 
     Parameters
     ----------
+    result : DetectionResult
+        What :func:`detect_crossings` returned; its layers are written in ``LAYER_ORDER``.
+    path : path
+        The ``.gpkg`` to write (through a temporary file renamed into place).
+    overwrite : bool
+        Replace an existing ``path`` (and ``graphml``); otherwise an existing one raises
+        :class:`~zebra_gis.errors.OutputExistsError` and nothing is written.
     graphml : path, optional
         Also write the pedestrian graph (blocks as nodes, crossing links as edges) as GraphML.
+
+    Returns
+    -------
+    pathlib.Path
+        The GeoPackage written.
     """
     from zebra_gis.errors import OutputExistsError
     from zebra_gis.export.gpkg import collect_run_info, write_geopackage

@@ -129,6 +129,15 @@ def score_against_truth(
         Truth footprints with ``crossing_bearing_deg`` (a synthetic scene's ``crossings`` layer).
     crs : CRS-like
         The metric CRS to compare in (both inputs are reprojected to it).
+    verified_only : bool
+        Score only the detections with ``verified`` true (default); False scores all of them
+        (the detector and classifier before the decision).
+    iou_threshold, center_tol_m : float
+        Matching rule of :func:`zebra_gis.evaluate.match_detections`: polygon IoU ≥
+        ``iou_threshold`` or centres within ``center_tol_m`` metres, one to one.
+    min_visible : float
+        Truth less visible than this is don't care. The default 0.3 is what ``zebra-gis demo``
+        reports with; ``zebra-gis evaluate --detections`` passes its ``--min-visible`` (0.2).
     extent : shapely Polygon, optional
         The image extent in ``crs``: a truth footprint's visible fraction is scaled by the share
         of it inside (see :func:`inside_fraction`).
@@ -202,6 +211,14 @@ def verification_sweep(
         Ground-truth crossings (synthetic labels, or OSM crossings as points).
     blocks, roads : geopandas.GeoDataFrame
         The road model's layers (metric CRS) for the location check.
+    cls_thresholds : sequence of float, optional
+        Classifier probability thresholds swept for the ``classifier`` and ``both`` rows
+        (default: 0.05 to 0.95 in steps of 0.05).
+    width_factors : sequence of float
+        Values of :func:`zebra_gis.verify.verify_location`'s ``width_factor`` swept for the
+        ``location`` and ``location_paper`` rows; the ``both`` rows use 1.0.
+    iou_threshold, center_tol_m : float
+        Matching rule (see :func:`score_against_truth`).
     min_visible : float
         Truth crossings less visible than this are don't care (see :func:`score_against_truth`).
     extent : shapely Polygon, optional
@@ -325,6 +342,8 @@ def evaluate_verification(
         its ``scene`` layer scales each visible fraction by the share inside the image, see
         :func:`inside_fraction`). Without it, the OSM crossings of the detection GeoPackage
         (``zebra=True`` when any, else all) are the truth.
+    truth_layer : str, keyword-only
+        Layer of ``truth`` holding the footprints (default ``crossings``).
     min_visible : float, keyword-only
         Synthetic truth crossings showing less of their paint (``visible_fraction``) are don't
         care (see :func:`score_against_truth`); truth without that column counts whole.

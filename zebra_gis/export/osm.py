@@ -291,6 +291,9 @@ def write_osm_review(
         ``run_info`` table.
     overwrite : bool, keyword-only
         Replace an existing ``out``.
+    max_dist_m : float, keyword-only
+        A crossing farther than this (metres) from every road way is skipped (counted in
+        ``skipped_far``) instead of being joined to a way.
 
     Returns
     -------
