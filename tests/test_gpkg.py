@@ -191,13 +191,13 @@ def test_atomic_on_failure(tmp_path):
     assert sorted(os.listdir(tmp_path)) == ["keep.gpkg"]
 
 
-def test_final_move_failure_is_an_output_error(tmp_path):
-    """The last step (the finished temp file moved onto the output) failing, here because the output
-    path is a directory: a one-line OutputError, the directory untouched, no temp file left."""
+def test_an_output_path_that_is_a_folder_is_refused_before_writing(tmp_path):
+    """An output path that is a directory (the final move onto it would fail): a one-line OutputError
+    before anything is written, the directory untouched, no temp file left."""
     p = tmp_path / "x.gpkg"
     p.mkdir()
     (p / "keep.txt").write_text("1")
-    with pytest.raises(OutputError, match=r"could not move the finished file onto .*x\.gpkg.*: Is a directory"):
+    with pytest.raises(OutputError, match=r"x\.gpkg' is a folder; give a file name"):
         write_geopackage(p, {"roads": _layers()["roads"]}, overwrite=True, run_info={"a": 1})
     assert sorted(os.listdir(tmp_path)) == ["x.gpkg"] and (p / "keep.txt").read_text() == "1"
 

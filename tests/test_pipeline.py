@@ -234,8 +234,11 @@ def test_osm_clipped_to_the_imagery_by_default(result, tmp_path):
 
 def test_bad_inputs_one_line_errors(tmp_path):
     far = _crop(tmp_path, "far.tif", shift=50_000.0)
-    with pytest.raises(EmptyAreaError, match="does not overlap"):
+    with pytest.raises(EmptyAreaError, match="does not overlap|no OSM data") as ei:
         detect_crossings(osm=OSM, imagery=far)
+    # one whole message: where the imagery is, where the data is, and the fix (not cut mid-word)
+    assert str(ei.value).endswith("use imagery and OSM data of the same place"), str(ei.value)
+    assert "the file covers lon" in str(ei.value) or "OSM roads (lon" in str(ei.value), str(ei.value)
     nocrs = _crop(tmp_path, "nocrs.tif", drop_crs=True)
     with pytest.raises(NoGeoreferenceError, match="georeference"):
         detect_crossings(osm=OSM, imagery=nocrs)

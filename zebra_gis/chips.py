@@ -80,7 +80,8 @@ def corridor_chips(
         Only chips intersecting it (e.g. the imagery footprint) are kept.
     """
     if overlap_m >= size_m:
-        raise OptionError("overlap_m must be smaller than size_m")
+        raise OptionError(f"the chip overlap ({overlap_m:g} m, overlap_m) must be smaller than the chip side "
+                          f"({size_m:g} m, size_m / --chip-size); use a larger chip or a smaller overlap")
     if len(roads) == 0:
         return _frame([], roads.crs)
     widths = roads["width_m"].to_numpy(dtype=float) if "width_m" in roads else np.full(len(roads), 7.0)

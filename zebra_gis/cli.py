@@ -94,6 +94,15 @@ def command_errors(func: Callable[..., Any]) -> Callable[..., Any]:
         except KeyboardInterrupt:
             click.echo("Error: interrupted; nothing was written.", err=True)
             ctx.exit(130)
+        except OSError as exc:  # a file-system error the library did not anticipate: one line, not a traceback
+            if debug:
+                raise
+            from zebra_gis.errors import exception_summary
+
+            where = f" ({exc.filename})" if getattr(exc, "filename", None) else ""
+            click.echo(f"Error: {exception_summary(exc)}{where}; check the path, its folder's permissions and "
+                       "free disk space (--debug shows the traceback)", err=True)
+            ctx.exit(1)
 
     return wrapper
 
@@ -118,7 +127,8 @@ def main(ctx: click.Context, verbose: int, debug: bool, quiet: bool) -> None:
 @main.command("roads")
 @click.option("--osm", "osm_path", required=True, type=click.Path(dir_okay=False), help="OSM file (.osm, .osm.bz2, .osm.gz, .osm.pbf).")
 @click.option("--bbox", callback=_parse_bbox, help="Clip to W,S,E,N (degrees); complete ways touching it are kept.")
-@click.option("--tolerance", default=10.0, show_default=True, type=float, help="Intersection consolidation tolerance (m).")
+@click.option("--tolerance", default=10.0, show_default=True, type=click.FloatRange(0, 1000, min_open=True),
+              help="Intersection consolidation tolerance (m).")
 @click.option("--crs", "out_crs", default="EPSG:4326", show_default=True, help="Output CRS; 'utm' keeps the model's metric CRS.")
 @click.option("--out", required=True, type=click.Path(dir_okay=False), help="Output GeoPackage.")
 @click.option("--overwrite", is_flag=True, help="Replace OUT if it exists.")
@@ -130,11 +140,13 @@ def roads_command(ctx: click.Context, osm_path: str, bbox, tolerance: float, out
     from pathlib import Path
 
     from zebra_gis.errors import OutputExistsError
+    from zebra_gis.export.atomic import check_output_path
     from zebra_gis.roads import export_road_model, road_model_from_file
 
     t0 = time.perf_counter()
     if Path(out).exists() and not overwrite:
         raise OutputExistsError(f"{out!r} exists; pass --overwrite or choose another --out")
+    check_output_path(out, overwrite=overwrite, option="--out")
     model = road_model_from_file(osm_path, bbox=bbox, tolerance_m=tolerance, progress=ctx.obj["progress"])
     path = export_road_model(model, out, crs=out_crs, overwrite=overwrite, run_info={"command": "roads", "osm": str(osm_path), "bbox": bbox})
     s = model.stats
@@ -148,7 +160,7 @@ def roads_command(ctx: click.Context, osm_path: str, bbox, tolerance: float, out
 
 
 @main.command("detect")
-@click.option("--osm", "osm_path", required=True, type=click.Path(dir_okay=False), help="OSM file (.osm, .osm.bz2, .osm.pbf).")
+@click.option("--osm", "osm_path", required=True, type=click.Path(dir_okay=False), help="OSM file (.osm, .osm.bz2, .osm.gz, .osm.pbf).")
 @click.option("--imagery", required=True, help="Georeferenced raster (GeoTIFF/COG) or an XYZ URL template ({z}/{x}/{y}).")
 @click.option("--bbox", callback=_parse_bbox, help="Limit to W,S,E,N (degrees).")
 @click.option("--osm-margin", "osm_margin", default="300", show_default=True,
@@ -158,9 +170,12 @@ def roads_command(ctx: click.Context, osm_path: str, bbox, tolerance: float, out
 @click.option("--mode", type=click.Choice(["intersections", "corridors"]), default="intersections", show_default=True,
               help="intersections: a chip around each intersection (the paper); corridors: chips along every road.")
 @click.option("--crs", "out_crs", default="EPSG:4326", show_default=True, help="Output CRS; 'utm' keeps the metric CRS.")
-@click.option("--chip-size", type=float, default=None, help="Chip side in metres (72 intersections / 64 corridors).")
-@click.option("--score-threshold", type=float, default=None, help="Detector score threshold (model default).")
-@click.option("--cls-threshold", type=float, default=0.5, show_default=True, help="Classifier probability threshold.")
+@click.option("--chip-size", type=click.FloatRange(20, 500), default=None,
+              help="Chip side in metres, 20 to 500 (default 72 intersections / 64 corridors).")
+@click.option("--score-threshold", type=click.FloatRange(0, 1, min_open=True, max_open=True), default=None,
+              help="Detector score threshold (model default).")
+@click.option("--cls-threshold", type=click.FloatRange(0, 1), default=0.5, show_default=True,
+              help="Classifier probability threshold.")
 @click.option("--rule", type=click.Choice(["both", "classifier", "location", "either"]), default="both", show_default=True,
               help="How 'verified' follows from the classifier and the location check.")
 @click.option("--orientation", "orientation_method", type=click.Choice(["default", "linescan"]), default="default", show_default=True)
@@ -168,18 +183,18 @@ def roads_command(ctx: click.Context, osm_path: str, bbox, tolerance: float, out
               help="Detector ONNX (default: shipped), e.g. one written by train-detector.")
 @click.option("--classifier", type=click.Path(dir_okay=False), default=None,
               help="Classifier ONNX (default: shipped), e.g. one written by train-classifier.")
-@click.option("--threads", type=int, default=2, show_default=True, help="onnxruntime threads.")
+@click.option("--threads", type=click.IntRange(1, 64), default=2, show_default=True, help="onnxruntime threads.")
 @_tta_option
 @click.option("--graphml", type=click.Path(dir_okay=False), default=None, help="Also write the pedestrian graph (GraphML).")
-@click.option("--max-tiles", type=int, default=256, show_default=True,
+@click.option("--max-tiles", type=click.IntRange(1), default=256, show_default=True,
               help="XYZ imagery: most tiles one chip may request (guards against huge downloads).")
 @click.option("--tile-cache", type=click.Path(file_okay=False), default=None,
               help="XYZ imagery: tile cache folder (default: per-user cache; a second run sends no request).")
 @click.option("--user-agent", default=None, help="XYZ imagery: User-Agent sent to the tile server.")
 @click.option("--attribution", default=None, help="XYZ imagery: attribution recorded in run_info.")
-@click.option("--max-zoom", type=int, default=None, help="XYZ imagery: highest zoom the service has.")
+@click.option("--max-zoom", type=click.IntRange(0, 30), default=None, help="XYZ imagery: highest zoom the service has.")
 @click.option("--out", required=True, type=click.Path(dir_okay=False), help="Output GeoPackage.")
-@click.option("--overwrite", is_flag=True, help="Replace OUT if it exists.")
+@click.option("--overwrite", is_flag=True, help="Replace OUT (and the --graphml file) if they exist.")
 @click.pass_context
 @command_errors
 def detect_command(ctx, osm_path, imagery, bbox, osm_margin, mode, out_crs, chip_size, score_threshold, cls_threshold, rule,
@@ -189,6 +204,7 @@ def detect_command(ctx, osm_path, imagery, bbox, osm_margin, mode, out_crs, chip
     from pathlib import Path
 
     from zebra_gis.errors import OutputExistsError
+    from zebra_gis.export.atomic import check_output_path
     from zebra_gis.imagery.xyz import is_tile_folder, is_xyz_template, open_xyz
     from zebra_gis.pipeline import detect_crossings, write_result
 
@@ -205,6 +221,12 @@ def detect_command(ctx, osm_path, imagery, bbox, osm_margin, mode, out_crs, chip
     for path, opt in ((out, "--out"), (graphml, "--graphml")):
         if path is not None and Path(path).exists() and not overwrite:
             raise OutputExistsError(f"{path!r} exists; pass --overwrite or choose another {opt}")
+    # before minutes of work: both outputs can be written
+    check_output_path(out, overwrite=overwrite, option="--out")
+    if graphml is not None:
+        if Path(graphml).resolve() == Path(out).resolve():
+            raise click.BadParameter("must differ from --out", param_hint="--graphml")
+        check_output_path(graphml, overwrite=overwrite, option="--graphml", create_parent=True)
     if is_xyz_template(imagery) or is_tile_folder(imagery):
         opts = {"max_tiles": max_tiles, "cache_dir": tile_cache, "user_agent": user_agent,
                 "attribution": attribution, "max_zoom": max_zoom}
@@ -223,14 +245,17 @@ def detect_command(ctx, osm_path, imagery, bbox, osm_margin, mode, out_crs, chip
 
 
 @main.command("demo")
-@click.option("--out", default="demo.gpkg", show_default=True, type=click.Path(dir_okay=False), help="Output GeoPackage.")
+@click.option("--out", default="demo.gpkg", show_default=True, type=click.Path(dir_okay=False),
+              help="Output GeoPackage (replaced if it exists).")
 @click.option("--mode", type=click.Choice(["intersections", "corridors"]), default="corridors", show_default=True)
 @click.pass_context
 @command_errors
 def demo_command(ctx, out, mode) -> None:
     """Run the whole pipeline on the embedded sample data and score it against its ground truth."""
     from zebra_gis.demo import run_demo
+    from zebra_gis.export.atomic import check_output_path
 
+    check_output_path(out, overwrite=True, option="--out")
     summary = run_demo(out, mode=mode, progress=ctx.obj["progress"])
     click.echo(summary)
 
@@ -244,8 +269,10 @@ def demo_command(ctx, out, mode) -> None:
 @command_errors
 def export_osm_command(gpkg, out, osm_path, overwrite) -> None:
     """Write verified crossings missing from OSM as a JOSM review file (never uploads)."""
+    from zebra_gis.export.atomic import check_output_path
     from zebra_gis.export.osm import write_osm_review
 
+    check_output_path(out, overwrite=overwrite, option="--out")
     s = write_osm_review(gpkg, out, osm=osm_path, overwrite=overwrite)
     click.echo(
         f"{out}: {s['nodes_new']} new crossing nodes in {s['ways_modified']} ways, {s['nodes_tagged']} existing "
@@ -282,7 +309,7 @@ def _make_synth_options(kw: dict):
 
 
 @main.command("synth")
-@click.option("--osm", "osm_path", required=True, type=click.Path(dir_okay=False), help="OSM extract (.osm/.osm.bz2/.osm.pbf).")
+@click.option("--osm", "osm_path", required=True, type=click.Path(dir_okay=False), help="OSM extract (.osm/.osm.bz2/.osm.gz/.osm.pbf).")
 @click.option("--bbox", callback=_parse_bbox, default=None, help="W,S,E,N in degrees (default: whole extract).")
 @click.option("--gsd", type=click.FloatRange(0.05, 0.30), default=0.10, show_default=True, help="Metres per pixel.")
 @click.option("--seed", type=int, default=0, show_default=True)
@@ -295,8 +322,15 @@ def _make_synth_options(kw: dict):
 @command_errors
 def synth_command(ctx, osm_path, bbox, gsd, seed, out, labels, compress, overwrite, **kw) -> None:
     """Render a synthetic orthophoto of real OSM streets with exact zebra-crossing labels."""
+    from pathlib import Path
+
+    from zebra_gis.export.atomic import check_output_path
     from zebra_gis.synth import render_scene, write_scene
 
+    if Path(out).resolve() == Path(labels).resolve():
+        raise click.BadParameter("must differ from --out", param_hint="--labels")
+    for path, opt in ((out, "--out"), (labels, "--labels")):  # before the rendering
+        check_output_path(path, overwrite=overwrite, option=opt)
     scene = render_scene(osm_path, bbox=bbox, gsd=gsd, seed=seed, options=_make_synth_options(kw),
                          progress=ctx.obj["progress"])
     write_scene(scene, out, labels, compress=compress, overwrite=overwrite)
@@ -306,7 +340,7 @@ def synth_command(ctx, osm_path, bbox, gsd, seed, out, labels, compress, overwri
 
 
 @main.command("synth-patches")
-@click.option("--osm", "osm_path", required=True, type=click.Path(dir_okay=False), help="OSM extract (.osm/.osm.bz2/.osm.pbf).")
+@click.option("--osm", "osm_path", required=True, type=click.Path(dir_okay=False), help="OSM extract (.osm/.osm.bz2/.osm.gz/.osm.pbf).")
 @click.option("--bbox", callback=_parse_bbox, default=None, help="W,S,E,N in degrees (default: whole extract).")
 @click.option("--n", "n", type=click.IntRange(1), default=1000, show_default=True, help="Number of patches.")
 @click.option("--size", type=click.IntRange(64, 4096), default=512, show_default=True, help="Patch side (px).")
@@ -331,7 +365,8 @@ def synth_patches_command(ctx, osm_path, bbox, n, size, gsd, seed, out, overwrit
 @click.argument("image", type=click.Path(dir_okay=False))
 @click.option("--gsd", type=click.FloatRange(0.01, 5.0), default=None,
               help="Metres per pixel of IMAGE (required unless it is georeferenced in metres).")
-@click.option("--out", type=click.Path(dir_okay=False), default=None, help="Output GeoJSON (default: stdout).")
+@click.option("--out", type=click.Path(dir_okay=False), default=None,
+              help="Output GeoJSON, replaced if it exists (default: stdout).")
 @click.option("--threshold", type=click.FloatRange(0, 1), default=None, help="Detector score threshold (model default).")
 @click.option("--cls-threshold", type=click.FloatRange(0, 1), default=None,
               help="Classifier probability for verified=true (model default 0.5).")
@@ -350,7 +385,10 @@ def detect_image_command(ctx, image, gsd, out, threshold, cls_threshold, detecto
     import json as _json
 
     from zebra_gis.detect import detect_image, write_geojson
+    from zebra_gis.export.atomic import check_output_path
 
+    if out is not None:
+        check_output_path(out, overwrite=True, option="--out")
     fc = detect_image(image, gsd=gsd, score_threshold=threshold, cls_threshold=cls_threshold,
                       detector=detector, classifier=classifier, threads=threads, tta=tta,
                       classify_border_cuts=classify_border_cuts)
@@ -367,7 +405,7 @@ def detect_image_command(ctx, image, gsd, out, threshold, cls_threshold, detecto
 @click.option("--labels", type=click.Path(file_okay=False), default=None, help="Folder of YOLO-seg .txt labels.")
 @click.option("--gsd", type=click.FloatRange(0.01, 5.0), default=0.10, show_default=True,
               help="Metres per pixel of the images (YOLO mode).")
-@click.option("--crossing-class", type=int, default=2, show_default=True, help="YOLO class id of crossings.")
+@click.option("--crossing-class", type=click.IntRange(0), default=2, show_default=True, help="YOLO class id of crossings.")
 @click.option("--ortho", type=click.Path(dir_okay=False), default=None, help="Synthetic ortho GeoTIFF (with --truth).")
 @click.option("--truth", type=click.Path(dir_okay=False), default=None, help="labels.gpkg with a crossings layer.")
 @click.option("--detections", type=click.Path(dir_okay=False), default=None,

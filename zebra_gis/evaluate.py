@@ -33,6 +33,7 @@ from shapely.geometry import Polygon, box
 from zebra_gis.errors import (
     CorruptFileError,
     CRSError,
+    EmptyAreaError,
     ImageryError,
     InputFileNotFoundError,
     OptionError,
@@ -521,13 +522,17 @@ def read_per_image_csv(path: str | os.PathLike) -> list[dict]:
                                      "evaluate --out) or its per_image.csv")
     try:
         with open(p, newline="") as f:
-            rows = list(csv.DictReader(f))
+            reader = csv.DictReader(f)
+            rows = list(reader)
+            header = set(reader.fieldnames or [])
     except (OSError, UnicodeDecodeError, csv.Error) as exc:
         raise CorruptFileError(f"{p}: cannot read it as a CSV ({exc!s}); give the per_image.csv written by "
                                "zebra-gis evaluate") from None
-    if rows and not {"image", "tp", "fp", "fn"} <= set(rows[0]):
-        raise CorruptFileError(f"{p}: no image / tp / fp / fn columns; give the per_image.csv written by "
-                               "zebra-gis evaluate")
+    if not {"image", "tp", "fp", "fn"} <= header:
+        raise CorruptFileError(f"{p}: no image / tp / fp / fn columns (is it a per_image.csv?); give the "
+                               "per_image.csv written by zebra-gis evaluate, or its folder")
+    if not rows:
+        raise CorruptFileError(f"{p}: holds no image rows; give the per_image.csv of an evaluation that scored images")
     return rows
 
 
@@ -789,6 +794,10 @@ def read_image_list(path: str | os.PathLike, images: str | os.PathLike | None = 
         items = doc.get("val") if isinstance(doc, dict) else doc
         if not isinstance(items, list):
             raise CorruptFileError(f"{path}: expected a JSON list or a split file with a 'val' list")
+        bad = next((x for x in items if not isinstance(x, str) or not x.strip()), None)
+        if bad is not None or any(not isinstance(x, str) for x in items):
+            raise CorruptFileError(f"{path}: the image list holds {bad!r}; it must list image paths (strings), "
+                                   "e.g. [\"val/image1.jpg\", ...]")
     else:
         items = [ln.strip() for ln in text.splitlines() if ln.strip() and not ln.strip().startswith("#")]
     base = Path(images) if images is not None else None
@@ -1086,13 +1095,22 @@ def evaluate_scene(
         from zebra_gis.verification_report import inside_fraction
 
         gt_inside = inside_fraction(gt, box(*ds.bounds))
+        if len(gt) and not (gt_inside > 0).any():
+            raise EmptyAreaError(f"none of the {len(gt)} truth crossings of {truth.name} lies inside {ortho.name} "
+                                 f"(bounds {tuple(round(v) for v in ds.bounds)} in {crs.to_string()}); give the labels "
+                                 "written with this ortho (zebra-gis synth --labels)")
         for k, (r, c) in enumerate(windows):
             report(progress, k, len(windows), "evaluating scene")
             h, w = min(tile, ds.height - r), min(tile, ds.width - c)
             # read the core tile plus a margin so crossings on the core edge are seen whole
             r0, c0 = max(0, r - margin), max(0, c - margin)
             r1, c1 = min(ds.height, r + h + margin), min(ds.width, c + w + margin)
-            arr = ds.read([1, 2, 3], window=rasterio.windows.Window(c0, r0, c1 - c0, r1 - r0))
+            try:
+                arr = ds.read([1, 2, 3], window=rasterio.windows.Window(c0, r0, c1 - c0, r1 - r0))
+            except rasterio.errors.RasterioError as exc:
+                raise CorruptFileError(f"cannot read rows {r0}-{r1}, columns {c0}-{c1} of {ortho.name} "
+                                       f"({exception_summary(exc, limit=120)}); the file is truncated or damaged: "
+                                       "render or copy it again") from None
             img = np.ascontiguousarray(np.moveaxis(arr, 0, -1)).astype(np.uint8)
             tr = T * Affine.translation(c0, r0)
             chip = Chip(image=img, transform=tr, crs=crs.to_wkt(), gsd=gsd,

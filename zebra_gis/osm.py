@@ -582,10 +582,13 @@ def _clip(data: OsmData, bbox: BBox, p: Path) -> OsmData:
         bw, bs, be, bn = data.bounds()
         overlaps = w <= be and e >= bw and s <= bn and n >= bs
         where = "holds no OSM data of" if overlaps else "lies outside the data of"
-        raise EmptyAreaError(
+        fix = "choose a larger bbox" if overlaps else "choose a bbox inside it"
+        err = EmptyAreaError(
             f"bbox {tuple(bbox)} {where} {p.name} "
-            f"(which covers {bw:.5f},{bs:.5f},{be:.5f},{bn:.5f}); choose a larger bbox or one inside it"
+            f"(which covers {bw:.5f},{bs:.5f},{be:.5f},{bn:.5f}); {fix}"
         )
+        err.data_bounds = (bw, bs, be, bn)  # for callers that phrase their own message
+        raise err
     # complete multipolygons etc.: keep member ways of relations touching the box
     rel_keep = {}
     for rid, (members, tags) in data.relations.items():

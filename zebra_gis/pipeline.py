@@ -60,6 +60,9 @@ from zebra_gis.verify import check_rule, classifier_decision, decide, verify_loc
 
 log = logging.getLogger(__name__)
 
+#: Imagery coarser than this (m/px) draws a warning: the stripes are no longer resolved.
+COARSE_IMAGERY_GSD_M = 0.3
+
 __all__ = ["DetectionResult", "detect_crossings", "write_result", "LAYER_ORDER", "CROSSING_COLUMNS"]
 
 #: The layers of a detection GeoPackage, in writing order.
@@ -326,6 +329,9 @@ def detect_crossings(
             except pyproj.exceptions.CRSError:
                 raise CRSError(f"cannot interpret the output CRS {crs!r}; pass an EPSG code (e.g. EPSG:32633) "
                                "or WKT") from None
+            if out_crs.is_geocentric or not (out_crs.is_geographic or out_crs.is_projected):
+                raise CRSError(f"the output CRS {out_crs.name!r} is neither geographic nor projected (a map "
+                               "layer needs one); pass e.g. EPSG:4326 or a UTM zone such as EPSG:32633")
         from zebra_gis.detect import load_models
 
         # the models too (a wrong --detector path fails here, before the road model is built)
@@ -367,14 +373,15 @@ def detect_crossings(
                 if bbox is not None:
                     raise EmptyAreaError(
                         f"no streets of {Path(osm).name} in the bbox {','.join(f'{v:.5f}' for v in bbox)} "
-                        f"(nor within {float(osm_margin_m or 0):g} m of it; {exception_summary(exc)}); check "
-                        "the bbox (W,S,E,N in degrees) against the OSM file") from None
-                if osm_bbox is None:
+                        f"(nor within {float(osm_margin_m or 0):g} m of it; {exception_summary(exc, limit=400)}); "
+                        "check the bbox (W,S,E,N in degrees) against the OSM file") from None
+                db = getattr(exc, "data_bounds", None)
+                if osm_bbox is None or db is None:  # not a question of where: e.g. a file without streets
                     raise
                 raise EmptyAreaError(
-                    f"the imagery (lon {iw:.5f}..{ie:.5f}, lat {is_:.5f}..{in_:.5f}) does not overlap the streets "
-                    f"of {Path(osm).name}: none within {float(osm_margin_m):g} m of it ({exception_summary(exc)}); "
-                    "use imagery and OSM data of the same place, or a larger osm_margin_m (--osm-margin)") from None
+                    f"no OSM data of {Path(osm).name} within {float(osm_margin_m):g} m of the imagery (lon "
+                    f"{iw:.5f}..{ie:.5f}, lat {is_:.5f}..{in_:.5f}); the file covers lon {db[0]:.5f}..{db[2]:.5f}, "
+                    f"lat {db[1]:.5f}..{db[3]:.5f}: use imagery and OSM data of the same place") from None
         times["roads_s"] = time.perf_counter() - t0
         mcrs = pyproj.CRS.from_user_input(model.crs)
         to_m = pyproj.Transformer.from_crs(4326, mcrs, always_xy=True)
@@ -428,6 +435,10 @@ def detect_crossings(
             native = getattr(src, "native_gsd_m", None)
             native = float(native()) if callable(native) else 0.1
             read_gsd = min(model_gsd, max(native, 0.05))
+            if native > COARSE_IMAGERY_GSD_M:
+                log.warning("the imagery has %.2f m per pixel: zebra stripes (0.4-0.5 m wide) are not resolved "
+                            "coarser than about %.2f m, so few or no crossings will be found; use imagery of "
+                            "0.05-0.2 m (aerial orthophotos, XYZ zoom 19-20)", native, COARSE_IMAGERY_GSD_M)
         gsd = float(read_gsd)
         model_version = str(getattr(det_model, "version", ""))
         if hasattr(src, "plan_chip") and len(chips):
@@ -664,25 +675,46 @@ def write_result(
     pathlib.Path
         The GeoPackage written.
     """
-    from zebra_gis.errors import OutputExistsError
+    import uuid
+
+    from zebra_gis.errors import OutputError, exception_summary
+    from zebra_gis.export.atomic import check_output_path, write_atomically
     from zebra_gis.export.gpkg import collect_run_info, write_geopackage
 
-    # both outputs or neither: refuse an existing GraphML before the GeoPackage is written
-    if graphml is not None and Path(graphml).exists() and not overwrite:
-        raise OutputExistsError(f"{graphml} exists; pass overwrite=True (--overwrite) or choose another path")
-    out = write_geopackage(
-        path,
-        {k: result.layers[k] for k in LAYER_ORDER},
-        run_info=collect_run_info(**result.run_info),
-        overwrite=overwrite,
-        # OSM crossings are nodes (points) and crossing ways (lines), as in `zebra-gis roads`
-        geometry_types={"osm_crossings": "Unknown"},
-    )
-    if graphml is not None:
-        from zebra_gis.export.graph import write_graphml
-        from zebra_gis.links import pedestrian_graph
+    layers = {k: result.layers[k] for k in LAYER_ORDER}
 
-        blocks = result.layers["blocks"].to_crs(result.crs)
-        links = result.layers["crossing_links"].to_crs(result.crs)
-        write_graphml(pedestrian_graph(blocks, links), graphml, overwrite=overwrite)
+    def gpkg() -> Path:
+        return write_geopackage(
+            path, layers, run_info=collect_run_info(**result.run_info), overwrite=overwrite,
+            # OSM crossings are nodes (points) and crossing ways (lines), as in `zebra-gis roads`
+            geometry_types={"osm_crossings": "Unknown"},
+        )
+
+    if graphml is None:
+        return gpkg()
+    import networkx as nx
+
+    from zebra_gis.links import pedestrian_graph
+
+    # both outputs or neither: check both paths, write the graph beside its target first, then the
+    # GeoPackage (atomically), and only then move the graph into place
+    check_output_path(path, overwrite=overwrite, option="the GeoPackage")
+    gpath = check_output_path(graphml, overwrite=overwrite, option="the GraphML file", create_parent=True)
+    G = pedestrian_graph(result.layers["blocks"].to_crs(result.crs), result.layers["crossing_links"].to_crs(result.crs))
+    if not gpath.exists() or gpath.is_file():
+        tmp = gpath.with_name(f".{gpath.name}.{uuid.uuid4().hex[:8]}.tmp.graphml")
+        try:
+            write_atomically(tmp, lambda t: nx.write_graphml(G, t), fix="choose a writable path for the GraphML file")
+            out = gpkg()
+            try:
+                os.replace(tmp, gpath)
+            except OSError as exc:
+                raise OutputError(f"wrote {path} but could not move the GraphML file into place at {gpath}: "
+                                  f"{exception_summary(exc)}; check that folder's permissions") from None
+        except BaseException:
+            tmp.unlink(missing_ok=True)
+            raise
+        return out
+    out = gpkg()  # /dev/null, a FIFO: written directly
+    write_atomically(gpath, lambda t: nx.write_graphml(G, t))
     return out

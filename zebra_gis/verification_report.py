@@ -354,14 +354,14 @@ def evaluate_verification(
         ``csv``, ``png`` paths and ``truth`` (what was used), ``n_truth`` (all truth features),
         ``n_detections``, ``min_visible`` and the ``sweep`` table.
     """
-    import pyogrio
-
     from zebra_gis.errors import InputFileNotFoundError
+    from zebra_gis.export.gpkg import gpkg_layers, read_gpkg_layer
 
     p = Path(detections_gpkg)
     if not p.exists():
         raise InputFileNotFoundError(f"{p} does not exist; run `zebra-gis detect ... --out {p.name}` first")
-    layers = {n for n, _ in pyogrio.list_layers(p)}
+    what = "a zebra-gis detect output (.gpkg)"
+    layers = gpkg_layers(p, expected=what)
     missing = {"crossing_footprints", "blocks", "roads"} - layers
     if missing:
         from zebra_gis.errors import CorruptFileError
@@ -369,27 +369,27 @@ def evaluate_verification(
         raise CorruptFileError(f"{p.name} lacks layers {sorted(missing)}; is it a zebra-gis detect output?")
     info = {}
     if "run_info" in layers:
-        ri = pyogrio.read_dataframe(p, layer="run_info")
+        ri = read_gpkg_layer(p, "run_info", expected=what)
         info = dict(zip(ri["key"], ri["value"], strict=False))
-    det = pyogrio.read_dataframe(p, layer="crossing_footprints")
+    det = read_gpkg_layer(p, "crossing_footprints", expected=what)
     metric = info.get("metric_crs")
     if not metric:
         from zebra_gis.geo import utm_crs_for
 
         c = det.to_crs(4326).union_all().centroid if len(det) else None
         metric = utm_crs_for(c.x, c.y) if c is not None else "EPSG:3857"
-    blocks = pyogrio.read_dataframe(p, layer="blocks").to_crs(metric)
-    roads = pyogrio.read_dataframe(p, layer="roads").to_crs(metric)
+    blocks = read_gpkg_layer(p, "blocks", expected=what).to_crs(metric)
+    roads = read_gpkg_layer(p, "roads", expected=what).to_crs(metric)
     extent = None
     if truth is not None:
-        tr = pyogrio.read_dataframe(truth, layer=truth_layer)
+        tr = read_gpkg_layer(truth, truth_layer, expected="a labels GeoPackage (zebra-gis synth --labels)")
         used = f"{Path(truth).name}:{truth_layer}"
         ext = scene_extent(truth)
         if ext is not None and tr.crs is not None:
             # the render extent is in the labels' CRS: take it to the metric CRS with them
             extent = gpd.GeoSeries([ext], crs=tr.crs).to_crs(metric).iloc[0]
     else:
-        tr = pyogrio.read_dataframe(p, layer="osm_crossings")
+        tr = read_gpkg_layer(p, "osm_crossings", expected=what)
         if "zebra" in tr.columns and tr["zebra"].astype(bool).any():
             tr = tr[tr["zebra"].astype(bool)]
             used = "OSM zebra crossings"

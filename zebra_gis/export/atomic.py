@@ -3,12 +3,78 @@
 from __future__ import annotations
 
 import os
+import stat
+import tempfile
 from collections.abc import Callable
 from pathlib import Path
 
-from zebra_gis.errors import OutputError, exception_summary
+from zebra_gis.errors import OutputError, OutputExistsError, exception_summary
 
-__all__ = ["write_atomically"]
+__all__ = ["check_output_path", "write_atomically"]
+
+
+def _is_special(path: Path) -> bool:
+    """True for an existing path that is neither a regular file nor a folder (/dev/null, a FIFO)."""
+    try:
+        mode = path.stat().st_mode
+    except OSError:
+        return False
+    return not (stat.S_ISREG(mode) or stat.S_ISDIR(mode))
+
+
+def check_output_path(path: str | os.PathLike, *, overwrite: bool = True, option: str = "the output",
+                      create_parent: bool = False) -> Path:
+    """Check, before any work, that ``path`` can be written; raise a one-line error if not.
+
+    Parameters
+    ----------
+    path : path
+        The output file.
+    overwrite : bool, keyword-only
+        False: an existing ``path`` is an error (:class:`~zebra_gis.errors.OutputExistsError`).
+    option : str, keyword-only
+        How the message names the output (e.g. ``"--out"``).
+    create_parent : bool, keyword-only
+        Create a missing parent folder instead of refusing it.
+
+    Returns
+    -------
+    pathlib.Path
+
+    Raises
+    ------
+    OutputExistsError
+        ``path`` exists and ``overwrite`` is False.
+    OutputError
+        ``path`` is a folder, its parent is missing (and not created) or is not a folder, or the
+        parent is not writable (tested by creating and removing a temporary file in it).
+    """
+    path = Path(path)
+    if path.is_dir():
+        raise OutputError(f"{option} {str(path)!r} is a folder; give a file name")
+    if _is_special(path):
+        return path  # written directly (see write_atomically)
+    if path.exists() and not overwrite:
+        raise OutputExistsError(f"{option} {str(path)!r} exists; pass --overwrite (overwrite=True) or choose another path")
+    parent = path.parent
+    bad = next((q for q in [parent, *parent.parents] if q.exists() and not q.is_dir()), None)
+    if bad is not None:
+        raise OutputError(f"cannot write {option} {str(path)!r}: {str(bad)!r} is a file, not a folder; choose another path")
+    if not parent.exists():
+        if not create_parent:
+            raise OutputError(f"the folder of {option} {str(path)!r} does not exist; create {str(parent)!r} first")
+        try:
+            parent.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise OutputError(f"cannot create the folder {str(parent)!r} of {option}: {exception_summary(exc)}; "
+                              "choose a writable path") from None
+    try:
+        with tempfile.NamedTemporaryFile(dir=parent, prefix=f".{path.name}.", suffix=".probe"):
+            pass
+    except OSError as exc:
+        raise OutputError(f"cannot write {option} {str(path)!r}: the folder {str(parent)!r} is not writable "
+                          f"({exception_summary(exc)}); check its permissions or choose another folder") from None
+    return path
 
 
 def write_atomically(path: str | os.PathLike, write: Callable[[Path], object], *,
@@ -37,8 +103,19 @@ def write_atomically(path: str | os.PathLike, write: Callable[[Path], object], *
     OutputError
         When writing or moving fails; the temporary file is removed (on any exception) and ``path``
         is left as it was.
+
+    Notes
+    -----
+    An existing ``path`` that is not a regular file (``/dev/stdout``, ``/dev/null``, a FIFO) is
+    written directly: moving a file onto it would replace the device node.
     """
     path = Path(path)
+    if _is_special(path):  # /dev/stdout, /dev/null, a FIFO: write into it, never replace it
+        try:
+            write(path)
+        except errors as exc:
+            raise OutputError(f"cannot write {path}: {exception_summary(exc)}; {fix}") from None
+        return path
     tmp = path.with_name(f".{path.stem}.tmp{os.getpid()}{path.suffix}")
     try:
         write(tmp)

@@ -30,6 +30,8 @@ import numpy as np
 import pandas as pd
 
 from zebra_gis.errors import (
+    CorruptFileError,
+    InputFileNotFoundError,
     OptionError,
     OutputError,
     OutputExistsError,
@@ -39,6 +41,8 @@ from zebra_gis.errors import (
 
 __all__ = [
     "write_geopackage",
+    "gpkg_layers",
+    "read_gpkg_layer",
     "collect_run_info",
     "default_style",
     "DEFAULT_GEOMETRY_TYPES",
@@ -232,11 +236,64 @@ def _is_spatial(df: pd.DataFrame) -> bool:
 
 
 def _unlink_all(tmp: Path) -> None:
-    for p in [tmp, *tmp.parent.glob(tmp.name + "-*")]:  # -journal, -wal, -shm
+    try:
+        found = [tmp, *tmp.parent.glob(tmp.name + "-*")]  # -journal, -wal, -shm
+    except OSError:  # the folder is not there or not readable: nothing was written into it
+        return
+    for p in found:
         try:
             p.unlink()
-        except FileNotFoundError:
+        except OSError:  # never hide the error that made us clean up
             pass
+
+
+def gpkg_layers(path: str | os.PathLike, *, expected: str = "a GeoPackage") -> set[str]:
+    """Names of the layers (and attribute tables) of a GeoPackage, with one-line errors.
+
+    Parameters
+    ----------
+    path : path
+        The ``.gpkg``.
+    expected : str, keyword-only
+        What the file should be, for the message (e.g. ``"a zebra-gis detect output"``).
+
+    Raises
+    ------
+    InputFileNotFoundError
+        ``path`` does not exist.
+    CorruptFileError
+        It is empty, truncated or not a GeoPackage.
+    """
+    import pyogrio
+
+    p = Path(path)
+    if not p.exists():
+        raise InputFileNotFoundError(f"{p} does not exist; give {expected}")
+    if p.is_dir():
+        raise CorruptFileError(f"{p} is a folder; give {expected} (a .gpkg file)")
+    try:
+        return {str(n) for n, _ in pyogrio.list_layers(p)}
+    except Exception as exc:  # pyogrio's DataSourceError, sqlite's errors
+        raise CorruptFileError(f"cannot open {p.name} as a GeoPackage ({exception_summary(exc, limit=120)}); "
+                               f"it is empty, truncated or another format: give {expected}") from None
+
+
+def read_gpkg_layer(path: str | os.PathLike, layer: str, *, expected: str = "a GeoPackage") -> Any:
+    """Read one layer of a GeoPackage (a GeoDataFrame, or a DataFrame for attribute tables).
+
+    Raises :class:`~zebra_gis.errors.CorruptFileError` naming the layer when it is missing or cannot
+    be read (and the errors of :func:`gpkg_layers`).
+    """
+    import pyogrio
+
+    p = Path(path)
+    if layer not in gpkg_layers(p, expected=expected):
+        raise CorruptFileError(f"{p.name} has no layer {layer!r}; give {expected}")
+    try:
+        return pyogrio.read_dataframe(p, layer=layer)
+    except Exception as exc:
+        raise CorruptFileError(f"cannot read layer {layer!r} of {p.name} ({exception_summary(exc, limit=120)}); "
+                               f"the file may be damaged: give {expected}") from None
 
 
 # -- main entry point -------------------------------------------------------------------------------
@@ -297,8 +354,11 @@ def write_geopackage(
         raise OutputExistsError(
             f"{str(path)!r} exists; pass overwrite=True / --overwrite or choose another path"
         )
-    if not path.parent.exists():
+    if not path.parent.exists() and not any(q.exists() and not q.is_dir() for q in path.parent.parents):
         raise OutputError(f"output folder {str(path.parent)!r} does not exist; create it first")
+    from zebra_gis.export.atomic import check_output_path
+
+    check_output_path(path, overwrite=overwrite, option="the GeoPackage")  # a folder, an unwritable folder
     if not layers:
         raise OptionError("write_geopackage needs at least one layer")
     for name in layers:

@@ -3,12 +3,9 @@
 from __future__ import annotations
 
 import os
-import tempfile
 from pathlib import Path
 
 import networkx as nx
-
-from zebra_gis.errors import OutputExistsError
 
 __all__ = ["write_graphml"]
 
@@ -16,21 +13,17 @@ __all__ = ["write_graphml"]
 def write_graphml(G: nx.Graph, path: str | os.PathLike, *, overwrite: bool = False) -> Path:
     """Write ``G`` as GraphML atomically (temp file, then rename).
 
+    A missing parent folder is created.
+
     Raises
     ------
     OutputExistsError
         When ``path`` exists and ``overwrite`` is false.
+    OutputError
+        When ``path`` cannot be written (a folder, an unwritable folder...); an existing file is
+        left as it was.
     """
-    out = Path(path)
-    if out.exists() and not overwrite:
-        raise OutputExistsError(f"{out} exists; pass --overwrite or choose another path")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent)
-    os.close(fd)
-    try:
-        nx.write_graphml(G, tmp)
-        os.replace(tmp, out)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return out
+    from zebra_gis.export.atomic import check_output_path, write_atomically
+
+    out = check_output_path(path, overwrite=overwrite, option="the GraphML file", create_parent=True)
+    return write_atomically(out, lambda t: nx.write_graphml(G, t), fix="choose a writable path")

@@ -20,7 +20,6 @@ from __future__ import annotations
 import logging
 import math
 import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from xml.sax.saxutils import quoteattr
@@ -301,7 +300,6 @@ def write_osm_review(
         Counts: ``crossings`` exported, ``nodes_new``, ``nodes_tagged``, ``ways_modified``,
         ``skipped_far``.
     """
-    import pyogrio
 
     from zebra_gis.errors import InputFileNotFoundError
 
@@ -311,29 +309,32 @@ def write_osm_review(
         raise InputFileNotFoundError(f"{gpkg} does not exist; run `zebra-gis detect ... --out {gpkg.name}` first")
     if out.exists() and not overwrite:
         raise OutputExistsError(f"{out} exists; pass --overwrite or choose another path")
-    layers = {name for name, _ in pyogrio.list_layers(gpkg)}
+    from zebra_gis.export.atomic import check_output_path, write_atomically
+    from zebra_gis.export.gpkg import gpkg_layers, read_gpkg_layer
+
+    check_output_path(out, overwrite=overwrite, option="the review file", create_parent=True)
+    what = "a zebra-gis detect output (.gpkg)"
+    layers = gpkg_layers(gpkg, expected=what)
     if "crossings" not in layers:
         raise OSMError(f"{gpkg.name} has no 'crossings' layer; is it a zebra-gis detect output?")
     if osm is None:
         if "run_info" not in layers:
             raise OSMError(f"{gpkg.name} has no run_info; pass the OSM file with --osm")
-        info = pyogrio.read_dataframe(gpkg, layer="run_info")
+        info = read_gpkg_layer(gpkg, "run_info", expected=what)
         kv = dict(zip(info["key"], info["value"], strict=False))
         osm = kv.get("osm")
         if not osm:
             raise OSMError(f"{gpkg.name} does not record its OSM input; pass it with --osm FILE")
-    cr = pyogrio.read_dataframe(gpkg, layer="crossings")
+    cr = read_gpkg_layer(gpkg, "crossings", expected=what)
+    for col in ("verified", "osm_status"):
+        if col not in cr.columns:
+            raise OSMError(f"the crossings layer of {gpkg.name} has no {col!r} column; is it a zebra-gis detect output?")
     sel = cr[(cr["verified"].astype(bool)) & (cr["osm_status"] == "new")]
     ways = read_road_ways(osm)
     xml, stats = osm_review_xml(sel, ways, max_dist_m=max_dist_m)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(xml)
-        os.replace(tmp, out)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    if len(sel) and stats.get("skipped_far", 0) == len(sel):
+        raise EmptyAreaError(f"none of the {len(sel)} crossings to export lies within {max_dist_m:g} m of a road of "
+                             f"{Path(osm).name}; give the OSM file the detection ran on (--osm)")
+    write_atomically(out, lambda t: t.write_text(xml, encoding="utf-8"), fix="choose a writable path")
     log.info("wrote %s: %s", out, stats)
     return stats

@@ -17,6 +17,7 @@ import json
 import logging
 import math
 import os
+import re
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -268,7 +269,8 @@ def write_training_patches(
     jpeg_quality : int
         Quality of the written JPEG files.
     overwrite : bool
-        Allow writing into a folder that already holds patches.
+        Allow writing into a folder that already holds patches; the patches of the earlier set
+        that this one does not replace (``pNNNNNN`` files beyond ``n``) are removed at the end.
     progress : ProgressCallback, optional
 
     Returns
@@ -329,6 +331,13 @@ def write_training_patches(
         report(progress, k + i + 1, k + n, "rendering patches")
     secs = time.perf_counter() - t1
     _atomic_write(out / "orientation.json", json.dumps(meta, indent=1).encode())
+    # patches of an earlier, larger run into the same folder (--overwrite) are not part of this set
+    stale = [q for sub, ext in (("images", ".jpg"), ("labels", ".txt")) for q in (out / sub).glob(f"p*{ext}")
+             if re.fullmatch(r"p\d{6}", q.stem) and q.stem not in meta["images"]]
+    for q in stale:
+        q.unlink(missing_ok=True)
+    if stale:
+        log.info("removed %d files of an earlier patch set in %s", len(stale), out)
     summary = {"patches": n, "pedestrian_labels": n_ped, "bicycle_labels": n_bike, "variants": k,
                "layout_s": round(t_layout, 2), "render_s": round(secs, 2),
                "patches_per_s": round(n / max(secs, 1e-9), 2), "out_dir": str(out)}

@@ -1,0 +1,252 @@
+"""Bad outputs and bad inputs of the writing commands: one-line errors, checked before the work,
+and nothing already written lost or left half-written."""
+
+from __future__ import annotations
+
+import json
+import os
+import stat
+from pathlib import Path
+
+import click
+import geopandas as gpd
+import numpy as np
+import pytest
+import rasterio
+from click.testing import CliRunner
+from shapely.geometry import Point, box
+
+from zebra_gis.cli import command_errors, main
+from zebra_gis.errors import (
+    CorruptFileError,
+    CRSError,
+    EmptyAreaError,
+    OptionError,
+    OutputError,
+    OutputExistsError,
+)
+from zebra_gis.export.atomic import check_output_path, write_atomically
+
+SAMPLE = Path(__file__).resolve().parents[1] / "sample_data"
+OSM = SAMPLE / "paris_sample.osm.bz2"
+BBOX = (2.3590, 48.8622, 2.3615, 48.8638)
+
+
+def _cli(*args):
+    r = CliRunner().invoke(main, ["-q", *map(str, args)])
+    assert "Traceback" not in r.output, r.output
+    return r
+
+
+def test_check_output_path_names_each_problem(tmp_path):
+    f = tmp_path / "notes.txt"
+    f.write_text("x")
+    with pytest.raises(OutputError, match="is a folder"):
+        check_output_path(tmp_path, option="--out")
+    with pytest.raises(OutputError, match="notes.txt' is a file, not a folder"):
+        check_output_path(f / "r.gpkg", option="--out")
+    with pytest.raises(OutputError, match="does not exist; create"):
+        check_output_path(tmp_path / "nodir" / "r.gpkg", option="--out")
+    with pytest.raises(OutputExistsError, match="--overwrite"):
+        check_output_path(f, overwrite=False, option="--out")
+    assert check_output_path(f, overwrite=True) == f
+    made = check_output_path(tmp_path / "a" / "b" / "x.graphml", create_parent=True)
+    assert made.parent.is_dir() and not made.exists()
+    # the writability probe leaves nothing behind
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a", "notes.txt"]
+
+
+def test_write_atomically_writes_into_a_device_instead_of_replacing_it():
+    if not Path("/dev/null").exists():
+        pytest.skip("no /dev/null")
+    write_atomically("/dev/null", lambda t: Path(t).write_text("{}"))
+    assert stat.S_ISCHR(os.stat("/dev/null").st_mode)  # still the device, not a regular file
+
+
+def test_cli_backstop_turns_file_system_errors_into_one_line():
+    @click.command()
+    @click.pass_context
+    @command_errors
+    def boom(ctx):
+        raise PermissionError(13, "Permission denied", "/somewhere/out.gpkg")
+
+    r = CliRunner().invoke(boom, [])
+    assert r.exit_code == 1
+    assert r.output.strip().startswith("Error: Permission denied (/somewhere/out.gpkg); check the path"), r.output
+    assert "Traceback" not in r.output
+
+
+def test_output_problems_are_found_before_the_work(tmp_path):
+    f = tmp_path / "notes.txt"
+    f.write_text("x")
+    # parent is a file: a one-line error (it was a NotADirectoryError from the temp-file cleanup)
+    r = _cli("roads", "--osm", OSM, "--out", f / "r.gpkg")
+    assert r.exit_code == 1 and "is a file, not a folder" in r.output, r.output
+    # detect: a bad --graphml fails before the pipeline runs, and no GeoPackage is written
+    out = tmp_path / "d.gpkg"
+    r = _cli("detect", "--osm", OSM, "--imagery", SAMPLE / "paris_sample_ortho.tif", "--out", out,
+             "--graphml", f / "g.graphml")
+    assert r.exit_code == 1 and "is a file, not a folder" in r.output, r.output
+    assert not out.exists()
+    r = _cli("detect", "--osm", OSM, "--imagery", SAMPLE / "paris_sample_ortho.tif", "--out", out, "--graphml", out)
+    assert r.exit_code == 2 and "must differ from --out" in r.output
+    # synth: both paths are checked before the rendering, and must differ
+    r = _cli("synth", "--osm", OSM, "--bbox", ",".join(map(str, BBOX)), "--out", tmp_path / "s.tif",
+             "--labels", tmp_path / "nodir" / "s.gpkg")
+    assert r.exit_code == 1 and "does not exist" in r.output, r.output
+    assert not (tmp_path / "s.tif").exists()
+    r = _cli("synth", "--osm", OSM, "--bbox", ",".join(map(str, BBOX)), "--out", tmp_path / "s.tif",
+             "--labels", tmp_path / "s.tif")
+    assert r.exit_code == 2 and "must differ from --out" in r.output
+    # detect-image and demo check their --out too
+    r = _cli("detect-image", SAMPLE / "paris_sample_ortho.tif", "--out", f / "x.geojson")
+    assert r.exit_code == 1 and "is a file, not a folder" in r.output, r.output
+    r = _cli("demo", "--out", tmp_path / "nodir" / "demo.gpkg")
+    assert r.exit_code == 1 and "does not exist" in r.output, r.output
+
+
+@pytest.mark.parametrize("args, hint", [
+    (["roads", "--osm", OSM, "--out", "x.gpkg", "--tolerance", "0"], "--tolerance"),
+    (["detect", "--osm", OSM, "--imagery", "x.tif", "--out", "x.gpkg", "--score-threshold", "5"], "--score-threshold"),
+    (["detect", "--osm", OSM, "--imagery", "x.tif", "--out", "x.gpkg", "--threads", "0"], "--threads"),
+    (["detect", "--osm", OSM, "--imagery", "x.tif", "--out", "x.gpkg", "--chip-size", "100000"], "--chip-size"),
+    (["detect", "--osm", OSM, "--imagery", "x.tif", "--out", "x.gpkg", "--chip-size", "0"], "--chip-size"),
+    (["evaluate", "--images", ".", "--labels", ".", "--out", "ev", "--crossing-class", "-1"], "--crossing-class"),
+])
+def test_out_of_range_options_are_usage_errors(args, hint):
+    r = _cli(*args)
+    assert r.exit_code == 2 and hint in r.output, r.output
+
+
+def test_geocentric_output_crs_is_refused():
+    from zebra_gis.pipeline import detect_crossings
+
+    with pytest.raises(CRSError, match="neither geographic nor projected"):
+        detect_crossings(osm=OSM, imagery=SAMPLE / "paris_sample_ortho.tif", crs="EPSG:4978")
+
+
+def test_synth_writes_both_outputs_or_neither(tmp_path):
+    from zebra_gis.synth import render_scene, write_scene
+
+    scene = render_scene(OSM, bbox=(2.3595, 48.8625, 2.3605, 48.8631), gsd=0.3, seed=1)
+    ortho, labels = tmp_path / "s.tif", tmp_path / "s.gpkg"
+    write_scene(scene, ortho, labels)
+    before = ortho.read_bytes()
+    with pytest.raises(OptionError, match="two paths"):
+        write_scene(scene, ortho, ortho, overwrite=True)
+    # the labels cannot be written (their path is a folder): the existing ortho is kept as it was
+    (tmp_path / "dir.gpkg").mkdir()
+    with pytest.raises(OutputError, match="is a folder"):
+        write_scene(scene, ortho, tmp_path / "dir.gpkg", overwrite=True)
+    assert ortho.read_bytes() == before
+    assert not [p for p in tmp_path.iterdir() if ".tmp" in p.name]
+    with rasterio.open(ortho) as ds:
+        assert ds.count == 3 and abs(ds.res[0] - 0.3) < 1e-9
+
+
+def test_synth_patches_overwrite_leaves_no_stale_patches(tmp_path):
+    from zebra_gis.synth import write_training_patches
+    from zebra_gis.synth.options import SynthOptions
+
+    out = tmp_path / "p"
+    opts = SynthOptions(negatives=False)
+    write_training_patches(OSM, out, n=3, size=64, gsd=0.1, seed=2, bbox=BBOX, options=opts)
+    assert len(list((out / "images").glob("*.jpg"))) == 3
+    write_training_patches(OSM, out, n=1, size=64, gsd=0.1, seed=2, bbox=BBOX, options=opts, overwrite=True)
+    assert sorted(p.name for p in (out / "images").iterdir()) == ["p000000.jpg"]
+    assert sorted(p.name for p in (out / "labels").iterdir()) == ["p000000.txt"]
+    assert list(json.loads((out / "orientation.json").read_text())["images"]) == ["p000000"]
+
+
+def _damaged(tmp_path):
+    empty = tmp_path / "empty.gpkg"
+    empty.write_bytes(b"")
+    good = tmp_path / "good.gpkg"
+    gpd.GeoDataFrame({"a": [1]}, geometry=[Point(2.36, 48.86)], crs=4326).to_file(good, layer="other")
+    trunc = tmp_path / "trunc.gpkg"
+    trunc.write_bytes(good.read_bytes()[:3000])
+    return empty, trunc, good
+
+
+def test_export_osm_and_verification_report_refuse_damaged_geopackages(tmp_path):
+    from zebra_gis.export.osm import write_osm_review
+    from zebra_gis.verification_report import evaluate_verification
+
+    empty, trunc, good = _damaged(tmp_path)
+    for bad in (empty, trunc):
+        with pytest.raises(CorruptFileError, match="cannot open .* as a GeoPackage"):
+            write_osm_review(bad, tmp_path / "e.osm", osm=OSM)
+        with pytest.raises(CorruptFileError, match="cannot open .* as a GeoPackage"):
+            evaluate_verification(bad, tmp_path / "ev")
+        r = _cli("export-osm", bad, "--out", tmp_path / "e.osm", "--osm", OSM)
+        assert r.exit_code == 1 and r.output.startswith("Error: cannot open"), r.output
+    with pytest.raises(CorruptFileError, match="lacks layers"):
+        evaluate_verification(good, tmp_path / "ev")
+    assert not (tmp_path / "e.osm").exists()
+
+
+def test_export_osm_with_an_osm_file_of_another_place_is_an_error(tmp_path):
+    from zebra_gis.export.osm import write_osm_review
+
+    g = tmp_path / "det.gpkg"
+    gpd.GeoDataFrame({"verified": [True, True], "osm_status": ["new", "new"], "crossing_bearing_deg": [10.0, 20.0]},
+                     geometry=[Point(7.42, 43.73), Point(7.421, 43.731)], crs=4326).to_file(g, layer="crossings")
+    with pytest.raises(EmptyAreaError, match="none of the 2 crossings .* within 15 m"):
+        write_osm_review(g, tmp_path / "e.osm", osm=OSM)
+    assert not (tmp_path / "e.osm").exists()
+
+
+def _ortho(tmp_path, name="o.tif"):
+    p = tmp_path / name
+    arr = np.random.default_rng(0).integers(0, 255, (3, 256, 256), dtype=np.uint8)
+    with rasterio.open(p, "w", driver="GTiff", width=256, height=256, count=3, dtype="uint8", crs="EPSG:32631",
+                       transform=rasterio.Affine(0.1, 0, 452000, 0, -0.1, 5412000), tiled=True,
+                       blockxsize=64, blockysize=64, compress="deflate") as ds:
+        ds.write(arr)
+    return p
+
+
+def test_scene_evaluation_of_a_truncated_ortho_or_far_truth(tmp_path):
+    from zebra_gis.evaluate import evaluate_scene
+
+    o = _ortho(tmp_path)
+    truth = tmp_path / "t.gpkg"
+    gpd.GeoDataFrame({"crossing_bearing_deg": [0.0]}, geometry=[box(452010, 5411980, 452014, 5411984)],
+                     crs="EPSG:32631").to_file(truth, layer="crossings")
+    far = tmp_path / "far.gpkg"
+    gpd.GeoDataFrame({"crossing_bearing_deg": [0.0]}, geometry=[box(462010, 5411980, 462014, 5411984)],
+                     crs="EPSG:32631").to_file(far, layer="crossings")
+    with pytest.raises(EmptyAreaError, match="none of the 1 truth crossings .* lies inside"):
+        evaluate_scene(o, far, orientation=False)
+    t = tmp_path / "trunc.tif"
+    data = o.read_bytes()
+    t.write_bytes(data[: len(data) // 2])
+    with pytest.raises(CorruptFileError) as ei:
+        evaluate_scene(t, truth, orientation=False)
+    assert "truncated or damaged" in str(ei.value) or "cannot open" in str(ei.value), str(ei.value)
+
+
+def test_evaluation_file_mistakes(tmp_path):
+    from zebra_gis.evaluate import read_image_list, read_per_image_csv
+
+    j = tmp_path / "m.json"
+    j.write_text(json.dumps({"summary": {}}))
+    with pytest.raises(CorruptFileError, match="no image / tp / fp / fn columns"):
+        read_per_image_csv(j)
+    e = tmp_path / "per_image.csv"
+    e.write_text("image,tp,fp,fn\n")
+    with pytest.raises(CorruptFileError, match="no image rows"):
+        read_per_image_csv(tmp_path)
+    lst = tmp_path / "l.json"
+    lst.write_text("[1, 2, 3]")
+    with pytest.raises(CorruptFileError, match="must list image paths"):
+        read_image_list(lst, tmp_path)
+    r = _cli("compare-evaluations", j, tmp_path)
+    assert r.exit_code == 1 and "per_image.csv" in r.output, r.output
+
+
+def test_a_bbox_outside_the_data_says_where_the_data_is(tmp_path):
+    from zebra_gis.roads import road_model_from_file
+
+    with pytest.raises(EmptyAreaError, match=r"lies outside the data of .*covers 2\.35.*choose a bbox inside it"):
+        road_model_from_file(OSM, bbox=(7.41, 43.72, 7.42, 43.73))
