@@ -250,3 +250,23 @@ def test_a_bbox_outside_the_data_says_where_the_data_is(tmp_path):
 
     with pytest.raises(EmptyAreaError, match=r"lies outside the data of .*covers 2\.35.*choose a bbox inside it"):
         road_model_from_file(OSM, bbox=(7.41, 43.72, 7.42, 43.73))
+
+
+def test_yolo_label_lines_that_are_not_polygons_are_named(tmp_path):
+    from zebra_gis.training.data import read_yolo_labels
+
+    p = tmp_path / "a.txt"
+    p.write_text("2 0.1 0.1 0.2 0.1 0.2 0.2\n\n")
+    (cls, xy), = read_yolo_labels(p, 200, 100)
+    assert cls == 2 and np.allclose(xy, [[20, 10], [40, 10], [40, 20]])
+    for text, msg in (("garbage line here with seven words\n", "is not a YOLO-seg line"),
+                      ("2 0.5 0.5 0.1 0.1\n", "YOLO box label"),
+                      ("2 0.1 0.1 0.2 0.1 0.2\n", "5 coordinates")):
+        p.write_text("2 0.1 0.1 0.2 0.1 0.2 0.2\n" + text)
+        with pytest.raises(CorruptFileError, match=rf"a\.txt:2: .*{msg}"):
+            read_yolo_labels(p, 200, 100)
+
+
+def test_evaluate_refuses_two_kinds_of_input(tmp_path):
+    r = _cli("evaluate", "--ortho", "o.tif", "--truth", "t.gpkg", "--images", ".", "--labels", ".", "--out", tmp_path)
+    assert r.exit_code == 2 and "give one kind of input, not --ortho and --images/--labels" in r.output, r.output

@@ -189,7 +189,8 @@ def roads_command(ctx: click.Context, osm_path: str, bbox, tolerance: float, out
 @click.option("--max-tiles", type=click.IntRange(1), default=256, show_default=True,
               help="XYZ imagery: most tiles one chip may request (guards against huge downloads).")
 @click.option("--tile-cache", type=click.Path(file_okay=False), default=None,
-              help="XYZ imagery: tile cache folder (default: per-user cache; a second run sends no request).")
+              help="XYZ imagery: tile cache folder, one per tile service (default: per-user cache per service; a "
+                   "second run sends no request).")
 @click.option("--user-agent", default=None, help="XYZ imagery: User-Agent sent to the tile server.")
 @click.option("--attribution", default=None, help="XYZ imagery: attribution recorded in run_info.")
 @click.option("--max-zoom", type=click.IntRange(0, 30), default=None, help="XYZ imagery: highest zoom the service has.")
@@ -445,6 +446,11 @@ def evaluate_command(ctx, images, labels, gsd, crossing_class, ortho, truth, det
     --detections) the verification report of a detection run."""
     from zebra_gis.evaluate import evaluate_scene, evaluate_yolo_folder, write_report
 
+    modes = [m for m, on in (("--detections", detections), ("--ortho", ortho), ("--images/--labels", images or labels))
+             if on]
+    if len(modes) > 1:
+        raise click.UsageError(f"give one kind of input, not {' and '.join(modes)}: --images and --labels (YOLO-seg "
+                               "folders), --ortho and --truth (a synthetic scene), or --detections [--truth]")
     if detections:
         from zebra_gis.verification_report import evaluate_verification
 
@@ -639,7 +645,8 @@ def average_detectors_command(states, like, out, width, poznan, synthetic_val, s
     from zebra_gis.training.detector import average_detectors
 
     if len(states) < 2:
-        raise click.UsageError("give at least two .pt state files to average")
+        raise click.UsageError("give at least two detectors to average: .pt files of train-detector --save-state "
+                               "or detector .onnx files")
     widths = _parse_width(width)
     s = average_detectors(list(states), out=out, like=like, width=widths, poznan=poznan,
                           synthetic_val=list(synthetic_val), split_seed=split_seed, split_cache=split_cache,

@@ -139,36 +139,194 @@ def to_model_resolution(image: np.ndarray, gsd: float, model_gsd: float) -> tupl
     return out, nw / w, nh / h
 
 
+_JPEG_NO_LENGTH = frozenset({0x01, *range(0xD0, 0xD9)})  # TEM, RST0-7, SOI: markers without a length
+
+
+def _jpeg_has_eoi(data: bytes) -> bool:
+    """True when JPEG ``data`` reaches its end-of-image marker (FFD9), walking its segments.
+
+    Segment lengths are followed (an EXIF thumbnail's own EOI does not count), entropy-coded data
+    is scanned for the next marker (FF00 stuffing, fill bytes and RSTn skipped). Data after the EOI
+    (e.g. a motion photo's video) is allowed.
+    """
+    i, n = 2, len(data)
+    while i + 1 < n:
+        if data[i] != 0xFF:
+            i = data.find(b"\xff", i)
+            if i < 0:
+                return False
+            continue
+        m = data[i + 1]
+        if m == 0xD9:
+            return True
+        if m == 0xFF:  # fill byte
+            i += 1
+        elif m == 0x00 or m in _JPEG_NO_LENGTH:
+            i += 2
+        elif i + 3 >= n:
+            return False
+        else:
+            i += 2 + ((data[i + 2] << 8) | data[i + 3])
+    return False
+
+
+def _check_complete(p: Path) -> None:
+    """Raise :class:`CorruptFileError` for a JPEG without end-of-image marker or a PNG without IEND.
+
+    libjpeg decodes a truncated JPEG with a warning on stderr (the rest of the image grey), so it
+    must be caught before decoding. Checked by content, whatever the file's extension.
+    """
+    size = p.stat().st_size
+    with open(p, "rb") as fh:
+        head = fh.read(8)
+        fh.seek(max(0, size - 16))
+        tail = fh.read()
+    if head.startswith(b"\xff\xd8\xff"):
+        if tail.endswith(b"\xff\xd9") or _jpeg_has_eoi(p.read_bytes()):
+            return
+        what = "JPEG (no end-of-image marker)"
+    elif head.startswith(b"\x89PNG\r\n\x1a\n"):
+        if b"IEND" in tail or b"IEND\xaeB`\x82" in p.read_bytes():
+            return
+        what = "PNG (no IEND chunk)"
+    else:
+        return
+    raise CorruptFileError(f"{p.name} is a truncated or corrupt {what}; re-export it or copy it again")
+
+
+def _georef_gsd(crs: Any, transform: Any, width: int, height: int, name: str) -> dict[str, Any]:
+    """What a raster's georeference says about its ground resolution (for :func:`read_image`).
+
+    Returns
+    -------
+    dict
+        Empty for a raster without georeference. Otherwise ``crs`` and ``transform``, and either
+        ``gsd`` (metres per pixel) with ``gsd_source`` (how it was obtained, for the log) or
+        ``gsd_problem`` (a one-line message: why there is none, and the fix).
+
+    Notes
+    -----
+    The ground size of one-pixel steps at the image centre is measured with geodesics
+    (:func:`zebra_gis.imagery.geotiff.ground_pixel_size`). For a projected CRS the pixel size
+    (in metres) is used when it agrees with the ground size within
+    :data:`~zebra_gis.imagery.geotiff.GROUND_SCALE_TOLERANCE` (1 %: UTM's scale factor of 0.9996
+    is ignored, as in the pipeline, which treats UTM metres as ground metres), else the ground size
+    (Web Mercator: pixel size × cos(lat)). A geographic CRS gives the ground size when its pixels
+    are square on the ground; pixels that are not (degrees at mid-latitudes), rotated or sheared
+    grids and CRSs without a unit on the ground give ``gsd_problem``.
+    """
+    if crs is None or transform.is_identity:
+        return {}
+    from pyproj import CRS
+
+    from zebra_gis.geo import linear_unit_m, transformer, utm_crs_for
+    from zebra_gis.imagery.geotiff import GROUND_SCALE_TOLERANCE, ground_pixel_size
+
+    c = CRS.from_wkt(crs.to_wkt()) if hasattr(crs, "to_wkt") else CRS.from_user_input(crs)
+    label = c.to_string()
+    info: dict[str, Any] = {"crs": label, "transform": list(transform)[:6]}
+    a, b, d, e = (float(v) for v in (transform.a, transform.b, transform.d, transform.e))
+    scale = max(abs(a), abs(b), abs(d), abs(e))
+    if abs(b) > 1e-6 * scale or abs(d) > 1e-6 * scale:
+        info["gsd_problem"] = (
+            f"{name} is rotated or sheared (geotransform rotation terms {b:.4g}, {d:.4g}); warp it north-up "
+            f"first (gdalwarp -r bilinear {name} north_up.tif) or pass --gsd (metres per pixel)"
+        )
+        return info
+    gx, gy = ground_pixel_size(c, transform, width / 2, height / 2)
+    measured = math.isfinite(gx) and math.isfinite(gy) and gx > 0 and gy > 0
+    if c.is_projected:
+        px = abs(a) * linear_unit_m(c)
+        if not measured:  # no ellipsoid to measure on: trust the CRS's unit
+            info.update(gsd=px, gsd_source=f"the pixel size {px:.4f} m of {label}")
+            return info
+    elif not (c.is_geographic and measured):
+        info["gsd_problem"] = f"{name} has no metric georeference ({label}); pass --gsd (metres per pixel)"
+        return info
+    if abs(gx / gy - 1.0) > GROUND_SCALE_TOLERANCE:
+        if c.is_geographic:
+            lon, lat = transformer(c, "EPSG:4326").transform(*(transform @ (width / 2, height / 2)))
+            try:
+                utm = utm_crs_for(lon, lat).to_string()
+            except ValueError:
+                utm = "EPSG:326xx"
+            info["gsd_problem"] = (
+                f"{name} is in the geographic CRS {label} (degrees): its pixels are {gx:.3f} m x {gy:.3f} m on "
+                f"the ground, not square; warp it to a metric CRS (gdalwarp -t_srs {utm} -r bilinear {name} "
+                "metric.tif) or pass --gsd (metres per pixel)"
+            )
+        else:
+            info["gsd_problem"] = (
+                f"{name} has pixels of {gx:.3f} m x {gy:.3f} m on the ground ({label}), not square; resample "
+                f"it to square pixels (gdalwarp -tr {min(gx, gy):.3g} {min(gx, gy):.3g} ...) or pass --gsd"
+            )
+        return info
+    ground = math.sqrt(gx * gy)
+    if c.is_projected and abs(ground / px - 1.0) <= GROUND_SCALE_TOLERANCE:
+        info.update(gsd=px, gsd_source=f"the pixel size {px:.4f} m of {label}")
+    elif c.is_projected:
+        info.update(gsd=ground, gsd_source=(
+            f"the ground resolution at the image centre, {ground:.4f} m/px ({label} pixels are {px:.4f} "
+            f"projected metres, scale factor {px / ground:.3f})"))
+    else:
+        info.update(gsd=ground, gsd_source=(
+            f"the ground resolution at the image centre, {ground:.4f} m/px ({label} pixels of "
+            f"{abs(a):.3g} x {abs(e):.3g} degrees)"))
+    return info
+
+
 def read_image(path: str | os.PathLike) -> tuple[np.ndarray, dict]:
     """Read an RGB uint8 image (JPEG/PNG via OpenCV, any other raster via rasterio).
 
-    Returns the array and a dict of what is known (``gsd`` from a metric georeference, ``crs``,
-    ``transform``).
+    Parameters
+    ----------
+    path : str or Path
+        The image.
+
+    Returns
+    -------
+    (numpy.ndarray, dict)
+        The ``(H, W, 3)`` array and what is known: for a georeferenced raster ``crs`` and
+        ``transform``, and either ``gsd`` (ground metres per pixel at the image centre) with
+        ``gsd_source`` (how it was obtained) or ``gsd_problem`` (why there is none, and the fix);
+        see :func:`_georef_gsd`.
+
+    Raises
+    ------
+    InputFileNotFoundError
+        The file does not exist.
+    CorruptFileError
+        A truncated JPEG/PNG (checked by content: a JPEG without end-of-image marker, a PNG without
+        IEND chunk), an undecodable JPEG/PNG, or a raster whose pixels cannot be read.
+    UnsupportedFormatError
+        Neither OpenCV nor rasterio can open it.
     """
     p = Path(path)
     if not p.exists():
         raise InputFileNotFoundError(f"image not found: {p}; check the path")
+    if p.is_file():
+        _check_complete(p)
     info: dict[str, Any] = {}
     if p.suffix.lower() in (".jpg", ".jpeg", ".png"):
         img = cv2.imread(str(p), cv2.IMREAD_COLOR)
         if img is None:
-            raise CorruptFileError(f"cannot decode image {p.name}; is it a valid JPEG/PNG?")
+            raise CorruptFileError(f"cannot decode image {p.name} (truncated or corrupt JPEG/PNG?); re-export it")
         return np.ascontiguousarray(img[..., ::-1]), info
+    import rasterio
+    import rasterio.errors
+
     try:
-        import rasterio
-        import rasterio.errors
-
-        with rasterio.open(p) as ds:
-            bands = list(range(1, min(ds.count, 3) + 1))
-            arr = ds.read(bands)
-            if ds.crs is not None and ds.crs.is_projected and ds.transform.b == 0 and ds.transform.d == 0:
-                from zebra_gis.geo import linear_unit_m
-
-                info["gsd"] = float(abs(ds.transform.a)) * linear_unit_m(ds.crs)  # metres, also for feet
-                info["crs"] = ds.crs.to_string()
-                info["transform"] = list(ds.transform)[:6]
+        ds = rasterio.open(p)
     except rasterio.errors.RasterioIOError as exc:
         raise UnsupportedFormatError(f"cannot read {p.name} as an image ({str(exc)[:120]}); use JPEG, PNG or GeoTIFF") from None
+    with ds:
+        try:
+            arr = ds.read(list(range(1, min(ds.count, 3) + 1)))
+        except rasterio.errors.RasterioIOError as exc:
+            raise CorruptFileError(
+                f"cannot read the pixels of {p.name} ({str(exc)[:120]}): truncated or corrupt image; re-export it"
+            ) from None
+        info.update(_georef_gsd(ds.crs, ds.transform, ds.width, ds.height, p.name))
     arr = np.moveaxis(arr, 0, -1)
     if arr.dtype != np.uint8:
         hi = float(np.nanpercentile(arr, 99.5)) or 1.0
@@ -268,24 +426,34 @@ class Detector:
         Test-time augmentation: average the probability maps of the tile and its flips
         (1 = off, 2 = + left-right flip, 4 = + up-down flips, 8 = + transposes). Default: the
         model's ``tta`` metadata, else 1. Cost grows linearly with it.
+
+    Raises
+    ------
+    InputFileNotFoundError
+        If ``path`` does not exist.
+    ModelError
+        If it is not a loadable ONNX model, not a detector (a crossing classifier, say: told by its
+        metadata ``task``, ``architecture``, ``classes`` and by its graph's fixed input size), or
+        its metadata lacks keys or holds values the post-processing cannot use.
     """
 
     def __init__(self, path: str | os.PathLike, *, threads: int = 2, tile_size: int | None = None,
                  overlap: int = 64, batch_size: int = 4, tta: int | None = None) -> None:
-        self.model = OnnxModel(path, threads=threads)
+        self.model = OnnxModel(path, threads=threads, kind="detector")
         md = self.model.metadata
         self.metadata = md
         self.gsd = self.model.gsd
-        self.score_threshold = float(md.get("score_threshold", 0.5))
+        name = self.model.path.name
+        self.score_threshold = _md_number(md, "score_threshold", 0.5, name)
         #: the score threshold for detections that both verifications (classifier and location
         #: check) follow, as in the pipeline's rule "both"; the plain threshold when not in the metadata
-        self.score_threshold_verified = float(md.get("score_threshold_verified", self.score_threshold))
-        self.mask_threshold = float(md.get("mask_threshold", 0.5))
-        self.min_area_m2 = float(md.get("min_area_m2", 1.0))
-        self.stride = int(md.get("stride", 16))
-        self.tile_size = int(tile_size or md.get("tile_size", 512))
+        self.score_threshold_verified = _md_number(md, "score_threshold_verified", self.score_threshold, name)
+        self.mask_threshold = _md_number(md, "mask_threshold", 0.5, name)
+        self.min_area_m2 = _md_number(md, "min_area_m2", 1.0, name, low=0.0)
+        self.stride = int(_md_number(md, "stride", 16, name, low=1.0))
+        self.tile_size = int(tile_size or _md_number(md, "tile_size", 512, name, low=1.0))
         self.tile_size -= self.tile_size % self.stride
-        single = self.tile_size if tile_size else int(md.get("single_tile_max", self.tile_size))
+        single = self.tile_size if tile_size else int(_md_number(md, "single_tile_max", self.tile_size, name, low=1.0))
         self.single_tile_max = max(self.tile_size, single - single % self.stride)
         self.overlap = int(overlap)
         self.batch_size = max(1, int(batch_size))
@@ -427,6 +595,23 @@ class Detector:
         return dets
 
 
+def _md_number(md: dict[str, Any], key: str, default: float, name: str, *, low: float | None = None) -> float:
+    """``md[key]`` as a finite float (``default`` when absent); a :class:`ModelError` naming the
+    model and the key when it is not a number, or below ``low``."""
+    from zebra_gis.errors import ModelError
+
+    value = md.get(key, default)
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        v = math.nan
+    if not math.isfinite(v) or (low is not None and v < low):
+        raise ModelError(f"model {name} has metadata {key}={value!r}, not a usable number"
+                         f"{f' (at least {low:g})' if low is not None else ''}; fix or remove the key "
+                         "(zebra_gis.training.export.set_metadata), or re-export the model")
+    return v
+
+
 def _check_tta(value: Any) -> int:
     try:
         v = int(value)
@@ -465,17 +650,30 @@ class Classifier:
     tta : int, optional
         Test-time augmentation: mean probability over the crop and its symmetries
         (1 = off, 2, 4 or 8 of the square's symmetries). Default: the model's ``tta`` metadata, else 1.
+
+    Raises
+    ------
+    InputFileNotFoundError
+        If ``path`` does not exist.
+    ModelError
+        If it is not a loadable ONNX model, not a crossing classifier (a detector, say: told by its
+        metadata ``task``, ``architecture``, ``classes`` and by its graph's output shape), or its
+        metadata lacks keys or holds values it cannot use.
     """
 
     def __init__(self, path: str | os.PathLike, *, threads: int = 2, batch_size: int = 32,
                  tta: int | None = None) -> None:
-        self.model = OnnxModel(path, threads=threads, required=(*_CLS_REQUIRED,))
+        self.model = OnnxModel(path, threads=threads, required=(*_CLS_REQUIRED,), kind="classifier")
         md = self.model.metadata
         self.metadata = md
         self.gsd = self.model.gsd
         self.input_size = self.model.input_size
-        self.crop_size_m = float(md.get("crop_size_m", self.input_size * self.gsd))
-        self.threshold = float(md.get("score_threshold", 0.5))
+        name = self.model.path.name
+        if md.get("crop_size_m") is None:  # (a detector's metadata carries crop_size_m: null)
+            self.crop_size_m = self.input_size * self.gsd
+        else:
+            self.crop_size_m = _md_number(md, "crop_size_m", 0.0, name, low=0.0)
+        self.threshold = _md_number(md, "score_threshold", 0.5, name)
         self.batch_size = max(1, int(batch_size))
         self.tta = _check_tta(md.get("tta", 1) if tta is None else tta)
 
@@ -553,9 +751,35 @@ def load_models(detector: Detector | str | os.PathLike | None = None,
                 threads: int = 2, tta: int | None = None) -> tuple[Detector, Classifier | None]:
     """The detector and classifier to run: given objects as they are, paths loaded, ``None`` = shipped.
 
-    ``classifier=False`` gives ``None`` (no classifier). ``tta`` (1, 2, 4 or 8) sets the test-time
-    augmentation views of the models loaded here (default: their metadata); objects keep theirs.
+    ``classifier=False`` gives ``None`` (no classifier), ``classifier=True`` the shipped one. ``tta``
+    (1, 2, 4 or 8) sets the test-time augmentation views of the models loaded here (default: their
+    metadata); objects keep theirs.
+
+    Raises
+    ------
+    ModelError
+        If a path is not a model of its kind (a classifier .onnx as ``detector``, or the reverse),
+        or a :class:`Classifier` object is given as ``detector`` (or a :class:`Detector` as
+        ``classifier``).
+    OptionError
+        If an argument is neither a model object, a path, nor None (or a bool for ``classifier``).
     """
+    from zebra_gis.errors import ModelError
+
+    if isinstance(detector, Classifier):
+        raise ModelError(f"{detector!r} is a crossing classifier, not a detector; pass it as classifier= "
+                         "(--classifier) and a Detector or detector .onnx as detector=")
+    if isinstance(classifier, Detector):
+        raise ModelError(f"{classifier!r} is a crossing detector, not a classifier; pass it as detector= "
+                         "(--detector) and a Classifier or classifier .onnx as classifier=")
+    for arg, value in (("detector", detector), ("classifier", classifier)):
+        ok = (value is None or isinstance(value, (str, os.PathLike, Detector, Classifier))
+              or (arg == "classifier" and isinstance(value, bool)))
+        if not ok:
+            raise OptionError(f"{arg}={value!r} is not a model: give a path to an .onnx file, a "
+                              f"{arg.capitalize()} object, or None for the shipped one")
+    if classifier is True:
+        classifier = None
     kw = {"threads": threads, "tta": tta}
     det = detector if isinstance(detector, Detector) else (
         Detector(detector, **kw) if detector is not None else Detector.from_package(**kw))
@@ -690,7 +914,8 @@ def detect_image(
     path_or_array : path or numpy.ndarray
         JPEG/PNG (OpenCV) or any raster rasterio reads, or an RGB ``uint8`` array.
     gsd : float, optional
-        Metres per pixel; required unless the raster is georeferenced in a metric CRS.
+        Metres per pixel; required unless the raster is georeferenced north-up (then its ground
+        resolution at the image centre is used, see :func:`read_image`).
     detector, classifier : model object or path, optional
         Default: the shipped models.
     score_threshold : float, optional
@@ -728,9 +953,10 @@ def detect_image(
         if gsd is None:
             gsd = info.get("gsd")
             if gsd is not None:
-                log.info("using the raster's own GSD %.4f m/px", gsd)
+                log.info("using the raster's own GSD: %s", info.get("gsd_source", f"{gsd:.4f} m/px"))
         if gsd is None:
-            raise ImageryError(f"{Path(path_or_array).name} has no metric georeference; pass --gsd (metres per pixel)")
+            raise ImageryError(info.get("gsd_problem") or (
+                f"{Path(path_or_array).name} has no metric georeference; pass --gsd (metres per pixel)"))
     else:
         img = _as_rgb(path_or_array)
         if gsd is None:

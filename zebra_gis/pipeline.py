@@ -464,8 +464,16 @@ def detect_crossings(
             chip_ndet.append(len(found))
             rows.extend(found)
             report(progress, k + 1, total, "detecting crossings")
-        if read_errors and all(st == "no_imagery" for st in chip_status):
-            raise ImageryError(f"no chip could be read from the imagery ({len(read_errors)} failed): {read_errors[0]}")
+        if chip_status and all(st == "no_imagery" for st in chip_status):
+            if read_errors:
+                raise ImageryError(f"no chip could be read from the imagery ({len(read_errors)} failed): {read_errors[0]}")
+            tstats = getattr(src, "stats", None) or {}
+            detail = ", ".join(f"{tstats[k]} {k}" for k in ("missing", "not_image", "corrupt", "failures")
+                               if tstats.get(k))
+            raise ImageryError(
+                f"none of the {len(chip_status)} chips has imagery in {getattr(src, 'name', imagery)!r}"
+                f"{f' (tiles: {detail})' if detail else ''}; check that the imagery covers the area (tile services: "
+                "the URL template, --max-zoom and the service's coverage)")
 
         # --- merge, verify, conflate ----------------------------------------------------------------
         t0 = time.perf_counter()

@@ -42,6 +42,8 @@ def progress_callback(feedback):
 def library_errors(feedback=None):
     """Turn zebra_gis errors into ``QgsProcessingException`` with the library's one-line message.
 
+    Stray file-system errors (``OSError``: permissions, a full disk) become one line too.
+
     :class:`zebra_gis.errors.Cancelled` becomes "Cancelled: ..." (the library writes outputs
     atomically, so a cancelled run leaves no output file). With the environment variable
     ``ZEBRA_GIS_DEBUG=1`` the full traceback is also written to the log.
@@ -56,3 +58,9 @@ def library_errors(feedback=None):
         if feedback is not None and os.environ.get("ZEBRA_GIS_DEBUG"):
             feedback.reportError(traceback.format_exc())
         raise QgsProcessingException(str(exc)) from None
+    except OSError as exc:  # a file-system error the library did not anticipate (permissions, a full disk)
+        if feedback is not None and os.environ.get("ZEBRA_GIS_DEBUG"):
+            feedback.reportError(traceback.format_exc())
+        where = f" ({exc.filename})" if getattr(exc, "filename", None) else ""
+        raise QgsProcessingException(f"{exc.strerror or exc}{where}; check the path, its folder's permissions "
+                                     "and free disk space") from None

@@ -230,6 +230,31 @@ def test_library_error_is_one_clear_processing_error(qgis_app, tmp_path, feedbac
     assert not (tmp_path / "o.gpkg").exists()
 
 
+def test_output_in_a_folder_that_is_a_file_is_one_clear_processing_error(qgis_app, sample_osm, tmp_path,
+                                                                          feedback_factory):
+    import processing
+    from qgis.core import QgsProcessingException
+
+    notes = tmp_path / "notes.txt"
+    notes.write_text("x")
+    with pytest.raises(QgsProcessingException) as excinfo:
+        processing.run("zebra_crossings:roads", {"OSM": sample_osm, "OUTPUT": str(notes / "o.gpkg")},
+                       feedback=feedback_factory())
+    message = str(excinfo.value)
+    assert "\n" not in message and "Traceback" not in message
+    assert "notes.txt" in message, message
+    assert notes.read_text() == "x"
+
+
+def test_stray_file_system_errors_become_one_line(qgis_app):
+    from qgis.core import QgsProcessingException
+    from zebra_crossings.feedback import library_errors
+
+    with pytest.raises(QgsProcessingException, match=r"^Permission denied \(/x/o\.gpkg\); check the path"):
+        with library_errors():
+            raise PermissionError(13, "Permission denied", "/x/o.gpkg")
+
+
 def test_missing_library_explains_how_to_install(
     qgis_app, tmp_path, feedback_factory, monkeypatch, sample_osm
 ):

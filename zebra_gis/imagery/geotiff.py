@@ -23,6 +23,7 @@ import rasterio.errors
 import rasterio.warp
 from affine import Affine
 from pyproj import CRS
+from rasterio._err import CPLE_BaseError
 from rasterio.enums import ColorInterp, Resampling
 from rasterio.windows import Window
 
@@ -46,6 +47,8 @@ __all__ = [
     "chip_footprint",
     "source_window",
     "write_geotiff",
+    "ground_pixel_size",
+    "GROUND_SCALE_TOLERANCE",
 ]
 
 log = logging.getLogger(__name__)
@@ -116,6 +119,58 @@ def _to_pyproj(crs: Any) -> CRS:
     return CRS.from_user_input(crs)
 
 
+#: Relative difference between a projected pixel size and its ground size above which the ground
+#: size is used (:meth:`GeoTiffSource.native_gsd_m`, :func:`zebra_gis.detect.read_image`). 1 %:
+#: UTM's scale factor (0.9996 at the central meridian, about 1.001 at a zone's edge) and other
+#: national grids stay at their pixel size — the pipeline treats their metres as ground metres —
+#: while Web Mercator (1/cos(lat): 1.52 at Paris) is corrected.
+GROUND_SCALE_TOLERANCE = 0.01
+
+
+def ground_pixel_size(crs: Any, transform: Affine, col: float, row: float) -> tuple[float, float]:
+    """Ground length in metres of one-pixel steps along a row and along a column at a pixel.
+
+    Geodesic distances (:meth:`pyproj.CRS.get_geod`, the CRS's own ellipsoid) between the points
+    half a pixel before and after ``(col, row)``, so they include the projection's scale factor
+    (e.g. ``1 / cos(lat)`` for Web Mercator) and, for a geographic CRS, the degrees-to-metres
+    conversion.
+
+    Parameters
+    ----------
+    crs : CRS-like
+        CRS of ``transform`` (projected or geographic).
+    transform : affine.Affine
+        Pixel -> CRS transform (may be rotated).
+    col, row : float
+        The pixel position (e.g. the image centre ``(width / 2, height / 2)``).
+
+    Returns
+    -------
+    (float, float)
+        ``(along_row_m, along_column_m)``; ``(nan, nan)`` when the CRS has no ellipsoid or the
+        points cannot be transformed to longitude/latitude.
+    """
+    nan = (float("nan"), float("nan"))
+    try:
+        c = _to_pyproj(crs)
+        geo = c.geodetic_crs
+        geod = c.get_geod()
+        if geo is None or geod is None:
+            return nan
+        cols = np.array([col - 0.5, col + 0.5, col, col], float)
+        rows = np.array([row, row, row - 0.5, row + 0.5], float)
+        xs, ys = transform @ (cols, rows)
+        lon, lat = transformer(c, geo).transform(np.asarray(xs, float), np.asarray(ys, float))
+        lon, lat = np.asarray(lon, float), np.asarray(lat, float)
+        if not (np.all(np.isfinite(lon)) and np.all(np.isfinite(lat))):
+            return nan
+        _, _, d = geod.inv(lon[[0, 2]], lat[[0, 2]], lon[[1, 3]], lat[[1, 3]])
+    except Exception as exc:  # pyproj raises several types; this is a best-effort measurement
+        log.debug("no ground pixel size for %s: %s", crs, exc)
+        return nan
+    return float(d[0]), float(d[1])
+
+
 #: Resampling methods that rasterio's reprojection accepts (``gauss`` is overview-only).
 RESAMPLING_NAMES = tuple(r.name for r in Resampling if r.name != "gauss")
 
@@ -173,6 +228,11 @@ class GeoTiffSource:
                 self._ds = rasterio.open(path)
         except rasterio.errors.RasterioIOError as exc:
             msg = exception_summary(exc)
+            if "://" in str(path) or str(path).startswith("/vsicurl"):
+                raise ImageryError(
+                    f"cannot open the remote raster {str(path)!r}: {msg}; check the URL and your connection "
+                    "(a tile service needs a URL template with {z}/{x}/{y})"
+                ) from None
             raise ImageryError(
                 f"{str(path)!r} is not a readable raster (corrupt or unsupported): {msg}; "
                 "check the file or re-export it as GeoTIFF"
@@ -240,7 +300,12 @@ class GeoTiffSource:
         )
 
     def native_gsd_m(self) -> float:
-        """Approximate native pixel size in metres at the raster centre."""
+        """Approximate native pixel size in metres at the raster centre.
+
+        For a projected CRS the pixel size in metres, unless its ground size (see
+        :func:`ground_pixel_size`) differs by more than :data:`GROUND_SCALE_TOLERANCE` (Web
+        Mercator away from the equator): then the ground size.
+        """
         cx = (self.bounds[0] + self.bounds[2]) / 2
         cy = (self.bounds[1] + self.bounds[3]) / 2
         t = self.transform
@@ -251,7 +316,12 @@ class GeoTiffSource:
             _, _, d = Geod(ellps="WGS84").inv(cx, cy, cx + px, cy)
             return float(d)
         units = self.crs.axis_info[0].unit_conversion_factor if self.crs.axis_info else 1.0
-        return float(px * units)
+        px_m = float(px * units)
+        gx, gy = ground_pixel_size(self.crs, t, self.width / 2, self.height / 2)
+        ground = math.sqrt(gx * gy)
+        if math.isfinite(ground) and ground > 0 and abs(ground / px_m - 1.0) > GROUND_SCALE_TOLERANCE:
+            return ground
+        return px_m
 
     # -- footprints -----------------------------------------------------------------------------
     def _footprint_in_src(self, center, size_m: float, crs: Any) -> tuple[np.ndarray, np.ndarray]:
@@ -454,16 +524,27 @@ def open_imagery(
 
     Raises
     ------
+    OptionError
+        A tile URL template without ``{z}``/``{x}``/``{y}`` (e.g. ``https://host/{z}/{x}.png``), or
+        the ``http(s)://`` URL of a single PNG/JPEG (see :func:`zebra_gis.imagery.xyz.template_problem`).
     InputFileNotFoundError, ImageryError, NoGeoreferenceError
     """
     if isinstance(path_or_source, ImagerySource) and not isinstance(path_or_source, (str, os.PathLike)):
         return path_or_source
     if isinstance(path_or_source, (str, os.PathLike)):
-        from zebra_gis.imagery.xyz import is_tile_folder, is_xyz_template, open_xyz
+        from zebra_gis.imagery.xyz import (
+            is_tile_folder,
+            is_xyz_template,
+            open_xyz,
+            template_problem,
+        )
 
         s = os.fspath(path_or_source)
         if is_xyz_template(s) or is_tile_folder(s):
             return open_xyz(s, resampling=resampling)
+        problem = template_problem(s)
+        if problem is not None:
+            raise OptionError(problem)
     return GeoTiffSource(path_or_source, resampling=resampling)
 
 
@@ -581,7 +662,7 @@ def write_geotiff(
                 dst.build_overviews(factors, Resampling.average)
                 dst.update_tags(ns="rio_overview", resampling="average")
         os.replace(tmp, path)
-    except rasterio.errors.RasterioError as exc:
+    except (rasterio.errors.RasterioError, CPLE_BaseError, OSError) as exc:  # GDAL's create errors are CPLE_*
         _unlink(tmp)
         raise OutputError(f"could not write {str(path)!r}: {exception_summary(exc)}; check disk space and permissions") from None
     except BaseException:

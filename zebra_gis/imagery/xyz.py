@@ -23,6 +23,21 @@ and the source has never delivered a tile (from the network or its cache). Once 
 answered, later transient failures only blank the affected tiles (and are logged), so one bad
 tile never aborts a long run.
 
+A tile body that is no image at all (an HTML/text/JSON error page served with HTTP 200, e.g.
+"quota exceeded") is a ``not_image`` failure: while the source has never delivered a tile and no
+tile of the chip is usable, it raises :class:`ServiceError` (:class:`ImageryError` for local
+tiles) naming the URL, the content type and the first bytes; later it blanks the tile with a
+warning. A chip none of whose tiles could be used (e.g. every tile 404) stays a chip without
+valid pixels, as documented, but the first such chip of a source logs a warning naming the
+template and the zoom; ``stats["empty_chips"]`` counts them all.
+
+Bad templates fail when the source is made: a template with ``{...}`` placeholders but without
+``{z}``, ``{x}`` and ``{y}`` (or ``{-y}``, or ``{q}``), and the ``http(s)://`` URL of a single
+PNG/JPEG, raise :class:`OptionError` (see :func:`template_problem`); a local template whose
+folder does not exist raises :class:`InputFileNotFoundError`, and one that starts with a host
+name but no scheme (``127.0.0.1:8080/{z}/{x}/{y}.png``) raises :class:`OptionError` asking for
+``http(s)://``.
+
 Helpers for the CLI / :func:`open_imagery`: :func:`is_xyz_template`, :func:`is_tile_folder`,
 :func:`open_xyz`.
 """
@@ -57,7 +72,13 @@ from affine import Affine
 from pyproj import CRS
 from rasterio.enums import Resampling
 
-from zebra_gis.errors import ImageryError, InputFileNotFoundError, OptionError, ServiceError
+from zebra_gis.errors import (
+    ImageryError,
+    InputFileNotFoundError,
+    OptionError,
+    ServiceError,
+    exception_summary,
+)
 from zebra_gis.geo import transformer
 from zebra_gis.imagery.chip import Chip
 from zebra_gis.imagery.geotiff import chip_footprint, chip_transform, resampling_from
@@ -68,6 +89,7 @@ __all__ = [
     "is_xyz_template",
     "is_tile_folder",
     "open_xyz",
+    "template_problem",
     "ground_resolution",
     "zoom_for_gsd",
     "default_cache_dir",
@@ -104,6 +126,74 @@ def is_xyz_template(s: Any) -> bool:
     if "{q}" in s:
         return True
     return "{z}" in s and "{x}" in s and ("{y}" in s or "{-y}" in s)
+
+
+#: ``{name}`` placeholders of tile URL templates (ours and other conventions, e.g. WMTS's ``{TileCol}``).
+_PLACEHOLDER = re.compile(r"\{-?[A-Za-z_]+\}")
+_HOST_LIKE = re.compile(
+    r"^(localhost|\d{1,3}(\.\d{1,3}){3}|\[[0-9A-Fa-f:.]+\]|([A-Za-z0-9-]+\.)+[A-Za-z]{2,})(:\d+)?$"
+)
+_IMAGE_MAGIC = (b"\x89PNG", b"\xff\xd8\xff", b"GIF8", b"II*\x00", b"MM\x00*", b"BM", b"\x00\x00\x00\x0cjP")
+TEMPLATE_HELP = "{z}, {x} and {y} (or {-y} for TMS row order, or {q} for a Bing quadkey)"
+
+
+def template_problem(s: Any) -> str | None:
+    """Why ``s`` looks like a tile URL template but cannot be one; None when it is fine or no template.
+
+    Parameters
+    ----------
+    s : str or path-like
+        An ``--imagery`` value.
+
+    Returns
+    -------
+    str or None
+        A one-line message (problem and fix) when ``s`` has ``{...}`` placeholders but lacks
+        ``{z}``/``{x}``/``{y}`` (e.g. ``https://host/{z}/{x}.png``), or is an ``http(s)://`` URL
+        of a single PNG/JPEG/WebP image without placeholders; None otherwise (also for an
+        existing file, whatever its name).
+    """
+    if not isinstance(s, str | os.PathLike):
+        return None
+    s = os.fspath(s)
+    if not isinstance(s, str) or is_xyz_template(s):
+        return None
+    if "://" not in s and Path(s).exists():
+        return None
+    found = _PLACEHOLDER.findall(s)
+    if found:
+        missing = [p for p in ("{z}", "{x}", "{y}") if p not in s and not (p == "{y}" and "{-y}" in s)]
+        return (
+            f"the tile URL template {redact_url(s)!r} lacks {', '.join(missing) or '{z}/{x}/{y}'} "
+            f"(it has {', '.join(dict.fromkeys(found))}); a tile URL template needs {TEMPLATE_HELP}, "
+            "e.g. https://host/{z}/{x}/{y}.png"
+        )
+    parts = urllib.parse.urlsplit(s)
+    if parts.scheme.lower() in ("http", "https") and Path(parts.path).suffix.lower() in (".png", ".jpg", ".jpeg", ".webp"):
+        return (
+            f"{redact_url(s)!r} is the URL of a single image, not a tile URL template; a tile URL template needs "
+            f"{TEMPLATE_HELP}, e.g. https://host/{{z}}/{{x}}/{{y}}.png (a remote GeoTIFF/COG is given by its .tif URL)"
+        )
+    return None
+
+
+def _missing_scheme(src: str, first: str) -> OptionError:
+    return OptionError(
+        f"the tile template {redact_url(src)!r} has no URL scheme and {first!r} is not a local folder; add "
+        f"http:// or https:// (e.g. 'http://{redact_url(src)}'), or give an existing tile folder"
+    )
+
+
+def _looks_like_image(data: bytes) -> bool:
+    """True when ``data`` starts like an image file (PNG, JPEG, GIF, TIFF, BMP, JPEG 2000, WebP)."""
+    return data.startswith(_IMAGE_MAGIC) or (data[:4] == b"RIFF" and data[8:12] == b"WEBP")
+
+
+def _what_came(data: bytes, ctype: str) -> str:
+    """``text/html body b'<html>quota exceeded</html>'`` — a short description of a non-image body."""
+    head = data[:48]
+    more = "..." if len(data) > len(head) else ""
+    return f"{ctype or 'no Content-Type'}, {len(data)} bytes: {head!r}{more}"
 
 
 def is_tile_folder(path: Any) -> bool:
@@ -145,6 +235,39 @@ def default_cache_dir(template: str) -> Path:
     """Per-user tile cache of a template: ``$XDG_CACHE_HOME/zebra_gis/tiles/<sha1(template)[:16]>``."""
     root = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
     return Path(root) / "zebra_gis" / "tiles" / hashlib.sha1(template.encode("utf-8")).hexdigest()[:16]
+
+
+#: Marker file of an explicit tile cache folder: which template (redacted) its tiles belong to.
+CACHE_MARKER = "zebra_gis_tile_cache.json"
+
+
+def _claim_cache_dir(folder: Path, template: str) -> None:
+    """Refuse a tile cache folder that holds the tiles of another template; mark it as ours.
+
+    The cache layout is ``z/x/y`` without the service in it, so one folder given to two services
+    would serve the tiles (and the "missing" markers) of one for the other. API keys are redacted
+    before the comparison: a new key for the same service keeps its cache.
+    """
+    import json
+
+    key = redact_url(template)
+    marker = folder / CACHE_MARKER
+    try:
+        if marker.is_file():
+            have = json.loads(marker.read_text(encoding="utf-8")).get("template")
+            if have != key:
+                raise OptionError(f"the tile cache folder {str(folder)!r} holds the tiles of {have!r}, not of "
+                                  f"{key!r}; give each tile service its own --tile-cache folder")
+            return
+        if folder.exists() and not folder.is_dir():
+            raise OptionError(f"the tile cache {str(folder)!r} is a file, not a folder; choose another --tile-cache")
+        folder.mkdir(parents=True, exist_ok=True)
+        marker.write_text(json.dumps({"template": key}), encoding="utf-8")
+    except (OSError, ValueError, AttributeError) as exc:
+        if isinstance(exc, OptionError):
+            raise
+        log.warning("cannot check or mark the tile cache folder %s (%s); tiles are still cached there", folder,
+                    exception_summary(exc))
 
 
 def default_user_agent() -> str:
@@ -233,7 +356,9 @@ class TileFetchResult:
     """Outcome of fetching one tile.
 
     ``kind`` is ``"ok"``, ``"missing"`` (404/410/204 or absent file), ``"corrupt"``
-    (undecodable), ``"unreachable"`` (connection error / timeout / 5xx after retries) or
+    (undecodable image, e.g. truncated), ``"not_image"`` (a body that is no image at all, e.g. an
+    HTML error page served with HTTP 200; ``detail`` names the URL, the content type and the
+    first bytes), ``"unreachable"`` (connection error / timeout / 5xx after retries) or
     ``"denied"`` (401/403).
     """
 
@@ -310,8 +435,20 @@ class XYZSource:
     stats : dict
         ``requests`` (HTTP requests sent, retries included), ``cache_hits`` (tiles from the disk
         cache), ``memory_hits``, ``files`` (local tile files read), ``retries``, ``failures``
-        (tiles left blank), ``missing`` (404-like), ``corrupt`` (undecodable), ``bytes``
-        (downloaded), ``tiles`` (tiles used in chips).
+        (tiles left blank), ``missing`` (404-like), ``corrupt`` (undecodable), ``not_image`` (a body
+        that is no image, e.g. an HTML error page), ``bytes`` (downloaded), ``tiles`` (tiles used in
+        chips), ``chips`` (chips that needed tiles), ``empty_chips`` (of those, chips none of whose
+        tiles could be used).
+
+    Raises
+    ------
+    OptionError
+        A template with placeholders but without ``{z}``/``{x}``/``{y}`` (or ``{-y}``/``{q}``), a
+        single-image URL, a host name without ``http(s)://``, or an option out of range.
+    InputFileNotFoundError
+        A tile folder, or the folder of a local template, that does not exist.
+    ImageryError
+        A folder without tiles, or an unsupported URL scheme.
     """
 
     def __init__(
@@ -337,18 +474,27 @@ class XYZSource:
     ):
         src = os.fspath(url_or_folder)
         self._local = False
+        problem = template_problem(src)
+        if problem is not None:
+            raise OptionError(problem)
         if is_xyz_template(src):
             template = src
-            scheme = urllib.parse.urlsplit(src).scheme.lower()
+            parts = urllib.parse.urlsplit(src)
+            scheme = parts.scheme.lower()
             if scheme == "file":
-                template = urllib.parse.unquote(urllib.parse.urlsplit(src).path)
+                template = urllib.parse.unquote(parts.path)
                 self._local = True
             elif scheme in ("http", "https"):
                 pass
             elif len(scheme) > 1:
+                first = src.split("/", 1)[0]
+                if _HOST_LIKE.match(first):  # "localhost:8080/{z}/..." parses as scheme "localhost"
+                    raise _missing_scheme(src, first)
                 raise ImageryError(f"unsupported tile URL scheme {scheme!r} in {src!r}; use http(s):// or a local folder")
             else:
                 self._local = True
+            if self._local:
+                self._check_local_template(src, template)
         else:
             p = Path(src)
             if not p.exists():
@@ -392,6 +538,7 @@ class XYZSource:
             self.cache_dir = default_cache_dir(template)
         else:
             self.cache_dir = Path(cache_dir)
+            _claim_cache_dir(self.cache_dir, template)
         self.attribution = attribution if attribution is not None else self._default_attribution()
         if bounds is None and self._local and folder_zooms:
             bounds = self._folder_bounds(max(folder_zooms))
@@ -405,8 +552,9 @@ class XYZSource:
         self.bounds: tuple[float, float, float, float] = (float(x0), float(y0), float(x1), float(y1))
         self.stats: dict[str, int] = dict(
             requests=0, cache_hits=0, memory_hits=0, files=0, retries=0, failures=0, missing=0, corrupt=0,
-            bytes=0, tiles=0,
+            not_image=0, bytes=0, tiles=0, chips=0, empty_chips=0,
         )
+        self._warned_empty = False
         self._lock = threading.Lock()
         self._mem: OrderedDict[tuple[int, int, int], tuple[np.ndarray, np.ndarray]] = OrderedDict()
         self._pool: ThreadPoolExecutor | None = None
@@ -415,6 +563,30 @@ class XYZSource:
         log.debug("XYZ source %s (zoom %d..%d, cache %s)", self.name, self.min_zoom, self.max_zoom, self.cache_dir)
 
     # -- folder helpers ---------------------------------------------------------------------------
+    @staticmethod
+    def _check_local_template(src: str, template: str) -> None:
+        """Raise when the folder part of a local tile template does not exist.
+
+        Raises
+        ------
+        OptionError
+            The template has no scheme and starts with a host name (``127.0.0.1:9/{z}/...``).
+        InputFileNotFoundError
+            The folder before the first placeholder does not exist.
+        """
+        prefix = template[: template.index("{")]
+        root = prefix if prefix.endswith(("/", os.sep)) else os.path.dirname(prefix)
+        if not root or Path(root).is_dir():
+            return
+        first = src.split("/", 1)[0]
+        if "://" not in src and _HOST_LIKE.match(first):
+            raise _missing_scheme(src, first)
+        raise InputFileNotFoundError(
+            f"tile folder {root.rstrip('/' + os.sep) or root!r} of the template {redact_url(src)!r} does not exist; "
+            "check the path "
+            "(or add http:// or https:// for a tile service)"
+        )
+
     @staticmethod
     def _folder_ext(p: Path) -> str:
         for z in sorted((d for d in p.iterdir() if d.is_dir() and d.name.isdigit()), key=lambda d: -int(d.name)):
@@ -556,8 +728,8 @@ class XYZSource:
         except OSError as exc:  # a read-only / full cache must not break the run
             log.warning("cannot write tile cache %s: %s", path, exc)
 
-    def _download(self, url: str) -> tuple[str, bytes]:
-        """GET with retries; returns ``(kind, bytes)``; raises :class:`_Unreachable`."""
+    def _download(self, url: str) -> tuple[str, bytes, str]:
+        """GET with retries; returns ``(kind, bytes, content type)``; raises :class:`_Unreachable`."""
         attempt = 0
         while True:
             delay = self.backoff_s * (2**attempt)
@@ -566,11 +738,12 @@ class XYZSource:
             try:
                 with urllib.request.urlopen(req, timeout=self.timeout_s) as resp:
                     status = resp.status
+                    ctype = resp.headers.get("Content-Type", "") if resp.headers else ""
                     data = resp.read()
                 if status in _MISSING_STATUS:
-                    return "missing", b""
+                    return "missing", b"", ctype
                 self._count("bytes", len(data))
-                return "ok", data
+                return "ok", data, ctype
             except urllib.error.HTTPError as exc:
                 status = exc.code
                 try:
@@ -578,11 +751,11 @@ class XYZSource:
                 finally:
                     exc.close()
                 if status in _MISSING_STATUS:
-                    return "missing", b""
+                    return "missing", b"", ""
                 if status in _DENIED_STATUS:
-                    return "denied", f"HTTP {status}".encode()
+                    return "denied", f"HTTP {status}".encode(), ""
                 if status not in _RETRY_STATUS and not 500 <= status < 600:
-                    return "missing", f"HTTP {status}".encode()
+                    return "missing", f"HTTP {status}".encode(), ""
                 ra = _retry_after_s(exc.headers.get("Retry-After") if exc.headers else None)
                 if ra is not None:
                     delay = max(delay, min(ra, self.max_retry_after_s))
@@ -615,6 +788,7 @@ class XYZSource:
         url = self.tile_url(tile)
         cpath = self._cache_path(tile)
         data: bytes | None = None
+        ctype = ""
         from_cache = False
         if self._local:
             self._count("files")
@@ -637,7 +811,7 @@ class XYZSource:
                         data = None
             if data is None:
                 try:
-                    kind, data = self._download(url)
+                    kind, data, ctype = self._download(url)
                 except _Unreachable as exc:
                     return self._fail(tile, "unreachable", str(exc))
                 if kind == "missing":
@@ -653,6 +827,8 @@ class XYZSource:
                     cpath.unlink()
                 except OSError:
                     pass
+            if data and not _looks_like_image(data):  # an error page, a quota message...
+                return self._fail(tile, "not_image", f"{redact_url(url)} answered {_what_came(data, ctype)}")
             return self._fail(tile, "corrupt", f"undecodable tile ({len(data)} bytes)")
         rgb, valid = dec
         T = self.tile_size
@@ -672,7 +848,7 @@ class XYZSource:
 
     def _fail(self, tile: mercantile.Tile, kind: str, detail: str) -> TileFetchResult:
         self._count("failures")
-        if kind in ("missing", "corrupt"):
+        if kind in ("missing", "corrupt", "not_image"):
             self._count(kind)
         log.debug("tile %d/%d/%d %s: %s", tile.z, tile.x, tile.y, kind, detail)
         return TileFetchResult(tile, kind, detail=detail)
@@ -708,9 +884,11 @@ class XYZSource:
         Raises
         ------
         ImageryError
-            The chip needs more than ``max_tiles`` tiles, or lies beyond ±85.05° latitude.
+            The chip needs more than ``max_tiles`` tiles, or lies beyond ±85.05° latitude, or
+            local tiles are not images (before any tile was delivered).
         ServiceError
-            The service is unreachable (see the module docstring).
+            The service is unreachable, refuses the tiles, or answers with something that is not an
+            image (an HTML error page...) before it ever delivered a tile (see the module docstring).
         """
         if size_m <= 0 or gsd <= 0:
             raise OptionError(f"size_m and gsd must be positive, got size_m={size_m}, gsd={gsd}")
@@ -741,6 +919,24 @@ class XYZSource:
                 inside.append(t)
         results = self.fetch_tiles(inside)
         self._count("tiles", len(inside))
+        self._count("chips")
+        delivered = any(r.kind == "ok" for r in results)
+        junk = [r for r in results if r.kind == "not_image"]
+        if junk and not delivered and not self._ever_ok:
+            if self._local:
+                raise ImageryError(
+                    f"tile file {junk[0].detail.replace(' answered ', ' holds ', 1)}, not an image; check the tile "
+                    f"folder {self.name!r}"
+                )
+            raise ServiceError(
+                f"{self.host or self.name} sends something other than PNG/JPEG/WebP/TIFF tiles: {junk[0].detail}; "
+                "check the URL template, its API key and the service's quota, or use a local GeoTIFF"
+            )
+        if junk:
+            log.warning(
+                "chip %s: %d of %d tiles are not images (%s); their pixels are marked invalid",
+                id, len(junk), len(results), junk[0].detail,
+            )
         hard = [r for r in results if r.kind in ("unreachable", "denied")]
         if results and len(hard) == len(results) and not self._ever_ok:
             r = hard[0]
@@ -758,6 +954,8 @@ class XYZSource:
                 "chip %s: %d of %d tiles failed (%s); their pixels are marked invalid",
                 id, len(hard), len(results), hard[0].detail,
             )
+        if not delivered:
+            self._report_empty_chip(id, z, results)
         T = self.tile_size
         xs = [t.x for t in tiles]
         ys = [t.y for t in tiles]
@@ -788,6 +986,26 @@ class XYZSource:
         valid = m > 0.999
         image[:, ~valid] = 0
         return Chip(image=np.ascontiguousarray(image.transpose(1, 2, 0)), valid=valid, **chip_kw)
+
+    def _report_empty_chip(self, id: str, z: int, results: list[TileFetchResult]) -> None:
+        """Count a chip none of whose tiles could be used; warn (once per source) naming the template."""
+        self._count("empty_chips")
+        kinds = ", ".join(f"{n} {k}" for k, n in sorted(
+            {k: sum(r.kind == k for r in results) for k in {r.kind for r in results}}.items()))
+        with self._lock:
+            first, self._warned_empty = not self._warned_empty, True
+        if not first:
+            log.debug("chip %s: no tile at zoom %d from %s (%s)", id, z, self.name, kinds or "no tile inside bounds")
+            return
+        where = "max_zoom (--max-zoom) and the imagery's coverage"
+        zooms = self._folder_zooms() if self._local else []
+        if zooms and z not in zooms:
+            where = f"max_zoom (--max-zoom; the folder has zoom {', '.join(map(str, zooms))})"
+        log.warning(
+            "chip %s: none of its %d tiles at zoom %d could be read from %s (%s); check the template, %s "
+            "(further chips without tiles are counted in stats['empty_chips'])",
+            id, len(results), z, self.name, kinds or "no tile inside bounds", where,
+        )
 
     # -- lifecycle ---------------------------------------------------------------------------------
     def close(self) -> None:

@@ -37,7 +37,14 @@ from zebra_gis.training.data import (
     merge_touching,
     poznan_images,
 )
-from zebra_gis.training.detector import MEAN, STD, jsonl_emitter, seed_everything
+from zebra_gis.training.detector import (
+    MEAN,
+    STD,
+    check_number,
+    check_width,
+    jsonl_emitter,
+    seed_everything,
+)
 
 __all__ = ["train_classifier", "candidates", "auc"]
 
@@ -216,6 +223,17 @@ def train_classifier(
     which are few beside the random crops. The Poznań split is the same spatial split as the detector's
     (same ``split_seed``, ``val_fraction`` and ``split_cache``). Other parameters as
     :func:`~zebra_gis.training.detector.train_detector`.
+
+    Raises
+    ------
+    OptionError
+        An option out of range, checked before any data is loaded: ``width`` not four positive
+        integers, ``lr`` or ``hard_negative_weight`` not > 0, ``epochs``, ``batch_size``,
+        ``threads``, ``max_steps`` or ``max_images`` not whole numbers >= 1, ``model_gsd`` outside
+        [0.01, 5] m/px, a ``crop_size_m`` under 8 model pixels, an unknown ``mine_at``.
+    ModelError
+        ``detector`` is not a detector (a crossing classifier, say), checked before any data is
+        loaded too.
     """
     import torch
 
@@ -229,6 +247,25 @@ def train_classifier(
     _check_mine_at(mine_at)
     if not hard_negative_weight > 0:
         raise OptionError(f"hard_negative_weight must be > 0, got {hard_negative_weight}")
+    # the other options before minutes of data loading (bad values died inside torch)
+    width = check_width(width)
+    check_number("hard_negative_weight", hard_negative_weight, option="--hard-negative-weight", low=0,
+                 low_open=True, example="1")
+    lr = check_number("lr", lr, low=0, low_open=True, example="3e-3")
+    epochs = check_number("epochs", epochs, option="--epochs", low=1, integer=True, example="8")
+    batch_size = check_number("batch_size", batch_size, low=1, integer=True, example="64")
+    model_gsd = check_number("model_gsd", model_gsd, option="--gsd", low=0.01, high=5, example="0.2")
+    crop_size_m = check_number("crop_size_m", crop_size_m, option="--crop-m", low=0, low_open=True, example="16")
+    if crop_size_m / model_gsd < 8:
+        raise OptionError(f"crop_size_m={crop_size_m:g} m is {crop_size_m / model_gsd:.1f} px at {model_gsd:g} m/px; "
+                          f"the classifier needs crops of at least 8 px: use e.g. --crop-m {8 * model_gsd:g} or more")
+    max_steps = check_number("max_steps", max_steps, option="--max-steps", low=1, integer=True, none_ok=True,
+                             example="10")
+    max_images = check_number("max_images", max_images, low=1, integer=True, none_ok=True, example="20")
+    threads = check_number("threads", threads, option="--threads", low=1, integer=True, example="2")
+    val_fraction = check_number("val_fraction", val_fraction, low=0, high=1, high_open=True, example="0.2")
+    # a classifier (or any non-detector) as --detector fails now, not after the data are loaded
+    det = Detector(detector, threads=threads) if detector else None
     t_start = time.perf_counter()
     seed_everything(seed, threads)
     emit = jsonl_emitter(log_file, log)
@@ -254,7 +291,6 @@ def train_classifier(
     sval = [s for d in synthetic_val for s in load_synthetic(d, model_gsd=model_gsd, limit=max_images)]
     if not train:
         raise EmptyAreaError("no training images in the given --poznan/--synthetic folders; check the paths")
-    det = Detector(detector, threads=threads) if detector else None
     rng = np.random.default_rng([seed, 999])
     tr_c = candidates(train, gsd=model_gsd, rng=rng, detector=det, mine_at=mine_at)
     va_c = candidates(val, gsd=model_gsd, rng=np.random.default_rng([seed, 998]), detector=det,

@@ -39,16 +39,44 @@ class Sample:
 
 
 def read_yolo_labels(path: Path, width: int, height: int) -> list[tuple[int, np.ndarray]]:
-    """YOLO-seg lines ``class x1 y1 ...`` (normalised) → ``[(class, polygon px (N, 2))]``."""
+    """YOLO-seg lines ``class x1 y1 x2 y2 x3 y3 ...`` (normalised) → ``[(class, polygon px (N, 2))]``.
+
+    A missing file is an image without labels (``[]``); blank lines are skipped.
+
+    Raises
+    ------
+    CorruptFileError
+        A line that is not a YOLO-seg polygon (non-numeric values, an odd number of coordinates,
+        fewer than three points: e.g. a YOLO *box* label ``class cx cy w h``), naming the file and
+        line.
+    """
+    from zebra_gis.errors import CorruptFileError
+
     out: list[tuple[int, np.ndarray]] = []
+    path = Path(path)
     if not path.exists():
         return out
-    for line in path.read_text().splitlines():
+    try:
+        text = path.read_text()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise CorruptFileError(f"cannot read the label file {path}: {exc}; YOLO-seg labels are text files") from None
+    for k, line in enumerate(text.splitlines(), 1):
         v = line.split()
-        if len(v) < 7:
+        if not v:
             continue
-        cls = int(float(v[0]))
-        xy = np.asarray(v[1:1 + 2 * ((len(v) - 1) // 2)], float).reshape(-1, 2)
+        try:
+            nums = [float(x) for x in v]
+        except ValueError:
+            raise CorruptFileError(f"{path}:{k}: {line.strip()[:60]!r} is not a YOLO-seg line (class x1 y1 x2 y2 "
+                                   "... with numbers); fix or remove the line") from None
+        if len(nums) == 5:
+            raise CorruptFileError(f"{path}:{k}: 5 values (class cx cy w h) is a YOLO box label; give YOLO-seg "
+                                   "polygon labels (class x1 y1 x2 y2 x3 y3 ...)")
+        if len(nums) < 7 or (len(nums) - 1) % 2:
+            raise CorruptFileError(f"{path}:{k}: {len(nums) - 1} coordinates; a YOLO-seg polygon needs an even "
+                                   "number of them, at least 6 (three points)")
+        cls = int(nums[0])
+        xy = np.asarray(nums[1:], float).reshape(-1, 2)
         xy[:, 0] *= width
         xy[:, 1] *= height
         out.append((cls, xy))

@@ -123,6 +123,88 @@ def seed_everything(seed: int, threads: int) -> None:
     torch.use_deterministic_algorithms(True, warn_only=True)
 
 
+def check_width(width: Any) -> tuple[int, int, int, int]:
+    """``width`` as four positive channel counts (the net's channels at strides 2, 4, 8, 16).
+
+    Raises
+    ------
+    OptionError
+        If it is not four positive integers (a zero width died inside torch).
+    """
+    try:
+        values = list(width)
+        ok = len(values) == 4 and all(_is_int(v) and int(v) >= 1 for v in values)
+    except TypeError:
+        values, ok = width, False
+    if not ok:
+        raise OptionError(f"width={values!r} must be four positive channel counts (at strides 2, 4, 8, 16); "
+                          "use e.g. --width 16,32,48,64")
+    return tuple(int(v) for v in values)  # type: ignore[return-value]
+
+
+def _is_int(v: Any) -> bool:
+    return isinstance(v, (int, np.integer)) and not isinstance(v, bool) or (
+        isinstance(v, (float, np.floating)) and math.isfinite(v) and float(v).is_integer())
+
+
+def check_number(name: str, value: Any, *, option: str | None = None, low: float | None = None,
+                 high: float | None = None, low_open: bool = False, high_open: bool = False,
+                 integer: bool = False, none_ok: bool = False, example: str = "") -> Any:
+    """Check one numeric option of a training entry point before torch sees it.
+
+    Parameters
+    ----------
+    name : str
+        Parameter name in the message (``lr``).
+    value : Any
+        Its value.
+    option : str, optional
+        The CLI option (``--lr``), named as the fix.
+    low, high : float, optional
+        Bounds; ``low_open`` / ``high_open`` exclude them.
+    integer : bool
+        The value must be a whole number.
+    none_ok : bool
+        ``None`` is allowed (and returned as it is).
+    example : str
+        A value to suggest, e.g. ``"3e-3"``.
+
+    Returns
+    -------
+    int, float or None
+        The value (an int when ``integer``).
+
+    Raises
+    ------
+    OptionError
+        If it is not a finite number within the bounds.
+    """
+    if value is None and none_ok:
+        return None
+    if integer:
+        ok = _is_int(value)
+    else:
+        ok = isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool) \
+            and math.isfinite(float(value))
+    if ok:
+        v = float(value)
+        ok = ((low is None or (v > low if low_open else v >= low))
+              and (high is None or (v < high if high_open else v <= high)))
+    if not ok:
+        bounds = []
+        if low is not None:
+            bounds.append(f"{'>' if low_open else '>='} {low:g}")
+        if high is not None:
+            bounds.append(f"{'<' if high_open else '<='} {high:g}")
+        what = "a whole number" if integer else "a number"
+        fix = f"; use e.g. {option + ' ' if option else name + '='}{example}" if example else (
+            f"; fix {option}" if option else "")
+        number = isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
+        shown = f"{float(value):g}" if number else repr(value)
+        raise OptionError(f"{name}={shown} must be {what}{' ' if bounds else ''}{' and '.join(bounds)}{fix}")
+    return int(value) if integer else float(value)
+
+
 def _crop_center(rng: np.random.Generator, s: Sample, crop: int, pos_p: float) -> tuple[float, float]:
     h, w = s.image.shape[:2]
     if s.pos and rng.random() < pos_p:
@@ -331,6 +413,20 @@ def train_detector(
     -------
     dict
         Summary with data counts, timings, validation metrics and the output path.
+
+    Raises
+    ------
+    OptionError
+        An option out of range, checked before any data is loaded: ``width`` not four positive
+        integers, ``lr`` not > 0, ``epochs``, ``batch_size``, ``threads``, ``val_every``,
+        ``max_steps`` or ``max_images`` not whole numbers >= 1, ``model_gsd`` outside
+        [0.01, 5] m/px, ``crop`` not a multiple of 4 >= 32, thresholds outside (0, 1), ``tta``
+        not 1, 2, 4 or 8, and the others named below.
+    InputFileNotFoundError
+        A data folder or ``init`` does not exist.
+    ModelError
+        ``init`` is not a detector state file (``.pt`` of ``save_state``) or detector ``.onnx``,
+        or does not fit the net.
     """
     import torch
 
@@ -344,12 +440,31 @@ def train_detector(
     )
     from zebra_gis.training.split import spatial_split
 
-    # check the options before minutes of data loading
+    # check the options before minutes of data loading (bad values died inside torch: a zero width
+    # in a convolution, a negative lr in the optimiser, a zero batch size in a division)
+    width = check_width(width)
+    lr = check_number("lr", lr, option="--lr", low=0, low_open=True, example="3e-3 (1e-4 for a fine-tune)")
+    epochs = check_number("epochs", epochs, option="--epochs", low=1, integer=True, example="12")
+    batch_size = check_number("batch_size", batch_size, option="--batch-size", low=1, integer=True, example="16")
+    model_gsd = check_number("model_gsd", model_gsd, option="--gsd", low=0.01, high=5, example="0.2")
+    crop = check_number("crop", crop, option="--crop", low=1, integer=True, example="128")
+    max_steps = check_number("max_steps", max_steps, option="--max-steps", low=1, integer=True, none_ok=True,
+                             example="10")
+    max_images = check_number("max_images", max_images, low=1, integer=True, none_ok=True, example="20")
+    threads = check_number("threads", threads, option="--threads", low=1, integer=True, example="2")
+    val_every = check_number("val_every", val_every, option="--val-every", low=1, integer=True, example="3")
+    val_fraction = check_number("val_fraction", val_fraction, low=0, high=1, high_open=True, example="0.2")
+    check_number("mask_threshold", mask_threshold, low=0, high=1, low_open=True, high_open=True, example="0.4")
+    check_number("score_threshold", score_threshold, option="--threshold", low=0, high=1, low_open=True,
+                 high_open=True, example="0.7")
+    check_number("min_area_m2", min_area_m2, low=0, example="2.0")
+    if tta not in (1, 2, 4, 8) or isinstance(tta, bool):
+        raise OptionError(f"tta={tta!r} is not supported; use one of 1, 2, 4, 8 (--tta)")
     if int(crop) % 4 or int(crop) < 32:
         lo = max(32, int(crop) - int(crop) % 4)
         raise OptionError(f"crop={crop} must be a multiple of 4 px, at least 32 (the net predicts at stride 4); "
                           f"use e.g. --crop {lo} or --crop {lo + 4}")
-    if int(poznan_repeat) < 1:
+    if not _is_int(poznan_repeat) or int(poznan_repeat) < 1:
         raise OptionError(f"poznan_repeat must be >= 1, got {poznan_repeat}")
     if int(out_stride) not in (2, 4):
         raise OptionError(f"out_stride must be 2 or 4, got {out_stride}")
@@ -360,6 +475,8 @@ def train_detector(
                           f"{separation_weight} and {separation_sigma_m}")
     if not (0 <= float(wear_p) <= 1) or not (0 <= float(canopy_p) <= 1):
         raise OptionError(f"wear_p and canopy_p are probabilities in [0, 1], got {wear_p} and {canopy_p}")
+    if init is not None:  # a text file or a classifier as --init fails now, not after the data are loaded
+        _read_state(Path(init), label=f"--init {init}", fix=_INIT_FIX)
     t_start = time.perf_counter()
     seed_everything(seed, threads)
     pp = {"mask_threshold": mask_threshold, "score_threshold": score_threshold, "min_area_m2": min_area_m2}
@@ -544,7 +661,54 @@ _CALIBRATION_STREAM = 7919  # random stream (beside the seed) of the batch-norm 
 _CALIBRATION_BATCHES = 8
 
 
-def _load_init(net, init: str | os.PathLike, *, widen: bool = False) -> dict[str, Any]:
+def _read_state(path: Path, *, label: str, fix: str) -> dict[str, Any]:
+    """The :class:`~zebra_gis.training.nets.CrossingSegNet` state dict in a ``.pt`` or detector
+    ``.onnx`` file.
+
+    Parameters
+    ----------
+    path : Path
+        The file.
+    label : str
+        How messages name it (``"--init a.pt"``, or the file alone for ``average-detectors``).
+    fix : str
+        What to give instead, the end of each message.
+
+    Raises
+    ------
+    InputFileNotFoundError
+        If the file does not exist.
+    ModelError
+        If it is neither a state dict of a CrossingSegNet (``train-detector --save-state``) nor a
+        detector ``.onnx``: a text file, a classifier, a pickle of something else. PyTorch's own
+        message (about ``weights_only``, suggesting to load untrusted pickles) is not repeated.
+    """
+    import torch
+
+    from zebra_gis.training.nets import state_from_onnx
+
+    if not path.is_file():
+        raise InputFileNotFoundError(f"{label}: no such file ({fix})")
+    if path.suffix.lower() == ".onnx":
+        # its ModelError names the problem itself (not ONNX, a classifier, another architecture)
+        return state_from_onnx(path)[0]
+    what = f"{label} is not a detector state file (.pt from --save-state) or detector .onnx"
+    try:
+        state = torch.load(str(path), map_location="cpu", weights_only=True)
+    except OSError as exc:
+        raise ModelError(f"cannot read {label}: {exc.strerror or exception_summary(exc)}; {fix}") from None
+    except Exception:  # noqa: BLE001 - any unpickling failure (UnpicklingError, KeyError, EOFError...)
+        raise ModelError(f"{what}; {fix}") from None
+    if not isinstance(state, dict) or not state or not all(isinstance(v, torch.Tensor) for v in state.values()):
+        raise ModelError(f"{what} (it holds a {type(state).__name__}, not a state dict of tensors); {fix}")
+    return state
+
+
+_INIT_FIX = "give the .pt written by a training run with --save-state, or a detector .onnx"
+_AVERAGE_FIX = "give .pt files of train-detector --save-state or detector .onnx files to average"
+
+
+def _load_init(net, init: str | os.PathLike, *, widen: bool = False, option: str | None = "--init") -> dict[str, Any]:
     """Load warm-start weights into ``net``; a clear error when the file or the widths do not fit.
 
     ``init`` is a ``.pt`` state dict (``save_state``) or a detector ``.onnx`` (read back with
@@ -552,24 +716,20 @@ def _load_init(net, init: str | os.PathLike, *, widen: bool = False) -> dict[str
     With ``widen`` a narrower net's weights are widened into ``net``
     (:meth:`~zebra_gis.training.nets.CrossingSegNet.load_widened`); without it the widths must match.
     A stride-4 state of the same width also loads into a stride-2 net
-    (:meth:`~zebra_gis.training.nets.CrossingSegNet.load_stride4`).
+    (:meth:`~zebra_gis.training.nets.CrossingSegNet.load_stride4`). ``option`` is the CLI option
+    messages name the file by (``--init``); None names the file alone (``average-detectors``'
+    arguments).
     """
     import hashlib
 
-    import torch
+    from zebra_gis.training.nets import stride_of_state, width_of_state
 
     path = Path(init)
-    if not path.is_file():
-        raise InputFileNotFoundError(f"--init {path}: no such file (give the .pt written by a training run "
-                                "with --save-state, or a detector .onnx)")
-    from zebra_gis.training.nets import state_from_onnx, stride_of_state, width_of_state
-
+    label = f"{option} {path}" if option else str(path)
+    fix = _INIT_FIX if option == "--init" else _AVERAGE_FIX
+    state = _read_state(path, label=label, fix=fix)
     widened = None
-    # an ONNX file is read outside the try below: its ModelError (a RuntimeError) names the problem itself
-    state = state_from_onnx(path)[0] if path.suffix.lower() == ".onnx" else None
     try:
-        if state is None:
-            state = torch.load(str(path), map_location="cpu", weights_only=True)
         old_w = width_of_state(state)
         old_stride = stride_of_state(state)
         # a stride-4 state of the same width starts a stride-2 net; any other stride change is refused
@@ -583,11 +743,16 @@ def _load_init(net, init: str | os.PathLike, *, widen: bool = False) -> dict[str
         else:
             net.load_state_dict(state)
     except (RuntimeError, KeyError, ValueError, OSError, pickle.UnpicklingError) as exc:
-        raise ModelError(f"--init {path} does not fit this net (a CrossingSegNet .pt of --save-state, at most "
-                         f"as wide as --width {','.join(map(str, net.width))}): "
+        if widen:
+            fits = (f"a CrossingSegNet .pt of --save-state, at most as wide as --width "
+                    f"{','.join(map(str, net.width))}")
+        else:
+            fits = (f"a CrossingSegNet .pt of --save-state or detector .onnx of --width "
+                    f"{','.join(map(str, net.width))}; average runs of one width from one start")
+        raise ModelError(f"{label} does not fit this net ({fits}): "
                          f"{exception_summary(exc, limit=300, lines=2)}") from None
     if old_stride != net.out_stride and not stride4_start:
-        raise ModelError(f"--init {path} is a stride-{old_stride} net of width {list(old_w)}; this net is stride "
+        raise ModelError(f"{label} is a stride-{old_stride} net of width {list(old_w)}; this net is stride "
                          f"{net.out_stride}, width {list(net.width)} (only a stride-4 net of the same width can "
                          "start a stride-2 one)")
     digest = hashlib.sha256(path.read_bytes()).hexdigest()[:16]
@@ -638,41 +803,56 @@ def average_detectors(states: list[str | os.PathLike], *, out: str | os.PathLike
     dict
         ``out``, ``averaged_from``, ``val_metrics``, ``size_mb``. The metadata ``version`` is
         :data:`DETECTOR_VERSION`.
+
+    Raises
+    ------
+    OptionError
+        Fewer than two ``states``, a ``width`` that is not four positive integers, a
+        ``score_threshold`` outside (0, 1) or a ``val_fraction`` outside [0, 1).
+    InputFileNotFoundError
+        A state file or ``like`` does not exist.
+    ModelError
+        A state file is neither a CrossingSegNet ``.pt`` nor a detector ``.onnx`` (a text file, a
+        classifier), or does not fit ``width`` or the stride of the first; ``like`` is not a
+        detector (a crossing classifier, say) or names another width or stride. All checked
+        before anything is written.
     """
     import torch
 
-    from zebra_gis.models.runtime import OnnxModel
     from zebra_gis.training.export import export_onnx
     from zebra_gis.training.nets import (
         CrossingSegNet,
         SegExportWrapper,
         fold_batchnorm,
         has_folded_batchnorm,
-        state_from_onnx,
         stride_of_state,
     )
 
+    states = list(states)
     if len(states) < 2:
-        raise OptionError("average_detectors needs at least two state files")
+        raise OptionError(f"average_detectors needs at least two detectors to average, got {len(states)}; "
+                          f"{_AVERAGE_FIX}")
+    width = check_width(width)
+    val_fraction = check_number("val_fraction", val_fraction, low=0, high=1, high_open=True, example="0.2")
+    if score_threshold is not None:
+        check_number("score_threshold", score_threshold, option="--threshold", low=0, high=1, low_open=True,
+                     high_open=True, example="0.7")
+    # before any averaging: --like must be a detector (its metadata becomes the average's)
+    md = _like_metadata(like)
     first = Path(states[0])
-    try:
-        if first.suffix.lower() == ".onnx":
-            stride = state_from_onnx(first)[2]
-        else:
-            stride = stride_of_state(torch.load(str(first), map_location="cpu", weights_only=True))
-    except (RuntimeError, ValueError, OSError, pickle.UnpicklingError):
-        stride = 4  # _load_init below names the problem
+    stride = stride_of_state(_read_state(first, label=str(first), fix=_AVERAGE_FIX))
     net = CrossingSegNet(width=width, out_stride=stride)
     infos, loaded = [], []
     folded = False
     for p in states:
-        info = _load_init(net, p)  # checks existence and fit (same width: no widening), one by one
+        info = _load_init(net, p, option=None)  # checks existence and fit (same width: no widening), one by one
         if "from_stride" in info:
             raise ModelError(f"{Path(p).name} is a stride-{info['from_stride']} net, {first.name} a stride-"
                              f"{stride} one; average runs of one stride (and one width) from one start")
         folded = folded or has_folded_batchnorm(net)  # an ONNX file always loads folded (no widening here)
         infos.append(info)
         loaded.append({k: v.detach().clone() for k, v in net.state_dict().items()})
+    _check_like_architecture(like, md, width=width, stride=stride)
     if folded:
         # weights read back from an ONNX file (or a .pt of such an average) are folded, batch norms inside
         # the convolutions: average every run in that form, so that like is averaged with like
@@ -684,10 +864,6 @@ def average_detectors(states: list[str | os.PathLike], *, out: str | os.PathLike
                 if loaded[0][k].is_floating_point() else loaded[0][k]) for k in loaded[0]}
     net.load_state_dict(mean)
     net.eval()
-    try:
-        md = dict(OnnxModel(like, threads=1).metadata)
-    except Exception as exc:  # noqa: BLE001 - any unreadable model: say which file
-        raise ModelError(f"--like {like}: cannot read its metadata ({exc})") from None
     # keys that describe --like's own release, not this average: its pipeline threshold was chosen
     # for its weights (a model without the key uses score_threshold everywhere)
     for key in ("score_threshold_verified", "changes"):
@@ -698,8 +874,6 @@ def average_detectors(states: list[str | os.PathLike], *, out: str | os.PathLike
     md["trained_at"] = _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
     md["version"] = DETECTOR_VERSION
     if score_threshold is not None:
-        if not 0.0 < float(score_threshold) < 1.0:
-            raise OptionError(f"score_threshold must be in (0, 1), got {score_threshold}")
         md["score_threshold"] = float(score_threshold)
     pp = {k: float(md[k]) for k in ("mask_threshold", "score_threshold", "min_area_m2") if k in md}
     model_gsd = float(md.get("gsd_m", 0.2))
@@ -718,3 +892,35 @@ def average_detectors(states: list[str | os.PathLike], *, out: str | os.PathLike
         _save_state(net, Path(out).with_suffix(".pt"))
     return {"out": str(out), "averaged_from": infos, "val_metrics": val_metrics,
             "size_mb": round(Path(out).stat().st_size / 1e6, 3)}
+
+
+_LIKE_FIX = "give the detector .onnx of one of the averaged runs as --like"
+
+
+def _like_metadata(like: str | os.PathLike) -> dict[str, Any]:
+    """The metadata of ``average_detectors``' ``like``: a detector, else a one-line error."""
+    from zebra_gis.models.runtime import OnnxModel
+
+    try:
+        return dict(OnnxModel(like, threads=1, kind="detector", kind_fix=_LIKE_FIX).metadata)
+    except InputFileNotFoundError:
+        raise InputFileNotFoundError(f"--like {like}: no such file; {_LIKE_FIX}") from None
+    except ModelError as exc:
+        raise ModelError(f"--like: {exc}") from None
+
+
+def _check_like_architecture(like: str | os.PathLike, md: dict[str, Any], *, width: tuple[int, ...],
+                             stride: int) -> None:
+    """Refuse a ``like`` whose metadata names another CrossingSegNet width or stride than the
+    averaged runs (its ``architecture`` would describe another net)."""
+    import re
+
+    found = re.search(r"CrossingSegNet\(width=\[([\d,\s]+)\](?:,\s*out_stride=(\d))?\)",
+                      str(md.get("architecture", "")))
+    if not found:
+        return
+    like_w = [int(v) for v in found.group(1).split(",")]
+    like_s = int(found.group(2) or 4)
+    if like_w != list(width) or like_s != stride:
+        raise ModelError(f"--like {Path(like).name} is a detector of width {like_w}, stride {like_s}; the averaged "
+                         f"runs are width {list(width)}, stride {stride} (--width); {_LIKE_FIX}")

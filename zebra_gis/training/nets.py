@@ -210,7 +210,7 @@ def width_of_state(state: dict[str, torch.Tensor]) -> tuple[int, int, int, int]:
     try:
         return tuple(int(state[k].shape[0]) for k in ("stem.0.weight", "enc2.0.0.weight", "enc3.0.0.weight",
                                                         "enc4.0.0.weight"))  # type: ignore[return-value]
-    except (KeyError, AttributeError, IndexError):
+    except (KeyError, AttributeError, IndexError, TypeError):
         raise ModelError("not the state dict of a CrossingSegNet (no stem/enc2/enc3/enc4 weights)") from None
 
 
@@ -337,6 +337,15 @@ def calibrate_batchnorm(net: nn.Module, batches: list[torch.Tensor]) -> dict[str
     return {"layers": len(pairs), "max_rel_change": round(worst, 4)}
 
 
+def _json_or_text(value: str) -> Any:
+    import json
+
+    try:
+        return json.loads(value)
+    except (ValueError, TypeError):
+        return value
+
+
 def state_from_onnx(path: str | Path) -> tuple[dict[str, torch.Tensor], tuple[int, int, int, int], int]:
     """Read a :class:`CrossingSegNet` state dict back from an exported detector ONNX file.
 
@@ -381,12 +390,18 @@ def state_from_onnx(path: str | Path) -> tuple[dict[str, torch.Tensor], tuple[in
                          "written by train-detector or a .pt of --save-state") from None
     meta = {p.key: p.value for p in model.metadata_props}
     arch = meta.get("architecture", "")
-    found = re.search(r"CrossingSegNet\(width=\[([\d,\s]+)\],\s*out_stride=(\d)\)", arch)
+    # releases before 1.3.0 name no out_stride: they are stride 4 ("logits at stride 4")
+    found = re.search(r"CrossingSegNet\(width=\[([\d,\s]+)\](?:,\s*out_stride=(\d))?\)", arch)
     if not found:
-        raise ModelError(f"{path}: not a zebra_gis detector export (its metadata 'architecture' does not name a "
-                         "CrossingSegNet width and stride)")
+        from zebra_gis.models.runtime import MODEL_KINDS, model_kind
+
+        kind, evidence = model_kind({k: _json_or_text(v) for k, v in meta.items()})
+        why = (f"it is a {MODEL_KINDS[kind]} ({evidence})" if kind == "classifier" else
+               "its metadata 'architecture' does not name a CrossingSegNet width and stride")
+        raise ModelError(f"{path}: not a zebra_gis detector export: {why}; give a detector .onnx (e.g. the "
+                         "shipped detector.onnx) or a .pt of --save-state")
     width = tuple(int(v) for v in found.group(1).split(","))
-    out_stride = int(found.group(2))
+    out_stride = int(found.group(2) or 4)
     if len(width) != 4:
         raise ModelError(f"{path}: architecture width {list(width)} does not have 4 entries")
     inits = {t.name: numpy_helper.to_array(t) for t in model.graph.initializer}

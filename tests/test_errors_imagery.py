@@ -1,0 +1,384 @@
+"""Bad imagery input: tile services that never deliver, bad tile templates, truncated images,
+Web-Mercator / geographic / rotated GeoTIFFs in ``detect-image``.
+
+Real components only: GeoTIFFs cropped from the sample orthophoto (0.1 m/px, EPSG:32631) and
+written with rasterio under ``tmp_path``, a loopback tile server (``tests/tileserver.py``), the
+shipped models, the ``zebra-gis`` CLI through click's runner.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from pathlib import Path
+
+import cv2
+import mercantile
+import numpy as np
+import pytest
+import rasterio
+import rasterio.warp
+from affine import Affine
+from click.testing import CliRunner
+from rasterio.enums import Resampling
+from rasterio.windows import Window
+from tileserver import TileServer
+
+from zebra_gis.cli import main
+from zebra_gis.detect import detect_image, read_image
+from zebra_gis.errors import (
+    CorruptFileError,
+    ImageryError,
+    InputFileNotFoundError,
+    OptionError,
+    ServiceError,
+    ZebraGisError,
+)
+from zebra_gis.imagery.geotiff import GeoTiffSource, open_imagery
+from zebra_gis.imagery.xyz import XYZSource, template_problem
+
+SAMPLE = Path(__file__).resolve().parents[1] / "sample_data"
+ORTHO = SAMPLE / "paris_sample_ortho.tif"
+OSM = SAMPLE / "paris_sample.osm.bz2"
+BBOX = "2.3580,48.8620,2.3590,48.8626"  # one intersection chip of the sample
+UTM = "EPSG:32631"
+CX, CY = 453_000.0, 5_412_400.0  # inside the sample orthophoto (UTM 31N, lat ~48.86)
+N = 384  # crop side (px)
+
+
+# --------------------------------------------------------------------------------------------
+# fixtures
+
+
+@pytest.fixture(scope="module")
+def rasters(tmp_path_factory) -> dict[str, Path]:
+    """A 38.4 m crop of the sample (UTM), the same warped to EPSG:3857 and EPSG:4326, rotated, truncated."""
+    d = tmp_path_factory.mktemp("errors_imagery")
+    with rasterio.open(ORTHO) as ds:
+        c, r = ~ds.transform @ (CX, CY)
+        win = Window(int(c) - N // 2, int(r) - N // 2, N, N)
+        arr = ds.read(window=win)
+        t = ds.window_transform(win)
+    prof = dict(driver="GTiff", count=3, dtype="uint8")
+    out = {"utm": d / "utm.tif", "rot": d / "rot.tif"}
+    with rasterio.open(out["utm"], "w", width=N, height=N, crs=UTM, transform=t, **prof) as dst:
+        dst.write(arr)
+    with rasterio.open(out["rot"], "w", width=N, height=N, crs=UTM, transform=t @ Affine.rotation(20), **prof) as dst:
+        dst.write(arr)
+    bounds = rasterio.transform.array_bounds(N, N, t)
+    for key, crs in (("3857", "EPSG:3857"), ("4326", "EPSG:4326")):
+        tt, w, h = rasterio.warp.calculate_default_transform(UTM, crs, N, N, *bounds)
+        dst_arr = np.zeros((3, h, w), np.uint8)
+        rasterio.warp.reproject(arr, dst_arr, src_transform=t, src_crs=UTM, dst_transform=tt, dst_crs=crs,
+                                resampling=Resampling.bilinear)
+        out[key] = d / f"{key}.tif"
+        with rasterio.open(out[key], "w", width=w, height=h, crs=crs, transform=tt, **prof) as dst:
+            dst.write(dst_arr)
+    # EPSG:4326 with pixels square on the ground: 0.1 m in latitude, 0.1 m / cos(lat) in longitude
+    lon0, lat0 = rasterio.warp.transform(UTM, "EPSG:4326", [CX], [CY])
+    dlat = 0.1 / 111_200.0
+    t_sq = Affine(dlat / math.cos(math.radians(lat0[0])), 0, lon0[0], 0, -dlat, lat0[0])
+    out["4326sq"] = d / "4326sq.tif"
+    with rasterio.open(out["4326sq"], "w", width=64, height=64, crs="EPSG:4326", transform=t_sq, **prof) as dst:
+        dst.write(arr[:, :64, :64])
+    # a GeoTIFF whose pixel data is cut off (strips beyond the end of the file)
+    out["cut_tif"] = d / "cut.tif"
+    with rasterio.open(out["cut_tif"], "w", width=N, height=N, crs=UTM, transform=t, **prof) as dst:
+        dst.write(arr)
+    data = out["cut_tif"].read_bytes()
+    out["cut_tif"].write_bytes(data[: len(data) // 2])
+    out["rgb"] = arr.transpose(1, 2, 0)
+    return out
+
+
+def _plain_tile(seed: int = 0) -> bytes:
+    rng = np.random.default_rng(seed)
+    ok, buf = cv2.imencode(".png", rng.integers(0, 255, (256, 256, 3), dtype=np.uint8))
+    assert ok
+    return buf.tobytes()
+
+
+def _tile_paths(src: XYZSource, center, size_m: float) -> list[str]:
+    _, tiles = src.plan_chip(center, size_m=size_m, gsd=0.1, crs=UTM)
+    return [f"/tiles/{t.z}/{t.x}/{t.y}.png" for t in tiles]
+
+
+def _xyz(server: TileServer, tmp_path: Path, **kw) -> XYZSource:
+    opts = dict(cache_dir=tmp_path / "cache", max_zoom=20, timeout_s=2.0, retries=1, backoff_s=0.01)
+    opts.update(kw)
+    return XYZSource(server.template, **opts)
+
+
+# --------------------------------------------------------------------------------------------
+# 1. tile services that never deliver
+
+
+def test_html_body_on_first_contact_is_a_service_error_naming_url_and_content(tmp_path):
+    with TileServer(tmp_path / "none") as srv:
+        src = _xyz(srv, tmp_path)
+        paths = _tile_paths(src, (CX, CY), 20.0)
+        for p in paths:
+            srv.route(p, "<html>quota exceeded</html>", content_type="text/html")
+        with src, pytest.raises(ServiceError) as ei:
+            src.read_chip((CX, CY), size_m=20.0, gsd=0.1, crs=UTM)
+        assert src.stats["not_image"] == len(paths) and src.stats["failures"] == len(paths)
+    msg = str(ei.value)
+    assert isinstance(ei.value, ConnectionError) and "\n" not in msg
+    assert "http://127.0.0.1:" in msg and "/tiles/20/" in msg  # the tile's URL
+    assert "text/html" in msg and "quota exceeded" in msg  # what came back
+    assert "quota" in msg.split(";", 1)[1]  # and the fix
+    assert not list((tmp_path / "cache").rglob("*.tile"))  # nothing cached: fetched again next run
+
+
+def test_html_tile_after_delivery_only_blanks_that_tile_with_a_warning(tmp_path, caplog):
+    tiles = tmp_path / "tiles"
+    with TileServer(tiles) as srv:
+        src = _xyz(srv, tmp_path)
+        good = _tile_paths(src, (CX, CY), 10.0)
+        far = (CX + 300.0, CY)
+        bad = _tile_paths(src, far, 10.0)
+        assert not set(good) & set(bad)
+        for p in good:
+            f = tiles / p[len("/tiles/"):]
+            f.parent.mkdir(parents=True, exist_ok=True)
+            f.write_bytes(_plain_tile())
+        srv.route(bad[0], b"<!DOCTYPE html><html>Error 500</html>", content_type="text/html")
+        with src:
+            assert src.read_chip((CX, CY), size_m=10.0, gsd=0.1, crs=UTM).valid.all()
+            with caplog.at_level(logging.WARNING, logger="zebra_gis.imagery.xyz"):
+                chip = src.read_chip(far, size_m=10.0, gsd=0.1, crs=UTM)  # no exception now
+    assert not chip.valid.any()
+    warned = [r.getMessage() for r in caplog.records if "not images" in r.getMessage()]
+    assert len(warned) == 1 and bad[0] in warned[0] and "text/html" in warned[0]
+
+
+def test_every_tile_404_is_no_imagery_with_one_warning_naming_the_template(tmp_path, caplog):
+    with TileServer(tmp_path / "none") as srv, _xyz(srv, tmp_path) as src:
+        with caplog.at_level(logging.WARNING, logger="zebra_gis.imagery.xyz"):
+            a = src.read_chip((CX, CY), size_m=20.0, gsd=0.1, crs=UTM)
+            b = src.read_chip((CX + 100, CY), size_m=20.0, gsd=0.1, crs=UTM)
+        assert src.stats["empty_chips"] == 2 and src.stats["chips"] == 2
+        assert src.stats["missing"] == src.stats["tiles"] > 0
+    assert not a.valid.any() and not b.valid.any()  # the documented behaviour stays
+    warned = [r.getMessage() for r in caplog.records]
+    assert len(warned) == 1  # once per source, not once per chip
+    assert srv.template in warned[0] and "zoom 20" in warned[0] and "missing" in warned[0]
+
+
+def test_cli_detect_all_404_and_all_html_fail(tmp_path, caplog):
+    """The audit's two runs: every tile 404 -> exit 1 ("none of the 1 chips has imagery", the tile
+    counts) after a warning naming the template, no GeoPackage; every tile an HTML page -> exit 1
+    with the URL and what came back."""
+    runner = CliRunner()
+    base = ["detect", "--osm", str(OSM), "--bbox", BBOX, "--max-zoom", "19"]
+    with TileServer(tmp_path / "none") as srv:
+        with caplog.at_level(logging.WARNING, logger="zebra_gis.imagery.xyz"):
+            res = runner.invoke(main, [*base, "--imagery", srv.template, "--tile-cache", str(tmp_path / "c1"),
+                                       "--out", str(tmp_path / "a.gpkg")])
+        assert res.exit_code == 1, res.output
+        assert "none of the 1 chips has imagery" in res.output and "missing" in res.output, res.output
+        assert not (tmp_path / "a.gpkg").exists()
+        assert any(srv.template in r.getMessage() for r in caplog.records)
+        w, s, e, n = (float(v) for v in BBOX.split(","))
+        for t in mercantile.tiles(w - 0.002, s - 0.0015, e + 0.002, n + 0.0015, [19]):
+            srv.route(f"/html/{t.z}/{t.x}/{t.y}.png", "<html>quota exceeded</html>", content_type="text/html")
+        res = runner.invoke(main, [*base, "--imagery", f"{srv.url}/html/{{z}}/{{x}}/{{y}}.png",
+                                   "--tile-cache", str(tmp_path / "c2"), "--out", str(tmp_path / "b.gpkg")])
+    assert res.exit_code == 1
+    assert "sends something other than PNG/JPEG/WebP/TIFF tiles" in res.output
+    assert "text/html" in res.output and "quota exceeded" in res.output
+    assert not (tmp_path / "b.gpkg").exists()
+
+
+def test_missing_local_tile_folder_fails_at_open(tmp_path):
+    for s in (str(tmp_path / "nodir_tiles" / "{z}" / "{x}" / "{y}.png"), "nodir_tiles/{z}/{x}/{y}.png",
+              f"file://{tmp_path}/nodir_tiles/{{z}}/{{x}}/{{y}}.png"):
+        with pytest.raises(InputFileNotFoundError, match=r"tile folder .*nodir_tiles' of the template .* does not exist"):
+            XYZSource(s)
+        with pytest.raises(FileNotFoundError):
+            open_imagery(s)
+    # an existing folder is fine (its tiles may be missing: no imagery, as documented)
+    (tmp_path / "tiles").mkdir()
+    with XYZSource(str(tmp_path / "tiles" / "{z}" / "{x}" / "{y}.png"), max_zoom=19) as src:
+        assert not src.read_chip((CX, CY), size_m=5.0, gsd=0.1, crs=UTM).valid.any()
+
+
+def test_host_without_scheme_is_an_option_error(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    for s in ("127.0.0.1:9/{z}/{x}/{y}.png", "localhost:8080/{z}/{x}/{y}.png", "tile.example.org/{z}/{x}/{y}.jpg",
+              "tile.example.org:8080/{z}/{x}/{y}.png"):
+        with pytest.raises(OptionError, match=r"no URL scheme.*add http:// or https://") as ei:
+            open_imagery(s)
+        assert f"'http://{s}'" in str(ei.value)
+
+
+def test_local_tile_that_is_not_an_image_names_the_file(tmp_path):
+    root = tmp_path / "tiles"
+    root.mkdir()
+    src = XYZSource(str(root / "{z}" / "{x}" / "{y}.png"), max_zoom=20)
+    _, tiles = src.plan_chip((CX, CY), size_m=5.0, gsd=0.1, crs=UTM)
+    for t in tiles:
+        f = root / str(t.z) / str(t.x) / f"{t.y}.png"
+        f.parent.mkdir(parents=True, exist_ok=True)
+        f.write_text("<html>saved error page</html>")
+    with src, pytest.raises(ImageryError, match=r"tile file .*\.png holds .*saved error page.*not an image"):
+        src.read_chip((CX, CY), size_m=5.0, gsd=0.1, crs=UTM)
+
+
+# --------------------------------------------------------------------------------------------
+# 2. templates without placeholders
+
+
+@pytest.mark.parametrize("s, lacks", [
+    ("http://host/{z}/{x}.png", "lacks {y}"),
+    ("https://host/{zoom}/{x}/{y}.png", "lacks {z}"),
+    ("https://host/{TileMatrix}/{TileCol}/{TileRow}.png", "lacks {z}, {x}, {y}"),
+    ("http://127.0.0.1:9/tiles.png", "single image"),
+    ("https://host/ortho.jpg?key=SECRET", "single image"),
+])
+def test_template_without_placeholders_is_an_option_error(s, lacks):
+    for opener in (open_imagery, XYZSource):
+        with pytest.raises(OptionError) as ei:
+            opener(s)
+        msg = str(ei.value)
+        assert lacks in msg and "needs {z}, {x} and {y}" in msg and "{-y}" in msg and "{q}" in msg
+        assert "SECRET" not in msg and "\n" not in msg and "re-export" not in msg
+
+
+def test_remote_tif_and_files_with_braces_are_not_templates(tmp_path):
+    assert template_problem("https://host/ortho.tif") is None  # a COG URL goes to GDAL
+    assert template_problem("https://host/{z}/{x}/{y}.png") is None
+    odd = tmp_path / "ortho_{x}.tif"
+    odd.write_bytes(b"")
+    assert template_problem(str(odd)) is None  # an existing file, whatever its name
+    with pytest.raises(ImageryError, match=r"cannot open the remote raster .*check the URL"):
+        open_imagery("http://127.0.0.1:9/ortho.tif")
+
+
+def test_cli_detect_template_without_y(tmp_path):
+    res = CliRunner().invoke(main, ["detect", "--osm", str(OSM), "--imagery", "http://127.0.0.1:9/{z}/{x}.png",
+                                    "--bbox", BBOX, "--out", str(tmp_path / "x.gpkg")])
+    assert res.exit_code == 1
+    assert "lacks {y}" in res.output and "not a readable raster" not in res.output
+
+
+# --------------------------------------------------------------------------------------------
+# 3. truncated images
+
+
+def _jpeg(rgb: np.ndarray) -> bytes:
+    ok, buf = cv2.imencode(".jpg", np.ascontiguousarray(rgb[..., ::-1]), [cv2.IMWRITE_JPEG_QUALITY, 90])
+    assert ok
+    return buf.tobytes()
+
+
+def test_truncated_jpeg_is_a_corrupt_file_error(rasters, tmp_path):
+    full = _jpeg(rasters["rgb"])
+    # an EXIF-like APP1 segment holding a thumbnail with its own end-of-image marker
+    thumb = _jpeg(rasters["rgb"][::8, ::8])
+    app1 = b"Exif\x00\x00" + thumb
+    with_thumb = full[:2] + b"\xff\xe1" + (len(app1) + 2).to_bytes(2, "big") + app1 + full[2:]
+    cut = tmp_path / "trunc.jpg"
+    cut.write_bytes(with_thumb[: len(with_thumb) - len(full) // 2])
+    assert cv2.imread(str(cut)) is not None  # libjpeg would decode it (grey bottom half)
+    with pytest.raises(CorruptFileError, match=r"trunc\.jpg is a truncated or corrupt JPEG.*re-export") as ei:
+        read_image(cut)
+    assert isinstance(ei.value, ValueError) and isinstance(ei.value, ZebraGisError)
+    res = CliRunner().invoke(main, ["detect-image", str(cut), "--gsd", "0.1"])
+    assert res.exit_code == 1 and "trunc.jpg is a truncated or corrupt JPEG" in res.output
+    # the same bytes under another extension are checked too (by content)
+    other = tmp_path / "trunc.jfif"
+    other.write_bytes(cut.read_bytes())
+    with pytest.raises(CorruptFileError, match="trunc.jfif"):
+        read_image(other)
+
+
+def test_complete_jpegs_still_read(rasters, tmp_path):
+    full = _jpeg(rasters["rgb"])
+    ok = tmp_path / "ok.jpg"
+    ok.write_bytes(full)
+    img, info = read_image(ok)
+    assert img.shape == (N, N, 3) and info == {}
+    trailer = tmp_path / "trailer.jpg"  # data after the EOI (e.g. a motion photo's video)
+    trailer.write_bytes(full + b"\x00\x00\x00\x18ftypmp42" + bytes(range(256)) * 40)
+    assert np.array_equal(read_image(trailer)[0], img)
+
+
+def test_truncated_png_and_geotiff(rasters, tmp_path):
+    ok, buf = cv2.imencode(".png", rasters["rgb"])
+    cut = tmp_path / "trunc.png"
+    cut.write_bytes(buf.tobytes()[: len(buf) // 2])
+    with pytest.raises(CorruptFileError, match=r"trunc\.png is a truncated or corrupt PNG"):
+        read_image(cut)
+    with pytest.raises(CorruptFileError, match=r"cut\.tif .*truncated or corrupt image; re-export it"):
+        read_image(rasters["cut_tif"])
+
+
+# --------------------------------------------------------------------------------------------
+# 4. / 5. ground resolution of georeferenced images
+
+
+def test_utm_keeps_its_pixel_size_exactly(rasters):
+    _, info = read_image(rasters["utm"])
+    with rasterio.open(rasters["utm"]) as ds:
+        assert info["gsd"] == abs(ds.transform.a) == pytest.approx(0.1)
+    assert "pixel size" in info["gsd_source"] and info["crs"] == UTM
+    with GeoTiffSource(rasters["utm"]) as src:
+        assert src.native_gsd_m() == pytest.approx(0.1, rel=1e-9)
+
+
+def test_web_mercator_gives_the_ground_resolution(rasters, caplog):
+    with rasterio.open(rasters["3857"]) as ds:
+        assert abs(ds.transform.a) == pytest.approx(0.152, abs=0.001)  # projected metres at 48.86°N
+    _, info = read_image(rasters["3857"])
+    assert info["gsd"] == pytest.approx(0.10, rel=0.01)
+    assert "ground resolution" in info["gsd_source"] and "scale factor 1.5" in info["gsd_source"]
+    with GeoTiffSource(rasters["3857"]) as src:
+        assert src.native_gsd_m() == pytest.approx(0.10, rel=0.01)
+    with caplog.at_level(logging.INFO, logger="zebra_gis.detect"):
+        fc = detect_image(rasters["3857"])
+    assert fc["properties"]["gsd_m"] == pytest.approx(0.10, rel=0.01)
+    assert any("ground resolution" in r.getMessage() and "EPSG:3857" in r.getMessage() for r in caplog.records)
+
+
+def test_geographic_crs(rasters):
+    # pixels square on the ground: accepted, ground resolution
+    _, info = read_image(rasters["4326sq"])
+    assert info["gsd"] == pytest.approx(0.10, rel=0.01) and "degrees" in info["gsd_source"]
+    # equal degrees at 48.86°N: 0.66:1 on the ground -> told it is geographic and how to warp it
+    _, info = read_image(rasters["4326"])
+    assert "gsd" not in info and "geographic CRS EPSG:4326" in info["gsd_problem"]
+    with pytest.raises(ImageryError, match=r"4326\.tif is in the geographic CRS EPSG:4326 .*not square; "
+                                           r"warp it to a metric CRS \(gdalwarp -t_srs EPSG:32631"):
+        detect_image(rasters["4326"])
+
+
+def test_rotated_geotiff_is_told_to_warp_north_up(rasters):
+    _, info = read_image(rasters["rot"])
+    assert "gsd" not in info
+    with pytest.raises(ImageryError, match=r"rot\.tif is rotated or sheared .*warp it north-up .*gdalwarp.*--gsd") as ei:
+        detect_image(rasters["rot"])
+    assert "no metric georeference" not in str(ei.value)
+    res = CliRunner().invoke(main, ["detect-image", str(rasters["rot"])])
+    assert res.exit_code == 1 and "rotated or sheared" in res.output
+
+
+def test_plain_image_still_asks_for_gsd(rasters, tmp_path):
+    p = tmp_path / "plain.png"
+    cv2.imwrite(str(p), rasters["rgb"][:64, :64])
+    with pytest.raises(ImageryError, match="no metric georeference; pass --gsd"):
+        detect_image(p)
+
+
+def test_an_explicit_tile_cache_serves_one_service_only(tmp_path):
+    from zebra_gis.imagery.xyz import CACHE_MARKER
+
+    cache = tmp_path / "cache"
+    with XYZSource("https://a.example.org/{z}/{x}/{y}.png?apikey=SECRET1", cache_dir=cache):
+        pass
+    assert "SECRET1" not in (cache / CACHE_MARKER).read_text()
+    # the same service with another key keeps its cache; another service is refused
+    with XYZSource("https://a.example.org/{z}/{x}/{y}.png?apikey=SECRET2", cache_dir=cache):
+        pass
+    with pytest.raises(OptionError, match="holds the tiles of .*a.example.org.*own --tile-cache"):
+        XYZSource("https://b.example.org/{z}/{x}/{y}.png", cache_dir=cache)

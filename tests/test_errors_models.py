@@ -1,0 +1,341 @@
+"""Bad model files and training options fail with one-line ZebraGisErrors, not tracebacks.
+
+A classifier ONNX given as the detector (or the reverse) is refused when it is loaded; the
+averaging refuses a ``--like`` that is no detector; the training entry points check their numeric
+options before torch sees them; a text file given as a state file is named as such (PyTorch's
+``weights_only`` text is not repeated). Uses the shipped models and tiny files under ``tmp_path``.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from zebra_gis.cli import main
+from zebra_gis.detect import Classifier, Detector, load_models
+from zebra_gis.errors import InputFileNotFoundError, ModelError, OptionError, ZebraGisError
+from zebra_gis.models.runtime import OnnxModel, model_kind, package_model_path
+
+DETECTOR = package_model_path("detector.onnx")
+CLASSIFIER = package_model_path("classifier.onnx")
+REPO = Path(__file__).resolve().parents[1]
+
+
+def cli_error(args: list[str], *phrases: str) -> str:
+    """Run the CLI; assert exit status 1 with an ``Error:`` line holding ``phrases``, no traceback."""
+    res = CliRunner().invoke(main, [str(a) for a in args])
+    assert res.exit_code == 1, res.output
+    # an uncaught exception would also give status 1 (CliRunner keeps it in res.exception)
+    assert isinstance(res.exception, SystemExit), res.exc_info
+    assert "Error:" in res.output and "Traceback" not in res.output, res.output
+    for phrase in phrases:
+        assert phrase in res.output, res.output
+    return res.output
+
+
+def with_metadata(src: Path, dst: Path, *, drop: tuple[str, ...] = (), **changes) -> Path:
+    """A copy of ``src`` whose metadata lacks ``drop`` and has ``changes``."""
+    pytest.importorskip("onnx")
+    from zebra_gis.training.export import set_metadata
+
+    md = OnnxModel(src, required=()).metadata
+    shutil.copy(src, dst)
+    set_metadata(dst, {**{k: v for k, v in md.items() if k not in drop}, **changes})
+    return dst
+
+
+@pytest.fixture
+def image(tmp_path) -> Path:
+    p = tmp_path / "img.png"
+    cv2.imwrite(str(p), np.full((96, 96, 3), 110, np.uint8))
+    return p
+
+
+@pytest.fixture
+def notes(tmp_path) -> Path:
+    """A text file that torch.load fails on with its long ``weights_only`` UnpicklingError."""
+    p = tmp_path / "notes.txt"
+    p.write_text("crossing notes\nrun b: lr 1e-4\n")
+    return p
+
+
+@pytest.fixture
+def synth(tmp_path) -> Path:
+    """A tiny synth-patches style folder: 3 grey 256 px patches, one painted crossing each."""
+    d = tmp_path / "synth"
+    (d / "images").mkdir(parents=True)
+    (d / "labels").mkdir()
+    for k in range(3):
+        img = np.full((256, 256, 3), 90, np.uint8)
+        for i in range(6):
+            cv2.rectangle(img, (80 + 16 * i, 100), (88 + 16 * i, 160), (235, 235, 235), -1)
+        cv2.imwrite(str(d / "images" / f"p{k:06d}.jpg"), img)
+        xy = np.array([[80, 100], [176, 100], [176, 160], [80, 160]]) / 256
+        (d / "labels" / f"p{k:06d}.txt").write_text("2 " + " ".join(f"{v:.5f}" for v in xy.ravel()) + "\n")
+    (d / "orientation.json").write_text(json.dumps({"gsd": 0.1, "images": {}}))
+    return d
+
+
+# ----------------------------------------------------------------------------------------------
+# 1. a classifier where a detector is expected, and the reverse
+
+
+def test_classifier_as_detector_is_refused_when_loaded():
+    with pytest.raises(ModelError, match=r"classifier\.onnx is a crossing classifier \(task .*\), not a "
+                                         r"detector; pass it as --classifier"):
+        Detector(CLASSIFIER)
+    with pytest.raises(ModelError, match=r"detector\.onnx is a crossing detector \(task .*\), not a "
+                                         r"classifier; pass it as --detector"):
+        Classifier(DETECTOR)
+    for kw in ({"detector": CLASSIFIER}, {"classifier": DETECTOR}):
+        with pytest.raises(ModelError, match="not a"):
+            load_models(**kw)
+    # the shipped models, as they are
+    assert model_kind(Detector(DETECTOR).metadata)[0] == "detector"
+    assert model_kind(Classifier(CLASSIFIER).metadata)[0] == "classifier"
+
+
+def test_load_models_refuses_objects_of_the_other_kind():
+    det, cls = Detector(DETECTOR), Classifier(CLASSIFIER)
+    with pytest.raises(ModelError, match="crossing classifier, not a detector"):
+        load_models(cls, cls)
+    with pytest.raises(ModelError, match="crossing detector, not a classifier"):
+        load_models(det, det)
+    with pytest.raises(OptionError, match="detector=3 is not a model"):
+        load_models(3)
+    with pytest.raises(OptionError, match="not as a Classifier"):
+        Detector(cls)  # type: ignore[arg-type]
+    assert load_models(det, cls) == (det, cls)
+    assert load_models(det, False) == (det, None)
+    assert isinstance(load_models(det, True)[1], Classifier)   # True: the shipped classifier
+
+
+def test_cli_refuses_swapped_models(image, tmp_path, synth):
+    cli_error(["detect-image", image, "--gsd", "0.1", "--detector", CLASSIFIER],
+              "is a crossing classifier", "not a detector", "--classifier")
+    cli_error(["detect-image", image, "--gsd", "0.1", "--classifier", DETECTOR],
+              "is a crossing detector", "not a classifier")
+    (tmp_path / "ev" / "images").mkdir(parents=True)
+    (tmp_path / "ev" / "labels").mkdir()
+    shutil.copy(image, tmp_path / "ev" / "images" / "a.png")
+    (tmp_path / "ev" / "labels" / "a.txt").write_text("")
+    cli_error(["evaluate", "--images", tmp_path / "ev" / "images", "--labels", tmp_path / "ev" / "labels",
+               "--out", tmp_path / "evout", "--detector", CLASSIFIER], "not a detector")
+    assert not (tmp_path / "evout").exists()
+    # train-classifier --detector: refused before the data are loaded, nothing written
+    cli_error(["train-classifier", "--synthetic", synth, "--out", tmp_path / "c.onnx", "--detector", CLASSIFIER],
+              "not a detector")
+    assert not (tmp_path / "c.onnx").exists()
+
+
+def test_models_without_a_task_key_are_told_by_their_other_metadata_and_graph(tmp_path):
+    det = with_metadata(DETECTOR, tmp_path / "det_notask.onnx", drop=("task",))
+    assert Detector(det).gsd == pytest.approx(0.1)                      # still a detector
+    with pytest.raises(ModelError, match="crossing detector .architecture 'CrossingSegNet"):
+        Classifier(det)
+    cls = with_metadata(CLASSIFIER, tmp_path / "cls_notask.onnx", drop=("task",))
+    assert Classifier(cls).input_size == 80
+    with pytest.raises(ModelError, match="crossing classifier .architecture 'CropClassifier"):
+        Detector(cls)
+    cls = with_metadata(CLASSIFIER, tmp_path / "cls_classes.onnx", drop=("task", "architecture"))
+    with pytest.raises(ModelError, match="crossing classifier .classes"):
+        Detector(cls)
+    # nothing in the metadata names a kind: the graph does (fixed 80x80 input, one value per crop)
+    bare = ("task", "architecture", "classes")
+    cls = with_metadata(CLASSIFIER, tmp_path / "cls_bare.onnx", drop=bare, architecture="x", classes={})
+    with pytest.raises(ModelError, match="fixed size 80x80 px.*not a detector"):
+        Detector(cls)
+    det = with_metadata(DETECTOR, tmp_path / "det_bare.onnx", drop=bare, architecture="x", classes={},
+                        crop_size_m=16.0)
+    with pytest.raises(ModelError, match="not one probability per crop"):
+        Classifier(det)
+    assert Detector(det).model.metadata["architecture"] == "x"        # a detector of another origin
+
+
+def test_unusable_metadata_values_are_model_errors(tmp_path):
+    for key, value in (("score_threshold", "high"), ("gsd_m", 0), ("stride", 0), ("input_size", [0, 0])):
+        bad = with_metadata(DETECTOR, tmp_path / f"bad_{key}.onnx", **{key: value})
+        with pytest.raises(ModelError, match=f"metadata {key}="):
+            Detector(bad)
+
+
+OLD_DETECTORS = {"d6bf669": "1.3.2", "7e37d32": "1.3.1", "5a1d552": "1.3.0", "a37135f": "1.4.0",
+                 "4e03e08": "1.1.0"}
+
+
+def test_detectors_of_earlier_releases_still_load_as_detectors(tmp_path):
+    """The detector.onnx files of 1.1.0 and 1.3.x/1.4.0 in the git history load as detectors (and
+    are refused as classifiers); state_from_onnx reads them back, also 1.1.0 whose architecture
+    names no out_stride."""
+    for commit, version in OLD_DETECTORS.items():
+        try:
+            blob = subprocess.run(["git", "show", f"{commit}:zebra_gis/models/detector.onnx"], cwd=REPO,
+                                  capture_output=True, check=True, timeout=30).stdout
+        except (OSError, subprocess.SubprocessError):
+            pytest.skip("no git history of the shipped models here")
+        path = tmp_path / f"detector_{version}.onnx"
+        path.write_bytes(blob)
+        det = Detector(path)
+        assert det.version == version
+        assert det.probability(np.full((64, 64, 3), 100, np.uint8)).shape == (64, 64)
+        with pytest.raises(ModelError, match="is a crossing detector"):
+            Classifier(path)
+        pytest.importorskip("torch")
+        from zebra_gis.training.nets import state_from_onnx
+
+        assert state_from_onnx(path)[1:] == ((16, 32, 48, 64), 4)
+
+
+# ----------------------------------------------------------------------------------------------
+# 2. average-detectors --like
+
+
+def test_average_detectors_refuses_a_like_that_is_not_a_detector(tmp_path):
+    pytest.importorskip("torch")
+    from zebra_gis.training.detector import average_detectors
+
+    out = tmp_path / "x.onnx"
+    with pytest.raises(ModelError, match=r"--like: classifier\.onnx is a crossing classifier .*not a detector; "
+                                         r"give the detector \.onnx of one of the averaged runs as --like"):
+        average_detectors([DETECTOR, DETECTOR], out=out, like=CLASSIFIER)
+    with pytest.raises(InputFileNotFoundError, match="--like .*no such file"):
+        average_detectors([DETECTOR, DETECTOR], out=out, like=tmp_path / "none.onnx")
+    narrow = with_metadata(DETECTOR, tmp_path / "narrow.onnx",
+                           architecture="CrossingSegNet(width=[8, 16, 24, 32], out_stride=4) plain-conv U-Net")
+    with pytest.raises(ModelError, match=r"--like narrow\.onnx is a detector of width \[8, 16, 24, 32\]"):
+        average_detectors([DETECTOR, DETECTOR], out=out, like=narrow)
+    cli_error(["average-detectors", DETECTOR, DETECTOR, "--like", CLASSIFIER, "--out", out],
+              "--like", "not a detector")
+    assert not out.exists()
+
+
+# ----------------------------------------------------------------------------------------------
+# 3. numeric options of the training entry points
+
+
+DETECTOR_BAD_OPTIONS = [
+    ({"width": (0, 0, 0, 0)}, "width="), ({"width": (16, 32, 48)}, "width="),
+    ({"lr": -1}, "lr=-1"), ({"lr": 0}, "lr=0"), ({"lr": float("nan")}, "lr=nan"),
+    ({"epochs": 0}, "epochs=0"), ({"batch_size": 0}, "batch_size=0"), ({"model_gsd": 0}, "model_gsd=0"),
+    ({"crop": 96.5}, "crop=96.5"), ({"max_steps": 0}, "max_steps=0"), ({"threads": 0}, "threads=0"),
+    ({"val_every": 0}, "val_every=0"), ({"val_fraction": 1.0}, "val_fraction=1"), ({"tta": 3}, "tta=3"),
+    ({"score_threshold": 1.5}, "score_threshold=1.5"), ({"max_images": 0}, "max_images=0"),
+]
+
+
+@pytest.mark.parametrize(("bad", "phrase"), DETECTOR_BAD_OPTIONS, ids=[p for _, p in DETECTOR_BAD_OPTIONS])
+def test_train_detector_checks_numeric_options_first(tmp_path, bad, phrase):
+    pytest.importorskip("torch")
+    from zebra_gis.training.detector import train_detector
+
+    out = tmp_path / "x.onnx"
+    # the synthetic folder does not exist: the options are checked before any data is read
+    with pytest.raises(OptionError, match=phrase.replace(".", r"\.")) as err:
+        train_detector(out=out, synthetic=[tmp_path / "not-read"], **bad)
+    assert isinstance(err.value, ZebraGisError) and isinstance(err.value, ValueError)
+    assert "\n" not in str(err.value)
+    assert not out.exists()
+
+
+CLASSIFIER_BAD_OPTIONS = [
+    ({"width": (16, 0, 48, 64)}, "width="), ({"lr": 0}, "lr=0"), ({"epochs": 0}, "epochs=0"),
+    ({"batch_size": 0}, "batch_size=0"), ({"model_gsd": -0.2}, "model_gsd=-0.2"),
+    ({"crop_size_m": 0.5}, "crop_size_m=0.5"), ({"max_steps": 0}, "max_steps=0"), ({"threads": 0}, "threads=0"),
+]
+
+
+@pytest.mark.parametrize(("bad", "phrase"), CLASSIFIER_BAD_OPTIONS, ids=[p for _, p in CLASSIFIER_BAD_OPTIONS])
+def test_train_classifier_checks_numeric_options_first(tmp_path, bad, phrase):
+    pytest.importorskip("torch")
+    from zebra_gis.training.classifier import train_classifier
+
+    with pytest.raises(OptionError, match=phrase.replace(".", r"\.")):
+        train_classifier(out=tmp_path / "x.onnx", synthetic=[tmp_path / "not-read"], **bad)
+    assert not (tmp_path / "x.onnx").exists()
+
+
+def test_average_detectors_checks_its_options_first(tmp_path):
+    pytest.importorskip("torch")
+    from zebra_gis.training.detector import average_detectors
+
+    out = tmp_path / "x.onnx"
+    with pytest.raises(OptionError, match=r"at least two detectors to average, got 1; give \.pt files of "
+                                          r"train-detector --save-state or detector \.onnx files"):
+        average_detectors([DETECTOR], out=out, like=DETECTOR)
+    with pytest.raises(OptionError, match="width="):
+        average_detectors([DETECTOR, DETECTOR], out=out, like=DETECTOR, width=(0, 32, 48, 64))
+    with pytest.raises(OptionError, match="score_threshold=1.5"):
+        average_detectors([DETECTOR, DETECTOR], out=out, like=DETECTOR, score_threshold=1.5)
+    assert not out.exists()
+
+
+def test_cli_training_options(tmp_path, synth):
+    out = tmp_path / "x.onnx"
+    base = ["train-detector", "--synthetic", synth, "--out", out, "--epochs", "1", "--max-steps", "1",
+            "--batch-size", "2", "--crop", "96"]
+    cli_error([*base, "--width", "0,0,0,0"], "width=[0, 0, 0, 0]", "--width 16,32,48,64")
+    cli_error([*base, "--lr", "-1"], "lr=-1", "--lr")
+    cli_error([*base, "--lr", "0"], "lr=0", "> 0")
+    assert not out.exists()
+
+
+# ----------------------------------------------------------------------------------------------
+# 4. a text file (or another pickle) as a state file
+
+
+STATE_MSG = "is not a detector state file (.pt from --save-state) or detector .onnx"
+
+
+def test_text_file_as_init_is_named_as_such(tmp_path, notes):
+    pytest.importorskip("torch")
+    import torch
+
+    from zebra_gis.training.detector import train_detector
+
+    odd = tmp_path / "list.pt"
+    torch.save([1, 2, 3], odd)
+    texts = {"todo.pt": "todo\n", "plain.txt": "hello notes\n"}   # other unpickling failures
+    files = [notes, odd] + [tmp_path / n for n in texts]
+    for n, t in texts.items():
+        (tmp_path / n).write_text(t)
+    for f in files:
+        # checked before the data are loaded (the synthetic folder is never read)
+        with pytest.raises(ModelError) as err:
+            train_detector(out=tmp_path / "x.onnx", synthetic=[tmp_path / "not-read"], init=f)
+        msg = str(err.value)
+        assert msg.startswith(f"--init {f} {STATE_MSG}"), msg
+        assert "weights_only" not in msg and "\n" not in msg
+    assert not (tmp_path / "x.onnx").exists()
+
+
+def test_average_detectors_names_its_arguments_not_init(tmp_path, notes):
+    pytest.importorskip("torch")
+    from zebra_gis.training.detector import average_detectors
+
+    out = tmp_path / "x.onnx"
+    with pytest.raises(ModelError) as err:
+        average_detectors([notes, notes], out=out, like=DETECTOR)
+    msg = str(err.value)
+    assert msg.startswith(f"{notes} {STATE_MSG}") and "--init" not in msg and "weights_only" not in msg
+    with pytest.raises(ModelError) as err:     # the second file is checked too
+        average_detectors([DETECTOR, notes], out=out, like=DETECTOR)
+    assert STATE_MSG in str(err.value) and "--init" not in str(err.value)
+    with pytest.raises(InputFileNotFoundError) as err:
+        average_detectors([DETECTOR, tmp_path / "nope.pt"], out=out, like=DETECTOR)
+    assert "nope.pt: no such file" in str(err.value) and "--init" not in str(err.value)
+    with pytest.raises(ModelError) as err:      # another width: no mention of --init either
+        average_detectors([DETECTOR, DETECTOR], out=out, like=DETECTOR, width=(8, 16, 24, 32))
+    assert "does not fit" in str(err.value) and "--width 8,16,24,32" in str(err.value)
+    assert "--init" not in str(err.value)
+    text = cli_error(["average-detectors", notes, notes, "--like", DETECTOR, "--out", out], STATE_MSG)
+    assert "--init" not in text and "weights_only" not in text
+    cli_error(["train-detector", "--synthetic", tmp_path / "not-read", "--out", out, "--init", notes],
+              f"--init {notes} {STATE_MSG}")
+    assert not out.exists()
