@@ -37,7 +37,12 @@ def test_exception_summary_is_one_line_even_for_blank_messages(tmp_path):
 
     assert exception_summary(RuntimeError("\n  first\nsecond")) == "first"
     assert exception_summary(RuntimeError("a\n\tb\nc"), lines=2) == "a b"
-    assert exception_summary(ValueError("x" * 500), limit=50) == "x" * 50
+    assert exception_summary(ValueError("x" * 500), limit=50) == "x" * 49 + "…"
+    # a long message ends at a word, never inside one
+    msg = "It might help to specify the correct driver " * 10
+    out = exception_summary(RuntimeError(msg), limit=60)
+    assert len(out) <= 60 and out.endswith("…") and msg.startswith(out[:-1]) and out[-2] != " ", out
+    assert out[:-1].split(" ")[-1] in msg.split(" "), out
     assert exception_summary(RuntimeError("")) == "RuntimeError"
     assert exception_summary(RuntimeError("  \n ")) == "RuntimeError"
     assert exception_summary(OSError(28, "No space left on device")) == "No space left on device"

@@ -270,3 +270,63 @@ def test_yolo_label_lines_that_are_not_polygons_are_named(tmp_path):
 def test_evaluate_refuses_two_kinds_of_input(tmp_path):
     r = _cli("evaluate", "--ortho", "o.tif", "--truth", "t.gpkg", "--images", ".", "--labels", ".", "--out", tmp_path)
     assert r.exit_code == 2 and "give one kind of input, not --ortho and --images/--labels" in r.output, r.output
+
+
+def test_a_gsd_that_would_blow_up_the_image_is_refused_before_resampling(tmp_path):
+    import cv2
+
+    from zebra_gis.detect import MAX_MODEL_PIXELS, to_model_resolution
+
+    img = np.zeros((900, 900, 3), np.uint8)
+    with pytest.raises(OptionError, match=r"at 5 m per pixel the 900x900 px image becomes 45000x45000 px"):
+        to_model_resolution(img, 5.0, 0.1)
+    out, sx, sy = to_model_resolution(img, 0.2, 0.1)
+    assert out.shape == (1800, 1800, 3) and sx == sy == 2.0 and 1800 ** 2 < MAX_MODEL_PIXELS
+    p = tmp_path / "i.png"
+    cv2.imwrite(str(p), img)
+    r = _cli("detect-image", p, "--gsd", "5")  # it took all memory (24 GB) before
+    assert r.exit_code == 1 and "check the GSD" in r.output, r.output
+
+
+def test_training_checks_its_output_before_loading_data(tmp_path):
+    from zebra_gis.training.classifier import train_classifier
+    from zebra_gis.training.detector import train_detector
+
+    notes = tmp_path / "notes.txt"
+    notes.write_text("x")
+    # the data folder does not exist either: the output is what is reported, before any loading
+    for fn in (train_detector, train_classifier):
+        with pytest.raises(OutputError, match="notes.txt' is a file, not a folder"):
+            fn(out=notes / "m.onnx", synthetic=[tmp_path / "nothing"], max_steps=1)
+
+
+def test_osm_files_named_for_another_format_say_how_to_rename(tmp_path):
+    import shutil
+
+    from zebra_gis.errors import UnsupportedFormatError
+    from zebra_gis.osm import check_osm_path
+
+    for name, says in (("p.osm", "holds bzip2-compressed data; rename it to p.osm.bz2"),
+                       ("p.osm.pbf", "holds bzip2-compressed data; rename it to p.osm.bz2"),
+                       ("p.xml", "p.xml holds bzip2-compressed data by its content; rename it to p.osm.bz2")):
+        shutil.copy(OSM, tmp_path / name)
+        with pytest.raises(UnsupportedFormatError, match=says):
+            check_osm_path(tmp_path / name)
+    shutil.copy(OSM, tmp_path / "ok.osm.bz2")
+    assert check_osm_path(tmp_path / "ok.osm.bz2").name == "ok.osm.bz2"
+
+
+def test_yolo_only_options_are_refused_in_scene_mode(tmp_path):
+    r = _cli("evaluate", "--ortho", "o.tif", "--truth", "t.gpkg", "--review", "r.json", "--out", tmp_path)
+    assert r.exit_code == 2 and "--review apply to --images/--labels folders only" in r.output, r.output
+
+
+def test_yolo_coordinates_in_pixels_are_named(tmp_path):
+    from zebra_gis.training.data import read_yolo_labels
+
+    p = tmp_path / "b.txt"
+    p.write_text("2 0.1 0.1 5.5 0.1 0.5 0.5\n")
+    with pytest.raises(CorruptFileError, match=r"b\.txt:1: coordinate 5.5 outside 0..1"):
+        read_yolo_labels(p, 100, 100)
+    p.write_text("2 0.0 0.0 1.004 0.0 1.0 1.0\n")  # a rounding overshoot is fine
+    assert len(read_yolo_labels(p, 100, 100)) == 1

@@ -451,6 +451,11 @@ def evaluate_command(ctx, images, labels, gsd, crossing_class, ortho, truth, det
     if len(modes) > 1:
         raise click.UsageError(f"give one kind of input, not {' and '.join(modes)}: --images and --labels (YOLO-seg "
                                "folders), --ortho and --truth (a synthetic scene), or --detections [--truth]")
+    if not (images or labels):
+        yolo_only = [o for o, v in (("--image-list", image_list), ("--review", review), ("--merge-tol", merge_tol))
+                     if v is not None]
+        if yolo_only:
+            raise click.UsageError(f"{', '.join(yolo_only)} apply to --images/--labels folders only")
     if detections:
         from zebra_gis.verification_report import evaluate_verification
 

@@ -126,14 +126,35 @@ def _image_and_gsd(image: Chip | np.ndarray, gsd: float | None) -> tuple[np.ndar
     return _as_rgb(image), float(gsd), None
 
 
+#: Most pixels (width × height) an input may have once resampled to the model's GSD: beyond it
+#: the probability maps alone take gigabytes (150 Mpx ≈ 12 000² px, 1.2 km square at 0.10 m).
+MAX_MODEL_PIXELS = 150_000_000
+
+
 def to_model_resolution(image: np.ndarray, gsd: float, model_gsd: float) -> tuple[np.ndarray, float, float]:
     """Resample ``image`` (at ``gsd``) to ``model_gsd``; returns ``(image, sx, sy)`` where a pixel
-    coordinate ``(x, y)`` (corner convention) of the result is ``(x / sx, y / sy)`` in the input."""
+    coordinate ``(x, y)`` (corner convention) of the result is ``(x / sx, y / sy)`` in the input.
+
+    Raises
+    ------
+    OptionError
+        When the resampled image would exceed :data:`MAX_MODEL_PIXELS` (a wrong ``gsd``, e.g. metres
+        for centimetres, or an image to be cut into chips first).
+    """
     h, w = image.shape[:2]
+    if not (np.isfinite(gsd) and gsd > 0):
+        raise OptionError(f"the image's metres per pixel must be a positive number, got {gsd!r}")
     s = gsd / model_gsd
     if abs(s - 1.0) < 1e-6:
+        if w * h > MAX_MODEL_PIXELS:
+            raise OptionError(f"the image is {w}x{h} px, more than {MAX_MODEL_PIXELS / 1e6:.0f} Mpx at once; cut it "
+                              "into tiles or run zebra-gis detect, which reads it in chips")
         return image, 1.0, 1.0
     nw, nh = max(1, round(w * s)), max(1, round(h * s))
+    if nw * nh > MAX_MODEL_PIXELS:
+        raise OptionError(f"at {gsd:g} m per pixel the {w}x{h} px image becomes {nw}x{nh} px at the model's "
+                          f"{model_gsd:g} m, more than {MAX_MODEL_PIXELS / 1e6:.0f} Mpx; check the GSD (--gsd is "
+                          "metres per pixel, e.g. 0.1 for 10 cm) or cut the image into tiles")
     interp = cv2.INTER_AREA if s < 1 else cv2.INTER_LINEAR
     out = cv2.resize(np.ascontiguousarray(image), (nw, nh), interpolation=interp)
     return out, nw / w, nh / h
@@ -320,6 +341,9 @@ def read_image(path: str | os.PathLike) -> tuple[np.ndarray, dict]:
     except rasterio.errors.RasterioIOError as exc:
         raise UnsupportedFormatError(f"cannot read {p.name} as an image ({str(exc)[:120]}); use JPEG, PNG or GeoTIFF") from None
     with ds:
+        if ds.width * ds.height > 4 * MAX_MODEL_PIXELS:
+            raise OptionError(f"{p.name} is {ds.width}x{ds.height} px, too large to detect in one piece; run "
+                              "zebra-gis detect on it (it reads the raster in chips), or cut it into tiles")
         try:
             arr = ds.read(list(range(1, min(ds.count, 3) + 1)))
         except rasterio.errors.RasterioIOError as exc:

@@ -113,8 +113,14 @@ def exception_summary(exc: BaseException, *, limit: int = 200, lines: int = 1) -
     -------
     str
         One line: the first ``lines`` non-blank lines of the message, or the exception's type
-        name when the message is empty or blank.
+        name when the message is empty or blank; a longer one is cut at a word and ends in "…".
     """
     text = str(getattr(exc, "strerror", None) or exc)
     found = [ln.strip() for ln in text.splitlines() if ln.strip()]
-    return (" ".join(found[:max(1, lines)]) if found else type(exc).__name__)[:limit]
+    out = " ".join(found[:max(1, lines)]) if found else type(exc).__name__
+    if len(out) <= limit:
+        return out
+    cut = out[:max(1, limit - 1)]
+    if " " in cut[limit // 2:]:  # end at a word, not inside one
+        cut = cut[:cut.rindex(" ")]
+    return cut.rstrip(" ,;:(") + "…"

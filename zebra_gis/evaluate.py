@@ -1068,8 +1068,10 @@ def evaluate_scene(
             raise CRSError(f"{ortho.name} is in a CRS whose unit is {unit:g} m, not metres; reproject it to a "
                            "metric CRS (e.g. its UTM zone) first")
         if ds.count < 3 or ds.dtypes[0] != "uint8":
+            bands = "-b 1 -b 1 -b 1" if ds.count < 3 else "-b 1 -b 2 -b 3"
+            scale = "" if ds.dtypes[0] == "uint8" else " -ot Byte -scale"
             raise ImageryError(f"{ortho.name} has {ds.count} band(s) of {ds.dtypes[0]}; evaluation needs 8-bit "
-                               "RGB (convert with gdal_translate -ot Byte -scale -b 1 -b 2 -b 3)")
+                               f"RGB (convert with gdal_translate{scale} {bands} {ortho.name} rgb.tif)")
         if gt.crs != crs:
             log.warning("reprojecting the truth of %s from %s to the ortho's CRS %s", truth.name,
                         gt.crs.to_string(), crs.to_string())

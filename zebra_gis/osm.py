@@ -153,12 +153,47 @@ def check_osm_path(path: str | os.PathLike[str]) -> Path:
     if p.is_dir():
         raise InputFileNotFoundError(f"{p} is a folder, not an OSM file; give the path of a .osm/.osm.pbf file")
     name = p.name.lower()
+    found = _sniff_osm(p)
     if not name.endswith(SUPPORTED_SUFFIXES):
+        if found is not None:
+            raise UnsupportedFormatError(f"{p.name} holds {_OSM_KINDS[found][0]} by its content; rename it to "
+                                         f"{p.name.rsplit('.', 1)[0]}{_OSM_KINDS[found][1]} (the reader goes by the "
+                                         "extension)")
         raise UnsupportedFormatError(
             f"unsupported OSM file format: {p.name}; convert it to one of {', '.join(SUPPORTED_SUFFIXES)}"
             " (e.g. with osmium cat)"
         )
+    said = next(k for k, (_, sfx) in _OSM_KINDS.items() if name.endswith(sfx) or (k == "pbf" and name.endswith(".pbf")))
+    if found is not None and found != said:
+        stem = p.name[: -len(_OSM_KINDS[said][1])] if name.endswith(_OSM_KINDS[said][1]) else p.name.rsplit(".", 1)[0]
+        raise UnsupportedFormatError(f"{p.name}: its name says {_OSM_KINDS[said][0]} but the file holds "
+                                     f"{_OSM_KINDS[found][0]}; rename it to {stem}{_OSM_KINDS[found][1]}")
     return p
+
+
+#: OSM file kinds: (what the messages call them, the extension they need)
+_OSM_KINDS = {"xml": ("OSM XML", ".osm"), "bz2": ("bzip2-compressed data", ".osm.bz2"),
+              "gz": ("gzip-compressed data", ".osm.gz"), "pbf": ("OSM PBF data", ".osm.pbf")}
+
+
+def _sniff_osm(p: Path) -> str | None:
+    """The kind of OSM file ``p`` holds by its first bytes (``"xml"``, ``"bz2"``, ``"gz"``, ``"pbf"``),
+    or None when they say nothing (empty, unreadable or another format)."""
+    try:
+        with open(p, "rb") as fh:
+            head = fh.read(64)
+    except OSError:
+        return None
+    if head.startswith(b"BZh"):
+        return "bz2"
+    if head.startswith(b"\x1f\x8b"):
+        return "gz"
+    if b"OSMHeader" in head[:32]:
+        return "pbf"
+    text = head.lstrip(b"\xef\xbb\xbf \t\r\n")
+    if text.startswith((b"<?xml", b"<osm")):
+        return "xml"
+    return None
 
 
 @dataclass

@@ -248,6 +248,9 @@ def train_classifier(
     if not hard_negative_weight > 0:
         raise OptionError(f"hard_negative_weight must be > 0, got {hard_negative_weight}")
     # the other options before minutes of data loading (bad values died inside torch)
+    from zebra_gis.export.atomic import check_output_path
+
+    check_output_path(out, overwrite=True, option="--out", create_parent=True)  # before hours of work
     width = check_width(width)
     check_number("hard_negative_weight", hard_negative_weight, option="--hard-negative-weight", low=0,
                  low_open=True, example="1")

@@ -47,8 +47,8 @@ def read_yolo_labels(path: Path, width: int, height: int) -> list[tuple[int, np.
     ------
     CorruptFileError
         A line that is not a YOLO-seg polygon (non-numeric values, an odd number of coordinates,
-        fewer than three points: e.g. a YOLO *box* label ``class cx cy w h``), naming the file and
-        line.
+        fewer than three points: e.g. a YOLO *box* label ``class cx cy w h``; coordinates outside
+        0..1 beyond a 1 % tolerance: pixels instead of fractions), naming the file and line.
     """
     from zebra_gis.errors import CorruptFileError
 
@@ -77,6 +77,10 @@ def read_yolo_labels(path: Path, width: int, height: int) -> list[tuple[int, np.
                                    "number of them, at least 6 (three points)")
         cls = int(nums[0])
         xy = np.asarray(nums[1:], float).reshape(-1, 2)
+        if not np.isfinite(xy).all() or xy.min() < -0.01 or xy.max() > 1.01:
+            bad = next(v for v in nums[1:] if not (np.isfinite(v) and -0.01 <= v <= 1.01))
+            raise CorruptFileError(f"{path}:{k}: coordinate {bad:g} outside 0..1; YOLO coordinates are fractions of "
+                                   "the image width and height (divide pixel coordinates by them)")
         xy[:, 0] *= width
         xy[:, 1] *= height
         out.append((cls, xy))

@@ -430,6 +430,7 @@ def train_detector(
     """
     import torch
 
+    from zebra_gis.export.atomic import check_output_path
     from zebra_gis.training.export import export_onnx
     from zebra_gis.training.nets import (
         CrossingSegNet,
@@ -440,8 +441,9 @@ def train_detector(
     )
     from zebra_gis.training.split import spatial_split
 
-    # check the options before minutes of data loading (bad values died inside torch: a zero width
-    # in a convolution, a negative lr in the optimiser, a zero batch size in a division)
+    # check the output and the options before minutes of data loading (bad values died inside torch:
+    # a zero width in a convolution, a negative lr in the optimiser, a zero batch size in a division)
+    check_output_path(out, overwrite=True, option="--out", create_parent=True)
     width = check_width(width)
     lr = check_number("lr", lr, option="--lr", low=0, low_open=True, example="3e-3 (1e-4 for a fine-tune)")
     epochs = check_number("epochs", epochs, option="--epochs", low=1, integer=True, example="12")
@@ -832,6 +834,9 @@ def average_detectors(states: list[str | os.PathLike], *, out: str | os.PathLike
     if len(states) < 2:
         raise OptionError(f"average_detectors needs at least two detectors to average, got {len(states)}; "
                           f"{_AVERAGE_FIX}")
+    from zebra_gis.export.atomic import check_output_path
+
+    check_output_path(out, overwrite=True, option="--out", create_parent=True)  # before hours of work
     width = check_width(width)
     val_fraction = check_number("val_fraction", val_fraction, low=0, high=1, high_open=True, example="0.2")
     if score_threshold is not None:
