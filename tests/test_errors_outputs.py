@@ -330,3 +330,25 @@ def test_yolo_coordinates_in_pixels_are_named(tmp_path):
         read_yolo_labels(p, 100, 100)
     p.write_text("2 0.0 0.0 1.004 0.0 1.0 1.0\n")  # a rounding overshoot is fine
     assert len(read_yolo_labels(p, 100, 100)) == 1
+
+
+def test_an_image_that_is_all_nodata_is_an_error_not_zero_crossings(tmp_path):
+    from zebra_gis.detect import read_image
+    from zebra_gis.errors import ImageryError
+    from zebra_gis.evaluate import evaluate_scene
+
+    p = tmp_path / "nodata.tif"
+    with rasterio.open(p, "w", driver="GTiff", width=64, height=64, count=3, dtype="uint8", crs="EPSG:32631",
+                       transform=rasterio.Affine(0.1, 0, 452000, 0, -0.1, 5412000), nodata=0) as ds:
+        ds.write(np.zeros((3, 64, 64), np.uint8))
+    with pytest.raises(ImageryError, match="has no valid pixel"):
+        read_image(p)
+    truth = tmp_path / "t.gpkg"
+    gpd.GeoDataFrame({"crossing_bearing_deg": [0.0]}, geometry=[box(452001, 5411995, 452003, 5411997)],
+                     crs="EPSG:32631").to_file(truth, layer="crossings")
+    with pytest.raises(EmptyAreaError, match="has no valid pixel"):
+        evaluate_scene(p, truth, orientation=False)
+    # real content with nodata declared is fine
+    with rasterio.open(p, "r+") as ds:
+        ds.write(np.full((3, 64, 64), 90, np.uint8))
+    assert read_image(p)[0].shape == (64, 64, 3)

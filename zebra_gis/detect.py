@@ -334,6 +334,7 @@ def read_image(path: str | os.PathLike) -> tuple[np.ndarray, dict]:
             raise CorruptFileError(f"cannot decode image {p.name} (truncated or corrupt JPEG/PNG?); re-export it")
         return np.ascontiguousarray(img[..., ::-1]), info
     import rasterio
+    import rasterio.enums
     import rasterio.errors
 
     try:
@@ -351,6 +352,11 @@ def read_image(path: str | os.PathLike) -> tuple[np.ndarray, dict]:
                 f"cannot read the pixels of {p.name} ({str(exc)[:120]}): truncated or corrupt image; re-export it"
             ) from None
         info.update(_georef_gsd(ds.crs, ds.transform, ds.width, ds.height, p.name))
+        if ds.nodata is not None or any(f & rasterio.enums.MaskFlags.per_dataset for f in ds.mask_flag_enums[0]) \
+                or ds.count == 4:
+            if not ds.dataset_mask().any():
+                raise ImageryError(f"{p.name} has no valid pixel (every pixel is nodata or masked); give an image "
+                                   "with content")
     arr = np.moveaxis(arr, 0, -1)
     if arr.dtype != np.uint8:
         hi = float(np.nanpercentile(arr, 99.5)) or 1.0
