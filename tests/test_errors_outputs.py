@@ -260,11 +260,14 @@ def test_yolo_label_lines_that_are_not_polygons_are_named(tmp_path):
     (cls, xy), = read_yolo_labels(p, 200, 100)
     assert cls == 2 and np.allclose(xy, [[20, 10], [40, 10], [40, 20]])
     for text, msg in (("garbage line here with seven words\n", "is not a YOLO-seg line"),
-                      ("2 0.5 0.5 0.1 0.1\n", "YOLO box label"),
+                      ("nan 0.1 0.1 0.2 0.1 0.2 0.2\n", "is not a class id"),
                       ("2 0.1 0.1 0.2 0.1 0.2\n", "5 coordinates")):
         p.write_text("2 0.1 0.1 0.2 0.1 0.2 0.2\n" + text)
         with pytest.raises(CorruptFileError, match=rf"a\.txt:2: .*{msg}"):
             read_yolo_labels(p, 200, 100)
+    # box lines (Ultralytics allows them among segments) are skipped; a byte-order mark is no problem
+    p.write_bytes("\ufeff2 0.1 0.1 0.2 0.1 0.2 0.2\n1 0.5 0.5 0.1 0.1\n".encode())
+    assert [c for c, _ in read_yolo_labels(p, 200, 100)] == [2]
 
 
 def test_evaluate_refuses_two_kinds_of_input(tmp_path):
@@ -352,3 +355,32 @@ def test_an_image_that_is_all_nodata_is_an_error_not_zero_crossings(tmp_path):
     with rasterio.open(p, "r+") as ds:
         ds.write(np.full((3, 64, 64), 90, np.uint8))
     assert read_image(p)[0].shape == (64, 64, 3)
+
+
+def test_pipes_and_links_as_outputs(tmp_path):
+    from zebra_gis.export.gpkg import write_geopackage
+
+    fifo = tmp_path / "out.gpkg"
+    os.mkfifo(fifo)
+    layer = gpd.GeoDataFrame({"a": [1]}, geometry=[Point(2.36, 48.86)], crs=4326)
+    # a GeoPackage cannot go into a pipe: refused, and the pipe stays a pipe
+    with pytest.raises(OutputError, match="device or pipe; this output must be a regular file"):
+        write_geopackage(fifo, {"pts": layer}, overwrite=True)
+    assert stat.S_ISFIFO(os.stat(fifo).st_mode)
+    # a text output through a symlink replaces the file it points to and keeps the link
+    target = tmp_path / "real.json"
+    target.write_text("old")
+    link = tmp_path / "link.json"
+    link.symlink_to(target)
+    write_atomically(link, lambda t: Path(t).write_text("new"))
+    assert link.is_symlink() and target.read_text() == "new"
+    assert not [p for p in tmp_path.iterdir() if ".tmp" in p.name]
+
+
+def test_write_result_refuses_one_path_for_both_outputs(tmp_path):
+    from zebra_gis.pipeline import DetectionResult, write_result
+
+    res = DetectionResult.__new__(DetectionResult)  # the paths are checked before the layers are used
+    with pytest.raises(OptionError, match="need two paths"):
+        write_result(res, tmp_path / "x.gpkg", graphml=tmp_path / "x.gpkg")
+    assert not (tmp_path / "x.gpkg").exists()

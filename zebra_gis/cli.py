@@ -146,7 +146,7 @@ def roads_command(ctx: click.Context, osm_path: str, bbox, tolerance: float, out
     t0 = time.perf_counter()
     if Path(out).exists() and not overwrite:
         raise OutputExistsError(f"{out!r} exists; pass --overwrite or choose another --out")
-    check_output_path(out, overwrite=overwrite, option="--out")
+    check_output_path(out, overwrite=overwrite, option="--out", regular_file=True)
     model = road_model_from_file(osm_path, bbox=bbox, tolerance_m=tolerance, progress=ctx.obj["progress"])
     path = export_road_model(model, out, crs=out_crs, overwrite=overwrite, run_info={"command": "roads", "osm": str(osm_path), "bbox": bbox})
     s = model.stats
@@ -183,7 +183,7 @@ def roads_command(ctx: click.Context, osm_path: str, bbox, tolerance: float, out
               help="Detector ONNX (default: shipped), e.g. one written by train-detector.")
 @click.option("--classifier", type=click.Path(dir_okay=False), default=None,
               help="Classifier ONNX (default: shipped), e.g. one written by train-classifier.")
-@click.option("--threads", type=click.IntRange(1, 64), default=2, show_default=True, help="onnxruntime threads.")
+@click.option("--threads", type=click.IntRange(1, 256), default=2, show_default=True, help="onnxruntime threads.")
 @_tta_option
 @click.option("--graphml", type=click.Path(dir_okay=False), default=None, help="Also write the pedestrian graph (GraphML).")
 @click.option("--max-tiles", type=click.IntRange(1), default=256, show_default=True,
@@ -205,7 +205,7 @@ def detect_command(ctx, osm_path, imagery, bbox, osm_margin, mode, out_crs, chip
     from pathlib import Path
 
     from zebra_gis.errors import OutputExistsError
-    from zebra_gis.export.atomic import check_output_path
+    from zebra_gis.export.atomic import check_output_path, is_special_file
     from zebra_gis.imagery.xyz import is_tile_folder, is_xyz_template, open_xyz
     from zebra_gis.pipeline import detect_crossings, write_result
 
@@ -220,10 +220,10 @@ def detect_command(ctx, osm_path, imagery, bbox, osm_margin, mode, out_crs, chip
             raise click.BadParameter(f"{osm_margin!r} is neither metres (0 to 100000) nor 'all'",
                                      param_hint="--osm-margin")
     for path, opt in ((out, "--out"), (graphml, "--graphml")):
-        if path is not None and Path(path).exists() and not overwrite:
+        if path is not None and Path(path).exists() and not overwrite and not is_special_file(path):
             raise OutputExistsError(f"{path!r} exists; pass --overwrite or choose another {opt}")
     # before minutes of work: both outputs can be written
-    check_output_path(out, overwrite=overwrite, option="--out")
+    check_output_path(out, overwrite=overwrite, option="--out", regular_file=True)
     if graphml is not None:
         if Path(graphml).resolve() == Path(out).resolve():
             raise click.BadParameter("must differ from --out", param_hint="--graphml")
@@ -256,7 +256,7 @@ def demo_command(ctx, out, mode) -> None:
     from zebra_gis.demo import run_demo
     from zebra_gis.export.atomic import check_output_path
 
-    check_output_path(out, overwrite=True, option="--out")
+    check_output_path(out, overwrite=True, option="--out", regular_file=True)
     summary = run_demo(out, mode=mode, progress=ctx.obj["progress"])
     click.echo(summary)
 
@@ -270,10 +270,10 @@ def demo_command(ctx, out, mode) -> None:
 @command_errors
 def export_osm_command(gpkg, out, osm_path, overwrite) -> None:
     """Write verified crossings missing from OSM as a JOSM review file (never uploads)."""
-    from zebra_gis.export.atomic import check_output_path
+    from zebra_gis.export.atomic import check_output_path, is_special_file
     from zebra_gis.export.osm import write_osm_review
 
-    check_output_path(out, overwrite=overwrite, option="--out")
+    check_output_path(out, overwrite=overwrite or is_special_file(out), option="--out", create_parent=True)
     s = write_osm_review(gpkg, out, osm=osm_path, overwrite=overwrite)
     click.echo(
         f"{out}: {s['nodes_new']} new crossing nodes in {s['ways_modified']} ways, {s['nodes_tagged']} existing "
@@ -331,7 +331,7 @@ def synth_command(ctx, osm_path, bbox, gsd, seed, out, labels, compress, overwri
     if Path(out).resolve() == Path(labels).resolve():
         raise click.BadParameter("must differ from --out", param_hint="--labels")
     for path, opt in ((out, "--out"), (labels, "--labels")):  # before the rendering
-        check_output_path(path, overwrite=overwrite, option=opt)
+        check_output_path(path, overwrite=overwrite, option=opt, regular_file=True)
     scene = render_scene(osm_path, bbox=bbox, gsd=gsd, seed=seed, options=_make_synth_options(kw),
                          progress=ctx.obj["progress"])
     write_scene(scene, out, labels, compress=compress, overwrite=overwrite)
@@ -373,7 +373,7 @@ def synth_patches_command(ctx, osm_path, bbox, n, size, gsd, seed, out, overwrit
               help="Classifier probability for verified=true (model default 0.5).")
 @click.option("--detector", type=click.Path(dir_okay=False), default=None, help="Detector ONNX (default: shipped).")
 @click.option("--classifier", type=click.Path(dir_okay=False), default=None, help="Classifier ONNX (default: shipped).")
-@click.option("--threads", type=click.IntRange(1, 64), default=2, show_default=True)
+@click.option("--threads", type=click.IntRange(1, 256), default=2, show_default=True)
 @click.option("--classify-border-cuts", is_flag=True,
               help="Let the classifier reject crossings cut by the image border too (by default they are kept "
                    "whatever it says: its crop there is mostly the mirrored border).")
@@ -436,7 +436,7 @@ def detect_image_command(ctx, image, gsd, out, threshold, cls_threshold, detecto
               help="Let the classifier reject crossings cut by the image border (the ortho's in scene mode) "
                    "too; by default they are kept whatever it says, as detect-image keeps them.")
 @_tta_option
-@click.option("--threads", type=click.IntRange(1, 64), default=2, show_default=True)
+@click.option("--threads", type=click.IntRange(1, 256), default=2, show_default=True)
 @click.pass_context
 @command_errors
 def evaluate_command(ctx, images, labels, gsd, crossing_class, ortho, truth, detections, out_dir, detector,
@@ -574,7 +574,7 @@ def _parse_width(width: str) -> tuple[int, int, int, int]:
               help="Seed of the spatial Poznań split (kept apart from --seed: same validation tiles).")
 @click.option("--split-cache", type=click.Path(dir_okay=False), default=None, help="JSON cache of the spatial split.")
 @click.option("--max-steps", type=click.IntRange(1), default=None, help="Stop after N steps (smoke test).")
-@click.option("--threads", type=click.IntRange(1, 64), default=2, show_default=True)
+@click.option("--threads", type=click.IntRange(1, 256), default=2, show_default=True)
 @click.option("--val-every", type=click.IntRange(1), default=3, show_default=True,
               help="Validate on the Poznań split every N epochs.")
 @click.option("--tta", type=click.Choice(["1", "2", "4", "8"]), default="1", show_default=True,
@@ -675,7 +675,7 @@ def average_detectors_command(states, like, out, width, poznan, synthetic_val, s
               help="Seed of the spatial Poznań split (kept apart from --seed: same validation tiles).")
 @click.option("--split-cache", type=click.Path(dir_okay=False), default=None, help="JSON cache of the spatial split.")
 @click.option("--max-steps", type=click.IntRange(1), default=None, help="Stop after N steps (smoke test).")
-@click.option("--threads", type=click.IntRange(1, 64), default=2, show_default=True)
+@click.option("--threads", type=click.IntRange(1, 256), default=2, show_default=True)
 @click.option("--log-file", type=click.Path(dir_okay=False), default=None, help="JSON-lines training log.")
 @click.option("--mine-at", type=click.Choice(["model", "source"]), default="model", show_default=True,
               help="Run --detector on the images after resampling to the classifier's --gsd, or at "

@@ -245,6 +245,8 @@ def _georef_gsd(crs: Any, transform: Any, width: int, height: int, name: str) ->
 
     c = CRS.from_wkt(crs.to_wkt()) if hasattr(crs, "to_wkt") else CRS.from_user_input(crs)
     label = c.to_string()
+    if len(label) > 40:  # a CRS without an authority code: its name, not its WKT
+        label = c.name
     info: dict[str, Any] = {"crs": label, "transform": list(transform)[:6]}
     a, b, d, e = (float(v) for v in (transform.a, transform.b, transform.d, transform.e))
     scale = max(abs(a), abs(b), abs(d), abs(e))
@@ -354,7 +356,8 @@ def read_image(path: str | os.PathLike) -> tuple[np.ndarray, dict]:
         info.update(_georef_gsd(ds.crs, ds.transform, ds.width, ds.height, p.name))
         if ds.nodata is not None or any(f & rasterio.enums.MaskFlags.per_dataset for f in ds.mask_flag_enums[0]) \
                 or ds.count == 4:
-            if not ds.dataset_mask().any():
+            step = max(1, max(ds.width, ds.height) // 2048)  # a coarse look is enough to see "all nodata"
+            if not ds.dataset_mask(out_shape=(max(1, ds.height // step), max(1, ds.width // step))).any():
                 raise ImageryError(f"{p.name} has no valid pixel (every pixel is nodata or masked); give an image "
                                    "with content")
     arr = np.moveaxis(arr, 0, -1)

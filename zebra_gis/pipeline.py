@@ -689,11 +689,9 @@ def write_result(
     from zebra_gis.export.atomic import check_output_path, write_atomically
     from zebra_gis.export.gpkg import collect_run_info, write_geopackage
 
-    layers = {k: result.layers[k] for k in LAYER_ORDER}
-
     def gpkg() -> Path:
         return write_geopackage(
-            path, layers, run_info=collect_run_info(**result.run_info), overwrite=overwrite,
+            path, {k: result.layers[k] for k in LAYER_ORDER}, run_info=collect_run_info(**result.run_info), overwrite=overwrite,
             # OSM crossings are nodes (points) and crossing ways (lines), as in `zebra-gis roads`
             geometry_types={"osm_crossings": "Unknown"},
         )
@@ -706,7 +704,10 @@ def write_result(
 
     # both outputs or neither: check both paths, write the graph beside its target first, then the
     # GeoPackage (atomically), and only then move the graph into place
-    check_output_path(path, overwrite=overwrite, option="the GeoPackage")
+    check_output_path(path, overwrite=overwrite, option="the GeoPackage", regular_file=True)
+    if Path(graphml).absolute() == Path(path).absolute() or (Path(graphml).exists() and Path(path).exists()
+                                                             and Path(graphml).samefile(path)):
+        raise OptionError(f"the GraphML file and the GeoPackage need two paths, got {path} twice")
     gpath = check_output_path(graphml, overwrite=overwrite, option="the GraphML file", create_parent=True)
     G = pedestrian_graph(result.layers["blocks"].to_crs(result.crs), result.layers["crossing_links"].to_crs(result.crs))
     if not gpath.exists() or gpath.is_file():

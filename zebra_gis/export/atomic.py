@@ -10,20 +10,28 @@ from pathlib import Path
 
 from zebra_gis.errors import OutputError, OutputExistsError, exception_summary
 
-__all__ = ["check_output_path", "write_atomically"]
+__all__ = ["check_output_path", "is_special_file", "write_atomically"]
 
 
-def _is_special(path: Path) -> bool:
-    """True for an existing path that is neither a regular file nor a folder (/dev/null, a FIFO)."""
+def is_special_file(path: str | os.PathLike) -> bool:
+    """True for an output that must be written into rather than replaced: an existing path that is
+    neither a regular file nor a folder (``/dev/null``, a FIFO), anything under ``/dev`` or
+    ``/proc`` (``/dev/stdout`` is a symlink to whatever stdout is, a redirected file included)."""
+    p = Path(path)
+    if str(p.absolute()).startswith(("/dev/", "/proc/")):
+        return True
     try:
-        mode = path.stat().st_mode
+        mode = p.stat().st_mode
     except OSError:
         return False
     return not (stat.S_ISREG(mode) or stat.S_ISDIR(mode))
 
 
+_is_special = is_special_file
+
+
 def check_output_path(path: str | os.PathLike, *, overwrite: bool = True, option: str = "the output",
-                      create_parent: bool = False) -> Path:
+                      create_parent: bool = False, regular_file: bool = False) -> Path:
     """Check, before any work, that ``path`` can be written; raise a one-line error if not.
 
     Parameters
@@ -36,6 +44,9 @@ def check_output_path(path: str | os.PathLike, *, overwrite: bool = True, option
         How the message names the output (e.g. ``"--out"``).
     create_parent : bool, keyword-only
         Create a missing parent folder instead of refusing it.
+    regular_file : bool, keyword-only
+        The writer needs a regular file (a GeoPackage, a GeoTIFF): a device or pipe is refused.
+        Otherwise such an output passes (it is written into, see :func:`write_atomically`).
 
     Returns
     -------
@@ -52,7 +63,10 @@ def check_output_path(path: str | os.PathLike, *, overwrite: bool = True, option
     path = Path(path)
     if path.is_dir():
         raise OutputError(f"{option} {str(path)!r} is a folder; give a file name")
-    if _is_special(path):
+    if is_special_file(path):
+        if regular_file:
+            raise OutputError(f"{option} {str(path)!r} is a device or pipe; this output must be a regular file "
+                              "(GeoPackage, GeoTIFF): give a file path")
         return path  # written directly (see write_atomically)
     if path.exists() and not overwrite:
         raise OutputExistsError(f"{option} {str(path)!r} exists; pass --overwrite (overwrite=True) or choose another path")
@@ -69,7 +83,7 @@ def check_output_path(path: str | os.PathLike, *, overwrite: bool = True, option
             raise OutputError(f"cannot create the folder {str(parent)!r} of {option}: {exception_summary(exc)}; "
                               "choose a writable path") from None
     try:
-        with tempfile.NamedTemporaryFile(dir=parent, prefix=f".{path.name}.", suffix=".probe"):
+        with tempfile.NamedTemporaryFile(dir=parent, prefix=f".{path.name[:40]}.", suffix=".probe"):
             pass
     except OSError as exc:
         raise OutputError(f"cannot write {option} {str(path)!r}: the folder {str(parent)!r} is not writable "
@@ -106,16 +120,19 @@ def write_atomically(path: str | os.PathLike, write: Callable[[Path], object], *
 
     Notes
     -----
-    An existing ``path`` that is not a regular file (``/dev/stdout``, ``/dev/null``, a FIFO) is
-    written directly: moving a file onto it would replace the device node.
+    An existing ``path`` that is not a regular file (``/dev/stdout``, ``/dev/null``, a FIFO; see
+    :func:`is_special_file`) is written directly: moving a file onto it would replace the device
+    node. A symlink to a regular file stays a link: the file it points to is replaced.
     """
     path = Path(path)
-    if _is_special(path):  # /dev/stdout, /dev/null, a FIFO: write into it, never replace it
+    if is_special_file(path):  # /dev/stdout, /dev/null, a FIFO: write into it, never replace it
         try:
             write(path)
         except errors as exc:
             raise OutputError(f"cannot write {path}: {exception_summary(exc)}; {fix}") from None
         return path
+    if path.is_symlink():  # keep the link: replace the file it points to
+        path = path.resolve()
     tmp = path.with_name(f".{path.stem}.tmp{os.getpid()}{path.suffix}")
     try:
         write(tmp)

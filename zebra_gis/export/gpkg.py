@@ -358,7 +358,7 @@ def write_geopackage(
         raise OutputError(f"output folder {str(path.parent)!r} does not exist; create it first")
     from zebra_gis.export.atomic import check_output_path
 
-    check_output_path(path, overwrite=overwrite, option="the GeoPackage")  # a folder, an unwritable folder
+    check_output_path(path, overwrite=overwrite, option="the GeoPackage", regular_file=True)  # a folder, an unwritable folder
     if not layers:
         raise OptionError("write_geopackage needs at least one layer")
     for name in layers:

@@ -613,6 +613,10 @@ def write_geotiff(
         raise OptionError("compress='jpeg' needs a uint8 image; use 'deflate' for other dtypes")
     if not path.parent.exists():
         raise OutputError(f"output folder {str(path.parent)!r} does not exist; create it first")
+    from zebra_gis.export.atomic import is_special_file
+
+    if is_special_file(path) or path.is_dir():
+        raise OutputError(f"{str(path)!r} is a device, pipe or folder; a GeoTIFF must be written to a regular file")
     crs_wkt = _to_pyproj(crs).to_wkt()
 
     with rasterio.Env() as env:

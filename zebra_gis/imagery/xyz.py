@@ -261,6 +261,9 @@ def _claim_cache_dir(folder: Path, template: str) -> None:
             return
         if folder.exists() and not folder.is_dir():
             raise OptionError(f"the tile cache {str(folder)!r} is a file, not a folder; choose another --tile-cache")
+        if folder.is_dir() and any(q.name.isdigit() and q.is_dir() for q in folder.iterdir()):
+            log.warning("the tile cache folder %s holds tiles but no record of their service; it is now marked "
+                        "as the cache of %s: if the tiles came from another service, delete the folder", folder, key)
         folder.mkdir(parents=True, exist_ok=True)
         marker.write_text(json.dumps({"template": key}), encoding="utf-8")
     except (OSError, ValueError, AttributeError) as exc:

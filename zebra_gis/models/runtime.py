@@ -214,13 +214,13 @@ class OnnxModel:
                              "the file is corrupt or not an ONNX model") from None
         raw = self.session.get_modelmeta().custom_metadata_map
         self.metadata: dict[str, Any] = {k: _decode(v) for k, v in raw.items()}
+        self._check_metadata_values()  # first: the kind check reads input_size
         if kind is not None:
             check_model_kind(self, kind, fix=kind_fix)
         missing = [k for k in required if k not in self.metadata]
         if missing:
             raise ModelError(f"model {self.path.name} lacks metadata {', '.join(missing)}; "
                              "export it with zebra_gis.training (train-detector / train-classifier)")
-        self._check_metadata_values()
         self.input_name = self.session.get_inputs()[0].name
         self.output_name = self.session.get_outputs()[0].name
         self.threads = int(threads)

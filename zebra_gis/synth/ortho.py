@@ -300,8 +300,8 @@ def write_scene(
     if ortho_path.resolve() == labels_path.resolve():
         raise OptionError(f"the orthophoto and the labels need two paths, got {ortho_path} twice; "
                           "give the labels a .gpkg path of their own")
-    check_output_path(ortho_path, overwrite=overwrite, option="the orthophoto")
-    check_output_path(labels_path, overwrite=overwrite, option="the labels GeoPackage")
+    check_output_path(ortho_path, overwrite=overwrite, option="the orthophoto", regular_file=True)
+    check_output_path(labels_path, overwrite=overwrite, option="the labels GeoPackage", regular_file=True)
     md = scene.metadata
     tags = {"ZEBRA_GIS_SYNTH": SYNTH_VERSION, "SEED": str(md["seed"]), "GSD": str(md["gsd"]),
             "SUN_AZIMUTH": f"{md['sun_azimuth_deg']:.2f}", "SUN_ELEVATION": f"{md['sun_elevation_deg']:.2f}",

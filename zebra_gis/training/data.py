@@ -46,9 +46,11 @@ def read_yolo_labels(path: Path, width: int, height: int) -> list[tuple[int, np.
     Raises
     ------
     CorruptFileError
-        A line that is not a YOLO-seg polygon (non-numeric values, an odd number of coordinates,
-        fewer than three points: e.g. a YOLO *box* label ``class cx cy w h``; coordinates outside
-        0..1 beyond a 1 % tolerance: pixels instead of fractions), naming the file and line.
+        A line that is not a YOLO-seg polygon (non-numeric values, a class that is not a
+        non-negative integer, an odd number of coordinates, fewer than three points; coordinates
+        outside 0..1 beyond a 1 % tolerance: pixels instead of fractions), naming the file and
+        line. YOLO *box* lines (``class cx cy w h``, which Ultralytics allows among segments) are
+        skipped with a warning.
     """
     from zebra_gis.errors import CorruptFileError
 
@@ -57,9 +59,10 @@ def read_yolo_labels(path: Path, width: int, height: int) -> list[tuple[int, np.
     if not path.exists():
         return out
     try:
-        text = path.read_text()
+        text = path.read_text(encoding="utf-8-sig")  # a byte-order mark (Notepad) is not part of line 1
     except (OSError, UnicodeDecodeError) as exc:
         raise CorruptFileError(f"cannot read the label file {path}: {exc}; YOLO-seg labels are text files") from None
+    boxes = 0
     for k, line in enumerate(text.splitlines(), 1):
         v = line.split()
         if not v:
@@ -69,12 +72,14 @@ def read_yolo_labels(path: Path, width: int, height: int) -> list[tuple[int, np.
         except ValueError:
             raise CorruptFileError(f"{path}:{k}: {line.strip()[:60]!r} is not a YOLO-seg line (class x1 y1 x2 y2 "
                                    "... with numbers); fix or remove the line") from None
-        if len(nums) == 5:
-            raise CorruptFileError(f"{path}:{k}: 5 values (class cx cy w h) is a YOLO box label; give YOLO-seg "
-                                   "polygon labels (class x1 y1 x2 y2 x3 y3 ...)")
+        if len(nums) == 5:  # a box (class cx cy w h): Ultralytics allows them among segments; no polygon here
+            boxes += 1
+            continue
         if len(nums) < 7 or (len(nums) - 1) % 2:
             raise CorruptFileError(f"{path}:{k}: {len(nums) - 1} coordinates; a YOLO-seg polygon needs an even "
                                    "number of them, at least 6 (three points)")
+        if not (np.isfinite(nums[0]) and nums[0] >= 0 and float(nums[0]).is_integer()):
+            raise CorruptFileError(f"{path}:{k}: class {v[0]!r} is not a class id (0, 1, 2 ...); fix or remove the line")
         cls = int(nums[0])
         xy = np.asarray(nums[1:], float).reshape(-1, 2)
         if not np.isfinite(xy).all() or xy.min() < -0.01 or xy.max() > 1.01:
@@ -84,6 +89,9 @@ def read_yolo_labels(path: Path, width: int, height: int) -> list[tuple[int, np.
         xy[:, 0] *= width
         xy[:, 1] *= height
         out.append((cls, xy))
+    if boxes:
+        log.warning("%s: %d YOLO box line(s) (class cx cy w h) skipped; only polygons (YOLO-seg) are read",
+                    path, boxes)
     return out
 
 
