@@ -384,3 +384,13 @@ def test_write_result_refuses_one_path_for_both_outputs(tmp_path):
     with pytest.raises(OptionError, match="need two paths"):
         write_result(res, tmp_path / "x.gpkg", graphml=tmp_path / "x.gpkg")
     assert not (tmp_path / "x.gpkg").exists()
+
+
+def test_an_output_named_for_another_format_draws_a_warning(tmp_path, caplog):
+    import logging
+
+    with caplog.at_level(logging.WARNING, logger="zebra_gis.export.atomic"):
+        check_output_path(tmp_path / "x.tif", option="--out", suffixes=(".gpkg",))
+        check_output_path(tmp_path / "x.GPKG", option="--out", suffixes=(".gpkg",))
+    msgs = [r.getMessage() for r in caplog.records]
+    assert len(msgs) == 1 and "x.tif does not end in .gpkg" in msgs[0], msgs

@@ -146,7 +146,7 @@ def roads_command(ctx: click.Context, osm_path: str, bbox, tolerance: float, out
     t0 = time.perf_counter()
     if Path(out).exists() and not overwrite:
         raise OutputExistsError(f"{out!r} exists; pass --overwrite or choose another --out")
-    check_output_path(out, overwrite=overwrite, option="--out", regular_file=True)
+    check_output_path(out, overwrite=overwrite, option="--out", regular_file=True, suffixes=(".gpkg",))
     model = road_model_from_file(osm_path, bbox=bbox, tolerance_m=tolerance, progress=ctx.obj["progress"])
     path = export_road_model(model, out, crs=out_crs, overwrite=overwrite, run_info={"command": "roads", "osm": str(osm_path), "bbox": bbox})
     s = model.stats
@@ -223,11 +223,11 @@ def detect_command(ctx, osm_path, imagery, bbox, osm_margin, mode, out_crs, chip
         if path is not None and Path(path).exists() and not overwrite and not is_special_file(path):
             raise OutputExistsError(f"{path!r} exists; pass --overwrite or choose another {opt}")
     # before minutes of work: both outputs can be written
-    check_output_path(out, overwrite=overwrite, option="--out", regular_file=True)
+    check_output_path(out, overwrite=overwrite, option="--out", regular_file=True, suffixes=(".gpkg",))
     if graphml is not None:
         if Path(graphml).resolve() == Path(out).resolve():
             raise click.BadParameter("must differ from --out", param_hint="--graphml")
-        check_output_path(graphml, overwrite=overwrite, option="--graphml", create_parent=True)
+        check_output_path(graphml, overwrite=overwrite, option="--graphml", create_parent=True, suffixes=(".graphml",))
     if is_xyz_template(imagery) or is_tile_folder(imagery):
         opts = {"max_tiles": max_tiles, "cache_dir": tile_cache, "user_agent": user_agent,
                 "attribution": attribution, "max_zoom": max_zoom}
@@ -256,7 +256,7 @@ def demo_command(ctx, out, mode) -> None:
     from zebra_gis.demo import run_demo
     from zebra_gis.export.atomic import check_output_path
 
-    check_output_path(out, overwrite=True, option="--out", regular_file=True)
+    check_output_path(out, overwrite=True, option="--out", regular_file=True, suffixes=(".gpkg",))
     summary = run_demo(out, mode=mode, progress=ctx.obj["progress"])
     click.echo(summary)
 
@@ -273,7 +273,8 @@ def export_osm_command(gpkg, out, osm_path, overwrite) -> None:
     from zebra_gis.export.atomic import check_output_path, is_special_file
     from zebra_gis.export.osm import write_osm_review
 
-    check_output_path(out, overwrite=overwrite or is_special_file(out), option="--out", create_parent=True)
+    check_output_path(out, overwrite=overwrite or is_special_file(out), option="--out", create_parent=True,
+                      suffixes=(".osm",))
     s = write_osm_review(gpkg, out, osm=osm_path, overwrite=overwrite)
     click.echo(
         f"{out}: {s['nodes_new']} new crossing nodes in {s['ways_modified']} ways, {s['nodes_tagged']} existing "
@@ -330,8 +331,8 @@ def synth_command(ctx, osm_path, bbox, gsd, seed, out, labels, compress, overwri
 
     if Path(out).resolve() == Path(labels).resolve():
         raise click.BadParameter("must differ from --out", param_hint="--labels")
-    for path, opt in ((out, "--out"), (labels, "--labels")):  # before the rendering
-        check_output_path(path, overwrite=overwrite, option=opt, regular_file=True)
+    for path, opt, sfx in ((out, "--out", (".tif", ".tiff")), (labels, "--labels", (".gpkg",))):  # before the rendering
+        check_output_path(path, overwrite=overwrite, option=opt, regular_file=True, suffixes=sfx)
     scene = render_scene(osm_path, bbox=bbox, gsd=gsd, seed=seed, options=_make_synth_options(kw),
                          progress=ctx.obj["progress"])
     write_scene(scene, out, labels, compress=compress, overwrite=overwrite)
@@ -389,7 +390,7 @@ def detect_image_command(ctx, image, gsd, out, threshold, cls_threshold, detecto
     from zebra_gis.export.atomic import check_output_path
 
     if out is not None:
-        check_output_path(out, overwrite=True, option="--out")
+        check_output_path(out, overwrite=True, option="--out", suffixes=(".geojson", ".json"))
     fc = detect_image(image, gsd=gsd, score_threshold=threshold, cls_threshold=cls_threshold,
                       detector=detector, classifier=classifier, threads=threads, tta=tta,
                       classify_border_cuts=classify_border_cuts)

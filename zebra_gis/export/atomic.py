@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 import os
 import stat
 import tempfile
@@ -9,6 +10,8 @@ from collections.abc import Callable
 from pathlib import Path
 
 from zebra_gis.errors import OutputError, OutputExistsError, exception_summary
+
+log = logging.getLogger(__name__)
 
 __all__ = ["check_output_path", "is_special_file", "write_atomically"]
 
@@ -31,7 +34,8 @@ _is_special = is_special_file
 
 
 def check_output_path(path: str | os.PathLike, *, overwrite: bool = True, option: str = "the output",
-                      create_parent: bool = False, regular_file: bool = False) -> Path:
+                      create_parent: bool = False, regular_file: bool = False,
+                      suffixes: tuple[str, ...] = ()) -> Path:
     """Check, before any work, that ``path`` can be written; raise a one-line error if not.
 
     Parameters
@@ -47,6 +51,9 @@ def check_output_path(path: str | os.PathLike, *, overwrite: bool = True, option
     regular_file : bool, keyword-only
         The writer needs a regular file (a GeoPackage, a GeoTIFF): a device or pipe is refused.
         Otherwise such an output passes (it is written into, see :func:`write_atomically`).
+    suffixes : tuple of str, keyword-only
+        The extensions the format has (e.g. ``(".gpkg",)``): another one draws a warning (the
+        file is written in the format all the same, and other tools go by the extension).
 
     Returns
     -------
@@ -63,6 +70,9 @@ def check_output_path(path: str | os.PathLike, *, overwrite: bool = True, option
     path = Path(path)
     if path.is_dir():
         raise OutputError(f"{option} {str(path)!r} is a folder; give a file name")
+    if suffixes and not is_special_file(path) and not path.name.lower().endswith(tuple(x.lower() for x in suffixes)):
+        log.warning("%s %s does not end in %s, but that is what is written; other tools go by the extension",
+                    option, path, " or ".join(suffixes))
     if is_special_file(path):
         if regular_file:
             raise OutputError(f"{option} {str(path)!r} is a device or pipe; this output must be a regular file "
