@@ -137,15 +137,11 @@ def main(ctx: click.Context, verbose: int, debug: bool, quiet: bool) -> None:
 def roads_command(ctx: click.Context, osm_path: str, bbox, tolerance: float, out_crs: str, out: str, overwrite: bool) -> None:
     """Build the road model (roads, intersections, blocks, OSM crossings) and write a GeoPackage."""
     import time
-    from pathlib import Path
 
-    from zebra_gis.errors import OutputExistsError
     from zebra_gis.export.atomic import check_output_path
     from zebra_gis.roads import export_road_model, road_model_from_file
 
     t0 = time.perf_counter()
-    if Path(out).exists() and not overwrite:
-        raise OutputExistsError(f"{out!r} exists; pass --overwrite or choose another --out")
     check_output_path(out, overwrite=overwrite, option="--out", regular_file=True, suffixes=(".gpkg",))
     model = road_model_from_file(osm_path, bbox=bbox, tolerance_m=tolerance, progress=ctx.obj["progress"])
     path = export_road_model(model, out, crs=out_crs, overwrite=overwrite, run_info={"command": "roads", "osm": str(osm_path), "bbox": bbox})
@@ -202,10 +198,8 @@ def detect_command(ctx, osm_path, imagery, bbox, osm_margin, mode, out_crs, chip
                    orientation_method, detector, classifier, threads, tta, graphml, max_tiles, tile_cache, user_agent, attribution,
                    max_zoom, out, overwrite) -> None:
     """Detect, verify and orient zebra crossings; write the GeoPackage layers."""
-    from pathlib import Path
 
-    from zebra_gis.errors import OutputExistsError
-    from zebra_gis.export.atomic import check_output_path, is_special_file
+    from zebra_gis.export.atomic import check_output_path, same_file
     from zebra_gis.imagery.xyz import is_tile_folder, is_xyz_template, open_xyz
     from zebra_gis.pipeline import detect_crossings, write_result
 
@@ -219,13 +213,10 @@ def detect_command(ctx, osm_path, imagery, bbox, osm_margin, mode, out_crs, chip
         if not 0 <= margin < 100_000:
             raise click.BadParameter(f"{osm_margin!r} is neither metres (0 to 100000) nor 'all'",
                                      param_hint="--osm-margin")
-    for path, opt in ((out, "--out"), (graphml, "--graphml")):
-        if path is not None and Path(path).exists() and not overwrite and not is_special_file(path):
-            raise OutputExistsError(f"{path!r} exists; pass --overwrite or choose another {opt}")
     # before minutes of work: both outputs can be written
     check_output_path(out, overwrite=overwrite, option="--out", regular_file=True, suffixes=(".gpkg",))
     if graphml is not None:
-        if Path(graphml).resolve() == Path(out).resolve():
+        if same_file(graphml, out):
             raise click.BadParameter("must differ from --out", param_hint="--graphml")
         check_output_path(graphml, overwrite=overwrite, option="--graphml", create_parent=True, suffixes=(".graphml",))
     if is_xyz_template(imagery) or is_tile_folder(imagery):
@@ -270,11 +261,8 @@ def demo_command(ctx, out, mode) -> None:
 @command_errors
 def export_osm_command(gpkg, out, osm_path, overwrite) -> None:
     """Write verified crossings missing from OSM as a JOSM review file (never uploads)."""
-    from zebra_gis.export.atomic import check_output_path, is_special_file
     from zebra_gis.export.osm import write_osm_review
 
-    check_output_path(out, overwrite=overwrite or is_special_file(out), option="--out", create_parent=True,
-                      suffixes=(".osm",))
     s = write_osm_review(gpkg, out, osm=osm_path, overwrite=overwrite)
     click.echo(
         f"{out}: {s['nodes_new']} new crossing nodes in {s['ways_modified']} ways, {s['nodes_tagged']} existing "
@@ -324,12 +312,10 @@ def _make_synth_options(kw: dict):
 @command_errors
 def synth_command(ctx, osm_path, bbox, gsd, seed, out, labels, compress, overwrite, **kw) -> None:
     """Render a synthetic orthophoto of real OSM streets with exact zebra-crossing labels."""
-    from pathlib import Path
-
-    from zebra_gis.export.atomic import check_output_path
+    from zebra_gis.export.atomic import check_output_path, same_file
     from zebra_gis.synth import render_scene, write_scene
 
-    if Path(out).resolve() == Path(labels).resolve():
+    if same_file(out, labels):
         raise click.BadParameter("must differ from --out", param_hint="--labels")
     for path, opt, sfx in ((out, "--out", (".tif", ".tiff")), (labels, "--labels", (".gpkg",))):  # before the rendering
         check_output_path(path, overwrite=overwrite, option=opt, regular_file=True, suffixes=sfx)

@@ -241,7 +241,11 @@ def _georef_gsd(crs: Any, transform: Any, width: int, height: int, name: str) ->
     from pyproj import CRS
 
     from zebra_gis.geo import linear_unit_m, transformer, utm_crs_for
-    from zebra_gis.imagery.geotiff import GROUND_SCALE_TOLERANCE, ground_pixel_size
+    from zebra_gis.imagery.geotiff import (
+        GROUND_SCALE_TOLERANCE,
+        ground_pixel_size,
+        pixel_or_ground_size,
+    )
 
     c = CRS.from_wkt(crs.to_wkt()) if hasattr(crs, "to_wkt") else CRS.from_user_input(crs)
     label = c.to_string()
@@ -285,7 +289,7 @@ def _georef_gsd(crs: Any, transform: Any, width: int, height: int, name: str) ->
             )
         return info
     ground = math.sqrt(gx * gy)
-    if c.is_projected and abs(ground / px - 1.0) <= GROUND_SCALE_TOLERANCE:
+    if c.is_projected and pixel_or_ground_size(px, ground) == px:
         info.update(gsd=px, gsd_source=f"the pixel size {px:.4f} m of {label}")
     elif c.is_projected:
         info.update(gsd=ground, gsd_source=(
@@ -336,7 +340,6 @@ def read_image(path: str | os.PathLike) -> tuple[np.ndarray, dict]:
             raise CorruptFileError(f"cannot decode image {p.name} (truncated or corrupt JPEG/PNG?); re-export it")
         return np.ascontiguousarray(img[..., ::-1]), info
     import rasterio
-    import rasterio.enums
     import rasterio.errors
 
     try:
@@ -354,12 +357,11 @@ def read_image(path: str | os.PathLike) -> tuple[np.ndarray, dict]:
                 f"cannot read the pixels of {p.name} ({str(exc)[:120]}): truncated or corrupt image; re-export it"
             ) from None
         info.update(_georef_gsd(ds.crs, ds.transform, ds.width, ds.height, p.name))
-        if ds.nodata is not None or any(f & rasterio.enums.MaskFlags.per_dataset for f in ds.mask_flag_enums[0]) \
-                or ds.count == 4:
-            step = max(1, max(ds.width, ds.height) // 2048)  # a coarse look is enough to see "all nodata"
-            if not ds.dataset_mask(out_shape=(max(1, ds.height // step), max(1, ds.width // step))).any():
-                raise ImageryError(f"{p.name} has no valid pixel (every pixel is nodata or masked); give an image "
-                                   "with content")
+        from zebra_gis.imagery.geotiff import has_valid_pixels
+
+        if not has_valid_pixels(ds):
+            raise ImageryError(f"{p.name} has no valid pixel (every pixel is nodata or masked); give an image "
+                               "with content")
     arr = np.moveaxis(arr, 0, -1)
     if arr.dtype != np.uint8:
         hi = float(np.nanpercentile(arr, 99.5)) or 1.0

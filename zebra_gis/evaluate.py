@@ -1042,7 +1042,6 @@ def evaluate_scene(
         if not p.exists():
             raise InputFileNotFoundError(f"file not found: {p}; check --ortho / --truth")
     import rasterio
-    import rasterio.enums
     import rasterio.errors
     from affine import Affine
 
@@ -1073,12 +1072,11 @@ def evaluate_scene(
             scale = "" if ds.dtypes[0] == "uint8" else " -ot Byte -scale"
             raise ImageryError(f"{ortho.name} has {ds.count} band(s) of {ds.dtypes[0]}; evaluation needs 8-bit "
                                f"RGB (convert with gdal_translate{scale} {bands} {ortho.name} rgb.tif)")
-        if ds.nodata is not None or ds.count == 4 or any(
-                f & rasterio.enums.MaskFlags.per_dataset for f in ds.mask_flag_enums[0]):
-            step = max(1, max(ds.width, ds.height) // 2048)  # a coarse look is enough to see "all nodata"
-            if not ds.dataset_mask(out_shape=(max(1, ds.height // step), max(1, ds.width // step))).any():
-                raise EmptyAreaError(f"{ortho.name} has no valid pixel (every pixel is nodata or masked); give the "
-                                     "ortho the labels were rendered with")
+        from zebra_gis.imagery.geotiff import has_valid_pixels
+
+        if not has_valid_pixels(ds):
+            raise EmptyAreaError(f"{ortho.name} has no valid pixel (every pixel is nodata or masked); give the "
+                                 "ortho the labels were rendered with")
         if gt.crs != crs:
             log.warning("reprojecting the truth of %s from %s to the ortho's CRS %s", truth.name,
                         gt.crs.to_string(), crs.to_string())

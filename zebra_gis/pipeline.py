@@ -683,10 +683,7 @@ def write_result(
     pathlib.Path
         The GeoPackage written.
     """
-    import uuid
-
-    from zebra_gis.errors import OutputError, exception_summary
-    from zebra_gis.export.atomic import check_output_path, write_atomically
+    from zebra_gis.export.atomic import check_output_path, same_file, write_both
     from zebra_gis.export.gpkg import collect_run_info, write_geopackage
 
     def gpkg() -> Path:
@@ -702,28 +699,12 @@ def write_result(
 
     from zebra_gis.links import pedestrian_graph
 
-    # both outputs or neither: check both paths, write the graph beside its target first, then the
-    # GeoPackage (atomically), and only then move the graph into place
+    # both outputs or neither: check both paths first, then the graph beside its target, the
+    # GeoPackage (atomically), and only then the graph moved into place
     check_output_path(path, overwrite=overwrite, option="the GeoPackage", regular_file=True)
-    if Path(graphml).absolute() == Path(path).absolute() or (Path(graphml).exists() and Path(path).exists()
-                                                             and Path(graphml).samefile(path)):
+    if same_file(graphml, path):
         raise OptionError(f"the GraphML file and the GeoPackage need two paths, got {path} twice")
     gpath = check_output_path(graphml, overwrite=overwrite, option="the GraphML file", create_parent=True)
     G = pedestrian_graph(result.layers["blocks"].to_crs(result.crs), result.layers["crossing_links"].to_crs(result.crs))
-    if not gpath.exists() or gpath.is_file():
-        tmp = gpath.with_name(f".{gpath.name}.{uuid.uuid4().hex[:8]}.tmp.graphml")
-        try:
-            write_atomically(tmp, lambda t: nx.write_graphml(G, t), fix="choose a writable path for the GraphML file")
-            out = gpkg()
-            try:
-                os.replace(tmp, gpath)
-            except OSError as exc:
-                raise OutputError(f"wrote {path} but could not move the GraphML file into place at {gpath}: "
-                                  f"{exception_summary(exc)}; check that folder's permissions") from None
-        except BaseException:
-            tmp.unlink(missing_ok=True)
-            raise
-        return out
-    out = gpkg()  # /dev/null, a FIFO: written directly
-    write_atomically(gpath, lambda t: nx.write_graphml(G, t))
-    return out
+    return write_both(path, gpkg, gpath, lambda t: nx.write_graphml(G, t), what="the GraphML file",
+                      fix="choose a writable path for the GraphML file")

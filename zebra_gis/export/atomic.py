@@ -6,14 +6,18 @@ import logging
 import os
 import stat
 import tempfile
+import uuid
 from collections.abc import Callable
 from pathlib import Path
+from typing import TypeVar
 
-from zebra_gis.errors import OutputError, OutputExistsError, exception_summary
+from zebra_gis.errors import OutputError, OutputExistsError, ZebraGisError, exception_summary
 
 log = logging.getLogger(__name__)
 
-__all__ = ["check_output_path", "is_special_file", "write_atomically"]
+__all__ = ["check_output_path", "is_special_file", "same_file", "write_atomically", "write_both"]
+
+T = TypeVar("T")
 
 
 def is_special_file(path: str | os.PathLike) -> bool:
@@ -30,7 +34,11 @@ def is_special_file(path: str | os.PathLike) -> bool:
     return not (stat.S_ISREG(mode) or stat.S_ISDIR(mode))
 
 
-_is_special = is_special_file
+def same_file(a: str | os.PathLike, b: str | os.PathLike) -> bool:
+    """True when ``a`` and ``b`` name one file: the same path once resolved (``./x`` and ``x``,
+    through symlinks), or two existing names of one file (a hard link)."""
+    pa, pb = Path(a), Path(b)
+    return pa.resolve() == pb.resolve() or (pa.exists() and pb.exists() and pa.samefile(pb))
 
 
 def check_output_path(path: str | os.PathLike, *, overwrite: bool = True, option: str = "the output",
@@ -70,10 +78,11 @@ def check_output_path(path: str | os.PathLike, *, overwrite: bool = True, option
     path = Path(path)
     if path.is_dir():
         raise OutputError(f"{option} {str(path)!r} is a folder; give a file name")
-    if suffixes and not is_special_file(path) and not path.name.lower().endswith(tuple(x.lower() for x in suffixes)):
+    special = is_special_file(path)
+    if suffixes and not special and not path.name.lower().endswith(tuple(x.lower() for x in suffixes)):
         log.warning("%s %s does not end in %s, but that is what is written; other tools go by the extension",
                     option, path, " or ".join(suffixes))
-    if is_special_file(path):
+    if special:
         if regular_file:
             raise OutputError(f"{option} {str(path)!r} is a device or pipe; this output must be a regular file "
                               "(GeoPackage, GeoTIFF): give a file path")
@@ -154,3 +163,60 @@ def write_atomically(path: str | os.PathLike, write: Callable[[Path], object], *
         tmp.unlink(missing_ok=True)
         raise
     return path
+
+
+def write_both(first: str | os.PathLike, write_first: Callable[[], T], second: str | os.PathLike,
+               write_second: Callable[[Path], object], *, what: str = "the second output",
+               fix: str = "choose a writable path") -> T:
+    """Write two outputs both or neither.
+
+    ``write_second(tmp)`` writes ``second``'s content to a temporary file beside it, then
+    ``write_first()`` writes ``first`` (atomically itself), and only then is the temporary file
+    moved onto ``second``. A failure at any step leaves ``second`` as it was and removes the
+    temporary file (with a GeoPackage's ``-journal``/``-wal`` files). A device or pipe as
+    ``second`` is written into after ``write_first()`` (see :func:`write_atomically`).
+
+    Parameters
+    ----------
+    first : path
+        The first output, for the messages.
+    write_first : callable
+        Writes ``first``; its result is returned.
+    second : path
+        The second output.
+    write_second : callable
+        Writes ``second``'s content to the path it is given (which keeps ``second``'s suffix).
+    what : str, keyword-only
+        How messages name ``second`` (e.g. ``"the GraphML file"``).
+    fix : str, keyword-only
+        The advice when ``write_second`` fails.
+
+    Raises
+    ------
+    OutputError
+        When writing ``second`` or moving it into place fails (errors of ``write_first`` pass as
+        they are).
+    """
+    second = Path(second)
+    if is_special_file(second):
+        out = write_first()
+        write_atomically(second, write_second, fix=fix)
+        return out
+    tmp = second.with_name(f".{second.name}.{uuid.uuid4().hex[:8]}.tmp{second.suffix}")
+    try:
+        try:
+            write_second(tmp)
+        except OSError as exc:
+            if isinstance(exc, ZebraGisError):
+                raise
+            raise OutputError(f"cannot write {what} {second}: {exception_summary(exc)}; {fix}") from None
+        out = write_first()
+        try:
+            os.replace(tmp, second)
+        except OSError as exc:
+            raise OutputError(f"wrote {first} but could not move {what} into place at {second}: "
+                              f"{exception_summary(exc)}; check that folder's permissions") from None
+    finally:
+        for q in [tmp, *tmp.parent.glob(tmp.name + "-*")]:
+            q.unlink(missing_ok=True)
+    return out

@@ -34,7 +34,6 @@ from zebra_gis.errors import (
     InputFileNotFoundError,
     OptionError,
     OutputError,
-    OutputExistsError,
     ZebraGisError,
     exception_summary,
 )
@@ -350,15 +349,10 @@ def write_geopackage(
     path = Path(path)
     if gpkg_version not in ("1.2", "1.3"):
         raise OptionError(f"gpkg_version must be '1.2' or '1.3', got {gpkg_version!r}")
-    if path.exists() and not overwrite:
-        raise OutputExistsError(
-            f"{str(path)!r} exists; pass overwrite=True / --overwrite or choose another path"
-        )
-    if not path.parent.exists() and not any(q.exists() and not q.is_dir() for q in path.parent.parents):
-        raise OutputError(f"output folder {str(path.parent)!r} does not exist; create it first")
     from zebra_gis.export.atomic import check_output_path
 
-    check_output_path(path, overwrite=overwrite, option="the GeoPackage", regular_file=True)  # a folder, an unwritable folder
+    # an existing file (without overwrite), a folder, a missing or unwritable folder, a device
+    check_output_path(path, overwrite=overwrite, option="the GeoPackage", regular_file=True)
     if not layers:
         raise OptionError("write_geopackage needs at least one layer")
     for name in layers:

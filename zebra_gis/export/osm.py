@@ -34,7 +34,6 @@ from zebra_gis.errors import (
     CRSError,
     EmptyAreaError,
     OSMError,
-    OutputExistsError,
     exception_summary,
 )
 
@@ -300,21 +299,16 @@ def write_osm_review(
         Counts: ``crossings`` exported, ``nodes_new``, ``nodes_tagged``, ``ways_modified``,
         ``skipped_far``.
     """
-
     from zebra_gis.errors import InputFileNotFoundError
 
     gpkg = Path(gpkg)
     out = Path(out)
     if not gpkg.exists():
         raise InputFileNotFoundError(f"{gpkg} does not exist; run `zebra-gis detect ... --out {gpkg.name}` first")
-    from zebra_gis.export.atomic import is_special_file
-
-    if out.exists() and not overwrite and not is_special_file(out):
-        raise OutputExistsError(f"{out} exists; pass --overwrite or choose another path")
     from zebra_gis.export.atomic import check_output_path, write_atomically
     from zebra_gis.export.gpkg import gpkg_layers, read_gpkg_layer
 
-    check_output_path(out, overwrite=overwrite or is_special_file(out), option="the review file", create_parent=True)
+    check_output_path(out, overwrite=overwrite, option="the review file", create_parent=True, suffixes=(".osm",))
     what = "a zebra-gis detect output (.gpkg)"
     layers = gpkg_layers(gpkg, expected=what)
     if "crossings" not in layers:

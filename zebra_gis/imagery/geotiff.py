@@ -33,7 +33,6 @@ from zebra_gis.errors import (
     NoGeoreferenceError,
     OptionError,
     OutputError,
-    OutputExistsError,
     exception_summary,
 )
 from zebra_gis.geo import transformer
@@ -48,6 +47,8 @@ __all__ = [
     "source_window",
     "write_geotiff",
     "ground_pixel_size",
+    "has_valid_pixels",
+    "pixel_or_ground_size",
     "GROUND_SCALE_TOLERANCE",
 ]
 
@@ -125,6 +126,28 @@ def _to_pyproj(crs: Any) -> CRS:
 #: national grids stay at their pixel size — the pipeline treats their metres as ground metres —
 #: while Web Mercator (1/cos(lat): 1.52 at Paris) is corrected.
 GROUND_SCALE_TOLERANCE = 0.01
+
+
+def has_valid_pixels(ds: Any) -> bool:
+    """False when an open rasterio dataset with a nodata value, a dataset mask or an alpha band has
+    no valid pixel at all; True otherwise (also without any of those). The mask is looked at on a
+    copy of at most about 2048 px a side: enough to see "all nodata", cheap on large rasters."""
+    from rasterio.enums import MaskFlags
+
+    if not (ds.nodata is not None or ds.count == 4 or any(f & MaskFlags.per_dataset for f in ds.mask_flag_enums[0])):
+        return True
+    step = max(1, max(ds.width, ds.height) // 2048)
+    return bool(ds.dataset_mask(out_shape=(max(1, ds.height // step), max(1, ds.width // step))).any())
+
+
+def pixel_or_ground_size(pixel_m: float, ground_m: float) -> float:
+    """The GSD of a projected raster: its pixel size in metres ``pixel_m``, or its ground size
+    ``ground_m`` (:func:`ground_pixel_size`) when the two differ by more than
+    :data:`GROUND_SCALE_TOLERANCE` (Web Mercator away from the equator); ``pixel_m`` when
+    ``ground_m`` could not be measured (NaN)."""
+    if math.isfinite(ground_m) and ground_m > 0 and abs(ground_m / pixel_m - 1.0) > GROUND_SCALE_TOLERANCE:
+        return ground_m
+    return pixel_m
 
 
 def ground_pixel_size(crs: Any, transform: Affine, col: float, row: float) -> tuple[float, float]:
@@ -316,12 +339,8 @@ class GeoTiffSource:
             _, _, d = Geod(ellps="WGS84").inv(cx, cy, cx + px, cy)
             return float(d)
         units = self.crs.axis_info[0].unit_conversion_factor if self.crs.axis_info else 1.0
-        px_m = float(px * units)
         gx, gy = ground_pixel_size(self.crs, t, self.width / 2, self.height / 2)
-        ground = math.sqrt(gx * gy)
-        if math.isfinite(ground) and ground > 0 and abs(ground / px_m - 1.0) > GROUND_SCALE_TOLERANCE:
-            return ground
-        return px_m
+        return pixel_or_ground_size(float(px * units), math.sqrt(gx * gy))
 
     # -- footprints -----------------------------------------------------------------------------
     def _footprint_in_src(self, center, size_m: float, crs: Any) -> tuple[np.ndarray, np.ndarray]:
@@ -598,8 +617,10 @@ def write_geotiff(
     pathlib.Path
     """
     path = Path(path)
-    if path.exists() and not overwrite:
-        raise OutputExistsError(f"{str(path)!r} exists; pass overwrite=True / --overwrite or choose another path")
+    from zebra_gis.export.atomic import check_output_path
+
+    # an existing file (without overwrite), a folder, a missing or unwritable folder, a device
+    check_output_path(path, overwrite=overwrite, option="the GeoTIFF", regular_file=True)
     arr = np.asarray(image)
     if arr.ndim == 2:
         arr = arr[:, :, None]
@@ -611,12 +632,6 @@ def write_geotiff(
         raise OptionError(f"compress must be one of {sorted(_COMPRESS)}, got {compress!r}")
     if comp == "jpeg" and arr.dtype != np.uint8:
         raise OptionError("compress='jpeg' needs a uint8 image; use 'deflate' for other dtypes")
-    if not path.parent.exists():
-        raise OutputError(f"output folder {str(path.parent)!r} does not exist; create it first")
-    from zebra_gis.export.atomic import is_special_file
-
-    if is_special_file(path) or path.is_dir():
-        raise OutputError(f"{str(path)!r} is a device, pipe or folder; a GeoTIFF must be written to a regular file")
     crs_wkt = _to_pyproj(crs).to_wkt()
 
     with rasterio.Env() as env:

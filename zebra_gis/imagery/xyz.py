@@ -58,7 +58,7 @@ import urllib.error
 import urllib.parse
 import urllib.request
 import uuid
-from collections import OrderedDict
+from collections import Counter, OrderedDict
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
@@ -993,8 +993,7 @@ class XYZSource:
     def _report_empty_chip(self, id: str, z: int, results: list[TileFetchResult]) -> None:
         """Count a chip none of whose tiles could be used; warn (once per source) naming the template."""
         self._count("empty_chips")
-        kinds = ", ".join(f"{n} {k}" for k, n in sorted(
-            {k: sum(r.kind == k for r in results) for k in {r.kind for r in results}}.items()))
+        kinds = ", ".join(f"{n} {k}" for k, n in sorted(Counter(r.kind for r in results).items()))
         with self._lock:
             first, self._warned_empty = not self._warned_empty, True
         if not first:

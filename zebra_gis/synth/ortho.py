@@ -22,7 +22,7 @@ from affine import Affine
 from pyproj import CRS, Geod, Transformer
 from shapely.geometry import Polygon
 
-from zebra_gis.errors import EmptyAreaError, OptionError, OutputError, OutputExistsError
+from zebra_gis.errors import EmptyAreaError, OptionError, OutputError
 from zebra_gis.progress import ProgressCallback, report
 from zebra_gis.synth.degrade import CameraParams, apply_camera, draw_camera
 from zebra_gis.synth.inputs import scene_inputs
@@ -287,47 +287,37 @@ def write_scene(
     overwrite : bool
         Replace existing outputs.
     """
-    import uuid
-
-    from zebra_gis.export.atomic import check_output_path
+    from zebra_gis.export.atomic import check_output_path, same_file, write_both
     from zebra_gis.export.gpkg import library_versions, write_geopackage
     from zebra_gis.imagery.geotiff import write_geotiff
 
     ortho_path, labels_path = Path(ortho_path), Path(labels_path)
-    for p in (ortho_path, labels_path):
-        if p.exists() and not overwrite:
-            raise OutputExistsError(f"{p} exists; pass overwrite=True (--overwrite) or choose another path")
-    if ortho_path.resolve() == labels_path.resolve():
-        raise OptionError(f"the orthophoto and the labels need two paths, got {ortho_path} twice; "
-                          "give the labels a .gpkg path of their own")
     check_output_path(ortho_path, overwrite=overwrite, option="the orthophoto", regular_file=True)
     check_output_path(labels_path, overwrite=overwrite, option="the labels GeoPackage", regular_file=True)
+    if same_file(ortho_path, labels_path):
+        raise OptionError(f"the orthophoto and the labels need two paths, got {ortho_path} twice; "
+                          "give the labels a .gpkg path of their own")
     md = scene.metadata
     tags = {"ZEBRA_GIS_SYNTH": SYNTH_VERSION, "SEED": str(md["seed"]), "GSD": str(md["gsd"]),
             "SUN_AZIMUTH": f"{md['sun_azimuth_deg']:.2f}", "SUN_ELEVATION": f"{md['sun_elevation_deg']:.2f}",
             "SOURCE": "synthetic orthophoto rendered from OpenStreetMap data (ODbL, © OpenStreetMap contributors)"}
     table = {k: (v if isinstance(v, (int, float, str)) else __import__("json").dumps(v)) for k, v in md.items()}
     scene_df = pd.DataFrame([table])
-    # both outputs or neither: the labels go to a temporary file beside their target, then the ortho
-    # is written (atomically), and only then are the labels moved into place
-    tmp_labels = labels_path.with_name(f".{labels_path.name}.{uuid.uuid4().hex[:8]}.tmp.gpkg")
-    try:
-        write_geopackage(tmp_labels, {"crossings": scene.crossings, "negatives": scene.negatives, "scene": scene_df},
+
+    def ortho() -> Path:
+        try:
+            return write_geotiff(ortho_path, scene.image, scene.transform, scene.crs, cog=True, overviews=True,
+                                 compress=compress, quality=quality, tags=tags, overwrite=overwrite)
+        except OSError as exc:
+            raise OutputError(f"cannot write {ortho_path}: {exc}; check the folder is writable") from None
+
+    def labels(tmp: Path) -> None:
+        write_geopackage(tmp, {"crossings": scene.crossings, "negatives": scene.negatives, "scene": scene_df},
                          run_info={"tool": "zebra_gis.synth", "version": SYNTH_VERSION, "seed": md["seed"],
                                    **{f"version.{k}": v for k, v in library_versions().items()}},
                          overwrite=True, geometry_types={"crossings": "Polygon", "negatives": "MultiPolygon"},
                          styles={"crossings": None, "negatives": None})
-        try:
-            write_geotiff(ortho_path, scene.image, scene.transform, scene.crs, cog=True, overviews=True,
-                          compress=compress, quality=quality, tags=tags, overwrite=overwrite)
-        except OSError as exc:
-            raise OutputError(f"cannot write {ortho_path}: {exc}; check the folder is writable") from None
-        try:
-            os.replace(tmp_labels, labels_path)
-        except OSError as exc:
-            raise OutputError(f"wrote {ortho_path} but could not move the labels into place at {labels_path}: "
-                              f"{exc}; check that folder's permissions") from None
-    finally:
-        for q in [tmp_labels, *tmp_labels.parent.glob(tmp_labels.name + "-*")]:
-            q.unlink(missing_ok=True)
+
+    # both outputs or neither: the labels beside their target, the ortho (atomically), then the labels moved
+    write_both(ortho_path, ortho, labels_path, labels, what="the labels")
     return ortho_path, labels_path

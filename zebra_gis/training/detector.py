@@ -918,14 +918,12 @@ def _check_like_architecture(like: str | os.PathLike, md: dict[str, Any], *, wid
                              stride: int) -> None:
     """Refuse a ``like`` whose metadata names another CrossingSegNet width or stride than the
     averaged runs (its ``architecture`` would describe another net)."""
-    import re
+    from zebra_gis.training.nets import width_stride_of_architecture
 
-    found = re.search(r"CrossingSegNet\(width=\[([\d,\s]+)\](?:,\s*out_stride=(\d))?\)",
-                      str(md.get("architecture", "")))
+    found = width_stride_of_architecture(md.get("architecture"))
     if not found:
         return
-    like_w = [int(v) for v in found.group(1).split(",")]
-    like_s = int(found.group(2) or 4)
+    like_w, like_s = list(found[0]), found[1]
     if like_w != list(width) or like_s != stride:
         raise ModelError(f"--like {Path(like).name} is a detector of width {like_w}, stride {like_s}; the averaged "
                          f"runs are width {list(width)}, stride {stride} (--width); {_LIKE_FIX}")

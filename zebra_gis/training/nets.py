@@ -346,6 +346,18 @@ def _json_or_text(value: str) -> Any:
         return value
 
 
+def width_stride_of_architecture(architecture: Any) -> tuple[tuple[int, ...], int] | None:
+    """``(width, out_stride)`` named by a detector's ``architecture`` metadata
+    (``"CrossingSegNet(width=[16, 32, 48, 64], out_stride=4) ..."``), or None when it names none.
+    Releases before 1.3.0 name no ``out_stride``: they are stride 4 ("logits at stride 4")."""
+    import re
+
+    found = re.search(r"CrossingSegNet\(width=\[([\d,\s]+)\](?:,\s*out_stride=(\d))?\)", str(architecture or ""))
+    if not found:
+        return None
+    return tuple(int(v) for v in found.group(1).split(",")), int(found.group(2) or 4)
+
+
 def state_from_onnx(path: str | Path) -> tuple[dict[str, torch.Tensor], tuple[int, int, int, int], int]:
     """Read a :class:`CrossingSegNet` state dict back from an exported detector ONNX file.
 
@@ -377,7 +389,6 @@ def state_from_onnx(path: str | Path) -> tuple[dict[str, torch.Tensor], tuple[in
     ModelError
         If the file is not an ONNX model or not a CrossingSegNet detector export.
     """
-    import re
 
     import onnx
     from onnx import numpy_helper
@@ -389,9 +400,7 @@ def state_from_onnx(path: str | Path) -> tuple[dict[str, torch.Tensor], tuple[in
         raise ModelError(f"{path}: not a readable ONNX model ({type(exc).__name__}); give a detector .onnx "
                          "written by train-detector or a .pt of --save-state") from None
     meta = {p.key: p.value for p in model.metadata_props}
-    arch = meta.get("architecture", "")
-    # releases before 1.3.0 name no out_stride: they are stride 4 ("logits at stride 4")
-    found = re.search(r"CrossingSegNet\(width=\[([\d,\s]+)\](?:,\s*out_stride=(\d))?\)", arch)
+    found = width_stride_of_architecture(meta.get("architecture", ""))
     if not found:
         from zebra_gis.models.runtime import MODEL_KINDS, model_kind
 
@@ -400,8 +409,7 @@ def state_from_onnx(path: str | Path) -> tuple[dict[str, torch.Tensor], tuple[in
                "its metadata 'architecture' does not name a CrossingSegNet width and stride")
         raise ModelError(f"{path}: not a zebra_gis detector export: {why}; give a detector .onnx (e.g. the "
                          "shipped detector.onnx) or a .pt of --save-state")
-    width = tuple(int(v) for v in found.group(1).split(","))
-    out_stride = int(found.group(2) or 4)
+    width, out_stride = found
     if len(width) != 4:
         raise ModelError(f"{path}: architecture width {list(width)} does not have 4 entries")
     inits = {t.name: numpy_helper.to_array(t) for t in model.graph.initializer}
