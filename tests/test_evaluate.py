@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from shapely.geometry import Polygon, box
+from shapely.geometry import Point, Polygon, box
 
 from zebra_gis.evaluate import (
     angle_diff_deg,
@@ -85,6 +85,27 @@ def test_dont_care_drops_pairs_and_keeps_every_other_match():
     m0, d0, e0 = match_with_dont_care(preds, scores, truth, [True] * 3, gsd=0.1)
     ref = match_detections(preds, scores, truth, gsd=0.1)
     assert not d0.any() and not e0.any() and m0["tp"].tolist() == ref["tp"].tolist() == [True, True, False, False]
+
+
+def test_a_piece_of_a_dont_care_crossing_is_ignored_not_a_false_positive():
+    """An unmatched detection with at least half its area inside a don't-care truth (a worn crossing
+    found only in part, too far from its centre to match it) is ignored, as COCO's crowd regions
+    are; one with less inside, or inside a scored truth, stays a false positive."""
+    truth = [box(0, 0, 60, 40), box(200, 0, 260, 40)]      # 6 m x 4 m at 0.1 m/px
+    care = [False, True]
+    piece = box(0, 0, 16, 40)          # wholly inside the don't-care crossing: IoU 0.27, centre 2.2 m off
+    half_out = box(-20, 0, 12, 40)     # 12 of its 32 px inside (0.375): a false positive
+    on_scored = box(200, 0, 216, 40)   # a piece of the scored crossing, beside its match
+    preds = [box(201, 0, 261, 40), piece, half_out, on_scored]
+    m, on_dc, extra = match_with_dont_care(preds, [0.9, 0.8, 0.7, 0.6], truth, care, gsd=0.1)
+    assert on_dc.tolist() == [False, True, False, False] and not extra.any()
+    assert m["n_pred"] == 3 and m["n_tp"] == 1 and m["tp"].tolist() == [True, False, False]
+    # the cover is a parameter: at 0.3 the detection 37.5 % inside is ignored too
+    _, on_dc3, _ = match_with_dont_care(preds, [0.9, 0.8, 0.7, 0.6], truth, care, gsd=0.1, dont_care_cover=0.3)
+    assert on_dc3.tolist() == [False, True, True, False]
+    # every truth scored: both pieces are false positives
+    m1, d1, _ = match_with_dont_care(preds, [0.9, 0.8, 0.7, 0.6], truth, [True, True], gsd=0.1)
+    assert not d1.any() and m1["n_tp"] == 1 and m1["n_pred"] == 4
 
 
 def test_granularity_counts_split_parts_and_merged_truths():
@@ -415,8 +436,11 @@ def test_evaluate_cli_on_a_synthetic_scene(tmp_path):
     assert s["centroid_error_m"]["median"] < 0.2
     assert s["orientation_error_deg"]["n"] >= 0.8 * s["n_tp"] and s["orientation_error_deg"]["median"] < 0.5
     # don't-care truths (under 20 % of the paint visible) are those of this window, not of the file
-    in_window = truth[truth.geometry.centroid.within(sbox(*bounds))]
-    assert s["dont_care_truth"] == int((in_window["visible_fraction"] < 0.2).sum()) < len(truth) // 4
+    from zebra_gis.verification_report import inside_fraction
+
+    shown = truth["visible_fraction"].to_numpy() * inside_fraction(truth, sbox(*bounds))
+    in_window = truth.geometry.intersects(sbox(*bounds)).to_numpy()
+    assert s["dont_care_truth"] == int((in_window & (shown < 0.2)).sum()) < len(truth) // 4
     assert s["granularity_tolerant"]["precision"] >= s["precision"] - 1e-9
     # the footprint rectangle's long axis against the truth footprint's (both in metres)
     assert s["box_axis_error_deg"]["n"] == s["n_tp"] and s["box_axis_error_deg"]["median"] < 3.0
@@ -456,6 +480,106 @@ def test_evaluate_cli_on_a_synthetic_scene(tmp_path):
                                         "--out", str(tmp_path / "rep_bad")])
         assert res.exit_code == 1 and msg in res.output and "Traceback" not in res.output, res.output
     assert not (tmp_path / "rep_bad").exists()
+
+
+def test_a_detected_crossing_the_patch_does_not_label_is_no_false_positive(tmp_path):
+    """A crossing that a synthetic patch shows too little of to label (mostly outside the patch;
+    orientation.json records it, ``labelled`` false) is don't care: detecting it is no false
+    positive. Made so here from a labelled crossing the shipped models find: its label removed and
+    its record marked unlabelled, the score loses one truth and one true positive and gains no false
+    positive; ``--min-visible 0`` (only the labels scored) counts the detection as one."""
+    from test_models import BBOX, HELSINKI
+
+    from zebra_gis.evaluate import evaluate_yolo_folder
+    from zebra_gis.training.synthdata import render_patch_set
+
+    d = tmp_path / "patches"
+    render_patch_set(HELSINKI, d, n=4, bbox=BBOX, gsd=0.1, size=384, seed=5, crossing_share=1.0, negative_share=0.0)
+    before = evaluate_yolo_folder(d / "images", d / "labels", gsd=0.1)
+    s0 = before["summary"]
+    assert s0["unlabelled_crossings"] == sum(1 for im in json.loads((d / "orientation.json").read_text())["images"].values()
+                                             for c in im["crossings"] if not c["labelled"])
+    # a found crossing, whole inside its patch: its label line is the one overlapping its footprint
+    missed = {(e["image"], round(e["x"]), round(e["y"])) for e in before["errors"] if e["kind"] == "missed"}
+    meta = json.loads((d / "orientation.json").read_text())
+    name, rec = next((k, c) for k, im in sorted(meta["images"].items()) for c in im["crossings"]
+                     if c["labelled"] and c["inside_fraction"] == 1.0 and c["visible_fraction"] > 0.8
+                     and not any(m[0] == f"{k}.jpg" for m in missed))
+    lab = d / "labels" / f"{name}.txt"
+    lines = lab.read_text().splitlines()
+    fp_poly = Polygon(rec["footprint_px"])
+
+    def overlap(line: str) -> float:
+        v = np.array(line.split()[1:], float).reshape(-1, 2) * 384
+        return Polygon(v).intersection(fp_poly).area
+
+    k = max(range(len(lines)), key=lambda i: overlap(lines[i]))
+    assert overlap(lines[k]) > 0.8 * fp_poly.area
+    lab.write_text("\n".join(lines[:k] + lines[k + 1:]) + ("\n" if len(lines) > 1 else ""))
+    rec["labelled"] = False
+    (d / "orientation.json").write_text(json.dumps(meta))
+    s1 = evaluate_yolo_folder(d / "images", d / "labels", gsd=0.1)["summary"]
+    assert s1["unlabelled_crossings"] == s0["unlabelled_crossings"] + 1
+    assert (s1["n_truth"], s1["n_tp"]) == (s0["n_truth"] - 1, s0["n_tp"] - 1)
+    assert s1["n_pred"] - s1["n_tp"] == s0["n_pred"] - s0["n_tp"]            # no new false positive
+    assert s1["detections_on_dont_care_truth"] == s0["detections_on_dont_care_truth"] + 1
+    s2 = evaluate_yolo_folder(d / "images", d / "labels", gsd=0.1, min_visible=0)["summary"]
+    assert s2["n_pred"] - s2["n_tp"] >= s1["n_pred"] - s1["n_tp"] + 1
+
+
+def _clip_sample(tmp_path, win):
+    import rasterio
+
+    src = ROOT / "sample_data" / "paris_sample_ortho.tif"
+    clip = tmp_path / "clip.tif"
+    with rasterio.open(src) as ds:
+        prof = ds.profile | {"width": win.width, "height": win.height, "transform": ds.window_transform(win),
+                             "driver": "GTiff"}
+        for k in ("blockxsize", "blockysize", "tiled"):
+            prof.pop(k, None)
+        data = ds.read(window=win)
+        bounds = rasterio.windows.bounds(win, ds.transform)
+    with rasterio.open(clip, "w", **prof) as out:
+        out.write(data)
+    return clip, bounds
+
+
+def test_scene_crossings_on_a_tile_line_or_cut_by_the_ortho_edge_are_found_once(tmp_path):
+    """A scene is scored as one: a crossing whose detection and truth centres lie in different
+    evaluation tiles (a tile line between them, found by both tiles) is one true positive, not a
+    false positive and a miss; a crossing cut by the ortho's edge, its centre outside, is scored by
+    its part inside (a true positive, no false positive)."""
+    import pyogrio
+    from rasterio.windows import Window
+    from shapely.geometry import box as sbox
+
+    from zebra_gis.evaluate import evaluate_scene
+    from zebra_gis.verification_report import inside_fraction
+
+    # the sample ortho from column 5000, row 3800: crossing 82's truth centre is at column 1346.8,
+    # the shipped detector's at 1344-1345 (a vertical tile line at 1345 px = 134.5 m between them);
+    # the right edge at column 1724 leaves 27 % of crossing 80 (centred at 1733.9) inside
+    clip, bounds = _clip_sample(tmp_path, Window(5000, 3800, 1724, 1600))
+    labels = ROOT / "sample_data" / "paris_sample_labels.gpkg"
+    truth = pyogrio.read_dataframe(labels, layer="crossings")
+    frame = sbox(*bounds)
+    inside = dict(zip(truth["crossing_id"], inside_fraction(truth, frame), strict=True))
+    cen = dict(zip(truth["crossing_id"], truth.geometry.centroid, strict=True))
+    assert 0.2 < inside[80] < 0.5 and not frame.contains(cen[80]) and inside[82] == 1.0
+    r = evaluate_scene(clip, labels, tile_m=134.5)
+    s = r["summary"]
+    assert [row["image"] for row in r["per_image"]] == ["r0c0", "r0c1345", "r1345c0", "r1345c1345"]
+    shown = truth["visible_fraction"].to_numpy() * inside_fraction(truth, frame)
+    assert s["n_truth"] == int((shown >= 0.2).sum()) == 15          # crossing 80 counted
+    for cid in (80, 82):
+        near = [e for e in r["errors"] if cen[cid].distance(Point(e["x"], e["y"])) < 5.0]
+        assert near == [], near                                       # found, and found once
+    assert s["n_pred"] - s["n_tp"] == 0 and s["n_tp"] >= 14 and s["recall"] >= 14 / 15
+    assert sum(row["tp"] for row in r["per_image"]) == s["n_tp"]
+    assert sum(row["fn"] for row in r["per_image"]) == s["n_truth"] - s["n_tp"]
+    # the same ortho in one tile: the same true positives
+    one = evaluate_scene(clip, labels, tile_m=500.0)["summary"]
+    assert (one["n_truth"], one["n_tp"], one["n_pred"]) == (s["n_truth"], s["n_tp"], s["n_pred"])
 
 
 def _yolo_square(cx, cy, half, w, h, cls=2):
@@ -632,7 +756,8 @@ def test_review_and_image_list_errors(tmp_path, monkeypatch):
 
 def test_scene_tiles_are_half_open():
     """Each point of the raster belongs to exactly one evaluation tile, also on the line between
-    two tiles (it was in neither) and on the far raster edge; points off the raster to none."""
+    two tiles (it was in neither) and on the far raster edge; points off the raster (a truth
+    crossing centred just outside the ortho) to the nearest tile."""
     from affine import Affine
 
     from zebra_gis.evaluate import _tile_of
@@ -646,8 +771,10 @@ def test_scene_tiles_are_half_open():
         (500_005.0, 5_799_990.0): (100, 0),     # on the horizontal line y = 100 px: the tile below
         (500_020.0, 5_799_990.0): (100, 200),   # on both lines
         (500_025.0, 5_799_987.0): (100, 200),   # the far corner of the raster: the last tile
-        (500_025.1, 5_799_995.0): (-1, -1),     # off the raster
-        (499_999.0, 5_799_995.0): (-1, -1),
+        (500_025.1, 5_799_995.0): (0, 200),     # off the raster: the nearest tile
+        (499_999.0, 5_799_995.0): (0, 0),
+        (500_012.0, 5_800_003.0): (0, 100),
+        (500_012.0, 5_799_900.0): (100, 100),
     }
     got = _tile_of(inv, np.array([p[0] for p in pts]), np.array([p[1] for p in pts]), 100, 130, 250)
     assert [tuple(map(int, g)) for g in got] == list(pts.values())

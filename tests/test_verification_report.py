@@ -103,6 +103,14 @@ def test_invisible_truth_is_dont_care():
     assert s["precision"] == pytest.approx(1.0) and s["recall"] == pytest.approx(0.5)
     strict = score_against_truth(pred, truth, crs=CRS, verified_only=False, min_visible=0.0)
     assert strict["recall"] == pytest.approx(2 / 3)
+    # a piece of the worn-away crossing, 2.2 m from its centre (IoU 0.25: unmatched), is ignored;
+    # one mostly outside it stays a false positive
+    piece = box(X0 + 48, Y0 - 4, X0 + 50, Y0 - 0)                 # wholly inside it
+    half_out = box(X0 + 51.5, Y0 - 4, X0 + 53.5, Y0 - 0)          # a quarter inside
+    for geom, n_pred in ((piece, 1), (half_out, 2)):
+        pr = gpd.GeoDataFrame({"score": [0.9, 0.8]}, geometry=[_fp(X0, Y0), geom], crs=CRS)
+        s = score_against_truth(pr, truth, crs=CRS, verified_only=False)
+        assert (s["n_pred"], s["tp"], s["fp"]) == (n_pred, 1, n_pred - 1)
 
 
 def test_truth_cut_by_the_image_edge_counts_by_its_share_inside(tmp_path):
@@ -129,6 +137,14 @@ def test_truth_cut_by_the_image_edge_counts_by_its_share_inside(tmp_path):
     cut = score_against_truth(pred, truth, crs=CRS, verified_only=False, min_visible=0.2, extent=extent)
     assert (whole["n_truth"], whole["recall"]) == (3, pytest.approx(1 / 3))
     assert (cut["n_truth"], cut["n_dont_care"], cut["recall"]) == (2, 1, pytest.approx(0.5))
+    # a crossing an eighth inside, centred outside: a detection of that eighth matches its part
+    # inside, not the whole footprint (IoU 0.125, centres 1.75 m apart: unmatched)
+    third = gpd.GeoDataFrame({"visible_fraction": [1.0]}, geometry=[_fp(X0 + 101.5, Y0 + 40)], crs=CRS)
+    seen = gpd.GeoDataFrame({"score": [0.9]}, geometry=[box(X0 + 99.5, Y0 + 36, X0 + 100, Y0 + 44)], crs=CRS)
+    assert inside_fraction(third, extent) == pytest.approx(0.125)
+    got = score_against_truth(seen, third, crs=CRS, verified_only=False, min_visible=0.1, extent=extent)
+    assert (got["n_truth"], got["tp"], got["fp"]) == (1, 1, 0) and got["center_err_median_m"] < 0.01
+    assert score_against_truth(seen, third, crs=CRS, verified_only=False, min_visible=0.1)["tp"] == 0
     # the extent comes with the labels GeoPackage (its scene layer), as zebra-gis synth writes it
     gpkg = tmp_path / "labels.gpkg"
     pyogrio.write_dataframe(truth, gpkg, layer="crossings")

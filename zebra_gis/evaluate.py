@@ -40,7 +40,7 @@ from zebra_gis.errors import (
     OutputError,
     exception_summary,
 )
-from zebra_gis.geo import angle_diff_undirected, linear_unit_m
+from zebra_gis.geo import angle_diff_undirected, largest_polygon, linear_unit_m
 from zebra_gis.progress import ProgressCallback, report
 from zebra_gis.training.data import LABEL_MERGE_TOL_M
 
@@ -50,6 +50,7 @@ if TYPE_CHECKING:
 __all__ = [
     "match_detections",
     "match_with_dont_care",
+    "pieces_of_dont_care",
     "granularity_matches",
     "average_precision",
     "pr_curve",
@@ -72,6 +73,10 @@ log = logging.getLogger(__name__)
 
 #: Resamples of :func:`bootstrap_intervals` in every summary (``summary["confidence"]``).
 BOOTSTRAP_RESAMPLES = 2000
+
+#: Fraction of an unmatched detection's area that must lie inside a don't-care truth for it to be
+#: ignored, see :func:`match_with_dont_care`.
+DONT_CARE_COVER = 0.5
 
 #: Fraction of a split part's (merged truth's) area that must lie inside the whole, see
 #: :func:`granularity_matches`.
@@ -171,20 +176,24 @@ def match_detections(pred_polys, scores, truth_polys, *, gsd: float, iou_thresho
 
 
 def match_with_dont_care(pred_polys, scores, truth_polys, care, *, gsd: float, also_drop=None,
-                         iou_threshold: float = 0.3, center_tol_m: float = 1.5) -> tuple[dict, np.ndarray, np.ndarray]:
+                         iou_threshold: float = 0.3, center_tol_m: float = 1.5,
+                         dont_care_cover: float = DONT_CARE_COVER) -> tuple[dict, np.ndarray, np.ndarray]:
     """:func:`match_detections` with *don't care* truths (``care`` False) and detections.
 
-    A detection matched to a don't-care truth, or flagged in ``also_drop`` while unmatched (e.g. one
-    on a reviewed unlabelled crossing), is neither a true nor a false positive; a don't-care truth
-    is never a miss. Greedy matching in score order makes dropping such pairs leave every other
-    match as it was, so the kept detections are matched once more against the kept truths.
+    A detection matched to a don't-care truth, or left unmatched with at least ``dont_care_cover`` of
+    its area inside one (a piece of a crossing that shows too little paint to be scored, as COCO's
+    crowd regions and the Caltech benchmark's ignore regions are scored), or flagged in
+    ``also_drop`` while unmatched (e.g. one on a reviewed unlabelled crossing), is neither a true
+    nor a false positive; a don't-care truth is never a miss. Greedy matching in score order makes
+    dropping such pairs leave every other match as it was, so the kept detections are matched once
+    more against the kept truths.
 
     Returns
     -------
     (dict, numpy.ndarray, numpy.ndarray)
         The :func:`match_detections` result on the kept detections and truths; boolean masks (in
-        the input order) of the detections dropped for matching a don't-care truth and of those
-        dropped by ``also_drop``.
+        the input order) of the detections dropped for matching (or lying in) a don't-care truth
+        and of those dropped by ``also_drop``.
     """
     care = np.asarray(care, bool).reshape(-1)
     kw = {"gsd": gsd, "iou_threshold": iou_threshold, "center_tol_m": center_tol_m}
@@ -192,13 +201,49 @@ def match_with_dont_care(pred_polys, scores, truth_polys, care, *, gsd: float, a
     tp = np.asarray(m["tp"], bool)
     on_dc = np.zeros(len(tp), bool)
     on_dc[tp] = ~care[np.asarray(m["match"])[tp]]
-    extra = (np.asarray(also_drop, bool) & ~tp) if also_drop is not None else np.zeros(len(tp), bool)
+    on_dc |= pieces_of_dont_care(pred_polys, truth_polys, care, unmatched=~tp, cover=dont_care_cover)
+    extra = (np.asarray(also_drop, bool) & ~tp & ~on_dc) if also_drop is not None else np.zeros(len(tp), bool)
     drop = on_dc | extra
     if drop.any() or not care.all():
         m = match_detections([p for p, x in zip(pred_polys, drop, strict=True) if not x],
                              np.asarray(scores, float)[~drop],
                              [t for t, c in zip(truth_polys, care, strict=True) if c], **kw)
     return m, on_dc, extra
+
+
+def pieces_of_dont_care(pred_polys, truth_polys, care, *, unmatched=None,
+                        cover: float = DONT_CARE_COVER) -> np.ndarray:
+    """Which detections lie at least ``cover`` of their area inside a don't-care truth (``care``
+    False): pieces of a crossing that shows too little paint to be scored.
+
+    Parameters
+    ----------
+    pred_polys, truth_polys : sequence of polygons
+        As given to :func:`match_detections`.
+    care : sequence of bool
+        Per truth: scored (True) or don't care.
+    unmatched : sequence of bool, optional
+        Per detection: only these are tested (default: all).
+    cover : float
+        Fraction of the detection's area inside the don't-care truth.
+
+    Returns
+    -------
+    numpy.ndarray
+        Boolean mask, per detection.
+    """
+    care = np.asarray(care, bool).reshape(-1)
+    out = np.zeros(len(pred_polys), bool)
+    test = np.ones(len(pred_polys), bool) if unmatched is None else np.asarray(unmatched, bool).reshape(-1)
+    ignore = [_poly(t) for t, c in zip(truth_polys, care, strict=True) if not c]
+    if not ignore:
+        return out
+    for i in np.flatnonzero(test):
+        p = _poly(pred_polys[i])
+        if p.is_empty or p.area <= 0:
+            continue
+        out[i] = any(p.intersects(g) and p.intersection(g).area >= cover * p.area for g in ignore)
+    return out
 
 
 def granularity_matches(pred_polys, truth_polys, m: dict, *, cover: float = GRANULARITY_COVER) -> dict:
@@ -598,8 +643,12 @@ def evaluate_yolo_folder(
     visible paint inside the image (``visible_fraction × inside_fraction``) is below
     ``min_visible`` are *don't care*, as in :func:`evaluate_scene`: crossings mostly outside the
     patch or almost entirely worn, shadowed or covered count neither as misses nor, when
-    detected, as false positives. ``summary["dont_care_truth"]`` counts them; pass
-    ``min_visible=0`` to score every label. Folders without that file (e.g. Poznań) score every label.
+    detected (or a piece of them: :func:`match_with_dont_care`), as false positives.
+    ``summary["dont_care_truth"]`` counts them. The crossings that file records without a label
+    (too little of them inside the patch, or visible) are don't care in the same way (counted in
+    ``summary["unlabelled_crossings"]``): a detection of the part of a crossing the patch shows is
+    no false positive. Pass ``min_visible=0`` to score every label and only the labels. Folders
+    without that file (e.g. Poznań) score every label.
 
     ``review`` (a label-review JSON, see :func:`read_label_review`; e.g. the shipped
     ``benchmarks/data/poznan_val_review.json``) marks reviewed label errors: a
@@ -640,7 +689,7 @@ def evaluate_yolo_folder(
     per_image, all_scores, all_tp = [], [], []
     errors: list[dict] = []
     cerrs, oerrs, aerrs = [], [], []
-    n_truth = n_dont_care = n_ignored = 0
+    n_truth = n_dont_care = n_ignored = n_unlabelled = 0
     t_det = 0.0
     patch_info = _patch_metadata(labels) if image_list is None else {}
     rev = read_label_review(review) if review is not None else {}
@@ -673,8 +722,13 @@ def evaluate_yolo_folder(
             care &= ~flagged
         on_unl = (_near_points([d.polygon_px for d in dets], r_unl, center_tol_m / gsd)
                   if (r_unl and dets) else None)
-        m, on_dc, on_rev = match_with_dont_care([d.polygon_px for d in dets], [d.score for d in dets], truth,
-                                                care, gsd=gsd, also_drop=on_unl, iou_threshold=iou_threshold,
+        # a synthetic crossing the patch shows too little of to be labelled (mostly outside it, or
+        # almost entirely worn or covered) is don't care too, as in evaluate_scene
+        unl = _unlabelled_footprints(patch_info.get(p.stem), w, h) if min_visible > 0 else []
+        n_unlabelled += len(unl)
+        m, on_dc, on_rev = match_with_dont_care([d.polygon_px for d in dets], [d.score for d in dets], truth + unl,
+                                                np.concatenate([care, np.zeros(len(unl), bool)]), gsd=gsd,
+                                                also_drop=on_unl, iou_threshold=iou_threshold,
                                                 center_tol_m=center_tol_m)
         n_ignored += int(on_dc.sum())
         n_rev_dets += int(on_rev.sum())
@@ -717,6 +771,7 @@ def evaluate_yolo_folder(
                     "classifier": cls is not None, "cls_threshold": cthr if cls is not None else None,
                     "classify_border_cuts": bool(classify_border_cuts) if cls is not None else None,
                     "min_visible": min_visible if patch_info else None, "dont_care_truth": n_dont_care,
+                    "unlabelled_crossings": n_unlabelled if patch_info else None,
                     "detections_on_dont_care_truth": n_ignored,
                     "review": ({"labels_without_crossing": n_rev_labels, "detections_on_unlabelled": n_rev_dets}
                                if review is not None else None),
@@ -831,6 +886,22 @@ def _patch_records(info: dict | None) -> list[tuple[Polygon, dict]] | None:
         return None
     return [(Polygon(c["footprint_px"]).buffer(0), c) for c in info.get("crossings", [])
             if c.get("labelled") and c.get("footprint_px")]
+
+
+def _unlabelled_footprints(info: dict | None, width: int, height: int) -> list[np.ndarray]:
+    """Footprints (clipped to the image, ``(N, 2)`` pixel arrays) of the crossings of one synthetic
+    patch's metadata that have no label: too little of them inside the patch, or visible."""
+    if not info:
+        return []
+    frame = box(0, 0, width, height)
+    out = []
+    for c in info.get("crossings", []):
+        if c.get("labelled") or not c.get("footprint_px"):
+            continue
+        g = largest_polygon(Polygon(c["footprint_px"]).buffer(0).intersection(frame))
+        if g is not None:
+            out.append(np.asarray(g.exterior.coords)[:-1])
+    return out
 
 
 def _care_mask(truth: list[np.ndarray], recs: list[tuple[Polygon, dict]] | None, min_visible: float) -> np.ndarray:
@@ -985,16 +1056,65 @@ def _nanmedian(a) -> float | None:
 
 def _tile_of(inv: Affine, x: np.ndarray, y: np.ndarray, tile: int, height: int, width: int) -> np.ndarray:
     """(row, col) pixel origin of the evaluation tile holding each map point, half-open
-    (``[r, r + tile)``); points on the far raster edge belong to the last tile; points outside
-    the raster get (-1, -1)."""
+    (``[r, r + tile)``); points on the far raster edge belong to the last tile, points outside
+    the raster to the nearest tile."""
     col, row = inv * (np.asarray(x, float), np.asarray(y, float))
     col, row = np.asarray(col, float), np.asarray(row, float)
-    inside = (col >= 0) & (col <= width) & (row >= 0) & (row <= height)
-    ci = np.clip(np.floor(np.where(inside, col, 0) / tile), 0, (width - 1) // tile) * tile
-    ri = np.clip(np.floor(np.where(inside, row, 0) / tile), 0, (height - 1) // tile) * tile
-    out = np.stack([ri, ci], axis=1).astype(np.int64)
-    out[~inside] = -1
-    return out.reshape(-1, 2)
+    ci = np.clip(np.floor(np.nan_to_num(col) / tile), 0, (width - 1) // tile) * tile
+    ri = np.clip(np.floor(np.nan_to_num(row) / tile), 0, (height - 1) // tile) * tile
+    return np.stack([ri, ci], axis=1).astype(np.int64).reshape(-1, 2)
+
+
+#: Detections centred up to this far outside an evaluation tile's core are kept from that tile,
+#: then merged with the neighbouring tile's (:func:`_tile_duplicates`).
+_TILE_REACH_M = 5.0
+
+
+def _tile_duplicates(polys: list, scores: list, tile_idx: list, *, iou_threshold: float = 0.3,
+                     center_tol_m: float = 1.5, contain_share: float = 0.5) -> np.ndarray:
+    """Mask of the detections that duplicate a higher-scoring one of another evaluation tile: IoU ≥
+    ``iou_threshold``, centres within ``center_tol_m`` (map units: metres), or at least
+    ``contain_share`` of the smaller inside the other (the pipeline's duplicate rule across chips)."""
+    from shapely import STRtree
+
+    polys = [_poly(p) for p in polys]
+    drop = np.zeros(len(polys), bool)
+    if len(polys) < 2:
+        return drop
+    tree = STRtree(polys)
+    is_kept = np.zeros(len(polys), bool)
+    for i in np.argsort(-np.asarray(scores, float), kind="stable"):
+        a = polys[i]
+        for j in tree.query(a.buffer(center_tol_m)):
+            if not is_kept[j] or tile_idx[j] == tile_idx[i]:
+                continue
+            b = polys[j]
+            inter = a.intersection(b).area if a.intersects(b) else 0.0
+            union = a.area + b.area - inter
+            if ((union > 0 and inter / union >= iou_threshold) or a.centroid.distance(b.centroid) <= center_tol_m
+                    or inter >= contain_share * min(a.area, b.area)):
+                drop[i] = True
+                break
+        is_kept[i] = not drop[i]
+    return drop
+
+
+def _sub_match(m: dict, det_idx: np.ndarray, truth_idx: np.ndarray) -> dict:
+    """The part of a :func:`match_detections` result ``m`` for some of its detections and truths
+    (every truth matched by one of ``det_idx`` must be in ``truth_idx``), reindexed."""
+    local = {int(j): k for k, j in enumerate(truth_idx)}
+    tp = np.asarray(m["tp"], bool)[det_idx]
+    match = np.array([local[int(j)] if t else -1 for j, t in zip(np.asarray(m["match"])[det_idx], tp, strict=True)],
+                     int)
+    n_p, n_t, n_tp = len(det_idx), len(truth_idx), int(tp.sum())
+    prec = n_tp / n_p if n_p else 1.0
+    rec = n_tp / n_t if n_t else 1.0
+    found = set(match[tp].tolist())
+    return {"tp": tp, "match": match, "iou": np.asarray(m["iou"], float)[det_idx],
+            "center_error_m": np.asarray(m["center_error_m"], float)[det_idx], "n_truth": n_t, "n_pred": n_p,
+            "n_tp": n_tp, "precision": prec, "recall": rec,
+            "f1": 2 * prec * rec / (prec + rec) if (prec + rec) > 0 else 0.0,
+            "missed": [k for k in range(n_t) if k not in found]}
 
 
 def evaluate_scene(
@@ -1020,14 +1140,22 @@ def evaluate_scene(
     """Evaluate on a synthetic scene: an ortho GeoTIFF and the GeoPackage of its true crossings.
 
     The ortho is cut into tiles of ``tile_m`` metres (each an "image" row of the table), each read
-    with a ``margin_m`` border; detections and truths belong to the tile holding their centre. The truth
-    layer's footprint polygons (with ``crossing_bearing_deg``, the exact walking direction as a
-    geographic bearing) are compared in map coordinates (metres).
+    with a ``margin_m`` border. A crossing on the line between two tiles may be found by both, its
+    two detections centred on either side of the line: each tile keeps the detections centred in
+    it or within 5 m of it, and of two such detections of one crossing from neighbouring tiles
+    (the pipeline's duplicate rule) the higher-scoring one is kept. Detections and truths are then
+    matched over the whole scene, so that a detection matches its truth whichever tile holds each
+    centre; a detection is counted in the tile holding its centre, a truth in that of the
+    detection matching it (else of its own centre, or the nearest tile for one centred just
+    outside the ortho). The truth layer's footprint polygons (with ``crossing_bearing_deg``, the
+    exact walking direction as a geographic bearing) are compared in map coordinates (metres); a
+    footprint cut by the ortho's edge by its part inside.
 
     Truth crossings with ``visible_fraction`` (times the share of the footprint inside the
     ortho) below ``min_visible`` (almost entirely faded, shadowed, covered or outside the image —
-    the synthetic patch labels omit them too) are *don't care*: they are
-    not counted as misses, and a detection matched to one is neither a true nor a false positive.
+    the synthetic patch labels omit them too) are *don't care*: they are not counted as misses,
+    and a detection matched to one, or lying at least half inside one (a piece of it), is neither
+    a true nor a false positive (:func:`match_with_dont_care`).
     ``tta`` sets the test-time augmentation views of the models loaded here (default: their metadata).
     Detections the classifier rejects are dropped, except those cut by the ortho's border (not a
     tile's: tiles are read with a margin) unless ``classify_border_cuts``, as in
@@ -1091,21 +1219,28 @@ def evaluate_scene(
         errors: list[dict] = []
         cerrs, oerrs, aerrs = [], [], []
         n_truth = 0
-        n_ignored = 0
         t_det = 0.0
+        tiles: list[tuple] = []   # per tile: id, kept detections, classifier scores, bearings
+        tile_no = {rc: k for k, rc in enumerate(windows)}
+        height, width = ds.height, ds.width
         margin = int(round(margin_m / gsd))
+        reach = min(margin, int(round(_TILE_REACH_M / gsd)))
         inv = ~T
-        cen = gt.geometry.centroid
-        gt_tile = _tile_of(inv, cen.x.to_numpy(float), cen.y.to_numpy(float), tile, ds.height, ds.width)
         # the labels' visible fractions describe the paint inside the render grid: a crossing cut
-        # by the image edge counts by the share of it inside, as the patches' labels do
-        from zebra_gis.verification_report import inside_fraction
+        # by the image edge counts by the share of it inside, and is matched by that part, as the
+        # patches' labels are
+        from zebra_gis.verification_report import clip_to_extent, inside_fraction
 
-        gt_inside = inside_fraction(gt, box(*ds.bounds))
+        frame = box(*ds.bounds)
+        gt_inside = inside_fraction(gt, frame)
         if len(gt) and not (gt_inside > 0).any():
             raise EmptyAreaError(f"none of the {len(gt)} truth crossings of {truth.name} lies inside {ortho.name} "
                                  f"(bounds {tuple(round(v) for v in ds.bounds)} in {crs.to_string()}); give the labels "
                                  "written with this ortho (zebra-gis synth --labels)")
+        seen = np.flatnonzero(gt_inside > 0)          # truths wholly outside the ortho are no part of it
+        shown = clip_to_extent(gt, frame).geometry
+        cen = shown.centroid
+        gt_tile = _tile_of(inv, cen.x.to_numpy(float), cen.y.to_numpy(float), tile, ds.height, ds.width)
         for k, (r, c) in enumerate(windows):
             report(progress, k, len(windows), "evaluating scene")
             h, w = min(tile, ds.height - r), min(tile, ds.width - c)
@@ -1122,69 +1257,95 @@ def evaluate_scene(
             tr = T * Affine.translation(c0, r0)
             chip = Chip(image=img, transform=tr, crs=crs.to_wkt(), gsd=gsd,
                         center=tr * ((c1 - c0) / 2, (r1 - r0) / 2), id=f"r{r}c{c}", source=str(ortho))
-            # truth and detections belong to the core tile holding their centre, half-open (a
-            # centre on the line between two tiles belongs to the one right of / below it)
-            sel_idx = np.flatnonzero((gt_tile[:, 0] == r) & (gt_tile[:, 1] == c))
-            sel = gt.iloc[sel_idx]
             t0 = time.perf_counter()
             dets = det.detect_chip(chip, score_threshold=score_threshold)
             cls_p = cls.classify(chip, dets) if (cls is not None and dets) else np.ones(len(dets))
             t_det += time.perf_counter() - t0
             det_q: list = []
             if dets:
-                d_tile = _tile_of(inv, np.array([d.center_world[0] for d in dets]),
-                                  np.array([d.center_world[1] for d in dets]), tile, ds.height, ds.width)
+                # those centred in the core tile or near it: a crossing on a tile line, found by
+                # both tiles with its centres on either side, is kept from both, then once
+                dc, dr = inv * (np.array([d.center_world[0] for d in dets]), np.array([d.center_world[1] for d in dets]))
+                near = ((np.asarray(dc) >= c - reach) & (np.asarray(dc) < c + w + reach)
+                        & (np.asarray(dr) >= r - reach) & (np.asarray(dr) < r + h + reach))
                 ok, _ = classifier_verdicts(cls_p, dets, ds.width, ds.height, gsd=gsd, threshold=cthr,
                                             classify_border_cuts=classify_border_cuts, offset_px=(c0, r0))
-                kept = [(d, q) for d, q, k_, (tr_, tc_) in zip(dets, cls_p, ok, d_tile, strict=True)
-                        if k_ and tr_ == r and tc_ == c]
+                kept = [(d, q) for d, q, k_, n_ in zip(dets, cls_p, ok, near, strict=True) if k_ and n_]
                 dets = [d for d, _ in kept]
                 det_q = [float(q) if cls is not None else None for _, q in kept]
-            img_core = img
-            vis = (sel["visible_fraction"].to_numpy(float) if "visible_fraction" in sel.columns
-                   else np.ones(len(sel))) * gt_inside[sel_idx]
-            care = vis >= min_visible
-            truth_geoms = list(sel.geometry)
-            m, on_dc, _ = match_with_dont_care([d.polygon_world for d in dets], [d.score for d in dets],
-                                               truth_geoms, care, gsd=1.0, iou_threshold=iou_threshold,
-                                               center_tol_m=center_tol_m)
-            dets = [d for d, x in zip(dets, on_dc, strict=True) if not x]
-            det_q = [q for q, x in zip(det_q, on_dc, strict=True) if not x]
-            truth_rows = sel[care]
-            info_cols = [k for k in ("crossing_id", "visible_fraction", "degradations") if k in sel.columns]
-            errors += error_rows(chip.id, [d.polygon_world for d in dets], [d.score for d in dets], det_q,
-                                 list(truth_rows.geometry), m, scale_m=1.0,
-                                 truth_info=[{k: _plain(row[k]) for k in info_cols}
-                                             for _, row in truth_rows.iterrows()])
-            n_care, n_tp_img, n_kept = int(care.sum()), m["n_tp"], len(dets)
-            n_truth += n_care
-            all_scores += [d.score for d in dets]
-            all_tp += [bool(x) for x in m["tp"]]
-            n_ignored += int(on_dc.sum())
-            for i, d in enumerate(dets):
-                if not m["tp"][i]:
-                    continue
-                cerrs.append(float(m["center_error_m"][i]))
-                row = truth_rows.iloc[m["match"][i]]
-                # both rectangles in map coordinates: the y flip of the image frame cancels out
-                aerrs.append(float(angle_diff_deg(axis_angle_deg(d.polygon_world)[0],
-                                                  axis_angle_deg(row.geometry)[0])))
-                ref = float(row["crossing_bearing_deg"]) if "crossing_bearing_deg" in sel.columns else float("nan")
-                if orientation and math.isfinite(ref):
-                    a = _orient(img_core, gsd, d)
-                    if math.isfinite(a):
-                        b = image_angle_to_bearing(a, tr, crs.to_wkt(), at=d.center_px)
-                        oerrs.append(float(angle_diff_deg(b, ref)))
-            g = granularity_matches([d.polygon_world for d in dets], list(truth_rows.geometry), m)
-            per_image.append({"image": chip.id, "n_truth": n_care, "n_pred": n_kept,
-                              "tp": n_tp_img, "fp": n_kept - n_tp_img, "fn": n_care - n_tp_img,
-                              "split_parts": g["split_parts"], "merged_truths": g["merged_truths"],
-                              "merge_detections": g["merge_detections"],
-                              "dont_care_truth": int((~care).sum()),
-                              "precision": round(n_tp_img / n_kept, 4) if n_kept else 1.0,
-                              "recall": round(n_tp_img / n_care, 4) if n_care else 1.0,
-                              "mean_iou": _nanmean(m["iou"]) if n_kept else None,
-                              "median_center_error_m": _nanmedian(m["center_error_m"]) if n_kept else None})
+            # the walking direction of every kept detection, while its tile is in memory
+            bearings = []
+            for d in dets:
+                a = _orient(img, gsd, d) if orientation else float("nan")
+                bearings.append(image_angle_to_bearing(a, tr, crs.to_wkt(), at=d.center_px)
+                                if math.isfinite(a) else float("nan"))
+            tiles.append((chip.id, dets, det_q, bearings))
+    # one matching over the whole scene: a crossing on a tile line is found from either tile, and
+    # a detection of one tile may match a truth centred in the next (or just outside the ortho)
+    flat = [(t, d, q, b) for t, (_, dets, qs, bs) in enumerate(tiles) for d, q, b in zip(dets, qs, bs, strict=True)]
+    dup = _tile_duplicates([f[1].polygon_world for f in flat], [f[1].score for f in flat], [f[0] for f in flat],
+                           iou_threshold=iou_threshold, center_tol_m=center_tol_m)
+    flat = [f for f, x in zip(flat, dup, strict=True) if not x]
+    # each detection then belongs to the tile holding its centre
+    d_home = _tile_of(inv, np.array([f[1].center_world[0] for f in flat]),
+                      np.array([f[1].center_world[1] for f in flat]), tile, height, width)
+    flat = [(tile_no[int(rc[0]), int(rc[1])], d, q, b) for (_, d, q, b), rc in zip(flat, d_home, strict=True)]
+    vis_all = (gt["visible_fraction"].to_numpy(float) if "visible_fraction" in gt.columns
+               else np.ones(len(gt))) * gt_inside
+    care_all = vis_all[seen] >= min_visible
+    m_all, on_dc, _ = match_with_dont_care([f[1].polygon_world for f in flat], [f[1].score for f in flat],
+                                           list(shown.iloc[seen]), care_all, gsd=1.0,
+                                           iou_threshold=iou_threshold, center_tol_m=center_tol_m)
+    n_ignored = int(on_dc.sum())
+    flat = [f for f, x in zip(flat, on_dc, strict=True) if not x]
+    care_idx = seen[care_all]                      # gt row of each truth m_all scores
+    # the tile a truth is scored in: that of the detection matching it, else the one holding its
+    # centre (the nearest tile for a centre just outside the ortho)
+    match_all = np.asarray(m_all["match"], int)
+    truth_tile = np.array([tile_no[int(gt_tile[j, 0]), int(gt_tile[j, 1])] for j in care_idx], int)
+    for i in np.flatnonzero(m_all["tp"]):
+        truth_tile[match_all[i]] = flat[i][0]
+    dc_tile = np.array([tile_no[int(gt_tile[j, 0]), int(gt_tile[j, 1])] for j in seen[~care_all]], int)
+    det_tile = np.array([f[0] for f in flat], int)
+    info_cols = [k for k in ("crossing_id", "visible_fraction", "degradations") if k in gt.columns]
+    for t, (tile_id, _, _, _) in enumerate(tiles):
+        di = np.flatnonzero(det_tile == t)
+        ti = np.flatnonzero(truth_tile == t)
+        m = _sub_match(m_all, di, ti)
+        dets = [flat[i][1] for i in di]
+        det_q = [flat[i][2] for i in di]
+        truth_rows = gt.iloc[care_idx[ti]]
+        truth_geoms = list(shown.iloc[care_idx[ti]])
+        errors += error_rows(tile_id, [d.polygon_world for d in dets], [d.score for d in dets], det_q,
+                             truth_geoms, m, scale_m=1.0,
+                             truth_info=[{k: _plain(row[k]) for k in info_cols} for _, row in truth_rows.iterrows()])
+        n_care, n_tp_img, n_kept = len(ti), m["n_tp"], len(dets)
+        n_truth += n_care
+        all_scores += [d.score for d in dets]
+        all_tp += [bool(x) for x in m["tp"]]
+        for i, d in enumerate(dets):
+            if not m["tp"][i]:
+                continue
+            cerrs.append(float(m["center_error_m"][i]))
+            row = truth_rows.iloc[m["match"][i]]
+            # both rectangles in map coordinates: the y flip of the image frame cancels out
+            aerrs.append(float(angle_diff_deg(axis_angle_deg(d.polygon_world)[0],
+                                              axis_angle_deg(truth_geoms[m["match"][i]])[0])))
+            ref = float(row["crossing_bearing_deg"]) if "crossing_bearing_deg" in gt.columns else float("nan")
+            b = flat[di[i]][3]
+            if orientation and math.isfinite(ref) and math.isfinite(b):
+                oerrs.append(float(angle_diff_deg(b, ref)))
+        g = granularity_matches([d.polygon_world for d in dets], truth_geoms, m)
+        n_dc = int((dc_tile == t).sum())
+        per_image.append({"image": tile_id, "n_truth": n_care, "n_pred": n_kept,
+                          "tp": n_tp_img, "fp": n_kept - n_tp_img, "fn": n_care - n_tp_img,
+                          "split_parts": g["split_parts"], "merged_truths": g["merged_truths"],
+                          "merge_detections": g["merge_detections"],
+                          "dont_care_truth": n_dc,
+                          "precision": round(n_tp_img / n_kept, 4) if n_kept else 1.0,
+                          "recall": round(n_tp_img / n_care, 4) if n_care else 1.0,
+                          "mean_iou": _nanmean(m["iou"]) if n_kept else None,
+                          "median_center_error_m": _nanmedian(m["center_error_m"]) if n_kept else None})
     report(progress, len(windows), len(windows), "evaluating scene")
     _label_false_positives(errors, truth, crs)
     summary = summarise(per_image, all_scores, all_tp, n_truth, cerrs, oerrs, aerrs)

@@ -44,6 +44,7 @@ __all__ = [
     "angle_diff_undirected",
     "road_bearing_at",
     "bbox_buffered_m",
+    "largest_polygon",
     "WGS84",
 ]
 
@@ -335,3 +336,14 @@ def _road_bearing_at(line, pt, crs: Any, half_m: float) -> float:
         return float("nan")
     lon, lat = transformer(crs, "EPSG:4326").transform(np.array([a.x, b.x]), np.array([a.y, b.y]))
     return float(undirected(_GEOD.inv(lon[0], lat[0], lon[1], lat[1])[0]))
+
+
+def largest_polygon(geom: Any) -> Any:
+    """The largest polygon of a (multi)geometry, e.g. of a footprint clipped to an image; ``None``
+    when it has no polygon of positive area."""
+    import shapely
+
+    if geom is None or geom.is_empty:
+        return None
+    parts = [p for p in shapely.get_parts(geom) if p.geom_type == "Polygon" and p.area > 0]
+    return max(parts, key=lambda p: p.area) if parts else None

@@ -69,6 +69,23 @@ def inside_fraction(truth: gpd.GeoDataFrame, extent) -> np.ndarray:
     return np.where(area > 0, inside / np.where(area > 0, area, 1.0), 1.0)
 
 
+def clip_to_extent(truth: gpd.GeoDataFrame, extent) -> gpd.GeoDataFrame:
+    """``truth`` with each footprint cut by ``extent`` (a polygon in the truth's CRS) reduced to its
+    largest part inside, the part a detector can find (as the patches' labels are clipped to the
+    patch); footprints wholly outside, points and ``extent=None`` are left as they are."""
+    from zebra_gis.geo import largest_polygon
+
+    if extent is None or len(truth) == 0:
+        return truth
+    geoms = list(truth.geometry)
+    for k, g in enumerate(geoms):
+        if g is not None and g.geom_type in ("Polygon", "MultiPolygon") and not extent.contains(g):
+            geoms[k] = largest_polygon(g.intersection(extent)) or g
+    out = truth.copy()
+    out = out.set_geometry(gpd.GeoSeries(geoms, index=truth.index, crs=truth.crs), crs=truth.crs)
+    return out
+
+
 def scene_extent(truth_path: str | os.PathLike):
     """The render extent (a polygon in the labels' CRS) from a ``zebra-gis synth --labels``
     GeoPackage's ``scene`` layer, or ``None`` when it has none."""
@@ -88,14 +105,19 @@ def scene_extent(truth_path: str | os.PathLike):
     return shapely.box(x0, y0, x1, y1)
 
 
-def _care(truth: gpd.GeoDataFrame, match: np.ndarray, min_visible: float,
+def _care(truth: gpd.GeoDataFrame, pred: gpd.GeoDataFrame, match: np.ndarray, min_visible: float,
           inside: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Which truth crossings count (visible enough, by their share ``inside`` the image, see
-    :func:`inside_fraction`), and which predictions matched one that does not."""
+    :func:`inside_fraction`), and which predictions matched one that does not or, unmatched, lie
+    mostly inside one (:func:`zebra_gis.evaluate.pieces_of_dont_care`)."""
+    from zebra_gis.evaluate import pieces_of_dont_care
+
     vis = (truth["visible_fraction"].to_numpy(dtype=float) if "visible_fraction" in truth.columns
            else np.ones(len(truth)))
     care = vis * inside >= min_visible
     dont_care = np.array([mi >= 0 and not care[mi] for mi in match], dtype=bool)
+    if len(pred) and not care.all():
+        dont_care |= pieces_of_dont_care(list(pred.geometry), list(truth.geometry), care, unmatched=match < 0)
     return care, dont_care
 
 
@@ -146,8 +168,10 @@ def score_against_truth(
     tr = _metric(truth, crs)
     if verified_only and "verified" in fp:
         fp = fp[fp["verified"].astype(bool)]
+    inside = inside_fraction(tr, extent)
+    tr = clip_to_extent(tr, extent)
     m = match_to_truth(fp, tr, iou_threshold=iou_threshold, center_tol_m=center_tol_m)
-    care, ignored = _care(tr, m, min_visible, inside_fraction(tr, extent))
+    care, ignored = _care(tr, fp, m, min_visible, inside)
     m = np.where(ignored, -2, m)  # -2: matched a don't-care crossing
     tp = int((m >= 0).sum())
     n_pred, n_truth = len(fp) - int(ignored.sum()), int(care.sum())
@@ -237,8 +261,10 @@ def verification_sweep(
     crs = blocks.crs
     det = _metric(detections, crs).reset_index(drop=True)
     tr = _metric(truth, crs)
+    inside = inside_fraction(tr, extent)
+    tr = clip_to_extent(tr, extent)
     m = match_to_truth(det, tr, iou_threshold=iou_threshold, center_tol_m=center_tol_m)
-    care, dont_care = _care(tr, m, min_visible, inside_fraction(tr, extent))
+    care, dont_care = _care(tr, det, m, min_visible, inside)
     is_tp = (m >= 0) & ~dont_care
     n_truth = int(care.sum())
     cls = det["cls_score"].to_numpy(dtype=float)

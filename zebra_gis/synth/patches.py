@@ -25,13 +25,13 @@ from typing import Any
 
 import cv2
 import numpy as np
-import shapely
 from affine import Affine
 from shapely.geometry import Polygon, box
 
 from zebra_gis.errors import EmptyAreaError, OptionError, OutputError, OutputExistsError
 from zebra_gis.export.atomic import write_atomically
 from zebra_gis.export.gpkg import library_versions
+from zebra_gis.geo import largest_polygon
 from zebra_gis.progress import ProgressCallback, report
 from zebra_gis.synth.degrade import apply_camera, draw_camera
 from zebra_gis.synth.inputs import scene_inputs
@@ -146,7 +146,7 @@ def render_patch(geom: SceneGeometry, center: tuple[float, float], rotation_deg:
         fr = _fractions({k: v[rr0:rr1, cc0:cc1] for k, v in sub.items()})
         inside = clipped.area / max(fpoly.area, 1e-9)
         labelled = fr["visible_fraction"] >= _MIN_VISIBLE and (inside >= 0.25 or clipped.area >= 400)
-        poly = _largest(clipped)
+        poly = largest_polygon(clipped)
         if labelled and poly is not None:
             labels.append((CLASS_PEDESTRIAN, np.asarray(poly.exterior.coords)[:-1]))
         crossings.append({
@@ -169,7 +169,7 @@ def render_patch(geom: SceneGeometry, center: tuple[float, float], rotation_deg:
             continue
         pts = _to_px(Tp, np.asarray(neg["geometry"].exterior.coords)[:-1])
         cl = Polygon(pts).intersection(frame)
-        poly = _largest(cl)
+        poly = largest_polygon(cl)
         if poly is None or poly.area < 100:
             continue
         labels.append((CLASS_BICYCLE, np.asarray(poly.exterior.coords)[:-1]))
@@ -190,13 +190,6 @@ def _to_px(T: Affine, ring: np.ndarray) -> np.ndarray:
 
 def _world_box(T: Affine, size: int) -> Polygon:
     return Polygon([T @ (0, 0), T @ (size, 0), T @ (size, size), T @ (0, size)])
-
-
-def _largest(g) -> Polygon | None:
-    if g is None or g.is_empty:
-        return None
-    parts = [p for p in shapely.get_parts(g) if p.geom_type == "Polygon" and p.area > 0]
-    return max(parts, key=lambda p: p.area) if parts else None
 
 
 def _yolo_lines(labels, size: int) -> list[str]:
