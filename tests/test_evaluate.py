@@ -346,6 +346,14 @@ def test_evaluate_cli_on_synthetic_patches(tmp_path):
     assert s["dont_care_truth"] >= len(low) - 1          # labels may merge, never more missing
     assert s["precision"] >= 0.8 and s["recall"] >= 0.8, s
     assert s["centroid_error_m"]["median"] < 0.6
+    # the same crossing is scored in several overlapping patches: recall by distinct crossing
+    dc = s["distinct_crossings"]
+    care_ids = {c["crossing_id"] for c in labelled if c["visible_fraction"] * c["inside_fraction"] >= 0.2}
+    assert dc["labels"] == s["n_truth"] and dc["n"] == len(care_ids) <= s["n_truth"]
+    assert dc["labels"] > dc["n"]                                            # the patches overlap
+    assert dc["found_in_every_patch"] <= dc["found_in_some_patch"] == dc["n"] - dc["missed_in_every_patch"]
+    assert dc["n"] - dc["found_in_every_patch"] <= s["n_truth"] - s["n_tp"]   # each such crossing missed once at least
+    assert f"{dc['labels']} labels of {dc['n']} distinct synthetic crossings" in res.output
     g = s["granularity_tolerant"]
     rows = (out / "per_image.csv").read_text().splitlines()
     assert "split_parts" in rows[0] and len(rows) == 13
@@ -361,6 +369,7 @@ def test_evaluate_cli_on_synthetic_patches(tmp_path):
     assert len(fps) == s["n_pred"] - s["n_tp"] and len(misses) == s["n_truth"] - s["n_tp"]
     assert all(0 <= float(e["x"]) <= 384 and 0 <= float(e["y"]) <= 384 for e in errs)
     assert all(float(e["visible_fraction"]) >= 0.2 for e in misses if e["visible_fraction"])
+    assert all(int(e["crossing_id"]) in care_ids for e in misses)              # each miss names its crossing
     assert all(0 < float(e["score"]) <= 1 and 0 <= float(e["classifier_score"]) <= 1 for e in fps)
     assert f"{len(fps)} false positives and {len(misses)} misses" in res.output
     # every label scored: more truths, recall cannot rise

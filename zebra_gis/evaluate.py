@@ -690,6 +690,7 @@ def evaluate_yolo_folder(
     errors: list[dict] = []
     cerrs, oerrs, aerrs = [], [], []
     n_truth = n_dont_care = n_ignored = n_unlabelled = 0
+    seen_in: dict[int, list[bool]] = {}   # synthetic crossing id -> found, per patch showing it
     t_det = 0.0
     patch_info = _patch_metadata(labels) if image_list is None else {}
     rev = read_label_review(review) if review is not None else {}
@@ -741,6 +742,11 @@ def evaluate_yolo_folder(
         info = _patch_truth_info(truth, recs)
         errors += error_rows(name, [d.polygon_px for d in dets], [d.score for d in dets], det_q, truth, m,
                              scale_m=gsd, truth_info=info)
+        if info is not None:
+            missed = set(m["missed"])
+            for j, t in enumerate(info):
+                if t.get("crossing_id") is not None:
+                    seen_in.setdefault(int(t["crossing_id"]), []).append(j not in missed)
         all_scores += [d.score for d in dets]
         all_tp += list(m["tp"])
         oe_img = []
@@ -772,6 +778,7 @@ def evaluate_yolo_folder(
                     "classify_border_cuts": bool(classify_border_cuts) if cls is not None else None,
                     "min_visible": min_visible if patch_info else None, "dont_care_truth": n_dont_care,
                     "unlabelled_crossings": n_unlabelled if patch_info else None,
+                    "distinct_crossings": _distinct_crossings(seen_in) if seen_in else None,
                     "detections_on_dont_care_truth": n_ignored,
                     "review": ({"labels_without_crossing": n_rev_labels, "detections_on_unlabelled": n_rev_dets}
                                if review is not None else None),
@@ -1037,9 +1044,21 @@ def _patch_truth_info(truth: list[np.ndarray], recs: list[tuple[Polygon, dict]] 
         tp = Polygon(t).buffer(0)
         hits = [(poly, c) for poly, c in recs if poly.intersects(tp)]
         c = max(hits, key=lambda pc: pc[0].intersection(tp).area)[1] if hits else {}
-        out.append({"visible_fraction": c.get("visible_fraction"),
+        out.append({"crossing_id": c.get("crossing_id"), "visible_fraction": c.get("visible_fraction"),
                     "degradations": ",".join(c.get("degradations", [])) if c else None})
     return out
+
+
+def _distinct_crossings(seen_in: dict[int, list[bool]]) -> dict:
+    """Recall by distinct synthetic crossing: patches overlap, so one crossing is often scored in
+    several of them and its misses are not independent."""
+    found = [sum(v) for v in seen_in.values()]
+    n = len(seen_in)
+    return {"n": n, "labels": int(sum(len(v) for v in seen_in.values())),
+            "found_in_every_patch": int(sum(f == len(v) for f, v in zip(found, seen_in.values(), strict=True))),
+            "found_in_some_patch": int(sum(f > 0 for f in found)),
+            "missed_in_every_patch": int(sum(f == 0 for f in found)),
+            "recall_any_patch": float(sum(f > 0 for f in found) / n) if n else None}
 
 
 def _nanmean(a) -> float | None:
