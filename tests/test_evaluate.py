@@ -108,6 +108,22 @@ def test_a_piece_of_a_dont_care_crossing_is_ignored_not_a_false_positive():
     assert not d1.any() and m1["n_tp"] == 1 and m1["n_pred"] == 4
 
 
+def test_recall_by_distinct_crossing_resamples_the_crossings():
+    """One crossing missed in all 4 patches that show it, 9 others found once each: label recall
+    9/13; resampling crossings (each with all its labels) widens the interval well beyond what 13
+    independent labels would give, and all-found crossings give [1, 1]."""
+    from zebra_gis.evaluate import _distinct_crossings
+
+    seen = {0: [False] * 4, **{k: [True] for k in range(1, 10)}}
+    dc = _distinct_crossings(seen)
+    assert (dc["n"], dc["labels"], dc["found_in_every_patch"], dc["missed_in_every_patch"]) == (10, 13, 9, 1)
+    assert dc["recall_any_patch"] == pytest.approx(0.9)
+    lo, hi = dc["recall_interval"]
+    assert lo < 9 / 13 < hi == 1.0 and lo < 0.45       # resamples drawing the missed crossing several times
+    assert _distinct_crossings(seen)["recall_interval"] == [lo, hi]              # seeded
+    assert _distinct_crossings({1: [True, True], 2: [True]})["recall_interval"] == [1.0, 1.0]
+
+
 def test_granularity_counts_split_parts_and_merged_truths():
     """Metric coordinates (gsd 1 m): the one-to-one match leaves split parts and merged truths,
     which granularity_matches finds, and leaves real errors alone."""
@@ -354,6 +370,7 @@ def test_evaluate_cli_on_synthetic_patches(tmp_path):
     assert dc["found_in_every_patch"] <= dc["found_in_some_patch"] == dc["n"] - dc["missed_in_every_patch"]
     assert dc["n"] - dc["found_in_every_patch"] <= s["n_truth"] - s["n_tp"]   # each such crossing missed once at least
     assert f"{dc['labels']} labels of {dc['n']} distinct synthetic crossings" in res.output
+    assert dc["recall_interval"][0] <= s["recall"] <= dc["recall_interval"][1] <= 1.0
     g = s["granularity_tolerant"]
     rows = (out / "per_image.csv").read_text().splitlines()
     assert "split_parts" in rows[0] and len(rows) == 13

@@ -488,9 +488,10 @@ def evaluate_command(ctx, images, labels, gsd, crossing_class, ortho, truth, det
                    f"{ci['recall'][1]:.3f}, F1 {ci['f1'][0]:.3f}–{ci['f1'][1]:.3f}")
     dc = s.get("distinct_crossings")
     if dc:
+        lo, hi = dc["recall_interval"]
         click.echo(f"  {dc['labels']} labels of {dc['n']} distinct synthetic crossings: {dc['found_in_every_patch']} "
-                   f"found in every patch showing them, {dc['missed_in_every_patch']} in none "
-                   "(the patches overlap: misses of one crossing are not independent)")
+                   f"found in every patch showing them, {dc['missed_in_every_patch']} in none; R {lo:.3f}–{hi:.3f} "
+                   "with the crossings resampled (the patches overlap: misses of one crossing are not independent)")
     g = s.get("granularity_tolerant")
     if g and (g["split_parts"] or g["merged_truths"]):
         click.echo(f"  split/merged crossings: {g['split_parts']} split parts, {g['merged_truths']} merged truths; "

@@ -1049,16 +1049,23 @@ def _patch_truth_info(truth: list[np.ndarray], recs: list[tuple[Polygon, dict]] 
     return out
 
 
-def _distinct_crossings(seen_in: dict[int, list[bool]]) -> dict:
+def _distinct_crossings(seen_in: dict[int, list[bool]], *, resamples: int = BOOTSTRAP_RESAMPLES,
+                        level: float = 0.95, seed: int = 0) -> dict:
     """Recall by distinct synthetic crossing: patches overlap, so one crossing is often scored in
-    several of them and its misses are not independent."""
-    found = [sum(v) for v in seen_in.values()]
+    several of them and its misses are not independent. ``recall_interval`` is the percentile
+    bootstrap interval of the label recall with the crossings resampled (each with all its labels),
+    the clusters the image bootstrap of ``summary["confidence"]`` does not see."""
+    found = np.array([sum(v) for v in seen_in.values()], float)
+    shown = np.array([len(v) for v in seen_in.values()], float)
     n = len(seen_in)
-    return {"n": n, "labels": int(sum(len(v) for v in seen_in.values())),
-            "found_in_every_patch": int(sum(f == len(v) for f, v in zip(found, seen_in.values(), strict=True))),
-            "found_in_some_patch": int(sum(f > 0 for f in found)),
-            "missed_in_every_patch": int(sum(f == 0 for f in found)),
-            "recall_any_patch": float(sum(f > 0 for f in found) / n) if n else None}
+    w = _resample_weights(n, resamples, seed)
+    return {"n": n, "labels": int(shown.sum()),
+            "found_in_every_patch": int((found == shown).sum()),
+            "found_in_some_patch": int((found > 0).sum()),
+            "missed_in_every_patch": int((found == 0).sum()),
+            "recall_any_patch": float((found > 0).sum() / n),
+            "recall_interval": _percentile_interval((w @ found) / np.maximum(w @ shown, 1.0), level),
+            "level": level, "resamples": int(resamples), "seed": int(seed)}
 
 
 def _nanmean(a) -> float | None:
