@@ -40,7 +40,7 @@ from zebra_gis.errors import (
     OutputError,
     exception_summary,
 )
-from zebra_gis.geo import angle_diff_undirected, largest_polygon, linear_unit_m
+from zebra_gis.geo import angle_diff_undirected, is_duplicate, largest_polygon, linear_unit_m
 from zebra_gis.progress import ProgressCallback, report
 from zebra_gis.training.data import LABEL_MERGE_TOL_M
 
@@ -1098,9 +1098,8 @@ _TILE_REACH_M = 5.0
 
 def _tile_duplicates(polys: list, scores: list, tile_idx: list, *, iou_threshold: float = 0.3,
                      center_tol_m: float = 1.5, contain_share: float = 0.5) -> np.ndarray:
-    """Mask of the detections that duplicate a higher-scoring one of another evaluation tile: IoU ≥
-    ``iou_threshold``, centres within ``center_tol_m`` (map units: metres), or at least
-    ``contain_share`` of the smaller inside the other (the pipeline's duplicate rule across chips)."""
+    """Mask of the detections that duplicate a higher-scoring one of another evaluation tile
+    (:func:`zebra_gis.geo.is_duplicate`, the pipeline's rule across chips; map units: metres)."""
     from shapely import STRtree
 
     polys = [_poly(p) for p in polys]
@@ -1110,17 +1109,10 @@ def _tile_duplicates(polys: list, scores: list, tile_idx: list, *, iou_threshold
     tree = STRtree(polys)
     is_kept = np.zeros(len(polys), bool)
     for i in np.argsort(-np.asarray(scores, float), kind="stable"):
-        a = polys[i]
-        for j in tree.query(a.buffer(center_tol_m)):
-            if not is_kept[j] or tile_idx[j] == tile_idx[i]:
-                continue
-            b = polys[j]
-            inter = a.intersection(b).area if a.intersects(b) else 0.0
-            union = a.area + b.area - inter
-            if ((union > 0 and inter / union >= iou_threshold) or a.centroid.distance(b.centroid) <= center_tol_m
-                    or inter >= contain_share * min(a.area, b.area)):
-                drop[i] = True
-                break
+        drop[i] = any(is_kept[j] and tile_idx[j] != tile_idx[i]
+                      and is_duplicate(polys[i], polys[j], iou_threshold=iou_threshold, center_tol_m=center_tol_m,
+                                       contain_share=contain_share)
+                      for j in tree.query(polys[i].buffer(center_tol_m)))
         is_kept[i] = not drop[i]
     return drop
 

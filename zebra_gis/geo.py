@@ -45,6 +45,7 @@ __all__ = [
     "road_bearing_at",
     "bbox_buffered_m",
     "largest_polygon",
+    "is_duplicate",
     "WGS84",
 ]
 
@@ -347,3 +348,14 @@ def largest_polygon(geom: Any) -> Any:
         return None
     parts = [p for p in shapely.get_parts(geom) if p.geom_type == "Polygon" and p.area > 0]
     return max(parts, key=lambda p: p.area) if parts else None
+
+
+def is_duplicate(a: Any, b: Any, *, iou_threshold: float = 0.3, center_tol_m: float = 1.5,
+                 contain_share: float = 0.5) -> bool:
+    """Whether two footprints (metric polygons) are one crossing seen twice: IoU ≥ ``iou_threshold``,
+    centroids within ``center_tol_m``, or at least ``contain_share`` of the smaller inside the other
+    (the pipeline's rule for detections from overlapping chips)."""
+    inter = a.intersection(b).area
+    union = a.union(b).area
+    return ((union > 0 and inter / union >= iou_threshold) or a.centroid.distance(b.centroid) <= center_tol_m
+            or inter >= contain_share * min(a.area, b.area))

@@ -45,7 +45,7 @@ from zebra_gis.errors import (
     OptionError,
     exception_summary,
 )
-from zebra_gis.geo import bbox_buffered_m
+from zebra_gis.geo import bbox_buffered_m, is_duplicate
 from zebra_gis.links import links_from_crossings
 from zebra_gis.orientation import METHODS as ORIENTATION_METHODS
 from zebra_gis.orientation import (
@@ -188,16 +188,13 @@ def _nms(
                 if taken[j]:
                     continue
                 a, b = fp, polys[j]
-                inter = a.intersection(b).area
-                union_g = a.union(b)
-                iou = inter / union_g.area if union_g.area > 0 else 0.0
-                dc = a.centroid.distance(b.centroid)
-                small = min(a.area, b.area)
-                if iou >= iou_threshold or dc <= center_tol_m or inter >= contain_share * small:
+                if is_duplicate(a, b, iou_threshold=iou_threshold, center_tol_m=center_tol_m,
+                                contain_share=contain_share):
                     taken[j] = True
                     group.append(j)
                     continue
                 if a.distance(b) <= fragment_gap_m:
+                    union_g = a.union(b)
                     rect = union_g.minimum_rotated_rectangle
                     if rect.area > 0 and union_g.area / rect.area >= band_fill:
                         taken[j] = True

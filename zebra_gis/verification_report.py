@@ -81,9 +81,7 @@ def clip_to_extent(truth: gpd.GeoDataFrame, extent) -> gpd.GeoDataFrame:
     for k, g in enumerate(geoms):
         if g is not None and g.geom_type in ("Polygon", "MultiPolygon") and not extent.contains(g):
             geoms[k] = largest_polygon(g.intersection(extent)) or g
-    out = truth.copy()
-    out = out.set_geometry(gpd.GeoSeries(geoms, index=truth.index, crs=truth.crs), crs=truth.crs)
-    return out
+    return truth.set_geometry(gpd.GeoSeries(geoms, index=truth.index, crs=truth.crs), crs=truth.crs)
 
 
 def scene_extent(truth_path: str | os.PathLike):
@@ -119,6 +117,17 @@ def _care(truth: gpd.GeoDataFrame, pred: gpd.GeoDataFrame, match: np.ndarray, mi
     if len(pred) and not care.all():
         dont_care |= pieces_of_dont_care(list(pred.geometry), list(truth.geometry), care, unmatched=match < 0)
     return care, dont_care
+
+
+def _match_scored(pred: gpd.GeoDataFrame, truth: gpd.GeoDataFrame, *, extent, min_visible: float,
+                  iou_threshold: float, center_tol_m: float):
+    """Truth cut to ``extent`` (:func:`clip_to_extent`), the :func:`match_to_truth` of ``pred`` to it,
+    and :func:`_care`'s masks, visibility scaled by the share inside ``extent``."""
+    inside = inside_fraction(truth, extent)
+    truth = clip_to_extent(truth, extent)
+    m = match_to_truth(pred, truth, iou_threshold=iou_threshold, center_tol_m=center_tol_m)
+    care, dont_care = _care(truth, pred, m, min_visible, inside)
+    return truth, m, care, dont_care
 
 
 def _metric(gdf: gpd.GeoDataFrame, crs) -> gpd.GeoDataFrame:
@@ -168,10 +177,8 @@ def score_against_truth(
     tr = _metric(truth, crs)
     if verified_only and "verified" in fp:
         fp = fp[fp["verified"].astype(bool)]
-    inside = inside_fraction(tr, extent)
-    tr = clip_to_extent(tr, extent)
-    m = match_to_truth(fp, tr, iou_threshold=iou_threshold, center_tol_m=center_tol_m)
-    care, ignored = _care(tr, fp, m, min_visible, inside)
+    tr, m, care, ignored = _match_scored(fp, tr, extent=extent, min_visible=min_visible,
+                                         iou_threshold=iou_threshold, center_tol_m=center_tol_m)
     m = np.where(ignored, -2, m)  # -2: matched a don't-care crossing
     tp = int((m >= 0).sum())
     n_pred, n_truth = len(fp) - int(ignored.sum()), int(care.sum())
@@ -261,10 +268,8 @@ def verification_sweep(
     crs = blocks.crs
     det = _metric(detections, crs).reset_index(drop=True)
     tr = _metric(truth, crs)
-    inside = inside_fraction(tr, extent)
-    tr = clip_to_extent(tr, extent)
-    m = match_to_truth(det, tr, iou_threshold=iou_threshold, center_tol_m=center_tol_m)
-    care, dont_care = _care(tr, det, m, min_visible, inside)
+    tr, m, care, dont_care = _match_scored(det, tr, extent=extent, min_visible=min_visible,
+                                           iou_threshold=iou_threshold, center_tol_m=center_tol_m)
     is_tp = (m >= 0) & ~dont_care
     n_truth = int(care.sum())
     cls = det["cls_score"].to_numpy(dtype=float)
