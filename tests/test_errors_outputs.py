@@ -21,6 +21,7 @@ from zebra_gis.errors import (
     CorruptFileError,
     CRSError,
     EmptyAreaError,
+    ImageryError,
     OptionError,
     OutputError,
     OutputExistsError,
@@ -224,6 +225,42 @@ def test_scene_evaluation_of_a_truncated_ortho_or_far_truth(tmp_path):
     with pytest.raises(CorruptFileError) as ei:
         evaluate_scene(t, truth, orientation=False)
     assert "truncated or damaged" in str(ei.value) or "cannot open" in str(ei.value), str(ei.value)
+
+
+def test_scene_evaluation_refuses_grids_it_would_mis_measure(tmp_path):
+    """A rotated, non-square or Web Mercator ortho would give tiles, tolerances and errors in the
+    wrong metres (a 30° rotation scored 3 truths outside the image as misses, Web Mercator at
+    Paris 1.52 map metres per ground metre, a 90° rotation divided by zero): each is refused with
+    the warp that fixes it, and the CLI says so in one line."""
+    from zebra_gis.evaluate import evaluate_scene
+
+    truth = tmp_path / "t.gpkg"
+    gpd.GeoDataFrame({"crossing_bearing_deg": [0.0]}, geometry=[box(452010, 5411980, 452014, 5411984)],
+                     crs="EPSG:32631").to_file(truth, layer="crossings")
+    arr = np.random.default_rng(0).integers(0, 255, (3, 256, 256), dtype=np.uint8)
+
+    def ortho(name, transform, crs="EPSG:32631"):
+        p = tmp_path / name
+        with rasterio.open(p, "w", driver="GTiff", width=256, height=256, count=3, dtype="uint8", crs=crs,
+                           transform=transform) as ds:
+            ds.write(arr)
+        return p
+
+    base = rasterio.Affine(0.1, 0, 452000, 0, -0.1, 5412000)
+    for deg in (30, 90):
+        p = ortho(f"rot{deg}.tif", base * rasterio.Affine.rotation(deg))
+        with pytest.raises(ImageryError, match=f"rot{deg}.tif is rotated.*gdalwarp"):
+            evaluate_scene(p, truth, orientation=False)
+    p = ortho("rect.tif", rasterio.Affine(0.1, 0, 452000, 0, -0.2, 5412000))
+    with pytest.raises(ImageryError, match=r"non-square pixels \(0.1 x 0.2 m\)"):
+        evaluate_scene(p, truth, orientation=False)
+    merc = ortho("merc.tif", rasterio.Affine(0.152, 0, 262300, 0, -0.152, 6250600), crs="EPSG:3857")
+    with pytest.raises(CRSError, match=r"0.152 map metres but 0.1 m on the ground.*EPSG:32631"):
+        evaluate_scene(merc, truth, orientation=False)
+    out = tmp_path / "rep"
+    r = _cli("evaluate", "--ortho", tmp_path / "rot90.tif", "--truth", truth, "--out", out)
+    assert r.exit_code != 0 and "is rotated" in r.output and len(r.output.strip().splitlines()) == 1, r.output
+    assert not out.exists()
 
 
 def test_evaluation_file_mistakes(tmp_path):

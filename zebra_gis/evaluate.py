@@ -1117,6 +1117,37 @@ def _tile_duplicates(polys: list, scores: list, tile_idx: list, *, iou_threshold
     return drop
 
 
+def _check_scene_grid(ds: Any, name: str) -> None:
+    """Refuse an ortho whose pixels are not north-up squares of one ground size in map metres.
+
+    The scene evaluation cuts north-up tiles and measures tolerances, centre errors and tile sizes in
+    map units, which must then be ground metres: a rotated geotransform, non-square pixels or a CRS
+    whose metre is not a ground metre here (Web Mercator away from the equator) would mis-size all of
+    them. ``zebra-gis synth`` writes north-up UTM; other orthos need a warp first.
+    """
+    from zebra_gis.geo import utm_crs_for
+    from zebra_gis.imagery.geotiff import GROUND_SCALE_TOLERANCE, ground_pixel_size
+
+    t = ds.transform
+    if t.b != 0 or t.d != 0:
+        raise ImageryError(f"{name} is rotated (its geotransform is not north-up); the scene evaluation cuts "
+                           f"north-up tiles: warp it first (gdalwarp -r bilinear {name} north_up.tif)")
+    if abs(abs(t.e) / abs(t.a) - 1.0) > GROUND_SCALE_TOLERANCE:
+        raise ImageryError(f"{name} has non-square pixels ({abs(t.a):g} x {abs(t.e):g} m); resample it to "
+                           f"square ones first (gdalwarp -tr {abs(t.a):g} {abs(t.a):g} {name} square.tif)")
+    gx, gy = ground_pixel_size(ds.crs, t, ds.width / 2, ds.height / 2)
+    ground = math.sqrt(gx * gy)
+    if math.isfinite(ground) and abs(ground / abs(t.a) - 1.0) > GROUND_SCALE_TOLERANCE:
+        from pyproj import Transformer
+
+        lon, lat = Transformer.from_crs(ds.crs, 4326, always_xy=True).transform(
+            *(t * (ds.width / 2, ds.height / 2)))
+        utm = utm_crs_for(lon, lat).to_epsg()
+        raise CRSError(f"{name}'s pixels are {abs(t.a):g} map metres but {ground:.3g} m on the ground here (a CRS "
+                       f"such as Web Mercator): the scene evaluation measures in map units, so reproject it to its "
+                       f"UTM zone first (gdalwarp -t_srs EPSG:{utm} {name} utm.tif)")
+
+
 def _sub_match(m: dict, det_idx: np.ndarray, truth_idx: np.ndarray) -> dict:
     """The part of a :func:`match_detections` result ``m`` for some of its detections and truths
     (every truth matched by one of ``det_idx`` must be in ``truth_idx``), reindexed."""
@@ -1213,6 +1244,7 @@ def evaluate_scene(
         if abs(unit - 1.0) > 1e-9:
             raise CRSError(f"{ortho.name} is in a CRS whose unit is {unit:g} m, not metres; reproject it to a "
                            "metric CRS (e.g. its UTM zone) first")
+        _check_scene_grid(ds, ortho.name)
         if ds.count < 3 or ds.dtypes[0] != "uint8":
             bands = "-b 1 -b 1 -b 1" if ds.count < 3 else "-b 1 -b 2 -b 3"
             scale = "" if ds.dtypes[0] == "uint8" else " -ot Byte -scale"
