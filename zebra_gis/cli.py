@@ -157,7 +157,8 @@ def roads_command(ctx: click.Context, osm_path: str, bbox, tolerance: float, out
 
 @main.command("detect")
 @click.option("--osm", "osm_path", required=True, type=click.Path(dir_okay=False), help="OSM file (.osm, .osm.bz2, .osm.gz, .osm.pbf).")
-@click.option("--imagery", required=True, help="Georeferenced raster (GeoTIFF/COG) or an XYZ URL template ({z}/{x}/{y}).")
+@click.option("--imagery", required=True, help="Georeferenced raster (GeoTIFF/COG); a folder, a quoted glob ('tiles/*.tif') of an "
+              "orthophoto's tiles, joined seamlessly; or an XYZ URL template ({z}/{x}/{y}).")
 @click.option("--bbox", callback=_parse_bbox, help="Limit to W,S,E,N (degrees).")
 @click.option("--osm-margin", "osm_margin", default="300", show_default=True,
               help="Use the OSM data within this many metres of --bbox, or without it of a raster covering "

@@ -241,7 +241,9 @@ def detect_crossings(
     osm : path or RoadModel
         An OSM file (``.osm``, ``.osm.bz2``, ``.osm.pbf``) or a :class:`zebra_gis.roads.RoadModel`.
     imagery : path or ImagerySource
-        A georeferenced raster (GeoTIFF/COG) or an opened imagery source (XYZ tiles...).
+        A georeferenced raster (GeoTIFF/COG); the tiles of an orthophoto as a folder, a glob
+        pattern or a list of paths (:mod:`zebra_gis.imagery.mosaic`); an XYZ URL template; or an
+        opened imagery source.
     mode : {"intersections", "corridors"}, keyword-only
         ``intersections``: one chip around each intersection (the paper). ``corridors``: chips
         covering every carriageway (also finds mid-block crossings).
@@ -593,6 +595,7 @@ def _process_chip(
     td = time.perf_counter()
     times["classify_s"] += td - tc
     found = []
+    tile_at = getattr(src, "tile_at", None)
     for d, prob in zip(dets, probs, strict=True):
         poly_px = d.polygon
         cpx = poly_px.centroid
@@ -602,9 +605,13 @@ def _process_chip(
         wx, wy = chip.pixel_to_world(*np.asarray(poly_px.exterior.coords).T)
         minx, miny, maxx, maxy = poly_px.bounds
         edge_px = min(minx, miny, chip.width - maxx, chip.height - maxy)
+        footprint = Polygon(zip(wx, wy, strict=True))
+        # a mosaic of tiles names the tile under the crossing (provenance for the reviewer)
+        tile = tile_at(footprint.centroid.x, footprint.centroid.y, crs) if tile_at is not None else None
         found.append(
             {
-                "footprint": Polygon(zip(wx, wy, strict=True)),
+                "footprint": footprint,
+                "source_image": str(tile or chip.source or getattr(src, "name", "")),
                 "score": float(d.score),
                 "cls_score": float(prob),
                 "crossing_bearing_deg": float(bearing),
@@ -631,7 +638,9 @@ def _crossings_frame(rows: list[dict], crs, *, source: str, model_version: str) 
         return gpd.GeoDataFrame(df, geometry=gpd.GeoSeries([], crs=crs), crs=crs)
     df = pd.DataFrame([{k: v for k, v in r.items() if k not in ("footprint",)} for r in rows])
     df.insert(0, "crossing_id", np.arange(1, len(df) + 1, dtype=np.int64))
-    df["source_image"] = source
+    if "source_image" not in df:
+        df["source_image"] = source
+    df["source_image"] = df["source_image"].replace("", source)
     df["model_version"] = model_version
     geom = gpd.GeoSeries([r["footprint"].centroid for r in rows], crs=crs)
     return gpd.GeoDataFrame(df, geometry=geom, crs=crs)

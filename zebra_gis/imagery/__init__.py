@@ -1,4 +1,4 @@
-"""Imagery: georeferenced chips, imagery sources (GeoTIFF/COG, XYZ tiles), GeoTIFF writing."""
+"""Imagery: georeferenced chips, imagery sources (GeoTIFF/COG, mosaics of tiles, XYZ tiles), GeoTIFF writing."""
 
 from __future__ import annotations
 
@@ -9,6 +9,7 @@ from zebra_gis.imagery.geotiff import (
     open_imagery,
     write_geotiff,
 )
+from zebra_gis.imagery.mosaic import MosaicSource, open_mosaic
 from zebra_gis.imagery.source import ImagerySource
 from zebra_gis.imagery.xyz import XYZSource, is_xyz_template, open_xyz
 
@@ -16,6 +17,8 @@ __all__ = [
     "Chip",
     "GeoTiffSource",
     "ImagerySource",
+    "MosaicSource",
+    "open_mosaic",
     "chip_transform",
     "open_imagery",
     "write_geotiff",

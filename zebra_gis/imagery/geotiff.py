@@ -533,11 +533,13 @@ def open_imagery(
 
     Parameters
     ----------
-    path_or_source : str, Path or ImagerySource
-        A GeoTIFF / COG / any georeferenced raster rasterio can read (``/vsicurl/`` URLs work),
-        an XYZ tile URL template (``https://host/{z}/{x}/{y}.png``, ``{-y}``, ``{q}``) or a local
-        ``z/x/y`` tile folder (see :mod:`zebra_gis.imagery.xyz`), or an existing
-        :class:`ImagerySource`, which is returned unchanged.
+    path_or_source : str, Path, list of paths or ImagerySource
+        A GeoTIFF / COG / any georeferenced raster rasterio can read (``/vsicurl/`` URLs work);
+        an orthophoto delivered as tiles: their folder, a glob pattern (``"ortho/*.tif"``) or a
+        list of their paths, joined seamlessly (see :mod:`zebra_gis.imagery.mosaic`); an XYZ tile
+        URL template (``https://host/{z}/{x}/{y}.png``, ``{-y}``, ``{q}``) or a local ``z/x/y``
+        tile folder (see :mod:`zebra_gis.imagery.xyz`); or an existing :class:`ImagerySource`,
+        which is returned unchanged.
     resampling : str or Resampling
         Warp resampling for chips (``"bilinear"``, ``"nearest"``, ``"cubic"``...).
 
@@ -564,6 +566,19 @@ def open_imagery(
         problem = template_problem(s)
         if problem is not None:
             raise OptionError(problem)
+    from zebra_gis.imagery.mosaic import is_mosaic_spec, open_mosaic
+
+    if is_mosaic_spec(path_or_source):
+        if isinstance(path_or_source, (str, os.PathLike)) and Path(path_or_source).is_dir():
+            try:
+                return open_mosaic(path_or_source, resampling=resampling)
+            except ImageryError as exc:
+                # a folder that is itself a raster (an ArcInfo grid) and holds no tiles
+                try:
+                    return GeoTiffSource(path_or_source, resampling=resampling)
+                except ImageryError:
+                    raise exc from None
+        return open_mosaic(path_or_source, resampling=resampling)
     return GeoTiffSource(path_or_source, resampling=resampling)
 
 
