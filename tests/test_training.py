@@ -553,6 +553,78 @@ def test_separation_weight_in_batches_and_training(synth_folder, tmp_path):
     assert not (tmp_path / "x.onnx").exists()
 
 
+def test_hard_negative_map_marks_the_detections_that_are_not_labelled():
+    """A probability blob off every label (score 0.8) is a hard negative, grown by 0.5 m; one on a
+    label, one scoring below the floor and one under 2 m² are not; label pixels are never marked."""
+    from zebra_gis.training.data import hard_negative_map
+
+    gsd = 0.1
+    prob = np.zeros((200, 300), np.float32)
+    label = np.array([[20.0, 20.0], [80.0, 20.0], [80.0, 60.0], [20.0, 60.0]])
+    prob[20:60, 20:80] = 0.9            # the labelled crossing, found
+    prob[120:160, 150:230] = 0.8        # a false positive, 8 x 4 m
+    prob[20:60, 200:260] = 0.45         # a weak one (score 0.45 < 0.5)
+    prob[180:190, 20:30] = 0.9          # 1 m²: below min_area_m2
+    m, n = hard_negative_map(prob, [label], gsd=gsd, score_threshold=0.5)
+    assert n == 1 and m is not None and m.dtype == np.uint8
+    assert m[120:160, 150:230].min() == 255 and m[115:118, 160:220].min() == 255   # grown by 5 px
+    assert m[:, :100].max() == 0 and m[20:60, 200:260].max() == 0
+    m2, n2 = hard_negative_map(prob, [label], gsd=gsd, score_threshold=0.4)
+    assert n2 == 2 and m2[30:50, 210:250].min() == 255
+    # a blob half on the label is the label's (found loosely), not a false positive
+    prob2 = np.zeros_like(prob)
+    prob2[20:60, 50:110] = 0.9
+    assert hard_negative_map(prob2, [label], gsd=gsd) == (None, 0)
+
+
+def test_hard_negatives_mined_by_a_detector_in_batches_and_training(synth_folder, tmp_path):
+    """The shipped detector's detections on patches whose labels were removed are all false
+    positives: they weight the loss; crops and targets stay those of the seed; the metadata
+    records what was mined."""
+    import shutil
+
+    from zebra_gis.detect import package_model_path
+    from zebra_gis.errors import InputFileNotFoundError, OptionError
+    from zebra_gis.training.data import hard_negative_map
+    from zebra_gis.training.detector import make_batch, train_detector
+
+    unlabelled = tmp_path / "unlabelled"
+    shutil.copytree(synth_folder, unlabelled)
+    for f in (unlabelled / "labels").iterdir():
+        f.write_text("")
+    detector = package_model_path("detector.onnx")
+    samples = load_synthetic(unlabelled, model_gsd=0.1)
+    det = Detector(detector, tta=1)
+    n_found = 0
+    for smp in samples:
+        assert not smp.pos
+        found = det.detect_chip(smp.image, gsd=0.1, score_threshold=0.3)
+        smp.hard, n = hard_negative_map(det.probability(smp.image), smp.pos, gsd=0.1)
+        assert n >= len(found)   # the detector's own components, scored as it scores them (before its NMS)
+        n_found += n
+        if n:
+            centre = np.array(found[0].polygon.centroid.coords[0])
+            assert smp.hard[int(centre[1]), int(centre[0])] == 255
+    marked = [smp for smp in samples if smp.hard is not None]
+    assert n_found >= 2 and marked
+    a = make_batch(np.random.default_rng([0, 0]), marked, 128, AugmentConfig())
+    b = make_batch(np.random.default_rng([0, 0]), marked, 128, AugmentConfig(), hard_weight=3.0)
+    assert np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1]) and np.all(a[2] == 1.0)
+    assert b[2].max() <= 4.0 + 1e-6
+    out = tmp_path / "hard.onnx"
+    s = train_detector(out=out, synthetic=[unlabelled], epochs=1, max_steps=2, batch_size=2, crop=96,
+                       model_gsd=0.1, hard_negatives_from=detector)
+    hard = Detector(out).metadata["training_data"]["hard_negatives"]
+    assert s["steps"] == 2 and hard["weight"] == 3.0 and hard["score"] == 0.3
+    assert hard["by_domain"]["synthetic"] == {"images": len(samples), "images_with_fp": len(marked),
+                                              "fp_regions": n_found}
+    with pytest.raises(InputFileNotFoundError, match="--hard-negatives-from"):
+        train_detector(out=tmp_path / "x.onnx", synthetic=[synth_folder], hard_negatives_from=tmp_path / "no.onnx")
+    with pytest.raises(OptionError, match="hard_negative_weight"):
+        train_detector(out=tmp_path / "x.onnx", synthetic=[synth_folder], hard_negative_weight=0)
+    assert not (tmp_path / "x.onnx").exists()
+
+
 def test_crossing_degradations_in_batches_and_training(synth_folder, tmp_path):
     """``wear_p`` / ``canopy_p`` change the crops and reach the metadata; the label of a degraded
     crop stays as it was; 0 leaves every crop of a seed as it was."""

@@ -35,6 +35,7 @@ class Sample:
     domain: str = ""                  # "poznan" / "synthetic:<city>"
     info: dict = field(default_factory=dict)
     sep: np.ndarray | None = None     # uint8 (H, W) separation term × 255 (see separation_map), or None
+    hard: np.ndarray | None = None    # uint8 (H, W) 255 on a detector's false positives (hard_negative_map)
     src_gsd: float | None = None      # GSD of the file ``source`` (before resampling to the model GSD)
 
 
@@ -140,6 +141,42 @@ def separation_map(pos: list[np.ndarray], neg: list[np.ndarray], shape: tuple[in
     term = np.exp(-(dd ** 2) / (2.0 * float(sigma_m) ** 2))
     term[rasterise(pos, (h, w)) > 0] = 0.0
     return np.round(term * 255.0).astype(np.uint8)
+
+
+def hard_negative_map(prob: np.ndarray, pos: list[np.ndarray], *, gsd: float,
+                      mask_threshold: float = 0.4, score_threshold: float = 0.3, min_area_m2: float = 2.0,
+                      grow_m: float = 0.5, max_overlap: float = 0.1) -> tuple[np.ndarray | None, int]:
+    """Where a detector's probability map ``prob`` finds a crossing that is not there, as uint8 × 255.
+
+    The detector's own false positives on a training image (OHEM's hard negatives, Shrivastava et al.
+    2016, mined once, offline): components of ``prob ≥ mask_threshold`` scoring ``score_threshold``
+    or more (as :func:`zebra_gis.detect.mask_to_boxes` scores them) whose minimum-area rectangle has
+    at most ``max_overlap`` of its area on a labelled crossing, grown by ``grow_m`` (a labelled cycle
+    crossing under one counts too: it is a negative). Pixels of labelled crossings are never in the
+    map. Returns ``(map or None, number of regions)``.
+    """
+    from zebra_gis.detect import mask_to_boxes
+
+    h, w = prob.shape
+    pos_mask = rasterise(pos, (h, w)) > 0 if pos else np.zeros((h, w), bool)
+    boxes = mask_to_boxes(prob, threshold=mask_threshold, min_area_px=min_area_m2 / gsd**2)
+    out = np.zeros((h, w), np.uint8)
+    n = 0
+    for pts, score, _ in boxes:
+        if score < score_threshold:
+            continue
+        region = rasterise([np.asarray(pts, float)], (h, w)) > 0
+        area = int(region.sum())
+        if area == 0 or (region & pos_mask).sum() > max_overlap * area:
+            continue
+        out[region] = 255
+        n += 1
+    if n == 0:
+        return None, 0
+    k = max(1, int(round(grow_m / gsd)))
+    out = cv2.dilate(out, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * k + 1, 2 * k + 1)))
+    out[pos_mask] = 0
+    return out, n
 
 
 def _as_polygon(pts: np.ndarray):

@@ -219,11 +219,12 @@ def _crop_center(rng: np.random.Generator, s: Sample, crop: int, pos_p: float) -
 
 
 def make_batch(rng: np.random.Generator, samples: list[Sample], crop: int, cfg: AugmentConfig,
-               *, pos_p: float = 0.6, stride: int = 4, sep_weight: float = 0.0,
+               *, pos_p: float = 0.6, stride: int = 4, sep_weight: float = 0.0, hard_weight: float = 0.0,
                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Augmented crops (N, 3, crop, crop) float32 0–255, soft targets (N, 1, crop/stride, crop/stride)
-    and per-pixel loss weights of the same shape: ``1 + sep_weight · separation map`` (all ones when
-    ``sep_weight`` is 0 or a sample has no map; see :func:`zebra_gis.training.data.separation_map`).
+    and per-pixel loss weights of the same shape: ``1 + sep_weight · separation map + hard_weight ·
+    hard-negative map`` (all ones when the weights are 0 or a sample has no map; see
+    :func:`zebra_gis.training.data.separation_map` and :func:`~zebra_gis.training.data.hard_negative_map`).
     The weights draw no random numbers, so they leave the crops of a seed unchanged."""
     xs = np.empty((len(samples), 3, crop, crop), np.float32)
     t = crop // stride
@@ -239,6 +240,9 @@ def make_batch(rng: np.random.Generator, samples: list[Sample], crop: int, cfg: 
         if sep_weight > 0 and s.sep is not None:
             sep = warp_map(s.sep, m, crop)
             ws[i, 0] += sep_weight * cv2.resize(sep.astype(np.float32) / 255.0, (t, t), interpolation=cv2.INTER_AREA)
+        if hard_weight > 0 and s.hard is not None:
+            hard = warp_map(s.hard, m, crop)
+            ws[i, 0] += hard_weight * cv2.resize(hard.astype(np.float32) / 255.0, (t, t), interpolation=cv2.INTER_AREA)
     return xs, ys, ws
 
 
@@ -328,6 +332,9 @@ def train_detector(
     out_stride: int = 4,
     wear_p: float = 0.0,
     canopy_p: float = 0.0,
+    hard_negatives_from: str | os.PathLike | None = None,
+    hard_negative_weight: float = 3.0,
+    hard_negative_score: float = 0.3,
     log_file: str | os.PathLike | None = None,
     progress: ProgressCallback | None = None,
 ) -> dict[str, Any]:
@@ -405,6 +412,14 @@ def train_detector(
         Probabilities of wearing the paint of the labelled crossings in a crop, and of casting a
         tree canopy's shadow on them (:func:`~zebra_gis.training.augment.degrade_crossings`);
         0 (default) = off, and the crops of a seed are then those of earlier versions.
+    hard_negatives_from : path, optional
+        A detector (ONNX) run once on every training image before training (one view, at the model
+        GSD); where it finds a crossing that is not labelled (score ≥ ``hard_negative_score``; see
+        :func:`~zebra_gis.training.data.hard_negative_map`) the background loss is weighted
+        ``1 + hard_negative_weight``: the detector's own false positives, e.g. the real textures a
+        fine-tune on worn-paint renders starts to take for paint. None (default) = off.
+    hard_negative_weight, hard_negative_score : float
+        See ``hard_negatives_from``.
     log_file : path, optional
         JSON-lines training log.
     progress : ProgressCallback, optional
@@ -477,6 +492,12 @@ def train_detector(
                           f"{separation_weight} and {separation_sigma_m}")
     if not (0 <= float(wear_p) <= 1) or not (0 <= float(canopy_p) <= 1):
         raise OptionError(f"wear_p and canopy_p are probabilities in [0, 1], got {wear_p} and {canopy_p}")
+    if not (0 < float(hard_negative_weight) <= 100) or not (0 < float(hard_negative_score) < 1):
+        raise OptionError(f"hard_negative_weight must be in (0, 100] and hard_negative_score in (0, 1), got "
+                          f"{hard_negative_weight} and {hard_negative_score}")
+    if hard_negatives_from is not None and not Path(hard_negatives_from).is_file():
+        raise InputFileNotFoundError(f"--hard-negatives-from {str(hard_negatives_from)!r} does not exist; give a "
+                                     "detector ONNX (e.g. zebra_gis/models/detector.onnx)")
     if init is not None:  # a text file or a classifier as --init fails now, not after the data are loaded
         _read_state(Path(init), label=f"--init {init}", fix=_INIT_FIX)
     t_start = time.perf_counter()
@@ -518,6 +539,10 @@ def train_detector(
         data_summary["separation"] = {"weight": float(separation_weight), "sigma_m": float(separation_sigma_m),
                                       "images_with_map": sum(smp.sep is not None for smp in unique),
                                       "seconds": round(time.perf_counter() - t_sep, 1)}
+    if hard_negatives_from is not None:
+        data_summary["hard_negatives"] = _mine_hard_negatives(
+            train, Path(hard_negatives_from), gsd=model_gsd, score=float(hard_negative_score),
+            weight=float(hard_negative_weight), threads=threads, pp=pp, progress=progress)
     emit({"event": "data", **data_summary, "load_s": round(time.perf_counter() - t_start, 1)})
 
     net = CrossingSegNet(width=width, out_stride=int(out_stride))
@@ -546,6 +571,7 @@ def train_detector(
     sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=lr, total_steps=max(total, 1), pct_start=0.15,
                                                 div_factor=10.0, final_div_factor=100.0)
     step = 0
+    hard_w = float(hard_negative_weight) if hard_negatives_from is not None else 0.0
     t_train = time.perf_counter()
     history = []
     for ep in range(epochs):
@@ -558,11 +584,11 @@ def train_detector(
                 break
             idx = order[b * batch_size:(b + 1) * batch_size]
             xs, ys, ws = make_batch(rng, [train[i] for i in idx], crop, cfg, stride=net.out_stride,
-                                    sep_weight=separation_weight)
+                                    sep_weight=separation_weight, hard_weight=hard_w)
             x = (torch.from_numpy(xs) - mean) / std
             y = torch.from_numpy(ys)
             logit = net(x)
-            if separation_weight > 0:
+            if separation_weight > 0 or hard_w > 0:
                 bce = torch.nn.functional.binary_cross_entropy_with_logits(logit, y, weight=torch.from_numpy(ws))
             else:
                 bce = torch.nn.functional.binary_cross_entropy_with_logits(logit, y)
@@ -636,6 +662,35 @@ def train_detector(
     if save_state or os.environ.get("ZEBRA_SAVE_PT"):
         _save_state(net, Path(out).with_suffix(".pt"))
     return summary
+
+
+def _mine_hard_negatives(train: list[Sample], detector: Path, *, gsd: float, score: float, weight: float,
+                         threads: int, pp: dict[str, float], progress: ProgressCallback | None) -> dict[str, Any]:
+    """Set ``hard`` (:func:`~zebra_gis.training.data.hard_negative_map`) on every training sample from
+    ``detector``'s probability maps (one view, the images as they are: at the model GSD)."""
+    from zebra_gis.detect import Detector
+    from zebra_gis.training.data import hard_negative_map
+
+    t0 = time.perf_counter()
+    det = Detector(detector, threads=threads, tta=1)
+    if abs(float(det.gsd) - gsd) > 1e-6:
+        log.warning("--hard-negatives-from %s runs at %g m/px; training at %g m/px: its maps are made on the "
+                    "training images as they are", detector.name, det.gsd, gsd)
+    unique = list({id(smp): smp for smp in train}.values())  # Poznań tiles repeat by reference
+    by_domain: dict[str, list[int]] = {}
+    for k, smp in enumerate(unique):
+        smp.hard, n = hard_negative_map(det.probability(smp.image), smp.pos, gsd=gsd,
+                                        mask_threshold=pp["mask_threshold"], score_threshold=score,
+                                        min_area_m2=pp["min_area_m2"])
+        dom = smp.domain.split(":")[0] or "other"
+        c = by_domain.setdefault(dom, [0, 0, 0])
+        c[0] += 1
+        c[1] += smp.hard is not None
+        c[2] += n
+        report(progress, k + 1, len(unique), "mining the detector's false positives")
+    return {"from": detector.name, "version": det.version, "weight": weight, "score": score,
+            "by_domain": {d: {"images": c[0], "images_with_fp": c[1], "fp_regions": c[2]} for d, c in by_domain.items()},
+            "seconds": round(time.perf_counter() - t0, 1)}
 
 
 def _val_metrics(net, val: list[Sample], sval: dict[str, list[Sample]], *, gsd: float,
