@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import geopandas as gpd
 import numpy as np
+import pandas as pd
 import pytest
 from shapely.geometry import LineString, Point
 
@@ -83,3 +84,47 @@ def test_undirected_diff():
     assert undirected_diff_deg(179.0, 1.0) == pytest.approx(2.0)
     assert undirected_diff_deg(0.0, 90.0) == pytest.approx(90.0)
     assert undirected_diff_deg(350.0, 10.0) == pytest.approx(20.0)
+
+
+def test_matching_is_one_to_one_closest_first():
+    """Two detections 3 m and 9 m either side of one OSM way (bearings agreeing): the nearer is
+    mapped, the farther is new (the map lacks it) — not both ``mapped`` to one crossing."""
+    osm = _osm_way(X0, Y0, 0.0, osm_id=11)   # a north-south way at x = X0
+    det, osm2 = conflate_with_osm(_det([(X0 + 9, Y0), (X0 - 3, Y0)], [0.0, 0.0]), osm)
+    assert list(det.osm_status) == ["new", "mapped"]
+    assert list(det.osm_match_id) == [-1, 11]
+    assert det.dist_to_osm_m.to_numpy() == pytest.approx([9.0, 3.0])   # the distance stays, for review
+    assert int(osm2.match_count.iloc[0]) == 1
+
+
+def test_a_claimed_crossing_goes_to_the_next_detection_s_other_candidate():
+    """Detection A is 2 m from node 1; detection B is 4 m from node 1 and 7 m from way 2 (bearing
+    agreeing): B, beaten to node 1, takes way 2 instead of staying unmatched."""
+    nodes = gpd.GeoDataFrame({"osm_id": [1], "osm_type": ["node"]}, geometry=[Point(X0 + 2, Y0)], crs=CRS)
+    osm = gpd.GeoDataFrame(pd.concat([nodes, _osm_way(X0 + 6 + 7, Y0 + 4, 0.0, osm_id=2)], ignore_index=True),
+                           crs=CRS)
+    det, osm2 = conflate_with_osm(_det([(X0, Y0), (X0 + 6, Y0 + 4)], [0.0, 0.0]), osm)
+    assert list(det.osm_match_id) == [1, 2]
+    assert list(osm2.match_count) == [1, 1] and list(osm2.status) == ["seen", "seen"]
+
+
+def test_two_halves_of_one_crossing_share_its_osm_node():
+    """A crossing split by a median island: both halves within 5 m of the one OSM node are mapped."""
+    osm = gpd.GeoDataFrame({"osm_id": [8], "osm_type": ["node"]}, geometry=[Point(X0, Y0)], crs=CRS)
+    det, osm2 = conflate_with_osm(_det([(X0, Y0 + 3.5), (X0, Y0 - 4.0)], [0.0, 0.0]), osm)
+    assert list(det.osm_status) == ["mapped", "mapped"] and list(det.osm_match_id) == [8, 8]
+    assert int(osm2.match_count.iloc[0]) == 2
+
+
+def test_osm_layer_carries_the_bearing_used():
+    """Nodes get ⟂ their road; ways keep their own; a node with no road nearby stays NaN."""
+    nodes = gpd.GeoDataFrame({"osm_id": [5, 6], "osm_type": ["node", "node"]},
+                             geometry=[Point(X0 + 10, Y0), Point(X0 + 5000, Y0 + 5000)], crs=CRS)
+    osm = gpd.GeoDataFrame(pd.concat([nodes, _osm_way(X0, Y0 + 50, 30.0, osm_id=7)], ignore_index=True), crs=CRS)
+    roads = gpd.GeoDataFrame({"bearing_deg": [80.0]}, geometry=[LineString([(X0 - 100, Y0), (X0 + 100, Y0)])],
+                             crs=CRS)
+    _, with_roads = conflate_with_osm(_det([(X0, Y0)], [0.0]), osm, roads=roads)
+    assert with_roads.bearing_deg.iloc[0] == pytest.approx(170.0) and with_roads.bearing_deg.iloc[2] == 30.0
+    assert np.isnan(with_roads.bearing_deg.iloc[1])   # 5 km from the road: on no road we have
+    _, without = conflate_with_osm(_det([(X0, Y0)], [0.0]), osm)
+    assert np.isnan(without.bearing_deg.iloc[0]) and without.bearing_deg.iloc[2] == 30.0

@@ -3,9 +3,14 @@
 A detection is ``mapped`` when an OSM crossing (a ``highway=crossing`` node or a
 ``footway|cycleway|path=crossing`` way, *any* tagging scheme, legacy ``crossing=zebra`` /
 ``crossing_ref=zebra`` included) lies within ``near_m`` (5 m), or within ``far_m`` (15 m) with
-bearings agreeing within ``bearing_tol_deg`` (30°); otherwise it is ``new``. OSM crossing nodes
+bearings agreeing within ``bearing_tol_deg`` (30°); otherwise it is ``new``. Matching is one-to-one,
+closest pairs first: two detections 9 m either side of one OSM node do not both become ``mapped``
+(the farther one is ``new``: a crossing the map lacks). The one exception is a second detection
+within ``near_m`` of an OSM crossing already matched: the other half of one crossing (split by a
+median island, say), mapped once in OSM, is ``mapped`` too. OSM crossing nodes
 carry no direction: their walking bearing is taken as perpendicular to the road they sit on
-(when ``roads`` are given), which is what a mapper means by a node on a street.
+(when ``roads`` are given), which is what a mapper means by a node on a street. That bearing is written to the OSM layer's
+``bearing_deg`` (NaN where neither the way nor a road gives one).
 
 Each OSM crossing is marked ``seen`` when some detection matched it, ``not_seen`` otherwise —
 useful to find crossings that are mapped but no longer painted (or hidden in the imagery).
@@ -28,8 +33,9 @@ log = logging.getLogger(__name__)
 __all__ = ["conflate_with_osm"]
 
 
-def _osm_bearings(osm: gpd.GeoDataFrame, roads: gpd.GeoDataFrame | None) -> np.ndarray:
-    """Walking bearing of each OSM crossing: the way's own, else ⟂ the nearest road."""
+def _osm_bearings(osm: gpd.GeoDataFrame, roads: gpd.GeoDataFrame | None, *, max_road_m: float = 25.0) -> np.ndarray:
+    """Walking bearing of each OSM crossing: the way's own, else ⟂ the nearest road within
+    ``max_road_m`` (a node on a street sits on its centreline; one farther is on no road we have)."""
     n = len(osm)
     out = np.full(n, np.nan)
     if "bearing_deg" in osm.columns:
@@ -37,7 +43,7 @@ def _osm_bearings(osm: gpd.GeoDataFrame, roads: gpd.GeoDataFrame | None) -> np.n
     missing = ~np.isfinite(out)
     if roads is not None and len(roads) and missing.any() and "bearing_deg" in roads.columns:
         geoms = osm.geometry.to_numpy()[missing]
-        in_idx, tree_idx = roads.sindex.nearest(geoms, return_all=False)
+        in_idx, tree_idx = roads.sindex.nearest(geoms, return_all=False, max_distance=max_road_m)
         rb = roads["bearing_deg"].to_numpy(dtype=float)[tree_idx]
         sub = out[missing]
         sub[in_idx] = (rb + 90.0) % 180.0
@@ -76,7 +82,8 @@ def conflate_with_osm(
         Copies with ``osm_status`` ∈ {mapped, new}, ``osm_match_id`` (``-1`` when new) and
         ``dist_to_osm_m`` (distance to the nearest OSM crossing, NaN when there is none within
         ``far_m``) added to the detections, and ``seen`` (bool), ``status`` ∈ {seen, not_seen}
-        and ``match_count`` added to the OSM crossings.
+        ``match_count`` (detections matched to it) and ``bearing_deg`` (the walking bearing used)
+        added to the OSM crossings.
     """
     if detections.crs is None or not pyproj.CRS.from_user_input(detections.crs).is_projected:
         raise CRSError("detections must be in a projected metric CRS for conflation (metres)")
@@ -93,8 +100,8 @@ def conflate_with_osm(
     dist = np.full(n, np.nan)
     osm_seen = np.zeros(len(osm), dtype=bool)
     osm_count = np.zeros(len(osm), dtype=np.int64)
+    osm_b = _osm_bearings(osm, roads) if len(osm) else np.empty(0)
     if n and len(osm):
-        osm_b = _osm_bearings(osm, roads)
         osm_ids = osm["osm_id"].to_numpy() if "osm_id" in osm.columns else np.arange(len(osm))
         det_b = (
             det[bearing_column].to_numpy(dtype=float)
@@ -105,22 +112,28 @@ def conflate_with_osm(
         geoms = osm.geometry.to_numpy()
         in_idx, tree_idx = osm.sindex.query(pts, predicate="dwithin", distance=far_m)
         d_all = shapely.distance(pts[in_idx], geoms[tree_idx])
-        for i in range(n):
-            sel = in_idx == i
-            if not sel.any():
+        nearest = np.full(n, np.inf)
+        np.minimum.at(nearest, in_idx, d_all)
+        dist = np.where(np.isfinite(nearest), nearest, np.nan)
+        agree = angle_diff_undirected(det_b[in_idx], osm_b[tree_idx]) <= bearing_tol_deg
+        ok = (d_all <= near_m) | ((d_all <= far_m) & agree)
+        # one-to-one, closest pairs first: an OSM crossing is claimed by the nearest detection that
+        # accepts it, and a detection farther away looks for another (or is new)
+        pairs = np.flatnonzero(ok)[np.argsort(d_all[ok], kind="stable")]
+        for p in pairs:
+            i, j = int(in_idx[p]), int(tree_idx[p])
+            if status[i] == "mapped" or osm_seen[j]:
                 continue
-            cand = tree_idx[sel]
-            d = d_all[sel]
-            dist[i] = float(d.min())
-            agree = angle_diff_undirected(det_b[i], osm_b[cand]) <= bearing_tol_deg
-            ok = (d <= near_m) | ((d <= far_m) & agree)
-            if ok.any():
-                # nearest acceptable candidate
-                k = np.flatnonzero(ok)[np.argmin(d[ok])]
-                status[i] = "mapped"
-                match_id[i] = int(osm_ids[cand[k]])
-                osm_seen[cand[k]] = True
-                osm_count[cand[k]] += 1
+            status[i], match_id[i], osm_seen[j] = "mapped", int(osm_ids[j]), True
+            osm_count[j] += 1
+        # a second detection within near_m of a claimed crossing is a part of it (the two halves
+        # of a crossing split by a median island, one OSM node or way for both): mapped too
+        for p in pairs:
+            i, j = int(in_idx[p]), int(tree_idx[p])
+            if status[i] != "mapped" and osm_seen[j] and d_all[p] <= near_m:
+                status[i], match_id[i] = "mapped", int(osm_ids[j])
+                osm_count[j] += 1
+    osm["bearing_deg"] = osm_b
     det["osm_status"] = status
     det["osm_match_id"] = match_id
     det["dist_to_osm_m"] = dist
