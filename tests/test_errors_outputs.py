@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import stat
 from pathlib import Path
 
@@ -431,3 +432,51 @@ def test_an_output_named_for_another_format_draws_a_warning(tmp_path, caplog):
         check_output_path(tmp_path / "x.GPKG", option="--out", suffixes=(".gpkg",))
     msgs = [r.getMessage() for r in caplog.records]
     assert len(msgs) == 1 and "x.tif does not end in .gpkg" in msgs[0], msgs
+
+
+def test_an_output_that_names_an_input_is_refused_before_it_is_read(tmp_path):
+    """`--out` naming the OSM file, the orthophoto (or one of its tiles), the image or the
+    GeoPackage a command reads is an error naming both, --overwrite or not; the input is intact."""
+    import shutil
+
+    from zebra_gis.export.osm import write_osm_review
+    from zebra_gis.pipeline import DetectionResult, write_result
+
+    osm = tmp_path / "city.osm.bz2"
+    shutil.copy(OSM, osm)
+    ortho = _ortho(tmp_path)
+    tiles = tmp_path / "tiles"
+    tiles.mkdir()
+    shutil.copy(ortho, tiles / "a.tif")
+    g = tmp_path / "det.gpkg"
+    gpd.GeoDataFrame({"verified": [True], "osm_status": ["new"], "crossing_bearing_deg": [10.0]},
+                     geometry=[Point(2.36, 48.863)], crs=4326).to_file(g, layer="crossings")
+    sums = {p: p.read_bytes() for p in (osm, ortho, tiles / "a.tif", g)}
+    with pytest.raises(OutputError, match="is the OSM file of the run: writing it would destroy the input"):
+        write_osm_review(g, osm, osm=osm, overwrite=True)
+    with pytest.raises(OutputError, match="is the GeoPackage it is made from"):
+        write_osm_review(g, tmp_path / "." / "det.gpkg", osm=osm, overwrite=True)
+    res = DetectionResult(layers={}, crs="EPSG:32631", run_info={"osm": str(osm), "imagery": str(ortho)})
+    for out in (osm, ortho):
+        with pytest.raises(OutputError, match="of the run"):
+            write_result(res, out, overwrite=True)
+    with pytest.raises(OutputError, match="the GraphML file .* is the OSM input of the run"):
+        write_result(res, tmp_path / "r.gpkg", overwrite=True, graphml=osm)
+    runs = [
+        (("roads", "--osm", osm, "--out", osm, "--overwrite"), "--out .* is the --osm input"),
+        (("detect", "--osm", osm, "--imagery", ortho, "--out", ortho, "--overwrite"), "is the --imagery input"),
+        (("detect", "--osm", osm, "--imagery", tiles, "--out", tiles / "a.tif", "--overwrite"),
+         "is a tile of the --imagery"),
+        (("detect", "--osm", osm, "--imagery", ortho, "--out", tmp_path / "r.gpkg", "--graphml", osm),
+         "--graphml .* is the --osm input"),
+        (("detect-image", ortho, "--out", ortho), "--out .* is IMAGE"),
+        (("export-osm", g, "--out", osm, "--osm", osm, "--overwrite"), "is the OSM file of the run"),
+        (("synth", "--osm", osm, "--out", osm, "--labels", tmp_path / "l.gpkg", "--overwrite"),
+         "is the --osm input"),
+    ]
+    for args, msg in runs:
+        r = _cli(*args)
+        assert r.exit_code == 1 and len(r.output.strip().splitlines()) == 1, (args, r.output)
+        assert re.search(msg, r.output), (args, r.output)
+    assert all(p.read_bytes() == b for p, b in sums.items())
+    assert not (tmp_path / "r.gpkg").exists() and not (tmp_path / "l.gpkg").exists()

@@ -142,7 +142,8 @@ def roads_command(ctx: click.Context, osm_path: str, bbox, tolerance: float, out
     from zebra_gis.roads import export_road_model, road_model_from_file
 
     t0 = time.perf_counter()
-    check_output_path(out, overwrite=overwrite, option="--out", regular_file=True, suffixes=(".gpkg",))
+    check_output_path(out, overwrite=overwrite, option="--out", regular_file=True, suffixes=(".gpkg",),
+                      inputs=[("the --osm input", osm_path)])
     model = road_model_from_file(osm_path, bbox=bbox, tolerance_m=tolerance, progress=ctx.obj["progress"])
     path = export_road_model(model, out, crs=out_crs, overwrite=overwrite, run_info={"command": "roads", "osm": str(osm_path), "bbox": bbox})
     s = model.stats
@@ -153,6 +154,25 @@ def roads_command(ctx: click.Context, osm_path: str, bbox, tolerance: float, out
         f"{s['osm_ways_split']} split, {s['osm_ways_dropped']} dropped; layers in {s['output_crs']} "
         f"(computed in {model.crs.name}); {time.perf_counter() - t0:.1f} s"
     )
+
+
+def _run_inputs(*, osm: str | None = None, imagery: str | None = None, detector: str | None = None,
+                classifier: str | None = None) -> list[tuple[str, str]]:
+    """The files a run reads, named for :func:`~zebra_gis.export.atomic.check_output_path`'s
+    ``inputs`` (an orthophoto's tiles one by one)."""
+    from zebra_gis.errors import ZebraGisError
+    from zebra_gis.imagery.mosaic import is_mosaic_spec, mosaic_files
+
+    out = [("the --osm input", osm), ("the --detector model", detector), ("the --classifier model", classifier)]
+    if imagery is not None:
+        tiles: list = []
+        if is_mosaic_spec(imagery):
+            try:
+                tiles = mosaic_files(imagery)
+            except ZebraGisError:  # reported when the imagery is opened
+                tiles = []
+        out += [("a tile of the --imagery", str(t)) for t in tiles] or [("the --imagery input", imagery)]
+    return [(what, p) for what, p in out if p is not None]
 
 
 @main.command("detect")
@@ -214,12 +234,15 @@ def detect_command(ctx, osm_path, imagery, bbox, osm_margin, mode, out_crs, chip
         if not 0 <= margin < 100_000:
             raise click.BadParameter(f"{osm_margin!r} is neither metres (0 to 100000) nor 'all'",
                                      param_hint="--osm-margin")
-    # before minutes of work: both outputs can be written
-    check_output_path(out, overwrite=overwrite, option="--out", regular_file=True, suffixes=(".gpkg",))
+    # before minutes of work: both outputs can be written, and neither is an input
+    inputs = _run_inputs(osm=osm_path, imagery=imagery, detector=detector, classifier=classifier)
+    check_output_path(out, overwrite=overwrite, option="--out", regular_file=True, suffixes=(".gpkg",),
+                      inputs=inputs)
     if graphml is not None:
         if same_file(graphml, out):
             raise click.BadParameter("must differ from --out", param_hint="--graphml")
-        check_output_path(graphml, overwrite=overwrite, option="--graphml", create_parent=True, suffixes=(".graphml",))
+        check_output_path(graphml, overwrite=overwrite, option="--graphml", create_parent=True, suffixes=(".graphml",),
+                          inputs=inputs)
     if is_xyz_template(imagery) or is_tile_folder(imagery):
         opts = {"max_tiles": max_tiles, "cache_dir": tile_cache, "user_agent": user_agent,
                 "attribution": attribution, "max_zoom": max_zoom}
@@ -319,7 +342,8 @@ def synth_command(ctx, osm_path, bbox, gsd, seed, out, labels, compress, overwri
     if same_file(out, labels):
         raise click.BadParameter("must differ from --out", param_hint="--labels")
     for path, opt, sfx in ((out, "--out", (".tif", ".tiff")), (labels, "--labels", (".gpkg",))):  # before the rendering
-        check_output_path(path, overwrite=overwrite, option=opt, regular_file=True, suffixes=sfx)
+        check_output_path(path, overwrite=overwrite, option=opt, regular_file=True, suffixes=sfx,
+                          inputs=[("the --osm input", osm_path)])
     scene = render_scene(osm_path, bbox=bbox, gsd=gsd, seed=seed, options=_make_synth_options(kw),
                          progress=ctx.obj["progress"])
     write_scene(scene, out, labels, compress=compress, overwrite=overwrite)
@@ -377,7 +401,8 @@ def detect_image_command(ctx, image, gsd, out, threshold, cls_threshold, detecto
     from zebra_gis.export.atomic import check_output_path
 
     if out is not None:
-        check_output_path(out, overwrite=True, option="--out", suffixes=(".geojson", ".json"))
+        check_output_path(out, overwrite=True, option="--out", suffixes=(".geojson", ".json"),
+                          inputs=[("IMAGE", image), *_run_inputs(detector=detector, classifier=classifier)])
     fc = detect_image(image, gsd=gsd, score_threshold=threshold, cls_threshold=cls_threshold,
                       detector=detector, classifier=classifier, threads=threads, tta=tta,
                       classify_border_cuts=classify_border_cuts)

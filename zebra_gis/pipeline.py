@@ -692,6 +692,14 @@ def write_result(
     from zebra_gis.export.atomic import check_output_path, same_file, write_both
     from zebra_gis.export.gpkg import collect_run_info, write_geopackage
 
+    # the run's inputs (recorded in run_info) are not outputs: `--out` naming the OSM file or the
+    # orthophoto would replace the data the result came from
+    inputs = [("the OSM input of the run", result.run_info.get("osm")),
+              ("the imagery of the run", result.run_info.get("imagery"))]
+    check_output_path(path, overwrite=overwrite, option="the GeoPackage", regular_file=True, inputs=inputs)
+    if graphml is not None:
+        check_output_path(graphml, overwrite=overwrite, option="the GraphML file", create_parent=True, inputs=inputs)
+
     def gpkg() -> Path:
         return write_geopackage(
             path, {k: result.layers[k] for k in LAYER_ORDER}, run_info=collect_run_info(**result.run_info), overwrite=overwrite,

@@ -7,7 +7,7 @@ import os
 import stat
 import tempfile
 import uuid
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import TypeVar
 
@@ -43,7 +43,8 @@ def same_file(a: str | os.PathLike, b: str | os.PathLike) -> bool:
 
 def check_output_path(path: str | os.PathLike, *, overwrite: bool = True, option: str = "the output",
                       create_parent: bool = False, regular_file: bool = False,
-                      suffixes: tuple[str, ...] = ()) -> Path:
+                      suffixes: tuple[str, ...] = (),
+                      inputs: Iterable[tuple[str, str | os.PathLike | None]] = ()) -> Path:
     """Check, before any work, that ``path`` can be written; raise a one-line error if not.
 
     Parameters
@@ -62,6 +63,9 @@ def check_output_path(path: str | os.PathLike, *, overwrite: bool = True, option
     suffixes : tuple of str, keyword-only
         The extensions the format has (e.g. ``(".gpkg",)``): another one draws a warning (the
         file is written in the format all the same, and other tools go by the extension).
+    inputs : iterable of (str, path), keyword-only
+        The files the run reads, with how a message names them (``("the --osm input", path)``):
+        ``path`` naming one of them is an error, before the input is read (and then replaced).
 
     Returns
     -------
@@ -72,10 +76,15 @@ def check_output_path(path: str | os.PathLike, *, overwrite: bool = True, option
     OutputExistsError
         ``path`` exists and ``overwrite`` is False.
     OutputError
-        ``path`` is a folder, its parent is missing (and not created) or is not a folder, or the
-        parent is not writable (tested by creating and removing a temporary file in it).
+        ``path`` is a folder, its parent is missing (and not created) or is not a folder, the
+        parent is not writable (tested by creating and removing a temporary file in it), or
+        ``path`` is one of ``inputs``.
     """
     path = Path(path)
+    for what, src in inputs:
+        if src is not None and str(src) and same_file(path, src):
+            raise OutputError(f"{option} {str(path)!r} is {what}: writing it would destroy the input "
+                              f"(--overwrite does not cover that); choose another path")
     if path.is_dir():
         raise OutputError(f"{option} {str(path)!r} is a folder; give a file name")
     special = is_special_file(path)

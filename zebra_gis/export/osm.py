@@ -321,6 +321,9 @@ def write_osm_review(
         osm = kv.get("osm")
         if not osm:
             raise OSMError(f"{gpkg.name} does not record its OSM input; pass it with --osm FILE")
+    # the GeoPackage and the OSM file are read: the review file must be neither
+    check_output_path(out, overwrite=overwrite, option="the review file", suffixes=(".osm",),
+                      inputs=[("the GeoPackage it is made from", gpkg), ("the OSM file of the run", osm)])
     cr = read_gpkg_layer(gpkg, "crossings", expected=what)
     for col in ("verified", "osm_status"):
         if col not in cr.columns:
