@@ -480,3 +480,45 @@ def test_an_output_that_names_an_input_is_refused_before_it_is_read(tmp_path):
         assert re.search(msg, r.output), (args, r.output)
     assert all(p.read_bytes() == b for p, b in sums.items())
     assert not (tmp_path / "r.gpkg").exists() and not (tmp_path / "l.gpkg").exists()
+
+
+def test_a_ctrl_c_as_a_pair_is_moved_into_place_completes_the_pair(tmp_path):
+    """Ctrl-C after the first output was moved into place (its writer had not returned): the
+    second is moved too, the exception names both, and the command line says they are complete;
+    a Ctrl-C before that leaves both as they were and says nothing was replaced."""
+    from zebra_gis.export.atomic import write_both
+
+    a, b = tmp_path / "a.gpkg", tmp_path / "b.graphml"
+    a.write_text("old a")
+    b.write_text("old b")
+
+    def first_then_ctrl_c():
+        write_atomically(a, lambda t: Path(t).write_text("new a"))
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt) as info:
+        write_both(a, first_then_ctrl_c, b, lambda t: Path(t).write_text("new b"))
+    assert (a.read_text(), b.read_text()) == ("new a", "new b")
+    assert info.value.zebra_written == [str(a), str(b)]
+
+    def ctrl_c_while_writing_first():
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt) as info:
+        write_both(a, ctrl_c_while_writing_first, b, lambda t: Path(t).write_text("newer b"))
+    assert (a.read_text(), b.read_text()) == ("new a", "new b")
+    assert not hasattr(info.value, "zebra_written")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.gpkg", "b.graphml"]   # no temporary left
+
+    @click.command()
+    @click.option("--late", is_flag=True)
+    @click.pass_context
+    @command_errors
+    def job(ctx, late):
+        write_both(a, first_then_ctrl_c if late else ctrl_c_while_writing_first, b,
+                   lambda t: Path(t).write_text("b again"))
+
+    r = CliRunner().invoke(job, ["--late"])
+    assert r.exit_code == 130 and r.output.strip() == f"Error: interrupted after {a} and {b} had been written in full."
+    r = CliRunner().invoke(job, [])
+    assert r.exit_code == 130 and r.output.strip() == "Error: interrupted; no output file was replaced."

@@ -91,8 +91,12 @@ def command_errors(func: Callable[..., Any]) -> Callable[..., Any]:
                 raise
             click.echo(f"Error: {exc}", err=True)
             ctx.exit(1)
-        except KeyboardInterrupt:
-            click.echo("Error: interrupted; nothing was written.", err=True)
+        except KeyboardInterrupt as exc:
+            done = getattr(exc, "zebra_written", None)
+            if done:  # the interrupt came as the outputs were moved into place: they are complete
+                click.echo(f"Error: interrupted after {' and '.join(done)} had been written in full.", err=True)
+            else:
+                click.echo("Error: interrupted; no output file was replaced.", err=True)
             ctx.exit(130)
         except OSError as exc:  # a file-system error the library did not anticipate: one line, not a traceback
             if debug:

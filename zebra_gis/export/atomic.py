@@ -15,7 +15,7 @@ from zebra_gis.errors import OutputError, OutputExistsError, ZebraGisError, exce
 
 log = logging.getLogger(__name__)
 
-__all__ = ["check_output_path", "is_special_file", "same_file", "write_atomically", "write_both"]
+__all__ = ["check_output_path", "is_special_file", "note_written", "same_file", "write_atomically", "write_both"]
 
 T = TypeVar("T")
 
@@ -162,16 +162,37 @@ def write_atomically(path: str | os.PathLike, write: Callable[[Path], object], *
     if path.is_symlink():  # keep the link: replace the file it points to
         path = path.resolve()
     tmp = path.with_name(f".{path.stem}.tmp{os.getpid()}{path.suffix}")
+    replaced = False
     try:
         write(tmp)
         os.replace(tmp, path)
+        replaced = True
     except errors as exc:
         tmp.unlink(missing_ok=True)
         raise OutputError(f"cannot write {path}: {exception_summary(exc)}; {fix}") from None
-    except BaseException:
+    except BaseException as exc:
         tmp.unlink(missing_ok=True)
+        if replaced and isinstance(exc, KeyboardInterrupt):
+            note_written(exc, path)
         raise
     return path
+
+
+def _identity(path: str | os.PathLike) -> tuple[int, int, int, int] | None:
+    """What tells a file moved onto ``path`` from the one that was there (None: no file)."""
+    try:
+        st = os.stat(path)
+    except OSError:
+        return None
+    return st.st_dev, st.st_ino, st.st_mtime_ns, st.st_size
+
+
+def note_written(exc: BaseException, *paths: str | os.PathLike) -> None:
+    """Record on an exception (a Ctrl-C, typically) the outputs written in full before it, as
+    ``exc.zebra_written``, so that the command line reports them instead of "nothing was written"."""
+    done = list(getattr(exc, "zebra_written", []))
+    done += [str(p) for p in paths if str(p) not in done]
+    exc.zebra_written = done  # type: ignore[attr-defined]
 
 
 def write_both(first: str | os.PathLike, write_first: Callable[[], T], second: str | os.PathLike,
@@ -219,12 +240,22 @@ def write_both(first: str | os.PathLike, write_first: Callable[[], T], second: s
             if isinstance(exc, ZebraGisError):
                 raise
             raise OutputError(f"cannot write {what} {second}: {exception_summary(exc)}; {fix}") from None
-        out = write_first()
+        before = _identity(first)
         try:
-            os.replace(tmp, second)
-        except OSError as exc:
-            raise OutputError(f"wrote {first} but could not move {what} into place at {second}: "
-                              f"{exception_summary(exc)}; check that folder's permissions") from None
+            out = write_first()
+            try:
+                os.replace(tmp, second)
+            except OSError as exc:
+                raise OutputError(f"wrote {first} but could not move {what} into place at {second}: "
+                                  f"{exception_summary(exc)}; check that folder's permissions") from None
+        except KeyboardInterrupt as exc:
+            # Ctrl-C after ``first`` was moved into place (write_first had not returned yet, or
+            # the second move was next): finish the pair rather than leave a mismatched one
+            if tmp.exists() and _identity(first) != before:
+                os.replace(tmp, second)
+            if not tmp.exists():
+                note_written(exc, first, second)
+            raise
     finally:
         for q in [tmp, *tmp.parent.glob(tmp.name + "-*")]:
             q.unlink(missing_ok=True)
