@@ -19,6 +19,7 @@ import pandas as pd
 import pyogrio
 import pytest
 import rasterio
+import shapely
 from rasterio.warp import Resampling, calculate_default_transform, reproject
 
 from zebra_gis.errors import EmptyAreaError, ImageryError, NoGeoreferenceError, OptionError
@@ -135,6 +136,10 @@ def test_intersection_mode_finds_the_same_crossings(result):
     cc = result.layers["crossings"]
     assert len(ci) > 0
     assert (res.layers["chips"].kind == "intersection").all()
+    # chips centred on intersections reach beyond the bbox; the crossings are those inside it
+    area = gpd.GeoSeries([shapely.box(*BBOX)], crs=4326).to_crs(ci.crs).iloc[0]
+    reach = res.layers["chips"].union_all().difference(area)
+    assert reach.area > 1000.0 and ci.geometry.within(area).all()
     # crossings found at intersections, inside the area the corridors covered, are found by the
     # corridors too, at the same place
     from shapely import STRtree
@@ -252,6 +257,12 @@ def test_bad_inputs_one_line_errors(tmp_path):
         with pytest.raises(err, match=msg):
             detect_crossings(osm=OSM, imagery=ORTHO, bbox=BBOX, progress=lambda d, t, m, s=seen: s.append(m), **kw)
         assert seen == [], seen   # nothing was loaded or detected
+    # a bbox beside the imagery: the bbox is named (the OSM file has streets there), before any work
+    seen = []
+    east = (BBOX[0] + 0.05, BBOX[1], BBOX[2] + 0.05, BBOX[3])
+    with pytest.raises(EmptyAreaError, match=r"the bbox 2\.41220,.* does not overlap the imagery \(lon 2\.3"):
+        detect_crossings(osm=OSM, imagery=ORTHO, bbox=east, progress=lambda d, t, m, s=seen: s.append(m))
+    assert seen == []
     bad = tmp_path / "corrupt.tif"
     bad.write_bytes(ORTHO.read_bytes()[:5000])
     with pytest.raises(ImageryError):

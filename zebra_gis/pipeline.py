@@ -347,6 +347,12 @@ def detect_crossings(
             raise OptionError(f"osm_margin_m must be in [0, 100000) m or None, got {osm_margin_m}")
         osm_bbox = bbox
         iw, is_, ie, in_ = img_bounds
+        if bbox is not None and iw < ie and not (bbox[0] < ie and bbox[2] > iw and bbox[1] < in_ and bbox[3] > is_):
+            # before the OSM data are read: the error is the bbox's, not the OSM file's
+            raise EmptyAreaError(
+                f"the bbox {','.join(f'{v:.5f}' for v in bbox)} does not overlap the imagery (lon "
+                f"{iw:.5f}..{ie:.5f}, lat {is_:.5f}..{in_:.5f}); give a bbox (W,S,E,N in degrees) inside the "
+                "imagery, or leave --bbox out to process all of it")
         if bbox is not None and not isinstance(osm, RoadModel):
             # the streets bounding the bbox need the blocks beyond it: without them a crossing on
             # such a street has a block on one side only and fails the location check
@@ -393,9 +399,11 @@ def detect_crossings(
             w, s, e, n = img_bounds
         xs, ys = to_m.transform([w, e, e, w], [s, s, n, n])
         img_area = Polygon(zip(xs, ys, strict=True))
+        bbox_area = None
         if bbox is not None:
             bx, by = to_m.transform([bbox[0], bbox[2], bbox[2], bbox[0]], [bbox[1], bbox[1], bbox[3], bbox[3]])
-            img_area = img_area.intersection(Polygon(zip(bx, by, strict=True)))
+            bbox_area = Polygon(zip(bx, by, strict=True))
+            img_area = img_area.intersection(bbox_area)
         roads_bounds = shapely.box(*model.roads.total_bounds) if len(model.roads) else None
         if roads_bounds is None or img_area.is_empty or not img_area.intersects(roads_bounds):
             ow, os_, oe, on = (float(v) for v in gpd.GeoSeries([roads_bounds], crs=mcrs).to_crs(4326).total_bounds) if roads_bounds is not None else (math.nan,) * 4
@@ -477,6 +485,12 @@ def detect_crossings(
         # --- merge, verify, conflate ----------------------------------------------------------------
         t0 = time.perf_counter()
         rows = _nms(rows)
+        if bbox_area is not None:
+            # chips around an intersection reach up to half a chip beyond the bbox: keep what it holds
+            n_all = len(rows)
+            rows = [r for r in rows if bbox_area.contains(r["footprint"].centroid)]
+            if len(rows) < n_all:
+                log.info("%d detections outside the bbox dropped", n_all - len(rows))
         crossings = _crossings_frame(rows, mcrs, source=str(getattr(src, "name", imagery)), model_version=model_version)
         crossings = verify_location(crossings, blocks=model.blocks, roads=model.roads)
         crossings["cls_valid"] = classifier_decision(crossings["cls_score"], threshold=cls_threshold)
