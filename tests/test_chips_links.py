@@ -83,8 +83,9 @@ def test_link_goes_kerb_to_kerb_along_bearing():
     line = links.geometry.iloc[0]
     (xa, ya), (xc, yc), (xb, yb) = line.coords[0], line.coords[1], line.coords[2]
     assert (xc, yc) == pytest.approx((X0 + 10, Y0 + 1))
-    # walking due north (true north; UTM grid convergence near 2.3 E at this point is < 1 deg)
-    assert ya == pytest.approx(Y0 - 5, abs=1e-6) and yb == pytest.approx(Y0 + 5, abs=1e-6)
+    # kerb of block_a (north: ahead along the walking bearing, due north) → centre → kerb of
+    # block_b (south); true north: UTM grid convergence near 2.3 E at this point is < 1 deg
+    assert ya == pytest.approx(Y0 + 5, abs=1e-6) and yb == pytest.approx(Y0 - 5, abs=1e-6)
     assert abs(xa - xc) < 0.1 and abs(xb - xc) < 0.1
     assert links.length_m.iloc[0] == pytest.approx(10.0, abs=0.01)
 

@@ -82,8 +82,11 @@ def test_crossing_attributes(result):
     # the stripes follow the road they lie on
     along = np.abs(((ver.stripe_bearing_deg - ver.road_bearing_deg) + 90) % 180 - 90)
     assert np.nanmedian(along) < 5.0
-    # verified crossings lie on streets and link two distinct blocks
-    assert (ver.block_a >= 0).all() and (ver.block_a != ver.block_b).sum() >= len(ver) - (ver.block_b < 0).sum()
+    # verified crossings lie on streets and link two blocks: distinct ones, or one block on both
+    # kerbs (both_sides); each has its link
+    assert (ver.block_a >= 0).all() and (ver.block_b >= 0).all()
+    assert ((ver.block_a != ver.block_b) | (ver.loc_rule == "both_sides")).all()
+    assert sorted(result.layers["crossing_links"].crossing_id) == sorted(ver.crossing_id)
     assert (ver.dist_to_road_m <= ver.road_width_m / 2 + 1.0).all()
     assert set(c.osm_status) <= {"mapped", "new"}
     # the sample's crossings come from OSM nodes: most verified ones are already mapped
@@ -373,7 +376,11 @@ def test_streets_on_the_bbox_edge_keep_blocks_on_both_sides():
     # ... but only with the margin are all on-street crossings location-valid
     assert g.loc_valid.all() and g.verified.all(), g[["loc_rule", "n_blocks_near"]]
     rejected = c[~c.loc_valid]
-    assert len(rejected) >= 3 and (rejected.n_blocks_near <= 1).all()
+    assert len(rejected) >= 2 and (rejected.n_blocks_near <= 1).all()
+    # corridor chips reach past the bbox too (two detections 2.9 and 10.9 m outside it were kept
+    # until stop 32): none is outside now
+    area = gpd.GeoSeries([shapely.box(*edge)], crs=4326).to_crs(g.crs).iloc[0]
+    assert g.geometry.within(area).all() and c.geometry.within(area).all()
     # the crossing 2.5 m inside the east edge: two blocks or one on both sides with the margin
     east = np.argmin(np.hypot(*(xy_g - xy_g[np.argmax(xy_g[:, 0])]).T))
     assert g.iloc[east].loc_rule in ("two_blocks", "both_sides")

@@ -169,6 +169,12 @@ def test_street_leaving_the_data_passes_with_a_block_on_both_sides():
     r_closed = verify_location(on_stub, blocks=closed, roads=roads).iloc[0]
     assert r_open.on_street and not r_open.loc_valid and r_open.loc_rule == ""
     assert r_closed.loc_valid and r_closed.loc_rule == "both_sides"
+    # one block on both kerbs: the crossing links that block to itself (a link and a graph edge)
+    assert r_closed.block_a >= 0 and r_closed.block_b == r_closed.block_a
+    from zebra_gis.links import links_from_crossings
+
+    link = links_from_crossings(verify_location(on_stub, blocks=closed, roads=roads), closed)
+    assert len(link) == 1 and link.length_m.iloc[0] == pytest.approx(8.0, abs=0.5)   # kerb to kerb of the 8 m stub
     paper = verify_location(on_stub, blocks=closed, roads=roads, rule="paper").iloc[0]
     assert not paper.loc_valid
     # the paper's rule still applies inside the data: a crossing on the square's north street
@@ -214,6 +220,8 @@ def test_dual_carriageway_crossing_walks_across_to_the_block_beyond():
     r = verify_location(zebra, blocks=blocks, roads=roads_with(north_cw, south_cw)).iloc[0]
     assert r.on_street and r.n_blocks_near == 1
     assert r.loc_valid and r.loc_rule == "across_carriageways"
+    # the blocks the walk reaches are the two the crossing links: north ahead (bearing 0), south behind
+    assert (r.block_a, r.block_b) == (1, 2)
     # without a walking bearing the walk goes square to the road: the same here
     r_nb = verify_location(_pts([(X0, Y0 + 0.5)]), blocks=blocks, roads=roads_with(north_cw, south_cw)).iloc[0]
     assert r_nb.loc_valid and r_nb.loc_rule == "across_carriageways"

@@ -90,7 +90,7 @@ def links_from_crossings(
                 q = shapely.shortest_line(p, by_id[bid]).coords[-1]
                 hit = (float(q[0]), float(q[1]))
             ends.append(hit)
-        line = LineString([ends[1], (p.x, p.y), ends[0]])
+        line = LineString([ends[0], (p.x, p.y), ends[1]])   # kerb of block_a → centre → kerb of block_b
         rows.append(
             {
                 "crossing_id": r.get(id_column, idx),

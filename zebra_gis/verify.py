@@ -246,6 +246,7 @@ def verify_location(
             cols["loc_rule"][i] = "two_blocks"
         elif sides and _both_sides(p, roads_m.geometry.iloc[j], w, radius, blocks):
             cols["loc_rule"][i] = "both_sides"
+            cols["block_b"][i] = a   # one block, both kerbs: its link leads from the block to itself
         elif sides:
             # the walk across the street: along the crossing's own bearing when known, else
             # square to the road
@@ -253,8 +254,10 @@ def verify_location(
                 direction = direction_vector(p.x, p.y, float(walk[i]), crs)
             else:
                 direction = _road_normal(roads_m.geometry.iloc[j], p)
-            if direction is not None and _walk_reaches_blocks(p, direction, roads_m, widths, blocks):
+            ends = _walk_reaches_blocks(p, direction, roads_m, widths, blocks) if direction is not None else None
+            if ends is not None:
                 cols["loc_rule"][i] = "across_carriageways"
+                cols["block_a"][i], cols["block_b"][i] = ends   # the blocks the walk reaches
     cols["loc_valid"] = (cols["loc_rule"] != "") & cols["on_street"]
     for k, v in cols.items():
         out[k] = v
@@ -301,30 +304,37 @@ WALK_KERB_SLACK_M = 1.0
 
 
 def _walk_reaches_blocks(p: Point, direction: tuple[float, float], roads_m: gpd.GeoDataFrame, widths: np.ndarray,
-                         blocks: gpd.GeoDataFrame) -> bool:
-    """True when walking from ``p`` both ways along ``direction`` reaches a block on each side
-    within :data:`WALK_MAX_M`, over carriageway only (at most :data:`WALK_OFF_ROAD_M` off the
-    roads' carriageways, each ``width / 2 + WALK_KERB_SLACK_M`` wide, before the block)."""
+                         blocks: gpd.GeoDataFrame) -> tuple[int, int] | None:
+    """The blocks reached walking from ``p`` both ways along ``direction`` (``block_id`` ahead,
+    behind), or None unless each side reaches one within :data:`WALK_MAX_M` over carriageway
+    only (at most :data:`WALK_OFF_ROAD_M` off the roads' carriageways, each ``width / 2 +
+    WALK_KERB_SLACK_M`` wide, before the block)."""
     ux, uy = direction
     near_roads = roads_m.sindex.query(p, predicate="dwithin", distance=WALK_MAX_M + 15.0)
     near_blocks = blocks.sindex.query(p, predicate="dwithin", distance=WALK_MAX_M)
     if len(near_roads) == 0 or len(near_blocks) == 0:
-        return False
+        return None
     carriage = shapely.union_all(shapely.buffer(roads_m.geometry.to_numpy()[near_roads],
                                                 widths[near_roads] / 2.0 + WALK_KERB_SLACK_M))
-    land = shapely.union_all(blocks.geometry.to_numpy()[near_blocks])
+    geoms = blocks.geometry.to_numpy()[near_blocks]
+    ids = blocks["block_id"].to_numpy()[near_blocks]
+    reached = []
     for sign in (1.0, -1.0):
         ray = LineString([(p.x, p.y), (p.x + sign * ux * WALK_MAX_M, p.y + sign * uy * WALK_MAX_M)])
-        hit = ray.intersection(land)
-        if hit.is_empty:
-            return False
-        first = min(ray.project(Point(c)) for c in shapely.get_coordinates(hit))
-        if first <= 0.0:
-            return False  # the centre is inside a block: not on a street
+        first, first_id = math.inf, -1
+        for g, bid in zip(geoms, ids, strict=True):
+            hit = ray.intersection(g)
+            if not hit.is_empty:
+                d = min(ray.project(Point(c)) for c in shapely.get_coordinates(hit))
+                if d < first:
+                    first, first_id = d, int(bid)
+        if not math.isfinite(first) or first <= 0.0:
+            return None  # no block that way, or the centre is inside a block: not on a street
         walk = LineString([(p.x, p.y), (p.x + sign * ux * first, p.y + sign * uy * first)])
         if walk.difference(carriage).length > WALK_OFF_ROAD_M:
-            return False
-    return True
+            return None
+        reached.append(first_id)
+    return reached[0], reached[1]
 
 
 def _pick_sides(
