@@ -613,15 +613,21 @@ def test_hard_negatives_mined_by_a_detector_in_batches_and_training(synth_folder
     assert b[2].max() <= 4.0 + 1e-6
     out = tmp_path / "hard.onnx"
     s = train_detector(out=out, synthetic=[unlabelled], epochs=1, max_steps=2, batch_size=2, crop=96,
-                       model_gsd=0.1, hard_negatives_from=detector)
+                       model_gsd=0.1, hard_negatives_from=detector, hard_negatives_on="synthetic")
     hard = Detector(out).metadata["training_data"]["hard_negatives"]
-    assert s["steps"] == 2 and hard["weight"] == 3.0 and hard["score"] == 0.3
+    assert s["steps"] == 2 and hard["weight"] == 3.0 and hard["score"] == 0.3 and hard["on"] == "synthetic"
     assert hard["by_domain"]["synthetic"] == {"images": len(samples), "images_with_fp": len(marked),
                                               "fp_regions": n_found}
     with pytest.raises(InputFileNotFoundError, match="--hard-negatives-from"):
         train_detector(out=tmp_path / "x.onnx", synthetic=[synth_folder], hard_negatives_from=tmp_path / "no.onnx")
     with pytest.raises(OptionError, match="hard_negative_weight"):
         train_detector(out=tmp_path / "x.onnx", synthetic=[synth_folder], hard_negative_weight=0)
+    with pytest.raises(OptionError, match="hard_negatives_on"):
+        train_detector(out=tmp_path / "x.onnx", synthetic=[synth_folder], hard_negatives_on="roofs")
+    # by default only the real tiles are mined: renders alone give none
+    s = train_detector(out=tmp_path / "d.onnx", synthetic=[unlabelled], epochs=1, max_steps=1, batch_size=2, crop=96,
+                       model_gsd=0.1, hard_negatives_from=detector)
+    assert Detector(tmp_path / "d.onnx").metadata["training_data"]["hard_negatives"]["by_domain"] == {}
     assert not (tmp_path / "x.onnx").exists()
 
 

@@ -632,6 +632,9 @@ def _parse_width(width: str) -> tuple[int, int, int, int]:
               show_default=True, help="Extra loss weight on those false positives (1 + this).")
 @click.option("--hard-negative-score", type=click.FloatRange(0, 1, min_open=True, max_open=True), default=0.3,
               show_default=True, help="Lowest detection score mined as a false positive.")
+@click.option("--hard-negatives-on", type=click.Choice(["poznan", "synthetic", "all"]), default="poznan",
+              show_default=True, help="Which training images are mined (renders hold worn crossings too faint "
+                                      "to be labelled).")
 @click.option("--log-file", type=click.Path(dir_okay=False), default=None, help="JSON-lines training log.")
 @click.pass_context
 @command_errors
@@ -639,7 +642,7 @@ def train_detector_command(ctx, poznan, synthetic, synthetic_val, out, epochs, s
                            batch_size, lr, split_seed, split_cache, max_steps, threads, val_every, tta, init, save_state,
                            poznan_repeat, score_threshold, separation_weight, separation_sigma_m,
                            out_stride, wear_p, canopy_p, hard_negatives_from, hard_negative_weight,
-                           hard_negative_score, log_file) -> None:
+                           hard_negative_score, hard_negatives_on, log_file) -> None:
     """Train the crossing detector (needs the [train] extra: torch, onnx) and export ONNX."""
     from zebra_gis.training.detector import train_detector
 
@@ -654,7 +657,7 @@ def train_detector_command(ctx, poznan, synthetic, synthetic_val, out, epochs, s
                        separation_sigma_m=separation_sigma_m, out_stride=int(out_stride), wear_p=wear_p,
                        canopy_p=canopy_p, hard_negatives_from=hard_negatives_from,
                        hard_negative_weight=hard_negative_weight, hard_negative_score=hard_negative_score,
-                       log_file=log_file, progress=ctx.obj["progress"])
+                       hard_negatives_on=hard_negatives_on, log_file=log_file, progress=ctx.obj["progress"])
     click.echo(f"{out}: {s['params']} params, {s['steps']} steps in {s['train_s']:.0f} s; "
                f"val {json_summary(s['val_metrics'])}")
 

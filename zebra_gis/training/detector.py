@@ -335,6 +335,7 @@ def train_detector(
     hard_negatives_from: str | os.PathLike | None = None,
     hard_negative_weight: float = 3.0,
     hard_negative_score: float = 0.3,
+    hard_negatives_on: str = "poznan",
     log_file: str | os.PathLike | None = None,
     progress: ProgressCallback | None = None,
 ) -> dict[str, Any]:
@@ -420,6 +421,10 @@ def train_detector(
         fine-tune on worn-paint renders starts to take for paint. None (default) = off.
     hard_negative_weight, hard_negative_score : float
         See ``hard_negatives_from``.
+    hard_negatives_on : {"poznan", "synthetic", "all"}
+        The training images mined (default the real tiles: their paint-like textures are what
+        renders do not teach; on renders, the worn crossings drawn too faint to be labelled would
+        be weighted as background, against what the worn renders are for).
     log_file : path, optional
         JSON-lines training log.
     progress : ProgressCallback, optional
@@ -495,6 +500,8 @@ def train_detector(
     if not (0 < float(hard_negative_weight) <= 100) or not (0 < float(hard_negative_score) < 1):
         raise OptionError(f"hard_negative_weight must be in (0, 100] and hard_negative_score in (0, 1), got "
                           f"{hard_negative_weight} and {hard_negative_score}")
+    if hard_negatives_on not in ("poznan", "synthetic", "all"):
+        raise OptionError(f"hard_negatives_on must be 'poznan', 'synthetic' or 'all', got {hard_negatives_on!r}")
     if hard_negatives_from is not None and not Path(hard_negatives_from).is_file():
         raise InputFileNotFoundError(f"--hard-negatives-from {str(hard_negatives_from)!r} does not exist; give a "
                                      "detector ONNX (e.g. zebra_gis/models/detector.onnx)")
@@ -542,7 +549,7 @@ def train_detector(
     if hard_negatives_from is not None:
         data_summary["hard_negatives"] = _mine_hard_negatives(
             train, Path(hard_negatives_from), gsd=model_gsd, score=float(hard_negative_score),
-            weight=float(hard_negative_weight), threads=threads, pp=pp, progress=progress)
+            weight=float(hard_negative_weight), on=hard_negatives_on, threads=threads, pp=pp, progress=progress)
     emit({"event": "data", **data_summary, "load_s": round(time.perf_counter() - t_start, 1)})
 
     net = CrossingSegNet(width=width, out_stride=int(out_stride))
@@ -665,9 +672,11 @@ def train_detector(
 
 
 def _mine_hard_negatives(train: list[Sample], detector: Path, *, gsd: float, score: float, weight: float,
-                         threads: int, pp: dict[str, float], progress: ProgressCallback | None) -> dict[str, Any]:
-    """Set ``hard`` (:func:`~zebra_gis.training.data.hard_negative_map`) on every training sample from
-    ``detector``'s probability maps (one view, the images as they are: at the model GSD)."""
+                         on: str, threads: int, pp: dict[str, float],
+                         progress: ProgressCallback | None) -> dict[str, Any]:
+    """Set ``hard`` (:func:`~zebra_gis.training.data.hard_negative_map`) on the training samples of
+    the domains ``on`` from ``detector``'s probability maps (one view, the images as they are: at
+    the model GSD)."""
     from zebra_gis.detect import Detector
     from zebra_gis.training.data import hard_negative_map
 
@@ -677,6 +686,8 @@ def _mine_hard_negatives(train: list[Sample], detector: Path, *, gsd: float, sco
         log.warning("--hard-negatives-from %s runs at %g m/px; training at %g m/px: its maps are made on the "
                     "training images as they are", detector.name, det.gsd, gsd)
     unique = list({id(smp): smp for smp in train}.values())  # Poznań tiles repeat by reference
+    if on != "all":
+        unique = [smp for smp in unique if (smp.domain.split(":")[0] or "other") == on]
     by_domain: dict[str, list[int]] = {}
     for k, smp in enumerate(unique):
         smp.hard, n = hard_negative_map(det.probability(smp.image), smp.pos, gsd=gsd,
@@ -688,7 +699,7 @@ def _mine_hard_negatives(train: list[Sample], detector: Path, *, gsd: float, sco
         c[1] += smp.hard is not None
         c[2] += n
         report(progress, k + 1, len(unique), "mining the detector's false positives")
-    return {"from": detector.name, "version": det.version, "weight": weight, "score": score,
+    return {"from": detector.name, "version": det.version, "weight": weight, "score": score, "on": on,
             "by_domain": {d: {"images": c[0], "images_with_fp": c[1], "fp_regions": c[2]} for d, c in by_domain.items()},
             "seconds": round(time.perf_counter() - t0, 1)}
 
