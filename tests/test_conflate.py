@@ -128,3 +128,15 @@ def test_osm_layer_carries_the_bearing_used():
     assert np.isnan(with_roads.bearing_deg.iloc[1])   # 5 km from the road: on no road we have
     _, without = conflate_with_osm(_det([(X0, Y0)], [0.0]), osm)
     assert np.isnan(without.bearing_deg.iloc[0]) and without.bearing_deg.iloc[2] == 30.0
+
+
+def test_a_detection_between_two_osm_crossings_leaves_the_nearer_to_a_detection_with_no_other():
+    """Nodes at x = 0 and 7 m; detection 1 at 3 m (4 m from the second node), detection 2 at
+    -3.5 m (its only candidate is the first node: the second is 10.5 m away and a node has no
+    bearing here). Closest-first would give both the first node and leave the second not_seen."""
+    osm = gpd.GeoDataFrame({"osm_id": [100, 200], "osm_type": ["node", "node"]},
+                           geometry=[Point(X0, Y0), Point(X0 + 7, Y0)], crs=CRS)
+    det, osm2 = conflate_with_osm(_det([(X0 + 3, Y0), (X0 - 3.5, Y0)], [0.0, 90.0]), osm)
+    assert list(det.osm_match_id) == [200, 100]
+    assert list(osm2.status) == ["seen", "seen"] and list(osm2.match_count) == [1, 1]
+    assert det.dist_to_osm_m.to_numpy() == pytest.approx([3.0, 3.5])   # the nearest, whatever the match

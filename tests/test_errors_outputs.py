@@ -418,7 +418,7 @@ def test_pipes_and_links_as_outputs(tmp_path):
 def test_write_result_refuses_one_path_for_both_outputs(tmp_path):
     from zebra_gis.pipeline import DetectionResult, write_result
 
-    res = DetectionResult.__new__(DetectionResult)  # the paths are checked before the layers are used
+    res = DetectionResult(layers={}, crs="EPSG:32631")  # the paths are checked before the layers are used
     with pytest.raises(OptionError, match="need two paths"):
         write_result(res, tmp_path / "x.gpkg", graphml=tmp_path / "x.gpkg")
     assert not (tmp_path / "x.gpkg").exists()
@@ -462,6 +462,13 @@ def test_an_output_that_names_an_input_is_refused_before_it_is_read(tmp_path):
             write_result(res, out, overwrite=True)
     with pytest.raises(OutputError, match="the GraphML file .* is the OSM input of the run"):
         write_result(res, tmp_path / "r.gpkg", overwrite=True, graphml=osm)
+    # a mosaic's tiles, one by one (run_info names the folder)
+    res_tiles = DetectionResult(layers={}, crs="EPSG:32631", run_info={"osm": str(osm), "imagery": str(tiles)})
+    with pytest.raises(OutputError, match="a.tif' is the imagery of the run"):
+        write_result(res_tiles, tiles / "a.tif", overwrite=True)
+    # without --overwrite the error is still that it is an input (not "pass --overwrite")
+    with pytest.raises(OutputError, match="is the OSM file of the run"):
+        write_osm_review(g, osm, osm=osm)
     runs = [
         (("roads", "--osm", osm, "--out", osm, "--overwrite"), "--out .* is the --osm input"),
         (("detect", "--osm", osm, "--imagery", ortho, "--out", ortho, "--overwrite"), "is the --imagery input"),

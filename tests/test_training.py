@@ -584,7 +584,7 @@ def test_hard_negatives_mined_by_a_detector_in_batches_and_training(synth_folder
     import shutil
 
     from zebra_gis.detect import package_model_path
-    from zebra_gis.errors import InputFileNotFoundError, OptionError
+    from zebra_gis.errors import InputFileNotFoundError, ModelError, OptionError
     from zebra_gis.training.data import hard_negative_map
     from zebra_gis.training.detector import make_batch, train_detector
 
@@ -622,6 +622,9 @@ def test_hard_negatives_mined_by_a_detector_in_batches_and_training(synth_folder
         train_detector(out=tmp_path / "x.onnx", synthetic=[synth_folder], hard_negatives_from=tmp_path / "no.onnx")
     with pytest.raises(OptionError, match="hard_negative_weight"):
         train_detector(out=tmp_path / "x.onnx", synthetic=[synth_folder], hard_negative_weight=0)
+    with pytest.raises(ModelError, match="--hard-negatives-from: classifier.onnx is a crossing classifier"):
+        train_detector(out=tmp_path / "x.onnx", synthetic=[synth_folder],
+                       hard_negatives_from=package_model_path("classifier.onnx"))
     with pytest.raises(OptionError, match="hard_negatives_on"):
         train_detector(out=tmp_path / "x.onnx", synthetic=[synth_folder], hard_negatives_on="roofs")
     # by default only the real tiles are mined: renders alone give none

@@ -55,6 +55,9 @@ def test_crossing_between_two_blocks_passes():
     assert r.block_a == 1 and r.block_b == 2
     assert r.road_width_m == pytest.approx(10.0)
     assert r.dist_to_road_m == pytest.approx(0.7, abs=1e-6)
+    # asking for three blocks: the two are on both sides, and both stay (not block 1 twice)
+    r3 = verify_location(_pts([(X0, Y0 + 0.7)], [0.0]), blocks=blocks, roads=roads, min_blocks=3).iloc[0]
+    assert r3.loc_rule == "both_sides" and (r3.block_a, r3.block_b) == (1, 2)
 
 
 def test_crossing_in_a_car_park_fails():
@@ -175,6 +178,12 @@ def test_street_leaving_the_data_passes_with_a_block_on_both_sides():
 
     link = links_from_crossings(verify_location(on_stub, blocks=closed, roads=roads), closed)
     assert len(link) == 1 and link.length_m.iloc[0] == pytest.approx(8.0, abs=0.5)   # kerb to kerb of the 8 m stub
+    # without a walking bearing the far kerb is found away from the near one, not the same point twice
+    no_bearing = verify_location(on_stub, blocks=closed, roads=roads).assign(crossing_bearing_deg=np.nan)
+    link2 = links_from_crossings(no_bearing, closed)
+    assert link2.length_m.iloc[0] == pytest.approx(8.0, abs=0.5)
+    (_, y0), _, (_, y1) = link2.geometry.iloc[0].coords
+    assert (y0 - (Y0 + 50)) * (y1 - (Y0 + 50)) < 0   # one end either side of the stub's centre line
     paper = verify_location(on_stub, blocks=closed, roads=roads, rule="paper").iloc[0]
     assert not paper.loc_valid
     # the paper's rule still applies inside the data: a crossing on the square's north street
@@ -222,6 +231,10 @@ def test_dual_carriageway_crossing_walks_across_to_the_block_beyond():
     assert r.loc_valid and r.loc_rule == "across_carriageways"
     # the blocks the walk reaches are the two the crossing links: north ahead (bearing 0), south behind
     assert (r.block_a, r.block_b) == (1, 2)
+    # blocks without a block_id column are numbered by row, the walk included
+    unnamed = blocks.drop(columns="block_id")
+    r_u = verify_location(zebra, blocks=unnamed, roads=roads_with(north_cw, south_cw)).iloc[0]
+    assert r_u.loc_rule == "across_carriageways" and (r_u.block_a, r_u.block_b) == (0, 1)
     # without a walking bearing the walk goes square to the road: the same here
     r_nb = verify_location(_pts([(X0, Y0 + 0.5)]), blocks=blocks, roads=roads_with(north_cw, south_cw)).iloc[0]
     assert r_nb.loc_valid and r_nb.loc_rule == "across_carriageways"

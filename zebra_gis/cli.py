@@ -164,18 +164,11 @@ def _run_inputs(*, osm: str | None = None, imagery: str | None = None, detector:
                 classifier: str | None = None) -> list[tuple[str, str]]:
     """The files a run reads, named for :func:`~zebra_gis.export.atomic.check_output_path`'s
     ``inputs`` (an orthophoto's tiles one by one)."""
-    from zebra_gis.errors import ZebraGisError
-    from zebra_gis.imagery.mosaic import is_mosaic_spec, mosaic_files
+    from zebra_gis.imagery.mosaic import imagery_files, is_mosaic_spec
 
     out = [("the --osm input", osm), ("the --detector model", detector), ("the --classifier model", classifier)]
-    if imagery is not None:
-        tiles: list = []
-        if is_mosaic_spec(imagery):
-            try:
-                tiles = mosaic_files(imagery)
-            except ZebraGisError:  # reported when the imagery is opened
-                tiles = []
-        out += [("a tile of the --imagery", str(t)) for t in tiles] or [("the --imagery input", imagery)]
+    what = "a tile of the --imagery" if imagery is not None and is_mosaic_spec(imagery) else "the --imagery input"
+    out += [(what, f) for f in imagery_files(imagery)]
     return [(what, p) for what, p in out if p is not None]
 
 

@@ -4,8 +4,10 @@ A detection is ``mapped`` when an OSM crossing (a ``highway=crossing`` node or a
 ``footway|cycleway|path=crossing`` way, *any* tagging scheme, legacy ``crossing=zebra`` /
 ``crossing_ref=zebra`` included) lies within ``near_m`` (5 m), or within ``far_m`` (15 m) with
 bearings agreeing within ``bearing_tol_deg`` (30°); otherwise it is ``new``. Matching is one-to-one,
-closest pairs first: two detections 9 m either side of one OSM node do not both become ``mapped``
-(the farther one is ``new``: a crossing the map lacks). The one exception is a second detection
+an optimal assignment: as many detections matched as the rule allows, then the least total
+distance. Two detections 9 m either side of one OSM node do not both become ``mapped`` (the
+farther one is ``new``: a crossing the map lacks), and a detection between two OSM crossings
+leaves the nearer one to another detection that has no other. The one exception is a second detection
 within ``near_m`` of an OSM crossing already matched: the other half of one crossing (split by a
 median island, say), mapped once in OSM, is ``mapped`` too. OSM crossing nodes
 carry no direction: their walking bearing is taken as perpendicular to the road they sit on
@@ -49,6 +51,31 @@ def _osm_bearings(osm: gpd.GeoDataFrame, roads: gpd.GeoDataFrame | None, *, max_
         sub[in_idx] = (rb + 90.0) % 180.0
         out[missing] = sub
     return out
+
+
+def _assignment(det_idx: np.ndarray, osm_idx: np.ndarray, dist: np.ndarray, *, far_m: float) -> list[tuple[int, int]]:
+    """One-to-one pairs ``(detection, OSM crossing)`` among the acceptable candidate pairs: the
+    most pairs, then the least total distance (maximum-cardinality matching of weight
+    ``far_m + 1 - distance``), solved per connected cluster of candidates."""
+    import networkx as nx
+
+    G = nx.Graph()
+    for i, j, d in zip(det_idx.tolist(), osm_idx.tolist(), dist.tolist(), strict=True):
+        w = far_m + 1.0 - d
+        if not G.has_edge(("d", i), ("o", j)) or G[("d", i)][("o", j)]["weight"] < w:
+            G.add_edge(("d", i), ("o", j), weight=w)
+    pairs = []
+    for comp in nx.connected_components(G):
+        sub = G.subgraph(comp)
+        if sub.number_of_edges() == 1:
+            (u, v), = sub.edges()
+            match = {(u, v)}
+        else:
+            match = nx.max_weight_matching(sub, maxcardinality=True)
+        for u, v in match:
+            dnode, onode = (u, v) if u[0] == "d" else (v, u)
+            pairs.append((dnode[1], onode[1]))
+    return sorted(pairs)
 
 
 def conflate_with_osm(
@@ -117,15 +144,12 @@ def conflate_with_osm(
         dist = np.where(np.isfinite(nearest), nearest, np.nan)
         agree = angle_diff_undirected(det_b[in_idx], osm_b[tree_idx]) <= bearing_tol_deg
         ok = (d_all <= near_m) | ((d_all <= far_m) & agree)
-        # one-to-one, closest pairs first: an OSM crossing is claimed by the nearest detection that
-        # accepts it, and a detection farther away looks for another (or is new)
-        pairs = np.flatnonzero(ok)[np.argsort(d_all[ok], kind="stable")]
-        for p in pairs:
-            i, j = int(in_idx[p]), int(tree_idx[p])
-            if status[i] == "mapped" or osm_seen[j]:
-                continue
+        # one-to-one: as many detections matched as the rule allows, then the least total
+        # distance (an optimal assignment, per cluster of candidate pairs)
+        for i, j in _assignment(in_idx[ok], tree_idx[ok], d_all[ok], far_m=far_m):
             status[i], match_id[i], osm_seen[j] = "mapped", int(osm_ids[j]), True
             osm_count[j] += 1
+        pairs = np.flatnonzero(ok)[np.argsort(d_all[ok], kind="stable")]
         # a second detection within near_m of a claimed crossing is a part of it (the two halves
         # of a crossing split by a median island, one OSM node or way for both): mapped too
         for p in pairs:

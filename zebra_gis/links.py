@@ -80,12 +80,18 @@ def links_from_crossings(
             continue
         p = r.geometry.centroid
         bearing = float(r.get(bearing_column, math.nan))
-        ends = []
+        ends: list[tuple[float, float]] = []
         for sign, bid in ((1.0, a), (-1.0, b)):
             hit = None
             if math.isfinite(bearing):
                 ux, uy = direction_vector(p.x, p.y, bearing, crs)
                 hit = _ray_hit(p, sign * ux, sign * uy, by_id[bid], max_len_m)
+            elif ends and bid == a:
+                # one block on both kerbs, no bearing: the far kerb lies away from the near one
+                dx, dy = p.x - ends[0][0], p.y - ends[0][1]
+                norm = math.hypot(dx, dy)
+                if norm > 0:
+                    hit = _ray_hit(p, dx / norm, dy / norm, by_id[bid], max_len_m)
             if hit is None:
                 q = shapely.shortest_line(p, by_id[bid]).coords[-1]
                 hit = (float(q[0]), float(q[1]))

@@ -708,8 +708,10 @@ def write_result(
 
     # the run's inputs (recorded in run_info) are not outputs: `--out` naming the OSM file or the
     # orthophoto would replace the data the result came from
+    from zebra_gis.imagery.mosaic import imagery_files
+
     inputs = [("the OSM input of the run", result.run_info.get("osm")),
-              ("the imagery of the run", result.run_info.get("imagery"))]
+              *(("the imagery of the run", f) for f in imagery_files(result.run_info.get("imagery")))]
     check_output_path(path, overwrite=overwrite, option="the GeoPackage", regular_file=True, inputs=inputs)
     if graphml is not None:
         check_output_path(graphml, overwrite=overwrite, option="the GraphML file", create_parent=True, inputs=inputs)

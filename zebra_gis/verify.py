@@ -246,7 +246,8 @@ def verify_location(
             cols["loc_rule"][i] = "two_blocks"
         elif sides and _both_sides(p, roads_m.geometry.iloc[j], w, radius, blocks):
             cols["loc_rule"][i] = "both_sides"
-            cols["block_b"][i] = a   # one block, both kerbs: its link leads from the block to itself
+            if b < 0:
+                cols["block_b"][i] = a   # one block, both kerbs: its link leads from the block to itself
         elif sides:
             # the walk across the street: along the crossing's own bearing when known, else
             # square to the road
@@ -254,7 +255,8 @@ def verify_location(
                 direction = direction_vector(p.x, p.y, float(walk[i]), crs)
             else:
                 direction = _road_normal(roads_m.geometry.iloc[j], p)
-            ends = _walk_reaches_blocks(p, direction, roads_m, widths, blocks) if direction is not None else None
+            ends = (_walk_reaches_blocks(p, direction, roads_m, widths, blocks, block_ids)
+                    if direction is not None else None)
             if ends is not None:
                 cols["loc_rule"][i] = "across_carriageways"
                 cols["block_a"][i], cols["block_b"][i] = ends   # the blocks the walk reaches
@@ -304,7 +306,7 @@ WALK_KERB_SLACK_M = 1.0
 
 
 def _walk_reaches_blocks(p: Point, direction: tuple[float, float], roads_m: gpd.GeoDataFrame, widths: np.ndarray,
-                         blocks: gpd.GeoDataFrame) -> tuple[int, int] | None:
+                         blocks: gpd.GeoDataFrame, block_ids: np.ndarray) -> tuple[int, int] | None:
     """The blocks reached walking from ``p`` both ways along ``direction`` (``block_id`` ahead,
     behind), or None unless each side reaches one within :data:`WALK_MAX_M` over carriageway
     only (at most :data:`WALK_OFF_ROAD_M` off the roads' carriageways, each ``width / 2 +
@@ -317,7 +319,7 @@ def _walk_reaches_blocks(p: Point, direction: tuple[float, float], roads_m: gpd.
     carriage = shapely.union_all(shapely.buffer(roads_m.geometry.to_numpy()[near_roads],
                                                 widths[near_roads] / 2.0 + WALK_KERB_SLACK_M))
     geoms = blocks.geometry.to_numpy()[near_blocks]
-    ids = blocks["block_id"].to_numpy()[near_blocks]
+    ids = block_ids[near_blocks]
     reached = []
     for sign in (1.0, -1.0):
         ray = LineString([(p.x, p.y), (p.x + sign * ux * WALK_MAX_M, p.y + sign * uy * WALK_MAX_M)])

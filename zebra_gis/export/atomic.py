@@ -252,7 +252,10 @@ def write_both(first: str | os.PathLike, write_first: Callable[[], T], second: s
             # Ctrl-C after ``first`` was moved into place (write_first had not returned yet, or
             # the second move was next): finish the pair rather than leave a mismatched one
             if tmp.exists() and _identity(first) != before:
-                os.replace(tmp, second)
+                try:
+                    os.replace(tmp, second)
+                except OSError:
+                    note_written(exc, first)   # the first is complete; the second is as it was
             if not tmp.exists():
                 note_written(exc, first, second)
             raise

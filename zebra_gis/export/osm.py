@@ -308,7 +308,8 @@ def write_osm_review(
     from zebra_gis.export.atomic import check_output_path, write_atomically
     from zebra_gis.export.gpkg import gpkg_layers, read_gpkg_layer
 
-    check_output_path(out, overwrite=overwrite, option="the review file", create_parent=True, suffixes=(".osm",))
+    check_output_path(out, overwrite=overwrite, option="the review file", create_parent=True, suffixes=(".osm",),
+                      inputs=[("the GeoPackage it is made from", gpkg), ("the OSM file of the run", osm)])
     what = "a zebra-gis detect output (.gpkg)"
     layers = gpkg_layers(gpkg, expected=what)
     if "crossings" not in layers:

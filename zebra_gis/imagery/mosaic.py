@@ -32,12 +32,12 @@ from shapely import STRtree
 from shapely.geometry import Point, Polygon, box
 from shapely.ops import unary_union
 
-from zebra_gis.errors import ImageryError, InputFileNotFoundError, OptionError
+from zebra_gis.errors import ImageryError, InputFileNotFoundError, OptionError, ZebraGisError
 from zebra_gis.geo import transformer
 from zebra_gis.imagery.chip import Chip
 from zebra_gis.imagery.geotiff import GeoTiffSource, chip_footprint, resampling_from
 
-__all__ = ["MosaicSource", "open_mosaic", "is_mosaic_spec", "mosaic_files", "RASTER_SUFFIXES"]
+__all__ = ["MosaicSource", "open_mosaic", "is_mosaic_spec", "mosaic_files", "imagery_files", "RASTER_SUFFIXES"]
 
 log = logging.getLogger(__name__)
 
@@ -402,6 +402,20 @@ class MosaicSource:
 
     def __repr__(self) -> str:
         return f"MosaicSource({self.name!r}, {len(self.tiles)} tiles, {self.crs_groups} CRS)"
+
+
+def imagery_files(spec: Any) -> list[str]:
+    """The files an imagery argument reads, for refusing to write an output over one of them: a
+    mosaic's tiles (none when the spec lists no raster: that is reported when it is opened), else
+    the spec itself (a raster path, or a URL, which names no file)."""
+    if spec is None:
+        return []
+    if is_mosaic_spec(spec):
+        try:
+            return [str(p) for p in mosaic_files(spec)]
+        except ZebraGisError:
+            return []
+    return [os.fspath(spec)] if isinstance(spec, (str, os.PathLike)) else []
 
 
 def open_mosaic(spec: str | os.PathLike | Iterable[str | os.PathLike], *,

@@ -502,9 +502,16 @@ def train_detector(
                           f"{hard_negative_weight} and {hard_negative_score}")
     if hard_negatives_on not in ("poznan", "synthetic", "all"):
         raise OptionError(f"hard_negatives_on must be 'poznan', 'synthetic' or 'all', got {hard_negatives_on!r}")
-    if hard_negatives_from is not None and not Path(hard_negatives_from).is_file():
-        raise InputFileNotFoundError(f"--hard-negatives-from {str(hard_negatives_from)!r} does not exist; give a "
-                                     "detector ONNX (e.g. zebra_gis/models/detector.onnx)")
+    if hard_negatives_from is not None:
+        if not Path(hard_negatives_from).is_file():
+            raise InputFileNotFoundError(f"--hard-negatives-from {str(hard_negatives_from)!r} does not exist; give a "
+                                         "detector ONNX (e.g. zebra_gis/models/detector.onnx)")
+        from zebra_gis.detect import Detector
+
+        try:  # a classifier or a corrupt file fails now, not after the data are loaded
+            Detector(hard_negatives_from, threads=1, tta=1)
+        except ModelError as exc:
+            raise ModelError(f"--hard-negatives-from: {exc}") from None
     if init is not None:  # a text file or a classifier as --init fails now, not after the data are loaded
         _read_state(Path(init), label=f"--init {init}", fix=_INIT_FIX)
     t_start = time.perf_counter()
