@@ -216,7 +216,12 @@ def test_test_time_augmentation():
 
     det = Detector.from_package(tta=1)
     patch, chip = rendered_chips()[1]
-    small = cv2.resize(chip.image, (256, 256), interpolation=cv2.INTER_AREA)
+    # a 256² window of the chip at the model's GSD around its surest crossing (a chip shrunk to
+    # 256² would show the crossings at twice the model's GSD, which 1.6.0 no longer fires on)
+    cx, cy = max(det.detect_chip(chip), key=lambda d: d.score).center_px
+    x0 = int(np.clip(cx - 128, 0, chip.image.shape[1] - 256))
+    y0 = int(np.clip(cy - 128, 0, chip.image.shape[0] - 256))
+    small = np.ascontiguousarray(chip.image[y0:y0 + 256, x0:x0 + 256])
     p1 = det.probability(small)
     p_lr = det.probability(np.ascontiguousarray(small[:, ::-1]))[:, ::-1]
     p_rot = det.probability(np.ascontiguousarray(np.rot90(small)))  # counter-clockwise view
@@ -256,7 +261,7 @@ def test_tta_option_reaches_the_models(tmp_path):
 
     det, cls = load_models(threads=1, tta=1)
     assert det.tta == 1 and cls.tta == 1
-    dm, cm = load_models(threads=1)   # the shipped detector's own views (1.5.0: the four flips)
+    dm, cm = load_models(threads=1)   # the shipped detector's own views (1.6.0: the four flips)
     assert dm.tta == dm.metadata["tta"] == 4 and cm.tta == cm.metadata.get("tta", 1)
     assert load_models(det, False)[1] is None and load_models(det, cls)[0] is det
     patch, chip = rendered_chips()[1]

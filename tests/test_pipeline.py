@@ -288,7 +288,7 @@ def test_cli_detect_errors_and_export(tmp_path, result):
     assert out.exists() and "verified" in r.stdout
     with sqlite3.connect(out) as con:   # the models ran with the --tta asked for, recorded in run_info
         info = dict(con.execute("SELECT key, value FROM run_info").fetchall())
-    assert info["detector_tta"] == "2" and info["model_version"] == "1.5.0"
+    assert info["detector_tta"] == "2" and info["model_version"] == "1.6.0"
     # rule both: the model's threshold for doubly verified detections; other rules its plain one
     assert float(info["score_threshold"]) == pytest.approx(0.50)
     single = detect_crossings(osm=OSM, imagery=ORTHO, mode="corridors", bbox=BBOX, rule="classifier", max_chips=1)

@@ -268,8 +268,8 @@ def detect_crossings(
     score_threshold : float, optional
         Detector score threshold. Default: the model's ``score_threshold_verified`` metadata
         with ``rule="both"`` (both verifications follow, so the detector may be more permissive;
-        0.50 for models 1.4.0 and 1.5.0, 0.60 for 1.3.1 and 1.3.2, chosen on a rendered scene of a
-        training city), else its ``score_threshold`` (1.5.0: 0.55). ``run_info.score_threshold``
+        0.50 for models 1.4.0 to 1.6.0, 0.60 for 1.3.1 and 1.3.2, chosen on a rendered scene of a
+        training city), else its ``score_threshold`` (1.6.0: 0.55). ``run_info.score_threshold``
         records the value used.
     cls_threshold : float
         Classifier probability at or above which ``cls_valid`` is true.

@@ -62,9 +62,10 @@ STD = [55.0, 53.0, 52.0]
 #: 1.3.0: three generations of fine-tunes at 0.125 m; 1.3.1: 1.3.0's weights with the metadata key
 #: ``score_threshold_verified`` added, which training does not write; 1.3.2: 1.3.1's weights with the
 #: one-channel reshape of :func:`~zebra_gis.training.export.single_channel_head`, which exports now add;
-#: 1.4.0: fine-tuned at 0.10 m; 1.5.0: the mean of 1.4.0 and a fine-tune with striped-roof renders).
+#: 1.4.0: fine-tuned at 0.10 m; 1.5.0: the mean of 1.4.0 and a fine-tune with striped-roof renders;
+#: 1.6.0: a fine-tune of 1.4.0 with roof and worn-paint renders and 1.5.0's false positives weighted up).
 #: The shipped ``detector.onnx`` carries it (tested)
-DETECTOR_VERSION = "1.5.0"
+DETECTOR_VERSION = "1.6.0"
 #: inputs up to this many metres a side run whole, untiled (512 px at 0.15 m): a 72 m intersection
 #: chip is then one forward pass, not four overlapping 512-px tiles
 SINGLE_TILE_M = 76.8
