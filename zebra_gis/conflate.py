@@ -66,13 +66,7 @@ def _assignment(det_idx: np.ndarray, osm_idx: np.ndarray, dist: np.ndarray, *, f
             G.add_edge(("d", i), ("o", j), weight=w)
     pairs = []
     for comp in nx.connected_components(G):
-        sub = G.subgraph(comp)
-        if sub.number_of_edges() == 1:
-            (u, v), = sub.edges()
-            match = {(u, v)}
-        else:
-            match = nx.max_weight_matching(sub, maxcardinality=True)
-        for u, v in match:
+        for u, v in nx.max_weight_matching(G.subgraph(comp), maxcardinality=True):
             dnode, onode = (u, v) if u[0] == "d" else (v, u)
             pairs.append((dnode[1], onode[1]))
     return sorted(pairs)

@@ -713,8 +713,6 @@ def write_result(
     inputs = [("the OSM input of the run", result.run_info.get("osm")),
               *(("the imagery of the run", f) for f in imagery_files(result.run_info.get("imagery")))]
     check_output_path(path, overwrite=overwrite, option="the GeoPackage", regular_file=True, inputs=inputs)
-    if graphml is not None:
-        check_output_path(graphml, overwrite=overwrite, option="the GraphML file", create_parent=True, inputs=inputs)
 
     def gpkg() -> Path:
         return write_geopackage(
@@ -729,12 +727,12 @@ def write_result(
 
     from zebra_gis.links import pedestrian_graph
 
-    # both outputs or neither: check both paths first, then the graph beside its target, the
-    # GeoPackage (atomically), and only then the graph moved into place
-    check_output_path(path, overwrite=overwrite, option="the GeoPackage", regular_file=True)
+    # both outputs or neither: check both paths first (the GeoPackage's above), then the graph
+    # beside its target, the GeoPackage (atomically), and only then the graph moved into place
     if same_file(graphml, path):
         raise OptionError(f"the GraphML file and the GeoPackage need two paths, got {path} twice")
-    gpath = check_output_path(graphml, overwrite=overwrite, option="the GraphML file", create_parent=True)
+    gpath = check_output_path(graphml, overwrite=overwrite, option="the GraphML file", create_parent=True,
+                              inputs=inputs)
     G = pedestrian_graph(result.layers["blocks"].to_crs(result.crs), result.layers["crossing_links"].to_crs(result.crs))
     return write_both(path, gpkg, gpath, lambda t: nx.write_graphml(G, t), what="the GraphML file",
                       fix="choose a writable path for the GraphML file")

@@ -308,8 +308,6 @@ def write_osm_review(
     from zebra_gis.export.atomic import check_output_path, write_atomically
     from zebra_gis.export.gpkg import gpkg_layers, read_gpkg_layer
 
-    check_output_path(out, overwrite=overwrite, option="the review file", create_parent=True, suffixes=(".osm",),
-                      inputs=[("the GeoPackage it is made from", gpkg), ("the OSM file of the run", osm)])
     what = "a zebra-gis detect output (.gpkg)"
     layers = gpkg_layers(gpkg, expected=what)
     if "crossings" not in layers:
@@ -322,8 +320,8 @@ def write_osm_review(
         osm = kv.get("osm")
         if not osm:
             raise OSMError(f"{gpkg.name} does not record its OSM input; pass it with --osm FILE")
-    # the GeoPackage and the OSM file are read: the review file must be neither
-    check_output_path(out, overwrite=overwrite, option="the review file", suffixes=(".osm",),
+    # before the layers and the OSM file are read; the review file must be neither of them
+    check_output_path(out, overwrite=overwrite, option="the review file", create_parent=True, suffixes=(".osm",),
                       inputs=[("the GeoPackage it is made from", gpkg), ("the OSM file of the run", osm)])
     cr = read_gpkg_layer(gpkg, "crossings", expected=what)
     for col in ("verified", "osm_status"):

@@ -510,7 +510,7 @@ def train_detector(
         from zebra_gis.detect import Detector
 
         try:  # a classifier or a corrupt file fails now, not after the data are loaded
-            Detector(hard_negatives_from, threads=1, tta=1)
+            hard_det = Detector(hard_negatives_from, threads=threads, tta=1)
         except ModelError as exc:
             raise ModelError(f"--hard-negatives-from: {exc}") from None
     if init is not None:  # a text file or a classifier as --init fails now, not after the data are loaded
@@ -556,8 +556,8 @@ def train_detector(
                                       "seconds": round(time.perf_counter() - t_sep, 1)}
     if hard_negatives_from is not None:
         data_summary["hard_negatives"] = _mine_hard_negatives(
-            train, Path(hard_negatives_from), gsd=model_gsd, score=float(hard_negative_score),
-            weight=float(hard_negative_weight), on=hard_negatives_on, threads=threads, pp=pp, progress=progress)
+            train, hard_det, gsd=model_gsd, score=float(hard_negative_score),
+            weight=float(hard_negative_weight), on=hard_negatives_on, pp=pp, progress=progress)
     emit({"event": "data", **data_summary, "load_s": round(time.perf_counter() - t_start, 1)})
 
     net = CrossingSegNet(width=width, out_stride=int(out_stride))
@@ -679,35 +679,35 @@ def train_detector(
     return summary
 
 
-def _mine_hard_negatives(train: list[Sample], detector: Path, *, gsd: float, score: float, weight: float,
-                         on: str, threads: int, pp: dict[str, float],
-                         progress: ProgressCallback | None) -> dict[str, Any]:
+def _mine_hard_negatives(train: list[Sample], det: Any, *, gsd: float, score: float, weight: float,
+                         on: str, pp: dict[str, float], progress: ProgressCallback | None) -> dict[str, Any]:
     """Set ``hard`` (:func:`~zebra_gis.training.data.hard_negative_map`) on the training samples of
-    the domains ``on`` from ``detector``'s probability maps (one view, the images as they are: at
-    the model GSD)."""
-    from zebra_gis.detect import Detector
+    the domains ``on`` from the probability maps of ``det`` (a one-view
+    :class:`~zebra_gis.detect.Detector`; the images as they are: at the model GSD)."""
     from zebra_gis.training.data import hard_negative_map
 
+    def domain(smp: Sample) -> str:
+        return smp.domain.split(":")[0] or "other"
+
     t0 = time.perf_counter()
-    det = Detector(detector, threads=threads, tta=1)
+    name = Path(det.model.path).name
     if abs(float(det.gsd) - gsd) > 1e-6:
         log.warning("--hard-negatives-from %s runs at %g m/px; training at %g m/px: its maps are made on the "
-                    "training images as they are", detector.name, det.gsd, gsd)
+                    "training images as they are", name, det.gsd, gsd)
     unique = list({id(smp): smp for smp in train}.values())  # Poznań tiles repeat by reference
     if on != "all":
-        unique = [smp for smp in unique if (smp.domain.split(":")[0] or "other") == on]
+        unique = [smp for smp in unique if domain(smp) == on]
     by_domain: dict[str, list[int]] = {}
     for k, smp in enumerate(unique):
         smp.hard, n = hard_negative_map(det.probability(smp.image), smp.pos, gsd=gsd,
                                         mask_threshold=pp["mask_threshold"], score_threshold=score,
                                         min_area_m2=pp["min_area_m2"])
-        dom = smp.domain.split(":")[0] or "other"
-        c = by_domain.setdefault(dom, [0, 0, 0])
+        c = by_domain.setdefault(domain(smp), [0, 0, 0])
         c[0] += 1
         c[1] += smp.hard is not None
         c[2] += n
         report(progress, k + 1, len(unique), "mining the detector's false positives")
-    return {"from": detector.name, "version": det.version, "weight": weight, "score": score, "on": on,
+    return {"from": name, "version": det.version, "weight": weight, "score": score, "on": on,
             "by_domain": {d: {"images": c[0], "images_with_fp": c[1], "fp_regions": c[2]} for d, c in by_domain.items()},
             "seconds": round(time.perf_counter() - t0, 1)}
 
