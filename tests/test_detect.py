@@ -50,6 +50,10 @@ def _validate_fc(fc: dict, width: int, height: int) -> None:
             assert p["verified"] == (judged or p["cut_by_border"])
         for k in ("stripe_angle_deg", "crossing_angle_deg"):
             assert p[k] is None or (isinstance(p[k], float) and 0 <= p[k] < 180)
+        # a walking direction taken as the stripes' perpendicular unless the band was measured
+        assert isinstance(p["band_measured"], bool)
+        if p["crossing_angle_deg"] is not None and not p["band_measured"]:
+            assert abs((p["crossing_angle_deg"] - p["stripe_angle_deg"]) % 180 - 90) < 1e-3
         if p["stripe_angle_deg"] is not None:
             d = abs(p["stripe_angle_deg"] - p["crossing_angle_deg"]) % 180
             assert d == pytest.approx(90, abs=1e-2)

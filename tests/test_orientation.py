@@ -524,3 +524,38 @@ def test_orient_crossings_skew_of_diagonal_sample_crossings(sample_scene):
         assert abs(abs(o.skew_deg) - abs(r.skew_deg)) <= 2.0, (o.skew_deg, r.skew_deg)
         expected = _signed(r.crossing_bearing_deg - (r.stripe_bearing_deg + 90.0))
         assert abs(o.skew_deg - expected) <= 2.0
+
+
+def test_band_measured_tells_a_straight_band_from_a_hidden_one():
+    """``band_measured``: True when the band was seen (skewed or straight), False when too few whole
+    stripes are visible; a diagonal crossing whose footprint covers the middle of its paint only
+    cannot be told from an ordinary one, and says so."""
+    from shapely import affinity
+    from shapely.geometry import Polygon
+
+    rng = np.random.default_rng(4243)
+    seen, errs = 0, []
+    conds = ("clean", "partly_shaded", "noisy", "diagonal")
+    for i in range(16):
+        gsd = float(rng.uniform(0.05, 0.2))
+        spec = random_spec(rng, angle=float(rng.uniform(0, 180)), gsd=gsd)
+        if conds[i % 4] == "diagonal":
+            spec = with_skew(spec, random_skew(rng))
+        img, info = render_crossing(spec, conds[i % 4], seed=700 + i)
+        res = estimate_orientation(img, gsd=gsd, footprint=info["bbox_px"])
+        seen += res.band_measured
+        errs.append(angle_error(res.crossing_angle_deg, spec.crossing_angle_deg))
+    assert seen >= 14 and max(errs) <= 1.0, (seen, np.round(errs, 2))
+    hidden = []
+    for i in range(6):
+        spec = with_skew(random_spec(rng, angle=float(rng.uniform(0, 180)), gsd=0.1), random_skew(rng))
+        img, info = render_crossing(spec, "diagonal", seed=800 + i)
+        fp = Polygon(info["footprint_px"])
+        res = estimate_orientation(img, gsd=0.1, footprint=affinity.scale(fp, 0.5, 0.5, origin=fp.centroid))
+        assert _err(res, spec) <= 1.0  # the stripes are still found ...
+        hidden.append(res.band_measured)
+        # ... but not the band: the walking direction falls back to their perpendicular
+        assert res.skew_deg == 0.0 and angle_error(res.crossing_angle_deg, spec.crossing_angle_deg) >= 5.0
+    assert not any(hidden), hidden
+    ls = estimate_orientation(img, gsd=0.1, footprint=info["bbox_px"], method="linescan")
+    assert not ls.band_measured

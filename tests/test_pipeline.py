@@ -79,6 +79,10 @@ def test_crossing_attributes(result):
     # crossings (skewed up to 35 degrees, as in the paper's Fig. 6)
     d = np.abs(((ver.crossing_bearing_deg - ver.stripe_bearing_deg) % 180) - 90)
     assert (d <= 36.0).all() and (d < 1.0).mean() >= 0.6
+    # the band was measured on most (11 of 14; the others are 48-63 % visible); a skew is only
+    # ever reported where it was
+    assert c.band_measured.dtype == bool and ver.band_measured.mean() >= 0.7
+    assert (d[~ver.band_measured] < 1e-3).all()
     # the stripes follow the road they lie on
     along = np.abs(((ver.stripe_bearing_deg - ver.road_bearing_deg) + 90) % 180 - 90)
     assert np.nanmedian(along) < 5.0
@@ -113,6 +117,7 @@ def test_geopackage_layers_fields_styles(result, tmp_path):
     cr = pyogrio.read_dataframe(out, layer="crossings")
     assert set(CROSSING_COLUMNS) <= set(cr.columns)
     assert len(cr) == len(result.layers["crossings"])
+    assert cr.band_measured.tolist() == result.layers["crossings"].band_measured.tolist()
     links = pyogrio.read_dataframe(out, layer="crossing_links")
     assert {"crossing_id", "block_a", "block_b", "length_m"} <= set(links.columns)
     assert len(links) >= 1 and (links.length_m > 3).all()

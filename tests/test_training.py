@@ -618,6 +618,15 @@ def test_hard_negatives_mined_by_a_detector_in_batches_and_training(synth_folder
     assert s["steps"] == 2 and hard["weight"] == 3.0 and hard["score"] == 0.3 and hard["on"] == "synthetic"
     assert hard["by_domain"]["synthetic"] == {"images": len(samples), "images_with_fp": len(marked),
                                               "fp_regions": n_found}
+    # several detectors: the union of their maps (the same detector twice marks the same pixels)
+    union = tmp_path / "union.onnx"
+    train_detector(out=union, synthetic=[unlabelled], epochs=1, max_steps=1, batch_size=2, crop=96,
+                   model_gsd=0.1, hard_negatives_from=[detector, out], hard_negatives_on="synthetic")
+    hu = Detector(union).metadata["training_data"]["hard_negatives"]
+    assert hu["from"] == ["detector.onnx", "hard.onnx"] and len(hu["version"]) == 2
+    assert hu["fp_regions_by_detector"][0] == n_found
+    assert hu["by_domain"]["synthetic"]["fp_regions"] == n_found + hu["fp_regions_by_detector"][1]
+    assert hu["by_domain"]["synthetic"]["images_with_fp"] >= len(marked)
     with pytest.raises(InputFileNotFoundError, match="--hard-negatives-from"):
         train_detector(out=tmp_path / "x.onnx", synthetic=[synth_folder], hard_negatives_from=tmp_path / "no.onnx")
     with pytest.raises(OptionError, match="hard_negative_weight"):

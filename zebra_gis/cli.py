@@ -618,9 +618,10 @@ def _parse_width(width: str) -> tuple[int, int, int, int]:
                    "towards the asphalt); 0 = off.")
 @click.option("--canopy-p", type=click.FloatRange(0, 1), default=0.0, show_default=True,
               help="Probability of casting a tree canopy's shadow over the crossings in a training crop; 0 = off.")
-@click.option("--hard-negatives-from", type=click.Path(dir_okay=False), default=None,
+@click.option("--hard-negatives-from", type=click.Path(dir_okay=False), multiple=True,
               help="Detector ONNX run once on the training images: where it finds a crossing that is not "
-                   "labelled, the background loss is weighted up (its own false positives); default off.")
+                   "labelled, the background loss is weighted up (its own false positives); repeat it for "
+                   "the union of several detectors' false positives; default off.")
 @click.option("--hard-negative-weight", type=click.FloatRange(0, 100, min_open=True), default=3.0,
               show_default=True, help="Extra loss weight on those false positives (1 + this).")
 @click.option("--hard-negative-score", type=click.FloatRange(0, 1, min_open=True, max_open=True), default=0.3,
@@ -648,7 +649,7 @@ def train_detector_command(ctx, poznan, synthetic, synthetic_val, out, epochs, s
                        tta=int(tta), init=init, save_state=save_state, poznan_repeat=poznan_repeat,
                        score_threshold=score_threshold, separation_weight=separation_weight,
                        separation_sigma_m=separation_sigma_m, out_stride=int(out_stride), wear_p=wear_p,
-                       canopy_p=canopy_p, hard_negatives_from=hard_negatives_from,
+                       canopy_p=canopy_p, hard_negatives_from=list(hard_negatives_from),
                        hard_negative_weight=hard_negative_weight, hard_negative_score=hard_negative_score,
                        hard_negatives_on=hard_negatives_on, log_file=log_file, progress=ctx.obj["progress"])
     click.echo(f"{out}: {s['params']} params, {s['steps']} steps in {s['train_s']:.0f} s; "

@@ -975,8 +975,9 @@ def detect_image(
         image's top-left corner), closed ring; properties ``score``, ``classifier_score``,
         ``verified``, ``stripe_angle_deg``, ``crossing_angle_deg`` (image frame, degrees
         clockwise from image-up in [0, 180), ``null`` when not measurable),
-        ``orientation_confidence``, ``center_x``, ``center_y``, ``area_m2`` and
-        ``cut_by_border``; ``verified`` = ``classifier_score ≥ cls_threshold``, or
+        ``orientation_confidence``, ``band_measured`` (the walking direction checked against the
+        painted band, see :class:`~zebra_gis.orientation.OrientationResult`), ``center_x``,
+        ``center_y``, ``area_m2`` and ``cut_by_border``; ``verified`` = ``classifier_score ≥ cls_threshold``, or
         ``cut_by_border`` unless ``classify_border_cuts``.
     """
     from zebra_gis.orientation import estimate_orientation
@@ -1014,10 +1015,12 @@ def detect_image(
             o = estimate_orientation(img, gsd=gsd, center=d.center_px, footprint=Polygon(d.polygon_px),
                                      method=orientation_method)
             sa, ca, oc = o.stripe_angle_deg, o.crossing_angle_deg, float(o.confidence)
+            bm = bool(o.band_measured)
         except (ValueError, RuntimeError) as exc:  # orientation could not be measured
             log.debug("orientation failed for detection %d: %s", k, exc)
             sa = ca = float("nan")
             oc = 0.0
+            bm = False
         ring = [[round(float(x), 3), round(float(y), 3)] for x, y in poly]
         if Polygon(ring).exterior.is_ccw:
             ring = ring[::-1]  # clockwise in y-down pixel space = counter-clockwise on screen
@@ -1033,6 +1036,7 @@ def detect_image(
                 "stripe_angle_deg": _angle(sa),
                 "crossing_angle_deg": _angle(ca),
                 "orientation_confidence": round(oc, 3) if math.isfinite(oc) else 0.0,
+                "band_measured": bm,
                 "center_x": round(float(d.center_px[0]), 3),
                 "center_y": round(float(d.center_px[1]), 3),
                 "area_m2": round(float(d.area_m2), 2),

@@ -104,6 +104,13 @@ class OrientationResult:
         clockwise). Exactly 0 when the band direction is not measurably skewed (fewer than three
         stripes, a poor fit, or ``|skew| < 1.5°`` / within noise) and always 0 for
         ``"linescan"``, which cannot see skew; NaN when nothing was found.
+    band_measured : bool
+        True when the walking direction was checked against the painted band (the line through
+        the stripe centres): a skew was measured, or the band was seen to be straight (a skew of
+        8° or more ruled out). False when it could not be (too few whole stripes visible: ends
+        hidden by a vehicle, a tree or the footprint edge, or fewer than three stripes; always
+        for ``"linescan"``): ``crossing_angle_deg`` is then the stripes' perpendicular, which on a
+        diagonal crossing is off by its skew, whatever ``confidence`` (the stripe angle's) says.
     """
 
     stripe_angle_deg: float
@@ -115,6 +122,7 @@ class OrientationResult:
     crossing_width_m: float
     method: str
     skew_deg: float = 0.0
+    band_measured: bool = False
 
     @property
     def ok(self) -> bool:
@@ -813,6 +821,9 @@ def _edge_fit(n: np.ndarray, win: np.ndarray, cx: float, cy: float, phi: float,
 
 #: Skews below this (degrees) are reported as 0: ordinary crossings keep the exact perpendicular.
 _MIN_SKEW_DEG = 1.5
+#: A band whose fitted line rules out a skew of this much (degrees; ``atan(|b| + 3 se)`` below it)
+#: is reported as measured straight (``band_measured``); diagonal crossings are skewed 10-35°.
+_BAND_RULED_OUT_DEG = 8.0
 
 
 def _stripe_columns(p: np.ndarray, has: np.ndarray, t: np.ndarray, bt: float, gsd: float,
@@ -908,9 +919,19 @@ def _robust_line(x: np.ndarray, y: np.ndarray, floor: float):
 
 def _band_shear(n: np.ndarray, win: np.ndarray, cx: float, cy: float, phi: float, gsd: float,
                 period_px: float, valid: np.ndarray | None = None) -> float:
-    """Shear ``b`` of a diagonal crossing's band: stripe centres at ``u = a + b·t`` in the stripe
-    frame (``u`` along the stripes, ``t`` across), so the walking direction is
-    ``d(phi + 90) + b·d(phi)``; 0 when the evidence is weak.
+    """Shear ``b`` of a diagonal crossing's band (:func:`_band_fit`); 0 when the evidence is weak."""
+    return _band_fit(n, win, cx, cy, phi, gsd, period_px, valid)[0]
+
+
+def _band_fit(n: np.ndarray, win: np.ndarray, cx: float, cy: float, phi: float, gsd: float,
+              period_px: float, valid: np.ndarray | None = None) -> tuple[float, bool]:
+    """``(b, measured)``: the shear ``b`` of a diagonal crossing's band, stripe centres at
+    ``u = a + b·t`` in the stripe frame (``u`` along the stripes, ``t`` across), so the walking
+    direction is ``d(phi + 90) + b·d(phi)``; 0 when the evidence is weak. ``measured`` tells a
+    band seen to be straight (or skewed) from one that could not be measured: True with a skew, or
+    when the line through the stripe centres is well fitted (the tests below) and rules out a skew
+    of ``_BAND_RULED_OUT_DEG`` or more (``atan(|b| + 3 se)`` below it); False when too few whole
+    stripes are seen (hidden or cut ends, fewer than three stripes) or the band edges disagree.
 
     Each stripe's columns (runs of the across-stripe profile) minus the adjacent gaps' columns
     give a paint-contrast profile along the stripe (shading and the local background cancel);
@@ -924,7 +945,7 @@ def _band_shear(n: np.ndarray, win: np.ndarray, cx: float, cy: float, phi: float
     bt = 0.25
     u, t = _frame_axes(win, cx, cy, phi, 1.0, bt)
     if len(u) < 8 or len(t) < 8:
-        return 0.0
+        return 0.0, False
     R = _rotated(n, cx, cy, phi, u, t)
     V = _rotated(win, cx, cy, phi, u, t) > 0.2
     if valid is not None:
@@ -934,7 +955,7 @@ def _band_shear(n: np.ndarray, win: np.ndarray, cx: float, cy: float, phi: float
     has = cnt >= max(3.0, 0.05 * float(cnt.max()))
     runs = _stripe_columns(p, has, t, bt, gsd, period_px)
     if len(runs) < 3:
-        return 0.0
+        return 0.0, False
     close = max(1, int(round(0.4 / gsd)))
     sm = max(0.1 / gsd, 0.5)
     tc, uc, lens, st, en = [], [], [], [], []
@@ -974,29 +995,29 @@ def _band_shear(n: np.ndarray, win: np.ndarray, cx: float, cy: float, phi: float
         en.append(float(u[0]) + e * float(u[1] - u[0]))
         lens.append(e - s)
     if len(tc) < 3:
-        return 0.0
+        return 0.0, False
     tc, uc, lens, st, en = (np.array(v) for v in (tc, uc, lens, st, en))
     ml = float(np.median(lens))
     keep = (lens >= 0.75 * ml) & (lens <= 1.33 * ml)  # shortened (occluded) or merged stripes
     if keep.sum() < 3:
-        return 0.0
+        return 0.0, False
     tc, uc, st, en = tc[keep], uc[keep], st[keep], en[keep]
     b, se, rms, inl = _robust_line(tc, uc, floor=0.15 / gsd)
     if inl.sum() < 3 or rms > 0.25 / gsd or not np.isfinite(se):
-        return 0.0
+        return 0.0, False
     if abs(math.degrees(math.atan(b))) < _MIN_SKEW_DEG or abs(b) < 3.0 * se:
-        return 0.0
+        return 0.0, bool(math.degrees(math.atan(abs(b) + 3.0 * se)) < _BAND_RULED_OUT_DEG)
     # both band edges (stripe starts, stripe ends) must follow the band, a parallelogram: each
     # skewed alike (a stripe set cut by an image edge, a tree or a vehicle has one edge straight)
     bs, ses = _robust_line(tc[inl], st[inl], floor=0.15 / gsd)[:2]
     be, see = _robust_line(tc[inl], en[inl], floor=0.15 / gsd)[:2]
     ang = [math.degrees(math.atan(v)) for v in (b, bs, be)]
     if min(abs(a) for a in ang) < _MIN_SKEW_DEG or len({a > 0 for a in ang}) > 1:
-        return 0.0
+        return 0.0, False
     tol = max(3.0, 2.0 * math.degrees(math.hypot(ses, see)) / (1.0 + b * b))
     if max(ang) - min(ang) > tol:
-        return 0.0
-    return float(b)
+        return 0.0, False
+    return float(b), True
 
 
 def _run_length_ratio(n: np.ndarray, win: np.ndarray, cx: float, cy: float, phi: float) -> float:
@@ -1511,12 +1532,15 @@ def _estimate_default(p: _Prepared) -> OrientationResult:
     conf = float(np.clip(r2 / 0.5, 0.0, 1.0) * np.clip((count - 1) / 3.0, 0.0, 1.0))
     if shear == 0.0:
         walk, skew = _undirected(phi + 90.0), 0.0
+        # was the band seen straight, or not seen at all? (the fit at the final stripe angle)
+        measured = _band_fit(n, win, p.cx, p.cy, phi, gsd, 1.0 / f if f > 0 else 1.1 / gsd, p.valid)[1]
     else:
+        measured = True
         ux, uy = _direction(phi)
         vx, vy = _direction(phi + 90.0)
         walk = _angle_of(vx + shear * ux, vy + shear * uy)
         skew = _signed_half(walk - (phi + 90.0))
-    return OrientationResult(phi, walk, conf, count, period, length_m, width_m, "default", skew)
+    return OrientationResult(phi, walk, conf, count, period, length_m, width_m, "default", skew, bool(measured))
 
 
 # --------------------------------------------------------------------------------------------
@@ -1687,6 +1711,7 @@ ORIENTATION_COLUMNS = (
     "stripe_bearing_deg",
     "road_bearing_deg",
     "skew_deg",
+    "band_measured",
     "orientation_method",
     "orientation_confidence",
     "stripe_count",
@@ -1753,7 +1778,9 @@ def orient_crossings(
         A copy of ``crossings`` (same CRS and index) with the columns ``crossing_bearing_deg``
         (walking direction, ``[0, 180)`` clockwise from true north), ``stripe_bearing_deg``,
         ``road_bearing_deg`` (NaN without roads), ``skew_deg`` (walking direction minus the road's
-        perpendicular, in ``(-90, 90]``), ``orientation_method``, ``orientation_confidence``,
+        perpendicular, in ``(-90, 90]``), ``band_measured`` (the walking direction checked
+        against the painted band; see :class:`OrientationResult`), ``orientation_method``,
+        ``orientation_confidence``,
         ``stripe_count``, ``stripe_period_m``, ``crossing_length_m``, ``crossing_width_m``.
         Crossings whose chip cannot be read get NaN values (a warning is logged).
     """
@@ -1772,6 +1799,7 @@ def orient_crossings(
     n = len(out)
     cols = {c: np.full(n, np.nan) for c in _OUT_COLS if c != "orientation_method"}
     cols["stripe_count"] = np.zeros(n, dtype=np.int64)
+    cols["band_measured"] = np.zeros(n, dtype=bool)
     methods = [method] * n
     if n == 0:
         for c, v in cols.items():
@@ -1822,6 +1850,7 @@ def orient_crossings(
                 cols["stripe_bearing_deg"][i] = image_angle_to_bearing(
                     res.stripe_angle_deg, chip.transform, chip.crs, at=at)
             cols["orientation_confidence"][i] = res.confidence
+            cols["band_measured"][i] = res.band_measured
             cols["stripe_count"][i] = res.stripe_count
             cols["stripe_period_m"][i] = res.stripe_period_m
             cols["crossing_length_m"][i] = res.crossing_length_m

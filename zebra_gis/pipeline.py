@@ -632,6 +632,7 @@ def _process_chip(
                 "stripe_bearing_deg": float(stripe_b),
                 "orientation_method": ori.method,
                 "orientation_confidence": float(ori.confidence),
+                "band_measured": bool(ori.band_measured),
                 "stripe_count": int(ori.stripe_count),
                 "stripe_period_m": float(ori.stripe_period_m),
                 "crossing_length_m": float(ori.crossing_length_m),

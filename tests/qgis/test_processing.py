@@ -437,6 +437,7 @@ def test_orientation_of_a_memory_layer_matches_the_painted_stripes(
         "stripe_bearing_deg",
         "road_bearing_deg",
         "skew_deg",
+        "band_measured",
         "orientation_confidence",
         "stripe_count",
         "stripe_period_m",

@@ -16,6 +16,7 @@ import math
 import os
 import pickle
 import time
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -333,7 +334,7 @@ def train_detector(
     out_stride: int = 4,
     wear_p: float = 0.0,
     canopy_p: float = 0.0,
-    hard_negatives_from: str | os.PathLike | None = None,
+    hard_negatives_from: str | os.PathLike | Sequence[str | os.PathLike] | None = None,
     hard_negative_weight: float = 3.0,
     hard_negative_score: float = 0.3,
     hard_negatives_on: str = "poznan",
@@ -414,12 +415,14 @@ def train_detector(
         Probabilities of wearing the paint of the labelled crossings in a crop, and of casting a
         tree canopy's shadow on them (:func:`~zebra_gis.training.augment.degrade_crossings`);
         0 (default) = off, and the crops of a seed are then those of earlier versions.
-    hard_negatives_from : path, optional
+    hard_negatives_from : path or sequence of paths, optional
         A detector (ONNX) run once on every training image before training (one view, at the model
         GSD); where it finds a crossing that is not labelled (score ≥ ``hard_negative_score``; see
         :func:`~zebra_gis.training.data.hard_negative_map`) the background loss is weighted
         ``1 + hard_negative_weight``: the detector's own false positives, e.g. the real textures a
-        fine-tune on worn-paint renders starts to take for paint. None (default) = off.
+        fine-tune on worn-paint renders starts to take for paint. Several detectors: the union of
+        their false positives (e.g. two rounds of mining, so that the first round's errors are not
+        learnt back). None or empty (default) = off.
     hard_negative_weight, hard_negative_score : float
         See ``hard_negatives_from``.
     hard_negatives_on : {"poznan", "synthetic", "all"}
@@ -503,14 +506,21 @@ def train_detector(
                           f"{hard_negative_weight} and {hard_negative_score}")
     if hard_negatives_on not in ("poznan", "synthetic", "all"):
         raise OptionError(f"hard_negatives_on must be 'poznan', 'synthetic' or 'all', got {hard_negatives_on!r}")
-    if hard_negatives_from is not None:
-        if not Path(hard_negatives_from).is_file():
-            raise InputFileNotFoundError(f"--hard-negatives-from {str(hard_negatives_from)!r} does not exist; give a "
+    if hard_negatives_from is None:
+        hard_paths: list[Path] = []
+    elif isinstance(hard_negatives_from, (str, os.PathLike)):
+        hard_paths = [Path(hard_negatives_from)]
+    else:
+        hard_paths = [Path(h) for h in hard_negatives_from]
+    hard_dets = []
+    for hp in hard_paths:
+        if not hp.is_file():
+            raise InputFileNotFoundError(f"--hard-negatives-from {str(hp)!r} does not exist; give a "
                                          "detector ONNX (e.g. zebra_gis/models/detector.onnx)")
         from zebra_gis.detect import Detector
 
         try:  # a classifier or a corrupt file fails now, not after the data are loaded
-            hard_det = Detector(hard_negatives_from, threads=threads, tta=1)
+            hard_dets.append(Detector(hp, threads=threads, tta=1))
         except ModelError as exc:
             raise ModelError(f"--hard-negatives-from: {exc}") from None
     if init is not None:  # a text file or a classifier as --init fails now, not after the data are loaded
@@ -554,9 +564,9 @@ def train_detector(
         data_summary["separation"] = {"weight": float(separation_weight), "sigma_m": float(separation_sigma_m),
                                       "images_with_map": sum(smp.sep is not None for smp in unique),
                                       "seconds": round(time.perf_counter() - t_sep, 1)}
-    if hard_negatives_from is not None:
+    if hard_dets:
         data_summary["hard_negatives"] = _mine_hard_negatives(
-            train, hard_det, gsd=model_gsd, score=float(hard_negative_score),
+            train, hard_dets, gsd=model_gsd, score=float(hard_negative_score),
             weight=float(hard_negative_weight), on=hard_negatives_on, pp=pp, progress=progress)
     emit({"event": "data", **data_summary, "load_s": round(time.perf_counter() - t_start, 1)})
 
@@ -586,7 +596,7 @@ def train_detector(
     sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=lr, total_steps=max(total, 1), pct_start=0.15,
                                                 div_factor=10.0, final_div_factor=100.0)
     step = 0
-    hard_w = float(hard_negative_weight) if hard_negatives_from is not None else 0.0
+    hard_w = float(hard_negative_weight) if hard_dets else 0.0
     t_train = time.perf_counter()
     history = []
     for ep in range(epochs):
@@ -679,37 +689,54 @@ def train_detector(
     return summary
 
 
-def _mine_hard_negatives(train: list[Sample], det: Any, *, gsd: float, score: float, weight: float,
+def _mine_hard_negatives(train: list[Sample], dets: list[Any], *, gsd: float, score: float, weight: float,
                          on: str, pp: dict[str, float], progress: ProgressCallback | None) -> dict[str, Any]:
     """Set ``hard`` (:func:`~zebra_gis.training.data.hard_negative_map`) on the training samples of
-    the domains ``on`` from the probability maps of ``det`` (a one-view
-    :class:`~zebra_gis.detect.Detector`; the images as they are: at the model GSD)."""
+    the domains ``on`` from the probability maps of ``dets`` (one-view
+    :class:`~zebra_gis.detect.Detector` objects; the images as they are: at the model GSD); with
+    several detectors, the union of their maps."""
     from zebra_gis.training.data import hard_negative_map
 
     def domain(smp: Sample) -> str:
         return smp.domain.split(":")[0] or "other"
 
     t0 = time.perf_counter()
-    name = Path(det.model.path).name
-    if abs(float(det.gsd) - gsd) > 1e-6:
-        log.warning("--hard-negatives-from %s runs at %g m/px; training at %g m/px: its maps are made on the "
-                    "training images as they are", name, det.gsd, gsd)
+    names = [Path(det.model.path).name for det in dets]
+    for det, name in zip(dets, names, strict=True):
+        if abs(float(det.gsd) - gsd) > 1e-6:
+            log.warning("--hard-negatives-from %s runs at %g m/px; training at %g m/px: its maps are made on the "
+                        "training images as they are", name, det.gsd, gsd)
     unique = list({id(smp): smp for smp in train}.values())  # Poznań tiles repeat by reference
     if on != "all":
         unique = [smp for smp in unique if domain(smp) == on]
     by_domain: dict[str, list[int]] = {}
+    per_det = [0] * len(dets)
     for k, smp in enumerate(unique):
-        smp.hard, n = hard_negative_map(det.probability(smp.image), smp.pos, gsd=gsd,
+        union = None
+        n_img = 0
+        for d, det in enumerate(dets):
+            hard, n = hard_negative_map(det.probability(smp.image), smp.pos, gsd=gsd,
                                         mask_threshold=pp["mask_threshold"], score_threshold=score,
                                         min_area_m2=pp["min_area_m2"])
+            per_det[d] += n
+            n_img += n
+            if hard is not None:
+                union = hard if union is None else np.maximum(union, hard)
+        smp.hard = union
         c = by_domain.setdefault(domain(smp), [0, 0, 0])
         c[0] += 1
         c[1] += smp.hard is not None
-        c[2] += n
+        c[2] += n_img
         report(progress, k + 1, len(unique), "mining the detector's false positives")
-    return {"from": name, "version": det.version, "weight": weight, "score": score, "on": on,
-            "by_domain": {d: {"images": c[0], "images_with_fp": c[1], "fp_regions": c[2]} for d, c in by_domain.items()},
-            "seconds": round(time.perf_counter() - t0, 1)}
+    out: dict[str, Any] = {
+        "from": names[0] if len(dets) == 1 else names,
+        "version": dets[0].version if len(dets) == 1 else [det.version for det in dets],
+        "weight": weight, "score": score, "on": on,
+        "by_domain": {d: {"images": c[0], "images_with_fp": c[1], "fp_regions": c[2]} for d, c in by_domain.items()},
+        "seconds": round(time.perf_counter() - t0, 1)}
+    if len(dets) > 1:
+        out["fp_regions_by_detector"] = per_det  # in the order of "from"
+    return out
 
 
 def _val_metrics(net, val: list[Sample], sval: dict[str, list[Sample]], *, gsd: float,

@@ -34,6 +34,8 @@ class OrientationAlgorithm(ZebraAlgorithm):
         "Output: the same features with <i>crossing_bearing_deg</i> (walking direction, degrees "
         "clockwise from true north in [0, 180)), <i>stripe_bearing_deg</i>, "
         "<i>road_bearing_deg</i> and <i>skew_deg</i> (when a road layer is given), "
+        "<i>band_measured</i> (false: the walking direction could not be checked against the "
+        "painted band and is taken perpendicular to the stripes), "
         "<i>orientation_confidence</i>, <i>stripe_count</i>, <i>stripe_period_m</i>, "
         "<i>crossing_length_m</i>, <i>crossing_width_m</i>. Crossings outside the imagery get "
         "empty (NaN) values."
