@@ -107,6 +107,10 @@ def test_no_duplicates_across_overlapping_chips(result):
         assert d.min() > 1.5
     assert (c.n_chips >= 1).all()
     assert (result.layers["chips"].status.isin(["processed", "partial", "no_imagery"])).all()
+    # each kept crossing is credited to one chip (its best view); raw detections count every view
+    chips = result.layers["chips"]
+    assert chips.n_crossings.sum() == len(c) and (chips.n_crossings <= chips.n_detections).all()
+    assert chips.n_detections.sum() >= c.n_chips.sum() > len(c)  # overlapping corridor chips
 
 
 def test_geopackage_layers_fields_styles(result, tmp_path):

@@ -504,7 +504,11 @@ def detect_crossings(
         times["verify_s"] = time.perf_counter() - t0
 
         chips = chips.assign(status=chip_status + ["skipped"] * (len(chips) - len(chip_status)))
+        # raw detections per chip (before duplicates of overlapping chips are merged and the bbox
+        # applied), and the crossings kept with this chip as theirs (the best-scoring view)
         chips["n_detections"] = chip_ndet + [0] * (len(chips) - len(chip_ndet))
+        kept = crossings["chip_id"].value_counts() if len(crossings) else pd.Series(dtype=np.int64)
+        chips["n_crossings"] = chips["chip_id"].map(kept).fillna(0).astype(np.int64)
         footprints = gpd.GeoDataFrame(
             crossings.drop(columns="geometry"),
             geometry=gpd.GeoSeries([r["footprint"] for r in rows], crs=mcrs) if rows else gpd.GeoSeries([], crs=mcrs),
