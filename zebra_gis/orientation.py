@@ -1532,8 +1532,10 @@ def _estimate_default(p: _Prepared) -> OrientationResult:
     conf = float(np.clip(r2 / 0.5, 0.0, 1.0) * np.clip((count - 1) / 3.0, 0.0, 1.0))
     if shear == 0.0:
         walk, skew = _undirected(phi + 90.0), 0.0
-        # was the band seen straight, or not seen at all? (the fit at the final stripe angle)
-        measured = _band_fit(n, win, p.cx, p.cy, phi, gsd, 1.0 / f if f > 0 else 1.1 / gsd, p.valid)[1]
+        # was the band seen straight, or not seen at all? (the fit at the final stripe angle; a
+        # skew there that the steps above set aside counts as seen only when small, as they judge)
+        b_f, seen = _band_fit(n, win, p.cx, p.cy, phi, gsd, 1.0 / f if f > 0 else 1.1 / gsd, p.valid)
+        measured = seen and (b_f == 0.0 or abs(math.degrees(math.atan(b_f))) <= _BAND_CHECK_DEG)
     else:
         measured = True
         ux, uy = _direction(phi)
