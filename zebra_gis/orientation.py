@@ -568,7 +568,7 @@ def _stripe_stats(n: np.ndarray, win: np.ndarray, cx: float, cy: float, phi: flo
     them). Rows belonging to the crossing are those correlating with the mean across-stripe
     profile; stripes are the runs of that profile above its mid level, chained from the one
     nearest the centre while the spacing stays within 1.6 periods and the width plausible.
-    With ``shear`` (a diagonal crossing, see :func:`_band_shear`) the frame is sheared along the
+    With ``shear`` (a diagonal crossing, see :func:`_band_fit`) the frame is sheared along the
     band; the walking length is then measured along the band.
     """
     bt, bu = 0.25, max(1.0, 0.1 / gsd)
@@ -915,12 +915,6 @@ def _robust_line(x: np.ndarray, y: np.ndarray, floor: float):
     rms = math.sqrt(float((r[inl] ** 2).sum()) / dof) if inl.any() else float("inf")
     se = rms / math.sqrt(sxx) if sxx > 0 else float("inf")
     return b, se, rms, inl
-
-
-def _band_shear(n: np.ndarray, win: np.ndarray, cx: float, cy: float, phi: float, gsd: float,
-                period_px: float, valid: np.ndarray | None = None) -> float:
-    """Shear ``b`` of a diagonal crossing's band (:func:`_band_fit`); 0 when the evidence is weak."""
-    return _band_fit(n, win, cx, cy, phi, gsd, period_px, valid)[0]
 
 
 def _band_fit(n: np.ndarray, win: np.ndarray, cx: float, cy: float, phi: float, gsd: float,
@@ -1457,8 +1451,17 @@ def _estimate_default(p: _Prepared) -> OrientationResult:
     if f / 2.0 >= gsd / PERIOD_BAND_M[1] and grating.power(phi, f / 2.0) > grating.power(phi, f):
         f = grating._grid_peak("f", phi, 0.45 * f, 0.55 * f, 13)[0]
     period = gsd / f if f > 0 else float("nan")
-    # 4. the walking direction: the band through the stripe centres (diagonal crossings)
-    shear = _band_shear(n, win, p.cx, p.cy, phi, gsd, 1.0 / f if f > 0 else 1.1 / gsd, p.valid)
+    # 4. the walking direction: the band through the stripe centres (diagonal crossings); each
+    # (angle, period) is fitted once: the last fit is asked again for band_measured below
+    fits: dict[tuple[float, float], tuple[float, bool]] = {}
+
+    def band(phi_: float, per_px: float) -> tuple[float, bool]:
+        key = (float(phi_), float(per_px))
+        if key not in fits:
+            fits[key] = _band_fit(n, win, p.cx, p.cy, phi_, gsd, per_px, p.valid)
+        return fits[key]
+
+    shear = band(phi, 1.0 / f if f > 0 else 1.1 / gsd)[0]
     if shear != 0.0 and gsd >= _BAND_CHECK_GSD and abs(math.degrees(math.atan(shear))) <= _BAND_CHECK_DEG:
         # coarse GSD: a small "skew" is more likely a biased stripe angle than a skewed crossing
         # (those are skewed by 10-35°); the band's straight long sides are then perpendicular to
@@ -1468,8 +1471,7 @@ def _estimate_default(p: _Prepared) -> OrientationResult:
         phi_b = _undirected(_angle_of(vx + shear * ux, vy + shear * uy) - 90.0)
         phi2, _ = _edge_fit(n, win, p.cx, p.cy, phi_b, 1.0 / f if f > 0 else 1.1 / gsd)
         if abs(_signed_half(phi2 - phi_b)) <= 0.75:
-            shear2 = _band_shear(n, win, p.cx, p.cy, phi2, gsd, 1.0 / f if f > 0 else 1.1 / gsd,
-                                 p.valid)
+            shear2 = band(phi2, 1.0 / f if f > 0 else 1.1 / gsd)[0]
             if abs(shear2) < abs(shear):
                 phi, shear = phi2, shear2
     if shear == 0.0 and gsd >= _BAND_CHECK_GSD:
@@ -1487,7 +1489,7 @@ def _estimate_default(p: _Prepared) -> OrientationResult:
                 best_c = (c, sc_c)
         if best_c[1] > _END_MARGIN * s0:
             phi = _edge_fit(n, win, p.cx, p.cy, best_c[0], per_px)[0]
-            shear = _band_shear(n, win, p.cx, p.cy, phi, gsd, per_px, p.valid)
+            shear = band(phi, per_px)[0]
     fine = gsd < _MODEL_GSD
     if f > 0 and (not fine or _model_fine(shear)):
         # 7. the generative stripe model (pixelation and blur modelled) takes the final angle
@@ -1527,14 +1529,14 @@ def _estimate_default(p: _Prepared) -> OrientationResult:
                     and _model_near(fit2[2], fit2[0] - phi2)):
                 phi, f, shear = fit2[0], f2, 0.0
                 period = gsd / f
-                shear = _band_shear(n, win, p.cx, p.cy, phi, gsd, 1.0 / f, p.valid)
+                shear = band(phi, 1.0 / f)[0]
     count, length_m, width_m, r2 = _stripe_stats(n, win, p.cx, p.cy, phi, gsd, period, shear)
     conf = float(np.clip(r2 / 0.5, 0.0, 1.0) * np.clip((count - 1) / 3.0, 0.0, 1.0))
     if shear == 0.0:
         walk, skew = _undirected(phi + 90.0), 0.0
         # was the band seen straight, or not seen at all? (the fit at the final stripe angle; a
         # skew there that the steps above set aside counts as seen only when small, as they judge)
-        b_f, seen = _band_fit(n, win, p.cx, p.cy, phi, gsd, 1.0 / f if f > 0 else 1.1 / gsd, p.valid)
+        b_f, seen = band(phi, 1.0 / f if f > 0 else 1.1 / gsd)
         measured = seen and (b_f == 0.0 or abs(math.degrees(math.atan(b_f))) <= _BAND_CHECK_DEG)
     else:
         measured = True

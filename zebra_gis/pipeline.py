@@ -507,8 +507,7 @@ def detect_crossings(
         # raw detections per chip (before duplicates of overlapping chips are merged and the bbox
         # applied), and the crossings kept with this chip as theirs (the best-scoring view)
         chips["n_detections"] = chip_ndet + [0] * (len(chips) - len(chip_ndet))
-        kept = crossings["chip_id"].value_counts() if len(crossings) else pd.Series(dtype=np.int64)
-        chips["n_crossings"] = chips["chip_id"].map(kept).fillna(0).astype(np.int64)
+        chips["n_crossings"] = chips["chip_id"].map(crossings["chip_id"].value_counts()).fillna(0).astype(np.int64)
         footprints = gpd.GeoDataFrame(
             crossings.drop(columns="geometry"),
             geometry=gpd.GeoSeries([r["footprint"] for r in rows], crs=mcrs) if rows else gpd.GeoSeries([], crs=mcrs),
