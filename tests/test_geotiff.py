@@ -232,6 +232,31 @@ def test_gray_rgba_and_uint16(tmp_path):
     assert chip.image[:, :10].mean() < 15 and chip.image[:, -10:].mean() > 240
 
 
+def test_detect_image_reads_a_raster_as_the_pipeline_does(tmp_path):
+    """A 16-bit NIR-first, BGR-ordered orthophoto: `detect-image` (read_image) and `detect`
+    (GeoTiffSource) take the same three bands by colour interpretation and the same stretch."""
+    from rasterio.enums import ColorInterp
+
+    from zebra_gis.detect import read_image
+
+    t = from_origin(CX - 10, CY + 10, 0.1, 0.1)
+    ramp = np.tile(np.linspace(0.0, 1.0, 200), (200, 1))
+    nir, blue, green, red = 9000 + 0 * ramp, 500 + 1000 * ramp, 1000 + 1500 * ramp, 2000 + 2000 * ramp
+    path = tmp_path / "nbgr.tif"
+    with rasterio.open(path, "w", driver="GTiff", width=200, height=200, count=4, dtype="uint16",
+                       crs=UTM.to_wkt(), transform=t) as dst:
+        dst.write(np.stack([nir, blue, green, red]).astype(np.uint16))
+        dst.colorinterp = [ColorInterp.undefined, ColorInterp.blue, ColorInterp.green, ColorInterp.red]
+    img, info = read_image(path)
+    assert img.shape == (200, 200, 3) and img.dtype == np.uint8 and info["gsd"] == pytest.approx(0.1)
+    # the NIR band (the brightest, constant) is not read; red > green > blue at the bright end
+    r, g, b = (img[:, -5:, k].mean() for k in range(3))
+    assert r > g + 50 > b + 100 and img[:, :5].mean() < img[:, -5:].mean() - 60
+    with open_imagery(path) as src:
+        chip = src.read_chip((CX, CY), size_m=20, gsd=0.1, crs=UTM, resampling="nearest")
+    assert np.abs(chip.image.astype(int) - img.astype(int)).max() <= 1
+
+
 def test_open_errors(tmp_path):
     with pytest.raises(InputFileNotFoundError, match="does not exist"):
         open_imagery(tmp_path / "missing.tif")

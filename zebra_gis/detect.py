@@ -305,6 +305,11 @@ def _georef_gsd(crs: Any, transform: Any, width: int, height: int, name: str) ->
 def read_image(path: str | os.PathLike) -> tuple[np.ndarray, dict]:
     """Read an RGB uint8 image (JPEG/PNG via OpenCV, any other raster via rasterio).
 
+    A raster is read as ``zebra-gis detect`` reads it (:func:`zebra_gis.imagery.geotiff.rgb_bands`,
+    :func:`~zebra_gis.imagery.geotiff.uint8_stretch`): the red, green and blue bands by their colour
+    interpretation (a BGR or NIR-first file, an alpha band: the right three), gray for one or two
+    bands, other pixel types than uint8 stretched from their 2nd–98th percentile to 0–255.
+
     Parameters
     ----------
     path : str or Path
@@ -350,23 +355,25 @@ def read_image(path: str | os.PathLike) -> tuple[np.ndarray, dict]:
         if ds.width * ds.height > 4 * MAX_MODEL_PIXELS:
             raise OptionError(f"{p.name} is {ds.width}x{ds.height} px, too large to detect in one piece; run "
                               "zebra-gis detect on it (it reads the raster in chips), or cut it into tiles")
+        from zebra_gis.imagery.geotiff import has_valid_pixels, rgb_bands, to_uint8, uint8_stretch
+
         try:
-            arr = ds.read(list(range(1, min(ds.count, 3) + 1)))
+            # the bands and the stretch of `zebra-gis detect` (GeoTiffSource): one file, the same pixels
+            bands = rgb_bands(ds, p.name)
+            uniq = sorted(set(bands))
+            data = ds.read(uniq)
+            arr = np.stack([data[uniq.index(b)] for b in bands])
+            if arr.dtype != np.uint8:
+                arr = to_uint8(arr, uint8_stretch(ds, bands, p.name))
         except rasterio.errors.RasterioIOError as exc:
             raise CorruptFileError(
                 f"cannot read the pixels of {p.name} ({str(exc)[:120]}): truncated or corrupt image; re-export it"
             ) from None
         info.update(_georef_gsd(ds.crs, ds.transform, ds.width, ds.height, p.name))
-        from zebra_gis.imagery.geotiff import has_valid_pixels
-
         if not has_valid_pixels(ds):
             raise ImageryError(f"{p.name} has no valid pixel (every pixel is nodata or masked); give an image "
                                "with content")
-    arr = np.moveaxis(arr, 0, -1)
-    if arr.dtype != np.uint8:
-        hi = float(np.nanpercentile(arr, 99.5)) or 1.0
-        arr = np.clip(arr.astype(np.float32) * (255.0 / hi), 0, 255).astype(np.uint8)
-    return _as_rgb(arr), info
+    return np.ascontiguousarray(np.moveaxis(arr, 0, -1)), info
 
 
 # ----------------------------------------------------------------------------------------------

@@ -48,6 +48,9 @@ __all__ = [
     "write_geotiff",
     "ground_pixel_size",
     "has_valid_pixels",
+    "rgb_bands",
+    "uint8_stretch",
+    "to_uint8",
     "pixel_or_ground_size",
     "GROUND_SCALE_TOLERANCE",
 ]
@@ -138,6 +141,56 @@ def has_valid_pixels(ds: Any) -> bool:
         return True
     step = max(1, max(ds.width, ds.height) // 2048)
     return bool(ds.dataset_mask(out_shape=(max(1, ds.height // step), max(1, ds.width // step))).any())
+
+
+def rgb_bands(ds: Any, name: str = "") -> list[int]:
+    """The 1-based band numbers read as red, green and blue from an open rasterio dataset.
+
+    The bands whose colour interpretation is red, green and blue (in that order, wherever they
+    are: a BGR or an NIR-first file), else bands 1–3; a one- or two-band raster is read as gray
+    (band 1 three times; a paletted raster's indices, with a warning).
+
+    Raises
+    ------
+    ImageryError
+        The dataset has no band.
+    """
+    if ds.count == 0:
+        raise ImageryError(f"{name!r} has no raster bands; re-export it as an RGB GeoTIFF")
+    ci = list(ds.colorinterp)
+    if ds.count >= 3:
+        try:
+            return [ci.index(ColorInterp.red) + 1, ci.index(ColorInterp.green) + 1,
+                    ci.index(ColorInterp.blue) + 1]
+        except ValueError:
+            return [1, 2, 3]
+    if ci and ci[0] == ColorInterp.palette:
+        log.warning("%s is a paletted raster; using palette indices as gray", name)
+    return [1, 1, 1]
+
+
+def uint8_stretch(ds: Any, bands: list[int], name: str = "") -> tuple[float, float]:
+    """Linear stretch ``(lo, hi)`` to 0–255 of a non-uint8 raster: its 2nd and 98th percentiles
+    over ``bands`` (valid pixels of a copy at most about 512 px a side)."""
+    f = max(1, int(math.ceil(max(ds.width, ds.height) / 512)))
+    uniq = sorted(set(bands))
+    arr = ds.read(uniq, out_shape=(len(uniq), max(1, ds.height // f), max(1, ds.width // f)), masked=True)
+    data = arr.compressed() if np.ma.isMaskedArray(arr) else arr.ravel()
+    data = data[np.isfinite(data)] if data.size else data
+    if data.size == 0:
+        scale = (0.0, 255.0)
+    else:
+        lo, hi = np.percentile(data, [2, 98])
+        scale = (float(lo), float(hi) if hi > lo else float(lo) + 1.0)
+    log.warning("%s has %s pixels; stretching %g..%g to 0..255", name, ds.dtypes[0], *scale)
+    return scale
+
+
+def to_uint8(arr: np.ndarray, scale: tuple[float, float]) -> np.ndarray:
+    """``arr`` stretched linearly from ``scale`` = ``(lo, hi)`` to 0–255, clipped, as uint8."""
+    lo, hi = scale
+    out = (arr.astype(np.float32) - lo) * (255.0 / (hi - lo))
+    return np.clip(np.nan_to_num(out), 0, 255).astype(np.uint8)
 
 
 def pixel_or_ground_size(pixel_m: float, ground_m: float) -> float:
@@ -278,7 +331,7 @@ class GeoTiffSource:
             self.transform: Affine = ds.transform
             self.width = int(ds.width)
             self.height = int(ds.height)
-            self._bands = self._pick_bands()
+            self._bands = rgb_bands(ds, self.name)
             self._scale: tuple[float, float] | None = None
             self._overview_factors = sorted(ds.overviews(1)) if ds.count else []
         except Exception:
@@ -290,21 +343,6 @@ class GeoTiffSource:
         )
 
     # -- metadata -----------------------------------------------------------------------------
-    def _pick_bands(self) -> list[int]:
-        ds = self._ds
-        if ds.count == 0:
-            raise ImageryError(f"{self.name!r} has no raster bands; re-export it as an RGB GeoTIFF")
-        ci = list(ds.colorinterp)
-        if ds.count >= 3:
-            try:
-                return [ci.index(ColorInterp.red) + 1, ci.index(ColorInterp.green) + 1,
-                        ci.index(ColorInterp.blue) + 1]
-            except ValueError:
-                return [1, 2, 3]
-        if ci and ci[0] == ColorInterp.palette:
-            log.warning("%s is a paletted raster; using palette indices as gray", self.name)
-        return [1, 1, 1]
-
     @property
     def dataset(self) -> rasterio.DatasetReader:
         """The underlying open rasterio dataset."""
@@ -382,34 +420,12 @@ class GeoTiffSource:
 
     # -- pixels -----------------------------------------------------------------------------------
     def _uint8_scale(self) -> tuple[float, float]:
-        """Linear stretch (lo, hi) for non-uint8 rasters, from a decimated read (2–98 %)."""
         if self._scale is None:
-            ds = self._ds
-            f = max(1, int(math.ceil(max(ds.width, ds.height) / 512)))
-            arr = ds.read(
-                sorted(set(self._bands)),
-                out_shape=(len(set(self._bands)), max(1, ds.height // f), max(1, ds.width // f)),
-                masked=True,
-            )
-            data = arr.compressed() if np.ma.isMaskedArray(arr) else arr.ravel()
-            data = data[np.isfinite(data)] if data.size else data
-            if data.size == 0:
-                self._scale = (0.0, 255.0)
-            else:
-                lo, hi = np.percentile(data, [2, 98])
-                self._scale = (float(lo), float(hi) if hi > lo else float(lo) + 1.0)
-            log.warning(
-                "%s has %s pixels; stretching %g..%g to 0..255 for chips",
-                self.name, ds.dtypes[0], *self._scale,
-            )
+            self._scale = uint8_stretch(self._ds, self._bands, self.name)
         return self._scale
 
     def _as_uint8(self, arr: np.ndarray) -> np.ndarray:
-        if arr.dtype == np.uint8:
-            return arr
-        lo, hi = self._uint8_scale()
-        out = (arr.astype(np.float32) - lo) * (255.0 / (hi - lo))
-        return np.clip(np.nan_to_num(out), 0, 255).astype(np.uint8)
+        return arr if arr.dtype == np.uint8 else to_uint8(arr, self._uint8_scale())
 
     def _decimation(self, win: Window, size_m: float, size_px: int) -> float:
         """Source pixels per chip pixel along the window's longer side (≥ 1 means downsampling)."""
