@@ -114,10 +114,25 @@ def test_output_problems_are_found_before_the_work(tmp_path):
     (["detect", "--osm", OSM, "--imagery", "x.tif", "--out", "x.gpkg", "--chip-size", "100000"], "--chip-size"),
     (["detect", "--osm", OSM, "--imagery", "x.tif", "--out", "x.gpkg", "--chip-size", "0"], "--chip-size"),
     (["evaluate", "--images", ".", "--labels", ".", "--out", "ev", "--crossing-class", "-1"], "--crossing-class"),
+    # NaN passes every bound check of click.FloatRange: refused as not finite (FiniteRange)
+    (["detect", "--osm", OSM, "--imagery", "x.tif", "--out", "x.gpkg", "--chip-size", "nan"], "--chip-size"),
+    (["detect-image", str(SAMPLE / "paris_sample_ortho.tif"), "--threshold", "nan"], "--threshold"),
+    (["evaluate", "--images", ".", "--labels", ".", "--out", "ev", "--min-visible", "nan"], "--min-visible"),
+    (["roads", "--osm", OSM, "--out", "x.gpkg", "--tolerance", "nan"], "--tolerance"),
+    (["synth", "--osm", OSM, "--out", "x.tif", "--labels", "x.gpkg", "--sun-azimuth", "inf"], "--sun-azimuth"),
 ])
 def test_out_of_range_options_are_usage_errors(args, hint):
     r = _cli(*args)
     assert r.exit_code == 2 and hint in r.output, r.output
+
+
+@pytest.mark.parametrize("kw", [{"sun_azimuth_deg": float("nan")}, {"sun_elevation_deg": float("nan")},
+                                {"sun_elevation_deg": 0.0}, {"wear_share": float("nan")}])
+def test_synth_options_refuse_values_the_renderer_cannot_use(kw):
+    from zebra_gis.synth.options import SynthOptions
+
+    with pytest.raises(OptionError, match=next(iter(kw))):
+        SynthOptions(**kw)
 
 
 def test_geocentric_output_crs_is_refused():

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import functools
 import logging
+import math
 import sys
 from collections.abc import Callable
 from typing import Any
@@ -19,6 +20,20 @@ from zebra_gis import __version__
 from zebra_gis.errors import ZebraGisError
 
 log = logging.getLogger(__name__)
+
+
+class FiniteRange(click.FloatRange):
+    """``click.FloatRange`` that also refuses NaN and infinities (``nan`` passes every bound
+    check: ``--threshold nan`` gave no detection and a GeoJSON with ``NaN`` in it)."""
+
+    def convert(self, value: Any, param: click.Parameter | None, ctx: click.Context | None) -> Any:
+        rv = super().convert(value, param, ctx)
+        if rv is not None and not math.isfinite(rv):
+            self.fail(f"{value!r} is not a finite number.", param, ctx)
+        return rv
+
+    def _describe_range(self) -> str:
+        return "finite" if self.min is None and self.max is None else super()._describe_range()
 
 
 def _parse_bbox(ctx: click.Context, param: click.Parameter, value: str | None):
@@ -131,7 +146,7 @@ def main(ctx: click.Context, verbose: int, debug: bool, quiet: bool) -> None:
 @main.command("roads")
 @click.option("--osm", "osm_path", required=True, type=click.Path(dir_okay=False), help="OSM file (.osm, .osm.bz2, .osm.gz, .osm.pbf).")
 @click.option("--bbox", callback=_parse_bbox, help="Clip to W,S,E,N (degrees); complete ways touching it are kept.")
-@click.option("--tolerance", default=10.0, show_default=True, type=click.FloatRange(0, 1000, min_open=True),
+@click.option("--tolerance", default=10.0, show_default=True, type=FiniteRange(0, 1000, min_open=True),
               help="Intersection consolidation tolerance (m).")
 @click.option("--crs", "out_crs", default="EPSG:4326", show_default=True, help="Output CRS; 'utm' keeps the model's metric CRS.")
 @click.option("--out", required=True, type=click.Path(dir_okay=False), help="Output GeoPackage.")
@@ -184,11 +199,11 @@ def _run_inputs(*, osm: str | None = None, imagery: str | None = None, detector:
 @click.option("--mode", type=click.Choice(["intersections", "corridors"]), default="intersections", show_default=True,
               help="intersections: a chip around each intersection (the paper); corridors: chips along every road.")
 @click.option("--crs", "out_crs", default="EPSG:4326", show_default=True, help="Output CRS; 'utm' keeps the metric CRS.")
-@click.option("--chip-size", type=click.FloatRange(20, 500), default=None,
+@click.option("--chip-size", type=FiniteRange(20, 500), default=None,
               help="Chip side in metres, 20 to 500 (default 72 intersections / 64 corridors).")
-@click.option("--score-threshold", type=click.FloatRange(0, 1, min_open=True, max_open=True), default=None,
+@click.option("--score-threshold", type=FiniteRange(0, 1, min_open=True, max_open=True), default=None,
               help="Detector score threshold (model default).")
-@click.option("--cls-threshold", type=click.FloatRange(0, 1), default=0.5, show_default=True,
+@click.option("--cls-threshold", type=FiniteRange(0, 1), default=0.5, show_default=True,
               help="Classifier probability threshold.")
 @click.option("--rule", type=click.Choice(["both", "classifier", "location", "either"]), default="both", show_default=True,
               help="How 'verified' follows from the classifier and the location check.")
@@ -301,12 +316,12 @@ def _synth_options(func: Callable[..., Any]) -> Callable[..., Any]:
                             help=f"Degradation: {flag.replace('_', ' ')}.")(func)
     func = click.option("--negatives/--no-negatives", default=True, show_default=True,
                         help="Draw hard negatives (stop lines, bays, hatching, bicycle crossings, tracks...).")(func)
-    func = click.option("--arm-crossings", type=click.FloatRange(0, 1), default=0.35, show_default=True,
+    func = click.option("--arm-crossings", type=FiniteRange(0, 1), default=0.35, show_default=True,
                         help="Share of intersection arms without an OSM crossing that get a zebra.")(func)
-    func = click.option("--diagonal-share", type=click.FloatRange(0, 1), default=0.15, show_default=True,
+    func = click.option("--diagonal-share", type=FiniteRange(0, 1), default=0.15, show_default=True,
                         help="Share of crossings drawn skewed (up to ±35°).")(func)
-    func = click.option("--sun-azimuth", type=float, default=None, help="Sun azimuth in degrees (default: random).")(func)
-    func = click.option("--sun-elevation", type=click.FloatRange(5, 90), default=None,
+    func = click.option("--sun-azimuth", type=FiniteRange(), default=None, help="Sun azimuth in degrees (default: random).")(func)
+    func = click.option("--sun-elevation", type=FiniteRange(5, 90), default=None,
                         help="Sun elevation in degrees (default: random 35–62).")(func)
     return func
 
@@ -322,7 +337,7 @@ def _make_synth_options(kw: dict):
 @main.command("synth")
 @click.option("--osm", "osm_path", required=True, type=click.Path(dir_okay=False), help="OSM extract (.osm/.osm.bz2/.osm.gz/.osm.pbf).")
 @click.option("--bbox", callback=_parse_bbox, default=None, help="W,S,E,N in degrees (default: whole extract).")
-@click.option("--gsd", type=click.FloatRange(0.05, 0.30), default=0.10, show_default=True, help="Metres per pixel.")
+@click.option("--gsd", type=FiniteRange(0.05, 0.30), default=0.10, show_default=True, help="Metres per pixel.")
 @click.option("--seed", type=int, default=0, show_default=True)
 @click.option("--out", required=True, type=click.Path(dir_okay=False), help="Output orthophoto (.tif, COG).")
 @click.option("--labels", required=True, type=click.Path(dir_okay=False), help="Output labels GeoPackage.")
@@ -354,7 +369,7 @@ def synth_command(ctx, osm_path, bbox, gsd, seed, out, labels, compress, overwri
 @click.option("--bbox", callback=_parse_bbox, default=None, help="W,S,E,N in degrees (default: whole extract).")
 @click.option("--n", "n", type=click.IntRange(1), default=1000, show_default=True, help="Number of patches.")
 @click.option("--size", type=click.IntRange(64, 4096), default=512, show_default=True, help="Patch side (px).")
-@click.option("--gsd", type=click.FloatRange(0.05, 0.30), default=0.10, show_default=True, help="Metres per pixel.")
+@click.option("--gsd", type=FiniteRange(0.05, 0.30), default=0.10, show_default=True, help="Metres per pixel.")
 @click.option("--seed", type=int, default=0, show_default=True)
 @click.option("--out", required=True, type=click.Path(file_okay=False), help="Output folder (images/, labels/, orientation.json).")
 @click.option("--overwrite", is_flag=True, help="Write into a folder that already holds patches.")
@@ -373,12 +388,12 @@ def synth_patches_command(ctx, osm_path, bbox, n, size, gsd, seed, out, overwrit
 
 @main.command("detect-image")
 @click.argument("image", type=click.Path(dir_okay=False))
-@click.option("--gsd", type=click.FloatRange(0.01, 5.0), default=None,
+@click.option("--gsd", type=FiniteRange(0.01, 5.0), default=None,
               help="Metres per pixel of IMAGE (required unless it is georeferenced in metres).")
 @click.option("--out", type=click.Path(dir_okay=False), default=None,
               help="Output GeoJSON, replaced if it exists (default: stdout).")
-@click.option("--threshold", type=click.FloatRange(0, 1), default=None, help="Detector score threshold (model default).")
-@click.option("--cls-threshold", type=click.FloatRange(0, 1), default=None,
+@click.option("--threshold", type=FiniteRange(0, 1), default=None, help="Detector score threshold (model default).")
+@click.option("--cls-threshold", type=FiniteRange(0, 1), default=None,
               help="Classifier probability for verified=true (model default 0.5).")
 @click.option("--detector", type=click.Path(dir_okay=False), default=None, help="Detector ONNX (default: shipped).")
 @click.option("--classifier", type=click.Path(dir_okay=False), default=None, help="Classifier ONNX (default: shipped).")
@@ -414,7 +429,7 @@ def detect_image_command(ctx, image, gsd, out, threshold, cls_threshold, detecto
 @main.command("evaluate")
 @click.option("--images", type=click.Path(file_okay=False), default=None, help="Folder of images (with --labels).")
 @click.option("--labels", type=click.Path(file_okay=False), default=None, help="Folder of YOLO-seg .txt labels.")
-@click.option("--gsd", type=click.FloatRange(0.01, 5.0), default=0.10, show_default=True,
+@click.option("--gsd", type=FiniteRange(0.01, 5.0), default=0.10, show_default=True,
               help="Metres per pixel of the images (YOLO mode).")
 @click.option("--crossing-class", type=click.IntRange(0), default=2, show_default=True, help="YOLO class id of crossings.")
 @click.option("--ortho", type=click.Path(dir_okay=False), default=None, help="Synthetic ortho GeoTIFF (with --truth).")
@@ -428,9 +443,9 @@ def detect_image_command(ctx, image, gsd, out, threshold, cls_threshold, detecto
 @click.option("--detector", type=click.Path(dir_okay=False), default=None, help="Detector ONNX (default: shipped).")
 @click.option("--classifier", type=click.Path(dir_okay=False), default=None, help="Classifier ONNX (default: shipped).")
 @click.option("--no-classifier", is_flag=True, help="Score the detector alone.")
-@click.option("--threshold", type=click.FloatRange(0, 1), default=None, help="Detector score threshold.")
-@click.option("--cls-threshold", type=click.FloatRange(0, 1), default=None, help="Classifier threshold.")
-@click.option("--min-visible", type=click.FloatRange(0, 1), default=0.2, show_default=True,
+@click.option("--threshold", type=FiniteRange(0, 1), default=None, help="Detector score threshold.")
+@click.option("--cls-threshold", type=FiniteRange(0, 1), default=None, help="Classifier threshold.")
+@click.option("--min-visible", type=FiniteRange(0, 1), default=0.2, show_default=True,
               help="Synthetic truth showing less of its paint (in the image) is don't care; 0 scores all "
                    "(also with --detections).")
 @click.option("--image-list", type=click.Path(dir_okay=False), default=None,
@@ -439,7 +454,7 @@ def detect_image_command(ctx, image, gsd, out, threshold, cls_threshold, detecto
 @click.option("--review", type=click.Path(dir_okay=False), default=None,
               help="Label-review JSON (e.g. benchmarks/data/poznan_val_review.json): reviewed label errors "
                    "and unlabelled crossings become don't care.")
-@click.option("--merge-tol", "merge_tol", type=click.FloatRange(0, 10), default=None,
+@click.option("--merge-tol", "merge_tol", type=FiniteRange(0, 10), default=None,
               help="YOLO mode: also merge crossing labels lying within this many metres of each other "
                    "(default 0: overlapping pieces only; 1 = the protocol of releases <= 1.3.1).")
 @click.option("--classify-border-cuts", is_flag=True,
@@ -530,7 +545,7 @@ def evaluate_command(ctx, images, labels, gsd, crossing_class, ortho, truth, det
 @click.argument("eval_b", type=click.Path())
 @click.option("--resamples", type=click.IntRange(100, 100000), default=2000, show_default=True,
               help="Bootstrap resamples of the images.")
-@click.option("--level", type=click.FloatRange(0.5, 0.999), default=0.95, show_default=True,
+@click.option("--level", type=FiniteRange(0.5, 0.999), default=0.95, show_default=True,
               help="Coverage of the intervals.")
 @click.option("--seed", type=int, default=0, show_default=True, help="Seed of the resampling.")
 @click.option("--json", "as_json", is_flag=True, help="Print the comparison as JSON.")
@@ -580,12 +595,12 @@ def _parse_width(width: str) -> tuple[int, int, int, int]:
 @click.option("--out", required=True, type=click.Path(dir_okay=False), help="Output ONNX.")
 @click.option("--epochs", type=click.IntRange(1), default=12, show_default=True)
 @click.option("--seed", type=int, default=0, show_default=True)
-@click.option("--gsd", "model_gsd", type=click.FloatRange(0.05, 0.5), default=0.2, show_default=True,
+@click.option("--gsd", "model_gsd", type=FiniteRange(0.05, 0.5), default=0.2, show_default=True,
               help="Model GSD (m/px).")
 @click.option("--crop", type=click.IntRange(64, 1024), default=128, show_default=True, help="Training crop (px).")
 @click.option("--width", default="16,32,48,64", show_default=True, help="Net channels at strides 2,4,8,16.")
 @click.option("--batch-size", type=click.IntRange(1), default=16, show_default=True)
-@click.option("--lr", type=float, default=3e-3, show_default=True)
+@click.option("--lr", type=FiniteRange(0, min_open=True), default=3e-3, show_default=True)
 @click.option("--split-seed", type=int, default=0, show_default=True,
               help="Seed of the spatial Poznań split (kept apart from --seed: same validation tiles).")
 @click.option("--split-cache", type=click.Path(dir_okay=False), default=None, help="JSON cache of the spatial split.")
@@ -602,29 +617,29 @@ def _parse_width(width: str) -> tuple[int, int, int, int]:
 @click.option("--save-state", is_flag=True, help="Also write the weights as OUT with suffix .pt.")
 @click.option("--poznan-repeat", type=click.IntRange(1, 10), default=1, show_default=True,
               help="Times each Poznań training tile is used per epoch (weight of the real imagery).")
-@click.option("--threshold", "score_threshold", type=click.FloatRange(0, 1, min_open=True, max_open=True),
+@click.option("--threshold", "score_threshold", type=FiniteRange(0, 1, min_open=True, max_open=True),
               default=0.7, show_default=True,
               help="Operating score threshold stored in the metadata (and used for the validation figures).")
-@click.option("--separation-weight", type=click.FloatRange(0, 100), default=0.0, show_default=True,
+@click.option("--separation-weight", type=FiniteRange(0, 100), default=0.0, show_default=True,
               help="U-Net-style extra loss weight on the background between nearby crossings (and cycle "
                    "crossings), so adjacent ones come out separate; 0 = off.")
-@click.option("--separation-sigma", "separation_sigma_m", type=click.FloatRange(0.1, 20), default=1.5,
+@click.option("--separation-sigma", "separation_sigma_m", type=FiniteRange(0.1, 20), default=1.5,
               show_default=True, help="Its distance scale (metres).")
 @click.option("--out-stride", type=click.Choice(["2", "4"]), default="4", show_default=True,
               help="Stride of the net's logits: 2 adds a decoder stage on the stem features (finer masks); "
                    "a stride-4 --init of the same width starts it at the same output.")
-@click.option("--wear-p", type=click.FloatRange(0, 1), default=0.0, show_default=True,
+@click.option("--wear-p", type=FiniteRange(0, 1), default=0.0, show_default=True,
               help="Probability of wearing the paint of the crossings in a training crop (blotches blended "
                    "towards the asphalt); 0 = off.")
-@click.option("--canopy-p", type=click.FloatRange(0, 1), default=0.0, show_default=True,
+@click.option("--canopy-p", type=FiniteRange(0, 1), default=0.0, show_default=True,
               help="Probability of casting a tree canopy's shadow over the crossings in a training crop; 0 = off.")
 @click.option("--hard-negatives-from", type=click.Path(dir_okay=False), multiple=True,
               help="Detector ONNX run once on the training images: where it finds a crossing that is not "
                    "labelled, the background loss is weighted up (its own false positives); repeat it for "
                    "the union of several detectors' false positives; default off.")
-@click.option("--hard-negative-weight", type=click.FloatRange(0, 100, min_open=True), default=3.0,
+@click.option("--hard-negative-weight", type=FiniteRange(0, 100, min_open=True), default=3.0,
               show_default=True, help="Extra loss weight on those false positives (1 + this).")
-@click.option("--hard-negative-score", type=click.FloatRange(0, 1, min_open=True, max_open=True), default=0.3,
+@click.option("--hard-negative-score", type=FiniteRange(0, 1, min_open=True, max_open=True), default=0.3,
               show_default=True, help="Lowest detection score mined as a false positive.")
 @click.option("--hard-negatives-on", type=click.Choice(["poznan", "synthetic", "all"]), default="poznan",
               show_default=True, help="Which training images are mined (renders hold worn crossings too faint "
@@ -669,7 +684,7 @@ def train_detector_command(ctx, poznan, synthetic, synthetic_val, out, epochs, s
 @click.option("--split-seed", type=int, default=0, show_default=True, help="Seed of the spatial Poznań split.")
 @click.option("--split-cache", type=click.Path(dir_okay=False), default=None, help="JSON cache of the spatial split.")
 @click.option("--save-state", is_flag=True, help="Also write the averaged weights as OUT with suffix .pt.")
-@click.option("--threshold", "score_threshold", type=click.FloatRange(0, 1, min_open=True, max_open=True),
+@click.option("--threshold", "score_threshold", type=FiniteRange(0, 1, min_open=True, max_open=True),
               default=None, help="Operating score threshold for the metadata (default: that of --like).")
 @command_errors
 def average_detectors_command(states, like, out, width, poznan, synthetic_val, split_seed, split_cache,
@@ -698,8 +713,8 @@ def average_detectors_command(states, like, out, width, poznan, synthetic_val, s
 @click.option("--out", required=True, type=click.Path(dir_okay=False), help="Output ONNX.")
 @click.option("--epochs", type=click.IntRange(1), default=8, show_default=True)
 @click.option("--seed", type=int, default=0, show_default=True)
-@click.option("--gsd", "model_gsd", type=click.FloatRange(0.05, 0.5), default=0.2, show_default=True)
-@click.option("--crop-m", type=click.FloatRange(4, 64), default=16.0, show_default=True, help="Crop side (metres).")
+@click.option("--gsd", "model_gsd", type=FiniteRange(0.05, 0.5), default=0.2, show_default=True)
+@click.option("--crop-m", type=FiniteRange(4, 64), default=16.0, show_default=True, help="Crop side (metres).")
 @click.option("--split-seed", type=int, default=0, show_default=True,
               help="Seed of the spatial Poznań split (kept apart from --seed: same validation tiles).")
 @click.option("--split-cache", type=click.Path(dir_okay=False), default=None, help="JSON cache of the spatial split.")
@@ -709,7 +724,7 @@ def average_detectors_command(states, like, out, width, poznan, synthetic_val, s
 @click.option("--mine-at", type=click.Choice(["model", "source"]), default="model", show_default=True,
               help="Run --detector on the images after resampling to the classifier's --gsd, or at "
                    "their stored resolution (as on an orthophoto).")
-@click.option("--hard-negative-weight", type=click.FloatRange(0, min_open=True), default=1.0, show_default=True,
+@click.option("--hard-negative-weight", type=FiniteRange(0, min_open=True), default=1.0, show_default=True,
               help="Loss weight of the hard negatives (the detector's false positives, rendered hard negatives).")
 @click.pass_context
 @command_errors

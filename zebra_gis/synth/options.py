@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 from dataclasses import asdict, dataclass, field, fields, replace
 
 from zebra_gis.errors import OptionError
@@ -93,6 +95,11 @@ class SynthOptions:
                 raise OptionError(f"SynthOptions.{name} must be a share in [0, 1], got {v}")
         if not 0.0 <= self.max_skew_deg <= 60.0:
             raise OptionError(f"SynthOptions.max_skew_deg must be in [0, 60], got {self.max_skew_deg}")
+        az, el = self.sun_azimuth_deg, self.sun_elevation_deg
+        if az is not None and not math.isfinite(float(az)):
+            raise OptionError(f"SynthOptions.sun_azimuth_deg must be a finite number of degrees, got {az}")
+        if el is not None and not 0.0 < float(el) <= 90.0:  # also refuses NaN
+            raise OptionError(f"SynthOptions.sun_elevation_deg must be in (0, 90] degrees, got {el}")
         if int(self.supersample) < 1 or int(self.supersample) > 8:
             raise OptionError(f"SynthOptions.supersample must be 1..8, got {self.supersample}")
         for name in ("stripe_width_m", "gap_m", "stripe_length_m"):
