@@ -490,17 +490,13 @@ def test_evaluate_cli_on_a_synthetic_scene(tmp_path):
                                     "--out", str(tmp_path / "rep_geo")])
     assert res.exit_code != 0 and "projected" in res.output and "Traceback" not in res.output
     assert not (tmp_path / "rep_geo" / "metrics.json").exists()
-    # feet, one band, a truth file without the layer: one-line errors naming the fix
+    # feet, a truth file without the layer: one-line errors naming the fix
     feet = tmp_path / "feet.tif"
     with rasterio.open(feet, "w", **(prof | {"crs": "EPSG:2263"})) as out:
         out.write(data)
-    gray = tmp_path / "gray.tif"
-    with rasterio.open(gray, "w", **({k: v for k, v in prof.items() if k not in ("photometric", "compress")} | {"count": 1})) as out:
-        out.write(data[:1])
     other = tmp_path / "other.gpkg"
     truth.to_file(other, layer="roads", driver="GPKG")
     for ortho, gpkg, msg in ((feet, sample / "paris_sample_labels.gpkg", "not metres"),
-                             (gray, sample / "paris_sample_labels.gpkg", "8-bit RGB"),
                              (clip, other, "crossings layer")):
         res = CliRunner().invoke(main, ["evaluate", "--ortho", str(ortho), "--truth", str(gpkg),
                                         "--out", str(tmp_path / "rep_bad")])
@@ -606,6 +602,33 @@ def test_scene_crossings_on_a_tile_line_or_cut_by_the_ortho_edge_are_found_once(
     # the same ortho in one tile: the same true positives
     one = evaluate_scene(clip, labels, tile_m=500.0)["summary"]
     assert (one["n_truth"], one["n_tp"], one["n_pred"]) == (s["n_truth"], s["n_tp"], s["n_pred"])
+
+
+def test_scene_evaluation_reads_the_ortho_as_detect_does(tmp_path):
+    """A 16-bit ortho with a NIR band first and its bands labelled: the scene evaluation takes red,
+    green and blue by colour interpretation and stretches them as `zebra-gis detect` does (it
+    read bands 1-3, NIR/red/green, and found nothing)."""
+    import rasterio
+    from rasterio.enums import ColorInterp
+    from rasterio.windows import Window
+
+    from zebra_gis.evaluate import evaluate_scene
+
+    clip, _ = _clip_sample(tmp_path, Window(5000, 3800, 1724, 1600))
+    labels = ROOT / "sample_data" / "paris_sample_labels.gpkg"
+    ref = evaluate_scene(clip, labels, orientation=False)["summary"]
+    with rasterio.open(clip) as ds:
+        rgb, prof = ds.read().astype(np.uint16) * 16 + 100, ds.profile
+    nir = np.full_like(rgb[:1], 4000)
+    prof |= {"count": 4, "dtype": "uint16", "compress": "deflate", "photometric": "MINISBLACK"}
+    prof.pop("jpeg_quality", None)
+    nbgr = tmp_path / "nrgb16.tif"
+    with rasterio.open(nbgr, "w", **prof) as out:
+        out.write(np.concatenate([nir, rgb]))
+        out.colorinterp = [ColorInterp.undefined, ColorInterp.red, ColorInterp.green, ColorInterp.blue]
+    got = evaluate_scene(nbgr, labels, orientation=False)["summary"]
+    assert ref["n_truth"] >= 10 and ref["recall"] >= 0.9
+    assert got["n_truth"] == ref["n_truth"] and abs(got["n_tp"] - ref["n_tp"]) <= 1 and got["n_pred"] - got["n_tp"] <= 1
 
 
 def _yolo_square(cx, cy, half, w, h, cls=2):

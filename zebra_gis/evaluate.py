@@ -1245,11 +1245,6 @@ def evaluate_scene(
             raise CRSError(f"{ortho.name} is in a CRS whose unit is {unit:g} m, not metres; reproject it to a "
                            "metric CRS (e.g. its UTM zone) first")
         _check_scene_grid(ds, ortho.name)
-        if ds.count < 3 or ds.dtypes[0] != "uint8":
-            bands = "-b 1 -b 1 -b 1" if ds.count < 3 else "-b 1 -b 2 -b 3"
-            scale = "" if ds.dtypes[0] == "uint8" else " -ot Byte -scale"
-            raise ImageryError(f"{ortho.name} has {ds.count} band(s) of {ds.dtypes[0]}; evaluation needs 8-bit "
-                               f"RGB (convert with gdal_translate{scale} {bands} {ortho.name} rgb.tif)")
         from zebra_gis.imagery.geotiff import has_valid_pixels
 
         if not has_valid_pixels(ds):
@@ -1291,6 +1286,11 @@ def evaluate_scene(
         shown = clip_to_extent(gt, frame).geometry
         cen = shown.centroid
         gt_tile = _tile_of(inv, cen.x.to_numpy(float), cen.y.to_numpy(float), tile, ds.height, ds.width)
+        from zebra_gis.imagery.geotiff import rgb_bands, to_uint8, uint8_stretch
+
+        bands = rgb_bands(ds, ortho.name)          # the bands and stretch `zebra-gis detect` reads
+        uniq = sorted(set(bands))
+        stretch = uint8_stretch(ds, bands, ortho.name) if ds.dtypes[0] != "uint8" else None
         for k, (r, c) in enumerate(windows):
             report(progress, k, len(windows), "evaluating scene")
             h, w = min(tile, ds.height - r), min(tile, ds.width - c)
@@ -1298,12 +1298,15 @@ def evaluate_scene(
             r0, c0 = max(0, r - margin), max(0, c - margin)
             r1, c1 = min(ds.height, r + h + margin), min(ds.width, c + w + margin)
             try:
-                arr = ds.read([1, 2, 3], window=rasterio.windows.Window(c0, r0, c1 - c0, r1 - r0))
+                data = ds.read(uniq, window=rasterio.windows.Window(c0, r0, c1 - c0, r1 - r0))
             except rasterio.errors.RasterioError as exc:
                 raise CorruptFileError(f"cannot read rows {r0}-{r1}, columns {c0}-{c1} of {ortho.name} "
                                        f"({exception_summary(exc, limit=120)}); the file is truncated or damaged: "
                                        "render or copy it again") from None
-            img = np.ascontiguousarray(np.moveaxis(arr, 0, -1)).astype(np.uint8)
+            arr = np.stack([data[uniq.index(b)] for b in bands])
+            if stretch is not None:
+                arr = to_uint8(arr, stretch)
+            img = np.ascontiguousarray(np.moveaxis(arr, 0, -1))
             tr = T * Affine.translation(c0, r0)
             chip = Chip(image=img, transform=tr, crs=crs.to_wkt(), gsd=gsd,
                         center=tr * ((c1 - c0) / 2, (r1 - r0) / 2), id=f"r{r}c{c}", source=str(ortho))

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-
 from dataclasses import asdict, dataclass, field, fields, replace
 
 from zebra_gis.errors import OptionError
