@@ -430,6 +430,9 @@ def test_cli_detect_runs_the_models_it_is_given(tmp_path, result):
     md = dict(OnnxModel(det).metadata)
     md.update(version="9.9.9-test", score_threshold_verified=0.9)
     set_metadata(det, md)
+    cmd_ = dict(OnnxModel(cls).metadata)
+    cmd_.update(score_threshold=0.999)        # the given classifier's own threshold is used too
+    set_metadata(cls, cmd_)
     out = tmp_path / "mine.gpkg"
     base = [sys.executable, "-m", "zebra_gis.cli", "-q", "detect", "--osm", str(OSM), "--imagery", str(ORTHO),
             "--bbox", ",".join(map(str, BBOX)), "--mode", "corridors", "--crs", "utm"]
@@ -441,7 +444,10 @@ def test_cli_detect_runs_the_models_it_is_given(tmp_path, result):
     assert info["model_version"] == "9.9.9-test" and info["detector_file"] == "my_detector.onnx"
     assert info["classifier_file"] == "my_classifier.onnx"
     assert float(info["score_threshold"]) == pytest.approx(0.9)  # the given model's rule-both threshold
+    assert float(info["cls_threshold"]) == pytest.approx(0.999) and float(result.run_info["cls_threshold"]) == 0.5
     mine = pyogrio.read_dataframe(out, layer="crossings")
+    assert len(mine) and (mine["cls_valid"] == (mine["cls_score"] >= 0.999)).all()
+    assert 0 < int(mine["cls_valid"].sum()) < len(mine)
     ref = result.layers["crossings"]
     assert result.run_info["detector_file"] == "detector.onnx" and result.run_info["score_threshold"] == 0.5
     # the same weights at a higher threshold: exactly the default run's detections scoring >= 0.9

@@ -203,8 +203,8 @@ def _run_inputs(*, osm: str | None = None, imagery: str | None = None, detector:
               help="Chip side in metres, 20 to 500 (default 72 intersections / 64 corridors).")
 @click.option("--score-threshold", type=FiniteRange(0, 1, min_open=True, max_open=True), default=None,
               help="Detector score threshold (model default).")
-@click.option("--cls-threshold", type=FiniteRange(0, 1), default=0.5, show_default=True,
-              help="Classifier probability threshold.")
+@click.option("--cls-threshold", type=FiniteRange(0, 1), default=None,
+              help="Classifier probability threshold (default: the classifier's own, 0.5 for the shipped one).")
 @click.option("--rule", type=click.Choice(["both", "classifier", "location", "either"]), default="both", show_default=True,
               help="How 'verified' follows from the classifier and the location check.")
 @click.option("--orientation", "orientation_method", type=click.Choice(["default", "linescan"]), default="default", show_default=True)

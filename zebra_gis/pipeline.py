@@ -221,7 +221,7 @@ def detect_crossings(
     chip_size_m: float | None = None,
     overlap_m: float = 16.0,
     score_threshold: float | None = None,
-    cls_threshold: float = 0.5,
+    cls_threshold: float | None = None,
     rule: str = "both",
     orientation_method: str = "default",
     read_gsd: float | None = None,
@@ -271,8 +271,10 @@ def detect_crossings(
         0.50 for models 1.4.0 to 1.6.0, 0.60 for 1.3.1 and 1.3.2, chosen on a rendered scene of a
         training city), else its ``score_threshold`` (1.6.0: 0.55). ``run_info.score_threshold``
         records the value used.
-    cls_threshold : float
-        Classifier probability at or above which ``cls_valid`` is true.
+    cls_threshold : float, optional
+        Classifier probability at or above which ``cls_valid`` is true (default: the
+        classifier's ``score_threshold``, 0.5 for the shipped one, as in ``detect-image`` and
+        ``evaluate``). ``run_info.cls_threshold`` records the value used.
     rule : {"both", "classifier", "location", "either"}
         How ``verified`` follows from the two checks (see :func:`zebra_gis.verify.decide`).
     orientation_method : {"default", "linescan"}
@@ -319,7 +321,7 @@ def detect_crossings(
         if orientation_method not in ORIENTATION_METHODS:
             raise OptionError(f"unknown orientation method {orientation_method!r}; "
                               f"use one of {', '.join(ORIENTATION_METHODS)}")
-        if not 0.0 <= float(cls_threshold) <= 1.0:
+        if cls_threshold is not None and not 0.0 <= float(cls_threshold) <= 1.0:
             raise OptionError(f"cls_threshold must be in [0, 1], got {cls_threshold}")
         out_crs = None
         if crs is not None:
@@ -335,6 +337,8 @@ def detect_crossings(
 
         # the models too (a wrong --detector path fails here, before the road model is built)
         det_model, cls_model = load_models(detector, classifier, threads=threads, tta=tta)
+        if cls_threshold is None:
+            cls_threshold = float(getattr(cls_model, "threshold", 0.5)) if cls_model is not None else 0.5
         t_start = time.perf_counter()
         times: dict[str, float] = {}
 

@@ -88,12 +88,13 @@ class DetectCrossingsAlgorithm(ZebraAlgorithm):
                 "CLS_THRESHOLD",
                 self.tr("Classifier probability threshold"),
                 type=QgsProcessingParameterNumber.Double,
-                defaultValue=0.5,
                 minValue=0.0,
                 maxValue=1.0,
+                optional=True,
             ),
             "A detection is classifier-valid (cls_valid) when the classifier's probability that it "
-            "is a zebra crossing is at least this.",
+            "is a zebra crossing is at least this. Leave empty for the classifier's own threshold "
+            "(0.5 for the shipped one).",
         )
         self.add(
             QgsProcessingParameterExtent("BBOX", self.tr("Area of interest"), optional=True),
@@ -157,7 +158,7 @@ class DetectCrossingsAlgorithm(ZebraAlgorithm):
             )
         mode = MODES[self.parameterAsEnum(parameters, "MODE", context)]
         score = optional_number(self, parameters, "SCORE_THRESHOLD", context)
-        cls_threshold = self.parameterAsDouble(parameters, "CLS_THRESHOLD", context)
+        cls_threshold = optional_number(self, parameters, "CLS_THRESHOLD", context)
         bbox = extent_bbox_wgs84(self, parameters, "BBOX", context)
         osm_margin = self.parameterAsDouble(parameters, "OSM_MARGIN", context)
         output = self.parameterAsFileOutput(parameters, "OUTPUT", context)
