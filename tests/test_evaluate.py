@@ -631,6 +631,27 @@ def test_scene_evaluation_reads_the_ortho_as_detect_does(tmp_path):
     assert got["n_truth"] == ref["n_truth"] and abs(got["n_tp"] - ref["n_tp"]) <= 1 and got["n_pred"] - got["n_tp"] <= 1
 
 
+def test_evaluate_out_is_checked_first_and_holds_only_this_evaluations_files(tmp_path):
+    """``evaluate --out`` under a file fails before any work; a report written into the folder of
+    an earlier scene evaluation leaves no ``errors.gpkg`` of that one behind."""
+    from click.testing import CliRunner
+    from rasterio.windows import Window
+
+    from zebra_gis.cli import main
+    from zebra_gis.evaluate import evaluate_scene, write_report
+
+    (tmp_path / "text.tif").write_text("x")
+    res = CliRunner().invoke(main, ["evaluate", "--ortho", str(tmp_path / "missing.tif"), "--truth", "x.gpkg",
+                                    "--out", str(tmp_path / "text.tif" / "rep")])
+    assert res.exit_code == 1 and "is a file, not a folder" in res.output, res.output   # not "missing.tif"
+    clip, _ = _clip_sample(tmp_path, Window(5000, 3800, 600, 600))
+    r = evaluate_scene(clip, ROOT / "sample_data" / "paris_sample_labels.gpkg", orientation=False)
+    out = tmp_path / "rep"
+    assert "errors_gpkg" in write_report(r, out) and (out / "errors.gpkg").is_file()
+    paths = write_report({k: v for k, v in r.items() if k != "crs"}, out)   # as an --images run writes
+    assert "errors_gpkg" not in paths and not (out / "errors.gpkg").exists() and (out / "errors.csv").is_file()
+
+
 def _yolo_square(cx, cy, half, w, h, cls=2):
     pts = [(cx - half, cy - half), (cx + half, cy - half), (cx + half, cy + half), (cx - half, cy + half)]
     return f"{cls} " + " ".join(f"{x / w:.6f} {y / h:.6f}" for x, y in pts)

@@ -470,7 +470,9 @@ def evaluate_command(ctx, images, labels, gsd, crossing_class, ortho, truth, det
     """Precision, recall, F1, AP@0.5, centroid and orientation errors of the detector; or (with
     --detections) the verification report of a detection run."""
     from zebra_gis.evaluate import evaluate_scene, evaluate_yolo_folder, write_report
+    from zebra_gis.export.atomic import check_output_folder
 
+    check_output_folder(out_dir, option="--out")  # before minutes of work, not after
     modes = [m for m, on in (("--detections", detections), ("--ortho", ortho), ("--images/--labels", images or labels))
              if on]
     if len(modes) > 1:

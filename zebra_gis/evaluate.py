@@ -1471,6 +1471,11 @@ def write_report(result: dict, out_dir: str | os.PathLike, *, title: str = "cros
                                    crs=result["crs"])
             write_atomically(paths["errors_gpkg"], lambda t: gdf.to_file(t, layer="errors", driver="GPKG"),
                              fix="choose a writable folder", errors=(OSError, RuntimeError))
+    # an earlier evaluation's error files in this folder would pass for this one's
+    for key, name in (("errors_csv", "errors.csv"), ("errors_gpkg", "errors.gpkg")):
+        if key not in paths and (out / name).is_file():
+            (out / name).unlink()
+            log.info("removed %s of an earlier evaluation (this one has none)", out / name)
     import matplotlib
 
     matplotlib.use("Agg")

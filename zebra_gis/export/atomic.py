@@ -119,6 +119,30 @@ def check_output_path(path: str | os.PathLike, *, overwrite: bool = True, option
     return path
 
 
+def check_output_folder(path: str | os.PathLike, *, option: str = "the output folder") -> Path:
+    """Check, before any work, that the folder ``path`` exists and is writable or can be created.
+
+    Raises
+    ------
+    OutputError
+        ``path`` or one of its parents is a file, or the folder (or the nearest existing parent,
+        for a folder still to be made) is not writable.
+    """
+    path = Path(path)
+    bad = next((q for q in [path, *path.parents] if q.exists() and not q.is_dir()), None)
+    if bad is not None:
+        raise OutputError(f"cannot write {option} {str(path)!r}: {str(bad)!r} is a file, not a folder; "
+                          "choose another folder")
+    base = next(q for q in [path, *path.parents] if q.exists())
+    try:
+        with tempfile.NamedTemporaryFile(dir=base, prefix=".zebra_gis.", suffix=".probe"):
+            pass
+    except OSError as exc:
+        raise OutputError(f"cannot write {option} {str(path)!r}: the folder {str(base)!r} is not writable "
+                          f"({exception_summary(exc)}); check its permissions or choose another folder") from None
+    return path
+
+
 def write_atomically(path: str | os.PathLike, write: Callable[[Path], object], *,
                      fix: str = "choose a writable path",
                      errors: tuple[type[BaseException], ...] = (OSError,)) -> Path:
