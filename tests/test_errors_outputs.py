@@ -173,6 +173,14 @@ def test_synth_patches_overwrite_leaves_no_stale_patches(tmp_path):
     assert sorted(p.name for p in (out / "images").iterdir()) == ["p000000.jpg"]
     assert sorted(p.name for p in (out / "labels").iterdir()) == ["p000000.txt"]
     assert list(json.loads((out / "orientation.json").read_text())["images"]) == ["p000000"]
+    # a run that fails half-way (here a label path that is a folder) leaves no orientation.json: the
+    # folder does not pass for a finished set of either run
+    write_training_patches(OSM, out, n=3, size=64, gsd=0.1, seed=2, bbox=BBOX, options=opts, overwrite=True)
+    (out / "labels" / "p000001.txt").unlink()
+    (out / "labels" / "p000001.txt").mkdir()
+    with pytest.raises(OutputError, match="p000001"):
+        write_training_patches(OSM, out, n=3, size=64, gsd=0.1, seed=3, bbox=BBOX, options=opts, overwrite=True)
+    assert not (out / "orientation.json").exists()
 
 
 def _damaged(tmp_path):

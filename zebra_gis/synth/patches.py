@@ -303,6 +303,9 @@ def write_training_patches(
                             "library_versions": library_versions(), "images": {}}
     n_ped = n_bike = 0
     t1 = time.perf_counter()
+    # orientation.json marks a finished set: an earlier set's goes before this one's first patch, so a
+    # run stopped half-way (an error, Ctrl-C) leaves no folder that passes for complete
+    (out / "orientation.json").unlink(missing_ok=True)
     for i, (kind, c) in enumerate(centres):
         geom = geoms[i % k]
         rot = float(rng.uniform(0.0, 360.0))

@@ -282,6 +282,9 @@ def load_synthetic(folder: str | Path, *, model_gsd: float, limit: int | None = 
     meta = {}
     if (folder / "orientation.json").exists():
         meta = json.loads((folder / "orientation.json").read_text())
+    else:
+        log.warning("%s has no orientation.json (written when a synth-patches run completes): an unfinished "
+                    "run? Its patches are read at 0.10 m/px; render the set again to be sure", folder)
     gsd = float(meta.get("gsd", 0.1))
     imgs = sorted((folder / "images").glob("*.jpg"))
     if limit is not None:

@@ -76,6 +76,7 @@ def render_patch_set(osm: str | os.PathLike, out: str | os.PathLike, *, n: int, 
             "negatives_available": {k: len(v) for k, v in sorted(by_kind.items())},
             "images": {}}
     n_ped = 0
+    (out / "orientation.json").unlink(missing_ok=True)  # written last: marks a finished set
     for i in range(n):
         r = rng.random()
         if r < crossing_share and inside:
