@@ -382,3 +382,30 @@ def test_an_explicit_tile_cache_serves_one_service_only(tmp_path):
         pass
     with pytest.raises(OptionError, match="holds the tiles of .*a.example.org.*own --tile-cache"):
         XYZSource("https://b.example.org/{z}/{x}/{y}.png", cache_dir=cache)
+
+
+@pytest.mark.parametrize("crs, name", [('LOCAL_CS["site grid",UNIT["metre",1]]', "site grid"),
+                                       ("ESRI:104971", "Mars")])
+def test_imagery_in_a_crs_without_a_way_to_lon_lat_is_a_crs_error(tmp_path, crs, name):
+    """A local (engineering) grid or another planet's CRS: one line naming the CRS and the fix, not
+    PROJ's "cannot find coordinate operations" from deep inside rasterio."""
+    from rasterio.transform import from_origin
+
+    path = tmp_path / "odd.tif"
+    with rasterio.open(path, "w", driver="GTiff", width=64, height=64, count=3, dtype="uint8", crs=crs,
+                       transform=from_origin(1000, 2000, 0.1, 0.1)) as ds:
+        ds.write(np.full((3, 64, 64), 120, np.uint8))
+    r = CliRunner().invoke(main, ["detect", "--osm", str(OSM), "--imagery", str(path), "--out", str(tmp_path / "o.gpkg")])
+    assert r.exit_code == 1 and name in r.output and "Earth CRS" in r.output, r.output
+    assert not (tmp_path / "o.gpkg").exists()
+    from zebra_gis.errors import CRSError
+
+    with open_imagery(path) as src, pytest.raises(CRSError, match="longitude and latitude"):
+        src.bounds_lonlat()
+
+
+@pytest.mark.parametrize("crs", ["EPSG:4978", 'LOCAL_CS["site grid",UNIT["metre",1]]'])
+def test_roads_refuses_an_output_crs_without_map_coordinates_before_reading_osm(tmp_path, crs):
+    r = CliRunner().invoke(main, ["roads", "--osm", str(tmp_path / "not_read.osm"), "--crs", crs,
+                                  "--out", str(tmp_path / "r.gpkg")])
+    assert r.exit_code == 1 and "neither geographic nor projected" in r.output, r.output

@@ -158,11 +158,12 @@ def roads_command(ctx: click.Context, osm_path: str, bbox, tolerance: float, out
     import time
 
     from zebra_gis.export.atomic import check_output_path
-    from zebra_gis.roads import export_road_model, road_model_from_file
+    from zebra_gis.roads import export_road_model, output_crs, road_model_from_file
 
     t0 = time.perf_counter()
     check_output_path(out, overwrite=overwrite, option="--out", regular_file=True, suffixes=(".gpkg",),
                       inputs=[("the --osm input", osm_path)])
+    output_crs(out_crs)  # a CRS the layers cannot be written in is refused before the OSM is read
     model = road_model_from_file(osm_path, bbox=bbox, tolerance_m=tolerance, progress=ctx.obj["progress"])
     path = export_road_model(model, out, crs=out_crs, overwrite=overwrite, run_info={"command": "roads", "osm": str(osm_path), "bbox": bbox})
     s = model.stats

@@ -52,6 +52,7 @@ __all__ = [
     "road_model_from_graph",
     "road_model_from_file",
     "export_road_model",
+    "output_crs",
 ]
 
 #: Width of one traffic lane (m) used when a way has ``lanes`` but no ``width``.
@@ -875,6 +876,26 @@ def road_model_from_file(
     return model
 
 
+def output_crs(crs: Any) -> pyproj.CRS | None:
+    """The output CRS that ``crs`` names; None for the model's own (``None``, "model", "utm", "metric").
+
+    Raises
+    ------
+    CRSError
+        ``crs`` names no CRS, or one that is neither geographic nor projected (geocentric, local).
+    """
+    if crs is None or (isinstance(crs, str) and crs.lower() in ("model", "utm", "metric")):
+        return None
+    try:
+        out = pyproj.CRS.from_user_input(crs)
+    except pyproj.exceptions.CRSError:
+        raise CRSError(f"unknown output CRS {crs!r}; use e.g. EPSG:4326, EPSG:2180 or 'utm'") from None
+    if not (out.is_geographic or out.is_projected):
+        raise CRSError(f"the output CRS {out.name!r} is neither geographic nor projected (a map layer needs "
+                       "one); use e.g. EPSG:4326, EPSG:2180 or 'utm'")
+    return out
+
+
 def export_road_model(
     model: RoadModel,
     path: str | os.PathLike[str],
@@ -906,14 +927,12 @@ def export_road_model(
     """
     from zebra_gis.export.gpkg import collect_run_info, write_geopackage
 
-    if crs is None or (isinstance(crs, str) and crs.lower() in ("model", "utm", "metric")):
-        out_crs = model.crs
-    else:
-        try:
-            out_crs = pyproj.CRS.from_user_input(crs)
-        except pyproj.exceptions.CRSError:
-            raise CRSError(f"unknown output CRS {crs!r}; use e.g. EPSG:4326, EPSG:2180 or 'utm'") from None
-    layers = {name: gdf.to_crs(out_crs) for name, gdf in model.layers().items()}
+    out_crs = output_crs(crs) or model.crs
+    try:
+        layers = {name: gdf.to_crs(out_crs) for name, gdf in model.layers().items()}
+    except pyproj.exceptions.ProjError as exc:
+        raise CRSError(f"the road model cannot be transformed to the output CRS {out_crs.name!r} "
+                       f"({str(exc)[:100]}); use e.g. EPSG:4326, EPSG:2180 or 'utm'") from None
     types = {}
     cr = layers["osm_crossings"]
     if len(cr) and cr.geom_type.nunique() > 1:

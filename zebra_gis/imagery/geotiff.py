@@ -28,6 +28,7 @@ from rasterio.enums import ColorInterp, Resampling
 from rasterio.windows import Window
 
 from zebra_gis.errors import (
+    CRSError,
     ImageryError,
     InputFileNotFoundError,
     NoGeoreferenceError,
@@ -354,11 +355,25 @@ class GeoTiffSource:
         return list(self._overview_factors)
 
     def bounds_lonlat(self) -> tuple[float, float, float, float]:
-        """``(W, S, E, N)`` in degrees."""
-        return tuple(
-            float(v)
-            for v in rasterio.warp.transform_bounds(self._ds.crs, "EPSG:4326", *self.bounds, densify_pts=21)
-        )
+        """``(W, S, E, N)`` in degrees.
+
+        Raises
+        ------
+        CRSError
+            The raster's CRS has no transformation to longitude and latitude (a local or
+            engineering CRS, another planet's).
+        """
+        try:
+            b = rasterio.warp.transform_bounds(self._ds.crs, "EPSG:4326", *self.bounds, densify_pts=21)
+        except (CPLE_BaseError, rasterio.errors.CRSError) as exc:
+            log.debug("transform_bounds failed: %s", exc)
+            raise CRSError(f"{self.name!r} is in a CRS ({self.crs.name}) that cannot be transformed to longitude and "
+                           "latitude (a local or engineering CRS, or another planet's); georeference it in an Earth "
+                           "CRS, e.g. its UTM zone") from None
+        if not all(math.isfinite(v) for v in b):
+            raise CRSError(f"{self.name!r}: its bounds in {self.crs.name} do not transform to longitude and latitude; "
+                           "check its georeference")
+        return tuple(float(v) for v in b)
 
     def native_gsd_m(self) -> float:
         """Approximate native pixel size in metres at the raster centre.
