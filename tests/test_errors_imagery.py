@@ -409,3 +409,37 @@ def test_roads_refuses_an_output_crs_without_map_coordinates_before_reading_osm(
     r = CliRunner().invoke(main, ["roads", "--osm", str(tmp_path / "not_read.osm"), "--crs", crs,
                                   "--out", str(tmp_path / "r.gpkg")])
     assert r.exit_code == 1 and "neither geographic nor projected" in r.output, r.output
+
+
+def test_detect_image_reads_a_world_file_and_a_16_bit_png_as_detect_does(tmp_path):
+    """A JPEG georeferenced by a world file and an .aux.xml gives detect-image its GSD (it asked for
+    --gsd); a 16-bit PNG is stretched as a 16-bit GeoTIFF is (OpenCV dropped its low byte)."""
+    from pyproj import CRS
+
+    with rasterio.open(ORTHO) as ds:
+        win = Window(5000, 3800, 400, 400)
+        rgb = np.moveaxis(ds.read([1, 2, 3], window=win), 0, -1)
+        t = ds.window_transform(win)
+        wkt = CRS.from_user_input(ds.crs).to_wkt()
+    jpg = tmp_path / "geo.jpg"
+    cv2.imwrite(str(jpg), rgb[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, 95])
+    # world file: pixel size x, rotations, pixel size y, centre of the top-left pixel
+    (tmp_path / "geo.jgw").write_text(f"{t.a}\n{t.d}\n{t.b}\n{t.e}\n{t.c + t.a / 2}\n{t.f + t.e / 2}\n")
+    (tmp_path / "geo.jpg.aux.xml").write_text(f"<PAMDataset><SRS>{wkt}</SRS></PAMDataset>")
+    img, info = read_image(jpg)
+    assert img.shape == (400, 400, 3) and info["gsd"] == pytest.approx(0.1, rel=1e-3)
+    plain = tmp_path / "plain.jpg"
+    cv2.imwrite(str(plain), rgb[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, 95])
+    assert "gsd" not in read_image(plain)[1] and np.array_equal(read_image(plain)[0], img)
+    fc = detect_image(jpg)                      # no --gsd needed
+    assert fc["properties"]["gsd_m"] == pytest.approx(0.1, rel=1e-3) and len(fc["features"]) >= 1
+
+    u16 = rgb.astype(np.uint16) * 16 + 7        # 12-bit data in a 16-bit PNG
+    png = tmp_path / "c16.png"
+    cv2.imwrite(str(png), u16[..., ::-1])
+    tif = tmp_path / "c16.tif"
+    with rasterio.open(tif, "w", driver="GTiff", width=400, height=400, count=3, dtype="uint16") as out:
+        out.write(np.moveaxis(u16, -1, 0))
+    a, b = read_image(png)[0], read_image(tif)[0]
+    assert a.dtype == np.uint8 and np.abs(a.astype(int) - b.astype(int)).max() <= 1
+    assert a.std() > 40                         # stretched, not shifted down to 0-16

@@ -339,13 +339,38 @@ def read_image(path: str | os.PathLike) -> tuple[np.ndarray, dict]:
     if p.is_file():
         _check_complete(p)
     info: dict[str, Any] = {}
-    if p.suffix.lower() in (".jpg", ".jpeg", ".png"):
-        img = cv2.imread(str(p), cv2.IMREAD_COLOR)
-        if img is None:
-            raise CorruptFileError(f"cannot decode image {p.name} (truncated or corrupt JPEG/PNG?); re-export it")
-        return np.ascontiguousarray(img[..., ::-1]), info
     import rasterio
     import rasterio.errors
+
+    if p.suffix.lower() in (".jpg", ".jpeg", ".png"):
+        from zebra_gis.imagery.mosaic import georeferenced_image
+
+        png = p.suffix.lower() == ".png"
+        # a PNG as stored (16-bit kept, to be stretched as a 16-bit GeoTIFF is); a JPEG as OpenCV
+        # shows it (EXIF orientation applied)
+        img = cv2.imread(str(p), cv2.IMREAD_UNCHANGED if png else cv2.IMREAD_COLOR)
+        if img is None:
+            raise CorruptFileError(f"cannot decode image {p.name} (truncated or corrupt JPEG/PNG?); re-export it")
+        if img.ndim == 2:
+            img = np.repeat(img[..., None], 3, axis=2)
+        elif img.shape[2] < 3:  # gray + alpha
+            img = np.repeat(img[..., :1], 3, axis=2)
+        img = np.ascontiguousarray(img[..., 2::-1])
+        if img.dtype != np.uint8:
+            from zebra_gis.imagery.geotiff import percentile_stretch, to_uint8
+
+            scale = percentile_stretch(img[::4, ::4])
+            log.warning("%s has %s pixels; stretching %g..%g to 0..255", p.name, img.dtype, *scale)
+            img = to_uint8(img, scale)
+        if georeferenced_image(p):  # a world file or .aux.xml beside it: its georeference and GSD
+            try:
+                with rasterio.open(p) as ds:
+                    if ds.crs is not None and not ds.transform.is_identity:
+                        info.update(_georef_gsd(ds.crs, ds.transform, ds.width, ds.height, p.name))
+            except rasterio.errors.RasterioIOError as exc:
+                log.warning("%s: its georeference cannot be read (%s); taken as a plain image", p.name,
+                            str(exc)[:120])
+        return img, info
 
     try:
         ds = rasterio.open(p)

@@ -51,6 +51,7 @@ __all__ = [
     "has_valid_pixels",
     "rgb_bands",
     "uint8_stretch",
+    "percentile_stretch",
     "to_uint8",
     "pixel_or_ground_size",
     "GROUND_SCALE_TOLERANCE",
@@ -176,15 +177,20 @@ def uint8_stretch(ds: Any, bands: list[int], name: str = "") -> tuple[float, flo
     f = max(1, int(math.ceil(max(ds.width, ds.height) / 512)))
     uniq = sorted(set(bands))
     arr = ds.read(uniq, out_shape=(len(uniq), max(1, ds.height // f), max(1, ds.width // f)), masked=True)
-    data = arr.compressed() if np.ma.isMaskedArray(arr) else arr.ravel()
-    data = data[np.isfinite(data)] if data.size else data
-    if data.size == 0:
-        scale = (0.0, 255.0)
-    else:
-        lo, hi = np.percentile(data, [2, 98])
-        scale = (float(lo), float(hi) if hi > lo else float(lo) + 1.0)
+    scale = percentile_stretch(arr.compressed() if np.ma.isMaskedArray(arr) else arr)
     log.warning("%s has %s pixels; stretching %g..%g to 0..255", name, ds.dtypes[0], *scale)
     return scale
+
+
+def percentile_stretch(values: np.ndarray) -> tuple[float, float]:
+    """``(lo, hi)``: the 2nd and 98th percentiles of the finite ``values`` (``hi > lo``; 0..255 when
+    there is none), the stretch of :func:`uint8_stretch`."""
+    data = np.asarray(values).ravel()
+    data = data[np.isfinite(data)] if data.size else data
+    if data.size == 0:
+        return (0.0, 255.0)
+    lo, hi = np.percentile(data, [2, 98])
+    return (float(lo), float(hi) if hi > lo else float(lo) + 1.0)
 
 
 def to_uint8(arr: np.ndarray, scale: tuple[float, float]) -> np.ndarray:

@@ -37,7 +37,8 @@ from zebra_gis.geo import transformer
 from zebra_gis.imagery.chip import Chip
 from zebra_gis.imagery.geotiff import GeoTiffSource, chip_footprint, resampling_from
 
-__all__ = ["MosaicSource", "open_mosaic", "is_mosaic_spec", "mosaic_files", "imagery_files", "RASTER_SUFFIXES"]
+__all__ = ["MosaicSource", "open_mosaic", "is_mosaic_spec", "mosaic_files", "imagery_files", "georeferenced_image",
+           "RASTER_SUFFIXES"]
 
 log = logging.getLogger(__name__)
 
@@ -72,7 +73,7 @@ class _Tile:
         return min(xs), min(ys), max(xs), max(ys)
 
 
-def _georeferenced_image(p: Path) -> bool:
+def georeferenced_image(p: Path) -> bool:
     """A JPEG/PNG with a world file or a PAM ``.aux.xml`` beside it."""
     world = _WORLD_IMAGE_SUFFIXES.get(p.suffix.lower())
     if world is None:
@@ -83,7 +84,7 @@ def _georeferenced_image(p: Path) -> bool:
 
 
 def _is_raster_file(p: Path) -> bool:
-    return p.is_file() and (p.suffix.lower() in RASTER_SUFFIXES or _georeferenced_image(p))
+    return p.is_file() and (p.suffix.lower() in RASTER_SUFFIXES or georeferenced_image(p))
 
 
 def is_mosaic_spec(spec: Any) -> bool:
