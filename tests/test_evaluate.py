@@ -652,6 +652,46 @@ def test_evaluate_out_is_checked_first_and_holds_only_this_evaluations_files(tmp
     assert "errors_gpkg" not in paths and not (out / "errors.gpkg").exists() and (out / "errors.csv").is_file()
 
 
+def test_yolo_folder_of_georeferenced_images_is_evaluated_at_their_own_gsd(tmp_path):
+    """A folder of GeoTIFFs at 0.20 m/px: without --gsd each is evaluated at its georeference's
+    GSD (as detect-image reads it); it was taken as 0.10 m and nothing was found."""
+    import pyogrio
+    import rasterio
+    from rasterio.enums import Resampling
+    from rasterio.windows import Window
+
+    from zebra_gis.evaluate import evaluate_yolo_folder
+
+    src = ROOT / "sample_data" / "paris_sample_ortho.tif"
+    truth = pyogrio.read_dataframe(ROOT / "sample_data" / "paris_sample_labels.gpkg", layer="crossings")
+    (tmp_path / "images").mkdir()
+    (tmp_path / "labels").mkdir()
+    with rasterio.open(src) as ds:
+        truth = truth.to_crs(ds.crs)
+        win = Window(5000, 3800, 1600, 1600)
+        data = ds.read([1, 2, 3], window=win, out_shape=(3, 800, 800), resampling=Resampling.average)
+        t = ds.window_transform(win) * rasterio.Affine.scale(2.0)
+        crs = ds.crs
+    with rasterio.open(tmp_path / "images" / "t.tif", "w", driver="GTiff", width=800, height=800, count=3,
+                       dtype="uint8", crs=crs, transform=t) as out:
+        out.write(data)
+    inv, lines = ~t, []
+    frame = rasterio.windows.bounds(Window(0, 0, 800, 800), t)
+    from shapely.geometry import box as sbox
+
+    for g in truth.geometry:
+        if sbox(*frame).buffer(-3).contains(g):
+            xy = [inv * c for c in g.exterior.coords[:-1]]
+            lines.append("2 " + " ".join(f"{x / 800:.6f} {y / 800:.6f}" for x, y in xy))
+    (tmp_path / "labels" / "t.txt").write_text("\n".join(lines) + "\n")
+    assert len(lines) >= 8
+    own = evaluate_yolo_folder(tmp_path / "images", tmp_path / "labels", orientation=False)["summary"]
+    # 13 of 17 at 0.20 m (the detector at 0.10 m; 4 of these labels are mostly hidden), none false
+    assert own["gsd_m"] == pytest.approx(0.2) and own["recall"] >= 0.7 and own["precision"] >= 0.9
+    forced = evaluate_yolo_folder(tmp_path / "images", tmp_path / "labels", gsd=0.1, orientation=False)["summary"]
+    assert forced["gsd_m"] == 0.1 and forced["recall"] <= 0.2          # 1 of 17 at the wrong scale
+
+
 def _yolo_square(cx, cy, half, w, h, cls=2):
     pts = [(cx - half, cy - half), (cx + half, cy - half), (cx + half, cy + half), (cx - half, cy + half)]
     return f"{cls} " + " ".join(f"{x / w:.6f} {y / h:.6f}" for x, y in pts)

@@ -430,8 +430,8 @@ def detect_image_command(ctx, image, gsd, out, threshold, cls_threshold, detecto
 @main.command("evaluate")
 @click.option("--images", type=click.Path(file_okay=False), default=None, help="Folder of images (with --labels).")
 @click.option("--labels", type=click.Path(file_okay=False), default=None, help="Folder of YOLO-seg .txt labels.")
-@click.option("--gsd", type=FiniteRange(0.01, 5.0), default=0.10, show_default=True,
-              help="Metres per pixel of the images (YOLO mode).")
+@click.option("--gsd", type=FiniteRange(0.01, 5.0), default=None,
+              help="Metres per pixel of the images (YOLO mode; default: each image's own georeference, else 0.10).")
 @click.option("--crossing-class", type=click.IntRange(0), default=2, show_default=True, help="YOLO class id of crossings.")
 @click.option("--ortho", type=click.Path(dir_okay=False), default=None, help="Synthetic ortho GeoTIFF (with --truth).")
 @click.option("--truth", type=click.Path(dir_okay=False), default=None, help="labels.gpkg with a crossings layer.")

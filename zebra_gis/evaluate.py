@@ -595,11 +595,25 @@ def _orient(img: np.ndarray, gsd: float, det) -> float:
         return float("nan")
 
 
+#: Metres per pixel of YOLO-folder images without a georeference when no ``gsd`` is given.
+DEFAULT_YOLO_GSD = 0.10
+
+
+def _image_gsd(given: float | None, info: dict, name: str) -> float:
+    """The GSD an image is evaluated at: ``given``, else its georeference's, else the default."""
+    own = info.get("gsd")
+    if given is None:
+        return float(own) if own else DEFAULT_YOLO_GSD
+    if own and abs(float(own) / float(given) - 1.0) > 0.05:
+        log.warning("%s: its georeference says %.4f m/px, evaluated at the given %.4f m/px", name, own, given)
+    return float(given)
+
+
 def evaluate_yolo_folder(
     images: str | os.PathLike,
     labels: str | os.PathLike,
     *,
-    gsd: float,
+    gsd: float | None = None,
     crossing_class: int = 2,
     detector: Any = None,
     classifier: Any = None,
@@ -626,6 +640,12 @@ def evaluate_yolo_folder(
     one, 47 are two crossings at a corner or one per carriageway across a median, tram track or
     cycle lane, and 3 are one crossing in pieces (see ``docs/model_card.md``; the evaluation of
     releases up to 1.3.1 merged them all, ``merge_tol_m=1``).
+
+    ``gsd`` is the images' metres per pixel. Left None, each image's own is used where its
+    georeference gives one (a GeoTIFF, a JPEG with a world file, as ``detect-image`` reads it), else
+    :data:`DEFAULT_YOLO_GSD` (0.10 m, the Poznań tiles'); given, it is used for every image, with a
+    warning for an image whose georeference says otherwise (by more than 5 %).
+    ``summary["gsd_m"]`` is the one GSD used, or None when the images differed.
 
     The orientation reference is the long axis of the label polygon's minimum-area rectangle (the
     walking direction of a typical crossing); ``orientation_error_deg`` compares
@@ -698,10 +718,15 @@ def evaluate_yolo_folder(
     # the rows' image names: the file name, or folder/name when an image list mixes folders holding
     # equal names (Poznań's train/val/test each have an image29.jpg), as the label review names them
     unique = len({p.name for p in paths}) == len(paths)
+    if gsd is not None and not (math.isfinite(float(gsd)) and float(gsd) > 0):
+        raise OptionError(f"gsd must be a positive number of metres per pixel, got {gsd}")
+    given_gsd, gsds = gsd, set()
     for k, p in enumerate(paths):
         name = p.name if unique else f"{p.parent.name}/{p.name}"
         report(progress, k, len(paths), "evaluating")
-        img, _ = read_image(p)
+        img, img_info = read_image(p)
+        gsd = _image_gsd(given_gsd, img_info, p.name)
+        gsds.add(round(gsd, 6))
         h, w = img.shape[:2]
         lab = read_yolo_labels(lab_paths[k], w, h)
         truth = merge_touching([xy for c, xy in lab if c == crossing_class], tol_px=merge_tol_m / gsd)
@@ -772,7 +797,8 @@ def evaluate_yolo_folder(
         })
     report(progress, len(paths), len(paths), "evaluating")
     summary = summarise(per_image, all_scores, all_tp, n_truth, cerrs, oerrs, aerrs)
-    summary.update({"gsd_m": gsd, "crossing_class": crossing_class, "merge_tol_m": merge_tol_m,
+    summary.update({"gsd_m": next(iter(gsds)) if len(gsds) == 1 else None, "crossing_class": crossing_class,
+                    "merge_tol_m": merge_tol_m,
                     "iou_threshold": iou_threshold, "center_tol_m": center_tol_m,
                     "classifier": cls is not None, "cls_threshold": cthr if cls is not None else None,
                     "classify_border_cuts": bool(classify_border_cuts) if cls is not None else None,
