@@ -603,7 +603,7 @@ def _parse_width(width: str) -> tuple[int, int, int, int]:
 @click.option("--crop", type=click.IntRange(64, 1024), default=128, show_default=True, help="Training crop (px).")
 @click.option("--width", default="16,32,48,64", show_default=True, help="Net channels at strides 2,4,8,16.")
 @click.option("--batch-size", type=click.IntRange(1), default=16, show_default=True)
-@click.option("--lr", type=FiniteRange(0, min_open=True), default=3e-3, show_default=True)
+@click.option("--lr", type=FiniteRange(), default=3e-3, show_default=True)
 @click.option("--split-seed", type=int, default=0, show_default=True,
               help="Seed of the spatial Poznań split (kept apart from --seed: same validation tiles).")
 @click.option("--split-cache", type=click.Path(dir_okay=False), default=None, help="JSON cache of the spatial split.")
