@@ -135,6 +135,35 @@ def test_synth_options_refuse_values_the_renderer_cannot_use(kw):
         SynthOptions(**kw)
 
 
+@pytest.mark.parametrize("kw, match", [
+    ({"bbox": "2.3622,48.8609,2.3649,48.8623"}, "four numbers"),
+    ({"bbox": (2.3622, 48.8609, 2.3649)}, "four numbers"),
+    ({"bbox": (2.3622, float("nan"), 2.3649, 48.8623)}, "four numbers"),
+    ({"bbox": (248.0, 48.86, 249.0, 48.87)}, "not in degrees"),
+    ({"score_threshold": float("nan")}, "score_threshold"),
+    ({"score_threshold": 2.0}, "score_threshold"),
+])
+def test_python_api_options_are_checked_with_one_line_errors(kw, match):
+    """What the CLI's option types check, the Python API checks too (it gave a TypeError or
+    IndexError from deep inside, or silently no detection)."""
+    from zebra_gis.pipeline import detect_crossings
+    from zebra_gis.roads import road_model_from_file
+
+    with pytest.raises(OptionError, match=match):
+        detect_crossings(osm=OSM, imagery=SAMPLE / "paris_sample_ortho.tif", **kw)
+    if "bbox" in kw:
+        with pytest.raises(OptionError, match=match):
+            road_model_from_file(OSM, **kw)
+
+
+def test_road_model_tolerance_is_checked():
+    from zebra_gis.roads import road_model_from_file
+
+    for bad in (-1.0, 0.0, float("nan")):
+        with pytest.raises(OptionError, match="tolerance_m"):
+            road_model_from_file(OSM, tolerance_m=bad)
+
+
 def test_geocentric_output_crs_is_refused():
     from zebra_gis.pipeline import detect_crossings
 

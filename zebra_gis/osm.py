@@ -59,6 +59,7 @@ __all__ = [
     "WayFilter",
     "OsmData",
     "check_osm_path",
+    "as_bbox",
     "read_osm",
     "drive_filter",
     "drive_service_filter",
@@ -585,6 +586,34 @@ def _clean_relations(relations: dict, data: OsmData) -> dict:
         if kept:
             out[rid] = (kept, tags)
     return out
+
+
+def as_bbox(bbox: Any) -> BBox:
+    """``bbox`` as four floats ``(W, S, E, N)`` in degrees, checked.
+
+    Raises
+    ------
+    OptionError
+        Not four finite numbers (a string, three values, NaN), or outside lon [-180, 180] /
+        lat [-90, 90].
+    EmptyAreaError
+        W ≥ E or S ≥ N.
+    """
+    bad = OptionError(f"bbox must be four numbers (W, S, E, N) in degrees, e.g. (2.35, 48.86, 2.36, 48.87); "
+                      f"got {bbox!r}")
+    if isinstance(bbox, (str, bytes)):
+        raise bad
+    try:
+        vals = tuple(float(v) for v in bbox)
+    except (TypeError, ValueError):
+        raise bad from None
+    if len(vals) != 4 or not all(math.isfinite(v) for v in vals):
+        raise bad
+    w, s, e, n = vals
+    if not (-180 <= w <= 180 and -180 <= e <= 180 and -90 <= s <= 90 and -90 <= n <= 90):
+        raise OptionError(f"bbox {vals} is not in degrees (EPSG:4326): lon in [-180, 180], lat in [-90, 90]")
+    _check_bbox(vals)
+    return vals
 
 
 def _check_bbox(bbox: BBox) -> None:

@@ -321,8 +321,14 @@ def detect_crossings(
         if orientation_method not in ORIENTATION_METHODS:
             raise OptionError(f"unknown orientation method {orientation_method!r}; "
                               f"use one of {', '.join(ORIENTATION_METHODS)}")
-        if cls_threshold is not None and not 0.0 <= float(cls_threshold) <= 1.0:
+        if cls_threshold is not None and not 0.0 <= float(cls_threshold) <= 1.0:  # (refuses NaN too)
             raise OptionError(f"cls_threshold must be in [0, 1], got {cls_threshold}")
+        if score_threshold is not None and not 0.0 < float(score_threshold) <= 1.0:
+            raise OptionError(f"score_threshold must be in (0, 1], got {score_threshold}")
+        if bbox is not None:
+            from zebra_gis.osm import as_bbox
+
+            bbox = as_bbox(bbox)
         out_crs = None
         if crs is not None:
             try:

@@ -28,7 +28,7 @@ import pyproj
 import shapely
 
 from zebra_gis import osm
-from zebra_gis.errors import CRSError, EmptyAreaError
+from zebra_gis.errors import CRSError, EmptyAreaError, OptionError
 from zebra_gis.progress import ProgressCallback, report
 
 log = logging.getLogger(__name__)
@@ -837,6 +837,10 @@ def road_model_from_file(
     InputFileNotFoundError, UnsupportedFormatError, CorruptFileError, EmptyAreaError, OSMError
     """
     t0 = time.perf_counter()
+    if bbox is not None:
+        bbox = osm.as_bbox(bbox)
+    if not (math.isfinite(float(tolerance_m)) and float(tolerance_m) > 0):
+        raise OptionError(f"tolerance_m must be a positive number of metres, got {tolerance_m}")
     report(progress, 0, 3, "reading OSM")
     data = osm.read_osm(path, bbox=bbox)
     report(progress, 1, 3, "building street graph")
