@@ -491,3 +491,23 @@ def test_a_piece_half_inside_another_detection_of_the_crossing_is_merged():
     assert len(kept) == 2 and kept[0]["footprint"].equals(full)   # the complete one, not the edge piece
     assert kept[0]["n_chips"] == 2 and kept[0]["score"] == pytest.approx(0.9)
     assert len(_nms(rows, contain_share=0.6)) == 3
+
+
+def test_a_run_without_crossings_writes_the_same_schema(tmp_path, result):
+    """Every layer of a run that finds nothing has the column types of one that finds crossings
+    (they were all REAL: crossing_id, stripe_count, band_measured, chip_id ...), so the layers of
+    several runs append and QGIS filters on them keep working."""
+    from zebra_gis.pipeline import write_result
+
+    empty = detect_crossings(osm=OSM, imagery=ORTHO, mode="corridors", bbox=BBOX, crs=None, score_threshold=0.99999)
+    assert len(empty.layers["crossings"]) == 0 and len(result.layers["crossings"]) > 0
+    a, b = tmp_path / "full.gpkg", tmp_path / "empty.gpkg"
+    write_result(result, a)
+    write_result(empty, b)
+
+    def schema(path, layer):
+        with sqlite3.connect(path) as con:
+            return [(r[1], r[2]) for r in con.execute(f'pragma table_info("{layer}")')]
+
+    for layer in ("crossings", "crossing_footprints", "crossing_links", "chips"):
+        assert schema(b, layer) == schema(a, layer), layer

@@ -659,10 +659,20 @@ def _process_chip(
     return ("processed" if min(cov, valid_frac) >= 0.999 else "partial"), found
 
 
+#: Column types of a crossings layer without rows (the others are float): the same schema as a run
+#: that found crossings, so layers of several runs can be appended and QGIS filters keep working
+_EMPTY_CROSSING_DTYPES = {
+    **dict.fromkeys(("crossing_id", "stripe_count", "n_chips"), "int64"),
+    "band_measured": "bool",
+    **dict.fromkeys(("orientation_method", "loc_rule", "osm_status", "chip_id", "source_image", "model_version"),
+                    "str"),
+}
+
+
 def _crossings_frame(rows: list[dict], crs, *, source: str, model_version: str) -> gpd.GeoDataFrame:
     cols = [c for c in CROSSING_COLUMNS]
     if not rows:
-        df = pd.DataFrame({c: pd.Series(dtype=float) for c in cols})
+        df = pd.DataFrame({c: pd.Series(dtype=_EMPTY_CROSSING_DTYPES.get(c, "float64")) for c in cols})
         return gpd.GeoDataFrame(df, geometry=gpd.GeoSeries([], crs=crs), crs=crs)
     df = pd.DataFrame([{k: v for k, v in r.items() if k not in ("footprint",)} for r in rows])
     df.insert(0, "crossing_id", np.arange(1, len(df) + 1, dtype=np.int64))
