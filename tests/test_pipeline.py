@@ -511,3 +511,22 @@ def test_a_run_without_crossings_writes_the_same_schema(tmp_path, result):
 
     for layer in ("crossings", "crossing_footprints", "crossing_links", "chips"):
         assert schema(b, layer) == schema(a, layer), layer
+
+
+def test_osm_crossings_outside_what_was_imaged_are_not_imaged_not_not_seen(result):
+    """The road model reaches 300 m beyond the bbox; its OSM crossings there were never looked at:
+    ``not_imaged``, not ``not_seen`` (a mapper's lead that a mapped crossing is not painted)."""
+    import shapely
+
+    osm = result.layers["osm_crossings"]
+    chips = result.layers["chips"]
+    counts = osm["status"].value_counts().to_dict()
+    assert set(counts) <= {"seen", "not_seen", "not_imaged"}
+    assert counts.get("not_imaged", 0) > 100 and counts.get("seen", 0) >= 10       # 155 / 14 on the sample
+    w, s, e, n = BBOX
+    area = gpd.GeoSeries([shapely.box(w, s, e, n)], crs=4326).to_crs(osm.crs).iloc[0]
+    seen_area = shapely.union_all(chips.geometry[chips["status"].isin(["processed", "partial"])].to_numpy())
+    inside = osm.geometry.representative_point().within(seen_area.intersection(area))
+    assert (osm.loc[~inside & ~osm["seen"], "status"] == "not_imaged").all()
+    assert (osm.loc[inside & ~osm["seen"], "status"] == "not_seen").all() and (inside & ~osm["seen"]).any()
+    assert (osm.loc[osm["seen"], "status"] == "seen").all()

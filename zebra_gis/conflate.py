@@ -21,6 +21,7 @@ useful to find crossings that are mapped but no longer painted (or hidden in the
 from __future__ import annotations
 
 import logging
+from typing import Any
 
 import geopandas as gpd
 import numpy as np
@@ -32,7 +33,7 @@ from zebra_gis.geo import angle_diff_undirected
 
 log = logging.getLogger(__name__)
 
-__all__ = ["conflate_with_osm"]
+__all__ = ["conflate_with_osm", "mark_not_imaged"]
 
 
 def _osm_bearings(osm: gpd.GeoDataFrame, roads: gpd.GeoDataFrame | None, *, max_road_m: float = 25.0) -> np.ndarray:
@@ -72,6 +73,35 @@ def _assignment(det_idx: np.ndarray, osm_idx: np.ndarray, dist: np.ndarray, *, f
     return sorted(pairs)
 
 
+def mark_not_imaged(osm_crossings: gpd.GeoDataFrame, searched: Any) -> gpd.GeoDataFrame:
+    """OSM crossings that no detector chip looked at: ``status`` ``not_imaged`` instead of ``not_seen``.
+
+    ``not_seen`` says "imaged, and no painted crossing found there" (a mapper's lead: unpainted,
+    faded or mis-mapped); a crossing outside every processed chip (in the OSM margin beyond the
+    bbox, or where the imagery has no pixels) says nothing of the kind.
+
+    Parameters
+    ----------
+    osm_crossings : geopandas.GeoDataFrame
+        Output of :func:`conflate_with_osm` (``seen``, ``status``).
+    searched : shapely geometry or None
+        The area the detector saw (processed chips, within the bbox), in the same CRS; None:
+        nothing changes.
+
+    Returns
+    -------
+    geopandas.GeoDataFrame
+        A copy; ``seen`` unchanged.
+    """
+    out = osm_crossings.copy()
+    if searched is None or not len(out):
+        return out
+    shapely.prepare(searched)
+    inside = shapely.contains(searched, out.geometry.representative_point().to_numpy())
+    out.loc[(~out["seen"].to_numpy(bool)) & ~inside, "status"] = "not_imaged"
+    return out
+
+
 def conflate_with_osm(
     detections: gpd.GeoDataFrame,
     osm_crossings: gpd.GeoDataFrame,
@@ -103,6 +133,7 @@ def conflate_with_osm(
         Copies with ``osm_status`` ∈ {mapped, new}, ``osm_match_id`` (``-1`` when new) and
         ``dist_to_osm_m`` (distance to the nearest OSM crossing, NaN when there is none within
         ``far_m``) added to the detections, and ``seen`` (bool), ``status`` ∈ {seen, not_seen}
+        (see :func:`mark_not_imaged` for ``not_imaged``),
         ``match_count`` (detections matched to it) and ``bearing_deg`` (the walking bearing used)
         added to the OSM crossings.
     """

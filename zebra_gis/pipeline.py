@@ -36,7 +36,7 @@ import shapely
 from shapely.geometry import Polygon
 
 from zebra_gis.chips import corridor_chips, intersection_chips
-from zebra_gis.conflate import conflate_with_osm
+from zebra_gis.conflate import conflate_with_osm, mark_not_imaged
 from zebra_gis.errors import (
     CRSError,
     EmptyAreaError,
@@ -518,6 +518,9 @@ def detect_crossings(
         # applied), and the crossings kept with this chip as theirs (the best-scoring view)
         chips["n_detections"] = chip_ndet + [0] * (len(chips) - len(chip_ndet))
         chips["n_crossings"] = chips["chip_id"].map(crossings["chip_id"].value_counts()).fillna(0).astype(np.int64)
+        # OSM crossings outside what the detector saw (the OSM margin, imagery holes): not_imaged
+        seen_area = shapely.union_all(chips.geometry[chips["status"].isin(["processed", "partial"])].to_numpy())
+        osm_cr = mark_not_imaged(osm_cr, seen_area.intersection(bbox_area) if bbox_area is not None else seen_area)
         footprints = gpd.GeoDataFrame(
             crossings.drop(columns="geometry"),
             geometry=gpd.GeoSeries([r["footprint"] for r in rows], crs=mcrs) if rows else gpd.GeoSeries([], crs=mcrs),
