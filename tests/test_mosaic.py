@@ -264,7 +264,7 @@ def test_pipeline_on_tiles_finds_what_it_finds_on_the_single_raster(crop, whole_
     # provenance: each crossing names its tile
     names = {Path(s).name for s in b.source_image}
     assert names <= {t.name for t in tiles} and len(names) >= 2
-    assert res.run_info["imagery"] == str(tmp_path / "tiles")
+    assert res.run_info["imagery"] == str((tmp_path / "tiles").resolve())
 
 
 def test_cli_detect_on_a_glob_of_tiles(crop, whole_result, tmp_path):

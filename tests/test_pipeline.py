@@ -530,3 +530,24 @@ def test_osm_crossings_outside_what_was_imaged_are_not_imaged_not_not_seen(resul
     assert (osm.loc[~inside & ~osm["seen"], "status"] == "not_imaged").all()
     assert (osm.loc[inside & ~osm["seen"], "status"] == "not_seen").all() and (inside & ~osm["seen"]).any()
     assert (osm.loc[osm["seen"], "status"] == "seen").all()
+
+
+def test_run_info_names_inputs_so_export_osm_finds_them_from_anywhere(tmp_path, monkeypatch):
+    """Relative input paths are recorded absolute (export-osm from another folder found no OSM
+    file); a run on a road model in memory says to pass --osm rather than "RoadModel not found"."""
+    from click.testing import CliRunner
+
+    from zebra_gis.cli import main
+    from zebra_gis.pipeline import write_result
+    from zebra_gis.roads import road_model_from_file
+
+    monkeypatch.chdir(ROOT)
+    rel = detect_crossings(osm="sample_data/paris_sample.osm.bz2", imagery="sample_data/paris_sample_ortho.tif",
+                           bbox=BBOX, max_chips=1)
+    assert rel.run_info["osm"] == str(OSM.resolve()) and rel.run_info["imagery"] == str(ORTHO.resolve())
+    model = road_model_from_file(OSM, bbox=BBOX)
+    mem = detect_crossings(osm=model, imagery=ORTHO, bbox=BBOX, max_chips=1)
+    g = write_result(mem, tmp_path / "mem.gpkg")
+    monkeypatch.chdir(tmp_path)
+    r = CliRunner().invoke(main, ["export-osm", str(g), "--out", str(tmp_path / "r.osm")])
+    assert r.exit_code == 1 and "road model in memory" in r.output and "--osm" in r.output, r.output

@@ -12,6 +12,7 @@ import logging
 import math
 import sys
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import click
@@ -165,7 +166,7 @@ def roads_command(ctx: click.Context, osm_path: str, bbox, tolerance: float, out
                       inputs=[("the --osm input", osm_path)])
     output_crs(out_crs)  # a CRS the layers cannot be written in is refused before the OSM is read
     model = road_model_from_file(osm_path, bbox=bbox, tolerance_m=tolerance, progress=ctx.obj["progress"])
-    path = export_road_model(model, out, crs=out_crs, overwrite=overwrite, run_info={"command": "roads", "osm": str(osm_path), "bbox": bbox})
+    path = export_road_model(model, out, crs=out_crs, overwrite=overwrite, run_info={"command": "roads", "osm": str(Path(osm_path).resolve()), "bbox": bbox})
     s = model.stats
     click.echo(
         f"{path}: {s['roads']} roads, {s['intersections']} intersections, {s['blocks']} blocks, "

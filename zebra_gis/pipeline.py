@@ -552,8 +552,9 @@ def detect_crossings(
             **{f"time_{k}": round(v, 3) for k, v in times.items()},
         }
         run_info = {
-            "osm": str(osm) if not isinstance(osm, RoadModel) else "RoadModel",
-            "imagery": str(getattr(src, "name", imagery)),
+            # absolute paths: export-osm and other tools find the inputs from another folder
+            "osm": _input_name(osm) if not isinstance(osm, RoadModel) else "RoadModel",
+            "imagery": _input_name(getattr(src, "name", imagery)),
             "mode": mode,
             "bbox": list(bbox) if bbox is not None else None,
             "osm_bbox": [round(v, 7) for v in osm_bbox] if osm_bbox is not None else None,
@@ -660,6 +661,16 @@ def _process_chip(
         )
     times["orient_s"] += time.perf_counter() - td
     return ("processed" if min(cov, valid_frac) >= 0.999 else "partial"), found
+
+
+def _input_name(x: Any) -> str:
+    """An input as run_info records it: the absolute path of a local file or folder, else as given
+    (a URL template, a glob)."""
+    try:
+        p = Path(str(x))
+        return str(p.resolve()) if p.exists() else str(x)
+    except (OSError, ValueError):
+        return str(x)
 
 
 #: Column types of a crossings layer without rows (the others are float): the same schema as a run

@@ -320,6 +320,9 @@ def write_osm_review(
         osm = kv.get("osm")
         if not osm:
             raise OSMError(f"{gpkg.name} does not record its OSM input; pass it with --osm FILE")
+        if osm == "RoadModel":
+            raise OSMError(f"{gpkg.name} was made from a road model in memory (detect_crossings(osm=RoadModel)), "
+                           "not an OSM file; pass the OSM file it came from with --osm FILE")
     # before the layers and the OSM file are read; the review file must be neither of them
     check_output_path(out, overwrite=overwrite, option="the review file", create_parent=True, suffixes=(".osm",),
                       inputs=[("the GeoPackage it is made from", gpkg), ("the OSM file of the run", osm)])
