@@ -107,3 +107,4 @@ def test_diagonal_link_and_graph(tmp_path):
     assert H.number_of_edges() == 1
     e = next(iter(H.edges(data=True)))[2]
     assert float(e["crossing_bearing_deg"]) == pytest.approx(30.0)
+    assert e["crossing_id"] == 1 and isinstance(e["crossing_id"], int)   # joins the layers' INTEGER ids

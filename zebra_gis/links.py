@@ -128,6 +128,8 @@ def pedestrian_graph(blocks: gpd.GeoDataFrame, links: gpd.GeoDataFrame) -> nx.Mu
     Node attributes: ``x``, ``y`` (block representative point, blocks' CRS), ``area_m2``.
     Edge attributes: ``crossing_id``, ``crossing_bearing_deg``, ``length_m``, ``wkt``.
     The graph's ``crs`` attribute holds the CRS as WKT-free string (``EPSG:xxxx`` when known).
+    Attributes are typed in the GraphML file (``int``, ``double``): read it with
+    ``networkx.read_graphml``; ``osmnx.load_graphml`` expects osmnx's own all-string files.
     """
     G = nx.MultiGraph()
     crs = pyproj.CRS.from_user_input(blocks.crs)
@@ -145,8 +147,8 @@ def pedestrian_graph(blocks: gpd.GeoDataFrame, links: gpd.GeoDataFrame) -> nx.Mu
         G.add_edge(
             int(r.block_a),
             int(r.block_b),
-            key=str(r.crossing_id),
-            crossing_id=str(r.crossing_id),
+            key=int(r.crossing_id),
+            crossing_id=int(r.crossing_id),  # an integer, as in the GeoPackage layers (a join key)
             crossing_bearing_deg=float(r.crossing_bearing_deg),
             length_m=float(r.length_m),
             wkt=r.geometry.wkt,
