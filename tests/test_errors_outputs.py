@@ -120,6 +120,9 @@ def test_output_problems_are_found_before_the_work(tmp_path):
     (["evaluate", "--images", ".", "--labels", ".", "--out", "ev", "--min-visible", "nan"], "--min-visible"),
     (["roads", "--osm", OSM, "--out", "x.gpkg", "--tolerance", "nan"], "--tolerance"),
     (["synth", "--osm", OSM, "--out", "x.tif", "--labels", "x.gpkg", "--sun-azimuth", "inf"], "--sun-azimuth"),
+    (["roads", "--osm", OSM, "--out", "x.gpkg", "--bbox", "2.36,48.86,2.35,48.87"], "W < E"),
+    (["roads", "--osm", OSM, "--out", "x.gpkg", "--bbox", "200,48,201,49"], "not in degrees"),
+    (["roads", "--osm", OSM, "--out", "x.gpkg", "--bbox", "2.35,48.86,2.36"], "four numbers"),
 ])
 def test_out_of_range_options_are_usage_errors(args, hint):
     r = _cli(*args)

@@ -38,21 +38,22 @@ class FiniteRange(click.FloatRange):
 
 
 def _parse_bbox(ctx: click.Context, param: click.Parameter, value: str | None):
-    """Parse ``W,S,E,N`` (degrees, EPSG:4326) into a tuple of floats."""
+    """Parse ``W,S,E,N`` (degrees, EPSG:4326) into a tuple of floats (checked as the library checks
+    a bbox: :func:`zebra_gis.osm.as_bbox`)."""
     if value is None:
         return None
+    from zebra_gis.osm import as_bbox
+
     try:
         parts = tuple(float(v) for v in value.replace(" ", "").split(","))
     except ValueError:
         raise click.BadParameter("expected W,S,E,N as four numbers, e.g. 2.35,48.86,2.36,48.87") from None
     if len(parts) != 4:
         raise click.BadParameter("expected four numbers W,S,E,N, e.g. 2.35,48.86,2.36,48.87")
-    w, s, e, n = parts
-    if not (w < e and s < n):
-        raise click.BadParameter("need W < E and S < N (order is W,S,E,N in degrees)")
-    if not (-180 <= w <= 180 and -180 <= e <= 180 and -90 <= s <= 90 and -90 <= n <= 90):
-        raise click.BadParameter("bbox must be in degrees (EPSG:4326): lon in [-180, 180], lat in [-90, 90]")
-    return parts
+    try:
+        return as_bbox(parts)
+    except ZebraGisError as exc:
+        raise click.BadParameter(str(exc)) from None
 
 
 class TqdmProgress:
