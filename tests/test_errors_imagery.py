@@ -443,3 +443,15 @@ def test_detect_image_reads_a_world_file_and_a_16_bit_png_as_detect_does(tmp_pat
     a, b = read_image(png)[0], read_image(tif)[0]
     assert a.dtype == np.uint8 and np.abs(a.astype(int) - b.astype(int)).max() <= 1
     assert a.std() > 40                         # stretched, not shifted down to 0-16
+
+
+def test_a_fully_transparent_png_is_an_error_as_a_fully_masked_tiff_is(tmp_path):
+    rgba = np.zeros((64, 64, 4), np.uint8)
+    rgba[..., :3] = 200
+    rgba[::8, :, :3] = 40
+    cv2.imwrite(str(tmp_path / "t.png"), rgba)
+    with pytest.raises(ImageryError, match="fully transparent"):
+        read_image(tmp_path / "t.png")
+    rgba[10:20, 10:20, 3] = 255                 # partly visible: read
+    cv2.imwrite(str(tmp_path / "p.png"), rgba)
+    assert read_image(tmp_path / "p.png")[0].shape == (64, 64, 3)

@@ -159,6 +159,15 @@ def test_python_api_options_are_checked_with_one_line_errors(kw, match):
             road_model_from_file(OSM, **kw)
 
 
+def test_synth_patch_size_is_checked(tmp_path):
+    from zebra_gis.synth import write_training_patches
+
+    for bad in (0, 16):
+        with pytest.raises(OptionError, match="size must be 64"):
+            write_training_patches(OSM, tmp_path / "p", n=1, size=bad, gsd=0.1, bbox=BBOX)
+    assert not (tmp_path / "p").exists()
+
+
 def test_road_model_tolerance_is_checked():
     from zebra_gis.roads import road_model_from_file
 

@@ -559,3 +559,27 @@ def test_band_measured_tells_a_straight_band_from_a_hidden_one():
     assert not any(hidden), hidden
     ls = estimate_orientation(img, gsd=0.1, footprint=info["bbox_px"], method="linescan")
     assert not ls.band_measured
+
+
+@pytest.mark.parametrize("method", ["default", "linescan"])
+@pytest.mark.parametrize("level", [0, 128, 255])
+def test_a_blank_crop_has_no_orientation(method, level):
+    """All white, black or grey: NaN angles and no stripes (the default estimator gave 79.5° with
+    a stripe width of 28.5 m on white, and orient_crossings wrote bearings from it)."""
+    r = estimate_orientation(np.full((240, 240, 3), level, np.uint8), gsd=0.1, method=method)
+    assert math.isnan(r.stripe_angle_deg) and math.isnan(r.crossing_angle_deg) and r.stripe_count == 0
+    assert r.confidence == 0.0
+
+
+def test_orientation_inputs_are_checked():
+    from zebra_gis.errors import OptionError
+
+    img = np.full((242, 400, 3), 90, np.uint8)
+    img[:, ::10] = 230
+    for c in [(3609, 646), (-500, -500), (float("nan"), 10)]:
+        with pytest.raises(OptionError, match="centre"):
+            estimate_orientation(img, gsd=0.1, center=c, method="linescan")
+    with pytest.raises(OptionError, match="crop_m"):
+        estimate_orientation(img, gsd=0.1, crop_m=float("nan"))
+    with pytest.raises(OptionError, match="non-finite vertex"):
+        estimate_orientation(img, gsd=0.1, footprint=Polygon([(10, 10), (50, 10), (float("nan"), 40), (10, 40)]))

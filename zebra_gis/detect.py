@@ -351,6 +351,9 @@ def read_image(path: str | os.PathLike) -> tuple[np.ndarray, dict]:
         img = cv2.imread(str(p), cv2.IMREAD_UNCHANGED if png else cv2.IMREAD_COLOR)
         if img is None:
             raise CorruptFileError(f"cannot decode image {p.name} (truncated or corrupt JPEG/PNG?); re-export it")
+        if img.ndim == 3 and img.shape[2] in (2, 4) and not img[..., -1].any():
+            raise ImageryError(f"{p.name} has no valid pixel (its alpha channel is fully transparent); give an "
+                               "image with content")
         if img.ndim == 2:
             img = np.repeat(img[..., None], 3, axis=2)
         elif img.shape[2] < 3:  # gray + alpha

@@ -45,6 +45,7 @@ from typing import Any
 
 import cv2
 import numpy as np
+import shapely
 from affine import Affine
 from pyproj import CRS, Geod, Transformer
 
@@ -205,6 +206,17 @@ def _rasterize(footprint: Any, shape: tuple[int, int]) -> np.ndarray:
     return m.astype(bool)
 
 
+#: Least standard deviation (grey levels) of the analysed pixels for any stripe to be measured:
+#: below it the window is blank (white, black, flat grey) and the estimators would report the
+#: angle of their own noise (the default one gave 79.5° on an all-white crop).
+_MIN_CONTRAST = 2.0
+
+
+def _has_contrast(p: _Prepared) -> bool:
+    g = p.gray if p.mask is None else p.gray[p.mask]
+    return g.size >= 16 and float(np.std(g)) >= _MIN_CONTRAST
+
+
 def _prepare(image: Any, gsd: float | None, center: Any, footprint: Any,
              crop_m: float | None) -> _Prepared:
     valid = None
@@ -224,6 +236,8 @@ def _prepare(image: Any, gsd: float | None, center: Any, footprint: Any,
     H, W = arr.shape[:2]
     if H < 4 or W < 4:
         raise ImageryError(f"image is too small ({W}x{H} px) to estimate an orientation")
+    if footprint is not None and not np.isfinite(shapely.get_coordinates(footprint)).all():
+        raise OptionError(f"the footprint has a non-finite vertex ({footprint.wkt[:80]}); give pixel coordinates")
     if footprint is not None and not footprint.is_empty:
         c = footprint.centroid
         cx, cy = float(c.x), float(c.y)
@@ -231,6 +245,11 @@ def _prepare(image: Any, gsd: float | None, center: Any, footprint: Any,
         cx, cy = W / 2.0, H / 2.0
     if center is not None:
         cx, cy = float(center[0]), float(center[1])
+        if not (math.isfinite(cx) and math.isfinite(cy) and 0 <= cx <= W and 0 <= cy <= H):
+            raise OptionError(f"the centre ({cx:g}, {cy:g}) lies outside the {W}x{H} px image; give pixel "
+                              "coordinates inside it (x right, y down)")
+    if crop_m is not None and not (math.isfinite(float(crop_m)) and float(crop_m) > 0):
+        raise OptionError(f"crop_m must be a positive number of metres, got {crop_m!r}")
     fp = footprint if (footprint is not None and not footprint.is_empty) else None
     x0, x1, y0, y1 = 0, W, 0, H
     if crop_m is not None:
@@ -257,9 +276,9 @@ def _prepare(image: Any, gsd: float | None, center: Any, footprint: Any,
         valid = valid[y0:y1, x0:x1]
     cx, cy = cx - x0, cy - y0
     if fp is not None and (x0 or y0):
-        import shapely.affinity
+        from shapely import affinity
 
-        fp = shapely.affinity.translate(fp, -x0, -y0)
+        fp = affinity.translate(fp, -x0, -y0)
     mask = None
     if fp is not None:
         mask = _rasterize(fp, gray.shape)
@@ -1588,6 +1607,8 @@ def estimate_orientation(
     if method not in METHODS:
         raise OptionError(f"unknown orientation method {method!r}; use one of {', '.join(METHODS)}")
     p = _prepare(image, gsd, center, footprint, crop_m)
+    if not _has_contrast(p):  # a blank window (all white, black or grey): nothing to measure
+        return _nan_result(method)
     if method == "linescan":
         return _estimate_linescan(p)
     return _estimate_default(p)
@@ -1797,8 +1818,10 @@ def orient_crossings(
         raise TypeError("crossings must be a GeoDataFrame")
     if crossings.crs is None:
         raise CRSError("the crossings layer has no CRS; set one with gdf.set_crs(...)")
-    if crop_m <= 0 or gsd <= 0:
-        raise OptionError(f"crop_m and gsd must be positive, got crop_m={crop_m}, gsd={gsd}")
+    if not (math.isfinite(float(crop_m)) and math.isfinite(float(gsd)) and float(gsd) > 0
+            and float(crop_m) >= 4 * float(gsd)):
+        raise OptionError(f"crop_m and gsd must be finite, positive and crop_m at least 4 pixels, got crop_m={crop_m}, "
+                          f"gsd={gsd}")
     out = crossings.copy()
     n = len(out)
     cols = {c: np.full(n, np.nan) for c in _OUT_COLS if c != "orientation_method"}

@@ -273,6 +273,8 @@ def write_training_patches(
     """
     if n < 1:
         raise OptionError("n must be >= 1")
+    if not 64 <= int(size) <= 4096:
+        raise OptionError(f"size must be 64..4096 px (the CLI's --size range), got {size}")
     if not 0.05 <= gsd <= 0.30:
         raise OptionError(f"gsd must be within 0.05–0.30 m/px, got {gsd}")
     out = Path(out_dir)
