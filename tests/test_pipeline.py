@@ -404,7 +404,7 @@ def test_streets_on_the_bbox_edge_keep_blocks_on_both_sides():
 
 
 def test_no_detections_still_writes_every_layer(tmp_path):
-    res = detect_crossings(osm=OSM, imagery=ORTHO, mode="intersections", bbox=BBOX, score_threshold=1.01)
+    res = detect_crossings(osm=OSM, imagery=ORTHO, mode="intersections", bbox=BBOX, score_threshold=1.0)  # nothing scores 1
     assert len(res.layers["crossings"]) == 0 and len(res.layers["crossing_links"]) == 0
     assert len(res.layers["chips"]) > 0 and (res.layers["chips"].n_detections == 0).all()
     out = write_result(res, tmp_path / "empty.gpkg")
