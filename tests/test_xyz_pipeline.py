@@ -80,3 +80,23 @@ def test_cli_detect_with_a_tile_url_and_the_max_tiles_guard(tmp_path):
     with sqlite3.connect(tmp_path / "x.gpkg") as con:
         info = dict(con.execute("SELECT key, value FROM run_info").fetchall())
     assert info["attribution"] == "test tiles"
+
+
+def test_a_tile_service_too_coarse_for_stripes_is_warned_about(tmp_path, caplog):
+    """Tiles to zoom 16 only (1.6 m/px at Paris): the same warning as a coarse GeoTIFF (there was
+    none: a tile source had no resolution of its own and passed for 0.1 m)."""
+    import logging
+
+    tif = _crop(tmp_path, "part.tif")
+    for z, coarse in ((16, True), (20, False)):
+        tiles = tmp_path / f"tiles{z}"
+        _cut_tiles(tif, tiles, z)
+        src = XYZSource(str(tiles), cache_dir=tmp_path / f"cache{z}")
+        assert src.max_zoom == z
+        caplog.clear()
+        with caplog.at_level(logging.WARNING, logger="zebra_gis.pipeline"):
+            detect_crossings(osm=OSM, imagery=src, mode="intersections", bbox=BBOX, max_chips=1)
+        warned = [r for r in caplog.records if "m per pixel" in r.getMessage()]
+        assert bool(warned) == coarse, [r.getMessage() for r in caplog.records]
+        if coarse:
+            assert "1.57 m per pixel" in warned[0].getMessage()   # zoom 16 at 48.86° N

@@ -452,6 +452,12 @@ def detect_crossings(
             native = getattr(src, "native_gsd_m", None)
             native = float(native()) if callable(native) else 0.1
             read_gsd = min(model_gsd, max(native, 0.05))
+            finest = getattr(src, "finest_gsd_m", None)  # a tile service: its max zoom at the chips' latitude
+            if callable(finest) and len(chips):
+                from zebra_gis.geo import transformer
+
+                lat = float(transformer(mcrs, 4326).transform(float(chips.iloc[0].cx), float(chips.iloc[0].cy))[1])
+                native = float(finest(lat))
             if native > COARSE_IMAGERY_GSD_M:
                 log.warning("the imagery has %.2f m per pixel: zebra stripes (0.4-0.5 m wide) are not resolved "
                             "coarser than about %.2f m, so few or no crossings will be found; use imagery of "

@@ -640,6 +640,10 @@ class XYZSource:
         return None
 
     # -- metadata ----------------------------------------------------------------------------------
+    def finest_gsd_m(self, lat: float) -> float:
+        """Ground resolution (m/px) of the finest zoom served (``max_zoom``) at ``lat`` degrees."""
+        return ground_resolution(self.max_zoom, float(lat), tile_size=self.tile_size)
+
     def bounds_lonlat(self) -> tuple[float, float, float, float]:
         """``(W, S, E, N)`` in degrees (the whole Web-Mercator world for URLs without ``bounds``)."""
         return self._bounds_ll
