@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import logging
 import math
+import re
 from pathlib import Path
 
 import cv2
@@ -245,6 +246,18 @@ def test_template_without_placeholders_is_an_option_error(s, lacks):
         assert "SECRET" not in msg and "\n" not in msg and "re-export" not in msg
 
 
+@pytest.mark.parametrize("s, unknown", [
+    ("https://{s}.tiles.example/{z}/{x}/{y}{r}.png", "{r}"),      # Leaflet's retina suffix
+    ("https://host/{z}/{x}/{y}.png?style={style}", "{style}"),
+])
+def test_template_with_a_placeholder_it_cannot_fill_is_an_option_error(s, unknown):
+    """It was sent as literal text in every tile URL (every tile a 404: a run of no_imagery chips)."""
+    for opener in (open_imagery, XYZSource):
+        with pytest.raises(OptionError, match=re.escape(unknown)) as ei:
+            opener(s)
+        assert "does not fill in" in str(ei.value) and "{s}" in str(ei.value)
+
+
 def test_remote_tif_and_files_with_braces_are_not_templates(tmp_path):
     assert template_problem("https://host/ortho.tif") is None  # a COG URL goes to GDAL
     assert template_problem("https://host/{z}/{x}/{y}.png") is None
@@ -455,3 +468,14 @@ def test_a_fully_transparent_png_is_an_error_as_a_fully_masked_tiff_is(tmp_path)
     rgba[10:20, 10:20, 3] = 255                 # partly visible: read
     cv2.imwrite(str(tmp_path / "p.png"), rgba)
     assert read_image(tmp_path / "p.png")[0].shape == (64, 64, 3)
+
+
+def test_detect_image_warns_about_a_gsd_too_coarse_for_stripes(caplog):
+    img = np.full((40, 40, 3), 120, np.uint8)
+    with caplog.at_level(logging.WARNING, logger="zebra_gis.detect"):
+        detect_image(img, gsd=1.0)
+        coarse = [r.getMessage() for r in caplog.records if "m per pixel" in r.getMessage()]
+        caplog.clear()
+        detect_image(img, gsd=0.1)
+        fine = [r.getMessage() for r in caplog.records if "m per pixel" in r.getMessage()]
+    assert len(coarse) == 1 and "1.00 m per pixel" in coarse[0] and "10x" in coarse[0] and not fine

@@ -130,6 +130,7 @@ def is_xyz_template(s: Any) -> bool:
 
 #: ``{name}`` placeholders of tile URL templates (ours and other conventions, e.g. WMTS's ``{TileCol}``).
 _PLACEHOLDER = re.compile(r"\{-?[A-Za-z_]+\}")
+_KNOWN_PLACEHOLDERS = ("{z}", "{x}", "{y}", "{-y}", "{q}", "{s}")
 _HOST_LIKE = re.compile(
     r"^(localhost|\d{1,3}(\.\d{1,3}){3}|\[[0-9A-Fa-f:.]+\]|([A-Za-z0-9-]+\.)+[A-Za-z]{2,})(:\d+)?$"
 )
@@ -150,17 +151,25 @@ def template_problem(s: Any) -> str | None:
     str or None
         A one-line message (problem and fix) when ``s`` has ``{...}`` placeholders but lacks
         ``{z}``/``{x}``/``{y}`` (e.g. ``https://host/{z}/{x}.png``), or is an ``http(s)://`` URL
-        of a single PNG/JPEG/WebP image without placeholders; None otherwise (also for an
+        of a single PNG/JPEG/WebP image without placeholders, or is a template with a placeholder it
+        does not fill in (Leaflet's ``{r}``, a typo such as ``{zoom}``); None otherwise (also for an
         existing file, whatever its name).
     """
     if not isinstance(s, str | os.PathLike):
         return None
     s = os.fspath(s)
-    if not isinstance(s, str) or is_xyz_template(s):
+    if not isinstance(s, str):
         return None
     if "://" not in s and Path(s).exists():
         return None
     found = _PLACEHOLDER.findall(s)
+    if is_xyz_template(s):
+        unknown = [p for p in dict.fromkeys(found) if p not in _KNOWN_PLACEHOLDERS]
+        if not unknown:
+            return None
+        hint = " ({r} is Leaflet's retina suffix: write '' or '@2x' in its place)" if "{r}" in unknown else ""
+        return (f"the tile URL template {redact_url(s)!r} has {', '.join(unknown)}, which zebra_gis does not fill "
+                f"in{hint}; it knows {', '.join(_KNOWN_PLACEHOLDERS)}")
     if found:
         missing = [p for p in ("{z}", "{x}", "{y}") if p not in s and not (p == "{y}" and "{-y}" in s)]
         return (
