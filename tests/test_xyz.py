@@ -285,6 +285,22 @@ def test_cache_second_run_sends_no_request(server, tmp_path):
     assert np.array_equal(c1.image, c2.image)
 
 
+def test_a_damaged_cache_file_is_fetched_again_in_the_same_run(server, tmp_path):
+    """A cached tile cut in half (a crash mid-write by another tool, a bad disk): fetched again at
+    once, not reported corrupt until the next run."""
+    with _src(server, tmp_path) as a:
+        c1 = a.read_chip((CX, CY), size_m=30.0, gsd=GSD, crs=UTM)
+    t = _center_tile()
+    f = tmp_path / "cache" / str(t.z) / str(t.x) / f"{t.y}.tile"
+    f.write_bytes(f.read_bytes()[: len(f.read_bytes()) // 2])
+    server.reset_log()
+    with _src(server, tmp_path) as b:
+        c2 = b.read_chip((CX, CY), size_m=30.0, gsd=GSD, crs=UTM)
+        assert b.stats["corrupt"] == 0 and b.stats["failures"] == 0 and b.stats["requests"] == 1
+    assert [r[1] for r in server.log] == [_tile_path(t)]
+    assert c2.valid.all() and np.array_equal(c1.image, c2.image)
+
+
 def test_max_tiles_guard(server, tmp_path):
     with _src(server, tmp_path, max_tiles=16) as xyz:
         with pytest.raises(ImageryError, match=r"needs \d+ tiles at zoom 20.*max_tiles=16") as ei:

@@ -44,6 +44,7 @@ Helpers for the CLI / :func:`open_imagery`: :func:`is_xyz_template`, :func:`is_t
 
 from __future__ import annotations
 
+import contextlib
 import email.utils
 import hashlib
 import http.client
@@ -804,6 +805,7 @@ class XYZSource:
         url = self.tile_url(tile)
         cpath = self._cache_path(tile)
         data: bytes | None = None
+        dec = None
         ctype = ""
         from_cache = False
         if self._local:
@@ -825,6 +827,12 @@ class XYZSource:
                         from_cache = True
                     except OSError:
                         data = None
+                    dec = _decode(data) if data is not None else None
+                    if data is not None and dec is None:  # a damaged cache file: dropped, fetched again
+                        log.info("tile %d/%d/%d: damaged cache file dropped; fetching it again", *key)
+                        with contextlib.suppress(OSError):
+                            cpath.unlink()
+                        data, from_cache = None, False
             if data is None:
                 try:
                     kind, data, ctype = self._download(url)
@@ -836,13 +844,9 @@ class XYZSource:
                     return self._fail(tile, "missing", data.decode() or "404")
                 if kind == "denied":
                     return self._fail(tile, "denied", data.decode())
-        dec = _decode(data)
         if dec is None:
-            if from_cache and cpath is not None:  # a damaged cache file: drop it
-                try:
-                    cpath.unlink()
-                except OSError:
-                    pass
+            dec = _decode(data)
+        if dec is None:
             if data and not _looks_like_image(data):  # an error page, a quota message...
                 return self._fail(tile, "not_image", f"{redact_url(url)} answered {_what_came(data, ctype)}")
             return self._fail(tile, "corrupt", f"undecodable tile ({len(data)} bytes)")
