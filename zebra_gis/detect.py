@@ -383,14 +383,18 @@ def read_image(path: str | os.PathLike) -> tuple[np.ndarray, dict]:
         if ds.width * ds.height > 4 * MAX_MODEL_PIXELS:
             raise OptionError(f"{p.name} is {ds.width}x{ds.height} px, too large to detect in one piece; run "
                               "zebra-gis detect on it (it reads the raster in chips), or cut it into tiles")
-        from zebra_gis.imagery.geotiff import has_valid_pixels, rgb_bands, to_uint8, uint8_stretch
+        from zebra_gis.imagery.geotiff import (
+            has_valid_pixels,
+            read_bands,
+            rgb_bands,
+            to_uint8,
+            uint8_stretch,
+        )
 
         try:
             # the bands and the stretch of `zebra-gis detect` (GeoTiffSource): one file, the same pixels
             bands = rgb_bands(ds, p.name)
-            uniq = sorted(set(bands))
-            data = ds.read(uniq)
-            arr = np.stack([data[uniq.index(b)] for b in bands])
+            arr = read_bands(ds, bands)
             if arr.dtype != np.uint8:
                 arr = to_uint8(arr, uint8_stretch(ds, bands, p.name))
         except rasterio.errors.RasterioIOError as exc:

@@ -1312,10 +1312,9 @@ def evaluate_scene(
         shown = clip_to_extent(gt, frame).geometry
         cen = shown.centroid
         gt_tile = _tile_of(inv, cen.x.to_numpy(float), cen.y.to_numpy(float), tile, ds.height, ds.width)
-        from zebra_gis.imagery.geotiff import rgb_bands, to_uint8, uint8_stretch
+        from zebra_gis.imagery.geotiff import read_bands, rgb_bands, to_uint8, uint8_stretch
 
         bands = rgb_bands(ds, ortho.name)          # the bands and stretch `zebra-gis detect` reads
-        uniq = sorted(set(bands))
         stretch = uint8_stretch(ds, bands, ortho.name) if ds.dtypes[0] != "uint8" else None
         for k, (r, c) in enumerate(windows):
             report(progress, k, len(windows), "evaluating scene")
@@ -1324,12 +1323,11 @@ def evaluate_scene(
             r0, c0 = max(0, r - margin), max(0, c - margin)
             r1, c1 = min(ds.height, r + h + margin), min(ds.width, c + w + margin)
             try:
-                data = ds.read(uniq, window=rasterio.windows.Window(c0, r0, c1 - c0, r1 - r0))
+                arr = read_bands(ds, bands, window=rasterio.windows.Window(c0, r0, c1 - c0, r1 - r0))
             except rasterio.errors.RasterioError as exc:
                 raise CorruptFileError(f"cannot read rows {r0}-{r1}, columns {c0}-{c1} of {ortho.name} "
                                        f"({exception_summary(exc, limit=120)}); the file is truncated or damaged: "
                                        "render or copy it again") from None
-            arr = np.stack([data[uniq.index(b)] for b in bands])
             if stretch is not None:
                 arr = to_uint8(arr, stretch)
             img = np.ascontiguousarray(np.moveaxis(arr, 0, -1))

@@ -50,6 +50,7 @@ __all__ = [
     "ground_pixel_size",
     "has_valid_pixels",
     "rgb_bands",
+    "read_bands",
     "uint8_stretch",
     "percentile_stretch",
     "to_uint8",
@@ -169,6 +170,16 @@ def rgb_bands(ds: Any, name: str = "") -> list[int]:
     if ci and ci[0] == ColorInterp.palette:
         log.warning("%s is a paletted raster; using palette indices as gray", name)
     return [1, 1, 1]
+
+
+def read_bands(ds: Any, bands: list[int], **read_kw: Any) -> np.ndarray:
+    """``(3, H, W)``: the ``bands`` of :func:`rgb_bands` (a band may repeat: gray), each read once
+    (``read_kw`` as for ``ds.read``: ``window``, ``out_shape``, ``resampling``)."""
+    uniq = sorted(set(bands))
+    if "out_shape" in read_kw:
+        read_kw = {**read_kw, "out_shape": (len(uniq), *read_kw["out_shape"][-2:])}
+    data = ds.read(uniq, **read_kw)
+    return np.stack([data[uniq.index(b)] for b in bands])
 
 
 def uint8_stretch(ds: Any, bands: list[int], name: str = "") -> tuple[float, float]:
@@ -518,18 +529,16 @@ class GeoTiffSource:
         out_h = max(1, int(math.ceil(win.height / factor)))
         out_w = max(1, int(math.ceil(win.width / factor)))
         read_rs = Resampling.average if factor > 1.0 else Resampling.nearest
-        uniq = sorted(set(self._bands))
         ds = self._ds
         try:
-            data = ds.read(uniq, window=win, out_shape=(len(uniq), out_h, out_w), resampling=read_rs)
+            bands = read_bands(ds, self._bands, window=win, out_shape=(out_h, out_w), resampling=read_rs)
             mask = ds.dataset_mask(window=win, out_shape=(out_h, out_w), resampling=Resampling.nearest)
         except rasterio.errors.RasterioIOError as exc:
             raise ImageryError(
                 f"reading {self.name!r} failed (corrupt tile?): {exception_summary(exc)}; "
                 "check the file or re-export it as GeoTIFF"
             ) from None
-        data = self._as_uint8(data)
-        bands = np.stack([data[uniq.index(b)] for b in self._bands])
+        bands = self._as_uint8(bands)
         win_t = ds.window_transform(win) @ Affine.scale(win.width / out_w, win.height / out_h)
 
         src_crs = ds.crs
