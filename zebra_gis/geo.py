@@ -25,10 +25,11 @@ import numpy as np
 from affine import Affine
 from pyproj import CRS, Geod, Transformer
 
-from zebra_gis.errors import OptionError
+from zebra_gis.errors import CRSError, OptionError
 
 __all__ = [
     "utm_crs_for",
+    "map_crs",
     "transformer",
     "pixel_to_world_exact",
     "world_to_pixel_exact",
@@ -53,6 +54,27 @@ log = logging.getLogger(__name__)
 
 WGS84 = CRS.from_epsg(4326)
 _GEOD = Geod(ellps="WGS84")
+
+def map_crs(crs: Any) -> CRS:
+    """The CRS ``crs`` names (EPSG code, WKT, ...), checked to be one a map layer can be written in.
+
+    Raises
+    ------
+    CRSError
+        ``crs`` names no CRS, or one that is neither geographic nor projected (geocentric, local).
+    """
+    import pyproj
+
+    try:
+        out = CRS.from_user_input(crs)
+    except pyproj.exceptions.CRSError:
+        raise CRSError(f"cannot interpret the output CRS {crs!r}; pass an EPSG code (e.g. EPSG:4326 or a UTM zone "
+                       "such as EPSG:32633) or WKT") from None
+    if out.is_geocentric or not (out.is_geographic or out.is_projected):
+        raise CRSError(f"the output CRS {out.name!r} is neither geographic nor projected (a map layer needs one); "
+                       "pass e.g. EPSG:4326 or a UTM zone such as EPSG:32633")
+    return out
+
 
 # Same limits as osmnx.projection.project_gdf (UPS beyond them).
 _UTM_NORTH_LIMIT = 84.0

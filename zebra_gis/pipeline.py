@@ -38,14 +38,13 @@ from shapely.geometry import Polygon
 from zebra_gis.chips import corridor_chips, intersection_chips
 from zebra_gis.conflate import conflate_with_osm, mark_not_imaged
 from zebra_gis.errors import (
-    CRSError,
     EmptyAreaError,
     ImageryError,
     NoGeoreferenceError,
     OptionError,
     exception_summary,
 )
-from zebra_gis.geo import bbox_buffered_m, is_duplicate
+from zebra_gis.geo import bbox_buffered_m, is_duplicate, map_crs
 from zebra_gis.links import links_from_crossings
 from zebra_gis.orientation import METHODS as ORIENTATION_METHODS
 from zebra_gis.orientation import (
@@ -329,16 +328,7 @@ def detect_crossings(
             from zebra_gis.osm import as_bbox
 
             bbox = as_bbox(bbox)
-        out_crs = None
-        if crs is not None:
-            try:
-                out_crs = pyproj.CRS.from_user_input(crs)
-            except pyproj.exceptions.CRSError:
-                raise CRSError(f"cannot interpret the output CRS {crs!r}; pass an EPSG code (e.g. EPSG:32633) "
-                               "or WKT") from None
-            if out_crs.is_geocentric or not (out_crs.is_geographic or out_crs.is_projected):
-                raise CRSError(f"the output CRS {out_crs.name!r} is neither geographic nor projected (a map "
-                               "layer needs one); pass e.g. EPSG:4326 or a UTM zone such as EPSG:32633")
+        out_crs = map_crs(crs) if crs is not None else None
         from zebra_gis.detect import load_models
 
         # the models too (a wrong --detector path fails here, before the road model is built)

@@ -881,23 +881,19 @@ def road_model_from_file(
 
 
 def output_crs(crs: Any) -> pyproj.CRS | None:
-    """The output CRS that ``crs`` names; None for the model's own (``None``, "model", "utm", "metric").
+    """The output CRS that ``crs`` names (:func:`zebra_gis.geo.map_crs`); None for the model's own
+    (``None``, "model", "utm", "metric").
 
     Raises
     ------
     CRSError
         ``crs`` names no CRS, or one that is neither geographic nor projected (geocentric, local).
     """
+    from zebra_gis.geo import map_crs
+
     if crs is None or (isinstance(crs, str) and crs.lower() in ("model", "utm", "metric")):
         return None
-    try:
-        out = pyproj.CRS.from_user_input(crs)
-    except pyproj.exceptions.CRSError:
-        raise CRSError(f"unknown output CRS {crs!r}; use e.g. EPSG:4326, EPSG:2180 or 'utm'") from None
-    if not (out.is_geographic or out.is_projected):
-        raise CRSError(f"the output CRS {out.name!r} is neither geographic nor projected (a map layer needs "
-                       "one); use e.g. EPSG:4326, EPSG:2180 or 'utm'")
-    return out
+    return map_crs(crs)
 
 
 def export_road_model(

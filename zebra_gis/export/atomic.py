@@ -110,12 +110,7 @@ def check_output_path(path: str | os.PathLike, *, overwrite: bool = True, option
         except OSError as exc:
             raise OutputError(f"cannot create the folder {str(parent)!r} of {option}: {exception_summary(exc)}; "
                               "choose a writable path") from None
-    try:
-        with tempfile.NamedTemporaryFile(dir=parent, prefix=f".{path.name[:40]}.", suffix=".probe"):
-            pass
-    except OSError as exc:
-        raise OutputError(f"cannot write {option} {str(path)!r}: the folder {str(parent)!r} is not writable "
-                          f"({exception_summary(exc)}); check its permissions or choose another folder") from None
+    _check_writable(parent, option, path, prefix=f".{path.name[:40]}.")
     return path
 
 
@@ -133,14 +128,18 @@ def check_output_folder(path: str | os.PathLike, *, option: str = "the output fo
     if bad is not None:
         raise OutputError(f"cannot write {option} {str(path)!r}: {str(bad)!r} is a file, not a folder; "
                           "choose another folder")
-    base = next(q for q in [path, *path.parents] if q.exists())
+    _check_writable(next(q for q in [path, *path.parents] if q.exists()), option, path, prefix=".zebra_gis.")
+    return path
+
+
+def _check_writable(folder: Path, option: str, path: Path, *, prefix: str) -> None:
+    """Raise OutputError unless a file can be created in ``folder`` (made and removed at once)."""
     try:
-        with tempfile.NamedTemporaryFile(dir=base, prefix=".zebra_gis.", suffix=".probe"):
+        with tempfile.NamedTemporaryFile(dir=folder, prefix=prefix, suffix=".probe"):
             pass
     except OSError as exc:
-        raise OutputError(f"cannot write {option} {str(path)!r}: the folder {str(base)!r} is not writable "
+        raise OutputError(f"cannot write {option} {str(path)!r}: the folder {str(folder)!r} is not writable "
                           f"({exception_summary(exc)}); check its permissions or choose another folder") from None
-    return path
 
 
 def write_atomically(path: str | os.PathLike, write: Callable[[Path], object], *,
