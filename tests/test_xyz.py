@@ -312,6 +312,45 @@ def test_max_tiles_guard(server, tmp_path):
     assert server.log == []  # nothing downloaded
 
 
+# UTM 60S at lat -16.8 (Fiji): the antimeridian runs through this raster's middle (x = 819 789 m)
+DL_CRS = "EPSG:32760"
+DL_X0, DL_Y0 = 819_740.0, 8_140_200.0
+
+
+def test_a_chip_across_the_antimeridian_matches_the_geotiff(tmp_path):
+    """Tiles x = 2**z - 1 (lon < 180) and x = 0 (lon > -180) make one chip; the tiles beside it only."""
+    tif_path = tmp_path / "dateline.tif"
+    write_geotiff(tif_path, _paint(), Affine(GSD, 0, DL_X0, 0, -GSD, DL_Y0), DL_CRS, cog=False, overviews=False)
+    _cut_tiles(tif_path, tmp_path / "tiles", ZOOM)
+    cols = {int(p.name) for p in (tmp_path / "tiles" / str(ZOOM)).iterdir()}
+    assert {0, 2**ZOOM - 1} <= cols  # imagery on both sides of the antimeridian
+    dx, dy = DL_X0 - X0, DL_Y0 - Y0  # the same painting, moved
+    centre = (CX + dx, CY + dy)
+    kw = dict(size_m=40.0, gsd=GSD, crs=DL_CRS)
+    with TileServer(tmp_path / "tiles") as srv, GeoTiffSource(tif_path) as tif, _src(srv, tmp_path) as xyz:
+        z, tiles = xyz.plan_chip(centre, **kw)
+        assert z == ZOOM and 4 <= len(tiles) <= 9, len(tiles)  # not the tiles around the world
+        assert {t.x for t in tiles} & {0, 2**ZOOM - 1} == {0, 2**ZOOM - 1}
+        assert xyz.coverage_fraction(centre, 40.0, DL_CRS) == pytest.approx(1.0)
+        c_xyz = xyz.read_chip(centre, **kw)
+        c_tif = tif.read_chip(centre, **kw)
+        assert len(srv.requests_for(prefix="/tiles/")) == len(tiles)
+    assert c_xyz.valid.all() and c_xyz.transform == c_tif.transform
+    diff = np.abs(c_xyz.image.astype(int) - c_tif.image.astype(int))
+    assert diff.mean() < 4.0, diff.mean()
+    # the marker lies east of the antimeridian (lon -179.9998), its edges where the GeoTIFF has them
+    col_l, row_t = c_tif.world_to_pixel(MARKER_X + dx + 3, MARKER_Y + dy - 3)
+    r0, r1 = int(row_t) - 15, int(row_t) + 15
+    c0, c1 = int(col_l) - 15, int(col_l) + 15
+    assert abs(_edge_x(c_xyz, r0, r1) - (MARKER_X + dx)) < 0.1
+    assert abs(_edge_y(c_xyz, c0, c1) - (MARKER_Y + dy)) < 0.1
+    # and the stripes west of it (lon 179.9997): the same pixels
+    sc, sr = (int(v) for v in c_tif.world_to_pixel(STRIPE_C[0] + dx, STRIPE_C[1] + dy))
+    win = (slice(sr - 30, sr + 30), slice(sc - 30, sc + 30))
+    a, b = (c.image[win].astype(float).mean(axis=2).ravel() for c in (c_xyz, c_tif))
+    assert np.corrcoef(a, b)[0, 1] > 0.9  # the GeoTIFF chip against itself 1 px (0.1 m) off: 0.74
+
+
 def test_user_agent_headers_and_bounded_concurrency(ortho, server, tmp_path):
     for t in mercantile.tiles(*_lonlat_box(40.0), [ZOOM]):
         server.always(_tile_path(t), ("slow", 0.15))

@@ -106,6 +106,23 @@ EARTH_CIRCUMFERENCE_RES = 156543.03392804097
 _HALF_WORLD = 20037508.342789244  # half the Web-Mercator world width (m)
 _MAX_LAT = 85.0511287798066
 _WEB_MERCATOR = CRS.from_epsg(3857)
+# Web Mercator centred on the antimeridian (x' = x - half world east of it, x + half world west):
+# the frame of a mosaic of tiles on both sides of lon 180
+_MERCATOR_180 = CRS.from_proj4(
+    "+proj=merc +a=6378137 +b=6378137 +lat_ts=0 +lon_0=180 +x_0=0 +y_0=0 +k=1 +units=m +nadgrids=@null +no_defs"
+)
+
+
+def _unwrap(values: np.ndarray, period: float) -> tuple[np.ndarray, bool]:
+    """A footprint's longitudes (or Mercator x) made continuous across the antimeridian.
+
+    A footprint spanning more than half the world in ``values`` crosses it: its negative values
+    get ``period`` added (lon -179.9 -> 180.1). Returns the values and whether it crossed.
+    """
+    values = np.asarray(values, float)
+    if values.max() - values.min() > period / 2:
+        return np.where(values < 0, values + period, values), True
+    return values, False
 
 _RETRY_STATUS = frozenset({408, 425, 429, 500, 502, 503, 504, 520, 521, 522, 523, 524})
 _MISSING_STATUS = frozenset({204, 404, 410})
@@ -691,10 +708,13 @@ class XYZSource:
         z = zoom_for_gsd(gsd, clat, min_zoom=self.min_zoom, max_zoom=self.max_zoom, tile_size=self.tile_size)
         # margin: 2 tile pixels for the resampling kernel
         m_deg = 2 * ground_resolution(z, clat, tile_size=self.tile_size) / 111_320.0
-        w, e = float(lon.min()) - m_deg / max(math.cos(math.radians(clat)), 1e-6), float(lon.max())
-        e += m_deg / max(math.cos(math.radians(clat)), 1e-6)
+        m_lon = m_deg / max(math.cos(math.radians(clat)), 1e-6)
+        lon, _ = _unwrap(lon, 360.0)
+        w, e = float(lon.min()) - m_lon, float(lon.max()) + m_lon
         s, n = max(float(lat.min()) - m_deg, -_MAX_LAT), min(float(lat.max()) + m_deg, _MAX_LAT)
-        tiles = list(mercantile.tiles(w, s, e, n, [z]))
+        # across the antimeridian: west > east, which mercantile splits into the tiles either side
+        w, e = (w + 360.0 if w < -180.0 else w), (e - 360.0 if e > 180.0 else e)
+        tiles = list(dict.fromkeys(mercantile.tiles(w, s, e, n, [z])))
         if len(tiles) > self.max_tiles:
             raise ImageryError(
                 f"a {size_m:g} m chip at {gsd:g} m/px needs {len(tiles)} tiles at zoom {z}, more than "
@@ -716,10 +736,15 @@ class XYZSource:
         mx, my = self._footprint_merc(center, size_m, crs)
         if not (np.all(np.isfinite(mx)) and np.all(np.isfinite(my))):
             return 0.0
+        mx, crossed = _unwrap(mx, 2 * _HALF_WORLD)
         fp = Polygon(np.column_stack([mx, my]))
         if not fp.is_valid or fp.area <= 0:
             return 0.0
-        return float(fp.intersection(box(*self.bounds)).area / fp.area)
+        x0, y0, x1, y1 = self.bounds
+        inside = fp.intersection(box(x0, y0, x1, y1)).area
+        if crossed:  # the part east of the antimeridian, against the bounds moved one world east
+            inside += fp.intersection(box(x0 + 2 * _HALF_WORLD, y0, x1 + 2 * _HALF_WORLD, y1)).area
+        return float(inside / fp.area)
 
     def covers(self, center, size_m: float, crs: Any) -> bool:
         """True when the chip footprint lies (to 1e-6) inside :attr:`bounds`."""
@@ -977,29 +1002,36 @@ class XYZSource:
         if not delivered:
             self._report_empty_chip(id, z, results)
         T = self.tile_size
+        # tile columns made continuous across the antimeridian (x = 0 follows x = 2**z - 1)
         xs = [t.x for t in tiles]
+        crossed = max(xs) - min(xs) > 2 ** (z - 1)
+        col_of = {x: x + 2**z if crossed and x < 2 ** (z - 1) else x for x in xs}
         ys = [t.y for t in tiles]
-        x0, y0 = min(xs), min(ys)
-        nx, ny = max(xs) - x0 + 1, max(ys) - y0 + 1
+        x0, y0 = min(col_of.values()), min(ys)
+        nx, ny = max(col_of.values()) - x0 + 1, max(ys) - y0 + 1
         mosaic = np.zeros((3, ny * T, nx * T), np.uint8)
         mvalid = np.zeros((ny * T, nx * T), np.float32)
         for r in results:
             if r.kind != "ok":
                 continue
-            i, j = r.tile.x - x0, r.tile.y - y0
+            i, j = col_of[r.tile.x] - x0, r.tile.y - y0
             mosaic[:, j * T:(j + 1) * T, i * T:(i + 1) * T] = np.moveaxis(r.rgb, 2, 0)
             mvalid[j * T:(j + 1) * T, i * T:(i + 1) * T] = r.valid
-        ul = mercantile.xy_bounds(mercantile.Tile(x0, y0, z))
         res = 2 * _HALF_WORLD / (2**z * T)
-        src_t = Affine(res, 0.0, ul.left, 0.0, -res, ul.top)
+        top = mercantile.xy_bounds(mercantile.Tile(0, y0, z)).top
+        left = -_HALF_WORLD + x0 * T * res
+        src_crs: Any = "EPSG:3857"
+        if crossed:  # one mosaic across lon 180: Mercator centred there
+            left, src_crs = left - _HALF_WORLD, _MERCATOR_180.to_wkt()
+        src_t = Affine(res, 0.0, left, 0.0, -res, top)
         dst_wkt = dst_crs.to_wkt()
         rasterio.warp.reproject(
-            source=mosaic, destination=image, src_transform=src_t, src_crs="EPSG:3857",
+            source=mosaic, destination=image, src_transform=src_t, src_crs=src_crs,
             dst_transform=dst_transform, dst_crs=dst_wkt, resampling=rs, src_nodata=None, dst_nodata=None,
         )
         m = np.zeros((size_px, size_px), np.float32)
         rasterio.warp.reproject(
-            source=mvalid, destination=m, src_transform=src_t, src_crs="EPSG:3857",
+            source=mvalid, destination=m, src_transform=src_t, src_crs=src_crs,
             dst_transform=dst_transform, dst_crs=dst_wkt, resampling=rs, src_nodata=None, dst_nodata=None,
             init_dest_nodata=False,
         )
