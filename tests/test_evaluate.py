@@ -631,6 +631,48 @@ def test_scene_evaluation_reads_the_ortho_as_detect_does(tmp_path):
     assert got["n_truth"] == ref["n_truth"] and abs(got["n_tp"] - ref["n_tp"]) <= 1 and got["n_pred"] - got["n_tp"] <= 1
 
 
+def test_scene_evaluation_leaves_out_what_the_ortho_masks(tmp_path):
+    """An ortho whose left part is masked (an internal mask over pixels that still show crossings):
+    the scene evaluation blanks those pixels as `zebra-gis detect` does, and a truth under the mask
+    is scored by its share with data, as one cut by the ortho's edge (it evaluated the hidden
+    pixels: every crossing there found and counted)."""
+    import pyogrio
+    import rasterio
+    from rasterio.windows import Window
+    from shapely.geometry import box as sbox
+
+    from zebra_gis.evaluate import evaluate_scene
+    from zebra_gis.verification_report import inside_fraction
+
+    clip, bounds = _clip_sample(tmp_path, Window(5000, 3800, 1724, 1600))
+    labels = ROOT / "sample_data" / "paris_sample_labels.gpkg"
+    ref = evaluate_scene(clip, labels, orientation=False)
+    masked = tmp_path / "masked.tif"
+    cut = 900  # columns 0-899 (90 m) without data
+    with rasterio.open(clip) as ds:
+        data, prof = ds.read(), ds.profile
+    mask = np.full(data.shape[1:], 255, np.uint8)
+    mask[:, :cut] = 0
+    with rasterio.Env(GDAL_TIFF_INTERNAL_MASK=True), rasterio.open(masked, "w", **prof) as out:
+        out.write(data)
+        out.write_mask(mask)
+    got = evaluate_scene(masked, labels, orientation=False)
+    truth = pyogrio.read_dataframe(labels, layer="crossings")
+    frame = sbox(*bounds)
+    shown = truth["visible_fraction"].to_numpy() * inside_fraction(truth, frame)
+    x_cut = bounds[0] + cut * 0.1
+    with_data = inside_fraction(truth, sbox(x_cut, bounds[1], bounds[2], bounds[3])) / np.maximum(
+        inside_fraction(truth, frame), 1e-9)
+    n_left = int(((shown >= 0.2) & (shown * with_data < 0.2)).sum())
+    assert n_left >= 5  # crossings the mask hides
+    s, r0 = got["summary"], ref["summary"]
+    assert s["n_truth"] == int((shown * with_data >= 0.2).sum()) == r0["n_truth"] - n_left
+    assert s["n_tp"] >= s["n_truth"] - 1 and s["n_pred"] - s["n_tp"] <= r0["n_pred"] - r0["n_tp"]
+    # nothing is found in the blank part
+    assert all(e["x"] > x_cut - 2.0 for e in got["errors"])
+    assert r0["n_tp"] - s["n_tp"] >= n_left - 1  # the unmasked ortho: those found
+
+
 def test_evaluate_out_is_checked_first_and_holds_only_this_evaluations_files(tmp_path):
     """``evaluate --out`` under a file fails before any work; a report written into the folder of
     an earlier scene evaluation leaves no ``errors.gpkg`` of that one behind."""

@@ -257,6 +257,33 @@ def test_detect_image_reads_a_raster_as_the_pipeline_does(tmp_path):
     assert np.abs(chip.image.astype(int) - img.astype(int)).max() <= 1
 
 
+def test_detect_image_blanks_nodata_and_transparent_pixels_as_the_pipeline_does(tmp_path):
+    """Pixels without data (a nodata value in a GeoTIFF, alpha 0 in a PNG) are 0 in `detect-image`
+    as in `detect`'s chips (they kept their stored values: a nodata collar of 200 looked like paint)."""
+    import cv2
+
+    from zebra_gis.detect import read_image
+
+    t = from_origin(CX - 10, CY + 10, 0.1, 0.1)
+    rgb = np.full((3, 200, 200), 120, np.uint8)
+    rgb[:, :, :60] = 200  # a bright collar, declared nodata
+    path = tmp_path / "collar.tif"
+    with rasterio.open(path, "w", driver="GTiff", width=200, height=200, count=3, dtype="uint8",
+                       crs=UTM.to_wkt(), transform=t, nodata=200) as dst:
+        dst.write(rgb)
+    img, _ = read_image(path)
+    assert (img[:, :60] == 0).all() and (img[:, 60:] == 120).all()
+    with open_imagery(path) as src:
+        chip = src.read_chip((CX, CY), size_m=20, gsd=0.1, crs=UTM, resampling="nearest")
+    assert np.array_equal(chip.image, img) and not chip.valid[:, :60].any()
+    png = tmp_path / "alpha.png"
+    bgra = np.dstack([np.full((50, 50, 3), 120, np.uint8), np.full((50, 50), 255, np.uint8)])
+    bgra[:20, :, 3] = 0
+    cv2.imwrite(str(png), bgra)
+    img, _ = read_image(png)
+    assert (img[:20] == 0).all() and (img[20:] == 120).all()
+
+
 def test_open_errors(tmp_path):
     with pytest.raises(InputFileNotFoundError, match="does not exist"):
         open_imagery(tmp_path / "missing.tif")

@@ -308,7 +308,8 @@ def read_image(path: str | os.PathLike) -> tuple[np.ndarray, dict]:
     A raster is read as ``zebra-gis detect`` reads it (:func:`zebra_gis.imagery.geotiff.rgb_bands`,
     :func:`~zebra_gis.imagery.geotiff.uint8_stretch`): the red, green and blue bands by their colour
     interpretation (a BGR or NIR-first file, an alpha band: the right three), gray for one or two
-    bands, other pixel types than uint8 stretched from their 2nd–98th percentile to 0–255.
+    bands, other pixel types than uint8 stretched from their 2nd–98th percentile to 0–255. Pixels
+    without data (a raster's nodata value or mask, a PNG's alpha 0) are 0, as in the pipeline's chips.
 
     Parameters
     ----------
@@ -354,6 +355,7 @@ def read_image(path: str | os.PathLike) -> tuple[np.ndarray, dict]:
         if img.ndim == 3 and img.shape[2] in (2, 4) and not img[..., -1].any():
             raise ImageryError(f"{p.name} has no valid pixel (its alpha channel is fully transparent); give an "
                                "image with content")
+        transparent = (img[..., -1] == 0) if img.ndim == 3 and img.shape[2] in (2, 4) else None
         if img.ndim == 2:
             img = np.repeat(img[..., None], 3, axis=2)
         elif img.shape[2] < 3:  # gray + alpha
@@ -365,6 +367,8 @@ def read_image(path: str | os.PathLike) -> tuple[np.ndarray, dict]:
             scale = percentile_stretch(img[::4, ::4])
             log.warning("%s has %s pixels; stretching %g..%g to 0..255", p.name, img.dtype, *scale)
             img = to_uint8(img, scale)
+        if transparent is not None:  # blank, as `zebra-gis detect` blanks pixels without data
+            img[transparent] = 0
         if georeferenced_image(p):  # a world file or .aux.xml beside it: its georeference and GSD
             try:
                 with rasterio.open(p) as ds:
@@ -389,6 +393,7 @@ def read_image(path: str | os.PathLike) -> tuple[np.ndarray, dict]:
             rgb_bands,
             to_uint8,
             uint8_stretch,
+            valid_pixels,
         )
 
         try:
@@ -397,6 +402,9 @@ def read_image(path: str | os.PathLike) -> tuple[np.ndarray, dict]:
             arr = read_bands(ds, bands)
             if arr.dtype != np.uint8:
                 arr = to_uint8(arr, uint8_stretch(ds, bands, p.name))
+            valid = valid_pixels(ds)
+            if valid is not None:  # nodata / masked pixels blank, as in the pipeline's chips
+                arr[:, ~valid] = 0
         except rasterio.errors.RasterioIOError as exc:
             raise CorruptFileError(
                 f"cannot read the pixels of {p.name} ({str(exc)[:120]}): truncated or corrupt image; re-export it"

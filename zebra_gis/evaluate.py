@@ -585,6 +585,34 @@ def read_per_image_csv(path: str | os.PathLike) -> list[dict]:
 # pipelines
 
 
+def _valid_share(ds: Any, geoms: Any) -> np.ndarray:
+    """Share of each footprint's pixels inside the open raster ``ds`` that hold data (not nodata,
+    masked or transparent): 1 for a raster without a mask, and for points or footprints outside."""
+    import rasterio.errors
+    import rasterio.features
+    import rasterio.windows
+
+    from zebra_gis.imagery.geotiff import declares_mask
+
+    out = np.ones(len(geoms))
+    if not declares_mask(ds):
+        return out
+    full = rasterio.windows.Window(0, 0, ds.width, ds.height)
+    for k, g in enumerate(geoms):
+        if g is None or g.is_empty or g.area <= 0:
+            continue
+        try:
+            win = rasterio.windows.from_bounds(*g.bounds, transform=ds.transform).round_offsets().round_lengths()
+            win = win.intersection(full)
+        except rasterio.errors.WindowError:  # outside the raster
+            continue
+        inside = rasterio.features.geometry_mask([g], out_shape=(int(win.height), int(win.width)),
+                                                 transform=ds.window_transform(win), invert=True, all_touched=False)
+        if inside.any():
+            out[k] = float((ds.dataset_mask(window=win)[inside] > 0).mean())
+    return out
+
+
 def _orient(img: np.ndarray, gsd: float, det) -> float:
     from zebra_gis.orientation import estimate_orientation
 
@@ -1303,16 +1331,22 @@ def evaluate_scene(
         from zebra_gis.verification_report import clip_to_extent, inside_fraction
 
         frame = box(*ds.bounds)
-        gt_inside = inside_fraction(gt, frame)
+        gt_inside = inside_fraction(gt, frame) * _valid_share(ds, gt.geometry)
         if len(gt) and not (gt_inside > 0).any():
             raise EmptyAreaError(f"none of the {len(gt)} truth crossings of {truth.name} lies inside {ortho.name} "
                                  f"(bounds {tuple(round(v) for v in ds.bounds)} in {crs.to_string()}); give the labels "
                                  "written with this ortho (zebra-gis synth --labels)")
-        seen = np.flatnonzero(gt_inside > 0)          # truths wholly outside the ortho are no part of it
+        seen = np.flatnonzero(gt_inside > 0)  # truths wholly outside the ortho (or masked) are no part of it
         shown = clip_to_extent(gt, frame).geometry
         cen = shown.centroid
         gt_tile = _tile_of(inv, cen.x.to_numpy(float), cen.y.to_numpy(float), tile, ds.height, ds.width)
-        from zebra_gis.imagery.geotiff import read_bands, rgb_bands, to_uint8, uint8_stretch
+        from zebra_gis.imagery.geotiff import (
+            read_bands,
+            rgb_bands,
+            to_uint8,
+            uint8_stretch,
+            valid_pixels,
+        )
 
         bands = rgb_bands(ds, ortho.name)          # the bands and stretch `zebra-gis detect` reads
         stretch = uint8_stretch(ds, bands, ortho.name) if ds.dtypes[0] != "uint8" else None
@@ -1322,17 +1356,21 @@ def evaluate_scene(
             # read the core tile plus a margin so crossings on the core edge are seen whole
             r0, c0 = max(0, r - margin), max(0, c - margin)
             r1, c1 = min(ds.height, r + h + margin), min(ds.width, c + w + margin)
+            win = rasterio.windows.Window(c0, r0, c1 - c0, r1 - r0)
             try:
-                arr = read_bands(ds, bands, window=rasterio.windows.Window(c0, r0, c1 - c0, r1 - r0))
+                arr = read_bands(ds, bands, window=win)
+                valid = valid_pixels(ds, win)
             except rasterio.errors.RasterioError as exc:
                 raise CorruptFileError(f"cannot read rows {r0}-{r1}, columns {c0}-{c1} of {ortho.name} "
                                        f"({exception_summary(exc, limit=120)}); the file is truncated or damaged: "
                                        "render or copy it again") from None
             if stretch is not None:
                 arr = to_uint8(arr, stretch)
+            if valid is not None:  # nodata / masked pixels blank, as in `zebra-gis detect`'s chips
+                arr[:, ~valid] = 0
             img = np.ascontiguousarray(np.moveaxis(arr, 0, -1))
             tr = T * Affine.translation(c0, r0)
-            chip = Chip(image=img, transform=tr, crs=crs.to_wkt(), gsd=gsd,
+            chip = Chip(image=img, transform=tr, crs=crs.to_wkt(), gsd=gsd, valid=valid,
                         center=tr * ((c1 - c0) / 2, (r1 - r0) / 2), id=f"r{r}c{c}", source=str(ortho))
             t0 = time.perf_counter()
             dets = det.detect_chip(chip, score_threshold=score_threshold)

@@ -138,12 +138,27 @@ def has_valid_pixels(ds: Any) -> bool:
     """False when an open rasterio dataset with a nodata value, a dataset mask or an alpha band has
     no valid pixel at all; True otherwise (also without any of those). The mask is looked at on a
     copy of at most about 2048 px a side: enough to see "all nodata", cheap on large rasters."""
-    from rasterio.enums import MaskFlags
-
-    if not (ds.nodata is not None or ds.count == 4 or any(f & MaskFlags.per_dataset for f in ds.mask_flag_enums[0])):
+    if not declares_mask(ds):
         return True
     step = max(1, max(ds.width, ds.height) // 2048)
     return bool(ds.dataset_mask(out_shape=(max(1, ds.height // step), max(1, ds.width // step))).any())
+
+
+def declares_mask(ds: Any) -> bool:
+    """True when an open rasterio dataset has a nodata value, a dataset mask or an alpha band."""
+    from rasterio.enums import MaskFlags
+
+    return ds.nodata is not None or ds.count == 4 or any(f & MaskFlags.per_dataset for f in ds.mask_flag_enums[0])
+
+
+def valid_pixels(ds: Any, window: Any = None) -> np.ndarray | None:
+    """Boolean ``(H, W)`` mask of the valid pixels of ``window`` (the whole dataset by default): not
+    nodata, not masked, not transparent; ``None`` when the dataset declares none of those (every
+    pixel valid). :class:`GeoTiffSource` chips, ``read_image`` and the scene evaluation blank the
+    invalid ones (0)."""
+    if not declares_mask(ds):
+        return None
+    return ds.dataset_mask(window=window) > 0
 
 
 def rgb_bands(ds: Any, name: str = "") -> list[int]:
