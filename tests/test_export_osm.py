@@ -168,3 +168,52 @@ def test_footprints_in_lonlat_and_no_crs(osm_file):
     assert stats["nodes_new"] == 1 and float(node.get("lon")) == pytest.approx(2.3503, abs=2e-7)
     with pytest.raises(CRSError, match="no CRS"):
         osm_review_xml(gpd.GeoDataFrame(geometry=[fp]), read_road_ways(osm_file))
+
+
+def test_an_extract_without_versions_is_refused_not_given_made_up_ones(osm_file, tmp_path):
+    """An OSM file written without metadata (no version attributes): the review file would have
+    to repeat each modified way's version, so the export says what to pass instead of writing
+    ``version="1"`` (JOSM refuses a missing version; a made-up one conflicts on upload)."""
+    import re
+
+    from zebra_gis.errors import OSMError
+
+    bare = tmp_path / "bare.osm"
+    bare.write_text(re.sub(r' version="\d+"', "", osm_file.read_text()))  # the objects' (not the file's "0.6")
+    w = read_road_ways(bare)
+    assert w.ways[10][2] == 0 and w.nodes[1][2] == 0 and w.name == "bare.osm"
+    cr = gpd.GeoDataFrame({"traffic_signals": [False]}, geometry=[Point(2.3503, 48.86003)], crs=4326)
+    with pytest.raises(OSMError, match=r"bare.osm carries no object versions \(node 1 has none\).*out meta") as ei:
+        osm_review_xml(cr, w)
+    assert "\n" not in str(ei.value)
+    # with versions: the way's own version (7) is written back
+    xml, _ = osm_review_xml(cr, read_road_ways(osm_file))
+    way = ET.fromstring(xml).find("way")
+    assert way.get("id") == "10" and way.get("version") == "7"
+
+
+@pytest.mark.parametrize("name", ["review.osm.bz2", "review.osm.gz", "review.osm"])
+def test_the_review_file_is_compressed_as_its_name_says(osm_file, tmp_path, name):
+    """`export-osm --out review.osm.bz2` writes bzip2 data (it wrote plain XML, which zebra-gis and
+    osmium then refused to read under that name); .gz gzip; .osm plain."""
+    import bz2
+    import gzip
+
+    from zebra_gis.export.osm import write_osm_review
+    from zebra_gis.osm import check_osm_path
+
+    g = tmp_path / "det.gpkg"
+    gpd.GeoDataFrame({"verified": [True], "osm_status": ["new"], "crossing_bearing_deg": [0.5]},
+                     geometry=[Point(2.3503, 48.86003)], crs=4326).to_file(g, layer="crossings")
+    out = tmp_path / name
+    stats = write_osm_review(g, out, osm=osm_file)
+    raw = out.read_bytes()
+    magic, unpack = {".bz2": (b"BZh", bz2.decompress), ".gz": (b"\x1f\x8b\x08", gzip.decompress),
+                     ".osm": (b"<?x", bytes)}[out.suffix]
+    assert stats["nodes_new"] == 1 and raw[:3] == magic
+    xml = unpack(raw)
+    nodes = [n for n in ET.fromstring(xml).iter("node") if int(n.get("id")) < 0]
+    assert len(nodes) == 1 and float(nodes[0].get("lat")) == pytest.approx(48.86, abs=1e-6)
+    check_osm_path(out)  # its name and content agree
+    back = read_road_ways(out)  # osmium reads it: the way with the new node
+    assert len(back.ways[10][0]) == 4

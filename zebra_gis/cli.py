@@ -293,7 +293,7 @@ def demo_command(ctx, out, mode) -> None:
 
 @main.command("export-osm")
 @click.argument("gpkg", type=click.Path(dir_okay=False))
-@click.option("--out", required=True, type=click.Path(dir_okay=False), help="JOSM review file (.osm).")
+@click.option("--out", required=True, type=click.Path(dir_okay=False), help="JOSM review file (.osm; .osm.bz2 / .osm.gz are compressed).")
 @click.option("--osm", "osm_path", default=None, type=click.Path(dir_okay=False),
               help="The OSM file the detection ran on (default: recorded in the GeoPackage).")
 @click.option("--overwrite", is_flag=True, help="Replace OUT if it exists.")

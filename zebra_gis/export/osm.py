@@ -17,6 +17,8 @@ Tags written on each new node::
 
 from __future__ import annotations
 
+import bz2
+import gzip
 import logging
 import math
 import os
@@ -57,6 +59,8 @@ class OsmWays:
 
     nodes: dict[int, tuple[float, float, int, dict[str, str]]] = field(default_factory=dict)
     ways: dict[int, tuple[list[int], dict[str, str], int]] = field(default_factory=dict)
+    #: The file read (for messages).
+    name: str = ""
 
 
 def read_road_ways(path: str | os.PathLike[str]) -> OsmWays:
@@ -70,7 +74,7 @@ def read_road_ways(path: str | os.PathLike[str]) -> OsmWays:
     from zebra_gis.osm import check_osm_path
 
     p = check_osm_path(path)
-    out = OsmWays()
+    out = OsmWays(name=p.name)
     node_all: dict[int, tuple[float, float, int, dict[str, str]]] = {}
     try:
         for obj in osmium.FileProcessor(str(p), osmium.osm.NODE | osmium.osm.WAY):
@@ -79,13 +83,13 @@ def read_road_ways(path: str | os.PathLike[str]) -> OsmWays:
                     node_all[obj.id] = (
                         obj.location.lon,
                         obj.location.lat,
-                        int(obj.version or 1),
+                        int(obj.version),  # 0: the file has no versions
                         {t.k: t.v for t in obj.tags},
                     )
             elif obj.is_way():
                 tags = {t.k: t.v for t in obj.tags}
                 if tags.get("highway") in ROAD_CLASSES and tags.get("area") != "yes":
-                    out.ways[obj.id] = ([n.ref for n in obj.nodes], tags, int(obj.version or 1))
+                    out.ways[obj.id] = ([n.ref for n in obj.nodes], tags, int(obj.version))
     except (RuntimeError, OSError, ValueError) as exc:
         raise OSMError(f"cannot read {p.name}: {exception_summary(exc)}; check the OSM file") from None
     complete = {}
@@ -220,6 +224,15 @@ def osm_review_xml(
         modified_ways[wid] = refs
     stats["ways_modified"] = len(modified_ways)
     needed = {r for refs in modified_ways.values() for r in refs if r > 0} | set(tagged)
+    unversioned = [f"node {n}" for n in sorted(needed) if ways.nodes[n][2] <= 0]
+    unversioned += [f"way {w}" for w in sorted(modified_ways) if ways.ways[w][2] <= 0]
+    if unversioned:
+        # JOSM refuses an existing object without its version, and a made-up one conflicts on upload
+        raise OSMError(
+            f"{ways.name or 'the OSM file'} carries no object versions ({unversioned[0]} has none), which a "
+            "review file must repeat for the ways it modifies; pass an extract with metadata (osmium keeps "
+            "it, Overpass gives it with 'out meta;') as --osm"
+        )
     xml = _xml(ways_data=ways, new_nodes=new_nodes, modified_ways=modified_ways, needed=needed, tagged=tagged)
     return xml, stats
 
@@ -276,7 +289,7 @@ def write_osm_review(
     overwrite: bool = False,
     max_dist_m: float = 15.0,
 ) -> dict[str, int]:
-    """Write ``out`` (.osm) from the ``crossings`` layer of a zebra_gis GeoPackage.
+    """Write ``out`` (.osm; .osm.bz2 and .osm.gz compressed) from the ``crossings`` layer of a zebra_gis GeoPackage.
 
     Parameters
     ----------
@@ -324,7 +337,8 @@ def write_osm_review(
             raise OSMError(f"{gpkg.name} was made from a road model in memory (detect_crossings(osm=RoadModel)), "
                            "not an OSM file; pass the OSM file it came from with --osm FILE")
     # before the layers and the OSM file are read; the review file must be neither of them
-    check_output_path(out, overwrite=overwrite, option="the review file", create_parent=True, suffixes=(".osm",),
+    check_output_path(out, overwrite=overwrite, option="the review file", create_parent=True,
+                      suffixes=(".osm", ".osm.bz2", ".osm.gz"),
                       inputs=[("the GeoPackage it is made from", gpkg), ("the OSM file of the run", osm)])
     cr = read_gpkg_layer(gpkg, "crossings", expected=what)
     for col in ("verified", "osm_status"):
@@ -336,6 +350,11 @@ def write_osm_review(
     if len(sel) and stats.get("skipped_far", 0) == len(sel):
         raise EmptyAreaError(f"none of the {len(sel)} crossings to export lies within {max_dist_m:g} m of a road of "
                              f"{Path(osm).name}; give the OSM file the detection ran on (--osm)")
-    write_atomically(out, lambda t: t.write_text(xml, encoding="utf-8"), fix="choose a writable path")
+    data = xml.encode("utf-8")
+    if out.name.lower().endswith(".bz2"):  # compressed as the name says (JOSM and osmium read both)
+        data = bz2.compress(data)
+    elif out.name.lower().endswith(".gz"):
+        data = gzip.compress(data, mtime=0)
+    write_atomically(out, lambda t: t.write_bytes(data), fix="choose a writable path")
     log.info("wrote %s: %s", out, stats)
     return stats
