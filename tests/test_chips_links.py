@@ -81,10 +81,11 @@ def test_link_goes_kerb_to_kerb_along_bearing():
     links = links_from_crossings(cr, _blocks())
     assert len(links) == 1
     line = links.geometry.iloc[0]
-    (xa, ya), (xc, yc), (xb, yb) = line.coords[0], line.coords[1], line.coords[2]
+    (xb, yb), (xc, yc), (xa, ya) = line.coords[0], line.coords[1], line.coords[2]
     assert (xc, yc) == pytest.approx((X0 + 10, Y0 + 1))
-    # kerb of block_a (north: ahead along the walking bearing, due north) → centre → kerb of
-    # block_b (south); true north: UTM grid convergence near 2.3 E at this point is < 1 deg
+    # kerb of block_b (south, behind) → centre → kerb of block_a (north: ahead along the walking
+    # bearing, due north), so the line runs along the bearing; true north: UTM grid convergence
+    # near 2.3 E at this point is < 1 deg
     assert ya == pytest.approx(Y0 + 5, abs=1e-6) and yb == pytest.approx(Y0 - 5, abs=1e-6)
     assert abs(xa - xc) < 0.1 and abs(xb - xc) < 0.1
     assert links.length_m.iloc[0] == pytest.approx(10.0, abs=0.01)
@@ -100,6 +101,8 @@ def test_diagonal_link_and_graph(tmp_path):
     assert len(links) == 1  # the second has only one block
     # a 30-degree diagonal across a 10 m street is 10 / cos(30) long
     assert links.length_m.iloc[0] == pytest.approx(10.0 / np.cos(np.radians(30)), rel=0.02)
+    (x0, y0), (x1, y1) = links.geometry.iloc[0].coords[0], links.geometry.iloc[0].coords[-1]
+    assert np.degrees(np.arctan2(x1 - x0, y1 - y0)) % 360 == pytest.approx(30.0, abs=1.0)  # along the bearing
     G = pedestrian_graph(_blocks(), links)
     assert G.number_of_nodes() == 2 and G.number_of_edges() == 1
     p = write_graphml(G, tmp_path / "ped.graphml")

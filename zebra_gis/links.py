@@ -1,8 +1,8 @@
 """Block-to-block pedestrian links through crossings, and the pedestrian graph they form.
 
-A link is a LineString from the kerb of ``block_a`` through the crossing's centre to the kerb of
-``block_b``, following the crossing's walking bearing — the connection the paper asks for ("which
-block leads to which"). The links and blocks together form a graph (blocks as nodes, crossings as
+A link is a LineString from the kerb of ``block_b`` (behind) through the crossing's centre to the
+kerb of ``block_a`` (ahead), so that its vertex order follows the crossing's walking bearing
+``crossing_bearing_deg`` — the connection the paper asks for ("which block leads to which"). The links and blocks together form a graph (blocks as nodes, crossings as
 edges) that a router or a robot can search before navigating.
 """
 
@@ -96,7 +96,8 @@ def links_from_crossings(
                 q = shapely.shortest_line(p, by_id[bid]).coords[-1]
                 hit = (float(q[0]), float(q[1]))
             ends.append(hit)
-        line = LineString([ends[0], (p.x, p.y), ends[1]])   # kerb of block_a → centre → kerb of block_b
+        # kerb of block_b → centre → kerb of block_a: from the block behind to the one ahead, along the bearing
+        line = LineString([ends[1], (p.x, p.y), ends[0]])
         rows.append(
             {
                 "crossing_id": r.get(id_column, idx),
