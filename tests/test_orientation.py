@@ -183,6 +183,26 @@ def _stripe_image(angle_deg, *, n=7, width=10, gap=10, length=80, size=201, offs
     return inside
 
 
+def test_stripes_hidden_between_seen_ones_are_counted_and_the_length_spans_them():
+    """Eight stripes (0.5 m, period 1 m: 7.5 m kerb to kerb) of which two beside the centre are
+    hidden (a shadow, a vehicle): the count and the walking length are those of the whole crossing
+    (the chain of stripes stopped at the gap: 4 stripes, 3.5 m). The angle does not depend on it."""
+    rng = np.random.default_rng(5)
+    full = _stripe_image(30.0, n=8, size=241)
+    yy, xx = np.mgrid[0:241, 0:241] + 0.5
+    t = math.radians(30.0)
+    v = (xx - 120.5) * math.cos(t) + (yy - 120.5) * math.sin(t)  # across the stripes, px
+    k = np.floor((v + 75.0) / 20.0)
+    seen = full & ~np.isin(k, (2, 3))
+    noise = cv2.GaussianBlur(rng.normal(0, 6, full.shape).astype(np.float32), (0, 0), 1.5)
+    for binary, n_seen in ((full, 8), (seen, 6)):
+        img = np.clip(np.where(binary, 215, 85) + noise, 0, 255).astype(np.uint8)
+        res = estimate_orientation(img, gsd=0.05)
+        assert angle_error(res.stripe_angle_deg, 30.0) < 0.5, n_seen
+        assert res.stripe_count == 8, (n_seen, res.stripe_count)
+        assert res.crossing_length_m == pytest.approx(7.5, abs=0.3), n_seen
+
+
 def test_linescan_prefers_fewest_stripes_and_adds_90():
     # centre of the image in the gap between stripes: the line along the stripes crosses none
     binary = _stripe_image(30.0, n=6)  # even count: the centre lies in the middle gap

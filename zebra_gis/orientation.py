@@ -90,7 +90,8 @@ class OrientationResult:
     confidence : float
         ``0..1``; below ~0.3 the angle should not be trusted.
     stripe_count : int
-        Number of stripes found across the crossing.
+        Number of stripes across the crossing: those found, and up to two hidden between two found
+        ones (whole periods apart: under a shadow or a vehicle).
     stripe_period_m : float
         Stripe + gap repetition distance in metres.
     crossing_length_m : float
@@ -579,6 +580,10 @@ class _Grating:
         return phi, f, pw
 
 
+#: Hidden stripes bridged between two seen ones when counting (see :func:`_stripe_columns`).
+_BRIDGE = 2
+
+
 def _stripe_stats(n: np.ndarray, win: np.ndarray, cx: float, cy: float, phi: float,
                   gsd: float, period_m: float, shear: float = 0.0):
     """Stripe count, walking length, stripe length and R² of the stripe model at angle ``phi``.
@@ -586,8 +591,9 @@ def _stripe_stats(n: np.ndarray, win: np.ndarray, cx: float, cy: float, phi: flo
     The normalised image is resampled in the stripe frame (rows along the stripes, columns across
     them). Rows belonging to the crossing are those correlating with the mean across-stripe
     profile; stripes are the runs of that profile above its mid level, chained from the one
-    nearest the centre while the spacing stays within 1.6 periods and the width plausible.
-    With ``shear`` (a diagonal crossing, see :func:`_band_fit`) the frame is sheared along the
+    nearest the centre while the spacing stays within 1.6 periods (or is a whole number of
+    periods, up to ``_BRIDGE`` stripes hidden between two seen ones, which are counted) and the
+    width plausible. With ``shear`` (a diagonal crossing, see :func:`_band_fit`) the frame is sheared along the
     band; the walking length is then measured along the band.
     """
     bt, bu = 0.25, max(1.0, 0.1 / gsd)
@@ -625,10 +631,12 @@ def _stripe_stats(n: np.ndarray, win: np.ndarray, cx: float, cy: float, phi: flo
     width_m = len(urange) * bu * gsd
     has = Wt > 0.05 * max(Wt.max(), 1e-12)
     per_px = (period_m / gsd) if np.isfinite(period_m) else 1.2 / gsd
-    runs = _stripe_columns(p, has, t, bt, gsd, per_px)
+    runs = _stripe_columns(p, has, t, bt, gsd, per_px, bridge=_BRIDGE)
     if len(runs) == 0:
         return 0, nan, width_m, 0.0
-    count = len(runs)
+    # stripes hidden between two seen ones (a shadow, a vehicle) are counted: whole periods apart
+    centres = runs.mean(axis=1) * bt
+    count = len(runs) + int(sum(max(0, round(g / per_px) - 1) for g in np.diff(centres)))
     j0, j1 = runs[0, 0], runs[-1, 1]
     length_m = float((j1 - j0) * bt * gsd) * math.hypot(1.0, shear)
     # R² of the 1-D stripe model inside the stripe box
@@ -846,10 +854,11 @@ _BAND_RULED_OUT_DEG = 8.0
 
 
 def _stripe_columns(p: np.ndarray, has: np.ndarray, t: np.ndarray, bt: float, gsd: float,
-                    per_px: float) -> np.ndarray:
+                    per_px: float, *, bridge: int = 0) -> np.ndarray:
     """``[start, end)`` column runs of the stripes in an across-stripe profile ``p``: runs above
     its mid level of plausible width, chained from the one nearest the centre (``t = 0``) while
-    the spacing stays within 1.6 periods."""
+    the spacing stays within 1.6 periods — or, with ``bridge``, is a whole number of periods up to
+    ``bridge + 1`` (within 0.3 of one: that many stripes hidden between two seen ones)."""
     idx = np.flatnonzero(has)
     if len(idx) < 8:
         return np.zeros((0, 2), np.int64)
@@ -870,11 +879,15 @@ def _stripe_columns(p: np.ndarray, has: np.ndarray, t: np.ndarray, bt: float, gs
     cw = np.cumsum(lens[o])
     typical = float(lens[o][np.searchsorted(cw, cw[-1] / 2)])
     plausible = (lens >= 0.5 * typical) & (lens <= 1.8 * typical)
+
+    def chained(gap: float) -> bool:
+        k = gap / per_px
+        return k <= 1.6 or (bridge > 0 and k <= bridge + 1.3 and abs(k - round(k)) <= 0.3)
+
     lo_i = hi_i = k0
-    while lo_i > 0 and centres[lo_i] - centres[lo_i - 1] <= 1.6 * per_px and plausible[lo_i - 1]:
+    while lo_i > 0 and chained(centres[lo_i] - centres[lo_i - 1]) and plausible[lo_i - 1]:
         lo_i -= 1
-    while (hi_i < len(runs) - 1 and centres[hi_i + 1] - centres[hi_i] <= 1.6 * per_px
-           and plausible[hi_i + 1]):
+    while hi_i < len(runs) - 1 and chained(centres[hi_i + 1] - centres[hi_i]) and plausible[hi_i + 1]:
         hi_i += 1
     return runs[lo_i:hi_i + 1]
 
