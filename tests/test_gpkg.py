@@ -191,6 +191,51 @@ def test_atomic_on_failure(tmp_path):
     assert sorted(os.listdir(tmp_path)) == ["keep.gpkg"]
 
 
+def test_update_adds_a_layer_and_keeps_the_others(tmp_path):
+    """``update=True`` (a QGIS output naming a layer of an existing GeoPackage): the layer is added
+    or replaced with its style, every other layer, its style and the earlier run_info stay; a
+    file that is not a GeoPackage is refused; a failure leaves the file as it was."""
+    p = tmp_path / "shared.gpkg"
+    lay = _layers()
+    write_geopackage(p, {"crossings": lay["crossings"], "roads": lay["roads"], "blocks": lay["blocks"]},
+                     run_info={"tool": "roads"})
+    verified = lay["crossings"].iloc[:2].assign(loc_valid=[True, False])
+    write_geopackage(p, {"verified": verified}, run_info={"tool": "verify"}, update=True,
+                     styles={"verified": default_style("crossings")})
+    names = sorted(str(n) for n in pyogrio.list_layers(p)[:, 0])
+    assert names == ["blocks", "crossings", "layer_styles", "roads", "run_info", "verified"]
+    assert len(pyogrio.read_dataframe(p, layer="crossings")) == 3
+    assert pyogrio.read_dataframe(p, layer="verified")["loc_valid"].tolist() == [True, False]
+    info = dict(pyogrio.read_dataframe(p, layer="run_info")[["key", "value"]].to_numpy())
+    assert info["tool"] == "roads" and info["verified:tool"] == "verify"
+    with sqlite3.connect(p) as con:
+        styled = sorted(r[0] for r in con.execute("SELECT f_table_name FROM layer_styles"))
+        count = con.execute("SELECT feature_count FROM gpkg_ogr_contents WHERE table_name='layer_styles'").fetchone()
+    assert styled == ["blocks", "crossings", "roads", "verified"] and count == (4,)
+    # the same layer again: replaced (one row, one style), the others untouched
+    write_geopackage(p, {"verified": verified.iloc[:1]}, run_info={"tool": "verify 2"}, update=True,
+                     styles={"verified": default_style("crossings")})
+    assert len(pyogrio.read_dataframe(p, layer="verified")) == 1 and len(pyogrio.read_dataframe(p, layer="roads")) == 1
+    info = dict(pyogrio.read_dataframe(p, layer="run_info")[["key", "value"]].to_numpy())
+    assert info["verified:tool"] == "verify 2" and info["tool"] == "roads"
+    with sqlite3.connect(p) as con:
+        assert con.execute("SELECT COUNT(*) FROM layer_styles WHERE f_table_name='verified'").fetchone() == (1,)
+    # a failing update leaves the file byte for byte
+    before = p.read_bytes()
+    with pytest.raises(OutputError, match="zz_bad"):
+        write_geopackage(p, {"zz_bad": pd.DataFrame({"c": np.array([1 + 2j])})}, update=True)
+    assert p.read_bytes() == before and sorted(os.listdir(tmp_path)) == ["shared.gpkg"]
+    # not a GeoPackage (an OSM file, say): refused, unchanged
+    osm = tmp_path / "city.osm"
+    osm.write_text("<osm/>")
+    with pytest.raises(OutputError, match="is not a GeoPackage: layers cannot be added"):
+        write_geopackage(osm, {"verified": verified}, update=True)
+    assert osm.read_text() == "<osm/>"
+    # a missing file is created
+    write_geopackage(tmp_path / "new.gpkg", {"verified": verified}, update=True)
+    assert len(pyogrio.read_dataframe(tmp_path / "new.gpkg", layer="verified")) == 2
+
+
 def test_an_output_path_that_is_a_folder_is_refused_before_writing(tmp_path):
     """An output path that is a directory (the final move onto it would fail): a one-line OutputError
     before anything is written, the directory untouched, no temp file left."""

@@ -60,6 +60,18 @@ def test_crossing_between_two_blocks_passes():
     assert r3.loc_rule == "both_sides" and (r3.block_a, r3.block_b) == (1, 2)
 
 
+def test_verification_reports_progress_and_can_be_cancelled():
+    from zebra_gis.errors import Cancelled
+
+    roads, blocks = _scene()
+    pts = _pts([(X0 + 10 * k, Y0 + 0.7) for k in range(5)], [0.0] * 5)
+    calls = []
+    res = verify_location(pts, blocks=blocks, roads=roads, progress=lambda d, t, m: calls.append((d, t)) or True)
+    assert len(res) == 5 and calls == [(k, 5) for k in range(6)]
+    with pytest.raises(Cancelled, match="verifying crossings"):
+        verify_location(pts, blocks=blocks, roads=roads, progress=lambda d, t, m: d < 2)
+
+
 def test_crossing_in_a_car_park_fails():
     roads, blocks = _scene()
     r = verify_location(_pts([(X0 - 50, Y0 + 40)]), blocks=blocks, roads=roads).iloc[0]

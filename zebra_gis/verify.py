@@ -30,6 +30,7 @@ from shapely.geometry import LineString, Point
 
 from zebra_gis.errors import CRSError, EmptyAreaError, OptionError
 from zebra_gis.geo import road_bearing_at
+from zebra_gis.progress import ProgressCallback, report
 
 log = logging.getLogger(__name__)
 
@@ -103,6 +104,7 @@ def verify_location(
     min_blocks: int = 2,
     bearing_column: str = "crossing_bearing_deg",
     rule: str = "sides",
+    progress: ProgressCallback | None = None,
 ) -> gpd.GeoDataFrame:
     """Location-wise verification (the paper's Algorithm 1) of crossing detections.
 
@@ -146,6 +148,9 @@ def verify_location(
     rule : {"sides", "paper"}, keyword-only
         ``"paper"``: at least ``min_blocks`` distinct blocks (Algorithm 1). ``"sides"``: that, or
         a block on both sides of the street, or blocks reached on both sides across carriageway.
+    progress : callable, optional
+        ``progress(done, total, message) -> bool`` after each crossing; ``False`` cancels
+        (:class:`~zebra_gis.errors.Cancelled`).
 
     Returns
     -------
@@ -211,6 +216,7 @@ def verify_location(
         else np.full(n, np.nan)
     )
     for i in range(n):
+        report(progress, i, n, "verifying crossings against the blocks")
         p: Point = pts.iloc[i]
         j = nearest[i]
         if p is None or p.is_empty or j < 0:
@@ -260,6 +266,7 @@ def verify_location(
             if ends is not None:
                 cols["loc_rule"][i] = "across_carriageways"
                 cols["block_a"][i], cols["block_b"][i] = ends   # the blocks the walk reaches
+    report(progress, n, n, "verifying crossings against the blocks")
     cols["loc_valid"] = (cols["loc_rule"] != "") & cols["on_street"]
     for k, v in cols.items():
         out[k] = v

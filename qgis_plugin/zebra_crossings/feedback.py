@@ -1,8 +1,10 @@
 """Bridges between the zebra_gis library and QGIS Processing: progress/cancel and errors."""
 
 import contextlib
+import logging
 import os
 import traceback
+import warnings
 
 from qgis.core import QgsProcessingException
 
@@ -10,32 +12,86 @@ from qgis.core import QgsProcessingException
 class FeedbackProgress:
     """A zebra_gis progress callback ``progress(done, total, message) -> bool`` for a feedback.
 
-    Each call sets the progress bar to ``100 * done / total`` and writes ``message`` to the log
-    (once per distinct message, so that a loop reporting every item does not flood it). It
-    returns ``not feedback.isCanceled()``: when the user presses Cancel the library gets ``False``
-    and raises :class:`zebra_gis.errors.Cancelled`, which :func:`library_errors` turns into a
+    The library reports each stage of a run (reading the OSM file, building the blocks, the
+    chips...) from 0 to its total; the bar gives each of the ``stages`` an equal share, a stage
+    starting where its fraction falls back, and never moves back (a run with more stages than
+    expected stays in the last share). Each distinct ``message`` is written to the log once, so
+    that a loop reporting every item does not flood it. It returns ``not feedback.isCanceled()``:
+    when the user presses Cancel the library gets ``False`` and raises
+    :class:`zebra_gis.errors.Cancelled`, which :func:`library_errors` turns into a
     :class:`QgsProcessingException`.
     """
 
-    def __init__(self, feedback):
+    def __init__(self, feedback, stages=1):
         self.feedback = feedback
+        self.stages = max(1, int(stages))
         self._last_message = None
+        self._stage = 0
+        self._fraction = 0.0
+        self._percent = 0.0
 
     def __call__(self, done, total, message=""):
         fb = self.feedback
         if fb is None:
             return True
         if total and total > 0:
-            fb.setProgress(max(0.0, min(100.0, 100.0 * float(done) / float(total))))
+            fraction = max(0.0, min(1.0, float(done) / float(total)))
+            if fraction < self._fraction - 1e-9 or (fraction == 0.0 and self._fraction >= 1.0):
+                self._stage += 1  # a new stage starts from 0
+            self._fraction = fraction
+            share = 100.0 / self.stages
+            percent = share * min(self._stage, self.stages - 1) + share * fraction
+            self._percent = max(self._percent, min(100.0, percent))
+            fb.setProgress(self._percent)
         if message and message != self._last_message:
             fb.pushInfo(str(message))
             self._last_message = message
         return not fb.isCanceled()
 
 
-def progress_callback(feedback):
+def progress_callback(feedback, stages=1):
     """The progress callback for ``feedback`` (see :class:`FeedbackProgress`)."""
-    return FeedbackProgress(feedback)
+    return FeedbackProgress(feedback, stages)
+
+
+class _FeedbackHandler(logging.Handler):
+    """A logging handler writing records to the Processing log as warnings."""
+
+    def __init__(self, push):
+        super().__init__(logging.WARNING)
+        self.push = push
+        self.setFormatter(logging.Formatter("%(message)s"))
+
+    def emit(self, record):
+        try:
+            self.push(self.format(record))
+        except Exception:  # never let logging break a run
+            pass
+
+
+@contextlib.contextmanager
+def library_warnings(feedback=None):
+    """Forward the library's warnings to the Processing log while the block runs: records of the
+    ``zebra_gis`` loggers at WARNING and above (a coarse orthophoto, a reprojected layer, tiles
+    that failed...) and ``warnings.warn`` messages (otherwise only on the console)."""
+    if feedback is None:
+        yield
+        return
+    push = getattr(feedback, "pushWarning", None) or (lambda text: feedback.reportError(text, False))
+    logger = logging.getLogger("zebra_gis")
+    handler = _FeedbackHandler(push)
+    level = logger.level
+    logger.addHandler(handler)
+    if logger.getEffectiveLevel() > logging.WARNING:
+        logger.setLevel(logging.WARNING)
+    with warnings.catch_warnings():
+        warnings.simplefilter("always")
+        warnings.showwarning = lambda message, *args, **kwargs: push(str(message))
+        try:
+            yield
+        finally:
+            logger.removeHandler(handler)
+            logger.setLevel(level)
 
 
 @contextlib.contextmanager

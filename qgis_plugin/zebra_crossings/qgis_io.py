@@ -145,21 +145,74 @@ def _remove_gpkg(path):
             pass
 
 
-def split_layer_uri(uri, default_layer):
-    """``(path, layer_name)`` of an output like ``out.gpkg`` or ``out.gpkg|layername=x``."""
-    path, _, options = uri.partition("|")
-    layer = default_layer
+def _layer_name_option(options, default=None):
     for option in options.split("|"):
         key, _, value = option.partition("=")
         if key.strip().lower() == "layername" and value:
-            layer = value
+            return value
+    return default
+
+
+def split_layer_uri(uri, default_layer):
+    """``(path, layer_name)`` of an output like ``out.gpkg`` or ``out.gpkg|layername=x``."""
+    path, _, options = uri.partition("|")
+    _require_gpkg(path)
+    return path, _layer_name_option(options, default_layer)
+
+
+def _require_gpkg(path):
     if path.lower().startswith("ogr:"):
         raise QgsProcessingException(
             "Write the output to a GeoPackage file (.gpkg), not a database URI."
         )
     if not path.lower().endswith(".gpkg"):
         raise QgsProcessingException(f"Output '{path}' must be a GeoPackage file (.gpkg).")
-    return path, layer
+
+
+def check_gpkg_output(path, inputs=()):
+    """Before any work: ``path`` is a GeoPackage name that can be written and is none of the
+    input files ``inputs`` (``(what, path)`` pairs; empty paths and URLs are skipped), else a
+    one-line error (the library's :func:`zebra_gis.export.atomic.check_output_path`)."""
+    from zebra_gis.export.atomic import check_output_path
+
+    if path.lower().startswith("ogr:"):
+        _require_gpkg(path)
+    check_output_path(path, overwrite=True, option="Output", regular_file=True,
+                      inputs=[(what, p) for what, p in inputs if p and "://" not in str(p)])
+    _require_gpkg(path)
+
+
+def input_layer_file(alg, parameters, name, context):
+    """``(path, layer name)`` of a vector input stored in a GeoPackage or other OGR file, or
+    ``None`` (a memory layer, a database...). The layer name is ``None`` for a one-layer file."""
+    if parameters.get(name) in (None, ""):
+        return None
+    layer = alg.parameterAsVectorLayer(parameters, name, context)
+    if layer is None or layer.providerType() != "ogr":
+        return None
+    path, _, options = layer.source().partition("|")
+    return path, _layer_name_option(options)
+
+
+def refuse_replacing_an_input(path, layer, inputs):
+    """A one-line error when output layer ``layer`` of ``path`` is one of the input layers
+    ``inputs`` (``(what, (path, layer name))`` pairs from :func:`input_layer_file`)."""
+    from zebra_gis.export.atomic import same_file
+
+    for what, src in inputs:
+        if src is None or not os.path.exists(path) or not same_file(path, src[0]):
+            continue
+        name = src[1]
+        if name is None:  # a one-layer file: its only layer
+            import pyogrio
+
+            names = [str(n) for n in pyogrio.list_layers(src[0])[:, 0]]
+            name = names[0] if len(names) == 1 else None
+        if name is not None and name.lower() == layer.lower():
+            raise QgsProcessingException(
+                f"The output layer '{layer}' of {os.path.basename(path)} is the {what} layer; give the "
+                "output another layer name (…|layername=…) or another file."
+            )
 
 
 def layer_uri(path, layer):

@@ -110,6 +110,7 @@ class RecordingFeedback:
                 self.progress = []
                 self.infos = []
                 self.errors = []
+                self.warnings = []
 
             def setProgress(self, value):  # noqa: N802 - QGIS API
                 self.progress.append(value)
@@ -120,6 +121,10 @@ class RecordingFeedback:
             def pushInfo(self, info):  # noqa: N802 - QGIS API
                 self.infos.append(info)
                 super().pushInfo(info)
+
+            def pushWarning(self, warning):  # noqa: N802 - QGIS API
+                self.warnings.append(warning)
+                super().pushWarning(warning)
 
             def reportError(self, error, fatalError=False):  # noqa: N802,N803 - QGIS API
                 self.errors.append(error)

@@ -190,6 +190,9 @@ def test_roads_reports_progress_and_messages(qgis_app, sample_osm, tmp_path, fee
     assert len(fb.progress) >= 5
     assert all(0 <= p <= 100 for p in fb.progress)
     assert max(fb.progress) == 100
+    # the OSM file, then the blocks: each stage half of the bar, which never moves back
+    assert fb.progress == sorted(fb.progress), fb.progress
+    assert any(45 <= p <= 55 for p in fb.progress)
     assert "reading OSM" in fb.infos
     assert any("91 roads" in i for i in fb.infos)
 
@@ -244,6 +247,94 @@ def test_output_in_a_folder_that_is_a_file_is_one_clear_processing_error(qgis_ap
     assert "\n" not in message and "Traceback" not in message
     assert "notes.txt" in message, message
     assert notes.read_text() == "x"
+
+
+def test_outputs_that_would_destroy_an_input_or_are_no_geopackage_are_refused_first(
+        qgis_app, sample_osm, tmp_path, feedback_factory):
+    """OUTPUT = the OSM input (it became a GeoPackage), or a name without .gpkg (a GeoPackage was
+    written as r.shp): one line before any work (no progress reported), the input intact."""
+    import shutil
+
+    import processing
+    from qgis.core import QgsProcessingException
+
+    osm = tmp_path / "copy.osm.bz2"
+    shutil.copy(sample_osm, osm)
+    before = osm.read_bytes()
+    for alg, params, match in (
+        ("roads", {"OSM": str(osm), "OUTPUT": str(osm)}, "is the OpenStreetMap input"),
+        ("roads", {"OSM": str(osm), "OUTPUT": str(tmp_path / "r.shp")}, r"must be a GeoPackage file \(.gpkg\)"),
+    ):
+        fb = feedback_factory()
+        with pytest.raises(QgsProcessingException, match=match) as excinfo:
+            processing.run(f"zebra_crossings:{alg}", params, feedback=fb)
+        assert "\n" not in str(excinfo.value) and fb.progress == [], (alg, fb.progress)
+    assert osm.read_bytes() == before and not (tmp_path / "r.shp").exists()
+
+
+def test_verify_into_the_input_geopackage_adds_its_layer_and_keeps_the_others(
+        qgis_app, roads_gpkg, tmp_path, feedback_factory):
+    """A verify output naming a new layer of the GeoPackage its inputs come from adds that layer
+    (with the crossings style) and keeps roads, blocks... (the file was replaced by the one layer);
+    naming the input layer itself is refused; blocks and roads in degrees are verified in UTM."""
+    import shutil
+
+    import processing
+    from qgis.core import QgsProcessingException
+
+    out, _ = roads_gpkg
+    shared = tmp_path / "shared.gpkg"
+    shutil.copy(out, shared)
+    before = gpkg_layers(shared)
+    params = {"INPUT": f"{shared}|layername=osm_crossings", "BLOCKS": f"{shared}|layername=blocks",
+              "ROADS": f"{shared}|layername=roads"}
+    res = processing.run("zebra_crossings:verify", {**params, "OUTPUT": f"{shared}|layername=verified"})
+    after = gpkg_layers(shared)
+    assert after["verified"] == 250 == res["N_CROSSINGS"]
+    assert {k: v for k, v in after.items() if k in before and k not in ("layer_styles", "run_info")} == {
+        k: v for k, v in before.items() if k not in ("layer_styles", "run_info")}
+    with sqlite3.connect(shared) as con:
+        styled = {r[0] for r in con.execute("SELECT f_table_name FROM layer_styles")}
+    assert {"verified", "roads", "blocks"} <= styled
+    assert run_info(shared)["verified:tool"] == "qgis:zebra_crossings:verify"
+    with pytest.raises(QgsProcessingException, match="output layer 'blocks' of shared.gpkg is the city blocks layer"):
+        processing.run("zebra_crossings:verify", {**params, "OUTPUT": f"{shared}|layername=blocks"},
+                       feedback=feedback_factory())
+    assert gpkg_layers(shared)["blocks"] == before["blocks"]
+    # blocks and roads in EPSG:4326 (a detect output's): reprojected, the same verdicts
+    deg = tmp_path / "deg.gpkg"
+    for name in ("blocks", "roads"):
+        read(str(shared), name).to_crs(4326).to_file(deg, layer=name)
+    fb = feedback_factory()
+    res_deg = processing.run("zebra_crossings:verify", {
+        "INPUT": f"{shared}|layername=osm_crossings", "BLOCKS": f"{deg}|layername=blocks",
+        "ROADS": f"{deg}|layername=roads", "OUTPUT": str(tmp_path / "v_deg.gpkg")}, feedback=fb)
+    assert any("verifying in WGS 84 / UTM zone 31N" in i for i in fb.infos), fb.infos
+    assert abs(res_deg["N_VALID"] - res["N_VALID"]) <= 2, (res_deg["N_VALID"], res["N_VALID"])
+
+
+def test_library_warnings_reach_the_processing_log(qgis_app, sample_osm, sample_ortho, tmp_path, feedback_factory):
+    """A 0.5 m orthophoto: the library's coarse-imagery warning is a Processing warning (it went
+    to the console only)."""
+    import processing
+    import rasterio
+    from rasterio.enums import Resampling
+
+    coarse = tmp_path / "coarse.tif"
+    with rasterio.open(sample_ortho) as ds:
+        f = 5
+        data = ds.read(out_shape=(ds.count, ds.height // f, ds.width // f), resampling=Resampling.average)
+        prof = ds.profile | {"width": ds.width // f, "height": ds.height // f,
+                             "transform": ds.transform * ds.transform.scale(f, f)}
+        for k in ("blockxsize", "blockysize", "tiled"):
+            prof.pop(k, None)
+    with rasterio.open(coarse, "w", **prof) as out:
+        out.write(data)
+    fb = feedback_factory()
+    processing.run("zebra_crossings:detect", {"OSM": sample_osm, "IMAGERY": str(coarse),
+                                              "OUTPUT": str(tmp_path / "c.gpkg")}, feedback=fb)
+    assert any("0.50 m per pixel" in w and "not resolved" in w for w in fb.warnings), fb.warnings
+    assert fb.progress == sorted(fb.progress)
 
 
 def test_stray_file_system_errors_become_one_line(qgis_app):

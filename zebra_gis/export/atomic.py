@@ -84,7 +84,7 @@ def check_output_path(path: str | os.PathLike, *, overwrite: bool = True, option
     for what, src in inputs:
         if src is not None and str(src) and same_file(path, src):
             raise OutputError(f"{option} {str(path)!r} is {what}: writing it would destroy the input "
-                              f"(--overwrite does not cover that); choose another path")
+                              f"(overwriting never covers that); choose another path")
     if path.is_dir():
         raise OutputError(f"{option} {str(path)!r} is a folder; give a file name")
     special = is_special_file(path)

@@ -19,6 +19,7 @@ import logging
 import math
 import os
 import platform
+import shutil
 import sqlite3
 import sys
 import uuid
@@ -306,6 +307,7 @@ def write_geopackage(
     default_styles: bool = True,
     geometry_types: Mapping[str, str] | None = None,
     gpkg_version: str = "1.2",
+    update: bool = False,
 ) -> Path:
     """Write named layers into one GeoPackage (atomically), with run info and QGIS styles.
 
@@ -334,6 +336,12 @@ def write_geopackage(
         Geometry type for (empty) layers, e.g. ``{"crossings": "Point"}``.
     gpkg_version : {"1.2", "1.3"}
         GeoPackage version (QGIS 3.22 warns about 1.4).
+    update : bool
+        Add the layers to an existing GeoPackage instead of replacing the file: a layer of the same
+        name (and its style) is replaced, every other layer kept; ``run_info`` gains this write's
+        rows with keys prefixed ``"<layer>:"``. A missing file is created. (What QGIS does when a
+        Processing output names a layer of an existing GeoPackage.) Atomic as well: the file is
+        copied, the copy updated and moved back.
 
     Returns
     -------
@@ -352,7 +360,11 @@ def write_geopackage(
     from zebra_gis.export.atomic import check_output_path
 
     # an existing file (without overwrite), a folder, a missing or unwritable folder, a device
-    check_output_path(path, overwrite=overwrite, option="the GeoPackage", regular_file=True)
+    check_output_path(path, overwrite=overwrite or update, option="the GeoPackage", regular_file=True)
+    update = update and path.exists()
+    if update and not _is_geopackage(path):
+        raise OutputError(f"{str(path)!r} exists and is not a GeoPackage: layers cannot be added to it; "
+                          "choose another path")
     if not layers:
         raise OptionError("write_geopackage needs at least one layer")
     for name in layers:
@@ -367,8 +379,15 @@ def write_geopackage(
 
     tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:8]}.tmp.gpkg")
     dataset_options = {"VERSION": gpkg_version}
-    first = True
+    first = not update
     try:
+        if update:  # the layers go into a copy of the file, moved back when all is written
+            try:
+                shutil.copyfile(path, tmp)
+            except OSError as exc:
+                raise OutputError(f"could not copy {str(path)!r} to add layers to it: {exception_summary(exc)}; "
+                                  "check disk space and permissions (the file is unchanged)") from None
+            _drop_styles(tmp, list(layers))
         for name, df in layers.items():
             if not isinstance(df, pd.DataFrame):
                 raise OptionError(f"layer {name!r} must be a (Geo)DataFrame, got {type(df).__name__}")
@@ -397,16 +416,17 @@ def write_geopackage(
         step = "write the run_info table of"
         try:
             if run_info is not None:
+                prefix = f"{'+'.join(layers)}:" if update else ""
                 rows = [
-                    (str(k), v if (v is None or isinstance(v, str)) else _to_json(v))
+                    (prefix + str(k), v if (v is None or isinstance(v, str)) else _to_json(v))
                     for k, v in run_info.items()
                 ]
-                pyogrio.write_dataframe(
-                    pd.DataFrame(rows, columns=["key", "value"], dtype=object).astype(
-                        {"key": str}
-                    ),
-                    tmp, layer="run_info", driver="GPKG",
-                )
+                table = pd.DataFrame(rows, columns=["key", "value"], dtype=object).astype({"key": str})
+                if update and "run_info" in {str(n) for n in pyogrio.list_layers(tmp)[:, 0]}:
+                    old_rows = pyogrio.read_dataframe(tmp, layer="run_info")
+                    keep = ~old_rows["key"].astype(str).str.startswith(prefix)
+                    table = pd.concat([pd.DataFrame(old_rows[keep]), table], ignore_index=True)
+                pyogrio.write_dataframe(table, tmp, layer="run_info", driver="GPKG")
             step = "write the layer_styles table of"
             if qml:
                 _write_layer_styles(tmp, qml)
@@ -451,8 +471,40 @@ def _resolve_styles(
     return out
 
 
+def _is_geopackage(path: Path) -> bool:
+    """Whether ``path`` is an SQLite file with the GeoPackage tables."""
+    try:
+        with open(path, "rb") as f:
+            if f.read(16) != b"SQLite format 3\x00":
+                return False
+        con = sqlite3.connect(f"file:{path}?mode=ro", uri=True)
+        try:
+            return con.execute("SELECT 1 FROM sqlite_master WHERE type='table' AND name='gpkg_contents'"
+                               ).fetchone() is not None
+        finally:
+            con.close()
+    except (OSError, sqlite3.Error):
+        return False
+
+
+def _has_table(con: sqlite3.Connection, name: str) -> bool:
+    return con.execute("SELECT 1 FROM sqlite_master WHERE type='table' AND name=?", (name,)).fetchone() is not None
+
+
+def _drop_styles(gpkg: Path, names: list[str]) -> None:
+    """Remove the stored styles of layers ``names`` (about to be replaced) from ``gpkg``."""
+    con = sqlite3.connect(gpkg)
+    try:
+        with con:
+            if _has_table(con, "layer_styles"):
+                con.executemany("DELETE FROM layer_styles WHERE f_table_name = ?", [(n,) for n in names])
+    finally:
+        con.close()
+
+
 def _write_layer_styles(gpkg: Path, qml: Mapping[str, str]) -> None:
-    """Create QGIS' ``layer_styles`` table in ``gpkg`` and add one default style per layer."""
+    """Create QGIS' ``layer_styles`` table in ``gpkg`` (unless it has one) and add one default
+    style per layer."""
     now = _now_iso()
     con = sqlite3.connect(gpkg)
     try:
@@ -460,15 +512,15 @@ def _write_layer_styles(gpkg: Path, qml: Mapping[str, str]) -> None:
             geom_cols = dict(
                 con.execute("SELECT table_name, column_name FROM gpkg_geometry_columns").fetchall()
             )
-            con.execute(_LAYER_STYLES_DDL)
-            con.execute(
-                "INSERT INTO gpkg_contents (table_name, data_type, identifier, description, "
-                "last_change, srs_id) VALUES ('layer_styles', 'attributes', 'layer_styles', '', ?, 0)",
-                (now,),
-            )
-            has_ogr_contents = con.execute(
-                "SELECT 1 FROM sqlite_master WHERE type='table' AND name='gpkg_ogr_contents'"
-            ).fetchone()
+            existed = _has_table(con, "layer_styles")
+            if not existed:
+                con.execute(_LAYER_STYLES_DDL)
+                con.execute(
+                    "INSERT INTO gpkg_contents (table_name, data_type, identifier, description, "
+                    "last_change, srs_id) VALUES ('layer_styles', 'attributes', 'layer_styles', '', ?, 0)",
+                    (now,),
+                )
+            has_ogr_contents = _has_table(con, "gpkg_ogr_contents")
             for name, text in qml.items():
                 con.execute(
                     'INSERT INTO layer_styles (f_table_catalog, f_table_schema, f_table_name, '
@@ -478,9 +530,9 @@ def _write_layer_styles(gpkg: Path, qml: Mapping[str, str]) -> None:
                      "zebra_gis default style", "", now),
                 )
             if has_ogr_contents:
+                n = con.execute("SELECT COUNT(*) FROM layer_styles").fetchone()[0]
+                con.execute("DELETE FROM gpkg_ogr_contents WHERE table_name = 'layer_styles'")
                 con.execute(
-                    "INSERT INTO gpkg_ogr_contents (table_name, feature_count) VALUES ('layer_styles', ?)",
-                    (len(qml),),
-                )
+                    "INSERT INTO gpkg_ogr_contents (table_name, feature_count) VALUES ('layer_styles', ?)", (n,))
     finally:
         con.close()

@@ -7,7 +7,7 @@ from qgis.PyQt.QtCore import QCoreApplication
 from qgis.PyQt.QtGui import QIcon
 
 from ..deps import require_zebra_gis
-from ..feedback import library_errors, progress_callback
+from ..feedback import library_errors, library_warnings, progress_callback
 
 ICON_PATH = os.path.join(os.path.dirname(os.path.dirname(__file__)), "icon.svg")
 
@@ -38,6 +38,8 @@ class ZebraAlgorithm(QgsProcessingAlgorithm):
     NAME = ""
     DISPLAY = ""
     HELP = ""
+    #: Stages the library reports progress for, each 0..total (the bar's shares).
+    STAGES = 1
 
     def tr(self, text):
         return QCoreApplication.translate("ZebraCrossings", text)
@@ -92,8 +94,8 @@ class ZebraAlgorithm(QgsProcessingAlgorithm):
 
     def processAlgorithm(self, parameters, context, feedback):  # noqa: N802 - QGIS API
         require_zebra_gis()
-        with library_errors(feedback):
-            return self.run_library(parameters, context, feedback, progress_callback(feedback))
+        with library_errors(feedback), library_warnings(feedback):
+            return self.run_library(parameters, context, feedback, progress_callback(feedback, self.STAGES))
 
     def run_library(self, parameters, context, feedback, progress):
         raise NotImplementedError

@@ -14,6 +14,7 @@ from qgis.core import (
 )
 
 from ..qgis_io import (
+    check_gpkg_output,
     extent_bbox_wgs84,
     imagery_from_layer,
     imagery_source,
@@ -27,6 +28,7 @@ MODES = ("intersections", "corridors")
 
 class DetectCrossingsAlgorithm(ZebraAlgorithm):
     NAME = "detect"
+    STAGES = 3  # reading the OSM file, the blocks, the chips
     DISPLAY = "Detect zebra crossings"
     HELP = (
         "Finds zebra crossings in an orthophoto, guided by the OpenStreetMap road network.<br><br>"
@@ -76,7 +78,7 @@ class DetectCrossingsAlgorithm(ZebraAlgorithm):
                 "SCORE_THRESHOLD",
                 self.tr("Detector score threshold"),
                 type=QgsProcessingParameterNumber.Double,
-                minValue=0.0,
+                minValue=0.01,
                 maxValue=1.0,
                 optional=True,
             ),
@@ -110,9 +112,10 @@ class DetectCrossingsAlgorithm(ZebraAlgorithm):
                 minValue=0.0,
                 maxValue=99999.0,
             ),
-            "Without an area of interest, only the OSM data within this distance of the orthophoto "
-            "builds the street graph and the city blocks (fast on city extracts; blocks cut by the "
-            "edge are closed there). Not used for XYZ imagery covering the whole world.",
+            "Only the OSM data within this distance of the area of interest (without one, of the "
+            "orthophoto) builds the street graph and the city blocks (fast on city extracts; blocks "
+            "cut by the edge are closed there). Without an area of interest it is not used for XYZ "
+            "imagery covering the whole world.",
             advanced=True,
         )
         for name, label, command in (
@@ -166,6 +169,9 @@ class DetectCrossingsAlgorithm(ZebraAlgorithm):
             key: self.parameterAsFile(parameters, name, context) or None
             for key, name in (("detector", "DETECTOR"), ("classifier", "CLASSIFIER"))
         }
+        check_gpkg_output(output, [("the OpenStreetMap input", osm_path), ("the imagery", imagery),
+                                   ("the detector model", models["detector"]),
+                                   ("the classifier model", models["classifier"])])
 
         with imagery_source(imagery) as source:
             result = detect_crossings(

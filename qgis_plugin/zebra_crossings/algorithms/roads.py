@@ -8,7 +8,7 @@ from qgis.core import (
     QgsProcessingParameterNumber,
 )
 
-from ..qgis_io import extent_bbox_wgs84, load_on_completion
+from ..qgis_io import check_gpkg_output, extent_bbox_wgs84, load_on_completion
 from .base import BBOX_HELP, GPKG_FILE_FILTER, ZebraAlgorithm
 
 LAYERS = ("roads", "intersections", "blocks", "osm_crossings")
@@ -16,6 +16,7 @@ LAYERS = ("roads", "intersections", "blocks", "osm_crossings")
 
 class RoadModelAlgorithm(ZebraAlgorithm):
     NAME = "roads"
+    STAGES = 2  # reading the OSM file, the blocks
     DISPLAY = "Extract intersections and city blocks"
     HELP = (
         "Builds the road model of an OpenStreetMap extract: the drivable street network, its "
@@ -42,8 +43,8 @@ class RoadModelAlgorithm(ZebraAlgorithm):
                 self.tr("Intersection merge tolerance (m)"),
                 type=QgsProcessingParameterNumber.Double,
                 defaultValue=10.0,
-                minValue=0.0,
-                maxValue=100.0,
+                minValue=0.01,
+                maxValue=1000.0,
             ),
             "Street nodes closer than this (metres) are merged into one intersection, so that a "
             "dual carriageway crossing gives one intersection rather than four.",
@@ -71,6 +72,7 @@ class RoadModelAlgorithm(ZebraAlgorithm):
         bbox = extent_bbox_wgs84(self, parameters, "BBOX", context)
         tolerance = self.parameterAsDouble(parameters, "TOLERANCE", context)
         output = self.parameterAsFileOutput(parameters, "OUTPUT", context)
+        check_gpkg_output(output, [("the OpenStreetMap input", osm_path)])
 
         model = road_model_from_file(osm_path, bbox=bbox, tolerance_m=tolerance, progress=progress)
         layers = {name: getattr(model, name) for name in LAYERS}

@@ -11,13 +11,16 @@ from qgis.core import (
 )
 
 from ..qgis_io import (
+    check_gpkg_output,
     extent_bbox_wgs84,
+    input_layer_file,
     layer_uri,
+    refuse_replacing_an_input,
     replace_load_on_completion,
     source_to_gdf,
     split_layer_uri,
 )
-from .base import BBOX_HELP, ZebraAlgorithm
+from .base import ZebraAlgorithm
 
 #: Margin (degrees, about 300 m) around the crossings when reading only part of an OSM file.
 OSM_MARGIN_DEG = 0.003
@@ -25,6 +28,7 @@ OSM_MARGIN_DEG = 0.003
 
 class VerifyCrossingsAlgorithm(ZebraAlgorithm):
     NAME = "verify"
+    STAGES = 2  # the road model (from an OSM file), the verification
     DISPLAY = "Verify crossings against city blocks"
     HELP = (
         "Location-wise verification (the paper's Algorithm 1): a real crossing lies on the "
@@ -72,7 +76,8 @@ class VerifyCrossingsAlgorithm(ZebraAlgorithm):
             QgsProcessingParameterExtent(
                 "BBOX", self.tr("Area of the OSM file to read"), optional=True
             ),
-            BBOX_HELP + " Default: the crossings' extent plus about 300 m.",
+            "Optional part of the OSM file to read (any CRS; converted to WGS84): only roads "
+            "touching it are used. Leave empty for the crossings' extent plus about 300 m.",
             advanced=True,
         )
         self.add(
@@ -121,24 +126,31 @@ class VerifyCrossingsAlgorithm(ZebraAlgorithm):
         )
 
     def run_library(self, parameters, context, feedback, progress):
-        from zebra_gis.export.gpkg import collect_run_info, write_geopackage
+        from zebra_gis.export.gpkg import collect_run_info, default_style, write_geopackage
         from zebra_gis.verify import verify_location
 
+        osm_path = self.parameterAsFile(parameters, "OSM", context) if parameters.get("OSM") else ""
+        output = self.parameterAsOutputLayer(parameters, "OUTPUT", context)
+        path, layer = split_layer_uri(output, "crossings")
+        # before any work; the layer goes into the GeoPackage beside its other layers
+        check_gpkg_output(path, [("the OpenStreetMap input", osm_path)])
+        refuse_replacing_an_input(path, layer, [
+            (what, input_layer_file(self, parameters, name, context))
+            for what, name in (("input crossings", "INPUT"), ("city blocks", "BLOCKS"), ("roads", "ROADS"))
+        ])
         crossings = source_to_gdf(
             self.parameterAsSource(parameters, "INPUT", context),
             context,
             feedback,
             name="crossings",
         )
-        osm_path = self.parameterAsFile(parameters, "OSM", context) if parameters.get("OSM") else ""
         blocks_source = self.parameterAsSource(parameters, "BLOCKS", context)
         roads_source = self.parameterAsSource(parameters, "ROADS", context)
-        output = self.parameterAsOutputLayer(parameters, "OUTPUT", context)
-        path, layer = split_layer_uri(output, "crossings")
 
         if blocks_source is not None and roads_source is not None:
             blocks = source_to_gdf(blocks_source, context, feedback, name="blocks")
             roads = source_to_gdf(roads_source, context, feedback, name="roads")
+            blocks, roads = _metric(blocks, roads, feedback)
             source = "layers"
         elif osm_path:
             from zebra_gis.roads import road_model_from_file
@@ -159,14 +171,33 @@ class VerifyCrossingsAlgorithm(ZebraAlgorithm):
             width_factor=self.parameterAsDouble(parameters, "WIDTH_FACTOR", context),
             min_radius_m=self.parameterAsDouble(parameters, "MIN_RADIUS", context),
             min_blocks=self.parameterAsInt(parameters, "MIN_BLOCKS", context),
+            progress=progress,
         )
         n_valid = int(verified["loc_valid"].sum()) if len(verified) else 0
         feedback.pushInfo(f"{n_valid} of {len(verified)} crossings are location-valid")
         run_info = collect_run_info(tool="qgis:zebra_crossings:verify", road_model=source)
-        write_geopackage(path, {layer: verified}, run_info=run_info, overwrite=True)
+        write_geopackage(path, {layer: verified}, run_info=run_info, update=True,
+                         styles={layer: default_style("crossings")})
         uri = layer_uri(path, layer)
         replace_load_on_completion(context, output, path, layer)
         return {"OUTPUT": uri, "N_VALID": n_valid, "N_CROSSINGS": len(verified)}
+
+
+def _metric(blocks, roads, feedback):
+    """Blocks and roads in a metric CRS, as the library needs them: layers in degrees (a detect
+    output in EPSG:4326, say) are reprojected to the local UTM zone of the blocks."""
+    import pyproj
+
+    if blocks.crs is None or not pyproj.CRS.from_user_input(blocks.crs).is_geographic:
+        return blocks, roads
+    from zebra_gis.geo import utm_crs_for
+
+    c = blocks.geometry.union_all().centroid if len(blocks) else None
+    if c is None or c.is_empty:
+        return blocks, roads
+    utm = utm_crs_for(c.x, c.y)
+    feedback.pushInfo(f"The blocks and roads are in degrees; verifying in {utm.name}.")
+    return blocks.to_crs(utm), roads.to_crs(utm) if roads.crs is not None else roads
 
 
 def _around(crossings):
