@@ -488,14 +488,26 @@ def test_write_result_refuses_one_path_for_both_outputs(tmp_path):
     assert not (tmp_path / "x.gpkg").exists()
 
 
-def test_an_output_named_for_another_format_draws_a_warning(tmp_path, caplog):
+def test_an_output_named_for_another_format_is_refused_an_unknown_name_warned(tmp_path, caplog):
+    """`detect --out x.shp` wrote a GeoPackage named .shp (other tools go by the name); now an
+    error naming the fix; an unknown extension or none draws a warning; case does not matter."""
     import logging
 
+    from click.testing import CliRunner
+
+    from zebra_gis.cli import main
+
     with caplog.at_level(logging.WARNING, logger="zebra_gis.export.atomic"):
-        check_output_path(tmp_path / "x.tif", option="--out", suffixes=(".gpkg",))
+        check_output_path(tmp_path / "x.out", option="--out", suffixes=(".gpkg",))
         check_output_path(tmp_path / "x.GPKG", option="--out", suffixes=(".gpkg",))
+        check_output_path(tmp_path / "r.osm.bz2", option="--out", suffixes=(".osm", ".osm.bz2"))
     msgs = [r.getMessage() for r in caplog.records]
-    assert len(msgs) == 1 and "x.tif does not end in .gpkg" in msgs[0], msgs
+    assert len(msgs) == 1 and "x.out does not end in .gpkg" in msgs[0], msgs
+    for name, kind in (("x.tif", "GeoTIFF"), ("x.shp", "Shapefile"), ("x.geojson", "GeoJSON")):
+        with pytest.raises(OutputError, match=rf"is named as a {kind} file, but a GeoPackage is written; name it x.gpkg"):
+            check_output_path(tmp_path / name, option="--out", suffixes=(".gpkg",))
+    r = CliRunner().invoke(main, ["roads", "--osm", str(OSM), "--out", str(tmp_path / "r.shp")])
+    assert r.exit_code != 0 and "name it r.gpkg" in r.output and not (tmp_path / "r.shp").exists()
 
 
 def test_an_output_that_names_an_input_is_refused_before_it_is_read(tmp_path):

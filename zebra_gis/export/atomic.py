@@ -19,6 +19,15 @@ __all__ = ["check_output_path", "is_special_file", "note_written", "same_file", 
 
 T = TypeVar("T")
 
+#: Extensions of formats other tools open by name, with what they call the format: an output
+#: of another format under one of them is refused (a GeoPackage named ``x.shp``).
+_FORMAT_NAMES = {
+    ".gpkg": "GeoPackage", ".shp": "Shapefile", ".geojson": "GeoJSON", ".json": "JSON", ".csv": "CSV",
+    ".kml": "KML", ".gml": "GML", ".fgb": "FlatGeobuf", ".sqlite": "SQLite", ".tif": "GeoTIFF",
+    ".tiff": "GeoTIFF", ".png": "PNG", ".jpg": "JPEG", ".jpeg": "JPEG", ".osm": "OSM XML",
+    ".pbf": "OSM PBF", ".bz2": "bzip2", ".gz": "gzip", ".zip": "ZIP", ".graphml": "GraphML",
+}
+
 
 def is_special_file(path: str | os.PathLike) -> bool:
     """True for an output that must be written into rather than replaced: an existing path that is
@@ -61,8 +70,9 @@ def check_output_path(path: str | os.PathLike, *, overwrite: bool = True, option
         The writer needs a regular file (a GeoPackage, a GeoTIFF): a device or pipe is refused.
         Otherwise such an output passes (it is written into, see :func:`write_atomically`).
     suffixes : tuple of str, keyword-only
-        The extensions the format has (e.g. ``(".gpkg",)``): another one draws a warning (the
-        file is written in the format all the same, and other tools go by the extension).
+        The extensions the format has (e.g. ``(".gpkg",)``): the extension of another known
+        format (``.shp``, ``.geojson``, ``.tif``...) is an error (other tools go by it); an
+        unknown one, or none, draws a warning (the file is written in the format all the same).
     inputs : iterable of (str, path), keyword-only
         The files the run reads, with how a message names them (``("the --osm input", path)``):
         ``path`` naming one of them is an error, before the input is read (and then replaced).
@@ -89,6 +99,12 @@ def check_output_path(path: str | os.PathLike, *, overwrite: bool = True, option
         raise OutputError(f"{option} {str(path)!r} is a folder; give a file name")
     special = is_special_file(path)
     if suffixes and not special and not path.name.lower().endswith(tuple(x.lower() for x in suffixes)):
+        ext = path.suffix.lower()
+        if ext in _FORMAT_NAMES:
+            what = _FORMAT_NAMES.get(suffixes[0].lower(), suffixes[0])
+            raise OutputError(f"{option} {str(path)!r} is named as a {_FORMAT_NAMES[ext]} file, but a {what} is "
+                              f"written; name it {path.stem}{suffixes[0]} (and convert it afterwards if need be, "
+                              "e.g. with ogr2ogr)")
         log.warning("%s %s does not end in %s, but that is what is written; other tools go by the extension",
                     option, path, " or ".join(suffixes))
     if special:
