@@ -140,3 +140,22 @@ def test_a_detection_between_two_osm_crossings_leaves_the_nearer_to_a_detection_
     assert list(det.osm_match_id) == [200, 100]
     assert list(osm2.status) == ["seen", "seen"] and list(osm2.match_count) == [1, 1]
     assert det.dist_to_osm_m.to_numpy() == pytest.approx([3.0, 3.5])   # the nearest, whatever the match
+
+
+def test_layers_in_other_units_or_crs_are_refused_not_misread():
+    """Distances in feet (EPSG:2263) or in Web Mercator's inflated metres were used as metres, and
+    roads in another CRS or OSM crossings without one matched nothing, silently; now CRSErrors."""
+    from zebra_gis.errors import CRSError
+
+    det = _det([(X0, Y0)], [0.0])
+    osm = _osm_way(X0 + 3, Y0, 0.0)
+    roads = gpd.GeoDataFrame({"bearing_deg": [90.0]}, geometry=[LineString([(X0 - 50, Y0), (X0 + 50, Y0)])], crs=CRS)
+    for crs, problem in (("EPSG:2263", "whose unit is 0.3048"), ("EPSG:3857", "whose scale there is 1.5")):
+        with pytest.raises(CRSError, match=f"the detections: .*{problem}.*estimate_utm_crs"):
+            conflate_with_osm(det.to_crs(crs), osm.to_crs(crs))
+    with pytest.raises(CRSError, match=r"the roads are in EPSG:4326 but the detections in EPSG:32631"):
+        conflate_with_osm(det, osm, roads=roads.to_crs(4326))
+    with pytest.raises(CRSError, match="the OSM crossings have no CRS"):
+        conflate_with_osm(det, osm.set_crs(None, allow_override=True))
+    ok, _ = conflate_with_osm(det, osm, roads=roads)
+    assert ok.osm_status.iloc[0] == "mapped"

@@ -503,9 +503,12 @@ def test_an_output_named_for_another_format_is_refused_an_unknown_name_warned(tm
         check_output_path(tmp_path / "r.osm.bz2", option="--out", suffixes=(".osm", ".osm.bz2"))
     msgs = [r.getMessage() for r in caplog.records]
     assert len(msgs) == 1 and "x.out does not end in .gpkg" in msgs[0], msgs
-    for name, kind in (("x.tif", "GeoTIFF"), ("x.shp", "Shapefile"), ("x.geojson", "GeoJSON")):
-        with pytest.raises(OutputError, match=rf"is named as a {kind} file, but a GeoPackage is written; name it x.gpkg"):
+    for name, kind in (("x.tif", "GeoTIFF"), ("x.shp", "Shapefile"), ("x.osm.gz", "gzip"), ("x.gpkg.zip", "ZIP")):
+        with pytest.raises(OutputError, match=rf"has the extension of {kind} files, but the output is GeoPackage; "
+                                              r"name it x\.gpkg "):
             check_output_path(tmp_path / name, option="--out", suffixes=(".gpkg",))
+    with pytest.raises(OutputError, match=r"OSM PBF files, but the output is OSM XML; name it review\.osm "):
+        check_output_path(tmp_path / "review.osm.pbf", option="--out", suffixes=(".osm", ".osm.bz2"))
     r = CliRunner().invoke(main, ["roads", "--osm", str(OSM), "--out", str(tmp_path / "r.shp")])
     assert r.exit_code != 0 and "name it r.gpkg" in r.output and not (tmp_path / "r.shp").exists()
 

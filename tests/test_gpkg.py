@@ -225,8 +225,8 @@ def test_update_adds_a_layer_and_keeps_the_others(tmp_path):
     with pytest.raises(OutputError, match="zz_bad"):
         write_geopackage(p, {"zz_bad": pd.DataFrame({"c": np.array([1 + 2j])})}, update=True)
     assert p.read_bytes() == before and sorted(os.listdir(tmp_path)) == ["shared.gpkg"]
-    # not a GeoPackage (an OSM file, say): refused, unchanged
-    osm = tmp_path / "city.osm"
+    # not a GeoPackage (an OSM file under a .gpkg name, say): refused, unchanged
+    osm = tmp_path / "city.gpkg"
     osm.write_text("<osm/>")
     with pytest.raises(OutputError, match="is not a GeoPackage: layers cannot be added"):
         write_geopackage(osm, {"verified": verified}, update=True)
@@ -234,6 +234,27 @@ def test_update_adds_a_layer_and_keeps_the_others(tmp_path):
     # a missing file is created
     write_geopackage(tmp_path / "new.gpkg", {"verified": verified}, update=True)
     assert len(pyogrio.read_dataframe(tmp_path / "new.gpkg", layer="verified")) == 2
+
+
+def test_update_keeps_what_another_program_committed_to_the_wal(tmp_path):
+    """QGIS opens GeoPackages in WAL mode: an edit committed there but not yet written back into
+    the file is kept, and the file stays readable (a copy of the main file alone lost the edit
+    and left a -wal that made the file "malformed")."""
+    p = tmp_path / "open.gpkg"
+    lay = _layers()
+    write_geopackage(p, {"crossings": lay["crossings"], "metrics": lay["metrics"]})
+    other = sqlite3.connect(p)  # another program, left open
+    other.execute("PRAGMA journal_mode=WAL")
+    other.execute("PRAGMA wal_autocheckpoint=0")
+    with other:
+        other.execute("UPDATE metrics SET value = 0.5 WHERE metric = 'precision'")
+    assert (tmp_path / "open.gpkg-wal").stat().st_size > 0
+    write_geopackage(p, {"verified": lay["crossings"].iloc[:1]}, update=True)
+    other.close()
+    with sqlite3.connect(p) as con:
+        assert con.execute("PRAGMA integrity_check").fetchone() == ("ok",)
+    assert pyogrio.read_dataframe(p, layer="metrics")["value"].tolist() == [0.5, 0.8]
+    assert len(pyogrio.read_dataframe(p, layer="verified")) == 1
 
 
 def test_an_output_path_that_is_a_folder_is_refused_before_writing(tmp_path):

@@ -203,6 +203,17 @@ def test_stripes_hidden_between_seen_ones_are_counted_and_the_length_spans_them(
         assert res.crossing_length_m == pytest.approx(7.5, abs=0.3), n_seen
 
 
+def test_hidden_stripe_rule_is_one_rule_for_chaining_and_counting():
+    """Neighbours up to 1.6 periods apart hide nothing (a gap of 1.55 periods added a stripe);
+    1.6-2.4 periods: one hidden; 2.6-3.4: two; between and beyond the chain ends."""
+    from zebra_gis.orientation import _hidden_stripes
+
+    got = {k: _hidden_stripes(k, 2) for k in (1.0, 1.55, 1.6, 1.65, 2.0, 2.4, 2.5, 2.7, 3.4, 3.5, 4.0)}
+    assert got == {1.0: 0, 1.55: 0, 1.6: 0, 1.65: 1, 2.0: 1, 2.4: 1, 2.5: None, 2.7: 2, 3.4: 2, 3.5: None,
+                   4.0: None}
+    assert _hidden_stripes(2.0, 0) is None and _hidden_stripes(1.2, 0) == 0
+
+
 def test_linescan_prefers_fewest_stripes_and_adds_90():
     # centre of the image in the gap between stripes: the line along the stripes crosses none
     binary = _stripe_image(30.0, n=6)  # even count: the centre lies in the middle gap
@@ -371,6 +382,20 @@ def test_orient_crossings_returns_true_bearings(crossing_tif, tmp_path):
     out.to_file(gpkg, layer="crossings", driver="GPKG")
     back = pyogrio.read_dataframe(gpkg, layer="crossings")
     assert angle_error(float(back.crossing_bearing_deg[0]), expected_walk) < 0.5
+
+
+def test_orient_crossings_outside_the_imagery_are_warned_about(crossing_tif, caplog):
+    """A crossing 5 km off the raster gets NaN and a warning naming it (nothing was logged)."""
+    import logging
+
+    path, _spec, (cx, cy), _fp = crossing_tif
+    pts = gpd.GeoDataFrame({"name": ["in", "far"]}, geometry=[Point(cx, cy), Point(cx + 5000, cy)], crs=32631)
+    with caplog.at_level(logging.WARNING, logger="zebra_gis.orientation"):
+        out = orient_crossings(pts, path, crop_m=16.0)
+    assert np.isfinite(out.crossing_bearing_deg.iloc[0]) and np.isnan(out.crossing_bearing_deg.iloc[1])
+    assert out.stripe_count.iloc[1] == 0 and np.isnan(out.orientation_confidence.iloc[1])
+    msgs = [r.getMessage() for r in caplog.records]
+    assert any("1 of 2 crossings lie where the imagery has no pixel (1)" in m for m in msgs), msgs
 
 
 def test_orient_crossings_uses_the_local_bearing_of_a_curved_road(crossing_tif):

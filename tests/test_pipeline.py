@@ -551,3 +551,32 @@ def test_run_info_names_inputs_so_export_osm_finds_them_from_anywhere(tmp_path, 
     monkeypatch.chdir(tmp_path)
     r = CliRunner().invoke(main, ["export-osm", str(g), "--out", str(tmp_path / "r.osm")])
     assert r.exit_code == 1 and "road model in memory" in r.output and "--osm" in r.output, r.output
+
+
+def test_python_api_edges_a_scripting_user_hits(tmp_path):
+    """classifier=False runs (it crashed on None.classify): cls_score NaN, the location check
+    decides; bad chip_size_m / max_chips / read_gsd are refused up front (0 and -1 were taken as
+    the default and "all but the last"); a road model whose layers are not in its crs is a
+    CRSError (it said the imagery did not overlap); the result's layers are copies of the model's;
+    a GeoPackage named .shp is refused; OptionError is public."""
+    import dataclasses
+
+    import zebra_gis
+    from zebra_gis.errors import CRSError, OutputError
+    from zebra_gis.roads import road_model_from_file
+
+    model = road_model_from_file(OSM, bbox=BBOX)
+    res = detect_crossings(osm=model, imagery=ORTHO, bbox=BBOX, classifier=False, crs=None)
+    cr = res.layers["crossings"]
+    assert len(cr) >= 3 and cr["cls_score"].isna().all() and cr["cls_valid"].all()
+    assert (cr["verified"] == cr["loc_valid"]).all()
+    assert res.layers["roads"] is not model.roads and res.layers["blocks"] is not model.blocks
+    for kw in ({"chip_size_m": 0}, {"max_chips": -1}, {"read_gsd": float("nan")}, {"read_gsd": -0.1}):
+        with pytest.raises(zebra_gis.OptionError, match=next(iter(kw))):
+            detect_crossings(osm=model, imagery=ORTHO, bbox=BBOX, **kw)
+    moved = dataclasses.replace(model, roads=model.roads.to_crs(4326))
+    with pytest.raises(CRSError, match="the road model's roads are in WGS 84, not in its crs"):
+        detect_crossings(osm=moved, imagery=ORTHO, bbox=BBOX)
+    with pytest.raises(OutputError, match="name it a.gpkg"):
+        write_result(res, tmp_path / "a.shp")
+    assert not (tmp_path / "a.shp").exists()

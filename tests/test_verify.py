@@ -269,3 +269,18 @@ def test_dual_carriageway_crossing_walks_across_to_the_block_beyond():
     # the walk follows the crossing's bearing: walking along the street (90°) reaches no block
     along = verify_location(_pts([(X0, Y0 + 0.5)], [90.0]), blocks=blocks, roads=roads_with(north_cw, south_cw)).iloc[0]
     assert not along.loc_valid
+
+
+def test_blocks_in_feet_or_web_mercator_are_refused():
+    """verify_location and blocks_from_roads took any projected CRS as metres: in US feet every
+    crossing failed (122 of 122 on the sample); now a CRSError naming the unit and the fix."""
+    from zebra_gis.blocks import blocks_from_roads
+    from zebra_gis.errors import CRSError
+
+    roads, blocks = _scene()
+    pts = _pts([(X0, Y0 + 0.7)], [0.0])
+    for crs, problem in (("EPSG:2263", "unit is 0.3048"), ("EPSG:3857", "scale there is")):
+        with pytest.raises(CRSError, match=f"the blocks: .*{problem}.*distances must be in ground metres"):
+            verify_location(pts.to_crs(crs), blocks=blocks.to_crs(crs), roads=roads.to_crs(crs))
+        with pytest.raises(CRSError, match=f"the roads: .*{problem}"):
+            blocks_from_roads(roads.assign(highway="residential").to_crs(crs))

@@ -13,6 +13,7 @@ from zebra_gis.errors import (  # noqa: F401
     InputFileNotFoundError,
     ModelError,
     NoGeoreferenceError,
+    OptionError,
     OSMError,
     OutputError,
     OutputExistsError,

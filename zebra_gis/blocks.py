@@ -24,7 +24,7 @@ import geopandas as gpd
 import numpy as np
 import shapely
 
-from zebra_gis.errors import CRSError
+from zebra_gis.geo import require_metric
 
 log = logging.getLogger(__name__)
 
@@ -85,8 +85,7 @@ def blocks_from_roads(
         "touches_main_road": np.zeros(0, bool),
         "at_data_edge": np.zeros(0, bool),
     }
-    if crs is None or crs.is_geographic:
-        raise CRSError("blocks need roads in a metric CRS (e.g. RoadModel.roads, local UTM); reproject them first")
+    require_metric(roads, "the roads")  # RoadModel.roads are in the local UTM zone
     if len(roads) == 0:
         return gpd.GeoDataFrame(cols, geometry=[], crs=crs)
     main = tuple(main_road_classes)

@@ -29,7 +29,7 @@ import pyproj
 import shapely
 
 from zebra_gis.errors import CRSError
-from zebra_gis.geo import angle_diff_undirected
+from zebra_gis.geo import angle_diff_undirected, require_metric
 
 log = logging.getLogger(__name__)
 
@@ -137,13 +137,16 @@ def conflate_with_osm(
         ``match_count`` (detections matched to it) and ``bearing_deg`` (the walking bearing used)
         added to the OSM crossings.
     """
-    if detections.crs is None or not pyproj.CRS.from_user_input(detections.crs).is_projected:
-        raise CRSError("detections must be in a projected metric CRS for conflation (metres)")
-    if osm_crossings.crs is not None and pyproj.CRS.from_user_input(osm_crossings.crs) != pyproj.CRS.from_user_input(detections.crs):
-        raise CRSError(
-            f"OSM crossings are in {osm_crossings.crs.to_string()} but detections in "
-            f"{detections.crs.to_string()}; reproject one with .to_crs(...) first"
-        )
+    crs = require_metric(detections, "the detections")
+    for what, other in (("the OSM crossings", osm_crossings), ("the roads", roads)):
+        if other is None:
+            continue
+        if other.crs is None:
+            raise CRSError(f"{what} have no CRS; set it (.set_crs(...)) and give them in the detections' "
+                           f"{crs.name}")
+        if pyproj.CRS.from_user_input(other.crs) != crs:
+            raise CRSError(f"{what} are in {other.crs.to_string()} but the detections in {crs.to_string()}; "
+                           f"reproject them with .to_crs(detections.crs) first")
     det = detections.copy()
     osm = osm_crossings.copy()
     n = len(det)

@@ -364,7 +364,8 @@ def read_image(path: str | os.PathLike) -> tuple[np.ndarray, dict]:
         if img.dtype != np.uint8:
             from zebra_gis.imagery.geotiff import percentile_stretch, to_uint8
 
-            scale = percentile_stretch(img[::4, ::4])
+            sample = img[::4, ::4] if transparent is None else img[::4, ::4][~transparent[::4, ::4]]
+            scale = percentile_stretch(sample)  # of the pixels with data, as for a GeoTIFF
             log.warning("%s has %s pixels; stretching %g..%g to 0..255", p.name, img.dtype, *scale)
             img = to_uint8(img, scale)
         if transparent is not None:  # blank, as `zebra-gis detect` blanks pixels without data

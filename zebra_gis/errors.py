@@ -4,7 +4,7 @@ Every error raised on purpose by the library derives from :class:`ZebraGisError`
 also from the builtin exception that fits, so callers can catch either::
 
     try:
-        roads = zebra_gis.roads_from_file("city.osm.pbf")
+        roads = zebra_gis.road_model_from_file("city.osm.pbf")
     except FileNotFoundError:          # builtin
         ...
     except zebra_gis.ZebraGisError:    # everything of ours

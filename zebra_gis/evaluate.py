@@ -601,9 +601,11 @@ def _valid_share(ds: Any, geoms: Any) -> np.ndarray:
     for k, g in enumerate(geoms):
         if g is None or g.is_empty or g.area <= 0:
             continue
+        w = rasterio.windows.from_bounds(*g.bounds, transform=ds.transform)
+        c0, r0 = math.floor(w.col_off), math.floor(w.row_off)  # every pixel the footprint touches
+        c1, r1 = math.ceil(w.col_off + w.width), math.ceil(w.row_off + w.height)
         try:
-            win = rasterio.windows.from_bounds(*g.bounds, transform=ds.transform).round_offsets().round_lengths()
-            win = win.intersection(full)
+            win = rasterio.windows.Window(c0, r0, c1 - c0, r1 - r0).intersection(full)
         except rasterio.errors.WindowError:  # outside the raster
             continue
         inside = rasterio.features.geometry_mask([g], out_shape=(int(win.height), int(win.width)),

@@ -128,6 +128,69 @@ def linear_unit_m(crs: Any) -> float:
     return float(info[0].unit_conversion_factor) if info else 1.0
 
 
+#: Largest departure from true scale (at the data) a CRS may have for distances in metres.
+METRIC_SCALE_TOLERANCE = 0.01
+
+
+def metric_problem(crs: Any, at: Any = None) -> str | None:
+    """Why distances in ``crs`` are not ground metres, or ``None`` when they are.
+
+    A geographic CRS (degrees), a projected one in other units (US feet...), or one whose scale at
+    ``at`` (a GeoDataFrame or geometry in ``crs``: its bounds' centre) departs from 1 by more than
+    :data:`METRIC_SCALE_TOLERANCE` (Web Mercator away from the equator: 1.52 at Paris) is not.
+    """
+    if crs is None:
+        return "no CRS"
+    c = CRS.from_user_input(crs)
+    if not c.is_projected:
+        return f"{c.name}, in degrees"
+    unit = linear_unit_m(c)
+    if abs(unit - 1.0) > 1e-9:
+        return f"{c.name}, whose unit is {unit:g} m"
+    if at is not None:
+        bounds = getattr(at, "total_bounds", None)
+        b = bounds if bounds is not None else getattr(at, "bounds", None)
+        if b is not None and len(b) == 4 and np.all(np.isfinite(b)):
+            x, y = (b[0] + b[2]) / 2.0, (b[1] + b[3]) / 2.0
+            try:
+                lon, lat = transformer(c, "EPSG:4326").transform(x, y)
+                f = pyproj_factors(c, lon, lat)
+            except Exception:  # no factors for this projection: taken as true scale
+                f = None
+            if f is not None and abs(f - 1.0) > METRIC_SCALE_TOLERANCE:
+                return f"{c.name}, whose scale there is {f:.2f} (its metres are not ground metres)"
+    return None
+
+
+def pyproj_factors(crs: CRS, lon: float, lat: float) -> float | None:
+    """The larger of the meridional and parallel scale factors of ``crs`` at ``(lon, lat)``."""
+    from pyproj import Proj
+
+    f = Proj(crs).get_factors(lon, lat)
+    vals = [v for v in (f.meridional_scale, f.parallel_scale) if np.isfinite(v)]
+    return max(vals, key=lambda v: abs(v - 1.0)) if vals else None
+
+
+def require_metric(gdf: Any, what: str) -> CRS:
+    """The CRS of ``gdf`` when its distances are ground metres, else a :class:`CRSError` naming the
+    problem (:func:`metric_problem`) and the fix."""
+    problem = metric_problem(getattr(gdf, "crs", None), gdf)
+    if problem is not None:
+        fix = ("set it (.set_crs(...)), then project it" if problem == "no CRS" else "project it")
+        raise CRSError(f"{what}: {problem}; distances must be in ground metres: {fix} to its UTM zone, e.g. "
+                       "gdf.to_crs(gdf.estimate_utm_crs())")
+    return CRS.from_user_input(gdf.crs)
+
+
+def metric_crs_for(gdf: Any) -> CRS:
+    """The CRS of ``gdf`` when its distances are ground metres, else the UTM zone of its centre
+    (:func:`utm_crs_for`, as osmnx chooses it)."""
+    if metric_problem(gdf.crs, gdf) is None:
+        return CRS.from_user_input(gdf.crs)
+    w, s, e, n = gdf.to_crs(4326).total_bounds
+    return utm_crs_for((w + e) / 2.0, (s + n) / 2.0)
+
+
 @functools.lru_cache(maxsize=256)
 def _transformer_cached(src_wkt: str, dst_wkt: str, _thread: int) -> Transformer:
     return Transformer.from_crs(CRS.from_wkt(src_wkt), CRS.from_wkt(dst_wkt), always_xy=True)

@@ -592,7 +592,8 @@ def _stripe_stats(n: np.ndarray, win: np.ndarray, cx: float, cy: float, phi: flo
     them). Rows belonging to the crossing are those correlating with the mean across-stripe
     profile; stripes are the runs of that profile above its mid level, chained from the one
     nearest the centre while the spacing stays within 1.6 periods (or is a whole number of
-    periods, up to ``_BRIDGE`` stripes hidden between two seen ones, which are counted) and the
+    periods, up to ``_BRIDGE`` stripes hidden between two seen ones, which are counted: see
+    :func:`_hidden_stripes`) and the
     width plausible. With ``shear`` (a diagonal crossing, see :func:`_band_fit`) the frame is sheared along the
     band; the walking length is then measured along the band.
     """
@@ -636,7 +637,7 @@ def _stripe_stats(n: np.ndarray, win: np.ndarray, cx: float, cy: float, phi: flo
         return 0, nan, width_m, 0.0
     # stripes hidden between two seen ones (a shadow, a vehicle) are counted: whole periods apart
     centres = runs.mean(axis=1) * bt
-    count = len(runs) + int(sum(max(0, round(g / per_px) - 1) for g in np.diff(centres)))
+    count = len(runs) + sum(_hidden_stripes(g / per_px, _BRIDGE) or 0 for g in np.diff(centres))
     j0, j1 = runs[0, 0], runs[-1, 1]
     length_m = float((j1 - j0) * bt * gsd) * math.hypot(1.0, shear)
     # R² of the 1-D stripe model inside the stripe box
@@ -858,7 +859,7 @@ def _stripe_columns(p: np.ndarray, has: np.ndarray, t: np.ndarray, bt: float, gs
     """``[start, end)`` column runs of the stripes in an across-stripe profile ``p``: runs above
     its mid level of plausible width, chained from the one nearest the centre (``t = 0``) while
     the spacing stays within 1.6 periods — or, with ``bridge``, is a whole number of periods up to
-    ``bridge + 1`` (within 0.3 of one: that many stripes hidden between two seen ones)."""
+    ``bridge + 1`` (that many stripes hidden between two seen ones, :func:`_hidden_stripes`)."""
     idx = np.flatnonzero(has)
     if len(idx) < 8:
         return np.zeros((0, 2), np.int64)
@@ -881,8 +882,7 @@ def _stripe_columns(p: np.ndarray, has: np.ndarray, t: np.ndarray, bt: float, gs
     plausible = (lens >= 0.5 * typical) & (lens <= 1.8 * typical)
 
     def chained(gap: float) -> bool:
-        k = gap / per_px
-        return k <= 1.6 or (bridge > 0 and k <= bridge + 1.3 and abs(k - round(k)) <= 0.3)
+        return _hidden_stripes(gap / per_px, bridge) is not None
 
     lo_i = hi_i = k0
     while lo_i > 0 and chained(centres[lo_i] - centres[lo_i - 1]) and plausible[lo_i - 1]:
@@ -890,6 +890,18 @@ def _stripe_columns(p: np.ndarray, has: np.ndarray, t: np.ndarray, bt: float, gs
     while hi_i < len(runs) - 1 and chained(centres[hi_i + 1] - centres[hi_i]) and plausible[hi_i + 1]:
         hi_i += 1
     return runs[lo_i:hi_i + 1]
+
+
+def _hidden_stripes(gap_periods: float, bridge: int) -> int | None:
+    """Stripes hidden between two seen ones ``gap_periods`` apart (centre to centre): 0 up to 1.6
+    periods (neighbours); with ``bridge``, ``n`` for ``n + 1`` periods ± 0.4, ``n <= bridge``;
+    ``None`` otherwise (the chain of stripes ends there)."""
+    if gap_periods <= 1.6:
+        return 0
+    n = round(gap_periods) - 1
+    if 1 <= n <= bridge and abs(gap_periods - (n + 1)) <= 0.4:
+        return int(n)
+    return None
 
 
 def _stripe_extent(q: np.ndarray, ok: np.ndarray, close: int) -> tuple[float, float] | None:
@@ -1761,19 +1773,11 @@ _OUT_COLS = list(ORIENTATION_COLUMNS)
 
 
 def _metric_crs(gdf) -> CRS:
-    crs = CRS.from_user_input(gdf.crs)
-    if crs.is_projected:
-        units = {ax.unit_name for ax in crs.axis_info}
-        if units <= {"metre", "meter"}:
-            return crs
-    c = gdf.to_crs(4326).geometry.union_all().centroid
-    try:
-        from zebra_gis.geo import utm_crs_for
+    from zebra_gis.geo import metric_crs_for
 
-        out = utm_crs_for(c.x, c.y)
-    except ImportError:  # pragma: no cover - zebra_gis.geo is part of the package
-        out = gdf.estimate_utm_crs()
-    log.info("crossings are in %s; reading image chips in %s", crs.name, out.name)
+    out = metric_crs_for(gdf)
+    if out != CRS.from_user_input(gdf.crs):
+        log.info("crossings are in %s; reading image chips in %s", CRS.from_user_input(gdf.crs).name, out.name)
     return out
 
 
@@ -1820,7 +1824,8 @@ def orient_crossings(
         against the painted band; see :class:`OrientationResult`), ``orientation_method``,
         ``orientation_confidence``,
         ``stripe_count``, ``stripe_period_m``, ``crossing_length_m``, ``crossing_width_m``.
-        Crossings whose chip cannot be read get NaN values (a warning is logged).
+        Crossings whose chip cannot be read, or where the imagery has no pixel, get NaN values (a
+        warning is logged).
     """
     import geopandas as gpd
     import shapely
@@ -1864,6 +1869,7 @@ def orient_crossings(
             raise CRSError("the roads layer has no CRS; set one with gdf.set_crs(...)")
         road_geoms = roads.geometry.to_crs(mcrs)
         road_bear = roads["bearing_deg"].to_numpy(float) if "bearing_deg" in roads.columns else None
+    outside: list = []  # crossings where the imagery has no pixel
     try:
         report(progress, 0, n, "orienting crossings")
         for i, g in enumerate(geoms):
@@ -1876,6 +1882,10 @@ def orient_crossings(
                                         id=str(out.index[i]))
             except ImageryError as exc:
                 log.warning("crossing %s: no imagery chip (%s)", out.index[i], exc)
+                report(progress, i + 1, n, "orienting crossings")
+                continue
+            if chip.valid is not None and not chip.valid.any():
+                outside.append(out.index[i])
                 report(progress, i + 1, n, "orienting crossings")
                 continue
             fp = None
@@ -1907,6 +1917,9 @@ def orient_crossings(
     finally:
         if owns:
             source.close()
+    if outside:
+        log.warning("%d of %d crossings lie where the imagery has no pixel (%s%s): no orientation",
+                    len(outside), n, ", ".join(map(str, outside[:5])), ", ..." if len(outside) > 5 else "")
     for c, v in cols.items():
         out[c] = v
     out["orientation_method"] = methods

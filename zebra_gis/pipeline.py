@@ -38,6 +38,7 @@ from shapely.geometry import Polygon
 from zebra_gis.chips import corridor_chips, intersection_chips
 from zebra_gis.conflate import conflate_with_osm, mark_not_imaged
 from zebra_gis.errors import (
+    CRSError,
     EmptyAreaError,
     ImageryError,
     NoGeoreferenceError,
@@ -285,7 +286,8 @@ def detect_crossings(
         Intersection consolidation tolerance (m) of the road model built from an OSM file
         (:func:`zebra_gis.roads.road_model_from_file`); ignored for a ``RoadModel``.
     detector, classifier : path or model object, optional
-        Models other than the shipped ones.
+        Models other than the shipped ones; ``classifier=False``: none (``cls_score`` NaN,
+        ``cls_valid`` true: the rule then rests on the location check).
     threads : int
         onnxruntime intra-op threads.
     tta : int, optional
@@ -324,6 +326,11 @@ def detect_crossings(
             raise OptionError(f"cls_threshold must be in [0, 1], got {cls_threshold}")
         if score_threshold is not None and not 0.0 < float(score_threshold) <= 1.0:
             raise OptionError(f"score_threshold must be in (0, 1], got {score_threshold}")
+        for name, value in (("chip_size_m", chip_size_m), ("read_gsd", read_gsd)):
+            if value is not None and not (math.isfinite(float(value)) and float(value) > 0):
+                raise OptionError(f"{name} must be a positive number of metres or None, got {value}")
+        if max_chips is not None and int(max_chips) < 1:
+            raise OptionError(f"max_chips must be at least 1 or None, got {max_chips}")
         if bbox is not None:
             from zebra_gis.osm import as_bbox
 
@@ -371,6 +378,13 @@ def detect_crossings(
         report(progress, 0, 1, "loading OSM")
         if isinstance(osm, RoadModel):
             model = osm
+            given = pyproj.CRS.from_user_input(model.crs)
+            for name in ("roads", "intersections", "blocks", "osm_crossings"):
+                layer = getattr(model, name)
+                if len(layer) and (layer.crs is None or pyproj.CRS.from_user_input(layer.crs) != given):
+                    raise CRSError(f"the road model's {name} are in {getattr(layer.crs, 'name', None)}, not in "
+                                   f"its crs {given.name}; give every layer in model.crs (or build the model "
+                                   "with road_model_from_file)")
         else:
             try:
                 model = road_model_from_file(osm, bbox=osm_bbox, tolerance_m=tolerance_m, progress=progress)
@@ -499,7 +513,8 @@ def detect_crossings(
                 log.info("%d detections outside the bbox dropped", n_all - len(rows))
         crossings = _crossings_frame(rows, mcrs, source=str(getattr(src, "name", imagery)), model_version=model_version)
         crossings = verify_location(crossings, blocks=model.blocks, roads=model.roads)
-        crossings["cls_valid"] = classifier_decision(crossings["cls_score"], threshold=cls_threshold)
+        crossings["cls_valid"] = (classifier_decision(crossings["cls_score"], threshold=cls_threshold)
+                                  if cls_model is not None else True)
         crossings = decide(crossings, rule=rule)
         crossings["skew_deg"] = [
             skew_to_road_deg(a, b) for a, b in zip(crossings["crossing_bearing_deg"], crossings["road_bearing_deg"], strict=True)
@@ -527,9 +542,10 @@ def detect_crossings(
             "crossings": crossings[list(CROSSING_COLUMNS) + ["geometry"]],
             "crossing_footprints": footprints,
             "crossing_links": links,
-            "intersections": model.intersections,
-            "blocks": model.blocks,
-            "roads": model.roads,
+            # copies: the result's layers are not the (frozen) road model's own objects
+            "intersections": model.intersections.copy(),
+            "blocks": model.blocks.copy(),
+            "roads": model.roads.copy(),
             "chips": chips,
             "osm_crossings": osm_cr,
         }
@@ -618,7 +634,10 @@ def _process_chip(
     dets = det_model.detect_chip(chip, score_threshold=score_threshold)
     tc = time.perf_counter()
     times["detect_s"] += tc - tb
-    probs = np.asarray(cls_model.classify(chip, dets), dtype=float) if dets else np.zeros(0)
+    if cls_model is None:  # classifier=False
+        probs = np.full(len(dets), np.nan)
+    else:
+        probs = np.asarray(cls_model.classify(chip, dets), dtype=float) if dets else np.zeros(0)
     td = time.perf_counter()
     times["classify_s"] += td - tc
     found = []
@@ -746,7 +765,8 @@ def write_result(
 
     inputs = [("the OSM input of the run", result.run_info.get("osm")),
               *(("the imagery of the run", f) for f in imagery_files(result.run_info.get("imagery")))]
-    check_output_path(path, overwrite=overwrite, option="the GeoPackage", regular_file=True, inputs=inputs)
+    check_output_path(path, overwrite=overwrite, option="the GeoPackage", regular_file=True, suffixes=(".gpkg",),
+                      inputs=inputs)
 
     def gpkg() -> Path:
         return write_geopackage(

@@ -29,7 +29,7 @@ import shapely
 from shapely.geometry import LineString, Point
 
 from zebra_gis.errors import CRSError, EmptyAreaError, OptionError
-from zebra_gis.geo import road_bearing_at
+from zebra_gis.geo import require_metric, road_bearing_at
 from zebra_gis.progress import ProgressCallback, report
 
 log = logging.getLogger(__name__)
@@ -160,12 +160,7 @@ def verify_location(
         ``n_blocks_near``, ``block_a``, ``block_b`` (``-1`` when none), ``on_street``,
         ``loc_rule`` and ``loc_valid``.
     """
-    if blocks.crs is None or not pyproj.CRS.from_user_input(blocks.crs).is_projected:
-        raise CRSError(
-            "blocks must be in a projected metric CRS (e.g. the road model's UTM zone); "
-            "reproject them with blocks.to_crs(...)"
-        )
-    crs = pyproj.CRS.from_user_input(blocks.crs)
+    crs = require_metric(blocks, "the blocks")  # the road model's UTM zone, say
     out = crossings.copy()
     n = len(out)
     cols = {

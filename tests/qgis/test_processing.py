@@ -288,7 +288,9 @@ def test_verify_into_the_input_geopackage_adds_its_layer_and_keeps_the_others(
     before = gpkg_layers(shared)
     params = {"INPUT": f"{shared}|layername=osm_crossings", "BLOCKS": f"{shared}|layername=blocks",
               "ROADS": f"{shared}|layername=roads"}
-    res = processing.run("zebra_crossings:verify", {**params, "OUTPUT": f"{shared}|layername=verified"})
+    fb = feedback_factory()
+    res = processing.run("zebra_crossings:verify", {**params, "OUTPUT": f"{shared}|layername=verified"}, feedback=fb)
+    assert fb.progress == sorted(fb.progress) and max(fb.progress) == 100 and len(fb.progress) > 100  # per crossing
     after = gpkg_layers(shared)
     assert after["verified"] == 250 == res["N_CROSSINGS"]
     assert {k: v for k, v in after.items() if k in before and k not in ("layer_styles", "run_info")} == {
@@ -309,7 +311,7 @@ def test_verify_into_the_input_geopackage_adds_its_layer_and_keeps_the_others(
     res_deg = processing.run("zebra_crossings:verify", {
         "INPUT": f"{shared}|layername=osm_crossings", "BLOCKS": f"{deg}|layername=blocks",
         "ROADS": f"{deg}|layername=roads", "OUTPUT": str(tmp_path / "v_deg.gpkg")}, feedback=fb)
-    assert any("verifying in WGS 84 / UTM zone 31N" in i for i in fb.infos), fb.infos
+    assert any("The blocks are in WGS 84; verifying in WGS 84 / UTM zone 31N" in i for i in fb.infos), fb.infos
     assert abs(res_deg["N_VALID"] - res["N_VALID"]) <= 2, (res_deg["N_VALID"], res["N_VALID"])
 
 

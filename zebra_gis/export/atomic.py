@@ -102,9 +102,11 @@ def check_output_path(path: str | os.PathLike, *, overwrite: bool = True, option
         ext = path.suffix.lower()
         if ext in _FORMAT_NAMES:
             what = _FORMAT_NAMES.get(suffixes[0].lower(), suffixes[0])
-            raise OutputError(f"{option} {str(path)!r} is named as a {_FORMAT_NAMES[ext]} file, but a {what} is "
-                              f"written; name it {path.stem}{suffixes[0]} (and convert it afterwards if need be, "
-                              "e.g. with ogr2ogr)")
+            stem = path.name
+            while Path(stem).suffix.lower() in _FORMAT_NAMES:  # x.osm.gz -> x
+                stem = Path(stem).stem
+            raise OutputError(f"{option} {str(path)!r} has the extension of {_FORMAT_NAMES[ext]} files, but the "
+                              f"output is {what}; name it {stem}{suffixes[0]} (and convert it afterwards if need be)")
         log.warning("%s %s does not end in %s, but that is what is written; other tools go by the extension",
                     option, path, " or ".join(suffixes))
     if special:

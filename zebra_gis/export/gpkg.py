@@ -19,7 +19,6 @@ import logging
 import math
 import os
 import platform
-import shutil
 import sqlite3
 import sys
 import uuid
@@ -360,7 +359,8 @@ def write_geopackage(
     from zebra_gis.export.atomic import check_output_path
 
     # an existing file (without overwrite), a folder, a missing or unwritable folder, a device
-    check_output_path(path, overwrite=overwrite or update, option="the GeoPackage", regular_file=True)
+    check_output_path(path, overwrite=overwrite or update, option="the GeoPackage", regular_file=True,
+                      suffixes=(".gpkg",))
     update = update and path.exists()
     if update and not _is_geopackage(path):
         raise OutputError(f"{str(path)!r} exists and is not a GeoPackage: layers cannot be added to it; "
@@ -382,11 +382,7 @@ def write_geopackage(
     first = not update
     try:
         if update:  # the layers go into a copy of the file, moved back when all is written
-            try:
-                shutil.copyfile(path, tmp)
-            except OSError as exc:
-                raise OutputError(f"could not copy {str(path)!r} to add layers to it: {exception_summary(exc)}; "
-                                  "check disk space and permissions (the file is unchanged)") from None
+            _copy_geopackage(path, tmp)
             _drop_styles(tmp, list(layers))
         for name, df in layers.items():
             if not isinstance(df, pd.DataFrame):
@@ -485,6 +481,29 @@ def _is_geopackage(path: Path) -> bool:
             con.close()
     except (OSError, sqlite3.Error):
         return False
+
+
+def _copy_geopackage(path: Path, tmp: Path) -> None:
+    """Copy the GeoPackage ``path`` to ``tmp`` as SQLite sees it, with what another program (QGIS
+    opens GeoPackages in WAL mode) has committed to its ``-wal`` file, which is first written back
+    into the file (a checkpoint), so that the copy moved over ``path`` leaves no stale ``-wal``."""
+    try:
+        con = sqlite3.connect(path, timeout=10)
+        try:
+            busy = con.execute("PRAGMA wal_checkpoint(TRUNCATE)").fetchone()[0]
+            if busy:
+                raise OutputError(f"{str(path)!r} is being written by another program; close its layers "
+                                  "there (QGIS: remove them or stop editing) or choose another file")
+            out = sqlite3.connect(tmp)
+            try:
+                con.backup(out)
+            finally:
+                out.close()
+        finally:
+            con.close()
+    except sqlite3.Error as exc:
+        raise OutputError(f"could not copy {str(path)!r} to add layers to it: {exception_summary(exc)}; "
+                          "check disk space and permissions (the file is unchanged)") from None
 
 
 def _has_table(con: sqlite3.Connection, name: str) -> bool:

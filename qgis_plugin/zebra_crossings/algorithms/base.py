@@ -95,7 +95,12 @@ class ZebraAlgorithm(QgsProcessingAlgorithm):
     def processAlgorithm(self, parameters, context, feedback):  # noqa: N802 - QGIS API
         require_zebra_gis()
         with library_errors(feedback), library_warnings(feedback):
-            return self.run_library(parameters, context, feedback, progress_callback(feedback, self.STAGES))
+            return self.run_library(parameters, context, feedback,
+                                    progress_callback(feedback, self.stages(parameters)))
+
+    def stages(self, parameters):
+        """Stages the library reports progress for in this run (:attr:`STAGES` by default)."""
+        return self.STAGES
 
     def run_library(self, parameters, context, feedback, progress):
         raise NotImplementedError

@@ -28,7 +28,6 @@ OSM_MARGIN_DEG = 0.003
 
 class VerifyCrossingsAlgorithm(ZebraAlgorithm):
     NAME = "verify"
-    STAGES = 2  # the road model (from an OSM file), the verification
     DISPLAY = "Verify crossings against city blocks"
     HELP = (
         "Location-wise verification (the paper's Algorithm 1): a real crossing lies on the "
@@ -125,6 +124,11 @@ class VerifyCrossingsAlgorithm(ZebraAlgorithm):
             QgsProcessingOutputNumber("N_VALID", self.tr("Number of location-valid crossings"))
         )
 
+    def stages(self, parameters):
+        """The road model's two stages (an OSM file, no layers) and the verification."""
+        layers = parameters.get("BLOCKS") not in (None, "") and parameters.get("ROADS") not in (None, "")
+        return 3 if parameters.get("OSM") and not layers else 1
+
     def run_library(self, parameters, context, feedback, progress):
         from zebra_gis.export.gpkg import collect_run_info, default_style, write_geopackage
         from zebra_gis.verify import verify_location
@@ -150,7 +154,7 @@ class VerifyCrossingsAlgorithm(ZebraAlgorithm):
         if blocks_source is not None and roads_source is not None:
             blocks = source_to_gdf(blocks_source, context, feedback, name="blocks")
             roads = source_to_gdf(roads_source, context, feedback, name="roads")
-            blocks, roads = _metric(blocks, roads, feedback)
+            blocks = _metric(blocks, feedback)
             source = "layers"
         elif osm_path:
             from zebra_gis.roads import road_model_from_file
@@ -183,21 +187,19 @@ class VerifyCrossingsAlgorithm(ZebraAlgorithm):
         return {"OUTPUT": uri, "N_VALID": n_valid, "N_CROSSINGS": len(verified)}
 
 
-def _metric(blocks, roads, feedback):
-    """Blocks and roads in a metric CRS, as the library needs them: layers in degrees (a detect
-    output in EPSG:4326, say) are reprojected to the local UTM zone of the blocks."""
-    import pyproj
+def _metric(blocks, feedback):
+    """The blocks in a metric CRS, as the library needs them: a layer in degrees (a detect output
+    in EPSG:4326, say) or another CRS without ground metres is reprojected to its UTM zone (the
+    library then brings the roads and crossings to it)."""
+    from zebra_gis.geo import metric_crs_for
 
-    if blocks.crs is None or not pyproj.CRS.from_user_input(blocks.crs).is_geographic:
-        return blocks, roads
-    from zebra_gis.geo import utm_crs_for
-
-    c = blocks.geometry.union_all().centroid if len(blocks) else None
-    if c is None or c.is_empty:
-        return blocks, roads
-    utm = utm_crs_for(c.x, c.y)
-    feedback.pushInfo(f"The blocks and roads are in degrees; verifying in {utm.name}.")
-    return blocks.to_crs(utm), roads.to_crs(utm) if roads.crs is not None else roads
+    if blocks.crs is None or not len(blocks):
+        return blocks
+    crs = metric_crs_for(blocks)
+    if crs == blocks.crs:
+        return blocks
+    feedback.pushInfo(f"The blocks are in {blocks.crs.name}; verifying in {crs.name}.")
+    return blocks.to_crs(crs)
 
 
 def _around(crossings):
