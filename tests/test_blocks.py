@@ -91,3 +91,27 @@ def test_geographic_crs_rejected(models) -> None:
         blocks_from_roads(models[0].roads.to_crs(4326))
     empty = blocks_from_roads(models[0].roads.iloc[:0])
     assert len(empty) == 0 and list(empty.columns[:3]) == ["block_id", "area_m2", "touches_main_road"]
+
+
+def test_blocks_input_mistakes_are_named():
+    """Roads without highway/width_m (a raw KeyError), an extent that is a GeoDataFrame (pandas'
+    "truth value is ambiguous") or in degrees (0 blocks, silently): one-line errors."""
+    import geopandas as gpd
+    import shapely
+
+    from zebra_gis.blocks import blocks_from_roads
+    from zebra_gis.errors import CRSError, OptionError
+
+    x0, y0 = 450_000.0, 5_411_000.0
+    roads = gpd.GeoDataFrame({"highway": ["residential"] * 2, "width_m": [8.0, 8.0]},
+                             geometry=[shapely.LineString([(x0, y0), (x0 + 100, y0)]),
+                                       shapely.LineString([(x0, y0 + 50), (x0 + 100, y0 + 50)])],
+                             crs="EPSG:32631")
+    with pytest.raises(OptionError, match="no width_m column"):
+        blocks_from_roads(roads.drop(columns="width_m"))
+    with pytest.raises(OptionError, match="extent must be a shapely polygon .* got GeoDataFrame"):
+        blocks_from_roads(roads, extent=gpd.GeoDataFrame(geometry=[shapely.box(x0, y0, x0 + 100, y0 + 50)],
+                                                         crs=roads.crs))
+    with pytest.raises(CRSError, match="not in degrees"):
+        blocks_from_roads(roads, extent=shapely.box(2.0, 48.0, 2.1, 48.1))
+    assert len(blocks_from_roads(roads, extent=shapely.box(x0, y0, x0 + 100, y0 + 50))) >= 1

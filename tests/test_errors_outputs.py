@@ -159,6 +159,36 @@ def test_python_api_options_are_checked_with_one_line_errors(kw, match):
             road_model_from_file(OSM, **kw)
 
 
+def test_numeric_options_of_the_python_api_are_numbers_in_range():
+    """pd.NA, NaN, a word or a value out of range in a numeric option is an OptionError naming
+    it, from every public function (raw TypeErrors, or silently no blocks / everything rejected /
+    everything "new" before); a numeric string is taken as its number; main_road_classes as one
+    string (read letter by letter) is refused."""
+    import pandas as pd
+
+    from zebra_gis.conflate import conflate_with_osm
+    from zebra_gis.roads import road_model_from_file
+    from zebra_gis.verify import verify_location
+
+    bbox = (2.3622, 48.8609, 2.3649, 48.8623)
+    for kw, match in (({"tolerance_m": pd.NA}, "tolerance_m must be a number > 0 m, got <NA>"),
+                      ({"min_block_area_m2": float("nan")}, "min_block_area_m2 must be a number >= 0"),
+                      ({"main_road_classes": "primary"}, r"e.g. \('primary',\), not the string")):
+        with pytest.raises(OptionError, match=match):
+            road_model_from_file(OSM, bbox=bbox, **kw)
+    model = road_model_from_file(OSM, bbox=bbox, tolerance_m="10")
+    assert len(model.intersections) > 0
+    cr = model.osm_crossings
+    for kw, match in (({"width_factor": float("nan")}, "width_factor"), ({"min_blocks": pd.NA}, "min_blocks"),
+                      ({"rule": "bogus"}, "rule must be")):
+        with pytest.raises(OptionError, match=match):
+            verify_location(cr.iloc[:0] if "rule" in kw else cr, blocks=model.blocks, roads=model.roads, **kw)
+    for kw, match in (({"near_m": float("nan")}, "near_m"), ({"far_m": -1.0}, "far_m"),
+                      ({"near_m": 20.0, "far_m": 15.0}, r"far_m must be a number >= 20")):
+        with pytest.raises(OptionError, match=match):
+            conflate_with_osm(cr, cr, **kw)
+
+
 def test_synth_patch_size_is_checked(tmp_path):
     from zebra_gis.synth import write_training_patches
 

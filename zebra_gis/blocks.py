@@ -24,6 +24,7 @@ import geopandas as gpd
 import numpy as np
 import shapely
 
+from zebra_gis.errors import CRSError, OptionError, check_number
 from zebra_gis.geo import require_metric
 
 log = logging.getLogger(__name__)
@@ -86,6 +87,20 @@ def blocks_from_roads(
         "at_data_edge": np.zeros(0, bool),
     }
     require_metric(roads, "the roads")  # RoadModel.roads are in the local UTM zone
+    missing = [c for c in ("highway", "width_m") if c not in roads.columns]
+    if missing:
+        raise OptionError(f"the roads have no {' and no '.join(missing)} column; give road segments with highway "
+                          "and width_m (RoadModel.roads, zebra_gis.roads.roads_from_graph)")
+    if isinstance(main_road_classes, str):
+        raise OptionError(f"main_road_classes must be a collection of highway values, e.g. ({main_road_classes!r},)")
+    min_area_m2 = check_number(min_area_m2, "min_area_m2", low=0, unit="m²")
+    if extent is not None:
+        if not isinstance(extent, shapely.Geometry):
+            raise OptionError(f"extent must be a shapely polygon in the roads' CRS, got {type(extent).__name__} "
+                              "(for a GeoDataFrame: gdf.to_crs(roads.crs).union_all())")
+        if len(roads) and not extent.is_empty and not extent.intersects(shapely.box(*roads.total_bounds)):
+            raise CRSError("the extent does not overlap the roads; give it in the roads' CRS "
+                           f"({roads.crs.name}), not in degrees")
     if len(roads) == 0:
         return gpd.GeoDataFrame(cols, geometry=[], crs=crs)
     main = tuple(main_road_classes)

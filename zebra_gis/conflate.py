@@ -28,7 +28,7 @@ import numpy as np
 import pyproj
 import shapely
 
-from zebra_gis.errors import CRSError
+from zebra_gis.errors import CRSError, check_number
 from zebra_gis.geo import angle_diff_undirected, require_metric
 
 log = logging.getLogger(__name__)
@@ -138,6 +138,9 @@ def conflate_with_osm(
         added to the OSM crossings.
     """
     crs = require_metric(detections, "the detections")
+    near_m = check_number(near_m, "near_m", low=0, unit="m")
+    far_m = check_number(far_m, "far_m", low=near_m, unit="m (and >= near_m)")
+    bearing_tol_deg = check_number(bearing_tol_deg, "bearing_tol_deg", low=0, high=90, unit="degrees")
     for what, other in (("the OSM crossings", osm_crossings), ("the roads", roads)):
         if other is None:
             continue

@@ -17,6 +17,7 @@ show them as they are.
 from __future__ import annotations
 
 __all__ = [
+    "check_number",
     "ZebraGisError",
     "OptionError",
     "InputFileNotFoundError",
@@ -124,3 +125,25 @@ def exception_summary(exc: BaseException, *, limit: int = 200, lines: int = 1) -
     if " " in cut[limit // 2:]:  # end at a word, not inside one
         cut = cut[:cut.rindex(" ")]
     return cut.rstrip(" ,;:(") + "…"
+
+
+def check_number(value: object, name: str, *, low: float | None = None, high: float | None = None,
+                 low_open: bool = False, high_open: bool = False, unit: str = "") -> float:
+    """``value`` as a finite float within ``[low, high]`` (``low_open`` / ``high_open``: bound
+    excluded), else an :class:`OptionError` naming ``name``, the range and what was given (NaN,
+    ``pd.NA``, a string that is no number...)."""
+    try:
+        x = float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        x = float("nan")
+    ok = x == x and x not in (float("inf"), float("-inf"))
+    if ok and low is not None:
+        ok = x > low if low_open else x >= low
+    if ok and high is not None:
+        ok = x < high if high_open else x <= high
+    if not ok:
+        lo = "" if low is None else f"{'>' if low_open else '>='} {low:g}"
+        hi = "" if high is None else f"{'<' if high_open else '<='} {high:g}"
+        rng = " and ".join(p for p in (lo, hi) if p) or "finite"
+        raise OptionError(f"{name} must be a number {rng}{' ' + unit if unit else ''}, got {value!r}")
+    return x

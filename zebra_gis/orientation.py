@@ -49,7 +49,7 @@ import shapely
 from affine import Affine
 from pyproj import CRS, Geod, Transformer
 
-from zebra_gis.errors import CRSError, ImageryError, OptionError
+from zebra_gis.errors import CRSError, ImageryError, OptionError, check_number
 from zebra_gis.geo import road_bearing_at
 from zebra_gis.imagery.chip import Chip
 from zebra_gis.progress import ProgressCallback, report
@@ -231,12 +231,12 @@ def _prepare(image: Any, gsd: float | None, center: Any, footprint: Any,
         raise OptionError(f"gsd must be a positive number of metres per pixel, got {gsd!r}")
     arr = np.asarray(image)
     if arr.ndim not in (2, 3) or (arr.ndim == 3 and arr.shape[2] not in (3, 4)):
-        raise ImageryError(f"image must be an (H, W) or (H, W, 3) uint8 array, got shape {arr.shape}")
+        raise OptionError(f"image must be an (H, W) or (H, W, 3) uint8 array, got shape {arr.shape}")
     if arr.dtype != np.uint8:
-        raise ImageryError(f"image must be uint8, got {arr.dtype}; convert it with np.clip(..).astype(np.uint8)")
+        raise OptionError(f"image must be uint8, got {arr.dtype}; convert it with np.clip(..).astype(np.uint8)")
     H, W = arr.shape[:2]
     if H < 4 or W < 4:
-        raise ImageryError(f"image is too small ({W}x{H} px) to estimate an orientation")
+        raise OptionError(f"image is too small ({W}x{H} px) to estimate an orientation")
     if footprint is not None and not np.isfinite(shapely.get_coordinates(footprint)).all():
         raise OptionError(f"the footprint has a non-finite vertex ({footprint.wkt[:80]}); give pixel coordinates")
     if footprint is not None and not footprint.is_empty:
@@ -258,7 +258,8 @@ def _prepare(image: Any, gsd: float | None, center: Any, footprint: Any,
         x0, x1 = max(0, int(math.floor(cx - half))), min(W, int(math.ceil(cx + half)))
         y0, y1 = max(0, int(math.floor(cy - half))), min(H, int(math.ceil(cy + half)))
         if x1 - x0 < 4 or y1 - y0 < 4:
-            raise ImageryError("the crop around the centre lies outside the image; pass a centre inside it")
+            raise OptionError(f"the crop of {float(crop_m):g} m around the centre is under 4 pixels at {gsd:g} m/px; "
+                              "give a larger crop_m")
     if fp is not None:
         # nothing outside the footprint (+ the estimators' margins) is used: work on its box only
         m = _FOOTPRINT_MARGIN_M / gsd + 2.0
@@ -1836,8 +1837,9 @@ def orient_crossings(
         raise TypeError("crossings must be a GeoDataFrame")
     if crossings.crs is None:
         raise CRSError("the crossings layer has no CRS; set one with gdf.set_crs(...)")
-    if not (math.isfinite(float(crop_m)) and math.isfinite(float(gsd)) and float(gsd) > 0
-            and float(crop_m) >= 4 * float(gsd)):
+    gsd = check_number(gsd, "gsd", low=0, low_open=True, unit="m/px")
+    crop_m = check_number(crop_m, "crop_m", low=0, low_open=True, unit="m")
+    if crop_m < 4 * gsd:
         raise OptionError(f"crop_m and gsd must be finite, positive and crop_m at least 4 pixels, got crop_m={crop_m}, "
                           f"gsd={gsd}")
     out = crossings.copy()

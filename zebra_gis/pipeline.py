@@ -43,6 +43,7 @@ from zebra_gis.errors import (
     ImageryError,
     NoGeoreferenceError,
     OptionError,
+    check_number,
     exception_summary,
 )
 from zebra_gis.geo import bbox_buffered_m, is_duplicate, map_crs
@@ -311,7 +312,8 @@ def detect_crossings(
 
     with contextlib.ExitStack() as stack:
         # bound GDAL's block cache (5 % of RAM by default): memory must not grow with the area
-        stack.enter_context(rasterio.Env(GDAL_CACHEMAX=int(gdal_cache_mb)))
+        gdal_cache_mb = int(check_number(gdal_cache_mb, "gdal_cache_mb", low=1, unit="MB"))
+        stack.enter_context(rasterio.Env(GDAL_CACHEMAX=gdal_cache_mb))
         src = open_imagery(imagery)
         if src is not imagery:
             stack.callback(src.close)  # close what we opened, also on errors
@@ -322,15 +324,18 @@ def detect_crossings(
         if orientation_method not in ORIENTATION_METHODS:
             raise OptionError(f"unknown orientation method {orientation_method!r}; "
                               f"use one of {', '.join(ORIENTATION_METHODS)}")
-        if cls_threshold is not None and not 0.0 <= float(cls_threshold) <= 1.0:  # (refuses NaN too)
-            raise OptionError(f"cls_threshold must be in [0, 1], got {cls_threshold}")
-        if score_threshold is not None and not 0.0 < float(score_threshold) <= 1.0:
-            raise OptionError(f"score_threshold must be in (0, 1], got {score_threshold}")
-        for name, value in (("chip_size_m", chip_size_m), ("read_gsd", read_gsd)):
-            if value is not None and not (math.isfinite(float(value)) and float(value) > 0):
-                raise OptionError(f"{name} must be a positive number of metres or None, got {value}")
-        if max_chips is not None and int(max_chips) < 1:
-            raise OptionError(f"max_chips must be at least 1 or None, got {max_chips}")
+        if cls_threshold is not None:
+            cls_threshold = check_number(cls_threshold, "cls_threshold", low=0, high=1)
+        if score_threshold is not None:
+            score_threshold = check_number(score_threshold, "score_threshold", low=0, low_open=True, high=1)
+        if chip_size_m is not None:
+            chip_size_m = check_number(chip_size_m, "chip_size_m", low=0, low_open=True, unit="m (or None)")
+        if read_gsd is not None:
+            read_gsd = check_number(read_gsd, "read_gsd", low=0, low_open=True, unit="m (or None)")
+        if max_chips is not None:
+            max_chips = int(check_number(max_chips, "max_chips", low=1, unit="(or None)"))
+        overlap_m = check_number(overlap_m, "overlap_m", low=0, unit="m")
+        tolerance_m = check_number(tolerance_m, "tolerance_m", low=0, low_open=True, unit="m")
         if bbox is not None:
             from zebra_gis.osm import as_bbox
 
@@ -350,8 +355,9 @@ def detect_crossings(
         if getattr(src, "crs", None) is None:
             raise NoGeoreferenceError(f"{imagery} has no CRS; georeference it first")
         img_bounds = src.bounds_lonlat()
-        if osm_margin_m is not None and not (0 <= float(osm_margin_m) < 100_000):
-            raise OptionError(f"osm_margin_m must be in [0, 100000) m or None, got {osm_margin_m}")
+        if osm_margin_m is not None:
+            osm_margin_m = check_number(osm_margin_m, "osm_margin_m", low=0, high=100_000, high_open=True,
+                                        unit="m (or None)")
         osm_bbox = bbox
         iw, is_, ie, in_ = img_bounds
         if bbox is not None and iw < ie and not (bbox[0] < ie and bbox[2] > iw and bbox[1] < in_ and bbox[3] > is_):

@@ -28,7 +28,7 @@ import pyproj
 import shapely
 
 from zebra_gis import osm
-from zebra_gis.errors import CRSError, EmptyAreaError, OptionError
+from zebra_gis.errors import CRSError, EmptyAreaError, OptionError, check_number
 from zebra_gis.progress import ProgressCallback, report
 
 log = logging.getLogger(__name__)
@@ -696,6 +696,15 @@ def crossings_from_file(
 # --- the whole model ---------------------------------------------------------------------------
 
 
+def _highway_classes(classes: Iterable[str]) -> tuple[str, ...]:
+    """``classes`` as a tuple of highway values; a single string is an error (it would be read
+    letter by letter)."""
+    if isinstance(classes, str):
+        raise OptionError(f"main_road_classes must be a collection of highway values, e.g. ({classes!r},), "
+                          f"not the string {classes!r}")
+    return tuple(str(c) for c in classes)
+
+
 def road_model_from_graph(
     G: nx.MultiDiGraph,
     *,
@@ -734,6 +743,9 @@ def road_model_from_graph(
     """
     from zebra_gis.blocks import blocks_from_roads
 
+    tolerance_m = check_number(tolerance_m, "tolerance_m", low=0, low_open=True, unit="m")
+    min_block_area_m2 = check_number(min_block_area_m2, "min_block_area_m2", low=0, unit="m²")
+    main_road_classes = _highway_classes(main_road_classes)
     t0 = time.perf_counter()
     total = 4
     report(progress, 0, total, "projecting graph")
@@ -839,8 +851,10 @@ def road_model_from_file(
     t0 = time.perf_counter()
     if bbox is not None:
         bbox = osm.as_bbox(bbox)
-    if not (math.isfinite(float(tolerance_m)) and float(tolerance_m) > 0):
-        raise OptionError(f"tolerance_m must be a positive number of metres, got {tolerance_m}")
+    # before the file is read (road_model_from_graph checks them again)
+    tolerance_m = check_number(tolerance_m, "tolerance_m", low=0, low_open=True, unit="m")
+    check_number(min_block_area_m2, "min_block_area_m2", low=0, unit="m²")
+    _highway_classes(main_road_classes)
     report(progress, 0, 3, "reading OSM")
     data = osm.read_osm(path, bbox=bbox)
     report(progress, 1, 3, "building street graph")

@@ -28,7 +28,7 @@ import pyproj
 import shapely
 from shapely.geometry import LineString, Point
 
-from zebra_gis.errors import CRSError, EmptyAreaError, OptionError
+from zebra_gis.errors import CRSError, EmptyAreaError, OptionError, check_number
 from zebra_gis.geo import require_metric, road_bearing_at
 from zebra_gis.progress import ProgressCallback, report
 
@@ -161,6 +161,12 @@ def verify_location(
         ``loc_rule`` and ``loc_valid``.
     """
     crs = require_metric(blocks, "the blocks")  # the road model's UTM zone, say
+    width_factor = check_number(width_factor, "width_factor", low=0, low_open=True)
+    min_radius_m = check_number(min_radius_m, "min_radius_m", low=0, unit="m")
+    on_street_tolerance_m = check_number(on_street_tolerance_m, "on_street_tolerance_m", low=0, unit="m")
+    min_blocks = int(check_number(min_blocks, "min_blocks", low=1))
+    if rule not in ("sides", "paper"):
+        raise OptionError(f"rule must be 'sides' or 'paper', not {rule!r}")
     out = crossings.copy()
     n = len(out)
     cols = {
@@ -188,8 +194,6 @@ def verify_location(
         blocks["block_id"].to_numpy() if "block_id" in blocks.columns else np.arange(len(blocks))
     )
     block_geoms = blocks.geometry.to_numpy()
-    if rule not in ("sides", "paper"):
-        raise OptionError(f"rule must be 'sides' or 'paper', not {rule!r}")
     sides = rule == "sides"
     widths = roads_m["width_m"].to_numpy(dtype=float) if "width_m" in roads_m else np.full(len(roads_m), 7.0)
     widths = np.where(np.isfinite(widths), widths, 7.0)  # untagged width: a two-lane street
