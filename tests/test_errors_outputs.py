@@ -162,8 +162,8 @@ def test_python_api_options_are_checked_with_one_line_errors(kw, match):
 def test_numeric_options_of_the_python_api_are_numbers_in_range():
     """pd.NA, NaN, a word or a value out of range in a numeric option is an OptionError naming
     it, from every public function (raw TypeErrors, or silently no blocks / everything rejected /
-    everything "new" before); a numeric string is taken as its number; main_road_classes as one
-    string (read letter by letter) is refused."""
+    everything "new" before), as is a string, a bool or an int beyond floats; main_road_classes as
+    one string (read letter by letter) is refused."""
     import pandas as pd
 
     from zebra_gis.conflate import conflate_with_osm
@@ -171,20 +171,22 @@ def test_numeric_options_of_the_python_api_are_numbers_in_range():
     from zebra_gis.verify import verify_location
 
     bbox = (2.3622, 48.8609, 2.3649, 48.8623)
-    for kw, match in (({"tolerance_m": pd.NA}, "tolerance_m must be a number > 0 m, got <NA>"),
-                      ({"min_block_area_m2": float("nan")}, "min_block_area_m2 must be a number >= 0"),
+    for kw, match in (({"tolerance_m": pd.NA}, "tolerance_m=<NA> must be a number > 0"),
+                      ({"tolerance_m": "10"}, "tolerance_m='10' must be a number > 0"),
+                      ({"min_block_area_m2": float("nan")}, "min_block_area_m2=nan must be a number >= 0"),
                       ({"main_road_classes": "primary"}, r"e.g. \('primary',\), not the string")):
         with pytest.raises(OptionError, match=match):
             road_model_from_file(OSM, bbox=bbox, **kw)
-    model = road_model_from_file(OSM, bbox=bbox, tolerance_m="10")
+    model = road_model_from_file(OSM, bbox=bbox, tolerance_m=np.float32(10))
     assert len(model.intersections) > 0
     cr = model.osm_crossings
     for kw, match in (({"width_factor": float("nan")}, "width_factor"), ({"min_blocks": pd.NA}, "min_blocks"),
+                      ({"min_blocks": 2.5}, "min_blocks=2.5 must be a whole number"), ({"width_factor": True}, "width_factor"),
                       ({"rule": "bogus"}, "rule must be")):
         with pytest.raises(OptionError, match=match):
             verify_location(cr.iloc[:0] if "rule" in kw else cr, blocks=model.blocks, roads=model.roads, **kw)
     for kw, match in (({"near_m": float("nan")}, "near_m"), ({"far_m": -1.0}, "far_m"),
-                      ({"near_m": 20.0, "far_m": 15.0}, r"far_m must be a number >= 20")):
+                      ({"near_m": 10**400}, "near_m"), ({"near_m": 20.0, "far_m": 15.0}, r"far_m=15 must be a number >= 20")):
         with pytest.raises(OptionError, match=match):
             conflate_with_osm(cr, cr, **kw)
 

@@ -359,3 +359,20 @@ def test_progress_and_cancel() -> None:
     assert len(calls) >= 4 and any("intersections" in m for *_, m in calls)
     with pytest.raises(Cancelled):
         R.road_model_from_file(PARIS, progress=lambda d, t, m: "blocks" not in m)
+
+
+def test_a_graph_in_web_mercator_is_projected_to_utm_before_the_model_is_built():
+    """osmnx's project_graph(G, to_crs="EPSG:3857") gave the model's intersections merged with the
+    tolerance in inflated metres, then a CRSError from the blocks; now the graph goes to its UTM
+    zone first and the model is the one of the lon/lat graph."""
+    import osmnx as ox
+
+    from zebra_gis.osm import read_osm
+
+    sample = Path(__file__).resolve().parent.parent / "sample_data" / "paris_sample.osm.bz2"
+    G = read_osm(sample, bbox=(2.3622, 48.8609, 2.3649, 48.8623)).graph(network="drive", retain_all=True)
+    a = R.road_model_from_graph(G)
+    b = R.road_model_from_graph(ox.project_graph(G, to_crs="EPSG:3857"))
+    assert b.crs.to_epsg() == a.crs.to_epsg() == 32631
+    assert (len(b.roads), len(b.intersections), len(b.blocks)) == (len(a.roads), len(a.intersections), len(a.blocks))
+    assert abs(b.blocks.area.sum() - a.blocks.area.sum()) < 1.0

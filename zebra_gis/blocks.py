@@ -93,7 +93,7 @@ def blocks_from_roads(
                           "and width_m (RoadModel.roads, zebra_gis.roads.roads_from_graph)")
     if isinstance(main_road_classes, str):
         raise OptionError(f"main_road_classes must be a collection of highway values, e.g. ({main_road_classes!r},)")
-    min_area_m2 = check_number(min_area_m2, "min_area_m2", low=0, unit="m²")
+    min_area_m2 = check_number("min_area_m2", min_area_m2, low=0)
     if extent is not None:
         if not isinstance(extent, shapely.Geometry):
             raise OptionError(f"extent must be a shapely polygon in the roads' CRS, got {type(extent).__name__} "

@@ -138,11 +138,11 @@ def conflate_with_osm(
         added to the OSM crossings.
     """
     crs = require_metric(detections, "the detections")
-    near_m = check_number(near_m, "near_m", low=0, unit="m")
-    far_m = check_number(far_m, "far_m", low=near_m, unit="m (and >= near_m)")
-    bearing_tol_deg = check_number(bearing_tol_deg, "bearing_tol_deg", low=0, high=90, unit="degrees")
+    near_m = check_number("near_m", near_m, low=0)
+    far_m = check_number("far_m", far_m, low=near_m)
+    bearing_tol_deg = check_number("bearing_tol_deg", bearing_tol_deg, low=0, high=90)
     for what, other in (("the OSM crossings", osm_crossings), ("the roads", roads)):
-        if other is None:
+        if other is None or len(other) == 0:
             continue
         if other.crs is None:
             raise CRSError(f"{what} have no CRS; set it (.set_crs(...)) and give them in the detections' "

@@ -127,23 +127,77 @@ def exception_summary(exc: BaseException, *, limit: int = 200, lines: int = 1) -
     return cut.rstrip(" ,;:(") + "…"
 
 
-def check_number(value: object, name: str, *, low: float | None = None, high: float | None = None,
-                 low_open: bool = False, high_open: bool = False, unit: str = "") -> float:
-    """``value`` as a finite float within ``[low, high]`` (``low_open`` / ``high_open``: bound
-    excluded), else an :class:`OptionError` naming ``name``, the range and what was given (NaN,
-    ``pd.NA``, a string that is no number...)."""
+
+def _is_int(v: object) -> bool:
+    """A whole number: an int (not a bool) or a finite float without fraction."""
+    import math
+
+    import numpy as np
+
+    return isinstance(v, (int, np.integer)) and not isinstance(v, (bool, np.bool_)) or (
+        isinstance(v, (float, np.floating)) and math.isfinite(v) and float(v).is_integer())
+
+
+def check_number(name: str, value: object, *, option: str | None = None, low: float | None = None,
+                 high: float | None = None, low_open: bool = False, high_open: bool = False,
+                 integer: bool = False, none_ok: bool = False, example: str = "") -> object:
+    """Check one numeric option before any work: a finite number (not a bool, a string or
+    ``pd.NA``) within the bounds, else a one-line :class:`OptionError` naming it.
+
+    Parameters
+    ----------
+    name : str
+        Parameter name in the message (``tolerance_m``).
+    value : Any
+        Its value.
+    option : str, optional
+        The CLI option (``--lr``), named as the fix.
+    low, high : float, optional
+        Bounds; ``low_open`` / ``high_open`` exclude them.
+    integer : bool
+        The value must be a whole number.
+    none_ok : bool
+        ``None`` is allowed (and returned as it is).
+    example : str
+        A value to suggest, e.g. ``"3e-3"``.
+
+    Returns
+    -------
+    int, float or None
+        The value (an int when ``integer``).
+
+    Raises
+    ------
+    OptionError
+        If it is not a finite number within the bounds.
+    """
+    import math
+
+    import numpy as np
+
+    if value is None and none_ok:
+        return None
+    number = isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, (bool, np.bool_))
     try:
-        x = float(value)  # type: ignore[arg-type]
-    except (TypeError, ValueError):
-        x = float("nan")
-    ok = x == x and x not in (float("inf"), float("-inf"))
-    if ok and low is not None:
-        ok = x > low if low_open else x >= low
-    if ok and high is not None:
-        ok = x < high if high_open else x <= high
+        ok = _is_int(value) if integer else number and math.isfinite(float(value))
+        v = float(value) if ok else math.nan
+    except OverflowError:  # an int beyond floats
+        ok, v = False, math.nan
+    if ok:
+        ok = ((low is None or (v > low if low_open else v >= low))
+              and (high is None or (v < high if high_open else v <= high)))
     if not ok:
-        lo = "" if low is None else f"{'>' if low_open else '>='} {low:g}"
-        hi = "" if high is None else f"{'<' if high_open else '<='} {high:g}"
-        rng = " and ".join(p for p in (lo, hi) if p) or "finite"
-        raise OptionError(f"{name} must be a number {rng}{' ' + unit if unit else ''}, got {value!r}")
-    return x
+        bounds = []
+        if low is not None:
+            bounds.append(f"{'>' if low_open else '>='} {low:g}")
+        if high is not None:
+            bounds.append(f"{'<' if high_open else '<='} {high:g}")
+        what = "a whole number" if integer else "a number"
+        fix = f"; use e.g. {option + ' ' if option else name + '='}{example}" if example else (
+            f"; fix {option}" if option else "")
+        try:
+            shown = f"{float(value):g}" if number else repr(value)
+        except OverflowError:
+            shown = repr(value)[:40]
+        raise OptionError(f"{name}={shown} must be {what}{' ' if bounds else ''}{' and '.join(bounds)}{fix}")
+    return int(value) if integer else float(value)

@@ -24,6 +24,8 @@ from typing import Any
 import numpy as np
 from affine import Affine
 from pyproj import CRS, Geod, Transformer
+from pyproj.exceptions import CRSError as PyprojCRSError
+from pyproj.exceptions import ProjError
 
 from zebra_gis.errors import CRSError, OptionError
 
@@ -129,7 +131,7 @@ def linear_unit_m(crs: Any) -> float:
 
 
 #: Largest departure from true scale (at the data) a CRS may have for distances in metres.
-METRIC_SCALE_TOLERANCE = 0.01
+METRIC_SCALE_TOLERANCE = 0.03  # LAEA Europe at the Canaries: 1.02; Web Mercator beyond 14° latitude
 
 
 def metric_problem(crs: Any, at: Any = None) -> str | None:
@@ -155,7 +157,7 @@ def metric_problem(crs: Any, at: Any = None) -> str | None:
             try:
                 lon, lat = transformer(c, "EPSG:4326").transform(x, y)
                 f = pyproj_factors(c, lon, lat)
-            except Exception:  # no factors for this projection: taken as true scale
+            except (ProjError, PyprojCRSError, ValueError):  # no factors for this projection: taken as true scale
                 f = None
             if f is not None and abs(f - 1.0) > METRIC_SCALE_TOLERANCE:
                 return f"{c.name}, whose scale there is {f:.2f} (its metres are not ground metres)"
@@ -163,7 +165,8 @@ def metric_problem(crs: Any, at: Any = None) -> str | None:
 
 
 def pyproj_factors(crs: CRS, lon: float, lat: float) -> float | None:
-    """The larger of the meridional and parallel scale factors of ``crs`` at ``(lon, lat)``."""
+    """Of the meridional and parallel scale factors of ``crs`` at ``(lon, lat)``, the one further
+    from 1 (``None`` when neither is finite)."""
     from pyproj import Proj
 
     f = Proj(crs).get_factors(lon, lat)

@@ -1837,8 +1837,8 @@ def orient_crossings(
         raise TypeError("crossings must be a GeoDataFrame")
     if crossings.crs is None:
         raise CRSError("the crossings layer has no CRS; set one with gdf.set_crs(...)")
-    gsd = check_number(gsd, "gsd", low=0, low_open=True, unit="m/px")
-    crop_m = check_number(crop_m, "crop_m", low=0, low_open=True, unit="m")
+    gsd = check_number("gsd", gsd, low=0, low_open=True)
+    crop_m = check_number("crop_m", crop_m, low=0, low_open=True)
     if crop_m < 4 * gsd:
         raise OptionError(f"crop_m and gsd must be finite, positive and crop_m at least 4 pixels, got crop_m={crop_m}, "
                           f"gsd={gsd}")

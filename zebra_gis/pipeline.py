@@ -312,7 +312,7 @@ def detect_crossings(
 
     with contextlib.ExitStack() as stack:
         # bound GDAL's block cache (5 % of RAM by default): memory must not grow with the area
-        gdal_cache_mb = int(check_number(gdal_cache_mb, "gdal_cache_mb", low=1, unit="MB"))
+        gdal_cache_mb = check_number("gdal_cache_mb", gdal_cache_mb, low=1, integer=True)
         stack.enter_context(rasterio.Env(GDAL_CACHEMAX=gdal_cache_mb))
         src = open_imagery(imagery)
         if src is not imagery:
@@ -325,17 +325,17 @@ def detect_crossings(
             raise OptionError(f"unknown orientation method {orientation_method!r}; "
                               f"use one of {', '.join(ORIENTATION_METHODS)}")
         if cls_threshold is not None:
-            cls_threshold = check_number(cls_threshold, "cls_threshold", low=0, high=1)
+            cls_threshold = check_number("cls_threshold", cls_threshold, low=0, high=1)
         if score_threshold is not None:
-            score_threshold = check_number(score_threshold, "score_threshold", low=0, low_open=True, high=1)
+            score_threshold = check_number("score_threshold", score_threshold, low=0, low_open=True, high=1)
         if chip_size_m is not None:
-            chip_size_m = check_number(chip_size_m, "chip_size_m", low=0, low_open=True, unit="m (or None)")
+            chip_size_m = check_number("chip_size_m", chip_size_m, low=0, low_open=True)
         if read_gsd is not None:
-            read_gsd = check_number(read_gsd, "read_gsd", low=0, low_open=True, unit="m (or None)")
+            read_gsd = check_number("read_gsd", read_gsd, low=0, low_open=True)
         if max_chips is not None:
-            max_chips = int(check_number(max_chips, "max_chips", low=1, unit="(or None)"))
-        overlap_m = check_number(overlap_m, "overlap_m", low=0, unit="m")
-        tolerance_m = check_number(tolerance_m, "tolerance_m", low=0, low_open=True, unit="m")
+            max_chips = check_number("max_chips", max_chips, low=1, integer=True)
+        overlap_m = check_number("overlap_m", overlap_m, low=0)
+        tolerance_m = check_number("tolerance_m", tolerance_m, low=0, low_open=True)
         if bbox is not None:
             from zebra_gis.osm import as_bbox
 
@@ -356,8 +356,7 @@ def detect_crossings(
             raise NoGeoreferenceError(f"{imagery} has no CRS; georeference it first")
         img_bounds = src.bounds_lonlat()
         if osm_margin_m is not None:
-            osm_margin_m = check_number(osm_margin_m, "osm_margin_m", low=0, high=100_000, high_open=True,
-                                        unit="m (or None)")
+            osm_margin_m = check_number("osm_margin_m", osm_margin_m, low=0, high=100_000, high_open=True)
         osm_bbox = bbox
         iw, is_, ie, in_ = img_bounds
         if bbox is not None and iw < ie and not (bbox[0] < ie and bbox[2] > iw and bbox[1] < in_ and bbox[3] > is_):

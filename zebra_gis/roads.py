@@ -354,11 +354,23 @@ def _graph_crs(G: nx.MultiDiGraph) -> pyproj.CRS:
 
 
 def _projected(G: nx.MultiDiGraph) -> nx.MultiDiGraph:
+    """``G`` in a CRS of ground metres: a graph in degrees (or in feet, or Web Mercator away from
+    the equator) is projected to its UTM zone, as osmnx chooses it."""
     import osmnx as ox
 
-    if _graph_crs(G).is_geographic:
+    from zebra_gis.geo import metric_problem
+
+    crs = _graph_crs(G)
+    xs = [d["x"] for _, d in G.nodes(data=True)]
+    ys = [d["y"] for _, d in G.nodes(data=True)]
+    at = shapely.box(min(xs), min(ys), max(xs), max(ys)) if xs else None
+    if crs.is_geographic:
         G = ox.project_graph(G)
-        log.info("projected the street graph to %s", pyproj.CRS.from_user_input(G.graph["crs"]).name)
+    elif metric_problem(crs, at) is not None:
+        G = ox.project_graph(ox.project_graph(G, to_latlong=True))
+    else:
+        return G
+    log.info("projected the street graph to %s", pyproj.CRS.from_user_input(G.graph["crs"]).name)
     return G
 
 
@@ -743,8 +755,8 @@ def road_model_from_graph(
     """
     from zebra_gis.blocks import blocks_from_roads
 
-    tolerance_m = check_number(tolerance_m, "tolerance_m", low=0, low_open=True, unit="m")
-    min_block_area_m2 = check_number(min_block_area_m2, "min_block_area_m2", low=0, unit="m²")
+    tolerance_m = check_number("tolerance_m", tolerance_m, low=0, low_open=True)
+    min_block_area_m2 = check_number("min_block_area_m2", min_block_area_m2, low=0)
     main_road_classes = _highway_classes(main_road_classes)
     t0 = time.perf_counter()
     total = 4
@@ -852,8 +864,8 @@ def road_model_from_file(
     if bbox is not None:
         bbox = osm.as_bbox(bbox)
     # before the file is read (road_model_from_graph checks them again)
-    tolerance_m = check_number(tolerance_m, "tolerance_m", low=0, low_open=True, unit="m")
-    check_number(min_block_area_m2, "min_block_area_m2", low=0, unit="m²")
+    tolerance_m = check_number("tolerance_m", tolerance_m, low=0, low_open=True)
+    check_number("min_block_area_m2", min_block_area_m2, low=0)
     _highway_classes(main_road_classes)
     report(progress, 0, 3, "reading OSM")
     data = osm.read_osm(path, bbox=bbox)

@@ -161,10 +161,10 @@ def verify_location(
         ``loc_rule`` and ``loc_valid``.
     """
     crs = require_metric(blocks, "the blocks")  # the road model's UTM zone, say
-    width_factor = check_number(width_factor, "width_factor", low=0, low_open=True)
-    min_radius_m = check_number(min_radius_m, "min_radius_m", low=0, unit="m")
-    on_street_tolerance_m = check_number(on_street_tolerance_m, "on_street_tolerance_m", low=0, unit="m")
-    min_blocks = int(check_number(min_blocks, "min_blocks", low=1))
+    width_factor = check_number("width_factor", width_factor, low=0, low_open=True)
+    min_radius_m = check_number("min_radius_m", min_radius_m, low=0)
+    on_street_tolerance_m = check_number("on_street_tolerance_m", on_street_tolerance_m, low=0)
+    min_blocks = check_number("min_blocks", min_blocks, low=1, integer=True)
     if rule not in ("sides", "paper"):
         raise OptionError(f"rule must be 'sides' or 'paper', not {rule!r}")
     out = crossings.copy()

@@ -28,6 +28,7 @@ from zebra_gis.errors import (
     OSMError,
     UnsupportedFormatError,
 )
+from zebra_gis.geo import metric_problem
 
 __all__ = ["SceneInputs", "scene_inputs", "DRIVABLE"]
 
@@ -234,8 +235,9 @@ def scene_inputs(
         if not hasattr(model, attr):
             raise OSMError(f"road model lacks .{attr}; pass a RoadModel or an OSM file path")
     crs = CRS.from_user_input(model.crs)
-    if not crs.is_projected:
-        raise CRSError(f"road model CRS {crs.to_string()} is not projected; use a metric UTM CRS")
+    problem = metric_problem(crs, model.roads.to_crs(crs) if len(model.roads) else None)
+    if problem is not None:
+        raise CRSError(f"the road model's CRS: {problem}; use its metric UTM zone (road_model_from_file gives it)")
     roads = _normalise_roads(model.roads.to_crs(crs), crs)
     if len(roads) == 0:
         raise EmptyAreaError("no roads in the area; choose a bbox inside the OSM extract")

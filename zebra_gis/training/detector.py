@@ -30,6 +30,8 @@ from zebra_gis.errors import (
     ModelError,
     OptionError,
     OutputError,
+    _is_int,
+    check_number,
     exception_summary,
 )
 from zebra_gis.evaluate import match_detections
@@ -142,69 +144,6 @@ def check_width(width: Any) -> tuple[int, int, int, int]:
         raise OptionError(f"width={values!r} must be four positive channel counts (at strides 2, 4, 8, 16); "
                           "use e.g. --width 16,32,48,64")
     return tuple(int(v) for v in values)  # type: ignore[return-value]
-
-
-def _is_int(v: Any) -> bool:
-    return isinstance(v, (int, np.integer)) and not isinstance(v, bool) or (
-        isinstance(v, (float, np.floating)) and math.isfinite(v) and float(v).is_integer())
-
-
-def check_number(name: str, value: Any, *, option: str | None = None, low: float | None = None,
-                 high: float | None = None, low_open: bool = False, high_open: bool = False,
-                 integer: bool = False, none_ok: bool = False, example: str = "") -> Any:
-    """Check one numeric option of a training entry point before torch sees it.
-
-    Parameters
-    ----------
-    name : str
-        Parameter name in the message (``lr``).
-    value : Any
-        Its value.
-    option : str, optional
-        The CLI option (``--lr``), named as the fix.
-    low, high : float, optional
-        Bounds; ``low_open`` / ``high_open`` exclude them.
-    integer : bool
-        The value must be a whole number.
-    none_ok : bool
-        ``None`` is allowed (and returned as it is).
-    example : str
-        A value to suggest, e.g. ``"3e-3"``.
-
-    Returns
-    -------
-    int, float or None
-        The value (an int when ``integer``).
-
-    Raises
-    ------
-    OptionError
-        If it is not a finite number within the bounds.
-    """
-    if value is None and none_ok:
-        return None
-    if integer:
-        ok = _is_int(value)
-    else:
-        ok = isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool) \
-            and math.isfinite(float(value))
-    if ok:
-        v = float(value)
-        ok = ((low is None or (v > low if low_open else v >= low))
-              and (high is None or (v < high if high_open else v <= high)))
-    if not ok:
-        bounds = []
-        if low is not None:
-            bounds.append(f"{'>' if low_open else '>='} {low:g}")
-        if high is not None:
-            bounds.append(f"{'<' if high_open else '<='} {high:g}")
-        what = "a whole number" if integer else "a number"
-        fix = f"; use e.g. {option + ' ' if option else name + '='}{example}" if example else (
-            f"; fix {option}" if option else "")
-        number = isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
-        shown = f"{float(value):g}" if number else repr(value)
-        raise OptionError(f"{name}={shown} must be {what}{' ' if bounds else ''}{' and '.join(bounds)}{fix}")
-    return int(value) if integer else float(value)
 
 
 def _crop_center(rng: np.random.Generator, s: Sample, crop: int, pos_p: float) -> tuple[float, float]:
