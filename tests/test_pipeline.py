@@ -264,7 +264,7 @@ def test_bad_inputs_one_line_errors(tmp_path):
 
     for kw, err, msg in (({"crs": "EPSG:99999"}, CRSError, "EPSG code"), ({"rule": "any"}, OptionError, "either"),
                          ({"orientation_method": "hough"}, OptionError, "linescan"),
-                         ({"cls_threshold": 1.5}, OptionError, r"\[0, 1\]")):
+                         ({"cls_threshold": 1.5}, OptionError, r"cls_threshold=1.5 must be a number >= 0 and <= 1")):
         seen: list[str] = []
         with pytest.raises(err, match=msg):
             detect_crossings(osm=OSM, imagery=ORTHO, bbox=BBOX, progress=lambda d, t, m, s=seen: s.append(m), **kw)
