@@ -47,6 +47,15 @@ def carriageway(roads: gpd.GeoDataFrame, *, cap_style: str = "round", quad_segs:
     return shapely.union_all(bufs)
 
 
+def highway_classes(classes: Iterable[str]) -> tuple[str, ...]:
+    """``classes`` as a tuple of highway values; a single string is an error (it would be read
+    letter by letter)."""
+    if isinstance(classes, str):
+        raise OptionError(f"main_road_classes must be a collection of highway values, e.g. ({classes!r},), "
+                          f"not the string {classes!r}")
+    return tuple(str(c) for c in classes)
+
+
 def blocks_from_roads(
     roads: gpd.GeoDataFrame,
     *,
@@ -91,8 +100,7 @@ def blocks_from_roads(
     if missing:
         raise OptionError(f"the roads have no {' and no '.join(missing)} column; give road segments with highway "
                           "and width_m (RoadModel.roads, zebra_gis.roads.roads_from_graph)")
-    if isinstance(main_road_classes, str):
-        raise OptionError(f"main_road_classes must be a collection of highway values, e.g. ({main_road_classes!r},)")
+    main_road_classes = highway_classes(main_road_classes)
     min_area_m2 = check_number("min_area_m2", min_area_m2, low=0)
     if extent is not None:
         if not isinstance(extent, shapely.Geometry):
@@ -103,8 +111,7 @@ def blocks_from_roads(
                            f"({roads.crs.name}), not in degrees")
     if len(roads) == 0:
         return gpd.GeoDataFrame(cols, geometry=[], crs=crs)
-    main = tuple(main_road_classes)
-    is_main = roads["highway"].isin(main).to_numpy()
+    is_main = roads["highway"].isin(main_road_classes).to_numpy()
     lines = np.asarray(roads.geometry.values, dtype=object)
     face_lines = lines if include_all_ways else lines[is_main]
     if len(face_lines) == 0:

@@ -16,6 +16,8 @@ show them as they are.
 
 from __future__ import annotations
 
+import math
+
 __all__ = [
     "check_number",
     "ZebraGisError",
@@ -127,12 +129,9 @@ def exception_summary(exc: BaseException, *, limit: int = 200, lines: int = 1) -
     return cut.rstrip(" ,;:(") + "…"
 
 
-
 def _is_int(v: object) -> bool:
     """A whole number: an int (not a bool) or a finite float without fraction."""
-    import math
-
-    import numpy as np
+    import numpy as np  # here: `import zebra_gis` stays light
 
     return isinstance(v, (int, np.integer)) and not isinstance(v, (bool, np.bool_)) or (
         isinstance(v, (float, np.floating)) and math.isfinite(v) and float(v).is_integer())
@@ -171,8 +170,6 @@ def check_number(name: str, value: object, *, option: str | None = None, low: fl
     OptionError
         If it is not a finite number within the bounds.
     """
-    import math
-
     import numpy as np
 
     if value is None and none_ok:

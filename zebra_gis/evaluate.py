@@ -592,7 +592,7 @@ def _valid_share(ds: Any, geoms: Any) -> np.ndarray:
     import rasterio.features
     import rasterio.windows
 
-    from zebra_gis.imagery.geotiff import declares_mask
+    from zebra_gis.imagery.geotiff import declares_mask, valid_pixels
 
     out = np.ones(len(geoms))
     if not declares_mask(ds):
@@ -611,7 +611,7 @@ def _valid_share(ds: Any, geoms: Any) -> np.ndarray:
         inside = rasterio.features.geometry_mask([g], out_shape=(int(win.height), int(win.width)),
                                                  transform=ds.window_transform(win), invert=True, all_touched=False)
         if inside.any():
-            out[k] = float((ds.dataset_mask(window=win)[inside] > 0).mean())
+            out[k] = float(valid_pixels(ds, win)[inside].mean())
     return out
 
 

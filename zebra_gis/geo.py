@@ -156,7 +156,7 @@ def metric_problem(crs: Any, at: Any = None) -> str | None:
             x, y = (b[0] + b[2]) / 2.0, (b[1] + b[3]) / 2.0
             try:
                 lon, lat = transformer(c, "EPSG:4326").transform(x, y)
-                f = pyproj_factors(c, lon, lat)
+                f = _scale_factor(c, lon, lat)
             except (ProjError, PyprojCRSError, ValueError):  # no factors for this projection: taken as true scale
                 f = None
             if f is not None and abs(f - 1.0) > METRIC_SCALE_TOLERANCE:
@@ -164,7 +164,7 @@ def metric_problem(crs: Any, at: Any = None) -> str | None:
     return None
 
 
-def pyproj_factors(crs: CRS, lon: float, lat: float) -> float | None:
+def _scale_factor(crs: CRS, lon: float, lat: float) -> float | None:
     """Of the meridional and parallel scale factors of ``crs`` at ``(lon, lat)``, the one further
     from 1 (``None`` when neither is finite)."""
     from pyproj import Proj

@@ -335,7 +335,6 @@ def detect_crossings(
         if max_chips is not None:
             max_chips = check_number("max_chips", max_chips, low=1, integer=True)
         overlap_m = check_number("overlap_m", overlap_m, low=0)
-        tolerance_m = check_number("tolerance_m", tolerance_m, low=0, low_open=True)
         if bbox is not None:
             from zebra_gis.osm import as_bbox
 

@@ -28,7 +28,7 @@ import pyproj
 import shapely
 
 from zebra_gis import osm
-from zebra_gis.errors import CRSError, EmptyAreaError, OptionError, check_number
+from zebra_gis.errors import CRSError, EmptyAreaError, check_number
 from zebra_gis.progress import ProgressCallback, report
 
 log = logging.getLogger(__name__)
@@ -708,15 +708,6 @@ def crossings_from_file(
 # --- the whole model ---------------------------------------------------------------------------
 
 
-def _highway_classes(classes: Iterable[str]) -> tuple[str, ...]:
-    """``classes`` as a tuple of highway values; a single string is an error (it would be read
-    letter by letter)."""
-    if isinstance(classes, str):
-        raise OptionError(f"main_road_classes must be a collection of highway values, e.g. ({classes!r},), "
-                          f"not the string {classes!r}")
-    return tuple(str(c) for c in classes)
-
-
 def road_model_from_graph(
     G: nx.MultiDiGraph,
     *,
@@ -753,11 +744,11 @@ def road_model_from_graph(
     progress
         Progress callback (may cancel).
     """
-    from zebra_gis.blocks import blocks_from_roads
+    from zebra_gis.blocks import blocks_from_roads, highway_classes
 
     tolerance_m = check_number("tolerance_m", tolerance_m, low=0, low_open=True)
     min_block_area_m2 = check_number("min_block_area_m2", min_block_area_m2, low=0)
-    main_road_classes = _highway_classes(main_road_classes)
+    main_road_classes = highway_classes(main_road_classes)
     t0 = time.perf_counter()
     total = 4
     report(progress, 0, total, "projecting graph")
@@ -866,7 +857,9 @@ def road_model_from_file(
     # before the file is read (road_model_from_graph checks them again)
     tolerance_m = check_number("tolerance_m", tolerance_m, low=0, low_open=True)
     check_number("min_block_area_m2", min_block_area_m2, low=0)
-    _highway_classes(main_road_classes)
+    from zebra_gis.blocks import highway_classes
+
+    highway_classes(main_road_classes)
     report(progress, 0, 3, "reading OSM")
     data = osm.read_osm(path, bbox=bbox)
     report(progress, 1, 3, "building street graph")

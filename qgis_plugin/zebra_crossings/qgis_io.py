@@ -215,6 +215,30 @@ def refuse_replacing_an_input(path, layer, inputs):
             )
 
 
+def crossing_layer_output(alg, parameters, context, files=(), layers=()):
+    """``(output, path, layer name)`` of the ``OUTPUT`` GeoPackage layer of *verify* and
+    *orientation*, checked before any work: a GeoPackage that can be written and is none of the
+    input ``files`` (``(what, path)``), and a layer that is none of the input ``layers``
+    (``(what, parameter name)``)."""
+    output = alg.parameterAsOutputLayer(parameters, "OUTPUT", context)
+    path, layer = split_layer_uri(output, "crossings")
+    check_gpkg_output(path, files)
+    refuse_replacing_an_input(path, layer, [
+        (what, input_layer_file(alg, parameters, name, context)) for what, name in layers])
+    return output, path, layer
+
+
+def write_crossing_layer(context, output, path, layer, crossings, run_info):
+    """Add ``crossings`` as ``layer`` to the GeoPackage ``path`` (its other layers kept), with the
+    crossings style, to be loaded when the run ends; returns its URI."""
+    from zebra_gis.export.gpkg import default_style, write_geopackage
+
+    write_geopackage(path, {layer: crossings}, run_info=run_info, update=True,
+                     styles={layer: default_style("crossings")})
+    replace_load_on_completion(context, output, path, layer)
+    return layer_uri(path, layer)
+
+
 def layer_uri(path, layer):
     return f"{path}|layername={layer}"
 

@@ -531,8 +531,7 @@ def _write_layer_styles(gpkg: Path, qml: Mapping[str, str]) -> None:
             geom_cols = dict(
                 con.execute("SELECT table_name, column_name FROM gpkg_geometry_columns").fetchall()
             )
-            existed = _has_table(con, "layer_styles")
-            if not existed:
+            if not _has_table(con, "layer_styles"):
                 con.execute(_LAYER_STYLES_DDL)
                 con.execute(
                     "INSERT INTO gpkg_contents (table_name, data_type, identifier, description, "

@@ -714,7 +714,7 @@ class XYZSource:
         s, n = max(float(lat.min()) - m_deg, -_MAX_LAT), min(float(lat.max()) + m_deg, _MAX_LAT)
         # across the antimeridian: west > east, which mercantile splits into the tiles either side
         w, e = (w + 360.0 if w < -180.0 else w), (e - 360.0 if e > 180.0 else e)
-        tiles = list(dict.fromkeys(mercantile.tiles(w, s, e, n, [z])))
+        tiles = list(mercantile.tiles(w, s, e, n, [z]))
         if len(tiles) > self.max_tiles:
             raise ImageryError(
                 f"a {size_m:g} m chip at {gsd:g} m/px needs {len(tiles)} tiles at zoom {z}, more than "

@@ -9,15 +9,11 @@ from qgis.core import (
 )
 
 from ..qgis_io import (
-    check_gpkg_output,
+    crossing_layer_output,
     imagery_from_layer,
     imagery_source,
-    input_layer_file,
-    layer_uri,
-    refuse_replacing_an_input,
-    replace_load_on_completion,
     source_to_gdf,
-    split_layer_uri,
+    write_crossing_layer,
 )
 from .base import ZebraAlgorithm
 
@@ -85,18 +81,14 @@ class OrientationAlgorithm(ZebraAlgorithm):
         )
 
     def run_library(self, parameters, context, feedback, progress):
-        from zebra_gis.export.gpkg import collect_run_info, default_style, write_geopackage
+        from zebra_gis.export.gpkg import collect_run_info
         from zebra_gis.orientation import orient_crossings
 
-        output = self.parameterAsOutputLayer(parameters, "OUTPUT", context)
-        path, layer = split_layer_uri(output, "crossings")
         imagery = imagery_from_layer(self.parameterAsRasterLayer(parameters, "IMAGERY", context))
         # before any work; the layer goes into the GeoPackage beside its other layers
-        check_gpkg_output(path, [("the imagery", imagery)])
-        refuse_replacing_an_input(path, layer, [
-            (what, input_layer_file(self, parameters, name, context))
-            for what, name in (("input crossings", "INPUT"), ("roads", "ROADS"))
-        ])
+        output, path, layer = crossing_layer_output(
+            self, parameters, context, [("the imagery", imagery)],
+            [("input crossings", "INPUT"), ("roads", "ROADS")])
         crossings = source_to_gdf(
             self.parameterAsSource(parameters, "INPUT", context),
             context,
@@ -121,8 +113,4 @@ class OrientationAlgorithm(ZebraAlgorithm):
         run_info = collect_run_info(
             tool="qgis:zebra_crossings:orientation", imagery=imagery, method=method
         )
-        write_geopackage(path, {layer: oriented}, run_info=run_info, update=True,
-                         styles={layer: default_style("crossings")})
-        uri = layer_uri(path, layer)
-        replace_load_on_completion(context, output, path, layer)
-        return {"OUTPUT": uri}
+        return {"OUTPUT": write_crossing_layer(context, output, path, layer, oriented, run_info)}

@@ -11,14 +11,10 @@ from qgis.core import (
 )
 
 from ..qgis_io import (
-    check_gpkg_output,
+    crossing_layer_output,
     extent_bbox_wgs84,
-    input_layer_file,
-    layer_uri,
-    refuse_replacing_an_input,
-    replace_load_on_completion,
     source_to_gdf,
-    split_layer_uri,
+    write_crossing_layer,
 )
 from .base import ZebraAlgorithm
 
@@ -130,18 +126,14 @@ class VerifyCrossingsAlgorithm(ZebraAlgorithm):
         return 3 if parameters.get("OSM") and not layers else 1
 
     def run_library(self, parameters, context, feedback, progress):
-        from zebra_gis.export.gpkg import collect_run_info, default_style, write_geopackage
+        from zebra_gis.export.gpkg import collect_run_info
         from zebra_gis.verify import verify_location
 
         osm_path = self.parameterAsFile(parameters, "OSM", context) if parameters.get("OSM") else ""
-        output = self.parameterAsOutputLayer(parameters, "OUTPUT", context)
-        path, layer = split_layer_uri(output, "crossings")
         # before any work; the layer goes into the GeoPackage beside its other layers
-        check_gpkg_output(path, [("the OpenStreetMap input", osm_path)])
-        refuse_replacing_an_input(path, layer, [
-            (what, input_layer_file(self, parameters, name, context))
-            for what, name in (("input crossings", "INPUT"), ("city blocks", "BLOCKS"), ("roads", "ROADS"))
-        ])
+        output, path, layer = crossing_layer_output(
+            self, parameters, context, [("the OpenStreetMap input", osm_path)],
+            [("input crossings", "INPUT"), ("city blocks", "BLOCKS"), ("roads", "ROADS")])
         crossings = source_to_gdf(
             self.parameterAsSource(parameters, "INPUT", context),
             context,
@@ -180,10 +172,7 @@ class VerifyCrossingsAlgorithm(ZebraAlgorithm):
         n_valid = int(verified["loc_valid"].sum()) if len(verified) else 0
         feedback.pushInfo(f"{n_valid} of {len(verified)} crossings are location-valid")
         run_info = collect_run_info(tool="qgis:zebra_crossings:verify", road_model=source)
-        write_geopackage(path, {layer: verified}, run_info=run_info, update=True,
-                         styles={layer: default_style("crossings")})
-        uri = layer_uri(path, layer)
-        replace_load_on_completion(context, output, path, layer)
+        uri = write_crossing_layer(context, output, path, layer, verified, run_info)
         return {"OUTPUT": uri, "N_VALID": n_valid, "N_CROSSINGS": len(verified)}
 
 
