@@ -43,6 +43,19 @@ def test_roads_writes_geopackage(tmp_path: Path) -> None:
     with sqlite3.connect(out) as con:
         keys = dict(con.execute("select key, value from run_info").fetchall())
     assert keys["output_crs"] == "EPSG:4326"
+
+
+@pytest.mark.parametrize(("osm", "declared"), [(PARIS, "POINT"), (MONACO_PBF, "GEOMETRY")])
+def test_osm_crossings_geometry_type_declared(osm: Path, declared: str, tmp_path: Path) -> None:
+    # nodes only (the Paris sample: 250 points) is a POINT layer, which QGIS opens as one layer;
+    # nodes and crossing ways together (Monaco: 241 points, 44 lines) need the generic GEOMETRY
+    out = tmp_path / "r.gpkg"
+    assert _run("--osm", str(osm), "--out", str(out)).exit_code == 0
+    with sqlite3.connect(out) as con:
+        got = dict(con.execute("select table_name, geometry_type_name from gpkg_geometry_columns").fetchall())
+    assert got["osm_crossings"] == declared
+    cr = pyogrio.read_dataframe(out, layer="osm_crossings")
+    assert set(cr.geom_type) == ({"Point"} if declared == "POINT" else {"Point", "LineString"})
     # existing output without --overwrite: one-line error; with it: fine
     res2 = CliRunner().invoke(main, ["-q", "roads", "--osm", str(PARIS), "--out", str(out)])
     assert res2.exit_code == 1 and "--overwrite" in res2.output

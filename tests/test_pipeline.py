@@ -129,8 +129,14 @@ def test_geopackage_layers_fields_styles(result, tmp_path):
         ver = con.execute("PRAGMA user_version").fetchone()[0]
         styled = {r[0] for r in con.execute("SELECT f_table_name FROM layer_styles")}
         info = dict(con.execute("SELECT key, value FROM run_info").fetchall())
+        declared = dict(con.execute("SELECT table_name, geometry_type_name FROM gpkg_geometry_columns").fetchall())
     assert ver in (10200, 10300)
     assert {"crossings", "crossing_footprints", "roads", "blocks"} <= styled
+    # the sample's OSM crossings are all nodes: one POINT layer (GEOMETRY only where ways mix in)
+    assert set(result.layers["osm_crossings"].geom_type) == {"Point"}
+    assert declared == {"crossings": "POINT", "crossing_footprints": "POLYGON", "crossing_links": "LINESTRING",
+                        "intersections": "POINT", "blocks": "POLYGON", "roads": "LINESTRING", "chips": "POLYGON",
+                        "osm_crossings": "POINT"}
     assert info["mode"] == "corridors" and "zebra_gis" in info
     G = nx.read_graphml(tmp_path / "ped.graphml")
     assert G.number_of_edges() == len(links)

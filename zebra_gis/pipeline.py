@@ -56,7 +56,7 @@ from zebra_gis.orientation import (
     skew_to_road_deg,
 )
 from zebra_gis.progress import ProgressCallback, report
-from zebra_gis.roads import RoadModel, road_model_from_file
+from zebra_gis.roads import RoadModel, osm_crossing_geometry_types, road_model_from_file
 from zebra_gis.verify import check_rule, classifier_decision, decide, verify_location
 
 log = logging.getLogger(__name__)
@@ -775,8 +775,7 @@ def write_result(
     def gpkg() -> Path:
         return write_geopackage(
             path, {k: result.layers[k] for k in LAYER_ORDER}, run_info=collect_run_info(**result.run_info), overwrite=overwrite,
-            # OSM crossings are nodes (points) and crossing ways (lines), as in `zebra-gis roads`
-            geometry_types={"osm_crossings": "Unknown"},
+            geometry_types=osm_crossing_geometry_types(result.layers["osm_crossings"]),
         )
 
     if graphml is None:

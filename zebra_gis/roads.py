@@ -915,6 +915,26 @@ def output_crs(crs: Any) -> pyproj.CRS | None:
     return map_crs(crs)
 
 
+def osm_crossing_geometry_types(osm_crossings: gpd.GeoDataFrame) -> dict[str, str]:
+    """The GeoPackage geometry type to declare for an ``osm_crossings`` layer.
+
+    Parameters
+    ----------
+    osm_crossings : geopandas.GeoDataFrame
+        OSM crossing nodes (points) and crossing ways (lines).
+
+    Returns
+    -------
+    dict of str to str
+        ``{"osm_crossings": "Unknown"}`` (generic ``GEOMETRY``) when points and lines mix, else
+        ``{}``: one kind is declared as itself (an empty layer as ``Point``), so QGIS opens it as
+        one layer instead of one per geometry type.
+    """
+    if len(osm_crossings) and osm_crossings.geom_type.dropna().nunique() > 1:
+        return {"osm_crossings": "Unknown"}
+    return {}
+
+
 def export_road_model(
     model: RoadModel,
     path: str | os.PathLike[str],
@@ -952,10 +972,7 @@ def export_road_model(
     except pyproj.exceptions.ProjError as exc:
         raise CRSError(f"the road model cannot be transformed to the output CRS {out_crs.name!r} "
                        f"({str(exc)[:100]}); use e.g. EPSG:4326, EPSG:2180 or 'utm'") from None
-    types = {}
-    cr = layers["osm_crossings"]
-    if len(cr) and cr.geom_type.nunique() > 1:
-        types["osm_crossings"] = "Unknown"  # Points (nodes) and LineStrings (ways) together
+    types = osm_crossing_geometry_types(layers["osm_crossings"])
     info = collect_run_info(**{f"road_model.{k}": v for k, v in model.stats.items()})
     info["output_crs"] = model.stats["output_crs"] = out_crs.to_string()
     info["model_crs"] = model.crs.to_string()
