@@ -610,6 +610,33 @@ def test_detect_on_the_sample_writes_every_layer_like_the_library(
     assert json.loads(info["osm_bbox"]) == pytest.approx(lib.run_info["osm_bbox"], abs=1e-9)
 
 
+@pytest.mark.parametrize("whole", [False, True])
+def test_detect_osm_whole_file_ignores_the_margin(qgis_app, sample_osm, sample_ortho, shipped_models, tmp_path, whole):
+    """OSM_WHOLE_FILE is the CLI's --osm-margin all: the graph and blocks of every way of the file."""
+    import processing
+
+    from zebra_gis.pipeline import detect_crossings
+
+    out = str(tmp_path / "d.gpkg")
+    bbox = (2.3595, 48.8615, 2.3615, 48.8630)
+    processing.run(
+        "zebra_crossings:detect",
+        {"OSM": sample_osm, "IMAGERY": sample_ortho, "BBOX": f"{bbox[0]},{bbox[2]},{bbox[1]},{bbox[3]} [EPSG:4326]",
+         "MODE": 1, "OSM_MARGIN": 0.0, "OSM_WHOLE_FILE": whole, "OUTPUT": out},
+    )
+    lib = detect_crossings(osm=sample_osm, imagery=sample_ortho, bbox=bbox, mode="corridors",
+                           osm_margin_m=None if whole else 0.0)
+    counts = gpkg_layers(out)
+    assert counts["roads"] == len(lib.layers["roads"])
+    assert counts["blocks"] == len(lib.layers["blocks"])
+    if whole:
+        assert counts["roads"] == 91  # every road of the sample file
+        assert run_info(out)["osm_bbox"] is None
+    else:
+        assert counts["roads"] < 91
+        assert json.loads(run_info(out)["osm_bbox"]) == pytest.approx(list(bbox), abs=1e-6)
+
+
 def test_detect_needs_imagery(qgis_app, sample_osm, tmp_path):
     import processing
     from qgis.core import QgsProcessingException

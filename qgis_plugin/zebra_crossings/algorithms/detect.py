@@ -4,6 +4,7 @@ from qgis.core import (
     QgsProcessingException,
     QgsProcessingOutputMultipleLayers,
     QgsProcessingOutputNumber,
+    QgsProcessingParameterBoolean,
     QgsProcessingParameterEnum,
     QgsProcessingParameterExtent,
     QgsProcessingParameterFile,
@@ -118,6 +119,14 @@ class DetectCrossingsAlgorithm(ZebraAlgorithm):
             "imagery covering the whole world.",
             advanced=True,
         )
+        self.add(
+            QgsProcessingParameterBoolean(
+                "OSM_WHOLE_FILE", self.tr("Use the whole OSM file (ignore the OSM margin)"), defaultValue=False
+            ),
+            "Build the street graph and blocks from every way of the OSM file, however far from the "
+            "area of interest (slower on city extracts; --osm-margin all of the command line).",
+            advanced=True,
+        )
         for name, label, command in (
             ("DETECTOR", "Detector model (ONNX)", "train-detector"),
             ("CLASSIFIER", "Classifier model (ONNX)", "train-classifier"),
@@ -163,7 +172,8 @@ class DetectCrossingsAlgorithm(ZebraAlgorithm):
         score = optional_number(self, parameters, "SCORE_THRESHOLD", context)
         cls_threshold = optional_number(self, parameters, "CLS_THRESHOLD", context)
         bbox = extent_bbox_wgs84(self, parameters, "BBOX", context)
-        osm_margin = self.parameterAsDouble(parameters, "OSM_MARGIN", context)
+        osm_margin = (None if self.parameterAsBoolean(parameters, "OSM_WHOLE_FILE", context)
+                      else self.parameterAsDouble(parameters, "OSM_MARGIN", context))
         output = self.parameterAsFileOutput(parameters, "OUTPUT", context)
         models = {
             key: self.parameterAsFile(parameters, name, context) or None
