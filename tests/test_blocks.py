@@ -115,3 +115,22 @@ def test_blocks_input_mistakes_are_named():
     with pytest.raises(CRSError, match="not in degrees"):
         blocks_from_roads(roads, extent=shapely.box(2.0, 48.0, 2.1, 48.1))
     assert len(blocks_from_roads(roads, extent=shapely.box(x0, y0, x0 + 100, y0 + 50))) >= 1
+
+
+def test_a_bbox_beyond_the_data_closes_the_blocks_at_the_data_edge() -> None:
+    """The margin around a small extract (detect's --osm-margin) reaches beyond its data: the land
+    between the outermost streets and that bbox holds no data and must not become one big block."""
+    from zebra_gis import osm
+    from zebra_gis.geo import bbox_buffered_m
+
+    paris = Path(__file__).parent.parent / "sample_data" / "paris_sample.osm.bz2"
+    whole = R.road_model_from_file(paris)
+    around = R.road_model_from_file(paris, bbox=bbox_buffered_m(osm.read_osm(paris).bounds(), 300.0))
+    assert len(whole.blocks) == len(around.blocks) == 21
+    assert around.blocks.area.sum() == pytest.approx(whole.blocks.area.sum(), rel=1e-6)
+    assert around.blocks.area.max() < 300_000  # the largest real block: 2.8 ha; closed at the bbox, 133 ha
+    # a bbox inside the data still closes the blocks at its own edge
+    inner = R.road_model_from_file(paris, bbox=(2.359, 48.861, 2.362, 48.863))
+    w, s, e, n = inner.blocks.to_crs(4326).total_bounds
+    assert w == pytest.approx(2.359, abs=2e-5) and e == pytest.approx(2.362, abs=2e-5)
+    assert s == pytest.approx(48.861, abs=2e-5) and n == pytest.approx(48.863, abs=2e-5)

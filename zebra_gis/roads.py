@@ -808,6 +808,21 @@ def road_model_from_graph(
     return RoadModel(graph=G, roads=roads, intersections=inter, blocks=blocks, osm_crossings=cr, crs=crs, stats=stats)
 
 
+def _data_extent(data: osm.OsmData, bbox: osm.BBox | None) -> osm.BBox:
+    """The area the loaded OSM data covers: the bounds of its nodes, within ``bbox`` if given.
+
+    A bbox reaching beyond the file's data (the margin around a small extract) must not close
+    the blocks at its own edge: the land between the outermost streets and that edge holds no
+    data, and closing it there makes one large block of it around the extract.
+    """
+    w, s, e, n = data.bounds()
+    if bbox is None:
+        return w, s, e, n
+    bw, bs, be, bn = bbox
+    inter = (max(w, bw), max(s, bs), min(e, be), min(n, bn))
+    return inter if inter[0] < inter[2] and inter[1] < inter[3] else tuple(bbox)
+
+
 def road_model_from_file(
     path: str | os.PathLike[str],
     *,
@@ -887,7 +902,7 @@ def road_model_from_file(
         tolerance_m=tolerance_m,
         main_road_classes=main_road_classes,
         min_block_area_m2=min_block_area_m2,
-        extent_lonlat=(tuple(bbox) if bbox is not None else data.bounds()) if close_blocks_at_edge else None,
+        extent_lonlat=_data_extent(data, bbox) if close_blocks_at_edge else None,
         progress=progress,
     )
     osm_stats = {f"osm_{k}": v for k, v in data.stats.items()}
