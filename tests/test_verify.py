@@ -80,6 +80,16 @@ def test_crossing_in_a_car_park_fails():
     assert not r.loc_valid
 
 
+def test_off_street_detection_names_no_rule():
+    # 8 m from the centre line of a 10 m street (on_street: within 6 m); with a 30 m search radius
+    # both blocks are near, which alone would be the paper's rule: loc_rule names no accepting rule
+    roads, blocks = _scene()
+    r = verify_location(_pts([(X0, Y0 + 8)], [0.0]), blocks=blocks, roads=roads, width_factor=3.0).iloc[0]
+    assert not r.on_street and r.n_blocks_near == 2
+    assert not r.loc_valid and r.loc_rule == ""
+    assert r.dist_to_road_m == pytest.approx(8.0)
+
+
 def test_mid_block_crossing_with_one_block_fails():
     roads, blocks = _scene()
     # on road 1 (north-south, 8 m) where only block 1 borders it within the road width

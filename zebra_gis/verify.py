@@ -266,7 +266,9 @@ def verify_location(
                 cols["loc_rule"][i] = "across_carriageways"
                 cols["block_a"][i], cols["block_b"][i] = ends   # the blocks the walk reaches
     report(progress, n, n, "verifying crossings against the blocks")
-    cols["loc_valid"] = (cols["loc_rule"] != "") & cols["on_street"]
+    # loc_rule names the rule that accepted a detection: none for one off the carriageway
+    cols["loc_rule"][~cols["on_street"]] = ""
+    cols["loc_valid"] = cols["loc_rule"] != ""
     for k, v in cols.items():
         out[k] = v
     return out
