@@ -5,6 +5,7 @@ from __future__ import annotations
 import geopandas as gpd
 import networkx as nx
 import numpy as np
+import pyproj
 import pytest
 import shapely
 from shapely.geometry import LineString, Point, box
@@ -91,6 +92,27 @@ def test_link_goes_kerb_to_kerb_along_bearing():
     assert links.length_m.iloc[0] == pytest.approx(10.0, abs=0.01)
 
 
+def test_link_beside_a_block_corner_stays_straight_along_the_bearing():
+    # block_b ends 2 m west of the walking line: the line due south passes its corner; the end
+    # lies on the line at the block's distance (hypot(2, 6) m), not bent to the corner
+    blocks = gpd.GeoDataFrame(
+        {"block_id": [1, 2], "area_m2": [1.0, 1.0]},
+        geometry=[box(X0 - 100, Y0 + 5, X0 + 100, Y0 + 80), box(X0 - 100, Y0 - 80, X0 + 8, Y0 - 5)],
+        crs=CRS,
+    )
+    cr = gpd.GeoDataFrame({"crossing_id": [1], "block_a": [1], "block_b": [2], "crossing_bearing_deg": [0.0]},
+                          geometry=[Point(X0 + 10, Y0 + 1)], crs=CRS)
+    link = links_from_crossings(cr, blocks).iloc[0]
+    coords = np.array(link.geometry.coords)
+    seg = np.diff(coords, axis=0)
+    heading = np.degrees(np.arctan2(seg[:, 0], seg[:, 1]))
+    assert heading[0] == pytest.approx(heading[1], abs=1e-6)  # one straight line
+    assert link.ends_on_kerb == 1
+    assert link.length_m == pytest.approx(4.0 + np.hypot(2.0, 6.0), abs=0.01)
+    assert coords[2][1] == pytest.approx(Y0 + 5, abs=1e-6)  # the kerb ahead (block_a) is reached
+    assert links_from_crossings(cr, _blocks()).ends_on_kerb.tolist() == [2]
+
+
 def test_diagonal_link_and_graph(tmp_path):
     cr = gpd.GeoDataFrame(
         {"crossing_id": [1, 2], "block_a": [1, 1], "block_b": [2, -1], "crossing_bearing_deg": [30.0, 0.0]},
@@ -111,3 +133,10 @@ def test_diagonal_link_and_graph(tmp_path):
     e = next(iter(H.edges(data=True)))[2]
     assert float(e["crossing_bearing_deg"]) == pytest.approx(30.0)
     assert e["crossing_id"] == 1 and isinstance(e["crossing_id"], int)   # joins the layers' INTEGER ids
+    # the walking direction survives the undirected graph: from block_b to block_a
+    assert (e["block_b"], e["block_a"]) == (2, 1) and e["ends_on_kerb"] == 2
+    H = nx.read_graphml(p, node_type=int)
+    assert sorted(H.nodes) == [1, 2]
+    lon, lat = pyproj.Transformer.from_crs(CRS, 4326, always_xy=True).transform(H.nodes[1]["x"], H.nodes[1]["y"])
+    assert (H.nodes[1]["lon"], H.nodes[1]["lat"]) == pytest.approx((lon, lat), abs=1e-9)
+    assert 2.0 < lon < 3.0 and 48.0 < lat < 49.5

@@ -2,8 +2,9 @@
 
 A link is a LineString from the kerb of ``block_b`` (behind) through the crossing's centre to the
 kerb of ``block_a`` (ahead), so that its vertex order follows the crossing's walking bearing
-``crossing_bearing_deg`` — the connection the paper asks for ("which block leads to which"). The links and blocks together form a graph (blocks as nodes, crossings as
-edges) that a router or a robot can search before navigating.
+``crossing_bearing_deg`` — the connection the paper asks for ("which block leads to which"). The
+links and blocks together form a block-level graph (blocks as nodes, crossings as edges): where a
+street can be crossed and towards which block, to join to a sidewalk network for routing.
 """
 
 from __future__ import annotations
@@ -58,18 +59,23 @@ def links_from_crossings(
         City blocks with ``block_id``.
     bearing_column : str, keyword-only
         Column of the walking bearing (degrees from true north, ``[0, 180)``); each half-link is
-        cast along it. A crossing without one (NaN) links to the nearest kerb point of each block.
+        cast along it to the first kerb of its block. Where the line passes the block (within
+        ``max_len_m``), the end lies on it at the block's distance (the link stays straight; see
+        ``ends_on_kerb``). A crossing without a bearing (NaN) links to the nearest kerb point of
+        each block.
     id_column : str, keyword-only
         Column copied into the links' ``crossing_id`` (default ``crossing_id``; the row index when
         the column is absent).
     max_len_m : float, keyword-only
-        Longest half-link searched along the bearing; beyond it the nearest kerb point is used.
+        Longest half-link searched along the bearing.
 
     Returns
     -------
     geopandas.GeoDataFrame
-        ``crossing_id``, ``block_a``, ``block_b``, ``crossing_bearing_deg``, ``length_m`` and a
-        LineString kerb → centre → kerb, in the blocks' CRS.
+        ``crossing_id``, ``block_a``, ``block_b``, ``crossing_bearing_deg``, ``length_m``,
+        ``ends_on_kerb`` (0–2: link ends on a kerb of their block; 2 for a link kerb to kerb along
+        the bearing) and a LineString kerb of ``block_b`` → centre → kerb of ``block_a``, in the
+        blocks' CRS.
     """
     crs = pyproj.CRS.from_user_input(blocks.crs)
     by_id = dict(zip(blocks["block_id"].to_numpy(), blocks.geometry.to_numpy(), strict=False))
@@ -81,11 +87,18 @@ def links_from_crossings(
         p = r.geometry.centroid
         bearing = float(r.get(bearing_column, math.nan))
         ends: list[tuple[float, float]] = []
+        on_kerb = 0
         for sign, bid in ((1.0, a), (-1.0, b)):
             hit = None
             if math.isfinite(bearing):
                 ux, uy = direction_vector(p.x, p.y, bearing, crs)
                 hit = _ray_hit(p, sign * ux, sign * uy, by_id[bid], max_len_m)
+                if hit is None:
+                    # the walking line passes the block (a corner beside it): the end lies on the
+                    # line at the block's distance, so the link stays straight along the bearing
+                    d = float(shapely.distance(p, by_id[bid]))
+                    ends.append((p.x + sign * ux * d, p.y + sign * uy * d))
+                    continue
             elif ends and bid == a:
                 # one block on both kerbs, no bearing: the far kerb lies away from the near one
                 dx, dy = p.x - ends[0][0], p.y - ends[0][1]
@@ -96,6 +109,7 @@ def links_from_crossings(
                 q = shapely.shortest_line(p, by_id[bid]).coords[-1]
                 hit = (float(q[0]), float(q[1]))
             ends.append(hit)
+            on_kerb += 1
         # kerb of block_b → centre → kerb of block_a: from the block behind to the one ahead, along the bearing
         line = LineString([ends[1], (p.x, p.y), ends[0]])
         rows.append(
@@ -105,6 +119,7 @@ def links_from_crossings(
                 "block_b": b,
                 "crossing_bearing_deg": bearing,
                 "length_m": float(line.length),
+                "ends_on_kerb": on_kerb,
                 "geometry": line,
             }
         )
@@ -116,6 +131,7 @@ def links_from_crossings(
                 "block_b": np.array([], dtype=np.int64),
                 "crossing_bearing_deg": np.array([], dtype=float),
                 "length_m": np.array([], dtype=float),
+                "ends_on_kerb": np.array([], dtype=np.int64),
             },
             geometry=gpd.GeoSeries([], crs=crs),
             crs=crs,
@@ -126,32 +142,60 @@ def links_from_crossings(
 def pedestrian_graph(blocks: gpd.GeoDataFrame, links: gpd.GeoDataFrame) -> nx.MultiGraph:
     """A networkx graph with one node per block and one edge per crossing link.
 
-    Node attributes: ``x``, ``y`` (block representative point, blocks' CRS), ``area_m2``.
-    Edge attributes: ``crossing_id``, ``crossing_bearing_deg``, ``length_m``, ``wkt``.
-    The graph's ``crs`` attribute holds the CRS as WKT-free string (``EPSG:xxxx`` when known).
-    Attributes are typed in the GraphML file (``int``, ``double``): read it with
-    ``networkx.read_graphml``; ``osmnx.load_graphml`` expects osmnx's own all-string files.
+    A block-level graph: which block leads to which, through which crossing, and in which
+    walking direction. It holds no sidewalks (no distances within a block); join it to a
+    sidewalk network by ``block_id`` / ``crossing_id`` for turn-by-turn routing. A crossing
+    with one block on both kerbs (a dead end, a street leaving the data) is a self-loop.
+
+    Parameters
+    ----------
+    blocks : geopandas.GeoDataFrame
+        City blocks with ``block_id`` (and ``area_m2``), in a projected CRS.
+    links : geopandas.GeoDataFrame
+        Links from :func:`links_from_crossings`, in the blocks' CRS.
+
+    Returns
+    -------
+    networkx.MultiGraph
+        Node ids are the ``block_id`` values; node attributes ``x``, ``y`` (the block's
+        representative point in the blocks' CRS, the graph's ``crs`` attribute), ``lon``,
+        ``lat`` (the same point in degrees, WGS 84) and ``area_m2``. One edge per link, keyed by
+        ``crossing_id``, with ``crossing_id``, ``block_a``, ``block_b`` (walking along
+        ``crossing_bearing_deg``, degrees from true north, leads from ``block_b`` to ``block_a``:
+        the edge's direction, which an undirected graph's end order does not keep),
+        ``length_m`` (kerb to kerb), ``ends_on_kerb`` and ``wkt`` (the link's LineString).
+        Attributes are typed in the GraphML file (``int``, ``double``): read it with
+        ``networkx.read_graphml(path, node_type=int)``; ``osmnx.load_graphml`` expects osmnx's
+        own all-string files.
     """
     G = nx.MultiGraph()
     crs = pyproj.CRS.from_user_input(blocks.crs)
     G.graph["crs"] = crs.to_string()
-    G.graph["description"] = "zebra_gis pedestrian graph: blocks as nodes, crossings as edges"
+    G.graph["description"] = ("zebra_gis pedestrian graph: blocks as nodes, crossings as edges; walking along "
+                              "crossing_bearing_deg leads from block_b to block_a")
+    to_lonlat = pyproj.Transformer.from_crs(crs, 4326, always_xy=True)
     for r in blocks.itertuples(index=False):
         rp = r.geometry.representative_point()
+        lon, lat = to_lonlat.transform(rp.x, rp.y)
         G.add_node(
             int(r.block_id),
             x=float(rp.x),
             y=float(rp.y),
+            lon=float(lon),
+            lat=float(lat),
             area_m2=float(getattr(r, "area_m2", r.geometry.area)),
         )
     for r in links.itertuples(index=False):
         G.add_edge(
-            int(r.block_a),
             int(r.block_b),
+            int(r.block_a),
             key=int(r.crossing_id),
             crossing_id=int(r.crossing_id),  # an integer, as in the GeoPackage layers (a join key)
+            block_a=int(r.block_a),
+            block_b=int(r.block_b),
             crossing_bearing_deg=float(r.crossing_bearing_deg),
             length_m=float(r.length_m),
+            ends_on_kerb=int(getattr(r, "ends_on_kerb", 2)),
             wkt=r.geometry.wkt,
         )
     return G
