@@ -159,3 +159,18 @@ def test_layers_in_other_units_or_crs_are_refused_not_misread():
         conflate_with_osm(det, osm.set_crs(None, allow_override=True))
     ok, _ = conflate_with_osm(det, osm, roads=roads)
     assert ok.osm_status.iloc[0] == "mapped"
+
+
+def test_the_matched_osm_crossing_s_own_control_is_carried():
+    # a node and a way with the same id (distinct OSM objects): each detection gets its own
+    # match's `crossing` value, by row, not by id; a new detection gets ""
+    node = gpd.GeoDataFrame({"osm_id": [7], "osm_type": ["node"], "crossing": ["traffic_signals"]},
+                            geometry=[Point(X0, Y0 + 1)], crs=CRS)
+    way = _osm_way(X0 + 100, Y0, 0.0).assign(crossing="uncontrolled")
+    det, _ = conflate_with_osm(_det([(X0, Y0), (X0 + 100, Y0), (X0 + 400, Y0)], [0.0, 0.0, 0.0]),
+                               pd.concat([node, way], ignore_index=True))
+    assert det.osm_match_id.tolist() == [7, 7, -1]
+    assert det.osm_crossing.tolist() == ["traffic_signals", "uncontrolled", ""]
+    # OSM crossings without the column (a layer of the user's): "" for all
+    det2, _ = conflate_with_osm(_det([(X0, Y0)], [0.0]), node.drop(columns="crossing"))
+    assert det2.osm_status.tolist() == ["mapped"] and det2.osm_crossing.tolist() == [""]

@@ -130,7 +130,9 @@ def conflate_with_osm(
     Returns
     -------
     (detections, osm_crossings) : tuple of geopandas.GeoDataFrame
-        Copies with ``osm_status`` ∈ {mapped, new}, ``osm_match_id`` (``-1`` when new) and
+        Copies with ``osm_status`` ∈ {mapped, new}, ``osm_match_id`` (``-1`` when new),
+        ``osm_crossing`` (the matched OSM crossing's own ``crossing`` value, e.g.
+        ``traffic_signals`` or ``uncontrolled``; ``""`` when new) and
         ``dist_to_osm_m`` (distance to the nearest OSM crossing, NaN when there is none within
         ``far_m``) added to the detections, and ``seen`` (bool), ``status`` ∈ {seen, not_seen}
         (see :func:`mark_not_imaged` for ``not_imaged``),
@@ -155,6 +157,7 @@ def conflate_with_osm(
     n = len(det)
     status = np.array(["new"] * n, dtype=object)
     match_id = np.full(n, -1, dtype=np.int64)
+    match_row = np.full(n, -1, dtype=np.int64)  # the matched OSM crossing's row (ids of nodes and ways may clash)
     dist = np.full(n, np.nan)
     osm_seen = np.zeros(len(osm), dtype=bool)
     osm_count = np.zeros(len(osm), dtype=np.int64)
@@ -178,7 +181,7 @@ def conflate_with_osm(
         # one-to-one: as many detections matched as the rule allows, then the least total
         # distance (an optimal assignment, per cluster of candidate pairs)
         for i, j in _assignment(in_idx[ok], tree_idx[ok], d_all[ok], far_m=far_m):
-            status[i], match_id[i], osm_seen[j] = "mapped", int(osm_ids[j]), True
+            status[i], match_id[i], match_row[i], osm_seen[j] = "mapped", int(osm_ids[j]), j, True
             osm_count[j] += 1
         pairs = np.flatnonzero(ok)[np.argsort(d_all[ok], kind="stable")]
         # a second detection within near_m of a claimed crossing is a part of it (the two halves
@@ -186,11 +189,12 @@ def conflate_with_osm(
         for p in pairs:
             i, j = int(in_idx[p]), int(tree_idx[p])
             if status[i] != "mapped" and osm_seen[j] and d_all[p] <= near_m:
-                status[i], match_id[i] = "mapped", int(osm_ids[j])
+                status[i], match_id[i], match_row[i] = "mapped", int(osm_ids[j]), j
                 osm_count[j] += 1
     osm["bearing_deg"] = osm_b
     det["osm_status"] = status
     det["osm_match_id"] = match_id
+    det["osm_crossing"] = _matched_crossing_type(osm, match_row)
     det["dist_to_osm_m"] = dist
     osm["seen"] = osm_seen
     osm["status"] = np.where(osm_seen, "seen", "not_seen")
@@ -203,3 +207,12 @@ def conflate_with_osm(
         len(osm),
     )
     return det, osm
+
+
+def _matched_crossing_type(osm: gpd.GeoDataFrame, rows: np.ndarray) -> np.ndarray:
+    """The ``crossing`` value of each detection's matched OSM crossing (``""`` when unmatched)."""
+    out = np.full(len(rows), "", dtype=object)
+    if "crossing" in osm.columns and (rows >= 0).any():
+        values = osm["crossing"].fillna("").astype(str).to_numpy()
+        out[rows >= 0] = values[rows[rows >= 0]]
+    return out

@@ -25,8 +25,9 @@ axis, which is the traffic direction; ``crossing_angle_deg`` is the walking dire
 direction of the painted band through the stripe centres, perpendicular to the stripes except on a
 diagonal (skewed) crossing, where the default estimator measures the band (``skew_deg``; the
 paper's line scan cannot see skew). Stripes are repeated side by side *along* the walking direction, so the
-walking length (kerb to kerb) is about ``stripe_count × period`` and the crossing's width (of the
-walking band) is the stripe length.
+painted length along it is about ``stripe_count × period`` (the kerb-to-kerb distance is longer by
+the unpainted margins at the kerbs: see the pipeline's ``crossing_links``) and the crossing's width
+(of the walking band) is the stripe length.
 
 Angles in the image frame are degrees clockwise from image-up in ``[0, 180)``; pixel coordinates
 are ``(col, row)`` with the origin at the top-left corner of the top-left pixel.
@@ -95,7 +96,8 @@ class OrientationResult:
     stripe_period_m : float
         Stripe + gap repetition distance in metres.
     crossing_length_m : float
-        Extent of the stripe pattern along the walking direction (about kerb to kerb).
+        Extent of the stripe pattern along the walking direction (the painted length; the
+        unpainted margins at the kerbs are not in it).
     crossing_width_m : float
         Extent along the traffic direction (the stripe length, i.e. the width of the walking band).
     method : str

@@ -99,6 +99,7 @@ CROSSING_COLUMNS = (
     "traffic_signals",
     "osm_status",
     "osm_match_id",
+    "osm_crossing",
     "dist_to_osm_m",
     "chip_id",
     "n_chips",
