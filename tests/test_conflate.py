@@ -174,3 +174,29 @@ def test_the_matched_osm_crossing_s_own_control_is_carried():
     # OSM crossings without the column (a layer of the user's): "" for all
     det2, _ = conflate_with_osm(_det([(X0, Y0)], [0.0]), node.drop(columns="crossing"))
     assert det2.osm_status.tolist() == ["mapped"] and det2.osm_crossing.tolist() == [""]
+
+
+def test_crossing_control_from_the_crossing_s_own_tag_then_its_neighbours():
+    from zebra_gis.conflate import crossing_control
+
+    # a signalised junction's arms at (0, +-20) and (+-20, 0) m; an uncontrolled zebra 300 m east
+    osm = gpd.GeoDataFrame(
+        {"osm_id": [1, 2, 3, 4, 5], "crossing": ["traffic_signals", "traffic_signals", "uncontrolled",
+                                                 "traffic_signals", "marked"]},
+        geometry=[Point(X0, Y0 + 20), Point(X0 + 20, Y0), Point(X0 - 20, Y0), Point(X0, Y0 - 20), Point(X0 + 300, Y0)],
+        crs=CRS)
+    det = gpd.GeoDataFrame(
+        {"osm_crossing": ["uncontrolled", "", "", "", "unmarked"],
+         "traffic_signals": [True, True, False, True, False]},
+        geometry=[Point(X0 - 20, Y0), Point(X0 + 5, Y0 + 5), Point(X0 + 305, Y0), Point(X0 + 1000, Y0),
+                  Point(X0 + 2000, Y0)],
+        crs=CRS)
+    got = crossing_control(det, osm)
+    # its own OSM tag wins; else the 3-to-1 majority of the junction's arms; else the marked zebra
+    # 5 m away; nothing within 40 m: unknown beside signals, uncontrolled elsewhere ("unmarked" is no control)
+    assert got.tolist() == ["uncontrolled", "traffic_signals", "uncontrolled", "unknown", "uncontrolled"]
+    # a tie between neighbours decides nothing
+    tie = crossing_control(det.iloc[[1]], osm.iloc[[0, 2]])
+    assert tie.tolist() == ["unknown"]
+    with pytest.raises(Exception, match="detections' CRS"):
+        crossing_control(det, osm.to_crs(4326))

@@ -217,3 +217,16 @@ def test_the_review_file_is_compressed_as_its_name_says(osm_file, tmp_path, name
     check_osm_path(out)  # its name and content agree
     back = read_road_ways(out)  # osmium reads it: the way with the new node
     assert len(back.ways[10][0]) == 4
+
+
+@pytest.mark.parametrize(("control", "tag"), [("traffic_signals", "traffic_signals"), ("uncontrolled", "uncontrolled"),
+                                              ("unknown", None)])
+def test_the_crossing_tag_is_the_crossing_control(osm_file, control, tag):
+    # crossing_control decides, not the junction's signals (True here for all three)
+    cr = gpd.GeoDataFrame({"traffic_signals": [True], "crossing_control": [control], "score": [0.9]},
+                          geometry=[Point(2.3505, 48.86)], crs=4326)
+    xml, _ = osm_review_xml(cr, read_road_ways(osm_file))
+    node = next(n for n in ET.fromstring(xml).iter("node") if int(n.get("id")) < 0)
+    tags = {t.get("k"): t.get("v") for t in node.iter("tag")}
+    assert tags.get("crossing") == tag and tags["crossing:markings"] == "zebra"
+    assert ("check for pedestrian signals" in tags["note"]) == (tag is None)

@@ -132,6 +132,12 @@ def test_geopackage_layers_fields_styles(result, tmp_path):
         declared = dict(con.execute("SELECT table_name, geometry_type_name FROM gpkg_geometry_columns").fetchall())
     assert ver in (10200, 10300)
     assert {"crossings", "crossing_footprints", "roads", "blocks"} <= styled
+    # the control of each crossing: its own OSM crossing's tag where it has one
+    got = result.layers["crossings"]
+    assert set(got.crossing_control) <= {"traffic_signals", "uncontrolled", "unknown"}
+    own = got[got.osm_crossing.isin(["traffic_signals", "uncontrolled"])]
+    assert len(own) >= 10 and (own.crossing_control == own.osm_crossing).all()
+    assert (got.loc[got.osm_status == "new", "osm_crossing"] == "").all()
     # the sample's OSM crossings are all nodes: one POINT layer (GEOMETRY only where ways mix in)
     assert set(result.layers["osm_crossings"].geom_type) == {"Point"}
     assert declared == {"crossings": "POINT", "crossing_footprints": "POLYGON", "crossing_links": "LINESTRING",

@@ -36,7 +36,7 @@ import shapely
 from shapely.geometry import Polygon
 
 from zebra_gis.chips import corridor_chips, intersection_chips
-from zebra_gis.conflate import conflate_with_osm, mark_not_imaged
+from zebra_gis.conflate import conflate_with_osm, crossing_control, mark_not_imaged
 from zebra_gis.errors import (
     CRSError,
     EmptyAreaError,
@@ -100,6 +100,7 @@ CROSSING_COLUMNS = (
     "osm_status",
     "osm_match_id",
     "osm_crossing",
+    "crossing_control",
     "dist_to_osm_m",
     "chip_id",
     "n_chips",
@@ -526,6 +527,7 @@ def detect_crossings(
         ]
         _attach_intersections(crossings, model.intersections)
         crossings, osm_cr = conflate_with_osm(crossings, model.osm_crossings, roads=model.roads)
+        crossings["crossing_control"] = crossing_control(crossings, model.osm_crossings)
         links = links_from_crossings(crossings[crossings["verified"]], model.blocks)
         times["verify_s"] = time.perf_counter() - t0
 

@@ -9,7 +9,8 @@ is right into a real changeset. Nothing here talks to the network.
 Tags written on each new node::
 
     highway=crossing
-    crossing=uncontrolled        (traffic_signals where the crossing's intersection has signals)
+    crossing=uncontrolled        (or traffic_signals: the crossing_control column, from the OSM
+                                 crossings around it; none where it is unknown)
     crossing:markings=zebra
     source=zebra_gis
     note=zebra_gis <version> detection: score 0.97, classifier 0.99, bearing 12.3 deg; please review
@@ -103,7 +104,9 @@ def read_road_ways(path: str | os.PathLike[str]) -> OsmWays:
 
 
 def _crossing_tags(row, version: str) -> dict[str, str]:
-    signals = bool(row.get("traffic_signals", False)) if hasattr(row, "get") else False
+    control = row.get("crossing_control")
+    if not isinstance(control, str):  # a GeoPackage written before the column: the junction's signals
+        control = "traffic_signals" if bool(row.get("traffic_signals", False)) else "uncontrolled"
     score = row.get("score", math.nan)
     cls = row.get("cls_score", math.nan)
     bearing = row.get("crossing_bearing_deg", math.nan)
@@ -111,13 +114,12 @@ def _crossing_tags(row, version: str) -> dict[str, str]:
         f"zebra_gis {version} detection: score {float(score):.2f}, classifier {float(cls):.2f}, "
         f"walking bearing {float(bearing):.1f} deg; please review against imagery"
     )
-    return {
-        "highway": "crossing",
-        "crossing": "traffic_signals" if signals else "uncontrolled",
-        "crossing:markings": "zebra",
-        "source": "zebra_gis",
-        "note": note,
-    }
+    tags = {"highway": "crossing"}
+    if control in ("traffic_signals", "uncontrolled"):
+        tags["crossing"] = control
+    else:  # the imagery shows the paint, not the lights
+        note += "; at a signalised junction: check for pedestrian signals (crossing=traffic_signals)"
+    return tags | {"crossing:markings": "zebra", "source": "zebra_gis", "note": note}
 
 
 def osm_review_xml(
