@@ -628,3 +628,25 @@ def test_orientation_inputs_are_checked():
         estimate_orientation(img, gsd=0.1, crop_m=float("nan"))
     with pytest.raises(OptionError, match="non-finite vertex"):
         estimate_orientation(img, gsd=0.1, footprint=Polygon([(10, 10), (50, 10), (float("nan"), 40), (10, 40)]))
+
+
+def test_the_default_estimator_runs_blas_on_one_thread(monkeypatch):
+    # thousands of tiny least-squares solves per crossing: a threaded BLAS spends more in waking its
+    # threads than in the arithmetic (with another process on the second core, ~10x slower per call)
+    from threadpoolctl import threadpool_info
+
+    import zebra_gis.orientation as O
+
+    def blas_threads():
+        return [lib["num_threads"] for lib in threadpool_info() if lib["user_api"] == "blas"]
+
+    before = blas_threads()
+    seen = []
+    real = O._estimate_default
+    monkeypatch.setattr(O, "_estimate_default", lambda p: seen.append(blas_threads()) or real(p))
+    spec = CrossingSpec(30.0, 0.1, 7, 0.5, 0.5, 3.0, 16.0)
+    img, info = render_crossing(spec, "clean", seed=3)
+    res = O.estimate_orientation(img, gsd=0.1, footprint=info["footprint_px"])
+    assert before and seen == [[1] * len(before)]
+    assert angle_error(res.stripe_angle_deg, 30.0) < 1.0
+    assert blas_threads() == before  # restored after the call

@@ -1639,7 +1639,26 @@ def estimate_orientation(
         return _nan_result(method)
     if method == "linescan":
         return _estimate_linescan(p)
-    return _estimate_default(p)
+    with _one_blas_thread():
+        return _estimate_default(p)
+
+
+_BLAS: Any = None
+
+
+def _one_blas_thread() -> Any:
+    """A context in which BLAS runs on one thread.
+
+    The default estimator solves thousands of small least-squares problems per crossing; a
+    threaded OpenBLAS spreads each over every core and spends more in waking its threads than in
+    the arithmetic (a crossing costs 100–150 ms of CPU on two cores, 55–65 ms on one).
+    """
+    global _BLAS
+    if _BLAS is None:
+        from threadpoolctl import ThreadpoolController
+
+        _BLAS = ThreadpoolController()  # finds the loaded BLAS libraries once
+    return _BLAS.limit(limits=1, user_api="blas")
 
 
 def orient_in_chip(chip: Chip, footprint_px: Any = None, *, method: str = "default") -> OrientationResult:
