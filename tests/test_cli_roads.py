@@ -102,3 +102,23 @@ def test_roads_errors_are_one_line(tmp_path: Path, case: str) -> None:
     assert "Traceback" not in text and len(text.splitlines()) == 1
     assert text.startswith("Error:") and case in text
     assert not out.exists()
+
+
+def test_progress_without_a_terminal_is_logged_with_verbose(tmp_path: Path, caplog) -> None:
+    # no terminal (CliRunner, like cron or a pipe): no bars; with -v one line per tenth of each stage
+    import logging
+
+    caplog.set_level(logging.INFO, logger="zebra_gis.cli")
+    res = CliRunner().invoke(main, ["-v", "roads", "--osm", str(PARIS), "--out", str(tmp_path / "r.gpkg")],
+                             catch_exceptions=False)
+    assert res.exit_code == 0, res.output
+    lines = [r.getMessage() for r in caplog.records if r.name == "zebra_gis.cli"]
+    assert "reading OSM: 0 of 3 (0 %)" in lines
+    assert any(m.endswith("(100 %)") for m in lines)
+    stages = {m.split(":")[0] for m in lines}
+    assert {"reading OSM", "blocks"} <= stages
+    assert len(lines) == len(set(lines)) < 80  # each stage's tenths once, not every call
+    caplog.clear()
+    res = CliRunner().invoke(main, ["roads", "--osm", str(PARIS), "--out", str(tmp_path / "r2.gpkg")],
+                             catch_exceptions=False)
+    assert res.exit_code == 0 and not [r for r in caplog.records if r.name == "zebra_gis.cli"]

@@ -57,15 +57,28 @@ def _parse_bbox(ctx: click.Context, param: click.Parameter, value: str | None):
 
 
 class TqdmProgress:
-    """A progress callback drawing a tqdm bar per message (the CLI's :data:`ProgressCallback`)."""
+    """A progress callback drawing a tqdm bar per message (the CLI's :data:`ProgressCallback`).
 
-    def __init__(self, enabled: bool = True) -> None:
+    With ``lines=True`` (stderr is no terminal: a log file, a pipe, cron) it logs a line at INFO
+    instead, when a stage starts, at every tenth of it and when it ends (shown with ``-v``).
+    """
+
+    def __init__(self, enabled: bool = True, *, lines: bool = False) -> None:
         self.enabled = enabled
+        self.lines = lines
         self._bar = None
         self._msg = None
+        self._decile = -1
 
     def __call__(self, done: int, total: int, message: str = "") -> bool:
         if not self.enabled:
+            return True
+        if self.lines:
+            decile = 10 if total <= 0 else min(10, 10 * done // total)
+            if message != self._msg or decile > self._decile:
+                log.info("%s: %d of %d (%d %%)", message or "working", done, total,
+                         100 if total <= 0 else 100 * done // total)
+                self._msg, self._decile = message, decile
             return True
         from tqdm import tqdm
 
@@ -130,7 +143,8 @@ def command_errors(func: Callable[..., Any]) -> Callable[..., Any]:
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(__version__, prog_name="zebra-gis")
-@click.option("-v", "--verbose", count=True, help="More log output (-v info, -vv debug).")
+@click.option("-v", "--verbose", count=True,
+              help="More log output (-v info, -vv debug); without a terminal, -v also logs progress lines.")
 @click.option("--debug", is_flag=True, help="Show full tracebacks on errors.")
 @click.option("--quiet", "-q", is_flag=True, help="No progress bars.")
 @click.pass_context
@@ -139,7 +153,9 @@ def main(ctx: click.Context, verbose: int, debug: bool, quiet: bool) -> None:
     level = logging.WARNING - 10 * min(verbose, 2)
     logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
     ctx.ensure_object(dict)
-    ctx.obj["progress"] = TqdmProgress(enabled=not quiet and sys.stderr.isatty())
+    tty = sys.stderr.isatty()
+    # no terminal: no bars; with -v, a progress line per tenth of each stage in the log instead
+    ctx.obj["progress"] = TqdmProgress(enabled=not quiet and (tty or verbose > 0), lines=not tty)
 
 
 # --- commands are added below; keep each one a few lines calling one library function ---
