@@ -63,6 +63,10 @@ def test_corridor_chips_respect_area():
     assert 0 < len(part) < len(full)
     with pytest.raises(ValueError):
         corridor_chips(roads, size_m=10, overlap_m=10)
+    # a stride under half the side reads every pixel more than four times: refused
+    with pytest.raises(ValueError, match="at most half the chip side"):
+        corridor_chips(roads, size_m=20, overlap_m=16)
+    assert len(corridor_chips(roads, size_m=20, overlap_m=10)) == 1000 // 10 + 1
 
 
 def _blocks():

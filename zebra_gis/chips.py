@@ -73,14 +73,16 @@ def corridor_chips(
     roads : geopandas.GeoDataFrame
         Road centre lines with ``width_m`` in a metric CRS.
     size_m, overlap_m : float, keyword-only
-        Chip side and overlap between neighbours (stride = size_m - overlap_m).
+        Chip side and overlap between neighbours (stride = size_m - overlap_m); the overlap may be
+        at most half the side (a smaller stride reads every pixel more than four times: 20 m chips
+        overlapping by 16 m made 77 times the chips of the default on a 1.6 km² scene).
     margin_m : float, keyword-only
         Extra buffer beyond half the road width (kerbs, mapping offsets).
     area : shapely geometry, optional
         Only chips intersecting it (e.g. the imagery footprint) are kept.
     """
-    if overlap_m >= size_m:
-        raise OptionError(f"the chip overlap ({overlap_m:g} m, overlap_m) must be smaller than the chip side "
+    if overlap_m > size_m / 2:
+        raise OptionError(f"the chip overlap ({overlap_m:g} m, overlap_m) must be at most half the chip side "
                           f"({size_m:g} m, size_m / --chip-size); use a larger chip or a smaller overlap")
     if len(roads) == 0:
         return _frame([], roads.crs)
