@@ -381,3 +381,33 @@ def test_write_geotiff_atomic_on_failure(tmp_path):
             write_geotiff(p, kw.pop("image"), from_origin(CX, CY, 1, 1), UTM, **kw)
     assert p.read_bytes() == b"old content"
     assert sorted(os.listdir(tmp_path)) == ["keep.tif"]
+
+
+def test_the_stretch_of_a_large_16_bit_raster_samples_windows(tmp_path, monkeypatch):
+    # 2,400 x 2,100 px, no overviews: a decimated read would decode every block; the stretch reads
+    # 256 windows of 32 px (5 % of the pixels) and gets the percentiles of the whole raster
+    import zebra_gis.imagery.geotiff as G
+
+    rng = np.random.default_rng(0)
+    h, w = 2100, 2400
+    data = (1000 + 3000 * np.add.outer(np.linspace(0, 1, h), np.linspace(0, 1, w)) / 2
+            + rng.normal(0, 50, (h, w))).astype(np.uint16)
+    path = tmp_path / "u16.tif"
+    with rasterio.open(path, "w", driver="GTiff", width=w, height=h, count=1, dtype="uint16", crs="EPSG:32631",
+                       transform=Affine(0.1, 0, 450_000, 0, -0.1, 5_411_000), tiled=True, compress="deflate") as dst:
+        dst.write(data, 1)
+    read_px = []
+    with rasterio.open(path) as ds:
+        real = type(ds).read
+
+        def counting(self, *a, **k):
+            out = real(self, *a, **k)
+            read_px.append(out.shape[-2] * out.shape[-1])
+            return out
+
+        monkeypatch.setattr(type(ds), "read", counting)
+        lo, hi = G.uint8_stretch(ds, [1], "u16.tif")
+    want_lo, want_hi = np.percentile(data, [2, 98])
+    span = want_hi - want_lo  # within 3 % of the stretched range (4 grey levels of 255)
+    assert abs(lo - want_lo) < 0.03 * span and abs(hi - want_hi) < 0.03 * span
+    assert len(read_px) == 256 and sum(read_px) < 0.06 * h * w

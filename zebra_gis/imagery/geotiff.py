@@ -197,13 +197,31 @@ def read_bands(ds: Any, bands: list[int], **read_kw: Any) -> np.ndarray:
     return np.stack([data[uniq.index(b)] for b in bands])
 
 
+#: Rasters up to this many pixels a side without overviews are read whole (decimated) for the stretch.
+STRETCH_WHOLE_MAX_PX = 2048
+
+
 def uint8_stretch(ds: Any, bands: list[int], name: str = "") -> tuple[float, float]:
     """Linear stretch ``(lo, hi)`` to 0–255 of a non-uint8 raster: its 2nd and 98th percentiles
-    over ``bands`` (valid pixels of a copy at most about 512 px a side)."""
-    f = max(1, int(math.ceil(max(ds.width, ds.height) / 512)))
+    over ``bands`` (valid pixels of a copy at most about 512 px a side from its overviews or, for a
+    small raster, from the raster itself; of 16 × 16 windows of 32 px spread over a large raster
+    without overviews, whose decimated read would decode every block: 39 s of CPU for 164 Mpx)."""
     uniq = sorted(set(bands))
-    arr = ds.read(uniq, out_shape=(len(uniq), max(1, ds.height // f), max(1, ds.width // f)), masked=True)
-    scale = percentile_stretch(arr.compressed() if np.ma.isMaskedArray(arr) else arr)
+    if max(ds.width, ds.height) <= STRETCH_WHOLE_MAX_PX or ds.overviews(uniq[0]):
+        f = max(1, int(math.ceil(max(ds.width, ds.height) / 512)))
+        arr = ds.read(uniq, out_shape=(len(uniq), max(1, ds.height // f), max(1, ds.width // f)), masked=True)
+        values = arr.compressed() if np.ma.isMaskedArray(arr) else arr
+    else:
+        from rasterio.windows import Window
+
+        n, side = 16, min(32, ds.width, ds.height)
+        parts = []
+        for row in np.linspace(0, ds.height - side, n).astype(int):
+            for col in np.linspace(0, ds.width - side, n).astype(int):
+                a = ds.read(uniq, window=Window(int(col), int(row), side, side), masked=True)
+                parts.append(a.compressed() if np.ma.isMaskedArray(a) else a.ravel())
+        values = np.concatenate(parts)
+    scale = percentile_stretch(values)
     log.warning("%s has %s pixels; stretching %g..%g to 0..255", name, ds.dtypes[0], *scale)
     return scale
 
