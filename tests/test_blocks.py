@@ -128,7 +128,8 @@ def test_a_bbox_beyond_the_data_closes_the_blocks_at_the_data_edge() -> None:
     around = R.road_model_from_file(paris, bbox=bbox_buffered_m(osm.read_osm(paris).bounds(), 300.0))
     assert len(whole.blocks) == len(around.blocks) == 21
     assert around.blocks.area.sum() == pytest.approx(whole.blocks.area.sum(), rel=1e-6)
-    assert around.blocks.area.max() < 300_000  # the largest real block: 2.8 ha; closed at the bbox, 133 ha
+    # the largest block: 27.8 ha; closed at the bbox, one of 133 ha held the empty land around the extract
+    assert sorted(around.blocks.area) == pytest.approx(sorted(whole.blocks.area), rel=1e-6)
     # a bbox inside the data still closes the blocks at its own edge
     inner = R.road_model_from_file(paris, bbox=(2.359, 48.861, 2.362, 48.863))
     w, s, e, n = inner.blocks.to_crs(4326).total_bounds

@@ -64,7 +64,7 @@ def test_corridor_chips_respect_area():
     with pytest.raises(ValueError):
         corridor_chips(roads, size_m=10, overlap_m=10)
     # a stride under half the side reads every pixel more than four times: refused
-    with pytest.raises(ValueError, match="at most half the chip side"):
+    with pytest.raises(ValueError, match="at most half the chip side.*use chips of 32 m or more"):
         corridor_chips(roads, size_m=20, overlap_m=16)
     assert len(corridor_chips(roads, size_m=20, overlap_m=10)) == 1000 // 10 + 1
 
@@ -98,7 +98,7 @@ def test_link_goes_kerb_to_kerb_along_bearing():
 
 def test_link_beside_a_block_corner_stays_straight_along_the_bearing():
     # block_b ends 2 m west of the walking line: the line due south passes its corner; the end
-    # lies on the line at the block's distance (hypot(2, 6) m), not bent to the corner
+    # lies on the line abreast of the corner (the kerb line, 6 m south), not bent to the corner
     blocks = gpd.GeoDataFrame(
         {"block_id": [1, 2], "area_m2": [1.0, 1.0]},
         geometry=[box(X0 - 100, Y0 + 5, X0 + 100, Y0 + 80), box(X0 - 100, Y0 - 80, X0 + 8, Y0 - 5)],
@@ -112,9 +112,18 @@ def test_link_beside_a_block_corner_stays_straight_along_the_bearing():
     heading = np.degrees(np.arctan2(seg[:, 0], seg[:, 1]))
     assert heading[0] == pytest.approx(heading[1], abs=1e-6)  # one straight line
     assert link.ends_on_kerb == 1
-    assert link.length_m == pytest.approx(4.0 + np.hypot(2.0, 6.0), abs=0.01)
+    assert link.length_m == pytest.approx(10.0, abs=0.05)  # kerb to kerb (true north is 0.5 deg off grid north)
     assert coords[2][1] == pytest.approx(Y0 + 5, abs=1e-6)  # the kerb ahead (block_a) is reached
     assert links_from_crossings(cr, _blocks()).ends_on_kerb.tolist() == [2]
+    # both blocks ahead (verify's two nearest when none is behind): block_b's end is its nearest
+    # kerb point, never on the far side of the crossing where there is no block
+    ahead = gpd.GeoDataFrame(
+        {"block_id": [1, 2], "area_m2": [1.0, 1.0]},
+        geometry=[box(X0 + 5, Y0 + 5, X0 + 50, Y0 + 50), box(X0 - 50, Y0 + 4, X0 - 5, Y0 + 50)], crs=CRS)
+    cr2 = cr.assign(geometry=[Point(X0, Y0)])
+    link2 = links_from_crossings(cr2, ahead).iloc[0]
+    b_end = Point(link2.geometry.coords[0])
+    assert b_end.distance(ahead.geometry.iloc[1]) < 1e-6 and link2.ends_on_kerb == 1
 
 
 def test_diagonal_link_and_graph(tmp_path):

@@ -198,5 +198,7 @@ def test_crossing_control_from_the_crossing_s_own_tag_then_its_neighbours():
     # a tie between neighbours decides nothing
     tie = crossing_control(det.iloc[[1]], osm.iloc[[0, 2]])
     assert tie.tolist() == ["unknown"]
+    away = crossing_control(det.iloc[[1]].assign(traffic_signals=False), osm.iloc[[0, 2]])
+    assert away.tolist() == ["unknown"]  # a signalled neighbour 16 m away: not "uncontrolled"
     with pytest.raises(Exception, match="detections' CRS"):
         crossing_control(det, osm.to_crs(4326))

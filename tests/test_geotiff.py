@@ -411,3 +411,16 @@ def test_the_stretch_of_a_large_16_bit_raster_samples_windows(tmp_path, monkeypa
     span = want_hi - want_lo  # within 3 % of the stretched range (4 grey levels of 255)
     assert abs(lo - want_lo) < 0.03 * span and abs(hi - want_hi) < 0.03 * span
     assert len(read_px) == 256 and sum(read_px) < 0.06 * h * w
+    # valid data only in a 110-px strip (nodata elsewhere) between the windows: the raster is
+    # read whole after all, not stretched 0..255 from nothing
+    strip = np.zeros((h, w), np.uint16)
+    strip[:, 350:460] = data[:, 350:460]
+    path2 = tmp_path / "strip.tif"
+    with rasterio.open(path2, "w", driver="GTiff", width=w, height=h, count=1, dtype="uint16", crs="EPSG:32631",
+                       transform=Affine(0.1, 0, 450_000, 0, -0.1, 5_411_000), tiled=True, nodata=0) as dst:
+        dst.write(strip, 1)
+    with rasterio.open(path2) as ds:
+        lo2, hi2 = G.uint8_stretch(ds, [1], "strip.tif")
+    want = np.percentile(data[:, 350:460], [2, 98])
+    span2 = want[1] - want[0]
+    assert abs(lo2 - want[0]) < 0.03 * span2 and abs(hi2 - want[1]) < 0.03 * span2

@@ -640,6 +640,9 @@ def test_the_default_estimator_runs_blas_on_one_thread(monkeypatch):
     def blas_threads():
         return [lib["num_threads"] for lib in threadpool_info() if lib["user_api"] == "blas"]
 
+    from threadpoolctl import threadpool_limits
+
+    limits = threadpool_limits(limits=2, user_api="blas")  # as numpy's OpenBLAS on a 2-core machine
     before = blas_threads()
     seen = []
     real = O._estimate_default
@@ -650,3 +653,5 @@ def test_the_default_estimator_runs_blas_on_one_thread(monkeypatch):
     assert before and seen == [[1] * len(before)]
     assert angle_error(res.stripe_angle_deg, 30.0) < 1.0
     assert blas_threads() == before  # restored after the call
+    limits.restore_original_limits()
+    assert before == [2] * len(before)

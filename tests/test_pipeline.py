@@ -594,19 +594,18 @@ def test_python_api_edges_a_scripting_user_hits(tmp_path):
     assert not (tmp_path / "a.shp").exists()
 
 
-def test_small_corridor_chips_overlap_by_a_quarter_of_their_side():
-    # the default 16 m overlap with 24 m chips would step 8 m (9x the pixels of the default
-    # chips); chips under 64 m overlap by a quarter of their side: 24 m chips step 18 m
+def test_corridor_chips_under_twice_the_overlap_are_refused():
+    # 24 m chips overlapping by 16 m would step 8 m (9x the pixels of the default chips; 20 m chips
+    # 77x the chips on a 1.6 km2 scene): refused before any work, naming the smallest size
+    with pytest.raises(OptionError, match="use chips of 32 m or more"):
+        detect_crossings(osm=OSM, imagery=ORTHO, mode="corridors", bbox=(2.3595, 48.8615, 2.3615, 48.8630),
+                         chip_size_m=24)
     res = detect_crossings(osm=OSM, imagery=ORTHO, mode="corridors", bbox=(2.3595, 48.8615, 2.3615, 48.8630),
-                           chip_size_m=24, crs=None)
+                           chip_size_m=32, crs=None)
     chips = res.layers["chips"]
-    sides = np.sqrt(chips.area)
-    assert np.allclose(sides, 24.0, atol=0.01)
+    assert np.allclose(np.sqrt(chips.area), 32.0, atol=0.01)
     c = np.column_stack([chips.centroid.x, chips.centroid.y])
     d = np.hypot(*(c[:, None, :] - c[None, :, :]).transpose(2, 0, 1))
     np.fill_diagonal(d, np.inf)
-    assert d.min(axis=1).min() == pytest.approx(18.0, abs=0.01)
-    assert res.run_info["chip_overlap_m"] == 6.0
-    with pytest.raises(OptionError, match="at most half"):
-        detect_crossings(osm=OSM, imagery=ORTHO, mode="corridors", bbox=(2.3595, 48.8615, 2.3615, 48.8630),
-                         chip_size_m=24, overlap_m=16)
+    assert d.min(axis=1).min() == pytest.approx(16.0, abs=0.01)  # the stride: 32 - 16
+    assert res.run_info["chip_overlap_m"] == 16.0

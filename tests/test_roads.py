@@ -147,6 +147,11 @@ def test_estimate_width_sources() -> None:
         ({"crossing": "island"}, "uncontrolled", "yes", False),
         ({"crossing": "no"}, "no", None, False),
         ({}, "unknown", None, False),
+        # the newer scheme: control in crossing:signals
+        ({"crossing": "marked", "crossing:signals": "yes", "crossing:markings": "zebra"}, "traffic_signals", "zebra", True),
+        ({"crossing": "marked", "crossing:signals": "no"}, "marked", "yes", False),
+        ({"crossing:signals": "yes"}, "traffic_signals", None, False),
+        ({"crossing": "unmarked", "crossing:signals": "yes"}, "unmarked", "no", False),
     ],
 )
 def test_normalise_crossing(tags, crossing, markings, zebra) -> None:

@@ -82,8 +82,9 @@ def corridor_chips(
         Only chips intersecting it (e.g. the imagery footprint) are kept.
     """
     if overlap_m > size_m / 2:
-        raise OptionError(f"the chip overlap ({overlap_m:g} m, overlap_m) must be at most half the chip side "
-                          f"({size_m:g} m, size_m / --chip-size); use a larger chip or a smaller overlap")
+        raise OptionError(f"corridor chips of {size_m:g} m (size_m / --chip-size) cannot overlap by {overlap_m:g} m "
+                          f"(overlap_m; at most half the chip side); use chips of {2 * overlap_m:g} m or more "
+                          "(64 by default)")
     if len(roads) == 0:
         return _frame([], roads.crs)
     widths = roads["width_m"].to_numpy(dtype=float) if "width_m" in roads else np.full(len(roads), 7.0)

@@ -219,7 +219,7 @@ def _run_inputs(*, osm: str | None = None, imagery: str | None = None, detector:
               help="intersections: a chip around each intersection (the paper); corridors: chips along every road.")
 @click.option("--crs", "out_crs", default="EPSG:4326", show_default=True, help="Output CRS; 'utm' keeps the metric CRS.")
 @click.option("--chip-size", type=FiniteRange(20, 500), default=None,
-              help="Chip side in metres, 20 to 500 (default 72 intersections / 64 corridors).")
+              help="Chip side in metres, 20 to 500 (default 72 intersections / 64 corridors; corridors: 32 or more).")
 @click.option("--score-threshold", type=FiniteRange(0, 1, min_open=True, max_open=True), default=None,
               help="Detector score threshold (model default).")
 @click.option("--cls-threshold", type=FiniteRange(0, 1), default=None,

@@ -237,9 +237,9 @@ def crossing_control(
     ``crossing`` tag (``osm_crossing`` from :func:`conflate_with_osm`: ``traffic_signals``, or
     ``uncontrolled`` / ``marked`` = ``uncontrolled``); else the value most OSM crossings within
     ``radius_m`` share (the other arms of the same junction: crossings of one junction are
-    signalled together or not at all); else ``uncontrolled`` away from traffic signals and
-    ``unknown`` where the nearest intersection has signals (column ``traffic_signals``: its
-    pedestrian crossings may or may not have their own). On the demo's 93 crossings that OSM maps
+    signalled together or not at all; ``unknown`` when they are split evenly); else
+    ``uncontrolled`` away from traffic signals and ``unknown`` where the nearest intersection has
+    signals (column ``traffic_signals``: its pedestrian crossings may or may not have their own). On the demo's 93 crossings that OSM maps
     with a control, each predicted with its own OSM crossing left out: 85 right, 4 unknown, 4
     wrong (signals missed, none claimed wrongly); the nearest junction's signals alone: 59 right,
     29 claiming signals OSM does not have.
@@ -281,5 +281,6 @@ def crossing_control(
         n_all = np.bincount(in_idx, minlength=n)
         out[n_sig > n_all - n_sig] = "traffic_signals"
         out[n_sig < n_all - n_sig] = "uncontrolled"
+        out[(n_all > 0) & (n_sig == n_all - n_sig)] = "unknown"  # neighbours disagree
     out[own != ""] = own[own != ""]
     return out

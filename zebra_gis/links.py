@@ -59,10 +59,10 @@ def links_from_crossings(
         City blocks with ``block_id``.
     bearing_column : str, keyword-only
         Column of the walking bearing (degrees from true north, ``[0, 180)``); each half-link is
-        cast along it to the first kerb of its block. Where the line passes the block (within
-        ``max_len_m``), the end lies on it at the block's distance (the link stays straight; see
-        ``ends_on_kerb``). A crossing without a bearing (NaN) links to the nearest kerb point of
-        each block.
+        cast along it to the first kerb of its block. Where the line passes the block (a
+        corner beside it), the end lies on the line abreast of the block's nearest kerb point
+        (the link stays straight; see ``ends_on_kerb``); where the block is not on that side at
+        all, and for a crossing without a bearing (NaN), the end is the block's nearest kerb point.
     id_column : str, keyword-only
         Column copied into the links' ``crossing_id`` (default ``crossing_id``; the row index when
         the column is absent).
@@ -72,10 +72,10 @@ def links_from_crossings(
     Returns
     -------
     geopandas.GeoDataFrame
-        ``crossing_id``, ``block_a``, ``block_b``, ``crossing_bearing_deg``, ``length_m``,
-        ``ends_on_kerb`` (0–2: link ends on a kerb of their block; 2 for a link kerb to kerb along
-        the bearing) and a LineString kerb of ``block_b`` → centre → kerb of ``block_a``, in the
-        blocks' CRS.
+        ``crossing_id``, ``block_a``, ``block_b``, ``crossing_bearing_deg``, ``length_m`` (along
+        the line: kerb to kerb when ``ends_on_kerb`` is 2), ``ends_on_kerb`` (0–2: link ends on a
+        kerb of their block; the others lie on the walking line beside their block's corner) and a
+        LineString kerb of ``block_b`` → centre → kerb of ``block_a``, in the blocks' CRS.
     """
     crs = pyproj.CRS.from_user_input(blocks.crs)
     by_id = dict(zip(blocks["block_id"].to_numpy(), blocks.geometry.to_numpy(), strict=False))
@@ -95,10 +95,13 @@ def links_from_crossings(
                 hit = _ray_hit(p, sign * ux, sign * uy, by_id[bid], max_len_m)
                 if hit is None:
                     # the walking line passes the block (a corner beside it): the end lies on the
-                    # line at the block's distance, so the link stays straight along the bearing
-                    d = float(shapely.distance(p, by_id[bid]))
-                    ends.append((p.x + sign * ux * d, p.y + sign * uy * d))
-                    continue
+                    # line abreast of the block's nearest kerb point, so the link stays straight
+                    # along the bearing; a block behind that side keeps the nearest kerb point
+                    qx, qy = shapely.shortest_line(p, by_id[bid]).coords[-1]
+                    along = (qx - p.x) * sign * ux + (qy - p.y) * sign * uy
+                    if 0 < along <= max_len_m:
+                        ends.append((p.x + sign * ux * along, p.y + sign * uy * along))
+                        continue
             elif ends and bid == a:
                 # one block on both kerbs, no bearing: the far kerb lies away from the near one
                 dx, dy = p.x - ends[0][0], p.y - ends[0][1]
@@ -163,7 +166,8 @@ def pedestrian_graph(blocks: gpd.GeoDataFrame, links: gpd.GeoDataFrame) -> nx.Mu
         ``crossing_id``, with ``crossing_id``, ``block_a``, ``block_b`` (walking along
         ``crossing_bearing_deg``, degrees from true north, leads from ``block_b`` to ``block_a``:
         the edge's direction, which an undirected graph's end order does not keep),
-        ``length_m`` (kerb to kerb), ``ends_on_kerb`` and ``wkt`` (the link's LineString).
+        ``length_m`` (the link's length: kerb to kerb when ``ends_on_kerb`` is 2),
+        ``ends_on_kerb`` and ``wkt`` (the link's LineString).
         Attributes are typed in the GraphML file (``int``, ``double``): read it with
         ``networkx.read_graphml(path, node_type=int)``; ``osmnx.load_graphml`` expects osmnx's
         own all-string files.

@@ -222,7 +222,7 @@ def detect_crossings(
     osm_margin_m: float | None = 300.0,
     crs: Any = "EPSG:4326",
     chip_size_m: float | None = None,
-    overlap_m: float | None = None,
+    overlap_m: float = 16.0,
     score_threshold: float | None = None,
     cls_threshold: float | None = None,
     rule: str = "both",
@@ -266,9 +266,9 @@ def detect_crossings(
         CRS of the returned layers (EPSG:4326 by default; ``None`` keeps the metric UTM CRS).
     chip_size_m : float, optional
         Chip side in metres (72 for intersections, 64 for corridors by default).
-    overlap_m : float, optional
-        Corridor chip overlap in metres, at most half the chip side; default 16 m (a crossing up
-        to 16 m long lies whole in some chip), a quarter of the side for chips under 64 m.
+    overlap_m : float
+        Corridor chip overlap in metres (16: a crossing up to 16 m across lies whole in some
+        chip), at most half the chip side: corridor chips are at least 32 m by default.
     score_threshold : float, optional
         Detector score threshold. Default: the model's ``score_threshold_verified`` metadata
         with ``rule="both"`` (both verifications follow, so the detector may be more permissive;
@@ -337,8 +337,7 @@ def detect_crossings(
             read_gsd = check_number("read_gsd", read_gsd, low=0, low_open=True)
         if max_chips is not None:
             max_chips = check_number("max_chips", max_chips, low=1, integer=True)
-        if overlap_m is not None:
-            overlap_m = check_number("overlap_m", overlap_m, low=0)
+        overlap_m = check_number("overlap_m", overlap_m, low=0)
         if bbox is not None:
             from zebra_gis.osm import as_bbox
 
@@ -448,8 +447,6 @@ def detect_crossings(
             chips = intersection_chips(inter, size_m=size)
         else:
             size = chip_size_m or 64.0
-            if overlap_m is None:
-                overlap_m = min(16.0, size / 4)
             chips = corridor_chips(model.roads, size_m=size, overlap_m=overlap_m, area=img_area)
             if len(chips) == 0:
                 raise EmptyAreaError("no carriageway inside the imagery; check the bbox and the imagery extent")

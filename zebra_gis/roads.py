@@ -243,7 +243,8 @@ def normalise_crossing(tags: Mapping[str, str]) -> dict[str, Any]:
 
     Rules: legacy ``crossing=zebra`` -> "uncontrolled" with markings "zebra"; ``crossing=island``
     -> "uncontrolled"; ``crossing=informal`` -> "unmarked"; ``crossing=pelican|toucan|puffin|
-    pegasus`` or ``crossing_ref`` of those -> "traffic_signals"; missing/other values ->
+    pegasus`` or ``crossing_ref`` of those, or ``crossing:signals=yes`` on a marked, uncontrolled
+    or untyped crossing -> "traffic_signals"; missing/other values ->
     "unknown" (or what ``crossing_ref`` implies). ``crossing_markings`` is the
     ``crossing:markings`` tag, else "zebra" for legacy zebra tagging, else "yes" for
     ``crossing=marked|uncontrolled`` (marked by definition), else "no" for ``crossing=unmarked``,
@@ -281,6 +282,9 @@ def normalise_crossing(tags: Mapping[str, str]) -> dict[str, Any]:
         elif kind == "unmarked":
             markings = "no"
     zebra = legacy_zebra or (markings is not None and markings in ZEBRA_MARKINGS)
+    signals = (tags.get("crossing:signals") or "").strip().lower()
+    if signals == "yes" and kind in ("marked", "uncontrolled", "unknown"):
+        kind = "traffic_signals"  # the newer scheme: crossing=marked + crossing:signals=yes
     return {"crossing": kind, "crossing_markings": markings, "crossing_ref": ref, "zebra": bool(zebra)}
 
 
@@ -856,9 +860,9 @@ def road_model_from_file(
     min_block_area_m2
         Sliver threshold for blocks.
     close_blocks_at_edge
-        True (default): the edge of the data (``bbox``, else the bounds of the file's nodes)
-        closes the blocks there, so streets at the edge of an extract have blocks on both sides
-        (flagged ``at_data_edge``).
+        True (default): the edge of the data (the bounds of the file's nodes, within ``bbox``
+        when given) closes the blocks there, so streets at the edge of an extract have blocks on
+        both sides (flagged ``at_data_edge``).
     progress
         Progress callback (may cancel).
 

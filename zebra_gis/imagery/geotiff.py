@@ -199,19 +199,19 @@ def read_bands(ds: Any, bands: list[int], **read_kw: Any) -> np.ndarray:
 
 #: Rasters up to this many pixels a side without overviews are read whole (decimated) for the stretch.
 STRETCH_WHOLE_MAX_PX = 2048
+#: Fewer valid pixels than this in the stretch's sample windows: the raster is read whole instead.
+STRETCH_MIN_SAMPLES = 10_000
 
 
 def uint8_stretch(ds: Any, bands: list[int], name: str = "") -> tuple[float, float]:
     """Linear stretch ``(lo, hi)`` to 0–255 of a non-uint8 raster: its 2nd and 98th percentiles
     over ``bands`` (valid pixels of a copy at most about 512 px a side from its overviews or, for a
     small raster, from the raster itself; of 16 × 16 windows of 32 px spread over a large raster
-    without overviews, whose decimated read would decode every block: 39 s of CPU for 164 Mpx)."""
+    without overviews, whose decimated read would decode every block: 39 s of CPU for 164 Mpx;
+    read whole after all when the windows hold under :data:`STRETCH_MIN_SAMPLES` valid pixels)."""
     uniq = sorted(set(bands))
-    if max(ds.width, ds.height) <= STRETCH_WHOLE_MAX_PX or ds.overviews(uniq[0]):
-        f = max(1, int(math.ceil(max(ds.width, ds.height) / 512)))
-        arr = ds.read(uniq, out_shape=(len(uniq), max(1, ds.height // f), max(1, ds.width // f)), masked=True)
-        values = arr.compressed() if np.ma.isMaskedArray(arr) else arr
-    else:
+    values = None
+    if max(ds.width, ds.height) > STRETCH_WHOLE_MAX_PX and not ds.overviews(uniq[0]):
         from rasterio.windows import Window
 
         n, side = 16, min(32, ds.width, ds.height)
@@ -221,6 +221,12 @@ def uint8_stretch(ds: Any, bands: list[int], name: str = "") -> tuple[float, flo
                 a = ds.read(uniq, window=Window(int(col), int(row), side, side), masked=True)
                 parts.append(a.compressed() if np.ma.isMaskedArray(a) else a.ravel())
         values = np.concatenate(parts)
+        if values.size < STRETCH_MIN_SAMPLES:  # data in a narrow strip the windows miss: read it all
+            values = None
+    if values is None:
+        f = max(1, int(math.ceil(max(ds.width, ds.height) / 512)))
+        arr = ds.read(uniq, out_shape=(len(uniq), max(1, ds.height // f), max(1, ds.width // f)), masked=True)
+        values = arr.compressed() if np.ma.isMaskedArray(arr) else arr
     scale = percentile_stretch(values)
     log.warning("%s has %s pixels; stretching %g..%g to 0..255", name, ds.dtypes[0], *scale)
     return scale
