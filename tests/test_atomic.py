@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 
 from zebra_gis.errors import OutputError
@@ -49,3 +51,26 @@ def test_exception_summary_is_one_line_even_for_blank_messages(tmp_path):
     # a writer failing with a blank message still gives the one-line OutputError (it was an IndexError)
     with pytest.raises(OutputError, match=r"cannot write .*b\.txt: OSError; "):
         write_atomically(tmp_path / "b.txt", lambda t: (_ for _ in ()).throw(OSError(" ")))
+
+
+def test_sigterm_stops_the_cli_like_ctrl_c(tmp_path):
+    """`kill` (SIGTERM, a scheduler's time limit) is handled as Ctrl-C: the one-line message, exit
+    130, no output and no temporary file left (without a handler the process just died)."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    sample = Path(__file__).parent.parent / "sample_data"
+    out = tmp_path / "c.gpkg"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "zebra_gis.cli", "-q", "detect", "--osm", str(sample / "paris_sample.osm.bz2"),
+         "--imagery", str(sample / "paris_sample_ortho.tif"), "--mode", "corridors", "--out", str(out)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(8)  # in the chip loop (the whole run takes about a minute)
+    assert proc.poll() is None
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert "Error: interrupted; no output file was replaced." in err and "Traceback" not in err
+    assert list(tmp_path.iterdir()) == []

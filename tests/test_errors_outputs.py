@@ -107,6 +107,20 @@ def test_output_problems_are_found_before_the_work(tmp_path):
     assert r.exit_code == 1 and "does not exist" in r.output, r.output
 
 
+def test_demo_refuses_to_write_over_the_sample_s_ground_truth(tmp_path, monkeypatch):
+    import hashlib
+    import shutil
+
+    for f in SAMPLE.glob("paris_sample*"):
+        shutil.copy(f, tmp_path / f.name)
+    monkeypatch.setenv("ZEBRA_GIS_SAMPLE_DATA", str(tmp_path))
+    labels = tmp_path / "paris_sample_labels.gpkg"
+    before = hashlib.md5(labels.read_bytes()).hexdigest()
+    r = _cli("demo", "--mode", "intersections", "--out", labels)
+    assert r.exit_code == 1 and "the sample's ground truth" in r.output, r.output
+    assert hashlib.md5(labels.read_bytes()).hexdigest() == before
+
+
 @pytest.mark.parametrize("args, hint", [
     (["roads", "--osm", OSM, "--out", "x.gpkg", "--tolerance", "0"], "--tolerance"),
     (["detect", "--osm", OSM, "--imagery", "x.tif", "--out", "x.gpkg", "--score-threshold", "5"], "--score-threshold"),

@@ -771,5 +771,18 @@ def json_summary(d: dict) -> str:
     return _json.dumps(d, separators=(",", ":"))[:400]
 
 
-if __name__ == "__main__":  # python -m zebra_gis.cli
+def _terminate(signum: int, _frame: Any) -> None:
+    raise KeyboardInterrupt(f"signal {signum}")
+
+
+def run() -> None:
+    """The ``zebra-gis`` console script: :func:`main`, with SIGTERM (``kill``, a job scheduler's
+    time limit) handled as Ctrl-C, so temporary files are removed and no output is half-written."""
+    import signal
+
+    signal.signal(signal.SIGTERM, _terminate)
     main()
+
+
+if __name__ == "__main__":  # python -m zebra_gis.cli
+    run()

@@ -57,11 +57,17 @@ def run_demo(out: str | os.PathLike = "demo.gpkg", *, mode: str = "corridors",
 
     The output GeoPackage is replaced if it exists (it is the demo's own file).
     """
+    from zebra_gis.export.atomic import check_output_path
     from zebra_gis.pipeline import detect_crossings, write_result
     from zebra_gis.verification_report import score_against_truth
 
     t0 = time.perf_counter()
     p = sample_paths()
+    # the labels are read after the output is written: naming them as the output would score a
+    # detection file against itself (and destroy the sample's ground truth)
+    check_output_path(out, overwrite=True, option="the demo output", regular_file=True, suffixes=(".gpkg",),
+                      inputs=[("the sample's ground truth", p["labels"]), ("the sample OSM file", p["osm"]),
+                              ("the sample orthophoto", p["ortho"])])
     res = detect_crossings(osm=p["osm"], imagery=p["ortho"], mode=mode, progress=progress)
     write_result(res, out, overwrite=True)
     truth = pyogrio.read_dataframe(p["labels"], layer="crossings")
