@@ -284,3 +284,17 @@ def test_geometry_type_hints_for_empty_layers(tmp_path):
                                                 "custom": e}, geometry_types={"custom": "Polygon"}, default_styles=False)
     assert dict(pyogrio.list_layers(p)) == {"intersections": "Point", "my_points": "Point",
                                             "whatever": "Unknown", "custom": "Polygon"}
+
+
+def test_a_symlinked_output_stays_a_link(tmp_path):
+    # --out link.gpkg --overwrite: the file the link points to is replaced, the link kept
+    target = tmp_path / "data" / "real.gpkg"
+    target.parent.mkdir()
+    layers = _layers()
+    write_geopackage(target, {"roads": layers["roads"]})
+    link = tmp_path / "link.gpkg"
+    link.symlink_to(target)
+    write_geopackage(link, {"blocks": layers["blocks"]}, overwrite=True)
+    assert link.is_symlink() and link.resolve() == target
+    assert [n for n, _ in pyogrio.list_layers(target)][0] == "blocks"
+    assert sorted(p.name for p in target.parent.iterdir()) == ["real.gpkg"]  # no temporary left

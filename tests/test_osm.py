@@ -165,6 +165,12 @@ def test_error_messages(tmp_path: Path) -> None:
     xml.write_bytes(bz2.decompress(PARIS.read_bytes())[:5000])  # truncated XML
     with pytest.raises(CorruptFileError):
         osm.read_osm(xml)
+    text = bz2.decompress(PARIS.read_bytes()).decode()
+    i = text.index(' lat="') + 6
+    nan = tmp_path / "nan.osm"
+    nan.write_text(text[:i] + "abc" + text[text.index('"', i):])  # one node's lat="abc"
+    with pytest.raises(CorruptFileError, match="coordinate"):
+        osm.read_osm(nan)
     junk = tmp_path / "junk.osm.pbf"
     junk.write_bytes(b"\x00\x01garbage" * 100)
     with pytest.raises(CorruptFileError):

@@ -460,7 +460,8 @@ def _parse_raw(path: Path) -> tuple[dict, dict, dict, dict]:
                     [(m.type, m.ref, m.role) for m in obj.members],
                     {t.k: t.v for t in obj.tags},
                 )
-    except (RuntimeError, OSError, ValueError, EOFError) as exc:
+    except (RuntimeError, OSError, ValueError, EOFError, osmium.InvalidLocationError) as exc:
+        # InvalidLocationError: a node's lat/lon that is no number (lat="abc")
         raise CorruptFileError(
             f"cannot parse OSM file {path.name}: {exception_summary(exc)}; the file is corrupt or truncated, "
             "download or export it again"

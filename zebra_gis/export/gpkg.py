@@ -361,6 +361,8 @@ def write_geopackage(
     # an existing file (without overwrite), a folder, a missing or unwritable folder, a device
     check_output_path(path, overwrite=overwrite or update, option="the GeoPackage", regular_file=True,
                       suffixes=(".gpkg",))
+    if path.is_symlink():  # keep the link: replace the file it points to (as write_atomically)
+        path = path.resolve()
     update = update and path.exists()
     if update and not _is_geopackage(path):
         raise OutputError(f"{str(path)!r} exists and is not a GeoPackage: layers cannot be added to it; "
