@@ -479,3 +479,20 @@ def test_detect_image_warns_about_a_gsd_too_coarse_for_stripes(caplog):
         detect_image(img, gsd=0.1)
         fine = [r.getMessage() for r in caplog.records if "m per pixel" in r.getMessage()]
     assert len(coarse) == 1 and "1.00 m per pixel" in coarse[0] and "10x" in coarse[0] and not fine
+
+
+def test_a_truncated_orthophoto_s_chips_are_unreadable_not_holes(tmp_path):
+    # the last 40 % of the sample ortho's bytes cut off: chips there cannot be read. They are
+    # read_error (named in the warnings and the summary), not "without imagery" (a hole in coverage)
+    from zebra_gis.pipeline import detect_crossings
+
+    src = Path(__file__).parent.parent / "sample_data" / "paris_sample_ortho.tif"
+    cut = tmp_path / "cut.tif"
+    data = src.read_bytes()
+    cut.write_bytes(data[: int(len(data) * 0.6)])
+    osm = src.parent / "paris_sample.osm.bz2"
+    res = detect_crossings(osm=osm, imagery=cut, mode="intersections")
+    status = res.layers["chips"]["status"].value_counts().to_dict()
+    assert status.get("read_error", 0) >= 3 and status.get("processed", 0) >= 3
+    assert res.stats["chips_read_error"] == status["read_error"]
+    assert f"{status['read_error']} unreadable" in res.summary()

@@ -119,6 +119,8 @@ def exception_summary(exc: BaseException, *, limit: int = 200, lines: int = 1) -
         name when the message is empty or blank; a longer one is cut at a word and ends in "…".
     """
     text = str(getattr(exc, "strerror", None) or exc)
+    # rasterio points at a GDAL error it does not show: nothing our reader could look up
+    text = text.replace(" See previous exception for details.", "")
     found = [ln.strip() for ln in text.splitlines() if ln.strip()]
     out = " ".join(found[:max(1, lines)]) if found else type(exc).__name__
     if len(out) <= limit:

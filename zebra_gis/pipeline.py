@@ -142,8 +142,10 @@ class DetectionResult:
         ver = int(c["verified"].sum()) if len(c) else 0
         new = int(((c["osm_status"] == "new") & c["verified"]).sum()) if len(c) else 0
         s = self.stats
+        unreadable = (f", {s['chips_read_error']} unreadable: see the warnings"
+                      if s.get("chips_read_error") else "")
         return (
-            f"{s.get('chips', 0)} chips ({s.get('chips_no_imagery', 0)} without imagery), "
+            f"{s.get('chips', 0)} chips ({s.get('chips_no_imagery', 0)} without imagery{unreadable}), "
             f"{len(c)} detections, {ver} verified ({new} not in OSM), "
             f"{len(self.layers['crossing_links'])} block links; "
             f"{s.get('time_total_s', 0):.1f} s"
@@ -498,7 +500,7 @@ def detect_crossings(
             chip_ndet.append(len(found))
             rows.extend(found)
             report(progress, k + 1, total, "detecting crossings")
-        if chip_status and all(st == "no_imagery" for st in chip_status):
+        if chip_status and all(st in ("no_imagery", "read_error") for st in chip_status):
             if read_errors:
                 raise ImageryError(f"no chip could be read from the imagery ({len(read_errors)} failed): {read_errors[0]}")
             tstats = getattr(src, "stats", None) or {}
@@ -564,6 +566,7 @@ def detect_crossings(
         stats = {
             "chips": int(len(chips)),
             "chips_no_imagery": int((chips["status"] == "no_imagery").sum()),
+            "chips_read_error": int((chips["status"] == "read_error").sum()),
             "detections": int(len(crossings)),
             "verified": int(crossings["verified"].sum()) if len(crossings) else 0,
             "new": int(((crossings["osm_status"] == "new") & crossings["verified"]).sum()) if len(crossings) else 0,
@@ -623,7 +626,7 @@ def _process_chip(
     """Read one chip, detect, classify and orient; return its status and detection rows.
 
     Adds the stage wall times to ``times``; a read failure is logged and appended to
-    ``read_errors`` (the chip is then ``no_imagery``).
+    ``read_errors`` (the chip is then ``read_error``: a corrupt file or tile, not a hole).
     """
     ta = time.perf_counter()
     cov = src.coverage_fraction((ch.cx, ch.cy), ch.size_m, crs)
@@ -634,7 +637,7 @@ def _process_chip(
     except ImageryError as exc:
         log.warning("chip %s: %s", ch.chip_id, exc)
         read_errors.append(str(exc))
-        return "no_imagery", []
+        return "read_error", []
     tb = time.perf_counter()
     times["read_s"] += tb - ta
     valid_frac = float(chip.valid.mean()) if chip.valid is not None else cov

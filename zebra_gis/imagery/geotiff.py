@@ -574,8 +574,8 @@ class GeoTiffSource:
             mask = ds.dataset_mask(window=win, out_shape=(out_h, out_w), resampling=Resampling.nearest)
         except rasterio.errors.RasterioIOError as exc:
             raise ImageryError(
-                f"reading {self.name!r} failed (corrupt tile?): {exception_summary(exc)}; "
-                "check the file or re-export it as GeoTIFF"
+                f"reading {self.name!r} failed there ({exception_summary(exc).rstrip('.')}): a corrupt or "
+                "truncated file or tile; check it (gdalinfo -checksum) or re-export it as GeoTIFF"
             ) from None
         bands = self._as_uint8(bands)
         win_t = ds.window_transform(win) @ Affine.scale(win.width / out_w, win.height / out_h)
