@@ -333,7 +333,25 @@ def test_write_report(tmp_path):
     (bad / "per_image.csv").mkdir(parents=True)
     with pytest.raises(OutputError, match="per_image.csv"):
         write_report(res, bad)
-    assert sorted(p.name for p in bad.iterdir()) == ["metrics.json", "per_image.csv"]
+    assert sorted(p.name for p in bad.iterdir()) == ["per_image.csv"]  # nothing written beside it
+    # Ctrl-C while the report is written (here: during the PR curve, the last file): the earlier
+    # report stays whole, no mix of two evaluations, no temporary file
+    import matplotlib.figure
+
+    before = {p.name: p.read_bytes() for p in (tmp_path / "rep").iterdir()}
+    res2 = {**res, "summary": {**res["summary"], "precision": 0.75}}
+
+    def interrupted(*_a, **_k):
+        raise KeyboardInterrupt
+
+    monkey = pytest.MonkeyPatch()
+    monkey.setattr(matplotlib.figure.Figure, "savefig", interrupted)
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            write_report(res2, tmp_path / "rep")
+    finally:
+        monkey.undo()
+    assert {p.name: p.read_bytes() for p in (tmp_path / "rep").iterdir()} == before
 
 
 def test_evaluate_cli_on_synthetic_patches(tmp_path):

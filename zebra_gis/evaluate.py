@@ -1486,8 +1486,10 @@ def write_report(result: dict, out_dir: str | os.PathLike, *, title: str = "cros
     the truth file also names its ``negative_kind``); a scene evaluation also writes them as the point layer
     ``errors`` of ``errors.gpkg``, to review over the ortho in QGIS. Returns the paths written.
 
-    Each file is written to a temporary name and moved into place, so a failed write (full disk,
-    read-only folder) leaves no partial file and raises :class:`~zebra_gis.errors.OutputError`.
+    Every file is first written to a temporary name beside it; only when all are written are they
+    moved into place, so a failed write (full disk, read-only folder) or a Ctrl-C leaves the
+    folder's earlier report as it was (no mix of two evaluations) and no temporary file, and a
+    failure raises :class:`~zebra_gis.errors.OutputError`.
     """
     out = Path(out_dir)
     try:
@@ -1495,10 +1497,49 @@ def write_report(result: dict, out_dir: str | os.PathLike, *, title: str = "cros
     except OSError as exc:
         raise OutputError(f"cannot create {out}: {exc.strerror}; choose a writable folder") from None
     paths = {"json": out / "metrics.json", "csv": out / "per_image.csv", "png": out / "pr_curve.png"}
-    from zebra_gis.export.atomic import write_atomically
+    staged: list[tuple[Path, Path]] = []  # (temporary, final) of every file written so far
+    try:
+        _write_report_files(result, out, paths, staged, title)
+        moved = 0
+        try:
+            for tmp, final in staged:
+                os.replace(tmp, final)
+                moved += 1
+        except KeyboardInterrupt as exc:  # the moves take microseconds: finish the set
+            from zebra_gis.export.atomic import note_written
 
-    def atomic(path: Path, write) -> None:
-        write_atomically(path, write, fix="choose a writable folder")
+            for tmp, final in staged[moved:]:
+                os.replace(tmp, final)
+            note_written(exc, out)
+            raise
+        except OSError as exc:
+            raise OutputError(f"cannot move the report into {out}: {exception_summary(exc)}; "
+                              "choose a writable folder") from None
+    finally:
+        for tmp, _ in staged:
+            for f in (tmp, *tmp.parent.glob(tmp.name + "-*")):  # a GeoPackage's -journal / -wal
+                f.unlink(missing_ok=True)
+    # an earlier evaluation's error files in this folder would pass for this one's
+    for key, name in (("errors_csv", "errors.csv"), ("errors_gpkg", "errors.gpkg")):
+        if key not in paths and (out / name).is_file():
+            (out / name).unlink()
+            log.info("removed %s of an earlier evaluation (this one has none)", out / name)
+    return {k: str(v) for k, v in paths.items()}
+
+
+def _write_report_files(result: dict, out: Path, paths: dict, staged: list, title: str) -> None:
+    """Write :func:`write_report`'s files to temporary names, appended to ``staged``."""
+    import uuid
+
+    def atomic(path: Path, write, errors: tuple = (OSError,)) -> None:
+        if path.is_dir():
+            raise OutputError(f"cannot write {path}: it is a folder; remove it or choose another report folder")
+        tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:8]}.tmp{path.suffix}")
+        staged.append((tmp, path))
+        try:
+            write(tmp)
+        except errors as exc:
+            raise OutputError(f"cannot write {path}: {exception_summary(exc)}; choose a writable folder") from None
 
     atomic(paths["json"], lambda t: t.write_text(json.dumps({"summary": result["summary"], "pr": result["pr"]},
                                                             indent=1)))
@@ -1533,13 +1574,8 @@ def write_report(result: dict, out_dir: str | os.PathLike, *, title: str = "cros
                                    columns=[k for k in cols if k not in ("x", "y")],
                                    geometry=gpd.points_from_xy([e["x"] for e in errors], [e["y"] for e in errors]),
                                    crs=result["crs"])
-            write_atomically(paths["errors_gpkg"], lambda t: gdf.to_file(t, layer="errors", driver="GPKG"),
-                             fix="choose a writable folder", errors=(OSError, RuntimeError))
-    # an earlier evaluation's error files in this folder would pass for this one's
-    for key, name in (("errors_csv", "errors.csv"), ("errors_gpkg", "errors.gpkg")):
-        if key not in paths and (out / name).is_file():
-            (out / name).unlink()
-            log.info("removed %s of an earlier evaluation (this one has none)", out / name)
+            atomic(paths["errors_gpkg"], lambda t: gdf.to_file(t, layer="errors", driver="GPKG"),
+                   errors=(OSError, RuntimeError))
     import matplotlib
 
     matplotlib.use("Agg")
@@ -1562,5 +1598,4 @@ def write_report(result: dict, out_dir: str | os.PathLike, *, title: str = "cros
         atomic(paths["png"], lambda t: fig.savefig(t, format="png"))
     finally:
         plt.close(fig)
-    return {k: str(v) for k, v in paths.items()}
 
