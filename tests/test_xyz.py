@@ -444,6 +444,33 @@ def test_429_retry_after_is_respected(server, tmp_path):
     assert chip.valid.all()
 
 
+def test_a_long_retry_after_fails_at_once_and_close_ends_the_waits(server, tmp_path):
+    import threading
+
+    t = _center_tile()
+    # Retry-After: 3600 (beyond max_retry_after_s 60): a rate limit reported at once, not 4 waits of 60 s
+    server.always(_tile_path(t), ("status", 429, {"Retry-After": "3600"}))
+    with _src(server, tmp_path) as xyz:
+        t0 = time.monotonic()
+        res = xyz.fetch_tile(t)
+        assert time.monotonic() - t0 < 2.0
+        assert res.kind == "unreachable" and "rate-limited" in res.detail and "3600 s" in res.detail
+    assert len(server.requests_for(_tile_path(t))) == 1
+    # a 503 retried with 30 s backoff: closing the source (Ctrl-C in the CLI) ends the wait at once
+    server.always(_tile_path(t), 503)
+    xyz = _src(server, tmp_path / "b", backoff_s=30.0, retries=3)
+    out = []
+    worker = threading.Thread(target=lambda: out.append(xyz.fetch_tile(t)))
+    t0 = time.monotonic()
+    worker.start()
+    time.sleep(0.5)
+    xyz.close()
+    worker.join(timeout=10)
+    assert not worker.is_alive() and time.monotonic() - t0 < 3.0
+    assert out[0].kind == "unreachable" and "closed" in out[0].detail
+    server.always(_tile_path(t), None)
+
+
 def test_slow_tile_is_retried_then_fails_cleanly(server, tmp_path):
     t = _center_tile()
     server.inject(_tile_path(t), ("slow", 1.0))  # once: the retry succeeds

@@ -437,8 +437,8 @@ class XYZSource:
     retries : int
         Extra attempts after a 429 / 5xx / timeout / connection error.
     backoff_s : float
-        First retry delay; doubled at each retry. A ``Retry-After`` header (seconds or HTTP date,
-        capped at ``max_retry_after_s``) replaces it when longer.
+        First retry delay; doubled at each retry. A ``Retry-After`` header (seconds or HTTP date)
+        replaces it when longer; one beyond ``max_retry_after_s`` fails the tile at once.
     max_concurrency : int
         Parallel downloads.
     max_tiles : int
@@ -458,7 +458,8 @@ class XYZSource:
     resampling : str or Resampling
         Warp resampling into chips (bilinear by default, as :class:`GeoTiffSource`).
     max_retry_after_s : float
-        Longest ``Retry-After`` wait honoured.
+        Longest ``Retry-After`` wait honoured; a longer one is a rate limit reported at once
+        (waiting less and asking again only repeats the refusal).
 
     Attributes
     ----------
@@ -590,6 +591,7 @@ class XYZSource:
         self._pool: ThreadPoolExecutor | None = None
         self._ever_ok = False
         self._closed = False
+        self._stop = threading.Event()  # set by close(): the retry waits end at once (Ctrl-C)
         log.debug("XYZ source %s (zoom %d..%d, cache %s)", self.name, self.min_zoom, self.max_zoom, self.cache_dir)
 
     # -- folder helpers ---------------------------------------------------------------------------
@@ -799,8 +801,12 @@ class XYZSource:
                 if status not in _RETRY_STATUS and not 500 <= status < 600:
                     return "missing", f"HTTP {status}".encode(), ""
                 ra = _retry_after_s(exc.headers.get("Retry-After") if exc.headers else None)
+                if ra is not None and ra > self.max_retry_after_s:
+                    # waiting capped at max_retry_after_s and asking again only repeats the refusal
+                    raise _Unreachable(f"HTTP {status}: rate-limited, the service asks to wait {ra:.0f} s "
+                                       "(retry later)") from None
                 if ra is not None:
-                    delay = max(delay, min(ra, self.max_retry_after_s))
+                    delay = max(delay, ra)
                 why = f"HTTP {status}"
             except TimeoutError as exc:
                 why = f"timeout after {self.timeout_s:g} s ({exc})"
@@ -815,7 +821,8 @@ class XYZSource:
             attempt += 1
             self._count("retries")
             log.debug("tile %s: %s; retry %d/%d in %.2f s", redact_url(url), why, attempt, self.retries, delay)
-            time.sleep(delay)
+            if self._stop.wait(delay):
+                raise _Unreachable(f"{why} (stopped: the source was closed)")
 
     def fetch_tile(self, tile: mercantile.Tile) -> TileFetchResult:
         """Get one decoded tile (memory, disk cache, file or network), never raising for a bad tile."""
@@ -1062,6 +1069,7 @@ class XYZSource:
     def close(self) -> None:
         """Stop the download threads and drop the in-memory tiles (the disk cache stays)."""
         self._closed = True
+        self._stop.set()
         pool, self._pool = self._pool, None
         if pool is not None:
             pool.shutdown(wait=True, cancel_futures=True)
