@@ -9,6 +9,7 @@ options before torch sees them; a text file given as a state file is named as su
 from __future__ import annotations
 
 import json
+import re
 import shutil
 import subprocess
 from pathlib import Path
@@ -339,3 +340,43 @@ def test_average_detectors_names_its_arguments_not_init(tmp_path, notes):
     cli_error(["train-detector", "--synthetic", tmp_path / "not-read", "--out", out, "--init", notes],
               f"--init {notes} {STATE_MSG}")
     assert not out.exists()
+
+
+def test_api_arguments_of_the_wrong_kind_are_one_zebra_gis_error():
+    # a DataFrame or a list where a GeoDataFrame is needed, None or a number for a path: an
+    # InputTypeError (a ZebraGisError and a TypeError) naming the argument, not a pathlib/pandas one
+    import geopandas as gpd
+    import pandas as pd
+    from shapely.geometry import Point
+
+    from zebra_gis.blocks import blocks_from_roads
+    from zebra_gis.conflate import conflate_with_osm
+    from zebra_gis.errors import InputTypeError, ZebraGisError
+    from zebra_gis.export.gpkg import write_geopackage
+    from zebra_gis.imagery.geotiff import open_imagery
+    from zebra_gis.orientation import orient_crossings
+    from zebra_gis.pipeline import detect_crossings
+    from zebra_gis.roads import road_model_from_file
+    from zebra_gis.verify import verify_location
+
+    assert issubclass(InputTypeError, ZebraGisError) and issubclass(InputTypeError, TypeError)
+    gdf = gpd.GeoDataFrame({"crossing_bearing_deg": [0.0]}, geometry=[Point(450_000, 5_411_000)], crs=32631)
+    df = pd.DataFrame({"a": [1]})
+    ortho = Path(__file__).parent.parent / "sample_data" / "paris_sample_ortho.tif"
+    cases = [
+        (lambda: blocks_from_roads(df), "the roads must be a geopandas.GeoDataFrame, got DataFrame"),
+        (lambda: blocks_from_roads(gdf.geometry), "got GeoSeries"),
+        (lambda: verify_location(df, blocks=gdf, roads=gdf), "the crossings must be"),
+        (lambda: conflate_with_osm(gdf, [1, 2]), "the OSM crossings must be a geopandas.GeoDataFrame, got list"),
+        (lambda: orient_crossings(df, "x.tif"), "the crossings must be"),
+        (lambda: road_model_from_file(None), "the OSM file must be a file path"),
+        (lambda: detect_crossings(osm=123, imagery=ortho), "osm (an OSM file or a RoadModel) must be a file path"),
+        (lambda: detect_crossings(osm="x.osm", imagery=ortho, progress=1), "progress must be a callable"),
+        (lambda: open_imagery(None), "the imagery must be a raster path"),
+        (lambda: open_imagery(np.zeros((4, 4))), "got ndarray"),
+    ]
+    for call, message in cases:
+        with pytest.raises(InputTypeError, match=re.escape(message)):
+            call()
+    with pytest.raises(ZebraGisError, match="layers must be a mapping"):
+        write_geopackage("/tmp/never.gpkg", gdf)

@@ -88,6 +88,7 @@ def blocks_from_roads(
         ``width_m / 2 + 1`` m of a main-road centre line), ``at_data_edge`` (bool: the block
         is closed by the ``extent`` boundary, so it is partial), Polygon geometry; the roads' CRS.
     """
+    require_metric(roads, "the roads")  # RoadModel.roads are in the local UTM zone
     crs = roads.crs
     cols = {
         "block_id": np.zeros(0, "int64"),
@@ -95,7 +96,6 @@ def blocks_from_roads(
         "touches_main_road": np.zeros(0, bool),
         "at_data_edge": np.zeros(0, bool),
     }
-    require_metric(roads, "the roads")  # RoadModel.roads are in the local UTM zone
     missing = [c for c in ("highway", "width_m") if c not in roads.columns]
     if missing:
         raise OptionError(f"the roads have no {' and no '.join(missing)} column; give road segments with highway "

@@ -32,7 +32,7 @@ import numpy as np
 import pyproj
 import shapely
 
-from zebra_gis.errors import CRSError, check_number
+from zebra_gis.errors import CRSError, check_geodataframe, check_number
 from zebra_gis.geo import angle_diff_undirected, require_metric
 
 log = logging.getLogger(__name__)
@@ -147,6 +147,9 @@ def conflate_with_osm(
         added to the OSM crossings.
     """
     crs = require_metric(detections, "the detections")
+    check_geodataframe(osm_crossings, "the OSM crossings")
+    if roads is not None:
+        check_geodataframe(roads, "the roads")
     near_m = check_number("near_m", near_m, low=0)
     far_m = check_number("far_m", far_m, low=near_m)
     bearing_tol_deg = check_number("bearing_tol_deg", bearing_tol_deg, low=0, high=90)
@@ -261,6 +264,7 @@ def crossing_control(
         ``traffic_signals``, ``uncontrolled`` or ``unknown`` per detection.
     """
     crs = require_metric(detections, "the detections")
+    check_geodataframe(osm_crossings, "the OSM crossings")
     radius_m = check_number("radius_m", radius_m, low=0)
     n = len(detections)
     own = (detections["osm_crossing"].fillna("").astype(str).map(_CONTROL).fillna("").to_numpy(dtype=object)

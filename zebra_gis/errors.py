@@ -20,6 +20,9 @@ import math
 
 __all__ = [
     "check_number",
+    "check_geodataframe",
+    "check_path",
+    "InputTypeError",
     "ZebraGisError",
     "OptionError",
     "InputFileNotFoundError",
@@ -97,6 +100,27 @@ class OutputError(ZebraGisError, OSError):
 
 class Cancelled(ZebraGisError, RuntimeError):
     """Work was cancelled through a progress callback."""
+
+
+class InputTypeError(ZebraGisError, TypeError):
+    """An argument of the wrong kind (a DataFrame where a GeoDataFrame is needed, None for a path)."""
+
+
+def check_geodataframe(obj: object, what: str) -> None:
+    """Raise :class:`InputTypeError` unless ``obj`` is a :class:`geopandas.GeoDataFrame`."""
+    import geopandas as gpd  # here: `import zebra_gis` stays light
+
+    if not isinstance(obj, gpd.GeoDataFrame):
+        raise InputTypeError(f"{what} must be a geopandas.GeoDataFrame, got {type(obj).__name__}; make one "
+                             "with geopandas.GeoDataFrame(data, geometry=..., crs=...)")
+
+
+def check_path(obj: object, what: str) -> None:
+    """Raise :class:`InputTypeError` unless ``obj`` is a path (``str`` or :class:`os.PathLike`)."""
+    import os
+
+    if not isinstance(obj, str | os.PathLike):
+        raise InputTypeError(f"{what} must be a file path (str or pathlib.Path), got {type(obj).__name__}")
 
 
 def exception_summary(exc: BaseException, *, limit: int = 200, lines: int = 1) -> str:

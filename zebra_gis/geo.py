@@ -177,6 +177,9 @@ def _scale_factor(crs: CRS, lon: float, lat: float) -> float | None:
 def require_metric(gdf: Any, what: str) -> CRS:
     """The CRS of ``gdf`` when its distances are ground metres, else a :class:`CRSError` naming the
     problem (:func:`metric_problem`) and the fix."""
+    from zebra_gis.errors import check_geodataframe
+
+    check_geodataframe(gdf, what)
     problem = metric_problem(getattr(gdf, "crs", None), gdf)
     if problem is not None:
         fix = ("set it (.set_crs(...)), then project it" if problem == "no CRS" else "project it")

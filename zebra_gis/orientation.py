@@ -50,7 +50,7 @@ import shapely
 from affine import Affine
 from pyproj import CRS, Geod, Transformer
 
-from zebra_gis.errors import CRSError, ImageryError, OptionError, check_number
+from zebra_gis.errors import CRSError, ImageryError, OptionError, check_geodataframe, check_number
 from zebra_gis.geo import road_bearing_at
 from zebra_gis.imagery.chip import Chip
 from zebra_gis.progress import ProgressCallback, report
@@ -1849,13 +1849,11 @@ def orient_crossings(
         Crossings whose chip cannot be read, or where the imagery has no pixel, get NaN values (a
         warning is logged).
     """
-    import geopandas as gpd
     import shapely
 
     if method not in METHODS:
         raise OptionError(f"unknown orientation method {method!r}; use one of {', '.join(METHODS)}")
-    if not isinstance(crossings, gpd.GeoDataFrame):
-        raise TypeError("crossings must be a GeoDataFrame")
+    check_geodataframe(crossings, "the crossings")
     if crossings.crs is None:
         raise CRSError("the crossings layer has no CRS; set one with gdf.set_crs(...)")
     gsd = check_number("gsd", gsd, low=0, low_open=True)

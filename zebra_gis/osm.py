@@ -48,6 +48,7 @@ from zebra_gis.errors import (
     OSMError,
     ServiceError,
     UnsupportedFormatError,
+    check_path,
     exception_summary,
 )
 
@@ -146,6 +147,7 @@ def resolve_way_filter(network: str | WayFilter | None) -> WayFilter | None:
 
 def check_osm_path(path: str | os.PathLike[str]) -> Path:
     """Check that ``path`` exists and has a supported OSM extension; return it as a Path."""
+    check_path(path, "the OSM file")
     p = Path(path)
     if not p.exists():
         raise InputFileNotFoundError(

@@ -41,9 +41,11 @@ from zebra_gis.errors import (
     CRSError,
     EmptyAreaError,
     ImageryError,
+    InputTypeError,
     NoGeoreferenceError,
     OptionError,
     check_number,
+    check_path,
     exception_summary,
 )
 from zebra_gis.geo import bbox_buffered_m, is_duplicate, map_crs
@@ -325,6 +327,11 @@ def detect_crossings(
         if mode not in ("intersections", "corridors"):
             raise OptionError(f"mode must be 'intersections' or 'corridors', not {mode!r}")
         # every option is checked before minutes of work, not when the result is assembled
+        if not isinstance(osm, RoadModel):
+            check_path(osm, "osm (an OSM file or a RoadModel)")
+        if progress is not None and not callable(progress):
+            raise InputTypeError(f"progress must be a callable progress(done, total, message), "
+                                 f"got {type(progress).__name__}")
         check_rule(rule)
         if orientation_method not in ORIENTATION_METHODS:
             raise OptionError(f"unknown orientation method {orientation_method!r}; "

@@ -28,7 +28,7 @@ import pyproj
 import shapely
 from shapely.geometry import LineString, Point
 
-from zebra_gis.errors import CRSError, EmptyAreaError, OptionError, check_number
+from zebra_gis.errors import CRSError, EmptyAreaError, OptionError, check_geodataframe, check_number
 from zebra_gis.geo import require_metric, road_bearing_at
 from zebra_gis.progress import ProgressCallback, report
 
@@ -161,6 +161,8 @@ def verify_location(
         ``loc_rule`` and ``loc_valid``.
     """
     crs = require_metric(blocks, "the blocks")  # the road model's UTM zone, say
+    check_geodataframe(crossings, "the crossings")
+    check_geodataframe(roads, "the roads")
     width_factor = check_number("width_factor", width_factor, low=0, low_open=True)
     min_radius_m = check_number("min_radius_m", min_radius_m, low=0)
     on_street_tolerance_m = check_number("on_street_tolerance_m", on_street_tolerance_m, low=0)

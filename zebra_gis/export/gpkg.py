@@ -367,6 +367,9 @@ def write_geopackage(
     if update and not _is_geopackage(path):
         raise OutputError(f"{str(path)!r} exists and is not a GeoPackage: layers cannot be added to it; "
                           "choose another path")
+    if not isinstance(layers, Mapping):
+        raise OptionError(f"layers must be a mapping of layer name to (Geo)DataFrame, got {type(layers).__name__}; "
+                          "e.g. write_geopackage(path, {'crossings': gdf})")
     if not layers:
         raise OptionError("write_geopackage needs at least one layer")
     for name in layers:

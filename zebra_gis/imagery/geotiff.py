@@ -637,6 +637,13 @@ def open_imagery(
     """
     if isinstance(path_or_source, ImagerySource) and not isinstance(path_or_source, (str, os.PathLike)):
         return path_or_source
+    if not isinstance(path_or_source, str | os.PathLike) and not (
+            isinstance(path_or_source, list | tuple) and path_or_source
+            and all(isinstance(p, str | os.PathLike) for p in path_or_source)):
+        from zebra_gis.errors import InputTypeError
+
+        raise InputTypeError(f"the imagery must be a raster path, a folder or list of tiles, an XYZ URL template "
+                             f"or an ImagerySource, got {type(path_or_source).__name__}")
     if isinstance(path_or_source, (str, os.PathLike)):
         from zebra_gis.imagery.xyz import (
             is_tile_folder,
