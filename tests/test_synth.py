@@ -388,3 +388,23 @@ def test_patch_angles_follow_rotation():
     assert abs(image_angle_deg(T0, east) - 90.0) < 1e-9
     assert abs(image_angle_deg(T30, east) - 60.0) < 1e-9
     assert T30 @ (50, 50) == pytest.approx((0.0, 0.0))
+
+
+def test_a_bbox_far_beyond_the_data_renders_the_data():
+    # a world bbox (its UTM corners are nonsense) or a degree around a district: the scene covers
+    # the extract's roads grown by 500 m, not "no roads" and not 250,000 x 370,000 px of empty land
+    from zebra_gis.roads import road_model_from_file
+
+    m = road_model_from_file(OSM)
+    rw, rs, re_, rn = m.roads.to_crs(4326).total_bounds
+    for bbox in ((-179.0, -89.0, 179.0, 89.0), (2.0, 48.0, 3.0, 49.0)):
+        inp = scene_inputs(m, bbox=bbox)
+        w, s, e, n = inp.extent
+        roads = inp.roads.total_bounds
+        assert 400 < roads[0] - w < 600 and 400 < e - roads[2] < 600  # metres beyond the roads
+        assert 400 < roads[1] - s < 600 and 400 < n - roads[3] < 600
+    from zebra_gis.errors import EmptyAreaError
+
+    with pytest.raises(EmptyAreaError, match="does not overlap the roads"):
+        scene_inputs(m, bbox=(10.0, 50.0, 10.1, 50.1))
+    assert rw < re_ and rs < rn

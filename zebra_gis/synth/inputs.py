@@ -9,6 +9,7 @@ or a path to an OSM file. Context layers (buildings, trees, parks, tram lines, p
 from __future__ import annotations
 
 import logging
+import math
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -242,8 +243,19 @@ def scene_inputs(
     if len(roads) == 0:
         raise EmptyAreaError("no roads in the area; choose a bbox inside the OSM extract")
     if bbox is not None:
+        # the bbox within the data (roads grown by 500 m): a bbox far larger than the extract (a
+        # world one, a degree around a district) renders the district, not empty land or nothing
+        rw, rs, re_, rn = (float(v) for v in roads.to_crs(4326).total_bounds)
+        dlat = 500.0 / 111_320.0
+        dlon = dlat / max(0.01, math.cos(math.radians((rs + rn) / 2.0)))
+        w, s, e, n = (max(bbox[0], rw - dlon), max(bbox[1], rs - dlat), min(bbox[2], re_ + dlon),
+                      min(bbox[3], rn + dlat))
+        if w >= e or s >= n:
+            raise EmptyAreaError(f"the bbox does not overlap the roads (lon {rw:.5f}..{re_:.5f}, lat {rs:.5f}.."
+                                 f"{rn:.5f}); check W,S,E,N order and that it overlaps the data")
+        if (w, s, e, n) != tuple(bbox):
+            log.info("bbox clipped to the data: %s", ",".join(f"{v:.5f}" for v in (w, s, e, n)))
         tr = Transformer.from_crs(4326, crs, always_xy=True)
-        w, s, e, n = bbox
         xs, ys = tr.transform([w, e, e, w], [s, s, n, n])
         extent = (min(xs), min(ys), max(xs), max(ys))
     else:
