@@ -344,6 +344,12 @@ def angle_diff_undirected(a, b):
     return np.minimum(d, 180.0 - d)
 
 
+def bbox_intersection(a, b) -> tuple[float, float, float, float] | None:
+    """The overlap of two ``(W, S, E, N)`` boxes in degrees, or None when they do not overlap."""
+    w, s, e, n = max(a[0], b[0]), max(a[1], b[1]), min(a[2], b[2]), min(a[3], b[3])
+    return (float(w), float(s), float(e), float(n)) if w < e and s < n else None
+
+
 def bbox_buffered_m(bbox, margin_m: float) -> tuple[float, float, float, float]:
     """A ``(W, S, E, N)`` box in degrees grown by ``margin_m`` metres on every side.
 

@@ -819,12 +819,12 @@ def _data_extent(data: osm.OsmData, bbox: osm.BBox | None) -> osm.BBox:
     the blocks at its own edge: the land between the outermost streets and that edge holds no
     data, and closing it there makes one large block of it around the extract.
     """
-    w, s, e, n = data.bounds()
+    from zebra_gis.geo import bbox_intersection
+
+    bounds = data.bounds()
     if bbox is None:
-        return w, s, e, n
-    bw, bs, be, bn = bbox
-    inter = (max(w, bw), max(s, bs), min(e, be), min(n, bn))
-    return inter if inter[0] < inter[2] and inter[1] < inter[3] else tuple(bbox)
+        return bounds
+    return bbox_intersection(bounds, bbox) or tuple(bbox)
 
 
 def road_model_from_file(

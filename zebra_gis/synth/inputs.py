@@ -9,7 +9,6 @@ or a path to an OSM file. Context layers (buildings, trees, parks, tram lines, p
 from __future__ import annotations
 
 import logging
-import math
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -29,7 +28,7 @@ from zebra_gis.errors import (
     OSMError,
     UnsupportedFormatError,
 )
-from zebra_gis.geo import metric_problem
+from zebra_gis.geo import bbox_buffered_m, bbox_intersection, metric_problem
 
 __all__ = ["SceneInputs", "scene_inputs", "DRIVABLE"]
 
@@ -246,14 +245,12 @@ def scene_inputs(
         # the bbox within the data (roads grown by 500 m): a bbox far larger than the extract (a
         # world one, a degree around a district) renders the district, not empty land or nothing
         rw, rs, re_, rn = (float(v) for v in roads.to_crs(4326).total_bounds)
-        dlat = 500.0 / 111_320.0
-        dlon = dlat / max(0.01, math.cos(math.radians((rs + rn) / 2.0)))
-        w, s, e, n = (max(bbox[0], rw - dlon), max(bbox[1], rs - dlat), min(bbox[2], re_ + dlon),
-                      min(bbox[3], rn + dlat))
-        if w >= e or s >= n:
+        clipped = bbox_intersection(bbox, bbox_buffered_m((rw, rs, re_, rn), 500.0))
+        if clipped is None:
             raise EmptyAreaError(f"the bbox does not overlap the roads (lon {rw:.5f}..{re_:.5f}, lat {rs:.5f}.."
                                  f"{rn:.5f}); check W,S,E,N order and that it overlaps the data")
-        if (w, s, e, n) != tuple(bbox):
+        w, s, e, n = clipped
+        if clipped != tuple(bbox):
             log.info("bbox clipped to the data: %s", ",".join(f"{v:.5f}" for v in (w, s, e, n)))
         tr = Transformer.from_crs(4326, crs, always_xy=True)
         xs, ys = tr.transform([w, e, e, w], [s, s, n, n])
