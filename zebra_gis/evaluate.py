@@ -1497,28 +1497,9 @@ def write_report(result: dict, out_dir: str | os.PathLike, *, title: str = "cros
     except OSError as exc:
         raise OutputError(f"cannot create {out}: {exc.strerror}; choose a writable folder") from None
     paths = {"json": out / "metrics.json", "csv": out / "per_image.csv", "png": out / "pr_curve.png"}
-    staged: list[tuple[Path, Path]] = []  # (temporary, final) of every file written so far
-    try:
-        _write_report_files(result, out, paths, staged, title)
-        moved = 0
-        try:
-            for tmp, final in staged:
-                os.replace(tmp, final)
-                moved += 1
-        except KeyboardInterrupt as exc:  # the moves take microseconds: finish the set
-            from zebra_gis.export.atomic import note_written
+    from zebra_gis.export.atomic import write_together
 
-            for tmp, final in staged[moved:]:
-                os.replace(tmp, final)
-            note_written(exc, out)
-            raise
-        except OSError as exc:
-            raise OutputError(f"cannot move the report into {out}: {exception_summary(exc)}; "
-                              "choose a writable folder") from None
-    finally:
-        for tmp, _ in staged:
-            for f in (tmp, *tmp.parent.glob(tmp.name + "-*")):  # a GeoPackage's -journal / -wal
-                f.unlink(missing_ok=True)
+    write_together(_report_files(result, out, paths, title), folder=out)
     # an earlier evaluation's error files in this folder would pass for this one's
     for key, name in (("errors_csv", "errors.csv"), ("errors_gpkg", "errors.gpkg")):
         if key not in paths and (out / name).is_file():
@@ -1527,22 +1508,11 @@ def write_report(result: dict, out_dir: str | os.PathLike, *, title: str = "cros
     return {k: str(v) for k, v in paths.items()}
 
 
-def _write_report_files(result: dict, out: Path, paths: dict, staged: list, title: str) -> None:
-    """Write :func:`write_report`'s files to temporary names, appended to ``staged``."""
-    import uuid
-
-    def atomic(path: Path, write, errors: tuple = (OSError,)) -> None:
-        if path.is_dir():
-            raise OutputError(f"cannot write {path}: it is a folder; remove it or choose another report folder")
-        tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:8]}.tmp{path.suffix}")
-        staged.append((tmp, path))
-        try:
-            write(tmp)
-        except errors as exc:
-            raise OutputError(f"cannot write {path}: {exception_summary(exc)}; choose a writable folder") from None
-
-    atomic(paths["json"], lambda t: t.write_text(json.dumps({"summary": result["summary"], "pr": result["pr"]},
-                                                            indent=1)))
+def _report_files(result: dict, out: Path, paths: dict, title: str):
+    """:func:`write_report`'s files as ``(path, write, errors)`` for
+    :func:`~zebra_gis.export.atomic.write_together` (``paths`` gains the error files' entries)."""
+    yield paths["json"], lambda t: t.write_text(json.dumps({"summary": result["summary"], "pr": result["pr"]},
+                                                           indent=1)), (OSError,)
     rows = result["per_image"]
 
     def write_csv(t: Path) -> None:
@@ -1552,7 +1522,7 @@ def _write_report_files(result: dict, out: Path, paths: dict, staged: list, titl
                 wr.writeheader()
                 wr.writerows(rows)
 
-    atomic(paths["csv"], write_csv)
+    yield paths["csv"], write_csv, (OSError,)
     errors = result.get("errors")
     if errors is not None:
         paths["errors_csv"] = out / "errors.csv"
@@ -1565,7 +1535,7 @@ def _write_report_files(result: dict, out: Path, paths: dict, staged: list, titl
                 wr.writeheader()
                 wr.writerows(errors)
 
-        atomic(paths["errors_csv"], write_errors)
+        yield paths["errors_csv"], write_errors, (OSError,)
         if result.get("crs"):
             import geopandas as gpd
 
@@ -1574,8 +1544,12 @@ def _write_report_files(result: dict, out: Path, paths: dict, staged: list, titl
                                    columns=[k for k in cols if k not in ("x", "y")],
                                    geometry=gpd.points_from_xy([e["x"] for e in errors], [e["y"] for e in errors]),
                                    crs=result["crs"])
-            atomic(paths["errors_gpkg"], lambda t: gdf.to_file(t, layer="errors", driver="GPKG"),
-                   errors=(OSError, RuntimeError))
+            yield paths["errors_gpkg"], lambda t: gdf.to_file(t, layer="errors", driver="GPKG"), (OSError, RuntimeError)
+    yield paths["png"], lambda t: _write_pr_curve(t, result, title), (OSError,)
+
+
+def _write_pr_curve(path: Path, result: dict, title: str) -> None:
+    """The precision-recall curve of an evaluation as a PNG."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -1595,7 +1569,7 @@ def _write_report_files(result: dict, out: Path, paths: dict, staged: list, titl
     ax.legend(loc="lower left")
     fig.tight_layout()
     try:
-        atomic(paths["png"], lambda t: fig.savefig(t, format="png"))
+        fig.savefig(path, format="png")
     finally:
         plt.close(fig)
 

@@ -15,7 +15,8 @@ from zebra_gis.errors import OutputError, OutputExistsError, ZebraGisError, exce
 
 log = logging.getLogger(__name__)
 
-__all__ = ["check_output_path", "is_special_file", "note_written", "same_file", "write_atomically", "write_both"]
+__all__ = ["check_output_path", "is_special_file", "note_written", "remove_temporary", "same_file", "write_atomically",
+           "write_both", "write_together"]
 
 T = TypeVar("T")
 
@@ -301,6 +302,65 @@ def write_both(first: str | os.PathLike, write_first: Callable[[], T], second: s
                 note_written(exc, first, second)
             raise
     finally:
-        for q in [tmp, *tmp.parent.glob(tmp.name + "-*")]:
-            q.unlink(missing_ok=True)
+        remove_temporary(tmp)
     return out
+
+
+def remove_temporary(tmp: Path) -> None:
+    """Remove a temporary output and its SQLite companions (``-journal``, ``-wal``, ``-shm``), if
+    there; errors are ignored (never hide the error that made us clean up)."""
+    try:
+        found = [tmp, *tmp.parent.glob(tmp.name + "-*")]
+    except OSError:  # the folder is not there or not readable: nothing was written into it
+        return
+    for p in found:
+        try:
+            p.unlink()
+        except OSError:
+            pass
+
+
+def write_together(outputs: Iterable[tuple[Path, Callable[[Path], object], tuple[type[BaseException], ...]]], *,
+                   folder: str | os.PathLike, fix: str = "choose a writable folder") -> None:
+    """Write several files all or none: each to a temporary name beside it, then all moved into place.
+
+    A failed write (full disk, read-only folder) or a Ctrl-C before the moves leaves every
+    earlier file as it was and no temporary file; a Ctrl-C during the moves (microseconds)
+    finishes them, and ``folder`` is reported written (:func:`note_written`).
+
+    Parameters
+    ----------
+    outputs : iterable of (path, write, errors)
+        ``write(tmp)`` writes the file's content to the path it is given; ``errors`` are the
+        exceptions it raises on failure (turned into :class:`~zebra_gis.errors.OutputError`).
+    folder : path, keyword-only
+        Where the files go, for the messages.
+    fix : str, keyword-only
+        The advice when a write fails.
+    """
+    staged: list[tuple[Path, Path]] = []  # (temporary, final) of every file written so far
+    try:
+        for path, write, errors in outputs:
+            if path.is_dir():
+                raise OutputError(f"cannot write {path}: it is a folder; remove it or {fix}")
+            tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:8]}.tmp{path.suffix}")
+            staged.append((tmp, path))
+            try:
+                write(tmp)
+            except errors as exc:
+                raise OutputError(f"cannot write {path}: {exception_summary(exc)}; {fix}") from None
+        moved = 0
+        try:
+            for tmp, final in staged:
+                os.replace(tmp, final)
+                moved += 1
+        except KeyboardInterrupt as exc:  # the moves take microseconds: finish the set
+            for tmp, final in staged[moved:]:
+                os.replace(tmp, final)
+            note_written(exc, folder)
+            raise
+        except OSError as exc:
+            raise OutputError(f"cannot move the files into {folder}: {exception_summary(exc)}; {fix}") from None
+    finally:
+        for tmp, _ in staged:
+            remove_temporary(tmp)

@@ -234,18 +234,6 @@ def _is_spatial(df: pd.DataFrame) -> bool:
     return isinstance(df, gpd.GeoDataFrame) and df._geometry_column_name in df.columns
 
 
-def _unlink_all(tmp: Path) -> None:
-    try:
-        found = [tmp, *tmp.parent.glob(tmp.name + "-*")]  # -journal, -wal, -shm
-    except OSError:  # the folder is not there or not readable: nothing was written into it
-        return
-    for p in found:
-        try:
-            p.unlink()
-        except OSError:  # never hide the error that made us clean up
-            pass
-
-
 def gpkg_layers(path: str | os.PathLike, *, expected: str = "a GeoPackage") -> set[str]:
     """Names of the layers (and attribute tables) of a GeoPackage, with one-line errors.
 
@@ -356,7 +344,7 @@ def write_geopackage(
     path = Path(path)
     if gpkg_version not in ("1.2", "1.3"):
         raise OptionError(f"gpkg_version must be '1.2' or '1.3', got {gpkg_version!r}")
-    from zebra_gis.export.atomic import check_output_path
+    from zebra_gis.export.atomic import check_output_path, remove_temporary
 
     # an existing file (without overwrite), a folder, a missing or unwritable folder, a device
     check_output_path(path, overwrite=overwrite or update, option="the GeoPackage", regular_file=True,
@@ -439,7 +427,7 @@ def write_geopackage(
             raise OutputError(f"could not {step} {str(path)!r}: {exception_summary(exc)}; "
                               "check the path, disk space and permissions (an existing file is unchanged)") from None
     except BaseException:
-        _unlink_all(tmp)
+        remove_temporary(tmp)
         raise
     log.info("wrote %s (%d layers%s)", path, len(layers), ", styled" if qml else "")
     return path
