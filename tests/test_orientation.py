@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import sys
+from dataclasses import astuple
 from pathlib import Path
 
 import cv2
@@ -25,6 +26,8 @@ from zebra_gis.orientation import (
     linescan_scores,
     orient_crossings,
     orient_in_chip,
+    orient_window,
+    orientation_window,
 )
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
@@ -115,6 +118,38 @@ def test_pipeline_call_on_a_large_chip_with_a_detector_polygon():
         assert _err(res, spec) < 0.5, d_m
         res_l = orient_in_chip(chip, poly, method="linescan")
         assert res_l.method == "linescan" and np.isfinite(res_l.stripe_angle_deg)
+
+
+def test_a_window_cut_from_the_chip_measures_what_the_chip_does():
+    """The pipeline cuts each detection's window and measures it after the merge: the same result
+    as measuring in the chip, from a grey copy of the footprint's box only (the chip is not kept)."""
+    from zebra_gis.imagery.chip import Chip
+
+    spec = CrossingSpec(stripe_angle_deg=33.0, gsd=0.1, n_stripes=8, stripe_width_m=0.5,
+                        gap_m=0.6, stripe_length_m=4.0, size_m=40.0)
+    img, info = render_crossing(spec, "occluded", seed=5, center_offset_m=(-5.0, 3.0))
+    valid = np.ones(img.shape[:2], bool)
+    valid[:, :150] = False  # a chip at the imagery's edge: the crossing's left end has no data
+    fp = info["footprint_px"]
+    for v in (None, valid):
+        chip = Chip(img, Affine(0.1, 0, 500000, 0, -0.1, 6650000), CRS.from_epsg(32631), 0.1,
+                    (500020.0, 6649980.0), valid=v)
+        for method in ("default", "linescan"):
+            want = orient_in_chip(chip, fp, method=method)
+            w = orientation_window(chip, footprint=fp)
+            got = orient_window(w, method=method)
+            # every field equal, NaN where the other is NaN
+            assert all(a == b or (a != a and b != b) for a, b in zip(astuple(got), astuple(want), strict=True))
+        assert np.isfinite(want.stripe_angle_deg) and _err(want, spec) < 1.0
+        assert w.gray.dtype == np.uint8 and w.gray.base is None and not w.gray.flags.writeable
+        x0, y0, x1, y1 = fp.bounds
+        margin = 1.5 / spec.gsd + 2
+        assert w.origin == (max(0, math.floor(x0 - margin)), max(0, math.floor(y0 - margin)))
+        assert w.gray.shape == (math.ceil(y1 + margin) - w.origin[1], math.ceil(x1 + margin) - w.origin[0])
+        assert w.gray.size < 0.25 * img.shape[0] * img.shape[1]
+        assert (w.valid is None) == (v is None)
+    with pytest.raises(ValueError, match="hough"):
+        orient_window(w, method="hough")
 
 
 def test_default_estimator_measures_stripes_and_extent():

@@ -35,9 +35,14 @@ LABELS = SAMPLE / "paris_sample_labels.gpkg"
 BBOX = (2.3622, 48.8609, 2.3649, 48.8623)
 
 
+#: the (done, total, message) progress calls of the module's run
+PROGRESS: list[tuple[int, int, str]] = []
+
+
 @pytest.fixture(scope="module")
 def result():
-    return detect_crossings(osm=OSM, imagery=ORTHO, mode="corridors", bbox=BBOX, crs=None)
+    return detect_crossings(osm=OSM, imagery=ORTHO, mode="corridors", bbox=BBOX, crs=None,
+                            progress=lambda d, t, m: PROGRESS.append((d, t, m)))
 
 
 @pytest.fixture(scope="module")
@@ -111,6 +116,33 @@ def test_no_duplicates_across_overlapping_chips(result):
     chips = result.layers["chips"]
     assert chips.n_crossings.sum() == len(c) and (chips.n_crossings <= chips.n_detections).all()
     assert chips.n_detections.sum() >= c.n_chips.sum() > len(c)  # overlapping corridor chips
+
+
+def test_only_the_merged_detections_are_oriented_and_as_in_their_chip(result):
+    """Orientation runs after the merge (the duplicates' cost is saved) on the window each
+    detection kept of its chip: the bearings are those measured in the chip itself."""
+    from zebra_gis.imagery.geotiff import open_imagery
+    from zebra_gis.orientation import image_angle_to_bearing, orient_in_chip
+
+    c = result.layers["crossings"]
+    chips = result.layers["chips"]
+    stage = [(d, t) for d, t, m in PROGRESS if m == "orienting crossings"]
+    assert stage[0] == (0, len(c)) and stage[-1] == (len(c), len(c))
+    assert chips.n_detections.sum() >= len(c) + 3  # duplicates of the overlapping chips: not oriented
+    assert c.crossing_bearing_deg.notna().all() and (c.orientation_method == "default").all()
+    src = open_imagery(ORTHO)
+    fps = result.layers["crossing_footprints"].set_index("crossing_id").geometry
+    for row in c.head(4).itertuples():
+        ch = chips.set_index("chip_id").loc[row.chip_id]
+        chip = src.read_chip((ch.cx, ch.cy), size_m=ch.size_m, gsd=result.run_info["gsd_m"], crs=result.crs)
+        col, r = chip.world_to_pixel(*np.asarray(fps[row.crossing_id].exterior.coords).T)
+        poly = shapely.Polygon(np.column_stack([col, r]))
+        ori = orient_in_chip(chip, poly)
+        at = (poly.centroid.x, poly.centroid.y)
+        assert image_angle_to_bearing(ori.crossing_angle_deg, chip.transform, chip.crs, at=at) == \
+            pytest.approx(row.crossing_bearing_deg, abs=1e-6)
+        assert ori.stripe_count == row.stripe_count
+        assert ori.crossing_length_m == pytest.approx(row.crossing_length_m, abs=1e-6)
 
 
 def test_geopackage_layers_fields_styles(result, tmp_path):

@@ -61,6 +61,9 @@ __all__ = [
     "OrientationResult",
     "estimate_orientation",
     "orient_in_chip",
+    "OrientationWindow",
+    "orientation_window",
+    "orient_window",
     "image_angle_to_bearing",
     "bearing_to_image_angle",
     "orient_crossings",
@@ -220,8 +223,48 @@ def _has_contrast(p: _Prepared) -> bool:
     return g.size >= 16 and float(np.std(g)) >= _MIN_CONTRAST
 
 
-def _prepare(image: Any, gsd: float | None, center: Any, footprint: Any,
-             crop_m: float | None) -> _Prepared:
+@dataclass(frozen=True)
+class OrientationWindow:
+    """The pixels the orientation of one crossing is measured on, cut from its image.
+
+    Made by :func:`orientation_window`; measured by :func:`orient_window`. A window holds only
+    the footprint's box (plus the estimators' margin) in grey, so many can be kept while the
+    duplicates among detections are merged, and only the kept ones measured.
+
+    Attributes
+    ----------
+    gray : numpy.ndarray
+        ``uint8`` ``(h, w)`` grey levels.
+    valid : numpy.ndarray or None
+        Boolean ``(h, w)``: pixels with data; ``None`` when all have.
+    footprint : shapely geometry or None
+        The footprint in window pixels.
+    cx, cy : float
+        The crossing's centre in window pixels.
+    gsd : float
+        Metres per pixel.
+    origin : (int, int)
+        ``(col, row)`` of the window's top-left pixel in the image it was cut from.
+    """
+
+    gray: np.ndarray
+    valid: np.ndarray | None
+    footprint: Any
+    cx: float
+    cy: float
+    gsd: float
+    origin: tuple[int, int]
+
+
+def orientation_window(
+    image: np.ndarray | Chip,
+    *,
+    gsd: float | None = None,
+    center: tuple[float, float] | None = None,
+    footprint: Any = None,
+    crop_m: float | None = None,
+) -> OrientationWindow:
+    """Cut the window :func:`estimate_orientation` measures (same arguments); see :func:`orient_window`."""
     valid = None
     if isinstance(image, Chip):
         if gsd is not None and abs(float(gsd) - image.gsd) > 1e-9 * max(1.0, image.gsd):
@@ -274,22 +317,29 @@ def _prepare(image: Any, gsd: float | None, center: Any, footprint: Any,
     if arr.ndim == 3:
         gray = cv2.cvtColor(np.ascontiguousarray(arr[..., :3]), cv2.COLOR_RGB2GRAY)
     else:
-        gray = arr
-    gray = gray.astype(np.float32)
+        gray = np.array(arr)  # a copy: the window does not keep the whole image alive
     if valid is not None:
-        valid = valid[y0:y1, x0:x1]
+        valid = np.asarray(valid[y0:y1, x0:x1], bool)
+        valid = None if np.all(valid) else valid.copy()
     cx, cy = cx - x0, cy - y0
     if fp is not None and (x0 or y0):
         from shapely import affinity
 
         fp = affinity.translate(fp, -x0, -y0)
+    for a in (gray, valid):
+        if a is not None:
+            a.setflags(write=False)
+    return OrientationWindow(gray, valid, fp, cx, cy, float(gsd), (x0, y0))
+
+
+def _prepare(w: OrientationWindow) -> _Prepared:
     mask = None
-    if fp is not None:
-        mask = _rasterize(fp, gray.shape)
-    if valid is not None and not np.all(valid):
-        mask = np.asarray(valid, bool) if mask is None else (mask & np.asarray(valid, bool))
-    valid = None if valid is None or np.all(valid) else np.asarray(valid, bool)
-    return _Prepared(np.ascontiguousarray(gray), float(gsd), cx, cy, mask, fp is not None, valid)
+    if w.footprint is not None:
+        mask = _rasterize(w.footprint, w.gray.shape)
+    if w.valid is not None:
+        mask = w.valid if mask is None else (mask & w.valid)
+    return _Prepared(np.ascontiguousarray(w.gray, dtype=np.float32), w.gsd, w.cx, w.cy, mask,
+                     w.footprint is not None, w.valid)
 
 
 # --------------------------------------------------------------------------------------------
@@ -1632,9 +1682,25 @@ def estimate_orientation(
     OrientationResult
         NaN angles and ``confidence == 0`` when nothing could be measured.
     """
+    _check_method(method)
+    return orient_window(orientation_window(image, gsd=gsd, center=center, footprint=footprint, crop_m=crop_m),
+                         method=method)
+
+
+def _check_method(method: str) -> None:
     if method not in METHODS:
         raise OptionError(f"unknown orientation method {method!r}; use one of {', '.join(METHODS)}")
-    p = _prepare(image, gsd, center, footprint, crop_m)
+
+
+def orient_window(window: OrientationWindow, *, method: str = "default") -> OrientationResult:
+    """Measure the orientation in a window cut by :func:`orientation_window`.
+
+    ``orient_window(orientation_window(image, **kw), method=m)`` is
+    ``estimate_orientation(image, **kw, method=m)``; the angles are in the frame of the image the
+    window was cut from (a window is not rotated, only cropped).
+    """
+    _check_method(method)
+    p = _prepare(window)
     if not _has_contrast(p):  # a blank window (all white, black or grey): nothing to measure
         return _nan_result(method)
     if method == "linescan":

@@ -5,15 +5,17 @@ Stages (each usable alone from its own module)::
     road model (roads, intersections, blocks, OSM crossings)      zebra_gis.roads
       → chips (intersections | corridors)                          zebra_gis.chips
       → detector on each chip, footprints in world coordinates     zebra_gis.detect
-      → duplicates across overlapping chips merged (polygon NMS)
       → classifier probability on each detection                   zebra_gis.detect
-      → orientation in the chip                                    zebra_gis.orientation
+      → duplicates across overlapping chips merged (polygon NMS)
+      → orientation of each kept detection, in its chip's pixels    zebra_gis.orientation
       → location-wise verification (Algorithm 1) + decision        zebra_gis.verify
       → conflation with OSM crossings                              zebra_gis.conflate
       → block-to-block links                                       zebra_gis.links
 
-Chips are read and processed one at a time, so memory does not grow with the area; only the
-detections (a few hundred bytes each) are kept.
+Chips are read and processed one at a time, so memory does not grow with the chips; only the
+detections are kept, each with the grey window around its footprint that orientation measures
+(10 kB on average at 0.1 m/px) until the merge has dropped the duplicates (45 % of them on the
+sample).
 """
 
 from __future__ import annotations
@@ -54,7 +56,8 @@ from zebra_gis.orientation import METHODS as ORIENTATION_METHODS
 from zebra_gis.orientation import (
     ORIENTATION_COLUMNS,
     image_angle_to_bearing,
-    orient_in_chip,
+    orient_window,
+    orientation_window,
     skew_to_road_deg,
 )
 from zebra_gis.progress import ProgressCallback, report
@@ -527,6 +530,9 @@ def detect_crossings(
             rows = [r for r in rows if bbox_area.contains(r["footprint"].centroid)]
             if len(rows) < n_all:
                 log.info("%d detections outside the bbox dropped", n_all - len(rows))
+        times["verify_s"] = time.perf_counter() - t0
+        _orient_rows(rows, method=orientation_method, times=times, progress=progress)
+        t0 = time.perf_counter()
         crossings = _crossings_frame(rows, mcrs, source=str(getattr(src, "name", imagery)), model_version=model_version)
         crossings = verify_location(crossings, blocks=model.blocks, roads=model.roads)
         crossings["cls_valid"] = (classifier_decision(crossings["cls_score"], threshold=cls_threshold)
@@ -539,7 +545,7 @@ def detect_crossings(
         crossings, osm_cr = conflate_with_osm(crossings, model.osm_crossings, roads=model.roads)
         crossings["crossing_control"] = crossing_control(crossings, model.osm_crossings)
         links = links_from_crossings(crossings[crossings["verified"]], model.blocks)
-        times["verify_s"] = time.perf_counter() - t0
+        times["verify_s"] += time.perf_counter() - t0
 
         chips = chips.assign(status=chip_status + ["skipped"] * (len(chips) - len(chip_status)))
         # raw detections per chip (before duplicates of overlapping chips are merged and the bbox
@@ -664,9 +670,6 @@ def _process_chip(
     for d, prob in zip(dets, probs, strict=True):
         poly_px = d.polygon
         cpx = poly_px.centroid
-        ori = orient_in_chip(chip, poly_px, method=orientation_method)
-        bearing = image_angle_to_bearing(ori.crossing_angle_deg, chip.transform, chip.crs, at=(cpx.x, cpx.y))
-        stripe_b = image_angle_to_bearing(ori.stripe_angle_deg, chip.transform, chip.crs, at=(cpx.x, cpx.y))
         wx, wy = chip.pixel_to_world(*np.asarray(poly_px.exterior.coords).T)
         minx, miny, maxx, maxy = poly_px.bounds
         edge_px = min(minx, miny, chip.width - maxx, chip.height - maxy)
@@ -679,22 +682,43 @@ def _process_chip(
                 "source_image": str(tile or chip.source or getattr(src, "name", "")),
                 "score": float(d.score),
                 "cls_score": float(prob),
-                "crossing_bearing_deg": float(bearing),
-                "stripe_bearing_deg": float(stripe_b),
-                "orientation_method": ori.method,
-                "orientation_confidence": float(ori.confidence),
-                "band_measured": bool(ori.band_measured),
-                "stripe_count": int(ori.stripe_count),
-                "stripe_period_m": float(ori.stripe_period_m),
-                "crossing_length_m": float(ori.crossing_length_m),
-                "crossing_width_m": float(ori.crossing_width_m),
                 "chip_id": ch.chip_id,
                 "edge_margin_m": float(edge_px * chip.gsd),
                 "intersection_id": int(ch.intersection_id),
+                # measured once duplicates are merged (_orient_rows): the window is small, the chip is not kept
+                _PENDING: (orientation_window(chip, footprint=poly_px), chip.transform, chip.crs, (cpx.x, cpx.y)),
             }
         )
     times["orient_s"] += time.perf_counter() - td
     return ("processed" if min(cov, valid_frac) >= 0.999 else "partial"), found
+
+
+#: A detection row's orientation window (with its chip's transform, CRS and the footprint's
+#: centre in chip pixels), measured by :func:`_orient_rows` after the merge
+_PENDING = "_orientation_window"
+
+
+def _orient_rows(rows: list[dict], *, method: str, times: dict[str, float],
+                 progress: ProgressCallback | None) -> None:
+    """Measure the orientation of the detections kept by the merge, in place."""
+    t0 = time.perf_counter()
+    report(progress, 0, len(rows), "orienting crossings")
+    for k, r in enumerate(rows):
+        window, transform, crs, at = r.pop(_PENDING)
+        ori = orient_window(window, method=method)
+        r.update({
+            "crossing_bearing_deg": float(image_angle_to_bearing(ori.crossing_angle_deg, transform, crs, at=at)),
+            "stripe_bearing_deg": float(image_angle_to_bearing(ori.stripe_angle_deg, transform, crs, at=at)),
+            "orientation_method": ori.method,
+            "orientation_confidence": float(ori.confidence),
+            "band_measured": bool(ori.band_measured),
+            "stripe_count": int(ori.stripe_count),
+            "stripe_period_m": float(ori.stripe_period_m),
+            "crossing_length_m": float(ori.crossing_length_m),
+            "crossing_width_m": float(ori.crossing_width_m),
+        })
+        report(progress, k + 1, len(rows), "orienting crossings")
+    times["orient_s"] += time.perf_counter() - t0
 
 
 def _input_name(x: Any) -> str:

@@ -611,19 +611,28 @@ def test_detect_on_the_sample_writes_every_layer_like_the_library(
 
 
 @pytest.mark.parametrize("whole", [False, True])
-def test_detect_osm_whole_file_ignores_the_margin(qgis_app, sample_osm, sample_ortho, shipped_models, tmp_path, whole):
-    """OSM_WHOLE_FILE is the CLI's --osm-margin all: the graph and blocks of every way of the file."""
+def test_detect_osm_whole_file_ignores_the_margin(qgis_app, sample_osm, sample_ortho, shipped_models, tmp_path, whole,
+                                                 feedback_factory):
+    """OSM_WHOLE_FILE is the CLI's --osm-margin all: the graph and blocks of every way of the file.
+    The bar has a quarter per stage: the OSM file, the blocks, the chips, orienting the crossings."""
     import processing
 
     from zebra_gis.pipeline import detect_crossings
 
     out = str(tmp_path / "d.gpkg")
     bbox = (2.3595, 48.8615, 2.3615, 48.8630)
+    fb = feedback_factory()
     processing.run(
         "zebra_crossings:detect",
         {"OSM": sample_osm, "IMAGERY": sample_ortho, "BBOX": f"{bbox[0]},{bbox[2]},{bbox[1]},{bbox[3]} [EPSG:4326]",
          "MODE": 1, "OSM_MARGIN": 0.0, "OSM_WHOLE_FILE": whole, "OUTPUT": out},
+        feedback=fb,
     )
+    assert fb.progress == sorted(fb.progress) and max(fb.progress) == 100
+    # the chips end at three quarters; the orientation of each crossing moves the last quarter
+    n = gpkg_layers(out)["crossings"]
+    assert n >= 2 and "orienting crossings" in fb.infos
+    assert fb.progress[-n - 1:] == pytest.approx([75 + 25 * k / n for k in range(n + 1)]), fb.progress
     lib = detect_crossings(osm=sample_osm, imagery=sample_ortho, bbox=bbox, mode="corridors",
                            osm_margin_m=None if whole else 0.0)
     counts = gpkg_layers(out)

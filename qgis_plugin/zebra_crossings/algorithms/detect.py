@@ -29,7 +29,7 @@ MODES = ("intersections", "corridors")
 
 class DetectCrossingsAlgorithm(ZebraAlgorithm):
     NAME = "detect"
-    STAGES = 3  # reading the OSM file, the blocks, the chips
+    STAGES = 4  # reading the OSM file, the blocks, the chips, orienting the kept detections
     DISPLAY = "Detect zebra crossings"
     HELP = (
         "Finds zebra crossings in an orthophoto, guided by the OpenStreetMap road network.<br><br>"
