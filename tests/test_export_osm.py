@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import xml.etree.ElementTree as ET
 
 import geopandas as gpd
@@ -34,10 +35,15 @@ OSM = """<?xml version='1.0' encoding='UTF-8'?>
 """
 
 
+def stamped(xml: str) -> str:
+    """Objects with a timestamp, as an extract with metadata has (version 1 without one is a placeholder)."""
+    return re.sub(r'(<(?:node|way) id="\d+") version=', r'\1 timestamp="2024-05-01T10:00:00Z" version=', xml)
+
+
 @pytest.fixture()
 def osm_file(tmp_path):
     p = tmp_path / "t.osm"
-    p.write_text(OSM)
+    p.write_text(stamped(OSM))
     return p
 
 
@@ -58,7 +64,8 @@ def test_crossing_inserted_into_way(osm_file):
         crs=4326,
     )
     xml, stats = osm_review_xml(cr, read_road_ways(osm_file))
-    assert stats == {"crossings": 1, "nodes_new": 1, "nodes_tagged": 0, "skipped_far": 0, "ways_modified": 1}
+    assert stats == {"crossings": 1, "nodes_new": 1, "nodes_tagged": 0, "nodes_marked": 0, "nodes_flagged": 0,
+                     "duplicates": 0, "skipped_far": 0, "ways_modified": 1}
     root = ET.fromstring(xml)
     assert root.get("upload") == "never"
     new = [n for n in root.iter("node") if int(n.get("id")) < 0]
@@ -68,8 +75,10 @@ def test_crossing_inserted_into_way(osm_file):
     assert tags["highway"] == "crossing"
     assert tags["crossing"] == "uncontrolled"
     assert tags["crossing:markings"] == "zebra"
-    assert tags["source"] == "zebra_gis"
-    assert "review" in tags["note"]
+    # the review aid is a fixme (JOSM's validator lists it; deleted after review), no source= on the node
+    assert "source" not in tags and "note" not in tags
+    assert "zebra markings detected" in tags["fixme"] and "crossing=uncontrolled is inferred" in tags["fixme"]
+    assert root.find("bounds") is not None
     # placed on the way: latitude of the road, longitude of the foot of the perpendicular
     assert float(node.get("lat")) == pytest.approx(48.86, abs=1e-7)
     _, _, d = g.inv(float(node.get("lon")), float(node.get("lat")), 2.3503, 48.86)
@@ -120,7 +129,7 @@ def test_existing_nodes_keep_their_tags(tmp_path):
     node's own tags win; on a signals node or a junction a new crossing node is inserted and the
     existing node is left exactly as it was."""
     osm = tmp_path / "n.osm"
-    osm.write_text("""<?xml version='1.0' encoding='UTF-8'?>
+    osm.write_text(stamped("""<?xml version='1.0' encoding='UTF-8'?>
 <osm version="0.6" generator="test">
   <node id="1" version="1" lat="48.8600000" lon="2.3500000"/>
   <node id="2" version="1" lat="48.8600000" lon="2.3510000"><tag k="highway" v="traffic_signals"/></node>
@@ -131,7 +140,7 @@ def test_existing_nodes_keep_their_tags(tmp_path):
   <way id="10" version="1"><nd ref="1"/><nd ref="2"/><nd ref="3"/><nd ref="4"/><nd ref="5"/><tag k="highway" v="residential"/></way>
   <way id="11" version="1"><nd ref="3"/><nd ref="6"/><tag k="highway" v="residential"/></way>
 </osm>
-""")
+"""))
     # on node 1 (untagged, one way), node 2 (signals), node 3 (junction of 10 and 11), node 4 (a crossing)
     cr = gpd.GeoDataFrame({"traffic_signals": [False] * 4},
                           geometry=[Point(2.35, 48.86), Point(2.351, 48.86), Point(2.352, 48.86), Point(2.353, 48.86)],
@@ -174,8 +183,6 @@ def test_an_extract_without_versions_is_refused_not_given_made_up_ones(osm_file,
     """An OSM file written without metadata (no version attributes): the review file would have
     to repeat each modified way's version, so the export says what to pass instead of writing
     ``version="1"`` (JOSM refuses a missing version; a made-up one conflicts on upload)."""
-    import re
-
     from zebra_gis.errors import OSMError
 
     bare = tmp_path / "bare.osm"
@@ -183,7 +190,7 @@ def test_an_extract_without_versions_is_refused_not_given_made_up_ones(osm_file,
     w = read_road_ways(bare)
     assert w.ways[10][2] == 0 and w.nodes[1][2] == 0 and w.name == "bare.osm"
     cr = gpd.GeoDataFrame({"traffic_signals": [False]}, geometry=[Point(2.3503, 48.86003)], crs=4326)
-    with pytest.raises(OSMError, match=r"bare.osm carries no object versions \(node 1 has none\).*out meta") as ei:
+    with pytest.raises(OSMError, match=r"bare.osm carries no object versions \(node 1 has none.*out meta") as ei:
         osm_review_xml(cr, w)
     assert "\n" not in str(ei.value)
     # with versions: the way's own version (7) is written back
@@ -229,4 +236,116 @@ def test_the_crossing_tag_is_the_crossing_control(osm_file, control, tag):
     node = next(n for n in ET.fromstring(xml).iter("node") if int(n.get("id")) < 0)
     tags = {t.get("k"): t.get("v") for t in node.iter("tag")}
     assert tags.get("crossing") == tag and tags["crossing:markings"] == "zebra"
-    assert ("check for pedestrian signals" in tags["note"]) == (tag is None)
+    assert ("check for pedestrian signals" in tags["fixme"]) == (tag is None)
+
+
+JUNCTIONS = """<?xml version='1.0' encoding='UTF-8'?>
+<osm version="0.6" generator="test">
+  <node id="1" version="2" lat="48.8600000" lon="2.3500000"/>
+  <node id="2" version="2" lat="48.8600000" lon="2.3510000"/>
+  <node id="3" version="2" lat="48.8600000" lon="2.3520000"/>
+  <node id="4" version="2" lat="48.8600000" lon="2.3530000"/>
+  <node id="5" version="2" lat="48.8605000" lon="2.3510000"/>
+  <node id="6" version="2" lat="48.8595000" lon="2.3520000"/>
+  <node id="7" version="2" lat="48.8610000" lon="2.3500000"/>
+  <node id="8" version="2" lat="48.8610000" lon="2.3530000"/>
+  <node id="9" version="2" lat="48.8610300" lon="2.3500000"/>
+  <node id="10" version="2" lat="48.8610300" lon="2.3530000"/>
+  <node id="40" version="4" lat="48.8600000" lon="2.3525000"><tag k="highway" v="crossing"/><tag k="crossing" v="zebra"/></node>
+  <node id="41" version="4" lat="48.8600000" lon="2.3528000"><tag k="highway" v="crossing"/><tag k="crossing" v="unmarked"/></node>
+  <node id="42" version="4" lat="48.8600000" lon="2.3526500"><tag k="highway" v="crossing"/><tag k="crossing:markings" v="zebra"/></node>
+  <way id="10" version="3"><nd ref="1"/><nd ref="2"/><nd ref="3"/><tag k="highway" v="residential"/></way>
+  <way id="11" version="3"><nd ref="3"/><nd ref="40"/><nd ref="42"/><nd ref="41"/><nd ref="4"/><tag k="highway" v="residential"/></way>
+  <way id="20" version="1"><nd ref="2"/><nd ref="5"/><tag k="highway" v="footway"/></way>
+  <way id="21" version="1"><nd ref="3"/><nd ref="6"/><tag k="highway" v="footway"/></way>
+  <way id="30" version="5"><nd ref="7"/><nd ref="8"/><tag k="highway" v="primary"/><tag k="tunnel" v="yes"/><tag k="layer" v="-1"/></way>
+  <way id="31" version="5"><nd ref="9"/><nd ref="10"/><tag k="highway" v="primary"/></way>
+</osm>
+"""
+
+
+def _tags(node) -> dict[str, str]:
+    return {t.get("k"): t.get("v") for t in node.iter("tag")}
+
+
+def test_crossings_join_the_footway_never_a_tunnel_and_mapped_ones_get_their_markings(tmp_path):
+    """As a mapper would place them: on the node where a footway meets the road (within 3 m; also
+    where the road is split there), never in a tunnel way under the paint, one node for two views
+    of one crossing; OSM crossings the zebras were matched to get crossing:markings=zebra, or a
+    fixme where they are tagged unmarked, and keep every tag they had."""
+    osm = tmp_path / "j.osm"
+    osm.write_text(stamped(JUNCTIONS))
+    ways = read_road_ways(osm)
+    assert ways.hidden == {30} and ways.path_nodes == {2, 3} and ways.newest == "2024-05-01"
+    m = 1.0 / (111_320 * 0.6582)  # degrees of longitude per metre at 48.86 deg
+    new = gpd.GeoDataFrame(
+        {"crossing_id": [1, 2, 3, 4, 5], "score": [0.9] * 5},
+        geometry=[Point(2.3510 + 1.8 * m, 48.86001),   # 1.8 m from the footway's node 2
+                  Point(2.3520 - 1.0 * m, 48.85999),   # 1 m from node 3: the road is split there
+                  Point(2.3515, 48.8610),              # right above the tunnel: the street 3.3 m north
+                  Point(2.3504, 48.86), Point(2.3504 + 2.0 * m, 48.86)],  # one crossing seen twice
+        crs=4326)
+    mapped = gpd.GeoDataFrame({"crossing_id": [6, 7, 8], "osm_match_id": [40, 41, 42],
+                               "osm_match_type": ["node"] * 3, "score": [0.95] * 3},
+                              geometry=[Point(2.3525, 48.86), Point(2.3528, 48.86), Point(2.35265, 48.86)], crs=4326)
+    xml, stats = osm_review_xml(new, ways, mapped=mapped)
+    assert {k: stats[k] for k in ("nodes_tagged", "nodes_new", "duplicates", "nodes_marked", "nodes_flagged")} == \
+        {"nodes_tagged": 2, "nodes_new": 2, "duplicates": 1, "nodes_marked": 1, "nodes_flagged": 1}
+    root = ET.fromstring(xml)
+    nodes = {int(n.get("id")): n for n in root.iter("node")}
+    for nid in (2, 3):
+        assert _tags(nodes[nid])["highway"] == "crossing" and nodes[nid].get("action") == "modify"
+        assert _tags(nodes[nid])["crossing:markings"] == "zebra" and nodes[nid].get("version") == "2"
+    ways_out = {int(w.get("id")): [int(nd.get("ref")) for nd in w.iter("nd")] for w in root.iter("way")}
+    assert set(ways_out) == {10, 31}  # the tunnel way 30 is untouched
+    g = pyproj.Geod(ellps="WGS84")
+    (on_31,) = [r for r in ways_out[31] if r < 0]
+    assert g.inv(float(nodes[on_31].get("lon")), float(nodes[on_31].get("lat")), 2.3515, 48.86103)[2] < 0.05
+    assert [r for r in ways_out[10] if r > 0] == [1, 2, 3] and len(ways_out[10]) == 4
+    # the mapped crossings: markings added to the legacy zebra, a fixme on the unmarked one, 42 left
+    assert _tags(nodes[40]) == {"highway": "crossing", "crossing": "zebra", "crossing:markings": "zebra",
+                                "fixme": _tags(nodes[40])["fixme"]}
+    assert "crossing:markings=zebra added" in _tags(nodes[40])["fixme"]
+    assert _tags(nodes[41])["crossing"] == "unmarked" and "crossing:markings" not in _tags(nodes[41])
+    assert "but the node has crossing=unmarked" in _tags(nodes[41])["fixme"]
+    assert 42 not in nodes
+    # the bounds hold every node written
+    b = root.find("bounds")
+    lats = [float(n.get("lat")) for n in nodes.values()]
+    assert float(b.get("minlat")) <= min(lats) and float(b.get("maxlat")) >= max(lats)
+
+
+def test_placeholder_versions_are_refused_like_none(tmp_path):
+    """Version 1 without a timestamp (or at 1970-01-01), as some tools and old zebra_gis clips
+    write, is not the object's version: refused as no version, not repeated into the file."""
+    from zebra_gis.errors import OSMError
+
+    for stamp in ("", ' timestamp="1970-01-01T00:00:00Z"'):
+        p = tmp_path / "p.osm"
+        p.write_text(OSM.replace(' version="7"', f' version="1"{stamp}'))
+        w = read_road_ways(p)
+        assert w.ways[10][2] == 0
+        cr = gpd.GeoDataFrame({"score": [0.9]}, geometry=[Point(2.3503, 48.86003)], crs=4326)
+        with pytest.raises(OSMError, match="placeholder version 1 of 1970-01-01"):
+            osm_review_xml(cr, w)
+
+
+def test_a_run_on_synthetic_imagery_is_refused_unless_allowed(tmp_path):
+    from zebra_gis.errors import OSMError
+    from zebra_gis.export.gpkg import write_geopackage
+    from zebra_gis.export.osm import write_osm_review
+
+    osm = tmp_path / "t.osm"
+    osm.write_text(stamped(OSM))
+    g = tmp_path / "det.gpkg"
+    layer = gpd.GeoDataFrame({"verified": [True], "osm_status": ["new"], "crossing_bearing_deg": [0.5]},
+                             geometry=[Point(2.3503, 48.86003)], crs=4326)
+    write_geopackage(g, {"crossings": layer}, run_info={"imagery": "/x/scene.tif", "imagery_synthetic": True,
+                                                        "osm": str(osm)})
+    with pytest.raises(OSMError, match=r"scene.tif\) was rendered by zebra-gis synth.*--allow-synthetic"):
+        write_osm_review(g, tmp_path / "r.osm")
+    assert not (tmp_path / "r.osm").exists()
+    stats = write_osm_review(g, tmp_path / "r.osm", allow_synthetic=True)
+    text = (tmp_path / "r.osm").read_text()
+    assert stats["nodes_new"] == 1 and "TEST ONLY" in text and "Merge layer" in text and "2024-05-01" in text
+    ET.fromstring(text)  # the comment keeps it well-formed

@@ -252,6 +252,23 @@ def test_clip_osm_file_roundtrip(tmp_path: Path) -> None:
     assert len(d.nodes) == counts["nodes"] and len(d.ways) == counts["ways"]
     assert osm.graph_from_file(out).number_of_edges() > 0
 
+def test_a_clip_claims_no_object_versions(tmp_path: Path) -> None:
+    """The clip keeps no metadata: it writes none, rather than version 1 (which export-osm would
+    have repeated into a review file as the way's version, conflicting on upload)."""
+    from zebra_gis.export.osm import read_road_ways
+
+    src = tmp_path / "v.osm"
+    src.write_text(
+        '<?xml version="1.0" encoding="UTF-8"?>\n<osm version="0.6" generator="test">\n'
+        '  <node id="1" version="9" timestamp="2024-05-01T10:00:00Z" lat="43.7310" lon="7.4210"/>\n'
+        '  <node id="2" version="4" timestamp="2024-05-01T10:00:00Z" lat="43.7320" lon="7.4220"/>\n'
+        '  <way id="5" version="12" timestamp="2024-05-01T10:00:00Z"><nd ref="1"/><nd ref="2"/>'
+        '<tag k="highway" v="residential"/></way>\n</osm>\n')
+    out = tmp_path / "clip.osm"
+    osm.clip_osm_file(src, out, bbox=(7.420, 43.730, 7.423, 43.733))
+    assert read_road_ways(src).ways[5][2] == 12
+    assert read_road_ways(out).ways[5][2] == 0 and ' version="' not in out.read_text().split("\n", 2)[2]
+
 
 def test_online_offline_is_service_error(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     # osmnx would first wait up to 60 s for the (unreachable) server's rate-limit status

@@ -6,6 +6,7 @@ shipped ONNX models in onnxruntime, GeoPackage read back with pyogrio and sqlite
 
 from __future__ import annotations
 
+import re
 import sqlite3
 import subprocess
 import sys
@@ -364,18 +365,32 @@ def test_cli_detect_errors_and_export(tmp_path, result):
                             capture_output=True, text=True, timeout=300)
         assert r4.returncode == 2 and "--osm-margin" in r4.stderr and "Traceback" not in r4.stderr
     assert not (tmp_path / "m.gpkg").exists()
-    # mapper export: only verified crossings that OSM lacks
+    # mapper export: only verified crossings that OSM lacks; never from a synthetic render by default
     osm_out = tmp_path / "review.osm"
-    r3 = subprocess.run([sys.executable, "-m", "zebra_gis.cli", "export-osm", str(out), "--out", str(osm_out)],
-                        capture_output=True, text=True, timeout=300)
+    export = [sys.executable, "-m", "zebra_gis.cli", "export-osm", str(out), "--out", str(osm_out)]
+    r3 = subprocess.run(export, capture_output=True, text=True, timeout=300)
+    assert r3.returncode == 1 and "rendered by zebra-gis synth" in r3.stderr and not osm_out.exists()
+    # the sample's objects carry the placeholder version 1: an extract with metadata is needed
+    r3 = subprocess.run([*export, "--allow-synthetic"], capture_output=True, text=True, timeout=300)
+    assert r3.returncode == 1 and "placeholder version 1" in r3.stderr and not osm_out.exists()
+    import bz2
+
+    meta = tmp_path / "paris_meta.osm"
+    meta.write_text(re.sub(r'(<(?:node|way|relation) id="-?\d+") version="1"',
+                           r'\1 version="3" timestamp="2020-08-01T00:00:00Z"',
+                           bz2.decompress(OSM.read_bytes()).decode()))
+    r3 = subprocess.run([*export, "--allow-synthetic", "--osm", str(meta)], capture_output=True, text=True, timeout=300)
     assert r3.returncode == 0, r3.stderr
     root = ET.parse(osm_out).getroot()
     assert root.get("upload") == "never"
     cr = pyogrio.read_dataframe(out, layer="crossings")
     n_new = int((cr.verified & (cr.osm_status == "new")).sum())
     new_nodes = [n for n in root.iter("node") if int(n.get("id")) < 0]
-    tagged = [n for n in root.iter("node") if n.get("action") == "modify" and int(n.get("id")) > 0]
-    assert len(new_nodes) + len(tagged) <= n_new
+    fixmes = [{t.get("k"): t.get("v") for t in n.iter("tag")}.get("fixme", "") for n in root.iter("node")]
+    proposed = [f for f in fixmes if ": zebra markings detected (" in f]
+    assert len(new_nodes) <= len(proposed) <= n_new
+    # the OSM crossings found that lack crossing:markings (the legacy crossing=zebra ones here) get it
+    assert sum("crossing:markings=zebra added" in f for f in fixmes) >= 10
     for n in new_nodes:
         tags = {t.get("k"): t.get("v") for t in n.iter("tag")}
         assert tags["highway"] == "crossing" and tags["crossing:markings"] == "zebra"
@@ -593,7 +608,7 @@ def test_run_info_names_inputs_so_export_osm_finds_them_from_anywhere(tmp_path, 
     mem = detect_crossings(osm=model, imagery=ORTHO, bbox=BBOX, max_chips=1)
     g = write_result(mem, tmp_path / "mem.gpkg")
     monkeypatch.chdir(tmp_path)
-    r = CliRunner().invoke(main, ["export-osm", str(g), "--out", str(tmp_path / "r.osm")])
+    r = CliRunner().invoke(main, ["export-osm", str(g), "--out", str(tmp_path / "r.osm"), "--allow-synthetic"])
     assert r.exit_code == 1 and "road model in memory" in r.output and "--osm" in r.output, r.output
 
 

@@ -283,7 +283,11 @@ def _raw_crossings(path: Path) -> tuple[int, int, int]:
     nodes = ways = zebra = 0
     for n in root.iter("node"):
         tags = {t.get("k"): t.get("v") for t in n.iter("tag")}
-        if tags.get("highway") == "crossing":
+        # highway=crossing, or crossing=* on another node (a signal node with crossing=traffic_signals)
+        if tags.get("highway") == "crossing" or (
+            tags.get("railway") not in ("crossing", "level_crossing")
+            and (tags.get("crossing") not in (None, "no", "informal") or "crossing_ref" in tags)
+        ):
             nodes += 1
             zebra += (
                 tags.get("crossing") == "zebra"
@@ -313,7 +317,11 @@ def test_crossing_counts_match_raw_xml(which, paris, monaco) -> None:
     assert cr.crs == model.crs
     assert set(cr["crossing"]) <= {"uncontrolled", "traffic_signals", "marked", "unmarked", "no", "unknown"}
     tags = cr["tags"].map(json.loads)
-    assert (tags.map(lambda t: t.get("highway") == "crossing") | (cr["osm_type"] == "way")).all()
+    assert (tags.map(lambda t: t.get("highway") == "crossing" or "crossing" in t or "crossing_ref" in t)
+            | (cr["osm_type"] == "way")).all()
+    if which == "paris":  # the sample maps 12 crossings on its signal nodes (crossing=traffic_signals)
+        on_signals = tags.map(lambda t: t.get("highway") == "traffic_signals")
+        assert on_signals.sum() == 12 and (cr.loc[on_signals, "crossing"] == "traffic_signals").all()
 
 
 def test_crossing_ways_walking_bearing(monaco: R.RoadModel) -> None:

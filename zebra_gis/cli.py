@@ -313,15 +313,21 @@ def demo_command(ctx, out, mode) -> None:
 @click.option("--osm", "osm_path", default=None, type=click.Path(dir_okay=False),
               help="The OSM file the detection ran on (default: recorded in the GeoPackage).")
 @click.option("--overwrite", is_flag=True, help="Replace OUT if it exists.")
+@click.option("--mapped/--no-mapped", default=True, show_default=True,
+              help="Also propose crossing:markings=zebra on the OSM crossings found that lack it.")
+@click.option("--allow-synthetic", is_flag=True,
+              help="Export a run on a zebra-gis synth render (its crossings are not on the ground; to test only).")
 @command_errors
-def export_osm_command(gpkg, out, osm_path, overwrite) -> None:
+def export_osm_command(gpkg, out, osm_path, overwrite, mapped, allow_synthetic) -> None:
     """Write verified crossings missing from OSM as a JOSM review file (never uploads)."""
     from zebra_gis.export.osm import write_osm_review
 
-    s = write_osm_review(gpkg, out, osm=osm_path, overwrite=overwrite)
+    s = write_osm_review(gpkg, out, osm=osm_path, overwrite=overwrite, mapped=mapped, allow_synthetic=allow_synthetic)
     click.echo(
         f"{out}: {s['nodes_new']} new crossing nodes in {s['ways_modified']} ways, {s['nodes_tagged']} existing "
-        f"nodes tagged, {s['skipped_far']} skipped (no road within reach); open it in JOSM to review"
+        f"nodes made crossings, {s['nodes_marked']} OSM crossings given crossing:markings=zebra, "
+        f"{s['nodes_flagged']} tagged unmarked flagged (fixme), {s['duplicates']} duplicates and "
+        f"{s['skipped_far']} far from a road skipped; open it in JOSM and read the comment at its top"
     )
 
 

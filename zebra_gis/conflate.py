@@ -138,6 +138,7 @@ def conflate_with_osm(
     -------
     (detections, osm_crossings) : tuple of geopandas.GeoDataFrame
         Copies with ``osm_status`` ∈ {mapped, new}, ``osm_match_id`` (``-1`` when new),
+        ``osm_match_type`` (``node`` or ``way``: node and way ids may be equal; ``""`` when new),
         ``osm_crossing`` (the matched OSM crossing's own ``crossing`` value, e.g.
         ``traffic_signals`` or ``uncontrolled``; ``""`` when new) and
         ``dist_to_osm_m`` (distance to the nearest OSM crossing, NaN when there is none within
@@ -204,7 +205,8 @@ def conflate_with_osm(
     osm["bearing_deg"] = osm_b
     det["osm_status"] = status
     det["osm_match_id"] = match_id
-    det["osm_crossing"] = _matched_crossing_type(osm, match_row)
+    det["osm_match_type"] = _matched_value(osm, match_row, "osm_type")
+    det["osm_crossing"] = _matched_value(osm, match_row, "crossing")
     det["dist_to_osm_m"] = dist
     osm["seen"] = osm_seen
     osm["status"] = np.where(osm_seen, "seen", "not_seen")
@@ -219,11 +221,11 @@ def conflate_with_osm(
     return det, osm
 
 
-def _matched_crossing_type(osm: gpd.GeoDataFrame, rows: np.ndarray) -> np.ndarray:
-    """The ``crossing`` value of each detection's matched OSM crossing (``""`` when unmatched)."""
+def _matched_value(osm: gpd.GeoDataFrame, rows: np.ndarray, column: str) -> np.ndarray:
+    """``column`` of each detection's matched OSM crossing (``""`` when unmatched or absent)."""
     out = np.full(len(rows), "", dtype=object)
-    if "crossing" in osm.columns and (rows >= 0).any():
-        values = osm["crossing"].fillna("").astype(str).to_numpy()
+    if column in osm.columns and (rows >= 0).any():
+        values = osm[column].fillna("").astype(str).to_numpy()
         out[rows >= 0] = values[rows[rows >= 0]]
     return out
 

@@ -254,7 +254,9 @@ class OsmData:
 
         ``out`` is a path (``.bz2``/``.gz`` compressed by extension) or an open text stream.
         With a ``way_filter`` or ``only_way_nodes``, only nodes used by the written ways are written
-        (and relations are left out when filtering).
+        (and relations are left out when filtering). Objects are written without ``version`` or
+        ``timestamp``: the data does not keep them, and a made-up version would pass for the
+        object's history (``export-osm`` refuses such a file, asking for one with metadata).
         """
         if isinstance(out, str | os.PathLike):
             name = str(out).lower()
@@ -276,7 +278,7 @@ class OsmData:
         for n in node_ids:
             lon, lat = self.nodes[n]
             tags = self.node_tags.get(n)
-            head = f'  <node id="{n}" version="1" lat="{lat:.7f}" lon="{lon:.7f}"'
+            head = f'  <node id="{n}" lat="{lat:.7f}" lon="{lon:.7f}"'
             if tags:
                 fh.write(head + ">\n")
                 _write_tags(fh, tags)
@@ -285,7 +287,7 @@ class OsmData:
                 fh.write(head + "/>\n")
         for w in sorted(way_ids, key=_id_order):
             refs, tags = self.ways[w]
-            fh.write(f'  <way id="{w}" version="1">\n')
+            fh.write(f'  <way id="{w}">\n')
             for r in refs:
                 fh.write(f'    <nd ref="{r}"/>\n')
             _write_tags(fh, tags)
@@ -293,7 +295,7 @@ class OsmData:
         if include_relations and way_filter is None:
             kinds = {"n": "node", "w": "way", "r": "relation"}
             for r, (members, tags) in sorted(self.relations.items()):
-                fh.write(f'  <relation id="{r}" version="1">\n')
+                fh.write(f'  <relation id="{r}">\n')
                 for t, ref, role in members:
                     fh.write(f'    <member type="{kinds[t]}" ref="{ref}" role={quoteattr(role)}/>\n')
                 _write_tags(fh, tags)

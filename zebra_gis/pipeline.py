@@ -104,6 +104,7 @@ CROSSING_COLUMNS = (
     "traffic_signals",
     "osm_status",
     "osm_match_id",
+    "osm_match_type",
     "osm_crossing",
     "crossing_control",
     "dist_to_osm_m",
@@ -611,6 +612,7 @@ def detect_crossings(
             "output_crs": out_crs.to_string(),
             "zebra_gis": __version__,
             "attribution": getattr(src, "attribution", None),
+            "imagery_synthetic": bool(getattr(src, "synthetic", False)),
             "imagery_stats": dict(getattr(src, "stats", {}) or {}),
             **{f"stat_{k}": v for k, v in stats.items()},
         }
@@ -736,8 +738,8 @@ def _input_name(x: Any) -> str:
 _EMPTY_CROSSING_DTYPES = {
     **dict.fromkeys(("crossing_id", "stripe_count", "n_chips"), "int64"),
     "band_measured": "bool",
-    **dict.fromkeys(("orientation_method", "loc_rule", "osm_status", "chip_id", "source_image", "model_version"),
-                    "str"),
+    **dict.fromkeys(("orientation_method", "loc_rule", "osm_status", "osm_match_type", "osm_crossing",
+                     "crossing_control", "chip_id", "source_image", "model_version"), "str"),
 }
 
 

@@ -638,8 +638,21 @@ def _oriented_from(geom: Any, p: Any) -> Any:
 _CROSSING_WAY_KEYS = ("footway", "cycleway", "path")
 
 
+#: ``crossing`` values that do not make a node a crossing when it is not ``highway=crossing``
+_NOT_A_CROSSING = frozenset({"no", "informal"})
+
+
 def _is_crossing_node(tags: Mapping[str, str]) -> bool:
-    return tags.get("highway") == "crossing"
+    """``highway=crossing``, or a node that carries ``crossing=*`` / ``crossing_ref=*`` otherwise:
+    a signal node also tagged ``crossing=traffic_signals`` (a usual way to map the crossing at
+    the signals), a footway's junction node tagged ``crossing=uncontrolled`` only. Railway
+    crossings are not road crossings."""
+    if tags.get("highway") == "crossing":
+        return True
+    if tags.get("railway") in ("crossing", "level_crossing"):
+        return False
+    return ((tags.get("crossing") is not None and tags.get("crossing") not in _NOT_A_CROSSING)
+            or tags.get("crossing_ref") is not None)
 
 
 def _is_crossing_way(tags: Mapping[str, str]) -> bool:
@@ -655,7 +668,10 @@ def _is_tram_way(tags: Mapping[str, str]) -> bool:
 
 
 def crossings_from_osm(data: osm.OsmData, *, crs: Any = None) -> gpd.GeoDataFrame:
-    """OSM crossings of loaded data: ``highway=crossing`` nodes and ``footway|cycleway|path=crossing`` ways.
+    """OSM crossings of loaded data: crossing nodes and ``footway|cycleway|path=crossing`` ways.
+
+    Crossing nodes are ``highway=crossing`` ones and the nodes tagged ``crossing=*`` (or
+    ``crossing_ref=*``) without it, such as ``highway=traffic_signals`` + ``crossing=traffic_signals``.
 
     Parameters
     ----------

@@ -1,19 +1,25 @@
-"""Mapper export: a JOSM-readable OSM XML file proposing the crossings OSM does not have yet.
+"""Mapper export: a JOSM-readable OSM XML file proposing what OSM does not have yet.
 
-Only verified crossings whose conflation status is ``new`` are exported. Each becomes a new node
-(negative id) inserted into the nearest road way, which is written with ``action="modify"`` and
-all of its nodes (JOSM needs a modified way complete). The file carries ``upload="never"`` so JOSM
-refuses to upload it as it is: a mapper reviews each proposal against imagery, then copies what
-is right into a real changeset. Nothing here talks to the network.
+Verified crossings whose conflation status is ``new`` become crossing nodes on the nearest road
+way that is not in a tunnel or covered: the node where a footway, path or cycleway meets the road
+within 3 m when there is one (it joins the footway; its own tags are kept), else an untagged node
+of the way within 0.3 m, else a new node (negative id) inserted into the way, which is written
+with ``action="modify"`` and all of its nodes (JOSM needs a modified way complete). Verified
+crossings matched to an OSM crossing node that does not describe its markings get
+``crossing:markings=zebra`` added; one tagged as unmarked gets only a ``fixme`` naming the
+contradiction. The file carries ``upload="never"`` so JOSM refuses to upload it as it is, and a
+comment at its top says how to review it: download current data, merge this layer onto it, check
+each ``fixme`` against imagery and delete it, and name the imagery in the changeset's ``source``.
+Nothing here talks to the network.
 
-Tags written on each new node::
+Tags written on each proposed crossing::
 
     highway=crossing
-    crossing=uncontrolled        (or traffic_signals: the crossing_control column, from the OSM
-                                 crossings around it; none where it is unknown)
+    crossing=uncontrolled        (or traffic_signals: the crossing_control column, inferred from
+                                 the OSM crossings around it; none where it is unknown)
     crossing:markings=zebra
-    source=zebra_gis
-    note=zebra_gis <version> detection: score 0.97, classifier 0.99, bearing 12.3 deg; please review
+    fixme=zebra_gis <version>: zebra markings detected (crossing 12, score 0.97, classifier 0.99,
+          walking bearing 12.3 deg); crossing=uncontrolled is inferred, not seen; check ...
 """
 
 from __future__ import annotations
@@ -42,7 +48,7 @@ from zebra_gis.errors import (
 
 log = logging.getLogger(__name__)
 
-__all__ = ["ROAD_CLASSES", "OsmWays", "read_road_ways", "osm_review_xml", "write_osm_review"]
+__all__ = ["ROAD_CLASSES", "PATH_CLASSES", "OsmWays", "read_road_ways", "osm_review_xml", "write_osm_review"]
 
 #: Highway values whose ways may receive a crossing node.
 ROAD_CLASSES = frozenset(
@@ -54,21 +60,48 @@ ROAD_CLASSES = frozenset(
 )
 
 
+#: Highway values of the ways a pedestrian walks to a crossing on: where one meets a road is
+#: the node a crossing belongs on.
+PATH_CLASSES = frozenset({"footway", "path", "cycleway", "pedestrian", "steps", "bridleway"})
+
+
 @dataclass
 class OsmWays:
-    """Raw road ways of an OSM file with everything needed to write them back unchanged."""
+    """Raw road ways of an OSM file with everything needed to write them back unchanged.
+
+    ``nodes`` maps an id to ``(lon, lat, version, tags)`` and ``ways`` to ``(node ids, tags,
+    version)``; a version of 0 means the file has none (or a placeholder: version 1 at
+    1970-01-01, which some tools write). ``nodes`` holds the road ways' nodes and every
+    ``highway=crossing`` node.
+    """
 
     nodes: dict[int, tuple[float, float, int, dict[str, str]]] = field(default_factory=dict)
     ways: dict[int, tuple[list[int], dict[str, str], int]] = field(default_factory=dict)
     #: The file read (for messages).
     name: str = ""
+    #: Road nodes a footway, path or cycleway also uses.
+    path_nodes: set[int] = field(default_factory=set)
+    #: Road ways in a tunnel, covered or below ground: not seen from above, never given a crossing.
+    hidden: set[int] = field(default_factory=set)
+    #: The newest object timestamp of the file (ISO date), "" when it has none.
+    newest: str = ""
+
+
+def _hidden(tags: dict[str, str]) -> bool:
+    """A way in a tunnel, covered or below ground (``layer`` < 0): its paint is not in an orthophoto."""
+    try:
+        below = float(tags.get("layer", "0").split(";")[0]) < 0
+    except ValueError:
+        below = False
+    return tags.get("tunnel", "no") != "no" or tags.get("covered", "no") != "no" or below
 
 
 def read_road_ways(path: str | os.PathLike[str]) -> OsmWays:
     """Read road ways (complete ones only) and their nodes, with versions and tags, via pyosmium.
 
     Ways of a clipped extract that reference absent nodes cannot be modified safely and are left
-    out (a crossing near one goes to the nearest complete way).
+    out (a crossing near one goes to the nearest complete way). A version 1 stamped 1970-01-01
+    is read as no version (a placeholder, not the object's history).
     """
     import osmium
 
@@ -77,20 +110,27 @@ def read_road_ways(path: str | os.PathLike[str]) -> OsmWays:
     p = check_osm_path(path)
     out = OsmWays(name=p.name)
     node_all: dict[int, tuple[float, float, int, dict[str, str]]] = {}
+    path_refs: set[int] = set()
+    newest = 0.0
+
+    def version(obj) -> int:  # 0: the file has no versions, or placeholders
+        nonlocal newest
+        stamp = obj.timestamp.timestamp() if obj.timestamp is not None else 0.0
+        newest = max(newest, stamp)
+        return 0 if stamp <= 0 and int(obj.version) <= 1 else int(obj.version)
+
     try:
         for obj in osmium.FileProcessor(str(p), osmium.osm.NODE | osmium.osm.WAY):
             if obj.is_node():
                 if obj.location.valid():
-                    node_all[obj.id] = (
-                        obj.location.lon,
-                        obj.location.lat,
-                        int(obj.version),  # 0: the file has no versions
-                        {t.k: t.v for t in obj.tags},
-                    )
+                    node_all[obj.id] = (obj.location.lon, obj.location.lat, version(obj),
+                                        {t.k: t.v for t in obj.tags})
             elif obj.is_way():
                 tags = {t.k: t.v for t in obj.tags}
                 if tags.get("highway") in ROAD_CLASSES and tags.get("area") != "yes":
-                    out.ways[obj.id] = ([n.ref for n in obj.nodes], tags, int(obj.version))
+                    out.ways[obj.id] = ([n.ref for n in obj.nodes], tags, version(obj))
+                elif tags.get("highway") in PATH_CLASSES:
+                    path_refs.update(n.ref for n in obj.nodes)
     except (RuntimeError, OSError, ValueError) as exc:
         raise OSMError(f"cannot read {p.name}: {exception_summary(exc)}; check the OSM file") from None
     complete = {}
@@ -98,36 +138,74 @@ def read_road_ways(path: str | os.PathLike[str]) -> OsmWays:
         if len(refs) >= 2 and all(r in node_all for r in refs):
             complete[wid] = (refs, tags, ver)
     out.ways = complete
+    out.hidden = {w for w, (_, tags, _) in complete.items() if _hidden(tags)}
     used = {r for refs, _, _ in complete.values() for r in refs}
-    out.nodes = {n: node_all[n] for n in used}
+    out.nodes = {n: v for n, v in node_all.items() if n in used or v[3].get("highway") == "crossing"}
+    out.path_nodes = used & path_refs
+    if newest > 0:
+        import datetime as dt
+
+        out.newest = dt.datetime.fromtimestamp(newest, dt.UTC).date().isoformat()
     return out
+
+
+def _row_text(row) -> str:
+    def num(key: str) -> float:
+        try:
+            return float(row.get(key, math.nan))
+        except (TypeError, ValueError):
+            return math.nan
+
+    cid = row.get("crossing_id")
+    ident = f"crossing {int(cid)}, " if isinstance(cid, int | np.integer) else ""
+    return (f"{ident}score {num('score'):.2f}, classifier {num('cls_score'):.2f}, "
+            f"walking bearing {num('crossing_bearing_deg'):.1f} deg")
 
 
 def _crossing_tags(row, version: str) -> dict[str, str]:
     control = row.get("crossing_control")
     if not isinstance(control, str):  # a GeoPackage written before the column: the junction's signals
         control = "traffic_signals" if bool(row.get("traffic_signals", False)) else "uncontrolled"
-    score = row.get("score", math.nan)
-    cls = row.get("cls_score", math.nan)
-    bearing = row.get("crossing_bearing_deg", math.nan)
-    note = (
-        f"zebra_gis {version} detection: score {float(score):.2f}, classifier {float(cls):.2f}, "
-        f"walking bearing {float(bearing):.1f} deg; please review against imagery"
-    )
+    fixme = f"zebra_gis {version}: zebra markings detected ({_row_text(row)})"
     tags = {"highway": "crossing"}
     if control in ("traffic_signals", "uncontrolled"):
         tags["crossing"] = control
+        fixme += f"; crossing={control} is inferred from the OSM crossings around it, not seen"
     else:  # the imagery shows the paint, not the lights
-        note += "; at a signalised junction: check for pedestrian signals (crossing=traffic_signals)"
-    return tags | {"crossing:markings": "zebra", "source": "zebra_gis", "note": note}
+        fixme += "; at a signalised junction: check for pedestrian signals (crossing=traffic_signals)"
+    fixme += "; check against current imagery, then delete this fixme"
+    return tags | {"crossing:markings": "zebra", "fixme": fixme}
+
+
+#: ``crossing`` / ``crossing:markings`` values that say there is no paint: a zebra seen there is
+#: a contradiction for the mapper to resolve, not a tag to add.
+_UNMARKED = frozenset({"unmarked", "no", "none"})
+
+
+def _marking_tags(row, node_tags: dict[str, str], version: str) -> dict[str, str] | None:
+    """Tags to add to an OSM crossing node a verified zebra was matched to, or None for none."""
+    markings = node_tags.get("crossing:markings")
+    if node_tags.get("crossing") in _UNMARKED or markings in _UNMARKED:
+        what = (f"crossing={node_tags['crossing']}" if node_tags.get("crossing") in _UNMARKED
+                else f"crossing:markings={markings}")
+        return {"fixme": f"zebra_gis {version}: zebra markings detected here ({_row_text(row)}) but the "
+                         f"node has {what}; check against current imagery, then delete this fixme"}
+    if markings is not None:
+        return None  # described already (zebra, yes, lines, ...): nothing to add
+    return {"crossing:markings": "zebra",
+            "fixme": f"zebra_gis {version}: crossing:markings=zebra added, zebra markings detected "
+                     f"({_row_text(row)}); check against current imagery, then delete this fixme"}
 
 
 def osm_review_xml(
     crossings: gpd.GeoDataFrame,
     ways: OsmWays,
     *,
+    mapped: gpd.GeoDataFrame | None = None,
     max_dist_m: float = 15.0,
     snap_m: float = 0.3,
+    path_m: float = 3.0,
+    header: str = "",
 ) -> tuple[str, dict[str, int]]:
     """Build the JOSM review XML for ``crossings`` (already filtered to verified + new).
 
@@ -137,86 +215,56 @@ def osm_review_xml(
         Points (or footprints: the centroid is used) in any CRS with a set CRS.
     ways : OsmWays
         From :func:`read_road_ways`.
+    mapped : geopandas.GeoDataFrame, optional, keyword-only
+        Verified crossings matched to OSM (``osm_match_id``, ``osm_match_type``): each matched OSM
+        crossing node without ``crossing:markings`` gets ``crossing:markings=zebra``; one tagged
+        unmarked gets a ``fixme`` only.
     max_dist_m : float, keyword-only
-        A crossing farther than this from every road way is skipped (and counted).
+        A crossing farther than this from every visible road way is skipped (and counted).
     snap_m : float, keyword-only
-        When the foot of the crossing on the way is this close to an existing node of the way that
-        belongs to that way only and is untagged or already a crossing, that node is tagged instead
-        of inserting a new one (its own tags are kept where they differ); a signal, stop or junction
-        node gets a new crossing node beside it, 1 m along the way. No new node is put closer than
-        1 m to an existing one.
+        A crossing whose foot on the way is this close to an untagged node of the way (not a
+        junction of three or more road segments) goes on that node.
+    path_m : float, keyword-only
+        A crossing goes on the node where a footway, path or cycleway meets its way within this
+        distance of its foot (the footway then leads onto it), unless that node is a road junction
+        or carries another ``highway``, a barrier or a railway tag. Otherwise a new node is
+        inserted, at least 1 m from the way's existing nodes; a crossing within ``path_m`` of one
+        already proposed on the same way is the same crossing (counted in ``duplicates``).
+    header : str, keyword-only
+        Text of the comment written at the top of the file.
 
     Returns
     -------
     (xml, stats)
+        ``stats``: ``crossings``, ``nodes_new``, ``nodes_tagged`` (existing nodes made crossings),
+        ``nodes_marked`` (mapped crossings given ``crossing:markings``), ``nodes_flagged``
+        (mapped crossings tagged unmarked, given a ``fixme``), ``duplicates``, ``skipped_far``,
+        ``ways_modified``.
     """
     from zebra_gis import __version__
-    from zebra_gis.geo import utm_crs_for
 
-    stats = {"crossings": len(crossings), "nodes_new": 0, "nodes_tagged": 0, "skipped_far": 0, "ways_modified": 0}
-    if len(crossings) == 0:
-        return _xml({}, {}, {}, set(), set()), stats
-    if not ways.ways:
-        raise EmptyAreaError("the OSM file has no complete road ways to insert crossings into")
-    if crossings.crs is None:
-        raise CRSError("the crossings have no CRS; set it (GeoDataFrame.set_crs) before exporting")
-    # footprints → their centroid (a few metres across: lon/lat centroids are exact enough)
-    pts_ll = gpd.GeoSeries([g if g is None or g.geom_type == "Point" else g.centroid
-                            for g in crossings.geometry.to_crs(4326)], crs=4326)
-    c = pts_ll.union_all().centroid
-    crs = utm_crs_for(c.x, c.y)
-    to_xy = pyproj.Transformer.from_crs(4326, crs, always_xy=True)
-    to_ll = pyproj.Transformer.from_crs(crs, 4326, always_xy=True)
-    node_xy = {n: to_xy.transform(v[0], v[1]) for n, v in ways.nodes.items()}
-    seg_way, seg_idx, segs = [], [], []
-    for wid, (refs, _tags, _v) in ways.ways.items():
-        for k in range(len(refs) - 1):
-            a, b = node_xy[refs[k]], node_xy[refs[k + 1]]
-            if a != b:
-                seg_way.append(wid)
-                seg_idx.append(k)
-                segs.append(LineString([a, b]))
-    tree = shapely.STRtree(segs)
-    n_ways: dict[int, int] = {}
-    for refs, _tags, _v in ways.ways.values():
-        for r in set(refs):
-            n_ways[r] = n_ways.get(r, 0) + 1
-    inserts: dict[int, list[tuple[int, float, int]]] = {}
-    new_nodes: dict[int, tuple[float, float, dict[str, str]]] = {}
+    stats = {"crossings": len(crossings), "nodes_new": 0, "nodes_tagged": 0, "nodes_marked": 0, "nodes_flagged": 0,
+             "duplicates": 0, "skipped_far": 0, "ways_modified": 0}
     tagged: dict[int, dict[str, str]] = {}
-    next_id = -1
-    for (_, row), p_ll in zip(crossings.iterrows(), pts_ll, strict=True):
-        x, y = to_xy.transform(p_ll.x, p_ll.y)
-        p = Point(x, y)
-        j = tree.nearest(p)
-        seg = segs[j]
-        if seg.distance(p) > max_dist_m:
-            stats["skipped_far"] += 1
+    for row in ([] if mapped is None else (r for _, r in mapped.iterrows())):
+        nid = row.get("osm_match_id")
+        if row.get("osm_match_type", "node") != "node" or nid is None or int(nid) not in ways.nodes:
             continue
-        t = seg.project(p, normalized=True)
-        foot = seg.interpolate(t, normalized=True)
-        wid, k = seg_way[j], seg_idx[j]
-        refs = ways.ways[wid][0]
-        tags = _crossing_tags(row, __version__)
-        ends = (refs[k], refs[k + 1])
-        d_end = [foot.distance(Point(node_xy[e])) for e in ends]
-        near = int(np.argmin(d_end))
-        nid = ends[near]
-        if d_end[near] < _MIN_GAP_M:
-            if d_end[near] <= snap_m and _can_tag(ways.nodes[nid][3], n_ways.get(nid, 0)):
-                # the node's own tags win: an existing crossing keeps its crossing=* etc.
-                tagged[nid] = {**tags, **tagged.get(nid, {}), **ways.nodes[nid][3]}
-                stats["nodes_tagged"] += 1
-                continue
-            # a new node beside the existing one, not on top of it (JOSM: "duplicated nodes")
-            step = min(_MIN_GAP_M, 0.5 * seg.length) / seg.length
-            t = step if near == 0 else 1.0 - step
-            foot = seg.interpolate(t, normalized=True)
-        lon, lat = to_ll.transform(foot.x, foot.y)
-        new_nodes[next_id] = (lon, lat, tags)
-        inserts.setdefault(wid, []).append((k, t, next_id))
-        next_id -= 1
-        stats["nodes_new"] += 1
+        node_tags = ways.nodes[int(nid)][3]
+        add = _marking_tags(row, node_tags, __version__)
+        if add is not None and int(nid) not in tagged:
+            tagged[int(nid)] = {**node_tags, **add}
+            stats["nodes_marked" if "crossing:markings" in add else "nodes_flagged"] += 1
+    new_nodes: dict[int, tuple[float, float, dict[str, str]]] = {}
+    inserts: dict[int, list[tuple[int, float, int]]] = {}
+    if len(crossings):
+        if crossings.crs is None:
+            raise CRSError("the crossings have no CRS; set it (GeoDataFrame.set_crs) before exporting")
+        visible = {w: v for w, v in ways.ways.items() if w not in ways.hidden}
+        if not visible:
+            raise EmptyAreaError("the OSM file has no complete road ways (outside tunnels) to insert crossings into")
+        _place(crossings, ways, visible, tagged, new_nodes, inserts, stats,
+               max_dist_m=max_dist_m, snap_m=snap_m, path_m=path_m, version=__version__)
     modified_ways: dict[int, list[int]] = {}
     for wid, ins in inserts.items():
         refs = list(ways.ways[wid][0])
@@ -231,45 +279,137 @@ def osm_review_xml(
     if unversioned:
         # JOSM refuses an existing object without its version, and a made-up one conflicts on upload
         raise OSMError(
-            f"{ways.name or 'the OSM file'} carries no object versions ({unversioned[0]} has none), which a "
-            "review file must repeat for the ways it modifies; pass an extract with metadata (osmium keeps "
-            "it, Overpass gives it with 'out meta;') as --osm"
+            f"{ways.name or 'the OSM file'} carries no object versions ({unversioned[0]} has none, or the "
+            "placeholder version 1 of 1970-01-01), which a review file must repeat for the objects it "
+            "modifies; pass an extract with metadata (osmium keeps it, Overpass gives it with 'out meta;', "
+            "JOSM saves it) as --osm"
         )
-    xml = _xml(ways_data=ways, new_nodes=new_nodes, modified_ways=modified_ways, needed=needed, tagged=tagged)
+    xml = _xml(ways, new_nodes, modified_ways, needed, tagged, header=header)
     return xml, stats
+
+
+def _place(crossings, ways, visible, tagged, new_nodes, inserts, stats, *, max_dist_m, snap_m, path_m,
+           version) -> None:
+    """Put each crossing on a node of its road way (see :func:`osm_review_xml`), in place."""
+    from zebra_gis.geo import utm_crs_for
+
+    # footprints → their centroid (a few metres across: lon/lat centroids are exact enough)
+    pts_ll = gpd.GeoSeries([g if g is None or g.geom_type == "Point" else g.centroid
+                            for g in crossings.geometry.to_crs(4326)], crs=4326)
+    c = pts_ll.union_all().centroid
+    crs = utm_crs_for(c.x, c.y)
+    to_xy = pyproj.Transformer.from_crs(4326, crs, always_xy=True)
+    to_ll = pyproj.Transformer.from_crs(crs, 4326, always_xy=True)
+    node_xy = {n: to_xy.transform(v[0], v[1]) for n, v in ways.nodes.items()}
+    seg_way, seg_idx, segs = [], [], []
+    for wid, (refs, _tags, _v) in visible.items():
+        for k in range(len(refs) - 1):
+            a, b = node_xy[refs[k]], node_xy[refs[k + 1]]
+            if a != b:
+                seg_way.append(wid)
+                seg_idx.append(k)
+                segs.append(LineString([a, b]))
+    tree = shapely.STRtree(segs)
+    neighbours: dict[int, set[int]] = {}  # road segments at each node: 3 or more is a junction
+    for refs, _tags, _v in ways.ways.values():
+        for a, b in zip(refs[:-1], refs[1:], strict=True):
+            neighbours.setdefault(a, set()).add(b)
+            neighbours.setdefault(b, set()).add(a)
+    proposed: dict[int, list[Point]] = {}  # per way: where crossings are already proposed
+    next_id = -1
+    for (_, row), p_ll in zip(crossings.iterrows(), pts_ll, strict=True):
+        x, y = to_xy.transform(p_ll.x, p_ll.y)
+        p = Point(x, y)
+        j = tree.nearest(p)
+        seg = segs[j]
+        if seg.distance(p) > max_dist_m:
+            stats["skipped_far"] += 1
+            continue
+        t = seg.project(p, normalized=True)
+        foot = seg.interpolate(t, normalized=True)
+        wid, k = seg_way[j], seg_idx[j]
+        refs = ways.ways[wid][0]
+        if any(foot.distance(q) <= path_m for q in proposed.get(wid, [])):
+            stats["duplicates"] += 1  # the other half of a crossing already proposed, or a second view
+            continue
+        tags = _crossing_tags(row, version)
+
+        def taggable(n: int) -> bool:
+            return n not in tagged and _can_tag(ways.nodes[n][3], len(neighbours.get(n, ())))
+
+        on_path = sorted((foot.distance(Point(node_xy[n])), n) for n in set(refs)
+                         if n in ways.path_nodes and taggable(n))
+        ends = (refs[k], refs[k + 1])
+        d_end = [foot.distance(Point(node_xy[e])) for e in ends]
+        near = int(np.argmin(d_end))
+        if on_path and on_path[0][0] <= path_m:
+            nid = on_path[0][1]
+        elif d_end[near] <= snap_m and taggable(ends[near]):
+            nid = ends[near]
+        else:
+            nid = None
+        if nid is not None:
+            # the node's own tags win: an existing crossing=* or kerb=* stays as it is
+            tagged[nid] = {**tags, **ways.nodes[nid][3]}
+            proposed.setdefault(wid, []).append(Point(node_xy[nid]))
+            stats["nodes_tagged"] += 1
+            continue
+        if d_end[near] < _MIN_GAP_M:
+            # a new node beside the existing one, not on top of it (JOSM: "duplicated nodes")
+            step = min(_MIN_GAP_M, 0.5 * seg.length) / seg.length
+            t = step if near == 0 else 1.0 - step
+            foot = seg.interpolate(t, normalized=True)
+        lon, lat = to_ll.transform(foot.x, foot.y)
+        new_nodes[next_id] = (lon, lat, tags)
+        inserts.setdefault(wid, []).append((k, t, next_id))
+        proposed.setdefault(wid, []).append(foot)
+        next_id -= 1
+        stats["nodes_new"] += 1
 
 
 #: A new crossing node is put at least this far (m) from an existing node of its way.
 _MIN_GAP_M = 1.0
 
+#: Keys of a node that is something else than a place to cross (it keeps its tags to itself).
+_OTHER_USE = ("barrier", "railway", "public_transport", "entrance", "ford")
 
-def _can_tag(node_tags: dict[str, str], n_ways: int) -> bool:
+
+def _can_tag(node_tags: dict[str, str], n_segments: int) -> bool:
     """Whether a crossing may be put on this existing node rather than on a new one.
 
-    Only a node of one way (not a junction) that is untagged or already ``highway=crossing``: a
-    traffic signal, stop or give-way node, a barrier and the like keep their tags to themselves.
+    Not a road junction (three or more road segments meet there; two is the middle of a way or
+    the point where it is split), no other ``highway`` (a traffic signal, stop or give-way node
+    keeps its tags to itself), no barrier, railway, stop or entrance.
     """
-    return n_ways <= 1 and (not node_tags or node_tags.get("highway") == "crossing")
+    return (n_segments <= 2 and node_tags.get("highway", "crossing") == "crossing"
+            and not any(k in node_tags for k in _OTHER_USE))
 
 
 def _tags_xml(tags: dict[str, str], indent: str = "    ") -> str:
     return "".join(f"{indent}<tag k={quoteattr(k)} v={quoteattr(v)}/>\n" for k, v in sorted(tags.items()))
 
 
-def _xml(ways_data, new_nodes, modified_ways, needed, tagged) -> str:
+def _xml(ways_data: OsmWays, new_nodes, modified_ways, needed, tagged, *, header: str = "") -> str:
     from zebra_gis import __version__
 
     parts = [
         '<?xml version="1.0" encoding="UTF-8"?>\n',
         f'<osm version="0.6" generator="zebra_gis {__version__}" upload="never">\n',
     ]
-    if isinstance(ways_data, OsmWays):
-        for nid in sorted(needed):
-            lon, lat, ver, tags = ways_data.nodes[nid]
-            action = ' action="modify"' if nid in tagged else ""
-            t = tagged.get(nid, tags)
-            parts.append(f'  <node id="{nid}" version="{ver}"{action} lat="{lat:.8f}" lon="{lon:.8f}"')
-            parts.append(">\n" + _tags_xml(t) + "  </node>\n" if t else "/>\n")
+    if header:
+        parts.append("<!--\n" + header.replace("--", "- -").rstrip() + "\n-->\n")
+    ll = [ways_data.nodes[n][:2] for n in needed] + [v[:2] for v in new_nodes.values()]
+    if ll:
+        lon, lat = np.asarray(ll, float).T
+        lo = np.floor(np.array([lat.min(), lon.min()]) * 1e7) / 1e7  # outwards: every node inside
+        hi = np.ceil(np.array([lat.max(), lon.max()]) * 1e7) / 1e7
+        parts.append(f'  <bounds minlat="{lo[0]:.7f}" minlon="{lo[1]:.7f}" maxlat="{hi[0]:.7f}" maxlon="{hi[1]:.7f}"/>\n')
+    for nid in sorted(needed):
+        lon, lat, ver, tags = ways_data.nodes[nid]
+        action = ' action="modify"' if nid in tagged else ""
+        t = tagged.get(nid, tags)
+        parts.append(f'  <node id="{nid}" version="{ver}"{action} lat="{lat:.8f}" lon="{lon:.8f}"')
+        parts.append(">\n" + _tags_xml(t) + "  </node>\n" if t else "/>\n")
     for nid in sorted(new_nodes, reverse=True):
         lon, lat, tags = new_nodes[nid]
         parts.append(f'  <node id="{nid}" action="modify" visible="true" lat="{lat:.8f}" lon="{lon:.8f}">\n')
@@ -290,6 +430,8 @@ def write_osm_review(
     osm: str | os.PathLike[str] | None = None,
     overwrite: bool = False,
     max_dist_m: float = 15.0,
+    mapped: bool = True,
+    allow_synthetic: bool = False,
 ) -> dict[str, int]:
     """Write ``out`` (.osm; .osm.bz2 and .osm.gz compressed) from the ``crossings`` layer of a zebra_gis GeoPackage.
 
@@ -307,11 +449,18 @@ def write_osm_review(
     max_dist_m : float, keyword-only
         A crossing farther than this (metres) from every road way is skipped (counted in
         ``skipped_far``) instead of being joined to a way.
+    mapped : bool, keyword-only
+        Also propose ``crossing:markings=zebra`` on the OSM crossing nodes verified crossings
+        were matched to (within 5 m) that do not describe their markings.
+    allow_synthetic : bool, keyword-only
+        Export a run on imagery rendered by ``zebra-gis synth`` (refused by default: its crossings
+        are not on the ground; the demo's sample is one).
 
     Returns
     -------
     dict
-        Counts: ``crossings`` exported, ``nodes_new``, ``nodes_tagged``, ``ways_modified``,
+        Counts (see :func:`osm_review_xml`): ``crossings`` exported, ``nodes_new``,
+        ``nodes_tagged``, ``nodes_marked``, ``nodes_flagged``, ``duplicates``, ``ways_modified``,
         ``skipped_far``.
     """
     from zebra_gis.errors import InputFileNotFoundError
@@ -327,11 +476,18 @@ def write_osm_review(
     layers = gpkg_layers(gpkg, expected=what)
     if "crossings" not in layers:
         raise OSMError(f"{gpkg.name} has no 'crossings' layer; is it a zebra-gis detect output?")
+    kv: dict[str, str] = {}
+    if "run_info" in layers:
+        info = read_gpkg_layer(gpkg, "run_info", expected=what)
+        kv = dict(zip(info["key"], info["value"], strict=False))
+    synthetic = str(kv.get("imagery_synthetic", "")).lower() in ("true", "1")
+    if synthetic and not allow_synthetic:
+        raise OSMError(f"the imagery of {gpkg.name} ({Path(str(kv.get('imagery', ''))).name}) was rendered by "
+                       "zebra-gis synth: its crossings are not on the ground (the renderer invents some), so they "
+                       "must not reach OSM; run detect on real imagery, or pass --allow-synthetic to test the export")
     if osm is None:
         if "run_info" not in layers:
             raise OSMError(f"{gpkg.name} has no run_info; pass the OSM file with --osm")
-        info = read_gpkg_layer(gpkg, "run_info", expected=what)
-        kv = dict(zip(info["key"], info["value"], strict=False))
         osm = kv.get("osm")
         if not osm:
             raise OSMError(f"{gpkg.name} does not record its OSM input; pass it with --osm FILE")
@@ -346,9 +502,13 @@ def write_osm_review(
     for col in ("verified", "osm_status"):
         if col not in cr.columns:
             raise OSMError(f"the crossings layer of {gpkg.name} has no {col!r} column; is it a zebra-gis detect output?")
-    sel = cr[(cr["verified"].astype(bool)) & (cr["osm_status"] == "new")]
+    verified = cr["verified"].astype(bool)
+    sel = cr[verified & (cr["osm_status"] == "new")]
+    near = cr["dist_to_osm_m"].astype(float) <= 5.0 if "dist_to_osm_m" in cr.columns else verified
+    matched = cr[verified & (cr["osm_status"] == "mapped") & near] if mapped and "osm_match_id" in cr.columns else None
     ways = read_road_ways(osm)
-    xml, stats = osm_review_xml(sel, ways, max_dist_m=max_dist_m)
+    header = _header(gpkg, kv, ways, synthetic=synthetic)
+    xml, stats = osm_review_xml(sel, ways, mapped=matched, max_dist_m=max_dist_m, header=header)
     if len(sel) and stats.get("skipped_far", 0) == len(sel):
         raise EmptyAreaError(f"none of the {len(sel)} crossings to export lies within {max_dist_m:g} m of a road of "
                              f"{Path(osm).name}; give the OSM file the detection ran on (--osm)")
@@ -360,3 +520,28 @@ def write_osm_review(
     write_atomically(out, lambda t: t.write_bytes(data), fix="choose a writable path")
     log.info("wrote %s: %s", out, stats)
     return stats
+
+
+def _header(gpkg: Path, run_info: dict[str, str], ways: OsmWays, *, synthetic: bool) -> str:
+    """The comment at the top of a review file: its provenance and how to review and upload it."""
+    from zebra_gis import __version__
+
+    imagery = str(run_info.get("imagery") or "")
+    attribution = str(run_info.get("attribution") or "")
+    named = attribution if attribution and attribution.lower() not in ("none", "nan") else Path(imagery).name
+    lines = [
+        f"zebra_gis {__version__} review file, from {gpkg.name} (imagery: {named or 'not recorded'}; "
+        f"OSM data: {ways.name}{', newest object ' + ways.newest if ways.newest else ''}).",
+    ]
+    if synthetic:
+        lines.append("TEST ONLY: the imagery is a zebra-gis synth render; these crossings are not on the ground.")
+    lines += [
+        "Proposals, not edits: every new or changed node has a fixme saying what was detected.",
+        "1. In JOSM, download the current data of the area and merge this layer onto it (Merge layer),",
+        "   so the proposals join today's ways; resolve any conflict in favour of the current data.",
+        "2. Check each fixme against current imagery, fix or delete the proposal, then delete the fixme.",
+        "3. Upload with changeset tags naming what you used, e.g. source=<the imagery>, and a comment.",
+        "Adding many crossings at once is an automated edit or an import: follow the OSM Automated Edits",
+        "code of conduct and Import guidelines, and check that the imagery's licence allows tracing for OSM.",
+    ]
+    return "\n".join(lines)

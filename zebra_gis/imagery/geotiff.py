@@ -391,6 +391,8 @@ class GeoTiffSource:
             self._bands = rgb_bands(ds, self.name)
             self._scale: tuple[float, float] | None = None
             self._overview_factors = sorted(ds.overviews(1)) if ds.count else []
+            #: Rendered by ``zebra-gis synth`` (its ``ZEBRA_GIS_SYNTH`` tag): not a picture of the ground
+            self.synthetic: bool = "ZEBRA_GIS_SYNTH" in ds.tags()
         except Exception:
             ds.close()
             raise
