@@ -349,3 +349,8 @@ def test_a_run_on_synthetic_imagery_is_refused_unless_allowed(tmp_path):
     text = (tmp_path / "r.osm").read_text()
     assert stats["nodes_new"] == 1 and "TEST ONLY" in text and "Merge layer" in text and "2024-05-01" in text
     ET.fromstring(text)  # the comment keeps it well-formed
+    # an osmChange name for an OSM XML file: refused with the name to use (JOSM opens .osc as a change)
+    from zebra_gis.errors import ZebraGisError
+
+    with pytest.raises(ZebraGisError, match=r"osmChange.*name it r2.osm"):
+        write_osm_review(g, tmp_path / "r2.osc", allow_synthetic=True)

@@ -26,7 +26,7 @@ _FORMAT_NAMES = {
     ".gpkg": "GeoPackage", ".shp": "Shapefile", ".geojson": "GeoJSON", ".json": "JSON", ".csv": "CSV",
     ".kml": "KML", ".gml": "GML", ".fgb": "FlatGeobuf", ".sqlite": "SQLite", ".tif": "GeoTIFF",
     ".tiff": "GeoTIFF", ".png": "PNG", ".jpg": "JPEG", ".jpeg": "JPEG", ".osm": "OSM XML",
-    ".pbf": "OSM PBF", ".bz2": "bzip2", ".gz": "gzip", ".zip": "ZIP", ".graphml": "GraphML",
+    ".pbf": "OSM PBF", ".osc": "osmChange", ".bz2": "bzip2", ".gz": "gzip", ".zip": "ZIP", ".graphml": "GraphML",
 }
 
 
