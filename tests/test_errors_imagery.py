@@ -8,6 +8,7 @@ shipped models, the ``zebra-gis`` CLI through click's runner.
 
 from __future__ import annotations
 
+import io
 import logging
 import math
 import re
@@ -315,6 +316,26 @@ def test_complete_jpegs_still_read(rasters, tmp_path):
     trailer = tmp_path / "trailer.jpg"  # data after the EOI (e.g. a motion photo's video)
     trailer.write_bytes(full + b"\x00\x00\x00\x18ftypmp42" + bytes(range(256)) * 40)
     assert np.array_equal(read_image(trailer)[0], img)
+
+
+def test_a_jpeg_is_read_as_stored_whatever_its_exif_orientation(rasters, tmp_path, caplog):
+    """detect-image's pixels are the stored ones, as GDAL, QGIS, world files and `detect` use: a
+    JPEG whose EXIF orientation turns it in viewers (tag 6: 90 degrees) was read turned, so its
+    crossings came out at other pixels and their angles 90 degrees off. Now a warning says so."""
+    from PIL import Image
+
+    rgb = np.asarray(Image.open(io.BytesIO(_jpeg(rasters["rgb"]))).convert("RGB"))
+    rgb = np.ascontiguousarray(rgb[: N // 2])  # not square: a turn changes the shape
+    exif = Image.Exif()
+    exif[0x0112] = 6
+    plain, turned = tmp_path / "plain.jpg", tmp_path / "turned.jpg"
+    Image.fromarray(rgb).save(plain, quality=95)
+    Image.fromarray(rgb).save(turned, quality=95, exif=exif.tobytes())
+    a, _ = read_image(plain)
+    with caplog.at_level("WARNING", logger="zebra_gis.detect"):
+        b, _ = read_image(turned)
+    assert a.shape == b.shape == (N // 2, N, 3) and np.array_equal(a, b)
+    assert "EXIF orientation 6" in caplog.text and "as stored" in caplog.text
 
 
 def test_truncated_png_and_geotiff(rasters, tmp_path):

@@ -302,6 +302,21 @@ def _georef_gsd(crs: Any, transform: Any, width: int, height: int, name: str) ->
     return info
 
 
+def _warn_exif_orientation(p: Path) -> None:
+    """Warn when a JPEG's EXIF orientation asks viewers to turn it: the pixels are taken as stored."""
+    import rasterio
+
+    try:
+        with rasterio.open(p) as ds:
+            value = ds.tags().get("EXIF_Orientation", "1")
+    except Exception:  # noqa: BLE001 - only a hint; the image itself was read
+        return
+    if value.strip() not in ("", "1"):
+        log.warning("%s has EXIF orientation %s (viewers show it turned or mirrored); its pixels are taken as "
+                    "stored, the frame of GDAL, QGIS and world files: the GeoJSON's x/y and angles are in that "
+                    "frame", p.name, value.strip())
+
+
 def read_image(path: str | os.PathLike) -> tuple[np.ndarray, dict]:
     """Read an RGB uint8 image (JPEG/PNG via OpenCV, any other raster via rasterio).
 
@@ -310,6 +325,7 @@ def read_image(path: str | os.PathLike) -> tuple[np.ndarray, dict]:
     interpretation (a BGR or NIR-first file, an alpha band: the right three), gray for one or two
     bands, other pixel types than uint8 stretched from their 2nd–98th percentile to 0–255. Pixels
     without data (a raster's nodata value or mask, a PNG's alpha 0) are 0, as in the pipeline's chips.
+    Pixels are as stored: a JPEG's EXIF orientation is not applied (a warning says so).
 
     Parameters
     ----------
@@ -347,9 +363,11 @@ def read_image(path: str | os.PathLike) -> tuple[np.ndarray, dict]:
         from zebra_gis.imagery.mosaic import georeferenced_image
 
         png = p.suffix.lower() == ".png"
-        # a PNG as stored (16-bit kept, to be stretched as a 16-bit GeoTIFF is); a JPEG as OpenCV
-        # shows it (EXIF orientation applied)
-        img = cv2.imread(str(p), cv2.IMREAD_UNCHANGED if png else cv2.IMREAD_COLOR)
+        # as stored (a PNG's 16 bits kept, to be stretched as a 16-bit GeoTIFF is), EXIF orientation
+        # not applied: the frame of GDAL, QGIS, world files and `zebra-gis detect`
+        img = cv2.imread(str(p), cv2.IMREAD_UNCHANGED if png else cv2.IMREAD_COLOR | cv2.IMREAD_IGNORE_ORIENTATION)
+        if not png:
+            _warn_exif_orientation(p)
         if img is None:
             raise CorruptFileError(f"cannot decode image {p.name} (truncated or corrupt JPEG/PNG?); re-export it")
         if img.ndim == 3 and img.shape[2] in (2, 4) and not img[..., -1].any():
