@@ -257,6 +257,65 @@ def test_detect_image_reads_a_raster_as_the_pipeline_does(tmp_path):
     assert np.abs(chip.image.astype(int) - img.astype(int)).max() <= 1
 
 
+def test_the_16_bit_stretch_keeps_the_paint_unsaturated(tmp_path):
+    """12-bit data of a street: 1.5 % bright paint (215-250 in 8-bit terms) over asphalt and
+    pavements (60-200). The stretch's top is the 99.8th percentile: the paint keeps its levels
+    (at the 98th, a display stretch, every paint pixel was 255)."""
+    from zebra_gis.imagery.geotiff import percentile_stretch, to_uint8
+
+    rng = np.random.default_rng(3)
+    ground = rng.uniform(60, 200, 98_500)
+    paint = rng.uniform(215, 250, 1_500)
+    twelve = (np.concatenate([ground, paint]) * 16).astype(np.uint16)
+    out = to_uint8(twelve, percentile_stretch(twelve)).astype(int)
+    painted = out[-1_500:]
+    assert (painted == 255).mean() < 0.25 and painted.std() > 5
+    lo, hi = np.percentile(twelve, [2, 98])
+    assert (to_uint8(twelve[-1_500:], (lo, hi)) == 255).all()  # what the 98th did
+
+
+def test_a_paletted_raster_is_read_in_its_colours(tmp_path, caplog):
+    """A paletted GeoTIFF (a colour table over 64 indices) gives the chips and `detect-image` the
+    pixels of the same image as RGB (its indices were read as gray: 12 of 17 crossings verified
+    on an audit's scene), and a 4-band raster saying nothing of its colours is warned about."""
+    from zebra_gis.detect import read_image
+
+    t = from_origin(CX - 10, CY + 10, 0.1, 0.1)
+    yy, xx = np.mgrid[0:200, 0:200]
+    idx = ((xx // 25) * 8 + (yy // 25)).astype(np.uint8) % 64  # 8 x 8 squares of 64 colours
+    table = {k: ((k * 37) % 256, (k * 91) % 256, (k * 53) % 256, 255) for k in range(64)}
+    rgb = np.array([table[k][:3] for k in range(64)], dtype=np.uint8)[idx]
+    write_geotiff(tmp_path / "rgb.tif", rgb, t, UTM, cog=False)
+    with rasterio.open(tmp_path / "pal.tif", "w", driver="GTiff", width=200, height=200, count=1, dtype="uint8",
+                       crs=UTM.to_wkt(), transform=t, photometric="palette") as dst:
+        dst.write(idx[None])
+        dst.write_colormap(1, table)
+    for kw in ({"gsd": 0.1}, {"gsd": 0.35}):  # as read, and decimated
+        with open_imagery(tmp_path / "rgb.tif") as a, open_imagery(tmp_path / "pal.tif") as b:
+            want = a.read_chip((CX, CY), size_m=16, crs=UTM, resampling="nearest", **kw)
+            got = b.read_chip((CX, CY), size_m=16, crs=UTM, resampling="nearest", **kw)
+        assert got.image.shape == want.image.shape
+        same = (got.image == want.image).all(axis=2)
+        # decimated, the RGB file's squares are averaged at their edges, the indices' taken nearest
+        assert same.mean() > (0.999 if kw["gsd"] == 0.1 else 0.6)
+        assert (got.image[..., 0] != got.image[..., 1]).mean() > 0.8  # colours, not gray indices
+    assert np.array_equal(read_image(tmp_path / "pal.tif")[0], read_image(tmp_path / "rgb.tif")[0])
+    from zebra_gis.errors import ImageryError
+
+    tiles = tmp_path / "tiles"
+    tiles.mkdir()
+    (tiles / "pal.tif").write_bytes((tmp_path / "pal.tif").read_bytes())
+    with pytest.raises(ImageryError, match=r"paletted.*gdal_translate -expand rgb"):
+        open_imagery(tiles)  # a mosaic of paletted tiles would join their indices: refused with the fix
+    four = tmp_path / "nrgb.tif"
+    with rasterio.open(four, "w", driver="GTiff", width=200, height=200, count=4, dtype="uint8",
+                       crs=UTM.to_wkt(), transform=t, photometric="minisblack") as dst:
+        dst.write(np.concatenate([idx[None], np.moveaxis(rgb, 2, 0)]))
+    with caplog.at_level("WARNING", logger="zebra_gis.imagery.geotiff"):
+        open_imagery(four).close()
+    assert "4 bands and none is marked red, green or blue" in caplog.text
+
+
 def test_detect_image_blanks_nodata_and_transparent_pixels_as_the_pipeline_does(tmp_path):
     """Pixels without data (a nodata value in a GeoTIFF, alpha 0 in a PNG) are 0 in `detect-image`
     as in `detect`'s chips (they kept their stored values: a nodata collar of 200 looked like paint)."""
@@ -407,7 +466,7 @@ def test_the_stretch_of_a_large_16_bit_raster_samples_windows(tmp_path, monkeypa
 
         monkeypatch.setattr(type(ds), "read", counting)
         lo, hi = G.uint8_stretch(ds, [1], "u16.tif")
-    want_lo, want_hi = np.percentile(data, [2, 98])
+    want_lo, want_hi = np.percentile(data, G.STRETCH_PERCENTILES)
     span = want_hi - want_lo  # within 3 % of the stretched range (4 grey levels of 255)
     assert abs(lo - want_lo) < 0.03 * span and abs(hi - want_hi) < 0.03 * span
     assert len(read_px) == 256 and sum(read_px) < 0.06 * h * w
@@ -421,6 +480,6 @@ def test_the_stretch_of_a_large_16_bit_raster_samples_windows(tmp_path, monkeypa
         dst.write(strip, 1)
     with rasterio.open(path2) as ds:
         lo2, hi2 = G.uint8_stretch(ds, [1], "strip.tif")
-    want = np.percentile(data[:, 350:460], [2, 98])
-    span2 = want[1] - want[0]
-    assert abs(lo2 - want[0]) < 0.03 * span2 and abs(hi2 - want[1]) < 0.03 * span2
+    want = np.percentile(data[:, 350:460], G.STRETCH_PERCENTILES)
+    span2 = want[1] - want[0]  # the 99.8th of a 1-in-25 copy of noisy data: within 5 %
+    assert abs(lo2 - want[0]) < 0.03 * span2 and abs(hi2 - want[1]) < 0.05 * span2

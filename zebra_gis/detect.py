@@ -323,7 +323,7 @@ def read_image(path: str | os.PathLike) -> tuple[np.ndarray, dict]:
     A raster is read as ``zebra-gis detect`` reads it (:func:`zebra_gis.imagery.geotiff.rgb_bands`,
     :func:`~zebra_gis.imagery.geotiff.uint8_stretch`): the red, green and blue bands by their colour
     interpretation (a BGR or NIR-first file, an alpha band: the right three), gray for one or two
-    bands, other pixel types than uint8 stretched from their 2nd–98th percentile to 0–255. Pixels
+    bands, other pixel types than uint8 stretched from their 2nd–99.8th percentile to 0–255. Pixels
     without data (a raster's nodata value or mask, a PNG's alpha 0) are 0, as in the pipeline's chips.
     Pixels are as stored: a JPEG's EXIF orientation is not applied (a warning says so).
 

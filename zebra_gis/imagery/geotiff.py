@@ -165,8 +165,9 @@ def rgb_bands(ds: Any, name: str = "") -> list[int]:
     """The 1-based band numbers read as red, green and blue from an open rasterio dataset.
 
     The bands whose colour interpretation is red, green and blue (in that order, wherever they
-    are: a BGR or an NIR-first file), else bands 1–3; a one- or two-band raster is read as gray
-    (band 1 three times; a paletted raster's indices, with a warning).
+    are: a BGR or an NIR-first file), else bands 1–3 (with a warning when a raster of four or more
+    bands says nothing: its first three may not be red, green, blue); a one- or two-band raster is
+    band 1 three times: gray, or a paletted raster's colours (:func:`read_bands` expands them).
 
     Raises
     ------
@@ -181,15 +182,44 @@ def rgb_bands(ds: Any, name: str = "") -> list[int]:
             return [ci.index(ColorInterp.red) + 1, ci.index(ColorInterp.green) + 1,
                     ci.index(ColorInterp.blue) + 1]
         except ValueError:
+            if ds.count >= 4 and ColorInterp.alpha not in ci:
+                log.warning("%s has %d bands and none is marked red, green or blue: bands 1-3 are read as "
+                            "red, green, blue (an NIR band first would spoil the colours); set the colour "
+                            "interpretation (gdal_edit.py -colorinterp_1 red ...) if they are not",
+                            name, ds.count)
             return [1, 2, 3]
-    if ci and ci[0] == ColorInterp.palette:
-        log.warning("%s is a paletted raster; using palette indices as gray", name)
+    if is_paletted(ds):
+        log.info("%s is a paletted raster: its colour table gives red, green and blue", name)
     return [1, 1, 1]
+
+
+def is_paletted(ds: Any) -> bool:
+    """True when band 1 of an open rasterio dataset holds indices into a colour table."""
+    try:
+        return bool(ds.count) and ds.colorinterp[0] == ColorInterp.palette and bool(ds.colormap(1))
+    except ValueError:  # "NULL color table"
+        return False
 
 
 def read_bands(ds: Any, bands: list[int], **read_kw: Any) -> np.ndarray:
     """``(3, H, W)``: the ``bands`` of :func:`rgb_bands` (a band may repeat: gray), each read once
-    (``read_kw`` as for ``ds.read``: ``window``, ``out_shape``, ``resampling``)."""
+    (``read_kw`` as for ``ds.read``: ``window``, ``out_shape``, ``resampling``).
+
+    A paletted band is read with nearest resampling (an average of indices is no colour) and
+    expanded through its colour table to ``uint8`` red, green and blue.
+    """
+    if bands == [1, 1, 1] and is_paletted(ds):
+        kw = dict(read_kw)
+        if "resampling" in kw:
+            kw["resampling"] = Resampling.nearest
+        if "out_shape" in kw:
+            kw["out_shape"] = (1, *kw["out_shape"][-2:])
+        idx = ds.read([1], **kw)[0]
+        table = ds.colormap(1)
+        lut = np.zeros((max(int(idx.max(initial=0)), max(table)) + 1, 3), dtype=np.uint8)
+        for k, rgba in table.items():
+            lut[k] = rgba[:3]
+        return np.ascontiguousarray(np.moveaxis(lut[idx], -1, 0))
     uniq = sorted(set(bands))
     if "out_shape" in read_kw:
         read_kw = {**read_kw, "out_shape": (len(uniq), *read_kw["out_shape"][-2:])}
@@ -204,7 +234,7 @@ STRETCH_MIN_SAMPLES = 10_000
 
 
 def uint8_stretch(ds: Any, bands: list[int], name: str = "") -> tuple[float, float]:
-    """Linear stretch ``(lo, hi)`` to 0–255 of a non-uint8 raster: its 2nd and 98th percentiles
+    """Linear stretch ``(lo, hi)`` to 0–255 of a non-uint8 raster: its 2nd and 99.8th percentiles
     over ``bands`` (valid pixels of a copy at most about 512 px a side from its overviews or, for a
     small raster, from the raster itself; of 16 × 16 windows of 32 px spread over a large raster
     without overviews, whose decimated read would decode every block: 39 s of CPU for 164 Mpx;
@@ -216,8 +246,11 @@ def uint8_stretch(ds: Any, bands: list[int], name: str = "") -> tuple[float, flo
 
         n, side = 16, min(32, ds.width, ds.height)
         parts = []
-        for row in np.linspace(0, ds.height - side, n).astype(int):
-            for col in np.linspace(0, ds.width - side, n).astype(int):
+        def starts(size: int) -> np.ndarray:  # a window at the centre of each of n cells: no edge weighs more
+            return np.clip((np.arange(n) + 0.5) * size / n - side / 2, 0, size - side).astype(int)
+
+        for row in starts(ds.height):
+            for col in starts(ds.width):
                 a = ds.read(uniq, window=Window(int(col), int(row), side, side), masked=True)
                 parts.append(a.compressed() if np.ma.isMaskedArray(a) else a.ravel())
         values = np.concatenate(parts)
@@ -232,14 +265,20 @@ def uint8_stretch(ds: Any, bands: list[int], name: str = "") -> tuple[float, flo
     return scale
 
 
+#: Percentiles of :func:`percentile_stretch`. The top one is high: zebra paint is the brightest
+#: thing on a street and a few per cent of a scene; at the 98th (a common display stretch) it
+#: saturated, and its stripes were measured 28.8 degrees off on a diagonal crossing.
+STRETCH_PERCENTILES = (2.0, 99.8)
+
+
 def percentile_stretch(values: np.ndarray) -> tuple[float, float]:
-    """``(lo, hi)``: the 2nd and 98th percentiles of the finite ``values`` (``hi > lo``; 0..255 when
-    there is none), the stretch of :func:`uint8_stretch`."""
+    """``(lo, hi)``: the :data:`STRETCH_PERCENTILES` (2nd and 99.8th) of the finite ``values``
+    (``hi > lo``; 0..255 when there is none), the stretch of :func:`uint8_stretch`."""
     data = np.asarray(values).ravel()
     data = data[np.isfinite(data)] if data.size else data
     if data.size == 0:
         return (0.0, 255.0)
-    lo, hi = np.percentile(data, [2, 98])
+    lo, hi = np.percentile(data, STRETCH_PERCENTILES)
     return (float(lo), float(hi) if hi > lo else float(lo) + 1.0)
 
 

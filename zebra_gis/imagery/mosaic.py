@@ -35,7 +35,7 @@ from shapely.ops import unary_union
 from zebra_gis.errors import ImageryError, InputFileNotFoundError, OptionError, ZebraGisError
 from zebra_gis.geo import transformer
 from zebra_gis.imagery.chip import Chip
-from zebra_gis.imagery.geotiff import GeoTiffSource, chip_footprint, resampling_from
+from zebra_gis.imagery.geotiff import GeoTiffSource, chip_footprint, is_paletted, resampling_from
 
 __all__ = ["MosaicSource", "open_mosaic", "is_mosaic_spec", "mosaic_files", "imagery_files", "georeferenced_image",
            "RASTER_SUFFIXES"]
@@ -159,6 +159,10 @@ def _read_tile(path: Path) -> _Tile:
         if t.a <= 0 or t.e >= 0:
             raise ImageryError(f"the tile {str(path)!r} has a flipped geotransform; warp it first "
                                "(gdalwarp in.tif out.tif)")
+        if is_paletted(src.dataset):
+            raise ImageryError(f"the tile {str(path)!r} is paletted (a colour table over indices), which a mosaic "
+                               "cannot join; expand it (gdal_translate -expand rgb in.tif out.tif) or pass it alone "
+                               "as --imagery")
         dtype = str(src.dataset.dtypes[0])
         if dtype not in _GDAL_TYPES:
             raise ImageryError(f"the tile {str(path)!r} has {dtype} pixels, which a mosaic cannot join; "
