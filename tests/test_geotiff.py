@@ -11,6 +11,7 @@ import pytest
 import rasterio
 import rasterio.warp
 from affine import Affine
+from pyproj import CRS
 from rasterio.transform import from_origin
 from rasterio.windows import Window
 
@@ -257,6 +258,56 @@ def test_detect_image_reads_a_raster_as_the_pipeline_does(tmp_path):
     assert np.abs(chip.image.astype(int) - img.astype(int)).max() <= 1
 
 
+def test_a_tiff_with_a_world_file_and_a_prj_is_georeferenced_by_them(rasters, tmp_path):
+    """ESRI-style delivery: a TIFF without GeoTIFF keys, its position in a .tfw and its CRS in a
+    .prj (which GDAL does not read for TIFFs). Chips, `detect-image`'s GSD and a mosaic of such
+    tiles are those of the GeoTIFF; without the .prj the error names it."""
+    from zebra_gis.detect import read_image
+    from zebra_gis.errors import NoGeoreferenceError
+
+    src = rasters[UTM.to_epsg()]
+    with rasterio.open(src) as ds:
+        data, t, crs, profile = ds.read(), ds.transform, ds.crs, ds.profile
+    folder = tmp_path / "esri"
+    folder.mkdir()
+    plain = folder / "ortho.tif"
+    with rasterio.open(plain, "w", driver="GTiff", width=profile["width"], height=profile["height"],
+                       count=data.shape[0], dtype=data.dtype.name, photometric="RGB") as dst:
+        dst.write(data)
+    (folder / "ortho.tfw").write_text("\n".join(str(v) for v in (t.a, t.d, t.b, t.e, t.c + t.a / 2, t.f + t.e / 2)))
+    with pytest.raises(NoGeoreferenceError, match=r"no CRS; put its CRS in a .prj beside it \(ortho.prj\)"):
+        open_imagery(plain)
+    (folder / "ortho.prj").write_text(CRS.from_user_input(crs.to_wkt()).to_wkt("WKT1_ESRI"))
+    with open_imagery(src) as a, open_imagery(plain) as b:
+        assert b.crs == a.crs or b.crs.equals(a.crs, ignore_axis_order=True)
+        want = a.read_chip((CX + 3, CY - 2), size_m=20, gsd=0.1, crs=UTM)
+        got = b.read_chip((CX + 3, CY - 2), size_m=20, gsd=0.1, crs=UTM)
+    assert np.array_equal(got.image, want.image) and np.array_equal(got.valid, want.valid)
+    assert read_image(plain)[1]["gsd"] == pytest.approx(0.1, rel=1e-6)
+    with open_imagery(folder) as m:  # a folder of such tiles: a mosaic in their CRS
+        assert np.array_equal(m.read_chip((CX + 3, CY - 2), size_m=20, gsd=0.1, crs=UTM).image, want.image)
+
+
+def test_nan_pixels_of_a_float_raster_are_no_data_declared_or_not(tmp_path):
+    """Float reflectance (0-1) with NaN where nothing was imaged and no nodata declared: the NaN
+    pixels are invalid (they were valid black: chips `processed` instead of `no_imagery`)."""
+    from zebra_gis.detect import read_image
+
+    t = from_origin(CX - 10, CY + 10, 0.1, 0.1)
+    refl = np.tile(np.linspace(0.05, 0.6, 200, dtype=np.float32), (200, 1))
+    refl[:, :100] = np.nan  # the west half
+    path = tmp_path / "refl.tif"
+    with rasterio.open(path, "w", driver="GTiff", width=200, height=200, count=3, dtype="float32",
+                       crs=UTM.to_wkt(), transform=t, photometric="RGB") as dst:
+        dst.write(np.stack([refl] * 3))
+    with open_imagery(path) as src:
+        chip = src.read_chip((CX, CY), size_m=20, gsd=0.1, crs=UTM, resampling="nearest")
+    assert not chip.valid[:, :95].any() and chip.valid[:, 105:].all()
+    assert (chip.image[:, :95] == 0).all() and chip.image[:, 105:].max() > 200
+    img, _ = read_image(path)
+    assert (img[:, :100] == 0).all() and img[:, 100:].min() < 20 and img[:, 100:].max() > 200
+
+
 def test_the_16_bit_stretch_keeps_the_paint_unsaturated(tmp_path):
     """12-bit data of a street: 1.5 % bright paint (215-250 in 8-bit terms) over asphalt and
     pavements (60-200). The stretch's top is the 99.8th percentile: the paint keeps its levels
@@ -362,7 +413,7 @@ def test_open_errors(tmp_path):
     with rasterio.open(nocrs, "w", driver="GTiff", width=8, height=8, count=1, dtype="uint8",
                        transform=from_origin(0, 10, 1, 1)) as dst:
         dst.write(np.zeros((1, 8, 8), np.uint8))
-    with pytest.raises(NoGeoreferenceError, match="no georeference"):
+    with pytest.raises(NoGeoreferenceError, match=r"has a position \(a world file\?\) but no CRS.*nocrs.prj"):
         open_imagery(nocrs)
     # georeferenced by GCPs only (rasterio reports no CRS then): told to warp it
     from rasterio.control import GroundControlPoint as GCP

@@ -390,9 +390,12 @@ def read_image(path: str | os.PathLike) -> tuple[np.ndarray, dict]:
             img[transparent] = 0
         if georeferenced_image(p):  # a world file or .aux.xml beside it: its georeference and GSD
             try:
+                from zebra_gis.imagery.geotiff import sidecar_crs
+
                 with rasterio.open(p) as ds:
-                    if ds.crs is not None and not ds.transform.is_identity:
-                        info.update(_georef_gsd(ds.crs, ds.transform, ds.width, ds.height, p.name))
+                    crs = ds.crs if ds.crs is not None else sidecar_crs(p)  # a .jgw + .prj: GDAL reads the first
+                    if crs is not None and not ds.transform.is_identity:
+                        info.update(_georef_gsd(crs, ds.transform, ds.width, ds.height, p.name))
             except rasterio.errors.RasterioIOError as exc:
                 log.warning("%s: its georeference cannot be read (%s); taken as a plain image", p.name,
                             str(exc)[:120])
@@ -410,6 +413,7 @@ def read_image(path: str | os.PathLike) -> tuple[np.ndarray, dict]:
             has_valid_pixels,
             read_bands,
             rgb_bands,
+            sidecar_crs,
             to_uint8,
             uint8_stretch,
             valid_pixels,
@@ -419,16 +423,19 @@ def read_image(path: str | os.PathLike) -> tuple[np.ndarray, dict]:
             # the bands and the stretch of `zebra-gis detect` (GeoTiffSource): one file, the same pixels
             bands = rgb_bands(ds, p.name)
             arr = read_bands(ds, bands)
+            valid = valid_pixels(ds)
+            if arr.dtype.kind == "f" and not np.isfinite(arr).all():  # NaN is no data, declared or not
+                valid = np.isfinite(arr).all(axis=0) & (True if valid is None else valid)
             if arr.dtype != np.uint8:
                 arr = to_uint8(arr, uint8_stretch(ds, bands, p.name))
-            valid = valid_pixels(ds)
             if valid is not None:  # nodata / masked pixels blank, as in the pipeline's chips
                 arr[:, ~valid] = 0
         except rasterio.errors.RasterioIOError as exc:
             raise CorruptFileError(
                 f"cannot read the pixels of {p.name} ({str(exc)[:120]}): truncated or corrupt image; re-export it"
             ) from None
-        info.update(_georef_gsd(ds.crs, ds.transform, ds.width, ds.height, p.name))
+        crs = ds.crs if ds.crs is not None or ds.transform.is_identity else sidecar_crs(p)  # a .tfw + .prj
+        info.update(_georef_gsd(crs, ds.transform, ds.width, ds.height, p.name))
         if not has_valid_pixels(ds):
             raise ImageryError(f"{p.name} has no valid pixel (every pixel is nodata or masked); give an image "
                                "with content")

@@ -51,6 +51,9 @@ __all__ = [
     "has_valid_pixels",
     "rgb_bands",
     "read_bands",
+    "is_paletted",
+    "sidecar_crs",
+    "with_crs_vrt",
     "uint8_stretch",
     "percentile_stretch",
     "to_uint8",
@@ -191,6 +194,57 @@ def rgb_bands(ds: Any, name: str = "") -> list[int]:
     if is_paletted(ds):
         log.info("%s is a paletted raster: its colour table gives red, green and blue", name)
     return [1, 1, 1]
+
+
+def sidecar_crs(path: str | os.PathLike) -> CRS | None:
+    """The CRS in a ``.prj`` file beside a raster (ESRI's companion of a world file), or None.
+
+    GDAL takes a TIFF's or JPEG's georeference from a world file (``.tfw``, ``.jgw``) but not its
+    CRS from the ``.prj`` beside it; an orthophoto delivered as TIFF + TFW + PRJ then has a
+    geotransform and no CRS.
+    """
+    p = Path(path)
+    for prj in (p.with_suffix(".prj"), p.with_suffix(".PRJ"), p.with_name(p.name + ".prj")):
+        if prj.is_file():
+            text = prj.read_text(encoding="utf-8", errors="replace").strip()
+            try:
+                return CRS.from_user_input(text)
+            except Exception as exc:  # pyproj's CRSError
+                raise NoGeoreferenceError(
+                    f"{prj.name} beside {p.name} holds no CRS pyproj reads ({exception_summary(exc)[:100]}); "
+                    "fix it, or give the raster its CRS (gdal_translate -a_srs EPSG:XXXX in.tif out.tif)"
+                ) from None
+    return None
+
+
+def with_crs_vrt(ds: Any, crs: CRS) -> str:
+    """A virtual raster of an open dataset with ``crs`` added: the same pixels, geotransform,
+    bands (type, colour interpretation, nodata, colour table) and mask."""
+    from xml.sax.saxutils import escape
+
+    src = escape(str(Path(ds.name).resolve()))
+    t = ds.transform
+    gdal_types = {"uint8": "Byte", "int8": "Int8", "uint16": "UInt16", "int16": "Int16", "uint32": "UInt32",
+                  "int32": "Int32", "float32": "Float32", "float64": "Float64"}
+    parts = [f'<VRTDataset rasterXSize="{ds.width}" rasterYSize="{ds.height}">',
+             f"<SRS>{escape(crs.to_wkt())}</SRS>",
+             f"<GeoTransform>{t.c!r}, {t.a!r}, {t.b!r}, {t.f!r}, {t.d!r}, {t.e!r}</GeoTransform>"]
+    for k in range(1, ds.count + 1):
+        parts.append(f'<VRTRasterBand dataType="{gdal_types[ds.dtypes[k - 1]]}" band="{k}">'
+                     f"<ColorInterp>{ds.colorinterp[k - 1].name.capitalize()}</ColorInterp>")
+        if ds.nodatavals[k - 1] is not None:
+            parts.append(f"<NoDataValue>{ds.nodatavals[k - 1]!r}</NoDataValue>")
+        if k == 1 and is_paletted(ds):
+            parts.append("<ColorTable>" + "".join(
+                f'<Entry c1="{r}" c2="{g}" c3="{b}" c4="{a}"/>' for _, (r, g, b, a) in sorted(ds.colormap(1).items()))
+                + "</ColorTable>")
+        parts.append(f'<SimpleSource><SourceFilename relativeToVRT="0">{src}</SourceFilename>'
+                     f"<SourceBand>{k}</SourceBand></SimpleSource></VRTRasterBand>")
+    if ds.nodata is None and declares_mask(ds) and ColorInterp.alpha not in ds.colorinterp:
+        parts.append(f'<MaskBand><VRTRasterBand dataType="Byte"><SimpleSource><SourceFilename relativeToVRT="0">'
+                     f"{src}</SourceFilename><SourceBand>mask,1</SourceBand></SimpleSource></VRTRasterBand></MaskBand>")
+    parts.append("</VRTDataset>")
+    return "".join(parts)
 
 
 def is_paletted(ds: Any) -> bool:
@@ -417,6 +471,21 @@ class GeoTiffSource:
                     f"{str(path)!r} is georeferenced by GCPs only; warp it first "
                     "(gdalwarp -r bilinear in.tif out.tif) and open the result"
                 )
+            prj = sidecar_crs(self.path) if ds.crs is None and not ds.transform.is_identity else None
+            if prj is not None:  # TIFF + world file + .prj: the CRS GDAL does not read, added in a VRT
+                from rasterio.io import MemoryFile
+
+                self._crs_vrt = MemoryFile(with_crs_vrt(ds, prj).encode("utf-8"),
+                                           filename=f"zebra_crs_{uuid.uuid4().hex[:8]}.vrt")
+                ds.close()
+                ds = self._ds = self._crs_vrt.open()
+                log.info("%s: CRS %s from its .prj file", self.name, prj.name)
+            if ds.crs is None and not ds.transform.is_identity:
+                raise NoGeoreferenceError(
+                    f"{str(path)!r} has a position (a world file?) but no CRS; put its CRS in a .prj beside it "
+                    f"({self.path.with_suffix('.prj').name}) or add it (gdal_translate -a_srs EPSG:XXXX in.tif "
+                    "out.tif)"
+                )
             if ds.crs is None or ds.transform.is_identity:
                 raise NoGeoreferenceError(
                     f"{str(path)!r} has no georeference; add one (e.g. gdal_translate -a_srs / "
@@ -618,6 +687,8 @@ class GeoTiffSource:
                 f"reading {self.name!r} failed there ({exception_summary(exc).rstrip('.')}): a corrupt or "
                 "truncated file or tile; check it (gdalinfo -checksum) or re-export it as GeoTIFF"
             ) from None
+        if bands.dtype.kind == "f":  # NaN is no data, declared as nodata or not (float rasters often leave it)
+            mask = np.where(np.isfinite(bands).all(axis=0), mask, 0).astype(mask.dtype)
         bands = self._as_uint8(bands)
         win_t = ds.window_transform(win) @ Affine.scale(win.width / out_w, win.height / out_h)
 
@@ -641,6 +712,8 @@ class GeoTiffSource:
     def close(self) -> None:
         """Close the dataset."""
         self._ds.close()
+        if getattr(self, "_crs_vrt", None) is not None:
+            self._crs_vrt.close()
 
     def __enter__(self) -> GeoTiffSource:
         return self

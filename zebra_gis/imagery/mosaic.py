@@ -274,6 +274,7 @@ class MosaicSource:
                 mem = MemoryFile(xml.encode("utf-8"), filename=f"zebra_mosaic_{uuid.uuid4().hex[:8]}.vrt")
                 self._memfiles.append(mem)
                 src = GeoTiffSource(mem.name, resampling=rs)
+                src.name = self.name  # messages (a stretch, a read error) name the mosaic, not /vsimem
                 self._sources.append(src)
                 self._groups.append(g)
                 self._areas.append(unary_union([_footprint(t) for t in g]))
