@@ -94,10 +94,10 @@ def test_roads_writes_the_four_layers_matching_the_library(roads_gpkg, sample_os
     model = road_model_from_file(sample_osm)
     for name in ROAD_LAYERS:
         assert counts[name] == len(getattr(model, name)) == res[f"N_{name.upper()}"], name
-    # the sample's README: 91 street segments, 40 intersections, 250 crossing nodes
+    # the sample's README: 91 street segments, 40 intersections, 262 crossing nodes (12 on signal nodes)
     assert counts["roads"] == 91
     assert counts["intersections"] == 40
-    assert counts["osm_crossings"] == 250
+    assert counts["osm_crossings"] == 262
     assert counts["blocks"] >= 10
     assert res["OUTPUT_LAYERS"] == [f"{out}|layername={n}" for n in ROAD_LAYERS]
 
@@ -292,7 +292,7 @@ def test_verify_into_the_input_geopackage_adds_its_layer_and_keeps_the_others(
     res = processing.run("zebra_crossings:verify", {**params, "OUTPUT": f"{shared}|layername=verified"}, feedback=fb)
     assert fb.progress == sorted(fb.progress) and max(fb.progress) == 100 and len(fb.progress) > 100  # per crossing
     after = gpkg_layers(shared)
-    assert after["verified"] == 250 == res["N_CROSSINGS"]
+    assert after["verified"] == 262 == res["N_CROSSINGS"]
     assert {k: v for k, v in after.items() if k in before and k not in ("layer_styles", "run_info")} == {
         k: v for k, v in before.items() if k not in ("layer_styles", "run_info")}
     with sqlite3.connect(shared) as con:
@@ -399,7 +399,7 @@ def test_verify_with_osm_and_with_block_layers_agree(roads_gpkg, sample_osm, tmp
     a = read(str(tmp_path / "v1.gpkg"), "crossings")
     b = read(str(tmp_path / "v2.gpkg"), "crossings")
     assert via_osm["OUTPUT"] == f"{tmp_path / 'v1.gpkg'}|layername=crossings"
-    assert len(a) == len(b) == 250 == via_osm["N_CROSSINGS"]
+    assert len(a) == len(b) == 262 == via_osm["N_CROSSINGS"]
     for col in ("loc_valid", "on_street", "block_a", "block_b", "n_blocks_near"):
         assert col in a.columns and col in b.columns, col
     assert a["loc_valid"].dtype == bool
@@ -414,7 +414,7 @@ def test_verify_with_osm_and_with_block_layers_agree(roads_gpkg, sample_osm, tmp
     agree = (a["loc_valid"].to_numpy() == b["loc_valid"].to_numpy()).mean()
     assert agree > 0.9
     # mapped crossings are real: most of them lie on a street between two blocks
-    assert 0.3 < via_layers["N_VALID"] / 250 <= 1.0
+    assert 0.3 < via_layers["N_VALID"] / 262 <= 1.0
     valid = b[b["loc_valid"]]
     assert valid["on_street"].all()
 
@@ -675,7 +675,7 @@ def test_verify_result_is_loaded_as_the_named_gpkg_layer(project, roads_gpkg, tm
     assert len(layers) == 1
     lyr = layers[0]
     assert lyr.source().endswith("loaded.gpkg|layername=crossings")
-    assert lyr.featureCount() == 250
+    assert lyr.featureCount() == 262
     assert "loc_valid" in lyr.fields().names()
 
 

@@ -89,7 +89,7 @@ def test_run_roads_writes_geopackage(qgis_env, sample_osm, tmp_path):
             r[0] for r in con.execute("SELECT f_table_name FROM layer_styles WHERE useAsDefault")
         }
     assert counts["roads"] == results["N_ROADS"] == 91
-    assert counts["osm_crossings"] == results["N_OSM_CROSSINGS"] == 250
+    assert counts["osm_crossings"] == results["N_OSM_CROSSINGS"] == 262  # 250 highway=crossing + 12 signal nodes with crossing=traffic_signals
     assert 0 < counts["intersections"] == results["N_INTERSECTIONS"] <= 40  # merged at 15 m
     assert counts["blocks"] == results["N_BLOCKS"] > 10
     assert json.loads(info["tolerance_m"]) == 15.0
