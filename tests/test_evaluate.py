@@ -1016,3 +1016,26 @@ def test_evaluate_keeps_crossings_cut_by_the_image_border_unless_asked(tmp_path)
     assert kept["classify_border_cuts"] is False and vetoed["classify_border_cuts"] is True
     assert kept["n_tp"] == 1 and kept["recall"] == 1.0
     assert vetoed["n_tp"] == 0 and vetoed["n_pred"] == kept["n_pred"] - 1
+
+
+def test_labels_without_the_crossing_class_are_an_error_not_a_score(tmp_path):
+    """Crossings labelled 0, or as YOLO boxes, with the default --crossing-class 2: 'P 0.000 R 1.000'
+    over no truth was reported; now one line names the classes found and the fix."""
+    import cv2
+    from click.testing import CliRunner
+
+    from zebra_gis.cli import main
+    from zebra_gis.errors import EmptyAreaError
+    from zebra_gis.evaluate import evaluate_yolo_folder
+
+    (tmp_path / "images").mkdir()
+    (tmp_path / "labels").mkdir()
+    cv2.imwrite(str(tmp_path / "images" / "a.jpg"), np.full((64, 64, 3), 90, np.uint8))
+    (tmp_path / "labels" / "a.txt").write_text("0 0.1 0.1 0.5 0.1 0.5 0.4 0.1 0.4\n1 0.6 0.6 0.9 0.6 0.9 0.9\n")
+    with pytest.raises(EmptyAreaError, match=r"no crossing polygon of class 2: 1 label files \(class 0: 1, class 1: 1"):
+        evaluate_yolo_folder(tmp_path / "images", tmp_path / "labels", gsd=0.1)
+    (tmp_path / "labels" / "a.txt").write_text("2 0.3 0.3 0.4 0.2\n")
+    r = CliRunner().invoke(main, ["evaluate", "--images", str(tmp_path / "images"), "--labels",
+                                  str(tmp_path / "labels"), "--gsd", "0.1", "--out", str(tmp_path / "out")])
+    assert r.exit_code == 1 and "1 YOLO box lines" in r.output and "YOLO-seg polygons" in r.output, r.output
+    assert not (tmp_path / "out").exists()

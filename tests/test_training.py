@@ -915,3 +915,102 @@ def test_single_channel_head_leaves_the_probabilities_as_they_were():
     assert [t.name for t in old.graph.initializer].count("zebra_gis_single_channel_shape") == 1
     assert float(np.abs(run(old) - p_old).max()) < 1e-5
     assert [n.op_type for n in old.graph.node[-3:]] == ["Reshape", "Resize", "Sigmoid"]
+
+
+def _own_city(synth_folder, root, *, cls: int = 0, suffix: str = ".png", boxes: bool = False):
+    """A user's dataset in the Poznań layout from the rendered patches: crossings of class ``cls``,
+    PNG tiles, images/train and images/val of their own."""
+    imgs = sorted((synth_folder / "images").iterdir())
+    for k, p in enumerate(imgs):
+        split = "val" if k == 0 else "train"
+        (root / "images" / split).mkdir(parents=True, exist_ok=True)
+        (root / "labels" / split).mkdir(parents=True, exist_ok=True)
+        cv2.imwrite(str(root / "images" / split / (p.stem + suffix)), cv2.imread(str(p)))
+        lines = []
+        for line in (synth_folder / "labels" / (p.stem + ".txt")).read_text().splitlines():
+            v = line.split()
+            if v[0] != "2":
+                continue
+            xy = np.asarray(v[1:], float).reshape(-1, 2)
+            if boxes:  # YOLO detection format: class cx cy w h
+                (x0, y0), (x1, y1) = xy.min(0), xy.max(0)
+                lines.append(f"{cls} {(x0 + x1) / 2:.6f} {(y0 + y1) / 2:.6f} {x1 - x0:.6f} {y1 - y0:.6f}")
+            else:
+                lines.append(f"{cls} " + " ".join(v[1:]))
+        (root / "labels" / split / (p.stem + ".txt")).write_text("\r\n".join(lines) + "\r\n")
+    return root
+
+
+def test_a_city_of_ones_own_trains_with_its_class_id_split_and_version(synth_folder, tmp_path):
+    """Tiles of another city (PNG, crossings labelled 0, its own train/val folders): the class id
+    names them (with the default 2 the crossings became negatives and training 'succeeded' on no
+    crossing), --keep-split validates on images/val (the spatial re-split trained on 4 of 5 of a
+    user's val tiles), and the metadata says which data, class and version the model has."""
+    from zebra_gis.errors import EmptyAreaError
+    from zebra_gis.training.classifier import train_classifier
+    from zebra_gis.training.detector import train_detector
+
+    root = _own_city(synth_folder, tmp_path / "city")
+    kw = dict(poznan=root, epochs=1, max_steps=1, batch_size=2, crop=96, model_gsd=0.2)
+    with pytest.raises(EmptyAreaError, match=r"no crossing polygon of class 2.*class 0: \d+.*--crossing-class 0"):
+        train_detector(out=tmp_path / "d.onnx", **kw)
+    with pytest.raises(EmptyAreaError, match="--crossing-class 0"):
+        train_classifier(out=tmp_path / "c.onnx", poznan=root, epochs=1, max_steps=1, batch_size=4)
+    s = train_detector(out=tmp_path / "d.onnx", crossing_class=0, keep_split=True, model_version="city-0.1", **kw)
+    pz = s["data"]["poznan"]
+    n = len(list((synth_folder / "images").iterdir()))
+    assert (pz["train_tiles"], pz["val_tiles"], pz["crossing_class"], pz["folder"]) == (n - 1, 1, 0, "city")
+    assert pz["train_crossings"] > 0 and pz["val_crossings"] > 0 and pz["split"]["method"] == "folders"
+    md = Detector(tmp_path / "d.onnx").metadata
+    assert md["version"] == "city-0.1" and "'city'" in md["license_note"] and "Poznan" not in md["license_note"]
+    c = train_classifier(out=tmp_path / "c.onnx", poznan=root, epochs=1, max_steps=1, batch_size=4,
+                         crossing_class=0, keep_split=True, model_version="city-cls-0.1")
+    assert c["data"]["poznan"]["val_tiles"] == 1
+    # box labels (YOLO detection format) are not polygons: said so, not trained on as no crossing
+    boxes = _own_city(synth_folder, tmp_path / "boxes", cls=2, boxes=True)
+    with pytest.raises(EmptyAreaError, match=r"YOLO box lines.*YOLO-seg polygons"):
+        train_detector(out=tmp_path / "b.onnx", **{**kw, "poznan": boxes})
+
+
+def test_a_fine_tune_keeps_the_settings_of_the_model_it_starts_from(synth_folder, tmp_path):
+    """--init with the shipped ONNX and no --gsd/--crop/--threshold/--tta: the shipped model's
+    (0.1 m, 320 px, 0.55, 4), not the from-scratch defaults (0.2 m: recall 0.867 -> 0.200 after 3
+    steps on an audit's tiles); given ones still win."""
+    from zebra_gis.models.runtime import package_model_path
+    from zebra_gis.training.detector import train_detector
+
+    shipped = package_model_path("detector.onnx")
+    want = Detector(shipped).metadata
+    kw = dict(synthetic=[synth_folder], epochs=1, max_steps=1, batch_size=1, init=shipped, lr=1e-12)
+    train_detector(out=tmp_path / "ft.onnx", **kw)
+    md = Detector(tmp_path / "ft.onnx").metadata
+    assert (md["gsd_m"], md["input_size"], md["score_threshold"], md["tta"]) == \
+        (want["gsd_m"], want["input_size"], want["score_threshold"], want["tta"]) == (0.1, [320, 320], 0.55, 4)
+    train_detector(out=tmp_path / "ft2.onnx", crop=96, tta=1, **kw)
+    md = Detector(tmp_path / "ft2.onnx").metadata
+    assert (md["gsd_m"], md["input_size"], md["tta"]) == (0.1, [96, 96], 1)
+
+
+def test_broken_training_tiles_and_labels_a_little_past_the_edge(synth_folder, tmp_path, caplog):
+    """A truncated tile stops training naming it (it was trained on half grey); a label vertex up
+    to 5 % past the edge, as annotation tools export, is clipped with a warning (it stopped the run
+    with 'divide pixel coordinates'); farther is still an error; PNG tiles are read."""
+    from zebra_gis.errors import CorruptFileError
+    from zebra_gis.training.data import load_poznan, poznan_images, read_yolo_labels
+
+    root = _own_city(synth_folder, tmp_path / "city", cls=2, suffix=".jpg")
+    lab = tmp_path / "l.txt"
+    lab.write_text("2 0.1 0.1 1.02 0.1 1.02 0.5 0.1 0.5\n")
+    with caplog.at_level("WARNING", logger="zebra_gis.training.data"):
+        ((c, xy),) = read_yolo_labels(lab, 100, 100)
+    assert xy[:, 0].max() == 100.0 and "clipped" in caplog.text
+    lab.write_text("2 0.1 0.1 1.2 0.1 1.2 0.5\n")
+    with pytest.raises(CorruptFileError, match="coordinate 1.2 outside 0..1"):
+        read_yolo_labels(lab, 100, 100)
+    tile = poznan_images(root)[1]
+    tile.write_bytes(tile.read_bytes()[: tile.stat().st_size // 2])
+    with pytest.raises(CorruptFileError, match=rf"{tile.parent.name}/{tile.name} is a truncated or corrupt JPEG"):
+        load_poznan(root, model_gsd=0.2)
+    png = _own_city(synth_folder, tmp_path / "png", cls=2)
+    assert [p.suffix for p in poznan_images(png)] == [".png"] * len(list((synth_folder / "images").iterdir()))
+    assert sum(len(s.pos) for s in load_poznan(png, model_gsd=0.2)) > 0

@@ -475,7 +475,8 @@ def detect_image_command(ctx, image, gsd, out, threshold, cls_threshold, detecto
                    "(also with --detections).")
 @click.option("--image-list", type=click.Path(dir_okay=False), default=None,
               help="Only these images: a text file (one path per line) or a split JSON written by "
-                   "train-detector --split-cache (its 'val' list); --labels is then the dataset's labels/ root.")
+                   "train-detector --split-cache (its 'val' list); still give --images and --labels: the "
+                   "dataset's images/ and labels/ roots.")
 @click.option("--review", type=click.Path(dir_okay=False), default=None,
               help="Label-review JSON (e.g. benchmarks/data/poznan_val_review.json): reviewed label errors "
                    "and unlabelled crossings become don't care.")
@@ -614,17 +615,34 @@ def _parse_width(width: str) -> tuple[int, int, int, int]:
     return widths  # type: ignore[return-value]
 
 
+def _real_tile_options(func: Callable[..., Any]) -> Callable[..., Any]:
+    """Options of ``train-detector`` and ``train-classifier`` about the real tiles of --poznan."""
+    func = click.option("--model-version", default=None,
+                        help="Version written into the model's metadata (default the code's: give your own "
+                             "model its own, detect records it).")(func)
+    func = click.option("--keep-split", is_flag=True,
+                        help="Validate on the folder's images/val and train on images/train (default: every "
+                             "split pooled and split spatially, as Poznań's random split needs).")(func)
+    func = click.option("--tile-gsd", type=FiniteRange(0.01, 5), default=0.10, show_default=True,
+                        help="Metres per pixel of the --poznan tiles (resampled to the model's --gsd).")(func)
+    func = click.option("--crossing-class", type=click.IntRange(0), default=2, show_default=True,
+                        help="Label id of the crossings in the --poznan labels (the other ids are negatives).")(func)
+    return func
+
+
 @main.command("train-detector")
-@click.option("--poznan", type=click.Path(file_okay=False), default=None, help="poznan2023 dataset folder.")
+@click.option("--poznan", type=click.Path(file_okay=False), default=None,
+              help="Real tiles in the poznan2023 layout (images/<split>/, labels/<split>/ YOLO-seg): Poznań or your own.")
 @click.option("--synthetic", multiple=True, type=click.Path(file_okay=False), help="synth-patches folder (repeatable).")
 @click.option("--synthetic-val", multiple=True, type=click.Path(file_okay=False),
               help="synth-patches folder of a held-out city, only evaluated (repeatable).")
 @click.option("--out", required=True, type=click.Path(dir_okay=False), help="Output ONNX.")
 @click.option("--epochs", type=click.IntRange(1), default=12, show_default=True)
 @click.option("--seed", type=int, default=0, show_default=True)
-@click.option("--gsd", "model_gsd", type=FiniteRange(0.05, 0.5), default=0.2, show_default=True,
-              help="Model GSD (m/px).")
-@click.option("--crop", type=click.IntRange(64, 1024), default=128, show_default=True, help="Training crop (px).")
+@click.option("--gsd", "model_gsd", type=FiniteRange(0.05, 0.5), default=None,
+              help="Model GSD (m/px) [default: the --init ONNX's, else 0.2].")
+@click.option("--crop", type=click.IntRange(64, 1024), default=None,
+              help="Training crop (px) [default: the --init ONNX's, else 128].")
 @click.option("--width", default="16,32,48,64", show_default=True, help="Net channels at strides 2,4,8,16.")
 @click.option("--batch-size", type=click.IntRange(1), default=16, show_default=True)
 @click.option("--lr", type=FiniteRange(), default=3e-3, show_default=True)
@@ -635,8 +653,9 @@ def _parse_width(width: str) -> tuple[int, int, int, int]:
 @click.option("--threads", type=click.IntRange(1, 256), default=2, show_default=True)
 @click.option("--val-every", type=click.IntRange(1), default=3, show_default=True,
               help="Validate on the Poznań split every N epochs.")
-@click.option("--tta", type=click.Choice(["1", "2", "4", "8"]), default="1", show_default=True,
-              help="Test-time augmentation views stored as the model's inference default.")
+@click.option("--tta", type=click.Choice(["1", "2", "4", "8"]), default=None,
+              help="Test-time augmentation views stored as the model's inference default [default: the "
+                   "--init ONNX's, else 1].")
 @click.option("--init", type=click.Path(dir_okay=False), default=None,
               help="Warm start from a .pt state dict written by --save-state, or from a detector .onnx such "
                    "as the shipped one (fine-tuning; lower --lr); a narrower net is widened to --width "
@@ -645,8 +664,9 @@ def _parse_width(width: str) -> tuple[int, int, int, int]:
 @click.option("--poznan-repeat", type=click.IntRange(1, 10), default=1, show_default=True,
               help="Times each Poznań training tile is used per epoch (weight of the real imagery).")
 @click.option("--threshold", "score_threshold", type=FiniteRange(0, 1, min_open=True, max_open=True),
-              default=0.7, show_default=True,
-              help="Operating score threshold stored in the metadata (and used for the validation figures).")
+              default=None,
+              help="Operating score threshold stored in the metadata (and used for the validation figures) "
+                   "[default: the --init ONNX's, else 0.7].")
 @click.option("--separation-weight", type=FiniteRange(0, 100), default=0.0, show_default=True,
               help="U-Net-style extra loss weight on the background between nearby crossings (and cycle "
                    "crossings), so adjacent ones come out separate; 0 = off.")
@@ -672,13 +692,15 @@ def _parse_width(width: str) -> tuple[int, int, int, int]:
               show_default=True, help="Which training images are mined (renders hold worn crossings too faint "
                                       "to be labelled).")
 @click.option("--log-file", type=click.Path(dir_okay=False), default=None, help="JSON-lines training log.")
+@_real_tile_options
 @click.pass_context
 @command_errors
 def train_detector_command(ctx, poznan, synthetic, synthetic_val, out, epochs, seed, model_gsd, crop, width,
                            batch_size, lr, split_seed, split_cache, max_steps, threads, val_every, tta, init, save_state,
                            poznan_repeat, score_threshold, separation_weight, separation_sigma_m,
                            out_stride, wear_p, canopy_p, hard_negatives_from, hard_negative_weight,
-                           hard_negative_score, hard_negatives_on, log_file) -> None:
+                           hard_negative_score, hard_negatives_on, log_file, crossing_class, tile_gsd, keep_split,
+                           model_version) -> None:
     """Train the crossing detector (needs the [train] extra: torch, onnx) and export ONNX."""
     from zebra_gis.training.detector import train_detector
 
@@ -688,7 +710,9 @@ def train_detector_command(ctx, poznan, synthetic, synthetic_val, out, epochs, s
                        batch_size=batch_size, lr=lr,
                        split_seed=split_seed, split_cache=split_cache, max_steps=max_steps, threads=threads,
                        val_every=val_every,
-                       tta=int(tta), init=init, save_state=save_state, poznan_repeat=poznan_repeat,
+                       tta=None if tta is None else int(tta), init=init, save_state=save_state,
+                       poznan_repeat=poznan_repeat, crossing_class=crossing_class, tile_gsd=tile_gsd,
+                       keep_split=keep_split, model_version=model_version,
                        score_threshold=score_threshold, separation_weight=separation_weight,
                        separation_sigma_m=separation_sigma_m, out_stride=int(out_stride), wear_p=wear_p,
                        canopy_p=canopy_p, hard_negatives_from=list(hard_negatives_from),
@@ -731,7 +755,8 @@ def average_detectors_command(states, like, out, width, poznan, synthetic_val, s
 
 
 @main.command("train-classifier")
-@click.option("--poznan", type=click.Path(file_okay=False), default=None, help="poznan2023 dataset folder.")
+@click.option("--poznan", type=click.Path(file_okay=False), default=None,
+              help="Real tiles in the poznan2023 layout (images/<split>/, labels/<split>/ YOLO-seg): Poznań or your own.")
 @click.option("--synthetic", multiple=True, type=click.Path(file_okay=False), help="synth-patches folder (repeatable).")
 @click.option("--synthetic-val", multiple=True, type=click.Path(file_okay=False),
               help="synth-patches folder of a held-out city, only evaluated (repeatable).")
@@ -753,11 +778,12 @@ def average_detectors_command(states, like, out, width, poznan, synthetic_val, s
                    "their stored resolution (as on an orthophoto).")
 @click.option("--hard-negative-weight", type=FiniteRange(0, min_open=True), default=1.0, show_default=True,
               help="Loss weight of the hard negatives (the detector's false positives, rendered hard negatives).")
+@_real_tile_options
 @click.pass_context
 @command_errors
 def train_classifier_command(ctx, poznan, synthetic, synthetic_val, detector, out, epochs, seed, model_gsd, crop_m,
                              split_seed, split_cache, max_steps, threads, log_file, mine_at,
-                             hard_negative_weight) -> None:
+                             hard_negative_weight, crossing_class, tile_gsd, keep_split, model_version) -> None:
     """Train the verification classifier (needs the [train] extra) and export ONNX."""
     from zebra_gis.training.classifier import train_classifier
 
@@ -765,7 +791,8 @@ def train_classifier_command(ctx, poznan, synthetic, synthetic_val, detector, ou
                          detector=detector, epochs=epochs, seed=seed, model_gsd=model_gsd, crop_size_m=crop_m,
                          split_seed=split_seed, split_cache=split_cache, max_steps=max_steps, threads=threads,
                          log_file=log_file, mine_at=mine_at, hard_negative_weight=hard_negative_weight,
-                         progress=ctx.obj["progress"])
+                         crossing_class=crossing_class, tile_gsd=tile_gsd, keep_split=keep_split,
+                         model_version=model_version, progress=ctx.obj["progress"])
     click.echo(f"{out}: {s['params']} params, {s['steps']} steps in {s['train_s']:.0f} s; "
                f"val {json_summary(s['val_metrics'])}")
 

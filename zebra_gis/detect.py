@@ -212,7 +212,7 @@ def _check_complete(p: Path) -> None:
         what = "PNG (no IEND chunk)"
     else:
         return
-    raise CorruptFileError(f"{p.name} is a truncated or corrupt {what}; re-export it or copy it again")
+    raise CorruptFileError(f"{p} is a truncated or corrupt {what}; re-export it or copy it again")
 
 
 def _georef_gsd(crs: Any, transform: Any, width: int, height: int, name: str) -> dict[str, Any]:
@@ -304,11 +304,16 @@ def _georef_gsd(crs: Any, transform: Any, width: int, height: int, name: str) ->
 
 def _warn_exif_orientation(p: Path) -> None:
     """Warn when a JPEG's EXIF orientation asks viewers to turn it: the pixels are taken as stored."""
+    import warnings
+
     import rasterio
+    import rasterio.errors
 
     try:
-        with rasterio.open(p) as ds:
-            value = ds.tags().get("EXIF_Orientation", "1")
+        with warnings.catch_warnings():  # a plain photo: no georeference is expected
+            warnings.simplefilter("ignore", rasterio.errors.NotGeoreferencedWarning)
+            with rasterio.open(p) as ds:
+                value = ds.tags().get("EXIF_Orientation", "1")
     except Exception:  # noqa: BLE001 - only a hint; the image itself was read
         return
     if value.strip() not in ("", "1"):

@@ -713,7 +713,7 @@ def evaluate_yolo_folder(
         pooled ``scores`` / ``tp`` lists.
     """
     from zebra_gis.detect import classifier_verdicts, load_models, read_image
-    from zebra_gis.training.data import merge_touching, read_yolo_labels
+    from zebra_gis.training.data import check_crossing_labels, merge_touching, read_yolo_labels
 
     images, labels = Path(images), Path(labels)
     if image_list is not None:
@@ -734,6 +734,8 @@ def evaluate_yolo_folder(
     if n_missing:
         log.warning("%d of %d images have no label file (scored as images without crossings), e.g. %s",
                     n_missing, len(paths), next(q for q in lab_paths if not q.exists()))
+    # labels of another class id, or boxes: no crossing to score, every detection a false positive
+    check_crossing_labels(lab_paths, crossing_class, where=f"the labels of {labels}")
     det, cls = load_models(detector, classifier, threads=threads, tta=tta)
     cthr = (cls.threshold if cls is not None else 0.5) if cls_threshold is None else float(cls_threshold)
     per_image, all_scores, all_tp = [], [], []

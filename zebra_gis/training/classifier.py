@@ -35,7 +35,7 @@ from zebra_gis.training.data import (
     load_poznan,
     load_synthetic,
     merge_touching,
-    poznan_images,
+    tile_split,
 )
 from zebra_gis.training.detector import (
     MEAN,
@@ -44,6 +44,7 @@ from zebra_gis.training.detector import (
     check_width,
     jsonl_emitter,
     seed_everything,
+    training_license_note,
 )
 
 __all__ = ["train_classifier", "candidates", "auc"]
@@ -212,6 +213,10 @@ def train_classifier(
     log_file: str | os.PathLike | None = None,
     mine_at: str = "model",
     hard_negative_weight: float = 1.0,
+    crossing_class: int = 2,
+    tile_gsd: float = 0.10,
+    keep_split: bool = False,
+    model_version: str | None = None,
     progress: ProgressCallback | None = None,
 ) -> dict[str, Any]:
     """Train the verification classifier and export ``out`` (ONNX with metadata).
@@ -222,7 +227,8 @@ def train_classifier(
     negatives (the detector's false positives and the synthetic patches' recorded hard negatives),
     which are few beside the random crops. The Poznań split is the same spatial split as the detector's
     (same ``split_seed``, ``val_fraction`` and ``split_cache``). Other parameters as
-    :func:`~zebra_gis.training.detector.train_detector`.
+    :func:`~zebra_gis.training.detector.train_detector` (``crossing_class``, ``tile_gsd``,
+    ``keep_split`` and ``model_version`` too).
 
     Raises
     ------
@@ -240,7 +246,6 @@ def train_classifier(
     from zebra_gis.detect import Detector
     from zebra_gis.training.export import export_onnx
     from zebra_gis.training.nets import ClsExportWrapper, CropClassifier, count_params
-    from zebra_gis.training.split import spatial_split
 
     if poznan is None and not synthetic:
         raise OptionError("no training data: pass --poznan and/or --synthetic folders")
@@ -267,6 +272,9 @@ def train_classifier(
     max_images = check_number("max_images", max_images, low=1, integer=True, none_ok=True, example="20")
     threads = check_number("threads", threads, option="--threads", low=1, integer=True, example="2")
     val_fraction = check_number("val_fraction", val_fraction, low=0, high=1, high_open=True, example="0.2")
+    crossing_class = check_number("crossing_class", crossing_class, option="--crossing-class", low=0, integer=True,
+                                  example="2")
+    tile_gsd = check_number("tile_gsd", tile_gsd, option="--tile-gsd", low=0.01, high=5, example="0.10")
     # a classifier (or any non-detector) as --detector fails now, not after the data are loaded
     det = Detector(detector, threads=threads) if detector else None
     t_start = time.perf_counter()
@@ -279,14 +287,15 @@ def train_classifier(
     val: list[Sample] = []
     data_summary: dict[str, Any] = {}
     if poznan is not None:
-        imgs = poznan_images(poznan)
-        if max_images:
-            imgs = imgs[:max_images]
-        split = spatial_split(imgs, val_fraction=val_fraction, seed=split_seed,
-                              cache=Path(split_cache) if split_cache else None)
-        train += load_poznan(poznan, model_gsd=model_gsd, images=[Path(p) for p in split["train"]])
-        val += load_poznan(poznan, model_gsd=model_gsd, images=[Path(p) for p in split["val"]])
-        data_summary["poznan"] = {"train_tiles": len(train), "val_tiles": len(val), "split": split["summary"]}
+        split = tile_split(poznan, keep_split=keep_split, val_fraction=val_fraction, seed=split_seed,
+                           cache=Path(split_cache) if split_cache else None, max_images=max_images,
+                           crossing_class=int(crossing_class))
+        kw = {"model_gsd": model_gsd, "pos_class": int(crossing_class), "tile_gsd": tile_gsd}
+        train += load_poznan(poznan, images=[Path(p) for p in split["train"]], **kw)
+        val += load_poznan(poznan, images=[Path(p) for p in split["val"]], **kw)
+        data_summary["poznan"] = {"folder": Path(poznan).name, "crossing_class": int(crossing_class),
+                                  "tile_gsd_m": tile_gsd, "train_tiles": len(train), "val_tiles": len(val),
+                                  "split": split["summary"]}
     for d in synthetic:
         ss = load_synthetic(d, model_gsd=model_gsd, limit=max_images)
         train += ss
@@ -386,7 +395,7 @@ def train_classifier(
         val_metrics["synthetic_heldout"] = metrics(sval, sv_c)
     metadata = {
         "model": "zebra_gis crossing verification classifier",
-        "version": CLASSIFIER_VERSION,
+        "version": str(model_version) if model_version else CLASSIFIER_VERSION,
         "architecture": f"CropClassifier(width={list(width)}) CNN + global average pooling; {n_params} params",
         "task": "probability that the crop centre holds a painted pedestrian crossing; output (N,)",
         "input_size": [size, size],
@@ -405,8 +414,7 @@ def train_classifier(
         "trained_at": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
         "seed": seed,
         "val_metrics": val_metrics,
-        "license_note": "trained on Poznan 2023 orthophoto tiles (reuse terms not stated; research use) "
-                        "and zebra_gis synthetic renders of OpenStreetMap data (ODbL)",
+        "license_note": training_license_note(poznan, synthetic),
     }
     net.eval()
     export_onnx(ClsExportWrapper(net, MEAN, STD), torch.zeros(1, 3, size, size), out, metadata, spatial_dynamic=False)

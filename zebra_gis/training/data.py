@@ -18,7 +18,8 @@ import numpy as np
 from zebra_gis.errors import InputFileNotFoundError
 
 __all__ = ["Sample", "read_yolo_labels", "load_yolo_folder", "load_poznan", "load_synthetic",
-           "rasterise", "poznan_images", "merge_touching"]
+           "rasterise", "poznan_images", "merge_touching", "scan_yolo_labels", "check_crossing_labels",
+           "tile_split", "TILE_SUFFIXES"]
 
 log = logging.getLogger(__name__)
 
@@ -63,7 +64,7 @@ def read_yolo_labels(path: Path, width: int, height: int) -> list[tuple[int, np.
         text = path.read_text(encoding="utf-8-sig")  # a byte-order mark (Notepad) is not part of line 1
     except (OSError, UnicodeDecodeError) as exc:
         raise CorruptFileError(f"cannot read the label file {path}: {exc}; YOLO-seg labels are text files") from None
-    boxes = 0
+    boxes = clipped = 0
     for k, line in enumerate(text.splitlines(), 1):
         v = line.split()
         if not v:
@@ -83,17 +84,83 @@ def read_yolo_labels(path: Path, width: int, height: int) -> list[tuple[int, np.
             raise CorruptFileError(f"{path}:{k}: class {v[0]!r} is not a class id (0, 1, 2 ...); fix or remove the line")
         cls = int(nums[0])
         xy = np.asarray(nums[1:], float).reshape(-1, 2)
-        if not np.isfinite(xy).all() or xy.min() < -0.01 or xy.max() > 1.01:
-            bad = next(v for v in nums[1:] if not (np.isfinite(v) and -0.01 <= v <= 1.01))
+        if not np.isfinite(xy).all() or xy.min() < -_LABEL_OVERSHOOT or xy.max() > 1 + _LABEL_OVERSHOOT:
+            bad = next(v for v in nums[1:] if not (np.isfinite(v) and -_LABEL_OVERSHOOT <= v <= 1 + _LABEL_OVERSHOOT))
             raise CorruptFileError(f"{path}:{k}: coordinate {bad:g} outside 0..1; YOLO coordinates are fractions of "
                                    "the image width and height (divide pixel coordinates by them)")
+        if xy.min() < 0 or xy.max() > 1:  # a vertex a little past the edge, as annotation tools export
+            clipped += 1
+            xy = np.clip(xy, 0.0, 1.0)
         xy[:, 0] *= width
         xy[:, 1] *= height
         out.append((cls, xy))
     if boxes:
         log.warning("%s: %d YOLO box line(s) (class cx cy w h) skipped; only polygons (YOLO-seg) are read",
                     path, boxes)
+    if clipped:
+        log.warning("%s: %d polygon(s) with vertices up to %g past the image edge, clipped to it", path, clipped,
+                    _LABEL_OVERSHOOT)
     return out
+
+
+#: A label vertex up to this fraction past the image edge is clipped to it (annotation tools export
+#: such vertices); farther is an error (pixel coordinates, not fractions).
+_LABEL_OVERSHOOT = 0.05
+
+
+@dataclass
+class LabelScan:
+    """What a set of YOLO label files holds: polygons per class, box lines, files read and missing."""
+
+    polygons: dict[int, int] = field(default_factory=dict)
+    boxes: int = 0
+    files: int = 0
+    missing: int = 0
+
+    def describe(self) -> str:
+        held = ", ".join(f"class {c}: {n}" for c, n in sorted(self.polygons.items())) or "no polygon"
+        extra = f", {self.boxes} YOLO box lines (class cx cy w h, not read)" if self.boxes else ""
+        return f"{self.files} label files ({held}{extra}; {self.missing} images without one)"
+
+
+def scan_yolo_labels(paths: list[Path]) -> LabelScan:
+    """Count the polygons per class and the box lines of YOLO label files, without checking them."""
+    scan = LabelScan()
+    for p in paths:
+        p = Path(p)
+        if not p.is_file():
+            scan.missing += 1
+            continue
+        scan.files += 1
+        for line in p.read_text(encoding="utf-8-sig", errors="replace").splitlines():
+            v = line.split()
+            if len(v) == 5:
+                scan.boxes += 1
+            elif len(v) >= 7:
+                try:
+                    c = int(float(v[0]))
+                except ValueError:
+                    continue
+                scan.polygons[c] = scan.polygons.get(c, 0) + 1
+    return scan
+
+
+def check_crossing_labels(label_paths: list[Path], crossing_class: int, *, where: str) -> LabelScan:
+    """Raise when no label polygon of ``crossing_class`` is in ``label_paths`` but other labels are.
+
+    Training or scoring then sees no crossing at all (another class id, or box labels) and its
+    numbers mean nothing; a set without any label (negative tiles only) passes.
+    """
+    from zebra_gis.errors import EmptyAreaError
+
+    scan = scan_yolo_labels(label_paths)
+    if scan.polygons.get(int(crossing_class), 0) == 0 and (scan.polygons or scan.boxes):
+        other = sorted(scan.polygons)
+        fix = (f"pass --crossing-class {other[0]} if that is the crossings' id" if len(other) == 1 else
+               f"pass --crossing-class with the crossings' id (one of {', '.join(map(str, other))})" if other else
+               "label the crossings as YOLO-seg polygons (class x1 y1 x2 y2 ...), not boxes")
+        raise EmptyAreaError(f"{where} holds no crossing polygon of class {crossing_class}: {scan.describe()}; {fix}")
+    return scan
 
 
 def rasterise(polys: list[np.ndarray], shape: tuple[int, int]) -> np.ndarray:
@@ -231,15 +298,20 @@ def load_yolo_folder(images: list[Path], labels_of, *, src_gsd: float, model_gsd
                      pos_class: int = 2, domain: str = "") -> list[Sample]:
     """Load images (resampled from ``src_gsd`` to ``model_gsd``) with their YOLO labels.
 
-    ``labels_of`` maps an image path to its label path.
+    ``labels_of`` maps an image path to its label path. A truncated or undecodable image is an
+    error naming it (a half-grey tile would be trained on), as in ``evaluate``.
     """
+    from zebra_gis.detect import _check_complete
+    from zebra_gis.errors import CorruptFileError
+
     out = []
     s = src_gsd / model_gsd
     for p in images:
-        bgr = cv2.imread(str(p), cv2.IMREAD_COLOR)
+        _check_complete(Path(p))
+        bgr = cv2.imread(str(p), cv2.IMREAD_COLOR | cv2.IMREAD_IGNORE_ORIENTATION)
         if bgr is None:
-            log.warning("skipping unreadable image %s", p)
-            continue
+            raise CorruptFileError(f"cannot decode the training image {p} (corrupt, or not an image); "
+                                   "re-export it or remove it and its label file")
         h, w = bgr.shape[:2]
         labels = read_yolo_labels(Path(labels_of(p)), w, h)
         nw, nh = max(1, round(w * s)), max(1, round(h * s))
@@ -255,23 +327,59 @@ def load_yolo_folder(images: list[Path], labels_of, *, src_gsd: float, model_gsd
     return out
 
 
+#: Image files of a tile folder (``images/<split>/*``).
+TILE_SUFFIXES = (".jpg", ".jpeg", ".png", ".tif", ".tiff")
+
+
 def poznan_images(root: str | Path) -> list[Path]:
-    """All tile images of the Poznań 2023 folder (every published split), sorted."""
+    """All tile images of a folder in the Poznań 2023 layout (``images/<split>/*``, JPEG, PNG or
+    TIFF; every split), sorted."""
     root = Path(root)
     if not (root / "images").is_dir():
-        raise InputFileNotFoundError(f"{root} has no images/ folder; pass the poznan2023 dataset folder")
-    return sorted(root.glob("images/*/*.jpg"))
+        raise InputFileNotFoundError(f"{root} has no images/ folder; pass a dataset folder laid out as "
+                                     "images/{train,val}/ + labels/{train,val}/ (YOLO-seg)")
+    imgs = sorted(p for p in root.glob("images/*/*") if p.suffix.lower() in TILE_SUFFIXES)
+    if not imgs:
+        raise InputFileNotFoundError(f"{root}/images has no tile images (.jpg, .png, .tif) in split folders; "
+                                     "lay them out as images/train/*.jpg, images/val/*.jpg")
+    return imgs
 
 
 def _poznan_label(p: Path) -> Path:
     return p.parents[2] / "labels" / p.parent.name / (p.stem + ".txt")
 
 
-def load_poznan(root: str | Path, *, model_gsd: float, images: list[Path] | None = None) -> list[Sample]:
-    """Load Poznań tiles (10 cm/px) at ``model_gsd``."""
+def tile_split(root: str | Path, *, keep_split: bool, val_fraction: float, seed: int,
+               cache: Path | None, max_images: int | None, crossing_class: int) -> dict:
+    """Train/validation tiles of a dataset folder, after checking its labels hold crossings.
+
+    ``keep_split``: the folder's own ``images/train`` and ``images/val``; else every split pooled
+    and split spatially (:func:`zebra_gis.training.split.spatial_split`: the published Poznań
+    split is random, tiles of one street fall in both).
+    """
+    from zebra_gis.training.split import spatial_split
+
+    imgs = poznan_images(root)
+    if max_images:
+        imgs = imgs[:max_images]
+    check_crossing_labels([_poznan_label(p) for p in imgs], crossing_class, where=str(root))
+    if not keep_split:
+        return spatial_split(imgs, val_fraction=val_fraction, seed=seed, cache=cache)
+    by = {name: [str(p) for p in imgs if p.parent.name == name] for name in ("train", "val")}
+    if not by["train"] or not by["val"]:
+        raise InputFileNotFoundError(f"{root} has no images/{'train' if not by['train'] else 'val'}/ tiles for "
+                                     "--keep-split; put the validation tiles in images/val/ or leave the split "
+                                     "to the spatial grouping")
+    return {**by, "summary": {"method": "folders", "train": len(by["train"]), "val": len(by["val"])}}
+
+
+def load_poznan(root: str | Path, *, model_gsd: float, images: list[Path] | None = None,
+                pos_class: int = 2, tile_gsd: float = 0.10) -> list[Sample]:
+    """Load tiles of a folder in the Poznań layout (``tile_gsd`` m/px, 0.10 for Poznań) at
+    ``model_gsd``; ``pos_class`` is the crossings' label id (2 in Poznań; the others are negatives)."""
     imgs = images if images is not None else poznan_images(root)
-    return load_yolo_folder([Path(p) for p in imgs], _poznan_label, src_gsd=0.10, model_gsd=model_gsd,
-                            domain="poznan")
+    return load_yolo_folder([Path(p) for p in imgs], _poznan_label, src_gsd=float(tile_gsd), model_gsd=model_gsd,
+                            pos_class=int(pos_class), domain="poznan")
 
 
 def load_synthetic(folder: str | Path, *, model_gsd: float, limit: int | None = None) -> list[Sample]:

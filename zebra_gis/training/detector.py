@@ -52,6 +52,7 @@ from zebra_gis.training.data import (
     merge_touching,
     poznan_images,
     separation_map,
+    tile_split,
 )
 
 __all__ = ["train_detector", "average_detectors", "evaluate_samples", "make_batch", "MEAN", "STD", "seed_everything"]
@@ -249,8 +250,8 @@ def train_detector(
     synthetic_val: list[str | os.PathLike] | tuple = (),
     epochs: int = 12,
     seed: int = 0,
-    model_gsd: float = 0.2,
-    crop: int = 128,
+    model_gsd: float | None = None,
+    crop: int | None = None,
     batch_size: int = 16,
     lr: float = 3e-3,
     width: tuple[int, int, int, int] = (16, 32, 48, 64),
@@ -260,11 +261,11 @@ def train_detector(
     max_steps: int | None = None,
     max_images: int | None = None,
     mask_threshold: float = 0.4,
-    score_threshold: float = 0.7,
+    score_threshold: float | None = None,
     min_area_m2: float = 2.0,
     threads: int = 2,
     val_every: int = 3,
-    tta: int = 1,
+    tta: int | None = None,
     init: str | os.PathLike | None = None,
     save_state: bool = False,
     poznan_repeat: int = 1,
@@ -278,6 +279,10 @@ def train_detector(
     hard_negative_score: float = 0.3,
     hard_negatives_on: str = "poznan",
     log_file: str | os.PathLike | None = None,
+    crossing_class: int = 2,
+    tile_gsd: float = 0.10,
+    keep_split: bool = False,
+    model_version: str | None = None,
     progress: ProgressCallback | None = None,
 ) -> dict[str, Any]:
     """Train the detector and export ``out`` (ONNX with metadata).
@@ -287,7 +292,20 @@ def train_detector(
     out : path
         ONNX file to write.
     poznan : path, optional
-        The ``poznan2023`` folder (YOLO-seg, 0.10 m/px); split spatially into train/val.
+        A folder of real tiles in the ``poznan2023`` layout (``images/<split>/``,
+        ``labels/<split>/`` YOLO-seg; JPEG, PNG or TIFF): the Poznań set or one's own city's;
+        split spatially into train/val (every split pooled) unless ``keep_split``.
+    crossing_class : int
+        Label id of the crossings in ``poznan``'s labels (2 in Poznań); the other classes are
+        negatives. No polygon of it (another id, box labels) is an error naming the ids found.
+    tile_gsd : float
+        Metres per pixel of ``poznan``'s tiles (0.10 for Poznań); they are resampled to ``model_gsd``.
+    keep_split : bool
+        Validate on the folder's own ``images/val`` tiles and train on ``images/train`` (instead of
+        pooling them and splitting spatially).
+    model_version : str, optional
+        ``version`` written into the metadata (default the code's, :data:`DETECTOR_VERSION`; give
+        your own model a version of its own, as ``detect`` records it in ``run_info``).
     synthetic : list of path
         ``synth-patches`` folders used for training.
     synthetic_val : list of path
@@ -296,10 +314,12 @@ def train_detector(
         Passes over the training images (one augmented crop per image and epoch).
     seed : int
         Seed of everything (data order, augmentation, initialisation).
-    model_gsd : float
-        Model ground sampling distance (m/px).
-    crop : int
-        Training crop side (model pixels).
+    model_gsd : float, optional
+        Model ground sampling distance (m/px). Default: an ``.onnx`` ``init``'s, else 0.2 (so are
+        ``crop``, ``score_threshold`` and ``tta``: a fine-tune keeps the settings of the model it
+        starts from unless told otherwise).
+    crop : int, optional
+        Training crop side (model pixels); default the ``init``'s, else 128.
     batch_size, lr : int, float
         Optimiser settings (AdamW, one-cycle schedule).
     width : tuple of int
@@ -316,16 +336,16 @@ def train_detector(
     max_images : int, optional
         Use at most this many images per source (smoke tests).
     mask_threshold, score_threshold, min_area_m2 : float
-        Post-processing written into the metadata (probability threshold of the mask, minimum
+        Post-processing written into the metadata (``score_threshold`` default: the ``init``'s, else 0.7) (probability threshold of the mask, minimum
         mean probability of a component, minimum component area). The defaults were chosen by a
         grid search of F1 on every third Poznań *training* tile (not on the validation split).
     threads : int
         torch threads.
     val_every : int
         Evaluate on the Poznań validation tiles every this many epochs (and after the last).
-    tta : int
-        Test-time augmentation views (1, 2, 4 or 8 flips/transposes) written into the metadata as
-        the inference default (:class:`zebra_gis.detect.Detector`); training is unaffected.
+    tta : int, optional
+        Test-time augmentation views (1, 2, 4 or 8 flips/transposes; default the ``init``'s, else 1)
+        written into the metadata as the inference default (:class:`zebra_gis.detect.Detector`); training is unaffected.
     init : path, optional
         Warm start: a state dict (``.pt``, written with ``save_state``) or a detector ``.onnx``
         (such as the shipped model; :func:`~zebra_gis.training.nets.state_from_onnx`) of a net of
@@ -402,11 +422,15 @@ def train_detector(
         count_params,
         has_folded_batchnorm,
     )
-    from zebra_gis.training.split import spatial_split
 
     # check the output and the options before minutes of data loading (bad values died inside torch:
     # a zero width in a convolution, a negative lr in the optimiser, a zero batch size in a division)
     check_output_path(out, overwrite=True, option="--out", create_parent=True)
+    model_gsd, crop, score_threshold, tta = _settings_from_init(init, model_gsd=model_gsd, crop=crop,
+                                                                score_threshold=score_threshold, tta=tta)
+    crossing_class = check_number("crossing_class", crossing_class, option="--crossing-class", low=0, integer=True,
+                                  example="2")
+    tile_gsd = check_number("tile_gsd", tile_gsd, option="--tile-gsd", low=0.01, high=5, example="0.10")
     width = check_width(width)
     lr = check_number("lr", lr, option="--lr", low=0, low_open=True, example="3e-3 (1e-4 for a fine-tune)")
     epochs = check_number("epochs", epochs, option="--epochs", low=1, integer=True, example="12")
@@ -473,16 +497,17 @@ def train_detector(
     val: list[Sample] = []
     data_summary: dict[str, Any] = {}
     if poznan is not None:
-        imgs = poznan_images(poznan)
-        if max_images:
-            imgs = imgs[:max_images]
-        split = spatial_split(imgs, val_fraction=val_fraction, seed=split_seed,
-                              cache=Path(split_cache) if split_cache else None)
-        tr = load_poznan(poznan, model_gsd=model_gsd, images=[Path(p) for p in split["train"]])
-        va = load_poznan(poznan, model_gsd=model_gsd, images=[Path(p) for p in split["val"]])
+        split = tile_split(poznan, keep_split=keep_split, val_fraction=val_fraction, seed=split_seed,
+                           cache=Path(split_cache) if split_cache else None, max_images=max_images,
+                           crossing_class=int(crossing_class))
+        kw = {"model_gsd": model_gsd, "pos_class": int(crossing_class), "tile_gsd": tile_gsd}
+        tr = load_poznan(poznan, images=[Path(p) for p in split["train"]], **kw)
+        va = load_poznan(poznan, images=[Path(p) for p in split["val"]], **kw)
         train += tr * int(poznan_repeat)
         val += va
-        data_summary["poznan"] = {"train_tiles": len(tr), "val_tiles": len(va), "repeat": int(poznan_repeat),
+        data_summary["poznan"] = {"folder": Path(poznan).name, "crossing_class": int(crossing_class),
+                                  "tile_gsd_m": tile_gsd, "train_tiles": len(tr), "val_tiles": len(va),
+                                  "repeat": int(poznan_repeat),
                                   "train_crossings": sum(len(s.pos) for s in tr),
                                   "val_crossings": sum(len(s.pos) for s in va),
                                   "split": split["summary"]}
@@ -585,7 +610,7 @@ def train_detector(
     val_metrics = _val_metrics(net, val, sval, gsd=model_gsd, pp=pp)
     metadata = {
         "model": "zebra_gis crossing detector",
-        "version": DETECTOR_VERSION,
+        "version": str(model_version) if model_version else DETECTOR_VERSION,
         "architecture": f"CrossingSegNet(width={list(width)}, out_stride={net.out_stride}) plain-conv U-Net, "
                         f"logits at stride {net.out_stride}, x{net.out_stride} bilinear + sigmoid in graph; "
                         f"{n_params} params",
@@ -614,8 +639,7 @@ def train_detector(
         "trained_at": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
         "seed": seed,
         "val_metrics": val_metrics,
-        "license_note": "trained on Poznan 2023 orthophoto tiles (reuse terms not stated; research use) "
-                        "and zebra_gis synthetic renders of OpenStreetMap data (ODbL)",
+        "license_note": training_license_note(poznan, synthetic),
     }
     wrapper = SegExportWrapper(net, MEAN, STD)
     export_onnx(wrapper, torch.zeros(1, 3, 256, 256), out, metadata)
@@ -626,6 +650,48 @@ def train_detector(
     if save_state or os.environ.get("ZEBRA_SAVE_PT"):
         _save_state(net, Path(out).with_suffix(".pt"))
     return summary
+
+
+def training_license_note(real: Any, synthetic: Sequence[Any]) -> str:
+    """What the model was trained on, for its metadata (the Poznań tiles' reuse terms are not stated)."""
+    parts = []
+    if real is not None:
+        name = Path(real).name
+        parts.append("Poznan 2023 orthophoto tiles (reuse terms not stated; research use)" if "poznan" in name.lower()
+                     else f"the real tiles of {name!r} (their terms are the data owner's)")
+    if synthetic:
+        parts.append("zebra_gis synthetic renders of OpenStreetMap data (ODbL)")
+    return "trained on " + " and ".join(parts)
+
+
+#: Defaults of the settings an ONNX ``init`` gives a fine-tune (model GSD, crop, score threshold, TTA).
+_SETTING_DEFAULTS = {"model_gsd": 0.2, "crop": 128, "score_threshold": 0.7, "tta": 1}
+
+
+def _settings_from_init(init: Any, **given: Any) -> tuple[Any, Any, Any, Any]:
+    """``model_gsd, crop, score_threshold, tta``: each as given, else the ONNX ``init``'s metadata,
+    else :data:`_SETTING_DEFAULTS` (a fine-tune at another GSD than its start's lost its recall:
+    0.867 to 0.200 on an audit's tiles after 3 steps at the defaults)."""
+    meta: dict[str, Any] = {}
+    if init is not None and Path(init).suffix.lower() == ".onnx" and Path(init).is_file():
+        try:
+            import onnxruntime as ort
+
+            m = ort.InferenceSession(str(init), providers=["CPUExecutionProvider"]).get_modelmeta()
+            md = m.custom_metadata_map
+            meta = {"model_gsd": float(md["gsd_m"]), "crop": int(json.loads(md["training"])["crop"]),
+                    "score_threshold": float(md["score_threshold"]), "tta": int(md["tta"])}
+        except Exception:  # noqa: BLE001 - not a detector: _read_state names the problem later
+            meta = {}
+    out = []
+    for key in ("model_gsd", "crop", "score_threshold", "tta"):
+        value = given[key]
+        if value is None:
+            value = meta.get(key, _SETTING_DEFAULTS[key])
+            if key in meta:
+                log.info("%s %s from --init %s", key, value, Path(init).name)
+        out.append(value)
+    return tuple(out)
 
 
 def _mine_hard_negatives(train: list[Sample], dets: list[Any], *, gsd: float, score: float, weight: float,

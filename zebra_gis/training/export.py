@@ -19,8 +19,19 @@ __all__ = ["export_onnx", "set_metadata", "single_channel_head"]
 log = logging.getLogger(__name__)
 
 
+def _finite(v: Any) -> Any:
+    """``v`` with NaN and infinities as None (JSON has no NaN: strict parsers refuse it)."""
+    if isinstance(v, float):
+        return v if v == v and v not in (float("inf"), float("-inf")) else None
+    if isinstance(v, dict):
+        return {k: _finite(x) for k, x in v.items()}
+    if isinstance(v, list | tuple):
+        return [_finite(x) for x in v]
+    return v
+
+
 def _value(v: Any) -> str:
-    return v if isinstance(v, str) else json.dumps(v)
+    return v if isinstance(v, str) else json.dumps(_finite(v), allow_nan=False, default=float)
 
 
 def set_metadata(path: str | os.PathLike, metadata: dict[str, Any]) -> None:
