@@ -178,6 +178,20 @@ def test_tile_url_placeholders(tmp_path):
     # Bing's documented example: tile (3, 5) at level 3 has quadkey "213"
     assert XYZSource("https://t.example.org/a{q}.jpeg", cache_dir=False).tile_url(t).endswith("/a213.jpeg")
     assert redact_url("http://h/{z}/{x}/{y}.png?access_token=abc") == "http://h/{z}/{x}/{y}.png?access_token=***"
+    # the keys of real services (Azure Maps, Mapbox-like, S3 presigned, HERE, Maxar) and a password in the URL
+    for name in ("subscription-key", "access_key", "api_token", "apiToken", "auth", "client_secret", "password",
+                 "X-Amz-Signature", "X-Amz-Credential", "X-Amz-Security-Token", "app_code", "connectId"):
+        red = redact_url(f"http://h/{{z}}/{{x}}/{{y}}.png?layer=ortho&{name}=SECRET1")
+        assert "SECRET1" not in red and red.endswith(f"layer=ortho&{name}=***"), red
+    assert redact_url("http://user:SECRET1@h/{z}/{x}/{y}.png") == "http://***@h/{z}/{x}/{y}.png"
+    assert redact_url("http://h/{z}/{x}/{y}.png?key={key}") == "http://h/{z}/{x}/{y}.png?key={key}"
+    # a new API key keeps the tile cache: the tiles are the same
+    from zebra_gis.imagery.xyz import default_cache_dir
+
+    assert default_cache_dir("http://h/{z}/{x}/{y}.png?key=OLD") == default_cache_dir("http://h/{z}/{x}/{y}.png?key=NEW")
+    assert default_cache_dir("http://h/{z}/{x}/{y}.png?layer=a") != default_cache_dir("http://h/{z}/{x}/{y}.png?layer=b")
+    assert XYZSource("https://t.example.org/{z}/{x}/{y}.png", cache_dir=False).max_zoom_assumed
+    assert not XYZSource("https://t.example.org/{z}/{x}/{y}.png", cache_dir=False, max_zoom=20).max_zoom_assumed
     with pytest.raises(FileNotFoundError):
         XYZSource(tmp_path / "nope")
 

@@ -6,6 +6,8 @@ served by a loopback server started here; the whole pipeline (shipped models) ru
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import rasterio
 from shapely import STRtree
@@ -67,7 +69,8 @@ def test_cli_detect_with_a_tile_url_and_the_max_tiles_guard(tmp_path):
         assert guard.returncode == 1 and "tiles" in guard.stderr and "Traceback" not in guard.stderr
         assert not srv.requests_for(prefix="/tiles/")  # refused before any download
         assert not (tmp_path / "g.gpkg").exists()
-        ok = subprocess.run([*base, "--attribution", "test tiles", "--out", str(tmp_path / "x.gpkg")],
+        ok = subprocess.run([*base, "--attribution", "test tiles", "--tile-size", "256", "--subdomains", "a, b",
+                             "--timeout", "20", "--out", str(tmp_path / "x.gpkg")],
                             capture_output=True, text=True, timeout=300)
         assert ok.returncode == 0, ok.stderr
         n_first = len(srv.requests_for(prefix="/tiles/"))
@@ -80,6 +83,8 @@ def test_cli_detect_with_a_tile_url_and_the_max_tiles_guard(tmp_path):
     with sqlite3.connect(tmp_path / "x.gpkg") as con:
         info = dict(con.execute("SELECT key, value FROM run_info").fetchall())
     assert info["attribution"] == "test tiles"
+    stats = json.loads(info["imagery_stats"])  # the zoom and tile size the run read
+    assert (stats["max_zoom"], stats["tile_size"]) == (20, 256) and stats["tiles"] > 0
 
 
 def test_a_tile_service_too_coarse_for_stripes_is_warned_about(tmp_path, caplog):
@@ -100,3 +105,32 @@ def test_a_tile_service_too_coarse_for_stripes_is_warned_about(tmp_path, caplog)
         assert bool(warned) == coarse, [r.getMessage() for r in caplog.records]
         if coarse:
             assert "1.57 m per pixel" in warned[0].getMessage()   # zoom 16 at 48.86° N
+    # a URL without --max-zoom is read at zoom 19 (0.20 m/px here): said, with the option to pass
+    _cut_tiles(tif, tmp_path / "tiles19", 19)
+    with TileServer(tmp_path / "tiles19") as srv:
+        caplog.clear()
+        with caplog.at_level(logging.WARNING, logger="zebra_gis.pipeline"), \
+                XYZSource(srv.template, cache_dir=tmp_path / "c19") as src:
+            detect_crossings(osm=OSM, imagery=src, mode="intersections", bbox=BBOX, max_chips=1)
+        assert any("read at zoom 19 (0.20 m/px here), the default for a URL" in r.getMessage()
+                   and "--max-zoom" in r.getMessage() for r in caplog.records), caplog.text
+
+
+def test_tiles_the_service_lacks_are_warned_about_and_summarised(tmp_path, caplog):
+    """A third of the tiles answer 404: the run said nothing (0 warnings, '0 without imagery')."""
+    import logging
+
+    tif = _crop(tmp_path, "part.tif")
+    tiles = tmp_path / "tiles"
+    _cut_tiles(tif, tiles, 20)
+    files = sorted(tiles.rglob("*.png"))
+    for f in files[::3]:
+        f.unlink()
+    with TileServer(tiles) as srv, XYZSource(srv.template, cache_dir=tmp_path / "c", max_zoom=20) as src:
+        with caplog.at_level(logging.WARNING, logger="zebra_gis.pipeline"):
+            res = detect_crossings(osm=OSM, imagery=src, mode="intersections", bbox=BBOX, max_chips=3)
+    stats = res.run_info["imagery_stats"]
+    lost = f"{stats['missing']} of {stats['tiles']} tiles left blank ({stats['missing']} missing)"
+    assert stats["missing"] > 0 and stats["failures"] == stats["missing"]
+    assert any(lost in r.getMessage() and "partial" in r.getMessage() for r in caplog.records), caplog.text
+    assert lost in res.summary()

@@ -241,14 +241,21 @@ def _run_inputs(*, osm: str | None = None, imagery: str | None = None, detector:
                    "second run sends no request).")
 @click.option("--user-agent", default=None, help="XYZ imagery: User-Agent sent to the tile server.")
 @click.option("--attribution", default=None, help="XYZ imagery: attribution recorded in run_info.")
-@click.option("--max-zoom", type=click.IntRange(0, 30), default=None, help="XYZ imagery: highest zoom the service has.")
+@click.option("--max-zoom", type=click.IntRange(0, 30), default=None,
+              help="XYZ imagery: highest zoom the service has (default 19 for a URL, a warning says when finer "
+                   "would help; a folder's own).")
+@click.option("--tile-size", type=click.Choice(["256", "512"]), default=None,
+              help="XYZ imagery: pixels per tile side (512: @2x / retina tiles) [default: 256].")
+@click.option("--subdomains", default=None, help="XYZ imagery: the {s} values, comma-separated (default a,b,c).")
+@click.option("--timeout", "timeout_s", type=FiniteRange(1, 600), default=None,
+              help="XYZ imagery: seconds to wait for a tile (default 10).")
 @click.option("--out", required=True, type=click.Path(dir_okay=False), help="Output GeoPackage.")
 @click.option("--overwrite", is_flag=True, help="Replace OUT (and the --graphml file) if they exist.")
 @click.pass_context
 @command_errors
 def detect_command(ctx, osm_path, imagery, bbox, osm_margin, mode, out_crs, chip_size, score_threshold, cls_threshold, rule,
                    orientation_method, detector, classifier, threads, tta, graphml, max_tiles, tile_cache, user_agent, attribution,
-                   max_zoom, out, overwrite) -> None:
+                   max_zoom, tile_size, subdomains, timeout_s, out, overwrite) -> None:
     """Detect, verify and orient zebra crossings; write the GeoPackage layers."""
 
     from zebra_gis.export.atomic import check_output_path, same_file
@@ -276,17 +283,21 @@ def detect_command(ctx, osm_path, imagery, bbox, osm_margin, mode, out_crs, chip
                           inputs=inputs)
     if is_xyz_template(imagery) or is_tile_folder(imagery):
         opts = {"max_tiles": max_tiles, "cache_dir": tile_cache, "user_agent": user_agent,
-                "attribution": attribution, "max_zoom": max_zoom}
+                "attribution": attribution, "max_zoom": max_zoom, "timeout_s": timeout_s,
+                "tile_size": None if tile_size is None else int(tile_size),
+                "subdomains": None if subdomains is None else [v.strip() for v in subdomains.split(",") if v.strip()]}
         imagery = open_xyz(imagery, **{k: v for k, v in opts.items() if v is not None})
-    res = detect_crossings(
-        osm=osm_path, imagery=imagery, mode=mode, bbox=bbox, osm_margin_m=margin,
-        crs=None if out_crs.lower() in ("utm", "metric", "model") else out_crs,
-        chip_size_m=chip_size, score_threshold=score_threshold, cls_threshold=cls_threshold, rule=rule,
-        orientation_method=orientation_method, detector=detector, classifier=classifier, threads=threads, tta=tta,
-        progress=ctx.obj["progress"],
-    )
-    if hasattr(imagery, "close"):
-        imagery.close()
+    try:
+        res = detect_crossings(
+            osm=osm_path, imagery=imagery, mode=mode, bbox=bbox, osm_margin_m=margin,
+            crs=None if out_crs.lower() in ("utm", "metric", "model") else out_crs,
+            chip_size_m=chip_size, score_threshold=score_threshold, cls_threshold=cls_threshold, rule=rule,
+            orientation_method=orientation_method, detector=detector, classifier=classifier, threads=threads, tta=tta,
+            progress=ctx.obj["progress"],
+        )
+    finally:  # also on Ctrl-C / SIGTERM: the download threads stop retrying at once
+        if hasattr(imagery, "close"):
+            imagery.close()
     write_result(res, out, overwrite=overwrite, graphml=graphml)
     click.echo(f"{out}: {res.summary()}")
 

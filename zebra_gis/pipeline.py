@@ -150,12 +150,25 @@ class DetectionResult:
         s = self.stats
         unreadable = (f", {s['chips_read_error']} unreadable: see the warnings"
                       if s.get("chips_read_error") else "")
+        lost = tile_losses(self.run_info.get("imagery_stats") or {})
         return (
             f"{s.get('chips', 0)} chips ({s.get('chips_no_imagery', 0)} without imagery{unreadable}), "
             f"{len(c)} detections, {ver} verified ({new} not in OSM), "
             f"{len(self.layers['crossing_links'])} block links; "
-            f"{s.get('time_total_s', 0):.1f} s"
+            + (f"{lost}; " if lost else "")
+            + f"{s.get('time_total_s', 0):.1f} s"
         )
+
+
+def tile_losses(stats: dict[str, Any]) -> str:
+    """``"17 of 44 tiles left blank (17 missing)"`` from a tile source's ``stats``; "" when none was."""
+    n = int(stats.get("failures", 0) or 0)
+    if not n:
+        return ""
+    kinds = {k: int(stats.get(k, 0) or 0) for k in ("missing", "not_image", "corrupt")}
+    kinds["failed to download"] = n - sum(kinds.values())
+    why = ", ".join(f"{v} {k.replace('_', ' ')}" for k, v in kinds.items() if v > 0)
+    return f"{n} of {int(stats.get('tiles', 0) or 0)} tiles left blank ({why})"
 
 
 def _nms(
@@ -444,6 +457,9 @@ def detect_crossings(
             raise EmptyAreaError(
                 f"the imagery (lon {w:.5f}..{e:.5f}, lat {s:.5f}..{n:.5f}) does not overlap the OSM roads "
                 f"(lon {ow:.5f}..{oe:.5f}, lat {os_:.5f}..{on:.5f}); use imagery and OSM data of the same place"
+                + (f"; a tile folder whose rows are in TMS order (gdal2tiles without --xyz: lat {-n:.5f}..{-s:.5f} "
+                   "mirrored) is read with the template FOLDER/{z}/{x}/{-y}.png"
+                   if getattr(src, "_local", False) and math.isfinite(os_) and (-n <= on and -s >= os_) else "")
             )
 
         # --- chips ----------------------------------------------------------------------------------
@@ -482,6 +498,10 @@ def detect_crossings(
 
                 lat = float(transformer(mcrs, 4326).transform(float(chips.iloc[0].cx), float(chips.iloc[0].cy))[1])
                 native = float(finest(lat))
+                if getattr(src, "max_zoom_assumed", False) and native > 1.2 * model_gsd:
+                    log.warning("the tile service is read at zoom %d (%.2f m/px here), the default for a URL; if it "
+                                "serves finer tiles (orthophoto services often have zoom 20-21), pass --max-zoom "
+                                "(max_zoom=)", src.max_zoom, native)
             if native > COARSE_IMAGERY_GSD_M:
                 log.warning("the imagery has %.2f m per pixel: zebra stripes (0.4-0.5 m wide) are not resolved "
                             "coarser than about %.2f m, so few or no crossings will be found; use imagery of "
@@ -521,6 +541,11 @@ def detect_crossings(
                 f"none of the {len(chip_status)} chips has imagery in {getattr(src, 'name', imagery)!r}"
                 f"{f' (tiles: {detail})' if detail else ''}; check that the imagery covers the area (tile services: "
                 "the URL template, --max-zoom and the service's coverage)")
+
+        lost = tile_losses(getattr(src, "stats", None) or {})
+        if lost:  # a tile service's holes: the chips there are partial, crossings in them may be missed
+            log.warning("%s: the chips there are partial (see the chips layer); check the service's coverage, "
+                        "quota or key", lost)
 
         # --- merge, verify, conflate ----------------------------------------------------------------
         t0 = time.perf_counter()

@@ -127,7 +127,10 @@ def _unwrap(values: np.ndarray, period: float) -> tuple[np.ndarray, bool]:
 _RETRY_STATUS = frozenset({408, 425, 429, 500, 502, 503, 504, 520, 521, 522, 523, 524})
 _MISSING_STATUS = frozenset({204, 404, 410})
 _DENIED_STATUS = frozenset({401, 403})
-_SECRET_PARAMS = re.compile(r"(?i)^(api[_-]?key|key|access[_-]?token|token|apikey|secret|sig|signature)$")
+#: Query parameters whose values are credentials (searched in the name: subscription-key, api_token,
+#: client_secret, X-Amz-Signature, app_code, connectId ... all match)
+_SECRET_PARAMS = re.compile(r"(?i)(key|token|secret|sig|password|passwd|pwd|auth|credential|app[_-]?code|"
+                            r"connect[_-]?id|session)")
 _TILE_EXTS = (".png", ".jpg", ".jpeg", ".webp", ".tif", ".tiff")
 _DEFAULT_MAX_ZOOM_URL = 19
 _MEMORY_TILES = 128  # decoded tiles kept in memory per source (adjacent chips share tiles)
@@ -259,9 +262,10 @@ def zoom_for_gsd(gsd: float, lat: float, *, min_zoom: int = 0, max_zoom: int = 2
 
 
 def default_cache_dir(template: str) -> Path:
-    """Per-user tile cache of a template: ``$XDG_CACHE_HOME/zebra_gis/tiles/<sha1(template)[:16]>``."""
+    """Per-user tile cache of a template: ``$XDG_CACHE_HOME/zebra_gis/tiles/<sha1(redacted template)[:16]>``."""
     root = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-    return Path(root) / "zebra_gis" / "tiles" / hashlib.sha1(template.encode("utf-8")).hexdigest()[:16]
+    # of the template with its keys redacted: a new API key keeps the cache (the tiles are the same)
+    return Path(root) / "zebra_gis" / "tiles" / hashlib.sha1(redact_url(template).encode("utf-8")).hexdigest()[:16]
 
 
 #: Marker file of an explicit tile cache folder: which template (redacted) its tiles belong to.
@@ -313,12 +317,14 @@ def redact_url(url: str) -> str:
         parts = urllib.parse.urlsplit(url)
     except ValueError:
         return url
+    if "@" in parts.netloc:  # user:password@host
+        parts = parts._replace(netloc="***@" + parts.netloc.rsplit("@", 1)[1])
     if not parts.query:
-        return url
+        return urllib.parse.urlunsplit(parts)
     q = []
     for item in parts.query.split("&"):
         k, sep, v = item.partition("=")
-        q.append(f"{k}{sep}***" if sep and _SECRET_PARAMS.match(k) and not v.startswith("{") else item)
+        q.append(f"{k}{sep}***" if sep and _SECRET_PARAMS.search(k) and not v.startswith("{") else item)
     return urllib.parse.urlunsplit(parts._replace(query="&".join(q)))
 
 
@@ -547,6 +553,8 @@ class XYZSource:
         self.tile_size = int(tile_size)
         self.min_zoom = int(min_zoom)
         folder_zooms = self._folder_zooms() if self._local else []
+        #: the service's max zoom was not given: the URL default (19) is used
+        self.max_zoom_assumed = max_zoom is None and not folder_zooms
         if max_zoom is None:
             max_zoom = max(folder_zooms) if folder_zooms else _DEFAULT_MAX_ZOOM_URL
         if max_zoom < min_zoom:
@@ -583,7 +591,7 @@ class XYZSource:
         self.bounds: tuple[float, float, float, float] = (float(x0), float(y0), float(x1), float(y1))
         self.stats: dict[str, int] = dict(
             requests=0, cache_hits=0, memory_hits=0, files=0, retries=0, failures=0, missing=0, corrupt=0,
-            not_image=0, bytes=0, tiles=0, chips=0, empty_chips=0,
+            not_image=0, bytes=0, tiles=0, chips=0, empty_chips=0, max_zoom=self.max_zoom, tile_size=self.tile_size,
         )
         self._warned_empty = False
         self._lock = threading.Lock()
@@ -996,7 +1004,7 @@ class XYZSource:
             if r.kind == "denied":
                 raise ServiceError(
                     f"{target} refused the tiles ({r.detail}); check the URL's API key and the service's "
-                    "terms (set user_agent=/headers=), or use a local GeoTIFF"
+                    "terms (zebra-gis detect --user-agent; user_agent=/headers= in Python), or use a local GeoTIFF"
                 )
             raise ServiceError(
                 f"cannot reach {target}: {r.detail}; check the URL or your connection, or use a local GeoTIFF"
