@@ -134,3 +134,36 @@ def test_tiles_the_service_lacks_are_warned_about_and_summarised(tmp_path, caplo
     assert stats["missing"] > 0 and stats["failures"] == stats["missing"]
     assert any(lost in r.getMessage() and "partial" in r.getMessage() for r in caplog.records), caplog.text
     assert lost in res.summary()
+
+
+def test_sigterm_during_slow_downloads_stops_within_one_timeout(tmp_path):
+    """A hung tile server: SIGTERM (or Ctrl-C) closes the source, so the downloads in flight end at
+    their timeout instead of running every retry (38 s measured with a 10 s timeout)."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    tif = _crop(tmp_path, "part.tif")
+    tiles = tmp_path / "tiles"
+    _cut_tiles(tif, tiles, 20)
+    with TileServer(tiles) as srv:
+        for f in tiles.rglob("*.png"):
+            srv.always("/tiles/" + f.relative_to(tiles).as_posix(), ("slow", 4))
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "zebra_gis.cli", "-q", "detect", "--osm", str(OSM), "--imagery", srv.template,
+             "--bbox", ",".join(map(str, BBOX)), "--mode", "intersections", "--max-zoom", "20", "--timeout", "1.5",
+             "--tile-cache", str(tmp_path / "cache"), "--out", str(tmp_path / "x.gpkg")],
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        deadline = time.monotonic() + 60
+        while not srv.requests_for(prefix="/tiles/") and time.monotonic() < deadline:
+            time.sleep(0.2)
+        time.sleep(0.5)  # the first attempts in flight; their retries (1.5 s each + backoff) ahead
+        assert proc.poll() is None
+        t0 = time.monotonic()
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=60)
+        took = time.monotonic() - t0
+    assert proc.returncode == 130 and "interrupted" in err, err
+    assert took < 4.0, took  # the attempts in flight (<= 1.5 s) and the exit, not 4 attempts + backoff (9.5 s)
+    assert not (tmp_path / "x.gpkg").exists()
