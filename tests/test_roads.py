@@ -389,3 +389,28 @@ def test_a_graph_in_web_mercator_is_projected_to_utm_before_the_model_is_built()
     assert b.crs.to_epsg() == a.crs.to_epsg() == 32631
     assert (len(b.roads), len(b.intersections), len(b.blocks)) == (len(a.roads), len(a.intersections), len(a.blocks))
     assert abs(b.blocks.area.sum() - a.blocks.area.sum()) < 1.0
+
+
+def test_tunnels_and_covered_ways_are_out_of_the_road_model() -> None:
+    """Monaco's tunnels run under its blocks: left out (the default), they no longer cut the surface
+    blocks apart (the clip: 61 blocks, 91 with them), get no intersections, and no road of the model
+    is a tunnel way; hidden=True keeps them."""
+    from zebra_gis.osm import hidden_way
+
+    assert hidden_way({"highway": "primary", "tunnel": "yes"}) and hidden_way({"tunnel": "building_passage"})
+    assert hidden_way({"covered": "yes"}) and hidden_way({"layer": "-1"}) and not hidden_way({"layer": "1"})
+    assert not hidden_way({"highway": "primary", "tunnel": "no", "bridge": "yes"})
+    out = R.road_model_from_file(MONACO)
+    kept = R.road_model_from_file(MONACO, hidden=True)
+    assert len(kept.roads) - len(out.roads) >= 20 and len(kept.blocks) - len(out.blocks) >= 20
+    assert len(out.intersections) < len(kept.intersections)
+    import osmium
+
+    tunnels = {w.id for w in osmium.FileProcessor(str(MONACO), osmium.osm.WAY)
+               if "highway" in w.tags and hidden_way({t.k: t.v for t in w.tags})}
+
+    def way_ids(model) -> set[int]:
+        return {int(i) for ids in model.roads["osm_way_ids"] for i in (json.loads(ids) if isinstance(ids, str) else ids)}
+
+    assert tunnels & way_ids(kept) and not tunnels & way_ids(out)
+    assert out.stats["hidden_ways"] == "left out" and kept.stats["hidden_ways"] == "kept"

@@ -65,6 +65,8 @@ __all__ = [
     "drive_filter",
     "drive_service_filter",
     "resolve_way_filter",
+    "hidden_way",
+    "visible",
     "graph_from_file",
     "features_from_file",
     "elements_from_file",
@@ -127,6 +129,26 @@ def drive_service_filter(tags: Mapping[str, str]) -> bool:
     if _DRIVE_SERVICE_HIGHWAY_EXCLUDE.search(tags["highway"]):
         return False
     return not ("service" in tags and _DRIVE_SERVICE_SERVICE_VALUES.search(tags["service"]))
+
+
+def hidden_way(tags: Mapping[str, str]) -> bool:
+    """A way out of sight from above: ``tunnel=*`` (yes, building_passage, culvert...),
+    ``covered=*`` or a negative ``layer`` (below ground). Its paint is in no orthophoto."""
+    try:
+        below = float(str(tags.get("layer", "0")).split(";")[0]) < 0
+    except ValueError:
+        below = False
+    return tags.get("tunnel", "no") != "no" or tags.get("covered", "no") != "no" or below
+
+
+def visible(way_filter: WayFilter | None) -> WayFilter:
+    """``way_filter`` (None: any way with a ``highway``) without the ways :func:`hidden_way` says are
+    out of sight."""
+    def keep(tags: Mapping[str, str]) -> bool:
+        return (way_filter(tags) if way_filter is not None else "highway" in tags) and not hidden_way(tags)
+
+    keep.__name__ = f"visible_{getattr(way_filter, '__name__', 'all')}"
+    return keep
 
 
 def resolve_way_filter(network: str | WayFilter | None) -> WayFilter | None:

@@ -853,6 +853,7 @@ def road_model_from_file(
     retain_all: bool = True,
     min_block_area_m2: float = 20.0,
     close_blocks_at_edge: bool = True,
+    hidden: bool = False,
     progress: ProgressCallback | None = None,
 ) -> RoadModel:
     """Build a :class:`RoadModel` from an OSM file (read once, repaired if clipped).
@@ -870,6 +871,11 @@ def road_model_from_file(
     network
         ``"drive"`` (default; no service roads), ``"drive_service"``, ``"all"`` or a predicate on
         way tags.
+    hidden
+        Keep the ways out of sight from above (:func:`zebra_gis.osm.hidden_way`: tunnels, covered
+        ways, a negative ``layer``). False (default): they are left out, so a tunnel neither
+        splits the blocks above it nor gets chips or crossings, and a detection above one is
+        checked against the streets on the surface.
     retain_all
         Keep every connected component (default True: clipped extracts fall apart into several
         components and each still has real intersections and blocks).
@@ -900,6 +906,9 @@ def road_model_from_file(
     report(progress, 1, 3, "building street graph")
     if network == "all":
         network = osm._has_highway
+    network_name = getattr(network, "__name__", str(network))
+    if not hidden:
+        network = osm.visible(osm.resolve_way_filter(network))
     G = data.graph(network=network, retain_all=retain_all)
     t_graph = time.perf_counter()
     report(progress, 2, 3, "crossings")
@@ -927,7 +936,8 @@ def road_model_from_file(
     )
     osm_stats = {f"osm_{k}": v for k, v in data.stats.items()}
     model.stats.update(osm_stats)
-    model.stats["network"] = getattr(network, "__name__", str(network))
+    model.stats["network"] = network_name
+    model.stats["hidden_ways"] = "kept" if hidden else "left out"
     model.stats["tram_roads"] = int(model.roads["tram"].sum())
     model.stats["seconds_read_and_graph"] = round(t_graph - t0, 3)
     model.stats["seconds_total"] = round(time.perf_counter() - t0, 3)

@@ -87,15 +87,6 @@ class OsmWays:
     newest: str = ""
 
 
-def _hidden(tags: dict[str, str]) -> bool:
-    """A way in a tunnel, covered or below ground (``layer`` < 0): its paint is not in an orthophoto."""
-    try:
-        below = float(tags.get("layer", "0").split(";")[0]) < 0
-    except ValueError:
-        below = False
-    return tags.get("tunnel", "no") != "no" or tags.get("covered", "no") != "no" or below
-
-
 def read_road_ways(path: str | os.PathLike[str]) -> OsmWays:
     """Read road ways (complete ones only) and their nodes, with versions and tags, via pyosmium.
 
@@ -105,7 +96,7 @@ def read_road_ways(path: str | os.PathLike[str]) -> OsmWays:
     """
     import osmium
 
-    from zebra_gis.osm import check_osm_path
+    from zebra_gis.osm import check_osm_path, hidden_way
 
     p = check_osm_path(path)
     out = OsmWays(name=p.name)
@@ -138,7 +129,7 @@ def read_road_ways(path: str | os.PathLike[str]) -> OsmWays:
         if len(refs) >= 2 and all(r in node_all for r in refs):
             complete[wid] = (refs, tags, ver)
     out.ways = complete
-    out.hidden = {w for w, (_, tags, _) in complete.items() if _hidden(tags)}
+    out.hidden = {w for w, (_, tags, _) in complete.items() if hidden_way(tags)}
     used = {r for refs, _, _ in complete.values() for r in refs}
     out.nodes = {n: v for n, v in node_all.items() if n in used or v[3].get("highway") == "crossing"}
     out.path_nodes = used & path_refs
