@@ -68,7 +68,9 @@ def recorded():
 
 @pytest.fixture(scope="module")
 def file_model():
-    return road_model_from_file(FIXTURE, close_blocks_at_edge=False)  # Overpass graphs carry no data extent
+    # Overpass graphs carry no data extent; a graph given to road_model_from_graph is taken as it is,
+    # tunnels included (road_model_from_file leaves them out of the network it builds)
+    return road_model_from_file(FIXTURE, close_blocks_at_edge=False, hidden=True)
 
 
 @pytest.fixture()

@@ -398,7 +398,7 @@ def test_tunnels_and_covered_ways_are_out_of_the_road_model() -> None:
     from zebra_gis.osm import hidden_way
 
     assert hidden_way({"highway": "primary", "tunnel": "yes"}) and hidden_way({"tunnel": "building_passage"})
-    assert hidden_way({"covered": "yes"}) and hidden_way({"layer": "-1"}) and not hidden_way({"layer": "1"})
+    assert hidden_way({"covered": "yes"}) and not hidden_way({"layer": "-1"})  # a cutting is open to the sky
     assert not hidden_way({"highway": "primary", "tunnel": "no", "bridge": "yes"})
     out = R.road_model_from_file(MONACO)
     kept = R.road_model_from_file(MONACO, hidden=True)

@@ -132,22 +132,19 @@ def drive_service_filter(tags: Mapping[str, str]) -> bool:
 
 
 def hidden_way(tags: Mapping[str, str]) -> bool:
-    """A way out of sight from above: ``tunnel=*`` (yes, building_passage, culvert...),
-    ``covered=*`` or a negative ``layer`` (below ground). Its paint is in no orthophoto."""
-    try:
-        below = float(str(tags.get("layer", "0")).split(";")[0]) < 0
-    except ValueError:
-        below = False
-    return tags.get("tunnel", "no") != "no" or tags.get("covered", "no") != "no" or below
+    """A way out of sight from above: ``tunnel=*`` (yes, building_passage, culvert...) or
+    ``covered=*``. Its paint is in no orthophoto. A negative ``layer`` alone is not enough (a
+    sunken road or a cutting is open to the sky)."""
+    return tags.get("tunnel", "no") != "no" or tags.get("covered", "no") != "no"
 
 
-def visible(way_filter: WayFilter | None) -> WayFilter:
+def visible(way_filter: WayFilter | None, *, name: str | None = None) -> WayFilter:
     """``way_filter`` (None: any way with a ``highway``) without the ways :func:`hidden_way` says are
-    out of sight."""
+    out of sight; ``name`` (default the filter's) is what messages call it."""
     def keep(tags: Mapping[str, str]) -> bool:
         return (way_filter(tags) if way_filter is not None else "highway" in tags) and not hidden_way(tags)
 
-    keep.__name__ = f"visible_{getattr(way_filter, '__name__', 'all')}"
+    keep.__name__ = f"{name or getattr(way_filter, '__name__', 'all')} (tunnels and covered ways left out)"
     return keep
 
 

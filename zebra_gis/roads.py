@@ -873,9 +873,9 @@ def road_model_from_file(
         way tags.
     hidden
         Keep the ways out of sight from above (:func:`zebra_gis.osm.hidden_way`: tunnels, covered
-        ways, a negative ``layer``). False (default): they are left out, so a tunnel neither
-        splits the blocks above it nor gets chips or crossings, and a detection above one is
-        checked against the streets on the surface.
+        ways). False (default): they are left out of the network, so a tunnel neither splits the
+        blocks above it nor gets chips or crossings, and a detection above one is checked against
+        the streets on the surface. (:func:`road_model_from_graph` takes a graph as it is given.)
     retain_all
         Keep every connected component (default True: clipped extracts fall apart into several
         components and each still has real intersections and blocks).
@@ -908,7 +908,7 @@ def road_model_from_file(
         network = osm._has_highway
     network_name = getattr(network, "__name__", str(network))
     if not hidden:
-        network = osm.visible(osm.resolve_way_filter(network))
+        network = osm.visible(osm.resolve_way_filter(network), name=network_name)
     G = data.graph(network=network, retain_all=retain_all)
     t_graph = time.perf_counter()
     report(progress, 2, 3, "crossings")
