@@ -354,3 +354,43 @@ def test_a_run_on_synthetic_imagery_is_refused_unless_allowed(tmp_path):
 
     with pytest.raises(ZebraGisError, match=r"osmChange.*name it r2.osm"):
         write_osm_review(g, tmp_path / "r2.osc", allow_synthetic=True)
+
+
+def test_a_split_road_a_node_mapped_no_crossing_and_dashes_in_the_header(tmp_path):
+    """Review findings: two views of one crossing either side of the node where a split road meets a
+    footway are one crossing (the second one was inserted 1 m beside it, on the other way); a
+    footway node mapped crossing=no is not made a crossing (it became highway=crossing + crossing=no);
+    a header with '---' keeps the file well-formed."""
+    xml_in = stamped("""<?xml version='1.0' encoding='UTF-8'?>
+<osm version="0.6" generator="test">
+  <node id="1" version="2" lat="48.8600000" lon="2.3500000"/>
+  <node id="2" version="2" lat="48.8600000" lon="2.3510000"/>
+  <node id="3" version="2" lat="48.8600000" lon="2.3520000"/>
+  <node id="4" version="2" lat="48.8605000" lon="2.3510000"/>
+  <node id="5" version="2" lat="48.8610000" lon="2.3500000"/>
+  <node id="6" version="2" lat="48.8610000" lon="2.3515000"><tag k="crossing" v="no"/></node>
+  <node id="7" version="2" lat="48.8610000" lon="2.3530000"/>
+  <node id="8" version="2" lat="48.8615000" lon="2.3515000"/>
+  <way id="10" version="3"><nd ref="1"/><nd ref="2"/><tag k="highway" v="residential"/></way>
+  <way id="11" version="3"><nd ref="2"/><nd ref="3"/><tag k="highway" v="residential"/></way>
+  <way id="12" version="3"><nd ref="5"/><nd ref="6"/><nd ref="7"/><tag k="highway" v="residential"/></way>
+  <way id="20" version="1"><nd ref="2"/><nd ref="4"/><tag k="highway" v="footway"/></way>
+  <way id="21" version="1"><nd ref="6"/><nd ref="8"/><tag k="highway" v="footway"/></way>
+</osm>
+""")
+    osm = tmp_path / "s.osm"
+    osm.write_text(xml_in)
+    m = 1.0 / (111_320 * 0.6582)
+    cr = gpd.GeoDataFrame({"score": [0.9, 0.8, 0.9]},
+                          geometry=[Point(2.3510 - m, 48.86), Point(2.3510 + m, 48.86), Point(2.3515, 48.861)],
+                          crs=4326)
+    xml, stats = osm_review_xml(cr, read_road_ways(osm), header="from run---7.gpkg --")
+    assert (stats["nodes_tagged"], stats["nodes_new"], stats["duplicates"]) == (1, 1, 1)
+    root = ET.fromstring(xml)  # well-formed despite the dashes
+    nodes = {int(n.get("id")): n for n in root.iter("node")}
+    assert _tags(nodes[2])["highway"] == "crossing"
+    assert 6 not in nodes or _tags(nodes[6]) == {"crossing": "no"}  # left as the mapper said
+    (new,) = [i for i in nodes if i < 0]
+    g = pyproj.Geod(ellps="WGS84")
+    gap = g.inv(float(nodes[new].get("lon")), float(nodes[new].get("lat")), 2.3515, 48.861)[2]
+    assert gap == pytest.approx(1.0, abs=0.05)

@@ -639,10 +639,10 @@ _CROSSING_WAY_KEYS = ("footway", "cycleway", "path")
 
 
 #: ``crossing`` values that do not make a node a crossing when it is not ``highway=crossing``
-_NOT_A_CROSSING = frozenset({"no", "informal"})
+NOT_A_CROSSING = frozenset({"no", "informal"})
 
 
-def _is_crossing_node(tags: Mapping[str, str]) -> bool:
+def is_crossing_node(tags: Mapping[str, str]) -> bool:
     """``highway=crossing``, or a node that carries ``crossing=*`` / ``crossing_ref=*`` otherwise:
     a signal node also tagged ``crossing=traffic_signals`` (a usual way to map the crossing at
     the signals), a footway's junction node tagged ``crossing=uncontrolled`` only. Railway
@@ -651,7 +651,7 @@ def _is_crossing_node(tags: Mapping[str, str]) -> bool:
         return True
     if tags.get("railway") in ("crossing", "level_crossing"):
         return False
-    return ((tags.get("crossing") is not None and tags.get("crossing") not in _NOT_A_CROSSING)
+    return ((tags.get("crossing") is not None and tags.get("crossing") not in NOT_A_CROSSING)
             or tags.get("crossing_ref") is not None)
 
 
@@ -688,7 +688,7 @@ def crossings_from_osm(data: osm.OsmData, *, crs: Any = None) -> gpd.GeoDataFram
         ``bearing_deg`` (ways: walking direction end to end in [0, 180); nodes: NaN), ``tags``
         (JSON text of all tags), geometry (Point for nodes, LineString for ways).
     """
-    el = data.elements(node_filter=_is_crossing_node, way_filter=_is_crossing_way)
+    el = data.elements(node_filter=is_crossing_node, way_filter=_is_crossing_way)
     return _crossings_from_elements(el, crs=crs)
 
 
@@ -912,9 +912,9 @@ def road_model_from_file(
     G = data.graph(network=network, retain_all=retain_all)
     t_graph = time.perf_counter()
     report(progress, 2, 3, "crossings")
-    extras = data.elements(node_filter=lambda t: _is_crossing_node(t) or _is_signal_node(t), way_filter=lambda t: _is_crossing_way(t) or _is_tram_way(t))
+    extras = data.elements(node_filter=lambda t: is_crossing_node(t) or _is_signal_node(t), way_filter=lambda t: _is_crossing_way(t) or _is_tram_way(t))
     crossing_mask = [
-        (ty == "node" and _is_crossing_node(t)) or (ty == "way" and _is_crossing_way(t))
+        (ty == "node" and is_crossing_node(t)) or (ty == "way" and _is_crossing_way(t))
         for ty, t in zip(extras["osm_type"], extras["tags"], strict=True)
     ]
     signal_mask = [ty == "node" and _is_signal_node(t) for ty, t in zip(extras["osm_type"], extras["tags"], strict=True)]

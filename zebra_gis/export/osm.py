@@ -45,6 +45,7 @@ from zebra_gis.errors import (
     OSMError,
     exception_summary,
 )
+from zebra_gis.roads import NOT_A_CROSSING, is_crossing_node
 
 log = logging.getLogger(__name__)
 
@@ -213,14 +214,15 @@ def osm_review_xml(
     max_dist_m : float, keyword-only
         A crossing farther than this from every visible road way is skipped (and counted).
     snap_m : float, keyword-only
-        A crossing whose foot on the way is this close to an untagged node of the way (not a
-        junction of three or more road segments) goes on that node.
+        A crossing whose foot on the way is this close to a node of the way that is nothing else
+        (see ``path_m``; not a junction of three or more road segments) goes on that node.
     path_m : float, keyword-only
         A crossing goes on the node where a footway, path or cycleway meets its way within this
-        distance of its foot (the footway then leads onto it), unless that node is a road junction
-        or carries another ``highway``, a barrier or a railway tag. Otherwise a new node is
-        inserted, at least 1 m from the way's existing nodes; a crossing within ``path_m`` of one
-        already proposed on the same way is the same crossing (counted in ``duplicates``).
+        distance of its foot (the footway then leads onto it), unless that node is a road junction,
+        carries another ``highway``, a barrier or a railway tag, or is mapped ``crossing=no``.
+        Otherwise a new node is inserted, at least 1 m from the way's existing nodes; a crossing
+        within ``path_m`` of one already proposed (on any way) is the same crossing (counted in
+        ``duplicates``).
     header : str, keyword-only
         Text of the comment written at the top of the file.
 
@@ -242,6 +244,8 @@ def osm_review_xml(
         if row.get("osm_match_type", "node") != "node" or nid is None or int(nid) not in ways.nodes:
             continue
         node_tags = ways.nodes[int(nid)][3]
+        if not is_crossing_node(node_tags):  # an id shared with a crossing way (an old GeoPackage)
+            continue
         add = _marking_tags(row, node_tags, __version__)
         if add is not None and int(nid) not in tagged:
             tagged[int(nid)] = {**node_tags, **add}
@@ -306,7 +310,7 @@ def _place(crossings, ways, visible, tagged, new_nodes, inserts, stats, *, max_d
         for a, b in zip(refs[:-1], refs[1:], strict=True):
             neighbours.setdefault(a, set()).add(b)
             neighbours.setdefault(b, set()).add(a)
-    proposed: dict[int, list[Point]] = {}  # per way: where crossings are already proposed
+    proposed: list[Point] = []  # where crossings are already proposed (on any way: a split road has two)
     next_id = -1
     for (_, row), p_ll in zip(crossings.iterrows(), pts_ll, strict=True):
         x, y = to_xy.transform(p_ll.x, p_ll.y)
@@ -320,7 +324,7 @@ def _place(crossings, ways, visible, tagged, new_nodes, inserts, stats, *, max_d
         foot = seg.interpolate(t, normalized=True)
         wid, k = seg_way[j], seg_idx[j]
         refs = ways.ways[wid][0]
-        if any(foot.distance(q) <= path_m for q in proposed.get(wid, [])):
+        if any(foot.distance(q) <= path_m for q in proposed):
             stats["duplicates"] += 1  # the other half of a crossing already proposed, or a second view
             continue
         tags = _crossing_tags(row, version)
@@ -340,9 +344,13 @@ def _place(crossings, ways, visible, tagged, new_nodes, inserts, stats, *, max_d
         else:
             nid = None
         if nid is not None:
-            # the node's own tags win: an existing crossing=* or kerb=* stays as it is
-            tagged[nid] = {**tags, **ways.nodes[nid][3]}
-            proposed.setdefault(wid, []).append(Point(node_xy[nid]))
+            # the node's own tags win: an existing crossing=* or kerb=* stays as it is (a fixme of its
+            # own is kept beside ours)
+            own = ways.nodes[nid][3]
+            tagged[nid] = {**tags, **own}
+            if "fixme" in own:
+                tagged[nid]["fixme"] = f"{own['fixme']}; {tags['fixme']}"
+            proposed.append(Point(node_xy[nid]))
             stats["nodes_tagged"] += 1
             continue
         if d_end[near] < _MIN_GAP_M:
@@ -353,7 +361,7 @@ def _place(crossings, ways, visible, tagged, new_nodes, inserts, stats, *, max_d
         lon, lat = to_ll.transform(foot.x, foot.y)
         new_nodes[next_id] = (lon, lat, tags)
         inserts.setdefault(wid, []).append((k, t, next_id))
-        proposed.setdefault(wid, []).append(foot)
+        proposed.append(foot)
         next_id -= 1
         stats["nodes_new"] += 1
 
@@ -370,9 +378,11 @@ def _can_tag(node_tags: dict[str, str], n_segments: int) -> bool:
 
     Not a road junction (three or more road segments meet there; two is the middle of a way or
     the point where it is split), no other ``highway`` (a traffic signal, stop or give-way node
-    keeps its tags to itself), no barrier, railway, stop or entrance.
+    keeps its tags to itself), no barrier, railway, stop or entrance, and not a node mapped as no
+    crossing (``crossing=no`` / ``informal``: a mapper's statement, not to be contradicted here).
     """
     return (n_segments <= 2 and node_tags.get("highway", "crossing") == "crossing"
+            and node_tags.get("crossing") not in NOT_A_CROSSING
             and not any(k in node_tags for k in _OTHER_USE))
 
 
@@ -387,8 +397,11 @@ def _xml(ways_data: OsmWays, new_nodes, modified_ways, needed, tagged, *, header
         '<?xml version="1.0" encoding="UTF-8"?>\n',
         f'<osm version="0.6" generator="zebra_gis {__version__}" upload="never">\n',
     ]
-    if header:
-        parts.append("<!--\n" + header.replace("--", "- -").rstrip() + "\n-->\n")
+    if header:  # no "--" in an XML comment: "a---b" -> "a- - -b"
+        text = header.rstrip()
+        while "--" in text:
+            text = text.replace("--", "- -")
+        parts.append("<!--\n" + text + ("\n" if not text.endswith("-") else " \n") + "-->\n")
     ll = [ways_data.nodes[n][:2] for n in needed] + [v[:2] for v in new_nodes.values()]
     if ll:
         lon, lat = np.asarray(ll, float).T
