@@ -286,6 +286,27 @@ def test_a_tiff_with_a_world_file_and_a_prj_is_georeferenced_by_them(rasters, tm
     assert read_image(plain)[1]["gsd"] == pytest.approx(0.1, rel=1e-6)
     with open_imagery(folder) as m:  # a folder of such tiles: a mosaic in their CRS
         assert np.array_equal(m.read_chip((CX + 3, CY - 2), size_m=20, gsd=0.1, crs=UTM).image, want.image)
+    prj = folder / "ortho.prj"
+    prj.write_bytes(b"\xef\xbb\xbf" + prj.read_bytes())  # a byte-order mark, as Windows tools write
+    with open_imagery(plain) as b:
+        assert b.crs.equals(want.crs, ignore_axis_order=True)
+    prj.write_text("")
+    with pytest.raises(NoGeoreferenceError, match=r"ortho.prj beside ortho.tif holds no CRS \(WKT\)"):
+        open_imagery(plain)
+
+
+def test_a_mosaic_of_synthetic_renders_is_synthetic(tmp_path):
+    """export-osm refuses runs on synth renders; a folder of them must say so too, not only one file."""
+    t = from_origin(CX - 10, CY + 10, 0.1, 0.1)
+    img = np.full((200, 200, 3), 90, np.uint8)
+    (tmp_path / "tiles").mkdir()
+    for k, tags in enumerate(({"ZEBRA_GIS_SYNTH": "1.0"}, {})):
+        write_geotiff(tmp_path / "tiles" / f"t{k}.tif", img, t * Affine.translation(200 * k, 0), UTM, cog=False,
+                      tags=tags)
+    with open_imagery(tmp_path / "tiles") as m:
+        assert m.synthetic
+    with open_imagery(tmp_path / "tiles" / "t1.tif") as one, open_imagery(tmp_path / "tiles" / "t0.tif") as two:
+        assert not one.synthetic and two.synthetic
 
 
 def test_nan_pixels_of_a_float_raster_are_no_data_declared_or_not(tmp_path):

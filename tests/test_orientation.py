@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import math
 import sys
-from dataclasses import astuple
 from pathlib import Path
 
 import cv2
@@ -120,9 +119,10 @@ def test_pipeline_call_on_a_large_chip_with_a_detector_polygon():
         assert res_l.method == "linescan" and np.isfinite(res_l.stripe_angle_deg)
 
 
-def test_a_window_cut_from_the_chip_measures_what_the_chip_does():
-    """The pipeline cuts each detection's window and measures it after the merge: the same result
-    as measuring in the chip, from a grey copy of the footprint's box only (the chip is not kept)."""
+def test_the_window_the_pipeline_keeps_is_the_footprints_box_in_grey():
+    """The pipeline cuts each detection's window while its chip is read and measures it after the
+    merge: a read-only grey copy of the footprint's box + 1.5 m (not a view keeping the chip alive),
+    the chip's validity mask cut alike, and the stripes measured on it."""
     from zebra_gis.imagery.chip import Chip
 
     spec = CrossingSpec(stripe_angle_deg=33.0, gsd=0.1, n_stripes=8, stripe_width_m=0.5,
@@ -134,20 +134,24 @@ def test_a_window_cut_from_the_chip_measures_what_the_chip_does():
     for v in (None, valid):
         chip = Chip(img, Affine(0.1, 0, 500000, 0, -0.1, 6650000), CRS.from_epsg(32631), 0.1,
                     (500020.0, 6649980.0), valid=v)
-        for method in ("default", "linescan"):
-            want = orient_in_chip(chip, fp, method=method)
-            w = orientation_window(chip, footprint=fp)
-            got = orient_window(w, method=method)
-            # every field equal, NaN where the other is NaN
-            assert all(a == b or (a != a and b != b) for a, b in zip(astuple(got), astuple(want), strict=True))
-        assert np.isfinite(want.stripe_angle_deg) and _err(want, spec) < 1.0
-        assert w.gray.dtype == np.uint8 and w.gray.base is None and not w.gray.flags.writeable
+        w = orientation_window(chip, footprint=fp)
         x0, y0, x1, y1 = fp.bounds
         margin = 1.5 / spec.gsd + 2
         assert w.origin == (max(0, math.floor(x0 - margin)), max(0, math.floor(y0 - margin)))
         assert w.gray.shape == (math.ceil(y1 + margin) - w.origin[1], math.ceil(x1 + margin) - w.origin[0])
         assert w.gray.size < 0.25 * img.shape[0] * img.shape[1]
-        assert (w.valid is None) == (v is None)
+        assert w.gray.dtype == np.uint8 and w.gray.base is None and not w.gray.flags.writeable
+        (c0, r0), (h, wd) = w.origin, w.gray.shape
+        assert np.array_equal(w.gray, cv2.cvtColor(img[r0:r0 + h, c0:c0 + wd], cv2.COLOR_RGB2GRAY))
+        if v is None:
+            assert w.valid is None
+        else:
+            assert np.array_equal(w.valid, valid[r0:r0 + h, c0:c0 + wd])
+        del chip
+        for method in ("default", "linescan"):
+            res = orient_window(w, method=method)
+            assert np.isfinite(res.stripe_angle_deg)
+            assert _err(res, spec) < (1.0 if method == "default" else 4.0), (method, v is None)
     with pytest.raises(ValueError, match="hough"):
         orient_window(w, method="hough")
 

@@ -752,12 +752,16 @@ def evaluate_yolo_folder(
     unique = len({p.name for p in paths}) == len(paths)
     if gsd is not None and not (math.isfinite(float(gsd)) and float(gsd) > 0):
         raise OptionError(f"gsd must be a positive number of metres per pixel, got {gsd}")
-    given_gsd, gsds = gsd, set()
+    given_gsd, gsds, defaulted = gsd, set(), False
     for k, p in enumerate(paths):
         name = p.name if unique else f"{p.parent.name}/{p.name}"
         report(progress, k, len(paths), "evaluating")
         img, img_info = read_image(p)
         gsd = _image_gsd(given_gsd, img_info, p.name)
+        if given_gsd is None and not img_info.get("gsd") and not defaulted:
+            defaulted = True
+            log.warning("%s has no georeference: evaluated at %.2f m/px (the Poznań tiles'); pass --gsd with "
+                        "your tiles' resolution if it differs", p.name, DEFAULT_YOLO_GSD)
         gsds.add(round(gsd, 6))
         h, w = img.shape[:2]
         lab = read_yolo_labels(lab_paths[k], w, h)

@@ -1682,7 +1682,6 @@ def estimate_orientation(
     OrientationResult
         NaN angles and ``confidence == 0`` when nothing could be measured.
     """
-    _check_method(method)
     return orient_window(orientation_window(image, gsd=gsd, center=center, footprint=footprint, crop_m=crop_m),
                          method=method)
 

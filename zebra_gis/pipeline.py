@@ -459,7 +459,7 @@ def detect_crossings(
                 f"(lon {ow:.5f}..{oe:.5f}, lat {os_:.5f}..{on:.5f}); use imagery and OSM data of the same place"
                 + (f"; a tile folder whose rows are in TMS order (gdal2tiles without --xyz: lat {-n:.5f}..{-s:.5f} "
                    "mirrored) is read with the template FOLDER/{z}/{x}/{-y}.png"
-                   if getattr(src, "_local", False) and math.isfinite(os_) and (-n <= on and -s >= os_) else "")
+                   if getattr(src, "local", False) and math.isfinite(os_) and (-n <= on and -s >= os_) else "")
             )
 
         # --- chips ----------------------------------------------------------------------------------

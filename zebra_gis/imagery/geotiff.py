@@ -206,13 +206,15 @@ def sidecar_crs(path: str | os.PathLike) -> CRS | None:
     p = Path(path)
     for prj in (p.with_suffix(".prj"), p.with_suffix(".PRJ"), p.with_name(p.name + ".prj")):
         if prj.is_file():
-            text = prj.read_text(encoding="utf-8", errors="replace").strip()
+            text = prj.read_text(encoding="utf-8-sig", errors="replace").strip()  # a BOM (Windows tools)
             try:
+                if not text:
+                    raise ValueError("empty")
                 return CRS.from_user_input(text)
-            except Exception as exc:  # pyproj's CRSError
+            except Exception:  # pyproj's CRSError
                 raise NoGeoreferenceError(
-                    f"{prj.name} beside {p.name} holds no CRS pyproj reads ({exception_summary(exc)[:100]}); "
-                    "fix it, or give the raster its CRS (gdal_translate -a_srs EPSG:XXXX in.tif out.tif)"
+                    f"{prj.name} beside {p.name} holds no CRS (WKT) that can be read; fix it, or give the raster "
+                    "its CRS (gdal_translate -a_srs EPSG:XXXX in.tif out.tif)"
                 ) from None
     return None
 
@@ -225,7 +227,12 @@ def with_crs_vrt(ds: Any, crs: CRS) -> str:
     src = escape(str(Path(ds.name).resolve()))
     t = ds.transform
     gdal_types = {"uint8": "Byte", "int8": "Int8", "uint16": "UInt16", "int16": "Int16", "uint32": "UInt32",
-                  "int32": "Int32", "float32": "Float32", "float64": "Float64"}
+                  "int32": "Int32", "uint64": "UInt64", "int64": "Int64", "float32": "Float32",
+                  "float64": "Float64"}
+    odd = sorted({d for d in ds.dtypes if d not in gdal_types})
+    if odd:
+        raise ImageryError(f"{Path(ds.name).name} has {odd[0]} pixels, which cannot carry the CRS of its .prj; "
+                           "convert it (gdal_translate -ot Byte -scale -a_srs x.prj in.tif out.tif)")
     parts = [f'<VRTDataset rasterXSize="{ds.width}" rasterYSize="{ds.height}">',
              f"<SRS>{escape(crs.to_wkt())}</SRS>",
              f"<GeoTransform>{t.c!r}, {t.a!r}, {t.b!r}, {t.f!r}, {t.d!r}, {t.e!r}</GeoTransform>"]
@@ -478,7 +485,11 @@ class GeoTiffSource:
                 self._crs_vrt = MemoryFile(with_crs_vrt(ds, prj).encode("utf-8"),
                                            filename=f"zebra_crs_{uuid.uuid4().hex[:8]}.vrt")
                 ds.close()
-                ds = self._ds = self._crs_vrt.open()
+                try:
+                    ds = self._ds = self._crs_vrt.open()
+                except Exception:
+                    self._crs_vrt.close()
+                    raise
                 log.info("%s: CRS %s from its .prj file", self.name, prj.name)
             if ds.crs is None and not ds.transform.is_identity:
                 raise NoGeoreferenceError(
@@ -503,6 +514,8 @@ class GeoTiffSource:
             self.synthetic: bool = "ZEBRA_GIS_SYNTH" in ds.tags()
         except Exception:
             ds.close()
+            if getattr(self, "_crs_vrt", None) is not None:
+                self._crs_vrt.close()
             raise
         log.debug(
             "opened %s: %dx%d, %d bands, %s, overviews %s",

@@ -677,6 +677,11 @@ class XYZSource:
         return None
 
     # -- metadata ----------------------------------------------------------------------------------
+    @property
+    def local(self) -> bool:
+        """True for a folder of tiles on disk (no requests, no cache)."""
+        return self._local
+
     def finest_gsd_m(self, lat: float) -> float:
         """Ground resolution (m/px) of the finest zoom served (``max_zoom``) at ``lat`` degrees."""
         return ground_resolution(self.max_zoom, float(lat), tile_size=self.tile_size)

@@ -298,24 +298,20 @@ def load_yolo_folder(images: list[Path], labels_of, *, src_gsd: float, model_gsd
                      pos_class: int = 2, domain: str = "") -> list[Sample]:
     """Load images (resampled from ``src_gsd`` to ``model_gsd``) with their YOLO labels.
 
-    ``labels_of`` maps an image path to its label path. A truncated or undecodable image is an
-    error naming it (a half-grey tile would be trained on), as in ``evaluate``.
+    ``labels_of`` maps an image path to its label path. Images are read as ``evaluate`` and
+    ``detect-image`` read them (:func:`zebra_gis.detect.read_image`: 16-bit stretched, pixels
+    without data 0); a truncated or undecodable one is an error naming it (a half-grey tile would
+    be trained on).
     """
-    from zebra_gis.detect import _check_complete
-    from zebra_gis.errors import CorruptFileError
+    from zebra_gis.detect import read_image
 
     out = []
     s = src_gsd / model_gsd
     for p in images:
-        _check_complete(Path(p))
-        bgr = cv2.imread(str(p), cv2.IMREAD_COLOR | cv2.IMREAD_IGNORE_ORIENTATION)
-        if bgr is None:
-            raise CorruptFileError(f"cannot decode the training image {p} (corrupt, or not an image); "
-                                   "re-export it or remove it and its label file")
-        h, w = bgr.shape[:2]
+        img, _ = read_image(p)
+        h, w = img.shape[:2]
         labels = read_yolo_labels(Path(labels_of(p)), w, h)
         nw, nh = max(1, round(w * s)), max(1, round(h * s))
-        img = bgr[..., ::-1]
         if (nw, nh) != (w, h):
             img = cv2.resize(img, (nw, nh), interpolation=cv2.INTER_AREA if s < 1 else cv2.INTER_LINEAR)
         sx, sy = nw / w, nh / h

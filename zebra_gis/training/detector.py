@@ -50,7 +50,6 @@ from zebra_gis.training.data import (
     load_poznan,
     load_synthetic,
     merge_touching,
-    poznan_images,
     separation_map,
     tile_split,
 )
@@ -674,15 +673,19 @@ def _settings_from_init(init: Any, **given: Any) -> tuple[Any, Any, Any, Any]:
     0.867 to 0.200 on an audit's tiles after 3 steps at the defaults)."""
     meta: dict[str, Any] = {}
     if init is not None and Path(init).suffix.lower() == ".onnx" and Path(init).is_file():
-        try:
-            import onnxruntime as ort
+        from zebra_gis.detect import Detector
 
-            m = ort.InferenceSession(str(init), providers=["CPUExecutionProvider"]).get_modelmeta()
-            md = m.custom_metadata_map
-            meta = {"model_gsd": float(md["gsd_m"]), "crop": int(json.loads(md["training"])["crop"]),
-                    "score_threshold": float(md["score_threshold"]), "tta": int(md["tta"])}
-        except Exception:  # noqa: BLE001 - not a detector: _read_state names the problem later
-            meta = {}
+        try:
+            md = Detector(init, tta=1).metadata
+        except ModelError:  # not a detector: _read_state names the problem
+            md = {}
+        read = {"model_gsd": lambda: float(md["gsd_m"]), "crop": lambda: int(md["training"]["crop"]),
+                "score_threshold": lambda: float(md["score_threshold"]), "tta": lambda: int(md["tta"])}
+        for key, get in read.items():  # each on its own: one missing key does not drop the others
+            try:
+                meta[key] = get()
+            except (KeyError, TypeError, ValueError):
+                pass
     out = []
     for key in ("model_gsd", "crop", "score_threshold", "tta"):
         value = given[key]
@@ -899,7 +902,8 @@ def average_detectors(states: list[str | os.PathLike], *, out: str | os.PathLike
     poznan, synthetic_val, split_cache, split_seed, val_fraction
         As in :func:`train_detector`: the averaged net is validated on the same Poznań split and
         held-out synthetic folders, and ``val_metrics`` in its metadata are *its own* (those of
-        ``like`` are dropped).
+        ``like`` are dropped). The tiles are read as ``like``'s training recorded them: its
+        ``crossing_class``, ``tile_gsd_m`` and, for a ``keep_split`` run, the folders' split.
     save_state : bool
         Also write the averaged weights as ``out`` with suffix ``.pt``.
     score_threshold : float, optional
@@ -910,7 +914,7 @@ def average_detectors(states: list[str | os.PathLike], *, out: str | os.PathLike
     -------
     dict
         ``out``, ``averaged_from``, ``val_metrics``, ``size_mb``. The metadata ``version`` is
-        :data:`DETECTOR_VERSION`.
+        ``like``'s (:data:`DETECTOR_VERSION` for the runs of this code, a ``model_version`` given them).
 
     Raises
     ------
@@ -983,18 +987,21 @@ def average_detectors(states: list[str | os.PathLike], *, out: str | os.PathLike
     training["averaged_from"] = infos
     md["training"] = training
     md["trained_at"] = _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
-    md["version"] = DETECTOR_VERSION
+    md["version"] = str(md.get("version") or DETECTOR_VERSION)  # the runs' (a --model-version of one's own)
     if score_threshold is not None:
         md["score_threshold"] = float(score_threshold)
     pp = {k: float(md[k]) for k in ("mask_threshold", "score_threshold", "min_area_m2") if k in md}
     model_gsd = float(md.get("gsd_m", 0.2))
     va: list[Sample] = []
     if poznan is not None:
-        from zebra_gis.training.split import spatial_split
-
-        split = spatial_split(poznan_images(poznan), val_fraction=val_fraction, seed=split_seed,
-                              cache=Path(split_cache) if split_cache else None)
-        va = load_poznan(poznan, model_gsd=model_gsd, images=[Path(p) for p in split["val"]])
+        # the tiles as the averaged runs read them: their class id, tile GSD and split (--like's record)
+        real = (md.get("training_data") or {}).get("poznan") or {}
+        cls_id, tile_gsd = int(real.get("crossing_class", 2)), float(real.get("tile_gsd_m", 0.10))
+        split = tile_split(poznan, keep_split=(real.get("split") or {}).get("method") == "folders",
+                           val_fraction=val_fraction, seed=split_seed,
+                           cache=Path(split_cache) if split_cache else None, max_images=None, crossing_class=cls_id)
+        va = load_poznan(poznan, model_gsd=model_gsd, images=[Path(p) for p in split["val"]], pos_class=cls_id,
+                         tile_gsd=tile_gsd)
     sval = {str(Path(d).name): load_synthetic(d, model_gsd=model_gsd) for d in synthetic_val}
     val_metrics = _val_metrics(net, va, sval, gsd=model_gsd, pp=pp)
     md["val_metrics"] = val_metrics or {"note": "not validated (no poznan / synthetic_val given)"}

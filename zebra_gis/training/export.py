@@ -20,9 +20,16 @@ log = logging.getLogger(__name__)
 
 
 def _finite(v: Any) -> Any:
-    """``v`` with NaN and infinities as None (JSON has no NaN: strict parsers refuse it)."""
+    """``v`` with NaN and infinities as None (JSON has no NaN: strict parsers refuse it), numpy
+    scalars as Python numbers."""
+    import math
+
+    import numpy as np
+
+    if isinstance(v, np.generic):
+        v = v.item()
     if isinstance(v, float):
-        return v if v == v and v not in (float("inf"), float("-inf")) else None
+        return v if math.isfinite(v) else None
     if isinstance(v, dict):
         return {k: _finite(x) for k, x in v.items()}
     if isinstance(v, list | tuple):
