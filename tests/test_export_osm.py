@@ -345,6 +345,17 @@ def test_a_run_on_synthetic_imagery_is_refused_unless_allowed(tmp_path):
     with pytest.raises(OSMError, match=r"scene.tif\) was rendered by zebra-gis synth.*--allow-synthetic"):
         write_osm_review(g, tmp_path / "r.osm")
     assert not (tmp_path / "r.osm").exists()
+    from click.testing import CliRunner
+
+    from zebra_gis.cli import main
+
+    def cli(dist: str):  # the crossing is 3.3 m off the way
+        return CliRunner().invoke(main, ["export-osm", str(g), "--out", str(tmp_path / f"d{dist}.osm"),
+                                         "--allow-synthetic", "--max-dist", dist])
+
+    far, near = cli("2"), cli("5")
+    assert far.exit_code == 1 and "within 2 m of a road" in far.output, far.output
+    assert near.exit_code == 0 and "1 new crossing nodes" in near.output, near.output
     stats = write_osm_review(g, tmp_path / "r.osm", allow_synthetic=True)
     text = (tmp_path / "r.osm").read_text()
     assert stats["nodes_new"] == 1 and "TEST ONLY" in text and "Merge layer" in text and "2024-05-01" in text

@@ -423,6 +423,20 @@ def test_404_tile_becomes_no_imagery(server, tmp_path):
         chip2 = again.read_chip((CX, CY), size_m=30.0, gsd=GSD, crs=UTM)
         assert again.stats["requests"] == 0 and again.stats["missing"] == 1
     assert server.log == [] and np.array_equal(chip2.valid, chip.valid)
+    # ... for 30 days: an older marker is asked again, and the service has the tile by now
+    import os
+    import time
+
+    from zebra_gis.imagery.xyz import MISSING_MAX_AGE_S
+
+    (marker,) = (tmp_path / "cache").rglob("*.missing")
+    old = time.time() - MISSING_MAX_AGE_S - 60
+    os.utime(marker, (old, old))
+    server.always(_tile_path(t), None)
+    with _src(server, tmp_path) as later:
+        chip3 = later.read_chip((CX, CY), size_m=30.0, gsd=GSD, crs=UTM)
+        assert later.stats["requests"] == 1 and later.stats["missing"] == 0
+    assert chip3.valid[inside].all() and not marker.exists()
 
 
 def test_all_tiles_404_gives_a_chip_without_valid_pixels(server, tmp_path):

@@ -133,6 +133,9 @@ _SECRET_PARAMS = re.compile(r"(?i)(key|token|secret|sig|password|passwd|pwd|auth
                             r"connect[_-]?id|session)")
 _TILE_EXTS = (".png", ".jpg", ".jpeg", ".webp", ".tif", ".tiff")
 _DEFAULT_MAX_ZOOM_URL = 19
+#: A remembered 404 (``y.missing`` in the cache) is asked again after this many seconds (30 days):
+#: services fill their holes, and a transient 404 must not stay a hole for ever.
+MISSING_MAX_AGE_S = 30 * 24 * 3600.0
 _MEMORY_TILES = 128  # decoded tiles kept in memory per source (adjacent chips share tiles)
 
 
@@ -863,9 +866,13 @@ class XYZSource:
                 return self._fail(tile, "corrupt", str(exc))
         else:
             if cpath is not None:
-                if cpath.with_suffix(".missing").exists():
-                    self._count("cache_hits")
-                    return self._fail(tile, "missing", "404 (cached)")
+                marker = cpath.with_suffix(".missing")
+                if marker.exists():
+                    if time.time() - marker.stat().st_mtime < MISSING_MAX_AGE_S:
+                        self._count("cache_hits")
+                        return self._fail(tile, "missing", "404 (cached)")
+                    with contextlib.suppress(OSError):  # an old 404: the service may have the tile now
+                        marker.unlink()
                 if cpath.exists():
                     try:
                         data = cpath.read_bytes()
