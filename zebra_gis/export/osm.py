@@ -2,8 +2,9 @@
 
 Verified crossings whose conflation status is ``new`` become crossing nodes on the nearest road
 way that is not in a tunnel or covered: the node where a footway, path or cycleway meets the road
-within 3 m when there is one (it joins the footway; its own tags are kept), else an untagged node
-of the way within 0.3 m, else a new node (negative id) inserted into the way, which is written
+within 3 m when there is one (it joins the footway; its own tags are kept), else a node of the
+way within 0.3 m that is nothing else (no other highway, barrier, railway; not mapped
+``crossing=no``), else a new node (negative id) inserted into the way, which is written
 with ``action="modify"`` and all of its nodes (JOSM needs a modified way complete). Verified
 crossings matched to an OSM crossing node that does not describe its markings get
 ``crossing:markings=zebra`` added; one tagged as unmarked gets only a ``fixme`` naming the
@@ -82,7 +83,7 @@ class OsmWays:
     name: str = ""
     #: Road nodes a footway, path or cycleway also uses.
     path_nodes: set[int] = field(default_factory=set)
-    #: Road ways in a tunnel, covered or below ground: not seen from above, never given a crossing.
+    #: Road ways in a tunnel or covered (:func:`zebra_gis.osm.hidden_way`): not seen from above, never given a crossing.
     hidden: set[int] = field(default_factory=set)
     #: The newest object timestamp of the file (ISO date), "" when it has none.
     newest: str = ""
@@ -311,6 +312,10 @@ def _place(crossings, ways, visible, tagged, new_nodes, inserts, stats, *, max_d
             neighbours.setdefault(a, set()).add(b)
             neighbours.setdefault(b, set()).add(a)
     proposed: list[Point] = []  # where crossings are already proposed (on any way: a split road has two)
+
+    def taggable(n: int) -> bool:
+        return n not in tagged and _can_tag(ways.nodes[n][3], len(neighbours.get(n, ())))
+
     next_id = -1
     for (_, row), p_ll in zip(crossings.iterrows(), pts_ll, strict=True):
         x, y = to_xy.transform(p_ll.x, p_ll.y)
@@ -328,10 +333,6 @@ def _place(crossings, ways, visible, tagged, new_nodes, inserts, stats, *, max_d
             stats["duplicates"] += 1  # the other half of a crossing already proposed, or a second view
             continue
         tags = _crossing_tags(row, version)
-
-        def taggable(n: int) -> bool:
-            return n not in tagged and _can_tag(ways.nodes[n][3], len(neighbours.get(n, ())))
-
         on_path = sorted((foot.distance(Point(node_xy[n])), n) for n in set(refs)
                          if n in ways.path_nodes and taggable(n))
         ends = (refs[k], refs[k + 1])

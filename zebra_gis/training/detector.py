@@ -335,9 +335,10 @@ def train_detector(
     max_images : int, optional
         Use at most this many images per source (smoke tests).
     mask_threshold, score_threshold, min_area_m2 : float
-        Post-processing written into the metadata (``score_threshold`` default: the ``init``'s, else 0.7) (probability threshold of the mask, minimum
+        Post-processing written into the metadata (probability threshold of the mask, minimum
         mean probability of a component, minimum component area). The defaults were chosen by a
-        grid search of F1 on every third Poznań *training* tile (not on the validation split).
+        grid search of F1 on every third Poznań *training* tile (not on the validation split);
+        ``score_threshold`` defaults to an ONNX ``init``'s, else 0.7.
     threads : int
         torch threads.
     val_every : int
