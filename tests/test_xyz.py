@@ -439,6 +439,47 @@ def test_404_tile_becomes_no_imagery(server, tmp_path):
     assert chip3.valid[inside].all() and not marker.exists()
 
 
+def test_placeholder_tiles_are_no_imagery(server, tmp_path):
+    """A service answering "no imagery here" with HTTP 200 and an image: one colour, or one picture
+    (grey with a message) for many addresses. Those pixels are no data, counted, and the summary
+    says so; real tiles around them stay imagery."""
+    from zebra_gis.pipeline import tile_losses
+
+    with _src(server, tmp_path) as probe:
+        _, tiles = probe.plan_chip((CX, CY), size_m=30.0, gsd=GSD, crs=UTM)
+    assert len(tiles) >= 4
+    grey, msg_a, msg_b = tiles[0], tiles[1], tiles[2]
+    ok, png = cv2.imencode(".png", np.full((256, 256, 3), 205, np.uint8))
+    server.route(_tile_path(grey), png.tobytes(), content_type="image/png")
+    notice = np.full((256, 256, 3), 230, np.uint8)
+    cv2.putText(notice, "Map data not yet available", (8, 128), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (90, 90, 90), 1)
+    ok, jpg = cv2.imencode(".jpg", notice)
+    for t in (msg_a, msg_b):
+        server.route(_tile_path(t), jpg.tobytes(), content_type="image/jpeg")
+    with _src(server, tmp_path) as xyz:
+        chip = xyz.read_chip((CX, CY), size_m=30.0, gsd=GSD, crs=UTM)
+        kinds = {r.tile: r.kind for r in xyz.fetch_tiles(tiles)}
+        stats = dict(xyz.stats)
+    assert kinds[grey] == kinds[msg_a] == kinds[msg_b] == "placeholder"
+    assert all(kinds[t] == "ok" for t in tiles[3:])
+    assert stats["placeholder"] == 6 and stats["failures"] == 6  # two reads of three tiles
+    for t in (grey, msg_a, msg_b):
+        inside = _tile_mask_in_chip(chip, t)
+        if inside.any():
+            assert not chip.valid[inside].any()
+    real = np.zeros(chip.valid.shape, bool)
+    for t in tiles[3:]:
+        real |= _tile_mask_in_chip(chip, t)
+    assert real.sum() > 1000 and chip.valid[real].all()
+    assert "(6 placeholder)" in tile_losses(stats)
+    # the cached placeholders are judged again from the cache: still no imagery, nothing asked
+    server.log.clear()
+    with _src(server, tmp_path) as again:
+        assert {r.tile: r.kind for r in again.fetch_tiles([grey, msg_a, msg_b])} == {
+            grey: "placeholder", msg_a: "placeholder", msg_b: "placeholder"}
+    assert server.log == []
+
+
 def test_all_tiles_404_gives_a_chip_without_valid_pixels(server, tmp_path):
     with _src(server, tmp_path) as xyz:
         chip = xyz.read_chip((CX + 5000, CY), size_m=30.0, gsd=GSD, crs=UTM)  # no tiles there

@@ -165,7 +165,7 @@ def tile_losses(stats: dict[str, Any]) -> str:
     n = int(stats.get("failures", 0) or 0)
     if not n:
         return ""
-    kinds = {k: int(stats.get(k, 0) or 0) for k in ("missing", "not_image", "corrupt")}
+    kinds = {k: int(stats.get(k, 0) or 0) for k in ("missing", "not_image", "corrupt", "placeholder")}
     kinds["failed to download"] = n - sum(kinds.values())
     why = ", ".join(f"{v} {k.replace('_', ' ')}" for k, v in kinds.items() if v > 0)
     return f"{n} of {int(stats.get('tiles', 0) or 0)} tiles left blank ({why})"

@@ -27,7 +27,9 @@ A tile body that is no image at all (an HTML/text/JSON error page served with HT
 "quota exceeded") is a ``not_image`` failure: while the source has never delivered a tile and no
 tile of the chip is usable, it raises :class:`ServiceError` (:class:`ImageryError` for local
 tiles) naming the URL, the content type and the first bytes; later it blanks the tile with a
-warning. A chip none of whose tiles could be used (e.g. every tile 404) stays a chip without
+warning. An image that stands for "no imagery here" (one colour, or the same bytes as another tile
+address: a grey tile with a message) is a ``placeholder`` failure: blank, counted, named in the
+run's summary. A chip none of whose tiles could be used (e.g. every tile 404) stays a chip without
 valid pixels, as documented, but the first such chip of a source logs a warning naming the
 template and the zoom; ``stats["empty_chips"]`` counts them all.
 
@@ -137,6 +139,9 @@ _DEFAULT_MAX_ZOOM_URL = 19
 #: services fill their holes, and a transient 404 must not stay a hole for ever.
 MISSING_MAX_AGE_S = 30 * 24 * 3600.0
 _MEMORY_TILES = 128  # decoded tiles kept in memory per source (adjacent chips share tiles)
+#: A decoded tile whose valid pixels span at most this many grey levels in every band is a
+#: placeholder ("no imagery here" in one colour), not imagery: real photographs have sensor noise.
+PLACEHOLDER_MAX_RANGE = 2
 
 
 # --------------------------------------------------------------------------------------------
@@ -363,6 +368,14 @@ def _complete(data: bytes) -> bool:
     return True
 
 
+def _uniform(rgb: np.ndarray, valid: np.ndarray) -> bool:
+    """True when the valid pixels of a tile are one colour (within :data:`PLACEHOLDER_MAX_RANGE`)."""
+    if not valid.any():
+        return False  # a transparent tile already says "no data" itself
+    px = rgb[valid] if not valid.all() else rgb.reshape(-1, rgb.shape[-1])
+    return bool((px.max(axis=0).astype(int) - px.min(axis=0) <= PLACEHOLDER_MAX_RANGE).all())
+
+
 def _decode(data: bytes) -> tuple[np.ndarray, np.ndarray] | None:
     """Decode tile bytes to ``(rgb uint8 (H, W, 3), valid (H, W))``; None when undecodable."""
     if not data or not _complete(data):
@@ -397,8 +410,9 @@ class TileFetchResult:
     ``kind`` is ``"ok"``, ``"missing"`` (404/410/204 or absent file), ``"corrupt"``
     (undecodable image, e.g. truncated), ``"not_image"`` (a body that is no image at all, e.g. an
     HTML error page served with HTTP 200; ``detail`` names the URL, the content type and the
-    first bytes), ``"unreachable"`` (connection error / timeout / 5xx after retries) or
-    ``"denied"`` (401/403).
+    first bytes), ``"placeholder"`` (an image that stands for "no imagery here": one colour, or
+    the very bytes another tile address was answered with), ``"unreachable"`` (connection error
+    / timeout / 5xx after retries) or ``"denied"`` (401/403).
     """
 
     tile: mercantile.Tile
@@ -407,6 +421,7 @@ class TileFetchResult:
     valid: np.ndarray | None = None
     detail: str = ""
     from_cache: bool = False
+    digest: bytes = b""
 
 
 class _Unreachable(Exception):
@@ -476,7 +491,8 @@ class XYZSource:
         ``requests`` (HTTP requests sent, retries included), ``cache_hits`` (tiles from the disk
         cache), ``memory_hits``, ``files`` (local tile files read), ``retries``, ``failures``
         (tiles left blank), ``missing`` (404-like), ``corrupt`` (undecodable), ``not_image`` (a body
-        that is no image, e.g. an HTML error page), ``bytes`` (downloaded), ``tiles`` (tiles used in
+        that is no image, e.g. an HTML error page), ``placeholder`` (an image standing for "no
+        imagery": one colour, or the same bytes as another tile), ``bytes`` (downloaded), ``tiles`` (tiles used in
         chips), ``chips`` (chips that needed tiles), ``empty_chips`` (of those, chips none of whose
         tiles could be used).
 
@@ -594,11 +610,13 @@ class XYZSource:
         self.bounds: tuple[float, float, float, float] = (float(x0), float(y0), float(x1), float(y1))
         self.stats: dict[str, int] = dict(
             requests=0, cache_hits=0, memory_hits=0, files=0, retries=0, failures=0, missing=0, corrupt=0,
-            not_image=0, bytes=0, tiles=0, chips=0, empty_chips=0, max_zoom=self.max_zoom, tile_size=self.tile_size,
+            not_image=0, placeholder=0, bytes=0, tiles=0, chips=0, empty_chips=0, max_zoom=self.max_zoom, tile_size=self.tile_size,
         )
         self._warned_empty = False
         self._lock = threading.Lock()
-        self._mem: OrderedDict[tuple[int, int, int], tuple[np.ndarray, np.ndarray]] = OrderedDict()
+        self._first_address: dict[bytes, tuple[int, int, int]] = {}  # tile bytes' digest -> first tile
+        self._placeholders: set[bytes] = set()  # digests of images served for several tile addresses
+        self._mem: OrderedDict[tuple[int, int, int], tuple[np.ndarray, np.ndarray, bytes]] = OrderedDict()
         self._pool: ThreadPoolExecutor | None = None
         self._ever_ok = False
         self._closed = False
@@ -849,7 +867,9 @@ class XYZSource:
                 self._mem.move_to_end(key)
                 self.stats["memory_hits"] += 1
         if hit is not None:
-            return TileFetchResult(tile, "ok", hit[0], hit[1], from_cache=True)
+            if hit[2] in self._placeholders:  # its bytes have since come for another address too
+                return self._fail(tile, "placeholder", "the same image as other tiles", digest=hit[2])
+            return TileFetchResult(tile, "ok", hit[0], hit[1], from_cache=True, digest=hit[2])
         url = self.tile_url(tile)
         cpath = self._cache_path(tile)
         data: bytes | None = None
@@ -903,6 +923,12 @@ class XYZSource:
                 return self._fail(tile, "not_image", f"{redact_url(url)} answered {_what_came(data, ctype)}")
             return self._fail(tile, "corrupt", f"undecodable tile ({len(data)} bytes)")
         rgb, valid = dec
+        digest = hashlib.blake2b(data, digest_size=16).digest()
+        placeholder = self._placeholder(key, digest, rgb, valid)
+        if placeholder:
+            if not from_cache and cpath is not None:
+                self._cache_put(cpath, data)  # asked once: the next run reads it (and judges it) from the cache
+            return self._fail(tile, "placeholder", placeholder, digest=digest)
         T = self.tile_size
         if rgb.shape[:2] != (T, T):
             rgb = cv2.resize(rgb, (T, T), interpolation=cv2.INTER_AREA if rgb.shape[0] > T else cv2.INTER_LINEAR)
@@ -913,29 +939,54 @@ class XYZSource:
             self._cache_put(cpath, data)
         with self._lock:
             self._ever_ok = True
-            self._mem[key] = (rgb, valid)
+            self._mem[key] = (rgb, valid, digest)
             while len(self._mem) > _MEMORY_TILES:
                 self._mem.popitem(last=False)
-        return TileFetchResult(tile, "ok", rgb, valid, from_cache=from_cache)
+        return TileFetchResult(tile, "ok", rgb, valid, from_cache=from_cache, digest=digest)
 
-    def _fail(self, tile: mercantile.Tile, kind: str, detail: str) -> TileFetchResult:
+    def _placeholder(self, key: tuple[int, int, int], digest: bytes, rgb: np.ndarray, valid: np.ndarray) -> str:
+        """Why a decoded tile is a "no imagery" placeholder ("" when it is imagery).
+
+        One colour (:func:`_uniform`), or bytes identical to those of another tile address: a
+        service answering "no imagery here" with one image (a grey tile with a message, a logo)
+        over HTTP 200. Photographs of different ground never repeat byte for byte.
+        """
+        if _uniform(rgb, valid):
+            return "a tile of one colour"
+        if not valid.any():
+            return ""
+        with self._lock:
+            if digest in self._placeholders:
+                return "the same image as other tiles"
+            first = self._first_address.setdefault(digest, key)
+            if first != key:
+                self._placeholders.add(digest)
+                return f"the same image as tile {first[0]}/{first[1]}/{first[2]}"
+        return ""
+
+    def _fail(self, tile: mercantile.Tile, kind: str, detail: str, *, digest: bytes = b"") -> TileFetchResult:
         self._count("failures")
-        if kind in ("missing", "corrupt", "not_image"):
+        if kind in ("missing", "corrupt", "not_image", "placeholder"):
             self._count(kind)
         log.debug("tile %d/%d/%d %s: %s", tile.z, tile.x, tile.y, kind, detail)
-        return TileFetchResult(tile, kind, detail=detail)
+        return TileFetchResult(tile, kind, detail=detail, digest=digest)
 
     def fetch_tiles(self, tiles: list[mercantile.Tile]) -> list[TileFetchResult]:
         """Fetch tiles concurrently (at most ``max_concurrency`` at a time), in input order."""
         if self._closed:
             raise ImageryError(f"the XYZ source {self.name!r} is closed; open a new one")
         if len(tiles) <= 1 or self.max_concurrency == 1:
-            return [self.fetch_tile(t) for t in tiles]
-        with self._lock:
-            if self._pool is None:
-                self._pool = ThreadPoolExecutor(max_workers=self.max_concurrency, thread_name_prefix="zebra_gis_xyz")
-            pool = self._pool
-        return list(pool.map(self.fetch_tile, tiles))
+            results = [self.fetch_tile(t) for t in tiles]
+        else:
+            with self._lock:
+                if self._pool is None:
+                    self._pool = ThreadPoolExecutor(max_workers=self.max_concurrency,
+                                                    thread_name_prefix="zebra_gis_xyz")
+                pool = self._pool
+            results = list(pool.map(self.fetch_tile, tiles))
+        # the first tile of a repeated image was taken as imagery before the repeat came
+        return [self._fail(r.tile, "placeholder", "the same image as other tiles", digest=r.digest)
+                if r.kind == "ok" and r.digest in self._placeholders else r for r in results]
 
     # -- chips -------------------------------------------------------------------------------------
     def read_chip(
