@@ -42,7 +42,11 @@ def test_roads_writes_geopackage(tmp_path: Path) -> None:
     assert f"{int(cr['zebra'].sum())} zebra" in res.output
     with sqlite3.connect(out) as con:
         keys = dict(con.execute("select key, value from run_info").fetchall())
+        described = dict(con.execute("select table_name, description from gpkg_contents").fetchall())
     assert keys["output_crs"] == "EPSG:4326"
+    for name in ("roads", "intersections", "blocks", "osm_crossings"):  # the ODbL's attribution, on every layer
+        assert described[name].endswith("Data © OpenStreetMap contributors, ODbL 1.0 "
+                                        "(https://www.openstreetmap.org/copyright)."), described[name]
 
 
 @pytest.mark.parametrize(("osm", "declared"), [(PARIS, "POINT"), (MONACO_PBF, "GEOMETRY")])

@@ -309,6 +309,29 @@ def test_a_mosaic_of_synthetic_renders_is_synthetic(tmp_path):
         assert not one.synthetic and two.synthetic
 
 
+def test_the_imagery_copyright_tag_is_its_attribution_in_the_outputs(tmp_path):
+    """A GeoTIFF's TIFFTAG_COPYRIGHT is the imagery attribution the run's layers carry (a mosaic
+    names each distinct line once); a synth render says it is one, and of whose data."""
+    from zebra_gis.export.gpkg import layer_descriptions
+
+    t = from_origin(CX - 10, CY + 10, 0.1, 0.1)
+    img = np.full((200, 200, 3), 90, np.uint8)
+    (tmp_path / "tiles").mkdir()
+    lines = ("© Geoportal 2025", "© Geoportal 2025", "© City Survey")
+    for k, line in enumerate(lines):
+        write_geotiff(tmp_path / "tiles" / f"t{k}.tif", img, t * Affine.translation(200 * k, 0), UTM, cog=False,
+                      tags={"TIFFTAG_COPYRIGHT": line})
+    write_geotiff(tmp_path / "plain.tif", img, t, UTM, cog=False)
+    with open_imagery(tmp_path / "tiles" / "t2.tif") as one, open_imagery(tmp_path / "plain.tif") as plain:
+        assert one.attribution == "© City Survey" and plain.attribution is None
+    with open_imagery(tmp_path / "tiles") as m:
+        assert m.attribution == "© Geoportal 2025; © City Survey"
+    d = layer_descriptions(["crossings", "roads", "mine"], imagery="tiles", imagery_attribution=m.attribution)
+    assert set(d) == {"crossings", "roads"}
+    assert "in tiles (imagery © Geoportal 2025; © City Survey)" in d["crossings"]
+    assert "Geoportal" not in d["roads"] and "© OpenStreetMap contributors, ODbL 1.0" in d["roads"]
+
+
 def test_nan_pixels_of_a_float_raster_are_no_data_declared_or_not(tmp_path):
     """Float reflectance (0-1) with NaN where nothing was imaged and no nodata declared: the NaN
     pixels are invalid (they were valid black: chips `processed` instead of `no_imagery`)."""

@@ -177,6 +177,17 @@ def test_geopackage_layers_fields_styles(result, tmp_path):
                         "intersections": "POINT", "blocks": "POLYGON", "roads": "LINESTRING", "chips": "POLYGON",
                         "osm_crossings": "POINT"}
     assert info["mode"] == "corridors" and "zebra_gis" in info
+    # each layer says what it holds and whose data it is made from (the ODbL's attribution)
+    from zebra_gis.export.gpkg import OSM_ATTRIBUTION
+
+    with sqlite3.connect(out) as con:
+        described = dict(con.execute("SELECT table_name, description FROM gpkg_contents").fetchall())
+    for name in LAYER_ORDER:
+        assert OSM_ATTRIBUTION in described[name], name
+        assert (ORTHO.name in described[name]) == (name in ("crossings", "crossing_footprints", "crossing_links",
+                                                             "chips")), name
+    assert pyogrio.read_info(out, layer="blocks")["layer_metadata"]["DESCRIPTION"] == described["blocks"]
+    assert info["osm_attribution"] == OSM_ATTRIBUTION
     G = nx.read_graphml(tmp_path / "ped.graphml")
     assert G.number_of_edges() == len(links)
     # an existing GraphML is refused before the GeoPackage is written: both outputs or neither
@@ -602,8 +613,9 @@ def test_run_info_names_inputs_so_export_osm_finds_them_from_anywhere(tmp_path, 
 
     monkeypatch.chdir(ROOT)
     rel = detect_crossings(osm="sample_data/paris_sample.osm.bz2", imagery="sample_data/paris_sample_ortho.tif",
-                           bbox=BBOX, max_chips=1)
+                           bbox=BBOX, max_chips=1, attribution="© Ville de Paris")
     assert rel.run_info["osm"] == str(OSM.resolve()) and rel.run_info["imagery"] == str(ORTHO.resolve())
+    assert rel.run_info["attribution"] == "© Ville de Paris"  # a GeoTIFF's too (the sample has no tag)
     model = road_model_from_file(OSM, bbox=BBOX)
     mem = detect_crossings(osm=model, imagery=ORTHO, bbox=BBOX, max_chips=1)
     g = write_result(mem, tmp_path / "mem.gpkg")

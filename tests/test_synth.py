@@ -245,6 +245,7 @@ def test_scene_files_round_trip(clean, tmp_path):
         assert ds.transform.almost_equals(clean.transform)
         assert ds.profile["tiled"] and ds.overviews(1)
         assert np.array_equal(np.moveaxis(ds.read(), 0, -1), clean.image)
+        assert "ZEBRA_GIS_SYNTH" in ds.tags() and "© OpenStreetMap contributors" in ds.tags()["TIFFTAG_COPYRIGHT"]
     cr = pyogrio.read_dataframe(gpkg, layer="crossings")
     assert CRS.from_user_input(cr.crs).equals(clean.crs)
     assert len(cr) == len(clean.crossings)

@@ -83,6 +83,9 @@ def test_cli_detect_with_a_tile_url_and_the_max_tiles_guard(tmp_path):
     with sqlite3.connect(tmp_path / "x.gpkg") as con:
         info = dict(con.execute("SELECT key, value FROM run_info").fetchall())
     assert info["attribution"] == "test tiles"
+    with sqlite3.connect(tmp_path / "x.gpkg") as con:
+        described = dict(con.execute("SELECT table_name, description FROM gpkg_contents").fetchall())
+    assert "(imagery test tiles)" in described["crossings"] and "test tiles" not in described["roads"]
     stats = json.loads(info["imagery_stats"])  # the zoom and tile size the run read
     assert (stats["max_zoom"], stats["tile_size"]) == (20, 256) and stats["tiles"] > 0
 

@@ -240,7 +240,8 @@ def _run_inputs(*, osm: str | None = None, imagery: str | None = None, detector:
               help="XYZ imagery: tile cache folder, one per tile service (default: per-user cache per service; a "
                    "second run sends no request).")
 @click.option("--user-agent", default=None, help="XYZ imagery: User-Agent sent to the tile server.")
-@click.option("--attribution", default=None, help="XYZ imagery: attribution recorded in run_info.")
+@click.option("--attribution", default=None, help="Imagery attribution recorded in run_info and the layers' descriptions (default: the "
+              "tile folder's attribution.txt, a GeoTIFF's copyright tag).")
 @click.option("--max-zoom", type=click.IntRange(0, 30), default=None,
               help="XYZ imagery: highest zoom the service has (default 19 for a URL, a warning says when finer "
                    "would help; a folder's own).")
@@ -293,7 +294,7 @@ def detect_command(ctx, osm_path, imagery, bbox, osm_margin, mode, out_crs, chip
             crs=None if out_crs.lower() in ("utm", "metric", "model") else out_crs,
             chip_size_m=chip_size, score_threshold=score_threshold, cls_threshold=cls_threshold, rule=rule,
             orientation_method=orientation_method, detector=detector, classifier=classifier, threads=threads, tta=tta,
-            progress=ctx.obj["progress"],
+            attribution=attribution, progress=ctx.obj["progress"],
         )
     finally:  # also on Ctrl-C / SIGTERM: the download threads stop retrying at once
         if hasattr(imagery, "close"):

@@ -50,6 +50,7 @@ from zebra_gis.errors import (
     check_path,
     exception_summary,
 )
+from zebra_gis.export.gpkg import OSM_ATTRIBUTION
 from zebra_gis.geo import bbox_buffered_m, is_duplicate, map_crs
 from zebra_gis.links import links_from_crossings
 from zebra_gis.orientation import METHODS as ORIENTATION_METHODS
@@ -256,6 +257,7 @@ def detect_crossings(
     tta: int | None = None,
     max_chips: int | None = None,
     gdal_cache_mb: int = 256,
+    attribution: str | None = None,
     progress: ProgressCallback | None = None,
 ) -> DetectionResult:
     """Detect, verify and orient zebra crossings.
@@ -322,6 +324,10 @@ def detect_crossings(
         Stop after this many chips (for previews).
     gdal_cache_mb : int
         GDAL raster block cache while reading chips (MB); bounds memory on large rasters.
+    attribution : str, optional
+        The imagery's attribution / copyright line, for ``run_info`` and the detected layers'
+        descriptions; default: the source's (a tile folder's ``attribution.txt``, a GeoTIFF's
+        ``TIFFTAG_COPYRIGHT``, an XYZ source's ``attribution=``).
     progress : callable, optional
         ``progress(done, total, message)``; return False to cancel (raises ``Cancelled``).
 
@@ -636,7 +642,8 @@ def detect_crossings(
             "metric_crs": mcrs.to_string(),
             "output_crs": out_crs.to_string(),
             "zebra_gis": __version__,
-            "attribution": getattr(src, "attribution", None),
+            "attribution": attribution or getattr(src, "attribution", None),
+            "osm_attribution": OSM_ATTRIBUTION,
             "imagery_synthetic": bool(getattr(src, "synthetic", False)),
             "imagery_stats": dict(getattr(src, "stats", {}) or {}),
             **{f"stat_{k}": v for k, v in stats.items()},
@@ -827,7 +834,7 @@ def write_result(
         The GeoPackage written.
     """
     from zebra_gis.export.atomic import check_output_path, same_file, write_both
-    from zebra_gis.export.gpkg import collect_run_info, write_geopackage
+    from zebra_gis.export.gpkg import collect_run_info, layer_descriptions, write_geopackage
 
     # the run's inputs (recorded in run_info) are not outputs: `--out` naming the OSM file or the
     # orthophoto would replace the data the result came from
@@ -842,6 +849,8 @@ def write_result(
         return write_geopackage(
             path, {k: result.layers[k] for k in LAYER_ORDER}, run_info=collect_run_info(**result.run_info), overwrite=overwrite,
             geometry_types=osm_crossing_geometry_types(result.layers["osm_crossings"]),
+            descriptions=layer_descriptions(LAYER_ORDER, imagery=result.run_info.get("imagery"),
+                                            imagery_attribution=result.run_info.get("attribution")),
         )
 
     if graphml is None:

@@ -1009,7 +1009,7 @@ def export_road_model(
     -------
     pathlib.Path
     """
-    from zebra_gis.export.gpkg import collect_run_info, write_geopackage
+    from zebra_gis.export.gpkg import collect_run_info, layer_descriptions, write_geopackage
 
     out_crs = output_crs(crs) or model.crs
     try:
@@ -1025,4 +1025,5 @@ def export_road_model(
         info.update(run_info)
     if out_crs != model.crs:
         log.info("writing layers reprojected from %s to %s", model.crs.name, out_crs.name)
-    return write_geopackage(path, layers, run_info=info, overwrite=overwrite, geometry_types=types)
+    return write_geopackage(path, layers, run_info=info, overwrite=overwrite, geometry_types=types,
+                            descriptions=layer_descriptions(layers))

@@ -22,7 +22,7 @@ import platform
 import sqlite3
 import sys
 import uuid
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -91,6 +91,59 @@ CREATE TABLE "layer_styles" (
   "update_time" DATETIME DEFAULT (strftime('%Y-%m-%dT%H:%M:%fZ','now'))
 )
 """
+
+#: The attribution the ODbL asks of a database made from OpenStreetMap data.
+OSM_ATTRIBUTION = "© OpenStreetMap contributors, ODbL 1.0 (https://www.openstreetmap.org/copyright)"
+_OSM_LAYERS = {
+    "roads": "Streets: OpenStreetMap highway ways as carriageways, with their widths",
+    "intersections": "Street intersections (OpenStreetMap junctions, consolidated)",
+    "blocks": "City blocks: polygonize of the street edges, minus the carriageways",
+    "osm_crossings": "Pedestrian crossings already mapped in OpenStreetMap",
+}
+_IMAGERY_LAYERS = {
+    "crossings": "Zebra crossings detected in the imagery, with orientation, verification and OSM conflation",
+    "crossing_footprints": "Painted area of each detected crossing (oriented rectangle)",
+    "crossing_links": "Block-to-block pedestrian links across the detected crossings",
+    "chips": "Imagery windows read by the run, with their status",
+}
+
+
+def layer_descriptions(
+    names: Iterable[str], *, imagery: str | None = None, imagery_attribution: str | None = None
+) -> dict[str, str]:
+    """What each known layer of ``names`` holds and whose data it is made from, for
+    ``gpkg_contents.description`` (QGIS shows it in the layer's Information; GDAL as the layer's
+    ``DESCRIPTION``): the OpenStreetMap attribution on every layer made from OSM (the ODbL asks
+    it of derived databases), the imagery and its attribution on the detected layers.
+
+    Parameters
+    ----------
+    names : iterable of str
+        Layer names; names zebra_gis does not write are left out.
+    imagery : str, optional
+        The imagery the detections come from (file name or redacted URL).
+    imagery_attribution : str, optional
+        The imagery's copyright / attribution line.
+
+    Returns
+    -------
+    dict of str to str
+    """
+    out: dict[str, str] = {}
+    from zebra_gis import __version__
+
+    seen = ""
+    if imagery:
+        seen = f"; found by zebra_gis {__version__} in {imagery}"
+    if imagery_attribution:
+        seen += f" (imagery {imagery_attribution})"
+    for name in names:
+        if name in _OSM_LAYERS:
+            out[name] = f"{_OSM_LAYERS[name]}. Data {OSM_ATTRIBUTION}."
+        elif name in _IMAGERY_LAYERS:
+            out[name] = f"{_IMAGERY_LAYERS[name]}{seen}. Street data {OSM_ATTRIBUTION}."
+    return out
+
 
 _RESERVED = {"layer_styles", "run_info"}
 _PACKAGES = (
@@ -295,6 +348,7 @@ def write_geopackage(
     geometry_types: Mapping[str, str] | None = None,
     gpkg_version: str = "1.2",
     update: bool = False,
+    descriptions: Mapping[str, str] | None = None,
 ) -> Path:
     """Write named layers into one GeoPackage (atomically), with run info and QGIS styles.
 
@@ -329,6 +383,9 @@ def write_geopackage(
         rows with keys prefixed ``"<layer>:"``. A missing file is created. (What QGIS does when a
         Processing output names a layer of an existing GeoPackage.) Atomic as well: the file is
         copied, the copy updated and moved back.
+    descriptions : mapping of str to str, optional
+        Layer name → text for ``gpkg_contents.description`` (what the layer holds, whose data it
+        is; see :func:`layer_descriptions`).
 
     Returns
     -------
@@ -382,6 +439,8 @@ def write_geopackage(
                 raise OptionError(f"layer {name!r} must be a (Geo)DataFrame, got {type(df).__name__}")
             frame = _prepare_frame(name, df)
             kw: dict[str, Any] = {"layer": name, "driver": "GPKG"}
+            if descriptions and descriptions.get(name):
+                kw["layer_options"] = {"DESCRIPTION": str(descriptions[name])}
             if first:
                 kw["dataset_options"] = dataset_options
             if _is_spatial(frame):

@@ -512,6 +512,8 @@ class GeoTiffSource:
             self._overview_factors = sorted(ds.overviews(1)) if ds.count else []
             #: Rendered by ``zebra-gis synth`` (its ``ZEBRA_GIS_SYNTH`` tag): not a picture of the ground
             self.synthetic: bool = "ZEBRA_GIS_SYNTH" in ds.tags()
+            #: The file's copyright line (its ``TIFFTAG_COPYRIGHT``), for the outputs' descriptions
+            self.attribution: str | None = (ds.tags().get("TIFFTAG_COPYRIGHT") or "").strip() or None
         except Exception:
             ds.close()
             if getattr(self, "_crs_vrt", None) is not None:

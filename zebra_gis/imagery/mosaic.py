@@ -65,6 +65,7 @@ class _Tile:
     dtype: str
     pixel: float  # pixel width in CRS units
     synthetic: bool = False  # a zebra-gis synth render
+    attribution: str | None = None  # its TIFFTAG_COPYRIGHT
 
     @property
     def bounds(self) -> tuple[float, float, float, float]:
@@ -170,7 +171,8 @@ def _read_tile(path: Path) -> _Tile:
                                "convert it (gdal_translate -ot Byte -scale)")
         b = tuple(src._bands)
         return _Tile(path=str(path.resolve()), crs=src.crs, transform=t, width=src.width, height=src.height,
-                     bands=(b[0], b[1], b[2]), dtype=dtype, pixel=float(t.a), synthetic=src.synthetic)
+                     bands=(b[0], b[1], b[2]), dtype=dtype, pixel=float(t.a), synthetic=src.synthetic,
+                     attribution=src.attribution)
     finally:
         src.close()
 
@@ -292,6 +294,8 @@ class MosaicSource:
         self.crs_groups = len(self._groups)
         #: some tile is a zebra-gis synth render (not a picture of the ground)
         self.synthetic = any(t.synthetic for t in tiles)
+        #: the tiles' copyright lines (``TIFFTAG_COPYRIGHT``), each once
+        self.attribution = "; ".join(dict.fromkeys(t.attribution for t in tiles if t.attribution)) or None
         self._in_crs: dict[str, tuple[Any, STRtree, list[tuple[int, int]]]] = {}
         log.info("mosaic %s: %d tiles, %d CRS(s), %s", self.name, len(tiles), self.crs_groups,
                  ", ".join(f"{len(g)} in {g[0].crs.to_string()}" for g in self._groups))

@@ -300,7 +300,8 @@ def write_scene(
     md = scene.metadata
     tags = {"ZEBRA_GIS_SYNTH": SYNTH_VERSION, "SEED": str(md["seed"]), "GSD": str(md["gsd"]),
             "SUN_AZIMUTH": f"{md['sun_azimuth_deg']:.2f}", "SUN_ELEVATION": f"{md['sun_elevation_deg']:.2f}",
-            "SOURCE": "synthetic orthophoto rendered from OpenStreetMap data (ODbL, © OpenStreetMap contributors)"}
+            "SOURCE": "synthetic orthophoto rendered from OpenStreetMap data (ODbL, © OpenStreetMap contributors)",
+            "TIFFTAG_COPYRIGHT": "synthetic render (zebra_gis synth) of OpenStreetMap data, © OpenStreetMap contributors"}
     table = {k: (v if isinstance(v, (int, float, str)) else __import__("json").dumps(v)) for k, v in md.items()}
     scene_df = pd.DataFrame([table])
 

@@ -65,7 +65,7 @@ class RoadModelAlgorithm(ZebraAlgorithm):
             )
 
     def run_library(self, parameters, context, feedback, progress):
-        from zebra_gis.export.gpkg import collect_run_info, write_geopackage
+        from zebra_gis.export.gpkg import collect_run_info, layer_descriptions, write_geopackage
         from zebra_gis.roads import road_model_from_file
 
         osm_path = self.parameterAsFile(parameters, "OSM", context)
@@ -84,7 +84,7 @@ class RoadModelAlgorithm(ZebraAlgorithm):
         run_info = collect_run_info(
             tool="qgis:zebra_crossings:roads", osm=osm_path, bbox=bbox, tolerance_m=tolerance
         )
-        write_geopackage(output, layers, run_info=run_info, overwrite=True)
+        write_geopackage(output, layers, run_info=run_info, overwrite=True, descriptions=layer_descriptions(layers))
         uris = load_on_completion(context, output, list(LAYERS), "OUTPUT")
         results = {"OUTPUT": output, "OUTPUT_LAYERS": uris}
         for name, gdf in layers.items():
