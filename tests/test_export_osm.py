@@ -65,7 +65,7 @@ def test_crossing_inserted_into_way(osm_file):
     )
     xml, stats = osm_review_xml(cr, read_road_ways(osm_file))
     assert stats == {"crossings": 1, "nodes_new": 1, "nodes_tagged": 0, "nodes_marked": 0, "nodes_flagged": 0,
-                     "duplicates": 0, "skipped_far": 0, "ways_modified": 1}
+                     "duplicates": 0, "skipped_far": 0, "ways_modified": 1, "carriageways": 0}
     root = ET.fromstring(xml)
     assert root.get("upload") == "never"
     new = [n for n in root.iter("node") if int(n.get("id")) < 0]
@@ -162,6 +162,48 @@ def test_existing_nodes_keep_their_tags(tmp_path):
     gaps = sorted(min(g.inv(*ll[i], *ll[e])[2] for e in (2, 3)) for i in new)
     assert gaps == [pytest.approx(1.0, abs=0.02)] * 2
     assert all(ll[i][1] == pytest.approx(48.86, abs=1e-7) for i in new)
+
+
+def test_a_band_painted_over_both_carriageways_gets_a_node_on_each(tmp_path):
+    """A dual carriageway (two oneway ways 8.9 m apart): a crossing painted over both gets a node on
+    each way where its walking line meets it (mappers cross both); a short one near one way, and
+    the second view of the first, add none; a street meeting the band at a shallow angle none."""
+    osm = tmp_path / "dual.osm"
+    osm.write_text(stamped("""<?xml version='1.0' encoding='UTF-8'?>
+<osm version="0.6" generator="test">
+  <node id="1" version="1" lat="48.8600000" lon="2.3500000"/>
+  <node id="2" version="1" lat="48.8600000" lon="2.3520000"/>
+  <node id="3" version="1" lat="48.8600800" lon="2.3520000"/>
+  <node id="4" version="1" lat="48.8600800" lon="2.3500000"/>
+  <node id="5" version="1" lat="48.8601600" lon="2.3517000"/>
+  <node id="6" version="1" lat="48.8599000" lon="2.3519500"/>
+  <way id="20" version="2"><nd ref="1"/><nd ref="2"/><tag k="highway" v="primary"/><tag k="oneway" v="yes"/></way>
+  <way id="21" version="2"><nd ref="3"/><nd ref="4"/><tag k="highway" v="primary"/><tag k="oneway" v="yes"/></way>
+  <way id="22" version="1"><nd ref="5"/><nd ref="6"/><tag k="highway" v="service"/></way>
+</osm>
+"""))
+    g = pyproj.Geod(ellps="WGS84")
+    cr = gpd.GeoDataFrame(
+        {"traffic_signals": [False] * 4, "crossing_bearing_deg": [0.0, 0.0, 0.0, 0.0],
+         "crossing_length_m": [16.0, 16.0, 6.0, 16.0]},
+        # the long band between the ways, its second view 3.5 m north, a short one 1 m north of way 20,
+        # and one over way 20 whose band meets the diagonal service way 22 at 32 degrees, 3 m north
+        geometry=[Point(2.3505, 48.86004), Point(2.3505, 48.860072), Point(2.3512, 48.860009),
+                  Point(2.351823, 48.860005)],
+        crs=4326,
+    )
+    xml, stats = osm_review_xml(cr, read_road_ways(osm))
+    assert stats["nodes_new"] == 4 and stats["carriageways"] == 1 and stats["duplicates"] == 1
+    root = ET.fromstring(xml)
+    nodes = {int(n.get("id")): (float(n.get("lon")), float(n.get("lat"))) for n in root.iter("node")}
+    ways = {int(w.get("id")): [int(nd.get("ref")) for nd in w.iter("nd")] for w in root.iter("way")}
+    assert set(ways) == {20, 21}  # not the service way
+    on = {w: [r for r in refs if r < 0] for w, refs in ways.items()}
+    assert len(on[20]) == 3 and len(on[21]) == 1
+    pair = [min(on[20], key=lambda r: abs(nodes[r][0] - 2.3505)), on[21][0]]
+    for r, lat in zip(pair, (48.86, 48.86008), strict=True):  # on each way, where the walking line meets it
+        assert nodes[r][1] == pytest.approx(lat, abs=1e-7)
+        assert g.inv(*nodes[r], 2.3505, lat)[2] < 0.05
 
 
 def test_footprints_in_lonlat_and_no_crs(osm_file):

@@ -341,7 +341,9 @@ def export_osm_command(gpkg, out, osm_path, overwrite, mapped, allow_synthetic, 
     click.echo(
         f"{out}: {s['nodes_new']} new crossing nodes in {s['ways_modified']} ways, {s['nodes_tagged']} existing "
         f"nodes made crossings, {s['nodes_marked']} OSM crossings given crossing:markings=zebra, "
-        f"{s['nodes_flagged']} tagged unmarked flagged (fixme), {s['duplicates']} duplicates and "
+        + (f"{s['carriageways']} crossings painted over both carriageways given a node on each, "
+           if s.get("carriageways") else "")
+        + f"{s['nodes_flagged']} tagged unmarked flagged (fixme), {s['duplicates']} duplicates and "
         f"{s['skipped_far']} far from a road skipped; open it in JOSM and read the comment at its top"
     )
 

@@ -5,7 +5,9 @@ way that is not in a tunnel or covered: the node where a footway, path or cyclew
 within 3 m when there is one (it joins the footway; its own tags are kept), else a node of the
 way within 0.3 m that is nothing else (no other highway, barrier, railway; not mapped
 ``crossing=no``), else a new node (negative id) inserted into the way, which is written
-with ``action="modify"`` and all of its nodes (JOSM needs a modified way complete). Verified
+with ``action="modify"`` and all of its nodes (JOSM needs a modified way complete). A crossing
+whose painted band spans the centre lines of two ways (both carriageways of a dual carriageway)
+gets a node on each, where its walking line meets them. Verified
 crossings matched to an OSM crossing node that does not describe its markings get
 ``crossing:markings=zebra`` added; one tagged as unmarked gets only a ``fixme`` naming the
 contradiction. The file carries ``upload="never"`` so JOSM refuses to upload it as it is, and a
@@ -233,12 +235,13 @@ def osm_review_xml(
         ``stats``: ``crossings``, ``nodes_new``, ``nodes_tagged`` (existing nodes made crossings),
         ``nodes_marked`` (mapped crossings given ``crossing:markings``), ``nodes_flagged``
         (mapped crossings tagged unmarked, given a ``fixme``), ``duplicates``, ``skipped_far``,
-        ``ways_modified``.
+        ``ways_modified``, ``carriageways`` (second nodes of crossings painted over both
+        carriageways of a dual carriageway: one on each way, counted in the nodes too).
     """
     from zebra_gis import __version__
 
     stats = {"crossings": len(crossings), "nodes_new": 0, "nodes_tagged": 0, "nodes_marked": 0, "nodes_flagged": 0,
-             "duplicates": 0, "skipped_far": 0, "ways_modified": 0}
+             "duplicates": 0, "skipped_far": 0, "ways_modified": 0, "carriageways": 0}
     tagged: dict[int, dict[str, str]] = {}
     for row in ([] if mapped is None else (r for _, r in mapped.iterrows())):
         nid = row.get("osm_match_id")
@@ -317,22 +320,12 @@ def _place(crossings, ways, visible, tagged, new_nodes, inserts, stats, *, max_d
         return n not in tagged and _can_tag(ways.nodes[n][3], len(neighbours.get(n, ())))
 
     next_id = -1
-    for (_, row), p_ll in zip(crossings.iterrows(), pts_ll, strict=True):
-        x, y = to_xy.transform(p_ll.x, p_ll.y)
-        p = Point(x, y)
-        j = tree.nearest(p)
-        seg = segs[j]
-        if seg.distance(p) > max_dist_m:
-            stats["skipped_far"] += 1
-            continue
-        t = seg.project(p, normalized=True)
-        foot = seg.interpolate(t, normalized=True)
-        wid, k = seg_way[j], seg_idx[j]
+
+    def put(j: int, foot: Point, tags: dict[str, str]) -> None:
+        """Put a crossing whose walking line meets road segment ``j`` at ``foot`` on that way."""
+        nonlocal next_id
+        seg, wid, k = segs[j], seg_way[j], seg_idx[j]
         refs = ways.ways[wid][0]
-        if any(foot.distance(q) <= path_m for q in proposed):
-            stats["duplicates"] += 1  # the other half of a crossing already proposed, or a second view
-            continue
-        tags = _crossing_tags(row, version)
         on_path = sorted((foot.distance(Point(node_xy[n])), n) for n in set(refs)
                          if n in ways.path_nodes and taggable(n))
         ends = (refs[k], refs[k + 1])
@@ -353,7 +346,8 @@ def _place(crossings, ways, visible, tagged, new_nodes, inserts, stats, *, max_d
                 tagged[nid]["fixme"] = f"{own['fixme']}; {tags['fixme']}"
             proposed.append(Point(node_xy[nid]))
             stats["nodes_tagged"] += 1
-            continue
+            return
+        t = seg.project(foot, normalized=True)
         if d_end[near] < _MIN_GAP_M:
             # a new node beside the existing one, not on top of it (JOSM: "duplicated nodes")
             step = min(_MIN_GAP_M, 0.5 * seg.length) / seg.length
@@ -365,6 +359,62 @@ def _place(crossings, ways, visible, tagged, new_nodes, inserts, stats, *, max_d
         proposed.append(foot)
         next_id -= 1
         stats["nodes_new"] += 1
+
+    for (_, row), p_ll in zip(crossings.iterrows(), pts_ll, strict=True):
+        x, y = to_xy.transform(p_ll.x, p_ll.y)
+        p = Point(x, y)
+        j = tree.nearest(p)
+        if segs[j].distance(p) > max_dist_m:
+            stats["skipped_far"] += 1
+            continue
+        foot = segs[j].interpolate(segs[j].project(p))
+        if any(foot.distance(q) <= path_m for q in proposed):
+            stats["duplicates"] += 1  # the other half of a crossing already proposed, or a second view
+            continue
+        tags = _crossing_tags(row, version)
+        put(j, foot, tags)
+        # one painted band over both carriageways of a dual carriageway: a node on each
+        for j2, foot2 in _other_carriageways(p, row, j, segs, seg_way, tree):
+            if not any(foot2.distance(q) <= path_m for q in proposed):
+                put(j2, foot2, tags)
+                stats["carriageways"] += 1
+
+
+def _other_carriageways(p: Point, row, j: int, segs, seg_way, tree) -> list[tuple[int, Point]]:
+    """Road segments of ways other than segment ``j``'s that the crossing's painted band spans.
+
+    The band is the walking line through ``p`` (``crossing_bearing_deg``, grid ≈ true within the
+    UTM zone) over ``crossing_length_m``, the painted length. A way counts when its centre line
+    meets the band within its painted length, at 60° or more to it (a street running along the
+    crossing beside a junction does not), nearest meeting per way. None without both columns.
+    """
+    try:
+        bearing = float(row.get("crossing_bearing_deg"))
+        length = float(row.get("crossing_length_m"))
+    except (TypeError, ValueError):
+        return []
+    if not (math.isfinite(bearing) and math.isfinite(length)) or length <= 0:
+        return []
+    dx, dy = math.sin(math.radians(bearing)), math.cos(math.radians(bearing))
+    h = length / 2
+    band = LineString([(p.x - h * dx, p.y - h * dy), (p.x + h * dx, p.y + h * dy)])
+    best: dict[int, tuple[float, int, Point]] = {}
+    for i in tree.query(band, predicate="intersects"):
+        wid = seg_way[i]
+        if wid == seg_way[j]:
+            continue
+        (ax, ay), (bx, by) = segs[i].coords
+        sx, sy = bx - ax, by - ay
+        sin_angle = abs(sx * dy - sy * dx) / math.hypot(sx, sy)  # sine of the angle to the walking line
+        if sin_angle < math.sin(math.radians(60.0)):
+            continue
+        hit = band.intersection(segs[i])
+        if hit.geom_type != "Point":
+            continue
+        d = hit.distance(p)
+        if wid not in best or d < best[wid][0]:
+            best[wid] = (d, int(i), hit)
+    return [(i, hit) for _d, i, hit in sorted(best.values(), key=lambda e: e[0])]
 
 
 #: A new crossing node is put at least this far (m) from an existing node of its way.
