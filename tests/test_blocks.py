@@ -126,7 +126,7 @@ def test_a_bbox_beyond_the_data_closes_the_blocks_at_the_data_edge() -> None:
     paris = Path(__file__).parent.parent / "sample_data" / "paris_sample.osm.bz2"
     whole = R.road_model_from_file(paris)
     around = R.road_model_from_file(paris, bbox=bbox_buffered_m(osm.read_osm(paris).bounds(), 300.0))
-    assert len(whole.blocks) == len(around.blocks) == 21
+    assert len(whole.blocks) == len(around.blocks) == 45
     assert around.blocks.area.sum() == pytest.approx(whole.blocks.area.sum(), rel=1e-6)
     # the largest block: 27.8 ha; closed at the bbox, one of 133 ha held the empty land around the extract
     assert sorted(around.blocks.area) == pytest.approx(sorted(whole.blocks.area), rel=1e-6)

@@ -189,6 +189,13 @@ def test_drive_filter() -> None:
     assert not osm.drive_filter({"highway": "residential", "access": "private"})
     assert not osm.drive_filter({"highway": "residential", "area": "yes"})
     assert not osm.drive_filter({"building": "yes"})
+    # not osmnx's: a street is a street whatever its service= says (Paris: 49 named residential
+    # streets tagged service=alley), and highway=trail is a path
+    for net in (osm.drive_filter, osm.drive_service_filter):
+        assert net({"highway": "residential", "service": "alley", "name": "Rue Quincampoix"})
+        assert not net({"highway": "trail"})
+    assert osm.drive_service_filter({"highway": "service", "service": "alley"})
+    assert not osm.drive_service_filter({"highway": "service", "service": "emergency_access"})
 
 
 def test_custom_network_filter() -> None:

@@ -99,6 +99,8 @@ def test_graph_from_bbox_via_loopback_equals_file(overpass, recorded, file_model
     assert len(posts) == 1 and posts[0][0] == "POST"
     query = unquote_plus(overpass.bodies[overpass.log.index(posts[0])].decode())
     assert "[out:json]" in query and '["highway"]' in query and "poly:" in query
+    # the file's filter, not osmnx's: trails are not streets, a street tagged service=alley is one
+    assert query.count('|trail"]') == 1 and "alley" not in query and '["motorcar"!~"no"]' in query
     assert posts[0][3]["User-Agent"].startswith("OSMnx")
     assert len(overpass.requests_for("/api/status")) == 1  # osmnx's rate-limit check
     _same_model(road_model_from_graph(G), file_model)

@@ -169,9 +169,12 @@ def test_roads_are_undirected_and_complete(paris: R.RoadModel) -> None:
     roads = paris.roads
     assert roads.crs == paris.crs and not paris.crs.is_geographic
     assert "UTM zone 31N" in paris.crs.name
-    # independent count: oneway edges once, two-way pairs (u->v and v->u of one way) once
+    # independent count: oneway edges once, two-way pairs (u->v and v->u of one way) once; two
+    # oneway routes between the same nodes (Rue Réaumur one way, three streets back) are two roads
     directed = G.number_of_edges()
-    pairs = sum(1 for u, v, k in G.edges(keys=True) if G.has_edge(v, u) and u != v)
+    pairs = sum(1 for u, v, k, d in G.edges(keys=True, data=True) if u != v and G.has_edge(v, u) and any(
+        str(e.get("osmid")) == str(d.get("osmid")) and abs(e["length"] - d["length"]) < 0.5
+        for e in G[v][u].values()))
     assert len(roads) == directed - pairs // 2
     keys = {(min(u, v), max(u, v), o, round(length, 1)) for u, v, o, length in zip(roads.u, roads.v, roads.osmid, roads.length_m, strict=True)}
     assert len(keys) == len(roads)
@@ -414,3 +417,46 @@ def test_tunnels_and_covered_ways_are_out_of_the_road_model() -> None:
 
     assert tunnels & way_ids(kept) and not tunnels & way_ids(out)
     assert out.stats["hidden_ways"] == "left out" and kept.stats["hidden_ways"] == "kept"
+
+
+# --- real-world shapes of OSM input (audit) -----------------------------------------------------
+
+
+def test_other_ways_far_from_the_streets_do_not_make_the_data_edge(tmp_path: Path) -> None:
+    """The blocks at the data edge close at the extent of the street data, not of every node: a
+    maritime border 5 km out to sea (Monaco's reaches 20 km) made one block of 209 km² of sea."""
+    p = tmp_path / "coast.osm"
+    far = [GEOD.fwd(2.36, 48.86, az, 5000.0)[:2] for az in (150.0, 210.0)]
+    border = "".join(f'<node id="{90 + k}" lat="{lat:.7f}" lon="{lon:.7f}"/>' for k, (lon, lat) in enumerate(far))
+    border += ('<way id="900"><nd ref="90"/><nd ref="91"/><tag k="boundary" v="administrative"/>'
+               '<tag k="maritime" v="yes"/></way>')
+    write_grid_osm(p, extra_xml=border, overhang_m=40.0)
+    coast = R.road_model_from_file(p)
+    plain = tmp_path / "plain.osm"
+    write_grid_osm(plain, overhang_m=40.0)
+    streets = R.road_model_from_file(plain)
+    assert len(coast.blocks) == len(streets.blocks) == 16  # 4 inner + 12 between the dead ends and the edge
+    assert coast.blocks.area.sum() == pytest.approx(streets.blocks.area.sum(), rel=1e-6)
+    assert coast.blocks.area.max() < 0.1e6  # within the streets' 280 m square, not kilometres of sea
+
+
+def test_a_roundabout_alone_and_a_network_shorter_than_the_tolerance_load(tmp_path: Path) -> None:
+    """osmnx's simplification drops a ring with no other street (a roundabout whose arms a clip cut
+    off): it is kept. A network whose every street is within the consolidation tolerance has no
+    intersection (it raised osmnx's "Graph contains no edges")."""
+    ring = [GEOD.fwd(2.36, 48.86, az, 15.0)[:2] for az in range(0, 360, 45)]
+    nodes = "".join(f'<node id="{k + 1}" lat="{lat:.7f}" lon="{lon:.7f}"/>' for k, (lon, lat) in enumerate(ring))
+    refs = "".join(f'<nd ref="{k + 1}"/>' for k in range(8)) + '<nd ref="1"/>'
+    p = tmp_path / "ring.osm"
+    p.write_text(f'<?xml version="1.0" encoding="UTF-8"?>\n<osm version="0.6" generator="test">{nodes}'
+                 f'<way id="10">{refs}<tag k="highway" v="primary"/><tag k="junction" v="roundabout"/></way></osm>')
+    m = R.road_model_from_file(p)
+    assert m.roads.length_m.sum() == pytest.approx(2 * math.pi * 15.0, rel=0.03)
+    assert len(m.intersections) == 0
+    short = tmp_path / "short.osm"
+    short.write_text('<?xml version="1.0" encoding="UTF-8"?>\n<osm version="0.6" generator="test">'
+                     '<node id="1" lat="48.86" lon="2.36"/><node id="2" lat="48.86" lon="2.36015"/>'
+                     '<way id="10"><nd ref="1"/><nd ref="2"/><tag k="highway" v="residential"/></way></osm>')
+    s = R.road_model_from_file(short)
+    assert len(s.roads) == 1 and s.roads.length_m.iloc[0] == pytest.approx(11.0, abs=0.1)
+    assert len(s.intersections) == 0 and list(s.intersections.columns)[:2] == ["intersection_id", "street_count"]

@@ -89,15 +89,15 @@ EXTRA_NODE_TAGS: tuple[str, ...] = ("crossing", "traffic_signals")
 
 # --- network filters (Python versions of osmnx's Overpass filters) ------------------------------
 
+# osmnx's lists, plus ``trail`` (a path; Helsinki's botanic garden has 159 of them)
 _DRIVE_HIGHWAY_EXCLUDE = re.compile(
     "abandoned|bridleway|bus_guideway|construction|corridor|cycleway|elevator|escalator|footway|"
-    "no|path|pedestrian|planned|platform|proposed|raceway|razed|rest_area|service|services|steps|track"
+    "no|path|pedestrian|planned|platform|proposed|raceway|razed|rest_area|service|services|steps|track|trail"
 )
 _DRIVE_SERVICE_HIGHWAY_EXCLUDE = re.compile(
     "abandoned|bridleway|bus_guideway|construction|corridor|cycleway|elevator|escalator|footway|"
-    "no|path|pedestrian|planned|platform|proposed|raceway|razed|rest_area|services|steps|track"
+    "no|path|pedestrian|planned|platform|proposed|raceway|razed|rest_area|services|steps|track|trail"
 )
-_DRIVE_SERVICE_VALUES = re.compile("alley|driveway|emergency_access|parking|parking_aisle|private")
 _DRIVE_SERVICE_SERVICE_VALUES = re.compile("emergency_access|parking|parking_aisle|private")
 
 
@@ -113,22 +113,39 @@ def _common_drive(tags: Mapping[str, str]) -> bool:
 def drive_filter(tags: Mapping[str, str]) -> bool:
     """osmnx's ``network_type="drive"``: public drivable streets, service roads excluded.
 
-    Same rules as osmnx's Overpass filter (unanchored regular expressions on the values).
+    osmnx's Overpass filter's rules (unanchored regular expressions on the values), with two
+    differences: ``highway=trail`` is not a street, and a ``service=*`` tag does not exclude a
+    street that is not ``highway=service`` (osmnx drops every way tagged ``service=alley``: in
+    Paris 49 named residential streets, with about 11 % of its mapped crossings).
     """
     if not _common_drive(tags):
         return False
-    if _DRIVE_HIGHWAY_EXCLUDE.search(tags["highway"]):
-        return False
-    return not ("service" in tags and _DRIVE_SERVICE_VALUES.search(tags["service"]))
+    return not _DRIVE_HIGHWAY_EXCLUDE.search(tags["highway"])
 
 
 def drive_service_filter(tags: Mapping[str, str]) -> bool:
-    """osmnx's ``network_type="drive_service"``: like :func:`drive_filter` plus most service roads."""
+    """osmnx's ``network_type="drive_service"``: like :func:`drive_filter` plus the service roads
+    that are not emergency access, parking aisles or private (``service=*`` judged on
+    ``highway=service`` ways only, as in :func:`drive_filter`)."""
     if not _common_drive(tags):
         return False
     if _DRIVE_SERVICE_HIGHWAY_EXCLUDE.search(tags["highway"]):
         return False
-    return not ("service" in tags and _DRIVE_SERVICE_SERVICE_VALUES.search(tags["service"]))
+    return not (tags["highway"] == "service" and "service" in tags
+                and _DRIVE_SERVICE_SERVICE_VALUES.search(tags["service"]))
+
+
+_OVERPASS_COMMON = '["highway"]["area"!~"yes"]["access"!~"private"]["motor_vehicle"!~"no"]["motorcar"!~"no"]'
+
+#: The filters above as Overpass QL (osmnx ``custom_filter``; a list is a union), so that a graph
+#: downloaded for ``network_type`` holds the ways a file's filter keeps.
+OVERPASS_FILTERS: dict[str, list[str]] = {
+    "drive": [f'{_OVERPASS_COMMON}["highway"!~"{_DRIVE_HIGHWAY_EXCLUDE.pattern}"]'],
+    "drive_service": [
+        f'{_OVERPASS_COMMON}["highway"!="service"]["highway"!~"{_DRIVE_SERVICE_HIGHWAY_EXCLUDE.pattern}"]',
+        f'{_OVERPASS_COMMON}["highway"="service"]["service"!~"{_DRIVE_SERVICE_SERVICE_VALUES.pattern}"]',
+    ],
+}
 
 
 def hidden_way(tags: Mapping[str, str]) -> bool:
@@ -357,7 +374,9 @@ class OsmData:
             )
         with _osmnx_tags(), self.temporary_xml(way_filter=way_filter) as (tmp, _):
             try:
-                G = ox.graph_from_xml(tmp, simplify=simplify, retain_all=retain_all)
+                G = ox.graph_from_xml(tmp, simplify=False, retain_all=retain_all)
+                if simplify:  # a roundabout alone (its arms clipped off) stays: osmnx drops such rings
+                    G = ox.simplify_graph(G, remove_rings=False)
             except Exception as exc:  # osmnx has many failure types; report them as one
                 raise OSMError(
                     f"osmnx could not build a street graph from {self.stats.get('source')}: {exc}; "
@@ -904,6 +923,14 @@ def _online_error(exc: Exception, what: str) -> Exception:
     return ServiceError(f"Overpass request for {what} failed: {exc}; retry later or use a local OSM file")
 
 
+def _network_query(network_type: str) -> dict[str, Any]:
+    """osmnx keywords selecting ``network_type``'s ways: our filters (:data:`OVERPASS_FILTERS`)
+    for ``drive`` / ``drive_service``, osmnx's own for its other types (``walk``, ``all``...)."""
+    if network_type in OVERPASS_FILTERS:
+        return {"custom_filter": OVERPASS_FILTERS[network_type]}
+    return {"network_type": network_type}
+
+
 def graph_from_bbox(
     bbox: BBox,
     *,
@@ -923,7 +950,7 @@ def graph_from_bbox(
     _check_bbox(bbox)
     with _overpass_settings(endpoint, timeout, cache_folder) as ox:
         try:
-            return ox.graph_from_bbox(tuple(bbox), network_type=network_type, retain_all=retain_all)
+            return ox.graph_from_bbox(tuple(bbox), retain_all=retain_all, **_network_query(network_type))
         except Exception as exc:
             raise _online_error(exc, f"bbox {tuple(bbox)}") from exc
 
@@ -945,6 +972,6 @@ def graph_from_place(
     """
     with _overpass_settings(endpoint, timeout, cache_folder, nominatim_endpoint) as ox:
         try:
-            return ox.graph_from_place(place, network_type=network_type, retain_all=retain_all)
+            return ox.graph_from_place(place, retain_all=retain_all, **_network_query(network_type))
         except Exception as exc:
             raise _online_error(exc, f"place {place!r}") from exc

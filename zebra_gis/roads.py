@@ -556,6 +556,8 @@ def intersections_from_graph(
     Gc = ox.consolidate_intersections(
         G, tolerance=tolerance_m, rebuild_graph=True, dead_ends=True, reconnect_edges=True
     )
+    if Gc.number_of_edges() == 0:  # every street within the tolerance: one node, no junction
+        return gpd.GeoDataFrame({c: [] for c in cols}, geometry=[], crs=crs)
     Gu = ox.convert.to_undirected(Gc)
     ids, pts, counts, bearings, classes, sig_tag, node_ids = [], [], [], [], [], [], []
     tr = _to_lonlat(crs)
@@ -829,15 +831,23 @@ def road_model_from_graph(
 
 
 def _data_extent(data: osm.OsmData, bbox: osm.BBox | None) -> osm.BBox:
-    """The area the loaded OSM data covers: the bounds of its nodes, within ``bbox`` if given.
+    """The area the loaded street data covers: the bounds of the nodes of its ``highway`` ways
+    (all of them, footways too), within ``bbox`` if given.
 
     A bbox reaching beyond the file's data (the margin around a small extract) must not close
     the blocks at its own edge: the land between the outermost streets and that edge holds no
-    data, and closing it there makes one large block of it around the extract.
+    data, and closing it there makes one large block of it around the extract. Nor must other
+    ways far from the streets (a maritime border, a ferry route, a coastline): Monaco's national
+    border reaches 20 km into the sea, which became a 209 km² block of sea.
     """
     from zebra_gis.geo import bbox_intersection
 
-    bounds = data.bounds()
+    refs = {n for nodes, tags in data.ways.values() if "highway" in tags for n in nodes}
+    if refs:
+        xy = np.array([data.nodes[n] for n in refs if n in data.nodes])
+        bounds = (float(xy[:, 0].min()), float(xy[:, 1].min()), float(xy[:, 0].max()), float(xy[:, 1].max()))
+    else:
+        bounds = data.bounds()
     if bbox is None:
         return bounds
     return bbox_intersection(bounds, bbox) or tuple(bbox)

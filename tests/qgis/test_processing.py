@@ -94,9 +94,9 @@ def test_roads_writes_the_four_layers_matching_the_library(roads_gpkg, sample_os
     model = road_model_from_file(sample_osm)
     for name in ROAD_LAYERS:
         assert counts[name] == len(getattr(model, name)) == res[f"N_{name.upper()}"], name
-    # the sample's README: 91 street segments, 40 intersections, 262 crossing nodes (12 on signal nodes)
-    assert counts["roads"] == 91
-    assert counts["intersections"] == 40
+    # the sample's README: 148 street segments, 71 intersections, 262 crossing nodes (12 on signal nodes)
+    assert counts["roads"] == 148
+    assert counts["intersections"] == 71
     assert counts["osm_crossings"] == 262
     assert counts["blocks"] >= 10
     assert res["OUTPUT_LAYERS"] == [f"{out}|layername={n}" for n in ROAD_LAYERS]
@@ -194,7 +194,7 @@ def test_roads_reports_progress_and_messages(qgis_app, sample_osm, tmp_path, fee
     assert fb.progress == sorted(fb.progress), fb.progress
     assert any(45 <= p <= 55 for p in fb.progress)
     assert "reading OSM" in fb.infos
-    assert any("91 roads" in i for i in fb.infos)
+    assert any("148 roads" in i for i in fb.infos)
 
 
 def test_cancelled_run_stops_and_writes_nothing(qgis_app, sample_osm, tmp_path, feedback_factory):
