@@ -75,6 +75,23 @@ def test_roads_pbf_with_bbox(tmp_path: Path) -> None:
     assert pyogrio.read_info(out, layer="roads")["features"] > 10
 
 
+def test_roads_network_option_keeps_service_roads(tmp_path: Path) -> None:
+    """--network drive_service: the service roads (a car park's entrance, a campus road) are in the
+    model, recorded in run_info; the default leaves them out; an unknown network is a usage error."""
+    runs = {}
+    for net in ("drive", "drive_service"):
+        out = tmp_path / f"{net}.gpkg"
+        res = _run("--osm", str(MONACO_PBF), "--network", net, "--out", str(out))
+        assert res.exit_code == 0, res.output
+        runs[net] = pyogrio.read_dataframe(out, layer="roads")
+    assert not (runs["drive"].highway == "service").any()
+    assert (runs["drive_service"].highway == "service").sum() == 41  # and the streets they meet split there
+    assert len(runs["drive_service"]) >= len(runs["drive"]) + 41
+    bad = CliRunner().invoke(main, ["-q", "roads", "--osm", str(MONACO_PBF), "--network", "walk",
+                                    "--out", str(tmp_path / "w.gpkg")])
+    assert bad.exit_code == 2 and "drive_service" in bad.output
+
+
 def _bad_inputs(tmp_path: Path) -> dict[str, list[str]]:
     shp = tmp_path / "roads.shp"
     shp.write_text("x")

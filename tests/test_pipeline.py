@@ -613,9 +613,10 @@ def test_run_info_names_inputs_so_export_osm_finds_them_from_anywhere(tmp_path, 
 
     monkeypatch.chdir(ROOT)
     rel = detect_crossings(osm="sample_data/paris_sample.osm.bz2", imagery="sample_data/paris_sample_ortho.tif",
-                           bbox=BBOX, max_chips=1, attribution="© Ville de Paris")
+                           bbox=BBOX, max_chips=1, attribution="© Ville de Paris", network="drive_service")
     assert rel.run_info["osm"] == str(OSM.resolve()) and rel.run_info["imagery"] == str(ORTHO.resolve())
     assert rel.run_info["attribution"] == "© Ville de Paris"  # a GeoTIFF's too (the sample has no tag)
+    assert rel.run_info["network"] == "drive_service" and (rel.layers["roads"].highway == "service").sum() >= 3
     model = road_model_from_file(OSM, bbox=BBOX)
     mem = detect_crossings(osm=model, imagery=ORTHO, bbox=BBOX, max_chips=1)
     g = write_result(mem, tmp_path / "mem.gpkg")

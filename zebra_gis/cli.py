@@ -160,18 +160,25 @@ def main(ctx: click.Context, verbose: int, debug: bool, quiet: bool) -> None:
 
 # --- commands are added below; keep each one a few lines calling one library function ---
 
+NETWORK_OPTION = click.option(
+    "--network", type=click.Choice(["drive", "drive_service"]), default="drive", show_default=True,
+    help="Streets of the road model: drive leaves service roads out, drive_service keeps them "
+         "(crossings at car park entrances, campus and hospital access roads).")
+
 
 @main.command("roads")
 @click.option("--osm", "osm_path", required=True, type=click.Path(dir_okay=False), help="OSM file (.osm, .osm.bz2, .osm.gz, .osm.pbf).")
 @click.option("--bbox", callback=_parse_bbox, help="Clip to W,S,E,N (degrees); complete ways touching it are kept.")
 @click.option("--tolerance", default=10.0, show_default=True, type=FiniteRange(0, 1000, min_open=True),
               help="Intersection consolidation tolerance (m).")
+@NETWORK_OPTION
 @click.option("--crs", "out_crs", default="EPSG:4326", show_default=True, help="Output CRS; 'utm' keeps the model's metric CRS.")
 @click.option("--out", required=True, type=click.Path(dir_okay=False), help="Output GeoPackage.")
 @click.option("--overwrite", is_flag=True, help="Replace OUT if it exists.")
 @click.pass_context
 @command_errors
-def roads_command(ctx: click.Context, osm_path: str, bbox, tolerance: float, out_crs: str, out: str, overwrite: bool) -> None:
+def roads_command(ctx: click.Context, osm_path: str, bbox, tolerance: float, network: str, out_crs: str, out: str,
+                  overwrite: bool) -> None:
     """Build the road model (roads, intersections, blocks, OSM crossings) and write a GeoPackage."""
     import time
 
@@ -182,7 +189,8 @@ def roads_command(ctx: click.Context, osm_path: str, bbox, tolerance: float, out
     check_output_path(out, overwrite=overwrite, option="--out", regular_file=True, suffixes=(".gpkg",),
                       inputs=[("the --osm input", osm_path)])
     output_crs(out_crs)  # a CRS the layers cannot be written in is refused before the OSM is read
-    model = road_model_from_file(osm_path, bbox=bbox, tolerance_m=tolerance, progress=ctx.obj["progress"])
+    model = road_model_from_file(osm_path, bbox=bbox, tolerance_m=tolerance, network=network,
+                                 progress=ctx.obj["progress"])
     path = export_road_model(model, out, crs=out_crs, overwrite=overwrite, run_info={"command": "roads", "osm": str(Path(osm_path).resolve()), "bbox": bbox})
     s = model.stats
     click.echo(
@@ -217,6 +225,7 @@ def _run_inputs(*, osm: str | None = None, imagery: str | None = None, detector:
                    "for the location check); 'all' reads the whole file.")
 @click.option("--mode", type=click.Choice(["intersections", "corridors"]), default="intersections", show_default=True,
               help="intersections: a chip around each intersection (the paper); corridors: chips along every road.")
+@NETWORK_OPTION
 @click.option("--crs", "out_crs", default="EPSG:4326", show_default=True, help="Output CRS; 'utm' keeps the metric CRS.")
 @click.option("--chip-size", type=FiniteRange(20, 500), default=None,
               help="Chip side in metres, 20 to 500 (default 72 intersections / 64 corridors; corridors: 32 or more).")
@@ -254,7 +263,7 @@ def _run_inputs(*, osm: str | None = None, imagery: str | None = None, detector:
 @click.option("--overwrite", is_flag=True, help="Replace OUT (and the --graphml file) if they exist.")
 @click.pass_context
 @command_errors
-def detect_command(ctx, osm_path, imagery, bbox, osm_margin, mode, out_crs, chip_size, score_threshold, cls_threshold, rule,
+def detect_command(ctx, osm_path, imagery, bbox, osm_margin, mode, network, out_crs, chip_size, score_threshold, cls_threshold, rule,
                    orientation_method, detector, classifier, threads, tta, graphml, max_tiles, tile_cache, user_agent, attribution,
                    max_zoom, tile_size, subdomains, timeout_s, out, overwrite) -> None:
     """Detect, verify and orient zebra crossings; write the GeoPackage layers."""
@@ -290,7 +299,7 @@ def detect_command(ctx, osm_path, imagery, bbox, osm_margin, mode, out_crs, chip
         imagery = open_xyz(imagery, **{k: v for k, v in opts.items() if v is not None})
     try:
         res = detect_crossings(
-            osm=osm_path, imagery=imagery, mode=mode, bbox=bbox, osm_margin_m=margin,
+            osm=osm_path, imagery=imagery, mode=mode, network=network, bbox=bbox, osm_margin_m=margin,
             crs=None if out_crs.lower() in ("utm", "metric", "model") else out_crs,
             chip_size_m=chip_size, score_threshold=score_threshold, cls_threshold=cls_threshold, rule=rule,
             orientation_method=orientation_method, detector=detector, classifier=classifier, threads=threads, tta=tta,

@@ -251,6 +251,7 @@ def detect_crossings(
     orientation_method: str = "default",
     read_gsd: float | None = None,
     tolerance_m: float = 10.0,
+    network: str = "drive",
     detector: Any = None,
     classifier: Any = None,
     threads: int = 2,
@@ -312,6 +313,10 @@ def detect_crossings(
     tolerance_m : float
         Intersection consolidation tolerance (m) of the road model built from an OSM file
         (:func:`zebra_gis.roads.road_model_from_file`); ignored for a ``RoadModel``.
+    network : {"drive", "drive_service"} or callable, keyword-only
+        The streets of the road model built from an OSM file: ``drive`` (default) leaves service
+        roads out, ``drive_service`` keeps them (crossings over a service road: a car park's
+        entrance, a hospital's access); ignored for a ``RoadModel``.
     detector, classifier : path or model object, optional
         Models other than the shipped ones; ``classifier=False``: none (``cls_score`` NaN,
         ``cls_valid`` true: the rule then rests on the location check).
@@ -426,7 +431,8 @@ def detect_crossings(
                                    "with road_model_from_file)")
         else:
             try:
-                model = road_model_from_file(osm, bbox=osm_bbox, tolerance_m=tolerance_m, progress=progress)
+                model = road_model_from_file(osm, bbox=osm_bbox, tolerance_m=tolerance_m, network=network,
+                                             progress=progress)
             except EmptyAreaError as exc:
                 if bbox is not None:
                     raise EmptyAreaError(
@@ -624,6 +630,8 @@ def detect_crossings(
             "osm": _input_name(osm) if not isinstance(osm, RoadModel) else "RoadModel",
             "imagery": _input_name(getattr(src, "name", imagery)),
             "mode": mode,
+            "network": None if isinstance(osm, RoadModel) else network if isinstance(network, str)
+            else getattr(network, "__name__", "custom"),
             "bbox": list(bbox) if bbox is not None else None,
             "osm_bbox": [round(v, 7) for v in osm_bbox] if osm_bbox is not None else None,
             "chip_size_m": size,
