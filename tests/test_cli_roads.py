@@ -104,7 +104,16 @@ def _bad_inputs(tmp_path: Path) -> dict[str, list[str]]:
         '<tag k="highway" v="footway"/></way></osm>'
     )
     assert bz2.decompress(PARIS.read_bytes())  # the source itself is fine
+    overpass = tmp_path / "overpass.osm"  # an [out:json] answer saved under an OSM name
+    overpass.write_text('{"version": 0.6, "generator": "Overpass API", "elements": []}')
+    bounds = tmp_path / "bounds.osm"
+    bounds.write_text('<?xml version="1.0"?><osm version="0.6">'
+                      '<bounds minlat="48.85" minlon="2.30" maxlat="48.86" maxlon="2.31"/></osm>')
     return {
+        "not OSM data; ask Overpass for [out:xml]": ["--osm", str(overpass)],
+        "header's bounds 2.3,48.85,2.31,48.86 hold none": ["--osm", str(bounds)],
+        "looks like latitude first: W,S,E,N is longitude first, here 2.36,48.86,2.37,48.866":
+            ["--osm", str(PARIS), "--bbox", "48.860,2.360,48.866,2.370"],
         "not found": ["--osm", str(tmp_path / "missing.osm.pbf")],
         "unsupported": ["--osm", str(shp)],
         "corrupt": ["--osm", str(corrupt)],
@@ -113,7 +122,10 @@ def _bad_inputs(tmp_path: Path) -> dict[str, list[str]]:
     }
 
 
-@pytest.mark.parametrize("case", ["not found", "unsupported", "corrupt", "outside the data", "no roads"])
+@pytest.mark.parametrize("case", ["not found", "unsupported", "corrupt", "outside the data", "no roads",
+                                  "not OSM data; ask Overpass for [out:xml]",
+                                  "header's bounds 2.3,48.85,2.31,48.86 hold none",
+                                  "looks like latitude first: W,S,E,N is longitude first, here 2.36,48.86,2.37,48.866"])
 def test_roads_errors_are_one_line(tmp_path: Path, case: str) -> None:
     out = tmp_path / "out.gpkg"
     args = _bad_inputs(tmp_path)[case]

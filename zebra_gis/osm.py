@@ -193,6 +193,11 @@ def check_osm_path(path: str | os.PathLike[str]) -> Path:
         raise InputFileNotFoundError(f"{p} is a folder, not an OSM file; give the path of a .osm/.osm.pbf file")
     name = p.name.lower()
     found = _sniff_osm(p)
+    if found is None and _looks_like_json(p):
+        raise UnsupportedFormatError(
+            f"{p.name} holds JSON (an Overpass [out:json] response or GeoJSON), not OSM data; ask Overpass for "
+            "[out:xml] with 'out meta;' and save it as .osm, or export the area as .osm/.osm.pbf"
+        )
     if not name.endswith(SUPPORTED_SUFFIXES):
         if found is not None:
             raise UnsupportedFormatError(f"{p.name} holds {_OSM_KINDS[found][0]} by its content; rename it to "
@@ -213,6 +218,28 @@ def check_osm_path(path: str | os.PathLike[str]) -> Path:
 #: OSM file kinds: (what the messages call them, the extension they need)
 _OSM_KINDS = {"xml": ("OSM XML", ".osm"), "bz2": ("bzip2-compressed data", ".osm.bz2"),
               "gz": ("gzip-compressed data", ".osm.gz"), "pbf": ("OSM PBF data", ".osm.pbf")}
+
+
+def _looks_like_json(p: Path) -> bool:
+    """The file starts (after a byte-order mark and blanks) with ``{`` or ``[``."""
+    try:
+        with open(p, "rb") as fh:
+            head = fh.read(64)
+    except OSError:
+        return False
+    return head.lstrip(b"\xef\xbb\xbf \t\r\n").startswith((b"{", b"["))
+
+
+def swapped_bbox_hint(bbox: BBox, bounds: BBox) -> str:
+    """" (it looks like latitude first: ...)" when ``bbox`` read as S,W,N,E overlaps ``bounds``
+    although it does not as W,S,E,N; "" otherwise."""
+    w, s, e, n = bbox
+    bw, bs, be, bn = bounds
+    if w <= be and e >= bw and s <= bn and n >= bs:
+        return ""
+    if s <= be and n >= bw and w <= bn and e >= bs:
+        return f" (it looks like latitude first: W,S,E,N is longitude first, here {s:g},{w:g},{n:g},{e:g})"
+    return ""
 
 
 def _sniff_osm(p: Path) -> str | None:
@@ -478,6 +505,24 @@ def _osmnx_tags() -> Iterator[None]:
         ox.settings.useful_tags_way, ox.settings.useful_tags_node = old_w, old_n
 
 
+def _bounds_note(path: Path) -> str:
+    """" (its header's bounds W,S,E,N hold none)" when the file declares a bounding box; "" else."""
+    import osmium
+
+    try:
+        reader = osmium.io.Reader(str(path), osmium.osm.osm_entity_bits.NOTHING)
+        try:
+            box = reader.header().box()
+        finally:
+            reader.close()
+        if not box.valid():
+            return ""
+        bl, tr = box.bottom_left, box.top_right
+        return f" (its header's bounds {bl.lon:g},{bl.lat:g},{tr.lon:g},{tr.lat:g} hold none)"
+    except Exception:  # an unreadable header says nothing more than the message already does
+        return ""
+
+
 def _parse_raw(path: Path) -> tuple[dict, dict, dict, dict]:
     """Read every node/way/relation with pyosmium (no repair)."""
     import osmium
@@ -555,7 +600,8 @@ def read_osm(path: str | os.PathLike[str], *, bbox: BBox | None = None) -> OsmDa
     if not nodes:
         if not raw_ways:
             raise CorruptFileError(
-                f"{p.name} holds no OSM nodes or ways; it is empty or not OSM data, export it again"
+                f"{p.name} holds no OSM nodes or ways{_bounds_note(p)}; it is empty or not OSM data, export it "
+                "again"
             )
         raise EmptyAreaError(f"{p.name} holds ways but no node coordinates; export it with nodes (complete ways)")
 
@@ -692,7 +738,7 @@ def _clip(data: OsmData, bbox: BBox, p: Path) -> OsmData:
         fix = "choose a larger bbox" if overlaps else "choose a bbox inside it"
         err = EmptyAreaError(
             f"bbox {tuple(bbox)} {where} {p.name} "
-            f"(which covers {bw:.5f},{bs:.5f},{be:.5f},{bn:.5f}); {fix}"
+            f"(which covers {bw:.5f},{bs:.5f},{be:.5f},{bn:.5f}){swapped_bbox_hint(bbox, (bw, bs, be, bn))}; {fix}"
         )
         err.data_bounds = (bw, bs, be, bn)  # for callers that phrase their own message
         raise err
