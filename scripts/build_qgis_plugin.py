@@ -23,6 +23,7 @@ PLUGIN_DIR = ROOT / "qgis_plugin" / "zebra_crossings"
 EXTRA_FILES = {
     ROOT / "qgis_plugin" / "constraints-qgis.txt": "constraints-qgis.txt",
     ROOT / "qgis_plugin" / "build-constraints-qgis.txt": "build-constraints-qgis.txt",
+    ROOT / "LICENSE": "LICENSE",  # the plugin repository asks for one in the zip
 }
 EXCLUDED_DIRS = {"__pycache__", ".pytest_cache", ".ruff_cache"}
 EXCLUDED_SUFFIXES = {".pyc", ".pyo", ".orig", ".rej", ".swp"}

@@ -380,3 +380,25 @@ def test_api_arguments_of_the_wrong_kind_are_one_zebra_gis_error():
             call()
     with pytest.raises(ZebraGisError, match="layers must be a mapping"):
         write_geopackage("/tmp/never.gpkg", gdf)
+
+
+@pytest.mark.parametrize("args", [["train-detector", "--synthetic", "x", "--out", "m.onnx"],
+                                  ["train-classifier", "--synthetic", "x", "--out", "c.onnx"]])
+def test_training_without_the_train_extra_says_how_to_install_it(tmp_path, args):
+    """An install without [train] (a runtime-only wheel): one line naming the extra, not torch's
+    ModuleNotFoundError traceback; the runtime commands do not need torch at all."""
+    import sys
+
+    code = ("import sys; sys.modules['torch'] = None\n"  # as if torch were not installed
+            "from zebra_gis.cli import run\n"
+            f"sys.argv = ['zebra-gis'] + {args!r}\n"
+            "run()\n")
+    r = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 1, r.stderr
+    assert r.stderr.strip().splitlines() == [
+        'Error: this command needs torch, which is not installed; install the [train] extra: pip install '
+        '"zebra_gis[train]" (or pip install -e ".[train]" in a source checkout)']
+    lean = subprocess.run([sys.executable, "-c", "import sys; sys.modules['torch'] = None\n"
+                           "from zebra_gis.detect import load_models; load_models()"],
+                          capture_output=True, text=True, timeout=120)
+    assert lean.returncode == 0, lean.stderr

@@ -53,6 +53,7 @@ def test_build_script_makes_installable_zip(tmp_path):
         "feedback.py",
         "icon.svg",
         "constraints-qgis.txt",
+        "LICENSE",
     ):
         assert f"zebra_crossings/{required}" in names, required
     for alg in ("detect", "roads", "orientation", "verify"):

@@ -107,6 +107,10 @@ _tta_option = click.option(
          "detector); fewer = faster, a little less precise.")
 
 
+#: Optional modules and the extra that installs them.
+_EXTRAS = {"torch": "train", "onnx": "train", "onnxscript": "train"}
+
+
 def command_errors(func: Callable[..., Any]) -> Callable[..., Any]:
     """Turn library errors into a one-line message and exit status 1."""
 
@@ -120,6 +124,14 @@ def command_errors(func: Callable[..., Any]) -> Callable[..., Any]:
             if debug:
                 raise
             click.echo(f"Error: {exc}", err=True)
+            ctx.exit(1)
+        except ModuleNotFoundError as exc:  # an optional dependency (the [train] extra) not installed
+            extra = _EXTRAS.get((exc.name or "").split(".")[0])
+            if debug or extra is None:
+                raise
+            click.echo(f"Error: this command needs {exc.name}, which is not installed; install the [{extra}] extra: "
+                       f"pip install \"zebra_gis[{extra}]\" (or pip install -e \".[{extra}]\" in a source checkout)",
+                       err=True)
             ctx.exit(1)
         except KeyboardInterrupt as exc:
             done = getattr(exc, "zebra_written", None)

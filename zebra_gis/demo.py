@@ -25,11 +25,17 @@ __all__ = ["sample_paths", "run_demo"]
 
 
 def sample_dir() -> Path:
-    """The ``sample_data`` folder (next to the package in a source checkout)."""
+    """The sample data folder: ``$ZEBRA_GIS_SAMPLE_DATA`` if set, else ``sample_data/`` of the
+    source checkout the package runs from, else the copy an installed wheel carries
+    (``zebra_gis/sample_data``, see ``setup.py``)."""
     env = os.environ.get("ZEBRA_GIS_SAMPLE_DATA")
     if env:
         return Path(env)
-    return Path(__file__).resolve().parent.parent / "sample_data"
+    here = Path(__file__).resolve().parent
+    checkout = here.parent / "sample_data"
+    if (checkout / "paris_sample.osm.bz2").exists():
+        return checkout
+    return here / "sample_data"
 
 
 def sample_paths() -> dict[str, Path]:
@@ -40,8 +46,8 @@ def sample_paths() -> dict[str, Path]:
     labels = d / "paris_sample_labels.gpkg"
     if not osm.exists():
         raise InputFileNotFoundError(
-            f"sample data not found in {d}; run from a source checkout of zebra_gis or set "
-            "ZEBRA_GIS_SAMPLE_DATA to the sample_data folder"
+            f"sample data not found in {d}; reinstall zebra_gis from a wheel or a source checkout (both carry "
+            "it), or set ZEBRA_GIS_SAMPLE_DATA to a copy of the repository's sample_data folder"
         )
     if not ortho.exists() or not labels.exists():
         log.warning("sample orthophoto missing: rendering it (deterministic, about a minute)")

@@ -15,7 +15,8 @@ def install_instructions(error=None):
     lines = ["The Python package 'zebra_gis' is not installed in QGIS's Python."]
     if error is not None:
         lines.append(f"(import failed: {error})")
-    lines.append("Install it, then restart QGIS:")
+    lines.append("Install it, then restart QGIS ('zebra_gis' below: the name once it is on PyPI, else the path "
+                 "of a zebra_gis wheel or source checkout):")
     if system == "Windows":
         lines.append("  Open the 'OSGeo4W Shell' (Start menu, QGIS folder) and run:")
         lines.append("    python -m pip install zebra_gis")
@@ -52,7 +53,7 @@ def install_instructions(error=None):
     lines.append(
         "Keep numpy below 2 where QGIS's own GDAL bindings were built against numpy 1 "
         "(constraints-qgis.txt ships with the plugin). "
-        f"This QGIS runs Python {sys.version.split()[0]} ({sys.executable})."
+        f"This QGIS runs Python {sys.version.split()[0]} from {sys.prefix}."
     )
     return "\n".join(lines)
 

@@ -1,0 +1,60 @@
+"""The wheel a user installs: what it carries, and that the demo finds its data from it."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+@pytest.fixture(scope="module")
+def wheel(tmp_path_factory) -> Path:
+    if shutil.which("git") is None or not (ROOT / ".git").exists():
+        pytest.skip("needs the git checkout (the wheel is built from its tracked files)")
+    src = tmp_path_factory.mktemp("src")
+    files = subprocess.run(["git", "ls-files", "-z", "--cached", "--others", "--exclude-standard"], cwd=ROOT, capture_output=True, check=True).stdout
+    for rel in filter(None, files.decode().split("\0")):
+        if (ROOT / rel).is_file():  # the files git keeps, as they are now (no .venv, runs/...)
+            (src / rel).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(ROOT / rel, src / rel)
+    out = tmp_path_factory.mktemp("dist")
+    r = subprocess.run([sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "--no-build-isolation",
+                        "-w", str(out), str(src)], capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr[-2000:]
+    (whl,) = out.glob("zebra_gis-*.whl")
+    return whl
+
+
+def test_the_wheel_carries_models_styles_sample_data_and_licence(wheel):
+    names = set(zipfile.ZipFile(wheel).namelist())
+    for need in ("zebra_gis/models/detector.onnx", "zebra_gis/models/classifier.onnx", "zebra_gis/styles/crossings.qml",
+                 "zebra_gis/sample_data/paris_sample.osm.bz2", "zebra_gis/sample_data/paris_sample_ortho.tif",
+                 "zebra_gis/sample_data/paris_sample_labels.gpkg", "zebra_gis/sample_data/README.md",
+                 "zebra_gis/__main__.py"):
+        assert need in names, need
+    assert any(n.endswith(".dist-info/licenses/LICENSE") for n in names)
+    assert not any(n.startswith(("tests/", "sample_data/", "qgis_plugin/", "benchmarks/")) for n in names)
+    z = zipfile.ZipFile(wheel)
+    for name in ("paris_sample.osm.bz2", "paris_sample_ortho.tif", "paris_sample_labels.gpkg"):
+        assert z.read(f"zebra_gis/sample_data/{name}") == (ROOT / "sample_data" / name).read_bytes()
+    meta = z.read(next(n for n in names if n.endswith(".dist-info/METADATA"))).decode()
+    assert "License-Expression: MIT" in meta and "Requires-Dist: matplotlib" in meta
+    assert "Requires-Dist: torch" in meta and 'extra == "train"' in meta  # torch only with [train]
+    assert "© OpenStreetMap contributors" in z.read("zebra_gis/sample_data/README.md").decode()
+
+
+def test_an_installed_wheel_finds_its_sample_data(wheel, tmp_path):
+    """Outside a source checkout the demo reads the wheel's copy (it said "sample data not found")."""
+    site = tmp_path / "site"
+    zipfile.ZipFile(wheel).extractall(site)
+    code = "import zebra_gis.demo as d; print(d.sample_dir()); print(sorted(d.sample_paths()))"
+    r = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True, timeout=120,
+                       env={"PYTHONPATH": str(site), "PATH": "/usr/bin:/bin"})
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.splitlines() == [str(site / "zebra_gis" / "sample_data"), "['labels', 'ortho', 'osm']"]
