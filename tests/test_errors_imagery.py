@@ -502,6 +502,22 @@ def test_detect_image_warns_about_a_gsd_too_coarse_for_stripes(caplog):
     assert len(coarse) == 1 and "1.00 m per pixel" in coarse[0] and "10x" in coarse[0] and not fine
 
 
+def test_the_coarse_imagery_warning_is_graded_by_the_measured_recall():
+    """0.05-0.25 m is where the detector was measured to work (no warning); 0.30-0.40 m (Pleiades
+    Neo) loses crossings (a warning with the measured recall); from 0.45 m hardly any is found."""
+    from zebra_gis.pipeline import SUPPORTED_GSD_M, coarse_imagery_warning
+
+    assert SUPPORTED_GSD_M == (0.05, 0.25)
+    assert coarse_imagery_warning(0.05) is None and coarse_imagery_warning(0.25) is None
+    for gsd in (0.30, 0.35, 0.40):
+        text = coarse_imagery_warning(gsd)
+        assert f"{gsd:.2f} m per pixel" in text and "crossings will be missed" in text and "0.87 at 0.30 m" in text
+        assert "not resolved" not in text and text.endswith("use imagery of 0.05-0.25 m (aerial orthophotos, "
+                                                           "XYZ zoom 19-20)")
+    for gsd in (0.45, 0.5, 1.6):
+        assert "not resolved, so few or no crossings will be found" in coarse_imagery_warning(gsd, what="image")
+
+
 def test_a_truncated_orthophoto_s_chips_are_unreadable_not_holes(tmp_path):
     # the last 40 % of the sample ortho's bytes cut off: chips there cannot be read. They are
     # read_error (named in the warnings and the summary), not "without imagery" (a hole in coverage)

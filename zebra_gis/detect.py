@@ -1078,12 +1078,11 @@ def detect_image(
     if not (gsd > 0 and math.isfinite(gsd)):
         raise OptionError(f"gsd must be a positive number of metres per pixel, got {gsd}")
     det, cls = load_models(detector, classifier, threads=threads, tta=tta)
-    from zebra_gis.pipeline import COARSE_IMAGERY_GSD_M
+    from zebra_gis.pipeline import coarse_imagery_warning
 
-    if gsd > COARSE_IMAGERY_GSD_M:  # as `zebra-gis detect` warns (and the image is upsampled for the model)
-        log.warning("the image has %.2f m per pixel: zebra stripes (0.4-0.5 m wide) are not resolved coarser than "
-                    "about %.2f m, so few or no crossings will be found (and the image is upsampled %.0fx a side "
-                    "for the detector); use imagery of 0.05-0.2 m", gsd, COARSE_IMAGERY_GSD_M, gsd / det.gsd)
+    coarse = coarse_imagery_warning(gsd, what="image")
+    if coarse:  # as `zebra-gis detect` warns (and the image is upsampled for the model)
+        log.warning("%s (the image is upsampled %.0fx a side for the detector)", coarse, gsd / det.gsd)
     cthr = cls.threshold if cls_threshold is None else float(cls_threshold)
     dets = det.detect_chip(img, gsd=gsd, score_threshold=score_threshold)
     probs = cls.classify(img, dets, gsd=gsd) if dets else np.zeros(0)

@@ -67,8 +67,28 @@ from zebra_gis.verify import check_rule, classifier_decision, decide, verify_loc
 
 log = logging.getLogger(__name__)
 
-#: Imagery coarser than this (m/px) draws a warning: the stripes are no longer resolved.
-COARSE_IMAGERY_GSD_M = 0.3
+#: The imagery resolutions (m/px) the detector is measured to work at (synthetic imagery blurred
+#: and resampled from 0.05 m: verified P >= 0.97, R >= 0.93 over 94 crossings at 0.05-0.25 m).
+SUPPORTED_GSD_M = (0.05, 0.25)
+#: Imagery coarser than this (m/px) draws a warning: recall falls (0.87 at 0.30 m, 0.57 at 0.40 m).
+COARSE_IMAGERY_GSD_M = 0.275
+#: ... and from this one on, hardly a crossing is found (1 of 40 at 0.50 m).
+UNRESOLVED_IMAGERY_GSD_M = 0.45
+
+
+def coarse_imagery_warning(gsd: float, *, what: str = "imagery") -> str | None:
+    """The warning for ``what`` at ``gsd`` m/px when it is coarser than :data:`SUPPORTED_GSD_M`
+    (None when it is not), graded by how much of the detector's recall is lost."""
+    if not gsd > COARSE_IMAGERY_GSD_M:
+        return None
+    lo, hi = SUPPORTED_GSD_M
+    fix = f"use imagery of {lo:g}-{hi:g} m (aerial orthophotos, XYZ zoom 19-20)"
+    if gsd >= UNRESOLVED_IMAGERY_GSD_M:
+        return (f"the {what} has {gsd:.2f} m per pixel: zebra stripes (0.4-0.5 m wide) are not resolved, so few or "
+                f"no crossings will be found (1 of 40 at 0.50 m on synthetic imagery); {fix}")
+    return (f"the {what} has {gsd:.2f} m per pixel, coarser than the {hi:g} m the detector is measured to work at: "
+            "crossings will be missed (verified recall on synthetic imagery 0.93 at 0.10-0.25 m, 0.87 at 0.30 m, "
+            f"0.73 at 0.35 m, 0.57 at 0.40 m; real satellite imagery does worse); {fix}")
 
 __all__ = ["DetectionResult", "detect_crossings", "write_result", "LAYER_ORDER", "CROSSING_COLUMNS"]
 
@@ -514,10 +534,9 @@ def detect_crossings(
                     log.warning("the tile service is read at zoom %d (%.2f m/px here), the default for a URL; if it "
                                 "serves finer tiles (orthophoto services often have zoom 20-21), pass --max-zoom "
                                 "(max_zoom=)", src.max_zoom, native)
-            if native > COARSE_IMAGERY_GSD_M:
-                log.warning("the imagery has %.2f m per pixel: zebra stripes (0.4-0.5 m wide) are not resolved "
-                            "coarser than about %.2f m, so few or no crossings will be found; use imagery of "
-                            "0.05-0.2 m (aerial orthophotos, XYZ zoom 19-20)", native, COARSE_IMAGERY_GSD_M)
+            coarse = coarse_imagery_warning(native)
+            if coarse:
+                log.warning("%s", coarse)
         gsd = float(read_gsd)
         model_version = str(getattr(det_model, "version", ""))
         if hasattr(src, "plan_chip") and len(chips):
