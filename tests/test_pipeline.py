@@ -433,9 +433,23 @@ def test_verification_report_from_a_detection_geopackage(result, tmp_path):
     assert cli.returncode == 0, cli.stderr
     assert "122 truth" in cli.stdout and "101 scored, min visible 0.2" in cli.stdout
     assert pd.read_csv(tmp_path / "report_cli" / "verification.csv").n_truth.eq(101).all()
+    # the run's own decision with its centre and bearing errors (the whole-pipeline table's columns)
+    import json
+
+    from zebra_gis.verification_report import scene_extent
+
+    run = json.loads((tmp_path / "report_cli" / "metrics.json").read_text())["as_run"]
+    labels = gpd.read_file(LABELS, layer="crossings")
+    want = score_against_truth(result.layers["crossing_footprints"], labels, crs=result.crs, min_visible=0.2,
+                               extent=gpd.GeoSeries([scene_extent(LABELS)], crs=labels.crs).to_crs(result.crs).iloc[0])
+    assert run["tp"] == want["tp"] >= 10 and run["precision"] == pytest.approx(want["precision"])
+    assert run["center_err_median_m"] == pytest.approx(want["center_err_median_m"]) and run["center_err_median_m"] < 0.3
+    assert run["bearing_err_median_deg"] == pytest.approx(want["bearing_err_median_deg"])
+    assert run["bearing_err_median_deg"] < 0.5
+    assert f"as run (verified): P={want['precision']:.3f} R={want['recall']:.3f}" in cli.stdout
     # against OSM crossings instead of labels (points): the report still runs
     r2 = evaluate_verification(gpkg, tmp_path / "report_osm")
-    assert r2["truth"].startswith("OSM") and r2["n_truth"] > 0
+    assert r2["truth"].startswith("OSM") and r2["n_truth"] > 0 and r2["json"].exists()
 
 
 def test_streets_on_the_bbox_edge_keep_blocks_on_both_sides():

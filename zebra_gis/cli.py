@@ -556,9 +556,18 @@ def evaluate_command(ctx, images, labels, gsd, crossing_class, ortho, truth, det
         both = sw[(sw.method == "both") & (sw.threshold.round(3) == 0.5)]
         tail = (f"; classifier 0.5 + location: P={both.iloc[0].precision:.3f} R={both.iloc[0].recall:.3f}"
                 if len(both) else "")
+        a = r["as_run"]
+
+        def num(key: str, fmt: str = ".2f") -> str:
+            v = a.get(key)
+            return format(v, fmt) if isinstance(v, (int, float)) and math.isfinite(v) else "n/a"
+
+        run = (f"; as run (verified): P={num('precision', '.3f')} R={num('recall', '.3f')} F1={num('f1', '.3f')}, "
+               f"centre error median {num('center_err_median_m')} m, bearing error median "
+               f"{num('bearing_err_median_deg')} / p95 {num('bearing_err_p95_deg')} deg" if a else "")
         click.echo(f"{r['n_detections']} detections vs {r['n_truth']} truth ({r['truth']}; {int(base.n_truth)} "
                    f"scored, min visible {r['min_visible']:g}): unverified "
-                   f"P={base.precision:.3f} R={base.recall:.3f}{tail}; {r['csv']}, {r['png']}")
+                   f"P={base.precision:.3f} R={base.recall:.3f}{tail}{run}; {r['csv']}, {r['png']}, {r['json']}")
         return
     cls = False if no_classifier else classifier
     if ortho or truth:

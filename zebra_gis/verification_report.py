@@ -367,7 +367,7 @@ def evaluate_verification(
         Output of ``zebra-gis detect`` (layers ``crossing_footprints``, ``blocks``, ``roads``,
         ``osm_crossings``, ``run_info``).
     out_dir : path
-        Folder for ``verification.csv`` and ``verification.png``.
+        Folder for ``verification.csv``, ``verification.png`` and ``metrics.json``.
     truth : path, optional
         A labels GeoPackage (a synthetic scene's ``crossings`` footprints; the render extent in
         its ``scene`` layer scales each visible fraction by the share inside the image, see
@@ -382,8 +382,10 @@ def evaluate_verification(
     Returns
     -------
     dict
-        ``csv``, ``png`` paths and ``truth`` (what was used), ``n_truth`` (all truth features),
-        ``n_detections``, ``min_visible`` and the ``sweep`` table.
+        ``csv``, ``png``, ``json`` paths and ``truth`` (what was used), ``n_truth`` (all truth
+        features), ``n_detections``, ``min_visible``, the ``sweep`` table and ``as_run``: the run's
+        own ``verified`` decision scored by :func:`score_against_truth` (counts, precision,
+        recall, F1, centre and bearing errors; also in ``metrics.json``).
     """
     from zebra_gis.errors import InputFileNotFoundError
     from zebra_gis.export.gpkg import gpkg_layers, read_gpkg_layer
@@ -431,5 +433,17 @@ def evaluate_verification(
     sweep = verification_sweep(det.to_crs(metric), tr, blocks=blocks, roads=roads, min_visible=float(min_visible),
                                extent=extent)
     files = write_verification_report(sweep, out_dir, title=f"verification vs {used}")
+    # the run's own decision (its `verified` column): counts, centre and bearing errors
+    as_run = score_against_truth(det, tr, crs=metric, verified_only=True, min_visible=float(min_visible),
+                                 extent=extent) if len(tr) else {}
+    import json
+
+    from zebra_gis.export.atomic import write_atomically
+
+    report = {"detections": str(p), "truth": used, "n_truth": int(len(tr)), "n_detections": int(len(det)),
+              "min_visible": float(min_visible), "as_run": {k: (None if isinstance(v, float) and not np.isfinite(v)
+                                                                else v) for k, v in as_run.items()}}
+    files["json"] = write_atomically(Path(out_dir) / "metrics.json",
+                                     lambda t: t.write_text(json.dumps(report, indent=2), encoding="utf-8"))
     return {**files, "truth": used, "n_truth": int(len(tr)), "n_detections": int(len(det)),
-            "min_visible": float(min_visible), "sweep": sweep}
+            "min_visible": float(min_visible), "sweep": sweep, "as_run": as_run}
