@@ -335,8 +335,8 @@ def test_bad_inputs_one_line_errors(tmp_path):
     bad.write_bytes(ORTHO.read_bytes()[:5000])
     with pytest.raises(ImageryError):
         detect_crossings(osm=OSM, imagery=bad)
-    # a bbox on the middle of a long street, 138 m from the nearest intersection
-    mid_block = (2.3595, 48.8624, 2.3598, 48.8626)
+    # a bbox on the middle of a long street (Rue des Archives), 96 m from the nearest intersection
+    mid_block = (2.35885, 48.86182, 2.35915, 48.86202)
     with pytest.raises(EmptyAreaError, match="no intersections"):
         detect_crossings(osm=OSM, imagery=ORTHO, mode="intersections", bbox=mid_block)
     # ...which corridor mode handles

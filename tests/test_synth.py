@@ -154,7 +154,9 @@ def test_orientation_matches_raster_moments(clean):
         c = cents - cents.mean(0)
         _, _, vt = np.linalg.svd(c, full_matrices=False)
         walk = math.degrees(math.atan2(vt[0, 0], -vt[0, 1])) % 180.0
-        assert _adiff(walk, (row.crossing_bearing_deg - conv) % 180.0) < 1.0
+        # stripe centroids jitter by up to 0.6 px across the band (rasterised edges): over a 5 m band
+        # of 6 stripes that tilts the fitted line by up to ~1.2 degrees
+        assert _adiff(walk, (row.crossing_bearing_deg - conv) % 180.0) < 1.5
         n_ok += 1
     assert n_ok >= 4
 
@@ -367,7 +369,9 @@ def test_training_patches_yolo_labels(tmp_path):
             assert any(k == 2 and p.buffer(0.01).contains(Polygon(fp).intersection(
                 Polygon([(0, 0), (256, 0), (256, 256), (0, 256)]))) for k, p in polys)
             assert abs(_adiff(c["stripe_angle_deg"], c["crossing_angle_deg"]) - (90 - abs(c["skew_deg"]))) < 1e-6
-            if c["inside_fraction"] < 0.999:
+            if c["inside_fraction"] < 0.999 or abs(c["skew_deg"]) > 1e-6:
+                # a diagonal crossing's stripes are parallelograms, whose moment axis leans off their
+                # long sides (~1 degree at 30 degrees of skew): its geometry is checked above
                 continue
             angles, _ = _stripe_angles(img, fp)
             assert len(angles) == c["stripe_count"]

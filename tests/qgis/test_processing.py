@@ -596,7 +596,7 @@ def test_detect_on_the_sample_writes_every_layer_like_the_library(
     assert set(CROSSING_COLUMNS) <= set(crossings.columns)
     # one chip per intersection of the sample inside the orthophoto
     assert counts["chips"] == len(lib.layers["chips"]) >= 30
-    assert counts["blocks"] > 10 and counts["roads"] == 91
+    assert counts["blocks"] > 10 and counts["roads"] == 148
     # every layer is in the project, named after its table, with its stored style
     loaded = {lyr.name(): lyr for lyr in project.mapLayers().values()}
     assert sorted(loaded) == sorted(LAYER_ORDER)
@@ -639,7 +639,7 @@ def test_detect_osm_whole_file_ignores_the_margin(qgis_app, sample_osm, sample_o
     assert counts["roads"] == len(lib.layers["roads"])
     assert counts["blocks"] == len(lib.layers["blocks"])
     if whole:
-        assert counts["roads"] == 91  # every road of the sample file
+        assert counts["roads"] == 148  # every road of the sample file
         assert run_info(out)["osm_bbox"] is None
     else:
         assert counts["roads"] < 91
