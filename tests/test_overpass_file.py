@@ -1,0 +1,123 @@
+"""``--osm overpass``: the OSM data of a bbox downloaded from Overpass (a loopback server here) into
+a cached file, then read as any OSM file; errors name the problem and the fix."""
+
+from __future__ import annotations
+
+import bz2
+import re
+import socket
+from pathlib import Path
+from urllib.parse import unquote_plus
+
+import pyogrio
+import pytest
+from click.testing import CliRunner
+from tileserver import TileServer
+
+from zebra_gis.cli import main
+from zebra_gis.errors import OptionError, ServiceError
+from zebra_gis.overpass import osm_file_from_overpass, overpass_query
+from zebra_gis.roads import road_model_from_file
+
+SAMPLE = Path(__file__).parent.parent / "sample_data" / "paris_sample.osm.bz2"
+BBOX = (2.358, 48.861, 2.364, 48.865)
+
+
+def _answer() -> str:
+    """What Overpass answers with ``out meta``: the sample's objects with versions and timestamps."""
+    xml = bz2.decompress(SAMPLE.read_bytes()).decode()
+    xml = re.sub(r'(<(?:node|way|relation) id="\d+")', r'\1 timestamp="2024-05-01T10:00:00Z" uid="1" user="m"', xml)
+    return xml.replace('generator="', 'generator="Overpass API 0.7.62 ', 1)
+
+
+@pytest.fixture()
+def overpass():
+    with TileServer() as srv:
+        srv.route("/api/interpreter", _answer(), content_type="application/osm3s+xml")
+        yield srv
+
+
+def test_the_query_asks_for_complete_streets_crossings_and_metadata():
+    q = overpass_query(BBOX, timeout_s=90)
+    assert q.startswith("[out:xml][timeout:90][bbox:48.8610000,2.3580000,48.8650000,2.3640000];")
+    for part in ('way["highway"];', 'node["crossing"];', 'node["highway"~"^(crossing|traffic_signals)$"];',
+                 "(._;>;);", "out meta;"):
+        assert part in q
+
+
+def test_cli_roads_from_overpass_equals_the_file_and_is_cached(overpass, tmp_path, monkeypatch):
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+    url = overpass.url + "/api/interpreter"
+    args = ["-q", "roads", "--osm", "overpass", "--bbox", ",".join(map(str, BBOX)), "--overpass-url", url]
+    r = CliRunner().invoke(main, [*args, "--out", str(tmp_path / "a.gpkg")])
+    assert r.exit_code == 0, r.output
+    posts = overpass.requests_for("/api/interpreter")
+    assert len(posts) == 1 and posts[0][0] == "POST" and posts[0][3]["User-Agent"].startswith("zebra_gis/")
+    query = unquote_plus(overpass.bodies[overpass.log.index(posts[0])].decode())
+    assert query.startswith("data=[out:xml]") and "out meta;" in query
+    (cached,) = (tmp_path / "cache" / "zebra_gis" / "overpass").glob("osm_*.osm")
+    want = road_model_from_file(cached, bbox=BBOX)
+    for name in ("roads", "intersections", "blocks", "osm_crossings"):
+        assert pyogrio.read_info(tmp_path / "a.gpkg", layer=name)["features"] == len(getattr(want, name)) > 0, name
+    # a second run over the same bbox sends nothing
+    overpass.reset_log()
+    again = CliRunner().invoke(main, [*args, "--out", str(tmp_path / "b.gpkg")])
+    assert again.exit_code == 0, again.output
+    assert overpass.requests_for("/api/interpreter") == []
+    # without a bbox there is no area to ask for
+    nobox = CliRunner().invoke(main, ["-q", "roads", "--osm", "overpass", "--out", str(tmp_path / "c.gpkg")])
+    assert nobox.exit_code == 2 and "--osm overpass needs --bbox" in nobox.output
+
+
+def test_overpass_errors_are_one_line_with_the_fix(overpass, tmp_path):
+    url = overpass.url + "/api/interpreter"
+    with pytest.raises(OptionError, match=r"more than Overpass is asked for at once .*Geofabrik"):
+        osm_file_from_overpass((2.0, 48.0, 2.5, 48.5), endpoint=url, cache_dir=tmp_path)
+    overpass.route("/api/interpreter", '<?xml version="1.0"?><osm version="0.6"><remark> runtime error: Query timed '
+                   "out in \"query\" at line 3 after 91 seconds. </remark></osm>", content_type="application/xml")
+    with pytest.raises(ServiceError, match=r"could not answer: runtime error: Query timed out.*smaller bbox"):
+        osm_file_from_overpass(BBOX, endpoint=url, cache_dir=tmp_path)
+    overpass.route("/api/interpreter", "<html>rate limited</html>", content_type="text/html")
+    with pytest.raises(ServiceError, match="something other than OSM XML"):
+        osm_file_from_overpass(BBOX, endpoint=url, cache_dir=tmp_path)
+    overpass.route("/api/interpreter", '<?xml version="1.0"?><osm version="0.6"></osm>', content_type="application/xml")
+    with pytest.raises(Exception, match="no streets in the bbox"):
+        osm_file_from_overpass(BBOX, endpoint=url, cache_dir=tmp_path)
+    overpass.always("/api/interpreter", 429)
+    with pytest.raises(ServiceError, match=r"refused the query \(rate limit"):
+        osm_file_from_overpass(BBOX, endpoint=url, cache_dir=tmp_path, retries=0)
+    assert not list(tmp_path.glob("*.osm"))  # nothing half-written, nothing cached
+    with socket.socket() as sock:  # a port nobody listens on
+        sock.bind(("127.0.0.1", 0))
+        port = sock.getsockname()[1]
+    with pytest.raises(ServiceError, match="cannot reach Overpass at 127.0.0.1"):
+        osm_file_from_overpass(BBOX, endpoint=f"http://127.0.0.1:{port}/api/interpreter", cache_dir=tmp_path,
+                               retries=0)
+
+
+def test_detect_from_overpass_then_export_osm_finds_the_downloaded_file(overpass, tmp_path, monkeypatch):
+    """The whole mapper path without a local extract: detect on the downloaded data (the bbox grown by
+    --osm-margin), then export-osm reads the same cached file, whose metadata (out meta) it needs."""
+    import sqlite3
+
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+    ortho = SAMPLE.parent / "paris_sample_ortho.tif"
+    gpkg = tmp_path / "d.gpkg"
+    r = CliRunner().invoke(main, ["-q", "detect", "--osm", "overpass", "--overpass-url", overpass.url + "/api/interpreter",
+                                  "--bbox", "2.3600,48.8620,2.3625,48.8640", "--osm-margin", "100",
+                                  "--imagery", str(ortho), "--out", str(gpkg)])
+    assert r.exit_code == 0, r.output
+    query = unquote_plus(overpass.bodies[0].decode())
+    # the bbox grown by 100 m: about 0.0014 degrees of latitude each side
+    s, w, n, e = (float(v) for v in re.search(r"\[bbox:([^\]]+)\]", query).group(1).split(","))
+    assert 48.8620 - s == pytest.approx(100 / 111_200, rel=0.02) and n - 48.8640 == pytest.approx(100 / 111_200, rel=0.02)
+    with sqlite3.connect(gpkg) as con:
+        info = dict(con.execute("SELECT key, value FROM run_info").fetchall())
+    assert "zebra_gis/overpass/osm_" in info["osm"] and Path(info["osm"]).exists()
+    n_found = pyogrio.read_info(gpkg, layer="crossings")["features"]
+    assert n_found >= 3
+    out = tmp_path / "review.osm"
+    x = CliRunner().invoke(main, ["-q", "export-osm", str(gpkg), "--out", str(out), "--allow-synthetic"])
+    assert x.exit_code == 0, x.output  # the answer carries versions and timestamps: a valid review file
+    assert out.read_text().count("crossing:markings") >= 1
+    assert len(overpass.requests_for("/api/interpreter")) == 1

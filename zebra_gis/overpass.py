@@ -1,0 +1,170 @@
+"""OpenStreetMap data of an area from the Overpass API, as an OSM file the offline path reads.
+
+``zebra-gis detect/roads --osm overpass --bbox W,S,E,N`` downloads, once, everything the road
+model and the mapper export read from a file: the ``highway`` ways with all their nodes (ways
+reaching out of the box are complete), crossing and signal nodes, and tram/light-rail tracks,
+*with metadata* (``out meta``: versions and timestamps, which a JOSM review file must repeat).
+The answer is kept in the Overpass cache (:func:`zebra_gis.osm.default_overpass_cache`) under a
+name made from the query, so a rerun over the same bbox sends nothing; ``refresh=True`` asks
+again. Only this module talks to Overpass for files; nothing here runs unless called.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+import math
+import os
+import time
+import urllib.error
+import urllib.parse
+import urllib.request
+from pathlib import Path
+
+from zebra_gis.errors import EmptyAreaError, OptionError, ServiceError, exception_summary
+
+log = logging.getLogger(__name__)
+
+__all__ = ["DEFAULT_ENDPOINT", "MAX_AREA_KM2", "overpass_query", "osm_file_from_overpass"]
+
+#: The public Overpass API's interpreter.
+DEFAULT_ENDPOINT = "https://overpass-api.de/api/interpreter"
+#: Largest bbox asked for at once (km²): the public servers refuse or time out on city-size areas;
+#: download a regional extract (e.g. Geofabrik) for more.
+MAX_AREA_KM2 = 25.0
+
+
+def overpass_query(bbox: tuple[float, float, float, float], *, timeout_s: float = 180.0) -> str:
+    """The Overpass QL query for ``bbox`` (W, S, E, N degrees): streets and paths with all their
+    nodes, crossing and signal nodes, tram tracks; with metadata."""
+    w, s, e, n = bbox
+    return (
+        f"[out:xml][timeout:{int(math.ceil(timeout_s))}][bbox:{s:.7f},{w:.7f},{n:.7f},{e:.7f}];\n"
+        "(\n"
+        '  way["highway"];\n'
+        '  way["railway"~"^(tram|light_rail)$"];\n'
+        '  node["highway"~"^(crossing|traffic_signals)$"];\n'
+        '  node["crossing"];\n'
+        ");\n"
+        "(._;>;);\n"
+        "out meta;\n"
+    )
+
+
+def _area_km2(bbox: tuple[float, float, float, float]) -> float:
+    w, s, e, n = bbox
+    lat = math.radians((s + n) / 2)
+    return (e - w) * 111.32 * math.cos(lat) * (n - s) * 110.57
+
+
+def osm_file_from_overpass(
+    bbox: tuple[float, float, float, float],
+    *,
+    endpoint: str | None = None,
+    timeout_s: float = 180.0,
+    cache_dir: str | os.PathLike | None = None,
+    refresh: bool = False,
+    retries: int = 2,
+    user_agent: str | None = None,
+) -> Path:
+    """Download the OSM data of ``bbox`` from Overpass into a cached ``.osm`` file; its path.
+
+    Parameters
+    ----------
+    bbox : (W, S, E, N)
+        Degrees; at most :data:`MAX_AREA_KM2`.
+    endpoint : str, keyword-only
+        The interpreter URL (default :data:`DEFAULT_ENDPOINT`; a private instance for large jobs).
+    timeout_s : float, keyword-only
+        Server-side query timeout and the socket timeout (+30 s).
+    cache_dir : path, keyword-only
+        Where answers are kept (default :func:`zebra_gis.osm.default_overpass_cache`).
+    refresh : bool, keyword-only
+        Ask again even when the cache has the answer.
+    retries : int, keyword-only
+        Further tries after HTTP 429 / 5xx / a dropped connection (waiting 2, 4... s).
+    user_agent : str, keyword-only
+        Sent as ``User-Agent`` (default ``zebra_gis/<version>``).
+
+    Returns
+    -------
+    pathlib.Path
+        The ``.osm`` file (OSM XML with versions), for :func:`zebra_gis.roads.road_model_from_file`.
+
+    Raises
+    ------
+    OptionError
+        A bbox larger than :data:`MAX_AREA_KM2`, or an invalid one.
+    ServiceError
+        Overpass unreachable, refusing (429/5xx after the retries), or answering with an error
+        (a ``remark`` such as a runtime timeout or out-of-memory).
+    EmptyAreaError
+        The answer holds no street.
+    """
+    from zebra_gis import __version__
+    from zebra_gis.export.atomic import write_atomically
+    from zebra_gis.osm import default_overpass_cache
+
+    w, s, e, n = (float(v) for v in bbox)
+    if not (all(math.isfinite(v) for v in (w, s, e, n)) and w < e and s < n and -180 <= w and e <= 180
+            and -90 <= s and n <= 90):
+        raise OptionError(f"invalid bbox {tuple(bbox)}: need W < E and S < N in degrees (order W,S,E,N)")
+    area = _area_km2((w, s, e, n))
+    if area > MAX_AREA_KM2:
+        raise OptionError(f"the bbox covers {area:.0f} km², more than Overpass is asked for at once ({MAX_AREA_KM2:g} "
+                          "km²); choose a smaller bbox or download an extract (e.g. from Geofabrik) and pass it as --osm")
+    url = endpoint or DEFAULT_ENDPOINT
+    parts = urllib.parse.urlsplit(url)
+    if parts.scheme not in ("http", "https") or not parts.hostname:
+        raise OptionError(f"invalid Overpass endpoint {url!r}; give a URL like {DEFAULT_ENDPOINT}")
+    query = overpass_query((w, s, e, n), timeout_s=timeout_s)
+    key = hashlib.sha256(f"{url}\n{query}".encode()).hexdigest()[:16]
+    folder = Path(cache_dir) if cache_dir is not None else default_overpass_cache()
+    path = folder / f"osm_{w:.4f}_{s:.4f}_{e:.4f}_{n:.4f}_{key}.osm"
+    if path.exists() and not refresh:
+        log.info("OSM data of %s from the Overpass cache (%s, downloaded %s)", (w, s, e, n), path,
+                 time.strftime("%Y-%m-%d %H:%M", time.localtime(path.stat().st_mtime)))
+        return path
+    data = _post(url, query, timeout_s=timeout_s + 30.0, retries=retries,
+                 user_agent=user_agent or f"zebra_gis/{__version__} (crossing detection)")
+    head = data[:2000].lstrip(b"\xef\xbb\xbf \t\r\n")
+    if not head.startswith((b"<?xml", b"<osm")):
+        raise ServiceError(f"{parts.hostname} answered with something other than OSM XML ({head[:80]!r}); "
+                           "check the endpoint URL (an Overpass interpreter, e.g. .../api/interpreter)")
+    tail = data[-4000:]
+    if b"<remark>" in data[:4000] or b"<remark>" in tail:
+        remark = (tail if b"<remark>" in tail else data[:4000]).split(b"<remark>", 1)[1].split(b"</remark>", 1)[0]
+        raise ServiceError(f"Overpass ({parts.hostname}) could not answer: {remark.decode('utf-8', 'replace').strip()}; "
+                           "retry later, choose a smaller bbox, or use a local OSM file")
+    if b"<way" not in data:
+        raise EmptyAreaError(f"Overpass has no streets in the bbox {w:g},{s:g},{e:g},{n:g}; check the bbox "
+                             "(W,S,E,N in degrees, longitude first)")
+    folder.mkdir(parents=True, exist_ok=True)
+    write_atomically(path, lambda t: t.write_bytes(data), fix="check the Overpass cache folder is writable")
+    log.info("OSM data of %s from %s: %.1f MB, kept in %s", (w, s, e, n), parts.hostname, len(data) / 1e6, path)
+    return path
+
+
+def _post(url: str, query: str, *, timeout_s: float, retries: int, user_agent: str) -> bytes:
+    """POST the query; the answer's bytes. Retries 429 / 5xx / dropped connections."""
+    body = urllib.parse.urlencode({"data": query}).encode()
+    host = urllib.parse.urlsplit(url).hostname
+    for attempt in range(retries + 1):
+        req = urllib.request.Request(url, data=body, headers={"User-Agent": user_agent,
+                                                              "Content-Type": "application/x-www-form-urlencoded"})
+        try:
+            with urllib.request.urlopen(req, timeout=timeout_s) as resp:
+                return resp.read()
+        except urllib.error.HTTPError as exc:
+            exc.close()
+            if exc.code not in (429, 502, 503, 504) or attempt == retries:
+                why = "rate limit: too many requests" if exc.code == 429 else f"HTTP {exc.code}"
+                raise ServiceError(f"Overpass ({host}) refused the query ({why}); retry later, use another endpoint "
+                                   "(--overpass-url), or a local OSM file") from None
+        except (urllib.error.URLError, TimeoutError, ConnectionError, OSError) as exc:
+            if attempt == retries:
+                reason = getattr(exc, "reason", exc)
+                raise ServiceError(f"cannot reach Overpass at {host} ({exception_summary(reason)}); check your "
+                                   "connection or --overpass-url, or use a local OSM file (--osm FILE)") from None
+        time.sleep(2.0 * 2**attempt)
+    raise AssertionError("unreachable")
