@@ -58,3 +58,17 @@ def test_an_installed_wheel_finds_its_sample_data(wheel, tmp_path):
                        env={"PYTHONPATH": str(site), "PATH": "/usr/bin:/bin"})
     assert r.returncode == 0, r.stderr
     assert r.stdout.splitlines() == [str(site / "zebra_gis" / "sample_data"), "['labels', 'ortho', 'osm']"]
+
+
+def test_the_command_line_starts_without_the_heavy_libraries():
+    """`zebra-gis --version` / `--help` load neither geopandas, rasterio, osmnx, onnxruntime nor
+    torch (they took a second before the first word; the synth options pulled in the renderer)."""
+    code = ("import sys, zebra_gis.cli, zebra_gis.synth\n"
+            "heavy = [m for m in ('geopandas', 'rasterio', 'osmnx', 'onnxruntime', 'torch', 'cv2', 'matplotlib') "
+            "if m in sys.modules]\n"
+            "print(heavy)\n"
+            "from zebra_gis.synth import render_scene\n"
+            "print(render_scene.__module__, 'geopandas' in sys.modules)\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.splitlines() == ["[]", "zebra_gis.synth.ortho True"]

@@ -10,9 +10,19 @@ Modules: :mod:`~zebra_gis.synth.inputs` (road model / OSM → inputs), :mod:`~ze
 """
 
 from zebra_gis.synth.options import DEGRADATION_FLAGS, SynthOptions
-from zebra_gis.synth.ortho import Scene, geographic_bearing_deg, render_scene, write_scene
-from zebra_gis.synth.patches import render_patch, write_training_patches
-from zebra_gis.synth.scene import SceneGeometry, build_scene
+
+# the renderers load geopandas, rasterio and OpenCV: imported on first use, so that the options
+# (which the command line reads to build its flags) stay light
+_LAZY = {
+    "Scene": "zebra_gis.synth.ortho",
+    "geographic_bearing_deg": "zebra_gis.synth.ortho",
+    "render_scene": "zebra_gis.synth.ortho",
+    "write_scene": "zebra_gis.synth.ortho",
+    "render_patch": "zebra_gis.synth.patches",
+    "write_training_patches": "zebra_gis.synth.patches",
+    "SceneGeometry": "zebra_gis.synth.scene",
+    "build_scene": "zebra_gis.synth.scene",
+}
 
 __all__ = [
     "DEGRADATION_FLAGS",
@@ -26,3 +36,11 @@ __all__ = [
     "write_scene",
     "write_training_patches",
 ]
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        import importlib
+
+        return getattr(importlib.import_module(_LAZY[name]), name)
+    raise AttributeError(f"module 'zebra_gis.synth' has no attribute {name!r}")
