@@ -537,6 +537,9 @@ def detect_crossings(
             coarse = coarse_imagery_warning(native)
             if coarse:
                 log.warning("%s", coarse)
+            log.info("imagery at %.3f m/px, chips read at %.3f m/px (the detector runs at %.2f m/px)%s", native,
+                     read_gsd, model_gsd, "; a raster this fine reads faster with overviews (gdaladdo -r average)"
+                     if native < 0.6 * read_gsd and getattr(src, "overview_factors", None) == [] else "")
         gsd = float(read_gsd)
         model_version = str(getattr(det_model, "version", ""))
         if hasattr(src, "plan_chip") and len(chips):
