@@ -413,3 +413,22 @@ def test_a_bbox_far_beyond_the_data_renders_the_data():
     with pytest.raises(EmptyAreaError, match="does not overlap the roads"):
         scene_inputs(m, bbox=(10.0, 50.0, 10.1, 50.1))
     assert rw < re_ and rs < rn
+
+
+def test_renders_from_drone_to_satellite_resolution(model):
+    """0.03 m (drone) to 0.50 m (satellite) renders, to see where the detector stops working; out of
+    that range refused with it."""
+    from zebra_gis.errors import OptionError
+    from zebra_gis.synth.options import GSD_RANGE_M
+
+    small = (2.3600, 48.8625, 2.3608, 48.8630)
+    coarse = render_scene(model, bbox=small, gsd=0.5, seed=1, options=SynthOptions(negatives=False).clean())
+    fine = render_scene(model, bbox=small, gsd=0.03, seed=1, options=SynthOptions(negatives=False).clean())
+    assert GSD_RANGE_M == (0.03, 0.5)
+    # the same ground at both resolutions: extents within a pixel, sizes in the ratio of the GSDs
+    assert abs(coarse.image.shape[0] * 0.5 - fine.image.shape[0] * 0.03) <= 0.5
+    assert abs(coarse.image.shape[1] * 0.5 - fine.image.shape[1] * 0.03) <= 0.5
+    assert len(coarse.crossings) == len(fine.crossings)
+    for bad in (0.02, 0.6):
+        with pytest.raises(OptionError, match="gsd must be within 0.03–0.5 m/px"):
+            render_scene(model, bbox=small, gsd=bad, seed=1)

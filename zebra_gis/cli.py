@@ -429,7 +429,8 @@ def _make_synth_options(kw: dict):
 @main.command("synth")
 @click.option("--osm", "osm_path", required=True, type=click.Path(dir_okay=False), help="OSM extract (.osm/.osm.bz2/.osm.gz/.osm.pbf).")
 @click.option("--bbox", callback=_parse_bbox, default=None, help="W,S,E,N in degrees (default: whole extract).")
-@click.option("--gsd", type=FiniteRange(0.05, 0.30), default=0.10, show_default=True, help="Metres per pixel.")
+@click.option("--gsd", type=FiniteRange(0.03, 0.50), default=0.10, show_default=True,
+              help="Metres per pixel (0.03 drone to 0.50 satellite; the detector works at 0.05-0.25).")
 @click.option("--seed", type=int, default=0, show_default=True)
 @click.option("--out", required=True, type=click.Path(dir_okay=False), help="Output orthophoto (.tif, COG).")
 @click.option("--labels", required=True, type=click.Path(dir_okay=False), help="Output labels GeoPackage.")
@@ -461,7 +462,8 @@ def synth_command(ctx, osm_path, bbox, gsd, seed, out, labels, compress, overwri
 @click.option("--bbox", callback=_parse_bbox, default=None, help="W,S,E,N in degrees (default: whole extract).")
 @click.option("--n", "n", type=click.IntRange(1), default=1000, show_default=True, help="Number of patches.")
 @click.option("--size", type=click.IntRange(64, 4096), default=512, show_default=True, help="Patch side (px).")
-@click.option("--gsd", type=FiniteRange(0.05, 0.30), default=0.10, show_default=True, help="Metres per pixel.")
+@click.option("--gsd", type=FiniteRange(0.03, 0.50), default=0.10, show_default=True,
+              help="Metres per pixel (0.03 drone to 0.50 satellite; the detector works at 0.05-0.25).")
 @click.option("--seed", type=int, default=0, show_default=True)
 @click.option("--out", required=True, type=click.Path(file_okay=False), help="Output folder (images/, labels/, orientation.json).")
 @click.option("--overwrite", is_flag=True, help="Write into a folder that already holds patches.")

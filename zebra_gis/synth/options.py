@@ -23,6 +23,10 @@ DEGRADATION_FLAGS = (
 )
 
 
+#: The pixel sizes (m/px) the renderer draws at: drone orthophotos to satellite imagery (the
+#: detector is measured to work at 0.05-0.25 m; coarser renders show how it fails).
+GSD_RANGE_M = (0.03, 0.50)
+
 @dataclass(frozen=True)
 class SynthOptions:
     """What to draw and which degradations to apply; every random draw is seeded by the scene seed.

@@ -26,7 +26,7 @@ from zebra_gis.errors import EmptyAreaError, OptionError, OutputError
 from zebra_gis.progress import ProgressCallback, report
 from zebra_gis.synth.degrade import CameraParams, apply_camera, draw_camera
 from zebra_gis.synth.inputs import scene_inputs
-from zebra_gis.synth.options import SynthOptions
+from zebra_gis.synth.options import GSD_RANGE_M, SynthOptions
 from zebra_gis.synth.paint import render_window
 from zebra_gis.synth.patches import _fractions
 from zebra_gis.synth.scene import CrossingSpec, SceneGeometry, build_scene, rng_for
@@ -189,8 +189,9 @@ def render_scene(
         ``skew_deg``, ``visible_fraction``, ``shadow_fraction``, ``faded_fraction``,
         ``occluded_fraction`` and more; geometry: the painted footprint polygon.
     """
-    if not 0.05 <= float(gsd) <= 0.30:
-        raise OptionError(f"gsd must be within 0.05–0.30 m/px, got {gsd}")
+    lo, hi = GSD_RANGE_M
+    if not lo <= float(gsd) <= hi:
+        raise OptionError(f"gsd must be within {lo:g}–{hi:g} m/px, got {gsd}")
     opts = options or SynthOptions()
     report(progress, 0, 3, "reading roads")
     inputs = scene_inputs(road_model_or_path, bbox=bbox)

@@ -35,7 +35,7 @@ from zebra_gis.geo import largest_polygon
 from zebra_gis.progress import ProgressCallback, report
 from zebra_gis.synth.degrade import apply_camera, draw_camera
 from zebra_gis.synth.inputs import scene_inputs
-from zebra_gis.synth.options import SynthOptions
+from zebra_gis.synth.options import GSD_RANGE_M, SynthOptions
 from zebra_gis.synth.paint import render_window
 from zebra_gis.synth.scene import SceneGeometry, build_scene, rng_for
 
@@ -275,8 +275,9 @@ def write_training_patches(
         raise OptionError("n must be >= 1")
     if not 64 <= int(size) <= 4096:
         raise OptionError(f"size must be 64..4096 px (the CLI's --size range), got {size}")
-    if not 0.05 <= gsd <= 0.30:
-        raise OptionError(f"gsd must be within 0.05–0.30 m/px, got {gsd}")
+    lo, hi = GSD_RANGE_M
+    if not lo <= float(gsd) <= hi:
+        raise OptionError(f"gsd must be within {lo:g}–{hi:g} m/px, got {gsd}")
     out = Path(out_dir)
     if (out / "orientation.json").exists() and not overwrite:
         raise OutputExistsError(f"{out} already holds patches; pass overwrite=True (--overwrite) or another folder")
