@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import re
 import xml.etree.ElementTree as ET
 
@@ -447,3 +448,33 @@ def test_a_split_road_a_node_mapped_no_crossing_and_dashes_in_the_header(tmp_pat
     g = pyproj.Geod(ellps="WGS84")
     gap = g.inv(float(nodes[new].get("lon")), float(nodes[new].get("lat")), 2.3515, 48.861)[2]
     assert gap == pytest.approx(1.0, abs=0.05)
+
+
+def test_both_nodes_of_a_skewed_band_lie_on_its_true_walking_line(tmp_path):
+    """A crossing walked at 30 degrees (true) over two carriageways 20 m apart, at the edge of UTM
+    zone 31 (lon 5.99, 60 N: 2.6 degrees of grid convergence): each node is where the walking line
+    meets its way (the nearest way's too, not the foot of the perpendicular, 5.8 m away)."""
+    g = pyproj.Geod(ellps="WGS84")
+    lat0, lon0 = 60.0, 5.99
+    north = g.fwd(lon0, lat0, 0.0, 20.0)[1]
+    ends = [g.fwd(lon0, lat0, az, 60.0)[0] for az in (270.0, 90.0)]
+    osm = tmp_path / "skew.osm"
+    osm.write_text(stamped(f"""<?xml version='1.0' encoding='UTF-8'?>
+<osm version="0.6" generator="test">
+  <node id="1" version="1" lat="{lat0}" lon="{ends[0]:.7f}"/><node id="2" version="1" lat="{lat0}" lon="{ends[1]:.7f}"/>
+  <node id="3" version="1" lat="{north:.7f}" lon="{ends[1]:.7f}"/><node id="4" version="1" lat="{north:.7f}" lon="{ends[0]:.7f}"/>
+  <way id="20" version="1"><nd ref="1"/><nd ref="2"/><tag k="highway" v="primary"/><tag k="oneway" v="yes"/></way>
+  <way id="21" version="1"><nd ref="3"/><nd ref="4"/><tag k="highway" v="primary"/><tag k="oneway" v="yes"/></way>
+</osm>
+"""))
+    clon, clat, _ = g.fwd(lon0, lat0, 0.0, 9.0)  # 9 m north of way 20: it is the nearest
+    cr = gpd.GeoDataFrame({"traffic_signals": [False], "crossing_bearing_deg": [30.0], "crossing_length_m": [26.0]},
+                          geometry=[Point(clon, clat)], crs=4326)
+    xml, stats = osm_review_xml(cr, read_road_ways(osm))
+    assert stats["nodes_new"] == 2 and stats["carriageways"] == 1
+    new = [(float(n.get("lon")), float(n.get("lat"))) for n in ET.fromstring(xml).iter("node") if int(n.get("id")) < 0]
+    for lon, lat in new:
+        az, _, dist = g.inv(clon, clat, lon, lat)
+        assert min(abs((az - 30.0 + 180.0) % 360.0 - 180.0), abs((az - 210.0 + 180.0) % 360.0 - 180.0)) < 0.3, az
+        assert dist == pytest.approx(9.0 / math.cos(math.radians(30.0)) if lat < clat else
+                                     11.0 / math.cos(math.radians(30.0)), abs=0.1)

@@ -367,54 +367,62 @@ def _place(crossings, ways, visible, tagged, new_nodes, inserts, stats, *, max_d
         if segs[j].distance(p) > max_dist_m:
             stats["skipped_far"] += 1
             continue
-        foot = segs[j].interpolate(segs[j].project(p))
+        # where the walking line meets each way it crosses (nearest first); the nearest way's node
+        # goes there too when the line meets it, else at the foot of the perpendicular
+        meets = _band_meetings(_walking_band(p, row, crs), p, segs, seg_way, tree)
+        j, foot = meets.pop(seg_way[j], (j, segs[j].interpolate(segs[j].project(p))))
         if any(foot.distance(q) <= path_m for q in proposed):
             stats["duplicates"] += 1  # the other half of a crossing already proposed, or a second view
             continue
         tags = _crossing_tags(row, version)
         put(j, foot, tags)
         # one painted band over both carriageways of a dual carriageway: a node on each
-        for j2, foot2 in _other_carriageways(p, row, j, segs, seg_way, tree):
+        for j2, foot2 in meets.values():
             if not any(foot2.distance(q) <= path_m for q in proposed):
                 put(j2, foot2, tags)
                 stats["carriageways"] += 1
 
 
-def _other_carriageways(p: Point, row, j: int, segs, seg_way, tree) -> list[tuple[int, Point]]:
-    """Road segments of ways other than segment ``j``'s that the crossing's painted band spans.
+def _walking_band(p: Point, row, crs) -> LineString | None:
+    """The crossing's painted band as a line: through ``p`` along its walking direction
+    (``crossing_bearing_deg``, true north, turned to ``crs``'s grid) over ``crossing_length_m``;
+    None without both columns."""
+    from zebra_gis.geo import true_to_grid_bearing
 
-    The band is the walking line through ``p`` (``crossing_bearing_deg``, grid ≈ true within the
-    UTM zone) over ``crossing_length_m``, the painted length. A way counts when its centre line
-    meets the band within its painted length, at 60° or more to it (a street running along the
-    crossing beside a junction does not), nearest meeting per way. None without both columns.
-    """
     try:
         bearing = float(row.get("crossing_bearing_deg"))
         length = float(row.get("crossing_length_m"))
     except (TypeError, ValueError):
-        return []
+        return None
     if not (math.isfinite(bearing) and math.isfinite(length)) or length <= 0:
-        return []
-    dx, dy = math.sin(math.radians(bearing)), math.cos(math.radians(bearing))
-    h = length / 2
-    band = LineString([(p.x - h * dx, p.y - h * dy), (p.x + h * dx, p.y + h * dy)])
+        return None
+    a = math.radians(float(true_to_grid_bearing(bearing, p.x, p.y, crs)))
+    dx, dy = length / 2 * math.sin(a), length / 2 * math.cos(a)
+    return LineString([(p.x - dx, p.y - dy), (p.x + dx, p.y + dy)])
+
+
+def _band_meetings(band: LineString | None, p: Point, segs, seg_way, tree) -> dict[int, tuple[int, Point]]:
+    """Way id → (segment index, point) where ``band`` meets that way's centre line, at 45° or
+    more to it (a diagonal crossing skewed up to 45°; a street running along the crossing beside a
+    junction does not count), the
+    meeting nearest ``p`` per way, nearest ways first; {} without a band."""
+    if band is None:
+        return {}
+    (bx0, by0), (bx1, by1) = band.coords
+    ux, uy = (bx1 - bx0) / band.length, (by1 - by0) / band.length
     best: dict[int, tuple[float, int, Point]] = {}
     for i in tree.query(band, predicate="intersects"):
-        wid = seg_way[i]
-        if wid == seg_way[j]:
-            continue
-        (ax, ay), (bx, by) = segs[i].coords
-        sx, sy = bx - ax, by - ay
-        sin_angle = abs(sx * dy - sy * dx) / math.hypot(sx, sy)  # sine of the angle to the walking line
-        if sin_angle < math.sin(math.radians(60.0)):
+        (ax, ay), (cx, cy) = segs[i].coords
+        sx, sy = cx - ax, cy - ay
+        if abs(sx * uy - sy * ux) / math.hypot(sx, sy) < math.sin(math.radians(45.0)):
             continue
         hit = band.intersection(segs[i])
         if hit.geom_type != "Point":
             continue
-        d = hit.distance(p)
+        wid, d = seg_way[i], hit.distance(p)
         if wid not in best or d < best[wid][0]:
             best[wid] = (d, int(i), hit)
-    return [(i, hit) for _d, i, hit in sorted(best.values(), key=lambda e: e[0])]
+    return {w: (i, hit) for w, (_d, i, hit) in sorted(best.items(), key=lambda e: e[1][0])}
 
 
 #: A new crossing node is put at least this far (m) from an existing node of its way.
