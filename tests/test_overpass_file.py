@@ -15,7 +15,7 @@ from click.testing import CliRunner
 from tileserver import TileServer
 
 from zebra_gis.cli import main
-from zebra_gis.errors import OptionError, ServiceError
+from zebra_gis.errors import EmptyAreaError, OptionError, ServiceError
 from zebra_gis.overpass import osm_file_from_overpass, overpass_query
 from zebra_gis.roads import road_model_from_file
 
@@ -64,6 +64,8 @@ def test_cli_roads_from_overpass_equals_the_file_and_is_cached(overpass, tmp_pat
     again = CliRunner().invoke(main, [*args, "--out", str(tmp_path / "b.gpkg")])
     assert again.exit_code == 0, again.output
     assert overpass.requests_for("/api/interpreter") == []
+    refreshed = CliRunner().invoke(main, [*args, "--overpass-refresh", "--out", str(tmp_path / "r.gpkg")])
+    assert refreshed.exit_code == 0 and len(overpass.requests_for("/api/interpreter")) == 1
     # without a bbox there is no area to ask for
     nobox = CliRunner().invoke(main, ["-q", "roads", "--osm", "overpass", "--out", str(tmp_path / "c.gpkg")])
     assert nobox.exit_code == 2 and "--osm overpass needs --bbox" in nobox.output
@@ -80,13 +82,34 @@ def test_overpass_errors_are_one_line_with_the_fix(overpass, tmp_path):
     overpass.route("/api/interpreter", "<html>rate limited</html>", content_type="text/html")
     with pytest.raises(ServiceError, match="something other than OSM XML"):
         osm_file_from_overpass(BBOX, endpoint=url, cache_dir=tmp_path)
-    overpass.route("/api/interpreter", '<?xml version="1.0"?><osm version="0.6"></osm>', content_type="application/xml")
-    with pytest.raises(Exception, match="no streets in the bbox"):
+    overpass.route("/api/interpreter", '<?xml version="1.0"?><osm version="0.6"><node id="1" lat="48.862" '
+                   'lon="2.36"/><way id="2"><nd ref="1"/><tag k="railway" v="tram"/></way></osm>',
+                   content_type="application/xml")
+    with pytest.raises(EmptyAreaError, match="no streets in the bbox"):  # tram tracks are no streets
+        osm_file_from_overpass(BBOX, endpoint=url, cache_dir=tmp_path)
+    overpass.route("/api/interpreter", _answer(), content_type="application/osm3s+xml")
+    overpass.inject("/api/interpreter", "truncate")  # a complete HTTP answer of half the file
+    with pytest.raises(ServiceError, match=r"was cut off after \d+ bytes \(no closing </osm>\); nothing was kept"):
+        osm_file_from_overpass(BBOX, endpoint=url, cache_dir=tmp_path)
+    overpass.inject("/api/interpreter", "short_read")  # the connection drops mid-answer
+    with pytest.raises(ServiceError, match="its answer broke off"):
+        osm_file_from_overpass(BBOX, endpoint=url, cache_dir=tmp_path, retries=0)
+    overpass.inject("/api/interpreter", 400)
+    with pytest.raises(ServiceError, match=r"malformed \(HTTP 400\); is --overpass-url an Overpass interpreter"):
         osm_file_from_overpass(BBOX, endpoint=url, cache_dir=tmp_path)
     overpass.always("/api/interpreter", 429)
     with pytest.raises(ServiceError, match=r"refused the query \(rate limit"):
         osm_file_from_overpass(BBOX, endpoint=url, cache_dir=tmp_path, retries=0)
     assert not list(tmp_path.glob("*.osm"))  # nothing half-written, nothing cached
+    # a refusal once, then the answer: asked again after the wait, and kept
+    overpass.always("/api/interpreter", None)
+    overpass.inject("/api/interpreter", ("status", 429, {"Retry-After": "1"}))
+    overpass.reset_log()
+    got = osm_file_from_overpass(BBOX, endpoint=url, cache_dir=tmp_path, retries=1)
+    assert len(overpass.requests_for("/api/interpreter")) == 2 and got.read_bytes().rstrip().endswith(b"</osm>")
+    with pytest.raises(OptionError, match=r"with the --osm-margin of 300 m\) covers 2[0-9.]+ km²"):
+        osm_file_from_overpass((2.29, 48.84, 2.37, 48.88), endpoint=url, cache_dir=tmp_path,
+                               margin_note="--osm-margin of 300 m")
     with socket.socket() as sock:  # a port nobody listens on
         sock.bind(("127.0.0.1", 0))
         port = sock.getsockname()[1]

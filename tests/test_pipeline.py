@@ -187,6 +187,7 @@ def test_geopackage_layers_fields_styles(result, tmp_path):
         assert (ORTHO.name in described[name]) == (name in ("crossings", "crossing_footprints", "crossing_links",
                                                              "chips")), name
     assert pyogrio.read_info(out, layer="blocks")["layer_metadata"]["DESCRIPTION"] == described["blocks"]
+    assert str(ORTHO.parent) not in described["crossings"]  # the file's name, not where it lay
     assert info["osm_attribution"] == OSM_ATTRIBUTION
     G = nx.read_graphml(tmp_path / "ped.graphml")
     assert G.number_of_edges() == len(links)
@@ -631,6 +632,8 @@ def test_run_info_names_inputs_so_export_osm_finds_them_from_anywhere(tmp_path, 
     assert rel.run_info["osm"] == str(OSM.resolve()) and rel.run_info["imagery"] == str(ORTHO.resolve())
     assert rel.run_info["attribution"] == "© Ville de Paris"  # a GeoTIFF's too (the sample has no tag)
     assert rel.run_info["network"] == "drive_service" and (rel.layers["roads"].highway == "service").sum() >= 3
+    assert detect_crossings(osm=road_model_from_file(OSM, bbox=BBOX, network="drive_service"), imagery=ORTHO,
+                            bbox=BBOX, max_chips=1).run_info["network"] == "drive_service"  # the model's own
     model = road_model_from_file(OSM, bbox=BBOX)
     mem = detect_crossings(osm=model, imagery=ORTHO, bbox=BBOX, max_chips=1)
     g = write_result(mem, tmp_path / "mem.gpkg")

@@ -172,17 +172,22 @@ def main(ctx: click.Context, verbose: int, debug: bool, quiet: bool) -> None:
 
 # --- commands are added below; keep each one a few lines calling one library function ---
 
-OVERPASS_URL_OPTION = click.option(
-    "--overpass-url", default=None,
-    help="With --osm overpass: the Overpass interpreter to ask (default https://overpass-api.de/api/interpreter).")
+def _overpass_options(func: Callable[..., Any]) -> Callable[..., Any]:
+    """``--overpass-url`` and ``--overpass-refresh`` (with ``--osm overpass``)."""
+    func = click.option("--overpass-refresh", is_flag=True,
+                        help="With --osm overpass: download again, even when the cache has the area.")(func)
+    return click.option(
+        "--overpass-url", default=None,
+        help="With --osm overpass: the Overpass interpreter to ask (default https://overpass-api.de/api/interpreter)."
+    )(func)
 
 
-def _osm_input(osm_path: str, bbox, overpass_url: str | None, *, margin_m: float = 0.0) -> str:
+def _osm_input(osm_path: str, bbox, overpass_url: str | None, refresh: bool, *, margin_m: float = 0.0) -> str:
     """``--osm``'s file; for ``--osm overpass`` the OSM data of ``--bbox`` (grown by ``margin_m``)
     downloaded once from Overpass into the cache (its path)."""
     if osm_path.lower() != "overpass":
-        if overpass_url:
-            raise click.UsageError("--overpass-url goes with --osm overpass")
+        if overpass_url or refresh:
+            raise click.UsageError("--overpass-url and --overpass-refresh go with --osm overpass")
         return osm_path
     if bbox is None:
         raise click.UsageError("--osm overpass needs --bbox W,S,E,N: the area whose OSM data to download")
@@ -190,7 +195,8 @@ def _osm_input(osm_path: str, bbox, overpass_url: str | None, *, margin_m: float
     from zebra_gis.overpass import osm_file_from_overpass
 
     area = bbox_buffered_m(tuple(bbox), margin_m) if margin_m > 0 else tuple(bbox)
-    return str(osm_file_from_overpass(area, endpoint=overpass_url))
+    return str(osm_file_from_overpass(area, endpoint=overpass_url, refresh=refresh,
+                                      margin_note=f"--osm-margin of {margin_m:g} m" if margin_m > 0 else ""))
 
 
 NETWORK_OPTION = click.option(
@@ -204,7 +210,7 @@ NETWORK_OPTION = click.option(
               help="OSM file (.osm, .osm.bz2, .osm.gz, .osm.pbf), or 'overpass': download the --bbox from Overpass "
                    "(once; kept in the cache).")
 @click.option("--bbox", callback=_parse_bbox, help="Clip to W,S,E,N (degrees); complete ways touching it are kept.")
-@OVERPASS_URL_OPTION
+@_overpass_options
 @click.option("--tolerance", default=10.0, show_default=True, type=FiniteRange(0, 1000, min_open=True),
               help="Intersection consolidation tolerance (m).")
 @NETWORK_OPTION
@@ -213,8 +219,8 @@ NETWORK_OPTION = click.option(
 @click.option("--overwrite", is_flag=True, help="Replace OUT if it exists.")
 @click.pass_context
 @command_errors
-def roads_command(ctx: click.Context, osm_path: str, bbox, overpass_url: str | None, tolerance: float, network: str,
-                  out_crs: str, out: str, overwrite: bool) -> None:
+def roads_command(ctx: click.Context, osm_path: str, bbox, overpass_url: str | None, overpass_refresh: bool,
+                  tolerance: float, network: str, out_crs: str, out: str, overwrite: bool) -> None:
     """Build the road model (roads, intersections, blocks, OSM crossings) and write a GeoPackage."""
     import time
 
@@ -225,7 +231,7 @@ def roads_command(ctx: click.Context, osm_path: str, bbox, overpass_url: str | N
     check_output_path(out, overwrite=overwrite, option="--out", regular_file=True, suffixes=(".gpkg",),
                       inputs=[("the --osm input", osm_path)])
     output_crs(out_crs)  # a CRS the layers cannot be written in is refused before the OSM is read
-    osm_path = _osm_input(osm_path, bbox, overpass_url)
+    osm_path = _osm_input(osm_path, bbox, overpass_url, overpass_refresh)
     model = road_model_from_file(osm_path, bbox=bbox, tolerance_m=tolerance, network=network,
                                  progress=ctx.obj["progress"])
     path = export_road_model(model, out, crs=out_crs, overwrite=overwrite, run_info={"command": "roads", "osm": str(Path(osm_path).resolve()), "bbox": bbox})
@@ -255,7 +261,7 @@ def _run_inputs(*, osm: str | None = None, imagery: str | None = None, detector:
 @click.option("--osm", "osm_path", required=True, type=click.Path(dir_okay=False),
               help="OSM file (.osm, .osm.bz2, .osm.gz, .osm.pbf), or 'overpass': download --bbox (and --osm-margin "
                    "around it) from Overpass, once.")
-@OVERPASS_URL_OPTION
+@_overpass_options
 @click.option("--imagery", required=True, help="Georeferenced raster (GeoTIFF/COG); a folder, a quoted glob ('tiles/*.tif') of an "
               "orthophoto's tiles, joined seamlessly; or an XYZ URL template ({z}/{x}/{y}).")
 @click.option("--bbox", callback=_parse_bbox, help="Limit to W,S,E,N (degrees).")
@@ -303,7 +309,7 @@ def _run_inputs(*, osm: str | None = None, imagery: str | None = None, detector:
 @click.option("--overwrite", is_flag=True, help="Replace OUT (and the --graphml file) if they exist.")
 @click.pass_context
 @command_errors
-def detect_command(ctx, osm_path, overpass_url, imagery, bbox, osm_margin, mode, network, out_crs, chip_size, score_threshold, cls_threshold, rule,
+def detect_command(ctx, osm_path, overpass_url, overpass_refresh, imagery, bbox, osm_margin, mode, network, out_crs, chip_size, score_threshold, cls_threshold, rule,
                    orientation_method, detector, classifier, threads, tta, graphml, max_tiles, tile_cache, user_agent, attribution,
                    max_zoom, tile_size, subdomains, timeout_s, out, overwrite) -> None:
     """Detect, verify and orient zebra crossings; write the GeoPackage layers."""
@@ -331,7 +337,7 @@ def detect_command(ctx, osm_path, overpass_url, imagery, bbox, osm_margin, mode,
             raise click.BadParameter("must differ from --out", param_hint="--graphml")
         check_output_path(graphml, overwrite=overwrite, option="--graphml", create_parent=True, suffixes=(".graphml",),
                           inputs=inputs)
-    osm_path = _osm_input(osm_path, bbox, overpass_url, margin_m=margin or 0.0)
+    osm_path = _osm_input(osm_path, bbox, overpass_url, overpass_refresh, margin_m=margin or 0.0)
     if is_xyz_template(imagery) or is_tile_folder(imagery):
         opts = {"max_tiles": max_tiles, "cache_dir": tile_cache, "user_agent": user_agent,
                 "attribution": attribution, "max_zoom": max_zoom, "timeout_s": timeout_s,

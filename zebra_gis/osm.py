@@ -195,8 +195,9 @@ def check_osm_path(path: str | os.PathLike[str]) -> Path:
     found = _sniff_osm(p)
     if found is None and _looks_like_json(p):
         raise UnsupportedFormatError(
-            f"{p.name} holds JSON (an Overpass [out:json] response or GeoJSON), not OSM data; ask Overpass for "
-            "[out:xml] with 'out meta;' and save it as .osm, or export the area as .osm/.osm.pbf"
+            f"{p.name} holds JSON (an Overpass [out:json] response or GeoJSON), not OSM data; pass --osm overpass "
+            "--bbox W,S,E,N to download the area as OSM XML, ask Overpass for [out:xml] with 'out meta;' and save "
+            "it as .osm, or export the area as .osm/.osm.pbf"
         )
     if not name.endswith(SUPPORTED_SUFFIXES):
         if found is not None:

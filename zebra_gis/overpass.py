@@ -12,6 +12,7 @@ again. Only this module talks to Overpass for files; nothing here runs unless ca
 from __future__ import annotations
 
 import hashlib
+import http.client
 import logging
 import math
 import os
@@ -66,6 +67,7 @@ def osm_file_from_overpass(
     refresh: bool = False,
     retries: int = 2,
     user_agent: str | None = None,
+    margin_note: str = "",
 ) -> Path:
     """Download the OSM data of ``bbox`` from Overpass into a cached ``.osm`` file; its path.
 
@@ -85,6 +87,9 @@ def osm_file_from_overpass(
         Further tries after HTTP 429 / 5xx / a dropped connection (waiting 2, 4... s).
     user_agent : str, keyword-only
         Sent as ``User-Agent`` (default ``zebra_gis/<version>``).
+    margin_note : str, keyword-only
+        What grew the caller's bbox into ``bbox`` (e.g. "--osm-margin of 300 m"), for the message
+        when the area is too large.
 
     Returns
     -------
@@ -111,8 +116,10 @@ def osm_file_from_overpass(
         raise OptionError(f"invalid bbox {tuple(bbox)}: need W < E and S < N in degrees (order W,S,E,N)")
     area = _area_km2((w, s, e, n))
     if area > MAX_AREA_KM2:
-        raise OptionError(f"the bbox covers {area:.0f} km², more than Overpass is asked for at once ({MAX_AREA_KM2:g} "
-                          "km²); choose a smaller bbox or download an extract (e.g. from Geofabrik) and pass it as --osm")
+        grown = f" (with the {margin_note})" if margin_note else ""
+        raise OptionError(f"the area to download{grown} covers {area:.1f} km², more than Overpass is asked for at "
+                          f"once ({MAX_AREA_KM2:g} km²); choose a smaller bbox{' or margin' if margin_note else ''}, "
+                          "or download an extract (e.g. from Geofabrik) and pass it as --osm")
     url = endpoint or DEFAULT_ENDPOINT
     parts = urllib.parse.urlsplit(url)
     if parts.scheme not in ("http", "https") or not parts.hostname:
@@ -136,7 +143,10 @@ def osm_file_from_overpass(
         remark = (tail if b"<remark>" in tail else data[:4000]).split(b"<remark>", 1)[1].split(b"</remark>", 1)[0]
         raise ServiceError(f"Overpass ({parts.hostname}) could not answer: {remark.decode('utf-8', 'replace').strip()}; "
                            "retry later, choose a smaller bbox, or use a local OSM file")
-    if b"<way" not in data:
+    if not data.rstrip().endswith(b"</osm>"):
+        raise ServiceError(f"the answer of Overpass ({parts.hostname}) was cut off after {len(data)} bytes (no closing "
+                           "</osm>); nothing was kept; retry, or use a local OSM file")
+    if b'k="highway"' not in data and b"k='highway'" not in data:
         raise EmptyAreaError(f"Overpass has no streets in the bbox {w:g},{s:g},{e:g},{n:g}; check the bbox "
                              "(W,S,E,N in degrees, longitude first)")
     folder.mkdir(parents=True, exist_ok=True)
@@ -149,22 +159,35 @@ def _post(url: str, query: str, *, timeout_s: float, retries: int, user_agent: s
     """POST the query; the answer's bytes. Retries 429 / 5xx / dropped connections."""
     body = urllib.parse.urlencode({"data": query}).encode()
     host = urllib.parse.urlsplit(url).hostname
+    from zebra_gis.imagery.xyz import retry_after_s
+
     for attempt in range(retries + 1):
         req = urllib.request.Request(url, data=body, headers={"User-Agent": user_agent,
                                                               "Content-Type": "application/x-www-form-urlencoded"})
+        wait = 2.0 * 2**attempt
         try:
             with urllib.request.urlopen(req, timeout=timeout_s) as resp:
                 return resp.read()
         except urllib.error.HTTPError as exc:
+            asked = retry_after_s(exc.headers.get("Retry-After") if exc.headers else None)
             exc.close()
-            if exc.code not in (429, 502, 503, 504) or attempt == retries:
+            if exc.code == 400:
+                raise ServiceError(f"Overpass ({host}) rejected the query as malformed (HTTP 400); is --overpass-url "
+                                   "an Overpass interpreter (.../api/interpreter)?") from None
+            if exc.code not in (429, 502, 503, 504) or attempt == retries or (asked or 0) > _MAX_WAIT_S:
                 why = "rate limit: too many requests" if exc.code == 429 else f"HTTP {exc.code}"
                 raise ServiceError(f"Overpass ({host}) refused the query ({why}); retry later, use another endpoint "
                                    "(--overpass-url), or a local OSM file") from None
-        except (urllib.error.URLError, TimeoutError, ConnectionError, OSError) as exc:
+            wait = max(wait, asked or 0.0)
+        except (urllib.error.URLError, TimeoutError, ConnectionError, OSError, http.client.HTTPException) as exc:
             if attempt == retries:
                 reason = getattr(exc, "reason", exc)
-                raise ServiceError(f"cannot reach Overpass at {host} ({exception_summary(reason)}); check your "
-                                   "connection or --overpass-url, or use a local OSM file (--osm FILE)") from None
-        time.sleep(2.0 * 2**attempt)
+                raise ServiceError(f"cannot reach Overpass at {host} or its answer broke off "
+                                   f"({exception_summary(reason)}); check your connection or --overpass-url, retry, "
+                                   "or use a local OSM file (--osm FILE)") from None
+        time.sleep(wait)
     raise AssertionError("unreachable")
+
+
+#: Longest ``Retry-After`` waited for; a longer one is reported at once.
+_MAX_WAIT_S = 60.0

@@ -652,8 +652,8 @@ def detect_crossings(
             "osm": _input_name(osm) if not isinstance(osm, RoadModel) else "RoadModel",
             "imagery": _input_name(getattr(src, "name", imagery)),
             "mode": mode,
-            "network": None if isinstance(osm, RoadModel) else network if isinstance(network, str)
-            else getattr(network, "__name__", "custom"),
+            "network": model.stats.get("network") if isinstance(osm, RoadModel) else network
+            if isinstance(network, str) else getattr(network, "__name__", "custom"),
             "bbox": list(bbox) if bbox is not None else None,
             "osm_bbox": [round(v, 7) for v in osm_bbox] if osm_bbox is not None else None,
             "chip_size_m": size,

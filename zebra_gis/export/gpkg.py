@@ -121,7 +121,8 @@ def layer_descriptions(
     names : iterable of str
         Layer names; names zebra_gis does not write are left out.
     imagery : str, optional
-        The imagery the detections come from (file name or redacted URL).
+        The imagery the detections come from (a path: its file name is written; or a redacted
+        URL).
     imagery_attribution : str, optional
         The imagery's copyright / attribution line.
 
@@ -134,7 +135,11 @@ def layer_descriptions(
 
     seen = ""
     if imagery:
-        seen = f"; found by zebra_gis {__version__} in {imagery}"
+        name = str(imagery)
+        if "://" not in name:  # a file's name, not where it lay on the machine that ran
+            p = Path(name)
+            name = p.name if p.name and "*" not in p.name else f"{p.parent.name}/{p.name}"
+        seen = f"; found by zebra_gis {__version__} in {name}"
     if imagery_attribution:
         seen += f" (imagery {imagery_attribution})"
     for name in names:

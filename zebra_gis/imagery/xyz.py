@@ -29,7 +29,8 @@ tile of the chip is usable, it raises :class:`ServiceError` (:class:`ImageryErro
 tiles) naming the URL, the content type and the first bytes; later it blanks the tile with a
 warning. An image that stands for "no imagery here" (one colour, or the same bytes as another tile
 address: a grey tile with a message) is a ``placeholder`` failure: blank, counted, named in the
-run's summary. A chip none of whose tiles could be used (e.g. every tile 404) stays a chip without
+run's summary (a repeated image is recognised from its second address on: its first one, read
+for an earlier chip, stayed imagery there). A chip none of whose tiles could be used (e.g. every tile 404) stays a chip without
 valid pixels, as documented, but the first such chip of a source logs a warning naming the
 template and the zoom; ``stats["empty_chips"]`` counts them all.
 
@@ -344,7 +345,9 @@ def _to_pyproj(crs: Any) -> CRS:
     return CRS.from_user_input(crs)
 
 
-def _retry_after_s(value: str | None) -> float | None:
+def retry_after_s(value: str | None) -> float | None:
+    """Seconds an HTTP ``Retry-After`` header asks to wait (a number or an HTTP date); None when
+    absent or unreadable."""
     if not value:
         return None
     value = value.strip()
@@ -370,8 +373,8 @@ def _complete(data: bytes) -> bool:
 
 def _uniform(rgb: np.ndarray, valid: np.ndarray) -> bool:
     """True when the valid pixels of a tile are one colour (within :data:`PLACEHOLDER_MAX_RANGE`)."""
-    if not valid.any():
-        return False  # a transparent tile already says "no data" itself
+    if valid.mean() < 0.25:
+        return False  # (mostly) transparent: the tile says "no data" itself where it is
     px = rgb[valid] if not valid.all() else rgb.reshape(-1, rgb.shape[-1])
     return bool((px.max(axis=0).astype(int) - px.min(axis=0) <= PLACEHOLDER_MAX_RANGE).all())
 
@@ -834,7 +837,7 @@ class XYZSource:
                     return "denied", f"HTTP {status}".encode(), ""
                 if status not in _RETRY_STATUS and not 500 <= status < 600:
                     return "missing", f"HTTP {status}".encode(), ""
-                ra = _retry_after_s(exc.headers.get("Retry-After") if exc.headers else None)
+                ra = retry_after_s(exc.headers.get("Retry-After") if exc.headers else None)
                 if ra is not None and ra > self.max_retry_after_s:
                     # waiting capped at max_retry_after_s and asking again only repeats the refusal
                     raise _Unreachable(f"HTTP {status}: rate-limited, the service asks to wait {ra:.0f} s "
