@@ -48,6 +48,13 @@ class FeedbackProgress:
             self._last_message = message
         return not fb.isCanceled()
 
+    def finish(self):
+        """The bar at 100 % when the run is done (a last stage with nothing to do, such as
+        orienting no detection, reports nothing)."""
+        if self.feedback is not None and self._percent < 100.0:
+            self._percent = 100.0
+            self.feedback.setProgress(100.0)
+
 
 def progress_callback(feedback, stages=1):
     """The progress callback for ``feedback`` (see :class:`FeedbackProgress`)."""
@@ -84,9 +91,20 @@ def library_warnings(feedback=None):
     logger.addHandler(handler)
     if logger.getEffectiveLevel() > logging.WARNING:
         logger.setLevel(logging.WARNING)
+    shown = set()
+
+    def show(message, category, *args, **kwargs):
+        # each warning once; libraries' deprecation notices (136 of rasterio's "Use @ matmul" per
+        # run) are for developers, not for the user's log
+        text = str(message)
+        if issubclass(category, (DeprecationWarning, PendingDeprecationWarning, FutureWarning)) or text in shown:
+            return
+        shown.add(text)
+        push(text)
+
     with warnings.catch_warnings():
         warnings.simplefilter("always")
-        warnings.showwarning = lambda message, *args, **kwargs: push(str(message))
+        warnings.showwarning = show
         try:
             yield
         finally:

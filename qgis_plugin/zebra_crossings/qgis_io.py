@@ -37,7 +37,15 @@ def extent_bbox_wgs84(alg, parameters, name, context):
     if crs.isValid() and crs != wgs84:
         transform = QgsCoordinateTransform(crs, wgs84, context.transformContext())
         rect = transform.transformBoundingBox(rect)
-    return (rect.xMinimum(), rect.yMinimum(), rect.xMaximum(), rect.yMaximum())
+    w, s, e, n = rect.xMinimum(), rect.yMinimum(), rect.xMaximum(), rect.yMaximum()
+    if e - w > 5.0 and n - s > 5.0:
+        # "2.36,48.86,2.37,48.87" typed as W,S,E,N reads as xmin,xmax,ymin,ymax: a 46-degree box
+        raise QgsProcessingException(
+            f"the area of interest spans {e - w:.1f} x {n - s:.1f} degrees; an extent typed as text is "
+            "xmin,xmax,ymin,ymax (W,E,S,N) in QGIS, not W,S,E,N: e.g. 2.36,2.37,48.86,48.87 [EPSG:4326], "
+            "or draw it on the map"
+        )
+    return (w, s, e, n)
 
 
 def optional_number(alg, parameters, name, context):
@@ -69,9 +77,33 @@ def imagery_from_layer(layer):
     )
 
 
+def xyz_layer_options(layer):
+    """The tile-source options a QGIS XYZ layer carries (``zmax`` → ``max_zoom``, a tile pixel
+    ratio of 2 → ``tile_size=512``, its ``referer`` → a header, its metadata's rights →
+    ``attribution``); ``{}`` for any other layer."""
+    if layer is None or layer.providerType() != "wms" or "type=xyz" not in layer.source():
+        return {}
+    query = parse_qs(layer.source(), keep_blank_values=True)
+    opts = {}
+    try:
+        opts["max_zoom"] = int(query["zmax"][0])
+    except (KeyError, ValueError, IndexError):
+        pass
+    if query.get("tilePixelRatio", ["1"])[0].strip() in ("2", "2.0"):
+        opts["tile_size"] = 512
+    referer = (query.get("referer") or query.get("http-header:referer") or [""])[0]
+    if referer:
+        opts["headers"] = {"Referer": referer}
+    rights = [r for r in layer.metadata().rights() if r.strip()] if hasattr(layer, "metadata") else []
+    if rights:
+        opts["attribution"] = "; ".join(rights)
+    return opts
+
+
 @contextlib.contextmanager
-def imagery_source(imagery):
-    """What to hand the library: an opened XYZ tile source for a URL template, else the path.
+def imagery_source(imagery, **options):
+    """What to hand the library: an opened XYZ tile source for a URL template (with ``options``,
+    see :func:`xyz_layer_options`), else the path.
 
     The XYZ source (zebra_gis.imagery.xyz) is closed when the block ends.
     """
@@ -80,7 +112,7 @@ def imagery_source(imagery):
     except ImportError:  # an older zebra_gis without XYZ support
         is_xyz_template = open_xyz = None
     if is_xyz_template is not None and is_xyz_template(imagery):
-        with open_xyz(imagery) as source:
+        with open_xyz(imagery, **options) as source:
             yield source
     else:
         if "{z}" in str(imagery) and is_xyz_template is None:

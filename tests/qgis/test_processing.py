@@ -133,7 +133,7 @@ def test_roads_bbox_in_another_crs_limits_the_area(qgis_app, sample_osm, tmp_pat
         "zebra_crossings:roads",
         {"OSM": sample_osm, "BBOX": f"{x0},{x1},{y0},{y1} [EPSG:3857]", "OUTPUT": out},
     )
-    full = 91
+    full = 148
     assert 0 < res["N_ROADS"] < full
     import geopandas as gpd
     from shapely.geometry import box
@@ -142,6 +142,16 @@ def test_roads_bbox_in_another_crs_limits_the_area(qgis_app, sample_osm, tmp_pat
     area = gpd.GeoSeries([box(2.359, 48.861, 2.362, 48.863)], crs=4326).to_crs(roads.crs).iloc[0]
     # ways touching the bbox are kept whole: every road is near the box, none far from it
     assert roads.distance(area).max() < 250  # metres
+    # typed as W,S,E,N, QGIS reads xmin,xmax,ymin,ymax: a 46-degree box, refused with the order
+    from qgis.core import QgsProcessingException
+
+    with pytest.raises(QgsProcessingException, match=r"xmin,xmax,ymin,ymax \(W,E,S,N\) in QGIS, not W,S,E,N"):
+        processing.run("zebra_crossings:roads", {"OSM": sample_osm, "BBOX": "2.3590,48.8610,2.3620,48.8630",
+                                                 "OUTPUT": str(tmp_path / "wsen.gpkg")})
+    # the service roads when asked for (the command line's --network drive_service)
+    service = processing.run("zebra_crossings:roads", {"OSM": sample_osm, "NETWORK": 1,
+                                                       "OUTPUT": str(tmp_path / "service.gpkg")})
+    assert service["N_ROADS"] > full and (read(str(tmp_path / "service.gpkg"), "roads").highway == "service").any()
 
 
 def test_roads_result_layers_load_with_their_stored_styles(project, sample_osm, tmp_path):
@@ -336,7 +346,10 @@ def test_library_warnings_reach_the_processing_log(qgis_app, sample_osm, sample_
     processing.run("zebra_crossings:detect", {"OSM": sample_osm, "IMAGERY": str(coarse),
                                               "OUTPUT": str(tmp_path / "c.gpkg")}, feedback=fb)
     assert any("0.50 m per pixel" in w and "not resolved" in w for w in fb.warnings), fb.warnings
-    assert fb.progress == sorted(fb.progress)
+    assert fb.progress == sorted(fb.progress) and fb.progress[-1] == 100
+    # libraries' deprecation notices stay out of the user's log; each warning once
+    assert not any("matmul" in w or "Deprecat" in w for w in fb.warnings), fb.warnings
+    assert len(fb.warnings) == len(set(fb.warnings))
 
 
 def test_stray_file_system_errors_become_one_line(qgis_app):
@@ -642,7 +655,7 @@ def test_detect_osm_whole_file_ignores_the_margin(qgis_app, sample_osm, sample_o
         assert counts["roads"] == 148  # every road of the sample file
         assert run_info(out)["osm_bbox"] is None
     else:
-        assert counts["roads"] < 91
+        assert counts["roads"] < 148
         assert json.loads(run_info(out)["osm_bbox"]) == pytest.approx(list(bbox), abs=1e-6)
 
 
@@ -718,4 +731,13 @@ def test_imagery_from_gdal_and_xyz_layers(qgis_app, sample_ortho):
     assert imagery_from_layer(xyz) == "https://tiles.example.org/{z}/{x}/{y}.jpg"
     tif = QgsRasterLayer(sample_ortho, "ortho")
     assert tif.isValid() and imagery_from_layer(tif) == sample_ortho
-    del xyz, tif
+    # the XYZ layer's own settings reach the tile source (its zmax was dropped: read at zoom 19)
+    from zebra_crossings.qgis_io import xyz_layer_options
+
+    retina = QgsRasterLayer("type=xyz&url=https://tiles.example.org/%7Bz%7D/%7Bx%7D/%7By%7D.jpg&zmax=21&zmin=0"
+                            "&tilePixelRatio=2&referer=https://maps.example.org/", "retina", "wms")
+    assert xyz_layer_options(xyz) == {"max_zoom": 19}
+    assert xyz_layer_options(retina) == {"max_zoom": 21, "tile_size": 512,
+                                         "headers": {"Referer": "https://maps.example.org/"}}
+    assert xyz_layer_options(tif) == {}
+    del xyz, tif, retina

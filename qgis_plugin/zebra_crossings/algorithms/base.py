@@ -94,9 +94,11 @@ class ZebraAlgorithm(QgsProcessingAlgorithm):
 
     def processAlgorithm(self, parameters, context, feedback):  # noqa: N802 - QGIS API
         require_zebra_gis()
+        progress = progress_callback(feedback, self.stages(parameters))
         with library_errors(feedback), library_warnings(feedback):
-            return self.run_library(parameters, context, feedback,
-                                    progress_callback(feedback, self.stages(parameters)))
+            results = self.run_library(parameters, context, feedback, progress)
+        progress.finish()
+        return results
 
     def stages(self, parameters):
         """Stages the library reports progress for in this run (:attr:`STAGES` by default)."""

@@ -21,10 +21,12 @@ from ..qgis_io import (
     imagery_source,
     load_on_completion,
     optional_number,
+    xyz_layer_options,
 )
 from .base import GPKG_FILE_FILTER, ZebraAlgorithm
 
 MODES = ("intersections", "corridors")
+NETWORKS = ("drive", "drive_service")
 
 
 class DetectCrossingsAlgorithm(ZebraAlgorithm):
@@ -75,6 +77,17 @@ class DetectCrossingsAlgorithm(ZebraAlgorithm):
             "Along streets: chips covering every carriageway (slower; also finds mid-block crossings).",
         )
         self.add(
+            QgsProcessingParameterEnum(
+                "NETWORK",
+                self.tr("Streets"),
+                options=[self.tr("Public streets (no service roads)"), self.tr("Streets and service roads")],
+                defaultValue=0,
+            ),
+            "Which OSM ways are streets: public streets (the command line's --network drive), or also "
+            "service roads (drive_service: crossings at car park entrances, campus and hospital roads).",
+            advanced=True,
+        )
+        self.add(
             QgsProcessingParameterNumber(
                 "SCORE_THRESHOLD",
                 self.tr("Detector score threshold"),
@@ -101,8 +114,9 @@ class DetectCrossingsAlgorithm(ZebraAlgorithm):
         )
         self.add(
             QgsProcessingParameterExtent("BBOX", self.tr("Area of interest"), optional=True),
-            "Optional area of interest (any CRS; converted to WGS84). Only roads touching it are used. "
-            "Leave empty for the orthophoto's area (see the OSM margin).",
+            "Optional area of interest (any CRS; converted to WGS84; typed as text it is xmin,xmax,ymin,ymax). "
+            "Only crossings inside it are kept; the OSM data within the OSM margin of it builds the "
+            "road model. Leave empty for the orthophoto's area.",
         )
         self.add(
             QgsProcessingParameterNumber(
@@ -145,6 +159,20 @@ class DetectCrossingsAlgorithm(ZebraAlgorithm):
                 advanced=True,
             )
         self.add(
+            QgsProcessingParameterNumber(
+                "THREADS", self.tr("CPU threads for the models"), type=QgsProcessingParameterNumber.Integer,
+                defaultValue=2, minValue=1, maxValue=256,
+            ),
+            "onnxruntime threads of the detector and classifier (the command line's --threads).",
+            advanced=True,
+        )
+        self.add(
+            QgsProcessingParameterString("ATTRIBUTION", self.tr("Imagery attribution"), optional=True),
+            "The imagery's copyright line, written into run_info and the layers' descriptions (default: "
+            "an XYZ layer's metadata rights, a GeoTIFF's copyright tag, a tile folder's attribution.txt).",
+            advanced=True,
+        )
+        self.add(
             QgsProcessingParameterFileDestination(
                 "OUTPUT", self.tr("Output GeoPackage"), fileFilter=GPKG_FILE_FILTER
             ),
@@ -161,9 +189,10 @@ class DetectCrossingsAlgorithm(ZebraAlgorithm):
 
         osm_path = self.parameterAsFile(parameters, "OSM", context)
         xyz = (self.parameterAsString(parameters, "XYZ_URL", context) or "").strip()
-        imagery = xyz or imagery_from_layer(
-            self.parameterAsRasterLayer(parameters, "IMAGERY", context)
-        )
+        layer = None if xyz else self.parameterAsRasterLayer(parameters, "IMAGERY", context)
+        imagery = xyz or imagery_from_layer(layer)
+        xyz_options = xyz_layer_options(layer)
+        attribution = (self.parameterAsString(parameters, "ATTRIBUTION", context) or "").strip() or None
         if not imagery:
             raise QgsProcessingException(
                 "Give an orthophoto raster layer or an XYZ tile URL template."
@@ -183,11 +212,14 @@ class DetectCrossingsAlgorithm(ZebraAlgorithm):
                                    ("the detector model", models["detector"]),
                                    ("the classifier model", models["classifier"])])
 
-        with imagery_source(imagery) as source:
+        with imagery_source(imagery, **xyz_options) as source:
             result = detect_crossings(
                 osm=osm_path,
                 imagery=source,
                 mode=mode,
+                network=NETWORKS[self.parameterAsEnum(parameters, "NETWORK", context)],
+                threads=self.parameterAsInt(parameters, "THREADS", context),
+                attribution=attribution or xyz_options.get("attribution"),
                 bbox=bbox,
                 osm_margin_m=osm_margin,
                 score_threshold=score,

@@ -3,6 +3,7 @@
 from qgis.core import (
     QgsProcessingOutputMultipleLayers,
     QgsProcessingOutputNumber,
+    QgsProcessingParameterEnum,
     QgsProcessingParameterExtent,
     QgsProcessingParameterFileDestination,
     QgsProcessingParameterNumber,
@@ -50,6 +51,17 @@ class RoadModelAlgorithm(ZebraAlgorithm):
             "dual carriageway crossing gives one intersection rather than four.",
         )
         self.add(
+            QgsProcessingParameterEnum(
+                "NETWORK",
+                self.tr("Streets"),
+                options=[self.tr("Public streets (no service roads)"), self.tr("Streets and service roads")],
+                defaultValue=0,
+            ),
+            "Which OSM ways are streets: public streets (the command line's --network drive), or also "
+            "service roads (drive_service: car park entrances, campus and hospital roads).",
+            advanced=True,
+        )
+        self.add(
             QgsProcessingParameterFileDestination(
                 "OUTPUT", self.tr("Output GeoPackage"), fileFilter=GPKG_FILE_FILTER
             ),
@@ -74,7 +86,8 @@ class RoadModelAlgorithm(ZebraAlgorithm):
         output = self.parameterAsFileOutput(parameters, "OUTPUT", context)
         check_gpkg_output(output, [("the OpenStreetMap input", osm_path)])
 
-        model = road_model_from_file(osm_path, bbox=bbox, tolerance_m=tolerance, progress=progress)
+        network = ("drive", "drive_service")[self.parameterAsEnum(parameters, "NETWORK", context)]
+        model = road_model_from_file(osm_path, bbox=bbox, tolerance_m=tolerance, network=network, progress=progress)
         layers = {name: getattr(model, name) for name in LAYERS}
         self.check_cancelled(feedback)
         feedback.pushInfo(
@@ -82,7 +95,8 @@ class RoadModelAlgorithm(ZebraAlgorithm):
             + f" (CRS {model.crs.to_string()})"
         )
         run_info = collect_run_info(
-            tool="qgis:zebra_crossings:roads", osm=osm_path, bbox=bbox, tolerance_m=tolerance
+            tool="qgis:zebra_crossings:roads", osm=osm_path, bbox=bbox, tolerance_m=tolerance, network=network,
+            **{f"road_model.{k}": v for k, v in model.stats.items()},
         )
         write_geopackage(output, layers, run_info=run_info, overwrite=True, descriptions=layer_descriptions(layers))
         uris = load_on_completion(context, output, list(LAYERS), "OUTPUT")
