@@ -56,7 +56,7 @@ def test_build_script_makes_installable_zip(tmp_path):
         "LICENSE",
     ):
         assert f"zebra_crossings/{required}" in names, required
-    for alg in ("detect", "roads", "orientation", "verify"):
+    for alg in ("detect", "roads", "orientation", "verify", "export_osm"):
         assert f"zebra_crossings/algorithms/{alg}.py" in names
     assert not [n for n in names if "__pycache__" in n or n.endswith(".pyc")]
     expected = {

@@ -23,7 +23,7 @@ def plugin_version():
 
 
 class ZebraCrossingsProvider(QgsProcessingProvider):
-    """Algorithms: detect, roads, orientation, verify (ids ``zebra_crossings:<name>``)."""
+    """Algorithms: detect, roads, orientation, verify, export_osm (ids ``zebra_crossings:<name>``)."""
 
     def id(self):
         return PROVIDER_ID

@@ -6,7 +6,7 @@ import sys
 
 import pytest
 
-ALGORITHMS = ("detect", "roads", "orientation", "verify")
+ALGORITHMS = ("detect", "roads", "orientation", "verify", "export_osm")
 ROAD_LAYERS = ("roads", "intersections", "blocks", "osm_crossings")
 
 
@@ -31,7 +31,7 @@ def read(path, layer):
 # --- provider -----------------------------------------------------------------------------------
 
 
-def test_provider_lists_four_algorithms_with_help(qgis_app):
+def test_provider_lists_five_algorithms_with_help(qgis_app):
     from qgis.core import QgsApplication
 
     provider = QgsApplication.processingRegistry().providerById("zebra_crossings")
@@ -741,3 +741,36 @@ def test_imagery_from_gdal_and_xyz_layers(qgis_app, sample_ortho):
                                          "headers": {"Referer": "https://maps.example.org/"}}
     assert xyz_layer_options(tif) == {}
     del xyz, tif, retina
+
+
+def test_export_osm_writes_the_review_file_the_library_writes(qgis_app, sample_osm, sample_ortho, tmp_path,
+                                                              feedback_factory):
+    """The mapper's JOSM file from QGIS (it needed the command line): the same file as
+    write_osm_review, a synthetic run refused unless allowed, in one line."""
+    import bz2
+    import re
+
+    import processing
+    from qgis.core import QgsProcessingException
+
+    from zebra_gis.export.osm import write_osm_review
+    from zebra_gis.pipeline import detect_crossings, write_result
+
+    stamped = tmp_path / "stamped.osm"  # the sample's objects with metadata, as an extract has it
+    xml = bz2.decompress(open(sample_osm, "rb").read()).decode()
+    stamped.write_text(re.sub(r'(<(?:node|way|relation) id="-?\d+")', r'\1 timestamp="2024-05-01T10:00:00Z"', xml))
+    gpkg = tmp_path / "d.gpkg"
+    write_result(detect_crossings(osm=sample_osm, imagery=sample_ortho, bbox=(2.3595, 48.8615, 2.3625, 48.8635)), gpkg)
+    params = {"INPUT": str(gpkg), "OSM": str(stamped), "OUTPUT": str(tmp_path / "qgis.osm")}
+    with pytest.raises(QgsProcessingException, match="synth") as ei:
+        processing.run("zebra_crossings:export_osm", params)
+    assert "\n" not in str(ei.value) and "Traceback" not in str(ei.value)
+    fb = feedback_factory()
+    res = processing.run("zebra_crossings:export_osm", {**params, "ALLOW_SYNTHETIC": True}, feedback=fb)
+    want = write_osm_review(gpkg, tmp_path / "lib.osm", osm=stamped, allow_synthetic=True)
+    assert (res["N_NEW"], res["N_TAGGED"], res["N_MARKED"]) == (want["nodes_new"], want["nodes_tagged"],
+                                                                want["nodes_marked"])
+    assert res["N_MARKED"] >= 3 and res["OUTPUT_FILE"] == str(tmp_path / "qgis.osm")
+    drop = re.compile(r"<!--.*?-->", re.S)  # the header names the output's own path
+    assert drop.sub("", (tmp_path / "qgis.osm").read_text()) == drop.sub("", (tmp_path / "lib.osm").read_text())
+    assert fb.progress[-1] == 100 and any("open " in i and "JOSM" in i for i in fb.infos)

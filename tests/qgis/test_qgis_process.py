@@ -52,7 +52,7 @@ def test_plugin_is_listed_and_loaded(qgis_env):
     assert res.returncode == 0
     assert "* zebra_crossings" in res.stdout  # '*': loaded, with a Processing provider
     res = qgis_process(qgis_env, "list")
-    for name in ("detect", "roads", "orientation", "verify"):
+    for name in ("detect", "roads", "orientation", "verify", "export_osm"):
         assert f"zebra_crossings:{name}" in res.stdout
 
 
