@@ -460,3 +460,25 @@ def test_a_roundabout_alone_and_a_network_shorter_than_the_tolerance_load(tmp_pa
     s = R.road_model_from_file(short)
     assert len(s.roads) == 1 and s.roads.length_m.iloc[0] == pytest.approx(11.0, abs=0.1)
     assert len(s.intersections) == 0 and list(s.intersections.columns)[:2] == ["intersection_id", "street_count"]
+
+
+def test_the_road_model_does_not_depend_on_python_s_string_hashing() -> None:
+    """A segment merged from two ways (unclassified + residential) took either class, and so a
+    width of 6.5 or 6.0 m, by the process's hash seed (osmnx builds the lists from sets): synth
+    renders and blocks differed from run to run. The widest class now wins, lists are sorted."""
+    import os
+    import subprocess
+    import sys
+
+    code = ("from zebra_gis.roads import road_model_from_file\n"
+            f"m = road_model_from_file({str(MONACO)!r})\n"
+            "r = m.roads\n"
+            "print(list(r.highway), [round(w, 3) for w in r.width_m], list(r.name.fillna('')), "
+            "round(float(m.blocks.area.sum()), 3))\n")
+    outs = set()
+    for seed in ("1", "2", "3", "4"):
+        r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300,
+                           env={**os.environ, "PYTHONHASHSEED": seed})
+        assert r.returncode == 0, r.stderr
+        outs.add(r.stdout)
+    assert len(outs) == 1

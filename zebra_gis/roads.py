@@ -436,9 +436,14 @@ def roads_from_graph(G: nx.MultiDiGraph, *, tram_lines: gpd.GeoSeries | gpd.GeoD
     n = len(edges)
 
     def col(name: str) -> list[Any]:
-        return list(edges[name]) if name in edges.columns else [None] * n
+        # a segment merged from several ways holds lists, which osmnx builds from sets: their order
+        # follows Python's string hashing and changed from run to run (a width of 6.5 or 6.0 m)
+        vals = list(edges[name]) if name in edges.columns else [None] * n
+        return [sorted(v, key=str) if isinstance(v, list) and name != "osmid" else v for v in vals]
 
-    highway = [_str_or_none(h) or "road" for h in col("highway")]
+    # of a merged segment's classes the widest (unclassified + residential: unclassified)
+    highway = [max(h, key=lambda c: (DEFAULT_WIDTHS_M.get(str(c), 0.0), str(c))) if isinstance(h, list) and h
+               else _str_or_none(h) or "road" for h in col("highway")]
     widths, sources = [], []
     for hw, w, wc, ln in zip(highway, col("width"), col("width:carriageway"), col("lanes"), strict=True):
         wv, src = estimate_width(hw, wc if parse_width_m(wc) is not None else w, ln)
