@@ -111,7 +111,7 @@ def _bad_inputs(tmp_path: Path) -> dict[str, list[str]]:
     bounds.write_text('<?xml version="1.0"?><osm version="0.6">'
                       '<bounds minlat="48.85" minlon="2.30" maxlat="48.86" maxlon="2.31"/></osm>')
     return {
-        "not OSM data; ask Overpass for [out:xml]": ["--osm", str(overpass)],
+        "not OSM data; pass --osm overpass --bbox": ["--osm", str(overpass)],
         "header's bounds 2.3,48.85,2.31,48.86 hold none": ["--osm", str(bounds)],
         "looks like latitude first: W,S,E,N is longitude first, here 2.36,48.86,2.37,48.866":
             ["--osm", str(PARIS), "--bbox", "48.860,2.360,48.866,2.370"],
@@ -124,7 +124,7 @@ def _bad_inputs(tmp_path: Path) -> dict[str, list[str]]:
 
 
 @pytest.mark.parametrize("case", ["not found", "unsupported", "corrupt", "outside the data", "no roads",
-                                  "not OSM data; ask Overpass for [out:xml]",
+                                  "not OSM data; pass --osm overpass --bbox",
                                   "header's bounds 2.3,48.85,2.31,48.86 hold none",
                                   "looks like latitude first: W,S,E,N is longitude first, here 2.36,48.86,2.37,48.866"])
 def test_roads_errors_are_one_line(tmp_path: Path, case: str) -> None:
