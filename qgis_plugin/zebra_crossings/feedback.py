@@ -3,6 +3,7 @@
 import contextlib
 import logging
 import os
+import re
 import traceback
 import warnings
 
@@ -71,7 +72,7 @@ class _FeedbackHandler(logging.Handler):
 
     def emit(self, record):
         try:
-            self.push(self.format(record))
+            self.push(qgis_wording(self.format(record)))
         except Exception:  # never let logging break a run
             pass
 
@@ -100,7 +101,7 @@ def library_warnings(feedback=None):
         if issubclass(category, (DeprecationWarning, PendingDeprecationWarning, FutureWarning)) or text in shown:
             return
         shown.add(text)
-        push(text)
+        push(qgis_wording(text))
 
     with warnings.catch_warnings():
         warnings.simplefilter("always")
@@ -110,6 +111,25 @@ def library_warnings(feedback=None):
         finally:
             logger.removeHandler(handler)
             logger.setLevel(level)
+
+
+#: The library's messages name command-line options; in QGIS they name the parameters.
+_QGIS_WORDS = (
+    (re.compile(r"--max-zoom \(max_zoom=\)|--max-zoom"), "the XYZ layer's maximum zoom (zmax)"),
+    (re.compile(r"--mode corridors"), "MODE 'Along streets (corridors)'"),
+    (re.compile(r"--osm-margin"), "the OSM margin (OSM_MARGIN)"),
+    (re.compile(r"--bbox"), "the area of interest (BBOX)"),
+    (re.compile(r"--imagery"), "the orthophoto (IMAGERY)"),
+    (re.compile(r"--osm(?![\w-])"), "the OpenStreetMap file (OSM)"),
+    (re.compile(r"--(detector|classifier)\b"), lambda m: m.group(1).upper()),
+)
+
+
+def qgis_wording(text):
+    """``text`` with the command-line options it names replaced by the Processing parameters."""
+    for pattern, repl in _QGIS_WORDS:
+        text = pattern.sub(repl, text)
+    return text
 
 
 @contextlib.contextmanager
@@ -131,7 +151,7 @@ def library_errors(feedback=None):
     except ZebraGisError as exc:
         if feedback is not None and os.environ.get("ZEBRA_GIS_DEBUG"):
             feedback.reportError(traceback.format_exc())
-        raise QgsProcessingException(str(exc)) from None
+        raise QgsProcessingException(qgis_wording(str(exc))) from None
     except OSError as exc:  # a file-system error the library did not anticipate (permissions, a full disk)
         if feedback is not None and os.environ.get("ZEBRA_GIS_DEBUG"):
             feedback.reportError(traceback.format_exc())

@@ -260,13 +260,15 @@ def crossing_layer_output(alg, parameters, context, files=(), layers=()):
     return output, path, layer
 
 
-def write_crossing_layer(context, output, path, layer, crossings, run_info):
+def write_crossing_layer(context, output, path, layer, crossings, run_info, description=""):
     """Add ``crossings`` as ``layer`` to the GeoPackage ``path`` (its other layers kept), with the
-    crossings style, to be loaded when the run ends; returns its URI."""
+    crossings style and ``description`` (what it holds, whose data), to be loaded when the run
+    ends; returns its URI."""
     from zebra_gis.export.gpkg import default_style, write_geopackage
 
     write_geopackage(path, {layer: crossings}, run_info=run_info, update=True,
-                     styles={layer: default_style("crossings")})
+                     styles={layer: default_style("crossings")},
+                     descriptions={layer: description} if description else None)
     replace_load_on_completion(context, output, path, layer)
     return layer_uri(path, layer)
 

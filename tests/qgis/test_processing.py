@@ -243,6 +243,25 @@ def test_library_error_is_one_clear_processing_error(qgis_app, tmp_path, feedbac
     assert not (tmp_path / "o.gpkg").exists()
 
 
+def test_library_messages_name_the_processing_parameters(qgis_app, sample_osm, sample_ortho, tmp_path):
+    """The library's messages name command-line options (--bbox, --max-zoom); in QGIS they name
+    the parameters a user can set there."""
+    import processing
+    from qgis.core import QgsProcessingException
+    from zebra_crossings.feedback import qgis_wording
+
+    assert qgis_wording("give a bbox (W,S,E,N) or leave --bbox out; pass --max-zoom (max_zoom=)") == (
+        "give a bbox (W,S,E,N) or leave the area of interest (BBOX) out; pass the XYZ layer's maximum zoom (zmax)")
+    assert qgis_wording("use --mode corridors, or --osm FILE with --osm-margin; --osm-x stays") == (
+        "use MODE 'Along streets (corridors)', or the OpenStreetMap file (OSM) FILE with the OSM margin "
+        "(OSM_MARGIN); --osm-x stays")
+    with pytest.raises(QgsProcessingException) as ei:  # a bbox beside the imagery
+        processing.run("zebra_crossings:detect", {"OSM": sample_osm, "IMAGERY": sample_ortho,
+                                                  "BBOX": "2.4122,2.4222,48.8605,48.8645 [EPSG:4326]",
+                                                  "OUTPUT": str(tmp_path / "far.gpkg")})
+    assert "--" not in str(ei.value) and "(BBOX)" in str(ei.value), str(ei.value)
+
+
 def test_output_in_a_folder_that_is_a_file_is_one_clear_processing_error(qgis_app, sample_osm, tmp_path,
                                                                           feedback_factory):
     import processing
@@ -307,7 +326,10 @@ def test_verify_into_the_input_geopackage_adds_its_layer_and_keeps_the_others(
         k: v for k, v in before.items() if k not in ("layer_styles", "run_info")}
     with sqlite3.connect(shared) as con:
         styled = {r[0] for r in con.execute("SELECT f_table_name FROM layer_styles")}
+        described = dict(con.execute("SELECT table_name, description FROM gpkg_contents").fetchall())
     assert {"verified", "roads", "blocks"} <= styled
+    # the added layer says what it holds and whose data (the ODbL's attribution), like the others
+    assert "location rule" in described["verified"] and "© OpenStreetMap contributors" in described["verified"]
     assert run_info(shared)["verified:tool"] == "qgis:zebra_crossings:verify"
     with pytest.raises(QgsProcessingException, match="output layer 'blocks' of shared.gpkg is the city blocks layer"):
         processing.run("zebra_crossings:verify", {**params, "OUTPUT": f"{shared}|layername=blocks"},

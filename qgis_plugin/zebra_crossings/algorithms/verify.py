@@ -172,7 +172,13 @@ class VerifyCrossingsAlgorithm(ZebraAlgorithm):
         n_valid = int(verified["loc_valid"].sum()) if len(verified) else 0
         feedback.pushInfo(f"{n_valid} of {len(verified)} crossings are location-valid")
         run_info = collect_run_info(tool="qgis:zebra_crossings:verify", road_model=source)
-        uri = write_crossing_layer(context, output, path, layer, verified, run_info)
+        from zebra_gis.export.gpkg import OSM_ATTRIBUTION
+
+        uri = write_crossing_layer(
+            context, output, path, layer, verified, run_info,
+            f"Crossings checked by zebra_gis's location rule (on a street, near two city blocks). Street data "
+            f"{OSM_ATTRIBUTION}.",
+        )
         return {"OUTPUT": uri, "N_VALID": n_valid, "N_CROSSINGS": len(verified)}
 
 
