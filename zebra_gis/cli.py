@@ -390,18 +390,11 @@ def demo_command(ctx, out, mode) -> None:
 @command_errors
 def export_osm_command(gpkg, out, osm_path, overwrite, mapped, allow_synthetic, max_dist_m) -> None:
     """Write verified crossings missing from OSM as a JOSM review file (never uploads)."""
-    from zebra_gis.export.osm import write_osm_review
+    from zebra_gis.export.osm import review_summary, write_osm_review
 
     s = write_osm_review(gpkg, out, osm=osm_path, overwrite=overwrite, mapped=mapped, allow_synthetic=allow_synthetic,
                          max_dist_m=max_dist_m)
-    click.echo(
-        f"{out}: {s['nodes_new']} new crossing nodes in {s['ways_modified']} ways, {s['nodes_tagged']} existing "
-        f"nodes made crossings, {s['nodes_marked']} OSM crossings given crossing:markings=zebra, "
-        + (f"{s['carriageways']} crossings painted over both carriageways given a node on each, "
-           if s.get("carriageways") else "")
-        + f"{s['nodes_flagged']} tagged unmarked flagged (fixme), {s['duplicates']} duplicates and "
-        f"{s['skipped_far']} far from a road skipped; open it in JOSM and read the comment at its top"
-    )
+    click.echo(review_summary(s, out))
 
 
 def _synth_options(func: Callable[..., Any]) -> Callable[..., Any]:

@@ -192,8 +192,9 @@ def check_osm_path(path: str | os.PathLike[str]) -> Path:
     if p.is_dir():
         raise InputFileNotFoundError(f"{p} is a folder, not an OSM file; give the path of a .osm/.osm.pbf file")
     name = p.name.lower()
-    found = _sniff_osm(p)
-    if found is None and _looks_like_json(p):
+    head = _head(p)
+    found = _sniff_osm(head)
+    if found is None and head.lstrip(b"\xef\xbb\xbf \t\r\n").startswith((b"{", b"[")):
         raise UnsupportedFormatError(
             f"{p.name} holds JSON (an Overpass [out:json] response or GeoJSON), not OSM data; pass --osm overpass "
             "--bbox W,S,E,N to download the area as OSM XML, ask Overpass for [out:xml] with 'out meta;' and save "
@@ -221,14 +222,13 @@ _OSM_KINDS = {"xml": ("OSM XML", ".osm"), "bz2": ("bzip2-compressed data", ".osm
               "gz": ("gzip-compressed data", ".osm.gz"), "pbf": ("OSM PBF data", ".osm.pbf")}
 
 
-def _looks_like_json(p: Path) -> bool:
-    """The file starts (after a byte-order mark and blanks) with ``{`` or ``[``."""
+def _head(p: Path) -> bytes:
+    """The first 64 bytes of ``p`` (b"" when unreadable), which say what it holds."""
     try:
         with open(p, "rb") as fh:
-            head = fh.read(64)
+            return fh.read(64)
     except OSError:
-        return False
-    return head.lstrip(b"\xef\xbb\xbf \t\r\n").startswith((b"{", b"["))
+        return b""
 
 
 def swapped_bbox_hint(bbox: BBox, bounds: BBox) -> str:
@@ -243,14 +243,10 @@ def swapped_bbox_hint(bbox: BBox, bounds: BBox) -> str:
     return ""
 
 
-def _sniff_osm(p: Path) -> str | None:
-    """The kind of OSM file ``p`` holds by its first bytes (``"xml"``, ``"bz2"``, ``"gz"``, ``"pbf"``),
-    or None when they say nothing (empty, unreadable or another format)."""
-    try:
-        with open(p, "rb") as fh:
-            head = fh.read(64)
-    except OSError:
-        return None
+def _sniff_osm(head: bytes) -> str | None:
+    """The kind of OSM file a file's first bytes ``head`` (:func:`_head`) say it is (``"xml"``,
+    ``"bz2"``, ``"gz"``, ``"pbf"``), or None when they say nothing (empty, unreadable or another
+    format)."""
     if head.startswith(b"BZh"):
         return "bz2"
     if head.startswith(b"\x1f\x8b"):

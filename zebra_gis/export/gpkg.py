@@ -108,6 +108,16 @@ _IMAGERY_LAYERS = {
 }
 
 
+def imagery_label(imagery: str | os.PathLike) -> str:
+    """How a layer description names imagery: a URL as given (already redacted), a file by its
+    name (not where it lay on the machine that ran), a glob with its folder's name."""
+    name = os.fspath(imagery)
+    if "://" in name:
+        return name
+    p = Path(name)
+    return p.name if p.name and "*" not in p.name else f"{p.parent.name}/{p.name}"
+
+
 def layer_descriptions(
     names: Iterable[str], *, imagery: str | None = None, imagery_attribution: str | None = None
 ) -> dict[str, str]:
@@ -135,11 +145,7 @@ def layer_descriptions(
 
     seen = ""
     if imagery:
-        name = str(imagery)
-        if "://" not in name:  # a file's name, not where it lay on the machine that ran
-            p = Path(name)
-            name = p.name if p.name and "*" not in p.name else f"{p.parent.name}/{p.name}"
-        seen = f"; found by zebra_gis {__version__} in {name}"
+        seen = f"; found by zebra_gis {__version__} in {imagery_label(imagery)}"
     if imagery_attribution:
         seen += f" (imagery {imagery_attribution})"
     for name in names:

@@ -52,7 +52,8 @@ from zebra_gis.roads import NOT_A_CROSSING, is_crossing_node
 
 log = logging.getLogger(__name__)
 
-__all__ = ["ROAD_CLASSES", "PATH_CLASSES", "OsmWays", "read_road_ways", "osm_review_xml", "write_osm_review"]
+__all__ = ["ROAD_CLASSES", "PATH_CLASSES", "OsmWays", "read_road_ways", "osm_review_xml", "write_osm_review",
+           "review_summary"]
 
 #: Highway values whose ways may receive a crossing node.
 ROAD_CLASSES = frozenset(
@@ -583,6 +584,18 @@ def write_osm_review(
     write_atomically(out, lambda t: t.write_bytes(data), fix="choose a writable path")
     log.info("wrote %s: %s", out, stats)
     return stats
+
+
+def review_summary(stats: dict[str, int], out: str | os.PathLike[str]) -> str:
+    """One line saying what :func:`write_osm_review` wrote into ``out`` (the CLI and QGIS print it)."""
+    return (
+        f"{out}: {stats['nodes_new']} new crossing nodes in {stats['ways_modified']} ways, {stats['nodes_tagged']} "
+        f"existing nodes made crossings, {stats['nodes_marked']} OSM crossings given crossing:markings=zebra, "
+        + (f"{stats['carriageways']} crossings painted over both carriageways given a node on each, "
+           if stats.get("carriageways") else "")
+        + f"{stats['nodes_flagged']} tagged unmarked flagged (fixme), {stats['duplicates']} duplicates and "
+        f"{stats['skipped_far']} far from a road skipped; open it in JOSM and read the comment at its top"
+    )
 
 
 def _header(gpkg: Path, run_info: dict[str, str], ways: OsmWays, *, synthetic: bool) -> str:

@@ -2,7 +2,7 @@
 
 import os
 
-from qgis.core import QgsProcessingAlgorithm, QgsProcessingParameterFile
+from qgis.core import QgsProcessingAlgorithm, QgsProcessingParameterEnum, QgsProcessingParameterFile
 from qgis.PyQt.QtCore import QCoreApplication
 from qgis.PyQt.QtGui import QIcon
 
@@ -25,6 +25,10 @@ BBOX_HELP = (
     "Optional area of interest (any CRS; converted to WGS84). Only roads touching it are used. "
     "Leave empty for the whole file."
 )
+
+
+#: The ``network`` values of :meth:`ZebraAlgorithm.add_network_parameter`'s choices.
+NETWORKS = ("drive", "drive_service")
 
 
 class ZebraAlgorithm(QgsProcessingAlgorithm):
@@ -89,6 +93,24 @@ class ZebraAlgorithm(QgsProcessingAlgorithm):
             ),
             OSM_HELP,
         )
+
+    def add_network_parameter(self, name="NETWORK"):
+        """Which OSM ways are streets (the command line's ``--network``; see :meth:`network`)."""
+        return self.add(
+            QgsProcessingParameterEnum(
+                name,
+                self.tr("Streets"),
+                options=[self.tr("Public streets (no service roads)"), self.tr("Streets and service roads")],
+                defaultValue=0,
+            ),
+            "Which OSM ways are streets: public streets (the command line's --network drive), or also "
+            "service roads (drive_service: crossings at car park entrances, campus and hospital roads).",
+            advanced=True,
+        )
+
+    def network(self, parameters, context, name="NETWORK"):
+        """The library's ``network`` for the choice of :meth:`add_network_parameter`."""
+        return NETWORKS[self.parameterAsEnum(parameters, name, context)]
 
     # -- execution -----------------------------------------------------------------------------
 

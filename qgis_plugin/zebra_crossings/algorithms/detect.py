@@ -26,7 +26,6 @@ from ..qgis_io import (
 from .base import GPKG_FILE_FILTER, ZebraAlgorithm
 
 MODES = ("intersections", "corridors")
-NETWORKS = ("drive", "drive_service")
 
 
 class DetectCrossingsAlgorithm(ZebraAlgorithm):
@@ -76,17 +75,7 @@ class DetectCrossingsAlgorithm(ZebraAlgorithm):
             "At intersections: one chip around each street intersection (fast; the paper's method). "
             "Along streets: chips covering every carriageway (slower; also finds mid-block crossings).",
         )
-        self.add(
-            QgsProcessingParameterEnum(
-                "NETWORK",
-                self.tr("Streets"),
-                options=[self.tr("Public streets (no service roads)"), self.tr("Streets and service roads")],
-                defaultValue=0,
-            ),
-            "Which OSM ways are streets: public streets (the command line's --network drive), or also "
-            "service roads (drive_service: crossings at car park entrances, campus and hospital roads).",
-            advanced=True,
-        )
+        self.add_network_parameter()
         self.add(
             QgsProcessingParameterNumber(
                 "SCORE_THRESHOLD",
@@ -217,7 +206,7 @@ class DetectCrossingsAlgorithm(ZebraAlgorithm):
                 osm=osm_path,
                 imagery=source,
                 mode=mode,
-                network=NETWORKS[self.parameterAsEnum(parameters, "NETWORK", context)],
+                network=self.network(parameters, context),
                 threads=self.parameterAsInt(parameters, "THREADS", context),
                 attribution=attribution or xyz_options.get("attribution"),
                 bbox=bbox,

@@ -77,7 +77,7 @@ class ExportOsmAlgorithm(ZebraAlgorithm):
             self.addOutput(QgsProcessingOutputNumber(key, self.tr(label)))
 
     def run_library(self, parameters, context, feedback, progress):
-        from zebra_gis.export.osm import write_osm_review
+        from zebra_gis.export.osm import review_summary, write_osm_review
 
         gpkg = self.parameterAsFile(parameters, "INPUT", context)
         osm = self.parameterAsFile(parameters, "OSM", context) or None
@@ -90,11 +90,6 @@ class ExportOsmAlgorithm(ZebraAlgorithm):
             max_dist_m=self.parameterAsDouble(parameters, "MAX_DIST", context),
         )
         progress(1, 1, "")
-        feedback.pushInfo(
-            f"{stats['nodes_new']} new crossing nodes in {stats['ways_modified']} ways, {stats['nodes_tagged']} "
-            f"existing nodes made crossings, {stats['nodes_marked']} OSM crossings given crossing:markings=zebra, "
-            f"{stats['duplicates']} duplicates and {stats['skipped_far']} far from a road skipped; open "
-            f"{output} in JOSM and read the comment at its top"
-        )
+        feedback.pushInfo(review_summary(stats, output))
         return {"OUTPUT": output, "OUTPUT_FILE": output, "N_NEW": stats["nodes_new"],
                 "N_TAGGED": stats["nodes_tagged"], "N_MARKED": stats["nodes_marked"]}

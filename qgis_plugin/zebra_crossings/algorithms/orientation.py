@@ -113,9 +113,8 @@ class OrientationAlgorithm(ZebraAlgorithm):
         run_info = collect_run_info(
             tool="qgis:zebra_crossings:orientation", imagery=imagery, method=method
         )
-        import os
+        from zebra_gis.export.gpkg import imagery_label
 
-        name = imagery if "://" in str(imagery) else os.path.basename(str(imagery))
         return {"OUTPUT": write_crossing_layer(
             context, output, path, layer, oriented, run_info,
-            f"Crossings with their orientation measured by zebra_gis ({method}) in {name}.")}
+            f"Crossings with their orientation measured by zebra_gis ({method}) in {imagery_label(imagery)}.")}

@@ -3,7 +3,6 @@
 from qgis.core import (
     QgsProcessingOutputMultipleLayers,
     QgsProcessingOutputNumber,
-    QgsProcessingParameterEnum,
     QgsProcessingParameterExtent,
     QgsProcessingParameterFileDestination,
     QgsProcessingParameterNumber,
@@ -50,17 +49,7 @@ class RoadModelAlgorithm(ZebraAlgorithm):
             "Street nodes closer than this (metres) are merged into one intersection, so that a "
             "dual carriageway crossing gives one intersection rather than four.",
         )
-        self.add(
-            QgsProcessingParameterEnum(
-                "NETWORK",
-                self.tr("Streets"),
-                options=[self.tr("Public streets (no service roads)"), self.tr("Streets and service roads")],
-                defaultValue=0,
-            ),
-            "Which OSM ways are streets: public streets (the command line's --network drive), or also "
-            "service roads (drive_service: car park entrances, campus and hospital roads).",
-            advanced=True,
-        )
+        self.add_network_parameter()
         self.add(
             QgsProcessingParameterFileDestination(
                 "OUTPUT", self.tr("Output GeoPackage"), fileFilter=GPKG_FILE_FILTER
@@ -86,7 +75,7 @@ class RoadModelAlgorithm(ZebraAlgorithm):
         output = self.parameterAsFileOutput(parameters, "OUTPUT", context)
         check_gpkg_output(output, [("the OpenStreetMap input", osm_path)])
 
-        network = ("drive", "drive_service")[self.parameterAsEnum(parameters, "NETWORK", context)]
+        network = self.network(parameters, context)
         model = road_model_from_file(osm_path, bbox=bbox, tolerance_m=tolerance, network=network, progress=progress)
         layers = {name: getattr(model, name) for name in LAYERS}
         self.check_cancelled(feedback)
