@@ -20,7 +20,7 @@ from affine import Affine
 from rasterio.enums import Resampling
 from tileserver import TileServer
 
-from zebra_gis.errors import ImageryError, ServiceError
+from zebra_gis.errors import ImageryError, OptionError, ServiceError
 from zebra_gis.imagery.geotiff import GeoTiffSource, write_geotiff
 from zebra_gis.imagery.xyz import (
     XYZSource,
@@ -313,6 +313,95 @@ def test_a_damaged_cache_file_is_fetched_again_in_the_same_run(server, tmp_path)
         assert b.stats["corrupt"] == 0 and b.stats["failures"] == 0 and b.stats["requests"] == 1
     assert [r[1] for r in server.log] == [_tile_path(t)]
     assert c2.valid.all() and np.array_equal(c1.image, c2.image)
+
+
+def _tile_files(folder) -> dict[str, int]:
+    return {str(p.relative_to(folder)): p.stat().st_size for p in folder.rglob("*.tile")}
+
+
+def test_the_cache_bound_removes_the_least_recently_used_tiles(server, tmp_path):
+    """Three areas cached, the first read again (used): a bound below the total removes the
+    tiles of the area not used since, keeps those used and those just written."""
+    import os
+
+    from zebra_gis.imagery.xyz import CACHE_MARKER
+
+    cache = tmp_path / "cache"
+    west, east, north = (CX - 30.0, CY), (CX + 30.0, CY), (CX, CY + 30.0)
+    with _src(server, tmp_path) as a:
+        a.read_chip(west, size_m=20.0, gsd=GSD, crs=UTM)
+    t_west = _tile_files(cache)
+    with _src(server, tmp_path) as b:
+        b.read_chip(east, size_m=20.0, gsd=GSD, crs=UTM)
+    t_east = {k: v for k, v in _tile_files(cache).items() if k not in t_west}
+    assert t_east  # tiles only the east chip needs
+    old = time.time() - 3600
+    for p in cache.rglob("*.tile"):
+        os.utime(p, (old, old))
+    with _src(server, tmp_path) as c:  # reads the west tiles from the cache: used now
+        c.read_chip(west, size_m=20.0, gsd=GSD, crs=UTM)
+        assert c.stats["requests"] == 0 and c.stats["cache_pruned"] == 0
+    before = _tile_files(cache)
+    t_north = None
+    kept_mb = None
+    with _src(server, tmp_path) as d:
+        d.read_chip(north, size_m=20.0, gsd=GSD, crs=UTM)
+        t_north = {k: v for k, v in _tile_files(cache).items() if k not in before}
+        assert t_north and d.stats["requests"] == len(t_north)
+        keep = {**t_west, **t_north}
+        kept_mb = sum(keep.values()) / 1e6
+        d.cache_max_mb = kept_mb / 0.9  # the bound that fits the used and new tiles exactly
+        total = sum(_tile_files(cache).values()) / 1e6
+        assert total > d.cache_max_mb  # over it: the close prunes
+    after = _tile_files(cache)
+    assert set(keep) <= set(after)  # used recently or just written: kept
+    assert not set(t_east) & set(after)  # not used since: removed
+    assert d.stats["cache_pruned"] == len(t_east) and sum(after.values()) / 1e6 <= kept_mb + 1e-9
+    assert (cache / CACHE_MARKER).exists()
+    # through the option: a run under its bound prunes nothing
+    with _src(server, tmp_path, cache_max_mb=1000.0) as e:
+        e.read_chip(east, size_m=20.0, gsd=GSD, crs=UTM)
+        assert e.stats["requests"] == len(t_east)
+    assert e.stats["cache_pruned"] == 0 and set(t_east) <= set(_tile_files(cache))
+
+
+def test_the_per_user_cache_is_bounded_over_all_its_services(server, tmp_path, monkeypatch):
+    import os
+
+    from zebra_gis.imagery.xyz import DEFAULT_CACHE_MAX_MB, default_cache_dir, prune_tile_cache
+
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
+    root = tmp_path / "xdg" / "zebra_gis" / "tiles"
+    other = root / "0123456789abcdef" / "19" / "1" / "2.tile"  # an old tile of another service
+    other.parent.mkdir(parents=True)
+    other.write_bytes(b"x" * 200_000)
+    stale = root / "0123456789abcdef" / "19" / "1" / ".3.tile.abcd1234.tmp"  # an interrupted write
+    stale.write_bytes(b"y" * 10)
+    old = time.time() - 7200
+    for p in (other, stale):
+        os.utime(p, (old, old))
+    assert XYZSource(server.template).cache_max_mb == DEFAULT_CACHE_MAX_MB
+    assert _src(server, tmp_path).cache_max_mb is None  # an explicit folder: no bound unless given
+    with XYZSource(server.template, max_zoom=ZOOM, cache_max_mb=0.6) as src:
+        src.read_chip((CX, CY), size_m=20.0, gsd=GSD, crs=UTM)
+        mine = default_cache_dir(server.template)
+        assert mine.parent == root and sum(_tile_files(mine).values()) < 0.54e6  # the bound fits this run
+    assert not other.exists() and not stale.exists() and not other.parent.exists()
+    assert src.stats["cache_pruned"] == 2 and _tile_files(mine)
+    with pytest.raises(OptionError, match="positive number of MB"):
+        prune_tile_cache(root, max_mb=0)
+    with pytest.raises(OptionError, match="cache_max_mb"):
+        XYZSource(server.template, cache_max_mb=-1)
+
+
+def test_the_repeated_image_table_is_bounded(server, tmp_path, monkeypatch):
+    import zebra_gis.imagery.xyz as xyz_mod
+
+    monkeypatch.setattr(xyz_mod, "_DIGESTS_KEPT", 3)
+    with _src(server, tmp_path, cache_dir=False) as src:
+        chip = src.read_chip((CX, CY), size_m=40.0, gsd=GSD, crs=UTM)
+        assert src.stats["tiles"] > 3 and len(src._first_address) == 3
+        assert src.stats["placeholder"] == 0 and chip.valid.mean() > 0.99
 
 
 def test_max_tiles_guard(server, tmp_path):

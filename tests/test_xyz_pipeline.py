@@ -70,7 +70,7 @@ def test_cli_detect_with_a_tile_url_and_the_max_tiles_guard(tmp_path):
         assert not srv.requests_for(prefix="/tiles/")  # refused before any download
         assert not (tmp_path / "g.gpkg").exists()
         ok = subprocess.run([*base, "--attribution", "test tiles", "--tile-size", "256", "--subdomains", "a, b",
-                             "--timeout", "20", "--out", str(tmp_path / "x.gpkg")],
+                             "--timeout", "20", "--tile-cache-max-mb", "500", "--out", str(tmp_path / "x.gpkg")],
                             capture_output=True, text=True, timeout=300)
         assert ok.returncode == 0, ok.stderr
         n_first = len(srv.requests_for(prefix="/tiles/"))

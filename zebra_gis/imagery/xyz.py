@@ -97,6 +97,7 @@ __all__ = [
     "ground_resolution",
     "zoom_for_gsd",
     "default_cache_dir",
+    "prune_tile_cache",
     "default_user_agent",
     "redact_url",
     "EARTH_CIRCUMFERENCE_RES",
@@ -140,6 +141,12 @@ _DEFAULT_MAX_ZOOM_URL = 19
 #: services fill their holes, and a transient 404 must not stay a hole for ever.
 MISSING_MAX_AGE_S = 30 * 24 * 3600.0
 _MEMORY_TILES = 128  # decoded tiles kept in memory per source (adjacent chips share tiles)
+#: Size bound (MB) of the per-user tile cache (all services together) when none is given; an
+#: explicit cache folder has no bound unless one is given.
+DEFAULT_CACHE_MAX_MB = 1024.0
+#: Distinct tile images remembered for the repeated-placeholder check (oldest forgotten first):
+#: placeholders repeat within a few chips, and the table stays a few MB on a city-wide run.
+_DIGESTS_KEPT = 65_536
 #: A decoded tile whose valid pixels span at most this many grey levels in every band is a
 #: placeholder ("no imagery here" in one colour), not imagery: real photographs have sensor noise.
 PLACEHOLDER_MAX_RANGE = 2
@@ -270,11 +277,85 @@ def zoom_for_gsd(gsd: float, lat: float, *, min_zoom: int = 0, max_zoom: int = 2
     return int(min(max(z, min_zoom), max_zoom))
 
 
+def _default_cache_root() -> Path:
+    """Per-user tile cache of all services: ``$XDG_CACHE_HOME/zebra_gis/tiles``."""
+    root = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(root) / "zebra_gis" / "tiles"
+
+
 def default_cache_dir(template: str) -> Path:
     """Per-user tile cache of a template: ``$XDG_CACHE_HOME/zebra_gis/tiles/<sha1(redacted template)[:16]>``."""
-    root = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
     # of the template with its keys redacted: a new API key keeps the cache (the tiles are the same)
-    return Path(root) / "zebra_gis" / "tiles" / hashlib.sha1(redact_url(template).encode("utf-8")).hexdigest()[:16]
+    return _default_cache_root() / hashlib.sha1(redact_url(template).encode("utf-8")).hexdigest()[:16]
+
+
+def prune_tile_cache(folder: str | os.PathLike, *, max_mb: float, keep_fraction: float = 0.9) -> dict[str, int]:
+    """Delete the least recently used tiles of a cache folder until it holds at most ``max_mb``.
+
+    A tile read from the cache is marked used (its modification time), so the tiles of the areas
+    worked on stay and those of old runs go first. When the folder is over ``max_mb`` it is cut to
+    ``keep_fraction * max_mb`` (not pruned again at the next tile). Leftover temporary files of an
+    interrupted write (older than an hour) always go; the cache's marker file stays.
+
+    Parameters
+    ----------
+    folder : str or Path
+        A tile cache folder (``z/x/y.tile``; or the per-user root holding one folder per service).
+    max_mb : float
+        Size bound in megabytes (10**6 bytes); must be positive.
+    keep_fraction : float
+        Fraction of ``max_mb`` left after a prune, in (0, 1].
+
+    Returns
+    -------
+    dict
+        ``files`` and ``bytes`` kept, ``removed`` files and ``freed`` bytes.
+
+    Raises
+    ------
+    OptionError
+        ``max_mb`` not positive or ``keep_fraction`` out of range.
+    """
+    if not (max_mb > 0 and math.isfinite(max_mb)):
+        raise OptionError(f"the tile cache bound must be a positive number of MB, got {max_mb}")
+    if not 0 < keep_fraction <= 1:
+        raise OptionError(f"keep_fraction must be in (0, 1], got {keep_fraction}")
+    entries: list[tuple[float, int, str]] = []
+    removed = freed = 0
+    now = time.time()
+    for root, _dirs, files in os.walk(folder):
+        for name in files:
+            if name == CACHE_MARKER:
+                continue
+            path = os.path.join(root, name)
+            try:
+                st = os.stat(path)
+            except OSError:  # removed meanwhile (another run's prune)
+                continue
+            if name.endswith(".tmp") and now - st.st_mtime > 3600:
+                with contextlib.suppress(OSError):
+                    os.unlink(path)
+                    removed, freed = removed + 1, freed + st.st_size
+                continue
+            entries.append((st.st_mtime, st.st_size, path))
+    total = sum(e[1] for e in entries)
+    if total > max_mb * 1e6:
+        target = keep_fraction * max_mb * 1e6
+        entries.sort()
+        for i, (_mtime, size, path) in enumerate(entries):
+            if total <= target:
+                entries = entries[i:]
+                break
+            with contextlib.suppress(OSError):
+                os.unlink(path)
+                removed, freed, total = removed + 1, freed + size, total - size
+        else:
+            entries = []
+        for root, _dirs, _files in os.walk(folder, topdown=False):  # the z/x folders emptied
+            if root != os.fspath(folder):
+                with contextlib.suppress(OSError):
+                    os.rmdir(root)  # fails unless empty
+    return {"files": len(entries), "bytes": int(total), "removed": removed, "freed": int(freed)}
 
 
 #: Marker file of an explicit tile cache folder: which template (redacted) its tiles belong to.
@@ -455,7 +536,12 @@ class XYZSource:
         resized to it.
     cache_dir : str, Path, False or None
         Disk cache folder; None: :func:`default_cache_dir` of the template; False: no disk cache.
-        Not used for local tiles. The cache never expires: delete the folder to refresh it.
+        Not used for local tiles. Tiles do not expire: delete the folder to refresh it.
+    cache_max_mb : float, optional
+        Size bound of the disk cache in MB, kept by :func:`prune_tile_cache` (least recently used
+        tiles first) when the source closes after writing to it. Default: ``DEFAULT_CACHE_MAX_MB``
+        (1024) for the per-user cache, counted over all its services; no bound for an explicit
+        ``cache_dir`` (a bound given applies to that folder). 0: no bound.
     user_agent : str, optional
         HTTP User-Agent (default :func:`default_user_agent`). Many services (e.g. OSM's) block
         anonymous clients: set one that identifies your application.
@@ -497,7 +583,8 @@ class XYZSource:
         that is no image, e.g. an HTML error page), ``placeholder`` (an image standing for "no
         imagery": one colour, or the same bytes as another tile), ``bytes`` (downloaded), ``tiles`` (tiles used in
         chips), ``chips`` (chips that needed tiles), ``empty_chips`` (of those, chips none of whose
-        tiles could be used).
+        tiles could be used), ``cache_pruned`` (files removed from the disk cache to keep
+        ``cache_max_mb``).
 
     Raises
     ------
@@ -518,6 +605,7 @@ class XYZSource:
         min_zoom: int = 0,
         tile_size: int = 256,
         cache_dir: str | os.PathLike | bool | None = None,
+        cache_max_mb: float | None = None,
         user_agent: str | None = None,
         timeout_s: float = 10.0,
         retries: int = 3,
@@ -569,6 +657,8 @@ class XYZSource:
             self._local = True
         if tile_size <= 0 or max_tiles <= 0 or max_concurrency <= 0 or retries < 0 or timeout_s <= 0:
             raise OptionError("tile_size, max_tiles, max_concurrency and timeout_s must be positive and retries >= 0")
+        if cache_max_mb is not None and not (cache_max_mb >= 0 and math.isfinite(cache_max_mb)):
+            raise OptionError(f"cache_max_mb must be a number of MB >= 0 (0: no bound), got {cache_max_mb}")
         self.template = template
         self.name = redact_url(src if not self._local else template)
         self.crs: CRS = _WEB_MERCATOR
@@ -593,13 +683,23 @@ class XYZSource:
         self.headers = {"User-Agent": self.user_agent, **(headers or {})}
         self.subdomains = list(subdomains) if subdomains else ["a"]
         self.host = "" if self._local else (urllib.parse.urlsplit(template).hostname or "")
+        #: folder whose size ``cache_max_mb`` bounds, and the bound in MB (None: no bound)
+        self._prune_root: Path | None = None
+        self.cache_max_mb: float | None = None
         if cache_dir is False or self._local:
             self.cache_dir: Path | None = None
         elif cache_dir is None or cache_dir is True:
             self.cache_dir = default_cache_dir(template)
+            self.cache_max_mb = DEFAULT_CACHE_MAX_MB if cache_max_mb is None else float(cache_max_mb)
+            self._prune_root = _default_cache_root()
         else:
             self.cache_dir = Path(cache_dir)
             _claim_cache_dir(self.cache_dir, template)
+            self.cache_max_mb = None if cache_max_mb is None else float(cache_max_mb)
+            self._prune_root = self.cache_dir
+        if not self.cache_max_mb:
+            self.cache_max_mb = None
+        self._cache_written = 0  # bytes written to the disk cache by this source
         self.attribution = attribution if attribution is not None else self._default_attribution()
         if bounds is None and self._local and folder_zooms:
             bounds = self._folder_bounds(max(folder_zooms))
@@ -614,10 +714,12 @@ class XYZSource:
         self.stats: dict[str, int] = dict(
             requests=0, cache_hits=0, memory_hits=0, files=0, retries=0, failures=0, missing=0, corrupt=0,
             not_image=0, placeholder=0, bytes=0, tiles=0, chips=0, empty_chips=0, max_zoom=self.max_zoom, tile_size=self.tile_size,
+            cache_pruned=0,
         )
         self._warned_empty = False
         self._lock = threading.Lock()
-        self._first_address: dict[bytes, tuple[int, int, int]] = {}  # tile bytes' digest -> first tile
+        # tile bytes' digest -> first tile address (the newest _DIGESTS_KEPT)
+        self._first_address: OrderedDict[bytes, tuple[int, int, int]] = OrderedDict()
         self._placeholders: set[bytes] = set()  # digests of images served for several tile addresses
         self._mem: OrderedDict[tuple[int, int, int], tuple[np.ndarray, np.ndarray, bytes]] = OrderedDict()
         self._pool: ThreadPoolExecutor | None = None
@@ -806,6 +908,8 @@ class XYZSource:
             with open(tmp, "wb") as fh:
                 fh.write(data)
             os.replace(tmp, path)
+            with self._lock:
+                self._cache_written += len(data)
         except OSError as exc:  # a read-only / full cache must not break the run
             log.warning("cannot write tile cache %s: %s", path, exc)
 
@@ -900,6 +1004,8 @@ class XYZSource:
                     try:
                         data = cpath.read_bytes()
                         from_cache = True
+                        with contextlib.suppress(OSError):  # used now: the last a prune removes
+                            os.utime(cpath)
                     except OSError:
                         data = None
                     dec = _decode(data) if data is not None else None
@@ -962,6 +1068,8 @@ class XYZSource:
             if digest in self._placeholders:
                 return "the same image as other tiles"
             first = self._first_address.setdefault(digest, key)
+            if len(self._first_address) > _DIGESTS_KEPT:
+                self._first_address.popitem(last=False)
             if first != key:
                 self._placeholders.add(digest)
                 return f"the same image as tile {first[0]}/{first[1]}/{first[2]}"
@@ -1148,6 +1256,18 @@ class XYZSource:
         if pool is not None:
             pool.shutdown(wait=True, cancel_futures=True)
         self._mem.clear()
+        self._first_address.clear()
+        if self._prune_root is not None and self._cache_written and self.cache_max_mb:
+            self._cache_written = 0
+            try:
+                kept = prune_tile_cache(self._prune_root, max_mb=self.cache_max_mb)
+            except OSError as exc:  # a cache that cannot be pruned must not fail the run
+                log.warning("cannot prune the tile cache %s: %s", self._prune_root, exc)
+                return
+            self.stats["cache_pruned"] += kept["removed"]
+            if kept["removed"]:
+                log.info("tile cache %s over %g MB: %d least recently used files removed (%.1f MB); %.1f MB kept",
+                         self._prune_root, self.cache_max_mb, kept["removed"], kept["freed"] / 1e6, kept["bytes"] / 1e6)
 
     def __enter__(self) -> XYZSource:
         return self
