@@ -4,6 +4,7 @@ a cached file, then read as any OSM file; errors name the problem and the fix.""
 from __future__ import annotations
 
 import bz2
+import math
 import re
 import socket
 from pathlib import Path
@@ -144,3 +145,27 @@ def test_detect_from_overpass_then_export_osm_finds_the_downloaded_file(overpass
     assert x.exit_code == 0, x.output  # the answer carries versions and timestamps: a valid review file
     assert out.read_text().count("crossing:markings") >= 1
     assert len(overpass.requests_for("/api/interpreter")) == 1
+
+
+def test_the_area_to_download_is_the_bbox_or_the_imagery_extent_grown_by_the_margin(tmp_path):
+    """detect --osm overpass without --bbox downloads the GeoTIFF's extent (and the margin); tile
+    imagery has no extent: the message says to give --bbox."""
+    import rasterio
+    import rasterio.warp
+
+    from zebra_gis.overpass import overpass_area
+
+    ortho = SAMPLE.parent / "paris_sample_ortho.tif"
+    with rasterio.open(ortho) as ds:
+        w, s, e, n = rasterio.warp.transform_bounds(ds.crs, "EPSG:4326", *ds.bounds)
+    assert overpass_area(None, imagery=ortho) == pytest.approx((w, s, e, n), abs=2e-6)
+    gw, gs, ge, gn = overpass_area(None, imagery=ortho, margin_m=100.0)
+    assert (s - gs) * 111_200 == pytest.approx(100, rel=0.02) and (gn - n) * 111_200 == pytest.approx(100, rel=0.02)
+    assert (w - gw) * 111_200 * math.cos(math.radians(48.86)) == pytest.approx(100, rel=0.02)
+    assert overpass_area(BBOX, imagery=ortho) == BBOX  # a bbox wins over the imagery
+    for imagery in (None, "https://tiles.example/{z}/{x}/{y}.png"):
+        with pytest.raises(OptionError, match="needs --bbox W,S,E,N"):
+            overpass_area(None, imagery=imagery)
+    r = CliRunner().invoke(main, ["-q", "detect", "--osm", "overpass", "--imagery", "https://tiles.example/{z}/{x}/{y}.png",
+                                  "--out", str(tmp_path / "x.gpkg")])
+    assert r.exit_code == 2 and "needs --bbox W,S,E,N" in r.output and "no extent of its own" in r.output

@@ -182,19 +182,22 @@ def _overpass_options(func: Callable[..., Any]) -> Callable[..., Any]:
     )(func)
 
 
-def _osm_input(osm_path: str, bbox, overpass_url: str | None, refresh: bool, *, margin_m: float = 0.0) -> str:
-    """``--osm``'s file; for ``--osm overpass`` the OSM data of ``--bbox`` (grown by ``margin_m``)
-    downloaded once from Overpass into the cache (its path)."""
+def _osm_input(osm_path: str, bbox, overpass_url: str | None, refresh: bool, *, margin_m: float = 0.0,
+               imagery: str | None = None) -> str:
+    """``--osm``'s file; for ``--osm overpass`` the OSM data of ``--bbox`` (else of a local
+    ``--imagery`` raster's extent), grown by ``margin_m``, downloaded once from Overpass into the
+    cache (its path)."""
     if osm_path.lower() != "overpass":
         if overpass_url or refresh:
             raise click.UsageError("--overpass-url and --overpass-refresh go with --osm overpass")
         return osm_path
-    if bbox is None:
-        raise click.UsageError("--osm overpass needs --bbox W,S,E,N: the area whose OSM data to download")
-    from zebra_gis.geo import bbox_buffered_m
-    from zebra_gis.overpass import osm_file_from_overpass
+    from zebra_gis.errors import OptionError
+    from zebra_gis.overpass import osm_file_from_overpass, overpass_area
 
-    area = bbox_buffered_m(tuple(bbox), margin_m) if margin_m > 0 else tuple(bbox)
+    try:
+        area = overpass_area(bbox, imagery=imagery, margin_m=margin_m)
+    except OptionError as exc:
+        raise click.UsageError(str(exc)) from None
     return str(osm_file_from_overpass(area, endpoint=overpass_url, refresh=refresh,
                                       margin_note=f"--osm-margin of {margin_m:g} m" if margin_m > 0 else ""))
 
@@ -259,8 +262,8 @@ def _run_inputs(*, osm: str | None = None, imagery: str | None = None, detector:
 
 @main.command("detect")
 @click.option("--osm", "osm_path", required=True, type=click.Path(dir_okay=False),
-              help="OSM file (.osm, .osm.bz2, .osm.gz, .osm.pbf), or 'overpass': download --bbox (and --osm-margin "
-                   "around it) from Overpass, once.")
+              help="OSM file (.osm, .osm.bz2, .osm.gz, .osm.pbf), or 'overpass': download --bbox (or a GeoTIFF "
+                   "--imagery's extent) and --osm-margin around it from Overpass, once.")
 @_overpass_options
 @click.option("--imagery", required=True, help="Georeferenced raster (GeoTIFF/COG); a folder, a quoted glob ('tiles/*.tif') of an "
               "orthophoto's tiles, joined seamlessly; or an XYZ URL template ({z}/{x}/{y}).")
@@ -294,6 +297,9 @@ def _run_inputs(*, osm: str | None = None, imagery: str | None = None, detector:
 @click.option("--tile-cache", type=click.Path(file_okay=False), default=None,
               help="XYZ imagery: tile cache folder, one per tile service (default: per-user cache per service; a "
                    "second run sends no request).")
+@click.option("--tile-cache-max-mb", type=FiniteRange(0, None), default=None,
+              help="XYZ imagery: size bound of the tile cache in MB, least recently used tiles removed first "
+                   "(default: 1024 for the per-user cache, none for a --tile-cache folder; 0: no bound).")
 @click.option("--user-agent", default=None, help="XYZ imagery: User-Agent sent to the tile server.")
 @click.option("--attribution", default=None, help="Imagery attribution recorded in run_info and the layers' descriptions (default: the "
               "tile folder's attribution.txt, a GeoTIFF's copyright tag).")
@@ -310,8 +316,8 @@ def _run_inputs(*, osm: str | None = None, imagery: str | None = None, detector:
 @click.pass_context
 @command_errors
 def detect_command(ctx, osm_path, overpass_url, overpass_refresh, imagery, bbox, osm_margin, mode, network, out_crs, chip_size, score_threshold, cls_threshold, rule,
-                   orientation_method, detector, classifier, threads, tta, graphml, max_tiles, tile_cache, user_agent, attribution,
-                   max_zoom, tile_size, subdomains, timeout_s, out, overwrite) -> None:
+                   orientation_method, detector, classifier, threads, tta, graphml, max_tiles, tile_cache, tile_cache_max_mb, user_agent,
+                   attribution, max_zoom, tile_size, subdomains, timeout_s, out, overwrite) -> None:
     """Detect, verify and orient zebra crossings; write the GeoPackage layers."""
 
     from zebra_gis.export.atomic import check_output_path, same_file
@@ -337,9 +343,9 @@ def detect_command(ctx, osm_path, overpass_url, overpass_refresh, imagery, bbox,
             raise click.BadParameter("must differ from --out", param_hint="--graphml")
         check_output_path(graphml, overwrite=overwrite, option="--graphml", create_parent=True, suffixes=(".graphml",),
                           inputs=inputs)
-    osm_path = _osm_input(osm_path, bbox, overpass_url, overpass_refresh, margin_m=margin or 0.0)
+    osm_path = _osm_input(osm_path, bbox, overpass_url, overpass_refresh, margin_m=margin or 0.0, imagery=imagery)
     if is_xyz_template(imagery) or is_tile_folder(imagery):
-        opts = {"max_tiles": max_tiles, "cache_dir": tile_cache, "user_agent": user_agent,
+        opts = {"max_tiles": max_tiles, "cache_dir": tile_cache, "cache_max_mb": tile_cache_max_mb, "user_agent": user_agent,
                 "attribution": attribution, "max_zoom": max_zoom, "timeout_s": timeout_s,
                 "tile_size": None if tile_size is None else int(tile_size),
                 "subdomains": None if subdomains is None else [v.strip() for v in subdomains.split(",") if v.strip()]}

@@ -26,7 +26,7 @@ from zebra_gis.errors import EmptyAreaError, OptionError, ServiceError, exceptio
 
 log = logging.getLogger(__name__)
 
-__all__ = ["DEFAULT_ENDPOINT", "MAX_AREA_KM2", "overpass_query", "osm_file_from_overpass"]
+__all__ = ["DEFAULT_ENDPOINT", "MAX_AREA_KM2", "overpass_query", "osm_file_from_overpass", "overpass_area"]
 
 #: The public Overpass API's interpreter.
 DEFAULT_ENDPOINT = "https://overpass-api.de/api/interpreter"
@@ -50,6 +50,37 @@ def overpass_query(bbox: tuple[float, float, float, float], *, timeout_s: float 
         "(._;>;);\n"
         "out meta;\n"
     )
+
+
+def overpass_area(
+    bbox: tuple[float, float, float, float] | None = None,
+    *,
+    imagery: str | os.PathLike | None = None,
+    margin_m: float = 0.0,
+) -> tuple[float, float, float, float]:
+    """The area whose OSM data to download: ``bbox``, or else the extent of a local ``imagery``
+    raster, grown by ``margin_m`` metres on every side (the detection's OSM margin).
+
+    Raises
+    ------
+    OptionError
+        Neither a bbox nor a local raster (an XYZ service has no extent of its own).
+    InputFileNotFoundError, ImageryError, NoGeoreferenceError, CRSError
+        The raster cannot be read or located on the Earth.
+    """
+    from zebra_gis.geo import bbox_buffered_m
+
+    if bbox is None:
+        from zebra_gis.imagery import open_imagery
+        from zebra_gis.imagery.xyz import is_tile_folder, is_xyz_template
+
+        if imagery is None or is_xyz_template(os.fspath(imagery)) or is_tile_folder(imagery):
+            why = " (tile imagery has no extent of its own)" if imagery is not None else ""
+            raise OptionError("--osm overpass needs --bbox W,S,E,N: the area whose OSM data to download" + why)
+        with open_imagery(imagery) as src:
+            bbox = src.bounds_lonlat()
+        log.info("Overpass area: the imagery's extent %s", ",".join(f"{v:.5f}" for v in bbox))
+    return bbox_buffered_m(tuple(bbox), margin_m) if margin_m > 0 else tuple(bbox)
 
 
 def _area_km2(bbox: tuple[float, float, float, float]) -> float:

@@ -118,9 +118,11 @@ _QGIS_WORDS = (
     (re.compile(r"--max-zoom \(max_zoom=\)|--max-zoom"), "the XYZ layer's maximum zoom (zmax)"),
     (re.compile(r"--mode corridors"), "MODE 'Along streets (corridors)'"),
     (re.compile(r"--osm-margin"), "the OSM margin (OSM_MARGIN)"),
-    (re.compile(r"--bbox"), "the area of interest (BBOX)"),
+    (re.compile(r"--bbox( W,S,E,N)?"), "the area of interest (BBOX)"),
     (re.compile(r"--imagery"), "the orthophoto (IMAGERY)"),
-    (re.compile(r"--osm(?![\w-])"), "the OpenStreetMap file (OSM)"),
+    (re.compile(r"--overpass-url"), "the Overpass API URL (OVERPASS_URL)"),
+    (re.compile(r"--osm overpass"), "'Download the OpenStreetMap data from Overpass' (OVERPASS)"),
+    (re.compile(r"--osm FILE|--osm(?![\w-])"), "the OpenStreetMap file (OSM)"),
     (re.compile(r"--(detector|classifier)\b"), lambda m: m.group(1).upper()),
 )
 

@@ -253,8 +253,11 @@ def test_library_messages_name_the_processing_parameters(qgis_app, sample_osm, s
     assert qgis_wording("give a bbox (W,S,E,N) or leave --bbox out; pass --max-zoom (max_zoom=)") == (
         "give a bbox (W,S,E,N) or leave the area of interest (BBOX) out; pass the XYZ layer's maximum zoom (zmax)")
     assert qgis_wording("use --mode corridors, or --osm FILE with --osm-margin; --osm-x stays") == (
-        "use MODE 'Along streets (corridors)', or the OpenStreetMap file (OSM) FILE with the OSM margin "
+        "use MODE 'Along streets (corridors)', or the OpenStreetMap file (OSM) with the OSM margin "
         "(OSM_MARGIN); --osm-x stays")
+    assert qgis_wording("--osm overpass needs --bbox W,S,E,N: the area; check --overpass-url") == (
+        "'Download the OpenStreetMap data from Overpass' (OVERPASS) needs the area of interest (BBOX): the area; "
+        "check the Overpass API URL (OVERPASS_URL)")
     with pytest.raises(QgsProcessingException) as ei:  # a bbox beside the imagery
         processing.run("zebra_crossings:detect", {"OSM": sample_osm, "IMAGERY": sample_ortho,
                                                   "BBOX": "2.4122,2.4222,48.8605,48.8645 [EPSG:4326]",
@@ -796,3 +799,86 @@ def test_export_osm_writes_the_review_file_the_library_writes(qgis_app, sample_o
     drop = re.compile(r"<!--.*?-->", re.S)  # the header names the output's own path
     assert drop.sub("", (tmp_path / "qgis.osm").read_text()) == drop.sub("", (tmp_path / "lib.osm").read_text())
     assert fb.progress[-1] == 100 and any("open " in i and "JOSM" in i for i in fb.infos)
+
+
+# --- OSM from Overpass --------------------------------------------------------------------------
+
+
+@pytest.fixture()
+def overpass_server(monkeypatch, tmp_path):
+    """A loopback Overpass answering with the sample clip (with the metadata ``out meta`` gives)."""
+    import bz2
+    import re
+
+    from conftest import ROOT, SAMPLE_OSM
+
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
+    sys.path.insert(0, str(ROOT / "tests"))
+    from tileserver import TileServer
+
+    xml = bz2.decompress(SAMPLE_OSM.read_bytes()).decode()
+    xml = re.sub(r'(<(?:node|way|relation) id="\d+")', r'\1 timestamp="2024-05-01T10:00:00Z" uid="1" user="m"', xml)
+    with TileServer() as srv:
+        srv.route("/api/interpreter", xml, content_type="application/osm3s+xml")
+        yield srv
+
+
+def test_roads_and_detect_from_overpass_instead_of_a_file(qgis_app, overpass_server, sample_osm, tmp_path,
+                                                           feedback_factory):
+    """OVERPASS downloads the area of interest once (roads: the same road model as the file's);
+    detect without an area takes the orthophoto raster's extent grown by the OSM margin."""
+    import re
+    from urllib.parse import unquote_plus
+
+    import processing
+    import rasterio
+    import rasterio.warp
+    from conftest import SAMPLE_ORTHO
+    from qgis.core import QgsProcessingException
+    from rasterio.windows import Window
+
+    from zebra_gis.roads import road_model_from_file
+
+    url = overpass_server.url + "/api/interpreter"
+    bbox = (2.3595, 48.8615, 2.3625, 48.8635)
+    extent = f"{bbox[0]},{bbox[2]},{bbox[1]},{bbox[3]} [EPSG:4326]"
+    out = str(tmp_path / "r.gpkg")
+    processing.run("zebra_crossings:roads", {"OVERPASS": True, "OVERPASS_URL": url, "BBOX": extent, "OUTPUT": out},
+                   feedback=feedback_factory())
+    (cached,) = (tmp_path / "xdg" / "zebra_gis" / "overpass").glob("osm_*.osm")
+    want = road_model_from_file(cached, bbox=bbox)
+    counts = gpkg_layers(out)
+    for name in ROAD_LAYERS:
+        assert counts[name] == len(getattr(want, name)), name
+    assert counts["roads"] > 10 and run_info(out)["osm"] == str(cached)
+    assert len(overpass_server.requests_for("/api/interpreter")) == 1
+    processing.run("zebra_crossings:roads", {"OVERPASS": True, "OVERPASS_URL": url, "BBOX": extent,
+                                             "OUTPUT": str(tmp_path / "r2.gpkg")})
+    assert len(overpass_server.requests_for("/api/interpreter")) == 1  # the cache answered
+    # every wrong combination is one line naming the parameters
+    for params, message in (
+        ({}, r"Give an OpenStreetMap file \(OSM\), or tick 'Download"),
+        ({"OVERPASS": True}, r"needs an area of interest \(BBOX\)"),
+        ({"OVERPASS": True, "BBOX": extent, "OSM": sample_osm}, "not both"),
+    ):
+        with pytest.raises(QgsProcessingException, match=message):
+            processing.run("zebra_crossings:roads", {**params, "OVERPASS_URL": url, "OUTPUT": str(tmp_path / "x.gpkg")})
+    assert not (tmp_path / "x.gpkg").exists()
+    # detect: no area given, a small orthophoto: its extent and the 50 m margin are downloaded
+    small = tmp_path / "small.tif"
+    with rasterio.open(SAMPLE_ORTHO) as ds:
+        win = Window(600, 600, 1200, 900)
+        profile = {**ds.profile, "width": 1200, "height": 900, "transform": ds.window_transform(win)}
+        with rasterio.open(small, "w", **profile) as dst:
+            dst.write(ds.read(window=win))
+        w, s, e, n = rasterio.warp.transform_bounds(ds.crs, "EPSG:4326", *rasterio.windows.bounds(win, ds.transform))
+    overpass_server.reset_log()
+    det = str(tmp_path / "d.gpkg")
+    res = processing.run("zebra_crossings:detect", {"OVERPASS": True, "OVERPASS_URL": url, "IMAGERY": str(small),
+                                                    "OSM_MARGIN": 50.0, "OUTPUT": det})
+    (post,) = overpass_server.requests_for("/api/interpreter")
+    query = unquote_plus(overpass_server.bodies[overpass_server.log.index(post)].decode())
+    qs, qw, qn, qe = (float(v) for v in re.search(r"\[bbox:([^\]]+)\]", query).group(1).split(","))
+    assert (s - qs) * 111_200 == pytest.approx(50, rel=0.03) and (qn - n) * 111_200 == pytest.approx(50, rel=0.03)
+    assert qw < w < e < qe
+    assert res["N_CROSSINGS"] >= 1 and "zebra_gis/overpass/osm_" in run_info(det)["osm"]

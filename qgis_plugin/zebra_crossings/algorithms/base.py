@@ -2,7 +2,14 @@
 
 import os
 
-from qgis.core import QgsProcessingAlgorithm, QgsProcessingParameterEnum, QgsProcessingParameterFile
+from qgis.core import (
+    QgsProcessingAlgorithm,
+    QgsProcessingException,
+    QgsProcessingParameterBoolean,
+    QgsProcessingParameterEnum,
+    QgsProcessingParameterFile,
+    QgsProcessingParameterString,
+)
 from qgis.PyQt.QtCore import QCoreApplication
 from qgis.PyQt.QtGui import QIcon
 
@@ -93,6 +100,60 @@ class ZebraAlgorithm(QgsProcessingAlgorithm):
             ),
             OSM_HELP,
         )
+
+    def add_overpass_parameters(self, *, grown_by_margin=False):
+        """The OVERPASS choice (instead of an OSM file) and its OVERPASS_URL; see :meth:`osm_input`."""
+        grown = " grown by the OSM margin" if grown_by_margin else ""
+        self.add(
+            QgsProcessingParameterBoolean(
+                "OVERPASS", self.tr("Download the OpenStreetMap data from Overpass"), defaultValue=False
+            ),
+            "Instead of an OpenStreetMap file: download the OSM data of the area of interest"
+            f"{grown} from the Overpass API (at most 25 km²), once: it is kept in the per-user cache "
+            "and a rerun over the same area sends no request (the command line's --osm overpass). "
+            "Needs the area of interest. OSM data © OpenStreetMap contributors (ODbL).",
+        )
+        self.add(
+            QgsProcessingParameterString("OVERPASS_URL", self.tr("Overpass API URL"), optional=True),
+            "The Overpass interpreter to ask (default https://overpass-api.de/api/interpreter); a "
+            "private instance for many or large areas.",
+            advanced=True,
+        )
+
+    def osm_input(self, parameters, context, feedback, bbox, *, margin_m=0.0, imagery=None):
+        """The OSM file to read: the OSM parameter's, or the area's data downloaded from Overpass.
+
+        ``bbox`` is the area of interest in WGS84 (W, S, E, N) or None (then the extent of a
+        local ``imagery`` raster); ``margin_m`` grows it for the download (the OSM margin).
+        """
+        path = self.parameterAsFile(parameters, "OSM", context)
+        if not self.parameterAsBoolean(parameters, "OVERPASS", context):
+            if not path:
+                raise QgsProcessingException(
+                    "Give an OpenStreetMap file (OSM), or tick 'Download the OpenStreetMap data from "
+                    "Overpass' with an area of interest (BBOX)."
+                )
+            return path
+        if path:
+            raise QgsProcessingException(
+                "Give either an OpenStreetMap file (OSM) or 'Download the OpenStreetMap data from "
+                "Overpass', not both."
+            )
+        if bbox is None and imagery is None:
+            raise QgsProcessingException(
+                "'Download the OpenStreetMap data from Overpass' needs an area of interest (BBOX): "
+                "the area whose OSM data to download."
+            )
+        from zebra_gis.overpass import osm_file_from_overpass, overpass_area
+
+        area = overpass_area(bbox, imagery=imagery, margin_m=margin_m)
+        url = (self.parameterAsString(parameters, "OVERPASS_URL", context) or "").strip() or None
+        feedback.pushInfo("OpenStreetMap data of the area from Overpass (cached after the first run)")
+        path = osm_file_from_overpass(
+            area, endpoint=url, margin_note=f"--osm-margin of {margin_m:g} m" if margin_m else ""
+        )
+        feedback.pushInfo(f"OSM data: {path}")
+        return str(path)
 
     def add_network_parameter(self, name="NETWORK"):
         """Which OSM ways are streets (the command line's ``--network``; see :meth:`network`)."""

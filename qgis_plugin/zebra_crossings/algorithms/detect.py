@@ -51,7 +51,7 @@ class DetectCrossingsAlgorithm(ZebraAlgorithm):
     )
 
     def initAlgorithm(self, config=None):  # noqa: N802 - QGIS API
-        self.add_osm_parameter("OSM")
+        self.add_osm_parameter("OSM", optional=True)
         self.add(
             QgsProcessingParameterRasterLayer("IMAGERY", self.tr("Orthophoto"), optional=True),
             "Georeferenced aerial image (GeoTIFF/COG, any CRS) or an XYZ tile layer. Required "
@@ -130,6 +130,7 @@ class DetectCrossingsAlgorithm(ZebraAlgorithm):
             "area of interest (slower on city extracts; --osm-margin all of the command line).",
             advanced=True,
         )
+        self.add_overpass_parameters(grown_by_margin=True)
         for name, label, command in (
             ("DETECTOR", "Detector model (ONNX)", "train-detector"),
             ("CLASSIFIER", "Classifier model (ONNX)", "train-classifier"),
@@ -176,7 +177,6 @@ class DetectCrossingsAlgorithm(ZebraAlgorithm):
     def run_library(self, parameters, context, feedback, progress):
         from zebra_gis.pipeline import detect_crossings, write_result
 
-        osm_path = self.parameterAsFile(parameters, "OSM", context)
         xyz = (self.parameterAsString(parameters, "XYZ_URL", context) or "").strip()
         layer = None if xyz else self.parameterAsRasterLayer(parameters, "IMAGERY", context)
         imagery = xyz or imagery_from_layer(layer)
@@ -197,9 +197,11 @@ class DetectCrossingsAlgorithm(ZebraAlgorithm):
             key: self.parameterAsFile(parameters, name, context) or None
             for key, name in (("detector", "DETECTOR"), ("classifier", "CLASSIFIER"))
         }
-        check_gpkg_output(output, [("the OpenStreetMap input", osm_path), ("the imagery", imagery),
+        check_gpkg_output(output, [("the OpenStreetMap input", self.parameterAsFile(parameters, "OSM", context)),
+                                   ("the imagery", imagery),
                                    ("the detector model", models["detector"]),
                                    ("the classifier model", models["classifier"])])
+        osm_path = self.osm_input(parameters, context, feedback, bbox, margin_m=osm_margin or 0.0, imagery=imagery)
 
         with imagery_source(imagery, **xyz_options) as source:
             result = detect_crossings(

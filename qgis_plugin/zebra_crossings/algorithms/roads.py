@@ -32,11 +32,12 @@ class RoadModelAlgorithm(ZebraAlgorithm):
     )
 
     def initAlgorithm(self, config=None):  # noqa: N802 - QGIS API
-        self.add_osm_parameter("OSM")
+        self.add_osm_parameter("OSM", optional=True)
         self.add(
             QgsProcessingParameterExtent("BBOX", self.tr("Area of interest"), optional=True),
             BBOX_HELP,
         )
+        self.add_overpass_parameters()
         self.add(
             QgsProcessingParameterNumber(
                 "TOLERANCE",
@@ -69,11 +70,11 @@ class RoadModelAlgorithm(ZebraAlgorithm):
         from zebra_gis.export.gpkg import collect_run_info, layer_descriptions, write_geopackage
         from zebra_gis.roads import road_model_from_file
 
-        osm_path = self.parameterAsFile(parameters, "OSM", context)
         bbox = extent_bbox_wgs84(self, parameters, "BBOX", context)
         tolerance = self.parameterAsDouble(parameters, "TOLERANCE", context)
         output = self.parameterAsFileOutput(parameters, "OUTPUT", context)
-        check_gpkg_output(output, [("the OpenStreetMap input", osm_path)])
+        check_gpkg_output(output, [("the OpenStreetMap input", self.parameterAsFile(parameters, "OSM", context))])
+        osm_path = self.osm_input(parameters, context, feedback, bbox)
 
         network = self.network(parameters, context)
         model = road_model_from_file(osm_path, bbox=bbox, tolerance_m=tolerance, network=network, progress=progress)
