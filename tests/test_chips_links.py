@@ -153,3 +153,50 @@ def test_diagonal_link_and_graph(tmp_path):
     lon, lat = pyproj.Transformer.from_crs(CRS, 4326, always_xy=True).transform(H.nodes[1]["x"], H.nodes[1]["y"])
     assert (H.nodes[1]["lon"], H.nodes[1]["lat"]) == pytest.approx((lon, lat), abs=1e-9)
     assert 2.0 < lon < 3.0 and 48.0 < lat < 49.5
+
+
+def test_chips_and_links_refuse_degrees_and_bad_sizes_and_reproject_crossings_aloud(caplog):
+    """Distances in degrees made 72-degree chips and 10,000 km links without a word; a zero chip
+    size divided by zero: each is now one error naming the problem."""
+    from zebra_gis.errors import CRSError, InputTypeError, OptionError
+
+    inter = gpd.GeoDataFrame({"intersection_id": [3]}, geometry=[Point(X0, Y0)], crs=CRS)
+    with pytest.raises(CRSError, match="the intersections: WGS 84, in degrees; distances must be in ground metres"):
+        intersection_chips(inter.to_crs(4326))
+    with pytest.raises(CRSError, match="whose scale there is 1.52"):  # Web Mercator at Paris
+        intersection_chips(inter.to_crs(3857))
+    with pytest.raises(OptionError, match="size_m"):
+        intersection_chips(inter, size_m=-1)
+    roads = gpd.GeoDataFrame({"width_m": [8.0]}, geometry=[LineString([(X0, Y0), (X0 + 300, Y0)])], crs=CRS)
+    for kw, name in (({"size_m": 0, "overlap_m": 0}, "size_m"), ({"size_m": -10, "overlap_m": -20}, "size_m"),
+                     ({"overlap_m": -1}, "overlap_m"), ({"margin_m": -2}, "margin_m")):
+        with pytest.raises(OptionError, match=name):
+            corridor_chips(roads, **kw)
+    with pytest.raises(CRSError, match="the roads: WGS 84"):
+        corridor_chips(roads.to_crs(4326))
+    with pytest.raises(InputTypeError, match="the roads must be a geopandas.GeoDataFrame"):
+        corridor_chips(roads.drop(columns="geometry"))
+    # a road without a width: 7 m, said once
+    caplog.set_level("WARNING", logger="zebra_gis")
+    no_width = corridor_chips(roads.assign(width_m=[np.nan]), size_m=64, overlap_m=16)
+    assert len(no_width) == len(corridor_chips(roads.assign(width_m=[7.0]), size_m=64, overlap_m=16)) > 0
+    assert "1 of 1 roads have no width_m; taken as 7 m wide for the corridor chips" in caplog.text
+    # links: crossings in degrees are reprojected to the blocks' metres (with a warning), same link
+    cr = gpd.GeoDataFrame({"crossing_id": [1], "block_a": [1], "block_b": [2], "crossing_bearing_deg": [0.0]},
+                          geometry=[Point(X0 + 10, Y0 + 1)], crs=CRS)
+    want = links_from_crossings(cr, _blocks())
+    with pytest.warns(UserWarning, match="reprojecting the crossings"):
+        got = links_from_crossings(cr.to_crs(4326), _blocks())
+    assert got.length_m.iloc[0] == pytest.approx(want.length_m.iloc[0], abs=1e-6) == pytest.approx(10.0, abs=0.01)
+    with pytest.raises(CRSError, match="the blocks: WGS 84, in degrees"):
+        links_from_crossings(cr, _blocks().to_crs(4326))
+    with pytest.raises(CRSError, match="the crossings has no CRS"):
+        links_from_crossings(cr.set_crs(None, allow_override=True), _blocks())
+    with pytest.raises(OptionError, match="max_len_m"):
+        links_from_crossings(cr, _blocks(), max_len_m=0)
+    with pytest.raises(CRSError, match="the blocks: WGS 84"):
+        pedestrian_graph(_blocks().to_crs(4326), want)
+    with pytest.warns(UserWarning, match="reprojecting the links"):
+        G = pedestrian_graph(_blocks(), want.to_crs(4326))
+    assert G.edges[2, 1, 1]["length_m"] == pytest.approx(10.0, abs=0.01)
+    assert shapely.from_wkt(G.edges[2, 1, 1]["wkt"]).equals_exact(want.geometry.iloc[0], 1e-6)  # in the blocks' CRS

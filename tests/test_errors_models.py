@@ -21,7 +21,13 @@ from click.testing import CliRunner
 
 from zebra_gis.cli import main
 from zebra_gis.detect import Classifier, Detector, load_models
-from zebra_gis.errors import InputFileNotFoundError, ModelError, OptionError, ZebraGisError
+from zebra_gis.errors import (
+    CRSError,
+    InputFileNotFoundError,
+    ModelError,
+    OptionError,
+    ZebraGisError,
+)
 from zebra_gis.models.runtime import OnnxModel, model_kind, package_model_path
 
 DETECTOR = package_model_path("detector.onnx")
@@ -282,6 +288,8 @@ def test_cli_training_options(tmp_path, synth):
     base = ["train-detector", "--synthetic", synth, "--out", out, "--epochs", "1", "--max-steps", "1",
             "--batch-size", "2", "--crop", "96"]
     cli_error([*base, "--width", "0,0,0,0"], "width=[0, 0, 0, 0]", "--width 16,32,48,64")
+    short = CliRunner().invoke(main, [str(a) for a in [*base, "--width", "16,32"]])
+    assert short.exit_code == 2 and "--width needs four integers" in short.output
     cli_error([*base, "--lr", "-1"], "lr=-1", "--lr")
     cli_error([*base, "--lr", "0"], "lr=0", "> 0")
     assert not out.exists()
@@ -350,10 +358,12 @@ def test_api_arguments_of_the_wrong_kind_are_one_zebra_gis_error():
     from shapely.geometry import Point
 
     from zebra_gis.blocks import blocks_from_roads
+    from zebra_gis.chips import intersection_chips
     from zebra_gis.conflate import conflate_with_osm
     from zebra_gis.errors import InputTypeError, ZebraGisError
     from zebra_gis.export.gpkg import write_geopackage
     from zebra_gis.imagery.geotiff import open_imagery
+    from zebra_gis.links import links_from_crossings
     from zebra_gis.orientation import orient_crossings
     from zebra_gis.pipeline import detect_crossings
     from zebra_gis.roads import road_model_from_file
@@ -369,6 +379,10 @@ def test_api_arguments_of_the_wrong_kind_are_one_zebra_gis_error():
         (lambda: verify_location(df, blocks=gdf, roads=gdf), "the crossings must be"),
         (lambda: conflate_with_osm(gdf, [1, 2]), "the OSM crossings must be a geopandas.GeoDataFrame, got list"),
         (lambda: orient_crossings(df, "x.tif"), "the crossings must be"),
+        (lambda: orient_crossings(gdf, None), "imagery must be a raster path or an imagery source"),
+        (lambda: orient_crossings(gdf, ortho, roads=df), "the roads must be"),
+        (lambda: links_from_crossings(gdf, df), "the blocks must be"),
+        (lambda: intersection_chips(df), "the intersections must be"),
         (lambda: road_model_from_file(None), "the OSM file must be a file path"),
         (lambda: detect_crossings(osm=123, imagery=ortho), "osm (an OSM file or a RoadModel) must be a file path"),
         (lambda: detect_crossings(osm="x.osm", imagery=ortho, progress=1), "progress must be a callable"),
@@ -380,6 +394,22 @@ def test_api_arguments_of_the_wrong_kind_are_one_zebra_gis_error():
             call()
     with pytest.raises(ZebraGisError, match="layers must be a mapping"):
         write_geopackage("/tmp/never.gpkg", gdf)
+    # every check comes before the raster is opened: an error leaves no file handle open
+    import zebra_gis.imagery.geotiff as geotiff
+
+    opened = []
+    real = geotiff.open_imagery
+
+    def spy(*a, **k):
+        opened.append(real(*a, **k))
+        return opened[-1]
+
+    import unittest.mock
+
+    with unittest.mock.patch.object(geotiff, "open_imagery", spy):
+        with pytest.raises(CRSError, match="the roads layer has no CRS"):
+            orient_crossings(gdf, ortho, roads=gdf.set_crs(None, allow_override=True))
+    assert opened == []
 
 
 @pytest.mark.parametrize("args", [["train-detector", "--synthetic", "x", "--out", "m.onnx"],
@@ -402,3 +432,34 @@ def test_training_without_the_train_extra_says_how_to_install_it(tmp_path, args)
                            "from zebra_gis.detect import load_models; load_models()"],
                           capture_output=True, text=True, timeout=120)
     assert lean.returncode == 0, lean.stderr
+
+
+def test_set_metadata_rewrites_the_model_atomically_and_names_bad_input(tmp_path, notes, monkeypatch):
+    """The fix ModelError suggests must not destroy the model: a failed save (a full disk) left 7
+    bytes of a 770 kB detector; a text file or a value JSON cannot hold were library tracebacks."""
+    onnx = pytest.importorskip("onnx")
+    from zebra_gis.errors import CorruptFileError, OutputError
+    from zebra_gis.training.export import set_metadata
+
+    dst = tmp_path / "det.onnx"
+    shutil.copy(DETECTOR, dst)
+    before = dst.read_bytes()
+    md = OnnxModel(dst, required=()).metadata
+
+    def full_disk(model, path, *a, **k):
+        Path(path).write_bytes(b"partial")
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(onnx, "save", full_disk)
+    with pytest.raises(OutputError, match="No space left on device"):
+        set_metadata(dst, {**md, "version": "9.9.9"})
+    assert dst.read_bytes() == before and [p.name for p in tmp_path.iterdir()] == ["det.onnx", "notes.txt"]
+    monkeypatch.undo()
+    set_metadata(dst, {**md, "version": "9.9.9"})
+    assert OnnxModel(dst, required=()).metadata["version"] == "9.9.9"
+    with pytest.raises(CorruptFileError, match="notes.txt is not an ONNX model"):
+        set_metadata(notes, md)
+    with pytest.raises(OptionError, match="metadata for det.onnx"):
+        set_metadata(dst, {"thing": object()})
+    with pytest.raises(InputFileNotFoundError, match="does not exist"):
+        set_metadata(tmp_path / "none.onnx", md)

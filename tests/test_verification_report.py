@@ -153,3 +153,19 @@ def test_truth_cut_by_the_image_edge_counts_by_its_share_inside(tmp_path):
     assert scene_extent(gpkg).equals(extent)
     pyogrio.write_dataframe(truth, tmp_path / "plain.gpkg", layer="crossings")
     assert scene_extent(tmp_path / "plain.gpkg") is None
+
+
+def test_scores_need_metres():
+    """A CRS in degrees took the 1.5 m tolerance as 1.5 degrees: 30 m misses scored P = R = 1."""
+    from zebra_gis.errors import CRSError
+
+    truth = gpd.GeoDataFrame({"crossing_bearing_deg": [0.0]}, geometry=[_fp(X0, Y0)], crs=CRS)
+    off = gpd.GeoDataFrame({"score": [0.9], "verified": [True], "crossing_bearing_deg": [0.0]},
+                           geometry=[_fp(X0 + 30, Y0)], crs=CRS)
+    assert score_against_truth(off, truth, crs=CRS)["tp"] == 0
+    for crs, problem in (("EPSG:4326", "in degrees"), ("EPSG:3857", "whose scale there is 1.52"),
+                         ("EPSG:2263", "whose unit is 0.3048")):
+        with pytest.raises(CRSError, match=f"cannot score in .*{problem}.*ground metres"):
+            score_against_truth(off, truth, crs=crs)
+    with pytest.raises(CRSError, match="the truth has no CRS"):
+        score_against_truth(off, truth.set_crs(None, allow_override=True), crs=CRS)

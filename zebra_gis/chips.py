@@ -17,7 +17,8 @@ import numpy as np
 import shapely
 from shapely.geometry import box
 
-from zebra_gis.errors import OptionError
+from zebra_gis.errors import OptionError, check_number
+from zebra_gis.geo import carriageway_widths_m, require_metric
 
 __all__ = ["intersection_chips", "corridor_chips"]
 
@@ -38,7 +39,18 @@ def intersection_chips(intersections: gpd.GeoDataFrame, *, size_m: float = 72.0)
         Points with ``intersection_id`` in a metric CRS.
     size_m : float, keyword-only
         Side of the square chip in metres.
+
+    Raises
+    ------
+    InputTypeError
+        ``intersections`` is not a GeoDataFrame.
+    CRSError
+        Its CRS is not in ground metres (degrees, feet, Web Mercator away from the equator).
+    OptionError
+        ``size_m`` not a positive number.
     """
+    require_metric(intersections, "the intersections")
+    size_m = check_number("size_m", size_m, low=0, low_open=True, option="--chip-size")
     h = size_m / 2.0
     rows = []
     for r in intersections.itertuples(index=False):
@@ -80,14 +92,28 @@ def corridor_chips(
         Extra buffer beyond half the road width (kerbs, mapping offsets).
     area : shapely geometry, optional
         Only chips intersecting it (e.g. the imagery footprint) are kept.
+
+    Raises
+    ------
+    InputTypeError
+        ``roads`` is not a GeoDataFrame.
+    CRSError
+        Its CRS is not in ground metres.
+    OptionError
+        ``size_m`` not positive, ``overlap_m`` or ``margin_m`` negative, or an overlap over half
+        the chip side.
     """
+    require_metric(roads, "the roads")
+    size_m = check_number("size_m", size_m, low=0, low_open=True, option="--chip-size")
+    overlap_m = check_number("overlap_m", overlap_m, low=0)
+    margin_m = check_number("margin_m", margin_m, low=0)
     if overlap_m > size_m / 2:
         raise OptionError(f"corridor chips of {size_m:g} m (size_m / --chip-size) cannot overlap by {overlap_m:g} m "
                           f"(overlap_m; at most half the chip side); use chips of {2 * overlap_m:g} m or more "
                           "(64 by default)")
     if len(roads) == 0:
         return _frame([], roads.crs)
-    widths = roads["width_m"].to_numpy(dtype=float) if "width_m" in roads else np.full(len(roads), 7.0)
+    widths = carriageway_widths_m(roads, purpose="for the corridor chips")
     carriage = shapely.union_all(shapely.buffer(roads.geometry.to_numpy(), widths / 2.0 + margin_m))
     if area is not None:
         carriage = carriage.intersection(area)

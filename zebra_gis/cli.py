@@ -692,9 +692,10 @@ def _parse_width(width: str) -> tuple[int, int, int, int]:
     """``--width "16,32,48,64"`` → the four channel counts of the detector net."""
     try:
         widths = tuple(int(v) for v in width.split(","))
-        assert len(widths) == 4
-    except (ValueError, AssertionError):
-        raise click.BadParameter("--width needs four integers, e.g. 16,32,48,64") from None
+    except ValueError:
+        widths = ()
+    if len(widths) != 4:  # (their values are checked by the training function)
+        raise click.BadParameter("--width needs four integers, e.g. 16,32,48,64")
     return widths  # type: ignore[return-value]
 
 

@@ -436,6 +436,50 @@ def _road_bearing_at(line, pt, crs: Any, half_m: float) -> float:
     return float(undirected(_GEOD.inv(lon[0], lat[0], lon[1], lat[1])[0]))
 
 
+def in_crs_of_blocks(gdf: Any, crs: Any, name: str) -> Any:
+    """``gdf`` in the blocks' ``crs``; a reprojection is never silent (a warning names it).
+
+    Raises
+    ------
+    CRSError
+        ``gdf`` has no CRS.
+    """
+    import warnings
+
+    if gdf.crs is None:
+        raise CRSError(
+            f"{name} has no CRS; set one first (e.g. gdf.set_crs('EPSG:4326')) so it can be "
+            "compared with the city blocks"
+        )
+    crs = CRS.from_user_input(crs)
+    if CRS.from_user_input(gdf.crs) == crs:
+        return gdf
+    warnings.warn(
+        f"{name} is in {gdf.crs.to_string()} but the blocks are in {crs.to_string()}; "
+        f"reprojecting {name} to {crs.to_string()} (pass it in that CRS to avoid this)",
+        stacklevel=3,
+    )
+    return gdf.to_crs(crs)
+
+
+#: Carriageway width (m) taken for a road without a usable ``width_m`` (two lanes and parking).
+UNKNOWN_WIDTH_M = 7.0
+
+
+def carriageway_widths_m(roads: Any, *, purpose: str) -> np.ndarray:
+    """The ``width_m`` of each road as an array, :data:`UNKNOWN_WIDTH_M` where it is missing, not
+    a number or not positive; a warning says how many roads took it (``purpose``: what for)."""
+    n = len(roads)
+    widths = (np.asarray(roads["width_m"], dtype=float) if "width_m" in getattr(roads, "columns", ())
+              else np.full(n, np.nan))
+    unknown = ~(np.isfinite(widths) & (widths > 0))
+    if unknown.any():
+        log.warning("%d of %d roads have no width_m; taken as %g m wide %s (a road model from zebra_gis.roads "
+                    "gives every road one)", int(unknown.sum()), n, UNKNOWN_WIDTH_M, purpose)
+        widths = np.where(unknown, UNKNOWN_WIDTH_M, widths)
+    return widths
+
+
 def largest_polygon(geom: Any) -> Any:
     """The largest polygon of a (multi)geometry, e.g. of a footprint clipped to an image; ``None``
     when it has no polygon of positive area."""

@@ -19,6 +19,8 @@ import pyproj
 import shapely
 from shapely.geometry import LineString, Point
 
+from zebra_gis.errors import check_geodataframe, check_number
+from zebra_gis.geo import in_crs_of_blocks, require_metric
 from zebra_gis.verify import direction_vector
 
 log = logging.getLogger(__name__)
@@ -76,8 +78,21 @@ def links_from_crossings(
         the line: kerb to kerb when ``ends_on_kerb`` is 2), ``ends_on_kerb`` (0–2: link ends on a
         kerb of their block; the others lie on the walking line beside their block's corner) and a
         LineString kerb of ``block_b`` → centre → kerb of ``block_a``, in the blocks' CRS.
+
+    Raises
+    ------
+    InputTypeError
+        ``crossings`` or ``blocks`` is not a GeoDataFrame.
+    CRSError
+        The blocks are not in ground metres, or the crossings have no CRS (crossings in
+        another CRS are reprojected to the blocks', with a warning).
+    OptionError
+        ``max_len_m`` not a positive number.
     """
-    crs = pyproj.CRS.from_user_input(blocks.crs)
+    crs = require_metric(blocks, "the blocks")
+    check_geodataframe(crossings, "the crossings")
+    crossings = in_crs_of_blocks(crossings, crs, "the crossings")
+    max_len_m = check_number("max_len_m", max_len_m, low=0, low_open=True)
     by_id = dict(zip(blocks["block_id"].to_numpy(), blocks.geometry.to_numpy(), strict=False))
     rows = []
     for idx, r in crossings.iterrows():
@@ -171,9 +186,19 @@ def pedestrian_graph(blocks: gpd.GeoDataFrame, links: gpd.GeoDataFrame) -> nx.Mu
         Attributes are typed in the GraphML file (``int``, ``double``): read it with
         ``networkx.read_graphml(path, node_type=int)``; ``osmnx.load_graphml`` expects osmnx's
         own all-string files.
+
+    Raises
+    ------
+    InputTypeError
+        ``blocks`` or ``links`` is not a GeoDataFrame.
+    CRSError
+        The blocks are not in ground metres, or the links have no CRS (links in another CRS are
+        reprojected to the blocks', with a warning).
     """
     G = nx.MultiGraph()
-    crs = pyproj.CRS.from_user_input(blocks.crs)
+    crs = require_metric(blocks, "the blocks")
+    check_geodataframe(links, "the links")
+    links = in_crs_of_blocks(links, crs, "the links")
     G.graph["crs"] = crs.to_string()
     G.graph["description"] = ("zebra_gis pedestrian graph: blocks as nodes, crossings as edges; walking along "
                               "crossing_bearing_deg leads from block_b to block_a")

@@ -50,7 +50,14 @@ import shapely
 from affine import Affine
 from pyproj import CRS, Geod, Transformer
 
-from zebra_gis.errors import CRSError, ImageryError, OptionError, check_geodataframe, check_number
+from zebra_gis.errors import (
+    CRSError,
+    ImageryError,
+    InputTypeError,
+    OptionError,
+    check_geodataframe,
+    check_number,
+)
 from zebra_gis.geo import road_bearing_at
 from zebra_gis.imagery.chip import Chip
 from zebra_gis.progress import ProgressCallback, report
@@ -1926,6 +1933,14 @@ def orient_crossings(
     if crop_m < 4 * gsd:
         raise OptionError(f"crop_m and gsd must be finite, positive and crop_m at least 4 pixels, got crop_m={crop_m}, "
                           f"gsd={gsd}")
+    if roads is not None:
+        check_geodataframe(roads, "the roads")
+        if len(roads) and roads.crs is None:
+            raise CRSError("the roads layer has no CRS; set one with gdf.set_crs(...)")
+    owns = isinstance(imagery, (str, os.PathLike))
+    if not owns and not hasattr(imagery, "read_chip"):
+        raise InputTypeError(f"imagery must be a raster path or an imagery source (zebra_gis.imagery.open_imagery), "
+                             f"got {type(imagery).__name__}")
     out = crossings.copy()
     n = len(out)
     cols = {c: np.full(n, np.nan) for c in _OUT_COLS if c != "orientation_method"}
@@ -1938,23 +1953,18 @@ def orient_crossings(
         out["orientation_method"] = methods
         return out[[c for c in out.columns if c not in _OUT_COLS] + _OUT_COLS]
 
-    owns = isinstance(imagery, (str, os.PathLike))
+    mcrs = _metric_crs(crossings)
+    geoms = crossings.geometry.to_crs(mcrs)
+    road_geoms = road_bear = None
+    if roads is not None and len(roads):
+        road_geoms = roads.geometry.to_crs(mcrs)
+        road_bear = roads["bearing_deg"].to_numpy(float) if "bearing_deg" in roads.columns else None
     if owns:
         from zebra_gis.imagery.geotiff import open_imagery
 
         source = open_imagery(imagery)
     else:
-        if not hasattr(imagery, "read_chip"):
-            raise TypeError("imagery must be a path or an object with read_chip(...)")
         source = imagery
-    mcrs = _metric_crs(crossings)
-    geoms = crossings.geometry.to_crs(mcrs)
-    road_geoms = road_bear = None
-    if roads is not None and len(roads):
-        if roads.crs is None:
-            raise CRSError("the roads layer has no CRS; set one with gdf.set_crs(...)")
-        road_geoms = roads.geometry.to_crs(mcrs)
-        road_bear = roads["bearing_deg"].to_numpy(float) if "bearing_deg" in roads.columns else None
     outside: list = []  # crossings where the imagery has no pixel
     try:
         report(progress, 0, n, "orienting crossings")
@@ -2009,4 +2019,4 @@ def orient_crossings(
     for c, v in cols.items():
         out[c] = v
     out["orientation_method"] = methods
-    return out
+    return out[[c for c in out.columns if c not in _OUT_COLS] + _OUT_COLS]

@@ -130,9 +130,33 @@ def _match_scored(pred: gpd.GeoDataFrame, truth: gpd.GeoDataFrame, *, extent, mi
     return truth, m, care, dont_care
 
 
-def _metric(gdf: gpd.GeoDataFrame, crs) -> gpd.GeoDataFrame:
+def _metric(gdf: gpd.GeoDataFrame, crs, what: str) -> gpd.GeoDataFrame:
+    """``gdf`` in the metric ``crs`` the scores are measured in (a reprojection is logged).
+
+    Raises
+    ------
+    InputTypeError
+        ``gdf`` is not a GeoDataFrame.
+    CRSError
+        ``gdf`` has no CRS, or ``crs`` is not in ground metres there (degrees, feet, Web
+        Mercator away from the equator): a 1.5 m tolerance would be taken in its units.
+    """
+    from zebra_gis.errors import CRSError, check_geodataframe
+    from zebra_gis.geo import metric_problem
+
+    check_geodataframe(gdf, what)
+    if gdf.crs is None:
+        raise CRSError(f"{what} has no CRS; set one (gdf.set_crs(...)) before scoring")
     crs = pyproj.CRS.from_user_input(crs)
-    return gdf if gdf.crs is not None and pyproj.CRS.from_user_input(gdf.crs) == crs else gdf.to_crs(crs)
+    out = gdf
+    if pyproj.CRS.from_user_input(gdf.crs) != crs:
+        log.info("scoring %s in %s (reprojected from %s)", what, crs.name, gdf.crs.name)
+        out = gdf.to_crs(crs)
+    problem = metric_problem(crs, out if len(out) else None)
+    if problem is not None:
+        raise CRSError(f"cannot score in {problem}: distances must be ground metres; pass the UTM zone of the "
+                       "area as crs (e.g. gdf.estimate_utm_crs())")
+    return out
 
 
 def score_against_truth(
@@ -173,8 +197,8 @@ def score_against_truth(
         The image extent in ``crs``: a truth footprint's visible fraction is scaled by the share
         of it inside (see :func:`inside_fraction`).
     """
-    fp = _metric(footprints, crs)
-    tr = _metric(truth, crs)
+    fp = _metric(footprints, crs, "the detections")
+    tr = _metric(truth, crs, "the truth")
     if verified_only and "verified" in fp:
         fp = fp[fp["verified"].astype(bool)]
     tr, m, care, ignored = _match_scored(fp, tr, extent=extent, min_visible=min_visible,
@@ -266,8 +290,8 @@ def verification_sweep(
     from zebra_gis.verify import verify_location
 
     crs = blocks.crs
-    det = _metric(detections, crs).reset_index(drop=True)
-    tr = _metric(truth, crs)
+    det = _metric(detections, crs, "the detections").reset_index(drop=True)
+    tr = _metric(truth, crs, "the truth")
     tr, m, care, dont_care = _match_scored(det, tr, extent=extent, min_visible=min_visible,
                                            iou_threshold=iou_threshold, center_tol_m=center_tol_m)
     is_tp = (m >= 0) & ~dont_care
@@ -409,8 +433,14 @@ def evaluate_verification(
     if not metric:
         from zebra_gis.geo import utm_crs_for
 
-        c = det.to_crs(4326).union_all().centroid if len(det) else None
-        metric = utm_crs_for(c.x, c.y) if c is not None else "EPSG:3857"
+        blocks = read_gpkg_layer(p, "blocks", expected=what)
+        where = det if len(det) else blocks  # an output without detections still has blocks
+        c = where.to_crs(4326).union_all().centroid if len(where) else None
+        if c is None:
+            from zebra_gis.errors import EmptyAreaError
+
+            raise EmptyAreaError(f"{p.name} has neither detections nor blocks: nothing to score")
+        metric = utm_crs_for(c.x, c.y)
     blocks = read_gpkg_layer(p, "blocks", expected=what).to_crs(metric)
     roads = read_gpkg_layer(p, "roads", expected=what).to_crs(metric)
     extent = None

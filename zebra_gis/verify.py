@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import logging
 import math
-import warnings
 
 import geopandas as gpd
 import numpy as np
@@ -28,8 +27,8 @@ import pyproj
 import shapely
 from shapely.geometry import LineString, Point
 
-from zebra_gis.errors import CRSError, EmptyAreaError, OptionError, check_geodataframe, check_number
-from zebra_gis.geo import require_metric, road_bearing_at
+from zebra_gis.errors import EmptyAreaError, OptionError, check_geodataframe, check_number
+from zebra_gis.geo import carriageway_widths_m, in_crs_of_blocks, require_metric, road_bearing_at
 from zebra_gis.progress import ProgressCallback, report
 
 log = logging.getLogger(__name__)
@@ -56,23 +55,6 @@ def check_rule(rule: str) -> None:
 
 #: The values of the ``status`` column written by :func:`decide`.
 STATUS_VALUES = ("verified", "rejected_location", "rejected_classifier", "rejected_both")
-
-
-def _as_metric(gdf: gpd.GeoDataFrame, crs: pyproj.CRS, name: str) -> gpd.GeoDataFrame:
-    """Return ``gdf`` in ``crs``, warning (never silently) when a reprojection happens."""
-    if gdf.crs is None:
-        raise CRSError(
-            f"{name} has no CRS; set one first (e.g. gdf.set_crs('EPSG:4326')) so it can be "
-            "compared with the city blocks"
-        )
-    if pyproj.CRS.from_user_input(gdf.crs) == crs:
-        return gdf
-    warnings.warn(
-        f"{name} is in {gdf.crs.to_string()} but the blocks are in {crs.to_string()}; "
-        f"reprojecting {name} to {crs.to_string()} (pass it in that CRS to avoid this)",
-        stacklevel=3,
-    )
-    return gdf.to_crs(crs)
 
 
 def direction_vector(x: float, y: float, bearing_deg: float, crs: pyproj.CRS) -> tuple[float, float]:
@@ -190,15 +172,14 @@ def verify_location(
         return out
     if len(roads) == 0:
         raise EmptyAreaError("no roads to verify against; load a road model covering the crossings")
-    roads_m = _as_metric(roads, crs, "roads")
-    pts = _as_metric(crossings, crs, "crossings").geometry.centroid
+    roads_m = in_crs_of_blocks(roads, crs, "roads")
+    pts = in_crs_of_blocks(crossings, crs, "crossings").geometry.centroid
     block_ids = (
         blocks["block_id"].to_numpy() if "block_id" in blocks.columns else np.arange(len(blocks))
     )
     block_geoms = blocks.geometry.to_numpy()
     sides = rule == "sides"
-    widths = roads_m["width_m"].to_numpy(dtype=float) if "width_m" in roads_m else np.full(len(roads_m), 7.0)
-    widths = np.where(np.isfinite(widths), widths, 7.0)  # untagged width: a two-lane street
+    widths = carriageway_widths_m(roads_m, purpose="for the location check")
     edge_ids = roads_m["edge_id"].to_numpy() if "edge_id" in roads_m else np.arange(len(roads_m))
     bearings = (
         roads_m["bearing_deg"].to_numpy(dtype=float)

@@ -116,7 +116,7 @@ def check_model_kind(model: OnnxModel, kind: str, *, fix: str | None = None) -> 
         With a one-line message naming what the model is and what to pass instead.
     """
     if kind not in MODEL_KINDS:
-        raise ValueError(f"kind must be one of {', '.join(MODEL_KINDS)}, got {kind!r}")
+        raise OptionError(f"kind must be one of {', '.join(MODEL_KINDS)}, got {kind!r}")
     name = model.path.name
     found, evidence = model_kind(model.metadata)
     if found is not None and found != kind:

@@ -23,6 +23,7 @@ from shapely.geometry import LineString, Point, Polygon
 from shapely.geometry.base import BaseGeometry
 from shapely.ops import substring
 
+from zebra_gis.errors import InputTypeError
 from zebra_gis.synth.inputs import DRIVABLE, SceneInputs
 from zebra_gis.synth.options import SynthOptions
 
@@ -105,7 +106,7 @@ def _parts(geom) -> list[list[np.ndarray]]:
             rings += [np.asarray(r.coords, float)[:-1] for r in p.interiors]
             out.append(rings)
         return out
-    raise TypeError(f"cannot draw {type(geom)}")
+    raise InputTypeError(f"cannot draw a {type(geom).__name__}; give a Polygon or MultiPolygon")
 
 
 @dataclass

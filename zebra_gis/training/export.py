@@ -13,6 +13,7 @@ import numpy as np
 import torch
 
 from zebra_gis.errors import OutputError
+from zebra_gis.errors import exception_summary as exc_summary
 
 __all__ = ["export_onnx", "set_metadata", "single_channel_head"]
 
@@ -42,12 +43,42 @@ def _value(v: Any) -> str:
 
 
 def set_metadata(path: str | os.PathLike, metadata: dict[str, Any]) -> None:
-    """Replace the ``metadata_props`` of an ONNX file (values JSON-encoded unless strings)."""
-    import onnx
+    """Replace the ``metadata_props`` of an ONNX file (values JSON-encoded unless strings).
 
-    m = onnx.load(str(path))
-    _put_metadata(m, metadata)
-    onnx.save(m, str(path))
+    The file is rewritten atomically: a failure (a full disk) leaves the model as it was.
+
+    Raises
+    ------
+    InputFileNotFoundError
+        ``path`` does not exist.
+    CorruptFileError
+        ``path`` is not an ONNX model.
+    OptionError
+        A metadata value that cannot be written as JSON.
+    OutputError
+        The file cannot be rewritten.
+    """
+    import onnx
+    from google.protobuf.message import DecodeError
+
+    from zebra_gis.errors import CorruptFileError, InputFileNotFoundError, OptionError
+    from zebra_gis.export.atomic import write_atomically
+
+    p = Path(path)
+    if not p.is_file():
+        raise InputFileNotFoundError(f"{p} does not exist (or is not a file); give the .onnx model to update")
+    try:
+        m = onnx.load(str(p))
+    except (DecodeError, ValueError) as exc:
+        raise CorruptFileError(f"{p.name} is not an ONNX model ({exc_summary(exc)}); give the .onnx file "
+                               "written by train-detector / train-classifier") from None
+    try:
+        _put_metadata(m, metadata)
+    except (TypeError, ValueError) as exc:
+        raise OptionError(f"metadata for {p.name}: {exc_summary(exc)}; give strings, numbers, lists or "
+                          "dicts of them") from None
+    write_atomically(p, lambda tmp: onnx.save(m, str(tmp)), fix="check the folder's permissions and free space",
+                     errors=(OSError, RuntimeError))
 
 
 def _put_metadata(model: Any, metadata: dict[str, Any]) -> None:

@@ -18,8 +18,8 @@ from ..qgis_io import (
 )
 from .base import ZebraAlgorithm
 
-#: Margin (degrees, about 300 m) around the crossings when reading only part of an OSM file.
-OSM_MARGIN_DEG = 0.003
+#: Margin (m) around the crossings when reading only part of an OSM file (the detection's default).
+OSM_MARGIN_M = 300.0
 
 
 class VerifyCrossingsAlgorithm(ZebraAlgorithm):
@@ -198,9 +198,10 @@ def _metric(blocks, feedback):
 
 
 def _around(crossings):
-    """WGS84 bbox of the crossings plus a margin (``None`` for an empty layer)."""
+    """WGS84 bbox of the crossings grown by :data:`OSM_MARGIN_M` metres (``None`` for an empty layer)."""
     if len(crossings) == 0 or crossings.crs is None:
         return None
+    from zebra_gis.geo import bbox_buffered_m
+
     w, s, e, n = crossings.to_crs("EPSG:4326").total_bounds
-    m = OSM_MARGIN_DEG
-    return (float(w) - m, float(s) - m, float(e) + m, float(n) + m)
+    return bbox_buffered_m((float(w), float(s), float(e), float(n)), OSM_MARGIN_M)
