@@ -35,6 +35,7 @@ def _validate_fc(fc: dict, width: int, height: int) -> None:
             assert isinstance(x, float) and isinstance(y, float)
             assert 0 <= x <= width and 0 <= y <= height
         assert Polygon(ring).is_valid and Polygon(ring).area > 0
+        assert Polygon(ring).exterior.is_ccw  # positive signed area of the numbers (RFC 7946's right-hand rule)
         p = f["properties"]
         assert isinstance(p["score"], float) and 0 <= p["score"] <= 1
         assert isinstance(p["classifier_score"], float) and 0 <= p["classifier_score"] <= 1
@@ -55,8 +56,12 @@ def _validate_fc(fc: dict, width: int, height: int) -> None:
         if p["crossing_angle_deg"] is not None and not p["band_measured"]:
             assert abs((p["crossing_angle_deg"] - p["stripe_angle_deg"]) % 180 - 90) < 1e-3
         if p["stripe_angle_deg"] is not None:
-            d = abs(p["stripe_angle_deg"] - p["crossing_angle_deg"]) % 180
-            assert d == pytest.approx(90, abs=1e-2)
+            # the walking direction is the stripes' perpendicular turned by the measured skew
+            assert -90 < p["skew_deg"] <= 90
+            d = (p["crossing_angle_deg"] - p["skew_deg"] - p["stripe_angle_deg"]) % 180
+            assert d == pytest.approx(90, abs=2e-3)
+        else:
+            assert p["skew_deg"] is None
 
 
 def test_an_intersection_chip_runs_whole():
@@ -113,6 +118,24 @@ def test_detect_image_cli_format(tmp_path):
     assert res.exit_code == 0
     fc2 = json.loads(res.stdout)
     assert fc2["features"] == []
+    # "--out -" is standard output, as for other tools (it wrote a file named "-")
+    dash = CliRunner().invoke(main, ["detect-image", str(path), "--gsd", "0.10", "--out", "-"], catch_exceptions=False)
+    assert dash.exit_code == 0 and json.loads(dash.stdout) == fc and not (tmp_path / "-").exists()
+    help_text = CliRunner().invoke(main, ["detect-image", "--help"]).output
+    for word in ("x to the", "y down", "top-left corner", "stripe_angle_deg", "crossing_angle_deg",
+                 "clockwise from image-up in [0, 180)", "classifier_score", "verified"):
+        assert word in help_text, word
+
+
+def test_angles_round_inside_zero_to_180():
+    """An axis-aligned crossing measured at 179.9996 degrees was written as 180.0."""
+    from zebra_gis.detect import _angle, _skew
+
+    assert [_angle(v) for v in (179.9996, -0.0001, 359.9999, 0.0, 90.0004, 179.9994)] == [
+        0.0, 0.0, 0.0, 0.0, 90.0, 179.999]
+    assert _angle(float("nan")) is None and _angle(None) is None
+    assert _skew(0.0, 115.0) == 25.0 and _skew(10.0, 95.0) == -5.0 and _skew(30.0, 120.0) == 0.0
+    assert _skew(170.0, 79.0) == -1.0 and _skew(float("nan"), 3.0) is None
 
 
 def test_a_crossing_cut_by_the_image_border_is_kept_whatever_the_classifier_says():

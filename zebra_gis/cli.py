@@ -490,7 +490,7 @@ def synth_patches_command(ctx, osm_path, bbox, n, size, gsd, seed, out, overwrit
 @click.option("--gsd", type=FiniteRange(0.01, 5.0), default=None,
               help="Metres per pixel of IMAGE (required unless it is georeferenced in metres).")
 @click.option("--out", type=click.Path(dir_okay=False), default=None,
-              help="Output GeoJSON, replaced if it exists (default: stdout).")
+              help="Output GeoJSON, replaced if it exists (default, or -: stdout).")
 @click.option("--threshold", type=FiniteRange(0, 1), default=None, help="Detector score threshold (model default).")
 @click.option("--cls-threshold", type=FiniteRange(0, 1), default=None,
               help="Classifier probability for verified=true (model default 0.5).")
@@ -505,12 +505,24 @@ def synth_patches_command(ctx, osm_path, bbox, n, size, gsd, seed, out, overwrit
 @command_errors
 def detect_image_command(ctx, image, gsd, out, threshold, cls_threshold, detector, classifier, threads,
                          classify_border_cuts, tta) -> None:
-    """Detect crossings in one plain image; GeoJSON FeatureCollection in pixel coordinates."""
+    """Detect crossings in one plain image; GeoJSON FeatureCollection in pixel coordinates.
+
+    \b
+    One Polygon feature per crossing, its footprint: coordinates in pixels of IMAGE (x to the
+    right, y down, origin at the top-left corner of the image), four corners, closed ring.
+    Properties: score and classifier_score (0-1), verified (bool), stripe_angle_deg (each
+    stripe's long axis: the traffic) and crossing_angle_deg (the walking direction, the stripes'
+    perpendicular; the painted band's where a diagonal crossing's skew was measured), both in
+    the image frame, degrees clockwise from image-up in [0, 180) (null when not measurable);
+    skew_deg, band_measured, orientation_confidence, center_x, center_y, area_m2, cut_by_border.
+    """
     import json as _json
 
     from zebra_gis.detect import detect_image, write_geojson
     from zebra_gis.export.atomic import check_output_path
 
+    if out == "-":  # the usual "standard output" of command-line tools
+        out = None
     if out is not None:
         check_output_path(out, overwrite=True, option="--out", suffixes=(".geojson", ".json"),
                           inputs=[("IMAGE", image), *_run_inputs(detector=detector, classifier=classifier)])

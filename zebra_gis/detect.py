@@ -135,6 +135,23 @@ def to_model_resolution(image: np.ndarray, gsd: float, model_gsd: float) -> tupl
     """Resample ``image`` (at ``gsd``) to ``model_gsd``; returns ``(image, sx, sy)`` where a pixel
     coordinate ``(x, y)`` (corner convention) of the result is ``(x / sx, y / sy)`` in the input.
 
+    Parameters
+    ----------
+    image : numpy.ndarray
+        ``(H, W)`` or ``(H, W, C)`` image.
+    gsd : float
+        Metres per pixel of ``image``; must be positive.
+    model_gsd : float
+        Metres per pixel the model expects. Shrinking uses area averaging, enlarging bilinear
+        interpolation; within 1e-6 of ``gsd`` the image is returned as it is.
+
+    Returns
+    -------
+    image : numpy.ndarray
+        The resampled image (at least 1 × 1 px).
+    sx, sy : float
+        Scale factors from input to output pixels (new width / old width, new height / old height).
+
     Raises
     ------
     OptionError
@@ -406,11 +423,16 @@ def read_image(path: str | os.PathLike) -> tuple[np.ndarray, dict]:
                             str(exc)[:120])
         return img, info
 
+    import warnings
+
     try:
-        ds = rasterio.open(p)
+        with warnings.catch_warnings():  # a plain image needs no georeference (--gsd gives its scale)
+            warnings.simplefilter("ignore", rasterio.errors.NotGeoreferencedWarning)
+            ds = rasterio.open(p)
     except rasterio.errors.RasterioIOError as exc:
         raise UnsupportedFormatError(f"cannot read {p.name} as an image ({str(exc)[:120]}); use JPEG, PNG or GeoTIFF") from None
-    with ds:
+    with ds, warnings.catch_warnings():
+        warnings.simplefilter("ignore", rasterio.errors.NotGeoreferencedWarning)
         if ds.width * ds.height > 4 * MAX_MODEL_PIXELS:
             raise OptionError(f"{p.name} is {ds.width}x{ds.height} px, too large to detect in one piece; run "
                               "zebra-gis detect on it (it reads the raster in chips), or cut it into tiles")
@@ -493,7 +515,25 @@ def mask_to_boxes(prob: np.ndarray, *, threshold: float = 0.5, min_area_px: floa
 def polygon_nms(polys: list[Polygon], scores: np.ndarray, *, iou_threshold: float = 0.3,
                 containment: float = 0.7) -> list[int]:
     """Greedy polygon NMS: keep indices, dropping polygons overlapping a better one by IoU ≥
-    ``iou_threshold`` or covered by it (intersection / own area ≥ ``containment``)."""
+    ``iou_threshold`` or covered by it (intersection / own area ≥ ``containment``).
+
+    Parameters
+    ----------
+    polys : list of shapely.geometry.Polygon
+        Candidate footprints, all in the same coordinates (pixels, say).
+    scores : array_like of float
+        Score per polygon; higher is better (ties keep input order).
+    iou_threshold : float, keyword-only
+        IoU at or above which the lower-scored polygon is dropped.
+    containment : float, keyword-only
+        Share of the smaller polygon's area inside the other at or above which the lower-scored
+        one is dropped.
+
+    Returns
+    -------
+    list of int
+        Indices into ``polys`` of the polygons kept, best score first.
+    """
     order = np.argsort(-np.asarray(scores, dtype=float), kind="stable")
     keep: list[int] = []
     for i in order:
@@ -868,6 +908,27 @@ def load_models(detector: Detector | str | os.PathLike | None = None,
     (1, 2, 4 or 8) sets the test-time augmentation views of the models loaded here (default: their
     metadata); objects keep theirs.
 
+    Parameters
+    ----------
+    detector : Detector or str or os.PathLike, optional
+        A loaded :class:`Detector` (used as it is), a path to a detector ``.onnx``, or ``None`` for
+        the shipped ``detector.onnx``.
+    classifier : Classifier or str or os.PathLike or bool, optional
+        A loaded :class:`Classifier` (used as it is), a path to a classifier ``.onnx``, ``None`` or
+        ``True`` for the shipped ``classifier.onnx``, ``False`` for no classifier.
+    threads : int, keyword-only
+        onnxruntime intra-op threads of the models loaded here.
+    tta : int, optional, keyword-only
+        Test-time augmentation views (1, 2, 4 or 8) of the models loaded here; ``None``: each
+        model's ``tta`` metadata, else 1.
+
+    Returns
+    -------
+    detector : Detector
+        The detector.
+    classifier : Classifier or None
+        The classifier, or ``None`` with ``classifier=False``.
+
     Raises
     ------
     ModelError
@@ -908,6 +969,23 @@ def detections_to_geodataframe(dets: list[Detection], chip: Chip, *, classifier_
 
     Columns: ``chip_id``, ``score``, ``cls_score`` (when given), ``center_x``, ``center_y``,
     ``area_m2``, ``geometry``.
+
+    Parameters
+    ----------
+    dets : list of Detection
+        Detections in pixel coordinates of ``chip``; a detection's ``polygon_world``, when set,
+        is used as its footprint, else ``polygon_px`` is mapped through ``chip``'s transform.
+    chip : Chip
+        The chip the detections were made on (``id``, ``crs``, pixel-to-world transform).
+    classifier_scores : array_like of float, optional, keyword-only
+        Classifier probability per detection (same order as ``dets``), written as ``cls_score``;
+        ``None``: no ``cls_score`` column.
+
+    Returns
+    -------
+    geopandas.GeoDataFrame
+        One row per detection (empty, with the same columns, when there are none), CRS
+        ``chip.crs``; ``center_x`` / ``center_y`` are the footprint centre in that CRS.
     """
     import geopandas as gpd
 
@@ -1004,7 +1082,16 @@ def classifier_verdicts(probs: np.ndarray, detections: list[Detection], width: i
 
 
 def _angle(v: float) -> float | None:
-    return None if v is None or not math.isfinite(v) else float(round(v % 180.0, 3))
+    # rounded first: 179.9996 rounds to 180.0, which the modulo then makes 0.0 (inside [0, 180))
+    return None if v is None or not math.isfinite(v) else float(round(v, 3) % 180.0)
+
+
+def _skew(stripe: float, crossing: float) -> float | None:
+    """The walking direction minus the stripes' perpendicular, degrees in ``(-90, 90]`` (image frame)."""
+    if stripe is None or crossing is None or not (math.isfinite(stripe) and math.isfinite(crossing)):
+        return None
+    d = (crossing - stripe - 90.0) % 180.0
+    return float(round(d - 180.0 if d > 90.0 else d, 3))
 
 
 def detect_image(
@@ -1050,9 +1137,13 @@ def detect_image(
     dict
         ``{"type": "FeatureCollection", "features": [...], "properties": {...}}``: one Polygon
         per crossing, coordinates in pixels of the input image (x right, y down, origin at the
-        image's top-left corner), closed ring; properties ``score``, ``classifier_score``,
-        ``verified``, ``stripe_angle_deg``, ``crossing_angle_deg`` (image frame, degrees
-        clockwise from image-up in [0, 180), ``null`` when not measurable),
+        image's top-left corner), closed ring of four corners with a positive signed area
+        (counter-clockwise by the numbers), corners beyond the border moved onto it; properties
+        ``score``, ``classifier_score``, ``verified``, ``stripe_angle_deg``, ``crossing_angle_deg``
+        (image frame, degrees clockwise from image-up in [0, 180), ``null`` when not measurable;
+        the walking direction is the stripes' perpendicular, or the painted band's direction where
+        a diagonal crossing's skew was measured), ``skew_deg`` (``crossing_angle_deg`` minus the
+        stripes' perpendicular, in (-90, 90]; 0 on an ordinary crossing),
         ``orientation_confidence``, ``band_measured`` (the walking direction checked against the
         painted band, see :class:`~zebra_gis.orientation.OrientationResult`), ``center_x``,
         ``center_y``, ``area_m2`` and ``cut_by_border``; ``verified`` = ``classifier_score ≥ cls_threshold``, or
@@ -1105,8 +1196,8 @@ def detect_image(
             oc = 0.0
             bm = False
         ring = [[round(float(x), 3), round(float(y), 3)] for x, y in poly]
-        if Polygon(ring).exterior.is_ccw:
-            ring = ring[::-1]  # clockwise in y-down pixel space = counter-clockwise on screen
+        if not Polygon(ring).exterior.is_ccw:
+            ring = ring[::-1]  # positive signed area of the coordinates (the right-hand rule of RFC 7946)
         ring.append(ring[0])
         feats.append({
             "type": "Feature",
@@ -1118,6 +1209,7 @@ def detect_image(
                 "verified": bool(verified[k]),
                 "stripe_angle_deg": _angle(sa),
                 "crossing_angle_deg": _angle(ca),
+                "skew_deg": _skew(sa, ca),
                 "orientation_confidence": round(oc, 3) if math.isfinite(oc) else 0.0,
                 "band_measured": bm,
                 "center_x": round(float(d.center_px[0]), 3),
