@@ -39,6 +39,21 @@ def carriageway(roads: gpd.GeoDataFrame, *, cap_style: str = "round", quad_segs:
     """Union of the roads buffered by ``width_m / 2`` (metres; the roads' CRS must be metric).
 
     Round caps and joins (default) leave no wedge gaps where segments meet at an angle.
+
+    Parameters
+    ----------
+    roads : geopandas.GeoDataFrame
+        Road centre lines in a metric CRS with a ``width_m`` column (carriageway width in metres,
+        e.g. :attr:`RoadModel.roads`); it is not checked here.
+    cap_style : str, keyword-only
+        Shapely buffer cap style at line ends: ``"round"``, ``"flat"`` or ``"square"``.
+    quad_segs : int, keyword-only
+        Segments per quarter circle of the round caps and joins.
+
+    Returns
+    -------
+    shapely.Geometry
+        The carriageway (Polygon or MultiPolygon) in the roads' CRS; an empty Polygon for no roads.
     """
     geoms = np.asarray(roads.geometry.values, dtype=object)
     if len(geoms) == 0:

@@ -133,6 +133,9 @@ def conflate_with_osm(
         Roads with ``bearing_deg``, same CRS: gives crossing *nodes* a bearing (⟂ road).
     near_m, far_m, bearing_tol_deg : float, keyword-only
         The matching rule (see the module docstring).
+    bearing_column : str, keyword-only
+        The detections' column holding their walking bearing; when it is absent the bearings are
+        unknown (NaN) and only the ``near_m`` rule matches.
 
     Returns
     -------
@@ -146,6 +149,16 @@ def conflate_with_osm(
         (see :func:`mark_not_imaged` for ``not_imaged``),
         ``match_count`` (detections matched to it) and ``bearing_deg`` (the walking bearing used)
         added to the OSM crossings.
+
+    Raises
+    ------
+    InputTypeError
+        An input is not a GeoDataFrame.
+    CRSError
+        The detections' CRS is not in ground metres, or the OSM crossings / roads have no CRS or
+        another one.
+    OptionError
+        ``near_m`` < 0, ``far_m`` < ``near_m``, or ``bearing_tol_deg`` outside [0, 90].
     """
     crs = require_metric(detections, "the detections")
     check_geodataframe(osm_crossings, "the OSM crossings")

@@ -62,6 +62,31 @@ def run_demo(out: str | os.PathLike = "demo.gpkg", *, mode: str = "corridors",
     """Run :func:`zebra_gis.detect_crossings` on the sample and return a printable summary.
 
     The output GeoPackage is replaced if it exists (it is the demo's own file).
+
+    Parameters
+    ----------
+    out : str or os.PathLike, optional
+        The output ``.gpkg`` (:func:`zebra_gis.pipeline.write_result`); it may not be one of the
+        sample's own files.
+    mode : {"corridors", "intersections"}, keyword-only
+        Where chips are placed (see :func:`zebra_gis.detect_crossings`); ``corridors`` also finds
+        mid-block crossings.
+    progress : ProgressCallback, optional, keyword-only
+        Progress / cancellation callback (:mod:`zebra_gis.progress`).
+
+    Returns
+    -------
+    str
+        A few lines: chips, detections, verified, new vs OSM, block links, precision / recall / F1
+        of the verified footprints against the sample's truth, centre and bearing errors, time.
+
+    Raises
+    ------
+    InputFileNotFoundError
+        The sample data is not found (:func:`sample_paths`).
+    OutputError
+        ``out`` is a folder, a device or pipe, has another format's extension (``.shp``, ``.tif``...),
+        lies in a missing or unwritable folder, or is one of the sample's files.
     """
     from zebra_gis.export.atomic import check_output_path
     from zebra_gis.pipeline import detect_crossings, write_result

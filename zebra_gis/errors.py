@@ -107,7 +107,20 @@ class InputTypeError(ZebraGisError, TypeError):
 
 
 def check_geodataframe(obj: object, what: str) -> None:
-    """Raise :class:`InputTypeError` unless ``obj`` is a :class:`geopandas.GeoDataFrame`."""
+    """Raise :class:`InputTypeError` unless ``obj`` is a :class:`geopandas.GeoDataFrame`.
+
+    Parameters
+    ----------
+    obj : object
+        The argument to check (a subclass of GeoDataFrame passes).
+    what : str
+        What the message calls it, e.g. ``"the crossings"``.
+
+    Raises
+    ------
+    InputTypeError
+        If ``obj`` is not a GeoDataFrame (a plain DataFrame, a path, None...).
+    """
     import geopandas as gpd  # here: `import zebra_gis` stays light
 
     if not isinstance(obj, gpd.GeoDataFrame):
@@ -116,7 +129,22 @@ def check_geodataframe(obj: object, what: str) -> None:
 
 
 def check_path(obj: object, what: str) -> None:
-    """Raise :class:`InputTypeError` unless ``obj`` is a path (``str`` or :class:`os.PathLike`)."""
+    """Raise :class:`InputTypeError` unless ``obj`` is a path (``str`` or :class:`os.PathLike`).
+
+    Only the type is checked, not that the path exists.
+
+    Parameters
+    ----------
+    obj : object
+        The argument to check.
+    what : str
+        What the message calls it, e.g. ``"the OSM file"``.
+
+    Raises
+    ------
+    InputTypeError
+        If ``obj`` is neither a ``str`` nor an ``os.PathLike`` (bytes, None, an open file...).
+    """
     import os
 
     if not isinstance(obj, str | os.PathLike):
@@ -179,6 +207,10 @@ def check_number(name: str, value: object, *, option: str | None = None, low: fl
         The CLI option (``--lr``), named as the fix.
     low, high : float, optional
         Bounds; ``low_open`` / ``high_open`` exclude them.
+    low_open : bool, keyword-only
+        ``low`` itself is not allowed (``value > low`` rather than ``>=``).
+    high_open : bool, keyword-only
+        ``high`` itself is not allowed (``value < high`` rather than ``<=``).
     integer : bool
         The value must be a whole number.
     none_ok : bool

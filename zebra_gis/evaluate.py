@@ -188,6 +188,25 @@ def match_with_dont_care(pred_polys, scores, truth_polys, care, *, gsd: float, a
     dropping such pairs leave every other match as it was, so the kept detections are matched once
     more against the kept truths.
 
+    Parameters
+    ----------
+    pred_polys, truth_polys : sequence of polygons
+        As given to :func:`match_detections` (pixels, or metres with ``gsd=1.0``).
+    scores : sequence of float
+        Detection scores.
+    care : sequence of bool
+        Per truth: scored (True) or don't care (False).
+    gsd : float, keyword-only
+        Size of one coordinate unit in metres (as in :func:`match_detections`).
+    also_drop : sequence of bool, optional, keyword-only
+        Per detection: drop it when it stays unmatched (and is not on a don't-care truth);
+        ``None``: none.
+    iou_threshold, center_tol_m : float, keyword-only
+        Matching rule of :func:`match_detections` (IoU, centre distance in metres).
+    dont_care_cover : float, keyword-only
+        Fraction of an unmatched detection's area inside a don't-care truth for it to be dropped
+        (:func:`pieces_of_dont_care`).
+
     Returns
     -------
     (dict, numpy.ndarray, numpy.ndarray)
@@ -317,7 +336,27 @@ def granularity_matches(pred_polys, truth_polys, m: dict, *, cover: float = GRAN
 
 
 def pr_curve(scores, tp, n_truth: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Precision, recall and score threshold at each detection, in decreasing-score order."""
+    """Precision, recall and score threshold at each detection, in decreasing-score order.
+
+    Parameters
+    ----------
+    scores : sequence of float
+        Detection scores (pooled over images).
+    tp : sequence of bool
+        Per detection (same order): a true positive (``match_detections(...)["tp"]``).
+    n_truth : int
+        Total number of truth objects; 0 gives recall 1 throughout.
+
+    Returns
+    -------
+    precision : numpy.ndarray
+        Cumulative precision after each detection (sorted by score, highest first, ties in input
+        order).
+    recall : numpy.ndarray
+        Cumulative recall after each detection.
+    threshold : numpy.ndarray
+        The detections' scores in that order.
+    """
     scores = np.asarray(scores, float).reshape(-1)
     tp = np.asarray(tp, bool).reshape(-1)
     order = np.argsort(-scores, kind="stable")
@@ -333,6 +372,20 @@ def average_precision(scores, tp, n_truth: int) -> float:
 
     ``tp`` flags come from :func:`match_detections` (pooled over images); ``n_truth`` is the total
     number of truth objects. No truth: 1.0 without detections, else 0.0.
+
+    Parameters
+    ----------
+    scores : sequence of float
+        Detection scores (pooled over images).
+    tp : sequence of bool
+        Per detection (same order): a true positive.
+    n_truth : int
+        Total number of truth objects.
+
+    Returns
+    -------
+    float
+        Average precision in [0, 1].
     """
     scores = np.asarray(scores, float).reshape(-1)
     if n_truth == 0:
@@ -350,7 +403,24 @@ def average_precision(scores, tp, n_truth: int) -> float:
 
 def axis_angle_deg(poly: Any) -> tuple[float, float, float]:
     """Long-axis angle of a polygon's minimum-area rectangle in the image frame (degrees clockwise
-    from image-up, [0, 180)), with the rectangle's long and short sides (polygon units)."""
+    from image-up, [0, 180)), with the rectangle's long and short sides (polygon units).
+
+    Parameters
+    ----------
+    poly : shapely geometry or array_like
+        A polygon, or ``(N, 2)`` vertices, in pixel coordinates (x right, y down); another geometry
+        (a MultiPolygon, say) is taken by its convex hull.
+
+    Returns
+    -------
+    angle_deg : float
+        The long axis' angle (0 for a degenerate polygon). For map coordinates (y up) it is
+        mirrored (180° − the bearing), which cancels out when two such angles are compared.
+    long : float
+        The rectangle's long side (0 for a degenerate polygon).
+    short : float
+        Its short side.
+    """
     g = _poly(poly)
     rect = g.minimum_rotated_rectangle
     pts = np.asarray(rect.exterior.coords)[:4] if rect.geom_type == "Polygon" else np.zeros((4, 2))
@@ -374,6 +444,34 @@ def summarise(per_image: list[dict], all_scores: list[float], all_tp: list[bool]
     truths as found; the official metrics above stay one-to-one. ``confidence`` holds the 95 %
     image-bootstrap intervals of precision, recall and F1 (:func:`bootstrap_intervals`, seed 0),
     or None when the rows carry no tp / fp / fn counts.
+
+    Parameters
+    ----------
+    per_image : list of dict
+        One row per image (``tp``, ``fp``, ``fn`` and, when present, the ``split_parts``,
+        ``merged_truths``, ``merge_detections`` counts of :func:`granularity_matches`).
+    all_scores : list of float
+        Scores of every scored detection, pooled over the images.
+    all_tp : list of bool
+        Per detection (same order): a true positive.
+    n_truth : int
+        Total number of scored truth objects.
+    center_errors : list of float
+        Centre error (metres) of each true positive.
+    orient_errors : list of float
+        Orientation error (degrees) of each true positive whose orientation was measured; NaNs
+        are skipped.
+    axis_errors : list of float
+        Error (degrees) of each true positive's detected box long axis; NaNs are skipped.
+
+    Returns
+    -------
+    dict
+        ``images``, ``n_truth``, ``n_pred``, ``n_tp``, ``precision``, ``recall``, ``f1``, ``ap50``
+        (:func:`average_precision`), ``centroid_error_m``, ``orientation_error_deg`` and
+        ``box_axis_error_deg`` (each ``n``, ``median``, ``mean``, ``p90``; None values when empty),
+        ``granularity_tolerant`` and ``confidence``. No detection gives precision 1, no truth
+        recall 1.
     """
     n_pred = len(all_scores)
     n_tp = int(np.sum(all_tp))
@@ -558,7 +656,26 @@ def paired_bootstrap(per_image_a: list[dict], per_image_b: list[dict], *,
 
 def read_per_image_csv(path: str | os.PathLike) -> list[dict]:
     """The per-image rows of an evaluation from the ``per_image.csv`` that :func:`write_report` wrote
-    (or from its folder), for :func:`paired_bootstrap` and :func:`bootstrap_intervals`."""
+    (or from its folder), for :func:`paired_bootstrap` and :func:`bootstrap_intervals`.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The ``per_image.csv``, or the folder holding it.
+
+    Returns
+    -------
+    list of dict
+        One row per image, values as the CSV's strings (``image``, ``tp``, ``fp``, ``fn``, ...).
+
+    Raises
+    ------
+    InputFileNotFoundError
+        No such file.
+    CorruptFileError
+        It cannot be read as a CSV, lacks the ``image`` / ``tp`` / ``fp`` / ``fn`` columns, or holds
+        no rows.
+    """
     p = Path(path)
     if p.is_dir():
         p = p / "per_image.csv"
@@ -706,11 +823,68 @@ def evaluate_yolo_folder(
     ``center_tol_m``) don't care, an ``unlabelled_crossing`` point makes an otherwise unmatched
     detection on it don't care. Counted in ``summary["review"]``; no truth is added.
 
+    Parameters
+    ----------
+    images : str or os.PathLike
+        Folder of the images (``.jpg``, ``.jpeg``, ``.png``, ``.tif``, ``.tiff``); not searched when
+        ``image_list`` is given.
+    labels : str or os.PathLike
+        Folder of the YOLO-seg label files, ``<image stem>.txt``. With ``image_list``, an image
+        without one there takes ``labels/<split>/<stem>.txt`` beside its ``images/<split>/`` folder.
+        An image without a label file is scored as one without crossings.
+    gsd : float, optional, keyword-only
+        Metres per pixel of every image; ``None``: each image's georeference, else
+        :data:`DEFAULT_YOLO_GSD`.
+    crossing_class : int, keyword-only
+        YOLO class id of the crossing labels; other classes are ignored.
+    detector : Detector or str or os.PathLike, optional, keyword-only
+        The detector, as in :func:`zebra_gis.detect.load_models` (``None``: the shipped one).
+    classifier : Classifier or str or os.PathLike or bool, optional, keyword-only
+        The classifier, as in :func:`zebra_gis.detect.load_models` (``None``: the shipped one,
+        ``False``: none).
+    score_threshold : float, optional, keyword-only
+        Lowest detector score kept; ``None``: the detector's ``score_threshold`` metadata.
+    cls_threshold : float, optional, keyword-only
+        Lowest classifier probability kept; ``None``: the classifier's ``score_threshold``
+        metadata (0.5 without).
+    merge_tol_m : float, keyword-only
+        Distance (metres) within which separate label polygons are merged into one.
+    iou_threshold, center_tol_m : float, keyword-only
+        Matching rule of :func:`match_detections`: IoU, or centre distance in metres.
+    orientation : bool, keyword-only
+        Estimate each true positive's orientation for ``orientation_error_deg``; False skips it.
+    image_list : list of str or os.PathLike, optional, keyword-only
+        The images to score (e.g. from :func:`read_image_list`) instead of every image in
+        ``images``; rows are named ``folder/name`` when file names repeat in it. The synthetic
+        patch metadata (``orientation.json``) is then not read.
+    min_visible : float, keyword-only
+        Visible share (``visible_fraction × inside_fraction``) below which a synthetic label is
+        don't care; 0 scores every label.
+    review : str or os.PathLike or dict, optional, keyword-only
+        A label review (:func:`read_label_review`); ``None``: none.
+    threads : int, keyword-only
+        onnxruntime intra-op threads of the models loaded here.
+    tta : int, optional, keyword-only
+        Test-time augmentation views (1, 2, 4 or 8) of the models loaded here; ``None``: their
+        metadata.
+    progress : callable, optional, keyword-only
+        ``progress(done, total, message) -> bool`` per image; ``False`` cancels
+        (:class:`~zebra_gis.errors.Cancelled`).
+    classify_border_cuts : bool, keyword-only
+        Let the classifier reject detections cut by the image border too.
+
     Returns
     -------
     dict
         ``summary`` (see :func:`summarise`, plus timings), ``per_image`` rows, ``pr`` curve and the
-        pooled ``scores`` / ``tp`` lists.
+        pooled ``scores`` / ``tp`` lists, and ``errors`` (:func:`error_rows` of every image).
+
+    Raises
+    ------
+    InputFileNotFoundError
+        The image or label folder does not exist, holds no image, or no image has a label file.
+    OptionError
+        ``gsd`` is not a positive number.
     """
     from zebra_gis.detect import classifier_verdicts, load_models, read_image
     from zebra_gis.training.data import check_crossing_labels, merge_touching, read_yolo_labels
@@ -869,6 +1043,25 @@ def read_label_review(review: str | os.PathLike | dict) -> dict[str, tuple[list,
     The file (``"format": "zebra_gis label review v1"``) lists ``items`` with ``image`` (``split/name``
     or ``name``), pixel ``x``, ``y`` and ``kind`` (``label_without_crossing`` or
     ``unlabelled_crossing``); see ``benchmarks/data/poznan_val_review.json``.
+
+    Parameters
+    ----------
+    review : str or os.PathLike or dict
+        Path of the review JSON, or its already decoded content.
+
+    Returns
+    -------
+    dict
+        ``{image: (bad, unlabelled)}``, keyed by the items' ``image`` as written; ``bad`` and
+        ``unlabelled`` are lists of ``(x, y)`` pixel points.
+
+    Raises
+    ------
+    InputFileNotFoundError
+        The file does not exist.
+    CorruptFileError
+        It is not JSON, not of that format, or holds an item without a valid ``kind``, ``image``,
+        ``x`` or ``y``.
     """
     if isinstance(review, dict):
         doc, name = review, "review"
@@ -905,6 +1098,27 @@ def read_image_list(path: str | os.PathLike, images: str | os.PathLike | None = 
 
     Relative paths are taken relative to ``images`` (when given). Missing images raise
     :class:`~zebra_gis.errors.InputFileNotFoundError` naming the first one.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The list: a ``.json`` file (a list of paths, or an object with a ``val`` list), else a text
+        file.
+    images : str or os.PathLike, optional
+        Folder the relative paths are relative to; ``None``: the current directory.
+
+    Returns
+    -------
+    list of pathlib.Path
+        The listed images, in order; each exists.
+
+    Raises
+    ------
+    InputFileNotFoundError
+        The list does not exist, lists no image, or a listed image does not exist.
+    CorruptFileError
+        A JSON list that is not valid JSON, has no list, or holds something other than non-empty
+        strings.
     """
     path = Path(path)
     if not path.is_file():
@@ -1271,6 +1485,69 @@ def evaluate_scene(
     Detections the classifier rejects are dropped, except those cut by the ortho's border (not a
     tile's: tiles are read with a margin) unless ``classify_border_cuts``, as in
     :func:`evaluate_yolo_folder`.
+
+    Parameters
+    ----------
+    ortho : str or os.PathLike
+        The ortho GeoTIFF: north-up square pixels in a projected CRS in metres (``zebra-gis synth``
+        writes UTM).
+    truth : str or os.PathLike
+        The GeoPackage of its true crossings (``zebra-gis synth --labels``); reprojected to the
+        ortho's CRS when it differs.
+    layer : str, keyword-only
+        Layer of ``truth`` with the footprint polygons.
+    detector : Detector or str or os.PathLike, optional, keyword-only
+        The detector, as in :func:`zebra_gis.detect.load_models` (``None``: the shipped one).
+    classifier : Classifier or str or os.PathLike or bool, optional, keyword-only
+        The classifier, as in :func:`zebra_gis.detect.load_models` (``None``: the shipped one,
+        ``False``: none).
+    score_threshold : float, optional, keyword-only
+        Lowest detector score kept; ``None``: the detector's ``score_threshold`` metadata.
+    cls_threshold : float, optional, keyword-only
+        Lowest classifier probability kept; ``None``: the classifier's ``score_threshold``
+        metadata (0.5 without).
+    tile_m : float, keyword-only
+        Side of the evaluation tiles in metres (at least 64 px).
+    margin_m : float, keyword-only
+        Border (metres) read around each tile.
+    iou_threshold, center_tol_m : float, keyword-only
+        Matching rule of :func:`match_detections`: IoU, or centre distance in metres.
+    min_visible : float, keyword-only
+        Visible share (``visible_fraction`` times the share of the footprint on valid pixels of
+        the ortho) below which a truth crossing is don't care.
+    orientation : bool, keyword-only
+        Estimate each detection's walking bearing for ``orientation_error_deg`` (against
+        ``crossing_bearing_deg``); False skips it.
+    threads : int, keyword-only
+        onnxruntime intra-op threads of the models loaded here.
+    tta : int, optional, keyword-only
+        Test-time augmentation views (1, 2, 4 or 8) of the models loaded here; ``None``: their
+        metadata.
+    progress : callable, optional, keyword-only
+        ``progress(done, total, message) -> bool`` per tile; ``False`` cancels
+        (:class:`~zebra_gis.errors.Cancelled`).
+    classify_border_cuts : bool, keyword-only
+        Let the classifier reject detections cut by the ortho's border too.
+
+    Returns
+    -------
+    dict
+        As :func:`evaluate_yolo_folder` (``summary``, ``per_image`` rows, one per tile, ``pr``,
+        ``scores``, ``tp``, ``errors`` with ``x``, ``y`` in the ortho's CRS) plus ``crs``: the
+        ortho's CRS as WKT.
+
+    Raises
+    ------
+    InputFileNotFoundError
+        ``ortho`` or ``truth`` does not exist.
+    CorruptFileError
+        The truth layer cannot be read, or the ortho cannot be opened or read.
+    CRSError
+        The truth has no CRS, or the ortho's CRS is not projected in ground metres.
+    ImageryError
+        The ortho is rotated or has non-square pixels.
+    EmptyAreaError
+        The ortho has no valid pixel, or no truth crossing lies inside it.
     """
     import geopandas as gpd
 
@@ -1496,6 +1773,28 @@ def write_report(result: dict, out_dir: str | os.PathLike, *, title: str = "cros
     moved into place, so a failed write (full disk, read-only folder) or a Ctrl-C leaves the
     folder's earlier report as it was (no mix of two evaluations) and no temporary file, and a
     failure raises :class:`~zebra_gis.errors.OutputError`.
+
+    Parameters
+    ----------
+    result : dict
+        The result of :func:`evaluate_yolo_folder` or :func:`evaluate_scene` (``summary``, ``pr``,
+        ``per_image``, and ``errors`` / ``crs`` when present).
+    out_dir : str or os.PathLike
+        Folder to write into (created when missing); ``errors.csv`` / ``errors.gpkg`` of an earlier
+        evaluation are removed when this one has none.
+    title : str, keyword-only
+        Title of the PR-curve plot.
+
+    Returns
+    -------
+    dict of str to str
+        Paths written: ``json``, ``csv``, ``png``, and ``errors_csv`` / ``errors_gpkg`` when
+        written.
+
+    Raises
+    ------
+    OutputError
+        The folder cannot be created, or a file cannot be written.
     """
     out = Path(out_dir)
     try:

@@ -60,6 +60,17 @@ _GEOD = Geod(ellps="WGS84")
 def map_crs(crs: Any) -> CRS:
     """The CRS ``crs`` names (EPSG code, WKT, ...), checked to be one a map layer can be written in.
 
+    Parameters
+    ----------
+    crs : CRS-like
+        Anything ``pyproj.CRS.from_user_input`` accepts: ``"EPSG:4326"``, an EPSG integer, WKT,
+        a ``pyproj.CRS``.
+
+    Returns
+    -------
+    pyproj.CRS
+        The CRS, geographic or projected.
+
     Raises
     ------
     CRSError
@@ -206,6 +217,16 @@ def transformer(src_crs: Any, dst_crs: Any) -> Transformer:
     """A cached ``pyproj.Transformer`` (``always_xy=True``: x/lon first) from ``src_crs`` to ``dst_crs``.
 
     Cached per thread (pyproj transformers must not be shared between threads).
+
+    Parameters
+    ----------
+    src_crs, dst_crs : CRS-like
+        Source and target CRS, anything ``pyproj.CRS.from_user_input`` accepts.
+
+    Returns
+    -------
+    pyproj.Transformer
+        Its ``transform(x, y)`` takes x/lon first and returns x/lon first.
     """
     src = CRS.from_user_input(src_crs)
     dst = CRS.from_user_input(dst_crs)
@@ -217,28 +238,85 @@ def _f(a) -> np.ndarray:
 
 
 def pixel_to_world_exact(col, row, transform: Affine):
-    """Map pixel ``(col, row)`` to world ``(x, y)`` with the affine ``transform`` (exact)."""
+    """Map pixel ``(col, row)`` to world ``(x, y)`` with the affine ``transform`` (exact).
+
+    Parameters
+    ----------
+    col, row : array_like
+        Pixel coordinates (fractional allowed; origin at the top-left corner of the top-left
+        pixel, so a pixel centre is ``col + 0.5``).
+    transform : affine.Affine
+        The raster's pixel → world transform (rasterio's ``dataset.transform``).
+
+    Returns
+    -------
+    x, y : numpy.ndarray
+        World coordinates in the raster's CRS units.
+    """
     col, row = _f(col), _f(row)
     t = transform
     return t.a * col + t.b * row + t.c, t.d * col + t.e * row + t.f
 
 
 def world_to_pixel_exact(x, y, transform: Affine):
-    """Map world ``(x, y)`` to pixel ``(col, row)`` with the inverse of ``transform`` (exact)."""
+    """Map world ``(x, y)`` to pixel ``(col, row)`` with the inverse of ``transform`` (exact).
+
+    Parameters
+    ----------
+    x, y : array_like
+        World coordinates in the raster's CRS units.
+    transform : affine.Affine
+        The raster's pixel → world transform (it is inverted here).
+
+    Returns
+    -------
+    col, row : numpy.ndarray
+        Fractional pixel coordinates (origin at the top-left corner of the top-left pixel).
+    """
     x, y = _f(x), _f(y)
     t = ~transform
     return t.a * x + t.b * y + t.c, t.d * x + t.e * y + t.f
 
 
 def pixel_to_lonlat_exact(col, row, transform: Affine, crs: Any):
-    """Map pixel ``(col, row)`` of a raster in ``crs`` to ``(lon, lat)`` degrees (affine + pyproj)."""
+    """Map pixel ``(col, row)`` of a raster in ``crs`` to ``(lon, lat)`` degrees (affine + pyproj).
+
+    Parameters
+    ----------
+    col, row : array_like
+        Pixel coordinates (origin at the top-left corner of the top-left pixel).
+    transform : affine.Affine
+        The raster's pixel → world transform.
+    crs : CRS-like
+        The raster's CRS (the CRS of ``transform``'s world coordinates).
+
+    Returns
+    -------
+    lon, lat : numpy.ndarray
+        Degrees, EPSG:4326.
+    """
     x, y = pixel_to_world_exact(col, row, transform)
     lon, lat = transformer(crs, WGS84).transform(x, y)
     return np.asarray(lon, dtype=float), np.asarray(lat, dtype=float)
 
 
 def lonlat_to_pixel_exact(lon, lat, transform: Affine, crs: Any):
-    """Inverse of :func:`pixel_to_lonlat_exact`."""
+    """Inverse of :func:`pixel_to_lonlat_exact`.
+
+    Parameters
+    ----------
+    lon, lat : array_like
+        Degrees, EPSG:4326.
+    transform : affine.Affine
+        The raster's pixel → world transform.
+    crs : CRS-like
+        The raster's CRS.
+
+    Returns
+    -------
+    col, row : numpy.ndarray
+        Fractional pixel coordinates (origin at the top-left corner of the top-left pixel).
+    """
     x, y = transformer(WGS84, crs).transform(_f(lon), _f(lat))
     return world_to_pixel_exact(x, y, transform)
 
@@ -266,6 +344,16 @@ def pixel_to_lonlat_paper(col, row, *, width: float, height: float, bounds_lonla
         Image size ``W``, ``H`` in pixels.
     bounds_lonlat : tuple of float
         ``(lon_min, lat_min, lon_max, lat_max)`` = ``(W, S, E, N)`` of the image in degrees.
+
+    Returns
+    -------
+    lon, lat : numpy.ndarray
+        Degrees.
+
+    Raises
+    ------
+    OptionError
+        If ``width`` or ``height`` is not positive, or ``bounds_lonlat`` has W ≥ E or S ≥ N.
     """
     w, s, e, n = _check_paper_args(width, height, bounds_lonlat)
     col, row = _f(col), _f(row)
@@ -273,7 +361,29 @@ def pixel_to_lonlat_paper(col, row, *, width: float, height: float, bounds_lonla
 
 
 def lonlat_to_pixel_paper(lon, lat, *, width: float, height: float, bounds_lonlat):
-    """Inverse of :func:`pixel_to_lonlat_paper` (equations 3–4)."""
+    """Inverse of :func:`pixel_to_lonlat_paper` (equations 3–4).
+
+    ``x = (lon - lon_min) / (lon_max - lon_min) * W`` and ``y = (lat_max - lat) / (lat_max - lat_min) * H``.
+
+    Parameters
+    ----------
+    lon, lat : array_like
+        Degrees.
+    width, height : float, keyword-only
+        Image size ``W``, ``H`` in pixels.
+    bounds_lonlat : tuple of float, keyword-only
+        ``(lon_min, lat_min, lon_max, lat_max)`` = ``(W, S, E, N)`` of the image in degrees.
+
+    Returns
+    -------
+    col, row : numpy.ndarray
+        Pixel coordinates ``(x, y)`` (origin at the top-left corner of the image).
+
+    Raises
+    ------
+    OptionError
+        If ``width`` or ``height`` is not positive, or ``bounds_lonlat`` has W ≥ E or S ≥ N.
+    """
     w, s, e, n = _check_paper_args(width, height, bounds_lonlat)
     lon, lat = _f(lon), _f(lat)
     return (lon - w) / (e - w) * width, (n - lat) / (n - s) * height
@@ -287,6 +397,21 @@ def grid_convergence_deg(x, y, crs: Any, *, step_deg: float = 1e-5):
     moved ``step_deg`` north along its meridian and projected back; the direction of that step
     in the grid is true north. Agrees with ``pyproj.Proj.get_factors().meridian_convergence``
     for UTM (checked in the tests). For a geographic ``crs`` the result is 0.
+
+    Parameters
+    ----------
+    x, y : array_like
+        Coordinates in ``crs`` (broadcast against each other).
+    crs : CRS-like
+        The CRS of ``x``, ``y``.
+    step_deg : float, keyword-only
+        Half-length, in degrees of latitude, of the north-south step used for the numerical
+        derivative (latitudes are clamped to ±90°).
+
+    Returns
+    -------
+    numpy.ndarray
+        ``γ`` in degrees at each point, in the broadcast shape of ``x`` and ``y``.
     """
     crs = CRS.from_user_input(crs)
     x, y = np.broadcast_arrays(_f(x), _f(y))
@@ -310,14 +435,47 @@ def grid_convergence_deg(x, y, crs: Any, *, step_deg: float = 1e-5):
 def grid_to_true_bearing(grid_bearing_deg, x, y, crs: Any, *, undirected_result: bool = False):
     """Convert a bearing clockwise from grid north at ``(x, y)`` to one clockwise from true north.
 
-    Returns values in ``[0, 360)``, or in ``[0, 180)`` with ``undirected_result=True``.
+    Parameters
+    ----------
+    grid_bearing_deg : array_like
+        Bearing in degrees clockwise from grid north (the +y axis of ``crs``).
+    x, y : array_like
+        Where the bearing is taken, in ``crs``.
+    crs : CRS-like
+        The projected CRS the grid bearing refers to (for a geographic one ``γ`` is 0).
+    undirected_result : bool, keyword-only
+        Fold the result to ``[0, 180)`` (:func:`undirected`).
+
+    Returns
+    -------
+    numpy.ndarray
+        ``grid_bearing_deg + γ`` (:func:`grid_convergence_deg`), in ``[0, 360)``, or in ``[0, 180)``
+        with ``undirected_result=True``.
     """
     out = np.mod(_f(grid_bearing_deg) + grid_convergence_deg(x, y, crs), 360.0)
     return undirected(out) if undirected_result else out
 
 
 def true_to_grid_bearing(true_bearing_deg, x, y, crs: Any, *, undirected_result: bool = False):
-    """Inverse of :func:`grid_to_true_bearing`."""
+    """Inverse of :func:`grid_to_true_bearing`.
+
+    Parameters
+    ----------
+    true_bearing_deg : array_like
+        Bearing in degrees clockwise from true north.
+    x, y : array_like
+        Where the bearing is taken, in ``crs``.
+    crs : CRS-like
+        The projected CRS whose grid north the result refers to (for a geographic one ``γ`` is 0).
+    undirected_result : bool, keyword-only
+        Fold the result to ``[0, 180)`` (:func:`undirected`).
+
+    Returns
+    -------
+    numpy.ndarray
+        ``true_bearing_deg - γ`` (:func:`grid_convergence_deg`), in ``[0, 360)``, or in ``[0, 180)``
+        with ``undirected_result=True``.
+    """
     out = np.mod(_f(true_bearing_deg) - grid_convergence_deg(x, y, crs), 360.0)
     return undirected(out) if undirected_result else out
 
@@ -326,6 +484,18 @@ def bearing_deg(lon1, lat1, lon2, lat2):
     """Forward azimuth (degrees clockwise from true north, in ``[0, 360)``) from point 1 to point 2.
 
     Uses the WGS84 ellipsoid (``pyproj.Geod.inv``). Coincident points give 0.
+
+    Parameters
+    ----------
+    lon1, lat1 : array_like
+        Start point(s), degrees (EPSG:4326).
+    lon2, lat2 : array_like
+        End point(s), degrees (EPSG:4326).
+
+    Returns
+    -------
+    numpy.ndarray
+        Azimuth in degrees, in ``[0, 360)``.
     """
     az, _, _ = _GEOD.inv(_f(lon1), _f(lat1), _f(lon2), _f(lat2))
     az = np.mod(np.asarray(az, dtype=float), 360.0)
@@ -333,13 +503,35 @@ def bearing_deg(lon1, lat1, lon2, lat2):
 
 
 def undirected(angle):
-    """Fold an angle in degrees to the undirected range ``[0, 180)``."""
+    """Fold an angle in degrees to the undirected range ``[0, 180)``.
+
+    Parameters
+    ----------
+    angle : array_like
+        Degrees, any range (``190`` folds to ``10``, ``-10`` to ``170``).
+
+    Returns
+    -------
+    numpy.ndarray
+        ``angle`` modulo 180, in ``[0, 180)``.
+    """
     a = np.mod(_f(angle), 180.0)
     return np.where(a >= 180.0, 0.0, a)
 
 
 def angle_diff_undirected(a, b):
-    """Smallest difference between two undirected angles (degrees), in ``[0, 90]``."""
+    """Smallest difference between two undirected angles (degrees), in ``[0, 90]``.
+
+    Parameters
+    ----------
+    a, b : array_like
+        Angles in degrees, any range (each is folded with :func:`undirected` first).
+
+    Returns
+    -------
+    numpy.ndarray
+        The difference in degrees, in ``[0, 90]`` (``1`` and ``179`` differ by 2).
+    """
     d = np.abs(undirected(a) - undirected(b))
     return np.minimum(d, 180.0 - d)
 
@@ -482,7 +674,19 @@ def carriageway_widths_m(roads: Any, *, purpose: str) -> np.ndarray:
 
 def largest_polygon(geom: Any) -> Any:
     """The largest polygon of a (multi)geometry, e.g. of a footprint clipped to an image; ``None``
-    when it has no polygon of positive area."""
+    when it has no polygon of positive area.
+
+    Parameters
+    ----------
+    geom : shapely geometry or None
+        Any geometry (Polygon, MultiPolygon, GeometryCollection...); its non-polygon parts are ignored.
+
+    Returns
+    -------
+    shapely.Polygon or None
+        The part of largest area; ``None`` for ``None``, an empty geometry or one without a polygon
+        of positive area.
+    """
     import shapely
 
     if geom is None or geom.is_empty:
@@ -495,7 +699,24 @@ def is_duplicate(a: Any, b: Any, *, iou_threshold: float = 0.3, center_tol_m: fl
                  contain_share: float = 0.5) -> bool:
     """Whether two footprints (metric polygons) are one crossing seen twice: IoU ≥ ``iou_threshold``,
     centroids within ``center_tol_m``, or at least ``contain_share`` of the smaller inside the other
-    (the pipeline's rule for detections from overlapping chips)."""
+    (the pipeline's rule for detections from overlapping chips).
+
+    Parameters
+    ----------
+    a, b : shapely Polygon
+        The two footprints, in the same metric CRS.
+    iou_threshold : float, keyword-only
+        Intersection over union at or above which they are one crossing.
+    center_tol_m : float, keyword-only
+        Distance between centroids, in metres (CRS units), at or below which they are one crossing.
+    contain_share : float, keyword-only
+        Share of the smaller footprint's area that, lying inside the other, makes them one crossing.
+
+    Returns
+    -------
+    bool
+        True when any of the three tests holds.
+    """
     inter = a.intersection(b).area
     union = a.union(b).area
     return ((union > 0 and inter / union >= iou_threshold) or a.centroid.distance(b.centroid) <= center_tol_m

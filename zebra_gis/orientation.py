@@ -271,7 +271,41 @@ def orientation_window(
     footprint: Any = None,
     crop_m: float | None = None,
 ) -> OrientationWindow:
-    """Cut the window :func:`estimate_orientation` measures (same arguments); see :func:`orient_window`."""
+    """Cut the window :func:`estimate_orientation` measures (same arguments); see :func:`orient_window`.
+
+    The window is the image (or the ``crop_m`` square), narrowed to the footprint's bounding box
+    plus a 1.5 m margin when a footprint is given, converted to grey.
+
+    Parameters
+    ----------
+    image : numpy.ndarray or Chip
+        ``uint8`` ``(H, W, 3)`` RGB or ``(H, W)`` grey array, or a :class:`Chip` (its ``gsd`` and
+        ``valid`` mask are used); a fourth (alpha) channel is ignored. At least 4 × 4 px.
+    gsd : float, optional, keyword-only
+        Metres per pixel; required for arrays; for a chip, omit it or give the chip's own.
+    center : (float, float), optional, keyword-only
+        Crossing centre ``(col, row)`` in pixels, inside the image; default the footprint's
+        centroid, else the image centre.
+    footprint : shapely geometry, optional, keyword-only
+        Polygon in pixel coordinates of ``image`` restricting the analysis (a detection box or
+        mask outline); ``None`` or empty: no restriction.
+    crop_m : float, optional, keyword-only
+        Keep only a square of this side (metres) around ``center``; ``None``: the whole image.
+
+    Returns
+    -------
+    OrientationWindow
+        The grey pixels, valid mask, footprint and centre in window pixels, and the window's origin
+        in ``image``.
+
+    Raises
+    ------
+    OptionError
+        ``gsd`` missing, not positive or disagreeing with the chip's; an image that is not a
+        ``uint8`` ``(H, W)``, ``(H, W, 3)`` or ``(H, W, 4)`` array or is under 4 px a side; a footprint with a
+        non-finite vertex; ``center`` outside the image; ``crop_m`` not positive or its square under
+        4 px.
+    """
     valid = None
     if isinstance(image, Chip):
         if gsd is not None and abs(float(gsd) - image.gsd) > 1e-9 * max(1.0, image.gsd):
@@ -1704,6 +1738,25 @@ def orient_window(window: OrientationWindow, *, method: str = "default") -> Orie
     ``orient_window(orientation_window(image, **kw), method=m)`` is
     ``estimate_orientation(image, **kw, method=m)``; the angles are in the frame of the image the
     window was cut from (a window is not rotated, only cropped).
+
+    Parameters
+    ----------
+    window : OrientationWindow
+        Made by :func:`orientation_window`.
+    method : {"default", "linescan"}, keyword-only
+        ``"default"``: the sub-degree spectral/projection estimator; ``"linescan"``: the paper's
+        K-means + rotating line method.
+
+    Returns
+    -------
+    OrientationResult
+        NaN angles and ``confidence == 0`` when nothing could be measured (a window without
+        contrast, say).
+
+    Raises
+    ------
+    OptionError
+        ``method`` is not one of :data:`METHODS`.
     """
     _check_method(method)
     p = _prepare(window)
@@ -1738,6 +1791,21 @@ def orient_in_chip(chip: Chip, footprint_px: Any = None, *, method: str = "defau
 
     The angles are in the chip's image frame; convert them with
     ``image_angle_to_bearing(angle, chip.transform, chip.crs, at=(col, row))``.
+
+    Parameters
+    ----------
+    chip : Chip
+        The chip (its image, ``gsd`` and ``valid`` mask are used).
+    footprint_px : shapely geometry, optional
+        Footprint in the chip's pixel coordinates; its centroid is the crossing centre. ``None``:
+        the whole chip, centred on its centre.
+    method : {"default", "linescan"}, keyword-only
+        Estimator, as in :func:`estimate_orientation`.
+
+    Returns
+    -------
+    OrientationResult
+        NaN angles and ``confidence == 0`` when nothing could be measured.
     """
     return estimate_orientation(chip, footprint=footprint_px, method=method)
 
@@ -1818,6 +1886,32 @@ def bearing_to_image_angle(bearing_deg: float, transform: Any, crs: Any, *,
     """Inverse of :func:`image_angle_to_bearing`: a geographic bearing → image-frame angle.
 
     Returns an undirected angle in ``[0, 180)`` (clockwise from image-up).
+
+    Parameters
+    ----------
+    bearing_deg : float
+        Geographic bearing in degrees clockwise from true north (direction, or either way for an
+        undirected one).
+    transform : affine.Affine
+        Pixel ``(col, row)`` → world ``(x, y)`` (any rotation or shear; a 6-sequence is accepted).
+    crs : CRS-like
+        CRS of ``transform``.
+    at : (float, float), optional, keyword-only
+        Pixel ``(col, row)`` where the angle is measured (default ``(0, 0)``); convergence varies
+        with position.
+
+    Returns
+    -------
+    float
+        Undirected image-frame angle in ``[0, 180)``, degrees clockwise from image-up; NaN for NaN
+        input.
+
+    Raises
+    ------
+    OptionError
+        ``transform`` is singular.
+    CRSError
+        ``crs`` cannot be read or related to WGS 84, or the pixel maps outside its valid area.
     """
     if not np.isfinite(bearing_deg):
         return float("nan")

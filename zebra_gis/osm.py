@@ -117,6 +117,16 @@ def drive_filter(tags: Mapping[str, str]) -> bool:
     differences: ``highway=trail`` is not a street, and a ``service=*`` tag does not exclude a
     street that is not ``highway=service`` (osmnx drops every way tagged ``service=alley``: in
     Paris 49 named residential streets, with about 11 % of its mapped crossings).
+
+    Parameters
+    ----------
+    tags : Mapping of str to str
+        The way's OSM tags.
+
+    Returns
+    -------
+    bool
+        Whether the way is part of the ``drive`` network.
     """
     if not _common_drive(tags):
         return False
@@ -126,7 +136,18 @@ def drive_filter(tags: Mapping[str, str]) -> bool:
 def drive_service_filter(tags: Mapping[str, str]) -> bool:
     """osmnx's ``network_type="drive_service"``: like :func:`drive_filter` plus the service roads
     that are not emergency access, parking aisles or private (``service=*`` judged on
-    ``highway=service`` ways only, as in :func:`drive_filter`)."""
+    ``highway=service`` ways only, as in :func:`drive_filter`).
+
+    Parameters
+    ----------
+    tags : Mapping of str to str
+        The way's OSM tags.
+
+    Returns
+    -------
+    bool
+        Whether the way is part of the ``drive_service`` network.
+    """
     if not _common_drive(tags):
         return False
     if _DRIVE_SERVICE_HIGHWAY_EXCLUDE.search(tags["highway"]):
@@ -151,13 +172,37 @@ OVERPASS_FILTERS: dict[str, list[str]] = {
 def hidden_way(tags: Mapping[str, str]) -> bool:
     """A way out of sight from above: ``tunnel=*`` (yes, building_passage, culvert...) or
     ``covered=*``. Its paint is in no orthophoto. A negative ``layer`` alone is not enough (a
-    sunken road or a cutting is open to the sky)."""
+    sunken road or a cutting is open to the sky).
+
+    Parameters
+    ----------
+    tags : Mapping of str to str
+        The way's OSM tags.
+
+    Returns
+    -------
+    bool
+        True when ``tunnel`` or ``covered`` is present with a value other than ``no``.
+    """
     return tags.get("tunnel", "no") != "no" or tags.get("covered", "no") != "no"
 
 
 def visible(way_filter: WayFilter | None, *, name: str | None = None) -> WayFilter:
     """``way_filter`` (None: any way with a ``highway``) without the ways :func:`hidden_way` says are
-    out of sight; ``name`` (default the filter's) is what messages call it."""
+    out of sight; ``name`` (default the filter's) is what messages call it.
+
+    Parameters
+    ----------
+    way_filter : WayFilter or None
+        Predicate on a way's tags; None keeps every way with a ``highway`` tag.
+    name : str, optional, keyword-only
+        Name of the filter in messages; default ``way_filter.__name__`` (``"all"`` for None).
+
+    Returns
+    -------
+    WayFilter
+        The combined predicate, its ``__name__`` ``"<name> (tunnels and covered ways left out)"``.
+    """
     def keep(tags: Mapping[str, str]) -> bool:
         return (way_filter(tags) if way_filter is not None else "highway" in tags) and not hidden_way(tags)
 
@@ -166,7 +211,24 @@ def visible(way_filter: WayFilter | None, *, name: str | None = None) -> WayFilt
 
 
 def resolve_way_filter(network: str | WayFilter | None) -> WayFilter | None:
-    """Turn ``"drive"``, ``"drive_service"``, ``"all"``/None or a callable into a way predicate."""
+    """Turn ``"drive"``, ``"drive_service"``, ``"all"``/None or a callable into a way predicate.
+
+    Parameters
+    ----------
+    network : str, WayFilter or None
+        ``"drive"`` (:func:`drive_filter`), ``"drive_service"`` (:func:`drive_service_filter`),
+        ``"all"`` or None (no filter), or a predicate on way tags (returned as it is).
+
+    Returns
+    -------
+    WayFilter or None
+        The predicate; None for ``"all"`` / None.
+
+    Raises
+    ------
+    OptionError
+        If ``network`` is another string (or any other non-callable).
+    """
     if network is None or network == "all":
         return None
     if callable(network):
@@ -182,7 +244,30 @@ def resolve_way_filter(network: str | WayFilter | None) -> WayFilter | None:
 
 
 def check_osm_path(path: str | os.PathLike[str]) -> Path:
-    """Check that ``path`` exists and has a supported OSM extension; return it as a Path."""
+    """Check that ``path`` exists and has a supported OSM extension; return it as a Path.
+
+    The file's first bytes are also checked against its extension (a ``.osm`` that holds PBF or
+    gzip data, or JSON such as an Overpass ``[out:json]`` response, is refused with the fix).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The OSM file (:data:`SUPPORTED_SUFFIXES`, case-insensitive).
+
+    Returns
+    -------
+    pathlib.Path
+        ``path``.
+
+    Raises
+    ------
+    InputTypeError
+        If ``path`` is not a str or os.PathLike.
+    InputFileNotFoundError
+        If it does not exist or is a folder.
+    UnsupportedFormatError
+        If its extension is not supported or does not match its content.
+    """
     check_path(path, "the OSM file")
     p = Path(path)
     if not p.exists():
@@ -677,6 +762,16 @@ def _clean_relations(relations: dict, data: OsmData) -> dict:
 def as_bbox(bbox: Any) -> BBox:
     """``bbox`` as four floats ``(W, S, E, N)`` in degrees, checked.
 
+    Parameters
+    ----------
+    bbox : sequence of 4 numbers
+        ``(west, south, east, north)`` in degrees (EPSG:4326), longitude first.
+
+    Returns
+    -------
+    BBox
+        The four values as a tuple of float.
+
     Raises
     ------
     OptionError
@@ -778,6 +873,36 @@ def graph_from_file(
     ``network`` is ``"drive"`` (default: drivable, no service roads), ``"drive_service"``,
     ``"all"`` (every way with a highway tag) or a predicate on way tags. The repair counts are in
     ``G.graph["zebra_gis_osm_stats"]``.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        OSM file (any supported format; clipped extracts are repaired first).
+    bbox : BBox, optional, keyword-only
+        ``(W, S, E, N)`` in degrees: clip to it first (complete ways, see :func:`read_osm`).
+    network : str, WayFilter or None, keyword-only
+        Which ways make the graph (see above; :func:`resolve_way_filter`).
+    simplify : bool, keyword-only
+        Simplify the graph topology (osmnx ``simplify_graph``, rings kept).
+    retain_all : bool, keyword-only
+        Keep every connected component, not only the largest (osmnx ``retain_all``).
+
+    Returns
+    -------
+    networkx.MultiDiGraph
+        Unprojected (EPSG:4326); ``G.graph`` also holds ``zebra_gis_source`` and
+        ``zebra_gis_split_from`` (``{new_way_id: original_way_id}`` of split ways).
+
+    Raises
+    ------
+    InputFileNotFoundError, UnsupportedFormatError, CorruptFileError
+        The file is missing, of an unsupported format or unreadable.
+    EmptyAreaError
+        No roads of ``network`` in the file or ``bbox``.
+    OptionError
+        ``network`` is an unknown name.
+    OSMError
+        osmnx cannot build a graph from the data.
     """
     data = read_osm(path, bbox=bbox)
     if network == "all":
@@ -826,7 +951,30 @@ def elements_from_file(
     node_filter: Callable[[Mapping[str, str]], bool] | None = None,
     way_filter: Callable[[Mapping[str, str]], bool] | None = None,
 ) -> gpd.GeoDataFrame:
-    """Raw tagged nodes/ways with their tags (see :meth:`OsmData.elements`), EPSG:4326."""
+    """Raw tagged nodes/ways with their tags (see :meth:`OsmData.elements`), EPSG:4326.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        OSM file (any supported format; clipped extracts are repaired first).
+    bbox : BBox, optional, keyword-only
+        ``(W, S, E, N)`` in degrees: clip to it first (complete ways, see :func:`read_osm`).
+    node_filter : callable, optional, keyword-only
+        Predicate on a tagged node's tags; None selects no nodes.
+    way_filter : callable, optional, keyword-only
+        Predicate on a way's tags; None selects no ways.
+
+    Returns
+    -------
+    geopandas.GeoDataFrame
+        Columns ``osm_type`` ("node"|"way"), ``osm_id`` (a split way's pieces keep its original id),
+        ``tags`` (dict) and geometry (Point / LineString), EPSG:4326.
+
+    Raises
+    ------
+    InputFileNotFoundError, UnsupportedFormatError, CorruptFileError, EmptyAreaError
+        As :func:`read_osm`.
+    """
     return read_osm(path, bbox=bbox).elements(node_filter=node_filter, way_filter=way_filter)
 
 
@@ -844,7 +992,29 @@ def clip_osm_file(
     are kept as in the source, so references to nodes absent from the *source* stay (useful for
     test fixtures of clipped data); with ``repair=True`` they are removed.
 
-    Returns counts ``nodes``, ``ways``, ``relations`` written.
+    Parameters
+    ----------
+    src : str or os.PathLike
+        The OSM file to clip (any supported format).
+    dst : str or os.PathLike
+        The OSM XML file to write (atomically); ``.bz2`` / ``.gz`` compress it.
+    bbox : BBox, keyword-only
+        ``(W, S, E, N)`` in degrees.
+    repair : bool, keyword-only
+        Repair the ways as :func:`read_osm` does (and clip as it does) instead of keeping the
+        source's node lists.
+
+    Returns
+    -------
+    dict of str to int
+        Counts ``nodes``, ``ways``, ``relations`` written.
+
+    Raises
+    ------
+    InputFileNotFoundError, UnsupportedFormatError, CorruptFileError
+        ``src`` is missing, of an unsupported format or unreadable.
+    EmptyAreaError
+        ``bbox`` has W ≥ E or S ≥ N, or holds no node of ``src``.
     """
     p = check_osm_path(src)
     _check_bbox(bbox)
@@ -989,6 +1159,35 @@ def graph_from_bbox(
     ``settings.overpass_url``, e.g. ``https://overpass-api.de/api``); ``cache_folder`` holds
     osmnx's response cache (default: :func:`default_overpass_cache`, never ``./cache``). Raises
     :class:`ServiceError` when offline and the response is not cached.
+
+    Parameters
+    ----------
+    bbox : BBox
+        ``(W, S, E, N)`` in degrees.
+    network_type : str, keyword-only
+        ``"drive"`` or ``"drive_service"`` (the same ways as :func:`drive_filter` /
+        :func:`drive_service_filter`, :data:`OVERPASS_FILTERS`), or another osmnx network type
+        (``"walk"``, ``"all"``...).
+    endpoint : str, optional, keyword-only
+        Overpass base URL; None keeps osmnx's ``settings.overpass_url``.
+    timeout : float or None, keyword-only
+        Request timeout in seconds; None keeps osmnx's ``settings.requests_timeout``.
+    cache_folder : str or os.PathLike, optional, keyword-only
+        Folder of osmnx's response cache; None: :func:`default_overpass_cache`.
+    retain_all : bool, keyword-only
+        Keep every connected component, not only the largest.
+
+    Returns
+    -------
+    networkx.MultiDiGraph
+        osmnx's street graph, unprojected (EPSG:4326).
+
+    Raises
+    ------
+    EmptyAreaError
+        ``bbox`` has W ≥ E or S ≥ N, or Overpass returned no streets for it.
+    ServiceError
+        Overpass is unreachable (and the response not cached) or the request failed.
     """
     _check_bbox(bbox)
     with _overpass_settings(endpoint, timeout, cache_folder) as ox:
@@ -1012,6 +1211,36 @@ def graph_from_place(
 
     Uses the network; raises :class:`ServiceError` when offline. ``nominatim_endpoint`` is the
     geocoder's base URL (osmnx's ``settings.nominatim_url``).
+
+    Parameters
+    ----------
+    place : str
+        Place name for Nominatim, e.g. ``"Piedmont, California, USA"``.
+    network_type : str, keyword-only
+        ``"drive"``, ``"drive_service"`` or another osmnx network type (see :func:`graph_from_bbox`).
+    endpoint : str, optional, keyword-only
+        Overpass base URL; None keeps osmnx's ``settings.overpass_url``.
+    timeout : float or None, keyword-only
+        Request timeout in seconds; None keeps osmnx's ``settings.requests_timeout``.
+    cache_folder : str or os.PathLike, optional, keyword-only
+        Folder of osmnx's response cache; None: :func:`default_overpass_cache`.
+    retain_all : bool, keyword-only
+        Keep every connected component, not only the largest.
+    nominatim_endpoint : str, optional, keyword-only
+        Nominatim base URL; None keeps osmnx's ``settings.nominatim_url``.
+
+    Returns
+    -------
+    networkx.MultiDiGraph
+        osmnx's street graph, unprojected (EPSG:4326).
+
+    Raises
+    ------
+    EmptyAreaError
+        Overpass returned no streets for the place (osmnx's "insufficient response", which is
+        also what a place Nominatim does not find gives).
+    ServiceError
+        Overpass (or Nominatim) is unreachable or the request failed.
     """
     with _overpass_settings(endpoint, timeout, cache_folder, nominatim_endpoint) as ox:
         try:

@@ -37,7 +37,22 @@ MAX_AREA_KM2 = 25.0
 
 def overpass_query(bbox: tuple[float, float, float, float], *, timeout_s: float = 180.0) -> str:
     """The Overpass QL query for ``bbox`` (W, S, E, N degrees): streets and paths with all their
-    nodes, crossing and signal nodes, tram tracks; with metadata."""
+    nodes, crossing and signal nodes, tram tracks; with metadata.
+
+    Parameters
+    ----------
+    bbox : (W, S, E, N)
+        Degrees (EPSG:4326), longitude first (the query's ``[bbox:S,W,N,E]`` is written from it).
+    timeout_s : float, keyword-only
+        The query's server-side ``[timeout:...]`` in seconds (rounded up to a whole second).
+
+    Returns
+    -------
+    str
+        The Overpass QL text (``[out:xml]``, ``out meta``): ``highway`` ways, tram / light-rail
+        ways, ``highway=crossing|traffic_signals`` and ``crossing=*`` nodes, and every node of
+        those ways.
+    """
     w, s, e, n = bbox
     return (
         f"[out:xml][timeout:{int(math.ceil(timeout_s))}][bbox:{s:.7f},{w:.7f},{n:.7f},{e:.7f}];\n"
@@ -60,6 +75,21 @@ def overpass_area(
 ) -> tuple[float, float, float, float]:
     """The area whose OSM data to download: ``bbox``, or else the extent of a local ``imagery``
     raster, grown by ``margin_m`` metres on every side (the detection's OSM margin).
+
+    Parameters
+    ----------
+    bbox : (W, S, E, N), optional
+        Degrees; when given, ``imagery`` is not looked at.
+    imagery : str or os.PathLike, optional, keyword-only
+        A local georeferenced raster whose extent (in degrees) is the area when ``bbox`` is None;
+        an XYZ URL template or tile folder is refused.
+    margin_m : float, keyword-only
+        Metres added on every side (:func:`zebra_gis.geo.bbox_buffered_m`); 0 or less adds nothing.
+
+    Returns
+    -------
+    tuple of float
+        ``(W, S, E, N)`` in degrees.
 
     Raises
     ------

@@ -19,7 +19,24 @@ T = TypeVar("T")
 
 
 def report(progress: ProgressCallback | None, done: int, total: int, message: str = "") -> None:
-    """Call ``progress`` and raise :class:`Cancelled` when it returns ``False``."""
+    """Call ``progress`` and raise :class:`Cancelled` when it returns ``False``.
+
+    Parameters
+    ----------
+    progress : ProgressCallback or None
+        Called as ``progress(done, total, message)``; None reports nothing (and never cancels).
+    done : int
+        Units of work finished so far.
+    total : int
+        Units of work in all.
+    message : str, optional
+        What is being done, passed to the callback and named in the cancellation message.
+
+    Raises
+    ------
+    Cancelled
+        If ``progress`` returns ``False`` (any other return value, ``None`` included, goes on).
+    """
     if progress is None:
         return
     if progress(done, total, message) is False:
@@ -29,7 +46,29 @@ def report(progress: ProgressCallback | None, done: int, total: int, message: st
 def track(
     items: Iterable[T], *, total: int, progress: ProgressCallback | None, message: str = ""
 ) -> Iterator[T]:
-    """Iterate over ``items`` reporting progress after each one (and 0 before the first)."""
+    """Iterate over ``items`` reporting progress after each one (and 0 before the first).
+
+    Parameters
+    ----------
+    items : iterable
+        The work items.
+    total : int, keyword-only
+        The number of items, passed to the callback as ``total`` (``items`` may be a generator).
+    progress : ProgressCallback or None, keyword-only
+        The callback (:func:`report`); None reports nothing.
+    message : str, optional, keyword-only
+        What is being done.
+
+    Yields
+    ------
+    object
+        Each item of ``items``; progress ``i`` is reported once the consumer asks for the next one.
+
+    Raises
+    ------
+    Cancelled
+        If the callback returns ``False``.
+    """
     report(progress, 0, total, message)
     for i, item in enumerate(items, 1):
         yield item

@@ -160,6 +160,16 @@ def parse_width_m(value: Any) -> float | None:
 
     Lists (osmnx merges ways) and ``"a;b"`` give the first parseable value. Implausible widths
     (< 1 m or > 60 m) and unparseable text give None.
+
+    Parameters
+    ----------
+    value : str, number, list or None
+        The tag value as osmnx gives it (a number is taken as metres; None / NaN is missing).
+
+    Returns
+    -------
+    float or None
+        Width in metres (feet and inches converted), or None when missing, unparseable or implausible.
     """
     if _is_missing(value):
         return None
@@ -194,7 +204,19 @@ def parse_width_m(value: Any) -> float | None:
 
 
 def parse_lanes(value: Any) -> float | None:
-    """Parse an OSM ``lanes`` value (``"2"``, ``"2;3"``, list) into a float; None if absent/invalid."""
+    """Parse an OSM ``lanes`` value (``"2"``, ``"2;3"``, list) into a float; None if absent/invalid.
+
+    Parameters
+    ----------
+    value : str, number, list or None
+        The tag value as osmnx gives it; of several values (``"2;3"``, a list of merged ways) the
+        largest counts. A decimal comma is accepted.
+
+    Returns
+    -------
+    float or None
+        The number of lanes (not rounded), or None when missing, unparseable or outside [0.5, 20].
+    """
     if _is_missing(value):
         return None
     if isinstance(value, list | tuple):
@@ -224,6 +246,23 @@ def estimate_width(highway: str | None, width: Any = None, lanes: Any = None) ->
 
     ``width`` (parsed by :func:`parse_width_m`) wins; else ``lanes`` x :data:`LANE_WIDTH_M`; else
     :data:`DEFAULT_WIDTHS_M` for the class (:data:`FALLBACK_WIDTH_M` for unknown classes).
+
+    Parameters
+    ----------
+    highway : str or None
+        The way's ``highway`` class (``"residential"``...); None or an unknown class takes
+        :data:`FALLBACK_WIDTH_M`.
+    width : str, number, list or None, optional
+        The ``width`` tag value (:func:`parse_width_m`).
+    lanes : str, number, list or None, optional
+        The ``lanes`` tag value (:func:`parse_lanes`).
+
+    Returns
+    -------
+    width_m : float
+        Carriageway width in metres.
+    source : str
+        ``"osm_width"``, ``"lanes"`` or ``"default"``.
     """
     w = parse_width_m(width)
     if w is not None:
@@ -251,6 +290,17 @@ def normalise_crossing(tags: Mapping[str, str]) -> dict[str, Any]:
     else None. ``zebra`` is True when the markings are zebra-like (:data:`ZEBRA_MARKINGS`), or
     ``crossing=zebra``, or ``crossing_ref=zebra|tiger``; markings "yes" (stripes not described),
     "lines", "dashes", "dots", "surface" are *not* zebra.
+
+    Parameters
+    ----------
+    tags : Mapping of str to str
+        The OSM tags of a crossing node or way (``crossing``, ``crossing_ref``, ``crossing:markings``,
+        ``crossing:signals`` are read; values are compared case-insensitively).
+
+    Returns
+    -------
+    dict
+        ``crossing``, ``crossing_markings``, ``crossing_ref`` and ``zebra``, as above.
     """
     raw = (tags.get("crossing") or "").strip().lower()
     ref = tags.get("crossing_ref")
@@ -295,6 +345,20 @@ def geodesic_bearings(lon1: Any, lat1: Any, lon2: Any, lat2: Any, *, undirected:
     """Forward azimuths (degrees clockwise from true north) from point 1 to point 2 on WGS84.
 
     ``undirected=True`` folds into [0, 180); else [0, 360). Zero-length pairs give NaN.
+
+    Parameters
+    ----------
+    lon1, lat1 : array_like
+        Start points, degrees (EPSG:4326).
+    lon2, lat2 : array_like
+        End points, degrees (EPSG:4326), of the same shape.
+    undirected : bool, keyword-only
+        Fold the azimuths into [0, 180).
+
+    Returns
+    -------
+    numpy.ndarray
+        Azimuths in degrees (float64), NaN for coincident points; empty for empty input.
     """
     lon1, lat1, lon2, lat2 = (np.asarray(a, dtype="float64") for a in (lon1, lat1, lon2, lat2))
     if lon1.size == 0:
@@ -728,7 +792,27 @@ def _crossings_from_elements(el: gpd.GeoDataFrame, *, crs: Any = None) -> gpd.Ge
 def crossings_from_file(
     path: str | os.PathLike[str], *, bbox: osm.BBox | None = None, crs: Any = None
 ) -> gpd.GeoDataFrame:
-    """OSM crossings of a file (see :func:`crossings_from_osm`); EPSG:4326 unless ``crs`` is given."""
+    """OSM crossings of a file (see :func:`crossings_from_osm`); EPSG:4326 unless ``crs`` is given.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        OSM file (any format :func:`zebra_gis.osm.read_osm` reads; clipped extracts are repaired).
+    bbox : BBox, optional, keyword-only
+        ``(W, S, E, N)`` in degrees: read only the data of this box (complete ways).
+    crs : CRS-like, optional, keyword-only
+        Output CRS (any ``GeoDataFrame.to_crs`` input); None keeps EPSG:4326.
+
+    Returns
+    -------
+    geopandas.GeoDataFrame
+        The crossings, columns as :func:`crossings_from_osm`.
+
+    Raises
+    ------
+    InputFileNotFoundError, UnsupportedFormatError, CorruptFileError, EmptyAreaError
+        As :func:`zebra_gis.osm.read_osm`.
+    """
     return crossings_from_osm(osm.read_osm(path, bbox=bbox), crs=crs)
 
 
@@ -962,6 +1046,17 @@ def road_model_from_file(
 def output_crs(crs: Any) -> pyproj.CRS | None:
     """The output CRS that ``crs`` names (:func:`zebra_gis.geo.map_crs`); None for the model's own
     (``None``, "model", "utm", "metric").
+
+    Parameters
+    ----------
+    crs : CRS-like, str or None
+        None or ``"model"`` / ``"utm"`` / ``"metric"`` (any case) for the model's CRS; else anything
+        :func:`zebra_gis.geo.map_crs` accepts (``"EPSG:4326"``, an EPSG code, WKT...).
+
+    Returns
+    -------
+    pyproj.CRS or None
+        The CRS, or None meaning the model's own.
 
     Raises
     ------

@@ -40,6 +40,25 @@ def match_to_truth(
     centres are within ``center_tol_m`` (the rule of :func:`zebra_gis.evaluate.match_detections`,
     applied in metres). Returns, for each prediction (in ``pred`` order), the positional index
     of its truth match or ``-1``.
+
+    Parameters
+    ----------
+    pred : geopandas.GeoDataFrame
+        Predicted footprints (polygons or points), in the same metric CRS as ``truth``.
+    truth : geopandas.GeoDataFrame
+        Truth footprints or points (OSM crossings), in that CRS.
+    iou_threshold : float, keyword-only
+        Lowest footprint IoU that matches.
+    center_tol_m : float, keyword-only
+        Largest centre distance (metres) that matches.
+    score_column : str, keyword-only
+        Column of ``pred`` ranking the greedy matching (highest first); when absent every
+        prediction scores 1.
+
+    Returns
+    -------
+    numpy.ndarray of int64
+        For each prediction, the positional index (``iloc``) of its truth match, or ``-1``.
     """
     from zebra_gis.evaluate import match_detections
 
@@ -60,6 +79,19 @@ def inside_fraction(truth: gpd.GeoDataFrame, extent) -> np.ndarray:
     paint inside the render grid (``visible_fraction``), so a crossing cut by the image edge
     reads as fully visible; multiplied by this fraction it scores like the patches' labels
     (``visible_fraction × inside_fraction``).
+
+    Parameters
+    ----------
+    truth : geopandas.GeoDataFrame
+        Truth footprints (or points).
+    extent : shapely Polygon or None
+        The image extent in the truth's CRS; ``None``: no extent, every fraction is 1.
+
+    Returns
+    -------
+    numpy.ndarray of float
+        For each truth feature (in order), the share of its area inside ``extent``, in [0, 1]
+        (1 for points and other zero-area geometries).
     """
     if extent is None or len(truth) == 0:
         return np.ones(len(truth))
@@ -86,7 +118,20 @@ def clip_to_extent(truth: gpd.GeoDataFrame, extent) -> gpd.GeoDataFrame:
 
 def scene_extent(truth_path: str | os.PathLike):
     """The render extent (a polygon in the labels' CRS) from a ``zebra-gis synth --labels``
-    GeoPackage's ``scene`` layer, or ``None`` when it has none."""
+    GeoPackage's ``scene`` layer, or ``None`` when it has none.
+
+    Parameters
+    ----------
+    truth_path : str or os.PathLike
+        The labels GeoPackage; its ``scene`` layer's ``extent`` holds ``[x0, y0, x1, y1]`` (a JSON
+        string or a sequence).
+
+    Returns
+    -------
+    shapely Polygon or None
+        The extent as a box, or ``None`` when there is no ``scene`` layer or its ``extent`` is
+        missing or unreadable.
+    """
     import json
 
     import pyogrio
@@ -330,7 +375,23 @@ def verification_sweep(
 
 
 def write_verification_report(sweep: pd.DataFrame, out_dir: str | os.PathLike, *, title: str = "") -> dict[str, Path]:
-    """Write ``verification.csv`` and ``verification.png`` (P and R vs threshold, like Fig. 5)."""
+    """Write ``verification.csv`` and ``verification.png`` (P and R vs threshold, like Fig. 5).
+
+    Parameters
+    ----------
+    sweep : pandas.DataFrame
+        The table of :func:`verification_sweep` (``method``, ``threshold``, ``precision``,
+        ``recall``, ...).
+    out_dir : str or os.PathLike
+        Folder to write into (created when missing); existing files are replaced.
+    title : str, keyword-only
+        Figure title; empty: none.
+
+    Returns
+    -------
+    dict of str to pathlib.Path
+        ``csv`` and ``png``: the files written.
+    """
     import matplotlib
 
     matplotlib.use("Agg")

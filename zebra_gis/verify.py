@@ -48,7 +48,18 @@ RULES = ("both", "classifier", "location", "either")
 
 
 def check_rule(rule: str) -> None:
-    """Raise :class:`~zebra_gis.errors.OptionError` unless ``rule`` is one of :data:`RULES`."""
+    """Raise :class:`~zebra_gis.errors.OptionError` unless ``rule`` is one of :data:`RULES`.
+
+    Parameters
+    ----------
+    rule : str
+        Verification rule of :func:`decide` to check.
+
+    Raises
+    ------
+    OptionError
+        ``rule`` is not one of :data:`RULES`.
+    """
     if rule not in RULES:
         raise OptionError(f"unknown rule {rule!r}; use one of {', '.join(RULES)}")
 
@@ -62,6 +73,20 @@ def direction_vector(x: float, y: float, bearing_deg: float, crs: pyproj.CRS) ->
 
     Accounts for grid convergence (UTM grid north is not true north away from the central
     meridian) by stepping 1 m along the geodesic and projecting back.
+
+    Parameters
+    ----------
+    x, y : float
+        The point, in coordinates of ``crs``.
+    bearing_deg : float
+        Direction in degrees clockwise from true north.
+    crs : pyproj.CRS
+        Projected CRS of ``(x, y)`` and of the returned vector (a metric one, e.g. UTM).
+
+    Returns
+    -------
+    tuple of float
+        ``(dx, dy)``: unit vector in ``crs`` grid coordinates.
     """
     from zebra_gis.geo import transformer
 
@@ -364,7 +389,20 @@ def _pick_sides(
 
 
 def classifier_decision(scores, *, threshold: float = 0.5) -> np.ndarray:
-    """``cls_valid``: classifier probability at or above ``threshold``."""
+    """``cls_valid``: classifier probability at or above ``threshold``.
+
+    Parameters
+    ----------
+    scores : array_like of float
+        Classifier probabilities (``cls_score``), in [0, 1]; NaN (not classified) counts as 0.
+    threshold : float, keyword-only
+        Lowest probability accepted.
+
+    Returns
+    -------
+    numpy.ndarray of bool
+        ``True`` where the classifier accepts the detection.
+    """
     s = np.asarray(scores, dtype=float)
     return np.nan_to_num(s, nan=0.0) >= threshold
 
@@ -376,20 +414,37 @@ def decide(
 ) -> pd.DataFrame:
     """Add ``verified`` and ``status`` from ``loc_valid`` and ``cls_valid``.
 
-    Rules
-    -----
-    ``"both"`` (default)
-        verified = classifier accepts **and** location check passes (highest precision).
-    ``"classifier"``
-        verified = classifier accepts (location recorded but not required).
-    ``"location"``
-        verified = location check passes.
-    ``"either"``
-        verified = any of the two passes (highest recall).
-
     ``status`` is always the combination of both checks, whatever the rule:
     ``verified`` (both passed... or the rule accepted it), ``rejected_location``,
     ``rejected_classifier`` or ``rejected_both``.
+
+    Parameters
+    ----------
+    crossings : pandas.DataFrame
+        Detections with boolean columns ``loc_valid`` (from :func:`verify_location`) and
+        ``cls_valid`` (from :func:`classifier_decision`).
+    rule : {"both", "classifier", "location", "either"}, keyword-only
+        How the two checks combine into ``verified``:
+
+        ``"both"`` (default)
+            verified = classifier accepts **and** location check passes (highest precision).
+        ``"classifier"``
+            verified = classifier accepts (location recorded but not required).
+        ``"location"``
+            verified = location check passes.
+        ``"either"``
+            verified = any of the two passes (highest recall).
+
+    Returns
+    -------
+    pandas.DataFrame
+        A copy of ``crossings`` with columns ``verified`` (bool) and ``status`` (one of
+        :data:`STATUS_VALUES`).
+
+    Raises
+    ------
+    OptionError
+        ``rule`` is not one of :data:`RULES`.
     """
     check_rule(rule)
     loc = crossings["loc_valid"].to_numpy(dtype=bool)

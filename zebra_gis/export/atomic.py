@@ -33,7 +33,18 @@ _FORMAT_NAMES = {
 def is_special_file(path: str | os.PathLike) -> bool:
     """True for an output that must be written into rather than replaced: an existing path that is
     neither a regular file nor a folder (``/dev/null``, a FIFO), anything under ``/dev`` or
-    ``/proc`` (``/dev/stdout`` is a symlink to whatever stdout is, a redirected file included)."""
+    ``/proc`` (``/dev/stdout`` is a symlink to whatever stdout is, a redirected file included).
+
+    Parameters
+    ----------
+    path : path
+        The output path (need not exist; a missing or unreadable one is not special unless it is
+        under ``/dev/`` or ``/proc/``).
+
+    Returns
+    -------
+    bool
+    """
     p = Path(path)
     if str(p.absolute()).startswith(("/dev/", "/proc/")):
         return True
@@ -46,7 +57,17 @@ def is_special_file(path: str | os.PathLike) -> bool:
 
 def same_file(a: str | os.PathLike, b: str | os.PathLike) -> bool:
     """True when ``a`` and ``b`` name one file: the same path once resolved (``./x`` and ``x``,
-    through symlinks), or two existing names of one file (a hard link)."""
+    through symlinks), or two existing names of one file (a hard link).
+
+    Parameters
+    ----------
+    a, b : path
+        The two paths; either may not exist (then only their resolved paths are compared).
+
+    Returns
+    -------
+    bool
+    """
     pa, pb = Path(a), Path(b)
     return pa.resolve() == pb.resolve() or (pa.exists() and pb.exists() and pa.samefile(pb))
 
@@ -231,7 +252,16 @@ def _identity(path: str | os.PathLike) -> tuple[int, int, int, int] | None:
 
 def note_written(exc: BaseException, *paths: str | os.PathLike) -> None:
     """Record on an exception (a Ctrl-C, typically) the outputs written in full before it, as
-    ``exc.zebra_written``, so that the command line reports them instead of "nothing was written"."""
+    ``exc.zebra_written``, so that the command line reports them instead of "nothing was written".
+
+    Parameters
+    ----------
+    exc : BaseException
+        The exception that interrupted the run; ``exc.zebra_written`` (a list of str) is extended,
+        or created.
+    *paths : path
+        The outputs complete on disk; a path already recorded is not added again.
+    """
     done = list(getattr(exc, "zebra_written", []))
     done += [str(p) for p in paths if str(p) not in done]
     exc.zebra_written = done  # type: ignore[attr-defined]
@@ -308,7 +338,13 @@ def write_both(first: str | os.PathLike, write_first: Callable[[], T], second: s
 
 def remove_temporary(tmp: Path) -> None:
     """Remove a temporary output and its SQLite companions (``-journal``, ``-wal``, ``-shm``), if
-    there; errors are ignored (never hide the error that made us clean up)."""
+    there; errors are ignored (never hide the error that made us clean up).
+
+    Parameters
+    ----------
+    tmp : pathlib.Path
+        The temporary file; the files beside it named ``tmp.name + "-*"`` go too.
+    """
     try:
         found = [tmp, *tmp.parent.glob(tmp.name + "-*")]
     except OSError:  # the folder is not there or not readable: nothing was written into it

@@ -217,7 +217,17 @@ def collect_run_info(**extra: Any) -> dict[str, Any]:
 
 
 def default_style(layer: str) -> str | None:
-    """The packaged QGIS style (QML text) for a layer name, or ``None`` when there is none."""
+    """The packaged QGIS style (QML text) for a layer name, or ``None`` when there is none.
+
+    Parameters
+    ----------
+    layer : str
+        The layer name; its style is ``<layer>.qml`` in :data:`STYLES_DIR`.
+
+    Returns
+    -------
+    str or None
+    """
     p = STYLES_DIR / f"{layer}.qml"
     return p.read_text(encoding="utf-8") if p.is_file() else None
 
@@ -332,8 +342,25 @@ def gpkg_layers(path: str | os.PathLike, *, expected: str = "a GeoPackage") -> s
 def read_gpkg_layer(path: str | os.PathLike, layer: str, *, expected: str = "a GeoPackage") -> Any:
     """Read one layer of a GeoPackage (a GeoDataFrame, or a DataFrame for attribute tables).
 
-    Raises :class:`~zebra_gis.errors.CorruptFileError` naming the layer when it is missing or cannot
-    be read (and the errors of :func:`gpkg_layers`).
+    Parameters
+    ----------
+    path : path
+        The ``.gpkg``.
+    layer : str
+        Name of the layer (or attribute table) to read.
+    expected : str, keyword-only
+        What the file should be, for the messages (e.g. ``"a zebra-gis detect output"``).
+
+    Returns
+    -------
+    geopandas.GeoDataFrame or pandas.DataFrame
+
+    Raises
+    ------
+    CorruptFileError
+        Naming the layer, when it is missing or cannot be read (and the errors of
+        :func:`gpkg_layers`: :class:`~zebra_gis.errors.InputFileNotFoundError`,
+        :class:`~zebra_gis.errors.CorruptFileError`).
     """
     import pyogrio
 

@@ -15,6 +15,20 @@ def write_graphml(G: nx.Graph, path: str | os.PathLike, *, overwrite: bool = Fal
 
     A missing parent folder is created.
 
+    Parameters
+    ----------
+    G : networkx.Graph
+        The graph (e.g. an OSMnx road graph); its attributes must be GraphML-serialisable.
+    path : path
+        The ``.graphml`` file to write.
+    overwrite : bool, keyword-only
+        Replace an existing ``path`` (otherwise it is an error).
+
+    Returns
+    -------
+    pathlib.Path
+        The file written.
+
     Raises
     ------
     OutputExistsError

@@ -98,6 +98,25 @@ def read_road_ways(path: str | os.PathLike[str]) -> OsmWays:
     Ways of a clipped extract that reference absent nodes cannot be modified safely and are left
     out (a crossing near one goes to the nearest complete way). A version 1 stamped 1970-01-01
     is read as no version (a placeholder, not the object's history).
+
+    Parameters
+    ----------
+    path : path
+        An OSM file (``.osm``, ``.osm.pbf``...; checked by :func:`zebra_gis.osm.check_osm_path`).
+
+    Returns
+    -------
+    OsmWays
+        The complete :data:`ROAD_CLASSES` ways (``area=yes`` left out), their nodes and the file's
+        ``highway=crossing`` nodes, with the road nodes a :data:`PATH_CLASSES` way also uses
+        (``path_nodes``), the tunnel / covered ways (``hidden``) and the newest timestamp.
+
+    Raises
+    ------
+    OSMError
+        The file cannot be read (pyosmium fails on it); and the errors of
+        :func:`~zebra_gis.osm.check_osm_path` (a path that is not there, a folder, an unsupported
+        format).
     """
     import osmium
 
@@ -587,7 +606,21 @@ def write_osm_review(
 
 
 def review_summary(stats: dict[str, int], out: str | os.PathLike[str]) -> str:
-    """One line saying what :func:`write_osm_review` wrote into ``out`` (the CLI and QGIS print it)."""
+    """One line saying what :func:`write_osm_review` wrote into ``out`` (the CLI and QGIS print it).
+
+    Parameters
+    ----------
+    stats : dict of str to int
+        The counts :func:`write_osm_review` returned (``nodes_new``, ``ways_modified``,
+        ``nodes_tagged``, ``nodes_marked``, ``nodes_flagged``, ``duplicates``, ``skipped_far``;
+        ``carriageways`` optional).
+    out : path
+        The review file written, as the line names it.
+
+    Returns
+    -------
+    str
+    """
     return (
         f"{out}: {stats['nodes_new']} new crossing nodes in {stats['ways_modified']} ways, {stats['nodes_tagged']} "
         f"existing nodes made crossings, {stats['nodes_marked']} OSM crossings given crossing:markings=zebra, "

@@ -71,6 +71,20 @@ def chip_transform(center: tuple[float, float], *, size_px: int, gsd: float) -> 
     """North-up affine transform of a square chip of ``size_px`` pixels centred on ``center``.
 
     The chip origin (top-left corner) is ``(cx - size_px*gsd/2, cy + size_px*gsd/2)``.
+
+    Parameters
+    ----------
+    center : (float, float)
+        Chip centre ``(x, y)`` in the chip's (metric) CRS.
+    size_px : int, keyword-only
+        Chip side in pixels.
+    gsd : float, keyword-only
+        Pixel size in CRS units (metres per pixel for a metric CRS).
+
+    Returns
+    -------
+    affine.Affine
+        Pixel -> CRS transform.
     """
     cx, cy = float(center[0]), float(center[1])
     half = size_px * gsd / 2.0
@@ -80,7 +94,22 @@ def chip_transform(center: tuple[float, float], *, size_px: int, gsd: float) -> 
 def chip_footprint(
     center: tuple[float, float], size_m: float, *, n: int = _EDGE_PTS
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Densified outline ``(xs, ys)`` of a square chip footprint (closed ring not repeated)."""
+    """Densified outline ``(xs, ys)`` of a square chip footprint (closed ring not repeated).
+
+    Parameters
+    ----------
+    center : (float, float)
+        Chip centre ``(x, y)`` in the chip's (metric) CRS.
+    size_m : float
+        Chip side in CRS units (metres).
+    n : int, keyword-only
+        Points per edge (default 16), so that the outline bends when transformed to another CRS.
+
+    Returns
+    -------
+    (numpy.ndarray, numpy.ndarray)
+        ``xs`` and ``ys``, ``4 * n`` points each, clockwise from the top-left corner.
+    """
     cx, cy = float(center[0]), float(center[1])
     h = size_m / 2.0
     t = np.linspace(-h, h, n, endpoint=False)
@@ -100,6 +129,21 @@ def source_window(
 
     Works for rotated transforms too (the window is the pixel-space bounding box), and adds
     ``margin_px`` pixels on every side for the resampling kernel.
+
+    Parameters
+    ----------
+    xs, ys : numpy.ndarray
+        Point coordinates in the raster's CRS (e.g. a :func:`chip_footprint` transformed into it);
+        NaNs are ignored.
+    src_transform : affine.Affine
+        The raster's pixel -> CRS transform.
+    margin_px : int, keyword-only
+        Pixels added on every side (default 2).
+
+    Returns
+    -------
+    rasterio.windows.Window
+        Integer offsets and size; it may extend past the raster (negative offsets included).
     """
     inv = ~src_transform
     cols = inv.a * xs + inv.b * ys + inv.c
@@ -140,7 +184,17 @@ GROUND_SCALE_TOLERANCE = 0.01
 def has_valid_pixels(ds: Any) -> bool:
     """False when an open rasterio dataset with a nodata value, a dataset mask or an alpha band has
     no valid pixel at all; True otherwise (also without any of those). The mask is looked at on a
-    copy of at most about 2048 px a side: enough to see "all nodata", cheap on large rasters."""
+    copy of at most about 2048 px a side: enough to see "all nodata", cheap on large rasters.
+
+    Parameters
+    ----------
+    ds : rasterio.io.DatasetReader
+        An open dataset.
+
+    Returns
+    -------
+    bool
+    """
     if not declares_mask(ds):
         return True
     step = max(1, max(ds.width, ds.height) // 2048)
@@ -172,6 +226,18 @@ def rgb_bands(ds: Any, name: str = "") -> list[int]:
     bands says nothing: its first three may not be red, green, blue); a one- or two-band raster is
     band 1 three times: gray, or a paletted raster's colours (:func:`read_bands` expands them).
 
+    Parameters
+    ----------
+    ds : rasterio.io.DatasetReader
+        An open dataset.
+    name : str
+        How the messages name the raster (e.g. its file name).
+
+    Returns
+    -------
+    list of int
+        Three band numbers ``[red, green, blue]``.
+
     Raises
     ------
     ImageryError
@@ -202,6 +268,22 @@ def sidecar_crs(path: str | os.PathLike) -> CRS | None:
     GDAL takes a TIFF's or JPEG's georeference from a world file (``.tfw``, ``.jgw``) but not its
     CRS from the ``.prj`` beside it; an orthophoto delivered as TIFF + TFW + PRJ then has a
     geotransform and no CRS.
+
+    Parameters
+    ----------
+    path : path
+        The raster; ``x.prj``, ``x.PRJ`` and ``x.tif.prj`` beside ``x.tif`` are looked for, in
+        that order.
+
+    Returns
+    -------
+    pyproj.CRS or None
+        None when there is no such file.
+
+    Raises
+    ------
+    NoGeoreferenceError
+        The ``.prj`` is empty or holds no CRS that pyproj can read.
     """
     p = Path(path)
     for prj in (p.with_suffix(".prj"), p.with_suffix(".PRJ"), p.with_name(p.name + ".prj")):
@@ -221,7 +303,25 @@ def sidecar_crs(path: str | os.PathLike) -> CRS | None:
 
 def with_crs_vrt(ds: Any, crs: CRS) -> str:
     """A virtual raster of an open dataset with ``crs`` added: the same pixels, geotransform,
-    bands (type, colour interpretation, nodata, colour table) and mask."""
+    bands (type, colour interpretation, nodata, colour table) and mask.
+
+    Parameters
+    ----------
+    ds : rasterio.io.DatasetReader
+        An open dataset on a file (the VRT refers to ``ds.name``, resolved to an absolute path).
+    crs : pyproj.CRS
+        The CRS to give it (e.g. from :func:`sidecar_crs`).
+
+    Returns
+    -------
+    str
+        The VRT XML (open it with :class:`rasterio.io.MemoryFile`).
+
+    Raises
+    ------
+    ImageryError
+        A band's pixel type has no GDAL VRT name here (e.g. complex numbers).
+    """
     from xml.sax.saxutils import escape
 
     src = escape(str(Path(ds.name).resolve()))
@@ -255,7 +355,17 @@ def with_crs_vrt(ds: Any, crs: CRS) -> str:
 
 
 def is_paletted(ds: Any) -> bool:
-    """True when band 1 of an open rasterio dataset holds indices into a colour table."""
+    """True when band 1 of an open rasterio dataset holds indices into a colour table.
+
+    Parameters
+    ----------
+    ds : rasterio.io.DatasetReader
+        An open dataset.
+
+    Returns
+    -------
+    bool
+    """
     try:
         return bool(ds.count) and ds.colorinterp[0] == ColorInterp.palette and bool(ds.colormap(1))
     except ValueError:  # "NULL color table"
@@ -268,6 +378,21 @@ def read_bands(ds: Any, bands: list[int], **read_kw: Any) -> np.ndarray:
 
     A paletted band is read with nearest resampling (an average of indices is no colour) and
     expanded through its colour table to ``uint8`` red, green and blue.
+
+    Parameters
+    ----------
+    ds : rasterio.io.DatasetReader
+        An open dataset.
+    bands : list of int
+        Three 1-based band numbers, as :func:`rgb_bands` gives them (``[1, 1, 1]`` on a paletted
+        raster expands its colour table).
+    **read_kw
+        Passed to ``ds.read``; an ``out_shape`` needs only its last two items ``(H, W)``.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``(3, H, W)`` in the raster's pixel type (``uint8`` for a paletted raster).
     """
     if bands == [1, 1, 1] and is_paletted(ds):
         kw = dict(read_kw)
@@ -299,7 +424,22 @@ def uint8_stretch(ds: Any, bands: list[int], name: str = "") -> tuple[float, flo
     over ``bands`` (valid pixels of a copy at most about 512 px a side from its overviews or, for a
     small raster, from the raster itself; of 16 × 16 windows of 32 px spread over a large raster
     without overviews, whose decimated read would decode every block: 39 s of CPU for 164 Mpx;
-    read whole after all when the windows hold under :data:`STRETCH_MIN_SAMPLES` valid pixels)."""
+    read whole after all when the windows hold under :data:`STRETCH_MIN_SAMPLES` valid pixels).
+
+    Parameters
+    ----------
+    ds : rasterio.io.DatasetReader
+        An open dataset.
+    bands : list of int
+        1-based band numbers (:func:`rgb_bands`); their values are pooled.
+    name : str
+        How the warning that reports the stretch names the raster.
+
+    Returns
+    -------
+    (float, float)
+        ``(lo, hi)`` with ``hi > lo``, for :func:`to_uint8` (see :func:`percentile_stretch`).
+    """
     uniq = sorted(set(bands))
     values = None
     if max(ds.width, ds.height) > STRETCH_WHOLE_MAX_PX and not ds.overviews(uniq[0]):
@@ -334,7 +474,18 @@ STRETCH_PERCENTILES = (2.0, 99.8)
 
 def percentile_stretch(values: np.ndarray) -> tuple[float, float]:
     """``(lo, hi)``: the :data:`STRETCH_PERCENTILES` (2nd and 99.8th) of the finite ``values``
-    (``hi > lo``; 0..255 when there is none), the stretch of :func:`uint8_stretch`."""
+    (``hi > lo``; 0..255 when there is none), the stretch of :func:`uint8_stretch`.
+
+    Parameters
+    ----------
+    values : numpy.ndarray
+        Pixel values of any shape and numeric type; NaN and infinite values are left out.
+
+    Returns
+    -------
+    (float, float)
+        ``(lo, hi)``; ``hi`` is ``lo + 1`` when the two percentiles are equal.
+    """
     data = np.asarray(values).ravel()
     data = data[np.isfinite(data)] if data.size else data
     if data.size == 0:
@@ -344,7 +495,21 @@ def percentile_stretch(values: np.ndarray) -> tuple[float, float]:
 
 
 def to_uint8(arr: np.ndarray, scale: tuple[float, float]) -> np.ndarray:
-    """``arr`` stretched linearly from ``scale`` = ``(lo, hi)`` to 0–255, clipped, as uint8."""
+    """``arr`` stretched linearly from ``scale`` = ``(lo, hi)`` to 0–255, clipped, as uint8.
+
+    Parameters
+    ----------
+    arr : numpy.ndarray
+        Pixel values of any shape and numeric type; NaN becomes 0.
+    scale : (float, float)
+        ``(lo, hi)`` with ``hi > lo`` (:func:`uint8_stretch`, :func:`percentile_stretch`):
+        ``lo`` maps to 0 and ``hi`` to 255.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``uint8``, the shape of ``arr``.
+    """
     lo, hi = scale
     out = (arr.astype(np.float32) - lo) * (255.0 / (hi - lo))
     return np.clip(np.nan_to_num(out), 0, 255).astype(np.uint8)
@@ -354,7 +519,21 @@ def pixel_or_ground_size(pixel_m: float, ground_m: float) -> float:
     """The GSD of a projected raster: its pixel size in metres ``pixel_m``, or its ground size
     ``ground_m`` (:func:`ground_pixel_size`) when the two differ by more than
     :data:`GROUND_SCALE_TOLERANCE` (Web Mercator away from the equator); ``pixel_m`` when
-    ``ground_m`` could not be measured (NaN)."""
+    ``ground_m`` could not be measured (NaN).
+
+    Parameters
+    ----------
+    pixel_m : float
+        The pixel size converted to metres from the CRS's units (the transform's step times the
+        units' factor).
+    ground_m : float
+        The measured ground size of a pixel in metres; NaN (or not positive) when unknown.
+
+    Returns
+    -------
+    float
+        The GSD in metres per pixel.
+    """
     if math.isfinite(ground_m) and ground_m > 0 and abs(ground_m / pixel_m - 1.0) > GROUND_SCALE_TOLERANCE:
         return ground_m
     return pixel_m

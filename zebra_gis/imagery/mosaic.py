@@ -76,7 +76,19 @@ class _Tile:
 
 
 def georeferenced_image(p: Path) -> bool:
-    """A JPEG/PNG with a world file or a PAM ``.aux.xml`` beside it."""
+    """A JPEG/PNG with a world file or a PAM ``.aux.xml`` beside it.
+
+    Parameters
+    ----------
+    p : pathlib.Path
+        The image; its world file has ``.jgw`` / ``.jpgw`` (``.jpegw``), or ``.pgw`` / ``.pngw``,
+        or ``.wld`` (lower or upper case) in place of its suffix, its PAM file is ``<name>.aux.xml``.
+
+    Returns
+    -------
+    bool
+        False for any other suffix.
+    """
     world = _WORLD_IMAGE_SUFFIXES.get(p.suffix.lower())
     if world is None:
         return False
@@ -95,6 +107,17 @@ def is_mosaic_spec(spec: Any) -> bool:
 
     A folder laid out as XYZ tiles (``{z}/{x}/{y}.png``) is not a mosaic; see
     :func:`zebra_gis.imagery.xyz.is_tile_folder`.
+
+    Parameters
+    ----------
+    spec : object
+        An imagery argument: a path, a pattern, a list / tuple of paths, or anything else (False).
+        A URL (``://``) or a GDAL ``/vsi...`` path is never a mosaic; an existing file whose name
+        holds glob characters is one raster.
+
+    Returns
+    -------
+    bool
     """
     if isinstance(spec, (list, tuple)):
         return True
@@ -114,6 +137,15 @@ def mosaic_files(spec: str | os.PathLike | Sequence[str | os.PathLike]) -> list[
 
     A folder gives its files with a suffix in :data:`RASTER_SUFFIXES` (not its sub-folders), and
     JPEG / PNG images that a world file or an ``.aux.xml`` georeferences.
+
+    Parameters
+    ----------
+    spec : path or sequence of path
+        A folder, a glob pattern (``tiles/*.tif``) or a list / tuple of raster files.
+
+    Returns
+    -------
+    list of pathlib.Path
 
     Raises
     ------
@@ -420,7 +452,17 @@ class MosaicSource:
 def imagery_files(spec: Any) -> list[str]:
     """The files an imagery argument reads, for refusing to write an output over one of them: a
     mosaic's tiles (none when the spec lists no raster: that is reported when it is opened), else
-    the spec itself (a raster path, or a URL, which names no file)."""
+    the spec itself (a raster path, or a URL, which names no file).
+
+    Parameters
+    ----------
+    spec : object
+        The imagery argument (see :func:`is_mosaic_spec`); None gives no file.
+
+    Returns
+    -------
+    list of str
+    """
     if spec is None:
         return []
     if is_mosaic_spec(spec):

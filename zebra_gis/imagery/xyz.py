@@ -157,7 +157,17 @@ PLACEHOLDER_MAX_RANGE = 2
 
 
 def is_xyz_template(s: Any) -> bool:
-    """True when ``s`` is a tile URL / path template: ``{z}`` with ``{x}`` and ``{y}``/``{-y}``, or ``{q}``."""
+    """True when ``s`` is a tile URL / path template: ``{z}`` with ``{x}`` and ``{y}``/``{-y}``, or ``{q}``.
+
+    Parameters
+    ----------
+    s : object
+        The imagery argument; only a ``str`` can be a template (a ``Path`` is not).
+
+    Returns
+    -------
+    bool
+    """
     if not isinstance(s, str):
         return False
     if "{q}" in s:
@@ -243,7 +253,18 @@ def _what_came(data: bytes, ctype: str) -> str:
 
 
 def is_tile_folder(path: Any) -> bool:
-    """True when ``path`` is a directory laid out as ``{z}/{x}/{y}.png|jpg`` (numeric sub-folders)."""
+    """True when ``path`` is a directory laid out as ``{z}/{x}/{y}.png|jpg`` (numeric sub-folders).
+
+    Parameters
+    ----------
+    path : object
+        The imagery argument; anything that is not a path gives False. A numeric folder holding a
+        numeric folder is enough (the tile files are not looked for).
+
+    Returns
+    -------
+    bool
+    """
     try:
         p = Path(path)
     except TypeError:
@@ -259,17 +280,67 @@ def is_tile_folder(path: Any) -> bool:
 
 
 def open_xyz(s: str | os.PathLike, **options: Any) -> XYZSource:
-    """Open a tile URL template or a local tile folder as an :class:`XYZSource` (see its options)."""
+    """Open a tile URL template or a local tile folder as an :class:`XYZSource` (see its options).
+
+    Parameters
+    ----------
+    s : str or Path
+        A tile URL / path template or a tile folder (``url_or_folder`` of :class:`XYZSource`).
+    **options
+        Keyword arguments of :class:`XYZSource` (``max_zoom``, ``cache_dir``, ``user_agent``...).
+
+    Returns
+    -------
+    XYZSource
+        A bad template or a missing folder raises as :class:`XYZSource` does
+        (:class:`~zebra_gis.errors.OptionError`, :class:`~zebra_gis.errors.InputFileNotFoundError`).
+    """
     return XYZSource(s, **options)
 
 
 def ground_resolution(zoom: int, lat: float, *, tile_size: int = 256) -> float:
-    """Web-Mercator ground resolution (m/px) at ``lat`` degrees for tiles of ``tile_size`` px."""
+    """Web-Mercator ground resolution (m/px) at ``lat`` degrees for tiles of ``tile_size`` px.
+
+    Parameters
+    ----------
+    zoom : int
+        Tile zoom level.
+    lat : float
+        Latitude in degrees.
+    tile_size : int, keyword-only
+        Tile side in pixels (256; 512 for "retina" services).
+
+    Returns
+    -------
+    float
+        Metres per pixel on the ground.
+    """
     return EARTH_CIRCUMFERENCE_RES * math.cos(math.radians(lat)) / 2.0**zoom * (256.0 / tile_size)
 
 
 def zoom_for_gsd(gsd: float, lat: float, *, min_zoom: int = 0, max_zoom: int = 22, tile_size: int = 256) -> int:
-    """Smallest zoom whose ground resolution at ``lat`` is ≤ ``gsd``, clamped to ``[min_zoom, max_zoom]``."""
+    """Smallest zoom whose ground resolution at ``lat`` is ≤ ``gsd``, clamped to ``[min_zoom, max_zoom]``.
+
+    Parameters
+    ----------
+    gsd : float
+        Wanted ground resolution in metres per pixel; must be positive.
+    lat : float
+        Latitude in degrees (of the chip centre).
+    min_zoom, max_zoom : int, keyword-only
+        Bounds of the zoom returned (default 0 and 22).
+    tile_size : int, keyword-only
+        Tile side in pixels (256; 512 for "retina" services).
+
+    Returns
+    -------
+    int
+
+    Raises
+    ------
+    OptionError
+        ``gsd`` not positive.
+    """
     if gsd <= 0:
         raise OptionError(f"gsd must be positive, got {gsd}")
     base = EARTH_CIRCUMFERENCE_RES * math.cos(math.radians(lat)) * (256.0 / tile_size)
@@ -284,7 +355,19 @@ def _default_cache_root() -> Path:
 
 
 def default_cache_dir(template: str) -> Path:
-    """Per-user tile cache of a template: ``$XDG_CACHE_HOME/zebra_gis/tiles/<sha1(redacted template)[:16]>``."""
+    """Per-user tile cache of a template: ``$XDG_CACHE_HOME/zebra_gis/tiles/<sha1(redacted template)[:16]>``.
+
+    Parameters
+    ----------
+    template : str
+        The tile URL template. It is hashed after :func:`redact_url`, so a new API key keeps the
+        cache.
+
+    Returns
+    -------
+    pathlib.Path
+        Under ``~/.cache`` when ``XDG_CACHE_HOME`` is unset or empty; not created here.
+    """
     # of the template with its keys redacted: a new API key keeps the cache (the tiles are the same)
     return _default_cache_root() / hashlib.sha1(redact_url(template).encode("utf-8")).hexdigest()[:16]
 
@@ -402,7 +485,20 @@ def default_user_agent() -> str:
 
 
 def redact_url(url: str) -> str:
-    """``url`` with the values of key/token-like query parameters replaced by ``***``."""
+    """``url`` with the values of key/token-like query parameters replaced by ``***``.
+
+    A ``user:password@`` in the host part becomes ``***@`` too; a value that is a template
+    placeholder (``{key}``) is kept.
+
+    Parameters
+    ----------
+    url : str
+        A URL or URL template; one that cannot be parsed is returned unchanged.
+
+    Returns
+    -------
+    str
+    """
     try:
         parts = urllib.parse.urlsplit(url)
     except ValueError:

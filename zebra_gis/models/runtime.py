@@ -31,7 +31,23 @@ REQUIRED_METADATA = ("input_size", "gsd_m", "normalisation", "classes", "version
 
 
 def package_model_path(name: str) -> Path:
-    """Path of a model shipped in ``zebra_gis/models`` (e.g. ``"detector.onnx"``)."""
+    """Path of a model shipped in ``zebra_gis/models`` (e.g. ``"detector.onnx"``).
+
+    Parameters
+    ----------
+    name : str
+        File name of the model inside the ``zebra_gis.models`` package.
+
+    Returns
+    -------
+    pathlib.Path
+        The model file's path (it exists).
+
+    Raises
+    ------
+    ModelError
+        The file is not in the installed package.
+    """
     p = Path(str(resources.files("zebra_gis.models").joinpath(name)))
     if not p.exists():
         raise ModelError(f"shipped model {name} is missing from {p.parent}; reinstall zebra_gis or pass a model path")

@@ -38,6 +38,21 @@ def draw_camera(rng: np.random.Generator, options: SynthOptions, *, gsd: float =
 
     Every parameter is drawn from ``rng`` whether or not its option is on, so switching one
     degradation off leaves the others unchanged.
+
+    Parameters
+    ----------
+    rng : numpy.random.Generator
+        Source of the draws (e.g. :func:`~zebra_gis.synth.scene.rng_for` of the image).
+    options : SynthOptions
+        Its ``color_cast``, ``blur``, ``noise`` and ``jpeg`` switch the degradations on; one off
+        gets its identity value.
+    gsd : float, keyword-only
+        Metres per pixel of the image: the blur sigma in pixels scales with
+        ``sqrt(0.1 / max(gsd, 0.03))`` (finer pixels, a wider blur in pixels).
+
+    Returns
+    -------
+    CameraParams
     """
     gains = tuple(float(v) for v in rng.normal(1.0, 0.022, 3) * rng.uniform(0.9, 1.1))
     offset = tuple(float(v) for v in rng.normal(0, 2.0, 3) + rng.uniform(0, 8))  # haze

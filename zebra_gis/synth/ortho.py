@@ -73,7 +73,26 @@ class Scene:
 
 def geographic_bearing_deg(x: float, y: float, v: tuple[float, float], crs: Any, *, undirected: bool = True) -> float:
     """True-north azimuth of grid direction ``v`` at ``(x, y)``: two points 1 m apart → lon/lat →
-    :class:`pyproj.Geod` forward azimuth (so grid convergence is accounted for)."""
+    :class:`pyproj.Geod` forward azimuth (so grid convergence is accounted for).
+
+    Parameters
+    ----------
+    x, y : float
+        The point, in ``crs`` (metres in the scene's UTM CRS).
+    v : (float, float)
+        Direction in grid coordinates ``(dx, dy)``, a unit vector (e.g. a crossing's ``u`` or
+        ``d``); the azimuth is taken between ``(x, y) - v`` and ``(x, y) + v``.
+    crs : CRS-like
+        The CRS of ``x``, ``y`` and ``v`` (anything :meth:`pyproj.CRS.from_user_input` takes).
+    undirected : bool, keyword-only
+        Return the azimuth modulo 180 (a line's bearing, ``v`` and ``-v`` alike) rather than
+        modulo 360.
+
+    Returns
+    -------
+    float
+        Degrees clockwise from true north, in [0, 180) (undirected) or [0, 360).
+    """
     tr = Transformer.from_crs(CRS.from_user_input(crs), 4326, always_xy=True)
     lon, lat = tr.transform([x - v[0], x + v[0]], [y - v[1], y + v[1]])
     az, _, _ = _GEOD.inv(lon[0], lat[0], lon[1], lat[1])

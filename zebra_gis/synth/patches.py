@@ -51,7 +51,24 @@ _MIN_VISIBLE = 0.2  # crossings less visible than this in a patch get no YOLO la
 
 def patch_transform(center: tuple[float, float], rotation_deg: float, size: int, gsd: float) -> Affine:
     """Pixel → world transform of a ``size``² patch centred on ``center`` whose image-up points
-    along grid bearing ``rotation_deg`` (clockwise from grid north)."""
+    along grid bearing ``rotation_deg`` (clockwise from grid north).
+
+    Parameters
+    ----------
+    center : (float, float)
+        Patch centre ``(x, y)`` in the scene's metric CRS.
+    rotation_deg : float
+        Grid bearing of image-up, degrees clockwise from grid north (0: north-up).
+    size : int
+        Patch side in pixels.
+    gsd : float
+        Metres per pixel.
+
+    Returns
+    -------
+    affine.Affine
+        Pixel -> world transform; pixel ``(size / 2, size / 2)`` maps to ``center``.
+    """
     th = math.radians(rotation_deg)
     c, s = math.cos(th), math.sin(th)
     a, b, d, e = gsd * c, -gsd * s, -gsd * s, -gsd * c
@@ -62,7 +79,20 @@ def patch_transform(center: tuple[float, float], rotation_deg: float, size: int,
 
 
 def image_angle_deg(transform: Affine, v: tuple[float, float]) -> float:
-    """Image-frame angle (clockwise from image-up, [0, 180)) of world direction ``v``."""
+    """Image-frame angle (clockwise from image-up, [0, 180)) of world direction ``v``.
+
+    Parameters
+    ----------
+    transform : affine.Affine
+        Pixel -> world transform of the image (e.g. :func:`patch_transform`).
+    v : (float, float)
+        Direction ``(dx, dy)`` in world (grid) coordinates; its length does not matter.
+
+    Returns
+    -------
+    float
+        Degrees, modulo 180 (``v`` and ``-v`` give the same angle).
+    """
     inv = ~transform
     dc = inv.a * v[0] + inv.b * v[1]
     dr = inv.d * v[0] + inv.e * v[1]

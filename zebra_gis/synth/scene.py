@@ -33,7 +33,22 @@ log = logging.getLogger(__name__)
 
 
 def rng_for(seed: int, component: str, index: int = 0) -> np.random.Generator:
-    """Independent generator for one component/object (stable across option changes)."""
+    """Independent generator for one component/object (stable across option changes).
+
+    Parameters
+    ----------
+    seed : int
+        Seed of the scene; its low 32 bits are used.
+    component : str
+        Name of the component (``"scene"``, ``"crossing"``, ``"camera"``...), hashed with CRC-32.
+    index : int
+        Number of the object within the component (default 0).
+
+    Returns
+    -------
+    numpy.random.Generator
+        The same stream for the same ``(seed, component, index)``.
+    """
     return np.random.default_rng([int(seed) & 0xFFFFFFFF, zlib.crc32(component.encode()), int(index)])
 
 

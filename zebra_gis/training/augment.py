@@ -33,7 +33,25 @@ class AugmentConfig:
 
 def geometric_matrix(rng: np.random.Generator, center: tuple[float, float], out_size: int,
                      cfg: AugmentConfig) -> np.ndarray:
-    """2×3 matrix (corner-convention pixel coords) mapping source → output crop centred on ``center``."""
+    """2×3 matrix (corner-convention pixel coords) mapping source → output crop centred on ``center``.
+
+    Parameters
+    ----------
+    rng : numpy.random.Generator
+        Source of the random rotation (0–360° if ``cfg.rotate``), scale (within ±``cfg.scale``,
+        log-uniform) and horizontal flip (probability 0.5 if ``cfg.flip``).
+    center : tuple of float
+        ``(x, y)`` of the source image (pixels) that lands on the centre of the output crop.
+    out_size : int
+        Side of the square output crop (pixels).
+    cfg : AugmentConfig
+        Augmentation strengths.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``(2, 3)`` float64 affine matrix ``[A | t]`` with ``u = A x + t``.
+    """
     ang = math.radians(rng.uniform(0, 360)) if cfg.rotate else 0.0
     s = float(np.exp(rng.uniform(math.log(1 - cfg.scale), math.log(1 + cfg.scale)))) if cfg.scale > 0 else 1.0
     flip = -1.0 if (cfg.flip and rng.random() < 0.5) else 1.0
@@ -53,7 +71,27 @@ def _to_index_convention(m: np.ndarray) -> np.ndarray:
 
 def warp_sample(image: np.ndarray, mask: np.ndarray | None, m: np.ndarray, out_size: int,
                 ) -> tuple[np.ndarray, np.ndarray | None]:
-    """Warp image (bilinear) and mask (bilinear → soft 0–255) by the corner-convention matrix ``m``."""
+    """Warp image (bilinear) and mask (bilinear → soft 0–255) by the corner-convention matrix ``m``.
+
+    Parameters
+    ----------
+    image : numpy.ndarray
+        Source image (H, W, 3).
+    mask : numpy.ndarray or None
+        Label mask of the same size (uint8, 255 = crossing); None when the sample has none.
+    m : numpy.ndarray
+        ``(2, 3)`` corner-convention matrix mapping source to output pixels
+        (:func:`geometric_matrix`).
+    out_size : int
+        Side of the square output (pixels).
+
+    Returns
+    -------
+    image : numpy.ndarray
+        The warped image, ``(out_size, out_size, 3)``.
+    mask : numpy.ndarray or None
+        The warped mask, ``(out_size, out_size)``, or None when ``mask`` is None.
+    """
     return warp_map(image, m, out_size), (warp_map(mask, m, out_size) if mask is not None else None)
 
 
@@ -69,7 +107,23 @@ def transform_points(pts: np.ndarray, m: np.ndarray) -> np.ndarray:
 
 
 def photometric(rng: np.random.Generator, img: np.ndarray, cfg: AugmentConfig) -> np.ndarray:
-    """Colour jitter, darkening, shadows, blur, noise and JPEG re-compression of a uint8 RGB image."""
+    """Colour jitter, darkening, shadows, blur, noise and JPEG re-compression of a uint8 RGB image.
+
+    Parameters
+    ----------
+    rng : numpy.random.Generator
+        Source of all the random choices.
+    img : numpy.ndarray
+        uint8 RGB image (H, W, 3).
+    cfg : AugmentConfig
+        Strengths: ``jitter`` scales the colour jitter (0 = none); ``darken_p``, ``shadow_p``,
+        ``blur_p``, ``noise_p`` and ``jpeg_p`` are the probabilities of each other step.
+
+    Returns
+    -------
+    numpy.ndarray
+        The augmented uint8 RGB image, same shape.
+    """
     x = img.astype(np.float32)
     j = cfg.jitter
     if j > 0:
@@ -134,6 +188,22 @@ def degrade_crossings(rng: np.random.Generator, img: np.ndarray, mask: np.ndarra
 
     Crops without a crossing pixel (or without a mask, ``None``) are returned unchanged, and
     neither step draws a random number when its probability is 0.
+
+    Parameters
+    ----------
+    rng : numpy.random.Generator
+        Source of the random choices.
+    img : numpy.ndarray
+        uint8 RGB crop (H, W, 3).
+    mask : numpy.ndarray or None
+        Crossing mask of the crop (uint8, 255 = crossing, same size as ``img``); None = no label.
+    cfg : AugmentConfig
+        ``wear_p`` and ``canopy_p`` are the probabilities of the two steps.
+
+    Returns
+    -------
+    numpy.ndarray
+        The degraded uint8 RGB crop (``img`` itself when nothing applies).
     """
     if (cfg.wear_p <= 0 and cfg.canopy_p <= 0) or mask is None:
         return img

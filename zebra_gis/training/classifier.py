@@ -57,7 +57,20 @@ CLASSIFIER_VERSION = "1.1.0"
 
 
 def auc(scores, labels) -> float:
-    """Area under the ROC curve (Mann–Whitney U), ties counted half."""
+    """Area under the ROC curve (Mann–Whitney U), ties counted half.
+
+    Parameters
+    ----------
+    scores : array_like of float
+        Classifier scores (higher = more likely positive).
+    labels : array_like of bool
+        True for the positives, same length as ``scores``.
+
+    Returns
+    -------
+    float
+        The AUC in [0, 1]; NaN when there is no positive or no negative.
+    """
     s = np.asarray(scores, float)
     y = np.asarray(labels, bool)
     pos, neg = s[y], s[~y]
@@ -101,6 +114,44 @@ def candidates(samples: list[Sample], *, gsd: float, rng: np.random.Generator, d
     stored (a Poznań tile at 0.10 m, a render at its own GSD), resampled to the detector's GSD by
     the detector itself, as at inference on an orthophoto. Samples without a readable source
     fall back to ``"model"``.
+
+    Per sample: the centroid of each labelled crossing (label pieces within 1 m merged; ``label``,
+    positive), of each labelled non-crossing at least 1 m from a crossing (``bicycle``), the
+    recorded hard negative of a synthetic patch centred on one (``synth_negative``, see
+    :func:`~zebra_gis.training.synthdata.render_patch_set`), ``n_random`` random points
+    (``random``) and the detector's detections at score ≥ 0.3: a detection within 1.5 m of a
+    crossing, or overlapping it by more than 30 % of the smaller area, is ``det_tp``; one farther
+    than 4 m from every crossing is ``det_fp``; those in between are dropped. Centres outside the
+    image are dropped.
+
+    Parameters
+    ----------
+    samples : list of Sample
+        Training images at the model GSD.
+    gsd : float, keyword-only
+        Model GSD (m/px) of the samples: converts the metre distances to pixels.
+    rng : numpy.random.Generator, keyword-only
+        Source of the random points.
+    detector : zebra_gis.detect.Detector, optional, keyword-only
+        Detector whose detections are mined; None = no ``det_tp`` / ``det_fp`` candidates.
+    n_random : int, keyword-only
+        Random negatives per sample (at most 50 points are tried for them).
+    min_dist_m : float, keyword-only
+        Least distance (metres) of a random or ``synth_negative`` centre from every labelled crossing.
+    mine_at : {"model", "source"}, keyword-only
+        Where the detector runs (see above).
+
+    Returns
+    -------
+    list of tuple
+        ``(sample index, x, y, label, kind)``: ``x, y`` in model pixels of the sample, ``label``
+        1 (crossing) or 0, ``kind`` one of ``label``, ``bicycle``, ``synth_negative``,
+        ``random``, ``det_tp``, ``det_fp``.
+
+    Raises
+    ------
+    OptionError
+        If ``mine_at`` is neither ``"model"`` nor ``"source"``.
     """
     _check_mine_at(mine_at)
     out: list[tuple[int, float, float, int, str]] = []
@@ -230,16 +281,93 @@ def train_classifier(
     :func:`~zebra_gis.training.detector.train_detector` (``crossing_class``, ``tile_gsd``,
     ``keep_split`` and ``model_version`` too).
 
+    Parameters
+    ----------
+    out : path, keyword-only
+        ONNX file to write.
+    poznan : path, optional, keyword-only
+        A folder of real tiles in the ``poznan2023`` layout (``images/<split>/``,
+        ``labels/<split>/`` YOLO-seg): the Poznań set or one's own city's; split spatially into
+        train/val (every split pooled) unless ``keep_split``.
+    synthetic : list of path, keyword-only
+        ``synth-patches`` folders used for training.
+    synthetic_val : list of path, keyword-only
+        ``synth-patches`` folders (other cities) only evaluated, never trained on (their
+        candidates pooled into one ``synthetic_heldout`` metric).
+    detector : path, optional, keyword-only
+        Detector ONNX whose detections on the training (and validation) images become positives
+        (true positives) and hard negatives (false positives); run with its own TTA default.
+        None = no mined candidates.
+    epochs : int, keyword-only
+        Passes over the training candidates (one augmented crop per candidate and epoch).
+    seed : int, keyword-only
+        Seed of everything (candidates, data order, augmentation, initialisation).
+    model_gsd : float, keyword-only
+        Model ground sampling distance (m/px) of the crops.
+    crop_size_m : float, keyword-only
+        Crop side (metres); the crop is ``crop_size_m / model_gsd`` px, rounded up to an even
+        number (16 m at 0.2 m/px: 80 px), and the metadata records the side actually used.
+    batch_size, lr : int, float, keyword-only
+        Optimiser settings (AdamW, one-cycle schedule).
+    width : tuple of int, keyword-only
+        Channels of the :class:`~zebra_gis.training.nets.CropClassifier` stages.
+    val_fraction : float, keyword-only
+        Share of Poznań tiles (whole spatial groups) kept for validation.
+    split_seed : int, keyword-only
+        Seed of the spatial split, independent of ``seed`` so that runs with other training seeds
+        keep the same validation tiles.
+    split_cache : path, optional, keyword-only
+        JSON file caching the spatial split (its computation takes minutes).
+    max_steps : int, optional, keyword-only
+        Stop after this many optimiser steps (smoke tests; the per-epoch validation is then skipped).
+    max_images : int, optional, keyword-only
+        Use at most this many images per source (smoke tests).
+    threads : int, keyword-only
+        torch threads (and the detector's onnxruntime threads).
+    log_file : path, optional, keyword-only
+        JSON-lines training log.
+    mine_at : {"model", "source"}, keyword-only
+        Run ``detector`` on the images after resampling to ``model_gsd``, or at their stored
+        resolution (as on an orthophoto); see :func:`candidates`.
+    hard_negative_weight : float, keyword-only
+        Loss weight of the hard negatives (the detector's false positives, the synthetic patches'
+        recorded hard negatives); 1 = as every other crop.
+    crossing_class : int, keyword-only
+        Label id of the crossings in ``poznan``'s labels (2 in Poznań); the other classes are
+        negatives.
+    tile_gsd : float, keyword-only
+        Metres per pixel of ``poznan``'s tiles (0.10 for Poznań); they are resampled to ``model_gsd``.
+    keep_split : bool, keyword-only
+        Validate on the folder's own ``images/val`` tiles and train on ``images/train`` (instead of
+        pooling them and splitting spatially).
+    model_version : str, optional, keyword-only
+        ``version`` written into the metadata (default the code's, :data:`CLASSIFIER_VERSION`).
+    progress : ProgressCallback, optional, keyword-only
+        Called with the training steps done and their total.
+
+    Returns
+    -------
+    dict
+        Summary: ``out``, ``params``, ``steps``, ``train_s``, ``total_s``, ``val_metrics`` (AUC,
+        accuracy at 0.5 and accuracy per candidate kind on the Poznań validation tiles and the
+        held-out synthetic folders), ``data`` (counts of images and candidates) and ``size_mb``.
+
     Raises
     ------
     OptionError
         An option out of range, checked before any data is loaded: ``width`` not four positive
         integers, ``lr`` or ``hard_negative_weight`` not > 0, ``epochs``, ``batch_size``,
         ``threads``, ``max_steps`` or ``max_images`` not whole numbers >= 1, ``model_gsd`` outside
-        [0.01, 5] m/px, a ``crop_size_m`` under 8 model pixels, an unknown ``mine_at``.
+        [0.01, 5] m/px, a ``crop_size_m`` under 8 model pixels, an unknown ``mine_at``; also no
+        ``poznan`` and no ``synthetic``, ``val_fraction`` outside [0, 1), ``crossing_class`` < 0,
+        ``tile_gsd`` outside [0.01, 5].
     ModelError
         ``detector`` is not a detector (a crossing classifier, say), checked before any data is
         loaded too.
+    InputFileNotFoundError
+        ``detector`` or a data folder does not exist.
+    EmptyAreaError
+        The folders hold no training image, or ``poznan``'s labels no polygon of ``crossing_class``.
     """
     import torch
 

@@ -45,6 +45,19 @@ def read_yolo_labels(path: Path, width: int, height: int) -> list[tuple[int, np.
 
     A missing file is an image without labels (``[]``); blank lines are skipped.
 
+    Parameters
+    ----------
+    path : Path
+        The ``.txt`` label file.
+    width, height : int
+        Size (pixels) of the image the labels belong to; the normalised coordinates are scaled by them.
+
+    Returns
+    -------
+    list of tuple
+        ``(class id, (N, 2) float array of x, y pixel corner coordinates)`` per polygon, in file order;
+        vertices up to 5 % past the image edge are clipped to it.
+
     Raises
     ------
     CorruptFileError
@@ -124,7 +137,18 @@ class LabelScan:
 
 
 def scan_yolo_labels(paths: list[Path]) -> LabelScan:
-    """Count the polygons per class and the box lines of YOLO label files, without checking them."""
+    """Count the polygons per class and the box lines of YOLO label files, without checking them.
+
+    Parameters
+    ----------
+    paths : list of Path
+        Label files; one that does not exist counts as an image without labels (``missing``).
+
+    Returns
+    -------
+    LabelScan
+        Polygons (lines of 7 or more values) per class id, box lines (5 values), files read and missing.
+    """
     scan = LabelScan()
     for p in paths:
         p = Path(p)
@@ -150,6 +174,26 @@ def check_crossing_labels(label_paths: list[Path], crossing_class: int, *, where
 
     Training or scoring then sees no crossing at all (another class id, or box labels) and its
     numbers mean nothing; a set without any label (negative tiles only) passes.
+
+    Parameters
+    ----------
+    label_paths : list of Path
+        YOLO label files (missing ones are images without labels).
+    crossing_class : int
+        Label id of the crossings.
+    where : str, keyword-only
+        How the message names the label set (the dataset folder).
+
+    Returns
+    -------
+    LabelScan
+        The scan of the files (:func:`scan_yolo_labels`).
+
+    Raises
+    ------
+    EmptyAreaError
+        If the files hold labels but no polygon of ``crossing_class``; the message lists the class
+        ids found and the ``--crossing-class`` to pass.
     """
     from zebra_gis.errors import EmptyAreaError
 
@@ -164,7 +208,20 @@ def check_crossing_labels(label_paths: list[Path], crossing_class: int, *, where
 
 
 def rasterise(polys: list[np.ndarray], shape: tuple[int, int]) -> np.ndarray:
-    """Fill polygons (pixel corner coordinates) into a uint8 0/255 mask (sub-pixel accurate)."""
+    """Fill polygons (pixel corner coordinates) into a uint8 0/255 mask (sub-pixel accurate).
+
+    Parameters
+    ----------
+    polys : list of numpy.ndarray
+        ``(N, 2)`` x, y polygons in pixel corner coordinates (0, 0 = the top-left corner of the first pixel).
+    shape : tuple of int
+        ``(height, width)`` of the mask (pixels).
+
+    Returns
+    -------
+    numpy.ndarray
+        uint8 mask of ``shape``, 255 inside any polygon, else 0.
+    """
     m = np.zeros(shape, np.uint8)
     if polys:
         shift = 4
@@ -262,7 +319,22 @@ def _as_polygon(pts: np.ndarray):
 
 def merge_touching(polys: list[np.ndarray], *, tol_px: float) -> list[np.ndarray]:
     """Merge label polygons of one crossing that touch or lie within ``tol_px`` of each other
-    (a crossing split by a car is labelled as several polygons); returns the hull of each group."""
+    (a crossing split by a car is labelled as several polygons); returns the hull of each group.
+
+    Parameters
+    ----------
+    polys : list of numpy.ndarray
+        ``(N, 2)`` label polygons (pixels); those with fewer than three points, and empty ones, are
+        dropped; self-intersecting ones are repaired first.
+    tol_px : float, keyword-only
+        Largest gap (pixels) between two polygons of one group; 0 = only overlapping or touching ones.
+
+    Returns
+    -------
+    list of numpy.ndarray
+        One ``(M, 2)`` ring per group (open: the first vertex is not repeated): a lone polygon as it
+        is, a group as the convex hull of its polygons.
+    """
     from shapely.geometry import MultiPoint
 
     geoms = [_as_polygon(p) for p in polys if len(p) >= 3]
@@ -302,6 +374,32 @@ def load_yolo_folder(images: list[Path], labels_of, *, src_gsd: float, model_gsd
     ``detect-image`` read them (:func:`zebra_gis.detect.read_image`: 16-bit stretched, pixels
     without data 0); a truncated or undecodable one is an error naming it (a half-grey tile would
     be trained on).
+
+    Parameters
+    ----------
+    images : list of Path
+        Image files, loaded in the order given.
+    labels_of : callable
+        ``Path -> path`` of the YOLO-seg label file of an image (a missing file = no labels).
+    src_gsd : float, keyword-only
+        Metres per pixel of the image files.
+    model_gsd : float, keyword-only
+        Metres per pixel of the samples (images and polygons are scaled by ``src_gsd / model_gsd``).
+    pos_class : int, keyword-only
+        Label id of the crossings (the targets); polygons of every other id are negatives.
+    domain : str, keyword-only
+        ``Sample.domain`` of the samples (``"poznan"``, ``"synthetic:<city>"``).
+
+    Returns
+    -------
+    list of Sample
+        One per image, with its rasterised crossing mask.
+
+    Raises
+    ------
+    InputFileNotFoundError, CorruptFileError, UnsupportedFormatError
+        From :func:`zebra_gis.detect.read_image` (a missing, undecodable or unsupported image) and
+        :func:`read_yolo_labels` (a malformed label line).
     """
     from zebra_gis.detect import read_image
 
@@ -329,7 +427,23 @@ TILE_SUFFIXES = (".jpg", ".jpeg", ".png", ".tif", ".tiff")
 
 def poznan_images(root: str | Path) -> list[Path]:
     """All tile images of a folder in the Poznań 2023 layout (``images/<split>/*``, JPEG, PNG or
-    TIFF; every split), sorted."""
+    TIFF; every split), sorted.
+
+    Parameters
+    ----------
+    root : str or Path
+        The dataset folder (``images/<split>/``, ``labels/<split>/``).
+
+    Returns
+    -------
+    list of Path
+        The images with a suffix of :data:`TILE_SUFFIXES` (any case), sorted by path.
+
+    Raises
+    ------
+    InputFileNotFoundError
+        If ``root`` has no ``images/`` folder, or no tile image in its split folders.
+    """
     root = Path(root)
     if not (root / "images").is_dir():
         raise InputFileNotFoundError(f"{root} has no images/ folder; pass a dataset folder laid out as "
@@ -352,6 +466,37 @@ def tile_split(root: str | Path, *, keep_split: bool, val_fraction: float, seed:
     ``keep_split``: the folder's own ``images/train`` and ``images/val``; else every split pooled
     and split spatially (:func:`zebra_gis.training.split.spatial_split`: the published Poznań
     split is random, tiles of one street fall in both).
+
+    Parameters
+    ----------
+    root : str or Path
+        The dataset folder (Poznań layout, :func:`poznan_images`).
+    keep_split : bool, keyword-only
+        Use the folder's own ``images/train`` and ``images/val`` (then ``val_fraction``, ``seed``
+        and ``cache`` are unused) instead of a spatial split of all tiles.
+    val_fraction : float, keyword-only
+        Share of the tiles (whole spatial groups) kept for validation.
+    seed : int, keyword-only
+        Seed of the spatial split.
+    cache : Path or None, keyword-only
+        JSON file caching the spatial split; None = computed anew.
+    max_images : int or None, keyword-only
+        Use only the first this many tiles (sorted), before the split; None or 0 = all.
+    crossing_class : int, keyword-only
+        Label id of the crossings, checked with :func:`check_crossing_labels`.
+
+    Returns
+    -------
+    dict
+        ``train`` and ``val`` (lists of image paths as str) and ``summary`` (how the split was made).
+
+    Raises
+    ------
+    InputFileNotFoundError
+        If ``root`` holds no tiles (:func:`poznan_images`), or with ``keep_split`` no
+        ``images/train`` or no ``images/val`` tiles.
+    EmptyAreaError
+        If its labels hold no polygon of ``crossing_class`` but other labels.
     """
     from zebra_gis.training.split import spatial_split
 
@@ -372,14 +517,66 @@ def tile_split(root: str | Path, *, keep_split: bool, val_fraction: float, seed:
 def load_poznan(root: str | Path, *, model_gsd: float, images: list[Path] | None = None,
                 pos_class: int = 2, tile_gsd: float = 0.10) -> list[Sample]:
     """Load tiles of a folder in the Poznań layout (``tile_gsd`` m/px, 0.10 for Poznań) at
-    ``model_gsd``; ``pos_class`` is the crossings' label id (2 in Poznań; the others are negatives)."""
+    ``model_gsd``; ``pos_class`` is the crossings' label id (2 in Poznań; the others are negatives).
+
+    Parameters
+    ----------
+    root : str or Path
+        The dataset folder (``images/<split>/``, ``labels/<split>/`` YOLO-seg).
+    model_gsd : float, keyword-only
+        Metres per pixel of the samples.
+    images : list of Path, optional, keyword-only
+        The tiles to load (e.g. one side of :func:`tile_split`); None = every tile of every split.
+    pos_class : int, keyword-only
+        Label id of the crossings.
+    tile_gsd : float, keyword-only
+        Metres per pixel of the tiles.
+
+    Returns
+    -------
+    list of Sample
+        One per tile, ``domain`` ``"poznan"``.
+
+    Raises
+    ------
+    InputFileNotFoundError
+        If ``images`` is None and ``root`` holds no tiles, or an image does not exist.
+    CorruptFileError
+        An undecodable image or a malformed label line (:func:`load_yolo_folder`).
+    """
     imgs = images if images is not None else poznan_images(root)
     return load_yolo_folder([Path(p) for p in imgs], _poznan_label, src_gsd=float(tile_gsd), model_gsd=model_gsd,
                             pos_class=int(pos_class), domain="poznan")
 
 
 def load_synthetic(folder: str | Path, *, model_gsd: float, limit: int | None = None) -> list[Sample]:
-    """Load a ``synth-patches`` folder (``images/``, ``labels/``, ``orientation.json``) at ``model_gsd``."""
+    """Load a ``synth-patches`` folder (``images/``, ``labels/``, ``orientation.json``) at ``model_gsd``.
+
+    The patches' GSD is ``orientation.json``'s ``gsd`` (0.10 m/px, with a warning, when the file is
+    missing: an unfinished run); label class 2 is the crossings, every other class a negative.
+
+    Parameters
+    ----------
+    folder : str or Path
+        The patch folder.
+    model_gsd : float, keyword-only
+        Metres per pixel of the samples.
+    limit : int, optional, keyword-only
+        Load only the first this many patches (sorted by name); None = all.
+
+    Returns
+    -------
+    list of Sample
+        One per ``images/*.jpg``, ``domain`` ``"synthetic:<source name>"``, ``info`` the patch's
+        record in ``orientation.json`` (``{}`` if none).
+
+    Raises
+    ------
+    InputFileNotFoundError
+        If ``folder`` has no ``images/`` folder.
+    CorruptFileError
+        An undecodable patch or a malformed label line (:func:`load_yolo_folder`).
+    """
     folder = Path(folder)
     if not (folder / "images").is_dir():
         raise InputFileNotFoundError(f"{folder} has no images/ folder; render patches with zebra-gis synth-patches")

@@ -115,7 +115,16 @@ def jsonl_emitter(log_file: str | os.PathLike | None, logger: logging.Logger):
 
 
 def seed_everything(seed: int, threads: int) -> None:
-    """Seed python, numpy and torch; fix the torch thread count; deterministic algorithms."""
+    """Seed python, numpy and torch; fix the torch thread count; deterministic algorithms.
+
+    Parameters
+    ----------
+    seed : int
+        Seed of python's ``random``, numpy's legacy global generator and torch.
+    threads : int
+        torch intra-op threads (at least 1); results are reproducible for a given seed *and*
+        thread count.
+    """
     import random
 
     import torch
@@ -166,7 +175,38 @@ def make_batch(rng: np.random.Generator, samples: list[Sample], crop: int, cfg: 
     and per-pixel loss weights of the same shape: ``1 + sep_weight · separation map + hard_weight ·
     hard-negative map`` (all ones when the weights are 0 or a sample has no map; see
     :func:`zebra_gis.training.data.separation_map` and :func:`~zebra_gis.training.data.hard_negative_map`).
-    The weights draw no random numbers, so they leave the crops of a seed unchanged."""
+    The weights draw no random numbers, so they leave the crops of a seed unchanged.
+
+    Parameters
+    ----------
+    rng : numpy.random.Generator
+        Source of the crop centres and of every augmentation.
+    samples : list of Sample
+        One crop is made of each, in order.
+    crop : int
+        Crop side (model pixels); :func:`train_detector` uses multiples of 4.
+    cfg : AugmentConfig
+        Augmentation strengths (geometric, crossing degradations, photometric).
+    pos_p : float, keyword-only
+        Probability that a crop of a sample with crossings is centred near one (σ 0.2 ``crop``);
+        else near a labelled non-crossing with probability 0.3, else anywhere in the image.
+    stride : int, keyword-only
+        Output stride of the net: the targets and weights are ``crop // stride`` a side
+        (area-averaged mask).
+    sep_weight : float, keyword-only
+        Weight of the separation map (``Sample.sep``); 0 = unused.
+    hard_weight : float, keyword-only
+        Weight of the hard-negative map (``Sample.hard``); 0 = unused.
+
+    Returns
+    -------
+    x : numpy.ndarray
+        float32 ``(N, 3, crop, crop)`` RGB 0–255, not normalised.
+    y : numpy.ndarray
+        float32 ``(N, 1, crop // stride, crop // stride)`` soft targets in [0, 1].
+    w : numpy.ndarray
+        float32 per-pixel loss weights, shaped as ``y``.
+    """
     xs = np.empty((len(samples), 3, crop, crop), np.float32)
     t = crop // stride
     ys = np.empty((len(samples), 1, t, t), np.float32)
@@ -208,7 +248,36 @@ def _predict_prob(net, img: np.ndarray) -> np.ndarray:
 def evaluate_samples(prob_fn, samples: list[Sample], *, gsd: float, mask_threshold: float = 0.5,
                      score_threshold: float = 0.5, min_area_m2: float = 1.0, merge_tol_m: float = LABEL_MERGE_TOL_M,
                      ) -> dict:
-    """P/R/F1/centroid error of a probability function on samples (overlapping label pieces merged)."""
+    """P/R/F1/centroid error of a probability function on samples (overlapping label pieces merged).
+
+    The post-processing is :mod:`zebra_gis.detect`'s (components of the mask, minimum-area
+    rectangles, polygon NMS); matching is :func:`zebra_gis.evaluate.match_detections`.
+
+    Parameters
+    ----------
+    prob_fn : callable
+        ``image (H, W, 3) uint8 -> probability map (H, W)`` at the image's resolution.
+    samples : list of Sample
+        Evaluation images at the model GSD, their crossing labels the truth.
+    gsd : float, keyword-only
+        Metres per pixel of the samples.
+    mask_threshold : float, keyword-only
+        Probability threshold of the mask.
+    score_threshold : float, keyword-only
+        Minimum mean probability of a component to count as a detection.
+    min_area_m2 : float, keyword-only
+        Minimum component area (m²).
+    merge_tol_m : float, keyword-only
+        Label pieces within this distance (metres) are merged into one truth crossing
+        (:func:`~zebra_gis.training.data.merge_touching`).
+
+    Returns
+    -------
+    dict
+        ``images``, ``n_truth``, ``n_pred``, ``n_tp``, ``precision`` and ``recall`` (1.0 when
+        there is nothing to divide by), ``f1``, ``ap50`` and ``centroid_error_median_m`` (metres,
+        None without a match), summed over the samples.
+    """
     n_truth = n_pred = n_tp = 0
     cerr: list[float] = []
     scores: list[float] = []

@@ -47,6 +47,14 @@ def set_metadata(path: str | os.PathLike, metadata: dict[str, Any]) -> None:
 
     The file is rewritten atomically: a failure (a full disk) leaves the model as it was.
 
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The ONNX model to update.
+    metadata : dict
+        The new ``metadata_props`` (the old ones are all dropped): keys as strings, string values
+        as they are, others as JSON (NaN and infinities as ``null``, numpy scalars as numbers).
+
     Raises
     ------
     InputFileNotFoundError
@@ -143,6 +151,35 @@ def export_onnx(module: torch.nn.Module, example: torch.Tensor, out: str | os.Pa
 
     Input ``image`` is NCHW float32 RGB in 0–255; batch (and spatial, if ``spatial_dynamic``) axes
     are dynamic.
+
+    Parameters
+    ----------
+    module : torch.nn.Module
+        The net with its export wrapper (normalisation and output activation inside the graph,
+        e.g. :class:`~zebra_gis.training.nets.SegExportWrapper`); it is put in eval mode on the CPU.
+    example : torch.Tensor
+        An input batch to trace with, ``(N, 3, H, W)``.
+    out : str or os.PathLike
+        ONNX file to write (its folder is created); the graph's input is named ``image``, its
+        output ``output``.
+    metadata : dict
+        Written as the model's ``metadata_props`` (values JSON-encoded unless strings).
+    spatial_dynamic : bool, keyword-only
+        Make the height and width axes of the input and output dynamic (else only the batch axis).
+    opset : int, keyword-only
+        ONNX opset version.
+
+    Returns
+    -------
+    Path
+        ``out``. A one-channel ``Resize`` → ``Sigmoid`` head gets the reshape of
+        :func:`single_channel_head`; the model is checked with ``onnx.checker`` before it
+        replaces ``out``.
+
+    Raises
+    ------
+    OutputError
+        If the folder of ``out`` cannot be created.
     """
     import onnx
 

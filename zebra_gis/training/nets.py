@@ -29,7 +29,18 @@ __all__ = ["CrossingSegNet", "CropClassifier", "SegExportWrapper", "ClsExportWra
 
 
 def count_params(model: nn.Module) -> int:
-    """Number of trainable parameters."""
+    """Number of trainable parameters.
+
+    Parameters
+    ----------
+    model : nn.Module
+        Any torch module.
+
+    Returns
+    -------
+    int
+        Total number of elements of its parameters with ``requires_grad``.
+    """
     return sum(p.numel() for p in model.parameters() if p.requires_grad)
 
 
@@ -202,6 +213,17 @@ class CrossingSegNet(nn.Module):
 def width_of_state(state: dict[str, torch.Tensor]) -> tuple[int, int, int, int]:
     """Channels at strides 2, 4, 8, 16 of the :class:`CrossingSegNet` that wrote ``state``.
 
+    Parameters
+    ----------
+    state : dict
+        A ``state_dict()`` (``.pt`` of ``save_state``, or read from an ONNX file by
+        :func:`state_from_onnx`).
+
+    Returns
+    -------
+    tuple of int
+        The output channels of ``stem``, ``enc2``, ``enc3`` and ``enc4``.
+
     Raises
     ------
     ModelError
@@ -261,7 +283,18 @@ def fold_batchnorm(net: nn.Module) -> None:
 
 def has_folded_batchnorm(net: nn.Module) -> bool:
     """True when every batch norm of ``net`` is the identity that :func:`fold_batchnorm` leaves
-    (weight 1, running mean 0, running variance ``1 - eps``): the net holds folded weights."""
+    (weight 1, running mean 0, running variance ``1 - eps``): the net holds folded weights.
+
+    Parameters
+    ----------
+    net : nn.Module
+        A net built of ``ConvBNAct`` blocks (:class:`CrossingSegNet`, :class:`CropClassifier`).
+
+    Returns
+    -------
+    bool
+        True when every batch norm is such an identity; False when any is not, or ``net`` has none.
+    """
     pairs = _conv_bn_pairs(net)
     return bool(pairs) and all(
         bool((bn.running_mean == 0).all() and (bn.weight == 1).all()

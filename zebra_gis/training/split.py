@@ -46,7 +46,31 @@ def _load_grey(path: Path, size: int = 512) -> np.ndarray:
 
 def verify_overlaps(paths: list[Path], links: list, *, min_response: float = 0.1,
                     max_shift: float = 0.9) -> list[tuple[int, int, str, float]]:
-    """Confirm coarse overlap candidates by full-resolution phase correlation."""
+    """Confirm coarse overlap candidates by full-resolution phase correlation.
+
+    Parameters
+    ----------
+    paths : list of Path
+        Tile images (read as grey, resampled to 512 × 512 px).
+    links : list of tuple
+        Candidate pairs ``(i, j, kind, strength)`` of indices into ``paths``, as
+        :func:`find_links` finds them; only ``kind == "overlap"`` ones are checked, the others
+        (adjacency) are kept as they are.
+    min_response : float, keyword-only
+        Smallest ``cv2.phaseCorrelate`` response that confirms an overlap.
+    max_shift : float, keyword-only
+        Largest shift (x or y) of a confirmed overlap, as a fraction of the tile side.
+
+    Returns
+    -------
+    list of tuple
+        The kept links, in order; a confirmed overlap's ``strength`` is its response.
+
+    Raises
+    ------
+    CorruptFileError
+        If a tile cannot be read as an image.
+    """
     out = []
     cache: dict[int, np.ndarray] = {}
 
@@ -125,7 +149,21 @@ def find_links(paths: list[Path], *, peak_ratio: float = 13.0, edge_ratio: float
 
 
 def group_tiles(n: int, links: list[tuple[int, int, str, float]]) -> list[int]:
-    """Connected groups (union-find) of ``n`` tiles given links; returns a group id per tile."""
+    """Connected groups (union-find) of ``n`` tiles given links; returns a group id per tile.
+
+    Parameters
+    ----------
+    n : int
+        Number of tiles.
+    links : list of tuple
+        ``(i, j, ...)`` pairs of tile indices (0 … n-1) that share ground; what follows the two
+        indices is ignored.
+
+    Returns
+    -------
+    list of int
+        Group id of each tile: 0, 1, … numbered in the order of each group's lowest tile index.
+    """
     parent = list(range(n))
 
     def find(x: int) -> int:
@@ -150,6 +188,34 @@ def spatial_split(paths: list[Path], *, val_fraction: float = 0.2, seed: int = 0
     Returns a dict with ``train`` and ``val`` (lists of path strings), ``groups`` (per path),
     ``links`` (found pairs) and a summary. With ``cache`` the result is read from / written to
     that JSON file (recomputed when the file list differs).
+
+    Parameters
+    ----------
+    paths : list of Path
+        Tile images (sorted here, so their order does not matter).
+    val_fraction : float, keyword-only
+        Share of the tiles kept for validation: whole groups, in a seeded random order, are added
+        until at least this share is reached (so it may be exceeded by up to one group).
+    seed : int, keyword-only
+        Seed of the group order.
+    cache : Path, optional, keyword-only
+        JSON file of an earlier split; used when its file list, ``seed``, ``val_fraction`` and
+        method match, else recomputed and (re)written. None = no cache.
+    links : list, optional, keyword-only
+        Precomputed ``(i, j, kind, strength)`` links (indices into the *sorted* paths); None =
+        found with :func:`find_links`.
+
+    Returns
+    -------
+    dict
+        ``method``, ``paths``, ``seed``, ``val_fraction``, ``groups``, ``links``, ``train``,
+        ``val`` and ``summary`` (tiles, links, groups, multi-tile groups, largest group, train and
+        val counts).
+
+    Raises
+    ------
+    CorruptFileError
+        If a tile cannot be read as an image.
     """
     paths = sorted(Path(p) for p in paths)
     names = [str(p) for p in paths]

@@ -46,6 +46,65 @@ def render_patch_set(osm: str | os.PathLike, out: str | os.PathLike, *, n: int, 
     hard negatives the patches may be centred on; with ``balance_negative_kinds`` a kind is drawn
     first, uniformly among those present in the area, then one of its instances (by default an
     instance is drawn, so common kinds such as stop lines dominate). Returns a summary dict.
+
+    Each patch is rotated by a random angle (0–360°). Labels are YOLO-seg with class 2 = pedestrian
+    crossing and 1 = bicycle crossing, as ``synth-patches`` writes them; ``orientation.json``
+    records the settings and, per patch, its ``kind`` (``crossing``, ``negative:<kind>``, ``road``
+    or ``random``), the ``target_xy`` it was centred near (world coordinates of the scene CRS) and
+    its ``transform``. Unlike ``synth-patches``
+    (:func:`zebra_gis.synth.patches.write_training_patches`, defaults 0.10 m/px and 512 px) the
+    defaults here are 0.2 m/px and 256 px, the shipped training sets'.
+
+    Parameters
+    ----------
+    osm : path
+        OSM extract (``.osm``, ``.osm.bz2``, ``.osm.pbf``) or a road model
+        (:func:`zebra_gis.synth.inputs.scene_inputs`).
+    out : path
+        Output folder; ``images/`` (JPEG) and ``labels/`` are created in it, and ``orientation.json``
+        is removed at the start and written last (it marks a finished set). Patches ``p000000`` …
+        of an earlier set are overwritten, those beyond ``n`` are left.
+    n : int, keyword-only
+        Number of patches.
+    bbox : tuple of float, optional, keyword-only
+        ``(W, S, E, N)`` in degrees: the area laid out and rendered; None = the whole extract.
+    gsd : float, keyword-only
+        Metres per pixel of the patches.
+    size : int, keyword-only
+        Patch side (pixels).
+    seed : int, keyword-only
+        Seed of the scene layout and of the patch centres and angles (same seed → same set).
+    crossing_share : float, keyword-only
+        Share of the patches centred near a crossing of the area (σ 8 m).
+    negative_share : float, keyword-only
+        Share centred near a hard negative (σ 3 m); the rest are centred near random road points
+        (σ 6 m), or anywhere in the extent when there are none. A share whose targets are missing
+        from the area falls to the next.
+    jpeg_quality : int, keyword-only
+        Quality of the written JPEG files.
+    options : zebra_gis.synth.options.SynthOptions, optional, keyword-only
+        Degradations and scene settings of the renderer; None = its defaults.
+    negative_kinds : tuple of str, keyword-only
+        The hard-negative kinds patches may be centred on, a non-empty subset of
+        :data:`HARD_NEGATIVE_KINDS` (default all).
+    balance_negative_kinds : bool, keyword-only
+        Draw a kind first, then an instance of it (see above).
+    progress : ProgressCallback, optional, keyword-only
+        Called with the patches rendered and ``n``.
+
+    Returns
+    -------
+    dict
+        ``patches``, ``pedestrian_labels`` (class-2 labels written), ``layout_s`` and ``total_s``
+        (seconds), ``crossings_in_scene`` (crossings with their centre in the scene extent) and
+        ``hard_negatives`` (instances of ``negative_kinds`` in the scene).
+
+    Raises
+    ------
+    OptionError
+        If ``negative_kinds`` is empty or names a kind not in :data:`HARD_NEGATIVE_KINDS`.
+    InputFileNotFoundError
+        If ``osm`` does not exist.
     """
     unknown = sorted(set(negative_kinds) - set(HARD_NEGATIVE_KINDS))
     if unknown or not negative_kinds:
