@@ -74,3 +74,17 @@ def test_sigterm_stops_the_cli_like_ctrl_c(tmp_path):
     assert proc.returncode == 130, err
     assert "Error: interrupted; no output file was replaced." in err and "Traceback" not in err
     assert list(tmp_path.iterdir()) == []
+
+
+def test_the_sqlite_companions_of_a_temporary_named_like_a_pattern_go_too(tmp_path):
+    """The companions were found with glob(tmp.name + "-*"): a name holding [ ] was a pattern."""
+    from zebra_gis.export.atomic import remove_temporary
+
+    tmp = tmp_path / ".out[1].gpkg.tmp"
+    tmp.write_bytes(b"x")
+    journal = tmp_path / ".out[1].gpkg.tmp-journal"
+    journal.write_bytes(b"j")
+    other = tmp_path / ".out1.gpkg.tmp-journal"  # what the pattern [1] matched instead
+    other.write_bytes(b"o")
+    remove_temporary(tmp)
+    assert not tmp.exists() and not journal.exists() and other.exists()

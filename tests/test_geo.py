@@ -302,3 +302,38 @@ def test_bbox_buffered_m_poles_and_bad_boxes():
         geo.bbox_buffered_m((179.99, 60.0, -179.99, 60.01), 300.0)
     with pytest.raises(geo.OptionError, match="margin_m"):
         geo.bbox_buffered_m((0.0, 0.0, 1.0, 1.0), float("nan"))
+
+
+def test_bearings_of_coincident_points_and_scalars_and_zero_area_duplicates():
+    """Coincident points: bearing_deg gave 180 or 0 by latitude (documented 0); geodesic_bearings
+    refused scalars; two zero-area footprints far apart were duplicates (0 >= 0)."""
+    from shapely.geometry import LineString, Point, box
+
+    from zebra_gis.geo import bearing_deg, is_duplicate
+    from zebra_gis.roads import geodesic_bearings
+
+    assert [float(bearing_deg(2.0, lat, 2.0, lat)) for lat in (50.0, 0.0, -50.0)] == [0.0, 0.0, 0.0]
+    assert float(bearing_deg(2.0, 48.0, 2.0, 48.001)) == pytest.approx(0.0, abs=1e-9)
+    assert float(bearing_deg(2.0, 48.0, 2.001, 48.0)) == pytest.approx(90.0, abs=0.01)
+    east = geodesic_bearings(2.0, 48.0, 2.001, 48.0)
+    assert east.shape == (1,) and east[0] == pytest.approx(90.0, abs=0.01)
+    assert np.isnan(geodesic_bearings(2.0, 48.0, 2.0, 48.0)[0])
+    a, b = LineString([(0, 0), (4, 0)]), LineString([(100, 0), (104, 0)])
+    assert not is_duplicate(a, b) and is_duplicate(a, LineString([(1, 0), (5, 0)]))  # centres 1 m apart
+    assert is_duplicate(box(0, 0, 4, 8), box(1, 1, 3, 7)) and not is_duplicate(box(0, 0, 4, 8), box(20, 0, 24, 8))
+    assert not is_duplicate(Point(0, 0), Point(50, 0))
+
+
+def test_a_road_without_width_is_in_the_carriageway_at_7_m(caplog):
+    import geopandas as gpd
+    from shapely.geometry import LineString
+
+    from zebra_gis.blocks import carriageway
+
+    roads = gpd.GeoDataFrame({"width_m": [10.0, np.nan]}, crs="EPSG:32631",
+                             geometry=[LineString([(0, 0), (100, 0)]), LineString([(0, 50), (100, 50)])])
+    caplog.set_level("WARNING", logger="zebra_gis")
+    area = carriageway(roads).area
+    want = 100 * 10 + math.pi * 5**2 + 100 * 7 + math.pi * 3.5**2  # round caps; the NaN road was left out
+    assert area == pytest.approx(want, rel=0.005)
+    assert "1 of 2 roads have no width_m; taken as 7 m wide for the carriageway" in caplog.text

@@ -205,6 +205,11 @@ def test_custom_network_filter() -> None:
     assert n_service > n_drive
     hw = {d["highway"] if isinstance(d["highway"], str) else d["highway"][0] for *_, d in only_primary.edges(data=True)}
     assert hw <= {"primary", "secondary"}
+    # network None or "all": every highway way, never a building (None made buildings street edges)
+    for network in (None, "all"):
+        G = osm.graph_from_file(MONACO, network=network)
+        assert G.number_of_edges() > n_service
+        assert all("highway" in d for *_, d in G.edges(data=True)), network
 
 
 def test_features_buildings_match_raw_count(monaco_root: ET.Element) -> None:

@@ -144,7 +144,10 @@ def test_estimate_width_sources() -> None:
         ({"crossing": "traffic_signals"}, "traffic_signals", None, False),
         ({"crossing": "pelican"}, "traffic_signals", None, False),
         ({"crossing_ref": "toucan"}, "traffic_signals", None, False),
-        ({"crossing": "island"}, "uncontrolled", "yes", False),
+        ({"crossing": "island"}, "uncontrolled", None, False),  # an island says nothing of paint
+        # an explicit unmarked overrules a zebra crossing_ref beside it
+        ({"crossing": "unmarked", "crossing_ref": "zebra"}, "unmarked", "no", False),
+        ({"crossing_ref": "zebra", "crossing:markings": "no"}, "uncontrolled", "no", False),
         ({"crossing": "no"}, "no", None, False),
         ({}, "unknown", None, False),
         # the newer scheme: control in crossing:signals

@@ -404,6 +404,12 @@ def test_the_repeated_image_table_is_bounded(server, tmp_path, monkeypatch):
         assert src.stats["placeholder"] == 0 and chip.valid.mean() > 0.99
 
 
+def test_zoom_for_gsd_refuses_nan():
+    for bad in (float("nan"), 0.0, -0.1):
+        with pytest.raises(OptionError, match="gsd must be positive"):
+            zoom_for_gsd(bad, 48.0)
+
+
 def test_max_tiles_guard(server, tmp_path):
     with _src(server, tmp_path, max_tiles=16) as xyz:
         with pytest.raises(ImageryError, match=r"needs \d+ tiles at zoom 20.*max_tiles=16") as ei:

@@ -25,7 +25,7 @@ import numpy as np
 import shapely
 
 from zebra_gis.errors import CRSError, OptionError, check_number
-from zebra_gis.geo import require_metric
+from zebra_gis.geo import carriageway_widths_m, require_metric
 
 log = logging.getLogger(__name__)
 
@@ -58,7 +58,8 @@ def carriageway(roads: gpd.GeoDataFrame, *, cap_style: str = "round", quad_segs:
     geoms = np.asarray(roads.geometry.values, dtype=object)
     if len(geoms) == 0:
         return shapely.Polygon()
-    bufs = shapely.buffer(geoms, roads["width_m"].to_numpy(dtype=float) / 2.0, cap_style=cap_style, quad_segs=quad_segs)
+    widths = carriageway_widths_m(roads, purpose="for the carriageway")  # a NaN width was a road left out
+    bufs = shapely.buffer(geoms, widths / 2.0, cap_style=cap_style, quad_segs=quad_segs)
     return shapely.union_all(bufs)
 
 

@@ -476,7 +476,7 @@ def summarise(per_image: list[dict], all_scores: list[float], all_tp: list[bool]
     n_pred = len(all_scores)
     n_tp = int(np.sum(all_tp))
     prec, rec, f1 = (float(v) for v in _prf(np.float64(n_tp), np.float64(n_pred - n_tp), np.float64(n_truth - n_tp)))
-    ce = np.asarray(center_errors, float)
+    ce = np.asarray([e for e in center_errors if np.isfinite(e)], float)
     oe = np.asarray([e for e in orient_errors if np.isfinite(e)], float)
     ae = np.asarray([e for e in axis_errors if np.isfinite(e)], float)
 

@@ -497,9 +497,10 @@ def bearing_deg(lon1, lat1, lon2, lat2):
     numpy.ndarray
         Azimuth in degrees, in ``[0, 360)``.
     """
-    az, _, _ = _GEOD.inv(_f(lon1), _f(lat1), _f(lon2), _f(lat2))
+    az, _, dist = _GEOD.inv(_f(lon1), _f(lat1), _f(lon2), _f(lat2))
     az = np.mod(np.asarray(az, dtype=float), 360.0)
-    return np.where(az >= 360.0, 0.0, az)
+    # coincident points: Geod gives 180 or 0 by latitude; no direction is 0, as documented
+    return np.where((az >= 360.0) | (np.asarray(dist) == 0), 0.0, az)
 
 
 def undirected(angle):
@@ -720,4 +721,4 @@ def is_duplicate(a: Any, b: Any, *, iou_threshold: float = 0.3, center_tol_m: fl
     inter = a.intersection(b).area
     union = a.union(b).area
     return ((union > 0 and inter / union >= iou_threshold) or a.centroid.distance(b.centroid) <= center_tol_m
-            or inter >= contain_share * min(a.area, b.area))
+            or (min(a.area, b.area) > 0 and inter >= contain_share * min(a.area, b.area)))

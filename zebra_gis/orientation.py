@@ -317,7 +317,7 @@ def orientation_window(
         raise OptionError(f"gsd must be a positive number of metres per pixel, got {gsd!r}")
     arr = np.asarray(image)
     if arr.ndim not in (2, 3) or (arr.ndim == 3 and arr.shape[2] not in (3, 4)):
-        raise OptionError(f"image must be an (H, W) or (H, W, 3) uint8 array, got shape {arr.shape}")
+        raise OptionError(f"image must be an (H, W), (H, W, 3) or (H, W, 4) uint8 array, got shape {arr.shape}")
     if arr.dtype != np.uint8:
         raise OptionError(f"image must be uint8, got {arr.dtype}; convert it with np.clip(..).astype(np.uint8)")
     H, W = arr.shape[:2]

@@ -474,8 +474,9 @@ class OsmData:
         """The street graph (osmnx MultiDiGraph, EPSG:4326) of the ways passing ``network``."""
         import osmnx as ox
 
-        way_filter = resolve_way_filter(network)
-        n_ways = sum(1 for _, tags in self.ways.values() if way_filter is None or way_filter(tags))
+        # None / "all": every highway way (buildings and other ways are no street graph)
+        way_filter = resolve_way_filter(network) or _has_highway
+        n_ways = sum(1 for _, tags in self.ways.values() if way_filter(tags))
         if n_ways == 0:
             raise EmptyAreaError(
                 f"no roads of network {getattr(network, '__name__', network)!r} in {self.stats.get('source', 'the data')}"
@@ -905,8 +906,6 @@ def graph_from_file(
         osmnx cannot build a graph from the data.
     """
     data = read_osm(path, bbox=bbox)
-    if network == "all":
-        network = _has_highway
     G = data.graph(network=network, simplify=simplify, retain_all=retain_all)
     G.graph["zebra_gis_osm_stats"] = dict(data.stats)
     return G

@@ -235,7 +235,7 @@ def _post(url: str, query: str, *, timeout_s: float, retries: int, user_agent: s
             if exc.code == 400:
                 raise ServiceError(f"Overpass ({host}) rejected the query as malformed (HTTP 400); is --overpass-url "
                                    "an Overpass interpreter (.../api/interpreter)?") from None
-            if exc.code not in (429, 502, 503, 504) or attempt == retries or (asked or 0) > _MAX_WAIT_S:
+            if exc.code not in (429, 500, 502, 503, 504) or attempt == retries or (asked or 0) > _MAX_WAIT_S:
                 why = "rate limit: too many requests" if exc.code == 429 else f"HTTP {exc.code}"
                 raise ServiceError(f"Overpass ({host}) refused the query ({why}); retry later, use another endpoint "
                                    "(--overpass-url), or a local OSM file") from None

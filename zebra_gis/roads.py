@@ -286,8 +286,9 @@ def normalise_crossing(tags: Mapping[str, str]) -> dict[str, Any]:
     or untyped crossing -> "traffic_signals"; missing/other values ->
     "unknown" (or what ``crossing_ref`` implies). ``crossing_markings`` is the
     ``crossing:markings`` tag, else "zebra" for legacy zebra tagging, else "yes" for
-    ``crossing=marked|uncontrolled`` (marked by definition), else "no" for ``crossing=unmarked``,
-    else None. ``zebra`` is True when the markings are zebra-like (:data:`ZEBRA_MARKINGS`), or
+    ``crossing=marked|uncontrolled`` (marked by definition; not for ``crossing=island``, which says
+    nothing of paint), else "no" for ``crossing=unmarked``, else None; ``crossing=unmarked|no|
+    informal`` or ``crossing:markings=no`` overrules a ``crossing_ref=zebra`` beside it. ``zebra`` is True when the markings are zebra-like (:data:`ZEBRA_MARKINGS`), or
     ``crossing=zebra``, or ``crossing_ref=zebra|tiger``; markings "yes" (stripes not described),
     "lines", "dashes", "dots", "surface" are *not* zebra.
 
@@ -307,7 +308,9 @@ def normalise_crossing(tags: Mapping[str, str]) -> dict[str, Any]:
     ref_l = (ref or "").strip().lower()
     markings = tags.get("crossing:markings")
     markings = markings.strip().lower() if markings else None
-    legacy_zebra = raw == "zebra" or ref_l in _ZEBRA_REFS
+    # crossing_ref=zebra beside crossing=unmarked (or markings=no) contradicts it: the explicit tag wins
+    legacy_zebra = raw == "zebra" or (ref_l in _ZEBRA_REFS and raw not in ("unmarked", "no", "informal")
+                                      and markings != "no")
     if raw == "zebra":
         kind = "uncontrolled"
     elif raw in _CROSSING_VALUES:
@@ -327,7 +330,7 @@ def normalise_crossing(tags: Mapping[str, str]) -> dict[str, Any]:
     if markings is None:
         if legacy_zebra:
             markings = "zebra"
-        elif kind in ("marked", "uncontrolled"):
+        elif raw in ("marked", "uncontrolled"):  # not island (says nothing of paint) nor a signal ref
             markings = "yes"
         elif kind == "unmarked":
             markings = "no"
@@ -364,11 +367,11 @@ def geodesic_bearings(lon1: Any, lat1: Any, lon2: Any, lat2: Any, *, undirected:
     if lon1.size == 0:
         return np.zeros(0)
     az, _, dist = _GEOD.inv(lon1, lat1, lon2, lat2)
-    az = np.asarray(az, dtype="float64")
+    az = np.atleast_1d(np.asarray(az, dtype="float64"))  # scalars too (item assignment below)
     mod = 180.0 if undirected else 360.0
     out = np.mod(az, mod)
     out[np.isclose(out, mod)] = 0.0
-    out[np.asarray(dist) == 0] = np.nan
+    out[np.atleast_1d(np.asarray(dist)) == 0] = np.nan
     return out
 
 

@@ -135,6 +135,7 @@ def scene_extent(truth_path: str | os.PathLike):
     import json
 
     import pyogrio
+    import pyogrio.errors
     import shapely
 
     try:
@@ -143,8 +144,8 @@ def scene_extent(truth_path: str | os.PathLike):
         sc = pyogrio.read_dataframe(truth_path, layer="scene")
         ext = sc["extent"].iloc[0]
         x0, y0, x1, y1 = (float(v) for v in (json.loads(ext) if isinstance(ext, str) else ext))
-    except (KeyError, IndexError, TypeError, ValueError):
-        return None
+    except (KeyError, IndexError, TypeError, ValueError, OSError, pyogrio.errors.DataSourceError):
+        return None  # no readable labels file: no scene extent (the caller reads the labels and says why)
     return shapely.box(x0, y0, x1, y1)
 
 

@@ -414,9 +414,10 @@ def decide(
 ) -> pd.DataFrame:
     """Add ``verified`` and ``status`` from ``loc_valid`` and ``cls_valid``.
 
-    ``status`` is always the combination of both checks, whatever the rule:
-    ``verified`` (both passed... or the rule accepted it), ``rejected_location``,
-    ``rejected_classifier`` or ``rejected_both``.
+    ``status`` is ``verified`` when the rule accepts the detection (so with ``rule="classifier"``
+    or ``"either"`` a detection failing the location check may be ``verified``); otherwise it
+    names the checks that failed: ``rejected_location``, ``rejected_classifier`` or
+    ``rejected_both`` (``loc_valid`` and ``cls_valid`` keep each check's own verdict).
 
     Parameters
     ----------

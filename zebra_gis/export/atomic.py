@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import glob
 import logging
 import os
 import stat
@@ -346,7 +347,7 @@ def remove_temporary(tmp: Path) -> None:
         The temporary file; the files beside it named ``tmp.name + "-*"`` go too.
     """
     try:
-        found = [tmp, *tmp.parent.glob(tmp.name + "-*")]
+        found = [tmp, *tmp.parent.glob(glob.escape(tmp.name) + "-*")]  # a name with [ * ? is no pattern
     except OSError:  # the folder is not there or not readable: nothing was written into it
         return
     for p in found:

@@ -341,7 +341,7 @@ def zoom_for_gsd(gsd: float, lat: float, *, min_zoom: int = 0, max_zoom: int = 2
     OptionError
         ``gsd`` not positive.
     """
-    if gsd <= 0:
+    if not (gsd > 0 and math.isfinite(gsd)):  # NaN passed a `gsd <= 0` test: min_zoom, silently
         raise OptionError(f"gsd must be positive, got {gsd}")
     base = EARTH_CIRCUMFERENCE_RES * math.cos(math.radians(lat)) * (256.0 / tile_size)
     z = math.ceil(math.log2(base / gsd) - 1e-9) if base > gsd else 0
