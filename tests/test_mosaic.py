@@ -208,6 +208,32 @@ def test_tiles_in_two_crs_and_two_resolutions(crop, tmp_path, caplog):
     assert "pixel sizes from 0.1 to 0.2" in caplog.text
 
 
+def test_overlapping_tiles_in_two_crs_are_read_finest_on_the_ground_first(crop, tmp_path):
+    """A 0.40 m tile in degrees over a 0.10 m UTM one: ranked by pixel size in CRS units (4e-6
+    degrees < 0.1 m) the coarse tile filled every chip (11 crossings instead of 16 in an audit)."""
+    path, data, tr, crs = crop
+    whole = GeoTiffSource(path)
+    h, w = data.shape[1:]
+    d = tmp_path / "two"
+    d.mkdir()
+    _write(d / "a_fine_utm.tif", data, tr, crs)
+    bounds = rasterio.transform.array_bounds(h, w, tr)
+    t2, w2, h2 = calculate_default_transform(crs, "EPSG:4326", w, h, *bounds)
+    t2 = t2 * rasterio.Affine.scale(4)  # a quarter of the pixels each way: about 0.4 m
+    w2, h2 = w2 // 4, h2 // 4
+    coarse = np.zeros((3, h2, w2), np.uint8)
+    reproject(data, coarse, src_transform=tr, src_crs=crs, dst_transform=t2, dst_crs="EPSG:4326",
+              resampling=Resampling.average)
+    _write(d / "b_coarse_4326.tif", coarse, t2, "EPSG:4326", nodata=0)
+    center = tr * (w // 2, h // 2)
+    ref = whole.read_chip(center, size_m=30, gsd=0.1, crs=whole.crs)
+    with open_mosaic(d) as m:
+        assert m.crs_groups == 2 and m.native_gsd_m() == pytest.approx(0.1, rel=1e-3)
+        assert m._sources[0].crs == whole.crs  # the UTM group first
+        chip = m.read_chip(center, size_m=30, gsd=0.1, crs=whole.crs)
+    assert np.array_equal(chip.image, ref.image)  # the fine tile's pixels, not the coarse one's
+
+
 def test_bad_tiles_get_one_clear_error(crop, tmp_path):
     path, data, tr, crs = crop
     (tmp_path / "empty").mkdir()

@@ -298,7 +298,7 @@ class MosaicSource:
         groups: dict[str, list[_Tile]] = {}
         for t in tiles:
             groups.setdefault(t.crs.to_wkt(), []).append(t)
-        ordered = sorted(groups.values(), key=lambda g: (min(t.pixel for t in g), -len(g)))
+        ordered = list(groups.values())
         self._memfiles: list[MemoryFile] = []
         self._sources: list[GeoTiffSource] = []
         self._groups: list[list[_Tile]] = []
@@ -313,6 +313,14 @@ class MosaicSource:
                 self._sources.append(src)
                 self._groups.append(g)
                 self._areas.append(unary_union([_footprint(t) for t in g]))
+            # the finest first by ground size: pixel sizes in CRS units ranked a 0.4 m tile in degrees
+            # (4e-6) before a 0.1 m UTM one, and 0.3 m before 0.328 US feet (0.1 m)
+            ground = [self._group_gsd_m(src, g) for src, g in zip(self._sources, self._groups, strict=True)]
+            order = sorted(range(len(ordered)), key=lambda k: (ground[k], -len(self._groups[k])))
+            self._memfiles = [self._memfiles[k] for k in order]
+            self._sources = [self._sources[k] for k in order]
+            self._groups = [self._groups[k] for k in order]
+            self._areas = [self._areas[k] for k in order]
         except Exception:
             self.close()
             raise
@@ -331,6 +339,15 @@ class MosaicSource:
         self._in_crs: dict[str, tuple[Any, STRtree, list[tuple[int, int]]]] = {}
         log.info("mosaic %s: %d tiles, %d CRS(s), %s", self.name, len(tiles), self.crs_groups,
                  ", ".join(f"{len(g)} in {g[0].crs.to_string()}" for g in self._groups))
+
+    @staticmethod
+    def _group_gsd_m(src: GeoTiffSource, group: list[_Tile]) -> float:
+        """Ground pixel size (m) of one CRS's virtual raster; its pixel size in CRS units when the
+        ground size cannot be measured (a CRS without a transformation to degrees)."""
+        try:
+            return float(src.native_gsd_m())
+        except ZebraGisError:
+            return min(t.pixel for t in group)
 
     # -- metadata -------------------------------------------------------------------------------
     def bounds_lonlat(self) -> tuple[float, float, float, float]:
