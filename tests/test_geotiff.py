@@ -578,3 +578,30 @@ def test_the_stretch_of_a_large_16_bit_raster_samples_windows(tmp_path, monkeypa
     want = np.percentile(data[:, 350:460], G.STRETCH_PERCENTILES)
     span2 = want[1] - want[0]  # the 99.8th of a 1-in-25 copy of noisy data: within 5 %
     assert abs(lo2 - want[0]) < 0.03 * span2 and abs(hi2 - want[1]) < 0.05 * span2
+
+
+def test_a_missing_datum_grid_is_warned_about_and_recorded(tmp_path, caplog):
+    """An NTF raster went to WGS 84 by a 2 m Helmert shift without a word (1.4 m off in an audit)."""
+    import warnings
+
+    from pyproj.transformer import TransformerGroup
+
+    from zebra_gis.geo import datum_shift_problem
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)
+        if TransformerGroup("EPSG:4275", "EPSG:4326").best_available:
+            pytest.skip("this PROJ has the NTF grid: nothing to warn about")
+    assert datum_shift_problem("EPSG:32631") is None and datum_shift_problem("EPSG:2154") is None
+    p = tmp_path / "ntf.tif"
+    with rasterio.open(p, "w", driver="GTiff", width=64, height=64, count=3, dtype="uint8", crs="EPSG:4275",
+                       transform=from_origin(2.36, 48.86, 1e-6, 1e-6)) as dst:
+        dst.write(np.full((3, 64, 64), 100, np.uint8))
+    caplog.set_level("WARNING", logger="zebra_gis")
+    src = GeoTiffSource(p)
+    assert "fr_ign_ntf_r93.tif" in src.datum_note and "pyproj sync --file fr_ign_ntf_r93.tif" in src.datum_note
+    assert "positions may be off by up to about 2 m" in src.datum_note
+    assert caplog.text.count("fr_ign_ntf_r93.tif") >= 1
+    utm = tmp_path / "utm.tif"
+    write_geotiff(utm, np.full((64, 64, 3), 100, np.uint8), from_origin(CX, CY, 0.1, 0.1), UTM)
+    assert GeoTiffSource(utm).datum_note is None

@@ -629,6 +629,62 @@ def _road_bearing_at(line, pt, crs: Any, half_m: float) -> float:
     return float(undirected(_GEOD.inv(lon[0], lat[0], lon[1], lat[1])[0]))
 
 
+def datum_shift_problem(crs: Any, *, area: tuple[float, float, float, float] | None = None) -> str | None:
+    """Why positions taken from ``crs`` to WGS 84 are less accurate than PROJ could make them, or
+    ``None``: the most accurate transformation needs a datum-shift grid PROJ does not have.
+
+    pyproj and rasterio's wheels ship no grids and the network is off by default, so PROJ falls
+    back to a coarser Helmert shift: an NTF (France), OSGB36 (Great Britain), DHDN (Germany) or
+    NAD27 raster lands 1 to 20 m off, silently, where the grid gives decimetres.
+
+    Parameters
+    ----------
+    crs : CRS-like
+        The imagery's CRS.
+    area : (W, S, E, N), optional
+        Its extent in degrees: only the transformations valid there count.
+
+    Returns
+    -------
+    str or None
+        One sentence naming the transformation used, its accuracy, the missing grid with the
+        accuracy it gives, and the fix; ``None`` when the best transformation is available (or
+        the CRS is on WGS 84 already).
+    """
+    import warnings
+
+    from pyproj.aoi import AreaOfInterest
+    from pyproj.transformer import TransformerGroup
+
+    c = CRS.from_user_input(crs)
+    try:
+        with warnings.catch_warnings():  # pyproj's own "Best transformation is not available"
+            warnings.simplefilter("ignore", UserWarning)
+            aoi = AreaOfInterest(*area) if area is not None else None
+            group = TransformerGroup(c, "EPSG:4326", always_xy=True, area_of_interest=aoi)
+    except (ProjError, PyprojCRSError, ValueError, TypeError) as exc:
+        log.debug("no transformation group for %s: %s", c.name, exc)
+        return None
+    if group.best_available or not group.unavailable_operations:
+        return None
+    better = group.unavailable_operations[0]
+    grids = [g.short_name for g in better.grids if not g.available]
+    if not grids:
+        return None
+    used = group.transformers[0] if group.transformers else None
+    off = ""
+    if used is not None:
+        steps = [p.strip() for p in used.description.split(" + ") if "axis order change" not in p]
+        acc = f", accuracy {used.accuracy:g} m" if used.accuracy is not None and used.accuracy >= 0 else ""
+        off = f" ({' + '.join(steps) or used.description}{acc})"
+        if used.accuracy is not None and used.accuracy > 0:
+            off += f": positions may be off by up to about {used.accuracy:g} m"
+    gain = f" (accuracy {better.accuracy:g} m)" if better.accuracy is not None and better.accuracy >= 0 else ""
+    return (f"{c.name} is taken to WGS 84 without the datum-shift grid {', '.join(grids)}{gain}, which PROJ "
+            f"lacks{off}; install it with `pyproj sync --file {grids[0]}` (or set PROJ_NETWORK=ON to let PROJ "
+            "fetch it)")
+
+
 def in_crs_of_blocks(gdf: Any, crs: Any, name: str) -> Any:
     """``gdf`` in the blocks' ``crs``; a reprojection is never silent (a warning names it).
 

@@ -674,6 +674,8 @@ def detect_crossings(
             "zebra_gis": __version__,
             "attribution": attribution or getattr(src, "attribution", None),
             "osm_attribution": OSM_ATTRIBUTION,
+            "imagery_crs": _crs_name(getattr(src, "crs", None)),
+            "imagery_datum_note": getattr(src, "datum_note", None),
             "imagery_synthetic": bool(getattr(src, "synthetic", False)),
             "imagery_stats": dict(getattr(src, "stats", {}) or {}),
             **{f"stat_{k}": v for k, v in stats.items()},
@@ -783,6 +785,15 @@ def _orient_rows(rows: list[dict], *, method: str, times: dict[str, float],
         })
         report(progress, k + 1, len(rows), "orienting crossings")
     times["orient_s"] += time.perf_counter() - t0
+
+
+def _crs_name(crs: Any) -> str | None:
+    """A CRS as ``EPSG:n`` when it has a code, else its name (for run_info)."""
+    if crs is None:
+        return None
+    c = pyproj.CRS.from_user_input(crs)
+    code = c.to_epsg()
+    return f"EPSG:{code}" if code else c.name
 
 
 def _input_name(x: Any) -> str:

@@ -34,9 +34,10 @@ from zebra_gis.errors import (
     NoGeoreferenceError,
     OptionError,
     OutputError,
+    ZebraGisError,
     exception_summary,
 )
-from zebra_gis.geo import transformer
+from zebra_gis.geo import datum_shift_problem, transformer
 from zebra_gis.imagery.chip import Chip
 from zebra_gis.imagery.source import ImagerySource
 
@@ -702,6 +703,18 @@ class GeoTiffSource:
             "opened %s: %dx%d, %d bands, %s, overviews %s",
             self.name, self.width, self.height, ds.count, self.crs.to_string(), self._overview_factors,
         )
+        #: why positions from this raster's CRS are less accurate than they could be (a missing
+        #: datum-shift grid), or None; warned once here, recorded in the pipeline's run_info
+        self.datum_note: str | None = None
+        datum = getattr(self.crs, "datum", None)
+        if datum is None or "WGS 84" not in (datum.name or ""):  # (UTM, Web Mercator: nothing to shift)
+            try:
+                area = self.bounds_lonlat()
+            except ZebraGisError:
+                area = None
+            self.datum_note = datum_shift_problem(self.crs, area=area)
+            if self.datum_note and not self.name.startswith("/vsimem/"):  # a mosaic's part: the mosaic says it
+                log.warning("%s: %s", Path(self.name).name, self.datum_note)
 
     # -- metadata -----------------------------------------------------------------------------
     @property

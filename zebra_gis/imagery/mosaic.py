@@ -334,6 +334,10 @@ class MosaicSource:
         self.crs_groups = len(self._groups)
         #: some tile is a zebra-gis synth render (not a picture of the ground)
         self.synthetic = any(t.synthetic for t in tiles)
+        #: the first CRS's missing datum-shift grid (see :attr:`GeoTiffSource.datum_note`), or None
+        self.datum_note = next((src.datum_note for src in self._sources if src.datum_note), None)
+        if self.datum_note:
+            log.warning("%s: %s", self.name, self.datum_note)
         #: the tiles' copyright lines (``TIFFTAG_COPYRIGHT``), each once
         self.attribution = "; ".join(dict.fromkeys(t.attribution for t in tiles if t.attribution)) or None
         self._in_crs: dict[str, tuple[Any, STRtree, list[tuple[int, int]]]] = {}
