@@ -647,6 +647,23 @@ def test_scene_evaluation_reads_the_ortho_as_detect_does(tmp_path):
     got = evaluate_scene(nbgr, labels, orientation=False)["summary"]
     assert ref["n_truth"] >= 10 and ref["recall"] >= 0.9
     assert got["n_truth"] == ref["n_truth"] and abs(got["n_tp"] - ref["n_tp"]) <= 1 and got["n_pred"] - got["n_tp"] <= 1
+    # a TIFF georeferenced by a world file and a .prj (read exactly by detect) was refused as "not
+    # projected"; a raster without CRS was told to reproject, which it cannot
+    with rasterio.open(clip) as ds:
+        data, prof, t, crs = ds.read(), ds.profile, ds.transform, ds.crs
+    plain = tmp_path / "plain.tif"
+    with rasterio.open(plain, "w", driver="GTiff", width=prof["width"], height=prof["height"], count=data.shape[0],
+                       dtype=data.dtype.name, photometric="RGB") as out:  # no GeoTIFF keys at all
+        out.write(data)
+    plain.with_suffix(".tfw").write_text("\n".join(f"{v!r}" for v in (t.a, t.d, t.b, t.e, t.c + t.a / 2, t.f + t.e / 2)))
+    plain.with_suffix(".prj").write_text(crs.to_wkt())
+    wf = evaluate_scene(plain, labels, orientation=False)["summary"]
+    assert (wf["n_truth"], wf["n_tp"], wf["n_pred"]) == (ref["n_truth"], ref["n_tp"], ref["n_pred"])
+    plain.with_suffix(".prj").unlink()
+    from zebra_gis.errors import NoGeoreferenceError
+
+    with pytest.raises(NoGeoreferenceError, match=r"has a position \(a world file\?\) but no CRS; put its CRS in a .prj"):
+        evaluate_scene(plain, labels, orientation=False)
 
 
 def test_scene_evaluation_leaves_out_what_the_ortho_masks(tmp_path):

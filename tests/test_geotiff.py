@@ -605,3 +605,23 @@ def test_a_missing_datum_grid_is_warned_about_and_recorded(tmp_path, caplog):
     utm = tmp_path / "utm.tif"
     write_geotiff(utm, np.full((64, 64, 3), 100, np.uint8), from_origin(CX, CY, 0.1, 0.1), UTM)
     assert GeoTiffSource(utm).datum_note is None
+
+
+def test_a_raw_scene_located_by_rpcs_only_is_told_to_orthorectify(tmp_path):
+    """An RPC-only raster was told to add a georeference with -a_ullr (wrong positions for a raw scene)."""
+    from rasterio.rpc import RPC
+
+    from zebra_gis.errors import NoGeoreferenceError
+
+    coeff = [1.0] + [0.0] * 19
+    rpc = RPC(height_off=100.0, height_scale=100.0, lat_off=48.86, lat_scale=0.01, line_den_coeff=coeff,
+              line_num_coeff=[0.0, 0.0, -1.0] + [0.0] * 17, line_off=32.0, line_scale=32.0, long_off=2.36,
+              long_scale=0.01, samp_den_coeff=coeff, samp_num_coeff=[0.0, 1.0] + [0.0] * 18, samp_off=32.0,
+              samp_scale=32.0)
+    p = tmp_path / "raw.tif"
+    with rasterio.open(p, "w", driver="GTiff", width=64, height=64, count=3, dtype="uint8", rpcs=rpc) as dst:
+        dst.write(np.full((3, 64, 64), 100, np.uint8))
+    with rasterio.open(p) as ds:
+        assert ds.rpcs is not None and ds.crs is None
+    with pytest.raises(NoGeoreferenceError, match=r"located by RPCs only.*orthorectify it first \(gdalwarp -rpc"):
+        GeoTiffSource(p)

@@ -170,3 +170,28 @@ def test_sigterm_during_slow_downloads_stops_within_one_timeout(tmp_path):
     assert proc.returncode == 130 and "interrupted" in err, err
     assert took < 4.0, took  # the attempts in flight (<= 1.5 s) and the exit, not 4 attempts + backoff (9.5 s)
     assert not (tmp_path / "x.gpkg").exists()
+
+
+def test_a_tile_folder_in_tms_row_order_gets_the_template_hint(tmp_path):
+    """gdal2tiles without --xyz writes TMS rows: read as XYZ the imagery lands mirrored across the
+    equator, and the error about the OSM data there (the default margin) lacked the {-y} fix."""
+    import shutil
+
+    import pytest
+
+    from zebra_gis.errors import EmptyAreaError
+
+    tif = _crop(tmp_path, "part.tif")
+    xyz = tmp_path / "xyz"
+    _cut_tiles(tif, xyz, 20)
+    tms = tmp_path / "tms"
+    for f in xyz.rglob("*.png"):
+        y = 2**20 - 1 - int(f.stem)
+        dst = tms / f.parent.relative_to(xyz) / f"{y}.png"
+        dst.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy(f, dst)
+    for margin in (300.0, None):  # the margin's error, and the whole file's "does not overlap"
+        with pytest.raises(EmptyAreaError, match=r"FOLDER/\{z\}/\{x\}/\{-y\}\.png"):
+            detect_crossings(osm=OSM, imagery=str(tms), mode="intersections", osm_margin_m=margin)
+    src = XYZSource(str(tms / "{z}" / "{x}" / "{-y}.png"))
+    assert src.bounds_lonlat()[1] > 48  # read the right way up

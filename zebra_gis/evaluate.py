@@ -1571,14 +1571,20 @@ def evaluate_scene(
                                "must be a GeoPackage with a crossings layer, as zebra-gis synth --labels writes") from None
     if gt.crs is None:
         raise CRSError(f"{truth.name} layer '{layer}' has no CRS; assign one (e.g. ogr2ogr -a_srs) first")
+    from zebra_gis.imagery.geotiff import GeoTiffSource
+
     try:
-        ds = rasterio.open(ortho)
+        # georeferenced as `detect` reads it (a world file + .prj; GCPs, RPCs or no CRS refused with the fix)
+        source = GeoTiffSource(ortho)
     except rasterio.errors.RasterioIOError as exc:
         raise CorruptFileError(f"cannot open {ortho.name} as a raster ({exception_summary(exc, limit=120)}); pass a GeoTIFF") from None
-    with ds:
+    with source:
+        ds = source.dataset
         crs = ds.crs
         if crs is None or not crs.is_projected:
-            raise CRSError(f"{ortho.name} is not in a projected (metric) CRS; reproject it first")
+            raise CRSError(f"{ortho.name} is in {source.crs.name}, not a projected (metric) "
+                           "CRS: the scene evaluation measures in map metres; reproject it to its UTM zone first "
+                           f"(gdalwarp -t_srs EPSG:XXXX {ortho.name} utm.tif)")
         unit = linear_unit_m(crs)
         if abs(unit - 1.0) > 1e-9:
             raise CRSError(f"{ortho.name} is in a CRS whose unit is {unit:g} m, not metres; reproject it to a "

@@ -465,7 +465,8 @@ def detect_crossings(
                 raise EmptyAreaError(
                     f"no OSM data of {Path(osm).name} within {float(osm_margin_m):g} m of the imagery (lon "
                     f"{iw:.5f}..{ie:.5f}, lat {is_:.5f}..{in_:.5f}); the file covers lon {db[0]:.5f}..{db[2]:.5f}, "
-                    f"lat {db[1]:.5f}..{db[3]:.5f}: use imagery and OSM data of the same place") from None
+                    f"lat {db[1]:.5f}..{db[3]:.5f}: use imagery and OSM data of the same place"
+                    + _tms_hint(src, is_, in_, db[1], db[3])) from None
         times["roads_s"] = time.perf_counter() - t0
         mcrs = pyproj.CRS.from_user_input(model.crs)
         to_m = pyproj.Transformer.from_crs(4326, mcrs, always_xy=True)
@@ -489,9 +490,7 @@ def detect_crossings(
             raise EmptyAreaError(
                 f"the imagery (lon {w:.5f}..{e:.5f}, lat {s:.5f}..{n:.5f}) does not overlap the OSM roads "
                 f"(lon {ow:.5f}..{oe:.5f}, lat {os_:.5f}..{on:.5f}); use imagery and OSM data of the same place"
-                + (f"; a tile folder whose rows are in TMS order (gdal2tiles without --xyz: lat {-n:.5f}..{-s:.5f} "
-                   "mirrored) is read with the template FOLDER/{z}/{x}/{-y}.png"
-                   if getattr(src, "local", False) and math.isfinite(os_) and (-n <= on and -s >= os_) else "")
+                + _tms_hint(src, s, n, os_, on)
             )
 
         # --- chips ----------------------------------------------------------------------------------
@@ -785,6 +784,17 @@ def _orient_rows(rows: list[dict], *, method: str, times: dict[str, float],
         })
         report(progress, k + 1, len(rows), "orienting crossings")
     times["orient_s"] += time.perf_counter() - t0
+
+
+def _tms_hint(src: Any, s: float, n: float, data_s: float, data_n: float) -> str:
+    """The TMS fix for a local tile folder whose latitudes ``s..n``, mirrored across the equator,
+    meet the OSM data's ``data_s..data_n`` (gdal2tiles writes TMS rows without ``--xyz``); else ""."""
+    if not (getattr(src, "local", False) and math.isfinite(data_s) and math.isfinite(data_n)):
+        return ""
+    if not (-n <= data_n and -s >= data_s):
+        return ""
+    return (f"; a tile folder whose rows are in TMS order (gdal2tiles without --xyz: lat {-n:.5f}..{-s:.5f} "
+            "mirrored) is read with the template FOLDER/{z}/{x}/{-y}.png")
 
 
 def _crs_name(crs: Any) -> str | None:

@@ -658,6 +658,12 @@ class GeoTiffSource:
                     f"{str(path)!r} is georeferenced by GCPs only; warp it first "
                     "(gdalwarp -r bilinear in.tif out.tif) and open the result"
                 )
+            if ds.transform.is_identity and ds.crs is None and getattr(ds, "rpcs", None):
+                raise NoGeoreferenceError(
+                    f"{str(path)!r} is a raw scene located by RPCs only (rational polynomial coefficients); "
+                    "orthorectify it first (gdalwarp -rpc [-to RPC_DEM=dem.tif] -t_srs EPSG:XXXX in.tif ortho.tif) "
+                    "and open the result"
+                )
             prj = sidecar_crs(self.path) if ds.crs is None and not ds.transform.is_identity else None
             if prj is not None:  # TIFF + world file + .prj: the CRS GDAL does not read, added in a VRT
                 from rasterio.io import MemoryFile
