@@ -686,3 +686,18 @@ def test_corridor_chips_under_twice_the_overlap_are_refused():
     np.fill_diagonal(d, np.inf)
     assert d.min(axis=1).min() == pytest.approx(16.0, abs=0.01)  # the stride: 32 - 16
     assert res.run_info["chip_overlap_m"] == 16.0
+
+
+def test_imagery_reaching_beyond_the_osm_data_is_warned_about(tmp_path, caplog):
+    """The sample's streets end at lon 2.36774; imagery moved 310 m east reaches beyond them:
+    crossings there were never looked for, those near the edge rejected by the location check,
+    and the run said nothing."""
+    tif = _crop(tmp_path, "east.tif", shift=310.0)
+    caplog.set_level("WARNING", logger="zebra_gis")
+    res = detect_crossings(osm=OSM, imagery=tif, mode="corridors")
+    share = res.run_info["stat_imagery_beyond_osm_share"]
+    assert 0.3 < share < 0.7, share  # about half of the 200 m wide image
+    assert "of the imagery lies beyond the OSM data" in caplog.text and "use OSM data covering the imagery" in caplog.text
+    caplog.clear()
+    full = detect_crossings(osm=OSM, imagery=_crop(tmp_path, "part.tif"), mode="intersections")
+    assert full.run_info["stat_imagery_beyond_osm_share"] == 0.0 and "beyond the OSM data" not in caplog.text

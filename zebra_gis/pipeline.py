@@ -484,6 +484,13 @@ def detect_crossings(
             bx, by = to_m.transform([bbox[0], bbox[2], bbox[2], bbox[0]], [bbox[1], bbox[1], bbox[3], bbox[3]])
             bbox_area = Polygon(zip(bx, by, strict=True))
             img_area = img_area.intersection(bbox_area)
+        outside = _share_outside_osm(img_area, model.stats.get("data_extent"), to_m)
+        if outside > 0.05:
+            de = model.stats["data_extent"]
+            log.warning("%.0f%% of the imagery lies beyond the OSM data (its streets end at lon %.5f..%.5f, lat "
+                        "%.5f..%.5f): no chip is cut there, and crossings near that edge may fail the location "
+                        "check (their blocks are cut off); use OSM data covering the imagery", 100 * outside,
+                        de[0], de[2], de[1], de[3])
         roads_bounds = shapely.box(*model.roads.total_bounds) if len(model.roads) else None
         if roads_bounds is None or img_area.is_empty or not img_area.intersects(roads_bounds):
             ow, os_, oe, on = (float(v) for v in gpd.GeoSeries([roads_bounds], crs=mcrs).to_crs(4326).total_bounds) if roads_bounds is not None else (math.nan,) * 4
@@ -643,6 +650,7 @@ def detect_crossings(
             "verified": int(crossings["verified"].sum()) if len(crossings) else 0,
             "new": int(((crossings["osm_status"] == "new") & crossings["verified"]).sum()) if len(crossings) else 0,
             "links": int(len(links)),
+            "imagery_beyond_osm_share": round(outside, 4),
             "megapixels": float(sum((c.size_m / gsd) ** 2 for c in chips.itertuples()) / 1e6),
             **{f"time_{k}": round(v, 3) for k, v in times.items()},
         }
@@ -784,6 +792,19 @@ def _orient_rows(rows: list[dict], *, method: str, times: dict[str, float],
         })
         report(progress, k + 1, len(rows), "orienting crossings")
     times["orient_s"] += time.perf_counter() - t0
+
+
+def _share_outside_osm(area: Any, extent: Any, to_m: pyproj.Transformer) -> float:
+    """Share of ``area`` (metric polygon) beyond the OSM data's ``extent`` (W, S, E, N degrees); 0
+    when either is unknown or empty."""
+    if extent is None or area is None or area.is_empty or area.area <= 0:
+        return 0.0
+    w, s, e, n = extent
+    if not (w < e and s < n):
+        return 0.0
+    xs, ys = to_m.transform([w, e, e, w], [s, s, n, n])
+    covered = area.intersection(Polygon(zip(xs, ys, strict=True)))
+    return float(1.0 - covered.area / area.area)
 
 
 def _tms_hint(src: Any, s: float, n: float, data_s: float, data_n: float) -> str:

@@ -1025,6 +1025,7 @@ def road_model_from_file(
     signals = extras[np.asarray(signal_mask, dtype=bool)]
     trams = extras[np.asarray(tram_mask, dtype=bool)]
     report(progress, 3, 3, "crossings")
+    extent = _data_extent(data, bbox)
     model = road_model_from_graph(
         G,
         crossings=crossings,
@@ -1033,11 +1034,13 @@ def road_model_from_file(
         tolerance_m=tolerance_m,
         main_road_classes=main_road_classes,
         min_block_area_m2=min_block_area_m2,
-        extent_lonlat=_data_extent(data, bbox) if close_blocks_at_edge else None,
+        extent_lonlat=extent if close_blocks_at_edge else None,
         progress=progress,
     )
     osm_stats = {f"osm_{k}": v for k, v in data.stats.items()}
     model.stats.update(osm_stats)
+    #: (W, S, E, N) the street data read covers (the file's streets within the bbox)
+    model.stats["data_extent"] = [round(v, 7) for v in extent]
     model.stats["network"] = network_name
     model.stats["hidden_ways"] = "kept" if hidden else "left out"
     model.stats["tram_roads"] = int(model.roads["tram"].sum())
