@@ -882,3 +882,58 @@ def test_roads_and_detect_from_overpass_instead_of_a_file(qgis_app, overpass_ser
     assert (s - qs) * 111_200 == pytest.approx(50, rel=0.03) and (qn - n) * 111_200 == pytest.approx(50, rel=0.03)
     assert qw < w < e < qe
     assert res["N_CROSSINGS"] >= 1 and "zebra_gis/overpass/osm_" in run_info(det)["osm"]
+
+
+def test_the_crossing_arrow_points_along_the_true_walking_bearing_on_any_map(qgis_app):
+    """The style rotated the arrow by the true bearing as a screen angle: on an EPSG:4326 map at
+    Paris a 45 degree crossing was drawn at 45 instead of 56.7 (a degree of longitude is shorter
+    there), 11.7 degrees off its footprint; on a UTM map off by the grid convergence."""
+    import math
+
+    from conftest import ROOT
+    from pyproj import Transformer
+    from qgis.core import (
+        QgsCoordinateReferenceSystem,
+        QgsExpressionContext,
+        QgsExpressionContextUtils,
+        QgsFeature,
+        QgsGeometry,
+        QgsMapSettings,
+        QgsPointXY,
+        QgsSymbolLayer,
+        QgsVectorLayer,
+    )
+
+    layer = QgsVectorLayer("Point?crs=EPSG:4326&field=crossing_bearing_deg:double&field=status:string", "c", "memory")
+    _, ok = layer.loadNamedStyle(str(ROOT / "zebra_gis" / "styles" / "crossings.qml"))
+    assert ok
+    arrow = layer.renderer().symbol().symbolLayer(1)  # the arrow over the status circle
+    prop = arrow.dataDefinedProperties().property(QgsSymbolLayer.PropertyAngle)
+    lon, lat = 2.36, 48.86
+    f = QgsFeature(layer.fields())
+    f.setGeometry(QgsGeometry.fromPointXY(QgsPointXY(lon, lat)))
+
+    def drawn(bearing, map_crs):
+        f["crossing_bearing_deg"] = bearing
+        ms = QgsMapSettings()
+        ms.setDestinationCrs(QgsCoordinateReferenceSystem(map_crs))
+        ctx = QgsExpressionContext()
+        ctx.appendScopes([QgsExpressionContextUtils.globalScope(), QgsExpressionContextUtils.mapSettingsScope(ms),
+                          QgsExpressionContextUtils.layerScope(layer)])
+        ctx.setFeature(f)
+        value, ok = prop.valueAsDouble(ctx, -999.0)
+        assert ok
+        return value % 360
+
+    for bearing in (0.0, 45.0, 120.0):
+        b = math.radians(bearing)
+        want_4326 = math.degrees(math.atan2(math.sin(b) / math.cos(math.radians(lat)), math.cos(b))) % 360
+        assert drawn(bearing, "EPSG:4326") == pytest.approx(want_4326, abs=0.05)
+        # UTM 31N: the grid bearing, the true one minus the convergence (about 0.5 degrees here)
+        to_utm = Transformer.from_crs(4326, 32631, always_xy=True)
+        x0, y0 = to_utm.transform(lon, lat)
+        x1, y1 = to_utm.transform(lon + math.sin(b) * 1e-5 / math.cos(math.radians(lat)), lat + math.cos(b) * 1e-5)
+        want_utm = math.degrees(math.atan2(x1 - x0, y1 - y0)) % 360
+        assert drawn(bearing, "EPSG:32631") == pytest.approx(want_utm, abs=0.05)
+        assert abs(want_utm - bearing) > 0.3  # the convergence the field alone ignored
+    assert drawn(45.0, "EPSG:4326") == pytest.approx(56.7, abs=0.1)

@@ -68,8 +68,8 @@
               <Option name="properties" type="Map">
                 <Option name="angle" type="Map">
                   <Option name="active" type="bool" value="true" />
-                  <Option name="field" type="QString" value="crossing_bearing_deg" />
-                  <Option name="type" type="int" value="2" />
+                  <Option name="expression" type="QString" value="with_variable('p', transform($geometry, @layer_crs, 'EPSG:4326'), with_variable('b', radians(&quot;crossing_bearing_deg&quot;), degrees(azimuth(transform(@p, 'EPSG:4326', @map_crs), transform(make_point(x(@p) + sin(@b) * 1e-6 / cos(radians(y(@p))), y(@p) + cos(@b) * 1e-6), 'EPSG:4326', @map_crs)))))" />
+                  <Option name="type" type="int" value="3" />
                 </Option>
               </Option>
               <Option name="type" type="QString" value="collection" />
