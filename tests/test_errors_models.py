@@ -255,6 +255,7 @@ CLASSIFIER_BAD_OPTIONS = [
     ({"width": (16, 0, 48, 64)}, "width="), ({"lr": 0}, "lr=0"), ({"epochs": 0}, "epochs=0"),
     ({"batch_size": 0}, "batch_size=0"), ({"model_gsd": -0.2}, "model_gsd=-0.2"),
     ({"crop_size_m": 0.5}, "crop_size_m=0.5"), ({"max_steps": 0}, "max_steps=0"), ({"threads": 0}, "threads=0"),
+    ({"hard_negative_weight": "x"}, "hard_negative_weight"), ({"hard_negative_weight": 0}, "hard_negative_weight=0"),
 ]
 
 

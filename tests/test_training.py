@@ -758,6 +758,24 @@ def test_spatial_split_groups_overlapping_tiles(tmp_path):
     assert a_names <= set(split["train"]) or a_names <= set(split["val"])
     again = spatial_split(paths, val_fraction=0.3, seed=0, cache=tmp_path / "split.json")
     assert again["val"] == split["val"]
+    (tmp_path / "split.json").write_text('{"paths": [')  # a cache cut off: computed again, not a JSONDecodeError
+    assert spatial_split(paths, val_fraction=0.3, seed=0, cache=tmp_path / "split.json")["val"] == split["val"]
+
+
+def test_label_scans_and_patch_records_refuse_bad_values_in_one_line(tmp_path):
+    from zebra_gis.errors import CorruptFileError
+    from zebra_gis.training.data import load_synthetic, scan_yolo_labels
+
+    lab = tmp_path / "a.txt"
+    poly = " 0.1 0.1 0.2 0.1 0.2 0.2"
+    lab.write_text(f"2{poly}\ninf{poly}\n1.5{poly}\n2.0{poly}\n")
+    scan = scan_yolo_labels([lab])
+    assert scan.polygons == {2: 2}  # inf raised OverflowError, 1.5 counted as class 1
+    folder = tmp_path / "patches"
+    (folder / "images").mkdir(parents=True)
+    (folder / "orientation.json").write_text('{"gsd": 0.1, ')
+    with pytest.raises(CorruptFileError, match=r"orientation.json is not valid JSON"):
+        load_synthetic(folder, model_gsd=0.125)
 
 
 def test_render_patch_set_takes_synth_options(tmp_path):

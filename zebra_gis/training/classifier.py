@@ -378,15 +378,13 @@ def train_classifier(
     if poznan is None and not synthetic:
         raise OptionError("no training data: pass --poznan and/or --synthetic folders")
     _check_mine_at(mine_at)
-    if not hard_negative_weight > 0:
-        raise OptionError(f"hard_negative_weight must be > 0, got {hard_negative_weight}")
+    check_number("hard_negative_weight", hard_negative_weight, option="--hard-negative-weight", low=0,
+                 low_open=True, example="1")  # (a hand-written `> 0` here raised TypeError for a string)
     # the other options before minutes of data loading (bad values died inside torch)
     from zebra_gis.export.atomic import check_output_path
 
     check_output_path(out, overwrite=True, option="--out", create_parent=True)  # before hours of work
     width = check_width(width)
-    check_number("hard_negative_weight", hard_negative_weight, option="--hard-negative-weight", low=0,
-                 low_open=True, example="1")
     lr = check_number("lr", lr, low=0, low_open=True, example="3e-3")
     epochs = check_number("epochs", epochs, option="--epochs", low=1, integer=True, example="8")
     batch_size = check_number("batch_size", batch_size, low=1, integer=True, example="64")

@@ -9,13 +9,14 @@ from __future__ import annotations
 
 import json
 import logging
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import cv2
 import numpy as np
 
-from zebra_gis.errors import InputFileNotFoundError
+from zebra_gis.errors import CorruptFileError, InputFileNotFoundError
 
 __all__ = ["Sample", "read_yolo_labels", "load_yolo_folder", "load_poznan", "load_synthetic",
            "rasterise", "poznan_images", "merge_touching", "scan_yolo_labels", "check_crossing_labels",
@@ -162,9 +163,12 @@ def scan_yolo_labels(paths: list[Path]) -> LabelScan:
                 scan.boxes += 1
             elif len(v) >= 7:
                 try:
-                    c = int(float(v[0]))
+                    f = float(v[0])
                 except ValueError:
                     continue
+                if not (math.isfinite(f) and f.is_integer()):  # inf, 1.5: no class id (was 1, or OverflowError)
+                    continue
+                c = int(f)
                 scan.polygons[c] = scan.polygons.get(c, 0) + 1
     return scan
 
@@ -582,7 +586,11 @@ def load_synthetic(folder: str | Path, *, model_gsd: float, limit: int | None = 
         raise InputFileNotFoundError(f"{folder} has no images/ folder; render patches with zebra-gis synth-patches")
     meta = {}
     if (folder / "orientation.json").exists():
-        meta = json.loads((folder / "orientation.json").read_text())
+        try:
+            meta = json.loads((folder / "orientation.json").read_text())
+        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+            raise CorruptFileError(f"{folder / 'orientation.json'} is not valid JSON ({exc}); render the patches again "
+                                   "(zebra-gis synth-patches) or delete the file") from None
     else:
         log.warning("%s has no orientation.json (written when a synth-patches run completes): an unfinished "
                     "run? Its patches are read at 0.10 m/px; render the set again to be sure", folder)

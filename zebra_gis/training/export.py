@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import os
@@ -193,22 +194,30 @@ def export_onnx(module: torch.nn.Module, example: torch.Tensor, out: str | os.Pa
     axes = {0: "batch"}
     if spatial_dynamic:
         axes.update({2: "height", 3: "width"})
-    out_axes = dict(axes) if spatial_dynamic else {0: "batch"}
-    with torch.no_grad(), warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        try:
-            torch.onnx.export(module, (example,), str(tmp), input_names=["image"], output_names=["output"],
-                              dynamic_axes={"image": axes, "output": out_axes}, opset_version=opset,
-                              dynamo=False)
-        except TypeError:  # very old torch without the dynamo switch
-            torch.onnx.export(module, (example,), str(tmp), input_names=["image"], output_names=["output"],
-                              dynamic_axes={"image": axes, "output": out_axes}, opset_version=opset)
-    # one read and one write of the exported graph: the head reshape and the metadata together
-    model = onnx.load(str(tmp))
-    single_channel_head(model)
-    _put_metadata(model, metadata)
-    onnx.checker.check_model(model)
-    onnx.save(model, str(tmp))
-    os.replace(tmp, out)
+    out_axes = dict(axes)  # the output's axes follow the input's
+    try:
+        with torch.no_grad(), warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            try:
+                torch.onnx.export(module, (example,), str(tmp), input_names=["image"], output_names=["output"],
+                                  dynamic_axes={"image": axes, "output": out_axes}, opset_version=opset,
+                                  dynamo=False)
+            except TypeError:  # very old torch without the dynamo switch
+                torch.onnx.export(module, (example,), str(tmp), input_names=["image"], output_names=["output"],
+                                  dynamic_axes={"image": axes, "output": out_axes}, opset_version=opset)
+        # one read and one write of the exported graph: the head reshape and the metadata together
+        model = onnx.load(str(tmp))
+        single_channel_head(model)
+        _put_metadata(model, metadata)
+        onnx.checker.check_model(model)
+        onnx.save(model, str(tmp))
+        os.replace(tmp, out)
+    except OSError as exc:  # a full disk, a folder made read-only meanwhile: out is left as it was
+        raise OutputError(f"cannot write {out}: {exc.strerror or exc}; check the folder's permissions and free "
+                          "space") from None
+    finally:
+        if tmp.exists():  # an export or check that failed leaves no temporary file behind
+            with contextlib.suppress(OSError):
+                tmp.unlink()
     log.info("exported %s (%.2f MB)", out, out.stat().st_size / 1e6)
     return out

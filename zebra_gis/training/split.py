@@ -219,9 +219,14 @@ def spatial_split(paths: list[Path], *, val_fraction: float = 0.2, seed: int = 0
     """
     paths = sorted(Path(p) for p in paths)
     names = [str(p) for p in paths]
+    data: dict = {}
     if cache is not None and Path(cache).exists():
-        data = json.loads(Path(cache).read_text())
-        if (data.get("paths") == names and data.get("seed") == seed and data.get("val_fraction") == val_fraction
+        try:
+            data = json.loads(Path(cache).read_text())
+        except (OSError, json.JSONDecodeError, UnicodeDecodeError) as exc:
+            log.warning("the split cache %s cannot be read (%s); computing the split again", cache, exc)
+            data = {}
+        if isinstance(data, dict) and (data.get("paths") == names and data.get("seed") == seed and data.get("val_fraction") == val_fraction
                 and data.get("method") == _METHOD):
             return data
     links = find_links(paths) if links is None else links
@@ -246,9 +251,12 @@ def spatial_split(paths: list[Path], *, val_fraction: float = 0.2, seed: int = 0
                         "multi_tile_groups": int((sizes > 1).sum()), "largest_group": int(sizes.max()) if ng else 0,
                         "train": len(train), "val": len(val)}}
     if cache is not None:
-        Path(cache).parent.mkdir(parents=True, exist_ok=True)
-        tmp = Path(cache).with_suffix(".tmp")
-        tmp.write_text(json.dumps(data))
-        tmp.replace(cache)
+        try:
+            Path(cache).parent.mkdir(parents=True, exist_ok=True)
+            tmp = Path(cache).with_suffix(".tmp")
+            tmp.write_text(json.dumps(data))
+            tmp.replace(cache)
+        except OSError as exc:  # only a cache: the split is made, training goes on
+            log.warning("cannot write the split cache %s (%s)", cache, exc)
     log.info("spatial split: %s", data["summary"])
     return data
