@@ -121,13 +121,13 @@ def test_layer_styles_table(tmp_path):
     # OGR (what QGIS uses) reads the table
     ls = pyogrio.read_dataframe(p, layer="layer_styles")
     assert len(ls) == 4 and ls["useAsDefault"].all()
-    # the crossings style rotates its marker by the bearing field
+    # the crossings style rotates its arrow by the bearing field, turned to the map's screen angle
     root = ET.fromstring(styled["crossings"][4].split("\n", 1)[1])
     assert root.tag == "qgis" and root.get("version").startswith("3.22")
-    fields = [o.get("value") for o in root.iter("Option") if o.get("name") == "field"]
-    assert "crossing_bearing_deg" in fields
     angle = [o for o in root.iter("Option") if o.get("name") == "angle" and o.get("type") == "Map"]
-    assert angle and any(c.get("value") == "crossing_bearing_deg" for c in angle[0])
+    expr = [c.get("value") for c in angle[0] if c.get("name") == "expression"] if angle else []
+    assert expr and '"crossing_bearing_deg"' in expr[0] and "@map_crs" in expr[0]
+    assert [c.get("value") for c in angle[0] if c.get("name") == "type"] == ["3"]  # an expression
 
 
 def test_custom_styles_and_no_styles(tmp_path):

@@ -475,6 +475,16 @@ def test_classifier_mines_the_detector_at_the_source_resolution(synth_folder):
     img, g = _mining_image(samples[0], 0.2, "source")
     assert g == pytest.approx(0.1) and img.shape[:2] == (512, 512) and samples[0].image.shape[:2] == (256, 256)
     assert _mining_image(samples[0], 0.2, "model")[1] == 0.2
+    # a 16-bit source is mined as training and inference read it (stretched), not cut to 8 bits by cv2
+    import dataclasses
+
+    from zebra_gis.detect import read_image
+
+    deep = synth_folder.parent / "deep16.png"
+    cv2.imwrite(str(deep), (img[..., ::-1].astype(np.uint16) * 64 + 1000))
+    img16, g16 = _mining_image(dataclasses.replace(samples[0], source=str(deep)), 0.2, "source")
+    assert g16 == pytest.approx(0.1) and img16.dtype == np.uint8 and np.array_equal(img16, read_image(deep)[0])
+    assert img16.std() > 20  # the content, not a saturated or blank image
     got = {}
     for mode in ("source", "model"):
         c = candidates(samples, gsd=0.2, rng=np.random.default_rng(0), detector=det, n_random=0, mine_at=mode)

@@ -21,7 +21,6 @@ import time
 from pathlib import Path
 from typing import Any
 
-import cv2
 import numpy as np
 import shapely.affinity
 from affine import Affine
@@ -202,9 +201,15 @@ def candidates(samples: list[Sample], *, gsd: float, rng: np.random.Generator, d
 def _mining_image(s: Sample, gsd: float, mine_at: str) -> tuple[np.ndarray, float]:
     """The image the detector mines ``s`` on, and its GSD (see :func:`candidates`)."""
     if mine_at == "source" and s.src_gsd and s.source and abs(s.src_gsd - gsd) > 1e-9:
-        bgr = cv2.imread(s.source, cv2.IMREAD_COLOR)
-        if bgr is not None:
-            return np.ascontiguousarray(bgr[..., ::-1]), float(s.src_gsd)
+        from zebra_gis.detect import read_image
+        from zebra_gis.errors import ZebraGisError
+
+        try:  # read as training and inference read it (a 16-bit tile stretched, no-data blank)
+            img, _ = read_image(s.source)
+        except (ZebraGisError, OSError) as exc:
+            log.debug("mining %s at the model's resolution: %s", s.source, exc)
+        else:
+            return img, float(s.src_gsd)
     return s.image, gsd
 
 
