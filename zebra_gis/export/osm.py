@@ -544,8 +544,8 @@ def write_osm_review(
     dict
         Counts (see :func:`osm_review_xml`): ``crossings`` exported, ``nodes_new``,
         ``nodes_tagged``, ``nodes_marked``, ``nodes_flagged``, ``duplicates``, ``ways_modified``,
-        ``skipped_far``, ``carriageways`` (crossings given a node on each carriageway of a dual
-        carriageway).
+        ``skipped_far``, ``carriageways`` (second nodes of crossings painted over both
+        carriageways of a dual carriageway).
     """
     from zebra_gis.errors import InputFileNotFoundError
 
