@@ -625,3 +625,15 @@ def test_a_raw_scene_located_by_rpcs_only_is_told_to_orthorectify(tmp_path):
         assert ds.rpcs is not None and ds.crs is None
     with pytest.raises(NoGeoreferenceError, match=r"located by RPCs only.*orthorectify it first \(gdalwarp -rpc"):
         GeoTiffSource(p)
+
+
+def test_longitudes_in_the_0_360_convention_are_refused_with_the_shift(tmp_path):
+    """A raster at lon 362.36 failed with a bbox "not in degrees" the user never gave."""
+    from zebra_gis.errors import CRSError
+
+    p = tmp_path / "lon360.tif"
+    with rasterio.open(p, "w", driver="GTiff", width=64, height=64, count=3, dtype="uint8", crs="EPSG:4326",
+                       transform=from_origin(362.36, 48.86, 1e-6, 1e-6)) as dst:
+        dst.write(np.full((3, 64, 64), 100, np.uint8))
+    with pytest.raises(CRSError, match=r"longitudes 362\.36000\.\.362\.36006 lie beyond 180.*-a_ullr 2\.3600000 48\.8600000"):
+        GeoTiffSource(p)
