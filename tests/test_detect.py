@@ -134,6 +134,7 @@ def test_angles_round_inside_zero_to_180():
     assert [_angle(v) for v in (179.9996, -0.0001, 359.9999, 0.0, 90.0004, 179.9994)] == [
         0.0, 0.0, 0.0, 0.0, 90.0, 179.999]
     assert _angle(float("nan")) is None and _angle(None) is None
+    assert _angle(-179.9) == 0.1 and str(_angle(-0.0)) == "0.0" and str(_skew(0.0, 90.0)) == "0.0"
     assert _skew(0.0, 115.0) == 25.0 and _skew(10.0, 95.0) == -5.0 and _skew(30.0, 120.0) == 0.0
     assert _skew(170.0, 79.0) == -1.0 and _skew(float("nan"), 3.0) is None
 

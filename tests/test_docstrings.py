@@ -18,10 +18,13 @@ CHECKS = ("GL08", "PR01", "PR02")
 
 
 def _public_functions() -> list[str]:
+    import importlib.util
+
     names = []
+    has_torch = importlib.util.find_spec("torch") is not None
     for info in pkgutil.walk_packages(zebra_gis.__path__, "zebra_gis."):
-        if info.name.startswith("zebra_gis.training"):
-            pytest.importorskip("torch")
+        if info.name.startswith("zebra_gis.training") and not has_torch:
+            continue  # the [train] extra's modules need torch; the others are checked all the same
         mod = importlib.import_module(info.name)
         for name in getattr(mod, "__all__", ()):
             obj = getattr(mod, name, None)
@@ -41,6 +44,6 @@ def _problems(qualname: str) -> list[str]:
 
 def test_every_public_function_documents_its_parameters():
     names = _public_functions()
-    assert len(names) > 150  # the walk found the package
+    assert len(names) > 120  # the walk found the package
     bad = {n: p for n in names if (p := _problems(n))}
     assert not bad, "\n".join(f"{n}: {'; '.join(p)}" for n, p in bad.items())

@@ -664,6 +664,12 @@ def test_scene_evaluation_reads_the_ortho_as_detect_does(tmp_path):
 
     with pytest.raises(NoGeoreferenceError, match=r"has a position \(a world file\?\) but no CRS; put its CRS in a .prj"):
         evaluate_scene(plain, labels, orientation=False)
+    from zebra_gis.errors import CorruptFileError
+
+    junk = tmp_path / "junk.tif"
+    junk.write_bytes(b"II*\0 not a tiff at all")
+    with pytest.raises(CorruptFileError, match=r"cannot open junk.tif as a raster"):  # a ValueError, as before
+        evaluate_scene(junk, labels, orientation=False)
 
 
 def test_scene_evaluation_leaves_out_what_the_ortho_masks(tmp_path):

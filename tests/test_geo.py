@@ -337,3 +337,7 @@ def test_a_road_without_width_is_in_the_carriageway_at_7_m(caplog):
     want = 100 * 10 + math.pi * 5**2 + 100 * 7 + math.pi * 3.5**2  # round caps; the NaN road was left out
     assert area == pytest.approx(want, rel=0.005)
     assert "1 of 2 roads have no width_m; taken as 7 m wide for the carriageway" in caplog.text
+    from zebra_gis.geo import carriageway_widths_m
+
+    texts = roads.assign(width_m=["wide", "12"])  # text read from a file: a number or no width (was ValueError)
+    assert carriageway_widths_m(texts, purpose="here").tolist() == [7.0, 12.0]

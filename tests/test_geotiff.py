@@ -605,6 +605,22 @@ def test_a_missing_datum_grid_is_warned_about_and_recorded(tmp_path, caplog):
     utm = tmp_path / "utm.tif"
     write_geotiff(utm, np.full((64, 64, 3), 100, np.uint8), from_origin(CX, CY, 0.1, 0.1), UTM)
     assert GeoTiffSource(utm).datum_note is None
+    # NAD83 (US imagery): its grids refine NAD83 itself, no fix to offer; WGS 84 ensembles: nothing
+    assert datum_shift_problem("EPSG:26910") is None and datum_shift_problem("EPSG:4326") is None
+    # a mosaic of such tiles (and a second opening) says it once, not once per tile
+    from zebra_gis.imagery.mosaic import open_mosaic
+
+    caplog.clear()
+    tiles = tmp_path / "tiles"
+    tiles.mkdir()
+    for k in range(3):
+        with rasterio.open(tiles / f"t{k}.tif", "w", driver="GTiff", width=64, height=64, count=3, dtype="uint8",
+                           crs="EPSG:4275", transform=from_origin(2.40 + k * 64e-6, 48.86, 1e-6, 1e-6)) as dst:
+            dst.write(np.full((3, 64, 64), 100, np.uint8))
+    with open_mosaic(tiles) as m:
+        assert m.datum_note is not None and "fr_ign_ntf_r93.tif" in m.datum_note
+    GeoTiffSource(tiles / "t0.tif")
+    assert "fr_ign_ntf_r93.tif" not in caplog.text  # said once in this process: for the first raster above
 
 
 def test_a_raw_scene_located_by_rpcs_only_is_told_to_orthorectify(tmp_path):

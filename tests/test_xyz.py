@@ -335,9 +335,17 @@ def test_the_cache_bound_removes_the_least_recently_used_tiles(server, tmp_path)
         b.read_chip(east, size_m=20.0, gsd=GSD, crs=UTM)
     t_east = {k: v for k, v in _tile_files(cache).items() if k not in t_west}
     assert t_east  # tiles only the east chip needs
+    # what else lives in the folder is never the cache's to remove: a user's file, an empty folder,
+    # a remembered 404 (no bytes; it expires by its age)
+    foreign = cache / "ortho.tif"
+    foreign.write_bytes(b"\0" * 300_000)
+    (cache / "notes").mkdir()
+    marker_404 = next(iter(t_east)).rsplit("/", 1)[0]
+    missing = cache / marker_404 / "999.missing"
+    missing.write_bytes(b"")
     old = time.time() - 3600
-    for p in cache.rglob("*.tile"):
-        os.utime(p, (old, old))
+    for p in [*cache.rglob("*.tile"), foreign, missing]:
+        os.utime(p, (old - 86400, old - 86400) if p in (foreign, missing) else (old, old))
     with _src(server, tmp_path) as c:  # reads the west tiles from the cache: used now
         c.read_chip(west, size_m=20.0, gsd=GSD, crs=UTM)
         assert c.stats["requests"] == 0 and c.stats["cache_pruned"] == 0
@@ -357,7 +365,7 @@ def test_the_cache_bound_removes_the_least_recently_used_tiles(server, tmp_path)
     assert set(keep) <= set(after)  # used recently or just written: kept
     assert not set(t_east) & set(after)  # not used since: removed
     assert d.stats["cache_pruned"] == len(t_east) and sum(after.values()) / 1e6 <= kept_mb + 1e-9
-    assert (cache / CACHE_MARKER).exists()
+    assert (cache / CACHE_MARKER).exists() and foreign.exists() and (cache / "notes").is_dir() and missing.exists()
     # through the option: a run under its bound prunes nothing
     with _src(server, tmp_path, cache_max_mb=1000.0) as e:
         e.read_chip(east, size_m=20.0, gsd=GSD, crs=UTM)
@@ -388,10 +396,13 @@ def test_the_per_user_cache_is_bounded_over_all_its_services(server, tmp_path, m
         assert mine.parent == root and sum(_tile_files(mine).values()) < 0.54e6  # the bound fits this run
     assert not other.exists() and not stale.exists() and not other.parent.exists()
     assert src.stats["cache_pruned"] == 2 and _tile_files(mine)
-    with pytest.raises(OptionError, match="positive number of MB"):
+    with pytest.raises(OptionError, match="max_mb=0 must be a number > 0"):
         prune_tile_cache(root, max_mb=0)
-    with pytest.raises(OptionError, match="cache_max_mb"):
-        XYZSource(server.template, cache_max_mb=-1)
+    with pytest.raises(OptionError, match="max_mb"):
+        prune_tile_cache(root, max_mb="1")
+    for bad in (-1, "500", float("nan")):
+        with pytest.raises(OptionError, match="cache_max_mb"):
+            XYZSource(server.template, cache_max_mb=bad)
 
 
 def test_the_repeated_image_table_is_bounded(server, tmp_path, monkeypatch):

@@ -195,3 +195,17 @@ def test_a_tile_folder_in_tms_row_order_gets_the_template_hint(tmp_path):
             detect_crossings(osm=OSM, imagery=str(tms), mode="intersections", osm_margin_m=margin)
     src = XYZSource(str(tms / "{z}" / "{x}" / "{-y}.png"))
     assert src.bounds_lonlat()[1] > 48  # read the right way up
+
+
+def test_a_world_wide_tile_service_is_not_said_to_reach_beyond_the_osm_data(tmp_path, caplog):
+    """Its chips are cut where the roads are; the share beyond the OSM data was measured on the
+    roads' bounds plus a 0.01 degree pad (86 % "beyond the OSM data" on every XYZ run)."""
+    tif = _crop(tmp_path, "part.tif")
+    tiles = tmp_path / "tiles"
+    _cut_tiles(tif, tiles, 20)
+    caplog.set_level("WARNING", logger="zebra_gis")
+    with TileServer(tiles) as srv:
+        src = XYZSource(srv.template, cache_dir=tmp_path / "cache", max_zoom=20)  # no bounds: the whole world
+        res = detect_crossings(osm=OSM, imagery=src, mode="intersections")  # no bbox either
+    assert res.run_info["stat_imagery_beyond_osm_share"] == 0.0 and "beyond the OSM data" not in caplog.text
+    assert len(res.layers["crossings"]) >= 1

@@ -350,6 +350,7 @@ def detect_command(ctx, osm_path, overpass_url, overpass_refresh, imagery, bbox,
                 "tile_size": None if tile_size is None else int(tile_size),
                 "subdomains": None if subdomains is None else [v.strip() for v in subdomains.split(",") if v.strip()]}
         imagery = open_xyz(imagery, **{k: v for k, v in opts.items() if v is not None})
+    finished = False
     try:
         res = detect_crossings(
             osm=osm_path, imagery=imagery, mode=mode, network=network, bbox=bbox, osm_margin_m=margin,
@@ -358,9 +359,13 @@ def detect_command(ctx, osm_path, overpass_url, overpass_refresh, imagery, bbox,
             orientation_method=orientation_method, detector=detector, classifier=classifier, threads=threads, tta=tta,
             attribution=attribution, progress=ctx.obj["progress"],
         )
-    finally:  # also on Ctrl-C / SIGTERM: the download threads stop retrying at once
-        if hasattr(imagery, "close"):
-            imagery.close()
+        finished = True
+    finally:  # also on Ctrl-C / SIGTERM: the download threads stop retrying at once (the cache is cut
+        if hasattr(imagery, "close"):  # to its bound after a run that finished only)
+            if hasattr(imagery, "cache_max_mb"):
+                imagery.close(prune=finished)
+            else:
+                imagery.close()
     write_result(res, out, overwrite=overwrite, graphml=graphml)
     click.echo(f"{out}: {res.summary()}")
 

@@ -1083,7 +1083,7 @@ def classifier_verdicts(probs: np.ndarray, detections: list[Detection], width: i
 
 def _angle(v: float) -> float | None:
     # rounded first: 179.9996 rounds to 180.0, which the modulo then makes 0.0 (inside [0, 180))
-    return None if v is None or not math.isfinite(v) else float(round(v, 3) % 180.0)
+    return None if v is None or not math.isfinite(v) else float(round(round(v, 3) % 180.0, 3)) + 0.0
 
 
 def _skew(stripe: float, crossing: float) -> float | None:
@@ -1091,7 +1091,7 @@ def _skew(stripe: float, crossing: float) -> float | None:
     if stripe is None or crossing is None or not (math.isfinite(stripe) and math.isfinite(crossing)):
         return None
     d = (crossing - stripe - 90.0) % 180.0
-    return float(round(d - 180.0 if d > 90.0 else d, 3))
+    return float(round(d - 180.0 if d > 90.0 else d, 3)) + 0.0  # (+ 0.0: never -0.0)
 
 
 def detect_image(

@@ -1576,8 +1576,11 @@ def evaluate_scene(
     try:
         # georeferenced as `detect` reads it (a world file + .prj; GCPs, RPCs or no CRS refused with the fix)
         source = GeoTiffSource(ortho)
-    except rasterio.errors.RasterioIOError as exc:
-        raise CorruptFileError(f"cannot open {ortho.name} as a raster ({exception_summary(exc, limit=120)}); pass a GeoTIFF") from None
+    except ImageryError as exc:
+        if type(exc) is not ImageryError:  # NoGeoreferenceError, CRSError...: the reader's own message
+            raise
+        raise CorruptFileError(f"cannot open {ortho.name} as a raster ({exception_summary(exc, limit=160)}); pass "
+                               "a GeoTIFF") from None
     with source:
         ds = source.dataset
         crs = ds.crs

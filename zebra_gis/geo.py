@@ -634,8 +634,9 @@ def datum_shift_problem(crs: Any, *, area: tuple[float, float, float, float] | N
     ``None``: the most accurate transformation needs a datum-shift grid PROJ does not have.
 
     pyproj and rasterio's wheels ship no grids and the network is off by default, so PROJ falls
-    back to a coarser Helmert shift: an NTF (France), OSGB36 (Great Britain), DHDN (Germany) or
-    NAD27 raster lands 1 to 20 m off, silently, where the grid gives decimetres.
+    back to a coarser Helmert shift: a geographic NTF (France), OSGB36 (Great Britain), DHDN
+    (Germany) or NAD27 raster lands 1 to 20 m off, silently, where the grid gives decimetres.
+    WGS 84 itself and NAD83 (whose grids refine NAD83, not its offset to WGS 84) give None.
 
     Parameters
     ----------
@@ -651,12 +652,28 @@ def datum_shift_problem(crs: Any, *, area: tuple[float, float, float, float] | N
         accuracy it gives, and the fix; ``None`` when the best transformation is available (or
         the CRS is on WGS 84 already).
     """
+    c = CRS.from_user_input(crs)
+    datum = getattr(c, "datum", None)
+    name = (datum.name or "") if datum is not None else ""
+    # WGS 84 itself (its ensemble; UTM, Web Mercator): nothing to shift. NAD83: its grids (HPGN/HARN)
+    # refine NAD83 itself, not its offset to WGS 84 (about 1-2 m), so they are no fix to suggest
+    if name.startswith(("World Geodetic System 1984", "WGS 84", "North American Datum 1983", "NAD83")):
+        return None
+    key = None if area is None else tuple(round(float(v)) for v in area)  # neighbouring tiles share it
+    return _datum_shift_problem(c.to_wkt(), key)
+
+
+@functools.lru_cache(maxsize=64)
+def _datum_shift_problem(wkt: str, area: tuple[int, int, int, int] | None) -> str | None:
     import warnings
 
     from pyproj.aoi import AreaOfInterest
     from pyproj.transformer import TransformerGroup
 
-    c = CRS.from_user_input(crs)
+    c = CRS.from_wkt(wkt)
+    if area is not None:  # the degrees around the place (rounded: tiles of one delivery share a key)
+        w, s_, e, n = area
+        area = (max(-180.0, w - 1.0), max(-90.0, s_ - 1.0), min(180.0, e + 1.0), min(90.0, n + 1.0))
     try:
         with warnings.catch_warnings():  # pyproj's own "Best transformation is not available"
             warnings.simplefilter("ignore", UserWarning)
@@ -719,8 +736,10 @@ def carriageway_widths_m(roads: Any, *, purpose: str) -> np.ndarray:
     """The ``width_m`` of each road as an array, :data:`UNKNOWN_WIDTH_M` where it is missing, not
     a number or not positive; a warning says how many roads took it (``purpose``: what for)."""
     n = len(roads)
-    widths = (np.asarray(roads["width_m"], dtype=float) if "width_m" in getattr(roads, "columns", ())
-              else np.full(n, np.nan))
+    import pandas as pd
+
+    widths = (pd.to_numeric(pd.Series(np.asarray(roads["width_m"], dtype=object)), errors="coerce")
+              .to_numpy(dtype=float) if "width_m" in getattr(roads, "columns", ()) else np.full(n, np.nan))
     unknown = ~(np.isfinite(widths) & (widths > 0))
     if unknown.any():
         log.warning("%d of %d roads have no width_m; taken as %g m wide %s (a road model from zebra_gis.roads "

@@ -484,7 +484,14 @@ def detect_crossings(
             bx, by = to_m.transform([bbox[0], bbox[2], bbox[2], bbox[0]], [bbox[1], bbox[1], bbox[3], bbox[3]])
             bbox_area = Polygon(zip(bx, by, strict=True))
             img_area = img_area.intersection(bbox_area)
-        outside = _share_outside_osm(img_area, model.stats.get("data_extent"), to_m)
+        # on the imagery's own extent (within the bbox): img_area is cut to the roads for a service
+        # covering the world, whose own extent says nothing (its padding lay "beyond the data")
+        outside = 0.0
+        if 0 < ie - iw < 90 and 0 < in_ - is_ < 90:
+            ox, oy = to_m.transform([iw, ie, ie, iw], [is_, is_, in_, in_])
+            own = Polygon(zip(ox, oy, strict=True))
+            outside = _share_outside_osm(own if bbox_area is None else own.intersection(bbox_area),
+                                         model.stats.get("data_extent"), to_m)
         if outside > 0.05:
             de = model.stats["data_extent"]
             log.warning("%.0f%% of the imagery lies beyond the OSM data (its streets end at lon %.5f..%.5f, lat "

@@ -614,6 +614,10 @@ def resampling_from(value: Any) -> Resampling:
         raise OptionError(f"unknown resampling {value!r}; use one of {', '.join(RESAMPLING_NAMES)}")
     return r
 
+#: the datum notes already warned about in this process
+_DATUM_WARNED: set[str] = set()
+
+
 class GeoTiffSource:
     """An :class:`ImagerySource` over a GeoTIFF / COG / any georeferenced raster rasterio reads.
 
@@ -717,17 +721,17 @@ class GeoTiffSource:
             self.name, self.width, self.height, ds.count, self.crs.to_string(), self._overview_factors,
         )
         #: why positions from this raster's CRS are less accurate than they could be (a missing
-        #: datum-shift grid), or None; warned once here, recorded in the pipeline's run_info
+        #: datum-shift grid), or None; warned once per CRS and place, recorded in run_info
         self.datum_note: str | None = None
-        datum = getattr(self.crs, "datum", None)
-        if datum is None or "WGS 84" not in (datum.name or ""):  # (UTM, Web Mercator: nothing to shift)
-            try:
-                area = self.bounds_lonlat()
-            except ZebraGisError:
-                area = None
-            self.datum_note = datum_shift_problem(self.crs, area=area)
-            if self.datum_note and not self.name.startswith("/vsimem/"):  # a mosaic's part: the mosaic says it
-                log.warning("%s: %s", Path(self.name).name, self.datum_note)
+        try:
+            area = self.bounds_lonlat()
+        except ZebraGisError:
+            area = None
+        self.datum_note = datum_shift_problem(self.crs, area=area)
+        if self.datum_note and self.datum_note not in _DATUM_WARNED:
+            _DATUM_WARNED.add(self.datum_note)  # once: a mosaic's tiles, a second opening say it no more
+            log.warning("%s: %s", Path(self.name).name if not self.name.startswith("/vsimem/") else "the imagery",
+                        self.datum_note)
 
     # -- metadata -----------------------------------------------------------------------------
     @property

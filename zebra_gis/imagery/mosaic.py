@@ -336,8 +336,6 @@ class MosaicSource:
         self.synthetic = any(t.synthetic for t in tiles)
         #: the first CRS's missing datum-shift grid (see :attr:`GeoTiffSource.datum_note`), or None
         self.datum_note = next((src.datum_note for src in self._sources if src.datum_note), None)
-        if self.datum_note:
-            log.warning("%s: %s", self.name, self.datum_note)
         #: the tiles' copyright lines (``TIFFTAG_COPYRIGHT``), each once
         self.attribution = "; ".join(dict.fromkeys(t.attribution for t in tiles if t.attribution)) or None
         self._in_crs: dict[str, tuple[Any, STRtree, list[tuple[int, int]]]] = {}
@@ -350,8 +348,8 @@ class MosaicSource:
         ground size cannot be measured (a CRS without a transformation to degrees)."""
         try:
             return float(src.native_gsd_m())
-        except ZebraGisError:
-            return min(t.pixel for t in group)
+        except ZebraGisError:  # no ground size: after every group that has one (CRS units are no metres)
+            return math.inf
 
     # -- metadata -------------------------------------------------------------------------------
     def bounds_lonlat(self) -> tuple[float, float, float, float]:

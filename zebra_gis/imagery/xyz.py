@@ -81,6 +81,7 @@ from zebra_gis.errors import (
     InputFileNotFoundError,
     OptionError,
     ServiceError,
+    check_number,
     exception_summary,
 )
 from zebra_gis.geo import transformer
@@ -378,7 +379,10 @@ def prune_tile_cache(folder: str | os.PathLike, *, max_mb: float, keep_fraction:
     A tile read from the cache is marked used (its modification time), so the tiles of the areas
     worked on stay and those of old runs go first. When the folder is over ``max_mb`` it is cut to
     ``keep_fraction * max_mb`` (not pruned again at the next tile). Leftover temporary files of an
-    interrupted write (older than an hour) always go; the cache's marker file stays.
+    interrupted write (older than an hour) always go. Only the cache's own files are touched
+    (``<z>/<x>/<y>.tile``, under a service folder for the per-user root, and their temporary
+    files): anything else in the folder, the marker file and the remembered 404s (``y.missing``,
+    empty; they expire by age) stay.
 
     Parameters
     ----------
@@ -399,46 +403,81 @@ def prune_tile_cache(folder: str | os.PathLike, *, max_mb: float, keep_fraction:
     OptionError
         ``max_mb`` not positive or ``keep_fraction`` out of range.
     """
-    if not (max_mb > 0 and math.isfinite(max_mb)):
-        raise OptionError(f"the tile cache bound must be a positive number of MB, got {max_mb}")
-    if not 0 < keep_fraction <= 1:
-        raise OptionError(f"keep_fraction must be in (0, 1], got {keep_fraction}")
+    max_mb = check_number("max_mb", max_mb, low=0, low_open=True, option="--tile-cache-max-mb")
+    keep_fraction = check_number("keep_fraction", keep_fraction, low=0, low_open=True, high=1)
     entries: list[tuple[float, int, str]] = []
     removed = freed = 0
     now = time.time()
-    for root, _dirs, files in os.walk(folder):
-        for name in files:
-            if name == CACHE_MARKER:
+    root_dir = os.fspath(folder)
+    for z_dir in _cache_zoom_dirs(Path(root_dir)):
+        for dirpath, _dirs, files in os.walk(z_dir):
+            rel = Path(dirpath).relative_to(z_dir).parts
+            if len(rel) != 1 or not rel[0].isdigit():  # only z/x/ holds tiles
                 continue
-            path = os.path.join(root, name)
-            try:
-                st = os.stat(path)
-            except OSError:  # removed meanwhile (another run's prune)
-                continue
-            if name.endswith(".tmp") and now - st.st_mtime > 3600:
-                with contextlib.suppress(OSError):
-                    os.unlink(path)
-                    removed, freed = removed + 1, freed + st.st_size
-                continue
-            entries.append((st.st_mtime, st.st_size, path))
+            for name in files:
+                path = os.path.join(dirpath, name)
+                tmp = _CACHE_TMP.match(name) is not None
+                if not (tmp or _CACHE_FILE.match(name)):
+                    continue  # not ours: never touched
+                try:
+                    st = os.stat(path)
+                except OSError:  # removed meanwhile (another run's prune)
+                    continue
+                if tmp:
+                    if now - st.st_mtime > 3600:  # an interrupted write's leftover
+                        with contextlib.suppress(OSError):
+                            os.unlink(path)
+                            removed, freed = removed + 1, freed + st.st_size
+                    continue
+                if st.st_size == 0:  # a remembered 404: no space, and its age is its expiry
+                    continue
+                entries.append((st.st_mtime, st.st_size, path))
     total = sum(e[1] for e in entries)
+    kept = len(entries)
     if total > max_mb * 1e6:
         target = keep_fraction * max_mb * 1e6
         entries.sort()
-        for i, (_mtime, size, path) in enumerate(entries):
+        for _mtime, size, path in entries:
             if total <= target:
-                entries = entries[i:]
                 break
-            with contextlib.suppress(OSError):
+            try:
                 os.unlink(path)
-                removed, freed, total = removed + 1, freed + size, total - size
-        else:
-            entries = []
-        for root, _dirs, _files in os.walk(folder, topdown=False):  # the z/x folders emptied
-            if root != os.fspath(folder):
+            except OSError:
+                continue
+            removed, freed, total, kept = removed + 1, freed + size, total - size, kept - 1
+        for z_dir in _cache_zoom_dirs(Path(root_dir)):  # the x folders emptied, then the z folders
+            for x_dir in [d for d in z_dir.iterdir() if d.is_dir() and d.name.isdigit()]:
                 with contextlib.suppress(OSError):
-                    os.rmdir(root)  # fails unless empty
-    return {"files": len(entries), "bytes": int(total), "removed": removed, "freed": int(freed)}
+                    x_dir.rmdir()  # fails unless empty
+            with contextlib.suppress(OSError):
+                z_dir.rmdir()
+    return {"files": kept, "bytes": int(total), "removed": removed, "freed": int(freed)}
+
+
+#: The files of a tile cache: ``y.tile`` (the bytes served), ``y.missing`` (a remembered 404), and
+#: the temporary files of writes (``.y.tile.<hex>.tmp``); nothing else in a folder is touched.
+_CACHE_FILE = re.compile(r"^\d+\.(tile|missing)$")
+_CACHE_TMP = re.compile(r"^\.\d+\.(tile|missing)\.[0-9a-f]{8}\.tmp$")
+_SERVICE_DIR = re.compile(r"^[0-9a-f]{16}$")
+
+
+def _cache_zoom_dirs(folder: Path) -> list[Path]:
+    """The ``z`` folders of a tile cache: ``folder/<z>``, or for the per-user root
+    ``folder/<service hash>/<z>``."""
+    out: list[Path] = []
+    try:
+        children = list(folder.iterdir())
+    except OSError:
+        return out
+    for d in children:
+        if not d.is_dir():
+            continue
+        if d.name.isdigit():
+            out.append(d)
+        elif _SERVICE_DIR.match(d.name):
+            with contextlib.suppress(OSError):
+                out.extend(z for z in d.iterdir() if z.is_dir() and z.name.isdigit())
+    return out
 
 
 #: Marker file of an explicit tile cache folder: which template (redacted) its tiles belong to.
@@ -753,8 +792,8 @@ class XYZSource:
             self._local = True
         if tile_size <= 0 or max_tiles <= 0 or max_concurrency <= 0 or retries < 0 or timeout_s <= 0:
             raise OptionError("tile_size, max_tiles, max_concurrency and timeout_s must be positive and retries >= 0")
-        if cache_max_mb is not None and not (cache_max_mb >= 0 and math.isfinite(cache_max_mb)):
-            raise OptionError(f"cache_max_mb must be a number of MB >= 0 (0: no bound), got {cache_max_mb}")
+        cache_max_mb = check_number("cache_max_mb", cache_max_mb, low=0, none_ok=True, option="--tile-cache-max-mb",
+                                    example="1024 (0: no bound)")
         self.template = template
         self.name = redact_url(src if not self._local else template)
         self.crs: CRS = _WEB_MERCATOR
@@ -1344,8 +1383,12 @@ class XYZSource:
         )
 
     # -- lifecycle ---------------------------------------------------------------------------------
-    def close(self) -> None:
-        """Stop the download threads and drop the in-memory tiles (the disk cache stays)."""
+    def close(self, *, prune: bool = True) -> None:
+        """Stop the download threads and drop the in-memory tiles; the disk cache stays, cut to
+        ``cache_max_mb`` when this source wrote to it (``prune=False``: not now, e.g. on Ctrl-C).
+
+        A source used without ``close()`` (or a ``with`` block) never prunes its cache.
+        """
         self._closed = True
         self._stop.set()
         pool, self._pool = self._pool, None
@@ -1353,7 +1396,7 @@ class XYZSource:
             pool.shutdown(wait=True, cancel_futures=True)
         self._mem.clear()
         self._first_address.clear()
-        if self._prune_root is not None and self._cache_written and self.cache_max_mb:
+        if prune and self._prune_root is not None and self._cache_written and self.cache_max_mb:
             self._cache_written = 0
             try:
                 kept = prune_tile_cache(self._prune_root, max_mb=self.cache_max_mb)
@@ -1368,8 +1411,9 @@ class XYZSource:
     def __enter__(self) -> XYZSource:
         return self
 
-    def __exit__(self, *exc: object) -> None:
-        self.close()
+    def __exit__(self, exc_type: type[BaseException] | None, *exc: object) -> None:
+        # interrupted (Ctrl-C, SIGTERM): stop at once, the cache is cut at the next normal end
+        self.close(prune=exc_type is None or not issubclass(exc_type, (KeyboardInterrupt, SystemExit)))
 
     def __repr__(self) -> str:
         return f"XYZSource({self.name!r}, zoom {self.min_zoom}..{self.max_zoom})"

@@ -104,6 +104,8 @@ class ZebraAlgorithm(QgsProcessingAlgorithm):
     def add_overpass_parameters(self, *, grown_by_margin=False):
         """The OVERPASS choice (instead of an OSM file) and its OVERPASS_URL; see :meth:`osm_input`."""
         grown = " grown by the OSM margin" if grown_by_margin else ""
+        needs = ("Needs the area of interest, or an orthophoto raster layer (its extent is used)"
+                 if grown_by_margin else "Needs the area of interest")
         self.add(
             QgsProcessingParameterBoolean(
                 "OVERPASS", self.tr("Download the OpenStreetMap data from Overpass"), defaultValue=False
@@ -111,7 +113,7 @@ class ZebraAlgorithm(QgsProcessingAlgorithm):
             "Instead of an OpenStreetMap file: download the OSM data of the area of interest"
             f"{grown} from the Overpass API (at most 25 km²), once: it is kept in the per-user cache "
             "and a rerun over the same area sends no request (the command line's --osm overpass). "
-            "Needs the area of interest. OSM data © OpenStreetMap contributors (ODbL).",
+            f"{needs}. OSM data © OpenStreetMap contributors (ODbL).",
         )
         self.add(
             QgsProcessingParameterString("OVERPASS_URL", self.tr("Overpass API URL"), optional=True),
