@@ -1042,3 +1042,38 @@ def test_broken_training_tiles_and_labels_a_little_past_the_edge(synth_folder, t
     png = _own_city(synth_folder, tmp_path / "png", cls=2)
     assert [p.suffix for p in poznan_images(png)] == [".png"] * len(list((synth_folder / "images").iterdir()))
     assert sum(len(s.pos) for s in load_poznan(png, model_gsd=0.2)) > 0
+
+
+def test_training_data_without_a_crossing_or_with_folders_of_one_name(synth_folder, tmp_path):
+    """Label files missing: a run trained on no crossing exited 0; two folders named alike shared
+    one record in the metadata (the second overwrote the first); a PNG patch folder said nothing
+    of the format; --out model.pt beside --save-state overwrote the ONNX with the state."""
+    import shutil
+
+    from zebra_gis.detect import Detector as Det
+    from zebra_gis.errors import EmptyAreaError, InputFileNotFoundError, OutputError
+    from zebra_gis.training.detector import train_detector
+
+    nolabels = tmp_path / "nolabels"
+    shutil.copytree(synth_folder, nolabels)
+    shutil.rmtree(nolabels / "labels")
+    with pytest.raises(EmptyAreaError, match="hold .* images but no crossing label"):
+        train_detector(out=tmp_path / "x.onnx", synthetic=[nolabels], epochs=1, max_steps=1, batch_size=2, crop=96,
+                       model_gsd=0.1)
+    png = tmp_path / "png"
+    (png / "images").mkdir(parents=True)
+    cv2.imwrite(str(png / "images" / "a.png"), np.zeros((8, 8, 3), np.uint8))
+    with pytest.raises(InputFileNotFoundError, match=r"holds no \.jpg patch \(only \.png files"):
+        load_synthetic(png, model_gsd=0.1)
+    with pytest.raises(OutputError, match="extension of torch state"):
+        train_detector(out=tmp_path / "model.pt", synthetic=[synth_folder], save_state=True, epochs=1, max_steps=1)
+    twin = tmp_path / "b" / synth_folder.name
+    shutil.copytree(synth_folder, twin)
+    out = tmp_path / "two.onnx"
+    train_detector(out=out, synthetic=[synth_folder, twin], synthetic_val=[synth_folder, twin], epochs=1,
+                   max_steps=1, batch_size=2, crop=96, model_gsd=0.1)
+    md = Det(out).metadata
+    keys = [k for k in md["training_data"] if k.startswith("synthetic:")]
+    assert keys == [f"synthetic:{synth_folder.name}", f"synthetic:{synth_folder.name}#2"]
+    held = sorted(k for k in md["val_metrics"] if k.startswith("synthetic_heldout:"))
+    assert held == [f"synthetic_heldout:{synth_folder.name}", f"synthetic_heldout:{synth_folder.name}#2"]

@@ -862,7 +862,9 @@ def average_detectors_command(states, like, out, width, poznan, synthetic_val, s
 @click.option("--synthetic-val", multiple=True, type=click.Path(file_okay=False),
               help="synth-patches folder of a held-out city, only evaluated (repeatable).")
 @click.option("--detector", type=click.Path(dir_okay=False), default=None,
-              help="Detector ONNX whose false positives on the training images become hard negatives.")
+              help="Detector ONNX whose false positives on the training images become hard negatives "
+                   "(default: none mined; the shipped classifiers were mined with the shipped detector, "
+                   "zebra_gis/models/detector.onnx).")
 @click.option("--out", required=True, type=click.Path(dir_okay=False), help="Output ONNX.")
 @click.option("--epochs", type=click.IntRange(1), default=8, show_default=True)
 @click.option("--seed", type=int, default=0, show_default=True)

@@ -28,6 +28,7 @@ _FORMAT_NAMES = {
     ".kml": "KML", ".gml": "GML", ".fgb": "FlatGeobuf", ".sqlite": "SQLite", ".tif": "GeoTIFF",
     ".tiff": "GeoTIFF", ".png": "PNG", ".jpg": "JPEG", ".jpeg": "JPEG", ".osm": "OSM XML",
     ".pbf": "OSM PBF", ".osc": "osmChange", ".bz2": "bzip2", ".gz": "gzip", ".zip": "ZIP", ".graphml": "GraphML",
+    ".onnx": "ONNX model", ".pt": "torch state (.pt)", ".pth": "torch state (.pt)",
 }
 
 

@@ -34,6 +34,8 @@ from zebra_gis.training.data import (
     load_poznan,
     load_synthetic,
     merge_touching,
+    require_crossings,
+    summary_key,
     tile_split,
 )
 from zebra_gis.training.detector import (
@@ -388,7 +390,7 @@ def train_classifier(
     # the other options before minutes of data loading (bad values died inside torch)
     from zebra_gis.export.atomic import check_output_path
 
-    check_output_path(out, overwrite=True, option="--out", create_parent=True)  # before hours of work
+    check_output_path(out, overwrite=True, option="--out", create_parent=True, suffixes=(".onnx",))  # before hours of work
     width = check_width(width)
     lr = check_number("lr", lr, low=0, low_open=True, example="3e-3")
     epochs = check_number("epochs", epochs, option="--epochs", low=1, integer=True, example="8")
@@ -430,10 +432,11 @@ def train_classifier(
     for d in synthetic:
         ss = load_synthetic(d, model_gsd=model_gsd, limit=max_images)
         train += ss
-        data_summary[f"synthetic:{Path(d).name}"] = {"train_patches": len(ss)}
+        data_summary[summary_key(data_summary, "synthetic", d)] = {"train_patches": len(ss)}
     sval = [s for d in synthetic_val for s in load_synthetic(d, model_gsd=model_gsd, limit=max_images)]
     if not train:
         raise EmptyAreaError("no training images in the given --poznan/--synthetic folders; check the paths")
+    require_crossings(train, "--poznan/--synthetic")
     rng = np.random.default_rng([seed, 999])
     tr_c = candidates(train, gsd=model_gsd, rng=rng, detector=det, mine_at=mine_at)
     va_c = candidates(val, gsd=model_gsd, rng=np.random.default_rng([seed, 998]), detector=det,

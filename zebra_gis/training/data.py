@@ -10,13 +10,14 @@ from __future__ import annotations
 import json
 import logging
 import math
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import cv2
 import numpy as np
 
-from zebra_gis.errors import CorruptFileError, InputFileNotFoundError
+from zebra_gis.errors import CorruptFileError, EmptyAreaError, InputFileNotFoundError
 
 __all__ = ["Sample", "read_yolo_labels", "load_yolo_folder", "load_poznan", "load_synthetic",
            "rasterise", "poznan_images", "merge_touching", "scan_yolo_labels", "check_crossing_labels",
@@ -553,6 +554,24 @@ def load_poznan(root: str | Path, *, model_gsd: float, images: list[Path] | None
                             pos_class=int(pos_class), domain="poznan")
 
 
+def require_crossings(samples: list, what: str) -> None:
+    """Refuse training data without a single crossing label (a run trained on no crossing: its
+    label files missing, empty, or boxes instead of polygons)."""
+    if not any(len(s.pos) for s in samples):
+        raise EmptyAreaError(f"the {what} training data hold {len(samples)} images but no crossing label (polygons of "
+                             "the crossing class in labels/<image>.txt); check the label folder and --crossing-class")
+
+
+def summary_key(summary: dict, kind: str, folder: str | os.PathLike) -> str:
+    """``kind:name`` of a training folder for a data summary, ``kind:name#2``... when two folders
+    share a name (``a/patches`` and ``b/patches`` overwrote each other's record)."""
+    base = f"{kind}:{Path(folder).name}"
+    key, k = base, 2
+    while key in summary:
+        key, k = f"{base}#{k}", k + 1
+    return key
+
+
 def load_synthetic(folder: str | Path, *, model_gsd: float, limit: int | None = None) -> list[Sample]:
     """Load a ``synth-patches`` folder (``images/``, ``labels/``, ``orientation.json``) at ``model_gsd``.
 
@@ -594,8 +613,22 @@ def load_synthetic(folder: str | Path, *, model_gsd: float, limit: int | None = 
     else:
         log.warning("%s has no orientation.json (written when a synth-patches run completes): an unfinished "
                     "run? Its patches are read at 0.10 m/px; render the set again to be sure", folder)
-    gsd = float(meta.get("gsd", 0.1))
+    if not isinstance(meta, dict):
+        raise CorruptFileError(f"{folder / 'orientation.json'} is not a synth-patches record (a JSON object with "
+                               "gsd and images); render the patches again with zebra-gis synth-patches")
+    try:
+        gsd = float(meta.get("gsd", 0.1))
+    except (TypeError, ValueError):
+        gsd = math.nan
+    if not (math.isfinite(gsd) and gsd > 0):
+        raise CorruptFileError(f"{folder / 'orientation.json'}: gsd {meta.get('gsd')!r} is not a number of metres per "
+                               "pixel; render the patches again with zebra-gis synth-patches")
     imgs = sorted((folder / "images").glob("*.jpg"))
+    if not imgs:
+        others = sorted(p.suffix for p in (folder / "images").iterdir() if p.is_file())[:1]
+        raise InputFileNotFoundError(
+            f"{folder / 'images'} holds no .jpg patch" + (f" (only {others[0]} files: patches are JPEGs)" if others else "")
+            + "; render patches with zebra-gis synth-patches, or check the path")
     if limit is not None:
         imgs = imgs[:limit]
     name = Path(str(meta.get("source", folder.name))).name.split(".")[0] or folder.name

@@ -50,7 +50,9 @@ from zebra_gis.training.data import (
     load_poznan,
     load_synthetic,
     merge_touching,
+    require_crossings,
     separation_map,
+    summary_key,
     tile_split,
 )
 
@@ -494,7 +496,7 @@ def train_detector(
 
     # check the output and the options before minutes of data loading (bad values died inside torch:
     # a zero width in a convolution, a negative lr in the optimiser, a zero batch size in a division)
-    check_output_path(out, overwrite=True, option="--out", create_parent=True)
+    check_output_path(out, overwrite=True, option="--out", create_parent=True, suffixes=(".onnx",))
     model_gsd, crop, score_threshold, tta = _settings_from_init(init, model_gsd=model_gsd, crop=crop,
                                                                 score_threshold=score_threshold, tta=tta)
     crossing_class = check_number("crossing_class", crossing_class, option="--crossing-class", low=0, integer=True,
@@ -583,11 +585,13 @@ def train_detector(
     for d in synthetic:
         ss = load_synthetic(d, model_gsd=model_gsd, limit=max_images)
         train += ss
-        data_summary[f"synthetic:{Path(d).name}"] = {"train_patches": len(ss),
-                                                     "crossings": sum(len(s.pos) for s in ss)}
-    sval = {str(Path(d).name): load_synthetic(d, model_gsd=model_gsd, limit=max_images) for d in synthetic_val}
+        data_summary[summary_key(data_summary, "synthetic", d)] = {"train_patches": len(ss),
+                                                                   "crossings": sum(len(s.pos) for s in ss)}
+    sval = _heldout_sets(synthetic_val, model_gsd=model_gsd, limit=max_images)
     if not train:
         raise EmptyAreaError("no training images in the given --poznan/--synthetic folders; check the paths")
+    if not hard_dets:  # negatives only is deliberate with mined hard negatives, else labels gone missing
+        require_crossings(train, "--poznan/--synthetic")
     if separation_weight > 0:
         t_sep = time.perf_counter()
         unique = list({id(smp): smp for smp in train}.values())  # Poznań tiles repeat by reference
@@ -817,6 +821,17 @@ def _mine_hard_negatives(train: list[Sample], dets: list[Any], *, gsd: float, sc
     return out
 
 
+def _heldout_sets(folders: Sequence[str | os.PathLike], *, model_gsd: float,
+                  limit: int | None = None) -> dict[str, list[Sample]]:
+    """The held-out synthetic folders' samples by folder name (``name#2``... for a second folder
+    of one name: two ``patches`` folders shared one record)."""
+    sets: dict[str, list[Sample]] = {}
+    for d in folders:
+        key = summary_key({f"synthetic:{k}": 0 for k in sets}, "synthetic", d).split(":", 1)[1]
+        sets[key] = load_synthetic(d, model_gsd=model_gsd, limit=limit)
+    return sets
+
+
 def _val_metrics(net, val: list[Sample], sval: dict[str, list[Sample]], *, gsd: float,
                  pp: dict[str, float]) -> dict[str, Any]:
     """Validation metrics of ``net`` on the Poznań validation tiles and held-out synthetic folders."""
@@ -1016,7 +1031,7 @@ def average_detectors(states: list[str | os.PathLike], *, out: str | os.PathLike
                           f"{_AVERAGE_FIX}")
     from zebra_gis.export.atomic import check_output_path
 
-    check_output_path(out, overwrite=True, option="--out", create_parent=True)  # before hours of work
+    check_output_path(out, overwrite=True, option="--out", create_parent=True, suffixes=(".onnx",))  # before hours of work
     width = check_width(width)
     val_fraction = check_number("val_fraction", val_fraction, low=0, high=1, high_open=True, example="0.2")
     if score_threshold is not None:
@@ -1072,7 +1087,7 @@ def average_detectors(states: list[str | os.PathLike], *, out: str | os.PathLike
                            cache=Path(split_cache) if split_cache else None, max_images=None, crossing_class=cls_id)
         va = load_poznan(poznan, model_gsd=model_gsd, images=[Path(p) for p in split["val"]], pos_class=cls_id,
                          tile_gsd=tile_gsd)
-    sval = {str(Path(d).name): load_synthetic(d, model_gsd=model_gsd) for d in synthetic_val}
+    sval = _heldout_sets(synthetic_val, model_gsd=model_gsd)
     val_metrics = _val_metrics(net, va, sval, gsd=model_gsd, pp=pp)
     md["val_metrics"] = val_metrics or {"note": "not validated (no poznan / synthetic_val given)"}
     export_onnx(SegExportWrapper(net, MEAN, STD), torch.zeros(1, 3, 256, 256), out, md)
