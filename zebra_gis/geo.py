@@ -670,17 +670,19 @@ def _datum_shift_problem(wkt: str, area: tuple[int, int, int, int] | None) -> st
     from pyproj.aoi import AreaOfInterest
     from pyproj.transformer import TransformerGroup
 
-    c = CRS.from_wkt(wkt)
     if area is not None:  # the degrees around the place (rounded: tiles of one delivery share a key)
         w, s_, e, n = area
         area = (max(-180.0, w - 1.0), max(-90.0, s_ - 1.0), min(180.0, e + 1.0), min(90.0, n + 1.0))
+        if not (area[0] < area[2] and area[1] < area[3]):  # across the antimeridian: every operation counts
+            area = None
     try:
+        c = CRS.from_wkt(wkt)
         with warnings.catch_warnings():  # pyproj's own "Best transformation is not available"
             warnings.simplefilter("ignore", UserWarning)
             aoi = AreaOfInterest(*area) if area is not None else None
             group = TransformerGroup(c, "EPSG:4326", always_xy=True, area_of_interest=aoi)
     except (ProjError, PyprojCRSError, ValueError, TypeError) as exc:
-        log.debug("no transformation group for %s: %s", c.name, exc)
+        log.debug("no transformation group for this CRS: %s", exc)
         return None
     if group.best_available or not group.unavailable_operations:
         return None
