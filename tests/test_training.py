@@ -1044,7 +1044,7 @@ def test_broken_training_tiles_and_labels_a_little_past_the_edge(synth_folder, t
     assert sum(len(s.pos) for s in load_poznan(png, model_gsd=0.2)) > 0
 
 
-def test_training_data_without_a_crossing_or_with_folders_of_one_name(synth_folder, tmp_path):
+def test_training_data_without_a_crossing_or_with_folders_of_one_name(synth_folder, tmp_path, caplog):
     """Label files missing: a run trained on no crossing exited 0; two folders named alike shared
     one record in the metadata (the second overwrote the first); a PNG patch folder said nothing
     of the format; --out model.pt beside --save-state overwrote the ONNX with the state."""
@@ -1070,8 +1070,10 @@ def test_training_data_without_a_crossing_or_with_folders_of_one_name(synth_fold
     twin = tmp_path / "b" / synth_folder.name
     shutil.copytree(synth_folder, twin)
     out = tmp_path / "two.onnx"
+    caplog.set_level("WARNING", logger="zebra_gis")
     train_detector(out=out, synthetic=[synth_folder, twin], synthetic_val=[synth_folder, twin], epochs=1,
                    max_steps=1, batch_size=2, crop=96, model_gsd=0.1)
+    assert "two.onnx carries the code's version" in caplog.text and "--model-version" in caplog.text
     md = Det(out).metadata
     keys = [k for k in md["training_data"] if k.startswith("synthetic:")]
     assert keys == [f"synthetic:{synth_folder.name}", f"synthetic:{synth_folder.name}#2"]

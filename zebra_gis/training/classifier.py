@@ -527,6 +527,9 @@ def train_classifier(
         val_metrics["poznan_spatial_val"] = metrics(val, va_c)
     if sv_c:
         val_metrics["synthetic_heldout"] = metrics(sval, sv_c)
+    if not model_version:
+        log.warning("%s carries the code's version %s, that of the shipped classifier: pass --model-version to tell "
+                    "your model apart (detect records it in run_info)", Path(out).name, CLASSIFIER_VERSION)
     metadata = {
         "model": "zebra_gis crossing verification classifier",
         "version": str(model_version) if model_version else CLASSIFIER_VERSION,

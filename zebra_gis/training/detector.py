@@ -681,6 +681,9 @@ def train_detector(
     train_s = time.perf_counter() - t_train
     net.eval()
     val_metrics = _val_metrics(net, val, sval, gsd=model_gsd, pp=pp)
+    if not model_version:
+        log.warning("%s carries the code's version %s, that of the shipped detector: pass --model-version to tell "
+                    "your model apart (detect records it in run_info)", Path(out).name, DETECTOR_VERSION)
     metadata = {
         "model": "zebra_gis crossing detector",
         "version": str(model_version) if model_version else DETECTOR_VERSION,
