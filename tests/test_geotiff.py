@@ -653,3 +653,9 @@ def test_longitudes_in_the_0_360_convention_are_refused_with_the_shift(tmp_path)
         dst.write(np.full((3, 64, 64), 100, np.uint8))
     with pytest.raises(CRSError, match=r"longitudes 362\.36000\.\.362\.36006 lie beyond 180.*-a_ullr 2\.3600000 48\.8600000"):
         GeoTiffSource(p)
+    nyc = tmp_path / "lon287.tif"  # New York in the 0-360 convention (-74 + 360)
+    with rasterio.open(nyc, "w", driver="GTiff", width=64, height=64, count=3, dtype="uint8", crs="EPSG:4326",
+                       transform=from_origin(286.0, 40.7, 1e-6, 1e-6)) as dst:
+        dst.write(np.full((3, 64, 64), 100, np.uint8))
+    with pytest.raises(CRSError, match=r"-a_ullr -74\.0000000 40\.7000000"):
+        GeoTiffSource(nyc)

@@ -694,12 +694,15 @@ class GeoTiffSource:
                 )
             self.crs: CRS = _to_pyproj(ds.crs)
             self.bounds: tuple[float, float, float, float] = tuple(float(v) for v in ds.bounds)
-            if self.crs.is_geographic and min(self.bounds[0], self.bounds[2]) >= 180.0:
+            ell = getattr(self.crs, "ellipsoid", None)
+            earth = ell is not None and 6.3e6 < float(getattr(ell, "semi_major_metre", 0.0) or 0.0) < 6.4e6
+            if (self.crs.is_geographic and earth and min(self.bounds[0], self.bounds[2]) >= 180.0
+                    and max(self.bounds[0], self.bounds[2]) <= 540.0):
                 # longitudes 0..360 (a global dataset's convention): chips would be sought at -180..180
                 w, s_, e, n = self.bounds
                 raise CRSError(
                     f"{Path(self.name).name}: its longitudes {w:.5f}..{e:.5f} lie beyond 180 (the 0-360 "
-                    f"convention); shift them by -360 first (gdal_translate -a_ullr {w - 360:.7f} {n:.7f} "
+                    f"convention, or shifted by a turn); shift them by -360 first (gdal_translate -a_ullr {w - 360:.7f} {n:.7f} "
                     f"{e - 360:.7f} {s_:.7f} in.tif out.tif)")
             self.transform: Affine = ds.transform
             self.width = int(ds.width)
