@@ -108,6 +108,29 @@ def test_detector_warm_start_from_saved_state(synth_folder, tmp_path):
         train_detector(out=tmp_path / "d.onnx", init=tmp_path / "a.pt", width=(8, 16, 24, 32), **kw)
     with pytest.raises(InputFileNotFoundError, match="--save-state"):
         train_detector(out=tmp_path / "e.onnx", init=tmp_path / "missing.pt", **kw)
+    # a .pt start takes its settings from the ONNX of its run beside it (it took the from-scratch
+    # defaults: a 0.1 m start fine-tuned at 0.2 m lost its recall, 0.867 to 0.200, in an audit)
+    import logging
+
+    from zebra_gis.training.detector import _SETTING_DEFAULTS, _settings_from_init
+
+    a_md = Detector(tmp_path / "a.onnx").metadata
+    unset = dict(model_gsd=None, crop=None, score_threshold=None, tta=None)
+    assert _settings_from_init(tmp_path / "a.pt", **unset) == (a_md["gsd_m"], 96, a_md["score_threshold"],
+                                                               a_md["tta"])
+    assert _SETTING_DEFAULTS["crop"] != 96  # the ONNX's crop, not the default
+    (tmp_path / "a.onnx").rename(tmp_path / "elsewhere.onnx")
+    logger = logging.getLogger("zebra_gis.training.detector")
+    seen = []
+    handler = logging.Handler()
+    handler.emit = lambda r: seen.append(r.getMessage())
+    logger.addHandler(handler)
+    try:
+        got = _settings_from_init(tmp_path / "a.pt", **{**unset, "crop": 96})
+    finally:
+        logger.removeHandler(handler)
+    assert got[1] == 96 and got[0] == _SETTING_DEFAULTS["model_gsd"]
+    assert any("no ONNX beside it" in m and "model_gsd" in m and "crop" not in m.split("(")[0] for m in seen)
 
 
 def test_widened_warm_start_computes_the_same_function(synth_folder, tmp_path):

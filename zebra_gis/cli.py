@@ -741,7 +741,7 @@ def _real_tile_options(func: Callable[..., Any]) -> Callable[..., Any]:
 @click.option("--epochs", type=click.IntRange(1), default=12, show_default=True)
 @click.option("--seed", type=int, default=0, show_default=True)
 @click.option("--gsd", "model_gsd", type=FiniteRange(0.05, 0.5), default=None,
-              help="Model GSD (m/px) [default: the --init ONNX's, else 0.2].")
+              help="Model GSD (m/px) [default: the --init ONNX's (or the ONNX beside a --init .pt), else 0.2].")
 @click.option("--crop", type=click.IntRange(64, 1024), default=None,
               help="Training crop (px) [default: the --init ONNX's, else 128].")
 @click.option("--width", default="16,32,48,64", show_default=True, help="Net channels at strides 2,4,8,16.")

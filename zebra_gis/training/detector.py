@@ -749,11 +749,15 @@ def _settings_from_init(init: Any, **given: Any) -> tuple[Any, Any, Any, Any]:
     else :data:`_SETTING_DEFAULTS` (a fine-tune at another GSD than its start's lost its recall:
     0.867 to 0.200 on an audit's tiles after 3 steps at the defaults)."""
     meta: dict[str, Any] = {}
-    if init is not None and Path(init).suffix.lower() == ".onnx" and Path(init).is_file():
+    source = Path(init) if init is not None else None
+    if source is not None and source.suffix.lower() == ".pt" and source.with_suffix(".onnx").is_file():
+        # a --save-state .pt sits beside the ONNX of its run (OUT and OUT.pt): its settings are there
+        source = source.with_suffix(".onnx")
+    if source is not None and source.suffix.lower() == ".onnx" and source.is_file():
         from zebra_gis.detect import Detector
 
         try:
-            md = Detector(init, tta=1).metadata
+            md = Detector(source, tta=1).metadata
         except ModelError:  # not a detector: _read_state names the problem
             md = {}
         read = {"model_gsd": lambda: float(md["gsd_m"]), "crop": lambda: int(md["training"]["crop"]),
@@ -764,13 +768,20 @@ def _settings_from_init(init: Any, **given: Any) -> tuple[Any, Any, Any, Any]:
             except (KeyError, TypeError, ValueError):
                 pass
     out = []
+    defaulted = []
     for key in ("model_gsd", "crop", "score_threshold", "tta"):
         value = given[key]
         if value is None:
             value = meta.get(key, _SETTING_DEFAULTS[key])
             if key in meta:
-                log.info("%s %s from --init %s", key, value, Path(init).name)
+                log.info("%s %s from --init %s", key, value, source.name)
+            elif init is not None:
+                defaulted.append(f"{key} {value}")
         out.append(value)
+    if defaulted:  # a start whose settings are unknown here: the from-scratch defaults may not be its own
+        log.warning("--init %s: no ONNX beside it to read its settings from, so %s (the from-scratch defaults); "
+                    "give --gsd/--crop/--threshold/--tta as the start was trained (a fine-tune at another GSD lost "
+                    "its recall)", Path(init).name, ", ".join(defaulted))
     return tuple(out)
 
 
