@@ -7,6 +7,7 @@ exit status 1; no traceback unless ``--debug`` is given.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import logging
 import math
@@ -350,8 +351,9 @@ def detect_command(ctx, osm_path, overpass_url, overpass_refresh, imagery, bbox,
                 "tile_size": None if tile_size is None else int(tile_size),
                 "subdomains": None if subdomains is None else [v.strip() for v in subdomains.split(",") if v.strip()]}
         imagery = open_xyz(imagery, **{k: v for k, v in opts.items() if v is not None})
-    finished = False
-    try:
+    # an XYZ source is closed at the end, also on Ctrl-C / SIGTERM: the download threads stop retrying
+    # at once (its __exit__ cuts the cache to its bound unless interrupted)
+    with imagery if hasattr(imagery, "__exit__") else contextlib.nullcontext():
         res = detect_crossings(
             osm=osm_path, imagery=imagery, mode=mode, network=network, bbox=bbox, osm_margin_m=margin,
             crs=None if out_crs.lower() in ("utm", "metric", "model") else out_crs,
@@ -359,13 +361,6 @@ def detect_command(ctx, osm_path, overpass_url, overpass_refresh, imagery, bbox,
             orientation_method=orientation_method, detector=detector, classifier=classifier, threads=threads, tta=tta,
             attribution=attribution, progress=ctx.obj["progress"],
         )
-        finished = True
-    finally:  # also on Ctrl-C / SIGTERM: the download threads stop retrying at once (the cache is cut
-        if hasattr(imagery, "close"):  # to its bound after a run that finished only)
-            if hasattr(imagery, "cache_max_mb"):
-                imagery.close(prune=finished)
-            else:
-                imagery.close()
     write_result(res, out, overwrite=overwrite, graphml=graphml)
     click.echo(f"{out}: {res.summary()}")
 

@@ -629,6 +629,15 @@ def _road_bearing_at(line, pt, crs: Any, half_m: float) -> float:
     return float(undirected(_GEOD.inv(lon[0], lat[0], lon[1], lat[1])[0]))
 
 
+def datum_may_need_grid(crs: Any) -> bool:
+    """False for a CRS whose datum has no grid to miss on the way to WGS 84: WGS 84 itself (its
+    ensemble; UTM, Web Mercator), and NAD83, whose grids (HPGN/HARN) refine NAD83 itself, not its
+    offset to WGS 84 (about 1-2 m). A cheap test before :func:`datum_shift_problem`."""
+    datum = getattr(CRS.from_user_input(crs), "datum", None)
+    name = (datum.name or "") if datum is not None else ""
+    return not name.startswith(("World Geodetic System 1984", "WGS 84", "North American Datum 1983", "NAD83"))
+
+
 def datum_shift_problem(crs: Any, *, area: tuple[float, float, float, float] | None = None) -> str | None:
     """Why positions taken from ``crs`` to WGS 84 are less accurate than PROJ could make them, or
     ``None``: the most accurate transformation needs a datum-shift grid PROJ does not have.
@@ -653,11 +662,7 @@ def datum_shift_problem(crs: Any, *, area: tuple[float, float, float, float] | N
         the CRS is on WGS 84 already).
     """
     c = CRS.from_user_input(crs)
-    datum = getattr(c, "datum", None)
-    name = (datum.name or "") if datum is not None else ""
-    # WGS 84 itself (its ensemble; UTM, Web Mercator): nothing to shift. NAD83: its grids (HPGN/HARN)
-    # refine NAD83 itself, not its offset to WGS 84 (about 1-2 m), so they are no fix to suggest
-    if name.startswith(("World Geodetic System 1984", "WGS 84", "North American Datum 1983", "NAD83")):
+    if not datum_may_need_grid(c):
         return None
     key = None if area is None else tuple(round(float(v)) for v in area)  # neighbouring tiles share it
     return _datum_shift_problem(c.to_wkt(), key)

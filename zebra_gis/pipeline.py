@@ -477,19 +477,16 @@ def detect_crossings(
             w, s, e, n = max(w, rw - 0.01), max(s, rs - 0.01), min(e, re_ + 0.01), min(n, rn + 0.01)
         if not (w < e and s < n):
             w, s, e, n = img_bounds
-        xs, ys = to_m.transform([w, e, e, w], [s, s, n, n])
-        img_area = Polygon(zip(xs, ys, strict=True))
+        img_area = _lonlat_box_in(to_m, (w, s, e, n))
         bbox_area = None
         if bbox is not None:
-            bx, by = to_m.transform([bbox[0], bbox[2], bbox[2], bbox[0]], [bbox[1], bbox[1], bbox[3], bbox[3]])
-            bbox_area = Polygon(zip(bx, by, strict=True))
+            bbox_area = _lonlat_box_in(to_m, bbox)
             img_area = img_area.intersection(bbox_area)
         # on the imagery's own extent (within the bbox): img_area is cut to the roads for a service
         # covering the world, whose own extent says nothing (its padding lay "beyond the data")
         outside = 0.0
         if 0 < ie - iw < 90 and 0 < in_ - is_ < 90:
-            ox, oy = to_m.transform([iw, ie, ie, iw], [is_, is_, in_, in_])
-            own = Polygon(zip(ox, oy, strict=True))
+            own = _lonlat_box_in(to_m, img_bounds)
             outside = _share_outside_osm(own if bbox_area is None else own.intersection(bbox_area),
                                          model.stats.get("data_extent"), to_m)
         if outside > 0.05:
@@ -809,9 +806,15 @@ def _share_outside_osm(area: Any, extent: Any, to_m: pyproj.Transformer) -> floa
     w, s, e, n = extent
     if not (w < e and s < n):
         return 0.0
-    xs, ys = to_m.transform([w, e, e, w], [s, s, n, n])
-    covered = area.intersection(Polygon(zip(xs, ys, strict=True)))
+    covered = area.intersection(_lonlat_box_in(to_m, extent))
     return float(1.0 - covered.area / area.area)
+
+
+def _lonlat_box_in(to_m: pyproj.Transformer, bbox: Any) -> Polygon:
+    """The (W, S, E, N) box in degrees as a polygon of its corners in ``to_m``'s metric CRS."""
+    w, s, e, n = bbox
+    xs, ys = to_m.transform([w, e, e, w], [s, s, n, n])
+    return Polygon(zip(xs, ys, strict=True))
 
 
 def _tms_hint(src: Any, s: float, n: float, data_s: float, data_n: float) -> str:

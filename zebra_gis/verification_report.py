@@ -491,11 +491,11 @@ def evaluate_verification(
         ri = read_gpkg_layer(p, "run_info", expected=what)
         info = dict(zip(ri["key"], ri["value"], strict=False))
     det = read_gpkg_layer(p, "crossing_footprints", expected=what)
+    blocks = read_gpkg_layer(p, "blocks", expected=what)
     metric = info.get("metric_crs")
     if not metric:
         from zebra_gis.geo import utm_crs_for
 
-        blocks = read_gpkg_layer(p, "blocks", expected=what)
         where = det if len(det) else blocks  # an output without detections still has blocks
         c = where.to_crs(4326).union_all().centroid if len(where) else None
         if c is None:
@@ -503,7 +503,7 @@ def evaluate_verification(
 
             raise EmptyAreaError(f"{p.name} has neither detections nor blocks: nothing to score")
         metric = utm_crs_for(c.x, c.y)
-    blocks = read_gpkg_layer(p, "blocks", expected=what).to_crs(metric)
+    blocks = blocks.to_crs(metric)
     roads = read_gpkg_layer(p, "roads", expected=what).to_crs(metric)
     extent = None
     if truth is not None:

@@ -37,7 +37,7 @@ from zebra_gis.errors import (
     ZebraGisError,
     exception_summary,
 )
-from zebra_gis.geo import datum_shift_problem, transformer
+from zebra_gis.geo import datum_may_need_grid, datum_shift_problem, transformer
 from zebra_gis.imagery.chip import Chip
 from zebra_gis.imagery.source import ImagerySource
 
@@ -726,11 +726,12 @@ class GeoTiffSource:
         #: why positions from this raster's CRS are less accurate than they could be (a missing
         #: datum-shift grid), or None; warned once per CRS and place, recorded in run_info
         self.datum_note: str | None = None
-        try:
-            area = self.bounds_lonlat()
-        except ZebraGisError:
-            area = None
-        self.datum_note = datum_shift_problem(self.crs, area=area)
+        if datum_may_need_grid(self.crs):  # (no bounds to transform for a UTM raster: most of them)
+            try:
+                area = self.bounds_lonlat()
+            except ZebraGisError:
+                area = None
+            self.datum_note = datum_shift_problem(self.crs, area=area)
         if self.datum_note and self.datum_note not in _DATUM_WARNED:
             _DATUM_WARNED.add(self.datum_note)  # once: a mosaic's tiles, a second opening say it no more
             log.warning("%s: %s", Path(self.name).name if not self.name.startswith("/vsimem/") else "the imagery",

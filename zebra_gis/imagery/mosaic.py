@@ -298,29 +298,27 @@ class MosaicSource:
         groups: dict[str, list[_Tile]] = {}
         for t in tiles:
             groups.setdefault(t.crs.to_wkt(), []).append(t)
-        ordered = list(groups.values())
         self._memfiles: list[MemoryFile] = []
         self._sources: list[GeoTiffSource] = []
         self._groups: list[list[_Tile]] = []
         self._areas: list[Any] = []  # union of the group's tile footprints, in its CRS
         try:
-            for g in ordered:
+            built = []
+            for g in groups.values():
                 xml = _vrt_xml(g, resampling=rs.name)
                 mem = MemoryFile(xml.encode("utf-8"), filename=f"zebra_mosaic_{uuid.uuid4().hex[:8]}.vrt")
-                self._memfiles.append(mem)
+                self._memfiles.append(mem)  # (closed by close() if a later group fails)
                 src = GeoTiffSource(mem.name, resampling=rs)
                 src.name = self.name  # messages (a stretch, a read error) name the mosaic, not /vsimem
                 self._sources.append(src)
-                self._groups.append(g)
-                self._areas.append(unary_union([_footprint(t) for t in g]))
+                built.append((mem, src, g))
             # the finest first by ground size: pixel sizes in CRS units ranked a 0.4 m tile in degrees
             # (4e-6) before a 0.1 m UTM one, and 0.3 m before 0.328 US feet (0.1 m)
-            ground = [self._group_gsd_m(src, g) for src, g in zip(self._sources, self._groups, strict=True)]
-            order = sorted(range(len(ordered)), key=lambda k: (ground[k], -len(self._groups[k])))
-            self._memfiles = [self._memfiles[k] for k in order]
-            self._sources = [self._sources[k] for k in order]
-            self._groups = [self._groups[k] for k in order]
-            self._areas = [self._areas[k] for k in order]
+            built.sort(key=lambda b: (self._group_gsd_m(b[1]), -len(b[2])))
+            self._memfiles = [mem for mem, _, _ in built]
+            self._sources = [src for _, src, _ in built]
+            self._groups = [g for _, _, g in built]
+            self._areas = [unary_union([_footprint(t) for t in g]) for g in self._groups]
         except Exception:
             self.close()
             raise
@@ -343,9 +341,9 @@ class MosaicSource:
                  ", ".join(f"{len(g)} in {g[0].crs.to_string()}" for g in self._groups))
 
     @staticmethod
-    def _group_gsd_m(src: GeoTiffSource, group: list[_Tile]) -> float:
-        """Ground pixel size (m) of one CRS's virtual raster; its pixel size in CRS units when the
-        ground size cannot be measured (a CRS without a transformation to degrees)."""
+    def _group_gsd_m(src: GeoTiffSource) -> float:
+        """Ground pixel size (m) of one CRS's virtual raster; infinite (last) when it cannot be
+        measured (a CRS without a transformation to degrees)."""
         try:
             return float(src.native_gsd_m())
         except ZebraGisError:  # no ground size: after every group that has one (CRS units are no metres)

@@ -408,30 +408,30 @@ def prune_tile_cache(folder: str | os.PathLike, *, max_mb: float, keep_fraction:
     entries: list[tuple[float, int, str]] = []
     removed = freed = 0
     now = time.time()
-    root_dir = os.fspath(folder)
-    for z_dir in _cache_zoom_dirs(Path(root_dir)):
-        for dirpath, _dirs, files in os.walk(z_dir):
-            rel = Path(dirpath).relative_to(z_dir).parts
-            if len(rel) != 1 or not rel[0].isdigit():  # only z/x/ holds tiles
+    zoom_dirs = _cache_zoom_dirs(Path(folder))
+    for x_dir in _cache_x_dirs(zoom_dirs):  # only z/x/ holds tiles
+        try:
+            names = os.listdir(x_dir)
+        except OSError:  # removed meanwhile (another run's prune)
+            continue
+        for name in names:
+            path = os.path.join(x_dir, name)
+            tmp = _CACHE_TMP.match(name) is not None
+            if not (tmp or _CACHE_FILE.match(name)):
+                continue  # not ours: never touched
+            try:
+                st = os.stat(path)
+            except OSError:
                 continue
-            for name in files:
-                path = os.path.join(dirpath, name)
-                tmp = _CACHE_TMP.match(name) is not None
-                if not (tmp or _CACHE_FILE.match(name)):
-                    continue  # not ours: never touched
-                try:
-                    st = os.stat(path)
-                except OSError:  # removed meanwhile (another run's prune)
-                    continue
-                if tmp:
-                    if now - st.st_mtime > 3600:  # an interrupted write's leftover
-                        with contextlib.suppress(OSError):
-                            os.unlink(path)
-                            removed, freed = removed + 1, freed + st.st_size
-                    continue
-                if st.st_size == 0:  # a remembered 404: no space, and its age is its expiry
-                    continue
-                entries.append((st.st_mtime, st.st_size, path))
+            if tmp:
+                if now - st.st_mtime > 3600:  # an interrupted write's leftover
+                    with contextlib.suppress(OSError):
+                        os.unlink(path)
+                        removed, freed = removed + 1, freed + st.st_size
+                continue
+            if st.st_size == 0:  # a remembered 404: no space, and its age is its expiry
+                continue
+            entries.append((st.st_mtime, st.st_size, path))
     total = sum(e[1] for e in entries)
     kept = len(entries)
     if total > max_mb * 1e6:
@@ -445,12 +445,9 @@ def prune_tile_cache(folder: str | os.PathLike, *, max_mb: float, keep_fraction:
             except OSError:
                 continue
             removed, freed, total, kept = removed + 1, freed + size, total - size, kept - 1
-        for z_dir in _cache_zoom_dirs(Path(root_dir)):  # the x folders emptied, then the z folders
-            for x_dir in [d for d in z_dir.iterdir() if d.is_dir() and d.name.isdigit()]:
-                with contextlib.suppress(OSError):
-                    x_dir.rmdir()  # fails unless empty
+        for d in [*_cache_x_dirs(zoom_dirs), *zoom_dirs]:  # the x folders emptied, then the z folders
             with contextlib.suppress(OSError):
-                z_dir.rmdir()
+                d.rmdir()  # fails unless empty
     return {"files": kept, "bytes": int(total), "removed": removed, "freed": int(freed)}
 
 
@@ -459,6 +456,15 @@ def prune_tile_cache(folder: str | os.PathLike, *, max_mb: float, keep_fraction:
 _CACHE_FILE = re.compile(r"^\d+\.(tile|missing)$")
 _CACHE_TMP = re.compile(r"^\.\d+\.(tile|missing)\.[0-9a-f]{8}\.tmp$")
 _SERVICE_DIR = re.compile(r"^[0-9a-f]{16}$")
+
+
+def _cache_x_dirs(zoom_dirs: list[Path]) -> list[Path]:
+    """The ``z/x`` folders (digits) of the cache's ``z`` folders."""
+    out: list[Path] = []
+    for z_dir in zoom_dirs:
+        with contextlib.suppress(OSError):
+            out.extend(d for d in z_dir.iterdir() if d.is_dir() and d.name.isdigit())
+    return out
 
 
 def _cache_zoom_dirs(folder: Path) -> list[Path]:

@@ -432,7 +432,7 @@ def train_classifier(
     for d in synthetic:
         ss = load_synthetic(d, model_gsd=model_gsd, limit=max_images)
         train += ss
-        data_summary[summary_key(data_summary, "synthetic", d)] = {"train_patches": len(ss)}
+        data_summary[summary_key(data_summary, d, prefix="synthetic:")] = {"train_patches": len(ss)}
     sval = [s for d in synthetic_val for s in load_synthetic(d, model_gsd=model_gsd, limit=max_images)]
     if not train:
         raise EmptyAreaError("no training images in the given --poznan/--synthetic folders; check the paths")

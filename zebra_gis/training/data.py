@@ -562,10 +562,10 @@ def require_crossings(samples: list, what: str) -> None:
                              "the crossing class in labels/<image>.txt); check the label folder and --crossing-class")
 
 
-def summary_key(summary: dict, kind: str, folder: str | os.PathLike) -> str:
-    """``kind:name`` of a training folder for a data summary, ``kind:name#2``... when two folders
-    share a name (``a/patches`` and ``b/patches`` overwrote each other's record)."""
-    base = f"{kind}:{Path(folder).name}"
+def summary_key(summary: dict, folder: str | os.PathLike, *, prefix: str = "") -> str:
+    """``prefix + name`` of a training folder, a new key of ``summary``: ``name#2``... when two
+    folders share a name (``a/patches`` and ``b/patches`` overwrote each other's record)."""
+    base = f"{prefix}{Path(folder).name}"
     key, k = base, 2
     while key in summary:
         key, k = f"{base}#{k}", k + 1

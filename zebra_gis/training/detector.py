@@ -585,7 +585,7 @@ def train_detector(
     for d in synthetic:
         ss = load_synthetic(d, model_gsd=model_gsd, limit=max_images)
         train += ss
-        data_summary[summary_key(data_summary, "synthetic", d)] = {"train_patches": len(ss),
+        data_summary[summary_key(data_summary, d, prefix="synthetic:")] = {"train_patches": len(ss),
                                                                    "crossings": sum(len(s.pos) for s in ss)}
     sval = _heldout_sets(synthetic_val, model_gsd=model_gsd, limit=max_images)
     if not train:
@@ -841,8 +841,7 @@ def _heldout_sets(folders: Sequence[str | os.PathLike], *, model_gsd: float,
     of one name: two ``patches`` folders shared one record)."""
     sets: dict[str, list[Sample]] = {}
     for d in folders:
-        key = summary_key({f"synthetic:{k}": 0 for k in sets}, "synthetic", d).split(":", 1)[1]
-        sets[key] = load_synthetic(d, model_gsd=model_gsd, limit=limit)
+        sets[summary_key(sets, d)] = load_synthetic(d, model_gsd=model_gsd, limit=limit)
     return sets
 
 

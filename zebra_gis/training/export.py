@@ -13,8 +13,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from zebra_gis.errors import OutputError
-from zebra_gis.errors import exception_summary as exc_summary
+from zebra_gis.errors import OutputError, exception_summary
 
 __all__ = ["export_onnx", "set_metadata", "single_channel_head"]
 
@@ -79,12 +78,12 @@ def set_metadata(path: str | os.PathLike, metadata: dict[str, Any]) -> None:
     try:
         m = onnx.load(str(p))
     except (DecodeError, ValueError) as exc:
-        raise CorruptFileError(f"{p.name} is not an ONNX model ({exc_summary(exc)}); give the .onnx file "
+        raise CorruptFileError(f"{p.name} is not an ONNX model ({exception_summary(exc)}); give the .onnx file "
                                "written by train-detector / train-classifier") from None
     try:
         _put_metadata(m, metadata)
     except (TypeError, ValueError) as exc:
-        raise OptionError(f"metadata for {p.name}: {exc_summary(exc)}; give strings, numbers, lists or "
+        raise OptionError(f"metadata for {p.name}: {exception_summary(exc)}; give strings, numbers, lists or "
                           "dicts of them") from None
     write_atomically(p, lambda tmp: onnx.save(m, str(tmp)), fix="check the folder's permissions and free space",
                      errors=(OSError, RuntimeError))
