@@ -7,7 +7,7 @@ import json
 import cv2
 import numpy as np
 import pytest
-from shapely.geometry import Polygon
+from shapely.geometry import Point, Polygon
 from test_models import rendered_chips
 
 pytest.importorskip("torch")
@@ -1102,3 +1102,76 @@ def test_training_data_without_a_crossing_or_with_folders_of_one_name(synth_fold
     assert keys == [f"synthetic:{synth_folder.name}", f"synthetic:{synth_folder.name}#2"]
     held = sorted(k for k in md["val_metrics"] if k.startswith("synthetic_heldout:"))
     assert held == [f"synthetic_heldout:{synth_folder.name}", f"synthetic_heldout:{synth_folder.name}#2"]
+
+
+def test_classifier_fine_tunes_from_the_shipped_onnx(synth_folder, tmp_path):
+    """``init``: the shipped classifier's weights are read back exactly, its batch norms calibrated,
+    its settings kept; a short fine-tune stays the shipped model's function (a from-scratch run of
+    the same steps does not separate anything), and a detector as ``init`` is refused first."""
+    import torch
+
+    from zebra_gis.errors import InputFileNotFoundError, ModelError
+    from zebra_gis.models.runtime import package_model_path
+    from zebra_gis.training.classifier import auc, train_classifier
+    from zebra_gis.training.nets import CropClassifier, classifier_state_from_onnx
+
+    shipped_path = package_model_path("classifier.onnx")
+    shipped = Classifier(shipped_path)
+    state, width = classifier_state_from_onnx(shipped_path)
+    net = CropClassifier(width=width)
+    net.load_state_dict(state)
+    net.eval()
+    x = np.random.default_rng(3).uniform(0, 255, (6, 3, 80, 80)).astype(np.float32)
+    mean = torch.tensor([110.0, 112.0, 108.0]).view(1, 3, 1, 1)
+    std = torch.tensor([55.0, 53.0, 52.0]).view(1, 3, 1, 1)
+    torch_p = torch.sigmoid(net((torch.from_numpy(x) - mean) / std)).detach().numpy()
+    ort_p = shipped.model.run(x)
+    assert np.abs(torch_p - ort_p).max() < 1e-5
+
+    # crossings' centres and background points 8 m or more from every crossing, at 0.1 m/px
+    samples = load_synthetic(synth_folder, model_gsd=0.1)
+    rng = np.random.default_rng(5)
+    centres, labels, images = [], [], []
+    for s in samples:
+        polys = [Polygon(p) for p in s.pos]
+        pts = [(p.centroid.x, p.centroid.y, True) for p in polys if 40 < p.centroid.x < 472 and 40 < p.centroid.y < 472]
+        while sum(not lab for *_, lab in pts) < len(polys):
+            q = rng.uniform(60, 452, 2)
+            if all(p.distance(Point(q)) > 80 for p in polys):
+                pts.append((q[0], q[1], False))
+        images.append(s.image)
+        centres.append(np.array([p[:2] for p in pts]))
+        labels += [p[2] for p in pts]
+    labels = np.array(labels)
+
+    def probs(cls) -> np.ndarray:
+        return np.concatenate([cls.classify(im, c, gsd=0.1) for im, c in zip(images, centres, strict=True)])
+
+    p0 = probs(shipped)
+    assert auc(p0, labels) >= 0.9
+
+    kw = {"synthetic": [synth_folder], "epochs": 1, "max_steps": 3, "batch_size": 8, "seed": 4, "lr": 1e-4}
+    s = train_classifier(out=tmp_path / "ft.onnx", init=shipped_path, **kw)
+    tuned = Classifier(tmp_path / "ft.onnx")
+    md = tuned.metadata
+    assert md["gsd_m"] == pytest.approx(0.2) and md["input_size"] == [80, 80] and s["steps"] == 3
+    init = md["training"]["init"]
+    assert init["init"] == "classifier.onnx" and init["version"] == shipped.metadata["version"]
+    assert len(init["sha256_16"]) == 16 and init["batchnorm_calibration"]["layers"] == 8
+    p1 = probs(tuned)
+    assert np.abs(p1 - p0).mean() < 0.05 and auc(p1, labels) >= 0.9
+
+    train_classifier(out=tmp_path / "scratch.onnx", **kw)
+    p2 = probs(Classifier(tmp_path / "scratch.onnx"))
+    assert np.abs(p2 - p0).mean() > 4 * np.abs(p1 - p0).mean()
+
+    # wrong starts: refused before any data is read, nothing written
+    with pytest.raises(ModelError, match="it is a crossing detector"):
+        train_classifier(out=tmp_path / "bad.onnx", synthetic=[tmp_path / "not-read"],
+                         init=package_model_path("detector.onnx"))
+    with pytest.raises(InputFileNotFoundError, match="--init"):
+        train_classifier(out=tmp_path / "bad.onnx", synthetic=[tmp_path / "not-read"], init=tmp_path / "none.onnx")
+    with pytest.raises(ModelError, match="width"):
+        train_classifier(out=tmp_path / "bad.onnx", synthetic=[tmp_path / "not-read"], init=shipped_path,
+                         width=(8, 16, 24, 32))
+    assert not (tmp_path / "bad.onnx").exists()

@@ -863,8 +863,15 @@ def average_detectors_command(states, like, out, width, poznan, synthetic_val, s
 @click.option("--out", required=True, type=click.Path(dir_okay=False), help="Output ONNX.")
 @click.option("--epochs", type=click.IntRange(1), default=8, show_default=True)
 @click.option("--seed", type=int, default=0, show_default=True)
-@click.option("--gsd", "model_gsd", type=FiniteRange(0.05, 0.5), default=0.2, show_default=True)
-@click.option("--crop-m", type=FiniteRange(4, 64), default=16.0, show_default=True, help="Crop side (metres).")
+@click.option("--gsd", "model_gsd", type=FiniteRange(0.05, 0.5), default=None,
+              help="Model GSD (m/px) of the crops (default: the --init's, else 0.2).")
+@click.option("--crop-m", type=FiniteRange(4, 64), default=None,
+              help="Crop side (metres; default: the --init's, else 16).")
+@click.option("--lr", type=FiniteRange(0, min_open=True), default=3e-3, show_default=True,
+              help="Peak learning rate (one-cycle); lower it (e.g. 1e-3) to fine-tune an --init.")
+@click.option("--init", type=click.Path(dir_okay=False), default=None,
+              help="Classifier ONNX to fine-tune instead of training from scratch (e.g. the shipped "
+                   "zebra_gis/models/classifier.onnx on your own tiles); its GSD, crop and width are kept.")
 @click.option("--split-seed", type=int, default=0, show_default=True,
               help="Seed of the spatial Poznań split (kept apart from --seed: same validation tiles).")
 @click.option("--split-cache", type=click.Path(dir_okay=False), default=None, help="JSON cache of the spatial split.")
@@ -880,14 +887,14 @@ def average_detectors_command(states, like, out, width, poznan, synthetic_val, s
 @click.pass_context
 @command_errors
 def train_classifier_command(ctx, poznan, synthetic, synthetic_val, detector, out, epochs, seed, model_gsd, crop_m,
-                             split_seed, split_cache, max_steps, threads, log_file, mine_at,
+                             lr, init, split_seed, split_cache, max_steps, threads, log_file, mine_at,
                              hard_negative_weight, crossing_class, tile_gsd, keep_split, model_version) -> None:
     """Train the verification classifier (needs the [train] extra) and export ONNX."""
     from zebra_gis.training.classifier import train_classifier
 
     s = train_classifier(out=out, poznan=poznan, synthetic=list(synthetic), synthetic_val=list(synthetic_val),
                          detector=detector, epochs=epochs, seed=seed, model_gsd=model_gsd, crop_size_m=crop_m,
-                         split_seed=split_seed, split_cache=split_cache, max_steps=max_steps, threads=threads,
+                         lr=lr, init=init, split_seed=split_seed, split_cache=split_cache, max_steps=max_steps, threads=threads,
                          log_file=log_file, mine_at=mine_at, hard_negative_weight=hard_negative_weight,
                          crossing_class=crossing_class, tile_gsd=tile_gsd, keep_split=keep_split,
                          model_version=model_version, progress=ctx.obj["progress"])

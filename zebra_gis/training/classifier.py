@@ -26,7 +26,7 @@ import shapely.affinity
 from affine import Affine
 from shapely.geometry import Point, Polygon
 
-from zebra_gis.errors import EmptyAreaError, OptionError
+from zebra_gis.errors import EmptyAreaError, InputFileNotFoundError, ModelError, OptionError
 from zebra_gis.progress import ProgressCallback, report
 from zebra_gis.training.augment import AugmentConfig, geometric_matrix, photometric, warp_sample
 from zebra_gis.training.data import (
@@ -39,6 +39,8 @@ from zebra_gis.training.data import (
     tile_split,
 )
 from zebra_gis.training.detector import (
+    _CALIBRATION_BATCHES,
+    _CALIBRATION_STREAM,
     MEAN,
     STD,
     check_number,
@@ -248,6 +250,48 @@ def _crops(rng, samples, cands, size: int, cfg: AugmentConfig | None, jitter_px:
     return x
 
 
+#: Settings of a classifier trained from scratch (an ``init`` gives its own).
+_SETTING_DEFAULTS = {"model_gsd": 0.2, "crop_size_m": 16.0, "width": (16, 32, 48, 64)}
+
+
+def _read_init(init: str | os.PathLike) -> dict[str, Any]:
+    """The state, width, settings and provenance of a classifier ONNX to start from."""
+    import hashlib
+
+    from zebra_gis.models.runtime import OnnxModel
+    from zebra_gis.training.nets import classifier_state_from_onnx
+
+    path = Path(init)
+    if not path.is_file():
+        raise InputFileNotFoundError(f"--init {path}: no such file (give a classifier .onnx written by "
+                                     "train-classifier, e.g. the shipped zebra_gis/models/classifier.onnx)")
+    state, width = classifier_state_from_onnx(path)  # names the problem: not ONNX, a detector, no CropClassifier
+    md = OnnxModel(path, threads=1).metadata
+    settings = {}
+    for key, get in (("model_gsd", lambda: float(md["gsd_m"])), ("crop_size_m", lambda: float(md["crop_size_m"]))):
+        try:  # each on its own: one missing key does not drop the other
+            settings[key] = get()
+        except (KeyError, TypeError, ValueError):
+            pass
+    info = {"init": path.name, "sha256_16": hashlib.sha256(path.read_bytes()).hexdigest()[:16],
+            "version": md.get("version")}
+    return {"state": state, "width": width, "settings": settings, "info": info}
+
+
+def _settings(start: dict[str, Any] | None, **given: Any) -> tuple[Any, Any, Any]:
+    """``model_gsd, crop_size_m, width``: each as given, else the ``init``'s, else the defaults."""
+    known = {} if start is None else {**start["settings"], "width": start["width"]}
+    out = []
+    for key in ("model_gsd", "crop_size_m", "width"):
+        value = given[key]
+        if value is None:
+            value = known.get(key, _SETTING_DEFAULTS[key])
+            if start is not None:
+                log.info("%s %s from --init %s", key, value, start["info"]["init"])
+        out.append(value)
+    return tuple(out)
+
+
 def train_classifier(
     *,
     out: str | os.PathLike,
@@ -257,11 +301,12 @@ def train_classifier(
     detector: str | os.PathLike | None = None,
     epochs: int = 8,
     seed: int = 0,
-    model_gsd: float = 0.2,
-    crop_size_m: float = 16.0,
+    model_gsd: float | None = None,
+    crop_size_m: float | None = None,
     batch_size: int = 64,
     lr: float = 3e-3,
-    width: tuple[int, int, int, int] = (16, 32, 48, 64),
+    width: tuple[int, int, int, int] | None = None,
+    init: str | os.PathLike | None = None,
     val_fraction: float = 0.2,
     split_seed: int = 0,
     split_cache: str | os.PathLike | None = None,
@@ -309,15 +354,24 @@ def train_classifier(
         Passes over the training candidates (one augmented crop per candidate and epoch).
     seed : int, keyword-only
         Seed of everything (candidates, data order, augmentation, initialisation).
-    model_gsd : float, keyword-only
-        Model ground sampling distance (m/px) of the crops.
-    crop_size_m : float, keyword-only
+    model_gsd : float, optional, keyword-only
+        Model ground sampling distance (m/px) of the crops; default ``init``'s, else 0.2.
+    crop_size_m : float, optional, keyword-only
         Crop side (metres); the crop is ``crop_size_m / model_gsd`` px, rounded up to an even
-        number (16 m at 0.2 m/px: 80 px), and the metadata records the side actually used.
+        number (16 m at 0.2 m/px: 80 px), and the metadata records the side actually used;
+        default ``init``'s, else 16.
     batch_size, lr : int, float, keyword-only
-        Optimiser settings (AdamW, one-cycle schedule).
-    width : tuple of int, keyword-only
-        Channels of the :class:`~zebra_gis.training.nets.CropClassifier` stages.
+        Optimiser settings (AdamW, one-cycle schedule); a fine-tune from ``init`` wants a lower
+        ``lr`` (e.g. 1e-3).
+    width : tuple of int, optional, keyword-only
+        Channels of the :class:`~zebra_gis.training.nets.CropClassifier` stages; default
+        ``init``'s, else (16, 32, 48, 64).
+    init : path, optional, keyword-only
+        Classifier ONNX to start from instead of random weights (fine-tuning, e.g. the shipped
+        ``zebra_gis/models/classifier.onnx`` on one's own city's tiles): its weights are read back
+        (:func:`~zebra_gis.training.nets.classifier_state_from_onnx`), its batch norms calibrated
+        on training crops (the function it computes kept), and its GSD, crop and width are the
+        defaults of this run. ``training.init`` in the metadata names it (file, hash, version).
     val_fraction : float, keyword-only
         Share of Poznań tiles (whole spatial groups) kept for validation.
     split_seed : int, keyword-only
@@ -369,10 +423,10 @@ def train_classifier(
         ``poznan`` and no ``synthetic``, ``val_fraction`` outside [0, 1), ``crossing_class`` < 0,
         ``tile_gsd`` outside [0.01, 5].
     ModelError
-        ``detector`` is not a detector (a crossing classifier, say), checked before any data is
-        loaded too.
+        ``detector`` is not a detector (a crossing classifier, say), or ``init`` not a classifier
+        ONNX (or not of ``width``), checked before any data is loaded too.
     InputFileNotFoundError
-        ``detector`` or a data folder does not exist.
+        ``detector``, ``init`` or a data folder does not exist.
     EmptyAreaError
         The folders hold no training image, or ``poznan``'s labels no polygon of ``crossing_class``.
     """
@@ -380,7 +434,12 @@ def train_classifier(
 
     from zebra_gis.detect import Detector
     from zebra_gis.training.export import export_onnx
-    from zebra_gis.training.nets import ClsExportWrapper, CropClassifier, count_params
+    from zebra_gis.training.nets import (
+        ClsExportWrapper,
+        CropClassifier,
+        calibrate_batchnorm,
+        count_params,
+    )
 
     if poznan is None and not synthetic:
         raise OptionError("no training data: pass --poznan and/or --synthetic folders")
@@ -391,7 +450,12 @@ def train_classifier(
     from zebra_gis.export.atomic import check_output_path
 
     check_output_path(out, overwrite=True, option="--out", create_parent=True, suffixes=(".onnx",))  # before hours of work
+    start = _read_init(init) if init is not None else None  # a detector or text file fails now
+    model_gsd, crop_size_m, width = _settings(start, model_gsd=model_gsd, crop_size_m=crop_size_m, width=width)
     width = check_width(width)
+    if start is not None and tuple(width) != tuple(start["width"]):
+        raise ModelError(f"--init {init} is a CropClassifier of width {list(start['width'])}, not {list(width)}: "
+                         "leave width out to fine-tune it")
     lr = check_number("lr", lr, low=0, low_open=True, example="3e-3")
     epochs = check_number("epochs", epochs, option="--epochs", low=1, integer=True, example="8")
     batch_size = check_number("batch_size", batch_size, low=1, integer=True, example="64")
@@ -461,6 +525,21 @@ def train_classifier(
 
     net = CropClassifier(width=width)
     n_params = count_params(net)
+    init_info = None
+    if start is not None:
+        net.load_state_dict(start["state"])
+        # folded weights: the batch norms are identities; give them the statistics of augmented
+        # training crops, keeping the eval-mode function (as train_detector does for an ONNX init)
+        calib_rng = np.random.default_rng([seed, _CALIBRATION_STREAM])
+        mean_t, std_t = torch.tensor(MEAN).view(1, 3, 1, 1), torch.tensor(STD).view(1, 3, 1, 1)
+        batches = []
+        for _ in range(_CALIBRATION_BATCHES):
+            idx = calib_rng.choice(len(tr_c), size=min(batch_size, len(tr_c)), replace=False)
+            xs = _crops(calib_rng, train, [tr_c[i] for i in idx], size, AugmentConfig(), 0.5 / model_gsd)
+            batches.append((torch.from_numpy(xs) - mean_t) / std_t)
+        init_info = {**start["info"], "batchnorm_calibration": {"batches": len(batches),
+                                                                **calibrate_batchnorm(net, batches)}}
+        emit({"event": "init", **init_info})
     steps_per_epoch = math.ceil(len(tr_c) / batch_size)
     total = steps_per_epoch * epochs if max_steps is None else min(max_steps, steps_per_epoch * epochs)
     opt = torch.optim.AdamW(net.parameters(), lr=lr, weight_decay=1e-4)
@@ -547,7 +626,7 @@ def train_classifier(
                      "pos_weight": round(float(pos_weight), 3), "train_seconds": round(train_s, 1),
                      "hard_negatives_from": Path(detector).name if detector else None,
                      "hard_negatives_mined_at": mine_at if detector else None,
-                     "hard_negative_weight": hard_negative_weight, "threads": threads},
+                     "hard_negative_weight": hard_negative_weight, "threads": threads, "init": init_info},
         "trained_at": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
         "seed": seed,
         "val_metrics": val_metrics,

@@ -24,8 +24,8 @@ from torch.nn import functional as F  # noqa: N812
 from zebra_gis.errors import ModelError
 
 __all__ = ["CrossingSegNet", "CropClassifier", "SegExportWrapper", "ClsExportWrapper", "calibrate_batchnorm",
-           "count_params", "fold_batchnorm", "has_folded_batchnorm", "state_from_onnx", "stride_of_state",
-           "width_of_state"]
+           "classifier_state_from_onnx", "count_params", "fold_batchnorm", "has_folded_batchnorm", "state_from_onnx",
+           "stride_of_state", "width_of_state"]
 
 
 def count_params(model: nn.Module) -> int:
@@ -391,6 +391,96 @@ def width_stride_of_architecture(architecture: Any) -> tuple[tuple[int, ...], in
     return tuple(int(v) for v in found.group(1).split(",")), int(found.group(2) or 4)
 
 
+def _load_onnx(path: Path, fix: str) -> tuple[Any, dict[str, Any]]:
+    """The ONNX model in ``path`` and its metadata (text values); a :class:`ModelError` ending in
+    ``fix`` when it is not a readable ONNX model."""
+    import onnx
+
+    try:
+        model = onnx.load(str(path))
+    except Exception as exc:  # noqa: BLE001 - protobuf / IO errors of any kind: name the file
+        raise ModelError(f"{path}: not a readable ONNX model ({type(exc).__name__}); {fix}") from None
+    return model, {p.key: p.value for p in model.metadata_props}
+
+
+def _not_this_kind(path: Path, meta: dict[str, Any], *, kind: str, why: str, fix: str) -> ModelError:
+    """The error for an ONNX file that is not a ``kind`` export: it names the other kind when the
+    metadata tells it (a classifier given as a detector, say), else ``why``."""
+    from zebra_gis.models.runtime import MODEL_KINDS, model_kind
+
+    found, evidence = model_kind({k: _json_or_text(v) for k, v in meta.items()})
+    if found is not None and found != kind:
+        why = f"it is a {MODEL_KINDS[found]} ({evidence})"
+    return ModelError(f"{path}: not a zebra_gis {kind} export: {why}; {fix}")
+
+
+def _state_from_graph(model: Any, net: nn.Module, path: Path) -> dict[str, torch.Tensor]:
+    """``net``'s state dict with every convolution (and a ``fc`` linear layer) taken from the ONNX
+    ``model``: folded convolutions and identity batch norms (see :func:`fold_batchnorm`).
+
+    Convolutions are matched to the net's layers by their shape, stride and dilation, in graph
+    order; a linear layer by its weight's shape (a ``Gemm`` node)."""
+    from onnx import numpy_helper
+
+    stride = f", out_stride={net.out_stride}" if hasattr(net, "out_stride") else ""
+    label = f"{type(net).__name__}(width={list(net.width)}{stride})"
+    inits = {t.name: numpy_helper.to_array(t) for t in model.graph.initializer}
+    consts = {}
+    for node in model.graph.node:  # some exporters store weights as Constant nodes
+        if node.op_type == "Constant":
+            for a in node.attribute:
+                if a.name == "value":
+                    consts[node.output[0]] = numpy_helper.to_array(a.t)
+    tensors = {**consts, **inits}
+
+    def signature(shape, stride, dilation) -> tuple:
+        return tuple(int(v) for v in shape), int(stride), int(dilation)
+
+    found: dict[tuple, list[tuple[Any, Any]]] = {}
+    for node in model.graph.node:
+        if node.op_type not in ("Conv", "Gemm"):
+            continue
+        attrs = {a.name: list(a.ints) for a in node.attribute if a.ints}
+        w = tensors.get(node.input[1])
+        b = tensors.get(node.input[2]) if len(node.input) > 2 else None
+        if w is None:
+            raise ModelError(f"{path}: layer {node.name!r} has no stored weights")
+        if node.op_type == "Gemm":  # torch's Linear: y = x·Wᵀ + b (transB=1)
+            trans_b = any(a.name == "transB" and a.i == 1 for a in node.attribute)
+            sig = ("linear", tuple(int(v) for v in (w.shape if trans_b else w.T.shape)))
+            w = w if trans_b else w.T
+        else:
+            sig = signature(w.shape, attrs.get("strides", [1])[0], attrs.get("dilations", [1])[0])
+        found.setdefault(sig, []).append((w, b))
+    fold_batchnorm(net)  # identity batch norms: their bias takes the folded shift
+    state = {k: v.clone() for k, v in net.state_dict().items()}
+    used: dict[tuple, int] = {}
+    for name, mod in net.named_modules():
+        if isinstance(mod, nn.Conv2d):
+            sig = signature(mod.weight.shape, mod.stride[0], mod.dilation[0])
+        elif isinstance(mod, nn.Linear):
+            sig = ("linear", tuple(mod.weight.shape))
+        else:
+            continue
+        k = used.get(sig, 0)
+        if k >= len(found.get(sig, [])):
+            shape = list(sig[1] if sig[0] == "linear" else sig[0])
+            raise ModelError(f"{path}: no {'linear layer' if sig[0] == 'linear' else 'convolution'} of shape "
+                             f"{shape} for layer {name} of {label}")
+        w, b = found[sig][k]
+        used[sig] = k + 1
+        state[f"{name}.weight"] = torch.from_numpy(np.array(w, dtype=np.float32))
+        bias = np.zeros(w.shape[0], np.float32) if b is None else np.array(b, dtype=np.float32).reshape(-1)
+        if mod.bias is not None:
+            state[f"{name}.bias"] = torch.from_numpy(bias)
+        else:  # a ConvBNAct convolution: the folded shift is the identity batch norm's bias
+            state[f"{name.rsplit('.', 1)[0]}.1.bias"] = torch.from_numpy(bias)
+    extra = sum(len(v) for v in found.values()) - sum(used.values())
+    if extra:
+        raise ModelError(f"{path}: {extra} layer(s) left over after matching the layers of {label}")
+    return state
+
+
 def state_from_onnx(path: str | Path) -> tuple[dict[str, torch.Tensor], tuple[int, int, int, int], int]:
     """Read a :class:`CrossingSegNet` state dict back from an exported detector ONNX file.
 
@@ -422,77 +512,58 @@ def state_from_onnx(path: str | Path) -> tuple[dict[str, torch.Tensor], tuple[in
     ModelError
         If the file is not an ONNX model or not a CrossingSegNet detector export.
     """
-
-    import onnx
-    from onnx import numpy_helper
-
     path = Path(path)
-    try:
-        model = onnx.load(str(path))
-    except Exception as exc:  # noqa: BLE001 - protobuf / IO errors of any kind: name the file
-        raise ModelError(f"{path}: not a readable ONNX model ({type(exc).__name__}); give a detector .onnx "
-                         "written by train-detector or a .pt of --save-state") from None
-    meta = {p.key: p.value for p in model.metadata_props}
+    fix = "give a detector .onnx (e.g. the shipped detector.onnx) or a .pt of --save-state"
+    model, meta = _load_onnx(path, fix)
     found = width_stride_of_architecture(meta.get("architecture", ""))
     if not found:
-        from zebra_gis.models.runtime import MODEL_KINDS, model_kind
-
-        kind, evidence = model_kind({k: _json_or_text(v) for k, v in meta.items()})
-        why = (f"it is a {MODEL_KINDS[kind]} ({evidence})" if kind == "classifier" else
-               "its metadata 'architecture' does not name a CrossingSegNet width and stride")
-        raise ModelError(f"{path}: not a zebra_gis detector export: {why}; give a detector .onnx (e.g. the "
-                         "shipped detector.onnx) or a .pt of --save-state")
+        raise _not_this_kind(path, meta, kind="detector", fix=fix,
+                             why="its metadata 'architecture' does not name a CrossingSegNet width and stride")
     width, out_stride = found
     if len(width) != 4:
         raise ModelError(f"{path}: architecture width {list(width)} does not have 4 entries")
-    inits = {t.name: numpy_helper.to_array(t) for t in model.graph.initializer}
-    consts = {}
-    for node in model.graph.node:  # some exporters store weights as Constant nodes
-        if node.op_type == "Constant":
-            for a in node.attribute:
-                if a.name == "value":
-                    consts[node.output[0]] = numpy_helper.to_array(a.t)
-    tensors = {**consts, **inits}
-
-    def signature(shape, stride, dilation) -> tuple:
-        return tuple(int(v) for v in shape), int(stride), int(dilation)
-
-    found_convs: dict[tuple, list[tuple[Any, Any]]] = {}
-    for node in model.graph.node:
-        if node.op_type != "Conv":
-            continue
-        attrs = {a.name: list(a.ints) for a in node.attribute if a.ints}
-        w = tensors.get(node.input[1])
-        b = tensors.get(node.input[2]) if len(node.input) > 2 else None
-        if w is None:
-            raise ModelError(f"{path}: convolution {node.name!r} has no stored weights")
-        sig = signature(w.shape, attrs.get("strides", [1])[0], attrs.get("dilations", [1])[0])
-        found_convs.setdefault(sig, []).append((w, b))
     net = CrossingSegNet(width=width, out_stride=out_stride)  # type: ignore[arg-type]
-    fold_batchnorm(net)  # identity batch norms: their bias takes the folded shift
-    state = {k: v.clone() for k, v in net.state_dict().items()}
-    used: dict[tuple, int] = {}
-    for name, mod in net.named_modules():
-        if not isinstance(mod, nn.Conv2d):
-            continue
-        sig = signature(mod.weight.shape, mod.stride[0], mod.dilation[0])
-        k = used.get(sig, 0)
-        if k >= len(found_convs.get(sig, [])):
-            raise ModelError(f"{path}: no convolution of shape {list(sig[0])} for layer {name} of "
-                             f"CrossingSegNet(width={list(width)}, out_stride={out_stride})")
-        w, b = found_convs[sig][k]
-        used[sig] = k + 1
-        state[f"{name}.weight"] = torch.from_numpy(np.array(w, dtype=np.float32))
-        bias = np.zeros(w.shape[0], np.float32) if b is None else np.array(b, dtype=np.float32)
-        if mod.bias is not None:
-            state[f"{name}.bias"] = torch.from_numpy(bias)
-        else:  # a ConvBNAct convolution: the folded shift is the identity batch norm's bias
-            state[f"{name.rsplit('.', 1)[0]}.1.bias"] = torch.from_numpy(bias)
-    extra = sum(len(v) for v in found_convs.values()) - sum(used.values())
-    if extra:
-        raise ModelError(f"{path}: {extra} convolution(s) left over after matching the layers of "
-                         f"CrossingSegNet(width={list(width)}, out_stride={out_stride})")
-    return state, width, out_stride  # type: ignore[return-value]
+    return _state_from_graph(model, net, path), width, out_stride  # type: ignore[return-value]
+
+
+def classifier_state_from_onnx(path: str | Path) -> tuple[dict[str, torch.Tensor], tuple[int, int, int, int]]:
+    """Read a :class:`CropClassifier` state dict back from an exported classifier ONNX file.
+
+    As :func:`state_from_onnx` for the detector: folded convolutions and identity batch norms, so
+    that the net computes the ONNX model's function in eval mode (give the batch norms data
+    statistics with :func:`calibrate_batchnorm` before fine-tuning; ``train_classifier`` does).
+
+    Parameters
+    ----------
+    path : path
+        A classifier ONNX written by ``train-classifier`` (for instance the shipped
+        ``zebra_gis/models/classifier.onnx``).
+
+    Returns
+    -------
+    state : dict
+        ``state_dict()`` of a CropClassifier.
+    width : tuple of int
+        Its channels at strides 2, 4, 8, 16.
+
+    Raises
+    ------
+    ModelError
+        If the file is not an ONNX model or not a CropClassifier export.
+    """
+    import re
+
+    path = Path(path)
+    fix = "give a classifier .onnx written by train-classifier (e.g. the shipped classifier.onnx)"
+    model, meta = _load_onnx(path, fix)
+    found = re.search(r"CropClassifier\(width=\[([\d,\s]+)\]\)", str(meta.get("architecture", "")))
+    if not found:
+        raise _not_this_kind(path, meta, kind="classifier", fix=fix,
+                             why="its metadata 'architecture' does not name a CropClassifier width")
+    width = tuple(int(v) for v in found.group(1).split(","))
+    if len(width) != 4:
+        raise ModelError(f"{path}: architecture width {list(width)} does not have 4 entries")
+    return _state_from_graph(model, CropClassifier(width=width), path), width  # type: ignore[arg-type,return-value]
 
 
 class SegExportWrapper(nn.Module):
