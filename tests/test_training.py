@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -918,8 +920,13 @@ def test_training_seed_does_not_move_the_poznan_split(synth_folder, tmp_path):
     first = json.loads(cache.read_text())
     train_detector(out=tmp_path / "b.onnx", seed=5, **kw)
     assert json.loads(cache.read_text()) == first and first["seed"] == 0
-    train_detector(out=tmp_path / "c.onnx", seed=5, split_seed=3, **kw)
+    c = train_detector(out=tmp_path / "c.onnx", seed=5, split_seed=3, **kw)
     assert json.loads(cache.read_text())["seed"] == 3
+    # the metadata say which split it was: its seed, share and held-out tiles
+    summary = c["data"]["poznan"]["split"]
+    assert (summary["seed"], summary["val_fraction"]) == (3, 0.5)
+    val = "\n".join(sorted(f"{Path(v).parent.name}/{Path(v).name}" for v in json.loads(cache.read_text())["val"]))
+    assert summary["val_sha256_16"] == hashlib.sha256(val.encode()).hexdigest()[:16]
 
 
 def test_unwritable_log_file_fails_before_training(synth_folder, tmp_path):
@@ -1014,9 +1021,19 @@ def test_a_city_of_ones_own_trains_with_its_class_id_split_and_version(synth_fol
     assert pz["train_crossings"] > 0 and pz["val_crossings"] > 0 and pz["split"]["method"] == "folders"
     md = Detector(tmp_path / "d.onnx").metadata
     assert md["version"] == "city-0.1" and "'city'" in md["license_note"] and "Poznan" not in md["license_note"]
+    # which tiles were held out (a hash of their split/name list) and the software it was made with
+    val = sorted(f"val/{p.name}" for p in (root / "images" / "val").iterdir())
+    assert pz["split"]["val_sha256_16"] == hashlib.sha256("\n".join(val).encode()).hexdigest()[:16]
+    import cv2
+    import torch
+
+    assert md["software"]["torch"] == torch.__version__ and md["software"]["opencv"] == cv2.__version__
+    assert set(md["software"]) == {"python", "zebra_gis", "torch", "numpy", "opencv", "onnx", "onnxruntime"}
     c = train_classifier(out=tmp_path / "c.onnx", poznan=root, epochs=1, max_steps=1, batch_size=4,
                          crossing_class=0, keep_split=True, model_version="city-cls-0.1")
     assert c["data"]["poznan"]["val_tiles"] == 1
+    assert c["data"]["poznan"]["split"]["val_sha256_16"] == pz["split"]["val_sha256_16"]
+    assert Classifier(tmp_path / "c.onnx").metadata["software"] == md["software"]
     # box labels (YOLO detection format) are not polygons: said so, not trained on as no crossing
     boxes = _own_city(synth_folder, tmp_path / "boxes", cls=2, boxes=True)
     with pytest.raises(EmptyAreaError, match=r"YOLO box lines.*YOLO-seg polygons"):

@@ -7,6 +7,7 @@ and a rasterised target mask. Loading is deterministic (sorted file lists).
 
 from __future__ import annotations
 
+import hashlib
 import json
 import logging
 import math
@@ -510,13 +511,20 @@ def tile_split(root: str | Path, *, keep_split: bool, val_fraction: float, seed:
         imgs = imgs[:max_images]
     check_crossing_labels([_poznan_label(p) for p in imgs], crossing_class, where=str(root))
     if not keep_split:
-        return spatial_split(imgs, val_fraction=val_fraction, seed=seed, cache=cache)
-    by = {name: [str(p) for p in imgs if p.parent.name == name] for name in ("train", "val")}
-    if not by["train"] or not by["val"]:
-        raise InputFileNotFoundError(f"{root} has no images/{'train' if not by['train'] else 'val'}/ tiles for "
-                                     "--keep-split; put the validation tiles in images/val/ or leave the split "
-                                     "to the spatial grouping")
-    return {**by, "summary": {"method": "folders", "train": len(by["train"]), "val": len(by["val"])}}
+        split = spatial_split(imgs, val_fraction=val_fraction, seed=seed, cache=cache)
+        split["summary"] = {**split["summary"], "seed": seed, "val_fraction": val_fraction}
+    else:
+        split = {name: [str(p) for p in imgs if p.parent.name == name] for name in ("train", "val")}
+        if not split["train"] or not split["val"]:
+            raise InputFileNotFoundError(f"{root} has no images/{'train' if not split['train'] else 'val'}/ tiles "
+                                         "for --keep-split; put the validation tiles in images/val/ or leave the "
+                                         "split to the spatial grouping")
+        split["summary"] = {"method": "folders", "train": len(split["train"]), "val": len(split["val"])}
+    # which tiles were held out (split/name, as benchmarks/data/poznan_val_tiles.txt lists them), checkable
+    # against another run's
+    names = "\n".join(sorted(f"{Path(v).parent.name}/{Path(v).name}" for v in split["val"]))
+    split["summary"]["val_sha256_16"] = hashlib.sha256(names.encode()).hexdigest()[:16]
+    return split
 
 
 def load_poznan(root: str | Path, *, model_gsd: float, images: list[Path] | None = None,

@@ -15,7 +15,7 @@ import torch
 
 from zebra_gis.errors import OutputError, exception_summary
 
-__all__ = ["export_onnx", "set_metadata", "single_channel_head"]
+__all__ = ["export_onnx", "set_metadata", "single_channel_head", "software_versions"]
 
 log = logging.getLogger(__name__)
 
@@ -145,6 +145,28 @@ def single_channel_head(model: Any) -> bool:
     return True
 
 
+def software_versions() -> dict[str, str]:
+    """Versions of the software a model is trained and exported with (recorded in its metadata as
+    ``software``: a rerun that does not reproduce the weights can be told apart by them).
+
+    Returns
+    -------
+    dict
+        ``python``, ``zebra_gis``, ``torch``, ``numpy``, ``opencv``, ``onnx`` and ``onnxruntime``.
+    """
+    import platform
+
+    import cv2
+    import onnx
+    import onnxruntime
+
+    import zebra_gis
+
+    return {"python": platform.python_version(), "zebra_gis": zebra_gis.__version__, "torch": torch.__version__,
+            "numpy": np.__version__, "opencv": cv2.__version__, "onnx": onnx.__version__,
+            "onnxruntime": onnxruntime.__version__}
+
+
 def export_onnx(module: torch.nn.Module, example: torch.Tensor, out: str | os.PathLike,
                 metadata: dict[str, Any], *, spatial_dynamic: bool = True, opset: int = 17) -> Path:
     """Export ``module`` (eval mode, CPU) to ``out`` atomically with ``metadata``.
@@ -163,7 +185,8 @@ def export_onnx(module: torch.nn.Module, example: torch.Tensor, out: str | os.Pa
         ONNX file to write (its folder is created); the graph's input is named ``image``, its
         output ``output``.
     metadata : dict
-        Written as the model's ``metadata_props`` (values JSON-encoded unless strings).
+        Written as the model's ``metadata_props`` (values JSON-encoded unless strings), with
+        ``software`` set to this export's :func:`software_versions`.
     spatial_dynamic : bool, keyword-only
         Make the height and width axes of the input and output dynamic (else only the batch axis).
     opset : int, keyword-only
@@ -207,7 +230,7 @@ def export_onnx(module: torch.nn.Module, example: torch.Tensor, out: str | os.Pa
         # one read and one write of the exported graph: the head reshape and the metadata together
         model = onnx.load(str(tmp))
         single_channel_head(model)
-        _put_metadata(model, metadata)
+        _put_metadata(model, {**metadata, "software": software_versions()})  # this export's (an average's too)
         onnx.checker.check_model(model)
         onnx.save(model, str(tmp))
         os.replace(tmp, out)
