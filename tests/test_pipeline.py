@@ -98,6 +98,11 @@ def test_crossing_attributes(result):
     assert ((ver.block_a != ver.block_b) | (ver.loc_rule == "both_sides")).all()
     assert sorted(result.layers["crossing_links"].crossing_id) == sorted(ver.crossing_id)
     assert (ver.dist_to_road_m <= ver.road_width_m / 2 + 1.0).all()
+    # where each road width comes from (the sample's streets have no width tags: class defaults)
+    assert set(c.road_width_source) <= {"osm_width", "osm_width_lanes", "lanes", "default"}
+    assert (ver.road_width_source == "default").mean() >= 0.5
+    assert set(c.orientation_method) <= {"default", "road"}
+    assert (c.orientation_method == "road").equals(~(c.orientation_confidence > 0))
     assert set(c.osm_status) <= {"mapped", "new"}
     # the sample's crossings come from OSM nodes: most verified ones are already mapped
     assert (ver.osm_status == "mapped").mean() >= 0.7

@@ -190,7 +190,7 @@ def test_roads_are_undirected_and_complete(paris: R.RoadModel) -> None:
     assert roads["highway"].map(type).eq(str).all()
     assert roads["oneway"].map(type).eq(bool).all()
     assert roads["lanes"].dtype == float
-    assert set(roads["width_source"]) <= {"osm_width", "lanes", "default"}
+    assert set(roads["width_source"]) <= {"osm_width", "osm_width_lanes", "lanes", "default"}
 
 
 def test_road_bearings_match_geod(monaco: R.RoadModel) -> None:
@@ -210,15 +210,15 @@ def test_road_bearings_match_geod(monaco: R.RoadModel) -> None:
 
 def test_grid_widths_bearings_and_directions(grid) -> None:
     model, _ = grid
-    # the four corners have 2 streets: simplification merges the two segments meeting there,
-    # except at the corners of the one-way street H2 (directions differ): 12 - 2 = 10 segments
-    assert len(model.roads) == 10
+    # the four corners have 2 streets, but simplification keeps them apart: their class, width or
+    # lanes differ (merged, H0's 7.5 m became the width of the primary V0's corner segment too)
+    assert len(model.roads) == 12
     single = model.roads["osm_way_ids"].map(len) == 1
-    assert (~single).sum() == 2
-    roads = model.roads[single]
+    assert single.all()
+    roads = model.roads
     by_name = roads.groupby("name")
     # width from OSM "7.5 m", from lanes 3 x 3 m, from the class table
-    h0 = model.roads[model.roads["osm_way_ids"].map(lambda ids: ids[0] == 1)]  # merged with V0 / V2
+    h0 = model.roads[model.roads["osm_way_ids"].map(lambda ids: ids[0] == 1)]
     assert len(h0) == 2 and set(h0["width_m"]) == {7.5} and set(h0["width_source"]) == {"osm_width"}
     assert set(by_name.get_group("H2")["width_m"]) == {9.0}
     assert set(by_name.get_group("H2")["width_source"]) == {"lanes"}
@@ -233,7 +233,6 @@ def test_grid_widths_bearings_and_directions(grid) -> None:
     assert np.all(np.abs(ew - 90) < 0.05)
     # single segments are 100 m (H1 was split by the signal node, simplification re-merged it)
     assert np.allclose(roads["length_m"], 100.0, atol=0.05)
-    assert np.allclose(model.roads.loc[~single, "length_m"], 200.0, atol=0.05)
 
 
 # --- intersections -----------------------------------------------------------------------------
@@ -249,9 +248,10 @@ def test_grid_intersections(grid) -> None:
     assert centre["highway_classes"] == ["residential"]
     assert centre["traffic_signals"]  # signal node 5 m away, within 1.5 x tolerance
     assert inter["traffic_signals"].sum() == 1
-    # V0 is primary: its T-junction, and the T-junction of H0 whose merged corner segment is V0+H0
+    # V0 is primary: its T-junction only (H0's T-junction has no primary arm: its corner segment
+    # is no longer merged with V0's)
     west = inter[[("primary" in h) for h in inter["highway_classes"]]]
-    assert sorted(n for ids in west["osm_node_ids"] for n in ids) == [1001, 1010]
+    assert sorted(n for ids in west["osm_node_ids"] for n in ids) == [1001]
     assert all(h == ["primary", "residential"] for h in west["highway_classes"])
     # positions: the centre lies on node (1, 1)
     lon, lat = pyproj.Transformer.from_crs(model.crs, 4326, always_xy=True).transform(centre.geometry.x, centre.geometry.y)
@@ -485,3 +485,31 @@ def test_the_road_model_does_not_depend_on_python_s_string_hashing() -> None:
         assert r.returncode == 0, r.stderr
         outs.add(r.stdout)
     assert len(outs) == 1
+
+
+def test_a_segment_has_the_width_of_its_own_ways_whatever_the_clip() -> None:
+    """Simplification no longer merges ways whose class, width or lanes differ: on Mannerheimintie
+    (Helsinki) a 2-lane way merged into a 3-lane street was 9 m wide with one clip and 12 m with a
+    smaller one (the widest lanes of a longer merge); each way now has its own width in every clip,
+    and ``width:lanes`` (3.5|3.5|2.5) counts when there is no ``width``."""
+    assert R.parse_width_lanes("3.5|3.5|2.5") == pytest.approx(9.5)
+    assert R.parse_width_lanes(["bad", "3|3"]) == pytest.approx(6.0)
+    assert R.parse_width_lanes("3.5||3") is None and R.parse_width_lanes("none") is None
+    assert R.parse_width_lanes("30|30|30") is None  # 90 m: implausible
+    assert R.estimate_width("primary", None, "3", width_lanes="3.5|3.5|2.5") == (9.5, "osm_width_lanes")
+    assert R.estimate_width("primary", "8", "3", width_lanes="3.5|3.5|2.5") == (8.0, "osm_width")
+
+    def width_by_way(model: R.RoadModel) -> dict[int, set[float]]:
+        out: dict[int, set[float]] = {}
+        for ids, w in zip(model.roads.osm_way_ids, model.roads.width_m, strict=True):
+            for i in ids:
+                out.setdefault(int(i), set()).add(round(float(w), 3))
+        return out
+
+    whole = width_by_way(R.road_model_from_file(HELSINKI))
+    small = width_by_way(R.road_model_from_file(HELSINKI, bbox=(24.9380, 60.1668, 24.9434, 60.1695)))
+    shared = set(whole) & set(small)
+    assert len(shared) > 20
+    assert all(len(whole[i]) == 1 for i in whole)  # one width per way
+    assert {i for i in shared if whole[i] != small[i]} == set()
+    assert whole[81796302] == {6.0} and whole[217189185] == {9.5}  # lanes=2; width:lanes

@@ -54,10 +54,31 @@ def test_crossing_between_two_blocks_passes():
     # walking north: block_a is the one ahead (north)
     assert r.block_a == 1 and r.block_b == 2
     assert r.road_width_m == pytest.approx(10.0)
+    assert r.road_width_source == ""  # these roads do not say where their width comes from
     assert r.dist_to_road_m == pytest.approx(0.7, abs=1e-6)
     # asking for three blocks: the two are on both sides, and both stay (not block 1 twice)
     r3 = verify_location(_pts([(X0, Y0 + 0.7)], [0.0]), blocks=blocks, roads=roads, min_blocks=3).iloc[0]
     assert r3.loc_rule == "both_sides" and (r3.block_a, r3.block_b) == (1, 2)
+    roads["width_source"] = ["lanes", "default"]
+    roads.loc[0, "width_m"] = np.nan  # a road without a width: 7 m assumed, and said so
+    r4 = verify_location(_pts([(X0, Y0 + 0.7)], [0.0]), blocks=blocks, roads=roads).iloc[0]
+    assert (r4.road_width_m, r4.road_width_source) == (7.0, "assumed")
+    r4 = verify_location(_pts([(X0 + 150.5, Y0 + 50)], [90.0]), blocks=blocks, roads=roads).iloc[0]
+    assert (r4.road_width_m, r4.road_width_source) == (8.0, "default")
+
+
+def test_both_sides_names_the_block_beyond_each_kerb():
+    """A detection's centre just off the carriageway (within the on-street tolerance, 0.5 m into
+    the north block) of a 10 m street: the south block is beyond the 10 m radius, so both_sides
+    accepts it; its link joins the north and the south block (it was north to north), in walking
+    order, and square to the road without a bearing."""
+    roads, blocks = _scene()
+    north = (X0, Y0 + 5.5)
+    res = verify_location(_pts([north, north, north], [0.0, 180.0, np.nan]), blocks=blocks, roads=roads)
+    assert (res.loc_rule == "both_sides").all() and res.loc_valid.all() and (res.n_blocks_near == 1).all()
+    assert (res.block_a.iloc[0], res.block_b.iloc[0]) == (1, 2)  # walking north: block 1 ahead
+    assert (res.block_a.iloc[1], res.block_b.iloc[1]) == (2, 1)  # walking south
+    assert {res.block_a.iloc[2], res.block_b.iloc[2]} == {1, 2}
 
 
 def test_verification_reports_progress_and_can_be_cancelled():
@@ -294,3 +315,30 @@ def test_blocks_in_feet_or_web_mercator_are_refused():
             verify_location(pts.to_crs(crs), blocks=blocks.to_crs(crs), roads=roads.to_crs(crs))
         with pytest.raises(CRSError, match=f"the roads: .*{problem}"):
             blocks_from_roads(roads.assign(highway="residential").to_crs(crs))
+
+
+def test_a_detection_without_stripe_evidence_walks_square_to_the_road():
+    """Orientation confidence 0 (fewer than two stripes measured: a verified Monaco crossing
+    pointed 70° off its walking direction, its link 9.3 m across a 6 m street): the pipeline
+    drops its bearings before the location check (which then walks square to the road, not along
+    the wrong bearing) and gives it the road's direction after it, flagged ``"road"``. A measured
+    one keeps its own."""
+    from zebra_gis.pipeline import _bearings_from_road, _drop_unmeasured_bearings
+
+    roads, blocks = _scene()
+    pts = _pts([(X0, Y0 + 0.7), (X0 + 20, Y0 + 0.7)], [45.0, 10.0])
+    pts["stripe_bearing_deg"] = [135.0, 100.0]
+    pts["orientation_confidence"] = [0.0, 0.9]
+    pts["orientation_method"] = "default"
+    pts["band_measured"] = True
+    unmeasured = _drop_unmeasured_bearings(pts)
+    assert unmeasured.tolist() == [True, False]
+    out = verify_location(pts, blocks=blocks, roads=roads)
+    _bearings_from_road(out, unmeasured)
+    r0, r1 = out.iloc[0], out.iloc[1]
+    # the street runs east-west on the UTM grid: 89.5° true (grid convergence); walking square to it
+    assert r0.road_bearing_deg == pytest.approx(90.0, abs=1.0)
+    assert r0.crossing_bearing_deg == pytest.approx((r0.road_bearing_deg + 90.0) % 180.0, abs=1e-9)
+    assert r0.stripe_bearing_deg == pytest.approx(r0.road_bearing_deg, abs=1e-9)
+    assert r0.orientation_method == "road" and not r0.band_measured and r0.loc_valid
+    assert (r1.crossing_bearing_deg, r1.orientation_method, bool(r1.band_measured)) == (10.0, "default", True)

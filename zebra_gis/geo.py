@@ -739,15 +739,33 @@ def in_crs_of_blocks(gdf: Any, crs: Any, name: str) -> Any:
 UNKNOWN_WIDTH_M = 7.0
 
 
+def _widths_or_nan(roads: Any) -> np.ndarray:
+    """The ``width_m`` of each road as floats; NaN where it is missing, not a number or not positive."""
+    import pandas as pd
+
+    n = len(roads)
+    widths = (pd.to_numeric(pd.Series(np.asarray(roads["width_m"], dtype=object)), errors="coerce")
+              .to_numpy(dtype=float) if "width_m" in getattr(roads, "columns", ()) else np.full(n, np.nan))
+    return np.where(np.isfinite(widths) & (widths > 0), widths, np.nan)
+
+
+def width_sources(roads: Any) -> np.ndarray:
+    """Where each road's carriageway width comes from: its ``width_source`` (``osm_width``,
+    ``osm_width_lanes``, ``lanes``, ``default`` in a road model), empty without that column, and
+    ``assumed`` where :func:`carriageway_widths_m` stands in for a missing width."""
+    n = len(roads)
+    out = (np.asarray(roads["width_source"], dtype=object).copy() if "width_source" in getattr(roads, "columns", ())
+           else np.full(n, "", dtype=object))
+    out[np.isnan(_widths_or_nan(roads))] = "assumed"
+    return out
+
+
 def carriageway_widths_m(roads: Any, *, purpose: str) -> np.ndarray:
     """The ``width_m`` of each road as an array, :data:`UNKNOWN_WIDTH_M` where it is missing, not
     a number or not positive; a warning says how many roads took it (``purpose``: what for)."""
     n = len(roads)
-    import pandas as pd
-
-    widths = (pd.to_numeric(pd.Series(np.asarray(roads["width_m"], dtype=object)), errors="coerce")
-              .to_numpy(dtype=float) if "width_m" in getattr(roads, "columns", ()) else np.full(n, np.nan))
-    unknown = ~(np.isfinite(widths) & (widths > 0))
+    widths = _widths_or_nan(roads)
+    unknown = np.isnan(widths)
     if unknown.any():
         log.warning("%d of %d roads have no width_m; taken as %g m wide %s (a road model from zebra_gis.roads "
                     "gives every road one)", int(unknown.sum()), n, UNKNOWN_WIDTH_M, purpose)

@@ -84,7 +84,12 @@ BBox = tuple[float, float, float, float]
 WayFilter = Callable[[Mapping[str, str]], bool]
 
 #: Extra way/node tags osmnx should keep as graph attributes (besides its defaults).
-EXTRA_WAY_TAGS: tuple[str, ...] = ("width:carriageway", "embedded_rails", "railway")
+EXTRA_WAY_TAGS: tuple[str, ...] = ("width:carriageway", "width:lanes", "embedded_rails", "railway")
+
+#: Way tags whose change along a street ends a simplified segment (osmnx ``edge_attrs_differ``): a
+#: segment's width is then that of each of its ways, not the widest of the ways merged into it (a
+#: 2-lane way merged into a 3-lane street was 9 m wide, 12 m with a smaller clip's longer merge)
+SEGMENT_TAGS: tuple[str, ...] = ("highway", "width", "width:carriageway", "width:lanes", "lanes")
 EXTRA_NODE_TAGS: tuple[str, ...] = ("crossing", "traffic_signals")
 
 # --- network filters (Python versions of osmnx's Overpass filters) ------------------------------
@@ -486,7 +491,7 @@ class OsmData:
             try:
                 G = ox.graph_from_xml(tmp, simplify=False, retain_all=retain_all)
                 if simplify:  # a roundabout alone (its arms clipped off) stays: osmnx drops such rings
-                    G = ox.simplify_graph(G, remove_rings=False)
+                    G = ox.simplify_graph(G, remove_rings=False, edge_attrs_differ=list(SEGMENT_TAGS))
             except Exception as exc:  # osmnx has many failure types; report them as one
                 raise OSMError(
                     f"osmnx could not build a street graph from {self.stats.get('source')}: {exc}; "

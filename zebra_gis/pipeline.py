@@ -118,6 +118,7 @@ CROSSING_COLUMNS = (
     "block_b",
     "n_blocks_near",
     "road_width_m",
+    "road_width_source",
     "dist_to_road_m",
     "status",
     "verified",
@@ -604,7 +605,9 @@ def detect_crossings(
         _orient_rows(rows, method=orientation_method, times=times, progress=progress)
         t0 = time.perf_counter()
         crossings = _crossings_frame(rows, mcrs, source=str(getattr(src, "name", imagery)), model_version=model_version)
+        unmeasured = _drop_unmeasured_bearings(crossings)  # the location check then walks square to the road
         crossings = verify_location(crossings, blocks=model.blocks, roads=model.roads)
+        _bearings_from_road(crossings, unmeasured)
         crossings["cls_valid"] = (classifier_decision(crossings["cls_score"], threshold=cls_threshold)
                                   if cls_model is not None else True)
         crossings = decide(crossings, rule=rule)
@@ -768,6 +771,29 @@ def _process_chip(
         )
     times["orient_s"] += time.perf_counter() - td
     return ("processed" if min(cov, valid_frac) >= 0.999 else "partial"), found
+
+
+def _drop_unmeasured_bearings(crossings: gpd.GeoDataFrame) -> np.ndarray:
+    """Set the bearings of detections whose orientation has no stripe evidence (confidence 0: fewer
+    than two stripes, or no stripe fit) to NaN, in place; returns which rows they are. Their angle
+    can be anything (a verified crossing in Monaco pointed 70° off, one 0.3 m stripe measured)."""
+    unmeasured = ~(crossings["orientation_confidence"].to_numpy(dtype=float) > 0.0)
+    crossings.loc[unmeasured, ["crossing_bearing_deg", "stripe_bearing_deg"]] = np.nan
+    return unmeasured
+
+
+def _bearings_from_road(crossings: gpd.GeoDataFrame, unmeasured: np.ndarray) -> None:
+    """Give the ``unmeasured`` detections the direction of the road at them, in place: walking
+    square to it (``orientation_method`` ``"road"``, ``band_measured`` False); those without a
+    road keep NaN."""
+    road = crossings["road_bearing_deg"].to_numpy(dtype=float)
+    take = unmeasured & np.isfinite(road)
+    if take.any():
+        crossings.loc[take, "crossing_bearing_deg"] = np.mod(road[take] + 90.0, 180.0)
+        crossings.loc[take, "stripe_bearing_deg"] = np.mod(road[take], 180.0)
+        crossings.loc[take, "orientation_method"] = "road"
+        crossings.loc[take, "band_measured"] = False
+        log.info("%d detection(s) without measurable stripes: walking direction square to the road", int(take.sum()))
 
 
 #: A detection row's orientation window (with its chip's transform, CRS and the footprint's

@@ -42,6 +42,7 @@ __all__ = [
     "RoadModel",
     "parse_width_m",
     "parse_lanes",
+    "parse_width_lanes",
     "estimate_width",
     "normalise_crossing",
     "geodesic_bearings",
@@ -241,10 +242,44 @@ def parse_lanes(value: Any) -> float | None:
     return n
 
 
-def estimate_width(highway: str | None, width: Any = None, lanes: Any = None) -> tuple[float, str]:
-    """Carriageway width (m) and its source: ``"osm_width"``, ``"lanes"`` or ``"default"``.
+def parse_width_lanes(value: Any) -> float | None:
+    """Total width (m) of an OSM ``width:lanes`` value, the lanes' widths separated by ``|``
+    (``"3.5|3.5|2.5"``: 9.5).
 
-    ``width`` (parsed by :func:`parse_width_m`) wins; else ``lanes`` x :data:`LANE_WIDTH_M`; else
+    Parameters
+    ----------
+    value : str, list or None
+        The tag value as osmnx gives it; of a list (merged ways) the first that parses.
+
+    Returns
+    -------
+    float or None
+        The sum of the lanes' widths (each parsed by :func:`parse_width_m`), or None when the value
+        is missing, a lane's width does not parse (``"3.5||3"``, ``"none"``), or the total is
+        implausible (> 60 m).
+    """
+    if _is_missing(value):
+        return None
+    if isinstance(value, list | tuple):
+        for v in value:
+            w = parse_width_lanes(v)
+            if w is not None:
+                return w
+        return None
+    lanes = [parse_width_m(v) for v in str(value).split("|")]
+    if not lanes or any(w is None for w in lanes):
+        return None
+    total = float(sum(lanes))  # type: ignore[arg-type]
+    return total if total <= 60.0 else None
+
+
+def estimate_width(highway: str | None, width: Any = None, lanes: Any = None, *,
+                   width_lanes: Any = None) -> tuple[float, str]:
+    """Carriageway width (m) and its source: ``"osm_width"``, ``"osm_width_lanes"``, ``"lanes"`` or
+    ``"default"``.
+
+    ``width`` (parsed by :func:`parse_width_m`) wins; else the sum of ``width_lanes``
+    (:func:`parse_width_lanes`); else ``lanes`` x :data:`LANE_WIDTH_M`; else
     :data:`DEFAULT_WIDTHS_M` for the class (:data:`FALLBACK_WIDTH_M` for unknown classes).
 
     Parameters
@@ -256,17 +291,22 @@ def estimate_width(highway: str | None, width: Any = None, lanes: Any = None) ->
         The ``width`` tag value (:func:`parse_width_m`).
     lanes : str, number, list or None, optional
         The ``lanes`` tag value (:func:`parse_lanes`).
+    width_lanes : str, list or None, optional, keyword-only
+        The ``width:lanes`` tag value (:func:`parse_width_lanes`).
 
     Returns
     -------
     width_m : float
         Carriageway width in metres.
     source : str
-        ``"osm_width"``, ``"lanes"`` or ``"default"``.
+        ``"osm_width"``, ``"osm_width_lanes"``, ``"lanes"`` or ``"default"``.
     """
     w = parse_width_m(width)
     if w is not None:
         return w, "osm_width"
+    w = parse_width_lanes(width_lanes)
+    if w is not None:
+        return w, "osm_width_lanes"
     n = parse_lanes(lanes)
     if n is not None:
         return n * LANE_WIDTH_M, "lanes"
@@ -512,8 +552,9 @@ def roads_from_graph(G: nx.MultiDiGraph, *, tram_lines: gpd.GeoSeries | gpd.GeoD
     highway = [max(h, key=lambda c: (DEFAULT_WIDTHS_M.get(str(c), 0.0), str(c))) if isinstance(h, list) and h
                else _str_or_none(h) or "road" for h in col("highway")]
     widths, sources = [], []
-    for hw, w, wc, ln in zip(highway, col("width"), col("width:carriageway"), col("lanes"), strict=True):
-        wv, src = estimate_width(hw, wc if parse_width_m(wc) is not None else w, ln)
+    for hw, w, wc, ln, wl in zip(highway, col("width"), col("width:carriageway"), col("lanes"), col("width:lanes"),
+                                 strict=True):
+        wv, src = estimate_width(hw, wc if parse_width_m(wc) is not None else w, ln, width_lanes=wl)
         widths.append(wv)
         sources.append(src)
     split_from = G.graph.get("zebra_gis_split_from") or {}

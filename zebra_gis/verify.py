@@ -28,7 +28,13 @@ import shapely
 from shapely.geometry import LineString, Point
 
 from zebra_gis.errors import EmptyAreaError, OptionError, check_geodataframe, check_number
-from zebra_gis.geo import carriageway_widths_m, in_crs_of_blocks, require_metric, road_bearing_at
+from zebra_gis.geo import (
+    carriageway_widths_m,
+    in_crs_of_blocks,
+    require_metric,
+    road_bearing_at,
+    width_sources,
+)
 from zebra_gis.progress import ProgressCallback, report
 
 log = logging.getLogger(__name__)
@@ -163,7 +169,10 @@ def verify_location(
     -------
     geopandas.GeoDataFrame
         A copy of ``crossings`` (in its original CRS) with columns ``road_edge_id``,
-        ``road_width_m``, ``road_bearing_deg``, ``dist_to_road_m``, ``search_radius_m``,
+        ``road_width_m``, ``road_width_source`` (the road's ``width_source``: ``osm_width``,
+        ``osm_width_lanes``, ``lanes``, ``default``; ``assumed`` for a road without ``width_m``;
+        empty when the roads have no such column), ``road_bearing_deg``, ``dist_to_road_m``,
+        ``search_radius_m``,
         ``n_blocks_near``, ``block_a``, ``block_b`` (``-1`` when none), ``on_street``,
         ``loc_rule`` and ``loc_valid``.
     """
@@ -181,6 +190,7 @@ def verify_location(
     cols = {
         "road_edge_id": np.full(n, -1, dtype=np.int64),
         "road_width_m": np.full(n, np.nan),
+        "road_width_source": np.full(n, "", dtype=object),
         "road_bearing_deg": np.full(n, np.nan),
         "dist_to_road_m": np.full(n, np.nan),
         "search_radius_m": np.full(n, np.nan),
@@ -205,6 +215,7 @@ def verify_location(
     block_geoms = blocks.geometry.to_numpy()
     sides = rule == "sides"
     widths = carriageway_widths_m(roads_m, purpose="for the location check")
+    sources = width_sources(roads_m)
     edge_ids = roads_m["edge_id"].to_numpy() if "edge_id" in roads_m else np.arange(len(roads_m))
     bearings = (
         roads_m["bearing_deg"].to_numpy(dtype=float)
@@ -233,6 +244,7 @@ def verify_location(
         radius = max(width_factor * w, min_radius_m)
         cols["road_edge_id"][i] = int(edge_ids[j])
         cols["road_width_m"][i] = w
+        cols["road_width_source"][i] = sources[j]
         # the road's direction at the crossing, not the end-to-end bearing of a (curved) edge
         cols["road_bearing_deg"][i] = road_bearing_at(roads_m.geometry.iloc[j], p, crs, fallback_deg=bearings[j])
         cols["dist_to_road_m"][i] = d_road
@@ -257,10 +269,12 @@ def verify_location(
         cols["block_b"][i] = b
         if len(uniq) >= min_blocks:
             cols["loc_rule"][i] = "two_blocks"
-        elif sides and _both_sides(p, roads_m.geometry.iloc[j], w, radius, blocks):
+        elif sides and (kerbs := _both_sides(p, roads_m.geometry.iloc[j], w, radius, blocks, block_ids,
+                                             walk[i], crs)):
             cols["loc_rule"][i] = "both_sides"
-            if b < 0:
-                cols["block_b"][i] = a   # one block, both kerbs: its link leads from the block to itself
+            # the blocks beyond the two kerbs (one block wrapping round the street: its link leads
+            # from the block to itself)
+            cols["block_a"][i], cols["block_b"][i] = kerbs
         elif sides:
             # the walk across the street: along the crossing's own bearing when known, else
             # square to the road
@@ -282,25 +296,37 @@ def verify_location(
     return out
 
 
-def _both_sides(p: Point, road, width: float, radius: float, blocks: gpd.GeoDataFrame) -> bool:
-    """True when a block lies on *both* sides of the road at ``p`` (just beyond each kerb).
+def _both_sides(p: Point, road, width: float, radius: float, blocks: gpd.GeoDataFrame, block_ids: np.ndarray,
+                walk_bearing: float, crs: pyproj.CRS) -> tuple[int, int] | None:
+    """The nearest block just beyond each kerb of the road at ``p`` (``block_id`` ahead along
+    ``walk_bearing`` and behind, as :func:`_pick_sides`; left and right of the road without a
+    bearing), or None unless each side has one.
 
-    One block wraps around a dead-end street, a street that continues as a footpath (not part of
-    the vehicle network the blocks come from) or a street leaving the data; its two sides are
-    still the two kerbs a crossing connects.
+    The two may be one block: it wraps around a dead-end street, a street that continues as a
+    footpath (not part of the vehicle network the blocks come from) or a street leaving the data;
+    its two sides are still the two kerbs a crossing connects. They are two blocks where a
+    detection's centre lies just off the carriageway (within the on-street tolerance), so that the
+    far block is beyond the search radius from it.
     """
     normal = _road_normal(road, p)
     if normal is None:
-        return False
+        return None
     foot = road.interpolate(road.project(p))
     nx_, ny_ = normal
     off = width / 2.0 + 0.5
     reach = max(radius - off, 1.0)
+    found = []
     for sign in (1.0, -1.0):
         q = Point(foot.x + sign * nx_ * off, foot.y + sign * ny_ * off)
-        if len(blocks.sindex.query(q, predicate="dwithin", distance=reach)) == 0:
-            return False
-    return True
+        near = blocks.sindex.query(q, predicate="dwithin", distance=reach)
+        if len(near) == 0:
+            return None
+        found.append(int(block_ids[near[int(np.argmin(shapely.distance(q, blocks.geometry.to_numpy()[near])))]]))
+    if np.isfinite(walk_bearing):
+        ux, uy = direction_vector(p.x, p.y, float(walk_bearing), crs)
+        if nx_ * ux + ny_ * uy < 0:  # the walk goes towards the right-hand kerb first
+            found.reverse()
+    return found[0], found[1]
 
 
 def _road_normal(road, p: Point) -> tuple[float, float] | None:

@@ -34,7 +34,7 @@ class VerifyCrossingsAlgorithm(ZebraAlgorithm):
         "intersections and city blocks'.<br>"
         "Output: the crossings with <i>loc_valid</i> (passes the test), <i>on_street</i>, "
         "<i>n_blocks_near</i>, <i>block_a</i> / <i>block_b</i> (the blocks on either side, -1 "
-        "when none), <i>road_edge_id</i>, <i>road_width_m</i>, <i>road_bearing_deg</i>, "
+        "when none), <i>road_edge_id</i>, <i>road_width_m</i>, <i>road_width_source</i>, <i>road_bearing_deg</i>, "
         "<i>dist_to_road_m</i> and <i>search_radius_m</i>."
     )
 
