@@ -186,10 +186,16 @@ def test_tiling_merges_duplicates():
     det_small_tiles = Detector(det.model.path, tile_size=192, overlap=64)
     patch, chip = rendered_chips()[2]
     ref = det.detect_chip(chip.image, gsd=0.1)
-    tiled = det_small_tiles.detect_chip(chip.image, gsd=0.1)  # 256 model px → 4 tiles of 192
-    assert len(tiled) == len(ref) >= 1
+    tiled = det_small_tiles.detect_chip(chip.image, gsd=0.1)  # 512 model px → 9 tiles of 192
+    # each crossing once: no two detections of the tiled run on one crossing, none it adds; the
+    # clear ones (score ≥ 0.7) all found (a faint one, 63 % visible at 0.61, may fall below the
+    # 0.55 threshold with the tiles' smaller context)
+    assert all(math.dist(a.center_px, b.center_px) * 0.1 > 3.0 for i, a in enumerate(tiled) for b in tiled[i + 1:])
+    assert all(min(math.dist(t.center_px, r.center_px) for r in ref) * 0.1 < 0.5 for t in tiled)
+    strong = [d for d in ref if d.score >= 0.7]
+    assert strong and all(min(math.dist(t.center_px, r.center_px) for t in tiled) * 0.1 < 0.5 for r in strong)
     # crossings cut by the image border may shift a little (less context); compare the others
-    inner_ref = [d for d in ref if all(5 < v < 507 for v in np.asarray(d.polygon_px).ravel())]
+    inner_ref = [d for d in strong if all(5 < v < 507 for v in np.asarray(d.polygon_px).ravel())]
     assert inner_ref
     for a in inner_ref:
         b = min(tiled, key=lambda d: math.dist(d.center_px, a.center_px))

@@ -543,8 +543,9 @@ def test_a_detected_crossing_the_patch_does_not_label_is_no_false_positive(tmp_p
     missed = {(e["image"], round(e["x"]), round(e["y"])) for e in before["errors"] if e["kind"] == "missed"}
     meta = json.loads((d / "orientation.json").read_text())
     name, rec = next((k, c) for k, im in sorted(meta["images"].items()) for c in im["crossings"]
-                     if c["labelled"] and c["inside_fraction"] == 1.0 and c["visible_fraction"] > 0.8
-                     and not any(m[0] == f"{k}.jpg" for m in missed))
+                     if c["labelled"] and c["inside_fraction"] >= 0.999 and c["visible_fraction"] > 0.8
+                     and not any(m[0] == f"{k}.jpg" and Polygon(c["footprint_px"]).distance(Point(m[1], m[2])) < 20
+                                 for m in missed))
     lab = d / "labels" / f"{name}.txt"
     lines = lab.read_text().splitlines()
     fp_poly = Polygon(rec["footprint_px"])

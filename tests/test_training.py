@@ -155,8 +155,8 @@ def test_widened_warm_start_computes_the_same_function(synth_folder, tmp_path):
     state = old.state_dict()
     wide = CrossingSegNet(width=(24, 40, 64, 80))
     assert wide.load_widened(state) == (16, 32, 48, 64)
-    img = rendered_chips()[0][0].image
-    x = torch.from_numpy(np.ascontiguousarray(img[:192, :192].transpose(2, 0, 1)[None], dtype=np.float32))
+    img = _crossing_crop(0, 192)
+    x = torch.from_numpy(np.ascontiguousarray(img.transpose(2, 0, 1)[None], dtype=np.float32))
     x = (x - 110.0) / 55.0
     with torch.no_grad():
         y_old, y_wide = old.eval()(x), wide.eval()(x)
@@ -210,8 +210,8 @@ def test_stride2_net_starts_from_a_stride4_state_and_trains(synth_folder, tmp_pa
     assert stride_of_state(state) == 4
     fine = CrossingSegNet(out_stride=2)
     fine.load_stride4(state)
-    img = rendered_chips()[0][0].image
-    x = torch.from_numpy(np.ascontiguousarray(img[:192, :192].transpose(2, 0, 1)[None], dtype=np.float32))
+    img = _crossing_crop(0, 192)
+    x = torch.from_numpy(np.ascontiguousarray(img.transpose(2, 0, 1)[None], dtype=np.float32))
     x = (x - 110.0) / 55.0
     with torch.no_grad():
         y4, y2 = old.eval()(x), fine.eval()(x)
@@ -268,9 +268,19 @@ def test_stride2_net_starts_from_a_stride4_state_and_trains(synth_folder, tmp_pa
         CrossingSegNet(width=(24, 40, 64, 80)).load_widened(s2)
 
 
+def _crossing_crop(k: int, size: int) -> np.ndarray:
+    """A ``size``² window of rendered chip ``k`` around its first clean crossing (RGB uint8)."""
+    from test_models import clean_crossings
+
+    patch = rendered_chips()[k][0]
+    c = Polygon(clean_crossings(patch)[0]["footprint_px"]).centroid
+    x0, y0 = (int(np.clip(v - size / 2, 0, patch.image.shape[0] - size)) for v in (c.x, c.y))
+    return np.ascontiguousarray(patch.image[y0:y0 + size, x0:x0 + size])
+
+
 def _chip_batch():
-    """Two rendered chips with crossings, 192² RGB float32 NCHW 0–255."""
-    imgs = [rendered_chips()[k][0].image[:192, :192] for k in (0, 1)]
+    """Two rendered chips with crossings, 192² RGB float32 NCHW 0–255 (each around a clean crossing)."""
+    imgs = [_crossing_crop(k, 192) for k in (0, 1)]
     return np.ascontiguousarray(np.stack(imgs).transpose(0, 3, 1, 2), dtype=np.float32)
 
 
@@ -352,7 +362,7 @@ def test_fine_tune_and_average_from_the_shipped_onnx(synth_folder, tmp_path):
     init = Detector(tmp_path / "ft.onnx").metadata["training"]["init"]
     assert init["init"] == "detector.onnx"
     assert init["batchnorm_calibration"]["batches"] == 8 and init["batchnorm_calibration"]["layers"] == 12
-    img = rendered_chips()[0][0].image[:256, :256]
+    img = _crossing_crop(0, 256)
     p_ship = Detector(shipped, tta=1).probability(img)
     p_ft = Detector(tmp_path / "ft.onnx", tta=1).probability(img)
     assert p_ship.max() > 0.9
@@ -365,7 +375,12 @@ def test_fine_tune_and_average_from_the_shipped_onnx(synth_folder, tmp_path):
     assert not torch.allclose(net.enc2[0][1].running_var, torch.ones(32))
     fold_batchnorm(net)
     ref = state_from_onnx(shipped)[0]
-    assert torch.allclose(net.state_dict()["enc4.2.0.weight"], ref["enc4.2.0.weight"], rtol=0.05, atol=1e-3)
+    # exactly the ONNX weights up to a scale per output channel: the one step's update of the
+    # running variances (momentum 0.1; 0.946-1.029 on the tests' renders)
+    got, want = net.state_dict()["enc4.2.0.weight"], ref["enc4.2.0.weight"]
+    scale = (got * want).sum((1, 2, 3)) / (want * want).sum((1, 2, 3))
+    assert float((got - scale.view(-1, 1, 1, 1) * want).norm() / want.norm()) < 1e-5
+    assert float((scale - 1).abs().max()) < 0.1
     res = CliRunner().invoke(main, ["average-detectors", str(shipped), str(tmp_path / "ft.pt"),
                                     "--like", str(shipped), "--out", str(tmp_path / "m.onnx"), "--save-state"])
     assert res.exit_code == 0, res.output

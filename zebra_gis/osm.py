@@ -70,6 +70,7 @@ __all__ = [
     "graph_from_file",
     "features_from_file",
     "elements_from_file",
+    "simplify_streets",
     "graph_from_bbox",
     "graph_from_place",
     "clip_osm_file",
@@ -490,8 +491,8 @@ class OsmData:
         with _osmnx_tags(), self.temporary_xml(way_filter=way_filter) as (tmp, _):
             try:
                 G = ox.graph_from_xml(tmp, simplify=False, retain_all=retain_all)
-                if simplify:  # a roundabout alone (its arms clipped off) stays: osmnx drops such rings
-                    G = ox.simplify_graph(G, remove_rings=False, edge_attrs_differ=list(SEGMENT_TAGS))
+                if simplify:
+                    G = simplify_streets(G)
             except Exception as exc:  # osmnx has many failure types; report them as one
                 raise OSMError(
                     f"osmnx could not build a street graph from {self.stats.get('source')}: {exc}; "
@@ -1148,6 +1149,26 @@ def _network_query(network_type: str) -> dict[str, Any]:
     return {"network_type": network_type}
 
 
+def simplify_streets(G: nx.MultiDiGraph) -> nx.MultiDiGraph:
+    """osmnx's topological simplification as zebra_gis makes it: rings kept (a roundabout alone,
+    its arms clipped off, is a street; osmnx drops such rings) and segments ended where a way's
+    :data:`SEGMENT_TAGS` change (each segment has its own ways' width).
+
+    Parameters
+    ----------
+    G : networkx.MultiDiGraph
+        An unsimplified osmnx street graph.
+
+    Returns
+    -------
+    networkx.MultiDiGraph
+        The simplified graph.
+    """
+    import osmnx as ox
+
+    return ox.simplify_graph(G, remove_rings=False, edge_attrs_differ=list(SEGMENT_TAGS))
+
+
 def graph_from_bbox(
     bbox: BBox,
     *,
@@ -1196,7 +1217,8 @@ def graph_from_bbox(
     _check_bbox(bbox)
     with _overpass_settings(endpoint, timeout, cache_folder) as ox:
         try:
-            return ox.graph_from_bbox(tuple(bbox), retain_all=retain_all, **_network_query(network_type))
+            return simplify_streets(ox.graph_from_bbox(tuple(bbox), retain_all=retain_all, simplify=False,
+                                                       **_network_query(network_type)))
         except Exception as exc:
             raise _online_error(exc, f"bbox {tuple(bbox)}") from exc
 
@@ -1248,6 +1270,7 @@ def graph_from_place(
     """
     with _overpass_settings(endpoint, timeout, cache_folder, nominatim_endpoint) as ox:
         try:
-            return ox.graph_from_place(place, retain_all=retain_all, **_network_query(network_type))
+            return simplify_streets(ox.graph_from_place(place, retain_all=retain_all, simplify=False,
+                                                        **_network_query(network_type)))
         except Exception as exc:
             raise _online_error(exc, f"place {place!r}") from exc

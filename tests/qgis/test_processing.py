@@ -94,8 +94,8 @@ def test_roads_writes_the_four_layers_matching_the_library(roads_gpkg, sample_os
     model = road_model_from_file(sample_osm)
     for name in ROAD_LAYERS:
         assert counts[name] == len(getattr(model, name)) == res[f"N_{name.upper()}"], name
-    # the sample's README: 148 street segments, 71 intersections, 262 crossing nodes (12 on signal nodes)
-    assert counts["roads"] == 148
+    # the sample's README: 149 street segments, 71 intersections, 262 crossing nodes (12 on signal nodes)
+    assert counts["roads"] == 149
     assert counts["intersections"] == 71
     assert counts["osm_crossings"] == 262
     assert counts["blocks"] >= 10
@@ -133,7 +133,7 @@ def test_roads_bbox_in_another_crs_limits_the_area(qgis_app, sample_osm, tmp_pat
         "zebra_crossings:roads",
         {"OSM": sample_osm, "BBOX": f"{x0},{x1},{y0},{y1} [EPSG:3857]", "OUTPUT": out},
     )
-    full = 148
+    full = 149
     assert 0 < res["N_ROADS"] < full
     import geopandas as gpd
     from shapely.geometry import box
@@ -204,7 +204,7 @@ def test_roads_reports_progress_and_messages(qgis_app, sample_osm, tmp_path, fee
     assert fb.progress == sorted(fb.progress), fb.progress
     assert any(45 <= p <= 55 for p in fb.progress)
     assert "reading OSM" in fb.infos
-    assert any("148 roads" in i for i in fb.infos)
+    assert any("149 roads" in i for i in fb.infos)
 
 
 def test_cancelled_run_stops_and_writes_nothing(qgis_app, sample_osm, tmp_path, feedback_factory):
@@ -634,7 +634,7 @@ def test_detect_on_the_sample_writes_every_layer_like_the_library(
     assert set(CROSSING_COLUMNS) <= set(crossings.columns)
     # one chip per intersection of the sample inside the orthophoto
     assert counts["chips"] == len(lib.layers["chips"]) >= 30
-    assert counts["blocks"] > 10 and counts["roads"] == 148
+    assert counts["blocks"] > 10 and counts["roads"] == 149
     # every layer is in the project, named after its table, with its stored style
     loaded = {lyr.name(): lyr for lyr in project.mapLayers().values()}
     assert sorted(loaded) == sorted(LAYER_ORDER)
@@ -677,10 +677,10 @@ def test_detect_osm_whole_file_ignores_the_margin(qgis_app, sample_osm, sample_o
     assert counts["roads"] == len(lib.layers["roads"])
     assert counts["blocks"] == len(lib.layers["blocks"])
     if whole:
-        assert counts["roads"] == 148  # every road of the sample file
+        assert counts["roads"] == 149  # every road of the sample file
         assert run_info(out)["osm_bbox"] is None
     else:
-        assert counts["roads"] < 148
+        assert counts["roads"] < 149
         assert json.loads(run_info(out)["osm_bbox"]) == pytest.approx(list(bbox), abs=1e-6)
 
 

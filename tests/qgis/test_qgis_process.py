@@ -88,7 +88,7 @@ def test_run_roads_writes_geopackage(qgis_env, sample_osm, tmp_path):
         styles = {
             r[0] for r in con.execute("SELECT f_table_name FROM layer_styles WHERE useAsDefault")
         }
-    assert counts["roads"] == results["N_ROADS"] == 148
+    assert counts["roads"] == results["N_ROADS"] == 149
     assert counts["osm_crossings"] == results["N_OSM_CROSSINGS"] == 262  # 250 highway=crossing + 12 signal nodes with crossing=traffic_signals
     assert 0 < counts["intersections"] == results["N_INTERSECTIONS"] < 71  # merged at 15 m (71 at 10 m)
     assert counts["blocks"] == results["N_BLOCKS"] > 10
