@@ -178,6 +178,15 @@ def test_detect_image_errors(tmp_path):
     cv2.imwrite(str(img), np.zeros((64, 64, 3), np.uint8))
     res = CliRunner().invoke(main, ["detect-image", str(img)])  # no --gsd, no georeference
     assert res.exit_code == 1 and "--gsd" in res.output
+    # a 600-byte JPEG whose header declares 30,000² px is refused from its header, not decoded
+    # (a 150 kB PNG declaring 30,000² took 5.4 GB and 24 s before the size was checked)
+    ok, enc = cv2.imencode(".jpg", np.full((16, 16, 3), 128, np.uint8))
+    data = bytearray(enc.tobytes())
+    i = data.index(b"\xff\xc0")
+    data[i + 5:i + 9] = (30000).to_bytes(2, "big") * 2
+    (tmp_path / "bomb.jpg").write_bytes(bytes(data))
+    res = CliRunner().invoke(main, ["detect-image", str(tmp_path / "bomb.jpg"), "--gsd", "0.1"])
+    assert res.exit_code == 1 and "bomb.jpg is 30000x30000 px, too large to detect in one piece" in res.output
 
 
 def test_tiling_merges_duplicates():

@@ -101,6 +101,18 @@ def test_overpass_errors_are_one_line_with_the_fix(overpass, tmp_path):
     overpass.always("/api/interpreter", 429)
     with pytest.raises(ServiceError, match=r"refused the query \(rate limit"):
         osm_file_from_overpass(BBOX, endpoint=url, cache_dir=tmp_path, retries=0)
+    # untrusted endpoints (a security review): an answer declaring 50 GB (a MemoryError), a DTD
+    # declaring entities (kept in the cache, every rerun failed on it)
+    overpass.always("/api/interpreter", None)
+    overpass.inject("/api/interpreter", ("declare", 50_000_000_000))
+    with pytest.raises(ServiceError, match=r"too large \(the answer declares 50000.0 MB.*smaller bbox"):
+        osm_file_from_overpass(BBOX, endpoint=url, cache_dir=tmp_path, retries=0)
+    overpass.route("/api/interpreter", _answer().replace('<osm version', '<!DOCTYPE osm [<!ENTITY x SYSTEM '
+                                                          '"file:///etc/passwd">]>\n<osm version', 1),
+                   content_type="application/osm3s+xml")
+    with pytest.raises(ServiceError, match="declares a DTD, which Overpass never sends: refused, nothing was kept"):
+        osm_file_from_overpass(BBOX, endpoint=url, cache_dir=tmp_path, retries=0)
+    overpass.route("/api/interpreter", _answer(), content_type="application/osm3s+xml")
     assert not list(tmp_path.glob("*.osm"))  # nothing half-written, nothing cached
     # a refusal once, then the answer: asked again after the wait, and kept
     overpass.always("/api/interpreter", None)

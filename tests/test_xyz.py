@@ -719,3 +719,71 @@ def test_short_read_is_retried(server, tmp_path):
         chip = xyz.read_chip((CX, CY), size_m=10.0, gsd=GSD, crs=UTM)
         assert xyz.stats["retries"] == 1 and xyz.stats["failures"] == 0
     assert len(server.requests_for(_tile_path(t))) == 2 and chip.valid.all()
+
+
+def _bomb_png(side: int) -> bytes:
+    """A PNG of a few kB declaring ``side``² pixels (one colour, 1 bit per pixel)."""
+    import io
+
+    from PIL import Image
+
+    buf = io.BytesIO()
+    Image.new("1", (side, side)).save(buf, "PNG")
+    return buf.getvalue()
+
+
+def _jpeg_declaring(width: int, height: int) -> bytes:
+    """A valid small JPEG whose frame header (SOF0) is rewritten to declare ``width`` × ``height``."""
+    ok, enc = cv2.imencode(".jpg", np.full((16, 16, 3), 128, np.uint8))
+    data = bytearray(enc.tobytes())
+    i = data.index(b"\xff\xc0")
+    data[i + 5:i + 9] = height.to_bytes(2, "big") + width.to_bytes(2, "big")
+    return bytes(data)
+
+
+def test_decompression_bombs_and_huge_answers_are_refused_undecoded(server, tmp_path, monkeypatch):
+    """Untrusted tile servers (a security review): a 5,000² PNG of a few kB (a decompression
+    bomb: 75 MB decoded; 20,000² ones took 9.4 GB), a 600-byte JPEG declaring 65,500² px (an
+    OpenCV traceback), an answer declaring 50 GB (a MemoryError) and one streamed without a length
+    beyond the cap: each is a corrupt tile, decoded never, cached never; the rest of the chip is
+    read as usual."""
+    import zebra_gis.imagery.xyz as xyz_module
+
+    monkeypatch.setattr(xyz_module, "MAX_TILE_BYTES", 1024 * 1024)  # 16 MB in use: 1 MB here
+    t = _center_tile()
+    bomb = _bomb_png(5000)
+    assert len(bomb) < 20_000
+    cases = [("bomb", bomb, None, "declares 5000×5000 px"), ("sof", _jpeg_declaring(65500, 65500), None,
+                                                             "declares 65500×65500 px"),
+             ("declared", b"x" * 100, ("declare", 50_000_000_000), "declares 50000.0 MB"),
+             ("streamed", b"x" * 3_000_000, "no_length", "more than the 1.04858 MB accepted")]
+    for name, body, fault, detail in cases:
+        server.route(_tile_path(t), body, content_type="image/png")
+        if fault is not None:
+            server.inject(_tile_path(t), fault)
+        with _src(server, tmp_path / name, retries=0) as xyz:
+            res = xyz.fetch_tile(t)
+            chip = xyz.read_chip((CX, CY), size_m=30.0, gsd=GSD, crs=UTM)
+        assert res.kind == "corrupt" and detail in res.detail, (name, res)
+        assert not (tmp_path / name / "cache" / str(t.z) / str(t.x) / f"{t.y}.tile").exists()
+        inside = _tile_mask_in_chip(chip, t)
+        assert not chip.valid[inside].any() and chip.valid[~inside].mean() > 0.95
+    # a 512 px (@2x) tile on a 256 px service is no bomb: decoded and resampled
+    ok, two_x = cv2.imencode(".png", np.full((512, 512, 3), 90, np.uint8) + np.arange(512, dtype=np.uint8)[:, None, None] // 4)
+    server.route(_tile_path(t), two_x.tobytes(), content_type="image/png")
+    with _src(server, tmp_path / "2x", retries=0) as xyz:
+        res = xyz.fetch_tile(t)
+    assert res.kind == "ok" and res.rgb.shape == (256, 256, 3)
+
+
+def test_a_tile_dripping_in_is_cut_off_at_its_deadline(server, tmp_path):
+    """The socket timeout bounds each read, not the answer: a server sending one byte every
+    0.05 s never timed out (the run hung, Ctrl-C too). Now a tile has three timeouts in all."""
+    t = _center_tile()
+    server.always(_tile_path(t), ("drip", 0.05))
+    with _src(server, tmp_path, timeout_s=0.5, retries=0) as xyz:
+        t0 = time.monotonic()
+        res = xyz.fetch_tile(t)
+        elapsed = time.monotonic() - t0
+    assert res.kind == "unreachable" and "not complete after 1.5 s" in res.detail
+    assert 1.4 < elapsed < 3.5

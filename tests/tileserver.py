@@ -10,7 +10,10 @@ Bound to 127.0.0.1 on a free port (port 0). Not a mock: real sockets, real HTTP/
   service resumes): an int status (``500``, ``404``...), ``("status", code, headers)``,
   ``("slow", seconds)`` (sleep before answering), ``"truncate"`` (serve the first half of the
   file with a matching Content-Length: a truncated PNG), ``"short_read"`` (announce the full
-  Content-Length, send half, close), ``"drop"`` (close the connection without answering).
+  Content-Length, send half, close), ``"drop"`` (close the connection without answering),
+  ``("drip", seconds)`` (the answer one byte every ``seconds``), ``("declare", n)`` (a
+  Content-Length of ``n`` bytes, whatever the body), ``"no_length"`` (no Content-Length: the body
+  until the connection closes).
   :meth:`TileServer.always` makes a fault permanent for a path.
 * Every request is logged in :attr:`TileServer.log` as ``(method, path, monotonic time, headers)``.
 """
@@ -41,17 +44,29 @@ class _Handler(BaseHTTPRequestHandler):
         self._serve(body)
 
     def _send(self, code: int, body: bytes, headers: dict[str, str] | None = None, *, truncate: bool = False,
-              short_read: bool = False) -> None:
+              short_read: bool = False, drip: float = 0.0, declare: int | None = None,
+              no_length: bool = False) -> None:
         if truncate:  # a truncated file, served consistently
             body = body[: len(body) // 2]
         self.send_response(code)
         hdrs = {"Content-Type": "application/octet-stream", **(headers or {})}
         for k, v in hdrs.items():
             self.send_header(k, v)
-        self.send_header("Content-Length", str(len(body)))
-        if short_read:
+        if not no_length:
+            self.send_header("Content-Length", str(len(body) if declare is None else declare))
+        if short_read or no_length or declare is not None:
             self.send_header("Connection", "close")
+            self.close_connection = True
         self.end_headers()
+        if drip:
+            for i in range(len(body)):
+                try:
+                    self.wfile.write(body[i:i + 1])
+                    self.wfile.flush()
+                except (ConnectionError, OSError):  # the client gave up
+                    return
+                time.sleep(drip)
+            return
         if short_read:  # fewer bytes than Content-Length announced, then close
             self.wfile.write(body[: len(body) // 2])
             self.wfile.flush()
@@ -74,7 +89,8 @@ class _Handler(BaseHTTPRequestHandler):
 
     def _answer(self, srv: TileServer, path: str) -> None:
         fault = srv._next_fault(path)
-        truncate = short_read = False
+        truncate = short_read = no_length = False
+        drip, declare = 0.0, None
         if fault is not None:
             if isinstance(fault, int):
                 self._send(fault, b"fault", {"Content-Type": "text/plain"})
@@ -90,6 +106,12 @@ class _Handler(BaseHTTPRequestHandler):
                 truncate = True
             elif fault == "short_read":
                 short_read = True
+            elif fault == "no_length":
+                no_length = True
+            elif fault[0] == "drip":
+                drip = float(fault[1])
+            elif fault[0] == "declare":
+                declare = int(fault[1])
             elif fault[0] == "slow":
                 time.sleep(float(fault[1]))
             elif fault[0] == "status":
@@ -97,14 +119,16 @@ class _Handler(BaseHTTPRequestHandler):
                 return
         if path in srv.routes:
             code, ctype, data = srv.routes[path]
-            self._send(code, data, {"Content-Type": ctype}, truncate=truncate, short_read=short_read)
+            self._send(code, data, {"Content-Type": ctype}, truncate=truncate, short_read=short_read, drip=drip,
+                       declare=declare, no_length=no_length)
             return
         if path.startswith("/tiles/") and srv.tile_dir is not None:
             rel = path[len("/tiles/"):]
             f = (srv.tile_dir / rel).resolve()
             if srv.tile_dir.resolve() in f.parents and f.is_file():
                 ctype = "image/png" if f.suffix == ".png" else "image/jpeg"
-                self._send(200, f.read_bytes(), {"Content-Type": ctype}, truncate=truncate, short_read=short_read)
+                self._send(200, f.read_bytes(), {"Content-Type": ctype}, truncate=truncate, short_read=short_read,
+                           drip=drip, declare=declare, no_length=no_length)
                 return
         self._send(404, b"not found", {"Content-Type": "text/plain"})
 

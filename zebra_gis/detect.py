@@ -339,6 +339,11 @@ def _warn_exif_orientation(p: Path) -> None:
                     "frame", p.name, value.strip())
 
 
+def _too_large(p: Path, width: int, height: int) -> OptionError:
+    return OptionError(f"{p.name} is {width}x{height} px, too large to detect in one piece; run zebra-gis detect on "
+                       "it (it reads the raster in chips), or cut it into tiles")
+
+
 def read_image(path: str | os.PathLike) -> tuple[np.ndarray, dict]:
     """Read an RGB uint8 image (JPEG/PNG via OpenCV, any other raster via rasterio).
 
@@ -385,6 +390,11 @@ def read_image(path: str | os.PathLike) -> tuple[np.ndarray, dict]:
         from zebra_gis.imagery.mosaic import georeferenced_image
 
         png = p.suffix.lower() == ".png"
+        from zebra_gis.limits import declared_image_size
+
+        size = declared_image_size(p)  # from the header: a 150 kB file may declare 30,000² px (5.4 GB decoded)
+        if size is not None and size[0] * size[1] > 4 * MAX_MODEL_PIXELS:
+            raise _too_large(p, *size)
         # as stored (a PNG's 16 bits kept, to be stretched as a 16-bit GeoTIFF is), EXIF orientation
         # not applied: the frame of GDAL, QGIS, world files and `zebra-gis detect`
         img = cv2.imread(str(p), cv2.IMREAD_UNCHANGED if png else cv2.IMREAD_COLOR | cv2.IMREAD_IGNORE_ORIENTATION)
@@ -434,8 +444,7 @@ def read_image(path: str | os.PathLike) -> tuple[np.ndarray, dict]:
     with ds, warnings.catch_warnings():
         warnings.simplefilter("ignore", rasterio.errors.NotGeoreferencedWarning)
         if ds.width * ds.height > 4 * MAX_MODEL_PIXELS:
-            raise OptionError(f"{p.name} is {ds.width}x{ds.height} px, too large to detect in one piece; run "
-                              "zebra-gis detect on it (it reads the raster in chips), or cut it into tiles")
+            raise _too_large(p, ds.width, ds.height)
         from zebra_gis.imagery.geotiff import (
             has_valid_pixels,
             read_bands,

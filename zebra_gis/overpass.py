@@ -23,6 +23,7 @@ import urllib.request
 from pathlib import Path
 
 from zebra_gis.errors import EmptyAreaError, OptionError, ServiceError, exception_summary
+from zebra_gis.limits import BodyTooLarge, read_body
 
 log = logging.getLogger(__name__)
 
@@ -199,6 +200,10 @@ def osm_file_from_overpass(
     if not head.startswith((b"<?xml", b"<osm")):
         raise ServiceError(f"{parts.hostname} answered with something other than OSM XML ({head[:80]!r}); "
                            "check the endpoint URL (an Overpass interpreter, e.g. .../api/interpreter)")
+    if b"<!DOCTYPE" in data[:65536] or b"<!ENTITY" in data[:65536]:
+        # Overpass never sends a DTD; one in an answer declares entities (XXE, entity expansion)
+        raise ServiceError(f"the answer of {parts.hostname} declares a DTD, which Overpass never sends: refused, "
+                           "nothing was kept; check --overpass-url (an Overpass interpreter you trust)")
     tail = data[-4000:]
     if b"<remark>" in data[:4000] or b"<remark>" in tail:
         remark = (tail if b"<remark>" in tail else data[:4000]).split(b"<remark>", 1)[1].split(b"</remark>", 1)[0]
@@ -228,7 +233,11 @@ def _post(url: str, query: str, *, timeout_s: float, retries: int, user_agent: s
         wait = 2.0 * 2**attempt
         try:
             with urllib.request.urlopen(req, timeout=timeout_s) as resp:
-                return resp.read()
+                # bounded: an endpoint declaring gigabytes or dripping its answer is cut off
+                return read_body(resp, max_bytes=MAX_ANSWER_BYTES, deadline_s=3.0 * timeout_s)
+        except BodyTooLarge as exc:
+            raise ServiceError(f"the answer of Overpass ({host}) is too large ({exc}); choose a smaller bbox or use a "
+                               "local OSM extract (--osm FILE)") from None
         except urllib.error.HTTPError as exc:
             asked = retry_after_s(exc.headers.get("Retry-After") if exc.headers else None)
             exc.close()
@@ -249,6 +258,9 @@ def _post(url: str, query: str, *, timeout_s: float, retries: int, user_agent: s
         time.sleep(wait)
     raise AssertionError("unreachable")
 
+
+#: Largest Overpass answer read (bytes); a city centre's streets are tens of MB.
+MAX_ANSWER_BYTES = 1024 * 1024 * 1024
 
 #: Longest ``Retry-After`` waited for; a longer one is reported at once.
 _MAX_WAIT_S = 60.0

@@ -87,6 +87,7 @@ from zebra_gis.errors import (
 from zebra_gis.geo import transformer
 from zebra_gis.imagery.chip import Chip
 from zebra_gis.imagery.geotiff import chip_footprint, chip_transform, resampling_from
+from zebra_gis.limits import BodyTooLarge, BodyTooSlow, image_too_large, read_body
 
 __all__ = [
     "XYZSource",
@@ -601,11 +602,22 @@ def _uniform(rgb: np.ndarray, valid: np.ndarray) -> bool:
     return bool((px.max(axis=0).astype(int) - px.min(axis=0) <= PLACEHOLDER_MAX_RANGE).all())
 
 
-def _decode(data: bytes) -> tuple[np.ndarray, np.ndarray] | None:
-    """Decode tile bytes to ``(rgb uint8 (H, W, 3), valid (H, W))``; None when undecodable."""
-    if not data or not _complete(data):
+#: Largest tile answer read (bytes): a 512² PNG with alpha is under 1.1 MB uncompressed.
+MAX_TILE_BYTES = 16 * 1024 * 1024
+#: Largest side a tile may declare, in tile sides (a 256 px service sending 512 px @2x tiles is
+#: fine; a 76 kB PNG declaring 20,000² px, which decodes to 1.2 GB, is not).
+MAX_TILE_SIDES = 4
+
+
+def _decode(data: bytes, *, max_pixels: int) -> tuple[np.ndarray, np.ndarray] | None:
+    """Decode tile bytes to ``(rgb uint8 (H, W, 3), valid (H, W))``; None when undecodable or
+    when the header declares more than ``max_pixels`` (a decompression bomb: never decoded)."""
+    if not data or not _complete(data) or image_too_large(data, max_pixels=max_pixels):
         return None
-    arr = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
+    try:
+        arr = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
+    except cv2.error:  # OpenCV's own limits (a header of 65,500² px it refuses to allocate)
+        return None
     if arr is None or arr.size == 0:
         return None
     if arr.dtype != np.uint8:
@@ -867,6 +879,8 @@ class XYZSource:
         self._ever_ok = False
         self._closed = False
         self._stop = threading.Event()  # set by close(): the retry waits end at once (Ctrl-C)
+        self._max_tile_pixels = (MAX_TILE_SIDES * self.tile_size) ** 2
+        self._tile_deadline_s = 3.0 * self.timeout_s  # a whole tile's answer: three socket timeouts
         log.debug("XYZ source %s (zoom %d..%d, cache %s)", self.name, self.min_zoom, self.max_zoom, self.cache_dir)
 
     # -- folder helpers ---------------------------------------------------------------------------
@@ -1065,7 +1079,10 @@ class XYZSource:
                 with urllib.request.urlopen(req, timeout=self.timeout_s) as resp:
                     status = resp.status
                     ctype = resp.headers.get("Content-Type", "") if resp.headers else ""
-                    data = resp.read()
+                    # the socket timeout bounds each read, not the tile: a server dripping it byte by
+                    # byte, or declaring gigabytes, is cut off
+                    data = read_body(resp, max_bytes=MAX_TILE_BYTES, deadline_s=self._tile_deadline_s,
+                                     stop=self._stop)
                 if status in _MISSING_STATUS:
                     return "missing", b"", ctype
                 self._count("bytes", len(data))
@@ -1090,6 +1107,10 @@ class XYZSource:
                 if ra is not None:
                     delay = max(delay, ra)
                 why = f"HTTP {status}"
+            except BodyTooLarge as exc:
+                return "corrupt", f"{redact_url(url)}: {exc}".encode(), ""
+            except BodyTooSlow as exc:
+                why = str(exc)
             except TimeoutError as exc:
                 why = f"timeout after {self.timeout_s:g} s ({exc})"
             except (urllib.error.URLError, ConnectionError, http.client.HTTPException, OSError) as exc:
@@ -1149,7 +1170,7 @@ class XYZSource:
                             os.utime(cpath)
                     except OSError:
                         data = None
-                    dec = _decode(data) if data is not None else None
+                    dec = _decode(data, max_pixels=self._max_tile_pixels) if data is not None else None
                     if data is not None and dec is None:  # a damaged cache file: dropped, fetched again
                         log.info("tile %d/%d/%d: damaged cache file dropped; fetching it again", *key)
                         with contextlib.suppress(OSError):
@@ -1166,11 +1187,16 @@ class XYZSource:
                     return self._fail(tile, "missing", data.decode() or "404")
                 if kind == "denied":
                     return self._fail(tile, "denied", data.decode())
+                if kind == "corrupt":
+                    return self._fail(tile, "corrupt", data.decode())
         if dec is None:
-            dec = _decode(data)
+            dec = _decode(data, max_pixels=self._max_tile_pixels)
         if dec is None:
             if data and not _looks_like_image(data):  # an error page, a quota message...
                 return self._fail(tile, "not_image", f"{redact_url(url)} answered {_what_came(data, ctype)}")
+            bomb = image_too_large(data, max_pixels=self._max_tile_pixels)
+            if bomb:  # not decoded, not cached
+                return self._fail(tile, "corrupt", f"the tile {bomb} ({len(data)} bytes): refused undecoded")
             return self._fail(tile, "corrupt", f"undecodable tile ({len(data)} bytes)")
         rgb, valid = dec
         digest = hashlib.blake2b(data, digest_size=16).digest()
