@@ -167,10 +167,18 @@ def test_models_without_a_task_key_are_told_by_their_other_metadata_and_graph(tm
 
 
 def test_unusable_metadata_values_are_model_errors(tmp_path):
-    for key, value in (("score_threshold", "high"), ("gsd_m", 0), ("stride", 0), ("input_size", [0, 0])):
-        bad = with_metadata(DETECTOR, tmp_path / f"bad_{key}.onnx", **{key: value})
+    # a model from a stranger (a security review): stride 1e9 raised IndexError in the tiling,
+    # gsd_m 1e-6 made detect resample a chip to 13.8 PiB
+    cases = (("score_threshold", "high"), ("gsd_m", 0), ("stride", 0), ("input_size", [0, 0]), ("stride", 1e9),
+             ("gsd_m", 1e-6), ("gsd_m", 50.0), ("tile_size", 1e7), ("single_tile_max", 1e9),
+             ("input_size", [1_000_000, 1_000_000]))
+    for k, (key, value) in enumerate(cases):
+        bad = with_metadata(DETECTOR, tmp_path / f"bad_{k}.onnx", **{key: value})
         with pytest.raises(ModelError, match=f"metadata {key}="):
             Detector(bad)
+    bad = with_metadata(CLASSIFIER, tmp_path / "bad_cls.onnx", gsd_m=1e-6)
+    with pytest.raises(ModelError, match=r"metadata gsd_m=1e-06, not a ground sampling distance from 0.01 to 5"):
+        Classifier(bad)
 
 
 OLD_DETECTORS = {"d6bf669": "1.3.2", "7e37d32": "1.3.1", "5a1d552": "1.3.0", "a37135f": "1.4.0",

@@ -478,3 +478,37 @@ def test_both_nodes_of_a_skewed_band_lie_on_its_true_walking_line(tmp_path):
         assert min(abs((az - 30.0 + 180.0) % 360.0 - 180.0), abs((az - 210.0 + 180.0) % 360.0 - 180.0)) < 0.3, az
         assert dist == pytest.approx(9.0 / math.cos(math.radians(30.0)) if lat < clat else
                                      11.0 / math.cos(math.radians(30.0)), abs=0.1)
+
+
+def test_characters_xml_forbids_are_replaced_not_written(tmp_path):
+    """A control character in an OSM tag (a .pbf carries any) or in the header's attribution (a
+    GeoTIFF's copyright tag): the review file was written malformed, and a .pbf's temporary XML
+    failed in osmnx ("not well-formed ... line 694" of a file the user never sees). Replaced by
+    U+FFFD: both parse, the rest of the text kept."""
+    import osmium
+
+    from zebra_gis.osm import xml_attr, xml_text
+    from zebra_gis.roads import road_model_from_file
+
+    assert xml_text("a\x01b\x0bc\td\ufffee") == "a\ufffdb\ufffdc\td\ufffde"
+    assert xml_attr('x<"\x1f') == "'x&lt;\"\ufffd'"  # quoteattr: single quotes around a double quote
+    pbf = tmp_path / "ctrl.osm.pbf"
+    with osmium.SimpleWriter(str(pbf)) as w:
+        for i, (lat, lon) in enumerate([(48.86, 2.35), (48.86, 2.352), (48.861, 2.351), (48.859, 2.351)], start=1):
+            w.add_node(osmium.osm.mutable.Node(id=i, location=(lon, lat), version=1))
+        w.add_way(osmium.osm.mutable.Way(id=10, nodes=[1, 2], tags={"highway": "residential", "name": "Rue\x01X"}))
+        w.add_way(osmium.osm.mutable.Way(id=11, nodes=[3, 4], tags={"highway": "residential", "name": "B"}))
+    roads = road_model_from_file(pbf).roads
+    assert "Rue\ufffdX" in set(roads.name)
+    osm = tmp_path / "s.osm"
+    osm.write_text(stamped("""<?xml version='1.0' encoding='UTF-8'?>
+<osm version="0.6" generator="test">
+  <node id="1" version="2" lat="48.8600000" lon="2.3500000"/>
+  <node id="2" version="2" lat="48.8600000" lon="2.3510000"/>
+  <way id="10" version="3"><nd ref="1"/><nd ref="2"/><tag k="highway" v="residential"/></way>
+</osm>
+"""))
+    cr = gpd.GeoDataFrame({"score": [0.9]}, geometry=[Point(2.3505, 48.86)], crs=4326)
+    xml, _ = osm_review_xml(cr, read_road_ways(osm), header="imagery \u00a9 Ville\x01de Paris\x1b[0m")
+    root = ET.fromstring(xml)  # well formed
+    assert "Ville\ufffdde Paris" in xml and len(root.findall("node")) >= 2

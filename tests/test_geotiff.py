@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 import os
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -659,3 +660,45 @@ def test_longitudes_in_the_0_360_convention_are_refused_with_the_shift(tmp_path)
         dst.write(np.full((3, 64, 64), 100, np.uint8))
     with pytest.raises(CRSError, match=r"-a_ullr -74\.0000000 40\.7000000"):
         GeoTiffSource(nyc)
+
+
+def test_a_vrt_reading_over_the_network_is_said_so(tmp_path, caplog):
+    """A VRT from a stranger can name any host as its source; GDAL requests it as the VRT is read,
+    silently (a security review). The hosts are named in a warning; a VRT of local files opens
+    without one."""
+    import logging
+    import socket
+
+    from zebra_gis.errors import ZebraGisError
+    from zebra_gis.imagery.geotiff import GeoTiffSource, vrt_remote_sources, write_geotiff
+
+    tif = tmp_path / "local.tif"
+    write_geotiff(tif, np.full((64, 64, 3), 100, np.uint8), Affine(0.1, 0, CX, 0, -0.1, CY), UTM)
+    band = ('<VRTRasterBand dataType="Byte" band="{b}"><SimpleSource><SourceFilename relativeToVRT="0">{src}'
+            '</SourceFilename><SourceBand>{b}</SourceBand></SimpleSource></VRTRasterBand>')
+
+    def vrt(name: str, src: str) -> Path:
+        p = tmp_path / name
+        p.write_text(f'<VRTDataset rasterXSize="64" rasterYSize="64"><SRS>{UTM.to_wkt()}</SRS>'
+                     f"<GeoTransform>{CX}, 0.1, 0, {CY}, 0, -0.1</GeoTransform>"
+                     + "".join(band.format(b=b, src=src) for b in (1, 2, 3)) + "</VRTDataset>")
+        return p
+
+    with socket.socket() as sock:  # a port nobody listens on
+        sock.bind(("127.0.0.1", 0))
+        port = sock.getsockname()[1]
+    remote = vrt("remote.vrt", f"/vsicurl/http://127.0.0.1:{port}/ortho.tif")
+    assert vrt_remote_sources(remote) == ["http://127.0.0.1"]
+    with caplog.at_level(logging.WARNING, logger="zebra_gis.imagery.geotiff"):
+        try:
+            GeoTiffSource(remote).close()
+        except ZebraGisError:
+            pass  # the source cannot be read: the warning came first
+    assert "remote.vrt reads 1 source(s) over the network (http://127.0.0.1)" in caplog.text
+    caplog.clear()
+    local = vrt("local.vrt", str(tif))
+    assert vrt_remote_sources(local) == []
+    with caplog.at_level(logging.WARNING, logger="zebra_gis.imagery.geotiff"):
+        src = GeoTiffSource(local)
+        src.close()
+    assert "over the network" not in caplog.text

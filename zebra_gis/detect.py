@@ -612,10 +612,11 @@ class Detector:
         self.score_threshold_verified = _md_number(md, "score_threshold_verified", self.score_threshold, name)
         self.mask_threshold = _md_number(md, "mask_threshold", 0.5, name)
         self.min_area_m2 = _md_number(md, "min_area_m2", 1.0, name, low=0.0)
-        self.stride = int(_md_number(md, "stride", 16, name, low=1.0))
-        self.tile_size = int(tile_size or _md_number(md, "tile_size", 512, name, low=1.0))
+        self.stride = int(_md_number(md, "stride", 16, name, low=1.0, high=64.0))
+        self.tile_size = int(tile_size or _md_number(md, "tile_size", 512, name, low=1.0, high=8192.0))
         self.tile_size -= self.tile_size % self.stride
-        single = self.tile_size if tile_size else int(_md_number(md, "single_tile_max", self.tile_size, name, low=1.0))
+        single = self.tile_size if tile_size else int(_md_number(md, "single_tile_max", self.tile_size, name, low=1.0,
+                                                                 high=16384.0))
         self.single_tile_max = max(self.tile_size, single - single % self.stride)
         self.overlap = int(overlap)
         self.batch_size = max(1, int(batch_size))
@@ -757,9 +758,11 @@ class Detector:
         return dets
 
 
-def _md_number(md: dict[str, Any], key: str, default: float, name: str, *, low: float | None = None) -> float:
+def _md_number(md: dict[str, Any], key: str, default: float, name: str, *, low: float | None = None,
+               high: float | None = None) -> float:
     """``md[key]`` as a finite float (``default`` when absent); a :class:`ModelError` naming the
-    model and the key when it is not a number, or below ``low``."""
+    model and the key when it is not a number, or outside [``low``, ``high``] (a model from a
+    stranger declaring a stride of 1e9 raised IndexError deep in the tiling)."""
     from zebra_gis.errors import ModelError
 
     value = md.get(key, default)
@@ -767,9 +770,10 @@ def _md_number(md: dict[str, Any], key: str, default: float, name: str, *, low: 
         v = float(value)
     except (TypeError, ValueError):
         v = math.nan
-    if not math.isfinite(v) or (low is not None and v < low):
-        raise ModelError(f"model {name} has metadata {key}={value!r}, not a usable number"
-                         f"{f' (at least {low:g})' if low is not None else ''}; fix or remove the key "
+    if not math.isfinite(v) or (low is not None and v < low) or (high is not None and v > high):
+        bounds = (f" (from {low:g} to {high:g})" if low is not None and high is not None
+                  else f" (at least {low:g})" if low is not None else f" (at most {high:g})" if high is not None else "")
+        raise ModelError(f"model {name} has metadata {key}={value!r}, not a usable number{bounds}; fix or remove the key "
                          "(zebra_gis.training.export.set_metadata), or re-export the model")
     return v
 

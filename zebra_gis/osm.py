@@ -74,6 +74,8 @@ __all__ = [
     "graph_from_bbox",
     "graph_from_place",
     "clip_osm_file",
+    "xml_text",
+    "xml_attr",
 ]
 
 #: File name endings accepted by :func:`read_osm` (case-insensitive).
@@ -448,7 +450,7 @@ class OsmData:
             for r, (members, tags) in sorted(self.relations.items()):
                 fh.write(f'  <relation id="{r}">\n')
                 for t, ref, role in members:
-                    fh.write(f'    <member type="{kinds[t]}" ref="{ref}" role={quoteattr(role)}/>\n')
+                    fh.write(f'    <member type="{kinds[t]}" ref="{ref}" role={xml_attr(role)}/>\n')
                 _write_tags(fh, tags)
                 fh.write("  </relation>\n")
         fh.write("</osm>\n")
@@ -575,9 +577,46 @@ def _bbox_note(bbox: Any) -> str:
     return f" inside bbox {tuple(round(v, 6) for v in bbox)}" if bbox else ""
 
 
+#: Characters XML 1.0 forbids (C0 controls but tab, LF and CR; lone surrogates; U+FFFE/FFFF).
+_XML_FORBIDDEN = re.compile("[^\t\n\r\x20-\ud7ff\ue000-\ufffd\U00010000-\U0010ffff]")
+
+
+def xml_text(value: str) -> str:
+    """``value`` with every character XML 1.0 forbids replaced by U+FFFD (a control character in
+    a tag of a ``.pbf``, a GeoTIFF's copyright text): written as is, the XML is not well formed.
+
+    Parameters
+    ----------
+    value : str
+        Any text.
+
+    Returns
+    -------
+    str
+        The text, safe to escape into an XML attribute or comment.
+    """
+    return _XML_FORBIDDEN.sub("\ufffd", value)
+
+
+def xml_attr(value: str) -> str:
+    """``value`` as a quoted, escaped XML attribute value (:func:`xml_text`, then ``quoteattr``).
+
+    Parameters
+    ----------
+    value : str
+        Any text.
+
+    Returns
+    -------
+    str
+        The attribute value with its quotes, e.g. ``'"a &amp; b"'``.
+    """
+    return quoteattr(xml_text(value))
+
+
 def _write_tags(fh: TextIO, tags: Mapping[str, str]) -> None:
     for k, v in tags.items():
-        fh.write(f"    <tag k={quoteattr(k)} v={quoteattr(v)}/>\n")
+        fh.write(f"    <tag k={xml_attr(k)} v={xml_attr(v)}/>\n")
 
 
 @contextmanager

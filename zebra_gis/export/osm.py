@@ -34,7 +34,6 @@ import math
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
-from xml.sax.saxutils import quoteattr
 
 import geopandas as gpd
 import numpy as np
@@ -48,6 +47,7 @@ from zebra_gis.errors import (
     OSMError,
     exception_summary,
 )
+from zebra_gis.osm import xml_attr, xml_text
 from zebra_gis.roads import NOT_A_CROSSING, is_crossing_node
 
 log = logging.getLogger(__name__)
@@ -466,7 +466,7 @@ def _can_tag(node_tags: dict[str, str], n_segments: int) -> bool:
 
 
 def _tags_xml(tags: dict[str, str], indent: str = "    ") -> str:
-    return "".join(f"{indent}<tag k={quoteattr(k)} v={quoteattr(v)}/>\n" for k, v in sorted(tags.items()))
+    return "".join(f"{indent}<tag k={xml_attr(k)} v={xml_attr(v)}/>\n" for k, v in sorted(tags.items()))
 
 
 def _xml(ways_data: OsmWays, new_nodes, modified_ways, needed, tagged, *, header: str = "") -> str:
@@ -477,7 +477,7 @@ def _xml(ways_data: OsmWays, new_nodes, modified_ways, needed, tagged, *, header
         f'<osm version="0.6" generator="zebra_gis {__version__}" upload="never">\n',
     ]
     if header:  # no "--" in an XML comment: "a---b" -> "a- - -b"
-        text = header.rstrip()
+        text = xml_text(header.rstrip())
         while "--" in text:
             text = text.replace("--", "- -")
         parts.append("<!--\n" + text + ("\n" if not text.endswith("-") else " \n") + "-->\n")

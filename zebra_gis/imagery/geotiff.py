@@ -11,6 +11,7 @@ from __future__ import annotations
 import logging
 import math
 import os
+import re
 import uuid
 import warnings
 from collections.abc import Mapping
@@ -300,6 +301,47 @@ def sidecar_crs(path: str | os.PathLike) -> CRS | None:
                     "its CRS (gdal_translate -a_srs EPSG:XXXX in.tif out.tif)"
                 ) from None
     return None
+
+
+#: Source names in a VRT that GDAL reads over the network.
+_REMOTE_SOURCE = re.compile(r"(?:/vsi(?:curl|curl_streaming|s3|gs|az|adls|oss|swift|webhdfs|hdfs)(?:_streaming)?/"
+                            r"[^<\"'\s]*|(?:https?|ftp)://[^<\"'\s]+)", re.IGNORECASE)
+
+
+def vrt_remote_sources(path: str | os.PathLike) -> list[str]:
+    """The network sources a VRT file names (``/vsicurl/``, ``/vsis3/``..., ``http(s)://``,
+    ``ftp://``), each as its scheme and host only, in order of appearance, once each.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        A ``.vrt`` file (its first 16 MB are read).
+
+    Returns
+    -------
+    list of str
+        E.g. ``["https://tiles.example.org"]``; empty for a VRT of local files or an unreadable file.
+    """
+    import urllib.parse
+
+    try:
+        with open(path, "rb") as fh:
+            text = fh.read(16 * 1024 * 1024).decode("utf-8", "replace")
+    except OSError:
+        return []
+    found: list[str] = []
+    for m in _REMOTE_SOURCE.finditer(text):
+        ref = m.group(0)
+        prefix = re.match(r"/vsi[a-z0-9_]+/", ref, re.IGNORECASE)
+        rest = ref[prefix.end():] if prefix else ref
+        parts = urllib.parse.urlsplit(rest)
+        if parts.scheme and parts.hostname:
+            name = f"{parts.scheme}://{parts.hostname}"
+        else:  # a cloud store: /vsis3/bucket/key
+            name = f"{prefix.group(0) if prefix else ''}{rest.split('/')[0]}"
+        if name not in found:
+            found.append(name)
+    return found
 
 
 def with_crs_vrt(ds: Any, crs: CRS) -> str:
@@ -639,6 +681,12 @@ class GeoTiffSource:
             raise InputFileNotFoundError(
                 f"imagery file {str(path)!r} does not exist; check the path (GeoTIFF/COG expected)"
             )
+        if self.path.suffix.lower() == ".vrt" and self.path.is_file():
+            remote = vrt_remote_sources(self.path)
+            if remote:  # GDAL asks for them as the VRT opens: say so (a stranger's VRT may name any host)
+                log.warning("%s reads %d source(s) over the network (%s%s): GDAL requests them while reading it; "
+                            "if that is not meant, use a VRT of local files (gdalbuildvrt)", self.path.name,
+                            len(remote), ", ".join(remote[:3]), ", ..." if len(remote) > 3 else "")
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", rasterio.errors.NotGeoreferencedWarning)

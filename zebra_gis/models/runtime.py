@@ -28,6 +28,10 @@ __all__ = ["OnnxModel", "package_model_path", "REQUIRED_METADATA", "MODEL_KINDS"
 log = logging.getLogger(__name__)
 
 REQUIRED_METADATA = ("input_size", "gsd_m", "normalisation", "classes", "version", "architecture")
+#: Ground sampling distances (m/px) a model may declare (training accepts the same range).
+MODEL_GSD_RANGE_M = (0.01, 5.0)
+#: Largest ``input_size`` side a model may declare (px).
+MAX_INPUT_SIZE = 4096
 
 
 def package_model_path(name: str) -> Path:
@@ -249,16 +253,18 @@ class OnnxModel:
                 gsd = float(md["gsd_m"])
             except (TypeError, ValueError):
                 gsd = math.nan
-            if not (math.isfinite(gsd) and gsd > 0):
-                raise ModelError(f"model {name} has metadata gsd_m={md['gsd_m']!r}, not a positive number of "
-                                 "metres per pixel; re-export it with zebra_gis.training")
+            if not (math.isfinite(gsd) and MODEL_GSD_RANGE_M[0] <= gsd <= MODEL_GSD_RANGE_M[1]):
+                # (1e-6 m made detect resample a chip to 13.8 PiB)
+                raise ModelError(f"model {name} has metadata gsd_m={md['gsd_m']!r}, not a ground sampling distance "
+                                 f"from {MODEL_GSD_RANGE_M[0]:g} to {MODEL_GSD_RANGE_M[1]:g} m per pixel; re-export it "
+                                 "with zebra_gis.training")
         if "input_size" in md:
             v = md["input_size"]
             sides = v if isinstance(v, list) else [v]
             if not sides or not all(isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
-                                    and x >= 1 and x == int(x) for x in sides):
-                raise ModelError(f"model {name} has metadata input_size={v!r}, not a positive pixel size "
-                                 "(or [height, width]); re-export it with zebra_gis.training")
+                                    and 1 <= x <= MAX_INPUT_SIZE and x == int(x) for x in sides):
+                raise ModelError(f"model {name} has metadata input_size={v!r}, not a pixel size from 1 to "
+                                 f"{MAX_INPUT_SIZE} (or [height, width]); re-export it with zebra_gis.training")
 
     @property
     def gsd(self) -> float:
