@@ -644,6 +644,19 @@ def test_a_raw_scene_located_by_rpcs_only_is_told_to_orthorectify(tmp_path):
         GeoTiffSource(p)
 
 
+def test_a_zero_pixel_size_is_named(tmp_path):
+    """A geotransform of zeros (a stranger's VRT) was reported as imagery that does not overlap
+    the OSM roads."""
+    from zebra_gis.errors import NoGeoreferenceError
+
+    p = tmp_path / "zero.vrt"
+    p.write_text(f'<VRTDataset rasterXSize="64" rasterYSize="64"><SRS>{UTM.to_wkt()}</SRS>'
+                 "<GeoTransform>0, 0, 0, 0, 0, 0</GeoTransform>"
+                 '<VRTRasterBand dataType="Byte" band="1"/></VRTDataset>')
+    with pytest.raises(NoGeoreferenceError, match=r"zero pixel size \(0, 0, 0, 0, 0, 0\).*gdal_edit.py -a_ullr"):
+        GeoTiffSource(p)
+
+
 def test_longitudes_in_the_0_360_convention_are_refused_with_the_shift(tmp_path):
     """A raster at lon 362.36 failed with a bbox "not in degrees" the user never gave."""
     from zebra_gis.errors import CRSError

@@ -710,6 +710,12 @@ class GeoTiffSource:
                     f"{str(path)!r} is georeferenced by GCPs only; warp it first "
                     "(gdalwarp -r bilinear in.tif out.tif) and open the result"
                 )
+            if not ds.transform.is_identity and ds.transform.determinant == 0:
+                # (an all-zero geotransform was reported as imagery not overlapping the roads)
+                raise NoGeoreferenceError(
+                    f"{str(path)!r} has a geotransform with a zero pixel size ({', '.join(f'{v:g}' for v in ds.transform[:6])}); "
+                    "fix its georeference (gdal_edit.py -a_ullr ULX ULY LRX LRY, or a world file)"
+                )
             if ds.transform.is_identity and ds.crs is None and getattr(ds, "rpcs", None):
                 raise NoGeoreferenceError(
                     f"{str(path)!r} is a raw scene located by RPCs only (rational polynomial coefficients); "
