@@ -187,6 +187,10 @@ def test_detect_image_errors(tmp_path):
     (tmp_path / "bomb.jpg").write_bytes(bytes(data))
     res = CliRunner().invoke(main, ["detect-image", str(tmp_path / "bomb.jpg"), "--gsd", "0.1"])
     assert res.exit_code == 1 and "bomb.jpg is 30000x30000 px, too large to detect in one piece" in res.output
+    # OpenCV decodes by content: a Radiance HDR named .png is refused, not decoded
+    (tmp_path / "hdr.png").write_bytes(cv2.imencode(".hdr", np.ones((64, 64, 3), np.float32))[1].tobytes())
+    res = CliRunner().invoke(main, ["detect-image", str(tmp_path / "hdr.png"), "--gsd", "0.1"])
+    assert res.exit_code == 1 and "hdr.png is neither a JPEG nor a PNG by its content" in res.output
 
 
 def test_tiling_merges_duplicates():

@@ -171,7 +171,7 @@ def test_unusable_metadata_values_are_model_errors(tmp_path):
     # gsd_m 1e-6 made detect resample a chip to 13.8 PiB
     cases = (("score_threshold", "high"), ("gsd_m", 0), ("stride", 0), ("input_size", [0, 0]), ("stride", 1e9),
              ("gsd_m", 1e-6), ("gsd_m", 50.0), ("tile_size", 1e7), ("single_tile_max", 1e9),
-             ("input_size", [1_000_000, 1_000_000]))
+             ("input_size", [1_000_000, 1_000_000]), ("tile_size", 8))  # (below the stride: tiles of 0 px)
     for k, (key, value) in enumerate(cases):
         bad = with_metadata(DETECTOR, tmp_path / f"bad_{k}.onnx", **{key: value})
         with pytest.raises(ModelError, match=f"metadata {key}="):
@@ -242,6 +242,7 @@ DETECTOR_BAD_OPTIONS = [
     ({"crop": 96.5}, "crop=96.5"), ({"max_steps": 0}, "max_steps=0"), ({"threads": 0}, "threads=0"),
     ({"val_every": 0}, "val_every=0"), ({"val_fraction": 1.0}, "val_fraction=1"), ({"tta": 3}, "tta=3"),
     ({"score_threshold": 1.5}, "score_threshold=1.5"), ({"max_images": 0}, "max_images=0"),
+    ({"crop": 5000}, "crop=5000"),  # its input_size would be refused when the model is loaded
 ]
 
 
@@ -264,6 +265,7 @@ CLASSIFIER_BAD_OPTIONS = [
     ({"batch_size": 0}, "batch_size=0"), ({"model_gsd": -0.2}, "model_gsd=-0.2"),
     ({"crop_size_m": 0.5}, "crop_size_m=0.5"), ({"max_steps": 0}, "max_steps=0"), ({"threads": 0}, "threads=0"),
     ({"hard_negative_weight": "x"}, "hard_negative_weight"), ({"hard_negative_weight": 0}, "hard_negative_weight=0"),
+    ({"crop_size_m": 64, "model_gsd": 0.01}, "more than the 4096 px a model may take"),
 ]
 
 

@@ -508,7 +508,10 @@ def test_characters_xml_forbids_are_replaced_not_written(tmp_path):
   <way id="10" version="3"><nd ref="1"/><nd ref="2"/><tag k="highway" v="residential"/></way>
 </osm>
 """))
-    cr = gpd.GeoDataFrame({"score": [0.9]}, geometry=[Point(2.3505, 48.86)], crs=4326)
+    cr = gpd.GeoDataFrame({"score": [0.9], "crossing_bearing_deg": [0.0], "orientation_method": ["road"]},
+                          geometry=[Point(2.3505, 48.86)], crs=4326)
     xml, _ = osm_review_xml(cr, read_road_ways(osm), header="imagery \u00a9 Ville\x01de Paris\x1b[0m")
     root = ET.fromstring(xml)  # well formed
     assert "Ville\ufffdde Paris" in xml and len(root.findall("node")) >= 2
+    # a bearing that is the road's (no stripes measured) says so to the mapper
+    assert "walking bearing 0.0 deg (square to the road: no stripes measured)" in xml

@@ -711,6 +711,14 @@ def test_a_vrt_reading_over_the_network_is_said_so(tmp_path, caplog):
     caplog.clear()
     local = vrt("local.vrt", str(tif))
     assert vrt_remote_sources(local) == []
+    # a URL in its metadata is no source; a VRT of VRTs is looked into
+    licensed = tmp_path / "licensed.vrt"
+    licensed.write_text(local.read_text().replace("<SRS>", '<Metadata><MDI key="licence">https://example.org/'
+                                                            "licence</MDI></Metadata><SRS>"))
+    assert vrt_remote_sources(licensed) == []
+    outer = vrt("outer.vrt", "remote.vrt").read_text().replace('relativeToVRT="0"', 'relativeToVRT="1"')
+    (tmp_path / "outer.vrt").write_text(outer)
+    assert vrt_remote_sources(tmp_path / "outer.vrt") == ["http://127.0.0.1"]
     with caplog.at_level(logging.WARNING, logger="zebra_gis.imagery.geotiff"):
         src = GeoTiffSource(local)
         src.close()

@@ -341,4 +341,7 @@ def test_a_detection_without_stripe_evidence_walks_square_to_the_road():
     assert r0.crossing_bearing_deg == pytest.approx((r0.road_bearing_deg + 90.0) % 180.0, abs=1e-9)
     assert r0.stripe_bearing_deg == pytest.approx(r0.road_bearing_deg, abs=1e-9)
     assert r0.orientation_method == "road" and not r0.band_measured and r0.loc_valid
+    # its blocks in the order of the direction it was given: walking (almost) south, block 1 (north)
+    # behind, block 2 ahead
+    assert r0.crossing_bearing_deg > 170 and (r0.block_a, r0.block_b) == (2, 1)
     assert (r1.crossing_bearing_deg, r1.orientation_method, bool(r1.band_measured)) == (10.0, "default", True)

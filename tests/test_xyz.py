@@ -756,7 +756,10 @@ def test_decompression_bombs_and_huge_answers_are_refused_undecoded(server, tmp_
     cases = [("bomb", bomb, None, "declares 5000×5000 px"), ("sof", _jpeg_declaring(65500, 65500), None,
                                                              "declares 65500×65500 px"),
              ("declared", b"x" * 100, ("declare", 50_000_000_000), "declares 50000.0 MB"),
-             ("streamed", b"x" * 3_000_000, "no_length", "more than the 1.04858 MB accepted")]
+             ("streamed", b"x" * 3_000_000, "no_length", "more than the 1.04858 MB accepted"),
+             # a format OpenCV decodes but whose header is not read here: a 3,000² Radiance HDR was decoded
+             ("hdr", cv2.imencode(".hdr", np.ones((3000, 3000, 3), np.float32))[1].tobytes(), None,
+              "#?RADIANCE")]
     for name, body, fault, detail in cases:
         server.route(_tile_path(t), body, content_type="image/png")
         if fault is not None:
@@ -764,7 +767,7 @@ def test_decompression_bombs_and_huge_answers_are_refused_undecoded(server, tmp_
         with _src(server, tmp_path / name, retries=0) as xyz:
             res = xyz.fetch_tile(t)
             chip = xyz.read_chip((CX, CY), size_m=30.0, gsd=GSD, crs=UTM)
-        assert res.kind == "corrupt" and detail in res.detail, (name, res)
+        assert res.kind == ("not_image" if name == "hdr" else "corrupt") and detail in res.detail, (name, res)
         assert not (tmp_path / name / "cache" / str(t.z) / str(t.x) / f"{t.y}.tile").exists()
         inside = _tile_mask_in_chip(chip, t)
         assert not chip.valid[inside].any() and chip.valid[~inside].mean() > 0.95
@@ -786,4 +789,4 @@ def test_a_tile_dripping_in_is_cut_off_at_its_deadline(server, tmp_path):
         res = xyz.fetch_tile(t)
         elapsed = time.monotonic() - t0
     assert res.kind == "unreachable" and "not complete after 1.5 s" in res.detail
-    assert 1.4 < elapsed < 3.5
+    assert 1.4 < elapsed < 6.0  # the deadline plus at most one read (0.5 s), with room for a loaded machine

@@ -395,6 +395,12 @@ def read_image(path: str | os.PathLike) -> tuple[np.ndarray, dict]:
         size = declared_image_size(p)  # from the header: a 150 kB file may declare 30,000² px (5.4 GB decoded)
         if size is not None and size[0] * size[1] > 4 * MAX_MODEL_PIXELS:
             raise _too_large(p, *size)
+        with open(p, "rb") as fh:
+            head = fh.read(8)
+        if size is None and not head.startswith((b"\xff\xd8", b"\x89PNG")):
+            # OpenCV decodes by content: a Radiance HDR named .png was decoded, unbounded
+            raise CorruptFileError(f"{p.name} is neither a JPEG nor a PNG by its content; re-export it as one, or "
+                                   "give it the name of its format")
         # as stored (a PNG's 16 bits kept, to be stretched as a 16-bit GeoTIFF is), EXIF orientation
         # not applied: the frame of GDAL, QGIS, world files and `zebra-gis detect`
         img = cv2.imread(str(p), cv2.IMREAD_UNCHANGED if png else cv2.IMREAD_COLOR | cv2.IMREAD_IGNORE_ORIENTATION)
@@ -613,8 +619,11 @@ class Detector:
         self.mask_threshold = _md_number(md, "mask_threshold", 0.5, name)
         self.min_area_m2 = _md_number(md, "min_area_m2", 1.0, name, low=0.0)
         self.stride = int(_md_number(md, "stride", 16, name, low=1.0, high=64.0))
-        self.tile_size = int(tile_size or _md_number(md, "tile_size", 512, name, low=1.0, high=8192.0))
+        self.tile_size = int(tile_size or _md_number(md, "tile_size", 512, name, low=float(self.stride), high=8192.0))
         self.tile_size -= self.tile_size % self.stride
+        if self.tile_size < self.stride:
+            raise OptionError(f"tile_size={tile_size} is smaller than the model's stride {self.stride}; give at least "
+                              f"{self.stride} (a multiple of it)")
         single = self.tile_size if tile_size else int(_md_number(md, "single_tile_max", self.tile_size, name, low=1.0,
                                                                  high=16384.0))
         self.single_tile_max = max(self.tile_size, single - single % self.stride)

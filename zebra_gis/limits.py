@@ -10,10 +10,8 @@ memory or hangs (the security review of the thirty-second session).
 from __future__ import annotations
 
 import http.client
-import io
 import threading
 import time
-import warnings
 from typing import Any
 
 from zebra_gis.errors import ZebraGisError
@@ -64,11 +62,17 @@ def read_body(resp: Any, *, max_bytes: int, deadline_s: float, stop: threading.E
     http.client.IncompleteRead
         The connection closed before the declared ``Content-Length`` arrived (as ``read()``).
     """
-    declared = resp.headers.get("Content-Length") if getattr(resp, "headers", None) else None
-    try:
-        size = int(declared) if declared is not None else None
-    except ValueError:
-        size = None
+    # http.client's own framing: None for a chunked answer (whatever a Content-Length says), 0 for
+    # HEAD and 204/304; the header itself only for a response object without one
+    length = getattr(resp, "length", None)
+    if isinstance(length, int):
+        size: int | None = length
+    else:
+        declared = resp.headers.get("Content-Length") if getattr(resp, "headers", None) else None
+        try:
+            size = int(declared) if declared is not None else None
+        except ValueError:
+            size = None
     if size is not None and size > max_bytes:
         raise BodyTooLarge(f"the answer declares {size / 1e6:.1f} MB, more than the {max_bytes / 1e6:g} MB accepted")
     end = time.monotonic() + deadline_s
@@ -94,35 +98,129 @@ def read_body(resp: Any, *, max_bytes: int, deadline_s: float, stop: threading.E
 def declared_image_size(data: bytes | str | Any) -> tuple[int, int] | None:
     """Width and height an encoded image's header declares, read without decoding its pixels.
 
+    PNG (``IHDR``), JPEG (the first ``SOFn`` frame header), GIF, BMP, WebP (``VP8``, ``VP8L``,
+    ``VP8X``) and TIFF (the first IFD's width and length) are parsed here from the bytes: no
+    decoder runs and no process-wide state is touched (a tile thread and the caller may read
+    headers at once).
+
     Parameters
     ----------
     data : bytes or path
-        The encoded image (PNG, JPEG, WebP, TIFF, GIF, BMP...), or its file.
+        The encoded image, or its file (its first 4 MB are read).
 
     Returns
     -------
     tuple of int or None
-        ``(width, height)``; None when Pillow cannot read a header from it (then the decoder's own
-        checks apply).
+        ``(width, height)``; None for another format, or a header cut short.
     """
-    from PIL import Image
-
-    source = io.BytesIO(data) if isinstance(data, bytes | bytearray | memoryview) else data
-    with _PIL_LOCK:  # Pillow's own bomb check raises without the size: off while the header is read
-        old = Image.MAX_IMAGE_PIXELS
-        Image.MAX_IMAGE_PIXELS = None
+    if not isinstance(data, bytes | bytearray | memoryview):
         try:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")
-                with Image.open(source) as im:
-                    return int(im.size[0]), int(im.size[1])
-        except Exception:  # noqa: BLE001 - not a header Pillow knows: no claim
+            with open(data, "rb") as fh:
+                data = fh.read(_HEADER_BYTES)
+        except OSError:
             return None
-        finally:
-            Image.MAX_IMAGE_PIXELS = old
+    b = bytes(data[:_HEADER_BYTES])
+    try:
+        for parse in (_png_size, _jpeg_size, _gif_size, _bmp_size, _webp_size, _tiff_size):
+            size = parse(b)
+            if size is not None:
+                return size
+    except (IndexError, ValueError):  # a header cut short
+        return None
+    return None
 
 
-_PIL_LOCK = threading.Lock()
+_HEADER_BYTES = 4 * 1024 * 1024
+
+
+def _u(b: bytes, at: int, n: int, order: str = "big") -> int:
+    if at + n > len(b):
+        raise IndexError("header cut short")
+    return int.from_bytes(b[at:at + n], order)  # type: ignore[arg-type]
+
+
+def _png_size(b: bytes) -> tuple[int, int] | None:
+    if not b.startswith(b"\x89PNG\r\n\x1a\n") or b[12:16] != b"IHDR":
+        return None
+    return _u(b, 16, 4), _u(b, 20, 4)
+
+
+#: JPEG frame markers (SOF0-SOF15 but DHT, JPG and DAC), whose header holds the image size.
+_SOF = {0xC0, 0xC1, 0xC2, 0xC3, 0xC5, 0xC6, 0xC7, 0xC9, 0xCA, 0xCB, 0xCD, 0xCE, 0xCF}
+
+
+def _jpeg_size(b: bytes) -> tuple[int, int] | None:
+    if not b.startswith(b"\xff\xd8"):
+        return None
+    i = 2
+    while i + 4 <= len(b):
+        if b[i] != 0xFF:
+            i += 1
+            continue
+        marker = b[i + 1]
+        if marker == 0xFF:  # fill byte
+            i += 1
+            continue
+        if marker in (0x01, 0xD8) or 0xD0 <= marker <= 0xD7:  # no length
+            i += 2
+            continue
+        if marker in _SOF:
+            return _u(b, i + 7, 2), _u(b, i + 5, 2)
+        if marker == 0xDA:  # scan data before any frame header: none declared
+            return None
+        i += 2 + _u(b, i + 2, 2)
+    raise IndexError("no frame header in the bytes read")
+
+
+def _gif_size(b: bytes) -> tuple[int, int] | None:
+    if not b.startswith((b"GIF87a", b"GIF89a")):
+        return None
+    return _u(b, 6, 2, "little"), _u(b, 8, 2, "little")
+
+
+def _bmp_size(b: bytes) -> tuple[int, int] | None:
+    if not b.startswith(b"BM"):
+        return None
+    if _u(b, 14, 4, "little") == 12:  # OS/2 BITMAPCOREHEADER
+        return _u(b, 18, 2, "little"), _u(b, 20, 2, "little")
+    w = int.from_bytes(b[18:22], "little", signed=True)
+    h = int.from_bytes(b[22:26], "little", signed=True)
+    if len(b) < 26:
+        raise IndexError("header cut short")
+    return abs(w), abs(h)
+
+
+def _webp_size(b: bytes) -> tuple[int, int] | None:
+    if not (b.startswith(b"RIFF") and b[8:12] == b"WEBP"):
+        return None
+    chunk = b[12:16]
+    if chunk == b"VP8 ":
+        return _u(b, 26, 2, "little") & 0x3FFF, _u(b, 28, 2, "little") & 0x3FFF
+    if chunk == b"VP8L":
+        bits = _u(b, 21, 4, "little")
+        return (bits & 0x3FFF) + 1, ((bits >> 14) & 0x3FFF) + 1
+    if chunk == b"VP8X":
+        return _u(b, 24, 3, "little") + 1, _u(b, 27, 3, "little") + 1
+    return None
+
+
+def _tiff_size(b: bytes) -> tuple[int, int] | None:
+    if b[:4] == b"II*\x00":
+        order = "little"
+    elif b[:4] == b"MM\x00*":
+        order = "big"
+    else:
+        return None
+    ifd = _u(b, 4, 4, order)
+    found: dict[int, int] = {}
+    for k in range(_u(b, ifd, 2, order)):
+        at = ifd + 2 + 12 * k
+        tag, kind = _u(b, at, 2, order), _u(b, at + 2, 2, order)
+        if tag in (256, 257):  # ImageWidth, ImageLength: SHORT or LONG
+            found[tag] = _u(b, at + 8, 2, order) if kind == 3 else _u(b, at + 8, 4, order)
+    if 256 in found and 257 in found:
+        return found[256], found[257]
+    return None
 
 
 def image_too_large(data: bytes | str | Any, *, max_pixels: int) -> str | None:

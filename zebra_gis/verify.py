@@ -156,8 +156,9 @@ def verify_location(
     min_blocks : int, keyword-only
         Distinct blocks required (2 in the paper).
     bearing_column : str, keyword-only
-        Column with the walking bearing (degrees from true north). When present and finite,
-        ``block_a`` / ``block_b`` are the nearest blocks on either side along that direction.
+        Column with the walking bearing (degrees from true north). ``block_a`` / ``block_b``
+        are the nearest blocks ahead and behind along it, where it is present and finite, else
+        along the direction square to the road at the crossing.
     rule : {"sides", "paper"}, keyword-only
         ``"paper"``: at least ``min_blocks`` distinct blocks (Algorithm 1). ``"sides"``: that, or
         a block on both sides of the street, or blocks reached on both sides across carriageway.
@@ -250,6 +251,9 @@ def verify_location(
         cols["dist_to_road_m"][i] = d_road
         cols["search_radius_m"][i] = radius
         cols["on_street"][i] = d_road <= w / 2.0 + on_street_tolerance_m
+        # the walking direction the blocks are ordered by: the crossing's, else square to the road
+        # (the direction the pipeline then gives a crossing without a measured one)
+        walk_i = float(walk[i]) if np.isfinite(walk[i]) else float((cols["road_bearing_deg"][i] + 90.0) % 180.0)
         cand = blocks.sindex.query(p, predicate="dwithin", distance=radius)
         if len(cand) == 0:
             continue
@@ -264,13 +268,13 @@ def verify_location(
             seen.add(ids[k])
             uniq.append((int(ids[k]), float(dists[k]), int(cand[k])))
         cols["n_blocks_near"][i] = len(uniq)
-        a, b = _pick_sides(p, uniq, block_geoms, walk[i], crs)
+        a, b = _pick_sides(p, uniq, block_geoms, walk_i, crs)
         cols["block_a"][i] = a
         cols["block_b"][i] = b
         if len(uniq) >= min_blocks:
             cols["loc_rule"][i] = "two_blocks"
-        elif sides and (kerbs := _both_sides(p, roads_m.geometry.iloc[j], w, radius, blocks, block_ids,
-                                             walk[i], crs)):
+        elif sides and (kerbs := _both_sides(p, roads_m.geometry.iloc[j], w, radius, blocks, block_geoms,
+                                             block_ids, walk_i, crs)):
             cols["loc_rule"][i] = "both_sides"
             # the blocks beyond the two kerbs (one block wrapping round the street: its link leads
             # from the block to itself)
@@ -278,8 +282,8 @@ def verify_location(
         elif sides:
             # the walk across the street: along the crossing's own bearing when known, else
             # square to the road
-            if np.isfinite(walk[i]):
-                direction = direction_vector(p.x, p.y, float(walk[i]), crs)
+            if np.isfinite(walk_i):
+                direction = direction_vector(p.x, p.y, walk_i, crs)
             else:
                 direction = _road_normal(roads_m.geometry.iloc[j], p)
             ends = (_walk_reaches_blocks(p, direction, roads_m, widths, blocks, block_ids)
@@ -296,8 +300,8 @@ def verify_location(
     return out
 
 
-def _both_sides(p: Point, road, width: float, radius: float, blocks: gpd.GeoDataFrame, block_ids: np.ndarray,
-                walk_bearing: float, crs: pyproj.CRS) -> tuple[int, int] | None:
+def _both_sides(p: Point, road, width: float, radius: float, blocks: gpd.GeoDataFrame, block_geoms: np.ndarray,
+                block_ids: np.ndarray, walk_bearing: float, crs: pyproj.CRS) -> tuple[int, int] | None:
     """The nearest block just beyond each kerb of the road at ``p`` (``block_id`` ahead along
     ``walk_bearing`` and behind, as :func:`_pick_sides`; left and right of the road without a
     bearing), or None unless each side has one.
@@ -321,7 +325,7 @@ def _both_sides(p: Point, road, width: float, radius: float, blocks: gpd.GeoData
         near = blocks.sindex.query(q, predicate="dwithin", distance=reach)
         if len(near) == 0:
             return None
-        found.append(int(block_ids[near[int(np.argmin(shapely.distance(q, blocks.geometry.to_numpy()[near])))]]))
+        found.append(int(block_ids[near[int(np.argmin(shapely.distance(q, block_geoms[near])))]]))
     if np.isfinite(walk_bearing):
         ux, uy = direction_vector(p.x, p.y, float(walk_bearing), crs)
         if nx_ * ux + ny_ * uy < 0:  # the walk goes towards the right-hand kerb first

@@ -173,8 +173,9 @@ def _row_text(row) -> str:
 
     cid = row.get("crossing_id")
     ident = f"crossing {int(cid)}, " if isinstance(cid, int | np.integer) else ""
+    source = " (square to the road: no stripes measured)" if row.get("orientation_method") == "road" else ""
     return (f"{ident}score {num('score'):.2f}, classifier {num('cls_score'):.2f}, "
-            f"walking bearing {num('crossing_bearing_deg'):.1f} deg")
+            f"walking bearing {num('crossing_bearing_deg'):.1f} deg{source}")
 
 
 def _crossing_tags(row, version: str) -> dict[str, str]:

@@ -308,9 +308,10 @@ _REMOTE_SOURCE = re.compile(r"(?:/vsi(?:curl|curl_streaming|s3|gs|az|adls|oss|sw
                             r"[^<\"'\s]*|(?:https?|ftp)://[^<\"'\s]+)", re.IGNORECASE)
 
 
-def vrt_remote_sources(path: str | os.PathLike) -> list[str]:
-    """The network sources a VRT file names (``/vsicurl/``, ``/vsis3/``..., ``http(s)://``,
-    ``ftp://``), each as its scheme and host only, in order of appearance, once each.
+def vrt_remote_sources(path: str | os.PathLike, *, _depth: int = 0) -> list[str]:
+    """The network sources a VRT file reads (its ``SourceFilename`` elements naming
+    ``/vsicurl/``, ``/vsis3/``..., ``http(s)://`` or ``ftp://``; a local VRT it reads is looked
+    into too, three levels deep), each as its scheme and host only, in order, once each.
 
     Parameters
     ----------
@@ -320,8 +321,10 @@ def vrt_remote_sources(path: str | os.PathLike) -> list[str]:
     Returns
     -------
     list of str
-        E.g. ``["https://tiles.example.org"]``; empty for a VRT of local files or an unreadable file.
+        E.g. ``["https://tiles.example.org"]``; empty for a VRT of local files or an unreadable
+        file. A URL elsewhere in the file (a licence in its metadata) is no source.
     """
+    import html
     import urllib.parse
 
     try:
@@ -330,17 +333,23 @@ def vrt_remote_sources(path: str | os.PathLike) -> list[str]:
     except OSError:
         return []
     found: list[str] = []
-    for m in _REMOTE_SOURCE.finditer(text):
-        ref = m.group(0)
-        prefix = re.match(r"/vsi[a-z0-9_]+/", ref, re.IGNORECASE)
-        rest = ref[prefix.end():] if prefix else ref
-        parts = urllib.parse.urlsplit(rest)
-        if parts.scheme and parts.hostname:
-            name = f"{parts.scheme}://{parts.hostname}"
-        else:  # a cloud store: /vsis3/bucket/key
-            name = f"{prefix.group(0) if prefix else ''}{rest.split('/')[0]}"
-        if name not in found:
-            found.append(name)
+    for m in re.finditer(r"<SourceFilename([^>]*)>([^<]*)</SourceFilename>", text):
+        ref = html.unescape(m.group(2).strip())
+        if _REMOTE_SOURCE.match(ref):
+            prefix = re.match(r"/vsi[a-z0-9_]+/", ref, re.IGNORECASE)
+            rest = ref[prefix.end():] if prefix else ref
+            parts = urllib.parse.urlsplit(rest)
+            if parts.scheme and parts.hostname:
+                names = [f"{parts.scheme}://{parts.hostname}"]
+            else:  # a cloud store: /vsis3/bucket/key
+                names = [f"{prefix.group(0) if prefix else ''}{rest.split('/')[0]}"]
+        elif ref.lower().endswith(".vrt") and _depth < 3:  # a VRT of VRTs
+            relative = 'relativeToVRT="1"' in m.group(1).replace("'", '"')
+            inner = Path(path).parent / ref if relative else Path(ref)
+            names = vrt_remote_sources(inner, _depth=_depth + 1)
+        else:
+            names = []
+        found.extend(n for n in names if n not in found)
     return found
 
 

@@ -87,7 +87,13 @@ from zebra_gis.errors import (
 from zebra_gis.geo import transformer
 from zebra_gis.imagery.chip import Chip
 from zebra_gis.imagery.geotiff import chip_footprint, chip_transform, resampling_from
-from zebra_gis.limits import BodyTooLarge, BodyTooSlow, image_too_large, read_body
+from zebra_gis.limits import (
+    BodyTooLarge,
+    BodyTooSlow,
+    declared_image_size,
+    image_too_large,
+    read_body,
+)
 
 __all__ = [
     "XYZSource",
@@ -610,9 +616,12 @@ MAX_TILE_SIDES = 4
 
 
 def _decode(data: bytes, *, max_pixels: int) -> tuple[np.ndarray, np.ndarray] | None:
-    """Decode tile bytes to ``(rgb uint8 (H, W, 3), valid (H, W))``; None when undecodable or
-    when the header declares more than ``max_pixels`` (a decompression bomb: never decoded)."""
-    if not data or not _complete(data) or image_too_large(data, max_pixels=max_pixels):
+    """Decode tile bytes to ``(rgb uint8 (H, W, 3), valid (H, W))``; None when undecodable, of a
+    format whose header :func:`~zebra_gis.limits.declared_image_size` does not read (OpenCV would
+    decode a 3,000² Radiance HDR of 588 kB), or declaring more than ``max_pixels`` (a
+    decompression bomb): those are never decoded."""
+    size = declared_image_size(data) if data else None
+    if size is None or size[0] * size[1] > max_pixels or not _complete(data):
         return None
     try:
         arr = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
@@ -1089,10 +1098,7 @@ class XYZSource:
                 return "ok", data, ctype
             except urllib.error.HTTPError as exc:
                 status = exc.code
-                try:
-                    exc.read()
-                finally:
-                    exc.close()
+                exc.close()  # its body unread: a 503 dripping one hung the tile past its deadline
                 if status in _MISSING_STATUS:
                     return "missing", b"", ""
                 if status in _DENIED_STATUS:
@@ -1197,6 +1203,9 @@ class XYZSource:
             bomb = image_too_large(data, max_pixels=self._max_tile_pixels)
             if bomb:  # not decoded, not cached
                 return self._fail(tile, "corrupt", f"the tile {bomb} ({len(data)} bytes): refused undecoded")
+            if declared_image_size(data) is None:
+                return self._fail(tile, "corrupt", f"a tile of no format read here ({len(data)} bytes; PNG, JPEG, "
+                                  "WebP, GIF, BMP and TIFF are)")
             return self._fail(tile, "corrupt", f"undecodable tile ({len(data)} bytes)")
         rgb, valid = dec
         digest = hashlib.blake2b(data, digest_size=16).digest()

@@ -39,8 +39,6 @@ from zebra_gis.training.data import (
     tile_split,
 )
 from zebra_gis.training.detector import (
-    _CALIBRATION_BATCHES,
-    _CALIBRATION_STREAM,
     MEAN,
     STD,
     check_number,
@@ -437,7 +435,7 @@ def train_classifier(
     from zebra_gis.training.nets import (
         ClsExportWrapper,
         CropClassifier,
-        calibrate_batchnorm,
+        calibrate_warm_start,
         count_params,
     )
 
@@ -461,6 +459,11 @@ def train_classifier(
     batch_size = check_number("batch_size", batch_size, low=1, integer=True, example="64")
     model_gsd = check_number("model_gsd", model_gsd, option="--gsd", low=0.01, high=5, example="0.2")
     crop_size_m = check_number("crop_size_m", crop_size_m, option="--crop-m", low=0, low_open=True, example="16")
+    from zebra_gis.models.runtime import MAX_INPUT_SIZE
+
+    if crop_size_m / model_gsd > MAX_INPUT_SIZE:  # the input_size a loaded model may have
+        raise OptionError(f"crop_size_m={crop_size_m:g} m is {crop_size_m / model_gsd:.0f} px at {model_gsd:g} m/px, "
+                          f"more than the {MAX_INPUT_SIZE} px a model may take; use a smaller --crop-m or a coarser --gsd")
     if crop_size_m / model_gsd < 8:
         raise OptionError(f"crop_size_m={crop_size_m:g} m is {crop_size_m / model_gsd:.1f} px at {model_gsd:g} m/px; "
                           f"the classifier needs crops of at least 8 px: use e.g. --crop-m {8 * model_gsd:g} or more")
@@ -530,15 +533,14 @@ def train_classifier(
         net.load_state_dict(start["state"])
         # folded weights: the batch norms are identities; give them the statistics of augmented
         # training crops, keeping the eval-mode function (as train_detector does for an ONNX init)
-        calib_rng = np.random.default_rng([seed, _CALIBRATION_STREAM])
         mean_t, std_t = torch.tensor(MEAN).view(1, 3, 1, 1), torch.tensor(STD).view(1, 3, 1, 1)
-        batches = []
-        for _ in range(_CALIBRATION_BATCHES):
-            idx = calib_rng.choice(len(tr_c), size=min(batch_size, len(tr_c)), replace=False)
-            xs = _crops(calib_rng, train, [tr_c[i] for i in idx], size, AugmentConfig(), 0.5 / model_gsd)
-            batches.append((torch.from_numpy(xs) - mean_t) / std_t)
-        init_info = {**start["info"], "batchnorm_calibration": {"batches": len(batches),
-                                                                **calibrate_batchnorm(net, batches)}}
+
+        def batch(rng, idx):
+            xs = _crops(rng, train, [tr_c[i] for i in idx], size, AugmentConfig(), 0.5 / model_gsd)
+            return (torch.from_numpy(xs) - mean_t) / std_t
+
+        init_info = {**start["info"], "batchnorm_calibration": calibrate_warm_start(
+            net, batch, n_samples=len(tr_c), batch_size=batch_size, seed=seed)}
         emit({"event": "init", **init_info})
     steps_per_epoch = math.ceil(len(tr_c) / batch_size)
     total = steps_per_epoch * epochs if max_steps is None else min(max_steps, steps_per_epoch * epochs)

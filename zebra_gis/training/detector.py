@@ -489,7 +489,7 @@ def train_detector(
     from zebra_gis.training.nets import (
         CrossingSegNet,
         SegExportWrapper,
-        calibrate_batchnorm,
+        calibrate_warm_start,
         count_params,
         has_folded_batchnorm,
     )
@@ -507,7 +507,10 @@ def train_detector(
     epochs = check_number("epochs", epochs, option="--epochs", low=1, integer=True, example="12")
     batch_size = check_number("batch_size", batch_size, option="--batch-size", low=1, integer=True, example="16")
     model_gsd = check_number("model_gsd", model_gsd, option="--gsd", low=0.01, high=5, example="0.2")
-    crop = check_number("crop", crop, option="--crop", low=1, integer=True, example="128")
+    from zebra_gis.models.runtime import MAX_INPUT_SIZE
+
+    # (a larger crop is written as the model's input_size, which loading refuses)
+    crop = check_number("crop", crop, option="--crop", low=1, high=MAX_INPUT_SIZE, integer=True, example="128")
     max_steps = check_number("max_steps", max_steps, option="--max-steps", low=1, integer=True, none_ok=True,
                              example="10")
     max_images = check_number("max_images", max_images, low=1, integer=True, none_ok=True, example="20")
@@ -619,13 +622,12 @@ def train_detector(
             # folded weights (an ONNX file, or a .pt of an average of them): batch norms are identities
             # (a widened net's extra channels are not, hence the suffix test); give them the statistics of
             # augmented training crops, keeping the eval-mode function
-            calib_rng = np.random.default_rng([seed, _CALIBRATION_STREAM])
-            batches = []
-            for _ in range(_CALIBRATION_BATCHES):
-                idx = calib_rng.choice(len(train), size=min(batch_size, len(train)), replace=False)
-                xs, _, _ = make_batch(calib_rng, [train[i] for i in idx], crop, cfg, stride=net.out_stride)
-                batches.append((torch.from_numpy(xs) - mean) / std)
-            init_info["batchnorm_calibration"] = {"batches": len(batches), **calibrate_batchnorm(net, batches)}
+            def batch(rng, idx):
+                xs = make_batch(rng, [train[i] for i in idx], crop, cfg, stride=net.out_stride)[0]
+                return (torch.from_numpy(xs) - mean) / std
+
+            init_info["batchnorm_calibration"] = calibrate_warm_start(net, batch, n_samples=len(train),
+                                                                      batch_size=batch_size, seed=seed)
         emit({"event": "init", **init_info})
     steps_per_epoch = math.ceil(len(train) / batch_size)
     total = steps_per_epoch * epochs if max_steps is None else min(max_steps, steps_per_epoch * epochs)
@@ -866,8 +868,6 @@ def _save_state(net, path: Path) -> None:
     write_atomically(path, lambda t: torch.save(net.state_dict(), str(t)), errors=(OSError, RuntimeError))
 
 
-_CALIBRATION_STREAM = 7919  # random stream (beside the seed) of the batch-norm calibration crops
-_CALIBRATION_BATCHES = 8
 
 
 def _read_state(path: Path, *, label: str, fix: str) -> dict[str, Any]:

@@ -24,6 +24,7 @@ from torch.nn import functional as F  # noqa: N812
 from zebra_gis.errors import ModelError
 
 __all__ = ["CrossingSegNet", "CropClassifier", "SegExportWrapper", "ClsExportWrapper", "calibrate_batchnorm",
+           "calibrate_warm_start",
            "classifier_state_from_onnx", "count_params", "fold_batchnorm", "has_folded_batchnorm", "state_from_onnx",
            "stride_of_state", "width_of_state"]
 
@@ -368,6 +369,44 @@ def calibrate_batchnorm(net: nn.Module, batches: list[torch.Tensor]) -> dict[str
         bn.bias.copy_((c + a * m).float())
     net.train(was_training)
     return {"layers": len(pairs), "max_rel_change": round(worst, 4)}
+
+
+#: Random stream (beside a run's seed) of the batch-norm calibration crops of a warm start.
+CALIBRATION_STREAM = 7919
+#: Batches of training crops a warm start's batch norms are calibrated on.
+CALIBRATION_BATCHES = 8
+
+
+def calibrate_warm_start(net: nn.Module, batch: Any, *, n_samples: int, batch_size: int,
+                         seed: int) -> dict[str, Any]:
+    """:func:`calibrate_batchnorm` on :data:`CALIBRATION_BATCHES` batches of training crops: what
+    a warm start from folded weights (an ONNX file) needs before fine-tuning.
+
+    Parameters
+    ----------
+    net : nn.Module
+        The net, its folded weights loaded.
+    batch : callable
+        ``batch(rng, indices) -> torch.Tensor``: the normalised NCHW batch of the training
+        samples (or candidates) ``indices``, augmented with ``rng``.
+    n_samples : int
+        Number of training samples to draw from.
+    batch_size : int
+        Samples per batch (at most ``n_samples``).
+    seed : int
+        The run's seed; the draws come from its :data:`CALIBRATION_STREAM`.
+
+    Returns
+    -------
+    dict
+        ``batches``, and what :func:`calibrate_batchnorm` returns.
+    """
+    rng = np.random.default_rng([seed, CALIBRATION_STREAM])
+    batches = []
+    for _ in range(CALIBRATION_BATCHES):
+        idx = rng.choice(n_samples, size=min(batch_size, n_samples), replace=False)
+        batches.append(batch(rng, idx))
+    return {"batches": len(batches), **calibrate_batchnorm(net, batches)}
 
 
 def _json_or_text(value: str) -> Any:
