@@ -181,3 +181,23 @@ def test_the_area_to_download_is_the_bbox_or_the_imagery_extent_grown_by_the_mar
     r = CliRunner().invoke(main, ["-q", "detect", "--osm", "overpass", "--imagery", "https://tiles.example/{z}/{x}/{y}.png",
                                   "--out", str(tmp_path / "x.gpkg")])
     assert r.exit_code == 2 and "needs --bbox W,S,E,N" in r.output and "no extent of its own" in r.output
+
+
+def test_a_cached_answer_that_does_not_parse_names_the_refresh(tmp_path, monkeypatch):
+    """A cached Overpass answer that cannot be parsed said "download or export it again", which
+    the user never did: it names --overpass-refresh. A file elsewhere keeps the general advice."""
+    from zebra_gis.errors import CorruptFileError
+    from zebra_gis.osm import default_overpass_cache
+
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+    folder = default_overpass_cache()
+    folder.mkdir(parents=True)
+    broken = '<?xml version="1.0"?><osm version="0.6"><node id="1" lat="48.86" lon="2.36"><tag k="a" v="b"'
+    cached = folder / "osm_2.3580_48.8610_2.3640_48.8650_0123456789abcdef.osm"
+    cached.write_text(broken)
+    with pytest.raises(CorruptFileError, match="it is a cached Overpass answer: run again with --overpass-refresh"):
+        road_model_from_file(cached)
+    other = tmp_path / "osm_mine.osm"
+    other.write_text(broken)
+    with pytest.raises(CorruptFileError, match="download or export it again"):
+        road_model_from_file(other)

@@ -677,11 +677,22 @@ def _parse_raw(path: Path) -> tuple[dict, dict, dict, dict]:
                 )
     except (RuntimeError, OSError, ValueError, EOFError, osmium.InvalidLocationError) as exc:
         # InvalidLocationError: a node's lat/lon that is no number (lat="abc")
+        # a cached Overpass answer (osm_<bbox>_<key>.osm): --overpass-refresh downloads it again
+        again = ("it is a cached Overpass answer: run again with --overpass-refresh, or delete it"
+                 if path.name.startswith("osm_") and path.suffix == ".osm" and _in_overpass_cache(path)
+                 else "download or export it again")
         raise CorruptFileError(
-            f"cannot parse OSM file {path.name}: {exception_summary(exc)}; the file is corrupt or truncated, "
-            "download or export it again"
+            f"cannot parse OSM file {path.name}: {exception_summary(exc)}; the file is corrupt or truncated, {again}"
         ) from None
     return nodes, node_tags, ways, relations
+
+
+def _in_overpass_cache(path: Path) -> bool:
+    """Whether ``path`` lies in the per-user Overpass cache (:func:`default_overpass_cache`)."""
+    try:
+        return default_overpass_cache().resolve() in path.resolve().parents
+    except OSError:
+        return False
 
 
 def _split_runs(refs: list[int], present: Mapping[int, Any]) -> list[list[int]]:
