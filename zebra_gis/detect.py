@@ -339,6 +339,11 @@ def _warn_exif_orientation(p: Path) -> None:
                     "frame", p.name, value.strip())
 
 
+def _starts_with(p: Path, signatures: tuple[bytes, ...]) -> bool:
+    with open(p, "rb") as fh:
+        return fh.read(8).startswith(signatures)
+
+
 def _too_large(p: Path, width: int, height: int) -> OptionError:
     return OptionError(f"{p.name} is {width}x{height} px, too large to detect in one piece; run zebra-gis detect on "
                        "it (it reads the raster in chips), or cut it into tiles")
@@ -395,9 +400,7 @@ def read_image(path: str | os.PathLike) -> tuple[np.ndarray, dict]:
         size = declared_image_size(p)  # from the header: a 150 kB file may declare 30,000² px (5.4 GB decoded)
         if size is not None and size[0] * size[1] > 4 * MAX_MODEL_PIXELS:
             raise _too_large(p, *size)
-        with open(p, "rb") as fh:
-            head = fh.read(8)
-        if size is None and not head.startswith((b"\xff\xd8", b"\x89PNG")):
+        if size is None and not _starts_with(p, (b"\xff\xd8", b"\x89PNG")):
             # OpenCV decodes by content: a Radiance HDR named .png was decoded, unbounded
             raise CorruptFileError(f"{p.name} is neither a JPEG nor a PNG by its content; re-export it as one, or "
                                    "give it the name of its format")

@@ -17,7 +17,7 @@ import math
 import os
 import re
 import time
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -156,6 +156,15 @@ def _is_missing(value: Any) -> bool:
     return False
 
 
+def _first_parsed(values: Sequence[Any], parse: Callable[[Any], float | None]) -> float | None:
+    """The first of ``values`` (the tag values of merged ways) that ``parse`` reads, or None."""
+    for v in values:
+        w = parse(v)
+        if w is not None:
+            return w
+    return None
+
+
 def parse_width_m(value: Any) -> float | None:
     """Parse an OSM ``width`` value in metres: ``"7"``, ``"7.5"``, ``"7,5"``, ``"7 m"``, ``"20 ft"``, ``6'6\"``.
 
@@ -175,11 +184,7 @@ def parse_width_m(value: Any) -> float | None:
     if _is_missing(value):
         return None
     if isinstance(value, list | tuple):
-        for v in value:
-            w = parse_width_m(v)
-            if w is not None:
-                return w
-        return None
+        return _first_parsed(value, parse_width_m)
     if isinstance(value, int | float):
         w = float(value)
     else:
@@ -261,11 +266,7 @@ def parse_width_lanes(value: Any) -> float | None:
     if _is_missing(value):
         return None
     if isinstance(value, list | tuple):
-        for v in value:
-            w = parse_width_lanes(v)
-            if w is not None:
-                return w
-        return None
+        return _first_parsed(value, parse_width_lanes)
     lanes = [parse_width_m(v) for v in str(value).split("|")]
     if not lanes or any(w is None for w in lanes):
         return None
