@@ -694,3 +694,29 @@ def test_the_default_estimator_runs_blas_on_one_thread(monkeypatch):
     assert blas_threads() == before  # restored after the call
     limits.restore_original_limits()
     assert before == [2] * len(before)
+
+
+def test_linescan_kmeans_is_the_exact_two_means_and_leaves_opencvs_generator_alone():
+    from zebra_gis.orientation import _kmeans_paint
+
+    rng = np.random.default_rng(3)
+    v = np.concatenate([rng.normal(90, 12, 300), rng.normal(200, 20, 120)]).clip(0, 255)
+    v = v.astype(np.uint8)
+    centre, paint = _kmeans_paint(v)
+    # brute force over every threshold: the least within-cluster sum of squares
+    best = min(((np.var(v[v <= t]) * (v <= t).sum() + np.var(v[v > t]) * (v > t).sum()), t)
+               for t in np.unique(v)[:-1])
+    assert np.array_equal(paint, v > best[1])
+    assert abs(centre - 0.5 * (v[~paint].mean() + v[paint].mean())) < 1e-9
+    assert 0.27 < paint.mean() < 0.30  # the 120 bright of 420
+    # a caller's OpenCV random sequence is not reseeded by the line scan
+    img = np.where(_stripe_image(30.0, n=6), 220, 80).astype(np.uint8)
+    draws = []
+    for scan in (False, True):
+        cv2.setRNGSeed(99)
+        if scan:
+            estimate_orientation(img, gsd=0.05, method="linescan")
+        out = np.zeros(4, np.float32)
+        cv2.randu(out, 0.0, 1.0)
+        draws.append(out)
+    assert np.array_equal(draws[0], draws[1])

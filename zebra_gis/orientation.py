@@ -3,7 +3,7 @@
 Two estimators are offered by :func:`estimate_orientation`:
 
 ``method="linescan"``
-    The paper's method, implemented as described: grayscale → K-means (k = 2, ``cv2.kmeans``)
+    The paper's method, implemented as described: grayscale → K-means (k = 2, solved exactly)
     binarisation, the bright cluster being paint → a line through the crossing centre rotated from
     0° to 179° in 1° steps; for each angle the number ``S`` of paint runs the line crosses and the
     paint length ``L`` on it; the lexicographic minimum of ``(S, L)`` is the fitted line, which
@@ -388,15 +388,31 @@ def _prepare(w: OrientationWindow) -> _Prepared:
 
 
 def _kmeans_paint(values: np.ndarray) -> tuple[float, np.ndarray]:
-    """K-means (k=2) on grey values; returns (threshold-like centre split, labels==paint)."""
-    data = values.reshape(-1, 1).astype(np.float32)
-    if data.shape[0] < 2 or float(data.max() - data.min()) < 1e-6:
-        return float("nan"), np.zeros(data.shape[0], bool)
-    cv2.setRNGSeed(12345)
-    criteria = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 50, 0.1)
-    _, labels, centers = cv2.kmeans(data, 2, None, criteria, 3, cv2.KMEANS_PP_CENTERS)
-    bright = int(np.argmax(centers.ravel()))
-    return float(np.mean(centers)), labels.ravel() == bright
+    """K-means (k = 2) on grey values, solved exactly; returns (centre split, labels == paint).
+
+    In one dimension the two clusters of the optimum are the values below and above one
+    threshold, so every threshold between two distinct sorted values is tried and the one of
+    least within-cluster sum of squares kept (the global optimum that Lloyd's iterations reach
+    from a good start, and Otsu's threshold on continuous values). Deterministic without a
+    random seed: OpenCV's process-wide generator, which ``cv2.kmeans`` would need seeding, is
+    left alone.
+    """
+    v = np.asarray(values, np.float64).ravel()
+    n = v.size
+    if n < 2 or float(v.max() - v.min()) < 1e-6:
+        return float("nan"), np.zeros(n, bool)
+    s = np.sort(v)
+    c1 = np.cumsum(s)[:-1]  # sum of the k lowest, k = 1 … n-1
+    k = np.arange(1, n, dtype=np.float64)
+    # between-cluster sum of squares k(n-k)/n (m_hi - m_lo)^2: the larger, the smaller the
+    # within-cluster sum (their total is fixed); written without dividing twice
+    m_lo = c1 / k
+    m_hi = (s.sum() - c1) / (n - k)
+    between = k * (n - k) * (m_hi - m_lo) ** 2
+    between[s[1:] <= s[:-1]] = -1.0  # equal values stay in one cluster
+    i = int(np.argmax(between))
+    cut = 0.5 * (s[i] + s[i + 1])
+    return float(0.5 * (m_lo[i] + m_hi[i])), v > cut
 
 
 def _line_samples(binary: np.ndarray, region: np.ndarray, cx: float, cy: float,
