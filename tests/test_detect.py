@@ -8,6 +8,9 @@ import math
 import cv2
 import numpy as np
 import pytest
+import rasterio
+import rasterio.windows
+from affine import Affine
 from click.testing import CliRunner
 from shapely.geometry import Polygon
 from test_models import border_cut_crop, clean_crossings, rendered_chips
@@ -167,7 +170,7 @@ def test_a_crossing_cut_by_the_image_border_is_kept_whatever_the_classifier_says
     assert runs[True]["classifier_score"] == cut["classifier_score"]
 
 
-def test_detect_image_errors(tmp_path):
+def test_detect_image_errors(tmp_path, monkeypatch):
     res = CliRunner().invoke(main, ["detect-image", str(tmp_path / "nope.jpg"), "--gsd", "0.1"])
     assert res.exit_code == 1 and "not found" in res.output
     bad = tmp_path / "bad.png"
@@ -187,6 +190,29 @@ def test_detect_image_errors(tmp_path):
     (tmp_path / "bomb.jpg").write_bytes(bytes(data))
     res = CliRunner().invoke(main, ["detect-image", str(tmp_path / "bomb.jpg"), "--gsd", "0.1"])
     assert res.exit_code == 1 and "bomb.jpg is 30000x30000 px, too large to detect in one piece" in res.output
+    # under that bound but over the model's 150 Mpx at its GSD: refused from the header as well,
+    # nothing decoded (a 180 Mpx JPEG was decoded, 1.7 GB and 27 s, before the resampled size was
+    # checked)
+    import zebra_gis.imagery.geotiff as geotiff
+
+    decoded = []
+    for mod, name in ((cv2, "imread"), (geotiff, "read_bands")):
+        real = getattr(mod, name)
+        monkeypatch.setattr(mod, name, lambda *a, _real=real, **k: decoded.append(a[0]) or _real(*a, **k))
+    data[i + 5:i + 9] = (12000).to_bytes(2, "big") + (15000).to_bytes(2, "big")
+    (tmp_path / "big.jpg").write_bytes(bytes(data))
+    for gsd, said in (("0.1", "the image is 15000x12000 px, more than 150 Mpx at once"),
+                      ("0.11", "the 15000x12000 px image becomes 16500x13200 px at the model's 0.1 m")):
+        res = CliRunner().invoke(main, ["detect-image", str(tmp_path / "big.jpg"), "--gsd", gsd])
+        assert res.exit_code == 1 and said in res.output, res.output
+    # a GeoTIFF too (a sparse 13,000² file of a few kB: 507 MB once read), its own GSD taken
+    with rasterio.open(tmp_path / "big.tif", "w", driver="GTiff", width=13000, height=13000, count=3,
+                       dtype="uint8", crs="EPSG:32633", transform=Affine(0.1, 0, 500000, 0, -0.1, 5800000),
+                       tiled=True, sparse_ok=True) as ds:
+        ds.write(np.full((3, 16, 16), 90, np.uint8), window=rasterio.windows.Window(0, 0, 16, 16))
+    res = CliRunner().invoke(main, ["detect-image", str(tmp_path / "big.tif")])
+    assert res.exit_code == 1 and "the image is 13000x13000 px, more than 150 Mpx at once" in res.output, res.output
+    assert decoded == []
     # OpenCV decodes by content: a Radiance HDR named .png is refused, not decoded
     (tmp_path / "hdr.png").write_bytes(cv2.imencode(".hdr", np.ones((64, 64, 3), np.float32))[1].tobytes())
     res = CliRunner().invoke(main, ["detect-image", str(tmp_path / "hdr.png"), "--gsd", "0.1"])

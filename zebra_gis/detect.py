@@ -131,6 +131,32 @@ def _image_and_gsd(image: Chip | np.ndarray, gsd: float | None) -> tuple[np.ndar
 MAX_MODEL_PIXELS = 150_000_000
 
 
+def model_size(width: int, height: int, *, gsd: float, model_gsd: float) -> tuple[int, int]:
+    """Size in pixels of a ``width`` × ``height`` image at ``gsd`` once resampled to ``model_gsd``.
+
+    Raises
+    ------
+    OptionError
+        When ``gsd`` is not a positive number, or the resampled image would exceed
+        :data:`MAX_MODEL_PIXELS` (a wrong ``gsd``, e.g. metres for centimetres, or an image to be cut
+        into chips first). :func:`read_image` asks before it decodes an image, from its header.
+    """
+    if not (np.isfinite(gsd) and gsd > 0):
+        raise OptionError(f"the image's metres per pixel must be a positive number, got {gsd!r}")
+    s = gsd / model_gsd
+    if abs(s - 1.0) < 1e-6:
+        if width * height > MAX_MODEL_PIXELS:
+            raise OptionError(f"the image is {width}x{height} px, more than {MAX_MODEL_PIXELS / 1e6:.0f} Mpx at once; "
+                              "cut it into tiles or run zebra-gis detect, which reads it in chips")
+        return width, height
+    nw, nh = max(1, round(width * s)), max(1, round(height * s))
+    if nw * nh > MAX_MODEL_PIXELS:
+        raise OptionError(f"at {gsd:g} m per pixel the {width}x{height} px image becomes {nw}x{nh} px at the "
+                          f"model's {model_gsd:g} m, more than {MAX_MODEL_PIXELS / 1e6:.0f} Mpx; check the GSD "
+                          "(--gsd is metres per pixel, e.g. 0.1 for 10 cm) or cut the image into tiles")
+    return nw, nh
+
+
 def to_model_resolution(image: np.ndarray, gsd: float, model_gsd: float) -> tuple[np.ndarray, float, float]:
     """Resample ``image`` (at ``gsd``) to ``model_gsd``; returns ``(image, sx, sy)`` where a pixel
     coordinate ``(x, y)`` (corner convention) of the result is ``(x / sx, y / sy)`` in the input.
@@ -159,19 +185,10 @@ def to_model_resolution(image: np.ndarray, gsd: float, model_gsd: float) -> tupl
         for centimetres, or an image to be cut into chips first).
     """
     h, w = image.shape[:2]
-    if not (np.isfinite(gsd) and gsd > 0):
-        raise OptionError(f"the image's metres per pixel must be a positive number, got {gsd!r}")
+    nw, nh = model_size(w, h, gsd=gsd, model_gsd=model_gsd)
     s = gsd / model_gsd
     if abs(s - 1.0) < 1e-6:
-        if w * h > MAX_MODEL_PIXELS:
-            raise OptionError(f"the image is {w}x{h} px, more than {MAX_MODEL_PIXELS / 1e6:.0f} Mpx at once; cut it "
-                              "into tiles or run zebra-gis detect, which reads it in chips")
         return image, 1.0, 1.0
-    nw, nh = max(1, round(w * s)), max(1, round(h * s))
-    if nw * nh > MAX_MODEL_PIXELS:
-        raise OptionError(f"at {gsd:g} m per pixel the {w}x{h} px image becomes {nw}x{nh} px at the model's "
-                          f"{model_gsd:g} m, more than {MAX_MODEL_PIXELS / 1e6:.0f} Mpx; check the GSD (--gsd is "
-                          "metres per pixel, e.g. 0.1 for 10 cm) or cut the image into tiles")
     interp = cv2.INTER_AREA if s < 1 else cv2.INTER_LINEAR
     out = cv2.resize(np.ascontiguousarray(image), (nw, nh), interpolation=interp)
     return out, nw / w, nh / h
@@ -349,7 +366,14 @@ def _too_large(p: Path, width: int, height: int) -> OptionError:
                        "it (it reads the raster in chips), or cut it into tiles")
 
 
-def read_image(path: str | os.PathLike) -> tuple[np.ndarray, dict]:
+def _check_model_size(width: int, height: int, gsd: float | None, model_gsd: float | None) -> None:
+    """:func:`model_size`'s refusal, where the image's and the model's GSD are both known."""
+    if gsd is not None and model_gsd is not None and math.isfinite(gsd) and gsd > 0:
+        model_size(width, height, gsd=gsd, model_gsd=model_gsd)
+
+
+def read_image(path: str | os.PathLike, *, gsd: float | None = None,
+               model_gsd: float | None = None) -> tuple[np.ndarray, dict]:
     """Read an RGB uint8 image (JPEG/PNG via OpenCV, any other raster via rasterio).
 
     A raster is read as ``zebra-gis detect`` reads it (:func:`zebra_gis.imagery.geotiff.rgb_bands`,
@@ -363,6 +387,12 @@ def read_image(path: str | os.PathLike) -> tuple[np.ndarray, dict]:
     ----------
     path : str or Path
         The image.
+    gsd : float, optional
+        Its metres per pixel, when known (else a georeferenced raster's own).
+    model_gsd : float, optional
+        The detector's metres per pixel: when given, an image that would exceed
+        :data:`MAX_MODEL_PIXELS` at it (:func:`model_size`) is refused from its header, before
+        its pixels are decoded.
 
     Returns
     -------
@@ -381,6 +411,8 @@ def read_image(path: str | os.PathLike) -> tuple[np.ndarray, dict]:
         IEND chunk), an undecodable JPEG/PNG, or a raster whose pixels cannot be read.
     UnsupportedFormatError
         Neither OpenCV nor rasterio can open it.
+    OptionError
+        Too large to read in one piece, or at ``model_gsd`` (:func:`model_size`).
     """
     p = Path(path)
     if not p.exists():
@@ -404,6 +436,19 @@ def read_image(path: str | os.PathLike) -> tuple[np.ndarray, dict]:
             # OpenCV decodes by content: a Radiance HDR named .png was decoded, unbounded
             raise CorruptFileError(f"{p.name} is neither a JPEG nor a PNG by its content; re-export it as one, or "
                                    "give it the name of its format")
+        if georeferenced_image(p):  # a world file or .aux.xml beside it: its georeference and GSD
+            try:
+                from zebra_gis.imagery.geotiff import sidecar_crs
+
+                with rasterio.open(p) as ds:
+                    crs = ds.crs if ds.crs is not None else sidecar_crs(p)  # a .jgw + .prj: GDAL reads the first
+                    if crs is not None and not ds.transform.is_identity:
+                        info.update(_georef_gsd(crs, ds.transform, ds.width, ds.height, p.name))
+            except rasterio.errors.RasterioIOError as exc:
+                log.warning("%s: its georeference cannot be read (%s); taken as a plain image", p.name,
+                            str(exc)[:120])
+        if size is not None:
+            _check_model_size(*size, gsd if gsd is not None else info.get("gsd"), model_gsd)
         # as stored (a PNG's 16 bits kept, to be stretched as a 16-bit GeoTIFF is), EXIF orientation
         # not applied: the frame of GDAL, QGIS, world files and `zebra-gis detect`
         img = cv2.imread(str(p), cv2.IMREAD_UNCHANGED if png else cv2.IMREAD_COLOR | cv2.IMREAD_IGNORE_ORIENTATION)
@@ -429,17 +474,6 @@ def read_image(path: str | os.PathLike) -> tuple[np.ndarray, dict]:
             img = to_uint8(img, scale)
         if transparent is not None:  # blank, as `zebra-gis detect` blanks pixels without data
             img[transparent] = 0
-        if georeferenced_image(p):  # a world file or .aux.xml beside it: its georeference and GSD
-            try:
-                from zebra_gis.imagery.geotiff import sidecar_crs
-
-                with rasterio.open(p) as ds:
-                    crs = ds.crs if ds.crs is not None else sidecar_crs(p)  # a .jgw + .prj: GDAL reads the first
-                    if crs is not None and not ds.transform.is_identity:
-                        info.update(_georef_gsd(crs, ds.transform, ds.width, ds.height, p.name))
-            except rasterio.errors.RasterioIOError as exc:
-                log.warning("%s: its georeference cannot be read (%s); taken as a plain image", p.name,
-                            str(exc)[:120])
         return img, info
 
     import warnings
@@ -464,6 +498,9 @@ def read_image(path: str | os.PathLike) -> tuple[np.ndarray, dict]:
             valid_pixels,
         )
 
+        crs = ds.crs if ds.crs is not None or ds.transform.is_identity else sidecar_crs(p)  # a .tfw + .prj
+        info.update(_georef_gsd(crs, ds.transform, ds.width, ds.height, p.name))
+        _check_model_size(ds.width, ds.height, gsd if gsd is not None else info.get("gsd"), model_gsd)
         try:
             # the bands and the stretch of `zebra-gis detect` (GeoTiffSource): one file, the same pixels
             bands = rgb_bands(ds, p.name)
@@ -479,8 +516,6 @@ def read_image(path: str | os.PathLike) -> tuple[np.ndarray, dict]:
             raise CorruptFileError(
                 f"cannot read the pixels of {p.name} ({str(exc)[:120]}): truncated or corrupt image; re-export it"
             ) from None
-        crs = ds.crs if ds.crs is not None or ds.transform.is_identity else sidecar_crs(p)  # a .tfw + .prj
-        info.update(_georef_gsd(crs, ds.transform, ds.width, ds.height, p.name))
         if not has_valid_pixels(ds):
             raise ImageryError(f"{p.name} has no valid pixel (every pixel is nodata or masked); give an image "
                                "with content")
@@ -1177,8 +1212,10 @@ def detect_image(
     from zebra_gis.orientation import estimate_orientation
 
     source = None
+    det, cls = load_models(detector, classifier, threads=threads, tta=tta)
     if isinstance(path_or_array, str | os.PathLike):
-        img, info = read_image(path_or_array)
+        # the models first: an image too large at the detector's GSD is refused before it is decoded
+        img, info = read_image(path_or_array, gsd=gsd, model_gsd=det.gsd)
         source = str(path_or_array)
         if gsd is None:
             gsd = info.get("gsd")
@@ -1193,7 +1230,6 @@ def detect_image(
             raise OptionError("gsd (metres per pixel) is required for an array")
     if not (gsd > 0 and math.isfinite(gsd)):
         raise OptionError(f"gsd must be a positive number of metres per pixel, got {gsd}")
-    det, cls = load_models(detector, classifier, threads=threads, tta=tta)
     from zebra_gis.pipeline import coarse_imagery_warning
 
     coarse = coarse_imagery_warning(gsd, what="image")
