@@ -49,6 +49,7 @@ __all__ = [
     "detections_to_geodataframe",
     "mask_to_boxes",
     "polygon_nms",
+    "model_size",
     "read_image",
     "to_model_resolution",
     "DETECT_IMAGE_FORMAT",
