@@ -366,7 +366,7 @@ def test_api_arguments_of_the_wrong_kind_are_one_zebra_gis_error():
     # InputTypeError (a ZebraGisError and a TypeError) naming the argument, not a pathlib/pandas one
     import geopandas as gpd
     import pandas as pd
-    from shapely.geometry import Point
+    from shapely.geometry import LineString, Point
 
     from zebra_gis.blocks import blocks_from_roads
     from zebra_gis.chips import intersection_chips
@@ -419,7 +419,8 @@ def test_api_arguments_of_the_wrong_kind_are_one_zebra_gis_error():
 
     with unittest.mock.patch.object(geotiff, "open_imagery", spy):
         with pytest.raises(CRSError, match="the roads layer has no CRS"):
-            orient_crossings(gdf, ortho, roads=gdf.set_crs(None, allow_override=True))
+            lines = gpd.GeoDataFrame(geometry=[LineString([(450_000, 5_411_000), (450_010, 5_411_000)])])
+            orient_crossings(gdf, ortho, roads=lines)
     assert opened == []
 
 

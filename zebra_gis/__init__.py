@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+from typing import TYPE_CHECKING, Any
 
 from zebra_gis.errors import (  # noqa: F401
     Cancelled,
@@ -11,6 +12,7 @@ from zebra_gis.errors import (  # noqa: F401
     EmptyAreaError,
     ImageryError,
     InputFileNotFoundError,
+    InputTypeError,
     ModelError,
     NoGeoreferenceError,
     OptionError,
@@ -44,10 +46,28 @@ _LAZY = {
     "write_geopackage": "zebra_gis.export.gpkg",
 }
 
-__all__ = ["__version__", "ZebraGisError", *sorted(_LAZY)]
+# the error classes (every public one is imported above; the test of the public API checks it)
+_ERRORS = sorted(n for n, v in list(globals().items()) if isinstance(v, type) and issubclass(v, ZebraGisError))
+
+__all__ = ["__version__", *_ERRORS, *sorted(_LAZY)]
+
+if TYPE_CHECKING:  # type checkers and IDEs see the real objects; at run time they load lazily
+    from zebra_gis.blocks import blocks_from_roads  # noqa: F401
+    from zebra_gis.conflate import conflate_with_osm  # noqa: F401
+    from zebra_gis.export.gpkg import write_geopackage  # noqa: F401
+    from zebra_gis.imagery.chip import Chip  # noqa: F401
+    from zebra_gis.imagery.geotiff import open_imagery  # noqa: F401
+    from zebra_gis.orientation import estimate_orientation, orient_crossings  # noqa: F401
+    from zebra_gis.pipeline import DetectionResult, detect_crossings, write_result  # noqa: F401
+    from zebra_gis.roads import RoadModel, road_model_from_file  # noqa: F401
+    from zebra_gis.verify import verify_location  # noqa: F401
 
 
-def __getattr__(name: str):
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_LAZY))
+
+
+def __getattr__(name: str) -> Any:
     if name in _LAZY:
         import importlib
 

@@ -24,7 +24,7 @@ import geopandas as gpd
 import numpy as np
 import shapely
 
-from zebra_gis.errors import CRSError, OptionError, check_number
+from zebra_gis.errors import LINES, CRSError, OptionError, check_number
 from zebra_gis.geo import carriageway_widths_m, require_metric
 
 log = logging.getLogger(__name__)
@@ -69,6 +69,9 @@ def highway_classes(classes: Iterable[str]) -> tuple[str, ...]:
     if isinstance(classes, str):
         raise OptionError(f"main_road_classes must be a collection of highway values, e.g. ({classes!r},), "
                           f"not the string {classes!r}")
+    if not isinstance(classes, Iterable):
+        raise OptionError(f"main_road_classes must be a collection of highway values, e.g. ('primary', "
+                          f"'secondary'), or () for none; got {type(classes).__name__}")
     return tuple(str(c) for c in classes)
 
 
@@ -104,7 +107,7 @@ def blocks_from_roads(
         ``width_m / 2 + 1`` m of a main-road centre line), ``at_data_edge`` (bool: the block
         is closed by the ``extent`` boundary, so it is partial), Polygon geometry; the roads' CRS.
     """
-    require_metric(roads, "the roads")  # RoadModel.roads are in the local UTM zone
+    require_metric(roads, "the roads", geom_types=LINES)  # RoadModel.roads are in the local UTM zone
     crs = roads.crs
     cols = {
         "block_id": np.zeros(0, "int64"),

@@ -17,7 +17,7 @@ import numpy as np
 import shapely
 from shapely.geometry import box
 
-from zebra_gis.errors import OptionError, check_number
+from zebra_gis.errors import LINES, POINTS, OptionError, check_number
 from zebra_gis.geo import carriageway_widths_m, require_metric
 
 __all__ = ["intersection_chips", "corridor_chips"]
@@ -49,7 +49,7 @@ def intersection_chips(intersections: gpd.GeoDataFrame, *, size_m: float = 72.0)
     OptionError
         ``size_m`` not a positive number.
     """
-    require_metric(intersections, "the intersections")
+    require_metric(intersections, "the intersections", geom_types=POINTS)
     size_m = check_number("size_m", size_m, low=0, low_open=True, option="--chip-size")
     h = size_m / 2.0
     rows = []
@@ -103,7 +103,7 @@ def corridor_chips(
         ``size_m`` not positive, ``overlap_m`` or ``margin_m`` negative, or an overlap over half
         the chip side.
     """
-    require_metric(roads, "the roads")
+    require_metric(roads, "the roads", geom_types=LINES)
     size_m = check_number("size_m", size_m, low=0, low_open=True, option="--chip-size")
     overlap_m = check_number("overlap_m", overlap_m, low=0)
     margin_m = check_number("margin_m", margin_m, low=0)

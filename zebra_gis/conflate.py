@@ -32,7 +32,7 @@ import numpy as np
 import pyproj
 import shapely
 
-from zebra_gis.errors import CRSError, check_geodataframe, check_number
+from zebra_gis.errors import LINES, CRSError, check_geodataframe, check_number, column_values
 from zebra_gis.geo import angle_diff_undirected, require_metric
 
 log = logging.getLogger(__name__)
@@ -49,12 +49,12 @@ def _osm_bearings(osm: gpd.GeoDataFrame, roads: gpd.GeoDataFrame | None, *, max_
     n = len(osm)
     out = np.full(n, np.nan)
     if "bearing_deg" in osm.columns:
-        out = osm["bearing_deg"].to_numpy(dtype=float, na_value=np.nan).copy()
+        out = column_values(osm, "bearing_deg", "the OSM crossings").copy()
     missing = ~np.isfinite(out)
     if roads is not None and len(roads) and missing.any() and "bearing_deg" in roads.columns:
         geoms = osm.geometry.to_numpy()[missing]
         in_idx, tree_idx = roads.sindex.nearest(geoms, return_all=False, max_distance=max_road_m)
-        rb = roads["bearing_deg"].to_numpy(dtype=float)[tree_idx]
+        rb = column_values(roads, "bearing_deg", "the roads")[tree_idx]
         sub = out[missing]
         sub[in_idx] = (rb + 90.0) % 180.0
         out[missing] = sub
@@ -163,7 +163,7 @@ def conflate_with_osm(
     crs = require_metric(detections, "the detections")
     check_geodataframe(osm_crossings, "the OSM crossings")
     if roads is not None:
-        check_geodataframe(roads, "the roads")
+        check_geodataframe(roads, "the roads", geom_types=LINES)
     near_m = check_number("near_m", near_m, low=0)
     far_m = check_number("far_m", far_m, low=near_m)
     bearing_tol_deg = check_number("bearing_tol_deg", bearing_tol_deg, low=0, high=90)
@@ -187,9 +187,10 @@ def conflate_with_osm(
     osm_count = np.zeros(len(osm), dtype=np.int64)
     osm_b = _osm_bearings(osm, roads) if len(osm) else np.empty(0)
     if n and len(osm):
-        osm_ids = osm["osm_id"].to_numpy() if "osm_id" in osm.columns else np.arange(len(osm))
+        osm_ids = (column_values(osm, "osm_id", "the OSM crossings", dtype=np.int64) if "osm_id" in osm.columns
+                   else np.arange(len(osm)))
         det_b = (
-            det[bearing_column].to_numpy(dtype=float)
+            column_values(det, bearing_column, "the detections")
             if bearing_column in det.columns
             else np.full(n, np.nan)
         )

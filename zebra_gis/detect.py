@@ -135,6 +135,20 @@ MAX_MODEL_PIXELS = 150_000_000
 def model_size(width: int, height: int, *, gsd: float, model_gsd: float) -> tuple[int, int]:
     """Size in pixels of a ``width`` × ``height`` image at ``gsd`` once resampled to ``model_gsd``.
 
+    Parameters
+    ----------
+    width, height : int
+        The image's size in pixels.
+    gsd : float, keyword-only
+        Its metres per pixel.
+    model_gsd : float, keyword-only
+        The model's metres per pixel.
+
+    Returns
+    -------
+    (int, int)
+        Width and height at ``model_gsd`` (at least 1 each).
+
     Raises
     ------
     OptionError

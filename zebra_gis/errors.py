@@ -17,10 +17,15 @@ show them as they are.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 __all__ = [
+    "LINES",
+    "POINTS",
+    "POLYGONS",
     "check_number",
     "check_geodataframe",
+    "column_values",
     "check_path",
     "InputTypeError",
     "ZebraGisError",
@@ -106,7 +111,12 @@ class InputTypeError(ZebraGisError, TypeError):
     """An argument of the wrong kind (a DataFrame where a GeoDataFrame is needed, None for a path)."""
 
 
-def check_geodataframe(obj: object, what: str) -> None:
+LINES = ("LineString", "MultiLineString", "LinearRing")
+POLYGONS = ("Polygon", "MultiPolygon")
+POINTS = ("Point", "MultiPoint")
+
+
+def check_geodataframe(obj: object, what: str, *, geom_types: tuple[str, ...] | None = None) -> None:
     """Raise :class:`InputTypeError` unless ``obj`` is a :class:`geopandas.GeoDataFrame`.
 
     Parameters
@@ -115,17 +125,69 @@ def check_geodataframe(obj: object, what: str) -> None:
         The argument to check (a subclass of GeoDataFrame passes).
     what : str
         What the message calls it, e.g. ``"the crossings"``.
+    geom_types : tuple of str, optional, keyword-only
+        The geometry types its (non-empty) geometries may have, e.g. :data:`LINES` for roads.
 
     Raises
     ------
     InputTypeError
-        If ``obj`` is not a GeoDataFrame (a plain DataFrame, a path, None...).
+        If ``obj`` is not a GeoDataFrame (a plain DataFrame, a path, None...), or has geometries of
+        another type than ``geom_types`` (points given as roads: the road network would be empty).
     """
     import geopandas as gpd  # here: `import zebra_gis` stays light
 
     if not isinstance(obj, gpd.GeoDataFrame):
         raise InputTypeError(f"{what} must be a geopandas.GeoDataFrame, got {type(obj).__name__}; make one "
                              "with geopandas.GeoDataFrame(data, geometry=..., crs=...)")
+    if geom_types is None or obj.empty or getattr(obj, "_geometry_column_name", None) not in obj:
+        return
+    geoms = obj.geometry
+    found = set(geoms[~(geoms.isna() | geoms.is_empty)].geom_type) - set(geom_types)
+    if found:
+        kinds = " or ".join([", ".join(geom_types[:-1]), geom_types[-1]] if len(geom_types) > 1 else geom_types)
+        raise InputTypeError(f"{what} must be {kinds} geometries, found {', '.join(sorted(found))}; "
+                             "give the layer of that kind (e.g. the road centre lines, the block polygons)")
+
+
+def column_values(df: Any, column: str, what: str, *, dtype: Any = float) -> Any:
+    """``df[column]`` as a numpy array of ``dtype`` (floats: missing values NaN), else an
+    :class:`OptionError` naming the column (not numpy's "could not convert string to float").
+
+    Parameters
+    ----------
+    df : pandas.DataFrame
+        The table (a GeoDataFrame).
+    column : str
+        The column; it must exist.
+    what : str
+        What the message calls the table, e.g. ``"the crossings"``.
+    dtype : numpy dtype, optional, keyword-only
+        ``float`` (default) or an integer type (no missing value allowed then).
+
+    Returns
+    -------
+    numpy.ndarray
+    """
+    import numpy as np
+    import pandas as pd
+
+    col = df[column]
+    floats = np.dtype(dtype).kind == "f"
+    if floats:
+        try:
+            return col.to_numpy(dtype=dtype, na_value=np.nan)
+        except (TypeError, ValueError, OverflowError):
+            ok = pd.to_numeric(col, errors="coerce").notna() | col.isna()
+    else:
+        num = pd.to_numeric(col, errors="coerce")
+        ok = num.notna() & (num == np.floor(num))
+        if ok.all():
+            return num.to_numpy(dtype=dtype)
+    kind = "numbers (NaN where unknown)" if floats else "integers, none missing"
+    bad = col[~ok].iloc[0]
+    shown = repr(bad) if isinstance(bad, str) else str(bad)
+    raise OptionError(f"{what}: column {column!r} must hold {kind}, it holds {shown} "
+                      f"({col.dtype}); convert it, e.g. with pandas.to_numeric")
 
 
 def check_path(obj: object, what: str) -> None:
@@ -191,9 +253,9 @@ def _is_int(v: object) -> bool:
         isinstance(v, (float, np.floating)) and math.isfinite(v) and float(v).is_integer())
 
 
-def check_number(name: str, value: object, *, option: str | None = None, low: float | None = None,
+def check_number(name: str, value: Any, *, option: str | None = None, low: float | None = None,
                  high: float | None = None, low_open: bool = False, high_open: bool = False,
-                 integer: bool = False, none_ok: bool = False, example: str = "") -> object:
+                 integer: bool = False, none_ok: bool = False, example: str = "") -> Any:
     """Check one numeric option before any work: a finite number (not a bool, a string or
     ``pd.NA``) within the bounds, else a one-line :class:`OptionError` naming it.
 

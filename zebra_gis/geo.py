@@ -185,12 +185,13 @@ def _scale_factor(crs: CRS, lon: float, lat: float) -> float | None:
     return max(vals, key=lambda v: abs(v - 1.0)) if vals else None
 
 
-def require_metric(gdf: Any, what: str) -> CRS:
+def require_metric(gdf: Any, what: str, *, geom_types: tuple[str, ...] | None = None) -> CRS:
     """The CRS of ``gdf`` when its distances are ground metres, else a :class:`CRSError` naming the
-    problem (:func:`metric_problem`) and the fix."""
+    problem (:func:`metric_problem`) and the fix; ``gdf`` checked by
+    :func:`~zebra_gis.errors.check_geodataframe` (with ``geom_types``) first."""
     from zebra_gis.errors import check_geodataframe
 
-    check_geodataframe(gdf, what)
+    check_geodataframe(gdf, what, geom_types=geom_types)
     problem = metric_problem(getattr(gdf, "crs", None), gdf)
     if problem is not None:
         fix = ("set it (.set_crs(...)), then project it" if problem == "no CRS" else "project it")

@@ -19,7 +19,7 @@ import pyproj
 import shapely
 from shapely.geometry import LineString, Point
 
-from zebra_gis.errors import check_geodataframe, check_number
+from zebra_gis.errors import POLYGONS, check_geodataframe, check_number
 from zebra_gis.geo import in_crs_of_blocks, require_metric
 from zebra_gis.verify import direction_vector
 
@@ -89,7 +89,7 @@ def links_from_crossings(
     OptionError
         ``max_len_m`` not a positive number.
     """
-    crs = require_metric(blocks, "the blocks")
+    crs = require_metric(blocks, "the blocks", geom_types=POLYGONS)
     check_geodataframe(crossings, "the crossings")
     crossings = in_crs_of_blocks(crossings, crs, "the crossings")
     max_len_m = check_number("max_len_m", max_len_m, low=0, low_open=True)

@@ -42,7 +42,10 @@ import logging
 import math
 import os
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    import geopandas as gpd
 
 import cv2
 import numpy as np
@@ -51,6 +54,7 @@ from affine import Affine
 from pyproj import CRS, Geod, Transformer
 
 from zebra_gis.errors import (
+    LINES,
     CRSError,
     ImageryError,
     InputTypeError,
@@ -1986,15 +1990,15 @@ def _metric_crs(gdf) -> CRS:
 
 
 def orient_crossings(
-    crossings,
+    crossings: gpd.GeoDataFrame,
     imagery: Any,
     *,
-    roads=None,
+    roads: gpd.GeoDataFrame | None = None,
     method: str = "default",
     crop_m: float = 24.0,
     gsd: float = 0.1,
     progress: ProgressCallback | None = None,
-):
+) -> gpd.GeoDataFrame:
     """Add orientation attributes to a crossing layer.
 
     Parameters
@@ -2044,7 +2048,7 @@ def orient_crossings(
         raise OptionError(f"crop_m and gsd must be finite, positive and crop_m at least 4 pixels, got crop_m={crop_m}, "
                           f"gsd={gsd}")
     if roads is not None:
-        check_geodataframe(roads, "the roads")
+        check_geodataframe(roads, "the roads", geom_types=LINES)
         if len(roads) and roads.crs is None:
             raise CRSError("the roads layer has no CRS; set one with gdf.set_crs(...)")
     owns = isinstance(imagery, (str, os.PathLike))

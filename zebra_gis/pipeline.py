@@ -25,7 +25,7 @@ import logging
 import math
 import os
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -43,7 +43,6 @@ from zebra_gis.errors import (
     CRSError,
     EmptyAreaError,
     ImageryError,
-    InputTypeError,
     NoGeoreferenceError,
     OptionError,
     check_number,
@@ -61,7 +60,7 @@ from zebra_gis.orientation import (
     orientation_window,
     skew_to_road_deg,
 )
-from zebra_gis.progress import ProgressCallback, report
+from zebra_gis.progress import ProgressCallback, check_progress, report
 from zebra_gis.roads import RoadModel, osm_crossing_geometry_types, road_model_from_file
 from zebra_gis.verify import check_rule, classifier_decision, decide, verify_location
 
@@ -137,7 +136,7 @@ CROSSING_COLUMNS = (
 )
 
 
-@dataclass
+@dataclass(eq=False)
 class DetectionResult:
     """What :func:`detect_crossings` returns.
 
@@ -272,7 +271,7 @@ def detect_crossings(
     orientation_method: str = "default",
     read_gsd: float | None = None,
     tolerance_m: float = 10.0,
-    network: str = "drive",
+    network: str | Callable[[Mapping[str, str]], bool] = "drive",
     detector: Any = None,
     classifier: Any = None,
     threads: int = 2,
@@ -370,17 +369,12 @@ def detect_crossings(
         # bound GDAL's block cache (5 % of RAM by default): memory must not grow with the area
         gdal_cache_mb = check_number("gdal_cache_mb", gdal_cache_mb, low=1, integer=True)
         stack.enter_context(rasterio.Env(GDAL_CACHEMAX=gdal_cache_mb))
-        src = open_imagery(imagery)
-        if src is not imagery:
-            stack.callback(src.close)  # close what we opened, also on errors
         if mode not in ("intersections", "corridors"):
             raise OptionError(f"mode must be 'intersections' or 'corridors', not {mode!r}")
         # every option is checked before minutes of work, not when the result is assembled
         if not isinstance(osm, RoadModel):
             check_path(osm, "osm (an OSM file or a RoadModel)")
-        if progress is not None and not callable(progress):
-            raise InputTypeError(f"progress must be a callable progress(done, total, message), "
-                                 f"got {type(progress).__name__}")
+        check_progress(progress)
         check_rule(rule)
         if orientation_method not in ORIENTATION_METHODS:
             raise OptionError(f"unknown orientation method {orientation_method!r}; "
@@ -401,6 +395,9 @@ def detect_crossings(
 
             bbox = as_bbox(bbox)
         out_crs = map_crs(crs) if crs is not None else None
+        src = open_imagery(imagery)  # after the options: a wrong option is named before a missing file
+        if src is not imagery:
+            stack.callback(src.close)  # close what we opened, also on errors
         from zebra_gis.detect import load_models
 
         # the models too (a wrong --detector path fails here, before the road model is built)

@@ -12,7 +12,7 @@ from typing import TypeVar
 
 from zebra_gis.errors import Cancelled
 
-__all__ = ["ProgressCallback", "report", "track"]
+__all__ = ["ProgressCallback", "check_progress", "report", "track"]
 
 ProgressCallback = Callable[[int, int, str], "bool | None"]
 T = TypeVar("T")
@@ -36,11 +36,29 @@ def report(progress: ProgressCallback | None, done: int, total: int, message: st
     ------
     Cancelled
         If ``progress`` returns ``False`` (any other return value, ``None`` included, goes on).
+    InputTypeError
+        If ``progress`` is not callable (:func:`check_progress`).
     """
     if progress is None:
         return
+    check_progress(progress)  # for every function taking one, not "'int' object is not callable"
     if progress(done, total, message) is False:
         raise Cancelled(f"cancelled during: {message or 'work'}")
+
+
+def check_progress(progress: object) -> None:
+    """Raise :class:`~zebra_gis.errors.InputTypeError` unless ``progress`` is None or callable.
+
+    Parameters
+    ----------
+    progress : object
+        The ``progress`` argument of a public function.
+    """
+    if progress is not None and not callable(progress):
+        from zebra_gis.errors import InputTypeError
+
+        raise InputTypeError(f"progress must be a callable progress(done, total, message), "
+                             f"got {type(progress).__name__}")
 
 
 def track(

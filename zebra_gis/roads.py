@@ -98,7 +98,7 @@ _FEET_INCH = re.compile(r"^\s*([0-9]+)\s*'\s*([0-9]+(?:\.[0-9]+)?)\s*\"\s*$")
 # --- the model ---------------------------------------------------------------------------------
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class RoadModel:
     """Street network of an area with its derived layers, all in one metric CRS.
 
@@ -990,7 +990,7 @@ def _data_extent(data: osm.OsmData, bbox: osm.BBox | None) -> osm.BBox:
 def road_model_from_file(
     path: str | os.PathLike[str],
     *,
-    bbox: osm.BBox | None = None,
+    bbox: Sequence[float] | None = None,
     tolerance_m: float = 10.0,
     main_road_classes: Iterable[str] = MAIN_ROAD_CLASSES,
     network: str | osm.WayFilter = "drive",

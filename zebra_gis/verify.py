@@ -27,7 +27,15 @@ import pyproj
 import shapely
 from shapely.geometry import LineString, Point
 
-from zebra_gis.errors import EmptyAreaError, OptionError, check_geodataframe, check_number
+from zebra_gis.errors import (
+    LINES,
+    POLYGONS,
+    EmptyAreaError,
+    OptionError,
+    check_geodataframe,
+    check_number,
+    column_values,
+)
 from zebra_gis.geo import (
     carriageway_widths_m,
     in_crs_of_blocks,
@@ -177,9 +185,9 @@ def verify_location(
         ``n_blocks_near``, ``block_a``, ``block_b`` (``-1`` when none), ``on_street``,
         ``loc_rule`` and ``loc_valid``.
     """
-    crs = require_metric(blocks, "the blocks")  # the road model's UTM zone, say
-    check_geodataframe(crossings, "the crossings")
-    check_geodataframe(roads, "the roads")
+    check_geodataframe(crossings, "the crossings")  # the first argument named first
+    crs = require_metric(blocks, "the blocks", geom_types=POLYGONS)  # the road model's UTM zone, say
+    check_geodataframe(roads, "the roads", geom_types=LINES)
     width_factor = check_number("width_factor", width_factor, low=0, low_open=True)
     min_radius_m = check_number("min_radius_m", min_radius_m, low=0)
     on_street_tolerance_m = check_number("on_street_tolerance_m", on_street_tolerance_m, low=0)
@@ -219,7 +227,7 @@ def verify_location(
     sources = width_sources(roads_m)
     edge_ids = roads_m["edge_id"].to_numpy() if "edge_id" in roads_m else np.arange(len(roads_m))
     bearings = (
-        roads_m["bearing_deg"].to_numpy(dtype=float)
+        column_values(roads_m, "bearing_deg", "the roads")
         if "bearing_deg" in roads_m
         else np.full(len(roads_m), np.nan)
     )
@@ -230,7 +238,7 @@ def verify_location(
         in_idx, tree_idx = roads_m.sindex.nearest(pts.values[valid_pt], return_all=False)
         nearest[np.flatnonzero(valid_pt)[in_idx]] = tree_idx
     walk = (
-        out[bearing_column].to_numpy(dtype=float)
+        column_values(out, bearing_column, "the crossings")
         if bearing_column in out.columns
         else np.full(n, np.nan)
     )

@@ -400,7 +400,10 @@ def write_geopackage(
         with its columns; the geometry type comes from ``geometry_types``, else
         :data:`DEFAULT_GEOMETRY_TYPES` / the name's suffix (``_points``, ``_lines``...), else
         "Unknown". Columns of lists / tuples / dicts / sets / numpy arrays are stored as JSON
-        text; bool columns stay boolean.
+        text; bool columns stay boolean. A *named* index (a MultiIndex with a named level) is written as
+        columns; an unnamed one is not written (unlike ``GeoDataFrame.to_file``, which writes a
+        non-default unnamed index as ``index``): name it (``df.rename_axis("id")``) or
+        ``reset_index()`` first to keep it.
     run_info : mapping, optional
         Written as an attribute table ``run_info`` with text columns ``key`` and ``value``
         (non-string values JSON-encoded). See :func:`collect_run_info`.

@@ -32,7 +32,8 @@ class Chip:
         ``uint8`` array of shape ``(H, W, 3)``, RGB. Stored read-only.
     transform : affine.Affine
         Pixel (col, row) → world (x, y) in ``crs``. North-up for chips made by
-        :func:`zebra_gis.imagery.geotiff.read_chip` (``b == d == 0``, ``e < 0``).
+        :meth:`zebra_gis.imagery.geotiff.GeoTiffSource.read_chip` and the other sources'
+        ``read_chip`` (``b == d == 0``, ``e < 0``).
     crs : pyproj.CRS
         A projected, metric CRS (a local UTM zone by default).
     gsd : float

@@ -14,7 +14,7 @@ import os
 import re
 import uuid
 import warnings
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -1017,7 +1017,7 @@ class GeoTiffSource:
 
 
 def open_imagery(
-    path_or_source: str | os.PathLike | ImagerySource, *, resampling: Resampling | str = "bilinear"
+    path_or_source: str | os.PathLike | Sequence[str | os.PathLike] | ImagerySource, *, resampling: Resampling | str = "bilinear"
 ) -> ImagerySource:
     """Open imagery for chip cutting.
 

@@ -217,7 +217,9 @@ class OnnxModel:
             raise ModelError(f"{self.path} is a folder, not an ONNX model file; give the "
                              ".onnx file itself, or no path for the shipped model")
         opts = ort.SessionOptions()
-        opts.intra_op_num_threads = max(1, int(threads))
+        from zebra_gis.errors import check_number
+
+        opts.intra_op_num_threads = int(check_number("threads", threads, low=1, high=256, integer=True))
         opts.inter_op_num_threads = 1
         opts.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
         opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
