@@ -36,7 +36,7 @@ def test_the_wheel_carries_models_styles_sample_data_and_licence(wheel):
     for need in ("zebra_gis/models/detector.onnx", "zebra_gis/models/classifier.onnx", "zebra_gis/styles/crossings.qml",
                  "zebra_gis/sample_data/paris_sample.osm.bz2", "zebra_gis/sample_data/paris_sample_ortho.tif",
                  "zebra_gis/sample_data/paris_sample_labels.gpkg", "zebra_gis/sample_data/README.md",
-                 "zebra_gis/__main__.py"):
+                 "zebra_gis/__main__.py", "zebra_gis/py.typed"):  # py.typed: type checkers read the hints
         assert need in names, need
     assert any(n.endswith(".dist-info/licenses/LICENSE") for n in names)
     assert not any(n.startswith(("tests/", "sample_data/", "qgis_plugin/", "benchmarks/")) for n in names)
