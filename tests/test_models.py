@@ -251,3 +251,25 @@ def test_classifier_separates_crossings_from_hard_negatives():
     assert auc(scores, labels) >= 0.95
     acc = np.mean((np.array(scores) >= cls.threshold) == labels)
     assert acc >= 0.9
+
+
+def test_loading_the_models_writes_nothing_and_sends_nothing(tmp_path):
+    """onnxruntime (1.29+) keeps a telemetry device id under ~/.cache/Microsoft and a file in the
+    temporary folder, and uploads usage events; zebra_gis turns that off (ORT_DISABLE_TELEMETRY)
+    unless the user set the variable. Checked in a fresh process with an empty HOME and TMPDIR."""
+    import os
+    import subprocess
+    import sys
+
+    code = ("from zebra_gis.detect import load_models\n"
+            "import numpy as np\n"
+            "det, cls = load_models(threads=1)\n"
+            "det.detect_chip(np.zeros((256, 256, 3), np.uint8), gsd=0.1)\n")
+    env = {k: v for k, v in os.environ.items() if k not in ("ORT_DISABLE_TELEMETRY", "XDG_CACHE_HOME")}
+    (tmp_path / "home").mkdir()
+    (tmp_path / "tmp").mkdir()
+    env.update(HOME=str(tmp_path / "home"), TMPDIR=str(tmp_path / "tmp"))
+    r = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    # without it: home/.cache/Microsoft/DeveloperTools/.onnxruntime/{deviceid,onnxruntime.db}, tmp/.ses
+    assert sorted(str(p.relative_to(tmp_path)) for p in tmp_path.rglob("*") if p.is_file()) == []

@@ -23,7 +23,7 @@ import numpy as np
 
 from zebra_gis.errors import InputFileNotFoundError, ModelError, OptionError, exception_summary
 
-__all__ = ["OnnxModel", "package_model_path", "REQUIRED_METADATA", "MODEL_KINDS", "model_kind", "check_model_kind"]
+__all__ = ["OnnxModel", "import_onnxruntime", "package_model_path", "REQUIRED_METADATA", "MODEL_KINDS", "model_kind", "check_model_kind"]
 
 log = logging.getLogger(__name__)
 
@@ -174,6 +174,30 @@ def _decode(value: str) -> Any:
         return value
 
 
+def import_onnxruntime() -> Any:
+    """``onnxruntime``, imported with its telemetry off unless the user chose otherwise.
+
+    onnxruntime 1.29 and later upload usage events to Microsoft on Linux and macOS too, and keep
+    a device identifier under ``~/.cache/Microsoft`` and a file in the temporary folder; the
+    environment variable ``ORT_DISABLE_TELEMETRY=1``, read when onnxruntime is first imported,
+    turns all of it off. zebra_gis needs no network at run time and writes only where it is told
+    to, so it sets the variable unless it is set already (``ORT_DISABLE_TELEMETRY=0`` keeps
+    onnxruntime's default). Where onnxruntime was imported before, the variable comes too late and
+    :func:`onnxruntime.disable_telemetry_events` is all that can still be asked.
+
+    Returns
+    -------
+    module
+        The ``onnxruntime`` module.
+    """
+    os.environ.setdefault("ORT_DISABLE_TELEMETRY", "1")
+    import onnxruntime as ort
+
+    if os.environ.get("ORT_DISABLE_TELEMETRY", "1").strip() not in ("0", "false", "False", ""):
+        ort.disable_telemetry_events()
+    return ort
+
+
 class OnnxModel:
     """An onnxruntime CPU session plus decoded metadata.
 
@@ -203,7 +227,7 @@ class OnnxModel:
     def __init__(self, path: str | os.PathLike, *, threads: int = 2,
                  required: tuple[str, ...] = REQUIRED_METADATA, kind: str | None = None,
                  kind_fix: str | None = None) -> None:
-        import onnxruntime as ort
+        ort = import_onnxruntime()
 
         if not isinstance(path, (str, os.PathLike)):
             raise OptionError(f"a model is given as the path of an .onnx file, not as a {type(path).__name__}; "

@@ -158,9 +158,11 @@ def software_versions() -> dict[str, str]:
 
     import cv2
     import onnx
-    import onnxruntime
 
     import zebra_gis
+    from zebra_gis.models.runtime import import_onnxruntime
+
+    onnxruntime = import_onnxruntime()
 
     return {"python": platform.python_version(), "zebra_gis": zebra_gis.__version__, "torch": torch.__version__,
             "numpy": np.__version__, "opencv": cv2.__version__, "onnx": onnx.__version__,
