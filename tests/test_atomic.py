@@ -53,9 +53,12 @@ def test_exception_summary_is_one_line_even_for_blank_messages(tmp_path):
         write_atomically(tmp_path / "b.txt", lambda t: (_ for _ in ()).throw(OSError(" ")))
 
 
-def test_sigterm_stops_the_cli_like_ctrl_c(tmp_path):
-    """`kill` (SIGTERM, a scheduler's time limit) is handled as Ctrl-C: the one-line message, exit
-    130, no output and no temporary file left (without a handler the process just died)."""
+@pytest.mark.parametrize("signame", ["SIGTERM", "SIGHUP"])
+def test_sigterm_stops_the_cli_like_ctrl_c(tmp_path, signame):
+    """`kill` (SIGTERM, a scheduler's time limit) and SIGHUP (the terminal closed) are handled as
+    Ctrl-C: the one-line message, exit 128 + the signal (143, 129: what schedulers read; it was 130
+    for both, and SIGHUP killed the process leaving its temporary GeoPackage), no output and no
+    temporary file left."""
     import signal
     import subprocess
     import sys
@@ -69,11 +72,32 @@ def test_sigterm_stops_the_cli_like_ctrl_c(tmp_path):
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     time.sleep(8)  # in the chip loop (the whole run takes about a minute)
     assert proc.poll() is None
-    proc.send_signal(signal.SIGTERM)
+    sig = getattr(signal, signame)
+    proc.send_signal(sig)
     _, err = proc.communicate(timeout=60)
-    assert proc.returncode == 130, err
+    assert proc.returncode == 128 + sig, err
     assert "Error: interrupted; no output file was replaced." in err and "Traceback" not in err
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_reader_that_goes_away_ends_the_cli_quietly(tmp_path):
+    """`zebra-gis detect-image x.png | head -c0` style: stdout closed before the GeoJSON is written.
+    Exit 141 (128 + SIGPIPE, as cat and grep do) and nothing on stderr; it was exit 1 with "Error:
+    Broken pipe; check the path, its folder's permissions and free disk space"."""
+    import subprocess
+    import sys
+
+    import cv2
+    import numpy as np
+
+    img = tmp_path / "x.png"
+    cv2.imwrite(str(img), np.full((96, 96, 3), 90, np.uint8))
+    proc = subprocess.Popen([sys.executable, "-m", "zebra_gis", "-q", "detect-image", str(img), "--gsd", "0.1"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc.stdout.close()  # the reader is gone before anything is written
+    err = proc.stderr.read()
+    assert proc.wait(timeout=120) == 141, err
+    assert err == "", err
 
 
 def test_the_sqlite_companions_of_a_temporary_named_like_a_pattern_go_too(tmp_path):
@@ -88,3 +112,35 @@ def test_the_sqlite_companions_of_a_temporary_named_like_a_pattern_go_too(tmp_pa
     other.write_bytes(b"o")
     remove_temporary(tmp)
     assert not tmp.exists() and not journal.exists() and other.exists()
+
+
+def test_file_names_that_are_not_utf8_are_named_before_any_work(tmp_path):
+    """A Latin-1 name on a UTF-8 system (SMB/NFS mounts, old archives): named at once in one line.
+    It was a 48-line UnicodeEncodeError traceback from rasterio, and as --osm the whole run went
+    through before the GeoPackage write failed the same way."""
+    import os
+    import shutil
+    import subprocess
+    import sys
+
+    sample = Path(__file__).parent.parent / "sample_data"
+    latin = os.fsencode(tmp_path) + b"/lat\xe9n"
+    os.makedirs(latin)
+    shutil.copy(sample / "paris_sample_ortho.tif", latin + b"/ortho.tif")
+    shutil.copy(sample / "paris_sample.osm.bz2", latin + b"/city.osm.bz2")
+    (tmp_path / "tiles").mkdir()
+    shutil.copy(sample / "paris_sample_ortho.tif", os.fsencode(tmp_path / "tiles") + b"/t\xe9.tif")
+    osm, ortho = str(sample / "paris_sample.osm.bz2"), str(sample / "paris_sample_ortho.tif")
+    cli = [sys.executable, "-m", "zebra_gis", "-q"]
+    out = str(tmp_path / "o.gpkg")
+    for args, said in (
+            (["detect", "--osm", osm, "--imagery", latin + b"/ortho.tif", "--out", out],
+             f"Error: --imagery {tmp_path}/lat\\xe9n/ortho.tif is not valid UTF-8; GDAL and SQLite need UTF-8"),
+            (["detect", "--osm", latin + b"/city.osm.bz2", "--imagery", ortho, "--out", out], "Error: --osm "),
+            (["detect-image", latin + b"/ortho.tif", "--gsd", "0.1"], "Error: IMAGE "),
+            (["detect", "--osm", osm, "--imagery", str(tmp_path / "tiles"), "--out", out],
+             "/tiles/t\\xe9.tif is not valid UTF-8")):
+        r = subprocess.run([os.fsencode(a) for a in cli + args], capture_output=True, text=True, timeout=300)
+        assert r.returncode == 1 and said in r.stderr and "Traceback" not in r.stderr, (args, r.stderr)
+        assert len(r.stderr.strip().splitlines()) == 1, r.stderr
+    assert not (tmp_path / "o.gpkg").exists()

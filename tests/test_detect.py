@@ -350,3 +350,17 @@ def test_tta_option_reaches_the_models(tmp_path):
     assert max(math.dist(a, b) for a, b in zip(got, want, strict=True)) < 1e-3
     res = CliRunner().invoke(main, ["detect-image", str(path), "--gsd", "0.10", "--tta", "3"])
     assert res.exit_code == 2 and "3" in res.output
+
+
+def test_threads_caps_opencv_too(tmp_path):
+    """--threads sized onnxruntime only; OpenCV took every core the machine shows (a container
+    limited to one CPU of a large host oversubscribed it)."""
+    img = tmp_path / "x.png"
+    cv2.imwrite(str(img), np.full((96, 96, 3), 90, np.uint8))
+    before = cv2.getNumThreads()
+    try:
+        res = CliRunner().invoke(main, ["detect-image", str(img), "--gsd", "0.1", "--threads", "1"])
+        assert res.exit_code == 0, res.output
+        assert cv2.getNumThreads() == 1
+    finally:
+        cv2.setNumThreads(before)

@@ -81,6 +81,15 @@ def test_layers_round_trip(tmp_path):
     assert kv["time_utc"].endswith("Z") and kv["time_utc"][:2] == "20"
 
 
+def test_a_long_file_name_is_written(tmp_path):
+    """A 250-character name (the limit is 255): its temporary name was 28 characters longer, so the
+    write failed after all the work with "sqlite3_open ... check the layer's column types"."""
+    out = tmp_path / ("a" * 245 + ".gpkg")
+    write_geopackage(out, _layers())
+    assert len(pyogrio.read_dataframe(out, layer="crossings")) == 3
+    assert [p.name for p in tmp_path.iterdir()] == [out.name]
+
+
 @pytest.mark.parametrize(("version", "user_version"), [("1.2", 10200), ("1.3", 10300)])
 def test_gpkg_version_and_application_id(tmp_path, version, user_version):
     p = write_geopackage(tmp_path / "v.gpkg", _layers(), gpkg_version=version)

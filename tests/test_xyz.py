@@ -299,6 +299,27 @@ def test_cache_second_run_sends_no_request(server, tmp_path):
     assert np.array_equal(c1.image, c2.image)
 
 
+def test_a_cache_that_cannot_be_written_leaves_no_temporary_file_and_warns_once(server, tmp_path, caplog):
+    """Every tile's cache file blocked (here a folder in its place; a full disk fails the same way
+    after the temporary file was begun): the run goes on uncached, one warning (one per tile before,
+    thousands on a city) and no temporary file left (98 on a full 1 MB disk before)."""
+    with _src(server, tmp_path) as a:
+        c1 = a.read_chip((CX, CY), size_m=30.0, gsd=GSD, crs=UTM)
+    tiles = sorted((tmp_path / "cache").rglob("*.tile"))
+    assert len(tiles) > 3
+    for f in tiles:
+        f.unlink()
+        f.mkdir()  # os.replace(temporary file, folder) fails: IsADirectoryError
+    caplog.set_level("WARNING", logger="zebra_gis.imagery.xyz")
+    with _src(server, tmp_path) as b:
+        c2 = b.read_chip((CX, CY), size_m=30.0, gsd=GSD, crs=UTM)
+        assert b.stats["requests"] == len(tiles)
+    assert np.array_equal(c1.image, c2.image)
+    said = [r.getMessage() for r in caplog.records if "cannot write tile cache" in r.getMessage()]
+    assert len(said) == 1 and "going on without caching" in said[0], said
+    assert [p.name for p in (tmp_path / "cache").rglob("*") if p.is_file()] == ["zebra_gis_tile_cache.json"]
+
+
 def test_a_damaged_cache_file_is_fetched_again_in_the_same_run(server, tmp_path):
     """A cached tile cut in half (a crash mid-write by another tool, a bad disk): fetched again at
     once, not reported corrupt until the next run."""

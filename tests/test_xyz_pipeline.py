@@ -167,7 +167,7 @@ def test_sigterm_during_slow_downloads_stops_within_one_timeout(tmp_path):
         proc.send_signal(signal.SIGTERM)
         _, err = proc.communicate(timeout=60)
         took = time.monotonic() - t0
-    assert proc.returncode == 130 and "interrupted" in err, err
+    assert proc.returncode == 143 and "interrupted" in err, err
     assert took < 4.0, took  # the attempts in flight (<= 1.5 s) and the exit, not 4 attempts + backoff (9.5 s)
     assert not (tmp_path / "x.gpkg").exists()
 

@@ -108,8 +108,51 @@ _tta_option = click.option(
          "detector); fewer = faster, a little less precise.")
 
 
+def _cap_threads(_ctx: click.Context, _param: click.Parameter, value: int) -> int:
+    """OpenCV's pool sized like onnxruntime's (it takes every core the machine shows: a container
+    limited to one CPU of a 64-core host ran 64 OpenCV threads)."""
+    import cv2
+
+    cv2.setNumThreads(value)
+    return value
+
+
+#: --threads of the commands that compute (detect, detect-image, evaluate, training)
+_threads_option = click.option(
+    "--threads", type=click.IntRange(1, 256), default=2, show_default=True, callback=_cap_threads,
+    help="CPU threads of onnxruntime and OpenCV (and torch when training).")
+
+
 #: Optional modules and the extra that installs them.
 _EXTRAS = {"torch": "train", "onnx": "train", "onnxscript": "train"}
+
+
+def _shown_name(text: str) -> str:
+    """``text`` (a file name decoded by Python with surrogate escapes) with its bad bytes as ``\\xNN``."""
+    import os
+
+    return os.fsencode(text).decode("utf-8", "backslashreplace")
+
+
+def _not_utf8_argument(ctx: click.Context, kwargs: dict[str, Any]) -> str | None:
+    """The message for the first path or text option that is not valid UTF-8 (a Latin-1 file name
+    on a UTF-8 system, as SMB and NFS mounts and old archives have), else None."""
+    import os
+
+    labels = {p.name: p.opts[0] if isinstance(p, click.Option) else p.human_readable_name
+              for p in ctx.command.params}
+    for name, value in kwargs.items():
+        for v in value if isinstance(value, (list, tuple)) else (value,):
+            if isinstance(v, (str, os.PathLike)):
+                text = os.fspath(v)
+                if isinstance(text, str):
+                    try:
+                        text.encode("utf-8")
+                    except UnicodeEncodeError:
+                        return (f"{labels.get(name, name)} {_shown_name(text)} is not valid UTF-8; GDAL and SQLite "
+                                "need UTF-8 names: rename it (e.g. convmv -f latin1 -t utf-8), or use a link with a "
+                                "UTF-8 name")
+    return None
 
 
 def command_errors(func: Callable[..., Any]) -> Callable[..., Any]:
@@ -119,6 +162,10 @@ def command_errors(func: Callable[..., Any]) -> Callable[..., Any]:
     def wrapper(*args: Any, **kwargs: Any) -> Any:
         ctx = click.get_current_context()
         debug = bool(ctx.find_root().params.get("debug"))
+        bad = _not_utf8_argument(ctx, kwargs)
+        if bad:  # before the work: GDAL and SQLite failed on it at the end (a traceback)
+            click.echo(f"Error: {bad}", err=True)
+            ctx.exit(1)
         try:
             return func(*args, **kwargs)
         except ZebraGisError as exc:
@@ -134,13 +181,24 @@ def command_errors(func: Callable[..., Any]) -> Callable[..., Any]:
                        f"pip install \"zebra_gis[{extra}]\" (or pip install -e \".[{extra}]\" in a source checkout)",
                        err=True)
             ctx.exit(1)
+        except BrokenPipeError:  # the reader of stdout went away (| head): exit quietly, as `cat` does
+            _silence_stdout()
+            ctx.exit(141)
         except KeyboardInterrupt as exc:
             done = getattr(exc, "zebra_written", None)
             if done:  # the interrupt came as the outputs were moved into place: they are complete
                 click.echo(f"Error: interrupted after {' and '.join(done)} had been written in full.", err=True)
             else:
                 click.echo("Error: interrupted; no output file was replaced.", err=True)
-            ctx.exit(130)
+            ctx.exit(128 + int(getattr(exc, "signum", 2)))  # 130 for Ctrl-C, 143 for SIGTERM
+        except UnicodeError as exc:  # e.g. a file name inside a given folder that is not UTF-8
+            if debug:
+                raise
+            text = getattr(exc, "object", "")
+            shown = _shown_name(text) if isinstance(text, str) else ""
+            click.echo(f"Error: {shown + ' ' if shown else ''}is not valid UTF-8 ({str(exc)[:100]}); GDAL and "
+                       "SQLite need UTF-8 names: rename it (e.g. convmv -f latin1 -t utf-8)", err=True)
+            ctx.exit(1)
         except OSError as exc:  # a file-system error the library did not anticipate: one line, not a traceback
             if debug:
                 raise
@@ -290,7 +348,7 @@ def _run_inputs(*, osm: str | None = None, imagery: str | None = None, detector:
               help="Detector ONNX (default: shipped), e.g. one written by train-detector.")
 @click.option("--classifier", type=click.Path(dir_okay=False), default=None,
               help="Classifier ONNX (default: shipped), e.g. one written by train-classifier.")
-@click.option("--threads", type=click.IntRange(1, 256), default=2, show_default=True, help="onnxruntime threads.")
+@_threads_option
 @_tta_option
 @click.option("--graphml", type=click.Path(dir_okay=False), default=None, help="Also write the pedestrian graph (GraphML).")
 @click.option("--max-tiles", type=click.IntRange(1), default=256, show_default=True,
@@ -496,7 +554,7 @@ def synth_patches_command(ctx, osm_path, bbox, n, size, gsd, seed, out, overwrit
               help="Classifier probability for verified=true (model default 0.5).")
 @click.option("--detector", type=click.Path(dir_okay=False), default=None, help="Detector ONNX (default: shipped).")
 @click.option("--classifier", type=click.Path(dir_okay=False), default=None, help="Classifier ONNX (default: shipped).")
-@click.option("--threads", type=click.IntRange(1, 256), default=2, show_default=True)
+@_threads_option
 @click.option("--classify-border-cuts", is_flag=True,
               help="Let the classifier reject crossings cut by the image border too (by default they are kept "
                    "whatever it says: its crop there is mostly the mirrored border).")
@@ -573,7 +631,7 @@ def detect_image_command(ctx, image, gsd, out, threshold, cls_threshold, detecto
               help="Let the classifier reject crossings cut by the image border (the ortho's in scene mode) "
                    "too; by default they are kept whatever it says, as detect-image keeps them.")
 @_tta_option
-@click.option("--threads", type=click.IntRange(1, 256), default=2, show_default=True)
+@_threads_option
 @click.pass_context
 @command_errors
 def evaluate_command(ctx, images, labels, gsd, crossing_class, ortho, truth, detections, out_dir, detector,
@@ -746,7 +804,7 @@ def _real_tile_options(func: Callable[..., Any]) -> Callable[..., Any]:
               help="Seed of the spatial Poznań split (kept apart from --seed: same validation tiles).")
 @click.option("--split-cache", type=click.Path(dir_okay=False), default=None, help="JSON cache of the spatial split.")
 @click.option("--max-steps", type=click.IntRange(1), default=None, help="Stop after N steps (smoke test).")
-@click.option("--threads", type=click.IntRange(1, 256), default=2, show_default=True)
+@_threads_option
 @click.option("--val-every", type=click.IntRange(1), default=3, show_default=True,
               help="Validate on the Poznań split every N epochs.")
 @click.option("--tta", type=click.Choice(["1", "2", "4", "8"]), default=None,
@@ -876,7 +934,7 @@ def average_detectors_command(states, like, out, width, poznan, synthetic_val, s
               help="Seed of the spatial Poznań split (kept apart from --seed: same validation tiles).")
 @click.option("--split-cache", type=click.Path(dir_okay=False), default=None, help="JSON cache of the spatial split.")
 @click.option("--max-steps", type=click.IntRange(1), default=None, help="Stop after N steps (smoke test).")
-@click.option("--threads", type=click.IntRange(1, 256), default=2, show_default=True)
+@_threads_option
 @click.option("--log-file", type=click.Path(dir_okay=False), default=None, help="JSON-lines training log.")
 @click.option("--mine-at", type=click.Choice(["model", "source"]), default="model", show_default=True,
               help="Run --detector on the images after resampling to the classifier's --gsd, or at "
@@ -909,17 +967,40 @@ def json_summary(d: dict) -> str:
     return _json.dumps(d, separators=(",", ":"))[:400]
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM / SIGHUP turned into a KeyboardInterrupt (same clean-up); ``signum`` sets the exit status."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(f"signal {signum}")
+        self.signum = signum
+
+
 def _terminate(signum: int, _frame: Any) -> None:
-    raise KeyboardInterrupt(f"signal {signum}")
+    raise Terminated(signum)
+
+
+def _silence_stdout() -> None:
+    """Point stdout at /dev/null so that the interpreter's final flush does not fail again."""
+    import os
+
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError):
+        pass
 
 
 def run() -> None:
     """The ``zebra-gis`` console script: :func:`main`, with SIGTERM (``kill``, a job scheduler's
-    time limit) handled as Ctrl-C, so temporary files are removed and no output is half-written."""
+    time limit) and SIGHUP handled as Ctrl-C, so temporary files are removed and no output is
+    half-written; the exit status is 128 + the signal's number (130 Ctrl-C, 143 SIGTERM, 129
+    SIGHUP), 141 when the reader of stdout went away (``| head``)."""
     import signal
 
     signal.signal(signal.SIGTERM, _terminate)
-    main()
+    if hasattr(signal, "SIGHUP"):  # the terminal closed (not on Windows)
+        signal.signal(signal.SIGHUP, _terminate)
+    main()  # (--version / --help into a closed pipe: click's own rule, exit 1 and silent)
 
 
 if __name__ == "__main__":  # python -m zebra_gis.cli

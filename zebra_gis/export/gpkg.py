@@ -468,7 +468,7 @@ def write_geopackage(
     geometry_types = dict(geometry_types or {})
     qml = _resolve_styles(layers, styles, default_styles)
 
-    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:8]}.tmp.gpkg")
+    tmp = path.with_name(f".{path.name[:200]}.{uuid.uuid4().hex[:8]}.tmp.gpkg")  # NAME_MAX is 255
     dataset_options = {"VERSION": gpkg_version}
     first = not update
     try:

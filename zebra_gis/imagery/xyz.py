@@ -862,6 +862,7 @@ class XYZSource:
         if not self.cache_max_mb:
             self.cache_max_mb = None
         self._cache_written = 0  # bytes written to the disk cache by this source
+        self._cache_warned = False  # a failed cache write warned about once
         self.attribution = attribution if attribution is not None else self._default_attribution()
         if bounds is None and self._local and folder_zooms:
             bounds = self._folder_bounds(max(folder_zooms))
@@ -1066,16 +1067,24 @@ class XYZSource:
         return self.cache_dir / str(t.z) / str(t.x) / f"{t.y}.tile"
 
     def _cache_put(self, path: Path, data: bytes) -> None:
+        tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:8]}.tmp")
         try:
             path.parent.mkdir(parents=True, exist_ok=True)
-            tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:8]}.tmp")
             with open(tmp, "wb") as fh:
                 fh.write(data)
             os.replace(tmp, path)
             with self._lock:
                 self._cache_written += len(data)
         except OSError as exc:  # a read-only / full cache must not break the run
-            log.warning("cannot write tile cache %s: %s", path, exc)
+            try:
+                tmp.unlink(missing_ok=True)  # a full disk leaves a partial temporary file
+            except OSError:
+                pass
+            with self._lock:
+                first, self._cache_warned = not self._cache_warned, True
+            (log.warning if first else log.debug)(
+                "cannot write tile cache %s: %s%s", path, exc,
+                "; going on without caching (further failures at debug level)" if first else "")
 
     def _download(self, url: str) -> tuple[str, bytes, str]:
         """GET with retries; returns ``(kind, bytes, content type)``; raises :class:`_Unreachable`."""
