@@ -56,6 +56,23 @@ def test_check_output_path_names_each_problem(tmp_path):
     assert made.parent.is_dir() and not made.exists()
     # the writability probe leaves nothing behind
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a", "notes.txt"]
+    # a GeoPackage path SQLite cannot open (legal for the file system: failed after all the work)
+    deep = tmp_path.joinpath(*["d" * 200] * 11)
+    deep.mkdir(parents=True)
+    with pytest.raises(OutputError, match=r"--out is \d+ bytes long with its folders; SQLite"):
+        check_output_path(deep / "r.gpkg", option="--out", suffixes=(".gpkg",))
+    from zebra_gis.export.atomic import MAX_GPKG_PATH_BYTES
+    from zebra_gis.export.gpkg import write_geopackage
+
+    near = tmp_path
+    while len(str(near)) + 201 < MAX_GPKG_PATH_BYTES - 8:
+        near = near / ("e" * 200)
+    near = near / ("f" * (MAX_GPKG_PATH_BYTES - len(str(near)) - 8))
+    near.mkdir(parents=True)
+    out = near / "r.gpkg"
+    assert len(str(out)) == MAX_GPKG_PATH_BYTES and check_output_path(out, suffixes=(".gpkg",)) == out
+    write_geopackage(out, {"x": gpd.GeoDataFrame({"a": [1]}, geometry=gpd.points_from_xy([0], [0]), crs=4326)})
+    assert out.is_file()  # the longest accepted path is written
 
 
 def test_write_atomically_writes_into_a_device_instead_of_replacing_it():

@@ -74,6 +74,11 @@ def same_file(a: str | os.PathLike, b: str | os.PathLike) -> bool:
     return pa.resolve() == pb.resolve() or (pa.exists() and pb.exists() and pa.samefile(pb))
 
 
+#: Longest absolute path of a GeoPackage output, in bytes: GDAL's SQLite failed on a 2,023-byte
+#: path after all the work (its temporary name and journal add 36 bytes).
+MAX_GPKG_PATH_BYTES = 1984
+
+
 def check_output_path(path: str | os.PathLike, *, overwrite: bool = True, option: str = "the output",
                       create_parent: bool = False, regular_file: bool = False,
                       suffixes: tuple[str, ...] = (),
@@ -111,8 +116,9 @@ def check_output_path(path: str | os.PathLike, *, overwrite: bool = True, option
         ``path`` exists and ``overwrite`` is False.
     OutputError
         ``path`` is a folder, its parent is missing (and not created) or is not a folder, the
-        parent is not writable (tested by creating and removing a temporary file in it), or
-        ``path`` is one of ``inputs``.
+        parent is not writable (tested by creating and removing a temporary file in it),
+        ``path`` is one of ``inputs``, or a GeoPackage's path is longer than
+        :data:`MAX_GPKG_PATH_BYTES`.
     """
     path = Path(path)
     for what, src in inputs:
@@ -153,6 +159,10 @@ def check_output_path(path: str | os.PathLike, *, overwrite: bool = True, option
             raise OutputError(f"cannot create the folder {str(parent)!r} of {option}: {exception_summary(exc)}; "
                               "choose a writable path") from None
     _check_writable(parent, option, path, prefix=f".{path.name[:40]}.")
+    if ".gpkg" in suffixes and len(os.fsencode(path.absolute())) > MAX_GPKG_PATH_BYTES:
+        raise OutputError(f"{option} is {len(os.fsencode(path.absolute()))} bytes long with its folders; SQLite, "
+                          f"which writes GeoPackages, opens paths of at most about {MAX_GPKG_PATH_BYTES} bytes: "
+                          "choose a shorter path")
     return path
 
 
