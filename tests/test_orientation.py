@@ -17,6 +17,7 @@ from hypothesis import strategies as st
 from pyproj import CRS, Geod, Proj, Transformer
 from shapely.geometry import LineString, Point, Polygon
 
+from zebra_gis.imagery.chip import Chip
 from zebra_gis.orientation import (
     OrientationResult,
     bearing_to_image_angle,
@@ -720,3 +721,64 @@ def test_linescan_kmeans_is_the_exact_two_means_and_leaves_opencvs_generator_alo
         cv2.randu(out, 0.0, 1.0)
         draws.append(out)
     assert np.array_equal(draws[0], draws[1])
+
+
+# ---------------------------------------------------------------------------------------------
+# a dark, opaque, straight-edged area over the footprint (a black bus or truck roof, a deep
+# building shadow, an undeclared black no-data collar): 7 stripes at 0.10 m/px, 18 angles, grey 10
+# over the top of the footprint's box. Before step 0b: 35 % of the box max 50°, 50 % median 43°
+# (35-40° with the benchmark's random stripe geometry); declared in Chip.valid, 50 % still had a
+# 59.9° crossing (the window's 0.4 m margin grew back into the mask).
+
+_OCC_GSD = 0.10
+_OCC_ANGLES = [float(a) for a in range(0, 180, 10)]
+
+
+def _occluder_spec(angle: float, seed: int, random_geometry: bool) -> CrossingSpec:
+    w, g, length = 0.5, 0.5, 4.0
+    if random_geometry:  # the benchmark's ranges, 7 stripes
+        rng = np.random.default_rng(seed + 5000)
+        w, g, length = (float(rng.uniform(0.4, 0.6)), float(rng.uniform(0.4, 0.8)),
+                        float(rng.uniform(2.5, 6.0)))
+    cl = 7 * w + 6 * g
+    return CrossingSpec(angle, _OCC_GSD, 7, w, g, length, max(cl, length) + 5.0)
+
+
+def _occluded_errors(frac: float, *, random_geometry: bool, declare: bool):
+    errs, confs = [], []
+    for i, angle in enumerate(_OCC_ANGLES):
+        spec = _occluder_spec(angle, 100 + i, random_geometry)
+        img, info = render_crossing(spec, "clean", seed=100 + i)
+        img = img.copy()
+        x0, y0, x1, y1 = info["bbox_px"].bounds
+        rows = np.arange(img.shape[0]) + 0.5
+        cols = np.arange(img.shape[1]) + 0.5
+        area = ((rows >= y0) & (rows <= y0 + frac * (y1 - y0)))[:, None] & ((cols >= x0) & (cols <= x1))[None, :]
+        img[area] = 10
+        chip = Chip(img, Affine(_OCC_GSD, 0, 500000, 0, -_OCC_GSD, 6650000), CRS.from_epsg(32631), _OCC_GSD,
+                    (500000.0, 6650000.0), valid=~area if declare else None)
+        res = orient_in_chip(chip, info["bbox_px"], method="default")
+        errs.append(angle_error(res.stripe_angle_deg, spec.stripe_angle_deg)
+                    if np.isfinite(res.stripe_angle_deg) else 90.0)
+        confs.append(res.confidence)
+    return np.asarray(errs), np.asarray(confs)
+
+
+@pytest.mark.parametrize("random_geometry", [False, True])
+@pytest.mark.parametrize("frac", [0.35, 0.5])
+def test_dark_opaque_area_over_the_footprint(frac, random_geometry):
+    errs, confs = _occluded_errors(frac, random_geometry=random_geometry, declare=False)
+    assert np.median(errs) <= 0.2, errs  # the same as without the area (0.01-0.06°)
+    assert errs.max() <= 1.0, errs  # was 50-90°
+    assert np.median(confs) >= 0.9, confs
+
+
+def test_dark_area_declared_as_no_data():
+    errs, _ = _occluded_errors(0.5, random_geometry=True, declare=True)
+    assert errs.max() <= 1.0, errs  # was 59.9° (the window's margin reached past the mask)
+
+
+def test_dark_area_over_two_thirds_of_the_footprint():
+    errs, confs = _occluded_errors(0.65, random_geometry=True, declare=False)
+    assert np.median(errs) <= 0.3, errs  # was median 45°, 16 of 18 over 2°
+    assert errs.max() <= 2.0, errs

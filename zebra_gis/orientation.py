@@ -575,7 +575,10 @@ def _window(p: _Prepared) -> np.ndarray:
     if p.mask is not None and p.footprint_given:
         r = max(int(round(0.4 / p.gsd)), 1)
         k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
-        reg = cv2.dilate(p.mask.astype(np.uint8), k).astype(np.float32)
+        reg = cv2.dilate(p.mask.astype(np.uint8), k)
+        if p.valid is not None:  # the margin grows the footprint, not into pixels without data
+            reg &= p.valid.astype(np.uint8)
+        reg = reg.astype(np.float32)
         win = _gauss(reg, max(0.3 / p.gsd, 1.0)) * reg
     else:
         yy, xx = np.mgrid[0:H, 0:W].astype(np.float32)
@@ -786,6 +789,8 @@ def _downsample(p: _Prepared, work_gsd: float = _WORK_GSD) -> _Prepared:
     valid = None
     if p.valid is not None:
         valid = cv2.resize(p.valid.astype(np.float32), (w2, h2), interpolation=cv2.INTER_AREA) > 0.999
+        if mask is not None:  # a coarse pixel only partly with data mixes in what lies beyond
+            mask &= valid
     # the pixel size of the image actually made (w2, h2 are rounded), not of the nominal factor
     return _Prepared(gray, p.gsd / sx, p.cx * sx, p.cy * sy, mask, p.footprint_given, valid)
 
@@ -1561,8 +1566,75 @@ def _model_fine(shear: float) -> bool:
     return _MODEL_FINE == "all" or (_MODEL_FINE == "skew" and shear != 0.0)
 
 
+#: Dark, opaque areas (a black bus or truck roof, a building shadow deep enough to hide the
+#: paint, an undeclared black no-data collar): the side (m) of the box in which the grey level
+#: is nearly uniform, its largest standard deviation (grey levels), the largest level relative
+#: to the road (the lower quartile of the other analysed pixels), the least area (m² and
+#: fraction of the analysed pixels) and the rim (px) also set aside around it.
+_OPAQUE_BOX_M = 1.0
+_OPAQUE_MAX_STD = 5.0
+_OPAQUE_MAX_REL = 0.3
+_OPAQUE_MIN_M2 = 2.0
+_OPAQUE_MIN_FRAC = 0.05
+_OPAQUE_RIM_PX = 2
+
+
+def _opaque_dark(p: _Prepared) -> np.ndarray | None:
+    """Pixels of large, nearly uniform areas far darker than the road, or None when there are none.
+
+    Such an area shows no paint, but its straight edge is the strongest edge of the window: the
+    spectrum offers it as a stripe candidate and the stripe model fits its stripe ends to it.
+    An area counts when every box of ``_OPAQUE_BOX_M`` inside it has a grey standard deviation
+    under ``_OPAQUE_MAX_STD`` and a mean under ``_OPAQUE_MAX_REL`` × the road's level (so shaded
+    asphalt and paint, ×0.3–0.5, never count), and it covers ≥ ``_OPAQUE_MIN_M2`` and
+    ≥ ``_OPAQUE_MIN_FRAC`` of the analysed pixels; it is returned grown back to its edge plus a
+    rim of ``_OPAQUE_RIM_PX`` (the edge's anti-aliased and JPEG-ringing pixels).
+    """
+    g = p.gray
+    H, W = g.shape
+    k = max(3, int(round(_OPAQUE_BOX_M / p.gsd)) | 1)
+    if H < k or W < k:
+        return None
+    mean = cv2.blur(g, (k, k), borderType=cv2.BORDER_REFLECT)
+    var = cv2.blur(g * g, (k, k), borderType=cv2.BORDER_REFLECT) - mean * mean
+    flat = var < _OPAQUE_MAX_STD ** 2
+    region = np.ones((H, W), bool) if p.mask is None else p.mask
+    if not (flat & region).any():
+        return None
+    ker = np.ones((k, k), np.uint8)
+    near = cv2.dilate(flat.astype(np.uint8), ker).astype(bool)
+    rest = g[region & ~near]
+    if rest.size < max(16, 0.03 * int(region.sum())):
+        return None  # (nearly) all flat: no road level to compare with
+    road = float(np.percentile(rest, 25))
+    core = flat & (mean < _OPAQUE_MAX_REL * road) & region
+    if not core.any():
+        return None
+    grown = cv2.dilate(core.astype(np.uint8), np.ones((k + 2 * _OPAQUE_RIM_PX,) * 2, np.uint8))
+    grown &= (g < 0.5 * road).astype(np.uint8) | cv2.dilate(core.astype(np.uint8), ker)
+    nl, lab, stats, _ = cv2.connectedComponentsWithStats(grown, connectivity=8)
+    min_px = max(_OPAQUE_MIN_M2 / p.gsd ** 2, _OPAQUE_MIN_FRAC * float(region.sum()))
+    keep = np.zeros(nl, bool)
+    keep[1:] = stats[1:, cv2.CC_STAT_AREA] >= min_px
+    if not keep.any():
+        return None
+    out = keep[lab]
+    rim = 2 * _OPAQUE_RIM_PX + 1
+    return cv2.dilate(out.astype(np.uint8), np.ones((rim, rim), np.uint8)).astype(bool)
+
+
+def _without_opaque(p: _Prepared) -> _Prepared:
+    """``p`` with its dark opaque areas (:func:`_opaque_dark`) taken out of ``mask`` and ``valid``."""
+    dark = _opaque_dark(p)
+    if dark is None:
+        return p
+    valid = ~dark if p.valid is None else (p.valid & ~dark)
+    mask = valid if p.mask is None else (p.mask & valid)
+    return _Prepared(p.gray, p.gsd, p.cx, p.cy, mask, p.footprint_given, valid)
+
+
 def _estimate_default(p: _Prepared) -> OrientationResult:
-    p = _downsample(p)
+    p = _without_opaque(_downsample(p))
     gsd = p.gsd
     win = _window(p)
     if float(win.sum()) < 16:
