@@ -200,3 +200,45 @@ def test_chips_and_links_refuse_degrees_and_bad_sizes_and_reproject_crossings_al
         G = pedestrian_graph(_blocks(), want.to_crs(4326))
     assert G.edges[2, 1, 1]["length_m"] == pytest.approx(10.0, abs=0.01)
     assert shapely.from_wkt(G.edges[2, 1, 1]["wkt"]).equals_exact(want.geometry.iloc[0], 1e-6)  # in the blocks' CRS
+
+
+# --- cases found by mutation testing (thirty-third session): each fails on a plausible slip
+
+
+def _mt_roads(*lines, width=10.0, bearing=90.0):
+    return gpd.GeoDataFrame({"edge_id": range(len(lines)), "width_m": [width] * len(lines),
+                             "bearing_deg": [bearing] * len(lines)}, geometry=list(lines), crs=CRS)
+
+
+def _mt_blocks(*geoms, ids=None):
+    return gpd.GeoDataFrame({"block_id": list(ids) if ids is not None else list(range(1, len(geoms) + 1))},
+                            geometry=list(geoms), crs=CRS)
+
+
+def test_link_ends_on_the_near_kerb_of_a_shallow_block():
+    """_ray_hit takes the first kerb the walk meets, not the far side of a block
+    shallower than max_len_m."""
+    from zebra_gis.links import links_from_crossings
+
+    blocks = _mt_blocks(box(X0, Y0 + 5, X0 + 20, Y0 + 15), box(X0 - 100, Y0 - 80, X0 + 100, Y0 - 5))
+    cr = gpd.GeoDataFrame({"crossing_id": [1], "block_a": [1], "block_b": [2], "crossing_bearing_deg": [0.0]},
+                          geometry=[Point(X0 + 10, Y0 + 1)], crs=CRS)
+    link = links_from_crossings(cr, blocks).iloc[0]
+    coords = np.array(link.geometry.coords)
+    assert coords[2][1] == pytest.approx(Y0 + 5, abs=1e-6) and coords[0][1] == pytest.approx(Y0 - 5, abs=1e-6)
+    assert link.length_m == pytest.approx(10.0, abs=0.05)
+
+
+def test_link_beside_a_corner_stays_straight_up_to_max_len():
+    """The end abreast of a block's corner is kept for any distance up to max_len_m
+    (15 m of 20 m here), the line staying straight along the bearing."""
+    from zebra_gis.links import links_from_crossings
+
+    blocks = _mt_blocks(box(X0 - 100, Y0 + 5, X0 + 100, Y0 + 80), box(X0 - 100, Y0 - 80, X0 + 8, Y0 - 14))
+    cr = gpd.GeoDataFrame({"crossing_id": [1], "block_a": [1], "block_b": [2], "crossing_bearing_deg": [0.0]},
+                          geometry=[Point(X0 + 10, Y0 + 1)], crs=CRS)
+    link = links_from_crossings(cr, blocks, max_len_m=20.0).iloc[0]
+    seg = np.diff(np.array(link.geometry.coords), axis=0)
+    heading = np.degrees(np.arctan2(seg[:, 0], seg[:, 1]))
+    assert heading[0] == pytest.approx(heading[1], abs=1e-6)
+    assert link.ends_on_kerb == 1 and link.length_m == pytest.approx(19.0, abs=0.05)

@@ -202,3 +202,22 @@ def test_crossing_control_from_the_crossing_s_own_tag_then_its_neighbours():
     assert away.tolist() == ["unknown"]  # a signalled neighbour 16 m away: not "uncontrolled"
     with pytest.raises(Exception, match="detections' CRS"):
         crossing_control(det, osm.to_crs(4326))
+
+
+# --- cases found by mutation testing (thirty-third session): each fails on a plausible slip
+
+
+def test_bearing_rule_accepts_up_to_the_tolerance():
+    """Between 5 and 15 m a detection is mapped when its bearing is within 30 deg of the
+    OSM way's (25 and exactly 30 deg here), new beyond (31 deg)."""
+    from zebra_gis.conflate import conflate_with_osm
+
+    def status(bearing):
+        a = np.radians(10.0)
+        osm = gpd.GeoDataFrame({"osm_id": [7], "osm_type": ["way"], "bearing_deg": [10.0]},
+                               geometry=[LineString([(X0 + 12 - 6 * np.sin(a), Y0 - 6 * np.cos(a)),
+                                                     (X0 + 12 + 6 * np.sin(a), Y0 + 6 * np.cos(a))])], crs=CRS)
+        det = gpd.GeoDataFrame({"crossing_bearing_deg": [bearing]}, geometry=[Point(X0, Y0)], crs=CRS)
+        return conflate_with_osm(det, osm)[0].osm_status.iloc[0]
+
+    assert [status(35.0), status(40.0), status(41.0)] == ["mapped", "mapped", "new"]

@@ -12,7 +12,7 @@ import rasterio
 import rasterio.windows
 from affine import Affine
 from click.testing import CliRunner
-from shapely.geometry import Polygon
+from shapely.geometry import Polygon, box
 from test_models import border_cut_crop, clean_crossings, rendered_chips
 
 from zebra_gis.cli import main
@@ -364,3 +364,61 @@ def test_threads_caps_opencv_too(tmp_path):
         assert cv2.getNumThreads() == 1
     finally:
         cv2.setNumThreads(before)
+
+
+# --- cases found by mutation testing (thirty-third session): each fails on a plausible slip
+
+
+def test_polygon_nms_thresholds():
+    """IoU 0.4 >= 0.3 drops the lower-scored box,
+    IoU 0.25 (40 % covered) keeps it, 80 % containment drops it."""
+    from zebra_gis.detect import polygon_nms
+
+    a = box(0, 0, 10, 1)
+    assert polygon_nms([a, box(4.3, 0, 14.3, 1)], np.array([0.9, 0.8])) == [0]      # IoU 5.7/14.3 = 0.40
+    assert polygon_nms([a, box(6, 0, 16, 1)], np.array([0.9, 0.8])) == [0, 1]        # IoU 0.25, 40 % inside
+    big, small = box(0, 0, 10, 4), box(8, 0, 10.5, 2)                                 # 4 of 5 m2 inside, IoU 0.10
+    assert polygon_nms([big, small], np.array([0.9, 0.8])) == [0]
+    assert polygon_nms([big, small], np.array([0.9, 0.8]), containment=0.85) == [0, 1]
+
+
+def test_cut_by_border_tolerance_is_in_metres():
+    """A footprint within BORDER_CUT_M (0.25 m = 2.5 px at 0.1 m/px) of an edge is cut;
+    2 px off it is cut, 3 px off it is not."""
+    from zebra_gis.detect import BORDER_CUT_M, Detection, cut_by_border
+
+    assert BORDER_CUT_M == 0.25
+
+    def det(x0):
+        poly = np.array([[x0, 40.0], [x0 + 20, 40.0], [x0 + 20, 50.0], [x0, 50.0]])
+        return Detection(polygon_px=poly, score=0.9, center_px=(x0 + 10, 45.0), area_m2=2.0)
+
+    assert cut_by_border([det(2.0), det(3.0), det(78.0)], 100, 100, gsd=0.1).tolist() == [True, False, True]
+
+
+def test_skew_of_a_square_pair_is_plus_90_not_minus_90():
+    """_skew is in (-90, 90]: a walking direction along the stripes gives +90."""
+    from zebra_gis.detect import _skew
+
+    assert _skew(0.0, 0.0) == 90.0 and _skew(10.0, 100.0) == 0.0 and _skew(0.0, 179.0) == 89.0
+
+
+def test_tiles_step_by_tile_size_minus_overlap():
+    """A 192 x 448 image with 192-px tiles overlapping by 64 px is read as tiles at
+    columns 0, 128 and 256 (steps of 192 - 64): columns 192-255 lie in the middle tile alone, and
+    the map there is that tile's own map."""
+    from zebra_gis.detect import to_model_resolution
+
+    det = Detector(Detector.from_package().model.path, tile_size=192, overlap=64)
+    _, chip = rendered_chips()[4]   # crossings in rows 160-351: the tiles' maps differ
+    small, _, _ = to_model_resolution(chip.image, 0.1, det.gsd)
+    img = np.ascontiguousarray(small[160:352, :448])
+    assert img.shape[:2] == (192, 448)
+    p = det.probability(img)
+    tile = lambda x: det.probability(np.ascontiguousarray(img[:, x:x + 192]))  # noqa: E731
+    p0, p128, p256 = tile(0), tile(128), tile(256)
+    assert np.allclose(p[:, :128], p0[:, :128], atol=1e-5)
+    assert np.allclose(p[:, 192:256], p128[:, 64:128], atol=1e-5)
+    assert np.allclose(p[:, 320:], p256[:, 64:], atol=1e-5)
+    lo, hi = np.minimum(p0[:, 128:], p128[:, :64]), np.maximum(p0[:, 128:], p128[:, :64])
+    assert ((p[:, 128:192] >= lo - 1e-5) & (p[:, 128:192] <= hi + 1e-5)).all()   # an average of the two

@@ -1063,3 +1063,61 @@ def test_labels_without_the_crossing_class_are_an_error_not_a_score(tmp_path):
                                   str(tmp_path / "labels"), "--gsd", "0.1", "--out", str(tmp_path / "out")])
     assert r.exit_code == 1 and "1 YOLO box lines" in r.output and "YOLO-seg polygons" in r.output, r.output
     assert not (tmp_path / "out").exists()
+
+
+# --- cases found by mutation testing (thirty-third session): each fails on a plausible slip
+
+
+def test_match_at_exactly_the_iou_threshold():
+    """IoU >= 0.3 matches (here exactly 3/10, centres 3.5 m apart: the IoU rule alone)."""
+    from zebra_gis.evaluate import match_detections
+
+    truth, pred = box(0, 0, 6.5, 1), box(3.5, 0, 10, 1)
+    m = match_detections([pred], [0.9], [truth], gsd=1.0)
+    assert m["tp"].tolist() == [True] and m["iou"][0] == pytest.approx(0.3)
+    assert match_detections([pred], [0.9], [truth], gsd=1.0, iou_threshold=0.31)["n_tp"] == 0
+
+
+def test_match_prefers_the_best_iou_over_the_nearest_centre():
+    """A detection overlapping truth 0 well (IoU 0.78) is matched to it, not to the
+    small truth 1 lying at its centre (IoU 0.06, centre distance 0)."""
+    from zebra_gis.evaluate import match_detections
+
+    pred = box(0, 0, 4, 4)
+    truths = [box(0.5, 0, 4.5, 4), box(1.5, 1.5, 2.5, 2.5)]
+    m = match_detections([pred], [0.9], truths, gsd=1.0)
+    assert m["match"].tolist() == [0] and m["iou"][0] == pytest.approx(14 / 18)
+    assert m["missed"] == [1]
+
+
+def test_match_takes_the_best_iou_not_the_first_truth_over_the_threshold():
+    """Of two truths over the IoU threshold the detection takes the better (0.82), not
+    the first listed (0.33)."""
+    from zebra_gis.evaluate import match_detections
+
+    pred = box(0, 0, 10, 1)
+    truths = [box(5, 0, 15, 1), box(1, 0, 11, 1)]   # IoU 5/15 and 9/11
+    m = match_detections([pred], [0.9], truths, gsd=1.0)
+    assert m["match"].tolist() == [1] and m["iou"][0] == pytest.approx(9 / 11)
+
+
+def test_average_precision_uses_the_precision_envelope():
+    """All-point interpolated AP takes, at each recall step, the best precision at that
+    recall or beyond (VOC): TP FP TP TP of 4 truths -> 0.25 * (1 + 0.75 + 0.75) = 0.625, not
+    0.25 * (1 + 2/3 + 0.75)."""
+    from zebra_gis.evaluate import average_precision
+
+    assert average_precision([0.9, 0.8, 0.7, 0.6], [True, False, True, True], 4) == pytest.approx(0.625)
+
+
+def test_an_unmatched_detection_mostly_inside_a_dont_care_truth_is_dropped():
+    """DONT_CARE_COVER is one half: a detection 60 % inside a don't-care truth (IoU 0.11,
+    centres 4.8 m apart, so unmatched) is neither TP nor FP; 40 % inside, it is a false positive."""
+    from zebra_gis.evaluate import DONT_CARE_COVER, match_with_dont_care
+
+    assert DONT_CARE_COVER == 0.5
+    dc = box(0, 0, 10, 2)
+    m, on_dc, extra = match_with_dont_care([box(8.8, 0, 10.8, 2)], [0.9], [dc], [False], gsd=1.0)
+    assert on_dc.tolist() == [True] and not extra.any() and m["n_pred"] == 0 and m["n_truth"] == 0
+    m2, on_dc2, _ = match_with_dont_care([box(9.2, 0, 11.2, 2)], [0.9], [dc], [False], gsd=1.0)
+    assert on_dc2.tolist() == [False] and m2["n_pred"] == 1 and m2["n_tp"] == 0

@@ -14,7 +14,7 @@ from affine import Affine
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from pyproj import CRS, Geod, Proj
-from shapely.geometry import Point
+from shapely.geometry import Point, box
 
 from zebra_gis import geo
 
@@ -341,3 +341,18 @@ def test_a_road_without_width_is_in_the_carriageway_at_7_m(caplog):
 
     texts = roads.assign(width_m=["wide", "12"])  # text read from a file: a number or no width (was ValueError)
     assert carriageway_widths_m(texts, purpose="here").tolist() == [7.0, 12.0]
+
+
+# --- cases found by mutation testing (thirty-third session): each fails on a plausible slip
+
+
+def test_is_duplicate_containment_rule_alone():
+    from zebra_gis.geo import is_duplicate
+
+    a = box(0, 0, 10, 4)                 # 40 m2, centroid (5, 2)
+    b = box(7.6, 0, 10.8, 2)             # 6.4 m2, 4.8 m2 (75 %) inside a; IoU 0.11, centroids 5.1 m apart
+    assert is_duplicate(a, b) and is_duplicate(b, a)
+    c = box(9, 0, 12, 2)                 # 6 m2, a third inside a: not the same crossing
+    assert not is_duplicate(a, c)
+    assert not is_duplicate(a, b, contain_share=0.8)   # 75 % < 80 %
+    assert is_duplicate(a, c, contain_share=1 / 3)

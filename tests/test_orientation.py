@@ -782,3 +782,51 @@ def test_dark_area_over_two_thirds_of_the_footprint():
     errs, confs = _occluded_errors(0.65, random_geometry=True, declare=False)
     assert np.median(errs) <= 0.3, errs  # was median 45°, 16 of 18 over 2°
     assert errs.max() <= 2.0, errs
+
+
+# --- cases found by mutation testing (thirty-third session): each fails on a plausible slip
+
+
+def test_skew_to_road_is_in_the_half_open_range():
+    """Skew_to_road_deg is in (-90, 90]: a walk along the road is +90, never -90."""
+    from zebra_gis.orientation import skew_to_road_deg
+
+    assert skew_to_road_deg(0.0, 0.0) == 90.0 and skew_to_road_deg(90.0, 0.0) == 0.0
+    assert skew_to_road_deg(100.0, 0.0) == pytest.approx(10.0) and skew_to_road_deg(80.0, 0.0) == pytest.approx(-10.0)
+    assert np.isnan(skew_to_road_deg(np.nan, 0.0))
+
+
+def test_image_angles_and_bearings_come_back_in_0_180_for_any_input_angle():
+    """The tests above compare undirected errors, which hide
+    a result outside [0, 180); on a north-up raster on the central meridian an image angle of 190
+    is the bearing 10, and a bearing of 350 the image angle 170."""
+    from affine import Affine
+    from pyproj import Transformer
+
+    from zebra_gis.orientation import bearing_to_image_angle, image_angle_to_bearing
+
+    x, y = Transformer.from_crs(4326, 32631, always_xy=True).transform(3.0, 50.0)
+    t = Affine(0.1, 0, x, 0, -0.1, y)
+    for a in range(0, 360, 15):
+        b = image_angle_to_bearing(float(a) + 0.5, t, "EPSG:32631")
+        assert 0.0 <= b < 180.0 and b == pytest.approx((a + 0.5) % 180.0, abs=0.01)
+        c = bearing_to_image_angle(float(a) + 0.5, t, "EPSG:32631")
+        assert 0.0 <= c < 180.0 and c == pytest.approx((a + 0.5) % 180.0, abs=0.01)
+
+
+def test_image_angle_to_bearing_uses_the_convergence_where_it_is_measured():
+    """A 10 m/px raster from zone 31's central meridian at 60 N; the
+    image-up direction 200 km east (at=(20000, 0)) is grid north there, ~2.9 deg east of true
+    north, and at the origin it is true north."""
+    from affine import Affine
+    from pyproj import Proj, Transformer
+
+    from zebra_gis.orientation import image_angle_to_bearing
+
+    x, y = Transformer.from_crs(4326, 32631, always_xy=True).transform(3.0, 60.0)
+    t = Affine(10.0, 0, x, 0, -10.0, y)
+    lon, lat = Transformer.from_crs(32631, 4326, always_xy=True).transform(*(t * (20000, 0)))
+    conv = Proj("EPSG:32631").get_factors(lon, lat).meridian_convergence
+    assert conv > 2.5
+    assert image_angle_to_bearing(0.0, t, "EPSG:32631", at=(0, 0)) == pytest.approx(0.0, abs=0.01)
+    assert image_angle_to_bearing(30.0, t, "EPSG:32631", at=(20000, 0)) == pytest.approx(30.0 + conv, abs=0.02)

@@ -513,3 +513,37 @@ def test_a_segment_has_the_width_of_its_own_ways_whatever_the_clip() -> None:
     assert all(len(whole[i]) == 1 for i in whole)  # one width per way
     assert {i for i in shared if whole[i] != small[i]} == set()
     assert whole[81796302] == {6.0} and whole[217189185] == {9.5}  # lanes=2; width:lanes
+
+
+# --- cases found by mutation testing (thirty-third session): each fails on a plausible slip
+
+
+def test_parse_lanes_takes_the_most_of_merged_ways_and_keeps_its_range():
+    """The largest of merged ways' values counts;
+    the accepted range is [0.5, 20]."""
+    from zebra_gis import roads as R
+
+    assert R.parse_lanes(["2", "3"]) == 3.0 and R.parse_lanes(["bad", "2"]) == 2.0
+    assert R.parse_lanes("0.5") == 0.5 and R.parse_lanes("0.4") is None
+    assert R.parse_lanes("20") == 20.0 and R.parse_lanes("21") is None
+    assert R.estimate_width("residential", None, ["2", "4"]) == (4 * R.LANE_WIDTH_M, "lanes")
+
+
+@pytest.mark.parametrize(("value", "expected"),
+                         [('240"', 6.096), ("60", 60.0), ("50 m", 50.0), ("60.5", None), ("1", 1.0), ("0.9", None)])
+def test_parse_width_inches_and_the_plausible_range_edges(value, expected):
+    """240 inches is 6.096 m; widths in
+    [1, 60] m are kept."""
+    from zebra_gis import roads as R
+
+    got = R.parse_width_m(value)
+    assert got is None if expected is None else got == pytest.approx(expected, abs=1e-3)
+
+
+def test_width_lanes_total_up_to_60_m_is_kept():
+    """A width:lanes total is implausible only above 60 m."""
+    from zebra_gis import roads as R
+
+    assert R.parse_width_lanes("12|12|12") == pytest.approx(36.0)
+    assert R.parse_width_lanes("20|20|20") == pytest.approx(60.0)
+    assert R.parse_width_lanes("20|20|20.5") is None

@@ -345,3 +345,83 @@ def test_a_detection_without_stripe_evidence_walks_square_to_the_road():
     # behind, block 2 ahead
     assert r0.crossing_bearing_deg > 170 and (r0.block_a, r0.block_b) == (2, 1)
     assert (r1.crossing_bearing_deg, r1.orientation_method, bool(r1.band_measured)) == (10.0, "default", True)
+
+
+# --- cases found by mutation testing (thirty-third session): each fails on a plausible slip
+
+
+def _mt_roads(*lines, width=10.0, bearing=90.0):
+    return gpd.GeoDataFrame({"edge_id": range(len(lines)), "width_m": [width] * len(lines),
+                             "bearing_deg": [bearing] * len(lines)}, geometry=list(lines), crs=CRS)
+
+
+def _mt_blocks(*geoms, ids=None):
+    return gpd.GeoDataFrame({"block_id": list(ids) if ids is not None else list(range(1, len(geoms) + 1))},
+                            geometry=list(geoms), crs=CRS)
+
+
+def test_two_parts_of_one_block_are_one_block_not_two():
+    """Blocks are counted by distinct block_id (a block given as two rows, e.g. a
+    MultiPolygon exploded, on both kerbs of a street is one block, not the paper's two)."""
+    from zebra_gis.verify import verify_location
+
+    roads = _mt_roads(LineString([(X0 - 200, Y0), (X0 + 200, Y0)]))
+    blocks = _mt_blocks(box(X0 - 200, Y0 + 5, X0 + 200, Y0 + 100), box(X0 - 200, Y0 - 100, X0 + 200, Y0 - 5), ids=[7, 7])
+    r = verify_location(_pts([(X0, Y0 + 0.7)], [0.0]), blocks=blocks, roads=roads, rule="paper").iloc[0]
+    assert r.on_street and r.n_blocks_near == 1
+    assert not r.loc_valid and r.loc_rule == ""
+
+
+def test_both_sides_looks_just_beyond_each_kerb():
+    """The both-sides test probes 0.5 m beyond each kerb (w/2 + 0.5), not a road width
+    away: a 2 m deep block (a strip between two streets) just beyond the south kerb counts."""
+    from zebra_gis.verify import verify_location
+
+    roads = _mt_roads(LineString([(X0 - 200, Y0), (X0 + 200, Y0)]))
+    blocks = _mt_blocks(box(X0 - 200, Y0 + 5, X0 + 200, Y0 + 100), box(X0 - 200, Y0 - 7, X0 + 200, Y0 - 5))
+    r = verify_location(_pts([(X0, Y0 + 5.5)], [0.0]), blocks=blocks, roads=roads).iloc[0]
+    assert r.on_street and r.n_blocks_near == 1
+    assert r.loc_valid and r.loc_rule == "both_sides" and (r.block_a, r.block_b) == (1, 2)
+
+
+def test_block_ahead_is_the_one_straight_ahead_not_the_one_beside():
+    """_pick_sides prefers the block straight ahead (lateral offset weighs 2x) over a
+    block beside the walking line whose kerb is 0.5 m nearer along it (a side street's corner)."""
+    from zebra_gis.verify import verify_location
+
+    roads = _mt_roads(LineString([(X0 - 200, Y0), (X0 + 200, Y0)]))
+    blocks = _mt_blocks(box(X0 - 200, Y0 + 5, X0 + 1, Y0 + 100),      # 1: straight ahead (north), kerb 5 m
+                     box(X0 - 200, Y0 - 100, X0 + 200, Y0 - 5),    # 2: south
+                     box(X0 + 3, Y0 + 4.5, X0 + 200, Y0 + 100))    # 3: 3 m east of the line, kerb 4.5 m
+    r = verify_location(_pts([(X0, Y0)], [0.0]), blocks=blocks, roads=roads).iloc[0]
+    assert r.n_blocks_near == 3 and r.loc_rule == "two_blocks"
+    assert (r.block_a, r.block_b) == (1, 2)
+
+
+def test_walk_across_refuses_three_metres_of_land_between_carriageways():
+    """The walk across carriageways allows at most WALK_OFF_ROAD_M (1 m) off the
+    carriageways; a 3 m strip that is neither road nor block between two carriageways is refused
+    (the 2 m median of the existing test has no off-road length at all)."""
+    from zebra_gis.verify import WALK_OFF_ROAD_M, verify_location
+
+    assert WALK_OFF_ROAD_M == 1.0
+    north_cw = LineString([(X0 - 200, Y0), (X0 + 200, Y0)])           # 8 m: carriageway to Y0-5 with slack
+    south_cw = LineString([(X0 - 200, Y0 - 13), (X0 + 200, Y0 - 13)])  # from Y0-8: 3 m of land between
+    blocks = _mt_blocks(box(X0 - 200, Y0 + 4, X0 + 200, Y0 + 80), box(X0 - 200, Y0 - 90, X0 + 200, Y0 - 17))
+    zebra = _pts([(X0, Y0 + 0.5)], [0.0])
+    r = verify_location(zebra, blocks=blocks, roads=_mt_roads(north_cw, south_cw, width=8.0)).iloc[0]
+    assert r.on_street and r.n_blocks_near == 1 and not r.loc_valid and r.loc_rule == ""
+    # with only 0.5 m of land (carriageway from Y0-5.5) it is crossed
+    south_cw2 = LineString([(X0 - 200, Y0 - 10.5), (X0 + 200, Y0 - 10.5)])
+    blocks2 = _mt_blocks(box(X0 - 200, Y0 + 4, X0 + 200, Y0 + 80), box(X0 - 200, Y0 - 90, X0 + 200, Y0 - 14.5))
+    r2 = verify_location(zebra, blocks=blocks2, roads=_mt_roads(north_cw, south_cw2, width=8.0)).iloc[0]
+    assert r2.loc_valid and r2.loc_rule == "across_carriageways" and (r2.block_a, r2.block_b) == (1, 2)
+
+
+def test_classifier_decision_accepts_the_threshold_itself():
+    """Cls_valid is probability >= threshold (documented "at or above"); NaN is 0."""
+    from zebra_gis.verify import classifier_decision
+
+    got = classifier_decision([0.5, 0.4999, 0.51, np.nan, 1.0], threshold=0.5)
+    assert got.tolist() == [True, False, True, False, True]
+    assert classifier_decision([0.0, np.nan], threshold=0.0).tolist() == [True, True]
