@@ -518,7 +518,7 @@ def test_the_coarse_imagery_warning_is_graded_by_the_measured_recall():
         assert "not resolved, so few or no crossings will be found" in coarse_imagery_warning(gsd, what="image")
 
 
-def test_a_truncated_orthophoto_s_chips_are_unreadable_not_holes(tmp_path):
+def test_a_truncated_orthophoto_s_chips_are_unreadable_not_holes(tmp_path, caplog):
     # the last 40 % of the sample ortho's bytes cut off: chips there cannot be read. They are
     # read_error (named in the warnings and the summary), not "without imagery" (a hole in coverage)
     from zebra_gis.pipeline import detect_crossings
@@ -528,8 +528,13 @@ def test_a_truncated_orthophoto_s_chips_are_unreadable_not_holes(tmp_path):
     data = src.read_bytes()
     cut.write_bytes(data[: int(len(data) * 0.6)])
     osm = src.parent / "paris_sample.osm.bz2"
-    res = detect_crossings(osm=osm, imagery=cut, mode="intersections")
+    with caplog.at_level(logging.WARNING, logger="zebra_gis.pipeline"):
+        res = detect_crossings(osm=osm, imagery=cut, mode="intersections")
     status = res.layers["chips"]["status"].value_counts().to_dict()
     assert status.get("read_error", 0) >= 3 and status.get("processed", 0) >= 3
+    # the first three named, then one count (a line per chip flooded the log: 68 on a corrupt file)
+    said = [r.getMessage() for r in caplog.records]
+    assert sum("failed there" in m for m in said) == 3
+    assert f"{status['read_error']} of {len(res.layers['chips'])} chips could not be read" in " ".join(said)
     assert res.stats["chips_read_error"] == status["read_error"]
     assert f"{status['read_error']} unreadable" in res.summary()

@@ -584,6 +584,9 @@ def detect_crossings(
                 f"{f' (tiles: {detail})' if detail else ''}; check that the imagery covers the area (tile services: "
                 "the URL template, --max-zoom and the service's coverage)")
 
+        if len(read_errors) > _READ_ERRORS_LOGGED:
+            log.warning("%d of %d chips could not be read (the chips layer's status read_error; the first %d "
+                        "named above)", len(read_errors), len(chip_status), _READ_ERRORS_LOGGED)
         lost = tile_losses(getattr(src, "stats", None) or {})
         if lost:  # a tile service's holes: the chips there are partial, crossings in them may be missed
             log.warning("%s: the chips there are partial (see the chips layer); check the service's coverage, "
@@ -700,6 +703,10 @@ def _model_file(model: Any) -> str | None:
     return Path(path).name if path is not None else None
 
 
+#: Chips whose read error is logged in full (a corrupt file fails every chip; the rest at debug level).
+_READ_ERRORS_LOGGED = 3
+
+
 def _process_chip(
     src: Any,
     ch: Any,
@@ -725,7 +732,8 @@ def _process_chip(
     try:
         chip = src.read_chip((ch.cx, ch.cy), size_m=ch.size_m, gsd=gsd, crs=crs, id=ch.chip_id)
     except ImageryError as exc:
-        log.warning("chip %s: %s", ch.chip_id, exc)
+        # the first few in full; a corrupt file fails every chip (68 lines on the sample)
+        (log.warning if len(read_errors) < _READ_ERRORS_LOGGED else log.debug)("chip %s: %s", ch.chip_id, exc)
         read_errors.append(str(exc))
         return "read_error", []
     tb = time.perf_counter()
