@@ -139,7 +139,7 @@ def test_file_names_that_are_not_utf8_are_named_before_any_work(tmp_path):
             (["detect", "--osm", latin + b"/city.osm.bz2", "--imagery", ortho, "--out", out], "Error: --osm "),
             (["detect-image", latin + b"/ortho.tif", "--gsd", "0.1"], "Error: IMAGE "),
             (["detect", "--osm", osm, "--imagery", str(tmp_path / "tiles"), "--out", out],
-             "/tiles/t\\xe9.tif is not valid UTF-8")):
+             "/tiles/t\\xe9.tif is not valid UTF-8; GDAL and SQLite need UTF-8 names")):
         r = subprocess.run([os.fsencode(a) for a in cli + args], capture_output=True, text=True, timeout=300)
         assert r.returncode == 1 and said in r.stderr and "Traceback" not in r.stderr, (args, r.stderr)
         assert len(r.stderr.strip().splitlines()) == 1, r.stderr

@@ -194,10 +194,12 @@ def command_errors(func: Callable[..., Any]) -> Callable[..., Any]:
         except UnicodeError as exc:  # e.g. a file name inside a given folder that is not UTF-8
             if debug:
                 raise
-            text = getattr(exc, "object", "")
-            shown = _shown_name(text) if isinstance(text, str) else ""
-            click.echo(f"Error: {shown + ' ' if shown else ''}is not valid UTF-8 ({str(exc)[:100]}); GDAL and "
-                       "SQLite need UTF-8 names: rename it (e.g. convmv -f latin1 -t utf-8)", err=True)
+            if isinstance(exc, UnicodeEncodeError) and isinstance(exc.object, str):
+                click.echo(f"Error: {_shown_name(exc.object)} is not valid UTF-8; GDAL and SQLite need UTF-8 names: "
+                           "rename it (e.g. convmv -f latin1 -t utf-8)", err=True)
+            else:
+                click.echo(f"Error: text that is not valid UTF-8 ({str(exc)[:100]}); check the encoding of the "
+                           "input files (--debug shows where)", err=True)
             ctx.exit(1)
         except OSError as exc:  # a file-system error the library did not anticipate: one line, not a traceback
             if debug:
