@@ -135,3 +135,20 @@ def test_options_are_checked_before_the_imagery_is_opened(tmp_path):
         detect_crossings(osm=tmp_path / "x.osm", imagery=tmp_path / "missing.tif", mode="everywhere")
     with pytest.raises(zebra_gis.InputFileNotFoundError):
         detect_crossings(osm=tmp_path / "x.osm", imagery=tmp_path / "missing.tif")
+
+
+def test_type_checkers_see_every_lazily_imported_name_from_its_module():
+    """The TYPE_CHECKING imports of __init__.py (what mypy and IDEs see) and the run-time table of
+    lazy names must agree, name and module."""
+    import ast
+    import importlib
+
+    tree = ast.parse(Path(zebra_gis.__file__).read_text())
+    seen = {}
+    for node in ast.walk(tree):
+        if isinstance(node, ast.If) and getattr(node.test, "id", "") == "TYPE_CHECKING":
+            for imp in node.body:
+                seen.update({a.name: imp.module for a in imp.names})
+    assert seen == zebra_gis._LAZY
+    for name, module in seen.items():
+        assert getattr(zebra_gis, name) is getattr(importlib.import_module(module), name)
