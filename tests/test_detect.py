@@ -422,3 +422,12 @@ def test_tiles_step_by_tile_size_minus_overlap():
     assert np.allclose(p[:, 320:], p256[:, 64:], atol=1e-5)
     lo, hi = np.minimum(p0[:, 128:], p128[:, :64]), np.maximum(p0[:, 128:], p128[:, :64])
     assert ((p[:, 128:192] >= lo - 1e-5) & (p[:, 128:192] <= hi + 1e-5)).all()   # an average of the two
+
+
+def test_detect_image_without_a_classifier_is_refused_with_a_reason():
+    """load_models' classifier=False (no classifier) reached detect_image as None: an
+    AttributeError ('NoneType' object has no attribute 'threshold') after the detector ran."""
+    from zebra_gis.errors import OptionError
+
+    with pytest.raises(OptionError, match="detect_image needs a classifier"):
+        detect_image(np.zeros((64, 64, 3), np.uint8), gsd=0.1, classifier=False)

@@ -1227,7 +1227,11 @@ def detect_image(
     from zebra_gis.orientation import estimate_orientation
 
     source = None
+    if classifier is False:  # load_models' "no classifier": this format has classifier_score and verified
+        raise OptionError("detect_image needs a classifier (each feature has classifier_score and verified); give "
+                          "classifier=None for the shipped one, or a classifier .onnx")
     det, cls = load_models(detector, classifier, threads=threads, tta=tta)
+    assert cls is not None
     if isinstance(path_or_array, str | os.PathLike):
         # the models first: an image too large at the detector's GSD is refused before it is decoded
         img, info = read_image(path_or_array, gsd=gsd, model_gsd=det.gsd)
