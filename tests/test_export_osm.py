@@ -78,7 +78,7 @@ def test_crossing_inserted_into_way(osm_file):
     assert tags["crossing:markings"] == "zebra"
     # the review aid is a fixme (JOSM's validator lists it; deleted after review), no source= on the node
     assert "source" not in tags and "note" not in tags
-    assert "zebra markings detected" in tags["fixme"] and "crossing=uncontrolled is inferred" in tags["fixme"]
+    assert "zebra markings detected" in tags["fixme"] and "crossing=uncontrolled guessed from nearby OSM crossings" in tags["fixme"]
     assert root.find("bounds") is not None
     # placed on the way: latitude of the road, longitude of the foot of the perpendicular
     assert float(node.get("lat")) == pytest.approx(48.86, abs=1e-7)
@@ -279,7 +279,7 @@ def test_the_crossing_tag_is_the_crossing_control(osm_file, control, tag):
     node = next(n for n in ET.fromstring(xml).iter("node") if int(n.get("id")) < 0)
     tags = {t.get("k"): t.get("v") for t in node.iter("tag")}
     assert tags.get("crossing") == tag and tags["crossing:markings"] == "zebra"
-    assert ("check for pedestrian signals" in tags["fixme"]) == (tag is None)
+    assert ("signalised junction: check for crossing=traffic_signals" in tags["fixme"]) == (tag is None)
 
 
 JUNCTIONS = """<?xml version='1.0' encoding='UTF-8'?>
@@ -350,7 +350,7 @@ def test_crossings_join_the_footway_never_a_tunnel_and_mapped_ones_get_their_mar
                                 "fixme": _tags(nodes[40])["fixme"]}
     assert "crossing:markings=zebra added" in _tags(nodes[40])["fixme"]
     assert _tags(nodes[41])["crossing"] == "unmarked" and "crossing:markings" not in _tags(nodes[41])
-    assert "but the node has crossing=unmarked" in _tags(nodes[41])["fixme"]
+    assert "but the node says crossing=unmarked" in _tags(nodes[41])["fixme"]
     assert 42 not in nodes
     # the bounds hold every node written
     b = root.find("bounds")
@@ -514,4 +514,4 @@ def test_characters_xml_forbids_are_replaced_not_written(tmp_path):
     root = ET.fromstring(xml)  # well formed
     assert "Ville\ufffdde Paris" in xml and len(root.findall("node")) >= 2
     # a bearing that is the road's (no stripes measured) says so to the mapper
-    assert "walking bearing 0.0 deg (square to the road: no stripes measured)" in xml
+    assert "walking bearing 0.0 deg, square to the road: no stripes seen" in xml

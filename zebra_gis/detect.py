@@ -682,7 +682,7 @@ class Detector:
         self.single_tile_max = max(self.tile_size, single - single % self.stride)
         self.overlap = int(overlap)
         self.batch_size = max(1, int(batch_size))
-        self.tta = _check_tta(md.get("tta", 1) if tta is None else tta)
+        self.tta = _check_tta(md.get("tta", 1), model=name) if tta is None else _check_tta(tta)
 
     @classmethod
     def from_package(cls, *, threads: int = 2, **kw: Any) -> Detector:
@@ -830,23 +830,30 @@ def _md_number(md: dict[str, Any], key: str, default: float, name: str, *, low: 
     value = md.get(key, default)
     try:
         v = float(value)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):  # (a 400-digit integer of JSON: OverflowError)
         v = math.nan
     if not math.isfinite(v) or (low is not None and v < low) or (high is not None and v > high):
         bounds = (f" (from {low:g} to {high:g})" if low is not None and high is not None
                   else f" (at least {low:g})" if low is not None else f" (at most {high:g})" if high is not None else "")
-        raise ModelError(f"model {name} has metadata {key}={value!r}, not a usable number{bounds}; fix or remove the key "
+        raise ModelError(f"model {name} has metadata {key}={repr(value)[:40]}, not a usable number{bounds}; fix or remove the key "
                          "(zebra_gis.training.export.set_metadata), or re-export the model")
     return v
 
 
-def _check_tta(value: Any) -> int:
+def _check_tta(value: Any, *, model: str | None = None) -> int:
+    """``value`` as a number of test-time augmentation views (1, 2, 4 or 8): an :class:`OptionError`,
+    or, for the metadata of ``model``, a :class:`~zebra_gis.errors.ModelError` naming it."""
     try:
         v = int(value)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):  # (int(inf): OverflowError)
         v = -1
-    if v not in (1, 2, 4, 8):
-        raise OptionError(f"tta={value!r} is not supported; use one of 1, 2, 4, 8")
+    if v not in (1, 2, 4, 8) or (isinstance(value, float) and v != value):  # (2.5 was taken as 2)
+        if model is not None:
+            from zebra_gis.errors import ModelError
+
+            raise ModelError(f"model {model} has metadata tta={repr(value)[:40]}, not 1, 2, 4 or 8; fix or remove the "
+                             "key (zebra_gis.training.export.set_metadata), or pass tta=")
+        raise OptionError(f"tta={repr(value)[:40]} is not supported; use one of 1, 2, 4, 8")
     return v
 
 
@@ -903,7 +910,7 @@ class Classifier:
             self.crop_size_m = _md_number(md, "crop_size_m", 0.0, name, low=0.0)
         self.threshold = _md_number(md, "score_threshold", 0.5, name)
         self.batch_size = max(1, int(batch_size))
-        self.tta = _check_tta(md.get("tta", 1) if tta is None else tta)
+        self.tta = _check_tta(md.get("tta", 1), model=name) if tta is None else _check_tta(tta)
 
     @classmethod
     def from_package(cls, *, threads: int = 2, **kw: Any) -> Classifier:
@@ -1165,7 +1172,8 @@ def _skew(stripe: float, crossing: float) -> float | None:
     """The walking direction minus the stripes' perpendicular, degrees in ``(-90, 90]`` (image frame)."""
     if stripe is None or crossing is None or not (math.isfinite(stripe) and math.isfinite(crossing)):
         return None
-    d = (crossing - stripe - 90.0) % 180.0
+    # rounded first, as _angle: -89.9996 rounded after folding was -90.0, outside the range
+    d = round((crossing - stripe - 90.0) % 180.0, 3) % 180.0
     return float(round(d - 180.0 if d > 90.0 else d, 3)) + 0.0  # (+ 0.0: never -0.0)
 
 

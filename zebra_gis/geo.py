@@ -454,6 +454,7 @@ def grid_to_true_bearing(grid_bearing_deg, x, y, crs: Any, *, undirected_result:
         with ``undirected_result=True``.
     """
     out = np.mod(_f(grid_bearing_deg) + grid_convergence_deg(x, y, crs), 360.0)
+    out = out - 360.0 * (out >= 360.0)  # mod(-1e-14, 360) is 360.0: [0, 360) as promised
     return undirected(out) if undirected_result else out
 
 
@@ -478,6 +479,7 @@ def true_to_grid_bearing(true_bearing_deg, x, y, crs: Any, *, undirected_result:
         with ``undirected_result=True``.
     """
     out = np.mod(_f(true_bearing_deg) - grid_convergence_deg(x, y, crs), 360.0)
+    out = out - 360.0 * (out >= 360.0)  # mod(-1e-14, 360) is 360.0: [0, 360) as promised
     return undirected(out) if undirected_result else out
 
 

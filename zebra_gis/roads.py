@@ -209,6 +209,9 @@ def parse_width_m(value: Any) -> float | None:
     return w
 
 
+_LANES_NUMBER = re.compile(r"[0-9]+(?:[.,][0-9]+)?", re.ASCII)
+
+
 def parse_lanes(value: Any) -> float | None:
     """Parse an OSM ``lanes`` value (``"2"``, ``"2;3"``, list) into a float; None if absent/invalid.
 
@@ -232,13 +235,10 @@ def parse_lanes(value: Any) -> float | None:
     if isinstance(value, int | float):
         n = float(value)
     else:
-        parts = [p.strip() for p in str(value).split(";")]
-        nums = []
-        for p in parts:
-            try:
-                nums.append(float(p.replace(",", ".")))
-            except ValueError:
-                continue
+        # plain decimals only, as OSM writes them (Python's float() also took "nan", "1e1", "1_0"
+        # and other scripts' digits, and a NaN first made max() ignore the rest)
+        nums = [float(p.replace(",", ".")) for p in (q.strip() for q in str(value).split(";"))
+                if _LANES_NUMBER.fullmatch(p)]
         if not nums:
             return None
         n = max(nums)

@@ -22,7 +22,8 @@ Tags written on each proposed crossing::
                                  the OSM crossings around it; none where it is unknown)
     crossing:markings=zebra
     fixme=zebra_gis <version>: zebra markings detected (crossing 12, score 0.97, classifier 0.99,
-          walking bearing 12.3 deg); crossing=uncontrolled is inferred, not seen; check ...
+          walking bearing 12.3 deg); crossing=uncontrolled guessed from nearby OSM crossings;
+          check imagery, delete this fixme       (at most 255 characters, the OSM API's limit)
 """
 
 from __future__ import annotations
@@ -173,23 +174,41 @@ def _row_text(row) -> str:
 
     cid = row.get("crossing_id")
     ident = f"crossing {int(cid)}, " if isinstance(cid, int | np.integer) else ""
-    source = " (square to the road: no stripes measured)" if row.get("orientation_method") == "road" else ""
+    source = ", square to the road: no stripes seen" if row.get("orientation_method") == "road" else ""
     return (f"{ident}score {num('score'):.2f}, classifier {num('cls_score'):.2f}, "
             f"walking bearing {num('crossing_bearing_deg'):.1f} deg{source}")
+
+
+#: Longest tag value the OSM API accepts (characters); JOSM's validator flags longer ones.
+MAX_TAG_CHARS = 255
+
+_CHECK = "check imagery, delete this fixme"
+
+
+def fit_tag_value(text: str, *, limit: int = MAX_TAG_CHARS) -> str:
+    """``text`` cut to ``limit`` characters (the OSM API's), ending in "…" when it was longer."""
+    return text if len(text) <= limit else text[: limit - 1].rstrip(" ;,") + "…"
+
+
+def _fixme(version: str, what: str, *, then: str = "") -> str:
+    """A review fixme within :data:`MAX_TAG_CHARS`: ``zebra_gis <version>: <what>; [<then>; ]check...``
+    (``what`` is shortened first, the instruction to delete it always kept)."""
+    tail = f"; {then}; {_CHECK}" if then else f"; {_CHECK}"
+    head = f"zebra_gis {version}: "
+    return head + fit_tag_value(what, limit=max(MAX_TAG_CHARS - len(head) - len(tail), 1)) + tail
 
 
 def _crossing_tags(row, version: str) -> dict[str, str]:
     control = row.get("crossing_control")
     if not isinstance(control, str):  # a GeoPackage written before the column: the junction's signals
         control = "traffic_signals" if bool(row.get("traffic_signals", False)) else "uncontrolled"
-    fixme = f"zebra_gis {version}: zebra markings detected ({_row_text(row)})"
     tags = {"highway": "crossing"}
     if control in ("traffic_signals", "uncontrolled"):
         tags["crossing"] = control
-        fixme += f"; crossing={control} is inferred from the OSM crossings around it, not seen"
+        then = f"crossing={control} guessed from nearby OSM crossings"
     else:  # the imagery shows the paint, not the lights
-        fixme += "; at a signalised junction: check for pedestrian signals (crossing=traffic_signals)"
-    fixme += "; check against current imagery, then delete this fixme"
+        then = "signalised junction: check for crossing=traffic_signals"
+    fixme = _fixme(version, f"zebra markings detected ({_row_text(row)})", then=then)
     return tags | {"crossing:markings": "zebra", "fixme": fixme}
 
 
@@ -204,13 +223,12 @@ def _marking_tags(row, node_tags: dict[str, str], version: str) -> dict[str, str
     if node_tags.get("crossing") in _UNMARKED or markings in _UNMARKED:
         what = (f"crossing={node_tags['crossing']}" if node_tags.get("crossing") in _UNMARKED
                 else f"crossing:markings={markings}")
-        return {"fixme": f"zebra_gis {version}: zebra markings detected here ({_row_text(row)}) but the "
-                         f"node has {what}; check against current imagery, then delete this fixme"}
+        return {"fixme": _fixme(version, f"zebra markings detected here ({_row_text(row)})",
+                                then=f"but the node says {what}")}
     if markings is not None:
         return None  # described already (zebra, yes, lines, ...): nothing to add
     return {"crossing:markings": "zebra",
-            "fixme": f"zebra_gis {version}: crossing:markings=zebra added, zebra markings detected "
-                     f"({_row_text(row)}); check against current imagery, then delete this fixme"}
+            "fixme": _fixme(version, f"crossing:markings=zebra added, zebra markings detected ({_row_text(row)})")}
 
 
 def osm_review_xml(
@@ -363,8 +381,8 @@ def _place(crossings, ways, visible, tagged, new_nodes, inserts, stats, *, max_d
             # own is kept beside ours)
             own = ways.nodes[nid][3]
             tagged[nid] = {**tags, **own}
-            if "fixme" in own:
-                tagged[nid]["fixme"] = f"{own['fixme']}; {tags['fixme']}"
+            if "fixme" in own:  # the mapper's first, ours after it (cut if both do not fit)
+                tagged[nid]["fixme"] = fit_tag_value(f"{own['fixme']}; {tags['fixme']}")
             proposed.append(Point(node_xy[nid]))
             stats["nodes_tagged"] += 1
             return
