@@ -723,3 +723,21 @@ def test_a_vrt_reading_over_the_network_is_said_so(tmp_path, caplog):
         src = GeoTiffSource(local)
         src.close()
     assert "over the network" not in caplog.text
+
+
+def test_a_gdal_connection_string_is_imagery(tmp_path):
+    """A raster table of a GeoPackage (``GPKG:file.gpkg:table``, as QGIS hands such a layer over)
+    reads the same chip as the GeoTIFF it was made from; it was refused as a missing file."""
+    tif = tmp_path / "o.tif"
+    _make_raster(tif, 32631, cog=False)
+    gpkg = tmp_path / "o.gpkg"
+    with rasterio.open(tif) as src:
+        profile = dict(driver="GPKG", width=src.width, height=src.height, count=3, dtype="uint8", crs=src.crs,
+                       transform=src.transform, RASTER_TABLE="luftbild", TILE_FORMAT="PNG")
+        with rasterio.open(gpkg, "w", **profile) as dst:
+            dst.write(src.read())
+    a = open_imagery(tif).read_chip((CX, CY), size_m=20.0, gsd=0.1, crs=UTM)
+    b = open_imagery(f"GPKG:{gpkg}:luftbild").read_chip((CX, CY), size_m=20.0, gsd=0.1, crs=UTM)
+    assert np.array_equal(a.image, b.image) and a.transform == b.transform
+    with pytest.raises(ImageryError, match="is not a readable raster"):
+        open_imagery(f"GPKG:{tmp_path / 'missing.gpkg'}:luftbild")

@@ -124,6 +124,8 @@ _QGIS_WORDS = (
     (re.compile(r"--osm overpass"), "'Download the OpenStreetMap data from Overpass' (OVERPASS)"),
     (re.compile(r"--osm FILE|--osm(?![\w-])"), "the OpenStreetMap file (OSM)"),
     (re.compile(r"--(detector|classifier)\b"), lambda m: m.group(1).upper()),
+    (re.compile(r"--allow-synthetic"), "'Allow a run on synthetic imagery' (ALLOW_SYNTHETIC)"),
+    (re.compile(r"run again with --overpass-refresh, or delete it"), "delete it (the plugin then downloads it again)"),
 )
 
 

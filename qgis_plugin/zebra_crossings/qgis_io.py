@@ -34,6 +34,14 @@ def extent_bbox_wgs84(alg, parameters, name, context):
         return None
     crs = alg.parameterAsExtentCrs(parameters, name, context)
     wgs84 = QgsCoordinateReferenceSystem(WGS84)
+    big = max(abs(rect.xMinimum()), abs(rect.xMaximum())) > 180 or max(abs(rect.yMinimum()), abs(rect.yMaximum())) > 90
+    if big and (not crs.isValid() or crs.isGeographic()):
+        # metres read as degrees: no CRS came with the extent (no project, or a geographic one)
+        raise QgsProcessingException(
+            f"the area of interest {rect.xMinimum():g},{rect.xMaximum():g},{rect.yMinimum():g},{rect.yMaximum():g} "
+            "looks like projected coordinates (metres), but no CRS came with it, so it was read as degrees: "
+            "add the CRS, e.g. 452900,453300,5412200,5412600 [EPSG:32631], or draw it on the map"
+        )
     if crs.isValid() and crs != wgs84:
         transform = QgsCoordinateTransform(crs, wgs84, context.transformContext())
         rect = transform.transformBoundingBox(rect)
@@ -50,22 +58,33 @@ def extent_bbox_wgs84(alg, parameters, name, context):
 
 def optional_number(alg, parameters, name, context):
     """The value of an optional number parameter, ``None`` when it was left unset."""
-    if parameters.get(name) in (None, ""):
+    value = parameters.get(name)
+    if value in (None, ""):
         return None
+    if isinstance(value, str):
+        # QGIS lets any text through for an optional number, and parameterAsDouble reads
+        # "0,7" (a German/French decimal comma) or "abc" as 0.0: refuse it instead
+        try:
+            float(value.strip())
+        except ValueError:
+            raise QgsProcessingException(
+                f"{name}: {value!r} is not a number; write it with a decimal point (e.g. 0.7) "
+                "or leave it empty") from None
     return alg.parameterAsDouble(parameters, name, context)
 
 
-def imagery_from_layer(layer):
+def imagery_from_layer(layer, feedback=None):
     """What zebra_gis accepts as imagery for a raster layer: a file path or an XYZ URL template.
 
-    GDAL layers give their file (GeoTIFF, VRT...); QGIS XYZ tile layers (``type=xyz&url=...``)
-    give their URL template with ``{x}``, ``{y}``, ``{z}``.
+    GDAL layers give their file (GeoTIFF, VRT, a ``GPKG:file:table`` connection...); one whose
+    file has no CRS but which was given one in QGIS gives a VRT carrying it (:func:`_with_layer_crs`).
+    QGIS XYZ tile layers (``type=xyz&url=...``) give their URL template with ``{x}``, ``{y}``, ``{z}``.
     """
     if layer is None:
         return None
     source = layer.source()
     if layer.providerType() == "gdal":
-        return source.split("|", 1)[0]
+        return _with_layer_crs(source.split("|", 1)[0], layer, feedback)
     if layer.providerType() == "wms" and "type=xyz" in source:
         query = parse_qs(source, keep_blank_values=True)
         urls = query.get("url")
@@ -75,6 +94,29 @@ def imagery_from_layer(layer):
         f"Imagery layer '{layer.name()}' ({layer.providerType()}) is neither a raster file nor an "
         "XYZ tile layer; use a GeoTIFF or an XYZ layer (or give the XYZ URL template instead)."
     )
+
+
+def _with_layer_crs(path, layer, feedback=None):
+    """``path``, or a VRT of it with the layer's CRS when the file has none but the layer was given
+    one in QGIS (Layer Properties > Source): the library would refuse the file ("has a position but
+    no CRS") although QGIS shows it in place."""
+    crs = layer.crs()
+    if not crs.isValid():
+        return path
+    try:
+        from osgeo import gdal
+    except ImportError:  # (QGIS ships GDAL's Python bindings; without them the file is used as it is)
+        return path
+    ds = gdal.Open(path)
+    if ds is None or ds.GetSpatialRef() is not None or ds.GetGeoTransform(can_return_null=True) is None:
+        return path  # a CRS of its own (used), or no georeference at all (the library says so)
+    stem = os.path.splitext(os.path.basename(path))[0]
+    out = os.path.join(QgsProcessingUtils.tempFolder(), f"{stem}_crs_{uuid.uuid4().hex[:8]}.vrt")
+    gdal.Translate(out, ds, format="VRT", outputSRS=crs.toWkt())
+    if feedback is not None:
+        feedback.pushInfo(f"{os.path.basename(path)} has no CRS of its own; using the layer's {crs.authid()} "
+                          "(set in QGIS)")
+    return out
 
 
 def xyz_layer_options(layer):

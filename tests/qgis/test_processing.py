@@ -937,3 +937,118 @@ def test_the_crossing_arrow_points_along_the_true_walking_bearing_on_any_map(qgi
         assert drawn(bearing, "EPSG:32631") == pytest.approx(want_utm, abs=0.05)
         assert abs(want_utm - bearing) > 0.3  # the convergence the field alone ignored
     assert drawn(45.0, "EPSG:4326") == pytest.approx(56.7, abs=0.1)
+
+
+# --- models, batch and locale (a QGIS power user's review, thirty-third session) ------------------
+
+
+def test_each_result_layer_is_an_output_a_model_can_chain(qgis_app, roads_gpkg, tmp_path):
+    """A model could hand on only the bare GeoPackage (which opens its first layer: roads for the
+    road model, so verify got lines as blocks); each layer is now an output of its own."""
+    import processing
+    from qgis.core import (
+        QgsApplication,
+        QgsProcessing,
+        QgsProcessingOutputVectorLayer,
+        QgsVectorLayer,
+    )
+
+    out, res = roads_gpkg
+    alg = QgsApplication.processingRegistry().algorithmById("zebra_crossings:roads")
+    kinds = {o.name(): o.dataType() for o in alg.outputDefinitions() if isinstance(o, QgsProcessingOutputVectorLayer)}
+    assert kinds == {"ROADS": QgsProcessing.TypeVectorLine, "INTERSECTIONS": QgsProcessing.TypeVectorPoint,
+                     "BLOCKS": QgsProcessing.TypeVectorPolygon, "OSM_CROSSINGS": QgsProcessing.TypeVectorPoint}
+    for name in ROAD_LAYERS:
+        assert res[name.upper()] == f"{out}|layername={name}"
+    assert QgsVectorLayer(res["BLOCKS"], "b", "ogr").geometryType() == 2  # polygons
+    detect = QgsApplication.processingRegistry().algorithmById("zebra_crossings:detect")
+    from zebra_gis.pipeline import LAYER_ORDER
+
+    assert [o.name() for o in detect.outputDefinitions() if isinstance(o, QgsProcessingOutputVectorLayer)] == [
+        n.upper() for n in LAYER_ORDER]
+    # the chain of a model: the road model's layers straight into verify
+    v = processing.run("zebra_crossings:verify", {"INPUT": res["OSM_CROSSINGS"], "BLOCKS": res["BLOCKS"],
+                                                  "ROADS": res["ROADS"], "OUTPUT": str(tmp_path / "v.gpkg")})
+    assert v["N_CROSSINGS"] == 262 and 0.3 < v["N_VALID"] / 262 <= 1.0
+
+
+def test_an_optional_threshold_typed_with_a_decimal_comma_is_refused(qgis_app, sample_osm, sample_ortho, tmp_path,
+                                                                     feedback_factory):
+    """QGIS passes any text for an optional number and parameterAsDouble read "0,95" (a German or
+    French decimal comma) as 0.0: every detection was verified, silently."""
+    import processing
+    from qgis.core import QgsProcessingException
+
+    for value in ("0,95", "abc"):
+        with pytest.raises(QgsProcessingException, match=rf"CLS_THRESHOLD: '{value}' is not a number; write it "
+                                                         "with a decimal point"):
+            processing.run("zebra_crossings:detect", {"OSM": sample_osm, "IMAGERY": sample_ortho,
+                                                      "CLS_THRESHOLD": value, "OUTPUT": str(tmp_path / "d.gpkg")},
+                           feedback=feedback_factory())
+    assert not (tmp_path / "d.gpkg").exists()
+
+
+def test_an_extent_in_metres_without_its_crs_is_named(qgis_app, sample_osm, tmp_path, feedback_factory):
+    """Metres typed without [EPSG:...] (no project CRS) were read as degrees and called a wrong order."""
+    import processing
+    from qgis.core import QgsProcessingException
+
+    with pytest.raises(QgsProcessingException, match="looks like projected coordinates .metres., but no CRS came "
+                                                     "with it.*add the CRS"):
+        processing.run("zebra_crossings:roads", {"OSM": sample_osm, "BBOX": "452900,453300,5412200,5412600",
+                                                 "OUTPUT": str(tmp_path / "r.gpkg")}, feedback=feedback_factory())
+
+
+def test_a_raster_given_its_crs_in_qgis_is_used_with_it(qgis_app, sample_ortho, tmp_path, feedback_factory):
+    """A file without CRS whose layer was given one in Layer Properties was refused ("has a
+    position but no CRS"); the plugin hands the library a VRT carrying the layer's CRS. A raster
+    table of a GeoPackage (GPKG:file:table) is imagery too (it was "does not exist")."""
+    from osgeo import gdal
+    from qgis.core import QgsCoordinateReferenceSystem, QgsRasterLayer
+    from zebra_crossings.qgis_io import imagery_from_layer
+
+    from zebra_gis.imagery.geotiff import open_imagery
+
+    nocrs = str(tmp_path / "nocrs.tif")  # a plain TIFF and its world file: a position, no CRS
+    gdal.Translate(nocrs, sample_ortho, creationOptions=["PROFILE=BASELINE", "TFW=YES"])
+    for aux in tmp_path.glob("nocrs.tif.aux.xml"):
+        aux.unlink()
+    ds = gdal.Open(nocrs)
+    assert ds.GetSpatialRef() is None and ds.GetGeoTransform(can_return_null=True) is not None
+    ds = None
+    layer = QgsRasterLayer(nocrs, "ortho")
+    layer.setCrs(QgsCoordinateReferenceSystem("EPSG:32631"))
+    fb = feedback_factory()
+    path = imagery_from_layer(layer, fb)
+    assert path.endswith(".vrt") and any("using the layer's EPSG:32631" in m for m in fb.infos)
+    with open_imagery(path) as src, open_imagery(sample_ortho) as ref:
+        assert src.crs == ref.crs and src.bounds_lonlat() == pytest.approx(ref.bounds_lonlat(), abs=1e-9)
+    assert imagery_from_layer(QgsRasterLayer(sample_ortho, "o")) == sample_ortho  # a CRS of its own: as it is
+    gpkg = str(tmp_path / "o.gpkg")
+    gdal.Translate(gpkg, sample_ortho, format="GPKG", creationOptions=["RASTER_TABLE=luftbild", "TILE_FORMAT=PNG"])
+    layer = QgsRasterLayer(f"GPKG:{gpkg}:luftbild", "g")
+    assert layer.isValid()
+    with open_imagery(imagery_from_layer(layer)) as src:
+        assert src.crs.to_epsg() == 32631
+
+
+def test_verifying_detect_layers_in_degrees_warns_about_nothing_the_user_chose(
+        qgis_app, roads_gpkg, tmp_path, feedback_factory):
+    """detect's layers are in EPSG:4326; the plugin moves the blocks to UTM and the library then
+    warned on every run about reprojecting the roads and crossings ("pass it in that CRS")."""
+    import processing
+
+    out, _ = roads_gpkg
+    deg = {}
+    for name in ("osm_crossings", "blocks", "roads"):
+        r = processing.run("native:reprojectlayer", {"INPUT": f"{out}|layername={name}",
+                                                     "TARGET_CRS": "EPSG:4326", "OUTPUT": str(tmp_path / f"{name}.gpkg")})
+        deg[name] = r["OUTPUT"]
+    fb = feedback_factory()
+    res = processing.run("zebra_crossings:verify", {"INPUT": deg["osm_crossings"], "BLOCKS": deg["blocks"],
+                                                    "ROADS": deg["roads"], "OUTPUT": str(tmp_path / "v.gpkg")},
+                         feedback=fb)
+    said = " ".join(fb.infos + fb.warnings)
+    assert "reprojecting" not in said and "pass it in that CRS" not in said, said
+    assert read(str(tmp_path / "v.gpkg"), "crossings").crs.to_epsg() == 4326  # the crossings' own CRS
+    assert res["N_CROSSINGS"] == 262 and 0.3 < res["N_VALID"] / 262 <= 1.0

@@ -304,6 +304,10 @@ def sidecar_crs(path: str | os.PathLike) -> CRS | None:
 
 
 #: Source names in a VRT that GDAL reads over the network.
+#: A GDAL connection string naming its driver, e.g. ``GPKG:/data/ortho.gpkg:tiles`` (a raster table
+#: of a GeoPackage, as QGIS hands it over); not a Windows drive (``C:``: one letter).
+_GDAL_CONNECTION = re.compile(r"^[A-Za-z][A-Za-z0-9_]+:(?!//)")
+
 _REMOTE_SOURCE = re.compile(r"(?:/vsi(?:curl|curl_streaming|s3|gs|az|adls|oss|swift|webhdfs|hdfs)(?:_streaming)?/"
                             r"[^<\"'\s]*|(?:https?|ftp)://[^<\"'\s]+)", re.IGNORECASE)
 
@@ -686,7 +690,8 @@ class GeoTiffSource:
         self.path = Path(path)
         self.name = str(path)
         self.resampling = resampling_from(resampling)
-        if not self.path.exists() and "://" not in str(path) and not str(path).startswith("/vsi"):
+        if (not self.path.exists() and "://" not in str(path) and not str(path).startswith("/vsi")
+                and not _GDAL_CONNECTION.match(str(path))):
             raise InputFileNotFoundError(
                 f"imagery file {str(path)!r} does not exist; check the path (GeoTIFF/COG expected)"
             )

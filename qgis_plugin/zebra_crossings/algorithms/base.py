@@ -3,8 +3,10 @@
 import os
 
 from qgis.core import (
+    QgsProcessing,
     QgsProcessingAlgorithm,
     QgsProcessingException,
+    QgsProcessingOutputVectorLayer,
     QgsProcessingParameterBoolean,
     QgsProcessingParameterEnum,
     QgsProcessingParameterFile,
@@ -88,6 +90,23 @@ class ZebraAlgorithm(QgsProcessingAlgorithm):
             parameter.setFlags(parameter.flags() | parameter.FlagAdvanced)
         self.addParameter(parameter)
         return parameter
+
+    def add_layer_outputs(self, layers):
+        """One vector-layer output per GeoPackage layer (``BLOCKS`` for ``blocks``...), so that a
+        model can hand one layer to the next algorithm (the bare GeoPackage opens its first layer).
+
+        ``layers`` maps layer names to their geometry kind: ``"point"``, ``"line"`` or ``"polygon"``.
+        """
+        kinds = {"point": QgsProcessing.TypeVectorPoint, "line": QgsProcessing.TypeVectorLine,
+                 "polygon": QgsProcessing.TypeVectorPolygon}
+        for name, kind in layers.items():
+            self.addOutput(QgsProcessingOutputVectorLayer(
+                name.upper(), self.tr(f"Layer {name}"), kinds[kind]))
+
+    @staticmethod
+    def layer_results(layers, uris):
+        """The per-layer outputs of :meth:`add_layer_outputs`: ``{"BLOCKS": "out.gpkg|layername=blocks"}``."""
+        return {name.upper(): uri for name, uri in zip(layers, uris, strict=True)}
 
     def add_osm_parameter(self, name="OSM", optional=False):
         return self.add(

@@ -27,6 +27,11 @@ from .base import GPKG_FILE_FILTER, ZebraAlgorithm
 
 MODES = ("intersections", "corridors")
 
+#: The result layers (zebra_gis.pipeline.LAYER_ORDER, in its order) and their geometry kinds.
+LAYERS = {"crossings": "point", "crossing_footprints": "polygon", "crossing_links": "line",
+          "intersections": "point", "blocks": "polygon", "roads": "line", "chips": "polygon",
+          "osm_crossings": "point"}
+
 
 class DetectCrossingsAlgorithm(ZebraAlgorithm):
     NAME = "detect"
@@ -169,6 +174,7 @@ class DetectCrossingsAlgorithm(ZebraAlgorithm):
             "GeoPackage to write (replaced if it exists) with all result layers and their styles.",
         )
         self.addOutput(QgsProcessingOutputMultipleLayers("OUTPUT_LAYERS", self.tr("Result layers")))
+        self.add_layer_outputs(LAYERS)
         self.addOutput(QgsProcessingOutputNumber("N_CROSSINGS", self.tr("Number of detections")))
         self.addOutput(
             QgsProcessingOutputNumber("N_VERIFIED", self.tr("Number of verified crossings"))
@@ -179,7 +185,7 @@ class DetectCrossingsAlgorithm(ZebraAlgorithm):
 
         xyz = (self.parameterAsString(parameters, "XYZ_URL", context) or "").strip()
         layer = None if xyz else self.parameterAsRasterLayer(parameters, "IMAGERY", context)
-        imagery = xyz or imagery_from_layer(layer)
+        imagery = xyz or imagery_from_layer(layer, feedback)
         xyz_options = xyz_layer_options(layer)
         attribution = (self.parameterAsString(parameters, "ATTRIBUTION", context) or "").strip() or None
         if not imagery:
@@ -221,13 +227,14 @@ class DetectCrossingsAlgorithm(ZebraAlgorithm):
         self.check_cancelled(feedback)
         feedback.pushInfo(result.summary())
         write_result(result, output, overwrite=True)
-        names = list(result.layers)
+        names = list(LAYERS)  # zebra_gis.pipeline.LAYER_ORDER (a test keeps them equal)
         uris = load_on_completion(context, output, names, "OUTPUT")
         crossings = result.layers["crossings"]
         n_verified = int(crossings["verified"].sum()) if len(crossings) else 0
         return {
             "OUTPUT": output,
             "OUTPUT_LAYERS": uris,
+            **self.layer_results(LAYERS, uris),
             "N_CROSSINGS": len(crossings),
             "N_VERIFIED": n_verified,
         }

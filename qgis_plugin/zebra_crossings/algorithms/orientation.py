@@ -84,7 +84,7 @@ class OrientationAlgorithm(ZebraAlgorithm):
         from zebra_gis.export.gpkg import collect_run_info
         from zebra_gis.orientation import orient_crossings
 
-        imagery = imagery_from_layer(self.parameterAsRasterLayer(parameters, "IMAGERY", context))
+        imagery = imagery_from_layer(self.parameterAsRasterLayer(parameters, "IMAGERY", context), feedback)
         # before any work; the layer goes into the GeoPackage beside its other layers
         output, path, layer = crossing_layer_output(
             self, parameters, context, [("the imagery", imagery)],

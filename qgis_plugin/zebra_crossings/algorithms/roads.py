@@ -11,7 +11,8 @@ from qgis.core import (
 from ..qgis_io import check_gpkg_output, extent_bbox_wgs84, load_on_completion
 from .base import BBOX_HELP, GPKG_FILE_FILTER, ZebraAlgorithm
 
-LAYERS = ("roads", "intersections", "blocks", "osm_crossings")
+#: The road model's layers and their geometry kinds (one vector-layer output each).
+LAYERS = {"roads": "line", "intersections": "point", "blocks": "polygon", "osm_crossings": "point"}
 
 
 class RoadModelAlgorithm(ZebraAlgorithm):
@@ -61,6 +62,7 @@ class RoadModelAlgorithm(ZebraAlgorithm):
         self.addOutput(
             QgsProcessingOutputMultipleLayers("OUTPUT_LAYERS", self.tr("Road model layers"))
         )
+        self.add_layer_outputs(LAYERS)
         for name in LAYERS:
             self.addOutput(
                 QgsProcessingOutputNumber(f"N_{name.upper()}", self.tr(f"Number of {name}"))
@@ -90,7 +92,7 @@ class RoadModelAlgorithm(ZebraAlgorithm):
         )
         write_geopackage(output, layers, run_info=run_info, overwrite=True, descriptions=layer_descriptions(layers))
         uris = load_on_completion(context, output, list(LAYERS), "OUTPUT")
-        results = {"OUTPUT": output, "OUTPUT_LAYERS": uris}
+        results = {"OUTPUT": output, "OUTPUT_LAYERS": uris, **self.layer_results(LAYERS, uris)}
         for name, gdf in layers.items():
             results[f"N_{name.upper()}"] = len(gdf)
         return results

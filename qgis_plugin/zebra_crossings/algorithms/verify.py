@@ -147,6 +147,8 @@ class VerifyCrossingsAlgorithm(ZebraAlgorithm):
             blocks = source_to_gdf(blocks_source, context, feedback, name="blocks")
             roads = source_to_gdf(roads_source, context, feedback, name="roads")
             blocks = _metric(blocks, feedback)
+            if roads.crs is not None and blocks.crs is not None and roads.crs != blocks.crs:
+                roads = roads.to_crs(blocks.crs)  # (the library would warn about a CRS the user did not choose)
             source = "layers"
         elif osm_path:
             from zebra_gis.roads import road_model_from_file
@@ -160,8 +162,13 @@ class VerifyCrossingsAlgorithm(ZebraAlgorithm):
                 "Give the OpenStreetMap file, or both the City blocks and the Roads layers."
             )
         self.check_cancelled(feedback)
+        # in the blocks' metric CRS, the result back in the crossings' own (the library would warn
+        # on every run about a reprojection the plugin chose: detect's layers are in EPSG:4326)
+        own_crs = crossings.crs
+        work = (crossings.to_crs(blocks.crs) if own_crs is not None and blocks.crs is not None
+                and own_crs != blocks.crs else crossings)
         verified = verify_location(
-            crossings,
+            work,
             blocks=blocks,
             roads=roads,
             width_factor=self.parameterAsDouble(parameters, "WIDTH_FACTOR", context),
@@ -169,6 +176,8 @@ class VerifyCrossingsAlgorithm(ZebraAlgorithm):
             min_blocks=self.parameterAsInt(parameters, "MIN_BLOCKS", context),
             progress=progress,
         )
+        if work is not crossings:
+            verified = verified.to_crs(own_crs)
         n_valid = int(verified["loc_valid"].sum()) if len(verified) else 0
         feedback.pushInfo(f"{n_valid} of {len(verified)} crossings are location-valid")
         run_info = collect_run_info(tool="qgis:zebra_crossings:verify", road_model=source)
