@@ -242,3 +242,19 @@ def test_link_beside_a_corner_stays_straight_up_to_max_len():
     heading = np.degrees(np.arctan2(seg[:, 0], seg[:, 1]))
     assert heading[0] == pytest.approx(heading[1], abs=1e-6)
     assert link.ends_on_kerb == 1 and link.length_m == pytest.approx(19.0, abs=0.05)
+
+
+# --- cases found by mutation testing, second round (thirty-third session)
+
+
+def test_a_link_without_a_bearing_inside_one_block_reaches_its_far_kerb():
+    """A crossing with no bearing (NaN) whose two sides are the same block (a street into a U-shaped
+    block): one end is the nearest kerb, the other the kerb straight across, away from it; the link
+    is not folded back onto the near kerb."""
+    u = box(X0 - 50, Y0 - 50, X0 + 50, Y0 + 50).difference(box(X0 - 6, Y0 - 10, X0 + 6, Y0 + 60))
+    cr = gpd.GeoDataFrame({"crossing_id": [1], "block_a": [1], "block_b": [1], "crossing_bearing_deg": [np.nan]},
+                          geometry=[Point(X0 - 2, Y0 + 20)], crs=CRS)
+    link = links_from_crossings(cr, _mt_blocks(u)).iloc[0]
+    xs = sorted(x for x, _ in link.geometry.coords)
+    assert xs[0] == pytest.approx(X0 - 6) and xs[-1] == pytest.approx(X0 + 6)
+    assert link.length_m == pytest.approx(12.0)

@@ -515,3 +515,29 @@ def test_characters_xml_forbids_are_replaced_not_written(tmp_path):
     assert "Ville\ufffdde Paris" in xml and len(root.findall("node")) >= 2
     # a bearing that is the road's (no stripes measured) says so to the mapper
     assert "walking bearing 0.0 deg, square to the road: no stripes seen" in xml
+
+
+# --- cases found by mutation testing, second round (thirty-third session)
+
+
+def test_a_node_with_a_fixme_of_its_own_keeps_it_before_ours(tmp_path):
+    """A crossing put on an existing node that has a ``fixme`` already: the mapper's note stays,
+    first, and ours follows it after "; " (neither replaces the other); ours names the crossing,
+    its detector score, its classifier score and its walking bearing, each under its own name."""
+    osm = tmp_path / "f.osm"
+    osm.write_text(stamped("""<?xml version='1.0' encoding='UTF-8'?>
+<osm version="0.6" generator="test">
+  <node id="1" version="1" lat="48.8600000" lon="2.3500000"/>
+  <node id="2" version="1" lat="48.8600000" lon="2.3510000"><tag k="fixme" v="survey the kerb"/></node>
+  <node id="3" version="1" lat="48.8600000" lon="2.3520000"/>
+  <way id="10" version="1"><nd ref="1"/><nd ref="2"/><nd ref="3"/><tag k="highway" v="residential"/></way>
+</osm>
+"""))
+    cr = gpd.GeoDataFrame({"traffic_signals": [False], "crossing_id": [12], "score": [0.91], "cls_score": [0.55],
+                           "crossing_bearing_deg": [90.0]}, geometry=[Point(2.351, 48.86)], crs=4326)
+    xml, stats = osm_review_xml(cr, read_road_ways(osm))
+    assert stats["nodes_tagged"] == 1 and stats["nodes_new"] == 0
+    node = next(n for n in ET.fromstring(xml).iter("node") if n.get("id") == "2")
+    fixme = {t.get("k"): t.get("v") for t in node.iter("tag")}["fixme"]
+    assert fixme.startswith("survey the kerb; zebra_gis ")
+    assert "zebra markings detected (crossing 12, score 0.91, classifier 0.55, walking bearing 90.0 deg)" in fixme

@@ -741,3 +741,54 @@ def test_a_gdal_connection_string_is_imagery(tmp_path):
     assert np.array_equal(a.image, b.image) and a.transform == b.transform
     with pytest.raises(ImageryError, match="is not a readable raster"):
         open_imagery(f"GPKG:{tmp_path / 'missing.gpkg'}:luftbild")
+
+
+# --- cases found by mutation testing, second round (thirty-third session)
+
+
+def test_a_valid_chip_pixel_mixes_in_no_nodata_pixel(tmp_path):
+    """A bilinear chip across the edge of a nodata area: a chip pixel is valid only when every
+    source pixel it is interpolated from is valid, so no valid pixel is darkened by the 0 of the
+    nodata beside it (a half-covered pixel is invalid, not a grey one)."""
+    t = from_origin(CX - 10, CY + 10, 0.1, 0.1)
+    img = np.full((3, 200, 200), 200, np.uint8)
+    img[:, :, :100] = 0  # the west half is nodata
+    path = tmp_path / "nd.tif"
+    with rasterio.open(path, "w", driver="GTiff", width=200, height=200, count=3, dtype="uint8",
+                       crs=UTM.to_wkt(), transform=t, nodata=0, photometric="RGB") as dst:
+        dst.write(img)
+    with open_imagery(path) as src:
+        chip = src.read_chip((CX + 0.033, CY + 0.021), size_m=10, gsd=0.07, crs=UTM)  # bilinear, off the grid
+    assert 0.3 < chip.valid.mean() < 0.7
+    assert chip.image[chip.valid].min() >= 199
+    assert (chip.image[~chip.valid] == 0).all()
+
+
+def test_a_pixel_nan_in_one_band_only_is_no_data(tmp_path):
+    """A float raster whose green band alone is NaN over its west half: those pixels are invalid
+    (one band without a value is no colour), the east half is valid."""
+    t = from_origin(CX - 10, CY + 10, 0.1, 0.1)
+    bands = np.full((3, 200, 200), 0.3, np.float32)
+    bands[0, :, 150:] = 0.6  # some contrast for the stretch
+    bands[1, :, :100] = np.nan
+    path = tmp_path / "nan_green.tif"
+    with rasterio.open(path, "w", driver="GTiff", width=200, height=200, count=3, dtype="float32",
+                       crs=UTM.to_wkt(), transform=t, photometric="RGB") as dst:
+        dst.write(bands)
+    with open_imagery(path) as src:
+        chip = src.read_chip((CX, CY), size_m=20, gsd=0.1, crs=UTM, resampling="nearest")
+    assert not chip.valid[:, :95].any() and chip.valid[:, 105:].all()
+    assert (chip.image[:, :95] == 0).all()
+
+
+def test_a_coarse_chip_over_a_narrow_strip_of_the_raster_keeps_its_geometry(tmp_path):
+    """A 1 m chip (a decimated read) that overlaps only a 4 m strip along the raster's east edge:
+    the window read is narrow and tall, and a marker in the strip lands where it is in the world
+    along both axes (the decimated window's pixel size is taken per axis)."""
+    mx, my = CX + 58.0, CY - 40.0
+    path = _make_raster(tmp_path / "strip.tif", 32631, half_m=60, markers=[(mx, my)], sigma=1.0)
+    with open_imagery(path) as src:
+        chip = src.read_chip((CX + 106.0, CY), size_m=100, gsd=1.0, crs=UTM)
+    assert 0.0 < chip.valid.mean() < 0.1
+    _c, r, _c0, r0 = _centroid(chip, mx, my, radius_m=4)
+    assert abs(r - r0) < 0.5

@@ -307,3 +307,16 @@ def test_a_symlinked_output_stays_a_link(tmp_path):
     assert link.is_symlink() and link.resolve() == target
     assert [n for n, _ in pyogrio.list_layers(target)][0] == "blocks"
     assert sorted(p.name for p in target.parent.iterdir()) == ["real.gpkg"]  # no temporary left
+
+
+# --- cases found by mutation testing, second round (thirty-third session)
+
+
+def test_a_set_column_is_written_as_sorted_json(tmp_path):
+    """A column of sets (block ids, tags seen) is written as a JSON array in sorted order, so that two
+    runs write the same text whatever order the set iterates in."""
+    layer = gpd.GeoDataFrame({"ids": [{9, 3, 5}, frozenset({"b", "a", "c"})]},
+                             geometry=[Point(X0, Y0), Point(X0 + 1, Y0)], crs=CRS)
+    p = write_geopackage(tmp_path / "s.gpkg", {"things": layer})
+    back = pyogrio.read_dataframe(p, layer="things")
+    assert [json.loads(v) for v in back["ids"]] == [[3, 5, 9], ["a", "b", "c"]]

@@ -15,7 +15,7 @@ import pytest
 import rasterio
 from click.testing import CliRunner
 from rasterio.enums import ColorInterp
-from rasterio.warp import Resampling, calculate_default_transform, reproject
+from rasterio.warp import Resampling, calculate_default_transform, reproject, transform_bounds
 from rasterio.windows import Window
 
 from zebra_gis.cli import main
@@ -310,3 +310,53 @@ def test_cli_detect_on_a_glob_of_tiles(crop, whole_result, tmp_path):
                                   "--out", str(tmp_path / "d.gpkg")])
     assert r.exit_code != 0 and "matches no raster file" in r.output and "Traceback" not in r.output
     assert not (tmp_path / "d.gpkg").exists()
+
+
+# --- cases found by mutation testing, second round (thirty-third session)
+
+
+UTM = "EPSG:32631"
+X0, Y0 = 452_000.0, 5_411_000.0
+
+
+def test_a_coarser_crs_group_fills_only_what_the_finer_one_leaves(tmp_path):
+    """A 0.1 m UTM tile under the west half of a chip and a coarse tile in degrees under all of it:
+    the chip takes the fine tile's pixels where it has them and the coarse tile's only in the rest
+    (the coarse tile never paints over the fine one)."""
+    fine = _write(tmp_path / "fine.tif", np.full((3, 400, 200), 200, np.uint8),
+                  rasterio.transform.from_origin(X0, Y0, 0.1, 0.1), UTM)
+    w, s, e, n = transform_bounds(UTM, "EPSG:4326", X0 - 20, Y0 - 60, X0 + 60, Y0 + 20)
+    coarse = _write(tmp_path / "coarse.tif", np.full((3, 200, 200), 50, np.uint8),
+                    rasterio.transform.from_bounds(w, s, e, n, 200, 200), "EPSG:4326")
+    with MosaicSource([coarse, fine]) as m:
+        assert m.crs_groups == 2
+        chip = m.read_chip((X0 + 20, Y0 - 20), size_m=30, gsd=0.1, crs=UTM)
+    assert chip.valid.all()
+    assert (chip.image[:, :140] == 200).all() and (chip.image[:, 160:] == 50).all()
+
+
+def test_the_chip_source_is_the_last_listed_tile_under_its_centre(tmp_path):
+    """Where two tiles of one CRS overlap the one listed last wins, and the chip names it as its
+    source (in either listing order)."""
+    a = _write(tmp_path / "a.tif", np.full((3, 200, 200), 100, np.uint8),
+               rasterio.transform.from_origin(X0, Y0, 0.1, 0.1), UTM)
+    b = _write(tmp_path / "b.tif", np.full((3, 200, 200), 180, np.uint8),
+               rasterio.transform.from_origin(X0 + 10, Y0, 0.1, 0.1), UTM)
+    for order, last, value in (([a, b], b, 180), ([b, a], a, 100)):
+        with MosaicSource(order) as m:
+            chip = m.read_chip((X0 + 15, Y0 - 10), size_m=4, gsd=0.1, crs=UTM)
+        assert chip.source == str(last.resolve()) and (chip.image == value).all()
+
+
+def test_a_coarser_tile_of_a_mosaic_is_upsampled_with_the_chips_resampling(tmp_path):
+    """A 0.2 m tile beside a 0.1 m one (one CRS, read at 0.1 m): the coarse tile is upsampled
+    bilinearly (the mosaic's resampling), so a ramp of 5 grey levels per coarse pixel stays a ramp
+    of about 2.5 per chip pixel, not steps of 5 repeated twice (nearest)."""
+    ramp = np.tile((np.arange(50) * 5).astype(np.uint8), (100, 1))
+    coarse = _write(tmp_path / "coarse.tif", np.stack([ramp] * 3), rasterio.transform.from_origin(X0, Y0, 0.2, 0.2), UTM)
+    fine = _write(tmp_path / "fine.tif", np.full((3, 200, 200), 90, np.uint8),
+                  rasterio.transform.from_origin(X0 + 10, Y0, 0.1, 0.1), UTM)
+    with MosaicSource([coarse, fine]) as m:
+        chip = m.read_chip((X0 + 5, Y0 - 10), size_m=6, gsd=0.1, crs=UTM)
+    steps = np.diff(chip.image[30, :, 0].astype(int))
+    assert chip.valid.all() and steps.min() >= 2 and steps.max() <= 3

@@ -288,3 +288,71 @@ def test_online_offline_is_service_error(tmp_path: Path, monkeypatch: pytest.Mon
     # an endpoint nobody listens on (local port 9): connection refused, no real network used
     with pytest.raises(ServiceError, match="local OSM file"):
         osm.graph_from_bbox((7.42, 43.73, 7.43, 43.74), endpoint="http://127.0.0.1:9/api", timeout=2, cache_folder=tmp_path)
+
+
+# --- cases found by mutation testing, second round (thirty-third session)
+
+
+def _osm(p: Path, body: str) -> Path:
+    p.write_text('<?xml version="1.0"?><osm version="0.6">' + body + "</osm>")
+    return p
+
+
+def test_a_repaired_way_loses_its_repeated_nodes(tmp_path: Path) -> None:
+    """A way referencing an absent node is cut at it; a node listed twice in a row in what is kept
+    appears once (a zero-length segment is no street)."""
+    p = _osm(tmp_path / "dup.osm",
+             '<node id="1" lat="48.0" lon="2.0"/><node id="2" lat="48.0" lon="2.001"/>'
+             '<node id="3" lat="48.0" lon="2.002"/>'
+             '<way id="10"><nd ref="1"/><nd ref="2"/><nd ref="2"/><nd ref="3"/><nd ref="99"/>'
+             '<tag k="highway" v="residential"/></way>')
+    d = osm.read_osm(p)
+    assert d.stats["ways_trimmed"] == 1
+    assert d.ways[10][0] == [1, 2, 3]
+
+
+def test_a_bbox_keeps_every_member_way_of_a_relation_it_touches(tmp_path: Path) -> None:
+    """A multipolygon with one member way in the box and one outside it: both ways are kept (with
+    their nodes), so the relation stays complete; a way of no relation outside the box is not."""
+    p = _osm(tmp_path / "rel.osm",
+             '<node id="1" lat="48.0" lon="2.0"/><node id="2" lat="48.0" lon="2.001"/>'
+             '<node id="3" lat="48.0" lon="2.01"/><node id="4" lat="48.0" lon="2.011"/>'
+             '<node id="5" lat="48.001" lon="2.01"/><node id="6" lat="48.001" lon="2.011"/>'
+             '<way id="10"><nd ref="1"/><nd ref="2"/><tag k="highway" v="residential"/></way>'
+             '<way id="11"><nd ref="3"/><nd ref="4"/></way>'
+             '<way id="12"><nd ref="5"/><nd ref="6"/><tag k="highway" v="residential"/></way>'
+             '<relation id="20"><member type="way" ref="10" role="outer"/><member type="way" ref="11" role="outer"/>'
+             '<tag k="type" v="multipolygon"/></relation>')
+    d = osm.read_osm(p, bbox=(1.9995, 47.9995, 2.0015, 48.0005))
+    assert set(d.ways) == {10, 11}
+    assert {3, 4} <= set(d.nodes) and not {5, 6} & set(d.nodes)
+    assert [m[1] for m in d.relations[20][0]] == [10, 11]
+
+
+def test_service_values_exclude_only_service_roads() -> None:
+    """``service=parking_aisle`` (or ``parking``, ``private``, ``emergency_access``) leaves a
+    ``highway=service`` way out of the drive_service network, not a residential street that also
+    carries the tag."""
+    for value in ("parking_aisle", "parking", "private", "emergency_access"):
+        assert not osm.drive_service_filter({"highway": "service", "service": value})
+        assert osm.drive_service_filter({"highway": "residential", "service": value})
+
+
+def test_covered_ways_are_hidden_like_tunnels() -> None:
+    """A way with ``covered=*`` (not ``no``) is out of sight, as one with ``tunnel=*``; ``covered=no``
+    and a negative layer alone are not."""
+    assert osm.hidden_way({"highway": "residential", "covered": "yes"})
+    assert osm.hidden_way({"highway": "residential", "tunnel": "building_passage"})
+    assert not osm.hidden_way({"highway": "residential", "covered": "no", "layer": "-1"})
+    keep = osm.visible(osm.drive_filter)
+    assert not keep({"highway": "residential", "covered": "arcade"})
+    assert keep({"highway": "residential"})
+
+
+def test_a_node_on_the_bbox_edge_is_inside_it(tmp_path: Path) -> None:
+    """The bbox is closed: a node exactly on its west and south edges (its corner) is kept."""
+    p = _osm(tmp_path / "edge.osm",
+             '<node id="1" lat="48.0" lon="2.0"><tag k="highway" v="crossing"/></node>'
+             '<node id="2" lat="48.1" lon="2.1"/>')
+    d = osm.read_osm(p, bbox=(2.0, 48.0, 2.001, 48.001))
+    assert set(d.nodes) == {1}

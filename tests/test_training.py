@@ -12,6 +12,8 @@ import pytest
 from shapely.geometry import Point, Polygon
 from test_models import rendered_chips
 
+from zebra_gis.training.data import hard_negative_map, rasterise, read_yolo_labels
+
 pytest.importorskip("torch")
 pytest.importorskip("onnx")
 
@@ -27,8 +29,6 @@ from zebra_gis.training.data import (  # noqa: E402
     Sample,
     load_synthetic,
     merge_touching,
-    rasterise,
-    read_yolo_labels,
 )
 from zebra_gis.training.split import find_links, group_tiles, spatial_split  # noqa: E402
 
@@ -1207,3 +1207,63 @@ def test_classifier_fine_tunes_from_the_shipped_onnx(synth_folder, tmp_path):
         train_classifier(out=tmp_path / "bad.onnx", synthetic=[tmp_path / "not-read"], init=shipped_path,
                          width=(8, 16, 24, 32))
     assert not (tmp_path / "bad.onnx").exists()
+
+
+# --- cases found by mutation testing, second round (thirty-third session)
+
+
+def test_yolo_coordinates_scale_by_width_and_height(tmp_path):
+    """Normalised YOLO-seg x scale by the image width and y by its height (a 200 x 100 px tile),
+    the class id is the first number."""
+    lab = tmp_path / "t.txt"
+    lab.write_text("2 0.1 0.2 0.5 0.2 0.5 0.9\n")
+    ((cls, xy),) = read_yolo_labels(lab, 200, 100)
+    assert cls == 2
+    assert np.allclose(xy, [[20.0, 20.0], [100.0, 20.0], [100.0, 90.0]])
+
+
+def test_a_hard_negative_grown_next_to_a_label_never_covers_the_label():
+    """A false positive 3 px beside a labelled crossing is grown by 0.5 m (5 px): the growth stops at
+    the label, whose pixels stay 0, and covers the gap."""
+    gsd = 0.1
+    prob = np.zeros((100, 200), np.float32)
+    label = np.array([[20.0, 20.0], [80.0, 20.0], [80.0, 60.0], [20.0, 60.0]])
+    prob[20:60, 20:80] = 0.9     # the labelled crossing, found
+    prob[20:60, 83:140] = 0.8    # a false positive beside it
+    m, n = hard_negative_map(prob, [label], gsd=gsd, score_threshold=0.5)
+    assert n == 1
+    on_label = rasterise([label], prob.shape) > 0
+    assert on_label[20:60, 79].all() and m[on_label].max() == 0
+    assert m[25:55, 81:83].min() == 255 and m[20:60, 83:140].min() == 255
+
+
+def test_tile_split_uses_the_first_max_images_tiles_in_path_order(tmp_path):
+    """``max_images`` keeps the first that many tiles (sorted by path: images/train before
+    images/val) before the split, no more."""
+    import cv2
+
+    from zebra_gis.training.data import tile_split
+
+    for split, names in (("train", "abc"), ("val", "de")):
+        (tmp_path / "images" / split).mkdir(parents=True)
+        (tmp_path / "labels" / split).mkdir(parents=True)
+        for n in names:
+            cv2.imwrite(str(tmp_path / "images" / split / f"{n}.png"), np.zeros((8, 8, 3), np.uint8))
+            (tmp_path / "labels" / split / f"{n}.txt").write_text("0 0.1 0.1 0.5 0.1 0.5 0.5\n")
+    s = tile_split(tmp_path, keep_split=True, val_fraction=0.2, seed=0, cache=None, max_images=4, crossing_class=0)
+    assert [p.split("/")[-1] for p in s["train"]] == ["a.png", "b.png", "c.png"]
+    assert [p.split("/")[-1] for p in s["val"]] == ["d.png"]
+    assert s["summary"]["method"] == "folders" and s["summary"]["val"] == 1
+
+
+def test_a_fractional_class_id_is_refused_naming_the_line(tmp_path):
+    """The first number of a YOLO-seg line is a class id: ``1.5`` is no class (it was not read
+    as class 1), the file and line are named."""
+    import pytest
+
+    from zebra_gis.errors import CorruptFileError
+
+    lab = tmp_path / "t.txt"
+    lab.write_text("0 0.1 0.1 0.5 0.1 0.5 0.5\n1.5 0.1 0.1 0.5 0.1 0.5 0.5\n")
+    with pytest.raises(CorruptFileError, match=r"t\.txt:2: class '1\.5' is not a class id"):
+        read_yolo_labels(lab, 100, 100)

@@ -9,6 +9,7 @@ import pytest
 from shapely.geometry import LineString, Point, box
 
 from zebra_gis.verification_report import (
+    inside_fraction,
     match_to_truth,
     score_against_truth,
     verification_sweep,
@@ -169,3 +170,15 @@ def test_scores_need_metres():
             score_against_truth(off, truth, crs=crs)
     with pytest.raises(CRSError, match="the truth has no CRS"):
         score_against_truth(off, truth.set_crs(None, allow_override=True), crs=CRS)
+
+
+# --- cases found by mutation testing, second round (thirty-third session)
+
+
+def test_inside_fraction_of_points_is_one_and_of_footprints_their_share():
+    """Truth points (OSM crossings) have no area to cut: their fraction is 1; a footprint half
+    across the extent's edge is 0.5, one inside 1, one outside 0."""
+    extent = box(0, 0, 100, 100)
+    truth = gpd.GeoDataFrame(geometry=[Point(50, 50), box(95, 10, 105, 20), box(10, 10, 20, 20),
+                                       box(200, 10, 210, 20)], crs="EPSG:32631")
+    assert np.allclose(inside_fraction(truth, extent), [1.0, 0.5, 1.0, 0.0])

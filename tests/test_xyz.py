@@ -31,6 +31,7 @@ from zebra_gis.imagery.xyz import (
     redact_url,
     zoom_for_gsd,
 )
+from zebra_gis.limits import declared_image_size, image_too_large
 
 UTM = "EPSG:32631"  # Paris
 GSD = 0.1
@@ -811,3 +812,145 @@ def test_a_tile_dripping_in_is_cut_off_at_its_deadline(server, tmp_path):
         elapsed = time.monotonic() - t0
     assert res.kind == "unreachable" and "not complete after 1.5 s" in res.detail
     assert 1.4 < elapsed < 6.0  # the deadline plus at most one read (0.5 s), with room for a loaded machine
+
+
+# --- cases found by mutation testing, second round (thirty-third session)
+
+
+def test_a_tile_of_one_colour_is_a_placeholder_give_or_take_a_grey_level_and_half_transparent(server, tmp_path):
+    """One colour within PLACEHOLDER_MAX_RANGE grey levels (a PNG of 204..206 noise) is a "no
+    imagery" placeholder, and so is one colour over half a tile whose other half is transparent;
+    a tile mostly transparent (a 10 % sliver of one colour) says where it has no data itself and
+    is imagery."""
+    with _src(server, tmp_path) as probe:
+        _, tiles = probe.plan_chip((CX, CY), size_m=30.0, gsd=GSD, crs=UTM)
+    noisy, half, sliver = tiles[:3]
+    rng = np.random.default_rng(3)
+    server.route(_tile_path(noisy), cv2.imencode(".png", (204 + rng.integers(0, 3, (256, 256, 3))).astype(np.uint8))[1]
+                 .tobytes(), content_type="image/png")
+    for t, cols in ((half, 128), (sliver, 25)):
+        bgra = np.zeros((256, 256, 4), np.uint8)
+        bgra[..., :3] = 180
+        bgra[:, :cols, 3] = 255
+        server.route(_tile_path(t), cv2.imencode(".png", bgra)[1].tobytes(), content_type="image/png")
+    with _src(server, tmp_path) as xyz:
+        kinds = {r.tile: r.kind for r in xyz.fetch_tiles([noisy, half, sliver])}
+    assert kinds == {noisy: "placeholder", half: "placeholder", sliver: "ok"}
+
+
+def _header_size(ext: str, img: np.ndarray, params=()) -> tuple[int, int] | None:
+    ok, buf = cv2.imencode(ext, img, list(params))
+    assert ok
+    return declared_image_size(buf.tobytes())
+
+
+def test_image_headers_declare_width_then_height_in_every_format(tmp_path):
+    """The header parsers read a 70 x 30 px image (not square: width and height not swapped) in
+    each format a tile may come in: PNG, JPEG, GIF (little-endian), BMP (bottom-up and top-down,
+    whose height is negative), WebP lossy (VP8), lossless (VP8L) and with alpha (VP8X), and TIFF
+    in both byte orders."""
+    img = np.random.default_rng(0).integers(0, 255, (30, 70, 3)).astype(np.uint8)
+    assert _header_size(".png", img) == (70, 30)
+    assert _header_size(".jpg", img) == (70, 30)
+    assert _header_size(".gif", img) == (70, 30)
+    ok, bmp = cv2.imencode(".bmp", img)
+    bmp = bytearray(bmp.tobytes())
+    assert declared_image_size(bytes(bmp)) == (70, 30)
+    bmp[22:26] = (-30).to_bytes(4, "little", signed=True)  # top-down rows
+    assert declared_image_size(bytes(bmp)) == (70, 30)
+    assert _header_size(".webp", img, (cv2.IMWRITE_WEBP_QUALITY, 80)) == (70, 30)
+    assert _header_size(".webp", img, (cv2.IMWRITE_WEBP_QUALITY, 101)) == (70, 30)  # lossless
+    assert _header_size(".webp", np.dstack([img, np.full((30, 70), 128, np.uint8)]),
+                        (cv2.IMWRITE_WEBP_QUALITY, 80)) == (70, 30)
+    for order in ("LITTLE", "BIG"):
+        p = tmp_path / f"{order}.tif"
+        with rasterio.open(p, "w", driver="GTiff", width=70, height=30, count=3, dtype="uint8",
+                           ENDIANNESS=order) as dst:
+            dst.write(np.moveaxis(img, 2, 0))
+        assert p.read_bytes()[:2] == (b"II" if order == "LITTLE" else b"MM")
+        assert declared_image_size(p) == (70, 30), order
+
+
+def test_an_image_of_exactly_the_pixel_bound_may_be_decoded():
+    """``image_too_large`` refuses more than ``max_pixels`` (width x height), not as many."""
+    img = np.zeros((30, 70, 3), np.uint8)
+    png = cv2.imencode(".png", img)[1].tobytes()
+    assert image_too_large(png, max_pixels=2100) is None
+    assert image_too_large(png, max_pixels=2099) == "declares 70×30 px (0 Mpx), more than 0.002099 Mpx"
+
+
+def test_prune_cuts_the_cache_to_its_keep_fraction_oldest_first(tmp_path):
+    """Over ``max_mb`` the cache is cut to ``keep_fraction * max_mb`` (not just under the bound, to be
+    pruned again at the next tile), the least recently used tiles first; 404 markers and foreign
+    files stay."""
+    import os
+    import time
+
+    from zebra_gis.imagery.xyz import prune_tile_cache
+
+    now = time.time()
+    for k in range(20):  # 20 tiles of 100 kB, tile k last used 20 - k minutes ago
+        f = tmp_path / "18" / str(k) / "7.tile"
+        f.parent.mkdir(parents=True)
+        f.write_bytes(b"x" * 100_000)
+        os.utime(f, (now - 60 * (20 - k), now - 60 * (20 - k)))
+    (tmp_path / "18" / "0" / "8.missing").write_bytes(b"")
+    (tmp_path / "notes.txt").write_text("mine")
+    out = prune_tile_cache(tmp_path, max_mb=1.5, keep_fraction=0.5)
+    assert out == {"files": 7, "bytes": 700_000, "removed": 13, "freed": 1_300_000}
+    left = sorted(int(p.parent.name) for p in tmp_path.rglob("*.tile"))
+    assert left == list(range(13, 20))  # the most recently used
+    assert (tmp_path / "18" / "0" / "8.missing").exists() and (tmp_path / "notes.txt").exists()
+
+
+def test_a_chip_edge_just_inside_a_tile_reads_the_tile_beyond_for_its_kernel(ortho):
+    """A 2 m chip at 0.05 m/px whose west edge lies 1-2 cm inside a tile's west boundary: the
+    bilinear kernel of its first column reaches into the next tile west, which is read too (a
+    margin of tile pixels), so the chip equals the same pixels of a 4 m chip around it."""
+    import mercantile
+
+    from zebra_gis.geo import transformer
+
+    lon, lat = transformer(UTM, 4326).transform(CX, CY)
+    west = mercantile.bounds(mercantile.tile(lon, lat, 20)).west
+    bx, by = transformer(4326, UTM).transform(west, lat)
+    with open_xyz(ortho["tiles"]) as src:
+        for off in (0.01, 0.02):
+            c = (bx + off + 1.0, by)
+            small = src.read_chip(c, size_m=2.0, gsd=0.05, crs=UTM)
+            big = src.read_chip((c[0] - 1.0, c[1]), size_m=4.0, gsd=0.05, crs=UTM)
+            assert small.valid.all()
+            assert np.array_equal(small.image, big.image[20:60, 40:80]), off
+
+
+def test_read_body_takes_max_bytes_and_refuses_one_more_declared_or_streamed(server):
+    """``read_body``'s cap is inclusive: an answer of exactly ``max_bytes`` is read, one declaring a
+    byte more is refused before reading, and one streamed without a length is cut off as soon as
+    it passes the cap (not at some multiple of it)."""
+    import urllib.request
+
+    import pytest
+
+    from zebra_gis.limits import BodyTooLarge, read_body
+
+    body = b"x" * 150_000
+    server.route("/blob", body, content_type="application/octet-stream")
+    url = server.url + "/blob"
+    with urllib.request.urlopen(url, timeout=5) as r:
+        assert read_body(r, max_bytes=150_000, deadline_s=10) == body
+    with urllib.request.urlopen(url, timeout=5) as r, pytest.raises(BodyTooLarge, match="declares 0.1 MB"):
+        read_body(r, max_bytes=149_999, deadline_s=10)
+    server.inject("/blob", "no_length")
+    with urllib.request.urlopen(url, timeout=5) as r, pytest.raises(BodyTooLarge, match="is more than the 0.1 MB"):
+        read_body(r, max_bytes=100_000, deadline_s=10)
+
+
+def test_a_jpeg_header_with_fill_bytes_before_its_frame_is_read():
+    """JPEG allows any number of 0xFF fill bytes before a marker: the frame header after them is
+    still found."""
+    img = np.zeros((30, 70, 3), np.uint8)
+    jpg = cv2.imencode(".jpg", img)[1].tobytes()
+    at = jpg.index(b"\xff\xc0")
+    padded = jpg[:at] + b"\xff\xff\xff" + jpg[at:]
+    assert cv2.imdecode(np.frombuffer(padded, np.uint8), cv2.IMREAD_COLOR).shape == (30, 70, 3)
+    assert declared_image_size(padded) == (70, 30)
