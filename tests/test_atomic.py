@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import signal
 from pathlib import Path
 
 import pytest
@@ -69,7 +70,9 @@ def test_sigterm_stops_the_cli_like_ctrl_c(tmp_path, signame):
     proc = subprocess.Popen(
         [sys.executable, "-m", "zebra_gis.cli", "-q", "detect", "--osm", str(sample / "paris_sample.osm.bz2"),
          "--imagery", str(sample / "paris_sample_ortho.tif"), "--mode", "corridors", "--out", str(out)],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        # (a test run under nohup passes SIGHUP on ignored, and an ignored signal stays ignored)
+        preexec_fn=lambda: signal.signal(signal.SIGHUP, signal.SIG_DFL))
     time.sleep(8)  # in the chip loop (the whole run takes about a minute)
     assert proc.poll() is None
     sig = getattr(signal, signame)
@@ -78,6 +81,25 @@ def test_sigterm_stops_the_cli_like_ctrl_c(tmp_path, signame):
     assert proc.returncode == 128 + sig, err
     assert "Error: interrupted; no output file was replaced." in err and "Traceback" not in err
     assert list(tmp_path.iterdir()) == []
+
+
+def test_signals_ignored_by_the_caller_stay_ignored():
+    """Under nohup (SIGHUP ignored) a run must survive the terminal closing: the CLI handles only
+    the signals left at their default (it handled SIGHUP whatever, and a nohup run stopped)."""
+    import subprocess
+    import sys
+
+    code = ("import signal, sys\n"
+            "if sys.argv[1] == 'ignored':\n"
+            "    signal.signal(signal.SIGHUP, signal.SIG_IGN)\n"
+            "import zebra_gis.cli as cli\n"
+            "cli.main = lambda: print(signal.getsignal(signal.SIGHUP) is signal.SIG_IGN,\n"
+            "                         signal.getsignal(signal.SIGHUP) is cli._terminate)\n"
+            "cli.run()\n")
+    for how, said in (("ignored", "True False"), ("default", "False True")):
+        r = subprocess.run([sys.executable, "-c", code, how], capture_output=True, text=True, timeout=120,
+                           preexec_fn=lambda: signal.signal(signal.SIGHUP, signal.SIG_DFL))
+        assert r.stdout.strip() == said, (how, r.stdout, r.stderr)
 
 
 def test_a_reader_that_goes_away_ends_the_cli_quietly(tmp_path):

@@ -359,6 +359,9 @@ def test_threads_caps_opencv_too(tmp_path):
     cv2.imwrite(str(img), np.full((96, 96, 3), 90, np.uint8))
     before = cv2.getNumThreads()
     try:
+        cv2.setNumThreads(3)
+        res = CliRunner().invoke(main, ["detect-image", str(img), "--gsd", "0.1"])
+        assert res.exit_code == 0 and cv2.getNumThreads() == 3  # left out: OpenCV's own
         res = CliRunner().invoke(main, ["detect-image", str(img), "--gsd", "0.1", "--threads", "1"])
         assert res.exit_code == 0, res.output
         assert cv2.getNumThreads() == 1
@@ -422,6 +425,23 @@ def test_tiles_step_by_tile_size_minus_overlap():
     assert np.allclose(p[:, 320:], p256[:, 64:], atol=1e-5)
     lo, hi = np.minimum(p0[:, 128:], p128[:, :64]), np.maximum(p0[:, 128:], p128[:, :64])
     assert ((p[:, 128:192] >= lo - 1e-5) & (p[:, 128:192] <= hi + 1e-5)).all()   # an average of the two
+
+
+def test_detect_image_checks_its_arguments_before_loading_the_models(tmp_path, monkeypatch):
+    """A missing file, a bad gsd or an array without one are named before the two models load."""
+    import zebra_gis.detect as D
+    from zebra_gis.errors import InputFileNotFoundError, OptionError
+
+    def no_models(*a, **k):
+        raise AssertionError("the models were loaded first")
+
+    monkeypatch.setattr(D, "load_models", no_models)
+    with pytest.raises(InputFileNotFoundError, match="image not found"):
+        D.detect_image(tmp_path / "nope.jpg", gsd=0.1)
+    with pytest.raises(OptionError, match="gsd=-1 must be a number > 0"):
+        D.detect_image(np.zeros((8, 8, 3), np.uint8), gsd=-1)
+    with pytest.raises(OptionError, match="required for an array"):
+        D.detect_image(np.zeros((8, 8, 3), np.uint8))
 
 
 def test_detect_image_without_a_classifier_is_refused_with_a_reason():

@@ -7,6 +7,7 @@ import json
 import os
 import re
 import stat
+import sys
 from pathlib import Path
 
 import click
@@ -56,11 +57,15 @@ def test_check_output_path_names_each_problem(tmp_path):
     assert made.parent.is_dir() and not made.exists()
     # the writability probe leaves nothing behind
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a", "notes.txt"]
-    # a GeoPackage path SQLite cannot open (legal for the file system: failed after all the work)
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="paths of 2,000+ bytes: Linux's PATH_MAX (4096)")
+def test_a_geopackage_path_sqlite_cannot_open_is_refused_first(tmp_path):
+    """Legal for the file system, but SQLite failed on it after all the work."""
     deep = tmp_path.joinpath(*["d" * 200] * 11)
     deep.mkdir(parents=True)
     with pytest.raises(OutputError, match=r"--out is \d+ bytes long with its folders; SQLite"):
-        check_output_path(deep / "r.gpkg", option="--out", suffixes=(".gpkg",))
+        check_output_path(deep / "r.gpkg", option="--out")  # (by its extension, whatever the caller's suffixes)
     from zebra_gis.export.atomic import MAX_GPKG_PATH_BYTES
     from zebra_gis.export.gpkg import write_geopackage
 

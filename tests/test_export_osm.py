@@ -541,3 +541,31 @@ def test_a_node_with_a_fixme_of_its_own_keeps_it_before_ours(tmp_path):
     fixme = {t.get("k"): t.get("v") for t in node.iter("tag")}["fixme"]
     assert fixme.startswith("survey the kerb; zebra_gis ")
     assert "zebra markings detected (crossing 12, score 0.91, classifier 0.55, walking bearing 90.0 deg)" in fixme
+
+
+def test_a_mapped_crossing_keeps_the_mappers_fixme_and_a_long_one_whole(tmp_path):
+    """A crossing OSM has, given crossing:markings=zebra: its own fixme was replaced by ours (an
+    upload deleted the mapper's note). It is kept first; where both do not fit in 255
+    characters, ours goes to fixme:zebra_gis and neither is cut."""
+    for own, merged in (("survey the kerb", True), ("x" * 230, False)):
+        osm = tmp_path / "m.osm"
+        osm.write_text(stamped(f"""<?xml version='1.0' encoding='UTF-8'?>
+<osm version="0.6" generator="test">
+  <node id="1" version="1" lat="48.8600000" lon="2.3500000"/>
+  <node id="2" version="1" lat="48.8600000" lon="2.3510000"><tag k="highway" v="crossing"/><tag k="fixme" v="{own}"/></node>
+  <node id="3" version="1" lat="48.8600000" lon="2.3520000"/>
+  <way id="10" version="1"><nd ref="1"/><nd ref="2"/><nd ref="3"/><tag k="highway" v="residential"/></way>
+</osm>
+"""))
+        mapped = gpd.GeoDataFrame({"crossing_id": [7], "osm_match_id": [2], "osm_match_type": ["node"],
+                                   "score": [0.95]}, geometry=[Point(2.351, 48.86)], crs=4326)
+        xml, stats = osm_review_xml(mapped.iloc[:0], read_road_ways(osm), mapped=mapped)
+        assert stats["nodes_marked"] == 1
+        tags = _tags(next(n for n in ET.fromstring(xml).iter("node") if n.get("id") == "2"))
+        assert tags["crossing:markings"] == "zebra"
+        assert all(len(v) <= 255 for v in tags.values())
+        if merged:
+            assert tags["fixme"].startswith("survey the kerb; zebra_gis ") and "fixme:zebra_gis" not in tags
+        else:
+            assert tags["fixme"] == own and tags["fixme:zebra_gis"].startswith("zebra_gis ")
+            assert tags["fixme:zebra_gis"].endswith("check imagery, delete this fixme")

@@ -741,6 +741,9 @@ def test_a_gdal_connection_string_is_imagery(tmp_path):
     assert np.array_equal(a.image, b.image) and a.transform == b.transform
     with pytest.raises(ImageryError, match="is not a readable raster"):
         open_imagery(f"GPKG:{tmp_path / 'missing.gpkg'}:luftbild")
+    # a file name with a colon is no connection: a missing one is still "does not exist"
+    with pytest.raises(InputFileNotFoundError, match="does not exist"):
+        open_imagery(tmp_path / "ortho:v2.tif")
 
 
 # --- cases found by mutation testing, second round (thirty-third session)

@@ -830,3 +830,18 @@ def test_image_angle_to_bearing_uses_the_convergence_where_it_is_measured():
     assert conv > 2.5
     assert image_angle_to_bearing(0.0, t, "EPSG:32631", at=(0, 0)) == pytest.approx(0.0, abs=0.01)
     assert image_angle_to_bearing(30.0, t, "EPSG:32631", at=(20000, 0)) == pytest.approx(30.0 + conv, abs=0.02)
+
+
+@pytest.mark.parametrize("gamma", [3.0, 5.0])
+def test_underexposed_imagery_is_not_taken_for_a_dark_opaque_area(gamma):
+    """Very dark asphalt (gamma 3-5: asphalt ~12 or less of 255, paint ~150) is partly set aside
+    by step 0b as flat and dark; what is left still measures the stripes as on the original."""
+    errs = []
+    for i, angle in enumerate(range(0, 180, 20)):
+        spec = CrossingSpec(float(angle), 0.10, 7, 0.5, 0.5, 4.0, 14.0)
+        img, info = render_crossing(spec, "clean", seed=i)
+        dark = np.clip(255 * (img / 255.0) ** gamma, 0, 255).astype(np.uint8)
+        chip = Chip(dark, Affine(0.1, 0, 500000, 0, -0.1, 6650000), CRS.from_epsg(32631), 0.1, (500000.0, 6650000.0))
+        res = orient_in_chip(chip, info["bbox_px"], method="default")
+        errs.append(angle_error(res.stripe_angle_deg, spec.stripe_angle_deg))
+    assert max(errs) <= 0.3, errs

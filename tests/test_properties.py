@@ -1,5 +1,7 @@
 """Hypothesis property tests for zebra_gis's small pure functions (round trips, invariants,
-equivariance, idempotence, parsers that never raise). Grouped by the test file each belongs in."""
+equivariance, idempotence, parsers that never raise), by module. Derandomized: the same examples
+on every run (a gate, not a fuzzer; run with ``--hypothesis-seed`` or without ``derandomize`` to
+explore)."""
 from __future__ import annotations
 
 import io
@@ -40,10 +42,10 @@ from benchmarks._crossing_patterns import random_spec, render_crossing  # noqa: 
 
 pytestmark = pytest.mark.filterwarnings("ignore:Use `@` matmul:PendingDeprecationWarning")  # (affine 2.x style)
 
-FAST = settings(deadline=None, max_examples=200, suppress_health_check=[HealthCheck.too_slow])
-MED = settings(deadline=None, max_examples=100, suppress_health_check=[HealthCheck.too_slow])
-NOSHRINK = settings(deadline=None, max_examples=50, suppress_health_check=[HealthCheck.too_slow])
-SLOW = settings(deadline=None, max_examples=40, suppress_health_check=[HealthCheck.too_slow])
+FAST = settings(derandomize=True, deadline=None, max_examples=200, suppress_health_check=[HealthCheck.too_slow])
+MED = settings(derandomize=True, deadline=None, max_examples=100, suppress_health_check=[HealthCheck.too_slow])
+FEW = settings(derandomize=True, deadline=None, max_examples=50, suppress_health_check=[HealthCheck.too_slow])
+SLOW = settings(derandomize=True, deadline=None, max_examples=40, suppress_health_check=[HealthCheck.too_slow])
 
 GEOD = Geod(ellps="WGS84")
 lons = st.floats(-180, 180, allow_nan=False)
@@ -92,7 +94,7 @@ def test_grid_true_bearing_round_trip(lon, lat, b):
     crs = geo.utm_crs_for(lon, lat)
     x, y = geo.transformer(geo.WGS84, crs).transform(lon, lat)
     t = geo.grid_to_true_bearing(b, x, y, crs)
-    assert 0 <= t <= 360  # 360 itself: see the xfail below
+    assert 0 <= t < 360
     back = geo.true_to_grid_bearing(t, x, y, crs)
     d = abs((float(back) - b) % 360.0)
     assert min(d, 360 - d) < 1e-9
@@ -100,7 +102,7 @@ def test_grid_true_bearing_round_trip(lon, lat, b):
     assert 0 <= u < 180
 
 
-@NOSHRINK
+@FEW
 @given(st.floats(-1e-13, 0, exclude_max=True), st.sampled_from(["grid_to_true_bearing", "true_to_grid_bearing"]))
 def test_grid_true_bearing_stays_below_360(b, name):
     out = float(getattr(geo, name)(b, 500000.0, 0.0, "EPSG:32633"))  # gamma == 0 on the central meridian
@@ -504,7 +506,7 @@ def test_width_lanes_is_the_sum(ws):
         assert out is None
 
 
-@NOSHRINK
+@FEW
 @given(st.integers(1, 20))
 def test_lanes_nan_entry_is_ignored_in_any_position(n):
     assert roads.parse_lanes(f"nan;{n}") == roads.parse_lanes(f"{n};nan") == n
@@ -636,7 +638,7 @@ _REVIEW_OSM = """<?xml version='1.0' encoding='UTF-8'?>
 """
 
 
-@NOSHRINK
+@FEW
 @given(st.floats(0, 1), st.floats(0, 1), st.floats(0, 180), st.sampled_from(["default", "road", "linescan"]),
        st.sampled_from(["uncontrolled", "traffic_signals", "signals_junction"]), st.integers(0, 10**9))
 def test_review_file_tag_values_fit_osm_255_char_limit(tmp_path_factory, score, cls, bearing, method, control, cid):
@@ -752,7 +754,7 @@ json_values = st.recursive(st.one_of(st.none(), st.booleans(), st.integers(), st
                            max_leaves=5)
 
 
-@NOSHRINK
+@FEW
 @example(float("inf"))
 @example(10**400)
 @given(json_values)
@@ -775,7 +777,7 @@ def test_geojson_angle_is_in_0_180(v):
     assert _udiff(a, v) <= 0.0005 + 1e-9
 
 
-@NOSHRINK
+@FEW
 @example(0.0, 180.0004)
 @given(st.floats(0, 180), st.floats(0, 180))
 def test_geojson_skew_is_in_its_documented_range(stripe, crossing):

@@ -64,7 +64,7 @@ if TYPE_CHECKING:  # type checkers and IDEs see the real objects; at run time th
 
 
 def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(_LAZY))
+    return sorted(set(__all__))
 
 
 def __getattr__(name: str) -> Any:

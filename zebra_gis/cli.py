@@ -108,19 +108,22 @@ _tta_option = click.option(
          "detector); fewer = faster, a little less precise.")
 
 
-def _cap_threads(_ctx: click.Context, _param: click.Parameter, value: int) -> int:
-    """OpenCV's pool sized like onnxruntime's (it takes every core the machine shows: a container
-    limited to one CPU of a 64-core host ran 64 OpenCV threads)."""
-    import cv2
+def _cap_threads(ctx: click.Context, param: click.Parameter, value: int) -> int:
+    """A --threads given caps OpenCV's pool too (it takes every core the machine shows: a container
+    limited to one CPU of a 64-core host ran 64 OpenCV threads); left out, OpenCV keeps its own."""
+    from click.core import ParameterSource
 
-    cv2.setNumThreads(value)
+    if ctx.get_parameter_source(param.name) is not ParameterSource.DEFAULT:
+        import cv2
+
+        cv2.setNumThreads(value)
     return value
 
 
 #: --threads of the commands that compute (detect, detect-image, evaluate, training)
 _threads_option = click.option(
     "--threads", type=click.IntRange(1, 256), default=2, show_default=True, callback=_cap_threads,
-    help="CPU threads of onnxruntime and OpenCV (and torch when training).")
+    help="CPU threads of onnxruntime (and torch when training); given, it caps OpenCV's too.")
 
 
 #: Optional modules and the extra that installs them.
@@ -186,17 +189,24 @@ def command_errors(func: Callable[..., Any]) -> Callable[..., Any]:
             ctx.exit(141)
         except KeyboardInterrupt as exc:
             done = getattr(exc, "zebra_written", None)
-            if done:  # the interrupt came as the outputs were moved into place: they are complete
-                click.echo(f"Error: interrupted after {' and '.join(done)} had been written in full.", err=True)
-            else:
-                click.echo("Error: interrupted; no output file was replaced.", err=True)
+            try:  # (after SIGHUP the terminal may be gone: writing to it fails)
+                if done:  # the interrupt came as the outputs were moved into place: they are complete
+                    click.echo(f"Error: interrupted after {' and '.join(done)} had been written in full.", err=True)
+                else:
+                    click.echo("Error: interrupted; no output file was replaced.", err=True)
+            except OSError:
+                pass
             ctx.exit(128 + int(getattr(exc, "signum", 2)))  # 130 for Ctrl-C, 143 for SIGTERM
         except UnicodeError as exc:  # e.g. a file name inside a given folder that is not UTF-8
             if debug:
                 raise
-            if isinstance(exc, UnicodeEncodeError) and isinstance(exc.object, str):
+            if (isinstance(exc, UnicodeEncodeError) and isinstance(exc.object, str)
+                    and exc.encoding.replace("-", "").lower() == "utf8" and "surrogate" in exc.reason):
                 click.echo(f"Error: {_shown_name(exc.object)} is not valid UTF-8; GDAL and SQLite need UTF-8 names: "
                            "rename it (e.g. convmv -f latin1 -t utf-8)", err=True)
+            elif isinstance(exc, UnicodeEncodeError):  # e.g. "Poznań" into a cp1252 console or file
+                click.echo(f"Error: cannot write {exc.object[exc.start:exc.end]!r} in {exc.encoding}; set "
+                           "PYTHONIOENCODING=utf-8 (or a UTF-8 locale)", err=True)
             else:
                 click.echo(f"Error: text that is not valid UTF-8 ({str(exc)[:100]}); check the encoding of the "
                            "input files (--debug shows where)", err=True)
@@ -999,9 +1009,11 @@ def run() -> None:
     SIGHUP), 141 when the reader of stdout went away (``| head``)."""
     import signal
 
-    signal.signal(signal.SIGTERM, _terminate)
-    if hasattr(signal, "SIGHUP"):  # the terminal closed (not on Windows)
-        signal.signal(signal.SIGHUP, _terminate)
+    for name in ("SIGTERM", "SIGHUP"):  # (SIGHUP: the terminal closed; not on Windows)
+        sig = getattr(signal, name, None)
+        # only where the default would kill the process: under nohup SIGHUP is ignored, and stays so
+        if sig is not None and signal.getsignal(sig) is signal.SIG_DFL:
+            signal.signal(sig, _terminate)
     main()  # (--version / --help into a closed pipe: click's own rule, exit 1 and silent)
 
 

@@ -19,6 +19,7 @@ from __future__ import annotations
 import json
 import logging
 import math
+import numbers
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -34,6 +35,7 @@ from zebra_gis.errors import (
     InputFileNotFoundError,
     OptionError,
     UnsupportedFormatError,
+    check_number,
 )
 from zebra_gis.imagery.chip import Chip
 from zebra_gis.models.runtime import OnnxModel, package_model_path
@@ -156,9 +158,13 @@ def model_size(width: int, height: int, *, gsd: float, model_gsd: float) -> tupl
         :data:`MAX_MODEL_PIXELS` (a wrong ``gsd``, e.g. metres for centimetres, or an image to be cut
         into chips first). :func:`read_image` asks before it decodes an image, from its header.
     """
-    if not (np.isfinite(gsd) and gsd > 0):
-        raise OptionError(f"the image's metres per pixel must be a positive number, got {gsd!r}")
+    for what, v in (("the image's", gsd), ("the model's", model_gsd)):
+        if isinstance(v, bool) or not isinstance(v, numbers.Real) or not (math.isfinite(v) and v > 0):
+            raise OptionError(f"{what} metres per pixel must be a positive number, got {v!r}")
     s = gsd / model_gsd
+    if not math.isfinite(s) or s * max(width, height) > 1e9:  # (1e300 / 1e-300: no image of that size)
+        raise OptionError(f"at {gsd:g} m per pixel the {width}x{height} px image would be resampled {s:.3g} times a "
+                          f"side for the model's {model_gsd:g} m; check the GSD (--gsd is metres per pixel)")
     if abs(s - 1.0) < 1e-6:
         if width * height > MAX_MODEL_PIXELS:
             raise OptionError(f"the image is {width}x{height} px, more than {MAX_MODEL_PIXELS / 1e6:.0f} Mpx at once; "
@@ -847,7 +853,7 @@ def _check_tta(value: Any, *, model: str | None = None) -> int:
         v = int(value)
     except (TypeError, ValueError, OverflowError):  # (int(inf): OverflowError)
         v = -1
-    if v not in (1, 2, 4, 8) or (isinstance(value, float) and v != value):  # (2.5 was taken as 2)
+    if v not in (1, 2, 4, 8) or (isinstance(value, numbers.Real) and v != value):  # (2.5 was taken as 2)
         if model is not None:
             from zebra_gis.errors import ModelError
 
@@ -1238,6 +1244,13 @@ def detect_image(
     if classifier is False:  # load_models' "no classifier": this format has classifier_score and verified
         raise OptionError("detect_image needs a classifier (each feature has classifier_score and verified); give "
                           "classifier=None for the shipped one, or a classifier .onnx")
+    # the cheap checks before the models load
+    if gsd is not None:
+        gsd = float(check_number("gsd", gsd, low=0, low_open=True, example="0.1 (10 cm per pixel)"))
+    if isinstance(path_or_array, str | os.PathLike) and not Path(path_or_array).exists():
+        raise InputFileNotFoundError(f"image not found: {Path(path_or_array)}; check the path")
+    if not isinstance(path_or_array, str | os.PathLike) and gsd is None:
+        raise OptionError("gsd (metres per pixel) is required for an array")
     det, cls = load_models(detector, classifier, threads=threads, tta=tta)
     assert cls is not None
     if isinstance(path_or_array, str | os.PathLike):
@@ -1253,10 +1266,6 @@ def detect_image(
                 f"{Path(path_or_array).name} has no metric georeference; pass --gsd (metres per pixel)"))
     else:
         img = _as_rgb(path_or_array)
-        if gsd is None:
-            raise OptionError("gsd (metres per pixel) is required for an array")
-    if not (gsd > 0 and math.isfinite(gsd)):
-        raise OptionError(f"gsd must be a positive number of metres per pixel, got {gsd}")
     from zebra_gis.pipeline import coarse_imagery_warning
 
     coarse = coarse_imagery_warning(gsd, what="image")

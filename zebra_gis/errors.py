@@ -173,19 +173,31 @@ def column_values(df: Any, column: str, what: str, *, dtype: Any = float) -> Any
 
     col = df[column]
     floats = np.dtype(dtype).kind == "f"
+
+    def numeric(v: Any) -> float:  # one value as a float, NaN where it is none (10**400: inf)
+        try:
+            return float(v)
+        except (TypeError, ValueError):
+            return math.nan
+        except OverflowError:
+            return math.inf
+
     if floats:
         try:
             return col.to_numpy(dtype=dtype, na_value=np.nan)
         except (TypeError, ValueError, OverflowError):
-            ok = pd.to_numeric(col, errors="coerce").notna() | col.isna()
+            ok = col.map(lambda v: math.isfinite(numeric(v))) | col.isna()
     else:
-        num = pd.to_numeric(col, errors="coerce")
-        ok = num.notna() & (num == np.floor(num))
+        info = np.iinfo(dtype)
+        plain = pd.api.types.is_numeric_dtype(col) and not pd.api.types.is_bool_dtype(col)
+        num = col if plain else col.map(numeric).astype(float)
+        ok = pd.Series(np.isfinite(np.asarray(num, float)), index=col.index)
+        ok &= (num == np.floor(num)) & (num >= info.min) & (num <= info.max)
         if ok.all():
-            return num.to_numpy(dtype=dtype)
+            return (col if plain else col.map(lambda v: int(float(v)))).to_numpy(dtype=dtype)
     kind = "numbers (NaN where unknown)" if floats else "integers, none missing"
     bad = col[~ok].iloc[0]
-    shown = repr(bad) if isinstance(bad, str) else str(bad)
+    shown = (repr(bad) if isinstance(bad, str) else str(bad))[:40]
     raise OptionError(f"{what}: column {column!r} must hold {kind}, it holds {shown} "
                       f"({col.dtype}); convert it, e.g. with pandas.to_numeric")
 

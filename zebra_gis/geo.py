@@ -238,6 +238,12 @@ def _f(a) -> np.ndarray:
     return np.asarray(a, dtype=float)
 
 
+def _mod360(a):
+    """``a`` modulo 360 in ``[0, 360)`` (``np.mod(-1e-14, 360)`` is 360.0); scalars stay scalars."""
+    out = np.mod(a, 360.0)
+    return out - 360.0 * (out >= 360.0)
+
+
 def pixel_to_world_exact(col, row, transform: Affine):
     """Map pixel ``(col, row)`` to world ``(x, y)`` with the affine ``transform`` (exact).
 
@@ -453,8 +459,7 @@ def grid_to_true_bearing(grid_bearing_deg, x, y, crs: Any, *, undirected_result:
         ``grid_bearing_deg + γ`` (:func:`grid_convergence_deg`), in ``[0, 360)``, or in ``[0, 180)``
         with ``undirected_result=True``.
     """
-    out = np.mod(_f(grid_bearing_deg) + grid_convergence_deg(x, y, crs), 360.0)
-    out = out - 360.0 * (out >= 360.0)  # mod(-1e-14, 360) is 360.0: [0, 360) as promised
+    out = _mod360(_f(grid_bearing_deg) + grid_convergence_deg(x, y, crs))
     return undirected(out) if undirected_result else out
 
 
@@ -478,8 +483,7 @@ def true_to_grid_bearing(true_bearing_deg, x, y, crs: Any, *, undirected_result:
         ``true_bearing_deg - γ`` (:func:`grid_convergence_deg`), in ``[0, 360)``, or in ``[0, 180)``
         with ``undirected_result=True``.
     """
-    out = np.mod(_f(true_bearing_deg) - grid_convergence_deg(x, y, crs), 360.0)
-    out = out - 360.0 * (out >= 360.0)  # mod(-1e-14, 360) is 360.0: [0, 360) as promised
+    out = _mod360(_f(true_bearing_deg) - grid_convergence_deg(x, y, crs))
     return undirected(out) if undirected_result else out
 
 

@@ -390,6 +390,8 @@ def detect_crossings(
         if max_chips is not None:
             max_chips = check_number("max_chips", max_chips, low=1, integer=True)
         overlap_m = check_number("overlap_m", overlap_m, low=0)
+        if osm_margin_m is not None:
+            osm_margin_m = check_number("osm_margin_m", osm_margin_m, low=0, high=100_000, high_open=True)
         if bbox is not None:
             from zebra_gis.osm import as_bbox
 
@@ -412,8 +414,6 @@ def detect_crossings(
         if getattr(src, "crs", None) is None:
             raise NoGeoreferenceError(f"{imagery} has no CRS; georeference it first")
         img_bounds = src.bounds_lonlat()
-        if osm_margin_m is not None:
-            osm_margin_m = check_number("osm_margin_m", osm_margin_m, low=0, high=100_000, high_open=True)
         osm_bbox = bbox
         iw, is_, ie, in_ = img_bounds
         if bbox is not None and iw < ie and not (bbox[0] < ie and bbox[2] > iw and bbox[1] < in_ and bbox[3] > is_):

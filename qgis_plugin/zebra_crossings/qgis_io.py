@@ -8,6 +8,7 @@ CRS, and needs no field-by-field conversion.
 
 import contextlib
 import os
+import re
 import uuid
 from urllib.parse import parse_qs
 
@@ -56,20 +57,20 @@ def extent_bbox_wgs84(alg, parameters, name, context):
     return (w, s, e, n)
 
 
+_NUMBER = re.compile(r"[+-]?(\d+(\.\d*)?|\.\d+)([eE][+-]?\d+)?")
+
+
 def optional_number(alg, parameters, name, context):
     """The value of an optional number parameter, ``None`` when it was left unset."""
     value = parameters.get(name)
     if value in (None, ""):
         return None
-    if isinstance(value, str):
+    if isinstance(value, str) and not _NUMBER.fullmatch(value.strip()):
         # QGIS lets any text through for an optional number, and parameterAsDouble reads
-        # "0,7" (a German/French decimal comma) or "abc" as 0.0: refuse it instead
-        try:
-            float(value.strip())
-        except ValueError:
-            raise QgsProcessingException(
-                f"{name}: {value!r} is not a number; write it with a decimal point (e.g. 0.7) "
-                "or leave it empty") from None
+        # "0,7" (a German/French decimal comma), "1_0" or "abc" as 0.0: refuse it instead
+        raise QgsProcessingException(
+            f"{name}: {value!r} is not a number; write it with a decimal point (e.g. 0.7) "
+            "or leave it empty")
     return alg.parameterAsDouble(parameters, name, context)
 
 
@@ -107,9 +108,17 @@ def _with_layer_crs(path, layer, feedback=None):
         from osgeo import gdal
     except ImportError:  # (QGIS ships GDAL's Python bindings; without them the file is used as it is)
         return path
-    ds = gdal.Open(path)
-    if ds is None or ds.GetSpatialRef() is not None or ds.GetGeoTransform(can_return_null=True) is None:
+    try:
+        ds = gdal.Open(path)
+    except RuntimeError:  # (GDAL exceptions switched on): the library names the problem
+        return path
+    gt = None if ds is None else ds.GetGeoTransform(can_return_null=True)
+    if ds is None or ds.GetSpatialRef() is not None or gt is None:
         return path  # a CRS of its own (used), or no georeference at all (the library says so)
+    corners = [(gt[0] + gt[1] * c + gt[2] * r, gt[3] + gt[4] * c + gt[5] * r)
+               for c in (0, ds.RasterXSize) for r in (0, ds.RasterYSize)]
+    if crs.isGeographic() and any(abs(x) > 180 or abs(y) > 90 for x, y in corners):
+        return path  # metres under a geographic CRS (QGIS's default for a layer without one): refused as it is
     stem = os.path.splitext(os.path.basename(path))[0]
     out = os.path.join(QgsProcessingUtils.tempFolder(), f"{stem}_crs_{uuid.uuid4().hex[:8]}.vrt")
     gdal.Translate(out, ds, format="VRT", outputSRS=crs.toWkt())

@@ -979,7 +979,7 @@ def test_an_optional_threshold_typed_with_a_decimal_comma_is_refused(qgis_app, s
     import processing
     from qgis.core import QgsProcessingException
 
-    for value in ("0,95", "abc"):
+    for value in ("0,95", "abc", "1_0"):
         with pytest.raises(QgsProcessingException, match=rf"CLS_THRESHOLD: '{value}' is not a number; write it "
                                                          "with a decimal point"):
             processing.run("zebra_crossings:detect", {"OSM": sample_osm, "IMAGERY": sample_ortho,

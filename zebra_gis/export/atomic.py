@@ -159,7 +159,7 @@ def check_output_path(path: str | os.PathLike, *, overwrite: bool = True, option
             raise OutputError(f"cannot create the folder {str(parent)!r} of {option}: {exception_summary(exc)}; "
                               "choose a writable path") from None
     _check_writable(parent, option, path, prefix=f".{path.name[:40]}.")
-    if ".gpkg" in suffixes and len(os.fsencode(path.absolute())) > MAX_GPKG_PATH_BYTES:
+    if path.suffix.lower() == ".gpkg" and len(os.fsencode(path.absolute())) > MAX_GPKG_PATH_BYTES:
         raise OutputError(f"{option} is {len(os.fsencode(path.absolute()))} bytes long with its folders; SQLite, "
                           f"which writes GeoPackages, opens paths of at most about {MAX_GPKG_PATH_BYTES} bytes: "
                           "choose a shorter path")

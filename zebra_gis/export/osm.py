@@ -53,8 +53,8 @@ from zebra_gis.roads import NOT_A_CROSSING, is_crossing_node
 
 log = logging.getLogger(__name__)
 
-__all__ = ["ROAD_CLASSES", "PATH_CLASSES", "OsmWays", "read_road_ways", "osm_review_xml", "write_osm_review",
-           "review_summary"]
+__all__ = ["ROAD_CLASSES", "PATH_CLASSES", "MAX_TAG_CHARS", "OsmWays", "fit_tag_value", "read_road_ways",
+           "osm_review_xml", "with_own_fixme", "write_osm_review", "review_summary"]
 
 #: Highway values whose ways may receive a crossing node.
 ROAD_CLASSES = frozenset(
@@ -198,6 +198,21 @@ def _fixme(version: str, what: str, *, then: str = "") -> str:
     return head + fit_tag_value(what, limit=max(MAX_TAG_CHARS - len(head) - len(tail), 1)) + tail
 
 
+def with_own_fixme(own: dict[str, str], ours: dict[str, str]) -> dict[str, str]:
+    """``own`` (a node's tags) with ``ours`` added, the node's own values kept; a ``fixme`` of its
+    own stays first and ours follows after "; ", or, where both do not fit in
+    :data:`MAX_TAG_CHARS`, ours goes into ``fixme:zebra_gis`` (neither is cut: the mapper's note is
+    theirs, and ours says to delete it after checking)."""
+    tags = {**ours, **own}
+    if "fixme" in own and "fixme" in ours and own["fixme"] != ours["fixme"]:
+        both = f"{own['fixme']}; {ours['fixme']}"
+        if len(both) <= MAX_TAG_CHARS:
+            tags["fixme"] = both
+        else:
+            tags["fixme:zebra_gis"] = ours["fixme"]
+    return tags
+
+
 def _crossing_tags(row, version: str) -> dict[str, str]:
     control = row.get("crossing_control")
     if not isinstance(control, str):  # a GeoPackage written before the column: the junction's signals
@@ -291,7 +306,9 @@ def osm_review_xml(
             continue
         add = _marking_tags(row, node_tags, __version__)
         if add is not None and int(nid) not in tagged:
-            tagged[int(nid)] = {**node_tags, **add}
+            # (add holds crossing:markings only where the node has none; a fixme of its own is kept:
+            # ours replaced it)
+            tagged[int(nid)] = with_own_fixme(node_tags, add)
             stats["nodes_marked" if "crossing:markings" in add else "nodes_flagged"] += 1
     new_nodes: dict[int, tuple[float, float, dict[str, str]]] = {}
     inserts: dict[int, list[tuple[int, float, int]]] = {}
@@ -379,10 +396,7 @@ def _place(crossings, ways, visible, tagged, new_nodes, inserts, stats, *, max_d
         if nid is not None:
             # the node's own tags win: an existing crossing=* or kerb=* stays as it is (a fixme of its
             # own is kept beside ours)
-            own = ways.nodes[nid][3]
-            tagged[nid] = {**tags, **own}
-            if "fixme" in own:  # the mapper's first, ours after it (cut if both do not fit)
-                tagged[nid]["fixme"] = fit_tag_value(f"{own['fixme']}; {tags['fixme']}")
+            tagged[nid] = with_own_fixme(ways.nodes[nid][3], tags)
             proposed.append(Point(node_xy[nid]))
             stats["nodes_tagged"] += 1
             return

@@ -8,6 +8,7 @@ CRS. :func:`write_geotiff` writes tiled Cloud-Optimised GeoTIFFs atomically.
 
 from __future__ import annotations
 
+import functools
 import logging
 import math
 import os
@@ -303,11 +304,24 @@ def sidecar_crs(path: str | os.PathLike) -> CRS | None:
     return None
 
 
-#: Source names in a VRT that GDAL reads over the network.
-#: A GDAL connection string naming its driver, e.g. ``GPKG:/data/ortho.gpkg:tiles`` (a raster table
-#: of a GeoPackage, as QGIS hands it over); not a Windows drive (``C:``: one letter).
-_GDAL_CONNECTION = re.compile(r"^[A-Za-z][A-Za-z0-9_]+:(?!//)")
+_CONNECTION_PREFIX = re.compile(r"^([A-Za-z][A-Za-z0-9_]+):(?!//)")
 
+
+def is_gdal_connection(path: str | os.PathLike) -> bool:
+    """Whether ``path`` is a GDAL connection string naming one of its drivers, e.g.
+    ``GPKG:/data/ortho.gpkg:tiles`` (a raster table of a GeoPackage, as QGIS hands it over) or
+    ``NETCDF:"f.nc":band``; not a Windows drive (``C:``) nor a file name holding a colon."""
+    m = _CONNECTION_PREFIX.match(str(path))
+    return bool(m) and m.group(1).upper() in _gdal_driver_names()
+
+
+@functools.lru_cache(maxsize=1)
+def _gdal_driver_names() -> frozenset[str]:
+    with rasterio.Env() as env:
+        return frozenset(name.upper() for name in env.drivers())
+
+
+#: Source names in a VRT that GDAL reads over the network.
 _REMOTE_SOURCE = re.compile(r"(?:/vsi(?:curl|curl_streaming|s3|gs|az|adls|oss|swift|webhdfs|hdfs)(?:_streaming)?/"
                             r"[^<\"'\s]*|(?:https?|ftp)://[^<\"'\s]+)", re.IGNORECASE)
 
@@ -691,7 +705,7 @@ class GeoTiffSource:
         self.name = str(path)
         self.resampling = resampling_from(resampling)
         if (not self.path.exists() and "://" not in str(path) and not str(path).startswith("/vsi")
-                and not _GDAL_CONNECTION.match(str(path))):
+                and not is_gdal_connection(path)):
             raise InputFileNotFoundError(
                 f"imagery file {str(path)!r} does not exist; check the path (GeoTIFF/COG expected)"
             )
