@@ -186,7 +186,19 @@ _CHECK = "check imagery, delete this fixme"
 
 
 def fit_tag_value(text: str, *, limit: int = MAX_TAG_CHARS) -> str:
-    """``text`` cut to ``limit`` characters (the OSM API's), ending in "…" when it was longer."""
+    """``text`` cut to ``limit`` characters (the OSM API's), ending in "…" when it was longer.
+
+    Parameters
+    ----------
+    text : str
+        A tag value.
+    limit : int, keyword-only
+        Most characters (default :data:`MAX_TAG_CHARS`).
+
+    Returns
+    -------
+    str
+    """
     return text if len(text) <= limit else text[: limit - 1].rstrip(" ;,") + "…"
 
 
@@ -202,7 +214,19 @@ def with_own_fixme(own: dict[str, str], ours: dict[str, str]) -> dict[str, str]:
     """``own`` (a node's tags) with ``ours`` added, the node's own values kept; a ``fixme`` of its
     own stays first and ours follows after "; ", or, where both do not fit in
     :data:`MAX_TAG_CHARS`, ours goes into ``fixme:zebra_gis`` (neither is cut: the mapper's note is
-    theirs, and ours says to delete it after checking)."""
+    theirs, and ours says to delete it after checking).
+
+    Parameters
+    ----------
+    own : dict of str to str
+        The OSM node's tags.
+    ours : dict of str to str
+        The tags zebra_gis proposes (with its review ``fixme``).
+
+    Returns
+    -------
+    dict of str to str
+    """
     tags = {**ours, **own}
     if "fixme" in own and "fixme" in ours and own["fixme"] != ours["fixme"]:
         both = f"{own['fixme']}; {ours['fixme']}"
