@@ -9,6 +9,7 @@ import pyproj
 import pytest
 import shapely
 from shapely.geometry import LineString, Point, box
+from test_verify import _mt_blocks  # (the same UTM 31N frame, CRS and X0, Y0)
 
 from zebra_gis.chips import corridor_chips, intersection_chips
 from zebra_gis.export.graph import write_graphml
@@ -203,16 +204,6 @@ def test_chips_and_links_refuse_degrees_and_bad_sizes_and_reproject_crossings_al
 
 
 # --- cases found by mutation testing (thirty-third session): each fails on a plausible slip
-
-
-def _mt_roads(*lines, width=10.0, bearing=90.0):
-    return gpd.GeoDataFrame({"edge_id": range(len(lines)), "width_m": [width] * len(lines),
-                             "bearing_deg": [bearing] * len(lines)}, geometry=list(lines), crs=CRS)
-
-
-def _mt_blocks(*geoms, ids=None):
-    return gpd.GeoDataFrame({"block_id": list(ids) if ids is not None else list(range(1, len(geoms) + 1))},
-                            geometry=list(geoms), crs=CRS)
 
 
 def test_link_ends_on_the_near_kerb_of_a_shallow_block():

@@ -520,19 +520,24 @@ def test_characters_xml_forbids_are_replaced_not_written(tmp_path):
 # --- cases found by mutation testing, second round (thirty-third session)
 
 
-def test_a_node_with_a_fixme_of_its_own_keeps_it_before_ours(tmp_path):
-    """A crossing put on an existing node that has a ``fixme`` already: the mapper's note stays,
-    first, and ours follows it after "; " (neither replaces the other); ours names the crossing,
-    its detector score, its classifier score and its walking bearing, each under its own name."""
-    osm = tmp_path / "f.osm"
-    osm.write_text(stamped("""<?xml version='1.0' encoding='UTF-8'?>
+def _one_street(path, middle_tags: str):
+    """A three-node residential street (lon 2.350-2.352, lat 48.86), node 2 tagged ``middle_tags``."""
+    path.write_text(stamped(f"""<?xml version='1.0' encoding='UTF-8'?>
 <osm version="0.6" generator="test">
   <node id="1" version="1" lat="48.8600000" lon="2.3500000"/>
-  <node id="2" version="1" lat="48.8600000" lon="2.3510000"><tag k="fixme" v="survey the kerb"/></node>
+  <node id="2" version="1" lat="48.8600000" lon="2.3510000">{middle_tags}</node>
   <node id="3" version="1" lat="48.8600000" lon="2.3520000"/>
   <way id="10" version="1"><nd ref="1"/><nd ref="2"/><nd ref="3"/><tag k="highway" v="residential"/></way>
 </osm>
 """))
+    return path
+
+
+def test_a_node_with_a_fixme_of_its_own_keeps_it_before_ours(tmp_path):
+    """A crossing put on an existing node that has a ``fixme`` already: the mapper's note stays,
+    first, and ours follows it after "; " (neither replaces the other); ours names the crossing,
+    its detector score, its classifier score and its walking bearing, each under its own name."""
+    osm = _one_street(tmp_path / "f.osm", '<tag k="fixme" v="survey the kerb"/>')
     cr = gpd.GeoDataFrame({"traffic_signals": [False], "crossing_id": [12], "score": [0.91], "cls_score": [0.55],
                            "crossing_bearing_deg": [90.0]}, geometry=[Point(2.351, 48.86)], crs=4326)
     xml, stats = osm_review_xml(cr, read_road_ways(osm))
@@ -548,15 +553,7 @@ def test_a_mapped_crossing_keeps_the_mappers_fixme_and_a_long_one_whole(tmp_path
     upload deleted the mapper's note). It is kept first; where both do not fit in 255
     characters, ours goes to fixme:zebra_gis and neither is cut."""
     for own, merged in (("survey the kerb", True), ("x" * 230, False)):
-        osm = tmp_path / "m.osm"
-        osm.write_text(stamped(f"""<?xml version='1.0' encoding='UTF-8'?>
-<osm version="0.6" generator="test">
-  <node id="1" version="1" lat="48.8600000" lon="2.3500000"/>
-  <node id="2" version="1" lat="48.8600000" lon="2.3510000"><tag k="highway" v="crossing"/><tag k="fixme" v="{own}"/></node>
-  <node id="3" version="1" lat="48.8600000" lon="2.3520000"/>
-  <way id="10" version="1"><nd ref="1"/><nd ref="2"/><nd ref="3"/><tag k="highway" v="residential"/></way>
-</osm>
-"""))
+        osm = _one_street(tmp_path / "m.osm", f'<tag k="highway" v="crossing"/><tag k="fixme" v="{own}"/>')
         mapped = gpd.GeoDataFrame({"crossing_id": [7], "osm_match_id": [2], "osm_match_type": ["node"],
                                    "score": [0.95]}, geometry=[Point(2.351, 48.86)], crs=4326)
         xml, stats = osm_review_xml(mapped.iloc[:0], read_road_ways(osm), mapped=mapped)
