@@ -382,6 +382,14 @@ def _starts_with(p: Path, signatures: tuple[bytes, ...]) -> bool:
         return fh.read(8).startswith(signatures)
 
 
+def _existing_image(path: str | os.PathLike) -> Path:
+    """``path`` as a Path, or :class:`InputFileNotFoundError` when it does not exist."""
+    p = Path(path)
+    if not p.exists():
+        raise InputFileNotFoundError(f"image not found: {p}; check the path")
+    return p
+
+
 def _too_large(p: Path, width: int, height: int) -> OptionError:
     return OptionError(f"{p.name} is {width}x{height} px, too large to detect in one piece; run zebra-gis detect on "
                        "it (it reads the raster in chips), or cut it into tiles")
@@ -435,9 +443,7 @@ def read_image(path: str | os.PathLike, *, gsd: float | None = None,
     OptionError
         Too large to read in one piece, or at ``model_gsd`` (:func:`model_size`).
     """
-    p = Path(path)
-    if not p.exists():
-        raise InputFileNotFoundError(f"image not found: {p}; check the path")
+    p = _existing_image(path)
     if p.is_file():
         _check_complete(p)
     info: dict[str, Any] = {}
@@ -1247,9 +1253,9 @@ def detect_image(
     # the cheap checks before the models load
     if gsd is not None:
         gsd = float(check_number("gsd", gsd, low=0, low_open=True, example="0.1 (10 cm per pixel)"))
-    if isinstance(path_or_array, str | os.PathLike) and not Path(path_or_array).exists():
-        raise InputFileNotFoundError(f"image not found: {Path(path_or_array)}; check the path")
-    if not isinstance(path_or_array, str | os.PathLike) and gsd is None:
+    if isinstance(path_or_array, str | os.PathLike):
+        _existing_image(path_or_array)
+    elif gsd is None:
         raise OptionError("gsd (metres per pixel) is required for an array")
     det, cls = load_models(detector, classifier, threads=threads, tta=tta)
     assert cls is not None

@@ -21,7 +21,13 @@ from typing import Any
 
 import numpy as np
 
-from zebra_gis.errors import InputFileNotFoundError, ModelError, OptionError, exception_summary
+from zebra_gis.errors import (
+    InputFileNotFoundError,
+    ModelError,
+    OptionError,
+    check_number,
+    exception_summary,
+)
 
 __all__ = ["OnnxModel", "import_onnxruntime", "package_model_path", "REQUIRED_METADATA", "MODEL_KINDS", "model_kind", "check_model_kind"]
 
@@ -241,8 +247,6 @@ class OnnxModel:
             raise ModelError(f"{self.path} is a folder, not an ONNX model file; give the "
                              ".onnx file itself, or no path for the shipped model")
         opts = ort.SessionOptions()
-        from zebra_gis.errors import check_number
-
         opts.intra_op_num_threads = int(check_number("threads", threads, low=1, high=256, integer=True))
         opts.inter_op_num_threads = 1
         opts.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
