@@ -130,6 +130,10 @@ _threads_option = click.option(
 _EXTRAS = {"torch": "train", "onnx": "train", "onnxscript": "train"}
 
 
+#: What a name that is not UTF-8 is told (before the work, and where one inside a folder fails).
+_NOT_UTF8 = "is not valid UTF-8; GDAL and SQLite need UTF-8 names: rename it (e.g. convmv -f latin1 -t utf-8)"
+
+
 def _shown_name(text: str) -> str:
     """``text`` (a file name decoded by Python with surrogate escapes) with its bad bytes as ``\\xNN``."""
     import os
@@ -152,9 +156,7 @@ def _not_utf8_argument(ctx: click.Context, kwargs: dict[str, Any]) -> str | None
                     try:
                         text.encode("utf-8")
                     except UnicodeEncodeError:
-                        return (f"{labels.get(name, name)} {_shown_name(text)} is not valid UTF-8; GDAL and SQLite "
-                                "need UTF-8 names: rename it (e.g. convmv -f latin1 -t utf-8), or use a link with a "
-                                "UTF-8 name")
+                        return f"{labels.get(name, name)} {_shown_name(text)} {_NOT_UTF8}, or use a link with a UTF-8 name"
     return None
 
 
@@ -202,8 +204,7 @@ def command_errors(func: Callable[..., Any]) -> Callable[..., Any]:
                 raise
             if (isinstance(exc, UnicodeEncodeError) and isinstance(exc.object, str)
                     and exc.encoding.replace("-", "").lower() == "utf8" and "surrogate" in exc.reason):
-                click.echo(f"Error: {_shown_name(exc.object)} is not valid UTF-8; GDAL and SQLite need UTF-8 names: "
-                           "rename it (e.g. convmv -f latin1 -t utf-8)", err=True)
+                click.echo(f"Error: {_shown_name(exc.object)} {_NOT_UTF8}", err=True)
             elif isinstance(exc, UnicodeEncodeError):  # e.g. "Poznań" into a cp1252 console or file
                 click.echo(f"Error: cannot write {exc.object[exc.start:exc.end]!r} in {exc.encoding}; set "
                            "PYTHONIOENCODING=utf-8 (or a UTF-8 locale)", err=True)
