@@ -3,11 +3,13 @@ and nothing already written lost or left half-written."""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import re
 import stat
 import sys
+import threading
 from pathlib import Path
 
 import click
@@ -80,11 +82,25 @@ def test_a_geopackage_path_sqlite_cannot_open_is_refused_first(tmp_path):
     assert out.is_file()  # the longest accepted path is written
 
 
-def test_write_atomically_writes_into_a_device_instead_of_replacing_it():
-    if not Path("/dev/null").exists():
-        pytest.skip("no /dev/null")
-    write_atomically("/dev/null", lambda t: Path(t).write_text("{}"))
-    assert stat.S_ISCHR(os.stat("/dev/null").st_mode)  # still the device, not a regular file
+def test_write_atomically_writes_into_a_device_instead_of_replacing_it(tmp_path):
+    # A FIFO of our own stands for /dev/null or /dev/stdout: a regression must not replace the
+    # machine's real device node (a test run as root did, under a mutant of is_special_file).
+    if not hasattr(os, "mkfifo"):
+        pytest.skip("no FIFOs on this platform")
+    fifo = tmp_path / "out.fifo"
+    os.mkfifo(fifo)
+    got = []
+    reader = threading.Thread(target=lambda: got.append(fifo.read_text()), daemon=True)
+    reader.start()
+    try:
+        write_atomically(fifo, lambda t: Path(t).write_text("{}"))
+    finally:
+        if reader.is_alive():  # a regression replaced the FIFO: release the blocked reader
+            with contextlib.suppress(OSError), open(fifo, "w"):
+                pass
+        reader.join(10)
+    assert stat.S_ISFIFO(os.stat(fifo).st_mode)  # still the FIFO, not a regular file
+    assert got == ["{}"]  # the reader received the text
 
 
 def test_cli_backstop_turns_file_system_errors_into_one_line():

@@ -980,4 +980,4 @@ def write_result(
                               inputs=inputs)
     G = pedestrian_graph(result.layers["blocks"].to_crs(result.crs), result.layers["crossing_links"].to_crs(result.crs))
     return write_both(path, gpkg, gpath, lambda t: nx.write_graphml(G, t), what="the GraphML file",
-                      fix="choose a writable path for the GraphML file")
+                      fix="choose a writable path for the GraphML file", overwrite=overwrite)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import contextlib
+import errno
 import glob
 import logging
 import os
@@ -16,8 +18,8 @@ from zebra_gis.errors import OutputError, OutputExistsError, ZebraGisError, exce
 
 log = logging.getLogger(__name__)
 
-__all__ = ["check_output_path", "is_special_file", "note_written", "remove_temporary", "same_file", "write_atomically",
-           "write_both", "write_together"]
+__all__ = ["check_output_path", "is_special_file", "move_into_place", "note_written", "remove_temporary", "same_file",
+           "write_atomically", "write_both", "write_together"]
 
 T = TypeVar("T")
 
@@ -194,9 +196,68 @@ def _check_writable(folder: Path, option: str, path: Path, *, prefix: str) -> No
                           f"({exception_summary(exc)}); check its permissions or choose another folder") from None
 
 
+#: errno values of a file system that has no hard links (FAT, exFAT, some network shares)
+_NO_LINKS = frozenset(e for e in (getattr(errno, n, None) for n in
+                                  ("EPERM", "ENOTSUP", "EOPNOTSUPP", "ENOSYS", "EMLINK", "EXDEV", "EACCES")) if e)
+
+
+def move_into_place(tmp: str | os.PathLike, path: str | os.PathLike, *, overwrite: bool = True,
+                    option: str = "the output") -> None:
+    """Move the finished temporary file ``tmp`` onto ``path``; without ``overwrite``, never onto a
+    file that is there.
+
+    The check of :func:`check_output_path` comes before the work; another run writing the same
+    path meanwhile (two batch jobs given one ``--out``) would otherwise be replaced silently, both
+    runs reporting success. Without ``overwrite`` the move is a hard link, which fails when
+    ``path`` exists (atomically, on every POSIX file system and NTFS), then the temporary name is
+    removed; where the file system has no hard links the existence is checked just before the move.
+
+    Parameters
+    ----------
+    tmp : path
+        The complete temporary file, beside ``path``.
+    path : path
+        The output.
+    overwrite : bool, keyword-only
+        Replace an existing ``path`` (:func:`os.replace`).
+    option : str, keyword-only
+        How the message names the output.
+
+    Raises
+    ------
+    OutputExistsError
+        ``overwrite`` is False and ``path`` exists now (``tmp`` is left for the caller to remove).
+    OSError
+        The move failed.
+    """
+    if overwrite:
+        os.replace(tmp, path)
+        return
+    try:
+        os.link(tmp, path)
+    except FileExistsError:
+        raise _appeared(path, option) from None
+    except OSError as exc:
+        if exc.errno not in _NO_LINKS:
+            raise
+        if os.path.lexists(path):
+            raise _appeared(path, option) from None
+        os.replace(tmp, path)
+        return
+    with contextlib.suppress(OSError):
+        os.unlink(tmp)
+
+
+def _appeared(path: str | os.PathLike, option: str) -> OutputExistsError:
+    return OutputExistsError(f"{option} {str(path)!r} was created by another program while this run was writing it "
+                             "(two runs given the same output?); it is left as it is: pass --overwrite "
+                             "(overwrite=True) to replace it, or choose another path")
+
+
 def write_atomically(path: str | os.PathLike, write: Callable[[Path], object], *,
                      fix: str = "choose a writable path",
-                     errors: tuple[type[BaseException], ...] = (OSError,)) -> Path:
+                     errors: tuple[type[BaseException], ...] = (OSError,), overwrite: bool = True,
+                     option: str = "the output") -> Path:
     """Call ``write(tmp)`` for a temporary file beside ``path``, then move it onto ``path``.
 
     Parameters
@@ -210,6 +271,11 @@ def write_atomically(path: str | os.PathLike, write: Callable[[Path], object], *
     errors : tuple of exception types, keyword-only
         Failures of ``write`` reported as :class:`~zebra_gis.errors.OutputError` (``OSError`` and, for
         writers that report I/O failures otherwise, e.g. torch's ``RuntimeError``).
+    overwrite : bool, keyword-only
+        False: a ``path`` that another program created while ``write`` ran is left as it is and
+        :class:`~zebra_gis.errors.OutputExistsError` raised (see :func:`move_into_place`).
+    option : str, keyword-only
+        How that message names the output.
 
     Returns
     -------
@@ -220,9 +286,14 @@ def write_atomically(path: str | os.PathLike, write: Callable[[Path], object], *
     OutputError
         When writing or moving fails; the temporary file is removed (on any exception) and ``path``
         is left as it was.
+    OutputExistsError
+        ``overwrite`` is False and ``path`` appeared meanwhile.
 
     Notes
     -----
+    The temporary name is new at every call (not only per process), so that threads of one
+    process writing the same path do not write into one temporary file.
+
     An existing ``path`` that is not a regular file (``/dev/stdout``, ``/dev/null``, a FIFO; see
     :func:`is_special_file`) is written directly: moving a file onto it would replace the device
     node. A symlink to a regular file stays a link: the file it points to is replaced.
@@ -236,12 +307,15 @@ def write_atomically(path: str | os.PathLike, write: Callable[[Path], object], *
         return path
     if path.is_symlink():  # keep the link: replace the file it points to
         path = path.resolve()
-    tmp = path.with_name(f".{path.stem}.tmp{os.getpid()}{path.suffix}")
+    tmp = path.with_name(f".{path.stem}.{uuid.uuid4().hex[:8]}.tmp{path.suffix}")
     replaced = False
     try:
         write(tmp)
-        os.replace(tmp, path)
+        move_into_place(tmp, path, overwrite=overwrite, option=option)
         replaced = True
+    except OutputExistsError:
+        tmp.unlink(missing_ok=True)
+        raise
     except errors as exc:
         tmp.unlink(missing_ok=True)
         raise OutputError(f"cannot write {path}: {exception_summary(exc)}; {fix}") from None
@@ -281,7 +355,7 @@ def note_written(exc: BaseException, *paths: str | os.PathLike) -> None:
 
 def write_both(first: str | os.PathLike, write_first: Callable[[], T], second: str | os.PathLike,
                write_second: Callable[[Path], object], *, what: str = "the second output",
-               fix: str = "choose a writable path") -> T:
+               fix: str = "choose a writable path", overwrite: bool = True) -> T:
     """Write two outputs both or neither.
 
     ``write_second(tmp)`` writes ``second``'s content to a temporary file beside it, then
@@ -304,6 +378,10 @@ def write_both(first: str | os.PathLike, write_first: Callable[[], T], second: s
         How messages name ``second`` (e.g. ``"the GraphML file"``).
     fix : str, keyword-only
         The advice when ``write_second`` fails.
+    overwrite : bool, keyword-only
+        False: a ``second`` that another program created meanwhile is left as it is
+        (:class:`~zebra_gis.errors.OutputExistsError`, see :func:`move_into_place`; ``first`` is
+        then written already).
 
     Raises
     ------
@@ -314,7 +392,7 @@ def write_both(first: str | os.PathLike, write_first: Callable[[], T], second: s
     second = Path(second)
     if is_special_file(second):
         out = write_first()
-        write_atomically(second, write_second, fix=fix)
+        write_atomically(second, write_second, fix=fix, overwrite=overwrite, option=what)
         return out
     tmp = second.with_name(f".{second.name}.{uuid.uuid4().hex[:8]}.tmp{second.suffix}")
     try:
@@ -328,7 +406,9 @@ def write_both(first: str | os.PathLike, write_first: Callable[[], T], second: s
         try:
             out = write_first()
             try:
-                os.replace(tmp, second)
+                move_into_place(tmp, second, overwrite=overwrite, option=what)
+            except OutputExistsError:
+                raise
             except OSError as exc:
                 raise OutputError(f"wrote {first} but could not move {what} into place at {second}: "
                                   f"{exception_summary(exc)}; check that folder's permissions") from None
@@ -337,7 +417,7 @@ def write_both(first: str | os.PathLike, write_first: Callable[[], T], second: s
             # the second move was next): finish the pair rather than leave a mismatched one
             if tmp.exists() and _identity(first) != before:
                 try:
-                    os.replace(tmp, second)
+                    move_into_place(tmp, second, overwrite=overwrite, option=what)
                 except OSError:
                     note_written(exc, first)   # the first is complete; the second is as it was
             if not tmp.exists():

@@ -408,7 +408,8 @@ def write_geopackage(
         Written as an attribute table ``run_info`` with text columns ``key`` and ``value``
         (non-string values JSON-encoded). See :func:`collect_run_info`.
     overwrite : bool
-        Replace an existing file; otherwise :class:`~zebra_gis.errors.OutputExistsError`.
+        Replace an existing file; otherwise :class:`~zebra_gis.errors.OutputExistsError`, also
+        when another program creates ``path`` while the layers are written (it is left as it is).
     styles : mapping of str to str or None, optional
         Layer name → QML text or path of a ``.qml`` file; ``None`` / ``""`` means no style for that
         layer. Overrides the packaged defaults.
@@ -442,7 +443,7 @@ def write_geopackage(
     path = Path(path)
     if gpkg_version not in ("1.2", "1.3"):
         raise OptionError(f"gpkg_version must be '1.2' or '1.3', got {gpkg_version!r}")
-    from zebra_gis.export.atomic import check_output_path, remove_temporary
+    from zebra_gis.export.atomic import check_output_path, move_into_place, remove_temporary
 
     # an existing file (without overwrite), a folder, a missing or unwritable folder, a device
     check_output_path(path, overwrite=overwrite or update, option="the GeoPackage", regular_file=True,
@@ -520,7 +521,9 @@ def write_geopackage(
             if qml:
                 _write_layer_styles(tmp, qml)
             step = "move the finished file onto"
-            os.replace(tmp, path)
+            # without overwrite, never onto a file another run wrote meanwhile (the check above was
+            # before the work)
+            move_into_place(tmp, path, overwrite=overwrite or update, option="the GeoPackage")
         except (OSError, RuntimeError, sqlite3.Error) as exc:  # pyogrio's errors are RuntimeErrors
             if isinstance(exc, ZebraGisError):
                 raise

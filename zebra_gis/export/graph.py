@@ -40,4 +40,5 @@ def write_graphml(G: nx.Graph, path: str | os.PathLike, *, overwrite: bool = Fal
     from zebra_gis.export.atomic import check_output_path, write_atomically
 
     out = check_output_path(path, overwrite=overwrite, option="the GraphML file", create_parent=True)
-    return write_atomically(out, lambda t: nx.write_graphml(G, t), fix="choose a writable path")
+    return write_atomically(out, lambda t: nx.write_graphml(G, t), fix="choose a writable path", overwrite=overwrite,
+                            option="the GraphML file")

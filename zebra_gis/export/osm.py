@@ -658,7 +658,8 @@ def write_osm_review(
         data = bz2.compress(data)
     elif out.name.lower().endswith(".gz"):
         data = gzip.compress(data, mtime=0)
-    write_atomically(out, lambda t: t.write_bytes(data), fix="choose a writable path")
+    write_atomically(out, lambda t: t.write_bytes(data), fix="choose a writable path", overwrite=overwrite,
+                     option="the review file")
     log.info("wrote %s: %s", out, stats)
     return stats
 

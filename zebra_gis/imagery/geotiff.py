@@ -1148,7 +1148,8 @@ def write_geotiff(
     pathlib.Path
     """
     path = Path(path)
-    from zebra_gis.export.atomic import check_output_path
+    from zebra_gis.errors import OutputExistsError
+    from zebra_gis.export.atomic import check_output_path, move_into_place
 
     # an existing file (without overwrite), a folder, a missing or unwritable folder, a device
     check_output_path(path, overwrite=overwrite, option="the GeoTIFF", regular_file=True)
@@ -1211,7 +1212,10 @@ def write_geotiff(
                         break
                 dst.build_overviews(factors, Resampling.average)
                 dst.update_tags(ns="rio_overview", resampling="average")
-        os.replace(tmp, path)
+        move_into_place(tmp, path, overwrite=overwrite, option="the GeoTIFF")
+    except OutputExistsError:
+        _unlink(tmp)
+        raise
     except (rasterio.errors.RasterioError, CPLE_BaseError, OSError) as exc:  # GDAL's create errors are CPLE_*
         _unlink(tmp)
         raise OutputError(f"could not write {str(path)!r}: {exception_summary(exc)}; check disk space and permissions") from None

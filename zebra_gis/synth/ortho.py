@@ -22,7 +22,7 @@ from affine import Affine
 from pyproj import CRS, Geod, Transformer
 from shapely.geometry import Polygon
 
-from zebra_gis.errors import EmptyAreaError, OptionError, OutputError
+from zebra_gis.errors import EmptyAreaError, OptionError, OutputError, OutputExistsError
 from zebra_gis.progress import ProgressCallback, report
 from zebra_gis.synth.degrade import CameraParams, apply_camera, draw_camera
 from zebra_gis.synth.inputs import scene_inputs
@@ -329,6 +329,8 @@ def write_scene(
         try:
             return write_geotiff(ortho_path, scene.image, scene.transform, scene.crs, cog=True, overviews=True,
                                  compress=compress, quality=quality, tags=tags, overwrite=overwrite)
+        except OutputExistsError:  # created by another run meanwhile: its own message
+            raise
         except OSError as exc:
             raise OutputError(f"cannot write {ortho_path}: {exc}; check the folder is writable") from None
 
@@ -340,5 +342,5 @@ def write_scene(
                          styles={"crossings": None, "negatives": None})
 
     # both outputs or neither: the labels beside their target, the ortho (atomically), then the labels moved
-    write_both(ortho_path, ortho, labels_path, labels, what="the labels")
+    write_both(ortho_path, ortho, labels_path, labels, what="the labels", overwrite=overwrite)
     return ortho_path, labels_path
