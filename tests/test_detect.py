@@ -451,3 +451,12 @@ def test_detect_image_without_a_classifier_is_refused_with_a_reason():
 
     with pytest.raises(OptionError, match="detect_image needs a classifier"):
         detect_image(np.zeros((64, 64, 3), np.uint8), gsd=0.1, classifier=False)
+
+
+def test_detect_image_unknown_orientation_method_is_refused():
+    """An unknown orientation_method reached estimate_orientation inside the per-detection
+    ``except (ValueError, RuntimeError)``: its OptionError became a null angle on every feature."""
+    from zebra_gis.errors import OptionError
+
+    with pytest.raises(OptionError, match="unknown orientation method 'bogus'; use one of default, linescan"):
+        detect_image(np.zeros((64, 64, 3), np.uint8), gsd=0.1, orientation_method="bogus")

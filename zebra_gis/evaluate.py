@@ -683,7 +683,7 @@ def read_per_image_csv(path: str | os.PathLike) -> list[dict]:
         raise InputFileNotFoundError(f"{p}: no such file; give an evaluation's output folder (zebra-gis "
                                      "evaluate --out) or its per_image.csv")
     try:
-        with open(p, newline="") as f:
+        with open(p, newline="", encoding="utf-8") as f:
             reader = csv.DictReader(f)
             rows = list(reader)
             header = set(reader.fieldnames or [])
@@ -1031,7 +1031,7 @@ def _patch_metadata(labels: Path) -> dict:
     if not meta.is_file():
         return {}
     try:
-        return dict(json.loads(meta.read_text()).get("images", {}))
+        return dict(json.loads(meta.read_text(encoding="utf-8")).get("images", {}))
     except (OSError, ValueError, AttributeError):
         log.warning("unreadable %s: every label is scored", meta)
         return {}
@@ -1070,7 +1070,7 @@ def read_label_review(review: str | os.PathLike | dict) -> dict[str, tuple[list,
         if not path.is_file():
             raise InputFileNotFoundError(f"label review file not found: {path}; check --review")
         try:
-            doc = json.loads(path.read_text())
+            doc = json.loads(path.read_text(encoding="utf-8"))
         except (OSError, ValueError) as exc:
             raise CorruptFileError(f"{path} is not a readable JSON label review: {exc}") from None
         name = str(path)
@@ -1123,7 +1123,11 @@ def read_image_list(path: str | os.PathLike, images: str | os.PathLike | None = 
     path = Path(path)
     if not path.is_file():
         raise InputFileNotFoundError(f"image list not found: {path}; check --image-list")
-    text = path.read_text()
+    try:
+        text = path.read_text(encoding="utf-8-sig")  # (a BOM from Windows editors is dropped)
+    except UnicodeDecodeError as exc:
+        raise CorruptFileError(f"{path} is not UTF-8 text ({exc.reason} at byte {exc.start}); save the image "
+                               "list as UTF-8") from None
     if path.suffix.lower() == ".json":
         try:
             doc = json.loads(text)
@@ -1830,7 +1834,7 @@ def _report_files(result: dict, out: Path, paths: dict, title: str):
     rows = result["per_image"]
 
     def write_csv(t: Path) -> None:
-        with open(t, "w", newline="") as f:
+        with open(t, "w", newline="", encoding="utf-8") as f:
             if rows:
                 wr = csv.DictWriter(f, fieldnames=list(rows[0].keys()))
                 wr.writeheader()
@@ -1844,7 +1848,7 @@ def _report_files(result: dict, out: Path, paths: dict, title: str):
         cols += sorted({k for e in errors for k in e} - set(cols))
 
         def write_errors(t: Path) -> None:
-            with open(t, "w", newline="") as f:
+            with open(t, "w", newline="", encoding="utf-8") as f:
                 wr = csv.DictWriter(f, fieldnames=cols)
                 wr.writeheader()
                 wr.writerows(errors)

@@ -301,7 +301,6 @@ class MosaicSource:
         self._memfiles: list[MemoryFile] = []
         self._sources: list[GeoTiffSource] = []
         self._groups: list[list[_Tile]] = []
-        self._areas: list[Any] = []  # union of the group's tile footprints, in its CRS
         try:
             built = []
             for g in groups.values():
@@ -318,7 +317,6 @@ class MosaicSource:
             self._memfiles = [mem for mem, _, _ in built]
             self._sources = [src for _, src, _ in built]
             self._groups = [g for _, _, g in built]
-            self._areas = [unary_union([_footprint(t) for t in g]) for g in self._groups]
         except Exception:
             self.close()
             raise

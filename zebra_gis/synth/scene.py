@@ -244,10 +244,6 @@ def _blob(c, r: float, rng: np.random.Generator, k: int = 18, rough: float = 0.1
     return np.stack([c[0] + rad * np.cos(ang), c[1] + rad * np.sin(ang)], axis=1)
 
 
-def _grid_bearing(v) -> float:
-    return math.degrees(math.atan2(v[0], v[1])) % 360.0
-
-
 # ------------------------------------------------------------------ palette
 
 _ROOF_COLOURS = [  # (rgb, weight)
@@ -547,8 +543,6 @@ class _Builder:
                 spec.wheel_tracks = bool(gw.random() < 0.6)
                 if heavy:
                     spec.degradations.append("wear")
-            spec._road = i  # type: ignore[attr-defined]
-            spec._cidx = ci  # type: ignore[attr-defined]
             fps.append(fp)
             self.crossings.append(spec)
             self.layer("stripes").add(spec.stripe_polygons(), crossing=spec.crossing_id)

@@ -614,7 +614,7 @@ def load_synthetic(folder: str | Path, *, model_gsd: float, limit: int | None = 
     meta = {}
     if (folder / "orientation.json").exists():
         try:
-            meta = json.loads((folder / "orientation.json").read_text())
+            meta = json.loads((folder / "orientation.json").read_text(encoding="utf-8"))
         except (json.JSONDecodeError, UnicodeDecodeError) as exc:
             raise CorruptFileError(f"{folder / 'orientation.json'} is not valid JSON ({exc}); render the patches again "
                                    "(zebra-gis synth-patches) or delete the file") from None

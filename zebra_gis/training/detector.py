@@ -99,7 +99,7 @@ def jsonl_emitter(log_file: str | os.PathLike | None, logger: logging.Logger):
     """
     def write(text: str) -> None:
         try:
-            with open(log_file, "a") as f:
+            with open(log_file, "a", encoding="utf-8") as f:
                 f.write(text)
         except OSError as exc:
             raise OutputError(f"cannot write the training log {log_file}: {exc.strerror or exc}; "
