@@ -845,3 +845,73 @@ def test_underexposed_imagery_is_not_taken_for_a_dark_opaque_area(gamma):
         res = orient_in_chip(chip, info["bbox_px"], method="default")
         errs.append(angle_error(res.stripe_angle_deg, spec.stripe_angle_deg))
     assert max(errs) <= 0.3, errs
+
+
+# --- stripes almost parallel to the pixel rows or columns (north-up grids)
+# The benchmark renderer rasterises the stripes on a 2 x 2 (< 0.15 m/px) or 4 x 4 grid of point
+# samples per pixel, so a stripe edge moves in steps of 1/2 (1/4) px: a 4 m stripe turned
+# 0.25-0.5 deg off an axis (0.17-0.35 px end to end at 0.10 m/px) is drawn with one step or
+# none, and the estimator measured 0.2-0.5 deg off there (thirty-fourth session). With each
+# pixel's coverage computed on a 16 x 16 sub-grid (what a camera integrates) the same crossings
+# were within 0.11 deg, now 0.03 deg: most of that bias was the renderer's, not the estimator's.
+
+
+def _area_stripes(angle_deg: float, *, gsd: float = 0.10, shift_px: float = 0.0,
+                  ss: int = 16, seed: int = 0) -> tuple[np.ndarray, Polygon]:
+    """Seven 0.5/0.5 m x 4 m stripes (long axis along ``angle_deg``) with each pixel's paint
+    coverage averaged over an ``ss x ss`` grid of sub-samples; sensor noise sigma 3; returns the
+    RGB image and a detector-like footprint (the crossing's box + 0.5 m)."""
+    n, w, g, length = 7, 0.5, 0.5, 4.0
+    cl = n * w + (n - 1) * g
+    size = max(cl, length) + 5.0
+    N = int(round(size / gsd))
+    t0 = math.radians(angle_deg)
+    ux, uy = math.sin(t0), -math.cos(t0)
+    vx, vy = math.cos(t0), math.sin(t0)
+    sub = (np.arange(ss) + 0.5) / ss
+    off = shift_px * gsd
+    cov = np.zeros((N, N))
+    for sy in sub:
+        y = ((np.arange(N) + sy) * gsd - size / 2 - 0.7 * off)[:, None]
+        for sx in sub:
+            x = ((np.arange(N) + sx) * gsd - size / 2 - off)[None, :]
+            u, t = x * ux + y * uy, x * vx + y * vy
+            k = np.floor((t + cl / 2) / (w + g))
+            cov += (k >= 0) & (k < n) & ((t + cl / 2) - k * (w + g) < w) & (np.abs(u) <= length / 2)
+    cov /= ss * ss
+    img = 90 + 130 * cov + np.random.default_rng(seed).normal(0, 3, (N, N))
+    img = np.repeat(np.clip(np.round(img), 0, 255).astype(np.uint8)[..., None], 3, axis=2)
+    c = (N / 2 + off / gsd, N / 2 + 0.7 * off / gsd)
+    hw = (abs(cl * vx) + abs(length * ux)) / 2 / gsd + 0.5 / gsd
+    hh = (abs(cl * vy) + abs(length * uy)) / 2 / gsd + 0.5 / gsd
+    fp = Polygon([(c[0] - hw, c[1] - hh), (c[0] + hw, c[1] - hh), (c[0] + hw, c[1] + hh),
+                  (c[0] - hw, c[1] + hh)])
+    return img, fp
+
+
+_NEAR_AXIS = (0.25, 0.5, 89.5, 89.75, 179.5)
+
+
+def _near_axis_errors(ss: int) -> np.ndarray:
+    errs = []
+    for i, a in enumerate(_NEAR_AXIS):
+        for shift in (0.0, 0.55):
+            img, fp = _area_stripes(a, shift_px=shift, ss=ss, seed=i)
+            res = estimate_orientation(img, gsd=0.10, footprint=fp)
+            errs.append(angle_error(res.stripe_angle_deg, a))
+    return np.asarray(errs)
+
+
+def test_stripes_near_the_pixel_axes_are_measured_to_a_few_hundredths_of_a_degree():
+    """0.25-0.5 deg off the rows or columns at 0.10 m/px, two sub-pixel shifts, pixel coverage
+    integrated: max 0.034 deg (was 0.094 deg with the edge fit's 1-px pre-smoothing, which left
+    the edges' sub-pixel phase in the slope where it stays the same along the whole stripe)."""
+    errs = _near_axis_errors(16)
+    assert errs.max() <= 0.05, errs
+
+
+def test_near_axis_check_sees_the_renderers_half_pixel_steps():
+    """The check above is sensitive: the same crossings with a 2 x 2 sub-grid (the benchmark
+    renderer's at < 0.15 m/px, edges in steps of 1/2 px) are off by 0.24-0.52 deg."""
+    errs = _near_axis_errors(2)
+    assert errs.min() >= 0.2 and errs.max() >= 0.45, errs

@@ -852,6 +852,25 @@ def _local_maxima(a: np.ndarray, half: int) -> np.ndarray:
 
 
 _EDGE_ITERS = 20
+#: Gaussian (px) applied before the edge fit's stripe-frame resampling, away from the pixel axes
+#: and within _EDGE_AXIS_DEG[0] of one. Near an axis a stripe edge keeps one sub-pixel phase
+#: along most of its length, so the phase's locking error does not average out: at 1.0 px,
+#: 0.5/0.5 m stripes (every edge at one phase) 0.25-1 deg off the rows or columns were measured up
+#: to 0.11 deg off at 0.10 m/px on area-integrated renders (0.01-0.04 deg at other angles), at
+#: 1.25 px 0.03 deg. Elsewhere 1.25 px changed a 65 % dark-area crossing (10 deg off an axis)
+#: from 0.6 deg to 38 deg (another spectral candidate won), so it is used near the axes only,
+#: blended linearly between the two limits of _EDGE_AXIS_DEG.
+_EDGE_PRESMOOTH_PX = (1.0, 1.25)
+_EDGE_AXIS_DEG = (3.0, 5.0)
+
+
+def _edge_presmooth(phi: float) -> float:
+    """Pre-smoothing (px) of the edge fit for a stripe angle ``phi`` (degrees)."""
+    d = abs(phi) % 90.0
+    d = min(d, 90.0 - d)
+    lo, hi = _EDGE_AXIS_DEG
+    w = float(np.clip((hi - d) / (hi - lo), 0.0, 1.0))
+    return _EDGE_PRESMOOTH_PX[0] + w * (_EDGE_PRESMOOTH_PX[1] - _EDGE_PRESMOOTH_PX[0])
 
 
 def _paired(pos: np.ndarray, sign: np.ndarray, period_px: float) -> np.ndarray:
@@ -876,7 +895,8 @@ def _edge_fit(n: np.ndarray, win: np.ndarray, cx: float, cy: float, phi: float,
     """
     step_t = 0.25
     score = 0.0
-    ns = _gauss(n, 1.0)  # a smooth image interpolates without locking edges to the pixel grid
+    # a smooth image interpolates without locking edges to the pixel grid
+    ns = _gauss(n, _edge_presmooth(phi))
     for _ in range(min(_EDGE_ITERS, max_iter)):
         u, t = _frame_axes(win, cx, cy, phi, 1.0, step_t)
         R = _rotated(ns, cx, cy, phi, u, t, cv2.INTER_CUBIC)
