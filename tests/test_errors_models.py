@@ -181,6 +181,23 @@ def test_unusable_metadata_values_are_model_errors(tmp_path):
         Classifier(bad)
 
 
+@pytest.mark.parametrize("key, value", [("mask_threshold", 7), ("score_threshold", 1e9), ("score_threshold", -1),
+                                        ("score_threshold_verified", 1.5)])
+def test_probability_thresholds_outside_0_1_are_model_errors_not_silently_no_detections(tmp_path, key, value):
+    """Found by mutation fuzzing: a detector declaring mask_threshold=7 (or score_threshold=1e9)
+    loaded and found 0 crossings in a synthetic patch where the shipped one finds 1, with no error; the
+    thresholds are probabilities, so a value outside [0, 1] is a ModelError naming the key."""
+    img = np.full((64, 64, 3), 90, np.uint8)
+    bad = with_metadata(DETECTOR, tmp_path / "bad.onnx", **{key: value})
+    with pytest.raises(ModelError, match=rf"metadata {key}={value!r}, not a usable number \(from 0 to 1\)"):
+        Detector(bad)
+    cv2.imwrite(str(tmp_path / "x.png"), img)
+    cli_error(["detect-image", tmp_path / "x.png", "--gsd", "0.1", "--detector", bad], f"metadata {key}=")
+    cls = with_metadata(CLASSIFIER, tmp_path / "bad_cls.onnx", score_threshold=5)
+    with pytest.raises(ModelError, match=r"metadata score_threshold=5, not a usable number \(from 0 to 1\)"):
+        Classifier(cls)
+
+
 OLD_DETECTORS = {"d6bf669": "1.3.2", "7e37d32": "1.3.1", "5a1d552": "1.3.0", "a37135f": "1.4.0",
                  "4e03e08": "1.1.0"}
 

@@ -566,3 +566,31 @@ def test_a_mapped_crossing_keeps_the_mappers_fixme_and_a_long_one_whole(tmp_path
         else:
             assert tags["fixme"] == own and tags["fixme:zebra_gis"].startswith("zebra_gis ")
             assert tags["fixme:zebra_gis"].endswith("check imagery, delete this fixme")
+
+
+@pytest.mark.parametrize("geom", [None, Point()], ids=["null", "empty"])
+def test_a_crossing_without_a_point_is_a_clear_error_not_a_geos_traceback(tmp_path, geom):
+    """A crossings layer edited in QGIS (a point cleared: a NULL or empty geometry) made the export
+    fail deep in shapely ("GEOSException: getX called on empty Point"), a traceback on the CLI; it
+    is a CorruptFileError naming the file and the crossing, and nothing is written."""
+    from click.testing import CliRunner
+
+    from zebra_gis.cli import main
+    from zebra_gis.errors import CorruptFileError
+    from zebra_gis.export.gpkg import write_geopackage
+    from zebra_gis.export.osm import write_osm_review
+
+    osm = tmp_path / "t.osm"
+    osm.write_text(stamped(OSM))
+    g = tmp_path / "det.gpkg"
+    layer = gpd.GeoDataFrame({"crossing_id": [7, 8], "verified": [True, True], "osm_status": ["new", "new"],
+                              "crossing_bearing_deg": [0.5, 0.5]},
+                             geometry=[Point(2.3503, 48.86003), geom], crs=4326)
+    write_geopackage(g, {"crossings": layer}, run_info={"osm": str(osm)})
+    with pytest.raises(CorruptFileError, match=r"det.gpkg has 1 crossing\(s\) to export without a point geometry "
+                                               r"\(crossing_id 8\)"):
+        write_osm_review(g, tmp_path / "r.osm")
+    res = CliRunner().invoke(main, ["export-osm", str(g), "--out", str(tmp_path / "r.osm")])
+    assert res.exit_code == 1 and "without a point geometry" in res.output and "Traceback" not in res.output, res.output
+    assert len(res.output.strip().splitlines()) == 1
+    assert not (tmp_path / "r.osm").exists()

@@ -356,3 +356,70 @@ def test_a_node_on_the_bbox_edge_is_inside_it(tmp_path: Path) -> None:
              '<node id="2" lat="48.1" lon="2.1"/>')
     d = osm.read_osm(p, bbox=(2.0, 48.0, 2.001, 48.001))
     assert set(d.nodes) == {1}
+
+
+def _uncompressed_pbf(tmp_path: Path, name_value: str) -> Path:
+    """A two-node street written by osmium as an uncompressed PBF (its strings stored verbatim)."""
+    import osmium
+
+    src = tmp_path / "street.osm"
+    src.write_text(f"""<?xml version='1.0' encoding='UTF-8'?>
+<osm version="0.6" generator="test">
+  <node id="1" version="1" lat="48.86" lon="2.35"><tag k="name" v="{name_value}"/></node>
+  <node id="2" version="1" lat="48.86" lon="2.351"/>
+  <way id="10" version="1"><nd ref="1"/><nd ref="2"/><tag k="highway" v="residential"/></way>
+</osm>
+""")
+    dst = tmp_path / "street.osm.pbf"
+    writer = osmium.SimpleWriter(osmium.io.File(str(dst), "pbf,pbf_compression=none"))
+    for obj in osmium.FileProcessor(str(src)):
+        if obj.is_node():
+            writer.add_node(obj)
+        elif obj.is_way():
+            writer.add_way(obj)
+    writer.close()
+    return dst
+
+
+def test_a_nul_byte_in_a_pbf_string_is_a_corrupt_file_not_a_segfault(tmp_path: Path) -> None:
+    """Found by mutation fuzzing: one byte of a tag string set to zero (an uncompressed PBF, or a
+    crafted zlib one: its checksum is right) made pyosmium crash the interpreter with a
+    segmentation fault (exit -11, no message) as read_osm read the node's tags; the file is
+    checked first and is a CorruptFileError naming the data block."""
+    import subprocess
+    import sys
+
+    good = _uncompressed_pbf(tmp_path, "Rue Xavier")
+    assert len(osm.read_osm(good).nodes) == 2
+    data = good.read_bytes()
+    assert data.count(b"Rue Xavier") == 1
+    bad = tmp_path / "bad.osm.pbf"
+    bad.write_bytes(data.replace(b"Rue Xavier", b"Rue \x00avier"))
+    code = ("import sys; from zebra_gis.osm import read_osm\n"
+            "try:\n    read_osm(sys.argv[1])\nexcept Exception as e:\n    print(type(e).__name__, e); sys.exit(3)")
+    res = subprocess.run([sys.executable, "-c", code, str(bad)], capture_output=True, text=True, timeout=300)
+    assert res.returncode == 3, (res.returncode, res.stdout, res.stderr)  # was -11 (SIGSEGV)
+    assert res.stdout.startswith("CorruptFileError cannot parse OSM file bad.osm.pbf: data block 1 holds a tag "
+                                 "string with a NUL byte"), res.stdout
+    assert osm.pbf_nul_string_block(bad) == 1 and osm.pbf_nul_string_block(good) is None
+
+
+def test_export_osm_reader_refuses_a_nul_byte_pbf_too(tmp_path: Path) -> None:
+    """export-osm reads the OSM file with its own pyosmium pass (versions, tags): the same NUL byte
+    crashed the interpreter there; it is the same CorruptFileError."""
+    import subprocess
+    import sys
+
+    good = _uncompressed_pbf(tmp_path, "Rue Xavier")
+    bad = tmp_path / "bad.osm.pbf"
+    bad.write_bytes(good.read_bytes().replace(b"Rue Xavier", b"Rue \x00avier"))
+    code = ("import sys; from zebra_gis.export.osm import read_road_ways\n"
+            "print(len(read_road_ways(sys.argv[2]).ways))\n"
+            "try:\n    read_road_ways(sys.argv[1])\nexcept Exception as e:\n    print(type(e).__name__, e); sys.exit(3)")
+    res = subprocess.run([sys.executable, "-c", code, str(bad), str(good)], capture_output=True, text=True,
+                         timeout=300)
+    assert res.returncode == 3, (res.returncode, res.stdout, res.stderr)  # was -11 (SIGSEGV)
+    first, second = res.stdout.splitlines()[:2]
+    assert first == "1"  # the good file's street
+    assert second.startswith("CorruptFileError cannot parse OSM file bad.osm.pbf: data block 1 holds a tag string "
+                             "with a NUL byte"), res.stdout

@@ -677,11 +677,12 @@ class Detector:
         self.metadata = md
         self.gsd = self.model.gsd
         name = self.model.path.name
-        self.score_threshold = _md_number(md, "score_threshold", 0.5, name)
+        self.score_threshold = _md_number(md, "score_threshold", 0.5, name, low=0.0, high=1.0)
         #: the score threshold for detections that both verifications (classifier and location
         #: check) follow, as in the pipeline's rule "both"; the plain threshold when not in the metadata
-        self.score_threshold_verified = _md_number(md, "score_threshold_verified", self.score_threshold, name)
-        self.mask_threshold = _md_number(md, "mask_threshold", 0.5, name)
+        self.score_threshold_verified = _md_number(md, "score_threshold_verified", self.score_threshold, name,
+                                                   low=0.0, high=1.0)
+        self.mask_threshold = _md_number(md, "mask_threshold", 0.5, name, low=0.0, high=1.0)
         self.min_area_m2 = _md_number(md, "min_area_m2", 1.0, name, low=0.0)
         self.stride = int(_md_number(md, "stride", 16, name, low=1.0, high=64.0))
         self.tile_size = int(tile_size or _md_number(md, "tile_size", 512, name, low=float(self.stride), high=8192.0))
@@ -836,7 +837,8 @@ def _md_number(md: dict[str, Any], key: str, default: float, name: str, *, low: 
                high: float | None = None) -> float:
     """``md[key]`` as a finite float (``default`` when absent); a :class:`ModelError` naming the
     model and the key when it is not a number, or outside [``low``, ``high``] (a model from a
-    stranger declaring a stride of 1e9 raised IndexError deep in the tiling)."""
+    stranger declaring a stride of 1e9 raised IndexError deep in the tiling; the probability
+    thresholds are bounded to [0, 1]: a mask_threshold of 7 gave no detection at all, silently)."""
     from zebra_gis.errors import ModelError
 
     value = md.get(key, default)
@@ -920,7 +922,7 @@ class Classifier:
             self.crop_size_m = self.input_size * self.gsd
         else:
             self.crop_size_m = _md_number(md, "crop_size_m", 0.0, name, low=0.0)
-        self.threshold = _md_number(md, "score_threshold", 0.5, name)
+        self.threshold = _md_number(md, "score_threshold", 0.5, name, low=0.0, high=1.0)
         self.batch_size = max(1, int(batch_size))
         self.tta = _check_tta(md.get("tta", 1), model=name) if tta is None else _check_tta(tta)
 

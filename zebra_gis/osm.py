@@ -651,10 +651,134 @@ def _bounds_note(path: Path) -> str:
         return ""
 
 
+def _varint(buf: bytes, i: int) -> tuple[int, int]:
+    """The protobuf varint at ``buf[i]`` and the index after it."""
+    value = shift = 0
+    while True:
+        b = buf[i]
+        i += 1
+        value |= (b & 0x7F) << shift
+        shift += 7
+        if b < 0x80:
+            return value, i
+
+
+def _pb_fields(buf: bytes) -> Iterator[tuple[int, int, Any]]:
+    """``(field, wire type, value)`` of a protobuf message: an int, or for wire type 2 the bytes."""
+    i = 0
+    while i < len(buf):
+        key, i = _varint(buf, i)
+        wire = key & 7
+        if wire == 0:
+            value, i = _varint(buf, i)
+        elif wire == 2:
+            n, i = _varint(buf, i)
+            value, i = buf[i:i + n], i + n
+        elif wire in (1, 5):
+            value, i = None, i + (8 if wire == 1 else 4)
+        else:
+            raise ValueError(f"protobuf wire type {wire}")
+        yield key >> 3, wire, value
+
+
+def pbf_nul_string_block(path: str | os.PathLike[str]) -> int | None:
+    """The number (from 1) of the first data block of a PBF file whose string table holds a string
+    with a NUL byte, else None.
+
+    pyosmium crashes the Python process (a segmentation fault, no exception) when it reads the tags
+    of an object using such a string: a single zero byte in a tag of an uncompressed file, or a
+    crafted but well-formed (checksummed) zlib file. Blobs compressed otherwise than zlib, lzma or
+    not at all, and files not parsed here (truncated, corrupt), give None: pyosmium reports those.
+
+    Parameters
+    ----------
+    path : str or Path
+        The ``.osm.pbf`` file.
+
+    Returns
+    -------
+    int or None
+        The block's number in the file (the header block is not counted), or None.
+    """
+    import lzma
+    import struct
+    import zlib
+
+    block = 0
+    try:
+        with open(path, "rb") as f:
+            while True:
+                head = f.read(4)
+                if len(head) < 4:
+                    return None
+                header = f.read(struct.unpack(">I", head)[0])
+                kind, size = b"", 0
+                for fld, wire, value in _pb_fields(header):
+                    if fld == 1 and wire == 2:
+                        kind = value
+                    elif fld == 3 and wire == 0:
+                        size = value
+                if size > 64 * 1024 * 1024:  # over the format's limit: pyosmium refuses it
+                    return None
+                blob = f.read(size)
+                if kind != b"OSMData":
+                    continue
+                block += 1
+                data = None
+                for fld, wire, value in _pb_fields(blob):
+                    if wire != 2:
+                        continue
+                    if fld == 1:
+                        data = value
+                    elif fld == 3:  # (at most the format's 32 MiB of a block: no decompression bomb)
+                        data = zlib.decompressobj().decompress(value, 64 * 1024 * 1024)
+                    elif fld == 4:
+                        data = lzma.LZMADecompressor().decompress(value, max_length=64 * 1024 * 1024)
+                if data is None:
+                    continue
+                for fld, wire, table in _pb_fields(data):
+                    if fld != 1 or wire != 2:
+                        continue
+                    # fast path: the first string is the empty one (0a 00); any other zero byte is
+                    # an empty string's length or a NUL inside a string: then look string by string
+                    if table.find(b"\x00", 2) >= 0 and any(
+                            b"\x00" in v for f2, w2, v in _pb_fields(table) if f2 == 1 and w2 == 2):
+                        return block
+                    break
+    except (OSError, ValueError, IndexError, struct.error, zlib.error, lzma.LZMAError):
+        return None
+
+
+def check_pbf_strings(path: str | os.PathLike[str]) -> None:
+    """Refuse a ``.pbf`` file that would crash pyosmium (see :func:`pbf_nul_string_block`).
+
+    Parameters
+    ----------
+    path : str or Path
+        The OSM file; other formats than ``.pbf`` are not looked at.
+
+    Raises
+    ------
+    CorruptFileError
+        A data block's string table holds a string with a NUL byte.
+    """
+    path = Path(path)
+    if not path.name.lower().endswith(".pbf"):
+        return
+    bad = pbf_nul_string_block(path)
+    if bad is not None:
+        raise CorruptFileError(
+            f"cannot parse OSM file {path.name}: data block {bad} holds a tag string with a NUL byte, which "
+            "no OSM data has (it would crash the reader); the file is corrupt or not made by an OSM tool, "
+            "download or export it again"
+        )
+
+
 def _parse_raw(path: Path) -> tuple[dict, dict, dict, dict]:
     """Read every node/way/relation with pyosmium (no repair)."""
     import osmium
 
+    check_pbf_strings(path)
     nodes: dict[int, tuple[float, float]] = {}
     node_tags: dict[int, dict[str, str]] = {}
     ways: dict[int, tuple[list[int], dict[str, str]]] = {}

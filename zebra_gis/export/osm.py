@@ -43,6 +43,7 @@ import shapely
 from shapely.geometry import LineString, Point
 
 from zebra_gis.errors import (
+    CorruptFileError,
     CRSError,
     EmptyAreaError,
     OSMError,
@@ -121,9 +122,10 @@ def read_road_ways(path: str | os.PathLike[str]) -> OsmWays:
     """
     import osmium
 
-    from zebra_gis.osm import check_osm_path, hidden_way
+    from zebra_gis.osm import check_osm_path, check_pbf_strings, hidden_way
 
     p = check_osm_path(path)
+    check_pbf_strings(p)  # (a NUL byte in a string crashes pyosmium's reader)
     out = OsmWays(name=p.name)
     node_all: dict[int, tuple[float, float, int, dict[str, str]]] = {}
     path_refs: set[int] = set()
@@ -647,6 +649,9 @@ def write_osm_review(
     sel = cr[verified & (cr["osm_status"] == "new")]
     near = cr["dist_to_osm_m"].astype(float) <= 5.0 if "dist_to_osm_m" in cr.columns else verified
     matched = cr[verified & (cr["osm_status"] == "mapped") & near] if mapped and "osm_match_id" in cr.columns else None
+    for part in (sel, matched):
+        if part is not None:
+            _check_points(gpkg, part)
     ways = read_road_ways(osm)
     header = _header(gpkg, kv, ways, synthetic=synthetic)
     xml, stats = osm_review_xml(sel, ways, mapped=matched, max_dist_m=max_dist_m, header=header)
@@ -662,6 +667,33 @@ def write_osm_review(
                      option="the review file")
     log.info("wrote %s: %s", out, stats)
     return stats
+
+
+def _check_points(gpkg: Path, crossings: gpd.GeoDataFrame) -> None:
+    """Raise :class:`CorruptFileError` when a crossing to export has no point (a NULL or empty geometry).
+
+    Parameters
+    ----------
+    gpkg : Path
+        The GeoPackage the crossings come from (named in the message).
+    crossings : geopandas.GeoDataFrame
+        The crossings to export (new ones, and mapped ones to mark).
+
+    Raises
+    ------
+    CorruptFileError
+        If any has a missing or empty geometry: a ``zebra-gis detect`` output has a point for every
+        crossing, so the layer was edited or damaged (shapely failed deep inside the export on it).
+    """
+    geoms = crossings.geometry
+    bad = crossings[geoms.isna() | geoms.is_empty]
+    if len(bad):
+        ids = ", ".join(str(v) for v in (bad["crossing_id"] if "crossing_id" in bad.columns else bad.index)[:5])
+        raise CorruptFileError(
+            f"the crossings layer of {gpkg.name} has {len(bad)} crossing(s) to export without a point geometry "
+            f"(crossing_id {ids}{', ...' if len(bad) > 5 else ''}); the layer was edited or is damaged: draw their "
+            "points again or delete those features, or run zebra-gis detect again"
+        )
 
 
 def review_summary(stats: dict[str, int], out: str | os.PathLike[str]) -> str:
