@@ -10,16 +10,22 @@ import sys
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
+import cv2
+import geopandas as gpd
 import numpy as np
+import pandas as pd
 import pytest
+import shapely
 from affine import Affine
 from hypothesis import HealthCheck, assume, example, given, settings
 from hypothesis import strategies as st
 from pyproj import Geod
 from shapely.affinity import rotate, scale, translate
-from shapely.geometry import Polygon, box
+from shapely.geometry import LineString, Point, Polygon, box
 
-from zebra_gis import detect, evaluate, geo, limits, osm, roads
+from zebra_gis import blocks, conflate, detect, evaluate, geo, limits, links, osm, roads, verify
+from zebra_gis.errors import OptionError, OutputError
+from zebra_gis.export import atomic
 from zebra_gis.export import osm as export_osm
 from zebra_gis.imagery import xyz
 from zebra_gis.imagery.chip import Chip
@@ -36,6 +42,9 @@ from zebra_gis.orientation import (
     image_angle_to_bearing,
     skew_to_road_deg,
 )
+from zebra_gis.synth.patches import _yolo_lines
+from zebra_gis.training import augment
+from zebra_gis.training import data as data_mod
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from benchmarks._crossing_patterns import random_spec, render_crossing  # noqa: E402
@@ -46,6 +55,8 @@ FAST = settings(derandomize=True, deadline=None, max_examples=200, suppress_heal
 MED = settings(derandomize=True, deadline=None, max_examples=100, suppress_health_check=[HealthCheck.too_slow])
 FEW = settings(derandomize=True, deadline=None, max_examples=50, suppress_health_check=[HealthCheck.too_slow])
 SLOW = settings(derandomize=True, deadline=None, max_examples=40, suppress_health_check=[HealthCheck.too_slow])
+TINY = settings(derandomize=True, deadline=None, max_examples=20, suppress_health_check=[HealthCheck.too_slow])
+SCENE = settings(derandomize=True, deadline=None, max_examples=12, suppress_health_check=[HealthCheck.too_slow])
 
 GEOD = Geod(ellps="WGS84")
 lons = st.floats(-180, 180, allow_nan=False)
@@ -984,3 +995,483 @@ def test_orientation_is_equivariant_under_flips_and_quarter_turns(angle, gsd, se
         img2, fp2, expect = np.ascontiguousarray(np.rot90(img)), np.column_stack([fp[:, 1], w - fp[:, 0]]), a - 90.0
     b = estimate_orientation(img2, gsd=gsd, footprint=Polygon(fp2)).stripe_angle_deg
     assert _udiff(b, expect) < 0.5
+
+
+# ============================================================================================
+# -> tests/test_evaluate.py  (continued: matching under reordering, extra false positives, AP of matches)
+# ============================================================================================
+
+# float rectangles (no integer-grid ties between IoUs or centre distances), pixel coordinates
+float_rects = st.tuples(st.floats(0, 80), st.floats(0, 80), st.floats(2, 25), st.floats(2, 25),
+                        st.floats(0, 180)).map(
+    lambda t: rotate(box(t[0], t[1], t[0] + t[2], t[1] + t[3]), t[4], origin="centroid"))
+
+
+def _distinct_scores(data, n: int) -> list[float]:
+    return data.draw(st.lists(st.floats(0, 1), min_size=n, max_size=n, unique=True))
+
+
+@settings(FEW, max_examples=30)
+@given(st.lists(float_rects, max_size=8), st.lists(float_rects, max_size=8, unique_by=lambda p: p.wkt), st.data())
+def test_match_detections_ignores_input_order_for_distinct_scores(preds, truths, data):
+    # distinct truths: two identical ones tie on IoU and centre distance, and either is the match
+    scores = _distinct_scores(data, len(preds))
+    m = evaluate.match_detections(preds, scores, truths, gsd=0.1)
+    pp = data.draw(st.permutations(range(len(preds))))
+    tt = data.draw(st.permutations(range(len(truths))))
+    m2 = evaluate.match_detections([preds[i] for i in pp], [scores[i] for i in pp], [truths[j] for j in tt], gsd=0.1)
+    # detection pp[k] is detection k of m2; truth tt[j] is truth j of m2
+    back = [tt[j] if j >= 0 else -1 for j in m2["match"]]
+    assert [back[pp.index(i)] for i in range(len(preds))] == list(m["match"])
+    assert (m2["n_tp"], m2["precision"], m2["recall"]) == (m["n_tp"], m["precision"], m["recall"])
+
+
+@FEW
+@given(st.lists(float_rects, max_size=8), st.lists(float_rects, max_size=8), st.data(), st.floats(-1, 2))
+def test_a_far_false_positive_never_raises_precision_or_recall(preds, truths, data, s):
+    scores = data.draw(st.lists(st.floats(0, 1), min_size=len(preds), max_size=len(preds)))
+    m = evaluate.match_detections(preds, scores, truths, gsd=0.1)
+    far = translate(box(0, 0, 10, 10), 5000, 5000)  # 500 m from every truth
+    k = data.draw(st.integers(0, len(preds)))
+    m2 = evaluate.match_detections(preds[:k] + [far] + preds[k:], scores[:k] + [s] + scores[k:], truths, gsd=0.1)
+    assert m2["recall"] == m["recall"] and m2["n_tp"] == m["n_tp"]
+    assert m2["precision"] <= m["precision"]
+    assert not m2["tp"][k] and list(np.delete(m2["match"], k)) == list(m["match"])
+
+
+@FEW
+@given(st.lists(float_rects, min_size=1, max_size=8), st.data())
+def test_average_precision_of_matched_detections(truths, data):
+    # perfect detections (the truths themselves, any distinct scores): AP@0.5 is 1
+    scores = _distinct_scores(data, len(truths))
+    iou05 = evaluate.match_detections(truths, scores, truths, gsd=0.1, iou_threshold=0.5, center_tol_m=0.0)
+    # self-matching can still pair a truth with an overlapping twin of IoU >= 0.5; all are TPs anyway
+    assert iou05["n_tp"] == len(truths)
+    assert evaluate.average_precision(scores, iou05["tp"], len(truths)) == pytest.approx(1.0)
+    # add false positives far away; AP in [0, 1], and removing the lowest-scored FP never lowers it
+    n_fp = data.draw(st.integers(1, 5))
+    fps = [translate(box(0, 0, 5, 5), 3000 + 20 * i, 3000) for i in range(n_fp)]
+    fs = data.draw(st.lists(st.floats(0, 1), min_size=n_fp, max_size=n_fp))
+    allp, alls = list(truths) + fps, list(scores) + fs
+    m = evaluate.match_detections(allp, alls, truths, gsd=0.1, iou_threshold=0.5, center_tol_m=0.0)
+    ap = evaluate.average_precision(alls, m["tp"], len(truths))
+    assert 0.0 <= ap <= 1.0 + 1e-12
+    fp_idx = [i for i in range(len(allp)) if not m["tp"][i]]
+    low = min(fp_idx, key=lambda i: (alls[i], -i))  # the last among equal lowest scores (ties: input order)
+    keep = [i for i in range(len(allp)) if i != low]
+    ap2 = evaluate.average_precision([alls[i] for i in keep], m["tp"][keep], len(truths))
+    assert ap2 >= ap - 1e-12
+
+
+# ============================================================================================
+# -> tests/test_detect.py  (continued: NMS overlap bound and order invariance; tiled probability)
+# ============================================================================================
+
+
+@FEW
+@given(st.lists(float_rects, max_size=12), st.data(), st.floats(0.05, 0.9), st.floats(0.3, 1.0))
+def test_polygon_nms_survivors_never_clash_and_ignore_input_order(polys, data, thr, cont):
+    scores = np.array(_distinct_scores(data, len(polys)))
+    keep = detect.polygon_nms(polys, scores, iou_threshold=thr, containment=cont)
+    for a in range(len(keep)):
+        for b in range(a + 1, len(keep)):
+            pa, pb = polys[keep[a]], polys[keep[b]]
+            inter = pa.intersection(pb).area
+            assert inter / (pa.area + pb.area - inter) < thr
+            assert inter / min(pa.area, pb.area) < cont
+    perm = data.draw(st.permutations(range(len(polys))))
+    keep2 = detect.polygon_nms([polys[i] for i in perm], scores[perm], iou_threshold=thr, containment=cont)
+    assert [perm[i] for i in keep2] == keep
+
+
+class _RedModel:
+    """A stand-in for the ONNX detector: probability = red channel / 255, pixel by pixel."""
+
+    def run(self, batch: np.ndarray) -> np.ndarray:
+        return (batch[:, :1] / 255.0).astype(np.float32)
+
+
+def _fake_detector(*, tile: int, single: int, overlap: int, tta: int = 1) -> detect.Detector:
+    d = object.__new__(detect.Detector)
+    d.model, d.metadata, d.gsd = _RedModel(), {}, 0.125
+    d.score_threshold = d.score_threshold_verified = d.mask_threshold = 0.5
+    d.min_area_m2, d.stride = 0.25, 16
+    d.tile_size, d.single_tile_max, d.overlap, d.batch_size, d.tta = tile, single, overlap, 3, tta
+    return d
+
+
+@TINY
+@given(st.integers(100, 700), st.integers(100, 700),
+       st.lists(st.tuples(st.floats(0, 1), st.floats(0, 1), st.integers(6, 40), st.integers(6, 40),
+                          st.floats(0, 180)), min_size=1, max_size=6),
+       st.sampled_from([(128, 32), (160, 64), (256, 64), (256, 0)]), st.sampled_from([1, 8]))
+def test_tiled_detection_finds_the_footprints_of_one_pass(w, h, shapes, tiling, tta):
+    img = np.zeros((h, w, 3), np.uint8)
+    for fx, fy, bw, bh, ang in shapes:
+        cx, cy = 20 + fx * (w - 40), 20 + fy * (h - 40)
+        pts = cv2.boxPoints(((cx, cy), (bw, bh), ang)).astype(np.int32)
+        cv2.fillPoly(img, [pts], (255, 0, 0))
+    one = _fake_detector(tile=1024, single=1024, overlap=64).detect_chip(img, gsd=0.125)
+    tile, overlap = tiling
+    tiled = _fake_detector(tile=tile, single=tile, overlap=overlap, tta=tta).detect_chip(img, gsd=0.125)
+    assert len(tiled) == len(one) >= 1
+    key = lambda d: (round(d.center_px[0], 3), round(d.center_px[1], 3))  # noqa: E731
+    for a, b in zip(sorted(one, key=key), sorted(tiled, key=key), strict=True):
+        assert Polygon(a.polygon_px).symmetric_difference(Polygon(b.polygon_px)).area < 1e-3
+        assert a.score == pytest.approx(b.score, abs=1e-5) and a.area_m2 == b.area_m2
+
+
+@TINY
+@given(st.sampled_from([64, 128, 192]), st.integers(-80, 260), st.integers(130, 300), st.integers(130, 300))
+@example(128, -16, 300, 300)  # a probability map of -2.8e7 (gaps between tiles, negative weights) before
+@example(128, 128, 300, 300)  # ValueError: range() arg 3 must not be zero before
+def test_tile_overlap_is_checked_and_every_pixel_is_covered(tile, overlap, w, h):
+    if not 0 <= overlap < tile:
+        with pytest.raises(OptionError, match="overlap"):
+            detect.Detector.from_package(threads=1, tile_size=tile, overlap=overlap)
+        return
+    assert detect.Detector.from_package(threads=1, tile_size=tile, overlap=overlap).overlap == overlap
+    red = np.full((h, w, 3), 255, np.uint8)
+    p = _fake_detector(tile=tile, single=tile, overlap=overlap).probability(red)
+    assert p.shape == (h, w) and np.allclose(p, 1.0, atol=1e-5)
+
+
+# ============================================================================================
+# -> tests/test_conflate.py
+# ============================================================================================
+
+UTM = "EPSG:32633"
+UX, UY = 500_000.0, 5_800_000.0
+scene_pts = st.lists(st.tuples(st.floats(0, 60), st.floats(0, 60), st.floats(0, 179.9)), max_size=8)
+
+
+def _points(rows, column: str) -> gpd.GeoDataFrame:
+    return gpd.GeoDataFrame({column: [b for _, _, b in rows]}, geometry=[Point(UX + x, UY + y) for x, y, _ in rows],
+                            crs=UTM)
+
+
+@TINY
+@given(scene_pts, scene_pts, st.floats(0, 8), st.floats(0, 10), st.floats(0, 90), st.data())
+def test_conflation_rule_and_row_order(dets, osms, near, extra, tol, data):
+    det = _points(dets, "crossing_bearing_deg")
+    osm = _points(osms, "bearing_deg").assign(osm_id=np.arange(100, 100 + len(osms)))
+    far = near + extra
+    d, o = conflate.conflate_with_osm(det, osm, near_m=near, far_m=far, bearing_tol_deg=tol)
+    dist = np.array([[math.hypot(a[0] - b[0], a[1] - b[1]) for b in osms] for a in dets]).reshape(len(dets), len(osms))
+    for i in range(len(dets)):
+        mapped = d["osm_status"].iloc[i] == "mapped"
+        j = int(d["osm_match_id"].iloc[i]) - 100
+        assert mapped == (j >= 0)
+        if mapped:  # the rule: within near_m, or within far_m with agreeing bearings
+            agree = geo.angle_diff_undirected(dets[i][2], osms[j][2]) <= tol
+            assert dist[i, j] <= near + 1e-9 or (dist[i, j] <= far + 1e-9 and agree)
+        if len(osms) and dist[i].min() < near - 1e-9:  # a crossing within near_m: never "new"
+            assert mapped
+    counts = np.bincount([int(v) - 100 for v in d["osm_match_id"] if v >= 0], minlength=len(osms))
+    assert list(o["match_count"]) == list(counts) and list(o["seen"]) == list(counts > 0)
+    # row order of either input changes nothing but the order (no ties: with two pairs at the same
+    # distance, either optimal assignment may come out)
+    ds = np.sort(dist.ravel())
+    assume(len(ds) < 2 or np.diff(ds).min() > 1e-6)
+    pd_, po = data.draw(st.permutations(range(len(dets)))), data.draw(st.permutations(range(len(osms))))
+    d2, o2 = conflate.conflate_with_osm(det.iloc[pd_], osm.iloc[po], near_m=near, far_m=far, bearing_tol_deg=tol)
+    assert (d2.sort_index()["osm_match_id"] == d["osm_match_id"]).all()
+    assert (o2.sort_index()["match_count"] == o["match_count"]).all()
+
+
+# ============================================================================================
+# -> tests/test_blocks.py and tests/test_verify.py  (a jittered street grid in UTM metres)
+# ============================================================================================
+
+
+def _grid_roads(nx_: int, ny: int, jit: list[float], widths: list[float], rev: bool = False) -> gpd.GeoDataFrame:
+    """A street grid: nx_ north-south and ny east-west streets ~50 m apart, ends jittered."""
+    lines, ws = [], []
+    for k in range(nx_):
+        x = UX + 50.0 * k + jit[k % len(jit)]
+        lines.append(LineString([(x, UY - 20), (x + jit[(k + 1) % len(jit)], UY + 50.0 * (ny - 1) + 20)]))
+    for k in range(ny):
+        y = UY + 50.0 * k + jit[(k + 2) % len(jit)]
+        lines.append(LineString([(UX - 20, y), (UX + 50.0 * (nx_ - 1) + 20, y + jit[(k + 3) % len(jit)])]))
+    ws = [widths[k % len(widths)] for k in range(len(lines))]
+    if rev:
+        lines = [LineString(list(g.coords)[::-1]) for g in lines]
+    return gpd.GeoDataFrame({"highway": ["residential"] * len(lines), "width_m": ws, "edge_id": range(len(lines))},
+                            geometry=lines, crs=UTM)
+
+
+grids = st.tuples(st.integers(2, 4), st.integers(2, 4), st.lists(st.floats(-6, 6), min_size=1, max_size=5),
+                  st.lists(st.floats(3, 14), min_size=1, max_size=3))
+
+
+@SCENE
+@given(grids, st.data())
+def test_blocks_are_disjoint_off_the_carriageway_and_ignore_road_order(g, data):
+    roads = _grid_roads(*g)
+    b = blocks.blocks_from_roads(roads)
+    geoms = list(b.geometry)
+    assert len(geoms) == (g[0] - 1) * (g[1] - 1)
+    for i in range(len(geoms)):
+        for j in range(i + 1, len(geoms)):
+            assert geoms[i].intersection(geoms[j]).area < 1e-6
+    hull = roads.geometry.union_all().convex_hull
+    assert b.area.sum() <= hull.area + 1e-6
+    assert shapely.union_all(geoms).intersection(blocks.carriageway(roads)).area < 1e-6
+    perm = data.draw(st.permutations(range(len(roads))))
+    b2 = blocks.blocks_from_roads(roads.iloc[perm])
+    assert np.allclose(sorted(b2["area_m2"]), sorted(b["area_m2"]))
+
+
+def _verified(roads, blks, pts, **kw):
+    res = verify.verify_location(pts, blocks=blks, roads=roads, **kw)
+    return res[["loc_valid", "loc_rule", "n_blocks_near", "on_street"]].reset_index(drop=True)
+
+
+def _transform_gdf(gdf, f):
+    return gdf.set_geometry(gdf.geometry.apply(f))
+
+
+@SCENE
+@given(grids, st.lists(st.tuples(st.floats(-15, 165), st.floats(-15, 165)), min_size=1, max_size=6),
+       st.floats(-300, 300), st.floats(-300, 300), st.floats(0, 360), st.data())
+def test_location_check_invariances(g, xy, dx, dy, theta, data):
+    roads = _grid_roads(*g)
+    blks = blocks.blocks_from_roads(roads)
+    pts = gpd.GeoDataFrame(geometry=[Point(UX + x, UY + y) for x, y in xy], crs=UTM)
+    base = _verified(roads, blks, pts)
+    # block order
+    perm = data.draw(st.permutations(range(len(blks))))
+    pd.testing.assert_frame_equal(_verified(roads, blks.iloc[perm], pts), base)
+    # line directions
+    pd.testing.assert_frame_equal(_verified(_grid_roads(*g, rev=True), blks, pts), base)
+    # the whole scene moved and turned (metres in the same UTM zone)
+    c = (UX + 75.0, UY + 75.0)
+
+    def f(geom):
+        return translate(rotate(geom, theta, origin=c), dx, dy)
+
+    moved = _verified(_transform_gdf(roads, f), _transform_gdf(blks, f), _transform_gdf(pts, f))
+    pd.testing.assert_frame_equal(moved, base)
+
+
+# ============================================================================================
+# -> tests/test_training.py  (augmentation moves image and labels together; YOLO-seg labels round trip)
+# ============================================================================================
+
+
+def _turn(theta_deg: float, flip: bool, center: tuple[float, float], out: int) -> np.ndarray:
+    """The matrix of geometric_matrix for a given rotation, flip and scale 1."""
+    cfg = augment.AugmentConfig(rotate=True, flip=True, scale=0.0)
+
+    class _Fixed:  # what geometric_matrix draws: the angle (0-360), then the flip coin
+        def uniform(self, lo, hi):
+            return theta_deg
+
+        def random(self):
+            return 0.0 if flip else 1.0
+
+    return augment.geometric_matrix(_Fixed(), center, out, cfg)
+
+
+@FEW
+@given(st.integers(0, 3), st.booleans(), st.integers(8, 40), st.integers(8, 40), st.data())
+def test_quarter_turns_and_flips_move_labels_with_their_pixels(k, flip, w, h, data):
+    # a quarter turn or a flip about the image centre maps pixels exactly: image and labels
+    # transformed together still agree pixel for pixel
+    n = max(w, h)
+    img = np.zeros((n, n, 3), np.uint8)
+    x0, y0 = data.draw(st.integers(0, n - 4)), data.draw(st.integers(0, n - 4))
+    x1, y1 = data.draw(st.integers(x0 + 2, n)), data.draw(st.integers(y0 + 2, n))
+    poly = np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]], float)
+    mask = data_mod.rasterise([poly], (n, n))
+    img[mask > 0] = 255
+    m = _turn(90.0 * k, flip, (n / 2, n / 2), n)
+    out_img, out_mask = augment.warp_sample(img, mask, m, n)
+    moved = data_mod.rasterise([augment.transform_points(poly, m)], (n, n))
+    assert np.array_equal(out_mask, moved) and np.array_equal(out_img[..., 0], moved)
+
+
+@FEW
+@given(st.floats(0, 360), st.booleans(), st.floats(0.8, 1.25), st.integers(12, 40), st.integers(12, 40),
+       st.floats(0, 180))
+def test_any_rotation_keeps_each_label_on_its_painted_pixels(theta, flip, s, bw, bh, ang):
+    n, out = 128, 96
+    cx, cy = 64.0, 64.0
+    poly = cv2.boxPoints(((cx, cy), (bw, bh), ang)).astype(float)
+    mask = data_mod.rasterise([poly], (n, n))
+    img = np.zeros((n, n, 3), np.uint8)
+    img[mask > 0] = (255, 255, 255)
+    m = _turn(theta, flip, (cx, cy), out)
+    m[:, :2] *= s
+    m[:, 2] = out / 2 - m[:, :2] @ np.array([cx, cy])
+    out_img, _ = augment.warp_sample(img, None, m, out)
+    lab = augment.transform_points(poly, m)
+    inside = data_mod.rasterise([lab], (out, out)) > 0
+    painted = out_img[..., 0] > 127
+    # they differ at most along the label's outline (bilinear edges), by under a pixel per outline pixel
+    assert (inside ^ painted).sum() <= Polygon(lab).length + 4
+    # the label's centre lands on painted pixels
+    c = lab.mean(axis=0)
+    assert painted[int(c[1]), int(c[0])]
+
+
+@settings(FEW, max_examples=30)
+@given(st.lists(st.tuples(st.floats(-8, 40), st.floats(-8, 40)), min_size=3, max_size=7),
+       st.integers(0, 30), st.integers(0, 30), st.integers(1, 12), st.integers(1, 12))
+@example([(0.0, 0.0), (2.0, 0.0), (2.0, 2.0), (0.0, 2.0)], 0, 0, 2, 2)  # filled 9 pixels before (cv2.fillPoly)
+def test_rasterise_fills_the_pixels_whose_centre_is_inside(pts, x0, y0, bw, bh):
+    # a box on the pixel grid fills exactly its pixels (a 2 x 2 square filled 3 x 3 with cv2.fillPoly)
+    grid_box = np.array([[x0, y0], [x0 + bw, y0], [x0 + bw, y0 + bh], [x0, y0 + bh]], float)
+    assert (data_mod.rasterise([grid_box], (32, 32)) > 0).sum() == min(bw, 32 - x0) * min(bh, 32 - y0)
+    # any polygon: the pixels whose centre it contains (away from its outline, where the rule decides)
+    p = np.array(pts)
+    poly = Polygon(p)
+    assume(poly.is_valid and poly.area > 1)
+    m = data_mod.rasterise([p], (32, 32)) > 0
+    yy, xx = np.mgrid[0:32, 0:32] + 0.5
+    inside = shapely.contains_xy(poly, xx, yy)
+    far = shapely.distance(poly.boundary, shapely.points(xx, yy)) > 1e-9
+    assert np.array_equal(m[far], inside[far])
+
+
+yolo_polys = st.lists(st.tuples(st.integers(0, 3), st.lists(st.tuples(st.floats(0, 256), st.floats(0, 256)),
+                                                             min_size=3, max_size=8)), max_size=6)
+
+
+@FEW
+@given(yolo_polys, st.sampled_from([64, 256, 1000]))
+def test_yolo_seg_labels_round_trip(tmp_path_factory, labels, size):
+    labels = [(c, np.array(p) * size / 256.0) for c, p in labels]
+    path = tmp_path_factory.mktemp("yolo") / "a.txt"
+    path.write_text("\n".join(_yolo_lines(labels, size)) + "\n", encoding="utf-8")
+    back = data_mod.read_yolo_labels(path, size, size)
+    assert [c for c, _ in back] == [c for c, _ in labels]
+    for (_, a), (_, b) in zip(labels, back, strict=True):
+        assert np.abs(a - b).max() <= 5e-7 * size + 1e-9
+
+
+# ============================================================================================
+# -> tests/test_atomic.py  (a failing writer never leaves the target half-written)
+# ============================================================================================
+
+_FAILURES = [OSError("disk full"), RuntimeError("torch"), ValueError("bug"), KeyboardInterrupt()]
+
+
+def _files(folder: Path) -> dict[str, bytes]:
+    return {p.name: p.read_bytes() for p in folder.iterdir()}
+
+
+@FEW
+@given(st.one_of(st.none(), st.binary(max_size=64)), st.binary(max_size=64), st.integers(0, 64),
+       st.sampled_from(range(len(_FAILURES))), st.booleans())
+def test_write_atomically_never_leaves_a_half_written_target(tmp_path_factory, old, new, cut, fail, fails):
+    folder = tmp_path_factory.mktemp("atomic")
+    target = folder / "out.json"
+    if old is not None:
+        target.write_bytes(old)
+    before = _files(folder)
+    exc = _FAILURES[fail]
+
+    def write(tmp: Path) -> None:
+        tmp.write_bytes(new[:cut])
+        if fails:
+            raise exc
+        tmp.write_bytes(new)
+
+    if not fails:
+        atomic.write_atomically(target, write)
+        assert _files(folder) == {"out.json": new}
+        return
+    with pytest.raises(OutputError if isinstance(exc, OSError) else type(exc)):
+        atomic.write_atomically(target, write, errors=(OSError,))
+    assert _files(folder) == before
+
+
+@FEW
+@given(st.lists(st.tuples(st.one_of(st.none(), st.binary(max_size=16)), st.binary(max_size=16)), min_size=1,
+                max_size=4), st.integers(0, 4), st.sampled_from(range(len(_FAILURES))), st.booleans())
+def test_write_together_and_write_both_are_all_or_nothing(tmp_path_factory, files, at, fail, sidecar):
+    # file ``at`` fails (none when at == len(files)); its writer may leave a -journal beside its temporary
+    folder = tmp_path_factory.mktemp("together")
+    paths = [folder / f"f{k}.gpkg" for k in range(len(files))]
+    for p, (old, _) in zip(paths, files, strict=True):
+        if old is not None:
+            p.write_bytes(old)
+    before = _files(folder)
+    exc = _FAILURES[fail]
+
+    def writer(k: int):
+        def write(tmp: Path) -> None:
+            tmp.write_bytes(files[k][1][:3])
+            if sidecar:
+                Path(str(tmp) + "-journal").write_bytes(b"j")
+            if k == at:
+                raise exc
+            tmp.write_bytes(files[k][1])
+            if sidecar:
+                Path(str(tmp) + "-journal").unlink()
+        return write
+
+    outputs = [(p, writer(k), (OSError,)) for k, p in enumerate(paths)]
+    if at >= len(files):
+        atomic.write_together(outputs, folder=folder)
+        assert _files(folder) == {p.name: new for p, (_, new) in zip(paths, files, strict=True)}
+    else:
+        with pytest.raises(OutputError if isinstance(exc, OSError) else type(exc)):
+            atomic.write_together(outputs, folder=folder)
+        assert _files(folder) == before
+    if len(files) >= 2:  # the pair: second staged, then first written (atomically), then second moved
+        folder2 = tmp_path_factory.mktemp("both")
+        first, second = folder2 / "a.gpkg", folder2 / "b.graphml"
+        first.write_bytes(b"old a")
+        second.write_bytes(b"old b")
+        fail_first = at == 0
+
+        def write_first() -> str:
+            if fail_first:
+                raise exc
+            first.write_bytes(b"new a")
+            return "done"
+
+        def write_second(tmp: Path) -> None:
+            tmp.write_bytes(b"half")
+            if at == 1:
+                raise exc
+            tmp.write_bytes(b"new b")
+
+        if at not in (0, 1):
+            assert atomic.write_both(first, write_first, second, write_second) == "done"
+            assert _files(folder2) == {"a.gpkg": b"new a", "b.graphml": b"new b"}
+        else:
+            with pytest.raises(OutputError if (isinstance(exc, OSError) and at == 1) else type(exc)):
+                atomic.write_both(first, write_first, second, write_second)
+            assert _files(folder2) == {"a.gpkg": b"old a", "b.graphml": b"old b"}
+
+
+@SCENE
+@given(grids, st.lists(st.tuples(st.floats(0, 150), st.floats(0, 150)), min_size=1, max_size=6),
+       st.floats(-300, 300), st.floats(-300, 300), st.data())
+def test_links_ignore_block_order_and_move_with_the_scene(g, xy, dx, dy, data):
+    roads = _grid_roads(*g)
+    blks = blocks.blocks_from_roads(roads)
+    pts = gpd.GeoDataFrame(geometry=[Point(UX + x, UY + y) for x, y in xy], crs=UTM)
+    res = verify.verify_location(pts, blocks=blks, roads=roads)
+    res["crossing_bearing_deg"] = np.nan  # no bearing: each end is its block's nearest kerb point
+
+    def lengths(crossings, b):
+        ln = links.links_from_crossings(crossings, b)
+        return ln[["crossing_id", "block_a", "block_b", "ends_on_kerb"]].reset_index(drop=True), ln.length_m.to_numpy()
+
+    base, base_len = lengths(res, blks)
+    perm = data.draw(st.permutations(range(len(blks))))
+    t, t_len = lengths(res, blks.iloc[perm])
+    pd.testing.assert_frame_equal(t, base)
+    assert np.allclose(t_len, base_len)
+
+    def f(geom):
+        return translate(geom, dx, dy)
+
+    t, t_len = lengths(_transform_gdf(res, f), _transform_gdf(blks, f))
+    pd.testing.assert_frame_equal(t, base)
+    assert np.allclose(t_len, base_len, atol=1e-6)
+    assert np.all(base_len >= 0)

@@ -652,7 +652,7 @@ class Detector:
         0.125 m detector, so a 72 m intersection chip is one forward pass, not four) runs whole;
         passing ``tile_size`` sets both.
     overlap : int
-        Tile overlap in model pixels.
+        Tile overlap in model pixels, at least 0 and less than the tile size.
     batch_size : int
         Tiles per onnxruntime call.
     tta : int, optional
@@ -668,6 +668,9 @@ class Detector:
         If it is not a loadable ONNX model, not a detector (a crossing classifier, say: told by its
         metadata ``task``, ``architecture``, ``classes`` and by its graph's fixed input size), or
         its metadata lacks keys or holds values the post-processing cannot use.
+    OptionError
+        If ``tile_size`` is smaller than the model's stride, or ``overlap`` is negative or not less
+        than the tile size.
     """
 
     def __init__(self, path: str | os.PathLike, *, threads: int = 2, tile_size: int | None = None,
@@ -693,7 +696,10 @@ class Detector:
         single = self.tile_size if tile_size else int(_md_number(md, "single_tile_max", self.tile_size, name, low=1.0,
                                                                  high=16384.0))
         self.single_tile_max = max(self.tile_size, single - single % self.stride)
-        self.overlap = int(overlap)
+        # 0 <= overlap < tile: a negative one left gaps between the tiles with negative blending weights
+        # (a probability map of -2.8e7 where a red image should give 1), one of a tile or more a raw
+        # ValueError / IndexError in the tiling
+        self.overlap = check_number("overlap", overlap, low=0, high=self.tile_size, high_open=True, integer=True)
         self.batch_size = max(1, int(batch_size))
         self.tta = _check_tta(md.get("tta", 1), model=name) if tta is None else _check_tta(tta)
 

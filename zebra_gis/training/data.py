@@ -214,7 +214,10 @@ def check_crossing_labels(label_paths: list[Path], crossing_class: int, *, where
 
 
 def rasterise(polys: list[np.ndarray], shape: tuple[int, int]) -> np.ndarray:
-    """Fill polygons (pixel corner coordinates) into a uint8 0/255 mask (sub-pixel accurate).
+    """Fill polygons (pixel corner coordinates) into a uint8 0/255 mask: the pixels whose centre
+    lies inside (even-odd rule; a centre on a left or top edge is inside, on a right or bottom
+    edge outside, so polygons sharing an edge fill each pixel once and an ``a × b`` pixel box on
+    the grid fills ``a × b`` pixels).
 
     Parameters
     ----------
@@ -227,12 +230,43 @@ def rasterise(polys: list[np.ndarray], shape: tuple[int, int]) -> np.ndarray:
     -------
     numpy.ndarray
         uint8 mask of ``shape``, 255 inside any polygon, else 0.
+
+    Notes
+    -----
+    ``cv2.fillPoly`` (used before) rounds the vertices to the nearest pixel and fills the
+    boundary pixels too: every label grew by about half a pixel all round (a 2 × 2 pixel square
+    filled 3 × 3 pixels; +15 % area for 5–30 pixel boxes).
     """
-    m = np.zeros(shape, np.uint8)
-    if polys:
-        shift = 4
-        pts = [np.round((p - 0.5) * (1 << shift)).astype(np.int32) for p in polys]
-        cv2.fillPoly(m, pts, 255, lineType=cv2.LINE_8, shift=shift)
+    h, w = shape
+    m = np.zeros((h, w), np.uint8)
+    for p in polys:
+        p = np.asarray(p, float).reshape(-1, 2)
+        if len(p) < 3 or not np.isfinite(p).all():
+            continue
+        r0 = max(int(math.floor(p[:, 1].min() - 0.5)), 0)
+        r1 = min(int(math.ceil(p[:, 1].max() - 0.5)), h - 1)
+        if r1 < r0:
+            continue
+        yc = np.arange(r0, r1 + 1, dtype=float)[:, None] + 0.5  # row centres
+        a, b = p, np.roll(p, -1, axis=0)  # edges a -> b
+        cross = (a[:, 1] <= yc) != (b[:, 1] <= yc)  # (rows, edges): half-open in y
+        dy = np.where(b[:, 1] != a[:, 1], b[:, 1] - a[:, 1], 1.0)
+        xi = np.where(cross, a[:, 0] + (yc - a[:, 1]) * (b[:, 0] - a[:, 0]) / dy, np.inf)
+        xi.sort(axis=1)
+        k = int(cross.sum(axis=1).max())
+        q0 = max(int(math.floor(p[:, 0].min() - 0.5)), 0)  # the columns of the polygon's bounding box
+        q1 = min(int(math.ceil(p[:, 0].max() + 0.5)), w)
+        if q1 <= q0:
+            continue
+        diff = np.zeros((r1 - r0 + 1, q1 - q0 + 1), np.int32)
+        for j in range(0, k - 1, 2):  # spans [x_j, x_j+1) of each row: pixel c when x_j <= c + 0.5 < x_j+1
+            xa, xb = xi[:, j], xi[:, j + 1]
+            rows = np.flatnonzero(np.isfinite(xb))
+            c0 = np.clip(np.ceil(xa[rows] - 0.5), q0, q1).astype(np.int64) - q0
+            c1 = np.clip(np.ceil(xb[rows] - 0.5), q0, q1).astype(np.int64) - q0
+            np.add.at(diff, (rows, c0), 1)
+            np.add.at(diff, (rows, c1), -1)
+        m[r0:r1 + 1, q0:q1][np.cumsum(diff[:, :-1], axis=1) > 0] = 255
     return m
 
 
@@ -266,6 +300,9 @@ def separation_map(pos: list[np.ndarray], neg: list[np.ndarray], shape: tuple[in
     d = np.empty((len(masks), h, w), np.float32)
     for k, inside in enumerate(masks):
         d[k] = cv2.distanceTransform((inside == 0).astype(np.uint8), cv2.DIST_L2, 3)
+    # the distance transform runs from pixel centre to the nearest inside pixel's centre: half a
+    # pixel farther than the object's edge
+    d = np.maximum(d - 0.5, 0.0)
     d.partition(1, axis=0)
     dd = (d[0] + d[1]) * float(gsd)
     term = np.exp(-(dd ** 2) / (2.0 * float(sigma_m) ** 2))
