@@ -460,3 +460,54 @@ def test_detect_image_unknown_orientation_method_is_refused():
 
     with pytest.raises(OptionError, match="unknown orientation method 'bogus'; use one of default, linescan"):
         detect_image(np.zeros((64, 64, 3), np.uint8), gsd=0.1, orientation_method="bogus")
+
+
+# --- cases found by mutation testing (round 3) ---
+
+
+def test_boxes_map_back_per_axis_and_measure_at_the_model_gsd():
+    """Model-pixel boxes go back to input pixels by ``x / sx`` and ``y / sy`` (the two differ when
+    the resampled sides round differently); the area is measured, and the least area applied, at
+    the model's GSD (0.1 m), whatever the input's."""
+    det = Detector.from_package()
+    assert det.gsd == 0.1 and det.min_area_m2 == 2.0
+    prob = np.zeros((80, 120), np.float32)
+    prob[20:40, 30:90] = 0.9  # 20 x 60 model px = 12 m²
+    prob[50:60, 0:30] = 0.8  # 10 x 30 model px = 3 m²: above the 2 m² least area
+    prob[62:70, 100:110] = 0.8  # 0.8 m²: below it
+    dets = det._boxes(prob, 0.5, 0.25, 0.05, 0.0, None)
+    assert len(dets) == 2
+    big, small = dets
+    np.testing.assert_allclose(big.polygon_px.min(axis=0), [60.0, 80.0], atol=1e-6)
+    np.testing.assert_allclose(big.polygon_px.max(axis=0), [180.0, 160.0], atol=1e-6)
+    assert big.center_px == pytest.approx((120.0, 120.0))
+    assert big.area_m2 == pytest.approx(12.0) and small.area_m2 == pytest.approx(3.0)
+    assert big.score == pytest.approx(0.9) and small.score == pytest.approx(0.8)
+
+
+def test_tta_views_are_the_eight_symmetries_each_undone_by_its_inverse():
+    """Each TTA view (forward on the ``(H, W, 3)`` tile, inverse on the ``(H, W)`` map) maps the
+    map back onto the tile's pixels; the eight views are the eight distinct symmetries of the square."""
+    from zebra_gis.detect import _FLIPS
+
+    img = np.arange(5 * 7 * 3, dtype=np.float32).reshape(5, 7, 3)
+    assert len(_FLIPS) == 8
+    seen = set()
+    for fwd, inv in _FLIPS:
+        view = fwd(img)
+        np.testing.assert_array_equal(inv(view[..., 0]), img[..., 0])
+        seen.add(view[..., 0].tobytes() + bytes(view.shape[:2]))
+    assert len(seen) == 8
+
+
+def test_classifier_batches_keep_the_crops_in_order():
+    """Scores of crops run in batches of two are those of each crop run alone, in the input order."""
+    from zebra_gis.detect import Classifier
+
+    cls = Classifier.from_package(tta=1, batch_size=2)
+    rng = np.random.default_rng(3)
+    s = cls.input_size
+    crops = np.stack([np.clip(rng.normal(60 + 40 * i, 25, (s, s, 3)), 0, 255).astype(np.uint8) for i in range(5)])
+    alone = np.array([cls.predict_crops(crops[i:i + 1])[0] for i in range(5)])
+    assert np.ptp(alone) > 1e-4  # distinct crops, distinct scores
+    np.testing.assert_allclose(cls.predict_crops(crops), alone, atol=1e-6)

@@ -915,3 +915,59 @@ def test_near_axis_check_sees_the_renderers_half_pixel_steps():
     renderer's at < 0.15 m/px, edges in steps of 1/2 px) are off by 0.24-0.52 deg."""
     errs = _near_axis_errors(2)
     assert errs.min() >= 0.2 and errs.max() >= 0.45, errs
+
+
+# --- cases found by mutation testing (round 3) ---
+
+
+def test_default_estimator_measures_the_band_along_and_across():
+    """Width (along the stripes) and length (along the band: the kerb-to-kerb length over
+    cos(skew) on a diagonal crossing) within 0.15 m; the period within 1 cm."""
+    spec = CrossingSpec(stripe_angle_deg=63.0, gsd=0.08, n_stripes=8, stripe_width_m=0.5,
+                        gap_m=0.6, stripe_length_m=4.0, size_m=14.0)
+    img, info = render_crossing(spec, "clean", seed=3)
+    res = estimate_orientation(img, gsd=spec.gsd, footprint=info["footprint_px"])
+    assert res.crossing_width_m == pytest.approx(4.0, abs=0.15)
+    assert res.crossing_length_m == pytest.approx(8.2, abs=0.1)
+    assert res.stripe_period_m == pytest.approx(1.1, abs=0.01)
+    for skew, gsd in ((25.0, 0.1), (-20.0, 0.08)):
+        sp = with_skew(CrossingSpec(70.0, gsd, 7, 0.5, 0.6, 4.0, 12.0), skew)
+        img, info = render_crossing(sp, "diagonal", seed=7)
+        res = estimate_orientation(img, gsd=gsd, footprint=info["footprint_px"])
+        assert res.skew_deg == pytest.approx(skew, abs=0.5) and res.band_measured
+        assert res.crossing_length_m == pytest.approx(sp.crossing_length_m / math.cos(math.radians(skew)), abs=0.15)
+        assert res.crossing_width_m == pytest.approx(4.0, abs=0.15)
+
+
+def test_confidence_of_two_and_three_stripes():
+    """Confidence is the stripe model's fit times (count - 1) / 3: a third for two clean stripes,
+    two thirds for three."""
+    for n, want in ((2, 1 / 3), (3, 2 / 3)):
+        sp = CrossingSpec(40.0, 0.1, n, 0.5, 0.6, 4.0, 10.0)
+        img, info = render_crossing(sp, "clean", seed=2)
+        res = estimate_orientation(img, gsd=sp.gsd, footprint=info["footprint_px"])
+        assert res.stripe_count == n
+        assert res.confidence == pytest.approx(want, abs=0.01)
+
+
+def test_linescan_statistics_on_a_clean_crossing():
+    """The line scan's count, period (start to start), length (first start to last end) and
+    confidence ((S across - S along) / S across) on eight clean stripes of period 1.1 m."""
+    spec = CrossingSpec(stripe_angle_deg=63.0, gsd=0.08, n_stripes=8, stripe_width_m=0.5,
+                        gap_m=0.6, stripe_length_m=4.0, size_m=14.0)
+    img, info = render_crossing(spec, "clean", seed=3)
+    res = estimate_orientation(img, gsd=spec.gsd, footprint=info["footprint_px"], method="linescan")
+    assert angle_error(res.stripe_angle_deg, 63.0) < 1.0
+    assert res.stripe_count == 8
+    assert res.stripe_period_m == pytest.approx(1.1, abs=0.05)
+    assert res.crossing_length_m == pytest.approx(8.2, abs=0.1)
+    assert res.confidence == pytest.approx(1.0)
+
+
+def test_confidence_on_plain_asphalt_is_near_zero():
+    """The stripe model explains ~3 % of plain asphalt (R² / 0.5 scales it): 0.04, not merely < 0.4."""
+    rng = np.random.default_rng(0)
+    g = 95 + cv2.GaussianBlur(rng.normal(0, 6, (120, 120)).astype(np.float32), (0, 0), 5) * 4
+    g = g + rng.normal(0, 5, g.shape)
+    res = estimate_orientation(np.clip(g, 0, 255).astype(np.uint8), gsd=0.1)
+    assert res.confidence < 0.06

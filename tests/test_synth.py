@@ -432,3 +432,144 @@ def test_renders_from_drone_to_satellite_resolution(model):
     for bad in (0.02, 0.6):
         with pytest.raises(OptionError, match="gsd must be within 0.03–0.5 m/px"):
             render_scene(model, bbox=small, gsd=bad, seed=1)
+
+
+# --- cases found by mutation testing (round 3) ---
+
+
+@pytest.fixture(scope="module")
+def skewed_and_ordinary(model):
+    """The crossings of the sample bbox laid out skewed (10-35 degrees) and unskewed (no pixels)."""
+    inp = scene_inputs(model, bbox=BBOX)
+    skewed = build_scene(inp, seed=5, options=SynthOptions(diagonal_share=1.0, max_skew_deg=35.0,
+                                                           negatives=False).clean())
+    ordinary = build_scene(inp, seed=5, options=SynthOptions(diagonal_share=0.0, negatives=False).clean())
+    return skewed, ordinary
+
+
+def test_stripe_geometry_matches_the_label_parameters(skewed_and_ordinary):
+    """Each stripe is ``stripe_width_m`` across (along ``n``) by ``stripe_length_m``, ``gap_m`` from
+    the next; the footprint holds exactly the stripes and is centred on ``center``; the stripe
+    centres lie on the line through ``center`` along ``d``, at ``skew_deg`` from ``n`` towards ``u``."""
+    skewed, ordinary = skewed_and_ordinary
+    assert sum(abs(c.skew_deg) >= 10 for c in skewed.crossings) >= 3
+    assert ordinary.crossings and all(c.skew_deg == 0.0 for c in ordinary.crossings)
+    # each crossing draws its own stripe width and gap (one generator per crossing, not one for all)
+    assert len({round(c.stripe_width_m, 9) for c in skewed.crossings}) >= 3
+    for cs in skewed.crossings + ordinary.crossings:
+        c0 = np.array(cs.center)
+        n, u, d = np.array(cs.n), np.array(cs.u), np.array(cs.d)
+        w, L, gap, k = cs.stripe_width_m, cs.stripe_length_m, cs.gap_m, cs.stripe_count
+        polys = [Polygon(p) for p in cs.stripe_polygons()]
+        for p in polys:
+            assert p.area == pytest.approx(w * L, rel=1e-6)
+            a = (np.asarray(p.exterior.coords) - c0) @ n
+            assert a.max() - a.min() == pytest.approx(w, abs=1e-6)
+        cents = np.array([p.centroid.coords[0] for p in polys]) - c0
+        np.testing.assert_allclose(np.diff(cents @ n), w + gap, atol=1e-6)
+        fp = Polygon(cs.footprint())
+        assert fp.area == pytest.approx((k * w + (k - 1) * gap) * L, rel=1e-6)
+        assert shapely.union_all(polys).symmetric_difference(fp).area == pytest.approx((k - 1) * gap * L, rel=1e-6)
+        assert math.dist(fp.centroid.coords[0], cs.center) < 1e-6
+        # the stripe centres: on the line through the centre along d (the band), symmetric about it
+        assert np.abs(cents[:, 0] * d[1] - cents[:, 1] * d[0]).max() < 1e-6
+        assert np.linalg.norm(cents.mean(axis=0)) < 1e-6
+        assert math.degrees(math.atan2(d @ u, d @ n)) == pytest.approx(cs.skew_deg, abs=1e-6)
+
+
+def test_label_rows_are_centred_on_the_footprint(clean):
+    """``center_x`` / ``center_y`` are the painted footprint's centre (metres, the scene CRS)."""
+    for row in clean.crossings.itertuples():
+        c = row.geometry.centroid
+        assert math.hypot(row.center_x - c.x, row.center_y - c.y) < 1e-6
+
+
+def test_scene_metadata_extent_is_the_rendered_grid(clean):
+    """``extent`` (scene CRS) and ``bbox_wgs84`` describe the rendered pixels, south below north."""
+    from pyproj import Transformer
+
+    md, T = clean.metadata, clean.transform
+    H, W = clean.image.shape[:2]
+    assert (md["width"], md["height"]) == (W, H)
+    np.testing.assert_allclose(md["extent"], [T.c, T.f - 0.1 * H, T.c + 0.1 * W, T.f], atol=1e-6)
+    lo, la = Transformer.from_crs(clean.crs, 4326, always_xy=True).transform(
+        [md["extent"][0], md["extent"][2]], [md["extent"][1], md["extent"][3]])
+    np.testing.assert_allclose(md["bbox_wgs84"], [lo[0], la[0], lo[1], la[1]], atol=1e-9)
+    w, s, e, n = md["bbox_wgs84"]
+    # the grid covers the asked bbox, grown by at most a few metres (grid alignment, UTM envelope)
+    assert w <= BBOX[0] and s <= BBOX[1] and e >= BBOX[2] and n >= BBOX[3]
+    assert max(BBOX[0] - w, e - BBOX[2]) < 2e-4 and max(BBOX[1] - s, n - BBOX[3]) < 2e-4
+
+
+def test_scene_geotiff_tags_carry_seed_and_gsd(clean, tmp_path):
+    tif, gpkg = tmp_path / "o.tif", tmp_path / "l.gpkg"
+    write_scene(clean, tif, gpkg, compress="deflate")
+    with rasterio.open(tif) as ds:
+        tags = ds.tags()
+    assert tags["SEED"] == "3" and tags["GSD"] == "0.1"
+    assert float(tags["SUN_AZIMUTH"]) == pytest.approx(clean.metadata["sun_azimuth_deg"], abs=0.005)
+
+
+def test_negatives_frame_classes_and_frame():
+    """Only bicycle crossings are YOLO class 1; other hard negatives class 0; lines are buffered;
+    negatives outside the grid are left out."""
+    from types import SimpleNamespace
+
+    from zebra_gis.synth.ortho import negatives_frame
+
+    box_ = Polygon([(1, 1), (3, 1), (3, 2), (1, 2)])
+    geom = SimpleNamespace(crs=CRS.from_epsg(32631), negatives=[
+        {"kind": "dashed_lane", "geometry": box_},
+        {"kind": "bicycle_crossing", "geometry": box_, "yolo_class": 1},
+        {"kind": "stop_line", "geometry": shapely.LineString([(0.5, 5), (4, 5)]), "yolo_class": None},
+        {"kind": "far", "geometry": Polygon([(50, 50), (51, 50), (51, 51)])},
+    ])
+    gdf = negatives_frame(geom, Affine(0.1, 0, 0, 0, -0.1, 10.0), 100, 100)
+    assert gdf.kind.tolist() == ["dashed_lane", "bicycle_crossing", "stop_line"]
+    assert gdf.yolo_class.tolist() == [0, 1, 0]
+    assert set(gdf.geom_type) == {"MultiPolygon"}
+    assert gdf.geometry.iloc[2].area == pytest.approx(3.5 * 0.1 + math.pi * 0.05 ** 2, rel=0.01)  # 5 cm buffer
+
+
+def test_patch_fractions_count_faded_shadowed_and_occluded_paint_apart():
+    from zebra_gis.synth.patches import _fractions
+
+    st = np.ones((4, 10), np.float32)  # 40 px of stripe
+    occ = np.zeros_like(st)
+    occ[:, :2] = 1  # 8 px under a vehicle or tree
+    wear = np.zeros_like(st)
+    wear[:, 2:5] = 1  # 12 px worn off
+    shadow = np.zeros_like(st)
+    shadow[:, :4] = 1  # 16 px shadowed, 8 of them occluded
+    fr = _fractions({"stripes": st, "occlusion": occ, "wear": wear, "shadow": shadow})
+    assert fr["visible_fraction"] == pytest.approx(0.5)
+    assert fr["faded_fraction"] == pytest.approx(0.3)
+    assert fr["occluded_fraction"] == pytest.approx(0.2)
+    assert fr["shadow_fraction"] == pytest.approx(0.2)
+    assert fr["stripe_area_px"] == pytest.approx(40.0)
+
+
+@pytest.mark.parametrize("rotation", [0.0, 30.0, 117.0])
+def test_render_patch_records_pixel_sizes_angles_and_its_centre(skewed_and_ordinary, rotation):
+    """A patch's transform puts its centre pixel on the asked point; its crossing records give the
+    sizes in pixels (metres / gsd), the footprint in patch pixels and the angles from image-up."""
+    from zebra_gis.synth.patches import render_patch
+
+    geom = skewed_and_ordinary[0]
+    cs = max(geom.crossings, key=lambda c: abs(c.skew_deg))
+    gsd, size = 0.08, 160
+    p = render_patch(geom, cs.center, rotation, size=size, gsd=gsd, index=1, camera=False)
+    assert p.image.shape == (size, size, 3)
+    assert p.transform @ (size / 2, size / 2) == pytest.approx(cs.center, abs=1e-6)
+    assert math.hypot(p.transform.a, p.transform.d) == pytest.approx(gsd)
+    c = next(r for r in p.info["crossings"] if r["crossing_id"] == cs.crossing_id)
+    assert c["stripe_width_px"] == pytest.approx(cs.stripe_width_m / gsd)
+    assert c["gap_px"] == pytest.approx(cs.gap_m / gsd)
+    assert c["stripe_length_px"] == pytest.approx(cs.stripe_length_m / gsd)
+    world = np.array([p.transform @ tuple(v) for v in c["footprint_px"]])
+    np.testing.assert_allclose(world, cs.footprint(), atol=1e-3 * gsd)
+    # image-up points along grid bearing `rotation`: a world direction at grid bearing b shows at b - rotation
+    for key, v in (("stripe_angle_deg", cs.u), ("crossing_angle_deg", cs.d)):
+        want = (math.degrees(math.atan2(v[0], v[1])) - rotation) % 180.0
+        assert _adiff(c[key], want) < 1e-6, (key, c[key], want)
+    assert c["labelled"] and c["visible_fraction"] == pytest.approx(1.0)
