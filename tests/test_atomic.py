@@ -166,3 +166,136 @@ def test_file_names_that_are_not_utf8_are_named_before_any_work(tmp_path):
         assert r.returncode == 1 and said in r.stderr and "Traceback" not in r.stderr, (args, r.stderr)
         assert len(r.stderr.strip().splitlines()) == 1, r.stderr
     assert not (tmp_path / "o.gpkg").exists()
+
+
+# --- cases found by mutation testing (round 3) ---
+
+
+def test_dev_paths_are_written_into_even_when_they_lead_to_a_regular_file(tmp_path):
+    """``--out /dev/stdout`` with stdout redirected to a file (``> result.geojson``) resolves to a
+    regular file, but is still written into, not replaced by a temporary moved over /dev/stdout's
+    target; any name under /dev or /proc is such an output, existing or not."""
+    import os
+    import subprocess
+    import sys
+
+    from zebra_gis.export.atomic import is_special_file
+
+    assert is_special_file("/dev/zebra-gis-no-such-device") and is_special_file("/proc/self/fd/987654")
+    assert not is_special_file(tmp_path / "x.geojson") and not is_special_file(tmp_path)
+    if Path("/dev/shm").is_dir():  # a tmpfs folder: its files are ordinary outputs, written atomically
+        from zebra_gis.export.atomic import check_output_path
+
+        shm = Path("/dev/shm") / f"zebra-gis-test-{os.getpid()}.gpkg"
+        assert not is_special_file(shm) and not shm.exists()
+        assert check_output_path(shm, regular_file=True, suffixes=(".gpkg",), option="--out") == shm
+    log = tmp_path / "log.txt"
+    log.write_text("kept\n")
+    code = ("import sys; from pathlib import Path; from zebra_gis.export.atomic import is_special_file, write_atomically; "
+            "sys.stderr.write(str(is_special_file('/dev/stdout'))); "
+            "write_atomically('/dev/stdout', lambda t: Path(t).open('a').write('new\\n'))")
+    with log.open("a") as out:
+        r = subprocess.run([sys.executable, "-c", code], stdout=out, stderr=subprocess.PIPE, text=True,
+                           cwd=Path(__file__).resolve().parent.parent, timeout=120)
+    assert r.returncode == 0 and r.stderr == "True", r.stderr
+    assert log.read_text() == "kept\nnew\n"  # appended through the redirection, not replaced
+
+
+def test_a_hard_link_of_an_input_is_that_input(tmp_path):
+    """same_file sees two names of one file; an output that is a hard link of an input is refused."""
+    import os
+
+    from zebra_gis.export.atomic import check_output_path, same_file
+
+    src = tmp_path / "city.osm"
+    src.write_text("<osm/>")
+    link = tmp_path / "link.osm"
+    os.link(src, link)
+    assert same_file(src, link) and same_file(link, src) and not same_file(src, tmp_path / "other.osm")
+    with pytest.raises(OutputError, match=r"is the --osm input: writing it would destroy the input"):
+        check_output_path(link, inputs=[("the --osm input", src)])
+
+
+def test_write_together_is_all_or_nothing_and_a_ctrl_c_during_the_moves_finishes_them(tmp_path, monkeypatch):
+    import os
+
+    import zebra_gis.export.atomic as atomic
+
+    def text(s):
+        return lambda t: Path(t).write_text(s)
+
+    def fail(t):
+        Path(t).write_text("half")
+        raise OSError(28, "No space left on device")
+
+    names = [tmp_path / n for n in ("metrics.json", "per_image.csv", "pr_curve.png")]
+    names[0].write_text("old")
+    with pytest.raises(OutputError, match=r"cannot write .*per_image\.csv: No space left on device; choose a"):
+        atomic.write_together([(names[0], text("new"), (OSError,)), (names[1], fail, (OSError,))], folder=tmp_path)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["metrics.json"] and names[0].read_text() == "old"
+    (tmp_path / "sub.csv").mkdir()
+    with pytest.raises(OutputError, match=r"sub\.csv: it is a folder"):
+        atomic.write_together([(names[0], text("new"), (OSError,)), (tmp_path / "sub.csv", text("x"), (OSError,))],
+                              folder=tmp_path)
+    assert names[0].read_text() == "old" and len(list(tmp_path.iterdir())) == 2
+    real, calls = os.replace, []
+
+    def replace_interrupted_once(a, b):
+        calls.append(b)
+        if len(calls) == 1:
+            raise KeyboardInterrupt
+        real(a, b)
+
+    monkeypatch.setattr(atomic.os, "replace", replace_interrupted_once)
+    with pytest.raises(KeyboardInterrupt) as err:
+        atomic.write_together([(p, text(p.stem), (OSError,)) for p in names], folder=tmp_path)
+    assert [p.read_text() for p in names] == ["metrics", "per_image", "pr_curve"]
+    assert err.value.zebra_written == [str(tmp_path)]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["metrics.json", "per_image.csv", "pr_curve.png", "sub.csv"]
+
+
+def test_a_failed_write_leaves_no_temporary_file(tmp_path):
+    """A write that fails with a listed error (a full disk) removes its half-written temporary."""
+    p = tmp_path / "a.json"
+    p.write_text("one")
+
+    def half(t):
+        Path(t).write_text("half")
+        raise OSError(28, "No space left on device")
+
+    with pytest.raises(OutputError, match=r"cannot write .*a\.json: No space left on device; choose a writable path"):
+        write_atomically(p, half)
+    assert sorted(x.name for x in tmp_path.iterdir()) == ["a.json"] and p.read_text() == "one"
+
+
+def test_note_written_records_each_output_once():
+    """An output moved into place by write_atomically and then reported again by write_both's
+    handler is named once ("interrupted after a.gpkg and b.graphml", not "a.gpkg and a.gpkg and")."""
+    from zebra_gis.export.atomic import note_written
+
+    exc = KeyboardInterrupt()
+    note_written(exc, Path("/o/a.gpkg"))
+    note_written(exc, "/o/a.gpkg", "/o/b.graphml")
+    assert exc.zebra_written == ["/o/a.gpkg", "/o/b.graphml"]
+
+
+def test_write_both_writes_into_a_fifo_given_as_the_second_output(tmp_path):
+    """A pipe as the second output (``--graphml`` into a FIFO) is written into after the first
+    output, never replaced by a regular file moved over it."""
+    import os
+    import stat
+
+    from zebra_gis.export.atomic import write_both
+
+    fifo = tmp_path / "g.graphml"
+    os.mkfifo(fifo)
+    rd = os.open(fifo, os.O_RDONLY | os.O_NONBLOCK)  # a reader, so that the writer does not block
+    try:
+        first = tmp_path / "a.gpkg"
+        out = write_both(first, lambda: (first.write_text("gpkg"), 7)[1], fifo,
+                         lambda t: Path(t).write_text("<graphml/>"))
+        assert out == 7 and first.read_text() == "gpkg"
+        assert stat.S_ISFIFO(os.stat(fifo).st_mode) and os.read(rd, 100) == b"<graphml/>"
+    finally:
+        os.close(rd)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.gpkg", "g.graphml"]

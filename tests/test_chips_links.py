@@ -249,3 +249,23 @@ def test_a_link_without_a_bearing_inside_one_block_reaches_its_far_kerb():
     xs = sorted(x for x, _ in link.geometry.coords)
     assert xs[0] == pytest.approx(X0 - 6) and xs[-1] == pytest.approx(X0 + 6)
     assert link.length_m == pytest.approx(12.0)
+
+
+# --- cases found by mutation testing (round 3) ---
+
+
+def test_write_graphml_refuses_an_existing_file_and_creates_its_folder(tmp_path):
+    """write_graphml keeps an existing file unless overwrite=True, and makes a missing folder."""
+    from zebra_gis.errors import OutputExistsError
+
+    G = nx.Graph()
+    G.add_edge(1, 2, length_m=10.0)
+    p = write_graphml(G, tmp_path / "new" / "sub" / "ped.graphml")
+    assert p == tmp_path / "new" / "sub" / "ped.graphml" and nx.read_graphml(p).number_of_edges() == 1
+    G.add_edge(2, 3, length_m=5.0)
+    with pytest.raises(OutputExistsError, match="exists; pass --overwrite"):
+        write_graphml(G, p)
+    assert nx.read_graphml(p).number_of_edges() == 1  # left as it was
+    write_graphml(G, p, overwrite=True)
+    assert nx.read_graphml(p).number_of_edges() == 2
+    assert [f.name for f in p.parent.iterdir()] == ["ped.graphml"]  # no temporary left

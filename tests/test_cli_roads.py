@@ -156,3 +156,43 @@ def test_progress_without_a_terminal_is_logged_with_verbose(tmp_path: Path, capl
     res = CliRunner().invoke(main, ["roads", "--osm", str(PARIS), "--out", str(tmp_path / "r2.gpkg")],
                              catch_exceptions=False)
     assert res.exit_code == 0 and not [r for r in caplog.records if r.name == "zebra_gis.cli"]
+
+
+# --- cases found by mutation testing (round 3) ---
+
+
+def test_debug_shows_the_library_error_itself(tmp_path: Path) -> None:
+    """--debug hands the error on (a traceback for the bug report) instead of the one-line message."""
+    from zebra_gis.errors import InputFileNotFoundError
+
+    args = ["roads", "--osm", str(tmp_path / "missing.osm"), "--out", str(tmp_path / "out.gpkg")]
+    plain = CliRunner().invoke(main, ["-q", *args])
+    assert plain.exit_code == 1 and plain.output.startswith("Error: ") and isinstance(plain.exception, SystemExit)
+    debug = CliRunner().invoke(main, ["-q", "--debug", *args])
+    assert isinstance(debug.exception, InputFileNotFoundError) and "missing.osm" in str(debug.exception)
+    assert "Error: " not in debug.output
+
+
+def test_progress_lines_are_logged_once_per_tenth_of_a_stage(caplog) -> None:
+    """Without a terminal the progress is a log line per tenth of each stage, not one per chip."""
+    import logging
+
+    from zebra_gis.cli import TqdmProgress
+
+    p = TqdmProgress(lines=True)
+    with caplog.at_level(logging.INFO, logger="zebra_gis.cli"):
+        for d in range(101):
+            assert p(d, 100, "detecting crossings") is True
+        p(0, 0, "writing")
+        assert TqdmProgress(enabled=False, lines=True)(5, 10, "off") is True
+    msgs = [r.getMessage() for r in caplog.records if r.name == "zebra_gis.cli"]
+    assert len(msgs) == 12, msgs
+    assert msgs[0] == "detecting crossings: 0 of 100 (0 %)" and msgs[1] == "detecting crossings: 10 of 100 (10 %)"
+    assert msgs[10] == "detecting crossings: 100 of 100 (100 %)" and msgs[11] == "writing: 0 of 0 (100 %)"
+
+
+def test_overpass_options_without_osm_overpass_are_usage_errors(tmp_path: Path) -> None:
+    for opt in (["--overpass-refresh"], ["--overpass-url", "http://127.0.0.1:9/api/interpreter"]):
+        res = CliRunner().invoke(main, ["-q", "roads", "--osm", str(tmp_path / "city.osm"), *opt,
+                                        "--out", str(tmp_path / "o.gpkg")])
+        assert res.exit_code == 2 and "--overpass-url and --overpass-refresh go with --osm overpass" in res.output

@@ -692,3 +692,20 @@ def test_a_ctrl_c_as_a_pair_is_moved_into_place_completes_the_pair(tmp_path):
     assert r.exit_code == 130 and r.output.strip() == f"Error: interrupted after {a} and {b} had been written in full."
     r = CliRunner().invoke(job, [])
     assert r.exit_code == 130 and r.output.strip() == "Error: interrupted; no output file was replaced."
+
+
+# --- cases found by mutation testing (round 3) ---
+
+
+def test_cli_refuses_a_margin_too_large_a_fifth_width_and_a_latin1_name_in_a_list(tmp_path):
+    """Usage errors before any work: --osm-margin up to 100 km (exit 2, the option named), --width of
+    four numbers only, and a name that is not UTF-8 among several (nargs / multiple options)."""
+    r = _cli("detect", "--osm", OSM, "--imagery", SAMPLE / "paris_sample_ortho.tif", "--osm-margin", "100000",
+             "--out", tmp_path / "m.gpkg")
+    assert r.exit_code == 2 and "'100000' is neither metres (0 to 100000) nor 'all'" in r.output, r.output
+    r = _cli("train-detector", "--out", tmp_path / "d.onnx", "--width", "16,32,48,64,80")
+    assert r.exit_code == 2 and "--width needs four integers, e.g. 16,32,48,64" in r.output, r.output
+    latin = os.fsdecode(os.fsencode(str(tmp_path)) + b"/caf\xe9.pt")
+    r = _cli("average-detectors", tmp_path / "a.pt", latin, "--like", tmp_path / "l.onnx", "--out", tmp_path / "o.onnx")
+    assert r.exit_code == 1 and f"Error: STATES {tmp_path}/caf\\xe9.pt is not valid UTF-8" in r.output, r.output
+    assert not (tmp_path / "m.gpkg").exists() and not (tmp_path / "o.onnx").exists()

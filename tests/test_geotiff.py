@@ -795,3 +795,30 @@ def test_a_coarse_chip_over_a_narrow_strip_of_the_raster_keeps_its_geometry(tmp_
     assert 0.0 < chip.valid.mean() < 0.1
     _c, r, _c0, r0 = _centroid(chip, mx, my, radius_m=4)
     assert abs(r - r0) < 0.5
+
+
+# --- cases found by mutation testing (round 3) ---
+
+
+def test_a_chip_is_checked_read_only_and_maps_pixels_both_ways():
+    """Chip: uint8 RGB only, its pixels read-only and its own (a view's base stays the caller's),
+    the mask boolean, bounds of a non-square chip, and pixel <-> world through the transform."""
+    from zebra_gis.errors import OptionError
+    from zebra_gis.imagery.chip import Chip
+
+    t = Affine(0.1, 0, 500000, 0, -0.1, 6650000)
+    base = np.zeros((20, 30, 3), np.uint8)
+    c = Chip(base[:, :], t, "EPSG:32631", 0.1, (500001.5, 6649999.0), valid=np.ones((20, 30), np.uint8))
+    assert (c.width, c.height) == (30, 20)
+    assert c.bounds == pytest.approx((500000.0, 6649998.0, 500003.0, 6650000.0))
+    assert c.valid.dtype == bool and not c.image.flags.writeable and not c.valid.flags.writeable
+    with pytest.raises(ValueError, match="read-only"):
+        c.image[0, 0, 0] = 1
+    base[0, 0, 0] = 9
+    assert c.image[0, 0, 0] == 0
+    col, row = c.world_to_pixel(500001.0, 6649999.5)
+    assert (float(col), float(row)) == pytest.approx((10.0, 5.0))
+    x, y = c.pixel_to_world(10.0, 5.0)
+    assert (float(x), float(y)) == pytest.approx((500001.0, 6649999.5))
+    with pytest.raises(OptionError, match=r"Chip\.image must be uint8 \(H, W, 3\); got float32 \(20, 30, 3\)"):
+        Chip(base.astype(np.float32), t, "EPSG:32631", 0.1, (0.0, 0.0))

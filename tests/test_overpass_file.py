@@ -201,3 +201,76 @@ def test_a_cached_answer_that_does_not_parse_names_the_refresh(tmp_path, monkeyp
     other.write_text(broken)
     with pytest.raises(CorruptFileError, match="download or export it again"):
         road_model_from_file(other)
+
+
+# --- cases found by mutation testing (round 3) ---
+
+
+def test_the_cache_is_kept_per_endpoint_and_refuses_empty_bboxes_and_hostless_urls(overpass, tmp_path):
+    """The cached answer is the endpoint's own: a second --overpass-url over the same bbox asks that
+    server (a cache keyed by the query alone served the first server's data); a bbox of zero width
+    and an endpoint without a host are refused before anything is sent."""
+    with TileServer() as other:
+        other.route("/api/interpreter", _answer(), content_type="application/osm3s+xml")
+        a = osm_file_from_overpass(BBOX, endpoint=overpass.url + "/api/interpreter", cache_dir=tmp_path)
+        b = osm_file_from_overpass(BBOX, endpoint=other.url + "/api/interpreter", cache_dir=tmp_path)
+        assert a != b and len(list(tmp_path.glob("osm_*.osm"))) == 2
+        assert len(overpass.requests_for("/api/interpreter")) == 1 == len(other.requests_for("/api/interpreter"))
+    for bad in ((2.36, 48.861, 2.36, 48.865), (2.358, 48.863, 2.364, 48.863)):
+        with pytest.raises(OptionError, match=r"invalid bbox .*need W < E and S < N"):
+            osm_file_from_overpass(bad, endpoint=overpass.url + "/api/interpreter", cache_dir=tmp_path)
+    with pytest.raises(OptionError, match=r"invalid Overpass endpoint 'http:///api/interpreter'"):
+        osm_file_from_overpass(BBOX, endpoint="http:///api/interpreter", cache_dir=tmp_path)
+    assert len(overpass.requests_for("/api/interpreter")) == 1
+
+
+def test_a_remark_after_partial_data_is_an_error_not_a_cached_answer(overpass, tmp_path):
+    """Overpass writes a runtime error's <remark> at the end of an answer it has already started
+    (the data so far, then the remark, then </osm>): that half answer must not be kept."""
+    url = overpass.url + "/api/interpreter"
+    body = _answer()
+    assert len(body) > 8000
+    cut = body.rindex("</osm>")
+    overpass.route("/api/interpreter", body[:cut] + "  <remark> runtime error: Query run out of memory using about "
+                   "2048 MB of RAM. </remark>\n</osm>\n", content_type="application/osm3s+xml")
+    with pytest.raises(ServiceError, match=r"could not answer: runtime error: Query run out of memory using about "
+                                           r"2048 MB of RAM\.; retry later"):
+        osm_file_from_overpass(BBOX, endpoint=url, cache_dir=tmp_path)
+    assert not list(tmp_path.glob("*.osm"))
+
+
+def test_retry_after_is_waited_for_up_to_a_minute(overpass, tmp_path, monkeypatch):
+    """A 429 asking for 5 s is retried after 5 s (not the 2 s back-off); one asking for an hour is
+    reported at once, not slept through."""
+    import zebra_gis.overpass as op
+
+    waits: list[float] = []
+    monkeypatch.setattr(op.time, "sleep", waits.append)
+    url = overpass.url + "/api/interpreter"
+    overpass.inject("/api/interpreter", ("status", 429, {"Retry-After": "5"}))
+    got = osm_file_from_overpass(BBOX, endpoint=url, cache_dir=tmp_path / "a", retries=1)
+    assert got.exists() and waits == [5.0]
+    waits.clear()
+    overpass.inject("/api/interpreter", ("status", 429, {"Retry-After": "3600"}))
+    with pytest.raises(ServiceError, match=r"refused the query \(rate limit: too many requests\)"):
+        osm_file_from_overpass(BBOX, endpoint=url, cache_dir=tmp_path / "b", retries=2)
+    assert waits == [] and len(overpass.requests_for("/api/interpreter")) == 3  # 2 above, then 1
+
+
+def test_answers_with_single_quotes_or_a_bom_and_tile_folders_without_bbox(overpass, tmp_path):
+    """OSM XML written with single-quoted attributes (or after a UTF-8 BOM) is OSM XML with streets;
+    a local tile folder, like a URL template, has no extent to download."""
+    from zebra_gis.overpass import overpass_area
+
+    url = overpass.url + "/api/interpreter"
+    body = ("<?xml version='1.0'?><osm version='0.6'><node id='1' lat='48.862' lon='2.36' version='1'/>"
+            "<node id='2' lat='48.863' lon='2.361' version='1'/><way id='3' version='1'><nd ref='1'/><nd ref='2'/>"
+            "<tag k='highway' v='residential'/></way></osm>")
+    overpass.route("/api/interpreter", body, content_type="application/osm3s+xml")
+    assert osm_file_from_overpass(BBOX, endpoint=url, cache_dir=tmp_path / "q").read_text() == body
+    overpass.route("/api/interpreter", "\ufeff" + _answer(), content_type="application/osm3s+xml")
+    assert osm_file_from_overpass(BBOX, endpoint=url, cache_dir=tmp_path / "bom").stat().st_size > 8000
+    tiles = tmp_path / "tiles"
+    (tiles / "18" / "132700").mkdir(parents=True)
+    with pytest.raises(OptionError, match=r"needs --bbox W,S,E,N.*\(tile imagery has no extent of its own\)"):
+        overpass_area(None, imagery=tiles)

@@ -706,3 +706,34 @@ def test_imagery_reaching_beyond_the_osm_data_is_warned_about(tmp_path, caplog):
     caplog.clear()
     full = detect_crossings(osm=OSM, imagery=_crop(tmp_path, "part.tif"), mode="intersections")
     assert full.run_info["stat_imagery_beyond_osm_share"] == 0.0 and "beyond the OSM data" not in caplog.text
+
+
+# --- cases found by mutation testing (round 3) ---
+
+
+def test_summary_counts_verified_new_crossings_and_names_tile_losses():
+    """The one-line summary: "not in OSM" counts verified new crossings only; the tile losses
+    name each cause, the rest "failed to download"."""
+    from zebra_gis.pipeline import DetectionResult, tile_losses
+
+    assert tile_losses({"failures": 5, "tiles": 44, "missing": 2}) == \
+        "5 of 44 tiles left blank (2 missing, 3 failed to download)"
+    assert tile_losses({"failures": 0, "tiles": 44}) == ""
+    crossings = gpd.GeoDataFrame({"verified": [True, False, True], "osm_status": ["new", "new", "matched"]},
+                                 geometry=gpd.points_from_xy([0, 1, 2], [0, 0, 0]), crs=32631)
+    links = gpd.GeoDataFrame(geometry=[], crs=32631)
+    res = DetectionResult(layers={"crossings": crossings, "crossing_links": links}, crs=crossings.crs,
+                          stats={"chips": 7, "chips_no_imagery": 1, "time_total_s": 2.0},
+                          run_info={"imagery_stats": {"failures": 5, "tiles": 44, "missing": 2}})
+    assert res.summary() == ("7 chips (1 without imagery), 3 detections, 2 verified (1 not in OSM), 0 block links; "
+                             "5 of 44 tiles left blank (2 missing, 3 failed to download); 2.0 s")
+
+
+def test_threshold_and_margin_bounds_are_refused_up_front():
+    """score_threshold 0 (every pixel a crossing) and an OSM margin of 100 km or more are refused
+    before the imagery is opened."""
+    for kw, match in (({"score_threshold": 0}, r"score_threshold=0 must be a number > 0 and <= 1"),
+                      ({"osm_margin_m": 100_000}, r"osm_margin_m=100000 must be a number >= 0 and < 100000"),
+                      ({"max_chips": 2.5}, r"max_chips=2\.5 must be a whole number >= 1")):
+        with pytest.raises(OptionError, match=match):
+            detect_crossings(osm=OSM, imagery="missing.tif", **kw)

@@ -152,3 +152,83 @@ def test_type_checkers_see_every_lazily_imported_name_from_its_module():
     assert seen == zebra_gis._LAZY
     for name, module in seen.items():
         assert getattr(zebra_gis, name) is getattr(importlib.import_module(module), name)
+
+
+# --- cases found by mutation testing (round 3) ---
+
+
+def test_check_number_bounds_types_and_messages():
+    """The one-line option check: open and closed bounds, whole numbers returned as int, bools and
+    None refused unless allowed, and the message naming the bound and the fix."""
+    import numpy as np
+
+    from zebra_gis.errors import OptionError, check_number
+
+    assert check_number("x", 0, low=0) == 0.0 and check_number("x", 1, high=1) == 1.0
+    with pytest.raises(OptionError, match=r"^x=0 must be a number > 0$"):
+        check_number("x", 0, low=0, low_open=True)
+    with pytest.raises(OptionError, match=r"^x=1 must be a number >= 0 and < 1; fix --x$"):
+        check_number("x", 1, low=0, high=1, high_open=True, option="--x")
+    with pytest.raises(OptionError, match=r"^n=2\.5 must be a whole number >= 1; use e\.g\. --n 3$"):
+        check_number("n", 2.5, low=1, integer=True, option="--n", example="3")
+    v = check_number("n", 3.0, integer=True)
+    assert v == 3 and type(v) is int
+    assert type(check_number("x", np.float32(0.5))) is float
+    for bad in (True, np.bool_(False)):
+        with pytest.raises(OptionError, match=r"^flag=(True|np.False_) must be a number$"):
+            check_number("flag", bad)
+        with pytest.raises(OptionError, match="must be a whole number"):
+            check_number("flag", bad, integer=True)
+    assert check_number("x", None, none_ok=True) is None
+    with pytest.raises(OptionError, match=r"^x=None must be a number$"):
+        check_number("x", None)
+
+
+def test_exception_summary_keeps_the_limit_the_lines_and_the_os_reason():
+    from zebra_gis.errors import exception_summary
+
+    assert exception_summary(OSError(28, "No space left on device")) == "No space left on device"
+    assert exception_summary(ValueError("a" * 200)) == "a" * 200  # exactly the limit: whole
+    assert exception_summary(ValueError("first\n\n  second \nthird"), lines=2) == "first second"
+    s = exception_summary(ValueError(" ".join(["word"] * 60)))  # 299 characters
+    assert s == " ".join(["word"] * 39) + "…" and len(s) == 195
+
+
+def test_integer_columns_refuse_fractions_and_overflows_and_empty_geometries_pass():
+    import geopandas as gpd
+    import numpy as np
+    import pandas as pd
+    from shapely.geometry import LineString, Point
+
+    from zebra_gis.errors import (
+        LINES,
+        InputTypeError,
+        OptionError,
+        check_geodataframe,
+        column_values,
+    )
+
+    df = pd.DataFrame({"n": [1.0, 2.5], "big": [1.0, 1e20], "ok": [1.0, 2.0]})
+    with pytest.raises(OptionError, match=r"the crossings: column 'n' must hold integers, none missing, it holds 2\.5"):
+        column_values(df, "n", "the crossings", dtype=np.int64)
+    with pytest.raises(OptionError, match=r"column 'big' must hold integers, none missing, it holds 1e\+20"):
+        column_values(df, "big", "the crossings", dtype=np.int64)
+    assert column_values(df, "ok", "the crossings", dtype=np.int64).tolist() == [1, 2]
+    roads = gpd.GeoDataFrame(geometry=[LineString([(0, 0), (1, 0)]), Point()], crs=32631)
+    check_geodataframe(roads, "the roads", geom_types=LINES)  # an empty geometry is of no type
+    with pytest.raises(InputTypeError, match="found Point"):
+        check_geodataframe(gpd.GeoDataFrame(geometry=[Point(0, 0)], crs=32631), "the roads", geom_types=LINES)
+
+
+def test_progress_calls_and_only_false_cancels():
+    from zebra_gis.errors import Cancelled, InputTypeError
+    from zebra_gis.progress import report, track
+
+    calls: list = []
+    got = list(track("abc", total=3, progress=lambda d, t, m: calls.append((d, t, m)), message="chips"))
+    assert got == ["a", "b", "c"] and calls == [(0, 3, "chips"), (1, 3, "chips"), (2, 3, "chips"), (3, 3, "chips")]
+    report(lambda d, t, m: 0, 1, 2, "x")  # None, 0, "": go on
+    with pytest.raises(Cancelled, match=r"^cancelled during: reading chips$"):
+        report(lambda d, t, m: False, 1, 2, "reading chips")
+    with pytest.raises(InputTypeError, match=r"progress must be a callable progress\(done, total, message\), got int"):
+        report(5, 0, 1)

@@ -36,21 +36,26 @@ _FORMAT_NAMES = {
 
 def is_special_file(path: str | os.PathLike) -> bool:
     """True for an output that must be written into rather than replaced: an existing path that is
-    neither a regular file nor a folder (``/dev/null``, a FIFO), anything under ``/dev`` or
-    ``/proc`` (``/dev/stdout`` is a symlink to whatever stdout is, a redirected file included).
+    neither a regular file nor a folder (``/dev/null``, a FIFO), any name directly in ``/dev``, under
+    ``/dev/fd`` or under ``/proc`` (``/dev/stdout`` is a symlink to whatever stdout is, a redirected
+    file included). A file in a real folder under ``/dev`` (``/dev/shm``, a tmpfs) is an ordinary
+    output.
 
     Parameters
     ----------
     path : path
         The output path (need not exist; a missing or unreadable one is not special unless it is
-        under ``/dev/`` or ``/proc/``).
+        directly in ``/dev/``, or under ``/dev/fd/`` or ``/proc/``).
 
     Returns
     -------
     bool
     """
     p = Path(path)
-    if str(p.absolute()).startswith(("/dev/", "/proc/")):
+    parts = p.absolute().parts
+    # /dev/stdout, /dev/null, /dev/fd/1, /proc/self/fd/1; not a file in /dev/shm (a tmpfs folder)
+    in_dev = parts[:2] == ("/", "dev") and (parts[2:3] == ("fd",) or (len(parts) == 3 and not p.is_dir()))
+    if in_dev or parts[:2] == ("/", "proc"):
         return True
     try:
         mode = p.stat().st_mode
