@@ -237,9 +237,24 @@ def main(ctx: click.Context, verbose: int, debug: bool, quiet: bool) -> None:
     level = logging.WARNING - 10 * min(verbose, 2)
     logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
     ctx.ensure_object(dict)
+    _tolerant_stdout()
     tty = sys.stderr.isatty()
     # no terminal: no bars; with -v, a progress line per tenth of each stage in the log instead
     ctx.obj["progress"] = TqdmProgress(enabled=not quiet and (tty or verbose > 0), lines=not tty)
+
+
+def _tolerant_stdout() -> None:
+    """Let stdout write what its encoding lacks as ``\\u0144`` (as Python's stderr does) where it is
+    not UTF-8: a summary line naming "Poznań" into a cp1252 file or pipe (Windows, output
+    redirected) failed with exit status 1 after the outputs had been written."""
+    out = sys.stdout
+    encoding = str(getattr(out, "encoding", None) or "").replace("-", "").replace("_", "").lower()
+    if encoding in ("utf8", "utf8sig") or not hasattr(out, "reconfigure"):
+        return
+    try:
+        out.reconfigure(errors="backslashreplace")
+    except (AttributeError, ValueError, OSError):  # a stream that cannot be reconfigured: as it was
+        pass
 
 
 # --- commands are added below; keep each one a few lines calling one library function ---

@@ -18,6 +18,7 @@ import numpy as np
 import pandas as pd
 import pyproj
 
+from zebra_gis.export.atomic import move_into_place
 from zebra_gis.geo import angle_diff_undirected
 
 log = logging.getLogger(__name__)
@@ -403,7 +404,7 @@ def write_verification_report(sweep: pd.DataFrame, out_dir: str | os.PathLike, *
     csv = out / "verification.csv"
     tmp = csv.with_suffix(".csv.tmp")
     sweep.to_csv(tmp, index=False)
-    os.replace(tmp, csv)
+    move_into_place(tmp, csv, option="the verification CSV")  # (Windows: a clear error while it is open)
     fig, axes = plt.subplots(1, 3, figsize=(13, 4), constrained_layout=True)
     base = sweep[sweep.method == "none"].iloc[0] if (sweep.method == "none").any() else None
     for ax, method, xlabel in (
@@ -433,7 +434,7 @@ def write_verification_report(sweep: pd.DataFrame, out_dir: str | os.PathLike, *
     tmp_png = out / "verification.tmp.png"
     fig.savefig(tmp_png, dpi=110)
     plt.close(fig)
-    os.replace(tmp_png, png)
+    move_into_place(tmp_png, png, option="the verification plot")
     return {"csv": csv, "png": png}
 
 

@@ -17,13 +17,14 @@ def install_instructions(error=None):
         lines.append(f"(import failed: {error})")
     lines.append("Install it, then restart QGIS ('zebra_gis' below: the name once it is on PyPI, else the path "
                  "of a zebra_gis wheel or source checkout):")
+    keep = _keep_numpy()
     if system == "Windows":
         lines.append("  Open the 'OSGeo4W Shell' (Start menu, QGIS folder) and run:")
-        lines.append("    python -m pip install zebra_gis")
+        lines.append(f"    python -m pip install zebra_gis{keep}")
     elif system == "Darwin":
         lines.append("  In a terminal run (adjust the QGIS application path if needed):")
         lines.append(
-            "    /Applications/QGIS.app/Contents/MacOS/bin/python3 -m pip install zebra_gis"
+            f"    /Applications/QGIS.app/Contents/MacOS/bin/python3 -m pip install zebra_gis{keep}"
         )
     else:
         constraints = _shipped("constraints-qgis.txt")
@@ -58,6 +59,17 @@ def install_instructions(error=None):
     return "\n".join(lines)
 
 
+def _keep_numpy():
+    """``' "numpy==X"'``, X the numpy of QGIS's Python ('' without one): the newest
+    opencv-python-headless needs numpy 2, so a plain ``pip install zebra_gis`` replaced a numpy
+    1.x under QGIS's own GDAL bindings (built against it); pinned, pip picks an opencv that fits."""
+    try:
+        version = importlib.import_module("numpy").__version__
+    except Exception:  # noqa: BLE001 - no numpy, or a broken one: nothing to keep
+        return ""
+    return f' "numpy=={version}"'
+
+
 def _shipped(name):
     """A pip constraints file shipped in the plugin zip (absolute path when it is there)."""
     path = os.path.join(os.path.dirname(os.path.abspath(__file__)), name)
@@ -74,7 +86,7 @@ def zebra_gis_error():
     if _version_tuple(version) < _version_tuple(MIN_ZEBRA_GIS):
         return (
             f"zebra_gis {version} is too old for this plugin (needs >= {MIN_ZEBRA_GIS}); "
-            "upgrade it with: python -m pip install --upgrade zebra_gis"
+            f"upgrade it with: python -m pip install --upgrade zebra_gis{_keep_numpy()}"
         )
     return None
 

@@ -9,6 +9,7 @@ import logging
 import os
 import stat
 import tempfile
+import time
 import uuid
 from collections.abc import Callable, Iterable
 from pathlib import Path
@@ -66,7 +67,8 @@ def is_special_file(path: str | os.PathLike) -> bool:
 
 def same_file(a: str | os.PathLike, b: str | os.PathLike) -> bool:
     """True when ``a`` and ``b`` name one file: the same path once resolved (``./x`` and ``x``,
-    through symlinks), or two existing names of one file (a hard link).
+    through symlinks), or two existing names of one file (a hard link; not told where the file
+    system reports no file ids, ``st_ino`` 0).
 
     Parameters
     ----------
@@ -78,7 +80,14 @@ def same_file(a: str | os.PathLike, b: str | os.PathLike) -> bool:
     bool
     """
     pa, pb = Path(a), Path(b)
-    return pa.resolve() == pb.resolve() or (pa.exists() and pb.exists() and pa.samefile(pb))
+    if pa.resolve() == pb.resolve():
+        return True
+    try:
+        sa, sb = pa.stat(), pb.stat()
+    except OSError:  # either is missing
+        return False
+    # st_ino 0: the file system gives no file ids (some Windows network drives), every file the same
+    return sa.st_ino != 0 and os.path.samestat(sa, sb)
 
 
 #: Longest absolute path of a GeoPackage output, in bytes: GDAL's SQLite failed on a 2,023-byte
@@ -205,6 +214,17 @@ def _check_writable(folder: Path, option: str, path: Path, *, prefix: str) -> No
 _NO_LINKS = frozenset(e for e in (getattr(errno, n, None) for n in
                                   ("EPERM", "ENOTSUP", "EOPNOTSUPP", "ENOSYS", "EMLINK", "EXDEV", "EACCES")) if e)
 
+#: Windows: :func:`os.rename` refuses an existing target (atomically, on NTFS, FAT, exFAT and
+#: network shares alike), where ``CreateHardLinkW`` fails on FAT/exFAT/SMB with "Incorrect
+#: function" (errno EINVAL); and a file another program holds open cannot be replaced. A module
+#: attribute so that tests can simulate Windows.
+_WINDOWS = os.name == "nt"
+
+#: Pauses (s) between the tries of a move that Windows refused with "Access is denied" /
+#: "being used by another process": a virus scanner or the search indexer opens a new file
+#: for a moment.
+_IN_USE_RETRIES_S = (0.05, 0.1, 0.2, 0.4, 0.8)
+
 
 def move_into_place(tmp: str | os.PathLike, path: str | os.PathLike, *, overwrite: bool = True,
                     option: str = "the output") -> None:
@@ -214,8 +234,9 @@ def move_into_place(tmp: str | os.PathLike, path: str | os.PathLike, *, overwrit
     The check of :func:`check_output_path` comes before the work; another run writing the same
     path meanwhile (two batch jobs given one ``--out``) would otherwise be replaced silently, both
     runs reporting success. Without ``overwrite`` the move is a hard link, which fails when
-    ``path`` exists (atomically, on every POSIX file system and NTFS), then the temporary name is
-    removed; where the file system has no hard links the existence is checked just before the move.
+    ``path`` exists (atomically, on every POSIX file system), then the temporary name is removed;
+    where the file system has no hard links the existence is checked just before the move. On
+    Windows it is :func:`os.rename`, which never replaces a file (on every file system).
 
     Parameters
     ----------
@@ -232,11 +253,20 @@ def move_into_place(tmp: str | os.PathLike, path: str | os.PathLike, *, overwrit
     ------
     OutputExistsError
         ``overwrite`` is False and ``path`` exists now (``tmp`` is left for the caller to remove).
+    OutputError
+        Windows refused to replace ``path`` (another program, QGIS typically, has it open), also
+        after a few tries over 1.5 s.
     OSError
         The move failed.
     """
     if overwrite:
-        os.replace(tmp, path)
+        _retry_in_use(os.replace, tmp, path, option)
+        return
+    if _WINDOWS:
+        try:
+            _retry_in_use(os.rename, tmp, path, option)
+        except FileExistsError:
+            raise _appeared(path, option) from None
         return
     try:
         os.link(tmp, path)
@@ -251,6 +281,28 @@ def move_into_place(tmp: str | os.PathLike, path: str | os.PathLike, *, overwrit
         return
     with contextlib.suppress(OSError):
         os.unlink(tmp)
+
+
+def _retry_in_use(move: Callable[[str | os.PathLike, str | os.PathLike], None], tmp: str | os.PathLike,
+                  path: str | os.PathLike, option: str) -> None:
+    """``move(tmp, path)``; on Windows a PermissionError is tried again a few times, then, when
+    ``path`` exists, reported as an output another program has open."""
+    for pause in (*(_IN_USE_RETRIES_S if _WINDOWS else ()), None):
+        try:
+            move(tmp, path)
+            return
+        except PermissionError as exc:
+            if not _WINDOWS:
+                raise
+            if pause is None:
+                if not os.path.exists(path):
+                    raise
+                raise OutputError(
+                    f"cannot replace {option} {str(path)!r}: Windows refused ({exception_summary(exc)}) because "
+                    "another program has it open (QGIS: remove its layers from the project, or close the project; "
+                    "also a spreadsheet or viewer), or it is read-only; close it there and run again, or choose "
+                    "another path (the existing file is unchanged)") from None
+            time.sleep(pause)
 
 
 def _appeared(path: str | os.PathLike, option: str) -> OutputExistsError:
@@ -318,7 +370,7 @@ def write_atomically(path: str | os.PathLike, write: Callable[[Path], object], *
         write(tmp)
         move_into_place(tmp, path, overwrite=overwrite, option=option)
         replaced = True
-    except OutputExistsError:
+    except (OutputExistsError, OutputError):  # (a file open in another program, on Windows)
         tmp.unlink(missing_ok=True)
         raise
     except errors as exc:
@@ -414,6 +466,8 @@ def write_both(first: str | os.PathLike, write_first: Callable[[], T], second: s
                 move_into_place(tmp, second, overwrite=overwrite, option=what)
             except OutputExistsError:
                 raise
+            except OutputError as exc:  # open in another program (Windows)
+                raise OutputError(f"wrote {first}, but {exc}") from None
             except OSError as exc:
                 raise OutputError(f"wrote {first} but could not move {what} into place at {second}: "
                                   f"{exception_summary(exc)}; check that folder's permissions") from None
@@ -485,13 +539,16 @@ def write_together(outputs: Iterable[tuple[Path, Callable[[Path], object], tuple
         moved = 0
         try:
             for tmp, final in staged:
-                os.replace(tmp, final)
+                move_into_place(tmp, final, overwrite=True, option="the file")
                 moved += 1
         except KeyboardInterrupt as exc:  # the moves take microseconds: finish the set
             for tmp, final in staged[moved:]:
                 os.replace(tmp, final)
             note_written(exc, folder)
             raise
+        except OutputError as exc:  # open in another program (Windows): say which were replaced
+            done = f" ({', '.join(f.name for _, f in staged[:moved])} replaced already)" if moved else ""
+            raise OutputError(f"{exc}{done}") from None
         except OSError as exc:
             raise OutputError(f"cannot move the files into {folder}: {exception_summary(exc)}; {fix}") from None
     finally:

@@ -21,6 +21,7 @@ import os
 import platform
 import sqlite3
 import sys
+import urllib.parse
 import uuid
 from collections.abc import Iterable, Mapping
 from pathlib import Path
@@ -563,13 +564,39 @@ def _resolve_styles(
     return out
 
 
+def _sqlite_uri(path: str | os.PathLike, *, mode: str = "ro", pathmod: Any = os.path) -> str:
+    """The SQLite ``file:`` URI of ``path``, with ``?mode=``.
+
+    The path is made absolute and percent-encoded (a ``#``, ``?`` or ``%`` in a file name is
+    no URI syntax: ``file:run#1.gpkg`` opened ``run``), with forward slashes and one more
+    leading slash than it has: ``file:///home/x.gpkg``, ``file:///C:/x.gpkg`` and, for a
+    Windows share, ``file:////server/share/x.gpkg`` (``file://server/...`` would name a host,
+    which SQLite refuses).
+
+    Parameters
+    ----------
+    path : path
+        The database file.
+    mode : str, keyword-only
+        SQLite's ``mode`` (``ro``, ``rw``, ``rwc``).
+    pathmod : module, keyword-only
+        :mod:`os.path`, or :mod:`ntpath` to build the Windows form elsewhere (tests).
+
+    Returns
+    -------
+    str
+    """
+    p = pathmod.abspath(os.fspath(path)).replace(pathmod.sep, "/")
+    return "file://" + ("" if p.startswith("/") else "/") + urllib.parse.quote(os.fsencode(p), safe="/:") + f"?mode={mode}"
+
+
 def _is_geopackage(path: Path) -> bool:
     """Whether ``path`` is an SQLite file with the GeoPackage tables."""
     try:
         with open(path, "rb") as f:
             if f.read(16) != b"SQLite format 3\x00":
                 return False
-        con = sqlite3.connect(f"file:{path}?mode=ro", uri=True)
+        con = sqlite3.connect(_sqlite_uri(path, mode="ro"), uri=True)
         try:
             return con.execute("SELECT 1 FROM sqlite_master WHERE type='table' AND name='gpkg_contents'"
                                ).fetchone() is not None

@@ -1213,7 +1213,7 @@ def write_geotiff(
                 dst.build_overviews(factors, Resampling.average)
                 dst.update_tags(ns="rio_overview", resampling="average")
         move_into_place(tmp, path, overwrite=overwrite, option="the GeoTIFF")
-    except OutputExistsError:
+    except (OutputExistsError, OutputError):  # (OutputError: open in another program, on Windows)
         _unlink(tmp)
         raise
     except (rasterio.errors.RasterioError, CPLE_BaseError, OSError) as exc:  # GDAL's create errors are CPLE_*
