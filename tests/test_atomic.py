@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from zebra_gis.errors import OutputError
+from zebra_gis.errors import OutputError, OutputExistsError
 from zebra_gis.export.atomic import write_atomically
 
 
@@ -299,3 +299,51 @@ def test_write_both_writes_into_a_fifo_given_as_the_second_output(tmp_path):
     finally:
         os.close(rd)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a.gpkg", "g.graphml"]
+
+
+# --- review of the hard-link move (dangling symlinks, the pair's message) ---
+
+
+def test_a_dangling_symlink_output_is_replaced_without_overwrite(tmp_path):
+    """check_output_path takes a dangling symlink for no file; the hard-link move found the name
+    taken and said another program had created it (``--graphml`` / GeoTIFF outputs failed after
+    the work, the GeoPackage already written): the link is replaced, as os.replace did."""
+    from zebra_gis.export.atomic import check_output_path, move_into_place, write_both
+
+    link = tmp_path / "g.graphml"
+    link.symlink_to(tmp_path / "results" / "g.graphml")  # its folder does not exist
+    assert check_output_path(link, overwrite=False, option="--graphml") == link
+    first = tmp_path / "a.gpkg"
+    assert write_both(first, lambda: (first.write_text("gpkg"), 3)[1], link, lambda t: Path(t).write_text("<g/>"),
+                      what="the GraphML file", overwrite=False) == 3
+    assert not link.is_symlink() and link.read_text() == "<g/>"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.gpkg", "g.graphml"]
+    tif = tmp_path / "o.tif"
+    tif.symlink_to(tmp_path / "nowhere.tif")
+    tmp = tmp_path / ".o.tmp.tif"
+    tmp.write_bytes(b"II*\x00")
+    move_into_place(tmp, tif, overwrite=False)
+    assert not tif.is_symlink() and tif.read_bytes() == b"II*\x00" and not tmp.exists()
+    tmp.write_bytes(b"new")
+    with pytest.raises(OutputExistsError, match=r"o\.tif' was created by another program"):
+        move_into_place(tmp, tif, overwrite=False)  # a real file there now: left as it is
+    assert tif.read_bytes() == b"II*\x00"
+
+
+def test_write_both_says_the_first_output_was_written_when_the_second_appeared(tmp_path):
+    """Without overwrite, a second output another run created meanwhile is left as it is; the
+    first is written by then, and the message says so (not "both or neither" silently broken)."""
+    from zebra_gis.export.atomic import write_both
+
+    first, second = tmp_path / "a.gpkg", tmp_path / "a.graphml"
+
+    def write_first():
+        first.write_text("mine")
+        second.write_text("other run")
+
+    with pytest.raises(OutputExistsError, match=r"^wrote .*a\.gpkg, but the GraphML file .*a\.graphml' was created "
+                                                r"by another program"):
+        write_both(first, write_first, second, lambda t: Path(t).write_text("mine"), what="the GraphML file",
+                   overwrite=False)
+    assert first.read_text() == "mine" and second.read_text() == "other run"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.gpkg", "a.graphml"]

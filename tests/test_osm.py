@@ -423,3 +423,32 @@ def test_export_osm_reader_refuses_a_nul_byte_pbf_too(tmp_path: Path) -> None:
     assert first == "1"  # the good file's street
     assert second.startswith("CorruptFileError cannot parse OSM file bad.osm.pbf: data block 1 holds a tag string "
                              "with a NUL byte"), res.stdout
+
+
+def test_the_pbf_scan_reads_no_oversized_blob_header(tmp_path, monkeypatch):
+    """A corrupt length prefix (0xFFFFFFF0) made the NUL-byte scan ask for a 4 GiB read, which
+    Python allocates first: a MemoryError traceback under a memory limit, where pyosmium says
+    "invalid BlobHeader size". A header over the format's 64 KiB is left to pyosmium."""
+    import builtins
+
+    bad = tmp_path / "huge.osm.pbf"
+    bad.write_bytes(b"\xff\xff\xff\xf0abcdef")
+    asked: list[int] = []
+
+    class Recording:
+        def __init__(self, f):
+            self.f = f
+
+        def __enter__(self):
+            return self
+
+        def __exit__(self, *exc):
+            self.f.close()
+
+        def read(self, n=-1):
+            asked.append(n)
+            return self.f.read(n)
+
+    monkeypatch.setattr(osm, "open", lambda *a, **k: Recording(builtins.open(*a, **k)), raising=False)
+    assert osm.pbf_nul_string_block(bad) is None
+    assert asked == [4], asked  # the length prefix only, no read of 4,294,967,280 bytes

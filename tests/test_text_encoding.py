@@ -55,3 +55,13 @@ def test_image_list_not_utf8_is_a_corrupt_file(tmp_path):
     (tmp_path / "list.txt").write_bytes("Plac_Świętego.jpg\n".encode("iso8859-2"))
     with pytest.raises(CorruptFileError, match=r"list.txt is not UTF-8 text \(invalid .* at byte 5\); save the image list as UTF-8"):
         read_image_list(tmp_path / "list.txt")
+
+
+def test_a_per_image_csv_saved_with_a_bom_is_read(tmp_path):
+    """A per_image.csv opened and saved again in a spreadsheet ("CSV UTF-8") starts with a BOM:
+    its first column was "\\ufeffimage", so the file had "no image / tp / fp / fn columns"."""
+    from zebra_gis.evaluate import read_per_image_csv
+
+    p = tmp_path / "per_image.csv"
+    p.write_bytes("\ufeffimage,tp,fp,fn\nPoznań_1.png,2,1,0\n".encode())
+    assert read_per_image_csv(p) == [{"image": "Poznań_1.png", "tp": "2", "fp": "1", "fn": "0"}]

@@ -262,3 +262,13 @@ def test_plugin_install_command_keeps_qgis_numpy(monkeypatch, system):
     text = deps.install_instructions()
     command = next(ln for ln in text.splitlines() if "-m pip install zebra_gis" in ln)
     assert command.endswith(f'-m pip install zebra_gis "numpy=={numpy.__version__}"')
+
+
+def test_a_dangling_symlink_on_windows_is_replaced_without_overwrite(tmp_path, windows):
+    """os.rename refuses the name of a dangling symlink (FileExistsError) as it refuses a file;
+    check_output_path took it for no file, so it is replaced, not "created by another program"."""
+    tmp, out = tmp_path / ".x.tmp", tmp_path / "x.txt"
+    out.symlink_to(tmp_path / "gone.txt")
+    tmp.write_text("ours")
+    move_into_place(tmp, out, overwrite=False)
+    assert not out.is_symlink() and out.read_text() == "ours" and not tmp.exists()

@@ -683,7 +683,7 @@ def read_per_image_csv(path: str | os.PathLike) -> list[dict]:
         raise InputFileNotFoundError(f"{p}: no such file; give an evaluation's output folder (zebra-gis "
                                      "evaluate --out) or its per_image.csv")
     try:
-        with open(p, newline="", encoding="utf-8") as f:
+        with open(p, newline="", encoding="utf-8-sig") as f:  # (re-saved by a spreadsheet: a BOM)
             reader = csv.DictReader(f)
             rows = list(reader)
             header = set(reader.fieldnames or [])

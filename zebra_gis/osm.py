@@ -711,7 +711,10 @@ def pbf_nul_string_block(path: str | os.PathLike[str]) -> int | None:
                 head = f.read(4)
                 if len(head) < 4:
                     return None
-                header = f.read(struct.unpack(">I", head)[0])
+                n = struct.unpack(">I", head)[0]
+                if n > 64 * 1024:  # over the format's BlobHeader limit: pyosmium refuses it (a read of
+                    return None    # up to 4 GiB would be allocated first: a MemoryError under a limit)
+                header = f.read(n)
                 kind, size = b"", 0
                 for fld, wire, value in _pb_fields(header):
                     if fld == 1 and wire == 2:

@@ -235,7 +235,8 @@ def move_into_place(tmp: str | os.PathLike, path: str | os.PathLike, *, overwrit
     path meanwhile (two batch jobs given one ``--out``) would otherwise be replaced silently, both
     runs reporting success. Without ``overwrite`` the move is a hard link, which fails when
     ``path`` exists (atomically, on every POSIX file system), then the temporary name is removed;
-    where the file system has no hard links the existence is checked just before the move. On
+    where the file system has no hard links the existence is checked just before the move. A
+    dangling symlink at ``path`` (no file, for :func:`check_output_path`) is replaced. On
     Windows it is :func:`os.rename`, which never replaces a file (on every file system).
 
     Parameters
@@ -266,12 +267,13 @@ def move_into_place(tmp: str | os.PathLike, path: str | os.PathLike, *, overwrit
         try:
             _retry_in_use(os.rename, tmp, path, option)
         except FileExistsError:
-            raise _appeared(path, option) from None
+            _replace_dangling(tmp, path, option)
         return
     try:
         os.link(tmp, path)
     except FileExistsError:
-        raise _appeared(path, option) from None
+        _replace_dangling(tmp, path, option)
+        return
     except OSError as exc:
         if exc.errno not in _NO_LINKS:
             raise
@@ -281,6 +283,15 @@ def move_into_place(tmp: str | os.PathLike, path: str | os.PathLike, *, overwrit
         return
     with contextlib.suppress(OSError):
         os.unlink(tmp)
+
+
+def _replace_dangling(tmp: str | os.PathLike, path: str | os.PathLike, option: str) -> None:
+    """``tmp`` onto ``path`` when ``path`` is a dangling symlink (no file for
+    :func:`check_output_path`, and none another run wrote: the link is replaced, as
+    :func:`os.replace` did before the hard-link move); otherwise the OutputExistsError."""
+    if not (os.path.islink(path) and not os.path.exists(path)):
+        raise _appeared(path, option) from None
+    _retry_in_use(os.replace, tmp, path, option)
 
 
 def _retry_in_use(move: Callable[[str | os.PathLike, str | os.PathLike], None], tmp: str | os.PathLike,
@@ -438,7 +449,7 @@ def write_both(first: str | os.PathLike, write_first: Callable[[], T], second: s
     overwrite : bool, keyword-only
         False: a ``second`` that another program created meanwhile is left as it is
         (:class:`~zebra_gis.errors.OutputExistsError`, see :func:`move_into_place`; ``first`` is
-        then written already).
+        then written already, and the message says so).
 
     Raises
     ------
@@ -464,8 +475,8 @@ def write_both(first: str | os.PathLike, write_first: Callable[[], T], second: s
             out = write_first()
             try:
                 move_into_place(tmp, second, overwrite=overwrite, option=what)
-            except OutputExistsError:
-                raise
+            except OutputExistsError as exc:  # the pair is not written together: say which one is
+                raise OutputExistsError(f"wrote {first}, but {exc}") from None
             except OutputError as exc:  # open in another program (Windows)
                 raise OutputError(f"wrote {first}, but {exc}") from None
             except OSError as exc:
