@@ -320,3 +320,29 @@ def test_a_set_column_is_written_as_sorted_json(tmp_path):
     p = write_geopackage(tmp_path / "s.gpkg", {"things": layer})
     back = pyogrio.read_dataframe(p, layer="things")
     assert [json.loads(v) for v in back["ids"]] == [[3, 5, 9], ["a", "b", "c"]]
+
+
+def test_a_semicolon_in_a_geopackage_name_is_named_before_the_work(tmp_path):
+    """GDAL's vector drivers cut a file name at ';' ('run;1.gpkg' was written as 'run', then the
+    move failed with "No such file or directory" and left '.run' behind; a file of that name was
+    unreadable, "run: No such file"): refused up front, output and input; a ';' in a folder works."""
+    import geopandas as gpd
+    from shapely.geometry import Point
+
+    from zebra_gis.errors import OptionError, OutputError
+    from zebra_gis.export.atomic import check_output_path
+    from zebra_gis.export.gpkg import read_gpkg_layer, write_geopackage
+
+    g = gpd.GeoDataFrame({"a": [1]}, geometry=[Point(2.35, 48.86)], crs=4326)
+    with pytest.raises(OutputError, match=r"cuts file names at ';'.*rename the file without ';'"):
+        check_output_path(tmp_path / "run;1.gpkg", option="--out")
+    with pytest.raises(OutputError, match="cuts file names at ';'"):
+        write_geopackage(tmp_path / "run;1.gpkg", {"pts": g})
+    assert sorted(p.name for p in tmp_path.iterdir()) == []  # nothing written, no '.run' left
+    folder = tmp_path / "a;b"
+    folder.mkdir()
+    write_geopackage(folder / "run.gpkg", {"pts": g})
+    assert len(read_gpkg_layer(folder / "run.gpkg", "pts")) == 1
+    (folder / "run.gpkg").rename(tmp_path / "x;1.gpkg")  # made by another program
+    with pytest.raises(OptionError, match=r"cannot read .*x;1\.gpkg.*rename the file without ';'"):
+        read_gpkg_layer(tmp_path / "x;1.gpkg", "pts")

@@ -95,6 +95,13 @@ def same_file(a: str | os.PathLike, b: str | os.PathLike) -> bool:
 MAX_GPKG_PATH_BYTES = 1984
 
 
+#: Why a GeoPackage's file name may not hold ``;``: GDAL's vector drivers cut the name there
+#: (writing ``run;1.gpkg`` made a file ``run``; reading it failed with "run: No such file"),
+#: whereas a ``;`` in a folder name works.
+SEMICOLON_NAME = ("GDAL, which reads and writes GeoPackages, cuts file names at ';' (it would write 'run' for "
+                  "'run;1.gpkg'); rename the file without ';'")
+
+
 def check_output_path(path: str | os.PathLike, *, overwrite: bool = True, option: str = "the output",
                       create_parent: bool = False, regular_file: bool = False,
                       suffixes: tuple[str, ...] = (),
@@ -134,7 +141,7 @@ def check_output_path(path: str | os.PathLike, *, overwrite: bool = True, option
         ``path`` is a folder, its parent is missing (and not created) or is not a folder, the
         parent is not writable (tested by creating and removing a temporary file in it),
         ``path`` is one of ``inputs``, or a GeoPackage's path is longer than
-        :data:`MAX_GPKG_PATH_BYTES`.
+        :data:`MAX_GPKG_PATH_BYTES` or its file name holds ``;`` (:data:`SEMICOLON_NAME`).
     """
     path = Path(path)
     for what, src in inputs:
@@ -175,6 +182,8 @@ def check_output_path(path: str | os.PathLike, *, overwrite: bool = True, option
             raise OutputError(f"cannot create the folder {str(parent)!r} of {option}: {exception_summary(exc)}; "
                               "choose a writable path") from None
     _check_writable(parent, option, path, prefix=f".{path.name[:40]}.")
+    if path.suffix.lower() == ".gpkg" and ";" in path.name:
+        raise OutputError(f"{option} {str(path)!r}: {SEMICOLON_NAME}")
     if path.suffix.lower() == ".gpkg" and len(os.fsencode(path.absolute())) > MAX_GPKG_PATH_BYTES:
         raise OutputError(f"{option} is {len(os.fsencode(path.absolute()))} bytes long with its folders; SQLite, "
                           f"which writes GeoPackages, opens paths of at most about {MAX_GPKG_PATH_BYTES} bytes: "

@@ -38,6 +38,7 @@ from zebra_gis.errors import (
     ZebraGisError,
     exception_summary,
 )
+from zebra_gis.export.atomic import SEMICOLON_NAME
 
 __all__ = [
     "write_geopackage",
@@ -325,6 +326,8 @@ def gpkg_layers(path: str | os.PathLike, *, expected: str = "a GeoPackage") -> s
         ``path`` does not exist.
     CorruptFileError
         It is empty, truncated or not a GeoPackage.
+    OptionError
+        The file name holds ``;``, which GDAL cannot open (:data:`~zebra_gis.export.atomic.SEMICOLON_NAME`).
     """
     import pyogrio
 
@@ -333,6 +336,8 @@ def gpkg_layers(path: str | os.PathLike, *, expected: str = "a GeoPackage") -> s
         raise InputFileNotFoundError(f"{p} does not exist; give {expected}")
     if p.is_dir():
         raise CorruptFileError(f"{p} is a folder; give {expected} (a .gpkg file)")
+    if ";" in p.name:  # (GDAL would open "run" for "run;1.gpkg": "No such file")
+        raise OptionError(f"cannot read {str(p)!r}: {SEMICOLON_NAME}")
     try:
         return {str(n) for n, _ in pyogrio.list_layers(p)}
     except Exception as exc:  # pyogrio's DataSourceError, sqlite's errors
