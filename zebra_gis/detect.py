@@ -1253,15 +1253,14 @@ def detect_image(
         ``center_y``, ``area_m2`` and ``cut_by_border``; ``verified`` = ``classifier_score ≥ cls_threshold``, or
         ``cut_by_border`` unless ``classify_border_cuts``.
     """
-    from zebra_gis.orientation import METHODS, estimate_orientation
+    from zebra_gis.orientation import check_method, estimate_orientation
 
     source = None
     if classifier is False:  # load_models' "no classifier": this format has classifier_score and verified
         raise OptionError("detect_image needs a classifier (each feature has classifier_score and verified); give "
                           "classifier=None for the shipped one, or a classifier .onnx")
     # the cheap checks before the models load
-    if orientation_method not in METHODS:  # (the loop below turns an orientation's errors into no angle)
-        raise OptionError(f"unknown orientation method {orientation_method!r}; use one of {', '.join(METHODS)}")
+    check_method(orientation_method)  # (the loop below turns an orientation's errors into no angle)
     if gsd is not None:
         gsd = float(check_number("gsd", gsd, low=0, low_open=True, example="0.1 (10 cm per pixel)"))
     if isinstance(path_or_array, str | os.PathLike):

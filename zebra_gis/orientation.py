@@ -83,6 +83,14 @@ __all__ = [
 
 METHODS = ("default", "linescan")
 
+
+def check_method(method: object) -> str:
+    """``method`` when it is one of :data:`METHODS`, else an :class:`OptionError` naming them."""
+    if method not in METHODS:
+        raise OptionError(f"unknown orientation method {method!r}; use one of {', '.join(METHODS)}")
+    return str(method)
+
+
 #: Plausible zebra stripe periods (stripe + gap) in metres, used to find the stripe spectrum.
 PERIOD_BAND_M = (0.6, 2.4)
 
@@ -1840,8 +1848,7 @@ def estimate_orientation(
 
 
 def _check_method(method: str) -> None:
-    if method not in METHODS:
-        raise OptionError(f"unknown orientation method {method!r}; use one of {', '.join(METHODS)}")
+    check_method(method)
 
 
 def orient_window(window: OrientationWindow, *, method: str = "default") -> OrientationResult:
@@ -2129,8 +2136,7 @@ def orient_crossings(
     """
     import shapely
 
-    if method not in METHODS:
-        raise OptionError(f"unknown orientation method {method!r}; use one of {', '.join(METHODS)}")
+    check_method(method)
     check_geodataframe(crossings, "the crossings")
     if crossings.crs is None:
         raise CRSError("the crossings layer has no CRS; set one with gdf.set_crs(...)")

@@ -52,7 +52,6 @@ from zebra_gis.errors import (
 from zebra_gis.export.gpkg import OSM_ATTRIBUTION
 from zebra_gis.geo import bbox_buffered_m, is_duplicate, map_crs
 from zebra_gis.links import links_from_crossings
-from zebra_gis.orientation import METHODS as ORIENTATION_METHODS
 from zebra_gis.orientation import (
     ORIENTATION_COLUMNS,
     image_angle_to_bearing,
@@ -60,6 +59,7 @@ from zebra_gis.orientation import (
     orientation_window,
     skew_to_road_deg,
 )
+from zebra_gis.orientation import check_method as check_orientation_method
 from zebra_gis.progress import ProgressCallback, check_progress, report
 from zebra_gis.roads import RoadModel, osm_crossing_geometry_types, road_model_from_file
 from zebra_gis.verify import check_rule, classifier_decision, decide, verify_location
@@ -376,9 +376,7 @@ def detect_crossings(
             check_path(osm, "osm (an OSM file or a RoadModel)")
         check_progress(progress)
         check_rule(rule)
-        if orientation_method not in ORIENTATION_METHODS:
-            raise OptionError(f"unknown orientation method {orientation_method!r}; "
-                              f"use one of {', '.join(ORIENTATION_METHODS)}")
+        check_orientation_method(orientation_method)
         if cls_threshold is not None:
             cls_threshold = check_number("cls_threshold", cls_threshold, low=0, high=1)
         if score_threshold is not None:
