@@ -511,3 +511,100 @@ def test_classifier_batches_keep_the_crops_in_order():
     alone = np.array([cls.predict_crops(crops[i:i + 1])[0] for i in range(5)])
     assert np.ptp(alone) > 1e-4  # distinct crops, distinct scores
     np.testing.assert_allclose(cls.predict_crops(crops), alone, atol=1e-6)
+
+
+# --- cases found by mutation testing (round 3c) ---
+
+
+@pytest.mark.parametrize(("shape", "corners", "ring", "centre"), [
+    # wider than high: x is clipped to the width (400), not to the height (200)
+    ((200, 400), [(330, 80), (410, 80), (410, 120), (330, 120)],
+     [[330.0, 80.0], [400.0, 80.0], [400.0, 120.0], [330.0, 120.0], [330.0, 80.0]], (370.0, 100.0)),
+    # higher than wide: x beyond the width (200) is clipped to it, y to the height (400)
+    ((400, 200), [(150, 380), (230, 380), (230, 420), (150, 420)],
+     [[150.0, 380.0], [200.0, 380.0], [200.0, 400.0], [150.0, 400.0], [150.0, 380.0]], (190.0, 400.0)),
+])
+def test_detect_image_clips_corners_to_each_side_of_a_non_square_image(monkeypatch, shape, corners, ring, centre):
+    """Corners beyond the border move onto it, x to the width and y to the height; ``center_x`` and
+    ``center_y`` stay the detection's own centre (not the clipped ring's)."""
+    from zebra_gis.detect import Classifier, Detection
+
+    det, cls = Detector.from_package(), Classifier.from_package(tta=1)
+    poly = np.array(corners, float)
+    found = [Detection(poly, 0.9, tuple(poly.mean(axis=0)), 3.2)]
+    monkeypatch.setattr(det, "detect_chip", lambda *a, **k: [Detection(d.polygon_px.copy(), d.score, d.center_px,
+                                                                      d.area_m2) for d in found])
+    img = np.clip(np.random.default_rng(0).normal(90, 10, (*shape, 3)), 0, 255).astype(np.uint8)
+    fc = detect_image(img, gsd=0.1, detector=det, classifier=cls)
+    _validate_fc(fc, shape[1], shape[0])
+    (f,) = fc["features"]
+    assert f["geometry"]["coordinates"] == [ring]
+    p = f["properties"]
+    assert (p["center_x"], p["center_y"]) == centre
+    assert p["cut_by_border"] and p["verified"] and p["area_m2"] == 3.2
+
+
+def test_classifier_crops_scale_x_and_y_apart():
+    """A 21 x 1000 px image at 0.15 m/px is 16 x 750 px at the classifier's 0.2 m/px: sx = 16/21,
+    sy = 0.75. The crop centred on input row 800 is centred on model row 600 (the bright rows),
+    not on 800 * sx = 609.5."""
+    from zebra_gis.detect import Classifier, to_model_resolution
+
+    cls = Classifier.from_package(tta=1)
+    img = np.full((1000, 21, 3), 40, np.uint8)
+    img[798:802] = 230
+    small, sx, sy = to_model_resolution(img, 0.15, cls.gsd)
+    assert small.shape == (750, 16, 3) and sx == pytest.approx(16 / 21) and sy == 0.75
+    (crop,) = cls.crops(img, np.array([[10.5, 800.0]]), gsd=0.15)
+    h = cls.input_size // 2
+    assert crop[h - 3:h + 3, 0, 0].tolist() == [40, 135, 230, 230, 135, 40]
+
+
+def test_crops_are_centred_in_corner_convention_and_components_join_at_corners():
+    """``extract_crops`` centred on (10, 12) in corner convention: a 4-px crop of a ramp of 10 per
+    column covers columns 8-11 (80-110), sub-pixel centres interpolate; two squares touching at a
+    corner are one component (8-connectivity): one box of 200 px, mean score 0.8."""
+    from zebra_gis.detect import extract_crops
+
+    ramp = np.repeat(np.repeat((10 * np.arange(25)).astype(np.uint8)[None, :, None], 25, axis=0), 3, axis=2)
+    crops = extract_crops(ramp, np.array([[10.0, 12.0], [10.25, 12.0]]), 4)
+    assert crops.shape == (2, 4, 4, 3)
+    assert crops[:, 0, :, 0].tolist() == [[80, 90, 100, 110], [82, 92, 102, 112]]
+    prob = np.zeros((40, 40), np.float32)
+    prob[5:15, 5:15] = 0.9
+    prob[15:25, 15:25] = 0.7
+    (box,) = mask_to_boxes(prob, threshold=0.5, min_area_px=20)
+    corners, score, area = box
+    assert area == 200.0 and score == pytest.approx(0.8)
+    assert Polygon(corners).centroid.x == pytest.approx(15.0, abs=0.01)
+
+
+def test_a_single_tile_is_padded_to_the_stride_by_reflection(monkeypatch):
+    """A 70 x 90 px image at the model GSD runs as one 80 x 96 tile (the next multiples of the
+    16-px stride), padded by reflection (row 70 is row 68, column 90 is column 88), not zeros;
+    the map is cut back to 70 x 90."""
+    det = Detector.from_package(tta=1)
+    assert det.stride == 16 and det.single_tile_max >= 96
+    seen = []
+    run = det.model.run
+    monkeypatch.setattr(det.model, "run", lambda x: (seen.append(np.array(x)), run(x))[1])
+    img = np.random.default_rng(1).integers(0, 255, (70, 90, 3), dtype=np.uint8)
+    assert det.probability(img).shape == (70, 90)
+    (batch,) = seen
+    assert batch.shape == (1, 3, 80, 96)
+    tile = batch[0].transpose(1, 2, 0)
+    np.testing.assert_array_equal(tile[:70, :90], img)
+    np.testing.assert_array_equal(tile[70:, :90], img[68:58:-1])
+    np.testing.assert_array_equal(tile[:70, 90:], img[:, 88:82:-1])
+
+
+def test_shrinking_to_the_model_gsd_averages_areas():
+    """Columns 0, 255, 0 repeated at 1/30 m/px shrink 3x to 0.1 m/px as their mean, 85 everywhere
+    (bilinear sampling would pick the middle column: 255)."""
+    from zebra_gis.detect import to_model_resolution
+
+    img = np.zeros((9, 30, 3), np.uint8)
+    img[:, 1::3] = 255
+    small, sx, sy = to_model_resolution(img, 0.1 / 3, 0.1)
+    assert small.shape == (3, 10, 3) and sx == sy == pytest.approx(1 / 3)
+    assert np.unique(small).tolist() == [85]

@@ -971,3 +971,70 @@ def test_confidence_on_plain_asphalt_is_near_zero():
     g = g + rng.normal(0, 5, g.shape)
     res = estimate_orientation(np.clip(g, 0, 255).astype(np.uint8), gsd=0.1)
     assert res.confidence < 0.06
+
+
+# --- cases found by mutation testing (round 3c) ---
+
+
+def test_a_skew_set_aside_at_a_coarse_gsd_is_not_reported_as_a_measured_band():
+    """At 0.155 m/px the band of this -7.9° diagonal crossing (pattern B) is seen skewed by more
+    than ``_BAND_CHECK_DEG`` (6°) at the final stripe angle, but the skew is set aside: the walking
+    direction is the stripes' perpendicular (7.4° off), and ``band_measured`` says it was not
+    checked against the band (it said True when any band was seen)."""
+    sp = CrossingSpec(67.23291454430733, 0.1546435131373603, 8, 0.4119994972720205, 0.5109274437229913,
+                      3.3031804424049604, 11.872488084237103, -7.874117768716606)
+    img, info = render_crossing(sp, "pattern_b", seed=932)
+    res = estimate_orientation(img, gsd=sp.gsd, footprint=info["bbox_px"])
+    assert res.skew_deg == 0.0 and not res.band_measured
+    assert _err(res, sp) == pytest.approx(0.43, abs=0.05)
+    assert angle_error(res.crossing_angle_deg, sp.crossing_angle_deg) == pytest.approx(7.45, abs=0.05)
+
+
+def test_stripe_extent_is_sub_pixel_and_needs_contrast():
+    """The run above half the high level starts 0.375 px into row 2 (0.2 -> 1.0 crossing 0.5) and
+    ends 0.43 px into row 11 (0.8 -> 0.1); a dip of two rows is bridged with ``close=2``, not with
+    ``close=0``; a quarter of the contrast (90th percentile 0.25 < 0.3) or a run touching an
+    invalid row gives None."""
+    from zebra_gis.orientation import _stripe_extent
+
+    q = np.array([0, 0, 0.2, 1, 1, 1, 1, 1, 1, 1, 1, 0.8, 0.1, 0, 0], float)
+    ok = np.ones(len(q), bool)
+    assert _stripe_extent(q, ok, 2) == pytest.approx((2.375, 11 + 0.3 / 0.7))
+    dip = q.copy()
+    dip[6] = 0.3
+    assert _stripe_extent(dip, ok, 2) == pytest.approx((2.375, 11 + 0.3 / 0.7))
+    assert _stripe_extent(dip, ok, 0) == pytest.approx((6 + 0.2 / 0.7, 11 + 0.3 / 0.7))
+    assert _stripe_extent(0.25 * q, ok, 2) is None
+    cut = ok.copy()
+    cut[2] = False
+    assert _stripe_extent(q, cut, 2) is None
+
+
+def test_close_gaps_and_the_robust_line_through_the_stripe_centres():
+    """``_close_gaps`` fills one-sample gaps only; ``_robust_line`` sets aside a 10-px outlier,
+    keeps the nine points within 3 sigma (±0.1 px noise) and fits them by least squares: slope
+    0.4951, rms 0.0829 over 9 - 2 degrees of freedom, standard error 0.0091."""
+    from zebra_gis.orientation import _close_gaps, _robust_line
+
+    v = np.array([[1, 0, 1, 0, 0, 1, 1, 0, 1]], bool)
+    assert _close_gaps(v).astype(int).tolist() == [[1, 1, 1, 0, 0, 1, 1, 1, 1]]
+    x = np.arange(10.0)
+    y = 2 + 0.5 * x + np.array([0.1, -0.1, 0.05, -0.05, 0.1, 0, -0.1, 0.05, -0.05, 0.0])
+    y[5] += 10.0
+    b, se, rms, inl = _robust_line(x, y, floor=0.05)
+    assert inl.astype(int).tolist() == [1, 1, 1, 1, 1, 0, 1, 1, 1, 1]
+    assert b == pytest.approx(0.495135, abs=1e-6)
+    assert rms == pytest.approx(0.082854, abs=1e-6) and se == pytest.approx(0.009137, abs=1e-6)
+
+
+def test_a_diagonal_crossing_with_a_painted_pattern_keeps_its_band():
+    """Pattern A (a shade gradient and a dark band across the paint) on a 34.4° diagonal crossing
+    at 0.169 m/px: stripes measured far shorter or longer than the median are left out of the band
+    fit, and the skew is measured (34.34°; the walking direction within 0.1°). Fitted with them,
+    the band was not seen: skew 0, walking direction 34.4° off."""
+    sp = CrossingSpec(124.71022434995764, 0.16872853161850498, 11, 0.40828902991163774, 0.6556177899088318,
+                      5.725687394695173, 18.284419453390456, 34.380394022247486)
+    img, info = render_crossing(sp, "pattern_a", seed=968)
+    res = estimate_orientation(img, gsd=sp.gsd, footprint=info["footprint_px"])
+    assert res.band_measured and res.skew_deg == pytest.approx(34.34, abs=0.1)
+    assert angle_error(res.crossing_angle_deg, sp.crossing_angle_deg) <= 0.1

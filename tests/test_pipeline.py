@@ -737,3 +737,36 @@ def test_threshold_and_margin_bounds_are_refused_up_front():
                       ({"max_chips": 2.5}, r"max_chips=2\.5 must be a whole number >= 1")):
         with pytest.raises(OptionError, match=match):
             detect_crossings(osm=OSM, imagery="missing.tif", **kw)
+
+
+# --- cases found by mutation testing (round 3c) ---
+
+
+def test_crossings_the_classifier_rejects_get_no_block_link():
+    """With a classifier threshold no score reaches, the 14 detections of the sample bbox pass the
+    location check (two blocks each) but none is verified, so none links two blocks."""
+    res = detect_crossings(osm=OSM, imagery=ORTHO, mode="corridors", bbox=BBOX, crs=None, cls_threshold=0.99999)
+    c = res.layers["crossings"]
+    assert len(c) == 14 and not c.verified.any()
+    assert c.loc_valid.all() and (c.block_a >= 0).all() and (c.block_b >= 0).all()
+    assert len(res.layers["crossing_links"]) == 0
+    assert "14 detections, 0 verified (0 not in OSM), 0 block links" in res.summary()
+
+
+def test_merged_duplicates_count_the_chips_that_saw_them():
+    """Three detections of one crossing, two of them pieces from the same chip: ``n_chips`` is 2
+    (distinct chips), the score and classifier score the highest of the three."""
+    from shapely.geometry import box
+
+    from zebra_gis.pipeline import _nms
+
+    def row(fp, chip, score, cls):
+        return {"footprint": fp, "chip_id": chip, "score": score, "cls_score": cls, "edge_margin_m": 5.0}
+
+    rows = [row(box(0, 0, 10, 4), 1, 0.8, 0.7), row(box(0.3, 0, 10.3, 4), 1, 0.9, 0.6),
+            row(box(0.1, 0.1, 10.1, 4.1), 2, 0.7, 0.95), row(box(40, 0, 50, 4), 2, 0.6, 0.5)]
+    merged = _nms(rows)
+    assert len(merged) == 2
+    one, other = sorted(merged, key=lambda r: r["footprint"].bounds[0])
+    assert one["n_chips"] == 2 and one["score"] == 0.9 and one["cls_score"] == 0.95
+    assert other["n_chips"] == 1 and other["score"] == 0.6

@@ -573,3 +573,87 @@ def test_render_patch_records_pixel_sizes_angles_and_its_centre(skewed_and_ordin
         want = (math.degrees(math.atan2(v[0], v[1])) - rotation) % 180.0
         assert _adiff(c[key], want) < 1e-6, (key, c[key], want)
     assert c["labelled"] and c["visible_fraction"] == pytest.approx(1.0)
+
+
+# --- cases found by mutation testing (round 3c) ---
+
+
+@pytest.mark.parametrize("skew", [20.0, -15.0])
+def test_a_crossing_mapped_as_a_way_is_painted_along_the_way(model, skew):
+    """An OSM crossing way 20° (or -15°) off the road's normal: the crossing is painted at that
+    skew (``skew_deg`` from the road normal ``n`` towards ``u``), centred where the way meets the
+    road, its band ``d`` along the way, its stripes along the road (the sample maps no such way)."""
+    import geopandas as gpd
+    import pandas as pd
+    from shapely.geometry import LineString
+
+    inp = scene_inputs(model, bbox=BBOX)
+    cr = inp.crossings
+    p = cr.geometry.iloc[0]
+    line = inp.roads.geometry.loc[inp.roads.distance(p).idxmin()]
+    s = line.project(p)
+    a, b = line.interpolate(s - 1.0), line.interpolate(s + 1.0)
+    u = np.array([b.x - a.x, b.y - a.y]) / a.distance(b)
+    n = np.array([-u[1], u[0]])
+    q = line.interpolate(s)
+    dv = n + math.tan(math.radians(skew)) * u
+    dv /= np.linalg.norm(dv)
+    way = LineString([(q.x - 8 * dv[0], q.y - 8 * dv[1]), (q.x + 8 * dv[0], q.y + 8 * dv[1])])
+    extra = gpd.GeoDataFrame({"osm_id": [77], "zebra": [True], "crossing": ["uncontrolled"]}, geometry=[way],
+                             crs=cr.crs)
+    inp.crossings = gpd.GeoDataFrame(pd.concat([cr.iloc[1:], extra], ignore_index=True), geometry="geometry",
+                                     crs=cr.crs)
+    geom = build_scene(inp, seed=5, options=SynthOptions(negatives=False).clean())
+    (cs,) = [c for c in geom.crossings if c.osm_id == 77]
+    assert cs.source == "osm_way" and cs.style == "diagonal"
+    assert cs.skew_deg == pytest.approx(skew, abs=1e-6)
+    assert math.dist(cs.center, (q.x, q.y)) < 1e-6
+    assert abs(np.dot(cs.u, u)) == pytest.approx(1.0, abs=1e-9)
+    assert abs(np.dot(cs.d, dv)) == pytest.approx(1.0, abs=1e-9)  # the band along the way
+
+
+def test_unmapped_diagonal_crossings_are_skewed_both_ways(skewed_and_ordinary):
+    """Crossings without a mapped skew draw its sign at random: of the ten sample crossings laid
+    out diagonal (seed 5), six lean one way and four the other, all by 10-35°."""
+    skewed, _ = skewed_and_ordinary
+    skews = [c.skew_deg for c in skewed.crossings]
+    assert len(skews) == 10 and all(c.source == "osm_node" for c in skewed.crossings)
+    assert sum(s > 0 for s in skews) == 6 and sum(s < 0 for s in skews) == 4
+    assert all(10.0 <= abs(s) <= 35.0 for s in skews)
+
+
+def test_label_fractions_are_those_of_the_whole_crossing(model):
+    """With a vehicle on every crossing, each label row's fractions are those of the whole
+    crossing's masks (a window 20 px beyond its footprint): occluded exactly, visible / shadow /
+    faded within half a point;
+    crossing 0 (a vehicle and a patch) is 56.43 % visible, 43.27 % occluded."""
+    from zebra_gis.synth.ortho import crossing_records
+    from zebra_gis.synth.patches import _fractions
+
+    geom = build_scene(scene_inputs(model, bbox=BBOX), seed=3,
+                       options=SynthOptions(negatives=False, vehicle_on_crossing_share=1.0))
+    x0, _y0, x1, y1 = geom.extent
+    T = Affine(0.1, 0, x0, 0, -0.1, y1)
+    W, H = int(round((x1 - x0) / 0.1)), int(round((y1 - _y0) / 0.1))
+    rows = {r["crossing_id"]: r for r in crossing_records(geom, T, W, H)}
+    assert len(rows) == 10
+    assert (rows[0]["visible_fraction"], rows[0]["occluded_fraction"]) == (0.5643, 0.4327)
+    for cs in geom.crossings:
+        if cs.crossing_id not in rows:
+            continue
+        minx, miny, maxx, maxy = Polygon(cs.footprint()).bounds
+        c0, r0 = int(math.floor((minx - x0) / 0.1)) - 20, int(math.floor((y1 - maxy) / 0.1)) - 20
+        c1, r1 = int(math.ceil((maxx - x0) / 0.1)) + 20, int(math.ceil((y1 - miny) / 0.1)) + 20
+        c0, r0, c1, r1 = max(c0, 0), max(r0, 0), min(c1, W), min(r1, H)
+        win = render_window(geom, T @ Affine.translation(c0, r0), c1 - c0, r1 - r0, want_masks=False)
+        want = _fractions(win.crossing_masks[cs.crossing_id])
+        row = rows[cs.crossing_id]
+        assert row["occluded_fraction"] == pytest.approx(want["occluded_fraction"], abs=6e-5), cs.crossing_id
+        # (the label's window reaches 4 px beyond the footprint: its soft shadow and wear edges
+        # differ by up to 0.3 points from a larger window's)
+        for k in ("visible_fraction", "shadow_fraction", "faded_fraction"):
+            assert row[k] == pytest.approx(want[k], abs=5e-3), (cs.crossing_id, k)
+    # a grid whose right edge cuts crossing 2 through its centre still labels it
+    cs = next(c for c in geom.crossings if c.crossing_id == 2)
+    cut = int((cs.center[0] - x0) / 0.1)
+    assert 2 in {r["crossing_id"] for r in crossing_records(geom, T, cut, H)}
