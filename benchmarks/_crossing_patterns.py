@@ -285,6 +285,39 @@ def render_crossing(spec: CrossingSpec, condition: str = "clean", *, seed: int =
     return img, {"center_px": c_px, "footprint_px": fp, "bbox_px": bbox, "spec": spec}
 
 
+def render_area_integrated(angle_deg: float, gsd: float, *, n: int = 7, w: float = 0.5, g: float = 0.5,
+                           length: float = 4.0, off: tuple[float, float] = (0.0, 0.0), seed: int = 0,
+                           ss: int = 16) -> tuple[np.ndarray, Polygon]:
+    """Clean stripes whose pixels hold their paint coverage averaged over an ``ss × ss`` sub-grid
+    (what a camera integrates; ``render_crossing`` point-samples 2 × 2 or 4 × 4, so its edges move
+    in steps of ½ or ¼ px): ``n`` stripes ``w`` m wide, gaps ``g`` m, ``length`` m long along
+    ``angle_deg`` (degrees clockwise from image-up), centred ``off`` metres (x right, y down) from
+    the image centre; asphalt 90, paint 220, sensor noise σ 3 (``seed``), no JPEG. Returns the RGB
+    image and a detector-like footprint (the crossing's box + 0.5 m, within the image)."""
+    cl = n * w + (n - 1) * g
+    size = max(cl, length) + 5.0
+    N = int(round(size / gsd))
+    t0 = math.radians(angle_deg)
+    ux, uy = math.sin(t0), -math.cos(t0)
+    vx, vy = math.cos(t0), math.sin(t0)
+    sub = (np.arange(ss) + 0.5) / ss
+    cov = np.zeros((N, N), np.float64)
+    for sy in sub:
+        y = ((np.arange(N) + sy) * gsd - size / 2)[:, None] - off[1]
+        for sx in sub:
+            x = ((np.arange(N) + sx) * gsd - size / 2)[None, :] - off[0]
+            u, t = x * ux + y * uy, x * vx + y * vy
+            k = np.floor((t + cl / 2) / (w + g))
+            cov += (k >= 0) & (k < n) & ((t + cl / 2) - k * (w + g) < w) & (np.abs(u) <= length / 2)
+    cov /= ss * ss
+    img = 90 + cov * (220 - 90) + np.random.default_rng(seed).normal(0, 3, (N, N))
+    img = np.repeat(np.clip(np.round(img), 0, 255).astype(np.uint8)[..., None], 3, axis=2)
+    c = (N / 2 + off[0] / gsd, N / 2 + off[1] / gsd)
+    hw = (abs(cl * vx) + abs(length * ux)) / 2 / gsd + 0.5 / gsd
+    hh = (abs(cl * vy) + abs(length * uy)) / 2 / gsd + 0.5 / gsd
+    return img, box(max(0, c[0] - hw), max(0, c[1] - hh), min(N, c[0] + hw), min(N, c[1] + hh))
+
+
 def angle_error(a: float, b: float) -> float:
     """Absolute undirected difference of two angles in degrees, in [0, 90]."""
     d = abs((a - b) % 180.0)

@@ -10,49 +10,20 @@ exact : clean stripes whose pixel coverage is computed on a 16x16 sub-grid (near
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
-from shapely.geometry import box
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from benchmarks._crossing_patterns import CrossingSpec, angle_error, render_crossing  # noqa: E402
+from benchmarks._crossing_patterns import (  # noqa: E402
+    CrossingSpec,
+    angle_error,
+    render_area_integrated,
+    render_crossing,
+)
 from zebra_gis.orientation import estimate_orientation  # noqa: E402
-
-
-def render_exact(angle, gsd, *, n=7, w=0.5, g=0.5, length=4.0, off=(0.0, 0.0), seed=0, ss=16):
-    cl = n * w + (n - 1) * g
-    size = max(cl, length) + 5.0
-    N = int(round(size / gsd))
-    t0 = math.radians(angle)
-    ux, uy = math.sin(t0), -math.cos(t0)
-    vx, vy = math.cos(t0), math.sin(t0)
-    sub = (np.arange(ss) + 0.5) / ss
-    cov = np.zeros((N, N), np.float64)
-    for j in range(ss):  # rows sub-offset
-        yy = ((np.arange(N) + sub[j]) * gsd - size / 2)[:, None]
-        for i in range(ss):
-            xx = ((np.arange(N) + sub[i]) * gsd - size / 2)[None, :]
-            x = xx - off[0]
-            y = yy - off[1]
-            u = x * ux + y * uy
-            t = x * vx + y * vy
-            k = np.floor((t + cl / 2) / (w + g))
-            tk = (t + cl / 2) - k * (w + g)
-            cov += (k >= 0) & (k < n) & (tk < w) & (np.abs(u) <= length / 2)
-    cov /= ss * ss
-    rng = np.random.default_rng(seed)
-    img = 90 + cov * (220 - 90) + rng.normal(0, 3, (N, N))
-    img = np.clip(np.round(img), 0, 255).astype(np.uint8)
-    img = np.repeat(img[..., None], 3, axis=2)
-    c = (N / 2 + off[0] / gsd, N / 2 + off[1] / gsd)
-    hw = (abs(cl * vx) + abs(length * ux)) / 2 / gsd + 0.5 / gsd
-    hh = (abs(cl * vy) + abs(length * uy)) / 2 / gsd + 0.5 / gsd
-    bb = box(max(0, c[0] - hw), max(0, c[1] - hh), min(N, c[0] + hw), min(N, c[1] + hh))
-    return img, bb
 
 
 def angles_list():
@@ -89,21 +60,18 @@ def main():
             for s in seeds:
                 for o in offs:
                     off = (o * a.gsd + 0.013 * s, o * a.gsd * 0.7 - 0.021 * s)
+                    rng = np.random.default_rng(s)  # one stripe geometry per seed, either renderer
+                    w, g = float(rng.uniform(0.4, 0.6)), float(rng.uniform(0.4, 0.8))
+                    L, n = float(rng.uniform(2.5, 6.0)), int(rng.integers(5, 13))
                     if a.renderer == "bench":
-                        rng = np.random.default_rng(s)
-                        w, g = float(rng.uniform(0.4, 0.6)), float(rng.uniform(0.4, 0.8))
-                        L, n = float(rng.uniform(2.5, 6.0)), int(rng.integers(5, 13))
                         cl = n * w + (n - 1) * g
                         spec = CrossingSpec(ang, a.gsd, n, w, g, L, max(cl, L) + 5.0)
                         img, info = render_crossing(spec, "clean", seed=s, center_offset_m=off)
                         fp = info["bbox_px"]
                     else:
-                        rng = np.random.default_rng(s)
-                        w, g = float(rng.uniform(0.4, 0.6)), float(rng.uniform(0.4, 0.8))
-                        L, n = float(rng.uniform(2.5, 6.0)), int(rng.integers(5, 13))
                         if a.fixed:
                             w, g, L, n = 0.5, 0.5, 4.0, 7
-                        img, fp = render_exact(ang, a.gsd, n=n, w=w, g=g, length=L, off=off, seed=s, ss=a.ss)
+                        img, fp = render_area_integrated(ang, a.gsd, n=n, w=w, g=g, length=L, off=off, seed=s, ss=a.ss)
                     t1 = time.perf_counter()
                     res = estimate_orientation(img, gsd=a.gsd, footprint=fp)
                     ts.append(time.perf_counter() - t1)

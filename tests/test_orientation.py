@@ -36,6 +36,7 @@ from benchmarks._crossing_patterns import (  # noqa: E402
     angle_error,
     random_skew,
     random_spec,
+    render_area_integrated,
     render_crossing,
     with_skew,
 )
@@ -859,34 +860,10 @@ def test_underexposed_imagery_is_not_taken_for_a_dark_opaque_area(gamma):
 def _area_stripes(angle_deg: float, *, gsd: float = 0.10, shift_px: float = 0.0,
                   ss: int = 16, seed: int = 0) -> tuple[np.ndarray, Polygon]:
     """Seven 0.5/0.5 m x 4 m stripes (long axis along ``angle_deg``) with each pixel's paint
-    coverage averaged over an ``ss x ss`` grid of sub-samples; sensor noise sigma 3; returns the
-    RGB image and a detector-like footprint (the crossing's box + 0.5 m)."""
-    n, w, g, length = 7, 0.5, 0.5, 4.0
-    cl = n * w + (n - 1) * g
-    size = max(cl, length) + 5.0
-    N = int(round(size / gsd))
-    t0 = math.radians(angle_deg)
-    ux, uy = math.sin(t0), -math.cos(t0)
-    vx, vy = math.cos(t0), math.sin(t0)
-    sub = (np.arange(ss) + 0.5) / ss
+    coverage averaged over an ``ss x ss`` grid of sub-samples, shifted ``shift_px`` right and
+    0.7 x that down (see ``render_area_integrated``)."""
     off = shift_px * gsd
-    cov = np.zeros((N, N))
-    for sy in sub:
-        y = ((np.arange(N) + sy) * gsd - size / 2 - 0.7 * off)[:, None]
-        for sx in sub:
-            x = ((np.arange(N) + sx) * gsd - size / 2 - off)[None, :]
-            u, t = x * ux + y * uy, x * vx + y * vy
-            k = np.floor((t + cl / 2) / (w + g))
-            cov += (k >= 0) & (k < n) & ((t + cl / 2) - k * (w + g) < w) & (np.abs(u) <= length / 2)
-    cov /= ss * ss
-    img = 90 + 130 * cov + np.random.default_rng(seed).normal(0, 3, (N, N))
-    img = np.repeat(np.clip(np.round(img), 0, 255).astype(np.uint8)[..., None], 3, axis=2)
-    c = (N / 2 + off / gsd, N / 2 + 0.7 * off / gsd)
-    hw = (abs(cl * vx) + abs(length * ux)) / 2 / gsd + 0.5 / gsd
-    hh = (abs(cl * vy) + abs(length * uy)) / 2 / gsd + 0.5 / gsd
-    fp = Polygon([(c[0] - hw, c[1] - hh), (c[0] + hw, c[1] - hh), (c[0] + hw, c[1] + hh),
-                  (c[0] - hw, c[1] + hh)])
-    return img, fp
+    return render_area_integrated(angle_deg, gsd, off=(off, 0.7 * off), seed=seed, ss=ss)
 
 
 _NEAR_AXIS = (0.25, 0.5, 89.5, 89.75, 179.5)
