@@ -36,7 +36,7 @@ PIP=("$VENV/bin/python" -m pip install -q --disable-pip-version-check -c "$ROOT/
 quiet() { { grep -v -e "is ignored: it is neither a file nor a directory" -e "^DEPRECATION: --no-binary" || true; }; }
 PIP_CONSTRAINT="$ROOT/qgis_plugin/build-constraints-qgis.txt" PROJ_DIR=/usr \
     nice "${PIP[@]}" --no-binary pyproj "pyproj>=3.5,<3.7" 2>&1 | quiet
-nice "${PIP[@]}" --no-binary shapely,pyproj,rasterio,pyogrio -e "$ROOT" pytest 2>&1 | quiet
+nice "${PIP[@]}" --no-binary shapely,pyproj,rasterio,pyogrio -e "$ROOT" pytest pytest-timeout 2>&1 | quiet
 
 # Check: every geo library uses the same GEOS/PROJ/GDAL as QGIS, and numpy is Debian's.
 QT_QPA_PLATFORM=offscreen "$VENV/bin/python" - <<'PY'

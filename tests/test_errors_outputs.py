@@ -3,13 +3,11 @@ and nothing already written lost or left half-written."""
 
 from __future__ import annotations
 
-import contextlib
 import json
 import os
 import re
 import stat
 import sys
-import threading
 from pathlib import Path
 
 import click
@@ -89,18 +87,16 @@ def test_write_atomically_writes_into_a_device_instead_of_replacing_it(tmp_path)
         pytest.skip("no FIFOs on this platform")
     fifo = tmp_path / "out.fifo"
     os.mkfifo(fifo)
-    got = []
-    reader = threading.Thread(target=lambda: got.append(fifo.read_text()), daemon=True)
-    reader.start()
+    # A non-blocking reader, opened first: the writer's open() then never blocks, and nothing
+    # waits on the other end. (A reader thread plus a "release" open(fifo, "w") hung the CI run:
+    # when the thread had read and closed just before, that open waited for a reader forever.)
+    rd = os.open(fifo, os.O_RDONLY | os.O_NONBLOCK)
     try:
         write_atomically(fifo, lambda t: Path(t).write_text("{}"))
+        assert stat.S_ISFIFO(os.stat(fifo).st_mode)  # still the FIFO, not a regular file
+        assert os.read(rd, 100) == b"{}"  # the reader received the text
     finally:
-        if reader.is_alive():  # a regression replaced the FIFO: release the blocked reader
-            with contextlib.suppress(OSError), open(fifo, "w"):
-                pass
-        reader.join(10)
-    assert stat.S_ISFIFO(os.stat(fifo).st_mode)  # still the FIFO, not a regular file
-    assert got == ["{}"]  # the reader received the text
+        os.close(rd)
 
 
 def test_cli_backstop_turns_file_system_errors_into_one_line():
