@@ -113,6 +113,7 @@ def _qgis_python_or_skip() -> str:
 
 
 @pytest.mark.qgis
+@pytest.mark.timeout(1200)  # above the subprocess's own 900 s, whose error names the suite
 @pytest.mark.parametrize("suite", ["test_processing.py", "test_qgis_process.py"])
 def test_qgis_suite(suite):
     python = _qgis_python_or_skip()
