@@ -259,9 +259,10 @@ def crossing_control(
     signalled together or not at all; ``unknown`` when they are split evenly); else
     ``uncontrolled`` away from traffic signals and ``unknown`` where the nearest intersection has
     signals (column ``traffic_signals``: its pedestrian crossings may or may not have their own). On the demo's 93 crossings that OSM maps
-    with a control, each predicted with its own OSM crossing left out: 85 right, 4 unknown, 4
-    wrong (signals missed, none claimed wrongly); the nearest junction's signals alone: 59 right,
-    29 claiming signals OSM does not have.
+    with a control, each predicted with its own OSM crossing left out: 80 right, 4 unknown, 9
+    wrong (3 signals missed, 6 claimed that OSM does not map; 85 / 4 / 4 and none claimed before
+    the sample's signal nodes tagged ``crossing=traffic_signals`` counted as OSM crossings); the
+    nearest junction's signals alone: 64 right, 28 claiming signals OSM does not have.
 
     Parameters
     ----------
