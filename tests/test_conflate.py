@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import geopandas as gpd
 import numpy as np
 import pandas as pd
@@ -202,6 +204,29 @@ def test_crossing_control_from_the_crossing_s_own_tag_then_its_neighbours():
     assert away.tolist() == ["unknown"]  # a signalled neighbour 16 m away: not "uncontrolled"
     with pytest.raises(Exception, match="detections' CRS"):
         crossing_control(det, osm.to_crs(4326))
+
+
+def test_signal_nodes_vote_on_the_control_only_where_no_crossing_is_mapped_near():
+    """A ``highway=traffic_signals`` + ``crossing=traffic_signals`` node marks the signalled arm
+    (often the main road's only): two such nodes outvoted the junction's mapped uncontrolled
+    crossing (Paris extract, each crossing predicted from the others: 19 signals claimed that
+    OSM does not map, 9 now)."""
+    from zebra_gis.conflate import crossing_control
+
+    signal = json.dumps({"highway": "traffic_signals", "crossing": "traffic_signals"})
+    zebra = json.dumps({"highway": "crossing", "crossing": "uncontrolled"})
+    osm = gpd.GeoDataFrame(
+        {"crossing": ["traffic_signals", "traffic_signals", "uncontrolled", "traffic_signals"],
+         "tags": [signal, signal, zebra, signal]},
+        geometry=[Point(X0 + 25, Y0 + 8), Point(X0 + 25, Y0 - 8), Point(X0, Y0 + 15), Point(X0 + 500, Y0)],
+        crs=CRS)
+    det = gpd.GeoDataFrame({"traffic_signals": [True, True]},
+                           geometry=[Point(X0, Y0 - 15), Point(X0 + 500, Y0 + 20)], crs=CRS)
+    # the mapped zebra 30 m away decides, not the 2 signal nodes 25-26 m away; a signal node
+    # with no mapped crossing near still tells
+    assert crossing_control(det, osm).tolist() == ["uncontrolled", "traffic_signals"]
+    # without tags (a layer of the user's own) every crossing votes: 2 to 1 for the signals
+    assert crossing_control(det, osm.drop(columns="tags")).tolist() == ["traffic_signals", "traffic_signals"]
 
 
 # --- cases found by mutation testing (thirty-third session): each fails on a plausible slip

@@ -24,6 +24,7 @@ crossings within 40 m share (the junction's other arms).
 
 from __future__ import annotations
 
+import json
 import logging
 from typing import Any
 
@@ -258,11 +259,19 @@ def crossing_control(
     ``radius_m`` share (the other arms of the same junction: crossings of one junction are
     signalled together or not at all; ``unknown`` when they are split evenly); else
     ``uncontrolled`` away from traffic signals and ``unknown`` where the nearest intersection has
-    signals (column ``traffic_signals``: its pedestrian crossings may or may not have their own). On the demo's 93 crossings that OSM maps
-    with a control, each predicted with its own OSM crossing left out: 80 right, 4 unknown, 9
-    wrong (3 signals missed, 6 claimed that OSM does not map; 85 / 4 / 4 and none claimed before
-    the sample's signal nodes tagged ``crossing=traffic_signals`` counted as OSM crossings); the
-    nearest junction's signals alone: 64 right, 28 claiming signals OSM does not have.
+    signals (column ``traffic_signals``: its pedestrian crossings may or may not have their own).
+
+    Signal nodes tagged as crossings (``highway=traffic_signals`` + ``crossing=traffic_signals``,
+    told by the ``tags`` column) mark the signalled arm of a junction, often the main road's only:
+    they vote only where no crossing mapped as such (a ``highway=crossing`` node or a crossing
+    way) is within ``radius_m``. Each OSM crossing with a control predicted from the others,
+    Paris extract (863; 31 such signal nodes): 804 right, 18 unknown, 9 signals claimed that OSM
+    does not map, 32 missed (with the signal nodes voting everywhere: 788, 24, 19, 32; Helsinki's
+    515, Monaco's 553 and Singapore's 12 have no such nodes: 492, 541 and 12 right). On the demo's
+    93 crossings that OSM maps with a control, each predicted with its own OSM crossing left out:
+    84 right, 5 unknown, 1 claimed, 3 missed (80, 4, 6, 3 with the signal nodes voting
+    everywhere); the nearest junction's signals alone: 64 right, 28 claiming signals OSM does not
+    have.
 
     Parameters
     ----------
@@ -298,10 +307,28 @@ def crossing_control(
         signals = (known["crossing"] == "traffic_signals").to_numpy()
         in_idx, tree_idx = known.sindex.query(detections.geometry.centroid.to_numpy(), predicate="dwithin",
                                               distance=radius_m)
-        n_sig = np.bincount(in_idx, weights=signals[tree_idx], minlength=n)
-        n_all = np.bincount(in_idx, minlength=n)
+        node = _signal_nodes(known)[tree_idx]
+        mapped = np.bincount(in_idx, weights=~node, minlength=n) > 0  # crossings mapped as such nearby
+        vote = ~node | ~mapped[in_idx]  # signal nodes only where there are none
+        n_sig = np.bincount(in_idx[vote], weights=signals[tree_idx[vote]], minlength=n)
+        n_all = np.bincount(in_idx[vote], minlength=n)
         out[n_sig > n_all - n_sig] = "traffic_signals"
         out[n_sig < n_all - n_sig] = "uncontrolled"
         out[(n_all > 0) & (n_sig == n_all - n_sig)] = "unknown"  # neighbours disagree
     out[own != ""] = own[own != ""]
+    return out
+
+
+def _signal_nodes(crossings: gpd.GeoDataFrame) -> np.ndarray:
+    """True for the ``highway=traffic_signals`` nodes among OSM crossings (from their ``tags``)."""
+    if "tags" not in crossings.columns:
+        return np.zeros(len(crossings), dtype=bool)
+    out = np.zeros(len(crossings), dtype=bool)
+    for i, text in enumerate(crossings["tags"].to_numpy()):
+        if isinstance(text, str) and '"traffic_signals"' in text:
+            try:
+                tags = json.loads(text)
+            except ValueError:
+                continue
+            out[i] = isinstance(tags, dict) and tags.get("highway") == "traffic_signals"
     return out
