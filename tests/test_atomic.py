@@ -83,6 +83,37 @@ def test_sigterm_stops_the_cli_like_ctrl_c(tmp_path, signame):
     assert list(tmp_path.iterdir()) == []
 
 
+def test_sigterm_while_onnxruntime_initialises_is_a_clean_interrupt(tmp_path):
+    """A signal landing while onnxruntime's C module initialises (it runs Python code as it loads)
+    raised inside it: ``ImportError: initialization failed``, a traceback and exit 1 instead of
+    143 (1 of 12 signal times in 0.05-7 s of a ``detect`` run; a loaded machine moves that tenth of
+    a second to where test_sigterm_stops_the_cli_like_ctrl_c signals), or at the point used here,
+    as pybind11 sets up its types, an abort (std::terminate, exit -6)."""
+    import subprocess
+    import sys
+
+    import cv2
+    import numpy as np
+
+    img = tmp_path / "x.png"
+    cv2.imwrite(str(img), np.full((96, 96, 3), 90, np.uint8))
+    code = ("import signal, sys\n"
+            "fired = []\n"
+            "def hook(event, args):\n"
+            "    if (event == 'object.__setattr__' and not fired\n"
+            "            and getattr(args[0], '__name__', '').startswith('pybind11_')):\n"
+            "        fired.append(event)\n"
+            "        signal.raise_signal(signal.SIGTERM)\n"
+            "sys.addaudithook(hook)\n"
+            "from zebra_gis.cli import run\n"
+            "run()\n")
+    r = subprocess.run([sys.executable, "-c", code, "-q", "detect-image", str(img), "--gsd", "0.1",
+                        "--out", str(tmp_path / "x.geojson")], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 143, r.stderr[-3000:]
+    assert r.stderr == "Error: interrupted; no output file was replaced.\n", r.stderr[-3000:]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["x.png"]
+
+
 def test_signals_ignored_by_the_caller_stay_ignored():
     """Under nohup (SIGHUP ignored) a run must survive the terminal closing: the CLI handles only
     the signals left at their default (it handled SIGHUP whatever, and a nohup run stopped)."""

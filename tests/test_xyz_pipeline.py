@@ -145,6 +145,7 @@ def test_sigterm_during_slow_downloads_stops_within_one_timeout(tmp_path):
     import signal
     import subprocess
     import sys
+    import threading
     import time
 
     tif = _crop(tmp_path, "part.tif")
@@ -157,7 +158,14 @@ def test_sigterm_during_slow_downloads_stops_within_one_timeout(tmp_path):
             [sys.executable, "-m", "zebra_gis.cli", "-q", "detect", "--osm", str(OSM), "--imagery", srv.template,
              "--bbox", ",".join(map(str, BBOX)), "--mode", "intersections", "--max-zoom", "20", "--timeout", "1.5",
              "--tile-cache", str(tmp_path / "cache"), "--out", str(tmp_path / "x.gpkg")],
-            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        # each line of stderr with the time it came: the one-line message is written once the
+        # downloads have stopped; what follows (the interpreter's exit with torch and GDAL loaded)
+        # took 0.7 s idle and up to 2.6 s on a loaded machine, and is no download
+        lines: list[tuple[float, str]] = []
+        reader = threading.Thread(target=lambda: lines.extend((time.monotonic(), ln) for ln in proc.stderr),
+                                  daemon=True)
+        reader.start()
         deadline = time.monotonic() + 60
         while not srv.requests_for(prefix="/tiles/") and time.monotonic() < deadline:
             time.sleep(0.2)
@@ -165,10 +173,13 @@ def test_sigterm_during_slow_downloads_stops_within_one_timeout(tmp_path):
         assert proc.poll() is None
         t0 = time.monotonic()
         proc.send_signal(signal.SIGTERM)
-        _, err = proc.communicate(timeout=60)
-        took = time.monotonic() - t0
-    assert proc.returncode == 143 and "interrupted" in err, err
-    assert took < 4.0, took  # the attempts in flight (<= 1.5 s) and the exit, not 4 attempts + backoff (9.5 s)
+        proc.wait(timeout=60)
+        reader.join(10)
+    err = "".join(ln for _, ln in lines)
+    said = [t - t0 for t, ln in lines if "interrupted" in ln]
+    assert proc.returncode == 143 and said, err
+    # the attempts in flight (<= 1.5 s) and the clean-up, not 4 attempts + backoff (9.5 s)
+    assert said[0] < 4.0, said
     assert not (tmp_path / "x.gpkg").exists()
 
 

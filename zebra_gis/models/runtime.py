@@ -11,10 +11,12 @@ the other is expected is refused when it is loaded, not at inference with an onn
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import math
 import os
+from collections.abc import Iterator
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -180,6 +182,40 @@ def _decode(value: str) -> Any:
         return value
 
 
+@contextlib.contextmanager
+def _interrupts_held() -> Iterator[None]:
+    """Hold Ctrl-C and the CLI's SIGTERM / SIGHUP until the block ends, then raise them.
+
+    A KeyboardInterrupt raised while a C extension initialises (onnxruntime's pybind11 module
+    runs Python code as it loads) comes out as ``ImportError: initialization failed`` with a
+    traceback and exit 1, or aborts the process (``std::terminate``), instead of the one-line
+    interrupt and exit 130 / 143 / 129: a signal arriving in that tenth of a second (a
+    scheduler's ``kill`` at a random moment) did. Signals
+    left to a handler that is not Python's (default, ignored) are not touched; outside the main
+    thread (where handlers cannot be set) the block runs as it is.
+    """
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    held: list[int] = []
+    saved = {}
+    for name in ("SIGINT", "SIGTERM", "SIGHUP"):
+        sig = getattr(signal, name, None)
+        if sig is not None and callable(handler := signal.getsignal(sig)):
+            saved[sig] = handler
+            signal.signal(sig, lambda signum, _frame: held.append(signum))
+    try:
+        yield
+    finally:
+        for sig, handler in saved.items():
+            signal.signal(sig, handler)
+        if held:  # the first one, now, through its own handler
+            signal.raise_signal(held[0])
+
+
 def import_onnxruntime() -> Any:
     """``onnxruntime``, imported with its telemetry off unless the user chose otherwise.
 
@@ -197,7 +233,8 @@ def import_onnxruntime() -> Any:
         The ``onnxruntime`` module.
     """
     os.environ.setdefault("ORT_DISABLE_TELEMETRY", "1")
-    import onnxruntime as ort
+    with _interrupts_held():
+        import onnxruntime as ort
 
     if os.environ.get("ORT_DISABLE_TELEMETRY", "1").strip() not in ("0", "false", "False", ""):
         ort.disable_telemetry_events()
