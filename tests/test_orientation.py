@@ -785,6 +785,75 @@ def test_dark_area_over_two_thirds_of_the_footprint():
     assert errs.max() <= 2.0, errs
 
 
+# a 2.5 x 10 m black bus (grey 10) lying along the walking direction over the middle of the
+# stripes (the occluder tests' fixed geometry: 7 stripes 0.5/0.5 m x 4 m, 0.10 m/px, 18 angles):
+# two rows of 0.75 m stubs are left. Before the stripe model chose among close spectral
+# candidates (and its extent spanned the rows without data), centred: 10 of 18 over 2°, max
+# 49.8° (a lattice direction through both rows of stubs won); turned 7° off the walking
+# direction: 3 and 5 of 18 over 2°, max 26.3°.
+
+
+def _bus_image(spec: CrossingSpec, seed: int, *, bus_deg: float = 0.0):
+    img, info = render_crossing(spec, "clean", seed=seed)
+    img = img.copy()
+    cx, cy = info["center_px"]
+    a = math.radians(spec.stripe_angle_deg + bus_deg)
+    yy, xx = np.mgrid[0:img.shape[0], 0:img.shape[1]]
+    x, y = (xx + 0.5 - cx) * spec.gsd, (yy + 0.5 - cy) * spec.gsd
+    along = x * math.cos(a) + y * math.sin(a)  # the bus's long axis: the walking direction
+    across = x * math.sin(a) - y * math.cos(a)
+    img[(np.abs(along) <= 5.0) & (np.abs(across) <= 1.25)] = 10
+    return img, info
+
+
+def _bus_errors(bus_deg: float = 0.0) -> np.ndarray:
+    errs = []
+    for i, angle in enumerate(_OCC_ANGLES):
+        spec = _occluder_spec(angle, 100 + i, False)
+        img, info = _bus_image(spec, 100 + i, bus_deg=bus_deg)
+        res = estimate_orientation(img, gsd=_OCC_GSD, footprint=info["bbox_px"])
+        errs.append(_err(res, spec) if np.isfinite(res.stripe_angle_deg) else 90.0)
+    return np.asarray(errs)
+
+
+def test_bus_along_the_walking_direction_over_the_middle_of_the_stripes():
+    errs = _bus_errors()
+    assert np.median(errs) <= 0.2, errs  # was 15.5°
+    assert errs.max() <= 1.0, errs  # was 49.8° (10 of 18 over 2°)
+
+
+@pytest.mark.parametrize("bus_deg", [-7.0, 7.0])
+def test_bus_turned_off_the_walking_direction(bus_deg):
+    errs = _bus_errors(bus_deg)
+    assert (errs > 2.0).sum() <= 1, errs  # was 5 (-7°) and 3 (+7°) of 18, max 15.9° and 26.3°
+
+
+def test_the_stripe_model_spans_the_rows_hidden_by_a_bus():
+    """The model's stripe ends are the outer ends of both rows of stubs (4 m apart), not those
+    of one row: rows without data do not end the stripes' extent."""
+    from zebra_gis.orientation import (
+        _U0,
+        _U1,
+        _downsample,
+        _model_refine,
+        _normalise,
+        _prepare,
+        _window,
+        _without_opaque,
+    )
+
+    spec = _occluder_spec(50.0, 105, False)
+    img, info = _bus_image(spec, 105)
+    p = _without_opaque(_prepare(orientation_window(img, gsd=_OCC_GSD, footprint=info["bbox_px"])))
+    p = _downsample(p, 0.15)
+    win = _window(p)
+    n = _normalise(p.gray, p.gsd, win > 0)
+    phi, _, fit = _model_refine(p, n, win, 50.0, 1.0 / p.gsd, 0.0)
+    assert abs(phi - 50.0) <= 0.3  # was 0.52°
+    assert (fit["params"][_U1] - fit["params"][_U0]) * p.gsd == pytest.approx(4.0, abs=0.3)  # was 1.05 m
+    assert fit["r2"] >= 0.8  # was 0.46
+
+
 # --- cases found by mutation testing (thirty-third session): each fails on a plausible slip
 
 

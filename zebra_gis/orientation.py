@@ -1458,9 +1458,17 @@ def _model_start(n: np.ndarray, win: np.ndarray, cx: float, cy: float, phi: floa
         return np.where(nv > 0, (R[:, c] * V[:, c]).sum(axis=1) / np.maximum(nv, 1), 0.0)
 
     q = mean_rows(cols) - mean_rows(gaps)
-    rr = _runs(q > 0.5 * np.percentile(q, 95))
-    if len(rr) == 0:
+    above = q > 0.5 * np.percentile(q, 95)
+    # rows where the stripes have no data (a dark opaque area, a declared mask across them) do
+    # not end the stripes: the extent spans them (a bus over the middle leaves two rows of stubs)
+    hidden = V[:, cols].sum(axis=1) == 0
+    seen = np.flatnonzero(above)
+    if len(seen) == 0:
         return None
+    rr = _runs(above | hidden)
+    lo, hi = np.searchsorted(seen, rr[:, 0]), np.searchsorted(seen, rr[:, 1]) - 1
+    keep = hi >= lo  # each run from its first to its last seen row (hidden ends trimmed)
+    rr = np.stack([seen[lo[keep]], seen[hi[keep]] + 1], axis=1)
     j = int(np.argmax(rr[:, 1] - rr[:, 0]))
     th = np.array([phi, t0, per, wid, u[rr[j, 0]] - 0.5, u[rr[j, 1] - 1] + 0.5, math.log(0.6),
                    shear])
@@ -1607,6 +1615,65 @@ _OPAQUE_MIN_FRAC = 0.05
 _OPAQUE_RIM_PX = 2
 
 
+#: Candidate choice by the stripe model (see :func:`_model_choice`): candidates scoring at least
+#: this fraction of the best one are fitted ...
+_CHOICE_RATIO = 0.35
+#: ... and one is taken instead of the best-scoring one when its fit explains at least this
+#: fraction (R²) of the high-passed image ...
+_CHOICE_MIN_R2 = 0.75
+#: ... and this much more than the best-scoring candidate's fit. Candidates within
+#: ``_CHOICE_MIN_SEP_DEG`` of the best one (two spectral peaks refined to the same stripes) are
+#: not fitted.
+_CHOICE_GAIN = 0.05
+_CHOICE_MIN_SEP_DEG = 3.0
+#: A candidate's fit confirms it only when it ends within this many degrees of it (fits started
+#: on a lattice direction through two rows of stubs move towards the stripes, 4-15°).
+_CHOICE_STAY_DEG = 1.5
+
+
+def _model_choice(p: _Prepared, n: np.ndarray, win: np.ndarray,
+                  cands: list[tuple[float, float, float]]) -> tuple[float, float, float]:
+    """The spectral candidate ``(phi, f, score)`` to refine: the best-scoring one, unless another
+    scores at least ``_CHOICE_RATIO`` × as much and its stripe model (step 7's, unsheared, on the
+    copy at ``_MODEL_FINE_GSD`` below ``_MODEL_GSD``) is credible, stays near it and explains
+    ≥ ``_CHOICE_MIN_R2`` and ``_CHOICE_GAIN`` more of the image than the best one's (only
+    candidates ≥ ``_CHOICE_MIN_SEP_DEG`` from the best one are considered).
+
+    The score (edge evidence × grating power) can prefer a lattice direction through two rows of
+    stripe stubs (a bus along the walking direction over the middle of the stripes) over the
+    stripes themselves; the model of stripes with one pair of ends explains the stubs only along
+    the true direction. Costs one model fit per close candidate (none when the others score
+    below ``_CHOICE_RATIO`` × the best, as on most crossings).
+    """
+    best = max(cands, key=lambda c: c[2])
+    close = [c for c in cands if c[1] > 0 and c[2] >= _CHOICE_RATIO * best[2]
+             and abs(_signed_half(c[0] - best[0])) >= _CHOICE_MIN_SEP_DEG]
+    if not close or best[1] <= 0:
+        return best
+    if p.gsd < _MODEL_GSD:
+        q = _downsample(p, _MODEL_FINE_GSD)
+        wq = _window(q)
+        nq = _normalise(q.gray, q.gsd, None if q.mask is None else (wq > 0))
+    else:
+        q, wq, nq = p, win, n
+    s = q.gsd / p.gsd
+
+    def fit_r2(c: tuple[float, float, float], *, strict: bool) -> float:
+        fit = _model_refine(q, nq, wq, c[0], 1.0 / (c[1] * s), 0.0, _MODEL_FINE_ITER, 0.05)
+        if fit is None or (strict and not (_model_ok(fit[2]) and _model_near(fit[2], fit[0] - c[0])
+                                           and abs(_signed_half(fit[0] - c[0])) <= _CHOICE_STAY_DEG)):
+            return 0.0
+        return fit[2]["r2"]
+
+    r_best = fit_r2(best, strict=False)
+    chosen, r_chosen = best, max(r_best + _CHOICE_GAIN, _CHOICE_MIN_R2)
+    for c in close:
+        r = fit_r2(c, strict=True)
+        if r >= r_chosen:
+            chosen, r_chosen = c, r
+    return chosen
+
+
 def _opaque_dark(p: _Prepared) -> np.ndarray | None:
     """Pixels of large, nearly uniform areas far darker than the road, or None when there are none.
 
@@ -1683,15 +1750,16 @@ def _estimate_default(p: _Prepared) -> OrientationResult:
                        np.arange(r0, r1) + 0.5 - p.cy, float(wsub.sum()))
     # 2. intermediate: the strongest stripe grating near each candidate, over angle and frequency
     # 3. fine: joint fit of all stripe edges; the candidate with the most stripe-edge evidence wins
-    best = None
+    cands = []
     for i in peaks:
         phi0 = _undirected(angles[i] - 90.0)
         phi, f, _pw = grating.refine(phi0, float(fpk[i]), _COARSE_HALF_DEG, 0.15)
         phi, score = _edge_fit(n, win, p.cx, p.cy, phi, 1.0 / f if f > 0 else 1.1 / gsd)
         # stripe-edge evidence × grating power relative to the background at that frequency
         score *= grating.power(phi, f) * float(win.sum()) ** 2 / float(np.interp(f, bg_f, bg_p))
-        if best is None or score > best[2]:
-            best = (phi, f, score)
+        cands.append((phi, f, score))
+    # close scores: the candidate whose stripe model explains clearly more of the image
+    best = _model_choice(p, n, win, cands)
     # a sanity check against the 90°-swapped gross error (the spectral candidates may hold the
     # walking direction only): along the stripes, paint runs are long
     ratio = _run_length_ratio(n, win, p.cx, p.cy, best[0])
