@@ -103,14 +103,17 @@ def test_sigterm_while_onnxruntime_initialises_is_a_clean_interrupt(tmp_path):
             "    if (event == 'object.__setattr__' and not fired\n"
             "            and getattr(args[0], '__name__', '').startswith('pybind11_')):\n"
             "        fired.append(event)\n"
+            "        sys.stderr.write('[signalled]\\n')\n"
             "        signal.raise_signal(signal.SIGTERM)\n"
             "sys.addaudithook(hook)\n"
             "from zebra_gis.cli import run\n"
             "run()\n")
     r = subprocess.run([sys.executable, "-c", code, "-q", "detect-image", str(img), "--gsd", "0.1",
                         "--out", str(tmp_path / "x.geojson")], capture_output=True, text=True, timeout=300)
+    if "[signalled]" not in r.stderr:  # a later onnxruntime not built with pybind11: no such point
+        pytest.skip("onnxruntime's module set up no pybind11_ type: the point this test signals at is gone")
     assert r.returncode == 143, r.stderr[-3000:]
-    assert r.stderr == "Error: interrupted; no output file was replaced.\n", r.stderr[-3000:]
+    assert r.stderr == "[signalled]\nError: interrupted; no output file was replaced.\n", r.stderr[-3000:]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["x.png"]
 
 
