@@ -117,6 +117,30 @@ def test_sigterm_while_onnxruntime_initialises_is_a_clean_interrupt(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["x.png"]
 
 
+def test_a_signal_outside_any_command_exits_quietly(tmp_path):
+    """SIGTERM as click starts (before the command, outside its error handling) was a traceback
+    ending in ``zebra_gis.cli.Terminated: signal 15`` and exit 1 (1 of 41 signal times in a
+    training run): now the signal's exit status, 143, and nothing on stderr."""
+    import subprocess
+    import sys
+
+    code = ("import signal, sys\n"
+            "def prof(frame, event, arg):\n"
+            "    if event == 'call' and frame.f_code.co_name == '_main_shell_completion':\n"
+            "        sys.setprofile(None)\n"
+            "        sys.stderr.write('[signalled]\\n')\n"
+            "        signal.raise_signal(signal.SIGTERM)\n"
+            "sys.setprofile(prof)\n"
+            "from zebra_gis.cli import run\n"
+            "run()\n")
+    r = subprocess.run([sys.executable, "-c", code, "-q", "roads", "--help"], capture_output=True, text=True,
+                       timeout=120, cwd=tmp_path)
+    if "[signalled]" not in r.stderr:  # a click without this step before the command
+        pytest.skip("click calls no _main_shell_completion: the point this test signals at is gone")
+    assert r.returncode == 143, r.stderr[-3000:]
+    assert r.stderr == "[signalled]\n", r.stderr[-3000:]
+
+
 def test_signals_ignored_by_the_caller_stay_ignored():
     """Under nohup (SIGHUP ignored) a run must survive the terminal closing: the CLI handles only
     the signals left at their default (it handled SIGHUP whatever, and a nohup run stopped)."""

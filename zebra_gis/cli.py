@@ -1030,7 +1030,10 @@ def run() -> None:
         # only where the default would kill the process: under nohup SIGHUP is ignored, and stays so
         if sig is not None and signal.getsignal(sig) is signal.SIG_DFL:
             signal.signal(sig, _terminate)
-    main()  # (--version / --help into a closed pipe: click's own rule, exit 1 and silent)
+    try:
+        main()  # (--version / --help into a closed pipe: click's own rule, exit 1 and silent)
+    except KeyboardInterrupt as exc:  # outside any command: as click starts, or exits after one
+        sys.exit(128 + int(getattr(exc, "signum", 2)))  # quietly, as the signal's default would
 
 
 if __name__ == "__main__":  # python -m zebra_gis.cli
