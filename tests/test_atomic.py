@@ -83,35 +83,47 @@ def test_sigterm_stops_the_cli_like_ctrl_c(tmp_path, signame):
     assert list(tmp_path.iterdir()) == []
 
 
+def _cli_signalled(setup: str, args: list[str], *, gone: str, cwd=None):
+    """Run the CLI in a child whose ``setup`` code defines ``when(*hook_args)``, installed as an
+    audit hook (``setup`` starting ``# audit``) or a profile function: SIGTERM is raised, once, the
+    first time it returns True, with ``[signalled]`` written to stderr first. Skips with ``gone``
+    when it never does (a later library without that point)."""
+    import subprocess
+    import sys
+
+    install = "sys.addaudithook(hook)" if setup.startswith("# audit") else "sys.setprofile(hook)"
+    code = ("import signal, sys\n" + setup +
+            "fired = []\n"
+            "def hook(*a):\n"
+            "    if not fired and when(*a):\n"
+            "        fired.append(1)\n"
+            "        sys.stderr.write('[signalled]\\n')\n"
+            "        signal.raise_signal(signal.SIGTERM)\n"
+            + install + "\n"
+            "from zebra_gis.cli import run\n"
+            "run()\n")
+    r = subprocess.run([sys.executable, "-c", code, *args], capture_output=True, text=True, timeout=300, cwd=cwd)
+    if "[signalled]" not in r.stderr:
+        pytest.skip(gone)
+    return r
+
+
 def test_sigterm_while_onnxruntime_initialises_is_a_clean_interrupt(tmp_path):
     """A signal landing while onnxruntime's C module initialises (it runs Python code as it loads)
     raised inside it: ``ImportError: initialization failed``, a traceback and exit 1 instead of
     143 (1 of 12 signal times in 0.05-7 s of a ``detect`` run; a loaded machine moves that tenth of
     a second to where test_sigterm_stops_the_cli_like_ctrl_c signals), or at the point used here,
     as pybind11 sets up its types, an abort (std::terminate, exit -6)."""
-    import subprocess
-    import sys
-
     import cv2
     import numpy as np
 
     img = tmp_path / "x.png"
     cv2.imwrite(str(img), np.full((96, 96, 3), 90, np.uint8))
-    code = ("import signal, sys\n"
-            "fired = []\n"
-            "def hook(event, args):\n"
-            "    if (event == 'object.__setattr__' and not fired\n"
-            "            and getattr(args[0], '__name__', '').startswith('pybind11_')):\n"
-            "        fired.append(event)\n"
-            "        sys.stderr.write('[signalled]\\n')\n"
-            "        signal.raise_signal(signal.SIGTERM)\n"
-            "sys.addaudithook(hook)\n"
-            "from zebra_gis.cli import run\n"
-            "run()\n")
-    r = subprocess.run([sys.executable, "-c", code, "-q", "detect-image", str(img), "--gsd", "0.1",
-                        "--out", str(tmp_path / "x.geojson")], capture_output=True, text=True, timeout=300)
-    if "[signalled]" not in r.stderr:  # a later onnxruntime not built with pybind11: no such point
-        pytest.skip("onnxruntime's module set up no pybind11_ type: the point this test signals at is gone")
+    setup = ("# audit: as pybind11 sets up onnxruntime's types\n"
+             "def when(event, args):\n"
+             "    return event == 'object.__setattr__' and getattr(args[0], '__name__', '').startswith('pybind11_')\n")
+    r = _cli_signalled(setup, ["-q", "detect-image", str(img), "--gsd", "0.1", "--out", str(tmp_path / "x.geojson")],
+                       gone="onnxruntime's module set up no pybind11_ type: the point this test signals at is gone")
     assert r.returncode == 143, r.stderr[-3000:]
     assert r.stderr == "[signalled]\nError: interrupted; no output file was replaced.\n", r.stderr[-3000:]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["x.png"]
@@ -121,22 +133,10 @@ def test_a_signal_outside_any_command_exits_quietly(tmp_path):
     """SIGTERM as click starts (before the command, outside its error handling) was a traceback
     ending in ``zebra_gis.cli.Terminated: signal 15`` and exit 1 (1 of 41 signal times in a
     training run): now the signal's exit status, 143, and nothing on stderr."""
-    import subprocess
-    import sys
-
-    code = ("import signal, sys\n"
-            "def prof(frame, event, arg):\n"
-            "    if event == 'call' and frame.f_code.co_name == '_main_shell_completion':\n"
-            "        sys.setprofile(None)\n"
-            "        sys.stderr.write('[signalled]\\n')\n"
-            "        signal.raise_signal(signal.SIGTERM)\n"
-            "sys.setprofile(prof)\n"
-            "from zebra_gis.cli import run\n"
-            "run()\n")
-    r = subprocess.run([sys.executable, "-c", code, "-q", "roads", "--help"], capture_output=True, text=True,
-                       timeout=120, cwd=tmp_path)
-    if "[signalled]" not in r.stderr:  # a click without this step before the command
-        pytest.skip("click calls no _main_shell_completion: the point this test signals at is gone")
+    setup = ("def when(frame, event, arg):\n"
+             "    return event == 'call' and frame.f_code.co_name == '_main_shell_completion'\n")
+    r = _cli_signalled(setup, ["-q", "roads", "--help"], cwd=tmp_path,
+                       gone="click calls no _main_shell_completion: the point this test signals at is gone")
     assert r.returncode == 143, r.stderr[-3000:]
     assert r.stderr == "[signalled]\n", r.stderr[-3000:]
 
