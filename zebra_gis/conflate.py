@@ -321,10 +321,8 @@ def crossing_control(
 
 def _signal_nodes(crossings: gpd.GeoDataFrame) -> np.ndarray:
     """True for the ``highway=traffic_signals`` nodes among OSM crossings (from their ``tags``)."""
-    if "tags" not in crossings.columns:
-        return np.zeros(len(crossings), dtype=bool)
     out = np.zeros(len(crossings), dtype=bool)
-    for i, text in enumerate(crossings["tags"].to_numpy()):
+    for i, text in enumerate(crossings["tags"].to_numpy() if "tags" in crossings.columns else ()):
         if isinstance(text, str) and '"traffic_signals"' in text:
             try:
                 tags = json.loads(text)

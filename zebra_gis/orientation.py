@@ -1615,6 +1615,23 @@ _OPAQUE_MIN_FRAC = 0.05
 _OPAQUE_RIM_PX = 2
 
 
+def _model_image(p: _Prepared, n: np.ndarray, win: np.ndarray) -> tuple[_Prepared, np.ndarray, np.ndarray]:
+    """What the stripe model is fitted on: ``(p, n, win)`` as they are, or below ``_MODEL_GSD``
+    an area-averaged copy at ``_MODEL_FINE_GSD`` (stripes stay >= 3 px wide) with its window and
+    normalised image. Returns ``(prepared, window, normalised)``."""
+    if p.gsd >= _MODEL_GSD:
+        return p, win, n
+    q = _downsample(p, _MODEL_FINE_GSD)
+    wq = _window(q)
+    return q, wq, _normalise(q.gray, q.gsd, None if q.mask is None else (wq > 0))
+
+
+def _model_credible(fit: tuple | None, phi0: float) -> bool:
+    """A stripe-model fit (from :func:`_model_refine`, started at ``phi0``) that is good and stayed
+    in its basin."""
+    return fit is not None and _model_ok(fit[2]) and _model_near(fit[2], fit[0] - phi0)
+
+
 #: Candidate choice by the stripe model (see :func:`_model_choice`): candidates scoring at least
 #: this fraction of the best one are fitted ...
 _CHOICE_RATIO = 0.35
@@ -1650,17 +1667,12 @@ def _model_choice(p: _Prepared, n: np.ndarray, win: np.ndarray,
              and abs(_signed_half(c[0] - best[0])) >= _CHOICE_MIN_SEP_DEG]
     if not close or best[1] <= 0:
         return best
-    if p.gsd < _MODEL_GSD:
-        q = _downsample(p, _MODEL_FINE_GSD)
-        wq = _window(q)
-        nq = _normalise(q.gray, q.gsd, None if q.mask is None else (wq > 0))
-    else:
-        q, wq, nq = p, win, n
+    q, wq, nq = _model_image(p, n, win)
     s = q.gsd / p.gsd
 
     def fit_r2(c: tuple[float, float, float], *, strict: bool) -> float:
         fit = _model_refine(q, nq, wq, c[0], 1.0 / (c[1] * s), 0.0, _MODEL_FINE_ITER, 0.05)
-        if fit is None or (strict and not (_model_ok(fit[2]) and _model_near(fit[2], fit[0] - c[0])
+        if fit is None or (strict and not (_model_credible(fit, c[0])
                                            and abs(_signed_half(fit[0] - c[0])) <= _CHOICE_STAY_DEG)):
             return 0.0
         return fit[2]["r2"]
@@ -1822,12 +1834,10 @@ def _estimate_default(p: _Prepared) -> OrientationResult:
         # when its fit is good; a poor fit may be the 90°-swapped direction. Finer images are
         # fitted on an area-averaged copy at _MODEL_GSD (stripes stay >= 3 px wide)
         if fine:
-            p7 = _downsample(p, _MODEL_FINE_GSD)
+            p7, win7, n7 = _model_image(p, n, win)
             s7 = p7.gsd / gsd
-            win7 = _window(p7)
-            n7 = _normalise(p7.gray, p7.gsd, None if p7.mask is None else (win7 > 0))
             fit = _model_refine(p7, n7, win7, phi, 1.0 / (f * s7), shear, _MODEL_FINE_ITER, 0.05)
-            if fit is not None and _model_ok(fit[2]) and _model_near(fit[2], fit[0] - phi):
+            if _model_credible(fit, phi):
                 phi7, shear7 = _model_take(fit)
                 if abs(_signed_half(phi7 - phi)) > _MODEL_FINE_SWITCH_DEG:
                     # another basin: the native-resolution edge fit started there gives the angle
@@ -1841,7 +1851,7 @@ def _estimate_default(p: _Prepared) -> OrientationResult:
             fit = _model_refine(p, n, win, phi, 1.0 / f, shear)
         if fine:
             pass
-        elif fit is not None and _model_ok(fit[2]) and _model_near(fit[2], fit[0] - phi):
+        elif _model_credible(fit, phi):
             phi, shear = _model_take(fit)
         elif fit is None or fit[2]["r2"] < _MODEL_SWAP_R2:
             phi0 = _undirected(phi + 90.0)
