@@ -581,7 +581,9 @@ def to_uint8(arr: np.ndarray, scale: tuple[float, float]) -> np.ndarray:
         ``uint8``, the shape of ``arr``.
     """
     lo, hi = scale
-    out = (arr.astype(np.float32) - lo) * (255.0 / (hi - lo))
+    # (values beyond float32's range become +-inf, then 0 or 255: quietly, as the clip would)
+    with np.errstate(over="ignore", invalid="ignore"):
+        out = (arr.astype(np.float32) - lo) * (255.0 / (hi - lo))
     return np.clip(np.nan_to_num(out), 0, 255).astype(np.uint8)
 
 
