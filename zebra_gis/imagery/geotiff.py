@@ -52,6 +52,8 @@ __all__ = [
     "write_geotiff",
     "ground_pixel_size",
     "has_valid_pixels",
+    "dataset_mask",
+    "unused_alpha_band",
     "rgb_bands",
     "read_bands",
     "is_paletted",
@@ -201,24 +203,96 @@ def has_valid_pixels(ds: Any) -> bool:
     if not declares_mask(ds):
         return True
     step = max(1, max(ds.width, ds.height) // 2048)
-    return bool(ds.dataset_mask(out_shape=(max(1, ds.height // step), max(1, ds.width // step))).any())
+    return bool(dataset_mask(ds, out_shape=(max(1, ds.height // step), max(1, ds.width // step))).any())
 
 
 def declares_mask(ds: Any) -> bool:
     """True when an open rasterio dataset has a nodata value, a dataset mask or an alpha band."""
     from rasterio.enums import MaskFlags
 
-    return ds.nodata is not None or ds.count == 4 or any(f & MaskFlags.per_dataset for f in ds.mask_flag_enums[0])
+    return (ds.nodata is not None or ds.count == 4 or ColorInterp.alpha in ds.colorinterp
+            or any(f & MaskFlags.per_dataset for f in ds.mask_flag_enums[0]))
+
+
+def unused_alpha_band(ds: Any) -> int | None:
+    """The 1-based number of an alpha band that GDAL does not use as the dataset's mask, or None.
+
+    GDAL takes transparency from an alpha band only when it is the last of two (gray + alpha) or
+    of four (RGBA) bands; the alpha of RGB + NIR + alpha (five bands) or of any other layout is
+    an ordinary band to it, and ``dataset_mask`` says every pixel is valid.
+
+    Parameters
+    ----------
+    ds : rasterio.io.DatasetReader
+        An open dataset.
+
+    Returns
+    -------
+    int or None
+        The band whose colour interpretation is alpha, when GDAL's mask of band 1 is not an alpha.
+    """
+    from rasterio.enums import MaskFlags
+
+    ci = list(ds.colorinterp)
+    if ColorInterp.alpha not in ci or any(f & MaskFlags.alpha for f in ds.mask_flag_enums[0]):
+        return None
+    return ci.index(ColorInterp.alpha) + 1
+
+
+def dataset_mask(ds: Any, *, window: Any = None, out_shape: tuple[int, ...] | None = None,
+                 resampling: Resampling = Resampling.nearest) -> np.ndarray:
+    """``uint8`` ``(H, W)`` mask of an open dataset, 0 where there is no data: ``ds.dataset_mask``
+    (nodata, a mask band, an alpha GDAL uses), and 0 also where an alpha band GDAL does not use
+    (:func:`unused_alpha_band`: RGB + NIR + alpha) is 0.
+
+    Parameters
+    ----------
+    ds : rasterio.io.DatasetReader
+        An open dataset.
+    window : rasterio.windows.Window, optional
+        The part to read (the whole dataset by default).
+    out_shape : tuple of int, optional
+        Decimated ``(H, W)`` (its last two items) to read it at.
+    resampling : rasterio.enums.Resampling
+        Resampling of a decimated read (nearest by default).
+
+    Returns
+    -------
+    numpy.ndarray
+        ``uint8``, 0 (no data) or positive (data).
+    """
+    kw: dict[str, Any] = {"window": window, "resampling": resampling}
+    if out_shape is not None:
+        kw["out_shape"] = tuple(out_shape[-2:])
+    mask = ds.dataset_mask(**kw)
+    alpha = unused_alpha_band(ds)
+    if alpha is None:
+        return mask
+    return np.where(ds.read(alpha, **kw) > 0, mask, 0).astype(np.uint8)
+
+
+def _valid_values(ds: Any, bands: list[int], **read_kw: Any) -> np.ndarray:
+    """The values of ``bands`` (``ds.read(bands, **read_kw)``) at pixels with data, flattened:
+    GDAL's per-band masks and an alpha band it does not use (:func:`unused_alpha_band`)."""
+    arr = ds.read(bands, masked=True, **read_kw)
+    alpha = unused_alpha_band(ds)
+    if alpha is not None:
+        kw = dict(read_kw)
+        if "out_shape" in kw:
+            kw["out_shape"] = tuple(kw["out_shape"][-2:])
+        keep = ds.read(alpha, **kw) > 0
+        arr = np.ma.masked_array(arr, mask=np.ma.getmaskarray(arr) | ~keep[None])
+    return arr.compressed() if np.ma.isMaskedArray(arr) else arr.ravel()
 
 
 def valid_pixels(ds: Any, window: Any = None) -> np.ndarray | None:
     """Boolean ``(H, W)`` mask of the valid pixels of ``window`` (the whole dataset by default): not
-    nodata, not masked, not transparent; ``None`` when the dataset declares none of those (every
-    pixel valid). :class:`GeoTiffSource` chips, ``read_image`` and the scene evaluation blank the
-    invalid ones (0)."""
+    nodata, not masked, not transparent (an alpha band wherever it is, :func:`dataset_mask`);
+    ``None`` when the dataset declares none of those (every pixel valid). :class:`GeoTiffSource`
+    chips, ``read_image`` and the scene evaluation blank the invalid ones (0)."""
     if not declares_mask(ds):
         return None
-    return ds.dataset_mask(window=window) > 0
+    return dataset_mask(ds, window=window) > 0
 
 
 def rgb_bands(ds: Any, name: str = "") -> list[int]:
@@ -522,15 +596,13 @@ def uint8_stretch(ds: Any, bands: list[int], name: str = "") -> tuple[float, flo
 
         for row in starts(ds.height):
             for col in starts(ds.width):
-                a = ds.read(uniq, window=Window(int(col), int(row), side, side), masked=True)
-                parts.append(a.compressed() if np.ma.isMaskedArray(a) else a.ravel())
+                parts.append(_valid_values(ds, uniq, window=Window(int(col), int(row), side, side)))
         values = np.concatenate(parts)
         if values.size < STRETCH_MIN_SAMPLES:  # data in a narrow strip the windows miss: read it all
             values = None
     if values is None:
         f = max(1, int(math.ceil(max(ds.width, ds.height) / 512)))
-        arr = ds.read(uniq, out_shape=(len(uniq), max(1, ds.height // f), max(1, ds.width // f)), masked=True)
-        values = arr.compressed() if np.ma.isMaskedArray(arr) else arr
+        values = _valid_values(ds, uniq, out_shape=(len(uniq), max(1, ds.height // f), max(1, ds.width // f)))
     scale = percentile_stretch(values)
     log.warning("%s has %s pixels; stretching %g..%g to 0..255", name, ds.dtypes[0], *scale)
     return scale
@@ -993,7 +1065,7 @@ class GeoTiffSource:
         ds = self._ds
         try:
             bands = read_bands(ds, self._bands, window=win, out_shape=(out_h, out_w), resampling=read_rs)
-            mask = ds.dataset_mask(window=win, out_shape=(out_h, out_w), resampling=Resampling.nearest)
+            mask = dataset_mask(ds, window=win, out_shape=(out_h, out_w))
         except rasterio.errors.RasterioIOError as exc:
             raise ImageryError(
                 f"reading {self.name!r} failed there ({exception_summary(exc).rstrip('.')}): a corrupt or "

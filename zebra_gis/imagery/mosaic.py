@@ -35,7 +35,13 @@ from shapely.ops import unary_union
 from zebra_gis.errors import ImageryError, InputFileNotFoundError, OptionError, ZebraGisError
 from zebra_gis.geo import transformer
 from zebra_gis.imagery.chip import Chip
-from zebra_gis.imagery.geotiff import GeoTiffSource, chip_footprint, is_paletted, resampling_from
+from zebra_gis.imagery.geotiff import (
+    GeoTiffSource,
+    chip_footprint,
+    is_paletted,
+    resampling_from,
+    unused_alpha_band,
+)
 
 __all__ = ["MosaicSource", "open_mosaic", "is_mosaic_spec", "mosaic_files", "imagery_files", "georeferenced_image",
            "RASTER_SUFFIXES"]
@@ -66,6 +72,8 @@ class _Tile:
     pixel: float  # pixel width in CRS units
     synthetic: bool = False  # a zebra-gis synth render
     attribution: str | None = None  # its TIFFTAG_COPYRIGHT
+    alpha: int | None = None  # an alpha band GDAL does not take as the mask (RGB + NIR + alpha)
+    source: str | None = None  # what the virtual raster reads, when not ``path`` (an RGBA view of it)
 
     @property
     def bounds(self) -> tuple[float, float, float, float]:
@@ -204,9 +212,25 @@ def _read_tile(path: Path) -> _Tile:
         b = tuple(src._bands)
         return _Tile(path=str(path.resolve()), crs=src.crs, transform=t, width=src.width, height=src.height,
                      bands=(b[0], b[1], b[2]), dtype=dtype, pixel=float(t.a), synthetic=src.synthetic,
-                     attribution=src.attribution)
+                     attribution=src.attribution, alpha=unused_alpha_band(src.dataset))
     finally:
         src.close()
+
+
+def _rgba_vrt_xml(t: _Tile) -> str:
+    """A four-band virtual raster of a tile whose alpha band GDAL does not take as its mask (RGB +
+    NIR + alpha): its red, green, blue and that alpha, which GDAL then takes (``mask,1``)."""
+    gtype = _GDAL_TYPES[t.dtype]
+    tr = t.transform
+    parts = [f'<VRTDataset rasterXSize="{t.width}" rasterYSize="{t.height}">',
+             f"<SRS>{escape(t.crs.to_wkt())}</SRS>",
+             f"<GeoTransform>{tr.c!r}, {tr.a!r}, {tr.b!r}, {tr.f!r}, {tr.d!r}, {tr.e!r}</GeoTransform>"]
+    for k, (band, interp) in enumerate(zip((*t.bands, t.alpha), ("Red", "Green", "Blue", "Alpha"), strict=True)):
+        parts.append(f'<VRTRasterBand dataType="{gtype}" band="{k + 1}"><ColorInterp>{interp}</ColorInterp>'
+                     f'<SimpleSource><SourceFilename relativeToVRT="0">{escape(t.path)}</SourceFilename>'
+                     f"<SourceBand>{band}</SourceBand></SimpleSource></VRTRasterBand>")
+    parts.append("</VRTDataset>")
+    return "".join(parts)
 
 
 def _vrt_xml(tiles: Sequence[_Tile], *, resampling: str) -> str:
@@ -238,14 +262,14 @@ def _vrt_xml(tiles: Sequence[_Tile], *, resampling: str) -> str:
     for k, interp in enumerate(("Red", "Green", "Blue")):
         parts.append(f'<VRTRasterBand dataType="{gtype}" band="{k + 1}"><ColorInterp>{interp}</ColorInterp>')
         for t in tiles:
-            parts.append(f"<ComplexSource{rs(t)}><SourceFilename relativeToVRT=\"0\">{escape(t.path)}</SourceFilename>"
-                         f"<SourceBand>{t.bands[k]}</SourceBand>{rect(t)}<UseMaskBand>true</UseMaskBand>"
+            parts.append(f"<ComplexSource{rs(t)}><SourceFilename relativeToVRT=\"0\">{escape(t.source or t.path)}"
+                         f"</SourceFilename><SourceBand>{t.bands[k]}</SourceBand>{rect(t)}<UseMaskBand>true</UseMaskBand>"
                          "</ComplexSource>")
         parts.append("</VRTRasterBand>")
     parts.append('<VRTRasterBand dataType="Byte" band="4"><ColorInterp>Alpha</ColorInterp>')
     for t in tiles:  # the tile's mask (its nodata, alpha or all valid); 0 never overwrites
-        parts.append(f"<ComplexSource{rs(t)}><SourceFilename relativeToVRT=\"0\">{escape(t.path)}</SourceFilename>"
-                     f"<SourceBand>mask,1</SourceBand>{rect(t)}<NODATA>0</NODATA></ComplexSource>")
+        parts.append(f"<ComplexSource{rs(t)}><SourceFilename relativeToVRT=\"0\">{escape(t.source or t.path)}"
+                     f"</SourceFilename><SourceBand>mask,1</SourceBand>{rect(t)}<NODATA>0</NODATA></ComplexSource>")
     parts.append("</VRTRasterBand></VRTDataset>")
     return "".join(parts)
 
@@ -299,9 +323,17 @@ class MosaicSource:
         for t in tiles:
             groups.setdefault(t.crs.to_wkt(), []).append(t)
         self._memfiles: list[MemoryFile] = []
+        self._tile_memfiles: list[MemoryFile] = []  # RGBA views of tiles with an alpha GDAL does not use
         self._sources: list[GeoTiffSource] = []
         self._groups: list[list[_Tile]] = []
         try:
+            for g in groups.values():
+                for k, t in enumerate(g):
+                    if t.alpha is not None:  # else its transparent pixels would cover the tiles below
+                        mem = MemoryFile(_rgba_vrt_xml(t).encode("utf-8"),
+                                         filename=f"zebra_tile_{uuid.uuid4().hex[:8]}.vrt")
+                        self._tile_memfiles.append(mem)
+                        g[k] = replace(t, source=mem.name, bands=(1, 2, 3))
             built = []
             for g in groups.values():
                 xml = _vrt_xml(g, resampling=rs.name)
@@ -450,9 +482,9 @@ class MosaicSource:
         """Close the virtual rasters."""
         for s in self._sources:
             s.close()
-        for m in self._memfiles:
+        for m in (*self._memfiles, *self._tile_memfiles):
             m.close()
-        self._sources, self._memfiles = [], []
+        self._sources, self._memfiles, self._tile_memfiles = [], [], []
 
     def __enter__(self) -> MosaicSource:
         return self
