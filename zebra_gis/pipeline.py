@@ -368,7 +368,9 @@ def detect_crossings(
     with contextlib.ExitStack() as stack:
         # bound GDAL's block cache (5 % of RAM by default): memory must not grow with the area
         gdal_cache_mb = check_number("gdal_cache_mb", gdal_cache_mb, low=1, integer=True)
-        stack.enter_context(rasterio.Env(GDAL_CACHEMAX=gdal_cache_mb))
+        # in bytes: rasterio hands an int GDAL_CACHEMAX to GDALSetCacheMax64 (256 was a 256-byte cache,
+        # which decoded every block again for each band and each row of a decimated read)
+        stack.enter_context(rasterio.Env(GDAL_CACHEMAX=gdal_cache_mb * 1024 * 1024))
         if mode not in ("intersections", "corridors"):
             raise OptionError(f"mode must be 'intersections' or 'corridors', not {mode!r}")
         # every option is checked before minutes of work, not when the result is assembled
