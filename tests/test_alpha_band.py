@@ -86,7 +86,7 @@ def test_an_alpha_band_gdal_ignores_masks_chips_images_and_the_stretch(crop, tmp
         va, vb = valid_pixels(a), valid_pixels(b)
         assert vb[:, : w // 2].all() and not vb[:, w // 2:].any() and np.array_equal(va, vb)
         assert np.array_equal(dataset_mask(b, out_shape=(50, 60)) > 0, dataset_mask(a, out_shape=(50, 60)) > 0)
-    center = tr * (w // 2, data.shape[1] // 2)
+    center = tr @ (w // 2, data.shape[1] // 2)
     with GeoTiffSource(rgba) as sa, GeoTiffSource(rgbna) as sb:
         ca = sa.read_chip(center, size_m=40, gsd=0.1, crs=sa.crs)
         cb = sb.read_chip(center, size_m=40, gsd=0.1, crs=sb.crs)
@@ -154,7 +154,7 @@ def test_a_mosaic_tile_with_rgb_nir_alpha_lets_the_tile_below_show_through(crop,
     alpha = np.full((h, half), 255, np.uint8)
     alpha[:, half - 200:] = 0
     _write(d / "b_left.tif", left, alpha, tr, crs, nir=True)
-    center = tr * (half, h // 2)
+    center = tr @ (half, h // 2)
     with GeoTiffSource(whole) as src, open_mosaic(d) as m:
         ref = src.read_chip(center, size_m=60, gsd=0.1, crs=src.crs)
         chip = m.read_chip(center, size_m=60, gsd=0.1, crs=src.crs)

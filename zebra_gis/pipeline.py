@@ -277,7 +277,7 @@ def detect_crossings(
     threads: int = 2,
     tta: int | None = None,
     max_chips: int | None = None,
-    gdal_cache_mb: int = 256,
+    gdal_cache_mb: int = 64,
     attribution: str | None = None,
     progress: ProgressCallback | None = None,
 ) -> DetectionResult:
@@ -348,7 +348,9 @@ def detect_crossings(
     max_chips : int, optional
         Stop after this many chips (for previews).
     gdal_cache_mb : int
-        GDAL raster block cache while reading chips (MB); bounds memory on large rasters.
+        GDAL raster block cache while reading chips (MB, 64 by default); bounds memory on large
+        rasters. 8 MB already keeps a chip's blocks decoded once (a 12-bit orthophoto's chips
+        read in 1.2 s instead of 9.9 s on a 200 m square); 256 MB added 260 MB to the sample run's peak.
     attribution : str, optional
         The imagery's attribution / copyright line, for ``run_info`` and the detected layers'
         descriptions; default: the source's (a tile folder's ``attribution.txt``, a GeoTIFF's
