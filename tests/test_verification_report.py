@@ -54,6 +54,16 @@ def test_score_against_truth_numbers():
     assert s["precision"] == pytest.approx(2 / 3) and s["recall"] == pytest.approx(2 / 3)
     assert s["center_err_median_m"] == pytest.approx(0.35, abs=1e-3)
     assert s["bearing_err_median_deg"] == pytest.approx(2.0) and s["bearing_err_max_deg"] == pytest.approx(3.0)
+    assert "n_band_measured" not in s  # without the column, no split
+    # with band_measured: the largest error apart for the checked walking directions and the others
+    pred["band_measured"] = [False, True, True]
+    s = score_against_truth(pred, truth, crs=CRS)
+    assert (s["n_band_measured"], s["n_band_not_measured"]) == (1, 1)  # the unmatched one is not counted
+    assert s["bearing_err_max_band_measured_deg"] == pytest.approx(3.0)
+    assert s["bearing_err_max_band_not_measured_deg"] == pytest.approx(1.0)
+    pred["band_measured"] = True
+    s = score_against_truth(pred, truth, crs=CRS)
+    assert s["n_band_not_measured"] == 0 and np.isnan(s["bearing_err_max_band_not_measured_deg"])
 
 
 def test_sweep_and_report(tmp_path):

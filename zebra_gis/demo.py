@@ -78,7 +78,9 @@ def run_demo(out: str | os.PathLike = "demo.gpkg", *, mode: str = "corridors",
     -------
     str
         A few lines: chips, detections, verified, new vs OSM, block links, precision / recall / F1
-        of the verified footprints against the sample's truth, centre and bearing errors, time.
+        of the verified footprints against the sample's truth, centre and bearing errors (the
+        largest apart where the walking direction was checked against the painted band and
+        where it was not: ``band_measured``), time.
 
     Raises
     ------
@@ -103,9 +105,10 @@ def run_demo(out: str | os.PathLike = "demo.gpkg", *, mode: str = "corridors",
     write_result(res, out, overwrite=True)
     truth = pyogrio.read_dataframe(p["labels"], layer="crossings")
     truth = gpd.GeoDataFrame(truth, geometry="geometry", crs=truth.crs)
-    sc = score_against_truth(res.layers["crossing_footprints"], truth, crs=res.crs)
-    dt = time.perf_counter() - t0
     c = res.layers["crossings"]
+    fp = res.layers["crossing_footprints"].merge(c[["crossing_id", "band_measured"]], on="crossing_id", how="left")
+    sc = score_against_truth(fp, truth, crs=res.crs)
+    dt = time.perf_counter() - t0
     lines = [
         f"zebra-gis demo ({mode}) on {p['osm'].name} + {p['ortho'].name}",
         f"  chips: {res.stats['chips']}  detections: {len(c)}  verified: {int(c['verified'].sum())}  "
@@ -114,6 +117,9 @@ def run_demo(out: str | os.PathLike = "demo.gpkg", *, mode: str = "corridors",
         f"recall {sc['recall']:.3f}, F1 {sc['f1']:.3f}",
         f"  centre error median {sc['center_err_median_m']:.2f} m; bearing error median "
         f"{sc['bearing_err_median_deg']:.2f} deg, max {sc['bearing_err_max_deg']:.2f} deg",
+        f"  bearing checked against the painted band on {sc['n_band_measured']}: max "
+        f"{sc['bearing_err_max_band_measured_deg']:.2f} deg; unchecked on {sc['n_band_not_measured']} "
+        f"(band_measured false): max {sc['bearing_err_max_band_not_measured_deg']:.2f} deg",
         f"  wrote {out} in {dt:.1f} s",
     ]
     return "\n".join(lines)

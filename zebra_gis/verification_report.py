@@ -227,6 +227,10 @@ def score_against_truth(
     ----------
     footprints : geopandas.GeoDataFrame
         The ``crossing_footprints`` layer (``verified``, ``score``, ``crossing_bearing_deg``).
+        With a ``band_measured`` column (the ``crossings`` layer's), the largest bearing error
+        is also given apart for the detections whose walking direction was checked against the
+        painted band and for the others (``n_band_measured``, ``n_band_not_measured``,
+        ``bearing_err_max_band_measured_deg``, ``bearing_err_max_band_not_measured_deg``).
     truth : geopandas.GeoDataFrame
         Truth footprints with ``crossing_bearing_deg`` (a synthetic scene's ``crossings`` layer).
     crs : CRS-like
@@ -257,6 +261,7 @@ def score_against_truth(
     rec = tp / n_truth if n_truth else float("nan")
     f1 = 2 * prec * rec / (prec + rec) if tp else 0.0
     ce = be = np.array([])
+    measured = np.zeros(0, dtype=bool)
     if tp:
         sel = np.flatnonzero(m >= 0)
         ce = np.array(
@@ -267,10 +272,17 @@ def score_against_truth(
                 fp["crossing_bearing_deg"].to_numpy(dtype=float)[sel],
                 tr["crossing_bearing_deg"].to_numpy(dtype=float)[m[sel]],
             )
+            if "band_measured" in fp:
+                measured = fp["band_measured"].fillna(False).to_numpy(dtype=bool)[sel][np.isfinite(be)]
             be = be[np.isfinite(be)]
     def _q(a, f):
         return float(f(a)) if len(a) else float("nan")
 
+    band = {}
+    if "band_measured" in fp:  # the walking direction checked against the painted band, or not
+        band = {"n_band_measured": int(measured.sum()), "n_band_not_measured": int((~measured).sum()),
+                "bearing_err_max_band_measured_deg": _q(be[measured], np.max),
+                "bearing_err_max_band_not_measured_deg": _q(be[~measured], np.max)}
     return {
         "n_pred": n_pred,
         "n_truth": n_truth,
@@ -286,6 +298,7 @@ def score_against_truth(
         "bearing_err_median_deg": _q(be, np.median),
         "bearing_err_p95_deg": _q(be, lambda a: np.percentile(a, 95)),
         "bearing_err_max_deg": _q(be, np.max),
+        **band,
     }
 
 
