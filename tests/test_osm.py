@@ -131,6 +131,23 @@ def test_bbox_clip_keeps_ways_passing_between_sparse_nodes(tmp_path: Path) -> No
         osm.read_osm(p, bbox=(2.0145, 48.004, 2.0165, 48.005))
 
 
+def test_a_changeset_in_the_file_is_skipped(tmp_path: Path) -> None:
+    """A changeset element beside the data (as in a changeset dump) is no road data: skipped (it
+    stopped the read with an AttributeError: pyosmium's Changeset has no is_node())."""
+    p = tmp_path / "with_changeset.osm"
+    p.write_text(
+        '<?xml version="1.0"?><osm version="0.6">'
+        '<node id="1" lat="48.0" lon="2.0"/><node id="2" lat="48.0" lon="2.001"/>'
+        '<way id="10"><nd ref="1"/><nd ref="2"/><tag k="highway" v="residential"/></way>'
+        '<changeset id="5" created_at="2020-01-01T00:00:00Z" open="false" min_lat="48" min_lon="2" '
+        'max_lat="48.001" max_lon="2.001"/>'
+        "</osm>"
+    )
+    d = osm.read_osm(p)
+    assert set(d.ways) == {10} and d.ways[10][0] == [1, 2]
+    assert d.nodes == {1: (2.0, 48.0), 2: (2.001, 48.0)}
+
+
 def test_bbox_outside_data_is_empty_area() -> None:
     with pytest.raises(EmptyAreaError, match="outside the data"):
         osm.read_osm(MONACO, bbox=(10.0, 10.0, 10.1, 10.1))

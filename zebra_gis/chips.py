@@ -52,7 +52,7 @@ def intersection_chips(intersections: gpd.GeoDataFrame, *, size_m: float = 72.0)
     require_metric(intersections, "the intersections", geom_types=POINTS)
     size_m = check_number("size_m", size_m, low=0, low_open=True, option="--chip-size")
     h = size_m / 2.0
-    rows = []
+    rows: list[dict] = []
     for r in intersections.itertuples(index=False):
         p = r.geometry
         iid = int(getattr(r, "intersection_id", len(rows)))

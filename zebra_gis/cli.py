@@ -67,8 +67,8 @@ class TqdmProgress:
     def __init__(self, enabled: bool = True, *, lines: bool = False) -> None:
         self.enabled = enabled
         self.lines = lines
-        self._bar = None
-        self._msg = None
+        self._bar: Any = None  # a tqdm bar (tqdm ships no type information)
+        self._msg: str | None = None
         self._decile = -1
 
     def __call__(self, done: int, total: int, message: str = "") -> bool:
@@ -794,7 +794,7 @@ def _parse_width(width: str) -> tuple[int, int, int, int]:
         widths = ()
     if len(widths) != 4:  # (their values are checked by the training function)
         raise click.BadParameter("--width needs four integers, e.g. 16,32,48,64")
-    return widths  # type: ignore[return-value]
+    return widths
 
 
 def _real_tile_options(func: Callable[..., Any]) -> Callable[..., Any]:

@@ -1056,7 +1056,7 @@ def load_models(detector: Detector | str | os.PathLike | None = None,
                               f"{arg.capitalize()} object, or None for the shipped one")
     if classifier is True:
         classifier = None
-    kw = {"threads": threads, "tta": tta}
+    kw: dict[str, Any] = {"threads": threads, "tta": tta}
     det = detector if isinstance(detector, Detector) else (
         Detector(detector, **kw) if detector is not None else Detector.from_package(**kw))
     if classifier is False:
@@ -1282,6 +1282,7 @@ def detect_image(
                 f"{Path(path_or_array).name} has no metric georeference; pass --gsd (metres per pixel)"))
     else:
         img = _as_rgb(path_or_array)
+    assert gsd is not None  # an array's is required above; a file's is its own or raised on
     from zebra_gis.pipeline import coarse_imagery_warning
 
     coarse = coarse_imagery_warning(gsd, what="image")

@@ -74,6 +74,10 @@ class OSMError(ZebraGisError, ValueError):
 class EmptyAreaError(ZebraGisError, ValueError):
     """The requested area holds no data (no roads, no overlap, empty bbox...)."""
 
+    #: (west, south, east, north) of the data, set where a bbox misses an OSM file's data
+    #: (only then: read it with ``getattr(exc, "data_bounds", None)``)
+    data_bounds: tuple[float, float, float, float]
+
 
 class CRSError(ZebraGisError, ValueError):
     """A coordinate reference system is missing, unsuitable or inconsistent."""

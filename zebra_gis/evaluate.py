@@ -24,6 +24,7 @@ import logging
 import math
 import os
 import time
+from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -519,7 +520,8 @@ def _counts(per_image: list[dict]) -> np.ndarray:
     return c.reshape(-1, 3)
 
 
-def _prf(tp: np.ndarray, fp: np.ndarray, fn: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _prf(tp: np.ndarray | np.float64, fp: np.ndarray | np.float64,
+         fn: np.ndarray | np.float64) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Precision, recall and F1 of pooled counts (arrays), with the conventions of :func:`summarise`:
     no detection = precision 1, no truth = recall 1."""
     npred, ntruth = tp + fp, tp + fn
@@ -728,7 +730,9 @@ def _valid_share(ds: Any, geoms: Any) -> np.ndarray:
         inside = rasterio.features.geometry_mask([g], out_shape=(int(win.height), int(win.width)),
                                                  transform=ds.window_transform(win), invert=True, all_touched=False)
         if inside.any():
-            out[k] = float(valid_pixels(ds, win)[inside].mean())
+            valid = valid_pixels(ds, win)
+            assert valid is not None  # declares_mask(ds) above
+            out[k] = float(valid[inside].mean())
     return out
 
 
@@ -770,7 +774,7 @@ def evaluate_yolo_folder(
     iou_threshold: float = 0.3,
     center_tol_m: float = 1.5,
     orientation: bool = True,
-    image_list: list[str | os.PathLike] | None = None,
+    image_list: Sequence[str | os.PathLike] | None = None,
     min_visible: float = 0.2,
     review: str | os.PathLike | dict | None = None,
     threads: int = 2,
@@ -853,7 +857,7 @@ def evaluate_yolo_folder(
         Matching rule of :func:`match_detections`: IoU, or centre distance in metres.
     orientation : bool, keyword-only
         Estimate each true positive's orientation for ``orientation_error_deg``; False skips it.
-    image_list : list of str or os.PathLike, optional, keyword-only
+    image_list : sequence of str or os.PathLike, optional, keyword-only
         The images to score (e.g. from :func:`read_image_list`) instead of every image in
         ``images``; rows are named ``folder/name`` when file names repeat in it. The synthetic
         patch metadata (``orientation.json``) is then not read.
@@ -1364,7 +1368,8 @@ def _tile_of(inv: Affine, x: np.ndarray, y: np.ndarray, tile: int, height: int, 
     """(row, col) pixel origin of the evaluation tile holding each map point, half-open
     (``[r, r + tile)``); points on the far raster edge belong to the last tile, points outside
     the raster to the nearest tile."""
-    col, row = inv * (np.asarray(x, float), np.asarray(y, float))
+    # affine's hints take a pair of floats; it maps a pair of arrays alike
+    col, row = inv * (np.asarray(x, float), np.asarray(y, float))  # type: ignore[operator]
     col, row = np.asarray(col, float), np.asarray(row, float)
     ci = np.clip(np.floor(np.nan_to_num(col) / tile), 0, (width - 1) // tile) * tile
     ri = np.clip(np.floor(np.nan_to_num(row) / tile), 0, (height - 1) // tile) * tile
@@ -1678,7 +1683,9 @@ def evaluate_scene(
             if dets:
                 # those centred in the core tile or near it: a crossing on a tile line, found by
                 # both tiles with its centres on either side, is kept from both, then once
-                dc, dr = inv * (np.array([d.center_world[0] for d in dets]), np.array([d.center_world[1] for d in dets]))
+                cw = [d.center_world for d in dets if d.center_world is not None]
+                assert len(cw) == len(dets)  # a georeferenced chip's detections have one each
+                dc, dr = inv * (np.array([v[0] for v in cw]), np.array([v[1] for v in cw]))
                 near = ((np.asarray(dc) >= c - reach) & (np.asarray(dc) < c + w + reach)
                         & (np.asarray(dr) >= r - reach) & (np.asarray(dr) < r + h + reach))
                 ok, _ = classifier_verdicts(cls_p, dets, ds.width, ds.height, gsd=gsd, threshold=cthr,
@@ -1716,8 +1723,8 @@ def evaluate_scene(
     # centre (the nearest tile for a centre just outside the ortho)
     match_all = np.asarray(m_all["match"], int)
     truth_tile = np.array([tile_no[int(gt_tile[j, 0]), int(gt_tile[j, 1])] for j in care_idx], int)
-    for i in np.flatnonzero(m_all["tp"]):
-        truth_tile[match_all[i]] = flat[i][0]
+    for q in np.flatnonzero(m_all["tp"]):
+        truth_tile[match_all[q]] = flat[q][0]
     dc_tile = np.array([tile_no[int(gt_tile[j, 0]), int(gt_tile[j, 1])] for j in seen[~care_all]], int)
     det_tile = np.array([f[0] for f in flat], int)
     info_cols = [k for k in ("crossing_id", "visible_fraction", "degradations") if k in gt.columns]

@@ -679,19 +679,20 @@ def datum_shift_problem(crs: Any, *, area: tuple[float, float, float, float] | N
 def _datum_shift_problem(wkt: str, area: tuple[int, int, int, int] | None) -> str | None:
     import warnings
 
-    from pyproj.aoi import AreaOfInterest
-    from pyproj.transformer import TransformerGroup
+    # (pyproj.transformer's AreaOfInterest is pyproj.aoi's; pyproj's hints know it by that name)
+    from pyproj.transformer import AreaOfInterest, TransformerGroup
 
+    around: tuple[float, float, float, float] | None = None
     if area is not None:  # the degrees around the place (rounded: tiles of one delivery share a key)
         w, s_, e, n = area
-        area = (max(-180.0, w - 1.0), max(-90.0, s_ - 1.0), min(180.0, e + 1.0), min(90.0, n + 1.0))
-        if not (area[0] < area[2] and area[1] < area[3]):  # across the antimeridian: every operation counts
-            area = None
+        around = (max(-180.0, w - 1.0), max(-90.0, s_ - 1.0), min(180.0, e + 1.0), min(90.0, n + 1.0))
+        if not (around[0] < around[2] and around[1] < around[3]):  # across the antimeridian: every operation counts
+            around = None
     try:
         c = CRS.from_wkt(wkt)
         with warnings.catch_warnings():  # pyproj's own "Best transformation is not available"
             warnings.simplefilter("ignore", UserWarning)
-            aoi = AreaOfInterest(*area) if area is not None else None
+            aoi = AreaOfInterest(*around) if around is not None else None
             group = TransformerGroup(c, "EPSG:4326", always_xy=True, area_of_interest=aoi)
     except (ProjError, PyprojCRSError, ValueError, TypeError) as exc:
         log.debug("no transformation group for this CRS: %s", exc)

@@ -12,7 +12,7 @@ from __future__ import annotations
 import http.client
 import threading
 import time
-from typing import Any
+from typing import Any, Literal
 
 from zebra_gis.errors import ZebraGisError
 
@@ -133,10 +133,10 @@ def declared_image_size(data: bytes | str | Any) -> tuple[int, int] | None:
 _HEADER_BYTES = 4 * 1024 * 1024
 
 
-def _u(b: bytes, at: int, n: int, order: str = "big") -> int:
+def _u(b: bytes, at: int, n: int, order: Literal["big", "little"] = "big") -> int:
     if at + n > len(b):
         raise IndexError("header cut short")
-    return int.from_bytes(b[at:at + n], order)  # type: ignore[arg-type]
+    return int.from_bytes(b[at:at + n], order)
 
 
 def _png_size(b: bytes) -> tuple[int, int] | None:
@@ -205,6 +205,7 @@ def _webp_size(b: bytes) -> tuple[int, int] | None:
 
 
 def _tiff_size(b: bytes) -> tuple[int, int] | None:
+    order: Literal["big", "little"]
     if b[:4] == b"II*\x00":
         order = "little"
     elif b[:4] == b"MM\x00*":

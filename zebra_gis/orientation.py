@@ -42,7 +42,7 @@ import logging
 import math
 import os
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, TypeGuard
 
 if TYPE_CHECKING:
     import geopandas as gpd
@@ -583,7 +583,7 @@ def _window(p: _Prepared) -> np.ndarray:
     if p.mask is not None and p.footprint_given:
         r = max(int(round(0.4 / p.gsd)), 1)
         k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
-        reg = cv2.dilate(p.mask.astype(np.uint8), k)
+        reg: np.ndarray = cv2.dilate(p.mask.astype(np.uint8), k)
         if p.valid is not None:  # the margin grows the footprint, not into pixels without data
             reg &= p.valid.astype(np.uint8)
         reg = reg.astype(np.float32)
@@ -932,7 +932,7 @@ def _edge_fit(n: np.ndarray, win: np.ndarray, cx: float, cy: float, phi: float,
             edges = [j for j, ok in zip(edges, paired, strict=True) if ok]
         if len(edges) < 2:
             break
-        us, ts, ws, ks = [], [], [], []
+        us_l, ts_l, ws_l, ks_l = [], [], [], []
         win_half = max(2, int(0.2 * period_px / step_t))
         for k, j in enumerate(edges):
             sgn = 1.0 if dp[j] > 0 else -1.0
@@ -950,13 +950,13 @@ def _edge_fit(n: np.ndarray, win: np.ndarray, cx: float, cy: float, phi: float,
             den = y0 - 2 * y1 + y2
             off = np.where(den < 0, 0.5 * (y0 - y2) / np.where(den < 0, den, -1.0), 0.0)
             off = np.clip(off, -0.5, 0.5)
-            us.append(u[rr])
-            ts.append(t[lo + m[rr]] + off * step_t)
-            ws.append(pk[rr])
-            ks.append(np.full(len(rr), k))
-        if not us:
+            us_l.append(u[rr])
+            ts_l.append(t[lo + m[rr]] + off * step_t)
+            ws_l.append(pk[rr])
+            ks_l.append(np.full(len(rr), k))
+        if not us_l:
             break
-        us, ts, ws, ks = (np.concatenate(v) for v in (us, ts, ws, ks))
+        us, ts, ws, ks = (np.concatenate(v) for v in (us_l, ts_l, ws_l, ks_l))
         strong = ws >= 0.3 * np.percentile(ws, 75)
         us, ts, ws, ks = us[strong], ts[strong], ws[strong], ks[strong]
         if len(us) < 6:
@@ -1143,7 +1143,7 @@ def _band_fit(n: np.ndarray, win: np.ndarray, cx: float, cy: float, phi: float, 
         return 0.0, False
     close = max(1, int(round(0.4 / gsd)))
     sm = max(0.1 / gsd, 0.5)
-    tc, uc, lens, st, en = [], [], [], [], []
+    tc_l, uc_l, lens_l, st_l, en_l = [], [], [], [], []
     for k, (j0, j1) in enumerate(runs):
         w = j1 - j0
         c0, c1 = j0 + int(round(0.2 * w)), j1 - int(round(0.2 * w))
@@ -1174,14 +1174,14 @@ def _band_fit(n: np.ndarray, win: np.ndarray, cx: float, cy: float, phi: float, 
         if ext is None:
             continue
         s, e = ext
-        tc.append(float(t[j0] + t[j1 - 1]) / 2.0)
-        uc.append(float(u[0]) + 0.5 * (s + e) * float(u[1] - u[0]))
-        st.append(float(u[0]) + s * float(u[1] - u[0]))
-        en.append(float(u[0]) + e * float(u[1] - u[0]))
-        lens.append(e - s)
-    if len(tc) < 3:
+        tc_l.append(float(t[j0] + t[j1 - 1]) / 2.0)
+        uc_l.append(float(u[0]) + 0.5 * (s + e) * float(u[1] - u[0]))
+        st_l.append(float(u[0]) + s * float(u[1] - u[0]))
+        en_l.append(float(u[0]) + e * float(u[1] - u[0]))
+        lens_l.append(e - s)
+    if len(tc_l) < 3:
         return 0.0, False
-    tc, uc, lens, st, en = (np.array(v) for v in (tc, uc, lens, st, en))
+    tc, uc, lens, st, en = (np.array(v) for v in (tc_l, uc_l, lens_l, st_l, en_l))
     ml = float(np.median(lens))
     keep = (lens >= 0.75 * ml) & (lens <= 1.33 * ml)  # shortened (occluded) or merged stripes
     if keep.sum() < 3:
@@ -1626,7 +1626,7 @@ def _model_image(p: _Prepared, n: np.ndarray, win: np.ndarray) -> tuple[_Prepare
     return q, wq, _normalise(q.gray, q.gsd, None if q.mask is None else (wq > 0))
 
 
-def _model_credible(fit: tuple | None, phi0: float) -> bool:
+def _model_credible(fit: tuple | None, phi0: float) -> TypeGuard[tuple[float, float, dict]]:
     """A stripe-model fit (from :func:`_model_refine`, started at ``phi0``) that is good and stayed
     in its basin."""
     return fit is not None and _model_ok(fit[2]) and _model_near(fit[2], fit[0] - phi0)
@@ -1717,9 +1717,11 @@ def _opaque_dark(p: _Prepared) -> np.ndarray | None:
     core = flat & (mean < _OPAQUE_MAX_REL * road) & region
     if not core.any():
         return None
-    grown = cv2.dilate(core.astype(np.uint8), np.ones((k + 2 * _OPAQUE_RIM_PX,) * 2, np.uint8))
-    grown &= (g < 0.5 * road).astype(np.uint8) | cv2.dilate(core.astype(np.uint8), ker)
-    nl, lab, stats, _ = cv2.connectedComponentsWithStats(grown, connectivity=8)
+    grown: np.ndarray = cv2.dilate(core.astype(np.uint8), np.ones((k + 2 * _OPAQUE_RIM_PX,) * 2, np.uint8))
+    near_core: np.ndarray = cv2.dilate(core.astype(np.uint8), ker)
+    grown &= (g < 0.5 * road).astype(np.uint8) | near_core
+    nl, labels, stats, _ = cv2.connectedComponentsWithStats(grown, connectivity=8)
+    lab: np.ndarray = labels  # (cv2's hints: any Mat; it is the int32 label image)
     min_px = max(_OPAQUE_MIN_M2 / p.gsd ** 2, _OPAQUE_MIN_FRAC * float(region.sum()))
     keep = np.zeros(nl, bool)
     keep[1:] = stats[1:, cv2.CC_STAT_AREA] >= min_px

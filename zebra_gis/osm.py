@@ -666,6 +666,7 @@ def _varint(buf: bytes, i: int) -> tuple[int, int]:
 def _pb_fields(buf: bytes) -> Iterator[tuple[int, int, Any]]:
     """``(field, wire type, value)`` of a protobuf message: an int, or for wire type 2 the bytes."""
     i = 0
+    value: int | bytes | None
     while i < len(buf):
         key, i = _varint(buf, i)
         wire = key & 7
@@ -788,16 +789,18 @@ def _parse_raw(path: Path) -> tuple[dict, dict, dict, dict]:
     relations: dict[int, tuple[list[tuple[str, int, str]], dict[str, str]]] = {}
     try:
         for obj in osmium.FileProcessor(str(path)):
-            if obj.is_node():
+            # (isinstance, not obj.is_node() etc.: it narrows the type, and a file's changesets
+            # have no is_node)
+            if isinstance(obj, osmium.osm.Node):
                 loc = obj.location
                 if not loc.valid():
                     continue
                 nodes[obj.id] = (loc.lon, loc.lat)
                 if len(obj.tags):
                     node_tags[obj.id] = {t.k: t.v for t in obj.tags}
-            elif obj.is_way():
+            elif isinstance(obj, osmium.osm.Way):
                 ways[obj.id] = ([n.ref for n in obj.nodes], {t.k: t.v for t in obj.tags})
-            elif obj.is_relation():
+            elif isinstance(obj, osmium.osm.Relation):
                 relations[obj.id] = (
                     [(m.type, m.ref, m.role) for m in obj.members],
                     {t.k: t.v for t in obj.tags},

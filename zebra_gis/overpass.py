@@ -21,6 +21,7 @@ import urllib.error
 import urllib.parse
 import urllib.request
 from pathlib import Path
+from typing import cast
 
 from zebra_gis.errors import EmptyAreaError, OptionError, ServiceError, exception_summary
 from zebra_gis.limits import BodyTooLarge, read_body
@@ -111,7 +112,7 @@ def overpass_area(
         with open_imagery(imagery) as src:
             bbox = src.bounds_lonlat()
         log.info("Overpass area: the imagery's extent %s", ",".join(f"{v:.5f}" for v in bbox))
-    return bbox_buffered_m(tuple(bbox), margin_m) if margin_m > 0 else tuple(bbox)
+    return bbox_buffered_m(tuple(bbox), margin_m) if margin_m > 0 else cast("tuple[float, float, float, float]", tuple(bbox))
 
 
 def _area_km2(bbox: tuple[float, float, float, float]) -> float:

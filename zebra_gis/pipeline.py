@@ -460,7 +460,8 @@ def detect_crossings(
                         f"(nor within {float(osm_margin_m or 0):g} m of it; {exception_summary(exc, limit=400)}); "
                         "check the bbox (W,S,E,N in degrees) against the OSM file") from None
                 db = getattr(exc, "data_bounds", None)
-                if osm_bbox is None or db is None:  # not a question of where: e.g. a file without streets
+                # (without a bbox, osm_bbox is set only where osm_margin_m is not None)
+                if osm_bbox is None or osm_margin_m is None or db is None:  # not a question of where: e.g. a file without streets
                     raise
                 raise EmptyAreaError(
                     f"no OSM data of {Path(osm).name} within {float(osm_margin_m):g} m of the imagery (lon "
@@ -543,7 +544,7 @@ def detect_crossings(
                 if getattr(src, "max_zoom_assumed", False) and native > 1.2 * model_gsd:
                     log.warning("the tile service is read at zoom %d (%.2f m/px here), the default for a URL; if it "
                                 "serves finer tiles (orthophoto services often have zoom 20-21), pass --max-zoom "
-                                "(max_zoom=)", src.max_zoom, native)
+                                "(max_zoom=)", getattr(src, "max_zoom", None), native)
             coarse = coarse_imagery_warning(native)
             if coarse:
                 log.warning("%s", coarse)

@@ -19,7 +19,7 @@ import re
 import time
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, cast
 
 import geopandas as gpd
 import networkx as nx
@@ -229,8 +229,7 @@ def parse_lanes(value: Any) -> float | None:
     if _is_missing(value):
         return None
     if isinstance(value, list | tuple):
-        vals = [parse_lanes(v) for v in value]
-        vals = [v for v in vals if v is not None]
+        vals = [v for v in (parse_lanes(x) for x in value) if v is not None]
         return max(vals) if vals else None
     if isinstance(value, int | float):
         n = float(value)
@@ -270,7 +269,7 @@ def parse_width_lanes(value: Any) -> float | None:
     lanes = [parse_width_m(v) for v in str(value).split("|")]
     if not lanes or any(w is None for w in lanes):
         return None
-    total = float(sum(lanes))  # type: ignore[arg-type]
+    total = float(sum(w for w in lanes if w is not None))  # (there is no None: checked above)
     return total if total <= 60.0 else None
 
 
@@ -420,7 +419,7 @@ def _to_lonlat(crs: pyproj.CRS) -> pyproj.Transformer:
     return pyproj.Transformer.from_crs(crs, "EPSG:4326", always_xy=True)
 
 
-def _end_points(geoms: Sequence[Any]) -> tuple[np.ndarray, np.ndarray]:
+def _end_points(geoms: Sequence[Any] | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     geoms = np.asarray(geoms, dtype=object)
     if len(geoms) == 0:
         return np.zeros((0, 2)), np.zeros((0, 2))
@@ -429,7 +428,7 @@ def _end_points(geoms: Sequence[Any]) -> tuple[np.ndarray, np.ndarray]:
     return start, end
 
 
-def _line_bearings(geoms: Sequence[Any], crs: pyproj.CRS) -> np.ndarray:
+def _line_bearings(geoms: Sequence[Any] | np.ndarray, crs: pyproj.CRS) -> np.ndarray:
     start, end = _end_points(geoms)
     if len(start) == 0:
         return np.zeros(0)
@@ -442,7 +441,7 @@ def _line_bearings(geoms: Sequence[Any], crs: pyproj.CRS) -> np.ndarray:
     return geodesic_bearings(lon1, lat1, lon2, lat2)
 
 
-def _geodesic_lengths(geoms: Sequence[Any], crs: pyproj.CRS) -> np.ndarray:
+def _geodesic_lengths(geoms: Sequence[Any] | np.ndarray, crs: pyproj.CRS) -> np.ndarray:
     """Lengths (m) of lines on the WGS84 ellipsoid (osmnx's ``length`` uses a sphere: ~0.2 % off)."""
     geoms = np.asarray(geoms, dtype=object)
     if len(geoms) == 0:
@@ -673,7 +672,13 @@ def intersections_from_graph(
     if Gc.number_of_edges() == 0:  # every street within the tolerance: one node, no junction
         return gpd.GeoDataFrame({c: [] for c in cols}, geometry=[], crs=crs)
     Gu = ox.convert.to_undirected(Gc)
-    ids, pts, counts, bearings, classes, sig_tag, node_ids = [], [], [], [], [], [], []
+    ids: list[int] = []
+    pts: list[Any] = []  # shapely Points
+    counts: list[int] = []
+    bearings: list[list[float]] = []
+    classes: list[list[str]] = []
+    sig_tag: list[bool] = []
+    node_ids: list[list[int]] = []
     tr = _to_lonlat(crs)
     for node, data in Gu.nodes(data=True):
         p = shapely.Point(data["x"], data["y"])
@@ -699,7 +704,7 @@ def intersections_from_graph(
         lon0, lat0 = tr.transform(data["x"], data["y"])
         lon1, lat1 = tr.transform(arr[:, 0], arr[:, 1])
         b = geodesic_bearings(np.full(len(arr), lon0), np.full(len(arr), lat0), lon1, lat1, undirected=False)
-        b = sorted(float(x) for x in b if not math.isnan(x))
+        arms = sorted(float(x) for x in b if not math.isnan(x))
         orig = data.get("osmid_original", node)
         if isinstance(orig, str):  # osmnx may stringify lists when saving
             orig = json.loads(orig) if orig.startswith("[") else int(orig)
@@ -707,7 +712,7 @@ def intersections_from_graph(
         tagged = False
         for o in orig_list:
             nd = G.nodes[o] if o in G.nodes else {}
-            vals = []
+            vals: list[Any] = []
             for key in ("highway", "crossing"):
                 v = nd.get(key)
                 vals.extend(v if isinstance(v, list) else [v])
@@ -715,8 +720,8 @@ def intersections_from_graph(
                 tagged = True
         ids.append(len(ids))
         pts.append(p)
-        counts.append(len(b))
-        bearings.append(b)
+        counts.append(len(arms))
+        bearings.append(arms)
         classes.append(sorted(hw))
         sig_tag.append(tagged)
         node_ids.append(sorted(orig_list))
@@ -984,7 +989,7 @@ def _data_extent(data: osm.OsmData, bbox: osm.BBox | None) -> osm.BBox:
         bounds = data.bounds()
     if bbox is None:
         return bounds
-    return bbox_intersection(bounds, bbox) or tuple(bbox)
+    return bbox_intersection(bounds, bbox) or cast(osm.BBox, tuple(bbox))
 
 
 def road_model_from_file(

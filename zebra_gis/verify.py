@@ -290,6 +290,7 @@ def verify_location(
         elif sides:
             # the walk across the street: along the crossing's own bearing when known, else
             # square to the road
+            direction: tuple[float, float] | None
             if np.isfinite(walk_i):
                 direction = direction_vector(p.x, p.y, walk_i, crs)
             else:

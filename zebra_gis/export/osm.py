@@ -139,11 +139,11 @@ def read_road_ways(path: str | os.PathLike[str]) -> OsmWays:
 
     try:
         for obj in osmium.FileProcessor(str(p), osmium.osm.NODE | osmium.osm.WAY):
-            if obj.is_node():
+            if isinstance(obj, osmium.osm.Node):  # (isinstance, not is_node(): it narrows the type)
                 if obj.location.valid():
                     node_all[obj.id] = (obj.location.lon, obj.location.lat, version(obj),
                                         {t.k: t.v for t in obj.tags})
-            elif obj.is_way():
+            elif isinstance(obj, osmium.osm.Way):
                 tags = {t.k: t.v for t in obj.tags}
                 if tags.get("highway") in ROAD_CLASSES and tags.get("area") != "yes":
                     out.ways[obj.id] = ([n.ref for n in obj.nodes], tags, version(obj))

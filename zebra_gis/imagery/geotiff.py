@@ -17,7 +17,7 @@ import uuid
 import warnings
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import rasterio
@@ -386,7 +386,7 @@ def is_gdal_connection(path: str | os.PathLike) -> bool:
     ``GPKG:/data/ortho.gpkg:tiles`` (a raster table of a GeoPackage, as QGIS hands it over) or
     ``NETCDF:"f.nc":band``; not a Windows drive (``C:``) nor a file name holding a colon."""
     m = _CONNECTION_PREFIX.match(str(path))
-    return bool(m) and m.group(1).upper() in _gdal_driver_names()
+    return m is not None and m.group(1).upper() in _gdal_driver_names()
 
 
 @functools.lru_cache(maxsize=1)
@@ -715,7 +715,7 @@ def ground_pixel_size(crs: Any, transform: Affine, col: float, row: float) -> tu
             return nan
         cols = np.array([col - 0.5, col + 0.5, col, col], float)
         rows = np.array([row, row, row - 0.5, row + 0.5], float)
-        xs, ys = transform @ (cols, rows)
+        xs, ys = transform @ (cols, rows)  # type: ignore[operator]  # (affine's hints: floats; it maps arrays alike)
         lon, lat = transformer(c, geo).transform(np.asarray(xs, float), np.asarray(ys, float))
         lon, lat = np.asarray(lon, float), np.asarray(lat, float)
         if not (np.all(np.isfinite(lon)) and np.all(np.isfinite(lat))):
@@ -849,7 +849,8 @@ class GeoTiffSource:
                     "-a_ullr, or a world file) or use `zebra-gis detect-image` for plain images"
                 )
             self.crs: CRS = _to_pyproj(ds.crs)
-            self.bounds: tuple[float, float, float, float] = tuple(float(v) for v in ds.bounds)
+            self.bounds: tuple[float, float, float, float] = cast(
+                "tuple[float, float, float, float]", tuple(float(v) for v in ds.bounds))
             ell = getattr(self.crs, "ellipsoid", None)
             earth = ell is not None and 6.3e6 < float(getattr(ell, "semi_major_metre", 0.0) or 0.0) < 6.4e6
             if (self.crs.is_geographic and earth and min(self.bounds[0], self.bounds[2]) >= 180.0
@@ -923,7 +924,7 @@ class GeoTiffSource:
         if not all(math.isfinite(v) for v in b):
             raise CRSError(f"{self.name!r}: its bounds in {self.crs.name} do not transform to longitude and latitude; "
                            "check its georeference")
-        return tuple(float(v) for v in b)
+        return cast("tuple[float, float, float, float]", tuple(float(v) for v in b))
 
     def native_gsd_m(self) -> float:
         """Approximate native pixel size in metres at the raster centre.
@@ -1044,7 +1045,7 @@ class GeoTiffSource:
         dst_transform = chip_transform(center, size_px=size_px, gsd=gsd)
         image = np.zeros((3, size_px, size_px), dtype=np.uint8)
         valid = np.zeros((size_px, size_px), dtype=bool)
-        chip_kw = dict(
+        chip_kw: dict[str, Any] = dict(
             transform=dst_transform, crs=dst_crs, gsd=float(gsd),
             center=(float(center[0]), float(center[1])), id=id, source=self.name,
         )
@@ -1169,6 +1170,7 @@ def open_imagery(
                 except ImageryError:
                     raise exc from None
         return open_mosaic(path_or_source, resampling=resampling)
+    assert isinstance(path_or_source, str | os.PathLike)  # a list or tuple is a mosaic spec
     return GeoTiffSource(path_or_source, resampling=resampling)
 
 
@@ -1277,7 +1279,7 @@ def write_geotiff(
             if count == 3 and arr.dtype == np.uint8:
                 dst.colorinterp = [ColorInterp.red, ColorInterp.green, ColorInterp.blue]
             if not use_cog and overviews:
-                factors = []
+                factors: list[int] = []
                 f = 2
                 while max(w, h) / f >= blocksize / 2 or not factors:
                     factors.append(f)

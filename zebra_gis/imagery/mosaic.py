@@ -22,7 +22,7 @@ import uuid
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 from xml.sax.saxutils import escape, quoteattr
 
 import numpy as np
@@ -170,7 +170,7 @@ def mosaic_files(spec: str | os.PathLike | Sequence[str | os.PathLike]) -> list[
         if not files:
             raise ImageryError("the list of imagery tiles is empty; pass at least one GeoTIFF")
         return files
-    s = os.fspath(spec)
+    s = os.fspath(cast("str | os.PathLike", spec))  # (a list or tuple is handled above)
     p = Path(s)
     if p.is_dir():
         files = sorted(f for f in p.iterdir() if _is_raster_file(f))
@@ -466,11 +466,13 @@ class MosaicSource:
             if chip is None:
                 chip = part
             else:
+                assert part.valid is not None and chip.valid is not None  # GeoTiffSource chips carry one
                 take = part.valid & ~chip.valid
                 if take.any():
                     image = chip.image.copy()
                     image[take] = part.image[take]
                     chip = replace(chip, image=image, valid=chip.valid | take)
+            assert chip.valid is not None  # (as above)
             if chip.valid.all():
                 break
         assert chip is not None

@@ -6,6 +6,7 @@ rasterio reads) and, later, by an XYZ tile source. Pipeline stages only depend o
 
 from __future__ import annotations
 
+from types import TracebackType
 from typing import Any, Protocol, runtime_checkable
 
 from pyproj import CRS
@@ -67,4 +68,5 @@ class ImagerySource(Protocol):
 
     def __enter__(self) -> ImagerySource: ...
 
-    def __exit__(self, *exc: object) -> None: ...
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None, /) -> None: ...

@@ -624,7 +624,7 @@ def _decode(data: bytes, *, max_pixels: int) -> tuple[np.ndarray, np.ndarray] | 
     if size is None or size[0] * size[1] > max_pixels or not _complete(data):
         return None
     try:
-        arr = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
+        arr: np.ndarray | None = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
     except cv2.error:  # OpenCV's own limits (a header of 65,500² px it refuses to allocate)
         return None
     if arr is None or arr.size == 0:
@@ -941,6 +941,7 @@ class XYZSource:
 
     def _folder_bounds(self, z: int) -> tuple[float, float, float, float] | None:
         root = self._folder_root()
+        assert root is not None  # called with one of _folder_zooms(), which a folder has
         tms = "{-y}" in self.template
         xs, ys = [], []
         for xd in (root / str(z)).iterdir():
@@ -1321,7 +1322,7 @@ class XYZSource:
         )
         size_px = max(1, int(round(size_m / gsd)))
         dst_transform = chip_transform(center, size_px=size_px, gsd=gsd)
-        chip_kw = dict(
+        chip_kw: dict[str, Any] = dict(
             transform=dst_transform, crs=dst_crs, gsd=float(gsd),
             center=(float(center[0]), float(center[1])), id=id, source=self.name,
         )
@@ -1389,6 +1390,7 @@ class XYZSource:
             if r.kind != "ok":
                 continue
             i, j = col_of[r.tile.x] - x0, r.tile.y - y0
+            assert r.rgb is not None  # an "ok" tile has its pixels
             mosaic[:, j * T:(j + 1) * T, i * T:(i + 1) * T] = np.moveaxis(r.rgb, 2, 0)
             mvalid[j * T:(j + 1) * T, i * T:(i + 1) * T] = r.valid
         res = 2 * _HALF_WORLD / (2**z * T)

@@ -8,6 +8,7 @@ Per-object degradations (worn paint, shadows, canopies, vehicles, patches) belon
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
+from typing import cast
 
 import cv2
 import numpy as np
@@ -54,8 +55,9 @@ def draw_camera(rng: np.random.Generator, options: SynthOptions, *, gsd: float =
     -------
     CameraParams
     """
-    gains = tuple(float(v) for v in rng.normal(1.0, 0.022, 3) * rng.uniform(0.9, 1.1))
-    offset = tuple(float(v) for v in rng.normal(0, 2.0, 3) + rng.uniform(0, 8))  # haze
+    # (three values: one a channel)
+    gains = cast("tuple[float, float, float]", tuple(float(v) for v in rng.normal(1.0, 0.022, 3) * rng.uniform(0.9, 1.1)))
+    offset = cast("tuple[float, float, float]", tuple(float(v) for v in rng.normal(0, 2.0, 3) + rng.uniform(0, 8)))  # haze
     gamma = float(rng.uniform(0.9, 1.12))
     blur = float(rng.uniform(0.3, 0.85) * (0.1 / max(gsd, 0.03)) ** 0.5)
     noise = float(rng.uniform(1.5, 4.0))
@@ -85,7 +87,7 @@ def apply_camera(image: np.ndarray, params: CameraParams, rng: np.random.Generat
         ``(row0, col0, height, width)`` kept after blurring (pads let blur see neighbours);
         noise and JPEG are applied after the crop.
     """
-    img = image.astype(np.float32, copy=True)
+    img: np.ndarray = image.astype(np.float32, copy=True)
     if params.gains != (1.0, 1.0, 1.0) or params.offset != (0.0, 0.0, 0.0) or params.gamma != 1.0:
         # per-channel tone curve as a lookup table on a 1/8-level grid (fast, smooth)
         x = np.arange(0, 256 * 8, dtype=np.float32) / 8.0
@@ -113,5 +115,7 @@ def apply_camera(image: np.ndarray, params: CameraParams, rng: np.random.Generat
     if params.jpeg_quality > 0:
         ok, buf = cv2.imencode(".jpg", out[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, int(params.jpeg_quality)])
         if ok:
-            out = np.ascontiguousarray(cv2.imdecode(buf, cv2.IMREAD_COLOR)[..., ::-1])
+            decoded = cv2.imdecode(buf, cv2.IMREAD_COLOR)
+            assert decoded is not None  # the JPEG just encoded
+            out = np.ascontiguousarray(decoded[..., ::-1])
     return out

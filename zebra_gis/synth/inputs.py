@@ -12,7 +12,7 @@ import logging
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import geopandas as gpd
 import numpy as np
@@ -44,7 +44,7 @@ DRIVABLE = {
 #: highway values drawn as paved paths (pavement colour).
 PATHS = {"footway": 2.5, "pedestrian": 6.0, "path": 2.0, "cycleway": 2.2, "steps": 2.0}
 
-_FEATURE_TAGS = {
+_FEATURE_TAGS: dict[str, dict[str, bool | str | list[str]]] = {
     "buildings": {"building": True},
     "green": {"natural": ["tree", "wood", "scrub"], "leisure": ["park", "garden"],
               "landuse": ["grass", "forest"]},
@@ -256,7 +256,7 @@ def scene_inputs(
         xs, ys = tr.transform([w, e, e, w], [s, s, n, n])
         extent = (min(xs), min(ys), max(xs), max(ys))
     else:
-        extent = tuple(float(v) for v in roads.total_bounds)
+        extent = cast("tuple[float, float, float, float]", tuple(float(v) for v in roads.total_bounds))
     ext_poly = box(*extent)
     keep = roads.intersects(ext_poly.buffer(60))
     roads = roads[keep].reset_index(drop=True)
@@ -283,7 +283,7 @@ def scene_inputs(
         intersections=inter[inter.intersects(ext_poly.buffer(60))].reset_index(drop=True),
         blocks=blocks[blocks.intersects(ext_poly.buffer(60))].reset_index(drop=True),
         crossings=crossings[crossings.intersects(ext_poly.buffer(20))].reset_index(drop=True),
-        source=str(path or getattr(model, "source", "")), **layers,
+        source=str(path) if path is not None else str(getattr(model, "source", "")), **layers,
     )
 
 

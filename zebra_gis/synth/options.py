@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass, field, fields, replace
+from typing import Any
 
 from zebra_gis.errors import OptionError
 
@@ -116,7 +117,8 @@ class SynthOptions:
         for f in flags:
             if f not in names:
                 raise OptionError(f"unknown SynthOptions field {f!r}")
-        return replace(self, **{f: False for f in flags})
+        off: dict[str, Any] = {f: False for f in flags}
+        return replace(self, **off)
 
     def clean(self) -> SynthOptions:
         """A copy with every degradation off (for label-alignment checks)."""

@@ -261,7 +261,7 @@ def _empty_crossings(crs) -> gpd.GeoDataFrame:
 def negatives_frame(geom: SceneGeometry, transform: Affine, width: int, height: int) -> gpd.GeoDataFrame:
     """Hard negatives inside the grid as a GeoDataFrame (``kind``, ``yolo_class``, polygon)."""
     frame = _frame(transform, width, height)
-    rows = []
+    rows: list[dict[str, Any]] = []
     for n in geom.negatives:
         g = n["geometry"]
         if g is None or g.is_empty or not g.intersects(frame):

@@ -286,6 +286,7 @@ def _tex(fields: dict, spec: list[tuple[str, float]]) -> np.ndarray:
     for name, amp in spec:
         f = fields[name] * np.float32(amp)
         out = f if out is None else out + f
+    assert out is not None  # every spec names at least one field
     return out
 
 
@@ -472,7 +473,7 @@ def render_window(geom: SceneGeometry, transform: Affine, width: int, height: in
         np.maximum(sub, cov, out=sub)
 
     # ------------------------------------------------------------- cast shadows
-    sh = np.zeros((H, W), np.float32)
+    sh: np.ndarray = np.zeros((H, W), np.float32)
     sh_parts = {}
     for name in ("shadow_building", "shadow_tree", "shadow_railing", "shadow_vehicle"):
         idx = q(name)
@@ -609,6 +610,7 @@ def render_window(geom: SceneGeometry, transform: Affine, width: int, height: in
         asph_full = np.zeros((H, W), np.float32)
         if asph is not None:
             asph_full[asph[0]:asph[0] + asph[2].shape[0], asph[1]:asph[1] + asph[2].shape[1]] = asph[2]
+        assert patch_all is not None and patch_cov is not None  # (both made for want_masks)
         masks.update(shadow=sh, canopy=can, vehicle=veh_cov, patch=patch_cov, markings=mk_cov,
                      patch_all=np.maximum(patch_all, patch_cov),
                      asphalt=asph_full, **{f"{k}": v for k, v in sh_parts.items()})

@@ -15,6 +15,7 @@ import logging
 import math
 import zlib
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import shapely
@@ -26,6 +27,9 @@ from shapely.ops import substring
 from zebra_gis.errors import InputTypeError
 from zebra_gis.synth.inputs import DRIVABLE, SceneInputs
 from zebra_gis.synth.options import SynthOptions
+
+if TYPE_CHECKING:
+    from pyproj import CRS
 
 __all__ = ["SceneGeometry", "CrossingSpec", "Layer", "build_scene", "rng_for"]
 
@@ -180,7 +184,7 @@ class CrossingSpec:
 class SceneGeometry:
     """All objects of a synthetic scene; see :func:`build_scene`."""
 
-    crs: object
+    crs: CRS
     extent: tuple[float, float, float, float]
     seed: int
     options: SynthOptions
@@ -431,7 +435,8 @@ class _Builder:
     def _crossings(self) -> None:
         o = self.opts
         cr = self.inp.crossings
-        cand = []  # (road index, s along road, skew from OSM or None, osm_id, source)
+        # (road index, s along road, skew from OSM or None, osm_id, source, (x, y)[, arm length])
+        cand: list[tuple[Any, ...]] = []
         ways = cr[(cr.geom_type == "LineString") & cr["zebra"].astype(bool)] if len(cr) else cr
         nodes = cr[(cr.geom_type == "Point") & cr["zebra"].astype(bool)] if len(cr) else cr
         way_hits = []
@@ -1131,7 +1136,7 @@ class _Builder:
         rgb = _jitter(_pick(g, _CAR_COLOURS), g, 6) if kind != "bus" else _jitter((225, 225, 220), g, 10)
         nrm = np.array([-u[1], u[0]])
         cc = np.asarray(c, float)
-        parts = {}
+        parts: dict[str, np.ndarray | list[np.ndarray]] = {}
         if kind == "car":
             parts["glass"] = [
                 np.array([cc + u * ln * 0.12 + nrm * wd * 0.42, cc + u * ln * 0.3 + nrm * wd * 0.36,
@@ -1212,9 +1217,9 @@ class _Builder:
             inner = poly.buffer(-1.5)
             shapely.prepare(inner)
             for row in np.arange(-hn + 1, hn - 4, 16.0):
-                for side in (0.0, 11.0):
+                for lane in (0.0, 11.0):
                     for t in np.arange(-hu + 1, hu - 1, 2.5):
-                        c = ctr + n * (row + side + 2.5) + u * (t + 1.25)
+                        c = ctr + n * (row + lane + 2.5) + u * (t + 1.25)
                         if g.random() < 0.35 or not inner.contains(Point(c)):
                             continue
                         self._vehicle(c, n, "car", g)

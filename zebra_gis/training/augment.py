@@ -124,7 +124,7 @@ def photometric(rng: np.random.Generator, img: np.ndarray, cfg: AugmentConfig) -
     numpy.ndarray
         The augmented uint8 RGB image, same shape.
     """
-    x = img.astype(np.float32)
+    x: np.ndarray = img.astype(np.float32)
     j = cfg.jitter
     if j > 0:
         # brightness / contrast
@@ -143,7 +143,7 @@ def photometric(rng: np.random.Generator, img: np.ndarray, cfg: AugmentConfig) -
         angs = np.sort(rng.uniform(0, 2 * np.pi, k))
         pts = np.column_stack([cx + r * np.cos(angs) * rng.uniform(0.5, 1.5, k),
                                cy + r * np.sin(angs) * rng.uniform(0.5, 1.5, k)]).astype(np.int32)
-        sm = np.zeros((h, w), np.float32)
+        sm: np.ndarray = np.zeros((h, w), np.float32)
         cv2.fillPoly(sm, [pts], 1.0)
         sm = cv2.GaussianBlur(sm, (0, 0), rng.uniform(0.5, 3.0))
         f = rng.uniform(0.35, 0.7)
@@ -159,7 +159,9 @@ def photometric(rng: np.random.Generator, img: np.ndarray, cfg: AugmentConfig) -
         q = int(rng.integers(35, 95))
         ok, buf = cv2.imencode(".jpg", out[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, q])
         if ok:
-            out = np.ascontiguousarray(cv2.imdecode(buf, cv2.IMREAD_COLOR)[..., ::-1])
+            decoded = cv2.imdecode(buf, cv2.IMREAD_COLOR)
+            assert decoded is not None  # the JPEG just encoded
+            out = np.ascontiguousarray(decoded[..., ::-1])
     return out
 
 

@@ -511,7 +511,7 @@ def train_classifier(
     sv_c = candidates(sval, gsd=model_gsd, rng=np.random.default_rng([seed, 997]), detector=det,
                       mine_at=mine_at) if sval else []
 
-    def kinds(c):
+    def kinds(c: list[tuple]) -> dict[str, int]:
         out: dict[str, int] = {}
         for *_, lab, kind in c:
             out[f"{kind}:{lab}"] = out.get(f"{kind}:{lab}", 0) + 1

@@ -327,7 +327,7 @@ def hard_negative_map(prob: np.ndarray, pos: list[np.ndarray], *, gsd: float,
     h, w = prob.shape
     pos_mask = rasterise(pos, (h, w)) > 0 if pos else np.zeros((h, w), bool)
     boxes = mask_to_boxes(prob, threshold=mask_threshold, min_area_px=min_area_m2 / gsd**2)
-    out = np.zeros((h, w), np.uint8)
+    out: np.ndarray = np.zeros((h, w), np.uint8)
     n = 0
     for pts, score, _ in boxes:
         if score < score_threshold:
@@ -468,13 +468,13 @@ def load_yolo_folder(images: list[Path], labels_of, *, src_gsd: float, model_gsd
 TILE_SUFFIXES = (".jpg", ".jpeg", ".png", ".tif", ".tiff")
 
 
-def poznan_images(root: str | Path) -> list[Path]:
+def poznan_images(root: str | os.PathLike) -> list[Path]:
     """All tile images of a folder in the Poznań 2023 layout (``images/<split>/*``, JPEG, PNG or
     TIFF; every split), sorted.
 
     Parameters
     ----------
-    root : str or Path
+    root : str or os.PathLike
         The dataset folder (``images/<split>/``, ``labels/<split>/``).
 
     Returns
@@ -502,7 +502,7 @@ def _poznan_label(p: Path) -> Path:
     return p.parents[2] / "labels" / p.parent.name / (p.stem + ".txt")
 
 
-def tile_split(root: str | Path, *, keep_split: bool, val_fraction: float, seed: int,
+def tile_split(root: str | os.PathLike, *, keep_split: bool, val_fraction: float, seed: int,
                cache: Path | None, max_images: int | None, crossing_class: int) -> dict:
     """Train/validation tiles of a dataset folder, after checking its labels hold crossings.
 
@@ -512,7 +512,7 @@ def tile_split(root: str | Path, *, keep_split: bool, val_fraction: float, seed:
 
     Parameters
     ----------
-    root : str or Path
+    root : str or os.PathLike
         The dataset folder (Poznań layout, :func:`poznan_images`).
     keep_split : bool, keyword-only
         Use the folder's own ``images/train`` and ``images/val`` (then ``val_fraction``, ``seed``
@@ -564,14 +564,14 @@ def tile_split(root: str | Path, *, keep_split: bool, val_fraction: float, seed:
     return split
 
 
-def load_poznan(root: str | Path, *, model_gsd: float, images: list[Path] | None = None,
+def load_poznan(root: str | os.PathLike, *, model_gsd: float, images: list[Path] | None = None,
                 pos_class: int = 2, tile_gsd: float = 0.10) -> list[Sample]:
     """Load tiles of a folder in the Poznań layout (``tile_gsd`` m/px, 0.10 for Poznań) at
     ``model_gsd``; ``pos_class`` is the crossings' label id (2 in Poznań; the others are negatives).
 
     Parameters
     ----------
-    root : str or Path
+    root : str or os.PathLike
         The dataset folder (``images/<split>/``, ``labels/<split>/`` YOLO-seg).
     model_gsd : float, keyword-only
         Metres per pixel of the samples.
@@ -617,7 +617,7 @@ def summary_key(summary: dict, folder: str | os.PathLike, *, prefix: str = "") -
     return key
 
 
-def load_synthetic(folder: str | Path, *, model_gsd: float, limit: int | None = None) -> list[Sample]:
+def load_synthetic(folder: str | os.PathLike, *, model_gsd: float, limit: int | None = None) -> list[Sample]:
     """Load a ``synth-patches`` folder (``images/``, ``labels/``, ``orientation.json``) at ``model_gsd``.
 
     The patches' GSD is ``orientation.json``'s ``gsd`` (0.10 m/px, with a warning, when the file is
@@ -625,7 +625,7 @@ def load_synthetic(folder: str | Path, *, model_gsd: float, limit: int | None = 
 
     Parameters
     ----------
-    folder : str or Path
+    folder : str or os.PathLike
         The patch folder.
     model_gsd : float, keyword-only
         Metres per pixel of the samples.

@@ -18,7 +18,7 @@ import pickle
 import time
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import cv2
 import numpy as np
@@ -98,6 +98,7 @@ def jsonl_emitter(log_file: str | os.PathLike | None, logger: logging.Logger):
         When ``log_file`` cannot be written.
     """
     def write(text: str) -> None:
+        assert log_file is not None  # (called only with one)
         try:
             with open(log_file, "a", encoding="utf-8") as f:
                 f.write(text)
@@ -154,7 +155,7 @@ def check_width(width: Any) -> tuple[int, int, int, int]:
     if not ok:
         raise OptionError(f"width={values!r} must be four positive channel counts (at strides 2, 4, 8, 16); "
                           "use e.g. --width 16,32,48,64")
-    return tuple(int(v) for v in values)  # type: ignore[return-value]
+    return cast("tuple[int, int, int, int]", tuple(int(v) for v in values))  # (four: checked above)
 
 
 def _crop_center(rng: np.random.Generator, s: Sample, crop: int, pos_p: float) -> tuple[float, float]:
@@ -216,6 +217,7 @@ def make_batch(rng: np.random.Generator, samples: list[Sample], crop: int, cfg: 
     for i, s in enumerate(samples):
         m = geometric_matrix(rng, _crop_center(rng, s, crop, pos_p), crop, cfg)
         img, msk = warp_sample(s.image, s.mask, m, crop)
+        assert msk is not None  # (warped from s.mask, which every sample has)
         img = degrade_crossings(rng, img, msk, cfg)
         img = photometric(rng, img, cfg)
         xs[i] = img.transpose(2, 0, 1)
@@ -669,7 +671,7 @@ def train_detector(
             losses.append(loss.item())
             report(progress, step, total, "training detector")
         rec = {"event": "epoch", "epoch": ep + 1, "step": step, "loss": round(float(np.mean(losses)), 4) if losses else None,
-               "lr": round(sched.get_last_lr()[0], 6), "elapsed_s": round(time.perf_counter() - t_train, 1)}
+               "lr": round(float(sched.get_last_lr()[0]), 6), "elapsed_s": round(time.perf_counter() - t_train, 1)}
         if val and (ep == epochs - 1 or (ep + 1) % max(1, val_every) == 0) and max_steps is None:
             net.eval()
             try:
@@ -776,6 +778,7 @@ def _settings_from_init(init: Any, **given: Any) -> tuple[Any, Any, Any, Any]:
         if value is None:
             value = meta.get(key, _SETTING_DEFAULTS[key])
             if key in meta:
+                assert source is not None  # (meta is read from it)
                 log.info("%s %s from --init %s", key, value, source.name)
             elif init is not None:
                 defaulted.append(f"{key} {value}")
@@ -1088,7 +1091,7 @@ def average_detectors(states: list[str | os.PathLike], *, out: str | os.PathLike
     md["version"] = str(md.get("version") or DETECTOR_VERSION)  # the runs' (a --model-version of one's own)
     if score_threshold is not None:
         md["score_threshold"] = float(score_threshold)
-    pp = {k: float(md[k]) for k in ("mask_threshold", "score_threshold", "min_area_m2") if k in md}
+    pp: dict[str, float] = {k: float(md[k]) for k in ("mask_threshold", "score_threshold", "min_area_m2") if k in md}
     model_gsd = float(md.get("gsd_m", 0.2))
     va: list[Sample] = []
     if poznan is not None:

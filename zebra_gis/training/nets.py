@@ -14,7 +14,7 @@ Only imported by the training code (``torch`` is an optional dependency, extra `
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar, cast
 
 import numpy as np
 import torch
@@ -93,11 +93,13 @@ class CrossingSegNet(nn.Module):
         self.dec3 = nn.Sequential(ConvBNAct(c4 + c3, c3, 1), ConvBNAct(c3, c3))
         self.dec2 = nn.Sequential(ConvBNAct(c3 + c2, c2, 1), ConvBNAct(c2, c2))
         self.head = nn.Conv2d(c2, 1, 1)
+        assert self.head.bias is not None  # (a Conv2d's bias=True, the default)
         nn.init.constant_(self.head.bias, -3.0)
         if self.out_stride == 2:
             self.dec1 = nn.Sequential(ConvBNAct(c2 + c1, c1, 1), ConvBNAct(c1, c1))
             self.head1 = nn.Conv2d(c1, 1, 1)
             nn.init.zeros_(self.head1.weight)
+            assert self.head1.bias is not None  # (as head's)
             nn.init.zeros_(self.head1.bias)
 
     @staticmethod
@@ -106,7 +108,7 @@ class CrossingSegNet(nn.Module):
 
     # per convolution: the width indices (0-3 = c1..c4, None = RGB / the 1-channel head) of its
     # input channel groups (decoder inputs are concatenations) and of its output channels
-    _LAYERS = {
+    _LAYERS: ClassVar[dict[str, tuple[list[int | None], int | None]]] = {
         "stem.0": ([None], 0), "enc2.0.0": ([0], 1), "enc2.1.0": ([1], 1), "enc3.0.0": ([1], 2),
         "enc3.1.0": ([2], 2), "enc4.0.0": ([2], 3), "enc4.1.0": ([3], 3), "enc4.2.0": ([3], 3),
         "dec3.0.0": ([3, 2], 2), "dec3.1.0": ([2], 2), "dec2.0.0": ([2, 1], 1), "dec2.1.0": ([1], 1),
@@ -231,8 +233,8 @@ def width_of_state(state: dict[str, torch.Tensor]) -> tuple[int, int, int, int]:
         If ``state`` is not a CrossingSegNet state dict.
     """
     try:
-        return tuple(int(state[k].shape[0]) for k in ("stem.0.weight", "enc2.0.0.weight", "enc3.0.0.weight",
-                                                        "enc4.0.0.weight"))  # type: ignore[return-value]
+        return cast("tuple[int, int, int, int]", tuple(int(state[k].shape[0]) for k in (
+            "stem.0.weight", "enc2.0.0.weight", "enc3.0.0.weight", "enc4.0.0.weight")))
     except (KeyError, AttributeError, IndexError, TypeError):
         raise ModelError("not the state dict of a CrossingSegNet (no stem/enc2/enc3/enc4 weights)") from None
 
@@ -254,7 +256,16 @@ def stride_of_state(state: dict[str, torch.Tensor]) -> int:
 
 
 def _conv_bn_pairs(net: nn.Module) -> list[tuple[nn.Conv2d, nn.BatchNorm2d]]:
-    return [(m[0], m[1]) for m in net.modules() if isinstance(m, ConvBNAct)]
+    # (a ConvBNAct is Conv2d, BatchNorm2d[, ReLU]; indexing an nn.Sequential is typed as any Module)
+    return [(cast(nn.Conv2d, m[0]), cast(nn.BatchNorm2d, m[1])) for m in net.modules() if isinstance(m, ConvBNAct)]
+
+
+def _bn_stats(bn: nn.BatchNorm2d) -> tuple[torch.Tensor, torch.Tensor]:
+    """``running_mean, running_var`` of a batch norm that tracks them (every one of these nets: its
+    default ``track_running_stats=True``)."""
+    mean, var = bn.running_mean, bn.running_var
+    assert mean is not None and var is not None
+    return mean, var
 
 
 @torch.no_grad()
@@ -273,13 +284,14 @@ def fold_batchnorm(net: nn.Module) -> None:
         A net built of ``ConvBNAct`` blocks (:class:`CrossingSegNet`, :class:`CropClassifier`).
     """
     for conv, bn in _conv_bn_pairs(net):
-        a = bn.weight / torch.sqrt(bn.running_var + bn.eps)
-        c = bn.bias - bn.running_mean * a
+        mean, var = _bn_stats(bn)
+        a = bn.weight / torch.sqrt(var + bn.eps)
+        c = bn.bias - mean * a
         conv.weight.mul_(a.view(-1, 1, 1, 1))
         bn.weight.fill_(1.0)
         bn.bias.copy_(c)
-        bn.running_mean.zero_()
-        bn.running_var.fill_(1.0 - bn.eps)
+        mean.zero_()
+        var.fill_(1.0 - bn.eps)
 
 
 def has_folded_batchnorm(net: nn.Module) -> bool:
@@ -298,8 +310,8 @@ def has_folded_batchnorm(net: nn.Module) -> bool:
     """
     pairs = _conv_bn_pairs(net)
     return bool(pairs) and all(
-        bool((bn.running_mean == 0).all() and (bn.weight == 1).all()
-             and torch.allclose(bn.running_var, torch.full_like(bn.running_var, 1.0 - bn.eps)))
+        bool((_bn_stats(bn)[0] == 0).all() and (bn.weight == 1).all()
+             and torch.allclose(_bn_stats(bn)[1], torch.full_like(_bn_stats(bn)[1], 1.0 - bn.eps)))
         for _, bn in pairs)
 
 
@@ -358,13 +370,14 @@ def calibrate_batchnorm(net: nn.Module, batches: list[torch.Tensor]) -> dict[str
         total, sq, n = sums[i]
         m = total / n
         v = (sq / n - m * m).clamp_min(0.0)
-        a = bn.weight.double() / torch.sqrt(bn.running_var.double() + bn.eps)
-        c = bn.bias.double() - bn.running_mean.double() * a
-        old_sd = torch.sqrt(bn.running_var.double() + bn.eps)
+        mean, var = _bn_stats(bn)
+        a = bn.weight.double() / torch.sqrt(var.double() + bn.eps)
+        c = bn.bias.double() - mean.double() * a
+        old_sd = torch.sqrt(var.double() + bn.eps)
         new_sd = torch.sqrt(v + bn.eps)
         worst = max(worst, float(((new_sd - old_sd).abs() / old_sd).max()))
-        bn.running_mean.copy_(m.float())
-        bn.running_var.copy_(v.float())
+        mean.copy_(m.float())
+        var.copy_(v.float())
         bn.weight.copy_((a * new_sd).float())
         bn.bias.copy_((c + a * m).float())
     net.train(was_training)
@@ -453,7 +466,7 @@ def _not_this_kind(path: Path, meta: dict[str, Any], *, kind: str, why: str, fix
     return ModelError(f"{path}: not a zebra_gis {kind} export: {why}; {fix}")
 
 
-def _state_from_graph(model: Any, net: nn.Module, path: Path) -> dict[str, torch.Tensor]:
+def _state_from_graph(model: Any, net: CrossingSegNet | CropClassifier, path: Path) -> dict[str, torch.Tensor]:
     """``net``'s state dict with every convolution (and a ``fc`` linear layer) taken from the ONNX
     ``model``: folded convolutions and identity batch norms (see :func:`fold_batchnorm`).
 
@@ -561,8 +574,8 @@ def state_from_onnx(path: str | Path) -> tuple[dict[str, torch.Tensor], tuple[in
     width, out_stride = found
     if len(width) != 4:
         raise ModelError(f"{path}: architecture width {list(width)} does not have 4 entries")
-    net = CrossingSegNet(width=width, out_stride=out_stride)  # type: ignore[arg-type]
-    return _state_from_graph(model, net, path), width, out_stride  # type: ignore[return-value]
+    net = CrossingSegNet(width=width, out_stride=out_stride)
+    return _state_from_graph(model, net, path), width, out_stride
 
 
 def classifier_state_from_onnx(path: str | Path) -> tuple[dict[str, torch.Tensor], tuple[int, int, int, int]]:
@@ -602,14 +615,17 @@ def classifier_state_from_onnx(path: str | Path) -> tuple[dict[str, torch.Tensor
     width = tuple(int(v) for v in found.group(1).split(","))
     if len(width) != 4:
         raise ModelError(f"{path}: architecture width {list(width)} does not have 4 entries")
-    return _state_from_graph(model, CropClassifier(width=width), path), width  # type: ignore[arg-type,return-value]
+    return _state_from_graph(model, CropClassifier(width=width), path), width
 
 
 class SegExportWrapper(nn.Module):
     """Normalisation + net + ×``out_stride`` bilinear upsampling + sigmoid: float RGB NCHW (0–255) →
     probability map at the input resolution."""
 
-    def __init__(self, net: nn.Module, mean: list[float], std: list[float]) -> None:
+    mean: torch.Tensor  # (buffers: registered in __init__)
+    std: torch.Tensor
+
+    def __init__(self, net: CrossingSegNet, mean: list[float], std: list[float]) -> None:
         super().__init__()
         self.net = net
         self.register_buffer("mean", torch.tensor(mean, dtype=torch.float32).view(1, 3, 1, 1))
@@ -644,6 +660,9 @@ class CropClassifier(nn.Module):
 
 class ClsExportWrapper(nn.Module):
     """Normalisation + classifier + sigmoid: uint8-range float RGB NCHW → probability (N,)."""
+
+    mean: torch.Tensor  # (buffers: registered in __init__)
+    std: torch.Tensor
 
     def __init__(self, net: nn.Module, mean: list[float], std: list[float]) -> None:
         super().__init__()

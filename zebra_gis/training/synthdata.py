@@ -14,6 +14,7 @@ import logging
 import os
 import time
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
@@ -128,7 +129,7 @@ def render_patch_set(osm: str | os.PathLike, out: str | os.PathLike, *, n: int, 
     for g in negs:
         by_kind.setdefault(g["kind"], []).append(g)
     kinds = sorted(by_kind)
-    meta = {"format": "zebra_gis synthetic patches v1", "size": size, "gsd": gsd, "seed": seed,
+    meta: dict[str, Any] = {"format": "zebra_gis synthetic patches v1", "size": size, "gsd": gsd, "seed": seed,
             "source": str(osm), "bbox": list(bbox) if bbox else None, "crs": geom.crs.to_string(),
             "options": geom.options.to_dict(), "library_versions": library_versions(),
             "negative_kinds": list(negative_kinds), "balance_negative_kinds": bool(balance_negative_kinds),
