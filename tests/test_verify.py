@@ -137,7 +137,12 @@ def test_radius_scales_with_road_width():
         _pts([(X0, Y0)]), blocks=blocks, roads=roads, width_factor=0.4, min_radius_m=0.0
     ).iloc[0]
     assert r.search_radius_m == pytest.approx(4.0)
-    assert r.n_blocks_near == 0 and not r.loc_valid
+    assert r.n_blocks_near == 0
+    # Algorithm 1 then rejects it; the walk across (rule "sides") still reaches the two kerbs
+    paper = verify_location(_pts([(X0, Y0)]), blocks=blocks, roads=roads, width_factor=0.4, min_radius_m=0.0,
+                            rule="paper").iloc[0]
+    assert not paper.loc_valid
+    assert r.loc_valid and r.loc_rule == "across_carriageways" and {r.block_a, r.block_b} == {1, 2}
 
 
 def test_reprojection_is_announced_and_correct():
@@ -300,6 +305,33 @@ def test_dual_carriageway_crossing_walks_across_to_the_block_beyond():
     # the walk follows the crossing's bearing: walking along the street (90°) reaches no block
     along = verify_location(_pts([(X0, Y0 + 0.5)], [90.0]), blocks=blocks, roads=roads_with(north_cw, south_cw)).iloc[0]
     assert not along.loc_valid
+
+
+def test_walk_across_a_junction_whose_kerbs_lie_beyond_the_search_radius():
+    """A zebra inside a junction whose two ways OSM draws 10 m apart (8 m carriageways): its
+    centre is 4.5 m from the nearest centre line, both kerbs 8.5 m and 9.5 m away, beyond the
+    8 m radius, so no block is near. The walk across reaches a block each way over carriageway
+    only (before, no block near was a rejection: 3 mapped crossings of Paris, 1 of Monaco)."""
+    roads = gpd.GeoDataFrame({"edge_id": [0, 1], "width_m": [8.0, 8.0], "bearing_deg": [90.0, 90.0]},
+                             geometry=[LineString([(X0 - 200, Y0), (X0 + 200, Y0)]),
+                                       LineString([(X0 - 200, Y0 - 10), (X0 + 200, Y0 - 10)])], crs=CRS)
+    blocks = gpd.GeoDataFrame({"block_id": [1, 2]}, geometry=[box(X0 - 200, Y0 + 4, X0 + 200, Y0 + 80),
+                                                              box(X0 - 200, Y0 - 90, X0 + 200, Y0 - 14)], crs=CRS)
+    for bearing in ([0.0], None):  # along the crossing's bearing, and square to the road without one
+        r = verify_location(_pts([(X0, Y0 - 4.5)], bearing), blocks=blocks, roads=roads).iloc[0]
+        assert r.on_street and r.n_blocks_near == 0 and r.search_radius_m == pytest.approx(8.0)
+        assert r.loc_valid and r.loc_rule == "across_carriageways"
+        assert {r.block_a, r.block_b} == {1, 2}
+    r = verify_location(_pts([(X0, Y0 - 4.5)], [0.0]), blocks=blocks, roads=roads).iloc[0]
+    assert (r.block_a, r.block_b) == (1, 2)  # walking north: block 1 ahead
+    # Algorithm 1 alone rejects it
+    assert not verify_location(_pts([(X0, Y0 - 4.5)], [0.0]), blocks=blocks, roads=roads, rule="paper").iloc[0].loc_valid
+    # with one block only (the other side is a river, say) the walk finds no kerb beyond: rejected
+    one = blocks[blocks["block_id"] == 1]
+    assert not verify_location(_pts([(X0, Y0 - 4.5)], [0.0]), blocks=one, roads=roads).iloc[0].loc_valid
+    # a point off the carriageway stays rejected however the blocks lie
+    off = verify_location(_pts([(X0, Y0 + 7.0)]), blocks=blocks, roads=roads).iloc[0]
+    assert not off.on_street and not off.loc_valid and off.loc_rule == ""
 
 
 def test_blocks_in_feet_or_web_mercator_are_refused():

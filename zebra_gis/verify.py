@@ -139,11 +139,12 @@ def verify_location(
     block lies on *both* sides of the street (``loc_rule = "both_sides"``): one block wraps
     around a dead-end street, a street continuing as a footpath (outside the vehicle network the
     blocks are made from) or a street leaving the data (see ``at_data_edge`` in
-    :func:`zebra_gis.blocks.blocks_from_roads`). Failing that, a detection with a block near is
-    accepted when the walk across the street (along ``bearing_column``, else square to the road)
-    reaches a block on each side over carriageway only (``loc_rule = "across_carriageways"``): a
-    dual carriageway whose median is too narrow to be a block, a parallel service lane, a zebra
-    inside a large junction whose ways OSM draws apart. ``rule="paper"`` keeps Algorithm 1 alone.
+    :func:`zebra_gis.blocks.blocks_from_roads`). Failing that, a detection (with a block near or
+    none) is accepted when the walk across the street (along ``bearing_column``, else square to
+    the road) reaches a block on each side over carriageway only (``loc_rule =
+    "across_carriageways"``): a dual carriageway whose median is too narrow to be a block, a
+    parallel service lane, a zebra inside a large junction whose ways OSM draws apart (its kerbs
+    may both lie beyond the search radius). ``rule="paper"`` keeps Algorithm 1 alone.
 
     Parameters
     ----------
@@ -263,33 +264,33 @@ def verify_location(
         # (the direction the pipeline then gives a crossing without a measured one)
         walk_i = float(walk[i]) if np.isfinite(walk[i]) else float((cols["road_bearing_deg"][i] + 90.0) % 180.0)
         cand = blocks.sindex.query(p, predicate="dwithin", distance=radius)
-        if len(cand) == 0:
-            continue
-        dists = shapely.distance(p, block_geoms[cand])
-        ids = block_ids[cand]
-        order = np.argsort(dists, kind="stable")
         uniq: list[tuple[int, float, int]] = []
-        seen: set = set()
-        for k in order:
-            if ids[k] in seen:
-                continue
-            seen.add(ids[k])
-            uniq.append((int(ids[k]), float(dists[k]), int(cand[k])))
+        if len(cand):
+            dists = shapely.distance(p, block_geoms[cand])
+            ids = block_ids[cand]
+            seen: set = set()
+            for k in np.argsort(dists, kind="stable"):
+                if ids[k] in seen:
+                    continue
+                seen.add(ids[k])
+                uniq.append((int(ids[k]), float(dists[k]), int(cand[k])))
         cols["n_blocks_near"][i] = len(uniq)
         a, b = _pick_sides(p, uniq, block_geoms, walk_i, crs)
         cols["block_a"][i] = a
         cols["block_b"][i] = b
         if len(uniq) >= min_blocks:
             cols["loc_rule"][i] = "two_blocks"
-        elif sides and (kerbs := _both_sides(p, roads_m.geometry.iloc[j], w, radius, blocks, block_geoms,
-                                             block_ids, walk_i, crs)):
+        elif sides and uniq and (kerbs := _both_sides(p, roads_m.geometry.iloc[j], w, radius, blocks,
+                                                      block_geoms, block_ids, walk_i, crs)):
             cols["loc_rule"][i] = "both_sides"
             # the blocks beyond the two kerbs (one block wrapping round the street: its link leads
             # from the block to itself)
             cols["block_a"][i], cols["block_b"][i] = kerbs
         elif sides:
             # the walk across the street: along the crossing's own bearing when known, else
-            # square to the road
+            # square to the road. Tried with no block within the radius too: inside a junction
+            # whose ways OSM draws apart the kerbs lie beyond it (docs/pipeline.md, OSM's own
+            # crossings)
             direction: tuple[float, float] | None
             if np.isfinite(walk_i):
                 direction = direction_vector(p.x, p.y, walk_i, crs)

@@ -1,0 +1,71 @@
+"""The location check against the real world: the crossings OSM maps on the sample's drivable
+streets pass it, and points off the street (inside the blocks) do not.
+
+Measured on ``sample_data/paris_sample.osm.bz2`` (OSM © OpenStreetMap contributors, ODbL); the
+same measurement on four whole extracts is in docs/pipeline.md ("Verification and the decision
+rule").
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import geopandas as gpd
+import numpy as np
+import pytest
+import shapely
+
+from zebra_gis.geo import carriageway_widths_m
+from zebra_gis.roads import road_model_from_file
+from zebra_gis.verify import verify_location
+
+SAMPLE = Path(__file__).parent.parent / "sample_data" / "paris_sample.osm.bz2"
+
+
+@pytest.fixture(scope="module")
+def model():
+    return road_model_from_file(SAMPLE)
+
+
+def _mapped_crossings_on_streets(model) -> tuple[gpd.GeoDataFrame, int]:
+    """The crossing nodes within half the carriageway width of a drivable road's centre line (what
+    a detector reports), and how many crossing nodes lie farther off."""
+    cr = model.osm_crossings.to_crs(model.crs)
+    nodes = cr[cr["kind"] == "node"].reset_index(drop=True)
+    roads = model.roads
+    _, nearest = roads.sindex.nearest(nodes.geometry.values, return_all=False)
+    half_w = carriageway_widths_m(roads, purpose="for the test")[nearest] / 2.0
+    on_road = shapely.distance(nodes.geometry.values, roads.geometry.values[nearest]) <= half_w
+    return nodes[on_road].reset_index(drop=True), int((~on_road).sum())
+
+
+def test_mapped_crossings_on_drivable_streets_pass_the_location_check(model):
+    """262 crossing nodes; 14 are off the drivable streets (9 on service roads, 5 on footways and
+    pedestrian areas); 247 of the other 248 pass (204 two blocks, 41 a block on both sides, 2 the
+    walk across). The one rejected, node 3924345459 on Rue de Bretagne, lies in a junction whose
+    far kerb is 36 m away along the road's normal (beyond the 30 m walk)."""
+    tested, left_out = _mapped_crossings_on_streets(model)
+    assert len(tested) + left_out == 262
+    assert 244 <= len(tested) <= 252 and 10 <= left_out <= 18
+    res = verify_location(tested, blocks=model.blocks, roads=model.roads)
+    assert res["on_street"].all()
+    accepted = int(res["loc_valid"].sum())
+    assert accepted / len(tested) >= 0.985  # 247 / 248 = 0.996 measured
+    rules = res.loc[res["loc_valid"], "loc_rule"].value_counts()
+    assert rules.get("two_blocks", 0) >= 195 and rules.get("both_sides", 0) >= 35
+    # the paper's Algorithm 1 alone rejects a sixth of them: dead ends, streets at the data's edge
+    paper = verify_location(tested, blocks=model.blocks, roads=model.roads, rule="paper")
+    assert 0.78 <= paper["loc_valid"].mean() <= 0.86  # 204 / 248 = 0.823 measured
+
+
+def test_points_five_metres_inside_blocks_are_rejected(model):
+    """Points every 25 m along each block's boundary moved 5 m inside it (1123 points): none is
+    on the street, none passes."""
+    pts = []
+    for g in model.blocks.geometry:
+        ring = g.buffer(-5.0).boundary
+        pts += [ring.interpolate(t) for t in np.arange(0.0, ring.length, 25.0)]
+    assert 1000 <= len(pts) <= 1200
+    res = verify_location(gpd.GeoDataFrame(geometry=pts, crs=model.crs), blocks=model.blocks, roads=model.roads)
+    assert not res["on_street"].any()
+    assert res["loc_valid"].mean() <= 0.005  # 0 of 1123 measured
