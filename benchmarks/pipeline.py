@@ -45,7 +45,7 @@ def _child(args: argparse.Namespace) -> None:
     import rasterio
 
     det = Detector.from_package(threads=args.threads)
-    stack = rasterio.Env(GDAL_CACHEMAX=256 * 1024 * 1024)  # bytes (rasterio: GDALSetCacheMax64), as the pipeline's
+    stack = rasterio.Env(GDAL_CACHEMAX=64 * 1024 * 1024)  # bytes (rasterio: GDALSetCacheMax64), as the pipeline's
     stack.__enter__()
     src = open_imagery(args.ortho)
     chips = res.layers["chips"]

@@ -160,3 +160,44 @@ def test_a_mosaic_tile_with_rgb_nir_alpha_lets_the_tile_below_show_through(crop,
         chip = m.read_chip(center, size_m=60, gsd=0.1, crs=src.crs)
         assert Path(m.tile_at(center[0] - 5, center[1], src.crs)).name == "b_left.tif"
     assert chip.valid.all() and np.array_equal(chip.image, ref.image)
+
+
+@pytest.mark.parametrize(("dtype", "nir", "nodata"), [("int16", True, None), ("float32", False, None),
+                                                      ("uint8", False, 0)])
+def test_a_mosaic_tile_whose_alpha_gdal_cannot_take_lets_the_tile_below_show_through(crop, tmp_path, dtype, nir,
+                                                                                    nodata):
+    """An int16 or float alpha band (GDAL takes only a byte or uint16 alpha as the mask, even the
+    last of four bands) and an RGBA tile with a nodata value (GDAL's mask is then the nodata's):
+    the later tile's transparent part and its nodata part let the earlier tile show through, as
+    they read as no data from the tile alone."""
+    data, tr, crs = crop
+    h, w = data.shape[1:]
+    half = w // 2
+    base = data.astype(dtype) * (8 if dtype != "uint8" else 1)
+    d = tmp_path / "tiles"
+    d.mkdir()
+    with rasterio.open(d / "a_whole.tif", "w", driver="GTiff", width=w, height=h, count=3, dtype=dtype, crs=crs,
+                       transform=tr) as dst:
+        dst.write(base)
+    left = base.copy()
+    left[:, :, half:] = 2000 if dtype != "uint8" else 255  # white under the alpha
+    if nodata is not None:
+        left[:, :, half - 100:half] = nodata  # opaque, but nodata
+    alpha = np.full((h, w), 255, dtype)
+    alpha[:, half:] = 0
+    b = _write(d / "b_left.tif", left, alpha, tr, crs, nir=nir)
+    if nodata is not None:
+        with rasterio.open(b, "r+") as dst:
+            dst.nodata = nodata
+    with rasterio.open(b) as ds:
+        assert unused_alpha_band(ds) == (5 if nir else 4)
+    center = tr @ (half, h // 2)
+    with GeoTiffSource(d / "a_whole.tif") as src, open_mosaic(d) as m:
+        ref = src.read_chip(center, size_m=40, gsd=0.1, crs=src.crs)
+        chip = m.read_chip(center, size_m=40, gsd=0.1, crs=src.crs)
+    with open_mosaic([b]) as m:  # the tile alone: its transparent half (and nodata strip) without data
+        alone = m.read_chip(center, size_m=40, gsd=0.1, crs=src.crs)
+    assert chip.valid.all() and np.array_equal(chip.image, ref.image)
+    # 200 of the chip's 400 columns are transparent, 100 more nodata where the tile declares it
+    assert alone.valid.mean() == pytest.approx(0.5 if nodata is None else 0.25, abs=0.01)
+    assert alone.image[~alone.valid].max() == 0

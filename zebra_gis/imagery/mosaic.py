@@ -72,8 +72,8 @@ class _Tile:
     pixel: float  # pixel width in CRS units
     synthetic: bool = False  # a zebra-gis synth render
     attribution: str | None = None  # its TIFFTAG_COPYRIGHT
-    alpha: int | None = None  # an alpha band GDAL does not take as the mask (RGB + NIR + alpha)
-    source: str | None = None  # what the virtual raster reads, when not ``path`` (an RGBA view of it)
+    alpha: int | None = None  # an alpha band GDAL does not take as the mask (RGB + NIR + alpha, int16 / float)
+    source: str | None = None  # what the virtual raster reads, when not ``path`` (an RGB view masked by it)
 
     @property
     def bounds(self) -> tuple[float, float, float, float]:
@@ -218,17 +218,24 @@ def _read_tile(path: Path) -> _Tile:
 
 
 def _rgba_vrt_xml(t: _Tile) -> str:
-    """A four-band virtual raster of a tile whose alpha band GDAL does not take as its mask (RGB +
-    NIR + alpha): its red, green, blue and that alpha, which GDAL then takes (``mask,1``)."""
+    """A virtual raster of a tile whose alpha band GDAL does not take as its mask (RGB + NIR +
+    alpha, or an alpha of a type GDAL's masks do not take: int16, float): its red, green and
+    blue, with a mask (``mask,1``) that is 0 where the alpha is not positive or the tile's own
+    mask (its nodata) is 0."""
     gtype = _GDAL_TYPES[t.dtype]
     tr = t.transform
+    src = f'<SourceFilename relativeToVRT="0">{escape(t.path)}</SourceFilename>'
     parts = [f'<VRTDataset rasterXSize="{t.width}" rasterYSize="{t.height}">',
              f"<SRS>{escape(t.crs.to_wkt())}</SRS>",
              f"<GeoTransform>{tr.c!r}, {tr.a!r}, {tr.b!r}, {tr.f!r}, {tr.d!r}, {tr.e!r}</GeoTransform>"]
-    for k, (band, interp) in enumerate(zip((*t.bands, t.alpha), ("Red", "Green", "Blue", "Alpha"), strict=True)):
+    for k, (band, interp) in enumerate(zip(t.bands, ("Red", "Green", "Blue"), strict=True)):
         parts.append(f'<VRTRasterBand dataType="{gtype}" band="{k + 1}"><ColorInterp>{interp}</ColorInterp>'
-                     f'<SimpleSource><SourceFilename relativeToVRT="0">{escape(t.path)}</SourceFilename>'
-                     f"<SourceBand>{band}</SourceBand></SimpleSource></VRTRasterBand>")
+                     f"<SimpleSource>{src}<SourceBand>{band}</SourceBand></SimpleSource></VRTRasterBand>")
+    # 255 where the alpha is positive (a lookup table: any pixel type), then the tile's mask
+    # written over it where it is 0 (its NODATA 255 leaves the rest): both must say "data"
+    parts.append(f'<MaskBand><VRTRasterBand dataType="Byte"><ComplexSource>{src}<SourceBand>{t.alpha}'
+                 f"</SourceBand><LUT>0:0,1e-30:255</LUT></ComplexSource><ComplexSource>{src}"
+                 "<SourceBand>mask,1</SourceBand><NODATA>255</NODATA></ComplexSource></VRTRasterBand></MaskBand>")
     parts.append("</VRTDataset>")
     return "".join(parts)
 
@@ -323,7 +330,7 @@ class MosaicSource:
         for t in tiles:
             groups.setdefault(t.crs.to_wkt(), []).append(t)
         self._memfiles: list[MemoryFile] = []
-        self._tile_memfiles: list[MemoryFile] = []  # RGBA views of tiles with an alpha GDAL does not use
+        self._tile_memfiles: list[MemoryFile] = []  # masked RGB views of tiles with an alpha GDAL does not use
         self._sources: list[GeoTiffSource] = []
         self._groups: list[list[_Tile]] = []
         try:
