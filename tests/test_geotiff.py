@@ -822,3 +822,18 @@ def test_a_chip_is_checked_read_only_and_maps_pixels_both_ways():
     assert (float(x), float(y)) == pytest.approx((500001.0, 6649999.5))
     with pytest.raises(OptionError, match=r"Chip\.image must be uint8 \(H, W, 3\); got float32 \(20, 30, 3\)"):
         Chip(base.astype(np.float32), t, "EPSG:32631", 0.1, (0.0, 0.0))
+
+
+def test_to_uint8_clips_values_beyond_float32_quietly():
+    """A float64 raster's values beyond float32's range become +-inf in the stretch and clip to 255
+    and 0, as the clip would, without numpy's "overflow encountered in cast" RuntimeWarning (which
+    the old code let through for every such chip)."""
+    import warnings
+
+    from zebra_gis.imagery.geotiff import to_uint8
+
+    a = np.array([1e39, -1e39, 5.0, np.nan, 10.0, 0.0, 3e38])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        u = to_uint8(a, (0.0, 10.0))
+    assert u.tolist() == [255, 0, 127, 0, 255, 0, 255]
