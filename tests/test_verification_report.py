@@ -92,8 +92,12 @@ def test_sweep_and_report(tmp_path):
     assert c.loc[0.7, "recall"] == pytest.approx(0.5)
     loc = sw[(sw.method == "location") & (sw.threshold == 1.0)].iloc[0]
     assert loc.precision == pytest.approx(1.0) and loc.recall == pytest.approx(1.0)
+    # 2.5 m radius (clamped to 4 m) does not reach kerbs 5 m away: the paper's rule accepts none;
+    # the walk across the carriageway reaches them (the two on the street), not the car park
+    tiny = sw[(sw.method == "location_paper") & (sw.threshold == 0.25)].iloc[0]
+    assert tiny.accepted == 0
     tiny = sw[(sw.method == "location") & (sw.threshold == 0.25)].iloc[0]
-    assert tiny.accepted == 0  # 2.5 m radius (clamped to 4 m) does not reach kerbs 5 m away
+    assert (tiny.accepted, tiny.tp) == (2, 2)
     files = write_verification_report(sw, tmp_path, title="test")
     back = pd.read_csv(files["csv"])
     assert len(back) == len(sw) and set(back.method) == {"none", "classifier", "location", "location_paper", "both"}
