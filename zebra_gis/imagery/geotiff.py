@@ -265,22 +265,28 @@ def dataset_mask(ds: Any, *, window: Any = None, out_shape: tuple[int, ...] | No
     if out_shape is not None:
         kw["out_shape"] = tuple(out_shape[-2:])
     mask = ds.dataset_mask(**kw)
+    keep = _unused_alpha_keep(ds, **kw)
+    return mask if keep is None else np.where(keep, mask, 0).astype(np.uint8)
+
+
+def _unused_alpha_keep(ds: Any, **read_kw: Any) -> np.ndarray | None:
+    """Boolean ``(H, W)``: True where the alpha band GDAL does not use (:func:`unused_alpha_band`)
+    is positive, read as ``ds.read(band, **read_kw)`` (of an ``out_shape``, its last two items);
+    None without such a band."""
     alpha = unused_alpha_band(ds)
     if alpha is None:
-        return mask
-    return np.where(ds.read(alpha, **kw) > 0, mask, 0).astype(np.uint8)
+        return None
+    if read_kw.get("out_shape") is not None:
+        read_kw["out_shape"] = tuple(read_kw["out_shape"][-2:])
+    return ds.read(alpha, **read_kw) > 0
 
 
 def _valid_values(ds: Any, bands: list[int], **read_kw: Any) -> np.ndarray:
     """The values of ``bands`` (``ds.read(bands, **read_kw)``) at pixels with data, flattened:
     GDAL's per-band masks and an alpha band it does not use (:func:`unused_alpha_band`)."""
     arr = ds.read(bands, masked=True, **read_kw)
-    alpha = unused_alpha_band(ds)
-    if alpha is not None:
-        kw = dict(read_kw)
-        if "out_shape" in kw:
-            kw["out_shape"] = tuple(kw["out_shape"][-2:])
-        keep = ds.read(alpha, **kw) > 0
+    keep = _unused_alpha_keep(ds, **read_kw)
+    if keep is not None:
         arr = np.ma.masked_array(arr, mask=np.ma.getmaskarray(arr) | ~keep[None])
     return arr.compressed() if np.ma.isMaskedArray(arr) else arr.ravel()
 
