@@ -146,7 +146,7 @@ def test_a_mosaic_tile_with_rgb_nir_alpha_lets_the_tile_below_show_through(crop,
     d = tmp_path / "tiles"
     d.mkdir()
     with rasterio.open(d / "a_right.tif", "w", driver="GTiff", width=w - half + 200, height=h, count=3,
-                       dtype="uint8", crs=crs, transform=tr * rasterio.Affine.translation(half - 200, 0),
+                       dtype="uint8", crs=crs, transform=tr @ rasterio.Affine.translation(half - 200, 0),
                        compress="deflate") as dst:
         dst.write(data[:, :, half - 200:])
     left = data[:, :, :half].copy()

@@ -393,7 +393,7 @@ def test_scene_evaluation_refuses_grids_it_would_mis_measure(tmp_path):
 
     base = rasterio.Affine(0.1, 0, 452000, 0, -0.1, 5412000)
     for deg in (30, 90):
-        p = ortho(f"rot{deg}.tif", base * rasterio.Affine.rotation(deg))
+        p = ortho(f"rot{deg}.tif", base @ rasterio.Affine.rotation(deg))
         with pytest.raises(ImageryError, match=f"rot{deg}.tif is rotated.*gdalwarp"):
             evaluate_scene(p, truth, orientation=False)
     p = ortho("rect.tif", rasterio.Affine(0.1, 0, 452000, 0, -0.2, 5412000))

@@ -754,7 +754,7 @@ def test_yolo_folder_of_georeferenced_images_is_evaluated_at_their_own_gsd(tmp_p
         truth = truth.to_crs(ds.crs)
         win = Window(5000, 3800, 1600, 1600)
         data = ds.read([1, 2, 3], window=win, out_shape=(3, 800, 800), resampling=Resampling.average)
-        t = ds.window_transform(win) * rasterio.Affine.scale(2.0)
+        t = ds.window_transform(win) @ rasterio.Affine.scale(2.0)
         crs = ds.crs
     with rasterio.open(tmp_path / "images" / "t.tif", "w", driver="GTiff", width=800, height=800, count=3,
                        dtype="uint8", crs=crs, transform=t) as out:

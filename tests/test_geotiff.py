@@ -158,7 +158,7 @@ def test_only_window_is_read_from_huge_sparse_raster(tmp_path):
     with rasterio.open(path, "w", driver="GTiff", width=n, height=n, count=3, dtype="uint8",
                        crs=UTM.to_wkt(), transform=t, tiled=True, blockxsize=512, blockysize=512,
                        compress="deflate", sparse_ok=True, bigtiff="YES") as dst:
-        c0, r0 = (~t) * (mx, my)
+        c0, r0 = (~t) @ (mx, my)
         win = Window(int(c0) - 100, int(r0) - 100, 200, 200)
         wt = dst.window_transform(win)
         cols, rows = np.meshgrid(np.arange(200) + 0.5, np.arange(200) + 0.5)
@@ -302,7 +302,7 @@ def test_a_mosaic_of_synthetic_renders_is_synthetic(tmp_path):
     img = np.full((200, 200, 3), 90, np.uint8)
     (tmp_path / "tiles").mkdir()
     for k, tags in enumerate(({"ZEBRA_GIS_SYNTH": "1.0"}, {})):
-        write_geotiff(tmp_path / "tiles" / f"t{k}.tif", img, t * Affine.translation(200 * k, 0), UTM, cog=False,
+        write_geotiff(tmp_path / "tiles" / f"t{k}.tif", img, t @ Affine.translation(200 * k, 0), UTM, cog=False,
                       tags=tags)
     with open_imagery(tmp_path / "tiles") as m:
         assert m.synthetic
@@ -320,7 +320,7 @@ def test_the_imagery_copyright_tag_is_its_attribution_in_the_outputs(tmp_path):
     (tmp_path / "tiles").mkdir()
     lines = ("© Geoportal 2025", "© Geoportal 2025", "© City Survey")
     for k, line in enumerate(lines):
-        write_geotiff(tmp_path / "tiles" / f"t{k}.tif", img, t * Affine.translation(200 * k, 0), UTM, cog=False,
+        write_geotiff(tmp_path / "tiles" / f"t{k}.tif", img, t @ Affine.translation(200 * k, 0), UTM, cog=False,
                       tags={"TIFFTAG_COPYRIGHT": line})
     write_geotiff(tmp_path / "plain.tif", img, t, UTM, cog=False)
     with open_imagery(tmp_path / "tiles" / "t2.tif") as one, open_imagery(tmp_path / "plain.tif") as plain:
@@ -837,3 +837,22 @@ def test_to_uint8_clips_values_beyond_float32_quietly():
         warnings.simplefilter("error")
         u = to_uint8(a, (0.0, 10.0))
     assert u.tolist() == [255, 0, 127, 0, 255, 0, 255]
+
+
+def test_native_gsd_of_degree_square_pixels_is_the_coarser_ground_size(tmp_path):
+    """Pixels square in degrees at 60° N are 0.0557 m east–west but 0.1113 m north–south: the
+    native GSD is the coarser (old code: the east–west size only, 0.0557 m)."""
+    path = tmp_path / "deg.tif"
+    step = 1e-6
+    with rasterio.open(path, "w", driver="GTiff", width=200, height=200, count=3, dtype="uint8", crs="EPSG:4326",
+                       transform=from_origin(24.94, 60.17, step, step)) as dst:
+        dst.write(np.full((3, 200, 200), 120, np.uint8))
+    with open_imagery(path) as src:
+        gsd = src.native_gsd_m()
+    from pyproj import Geod
+
+    lat = 60.17 - 100 * step
+    _, _, ns = Geod(ellps="WGS84").inv(24.9401, lat - step / 2, 24.9401, lat + step / 2)
+    _, _, ew = Geod(ellps="WGS84").inv(24.9401 - step / 2, lat, 24.9401 + step / 2, lat)
+    assert ns == pytest.approx(0.1113, abs=5e-4) and ew == pytest.approx(0.0557, abs=5e-4)
+    assert gsd == pytest.approx(ns, rel=1e-3)

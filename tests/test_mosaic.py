@@ -79,8 +79,8 @@ def _seams_through_crossings(result, tr) -> tuple[list[int], list[int]]:
     c = result.layers["crossings"]
     c = c[c.verified].sort_values("score", ascending=False)
     inv = ~tr
-    col, row = (int(round(v)) for v in inv * (c.geometry.iloc[0].x, c.geometry.iloc[0].y))
-    _, row2 = (int(round(v)) for v in inv * (c.geometry.iloc[1].x, c.geometry.iloc[1].y))
+    col, row = (int(round(v)) for v in inv @ (c.geometry.iloc[0].x, c.geometry.iloc[0].y))
+    _, row2 = (int(round(v)) for v in inv @ (c.geometry.iloc[1].x, c.geometry.iloc[1].y))
     return [col], sorted({row2, row if abs(row - row2) > 50 else row2 + 400})
 
 
@@ -93,7 +93,7 @@ def test_chips_across_tile_seams_equal_the_uncut_raster(crop, tmp_path):
         assert np.allclose(m.bounds, whole.bounds, atol=1e-6)
         assert np.allclose(m.bounds_lonlat(), whole.bounds_lonlat(), atol=1e-9)
         assert m.native_gsd_m() == pytest.approx(whole.native_gsd_m(), rel=1e-9)
-        seam = tr * (517, 433)  # the corner of four tiles
+        seam = tr @ (517, 433)  # the corner of four tiles
         for center in (seam, (seam[0] + 7.31, seam[1] - 2.9), (tr.c + 3.0, tr.f - 3.0)):
             for gsd in (0.1, 0.137, 0.2):
                 a = whole.read_chip(center, size_m=48, gsd=gsd, crs=whole.crs)
@@ -124,7 +124,7 @@ def test_nodata_alpha_holes_and_overlaps(crop, tmp_path):
     whole = GeoTiffSource(path)
     h, w = data.shape[1:]
     half = w // 2
-    center = tr * (half, h // 2)
+    center = tr @ (half, h // 2)
     right = data[:, :, half - 200:]
     # the left tile's last 200 columns are nodata (0) and overlap the right tile; it is listed
     # last, so where it has data it wins, and where it has none the right tile shows through
@@ -132,7 +132,7 @@ def test_nodata_alpha_holes_and_overlaps(crop, tmp_path):
     left[:, :, half - 200:] = 0
     d = tmp_path / "nodata"
     d.mkdir()
-    _write(d / "a_right.tif", right, tr * rasterio.Affine.translation(half - 200, 0), crs)
+    _write(d / "a_right.tif", right, tr @ rasterio.Affine.translation(half - 200, 0), crs)
     _write(d / "b_left.tif", left, tr, crs, nodata=0)
     ref = whole.read_chip(center, size_m=60, gsd=0.1, crs=whole.crs)
     with open_mosaic(d) as m:
@@ -143,7 +143,7 @@ def test_nodata_alpha_holes_and_overlaps(crop, tmp_path):
     d.mkdir()
     alpha = np.full((1, h, half), 255, np.uint8)
     alpha[:, :, half - 200:] = 0
-    _write(d / "a_right.tif", right, tr * rasterio.Affine.translation(half - 200, 0), crs)
+    _write(d / "a_right.tif", right, tr @ rasterio.Affine.translation(half - 200, 0), crs)
     with rasterio.open(d / "b_left.tif", "w", driver="GTiff", width=half, height=h, count=4, dtype="uint8",
                        crs=crs, transform=tr, photometric="RGB") as dst:
         dst.write(np.concatenate([data[:, :, :half], alpha]))
@@ -155,9 +155,9 @@ def test_nodata_alpha_holes_and_overlaps(crop, tmp_path):
     _cut(tmp_path / "hole", data, tr, crs, cols=[half], rows=[h // 2], skip={(1, 1)})
     with open_mosaic(tmp_path / "hole") as m:
         assert m.coverage_fraction(center, 40, whole.crs) == pytest.approx(0.75, abs=1e-3)
-        inside_hole = tr * (half + 200, h // 2 + 200)
+        inside_hole = tr @ (half + 200, h // 2 + 200)
         assert m.coverage_fraction(inside_hole, 20, whole.crs) == 0.0
-        assert not m.covers(center, 40, whole.crs) and m.covers(tr * (200, 200), 20, whole.crs)
+        assert not m.covers(center, 40, whole.crs) and m.covers(tr @ (200, 200), 20, whole.crs)
         chip = m.read_chip(center, size_m=40, gsd=0.1, crs=whole.crs)
         assert chip.valid.mean() == pytest.approx(0.75, abs=0.01)
         assert chip.image[~chip.valid].max() == 0
@@ -175,14 +175,14 @@ def test_tiles_in_two_crs_and_two_resolutions(crop, tmp_path, caplog):
     d.mkdir()
     _write(d / "utm.tif", data[:, :, :half], tr, crs)
     right = data[:, :, half:]
-    rtr = tr * rasterio.Affine.translation(half, 0)
+    rtr = tr @ rasterio.Affine.translation(half, 0)
     bounds = rasterio.transform.array_bounds(h, w - half, rtr)
     t2, w2, h2 = calculate_default_transform(crs, "EPSG:2154", w - half, h, *bounds, resolution=0.1)
     out = np.zeros((3, h2, w2), np.uint8)
     reproject(right, out, src_transform=rtr, src_crs=crs, dst_transform=t2, dst_crs="EPSG:2154",
               resampling=Resampling.bilinear)
     _write(d / "lambert.tif", out, t2, "EPSG:2154", nodata=0)
-    center = tr * (half, h // 2)
+    center = tr @ (half, h // 2)
     ref = whole.read_chip(center, size_m=40, gsd=0.1, crs=whole.crs)
     with open_mosaic(d) as m:
         assert m.crs_groups == 2
@@ -196,7 +196,7 @@ def test_tiles_in_two_crs_and_two_resolutions(crop, tmp_path, caplog):
     d.mkdir()
     _write(d / "fine.tif", data[:, :, :half], tr, crs)
     coarse = np.zeros((3, h // 2, (w - half) // 2), np.uint8)
-    ctr = rtr * rasterio.Affine.scale(2)
+    ctr = rtr @ rasterio.Affine.scale(2)
     reproject(right[:, :coarse.shape[1] * 2, :coarse.shape[2] * 2], coarse, src_transform=rtr, src_crs=crs,
               dst_transform=ctr, dst_crs=crs, resampling=Resampling.average)
     _write(d / "coarse.tif", coarse, ctr, crs)
@@ -219,13 +219,13 @@ def test_overlapping_tiles_in_two_crs_are_read_finest_on_the_ground_first(crop, 
     _write(d / "a_fine_utm.tif", data, tr, crs)
     bounds = rasterio.transform.array_bounds(h, w, tr)
     t2, w2, h2 = calculate_default_transform(crs, "EPSG:4326", w, h, *bounds)
-    t2 = t2 * rasterio.Affine.scale(4)  # a quarter of the pixels each way: about 0.4 m
+    t2 = t2 @ rasterio.Affine.scale(4)  # a quarter of the pixels each way: about 0.4 m
     w2, h2 = w2 // 4, h2 // 4
     coarse = np.zeros((3, h2, w2), np.uint8)
     reproject(data, coarse, src_transform=tr, src_crs=crs, dst_transform=t2, dst_crs="EPSG:4326",
               resampling=Resampling.average)
     _write(d / "b_coarse_4326.tif", coarse, t2, "EPSG:4326", nodata=0)
-    center = tr * (w // 2, h // 2)
+    center = tr @ (w // 2, h // 2)
     ref = whole.read_chip(center, size_m=30, gsd=0.1, crs=whole.crs)
     with open_mosaic(d) as m:
         assert m.crs_groups == 2 and m.native_gsd_m() == pytest.approx(0.1, rel=1e-3)
@@ -256,7 +256,7 @@ def test_bad_tiles_get_one_clear_error(crop, tmp_path):
     # a rotated tile, and mixed pixel types
     d = tmp_path / "rot"
     _cut(d, data, tr, crs, cols=[600], rows=[])
-    _write(d / "rot.tif", data[:, :50, :50], tr * rasterio.Affine.rotation(20), crs)
+    _write(d / "rot.tif", data[:, :50, :50], tr @ rasterio.Affine.rotation(20), crs)
     with pytest.raises(ImageryError, match="rot.tif.*rotated"):
         open_imagery(d)
     d = tmp_path / "types"

@@ -322,7 +322,7 @@ def test_north_up_utm_on_central_meridian_is_identity():
 
 def test_rotated_raster_bearing_follows_the_affine():
     x, y = Transformer.from_crs(4326, 32631, always_xy=True).transform(3.0, 45.0)
-    t = Affine.translation(x, y) * Affine.rotation(-25.0) * Affine.scale(0.2, -0.2)
+    t = Affine.translation(x, y) @ Affine.rotation(-25.0) @ Affine.scale(0.2, -0.2)
     for a in (0.0, 40.0, 95.0, 160.0):
         b = image_angle_to_bearing(a, t, CRS.from_epsg(32631), at=(10, 10))
         assert angle_error(b, _grid_bearing(t, a)) < 0.01
@@ -895,7 +895,7 @@ def test_image_angle_to_bearing_uses_the_convergence_where_it_is_measured():
 
     x, y = Transformer.from_crs(4326, 32631, always_xy=True).transform(3.0, 60.0)
     t = Affine(10.0, 0, x, 0, -10.0, y)
-    lon, lat = Transformer.from_crs(32631, 4326, always_xy=True).transform(*(t * (20000, 0)))
+    lon, lat = Transformer.from_crs(32631, 4326, always_xy=True).transform(*(t @ (20000, 0)))
     conv = Proj("EPSG:32631").get_factors(lon, lat).meridian_convergence
     assert conv > 2.5
     assert image_angle_to_bearing(0.0, t, "EPSG:32631", at=(0, 0)) == pytest.approx(0.0, abs=0.01)

@@ -140,7 +140,7 @@ def test_bearing_deg_range_and_reverse(lat1, lon1, az, dist):
 def test_pixel_lonlat_exact_round_trip_utm(lon, lat, tr, col, row):
     crs = geo.utm_crs_for(lon, lat)
     x0, y0 = geo.transformer(geo.WGS84, crs).transform(lon, lat)
-    t = Affine.translation(x0, y0) * Affine.rotation(tr[1]) * Affine.scale(tr[0], -tr[0])
+    t = Affine.translation(x0, y0) @ Affine.rotation(tr[1]) @ Affine.scale(tr[0], -tr[0])
     lo, la = geo.pixel_to_lonlat_exact(col, row, t, crs)
     c2, r2 = geo.lonlat_to_pixel_exact(lo, la, t, crs)
     # to a millimetre on the ground
@@ -236,7 +236,7 @@ transforms_utm = st.tuples(
 
 def _affine(x0, y0, params):
     gsd, rot, shear, aspect, mirror = params
-    t = Affine.translation(x0, y0) * Affine.rotation(rot) * Affine.shear(shear, 0) * Affine.scale(gsd, -gsd * aspect
+    t = Affine.translation(x0, y0) @ Affine.rotation(rot) @ Affine.shear(shear, 0) @ Affine.scale(gsd, -gsd * aspect
                                                                                                   if not mirror
                                                                                                   else gsd * aspect)
     return t
@@ -272,7 +272,7 @@ def test_image_angle_rotation_equivariance(lon, lat, params, angle, theta):
     crs = geo.utm_crs_for(lon, lat)
     x0, y0 = geo.transformer(geo.WGS84, crs).transform(lon, lat)
     t = _affine(x0, y0, params)
-    assert _udiff(image_angle_to_bearing(angle, t * Affine.rotation(theta), crs),
+    assert _udiff(image_angle_to_bearing(angle, t @ Affine.rotation(theta), crs),
                   image_angle_to_bearing(angle + theta, t, crs)) < 1e-6
 
 
@@ -393,7 +393,7 @@ centres = st.tuples(st.floats(-1e6, 1e6), st.floats(-1e7, 1e7))
 @given(centres, st.integers(1, 2048), st.floats(0.01, 2.0))
 def test_chip_transform_centre_and_corners(c, size, gsd):
     t = chip_transform(c, size_px=size, gsd=gsd)
-    x, y = t * (size / 2, size / 2)
+    x, y = t @ (size / 2, size / 2)
     tol = 1e-9 * max(1.0, abs(c[0]), abs(c[1]))
     assert x == pytest.approx(c[0], abs=tol) and y == pytest.approx(c[1], abs=tol)
     chip = Chip(np.zeros((size, size, 3), np.uint8), t, "EPSG:32633", gsd, c)
@@ -423,7 +423,7 @@ def test_chip_footprint_is_the_square(c, size_m, n):
 @given(st.lists(st.tuples(st.floats(-1e4, 1e4), st.floats(-1e4, 1e4)), min_size=1, max_size=30),
        st.floats(0.05, 5), st.floats(0, 360), st.integers(0, 4))
 def test_source_window_covers_every_point(pts, gsd, rot, margin):
-    t = Affine.translation(1000.0, 5000.0) * Affine.rotation(rot) * Affine.scale(gsd, -gsd)
+    t = Affine.translation(1000.0, 5000.0) @ Affine.rotation(rot) @ Affine.scale(gsd, -gsd)
     xs, ys = np.array(pts).T
     win = source_window(xs, ys, t, margin_px=margin)
     inv = ~t

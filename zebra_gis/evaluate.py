@@ -1369,8 +1369,8 @@ def _tile_of(inv: Affine, x: np.ndarray, y: np.ndarray, tile: int, height: int, 
     (``[r, r + tile)``); points on the far raster edge belong to the last tile, points outside
     the raster to the nearest tile."""
     # affine's hints take a pair of floats; it maps a pair of arrays alike
-    col, row = inv * (np.asarray(x, float), np.asarray(y, float))  # type: ignore[operator]
-    col, row = np.asarray(col, float), np.asarray(row, float)
+    c_, r_ = inv @ (np.asarray(x, float), np.asarray(y, float))  # type: ignore[operator]
+    col, row = np.asarray(c_, float), np.asarray(r_, float)
     ci = np.clip(np.floor(np.nan_to_num(col) / tile), 0, (width - 1) // tile) * tile
     ri = np.clip(np.floor(np.nan_to_num(row) / tile), 0, (height - 1) // tile) * tile
     return np.stack([ri, ci], axis=1).astype(np.int64).reshape(-1, 2)
@@ -1426,7 +1426,7 @@ def _check_scene_grid(ds: Any, name: str) -> None:
         from pyproj import Transformer
 
         lon, lat = Transformer.from_crs(ds.crs, 4326, always_xy=True).transform(
-            *(t * (ds.width / 2, ds.height / 2)))
+            *(t @ (ds.width / 2, ds.height / 2)))
         utm = utm_crs_for(lon, lat).to_epsg()
         raise CRSError(f"{name}'s pixels are {abs(t.a):g} map metres but {ground:.3g} m on the ground here (a CRS "
                        f"such as Web Mercator): the scene evaluation measures in map units, so reproject it to its "
@@ -1672,9 +1672,9 @@ def evaluate_scene(
             if valid is not None:  # nodata / masked pixels blank, as in `zebra-gis detect`'s chips
                 arr[:, ~valid] = 0
             img = np.ascontiguousarray(np.moveaxis(arr, 0, -1))
-            tr = T * Affine.translation(c0, r0)
+            tr = T @ Affine.translation(c0, r0)
             chip = Chip(image=img, transform=tr, crs=crs.to_wkt(), gsd=gsd, valid=valid,
-                        center=tr * ((c1 - c0) / 2, (r1 - r0) / 2), id=f"r{r}c{c}", source=str(ortho))
+                        center=tr @ ((c1 - c0) / 2, (r1 - r0) / 2), id=f"r{r}c{c}", source=str(ortho))
             t0 = time.perf_counter()
             dets = det.detect_chip(chip, score_threshold=score_threshold)
             cls_p = cls.classify(chip, dets) if (cls is not None and dets) else np.ones(len(dets))
@@ -1685,7 +1685,7 @@ def evaluate_scene(
                 # both tiles with its centres on either side, is kept from both, then once
                 cw = [d.center_world for d in dets if d.center_world is not None]
                 assert len(cw) == len(dets)  # a georeferenced chip's detections have one each
-                dc, dr = inv * (np.array([v[0] for v in cw]), np.array([v[1] for v in cw]))
+                dc, dr = inv @ (np.array([v[0] for v in cw]), np.array([v[1] for v in cw]))
                 near = ((np.asarray(dc) >= c - reach) & (np.asarray(dc) < c + w + reach)
                         & (np.asarray(dr) >= r - reach) & (np.asarray(dr) < r + h + reach))
                 ok, _ = classifier_verdicts(cls_p, dets, ds.width, ds.height, gsd=gsd, threshold=cthr,

@@ -937,13 +937,19 @@ class GeoTiffSource:
 
         For a projected CRS the pixel size in metres, unless its ground size (see
         :func:`ground_pixel_size`) differs by more than :data:`GROUND_SCALE_TOLERANCE` (Web
-        Mercator away from the equator): then the ground size.
+        Mercator away from the equator): then the ground size. For a geographic CRS the coarser
+        of a pixel's two ground sizes (along a row and along a column): pixels square in degrees
+        are narrower east–west than north–south away from the equator (by cos(lat)), and the
+        coarser one is the detail the imagery resolves.
         """
         cx = (self.bounds[0] + self.bounds[2]) / 2
         cy = (self.bounds[1] + self.bounds[3]) / 2
         t = self.transform
         px = math.hypot(t.a, t.d)
         if self.crs.is_geographic:
+            gx, gy = ground_pixel_size(self.crs, t, self.width / 2, self.height / 2)
+            if math.isfinite(gx) and math.isfinite(gy):
+                return float(max(gx, gy))
             from pyproj import Geod
 
             _, _, d = Geod(ellps="WGS84").inv(cx, cy, cx + px, cy)

@@ -227,7 +227,7 @@ def _target_px(s: Sample, gsd: float) -> tuple[float, float] | None:
     t = Affine(*(float(v) for v in info["transform"][:6]))
     if t.is_degenerate:
         return None
-    col, row = ~t * (float(info["target_xy"][0]), float(info["target_xy"][1]))
+    col, row = ~t @ (float(info["target_xy"][0]), float(info["target_xy"][1]))
     k = float(info.get("gsd", gsd)) / gsd
     return col * k, row * k
 
