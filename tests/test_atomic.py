@@ -405,3 +405,23 @@ def test_write_both_says_the_first_output_was_written_when_the_second_appeared(t
                    overwrite=False)
     assert first.read_text() == "mine" and second.read_text() == "other run"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a.gpkg", "a.graphml"]
+
+
+def test_help_and_version_into_a_closed_pipe_exit_141_quietly():
+    """`zebra-gis --help | true`: click's own handling of the broken pipe exited 1; now 141 as a
+    command's output does (and nothing on stderr). Usage errors stay 2, --help into a pipe 0."""
+    import subprocess
+    import sys
+
+    for args in (["--help"], ["--version"], ["detect", "--help"]):
+        proc = subprocess.Popen([sys.executable, "-m", "zebra_gis", *args], stdout=subprocess.PIPE,
+                                stderr=subprocess.PIPE, text=True)
+        proc.stdout.close()
+        err = proc.stderr.read()
+        assert proc.wait(timeout=120) == 141, (args, err)
+        assert err == "", err
+    ok = subprocess.run([sys.executable, "-m", "zebra_gis", "--version"], capture_output=True, text=True, timeout=120)
+    assert ok.returncode == 0 and ok.stdout.startswith("zebra-gis, version")
+    bad = subprocess.run([sys.executable, "-m", "zebra_gis", "detect", "--no-such-option"], capture_output=True,
+                         text=True, timeout=120)
+    assert bad.returncode == 2 and "No such option" in bad.stderr

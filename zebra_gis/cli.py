@@ -1031,9 +1031,15 @@ def run() -> None:
         if sig is not None and signal.getsignal(sig) is signal.SIG_DFL:
             signal.signal(sig, _terminate)
     try:
-        main()  # (--version / --help into a closed pipe: click's own rule, exit 1 and silent)
+        main()
     except KeyboardInterrupt as exc:  # outside any command: as click starts, or exits after one
         sys.exit(128 + int(getattr(exc, "signum", 2)))  # quietly, as the signal's default would
+    except SystemExit as exc:
+        # --version / --help into a closed pipe: click exits 1 after wrapping stdout in its
+        # PacifyFlushWrapper; 141 (128 + SIGPIPE) as a command's output into a closed pipe
+        if exc.code == 1 and isinstance(sys.stdout, click.utils.PacifyFlushWrapper):
+            sys.exit(141)
+        raise
 
 
 if __name__ == "__main__":  # python -m zebra_gis.cli
