@@ -243,6 +243,53 @@ def test_street_leaving_the_data_passes_with_a_block_on_both_sides():
     assert not off.on_street and not off.loc_valid
 
 
+def test_street_along_the_edge_of_the_data_passes_with_the_extent():
+    """The scene's north-south street (8 m, at x = X0 + 150) has block 1 to the west and the edge
+    of the data 1 m east of its centre line: its far kerb is not in the data. Without the extent
+    the check rejects a crossing there (one block near, no block beyond the east kerb); with it
+    the walk across reaches block 1 one way and leaves the data over carriageway the other."""
+    import shapely
+
+    from zebra_gis.errors import CRSError, OptionError
+    from zebra_gis.links import links_from_crossings
+
+    roads, blocks = _scene()
+    extent = shapely.box(X0 - 200, Y0 - 100, X0 + 151, Y0 + 100)
+    east = _pts([(X0 + 150, Y0 + 50)], [90.0])
+    r0 = verify_location(east, blocks=blocks, roads=roads).iloc[0]
+    assert r0.on_street and r0.n_blocks_near == 1 and not r0.loc_valid and r0.loc_rule == ""
+    r = verify_location(east, blocks=blocks, roads=roads, extent=extent).iloc[0]
+    assert r.loc_valid and r.loc_rule == "data_edge"
+    assert (r.block_a, r.block_b) == (-1, 1)   # ahead (east): beyond the data; behind: block 1
+    # square to the road without a bearing: the same two sides, in the normal's order
+    r_nb = verify_location(_pts([(X0 + 150, Y0 + 50)]), blocks=blocks, roads=roads, extent=extent).iloc[0]
+    assert r_nb.loc_rule == "data_edge" and {r_nb.block_a, r_nb.block_b} == {-1, 1}
+    # no link: the other side is not in the data
+    assert len(links_from_crossings(verify_location(east, blocks=blocks, roads=roads, extent=extent), blocks)) == 0
+    # the edge 10 m beyond the centre line: 5 m of land in the data, neither road nor block
+    wide = shapely.box(X0 - 200, Y0 - 100, X0 + 160, Y0 + 100)
+    assert not verify_location(east, blocks=blocks, roads=roads, extent=wide).iloc[0].loc_valid
+    # a crossing beyond the data (the edge 1 m west of it) is not at its edge
+    short = shapely.box(X0 - 200, Y0 - 100, X0 + 149, Y0 + 100)
+    assert not verify_location(east, blocks=blocks, roads=roads, extent=short).iloc[0].loc_valid
+    # the data leaving on both sides before any block: nothing says it is a street crossing
+    strip = shapely.box(X0 + 149, Y0 - 100, X0 + 151, Y0 + 100)
+    assert not verify_location(east, blocks=blocks, roads=roads, extent=strip).iloc[0].loc_valid
+    # Algorithm 1 alone knows no edge; a point off the street stays rejected
+    assert not verify_location(east, blocks=blocks, roads=roads, extent=extent, rule="paper").iloc[0].loc_valid
+    off = verify_location(_pts([(X0 + 140, Y0 + 50)], [90.0]), blocks=blocks, roads=roads, extent=extent).iloc[0]
+    assert not off.on_street and not off.loc_valid
+    # the other crossings of the scene are as without the extent
+    inner = _pts([(X0, Y0), (X0 + 50, Y0 + 0.7), (X0 + 100, Y0 + 30)], [0.0, 0.0, 0.0])
+    a = verify_location(inner, blocks=blocks, roads=roads)
+    b = verify_location(inner, blocks=blocks, roads=roads, extent=extent)
+    assert a.drop(columns="geometry").equals(b.drop(columns="geometry"))
+    with pytest.raises(OptionError, match="extent must be a shapely Polygon"):
+        verify_location(east, blocks=blocks, roads=roads, extent=gpd.GeoSeries([extent], crs=CRS))
+    with pytest.raises(CRSError, match="does not overlap the blocks"):
+        verify_location(east, blocks=blocks, roads=roads, extent=shapely.box(2.3, 48.8, 2.4, 48.9))
+
+
 def test_road_bearing_is_the_local_direction_of_a_curved_edge():
     """One osmnx edge can bend (simplified graph): 100 m east, then 100 m north. A crossing on the
     east-west part gets the road bearing there (90°), not the edge's end-to-end bearing (≈ 45°)."""

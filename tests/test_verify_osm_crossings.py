@@ -69,3 +69,67 @@ def test_points_five_metres_inside_blocks_are_rejected(model):
     res = verify_location(gpd.GeoDataFrame(geometry=pts, crs=model.crs), blocks=model.blocks, roads=model.roads)
     assert not res["on_street"].any()
     assert res["loc_valid"].mean() <= 0.005  # 0 of 1123 measured
+
+
+#: The sample clipped 1 m or so east of the centre line of its north-south street at lon 2.3646
+#: (Boulevard du Temple / Rue des Filles du Calvaire): the street runs along the edge of the data.
+EDGE_BBOX = (2.3535, 48.8577, 2.36463, 48.8673)
+
+
+@pytest.fixture(scope="module")
+def clipped():
+    return road_model_from_file(SAMPLE, bbox=EDGE_BBOX)
+
+
+def test_crossings_on_a_street_along_the_edge_of_the_data_pass_with_its_extent(clipped):
+    """Clipped so that the street's far kerb lies beyond the data (the blocks are closed by the
+    extent; none is left beyond the street), the crossings on it had one block near and no block
+    beyond the far kerb: rejected. With the model's extent the walk across reaches the block on
+    one side and leaves the data over carriageway on the other (``data_edge``): 3 crossings
+    gained; every other one rejected lies outside the extent (the street's crossings north and
+    south of the cut, the side streets east of it) or is the sample's far-kerb junction."""
+    tested, _ = _mapped_crossings_on_streets(clipped)
+    assert len(tested) == 233
+    extent = clipped.data_extent_polygon()
+    # the polygon the blocks were closed by: their edge blocks touch its boundary
+    edge = clipped.blocks[clipped.blocks["at_data_edge"]]
+    assert len(edge) and shapely.dwithin(edge.geometry.values, extent.boundary, 0.5).all()
+    before = verify_location(tested, blocks=clipped.blocks, roads=clipped.roads)
+    after = verify_location(tested, blocks=clipped.blocks, roads=clipped.roads, extent=extent)
+    assert int((~before["loc_valid"]).sum()) == 21
+    gained = after[after["loc_valid"] & ~before["loc_valid"]]
+    assert sorted(gained["osm_id"]) == [5528716723, 5528716726, 5528716730]
+    assert (gained["loc_rule"] == "data_edge").all()
+    # east (ahead, bearing square to the road: 90°) beyond the data; west the block behind
+    assert (gained["block_a"] == -1).all() and (gained["block_b"] >= 0).all()
+    # nothing else changes
+    same = ~(after["loc_valid"] & ~before["loc_valid"])
+    cols = ["loc_valid", "loc_rule", "block_a", "block_b", "n_blocks_near"]
+    assert after.loc[same, cols].equals(before.loc[same, cols])
+    still = after[~after["loc_valid"]]
+    outside = ~extent.contains(still.geometry.values)
+    assert sorted(still.loc[~outside, "osm_id"]) == [3924345459] or not (~outside).any()
+    assert int(outside.sum()) == 17
+
+
+def test_points_inside_blocks_at_the_edge_of_the_data_stay_rejected(clipped):
+    """Points every 25 m along each block's boundary 3 and 5 m inside it, with the extent: none
+    passes (the blocks beside the cut included)."""
+    extent = clipped.data_extent_polygon()
+    pts = []
+    for g in clipped.blocks.geometry:
+        for depth in (3.0, 5.0):
+            ring = g.buffer(-depth).boundary
+            pts += [ring.interpolate(t) for t in np.arange(0.0, ring.length, 25.0)]
+    assert len(pts) >= 1500
+    res = verify_location(gpd.GeoDataFrame(geometry=pts, crs=clipped.crs), blocks=clipped.blocks,
+                          roads=clipped.roads, extent=extent)
+    assert not res["on_street"].any() and not res["loc_valid"].any()
+
+
+def test_a_model_without_its_data_extent_has_no_extent_polygon(model):
+    import dataclasses
+
+    assert model.data_extent_polygon() is not None
+    bare = dataclasses.replace(model, stats={k: v for k, v in model.stats.items() if k != "data_extent"})
+    assert bare.data_extent_polygon() is None

@@ -609,7 +609,9 @@ def detect_crossings(
         t0 = time.perf_counter()
         crossings = _crossings_frame(rows, mcrs, source=str(getattr(src, "name", imagery)), model_version=model_version)
         unmeasured = _drop_unmeasured_bearings(crossings)  # the location check then walks square to the road
-        crossings = verify_location(crossings, blocks=model.blocks, roads=model.roads)
+        # the extent of the street data: a crossing on a street along its edge passes (data_edge)
+        crossings = verify_location(crossings, blocks=model.blocks, roads=model.roads,
+                                    extent=model.data_extent_polygon())
         _bearings_from_road(crossings, unmeasured)
         crossings["cls_valid"] = (classifier_decision(crossings["cls_score"], threshold=cls_threshold)
                                   if cls_model is not None else True)
@@ -673,6 +675,8 @@ def detect_crossings(
             if isinstance(network, str) else getattr(network, "__name__", "custom"),
             "bbox": list(bbox) if bbox is not None else None,
             "osm_bbox": [round(v, 7) for v in osm_bbox] if osm_bbox is not None else None,
+            # (W, S, E, N) the street data covers: the location check's edge of the data
+            "osm_data_extent": model.stats.get("data_extent"),
             "chip_size_m": size,
             "chip_overlap_m": overlap_m if mode == "corridors" else None,
             "gsd_m": gsd,

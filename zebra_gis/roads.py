@@ -52,6 +52,7 @@ __all__ = [
     "crossings_from_file",
     "road_model_from_graph",
     "road_model_from_file",
+    "extent_polygon",
     "export_road_model",
     "output_crs",
 ]
@@ -128,6 +129,24 @@ class RoadModel:
     osm_crossings: gpd.GeoDataFrame
     crs: pyproj.CRS
     stats: dict[str, Any] = field(default_factory=dict)
+
+    def data_extent_polygon(self) -> shapely.Polygon | None:
+        """The area the street data covers (``stats["data_extent"]``, set by
+        :func:`road_model_from_file`) as a polygon in :attr:`crs`; None when the stats hold none.
+
+        It is the polygon the blocks are closed by at the edge of the data; give it to
+        :func:`zebra_gis.verify.verify_location` (``extent=``) so that a crossing on a street at
+        that edge, whose far kerb lies beyond the data, can pass (``loc_rule = "data_edge"``).
+
+        Returns
+        -------
+        shapely.Polygon or None
+            The extent in the model's CRS.
+        """
+        de = self.stats.get("data_extent")
+        if de is None or len(de) != 4:
+            return None
+        return extent_polygon(de, self.crs)
 
     def layers(self) -> dict[str, gpd.GeoDataFrame]:
         """The four layers by name (``roads``, ``intersections``, ``blocks``, ``osm_crossings``)."""
@@ -924,13 +943,7 @@ def road_model_from_graph(
     inter = intersections_from_graph(G, tolerance_m=tolerance_m, signals=signals)
     t_inter = time.perf_counter()
     report(progress, 3, total, "blocks")
-    extent = None
-    if extent_lonlat is not None:
-        w, s_, e, n = extent_lonlat
-        tr = pyproj.Transformer.from_crs(4326, crs, always_xy=True)
-        lon = np.concatenate([np.linspace(w, e, 21), np.full(21, e), np.linspace(e, w, 21), np.full(21, w)])
-        lat = np.concatenate([np.full(21, s_), np.linspace(s_, n, 21), np.full(21, n), np.linspace(n, s_, 21)])
-        extent = shapely.Polygon(np.column_stack(tr.transform(lon, lat)))
+    extent = extent_polygon(extent_lonlat, crs) if extent_lonlat is not None else None
     blocks = blocks_from_roads(
         roads, main_road_classes=tuple(main_road_classes), min_area_m2=min_block_area_m2, extent=extent
     )
@@ -967,6 +980,32 @@ def road_model_from_graph(
         "seconds_blocks": round(t_blocks - t_inter, 3),
     }
     return RoadModel(graph=G, roads=roads, intersections=inter, blocks=blocks, osm_crossings=cr, crs=crs, stats=stats)
+
+
+def extent_polygon(extent_lonlat: Sequence[float], crs: Any) -> shapely.Polygon:
+    """The ``(W, S, E, N)`` box in degrees as a polygon in ``crs`` (each side densified to 20
+    segments, so that it follows the box's edges in a projected CRS).
+
+    The polygon :func:`road_model_from_graph` closes the blocks with (``extent_lonlat``), and
+    :meth:`RoadModel.data_extent_polygon` gives to :func:`zebra_gis.verify.verify_location`.
+
+    Parameters
+    ----------
+    extent_lonlat : sequence of float
+        ``(W, S, E, N)`` in degrees (WGS 84).
+    crs : CRS-like
+        The CRS of the polygon (the model's metric CRS).
+
+    Returns
+    -------
+    shapely.Polygon
+        The box in ``crs``.
+    """
+    w, s_, e, n = (float(v) for v in extent_lonlat)
+    tr = pyproj.Transformer.from_crs(4326, crs, always_xy=True)
+    lon = np.concatenate([np.linspace(w, e, 21), np.full(21, e), np.linspace(e, w, 21), np.full(21, w)])
+    lat = np.concatenate([np.full(21, s_), np.linspace(s_, n, 21), np.full(21, n), np.linspace(n, s_, 21)])
+    return shapely.Polygon(np.column_stack(tr.transform(lon, lat)))
 
 
 def _data_extent(data: osm.OsmData, bbox: osm.BBox | None) -> osm.BBox:

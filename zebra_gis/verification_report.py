@@ -314,6 +314,7 @@ def verification_sweep(
     center_tol_m: float = 1.5,
     min_visible: float = 0.3,
     extent=None,
+    data_extent=None,
 ) -> pd.DataFrame:
     """Precision and recall of each verification approach across its threshold.
 
@@ -338,6 +339,9 @@ def verification_sweep(
         Truth crossings less visible than this are don't care (see :func:`score_against_truth`).
     extent : shapely Polygon, optional
         The image extent in the blocks' CRS (see :func:`inside_fraction`).
+    data_extent : shapely Polygon, optional
+        The area the street data covers, in the blocks' CRS, for the location check
+        (``verify_location``'s ``extent``: ``data_edge``); the run's ``osm_data_extent``.
 
     Returns
     -------
@@ -376,14 +380,16 @@ def verification_sweep(
         add("classifier", t, cls >= t)
     loc_default = None
     for wf in width_factors:
-        loc = verify_location(det, blocks=blocks, roads=roads, width_factor=float(wf))["loc_valid"].to_numpy(dtype=bool)
+        loc = verify_location(det, blocks=blocks, roads=roads, width_factor=float(wf),
+                              extent=data_extent)["loc_valid"].to_numpy(dtype=bool)
         add("location", wf, loc)
         paper = verify_location(det, blocks=blocks, roads=roads, width_factor=float(wf), rule="paper")
         add("location_paper", wf, paper["loc_valid"].to_numpy(dtype=bool))
         if wf == 1.0:
             loc_default = loc
     if loc_default is None:
-        loc_default = verify_location(det, blocks=blocks, roads=roads)["loc_valid"].to_numpy(dtype=bool)
+        loc_default = verify_location(det, blocks=blocks, roads=roads,
+                                      extent=data_extent)["loc_valid"].to_numpy(dtype=bool)
     for t in cls_thresholds:
         add("both", t, (cls >= t) & loc_default)
     return pd.DataFrame(rows)
@@ -536,8 +542,19 @@ def evaluate_verification(
             used = "OSM crossings"
         # OSM crossings are points: match by the centre distance
     tr = tr.to_crs(metric)
+    data_extent = None
+    de = info.get("osm_data_extent")  # JSON text in the GeoPackage; NULL (None / NaN) when none
+    if isinstance(de, str) and de.strip() not in ("", "null"):
+        import json
+
+        de = json.loads(de)
+    if isinstance(de, list | tuple) and len(de) == 4:
+        from zebra_gis.roads import extent_polygon
+
+        # the extent the run's location check knew (its data_edge crossings)
+        data_extent = extent_polygon(de, metric)
     sweep = verification_sweep(det.to_crs(metric), tr, blocks=blocks, roads=roads, min_visible=float(min_visible),
-                               extent=extent)
+                               extent=extent, data_extent=data_extent)
     files = write_verification_report(sweep, out_dir, title=f"verification vs {used}")
     # the run's own decision (its `verified` column): counts, centre and bearing errors
     as_run = score_against_truth(det, tr, crs=metric, verified_only=True, min_visible=float(min_visible),

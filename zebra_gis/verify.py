@@ -30,6 +30,7 @@ from shapely.geometry import LineString, Point
 from zebra_gis.errors import (
     LINES,
     POLYGONS,
+    CRSError,
     EmptyAreaError,
     OptionError,
     check_geodataframe,
@@ -125,6 +126,7 @@ def verify_location(
     min_blocks: int = 2,
     bearing_column: str = "crossing_bearing_deg",
     rule: str = "sides",
+    extent: shapely.Geometry | None = None,
     progress: ProgressCallback | None = None,
 ) -> gpd.GeoDataFrame:
     """Location-wise verification (the paper's Algorithm 1) of crossing detections.
@@ -144,7 +146,11 @@ def verify_location(
     the road) reaches a block on each side over carriageway only (``loc_rule =
     "across_carriageways"``): a dual carriageway whose median is too narrow to be a block, a
     parallel service lane, a zebra inside a large junction whose ways OSM draws apart (its kerbs
-    may both lie beyond the search radius). ``rule="paper"`` keeps Algorithm 1 alone.
+    may both lie beyond the search radius). With ``extent`` (the area the street data covers),
+    a walk that reaches a block on one side and, on the other, leaves the data over carriageway
+    only before any block is accepted too (``loc_rule = "data_edge"``, the side beyond the data
+    ``-1``): a street along the edge of the data, whose far kerb lies outside it.
+    ``rule="paper"`` keeps Algorithm 1 alone.
 
     Parameters
     ----------
@@ -171,6 +177,12 @@ def verify_location(
     rule : {"sides", "paper"}, keyword-only
         ``"paper"``: at least ``min_blocks`` distinct blocks (Algorithm 1). ``"sides"``: that, or
         a block on both sides of the street, or blocks reached on both sides across carriageway.
+    extent : shapely.Geometry, optional, keyword-only
+        Polygon, in the blocks' CRS, of the area the street data covers
+        (:meth:`zebra_gis.roads.RoadModel.data_extent_polygon`, the one the blocks are closed by).
+        With it the walk across the street may end at its boundary on one side (``loc_rule =
+        "data_edge"``); None (default): the check knows no edge of the data. Used with
+        ``rule="sides"`` only.
     progress : callable, optional
         ``progress(done, total, message) -> bool`` after each crossing; ``False`` cancels
         (:class:`~zebra_gis.errors.Cancelled`).
@@ -183,8 +195,18 @@ def verify_location(
         ``osm_width_lanes``, ``lanes``, ``default``; ``assumed`` for a road without ``width_m``;
         empty when the roads have no such column), ``road_bearing_deg``, ``dist_to_road_m``,
         ``search_radius_m``,
-        ``n_blocks_near``, ``block_a``, ``block_b`` (``-1`` when none), ``on_street``,
-        ``loc_rule`` and ``loc_valid``.
+        ``n_blocks_near``, ``block_a``, ``block_b`` (``-1`` when none, and for the side beyond
+        the data of a ``data_edge`` crossing), ``on_street``, ``loc_rule`` (``two_blocks``,
+        ``both_sides``, ``across_carriageways``, ``data_edge``; empty when rejected) and
+        ``loc_valid``.
+
+    Raises
+    ------
+    OptionError
+        An option out of range, an unknown ``rule``, or ``extent`` not a shapely polygon.
+    CRSError
+        The blocks are not in ground metres, or ``extent`` does not overlap the blocks (given in
+        degrees, say).
     """
     check_geodataframe(crossings, "the crossings")  # the first argument named first
     crs = require_metric(blocks, "the blocks", geom_types=POLYGONS)  # the road model's UTM zone, say
@@ -195,6 +217,7 @@ def verify_location(
     min_blocks = check_number("min_blocks", min_blocks, low=1, integer=True)
     if rule not in ("sides", "paper"):
         raise OptionError(f"rule must be 'sides' or 'paper', not {rule!r}")
+    edge = _checked_extent(extent, blocks)
     out = crossings.copy()
     n = len(out)
     cols = {
@@ -296,11 +319,12 @@ def verify_location(
                 direction = direction_vector(p.x, p.y, walk_i, crs)
             else:
                 direction = _road_normal(roads_m.geometry.iloc[j], p)
-            ends = (_walk_reaches_blocks(p, direction, roads_m, widths, blocks, block_ids)
+            ends = (_walk_reaches_blocks(p, direction, roads_m, widths, blocks, block_ids, extent=edge)
                     if direction is not None else None)
             if ends is not None:
-                cols["loc_rule"][i] = "across_carriageways"
-                cols["block_a"][i], cols["block_b"][i] = ends   # the blocks the walk reaches
+                # the blocks the walk reaches; -1 for a side beyond the edge of the data
+                cols["loc_rule"][i] = "data_edge" if -1 in ends else "across_carriageways"
+                cols["block_a"][i], cols["block_b"][i] = ends
     report(progress, n, n, "verifying crossings against the blocks")
     # loc_rule names the rule that accepted a detection: none for one off the carriageway
     cols["loc_rule"][~cols["on_street"]] = ""
@@ -308,6 +332,23 @@ def verify_location(
     for k, v in cols.items():
         out[k] = v
     return out
+
+
+def _checked_extent(extent: shapely.Geometry | None, blocks: gpd.GeoDataFrame) -> shapely.Geometry | None:
+    """``extent`` checked (a shapely polygon within 1 km of the blocks), or None for none / empty."""
+    if extent is None:
+        return None
+    if not isinstance(extent, shapely.Geometry) or shapely.get_type_id(extent) not in (3, 6):
+        raise OptionError(f"extent must be a shapely Polygon in the blocks' CRS, got {type(extent).__name__} "
+                          "(a road model's: model.data_extent_polygon())")
+    if extent.is_empty:
+        return None
+    # (within 1 km: a narrow extent may hold a street and no block)
+    if len(blocks) and not extent.intersects(shapely.box(*blocks.total_bounds).buffer(1000.0)):
+        raise CRSError("the extent does not overlap the blocks; give it in the blocks' CRS "
+                       f"({blocks.crs.name}), not in degrees")
+    shapely.prepare(extent)
+    return extent
 
 
 def _both_sides(p: Point, road, width: float, radius: float, blocks: gpd.GeoDataFrame, block_geoms: np.ndarray,
@@ -362,12 +403,19 @@ WALK_KERB_SLACK_M = 1.0
 
 
 def _walk_reaches_blocks(p: Point, direction: tuple[float, float], roads_m: gpd.GeoDataFrame, widths: np.ndarray,
-                         blocks: gpd.GeoDataFrame, block_ids: np.ndarray) -> tuple[int, int] | None:
+                         blocks: gpd.GeoDataFrame, block_ids: np.ndarray, *,
+                         extent: shapely.Geometry | None = None) -> tuple[int, int] | None:
     """The blocks reached walking from ``p`` both ways along ``direction`` (``block_id`` ahead,
     behind), or None unless each side reaches one within :data:`WALK_MAX_M` over carriageway
     only (at most :data:`WALK_OFF_ROAD_M` off the roads' carriageways, each ``width / 2 +
-    WALK_KERB_SLACK_M`` wide, before the block)."""
+    WALK_KERB_SLACK_M`` wide, before the block).
+
+    With ``extent`` (containing ``p``), a side whose walk leaves it before any block, over
+    carriageway only, counts as reached beyond the data: ``-1``. One side at least must reach a
+    block."""
     ux, uy = direction
+    inside = extent is not None and extent.contains(p)
+    exits = extent.boundary if inside else None
     near_roads = roads_m.sindex.query(p, predicate="dwithin", distance=WALK_MAX_M + 15.0)
     near_blocks = blocks.sindex.query(p, predicate="dwithin", distance=WALK_MAX_M)
     if len(near_roads) == 0 or len(near_blocks) == 0:
@@ -386,12 +434,20 @@ def _walk_reaches_blocks(p: Point, direction: tuple[float, float], roads_m: gpd.
                 d = min(ray.project(Point(c)) for c in shapely.get_coordinates(hit))
                 if d < first:
                     first, first_id = d, int(bid)
+        if exits is not None:
+            out = ray.intersection(exits)
+            if not out.is_empty:
+                d_out = min(ray.project(Point(c)) for c in shapely.get_coordinates(out))
+                if d_out < first:
+                    first, first_id = d_out, -1   # the walk leaves the data before any block
         if not math.isfinite(first) or first <= 0.0:
             return None  # no block that way, or the centre is inside a block: not on a street
         walk = LineString([(p.x, p.y), (p.x + sign * ux * first, p.y + sign * uy * first)])
         if walk.difference(carriage).length > WALK_OFF_ROAD_M:
             return None
         reached.append(first_id)
+    if reached == [-1, -1]:
+        return None  # no block on either side: nothing in the data says this is a street crossing
     return reached[0], reached[1]
 
 

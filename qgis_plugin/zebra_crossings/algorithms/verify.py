@@ -32,9 +32,12 @@ class VerifyCrossingsAlgorithm(ZebraAlgorithm):
         "Give either the OpenStreetMap file of the area (the road model is built from it, only "
         "around the crossings) or the <b>blocks</b> and <b>roads</b> layers of 'Extract "
         "intersections and city blocks'.<br>"
-        "Output: the crossings with <i>loc_valid</i> (passes the test), <i>on_street</i>, "
+        "Output: the crossings with <i>loc_valid</i> (passes the test), <i>loc_rule</i> (the rule "
+        "that accepted it: <i>two_blocks</i>, <i>both_sides</i>, <i>across_carriageways</i>, or "
+        "<i>data_edge</i> for a street along the edge of the OSM data, whose far kerb lies beyond "
+        "it: known from the OSM file only, not from layers), <i>on_street</i>, "
         "<i>n_blocks_near</i>, <i>block_a</i> / <i>block_b</i> (the blocks on either side, -1 "
-        "when none), <i>road_edge_id</i>, <i>road_width_m</i>, <i>road_width_source</i>, <i>road_bearing_deg</i>, "
+        "when none or beyond the data), <i>road_edge_id</i>, <i>road_width_m</i>, <i>road_width_source</i>, <i>road_bearing_deg</i>, "
         "<i>dist_to_road_m</i> and <i>search_radius_m</i>."
     )
 
@@ -149,6 +152,7 @@ class VerifyCrossingsAlgorithm(ZebraAlgorithm):
             blocks = _metric(blocks, feedback)
             if roads.crs is not None and blocks.crs is not None and roads.crs != blocks.crs:
                 roads = roads.to_crs(blocks.crs)  # (the library would warn about a CRS the user did not choose)
+            extent = None  # layers say nothing of where the data ends
             source = "layers"
         elif osm_path:
             from zebra_gis.roads import road_model_from_file
@@ -156,6 +160,7 @@ class VerifyCrossingsAlgorithm(ZebraAlgorithm):
             bbox = extent_bbox_wgs84(self, parameters, "BBOX", context) or _around(crossings)
             model = road_model_from_file(osm_path, bbox=bbox, progress=progress)
             blocks, roads = model.blocks, model.roads
+            extent = model.data_extent_polygon()  # the edge of the data (loc_rule data_edge)
             source = osm_path
         else:
             raise QgsProcessingException(
@@ -174,6 +179,7 @@ class VerifyCrossingsAlgorithm(ZebraAlgorithm):
             width_factor=self.parameterAsDouble(parameters, "WIDTH_FACTOR", context),
             min_radius_m=self.parameterAsDouble(parameters, "MIN_RADIUS", context),
             min_blocks=self.parameterAsInt(parameters, "MIN_BLOCKS", context),
+            extent=extent,
             progress=progress,
         )
         if work is not crossings:
