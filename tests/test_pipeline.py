@@ -182,6 +182,13 @@ def test_geopackage_layers_fields_styles(result, tmp_path):
                         "intersections": "POINT", "blocks": "POLYGON", "roads": "LINESTRING", "chips": "POLYGON",
                         "osm_crossings": "POINT"}
     assert info["mode"] == "corridors" and "zebra_gis" in info
+    # the extent of the street data the location check knew (data_edge), W, S, E, N inside the clip
+    import json
+
+    w, s, e, n = json.loads(info["osm_data_extent"])
+    assert json.loads(info["osm_data_extent"]) == result.run_info["osm_data_extent"] and w < e and s < n
+    rules = set(result.layers["crossings"].loc_rule)
+    assert rules <= {"", "two_blocks", "both_sides", "across_carriageways", "data_edge"}, rules
     # each layer says what it holds and whose data it is made from (the ODbL's attribution)
     from zebra_gis.export.gpkg import OSM_ATTRIBUTION
 

@@ -105,6 +105,27 @@ def test_sweep_and_report(tmp_path):
     assert np.all(np.isfinite(back.recall))
 
 
+def test_sweep_knows_the_edge_of_the_data():
+    """A street along the edge of the data (block north, the edge 1 m south of its centre line):
+    its crossing passes the location rows with the run's data extent (``data_edge``), not without."""
+    import shapely
+
+    roads = gpd.GeoDataFrame({"edge_id": [0], "width_m": [10.0], "bearing_deg": [90.0]},
+                             geometry=[LineString([(X0 - 200, Y0), (X0 + 200, Y0)])], crs=CRS)
+    blocks = gpd.GeoDataFrame({"block_id": [1]}, geometry=[box(X0 - 200, Y0 + 5, X0 + 200, Y0 + 80)], crs=CRS)
+    truth = gpd.GeoDataFrame(geometry=[_fp(X0, Y0)], crs=CRS)
+    det = gpd.GeoDataFrame({"score": [0.9], "cls_score": [0.95]}, geometry=[_fp(X0, Y0)], crs=CRS)
+    edge = shapely.box(X0 - 200, Y0 - 1, X0 + 200, Y0 + 80)
+    without = verification_sweep(det, truth, blocks=blocks, roads=roads, cls_thresholds=[0.5])
+    with_ = verification_sweep(det, truth, blocks=blocks, roads=roads, cls_thresholds=[0.5], data_extent=edge)
+    for sw, tp in ((without, 0), (with_, 1)):
+        for method in ("location", "both"):
+            row = sw[(sw.method == method) & (sw.threshold == (1.0 if method == "location" else 0.5))].iloc[0]
+            assert row.tp == tp, (method, tp)
+    # Algorithm 1 alone knows no edge
+    assert with_[(with_.method == "location_paper") & (with_.threshold == 1.0)].iloc[0].tp == 0
+
+
 def test_invisible_truth_is_dont_care():
     truth = gpd.GeoDataFrame(
         {"visible_fraction": [1.0, 0.05, 0.9]},

@@ -41,18 +41,22 @@ def _mapped_crossings_on_streets(model) -> tuple[gpd.GeoDataFrame, int]:
 
 def test_mapped_crossings_on_drivable_streets_pass_the_location_check(model):
     """262 crossing nodes; 14 are off the drivable streets (9 on service roads, 5 on footways and
-    pedestrian areas); 247 of the other 248 pass (204 two blocks, 41 a block on both sides, 2 the
-    walk across). The one rejected, node 3924345459 on Rue de Bretagne, lies in a junction whose
-    far kerb is 36 m away along the road's normal (beyond the 30 m walk)."""
+    pedestrian areas); all 248 others pass (204 two blocks, 41 a block on both sides, 3 the walk
+    across). Node 3924345459 on Rue de Bretagne lies in a junction whose far kerb is 35.9 m away
+    along the road's normal: the walk of WALK_MAX_M = 40 m reaches it (the 30 m one rejected it)."""
+    from zebra_gis.verify import WALK_MAX_M
+
     tested, left_out = _mapped_crossings_on_streets(model)
     assert len(tested) + left_out == 262
     assert 244 <= len(tested) <= 252 and 10 <= left_out <= 18
-    res = verify_location(tested, blocks=model.blocks, roads=model.roads)
+    res = verify_location(tested, blocks=model.blocks, roads=model.roads, extent=model.data_extent_polygon())
     assert res["on_street"].all()
-    accepted = int(res["loc_valid"].sum())
-    assert accepted / len(tested) >= 0.985  # 247 / 248 = 0.996 measured
+    assert WALK_MAX_M == 40.0
+    assert int(res["loc_valid"].sum()) == len(tested)  # 248 / 248 measured (247 with the 30 m walk)
     rules = res.loc[res["loc_valid"], "loc_rule"].value_counts()
     assert rules.get("two_blocks", 0) >= 195 and rules.get("both_sides", 0) >= 35
+    far = res[res["osm_id"] == 3924345459].iloc[0]
+    assert far.loc_rule == "across_carriageways" and far.block_a >= 0 and far.block_b >= 0
     # the paper's Algorithm 1 alone rejects a sixth of them: dead ends, streets at the data's edge
     paper = verify_location(tested, blocks=model.blocks, roads=model.roads, rule="paper")
     assert 0.78 <= paper["loc_valid"].mean() <= 0.86  # 204 / 248 = 0.823 measured
@@ -86,8 +90,8 @@ def test_crossings_on_a_street_along_the_edge_of_the_data_pass_with_its_extent(c
     extent; none is left beyond the street), the crossings on it had one block near and no block
     beyond the far kerb: rejected. With the model's extent the walk across reaches the block on
     one side and leaves the data over carriageway on the other (``data_edge``): 3 crossings
-    gained; every other one rejected lies outside the extent (the street's crossings north and
-    south of the cut, the side streets east of it) or is the sample's far-kerb junction."""
+    gained; the 17 still rejected lie outside the extent (the street's crossings north and south
+    of the cut, where it leaves the box, and the side streets east of it)."""
     tested, _ = _mapped_crossings_on_streets(clipped)
     assert len(tested) == 233
     extent = clipped.data_extent_polygon()
@@ -96,7 +100,7 @@ def test_crossings_on_a_street_along_the_edge_of_the_data_pass_with_its_extent(c
     assert len(edge) and shapely.dwithin(edge.geometry.values, extent.boundary, 0.5).all()
     before = verify_location(tested, blocks=clipped.blocks, roads=clipped.roads)
     after = verify_location(tested, blocks=clipped.blocks, roads=clipped.roads, extent=extent)
-    assert int((~before["loc_valid"]).sum()) == 21
+    assert int((~before["loc_valid"]).sum()) == 20
     gained = after[after["loc_valid"] & ~before["loc_valid"]]
     assert sorted(gained["osm_id"]) == [5528716723, 5528716726, 5528716730]
     assert (gained["loc_rule"] == "data_edge").all()
@@ -107,9 +111,7 @@ def test_crossings_on_a_street_along_the_edge_of_the_data_pass_with_its_extent(c
     cols = ["loc_valid", "loc_rule", "block_a", "block_b", "n_blocks_near"]
     assert after.loc[same, cols].equals(before.loc[same, cols])
     still = after[~after["loc_valid"]]
-    outside = ~extent.contains(still.geometry.values)
-    assert sorted(still.loc[~outside, "osm_id"]) == [3924345459] or not (~outside).any()
-    assert int(outside.sum()) == 17
+    assert len(still) == 17 and not extent.contains(still.geometry.values).any()
 
 
 def test_points_inside_blocks_at_the_edge_of_the_data_stay_rejected(clipped):

@@ -395,7 +395,9 @@ def _road_normal(road, p: Point) -> tuple[float, float] | None:
 
 
 #: Farthest (m) the walk from a crossing's centre looks for a block on each side (see :func:`_walk_reaches_blocks`).
-WALK_MAX_M = 30.0
+#: 40 m: OSM's crossings in large Paris junctions have far kerbs 30.4 m and 35.9 m away (30 m
+#: rejected them); at 45 m a walk along a street starts to pass (docs/pipeline.md, OSM's own crossings).
+WALK_MAX_M = 40.0
 #: Most walk length (m) per side allowed off every carriageway before the block (kerb, mapping offsets).
 WALK_OFF_ROAD_M = 1.0
 #: Slack (m) added to half of each road's width for the carriageway the walk may cross.
