@@ -467,8 +467,9 @@ def test_verification_report_from_a_detection_geopackage(result, tmp_path):
 
 def test_streets_on_the_bbox_edge_keep_blocks_on_both_sides():
     """The OSM clip is the bbox grown by osm_margin_m: a crossing on a street bounding the bbox
-    needs the block beyond it for the location check (with the bbox itself as the clip, i.e. a
-    0 m margin, such crossings have a block on one side only and are rejected)."""
+    has the block beyond it for the location check. With the bbox itself as the clip (a 0 m
+    margin) such crossings have a block on one side only and the edge of the data on the other:
+    they pass by the data's extent (``data_edge``; rejected before the thirty-seventh session)."""
     # east edge 2.5 m east of a crossing on a north-south street
     edge = (2.3625, 48.8605, 2.364625, 48.8625)
     grown = detect_crossings(osm=OSM, imagery=ORTHO, mode="corridors", bbox=edge, crs=None)
@@ -479,10 +480,19 @@ def test_streets_on_the_bbox_edge_keep_blocks_on_both_sides():
     xy_g, xy_c = np.column_stack([g.geometry.x, g.geometry.y]), np.column_stack([c.geometry.x, c.geometry.y])
     d = np.hypot(*(xy_g[:, None, :] - xy_c[None, :, :]).transpose(2, 0, 1))
     assert len(g) == len(c) and (d.min(axis=1) < 0.5).all()
-    # ... but only with the margin are all on-street crossings location-valid
+    # ... all location-valid: with the margin by the blocks beyond the bounding streets, without it
+    # (the data ends at the bbox) by the edge of the data
     assert g.loc_valid.all() and g.verified.all(), g[["loc_rule", "n_blocks_near"]]
-    rejected = c[~c.loc_valid]
-    assert len(rejected) >= 2 and (rejected.n_blocks_near <= 1).all()
+    assert "data_edge" not in set(g.loc_rule)
+    assert c.loc_valid.all(), c[["loc_rule", "n_blocks_near"]]
+    at_edge = c[c.loc_rule == "data_edge"]
+    assert len(at_edge) >= 2 and (at_edge.n_blocks_near <= 1).all()
+    assert ((at_edge.block_a == -1) | (at_edge.block_b == -1)).all()
+    # without the extent the location check rejects them (the blocks beyond are not in the data)
+    from zebra_gis.verify import verify_location
+
+    plain = verify_location(at_edge, blocks=clipped.layers["blocks"], roads=clipped.layers["roads"])
+    assert not plain.loc_valid.any()
     # corridor chips reach past the bbox too (two detections 2.9 and 10.9 m outside it were kept
     # until stop 32): none is outside now
     area = gpd.GeoSeries([shapely.box(*edge)], crs=4326).to_crs(g.crs).iloc[0]

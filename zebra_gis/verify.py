@@ -416,8 +416,7 @@ def _walk_reaches_blocks(p: Point, direction: tuple[float, float], roads_m: gpd.
     carriageway only, counts as reached beyond the data: ``-1``. One side at least must reach a
     block."""
     ux, uy = direction
-    inside = extent is not None and extent.contains(p)
-    exits = extent.boundary if inside else None
+    exits = extent.boundary if extent is not None and extent.contains(p) else None
     near_roads = roads_m.sindex.query(p, predicate="dwithin", distance=WALK_MAX_M + 15.0)
     near_blocks = blocks.sindex.query(p, predicate="dwithin", distance=WALK_MAX_M)
     if len(near_roads) == 0 or len(near_blocks) == 0:
