@@ -1036,8 +1036,9 @@ def run() -> None:
         sys.exit(128 + int(getattr(exc, "signum", 2)))  # quietly, as the signal's default would
     except SystemExit as exc:
         # --version / --help into a closed pipe: click exits 1 after wrapping stdout in its
-        # PacifyFlushWrapper; 141 (128 + SIGPIPE) as a command's output into a closed pipe
-        if exc.code == 1 and isinstance(sys.stdout, click.utils.PacifyFlushWrapper):
+        # PacifyFlushWrapper (by name: _PacifyFlushWrapper in click 8.5, the old name deprecated); 141 (128 +
+        # SIGPIPE) as a command's output into a closed pipe
+        if exc.code == 1 and type(sys.stdout).__name__.lstrip("_") == "PacifyFlushWrapper":
             sys.exit(141)
         raise
 
