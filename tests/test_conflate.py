@@ -82,6 +82,27 @@ def test_node_bearing_from_road():
     assert nobear.osm_status.iloc[0] == "new"  # node without a bearing: only the 5 m rule
 
 
+def test_node_bearing_from_the_road_at_the_node_not_end_to_end():
+    # an L-shaped road edge (100 m east, then 100 m north): its end-to-end bearing_deg is 45, but
+    # a crossing node on the east-west arm is walked north-south (0); a detection 12 m along the
+    # arm walking 0 deg is that crossing (the old end-to-end bearing, 135, was 45 deg off: "new")
+    osm = gpd.GeoDataFrame(
+        {"osm_id": [5], "osm_type": ["node"]}, geometry=[Point(X0 - 50, Y0)], crs=CRS
+    )
+    roads = gpd.GeoDataFrame(
+        {"bearing_deg": [45.0]},
+        geometry=[LineString([(X0 - 100, Y0), (X0, Y0), (X0, Y0 + 100)])],
+        crs=CRS,
+    )
+    det, osm2 = conflate_with_osm(_det([(X0 - 38, Y0)], [2.0]), osm, roads=roads)
+    assert osm2.bearing_deg.iloc[0] == pytest.approx(179.49, abs=0.01)  # grid north, 0.51 deg of convergence
+    assert det.osm_status.iloc[0] == "mapped"
+    assert det.dist_to_osm_m.iloc[0] == pytest.approx(12.0)
+    # on the north arm: walked east-west
+    _, osm3 = conflate_with_osm(_det([(X0, Y0)], [0.0]), osm.set_geometry([Point(X0, Y0 + 60)], crs=CRS), roads=roads)
+    assert osm3.bearing_deg.iloc[0] == pytest.approx(89.49, abs=0.01)
+
+
 def test_undirected_diff():
     assert undirected_diff_deg(179.0, 1.0) == pytest.approx(2.0)
     assert undirected_diff_deg(0.0, 90.0) == pytest.approx(90.0)
@@ -123,10 +144,12 @@ def test_osm_layer_carries_the_bearing_used():
     nodes = gpd.GeoDataFrame({"osm_id": [5, 6], "osm_type": ["node", "node"]},
                              geometry=[Point(X0 + 10, Y0), Point(X0 + 5000, Y0 + 5000)], crs=CRS)
     osm = gpd.GeoDataFrame(pd.concat([nodes, _osm_way(X0, Y0 + 50, 30.0, osm_id=7)], ignore_index=True), crs=CRS)
+    # the line's own direction at the node wins over its bearing_deg column (the edge's end to
+    # end): a grid-east line 0.5 km west of the central meridian runs at 89.49 deg true
     roads = gpd.GeoDataFrame({"bearing_deg": [80.0]}, geometry=[LineString([(X0 - 100, Y0), (X0 + 100, Y0)])],
                              crs=CRS)
     _, with_roads = conflate_with_osm(_det([(X0, Y0)], [0.0]), osm, roads=roads)
-    assert with_roads.bearing_deg.iloc[0] == pytest.approx(170.0) and with_roads.bearing_deg.iloc[2] == 30.0
+    assert with_roads.bearing_deg.iloc[0] == pytest.approx(179.487, abs=0.01) and with_roads.bearing_deg.iloc[2] == 30.0
     assert np.isnan(with_roads.bearing_deg.iloc[1])   # 5 km from the road: on no road we have
     _, without = conflate_with_osm(_det([(X0, Y0)], [0.0]), osm)
     assert np.isnan(without.bearing_deg.iloc[0]) and without.bearing_deg.iloc[2] == 30.0

@@ -10,8 +10,8 @@ farther one is ``new``: a crossing the map lacks), and a detection between two O
 leaves the nearer one to another detection that has no other. The one exception is a second detection
 within ``near_m`` of an OSM crossing already matched: the other half of one crossing (split by a
 median island, say), mapped once in OSM, is ``mapped`` too. OSM crossing nodes
-carry no direction: their walking bearing is taken as perpendicular to the road they sit on
-(when ``roads`` are given), which is what a mapper means by a node on a street. That bearing is written to the OSM layer's
+carry no direction: their walking bearing is taken as perpendicular to the road they sit on, its
+direction at the node (when ``roads`` are given), which is what a mapper means by a node on a street. That bearing is written to the OSM layer's
 ``bearing_deg`` (NaN where neither the way nor a road gives one).
 
 Each OSM crossing is marked ``seen`` when some detection matched it, ``not_seen`` otherwise —
@@ -46,16 +46,25 @@ _CONTROL = {"traffic_signals": "traffic_signals", "uncontrolled": "uncontrolled"
 
 def _osm_bearings(osm: gpd.GeoDataFrame, roads: gpd.GeoDataFrame | None, *, max_road_m: float = 25.0) -> np.ndarray:
     """Walking bearing of each OSM crossing: the way's own, else ⟂ the nearest road within
-    ``max_road_m`` (a node on a street sits on its centreline; one farther is on no road we have)."""
+    ``max_road_m`` (a node on a street sits on its centreline; one farther is on no road we have),
+    the road's direction *at the node* (a ±1 m chord, :func:`zebra_gis.geo.road_bearing_at`), not
+    its edge's end-to-end ``bearing_deg``, which on a curved edge is tens of degrees off (that
+    column is the fallback where the line gives none)."""
+    from zebra_gis.geo import road_bearing_at
+
     n = len(osm)
     out = np.full(n, np.nan)
     if "bearing_deg" in osm.columns:
         out = column_values(osm, "bearing_deg", "the OSM crossings").copy()
     missing = ~np.isfinite(out)
-    if roads is not None and len(roads) and missing.any() and "bearing_deg" in roads.columns:
+    if roads is not None and len(roads) and missing.any():
         geoms = osm.geometry.to_numpy()[missing]
         in_idx, tree_idx = roads.sindex.nearest(geoms, return_all=False, max_distance=max_road_m)
-        rb = column_values(roads, "bearing_deg", "the roads")[tree_idx]
+        edge_b = (column_values(roads, "bearing_deg", "the roads") if "bearing_deg" in roads.columns
+                  else np.full(len(roads), np.nan))
+        lines = roads.geometry.to_numpy()
+        rb = np.array([road_bearing_at(lines[j], geoms[i], roads.crs, fallback_deg=edge_b[j])
+                       for i, j in zip(in_idx, tree_idx, strict=True)], dtype=float)
         sub = out[missing]
         sub[in_idx] = (rb + 90.0) % 180.0
         out[missing] = sub
@@ -131,7 +140,8 @@ def conflate_with_osm(
         OSM crossings (points and lines) from :func:`zebra_gis.roads.crossings_from_file`, in the
         same CRS; ``osm_id`` and, for ways, ``bearing_deg`` are used.
     roads : geopandas.GeoDataFrame, optional
-        Roads with ``bearing_deg``, same CRS: gives crossing *nodes* a bearing (⟂ road).
+        Road centre lines, same CRS: give crossing *nodes* a bearing, ⟂ the nearest road's
+        direction at the node (its ``bearing_deg``, end to end, only where the line gives none).
     near_m, far_m, bearing_tol_deg : float, keyword-only
         The matching rule (see the module docstring).
     bearing_column : str, keyword-only
