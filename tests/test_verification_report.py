@@ -217,3 +217,28 @@ def test_inside_fraction_of_points_is_one_and_of_footprints_their_share():
     truth = gpd.GeoDataFrame(geometry=[Point(50, 50), box(95, 10, 105, 20), box(10, 10, 20, 20),
                                        box(200, 10, 210, 20)], crs="EPSG:32631")
     assert np.allclose(inside_fraction(truth, extent), [1.0, 0.5, 1.0, 0.0])
+
+
+def test_osm_truth_is_what_the_chips_looked_at(tmp_path):
+    """Without --truth the OSM crossings are the truth, but only those a chip looked at: the layer
+    covers the OSM clip (the bbox grown by 300 m), and its not_imaged crossings counted as misses
+    made the recall of a corner of the sample 0.067 (9 of 135) instead of 0.45 (9 of 20)."""
+    import json
+    from pathlib import Path
+
+    from zebra_gis import detect_crossings, write_result
+    from zebra_gis.verification_report import evaluate_verification
+
+    sample = Path(__file__).resolve().parents[1] / "sample_data"
+    res = detect_crossings(osm=sample / "paris_sample.osm.bz2", imagery=sample / "paris_sample_ortho.tif",
+                           mode="corridors", bbox=(2.3625, 48.8605, 2.364625, 48.8625))
+    osm = res.layers["osm_crossings"]
+    imaged_zebra = int((osm.zebra & (osm.status != "not_imaged")).sum())
+    assert imaged_zebra == 20 and int((osm.status == "not_imaged").sum()) == 178
+    gpkg = write_result(res, tmp_path / "corner.gpkg")
+    r = evaluate_verification(gpkg, tmp_path / "report")
+    assert r["truth"] == "OSM zebra crossings" and r["n_truth"] == imaged_zebra and r["osm_not_imaged"] == 178
+    run = r["as_run"]
+    assert (run["tp"], run["fp"], run["fn"]) == (9, 0, 11) and run["recall"] == pytest.approx(0.45)
+    saved = json.loads(r["json"].read_text())
+    assert saved["n_truth"] == 20 and saved["osm_not_imaged"] == 178

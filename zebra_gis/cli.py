@@ -634,7 +634,7 @@ def detect_image_command(ctx, image, gsd, out, threshold, cls_threshold, detecto
 @click.option("--detections", type=click.Path(dir_okay=False), default=None,
               help="A `zebra-gis detect` GeoPackage: write the Fig. 5-style verification report (precision and "
                    "recall of the classifier and location checks across thresholds) against --truth, or against "
-                   "the OSM crossings it holds when --truth is not given.")
+                   "the OSM crossings it holds when --truth is not given (those a chip looked at).")
 @click.option("--out", "out_dir", type=click.Path(file_okay=False), required=True,
               help="Output folder: metrics.json, per_image.csv, pr_curve.png (or verification.csv/.png).")
 @click.option("--detector", type=click.Path(dir_okay=False), default=None, help="Detector ONNX (default: shipped).")
@@ -699,7 +699,9 @@ def evaluate_command(ctx, images, labels, gsd, crossing_class, ortho, truth, det
         run = (f"; as run (verified): P={num('precision', '.3f')} R={num('recall', '.3f')} F1={num('f1', '.3f')}, "
                f"centre error median {num('center_err_median_m')} m, bearing error median "
                f"{num('bearing_err_median_deg')} / p95 {num('bearing_err_p95_deg')} deg" if a else "")
-        click.echo(f"{r['n_detections']} detections vs {r['n_truth']} truth ({r['truth']}; {int(base.n_truth)} "
+        left = (f", {r['osm_not_imaged']} OSM crossings where no chip looked left out" if r.get("osm_not_imaged")
+                else "")
+        click.echo(f"{r['n_detections']} detections vs {r['n_truth']} truth ({r['truth']}{left}; {int(base.n_truth)} "
                    f"scored, min visible {r['min_visible']:g}): unverified "
                    f"P={base.precision:.3f} R={base.recall:.3f}{tail}{run}; {r['csv']}, {r['png']}, {r['json']}")
         return

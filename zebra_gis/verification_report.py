@@ -478,7 +478,8 @@ def evaluate_verification(
         A labels GeoPackage (a synthetic scene's ``crossings`` footprints; the render extent in
         its ``scene`` layer scales each visible fraction by the share inside the image, see
         :func:`inside_fraction`). Without it, the OSM crossings of the detection GeoPackage
-        (``zebra=True`` when any, else all) are the truth.
+        that a chip looked at (``status`` not ``not_imaged``; ``zebra=True`` when any, else all)
+        are the truth.
     truth_layer : str, keyword-only
         Layer of ``truth`` holding the footprints (default ``crossings``).
     min_visible : float, keyword-only
@@ -489,7 +490,8 @@ def evaluate_verification(
     -------
     dict
         ``csv``, ``png``, ``json`` paths and ``truth`` (what was used), ``n_truth`` (all truth
-        features), ``n_detections``, ``min_visible``, the ``sweep`` table and ``as_run``: the run's
+        features), ``osm_not_imaged`` (OSM crossings left out of an OSM truth as ``not_imaged``;
+        0 with ``truth``), ``n_detections``, ``min_visible``, the ``sweep`` table and ``as_run``: the run's
         own ``verified`` decision scored by :func:`score_against_truth` (counts, precision,
         recall, F1, centre and bearing errors; also in ``metrics.json``).
     """
@@ -526,6 +528,7 @@ def evaluate_verification(
     blocks = blocks.to_crs(metric)
     roads = read_gpkg_layer(p, "roads", expected=what).to_crs(metric)
     extent = None
+    not_imaged = 0
     if truth is not None:
         tr = read_gpkg_layer(truth, truth_layer, expected="a labels GeoPackage (zebra-gis synth --labels)")
         used = f"{Path(truth).name}:{truth_layer}"
@@ -535,6 +538,13 @@ def evaluate_verification(
             extent = gpd.GeoSeries([ext], crs=tr.crs).to_crs(metric).iloc[0]
     else:
         tr = read_gpkg_layer(p, "osm_crossings", expected=what)
+        if "status" in tr.columns:
+            # the layer covers the OSM clip (the imagery grown by the OSM margin): what no chip
+            # looked at cannot be found, and as misses it made the recall of a district's
+            # orthophoto that of the whole clip (0.067 instead of 0.45 on a corner of the sample)
+            imaged = tr["status"].astype(str) != "not_imaged"
+            not_imaged = int((~imaged).sum())
+            tr = tr[imaged.to_numpy()]
         if "zebra" in tr.columns and tr["zebra"].astype(bool).any():
             tr = tr[tr["zebra"].astype(bool)]
             used = "OSM zebra crossings"
@@ -564,9 +574,9 @@ def evaluate_verification(
     from zebra_gis.export.atomic import write_atomically
 
     report = {"detections": str(p), "truth": used, "n_truth": int(len(tr)), "n_detections": int(len(det)),
-              "min_visible": float(min_visible), "as_run": {k: (None if isinstance(v, float) and not np.isfinite(v)
+              "min_visible": float(min_visible), "osm_not_imaged": not_imaged, "as_run": {k: (None if isinstance(v, float) and not np.isfinite(v)
                                                                 else v) for k, v in as_run.items()}}
     files["json"] = write_atomically(Path(out_dir) / "metrics.json",
                                      lambda t: t.write_text(json.dumps(report, indent=2), encoding="utf-8"))
     return {**files, "truth": used, "n_truth": int(len(tr)), "n_detections": int(len(det)),
-            "min_visible": float(min_visible), "sweep": sweep, "as_run": as_run}
+            "min_visible": float(min_visible), "osm_not_imaged": not_imaged, "sweep": sweep, "as_run": as_run}
