@@ -251,6 +251,27 @@ def test_a_link_without_a_bearing_inside_one_block_reaches_its_far_kerb():
     assert link.length_m == pytest.approx(12.0)
 
 
+def test_a_link_into_one_block_whose_far_side_is_a_corner_is_not_folded_back():
+    """One block on both kerbs (verify's both_sides: it wraps round the dead end of the street) and,
+    across the street, only a corner of it beside the walking line: the end ahead lies on the line
+    abreast of that corner, not on the kerb behind (Monaco, crossing 8 of a render: kerb -> centre ->
+    the same kerb point, 0.01 m apart, 5.9 m 'kerb to kerb')."""
+    # a street along y = Y0 (kerbs at +-3 m) ending 60 m west; the block wraps round its end and,
+    # south of it, reaches to 2 m west of the crossing (another road takes the rest)
+    block = (box(X0 - 80, Y0 - 30, X0 + 50, Y0 + 50)
+             .difference(box(X0 - 60, Y0 - 3, X0 + 60, Y0 + 3))
+             .difference(box(X0 - 2, Y0 - 40, X0 + 60, Y0 - 3)))
+    assert block.geom_type == "Polygon"
+    cr = gpd.GeoDataFrame({"crossing_id": [8], "block_a": [1], "block_b": [1], "crossing_bearing_deg": [180.0]},
+                          geometry=[Point(X0, Y0)], crs=CRS)
+    link = links_from_crossings(cr, _mt_blocks(block)).iloc[0]
+    (xb, yb), _centre, (xa, ya) = link.geometry.coords
+    assert yb == pytest.approx(Y0 + 3, abs=0.01)  # behind: the north kerb
+    assert ya == pytest.approx(Y0 - 3, abs=0.05)  # ahead: abreast of the corner 2 m west, 3 m south
+    assert abs(xa - X0) < 0.1 and abs(xb - X0) < 0.1
+    assert link.length_m == pytest.approx(6.0, abs=0.05) and link.ends_on_kerb == 1
+
+
 # --- cases found by mutation testing (round 3) ---
 
 

@@ -17,7 +17,7 @@ import networkx as nx
 import numpy as np
 import pyproj
 import shapely
-from shapely.geometry import LineString, Point
+from shapely.geometry import LineString, Point, Polygon
 
 from zebra_gis.errors import POLYGONS, check_geodataframe, check_number
 from zebra_gis.geo import in_crs_of_blocks, require_metric
@@ -40,6 +40,20 @@ def _ray_hit(p: Point, ux: float, uy: float, block, max_len: float) -> tuple[flo
         return None
     best = min(coords, key=lambda c: (c[0] - p.x) ** 2 + (c[1] - p.y) ** 2)
     return float(best[0]), float(best[1])
+
+
+def _along_nearest_ahead(p: Point, ux: float, uy: float, block, max_len: float) -> float:
+    """Distance along the unit direction ``u`` from ``p`` of the point of ``block`` nearest to
+    ``p`` among those ahead of it (``u`` · (q − p) > 0) within ``max_len``; NaN where none is."""
+    vx, vy = -uy, ux
+    ahead = Polygon([(p.x - vx * max_len, p.y - vy * max_len), (p.x + vx * max_len, p.y + vy * max_len),
+                     (p.x + vx * max_len + ux * max_len, p.y + vy * max_len + uy * max_len),
+                     (p.x - vx * max_len + ux * max_len, p.y - vy * max_len + uy * max_len)])
+    part = block.intersection(ahead)
+    if part.is_empty:
+        return math.nan
+    qx, qy = shapely.shortest_line(p, part).coords[-1]
+    return (qx - p.x) * ux + (qy - p.y) * uy
 
 
 def links_from_crossings(
@@ -114,6 +128,11 @@ def links_from_crossings(
                     # along the bearing; a block behind that side keeps the nearest kerb point
                     qx, qy = shapely.shortest_line(p, by_id[bid]).coords[-1]
                     along = (qx - p.x) * sign * ux + (qy - p.y) * sign * uy
+                    if not 0 < along <= max_len_m:
+                        # the block's nearest kerb is behind (one block on both kerbs whose
+                        # part ahead is a corner beside the line): abreast of its nearest point
+                        # ahead, not back to the kerb behind (a link out and back to one point)
+                        along = _along_nearest_ahead(p, sign * ux, sign * uy, by_id[bid], max_len_m)
                     if 0 < along <= max_len_m:
                         ends.append((p.x + sign * ux * along, p.y + sign * uy * along))
                         continue
