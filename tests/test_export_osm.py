@@ -594,3 +594,39 @@ def test_a_crossing_without_a_point_is_a_clear_error_not_a_geos_traceback(tmp_pa
     assert res.exit_code == 1 and "without a point geometry" in res.output and "Traceback" not in res.output, res.output
     assert len(res.output.strip().splitlines()) == 1
     assert not (tmp_path / "r.osm").exists()
+
+
+def _road_of(n_nodes: int, first_id: int) -> str:
+    """A residential way of ``n_nodes`` nodes, 2 m apart eastwards from (2.35, 48.86), ids from
+    ``first_id`` on, with versions and timestamps."""
+    nodes = "".join(f'  <node id="{first_id + k}" version="2" timestamp="2024-05-01T10:00:00Z" lat="48.8600000" '
+                    f'lon="{2.35 + k * 2.0 / 73_300:.7f}"/>\n' for k in range(n_nodes))
+    refs = "".join(f'<nd ref="{first_id + k}"/>' for k in range(n_nodes))
+    return ("<?xml version='1.0' encoding='UTF-8'?>\n<osm version=\"0.6\" generator=\"test\">\n" + nodes
+            + f'  <way id="5" version="4" timestamp="2024-05-01T10:00:00Z">{refs}'
+            '<tag k="highway" v="residential"/></way>\n</osm>\n')
+
+
+def test_a_renumbered_extract_is_refused(tmp_path):
+    """An extract whose node ids run 1..N (``osmium renumber``; the shared Singapore extract's
+    2843 nodes are 1..2843, its ways 1..468) keeps versions, but its ids are not OSM's: a review
+    file from it modified "way 271 version 5" and nodes 1.. of somewhere else. Refused with the
+    fix; the same road with OSM-like ids, and a hand-made file of a few nodes, are exported."""
+    from zebra_gis.errors import OSMError
+
+    cr = gpd.GeoDataFrame({"traffic_signals": [False]}, geometry=[Point(2.35 + 101.0 / 73_300, 48.86002)], crs=4326)
+    renumbered = tmp_path / "renumbered.osm"
+    renumbered.write_text(_road_of(120, 1))
+    w = read_road_ways(renumbered)
+    assert w.renumbered and len(w.nodes) == 120
+    with pytest.raises(OSMError, match=r"node ids of renumbered.osm run 1, 2, 3, \.\.\. one after another.*"
+                                       r"not OpenStreetMap's") as ei:
+        osm_review_xml(cr, w)
+    assert "\n" not in str(ei.value)
+    real = tmp_path / "real.osm"
+    real.write_text(_road_of(120, 25_000_001))
+    xml, stats = osm_review_xml(cr, read_road_ways(real))
+    assert not read_road_ways(real).renumbered and stats["nodes_new"] == 1 and stats["ways_modified"] == 1
+    small = tmp_path / "small.osm"
+    small.write_text(_road_of(99, 1))
+    assert not read_road_ways(small).renumbered

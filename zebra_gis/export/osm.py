@@ -92,6 +92,13 @@ class OsmWays:
     hidden: set[int] = field(default_factory=set)
     #: The newest object timestamp of the file (ISO date), "" when it has none.
     newest: str = ""
+    #: The file's node ids run 1, 2, ... N (an extract renumbered by ``osmium renumber``, as some
+    #: routing test data is): its ids are not OSM's, so a modification would name other objects.
+    renumbered: bool = False
+
+
+#: Fewest nodes for ids 1..N to mark a file as renumbered (:attr:`OsmWays.renumbered`).
+RENUMBERED_MIN_NODES = 100
 
 
 def read_road_ways(path: str | os.PathLike[str]) -> OsmWays:
@@ -156,6 +163,8 @@ def read_road_ways(path: str | os.PathLike[str]) -> OsmWays:
         if len(refs) >= 2 and all(r in node_all for r in refs):
             complete[wid] = (refs, tags, ver)
     out.ways = complete
+    # (a hand-made file of a few nodes numbers them 1..N too: only a real extract's size counts)
+    out.renumbered = len(node_all) >= RENUMBERED_MIN_NODES and min(node_all) == 1 and max(node_all) == len(node_all)
     out.hidden = {w for w, (_, tags, _) in complete.items() if hidden_way(tags)}
     used = {r for refs, _, _ in complete.values() for r in refs}
     out.nodes = {n: v for n, v in node_all.items() if n in used or v[3].get("highway") == "crossing"}
@@ -317,6 +326,12 @@ def osm_review_xml(
         (mapped crossings tagged unmarked, given a ``fixme``), ``duplicates``, ``skipped_far``,
         ``ways_modified``, ``carriageways`` (second nodes of crossings painted over both
         carriageways of a dual carriageway: one on each way, counted in the nodes too).
+
+    Raises
+    ------
+    OSMError
+        An object to write back has no version (an extract without metadata), or the file's node
+        ids run 1..N (:attr:`OsmWays.renumbered`: not OpenStreetMap's ids).
     """
     from zebra_gis import __version__
 
@@ -355,6 +370,14 @@ def osm_review_xml(
         modified_ways[wid] = refs
     stats["ways_modified"] = len(modified_ways)
     needed = {r for refs in modified_ways.values() for r in refs if r > 0} | set(tagged)
+    if ways.renumbered and needed:
+        # node 1 of such a file is not OSM's node 1: a merge and upload would modify unrelated objects
+        raise OSMError(
+            f"the node ids of {ways.name or 'the OSM file'} run 1, 2, 3, ... one after another: it was "
+            "renumbered (osmium renumber), so its ids are not OpenStreetMap's and a review file would modify "
+            "other objects; pass an extract with OSM's own ids and metadata as --osm (osmium extract, "
+            "Overpass 'out meta;', JOSM)"
+        )
     unversioned = [f"node {n}" for n in sorted(needed) if ways.nodes[n][2] <= 0]
     unversioned += [f"way {w}" for w in sorted(modified_ways) if ways.ways[w][2] <= 0]
     if unversioned:
