@@ -489,6 +489,26 @@ def test_evaluate_cli_on_a_synthetic_scene(tmp_path):
     # the footprint rectangle's long axis against the truth footprint's (both in metres)
     assert s["box_axis_error_deg"]["n"] == s["n_tp"] and s["box_axis_error_deg"]["median"] < 3.0
     assert "P=" in res.output and (rep / "pr_curve.png").stat().st_size > 2000
+    # the report names what it scored, and compare-evaluations refuses another scene's report: its
+    # tiles have the same names (r0c0, ...) and were paired as one scene's (a Helsinki and a Monaco
+    # render compared as "4 images; A: 11 TP, B: 22 TP", no error)
+    assert s["ortho"] == str(clip.resolve()) and s["truth"] == str((sample / "paris_sample_labels.gpkg").resolve())
+    import shutil
+
+    other = tmp_path / "rep_other_scene"
+    shutil.copytree(rep, other)
+    meta = json.loads((other / "metrics.json").read_text())
+    meta["summary"]["ortho"] = str(tmp_path / "monaco.tif")
+    (other / "metrics.json").write_text(json.dumps(meta))
+    cmp_ = CliRunner().invoke(main, ["compare-evaluations", str(rep), str(other), "--resamples", "100"])
+    assert cmp_.exit_code == 1 and "scored different imagery" in cmp_.output and "clip.tif" in cmp_.output
+    assert "monaco.tif" in cmp_.output and "Traceback" not in cmp_.output
+    same = CliRunner().invoke(main, ["compare-evaluations", str(rep), str(rep), "--resamples", "100"])
+    assert same.exit_code == 0 and "B−A +0.0000" in same.output
+    bare = tmp_path / "bare"
+    bare.mkdir()
+    shutil.copy(other / "per_image.csv", bare / "per_image.csv")  # no metrics.json beside it: not checked
+    assert CliRunner().invoke(main, ["compare-evaluations", str(rep), str(bare), "--resamples", "100"]).exit_code == 0
     # the errors as points in the ortho's CRS: each miss on the centroid of a truth of the window
     errs = pyogrio.read_dataframe(rep / "errors.gpkg", layer="errors")
     with rasterio.open(clip) as ds:

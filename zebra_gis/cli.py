@@ -769,9 +769,11 @@ def compare_evaluations_command(eval_a, eval_b, resamples, level, seed, as_json)
     """
     import json as _json
 
-    from zebra_gis.evaluate import paired_bootstrap, read_per_image_csv
+    from zebra_gis.evaluate import check_same_images, paired_bootstrap, read_per_image_csv
 
-    res = paired_bootstrap(read_per_image_csv(eval_a), read_per_image_csv(eval_b), resamples=resamples,
+    rows_a, rows_b = read_per_image_csv(eval_a), read_per_image_csv(eval_b)
+    check_same_images(eval_a, eval_b)
+    res = paired_bootstrap(rows_a, rows_b, resamples=resamples,
                            level=level, seed=seed)
     if as_json:
         click.echo(_json.dumps(res, indent=1))

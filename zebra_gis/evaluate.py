@@ -60,6 +60,7 @@ __all__ = [
     "summarise",
     "bootstrap_intervals",
     "paired_bootstrap",
+    "check_same_images",
     "read_per_image_csv",
     "evaluate_yolo_folder",
     "evaluate_scene",
@@ -700,6 +701,44 @@ def read_per_image_csv(path: str | os.PathLike) -> list[dict]:
     return rows
 
 
+def check_same_images(eval_a: str | os.PathLike, eval_b: str | os.PathLike) -> None:
+    """Refuse two evaluations whose ``metrics.json`` name different imagery (the ``ortho`` of
+    :func:`evaluate_scene`, the ``images_folder`` of :func:`evaluate_yolo_folder`).
+
+    A scene's tiles are named by their place in it (``r0c0``, ``r0c2048``...): two scenes' rows
+    pair by name, and :func:`paired_bootstrap` alone would compare them as one. Evaluations whose
+    ``metrics.json`` is absent or names no imagery (a bare ``per_image.csv``, an older release)
+    are not checked.
+
+    Parameters
+    ----------
+    eval_a, eval_b : str or os.PathLike
+        ``zebra-gis evaluate --out`` folders, or their ``per_image.csv``.
+
+    Raises
+    ------
+    OptionError
+        Both name their imagery and it differs.
+    """
+
+    def source(path: str | os.PathLike) -> tuple[str, str] | None:
+        p = Path(path)
+        meta = (p if p.is_dir() else p.parent) / "metrics.json"
+        try:
+            summary = json.loads(meta.read_text(encoding="utf-8")).get("summary", {})
+        except (OSError, ValueError, AttributeError):
+            return None
+        for key in ("ortho", "images_folder"):
+            if isinstance(summary, dict) and isinstance(summary.get(key), str):
+                return key, summary[key]
+        return None
+
+    a, b = source(eval_a), source(eval_b)
+    if a is not None and b is not None and a != b:
+        raise OptionError(f"the two evaluations scored different imagery (A: {a[0]} {a[1]}; B: {b[0]} {b[1]}), "
+                          "whose tiles only share their names; compare two evaluations of the same images")
+
+
 # ----------------------------------------------------------------------------------------------
 # pipelines
 
@@ -1023,7 +1062,8 @@ def evaluate_yolo_folder(
                     "review": ({"labels_without_crossing": n_rev_labels, "detections_on_unlabelled": n_rev_dets}
                                if review is not None else None),
                     "seconds_per_image": t_det / len(paths),
-                    "detector_version": str(det.metadata.get("version", ""))})
+                    "detector_version": str(det.metadata.get("version", "")),
+                    "images_folder": str(images.resolve()), "labels_folder": str(labels.resolve())})
     prec, rec, thr = pr_curve(all_scores, all_tp, n_truth)
     return {"summary": summary, "per_image": per_image, "scores": all_scores, "tp": [bool(x) for x in all_tp],
             "pr": {"precision": prec.tolist(), "recall": rec.tolist(), "threshold": thr.tolist()}, "errors": errors}
@@ -1774,7 +1814,8 @@ def evaluate_scene(
                     "seconds_per_tile": t_det / max(len(windows), 1), "tile_m": tile_m,
                     "min_visible": min_visible, "detections_on_dont_care_truth": n_ignored,
                     "dont_care_truth": sum(int(r["dont_care_truth"]) for r in per_image),
-                    "iou_threshold": iou_threshold, "center_tol_m": center_tol_m})
+                    "iou_threshold": iou_threshold, "center_tol_m": center_tol_m,
+                    "ortho": str(ortho.resolve()), "truth": str(truth.resolve())})
     prec, rec, thr = pr_curve(all_scores, all_tp, n_truth)
     return {"summary": summary, "per_image": per_image, "scores": all_scores, "tp": [bool(x) for x in all_tp],
             "pr": {"precision": prec.tolist(), "recall": rec.tolist(), "threshold": thr.tolist()}, "errors": errors,
