@@ -363,7 +363,10 @@ def test_placeholder_versions_are_refused_like_none(tmp_path):
     write, is not the object's version: refused as no version, not repeated into the file."""
     from zebra_gis.errors import OSMError
 
-    for stamp in ("", ' timestamp="1970-01-01T00:00:00Z"'):
+    # (the shared Paris extract stamps each of its 5904 objects version 1 at 1970-01-01T00:00:01Z:
+    # its review file repeated version="1" for every way it modified)
+    for stamp in ("", ' timestamp="1970-01-01T00:00:00Z"', ' timestamp="1970-01-01T00:00:01Z"',
+                  ' timestamp="2004-08-08T23:59:59Z"'):
         p = tmp_path / "p.osm"
         p.write_text(OSM.replace(' version="7"', f' version="1"{stamp}'))
         w = read_road_ways(p)
@@ -371,6 +374,9 @@ def test_placeholder_versions_are_refused_like_none(tmp_path):
         cr = gpd.GeoDataFrame({"score": [0.9]}, geometry=[Point(2.3503, 48.86003)], crs=4326)
         with pytest.raises(OSMError, match="placeholder version 1 of 1970-01-01"):
             osm_review_xml(cr, w)
+    # a real first version, stamped after OSM began, is the object's version
+    p.write_text(OSM.replace(' version="7"', ' version="1" timestamp="2004-08-09T00:00:01Z"'))
+    assert read_road_ways(p).ways[10][2] == 1
 
 
 def test_a_run_on_synthetic_imagery_is_refused_unless_allowed(tmp_path):

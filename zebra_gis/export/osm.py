@@ -97,6 +97,10 @@ class OsmWays:
     renumbered: bool = False
 
 
+#: OpenStreetMap's first day (2004-08-09, POSIX seconds): an object stamped earlier carries a
+#: placeholder timestamp.
+_OSM_STARTED = 1_092_009_600.0
+
 #: Fewest nodes for ids 1..N to mark a file as renumbered (:attr:`OsmWays.renumbered`).
 RENUMBERED_MIN_NODES = 100
 
@@ -105,8 +109,9 @@ def read_road_ways(path: str | os.PathLike[str]) -> OsmWays:
     """Read road ways (complete ones only) and their nodes, with versions and tags, via pyosmium.
 
     Ways of a clipped extract that reference absent nodes cannot be modified safely and are left
-    out (a crossing near one goes to the nearest complete way). A version 1 stamped 1970-01-01
-    is read as no version (a placeholder, not the object's history).
+    out (a crossing near one goes to the nearest complete way). A version 1 stamped before OSM
+    began (1970-01-01, at any second of it) is read as no version (a placeholder, not the
+    object's history).
 
     Parameters
     ----------
@@ -142,7 +147,9 @@ def read_road_ways(path: str | os.PathLike[str]) -> OsmWays:
         nonlocal newest
         stamp = obj.timestamp.timestamp() if obj.timestamp is not None else 0.0
         newest = max(newest, stamp)
-        return 0 if stamp <= 0 and int(obj.version) <= 1 else int(obj.version)
+        # a version 1 from before OSM existed is a placeholder: no timestamp (0) or 1970-01-01,
+        # at 00:00:00 or, as the shared Paris extract's 5904 objects, at 00:00:01
+        return 0 if stamp < _OSM_STARTED and int(obj.version) <= 1 else int(obj.version)
 
     try:
         for obj in osmium.FileProcessor(str(p), osmium.osm.NODE | osmium.osm.WAY):
