@@ -435,8 +435,9 @@ def test_verification_report_from_a_detection_geopackage(result, tmp_path):
     # verification removes false positives without losing true ones
     assert both.precision >= none.precision and loc.precision >= none.precision
     assert both.recall >= none.recall - 0.1
-    # the sample labels hold 28 crossings under 30 % visible (21 under 20 %): don't care by min_visible
-    assert r["min_visible"] == 0.3 and (sw.n_truth == 122 - 28).all()
+    # the sample labels hold 21 crossings under 20 % visible (28 under 30 %): don't care by min_visible,
+    # 0.2 by default as on the command line (which scores the same 101 below)
+    assert r["min_visible"] == 0.2 and (sw.n_truth == 122 - 21).all()
     r0 = evaluate_verification(gpkg, tmp_path / "report_all", truth=LABELS, min_visible=0.0)
     n0 = r0["sweep"][r0["sweep"].method == "none"].iloc[0]
     assert n0.n_truth == 122 and n0.recall < none.recall

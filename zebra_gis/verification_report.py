@@ -463,7 +463,7 @@ def evaluate_verification(
     *,
     truth: str | os.PathLike | None = None,
     truth_layer: str = "crossings",
-    min_visible: float = 0.3,
+    min_visible: float = 0.2,
 ) -> dict:
     """The Fig. 5-style report for a ``zebra-gis detect`` GeoPackage.
 
@@ -484,7 +484,9 @@ def evaluate_verification(
         Layer of ``truth`` holding the footprints (default ``crossings``).
     min_visible : float, keyword-only
         Synthetic truth crossings showing less of their paint (``visible_fraction``) are don't
-        care (see :func:`score_against_truth`); truth without that column counts whole.
+        care (see :func:`score_against_truth`); truth without that column counts whole. 0.2 by
+        default, as ``zebra-gis evaluate --detections`` (until the thirty-seventh session 0.3:
+        the sample scored 94 truths here and 101 on the command line).
 
     Returns
     -------
