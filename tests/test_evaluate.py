@@ -1141,3 +1141,39 @@ def test_an_unmatched_detection_mostly_inside_a_dont_care_truth_is_dropped():
     assert on_dc.tolist() == [True] and not extra.any() and m["n_pred"] == 0 and m["n_truth"] == 0
     m2, on_dc2, _ = match_with_dont_care([box(9.2, 0, 11.2, 2)], [0.9], [dc], [False], gsd=1.0)
     assert on_dc2.tolist() == [False] and m2["n_pred"] == 1 and m2["n_tp"] == 0
+
+
+def test_a_patch_crossing_longer_across_than_along_is_scored_by_its_recorded_walking_direction(tmp_path):
+    """A zebra over a narrow lane: 6 stripes, 0.5 m apart, band 5.5 m along the walk but stripes
+    6.3 m long. Its label's long axis is the stripes', square to the walk: against it a walking
+    direction measured to 0.01 deg was scored 90 deg off (a Monaco patch's 4.8 m x 4.7 m crossing:
+    83 deg). A synthetic patch folder records the walking direction (orientation.json): that is the
+    reference."""
+    import cv2
+
+    from zebra_gis.evaluate import evaluate_yolo_folder
+
+    (tmp_path / "images").mkdir()
+    (tmp_path / "labels").mkdir()
+    rng = np.random.default_rng(0)
+    img = np.full((384, 384, 3), 72, np.uint8) + rng.integers(0, 12, (384, 384, 3), dtype=np.uint8)
+    x0, half = 192 - 55 // 2, 63 // 2
+    img[:, : x0 - 12] = 130  # pavements either side of the north-south lane
+    img[:, x0 + 67:] = 130
+    for k in range(6):
+        img[192 - half: 192 + half, x0 + 10 * k: x0 + 10 * k + 5] = 235
+    cv2.imwrite(str(tmp_path / "images" / "p0.png"), img)
+    poly = [(x0, 192 - half), (x0 + 55, 192 - half), (x0 + 55, 192 + half), (x0, 192 + half)]
+    (tmp_path / "labels" / "p0.txt").write_text(
+        "2 " + " ".join(f"{x / 384:.6f} {y / 384:.6f}" for x, y in poly) + "\n")
+    record = {"crossing_id": 1, "class": 2, "labelled": True, "crossing_angle_deg": 90.0, "stripe_angle_deg": 0.0,
+              "footprint_px": poly, "visible_fraction": 1.0, "inside_fraction": 1.0}
+    (tmp_path / "orientation.json").write_text(json.dumps({"images": {"p0": {"crossings": [record]}}}))
+    s = evaluate_yolo_folder(tmp_path / "images", tmp_path / "labels", gsd=0.1)["summary"]
+    assert s["n_tp"] == 1 and s["orientation_error_deg"]["n"] == 1
+    assert s["orientation_error_deg"]["median"] < 0.5
+    assert s["box_axis_error_deg"]["n"] == 1  # (the rectangles' long axes, label against detection)
+    # without the record, the label's long axis (the stripes') is all there is
+    (tmp_path / "orientation.json").unlink()
+    s2 = evaluate_yolo_folder(tmp_path / "images", tmp_path / "labels", gsd=0.1)["summary"]
+    assert s2["orientation_error_deg"]["median"] > 89.0

@@ -838,9 +838,11 @@ def evaluate_yolo_folder(
     ``summary["gsd_m"]`` is the one GSD used, or None when the images differed.
 
     The orientation reference is the long axis of the label polygon's minimum-area rectangle (the
-    walking direction of a typical crossing); ``orientation_error_deg`` compares
+    walking direction of a typical crossing), or, for a synthetic patch folder, the walking
+    direction its ``orientation.json`` records (``crossing_angle_deg``: exact, where a crossing
+    about as long as wide has no long axis to speak of); ``orientation_error_deg`` compares
     :func:`~zebra_gis.orientation.estimate_orientation`'s ``crossing_angle_deg`` with it,
-    ``box_axis_error_deg`` the detected rectangle's long axis.
+    ``box_axis_error_deg`` the detected rectangle's long axis with the label's.
 
     With a classifier (default: the shipped one; ``classifier=False`` for none), detections with
     a classifier probability below ``cls_threshold`` are dropped before matching, except those cut
@@ -1035,7 +1037,11 @@ def evaluate_yolo_folder(
             ref = axis_angle_deg(truth[m["match"][i]])[0]
             aerrs.append(float(angle_diff_deg(axis_angle_deg(d.polygon_px)[0], ref)))
             if orientation:
-                e = float(angle_diff_deg(_orient(img, gsd, d), ref))
+                # a synthetic patch records the walking direction it drew: the reference, not the
+                # label's long axis, which a crossing about as long as wide leaves to chance (a
+                # Monaco patch's 4.8 m x 4.7 m crossing: 83 deg "error" on a 0.1 deg measurement)
+                walk = _walking_reference(info, int(m["match"][i]))
+                e = float(angle_diff_deg(_orient(img, gsd, d), ref if walk is None else walk))
                 oerrs.append(e)
                 oe_img.append(e)
         g = granularity_matches([d.polygon_px for d in dets], truth, m)
@@ -1369,8 +1375,18 @@ def _patch_truth_info(truth: list[np.ndarray], recs: list[tuple[Polygon, dict]] 
         hits = [(poly, c) for poly, c in recs if poly.intersects(tp)]
         c = max(hits, key=lambda pc: pc[0].intersection(tp).area)[1] if hits else {}
         out.append({"crossing_id": c.get("crossing_id"), "visible_fraction": c.get("visible_fraction"),
-                    "degradations": ",".join(c.get("degradations", [])) if c else None})
+                    "degradations": ",".join(c.get("degradations", [])) if c else None,
+                    "crossing_angle_deg": c.get("crossing_angle_deg")})
     return out
+
+
+def _walking_reference(info: list[dict] | None, j: int) -> float | None:
+    """The recorded walking direction (image frame, degrees) of truth ``j`` of a synthetic patch
+    (:func:`_patch_truth_info`), or None without one."""
+    if info is None or not 0 <= j < len(info):
+        return None
+    a = info[j].get("crossing_angle_deg")
+    return float(a) if isinstance(a, int | float) and math.isfinite(a) else None
 
 
 def _distinct_crossings(seen_in: dict[int, list[bool]], *, resamples: int = BOOTSTRAP_RESAMPLES,
