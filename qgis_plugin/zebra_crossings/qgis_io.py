@@ -179,12 +179,17 @@ def temp_path(suffix=".gpkg"):
     return os.path.join(QgsProcessingUtils.tempFolder(), f"zebra_{uuid.uuid4().hex}{suffix}")
 
 
-def source_to_gdf(source, context, feedback=None, *, name="input"):
-    """Read a ``QgsProcessingFeatureSource`` (selection honoured) into a GeoDataFrame."""
+def source_to_gdf(source, context, feedback=None, *, name="input", param=None):
+    """Read a ``QgsProcessingFeatureSource`` (selection honoured) into a GeoDataFrame.
+
+    A layer without a CRS, or whose coordinates are metres under a geographic CRS (QGIS's
+    EPSG:4326 for a file without one), is refused with a one-line message (:func:`check_source_crs`).
+    """
     import geopandas as gpd
 
     if source is None:
         raise QgsProcessingException(f"Could not read the {name} layer.")
+    check_source_crs(source, name, param)
     path = temp_path()
     options = QgsVectorFileWriter.SaveVectorOptions()
     options.driverName = "GPKG"
@@ -218,6 +223,26 @@ def source_to_gdf(source, context, feedback=None, *, name="input"):
     if gdf.crs is None and source.sourceCrs().isValid():
         gdf = gdf.set_crs(source.sourceCrs().toWkt())
     return gdf
+
+
+def check_source_crs(source, name, param=None):
+    """A one-line error when the feature ``source`` has no CRS, or a geographic CRS although its
+    coordinates are not degrees (a layer in metres whose file has no CRS, given EPSG:4326): the
+    library would read metres as degrees and fail far from the cause."""
+    what = f"The {name} layer" + (f" ({param})" if param else "")
+    fix = ("assign the CRS its coordinates are in (Layer Properties > Source > Assigned Coordinate Reference "
+           "System, or Processing's 'Assign projection'), e.g. the local UTM zone, and run again")
+    crs = source.sourceCrs()
+    if not crs.isValid():
+        raise QgsProcessingException(f"{what} has no CRS; {fix}.")
+    ext = source.sourceExtent()
+    if crs.isGeographic() and not ext.isNull() and not ext.isEmpty() and (
+            max(abs(ext.xMinimum()), abs(ext.xMaximum())) > 180.0 + 1e-6
+            or max(abs(ext.yMinimum()), abs(ext.yMaximum())) > 90.0 + 1e-6):
+        raise QgsProcessingException(
+            f"{what} is in {crs.authid() or crs.description()} (degrees) but its coordinates "
+            f"({ext.xMinimum():.0f}, {ext.yMinimum():.0f} to {ext.xMaximum():.0f}, {ext.yMaximum():.0f}) are not degrees "
+            f"(metres?); {fix}.")
 
 
 def _remove_gpkg(path):

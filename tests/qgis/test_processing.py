@@ -1052,3 +1052,122 @@ def test_verifying_detect_layers_in_degrees_warns_about_nothing_the_user_chose(
     assert "reprojecting" not in said and "pass it in that CRS" not in said, said
     assert read(str(tmp_path / "v.gpkg"), "crossings").crs.to_epsg() == 4326  # the crossings' own CRS
     assert res["N_CROSSINGS"] == 262 and 0.3 < res["N_VALID"] / 262 <= 1.0
+
+
+# --- input layers without a usable CRS ----------------------------------------------------------
+
+
+def test_a_crossing_layer_without_a_crs_is_named_with_the_fix(roads_gpkg, sample_osm, sample_ortho, tmp_path):
+    """A layer with no CRS (a shapefile without .prj, a memory layer without crs=) or with metres
+    under EPSG:4326 (QGIS's default for such a file) is refused with one line naming the layer,
+    before any work; it failed deep in the library ("utm_crs_for needs finite lon/lat",
+    "bbox (-180.0, 5412128.0, 180.0, 90.0) is not in degrees", or a GeoPackage write error
+    advising to "check the layer's column types")."""
+    import processing
+    from qgis.core import QgsProcessingException, QgsProject, QgsVectorFileWriter, QgsVectorLayer
+
+    out_gpkg, _ = roads_gpkg
+    utm = [([i], f"POINT({x} {y})") for i, (x, y) in enumerate([(453052.2, 5412385.9), (453100.0, 5412400.0)])]
+    no_crs = _memory_layer("Point", "", [("id", "integer")], utm)
+    assert not no_crs.crs().isValid()
+    in_degrees = _memory_layer("Point", "EPSG:4326", [("id", "integer")], utm)
+    shp = str(tmp_path / "no_prj.shp")
+    opts = QgsVectorFileWriter.SaveVectorOptions()
+    opts.driverName = "ESRI Shapefile"
+    QgsVectorFileWriter.writeAsVectorFormatV3(no_crs, shp, QgsProject.instance().transformContext(), opts)
+    assert QgsVectorLayer(shp, "shp", "ogr").featureCount() == 2
+    assert not QgsVectorLayer(shp, "shp", "ogr").crs().isValid()
+    blocks, roads = f"{out_gpkg}|layername=blocks", f"{out_gpkg}|layername=roads"
+    runs = {
+        "orientation": {"IMAGERY": sample_ortho},
+        "verify": {"BLOCKS": blocks, "ROADS": roads},
+        "verify (OSM)": {"OSM": sample_osm},
+    }
+    fix = "assign the CRS its coordinates are in"
+    for layer, problem in ((no_crs, "has no CRS"), (shp, "has no CRS"),
+                           (in_degrees, r"is in EPSG:4326 \(degrees\) but its coordinates \(453052, 5412386 to "
+                                        r"453100, 5412400\) are not degrees")):
+        for alg, params in runs.items():
+            out = tmp_path / f"{alg.split()[0]}.gpkg"
+            with pytest.raises(QgsProcessingException, match=rf"^The crossings layer \(INPUT\) {problem}.*{fix}"):
+                processing.run(f"zebra_crossings:{alg.split()[0]}", {"INPUT": layer, **params, "OUTPUT": str(out)})
+            assert not out.exists()
+    # the blocks layer too (a memory layer without crs= is given EPSG:4326 by QGIS)
+    blocks_no_crs = QgsVectorLayer("Polygon?field=block_id:integer", "b", "memory")
+    assert blocks_no_crs.dataProvider().addFeatures(list(QgsVectorLayer(blocks, "b", "ogr").getFeatures()))[0]
+    with pytest.raises(QgsProcessingException, match=rf"^The blocks layer \(BLOCKS\) is in EPSG:4326 \(degrees\).*{fix}"):
+        processing.run("zebra_crossings:verify", {"INPUT": f"{out_gpkg}|layername=osm_crossings",
+                                                  "BLOCKS": blocks_no_crs, "ROADS": roads,
+                                                  "OUTPUT": str(tmp_path / "v.gpkg")})
+    del no_crs, in_degrees, blocks_no_crs
+
+
+# --- orientation on an XYZ layer ----------------------------------------------------------------
+
+
+def _cut_xyz_tiles(tif, out_dir, zoom, centre, radius_m=20.0):
+    """Warp the GeoTIFF into the Web-Mercator tiles of ``zoom`` within ``radius_m`` of ``centre``
+    (lon, lat); PNG files ``out_dir/z/x/y.png``. Returns the number of tiles."""
+    import cv2
+    import mercantile
+    import numpy as np
+    import rasterio
+    import rasterio.warp
+    from affine import Affine
+    from rasterio.enums import Resampling
+
+    lon, lat = centre
+    d = radius_m / 111_320.0
+    n = 0
+    with rasterio.open(tif) as ds:
+        src = ds.read()
+        for t in mercantile.tiles(lon - 1.6 * d, lat - d, lon + 1.6 * d, lat + d, [zoom]):
+            b = mercantile.xy_bounds(t)
+            dst_t = Affine((b.right - b.left) / 256, 0, b.left, 0, -(b.top - b.bottom) / 256, b.top)
+            rgb = np.zeros((3, 256, 256), np.uint8)
+            rasterio.warp.reproject(src, rgb, src_transform=ds.transform, src_crs=ds.crs, dst_transform=dst_t,
+                                    dst_crs="EPSG:3857", resampling=Resampling.bilinear)
+            f = out_dir / str(t.z) / str(t.x) / f"{t.y}.png"
+            f.parent.mkdir(parents=True, exist_ok=True)
+            cv2.imwrite(str(f), np.dstack([rgb[2], rgb[1], rgb[0]]))
+            n += 1
+    return n
+
+
+def test_orientation_on_an_xyz_layer_uses_its_zmax_and_referer(qgis_app, crossing_tif, tmp_path, monkeypatch):
+    """An XYZ tile layer as IMAGERY brings its settings to *orientation* as to *detect*: its zmax
+    (the service here has zoom 20 only) and its referer (sent with every tile request). They were
+    dropped: the tiles were asked at zoom 19 (404) without a Referer, and no crossing was oriented."""
+    import processing
+    from conftest import ROOT
+    from pyproj import Transformer
+    from qgis.core import QgsRasterLayer
+
+    from benchmarks._crossing_patterns import angle_error
+
+    sys.path.insert(0, str(ROOT / "tests"))
+    from tileserver import TileServer
+
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))  # no tile cache shared with other runs
+    path, _spec, (cx, cy) = crossing_tif
+    lon, lat = Transformer.from_crs(32631, 4326, always_xy=True).transform(cx, cy)
+    points = _memory_layer("Point", "EPSG:4326", [("name", "string")], [(["a"], f"POINT({lon} {lat})")])
+    ref = processing.run("zebra_crossings:orientation",
+                         {"INPUT": points, "IMAGERY": path, "OUTPUT": str(tmp_path / "tif.gpkg")})
+    expected = read(ref["OUTPUT"].split("|")[0], "crossings").iloc[0]
+    assert expected.crossing_bearing_deg == expected.crossing_bearing_deg  # measured on the GeoTIFF
+    tiles = tmp_path / "tiles"
+    assert _cut_xyz_tiles(path, tiles, 20, (lon, lat)) >= 4
+    with TileServer(tiles) as srv:
+        url = srv.template.replace("{", "%7B").replace("}", "%7D")
+        layer = QgsRasterLayer(f"type=xyz&url={url}&zmax=20&zmin=0&referer=https://mapper.example/", "xyz", "wms")
+        assert layer.isValid()
+        res = processing.run("zebra_crossings:orientation",
+                             {"INPUT": points, "IMAGERY": layer, "OUTPUT": str(tmp_path / "xyz.gpkg")})
+        tile_requests = [(p, h) for _m, p, _t, h in srv.log if p.startswith("/tiles/")]
+    got = read(res["OUTPUT"].split("|")[0], "crossings").iloc[0]
+    assert tile_requests and all(p.startswith("/tiles/20/") for p, _h in tile_requests)
+    assert all(h.get("Referer") == "https://mapper.example/" for _p, h in tile_requests)
+    assert angle_error(got.crossing_bearing_deg, expected.crossing_bearing_deg) < 1.0
+    assert got.stripe_period_m == pytest.approx(expected.stripe_period_m, abs=0.05)
+    del points, layer

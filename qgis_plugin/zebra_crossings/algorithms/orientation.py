@@ -14,6 +14,7 @@ from ..qgis_io import (
     imagery_source,
     source_to_gdf,
     write_crossing_layer,
+    xyz_layer_options,
 )
 from .base import ZebraAlgorithm
 
@@ -52,7 +53,8 @@ class OrientationAlgorithm(ZebraAlgorithm):
         )
         self.add(
             QgsProcessingParameterRasterLayer("IMAGERY", self.tr("Orthophoto")),
-            "Georeferenced aerial image (GeoTIFF/COG) covering the crossings, about 10 cm/px.",
+            "Georeferenced aerial image (GeoTIFF/COG) covering the crossings, about 10 cm/px, or an XYZ "
+            "tile layer (its maximum zoom, 512-px tiles and referer are used, as in 'Detect zebra crossings').",
         )
         self.add(
             QgsProcessingParameterFeatureSource(
@@ -84,7 +86,8 @@ class OrientationAlgorithm(ZebraAlgorithm):
         from zebra_gis.export.gpkg import collect_run_info
         from zebra_gis.orientation import orient_crossings
 
-        imagery = imagery_from_layer(self.parameterAsRasterLayer(parameters, "IMAGERY", context), feedback)
+        imagery_layer = self.parameterAsRasterLayer(parameters, "IMAGERY", context)
+        imagery = imagery_from_layer(imagery_layer, feedback)
         # before any work; the layer goes into the GeoPackage beside its other layers
         output, path, layer = crossing_layer_output(
             self, parameters, context, [("the imagery", imagery)],
@@ -94,16 +97,18 @@ class OrientationAlgorithm(ZebraAlgorithm):
             context,
             feedback,
             name="crossings",
+            param="INPUT",
         )
         roads_source = self.parameterAsSource(parameters, "ROADS", context)
         roads = (
-            source_to_gdf(roads_source, context, feedback, name="roads")
+            source_to_gdf(roads_source, context, feedback, name="roads", param="ROADS")
             if roads_source is not None
             else None
         )
         method = METHODS[self.parameterAsEnum(parameters, "METHOD", context)]
 
-        with imagery_source(imagery) as source:
+        # an XYZ layer's own settings (zmax, 512-px tiles, its referer), as in detect
+        with imagery_source(imagery, **xyz_layer_options(imagery_layer)) as source:
             oriented = orient_crossings(
                 crossings, source, roads=roads, method=method, progress=progress
             )

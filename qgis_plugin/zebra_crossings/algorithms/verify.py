@@ -142,13 +142,14 @@ class VerifyCrossingsAlgorithm(ZebraAlgorithm):
             context,
             feedback,
             name="crossings",
+            param="INPUT",
         )
         blocks_source = self.parameterAsSource(parameters, "BLOCKS", context)
         roads_source = self.parameterAsSource(parameters, "ROADS", context)
 
         if blocks_source is not None and roads_source is not None:
-            blocks = source_to_gdf(blocks_source, context, feedback, name="blocks")
-            roads = source_to_gdf(roads_source, context, feedback, name="roads")
+            blocks = source_to_gdf(blocks_source, context, feedback, name="blocks", param="BLOCKS")
+            roads = source_to_gdf(roads_source, context, feedback, name="roads", param="ROADS")
             blocks = _metric(blocks, feedback)
             if roads.crs is not None and blocks.crs is not None and roads.crs != blocks.crs:
                 roads = roads.to_crs(blocks.crs)  # (the library would warn about a CRS the user did not choose)
