@@ -1171,3 +1171,26 @@ def test_orientation_on_an_xyz_layer_uses_its_zmax_and_referer(qgis_app, crossin
     assert angle_error(got.crossing_bearing_deg, expected.crossing_bearing_deg) < 1.0
     assert got.stripe_period_m == pytest.approx(expected.stripe_period_m, abs=0.05)
     del points, layer
+
+
+def test_verify_of_crossings_outside_the_osm_file_names_the_crossings(qgis_app, sample_osm, tmp_path):
+    """Without BBOX the road model is read around the crossings; crossings outside the OSM file
+    are said to be so, with the fix (it was the library's "bbox (1.99597, 47.99729, ...) lies
+    outside the data ...; choose a bbox inside it", of a bbox the user never gave)."""
+    import processing
+    from qgis.core import QgsProcessingException
+
+    far = _memory_layer("Point", "EPSG:4326", [("id", "integer")], [([1], "POINT(2.0 48.0)")])
+    out = tmp_path / "v.gpkg"
+    with pytest.raises(QgsProcessingException) as err:
+        processing.run("zebra_crossings:verify", {"INPUT": far, "OSM": sample_osm, "OUTPUT": str(out)})
+    assert str(err.value) == (
+        "the crossings (INPUT) and 300 m around them (1.99597,47.99729,2.00403,48.00271) lie outside the data "
+        "of paris_sample.osm.bz2 (which covers 2.35351,48.85766,2.36774,48.86731); give the OpenStreetMap file "
+        "of the crossings' area, or the City blocks and Roads layers (BLOCKS, ROADS)")
+    assert not out.exists()
+    # an area of interest the user gives keeps the library's message about it
+    with pytest.raises(QgsProcessingException, match=r"^bbox \(2\.0, 48\.0, 2\.01, 48\.01\) lies outside the data"):
+        processing.run("zebra_crossings:verify", {"INPUT": far, "OSM": sample_osm, "BBOX": "2.0,2.01,48.0,48.01 [EPSG:4326]",
+                                                  "OUTPUT": str(out)})
+    del far

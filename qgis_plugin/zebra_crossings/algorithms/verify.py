@@ -156,10 +156,17 @@ class VerifyCrossingsAlgorithm(ZebraAlgorithm):
             extent = None  # layers say nothing of where the data ends
             source = "layers"
         elif osm_path:
+            from zebra_gis.errors import EmptyAreaError
             from zebra_gis.roads import road_model_from_file
 
-            bbox = extent_bbox_wgs84(self, parameters, "BBOX", context) or _around(crossings)
-            model = road_model_from_file(osm_path, bbox=bbox, progress=progress)
+            given = extent_bbox_wgs84(self, parameters, "BBOX", context)
+            bbox = given or _around(crossings)
+            try:
+                model = road_model_from_file(osm_path, bbox=bbox, progress=progress)
+            except EmptyAreaError as exc:
+                if given is not None or bbox is None:
+                    raise
+                raise _no_streets_around_the_crossings(exc, osm_path, bbox) from None
             blocks, roads = model.blocks, model.roads
             extent = model.data_extent_polygon()  # the edge of the data (loc_rule data_edge)
             source = osm_path
@@ -211,6 +218,22 @@ def _metric(blocks, feedback):
         return blocks
     feedback.pushInfo(f"The blocks are in {blocks.crs.name}; verifying in {crs.name}.")
     return blocks.to_crs(crs)
+
+
+def _no_streets_around_the_crossings(exc, osm_path, bbox):
+    """The library's "bbox ... lies outside the data" / "no roads ... in the bbox" for the area the
+    plugin chose around the crossings (no BBOX given): said of the crossings, with the fix."""
+    import os
+
+    from zebra_gis.errors import EmptyAreaError
+
+    bounds = getattr(exc, "data_bounds", None)
+    covers = f" (which covers {','.join(f'{v:.5f}' for v in bounds)})" if bounds else ""
+    where = "lie outside the data of" if bounds else "have no streets within that distance in"
+    return EmptyAreaError(
+        f"the crossings (INPUT) and {OSM_MARGIN_M:g} m around them ({','.join(f'{v:.5f}' for v in bbox)}) "
+        f"{where} {os.path.basename(osm_path)}{covers}; give the OpenStreetMap file of the crossings' area, "
+        "or the City blocks and Roads layers (BLOCKS, ROADS)")
 
 
 def _around(crossings):
