@@ -50,7 +50,8 @@ class DetectCrossingsAlgorithm(ZebraAlgorithm):
         "<i>cls_valid</i>, <i>loc_valid</i>, <i>verified</i>, bearings, OSM match), "
         "<b>crossing_footprints</b>, <b>crossing_links</b> (block-to-block links), "
         "<b>intersections</b>, <b>blocks</b>, <b>roads</b>, <b>chips</b> and <b>osm_crossings</b>, "
-        "each loaded into the project with its QGIS style, plus a run_info table.<br><br>"
+        "all in WGS 84 (EPSG:4326) whatever the orthophoto's CRS, each loaded into the project with "
+        "its QGIS style, plus a run_info table.<br><br>"
         "The imagery should be about 10 cm/px (it is resampled to the model's resolution) and "
         "cover the OSM area of interest. OSM data © OpenStreetMap contributors (ODbL)."
     )
