@@ -4,6 +4,7 @@ from qgis.core import (
     QgsProcessing,
     QgsProcessingException,
     QgsProcessingOutputNumber,
+    QgsProcessingParameterEnum,
     QgsProcessingParameterExtent,
     QgsProcessingParameterFeatureSource,
     QgsProcessingParameterNumber,
@@ -18,6 +19,9 @@ from ..qgis_io import (
 )
 from .base import ZebraAlgorithm
 
+#: The library's ``rule`` values of the RULE choices.
+RULES = ("sides", "paper")
+
 #: Margin (m) around the crossings when reading only part of an OSM file (the detection's default).
 OSM_MARGIN_M = 300.0
 
@@ -28,7 +32,11 @@ class VerifyCrossingsAlgorithm(ZebraAlgorithm):
     HELP = (
         "Location-wise verification (the paper's Algorithm 1): a real crossing lies on the "
         "street, and within one road width of at least two distinct city blocks (the kerbs it "
-        "connects).<br><br>"
+        "connects). By default (Rule) a crossing with fewer blocks near is also accepted when one "
+        "block lies on both sides of the street (a dead end, a street leaving the data) or when the "
+        "walk across the street reaches a block on each side over carriageway only (a dual "
+        "carriageway, a large junction); <i>loc_rule</i> says which rule accepted it "
+        "(<i>two_blocks</i> is Algorithm 1).<br><br>"
         "Give either the OpenStreetMap file of the area (the road model is built from it, only "
         "around the crossings) or the <b>blocks</b> and <b>roads</b> layers of 'Extract "
         "intersections and city blocks'.<br>"
@@ -115,6 +123,20 @@ class VerifyCrossingsAlgorithm(ZebraAlgorithm):
             advanced=True,
         )
         self.add(
+            QgsProcessingParameterEnum(
+                "RULE",
+                self.tr("Rule"),
+                options=[self.tr("Two blocks, or one block on both sides, or across the carriageways"),
+                         self.tr("Two blocks only (the paper's Algorithm 1)")],
+                defaultValue=0,
+            ),
+            "Which crossings are location-valid: the library's default also accepts a crossing near one "
+            "block lying on both sides of the street, or whose walk across the street reaches a block on "
+            "each side over carriageway only (loc_rule both_sides, across_carriageways); the paper's "
+            "Algorithm 1 alone needs the blocks required (loc_rule two_blocks).",
+            advanced=True,
+        )
+        self.add(
             QgsProcessingParameterVectorDestination("OUTPUT", self.tr("Verified crossings")),
             "GeoPackage layer to write (named 'crossings' unless a layer name is given).",
         )
@@ -188,13 +210,15 @@ class VerifyCrossingsAlgorithm(ZebraAlgorithm):
             min_radius_m=self.parameterAsDouble(parameters, "MIN_RADIUS", context),
             min_blocks=self.parameterAsInt(parameters, "MIN_BLOCKS", context),
             extent=extent,
+            rule=RULES[self.parameterAsEnum(parameters, "RULE", context)],
             progress=progress,
         )
         if work is not crossings:
             verified = verified.to_crs(own_crs)
         n_valid = int(verified["loc_valid"].sum()) if len(verified) else 0
         feedback.pushInfo(f"{n_valid} of {len(verified)} crossings are location-valid")
-        run_info = collect_run_info(tool="qgis:zebra_crossings:verify", road_model=source)
+        run_info = collect_run_info(tool="qgis:zebra_crossings:verify", road_model=source,
+                                    rule=RULES[self.parameterAsEnum(parameters, "RULE", context)])
         from zebra_gis.export.gpkg import OSM_ATTRIBUTION
 
         uri = write_crossing_layer(
