@@ -245,19 +245,24 @@ def _metric(blocks, feedback):
 
 
 def _no_streets_around_the_crossings(exc, osm_path, bbox):
-    """The library's "bbox ... lies outside the data" / "no roads ... in the bbox" for the area the
-    plugin chose around the crossings (no BBOX given): said of the crossings, with the fix."""
+    """The library's "bbox ... lies outside the data" (or "holds no OSM data of") for the area the
+    plugin chose around the crossings (no BBOX given): said of the crossings, with the fix. Other
+    empty-area errors (no streets there, a file without nodes) keep the library's words, with the
+    area they are about."""
     import os
 
     from zebra_gis.errors import EmptyAreaError
 
+    area = f"the crossings (INPUT) and {OSM_MARGIN_M:g} m around them ({','.join(f'{v:.5f}' for v in bbox)})"
     bounds = getattr(exc, "data_bounds", None)
-    covers = f" (which covers {','.join(f'{v:.5f}' for v in bounds)})" if bounds else ""
-    where = "lie outside the data of" if bounds else "have no streets within that distance in"
+    if bounds is None:
+        return EmptyAreaError(f"reading {os.path.basename(osm_path)} for {area}: {exc}")
+    w, s, e, n = bbox
+    bw, bs, be, bn = bounds
+    where = "hold no OSM data of" if (w <= be and e >= bw and s <= bn and n >= bs) else "lie outside the data of"
     return EmptyAreaError(
-        f"the crossings (INPUT) and {OSM_MARGIN_M:g} m around them ({','.join(f'{v:.5f}' for v in bbox)}) "
-        f"{where} {os.path.basename(osm_path)}{covers}; give the OpenStreetMap file of the crossings' area, "
-        "or the City blocks and Roads layers (BLOCKS, ROADS)")
+        f"{area} {where} {os.path.basename(osm_path)} (which covers {','.join(f'{v:.5f}' for v in bounds)}); "
+        "give the OpenStreetMap file of the crossings' area, or the City blocks and Roads layers (BLOCKS, ROADS)")
 
 
 def _around(crossings):
