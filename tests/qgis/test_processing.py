@@ -1215,3 +1215,26 @@ def test_verify_rule_says_which_rule_accepted_and_can_keep_the_papers_alone(road
     assert set(alg1.loc[alg1.loc_valid, "loc_rule"]) == {"two_blocks"}
     assert (alg1.loc[alg1.loc_valid, "n_blocks_near"] >= 2).all()
     assert run_info(str(tmp_path / "paper.gpkg"))["rule"] == "paper"
+
+
+def test_verify_says_which_road_model_it_used_when_given_more(roads_gpkg, sample_osm, tmp_path, feedback_factory):
+    """An OSM file beside both layers, or one layer beside the OSM file, is not used: the log says
+    so (it was silently ignored: a mapper's edited blocks without roads were never verified against)."""
+    import processing
+
+    out_gpkg, _ = roads_gpkg
+    crossings = {"INPUT": f"{out_gpkg}|layername=osm_crossings"}
+    fb = feedback_factory()
+    both = processing.run("zebra_crossings:verify", {**crossings, "OSM": sample_osm, "BLOCKS": f"{out_gpkg}|layername=blocks",
+                                                     "ROADS": f"{out_gpkg}|layername=roads",
+                                                     "OUTPUT": str(tmp_path / "a.gpkg")}, feedback=fb)
+    assert both["N_VALID"] == 248
+    assert fb.warnings == ["Both the OpenStreetMap file (OSM) and the City blocks and Roads layers (BLOCKS, ROADS) "
+                           "were given: the layers are used, the OSM file is not read."]
+    assert not any(i.startswith("reading OSM") for i in fb.infos)
+    fb = feedback_factory()
+    processing.run("zebra_crossings:verify", {**crossings, "OSM": sample_osm, "BLOCKS": f"{out_gpkg}|layername=blocks",
+                                              "OUTPUT": str(tmp_path / "b.gpkg")}, feedback=fb)
+    assert fb.warnings == ["City blocks (BLOCKS) given without Roads (ROADS): not used; the road model is built from "
+                           "the OpenStreetMap file (OSM). Give both layers to verify against them."]
+    assert "reading OSM" in fb.infos

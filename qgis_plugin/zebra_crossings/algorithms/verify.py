@@ -170,6 +170,9 @@ class VerifyCrossingsAlgorithm(ZebraAlgorithm):
         roads_source = self.parameterAsSource(parameters, "ROADS", context)
 
         if blocks_source is not None and roads_source is not None:
+            if osm_path:
+                feedback.pushWarning("Both the OpenStreetMap file (OSM) and the City blocks and Roads layers "
+                                     "(BLOCKS, ROADS) were given: the layers are used, the OSM file is not read.")
             blocks = source_to_gdf(blocks_source, context, feedback, name="blocks", param="BLOCKS")
             roads = source_to_gdf(roads_source, context, feedback, name="roads", param="ROADS")
             blocks = _metric(blocks, feedback)
@@ -178,6 +181,11 @@ class VerifyCrossingsAlgorithm(ZebraAlgorithm):
             extent = None  # layers say nothing of where the data ends
             source = "layers"
         elif osm_path:
+            if blocks_source is not None or roads_source is not None:
+                given, missing = (("City blocks (BLOCKS)", "Roads (ROADS)") if blocks_source is not None
+                                  else ("Roads (ROADS)", "City blocks (BLOCKS)"))
+                feedback.pushWarning(f"{given} given without {missing}: not used; the road model is built from "
+                                     "the OpenStreetMap file (OSM). Give both layers to verify against them.")
             from zebra_gis.errors import EmptyAreaError
             from zebra_gis.roads import road_model_from_file
 
