@@ -209,15 +209,22 @@ def source_to_gdf(source, context, feedback=None, *, name="input", param=None):
     if writer.hasError() != QgsVectorFileWriter.NoError:
         raise QgsProcessingException(f"Could not copy the {name} layer: {writer.errorMessage()}")
     request = QgsFeatureRequest()
+    ids = []
     for feature in source.getFeatures(request):
         if feedback is not None and feedback.isCanceled():
             break
         writer.addFeature(feature)
+        ids.append(feature.id())
     del writer  # flushes and closes the file
     try:
         gdf = gpd.read_file(path, layer=name)
     finally:
         _remove_gpkg(path)
+    if len(gdf) == len(ids):
+        # the QGIS feature ids as the index: the library's messages ("crossings 13, 21 lie where the
+        # imagery has no pixel") then name the features the user sees, not their rank in the copy
+        # (an unnamed index is not written to the output)
+        gdf.index = ids
     if "zebra_fid" in gdf.columns:
         gdf = gdf.drop(columns=["zebra_fid"])
     if gdf.crs is None and source.sourceCrs().isValid():

@@ -1238,3 +1238,29 @@ def test_verify_says_which_road_model_it_used_when_given_more(roads_gpkg, sample
     assert fb.warnings == ["City blocks (BLOCKS) given without Roads (ROADS): not used; the road model is built from "
                            "the OpenStreetMap file (OSM). Give both layers to verify against them."]
     assert "reading OSM" in fb.infos
+
+
+def test_library_messages_name_the_features_by_their_qgis_ids(qgis_app, roads_gpkg, sample_ortho, tmp_path,
+                                                              feedback_factory):
+    """The library names crossings by their index: the QGIS feature ids (the fid of a GeoPackage
+    layer), not their rank among the selected features (it said "(5, 6)" for features 13 and 21)."""
+    import processing
+    from qgis.core import QgsProcessingFeatureSourceDefinition, QgsProject, QgsVectorLayer
+
+    out_gpkg, _ = roads_gpkg
+    layer = QgsVectorLayer(f"{out_gpkg}|layername=osm_crossings", "osm_crossings", "ogr")
+    QgsProject.instance().addMapLayer(layer)
+    try:
+        layer.selectByIds([1, 2, 3, 5, 8, 13, 21])
+        fb = feedback_factory()
+        res = processing.run("zebra_crossings:orientation", {
+            "INPUT": QgsProcessingFeatureSourceDefinition(layer.id(), True), "IMAGERY": sample_ortho,
+            "OUTPUT": str(tmp_path / "o.gpkg")}, feedback=fb)
+    finally:
+        QgsProject.instance().removeMapLayer(layer.id())
+    import geopandas as gpd
+
+    got = gpd.read_file(res["OUTPUT"].split("|")[0], layer="crossings", fid_as_index=True)
+    assert list(got.index) == [1, 2, 3, 5, 8, 13, 21]  # the output keeps the input's fids
+    assert list(got.index[got["crossing_bearing_deg"].isna()]) == [13, 21]
+    assert fb.warnings == ["2 of 7 crossings lie where the imagery has no pixel (13, 21): no orientation"]
