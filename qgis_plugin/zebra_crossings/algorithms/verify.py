@@ -126,13 +126,15 @@ class VerifyCrossingsAlgorithm(ZebraAlgorithm):
             QgsProcessingParameterEnum(
                 "RULE",
                 self.tr("Rule"),
-                options=[self.tr("Two blocks, or one block on both sides, or across the carriageways"),
+                options=[self.tr("Two blocks, or one block on both sides, or across the carriageways (or to the "
+                                 "edge of the OSM data)"),
                          self.tr("Two blocks only (the paper's Algorithm 1)")],
                 defaultValue=0,
             ),
             "Which crossings are location-valid: the library's default also accepts a crossing near one "
             "block lying on both sides of the street, or whose walk across the street reaches a block on "
-            "each side over carriageway only (loc_rule both_sides, across_carriageways); the paper's "
+            "each side over carriageway only (loc_rule both_sides, across_carriageways), or a block on one "
+            "side and the edge of the OSM file's data on the other (data_edge); the paper's "
             "Algorithm 1 alone needs the blocks required (loc_rule two_blocks).",
             advanced=True,
         )
