@@ -461,6 +461,13 @@ def test_verification_report_from_a_detection_geopackage(result, tmp_path):
     assert run["bearing_err_median_deg"] == pytest.approx(want["bearing_err_median_deg"])
     assert run["bearing_err_median_deg"] < 0.5
     assert f"as run (verified): P={want['precision']:.3f} R={want['recall']:.3f}" in cli.stdout
+    # zebra-gis demo scores its result as evaluate scores the written file (it scored at 30 %
+    # without the render extent: fewer truths, another recall than `evaluate` on its output)
+    from zebra_gis.demo import score_on_labels
+
+    demo = score_on_labels(result, LABELS)
+    assert (demo["n_truth"], demo["tp"], demo["n_pred"]) == (run["n_truth"], run["tp"], run["n_pred"]), (demo, run)
+    assert demo["recall"] == pytest.approx(run["recall"]) and demo["n_dont_care"] >= 21
     # against OSM crossings instead of labels (points): the report still runs
     r2 = evaluate_verification(gpkg, tmp_path / "report_osm")
     assert r2["truth"].startswith("OSM") and r2["n_truth"] > 0 and r2["json"].exists()

@@ -242,3 +242,19 @@ def test_osm_truth_is_what_the_chips_looked_at(tmp_path):
     assert (run["tp"], run["fp"], run["fn"]) == (9, 0, 11) and run["recall"] == pytest.approx(0.45)
     saved = json.loads(r["json"].read_text())
     assert saved["n_truth"] == 20 and saved["osm_not_imaged"] == 178
+
+
+def test_every_scorer_hides_the_same_truths_by_default():
+    """`zebra-gis evaluate --min-visible` (0.2), evaluate_verification, score_against_truth,
+    verification_sweep and the demo: one don't-care threshold (score_against_truth and the sweep
+    used 0.3, so the demo scored 94 of the sample's truths where `evaluate --detections` on its
+    output scored 101)."""
+    import inspect
+
+    from zebra_gis import cli
+    from zebra_gis.verification_report import evaluate_verification
+
+    opt = next(p for p in cli.evaluate_command.params if p.name == "min_visible")
+    defaults = {f.__name__: inspect.signature(f).parameters["min_visible"].default
+                for f in (score_against_truth, verification_sweep, evaluate_verification)}
+    assert defaults == dict.fromkeys(defaults, opt.default) and opt.default == pytest.approx(0.2), defaults

@@ -12,6 +12,7 @@ import logging
 import os
 import time
 from pathlib import Path
+from typing import Any
 
 import geopandas as gpd
 import pyogrio
@@ -21,7 +22,7 @@ from zebra_gis.progress import ProgressCallback
 
 log = logging.getLogger(__name__)
 
-__all__ = ["sample_paths", "run_demo"]
+__all__ = ["sample_paths", "run_demo", "score_on_labels"]
 
 
 def sample_dir() -> Path:
@@ -92,7 +93,6 @@ def run_demo(out: str | os.PathLike = "demo.gpkg", *, mode: str = "corridors",
     """
     from zebra_gis.export.atomic import check_output_path
     from zebra_gis.pipeline import detect_crossings, write_result
-    from zebra_gis.verification_report import score_against_truth
 
     t0 = time.perf_counter()
     p = sample_paths()
@@ -103,17 +103,15 @@ def run_demo(out: str | os.PathLike = "demo.gpkg", *, mode: str = "corridors",
                               ("the sample orthophoto", p["ortho"])])
     res = detect_crossings(osm=p["osm"], imagery=p["ortho"], mode=mode, progress=progress)
     write_result(res, out, overwrite=True)
-    truth = pyogrio.read_dataframe(p["labels"], layer="crossings")
-    truth = gpd.GeoDataFrame(truth, geometry="geometry", crs=truth.crs)
     c = res.layers["crossings"]
-    fp = res.layers["crossing_footprints"].merge(c[["crossing_id", "band_measured"]], on="crossing_id", how="left")
-    sc = score_against_truth(fp, truth, crs=res.crs)
+    sc = score_on_labels(res, p["labels"])
     dt = time.perf_counter() - t0
     lines = [
         f"zebra-gis demo ({mode}) on {p['osm'].name} + {p['ortho'].name}",
         f"  chips: {res.stats['chips']}  detections: {len(c)}  verified: {int(c['verified'].sum())}  "
         f"new vs OSM: {res.stats['new']}  block links: {res.stats['links']}",
-        f"  ground truth: {sc['n_truth']} crossings; verified detections: precision {sc['precision']:.3f}, "
+        f"  ground truth: {sc['n_truth']} crossings scored ({sc['n_dont_care']} showing under 20 % of their paint: "
+        f"don't care); verified detections: precision {sc['precision']:.3f}, "
         f"recall {sc['recall']:.3f}, F1 {sc['f1']:.3f}",
         f"  centre error median {sc['center_err_median_m']:.2f} m; bearing error median "
         f"{sc['bearing_err_median_deg']:.2f} deg, max {sc['bearing_err_max_deg']:.2f} deg",
@@ -123,3 +121,33 @@ def run_demo(out: str | os.PathLike = "demo.gpkg", *, mode: str = "corridors",
         f"  wrote {out} in {dt:.1f} s",
     ]
     return "\n".join(lines)
+
+
+def score_on_labels(res: Any, labels: str | os.PathLike[str]) -> dict[str, Any]:
+    """Score a pipeline result's verified footprints against a labels GeoPackage as
+    ``zebra-gis evaluate --detections OUT --truth LABELS`` scores the written output: the
+    labels' render extent (``scene`` layer) scales each truth's visible share, and truth showing
+    under 20 % of its paint is don't care (:func:`zebra_gis.verification_report.score_against_truth`).
+
+    Parameters
+    ----------
+    res : zebra_gis.pipeline.DetectionResult
+        The result of :func:`zebra_gis.pipeline.detect_crossings`.
+    labels : path
+        A ``zebra-gis synth --labels`` GeoPackage (layer ``crossings``).
+
+    Returns
+    -------
+    dict
+        The figures of :func:`~zebra_gis.verification_report.score_against_truth`, with the
+        largest bearing error apart for ``band_measured`` detections and the others.
+    """
+    from zebra_gis.verification_report import scene_extent, score_against_truth
+
+    truth = pyogrio.read_dataframe(labels, layer="crossings")
+    truth = gpd.GeoDataFrame(truth, geometry="geometry", crs=truth.crs)
+    c = res.layers["crossings"]
+    fp = res.layers["crossing_footprints"].merge(c[["crossing_id", "band_measured"]], on="crossing_id", how="left")
+    ext = scene_extent(labels)
+    extent = gpd.GeoSeries([ext], crs=truth.crs).to_crs(res.crs).iloc[0] if ext is not None else None
+    return score_against_truth(fp, truth, crs=res.crs, min_visible=0.2, extent=extent)

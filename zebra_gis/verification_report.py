@@ -214,7 +214,7 @@ def score_against_truth(
     verified_only: bool = True,
     iou_threshold: float = 0.3,
     center_tol_m: float = 1.5,
-    min_visible: float = 0.3,
+    min_visible: float = 0.2,
     extent=None,
 ) -> dict[str, float]:
     """Precision/recall/F1, centre and bearing errors of (verified) detections vs truth.
@@ -242,8 +242,10 @@ def score_against_truth(
         Matching rule of :func:`zebra_gis.evaluate.match_detections`: polygon IoU ≥
         ``iou_threshold`` or centres within ``center_tol_m`` metres, one to one.
     min_visible : float
-        Truth less visible than this is don't care. The default 0.3 is what ``zebra-gis demo``
-        reports with; ``zebra-gis evaluate --detections`` passes its ``--min-visible`` (0.2).
+        Truth less visible than this is don't care. 0.2 by default, as ``zebra-gis evaluate``
+        (``--min-visible``) and ``zebra-gis demo`` (until the thirty-seventh session 0.3 here and
+        in the demo, which scored 94 of the sample's truths where ``evaluate --detections`` on
+        its output scored 101).
     extent : shapely Polygon, optional
         The image extent in ``crs``: a truth footprint's visible fraction is scaled by the share
         of it inside (see :func:`inside_fraction`).
@@ -312,7 +314,7 @@ def verification_sweep(
     width_factors=(0.25, 0.5, 0.75, 1.0, 1.25, 1.5, 2.0, 3.0),
     iou_threshold: float = 0.3,
     center_tol_m: float = 1.5,
-    min_visible: float = 0.3,
+    min_visible: float = 0.2,
     extent=None,
     data_extent=None,
 ) -> pd.DataFrame:
