@@ -1033,14 +1033,25 @@ def test_evaluate_keeps_crossings_cut_by_the_image_border_unless_asked(tmp_path)
     """YOLO mode drops detections the classifier rejects, but not a crossing cut by the image
     border (as detect-image keeps it), unless --classify-border-cuts; through the CLI, on a rendered
     chip cut through a crossing (its visible part labelled)."""
+    import math
+
     import cv2
     from click.testing import CliRunner
     from test_models import border_cut_crop
 
     from zebra_gis.cli import main
+    from zebra_gis.detect import detect_image
 
-    crop, visible, _, _ = border_cut_crop()
+    crop, visible, chip, fp = border_cut_crop()
     h, w = crop.shape[:2]
+
+    def score_at(fc, x, y):
+        return min(fc["features"], key=lambda f: math.dist((f["properties"]["center_x"], f["properties"]["center_y"]),
+                                                           (x, y)))["properties"]["classifier_score"]
+
+    # a classifier threshold between the cut crossing's score and the whole one's (render-dependent)
+    thr = (score_at(detect_image(crop, gsd=0.1), visible.centroid.x, visible.centroid.y)
+           + score_at(detect_image(chip.image, gsd=0.1), fp.centroid.x, fp.centroid.y)) / 2.0
     (tmp_path / "img").mkdir()
     (tmp_path / "lab").mkdir()
     cv2.imwrite(str(tmp_path / "img" / "cut.png"), crop[..., ::-1])
@@ -1050,7 +1061,7 @@ def test_evaluate_keeps_crossings_cut_by_the_image_border_unless_asked(tmp_path)
     def summary(*extra):
         out = tmp_path / f"out{len(extra)}"
         res = CliRunner().invoke(main, ["evaluate", "--images", str(tmp_path / "img"), "--labels",
-                                        str(tmp_path / "lab"), "--gsd", "0.1", "--cls-threshold", "0.95",
+                                        str(tmp_path / "lab"), "--gsd", "0.1", "--cls-threshold", f"{thr:.4f}",
                                         "--out", str(out), *extra])
         assert res.exit_code == 0, res.output
         return json.loads((out / "metrics.json").read_text())["summary"]

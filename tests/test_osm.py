@@ -346,6 +346,33 @@ def test_a_bbox_keeps_every_member_way_of_a_relation_it_touches(tmp_path: Path) 
     assert [m[1] for m in d.relations[20][0]] == [10, 11]
 
 
+def test_a_bbox_does_not_complete_a_route_or_a_boundary(tmp_path: Path) -> None:
+    """A bus route and a boundary touching the box keep their members inside it only: completed,
+    they pulled the route's far streets in (a 300 m clip of the shared Monaco extract gave 235 road
+    segments reaching 1.5 km beyond it, 32 without). The multipolygon beside them stays whole."""
+    far = "".join(f'<node id="{100 + k}" lat="48.0" lon="{2.05 + 0.001 * k:.3f}"/>' for k in range(3))
+    p = _osm(tmp_path / "route.osm",
+             '<node id="1" lat="48.0" lon="2.0"/><node id="2" lat="48.0" lon="2.001"/>' + far
+             + '<node id="3" lat="48.0" lon="2.01"/><node id="4" lat="48.0" lon="2.011"/>'
+             '<way id="10"><nd ref="1"/><nd ref="2"/><tag k="highway" v="residential"/></way>'
+             '<way id="13"><nd ref="100"/><nd ref="101"/><nd ref="102"/><tag k="highway" v="primary"/></way>'
+             '<way id="11"><nd ref="3"/><nd ref="4"/></way>'
+             '<relation id="30"><member type="way" ref="10" role=""/><member type="way" ref="13" role=""/>'
+             '<tag k="type" v="route"/><tag k="route" v="bus"/></relation>'
+             '<relation id="31"><member type="way" ref="13" role="outer"/><member type="way" ref="10" role="outer"/>'
+             '<tag k="type" v="boundary"/><tag k="boundary" v="administrative"/></relation>'
+             '<relation id="20"><member type="way" ref="10" role="outer"/><member type="way" ref="11" role="outer"/>'
+             '<tag k="type" v="multipolygon"/></relation>')
+    d = osm.read_osm(p, bbox=(1.9995, 47.9995, 2.0015, 48.0005))
+    assert set(d.ways) == {10, 11}                      # the route's and the border's far way left out
+    assert not {100, 101, 102} & set(d.nodes)
+    assert [m[1] for m in d.relations[30][0]] == [10] and [m[1] for m in d.relations[31][0]] == [10]
+    out = tmp_path / "clip.osm"
+    osm.clip_osm_file(p, out, bbox=(1.9995, 47.9995, 2.0015, 48.0005))
+    text = out.read_text()
+    assert 'id="13"' not in text and 'id="11"' in text and 'id="30"' in text
+
+
 def test_service_values_exclude_only_service_roads() -> None:
     """``service=parking_aisle`` (or ``parking``, ``private``, ``emergency_access``) leaves a
     ``highway=service`` way out of the drive_service network, not a residential street that also

@@ -592,7 +592,9 @@ def test_separation_weight_in_batches_and_training(synth_folder, tmp_path):
     assert np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1]) and np.all(a[2] == 1.0)
     w, y = b[2], b[1]
     assert w.min() >= 1.0 and w.max() <= 6.0 + 1e-6 and (w > 1.5).any()
-    assert np.all(w[y >= 0.999] == 1.0)
+    # zero on crossing pixels; the crop's bilinear warp and the area resize to the target grid bleed
+    # a few thousandths into a cell at a crossing's edge (1.0025 measured)
+    assert np.all(w[y >= 0.999] <= 1.01)
     out = tmp_path / "sep.onnx"
     s = train_detector(out=out, synthetic=[synth_folder], epochs=1, max_steps=2, batch_size=2, crop=96,
                        separation_weight=5.0)

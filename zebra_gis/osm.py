@@ -990,6 +990,25 @@ def _check_bbox(bbox: BBox) -> None:
         raise EmptyAreaError(f"invalid bbox {bbox}: need W < E and S < N in degrees (order W,S,E,N)")
 
 
+def _completes_members(tags: dict[str, str]) -> bool:
+    """Whether a bbox clip keeps every member way of a relation with ``tags`` that touches the
+    box: a multipolygon only (an area needs its whole ring). Routes, boundaries, street and site
+    relations keep the members inside the box (completing them pulled a bus route's 1.5 km of
+    streets, or a national border, into a 300 m clip).
+
+    Parameters
+    ----------
+    tags : dict of str to str
+        The relation's tags.
+
+    Returns
+    -------
+    bool
+        True for ``type=multipolygon``.
+    """
+    return tags.get("type") == "multipolygon"
+
+
 def _clip(data: OsmData, bbox: BBox, p: Path) -> OsmData:
     _check_bbox(bbox)
     w, s, e, n = bbox
@@ -1021,13 +1040,17 @@ def _clip(data: OsmData, bbox: BBox, p: Path) -> OsmData:
         )
         err.data_bounds = (bw, bs, be, bn)  # for callers that phrase their own message
         raise err
-    # complete multipolygons etc.: keep member ways of relations touching the box
+    # relations touching the box are kept; only multipolygons are completed with their member ways
+    # (an area needs its whole ring); a route, a boundary or a street relation keeps the members
+    # in the box: completing them pulled whole bus routes and borders in, kilometres beyond it
     rel_keep = {}
     for rid, (members, tags) in data.relations.items():
         touches = any((t == "n" and ref in inside) or (t == "w" and ref in ways) for t, ref, _ in members)
         if touches:
             rel_keep[rid] = (members, tags)
-    for members, _ in rel_keep.values():
+    for members, tags in rel_keep.values():
+        if not _completes_members(tags):
+            continue
         for t, ref, _ in members:
             if t == "w" and ref in data.ways and ref not in ways:
                 ways[ref] = data.ways[ref]
@@ -1173,7 +1196,8 @@ def clip_osm_file(
     """Write the bbox clip of ``src`` as OSM XML (``dst`` ending ``.bz2``/``.gz`` is compressed).
 
     Keeps every node inside ``bbox``, every way touching it with all its nodes present in the
-    source, and relations with a kept member (complete ways). With ``repair=False`` way node lists
+    source, and relations with a kept member (multipolygons with all their member ways, see
+    :func:`_completes_members`). With ``repair=False`` way node lists
     are kept as in the source, so references to nodes absent from the *source* stay (useful for
     test fixtures of clipped data); with ``repair=True`` they are removed.
 
@@ -1217,7 +1241,9 @@ def clip_osm_file(
             for rid, (members, tags) in relations.items()
             if any((t == "n" and ref in inside) or (t == "w" and ref in kept_ways) for t, ref, _ in members)
         }
-        for members, _ in rels.values():
+        for members, tags in rels.values():
+            if not _completes_members(tags):  # (as read_osm's clip: multipolygons only)
+                continue
             for t, ref, _ in members:
                 if t == "w" and ref in ways:
                     kept_ways.setdefault(ref, ways[ref])
