@@ -103,6 +103,20 @@ def test_node_bearing_from_the_road_at_the_node_not_end_to_end():
     assert osm3.bearing_deg.iloc[0] == pytest.approx(89.49, abs=0.01)
 
 
+def test_a_way_without_its_own_bearing_takes_the_roads_at_its_centre():
+    # a closed footway=crossing way (a ring round a traffic island) has no end-to-end bearing
+    # (NaN, as does a layer without bearing_deg): it takes the road's, at its centroid. The road
+    # bearing at the node (thirty-seventh session) fed its LineString to the chord along the road:
+    # GEOSException 'third argument of GEOSProject_r must be Point'
+    ring = LineString([(X0 - 3, Y0 - 3), (X0 + 3, Y0 - 3), (X0 + 3, Y0 + 3), (X0 - 3, Y0 + 3), (X0 - 3, Y0 - 3)])
+    osm = gpd.GeoDataFrame({"osm_id": [7], "osm_type": ["way"], "bearing_deg": [np.nan]}, geometry=[ring], crs=CRS)
+    roads = gpd.GeoDataFrame({"bearing_deg": [80.0]}, geometry=[LineString([(X0 - 100, Y0), (X0 + 100, Y0)])],
+                             crs=CRS)
+    det, osm2 = conflate_with_osm(_det([(X0, Y0 + 1)], [0.0]), osm, roads=roads)
+    assert osm2.bearing_deg.iloc[0] == pytest.approx(179.487, abs=0.01)  # square to the grid-east road
+    assert det.osm_status.iloc[0] == "mapped" and det.osm_match_id.iloc[0] == 7
+
+
 def test_undirected_diff():
     assert undirected_diff_deg(179.0, 1.0) == pytest.approx(2.0)
     assert undirected_diff_deg(0.0, 90.0) == pytest.approx(90.0)

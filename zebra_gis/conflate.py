@@ -60,6 +60,9 @@ def _osm_bearings(osm: gpd.GeoDataFrame, roads: gpd.GeoDataFrame | None, *, max_
     if roads is not None and len(roads) and missing.any():
         geoms = osm.geometry.to_numpy()[missing]
         in_idx, tree_idx = roads.sindex.nearest(geoms, return_all=False, max_distance=max_road_m)
+        # where along the road: a node itself; a way without a bearing of its own (a closed or
+        # zero-length way, a layer without bearing_deg) by its centroid (the chord needs a point)
+        geoms = shapely.centroid(geoms)
         edge_b = (column_values(roads, "bearing_deg", "the roads") if "bearing_deg" in roads.columns
                   else np.full(len(roads), np.nan))
         lines = roads.geometry.to_numpy()
