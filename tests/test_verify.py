@@ -269,9 +269,17 @@ def test_street_along_the_edge_of_the_data_passes_with_the_extent():
     # the edge 10 m beyond the centre line: 5 m of land in the data, neither road nor block
     wide = shapely.box(X0 - 200, Y0 - 100, X0 + 160, Y0 + 100)
     assert not verify_location(east, blocks=blocks, roads=roads, extent=wide).iloc[0].loc_valid
-    # a crossing beyond the data (the edge 1 m west of it) is not at its edge
-    short = shapely.box(X0 - 200, Y0 - 100, X0 + 149, Y0 + 100)
+    # a crossing beyond the data (the edge 2 m west of it, beyond DATA_EDGE_TOLERANCE_M) is not at its edge
+    short = shapely.box(X0 - 200, Y0 - 100, X0 + 148, Y0 + 100)
     assert not verify_location(east, blocks=blocks, roads=roads, extent=short).iloc[0].loc_valid
+    # the edge on the street's centre line (a street on the bounds of the street nodes): its
+    # crossings lie on both sides of it and pass alike (on it or 0.1 / 0.5 m beyond: rejected
+    # before the tolerance, 0.1 m inside accepted), not 1.5 m beyond
+    on_line = shapely.box(X0 - 200, Y0 - 100, X0 + 150, Y0 + 100)
+    dx = [-0.1, 0.0, 0.1, 0.5, 1.5]
+    at = verify_location(_pts([(X0 + 150 + d, Y0 + 50) for d in dx], [90.0] * len(dx)), blocks=blocks,
+                         roads=roads, extent=on_line)
+    assert list(at.loc_rule) == ["data_edge"] * 4 + [""] and list(at.block_b[:4]) == [1] * 4
     # the data leaving on both sides before any block: nothing says it is a street crossing
     strip = shapely.box(X0 + 149, Y0 - 100, X0 + 151, Y0 + 100)
     assert not verify_location(east, blocks=blocks, roads=roads, extent=strip).iloc[0].loc_valid

@@ -181,7 +181,9 @@ def verify_location(
         Polygon, in the blocks' CRS, of the area the street data covers
         (:meth:`zebra_gis.roads.RoadModel.data_extent_polygon`, the one the blocks are closed by).
         With it the walk across the street may end at its boundary on one side (``loc_rule =
-        "data_edge"``); None (default): the check knows no edge of the data. Used with
+        "data_edge"``), the boundary taken :data:`DATA_EDGE_TOLERANCE_M` (1 m) out (a street on
+        the bounds of the data has its centre line on that boundary, and its crossings lie on
+        both sides of it); None (default): the check knows no edge of the data. Used with
         ``rule="sides"`` only.
     progress : callable, optional
         ``progress(done, total, message) -> bool`` after each crossing; ``False`` cancels
@@ -335,7 +337,8 @@ def verify_location(
 
 
 def _checked_extent(extent: shapely.Geometry | None, blocks: gpd.GeoDataFrame) -> shapely.Geometry | None:
-    """``extent`` checked (a shapely polygon within 1 km of the blocks), or None for none / empty."""
+    """``extent`` checked (a shapely polygon within 1 km of the blocks) and grown by
+    :data:`DATA_EDGE_TOLERANCE_M`, or None for none / empty."""
     if extent is None:
         return None
     if not isinstance(extent, shapely.Geometry) or shapely.get_type_id(extent) not in (3, 6):
@@ -347,8 +350,11 @@ def _checked_extent(extent: shapely.Geometry | None, blocks: gpd.GeoDataFrame) -
     if len(blocks) and not extent.intersects(shapely.box(*blocks.total_bounds).buffer(1000.0)):
         raise CRSError("the extent does not overlap the blocks; give it in the blocks' CRS "
                        f"({blocks.crs.name}), not in degrees")
-    shapely.prepare(extent)
-    return extent
+    # grown by DATA_EDGE_TOLERANCE_M: the extent's edge runs along the centre line of a street on
+    # the bounds of the data, and a crossing on it lies on either side
+    grown = extent.buffer(DATA_EDGE_TOLERANCE_M)
+    shapely.prepare(grown)
+    return grown
 
 
 def _both_sides(p: Point, road, width: float, radius: float, blocks: gpd.GeoDataFrame, block_geoms: np.ndarray,
@@ -402,6 +408,11 @@ WALK_MAX_M = 40.0
 WALK_OFF_ROAD_M = 1.0
 #: Slack (m) added to half of each road's width for the carriageway the walk may cross.
 WALK_KERB_SLACK_M = 1.0
+#: How far (m) beyond the street data's extent a crossing's centre may lie and still be at its
+#: edge (``data_edge``): the extent is the bounds of the street nodes, so its edge runs along the
+#: centre line of a street on the bounds, and the crossings on that street lie on both sides of it
+#: (one 0.1 m outside was rejected, one 0.1 m inside accepted).
+DATA_EDGE_TOLERANCE_M = 1.0
 
 
 def _walk_reaches_blocks(p: Point, direction: tuple[float, float], roads_m: gpd.GeoDataFrame, widths: np.ndarray,
@@ -412,7 +423,8 @@ def _walk_reaches_blocks(p: Point, direction: tuple[float, float], roads_m: gpd.
     only (at most :data:`WALK_OFF_ROAD_M` off the roads' carriageways, each ``width / 2 +
     WALK_KERB_SLACK_M`` wide, before the block).
 
-    With ``extent`` (containing ``p``), a side whose walk leaves it before any block, over
+    With ``extent`` (containing ``p``; :func:`verify_location` gives the data's extent grown by
+    :data:`DATA_EDGE_TOLERANCE_M`), a side whose walk leaves it before any block, over
     carriageway only, counts as reached beyond the data: ``-1``. One side at least must reach a
     block."""
     ux, uy = direction
