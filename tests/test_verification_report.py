@@ -252,9 +252,12 @@ def test_every_scorer_hides_the_same_truths_by_default():
     import inspect
 
     from zebra_gis import cli
+    from zebra_gis.demo import score_on_labels
+    from zebra_gis.evaluate import evaluate_scene, evaluate_yolo_folder
     from zebra_gis.verification_report import evaluate_verification
 
     opt = next(p for p in cli.evaluate_command.params if p.name == "min_visible")
     defaults = {f.__name__: inspect.signature(f).parameters["min_visible"].default
-                for f in (score_against_truth, verification_sweep, evaluate_verification)}
+                for f in (score_against_truth, verification_sweep, evaluate_verification, score_on_labels,
+                          evaluate_scene, evaluate_yolo_folder)}
     assert defaults == dict.fromkeys(defaults, opt.default) and opt.default == pytest.approx(0.2), defaults

@@ -123,7 +123,7 @@ def run_demo(out: str | os.PathLike = "demo.gpkg", *, mode: str = "corridors",
     return "\n".join(lines)
 
 
-def score_on_labels(res: Any, labels: str | os.PathLike[str]) -> dict[str, Any]:
+def score_on_labels(res: Any, labels: str | os.PathLike[str], *, min_visible: float = 0.2) -> dict[str, Any]:
     """Score a pipeline result's verified footprints against a labels GeoPackage as
     ``zebra-gis evaluate --detections OUT --truth LABELS`` scores the written output: the
     labels' render extent (``scene`` layer) scales each truth's visible share, and truth showing
@@ -135,6 +135,9 @@ def score_on_labels(res: Any, labels: str | os.PathLike[str]) -> dict[str, Any]:
         The result of :func:`zebra_gis.pipeline.detect_crossings`.
     labels : path
         A ``zebra-gis synth --labels`` GeoPackage (layer ``crossings``).
+    min_visible : float, keyword-only
+        Truth showing less of its paint is don't care: 0.2, as ``zebra-gis evaluate
+        --min-visible``.
 
     Returns
     -------
@@ -150,4 +153,4 @@ def score_on_labels(res: Any, labels: str | os.PathLike[str]) -> dict[str, Any]:
     fp = res.layers["crossing_footprints"].merge(c[["crossing_id", "band_measured"]], on="crossing_id", how="left")
     ext = scene_extent(labels)
     extent = gpd.GeoSeries([ext], crs=truth.crs).to_crs(res.crs).iloc[0] if ext is not None else None
-    return score_against_truth(fp, truth, crs=res.crs, min_visible=0.2, extent=extent)
+    return score_against_truth(fp, truth, crs=res.crs, min_visible=float(min_visible), extent=extent)
