@@ -72,6 +72,22 @@ def test_pixel_world_round_trip(t, pts):
     assert math.isclose(float(y[0]), ya, rel_tol=0, abs_tol=1e-6 * max(1.0, abs(ya)))
 
 
+def test_the_declared_affine_floor_applies_transforms_with_matmul():
+    """The package applies transforms with ``@`` (affine 3; ``*`` is deprecated there), which
+    affine 2.4.0 lacks ("unsupported operand type(s) for @: 'Affine' and 'tuple'"; ground_pixel_size
+    then returned NaN quietly): the dependency must not admit it (it said affine>=2.4, which a
+    system affine 2.4 satisfies in the --system-site-packages venv of docs/qgis.md)."""
+    import tomllib
+    from pathlib import Path
+
+    from packaging.requirements import Requirement
+
+    meta = tomllib.loads((Path(__file__).resolve().parents[1] / "pyproject.toml").read_text(encoding="utf-8"))
+    (req,) = [r for r in map(Requirement, meta["project"]["dependencies"]) if r.name == "affine"]
+    assert not req.specifier.contains("2.4.0") and req.specifier.contains("3.0.1"), str(req)
+    assert Affine.translation(1.0, 2.0) @ (3.0, 4.0) == (4.0, 6.0)  # the installed one has it
+
+
 def test_pixel_lonlat_exact_round_trip():
     crs = geo.utm_crs_for(*PARIS)
     cx, cy = geo.transformer(4326, crs).transform(*PARIS)
