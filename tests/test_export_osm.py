@@ -372,7 +372,7 @@ def test_placeholder_versions_are_refused_like_none(tmp_path):
         w = read_road_ways(p)
         assert w.ways[10][2] == 0
         cr = gpd.GeoDataFrame({"score": [0.9]}, geometry=[Point(2.3503, 48.86003)], crs=4326)
-        with pytest.raises(OSMError, match="placeholder version 1 of 1970-01-01"):
+        with pytest.raises(OSMError, match="placeholder version 1 stamped before OSM began, 2004-08-09"):
             osm_review_xml(cr, w)
     # a real first version, stamped after OSM began, is the object's version
     p.write_text(OSM.replace(' version="7"', ' version="1" timestamp="2004-08-09T00:00:01Z"'))

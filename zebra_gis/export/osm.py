@@ -110,8 +110,8 @@ def read_road_ways(path: str | os.PathLike[str]) -> OsmWays:
 
     Ways of a clipped extract that reference absent nodes cannot be modified safely and are left
     out (a crossing near one goes to the nearest complete way). A version 1 stamped before OSM
-    began (1970-01-01, at any second of it) is read as no version (a placeholder, not the
-    object's history).
+    began (2004-08-09; tools write 1970-01-01, at any second of it) is read as no version (a
+    placeholder, not the object's history).
 
     Parameters
     ----------
@@ -391,7 +391,8 @@ def osm_review_xml(
         # JOSM refuses an existing object without its version, and a made-up one conflicts on upload
         raise OSMError(
             f"{ways.name or 'the OSM file'} carries no object versions ({unversioned[0]} has none, or the "
-            "placeholder version 1 of 1970-01-01), which a review file must repeat for the objects it "
+            "placeholder version 1 stamped before OSM began, 2004-08-09), which a review file must repeat for "
+            "the objects it "
             "modifies; pass an extract with metadata (osmium keeps it, Overpass gives it with 'out meta;', "
             "JOSM saves it) as --osm"
         )
