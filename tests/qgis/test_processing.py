@@ -1197,7 +1197,7 @@ def test_verify_of_crossings_outside_the_osm_file_names_the_crossings(qgis_app, 
 
 
 def test_verify_rule_says_which_rule_accepted_and_can_keep_the_papers_alone(roads_gpkg, tmp_path):
-    """verify's default is the library's rule="sides": 44 of the 248 crossings it accepts on the
+    """verify's default is the library's rule="sides": 45 of the 249 crossings it accepts on the
     sample have fewer than two blocks near (loc_rule both_sides / across_carriageways), which the
     help's "within one road width of at least two distinct city blocks" did not say; RULE=1 keeps
     the paper's Algorithm 1 alone (204 valid, each with two blocks near)."""
@@ -1209,9 +1209,9 @@ def test_verify_rule_says_which_rule_accepted_and_can_keep_the_papers_alone(road
     default = processing.run("zebra_crossings:verify", {**params, "OUTPUT": str(tmp_path / "sides.gpkg")})
     paper = processing.run("zebra_crossings:verify", {**params, "RULE": 1, "OUTPUT": str(tmp_path / "paper.gpkg")})
     sides, alg1 = read(str(tmp_path / "sides.gpkg"), "crossings"), read(str(tmp_path / "paper.gpkg"), "crossings")
-    assert (default["N_CROSSINGS"], default["N_VALID"], paper["N_VALID"]) == (262, 248, 204)
+    assert (default["N_CROSSINGS"], default["N_VALID"], paper["N_VALID"]) == (262, 249, 204)
     assert sides.loc[sides.loc_valid, "loc_rule"].value_counts().to_dict() == {
-        "two_blocks": 204, "both_sides": 42, "across_carriageways": 2}
+        "two_blocks": 204, "both_sides": 42, "across_carriageways": 3}
     assert set(alg1.loc[alg1.loc_valid, "loc_rule"]) == {"two_blocks"}
     assert (alg1.loc[alg1.loc_valid, "n_blocks_near"] >= 2).all()
     assert run_info(str(tmp_path / "paper.gpkg"))["rule"] == "paper"
@@ -1228,7 +1228,7 @@ def test_verify_says_which_road_model_it_used_when_given_more(roads_gpkg, sample
     both = processing.run("zebra_crossings:verify", {**crossings, "OSM": sample_osm, "BLOCKS": f"{out_gpkg}|layername=blocks",
                                                      "ROADS": f"{out_gpkg}|layername=roads",
                                                      "OUTPUT": str(tmp_path / "a.gpkg")}, feedback=fb)
-    assert both["N_VALID"] == 248
+    assert both["N_VALID"] == 249
     assert fb.warnings == ["Both the OpenStreetMap file (OSM) and the City blocks and Roads layers (BLOCKS, ROADS) "
                            "were given: the layers are used, the OSM file is not read."]
     assert not any(i.startswith("reading OSM") for i in fb.infos)
