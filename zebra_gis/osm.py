@@ -990,23 +990,37 @@ def _check_bbox(bbox: BBox) -> None:
         raise EmptyAreaError(f"invalid bbox {bbox}: need W < E and S < N in degrees (order W,S,E,N)")
 
 
-def _completes_members(tags: dict[str, str]) -> bool:
-    """Whether a bbox clip keeps every member way of a relation with ``tags`` that touches the
-    box: a multipolygon only (an area needs its whole ring). Routes, boundaries, street and site
-    relations keep the members inside the box (completing them pulled a bus route's 1.5 km of
-    streets, or a national border, into a 300 m clip).
+def _relations_touching(relations: dict, inside: set[int], kept_ways: dict, source_ways: dict) -> dict:
+    """The relations of a bbox clip: those with a member node in the box (``inside``) or a member
+    way kept. A multipolygon's other member ways are added to ``kept_ways`` (in place) from
+    ``source_ways``, since an area needs its whole ring; a route, a boundary, a street or site
+    relation keeps the members inside the box only (completing them pulled a bus route's 1.5 km
+    of streets, or a national border, into a 300 m clip).
 
     Parameters
     ----------
-    tags : dict of str to str
-        The relation's tags.
+    relations : dict
+        ``{id: (members, tags)}``, members ``(type, ref, role)``.
+    inside : set of int
+        The node ids inside the box.
+    kept_ways : dict
+        ``{id: (refs, tags)}`` of the ways kept so far; multipolygon members are added to it.
+    source_ways : dict
+        Every way of the data, to complete the multipolygons from.
 
     Returns
     -------
-    bool
-        True for ``type=multipolygon``.
+    dict
+        The relations kept, ``{id: (members, tags)}`` with their members as in ``relations``.
     """
-    return tags.get("type") == "multipolygon"
+    keep = {rid: (members, tags) for rid, (members, tags) in relations.items()
+            if any((t == "n" and ref in inside) or (t == "w" and ref in kept_ways) for t, ref, _ in members)}
+    for members, tags in keep.values():
+        if tags.get("type") == "multipolygon":
+            for t, ref, _ in members:
+                if t == "w" and ref in source_ways:
+                    kept_ways.setdefault(ref, source_ways[ref])
+    return keep
 
 
 def _clip(data: OsmData, bbox: BBox, p: Path) -> OsmData:
@@ -1040,20 +1054,7 @@ def _clip(data: OsmData, bbox: BBox, p: Path) -> OsmData:
         )
         err.data_bounds = (bw, bs, be, bn)  # for callers that phrase their own message
         raise err
-    # relations touching the box are kept; only multipolygons are completed with their member ways
-    # (an area needs its whole ring); a route, a boundary or a street relation keeps the members
-    # in the box: completing them pulled whole bus routes and borders in, kilometres beyond it
-    rel_keep = {}
-    for rid, (members, tags) in data.relations.items():
-        touches = any((t == "n" and ref in inside) or (t == "w" and ref in ways) for t, ref, _ in members)
-        if touches:
-            rel_keep[rid] = (members, tags)
-    for members, tags in rel_keep.values():
-        if not _completes_members(tags):
-            continue
-        for t, ref, _ in members:
-            if t == "w" and ref in data.ways and ref not in ways:
-                ways[ref] = data.ways[ref]
+    rel_keep = _relations_touching(data.relations, inside, ways, data.ways)  # (multipolygons completed)
     used = set(inside)
     for refs, _ in ways.values():
         used.update(refs)
@@ -1197,7 +1198,7 @@ def clip_osm_file(
 
     Keeps every node inside ``bbox``, every way touching it with all its nodes present in the
     source, and relations with a kept member (multipolygons with all their member ways, see
-    :func:`_completes_members`). With ``repair=False`` way node lists
+    :func:`_relations_touching`). With ``repair=False`` way node lists
     are kept as in the source, so references to nodes absent from the *source* stay (useful for
     test fixtures of clipped data); with ``repair=True`` they are removed.
 
@@ -1236,17 +1237,7 @@ def clip_osm_file(
         data = read_osm(p, bbox=bbox)
     else:
         kept_ways = {wid: v for wid, v in ways.items() if any(r in inside for r in v[0])}
-        rels = {
-            rid: (members, tags)
-            for rid, (members, tags) in relations.items()
-            if any((t == "n" and ref in inside) or (t == "w" and ref in kept_ways) for t, ref, _ in members)
-        }
-        for members, tags in rels.values():
-            if not _completes_members(tags):  # (as read_osm's clip: multipolygons only)
-                continue
-            for t, ref, _ in members:
-                if t == "w" and ref in ways:
-                    kept_ways.setdefault(ref, ways[ref])
+        rels = _relations_touching(relations, inside, kept_ways, ways)  # as read_osm's clip
         used = set(inside)
         for refs, _ in kept_ways.values():
             used.update(r for r in refs if r in nodes)
