@@ -442,17 +442,11 @@ def _walk_reaches_blocks(p: Point, direction: tuple[float, float], roads_m: gpd.
         ray = LineString([(p.x, p.y), (p.x + sign * ux * WALK_MAX_M, p.y + sign * uy * WALK_MAX_M)])
         first, first_id = math.inf, -1
         for g, bid in zip(geoms, ids, strict=True):
-            hit = ray.intersection(g)
-            if not hit.is_empty:
-                d = min(ray.project(Point(c)) for c in shapely.get_coordinates(hit))
-                if d < first:
-                    first, first_id = d, int(bid)
-        if exits is not None:
-            out = ray.intersection(exits)
-            if not out.is_empty:
-                d_out = min(ray.project(Point(c)) for c in shapely.get_coordinates(out))
-                if d_out < first:
-                    first, first_id = d_out, -1   # the walk leaves the data before any block
+            d = _first_along(ray, g)
+            if d < first:
+                first, first_id = d, int(bid)
+        if exits is not None and (d_out := _first_along(ray, exits)) < first:
+            first, first_id = d_out, -1   # the walk leaves the data before any block
         if not math.isfinite(first) or first <= 0.0:
             return None  # no block that way, or the centre is inside a block: not on a street
         walk = LineString([(p.x, p.y), (p.x + sign * ux * first, p.y + sign * uy * first)])
@@ -462,6 +456,14 @@ def _walk_reaches_blocks(p: Point, direction: tuple[float, float], roads_m: gpd.
     if reached == [-1, -1]:
         return None  # no block on either side: nothing in the data says this is a street crossing
     return reached[0], reached[1]
+
+
+def _first_along(ray: LineString, geom: shapely.Geometry) -> float:
+    """Distance along ``ray`` from its start to where it first meets ``geom``; inf when it does not."""
+    hit = ray.intersection(geom)
+    if hit.is_empty:
+        return math.inf
+    return min(ray.project(Point(c)) for c in shapely.get_coordinates(hit))
 
 
 def _pick_sides(
