@@ -170,6 +170,7 @@ class VerifyCrossingsAlgorithm(ZebraAlgorithm):
         )
         blocks_source = self.parameterAsSource(parameters, "BLOCKS", context)
         roads_source = self.parameterAsSource(parameters, "ROADS", context)
+        rule = RULES[self.parameterAsEnum(parameters, "RULE", context)]
 
         if blocks_source is not None and roads_source is not None:
             if osm_path:
@@ -220,7 +221,7 @@ class VerifyCrossingsAlgorithm(ZebraAlgorithm):
             min_radius_m=self.parameterAsDouble(parameters, "MIN_RADIUS", context),
             min_blocks=self.parameterAsInt(parameters, "MIN_BLOCKS", context),
             extent=extent,
-            rule=RULES[self.parameterAsEnum(parameters, "RULE", context)],
+            rule=rule,
             progress=progress,
         )
         if work is not crossings:
@@ -228,7 +229,7 @@ class VerifyCrossingsAlgorithm(ZebraAlgorithm):
         n_valid = int(verified["loc_valid"].sum()) if len(verified) else 0
         feedback.pushInfo(f"{n_valid} of {len(verified)} crossings are location-valid")
         run_info = collect_run_info(tool="qgis:zebra_crossings:verify", road_model=source,
-                                    rule=RULES[self.parameterAsEnum(parameters, "RULE", context)])
+                                    rule=rule)
         from zebra_gis.export.gpkg import OSM_ATTRIBUTION
 
         uri = write_crossing_layer(
