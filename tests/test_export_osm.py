@@ -66,9 +66,13 @@ def test_crossing_inserted_into_way(osm_file):
     )
     xml, stats = osm_review_xml(cr, read_road_ways(osm_file))
     assert stats == {"crossings": 1, "nodes_new": 1, "nodes_tagged": 0, "nodes_marked": 0, "nodes_flagged": 0,
-                     "duplicates": 0, "skipped_far": 0, "ways_modified": 1, "carriageways": 0}
+                     "duplicates": 0, "skipped_far": 0, "ways_modified": 1, "carriageways": 0,
+                     "skipped_mapped": 0, "skipped_motorway": 0}
     root = ET.fromstring(xml)
-    assert root.get("upload") == "never"
+    # "false" (JOSM asks before an upload), not "never": JOSM gives a merged layer's stricter policy
+    # to the layer it is merged into, so "never" blocked the upload of the downloaded data the
+    # review steps merge it onto
+    assert root.get("upload") == "false"
     new = [n for n in root.iter("node") if int(n.get("id")) < 0]
     assert len(new) == 1
     node = new[0]
@@ -147,7 +151,8 @@ def test_existing_nodes_keep_their_tags(tmp_path):
                           geometry=[Point(2.35, 48.86), Point(2.351, 48.86), Point(2.352, 48.86), Point(2.353, 48.86)],
                           crs=4326)
     xml, stats = osm_review_xml(cr, read_road_ways(osm))
-    assert stats["nodes_tagged"] == 2 and stats["nodes_new"] == 2
+    # (node 4 is a crossing already: mapped, given its markings, not counted as made a crossing)
+    assert (stats["nodes_tagged"], stats["nodes_new"], stats["skipped_mapped"], stats["nodes_marked"]) == (1, 2, 1, 1)
     root = ET.fromstring(xml)
     nodes = {int(n.get("id")): n for n in root.iter("node")}
     tags = {i: {t.get("k"): t.get("v") for t in n.iter("tag")} for i, n in nodes.items()}
@@ -454,6 +459,9 @@ def test_a_split_road_a_node_mapped_no_crossing_and_dashes_in_the_header(tmp_pat
     g = pyproj.Geod(ellps="WGS84")
     gap = g.inv(float(nodes[new].get("lon")), float(nodes[new].get("lat")), 2.3515, 48.861)[2]
     assert gap == pytest.approx(1.0, abs=0.05)
+    # the crossing proposed 1 m beside the node the mapper said crossing=no on says so (it said nothing)
+    assert "but node 6, 0.0 m from the detection, says crossing=no; check imagery" in _tags(nodes[new])["fixme"]
+    assert "crossing=no" not in _tags(nodes[2])["fixme"]
 
 
 def test_both_nodes_of_a_skewed_band_lie_on_its_true_walking_line(tmp_path):
@@ -636,3 +644,61 @@ def test_a_renumbered_extract_is_refused(tmp_path):
     small = tmp_path / "small.osm"
     small.write_text(_road_of(99, 1))
     assert not read_road_ways(small).renumbered
+
+
+# --- mapper review (thirty-eighth session)
+
+
+def test_a_crossing_mapped_in_a_fresher_extract_is_not_proposed_again(tmp_path):
+    """export-osm --osm takes a fresher extract than the run's: a crossing OSM has mapped since (a
+    highway=crossing node 2 m from the detection, in the way, on no footway) is skipped and counted,
+    not given a second crossing node 2 m beside it; one 6 m away (beyond the conflation's 5 m) is not."""
+    m = 1.0 / (111_320 * 0.6582)  # degrees of longitude per metre at 48.86 deg
+    osm = _one_street(tmp_path / "fresh.osm", '<tag k="highway" v="crossing"/><tag k="crossing" v="uncontrolled"/>')
+    ways = read_road_ways(osm)
+    cr = gpd.GeoDataFrame({"traffic_signals": [False] * 2},
+                          geometry=[Point(2.3510 + 2.0 * m, 48.86), Point(2.3510 - 6.0 * m, 48.86)], crs=4326)
+    xml, stats = osm_review_xml(cr, ways)
+    assert (stats["skipped_mapped"], stats["nodes_new"], stats["ways_modified"], stats["nodes_marked"]) == (1, 1, 1, 1)
+    root = ET.fromstring(xml)
+    lons = [float(n.get("lon")) for n in root.iter("node") if int(n.get("id")) < 0]
+    assert lons == [pytest.approx(2.3510 - 6.0 * m, abs=1e-8)]
+    # the mapped node is handled as a matched one: its markings proposed, its own tags kept
+    node2 = next(n for n in root.iter("node") if n.get("id") == "2")
+    assert node2.get("action") == "modify" and _tags(node2)["crossing"] == "uncontrolled"
+    assert _tags(node2)["crossing:markings"] == "zebra" and "crossing:markings=zebra added" in _tags(node2)["fixme"]
+    # --no-mapped: left as it is
+    xml_n, stats_n = osm_review_xml(cr, ways, mark_mapped=False)
+    assert stats_n["nodes_marked"] == 0 and stats_n["skipped_mapped"] == 1
+    assert next(n for n in ET.fromstring(xml_n).iter("node") if n.get("id") == "2").get("action") is None
+    assert xml == osm_review_xml(cr, ways, mapped_m=5.0)[0]
+    # the old behaviour (no check) inserted the second crossing 2 m from the mapped one
+    assert osm_review_xml(cr, ways, mapped_m=0.0)[1]["nodes_new"] == 2
+    from zebra_gis.export.osm import review_summary
+
+    assert "1 already mapped in the OSM file" in review_summary(stats, "r.osm")
+
+
+def test_no_crossing_is_put_on_a_motorway(tmp_path):
+    """Pedestrians do not cross a motorway at grade: a detection nearest a motorway (1 m off it,
+    a residential street 20 m away) is skipped and counted, not made a crossing node of the
+    motorway; a band painted over the street does not put a second node on a motorway beside it."""
+    osm = tmp_path / "mw.osm"
+    osm.write_text(stamped("""<?xml version='1.0' encoding='UTF-8'?>
+<osm version="0.6" generator="test">
+  <node id="1" version="2" lat="48.8600000" lon="2.3500000"/>
+  <node id="2" version="2" lat="48.8600000" lon="2.3520000"/>
+  <node id="3" version="2" lat="48.8601800" lon="2.3500000"/>
+  <node id="4" version="2" lat="48.8601800" lon="2.3520000"/>
+  <way id="10" version="3"><nd ref="1"/><nd ref="2"/><tag k="highway" v="motorway"/></way>
+  <way id="11" version="3"><nd ref="3"/><nd ref="4"/><tag k="highway" v="residential"/></way>
+</osm>
+"""))
+    ways = read_road_ways(osm)
+    cr = gpd.GeoDataFrame({"traffic_signals": [False] * 2, "crossing_bearing_deg": [0.0, 0.0],
+                           "crossing_length_m": [4.0, 45.0]},
+                          geometry=[Point(2.3505, 48.860009), Point(2.3515, 48.86018)], crs=4326)
+    xml, stats = osm_review_xml(cr, ways)
+    assert (stats["skipped_motorway"], stats["nodes_new"], stats["carriageways"]) == (1, 1, 0)
+    root = ET.fromstring(xml)
+    assert [int(w.get("id")) for w in root.iter("way")] == [11]

@@ -406,7 +406,7 @@ def test_cli_detect_errors_and_export(tmp_path, result):
     r3 = subprocess.run([*export, "--allow-synthetic", "--osm", str(meta)], capture_output=True, text=True, timeout=300)
     assert r3.returncode == 0, r3.stderr
     root = ET.parse(osm_out).getroot()
-    assert root.get("upload") == "never"
+    assert root.get("upload") == "false"
     cr = pyogrio.read_dataframe(out, layer="crossings")
     n_new = int((cr.verified & (cr.osm_status == "new")).sum())
     new_nodes = [n for n in root.iter("node") if int(n.get("id")) < 0]

@@ -7,12 +7,18 @@ way within 0.3 m that is nothing else (no other highway, barrier, railway; not m
 ``crossing=no``), else a new node (negative id) inserted into the way, which is written
 with ``action="modify"`` and all of its nodes (JOSM needs a modified way complete). A crossing
 whose painted band spans the centre lines of two ways (both carriageways of a dual carriageway)
-gets a node on each, where its walking line meets them. Verified
+gets a node on each, where its walking line meets them. None goes on a motorway
+(:data:`NO_PEDESTRIAN_CLASSES`), none is proposed where the OSM file given (a fresher extract
+than the run's, say) has a crossing node within 5 m (that node is treated as a matched one), and
+one beside a node mapped ``crossing=no`` names that node in its ``fixme``. Verified
 crossings matched to an OSM crossing node that does not describe its markings get
 ``crossing:markings=zebra`` added; one tagged as unmarked gets only a ``fixme`` naming the
-contradiction. The file carries ``upload="never"`` so JOSM refuses to upload it as it is, and a
-comment at its top says how to review it: download current data, merge this layer onto it, check
-each ``fixme`` against imagery and delete it, and name the imagery in the changeset's ``source``.
+contradiction. The file carries ``upload="false"``: JOSM asks before uploading it, and a layer it is
+merged into asks too. Not ``upload="never"``: JOSM gives the stricter policy of a merged layer to the
+layer it is merged into (``DataSetMerger``), so merging a "never" file onto freshly downloaded data,
+as the review steps say, blocked the upload of that layer for good. A comment at the file's top says
+how to review it: download current data, merge this layer onto it, check each ``fixme`` against
+imagery and delete it, and name the imagery in the changeset's ``source``.
 Nothing here talks to the network.
 
 Tags written on each proposed crossing::
@@ -54,8 +60,8 @@ from zebra_gis.roads import NOT_A_CROSSING, is_crossing_node
 
 log = logging.getLogger(__name__)
 
-__all__ = ["ROAD_CLASSES", "PATH_CLASSES", "MAX_TAG_CHARS", "OsmWays", "fit_tag_value", "read_road_ways",
-           "osm_review_xml", "with_own_fixme", "write_osm_review", "review_summary"]
+__all__ = ["ROAD_CLASSES", "PATH_CLASSES", "NO_PEDESTRIAN_CLASSES", "MAPPED_M", "MAX_TAG_CHARS", "OsmWays",
+           "fit_tag_value", "read_road_ways", "osm_review_xml", "with_own_fixme", "write_osm_review", "review_summary"]
 
 #: Highway values whose ways may receive a crossing node.
 ROAD_CLASSES = frozenset(
@@ -65,6 +71,15 @@ ROAD_CLASSES = frozenset(
         "motorway_link", "trunk_link", "primary_link", "secondary_link", "tertiary_link",
     }
 )
+
+
+#: Road classes pedestrians may not use (no at-grade crossing): a crossing whose nearest road way is
+#: one of these is skipped (``skipped_motorway``), never put on it, nor on it as a second carriageway.
+NO_PEDESTRIAN_CLASSES = frozenset({"motorway", "motorway_link"})
+
+#: A crossing to propose within this distance (m) of a crossing node of the OSM file given is mapped
+#: there already (the conflation's ``near_m``): a fresher extract than the run's maps it since.
+MAPPED_M = 5.0
 
 
 #: Highway values of the ways a pedestrian walks to a crossing on: where one meets a road is
@@ -197,6 +212,11 @@ def _row_text(row) -> str:
             f"walking bearing {num('crossing_bearing_deg'):.1f} deg{source}")
 
 
+#: JOSM's ``upload`` attribute of the review file: "false" (discouraged: JOSM asks before an upload),
+#: not "never" (blocked), which JOSM passes on to the layer the file is merged into, whose upload it
+#: then blocks.
+_UPLOAD_POLICY = "false"
+
 #: Longest tag value the OSM API accepts (characters); JOSM's validator flags longer ones.
 MAX_TAG_CHARS = 255
 
@@ -255,7 +275,7 @@ def with_own_fixme(own: dict[str, str], ours: dict[str, str]) -> dict[str, str]:
     return tags
 
 
-def _crossing_tags(row, version: str) -> dict[str, str]:
+def _crossing_tags(row, version: str, *, but: str = "") -> dict[str, str]:
     control = row.get("crossing_control")
     if not isinstance(control, str):  # a GeoPackage written before the column: the junction's signals
         control = "traffic_signals" if bool(row.get("traffic_signals", False)) else "uncontrolled"
@@ -265,6 +285,8 @@ def _crossing_tags(row, version: str) -> dict[str, str]:
         then = f"crossing={control} guessed from nearby OSM crossings"
     else:  # the imagery shows the paint, not the lights
         then = "signalised junction: check for crossing=traffic_signals"
+    if but:  # a mapper's statement nearby that the zebra contradicts
+        then = f"{then}; {but}"
     fixme = _fixme(version, f"zebra markings detected ({_row_text(row)})", then=then)
     return tags | {"crossing:markings": "zebra", "fixme": fixme}
 
@@ -296,6 +318,8 @@ def osm_review_xml(
     max_dist_m: float = 15.0,
     snap_m: float = 0.3,
     path_m: float = 3.0,
+    mapped_m: float = MAPPED_M,
+    mark_mapped: bool = True,
     header: str = "",
 ) -> tuple[str, dict[str, int]]:
     """Build the JOSM review XML for ``crossings`` (already filtered to verified + new).
@@ -321,7 +345,18 @@ def osm_review_xml(
         carries another ``highway``, a barrier or a railway tag, or is mapped ``crossing=no``.
         Otherwise a new node is inserted, at least 1 m from the way's existing nodes; a crossing
         within ``path_m`` of one already proposed (on any way) is the same crossing (counted in
-        ``duplicates``).
+        ``duplicates``). A new crossing within ``path_m`` of a node mapped ``crossing=no`` /
+        ``informal`` is proposed with a ``fixme`` naming that node (the mapper decides which holds).
+    mapped_m : float, keyword-only
+        A crossing within this distance of a crossing node of ``ways`` (``highway=crossing``, or
+        ``crossing=*`` on a signal node) is mapped already and skipped (``skipped_mapped``): the
+        run's conflation found none there, so the OSM file given is fresher than the run's. A
+        crossing whose nearest road way is a motorway (:data:`NO_PEDESTRIAN_CLASSES`) is skipped
+        (``skipped_motorway``).
+    mark_mapped : bool, keyword-only
+        A crossing skipped as mapped in ``ways`` gives the crossing node it lies on the tags a
+        matched one gets (see ``mapped``: ``crossing:markings=zebra``, or a ``fixme`` where the node
+        says unmarked); False: the node is left as it is.
     header : str, keyword-only
         Text of the comment written at the top of the file.
 
@@ -332,7 +367,8 @@ def osm_review_xml(
         ``nodes_marked`` (mapped crossings given ``crossing:markings``), ``nodes_flagged``
         (mapped crossings tagged unmarked, given a ``fixme``), ``duplicates``, ``skipped_far``,
         ``ways_modified``, ``carriageways`` (second nodes of crossings painted over both
-        carriageways of a dual carriageway: one on each way, counted in the nodes too).
+        carriageways of a dual carriageway: one on each way, counted in the nodes too),
+        ``skipped_mapped`` (a crossing node of ``ways`` within ``mapped_m``), ``skipped_motorway``.
 
     Raises
     ------
@@ -343,7 +379,8 @@ def osm_review_xml(
     from zebra_gis import __version__
 
     stats = {"crossings": len(crossings), "nodes_new": 0, "nodes_tagged": 0, "nodes_marked": 0, "nodes_flagged": 0,
-             "duplicates": 0, "skipped_far": 0, "ways_modified": 0, "carriageways": 0}
+             "duplicates": 0, "skipped_far": 0, "ways_modified": 0, "carriageways": 0,
+             "skipped_mapped": 0, "skipped_motorway": 0}
     tagged: dict[int, dict[str, str]] = {}
     for row in ([] if mapped is None else (r for _, r in mapped.iterrows())):
         nid = row.get("osm_match_id")
@@ -367,7 +404,8 @@ def osm_review_xml(
         if not visible:
             raise EmptyAreaError("the OSM file has no complete road ways (outside tunnels) to insert crossings into")
         _place(crossings, ways, visible, tagged, new_nodes, inserts, stats,
-               max_dist_m=max_dist_m, snap_m=snap_m, path_m=path_m, version=__version__)
+               max_dist_m=max_dist_m, snap_m=snap_m, path_m=path_m, mapped_m=mapped_m, mark_mapped=mark_mapped,
+               version=__version__)
     modified_ways: dict[int, list[int]] = {}
     for wid, ins in inserts.items():
         refs = list(ways.ways[wid][0])
@@ -401,7 +439,7 @@ def osm_review_xml(
 
 
 def _place(crossings, ways, visible, tagged, new_nodes, inserts, stats, *, max_dist_m, snap_m, path_m,
-           version) -> None:
+           mapped_m, mark_mapped, version) -> None:
     """Put each crossing on a node of its road way (see :func:`osm_review_xml`), in place."""
     from zebra_gis.geo import utm_crs_for
 
@@ -422,6 +460,13 @@ def _place(crossings, ways, visible, tagged, new_nodes, inserts, stats, *, max_d
                 seg_idx.append(k)
                 segs.append(LineString([a, b]))
     tree = shapely.STRtree(segs)
+    no_foot = {w for w in visible if visible[w][1].get("highway") in NO_PEDESTRIAN_CLASSES}
+    # the OSM file's crossing nodes (mapped since the run when it is fresher), and its nodes that
+    # say "no crossing here" (a zebra beside one contradicts it: the fixme says so)
+    known = [n for n, v in ways.nodes.items() if is_crossing_node(v[3])]
+    known_tree = shapely.STRtree([Point(node_xy[n]) for n in known])
+    refused = [n for n, v in ways.nodes.items() if v[3].get("crossing") in NOT_A_CROSSING]
+    refused_tree = shapely.STRtree([Point(node_xy[n]) for n in refused])
     neighbours: dict[int, set[int]] = {}  # road segments at each node: 3 or more is a junction
     for refs, _tags, _v in ways.ways.values():
         for a, b in zip(refs[:-1], refs[1:], strict=True):
@@ -477,14 +522,33 @@ def _place(crossings, ways, visible, tagged, new_nodes, inserts, stats, *, max_d
         if segs[j].distance(p) > max_dist_m:
             stats["skipped_far"] += 1
             continue
+        if seg_way[j] in no_foot:
+            stats["skipped_motorway"] += 1  # pedestrians do not cross a motorway at grade
+            continue
+        hits = known_tree.query(p, predicate="dwithin", distance=mapped_m)
+        if len(hits):
+            # the OSM file given maps it (mapped since the run): its node is handled as a matched one
+            stats["skipped_mapped"] += 1
+            nid = min((known[k] for k in hits), key=lambda n: (p.distance(Point(node_xy[n])), n))
+            add = _marking_tags(row, ways.nodes[nid][3], version) if mark_mapped else None
+            if add is not None and nid not in tagged:
+                tagged[nid] = with_own_fixme(ways.nodes[nid][3], add)
+                stats["nodes_marked" if "crossing:markings" in add else "nodes_flagged"] += 1
+            proposed.append(Point(node_xy[nid]))
+            continue
         # where the walking line meets each way it crosses (nearest first); the nearest way's node
         # goes there too when the line meets it, else at the foot of the perpendicular
-        meets = _band_meetings(_walking_band(p, row, crs), p, segs, seg_way, tree)
+        meets = {w: m for w, m in _band_meetings(_walking_band(p, row, crs), p, segs, seg_way, tree).items()
+                 if w not in no_foot}
         j, foot = meets.pop(seg_way[j], (j, segs[j].interpolate(segs[j].project(p))))
         if any(foot.distance(q) <= path_m for q in proposed):
             stats["duplicates"] += 1  # the other half of a crossing already proposed, or a second view
             continue
-        tags = _crossing_tags(row, version)
+        near_no = sorted((foot.distance(Point(node_xy[refused[k]])), refused[k])
+                         for k in refused_tree.query(foot, predicate="dwithin", distance=path_m))
+        but = (f"but node {near_no[0][1]}, {near_no[0][0]:.1f} m from the detection, says "
+               f"crossing={ways.nodes[near_no[0][1]][3]['crossing']}" if near_no else "")
+        tags = _crossing_tags(row, version, but=but)
         put(j, foot, tags)
         # one painted band over both carriageways of a dual carriageway: a node on each
         for j2, foot2 in meets.values():
@@ -564,7 +628,7 @@ def _xml(ways_data: OsmWays, new_nodes, modified_ways, needed, tagged, *, header
 
     parts = [
         '<?xml version="1.0" encoding="UTF-8"?>\n',
-        f'<osm version="0.6" generator="zebra_gis {__version__}" upload="never">\n',
+        f'<osm version="0.6" generator="zebra_gis {__version__}" upload="{_UPLOAD_POLICY}">\n',
     ]
     if header:  # no "--" in an XML comment: "a---b" -> "a- - -b"
         text = xml_text(header.rstrip())
@@ -635,7 +699,8 @@ def write_osm_review(
         Counts (see :func:`osm_review_xml`): ``crossings`` exported, ``nodes_new``,
         ``nodes_tagged``, ``nodes_marked``, ``nodes_flagged``, ``duplicates``, ``ways_modified``,
         ``skipped_far``, ``carriageways`` (second nodes of crossings painted over both
-        carriageways of a dual carriageway).
+        carriageways of a dual carriageway), ``skipped_mapped`` (a crossing node of the OSM file
+        within 5 m: mapped since the run) and ``skipped_motorway`` (the nearest road a motorway).
     """
     from zebra_gis.errors import InputFileNotFoundError
 
@@ -685,7 +750,7 @@ def write_osm_review(
             _check_points(gpkg, part)
     ways = read_road_ways(osm)
     header = _header(gpkg, kv, ways, synthetic=synthetic)
-    xml, stats = osm_review_xml(sel, ways, mapped=matched, max_dist_m=max_dist_m, header=header)
+    xml, stats = osm_review_xml(sel, ways, mapped=matched, max_dist_m=max_dist_m, mark_mapped=mapped, header=header)
     if len(sel) and stats.get("skipped_far", 0) == len(sel):
         raise EmptyAreaError(f"none of the {len(sel)} crossings to export lies within {max_dist_m:g} m of a road of "
                              f"{Path(osm).name}; give the OSM file the detection ran on (--osm)")
@@ -735,7 +800,7 @@ def review_summary(stats: dict[str, int], out: str | os.PathLike[str]) -> str:
     stats : dict of str to int
         The counts :func:`write_osm_review` returned (``nodes_new``, ``ways_modified``,
         ``nodes_tagged``, ``nodes_marked``, ``nodes_flagged``, ``duplicates``, ``skipped_far``;
-        ``carriageways`` optional).
+        ``carriageways``, ``skipped_mapped`` and ``skipped_motorway`` optional).
     out : path
         The review file written, as the line names it.
 
@@ -748,8 +813,10 @@ def review_summary(stats: dict[str, int], out: str | os.PathLike[str]) -> str:
         f"existing nodes made crossings, {stats['nodes_marked']} OSM crossings given crossing:markings=zebra, "
         + (f"{stats['carriageways']} crossings painted over both carriageways given a node on each, "
            if stats.get("carriageways") else "")
-        + f"{stats['nodes_flagged']} tagged unmarked flagged (fixme), {stats['duplicates']} duplicates and "
-        f"{stats['skipped_far']} far from a road skipped; open it in JOSM and read the comment at its top"
+        + f"{stats['nodes_flagged']} tagged unmarked flagged (fixme), {stats['duplicates']} duplicates"
+        + (f", {stats['skipped_mapped']} already mapped in the OSM file" if stats.get("skipped_mapped") else "")
+        + (f", {stats['skipped_motorway']} on a motorway" if stats.get("skipped_motorway") else "")
+        + f" and {stats['skipped_far']} far from a road skipped; open it in JOSM and read the comment at its top"
     )
 
 
@@ -771,7 +838,8 @@ def _header(gpkg: Path, run_info: dict[str, str], ways: OsmWays, *, synthetic: b
         "1. In JOSM, download the current data of the area and merge this layer onto it (Merge layer),",
         "   so the proposals join today's ways; resolve any conflict in favour of the current data.",
         "2. Check each fixme against current imagery, fix or delete the proposal, then delete the fixme.",
-        "3. Upload with changeset tags naming what you used, e.g. source=<the imagery>, and a comment.",
+        "3. Upload with changeset tags naming what you used, e.g. source=<the imagery>, and a comment",
+        "   (the file is marked upload=false: JOSM asks before uploading it or the layer it was merged into).",
         "Adding many crossings at once is an automated edit or an import: follow the OSM Automated Edits",
         "code of conduct and Import guidelines, and check that the imagery's licence allows tracing for OSM.",
     ]
