@@ -283,3 +283,26 @@ def test_bearing_rule_accepts_up_to_the_tolerance():
         return conflate_with_osm(det, osm)[0].osm_status.iloc[0]
 
     assert [status(35.0), status(40.0), status(41.0)] == ["mapped", "mapped", "new"]
+
+
+def test_a_crossing_mapped_as_node_and_way_is_one_crossing_matched_on_its_node():
+    """The usual mapping where sidewalks are drawn: a highway=crossing node on the road and a
+    footway=crossing way through it. A detection 2 m along the way from the node (0 m from the
+    way) is matched to the node, the object a mapper tags (it went to the way, and export-osm gave
+    the node no crossing:markings), and both are seen: the node stayed not_seen, a false lead
+    "mapped but not painted" (Helsinki's test clip: 51 such pairs, each left one not_seen; Monaco's 49)."""
+    way = _osm_way(X0, Y0, 90.0, osm_id=7)  # the footway=crossing way, walking east
+    node = gpd.GeoDataFrame({"osm_id": [7], "osm_type": ["node"], "bearing_deg": [90.0]},
+                            geometry=[Point(X0, Y0)], crs=CRS)  # same id as the way: told apart by osm_type
+    lone = gpd.GeoDataFrame({"osm_id": [9], "osm_type": ["node"], "bearing_deg": [90.0]},
+                            geometry=[Point(X0 + 40, Y0)], crs=CRS)  # nobody's twin
+    osm = pd.concat([way, node, lone], ignore_index=True)
+    det, osm2 = conflate_with_osm(_det([(X0 + 2, Y0)], [90.0]), osm)
+    assert (det.osm_status.iloc[0], det.osm_match_type.iloc[0], det.osm_match_id.iloc[0]) == ("mapped", "node", 7)
+    assert det.dist_to_osm_m.iloc[0] == pytest.approx(0.0)
+    assert osm2.status.tolist() == ["seen", "seen", "not_seen"]
+    assert osm2.match_count.tolist() == [0, 1, 0]
+    # a second detection 3 m from the node on the other side takes no other object: the same crossing
+    det, osm2 = conflate_with_osm(_det([(X0 + 2, Y0), (X0 - 3, Y0)], [90.0, 90.0]), osm)
+    assert det.osm_status.tolist() == ["mapped", "mapped"] and osm2.status.tolist() == ["seen", "seen", "not_seen"]
+    assert det.osm_match_type.tolist()[0] == "node"

@@ -9,7 +9,11 @@ distance. Two detections 9 m either side of one OSM node do not both become ``ma
 farther one is ``new``: a crossing the map lacks), and a detection between two OSM crossings
 leaves the nearer one to another detection that has no other. The one exception is a second detection
 within ``near_m`` of an OSM crossing already matched: the other half of one crossing (split by a
-median island, say), mapped once in OSM, is ``mapped`` too. OSM crossing nodes
+median island, say), mapped once in OSM, is ``mapped`` too. One crossing mapped twice, as
+``highway=crossing`` node on the road and a ``footway=crossing`` way through it (the usual way
+where sidewalks are drawn), is one crossing: a detection goes to the node (the object a mapper
+tags) when it may go to either, and both are ``seen`` (the way was ``not_seen`` beside its
+node, or the node beside its way: a false lead "mapped but not painted"). OSM crossing nodes
 carry no direction: their walking bearing is taken as perpendicular to the road they sit on, its
 direction at the node (when ``roads`` are given), which is what a mapper means by a node on a street. That bearing is written to the OSM layer's
 ``bearing_deg`` (NaN where neither the way nor a road gives one).
@@ -71,6 +75,29 @@ def _osm_bearings(osm: gpd.GeoDataFrame, roads: gpd.GeoDataFrame | None, *, max_
         sub = out[missing]
         sub[in_idx] = (rb + 90.0) % 180.0
         out[missing] = sub
+    return out
+
+
+#: A crossing node this close (m) to a crossing way lies on it: the two map one crossing.
+_TWIN_M = 0.5
+
+
+def _twins(osm: gpd.GeoDataFrame) -> list[list[int]]:
+    """Rows of the OSM crossings that map the same crossing as each row: the crossing nodes on a
+    crossing way (within :data:`_TWIN_M`) for the way, the ways through it for a node."""
+    out: list[list[int]] = [[] for _ in range(len(osm))]
+    if "osm_type" not in osm.columns or not len(osm):
+        return out
+    kind = osm["osm_type"].astype(str).to_numpy()
+    nodes, ways = np.flatnonzero(kind == "node"), np.flatnonzero(kind == "way")
+    if not len(nodes) or not len(ways):
+        return out
+    geoms = osm.geometry.to_numpy()
+    tree = shapely.STRtree(geoms[ways])
+    n_idx, w_idx = tree.query(geoms[nodes], predicate="dwithin", distance=_TWIN_M)
+    for a, b in zip(nodes[n_idx].tolist(), ways[w_idx].tolist(), strict=True):
+        out[a].append(b)
+        out[b].append(a)
     return out
 
 
@@ -219,9 +246,26 @@ def conflate_with_osm(
         ok = (d_all <= near_m) | ((d_all <= far_m) & agree)
         # one-to-one: as many detections matched as the rule allows, then the least total
         # distance (an optimal assignment, per cluster of candidate pairs)
-        for i, j in _assignment(in_idx[ok], tree_idx[ok], d_all[ok], far_m=far_m):
+        twins = _twins(osm)
+        is_way = (osm["osm_type"].astype(str).to_numpy() == "way" if "osm_type" in osm.columns
+                  else np.zeros(len(osm), dtype=bool))
+        pairs_ok = {(int(i), int(j)): float(d) for i, j, d in zip(in_idx[ok], tree_idx[ok], d_all[ok], strict=True)}
+        assigned = _assignment(in_idx[ok], tree_idx[ok], d_all[ok], far_m=far_m)
+        claimed = {j for _, j in assigned}
+        for i, j in assigned:
+            # a way matched while the crossing node on it is free and acceptable: the node (the object
+            # a mapper tags; the way is the same crossing). Nobody is left without a match by the
+            # switch: a detection that could take the way would have had it, the node being free.
+            free = ([(pairs_ok[(i, t)], t) for t in twins[j] if t not in claimed and (i, t) in pairs_ok]
+                    if is_way[j] else [])
+            if free:
+                claimed.discard(j)
+                j = min(free)[1]
+                claimed.add(j)
             status[i], match_id[i], match_row[i], osm_seen[j] = "mapped", int(osm_ids[j]), j, True
             osm_count[j] += 1
+        for j in np.flatnonzero(osm_seen).tolist():
+            osm_seen[twins[j]] = True  # the other object mapping the same crossing
         pairs = np.flatnonzero(ok)[np.argsort(d_all[ok], kind="stable")]
         # a second detection within near_m of a claimed crossing is a part of it (the two halves
         # of a crossing split by a median island, one OSM node or way for both): mapped too
