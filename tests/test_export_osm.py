@@ -702,3 +702,33 @@ def test_no_crossing_is_put_on_a_motorway(tmp_path):
     assert (stats["skipped_motorway"], stats["nodes_new"], stats["carriageways"]) == (1, 1, 0)
     root = ET.fromstring(xml)
     assert [int(w.get("id")) for w in root.iter("way")] == [11]
+
+
+def test_a_mapped_crossing_with_other_paint_is_flagged_zebra_like_ones_left_alone(tmp_path):
+    """crossing:markings=lines (two lines across the road, no bars), dots or surface is not the
+    zebra the imagery shows: a fixme names the contradiction (the node was left as it was, silently),
+    its tags unchanged; zebra:double, ladder, "dots;zebra" and yes agree and are left alone."""
+    values = ["lines", "dots", "surface", "zebra:double", "ladder", "dots;zebra", "yes"]
+    nodes = "".join(f'  <node id="{2 + k}" version="1" lat="48.8600000" lon="{2.3505 + k * 0.0001:.7f}">'
+                    f'<tag k="highway" v="crossing"/><tag k="crossing:markings" v="{v}"/></node>\n'
+                    for k, v in enumerate(values))
+    refs = "".join(f'<nd ref="{2 + k}"/>' for k in range(len(values)))
+    osm = tmp_path / "m.osm"
+    osm.write_text(stamped(f"""<?xml version='1.0' encoding='UTF-8'?>
+<osm version="0.6" generator="test">
+  <node id="1" version="1" lat="48.8600000" lon="2.3500000"/>
+{nodes}  <node id="99" version="1" lat="48.8600000" lon="2.3520000"/>
+  <way id="10" version="1"><nd ref="1"/>{refs}<nd ref="99"/><tag k="highway" v="residential"/></way>
+</osm>
+"""))
+    mapped = gpd.GeoDataFrame({"crossing_id": range(len(values)), "osm_match_id": [2 + k for k in range(len(values))],
+                               "osm_match_type": ["node"] * len(values), "score": [0.95] * len(values)},
+                              geometry=[Point(2.3505 + k * 0.0001, 48.86) for k in range(len(values))], crs=4326)
+    xml, stats = osm_review_xml(mapped.iloc[:0], read_road_ways(osm), mapped=mapped)
+    assert (stats["nodes_flagged"], stats["nodes_marked"]) == (3, 0)
+    out = {int(n.get("id")): _tags(n) for n in ET.fromstring(xml).iter("node")}
+    assert sorted(out) == [2, 3, 4]
+    for k, v in enumerate(values[:3]):
+        assert out[2 + k]["crossing:markings"] == v  # theirs, unchanged
+        assert f"zebra markings detected here (crossing {k}," in out[2 + k]["fixme"]
+        assert f"but the node says crossing:markings={v}; check imagery" in out[2 + k]["fixme"]

@@ -12,8 +12,8 @@ gets a node on each, where its walking line meets them. None goes on a motorway
 than the run's, say) has a crossing node within 5 m (that node is treated as a matched one), and
 one beside a node mapped ``crossing=no`` names that node in its ``fixme``. Verified
 crossings matched to an OSM crossing node that does not describe its markings get
-``crossing:markings=zebra`` added; one tagged as unmarked gets only a ``fixme`` naming the
-contradiction. The file carries ``upload="false"``: JOSM asks before uploading it, and a layer it is
+``crossing:markings=zebra`` added; one tagged as unmarked, or with markings of another kind
+(``crossing:markings=lines``, ``dots``...), gets only a ``fixme`` naming the contradiction. The file carries ``upload="false"``: JOSM asks before uploading it, and a layer it is
 merged into asks too. Not ``upload="never"``: JOSM gives the stricter policy of a merged layer to the
 layer it is merged into (``DataSetMerger``), so merging a "never" file onto freshly downloaded data,
 as the review steps say, blocked the upload of that layer for good. A comment at the file's top says
@@ -296,16 +296,29 @@ def _crossing_tags(row, version: str, *, but: str = "") -> dict[str, str]:
 _UNMARKED = frozenset({"unmarked", "no", "none"})
 
 
+#: ``crossing:markings`` values (each ``;``-separated part, before any ``:`` variant) that a zebra
+#: seen from above agrees with: ``zebra`` (``zebra:double``, ``zebra:paired``...), ``ladder`` (zebra
+#: bars between two lines) and ``yes`` (marked, kind unsaid). Others (``lines``, ``dashes``,
+#: ``dots``, ``surface``, ``pictograms``...) describe other paint: a contradiction to flag.
+_ZEBRA_LIKE = frozenset({"zebra", "ladder", "yes"})
+
+
+def _other_paint(markings: str) -> bool:
+    """Whether a ``crossing:markings`` value describes paint that is not a zebra (``lines``...)."""
+    parts = [v.strip().split(":")[0] for v in markings.split(";") if v.strip()]
+    return bool(parts) and not any(v in _ZEBRA_LIKE for v in parts)
+
+
 def _marking_tags(row, node_tags: dict[str, str], version: str) -> dict[str, str] | None:
     """Tags to add to an OSM crossing node a verified zebra was matched to, or None for none."""
     markings = node_tags.get("crossing:markings")
-    if node_tags.get("crossing") in _UNMARKED or markings in _UNMARKED:
+    if node_tags.get("crossing") in _UNMARKED or markings in _UNMARKED or (markings and _other_paint(markings)):
         what = (f"crossing={node_tags['crossing']}" if node_tags.get("crossing") in _UNMARKED
                 else f"crossing:markings={markings}")
         return {"fixme": _fixme(version, f"zebra markings detected here ({_row_text(row)})",
                                 then=f"but the node says {what}")}
     if markings is not None:
-        return None  # described already (zebra, yes, lines, ...): nothing to add
+        return None  # described already (zebra, ladder, yes): nothing to add
     return {"crossing:markings": "zebra",
             "fixme": _fixme(version, f"crossing:markings=zebra added, zebra markings detected ({_row_text(row)})")}
 
