@@ -1188,3 +1188,131 @@ def test_a_patch_crossing_longer_across_than_along_is_scored_by_its_recorded_wal
     (tmp_path / "orientation.json").unlink()
     s2 = evaluate_yolo_folder(tmp_path / "images", tmp_path / "labels", gsd=0.1)["summary"]
     assert s2["orientation_error_deg"]["median"] > 89.0
+
+
+def _four_image_folder(root: Path) -> tuple[Path, Path]:
+    """A YOLO folder of 4 images at 0.1 m: ``empty`` (grey, no label: nothing to find, nothing
+    found), ``missed`` (grey, one label: truth but no detection), ``unlabelled`` (a crop of the
+    sample ortho over crossings, no label: detections but no truth) and ``hit`` (the same crop,
+    labelled from the sample's truth)."""
+    import cv2
+    import pyogrio
+    import rasterio
+    from rasterio.windows import Window
+    from shapely.geometry import box as sbox
+
+    img, lab = root / "images", root / "labels"
+    img.mkdir(parents=True)
+    lab.mkdir(parents=True)
+    grey = np.full((256, 256, 3), 110, np.uint8)
+    cv2.imwrite(str(img / "empty.png"), grey)
+    (lab / "empty.txt").write_text("")
+    cv2.imwrite(str(img / "missed.png"), grey)
+    (lab / "missed.txt").write_text(_yolo_square(128, 128, 15, 256, 256) + "\n")
+    with rasterio.open(ROOT / "sample_data" / "paris_sample_ortho.tif") as ds:
+        win = Window(829 - 160, 925 - 160, 320, 320)     # around truth crossing 3 (15.7 m², fully visible)
+        crop = np.moveaxis(ds.read([1, 2, 3], window=win), 0, -1)
+        t = ds.window_transform(win)
+        truth = pyogrio.read_dataframe(ROOT / "sample_data" / "paris_sample_labels.gpkg",
+                                       layer="crossings").to_crs(ds.crs)
+    cv2.imwrite(str(img / "unlabelled.png"), crop[..., ::-1])
+    (lab / "unlabelled.txt").write_text("")
+    cv2.imwrite(str(img / "hit.png"), crop[..., ::-1])
+    inv, frame = ~t, sbox(*rasterio.windows.bounds(Window(0, 0, 320, 320), t))
+    lines = ["2 " + " ".join(f"{x / 320:.6f} {y / 320:.6f}" for x, y in (inv * c for c in g.exterior.coords[:-1]))
+             for g in truth.geometry if frame.buffer(-1).contains(g)]
+    assert lines
+    (lab / "hit.txt").write_text("\n".join(lines) + "\n")
+    return img, lab
+
+
+def test_per_image_precision_and_recall_are_empty_where_undefined(tmp_path):
+    """An image without detections has no precision and one without labels no recall: per_image.csv
+    leaves them empty (it wrote 1.0 for both on an image with neither, as if perfect), keeps the
+    tp / fp / fn counts, and what reads the rows (the bootstrap, compare-evaluations, the printout,
+    the PR curve) still works."""
+    from click.testing import CliRunner
+
+    from zebra_gis.cli import main
+    from zebra_gis.evaluate import read_per_image_csv
+
+    img, lab = _four_image_folder(tmp_path / "data")
+    out = tmp_path / "rep"
+    res = CliRunner().invoke(main, ["evaluate", "--images", str(img), "--labels", str(lab), "--gsd", "0.1",
+                                    "--no-classifier", "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    rows = {r["image"]: r for r in read_per_image_csv(out)}
+    assert set(rows) == {"empty.png", "missed.png", "unlabelled.png", "hit.png"}
+    e, m, u, h = rows["empty.png"], rows["missed.png"], rows["unlabelled.png"], rows["hit.png"]
+    assert (e["tp"], e["fp"], e["fn"], e["precision"], e["recall"]) == ("0", "0", "0", "", "")
+    assert (m["tp"], m["fp"], m["fn"], m["precision"], m["recall"]) == ("0", "0", "1", "", "0.0")
+    assert int(u["fp"]) >= 1 and (u["tp"], u["fn"], u["precision"], u["recall"]) == ("0", "0", "0.0", "")
+    tp, fp, fn = int(h["tp"]), int(h["fp"]), int(h["fn"])
+    assert tp >= 1 and float(h["precision"]) == round(tp / (tp + fp), 4) and float(h["recall"]) == round(tp / (tp + fn), 4)
+    s = json.loads((out / "metrics.json").read_text())["summary"]
+    assert s["n_tp"] == tp and s["n_pred"] == tp + fp + int(u["fp"]) and s["n_truth"] == tp + fn + 1
+    assert s["precision"] == pytest.approx(tp / s["n_pred"]) and s["recall"] == pytest.approx(tp / s["n_truth"])
+    assert f"P={s['precision']:.3f} R={s['recall']:.3f}" in res.output
+    assert (out / "pr_curve.png").stat().st_size > 2000
+    cmp_ = CliRunner().invoke(main, ["compare-evaluations", str(out), str(out), "--json", "--resamples", "200"])
+    assert cmp_.exit_code == 0, cmp_.output
+    assert json.loads(cmp_.output)["counts"]["a"] == {"tp": tp, "fp": s["n_pred"] - tp, "fn": s["n_truth"] - tp}
+
+
+def test_an_empty_folder_scores_no_ratio_as_perfect(tmp_path):
+    """Nothing to find and nothing found: precision, recall, F1 and AP@0.5 are 0 / 0, null in
+    metrics.json and n/a in the printout (they were all 1.0); the run and compare-evaluations still
+    finish."""
+    import cv2
+    from click.testing import CliRunner
+
+    from zebra_gis.cli import main
+
+    (tmp_path / "img").mkdir()
+    (tmp_path / "lab").mkdir()
+    for k in range(3):
+        cv2.imwrite(str(tmp_path / "img" / f"g{k}.png"), np.full((256, 256, 3), 100 + 10 * k, np.uint8))
+        (tmp_path / "lab" / f"g{k}.txt").write_text("")
+    out = tmp_path / "rep"
+    res = CliRunner().invoke(main, ["evaluate", "--images", str(tmp_path / "img"), "--labels", str(tmp_path / "lab"),
+                                    "--gsd", "0.1", "--no-classifier", "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    s = json.loads((out / "metrics.json").read_text())["summary"]
+    assert (s["images"], s["n_truth"], s["n_pred"], s["n_tp"]) == (3, 0, 0, 0)
+    assert (s["precision"], s["recall"], s["f1"], s["ap50"]) == (None, None, None, None)
+    assert s["granularity_tolerant"]["precision"] is None and s["granularity_tolerant"]["f1"] is None
+    assert s["confidence"]["precision"] is None and s["confidence"]["f1"] is None
+    assert "P=n/a R=n/a F1=n/a AP50=n/a" in res.output and "P n/a, R n/a, F1 n/a" in res.output
+    assert (out / "pr_curve.png").stat().st_size > 2000
+    cmp_ = CliRunner().invoke(main, ["compare-evaluations", str(out), str(out), "--resamples", "200"])
+    assert cmp_.exit_code == 0, cmp_.output
+    assert "precision A n/a  B n/a  B−A n/a (undefined: no detection)" in cmp_.output
+
+
+def test_undefined_ratios_are_none_in_the_summary_and_left_out_of_the_intervals():
+    """Pooled metrics and their intervals with the 0 / 0 cases: F1 = 2 TP / (2 TP + FP + FN) is 0
+    with only truth or only detections, None with neither; a resample drawing no detection has no
+    precision and is left out of its interval (it counted as precision 1)."""
+    from zebra_gis.evaluate import summarise
+
+    no_det = [{"image": f"i{k}", "tp": 0, "fp": 0, "fn": 2} for k in range(4)]
+    s = summarise(no_det, [], [], 8, [], [], [])
+    assert (s["precision"], s["recall"], s["f1"], s["ap50"]) == (None, 0.0, 0.0, 0.0)
+    assert s["confidence"]["precision"] is None and s["confidence"]["recall"] == [0.0, 0.0]
+    no_truth = [{"image": "a", "tp": 0, "fp": 3, "fn": 0}, {"image": "b", "tp": 0, "fp": 0, "fn": 0}]
+    s = summarise(no_truth, [0.9, 0.8, 0.7], [False] * 3, 0, [], [], [])
+    assert (s["precision"], s["recall"], s["f1"], s["ap50"]) == (0.0, None, 0.0, 0.0)
+    # one image of ten holds the only detections (one true, one false): about a third of the
+    # resamples (0.9 ** 10) draw none, which counted as precision 1 and stretched [0.5, 0.5] to [0.5, 1]
+    rows = [{"image": "hit", "tp": 1, "fp": 1, "fn": 0}] + [{"image": f"m{k}", "tp": 0, "fp": 0, "fn": 1}
+                                                            for k in range(9)]
+    ci = bootstrap_intervals(rows, resamples=500)
+    assert ci["precision"] == [0.5, 0.5] and ci["recall"][0] < 0.1 < ci["recall"][1]
+    better = [{**r, "fp": 0} for r in rows]   # B: the false positive gone
+    pb = paired_bootstrap(rows, better, resamples=500)
+    assert (pb["precision"]["a"], pb["precision"]["b"], pb["precision"]["difference"]) == (0.5, 1.0, 0.5)
+    # B is better in every resample that draws a detection (old code: interval [0, 0.5], share 0.606)
+    assert pb["precision"]["interval"] == [0.5, 0.5] and pb["precision"]["share_b_better"] == 1.0
+    none = paired_bootstrap(no_det, no_det, resamples=200)
+    assert none["precision"] == {"a": None, "b": None, "difference": None, "interval": None, "share_b_better": None}
+    assert none["recall"]["difference"] == 0.0 and none["f1"]["a"] == 0.0

@@ -623,6 +623,17 @@ def detect_image_command(ctx, image, gsd, out, threshold, cls_threshold, detecto
     click.echo(f"{out}: {len(fc['features'])} crossings ({n_ver} verified)", err=True)
 
 
+def _num(v: Any, fmt: str = ".3f") -> str:
+    """``v`` formatted, or ``n/a`` for None / NaN: a ratio that is 0 / 0 (precision without a
+    detection, recall without a truth; see :func:`zebra_gis.evaluate.summarise`)."""
+    return format(v, fmt) if isinstance(v, (int, float)) and math.isfinite(v) else "n/a"
+
+
+def _span(iv: Any, fmt: str = ".3f") -> str:
+    """A ``[low, high]`` interval as ``low–high``, or ``n/a`` for None (every resample 0 / 0)."""
+    return f"{_num(iv[0], fmt)}–{_num(iv[1], fmt)}" if iv else "n/a"
+
+
 @main.command("evaluate")
 @click.option("--images", type=click.Path(file_okay=False), default=None, help="Folder of images (with --labels).")
 @click.option("--labels", type=click.Path(file_okay=False), default=None, help="Folder of YOLO-seg .txt labels.")
@@ -727,14 +738,14 @@ def evaluate_command(ctx, images, labels, gsd, crossing_class, ortho, truth, det
     paths = write_report(res, out_dir)
     s = res["summary"]
     ce = s["centroid_error_m"]["median"]
-    click.echo(f"{s['images']} images, {s['n_truth']} crossings: P={s['precision']:.3f} R={s['recall']:.3f} "
-               f"F1={s['f1']:.3f} AP50={s['ap50']:.3f} centroid median="
+    # (n/a: a ratio that is 0 / 0, e.g. precision when nothing was detected; see summarise)
+    click.echo(f"{s['images']} images, {s['n_truth']} crossings: P={_num(s['precision'])} R={_num(s['recall'])} "
+               f"F1={_num(s['f1'])} AP50={_num(s['ap50'])} centroid median="
                f"{'n/a' if ce is None else f'{ce:.2f} m'}; {paths['json']}")
     ci = s.get("confidence")
     if ci:
         click.echo(f"  {ci['level']:.0%} intervals (images resampled, {ci['resamples']} times): "
-                   f"P {ci['precision'][0]:.3f}–{ci['precision'][1]:.3f}, R {ci['recall'][0]:.3f}–"
-                   f"{ci['recall'][1]:.3f}, F1 {ci['f1'][0]:.3f}–{ci['f1'][1]:.3f}")
+                   f"P {_span(ci['precision'])}, R {_span(ci['recall'])}, F1 {_span(ci['f1'])}")
     dc = s.get("distinct_crossings")
     if dc:
         lo, hi = dc["recall_interval"]
@@ -744,7 +755,7 @@ def evaluate_command(ctx, images, labels, gsd, crossing_class, ortho, truth, det
     g = s.get("granularity_tolerant")
     if g and (g["split_parts"] or g["merged_truths"]):
         click.echo(f"  split/merged crossings: {g['split_parts']} split parts, {g['merged_truths']} merged truths; "
-                   f"granularity-tolerant P={g['precision']:.3f} R={g['recall']:.3f} F1={g['f1']:.3f}")
+                   f"granularity-tolerant P={_num(g['precision'])} R={_num(g['recall'])} F1={_num(g['f1'])}")
     if "errors_csv" in paths:
         nfp = sum(e["kind"] == "false_positive" for e in res["errors"])
         click.echo(f"  {nfp} false positives and {len(res['errors']) - nfp} misses listed in "
@@ -783,6 +794,11 @@ def compare_evaluations_command(eval_a, eval_b, resamples, level, seed, as_json)
                f"B: {cb['tp']} TP / {cb['fp']} FP / {cb['fn']} FN")
     for k in ("precision", "recall", "f1"):
         r = res[k]
+        if r["interval"] is None or r["difference"] is None:
+            # 0 / 0 for A or B (e.g. precision where one detected nothing): no difference to speak of
+            click.echo(f"  {k:9s} A {_num(r['a'], '.4f')}  B {_num(r['b'], '.4f')}  B−A n/a (undefined: "
+                       f"{'no detection' if k == 'precision' else 'no truth' if k == 'recall' else 'neither'})")
+            continue
         lo, hi = r["interval"]
         verdict = ("B higher" if lo > 0 else "B lower" if hi < 0 else "no clear difference")
         click.echo(f"  {k:9s} A {r['a']:.4f}  B {r['b']:.4f}  B−A {r['difference']:+.4f} "

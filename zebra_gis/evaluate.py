@@ -472,12 +472,16 @@ def summarise(per_image: list[dict], all_scores: list[float], all_tp: list[bool]
         ``images``, ``n_truth``, ``n_pred``, ``n_tp``, ``precision``, ``recall``, ``f1``, ``ap50``
         (:func:`average_precision`), ``centroid_error_m``, ``orientation_error_deg`` and
         ``box_axis_error_deg`` (each ``n``, ``median``, ``mean``, ``p90``; None values when empty),
-        ``granularity_tolerant`` and ``confidence``. No detection gives precision 1, no truth
-        recall 1.
+        ``granularity_tolerant`` and ``confidence``. A ratio that is 0 / 0 is None, never a perfect
+        1: precision without a detection, recall without a truth, F1 (2 TP / (2 TP + FP + FN)) and
+        AP@0.5 with neither (nothing to find and nothing found); with detections but no truth,
+        F1 and AP@0.5 are 0 (every detection a false positive), with truth but no detection F1
+        is 0.
     """
     n_pred = len(all_scores)
     n_tp = int(np.sum(all_tp))
-    prec, rec, f1 = (float(v) for v in _prf(np.float64(n_tp), np.float64(n_pred - n_tp), np.float64(n_truth - n_tp)))
+    prec, rec, f1 = (_defined(v) for v in _prf(np.float64(n_tp), np.float64(n_pred - n_tp),
+                                                np.float64(n_truth - n_tp)))
     ce = np.asarray([e for e in center_errors if np.isfinite(e)], float)
     oe = np.asarray([e for e in orient_errors if np.isfinite(e)], float)
     ae = np.asarray([e for e in axis_errors if np.isfinite(e)], float)
@@ -493,17 +497,21 @@ def summarise(per_image: list[dict], all_scores: list[float], all_tp: list[bool]
         sp = sum(int(r["split_parts"]) for r in per_image)
         mt = sum(int(r["merged_truths"]) for r in per_image)
         md = sum(int(r["merge_detections"]) for r in per_image)
-        gp = (n_tp + sp + md) / n_pred if n_pred else 1.0
-        gr = (n_tp + mt) / n_truth if n_truth else 1.0
+        gp = (n_tp + sp + md) / n_pred if n_pred else None
+        gr = (n_tp + mt) / n_truth if n_truth else None
+        if gp is not None and gr is not None:
+            gf: float | None = 2 * gp * gr / (gp + gr) if gp + gr > 0 else 0.0
+        else:  # no detection (no truth): nothing found (every detection false); neither: undefined
+            gf = None if (gp is None and gr is None) else 0.0
         gran = {"split_parts": sp, "merged_truths": mt, "merge_detections": md, "cover": GRANULARITY_COVER,
-                "precision": float(gp), "recall": float(gr),
-                "f1": float(2 * gp * gr / (gp + gr)) if gp + gr > 0 else 0.0}
+                "precision": None if gp is None else float(gp), "recall": None if gr is None else float(gr),
+                "f1": None if gf is None else float(gf)}
     conf = bootstrap_intervals(per_image) if per_image and all(
         k in r for r in per_image for k in ("tp", "fp", "fn")) else None
     return {
         "images": len(per_image), "n_truth": int(n_truth), "n_pred": int(n_pred), "n_tp": n_tp,
         "precision": prec, "recall": rec, "f1": f1,
-        "ap50": average_precision(all_scores, all_tp, n_truth) if n_truth or n_pred else 1.0,
+        "ap50": average_precision(all_scores, all_tp, n_truth) if n_truth or n_pred else None,
         "centroid_error_m": stats(ce), "orientation_error_deg": stats(oe), "box_axis_error_deg": stats(ae),
         "granularity_tolerant": gran, "confidence": conf,
     }
@@ -524,13 +532,25 @@ def _counts(per_image: list[dict]) -> np.ndarray:
 def _prf(tp: np.ndarray | np.float64, fp: np.ndarray | np.float64,
          fn: np.ndarray | np.float64) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Precision, recall and F1 of pooled counts (arrays), with the conventions of :func:`summarise`:
-    no detection = precision 1, no truth = recall 1."""
-    npred, ntruth = tp + fp, tp + fn
+    a ratio that is 0 / 0 is NaN (precision without a detection, recall without a truth, F1 =
+    2 TP / (2 TP + FP + FN) with neither)."""
+    npred, ntruth, nf = tp + fp, tp + fn, 2 * tp + fp + fn
     with np.errstate(divide="ignore", invalid="ignore"):
-        p = np.where(npred > 0, tp / np.where(npred > 0, npred, 1), 1.0)
-        r = np.where(ntruth > 0, tp / np.where(ntruth > 0, ntruth, 1), 1.0)
-        f = np.where(p + r > 0, 2 * p * r / np.where(p + r > 0, p + r, 1), 0.0)
+        p = np.where(npred > 0, tp / np.where(npred > 0, npred, 1), np.nan)
+        r = np.where(ntruth > 0, tp / np.where(ntruth > 0, ntruth, 1), np.nan)
+        f = np.where(nf > 0, 2 * tp / np.where(nf > 0, nf, 1), np.nan)
     return p, r, f
+
+
+def _defined(v: Any) -> float | None:
+    """``float(v)``, or None for NaN (a 0 / 0 ratio)."""
+    v = float(v)
+    return v if math.isfinite(v) else None
+
+
+def _ratio(num: int, den: int) -> float | None:
+    """``num / den`` rounded to 4 decimals (a per-image row's precision or recall), None when ``den`` is 0."""
+    return round(num / den, 4) if den else None
 
 
 def _resample_weights(n: int, resamples: int, seed: int) -> np.ndarray:
@@ -541,8 +561,13 @@ def _resample_weights(n: int, resamples: int, seed: int) -> np.ndarray:
     return rng.multinomial(n, np.full(n, 1.0 / n), size=int(resamples)).astype(float)
 
 
-def _percentile_interval(v: np.ndarray, level: float) -> list[float]:
-    """[low, high] percentile interval of bootstrap values ``v`` with coverage ``level``."""
+def _percentile_interval(v: np.ndarray, level: float) -> list[float] | None:
+    """[low, high] percentile interval of bootstrap values ``v`` with coverage ``level``; NaNs (a
+    resample in which the ratio is 0 / 0) are left out, None when every value is NaN."""
+    v = np.asarray(v, float)
+    v = v[np.isfinite(v)]
+    if not len(v):
+        return None
     a = (1.0 - level) / 2.0
     return [float(np.quantile(v, a)), float(np.quantile(v, 1.0 - a))]
 
@@ -577,7 +602,9 @@ def bootstrap_intervals(per_image: list[dict], *, resamples: int = BOOTSTRAP_RES
     -------
     dict or None
         ``precision``, ``recall``, ``f1`` (each ``[low, high]``), ``level``, ``resamples``,
-        ``seed``, ``unit`` ("image") and ``images``; None for no rows.
+        ``seed``, ``unit`` ("image") and ``images``; None for no rows. A resample in which a ratio
+        is 0 / 0 (no detection drawn, for precision; no truth, for recall) is left out of that
+        ratio's interval, which is None when every resample is (no detection at all, say).
     """
     level = _check_level(level)
     c = _counts(per_image)
@@ -614,7 +641,9 @@ def paired_bootstrap(per_image_a: list[dict], per_image_b: list[dict], *,
         For ``precision``, ``recall`` and ``f1``: ``a``, ``b``, ``difference`` (b − a),
         ``interval`` ([low, high] of the difference) and ``share_b_better`` (fraction of resamples
         in which b is higher); ``tp`` / ``fp`` / ``fn`` totals of both; ``images``, ``level``,
-        ``resamples``, ``seed``.
+        ``resamples``, ``seed``. A ratio that is 0 / 0 (:func:`summarise`) is None, and so is a
+        difference with it; resamples in which it is 0 / 0 for either are left out of the interval
+        and the share (both None when every one is).
 
     Raises
     ------
@@ -651,9 +680,11 @@ def paired_bootstrap(per_image_a: list[dict], per_image_b: list[dict], *,
                                       "b": dict(zip(("tp", "fp", "fn"), map(int, cb.sum(0)), strict=True))}}
     for k, xa, xb, sa, sb in zip(("precision", "recall", "f1"), va, vb, pa, pb, strict=True):
         d = xb - xa
-        out[k] = {"a": float(sa), "b": float(sb), "difference": float(sb - sa),
+        d = d[np.isfinite(d)]
+        a_, b_ = _defined(sa), _defined(sb)
+        out[k] = {"a": a_, "b": b_, "difference": None if a_ is None or b_ is None else b_ - a_,
                   "interval": _percentile_interval(d, level),
-                  "share_b_better": float(np.mean(d > 0))}
+                  "share_b_better": float(np.mean(d > 0)) if len(d) else None}
     return out
 
 
@@ -1050,7 +1081,9 @@ def evaluate_yolo_folder(
             "fp": len(dets) - m["n_tp"], "fn": len(truth) - m["n_tp"],
             "split_parts": g["split_parts"], "merged_truths": g["merged_truths"],
             "merge_detections": g["merge_detections"],
-            "precision": round(m["precision"], 4), "recall": round(m["recall"], 4),
+            # an image without detections has no precision, one without labels no recall: empty
+            # in per_image.csv (until the thirty-eighth session 1.0, which read as perfect)
+            "precision": _ratio(m["n_tp"], len(dets)), "recall": _ratio(m["n_tp"], len(truth)),
             "mean_iou": _nanmean(m["iou"]), "median_center_error_m": _nanmedian(m["center_error_m"]),
             "median_orientation_error_deg": _nanmedian(np.asarray(oe_img)) if oe_img else None,
         })
@@ -1818,8 +1851,7 @@ def evaluate_scene(
                           "split_parts": g["split_parts"], "merged_truths": g["merged_truths"],
                           "merge_detections": g["merge_detections"],
                           "dont_care_truth": n_dc,
-                          "precision": round(n_tp_img / n_kept, 4) if n_kept else 1.0,
-                          "recall": round(n_tp_img / n_care, 4) if n_care else 1.0,
+                          "precision": _ratio(n_tp_img, n_kept), "recall": _ratio(n_tp_img, n_care),
                           "mean_iou": _nanmean(m["iou"]) if n_kept else None,
                           "median_center_error_m": _nanmedian(m["center_error_m"]) if n_kept else None})
     report(progress, len(windows), len(windows), "evaluating scene")
@@ -1941,14 +1973,17 @@ def _write_pr_curve(path: Path, result: dict, title: str) -> None:
     pr = result["pr"]
     s = result["summary"]
     ax.plot(pr["recall"], pr["precision"], lw=1.5)
-    ax.scatter([s["recall"]], [s["precision"]], color="red", zorder=3, label="operating point")
+    if s.get("precision") is not None and s.get("recall") is not None:  # (None: 0 / 0, see summarise)
+        ax.scatter([s["recall"]], [s["precision"]], color="red", zorder=3, label="operating point")
     ax.set_xlim(0, 1.01)
     ax.set_ylim(0, 1.01)
     ax.set_xlabel("recall")
     ax.set_ylabel("precision")
-    ax.set_title(f"{title}: AP@0.5 = {s['ap50']:.3f}")
+    ap = s.get("ap50")
+    ax.set_title(f"{title}: AP@0.5 = {'n/a' if ap is None else f'{ap:.3f}'}")
     ax.grid(alpha=0.3)
-    ax.legend(loc="lower left")
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(loc="lower left")
     fig.tight_layout()
     try:
         fig.savefig(path, format="png")
