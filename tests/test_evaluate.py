@@ -491,18 +491,30 @@ def test_evaluate_cli_on_a_synthetic_scene(tmp_path):
     assert "P=" in res.output and (rep / "pr_curve.png").stat().st_size > 2000
     # the report names what it scored, and compare-evaluations refuses another scene's report: its
     # tiles have the same names (r0c0, ...) and were paired as one scene's (a Helsinki and a Monaco
-    # render compared as "4 images; A: 11 TP, B: 22 TP", no error)
+    # render compared as "4 images; A: 11 TP, B: 22 TP", no error). By the ortho's content (its
+    # SHA-256 in metrics.json), or, for a report without it (an earlier release), by its path.
     assert s["ortho"] == str(clip.resolve()) and s["truth"] == str((sample / "paris_sample_labels.gpkg").resolve())
+    import hashlib
     import shutil
 
+    fpr = s["imagery_fingerprint"]
+    assert fpr["kind"] == "ortho" and fpr["sha256"] == hashlib.sha256(clip.read_bytes()).hexdigest()
+    assert fpr["files"] == {"clip.tif": {"bytes": clip.stat().st_size, "sha256": fpr["sha256"]}}
     other = tmp_path / "rep_other_scene"
     shutil.copytree(rep, other)
     meta = json.loads((other / "metrics.json").read_text())
+    meta["summary"]["imagery_fingerprint"]["files"] = {"monaco.tif": {"bytes": 123, "sha256": "ab" * 32}}
+    meta["summary"]["imagery_fingerprint"]["sha256"] = "ab" * 32
+    (other / "metrics.json").write_text(json.dumps(meta))
+    cmp_ = CliRunner().invoke(main, ["compare-evaluations", str(rep), str(other), "--resamples", "100"])
+    assert cmp_.exit_code == 1 and "scored different imagery" in cmp_.output and "clip.tif" in cmp_.output
+    assert "monaco.tif" in cmp_.output and "contents differ" in cmp_.output and "Traceback" not in cmp_.output
+    del meta["summary"]["imagery_fingerprint"]
     meta["summary"]["ortho"] = str(tmp_path / "monaco.tif")
     (other / "metrics.json").write_text(json.dumps(meta))
     cmp_ = CliRunner().invoke(main, ["compare-evaluations", str(rep), str(other), "--resamples", "100"])
     assert cmp_.exit_code == 1 and "scored different imagery" in cmp_.output and "clip.tif" in cmp_.output
-    assert "monaco.tif" in cmp_.output and "Traceback" not in cmp_.output
+    assert "monaco.tif" in cmp_.output and "compared by path" in cmp_.output and "Traceback" not in cmp_.output
     same = CliRunner().invoke(main, ["compare-evaluations", str(rep), str(rep), "--resamples", "100"])
     assert same.exit_code == 0 and "B−A +0.0000" in same.output
     bare = tmp_path / "bare"
@@ -1316,3 +1328,66 @@ def test_undefined_ratios_are_none_in_the_summary_and_left_out_of_the_intervals(
     none = paired_bootstrap(no_det, no_det, resamples=200)
     assert none["precision"] == {"a": None, "b": None, "difference": None, "interval": None, "share_b_better": None}
     assert none["recall"]["difference"] == 0.0 and none["f1"]["a"] == 0.0
+
+
+def test_compare_evaluations_checks_the_images_by_content_not_by_path(tmp_path):
+    """compare-evaluations compared the images' folder paths recorded in metrics.json: a copy of
+    the same images in another folder was refused, and other images written to the same folder
+    were accepted. metrics.json now records each image's size and SHA-256, and those are compared;
+    a metrics.json without them (an earlier release) is compared by path, with a note."""
+    import hashlib
+    import shutil
+
+    from click.testing import CliRunner
+
+    from zebra_gis.cli import main
+    from zebra_gis.evaluate import check_same_images
+
+    img, lab = _four_image_folder(tmp_path / "data")
+
+    def evaluate(images: Path, out: Path) -> dict:
+        res = CliRunner().invoke(main, ["evaluate", "--images", str(images), "--labels", str(lab), "--gsd", "0.1",
+                                        "--no-classifier", "--out", str(out)])
+        assert res.exit_code == 0, res.output
+        return json.loads((out / "metrics.json").read_text())["summary"]
+
+    def compare(a: Path, b: Path):
+        return CliRunner().invoke(main, ["compare-evaluations", str(a), str(b), "--resamples", "200"])
+
+    s = evaluate(img, tmp_path / "a")
+    # the same images copied to another folder: the same imagery (refused before: another path)
+    copy = tmp_path / "copy" / "images"
+    shutil.copytree(img, copy)
+    s_copy = evaluate(copy, tmp_path / "b")
+    assert s_copy["images_folder"] != s["images_folder"]
+    r = compare(tmp_path / "a", tmp_path / "b")
+    assert r.exit_code == 0 and r.output.startswith("4 images;") and "B−A +0.0000" in r.output, r.output
+    # other pixels written over one image at the same path: other imagery (accepted before)
+    shutil.copy(img / "empty.png", copy / "hit.png")
+    evaluate(copy, tmp_path / "c")
+    r = compare(tmp_path / "b", tmp_path / "c")
+    assert r.exit_code == 1 and "scored different imagery" in r.output, r.output
+    assert "1 of the images of the same name differ in content, e.g. hit.png" in r.output and "Traceback" not in r.output
+    # what metrics.json records: each image's size and SHA-256, by its per_image.csv name
+    f = s["imagery_fingerprint"]
+    assert f["kind"] == "images" and f["n_files"] == 4 and sorted(f["files"]) == sorted(p.name for p in img.iterdir())
+    assert f["files"]["hit.png"] == {"bytes": (img / "hit.png").stat().st_size,
+                                     "sha256": hashlib.sha256((img / "hit.png").read_bytes()).hexdigest()}
+    assert s_copy["imagery_fingerprint"] == f
+    assert check_same_images(tmp_path / "a", tmp_path / "b") == "fingerprint"
+    # a metrics.json of an earlier release (no fingerprint): compared by path, and said so
+    for name in ("b", "c"):
+        meta = json.loads((tmp_path / name / "metrics.json").read_text())
+        del meta["summary"]["imagery_fingerprint"]
+        (tmp_path / name / "metrics.json").write_text(json.dumps(meta))
+    assert check_same_images(tmp_path / "b", tmp_path / "c") == "path"
+    r = compare(tmp_path / "b", tmp_path / "c")
+    assert r.exit_code == 0 and "compared by its path only" in r.output, r.output
+    r = compare(tmp_path / "a", tmp_path / "c")
+    assert r.exit_code == 1 and "compared by path: B records no imagery fingerprint" in r.output, r.output
+    # a bare per_image.csv (no metrics.json beside it) is not checked
+    bare = tmp_path / "bare"
+    bare.mkdir()
+    shutil.copy(tmp_path / "c" / "per_image.csv", bare / "per_image.csv")
+    assert check_same_images(tmp_path / "a", bare) == "unchecked"
+

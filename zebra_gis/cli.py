@@ -777,13 +777,19 @@ def compare_evaluations_command(eval_a, eval_b, resamples, level, seed, as_json)
 
     EVAL_A and EVAL_B are `zebra-gis evaluate --out` folders (or their per_image.csv). The images are
     resampled with the same draws for both, so the intervals are those of the difference B − A.
+    Both must have scored the same imagery: the imagery fingerprints of their metrics.json (each
+    image's size and SHA-256) must agree (a report of an earlier release: the recorded path).
     """
     import json as _json
 
     from zebra_gis.evaluate import check_same_images, paired_bootstrap, read_per_image_csv
 
     rows_a, rows_b = read_per_image_csv(eval_a), read_per_image_csv(eval_b)
-    check_same_images(eval_a, eval_b)
+    how = check_same_images(eval_a, eval_b)
+    if how == "path":
+        click.echo("note: a metrics.json of an earlier release records no imagery fingerprint, so the imagery was "
+                   "compared by its path only (not by content); evaluate both again to compare by content",
+                   err=True)
     res = paired_bootstrap(rows_a, rows_b, resamples=resamples,
                            level=level, seed=seed)
     if as_json:

@@ -19,6 +19,7 @@ a PR-curve PNG with :func:`write_report`.
 from __future__ import annotations
 
 import csv
+import hashlib
 import json
 import logging
 import math
@@ -61,6 +62,7 @@ __all__ = [
     "bootstrap_intervals",
     "paired_bootstrap",
     "check_same_images",
+    "imagery_fingerprint",
     "read_per_image_csv",
     "evaluate_yolo_folder",
     "evaluate_scene",
@@ -732,42 +734,135 @@ def read_per_image_csv(path: str | os.PathLike) -> list[dict]:
     return rows
 
 
-def check_same_images(eval_a: str | os.PathLike, eval_b: str | os.PathLike) -> None:
-    """Refuse two evaluations whose ``metrics.json`` name different imagery (the ``ortho`` of
-    :func:`evaluate_scene`, the ``images_folder`` of :func:`evaluate_yolo_folder`).
+def _sha256(path: Path) -> str:
+    """SHA-256 of a file's bytes (read in 1 MiB blocks)."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
 
-    A scene's tiles are named by their place in it (``r0c0``, ``r0c2048``...): two scenes' rows
-    pair by name, and :func:`paired_bootstrap` alone would compare them as one. Evaluations whose
-    ``metrics.json`` is absent or names no imagery (a bare ``per_image.csv``, an older release)
-    are not checked.
+
+def imagery_fingerprint(files: dict[str, str | os.PathLike], *, kind: str = "images") -> dict:
+    """What an evaluation scored, by content: each file's size and SHA-256.
+
+    :func:`evaluate_yolo_folder` records it as ``summary["imagery_fingerprint"]`` (``kind``
+    "images", one entry per ``per_image.csv`` row, keyed by its ``image`` name), and
+    :func:`evaluate_scene` (``kind`` "ortho", the ortho GeoTIFF's entry keyed by its file name);
+    :func:`check_same_images` compares them. Hashing reads every byte once (990 Poznań tiles of
+    about 1 MB: see ``docs/model_card.md`` for the time).
+
+    Parameters
+    ----------
+    files : dict of str to path
+        Name → file.
+    kind : str, keyword-only
+        "images" (a folder of images: names and contents compared) or "ortho" (one scene: its
+        content only, the file name being no part of what was scored).
+
+    Returns
+    -------
+    dict
+        ``kind``, ``sha256`` (of the sorted ``name, bytes, sha256`` lines for "images", of the file
+        for "ortho"), ``n_files`` and ``files`` (``{name: {"bytes": ..., "sha256": ...}}``).
+    """
+    per = {str(n): {"bytes": int(Path(f).stat().st_size), "sha256": _sha256(Path(f))} for n, f in files.items()}
+    if kind == "ortho":
+        if len(per) != 1:
+            raise OptionError(f"an ortho fingerprint is of one file, not {len(per)}")
+        digest = next(iter(per.values()))["sha256"]
+    else:
+        lines = "".join(f"{n}\t{v['bytes']}\t{v['sha256']}\n" for n, v in sorted(per.items()))
+        digest = hashlib.sha256(lines.encode("utf-8")).hexdigest()
+    return {"kind": kind, "sha256": digest, "n_files": len(per), "files": per}
+
+
+def _fingerprint_difference(a: dict, b: dict) -> str:
+    """What differs between two :func:`imagery_fingerprint` results, in a few words."""
+    if a.get("kind") != b.get("kind"):
+        return f"A scored {a.get('kind')}, B {b.get('kind')}"
+    if a.get("kind") == "ortho":
+        (na, fa), (nb, fb) = next(iter(a["files"].items())), next(iter(b["files"].items()))
+        return (f"the orthos' contents differ (A: {na}, {fa['bytes']} bytes, sha256 {fa['sha256'][:12]}…; "
+                f"B: {nb}, {fb['bytes']} bytes, sha256 {fb['sha256'][:12]}…)")
+    fa, fb = a.get("files", {}), b.get("files", {})
+    only_a, only_b = sorted(set(fa) - set(fb)), sorted(set(fb) - set(fa))
+    changed = sorted(n for n in set(fa) & set(fb) if fa[n] != fb[n])
+    parts = []
+    if changed:
+        parts.append(f"{len(changed)} of the images of the same name differ in content, e.g. {changed[0]}")
+    if only_a or only_b:
+        parts.append(f"{len(only_a)} images only in A, {len(only_b)} only in B, e.g. {(only_a or only_b)[0]}")
+    return "; ".join(parts) or "their fingerprints differ"
+
+
+def check_same_images(eval_a: str | os.PathLike, eval_b: str | os.PathLike) -> str:
+    """Refuse two evaluations that did not score the same imagery.
+
+    Each ``metrics.json`` records ``imagery_fingerprint`` (:func:`imagery_fingerprint`: every
+    image's name, size and SHA-256, or the ortho's SHA-256), and two evaluations are the same
+    imagery when those agree: a copy of the images in another folder is, a different set of images
+    written to the same path is not. A scene's tiles are named by their place in it (``r0c0``,
+    ``r0c2048``...): two scenes' rows pair by name, and :func:`paired_bootstrap` alone would compare
+    them as one. A ``metrics.json`` without a fingerprint (written before the thirty-eighth session)
+    falls back to the earlier rule: the imagery's resolved path (``ortho`` of :func:`evaluate_scene`,
+    ``images_folder`` of :func:`evaluate_yolo_folder`) must be the same. Evaluations whose
+    ``metrics.json`` is absent or names no imagery (a bare ``per_image.csv``) are not checked.
 
     Parameters
     ----------
     eval_a, eval_b : str or os.PathLike
         ``zebra-gis evaluate --out`` folders, or their ``per_image.csv``.
 
+    Returns
+    -------
+    str
+        How they were compared: ``"fingerprint"`` (by content), ``"path"`` (one or both lack a
+        fingerprint: by the recorded path only) or ``"unchecked"`` (one or both record no imagery).
+
     Raises
     ------
     OptionError
-        Both name their imagery and it differs.
+        They scored different imagery.
     """
 
-    def source(path: str | os.PathLike) -> tuple[str, str] | None:
+    def summary_of(path: str | os.PathLike) -> dict | None:
         p = Path(path)
         meta = (p if p.is_dir() else p.parent) / "metrics.json"
         try:
             summary = json.loads(meta.read_text(encoding="utf-8")).get("summary", {})
         except (OSError, ValueError, AttributeError):
             return None
+        return summary if isinstance(summary, dict) else None
+
+    def fingerprint(summary: dict | None) -> dict | None:
+        f = (summary or {}).get("imagery_fingerprint")
+        ok = isinstance(f, dict) and isinstance(f.get("sha256"), str) and isinstance(f.get("files"), dict)
+        return f if ok else None
+
+    def source(summary: dict | None) -> tuple[str, str] | None:
         for key in ("ortho", "images_folder"):
-            if isinstance(summary, dict) and isinstance(summary.get(key), str):
+            if summary is not None and isinstance(summary.get(key), str):
                 return key, summary[key]
         return None
 
-    a, b = source(eval_a), source(eval_b)
-    if a is not None and b is not None and a != b:
-        raise OptionError(f"the two evaluations scored different imagery (A: {a[0]} {a[1]}; B: {b[0]} {b[1]}), "
-                          "whose tiles only share their names; compare two evaluations of the same images")
+    sa, sb = summary_of(eval_a), summary_of(eval_b)
+    fa, fb = fingerprint(sa), fingerprint(sb)
+    if fa is not None and fb is not None:
+        if fa.get("kind") != fb.get("kind") or fa["sha256"] != fb["sha256"]:
+            raise OptionError(f"the two evaluations scored different imagery ({_fingerprint_difference(fa, fb)}); "
+                              "compare two evaluations of the same images")
+        return "fingerprint"
+    a, b = source(sa), source(sb)
+    if a is None or b is None:
+        return "unchecked"
+    if a != b:
+        raise OptionError(f"the two evaluations scored different imagery (A: {a[0]} {a[1]}; B: {b[0]} {b[1]}; "
+                          "compared by path: "
+                          f"{' and '.join(w for w, f in (('A', fa), ('B', fb)) if f is None)} records no imagery "
+                          "fingerprint), whose tiles only share their names; compare two evaluations of the same "
+                          "images (evaluate again with this release to compare by content)")
+    return "path"
 
 
 # ----------------------------------------------------------------------------------------------
@@ -1088,6 +1183,9 @@ def evaluate_yolo_folder(
             "median_orientation_error_deg": _nanmedian(np.asarray(oe_img)) if oe_img else None,
         })
     report(progress, len(paths), len(paths), "evaluating")
+    t0 = time.perf_counter()
+    fingerprint = imagery_fingerprint({(p.name if unique else f"{p.parent.name}/{p.name}"): p for p in paths})
+    log.debug("imagery fingerprint of %d images in %.2f s", len(paths), time.perf_counter() - t0)
     summary = summarise(per_image, all_scores, all_tp, n_truth, cerrs, oerrs, aerrs)
     summary.update({"gsd_m": next(iter(gsds)) if len(gsds) == 1 else None, "crossing_class": crossing_class,
                     "merge_tol_m": merge_tol_m,
@@ -1102,7 +1200,8 @@ def evaluate_yolo_folder(
                                if review is not None else None),
                     "seconds_per_image": t_det / len(paths),
                     "detector_version": str(det.metadata.get("version", "")),
-                    "images_folder": str(images.resolve()), "labels_folder": str(labels.resolve())})
+                    "images_folder": str(images.resolve()), "labels_folder": str(labels.resolve()),
+                    "imagery_fingerprint": fingerprint})
     prec, rec, thr = pr_curve(all_scores, all_tp, n_truth)
     return {"summary": summary, "per_image": per_image, "scores": all_scores, "tp": [bool(x) for x in all_tp],
             "pr": {"precision": prec.tolist(), "recall": rec.tolist(), "threshold": thr.tolist()}, "errors": errors}
@@ -1863,7 +1962,8 @@ def evaluate_scene(
                     "min_visible": min_visible, "detections_on_dont_care_truth": n_ignored,
                     "dont_care_truth": sum(int(r["dont_care_truth"]) for r in per_image),
                     "iou_threshold": iou_threshold, "center_tol_m": center_tol_m,
-                    "ortho": str(ortho.resolve()), "truth": str(truth.resolve())})
+                    "ortho": str(ortho.resolve()), "truth": str(truth.resolve()),
+                    "imagery_fingerprint": imagery_fingerprint({ortho.name: ortho}, kind="ortho")})
     prec, rec, thr = pr_curve(all_scores, all_tp, n_truth)
     return {"summary": summary, "per_image": per_image, "scores": all_scores, "tp": [bool(x) for x in all_tp],
             "pr": {"precision": prec.tolist(), "recall": rec.tolist(), "threshold": thr.tolist()}, "errors": errors,
