@@ -261,3 +261,71 @@ def test_every_scorer_hides_the_same_truths_by_default():
                 for f in (score_against_truth, verification_sweep, evaluate_verification, score_on_labels,
                           evaluate_scene, evaluate_yolo_folder)}
     assert defaults == dict.fromkeys(defaults, opt.default) and opt.default == pytest.approx(0.2), defaults
+
+
+def _osm_run(path, osm_offsets_m):
+    """A hand-made `zebra-gis detect` GeoPackage: a street along x, three verified detections on it
+    100 m apart, and an OSM zebra node beside each, ``osm_offsets_m`` metres along the street."""
+    roads = gpd.GeoDataFrame({"edge_id": [0], "width_m": [10.0], "bearing_deg": [90.0]},
+                             geometry=[LineString([(X0 - 200, Y0), (X0 + 200, Y0)])], crs=CRS)
+    blocks = gpd.GeoDataFrame({"block_id": [1, 2]},
+                              geometry=[box(X0 - 200, Y0 + 5, X0 + 200, Y0 + 80),
+                                        box(X0 - 200, Y0 - 80, X0 + 200, Y0 - 5)], crs=CRS)
+    xs = [X0 - 100, X0, X0 + 100]
+    det = gpd.GeoDataFrame({"score": [0.9, 0.8, 0.7], "cls_score": [0.95] * 3, "verified": [True] * 3},
+                           geometry=[_fp(x, Y0) for x in xs], crs=CRS)
+    osm = gpd.GeoDataFrame({"osm_id": [1, 2, 3], "zebra": [True] * 3, "status": ["seen"] * 3},
+                           geometry=[Point(x + d, Y0) for x, d in zip(xs, osm_offsets_m, strict=True)], crs=CRS)
+    for name, layer in (("crossing_footprints", det), ("blocks", blocks), ("roads", roads), ("osm_crossings", osm)):
+        layer.to_file(path, layer=name, driver="GPKG")
+    return path
+
+
+def test_osm_truth_matches_within_the_conflation_radius(tmp_path):
+    """OSM crossing nodes are points placed by hand, often metres off the paint: against OSM truth a
+    detection matches within the conflation's 5 m (``--match-distance``), not the 1.5 m of labelled
+    footprints, which counted a detection 3 m from its node as a false positive and the node as a
+    miss. Labelled truth keeps IoU >= 0.3 or 1.5 m, and --match-distance is refused with it."""
+    import inspect
+    import json
+
+    from click.testing import CliRunner
+
+    from zebra_gis import verification_report
+    from zebra_gis.cli import main
+    from zebra_gis.conflate import conflate_with_osm
+    from zebra_gis.errors import OptionError
+    from zebra_gis.verification_report import evaluate_verification
+
+    gpkg = _osm_run(tmp_path / "run.gpkg", [0.4, 3.0, 8.0])   # nodes 0.4 m, 3 m and 8 m off
+    r = evaluate_verification(gpkg, tmp_path / "rep")
+    run = r["as_run"]
+    assert (run["tp"], run["fp"], run["fn"]) == (2, 1, 1) and run["precision"] == pytest.approx(2 / 3)
+    assert r["match_distance_m"] == 5.0 and r["truth"] == "OSM zebra crossings"
+    near_m = inspect.signature(conflate_with_osm).parameters["near_m"].default
+    assert verification_report.OSM_MATCH_DISTANCE_M == near_m == 5.0
+    assert run["center_err_median_m"] == pytest.approx(1.7)
+    none = r["sweep"][r["sweep"].method == "none"].iloc[0]
+    assert (none.tp, none.accepted, none.n_truth) == (2, 3, 3)
+    assert json.loads(r["json"].read_text())["match_distance_m"] == 5.0
+    # the option: 1.5 m gives the old count, 10 m takes the third node too
+    res = CliRunner().invoke(main, ["evaluate", "--detections", str(gpkg), "--out", str(tmp_path / "r15"),
+                                    "--match-distance", "1.5"])
+    assert res.exit_code == 0, res.output
+    assert "matched at centres within 1.5 m" in res.output and "as run (verified): P=0.333 R=0.333" in res.output
+    r10 = evaluate_verification(gpkg, tmp_path / "r10", match_distance_m=10)["as_run"]
+    assert (r10["tp"], r10["fp"], r10["fn"]) == (3, 0, 0)
+    res = CliRunner().invoke(main, ["evaluate", "--detections", str(gpkg), "--out", str(tmp_path / "r5")])
+    assert res.exit_code == 0 and "matched at centres within 5 m" in res.output and "P=0.667 R=0.667" in res.output
+    # labelled footprints: IoU >= 0.3 or 1.5 m, the option refused (library and command line)
+    labels = tmp_path / "labels.gpkg"
+    gpd.GeoDataFrame({"visible_fraction": [1.0]}, geometry=[_fp(X0 + 3.0, Y0)], crs=CRS).to_file(
+        labels, layer="crossings", driver="GPKG")
+    lab = evaluate_verification(gpkg, tmp_path / "rl", truth=labels)
+    # a footprint 3 m along the street from the detection: IoU 0.14 and 3 m apart, no match
+    assert lab["match_distance_m"] == 1.5 and (lab["as_run"]["tp"], lab["as_run"]["fn"]) == (0, 1)
+    with pytest.raises(OptionError, match="applies to OSM truth only"):
+        evaluate_verification(gpkg, tmp_path / "rx", truth=labels, match_distance_m=5)
+    for extra in (["--detections", str(gpkg), "--truth", str(labels)], ["--images", "x", "--labels", "y"]):
+        res = CliRunner().invoke(main, ["evaluate", *extra, "--out", str(tmp_path / "ry"), "--match-distance", "5"])
+        assert res.exit_code == 2 and "--match-distance applies to --detections without --truth" in res.output

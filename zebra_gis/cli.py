@@ -669,13 +669,17 @@ def _span(iv: Any, fmt: str = ".3f") -> str:
 @click.option("--classify-border-cuts", is_flag=True,
               help="Let the classifier reject crossings cut by the image border (the ortho's in scene mode) "
                    "too; by default they are kept whatever it says, as detect-image keeps them.")
+@click.option("--match-distance", "match_distance", type=FiniteRange(0.1, 50), default=None,
+              help="--detections without --truth: metres within which a detection's centre matches an OSM "
+                   "crossing (hand-placed points) [default: 5, the conflation's radius]. Labelled footprints "
+                   "match at IoU >= 0.3 or 1.5 m.")
 @_tta_option
 @_threads_option
 @click.pass_context
 @command_errors
 def evaluate_command(ctx, images, labels, gsd, crossing_class, ortho, truth, detections, out_dir, detector,
                      classifier, no_classifier, threshold, cls_threshold, min_visible, image_list, review,
-                     merge_tol, classify_border_cuts, tta, threads) -> None:
+                     merge_tol, classify_border_cuts, match_distance, tta, threads) -> None:
     """Precision, recall, F1, AP@0.5, centroid and orientation errors of the detector; or (with
     --detections) the verification report of a detection run."""
     from zebra_gis.evaluate import evaluate_scene, evaluate_yolo_folder, write_report
@@ -692,14 +696,18 @@ def evaluate_command(ctx, images, labels, gsd, crossing_class, ortho, truth, det
                      if v is not None]
         if yolo_only:
             raise click.UsageError(f"{', '.join(yolo_only)} apply to --images/--labels folders only")
+    if match_distance is not None and not (detections and not truth):
+        raise click.UsageError("--match-distance applies to --detections without --truth (OSM crossings as the "
+                               "truth); labelled footprints match at IoU >= 0.3 or centres within 1.5 m")
     if detections:
         from zebra_gis.verification_report import evaluate_verification
 
-        r = evaluate_verification(detections, out_dir, truth=truth, min_visible=min_visible)
+        r = evaluate_verification(detections, out_dir, truth=truth, min_visible=min_visible,
+                                  match_distance_m=match_distance)
         sw = r["sweep"]
         base = sw[sw.method == "none"].iloc[0]
         both = sw[(sw.method == "both") & (sw.threshold.round(3) == 0.5)]
-        tail = (f"; classifier 0.5 + location: P={both.iloc[0].precision:.3f} R={both.iloc[0].recall:.3f}"
+        tail = (f"; classifier 0.5 + location: P={_num(both.iloc[0].precision)} R={_num(both.iloc[0].recall)}"
                 if len(both) else "")
         a = r["as_run"]
 
@@ -712,9 +720,11 @@ def evaluate_command(ctx, images, labels, gsd, crossing_class, ortho, truth, det
                f"{num('bearing_err_median_deg')} / p95 {num('bearing_err_p95_deg')} deg" if a else "")
         left = (f", {r['osm_not_imaged']} OSM crossings where no chip looked left out" if r.get("osm_not_imaged")
                 else "")
+        how = (f"centres within {r['match_distance_m']:g} m" if truth is None
+               else f"IoU >= 0.3 or centres within {r['match_distance_m']:g} m")
         click.echo(f"{r['n_detections']} detections vs {r['n_truth']} truth ({r['truth']}{left}; {int(base.n_truth)} "
-                   f"scored, min visible {r['min_visible']:g}): unverified "
-                   f"P={base.precision:.3f} R={base.recall:.3f}{tail}{run}; {r['csv']}, {r['png']}, {r['json']}")
+                   f"scored, min visible {r['min_visible']:g}, matched at {how}): unverified "
+                   f"P={_num(base.precision)} R={_num(base.recall)}{tail}{run}; {r['csv']}, {r['png']}, {r['json']}")
         return
     cls = False if no_classifier else classifier
     if ortho or truth:

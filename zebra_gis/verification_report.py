@@ -23,8 +23,20 @@ from zebra_gis.geo import angle_diff_undirected
 
 log = logging.getLogger(__name__)
 
-__all__ = ["inside_fraction", "match_to_truth", "scene_extent", "score_against_truth", "verification_sweep",
-           "write_verification_report"]
+__all__ = ["OSM_MATCH_DISTANCE_M", "inside_fraction", "match_to_truth", "scene_extent", "score_against_truth",
+           "verification_sweep", "write_verification_report"]
+
+#: Centre distance (metres) within which a detection matches an OSM crossing when OSM is the truth
+#: (:func:`evaluate_verification` without ``truth``): the conflation's ``near_m``
+#: (:func:`zebra_gis.conflate.conflate_with_osm`). OSM crossing nodes are points placed by hand,
+#: often 1–3 m off the painted centre (a node on the footway's meeting with the carriageway's centre
+#: line, or at one kerb), so the 1.5 m of labelled footprints under-counts them; a point has no
+#: area, so the IoU rule never applies to it.
+OSM_MATCH_DISTANCE_M = 5.0
+
+#: Centre distance (metres) of the matching against labelled footprints (with IoU ≥ 0.3): the
+#: rule of :func:`zebra_gis.evaluate.match_detections`.
+LABEL_MATCH_DISTANCE_M = 1.5
 
 
 def match_to_truth(
@@ -466,8 +478,17 @@ def evaluate_verification(
     truth: str | os.PathLike | None = None,
     truth_layer: str = "crossings",
     min_visible: float = 0.2,
+    match_distance_m: float | None = None,
 ) -> dict:
     """The Fig. 5-style report for a ``zebra-gis detect`` GeoPackage.
+
+    Labelled footprints (``truth``) match a detection at IoU ≥ 0.3 or centres within 1.5 m
+    (:data:`LABEL_MATCH_DISTANCE_M`, the rule of ``zebra-gis evaluate``); OSM crossings (no
+    ``truth``), hand-placed points, at centres within ``match_distance_m`` (default
+    :data:`OSM_MATCH_DISTANCE_M`, 5 m: the conflation's radius; until the thirty-eighth session
+    1.5 m). The sample scene paints its crossings on the OSM nodes, so there it changes nothing
+    (the demo's output: 64 of the 100 verified detections within 1 m of an OSM zebra node, none
+    between 1 and 10 m); a node mapped by hand 1–3 m off the paint was a false positive and a miss.
 
     Parameters
     ----------
@@ -489,17 +510,34 @@ def evaluate_verification(
         care (see :func:`score_against_truth`); truth without that column counts whole. 0.2 by
         default, as ``zebra-gis evaluate --detections`` (until the thirty-seventh session 0.3:
         the sample scored 94 truths here and 101 on the command line).
+    match_distance_m : float, optional, keyword-only
+        Centre distance (metres, > 0) within which a detection matches an OSM crossing; ``None``:
+        :data:`OSM_MATCH_DISTANCE_M`. Only for OSM truth: labelled footprints keep the 1.5 m rule.
 
     Returns
     -------
     dict
-        ``csv``, ``png``, ``json`` paths and ``truth`` (what was used), ``n_truth`` (all truth
+        ``csv``, ``png``, ``json`` paths and ``truth`` (what was used), ``match_distance_m`` (the
+        centre distance matched within), ``n_truth`` (all truth
         features), ``osm_not_imaged`` (OSM crossings left out of an OSM truth as ``not_imaged``;
         0 with ``truth``), ``n_detections``, ``min_visible``, the ``sweep`` table and ``as_run``: the run's
         own ``verified`` decision scored by :func:`score_against_truth` (counts, precision,
         recall, F1, centre and bearing errors; also in ``metrics.json``).
+
+    Raises
+    ------
+    OptionError
+        ``match_distance_m`` is given with ``truth``, or is not a positive number.
     """
-    from zebra_gis.errors import InputFileNotFoundError
+    from zebra_gis.errors import InputFileNotFoundError, OptionError, check_number
+
+    if match_distance_m is not None:
+        if truth is not None:
+            raise OptionError(f"match_distance_m={match_distance_m!r} (--match-distance) applies to OSM truth only: "
+                              f"labelled footprints (--truth) match at IoU >= 0.3 or centres within "
+                              f"{LABEL_MATCH_DISTANCE_M:g} m; leave it out, or leave out --truth")
+        match_distance_m = check_number("match_distance_m", match_distance_m, option="--match-distance", low=0,
+                                        low_open=True, example="5")
     from zebra_gis.export.gpkg import gpkg_layers, read_gpkg_layer
 
     p = Path(detections_gpkg)
@@ -554,7 +592,9 @@ def evaluate_verification(
             used = "OSM zebra crossings"
         else:
             used = "OSM crossings"
-        # OSM crossings are points: match by the centre distance
+    # OSM crossings are hand-placed points: matched by the centre distance, the conflation's radius
+    tol = (LABEL_MATCH_DISTANCE_M if truth is not None
+           else OSM_MATCH_DISTANCE_M if match_distance_m is None else float(match_distance_m))
     tr = tr.to_crs(metric)
     data_extent = None
     de = info.get("osm_data_extent")  # JSON text in the GeoPackage; NULL (None / NaN) when none
@@ -568,19 +608,20 @@ def evaluate_verification(
         # the extent the run's location check knew (its data_edge crossings)
         data_extent = extent_polygon(de, metric)
     sweep = verification_sweep(det.to_crs(metric), tr, blocks=blocks, roads=roads, min_visible=float(min_visible),
-                               extent=extent, data_extent=data_extent)
+                               extent=extent, data_extent=data_extent, center_tol_m=tol)
     files = write_verification_report(sweep, out_dir, title=f"verification vs {used}")
     # the run's own decision (its `verified` column): counts, centre and bearing errors
     as_run = score_against_truth(det, tr, crs=metric, verified_only=True, min_visible=float(min_visible),
-                                 extent=extent) if len(tr) else {}
+                                 extent=extent, center_tol_m=tol) if len(tr) else {}
     import json
 
     from zebra_gis.export.atomic import write_atomically
 
-    report = {"detections": str(p), "truth": used, "n_truth": int(len(tr)), "n_detections": int(len(det)),
+    report = {"detections": str(p), "truth": used, "match_distance_m": tol, "n_truth": int(len(tr)),
+              "n_detections": int(len(det)),
               "min_visible": float(min_visible), "osm_not_imaged": not_imaged, "as_run": {k: (None if isinstance(v, float) and not np.isfinite(v)
                                                                 else v) for k, v in as_run.items()}}
     files["json"] = write_atomically(Path(out_dir) / "metrics.json",
                                      lambda t: t.write_text(json.dumps(report, indent=2), encoding="utf-8"))
-    return {**files, "truth": used, "n_truth": int(len(tr)), "n_detections": int(len(det)),
+    return {**files, "truth": used, "match_distance_m": tol, "n_truth": int(len(tr)), "n_detections": int(len(det)),
             "min_visible": float(min_visible), "osm_not_imaged": not_imaged, "sweep": sweep, "as_run": as_run}
