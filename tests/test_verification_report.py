@@ -329,3 +329,46 @@ def test_osm_truth_matches_within_the_conflation_radius(tmp_path):
     for extra in (["--detections", str(gpkg), "--truth", str(labels)], ["--images", "x", "--labels", "y"]):
         res = CliRunner().invoke(main, ["evaluate", *extra, "--out", str(tmp_path / "ry"), "--match-distance", "5"])
         assert res.exit_code == 2 and "--match-distance applies to --detections without --truth" in res.output
+
+
+def test_osm_crossings_whose_tags_do_not_say_zebra_are_dont_care(tmp_path):
+    """Against OSM truth, a detection on a crossing tagged ``crossing=traffic_signals`` or
+    ``uncontrolled`` without ``crossing:markings`` (painted as a zebra in much of Europe, OSM does not
+    say) is neither a hit nor a false positive; one on a crossing tagged unmarked is a false positive,
+    and a zebra node nobody found a miss. Before, all three counted as false positives (P 0.25 here;
+    the demo's output: 36 false positives, 29 of them on such crossings, P 0.640 -> 0.901)."""
+    import json
+
+    from zebra_gis.verification_report import evaluate_verification, osm_truth
+
+    roads = gpd.GeoDataFrame({"edge_id": [0], "width_m": [10.0], "bearing_deg": [90.0]},
+                             geometry=[LineString([(X0 - 300, Y0), (X0 + 300, Y0)])], crs=CRS)
+    blocks = gpd.GeoDataFrame({"block_id": [1, 2]},
+                              geometry=[box(X0 - 300, Y0 + 5, X0 + 300, Y0 + 80),
+                                        box(X0 - 300, Y0 - 80, X0 + 300, Y0 - 5)], crs=CRS)
+    xs = [X0 - 200, X0 - 100, X0, X0 + 100]  # on a zebra, a signal crossing, an unmarked one, nothing
+    det = gpd.GeoDataFrame({"score": [0.9, 0.8, 0.7, 0.6], "cls_score": [0.95] * 4, "verified": [True] * 4},
+                           geometry=[_fp(x, Y0) for x in xs], crs=CRS)
+    osm = gpd.GeoDataFrame(
+        {"osm_id": [1, 2, 3, 4, 5],
+         "zebra": [True, False, False, True, False],
+         "crossing": ["uncontrolled", "traffic_signals", "unmarked", "uncontrolled", "uncontrolled"],
+         "crossing_markings": ["zebra", None, "no", "zebra", "yes"],
+         "status": ["seen"] * 5},
+        # the fourth (a zebra) and fifth (markings=yes) have no detection
+        geometry=[Point(xs[0] + 1, Y0), Point(xs[1] - 1, Y0), Point(xs[2], Y0), Point(X0 + 200, Y0),
+                  Point(X0 + 250, Y0)], crs=CRS)
+    gpkg = tmp_path / "run.gpkg"
+    for name, layer in (("crossing_footprints", det), ("blocks", blocks), ("roads", roads), ("osm_crossings", osm)):
+        layer.to_file(gpkg, layer=name, driver="GPKG")
+    t = osm_truth(osm)
+    assert list(t["osm_id"]) == [1, 2, 4, 5] and list(t["maybe"]) == [False, True, False, True]
+    r = evaluate_verification(gpkg, tmp_path / "rep")
+    run = r["as_run"]
+    assert (run["tp"], run["fp"], run["fn"]) == (1, 2, 1)
+    assert run["precision"] == pytest.approx(1 / 3) and run["recall"] == pytest.approx(0.5)
+    assert r["n_truth"] == 2 and r["osm_maybe"] == 2
+    none = r["sweep"][r["sweep"].method == "none"].iloc[0]
+    assert (none.tp, none.accepted, none.n_truth) == (1, 3, 2)
+    doc = json.loads(r["json"].read_text())
+    assert doc["n_truth"] == 2 and doc["osm_maybe"] == 2

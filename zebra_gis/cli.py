@@ -720,6 +720,8 @@ def evaluate_command(ctx, images, labels, gsd, crossing_class, ortho, truth, det
                f"{num('bearing_err_median_deg')} / p95 {num('bearing_err_p95_deg')} deg" if a else "")
         left = (f", {r['osm_not_imaged']} OSM crossings where no chip looked left out" if r.get("osm_not_imaged")
                 else "")
+        if r.get("osm_maybe"):
+            left += f", {r['osm_maybe']} whose tags do not say whether they are zebras don't care"
         how = (f"centres within {r['match_distance_m']:g} m" if truth is None
                else f"IoU >= 0.3 or centres within {r['match_distance_m']:g} m")
         click.echo(f"{r['n_detections']} detections vs {r['n_truth']} truth ({r['truth']}{left}; {int(base.n_truth)} "

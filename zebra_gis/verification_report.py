@@ -162,6 +162,49 @@ def scene_extent(truth_path: str | os.PathLike):
     return shapely.box(x0, y0, x1, y1)
 
 
+#: ``crossing_markings`` values of an OSM crossing that do not say whether it is a zebra: none, or
+#: ``yes`` (marked, the stripes not described).
+UNDESCRIBED_MARKINGS = ("", "yes")
+
+
+def osm_truth(osm_crossings: gpd.GeoDataFrame) -> gpd.GeoDataFrame:
+    """OSM crossings as the truth of an evaluation: the zebras, and the ones that may be (``maybe``).
+
+    OSM's tags say a crossing is a zebra (``zebra`` True: ``crossing=zebra``, ``crossing_ref=zebra``,
+    ``crossing:markings=zebra`` …), or that it has no zebra (``crossing=unmarked|no``, markings
+    ``no``, ``lines``, ``dots``, ``surface`` …), or nothing of its paint: a crossing tagged
+    ``crossing=traffic_signals`` or ``uncontrolled`` without ``crossing:markings`` (or with
+    ``crossing:markings=yes``) is painted as a zebra in much of Europe and not in other places. A
+    detection there is neither right nor wrong by OSM: such crossings get ``maybe`` True and are
+    don't care (:func:`score_against_truth`, :func:`verification_sweep`); the ones with no zebra
+    are left out, so a detection on one is a false positive.
+
+    Parameters
+    ----------
+    osm_crossings : geopandas.GeoDataFrame
+        The ``osm_crossings`` layer (``zebra``, ``crossing``, ``crossing_markings`` columns, as
+        :func:`zebra_gis.roads.normalise_crossing` gives them).
+
+    Returns
+    -------
+    geopandas.GeoDataFrame
+        The zebras and the maybes, with a boolean ``maybe`` column.
+    """
+    zebra = osm_crossings["zebra"].fillna(False).to_numpy(dtype=bool)
+    markings = (osm_crossings["crossing_markings"].fillna("").astype(str).str.strip().str.lower()
+                if "crossing_markings" in osm_crossings.columns else None)
+    kind = (osm_crossings["crossing"].fillna("").astype(str).str.strip().str.lower()
+            if "crossing" in osm_crossings.columns else None)
+    maybe = ~zebra
+    if markings is not None:
+        maybe &= markings.isin(UNDESCRIBED_MARKINGS).to_numpy()
+    if kind is not None:
+        maybe &= ~kind.isin(("no", "unmarked")).to_numpy()
+    out = osm_crossings[zebra | maybe].copy()
+    out["maybe"] = maybe[zebra | maybe]
+    return out
+
+
 def _care(truth: gpd.GeoDataFrame, pred: gpd.GeoDataFrame, match: np.ndarray, min_visible: float,
           inside: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Which truth crossings count (visible enough, by their share ``inside`` the image, see
@@ -181,11 +224,23 @@ def _care(truth: gpd.GeoDataFrame, pred: gpd.GeoDataFrame, match: np.ndarray, mi
 def _match_scored(pred: gpd.GeoDataFrame, truth: gpd.GeoDataFrame, *, extent, min_visible: float,
                   iou_threshold: float, center_tol_m: float):
     """Truth cut to ``extent`` (:func:`clip_to_extent`), the :func:`match_to_truth` of ``pred`` to it,
-    and :func:`_care`'s masks, visibility scaled by the share inside ``extent``."""
+    and :func:`_care`'s masks, visibility scaled by the share inside ``extent``.
+
+    Truth rows with a true ``maybe`` column (OSM crossings whose tags neither say zebra nor rule
+    paint out, see :func:`osm_truth`) are not scored: they are left out of the truth returned, and
+    a prediction the others leave unmatched that matches one of them is don't care."""
+    maybe = None
+    if "maybe" in truth.columns:
+        is_maybe = truth["maybe"].fillna(False).to_numpy(dtype=bool)
+        maybe, truth = truth[is_maybe], truth[~is_maybe]
     inside = inside_fraction(truth, extent)
     truth = clip_to_extent(truth, extent)
     m = match_to_truth(pred, truth, iou_threshold=iou_threshold, center_tol_m=center_tol_m)
     care, dont_care = _care(truth, pred, m, min_visible, inside)
+    if maybe is not None and len(maybe) and len(pred):
+        free = np.flatnonzero(m < 0)
+        mm = match_to_truth(pred.iloc[free], maybe, iou_threshold=iou_threshold, center_tol_m=center_tol_m)
+        dont_care[free[mm >= 0]] = True
     return truth, m, care, dont_care
 
 
@@ -570,7 +625,7 @@ def evaluate_verification(
     blocks = blocks.to_crs(metric)
     roads = read_gpkg_layer(p, "roads", expected=what).to_crs(metric)
     extent = None
-    not_imaged = 0
+    not_imaged = n_maybe = 0
     if truth is not None:
         tr = read_gpkg_layer(truth, truth_layer, expected="a labels GeoPackage (zebra-gis synth --labels)")
         used = f"{Path(truth).name}:{truth_layer}"
@@ -588,7 +643,8 @@ def evaluate_verification(
             not_imaged = int((~imaged).sum())
             tr = tr[imaged.to_numpy()]
         if "zebra" in tr.columns and tr["zebra"].astype(bool).any():
-            tr = tr[tr["zebra"].astype(bool)]
+            tr = osm_truth(tr)
+            n_maybe = int(tr["maybe"].sum())
             used = "OSM zebra crossings"
         else:
             used = "OSM crossings"
@@ -617,11 +673,12 @@ def evaluate_verification(
 
     from zebra_gis.export.atomic import write_atomically
 
-    report = {"detections": str(p), "truth": used, "match_distance_m": tol, "n_truth": int(len(tr)),
-              "n_detections": int(len(det)),
+    report = {"detections": str(p), "truth": used, "match_distance_m": tol, "n_truth": int(len(tr)) - n_maybe,
+              "osm_maybe": n_maybe, "n_detections": int(len(det)),
               "min_visible": float(min_visible), "osm_not_imaged": not_imaged, "as_run": {k: (None if isinstance(v, float) and not np.isfinite(v)
                                                                 else v) for k, v in as_run.items()}}
     files["json"] = write_atomically(Path(out_dir) / "metrics.json",
                                      lambda t: t.write_text(json.dumps(report, indent=2), encoding="utf-8"))
-    return {**files, "truth": used, "match_distance_m": tol, "n_truth": int(len(tr)), "n_detections": int(len(det)),
+    return {**files, "truth": used, "match_distance_m": tol, "n_truth": int(len(tr)) - n_maybe, "osm_maybe": n_maybe,
+            "n_detections": int(len(det)),
             "min_visible": float(min_visible), "osm_not_imaged": not_imaged, "sweep": sweep, "as_run": as_run}
