@@ -67,7 +67,7 @@ def test_crossing_inserted_into_way(osm_file):
     xml, stats = osm_review_xml(cr, read_road_ways(osm_file))
     assert stats == {"crossings": 1, "nodes_new": 1, "nodes_tagged": 0, "nodes_marked": 0, "nodes_flagged": 0,
                      "duplicates": 0, "skipped_far": 0, "ways_modified": 1, "carriageways": 0,
-                     "skipped_mapped": 0, "skipped_motorway": 0}
+                     "skipped_mapped": 0, "skipped_motorway": 0, "mapped_far": 0}
     root = ET.fromstring(xml)
     # "false" (JOSM asks before an upload), not "never": JOSM gives a merged layer's stricter policy
     # to the layer it is merged into, so "never" blocked the upload of the downloaded data the
@@ -732,3 +732,29 @@ def test_a_mapped_crossing_with_other_paint_is_flagged_zebra_like_ones_left_alon
         assert out[2 + k]["crossing:markings"] == v  # theirs, unchanged
         assert f"zebra markings detected here (crossing {k}," in out[2 + k]["fixme"]
         assert f"but the node says crossing:markings={v}; check imagery" in out[2 + k]["fixme"]
+
+
+def test_a_mapped_crossing_is_marked_only_when_its_own_node_is_within_5_m(tmp_path):
+    """The conflation matches a detection to an OSM crossing within 5 m, or within 15 m when their
+    bearings agree; the markings go only to a matched node within ``MAPPED_M`` (5 m) of its
+    detection. Before, the filter read ``dist_to_osm_m``, the distance to the *nearest* OSM crossing,
+    so a detection 2 m from another crossing marked its own matched node 8 m away."""
+    from zebra_gis.export.osm import MAPPED_M
+
+    g = pyproj.Geod(ellps="WGS84")
+    osm = _one_street(tmp_path / "m.osm", '<tag k="highway" v="crossing"/>')
+    for east_m, marked in ((3.0, 1), (8.0, 0)):
+        lon, lat, _ = g.fwd(2.351, 48.86, 90.0, east_m)
+        mapped = gpd.GeoDataFrame({"crossing_id": [7], "osm_match_id": [2], "osm_match_type": ["node"],
+                                   "score": [0.95], "dist_to_osm_m": [2.0]},
+                                  geometry=[Point(lon, lat)], crs=4326)
+        xml, stats = osm_review_xml(mapped.iloc[:0], read_road_ways(osm), mapped=mapped)
+        assert (stats["nodes_marked"], stats["mapped_far"]) == (marked, 1 - marked), east_m
+        tags = _tags(next(n for n in ET.fromstring(xml).iter("node") if n.get("id") == "2")) if marked else {}
+        assert tags.get("crossing:markings") == ("zebra" if marked else None)
+    assert MAPPED_M == 5.0
+    # in the layer's CRS (metres) as well: the distance is taken on the ellipsoid
+    lon, lat, _ = g.fwd(2.351, 48.86, 90.0, 8.0)
+    utm = gpd.GeoDataFrame({"crossing_id": [7], "osm_match_id": [2], "osm_match_type": ["node"], "score": [0.95]},
+                           geometry=[Point(lon, lat)], crs=4326).to_crs(32631)
+    assert osm_review_xml(utm.iloc[:0].to_crs(4326), read_road_ways(osm), mapped=utm)[1]["mapped_far"] == 1

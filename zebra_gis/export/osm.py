@@ -80,6 +80,7 @@ NO_PEDESTRIAN_CLASSES = frozenset({"motorway", "motorway_link"})
 #: A crossing to propose within this distance (m) of a crossing node of the OSM file given is mapped
 #: there already (the conflation's ``near_m``): a fresher extract than the run's maps it since.
 MAPPED_M = 5.0
+_GEOD = pyproj.Geod(ellps="WGS84")
 
 
 #: Highway values of the ways a pedestrian walks to a crossing on: where one meets a road is
@@ -344,9 +345,10 @@ def osm_review_xml(
     ways : OsmWays
         From :func:`read_road_ways`.
     mapped : geopandas.GeoDataFrame, optional, keyword-only
-        Verified crossings matched to OSM (``osm_match_id``, ``osm_match_type``): each matched OSM
-        crossing node without ``crossing:markings`` gets ``crossing:markings=zebra``; one tagged
-        unmarked gets a ``fixme`` only.
+        Verified crossings matched to OSM (``osm_match_id``, ``osm_match_type``), with a CRS: each
+        matched OSM crossing node within ``mapped_m`` of its detection and without
+        ``crossing:markings`` gets ``crossing:markings=zebra``; one tagged unmarked gets a ``fixme``
+        only.
     max_dist_m : float, keyword-only
         A crossing farther than this from every visible road way is skipped (and counted).
     snap_m : float, keyword-only
@@ -381,7 +383,9 @@ def osm_review_xml(
         (mapped crossings tagged unmarked, given a ``fixme``), ``duplicates``, ``skipped_far``,
         ``ways_modified``, ``carriageways`` (second nodes of crossings painted over both
         carriageways of a dual carriageway: one on each way, counted in the nodes too),
-        ``skipped_mapped`` (a crossing node of ``ways`` within ``mapped_m``), ``skipped_motorway``.
+        ``skipped_mapped`` (a crossing node of ``ways`` within ``mapped_m``), ``skipped_motorway``,
+        ``mapped_far`` (matched crossings farther than ``mapped_m`` from their OSM node, left
+        alone: a match by bearing reaches the conflation's ``far_m``).
 
     Raises
     ------
@@ -393,13 +397,25 @@ def osm_review_xml(
 
     stats = {"crossings": len(crossings), "nodes_new": 0, "nodes_tagged": 0, "nodes_marked": 0, "nodes_flagged": 0,
              "duplicates": 0, "skipped_far": 0, "ways_modified": 0, "carriageways": 0,
-             "skipped_mapped": 0, "skipped_motorway": 0}
+             "skipped_mapped": 0, "skipped_motorway": 0, "mapped_far": 0}
     tagged: dict[int, dict[str, str]] = {}
+    if mapped is not None and len(mapped):
+        if mapped.crs is None:
+            raise CRSError("the mapped crossings have no CRS; set it (GeoDataFrame.set_crs) before exporting")
+        mapped = mapped.to_crs(4326)
     for row in ([] if mapped is None else (r for _, r in mapped.iterrows())):
         nid = row.get("osm_match_id")
         if row.get("osm_match_type", "node") != "node" or nid is None or int(nid) not in ways.nodes:
             continue
-        node_tags = ways.nodes[int(nid)][3]
+        lon, lat, _, node_tags = ways.nodes[int(nid)]
+        g = row.geometry
+        if g is not None and not g.is_empty:
+            c = g.centroid
+            # the matched node itself within mapped_m (a match by bearing reaches 15 m: the
+            # detection may be another crossing beside the mapped one)
+            if abs(_GEOD.inv(c.x, c.y, lon, lat)[2]) > mapped_m:
+                stats["mapped_far"] += 1
+                continue
         if not is_crossing_node(node_tags):  # an id shared with a crossing way (an old GeoPackage)
             continue
         add = _marking_tags(row, node_tags, __version__)
@@ -756,8 +772,8 @@ def write_osm_review(
             raise OSMError(f"the crossings layer of {gpkg.name} has no {col!r} column; is it a zebra-gis detect output?")
     verified = cr["verified"].astype(bool)
     sel = cr[verified & (cr["osm_status"] == "new")]
-    near = cr["dist_to_osm_m"].astype(float) <= 5.0 if "dist_to_osm_m" in cr.columns else verified
-    matched = cr[verified & (cr["osm_status"] == "mapped") & near] if mapped and "osm_match_id" in cr.columns else None
+    # (osm_review_xml marks the matched nodes within MAPPED_M of their detection)
+    matched = cr[verified & (cr["osm_status"] == "mapped")] if mapped and "osm_match_id" in cr.columns else None
     for part in (sel, matched):
         if part is not None:
             _check_points(gpkg, part)
