@@ -758,3 +758,57 @@ def test_a_mapped_crossing_is_marked_only_when_its_own_node_is_within_5_m(tmp_pa
     utm = gpd.GeoDataFrame({"crossing_id": [7], "osm_match_id": [2], "osm_match_type": ["node"], "score": [0.95]},
                            geometry=[Point(lon, lat)], crs=4326).to_crs(32631)
     assert osm_review_xml(utm.iloc[:0].to_crs(4326), read_road_ways(osm), mapped=utm)[1]["mapped_far"] == 1
+
+
+def test_the_export_reports_its_stages_and_a_cancel_writes_nothing(osm_file, tmp_path):
+    """write_osm_review reports progress (reading the OSM file, placing the crossings, writing the
+    file) and stops when the callback answers False: no review file, an existing one unchanged, no
+    temporary file left (it had no progress hook: the QGIS algorithm could not be cancelled)."""
+    from zebra_gis.errors import Cancelled
+    from zebra_gis.export.osm import write_osm_review
+
+    g = tmp_path / "det.gpkg"
+    gpd.GeoDataFrame({"verified": [True, True], "osm_status": ["new", "new"], "crossing_bearing_deg": [0.5, 0.5]},
+                     geometry=[Point(2.3503, 48.86003), Point(2.3514, 48.86003)], crs=4326).to_file(g, layer="crossings")
+    calls: list[tuple[int, int, str]] = []
+    out = tmp_path / "review.osm"
+    stats = write_osm_review(g, out, osm=osm_file, progress=lambda d, t, m: calls.append((d, t, m)))
+    assert stats["nodes_new"] + stats["nodes_tagged"] == 2
+    read, place, write = "reading the OSM file", "placing the crossings on the roads", "writing the review file"
+    assert calls == [(0, 1, read), (1, 1, read), (0, 2, place), (1, 2, place), (2, 2, place), (0, 1, write),
+                     (1, 1, write)]
+    done = out.read_bytes()
+    for k, call in enumerate(calls[:-1]):  # every report until the file is written can cancel
+        target = tmp_path / f"cancel{k}.osm"
+        for existing in (None, b"<!-- the reviewer's own file -->"):
+            if existing is not None:
+                target.write_bytes(existing)
+            seen: list = []
+
+            def cancel_at(d, t, m, k=k, seen=seen):
+                seen.append((d, t, m))
+                return len(seen) <= k
+
+            with pytest.raises(Cancelled, match=rf"^cancelled during: {call[2]}$"):
+                write_osm_review(g, target, osm=osm_file, overwrite=True, progress=cancel_at)
+            assert seen == calls[:k + 1]
+            assert (target.read_bytes() == existing) if existing is not None else not target.exists()
+            target.unlink(missing_ok=True)
+    # the last call comes once the file is written: its answer cannot cancel it any more
+    stats2 = write_osm_review(g, out, osm=osm_file, overwrite=True, progress=lambda d, t, m: (d, t) != (1, 1)
+                              or m != write)
+    assert stats2 == stats and out.read_bytes() == done
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["det.gpkg", "review.osm", "t.osm"]
+    # read_road_ways alone: its stage, polled every PROGRESS_EVERY_OBJECTS objects (a cancel in the loop)
+    import zebra_gis.export.osm as export_osm
+
+    seen2: list = []
+    big = tmp_path / "big.osm"
+    nodes = "".join(f'  <node id="{i}" version="1" timestamp="2024-05-01T10:00:00Z" lat="48.86" lon="2.35"/>\n'
+                    for i in range(100, 100 + 2 * export_osm.PROGRESS_EVERY_OBJECTS + 10))
+    big.write_text(f"<?xml version='1.0' encoding='UTF-8'?>\n<osm version=\"0.6\">\n{nodes}</osm>\n")
+    read_road_ways(big, progress=lambda d, t, m: seen2.append((d, t, m)))
+    assert seen2 == [(0, 1, read)] * 3 + [(1, 1, read)]
+    with pytest.raises(Cancelled, match=f"^cancelled during: {read}$"):
+        read_road_ways(big, progress=lambda d, t, m: len(seen2) < 6 and not seen2.append(0))
+    assert len(seen2) == 6  # stopped at the second poll inside the loop, not at the end

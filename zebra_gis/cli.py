@@ -479,13 +479,14 @@ def demo_command(ctx, out, mode) -> None:
               help="Export a run on a zebra-gis synth render (its crossings are not on the ground; to test only).")
 @click.option("--max-dist", "max_dist_m", type=FiniteRange(0.5, 100), default=15.0, show_default=True,
               help="A crossing farther than this (m) from every visible road way is skipped, not proposed.")
+@click.pass_context
 @command_errors
-def export_osm_command(gpkg, out, osm_path, overwrite, mapped, allow_synthetic, max_dist_m) -> None:
+def export_osm_command(ctx, gpkg, out, osm_path, overwrite, mapped, allow_synthetic, max_dist_m) -> None:
     """Write verified crossings missing from OSM as a JOSM review file (never uploads)."""
     from zebra_gis.export.osm import review_summary, write_osm_review
 
     s = write_osm_review(gpkg, out, osm=osm_path, overwrite=overwrite, mapped=mapped, allow_synthetic=allow_synthetic,
-                         max_dist_m=max_dist_m)
+                         max_dist_m=max_dist_m, progress=ctx.obj["progress"])
     click.echo(review_summary(s, out))
 
 

@@ -101,7 +101,9 @@ class RecordingFeedback:
     """Factory for a QgsProcessingFeedback subclass recording progress and log lines."""
 
     @staticmethod
-    def make(cancel_after_first_progress=False):
+    def make(cancel_after_first_progress=False, cancel_on_message=None):
+        """``cancel_after_first_progress``: Cancel pressed once the bar first moves;
+        ``cancel_on_message``: once this message is written to the log."""
         from qgis.core import QgsProcessingFeedback
 
         class _Feedback(QgsProcessingFeedback):
@@ -121,6 +123,8 @@ class RecordingFeedback:
             def pushInfo(self, info):  # noqa: N802 - QGIS API
                 self.infos.append(info)
                 super().pushInfo(info)
+                if cancel_on_message is not None and info == cancel_on_message:
+                    self.cancel()
 
             def pushWarning(self, warning):  # noqa: N802 - QGIS API
                 self.warnings.append(warning)

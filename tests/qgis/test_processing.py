@@ -801,6 +801,73 @@ def test_export_osm_writes_the_review_file_the_library_writes(qgis_app, sample_o
     assert fb.progress[-1] == 100 and any("open " in i and "JOSM" in i for i in fb.infos)
 
 
+def _export_inputs(tmp_path, sample_osm):
+    """A stamped copy of the sample's OSM file (object versions and timestamps, as an extract with
+    metadata has them) and a detection GeoPackage of three verified crossings OSM lacks, each in
+    the middle of a road segment of that file (write_osm_review's inputs, without a detection run)."""
+    import bz2
+    import re
+    from pathlib import Path
+
+    import geopandas as gpd
+    from shapely.geometry import Point
+
+    from zebra_gis.export.gpkg import write_geopackage
+    from zebra_gis.export.osm import read_road_ways
+
+    stamped = tmp_path / "stamped.osm"
+    xml = bz2.decompress(Path(sample_osm).read_bytes()).decode()
+    stamped.write_text(re.sub(r'(<(?:node|way|relation) id="-?\d+")', r'\1 timestamp="2024-05-01T10:00:00Z"', xml))
+    ways = read_road_ways(stamped)
+    points = []
+    for wid in sorted(ways.ways)[:: max(1, len(ways.ways) // 3)][:3]:
+        a, b = (ways.nodes[n] for n in ways.ways[wid][0][:2])
+        points.append(Point((a[0] + b[0]) / 2, (a[1] + b[1]) / 2))
+    gpkg = tmp_path / "det.gpkg"
+    write_geopackage(gpkg, {"crossings": gpd.GeoDataFrame(
+        {"verified": [True] * 3, "osm_status": ["new"] * 3, "crossing_bearing_deg": [0.0] * 3},
+        geometry=points, crs=4326)}, run_info={"osm": str(stamped)})
+    return gpkg, stamped
+
+
+def test_export_osm_shows_its_progress_and_can_be_cancelled(qgis_app, sample_osm, tmp_path, feedback_factory):
+    """*export_osm* moves the bar through the library's stages (reading the OSM file, placing the
+    crossings, writing the file) and Cancel stops it: no review file, an existing one left as it
+    was, no temporary file (it had no progress hook: the bar jumped from 0 to 100 and Cancel was
+    ignored until the file was written)."""
+    import processing
+    from qgis.core import QgsProcessingException
+
+    gpkg, _stamped = _export_inputs(tmp_path, sample_osm)
+    out = tmp_path / "review.osm"
+    fb = feedback_factory()
+    res = processing.run("zebra_crossings:export_osm", {"INPUT": str(gpkg), "OUTPUT": str(out)}, feedback=fb)
+    assert res["N_NEW"] + res["N_TAGGED"] == 3 and out.exists()
+    stages = ["reading the OSM file", "placing the crossings on the roads", "writing the review file"]
+    assert [i for i in fb.infos if i in stages] == stages
+    assert fb.progress == sorted(fb.progress) and fb.progress[-1] == 100
+    # a third of the bar per stage: the OSM file read, each crossing placed
+    assert any(abs(p - 100 / 3) < 0.5 for p in fb.progress) and any(33.4 < p < 66.6 for p in fb.progress)
+    for cancel, stage in (({"cancel_after_first_progress": True}, stages[0]),
+                          ({"cancel_on_message": stages[1]}, stages[1]),
+                          ({"cancel_on_message": stages[2]}, stages[2])):  # the last chance: nothing written yet
+        for existing in (False, True):
+            target = tmp_path / "cancelled.osm"
+            if existing:
+                target.write_bytes(b"<!-- the mapper's own file -->")
+            fb = feedback_factory(**cancel)
+            with pytest.raises(QgsProcessingException, match=f"^Cancelled: cancelled during: {stage}$"):
+                processing.run("zebra_crossings:export_osm", {"INPUT": str(gpkg), "OUTPUT": str(target)},
+                               feedback=fb)
+            assert fb.isCanceled()
+            if not existing:
+                assert not target.exists()
+            else:
+                assert target.read_bytes() == b"<!-- the mapper's own file -->"
+                target.unlink()
+            assert sorted(p.name for p in tmp_path.iterdir()) == ["det.gpkg", "review.osm", "stamped.osm"]
+
+
 # --- OSM from Overpass --------------------------------------------------------------------------
 
 

@@ -49,6 +49,7 @@ import shapely
 from shapely.geometry import LineString, Point
 
 from zebra_gis.errors import (
+    Cancelled,
     CorruptFileError,
     CRSError,
     EmptyAreaError,
@@ -56,6 +57,7 @@ from zebra_gis.errors import (
     exception_summary,
 )
 from zebra_gis.osm import xml_attr, xml_text
+from zebra_gis.progress import ProgressCallback, check_progress, report, track
 from zebra_gis.roads import NOT_A_CROSSING, is_crossing_node
 
 log = logging.getLogger(__name__)
@@ -120,8 +122,12 @@ _OSM_STARTED = 1_092_009_600.0
 #: Fewest nodes for ids 1..N to mark a file as renumbered (:attr:`OsmWays.renumbered`).
 RENUMBERED_MIN_NODES = 100
 
+#: OSM objects :func:`read_road_ways` reads between two calls of its progress callback (a chance
+#: to cancel: a city extract holds millions).
+PROGRESS_EVERY_OBJECTS = 50_000
 
-def read_road_ways(path: str | os.PathLike[str]) -> OsmWays:
+
+def read_road_ways(path: str | os.PathLike[str], *, progress: ProgressCallback | None = None) -> OsmWays:
     """Read road ways (complete ones only) and their nodes, with versions and tags, via pyosmium.
 
     Ways of a clipped extract that reference absent nodes cannot be modified safely and are left
@@ -133,6 +139,10 @@ def read_road_ways(path: str | os.PathLike[str]) -> OsmWays:
     ----------
     path : path
         An OSM file (``.osm``, ``.osm.pbf``...; checked by :func:`zebra_gis.osm.check_osm_path`).
+    progress : ProgressCallback, optional, keyword-only
+        Called as ``progress(0, 1, "reading the OSM file")`` before the first object and every
+        :data:`PROGRESS_EVERY_OBJECTS` objects (the size of the file in objects is not known before
+        it is read), and ``progress(1, 1, ...)`` once it is read; returning ``False`` cancels.
 
     Returns
     -------
@@ -147,11 +157,15 @@ def read_road_ways(path: str | os.PathLike[str]) -> OsmWays:
         The file cannot be read (pyosmium fails on it); and the errors of
         :func:`~zebra_gis.osm.check_osm_path` (a path that is not there, a folder, an unsupported
         format).
+    Cancelled
+        If ``progress`` returns ``False``.
     """
     import osmium
 
     from zebra_gis.osm import check_osm_path, check_pbf_strings, hidden_way
 
+    check_progress(progress)
+    what = "reading the OSM file"
     p = check_osm_path(path)
     check_pbf_strings(p)  # (a NUL byte in a string crashes pyosmium's reader)
     out = OsmWays(name=p.name)
@@ -167,8 +181,11 @@ def read_road_ways(path: str | os.PathLike[str]) -> OsmWays:
         # at 00:00:00 or, as the shared Paris extract's 5904 objects, at 00:00:01
         return 0 if stamp < _OSM_STARTED and int(obj.version) <= 1 else int(obj.version)
 
+    report(progress, 0, 1, what)
     try:
-        for obj in osmium.FileProcessor(str(p), osmium.osm.NODE | osmium.osm.WAY):
+        for k, obj in enumerate(osmium.FileProcessor(str(p), osmium.osm.NODE | osmium.osm.WAY), 1):
+            if progress is not None and k % PROGRESS_EVERY_OBJECTS == 0:
+                report(progress, 0, 1, what)
             if isinstance(obj, osmium.osm.Node):  # (isinstance, not is_node(): it narrows the type)
                 if obj.location.valid():
                     node_all[obj.id] = (obj.location.lon, obj.location.lat, version(obj),
@@ -179,6 +196,8 @@ def read_road_ways(path: str | os.PathLike[str]) -> OsmWays:
                     out.ways[obj.id] = ([n.ref for n in obj.nodes], tags, version(obj))
                 elif tags.get("highway") in PATH_CLASSES:
                     path_refs.update(n.ref for n in obj.nodes)
+    except Cancelled:
+        raise  # (a RuntimeError too: not "cannot read" the file)
     except (RuntimeError, OSError, ValueError) as exc:
         raise OSMError(f"cannot read {p.name}: {exception_summary(exc)}; check the OSM file") from None
     complete = {}
@@ -196,6 +215,7 @@ def read_road_ways(path: str | os.PathLike[str]) -> OsmWays:
         import datetime as dt
 
         out.newest = dt.datetime.fromtimestamp(newest, dt.UTC).date().isoformat()
+    report(progress, 1, 1, what)
     return out
 
 
@@ -335,6 +355,7 @@ def osm_review_xml(
     mapped_m: float = MAPPED_M,
     mark_mapped: bool = True,
     header: str = "",
+    progress: ProgressCallback | None = None,
 ) -> tuple[str, dict[str, int]]:
     """Build the JOSM review XML for ``crossings`` (already filtered to verified + new).
 
@@ -374,6 +395,9 @@ def osm_review_xml(
         says unmarked); False: the node is left as it is.
     header : str, keyword-only
         Text of the comment written at the top of the file.
+    progress : ProgressCallback, optional, keyword-only
+        Called as ``progress(i, len(crossings), "placing the crossings on the roads")`` before
+        the first crossing and after each one; returning ``False`` cancels.
 
     Returns
     -------
@@ -392,9 +416,12 @@ def osm_review_xml(
     OSMError
         An object to write back has no version (an extract without metadata), or the file's node
         ids run 1..N (:attr:`OsmWays.renumbered`: not OpenStreetMap's ids).
+    Cancelled
+        If ``progress`` returns ``False``.
     """
     from zebra_gis import __version__
 
+    check_progress(progress)
     stats = {"crossings": len(crossings), "nodes_new": 0, "nodes_tagged": 0, "nodes_marked": 0, "nodes_flagged": 0,
              "duplicates": 0, "skipped_far": 0, "ways_modified": 0, "carriageways": 0,
              "skipped_mapped": 0, "skipped_motorway": 0, "mapped_far": 0}
@@ -434,7 +461,7 @@ def osm_review_xml(
             raise EmptyAreaError("the OSM file has no complete road ways (outside tunnels) to insert crossings into")
         _place(crossings, ways, visible, tagged, new_nodes, inserts, stats,
                max_dist_m=max_dist_m, snap_m=snap_m, path_m=path_m, mapped_m=mapped_m, mark_mapped=mark_mapped,
-               version=__version__)
+               version=__version__, progress=progress)
     modified_ways: dict[int, list[int]] = {}
     for wid, ins in inserts.items():
         refs = list(ways.ways[wid][0])
@@ -468,7 +495,7 @@ def osm_review_xml(
 
 
 def _place(crossings, ways, visible, tagged, new_nodes, inserts, stats, *, max_dist_m, snap_m, path_m,
-           mapped_m, mark_mapped, version) -> None:
+           mapped_m, mark_mapped, version, progress: ProgressCallback | None = None) -> None:
     """Put each crossing on a node of its road way (see :func:`osm_review_xml`), in place."""
     from zebra_gis.geo import utm_crs_for
 
@@ -544,7 +571,9 @@ def _place(crossings, ways, visible, tagged, new_nodes, inserts, stats, *, max_d
         next_id -= 1
         stats["nodes_new"] += 1
 
-    for (_, row), p_ll in zip(crossings.iterrows(), pts_ll, strict=True):
+    rows = zip(crossings.iterrows(), pts_ll, strict=True)
+    for (_, row), p_ll in track(rows, total=len(crossings), progress=progress,
+                                message="placing the crossings on the roads"):
         x, y = to_xy.transform(p_ll.x, p_ll.y)
         p = Point(x, y)
         j = tree.nearest(p)
@@ -698,6 +727,7 @@ def write_osm_review(
     max_dist_m: float = 15.0,
     mapped: bool = True,
     allow_synthetic: bool = False,
+    progress: ProgressCallback | None = None,
 ) -> dict[str, int]:
     """Write ``out`` (.osm; .osm.bz2 and .osm.gz compressed) from the ``crossings`` layer of a zebra_gis GeoPackage.
 
@@ -721,6 +751,13 @@ def write_osm_review(
     allow_synthetic : bool, keyword-only
         Export a run on imagery rendered by ``zebra-gis synth`` (refused by default: its crossings
         are not on the ground; the demo's sample is one).
+    progress : ProgressCallback, optional, keyword-only
+        ``progress(done, total, message)`` through the stages "reading the OSM file"
+        (:func:`read_road_ways`), "placing the crossings on the roads" (:func:`osm_review_xml`)
+        and "writing the review file" (0 of 1 before, 1 of 1 once written); returning ``False``
+        cancels (raises :class:`~zebra_gis.errors.Cancelled`) before ``out`` is written: no file
+        is left, and an existing ``out`` is left as it was. Its answer once the file is written
+        is not asked (too late to cancel).
 
     Returns
     -------
@@ -729,10 +766,16 @@ def write_osm_review(
         ``nodes_tagged``, ``nodes_marked``, ``nodes_flagged``, ``duplicates``, ``ways_modified``,
         ``skipped_far``, ``carriageways`` (second nodes of crossings painted over both
         carriageways of a dual carriageway), ``skipped_mapped`` (a crossing node of the OSM file
-        within 5 m: mapped since the run) and ``skipped_motorway`` (the nearest road a motorway).
+        within 5 m: mapped since the run), ``skipped_motorway`` (the nearest road a motorway) and
+        ``mapped_far`` (matched crossings farther than 5 m from their node, left alone).
+
+    Raises
+    ------
+    Cancelled
+        If ``progress`` returns ``False``.
     """
     from zebra_gis.errors import InputFileNotFoundError
-
+    check_progress(progress)
     gpkg = Path(gpkg)
     out = Path(out)
     if not gpkg.exists():
@@ -777,9 +820,10 @@ def write_osm_review(
     for part in (sel, matched):
         if part is not None:
             _check_points(gpkg, part)
-    ways = read_road_ways(osm)
+    ways = read_road_ways(osm, progress=progress)
     header = _header(gpkg, kv, ways, synthetic=synthetic)
-    xml, stats = osm_review_xml(sel, ways, mapped=matched, max_dist_m=max_dist_m, mark_mapped=mapped, header=header)
+    xml, stats = osm_review_xml(sel, ways, mapped=matched, max_dist_m=max_dist_m, mark_mapped=mapped, header=header,
+                                progress=progress)
     if len(sel) and stats.get("skipped_far", 0) == len(sel):
         raise EmptyAreaError(f"none of the {len(sel)} crossings to export lies within {max_dist_m:g} m of a road of "
                              f"{Path(osm).name}; give the OSM file the detection ran on (--osm)")
@@ -788,8 +832,11 @@ def write_osm_review(
         data = bz2.compress(data)
     elif out.name.lower().endswith(".gz"):
         data = gzip.compress(data, mtime=0)
+    report(progress, 0, 1, "writing the review file")  # the last chance to cancel: nothing written yet
     write_atomically(out, lambda t: t.write_bytes(data), fix="choose a writable path", overwrite=overwrite,
                      option="the review file")
+    if progress is not None:
+        progress(1, 1, "writing the review file")  # written: its answer cannot undo that
     log.info("wrote %s: %s", out, stats)
     return stats
 

@@ -15,6 +15,7 @@ from .base import OSM_FILE_FILTER, ZebraAlgorithm
 class ExportOsmAlgorithm(ZebraAlgorithm):
     NAME = "export_osm"
     DISPLAY = "Export crossings for OSM review (JOSM)"
+    STAGES = 3  # write_osm_review: reading the OSM file, placing the crossings, writing the review file
     HELP = (
         "Writes an OSM XML file for JOSM from the result GeoPackage of <i>Detect zebra crossings</i>: "
         "the verified crossings OSM does not have become <b>highway=crossing</b> nodes "
@@ -82,14 +83,15 @@ class ExportOsmAlgorithm(ZebraAlgorithm):
         gpkg = self.parameterAsFile(parameters, "INPUT", context)
         osm = self.parameterAsFile(parameters, "OSM", context) or None
         output = self.parameterAsFileOutput(parameters, "OUTPUT", context)
-        progress(0, 1, "writing the review file")
+        # the library's stages (STAGES): reading the OSM file, placing the crossings, writing the file;
+        # Cancel stops it before the file is written (atomically: an existing one is left as it was)
         stats = write_osm_review(
             gpkg, output, osm=osm, overwrite=True,
             mapped=self.parameterAsBoolean(parameters, "MAPPED", context),
             allow_synthetic=self.parameterAsBoolean(parameters, "ALLOW_SYNTHETIC", context),
             max_dist_m=self.parameterAsDouble(parameters, "MAX_DIST", context),
+            progress=progress,
         )
-        progress(1, 1, "")
         feedback.pushInfo(review_summary(stats, output))
         return {"OUTPUT": output, "OUTPUT_FILE": output, "N_NEW": stats["nodes_new"],
                 "N_TAGGED": stats["nodes_tagged"], "N_MARKED": stats["nodes_marked"]}
