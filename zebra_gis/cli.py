@@ -19,6 +19,7 @@ from typing import Any
 import click
 
 from zebra_gis import __version__
+from zebra_gis import ranges as _ranges
 from zebra_gis.errors import ZebraGisError
 
 log = logging.getLogger(__name__)
@@ -36,6 +37,14 @@ class FiniteRange(click.FloatRange):
 
     def _describe_range(self) -> str:
         return "finite" if self.min is None and self.max is None else super()._describe_range()
+
+
+def _range_type(r: _ranges.NumberRange) -> click.ParamType:
+    """The click type of a shared option range (:mod:`zebra_gis.ranges`, which QGIS reads too)."""
+    if r.integer:
+        return click.IntRange(None if r.low is None else int(r.low), None if r.high is None else int(r.high),
+                              min_open=r.low_open, max_open=r.high_open)
+    return FiniteRange(r.low, r.high, min_open=r.low_open, max_open=r.high_open)
 
 
 def _parse_bbox(ctx: click.Context, param: click.Parameter, value: str | None):
@@ -122,7 +131,8 @@ def _cap_threads(ctx: click.Context, param: click.Parameter, value: int) -> int:
 
 #: --threads of the commands that compute (detect, detect-image, evaluate, training)
 _threads_option = click.option(
-    "--threads", type=click.IntRange(1, 256), default=2, show_default=True, callback=_cap_threads,
+    "--threads", type=_range_type(_ranges.THREADS), default=_ranges.THREADS.default, show_default=True,
+    callback=_cap_threads,
     help="CPU threads of onnxruntime (and torch when training); given, it caps OpenCV's too.")
 
 
@@ -301,7 +311,7 @@ NETWORK_OPTION = click.option(
                    "(once; kept in the cache).")
 @click.option("--bbox", callback=_parse_bbox, help="Clip to W,S,E,N (degrees); complete ways touching it are kept.")
 @_overpass_options
-@click.option("--tolerance", default=10.0, show_default=True, type=FiniteRange(0, 1000, min_open=True),
+@click.option("--tolerance", default=_ranges.TOLERANCE_M.default, show_default=True, type=_range_type(_ranges.TOLERANCE_M),
               help="Intersection consolidation tolerance (m).")
 @NETWORK_OPTION
 @click.option("--crs", "out_crs", default="EPSG:4326", show_default=True, help="Output CRS; 'utm' keeps the model's metric CRS.")
@@ -355,7 +365,7 @@ def _run_inputs(*, osm: str | None = None, imagery: str | None = None, detector:
 @click.option("--imagery", required=True, help="Georeferenced raster (GeoTIFF/COG); a folder, a quoted glob ('tiles/*.tif') of an "
               "orthophoto's tiles, joined seamlessly; or an XYZ URL template ({z}/{x}/{y}).")
 @click.option("--bbox", callback=_parse_bbox, help="Limit to W,S,E,N (degrees).")
-@click.option("--osm-margin", "osm_margin", default="300", show_default=True,
+@click.option("--osm-margin", "osm_margin", default=f"{_ranges.OSM_MARGIN_M.default:g}", show_default=True,
               help="Use the OSM data within this many metres of --bbox, or without it of a raster covering "
                    "< 0.5 degrees (fast on city extracts; streets on the edge keep their blocks on both sides "
                    "for the location check); 'all' reads the whole file.")
@@ -365,9 +375,9 @@ def _run_inputs(*, osm: str | None = None, imagery: str | None = None, detector:
 @click.option("--crs", "out_crs", default="EPSG:4326", show_default=True, help="Output CRS; 'utm' keeps the metric CRS.")
 @click.option("--chip-size", type=FiniteRange(20, 500), default=None,
               help="Chip side in metres, 20 to 500 (default 72 intersections / 64 corridors; corridors: 32 or more).")
-@click.option("--score-threshold", type=FiniteRange(0, 1, min_open=True, max_open=True), default=None,
+@click.option("--score-threshold", type=_range_type(_ranges.SCORE_THRESHOLD), default=None,
               help="Detector score threshold (model default).")
-@click.option("--cls-threshold", type=FiniteRange(0, 1), default=None,
+@click.option("--cls-threshold", type=_range_type(_ranges.CLS_THRESHOLD), default=None,
               help="Classifier probability threshold (default: the classifier's own, 0.5 for the shipped one).")
 @click.option("--rule", type=click.Choice(["both", "classifier", "location", "either"]), default="both", show_default=True,
               help="How 'verified' follows from the classifier and the location check.")
@@ -418,8 +428,9 @@ def detect_command(ctx, osm_path, overpass_url, overpass_refresh, imagery, bbox,
             margin = float(osm_margin)
         except ValueError:
             margin = float("nan")
-        if not 0 <= margin < 100_000:
-            raise click.BadParameter(f"{osm_margin!r} is neither metres (0 to 100000) nor 'all'",
+        if margin not in _ranges.OSM_MARGIN_M:
+            r = _ranges.OSM_MARGIN_M
+            raise click.BadParameter(f"{osm_margin!r} is neither metres ({r.low:g} to {r.high:g}) nor 'all'",
                                      param_hint="--osm-margin")
     # before minutes of work: both outputs can be written, and neither is an input
     inputs = _run_inputs(osm=osm_path, imagery=imagery, detector=detector, classifier=classifier)
@@ -477,7 +488,8 @@ def demo_command(ctx, out, mode) -> None:
               help="Also propose crossing:markings=zebra on the OSM crossings found that lack it.")
 @click.option("--allow-synthetic", is_flag=True,
               help="Export a run on a zebra-gis synth render (its crossings are not on the ground; to test only).")
-@click.option("--max-dist", "max_dist_m", type=FiniteRange(0.5, 100), default=15.0, show_default=True,
+@click.option("--max-dist", "max_dist_m", type=_range_type(_ranges.MAX_DIST_M), default=_ranges.MAX_DIST_M.default,
+              show_default=True,
               help="A crossing farther than this (m) from every visible road way is skipped, not proposed.")
 @click.pass_context
 @command_errors

@@ -37,6 +37,7 @@ import pyproj
 import shapely
 from shapely.geometry import Polygon
 
+from zebra_gis import ranges
 from zebra_gis.chips import corridor_chips, intersection_chips
 from zebra_gis.conflate import conflate_with_osm, crossing_control, mark_not_imaged
 from zebra_gis.errors import (
@@ -381,10 +382,11 @@ def detect_crossings(
         check_progress(progress)
         check_rule(rule)
         check_orientation_method(orientation_method)
+        # the ranges the command line and QGIS give these options (zebra_gis.ranges)
         if cls_threshold is not None:
-            cls_threshold = check_number("cls_threshold", cls_threshold, low=0, high=1)
+            cls_threshold = ranges.CLS_THRESHOLD.check(cls_threshold)
         if score_threshold is not None:
-            score_threshold = check_number("score_threshold", score_threshold, low=0, low_open=True, high=1)
+            score_threshold = ranges.SCORE_THRESHOLD.check(score_threshold)
         if chip_size_m is not None:
             chip_size_m = check_number("chip_size_m", chip_size_m, low=0, low_open=True)
         if read_gsd is not None:
@@ -393,7 +395,7 @@ def detect_crossings(
             max_chips = check_number("max_chips", max_chips, low=1, integer=True)
         overlap_m = check_number("overlap_m", overlap_m, low=0)
         if osm_margin_m is not None:
-            osm_margin_m = check_number("osm_margin_m", osm_margin_m, low=0, high=100_000, high_open=True)
+            osm_margin_m = ranges.OSM_MARGIN_M.check(osm_margin_m)
         if bbox is not None:
             from zebra_gis.osm import as_bbox
 

@@ -126,6 +126,11 @@ _QGIS_WORDS = (
     (re.compile(r"--(detector|classifier)\b"), lambda m: m.group(1).upper()),
     (re.compile(r"--allow-synthetic"), "'Allow a run on synthetic imagery' (ALLOW_SYNTHETIC)"),
     (re.compile(r"run again with --overpass-refresh, or delete it"), "delete it (the plugin then downloads it again)"),
+    # a value the library's range check refuses (zebra_gis.ranges: QGIS's bounds are inclusive, an
+    # open one is checked when the algorithm runs)
+    (re.compile(r"^(score_threshold|cls_threshold|osm_margin_m|tolerance_m|max_dist_m|threads)="),
+     lambda m: {"osm_margin_m": "OSM_MARGIN", "tolerance_m": "TOLERANCE", "max_dist_m": "MAX_DIST"}.get(
+         m.group(1), m.group(1).upper()) + "="),
 )
 
 

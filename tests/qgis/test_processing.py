@@ -868,6 +868,66 @@ def test_export_osm_shows_its_progress_and_can_be_cancelled(qgis_app, sample_osm
             assert sorted(p.name for p in tmp_path.iterdir()) == ["det.gpkg", "review.osm", "stamped.osm"]
 
 
+#: (algorithm, parameter, command, option's parameter name, zebra_gis.ranges name): the numeric
+#: parameters a Processing algorithm shares with its zebra-gis command
+SHARED_NUMBERS = [
+    ("detect", "SCORE_THRESHOLD", "detect", "score_threshold", "SCORE_THRESHOLD"),
+    ("detect", "CLS_THRESHOLD", "detect", "cls_threshold", "CLS_THRESHOLD"),
+    ("detect", "OSM_MARGIN", "detect", "osm_margin", "OSM_MARGIN_M"),
+    ("detect", "THREADS", "detect", "threads", "THREADS"),
+    ("roads", "TOLERANCE", "roads", "tolerance", "TOLERANCE_M"),
+    ("export_osm", "MAX_DIST", "export-osm", "max_dist_m", "MAX_DIST_M"),
+]
+#: numeric parameters of algorithms without a command of their own (verify, orientation)
+QGIS_ONLY_NUMBERS = {("verify", "WIDTH_FACTOR"), ("verify", "MIN_RADIUS"), ("verify", "MIN_BLOCKS")}
+
+
+def test_numeric_parameters_have_the_command_lines_bounds_and_defaults(qgis_app, sample_osm, sample_ortho, tmp_path):
+    """Each number a Processing algorithm shares with its command takes the same minimum, maximum
+    and default (zebra_gis.ranges); they differed: SCORE_THRESHOLD 0.01-1 (--score-threshold: above
+    0, below 1), TOLERANCE from 0.01 (above 0), OSM_MARGIN to 99999 (below 100000). QGIS's bounds
+    are inclusive: a value on an open bound is refused in one line naming the parameter."""
+    import click
+    import processing
+    from qgis.core import QgsApplication, QgsProcessingException, QgsProcessingParameterNumber
+
+    from zebra_gis import ranges
+    from zebra_gis.cli import main
+
+    registry = QgsApplication.processingRegistry()
+    numbers = {(alg, p.name()) for alg in ALGORITHMS
+               for p in registry.algorithmById(f"zebra_crossings:{alg}").parameterDefinitions()
+               if isinstance(p, QgsProcessingParameterNumber)}
+    assert numbers == {(a, p) for a, p, *_ in SHARED_NUMBERS} | QGIS_ONLY_NUMBERS  # every one compared
+    for alg, name, command, option, range_name in SHARED_NUMBERS:
+        p = registry.algorithmById(f"zebra_crossings:{alg}").parameterDefinition(name)
+        o = next(o for o in main.commands[command].params if o.name == option)
+        r = getattr(ranges, range_name)
+        cli_default = float(o.default) if isinstance(o.default, str) else o.default
+        if isinstance(o.type, click.FloatRange | click.IntRange):  # (--osm-margin is text: metres or 'all')
+            assert (o.type.min, o.type.max) == (r.low, r.high), (command, option)
+        assert (p.minimum(), p.maximum(), p.defaultValue()) == (r.low, r.high, cli_default), (alg, name)
+        assert (p.dataType() == QgsProcessingParameterNumber.Integer) == r.integer, (alg, name)
+    # without zebra_gis the provider still loads, each parameter with the range's default (repeated
+    # in the plugin: QGIS refused a parameter without one before the message explaining the install)
+    hidden = {m: sys.modules.pop(m) for m in list(sys.modules) if m == "zebra_gis" or m.startswith("zebra_gis.")}
+    sys.modules["zebra_gis"] = None
+    try:
+        for alg, name, _command, _option, range_name in SHARED_NUMBERS:
+            instance = registry.algorithmById(f"zebra_crossings:{alg}").create()  # (initAlgorithm again)
+            default = instance.parameterDefinition(name).defaultValue()
+            assert default == getattr(ranges, range_name).default, (alg, name)
+    finally:
+        del sys.modules["zebra_gis"]
+        sys.modules.update(hidden)
+    params = {"OSM": sample_osm, "IMAGERY": sample_ortho, "OUTPUT": str(tmp_path / "d.gpkg")}
+    for extra, message in (({"SCORE_THRESHOLD": 0.0}, r"^SCORE_THRESHOLD=0 must be a number > 0 and <= 1$"),
+                           ({"OSM_MARGIN": 100000.0}, r"^OSM_MARGIN=100000 must be a number >= 0 and < 100000$")):
+        with pytest.raises(QgsProcessingException, match=message):
+            processing.run("zebra_crossings:detect", {**params, **extra})
+    assert not (tmp_path / "d.gpkg").exists()
+
+
 # --- OSM from Overpass --------------------------------------------------------------------------
 
 

@@ -775,7 +775,10 @@ def write_osm_review(
         If ``progress`` returns ``False``.
     """
     from zebra_gis.errors import InputFileNotFoundError
+    from zebra_gis.ranges import MAX_DIST_M
+
     check_progress(progress)
+    max_dist_m = MAX_DIST_M.check(max_dist_m)  # (NaN kept every crossing out; the CLI's and QGIS's range)
     gpkg = Path(gpkg)
     out = Path(out)
     if not gpkg.exists():

@@ -36,6 +36,34 @@ BBOX_HELP = (
 )
 
 
+def library_range(name, default=None):
+    """``minValue``, ``maxValue`` and ``defaultValue`` of a QgsProcessingParameterNumber for the
+    library's shared option range ``name`` (``"SCORE_THRESHOLD"``: :mod:`zebra_gis.ranges`, which
+    the command line reads too), so that QGIS and ``zebra-gis`` take the same values. QGIS's bounds
+    are inclusive: a value on an open bound is refused by the library when the algorithm runs.
+
+    Without a zebra_gis that has them (not installed yet, too old) only ``default`` is set (the
+    range's own, repeated here; a test compares them): the algorithm cannot run then anyway, but
+    QGIS checks the parameters first, and one without its default stopped it with "Incorrect
+    parameter value" before the message that explains how to install zebra_gis.
+    """
+    try:
+        from zebra_gis import ranges
+    except ImportError:
+        ranges = None
+    r = getattr(ranges, name, None)
+    if r is None:
+        return {} if default is None else {"defaultValue": default}
+    kwargs = {}
+    if r.low is not None:
+        kwargs["minValue"] = r.low
+    if r.high is not None:
+        kwargs["maxValue"] = r.high
+    if r.default is not None:
+        kwargs["defaultValue"] = r.default
+    return kwargs
+
+
 #: The ``network`` values of :meth:`ZebraAlgorithm.add_network_parameter`'s choices.
 NETWORKS = ("drive", "drive_service")
 

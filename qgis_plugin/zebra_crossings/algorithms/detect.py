@@ -23,7 +23,7 @@ from ..qgis_io import (
     optional_number,
     xyz_layer_options,
 )
-from .base import GPKG_FILE_FILTER, ZebraAlgorithm
+from .base import GPKG_FILE_FILTER, ZebraAlgorithm, library_range
 
 MODES = ("intersections", "corridors")
 
@@ -87,21 +87,19 @@ class DetectCrossingsAlgorithm(ZebraAlgorithm):
                 "SCORE_THRESHOLD",
                 self.tr("Detector score threshold"),
                 type=QgsProcessingParameterNumber.Double,
-                minValue=0.01,
-                maxValue=1.0,
                 optional=True,
+                **library_range("SCORE_THRESHOLD"),
             ),
-            "Minimum detector confidence for a footprint to be kept (0..1). Leave empty for the "
-            "model's own calibrated threshold.",
+            "Minimum detector confidence for a footprint to be kept (above 0, at most 1, as the "
+            "command line's --score-threshold). Leave empty for the model's own calibrated threshold.",
         )
         self.add(
             QgsProcessingParameterNumber(
                 "CLS_THRESHOLD",
                 self.tr("Classifier probability threshold"),
                 type=QgsProcessingParameterNumber.Double,
-                minValue=0.0,
-                maxValue=1.0,
                 optional=True,
+                **library_range("CLS_THRESHOLD"),
             ),
             "A detection is classifier-valid (cls_valid) when the classifier's probability that it "
             "is a zebra crossing is at least this. Leave empty for the classifier's own threshold "
@@ -118,9 +116,7 @@ class DetectCrossingsAlgorithm(ZebraAlgorithm):
                 "OSM_MARGIN",
                 self.tr("OSM margin around the orthophoto or extent (m)"),
                 type=QgsProcessingParameterNumber.Double,
-                defaultValue=300.0,
-                minValue=0.0,
-                maxValue=99999.0,
+                **library_range("OSM_MARGIN_M", default=300.0),
             ),
             "Only the OSM data within this distance of the area of interest (without one, of the "
             "orthophoto) builds the street graph and the city blocks (fast on city extracts; blocks "
@@ -157,7 +153,7 @@ class DetectCrossingsAlgorithm(ZebraAlgorithm):
         self.add(
             QgsProcessingParameterNumber(
                 "THREADS", self.tr("CPU threads for the models"), type=QgsProcessingParameterNumber.Integer,
-                defaultValue=2, minValue=1, maxValue=256,
+                **library_range("THREADS", default=2),
             ),
             "onnxruntime threads of the detector and classifier (the command line's --threads).",
             advanced=True,

@@ -9,7 +9,7 @@ from qgis.core import (
     QgsProcessingParameterNumber,
 )
 
-from .base import OSM_FILE_FILTER, ZebraAlgorithm
+from .base import OSM_FILE_FILTER, ZebraAlgorithm, library_range
 
 
 class ExportOsmAlgorithm(ZebraAlgorithm):
@@ -53,7 +53,7 @@ class ExportOsmAlgorithm(ZebraAlgorithm):
         self.add(
             QgsProcessingParameterNumber(
                 "MAX_DIST", self.tr("Farthest from a road (m)"), type=QgsProcessingParameterNumber.Double,
-                defaultValue=15.0, minValue=0.5, maxValue=100.0,
+                **library_range("MAX_DIST_M", default=15.0),
             ),
             "A crossing farther than this from every visible road way is not exported (--max-dist).",
             advanced=True,

@@ -9,7 +9,7 @@ from qgis.core import (
 )
 
 from ..qgis_io import check_gpkg_output, extent_bbox_wgs84, load_on_completion
-from .base import BBOX_HELP, GPKG_FILE_FILTER, ZebraAlgorithm
+from .base import BBOX_HELP, GPKG_FILE_FILTER, ZebraAlgorithm, library_range
 
 #: The road model's layers and their geometry kinds (one vector-layer output each).
 LAYERS = {"roads": "line", "intersections": "point", "blocks": "polygon", "osm_crossings": "point"}
@@ -44,9 +44,7 @@ class RoadModelAlgorithm(ZebraAlgorithm):
                 "TOLERANCE",
                 self.tr("Intersection merge tolerance (m)"),
                 type=QgsProcessingParameterNumber.Double,
-                defaultValue=10.0,
-                minValue=0.01,
-                maxValue=1000.0,
+                **library_range("TOLERANCE_M", default=10.0),
             ),
             "Street nodes closer than this (metres) are merged into one intersection, so that a "
             "dual carriageway crossing gives one intersection rather than four.",
