@@ -1264,7 +1264,10 @@ def _cut_xyz_tiles(tif, out_dir, zoom, centre, radius_m=20.0):
 def test_orientation_on_an_xyz_layer_uses_its_zmax_and_referer(qgis_app, crossing_tif, tmp_path, monkeypatch):
     """An XYZ tile layer as IMAGERY brings its settings to *orientation* as to *detect*: its zmax
     (the service here has zoom 20 only) and its referer (sent with every tile request). They were
-    dropped: the tiles were asked at zoom 19 (404) without a Referer, and no crossing was oriented."""
+    dropped: the tiles were asked at zoom 19 (404) without a Referer, and no crossing was oriented.
+    Its tiles are read at their own resolution (0.098 m at zoom 20 here), as *detect* and the command
+    line read them: the chips were read at 0.1 m, resampling every tile a second time, and the
+    stripe counter found 1 stripe of the 8 (the bearing was still within 1°)."""
     import processing
     from conftest import ROOT
     from pyproj import Transformer
@@ -1297,6 +1300,11 @@ def test_orientation_on_an_xyz_layer_uses_its_zmax_and_referer(qgis_app, crossin
     assert all(h.get("Referer") == "https://mapper.example/" for _p, h in tile_requests)
     assert angle_error(got.crossing_bearing_deg, expected.crossing_bearing_deg) < 1.0
     assert got.stripe_period_m == pytest.approx(expected.stripe_period_m, abs=0.05)
+    from zebra_gis.imagery.xyz import ground_resolution
+
+    assert got.stripe_count == expected.stripe_count == 8
+    assert float(run_info(res["OUTPUT"].split("|")[0])["gsd_m"]) == pytest.approx(ground_resolution(20, lat), rel=1e-3)
+    assert got.crossing_length_m == pytest.approx(expected.crossing_length_m, abs=0.3)
     del points, layer
 
 

@@ -1,5 +1,7 @@
 """zebra_crossings:orientation — walking bearing and stripe geometry of given crossings."""
 
+import math
+
 from qgis.core import (
     QgsProcessing,
     QgsProcessingParameterEnum,
@@ -19,6 +21,36 @@ from ..qgis_io import (
 from .base import ZebraAlgorithm
 
 METHODS = ("default", "linescan")
+
+#: The finest chip GSD read from a tile service (m/px), as *detect* (zebra_gis.pipeline) reads its chips.
+FINEST_READ_GSD_M = 0.05
+
+
+def read_gsd(source, crossings):
+    """The chip GSD to read ``source`` at for ``crossings``: for a tile service, its finest zoom's
+    resolution at their latitude when finer than the library's default (0.1 m), down to
+    :data:`FINEST_READ_GSD_M` -- what *detect* and the command line's ``zebra-gis detect`` read
+    the same tiles at; ``None`` (the library's default) for any other source.
+
+    At 0.1 m from zoom-20 tiles (0.098 m at 49°N) every chip was resampled a second time, on top
+    of the tiles' own resampling: on the test crossing the stripe counter found one stripe where
+    it finds eight at the tiles' own resolution (the bearing stayed within 1°). Over 18 such
+    crossings the count of a point is no more often right at one resolution than at the other
+    (its 24 m window is what fails it: docs/qgis.md); this reads what *detect* reads.
+    """
+    finest = getattr(source, "finest_gsd_m", None)
+    if not callable(finest) or not len(crossings):
+        return None
+    import inspect
+
+    from zebra_gis.orientation import orient_crossings
+
+    default = float(inspect.signature(orient_crossings).parameters["gsd"].default)
+    _w, s, _e, n = crossings.geometry.to_crs(4326).total_bounds
+    lat = 0.5 * (float(s) + float(n))
+    if not math.isfinite(lat):  # (no geometry at all)
+        return None
+    return min(default, max(float(finest(lat)), FINEST_READ_GSD_M))
 
 
 class OrientationAlgorithm(ZebraAlgorithm):
@@ -107,16 +139,20 @@ class OrientationAlgorithm(ZebraAlgorithm):
         )
         method = METHODS[self.parameterAsEnum(parameters, "METHOD", context)]
 
-        # an XYZ layer's own settings (zmax, 512-px tiles, its referer), as in detect
+        # an XYZ layer's own settings (zmax, 512-px tiles, its referer), and its tiles read at their
+        # own resolution, as in detect
         with imagery_source(imagery, **xyz_layer_options(imagery_layer)) as source:
+            gsd = read_gsd(source, crossings)
             oriented = orient_crossings(
-                crossings, source, roads=roads, method=method, progress=progress
+                crossings, source, roads=roads, method=method, progress=progress,
+                **({} if gsd is None else {"gsd": gsd}),
             )
         self.check_cancelled(feedback)
         n_ok = int(oriented["crossing_bearing_deg"].notna().sum()) if len(oriented) else 0
         feedback.pushInfo(f"{n_ok} of {len(oriented)} crossings oriented")
         run_info = collect_run_info(
-            tool="qgis:zebra_crossings:orientation", imagery=imagery, method=method
+            tool="qgis:zebra_crossings:orientation", imagery=imagery, method=method,
+            **({} if gsd is None else {"gsd_m": gsd}),
         )
         from zebra_gis.export.gpkg import imagery_label
 
