@@ -22,7 +22,7 @@ class ExportOsmAlgorithm(ZebraAlgorithm):
         "(crossing:markings=zebra) on the footway's junction with the road or inserted into the "
         "road way (one on each carriageway of a dual carriageway), and the mapped crossings that "
         "do not describe their markings get <b>crossing:markings=zebra</b>. Every proposal carries "
-        "a <i>fixme</i>; the file is marked upload=\"never\" and starts with the review steps "
+        "a <i>fixme</i>; the file is marked upload=\"false\" (JOSM asks before any upload) and starts with the review steps "
         "(download the current data in JOSM, merge this layer onto it, check each fixme against "
         "imagery). Nothing is uploaded.<br><br>"
         "It needs the OSM file the detection ran on, with object versions (an extract with "
