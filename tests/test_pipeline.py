@@ -647,6 +647,34 @@ def test_osm_crossings_outside_what_was_imaged_are_not_imaged_not_not_seen(resul
     assert (osm.loc[osm["seen"], "status"] == "seen").all()
 
 
+def test_osm_crossings_where_a_partial_chip_has_no_pixels_are_not_imaged(tmp_path):
+    """A nodata hole (or collar, or the orthophoto's edge) inside a partial chip was never seen:
+    its OSM crossings are ``not_imaged``. Until the thirty-eighth session the whole chip counted as
+    seen: on this crop with its western 70 m without data, 3 of the 7 OSM crossings in the hole
+    (0.1, 3.5 and 3.9 m inside it) were ``not_seen``, a mapper's lead that they are not painted."""
+    src = _crop(tmp_path, "part.tif")
+    with rasterio.open(src) as ds:
+        data, prof, tr = ds.read(), ds.profile, ds.transform
+    cut = 700  # columns: the western 70 m at 0.10 m/px
+    data[:, :, :cut] = 0
+    p = tmp_path / "hole.tif"
+    with rasterio.open(p, "w", **(prof | {"nodata": 0})) as dst:
+        dst.write(data)
+    res = detect_crossings(osm=OSM, imagery=p, mode="corridors", bbox=BBOX, crs=None)
+    osm, chips = res.layers["osm_crossings"], res.layers["chips"]
+    assert (chips["status"] == "partial").any()
+    hole = shapely.box(tr.c, tr.f + tr.e * data.shape[1], tr.c + tr.a * cut, tr.f)
+    deep = osm.geometry.within(hole.buffer(-2.0)) & ~osm["seen"]
+    assert deep.sum() >= 5, deep.sum()  # 6 more than 2 m inside the hole (2 of them not_seen before)
+    assert (osm.loc[deep, "status"] == "not_imaged").all(), osm.loc[deep, "status"].value_counts().to_dict()
+    # where the crop has pixels nothing changes: imaged and not found stays a lead
+    w, s, e, n = BBOX
+    area = gpd.GeoSeries([shapely.box(w, s, e, n)], crs=4326).to_crs(osm.crs).iloc[0]
+    seen_chips = shapely.union_all(chips.geometry[chips["status"] == "processed"].to_numpy()).intersection(area)
+    lit = osm.geometry.within(seen_chips.difference(hole.buffer(2.0))) & ~osm["seen"]
+    assert lit.any() and (osm.loc[lit, "status"] == "not_seen").all()
+
+
 def test_run_info_names_inputs_so_export_osm_finds_them_from_anywhere(tmp_path, monkeypatch):
     """Relative input paths are recorded absolute (export-osm from another folder found no OSM
     file); a run on a road model in memory says to pass --osm rather than "RoadModel not found"."""

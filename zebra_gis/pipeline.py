@@ -564,17 +564,19 @@ def detect_crossings(
         rows: list[dict] = []
         chip_status: list[str] = []
         chip_ndet: list[int] = []
+        chip_seen: list[Any] = []  # the part of each chip with imagery (not_imaged beyond it)
         read_errors: list[str] = []
         times.update(read_s=0.0, detect_s=0.0, classify_s=0.0, orient_s=0.0)
         total = len(chips)
         report(progress, 0, total, "detecting crossings")
         for k, ch in enumerate(chips.itertuples(index=False)):
-            status, found = _process_chip(
+            status, found, seen = _process_chip(
                 src, ch, crs=mcrs, gsd=gsd, det_model=det_model, cls_model=cls_model,
                 score_threshold=score_threshold, orientation_method=orientation_method,
                 times=times, read_errors=read_errors,
             )
             chip_status.append(status)
+            chip_seen.append(seen)
             chip_ndet.append(len(found))
             rows.extend(found)
             report(progress, k + 1, total, "detecting crossings")
@@ -632,8 +634,9 @@ def detect_crossings(
         # applied), and the crossings kept with this chip as theirs (the best-scoring view)
         chips["n_detections"] = chip_ndet + [0] * (len(chips) - len(chip_ndet))
         chips["n_crossings"] = chips["chip_id"].map(crossings["chip_id"].value_counts()).fillna(0).astype(np.int64)
-        # OSM crossings outside what the detector saw (the OSM margin, imagery holes): not_imaged
-        seen_area = shapely.union_all(chips.geometry[chips["status"].isin(["processed", "partial"])].to_numpy())
+        # OSM crossings outside what the detector saw (the OSM margin, chips without imagery, and the
+        # part of a partial chip without pixels: a nodata collar or hole): not_imaged
+        seen_area = shapely.union_all([g for g in chip_seen if g is not None])
         osm_cr = mark_not_imaged(osm_cr, seen_area.intersection(bbox_area) if bbox_area is not None else seen_area)
         footprints = gpd.GeoDataFrame(
             crossings.drop(columns="geometry"),
@@ -728,28 +731,32 @@ def _process_chip(
     orientation_method: str,
     times: dict[str, float],
     read_errors: list[str],
-) -> tuple[str, list[dict]]:
-    """Read one chip, detect, classify and orient; return its status and detection rows.
+) -> tuple[str, list[dict], Any]:
+    """Read one chip, detect, classify and orient; return its status, detection rows and the area it saw.
 
     Adds the stage wall times to ``times``; a read failure is logged and appended to
-    ``read_errors`` (the chip is then ``read_error``: a corrupt file or tile, not a hole).
+    ``read_errors`` (the chip is then ``read_error``: a corrupt file or tile, not a hole). The
+    area seen is the chip's footprint, the part of it with pixels for a partial chip
+    (:func:`_valid_area`), None for a chip without imagery.
     """
     ta = time.perf_counter()
     cov = src.coverage_fraction((ch.cx, ch.cy), ch.size_m, crs)
     if cov <= 0.0:
-        return "no_imagery", []
+        return "no_imagery", [], None
     try:
         chip = src.read_chip((ch.cx, ch.cy), size_m=ch.size_m, gsd=gsd, crs=crs, id=ch.chip_id)
     except ImageryError as exc:
         # the first few in full; a corrupt file fails every chip (68 lines on the sample)
         (log.warning if len(read_errors) < _READ_ERRORS_LOGGED else log.debug)("chip %s: %s", ch.chip_id, exc)
         read_errors.append(str(exc))
-        return "read_error", []
+        return "read_error", [], None
     tb = time.perf_counter()
     times["read_s"] += tb - ta
     valid_frac = float(chip.valid.mean()) if chip.valid is not None else cov
     if valid_frac <= 0.0:
-        return "no_imagery", []
+        return "no_imagery", [], None
+    status = "processed" if min(cov, valid_frac) >= 0.999 else "partial"
+    seen = ch.geometry if status == "processed" or chip.valid is None else _valid_area(chip, ch.geometry)
     dets = det_model.detect_chip(chip, score_threshold=score_threshold)
     tc = time.perf_counter()
     times["detect_s"] += tc - tb
@@ -784,7 +791,28 @@ def _process_chip(
             }
         )
     times["orient_s"] += time.perf_counter() - td
-    return ("processed" if min(cov, valid_frac) >= 0.999 else "partial"), found
+    return status, found, seen
+
+
+def _valid_area(chip: Any, footprint: Any, *, cell_m: float = 1.0) -> Any:
+    """The part of ``footprint`` (a chip's polygon) where ``chip`` has pixels, in the chip's CRS.
+
+    Cells of about ``cell_m`` with any valid pixel count as seen (a crossing's paint reaching into
+    them was in view); an OSM crossing beyond them lies where the imagery has no data (a nodata
+    collar or hole of a partial chip) and is ``not_imaged``, not ``not_seen``.
+    """
+    from affine import Affine
+    from rasterio.features import shapes
+    from shapely.geometry import shape
+
+    valid = np.asarray(chip.valid, dtype=bool)
+    k = max(1, int(round(cell_m / float(chip.gsd))))
+    h, w = valid.shape
+    cells = np.zeros((-(-h // k) * k, -(-w // k) * k), dtype=bool)
+    cells[:h, :w] = valid
+    cells = cells.reshape(cells.shape[0] // k, k, cells.shape[1] // k, k).any(axis=(1, 3))
+    polys = [shape(g) for g, _ in shapes(cells.astype(np.uint8), mask=cells, transform=chip.transform @ Affine.scale(k))]
+    return shapely.union_all(polys).intersection(footprint) if polys else None
 
 
 def _drop_unmeasured_bearings(crossings: gpd.GeoDataFrame) -> np.ndarray:
