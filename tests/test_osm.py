@@ -70,6 +70,26 @@ def test_plain_osm_and_gz(tmp_path: Path) -> None:
         assert len(d.ways) == len(ref.ways)
 
 
+def test_upper_case_extensions_are_read(tmp_path: Path) -> None:
+    """check_osm_path takes the extension in any case, and so does the reader: PARIS.OSM,
+    PARIS.OSM.GZ, Paris.Osm.Bz2 and MONACO.OSM.PBF (a Windows download) were refused as "corrupt
+    or truncated" (pyosmium: "Could not detect file format") until the thirty-eighth session."""
+    from zebra_gis.export.osm import read_road_ways
+
+    raw = bz2.decompress(PARIS.read_bytes())
+    (tmp_path / "PARIS.OSM").write_bytes(raw)
+    (tmp_path / "PARIS.OSM.GZ").write_bytes(gzip.compress(raw))
+    (tmp_path / "Paris.Osm.Bz2").write_bytes(PARIS.read_bytes())
+    (tmp_path / "MONACO.OSM.PBF").write_bytes(MONACO_PBF.read_bytes())
+    ref = osm.read_osm(PARIS)
+    for name in ("PARIS.OSM", "PARIS.OSM.GZ", "Paris.Osm.Bz2"):
+        d = osm.read_osm(tmp_path / name)
+        assert (len(d.nodes), len(d.ways)) == (len(ref.nodes), len(ref.ways)), name
+    g = osm.graph_from_file(tmp_path / "MONACO.OSM.PBF")
+    assert g.number_of_edges() == osm.graph_from_file(MONACO_PBF).number_of_edges() > 100
+    assert len(read_road_ways(tmp_path / "PARIS.OSM").ways) == len(read_road_ways(PARIS).ways) == 97
+
+
 def test_clipped_extract_is_repaired(helsinki_root: ET.Element, tmp_path: Path) -> None:
     # independent count of references to nodes absent from the file
     node_ids = {int(n.get("id")) for n in helsinki_root.iter("node")}

@@ -638,7 +638,7 @@ def _bounds_note(path: Path) -> str:
     import osmium
 
     try:
-        reader = osmium.io.Reader(str(path), osmium.osm.osm_entity_bits.NOTHING)
+        reader = osmium.io.Reader(osmium_file(path), osmium.osm.osm_entity_bits.NOTHING)
         try:
             box = reader.header().box()
         finally:
@@ -753,6 +753,33 @@ def pbf_nul_string_block(path: str | os.PathLike[str]) -> int | None:
         return None
 
 
+def osmium_file(path: str | os.PathLike[str]) -> Any:
+    """An ``osmium.io.File`` of ``path`` whose format is taken from its name, case-insensitively.
+
+    pyosmium goes by the extension and knows lower-case ones only: ``CITY.OSM.PBF`` (a Windows
+    download, a camera-style upper-case name) failed with "Could not detect file format", reported
+    as a corrupt file, although :func:`check_osm_path` accepts it.
+
+    Parameters
+    ----------
+    path : str or Path
+        An OSM file whose name ends with one of :data:`SUPPORTED_SUFFIXES` (any case).
+
+    Returns
+    -------
+    osmium.io.File
+        For ``osmium.FileProcessor`` and ``osmium.io.Reader``; the format is the one pyosmium would
+        read from the lower-case name (``pbf``, ``osm.bz2``, ``osm.gz``, ``osm``), or its own
+        detection for another name.
+    """
+    import osmium
+
+    name = Path(path).name.lower()
+    fmt = next((f for sfx, f in ((".pbf", "pbf"), (".osm.bz2", "osm.bz2"), (".osm.gz", "osm.gz"), (".osm", "osm"))
+                if name.endswith(sfx)), "")
+    return osmium.io.File(str(path), fmt)
+
+
 def check_pbf_strings(path: str | os.PathLike[str]) -> None:
     """Refuse a ``.pbf`` file that would crash pyosmium (see :func:`pbf_nul_string_block`).
 
@@ -788,7 +815,7 @@ def _parse_raw(path: Path) -> tuple[dict, dict, dict, dict]:
     ways: dict[int, tuple[list[int], dict[str, str]]] = {}
     relations: dict[int, tuple[list[tuple[str, int, str]], dict[str, str]]] = {}
     try:
-        for obj in osmium.FileProcessor(str(path)):
+        for obj in osmium.FileProcessor(osmium_file(path)):
             # (isinstance, not obj.is_node() etc.: it narrows the type, and a file's changesets
             # have no is_node)
             if isinstance(obj, osmium.osm.Node):

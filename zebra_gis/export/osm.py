@@ -162,7 +162,7 @@ def read_road_ways(path: str | os.PathLike[str], *, progress: ProgressCallback |
     """
     import osmium
 
-    from zebra_gis.osm import check_osm_path, check_pbf_strings, hidden_way
+    from zebra_gis.osm import check_osm_path, check_pbf_strings, hidden_way, osmium_file
 
     check_progress(progress)
     what = "reading the OSM file"
@@ -183,7 +183,7 @@ def read_road_ways(path: str | os.PathLike[str], *, progress: ProgressCallback |
 
     report(progress, 0, 1, what)
     try:
-        for k, obj in enumerate(osmium.FileProcessor(str(p), osmium.osm.NODE | osmium.osm.WAY), 1):
+        for k, obj in enumerate(osmium.FileProcessor(osmium_file(p), osmium.osm.NODE | osmium.osm.WAY), 1):
             if progress is not None and k % PROGRESS_EVERY_OBJECTS == 0:
                 report(progress, 0, 1, what)
             if isinstance(obj, osmium.osm.Node):  # (isinstance, not is_node(): it narrows the type)
