@@ -812,7 +812,13 @@ def _valid_area(chip: Any, footprint: Any, *, cell_m: float = 1.0) -> Any:
     cells[:h, :w] = valid
     cells = cells.reshape(cells.shape[0] // k, k, cells.shape[1] // k, k).any(axis=(1, 3))
     polys = [shape(g) for g, _ in shapes(cells.astype(np.uint8), mask=cells, transform=chip.transform @ Affine.scale(k))]
-    return shapely.union_all(polys).intersection(footprint) if polys else None
+    if not polys:
+        return None
+    seen = shapely.union_all(polys).intersection(footprint)
+    # polygons only (an edge the footprint touches is a line: a collection, which older GEOS
+    # builds refuse in predicates)
+    parts = [g for g in shapely.get_parts(seen) if g.geom_type == "Polygon"]
+    return shapely.union_all(parts) if parts else None
 
 
 def _drop_unmeasured_bearings(crossings: gpd.GeoDataFrame) -> np.ndarray:
