@@ -675,6 +675,24 @@ def test_osm_crossings_where_a_partial_chip_has_no_pixels_are_not_imaged(tmp_pat
     assert lit.any() and (osm.loc[lit, "status"] == "not_seen").all()
 
 
+def test_the_share_of_imagery_beyond_the_osm_data_is_never_negative():
+    """Imagery inside the OSM data: a share of 0 (to rounding), never below. The areas' rounding gave
+    -2.2e-16 for a corner of the sample warped to EPSG:3857, which run_info recorded as -0.0
+    (stat_imagery_beyond_osm_share, rounded to 4 places)."""
+    import math
+
+    import pyproj
+
+    from zebra_gis.pipeline import _lonlat_box_in, _share_outside_osm
+
+    to_m = pyproj.Transformer.from_crs(4326, 32631, always_xy=True)
+    extent = (2.3569939, 48.8603477, 2.3677434, 48.8673141)  # the sample's data extent (run_info)
+    corner = (2.3610909317723228, 48.863060829329676, 2.366037225205382, 48.86605604766359)  # its bounds
+    for box in (extent, corner):
+        share = _share_outside_osm(_lonlat_box_in(to_m, box), extent, to_m)
+        assert 0.0 <= share < 1e-12 and math.copysign(1.0, round(share, 4)) == 1.0, share
+
+
 def test_run_info_names_inputs_so_export_osm_finds_them_from_anywhere(tmp_path, monkeypatch):
     """Relative input paths are recorded absolute (export-osm from another folder found no OSM
     file); a run on a road model in memory says to pass --osm rather than "RoadModel not found"."""

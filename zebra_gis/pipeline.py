@@ -881,7 +881,7 @@ def _share_outside_osm(area: Any, extent: Any, to_m: pyproj.Transformer) -> floa
     if not (w < e and s < n):
         return 0.0
     covered = area.intersection(_lonlat_box_in(to_m, extent))
-    return float(1.0 - covered.area / area.area)
+    return max(0.0, float(1.0 - covered.area / area.area))  # (-2.2e-16 was written as -0.0)
 
 
 def _lonlat_box_in(to_m: pyproj.Transformer, bbox: Any) -> Polygon:
