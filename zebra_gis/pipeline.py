@@ -808,9 +808,9 @@ def _valid_area(chip: Any, footprint: Any, *, cell_m: float = 1.0) -> Any:
     valid = np.asarray(chip.valid, dtype=bool)
     k = max(1, int(round(cell_m / float(chip.gsd))))
     h, w = valid.shape
-    cells = np.zeros((-(-h // k) * k, -(-w // k) * k), dtype=bool)
-    cells[:h, :w] = valid
-    cells = cells.reshape(cells.shape[0] // k, k, cells.shape[1] // k, k).any(axis=(1, 3))
+    padded = np.zeros((-(-h // k) * k, -(-w // k) * k), dtype=bool)
+    padded[:h, :w] = valid
+    cells = np.asarray(padded.reshape(padded.shape[0] // k, k, padded.shape[1] // k, k).any(axis=(1, 3)))
     polys = [shape(g) for g, _ in shapes(cells.astype(np.uint8), mask=cells, transform=chip.transform @ Affine.scale(k))]
     if not polys:
         return None
