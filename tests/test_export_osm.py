@@ -67,7 +67,8 @@ def test_crossing_inserted_into_way(osm_file):
     xml, stats = osm_review_xml(cr, read_road_ways(osm_file))
     assert stats == {"crossings": 1, "nodes_new": 1, "nodes_tagged": 0, "nodes_marked": 0, "nodes_flagged": 0,
                      "duplicates": 0, "skipped_far": 0, "ways_modified": 1, "carriageways": 0,
-                     "skipped_mapped": 0, "skipped_motorway": 0, "mapped_far": 0}
+                     "skipped_mapped": 0, "skipped_motorway": 0, "mapped_far": 0, "crossing_ways": 0,
+                     "crossing_ways_unmarked": 0}
     root = ET.fromstring(xml)
     # "false" (JOSM asks before an upload), not "never": JOSM gives a merged layer's stricter policy
     # to the layer it is merged into, so "never" blocked the upload of the downloaded data the
@@ -812,3 +813,54 @@ def test_the_export_reports_its_stages_and_a_cancel_writes_nothing(osm_file, tmp
     with pytest.raises(Cancelled, match=f"^cancelled during: {read}$"):
         read_road_ways(big, progress=lambda d, t, m: len(seen2) < 6 and not seen2.append(0))
     assert len(seen2) == 6  # stopped at the second poll inside the loop, not at the end
+
+
+def test_a_crossing_mapped_only_as_a_crossing_way_gets_its_node_on_the_road(tmp_path):
+    """A detection the conflation matched to a footway=crossing way (Helsinki maps most crossings
+    so, 184 ways) was left out of the review file: routers and most mappers read the crossing
+    node on the road, which was left untagged. Its node where the way meets the road is now
+    proposed, with the way's own crossing=* value; a way tagged crossing=unmarked is left to the
+    mapper (counted), and --no-mapped leaves them all alone."""
+    from zebra_gis.export.osm import review_summary, write_osm_review
+
+    def osm(crossing: str):
+        path = tmp_path / f"w_{crossing}.osm"
+        path.write_text(stamped(f"""<?xml version='1.0' encoding='UTF-8'?>
+<osm version="0.6" generator="test">
+  <node id="1" version="1" lat="48.8600000" lon="2.3500000"/>
+  <node id="2" version="1" lat="48.8600000" lon="2.3510000"/>
+  <node id="3" version="1" lat="48.8600000" lon="2.3520000"/>
+  <node id="4" version="1" lat="48.8599500" lon="2.3510000"/>
+  <node id="5" version="1" lat="48.8600500" lon="2.3510000"/>
+  <way id="10" version="1"><nd ref="1"/><nd ref="2"/><nd ref="3"/><tag k="highway" v="residential"/></way>
+  <way id="20" version="1"><nd ref="4"/><nd ref="2"/><nd ref="5"/><tag k="highway" v="footway"/>
+    <tag k="footway" v="crossing"/><tag k="crossing" v="{crossing}"/></way>
+</osm>
+"""))
+        return path
+
+    def run(crossing: str):  # the run's conflation recorded the matched way's crossing value
+        g = tmp_path / f"det_{crossing}.gpkg"
+        gpd.GeoDataFrame({"verified": [True], "osm_status": ["mapped"], "osm_match_id": [20],
+                          "osm_match_type": ["way"], "osm_crossing": [crossing], "crossing_control": ["uncontrolled"],
+                          "crossing_bearing_deg": [0.0], "score": [0.9]},
+                         geometry=[Point(2.35101, 48.86)], crs=4326).to_file(g, layer="crossings")
+        return g
+
+    g = run("traffic_signals")
+    out = tmp_path / "r.osm"
+    stats = write_osm_review(g, out, osm=osm("traffic_signals"))
+    assert (stats["crossing_ways"], stats["nodes_tagged"], stats["nodes_new"]) == (1, 1, 0)
+    node2 = next(n for n in ET.parse(out).getroot().iter("node") if n.get("id") == "2")
+    tags = _tags(node2)
+    assert node2.get("action") == "modify"
+    assert (tags["highway"], tags["crossing"], tags["crossing:markings"]) == ("crossing", "traffic_signals", "zebra")
+    assert "crossing=traffic_signals as crossing way 20 says" in tags["fixme"]
+    assert "OSM maps it as crossing way 20: this is its node on the road" in tags["fixme"]
+    assert "1 on crossing ways" in review_summary(stats, out)
+    # the way says no paint: nothing proposed, counted
+    s2 = write_osm_review(run("unmarked"), tmp_path / "r2.osm", osm=osm("unmarked"))
+    assert (s2["crossing_ways_unmarked"], s2["nodes_tagged"], s2["nodes_new"]) == (1, 0, 0)
+    # --no-mapped: the mapped ones (way-matched too) are left alone
+    s3 = write_osm_review(g, tmp_path / "r3.osm", osm=osm("traffic_signals"), mapped=False)
+    assert (s3["crossing_ways"], s3["nodes_tagged"], s3["nodes_new"]) == (0, 0, 0)

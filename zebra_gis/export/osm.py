@@ -44,6 +44,7 @@ from pathlib import Path
 
 import geopandas as gpd
 import numpy as np
+import pandas as pd
 import pyproj
 import shapely
 from shapely.geometry import LineString, Point
@@ -296,14 +297,15 @@ def with_own_fixme(own: dict[str, str], ours: dict[str, str]) -> dict[str, str]:
     return tags
 
 
-def _crossing_tags(row, version: str, *, but: str = "") -> dict[str, str]:
-    control = row.get("crossing_control")
+def _crossing_tags(row, version: str, *, but: str = "", control: str | None = None, said_by: str = "") -> dict[str, str]:
+    if control is None:
+        control = row.get("crossing_control")
     if not isinstance(control, str):  # a GeoPackage written before the column: the junction's signals
         control = "traffic_signals" if bool(row.get("traffic_signals", False)) else "uncontrolled"
     tags = {"highway": "crossing"}
-    if control in ("traffic_signals", "uncontrolled"):
+    if control in ("traffic_signals", "uncontrolled") or (said_by and control):
         tags["crossing"] = control
-        then = f"crossing={control} guessed from nearby OSM crossings"
+        then = f"crossing={control} " + (said_by or "guessed from nearby OSM crossings")
     else:  # the imagery shows the paint, not the lights
         then = "signalised junction: check for crossing=traffic_signals"
     if but:  # a mapper's statement nearby that the zebra contradicts
@@ -409,7 +411,11 @@ def osm_review_xml(
         carriageways of a dual carriageway: one on each way, counted in the nodes too),
         ``skipped_mapped`` (a crossing node of ``ways`` within ``mapped_m``), ``skipped_motorway``,
         ``mapped_far`` (matched crossings farther than ``mapped_m`` from their OSM node, left
-        alone: a match by bearing reaches the conflation's ``far_m``).
+        alone: a match by bearing reaches the conflation's ``far_m``), ``crossing_ways``
+        (crossings among ``crossings`` with a ``_crossing_way`` id: OSM maps them only as a crossing
+        way, and their node on the road is proposed, with the way's ``crossing`` value from the
+        ``osm_crossing`` column unless it is ``unknown``) and
+        ``crossing_ways_unmarked`` (such a way tagged unmarked / no / informal: nothing proposed).
 
     Raises
     ------
@@ -424,7 +430,8 @@ def osm_review_xml(
     check_progress(progress)
     stats = {"crossings": len(crossings), "nodes_new": 0, "nodes_tagged": 0, "nodes_marked": 0, "nodes_flagged": 0,
              "duplicates": 0, "skipped_far": 0, "ways_modified": 0, "carriageways": 0,
-             "skipped_mapped": 0, "skipped_motorway": 0, "mapped_far": 0}
+             "skipped_mapped": 0, "skipped_motorway": 0, "mapped_far": 0, "crossing_ways": 0,
+             "crossing_ways_unmarked": 0}
     tagged: dict[int, dict[str, str]] = {}
     if mapped is not None and len(mapped):
         if mapped.crs is None:
@@ -606,7 +613,20 @@ def _place(crossings, ways, visible, tagged, new_nodes, inserts, stats, *, max_d
                          for k in refused_tree.query(foot, predicate="dwithin", distance=path_m))
         but = (f"but node {near_no[0][1]}, {near_no[0][0]:.1f} m from the detection, says "
                f"crossing={ways.nodes[near_no[0][1]][3]['crossing']}" if near_no else "")
-        tags = _crossing_tags(row, version, but=but)
+        way_id = row.get("_crossing_way")
+        control, said_by = None, ""
+        if way_id is not None and not (isinstance(way_id, float) and math.isnan(way_id)):
+            said = str(row.get("osm_crossing") or "").strip().lower()
+            if said in _UNMARKED or said == "informal":
+                stats["crossing_ways_unmarked"] += 1  # the mapper says no paint: theirs to resolve on the way
+                continue
+            if said and said != "unknown":
+                # the way's own statement (node and way agree), not a guess from its neighbours
+                control, said_by = said, f"as crossing way {int(way_id)} says"
+            note = f"OSM maps it as crossing way {int(way_id)}: this is its node on the road"
+            but = f"{but}; {note}" if but else note
+            stats["crossing_ways"] += 1
+        tags = _crossing_tags(row, version, but=but, control=control, said_by=said_by)
         put(j, foot, tags)
         # one painted band over both carriageways of a dual carriageway: a node on each
         for j2, foot2 in meets.values():
@@ -818,6 +838,14 @@ def write_osm_review(
             raise OSMError(f"the crossings layer of {gpkg.name} has no {col!r} column; is it a zebra-gis detect output?")
     verified = cr["verified"].astype(bool)
     sel = cr[verified & (cr["osm_status"] == "new")]
+    if mapped and "osm_match_type" in cr.columns and "osm_match_id" in cr.columns:
+        # a crossing OSM maps only as a crossing way (footway=crossing): its node on the road is
+        # proposed too (routers read the node; conflation gave the detection to the node where
+        # there is one, so these have none within the conflation's radius)
+        on_way = cr[verified & (cr["osm_status"] == "mapped") & (cr["osm_match_type"].astype(str) == "way")].copy()
+        if len(on_way):
+            on_way["_crossing_way"] = on_way["osm_match_id"].astype(np.int64)
+            sel = pd.concat([sel, on_way])
     # (osm_review_xml marks the matched nodes within MAPPED_M of their detection)
     matched = cr[verified & (cr["osm_status"] == "mapped")] if mapped and "osm_match_id" in cr.columns else None
     for part in (sel, matched):
@@ -879,7 +907,8 @@ def review_summary(stats: dict[str, int], out: str | os.PathLike[str]) -> str:
     stats : dict of str to int
         The counts :func:`write_osm_review` returned (``nodes_new``, ``ways_modified``,
         ``nodes_tagged``, ``nodes_marked``, ``nodes_flagged``, ``duplicates``, ``skipped_far``;
-        ``carriageways``, ``skipped_mapped`` and ``skipped_motorway`` optional).
+        ``carriageways``, ``skipped_mapped``, ``skipped_motorway``, ``crossing_ways`` and
+        ``crossing_ways_unmarked`` optional).
     out : path
         The review file written, as the line names it.
 
@@ -895,6 +924,10 @@ def review_summary(stats: dict[str, int], out: str | os.PathLike[str]) -> str:
         + f"{stats['nodes_flagged']} tagged unmarked flagged (fixme), {stats['duplicates']} duplicates"
         + (f", {stats['skipped_mapped']} already mapped in the OSM file" if stats.get("skipped_mapped") else "")
         + (f", {stats['skipped_motorway']} on a motorway" if stats.get("skipped_motorway") else "")
+        + (f", {stats['crossing_ways']} on crossing ways OSM maps given their node on the road"
+           if stats.get("crossing_ways") else "")
+        + (f", {stats['crossing_ways_unmarked']} on crossing ways tagged unmarked left alone"
+           if stats.get("crossing_ways_unmarked") else "")
         + f" and {stats['skipped_far']} far from a road skipped; open it in JOSM and read the comment at its top"
     )
 
