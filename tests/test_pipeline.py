@@ -211,6 +211,33 @@ def test_geopackage_layers_fields_styles(result, tmp_path):
     assert not (tmp_path / "out2.gpkg").exists()
 
 
+def test_crossings_join_the_road_edge_they_lie_on(result, tmp_path):
+    """``road_edge_id`` (crossings, footprints) is the roads layer's ``edge_id`` of the street each
+    crossing lies on, also in the GeoPackage: crossing -> edge -> u, v, OSM way for a route planner."""
+    c = result.layers["crossings"]
+    roads = result.layers["roads"].set_index("edge_id")
+    assert c.road_edge_id.dtype == np.int64
+    ver = c[c.verified]
+    assert len(ver) >= 5 and (ver.road_edge_id >= 0).all() and ver.road_edge_id.isin(roads.index).all()
+    # the edge named is the road the distance was measured to (the nearest one)
+    d = np.array([roads.geometry.loc[e].distance(p) for e, p in zip(ver.road_edge_id, ver.geometry, strict=True)])
+    assert np.allclose(d, ver.dist_to_road_m, atol=0.01)
+    assert (d <= ver.road_width_m / 2 + 1.0).all()
+    # the stripes run along that edge (its end-to-end bearing)
+    along = np.abs(((ver.stripe_bearing_deg.to_numpy() - roads.bearing_deg.loc[ver.road_edge_id].to_numpy())
+                    + 90) % 180 - 90)
+    assert np.median(along) < 5.0
+    fp = result.layers["crossing_footprints"]
+    assert fp.road_edge_id.tolist() == c.road_edge_id.tolist()
+    out = write_result(result, tmp_path / "edges.gpkg")
+    cr = pyogrio.read_dataframe(out, layer="crossings")
+    rd = pyogrio.read_dataframe(out, layer="roads")
+    joined = cr[cr.verified].merge(rd[["edge_id", "u", "v", "osmid"]], left_on="road_edge_id", right_on="edge_id",
+                                   how="left", validate="many_to_one")
+    assert len(joined) == len(ver) and joined[["u", "v", "osmid"]].notna().all().all()
+    assert pyogrio.read_dataframe(out, layer="crossing_footprints").road_edge_id.tolist() == c.road_edge_id.tolist()
+
+
 def test_intersection_mode_finds_the_same_crossings(result):
     res = detect_crossings(osm=OSM, imagery=ORTHO, mode="intersections", bbox=BBOX, crs=None)
     ci = res.layers["crossings"]

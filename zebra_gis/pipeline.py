@@ -117,6 +117,7 @@ CROSSING_COLUMNS = (
     "block_a",
     "block_b",
     "n_blocks_near",
+    "road_edge_id",
     "road_width_m",
     "road_width_source",
     "dist_to_road_m",
@@ -643,7 +644,9 @@ def detect_crossings(
             geometry=gpd.GeoSeries([r["footprint"] for r in rows], crs=mcrs) if rows else gpd.GeoSeries([], crs=mcrs),
             crs=mcrs,
         )
-        footprints = footprints[["crossing_id", "score", "cls_score", "status", "verified", "crossing_bearing_deg", "geometry"]]
+        # road_edge_id: the roads layer's edge_id of the street the crossing lies on (a route planner's join)
+        footprints = footprints[["crossing_id", "score", "cls_score", "status", "verified", "crossing_bearing_deg",
+                                 "road_edge_id", "geometry"]]
         layers = {
             "crossings": crossings[list(CROSSING_COLUMNS) + ["geometry"]],
             "crossing_footprints": footprints,
@@ -924,7 +927,7 @@ def _input_name(x: Any) -> str:
 #: Column types of a crossings layer without rows (the others are float): the same schema as a run
 #: that found crossings, so layers of several runs can be appended and QGIS filters keep working
 _EMPTY_CROSSING_DTYPES = {
-    **dict.fromkeys(("crossing_id", "stripe_count", "n_chips"), "int64"),
+    **dict.fromkeys(("crossing_id", "stripe_count", "n_chips", "road_edge_id"), "int64"),
     "band_measured": "bool",
     **dict.fromkeys(("orientation_method", "loc_rule", "osm_status", "osm_match_type", "osm_crossing",
                      "crossing_control", "chip_id", "source_image", "model_version"), "str"),
