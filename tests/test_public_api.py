@@ -232,3 +232,48 @@ def test_progress_calls_and_only_false_cancels():
         report(lambda d, t, m: False, 1, 2, "reading chips")
     with pytest.raises(InputTypeError, match=r"progress must be a callable progress\(done, total, message\), got int"):
         report(5, 0, 1)
+
+
+def test_a_column_option_naming_an_absent_column_is_refused():
+    """``bearing_column="nope"`` walked square to the road, silently; the default column may still
+    be absent (the documented fallback), any other name must be a column."""
+    import geopandas as gpd
+    from shapely.geometry import Point
+
+    from zebra_gis.conflate import conflate_with_osm
+    from zebra_gis.links import links_from_crossings
+    from zebra_gis.verification_report import match_to_truth
+    from zebra_gis.verify import verify_location
+
+    roads, blocks, crossings = _street()
+    said = r"bearing_column='nope' is not a column of the crossings \(columns: crossing_bearing_deg\); name one"
+    with pytest.raises(zebra_gis.OptionError, match=said):
+        verify_location(crossings, blocks=blocks, roads=roads, bearing_column="nope")
+    with pytest.raises(zebra_gis.OptionError, match="bearing_column='nope'"):  # no crossing: still checked
+        verify_location(crossings.iloc[:0], blocks=blocks, roads=roads, bearing_column="nope")
+    # a column of another name is used; the default's absence walks square to the road
+    walked = crossings.rename(columns={"crossing_bearing_deg": "walk"}).assign(walk=[30.0])
+    r = verify_location(walked, blocks=blocks, roads=roads, bearing_column="walk").iloc[0]
+    assert bool(r.loc_valid) and (r.block_a, r.block_b) == (1, 2)
+    square = verify_location(crossings.drop(columns="crossing_bearing_deg"), blocks=blocks, roads=roads).iloc[0]
+    assert bool(square.loc_valid) and square.road_edge_id == 0
+
+    checked = verify_location(crossings, blocks=blocks, roads=roads).assign(crossing_id=[7])
+    with pytest.raises(zebra_gis.OptionError, match="bearing_column='nope' is not a column of the crossings"):
+        links_from_crossings(checked, blocks, bearing_column="nope")
+    with pytest.raises(zebra_gis.OptionError, match="id_column='id' is not a column of the crossings"):
+        links_from_crossings(checked, blocks, id_column="id")
+    assert links_from_crossings(checked, blocks).crossing_id.tolist() == [7]
+    assert links_from_crossings(checked.drop(columns="crossing_id"), blocks).crossing_id.tolist() == [0]
+
+    osm = gpd.GeoDataFrame({"osm_id": [101]}, geometry=[Point(crossings.geometry.iloc[0].x + 8,
+                                                              crossings.geometry.iloc[0].y)], crs=crossings.crs)
+    with pytest.raises(zebra_gis.OptionError, match="bearing_column='nope' is not a column of the detections"):
+        conflate_with_osm(crossings, osm, bearing_column="nope")
+    det, _ = conflate_with_osm(crossings.drop(columns="crossing_bearing_deg"), osm)
+    assert det.iloc[0].osm_status == "new"  # 8 m away and no bearing: beyond near_m
+
+    pred = crossings.assign(geometry=crossings.buffer(1.0))
+    with pytest.raises(zebra_gis.OptionError, match="score_column='conf' is not a column of the predictions"):
+        match_to_truth(pred, pred, score_column="conf")
+    assert match_to_truth(pred, pred).tolist() == [0]

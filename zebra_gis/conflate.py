@@ -37,7 +37,14 @@ import numpy as np
 import pyproj
 import shapely
 
-from zebra_gis.errors import LINES, CRSError, check_geodataframe, check_number, column_values
+from zebra_gis.errors import (
+    LINES,
+    CRSError,
+    check_geodataframe,
+    check_number,
+    column_values,
+    has_column,
+)
 from zebra_gis.geo import angle_diff_undirected, require_metric
 
 log = logging.getLogger(__name__)
@@ -175,8 +182,9 @@ def conflate_with_osm(
     near_m, far_m, bearing_tol_deg : float, keyword-only
         The matching rule (see the module docstring).
     bearing_column : str, keyword-only
-        The detections' column holding their walking bearing; when it is absent the bearings are
-        unknown (NaN) and only the ``near_m`` rule matches.
+        The detections' column holding their walking bearing; when the default column is absent
+        the bearings are unknown (NaN) and only the ``near_m`` rule matches. Another name must be
+        a column.
 
     Returns
     -------
@@ -199,7 +207,8 @@ def conflate_with_osm(
         The detections' CRS is not in ground metres, or the OSM crossings / roads have no CRS or
         another one.
     OptionError
-        ``near_m`` < 0, ``far_m`` < ``near_m``, or ``bearing_tol_deg`` outside [0, 90].
+        ``near_m`` < 0, ``far_m`` < ``near_m``, ``bearing_tol_deg`` outside [0, 90], or a
+        ``bearing_column`` other than the default that the detections do not have.
     """
     crs = require_metric(detections, "the detections")
     check_geodataframe(osm_crossings, "the OSM crossings")
@@ -217,6 +226,9 @@ def conflate_with_osm(
         if pyproj.CRS.from_user_input(other.crs) != crs:
             raise CRSError(f"{what} are in {other.crs.to_string()} but the detections in {crs.to_string()}; "
                            f"reproject them with .to_crs(detections.crs) first")
+    # (a name given other than the default must be a column: a typo does not match by distance alone)
+    has_bearing = has_column(detections, bearing_column, "the detections", option="bearing_column",
+                             default="crossing_bearing_deg")
     det = detections.copy()
     osm = osm_crossings.copy()
     n = len(det)
@@ -232,7 +244,7 @@ def conflate_with_osm(
                    else np.arange(len(osm)))
         det_b = (
             column_values(det, bearing_column, "the detections")
-            if bearing_column in det.columns
+            if has_bearing
             else np.full(n, np.nan)
         )
         pts = det.geometry.centroid.to_numpy()

@@ -26,6 +26,7 @@ __all__ = [
     "check_number",
     "check_geodataframe",
     "column_values",
+    "has_column",
     "check_path",
     "InputTypeError",
     "ZebraGisError",
@@ -204,6 +205,49 @@ def column_values(df: Any, column: str, what: str, *, dtype: Any = float) -> Any
     shown = (repr(bad) if isinstance(bad, str) else str(bad))[:40]
     raise OptionError(f"{what}: column {column!r} must hold {kind}, it holds {shown} "
                       f"({col.dtype}); convert it, e.g. with pandas.to_numeric")
+
+
+def has_column(df: Any, column: Any, what: str, *, option: str, default: str) -> bool:
+    """Whether ``df`` has the column an option names; an absent one given explicitly is an error.
+
+    The option's ``default`` column may be absent: the function then falls back as it documents
+    (say, walking square to the road); any other name must be a column, so that a typo does not
+    fall back silently.
+
+    Parameters
+    ----------
+    df : pandas.DataFrame
+        The table (a GeoDataFrame).
+    column : str
+        The column the option names.
+    what : str
+        What the message calls the table, e.g. ``"the crossings"``.
+    option : str, keyword-only
+        The option's name, e.g. ``"bearing_column"``.
+    default : str, keyword-only
+        The option's default column, which may be absent.
+
+    Returns
+    -------
+    bool
+        True when ``column`` is a column of ``df``; False when it is the absent ``default``.
+
+    Raises
+    ------
+    OptionError
+        ``column`` is not ``default`` and not a column of ``df``.
+    """
+    try:
+        if column in df.columns:
+            return True
+    except TypeError:  # an unhashable name (a list)
+        pass
+    if isinstance(column, str) and column == default:
+        return False
+    names = [str(c) for c in df.columns if c != getattr(df, "_geometry_column_name", None)]
+    shown = ", ".join(names[:20]) + (f", ... ({len(names)} in all)" if len(names) > 20 else "")
+    raise OptionError(f"{option}={column!r} is not a column of {what} (columns: {shown or 'none'}); name one of "
+                      f"them, or leave {option} out to use {default!r}")
 
 
 def check_path(obj: object, what: str) -> None:

@@ -19,7 +19,7 @@ import pyproj
 import shapely
 from shapely.geometry import LineString, Point, Polygon
 
-from zebra_gis.errors import POLYGONS, check_geodataframe, check_number
+from zebra_gis.errors import POLYGONS, check_geodataframe, check_number, has_column
 from zebra_gis.geo import in_crs_of_blocks, require_metric
 from zebra_gis.verify import direction_vector
 
@@ -78,10 +78,11 @@ def links_from_crossings(
         cast along it to the first kerb of its block. Where the line passes the block (a
         corner beside it), the end lies on the line abreast of the block's nearest kerb point
         (the link stays straight; see ``ends_on_kerb``); where the block is not on that side at
-        all, and for a crossing without a bearing (NaN), the end is the block's nearest kerb point.
+        all, and for a crossing without a bearing (NaN, or no column of the default name), the end
+        is the block's nearest kerb point. Another name must be a column.
     id_column : str, keyword-only
         Column copied into the links' ``crossing_id`` (default ``crossing_id``; the row index when
-        the column is absent).
+        the default column is absent). Another name must be a column.
     max_len_m : float, keyword-only
         Longest half-link searched along the bearing.
 
@@ -101,10 +102,14 @@ def links_from_crossings(
         The blocks are not in ground metres, or the crossings have no CRS (crossings in
         another CRS are reprojected to the blocks', with a warning).
     OptionError
-        ``max_len_m`` not a positive number.
+        ``max_len_m`` not a positive number, or a ``bearing_column`` / ``id_column`` other than
+        the default that the crossings do not have.
     """
     crs = require_metric(blocks, "the blocks", geom_types=POLYGONS)
     check_geodataframe(crossings, "the crossings")
+    # (names given other than the defaults must be columns: a typo does not fall back silently)
+    has_column(crossings, bearing_column, "the crossings", option="bearing_column", default="crossing_bearing_deg")
+    has_column(crossings, id_column, "the crossings", option="id_column", default="crossing_id")
     crossings = in_crs_of_blocks(crossings, crs, "the crossings")
     max_len_m = check_number("max_len_m", max_len_m, low=0, low_open=True)
     by_id = dict(zip(blocks["block_id"].to_numpy(), blocks.geometry.to_numpy(), strict=False))

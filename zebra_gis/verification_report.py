@@ -65,19 +65,27 @@ def match_to_truth(
     center_tol_m : float, keyword-only
         Largest centre distance (metres) that matches.
     score_column : str, keyword-only
-        Column of ``pred`` ranking the greedy matching (highest first); when absent every
-        prediction scores 1.
+        Column of ``pred`` ranking the greedy matching (highest first); when the default column
+        is absent every prediction scores 1. Another name must be a column.
 
     Returns
     -------
     numpy.ndarray of int64
         For each prediction, the positional index (``iloc``) of its truth match, or ``-1``.
+
+    Raises
+    ------
+    OptionError
+        ``score_column`` other than the default and not a column of ``pred``.
     """
+    from zebra_gis.errors import has_column
     from zebra_gis.evaluate import match_detections
 
+    # (a name given other than the default must be a column: a typo does not rank every prediction 1)
+    ranked = has_column(pred, score_column, "the predictions", option="score_column", default="score")
     if len(pred) == 0 or len(truth) == 0:
         return np.full(len(pred), -1, dtype=np.int64)
-    scores = pred[score_column].to_numpy(dtype=float) if score_column in pred else np.ones(len(pred))
+    scores = pred[score_column].to_numpy(dtype=float) if ranked else np.ones(len(pred))
     res = match_detections(
         list(pred.geometry), scores, list(truth.geometry), gsd=1.0,
         iou_threshold=iou_threshold, center_tol_m=center_tol_m,

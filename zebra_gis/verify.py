@@ -36,6 +36,7 @@ from zebra_gis.errors import (
     check_geodataframe,
     check_number,
     column_values,
+    has_column,
 )
 from zebra_gis.geo import (
     carriageway_widths_m,
@@ -173,7 +174,8 @@ def verify_location(
     bearing_column : str, keyword-only
         Column with the walking bearing (degrees from true north). ``block_a`` / ``block_b``
         are the nearest blocks ahead and behind along it, where it is present and finite, else
-        along the direction square to the road at the crossing.
+        along the direction square to the road at the crossing. The default column may be
+        absent (every crossing then walks square to its road); another name must be a column.
     rule : {"sides", "paper"}, keyword-only
         ``"paper"``: at least ``min_blocks`` distinct blocks (Algorithm 1). ``"sides"``: that, or
         a block on both sides of the street, or blocks reached on both sides across carriageway.
@@ -205,7 +207,8 @@ def verify_location(
     Raises
     ------
     OptionError
-        An option out of range, an unknown ``rule``, or ``extent`` not a shapely polygon.
+        An option out of range, an unknown ``rule``, ``extent`` not a shapely polygon, or a
+        ``bearing_column`` other than the default that the crossings do not have.
     CRSError
         The blocks are not in ground metres, or ``extent`` does not overlap the blocks (given in
         degrees, say).
@@ -220,6 +223,9 @@ def verify_location(
     if rule not in ("sides", "paper"):
         raise OptionError(f"rule must be 'sides' or 'paper', not {rule!r}")
     edge = _checked_extent(extent, blocks)
+    # (a name given other than the default must be a column: a typo does not walk square to the road)
+    has_walk = has_column(crossings, bearing_column, "the crossings", option="bearing_column",
+                          default="crossing_bearing_deg")
     out = crossings.copy()
     n = len(out)
     cols = {
@@ -265,7 +271,7 @@ def verify_location(
         nearest[np.flatnonzero(valid_pt)[in_idx]] = tree_idx
     walk = (
         column_values(out, bearing_column, "the crossings")
-        if bearing_column in out.columns
+        if has_walk
         else np.full(n, np.nan)
     )
     for i in range(n):
