@@ -750,7 +750,8 @@ def test_python_api_edges_a_scripting_user_hits(tmp_path):
     decides; bad chip_size_m / max_chips / read_gsd are refused up front (0 and -1 were taken as
     the default and "all but the last"); a road model whose layers are not in its crs is a
     CRSError (it said the imagery did not overlap); the result's layers are copies of the model's;
-    a GeoPackage named .shp is refused; OptionError is public."""
+    a GeoPackage named .shp is refused; OptionError is public; crs="UTM" keeps the metric CRS, as
+    the command line's --crs utm (it was a CRSError in Python)."""
     import dataclasses
 
     import zebra_gis
@@ -758,7 +759,9 @@ def test_python_api_edges_a_scripting_user_hits(tmp_path):
     from zebra_gis.roads import road_model_from_file
 
     model = road_model_from_file(OSM, bbox=BBOX)
-    res = detect_crossings(osm=model, imagery=ORTHO, bbox=BBOX, classifier=False, crs=None)
+    res = detect_crossings(osm=model, imagery=ORTHO, bbox=BBOX, classifier=False, crs="UTM")
+    assert res.crs.to_epsg() == 32631 and res.run_info["output_crs"] == res.run_info["metric_crs"] == "EPSG:32631"
+    assert all(layer.crs == res.crs for layer in res.layers.values())
     cr = res.layers["crossings"]
     assert len(cr) >= 3 and cr["cls_score"].isna().all() and cr["cls_valid"].all()
     assert (cr["verified"] == cr["loc_valid"]).all()

@@ -51,7 +51,7 @@ from zebra_gis.errors import (
     exception_summary,
 )
 from zebra_gis.export.gpkg import OSM_ATTRIBUTION
-from zebra_gis.geo import bbox_buffered_m, is_duplicate, map_crs
+from zebra_gis.geo import bbox_buffered_m, is_duplicate
 from zebra_gis.links import links_from_crossings
 from zebra_gis.orientation import (
     ORIENTATION_COLUMNS,
@@ -62,7 +62,7 @@ from zebra_gis.orientation import (
 )
 from zebra_gis.orientation import check_method as check_orientation_method
 from zebra_gis.progress import ProgressCallback, check_progress, report
-from zebra_gis.roads import RoadModel, osm_crossing_geometry_types, road_model_from_file
+from zebra_gis.roads import RoadModel, osm_crossing_geometry_types, output_crs, road_model_from_file
 from zebra_gis.verify import check_rule, classifier_decision, decide, verify_location
 
 log = logging.getLogger(__name__)
@@ -309,7 +309,11 @@ def detect_crossings(
         (roads, intersections, blocks) cover the clipped OSM area. ``None`` uses the whole file;
         rasters across the antimeridian always do.
     crs : CRS-like, keyword-only
-        CRS of the returned layers (EPSG:4326 by default; ``None`` keeps the metric UTM CRS).
+        CRS of the returned layers: EPSG:4326 by default, anything
+        :func:`zebra_gis.geo.map_crs` accepts (``"EPSG:2154"``, an EPSG integer, WKT, a
+        ``pyproj.CRS``), or ``None`` / ``"utm"`` (also ``"metric"``, ``"model"``; any case) to
+        keep the metric CRS the work is done in (the local UTM zone, ``result.crs``), as the
+        command line's ``--crs utm``.
     chip_size_m : float, optional
         Chip side in metres (72 for intersections, 64 for corridors by default).
     overlap_m : float
@@ -401,7 +405,7 @@ def detect_crossings(
             from zebra_gis.osm import as_bbox
 
             bbox = as_bbox(bbox)
-        out_crs = map_crs(crs) if crs is not None else None
+        out_crs = output_crs(crs)  # None: the metric CRS (crs None or "utm", as the CLI's --crs utm)
         src = open_imagery(imagery)  # after the options: a wrong option is named before a missing file
         if src is not imagery:
             stack.callback(src.close)  # close what we opened, also on errors
