@@ -1084,3 +1084,60 @@ def test_a_diagonal_crossing_with_a_painted_pattern_keeps_its_band():
     res = estimate_orientation(img, gsd=sp.gsd, footprint=info["footprint_px"])
     assert res.band_measured and res.skew_deg == pytest.approx(34.34, abs=0.1)
     assert angle_error(res.crossing_angle_deg, sp.crossing_angle_deg) <= 0.1
+
+
+
+def _marked_street_tif(tmp_path):
+    """An 8-stripe crossing (stripes at 35°) on a street with other paint: lane edge lines along
+    the road 0.4 m beyond the stripe ends, stop lines 2.5 m before and after the crossing, and a
+    row of seven bars 9 m down the road."""
+    from zebra_gis.imagery.geotiff import write_geotiff
+
+    spec = CrossingSpec(stripe_angle_deg=35.0, gsd=0.1, n_stripes=8, stripe_width_m=0.5,
+                        gap_m=0.6, stripe_length_m=4.0, size_m=40.0)
+    img, info = render_crossing(spec, "clean", seed=11)
+    img = np.ascontiguousarray(img)
+    c = np.array(info["center_px"], float)
+    u = np.array([math.sin(math.radians(35.0)), -math.cos(math.radians(35.0))])  # along the road
+    v = np.array([math.sin(math.radians(125.0)), -math.cos(math.radians(125.0))])  # walking
+    px = 1.0 / spec.gsd
+
+    def line(a, b, w_m):
+        cv2.line(img, (int(round(a[0])), int(round(a[1]))), (int(round(b[0])), int(round(b[1]))),
+                 (235, 235, 235), max(1, int(round(w_m * px))), cv2.LINE_AA)
+
+    for s in (-1, 1):
+        a = c + s * 2.4 * px * u  # lane edge lines
+        line(a - 18 * px * v, a + 18 * px * v, 0.15)
+        a = c + s * 6.5 * px * v  # stop lines
+        line(a - 2.2 * px * u, a + 2.2 * px * u, 0.3)
+    for k in range(-3, 4):  # bars 9 m down the road
+        a = c + 9.0 * px * u + k * 1.0 * px * v
+        line(a - 0.6 * px * u, a + 0.6 * px * u, 0.5)
+    x0, y0 = Transformer.from_crs(4326, 32631, always_xy=True).transform(5.9, 60.0)
+    t = Affine(0.1, 0, x0, 0, -0.1, y0)
+    path = tmp_path / "street.tif"
+    write_geotiff(path, img, t, "EPSG:32631", cog=False, overviews=False)
+    fp = Polygon([t @ xy for xy in info["footprint_px"].exterior.coords])
+    return path, spec, t, c, u * px, v * px, fp
+
+
+def test_a_point_off_centre_beside_other_markings_is_measured_like_a_footprint(tmp_path):
+    """A crossing given as a point 1-3 m off the painted centre (a hand-mapped OSM node), on a
+    street with lane lines, stop lines and other bars in the 24 m crop, gets the footprint's
+    stripe count (8) and bearing within 0.5°; the whole-crop analysis of points took the other
+    paint for the crossing on two of the six (bearing errors of 90°)."""
+    path, spec, t, c, u, v, fp = _marked_street_tif(tmp_path)
+    to_ll = Transformer.from_crs(32631, 4326, always_xy=True)
+    conv = Proj("EPSG:32631").get_factors(*to_ll.transform(*(t @ tuple(c)))).meridian_convergence
+    expected = (spec.crossing_angle_deg + conv) % 180
+    # (across the road, along it) in metres
+    offsets = [(0.0, 0.0), (2.0, 0.0), (-3.0, 0.0), (0.0, 1.5), (0.0, -2.0), (1.5, 1.5)]
+    pts = [Point(t @ tuple(c + da * v + du * u)) for da, du in offsets]
+    out = orient_crossings(gpd.GeoDataFrame(geometry=pts, crs=32631), path)
+    errs = [angle_error(b, expected) for b in out.crossing_bearing_deg]
+    assert max(errs) < 0.5, errs
+    assert list(out.stripe_count) == [8] * len(offsets)
+    out_fp = orient_crossings(gpd.GeoDataFrame(geometry=[fp], crs=32631), path)
+    assert out_fp.stripe_count.iloc[0] == 8
+    assert angle_error(out_fp.crossing_bearing_deg.iloc[0], expected) < 0.5

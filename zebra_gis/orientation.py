@@ -710,7 +710,7 @@ _BRIDGE = 2
 
 
 def _stripe_stats(n: np.ndarray, win: np.ndarray, cx: float, cy: float, phi: float,
-                  gsd: float, period_m: float, shear: float = 0.0):
+                  gsd: float, period_m: float, shear: float = 0.0, box: list | None = None):
     """Stripe count, walking length, stripe length and R² of the stripe model at angle ``phi``.
 
     The normalised image is resampled in the stripe frame (rows along the stripes, columns across
@@ -721,6 +721,9 @@ def _stripe_stats(n: np.ndarray, win: np.ndarray, cx: float, cy: float, phi: flo
     :func:`_hidden_stripes`) and the
     width plausible. With ``shear`` (a diagonal crossing, see :func:`_band_fit`) the frame is sheared along the
     band; the walking length is then measured along the band.
+
+    ``box``, when given, gets the stripe box appended: ``(u0, u1, t0, t1)`` in pixels of the
+    (sheared) stripe frame about ``(cx, cy)`` (``u`` along the stripes, ``t`` across them).
     """
     bt, bu = 0.25, max(1.0, 0.1 / gsd)
     u, t = _frame_axes(win, cx, cy, phi, bu, bt, shear=shear)
@@ -765,6 +768,8 @@ def _stripe_stats(n: np.ndarray, win: np.ndarray, cx: float, cy: float, phi: flo
     count = len(runs) + sum(_hidden_stripes(g / per_px, _BRIDGE) or 0 for g in np.diff(centres))
     j0, j1 = runs[0, 0], runs[-1, 1]
     length_m = float((j1 - j0) * bt * gsd) * math.hypot(1.0, shear)
+    if box is not None:
+        box.append((float(u[urange[0]]), float(u[urange[-1]]) + bu, float(t[j0]), float(t[j1 - 1]) + bt))
     # R² of the 1-D stripe model inside the stripe box
     box = Wr[urange][:, j0:j1]
     v = R[urange][:, j0:j1]
@@ -1742,7 +1747,24 @@ def _without_opaque(p: _Prepared) -> _Prepared:
     return _Prepared(p.gray, p.gsd, p.cx, p.cy, mask, p.footprint_given, valid)
 
 
-def _estimate_default(p: _Prepared) -> OrientationResult:
+def _stripe_box_corners(frame_box: tuple[float, float, float, float], phi: float, shear: float,
+                        gsd: float) -> np.ndarray:
+    """The corners ``(4, 2)`` of a stripe box ``(u0, u1, t0, t1)`` (stripe-frame pixels, see
+    :func:`_stripe_stats`) as offsets in metres from the frame's centre, image axes (x right, y
+    down): a parallelogram on a diagonal crossing."""
+    u0, u1, t0, t1 = frame_box
+    ux, uy = _direction(phi)
+    vx, vy = _direction(phi + 90.0)
+    out = []
+    for uu, tt in ((u0, t0), (u1, t0), (u1, t1), (u0, t1)):
+        a = uu + shear * tt
+        out.append(((a * ux + tt * vx) * gsd, (a * uy + tt * vy) * gsd))
+    return np.array(out)
+
+
+def _estimate_default(p: _Prepared, box: list | None = None) -> OrientationResult:
+    """The default estimator; ``box``, when given, gets the stripe box's corners appended (see
+    :func:`_stripe_box_corners`)."""
     p = _without_opaque(_downsample(p))
     gsd = p.gsd
     win = _window(p)
@@ -1868,7 +1890,10 @@ def _estimate_default(p: _Prepared) -> OrientationResult:
                 phi, f, shear = fit2[0], f2, 0.0
                 period = gsd / f
                 shear = band(phi, 1.0 / f)[0]
-    count, length_m, width_m, r2 = _stripe_stats(n, win, p.cx, p.cy, phi, gsd, period, shear)
+    fbox: list = []
+    count, length_m, width_m, r2 = _stripe_stats(n, win, p.cx, p.cy, phi, gsd, period, shear, box=fbox)
+    if box is not None and fbox:
+        box.append(_stripe_box_corners(fbox[0], phi, shear, gsd))
     conf = float(np.clip(r2 / 0.5, 0.0, 1.0) * np.clip((count - 1) / 3.0, 0.0, 1.0))
     if shear == 0.0:
         walk, skew = _undirected(phi + 90.0), 0.0
@@ -2011,6 +2036,81 @@ def orient_in_chip(chip: Chip, footprint_px: Any = None, *, method: str = "defau
 
 # --------------------------------------------------------------------------------------------
 # geography
+
+
+#: Side (metres) of the window a crossing given as a point is first measured on (see
+#: :func:`_point_footprint`): small enough to hold little besides the crossing.
+_POINT_WINDOW_M = 12.0
+#: How far (metres) from the given point the located band's strongest stripes may lie.
+_POINT_SEARCH_M = 3.5
+#: Share of the strongest local stripe amplitude that bounds the located band.
+_POINT_LEVEL = 0.5
+#: Smoothing (stripe periods) of the local stripe amplitude.
+_POINT_SMOOTH = 1.0
+#: Margins (metres) added to the located band: across the stripes (the walking direction; the
+#: band's amplitude edge lies about half a gap beyond the end stripes, so it is trimmed) and
+#: along them.
+_POINT_MARGIN_T_M = -0.3
+_POINT_MARGIN_U_M = 0.5
+
+
+def _point_footprint(chip: Chip, center: tuple[float, float]) -> Any:
+    """The painted band around a crossing given as a point, as a footprint polygon (chip pixels).
+
+    A point gives no extent: the default estimator on the whole crop mixes in the kerbs, lane
+    markings and other crossings. Here the stripe angle and period are measured on a
+    ``_POINT_WINDOW_M`` square around ``center`` first; the chip is then demodulated at that
+    period across the stripes (the local amplitude of the stripe grating, smoothed over about a
+    period), and the band is the connected region above ``_POINT_LEVEL`` of the strongest
+    amplitude within ``_POINT_SEARCH_M`` of the point. Returns its rectangle in the stripe frame
+    plus the margins, or ``None`` when no stripes were found.
+    """
+    import shapely.geometry as sg
+
+    gsd = chip.gsd
+    w = orientation_window(chip, center=center, crop_m=_POINT_WINDOW_M)
+    p = _prepare(w)
+    if not _has_contrast(p):
+        return None
+    with _one_blas_thread():
+        r = _estimate_default(p)
+    if not r.ok or r.stripe_count < 2 or not np.isfinite(r.stripe_period_m) or r.stripe_period_m <= 0:
+        return None
+    img = chip.image
+    gray = cv2.cvtColor(np.ascontiguousarray(img[..., :3]), cv2.COLOR_RGB2GRAY) if img.ndim == 3 else img
+    # the high-passed log intensity (not contrast-normalised: paint is the strongest contrast)
+    lg = np.log(gray.astype(np.float32) + 10.0)
+    n = lg - _gauss(lg, max(1.5 * r.stripe_period_m / gsd, 2.0))
+    H, W = n.shape
+    ux, uy = _direction(r.stripe_angle_deg)
+    vx, vy = _direction(r.stripe_angle_deg + 90.0)
+    yy, xx = np.mgrid[0:H, 0:W].astype(np.float32)
+    xx += 0.5 - float(center[0])
+    yy += 0.5 - float(center[1])
+    tt = xx * vx + yy * vy  # px across the stripes
+    uu = xx * ux + yy * uy  # px along them
+    ph = (2.0 * np.pi * gsd / r.stripe_period_m) * tt
+    sig = _POINT_SMOOTH * r.stripe_period_m / gsd
+    amp = np.hypot(_gauss((n * np.cos(ph)).astype(np.float32), sig), _gauss((n * np.sin(ph)).astype(np.float32), sig))
+    if chip.valid is not None:
+        amp = np.where(chip.valid, amp, 0.0)
+    near = np.hypot(xx, yy) <= _POINT_SEARCH_M / gsd
+    if not near.any():
+        return None
+    a_near = np.where(near, amp, -1.0)
+    k = int(np.argmax(a_near))
+    peak = float(a_near.flat[k])
+    if peak <= 0:
+        return None
+    _nl, lab = cv2.connectedComponents((amp >= _POINT_LEVEL * peak).astype(np.uint8), connectivity=8)
+    sel = lab == lab.flat[k]
+    us, ts = uu[sel], tt[sel]
+    mu, mt = _POINT_MARGIN_U_M / gsd, _POINT_MARGIN_T_M / gsd
+    u0, u1 = float(np.percentile(us, 1)) - mu, float(np.percentile(us, 99)) + mu
+    t0, t1 = float(np.percentile(ts, 1)) - mt, float(np.percentile(ts, 99)) + mt
+    cx, cy = float(center[0]), float(center[1])
+    pts = [(cx + uu_ * ux + tt_ * vx, cy + uu_ * uy + tt_ * vy) for uu_, tt_ in ((u0, t0), (u1, t0), (u1, t1), (u0, t1))]
+    return sg.Polygon(pts)
 
 
 def _lonlat_transformers(crs: Any) -> tuple[Transformer, Transformer]:
@@ -2281,7 +2381,12 @@ def orient_crossings(
                 fp = shapely.transform(g, lambda xy, ch=chip: np.column_stack(ch.world_to_pixel(xy[:, 0], xy[:, 1])))
             at = chip.world_to_pixel(centre.x, centre.y)
             at = (float(at[0]), float(at[1]))
-            res = estimate_orientation(chip, footprint=fp, center=at, method=method)
+            if fp is None:  # a point: locate the painted band first, then measure inside it
+                fp = _point_footprint(chip, at)
+                res = (estimate_orientation(chip, footprint=fp, method=method) if fp is not None
+                       else estimate_orientation(chip, center=at, method=method))
+            else:
+                res = estimate_orientation(chip, footprint=fp, center=at, method=method)
             if res.ok:
                 cols["crossing_bearing_deg"][i] = image_angle_to_bearing(
                     res.crossing_angle_deg, chip.transform, chip.crs, at=at)
