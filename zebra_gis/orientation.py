@@ -710,7 +710,7 @@ _BRIDGE = 2
 
 
 def _stripe_stats(n: np.ndarray, win: np.ndarray, cx: float, cy: float, phi: float,
-                  gsd: float, period_m: float, shear: float = 0.0, box: list | None = None):
+                  gsd: float, period_m: float, shear: float = 0.0):
     """Stripe count, walking length, stripe length and R² of the stripe model at angle ``phi``.
 
     The normalised image is resampled in the stripe frame (rows along the stripes, columns across
@@ -721,9 +721,6 @@ def _stripe_stats(n: np.ndarray, win: np.ndarray, cx: float, cy: float, phi: flo
     :func:`_hidden_stripes`) and the
     width plausible. With ``shear`` (a diagonal crossing, see :func:`_band_fit`) the frame is sheared along the
     band; the walking length is then measured along the band.
-
-    ``box``, when given, gets the stripe box appended: ``(u0, u1, t0, t1)`` in pixels of the
-    (sheared) stripe frame about ``(cx, cy)`` (``u`` along the stripes, ``t`` across them).
     """
     bt, bu = 0.25, max(1.0, 0.1 / gsd)
     u, t = _frame_axes(win, cx, cy, phi, bu, bt, shear=shear)
@@ -768,8 +765,6 @@ def _stripe_stats(n: np.ndarray, win: np.ndarray, cx: float, cy: float, phi: flo
     count = len(runs) + sum(_hidden_stripes(g / per_px, _BRIDGE) or 0 for g in np.diff(centres))
     j0, j1 = runs[0, 0], runs[-1, 1]
     length_m = float((j1 - j0) * bt * gsd) * math.hypot(1.0, shear)
-    if box is not None:
-        box.append((float(u[urange[0]]), float(u[urange[-1]]) + bu, float(t[j0]), float(t[j1 - 1]) + bt))
     # R² of the 1-D stripe model inside the stripe box
     box = Wr[urange][:, j0:j1]
     v = R[urange][:, j0:j1]
@@ -1747,24 +1742,7 @@ def _without_opaque(p: _Prepared) -> _Prepared:
     return _Prepared(p.gray, p.gsd, p.cx, p.cy, mask, p.footprint_given, valid)
 
 
-def _stripe_box_corners(frame_box: tuple[float, float, float, float], phi: float, shear: float,
-                        gsd: float) -> np.ndarray:
-    """The corners ``(4, 2)`` of a stripe box ``(u0, u1, t0, t1)`` (stripe-frame pixels, see
-    :func:`_stripe_stats`) as offsets in metres from the frame's centre, image axes (x right, y
-    down): a parallelogram on a diagonal crossing."""
-    u0, u1, t0, t1 = frame_box
-    ux, uy = _direction(phi)
-    vx, vy = _direction(phi + 90.0)
-    out = []
-    for uu, tt in ((u0, t0), (u1, t0), (u1, t1), (u0, t1)):
-        a = uu + shear * tt
-        out.append(((a * ux + tt * vx) * gsd, (a * uy + tt * vy) * gsd))
-    return np.array(out)
-
-
-def _estimate_default(p: _Prepared, box: list | None = None) -> OrientationResult:
-    """The default estimator; ``box``, when given, gets the stripe box's corners appended (see
-    :func:`_stripe_box_corners`)."""
+def _estimate_default(p: _Prepared) -> OrientationResult:
     p = _without_opaque(_downsample(p))
     gsd = p.gsd
     win = _window(p)
@@ -1890,10 +1868,7 @@ def _estimate_default(p: _Prepared, box: list | None = None) -> OrientationResul
                 phi, f, shear = fit2[0], f2, 0.0
                 period = gsd / f
                 shear = band(phi, 1.0 / f)[0]
-    fbox: list = []
-    count, length_m, width_m, r2 = _stripe_stats(n, win, p.cx, p.cy, phi, gsd, period, shear, box=fbox)
-    if box is not None and fbox:
-        box.append(_stripe_box_corners(fbox[0], phi, shear, gsd))
+    count, length_m, width_m, r2 = _stripe_stats(n, win, p.cx, p.cy, phi, gsd, period, shear)
     conf = float(np.clip(r2 / 0.5, 0.0, 1.0) * np.clip((count - 1) / 3.0, 0.0, 1.0))
     if shear == 0.0:
         walk, skew = _undirected(phi + 90.0), 0.0
@@ -2051,7 +2026,7 @@ _POINT_SMOOTH = 1.0
 #: band's amplitude edge lies about half a gap beyond the end stripes, so it is trimmed) and
 #: along them.
 _POINT_MARGIN_T_M = -0.3
-_POINT_MARGIN_U_M = 0.5
+_POINT_MARGIN_U_M = 0.8
 
 
 def _point_footprint(chip: Chip, center: tuple[float, float]) -> Any:
@@ -2294,8 +2269,11 @@ def orient_crossings(
     method : {"default", "linescan"}
         Orientation estimator (see :func:`estimate_orientation`).
     crop_m : float
-        Chip side in metres. For points the crossing should lie within it; for polygons the
-        polygon limits the analysis.
+        Chip side in metres. For polygons the polygon limits the analysis. For points the
+        crossing should lie within it: a point (an OSM node, often 1-3 m off the painted centre)
+        is located first, its stripes measured on a 12 m square around it and the painted band
+        found around it from the local stripe amplitude; the crossing is then measured inside
+        that band as a footprint would be (the whole chip when no stripes are found).
     gsd : float
         Chip pixel size in metres.
     progress : ProgressCallback, optional
