@@ -673,8 +673,10 @@ def test_a_crossing_mapped_in_a_fresher_extract_is_not_proposed_again(tmp_path):
     assert stats_n["nodes_marked"] == 0 and stats_n["skipped_mapped"] == 1
     assert next(n for n in ET.fromstring(xml_n).iter("node") if n.get("id") == "2").get("action") is None
     assert xml == osm_review_xml(cr, ways, mapped_m=5.0)[0]
-    # the old behaviour (no check) inserted the second crossing 2 m from the mapped one
-    assert osm_review_xml(cr, ways, mapped_m=0.0)[1]["nodes_new"] == 2
+    # without the check by the detection (mapped_m 0) the one by where its node would go (path_m,
+    # 3 m) still finds the mapped node 2 m away; with neither, the second crossing went in 2 m from it
+    assert osm_review_xml(cr, ways, mapped_m=0.0)[1]["skipped_mapped"] == 1
+    assert osm_review_xml(cr, ways, mapped_m=0.0, path_m=1.0)[1]["nodes_new"] == 2
     from zebra_gis.export.osm import review_summary
 
     assert "1 already mapped in the OSM file" in review_summary(stats, "r.osm")
@@ -864,3 +866,47 @@ def test_a_crossing_mapped_only_as_a_crossing_way_gets_its_node_on_the_road(tmp_
     # --no-mapped: the mapped ones (way-matched too) are left alone
     s3 = write_osm_review(g, tmp_path / "r3.osm", osm=osm("traffic_signals"), mapped=False)
     assert (s3["crossing_ways"], s3["nodes_tagged"], s3["nodes_new"]) == (0, 0, 0)
+
+
+def test_the_far_half_matched_to_a_crossing_way_gets_no_second_node_beside_the_mapped_one(tmp_path):
+    """A crossing mapped as a highway=crossing node on the road and a footway=crossing way through
+    it, seen as two detections (the near half 0.6 m from the node, the far half 6 m up the way):
+    the conflation gives the node to the near half and the way to the far one. The way's row was
+    proposed as "its node on the road", a second crossing node 1.0 m beside the mapped node (the
+    walking line meets the road there); it is that node, handled as mapped."""
+    from shapely.geometry import LineString
+
+    from zebra_gis.conflate import conflate_with_osm
+    from zebra_gis.export.osm import write_osm_review
+
+    osm = tmp_path / "twin.osm"
+    osm.write_text(stamped("""<?xml version='1.0' encoding='UTF-8'?>
+<osm version="0.6" generator="test">
+  <node id="1" version="1" lat="48.8600000" lon="2.3500000"/>
+  <node id="2" version="1" lat="48.8600000" lon="2.3510000"><tag k="highway" v="crossing"/>
+    <tag k="crossing" v="uncontrolled"/></node>
+  <node id="3" version="1" lat="48.8600000" lon="2.3520000"/>
+  <node id="4" version="1" lat="48.8599200" lon="2.3510000"/>
+  <node id="5" version="1" lat="48.8600800" lon="2.3510000"/>
+  <way id="10" version="1"><nd ref="1"/><nd ref="2"/><nd ref="3"/><tag k="highway" v="residential"/></way>
+  <way id="20" version="1"><nd ref="4"/><nd ref="2"/><nd ref="5"/><tag k="highway" v="footway"/>
+    <tag k="footway" v="crossing"/><tag k="crossing" v="uncontrolled"/></way>
+</osm>
+"""))
+    crossings = gpd.GeoDataFrame(
+        {"osm_id": [2, 20], "osm_type": ["node", "way"], "crossing": ["uncontrolled"] * 2},
+        geometry=[Point(2.351, 48.86), LineString([(2.351, 48.85992), (2.351, 48.86), (2.351, 48.86008)])],
+        crs=4326).to_crs(32631)
+    det = gpd.GeoDataFrame({"crossing_bearing_deg": [0.0, 0.0]},
+                           geometry=[Point(2.351, 48.8600054), Point(2.351, 48.860054)], crs=4326).to_crs(32631)
+    det = conflate_with_osm(det, crossings)[0]
+    assert list(det["osm_match_type"]) == ["node", "way"] and list(det["osm_status"]) == ["mapped"] * 2
+    det = det.to_crs(4326).assign(verified=True, score=0.9, crossing_control="uncontrolled")
+    g = tmp_path / "det.gpkg"
+    det.to_file(g, layer="crossings")
+    out = tmp_path / "r.osm"
+    stats = write_osm_review(g, out, osm=osm)
+    assert (stats["nodes_new"], stats["ways_modified"], stats["crossing_ways"]) == (0, 0, 0)
+    assert (stats["skipped_mapped"], stats["nodes_marked"]) == (1, 1)
+    ids = sorted(int(n.get("id")) for n in ET.parse(out).getroot().iter("node") if n.get("action") == "modify")
+    assert ids == [2]  # the mapped node given its markings once, no new node beside it

@@ -388,7 +388,9 @@ def osm_review_xml(
     mapped_m : float, keyword-only
         A crossing within this distance of a crossing node of ``ways`` (``highway=crossing``, or
         ``crossing=*`` on a signal node) is mapped already and skipped (``skipped_mapped``): the
-        run's conflation found none there, so the OSM file given is fresher than the run's. A
+        run's conflation found none there, so the OSM file given is fresher than the run's; so is
+        one whose node would go within ``path_m`` of such a node (where its walking line meets the
+        road: the far half of a crossing matched to the crossing way through that node). A
         crossing whose nearest road way is a motorway (:data:`NO_PEDESTRIAN_CLASSES`) is skipped
         (``skipped_motorway``).
     mark_mapped : bool, keyword-only
@@ -578,6 +580,22 @@ def _place(crossings, ways, visible, tagged, new_nodes, inserts, stats, *, max_d
         next_id -= 1
         stats["nodes_new"] += 1
 
+    def mapped_at(q: Point, within: float) -> int | None:
+        """The crossing node of the OSM file nearest ``q`` within ``within`` metres, or None."""
+        hits = known_tree.query(q, predicate="dwithin", distance=within)
+        if not len(hits):
+            return None
+        return min((known[k] for k in hits), key=lambda n: (q.distance(Point(node_xy[n])), n))
+
+    def as_mapped(row, nid: int) -> None:
+        """``row`` is OSM's crossing node ``nid``: handled as a matched one, nothing proposed."""
+        stats["skipped_mapped"] += 1
+        add = _marking_tags(row, ways.nodes[nid][3], version) if mark_mapped else None
+        if add is not None and nid not in tagged:
+            tagged[nid] = with_own_fixme(ways.nodes[nid][3], add)
+            stats["nodes_marked" if "crossing:markings" in add else "nodes_flagged"] += 1
+        proposed.append(Point(node_xy[nid]))
+
     rows = zip(crossings.iterrows(), pts_ll, strict=True)
     for (_, row), p_ll in track(rows, total=len(crossings), progress=progress,
                                 message="placing the crossings on the roads"):
@@ -590,16 +608,10 @@ def _place(crossings, ways, visible, tagged, new_nodes, inserts, stats, *, max_d
         if seg_way[j] in no_foot:
             stats["skipped_motorway"] += 1  # pedestrians do not cross a motorway at grade
             continue
-        hits = known_tree.query(p, predicate="dwithin", distance=mapped_m)
-        if len(hits):
+        nid = mapped_at(p, mapped_m)
+        if nid is not None:
             # the OSM file given maps it (mapped since the run): its node is handled as a matched one
-            stats["skipped_mapped"] += 1
-            nid = min((known[k] for k in hits), key=lambda n: (p.distance(Point(node_xy[n])), n))
-            add = _marking_tags(row, ways.nodes[nid][3], version) if mark_mapped else None
-            if add is not None and nid not in tagged:
-                tagged[nid] = with_own_fixme(ways.nodes[nid][3], add)
-                stats["nodes_marked" if "crossing:markings" in add else "nodes_flagged"] += 1
-            proposed.append(Point(node_xy[nid]))
+            as_mapped(row, nid)
             continue
         # where the walking line meets each way it crosses (nearest first); the nearest way's node
         # goes there too when the line meets it, else at the foot of the perpendicular
@@ -608,6 +620,13 @@ def _place(crossings, ways, visible, tagged, new_nodes, inserts, stats, *, max_d
         j, foot = meets.pop(seg_way[j], (j, segs[j].interpolate(segs[j].project(p))))
         if any(foot.distance(q) <= path_m for q in proposed):
             stats["duplicates"] += 1  # the other half of a crossing already proposed, or a second view
+            continue
+        nid = mapped_at(foot, path_m)
+        if nid is not None:
+            # OSM has a crossing node where this one would go (a detection more than mapped_m from it:
+            # the far half of a wide crossing, matched to the crossing way through that node while
+            # the near half took the node): not a second crossing node beside it
+            as_mapped(row, nid)
             continue
         near_no = sorted((foot.distance(Point(node_xy[refused[k]])), refused[k])
                          for k in refused_tree.query(foot, predicate="dwithin", distance=path_m))
@@ -628,9 +647,10 @@ def _place(crossings, ways, visible, tagged, new_nodes, inserts, stats, *, max_d
             stats["crossing_ways"] += 1
         tags = _crossing_tags(row, version, but=but, control=control, said_by=said_by)
         put(j, foot, tags)
-        # one painted band over both carriageways of a dual carriageway: a node on each
+        # one painted band over both carriageways of a dual carriageway: a node on each (none where
+        # OSM has a crossing node already)
         for j2, foot2 in meets.values():
-            if not any(foot2.distance(q) <= path_m for q in proposed):
+            if not any(foot2.distance(q) <= path_m for q in proposed) and mapped_at(foot2, path_m) is None:
                 put(j2, foot2, tags)
                 stats["carriageways"] += 1
 
