@@ -910,3 +910,17 @@ def test_the_far_half_matched_to_a_crossing_way_gets_no_second_node_beside_the_m
     assert (stats["skipped_mapped"], stats["nodes_marked"]) == (1, 1)
     ids = sorted(int(n.get("id")) for n in ET.parse(out).getroot().iter("node") if n.get("action") == "modify")
     assert ids == [2]  # the mapped node given its markings once, no new node beside it
+
+
+def test_a_mapped_crossing_tagged_informal_is_flagged_not_given_zebra_markings(tmp_path):
+    """crossing=informal says the place is neither marked nor designated (normalise_crossing reads it
+    as unmarked, and a crossing way so tagged is left alone): a zebra matched to such a node is a
+    contradiction named in a fixme; crossing:markings=zebra was added beside crossing=informal."""
+    osm = _one_street(tmp_path / "i.osm", '<tag k="highway" v="crossing"/><tag k="crossing" v="informal"/>')
+    mapped = gpd.GeoDataFrame({"crossing_id": [3], "osm_match_id": [2], "osm_match_type": ["node"], "score": [0.95]},
+                              geometry=[Point(2.351, 48.86)], crs=4326)
+    xml, stats = osm_review_xml(mapped.iloc[:0], read_road_ways(osm), mapped=mapped)
+    assert (stats["nodes_flagged"], stats["nodes_marked"]) == (1, 0)
+    tags = _tags(next(n for n in ET.fromstring(xml).iter("node") if n.get("id") == "2"))
+    assert "crossing:markings" not in tags and tags["crossing"] == "informal"
+    assert "but the node says crossing=informal" in tags["fixme"]

@@ -315,8 +315,10 @@ def _crossing_tags(row, version: str, *, but: str = "", control: str | None = No
 
 
 #: ``crossing`` / ``crossing:markings`` values that say there is no paint: a zebra seen there is
-#: a contradiction for the mapper to resolve, not a tag to add.
-_UNMARKED = frozenset({"unmarked", "no", "none"})
+#: a contradiction for the mapper to resolve, not a tag to add (``crossing=informal``: a place
+#: people cross, neither marked nor designated; :func:`zebra_gis.roads.normalise_crossing` reads it
+#: as unmarked).
+_UNMARKED = frozenset({"unmarked", "no", "none", "informal"})
 
 
 #: ``crossing:markings`` values (each ``;``-separated part, before any ``:`` variant) that a zebra
@@ -636,7 +638,7 @@ def _place(crossings, ways, visible, tagged, new_nodes, inserts, stats, *, max_d
         control, said_by = None, ""
         if way_id is not None and not (isinstance(way_id, float) and math.isnan(way_id)):
             said = str(row.get("osm_crossing") or "").strip().lower()
-            if said in _UNMARKED or said == "informal":
+            if said in _UNMARKED:
                 stats["crossing_ways_unmarked"] += 1  # the mapper says no paint: theirs to resolve on the way
                 continue
             if said and said != "unknown":
