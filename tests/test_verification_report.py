@@ -372,3 +372,36 @@ def test_osm_crossings_whose_tags_do_not_say_zebra_are_dont_care(tmp_path):
     assert (none.tp, none.accepted, none.n_truth) == (1, 3, 2)
     doc = json.loads(r["json"].read_text())
     assert doc["n_truth"] == 2 and doc["osm_maybe"] == 2
+
+
+def test_a_crossing_mapped_as_a_node_and_a_crossing_way_is_one_osm_truth(tmp_path):
+    """Where sidewalks are drawn a zebra is mapped twice: a highway=crossing node on the road and a
+    footway=crossing way through it (Helsinki's clip: 51 such nodes). The conflation takes them as
+    one crossing; as OSM truth they were two, so the one detection on it matched one and the other
+    counted as a miss (R 0.5 here). The way is don't care beside its zebra node; a zebra way whose
+    node says nothing of paint (a maybe) stays the truth."""
+    from zebra_gis.verification_report import evaluate_verification
+
+    roads = gpd.GeoDataFrame({"edge_id": [0], "width_m": [10.0], "bearing_deg": [90.0]},
+                             geometry=[LineString([(X0 - 300, Y0), (X0 + 300, Y0)])], crs=CRS)
+    blocks = gpd.GeoDataFrame({"block_id": [1, 2]},
+                              geometry=[box(X0 - 300, Y0 + 5, X0 + 300, Y0 + 80),
+                                        box(X0 - 300, Y0 - 80, X0 + 300, Y0 - 5)], crs=CRS)
+    xs = [X0 - 100, X0 + 100]
+    det = gpd.GeoDataFrame({"score": [0.9, 0.8], "cls_score": [0.95] * 2, "verified": [True] * 2},
+                           geometry=[_fp(x, Y0) for x in xs], crs=CRS)
+    osm = gpd.GeoDataFrame(
+        {"osm_id": [1, 1, 2, 2], "osm_type": ["node", "way", "node", "way"],  # (ids of nodes and ways may clash)
+         "zebra": [True, True, False, True], "crossing": ["uncontrolled", "uncontrolled", "uncontrolled", "marked"],
+         "crossing_markings": ["zebra", "zebra", "yes", "zebra"], "status": ["seen"] * 4},
+        geometry=[Point(xs[0], Y0), LineString([(xs[0], Y0 - 6), (xs[0], Y0 + 6)]),
+                  Point(xs[1], Y0), LineString([(xs[1], Y0 - 6), (xs[1], Y0 + 6)])], crs=CRS)
+    gpkg = tmp_path / "run.gpkg"
+    for name, layer in (("crossing_footprints", det), ("blocks", blocks), ("roads", roads), ("osm_crossings", osm)):
+        layer.to_file(gpkg, layer=name, driver="GPKG")
+    r = evaluate_verification(gpkg, tmp_path / "rep")
+    run = r["as_run"]
+    assert (run["tp"], run["fp"], run["fn"]) == (2, 0, 0) and run["recall"] == pytest.approx(1.0)
+    assert (r["n_truth"], r["osm_maybe"]) == (2, 2)
+    none = r["sweep"][r["sweep"].method == "none"].iloc[0]
+    assert (none.tp, none.n_truth) == (2, 2)

@@ -213,6 +213,28 @@ def osm_truth(osm_crossings: gpd.GeoDataFrame) -> gpd.GeoDataFrame:
     return out
 
 
+def _twin_ways_dont_care(truth: gpd.GeoDataFrame) -> gpd.GeoDataFrame:
+    """``truth`` (OSM crossings from :func:`osm_truth`, in metres) with each crossing way that has
+    a zebra crossing node on it made don't care (``maybe``): the two map one crossing (a
+    ``highway=crossing`` node on the road and the ``footway=crossing`` way through it, as the
+    conflation takes them: :func:`zebra_gis.conflate.conflate_with_osm`), which one detection
+    finds once; scored as two, the other was a miss. A zebra way whose node is a maybe (its tags
+    say nothing of paint) stays the truth."""
+    from zebra_gis.conflate import _twins
+
+    if "osm_type" not in truth.columns or "maybe" not in truth.columns or not len(truth):
+        return truth
+    twins = _twins(truth)
+    maybe = truth["maybe"].fillna(False).to_numpy(dtype=bool).copy()
+    is_way = truth["osm_type"].astype(str).to_numpy() == "way"
+    for i in np.flatnonzero(is_way & ~maybe):
+        if any(not maybe[t] and not is_way[t] for t in twins[i]):
+            maybe[i] = True
+    out = truth.copy()
+    out["maybe"] = maybe
+    return out
+
+
 def _care(truth: gpd.GeoDataFrame, pred: gpd.GeoDataFrame, match: np.ndarray, min_visible: float,
           inside: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Which truth crossings count (visible enough, by their share ``inside`` the image, see
@@ -660,6 +682,9 @@ def evaluate_verification(
     tol = (LABEL_MATCH_DISTANCE_M if truth is not None
            else OSM_MATCH_DISTANCE_M if match_distance_m is None else float(match_distance_m))
     tr = tr.to_crs(metric)
+    if truth is None and "maybe" in tr.columns:
+        tr = _twin_ways_dont_care(tr)  # a node and a crossing way through it: one crossing
+        n_maybe = int(tr["maybe"].sum())
     data_extent = None
     de = info.get("osm_data_extent")  # JSON text in the GeoPackage; NULL (None / NaN) when none
     if isinstance(de, str) and de.strip() not in ("", "null"):
