@@ -924,3 +924,39 @@ def test_a_mapped_crossing_tagged_informal_is_flagged_not_given_zebra_markings(t
     tags = _tags(next(n for n in ET.fromstring(xml).iter("node") if n.get("id") == "2"))
     assert "crossing:markings" not in tags and tags["crossing"] == "informal"
     assert "but the node says crossing=informal" in tags["fixme"]
+
+
+def test_a_crossing_way_without_a_crossing_value_gets_no_crossing_nan(tmp_path):
+    """A way-matched crossing whose osm_crossing is NULL in the GeoPackage (read back as NaN in a
+    string column beside a row that has one) got ``crossing=nan`` from the way, "as crossing way 20
+    says"; it gets the crossing_control guess, as a new crossing does."""
+    from zebra_gis.export.osm import write_osm_review
+
+    osm = tmp_path / "w.osm"
+    osm.write_text(stamped("""<?xml version='1.0' encoding='UTF-8'?>
+<osm version="0.6" generator="test">
+  <node id="1" version="1" lat="48.8600000" lon="2.3500000"/>
+  <node id="2" version="1" lat="48.8600000" lon="2.3510000"/>
+  <node id="3" version="1" lat="48.8600000" lon="2.3520000"/>
+  <node id="4" version="1" lat="48.8599500" lon="2.3510000"/>
+  <node id="5" version="1" lat="48.8600500" lon="2.3510000"/>
+  <node id="6" version="1" lat="48.8599500" lon="2.3500500"/>
+  <node id="7" version="1" lat="48.8600500" lon="2.3500500"/>
+  <way id="10" version="1"><nd ref="1"/><nd ref="2"/><nd ref="3"/><tag k="highway" v="residential"/></way>
+  <way id="20" version="1"><nd ref="4"/><nd ref="2"/><nd ref="5"/><tag k="highway" v="footway"/>
+    <tag k="footway" v="crossing"/></way>
+  <way id="21" version="1"><nd ref="6"/><nd ref="7"/><tag k="highway" v="footway"/>
+    <tag k="footway" v="crossing"/><tag k="crossing" v="traffic_signals"/></way>
+</osm>
+"""))
+    g = tmp_path / "det.gpkg"
+    gpd.GeoDataFrame({"verified": [True, True], "osm_status": ["mapped"] * 2, "osm_match_id": [20, 21],
+                      "osm_match_type": ["way"] * 2, "osm_crossing": [None, "traffic_signals"],
+                      "crossing_control": ["uncontrolled"] * 2, "crossing_bearing_deg": [0.0, 0.0],
+                      "score": [0.9, 0.9]},
+                     geometry=[Point(2.35101, 48.86), Point(2.35051, 48.86)], crs=4326).to_file(g, layer="crossings")
+    out = tmp_path / "r.osm"
+    stats = write_osm_review(g, out, osm=osm)
+    assert stats["crossing_ways"] == 2
+    values = sorted(_tags(n)["crossing"] for n in ET.parse(out).getroot().iter("node") if n.get("action"))
+    assert values == ["traffic_signals", "uncontrolled"]

@@ -637,7 +637,8 @@ def _place(crossings, ways, visible, tagged, new_nodes, inserts, stats, *, max_d
         way_id = row.get("_crossing_way")
         control, said_by = None, ""
         if way_id is not None and not (isinstance(way_id, float) and math.isnan(way_id)):
-            said = str(row.get("osm_crossing") or "").strip().lower()
+            said = row.get("osm_crossing")  # (NaN where the GeoPackage has NULL: a string column's missing value)
+            said = said.strip().lower() if isinstance(said, str) else ""
             if said in _UNMARKED:
                 stats["crossing_ways_unmarked"] += 1  # the mapper says no paint: theirs to resolve on the way
                 continue
