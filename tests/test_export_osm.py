@@ -753,9 +753,16 @@ def test_a_mapped_crossing_is_marked_only_when_its_own_node_is_within_5_m(tmp_pa
                                   geometry=[Point(lon, lat)], crs=4326)
         xml, stats = osm_review_xml(mapped.iloc[:0], read_road_ways(osm), mapped=mapped)
         assert (stats["nodes_marked"], stats["mapped_far"]) == (marked, 1 - marked), east_m
+        from zebra_gis.export.osm import review_summary
+
+        assert ("1 matched farther than 5 m from their OSM node left alone" in review_summary(stats, "r.osm")) \
+            == (not marked)
         tags = _tags(next(n for n in ET.fromstring(xml).iter("node") if n.get("id") == "2")) if marked else {}
         assert tags.get("crossing:markings") == ("zebra" if marked else None)
-    assert MAPPED_M == 5.0
+    from zebra_gis.conflate import NEAR_M
+    from zebra_gis.verification_report import OSM_MATCH_DISTANCE_M
+
+    assert MAPPED_M == NEAR_M == OSM_MATCH_DISTANCE_M == 5.0  # one radius: the conflation's near_m
     # in the layer's CRS (metres) as well: the distance is taken on the ellipsoid
     lon, lat, _ = g.fwd(2.351, 48.86, 90.0, 8.0)
     utm = gpd.GeoDataFrame({"crossing_id": [7], "osm_match_id": [2], "osm_match_type": ["node"], "score": [0.95]},

@@ -405,3 +405,30 @@ def test_a_crossing_mapped_as_a_node_and_a_crossing_way_is_one_osm_truth(tmp_pat
     assert (r["n_truth"], r["osm_maybe"]) == (2, 2)
     none = r["sweep"][r["sweep"].method == "none"].iloc[0]
     assert (none.tp, none.n_truth) == (2, 2)
+
+
+def test_osm_truth_without_zebra_tags_leaves_out_the_crossings_tagged_unmarked(tmp_path):
+    """Where no OSM crossing says zebra (Helsinki tags none) every crossing is the truth, but not
+    one whose tags rule paint out: a detection on a crossing tagged unmarked is a false positive
+    and the unmarked crossing no miss (it was counted as a found truth)."""
+    from zebra_gis.verification_report import evaluate_verification
+
+    roads = gpd.GeoDataFrame({"edge_id": [0], "width_m": [10.0], "bearing_deg": [90.0]},
+                             geometry=[LineString([(X0 - 300, Y0), (X0 + 300, Y0)])], crs=CRS)
+    blocks = gpd.GeoDataFrame({"block_id": [1, 2]},
+                              geometry=[box(X0 - 300, Y0 + 5, X0 + 300, Y0 + 80),
+                                        box(X0 - 300, Y0 - 80, X0 + 300, Y0 - 5)], crs=CRS)
+    xs = [X0 - 100, X0 + 100]
+    det = gpd.GeoDataFrame({"score": [0.9, 0.8], "cls_score": [0.95] * 2, "verified": [True] * 2},
+                           geometry=[_fp(x, Y0) for x in xs], crs=CRS)
+    osm = gpd.GeoDataFrame({"osm_id": [1, 2, 3], "zebra": [False] * 3,
+                            "crossing": ["uncontrolled", "unmarked", "traffic_signals"],
+                            "crossing_markings": ["yes", "no", None], "status": ["seen"] * 3},
+                           geometry=[Point(xs[0], Y0), Point(xs[1], Y0), Point(X0 + 200, Y0)], crs=CRS)
+    gpkg = tmp_path / "run.gpkg"
+    for name, layer in (("crossing_footprints", det), ("blocks", blocks), ("roads", roads), ("osm_crossings", osm)):
+        layer.to_file(gpkg, layer=name, driver="GPKG")
+    r = evaluate_verification(gpkg, tmp_path / "rep")
+    run = r["as_run"]
+    assert r["truth"] == "OSM crossings" and r["n_truth"] == 2 and r["osm_maybe"] == 0
+    assert (run["tp"], run["fp"], run["fn"]) == (1, 1, 1)

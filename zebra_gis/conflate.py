@@ -51,6 +51,12 @@ log = logging.getLogger(__name__)
 
 __all__ = ["conflate_with_osm", "crossing_control", "mark_not_imaged"]
 
+#: The conflation's radius (m): a detection within it of an OSM crossing is that crossing, whatever
+#: the bearings (``near_m`` of :func:`conflate_with_osm`). The export's "mapped already" distance
+#: (:data:`zebra_gis.export.osm.MAPPED_M`) and the evaluation's match distance against OSM
+#: (:data:`zebra_gis.verification_report.OSM_MATCH_DISTANCE_M`) are this value.
+NEAR_M = 5.0
+
 #: OSM ``crossing`` values by the control they state (others, e.g. ``unmarked``, state none usable).
 _CONTROL = {"traffic_signals": "traffic_signals", "uncontrolled": "uncontrolled", "marked": "uncontrolled"}
 
@@ -161,7 +167,7 @@ def conflate_with_osm(
     osm_crossings: gpd.GeoDataFrame,
     *,
     roads: gpd.GeoDataFrame | None = None,
-    near_m: float = 5.0,
+    near_m: float = NEAR_M,
     far_m: float = 15.0,
     bearing_tol_deg: float = 30.0,
     bearing_column: str = "crossing_bearing_deg",

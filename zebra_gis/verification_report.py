@@ -18,6 +18,7 @@ import numpy as np
 import pandas as pd
 import pyproj
 
+from zebra_gis.conflate import NEAR_M
 from zebra_gis.export.atomic import move_into_place
 from zebra_gis.geo import angle_diff_undirected
 
@@ -32,7 +33,7 @@ __all__ = ["OSM_MATCH_DISTANCE_M", "inside_fraction", "match_to_truth", "scene_e
 #: often 1–3 m off the painted centre (a node on the footway's meeting with the carriageway's centre
 #: line, or at one kerb), so the 1.5 m of labelled footprints under-counts them; a point has no
 #: area, so the IoU rule never applies to it.
-OSM_MATCH_DISTANCE_M = 5.0
+OSM_MATCH_DISTANCE_M = NEAR_M
 
 #: Centre distance (metres) of the matching against labelled footprints (with IoU ≥ 0.3): the
 #: rule of :func:`zebra_gis.evaluate.match_detections`.
@@ -677,6 +678,11 @@ def evaluate_verification(
             n_maybe = int(tr["maybe"].sum())
             used = "OSM zebra crossings"
         else:
+            # no crossing says zebra (Helsinki tags none): every crossing that may be painted is
+            # the truth, those whose tags rule paint out (unmarked, other markings) are left out
+            if "zebra" in tr.columns:
+                tr = osm_truth(tr)
+                tr = tr.assign(maybe=False)
             used = "OSM crossings"
     # OSM crossings are hand-placed points: matched by the centre distance, the conflation's radius
     tol = (LABEL_MATCH_DISTANCE_M if truth is not None

@@ -49,6 +49,7 @@ import pyproj
 import shapely
 from shapely.geometry import LineString, Point
 
+from zebra_gis.conflate import NEAR_M
 from zebra_gis.errors import (
     Cancelled,
     CorruptFileError,
@@ -82,7 +83,7 @@ NO_PEDESTRIAN_CLASSES = frozenset({"motorway", "motorway_link"})
 
 #: A crossing to propose within this distance (m) of a crossing node of the OSM file given is mapped
 #: there already (the conflation's ``near_m``): a fresher extract than the run's maps it since.
-MAPPED_M = 5.0
+MAPPED_M = NEAR_M
 _GEOD = pyproj.Geod(ellps="WGS84")
 
 
@@ -947,6 +948,8 @@ def review_summary(stats: dict[str, int], out: str | os.PathLike[str]) -> str:
         + f"{stats['nodes_flagged']} tagged unmarked flagged (fixme), {stats['duplicates']} duplicates"
         + (f", {stats['skipped_mapped']} already mapped in the OSM file" if stats.get("skipped_mapped") else "")
         + (f", {stats['skipped_motorway']} on a motorway" if stats.get("skipped_motorway") else "")
+        + (f", {stats['mapped_far']} matched farther than {MAPPED_M:g} m from their OSM node left alone"
+           if stats.get("mapped_far") else "")
         + (f", {stats['crossing_ways']} on crossing ways OSM maps given their node on the road"
            if stats.get("crossing_ways") else "")
         + (f", {stats['crossing_ways_unmarked']} on crossing ways tagged unmarked left alone"
