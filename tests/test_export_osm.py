@@ -535,15 +535,23 @@ def test_characters_xml_forbids_are_replaced_not_written(tmp_path):
 # --- cases found by mutation testing, second round (thirty-third session)
 
 
-def _one_street(path, middle_tags: str):
-    """A three-node residential street (lon 2.350-2.352, lat 48.86), node 2 tagged ``middle_tags``."""
+def _one_street(path, middle_tags: str, *, crossing_way: str | None = None, way_half_deg: float = 0.00005,
+                extra: str = ""):
+    """A three-node residential street (lon 2.350-2.352, lat 48.86), node 2 tagged ``middle_tags``;
+    with ``crossing_way`` (its extra tags) also a footway=crossing way 20 through node 2 across the
+    street (nodes 4 and 5, ``way_half_deg`` of latitude either side); ``extra``: more elements."""
+    way = "" if crossing_way is None else f"""  <node id="4" version="1" lat="{48.86 - way_half_deg:.7f}" lon="2.3510000"/>
+  <node id="5" version="1" lat="{48.86 + way_half_deg:.7f}" lon="2.3510000"/>
+  <way id="20" version="1"><nd ref="4"/><nd ref="2"/><nd ref="5"/><tag k="highway" v="footway"/>
+    <tag k="footway" v="crossing"/>{crossing_way}</way>
+"""
     path.write_text(stamped(f"""<?xml version='1.0' encoding='UTF-8'?>
 <osm version="0.6" generator="test">
   <node id="1" version="1" lat="48.8600000" lon="2.3500000"/>
   <node id="2" version="1" lat="48.8600000" lon="2.3510000">{middle_tags}</node>
   <node id="3" version="1" lat="48.8600000" lon="2.3520000"/>
   <way id="10" version="1"><nd ref="1"/><nd ref="2"/><nd ref="3"/><tag k="highway" v="residential"/></way>
-</osm>
+{way}{extra}</osm>
 """))
     return path
 
@@ -833,20 +841,7 @@ def test_a_crossing_mapped_only_as_a_crossing_way_gets_its_node_on_the_road(tmp_
     from zebra_gis.export.osm import review_summary, write_osm_review
 
     def osm(crossing: str):
-        path = tmp_path / f"w_{crossing}.osm"
-        path.write_text(stamped(f"""<?xml version='1.0' encoding='UTF-8'?>
-<osm version="0.6" generator="test">
-  <node id="1" version="1" lat="48.8600000" lon="2.3500000"/>
-  <node id="2" version="1" lat="48.8600000" lon="2.3510000"/>
-  <node id="3" version="1" lat="48.8600000" lon="2.3520000"/>
-  <node id="4" version="1" lat="48.8599500" lon="2.3510000"/>
-  <node id="5" version="1" lat="48.8600500" lon="2.3510000"/>
-  <way id="10" version="1"><nd ref="1"/><nd ref="2"/><nd ref="3"/><tag k="highway" v="residential"/></way>
-  <way id="20" version="1"><nd ref="4"/><nd ref="2"/><nd ref="5"/><tag k="highway" v="footway"/>
-    <tag k="footway" v="crossing"/><tag k="crossing" v="{crossing}"/></way>
-</osm>
-"""))
-        return path
+        return _one_street(tmp_path / f"w_{crossing}.osm", "", crossing_way=f'<tag k="crossing" v="{crossing}"/>')
 
     def run(crossing: str):  # the run's conflation recorded the matched way's crossing value
         g = tmp_path / f"det_{crossing}.gpkg"
@@ -886,20 +881,8 @@ def test_the_far_half_matched_to_a_crossing_way_gets_no_second_node_beside_the_m
     from zebra_gis.conflate import conflate_with_osm
     from zebra_gis.export.osm import write_osm_review
 
-    osm = tmp_path / "twin.osm"
-    osm.write_text(stamped("""<?xml version='1.0' encoding='UTF-8'?>
-<osm version="0.6" generator="test">
-  <node id="1" version="1" lat="48.8600000" lon="2.3500000"/>
-  <node id="2" version="1" lat="48.8600000" lon="2.3510000"><tag k="highway" v="crossing"/>
-    <tag k="crossing" v="uncontrolled"/></node>
-  <node id="3" version="1" lat="48.8600000" lon="2.3520000"/>
-  <node id="4" version="1" lat="48.8599200" lon="2.3510000"/>
-  <node id="5" version="1" lat="48.8600800" lon="2.3510000"/>
-  <way id="10" version="1"><nd ref="1"/><nd ref="2"/><nd ref="3"/><tag k="highway" v="residential"/></way>
-  <way id="20" version="1"><nd ref="4"/><nd ref="2"/><nd ref="5"/><tag k="highway" v="footway"/>
-    <tag k="footway" v="crossing"/><tag k="crossing" v="uncontrolled"/></way>
-</osm>
-"""))
+    osm = _one_street(tmp_path / "twin.osm", '<tag k="highway" v="crossing"/><tag k="crossing" v="uncontrolled"/>',
+                      crossing_way='<tag k="crossing" v="uncontrolled"/>', way_half_deg=0.00008)
     crossings = gpd.GeoDataFrame(
         {"osm_id": [2, 20], "osm_type": ["node", "way"], "crossing": ["uncontrolled"] * 2},
         geometry=[Point(2.351, 48.86), LineString([(2.351, 48.85992), (2.351, 48.86), (2.351, 48.86008)])],
@@ -939,23 +922,12 @@ def test_a_crossing_way_without_a_crossing_value_gets_no_crossing_nan(tmp_path):
     says"; it gets the crossing_control guess, as a new crossing does."""
     from zebra_gis.export.osm import write_osm_review
 
-    osm = tmp_path / "w.osm"
-    osm.write_text(stamped("""<?xml version='1.0' encoding='UTF-8'?>
-<osm version="0.6" generator="test">
-  <node id="1" version="1" lat="48.8600000" lon="2.3500000"/>
-  <node id="2" version="1" lat="48.8600000" lon="2.3510000"/>
-  <node id="3" version="1" lat="48.8600000" lon="2.3520000"/>
-  <node id="4" version="1" lat="48.8599500" lon="2.3510000"/>
-  <node id="5" version="1" lat="48.8600500" lon="2.3510000"/>
+    osm = _one_street(tmp_path / "w.osm", "", crossing_way="", extra="""\
   <node id="6" version="1" lat="48.8599500" lon="2.3500500"/>
   <node id="7" version="1" lat="48.8600500" lon="2.3500500"/>
-  <way id="10" version="1"><nd ref="1"/><nd ref="2"/><nd ref="3"/><tag k="highway" v="residential"/></way>
-  <way id="20" version="1"><nd ref="4"/><nd ref="2"/><nd ref="5"/><tag k="highway" v="footway"/>
-    <tag k="footway" v="crossing"/></way>
   <way id="21" version="1"><nd ref="6"/><nd ref="7"/><tag k="highway" v="footway"/>
     <tag k="footway" v="crossing"/><tag k="crossing" v="traffic_signals"/></way>
-</osm>
-"""))
+""")
     g = tmp_path / "det.gpkg"
     gpd.GeoDataFrame({"verified": [True, True], "osm_status": ["mapped"] * 2, "osm_match_id": [20, 21],
                       "osm_match_type": ["way"] * 2, "osm_crossing": [None, "traffic_signals"],

@@ -263,22 +263,30 @@ def test_every_scorer_hides_the_same_truths_by_default():
     assert defaults == dict.fromkeys(defaults, opt.default) and opt.default == pytest.approx(0.2), defaults
 
 
-def _osm_run(path, osm_offsets_m):
-    """A hand-made `zebra-gis detect` GeoPackage: a street along x, three verified detections on it
-    100 m apart, and an OSM zebra node beside each, ``osm_offsets_m`` metres along the street."""
+def _street_run(path, xs, osm, *, half_m: float = 300.0):
+    """A hand-made `zebra-gis detect` GeoPackage: a street along x (``half_m`` either side of X0,
+    10 m wide, a block on each side), a verified detection at each of ``xs`` (scores 0.9, 0.8, ...)
+    and the ``osm_crossings`` layer ``osm``."""
     roads = gpd.GeoDataFrame({"edge_id": [0], "width_m": [10.0], "bearing_deg": [90.0]},
-                             geometry=[LineString([(X0 - 200, Y0), (X0 + 200, Y0)])], crs=CRS)
+                             geometry=[LineString([(X0 - half_m, Y0), (X0 + half_m, Y0)])], crs=CRS)
     blocks = gpd.GeoDataFrame({"block_id": [1, 2]},
-                              geometry=[box(X0 - 200, Y0 + 5, X0 + 200, Y0 + 80),
-                                        box(X0 - 200, Y0 - 80, X0 + 200, Y0 - 5)], crs=CRS)
-    xs = [X0 - 100, X0, X0 + 100]
-    det = gpd.GeoDataFrame({"score": [0.9, 0.8, 0.7], "cls_score": [0.95] * 3, "verified": [True] * 3},
-                           geometry=[_fp(x, Y0) for x in xs], crs=CRS)
-    osm = gpd.GeoDataFrame({"osm_id": [1, 2, 3], "zebra": [True] * 3, "status": ["seen"] * 3},
-                           geometry=[Point(x + d, Y0) for x, d in zip(xs, osm_offsets_m, strict=True)], crs=CRS)
+                              geometry=[box(X0 - half_m, Y0 + 5, X0 + half_m, Y0 + 80),
+                                        box(X0 - half_m, Y0 - 80, X0 + half_m, Y0 - 5)], crs=CRS)
+    n = len(xs)
+    det = gpd.GeoDataFrame({"score": [round(0.9 - 0.1 * k, 1) for k in range(n)], "cls_score": [0.95] * n,
+                            "verified": [True] * n}, geometry=[_fp(x, Y0) for x in xs], crs=CRS)
     for name, layer in (("crossing_footprints", det), ("blocks", blocks), ("roads", roads), ("osm_crossings", osm)):
         layer.to_file(path, layer=name, driver="GPKG")
     return path
+
+
+def _osm_run(path, osm_offsets_m):
+    """:func:`_street_run` with a 400 m street, three detections 100 m apart, and an OSM zebra node
+    beside each, ``osm_offsets_m`` metres along the street."""
+    xs = [X0 - 100, X0, X0 + 100]
+    osm = gpd.GeoDataFrame({"osm_id": [1, 2, 3], "zebra": [True] * 3, "status": ["seen"] * 3},
+                           geometry=[Point(x + d, Y0) for x, d in zip(xs, osm_offsets_m, strict=True)], crs=CRS)
+    return _street_run(path, xs, osm, half_m=200.0)
 
 
 def test_osm_truth_matches_within_the_conflation_radius(tmp_path):
@@ -341,14 +349,7 @@ def test_osm_crossings_whose_tags_do_not_say_zebra_are_dont_care(tmp_path):
 
     from zebra_gis.verification_report import evaluate_verification, osm_truth
 
-    roads = gpd.GeoDataFrame({"edge_id": [0], "width_m": [10.0], "bearing_deg": [90.0]},
-                             geometry=[LineString([(X0 - 300, Y0), (X0 + 300, Y0)])], crs=CRS)
-    blocks = gpd.GeoDataFrame({"block_id": [1, 2]},
-                              geometry=[box(X0 - 300, Y0 + 5, X0 + 300, Y0 + 80),
-                                        box(X0 - 300, Y0 - 80, X0 + 300, Y0 - 5)], crs=CRS)
     xs = [X0 - 200, X0 - 100, X0, X0 + 100]  # on a zebra, a signal crossing, an unmarked one, nothing
-    det = gpd.GeoDataFrame({"score": [0.9, 0.8, 0.7, 0.6], "cls_score": [0.95] * 4, "verified": [True] * 4},
-                           geometry=[_fp(x, Y0) for x in xs], crs=CRS)
     osm = gpd.GeoDataFrame(
         {"osm_id": [1, 2, 3, 4, 5],
          "zebra": [True, False, False, True, False],
@@ -358,9 +359,7 @@ def test_osm_crossings_whose_tags_do_not_say_zebra_are_dont_care(tmp_path):
         # the fourth (a zebra) and fifth (markings=yes) have no detection
         geometry=[Point(xs[0] + 1, Y0), Point(xs[1] - 1, Y0), Point(xs[2], Y0), Point(X0 + 200, Y0),
                   Point(X0 + 250, Y0)], crs=CRS)
-    gpkg = tmp_path / "run.gpkg"
-    for name, layer in (("crossing_footprints", det), ("blocks", blocks), ("roads", roads), ("osm_crossings", osm)):
-        layer.to_file(gpkg, layer=name, driver="GPKG")
+    gpkg = _street_run(tmp_path / "run.gpkg", xs, osm)
     t = osm_truth(osm)
     assert list(t["osm_id"]) == [1, 2, 4, 5] and list(t["maybe"]) == [False, True, False, True]
     r = evaluate_verification(gpkg, tmp_path / "rep")
@@ -382,23 +381,14 @@ def test_a_crossing_mapped_as_a_node_and_a_crossing_way_is_one_osm_truth(tmp_pat
     node says nothing of paint (a maybe) stays the truth."""
     from zebra_gis.verification_report import evaluate_verification
 
-    roads = gpd.GeoDataFrame({"edge_id": [0], "width_m": [10.0], "bearing_deg": [90.0]},
-                             geometry=[LineString([(X0 - 300, Y0), (X0 + 300, Y0)])], crs=CRS)
-    blocks = gpd.GeoDataFrame({"block_id": [1, 2]},
-                              geometry=[box(X0 - 300, Y0 + 5, X0 + 300, Y0 + 80),
-                                        box(X0 - 300, Y0 - 80, X0 + 300, Y0 - 5)], crs=CRS)
     xs = [X0 - 100, X0 + 100]
-    det = gpd.GeoDataFrame({"score": [0.9, 0.8], "cls_score": [0.95] * 2, "verified": [True] * 2},
-                           geometry=[_fp(x, Y0) for x in xs], crs=CRS)
     osm = gpd.GeoDataFrame(
         {"osm_id": [1, 1, 2, 2], "osm_type": ["node", "way", "node", "way"],  # (ids of nodes and ways may clash)
          "zebra": [True, True, False, True], "crossing": ["uncontrolled", "uncontrolled", "uncontrolled", "marked"],
          "crossing_markings": ["zebra", "zebra", "yes", "zebra"], "status": ["seen"] * 4},
         geometry=[Point(xs[0], Y0), LineString([(xs[0], Y0 - 6), (xs[0], Y0 + 6)]),
                   Point(xs[1], Y0), LineString([(xs[1], Y0 - 6), (xs[1], Y0 + 6)])], crs=CRS)
-    gpkg = tmp_path / "run.gpkg"
-    for name, layer in (("crossing_footprints", det), ("blocks", blocks), ("roads", roads), ("osm_crossings", osm)):
-        layer.to_file(gpkg, layer=name, driver="GPKG")
+    gpkg = _street_run(tmp_path / "run.gpkg", xs, osm)
     r = evaluate_verification(gpkg, tmp_path / "rep")
     run = r["as_run"]
     assert (run["tp"], run["fp"], run["fn"]) == (2, 0, 0) and run["recall"] == pytest.approx(1.0)
@@ -413,21 +403,12 @@ def test_osm_truth_without_zebra_tags_leaves_out_the_crossings_tagged_unmarked(t
     and the unmarked crossing no miss (it was counted as a found truth)."""
     from zebra_gis.verification_report import evaluate_verification
 
-    roads = gpd.GeoDataFrame({"edge_id": [0], "width_m": [10.0], "bearing_deg": [90.0]},
-                             geometry=[LineString([(X0 - 300, Y0), (X0 + 300, Y0)])], crs=CRS)
-    blocks = gpd.GeoDataFrame({"block_id": [1, 2]},
-                              geometry=[box(X0 - 300, Y0 + 5, X0 + 300, Y0 + 80),
-                                        box(X0 - 300, Y0 - 80, X0 + 300, Y0 - 5)], crs=CRS)
     xs = [X0 - 100, X0 + 100]
-    det = gpd.GeoDataFrame({"score": [0.9, 0.8], "cls_score": [0.95] * 2, "verified": [True] * 2},
-                           geometry=[_fp(x, Y0) for x in xs], crs=CRS)
     osm = gpd.GeoDataFrame({"osm_id": [1, 2, 3], "zebra": [False] * 3,
                             "crossing": ["uncontrolled", "unmarked", "traffic_signals"],
                             "crossing_markings": ["yes", "no", None], "status": ["seen"] * 3},
                            geometry=[Point(xs[0], Y0), Point(xs[1], Y0), Point(X0 + 200, Y0)], crs=CRS)
-    gpkg = tmp_path / "run.gpkg"
-    for name, layer in (("crossing_footprints", det), ("blocks", blocks), ("roads", roads), ("osm_crossings", osm)):
-        layer.to_file(gpkg, layer=name, driver="GPKG")
+    gpkg = _street_run(tmp_path / "run.gpkg", xs, osm)
     r = evaluate_verification(gpkg, tmp_path / "rep")
     run = r["as_run"]
     assert r["truth"] == "OSM crossings" and r["n_truth"] == 2 and r["osm_maybe"] == 0
