@@ -725,8 +725,7 @@ def evaluate_command(ctx, images, labels, gsd, crossing_class, ortho, truth, det
         a = r["as_run"]
 
         def num(key: str, fmt: str = ".2f") -> str:
-            v = a.get(key)
-            return format(v, fmt) if isinstance(v, (int, float)) and math.isfinite(v) else "n/a"
+            return _num(a.get(key), fmt)
 
         run = (f"; as run (verified): P={num('precision', '.3f')} R={num('recall', '.3f')} F1={num('f1', '.3f')}, "
                f"centre error median {num('center_err_median_m')} m, bearing error median "

@@ -675,7 +675,6 @@ def evaluate_verification(
             tr = tr[imaged.to_numpy()]
         if "zebra" in tr.columns and tr["zebra"].astype(bool).any():
             tr = osm_truth(tr)
-            n_maybe = int(tr["maybe"].sum())
             used = "OSM zebra crossings"
         else:
             # no crossing says zebra (Helsinki tags none): every crossing that may be painted is
@@ -690,7 +689,7 @@ def evaluate_verification(
     tr = tr.to_crs(metric)
     if truth is None and "maybe" in tr.columns:
         tr = _twin_ways_dont_care(tr)  # a node and a crossing way through it: one crossing
-        n_maybe = int(tr["maybe"].sum())
+        n_maybe = int(tr["maybe"].sum())  # (osm_truth's maybes and these ways)
     data_extent = None
     de = info.get("osm_data_extent")  # JSON text in the GeoPackage; NULL (None / NaN) when none
     if isinstance(de, str) and de.strip() not in ("", "null"):

@@ -335,6 +335,18 @@ def _other_paint(markings: str) -> bool:
     return bool(parts) and not any(v in _ZEBRA_LIKE for v in parts)
 
 
+def _mark_node(tagged: dict[int, dict[str, str]], stats: dict[str, int], nid: int, node_tags: dict[str, str], row,
+               version: str) -> None:
+    """Give OSM crossing node ``nid``, which a verified zebra ``row`` is, what :func:`_marking_tags`
+    adds (into ``tagged``, once; counted as ``nodes_marked`` or ``nodes_flagged``). The added tags
+    hold ``crossing:markings`` only where the node has none, and a ``fixme`` of its own is kept
+    beside ours (:func:`with_own_fixme`)."""
+    add = _marking_tags(row, node_tags, version)
+    if add is not None and nid not in tagged:
+        tagged[nid] = with_own_fixme(node_tags, add)
+        stats["nodes_marked" if "crossing:markings" in add else "nodes_flagged"] += 1
+
+
 def _marking_tags(row, node_tags: dict[str, str], version: str) -> dict[str, str] | None:
     """Tags to add to an OSM crossing node a verified zebra was matched to, or None for none."""
     markings = node_tags.get("crossing:markings")
@@ -457,12 +469,7 @@ def osm_review_xml(
                 continue
         if not is_crossing_node(node_tags):  # an id shared with a crossing way (an old GeoPackage)
             continue
-        add = _marking_tags(row, node_tags, __version__)
-        if add is not None and int(nid) not in tagged:
-            # (add holds crossing:markings only where the node has none; a fixme of its own is kept:
-            # ours replaced it)
-            tagged[int(nid)] = with_own_fixme(node_tags, add)
-            stats["nodes_marked" if "crossing:markings" in add else "nodes_flagged"] += 1
+        _mark_node(tagged, stats, int(nid), node_tags, row, __version__)
     new_nodes: dict[int, tuple[float, float, dict[str, str]]] = {}
     inserts: dict[int, list[tuple[int, float, int]]] = {}
     if len(crossings):
@@ -593,10 +600,8 @@ def _place(crossings, ways, visible, tagged, new_nodes, inserts, stats, *, max_d
     def as_mapped(row, nid: int) -> None:
         """``row`` is OSM's crossing node ``nid``: handled as a matched one, nothing proposed."""
         stats["skipped_mapped"] += 1
-        add = _marking_tags(row, ways.nodes[nid][3], version) if mark_mapped else None
-        if add is not None and nid not in tagged:
-            tagged[nid] = with_own_fixme(ways.nodes[nid][3], add)
-            stats["nodes_marked" if "crossing:markings" in add else "nodes_flagged"] += 1
+        if mark_mapped:
+            _mark_node(tagged, stats, nid, ways.nodes[nid][3], row, version)
         proposed.append(Point(node_xy[nid]))
 
     rows = zip(crossings.iterrows(), pts_ll, strict=True)
