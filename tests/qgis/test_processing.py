@@ -1265,8 +1265,8 @@ def test_orientation_on_an_xyz_layer_uses_its_zmax_and_referer(qgis_app, crossin
     """An XYZ tile layer as IMAGERY brings its settings to *orientation* as to *detect*: its zmax
     (the service here has zoom 20 only) and its referer (sent with every tile request). They were
     dropped: the tiles were asked at zoom 19 (404) without a Referer, and no crossing was oriented.
-    Its tiles are read at their own resolution (0.098 m at zoom 20 here), as *detect* and the command
-    line read them: the chips were read at 0.1 m, resampling every tile a second time, and the
+    Its tiles are read at their own resolution (0.098 m at zoom 20 here; *detect* reads tile chips at
+    the detector's 0.1 m): the chips were read at 0.1 m, resampling every tile a second time, and the
     stripe counter found 1 stripe of the 8 (the bearing was still within 1°)."""
     import processing
     from conftest import ROOT

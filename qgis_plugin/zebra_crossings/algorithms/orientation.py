@@ -22,21 +22,23 @@ from .base import ZebraAlgorithm
 
 METHODS = ("default", "linescan")
 
-#: The finest chip GSD read from a tile service (m/px), as *detect* (zebra_gis.pipeline) reads its chips.
+#: The finest chip GSD read from a tile service (m/px): the floor zebra_gis.pipeline puts on a raster's
+#: native resolution.
 FINEST_READ_GSD_M = 0.05
 
 
 def read_gsd(source, crossings):
     """The chip GSD to read ``source`` at for ``crossings``: for a tile service, its finest zoom's
     resolution at their latitude when finer than the library's default (0.1 m), down to
-    :data:`FINEST_READ_GSD_M` -- what *detect* and the command line's ``zebra-gis detect`` read
-    the same tiles at; ``None`` (the library's default) for any other source.
+    :data:`FINEST_READ_GSD_M`; ``None`` (the library's default) for any other source. (*detect* and
+    ``zebra-gis detect`` read tile chips at the detector's 0.1 m: a tile source reports no native
+    resolution to the pipeline.)
 
     At 0.1 m from zoom-20 tiles (0.098 m at 49°N) every chip was resampled a second time, on top
     of the tiles' own resampling: on the test crossing the stripe counter found one stripe where
     it finds eight at the tiles' own resolution (the bearing stayed within 1°). Over 18 such
     crossings the count of a point is no more often right at one resolution than at the other
-    (its 24 m window is what fails it: docs/qgis.md); this reads what *detect* reads.
+    (its 24 m window was what failed it: docs/qgis.md).
     """
     finest = getattr(source, "finest_gsd_m", None)
     if not callable(finest) or not len(crossings):
@@ -139,8 +141,8 @@ class OrientationAlgorithm(ZebraAlgorithm):
         )
         method = METHODS[self.parameterAsEnum(parameters, "METHOD", context)]
 
-        # an XYZ layer's own settings (zmax, 512-px tiles, its referer), and its tiles read at their
-        # own resolution, as in detect
+        # an XYZ layer's own settings (zmax, 512-px tiles, its referer), as in detect, and its tiles
+        # read at their own resolution (read_gsd)
         with imagery_source(imagery, **xyz_layer_options(imagery_layer)) as source:
             gsd = read_gsd(source, crossings)
             oriented = orient_crossings(
