@@ -290,3 +290,24 @@ def test_write_graphml_refuses_an_existing_file_and_creates_its_folder(tmp_path)
     write_graphml(G, p, overwrite=True)
     assert nx.read_graphml(p).number_of_edges() == 2
     assert [f.name for f in p.parent.iterdir()] == ["ped.graphml"]  # no temporary left
+
+
+def test_links_and_graph_edges_name_the_street_crossed(tmp_path):
+    """A route's instruction ("cross Rue du Temple") needs the street of each crossing link: the
+    links and the GraphML edges carry the crossings' ``road_edge_id`` (the demo's 100 links had
+    only crossing_id, blocks, bearing and length: the street was a join through the crossings away,
+    and the GraphML had no way to it)."""
+    cr = gpd.GeoDataFrame(
+        {"crossing_id": [1, 2], "block_a": [1, 1], "block_b": [2, 2], "crossing_bearing_deg": [0.0, 0.0],
+         "road_edge_id": [7, 12]},
+        geometry=[Point(X0 + 10, Y0 + 1), Point(X0 + 40, Y0 + 1)],
+        crs=CRS,
+    )
+    links = links_from_crossings(cr, _blocks())
+    assert links.road_edge_id.tolist() == [7, 12] and links.road_edge_id.dtype == np.int64
+    # crossings without the column: -1 ("none"), as in the crossings layer
+    assert links_from_crossings(cr.drop(columns="road_edge_id"), _blocks()).road_edge_id.tolist() == [-1, -1]
+    assert "road_edge_id" in links_from_crossings(cr.iloc[:0], _blocks()).columns
+    p = write_graphml(pedestrian_graph(_blocks(), links), tmp_path / "ped.graphml")
+    H = nx.read_graphml(p, node_type=int)
+    assert sorted(int(d["road_edge_id"]) for _, _, d in H.edges(data=True)) == [7, 12]

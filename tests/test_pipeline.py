@@ -163,6 +163,10 @@ def test_geopackage_layers_fields_styles(result, tmp_path):
     links = pyogrio.read_dataframe(out, layer="crossing_links")
     assert {"crossing_id", "block_a", "block_b", "length_m"} <= set(links.columns)
     assert len(links) >= 1 and (links.length_m > 3).all()
+    # each link names the street it crosses: its crossing's road_edge_id, an edge of the roads layer
+    by_id = cr.set_index("crossing_id").road_edge_id
+    assert links.road_edge_id.tolist() == by_id.loc[links.crossing_id].tolist()
+    assert set(links.road_edge_id) <= set(pyogrio.read_dataframe(out, layer="roads").edge_id)
     with sqlite3.connect(out) as con:
         ver = con.execute("PRAGMA user_version").fetchone()[0]
         styled = {r[0] for r in con.execute("SELECT f_table_name FROM layer_styles")}

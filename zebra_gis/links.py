@@ -89,7 +89,9 @@ def links_from_crossings(
     Returns
     -------
     geopandas.GeoDataFrame
-        ``crossing_id``, ``block_a``, ``block_b``, ``crossing_bearing_deg``, ``length_m`` (along
+        ``crossing_id``, ``block_a``, ``block_b``, ``road_edge_id`` (the street crossed: the
+        crossings' ``road_edge_id``, the ``roads`` layer's ``edge_id``; ``-1`` when the crossings
+        have no such column), ``crossing_bearing_deg``, ``length_m`` (along
         the line: kerb to kerb when ``ends_on_kerb`` is 2), ``ends_on_kerb`` (0–2: link ends on a
         kerb of their block; the others lie on the walking line beside their block's corner) and a
         LineString kerb of ``block_b`` → centre → kerb of ``block_a``, in the blocks' CRS.
@@ -159,6 +161,8 @@ def links_from_crossings(
                 "crossing_id": r.get(id_column, idx),
                 "block_a": a,
                 "block_b": b,
+                # the street crossed, for a route's instructions ("cross <name>") through the roads layer
+                "road_edge_id": int(r.get("road_edge_id", -1)),
                 "crossing_bearing_deg": bearing,
                 "length_m": float(line.length),
                 "ends_on_kerb": on_kerb,
@@ -171,6 +175,7 @@ def links_from_crossings(
                 "crossing_id": np.array([], dtype=np.int64),
                 "block_a": np.array([], dtype=np.int64),
                 "block_b": np.array([], dtype=np.int64),
+                "road_edge_id": np.array([], dtype=np.int64),
                 "crossing_bearing_deg": np.array([], dtype=float),
                 "length_m": np.array([], dtype=float),
                 "ends_on_kerb": np.array([], dtype=np.int64),
@@ -205,6 +210,7 @@ def pedestrian_graph(blocks: gpd.GeoDataFrame, links: gpd.GeoDataFrame) -> nx.Mu
         ``crossing_id``, with ``crossing_id``, ``block_a``, ``block_b`` (walking along
         ``crossing_bearing_deg``, degrees from true north, leads from ``block_b`` to ``block_a``:
         the edge's direction, which an undirected graph's end order does not keep),
+        ``road_edge_id`` (the street crossed, the ``roads`` layer's ``edge_id``; ``-1`` none),
         ``length_m`` (the link's length: kerb to kerb when ``ends_on_kerb`` is 2),
         ``ends_on_kerb`` and ``wkt`` (the link's LineString).
         Attributes are typed in the GraphML file (``int``, ``double``): read it with
@@ -246,6 +252,7 @@ def pedestrian_graph(blocks: gpd.GeoDataFrame, links: gpd.GeoDataFrame) -> nx.Mu
             crossing_id=int(r.crossing_id),  # an integer, as in the GeoPackage layers (a join key)
             block_a=int(r.block_a),
             block_b=int(r.block_b),
+            road_edge_id=int(getattr(r, "road_edge_id", -1)),
             crossing_bearing_deg=float(r.crossing_bearing_deg),
             length_m=float(r.length_m),
             ends_on_kerb=int(getattr(r, "ends_on_kerb", 2)),
