@@ -59,6 +59,10 @@ def test_the_readme_python_example_runs_on_the_sample(tmp_path):
     # "GeoDataFrame, EPSG:4326 by default"; the part of the sample holds 14 crossings, all verified
     assert crossings.crs.to_epsg() == 4326
     assert (len(crossings), int(crossings["verified"].sum()), res.stats["chips"]) == (14, 14, 12)
+    # the pedestrian graph: a node per block, an edge per crossing link, keyed by crossing_id
+    G, links = ns["G"], res.layers["crossing_links"]
+    assert (G.number_of_nodes(), G.number_of_edges()) == (len(res.layers["blocks"]), len(links))
+    assert sorted(k for _, _, k in G.edges(keys=True)) == sorted(links.crossing_id)
     # the GeoPackage has the layers the README lists, in its order
     listed = re.search(r"\*\*GeoPackage\*\* layers, styled for QGIS: (.*?); conflation", readme, flags=re.S)
     assert listed is not None
