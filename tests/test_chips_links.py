@@ -311,3 +311,19 @@ def test_links_and_graph_edges_name_the_street_crossed(tmp_path):
     p = write_graphml(pedestrian_graph(_blocks(), links), tmp_path / "ped.graphml")
     H = nx.read_graphml(p, node_type=int)
     assert sorted(int(d["road_edge_id"]) for _, _, d in H.edges(data=True)) == [7, 12]
+
+
+def test_the_graph_refuses_links_to_blocks_it_is_not_given():
+    """Links naming a block the blocks lack made a node without x, y, lon, lat, silently (24 of the
+    44 nodes with the demo's blocks 0-19 and its 100 links): a router placing nodes by them failed
+    far from the cause. Now the error names the blocks and the fix."""
+    from zebra_gis.errors import OptionError
+
+    cr = gpd.GeoDataFrame({"crossing_id": [1], "block_a": [1], "block_b": [2], "crossing_bearing_deg": [0.0]},
+                          geometry=[Point(X0 + 10, Y0 + 1)], crs=CRS)
+    links = links_from_crossings(cr, _blocks())
+    with pytest.raises(OptionError, match=r"the links name 1 block\(s\) that the blocks do not have \(block_id 2\)"):
+        pedestrian_graph(_blocks()[_blocks().block_id == 1], links)
+    G = pedestrian_graph(_blocks(), links)
+    assert all({"x", "y", "lon", "lat"} <= set(d) for _, d in G.nodes(data=True))
+    assert pedestrian_graph(_blocks(), links.iloc[:0]).number_of_edges() == 0

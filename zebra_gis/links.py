@@ -19,7 +19,7 @@ import pyproj
 import shapely
 from shapely.geometry import LineString, Point, Polygon
 
-from zebra_gis.errors import POLYGONS, check_geodataframe, check_number, has_column
+from zebra_gis.errors import POLYGONS, OptionError, check_geodataframe, check_number, has_column
 from zebra_gis.geo import in_crs_of_blocks, require_metric
 from zebra_gis.verify import direction_vector
 
@@ -224,6 +224,9 @@ def pedestrian_graph(blocks: gpd.GeoDataFrame, links: gpd.GeoDataFrame) -> nx.Mu
     CRSError
         The blocks are not in ground metres, or the links have no CRS (links in another CRS are
         reprojected to the blocks', with a warning).
+    OptionError
+        A link names a ``block_a`` / ``block_b`` that is not among the blocks (blocks of another
+        run, or a part of them): its node would have no position.
     """
     G = nx.MultiGraph()
     crs = require_metric(blocks, "the blocks")
@@ -232,6 +235,15 @@ def pedestrian_graph(blocks: gpd.GeoDataFrame, links: gpd.GeoDataFrame) -> nx.Mu
     G.graph["crs"] = crs.to_string()
     G.graph["description"] = ("zebra_gis pedestrian graph: blocks as nodes, crossings as edges; walking along "
                               "crossing_bearing_deg leads from block_b to block_a")
+    # every block a link names must be a node with its position: networkx would add the missing
+    # ones bare (no x, y, lon, lat: 24 of 44 nodes with the demo's blocks 0-19 and all its links)
+    named = {int(v) for col in ("block_a", "block_b") for v in links[col]} if len(links) else set()
+    missing = sorted(named - {int(v) for v in blocks["block_id"]})
+    if missing:
+        raise OptionError(f"the links name {len(missing)} block(s) that the blocks do not have (block_id "
+                          f"{', '.join(map(str, missing[:5]))}{', ...' if len(missing) > 5 else ''}); give the "
+                          "whole blocks layer of the run the links come from, or only the links between the "
+                          "blocks given")
     to_lonlat = pyproj.Transformer.from_crs(crs, 4326, always_xy=True)
     for r in blocks.itertuples(index=False):
         rp = r.geometry.representative_point()
