@@ -212,7 +212,7 @@ def pedestrian_graph(blocks: gpd.GeoDataFrame, links: gpd.GeoDataFrame) -> nx.Mu
         the edge's direction, which an undirected graph's end order does not keep),
         ``road_edge_id`` (the street crossed, the ``roads`` layer's ``edge_id``; ``-1`` none),
         ``length_m`` (the link's length: kerb to kerb when ``ends_on_kerb`` is 2),
-        ``ends_on_kerb`` and ``wkt`` (the link's LineString).
+        ``ends_on_kerb`` and ``wkt`` (the link's LineString, in the blocks' CRS like ``x``, ``y``).
         Attributes are typed in the GraphML file (``int``, ``double``): read it with
         ``networkx.read_graphml(path, node_type=int)``; ``osmnx.load_graphml`` expects osmnx's
         own all-string files.
