@@ -327,3 +327,17 @@ def test_the_graph_refuses_links_to_blocks_it_is_not_given():
     G = pedestrian_graph(_blocks(), links)
     assert all({"x", "y", "lon", "lat"} <= set(d) for _, d in G.nodes(data=True))
     assert pedestrian_graph(_blocks(), links.iloc[:0]).number_of_edges() == 0
+
+
+def test_graph_nodes_say_which_blocks_the_data_edge_cuts(tmp_path):
+    """A router must not take the kerb of a block cut by the edge of the data for a street: the
+    nodes carry the blocks' ``at_data_edge`` (the demo's GraphML nodes had x, y, lon, lat and
+    area_m2 only, though its blocks layer marks the partial ones)."""
+    blocks = _blocks().assign(at_data_edge=[True, False])
+    cr = gpd.GeoDataFrame({"crossing_id": [1], "block_a": [1], "block_b": [2], "crossing_bearing_deg": [0.0]},
+                          geometry=[Point(X0 + 10, Y0 + 1)], crs=CRS)
+    G = pedestrian_graph(blocks, links_from_crossings(cr, blocks))
+    assert (G.nodes[1]["at_data_edge"], G.nodes[2]["at_data_edge"]) == (True, False)
+    H = nx.read_graphml(write_graphml(G, tmp_path / "ped.graphml"), node_type=int)
+    assert H.nodes[1]["at_data_edge"] is True and H.nodes[2]["at_data_edge"] is False
+    assert pedestrian_graph(_blocks(), links_from_crossings(cr, _blocks())).nodes[1]["at_data_edge"] is False

@@ -206,7 +206,9 @@ def pedestrian_graph(blocks: gpd.GeoDataFrame, links: gpd.GeoDataFrame) -> nx.Mu
     networkx.MultiGraph
         Node ids are the ``block_id`` values; node attributes ``x``, ``y`` (the block's
         representative point in the blocks' CRS, the graph's ``crs`` attribute), ``lon``,
-        ``lat`` (the same point in degrees, WGS 84) and ``area_m2``. One edge per link, keyed by
+        ``lat`` (the same point in degrees, WGS 84), ``area_m2`` and ``at_data_edge`` (the block is
+        closed by the edge of the data, so partial; False when the blocks have no such column).
+        One edge per link, keyed by
         ``crossing_id``, with ``crossing_id``, ``block_a``, ``block_b`` (walking along
         ``crossing_bearing_deg``, degrees from true north, leads from ``block_b`` to ``block_a``:
         the edge's direction, which an undirected graph's end order does not keep),
@@ -255,6 +257,8 @@ def pedestrian_graph(blocks: gpd.GeoDataFrame, links: gpd.GeoDataFrame) -> nx.Mu
             lon=float(lon),
             lat=float(lat),
             area_m2=float(getattr(r, "area_m2", r.geometry.area)),
+            # a block closed by the edge of the data is partial: its kerb there is no street
+            at_data_edge=bool(getattr(r, "at_data_edge", False)),
         )
     for r in links.itertuples(index=False):
         G.add_edge(
