@@ -341,3 +341,19 @@ def test_graph_nodes_say_which_blocks_the_data_edge_cuts(tmp_path):
     H = nx.read_graphml(write_graphml(G, tmp_path / "ped.graphml"), node_type=int)
     assert H.nodes[1]["at_data_edge"] is True and H.nodes[2]["at_data_edge"] is False
     assert pedestrian_graph(_blocks(), links_from_crossings(cr, _blocks())).nodes[1]["at_data_edge"] is False
+
+
+def test_links_say_when_the_crossings_name_blocks_not_given(caplog):
+    """A crossing naming a block the blocks lack lost its link without a word (the demo's crossings
+    with its blocks 0-19 only: 34 links of 100, 66 dropped silently); now a warning names them."""
+    cr = gpd.GeoDataFrame({"crossing_id": [1, 2], "block_a": [1, 1], "block_b": [2, 9],
+                           "crossing_bearing_deg": [0.0, 0.0]},
+                          geometry=[Point(X0 + 10, Y0 + 1), Point(X0 + 40, Y0 + 1)], crs=CRS)
+    with caplog.at_level("WARNING", logger="zebra_gis.links"):
+        links = links_from_crossings(cr, _blocks())
+    assert links.crossing_id.tolist() == [1]
+    assert "the crossings name 1 block(s) that the blocks do not have (block_id 9): no link" in caplog.text
+    caplog.clear()
+    with caplog.at_level("WARNING", logger="zebra_gis.links"):
+        assert len(links_from_crossings(cr.iloc[:1], _blocks())) == 1
+    assert caplog.text == ""

@@ -89,6 +89,8 @@ def links_from_crossings(
     Returns
     -------
     geopandas.GeoDataFrame
+        One link per crossing whose ``block_a`` and ``block_b`` are among the blocks (a crossing
+        naming another block gets none, with a warning naming the blocks).
         ``crossing_id``, ``block_a``, ``block_b``, ``road_edge_id`` (the street crossed: the
         crossings' ``road_edge_id``, the ``roads`` layer's ``edge_id``; ``-1`` when the crossings
         have no such column), ``crossing_bearing_deg``, ``length_m`` (along
@@ -116,9 +118,13 @@ def links_from_crossings(
     max_len_m = check_number("max_len_m", max_len_m, low=0, low_open=True)
     by_id = dict(zip(blocks["block_id"].to_numpy(), blocks.geometry.to_numpy(), strict=False))
     rows = []
+    unknown: set[int] = set()  # blocks the crossings name that the blocks lack (another run's, a part)
     for idx, r in crossings.iterrows():
         a, b = int(r.get("block_a", -1)), int(r.get("block_b", -1))
-        if a < 0 or b < 0 or a not in by_id or b not in by_id:
+        if a < 0 or b < 0:
+            continue
+        if a not in by_id or b not in by_id:
+            unknown.update(x for x in (a, b) if x not in by_id)
             continue
         p = r.geometry.centroid
         bearing = float(r.get(bearing_column, math.nan))
@@ -169,6 +175,11 @@ def links_from_crossings(
                 "geometry": line,
             }
         )
+    if unknown:
+        ids = sorted(unknown)
+        log.warning("the crossings name %d block(s) that the blocks do not have (block_id %s): no link for "
+                    "them; give the whole blocks layer of the run the crossings come from", len(ids),
+                    ", ".join(map(str, ids[:5])) + (", ..." if len(ids) > 5 else ""))
     if not rows:
         return gpd.GeoDataFrame(
             {
