@@ -264,6 +264,40 @@ def test_intersection_mode_finds_the_same_crossings(result):
     assert max(d) < 0.5
 
 
+#: a part of the sample with a crossing on a street whose blocks wrap round it (one block near)
+ONE_BLOCK_BBOX = (2.3647, 48.8613, 2.3660, 48.8622)
+
+
+def test_paper_pipeline_runs_the_papers_location_rule(tmp_path):
+    """``--mode intersections --location-rule paper --orientation linescan`` is the paper's whole
+    method: its Algorithm 1 alone rejects the crossing with one block near, which the default
+    rule accepts (``both_sides``). Before the option every pipeline run used the extended rule."""
+    from click.testing import CliRunner
+
+    from zebra_gis.cli import main
+
+    sides = detect_crossings(osm=OSM, imagery=ORTHO, mode="intersections", bbox=ONE_BLOCK_BBOX, crs=None)
+    cs = sides.layers["crossings"]
+    assert sides.run_info["location_rule"] == "sides"
+    assert sorted(cs.loc_rule) == ["both_sides", "two_blocks", "two_blocks", "two_blocks"] and cs.verified.all()
+    out = tmp_path / "paper.gpkg"
+    r = CliRunner().invoke(main, ["detect", "--osm", str(OSM), "--imagery", str(ORTHO), "--mode", "intersections",
+                                  "--bbox", ",".join(map(str, ONE_BLOCK_BBOX)), "--crs", "utm", "--location-rule",
+                                  "paper", "--orientation", "linescan", "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    cp = pyogrio.read_dataframe(out, layer="crossings")
+    with sqlite3.connect(out) as con:
+        info = dict(con.execute("SELECT key, value FROM run_info").fetchall())
+    assert info["location_rule"] == "paper" and info["orientation_method"] == "linescan" and info["mode"] == "intersections"
+    assert (cp.orientation_method == "linescan").all()
+    # the same detections; the one-block crossing is rejected, the others pass by two blocks
+    assert len(cp) == len(cs) == 4
+    one = cs.loc_rule.to_numpy() == "both_sides"
+    assert (cp.status.to_numpy()[one] == "rejected_location").all() and not cp.loc_valid.to_numpy()[one].any()
+    assert (cp.loc_rule.to_numpy()[~one] == "two_blocks").all() and cp.verified.to_numpy()[~one].all()
+    assert (cp.n_blocks_near.to_numpy()[cp.loc_valid.to_numpy()] >= 2).all()
+
+
 def _crop(tmp_path, name, crs=None, drop_crs=False, shift=None):
     """Write part of the sample ortho: reprojected to ``crs``, without CRS, or moved away."""
     with rasterio.open(ORTHO) as src:
@@ -364,6 +398,7 @@ def test_bad_inputs_one_line_errors(tmp_path):
 
     for kw, err, msg in (({"crs": "EPSG:99999"}, CRSError, "EPSG code"), ({"rule": "any"}, OptionError, "either"),
                          ({"orientation_method": "hough"}, OptionError, "linescan"),
+                         ({"location_rule": "strict"}, OptionError, "location_rule must be 'sides' or 'paper', not 'strict'"),
                          ({"cls_threshold": 1.5}, OptionError, r"cls_threshold=1.5 must be a number >= 0 and <= 1")):
         seen: list[str] = []
         with pytest.raises(err, match=msg):

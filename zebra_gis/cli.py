@@ -381,6 +381,9 @@ def _run_inputs(*, osm: str | None = None, imagery: str | None = None, detector:
               help="Classifier probability threshold (default: the classifier's own, 0.5 for the shipped one).")
 @click.option("--rule", type=click.Choice(["both", "classifier", "location", "either"]), default="both", show_default=True,
               help="How 'verified' follows from the classifier and the location check.")
+@click.option("--location-rule", type=click.Choice(["sides", "paper"]), default="sides", show_default=True,
+              help="paper: the paper's Algorithm 1 alone (on the street, two distinct blocks within a road width); "
+                   "sides also accepts dead ends, divided roads and streets along the edge of the OSM data.")
 @click.option("--orientation", "orientation_method", type=click.Choice(["default", "linescan"]), default="default", show_default=True)
 @click.option("--detector", type=click.Path(dir_okay=False), default=None,
               help="Detector ONNX (default: shipped), e.g. one written by train-detector.")
@@ -413,7 +416,7 @@ def _run_inputs(*, osm: str | None = None, imagery: str | None = None, detector:
 @click.pass_context
 @command_errors
 def detect_command(ctx, osm_path, overpass_url, overpass_refresh, imagery, bbox, osm_margin, mode, network, out_crs, chip_size, score_threshold, cls_threshold, rule,
-                   orientation_method, detector, classifier, threads, tta, graphml, max_tiles, tile_cache, tile_cache_max_mb, user_agent,
+                   location_rule, orientation_method, detector, classifier, threads, tta, graphml, max_tiles, tile_cache, tile_cache_max_mb, user_agent,
                    attribution, max_zoom, tile_size, subdomains, timeout_s, out, overwrite) -> None:
     """Detect, verify and orient zebra crossings; write the GeoPackage layers."""
 
@@ -455,8 +458,8 @@ def detect_command(ctx, osm_path, overpass_url, overpass_refresh, imagery, bbox,
             osm=osm_path, imagery=imagery, mode=mode, network=network, bbox=bbox, osm_margin_m=margin,
             crs=None if out_crs.lower() in ("utm", "metric", "model") else out_crs,
             chip_size_m=chip_size, score_threshold=score_threshold, cls_threshold=cls_threshold, rule=rule,
-            orientation_method=orientation_method, detector=detector, classifier=classifier, threads=threads, tta=tta,
-            attribution=attribution, progress=ctx.obj["progress"],
+            location_rule=location_rule, orientation_method=orientation_method, detector=detector, classifier=classifier,
+            threads=threads, tta=tta, attribution=attribution, progress=ctx.obj["progress"],
         )
     write_result(res, out, overwrite=overwrite, graphml=graphml)
     click.echo(f"{out}: {res.summary()}")

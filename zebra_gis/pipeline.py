@@ -63,7 +63,13 @@ from zebra_gis.orientation import (
 from zebra_gis.orientation import check_method as check_orientation_method
 from zebra_gis.progress import ProgressCallback, check_progress, report
 from zebra_gis.roads import RoadModel, osm_crossing_geometry_types, output_crs, road_model_from_file
-from zebra_gis.verify import check_rule, classifier_decision, decide, verify_location
+from zebra_gis.verify import (
+    check_location_rule,
+    check_rule,
+    classifier_decision,
+    decide,
+    verify_location,
+)
 
 log = logging.getLogger(__name__)
 
@@ -270,6 +276,7 @@ def detect_crossings(
     score_threshold: float | None = None,
     cls_threshold: float | None = None,
     rule: str = "both",
+    location_rule: str = "sides",
     orientation_method: str = "default",
     read_gsd: float | None = None,
     tolerance_m: float = 10.0,
@@ -331,6 +338,13 @@ def detect_crossings(
         ``evaluate``). ``run_info.cls_threshold`` records the value used.
     rule : {"both", "classifier", "location", "either"}
         How ``verified`` follows from the two checks (see :func:`zebra_gis.verify.decide`).
+    location_rule : {"sides", "paper"}, keyword-only
+        The location check's rule (:func:`zebra_gis.verify.verify_location`'s ``rule``):
+        ``sides`` (default) also accepts a crossing with one block wrapping round the street (a
+        dead end), blocks reached across parallel carriageways and a street along the edge of the
+        data; ``paper``: the paper's Algorithm 1 alone (on the street, two distinct blocks within
+        one road width). The paper's whole method is ``mode="intersections"``,
+        ``location_rule="paper"``, ``orientation_method="linescan"``.
     orientation_method : {"default", "linescan"}
         Orientation estimator.
     read_gsd : float, optional
@@ -386,6 +400,7 @@ def detect_crossings(
             check_path(osm, "osm (an OSM file or a RoadModel)")
         check_progress(progress)
         check_rule(rule)
+        check_location_rule(location_rule, option="location_rule")
         check_orientation_method(orientation_method)
         # the ranges the command line and QGIS give these options (zebra_gis.ranges)
         if cls_threshold is not None:
@@ -619,7 +634,7 @@ def detect_crossings(
         crossings = _crossings_frame(rows, mcrs, source=str(getattr(src, "name", imagery)), model_version=model_version)
         unmeasured = _drop_unmeasured_bearings(crossings)  # the location check then walks square to the road
         # the extent of the street data: a crossing on a street along its edge passes (data_edge)
-        crossings = verify_location(crossings, blocks=model.blocks, roads=model.roads,
+        crossings = verify_location(crossings, blocks=model.blocks, roads=model.roads, rule=location_rule,
                                     extent=model.data_extent_polygon())
         _bearings_from_road(crossings, unmeasured)
         crossings["cls_valid"] = (classifier_decision(crossings["cls_score"], threshold=cls_threshold)
@@ -696,6 +711,7 @@ def detect_crossings(
             "score_threshold": score_threshold,
             "cls_threshold": cls_threshold,
             "rule": rule,
+            "location_rule": location_rule,
             "orientation_method": orientation_method,
             "model_version": model_version,
             "detector_file": _model_file(det_model),

@@ -55,6 +55,8 @@ __all__ = [
     "decide",
     "check_rule",
     "RULES",
+    "LOCATION_RULES",
+    "check_location_rule",
     "STATUS_VALUES",
     "direction_vector",
 ]
@@ -78,6 +80,30 @@ def check_rule(rule: str) -> None:
     """
     if rule not in RULES:
         raise OptionError(f"unknown rule {rule!r}; use one of {', '.join(RULES)}")
+
+
+#: Location rules of :func:`verify_location`: ``"sides"`` (this library's, the default) and
+#: ``"paper"`` (the paper's Algorithm 1 alone: on the street and two distinct blocks near).
+LOCATION_RULES = ("sides", "paper")
+
+
+def check_location_rule(rule: str, *, option: str = "rule") -> None:
+    """Raise :class:`~zebra_gis.errors.OptionError` unless ``rule`` is one of :data:`LOCATION_RULES`.
+
+    Parameters
+    ----------
+    rule : str
+        Location rule of :func:`verify_location` to check.
+    option : str, keyword-only
+        The option's name in the message (``location_rule`` for the pipeline).
+
+    Raises
+    ------
+    OptionError
+        ``rule`` is not one of :data:`LOCATION_RULES`.
+    """
+    if rule not in LOCATION_RULES:
+        raise OptionError(f"{option} must be 'sides' or 'paper', not {rule!r}")
 
 
 #: The values of the ``status`` column written by :func:`decide`.
@@ -220,8 +246,7 @@ def verify_location(
     min_radius_m = check_number("min_radius_m", min_radius_m, low=0)
     on_street_tolerance_m = check_number("on_street_tolerance_m", on_street_tolerance_m, low=0)
     min_blocks = check_number("min_blocks", min_blocks, low=1, integer=True)
-    if rule not in ("sides", "paper"):
-        raise OptionError(f"rule must be 'sides' or 'paper', not {rule!r}")
+    check_location_rule(rule)
     edge = _checked_extent(extent, blocks)
     # (a name given other than the default must be a column: a typo does not walk square to the road)
     has_walk = has_column(crossings, bearing_column, "the crossings", option="bearing_column",
