@@ -284,6 +284,50 @@ def test_linescan_breaks_stripe_ties_by_shortest_length():
     assert angle_error(res.crossing_angle_deg, 60.0) <= 1.0  # + 90°
 
 
+@pytest.mark.parametrize("angle", [30.0, 75.0, 140.0])
+def test_linescan_centre_line_beyond_the_stripe_ends_does_not_tilt_the_line(angle):
+    """Six stripes, the centre in the middle gap, and the road's dashed centre line beyond both
+    stripe ends (in an axis-aligned detector box): the line exactly along the stripes meets the
+    dashes, so the tied S = 0 lines form two equal runs either side of the stripe direction. The
+    first of them was taken (4° off: benchmark renders, even counts, median 3.8°); the centre of
+    the tied angles is the stripe direction."""
+    size = 241
+    binary = _stripe_image(angle, n=6, size=size)
+    yy, xx = np.mgrid[0:size, 0:size] + 0.5
+    t = math.radians(angle)
+    u = (xx - size / 2) * math.sin(t) - (yy - size / 2) * math.cos(t)  # along the stripes
+    v = (xx - size / 2) * math.cos(t) + (yy - size / 2) * math.sin(t)  # across
+    dashes = (np.abs(v) <= 1.5) & (np.abs(u) >= 50) & (np.abs(u) <= 80)  # 40 px stripes' ends + 10 px
+    binary = binary | dashes
+    angles, S, L = linescan_scores(binary, center=(size / 2, size / 2))
+    i = int(round(angle))
+    assert S[i] == 2 and S.min() == 0 and (S[(i - 6) % 180] == 0) and (S[(i + 6) % 180] == 0)
+    img = np.where(binary, 220, 70).astype(np.uint8)
+    res = estimate_orientation(img, gsd=0.05, method="linescan")
+    assert angle_error(res.stripe_angle_deg, angle) <= 0.5
+    assert angle_error(res.crossing_angle_deg, (angle + 90.0) % 180.0) <= 0.5
+
+
+def test_linescan_tie_centre_takes_the_longest_run_or_the_arc_of_long_close_runs():
+    from zebra_gis.orientation import _tie_centre
+
+    a = np.arange(180.0)
+
+    def centre(sel):
+        t = np.zeros(180, bool)
+        t[sel] = True
+        return _tie_centre(a, t)
+
+    assert centre([24, 25, 26, 27, 28, 32, 33, 34, 35, 36]) == 30.0  # two equal runs: their arc
+    assert centre([170, 171, 172, 8, 9, 10]) == 0.0  # across 180°
+    assert centre([177, 178, 179, 0, 1, 2, 3]) == 0.0
+    assert centre([10]) == 10.0 and centre([10, 11]) == 10.5
+    assert centre([150, 151, 152, 165]) == 151.0  # one longest run: its centre (a lone tie aside)
+    assert centre([5, 6, 7, 100, 101, 102, 103]) == 101.5
+    assert centre([5, 6, 7, 100, 101, 102]) == 6.0  # equal runs far apart: the first
+    assert centre([68, 69, 70, 71, 72, 78, 79, 80, 81]) == 74.5  # 5 and 4 angles: the arc
+
+
 def test_linescan_kmeans_follows_shading():
     # the same stripes darkened to a third: K-means still separates paint from asphalt
     binary = _stripe_image(100.0, n=6)

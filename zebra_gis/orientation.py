@@ -457,19 +457,47 @@ def _runs(v: np.ndarray) -> np.ndarray:
     return np.stack([np.flatnonzero(d == 1), np.flatnonzero(d == -1)], axis=1)
 
 
+#: Widest arc (degrees) over the long runs of tied line angles that :func:`_tie_centre` takes
+#: the centre of.
+_TIE_ARC_DEG = 45.0
+
+
 def _tie_centre(angles: np.ndarray, tied: np.ndarray) -> float:
-    """Centre of the longest circular run of tied angles (1° grid over 180°)."""
+    """Centre of the tied angles (1° grid over 180°): of the longest circular run of them, or,
+    with other runs at least half as long, of the smallest arc holding all those runs when it is
+    under :data:`_TIE_ARC_DEG` (else of the first longest run).
+
+    Runs either side of the stripe direction: a line along the stripes through the middle gap
+    that meets other paint beyond the stripe ends (a dashed centre line, which runs along the
+    traffic through the crossing's centre) splits the tied ``S = 0`` lines in two, of equal
+    length or one angle apart from the pixel grid, and the longest one alone was 4–5° off.
+    A lone tied angle from pixel noise does not move the result.
+    """
     n = len(tied)
     if tied.all():
         return float(angles[0])
+    step = float(angles[1] - angles[0]) if n > 1 else 1.0
     # rotate so that index 0 is not tied, then find runs linearly
     first_false = int(np.flatnonzero(~tied)[0])
     order = (np.arange(n) + first_false) % n
     runs = _runs(tied[order])
     lengths = runs[:, 1] - runs[:, 0]
-    a, b = runs[int(np.argmax(lengths))]
-    centre_idx = first_false + (a + b - 1) / 2.0
-    step = float(angles[1] - angles[0]) if n > 1 else 1.0
+    best = int(np.argmax(lengths))
+    centre_idx = first_false + (runs[best, 0] + runs[best, 1] - 1) / 2.0
+    long_ = np.flatnonzero(2 * lengths >= lengths[best])
+    if len(long_) > 1:
+        # the smallest arc (of n indices, circular) holding those runs' first and last angles
+        # leaves out the largest gap between neighbouring runs
+        lo = (first_false + runs[long_, 0]) % n
+        hi = lo + lengths[long_] - 1
+        o = np.argsort(lo)
+        lo, hi = lo[o], hi[o]
+        gaps = np.concatenate([lo[1:] - hi[:-1], [lo[0] + n - hi[-1]]])
+        k = int(np.argmax(gaps))
+        start = float(lo[(k + 1) % len(lo)])
+        span = float(n - gaps[k])  # from the arc's first tied angle to its last
+        if span * step < _TIE_ARC_DEG:
+            centre_idx = start + span / 2.0
     return _undirected(float(angles[0]) + centre_idx * step)
 
 
