@@ -15,7 +15,9 @@ from zebra_gis.evaluate import (
     average_precision,
     axis_angle_deg,
     bootstrap_intervals,
+    check_same_images,
     granularity_matches,
+    imagery_fingerprint,
     match_detections,
     match_with_dont_care,
     paired_bootstrap,
@@ -1391,3 +1393,77 @@ def test_compare_evaluations_checks_the_images_by_content_not_by_path(tmp_path):
     shutil.copy(tmp_path / "c" / "per_image.csv", bare / "per_image.csv")
     assert check_same_images(tmp_path / "a", bare) == "unchecked"
 
+
+
+def test_a_vrt_orthos_fingerprint_hashes_the_tiles_it_reads(tmp_path, caplog):
+    """A ``.vrt`` ortho is XML naming its tiles: its fingerprint hashed that text only, so two
+    reports of the same VRT over tiles of other pixels compared as the same imagery. The tiles are
+    hashed too (relative names resolved against the VRT); a missing one is said so; a report of an
+    earlier release (the XML only) is compared by path, as one without a fingerprint."""
+    import hashlib
+    import logging
+
+    from affine import Affine
+    from pyproj import CRS
+
+    from zebra_gis.errors import OptionError
+    from zebra_gis.imagery.geotiff import write_geotiff
+
+    utm = CRS.from_epsg(32635)
+
+    def scene(folder: Path, value: int) -> Path:
+        folder.mkdir()
+        for i in range(2):
+            write_geotiff(folder / f"t{i}.tif", np.full((32, 32, 3), value + i, np.uint8),
+                          Affine(0.1, 0, 385000 + 3.2 * i, 0, -0.1, 6672000), utm)
+        band = ('<VRTRasterBand dataType="Byte" band="{b}">' + "".join(
+            f'<SimpleSource><SourceFilename relativeToVRT="1">t{i}.tif</SourceFilename><SourceBand>{{b}}</SourceBand>'
+            f'<DstRect xOff="{32 * i}" yOff="0" xSize="32" ySize="32"/></SimpleSource>' for i in range(2))
+            + "</VRTRasterBand>")
+        vrt = folder / "ortho.vrt"
+        vrt.write_text(f'<VRTDataset rasterXSize="64" rasterYSize="32"><SRS>{utm.to_wkt()}</SRS>'
+                       "<GeoTransform>385000, 0.1, 0, 6672000, 0, -0.1</GeoTransform>"
+                       + "".join(band.format(b=b) for b in (1, 2, 3)) + "</VRTDataset>")
+        return vrt
+
+    a, b = scene(tmp_path / "a", 100), scene(tmp_path / "b", 200)
+    assert a.read_bytes() == b.read_bytes()  # the same XML, other pixels
+    fa, fb = imagery_fingerprint({a.name: a}, kind="ortho"), imagery_fingerprint({b.name: b}, kind="ortho")
+    assert fa["files"] == fb["files"]  # the XML alone: what was compared before
+    assert sorted(fa["sources"]) == ["t0.tif", "t1.tif"]
+    assert fa["sources"]["t1.tif"] == {"bytes": (a.parent / "t1.tif").stat().st_size,
+                                       "sha256": hashlib.sha256((a.parent / "t1.tif").read_bytes()).hexdigest()}
+    assert fa["sha256"] != fb["sha256"] and fa["sha256"] != fa["files"]["ortho.vrt"]["sha256"]
+    # a copy of the VRT and its tiles elsewhere is the same imagery
+    import shutil
+
+    shutil.copytree(a.parent, tmp_path / "a_copy")
+    assert imagery_fingerprint({a.name: tmp_path / "a_copy" / "ortho.vrt"}, kind="ortho") == fa
+
+    def report(name: str, fp: dict, ortho: Path) -> Path:
+        out = tmp_path / name
+        out.mkdir()
+        (out / "metrics.json").write_text(json.dumps({"summary": {"ortho": str(ortho), "imagery_fingerprint": fp}}))
+        return out
+
+    ra, rb = report("rep_a", fa, a), report("rep_b", fb, b)
+    with pytest.raises(OptionError, match=r"the same VRT ortho\.vrt reads other pixels: 2 of its 2 sources differ "
+                                          r"in content, e.g. t0\.tif"):
+        check_same_images(ra, rb)
+    assert check_same_images(ra, report("rep_a2", fa, a)) == "fingerprint"
+    # a report of an earlier release fingerprinted the XML only: compared by path, not as the same
+    old = {k: v for k, v in fb.items() if k != "sources"}
+    old["sha256"] = fa["sha256"]
+    with pytest.raises(OptionError, match="compared by path"):
+        check_same_images(ra, report("rep_old_b", old, b))
+    assert check_same_images(ra, report("rep_old_a", old, a)) == "path"
+    # a missing tile is recorded and said so
+    (b.parent / "t1.tif").unlink()
+    with caplog.at_level(logging.WARNING, logger="zebra_gis.evaluate"):
+        fm = imagery_fingerprint({b.name: b}, kind="ortho")
+    assert fm["sources"]["t1.tif"] == {"missing": True} and fm["sources"]["t0.tif"] == fb["sources"]["t0.tif"]
+    assert "ortho.vrt: its source t1.tif is missing" in caplog.text and fm["sha256"] != fb["sha256"]
+    # a GeoTIFF's fingerprint is its SHA-256, as before (old reports stay comparable)
+    tif = a.parent / "t0.tif"
+    ft = imagery_fingerprint({tif.name: tif}, kind="ortho")
+    assert ft["sha256"] == hashlib.sha256(tif.read_bytes()).hexdigest() and "sources" not in ft

@@ -814,7 +814,8 @@ def compare_evaluations_command(eval_a, eval_b, resamples, level, seed, as_json)
     rows_a, rows_b = read_per_image_csv(eval_a), read_per_image_csv(eval_b)
     how = check_same_images(eval_a, eval_b)
     if how == "path":
-        click.echo("note: a metrics.json of an earlier release records no imagery fingerprint, so the imagery was "
+        click.echo("note: a metrics.json of an earlier release records no imagery fingerprint (or, for a VRT ortho, "
+                   "none of the tiles it reads), so the imagery was "
                    "compared by its path only (not by content); evaluate both again to compare by content",
                    err=True)
     res = paired_bootstrap(rows_a, rows_b, resamples=resamples,

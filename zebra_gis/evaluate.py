@@ -24,6 +24,7 @@ import json
 import logging
 import math
 import os
+import re
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -743,14 +744,49 @@ def _sha256(path: Path) -> str:
     return h.hexdigest()
 
 
+def _vrt_sources(vrt: Path, *, _depth: int = 0) -> list[tuple[str, Path | None]]:
+    """The files a VRT reads, in order, once each: its ``SourceFilename`` elements (relative ones
+    resolved against the VRT's folder), a local VRT among them looked into too (three levels deep).
+
+    Each is ``(name, path)``: ``name`` as the VRT spells it (for a nested VRT, prefixed with that
+    VRT's name), ``path`` the resolved file, ``None`` for a network or ``/vsi`` source, which is
+    not hashed.
+    """
+    import html
+
+    try:
+        text = vrt.read_text(encoding="utf-8", errors="replace")
+    except OSError:
+        return []
+    found: list[tuple[str, Path | None]] = []
+    for m in re.finditer(r"<SourceFilename([^>]*)>([^<]*)</SourceFilename>", text):
+        ref = html.unescape(m.group(2).strip())
+        if not ref:
+            continue
+        remote = ref.lower().startswith("/vsi") or re.match(r"[a-z][a-z0-9+.-]*://", ref, re.IGNORECASE)
+        relative = re.search(r"relativeToVRT\s*=\s*[\"']1[\"']", m.group(1)) is not None
+        path = None if remote else (vrt.parent / ref if relative else Path(ref)).resolve()
+        if any(n == ref for n, _ in found):
+            continue
+        found.append((ref, path))
+        if path is not None and ref.lower().endswith(".vrt") and _depth < 3:
+            found.extend((f"{ref}:{n}", q) for n, q in _vrt_sources(path, _depth=_depth + 1)
+                         if not any(f"{ref}:{n}" == x for x, _ in found))
+    return found
+
+
 def imagery_fingerprint(files: dict[str, str | os.PathLike], *, kind: str = "images") -> dict:
     """What an evaluation scored, by content: each file's size and SHA-256.
 
     :func:`evaluate_yolo_folder` records it as ``summary["imagery_fingerprint"]`` (``kind``
     "images", one entry per ``per_image.csv`` row, keyed by its ``image`` name), and
-    :func:`evaluate_scene` (``kind`` "ortho", the ortho GeoTIFF's entry keyed by its file name);
+    :func:`evaluate_scene` (``kind`` "ortho", the ortho's entry keyed by its file name);
     :func:`check_same_images` compares them. Hashing reads every byte once (990 Poznań tiles of
-    about 1 MB: see ``docs/model_card.md`` for the time).
+    about 1 MB: see ``docs/model_card.md`` for the time). A ``.vrt`` ortho is only XML naming
+    other files, so its fingerprint also hashes the files it reads (``sources``, each by the name
+    the VRT gives it, a VRT among them looked into too): two VRTs of the same text over tiles of
+    other pixels differ. A source that is missing is recorded as ``{"missing": True}`` (and
+    logged), one read over the network or from a ``/vsi`` path as ``{"not_hashed": True}``.
 
     Parameters
     ----------
@@ -763,18 +799,46 @@ def imagery_fingerprint(files: dict[str, str | os.PathLike], *, kind: str = "ima
     Returns
     -------
     dict
-        ``kind``, ``sha256`` (of the sorted ``name, bytes, sha256`` lines for "images", of the file
-        for "ortho"), ``n_files`` and ``files`` (``{name: {"bytes": ..., "sha256": ...}}``).
+        ``kind``, ``sha256`` (of the sorted ``name, bytes, sha256`` lines for "images"; for
+        "ortho", of the file, or for a VRT of its ``sha256`` line followed by each source's
+        ``name, bytes, sha256`` line in the VRT's order), ``n_files`` and ``files``
+        (``{name: {"bytes": ..., "sha256": ...}}``); for a VRT ortho also ``sources`` (name →
+        ``{"bytes", "sha256"}``, ``{"missing": True}`` or ``{"not_hashed": True}``).
+
+    Raises
+    ------
+    OptionError
+        An "ortho" fingerprint of other than one file.
     """
     per = {str(n): {"bytes": int(Path(f).stat().st_size), "sha256": _sha256(Path(f))} for n, f in files.items()}
+    out: dict[str, Any] = {"kind": kind}
     if kind == "ortho":
         if len(per) != 1:
             raise OptionError(f"an ortho fingerprint is of one file, not {len(per)}")
         digest = next(iter(per.values()))["sha256"]
+        vrt = Path(next(iter(files.values())))
+        if vrt.suffix.lower() == ".vrt":
+            sources: dict[str, dict] = {}
+            for name, path in _vrt_sources(vrt):
+                if path is None:
+                    sources[name] = {"not_hashed": True}
+                elif not path.is_file():
+                    log.warning("%s: its source %s is missing (%s); the imagery fingerprint records it as "
+                                "missing, so this evaluation's pixels cannot be told apart from another's "
+                                "by that source", vrt, name, path)
+                    sources[name] = {"missing": True}
+                else:
+                    sources[name] = {"bytes": int(path.stat().st_size), "sha256": _sha256(path)}
+            lines = f"{digest}\n" + "".join(
+                f"{n}\t{v.get('bytes', '')}\t{v.get('sha256', 'missing' if v.get('missing') else 'not hashed')}\n"
+                for n, v in sources.items())
+            digest = hashlib.sha256(lines.encode("utf-8")).hexdigest()
+            out["sources"] = sources
     else:
         lines = "".join(f"{n}\t{v['bytes']}\t{v['sha256']}\n" for n, v in sorted(per.items()))
         digest = hashlib.sha256(lines.encode("utf-8")).hexdigest()
-    return {"kind": kind, "sha256": digest, "n_files": len(per), "files": per}
+    out.update({"sha256": digest, "n_files": len(per), "files": per})
+    return out
 
 
 def _fingerprint_difference(a: dict, b: dict) -> str:
@@ -783,6 +847,13 @@ def _fingerprint_difference(a: dict, b: dict) -> str:
         return f"A scored {a.get('kind')}, B {b.get('kind')}"
     if a.get("kind") == "ortho":
         (na, fa), (nb, fb) = next(iter(a["files"].items())), next(iter(b["files"].items()))
+        sa, sb = a.get("sources") or {}, b.get("sources") or {}
+        if fa == fb and (sa or sb):  # the same VRT text over other tiles
+            changed = [n for n in sa if n in sb and sa[n] != sb[n]]
+            only = sorted(set(sa) ^ set(sb))
+            what = (f"{len(changed)} of its {len(sa)} sources differ in content, e.g. {changed[0]}" if changed
+                    else f"{len(only)} sources are in one only, e.g. {only[0]}" if only else "its sources differ")
+            return f"the same VRT {na} reads other pixels: {what}"
         return (f"the orthos' contents differ (A: {na}, {fa['bytes']} bytes, sha256 {fa['sha256'][:12]}…; "
                 f"B: {nb}, {fb['bytes']} bytes, sha256 {fb['sha256'][:12]}…)")
     fa, fb = a.get("files", {}), b.get("files", {})
@@ -804,8 +875,9 @@ def check_same_images(eval_a: str | os.PathLike, eval_b: str | os.PathLike) -> s
     imagery when those agree: a copy of the images in another folder is, a different set of images
     written to the same path is not. A scene's tiles are named by their place in it (``r0c0``,
     ``r0c2048``...): two scenes' rows pair by name, and :func:`paired_bootstrap` alone would compare
-    them as one. A ``metrics.json`` without a fingerprint (written before the thirty-eighth session)
-    falls back to the earlier rule: the imagery's resolved path (``ortho`` of :func:`evaluate_scene`,
+    them as one. A ``metrics.json`` without a fingerprint (written before the thirty-eighth session),
+    or whose VRT ortho's fingerprint hashed the VRT's XML only (before the thirty-ninth: not the
+    tiles it reads), falls back to the earlier rule: the imagery's resolved path (``ortho`` of :func:`evaluate_scene`,
     ``images_folder`` of :func:`evaluate_yolo_folder`) must be the same. Evaluations whose
     ``metrics.json`` is absent or names no imagery (a bare ``per_image.csv``) are not checked.
 
@@ -838,7 +910,11 @@ def check_same_images(eval_a: str | os.PathLike, eval_b: str | os.PathLike) -> s
     def fingerprint(summary: dict | None) -> dict | None:
         f = (summary or {}).get("imagery_fingerprint")
         ok = isinstance(f, dict) and isinstance(f.get("sha256"), str) and isinstance(f.get("files"), dict)
-        return f if ok else None
+        # a VRT ortho's fingerprint before the thirty-ninth session hashed its XML only, not the
+        # tiles it reads: no fingerprint of what was scored (compared by path, as one without)
+        old_vrt = ok and f.get("kind") == "ortho" and "sources" not in f and any(
+            str(n).lower().endswith(".vrt") for n in f["files"])
+        return f if ok and not old_vrt else None
 
     def source(summary: dict | None) -> tuple[str, str] | None:
         for key in ("ortho", "images_folder"):
@@ -860,7 +936,8 @@ def check_same_images(eval_a: str | os.PathLike, eval_b: str | os.PathLike) -> s
         raise OptionError(f"the two evaluations scored different imagery (A: {a[0]} {a[1]}; B: {b[0]} {b[1]}; "
                           "compared by path: "
                           f"{' and '.join(w for w, f in (('A', fa), ('B', fb)) if f is None)} records no imagery "
-                          "fingerprint), whose tiles only share their names; compare two evaluations of the same "
+                          "fingerprint, or for a VRT none of its sources), whose tiles only share their names; "
+                          "compare two evaluations of the same "
                           "images (evaluate again with this release to compare by content)")
     return "path"
 
