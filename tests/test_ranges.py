@@ -19,6 +19,7 @@ CLI_OPTIONS = [
     ("detect", "threads", ranges.THREADS),
     ("roads", "tolerance", ranges.TOLERANCE_M),
     ("export-osm", "max_dist_m", ranges.MAX_DIST_M),
+    ("evaluate", "cls_threshold", ranges.CLS_THRESHOLD),
 ]
 
 
@@ -94,3 +95,33 @@ def test_a_range_holds_finite_numbers_only():
         False, True, True, False, False, False, False, False]
     assert 2 in ranges.THREADS and 2.5 not in ranges.THREADS and 257 not in ranges.THREADS
     assert ranges.THREADS.check(3) == 3 and isinstance(ranges.THREADS.check(3.0), int)
+
+
+@pytest.mark.parametrize(("value", "took"), [(0.05, False), (0.1, True), (50, True), (60, False)])
+def test_match_distance_is_the_shared_range_on_the_command_line_and_in_the_library(tmp_path, value, took):
+    """evaluate --match-distance took 0.1 to 50 and evaluate_verification any positive distance
+    (0.05 and 60 m passed the library): both check ranges.MATCH_DISTANCE_M, whose default is the
+    conflation's radius. The command line's default stays None (the option applies to OSM truth only)."""
+    from zebra_gis.conflate import NEAR_M
+    from zebra_gis.verification_report import OSM_MATCH_DISTANCE_M, evaluate_verification
+
+    r = ranges.MATCH_DISTANCE_M
+    assert r.default == OSM_MATCH_DISTANCE_M == NEAR_M == 5.0
+    p = _param("evaluate", "match_distance")
+    assert (p.type.min, p.type.max, p.type.min_open, p.type.max_open) == (r.low, r.high, False, False)
+    assert p.default is None and (value in r) == took
+    try:
+        p.type.convert(str(value), p, None)
+        cli_took = True
+    except click.BadParameter:
+        cli_took = False
+    assert cli_took == took
+    if took:  # past the range check: the missing file is what is refused
+        from zebra_gis.errors import InputFileNotFoundError
+
+        with pytest.raises(InputFileNotFoundError, match="x.gpkg does not exist"):
+            evaluate_verification(tmp_path / "x.gpkg", tmp_path / "out", match_distance_m=value)
+    else:
+        with pytest.raises(OptionError, match=rf"^match_distance_m={value:g} must be a number >= 0.1 and <= 50; "
+                                              r"fix --match-distance$"):
+            evaluate_verification(tmp_path / "x.gpkg", tmp_path / "out", match_distance_m=value)

@@ -668,7 +668,7 @@ def _span(iv: Any, fmt: str = ".3f") -> str:
 @click.option("--classifier", type=click.Path(dir_okay=False), default=None, help="Classifier ONNX (default: shipped).")
 @click.option("--no-classifier", is_flag=True, help="Score the detector alone.")
 @click.option("--threshold", type=FiniteRange(0, 1), default=None, help="Detector score threshold.")
-@click.option("--cls-threshold", type=FiniteRange(0, 1), default=None, help="Classifier threshold.")
+@click.option("--cls-threshold", type=_range_type(_ranges.CLS_THRESHOLD), default=None, help="Classifier threshold.")
 @click.option("--min-visible", type=FiniteRange(0, 1), default=0.2, show_default=True,
               help="Synthetic truth showing less of its paint (in the image) is don't care; 0 scores all "
                    "(also with --detections).")
@@ -685,7 +685,7 @@ def _span(iv: Any, fmt: str = ".3f") -> str:
 @click.option("--classify-border-cuts", is_flag=True,
               help="Let the classifier reject crossings cut by the image border (the ortho's in scene mode) "
                    "too; by default they are kept whatever it says, as detect-image keeps them.")
-@click.option("--match-distance", "match_distance", type=FiniteRange(0.1, 50), default=None,
+@click.option("--match-distance", "match_distance", type=_range_type(_ranges.MATCH_DISTANCE_M), default=None,
               help="--detections without --truth: metres within which a detection's centre matches an OSM "
                    "crossing (hand-placed points) [default: 5, the conflation's radius]. Labelled footprints "
                    "match at IoU >= 0.3 or 1.5 m.")

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 from typing import Any
 
 __all__ = ["NumberRange", "SCORE_THRESHOLD", "CLS_THRESHOLD", "OSM_MARGIN_M", "TOLERANCE_M", "MAX_DIST_M",
-           "THREADS"]
+           "THREADS", "MATCH_DISTANCE_M"]
 
 
 @dataclass(frozen=True)
@@ -104,3 +104,9 @@ TOLERANCE_M = NumberRange("tolerance_m", 0.0, 1000.0, low_open=True, default=10.
 MAX_DIST_M = NumberRange("max_dist_m", 0.5, 100.0, default=15.0)
 #: onnxruntime threads of the models (``--threads``, QGIS *detect* THREADS).
 THREADS = NumberRange("threads", 1, 256, default=2, integer=True)
+#: Metres within which a detection's centre matches an OSM crossing in the verification report
+#: against OSM (``evaluate --detections --match-distance``, ``match_distance_m`` of
+#: :func:`zebra_gis.verification_report.evaluate_verification`); the default is the conflation's
+#: radius (:data:`zebra_gis.conflate.NEAR_M`, ``OSM_MATCH_DISTANCE_M``). The QGIS plugin has no
+#: evaluation algorithm.
+MATCH_DISTANCE_M = NumberRange("match_distance_m", 0.1, 50.0, default=5.0)

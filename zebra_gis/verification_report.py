@@ -597,7 +597,8 @@ def evaluate_verification(
         default, as ``zebra-gis evaluate --detections`` (until the thirty-seventh session 0.3:
         the sample scored 94 truths here and 101 on the command line).
     match_distance_m : float, optional, keyword-only
-        Centre distance (metres, > 0) within which a detection matches an OSM crossing; ``None``:
+        Centre distance (metres, 0.1 to 50: :data:`zebra_gis.ranges.MATCH_DISTANCE_M`) within which
+        a detection matches an OSM crossing; ``None``:
         :data:`OSM_MATCH_DISTANCE_M`. Only for OSM truth: labelled footprints keep the 1.5 m rule.
 
     Returns
@@ -613,17 +614,18 @@ def evaluate_verification(
     Raises
     ------
     OptionError
-        ``match_distance_m`` is given with ``truth``, or is not a positive number.
+        ``match_distance_m`` is given with ``truth``, or is not a number from 0.1 to 50
+        (:data:`zebra_gis.ranges.MATCH_DISTANCE_M`, the command line's range).
     """
-    from zebra_gis.errors import InputFileNotFoundError, OptionError, check_number
+    from zebra_gis.errors import InputFileNotFoundError, OptionError
+    from zebra_gis.ranges import MATCH_DISTANCE_M
 
     if match_distance_m is not None:
         if truth is not None:
             raise OptionError(f"match_distance_m={match_distance_m!r} (--match-distance) applies to OSM truth only: "
                               f"labelled footprints (--truth) match at IoU >= 0.3 or centres within "
                               f"{LABEL_MATCH_DISTANCE_M:g} m; leave it out, or leave out --truth")
-        match_distance_m = check_number("match_distance_m", match_distance_m, option="--match-distance", low=0,
-                                        low_open=True, example="5")
+        match_distance_m = MATCH_DISTANCE_M.check(match_distance_m, option="--match-distance")
     from zebra_gis.export.gpkg import gpkg_layers, read_gpkg_layer
 
     p = Path(detections_gpkg)
