@@ -778,6 +778,24 @@ def test_a_mapped_crossing_is_marked_only_when_its_own_node_is_within_5_m(tmp_pa
     assert osm_review_xml(utm.iloc[:0].to_crs(4326), read_road_ways(osm), mapped=utm)[1]["mapped_far"] == 1
 
 
+def test_the_export_reports_the_placing_stage_with_nothing_to_place(osm_file, tmp_path):
+    """With no crossing to place (none verified and new), "placing the crossings" is reported all
+    the same (0 then 1 of 1): it was left out, so a bar giving each stage a third took "writing"
+    for the second stage (the QGIS bar stopped at 2/3 and jumped to 100 %, its text from reading
+    the OSM file to writing the review file)."""
+    from zebra_gis.export.osm import write_osm_review
+
+    g = tmp_path / "det.gpkg"
+    gpd.GeoDataFrame({"verified": [False], "osm_status": ["new"], "crossing_bearing_deg": [0.5]},
+                     geometry=[Point(2.3503, 48.86003)], crs=4326).to_file(g, layer="crossings")
+    calls: list[tuple[int, int, str]] = []
+    stats = write_osm_review(g, tmp_path / "review.osm", osm=osm_file,
+                             progress=lambda d, t, m: calls.append((d, t, m)))
+    assert stats["crossings"] == stats["nodes_new"] == stats["nodes_tagged"] == 0
+    read, place, write = "reading the OSM file", "placing the crossings on the roads", "writing the review file"
+    assert calls == [(0, 1, read), (1, 1, read), (0, 1, place), (1, 1, place), (0, 1, write), (1, 1, write)]
+
+
 def test_the_export_reports_its_stages_and_a_cancel_writes_nothing(osm_file, tmp_path):
     """write_osm_review reports progress (reading the OSM file, placing the crossings, writing the
     file) and stops when the callback answers False: no review file, an existing one unchanged, no

@@ -830,6 +830,37 @@ def _export_inputs(tmp_path, sample_osm):
     return gpkg, stamped
 
 
+def test_export_osm_moves_through_every_stage_with_nothing_to_place(qgis_app, sample_osm, tmp_path,
+                                                                    feedback_factory):
+    """With no crossing to place (none verified and new) the bar still passes each stage in its
+    third: the library left out "placing the crossings", so "writing the review file" took the
+    second third (the bar stopped at 2/3 and jumped to 100 % at the end, and the log went from
+    reading the OSM file to writing the review file)."""
+    import geopandas as gpd
+    import processing
+
+    from zebra_gis.export.gpkg import write_geopackage
+
+    gpkg, stamped = _export_inputs(tmp_path, sample_osm)
+    cr = gpd.read_file(gpkg, layer="crossings")
+    cr["verified"] = False
+    empty = tmp_path / "none.gpkg"
+    write_geopackage(empty, {"crossings": cr}, run_info={"osm": str(stamped)})
+    fb = feedback_factory()
+    bar_at: dict[str, float] = {}  # the bar when each line reaches the log
+    push = fb.pushInfo
+    fb.pushInfo = lambda info: (bar_at.setdefault(info, fb.progress[-1] if fb.progress else 0.0), push(info))
+    res = processing.run("zebra_crossings:export_osm", {"INPUT": str(empty), "OUTPUT": str(tmp_path / "r.osm")},
+                         feedback=fb)
+    assert res["N_NEW"] == res["N_TAGGED"] == res["N_MARKED"] == 0
+    stages = ["reading the OSM file", "placing the crossings on the roads", "writing the review file"]
+    assert [i for i in fb.infos if i in stages] == stages
+    assert fb.progress == sorted(fb.progress) and fb.progress[-1] == 100
+    # each stage's text as the bar enters its third (writing came at 1/3 before)
+    assert [bar_at[m] for m in stages] == pytest.approx([0, 100 / 3, 200 / 3]), bar_at
+    assert any(abs(p - 200 / 3) < 1e-6 for p in fb.progress)
+
+
 def test_export_osm_shows_its_progress_and_can_be_cancelled(qgis_app, sample_osm, tmp_path, feedback_factory):
     """*export_osm* moves the bar through the library's stages (reading the OSM file, placing the
     crossings, writing the file) and Cancel stops it: no review file, an existing one left as it

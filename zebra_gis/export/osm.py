@@ -416,7 +416,8 @@ def osm_review_xml(
         Text of the comment written at the top of the file.
     progress : ProgressCallback, optional, keyword-only
         Called as ``progress(i, len(crossings), "placing the crossings on the roads")`` before
-        the first crossing and after each one; returning ``False`` cancels.
+        the first crossing and after each one (with no crossing to place, ``0, 1`` then ``1, 1``:
+        the stage is reported all the same); returning ``False`` cancels.
 
     Returns
     -------
@@ -481,6 +482,12 @@ def osm_review_xml(
         _place(crossings, ways, visible, tagged, new_nodes, inserts, stats,
                max_dist_m=max_dist_m, snap_m=snap_m, path_m=path_m, mapped_m=mapped_m, mark_mapped=mark_mapped,
                version=__version__, progress=progress)
+    else:
+        # nothing to place: the stage is still reported (done at once), so that a bar giving each
+        # stage its share reaches "writing the review file" in its own share (the QGIS bar took
+        # writing for placing, and its text jumped from reading to writing)
+        report(progress, 0, 1, _PLACING)
+        report(progress, 1, 1, _PLACING)
     modified_ways: dict[int, list[int]] = {}
     for wid, ins in inserts.items():
         refs = list(ways.ways[wid][0])
@@ -511,6 +518,10 @@ def osm_review_xml(
         )
     xml = _xml(ways, new_nodes, modified_ways, needed, tagged, header=header)
     return xml, stats
+
+
+#: The message of :func:`osm_review_xml`'s stage (its progress).
+_PLACING = "placing the crossings on the roads"
 
 
 def _place(crossings, ways, visible, tagged, new_nodes, inserts, stats, *, max_dist_m, snap_m, path_m,
@@ -606,7 +617,7 @@ def _place(crossings, ways, visible, tagged, new_nodes, inserts, stats, *, max_d
 
     rows = zip(crossings.iterrows(), pts_ll, strict=True)
     for (_, row), p_ll in track(rows, total=len(crossings), progress=progress,
-                                message="placing the crossings on the roads"):
+                                message=_PLACING):
         x, y = to_xy.transform(p_ll.x, p_ll.y)
         p = Point(x, y)
         j = tree.nearest(p)
@@ -802,8 +813,8 @@ def write_osm_review(
         are not on the ground; the demo's sample is one).
     progress : ProgressCallback, optional, keyword-only
         ``progress(done, total, message)`` through the stages "reading the OSM file"
-        (:func:`read_road_ways`), "placing the crossings on the roads" (:func:`osm_review_xml`)
-        and "writing the review file" (0 of 1 before, 1 of 1 once written); returning ``False``
+        (:func:`read_road_ways`), "placing the crossings on the roads" (:func:`osm_review_xml`;
+        reported with nothing to place too, 0 then 1 of 1) and "writing the review file" (0 of 1 before, 1 of 1 once written); returning ``False``
         cancels (raises :class:`~zebra_gis.errors.Cancelled`) before ``out`` is written: no file
         is left, and an existing ``out`` is left as it was. Its answer once the file is written
         is not asked (too late to cancel).
