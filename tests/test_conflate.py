@@ -306,3 +306,67 @@ def test_a_crossing_mapped_as_node_and_way_is_one_crossing_matched_on_its_node()
     det, osm2 = conflate_with_osm(_det([(X0 + 2, Y0), (X0 - 3, Y0)], [90.0, 90.0]), osm)
     assert det.osm_status.tolist() == ["mapped", "mapped"] and osm2.status.tolist() == ["seen", "seen", "not_seen"]
     assert det.osm_match_type.tolist()[0] == "node"
+
+
+def test_a_second_detection_beside_a_node_and_way_crossing_is_no_match_of_the_way():
+    """One crossing mapped twice (a node and the crossing way through it) is one OSM object to
+    hold. A second detection within 5 m of the pair is a part of that crossing, mapped to the node
+    the first holds (it took the way: two matches for one crossing, the way given a detection of
+    its own, and export-osm proposed that way's node as if OSM lacked one); one 8 m down the
+    road, its bearing the way's, is another crossing, new (it was matched to the way by the 15 m
+    bearing rule)."""
+    way = _osm_way(X0, Y0, 90.0, osm_id=7)  # walking east: the road runs north-south
+    node = gpd.GeoDataFrame({"osm_id": [8], "osm_type": ["node"], "bearing_deg": [90.0]},
+                            geometry=[Point(X0, Y0)], crs=CRS)
+    osm = pd.concat([way, node], ignore_index=True)
+    det, osm2 = conflate_with_osm(_det([(X0 + 0.5, Y0), (X0 - 3, Y0 + 0.3)], [90.0, 90.0]), osm)
+    assert det.osm_status.tolist() == ["mapped", "mapped"]
+    assert det.osm_match_type.tolist() == ["node", "node"] and det.osm_match_id.tolist() == [8, 8]
+    assert osm2.match_count.tolist() == [0, 2] and osm2.status.tolist() == ["seen", "seen"]
+    det, osm2 = conflate_with_osm(_det([(X0 + 1, Y0), (X0, Y0 + 8)], [90.0, 90.0]), osm)
+    assert det.osm_status.tolist() == ["mapped", "new"] and det.osm_match_id.tolist() == [8, -1]
+    assert det.osm_match_type.tolist() == ["node", ""] and osm2.match_count.tolist() == [0, 1]
+    # the way is matched by a detection on it farther than 5 m from its node only (the far half of
+    # a wide crossing, or where the way meets another road): the node's detection keeps the node
+    det, osm2 = conflate_with_osm(_det([(X0 - 5, Y0), (X0 + 4.9, Y0)], [90.0, 90.0]), osm.assign(geometry=[
+        LineString([(X0 - 6, Y0), (X0 + 6, Y0)]), Point(X0 - 5.5, Y0)]))
+    assert det.osm_match_type.tolist() == ["node", "way"] and osm2.match_count.tolist() == [1, 1]
+
+
+def test_twin_crossings_of_the_helsinki_clip_are_matched_once_each():
+    """tests/data/helsinki_clip.osm.bz2 maps 51 crossing nodes with a crossing way through them. Two
+    detections on each (2 m and 3 m either side of the node along the way: one crossing) were 102
+    matches, 51 of them to ways (36 of the second detections), 23 ways given a detection; one 8 m
+    down the road, another crossing, was matched to the way 21 times (27 new). Now every detection
+    of the pairs holds a node, the ways none, and 47 of those 8 m off are new (1 lies 3.2 m off a
+    way through two crossing nodes, 8 m from both: that way's; 3 hold another crossing beside)."""
+    import math
+    from pathlib import Path
+
+    from zebra_gis.conflate import _twins
+    from zebra_gis.roads import crossings_from_file
+
+    osm = crossings_from_file(Path(__file__).parent / "data" / "helsinki_clip.osm.bz2", crs="EPSG:32635")
+    osm = osm.reset_index(drop=True)
+    twins = _twins(osm)
+    kind = osm.osm_type.astype(str).to_numpy()
+    pairs = [(n, twins[n][0]) for n in range(len(osm)) if kind[n] == "node" and twins[n]]
+    assert len(osm) == 413 and len(pairs) == 51
+
+    def detections(offsets):
+        pts, bearings = [], []
+        for n, w in pairs:
+            p, b = osm.geometry.iloc[n], math.radians(float(osm.bearing_deg.iloc[w]))
+            u, v = (math.sin(b), math.cos(b)), (math.cos(b), -math.sin(b))  # along the way, the road
+            for a, r in offsets:
+                pts.append(Point(p.x + a * u[0] + r * v[0], p.y + a * u[1] + r * v[1]))
+                bearings.append(math.degrees(b) % 180)
+        return gpd.GeoDataFrame({"crossing_bearing_deg": bearings}, geometry=pts, crs="EPSG:32635")
+
+    det, osm2 = conflate_with_osm(detections([(2, 0), (-3, 0)]), osm)
+    assert (det.osm_status == "mapped").sum() == 102 and (det.osm_match_type == "way").sum() == 0
+    assert ((osm2.osm_type == "way") & (osm2.match_count > 0)).sum() == 0 and (osm2.status == "not_seen").sum() == 339
+    det, osm2 = conflate_with_osm(detections([(1, 0), (0, 8)]), osm)
+    second = det.iloc[1::2]
+    assert (det.osm_match_type == "way").sum() == 1 and (second.osm_status == "new").sum() == 47
+    assert (det.iloc[0::2].osm_status == "mapped").all()

@@ -11,9 +11,17 @@ leaves the nearer one to another detection that has no other. The one exception 
 within ``near_m`` of an OSM crossing already matched: the other half of one crossing (split by a
 median island, say), mapped once in OSM, is ``mapped`` too. One crossing mapped twice, as
 ``highway=crossing`` node on the road and a ``footway=crossing`` way through it (the usual way
-where sidewalks are drawn), is one crossing: a detection goes to the node (the object a mapper
-tags) when it may go to either, and both are ``seen`` (the way was ``not_seen`` beside its
-node, or the node beside its way: a false lead "mapped but not painted"). OSM crossing nodes
+where sidewalks are drawn), is one crossing and one object to hold, its node (the object a mapper
+tags), and both are ``seen`` (the way was ``not_seen`` beside its node, or the node beside its
+way: a false lead "mapped but not painted"). A detection within ``near_m`` of the node goes to the
+node, never to the way, and a second one there is a part of that crossing, ``mapped`` to the node
+the first holds; one off the way and farther than ``near_m`` from the node is matched by the
+node's own rule (the way is no second object by the bearing rule), so it is another crossing,
+``new``, when the node is taken. The way is matched only by a detection on it (within ``near_m``)
+farther than ``near_m`` from its crossing nodes: the far half of a wide crossing, or where the way
+meets another road. Until the thirty-ninth session the way was a second object beside its node:
+a second detection beside the crossing took it (one crossing counted as two matches, the way given
+a detection of its own, and by the 15 m bearing rule one 8 m down the road). OSM crossing nodes
 carry no direction: their walking bearing is taken as perpendicular to the road they sit on, its
 direction at the node (when ``roads`` are given), which is what a mapper means by a node on a street. That bearing is written to the OSM layer's
 ``bearing_deg`` (NaN where neither the way nor a road gives one).
@@ -263,33 +271,46 @@ def conflate_with_osm(
         agree = angle_diff_undirected(det_b[in_idx], osm_b[tree_idx]) <= bearing_tol_deg
         ok = (d_all <= near_m) | ((d_all <= far_m) & agree)
         # one-to-one: as many detections matched as the rule allows, then the least total
-        # distance (an optimal assignment, per cluster of candidate pairs)
+        # distance (an optimal assignment, per cluster of candidate pairs). A crossing mapped as a
+        # node and a crossing way through it is one crossing, one object to hold: its node (the
+        # object a mapper tags). A detection within near_m of a crossing node is no candidate for
+        # a way through a crossing node (the node's, or a neighbour's); such a way is one's where
+        # it lies on the way (within near_m) farther than near_m from every crossing node (the
+        # far half of a wide crossing, or where the way meets another road: its own crossing), and
+        # nobody's by the bearing rule alone (its node has the rule of its own). The way was a second object to match beside its
+        # node: a second detection beside the crossing took it (two matches for one crossing,
+        # the way given a detection of its own).
         twins = _twins(osm)
         is_way = (osm["osm_type"].astype(str).to_numpy() == "way" if "osm_type" in osm.columns
                   else np.zeros(len(osm), dtype=bool))
-        pairs_ok = {(int(i), int(j)): float(d) for i, j, d in zip(in_idx[ok], tree_idx[ok], d_all[ok], strict=True)}
-        assigned = _assignment(in_idx[ok], tree_idx[ok], d_all[ok], far_m=far_m)
-        claimed = {j for _, j in assigned}
-        for i, j in assigned:
-            # a way matched while the crossing node on it is free and acceptable: the node (the object
-            # a mapper tags; the way is the same crossing). Nobody is left without a match by the
-            # switch: a detection that could take the way would have had it, the node being free.
-            free = ([(pairs_ok[(i, t)], t) for t in twins[j] if t not in claimed and (i, t) in pairs_ok]
-                    if is_way[j] else [])
-            if free:
-                claimed.discard(j)
-                j = min(free)[1]
-                claimed.add(j)
+        at_node = np.zeros(n, dtype=bool)  # within near_m of a crossing node
+        at_node[in_idx[(d_all <= near_m) & ~is_way[tree_idx]]] = True
+        with_node = is_way & np.array([bool(t) for t in twins], dtype=bool)  # a way through a crossing node
+        cand: dict[tuple[int, int], float] = {}
+        for i, j, d in zip(in_idx[ok].tolist(), tree_idx[ok].tolist(), d_all[ok].tolist(), strict=True):
+            if not (with_node[j] and (d > near_m or at_node[i])):
+                cand[(i, j)] = float(d)
+        keys = np.array(list(cand), dtype=np.int64).reshape(-1, 2)
+        holder: dict[int, int] = {}  # OSM row -> the detection holding it
+        for i, j in _assignment(keys[:, 0], keys[:, 1], np.array(list(cand.values())), far_m=far_m):
+            holder[j] = i
             status[i], match_id[i], match_row[i], osm_seen[j] = "mapped", int(osm_ids[j]), j, True
             osm_count[j] += 1
         for j in np.flatnonzero(osm_seen).tolist():
             osm_seen[twins[j]] = True  # the other object mapping the same crossing
         pairs = np.flatnonzero(ok)[np.argsort(d_all[ok], kind="stable")]
         # a second detection within near_m of a claimed crossing is a part of it (the two halves
-        # of a crossing split by a median island, one OSM node or way for both): mapped too
+        # of a crossing split by a median island, one OSM node or way for both): mapped too, to
+        # the object its crossing's detection holds (beside a way: the way's node it holds, the
+        # nearest one)
         for p in pairs:
             i, j = int(in_idx[p]), int(tree_idx[p])
+            if with_node[j] and at_node[i]:
+                continue  # at a crossing node: a part of that node's crossing (its own pair)
             if status[i] != "mapped" and osm_seen[j] and d_all[p] <= near_m:
+                if j not in holder:
+                    j = min((t for t in twins[j] if t in holder),
+                            key=lambda t: (float(shapely.distance(pts[i], geoms[t])), t), default=j)
                 status[i], match_id[i], match_row[i] = "mapped", int(osm_ids[j]), j
                 osm_count[j] += 1
     osm["bearing_deg"] = osm_b
