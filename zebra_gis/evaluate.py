@@ -909,12 +909,13 @@ def check_same_images(eval_a: str | os.PathLike, eval_b: str | os.PathLike) -> s
 
     def fingerprint(summary: dict | None) -> dict | None:
         f = (summary or {}).get("imagery_fingerprint")
-        ok = isinstance(f, dict) and isinstance(f.get("sha256"), str) and isinstance(f.get("files"), dict)
+        if not (isinstance(f, dict) and isinstance(f.get("sha256"), str) and isinstance(f.get("files"), dict)):
+            return None
         # a VRT ortho's fingerprint before the thirty-ninth session hashed its XML only, not the
         # tiles it reads: no fingerprint of what was scored (compared by path, as one without)
-        old_vrt = ok and f.get("kind") == "ortho" and "sources" not in f and any(
+        old_vrt = f.get("kind") == "ortho" and "sources" not in f and any(
             str(n).lower().endswith(".vrt") for n in f["files"])
-        return f if ok and not old_vrt else None
+        return None if old_vrt else f
 
     def source(summary: dict | None) -> tuple[str, str] | None:
         for key in ("ortho", "images_folder"):
