@@ -483,6 +483,19 @@ def test_orient_crossings_outside_the_imagery_are_warned_about(crossing_tif, cap
     assert any("1 of 2 crossings lie where the imagery has no pixel (1)" in m for m in msgs), msgs
 
 
+def test_orient_crossings_none_on_the_imagery_is_an_error(crossing_tif):
+    """Crossings of another place (all 5 km off the raster) are refused, with both extents in
+    degrees: the wrong orthophoto used to give a layer of NaN and a warning only."""
+    from zebra_gis.errors import EmptyAreaError
+
+    path, _spec, (cx, cy), _fp = crossing_tif
+    pts = gpd.GeoDataFrame({"name": ["a", "b"]}, geometry=[Point(cx + 5000, cy), Point(cx + 5010, cy)], crs=32631)
+    with pytest.raises(EmptyAreaError, match=r"^none of the 2 crossings lies where the imagery has pixels "
+                       r"\(the crossings cover lon [\d.]+\.\.[\d.]+, lat [\d.]+\.\.[\d.]+, the imagery lon .*\): "
+                       r"no orientation; give the orthophoto of the crossings' area$"):
+        orient_crossings(pts, path, crop_m=16.0)
+
+
 def test_orient_crossings_uses_the_local_bearing_of_a_curved_road(crossing_tif):
     path, spec, (cx, cy), fp_world = crossing_tif
     lon, lat = Transformer.from_crs(32631, 4326, always_xy=True).transform(cx, cy)

@@ -56,6 +56,7 @@ from pyproj import CRS, Geod, Transformer
 from zebra_gis.errors import (
     LINES,
     CRSError,
+    EmptyAreaError,
     ImageryError,
     InputTypeError,
     OptionError,
@@ -2271,6 +2272,20 @@ def _metric_crs(gdf) -> CRS:
     return out
 
 
+def _none_on_imagery(crossings: gpd.GeoDataFrame, source: Any, n: int) -> str:
+    """The message for crossings none of which lies where ``source`` has pixels: both extents in
+    degrees (the imagery's where its source reports them), and the fix."""
+    w, s, e, n_ = (float(v) for v in crossings.geometry.to_crs(4326).total_bounds)
+    where = f"the crossings cover lon {w:.5f}..{e:.5f}, lat {s:.5f}..{n_:.5f}"
+    try:
+        iw, is_, ie, in_ = (float(v) for v in source.bounds_lonlat())
+        where += f", the imagery lon {iw:.5f}..{ie:.5f}, lat {is_:.5f}..{in_:.5f}"
+    except (AttributeError, TypeError, ValueError, CRSError):
+        pass
+    return (f"none of the {n} crossings lies where the imagery has pixels ({where}): no orientation; "
+            "give the orthophoto of the crossings' area")
+
+
 def orient_crossings(
     crossings: gpd.GeoDataFrame,
     imagery: Any,
@@ -2319,6 +2334,13 @@ def orient_crossings(
         ``stripe_count``, ``stripe_period_m``, ``crossing_length_m``, ``crossing_width_m``.
         Crossings whose chip cannot be read, or where the imagery has no pixel, get NaN values (a
         warning is logged).
+
+    Raises
+    ------
+    EmptyAreaError
+        Every crossing lies where the imagery has no pixel (another place's orthophoto, or
+        crossings in a CRS other than the one they are labelled with): the message gives both
+        extents in degrees.
     """
     import shapely
 
@@ -2413,6 +2435,9 @@ def orient_crossings(
                 cols["road_bearing_deg"][i] = rb
                 cols["skew_deg"][i] = skew_to_road_deg(cols["crossing_bearing_deg"][i], rb)
             report(progress, i + 1, n, "orienting crossings")
+        if outside and len(outside) == sum(g is not None and not g.is_empty for g in geoms):
+            # every crossing off the imagery: the wrong orthophoto (or crossings), not a result
+            raise EmptyAreaError(_none_on_imagery(crossings, source, len(outside)))
     finally:
         if owns:
             source.close()

@@ -1430,3 +1430,32 @@ def test_library_messages_name_the_features_by_their_qgis_ids(qgis_app, roads_gp
     assert list(got.index) == [1, 2, 3, 5, 8, 13, 21]  # the output keeps the input's fids
     assert list(got.index[got["crossing_bearing_deg"].isna()]) == [13, 21]
     assert fb.warnings == ["2 of 7 crossings lie where the imagery has no pixel (13, 21): no orientation"]
+
+
+def test_orientation_of_crossings_off_the_imagery_is_refused(qgis_app, sample_ortho, tmp_path):
+    """Crossings of another place than the orthophoto (all 5 km east of it): one line giving both
+    extents, and no output; it wrote a layer of empty orientations with a warning only."""
+    import processing
+    from qgis.core import (
+        QgsFeature,
+        QgsGeometry,
+        QgsPointXY,
+        QgsProcessingException,
+        QgsVectorLayer,
+    )
+
+    layer = QgsVectorLayer("Point?crs=EPSG:32631", "far", "memory")
+    feats = []
+    for dx in (0.0, 20.0, 40.0):
+        f = QgsFeature()
+        f.setGeometry(QgsGeometry.fromPointXY(QgsPointXY(453100.0 + 5000.0 + dx, 5412400.0)))
+        feats.append(f)
+    layer.dataProvider().addFeatures(feats)
+    out = tmp_path / "far.gpkg"
+    with pytest.raises(QgsProcessingException) as ei:
+        processing.run("zebra_crossings:orientation", {"INPUT": layer, "IMAGERY": sample_ortho, "OUTPUT": str(out)})
+    msg = str(ei.value)
+    assert msg.startswith("none of the 3 crossings lies where the imagery has pixels (the crossings cover lon "), msg
+    assert msg.endswith("no orientation; give the orthophoto of the crossings' area"), msg
+    assert ", the imagery lon " in msg and "\n" not in msg
+    assert not out.exists()
