@@ -115,6 +115,11 @@ def library_warnings(feedback=None):
 
 #: The library's messages name command-line options; in QGIS they name the parameters.
 _QGIS_WORDS = (
+    # an option the library names in brackets: the parameter alone ("give the OSM file the detection
+    # ran on (OSM)", not "(the OpenStreetMap file (OSM))")
+    (re.compile(r"\((--osm FILE|--osm|--imagery|--bbox|--osm-margin|--overpass-url|--allow-synthetic|--detector"
+                r"|--classifier)\)"),
+     lambda m: "(" + m.group(1).split()[0][2:].replace("-", "_").upper() + ")"),
     (re.compile(r"--max-zoom \(max_zoom=\)|--max-zoom"), "the XYZ layer's maximum zoom (zmax)"),
     (re.compile(r"--mode corridors"), "MODE 'Along streets (corridors)'"),
     (re.compile(r"--osm-margin"), "the OSM margin (OSM_MARGIN)"),

@@ -258,6 +258,10 @@ def test_library_messages_name_the_processing_parameters(qgis_app, sample_osm, s
     assert qgis_wording("--osm overpass needs --bbox W,S,E,N: the area; check --overpass-url") == (
         "'Download the OpenStreetMap data from Overpass' (OVERPASS) needs the area of interest (BBOX): the area; "
         "check the Overpass API URL (OVERPASS_URL)")
+    # an option in brackets is the parameter alone: it said "(the OpenStreetMap file (OSM))"
+    assert qgis_wording("give the OSM file the detection ran on (--osm); or a local OSM file (--osm FILE), "
+                        "(--overpass-url), (--allow-synthetic)") == (
+        "give the OSM file the detection ran on (OSM); or a local OSM file (OSM), (OVERPASS_URL), (ALLOW_SYNTHETIC)")
     with pytest.raises(QgsProcessingException) as ei:  # a bbox beside the imagery
         processing.run("zebra_crossings:detect", {"OSM": sample_osm, "IMAGERY": sample_ortho,
                                                   "BBOX": "2.4122,2.4222,48.8605,48.8645 [EPSG:4326]",
