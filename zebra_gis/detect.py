@@ -721,10 +721,9 @@ class Detector:
         if self.tta == 1:
             return self._run_plain(tiles)
         ops = _FLIPS[:self.tta]
-        # views of a float32 copy (flipping the float array once costs less than flipping the uint8
-        # one and converting every view); _run_plain copies each into its batch
-        floats = [t.astype(np.float32) for t in tiles]
-        res = self._run_plain([fwd(f) for f in floats for fwd, _ in ops])
+        # flipped views of the tiles themselves: _run_plain converts each into its float32 batch in
+        # one copy (uint8 to float32 is exact, so the batch is the one a float copy's views give)
+        res = self._run_plain([fwd(t) for t in tiles for fwd, _ in ops])
         n = len(ops)
         out = []
         for i in range(len(tiles)):
@@ -741,7 +740,12 @@ class Detector:
             group = tiles[k:k + self.batch_size]
             same = all(t.shape == group[0].shape for t in group)
             if same:
-                batch = np.stack([t.transpose(2, 0, 1) for t in group]).astype(np.float32, copy=False)
+                # one C-contiguous float32 NCHW batch, filled in place (np.stack of the transposed
+                # views was not C-contiguous: onnxruntime's input copied it once more)
+                h, w, c = group[0].shape
+                batch = np.empty((len(group), c, h, w), np.float32)
+                for i, t in enumerate(group):
+                    batch[i] = t.transpose(2, 0, 1)
                 res = self.model.run(batch)
                 out.extend(res[i, 0] for i in range(len(group)))
             else:
