@@ -856,3 +856,44 @@ def test_native_gsd_of_degree_square_pixels_is_the_coarser_ground_size(tmp_path)
     _, _, ew = Geod(ellps="WGS84").inv(24.9401 - step / 2, lat, 24.9401 + step / 2, lat)
     assert ns == pytest.approx(0.1113, abs=5e-4) and ew == pytest.approx(0.0557, abs=5e-4)
     assert gsd == pytest.approx(ns, rel=1e-3)
+
+
+@pytest.mark.parametrize("epsg", [4326, 3857, 32631])
+def test_a_chip_inside_the_raster_skips_the_mask_warp_and_keeps_its_validity(rasters, epsg, monkeypatch):
+    """A chip whose footprint (and margin) lies inside a raster with data everywhere warps its pixels
+    once: the mask's warp, which it skips, gives 1 on every chip pixel there (checked here, at
+    three pixel sizes, the coarsest read decimated); a chip over the raster's edge still warps its
+    mask, and its pixels off the raster stay invalid and 0."""
+    real = rasterio.warp.reproject
+    calls: list[str] = []
+
+    def counting(*a, **kw):
+        calls.append(kw["source"].dtype.name)
+        return real(*a, **kw)
+
+    with open_imagery(rasters[epsg]) as src:
+        ds = src._ds
+        for size_m, gsd in ((64.0, 0.1), (30.0, 0.05), (60.0, 0.4)):
+            calls.clear()
+            monkeypatch.setattr(rasterio.warp, "reproject", counting)
+            chip = src.read_chip((CX + 3.0, CY - 2.0), size_m=size_m, gsd=gsd, crs=UTM)
+            monkeypatch.setattr(rasterio.warp, "reproject", real)
+            assert calls == ["uint8"]
+            assert chip.valid.shape == (round(size_m / gsd),) * 2 and chip.valid.all()
+            # what the skipped warp gives: the window's mask (data everywhere) warped onto the chip
+            win = src.chip_window((CX + 3.0, CY - 2.0), size_m=size_m, crs=UTM)
+            assert 0 <= win.col_off and win.col_off + win.width <= src.width
+            assert 0 <= win.row_off and win.row_off + win.height <= src.height
+            m = np.zeros(chip.valid.shape, np.float32)
+            real(source=(ds.dataset_mask(window=win) > 0).astype(np.float32), destination=m,
+                 src_transform=ds.window_transform(win), src_crs=ds.crs, dst_transform=chip.transform,
+                 dst_crs=UTM.to_wkt(), resampling=rasterio.warp.Resampling.bilinear, src_nodata=None,
+                 dst_nodata=None, init_dest_nodata=False)
+            assert (m > 0.999).all()
+        calls.clear()
+        monkeypatch.setattr(rasterio.warp, "reproject", counting)
+        edge = src.read_chip((CX + 45.0, CY), size_m=20.0, gsd=0.1, crs=UTM)  # 5 m of it off the raster
+        monkeypatch.setattr(rasterio.warp, "reproject", real)
+    assert calls == ["uint8", "float32"]
+    off = ~edge.valid
+    assert 0.15 < off.mean() < 0.35 and not edge.image[off].any()

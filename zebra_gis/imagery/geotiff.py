@@ -1090,19 +1090,26 @@ class GeoTiffSource:
         win_t = ds.window_transform(win) @ Affine.scale(win.width / out_w, win.height / out_h)
 
         src_crs = ds.crs
+        dst_wkt = dst_crs.to_wkt()
         rasterio.warp.reproject(
             source=bands, destination=image, src_transform=win_t, src_crs=src_crs,
-            dst_transform=dst_transform, dst_crs=dst_crs.to_wkt(), resampling=rs,
+            dst_transform=dst_transform, dst_crs=dst_wkt, resampling=rs,
             src_nodata=None, dst_nodata=None,
         )
-        m = np.zeros((size_px, size_px), dtype=np.float32)
-        rasterio.warp.reproject(
-            source=(mask > 0).astype(np.float32), destination=m, src_transform=win_t,
-            src_crs=src_crs, dst_transform=dst_transform, dst_crs=dst_crs.to_wkt(),
-            resampling=rs, src_nodata=None, dst_nodata=None, init_dest_nodata=False,
-        )
-        valid = m > 0.999
-        image[:, ~valid] = 0
+        if win == full_win and bool(mask.min() > 0):
+            # the footprint and its margin lie inside the raster and every pixel read has data:
+            # the warped mask would be 1 on every chip pixel, so its warp (a third of the chip's
+            # read time) is skipped
+            valid = np.ones((size_px, size_px), dtype=bool)
+        else:
+            m = np.zeros((size_px, size_px), dtype=np.float32)
+            rasterio.warp.reproject(
+                source=(mask > 0).astype(np.float32), destination=m, src_transform=win_t,
+                src_crs=src_crs, dst_transform=dst_transform, dst_crs=dst_wkt,
+                resampling=rs, src_nodata=None, dst_nodata=None, init_dest_nodata=False,
+            )
+            valid = m > 0.999
+            image[:, ~valid] = 0
         return Chip(image=np.ascontiguousarray(image.transpose(1, 2, 0)), valid=valid, **chip_kw)
 
     # -- lifecycle --------------------------------------------------------------------------------
