@@ -6,8 +6,10 @@ Usage::
     python benchmarks/pipeline.py --large               # also render a larger Paris scene first
     python benchmarks/pipeline.py --osm city.osm.bz2 --ortho ortho.tif
 
-Each measured run happens in its own subprocess so its peak RSS is its own. Memory must not grow
-with the area: the pipeline streams chips (one chip in memory at a time) and keeps only the
+Each measured run happens in its own subprocess so its peak RSS is its own. ``cpu s`` is the run's
+process CPU time (all its threads): on a shared machine it moves less with the load than wall time
+does; compare it, and the per-stage wall times, between runs made in the same minutes. Memory must
+not grow with the area: the pipeline streams chips (one chip in memory at a time) and keeps only the
 detections, so peak RSS of a 4x larger area should be about the same.
 """
 
@@ -38,7 +40,9 @@ def _child(args: argparse.Namespace) -> None:
 
     bbox = tuple(float(v) for v in args.bbox.split(",")) if args.bbox else None
     t0 = time.perf_counter()
+    c0 = time.process_time()
     res = detect_crossings(osm=args.osm, imagery=args.ortho, mode=args.mode, bbox=bbox, crs=None, threads=args.threads)
+    cpu = time.process_time() - c0
     wall = time.perf_counter() - t0
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     # raw onnxruntime time on the same chips (detector forward passes only)
@@ -70,6 +74,7 @@ def _child(args: argparse.Namespace) -> None:
         "detections": s["detections"],
         "verified": s["verified"],
         "wall_s": round(wall, 2),
+        "cpu_s": round(cpu, 2),
         "mpx_per_s": round(s["megapixels"] / wall, 2),
         "stage_s": {k[5:]: v for k, v in s.items() if k.startswith("time_")},
         "onnx_raw_s": round(t_raw, 2),
@@ -122,11 +127,12 @@ def main() -> None:
               f"{time.perf_counter() - t0:.0f} s", flush=True)
         del scene
         rows.append(_run(args.paris, d / "large.tif", "corridors", bbox=",".join(map(str, bbox)), threads=args.threads))
-    hdr = f"{'mode':13s} {'area':10s} {'chips':>5s} {'Mpx':>7s} {'dets':>5s} {'wall s':>7s} {'Mpx/s':>6s} {'onnx s':>7s} {'x onnx':>6s} {'peak MB':>8s}"
+    hdr = (f"{'mode':13s} {'area':10s} {'chips':>5s} {'Mpx':>7s} {'dets':>5s} {'wall s':>7s} {'cpu s':>7s} {'Mpx/s':>6s} "
+           f"{'onnx s':>7s} {'x onnx':>6s} {'peak MB':>8s}")
     print(hdr)
     for r in rows:
         print(f"{r['mode']:13s} {(r['bbox'] or 'all')[:10]:10s} {r['chips']:5d} {r['megapixels']:7.1f} {r['detections']:5d} "
-              f"{r['wall_s']:7.1f} {r['mpx_per_s']:6.2f} {r['onnx_raw_s']:7.1f} {r['pipeline_over_onnx'] or 0:6.2f} {r['peak_rss_mb']:8.0f}")
+              f"{r['wall_s']:7.1f} {r['cpu_s']:7.1f} {r['mpx_per_s']:6.2f} {r['onnx_raw_s']:7.1f} {r['pipeline_over_onnx'] or 0:6.2f} {r['peak_rss_mb']:8.0f}")
     print("\nper-stage wall time (s):")
     for r in rows:
         print(f"  {r['mode']:13s} {(r['bbox'] or 'all')[:10]:10s} " + ", ".join(f"{k} {v:.2f}" for k, v in r["stage_s"].items()))
