@@ -21,6 +21,7 @@ from qgis.core import (
     QgsProcessingUtils,
     QgsVectorFileWriter,
     QgsVectorLayer,
+    QgsWkbTypes,
 )
 
 WGS84 = "EPSG:4326"
@@ -182,6 +183,11 @@ def temp_path(suffix=".gpkg"):
 def source_to_gdf(source, context, feedback=None, *, name="input", param=None):
     """Read a ``QgsProcessingFeatureSource`` (selection honoured) into a GeoDataFrame.
 
+    The temporary GeoPackage layer has the source's geometry type, or any geometry type when the
+    features have several (a GeoPackage layer of crossing nodes and crossing ways, which QGIS
+    reports as points): GDAL warned "A geometry of type LINESTRING is inserted into layer ... of
+    geometry type POINT" for the first line written into a point layer.
+
     A layer without a CRS, or whose coordinates are metres under a geographic CRS (QGIS's
     EPSG:4326 for a file without one), is refused with a one-line message (:func:`check_source_crs`).
     """
@@ -198,21 +204,23 @@ def source_to_gdf(source, context, feedback=None, *, name="input", param=None):
     # A source field called "fid" would clash with the GeoPackage FID column.
     if "fid" in [f.name().lower() for f in source.fields()]:
         options.layerOptions = ["FID=zebra_fid"]
+    features = []
+    for feature in source.getFeatures(QgsFeatureRequest()):
+        if feedback is not None and feedback.isCanceled():
+            break
+        features.append(feature)
     writer = QgsVectorFileWriter.create(
         path,
         source.fields(),
-        source.wkbType(),
+        _copy_wkb_type(source.wkbType(), features),
         source.sourceCrs(),
         context.transformContext(),
         options,
     )
     if writer.hasError() != QgsVectorFileWriter.NoError:
         raise QgsProcessingException(f"Could not copy the {name} layer: {writer.errorMessage()}")
-    request = QgsFeatureRequest()
     ids = []
-    for feature in source.getFeatures(request):
-        if feedback is not None and feedback.isCanceled():
-            break
+    for feature in features:
         writer.addFeature(feature)
         ids.append(feature.id())
     del writer  # flushes and closes the file
@@ -230,6 +238,18 @@ def source_to_gdf(source, context, feedback=None, *, name="input", param=None):
     if gdf.crs is None and source.sourceCrs().isValid():
         gdf = gdf.set_crs(source.sourceCrs().toWkt())
     return gdf
+
+
+def _copy_wkb_type(wkb_type, features):
+    """The geometry type of the copy of ``features`` from a source of type ``wkb_type``: that type,
+    or ``Unknown`` (any geometry) when some features are of another kind (point, line, polygon) than
+    it (a GeoPackage layer holding points and lines, whose type QGIS takes from its first feature).
+    A polygon in a multi-polygon layer is no other kind: the copy keeps the source's type."""
+    kinds = {QgsWkbTypes.geometryType(f.geometry().wkbType()) for f in features
+             if f.hasGeometry() and not f.geometry().isNull()}
+    if kinds - {QgsWkbTypes.geometryType(wkb_type)}:
+        return QgsWkbTypes.Unknown
+    return wkb_type
 
 
 def check_source_crs(source, name, param=None):

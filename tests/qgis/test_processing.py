@@ -605,6 +605,53 @@ def test_orientation_of_a_memory_layer_matches_the_painted_stripes(
     del points, roads
 
 
+def test_orientation_of_crossing_nodes_and_ways_in_one_layer_warns_of_nothing(qgis_app, crossing_tif, tmp_path):
+    """The osm_crossings layer of roads and detect holds crossing nodes and crossing ways (QGIS
+    reports it as points): the plugin's temporary copy was a point layer, and GDAL warned "A
+    geometry of type LINESTRING is inserted into layer crossings of geometry type POINT". The
+    copy now takes any geometry; the output is the library's for the same features."""
+    import math
+
+    import geopandas as gpd
+    import processing
+    from osgeo import gdal
+    from qgis.core import QgsVectorLayer, QgsWkbTypes
+    from shapely.geometry import LineString, Point
+
+    from benchmarks._crossing_patterns import angle_error
+    from zebra_gis.orientation import orient_crossings
+
+    path, spec, (cx, cy) = crossing_tif
+    ux, uy = math.sin(math.radians(spec.crossing_angle_deg)), math.cos(math.radians(spec.crossing_angle_deg))
+    mixed = gpd.GeoDataFrame(
+        {"osm_id": [1, 2]},
+        geometry=[Point(cx, cy), LineString([(cx - 3 * ux, cy - 3 * uy), (cx + 3 * ux, cy + 3 * uy)])],
+        crs=32631)
+    gpkg = tmp_path / "mixed.gpkg"
+    mixed.to_file(gpkg, layer="osm_crossings")
+    layer = QgsVectorLayer(f"{gpkg}|layername=osm_crossings", "osm_crossings", "ogr")
+    assert layer.wkbType() == QgsWkbTypes.Point and layer.featureCount() == 2  # what QGIS makes of it
+    said = []
+    gdal.PushErrorHandler(lambda cls, no, msg: said.append(msg))
+    try:
+        res = processing.run("zebra_crossings:orientation", {"INPUT": f"{gpkg}|layername=osm_crossings",
+                                                             "IMAGERY": path, "OUTPUT": str(tmp_path / "o.gpkg")})
+    finally:
+        gdal.PopErrorHandler()
+    assert not [m for m in said if "inserted into layer" in m], said
+    got = gpd.read_file(res["OUTPUT"].split("|")[0], layer="crossings")
+    assert list(got.geom_type) == ["Point", "LineString"] and list(got["osm_id"]) == [1, 2]
+    assert got.geometry.geom_equals_exact(mixed.geometry, 1e-6).all()
+    lib = orient_crossings(mixed, path)
+    for col in ("crossing_bearing_deg", "stripe_bearing_deg", "stripe_count", "stripe_period_m"):
+        assert list(got[col]) == pytest.approx(list(lib[col]), abs=1e-6), col
+    lon, lat = gpd.GeoSeries([Point(cx, cy)], crs=32631).to_crs(4326).iloc[0].coords[0]
+    from pyproj import Proj
+
+    walk = (spec.crossing_angle_deg + Proj("EPSG:32631").get_factors(lon, lat).meridian_convergence) % 180
+    assert angle_error(got.crossing_bearing_deg.iloc[0], walk) < 1.0
+
+
 # --- detect -------------------------------------------------------------------------------------
 
 
