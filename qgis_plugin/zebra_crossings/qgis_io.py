@@ -86,7 +86,7 @@ def imagery_from_layer(layer, feedback=None):
         return None
     source = layer.source()
     if layer.providerType() == "gdal":
-        return _with_layer_crs(source.split("|", 1)[0], layer, feedback)
+        return _with_layer_crs(absolute_file_path(source.split("|", 1)[0]), layer, feedback)
     if layer.providerType() == "wms" and "type=xyz" in source:
         query = parse_qs(source, keep_blank_values=True)
         urls = query.get("url")
@@ -96,6 +96,25 @@ def imagery_from_layer(layer, feedback=None):
         f"Imagery layer '{layer.name()}' ({layer.providerType()}) is neither a raster file nor an "
         "XYZ tile layer; use a GeoTIFF or an XYZ layer (or give the XYZ URL template instead)."
     )
+
+
+#: A GDAL connection string or virtual file name: ``GPKG:file.gpkg:table``, ``NETCDF:"f.nc":var``,
+#: ``/vsicurl/https://...`` (a Windows drive letter, ``C:\\``, is a path)
+_NOT_A_PLAIN_PATH = re.compile(r"^(?:[A-Za-z][A-Za-z0-9_]+:|/vsi)|://", re.I)
+
+
+def absolute_file_path(path):
+    """``path`` made absolute when it is a plain, relative path of an existing file or folder;
+    anything else as it is: a connection string (``GPKG:ortho.gpkg:table``), a ``/vsi`` path, a URL
+    or an XYZ template, or a path that does not exist (the library's message then names it as typed).
+
+    A layer opened from a relative path (``qgis_process run ... IMAGERY=hel.tif``) keeps it in
+    its source, and the library recorded it so in each crossing's ``source_image``: a name that
+    means nothing from another folder.
+    """
+    if not isinstance(path, str) or not path or os.path.isabs(path) or _NOT_A_PLAIN_PATH.search(path):
+        return path
+    return os.path.abspath(path) if os.path.exists(path) else path
 
 
 def _with_layer_crs(path, layer, feedback=None):

@@ -1010,6 +1010,47 @@ def test_numeric_parameters_have_the_command_lines_bounds_and_defaults(qgis_app,
     assert not (tmp_path / "d.gpkg").exists()
 
 
+#: W,E,S,N around the sample's intersection 2: 4 detections, 2 of them accepted by loc_rule
+#: both_sides (one block on both sides of the street)
+BOTH_SIDES_BBOX = "2.3565,2.3572,48.8655,48.8660 [EPSG:4326]"
+
+
+def test_detect_records_a_relative_imagery_path_as_absolute(qgis_app, sample_osm, sample_ortho, shipped_models,
+                                                           tmp_path, monkeypatch):
+    """IMAGERY given relative to the working folder (qgis_process run ... IMAGERY=hel.tif): each
+    crossing's source_image is the file's absolute path, as run_info's imagery; it was the name as
+    typed ('paris_sample_ortho.tif'), meaningless from another folder."""
+    import os
+
+    import processing
+
+    monkeypatch.chdir(os.path.dirname(sample_ortho))
+    out = str(tmp_path / "rel.gpkg")
+    res = processing.run("zebra_crossings:detect", {"OSM": sample_osm, "IMAGERY": os.path.basename(sample_ortho),
+                                                    "BBOX": BOTH_SIDES_BBOX, "OUTPUT": out})
+    c = read(out, "crossings")
+    assert res["N_CROSSINGS"] == len(c) == 4
+    assert set(c["source_image"]) == {sample_ortho}
+    assert run_info(out)["imagery"] == sample_ortho
+
+
+def test_only_plain_relative_file_paths_are_made_absolute(qgis_app, sample_ortho, tmp_path, monkeypatch):
+    """GDAL connection strings, /vsi paths, URLs, XYZ templates and missing files stay as given."""
+    import os
+
+    from zebra_crossings.qgis_io import absolute_file_path
+
+    monkeypatch.chdir(os.path.dirname(sample_ortho))
+    name = os.path.basename(sample_ortho)
+    assert absolute_file_path(name) == sample_ortho
+    assert absolute_file_path(f"./{name}") == sample_ortho
+    assert absolute_file_path(sample_ortho) == sample_ortho
+    assert absolute_file_path(".") == os.path.dirname(sample_ortho)  # a folder (of tiles)
+    for kept in (f"GPKG:{name}:ortho", f'NETCDF:"{name}":band', f"/vsizip/{name}.zip/{name}", f"/vsicurl/https://x.org/{name}",
+                 "https://tiles.example.org/{z}/{x}/{y}.png", "tiles/{z}/{x}/{y}.png", "missing.tif", "", None):
+        assert absolute_file_path(kept) == kept, kept
+
+
 # --- OSM from Overpass --------------------------------------------------------------------------
 
 

@@ -41,9 +41,9 @@ def qgis_env(tmp_path_factory):
     return env
 
 
-def qgis_process(env, *args, timeout=300):
+def qgis_process(env, *args, timeout=300, cwd=None):
     return subprocess.run(
-        [QGIS_PROCESS, *args], env=env, capture_output=True, text=True, timeout=timeout
+        [QGIS_PROCESS, *args], env=env, capture_output=True, text=True, timeout=timeout, cwd=cwd
     )
 
 
@@ -144,6 +144,23 @@ def test_run_detect_writes_geopackage(qgis_env, sample_osm, sample_ortho, shippe
     assert n == results["N_CROSSINGS"] > 0
     assert n_verified == results["N_VERIFIED"]
     assert {"cls_valid", "loc_valid", "verified", "crossing_bearing_deg"} <= cols
+
+
+def test_detect_with_a_relative_imagery_path_records_the_absolute_one(qgis_env, sample_osm, sample_ortho,
+                                                                     shipped_models, tmp_path):
+    """IMAGERY typed relative to the working folder: source_image and run_info's imagery are the
+    file's absolute path (source_image was 'paris_sample_ortho.tif', as typed)."""
+    out = tmp_path / "rel.gpkg"
+    res = qgis_process(
+        qgis_env, "--json", "run", "zebra_crossings:detect", "--", f"OSM={sample_osm}",
+        f"IMAGERY={os.path.basename(sample_ortho)}", "BBOX=2.3565,2.3572,48.8655,48.8660 [EPSG:4326]",
+        f"OUTPUT={out}", cwd=os.path.dirname(sample_ortho),
+    )
+    assert res.returncode == 0, res.stdout[-2000:] + res.stderr[-2000:]
+    with sqlite3.connect(out) as con:
+        images = [r[0] for r in con.execute('SELECT source_image FROM "crossings"')]
+        info = dict(con.execute("SELECT key, value FROM run_info").fetchall())
+    assert images == [sample_ortho] * 4 == [info["imagery"]] * 4
 
 
 if __name__ == "__main__":  # pragma: no cover

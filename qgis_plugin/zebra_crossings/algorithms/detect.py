@@ -15,6 +15,7 @@ from qgis.core import (
 )
 
 from ..qgis_io import (
+    absolute_file_path,
     check_gpkg_output,
     extent_bbox_wgs84,
     imagery_from_layer,
@@ -180,7 +181,8 @@ class DetectCrossingsAlgorithm(ZebraAlgorithm):
     def run_library(self, parameters, context, feedback, progress):
         from zebra_gis.pipeline import detect_crossings, write_result
 
-        xyz = (self.parameterAsString(parameters, "XYZ_URL", context) or "").strip()
+        # a tile folder typed relative to the working folder is recorded by its absolute path
+        xyz = absolute_file_path((self.parameterAsString(parameters, "XYZ_URL", context) or "").strip())
         layer = None if xyz else self.parameterAsRasterLayer(parameters, "IMAGERY", context)
         imagery = xyz or imagery_from_layer(layer, feedback)
         xyz_options = xyz_layer_options(layer)
