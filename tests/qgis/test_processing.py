@@ -1010,9 +1010,74 @@ def test_numeric_parameters_have_the_command_lines_bounds_and_defaults(qgis_app,
     assert not (tmp_path / "d.gpkg").exists()
 
 
+#: (algorithm, enum parameter, the plugin's values of its choices (module, name), command, option's
+#: parameter name): the choices a Processing algorithm shares with its zebra-gis command
+SHARED_CHOICES = [
+    ("detect", "MODE", ("detect", "MODES"), "detect", "mode"),
+    ("detect", "LOCATION_RULE", ("detect", "LOCATION_RULES"), "detect", "location_rule"),
+    ("detect", "NETWORK", ("base", "NETWORKS"), "detect", "network"),
+    ("roads", "NETWORK", ("base", "NETWORKS"), "roads", "network"),
+]
+#: choice options of the commands without a Processing parameter: detect's --rule (verified is
+#: always both checks), --orientation, --tta, --tile-size (an XYZ layer's tile pixel ratio)
+CLI_ONLY_CHOICES = {("detect", "rule"), ("detect", "orientation_method"), ("detect", "tta"),
+                    ("detect", "tile_size")}
+#: enum parameters of algorithms without a command of their own
+QGIS_ONLY_CHOICES = {("orientation", "METHOD"), ("verify", "RULE")}
+
+
+def test_choice_parameters_offer_the_command_lines_choices_with_its_default(qgis_app):
+    """Each choice an algorithm shares with its command offers the command's values in its order,
+    the command's default first chosen; detect had no LOCATION_RULE (--location-rule sides/paper:
+    the paper's Algorithm 1 alone was out of QGIS's reach)."""
+    import importlib
+
+    import click
+    from qgis.core import QgsApplication, QgsProcessingParameterEnum
+
+    from zebra_gis.cli import main
+
+    registry = QgsApplication.processingRegistry()
+    enums = {(alg, p.name()) for alg in ALGORITHMS
+             for p in registry.algorithmById(f"zebra_crossings:{alg}").parameterDefinitions()
+             if isinstance(p, QgsProcessingParameterEnum)}
+    assert enums == {(a, p) for a, p, *_ in SHARED_CHOICES} | QGIS_ONLY_CHOICES  # every one compared
+    choices = {(c, o.name) for c in {c for *_, c, _ in SHARED_CHOICES}
+               for o in main.commands[c].params if isinstance(o.type, click.Choice)}
+    assert choices == {(c, o) for *_, c, o in SHARED_CHOICES} | CLI_ONLY_CHOICES
+    for alg, name, (module, values), command, option in SHARED_CHOICES:
+        p = registry.algorithmById(f"zebra_crossings:{alg}").parameterDefinition(name)
+        values = getattr(importlib.import_module(f"zebra_crossings.algorithms.{module}"), values)
+        o = next(o for o in main.commands[command].params if o.name == option)
+        assert list(values) == list(o.type.choices), (alg, name)
+        assert len(p.options()) == len(values), (alg, name)
+        assert values[p.defaultValue()] == o.default, (alg, name)
+        assert not p.allowMultiple() and p.help(), (alg, name)
+
+
 #: W,E,S,N around the sample's intersection 2: 4 detections, 2 of them accepted by loc_rule
 #: both_sides (one block on both sides of the street)
 BOTH_SIDES_BBOX = "2.3565,2.3572,48.8655,48.8660 [EPSG:4326]"
+
+
+def test_detect_location_rule_paper_keeps_the_papers_algorithm_alone(qgis_app, sample_osm, sample_ortho,
+                                                                     shipped_models, tmp_path):
+    """LOCATION_RULE 1 is the command line's --location-rule paper: of the 4 detections at the
+    sample's intersection 2 the 2 accepted by both_sides are no longer location-valid."""
+    import processing
+
+    params = {"OSM": sample_osm, "IMAGERY": sample_ortho, "BBOX": BOTH_SIDES_BBOX}
+    got = {}
+    for value, rule in ((None, "sides"), (1, "paper")):
+        out = str(tmp_path / f"{rule}.gpkg")
+        extra = {} if value is None else {"LOCATION_RULE": value}
+        res = processing.run("zebra_crossings:detect", {**params, **extra, "OUTPUT": out})
+        assert run_info(out)["location_rule"] == rule
+        c = read(out, "crossings")
+        got[rule] = (res["N_CROSSINGS"], res["N_VERIFIED"], int(c["loc_valid"].sum()),
+                     sorted(r for r in c["loc_rule"] if isinstance(r, str) and r))
+    assert got["sides"] == (4, 4, 4, ["both_sides", "both_sides", "two_blocks", "two_blocks"])
+    assert got["paper"] == (4, 2, 2, ["two_blocks", "two_blocks"])
 
 
 def test_detect_records_a_relative_imagery_path_as_absolute(qgis_app, sample_osm, sample_ortho, shipped_models,

@@ -27,6 +27,8 @@ from ..qgis_io import (
 from .base import GPKG_FILE_FILTER, ZebraAlgorithm, library_range
 
 MODES = ("intersections", "corridors")
+#: The library's ``location_rule`` values of the LOCATION_RULE choices (verify's RULE choices).
+LOCATION_RULES = ("sides", "paper")
 
 #: The result layers (zebra_gis.pipeline.LAYER_ORDER, in its order) and their geometry kinds.
 LAYERS = {"crossings": "point", "crossing_footprints": "polygon", "crossing_links": "line",
@@ -44,7 +46,9 @@ class DetectCrossingsAlgorithm(ZebraAlgorithm):
         "cut around every intersection (mode <i>intersections</i>, as in the paper) or along every "
         "carriageway (mode <i>corridors</i>, also finds mid-block crossings); the detector marks "
         "crossing footprints, a classifier scores each one, and each detection is verified by "
-        "location (it must lie on the street within one road width of two distinct city blocks). "
+        "location (it must lie on the street within one road width of two distinct city blocks, "
+        "the paper's Algorithm 1; by default one block on both sides of the street or across a "
+        "divided road is enough too: see <i>Location rule</i>). "
         "Each crossing's orientation (walking bearing, stripe bearing, skew to the road) is "
         "estimated from the stripes.<br><br>"
         "Output: one GeoPackage with the layers <b>crossings</b> (points: scores, "
@@ -81,6 +85,25 @@ class DetectCrossingsAlgorithm(ZebraAlgorithm):
             ),
             "At intersections: one chip around each street intersection (fast; the paper's method). "
             "Along streets: chips covering every carriageway (slower; also finds mid-block crossings).",
+        )
+        self.add(
+            QgsProcessingParameterEnum(
+                "LOCATION_RULE",
+                self.tr("Location rule"),
+                options=[self.tr("Two blocks, or one block on both sides, or across the carriageways (or to the "
+                                 "edge of the OSM data)"),
+                         self.tr("Two blocks only (the paper's Algorithm 1)")],
+                defaultValue=0,
+            ),
+            "Which detections are location-valid (loc_valid; the command line's --location-rule "
+            "sides or paper). The default also accepts a detection near one block lying on both sides "
+            "of the street (a dead end), one whose walk across the street reaches a block on each side "
+            "over carriageway only (a divided road), and one with a block on one side and the edge of "
+            "the OSM data on the other (loc_rule both_sides, across_carriageways, data_edge); the "
+            "paper's Algorithm 1 alone needs two distinct blocks within one road width (loc_rule "
+            "two_blocks). The paper's whole method: At intersections with Two blocks only. The rule "
+            "used is recorded in run_info (location_rule).",
+            advanced=True,
         )
         self.add_network_parameter()
         self.add(
@@ -192,6 +215,7 @@ class DetectCrossingsAlgorithm(ZebraAlgorithm):
                 "Give an orthophoto raster layer or an XYZ tile URL template."
             )
         mode = MODES[self.parameterAsEnum(parameters, "MODE", context)]
+        location_rule = LOCATION_RULES[self.parameterAsEnum(parameters, "LOCATION_RULE", context)]
         score = optional_number(self, parameters, "SCORE_THRESHOLD", context)
         cls_threshold = optional_number(self, parameters, "CLS_THRESHOLD", context)
         bbox = extent_bbox_wgs84(self, parameters, "BBOX", context)
@@ -213,6 +237,7 @@ class DetectCrossingsAlgorithm(ZebraAlgorithm):
                 osm=osm_path,
                 imagery=source,
                 mode=mode,
+                location_rule=location_rule,
                 network=self.network(parameters, context),
                 threads=self.parameterAsInt(parameters, "THREADS", context),
                 attribution=attribution or xyz_options.get("attribution"),
