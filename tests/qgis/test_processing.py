@@ -1015,13 +1015,13 @@ def test_numeric_parameters_have_the_command_lines_bounds_and_defaults(qgis_app,
 SHARED_CHOICES = [
     ("detect", "MODE", ("detect", "MODES"), "detect", "mode"),
     ("detect", "LOCATION_RULE", ("detect", "LOCATION_RULES"), "detect", "location_rule"),
+    ("detect", "ORIENTATION", ("orientation", "METHODS"), "detect", "orientation_method"),
     ("detect", "NETWORK", ("base", "NETWORKS"), "detect", "network"),
     ("roads", "NETWORK", ("base", "NETWORKS"), "roads", "network"),
 ]
 #: choice options of the commands without a Processing parameter: detect's --rule (verified is
-#: always both checks), --orientation, --tta, --tile-size (an XYZ layer's tile pixel ratio)
-CLI_ONLY_CHOICES = {("detect", "rule"), ("detect", "orientation_method"), ("detect", "tta"),
-                    ("detect", "tile_size")}
+#: always both checks), --tta, --tile-size (an XYZ layer's tile pixel ratio)
+CLI_ONLY_CHOICES = {("detect", "rule"), ("detect", "tta"), ("detect", "tile_size")}
 #: enum parameters of algorithms without a command of their own
 QGIS_ONLY_CHOICES = {("orientation", "METHOD"), ("verify", "RULE")}
 
@@ -1029,7 +1029,7 @@ QGIS_ONLY_CHOICES = {("orientation", "METHOD"), ("verify", "RULE")}
 def test_choice_parameters_offer_the_command_lines_choices_with_its_default(qgis_app):
     """Each choice an algorithm shares with its command offers the command's values in its order,
     the command's default first chosen; detect had no LOCATION_RULE (--location-rule sides/paper:
-    the paper's Algorithm 1 alone was out of QGIS's reach)."""
+    the paper's Algorithm 1 alone was out of QGIS's reach) nor ORIENTATION (--orientation)."""
     import importlib
 
     import click
@@ -1060,20 +1060,22 @@ def test_choice_parameters_offer_the_command_lines_choices_with_its_default(qgis
 BOTH_SIDES_BBOX = "2.3565,2.3572,48.8655,48.8660 [EPSG:4326]"
 
 
-def test_detect_location_rule_paper_keeps_the_papers_algorithm_alone(qgis_app, sample_osm, sample_ortho,
+def test_detect_location_rule_paper_and_linescan_are_the_papers_method(qgis_app, sample_osm, sample_ortho,
                                                                      shipped_models, tmp_path):
     """LOCATION_RULE 1 is the command line's --location-rule paper: of the 4 detections at the
-    sample's intersection 2 the 2 accepted by both_sides are no longer location-valid."""
+    sample's intersection 2 the 2 accepted by both_sides are no longer location-valid. With
+    ORIENTATION 1 (--orientation linescan) it is the paper's whole method."""
     import processing
 
     params = {"OSM": sample_osm, "IMAGERY": sample_ortho, "BBOX": BOTH_SIDES_BBOX}
     got = {}
-    for value, rule in ((None, "sides"), (1, "paper")):
+    for value, rule, method in ((None, "sides", "default"), (1, "paper", "linescan")):
         out = str(tmp_path / f"{rule}.gpkg")
-        extra = {} if value is None else {"LOCATION_RULE": value}
+        extra = {} if value is None else {"LOCATION_RULE": value, "ORIENTATION": value}
         res = processing.run("zebra_crossings:detect", {**params, **extra, "OUTPUT": out})
-        assert run_info(out)["location_rule"] == rule
+        assert (run_info(out)["location_rule"], run_info(out)["orientation_method"]) == (rule, method)
         c = read(out, "crossings")
+        assert method in set(c["orientation_method"]) <= {method, "road"}  # (road: no stripes seen)
         got[rule] = (res["N_CROSSINGS"], res["N_VERIFIED"], int(c["loc_valid"].sum()),
                      sorted(r for r in c["loc_rule"] if isinstance(r, str) and r))
     assert got["sides"] == (4, 4, 4, ["both_sides", "both_sides", "two_blocks", "two_blocks"])

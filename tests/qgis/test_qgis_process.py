@@ -59,7 +59,8 @@ def test_plugin_is_listed_and_loaded(qgis_env):
 def test_help_shows_parameter_help(qgis_env):
     res = qgis_process(qgis_env, "help", "zebra_crossings:detect")
     assert res.returncode == 0, res.stderr
-    for name in ("OSM", "IMAGERY", "MODE", "SCORE_THRESHOLD", "CLS_THRESHOLD", "BBOX", "OSM_MARGIN", "OUTPUT"):
+    for name in ("OSM", "IMAGERY", "MODE", "LOCATION_RULE", "ORIENTATION", "SCORE_THRESHOLD", "CLS_THRESHOLD",
+                 "BBOX", "OSM_MARGIN", "OUTPUT"):
         assert f"{name}:" in res.stdout
     assert "Where to look" in res.stdout and "corridors" in res.stdout
 

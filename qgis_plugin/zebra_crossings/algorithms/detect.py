@@ -25,6 +25,7 @@ from ..qgis_io import (
     xyz_layer_options,
 )
 from .base import GPKG_FILE_FILTER, ZebraAlgorithm, library_range
+from .orientation import METHODS
 
 MODES = ("intersections", "corridors")
 #: The library's ``location_rule`` values of the LOCATION_RULE choices (verify's RULE choices).
@@ -101,8 +102,21 @@ class DetectCrossingsAlgorithm(ZebraAlgorithm):
             "over carriageway only (a divided road), and one with a block on one side and the edge of "
             "the OSM data on the other (loc_rule both_sides, across_carriageways, data_edge); the "
             "paper's Algorithm 1 alone needs two distinct blocks within one road width (loc_rule "
-            "two_blocks). The paper's whole method: At intersections with Two blocks only. The rule "
-            "used is recorded in run_info (location_rule).",
+            "two_blocks). The paper's whole method: At intersections, Two blocks only and the Line "
+            "scan orientation. The rule used is recorded in run_info (location_rule).",
+            advanced=True,
+        )
+        self.add(
+            QgsProcessingParameterEnum(
+                "ORIENTATION",
+                self.tr("Orientation method"),
+                options=[self.tr("Default"), self.tr("Line scan only (the paper)")],
+                defaultValue=0,
+            ),
+            "How each kept detection's walking and stripe bearings are measured (the command line's "
+            "--orientation default or linescan): the library's best estimator, or the paper's rotating "
+            "line scan without refinements (as in 'Estimate crossing orientation'). Recorded in "
+            "run_info (orientation_method).",
             advanced=True,
         )
         self.add_network_parameter()
@@ -216,6 +230,7 @@ class DetectCrossingsAlgorithm(ZebraAlgorithm):
             )
         mode = MODES[self.parameterAsEnum(parameters, "MODE", context)]
         location_rule = LOCATION_RULES[self.parameterAsEnum(parameters, "LOCATION_RULE", context)]
+        orientation_method = METHODS[self.parameterAsEnum(parameters, "ORIENTATION", context)]
         score = optional_number(self, parameters, "SCORE_THRESHOLD", context)
         cls_threshold = optional_number(self, parameters, "CLS_THRESHOLD", context)
         bbox = extent_bbox_wgs84(self, parameters, "BBOX", context)
@@ -238,6 +253,7 @@ class DetectCrossingsAlgorithm(ZebraAlgorithm):
                 imagery=source,
                 mode=mode,
                 location_rule=location_rule,
+                orientation_method=orientation_method,
                 network=self.network(parameters, context),
                 threads=self.parameterAsInt(parameters, "THREADS", context),
                 attribution=attribution or xyz_options.get("attribution"),
