@@ -761,7 +761,7 @@ def test_the_share_of_imagery_beyond_the_osm_data_is_never_negative():
 
 def test_run_info_names_inputs_so_export_osm_finds_them_from_anywhere(tmp_path, monkeypatch):
     """Relative input paths are recorded absolute (export-osm from another folder found no OSM
-    file); a run on a road model in memory says to pass --osm rather than "RoadModel not found"."""
+    file), in run_info and in the crossings' source_image; a run on a road model in memory says to pass --osm rather than "RoadModel not found"."""
     from click.testing import CliRunner
 
     from zebra_gis.cli import main
@@ -773,6 +773,8 @@ def test_run_info_names_inputs_so_export_osm_finds_them_from_anywhere(tmp_path, 
                            bbox=BBOX, max_chips=1, attribution="© Ville de Paris", network="drive_service")
     assert rel.run_info["osm"] == str(OSM.resolve()) and rel.run_info["imagery"] == str(ORTHO.resolve())
     assert rel.run_info["attribution"] == "© Ville de Paris"  # a GeoTIFF's too (the sample has no tag)
+    found = rel.layers["crossings"]  # each crossing names its image as run_info does (it kept the relative path)
+    assert len(found) >= 1 and set(found.source_image) == {str(ORTHO.resolve())}, set(found.source_image)
     assert rel.run_info["network"] == "drive_service" and (rel.layers["roads"].highway == "service").sum() >= 3
     assert detect_crossings(osm=road_model_from_file(OSM, bbox=BBOX, network="drive_service"), imagery=ORTHO,
                             bbox=BBOX, max_chips=1).run_info["network"] == "drive_service"  # the model's own

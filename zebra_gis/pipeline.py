@@ -964,6 +964,9 @@ def _crossings_frame(rows: list[dict], crs, *, source: str, model_version: str) 
     if "source_image" not in df:
         df["source_image"] = source
     df["source_image"] = df["source_image"].replace("", source)
+    # a local file as run_info names it (absolute), so the field reads the same from any folder
+    names = {v: _input_name(v) for v in df["source_image"].unique()}
+    df["source_image"] = df["source_image"].map(names)
     df["model_version"] = model_version
     geom = gpd.GeoSeries([r["footprint"].centroid for r in rows], crs=crs)
     return gpd.GeoDataFrame(df, geometry=geom, crs=crs)
