@@ -370,3 +370,25 @@ def test_twin_crossings_of_the_helsinki_clip_are_matched_once_each():
     second = det.iloc[1::2]
     assert (det.osm_match_type == "way").sum() == 1 and (second.osm_status == "new").sum() == 47
     assert (det.iloc[0::2].osm_status == "mapped").all()
+
+
+def test_a_detection_where_a_crossing_way_meets_another_road_is_the_ways_not_its_nodes_by_bearing():
+    """A crossing way through a crossing node (on a first road) that goes on over two more roads,
+    5.7 m and 12 m from the node, with no crossing node there (Monaco: way 176678016 meets road
+    93137635 5.7 m from its node 642353783). A detection at each of those junctions, none at the node:
+    the one 5.7 m off took the node by the 15 m bearing rule (the other the way), and export-osm
+    left its crossing out as ``mapped_far``. A detection on the way farther than 5 m from its nodes
+    is the way's: both are mapped to the way (export-osm proposes their nodes on the roads), the
+    node is seen through its way."""
+    way = gpd.GeoDataFrame({"osm_id": [7], "osm_type": ["way"], "bearing_deg": [90.0]},
+                           geometry=[LineString([(X0 - 2, Y0), (X0 + 14, Y0)])], crs=CRS)
+    node = gpd.GeoDataFrame({"osm_id": [8], "osm_type": ["node"], "bearing_deg": [90.0]},
+                            geometry=[Point(X0, Y0)], crs=CRS)
+    osm = pd.concat([way, node], ignore_index=True)
+    det, osm2 = conflate_with_osm(_det([(X0 + 5.7, Y0), (X0 + 12, Y0)], [90.0, 90.0]), osm)
+    assert det.osm_status.tolist() == ["mapped", "mapped"]
+    assert det.osm_match_type.tolist() == ["way", "way"] and det.osm_match_id.tolist() == [7, 7]
+    assert osm2.match_count.tolist() == [2, 0] and osm2.status.tolist() == ["seen", "seen"]
+    # off the way (a crossing of the first road 5.7 m down it) the bearing rule still gives the node
+    det, osm2 = conflate_with_osm(_det([(X0, Y0 + 5.7)], [90.0]), osm)
+    assert det.osm_match_type.tolist() == ["node"] and det.osm_match_id.tolist() == [8]

@@ -19,7 +19,9 @@ the first holds; one off the way and farther than ``near_m`` from the node is ma
 node's own rule (the way is no second object by the bearing rule), so it is another crossing,
 ``new``, when the node is taken. The way is matched only by a detection on it (within ``near_m``)
 farther than ``near_m`` from its crossing nodes: the far half of a wide crossing, or where the way
-meets another road. Until the thirty-ninth session the way was a second object beside its node:
+meets another road; such a detection is the way's (or, the way taken, a part of it), never one of
+its nodes' by the bearing rule (where the way meets another road 5.7 m from its node, it took that
+node, and the road's crossing was left out). Until the thirty-ninth session the way was a second object beside its node:
 a second detection beside the crossing took it (one crossing counted as two matches, the way given
 a detection of its own, and by the 15 m bearing rule one 8 m down the road). OSM crossing nodes
 carry no direction: their walking bearing is taken as perpendicular to the road they sit on, its
@@ -286,10 +288,18 @@ def conflate_with_osm(
         at_node = np.zeros(n, dtype=bool)  # within near_m of a crossing node
         at_node[in_idx[(d_all <= near_m) & ~is_way[tree_idx]]] = True
         with_node = is_way & np.array([bool(t) for t in twins], dtype=bool)  # a way through a crossing node
+        # a detection on such a way (within near_m) away from its nodes is the way's, or a part of it:
+        # where the way meets another road, not its nodes' crossing by the bearing rule (it took a
+        # node 5.7 m off on another road, and export-osm left that road's crossing out as mapped_far)
+        on_way = {(i, j) for i, j, d in zip(in_idx.tolist(), tree_idx.tolist(), d_all.tolist(), strict=True)
+                  if with_node[j] and d <= near_m}
         cand: dict[tuple[int, int], float] = {}
         for i, j, d in zip(in_idx[ok].tolist(), tree_idx[ok].tolist(), d_all[ok].tolist(), strict=True):
-            if not (with_node[j] and (d > near_m or at_node[i])):
-                cand[(i, j)] = float(d)
+            if with_node[j] and (d > near_m or at_node[i]):
+                continue
+            if d > near_m and not at_node[i] and any((i, w) in on_way for w in twins[j]):
+                continue  # on a way through this node, farther than near_m from every crossing node
+            cand[(i, j)] = float(d)
         keys = np.array(list(cand), dtype=np.int64).reshape(-1, 2)
         holder: dict[int, int] = {}  # OSM row -> the detection holding it
         for i, j in _assignment(keys[:, 0], keys[:, 1], np.array(list(cand.values())), far_m=far_m):
