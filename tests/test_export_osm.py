@@ -957,3 +957,32 @@ def test_a_crossing_way_without_a_crossing_value_gets_no_crossing_nan(tmp_path):
     assert stats["crossing_ways"] == 2
     values = sorted(_tags(n)["crossing"] for n in ET.parse(out).getroot().iter("node") if n.get("action"))
     assert values == ["traffic_signals", "uncontrolled"]
+
+
+def test_a_crossing_ways_node_that_is_new_says_it_is_not_on_the_way(tmp_path):
+    """A crossing OSM maps only as a crossing way that crosses the road without a node there (or
+    ends on a road junction, no place for a crossing node): its node on the road is a new one, on
+    no footway, and its fixme said "this is its node on the road" (Monaco, a detection on each of
+    the 15 crossing ways without a crossing node: 3 new nodes so, one 1.0 m beside the junction of
+    way 446542425). It names the way to join it to; the way's own node, tagged, keeps the note."""
+    from zebra_gis.export.osm import write_osm_review
+
+    osm = _one_street(tmp_path / "w.osm", "", crossing_way="", extra="""\
+  <node id="6" version="1" lat="48.8599500" lon="2.3505000"/>
+  <node id="7" version="1" lat="48.8600500" lon="2.3505000"/>
+  <way id="21" version="1"><nd ref="6"/><nd ref="7"/><tag k="highway" v="footway"/>
+    <tag k="footway" v="crossing"/></way>
+""")
+    g = tmp_path / "det.gpkg"
+    gpd.GeoDataFrame({"verified": [True, True], "osm_status": ["mapped"] * 2, "osm_match_id": [20, 21],
+                      "osm_match_type": ["way"] * 2, "osm_crossing": ["", ""], "crossing_control": ["uncontrolled"] * 2,
+                      "crossing_bearing_deg": [0.0, 0.0], "score": [0.9, 0.9]},
+                     geometry=[Point(2.35101, 48.86), Point(2.35051, 48.86)], crs=4326).to_file(g, layer="crossings")
+    out = tmp_path / "r.osm"
+    stats = write_osm_review(g, out, osm=osm)
+    assert (stats["crossing_ways"], stats["nodes_tagged"], stats["nodes_new"]) == (2, 1, 1)
+    fixme = {int(n.get("id")): _tags(n)["fixme"] for n in ET.parse(out).getroot().iter("node") if n.get("action")}
+    assert sorted(fixme) == [-1, 2]
+    assert "OSM maps it as crossing way 20: this is its node on the road" in fixme[2]
+    assert "a new node, not on OSM's crossing way 21: join the two" in fixme[-1]
+    assert "this is its node on the road" not in fixme[-1] and len(fixme[-1]) <= 255

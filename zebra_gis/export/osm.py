@@ -13,7 +13,9 @@ than the run's, say) has a crossing node within 5 m (that node is treated as a m
 one beside a node mapped ``crossing=no`` names that node in its ``fixme``. Verified
 crossings matched to an OSM crossing node that does not describe its markings get
 ``crossing:markings=zebra`` added; one tagged as unmarked, or with markings of another kind
-(``crossing:markings=lines``, ``dots``...), gets only a ``fixme`` naming the contradiction. The file carries ``upload="false"``: JOSM asks before uploading it, and a layer it is
+(``crossing:markings=lines``, ``dots``...), gets only a ``fixme`` naming the contradiction. A
+crossing OSM maps only as a crossing way gets its node on the road, the way's junction node where
+it has one; a new node there, on no footway, has a ``fixme`` saying to join it to the way. The file carries ``upload="false"``: JOSM asks before uploading it, and a layer it is
 merged into asks too. Not ``upload="never"``: JOSM gives the stricter policy of a merged layer to the
 layer it is merged into (``DataSetMerger``), so merging a "never" file onto freshly downloaded data,
 as the review steps say, blocked the upload of that layer for good. A comment at the file's top says
@@ -565,8 +567,9 @@ def _place(crossings, ways, visible, tagged, new_nodes, inserts, stats, *, max_d
 
     next_id = -1
 
-    def put(j: int, foot: Point, tags: dict[str, str]) -> None:
-        """Put a crossing whose walking line meets road segment ``j`` at ``foot`` on that way."""
+    def put(j: int, foot: Point, tags: dict[str, str], new_tags: dict[str, str] | None = None) -> None:
+        """Put a crossing whose walking line meets road segment ``j`` at ``foot`` on that way
+        (``new_tags`` instead of ``tags`` where it is a new node, joined to no footway)."""
         nonlocal next_id
         seg, wid, k = segs[j], seg_way[j], seg_idx[j]
         refs = ways.ways[wid][0]
@@ -595,7 +598,7 @@ def _place(crossings, ways, visible, tagged, new_nodes, inserts, stats, *, max_d
             t = step if near == 0 else 1.0 - step
             foot = seg.interpolate(t, normalized=True)
         lon, lat = to_ll.transform(foot.x, foot.y)
-        new_nodes[next_id] = (lon, lat, tags)
+        new_nodes[next_id] = (lon, lat, tags if new_tags is None else new_tags)
         inserts.setdefault(wid, []).append((k, t, next_id))
         proposed.append(foot)
         next_id -= 1
@@ -652,7 +655,7 @@ def _place(crossings, ways, visible, tagged, new_nodes, inserts, stats, *, max_d
         but = (f"but node {near_no[0][1]}, {near_no[0][0]:.1f} m from the detection, says "
                f"crossing={ways.nodes[near_no[0][1]][3]['crossing']}" if near_no else "")
         way_id = row.get("_crossing_way")
-        control, said_by = None, ""
+        control, said_by, unjoined = None, "", None
         if way_id is not None and not (isinstance(way_id, float) and math.isnan(way_id)):
             said = row.get("osm_crossing")  # (NaN where the GeoPackage has NULL: a string column's missing value)
             said = said.strip().lower() if isinstance(said, str) else ""
@@ -663,15 +666,21 @@ def _place(crossings, ways, visible, tagged, new_nodes, inserts, stats, *, max_d
                 # the way's own statement (node and way agree), not a guess from its neighbours
                 control, said_by = said, f"as crossing way {int(way_id)} says"
             note = f"OSM maps it as crossing way {int(way_id)}: this is its node on the road"
+            # a new node is on no footway: the way crosses the road without a node there, or meets
+            # it at a road junction (no place for a crossing node); the mapper joins the two
+            lone = f"a new node, not on OSM's crossing way {int(way_id)}: join the two"
+            unjoined = f"{but}; {lone}" if but else lone
             but = f"{but}; {note}" if but else note
             stats["crossing_ways"] += 1
         tags = _crossing_tags(row, version, but=but, control=control, said_by=said_by)
-        put(j, foot, tags)
+        new_tags = (None if unjoined is None
+                    else _crossing_tags(row, version, but=unjoined, control=control, said_by=said_by))
+        put(j, foot, tags, new_tags)
         # one painted band over both carriageways of a dual carriageway: a node on each (none where
         # OSM has a crossing node already)
         for j2, foot2 in meets.values():
             if not any(foot2.distance(q) <= path_m for q in proposed) and mapped_at(foot2, path_m) is None:
-                put(j2, foot2, tags)
+                put(j2, foot2, tags, new_tags)
                 stats["carriageways"] += 1
 
 
