@@ -984,5 +984,49 @@ def test_a_crossing_ways_node_that_is_new_says_it_is_not_on_the_way(tmp_path):
     fixme = {int(n.get("id")): _tags(n)["fixme"] for n in ET.parse(out).getroot().iter("node") if n.get("action")}
     assert sorted(fixme) == [-1, 2]
     assert "OSM maps it as crossing way 20: this is its node on the road" in fixme[2]
-    assert "a new node, not on OSM's crossing way 21: join the two" in fixme[-1]
+    assert "this node is not on OSM's crossing way 21: join the two" in fixme[-1]
     assert "this is its node on the road" not in fixme[-1] and len(fixme[-1]) <= 255
+
+
+def test_a_crossing_way_gets_its_own_junction_node_not_another_footways(tmp_path):
+    """A crossing OSM maps only as crossing way 20, which meets the road at node 9; another footway
+    meets the road at node 2, 0.7 m from where the detection's walking line meets the road (node 9
+    1.5 m). The export tagged node 2, the nearer footway junction, and its fixme called it the
+    crossing way's node on the road (Monaco, a detection on each of the 15 crossing ways without a
+    crossing node: 1 such node, 25191478 for way 834313097). The crossing way's own junction is
+    taken; a junction of another footway, where it is the only one, says it is not on the way."""
+    from zebra_gis.export.osm import write_osm_review
+
+    def osm(name: str, crossing_refs: str):
+        path = tmp_path / name
+        path.write_text(stamped(f"""<?xml version='1.0' encoding='UTF-8'?>
+<osm version="0.6" generator="test">
+  <node id="1" version="1" lat="48.8600000" lon="2.3500000"/>
+  <node id="2" version="1" lat="48.8600000" lon="2.3510000"/>
+  <node id="9" version="1" lat="48.8600000" lon="2.3510300"/>
+  <node id="3" version="1" lat="48.8600000" lon="2.3520000"/>
+  <node id="4" version="1" lat="48.8599500" lon="2.3510300"/>
+  <node id="5" version="1" lat="48.8600500" lon="2.3510300"/>
+  <node id="31" version="1" lat="48.8601000" lon="2.3510000"/>
+  <way id="10" version="1"><nd ref="1"/><nd ref="2"/><nd ref="9"/><nd ref="3"/><tag k="highway" v="residential"/></way>
+  <way id="30" version="1"><nd ref="2"/><nd ref="31"/><tag k="highway" v="footway"/></way>
+  <way id="20" version="1">{crossing_refs}<tag k="highway" v="footway"/><tag k="footway" v="crossing"/></way>
+</osm>
+"""))
+        return path
+
+    g = tmp_path / "det.gpkg"
+    gpd.GeoDataFrame({"verified": [True], "osm_status": ["mapped"], "osm_match_id": [20], "osm_match_type": ["way"],
+                      "osm_crossing": [""], "crossing_control": ["uncontrolled"], "crossing_bearing_deg": [0.0],
+                      "score": [0.9]}, geometry=[Point(2.35101, 48.86)], crs=4326).to_file(g, layer="crossings")
+    out = tmp_path / "r.osm"
+    stats = write_osm_review(g, out, osm=osm("joined.osm", '<nd ref="4"/><nd ref="9"/><nd ref="5"/>'))
+    assert (stats["crossing_ways"], stats["nodes_tagged"], stats["nodes_new"]) == (1, 1, 0)
+    fixme = {int(n.get("id")): _tags(n)["fixme"] for n in ET.parse(out).getroot().iter("node") if n.get("action")}
+    assert list(fixme) == [9] and "OSM maps it as crossing way 20: this is its node on the road" in fixme[9]
+    # the crossing way crosses the road without a node: node 2 (another footway's junction) is
+    # tagged, and says the crossing way is not on it
+    stats = write_osm_review(g, out, osm=osm("unjoined.osm", '<nd ref="4"/><nd ref="5"/>'), overwrite=True)
+    fixme = {int(n.get("id")): _tags(n)["fixme"] for n in ET.parse(out).getroot().iter("node") if n.get("action")}
+    assert list(fixme) == [2] and "this node is not on OSM's crossing way 20: join the two" in fixme[2]
+    assert "this is its node on the road" not in fixme[2]

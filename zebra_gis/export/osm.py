@@ -14,8 +14,9 @@ one beside a node mapped ``crossing=no`` names that node in its ``fixme``. Verif
 crossings matched to an OSM crossing node that does not describe its markings get
 ``crossing:markings=zebra`` added; one tagged as unmarked, or with markings of another kind
 (``crossing:markings=lines``, ``dots``...), gets only a ``fixme`` naming the contradiction. A
-crossing OSM maps only as a crossing way gets its node on the road, the way's junction node where
-it has one; a new node there, on no footway, has a ``fixme`` saying to join it to the way. The file carries ``upload="false"``: JOSM asks before uploading it, and a layer it is
+crossing OSM maps only as a crossing way gets its node on the road, the way's own junction node
+where it has one within 3 m; a node not on the way (a new one, or another footway's junction) has a
+``fixme`` saying to join it to the way. The file carries ``upload="false"``: JOSM asks before uploading it, and a layer it is
 merged into asks too. Not ``upload="never"``: JOSM gives the stricter policy of a merged layer to the
 layer it is merged into (``DataSetMerger``), so merging a "never" file onto freshly downloaded data,
 as the review steps say, blocked the upload of that layer for good. A comment at the file's top says
@@ -110,6 +111,9 @@ class OsmWays:
     name: str = ""
     #: Road nodes a footway, path or cycleway also uses.
     path_nodes: set[int] = field(default_factory=set)
+    #: Node ids of each crossing way (``footway|cycleway|path=crossing``) of the file: where one
+    #: meets a road is its crossing's node.
+    crossing_ways: dict[int, list[int]] = field(default_factory=dict)
     #: Road ways in a tunnel or covered (:func:`zebra_gis.osm.hidden_way`): not seen from above, never given a crossing.
     hidden: set[int] = field(default_factory=set)
     #: The newest object timestamp of the file (ISO date), "" when it has none.
@@ -153,7 +157,8 @@ def read_road_ways(path: str | os.PathLike[str], *, progress: ProgressCallback |
     OsmWays
         The complete :data:`ROAD_CLASSES` ways (``area=yes`` left out), their nodes and the file's
         ``highway=crossing`` nodes, with the road nodes a :data:`PATH_CLASSES` way also uses
-        (``path_nodes``), the tunnel / covered ways (``hidden``) and the newest timestamp.
+        (``path_nodes``), the node ids of its crossing ways (``crossing_ways``), the tunnel /
+        covered ways (``hidden``) and the newest timestamp.
 
     Raises
     ------
@@ -200,6 +205,8 @@ def read_road_ways(path: str | os.PathLike[str], *, progress: ProgressCallback |
                     out.ways[obj.id] = ([n.ref for n in obj.nodes], tags, version(obj))
                 elif tags.get("highway") in PATH_CLASSES:
                     path_refs.update(n.ref for n in obj.nodes)
+                    if "crossing" in (tags.get("footway"), tags.get("cycleway"), tags.get("path")):
+                        out.crossing_ways[obj.id] = [n.ref for n in obj.nodes]
     except Cancelled:
         raise  # (a RuntimeError too: not "cannot read" the file)
     except (RuntimeError, OSError, ValueError) as exc:
@@ -567,14 +574,18 @@ def _place(crossings, ways, visible, tagged, new_nodes, inserts, stats, *, max_d
 
     next_id = -1
 
-    def put(j: int, foot: Point, tags: dict[str, str], new_tags: dict[str, str] | None = None) -> None:
-        """Put a crossing whose walking line meets road segment ``j`` at ``foot`` on that way
-        (``new_tags`` instead of ``tags`` where it is a new node, joined to no footway)."""
+    def put(j: int, foot: Point, tags: dict[str, str], new_tags: dict[str, str] | None = None,
+            own: frozenset[int] | None = None) -> None:
+        """Put a crossing whose walking line meets road segment ``j`` at ``foot`` on that way;
+        with ``own`` (the node ids of the crossing way OSM maps it as) on that way's node where it
+        meets the road within ``path_m``, and ``new_tags`` instead of ``tags`` on a node not on it."""
         nonlocal next_id
         seg, wid, k = segs[j], seg_way[j], seg_idx[j]
         refs = ways.ways[wid][0]
         on_path = sorted((foot.distance(Point(node_xy[n])), n) for n in set(refs)
                          if n in ways.path_nodes and taggable(n))
+        if own:  # the crossing way's own junction first (another footway's may be nearer)
+            on_path.sort(key=lambda e: (e[1] not in own or e[0] > path_m, e[0], e[1]))
         ends = (refs[k], refs[k + 1])
         d_end = [foot.distance(Point(node_xy[e])) for e in ends]
         near = int(np.argmin(d_end))
@@ -587,7 +598,8 @@ def _place(crossings, ways, visible, tagged, new_nodes, inserts, stats, *, max_d
         if nid is not None:
             # the node's own tags win: an existing crossing=* or kerb=* stays as it is (a fixme of its
             # own is kept beside ours)
-            tagged[nid] = with_own_fixme(ways.nodes[nid][3], tags)
+            off_way = new_tags is not None and own is not None and nid not in own
+            tagged[nid] = with_own_fixme(ways.nodes[nid][3], new_tags if off_way and new_tags is not None else tags)
             proposed.append(Point(node_xy[nid]))
             stats["nodes_tagged"] += 1
             return
@@ -655,7 +667,7 @@ def _place(crossings, ways, visible, tagged, new_nodes, inserts, stats, *, max_d
         but = (f"but node {near_no[0][1]}, {near_no[0][0]:.1f} m from the detection, says "
                f"crossing={ways.nodes[near_no[0][1]][3]['crossing']}" if near_no else "")
         way_id = row.get("_crossing_way")
-        control, said_by, unjoined = None, "", None
+        control, said_by, unjoined, own = None, "", None, None
         if way_id is not None and not (isinstance(way_id, float) and math.isnan(way_id)):
             said = row.get("osm_crossing")  # (NaN where the GeoPackage has NULL: a string column's missing value)
             said = said.strip().lower() if isinstance(said, str) else ""
@@ -668,19 +680,20 @@ def _place(crossings, ways, visible, tagged, new_nodes, inserts, stats, *, max_d
             note = f"OSM maps it as crossing way {int(way_id)}: this is its node on the road"
             # a new node is on no footway: the way crosses the road without a node there, or meets
             # it at a road junction (no place for a crossing node); the mapper joins the two
-            lone = f"a new node, not on OSM's crossing way {int(way_id)}: join the two"
+            lone = f"this node is not on OSM's crossing way {int(way_id)}: join the two"
+            own = frozenset(ways.crossing_ways[int(way_id)]) if int(way_id) in ways.crossing_ways else None
             unjoined = f"{but}; {lone}" if but else lone
             but = f"{but}; {note}" if but else note
             stats["crossing_ways"] += 1
         tags = _crossing_tags(row, version, but=but, control=control, said_by=said_by)
         new_tags = (None if unjoined is None
                     else _crossing_tags(row, version, but=unjoined, control=control, said_by=said_by))
-        put(j, foot, tags, new_tags)
+        put(j, foot, tags, new_tags, own)
         # one painted band over both carriageways of a dual carriageway: a node on each (none where
         # OSM has a crossing node already)
         for j2, foot2 in meets.values():
             if not any(foot2.distance(q) <= path_m for q in proposed) and mapped_at(foot2, path_m) is None:
-                put(j2, foot2, tags, new_tags)
+                put(j2, foot2, tags, new_tags, own)
                 stats["carriageways"] += 1
 
 
