@@ -1030,3 +1030,42 @@ def test_a_crossing_way_gets_its_own_junction_node_not_another_footways(tmp_path
     fixme = {int(n.get("id")): _tags(n)["fixme"] for n in ET.parse(out).getroot().iter("node") if n.get("action")}
     assert list(fixme) == [2] and "this node is not on OSM's crossing way 20: join the two" in fixme[2]
     assert "this is its node on the road" not in fixme[2]
+
+
+def test_one_band_over_both_carriageways_marks_the_crossing_node_on_each(tmp_path):
+    """A crossing way over a dual carriageway with a crossing node on each (nodes 2 and 12, 10 m
+    apart), seen as one band painted over both (12 m long), matched to node 2: node 12, under the
+    same paint, got no crossing:markings (Monaco, a detection between the two nodes of each of the
+    18 crossing ways whose nodes a 12 m band covers: 0 of 18 had both nodes marked, now 17). A
+    shorter band (8 m) does not reach node 12 and leaves it alone, nor does one ending 1 m short."""
+    path = tmp_path / "dual.osm"
+    path.write_text(stamped("""<?xml version='1.0' encoding='UTF-8'?>
+<osm version="0.6" generator="test">
+  <node id="1" version="1" lat="48.8600000" lon="2.3500000"/>
+  <node id="2" version="1" lat="48.8600000" lon="2.3510000"><tag k="highway" v="crossing"/></node>
+  <node id="3" version="1" lat="48.8600000" lon="2.3520000"/>
+  <node id="11" version="1" lat="48.8600900" lon="2.3520000"/>
+  <node id="12" version="1" lat="48.8600900" lon="2.3510000"><tag k="highway" v="crossing"/></node>
+  <node id="13" version="1" lat="48.8600900" lon="2.3500000"/>
+  <way id="10" version="1"><nd ref="1"/><nd ref="2"/><nd ref="3"/><tag k="highway" v="primary"/><tag k="oneway" v="yes"/></way>
+  <way id="14" version="1"><nd ref="11"/><nd ref="12"/><nd ref="13"/><tag k="highway" v="primary"/><tag k="oneway" v="yes"/></way>
+  <node id="4" version="1" lat="48.8599500" lon="2.3510000"/>
+  <node id="5" version="1" lat="48.8601400" lon="2.3510000"/>
+  <way id="20" version="1"><nd ref="4"/><nd ref="2"/><nd ref="12"/><nd ref="5"/><tag k="highway" v="footway"/>
+    <tag k="footway" v="crossing"/></way>
+</osm>
+"""))
+    ways = read_road_ways(path)
+
+    def marked(length_m: float) -> tuple[list[int], dict[str, int]]:
+        mapped = gpd.GeoDataFrame({"crossing_id": [3], "osm_match_id": [2], "osm_match_type": ["node"], "score": [0.95],
+                                   "crossing_bearing_deg": [0.0], "crossing_length_m": [length_m]},
+                                  geometry=[Point(2.351, 48.86004)], crs=4326)
+        xml, stats = osm_review_xml(mapped.iloc[:0], ways, mapped=mapped)
+        nodes = sorted(int(n.get("id")) for n in ET.fromstring(xml).iter("node")
+                       if n.get("action") == "modify" and _tags(n).get("crossing:markings") == "zebra")
+        return nodes, stats
+
+    nodes, stats = marked(12.0)
+    assert nodes == [2, 12] and (stats["nodes_marked"], stats["carriageways"]) == (2, 1)
+    assert marked(8.0)[0] == [2] and marked(9.0)[0] == [2]  # node 12 5.6 m off: beyond a 4.5 m half

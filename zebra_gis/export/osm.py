@@ -7,7 +7,8 @@ way within 0.3 m that is nothing else (no other highway, barrier, railway; not m
 ``crossing=no``), else a new node (negative id) inserted into the way, which is written
 with ``action="modify"`` and all of its nodes (JOSM needs a modified way complete). A crossing
 whose painted band spans the centre lines of two ways (both carriageways of a dual carriageway)
-gets a node on each, where its walking line meets them. None goes on a motorway
+gets a node on each, where its walking line meets them (a matched one, the crossing node of the
+other carriageway its band covers gets the matched node's tags too). None goes on a motorway
 (:data:`NO_PEDESTRIAN_CLASSES`), none is proposed where the OSM file given (a fresher extract
 than the run's, say) has a crossing node within 5 m (that node is treated as a matched one), and
 one beside a node mapped ``crossing=no`` names that node in its ``fixme``. Verified
@@ -435,7 +436,8 @@ def osm_review_xml(
         ``nodes_marked`` (mapped crossings given ``crossing:markings``), ``nodes_flagged``
         (mapped crossings tagged unmarked, given a ``fixme``), ``duplicates``, ``skipped_far``,
         ``ways_modified``, ``carriageways`` (second nodes of crossings painted over both
-        carriageways of a dual carriageway: one on each way, counted in the nodes too),
+        carriageways of a dual carriageway: one on each way, counted in the nodes too; of a matched
+        one, the other crossing node its band covers, within 1.5 m beside it, marked),
         ``skipped_mapped`` (a crossing node of ``ways`` within ``mapped_m``), ``skipped_motorway``,
         ``mapped_far`` (matched crossings farther than ``mapped_m`` from their OSM node, left
         alone: a match by bearing reaches the conflation's ``far_m``), ``crossing_ways``
@@ -460,6 +462,7 @@ def osm_review_xml(
              "skipped_mapped": 0, "skipped_motorway": 0, "mapped_far": 0, "crossing_ways": 0,
              "crossing_ways_unmarked": 0}
     tagged: dict[int, dict[str, str]] = {}
+    crossing_ll = _crossing_nodes_ll(ways)
     if mapped is not None and len(mapped):
         if mapped.crs is None:
             raise CRSError("the mapped crossings have no CRS; set it (GeoDataFrame.set_crs) before exporting")
@@ -480,6 +483,8 @@ def osm_review_xml(
         if not is_crossing_node(node_tags):  # an id shared with a crossing way (an old GeoPackage)
             continue
         _mark_node(tagged, stats, int(nid), node_tags, row, __version__)
+        if g is not None and not g.is_empty:
+            _mark_band_nodes(tagged, stats, ways, crossing_ll, int(nid), row, g.centroid, __version__)
     new_nodes: dict[int, tuple[float, float, dict[str, str]]] = {}
     inserts: dict[int, list[tuple[int, float, int]]] = {}
     if len(crossings):
@@ -490,7 +495,7 @@ def osm_review_xml(
             raise EmptyAreaError("the OSM file has no complete road ways (outside tunnels) to insert crossings into")
         _place(crossings, ways, visible, tagged, new_nodes, inserts, stats,
                max_dist_m=max_dist_m, snap_m=snap_m, path_m=path_m, mapped_m=mapped_m, mark_mapped=mark_mapped,
-               version=__version__, progress=progress)
+               version=__version__, crossing_ll=crossing_ll, progress=progress)
     else:
         # nothing to place: the stage is still reported (done at once), so that a bar giving each
         # stage its share reaches "writing the review file" in its own share (the QGIS bar took
@@ -534,7 +539,7 @@ _PLACING = "placing the crossings on the roads"
 
 
 def _place(crossings, ways, visible, tagged, new_nodes, inserts, stats, *, max_dist_m, snap_m, path_m,
-           mapped_m, mark_mapped, version, progress: ProgressCallback | None = None) -> None:
+           mapped_m, mark_mapped, version, crossing_ll, progress: ProgressCallback | None = None) -> None:
     """Put each crossing on a node of its road way (see :func:`osm_review_xml`), in place."""
     from zebra_gis.geo import utm_crs_for
 
@@ -623,11 +628,12 @@ def _place(crossings, ways, visible, tagged, new_nodes, inserts, stats, *, max_d
             return None
         return min((known[k] for k in hits), key=lambda n: (q.distance(Point(node_xy[n])), n))
 
-    def as_mapped(row, nid: int) -> None:
+    def as_mapped(row, nid: int, at: Point) -> None:
         """``row`` is OSM's crossing node ``nid``: handled as a matched one, nothing proposed."""
         stats["skipped_mapped"] += 1
         if mark_mapped:
             _mark_node(tagged, stats, nid, ways.nodes[nid][3], row, version)
+            _mark_band_nodes(tagged, stats, ways, crossing_ll, nid, row, at, version)
         proposed.append(Point(node_xy[nid]))
 
     rows = zip(crossings.iterrows(), pts_ll, strict=True)
@@ -645,7 +651,7 @@ def _place(crossings, ways, visible, tagged, new_nodes, inserts, stats, *, max_d
         nid = mapped_at(p, mapped_m)
         if nid is not None:
             # the OSM file given maps it (mapped since the run): its node is handled as a matched one
-            as_mapped(row, nid)
+            as_mapped(row, nid, p_ll)
             continue
         # where the walking line meets each way it crosses (nearest first); the nearest way's node
         # goes there too when the line meets it, else at the foot of the perpendicular
@@ -660,7 +666,7 @@ def _place(crossings, ways, visible, tagged, new_nodes, inserts, stats, *, max_d
             # OSM has a crossing node where this one would go (a detection more than mapped_m from it:
             # the far half of a wide crossing, matched to the crossing way through that node while
             # the near half took the node): not a second crossing node beside it
-            as_mapped(row, nid)
+            as_mapped(row, nid, p_ll)
             continue
         near_no = sorted((foot.distance(Point(node_xy[refused[k]])), refused[k])
                          for k in refused_tree.query(foot, predicate="dwithin", distance=path_m))
@@ -695,6 +701,57 @@ def _place(crossings, ways, visible, tagged, new_nodes, inserts, stats, *, max_d
             if not any(foot2.distance(q) <= path_m for q in proposed) and mapped_at(foot2, path_m) is None:
                 put(j2, foot2, tags, new_tags, own)
                 stats["carriageways"] += 1
+
+
+#: A crossing node of the OSM file this close (m) beside a matched crossing's painted band (not
+#: beyond its ends), other than the node it was matched to, is under the same paint (the other
+#: carriageway's node of a crossing way).
+_BAND_NODE_M = 1.5
+
+
+def _crossing_nodes_ll(ways: OsmWays) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Ids, longitudes and latitudes of the crossing nodes of ``ways`` (:func:`is_crossing_node`)."""
+    ids = [n for n, v in ways.nodes.items() if is_crossing_node(v[3])]
+    ll = np.array([ways.nodes[n][:2] for n in ids], dtype=float).reshape(-1, 2)
+    return np.array(ids, dtype=np.int64), ll[:, 0], ll[:, 1]
+
+
+def _mark_band_nodes(tagged: dict[int, dict[str, str]], stats: dict[str, int], ways: OsmWays,
+                     crossing_ll: tuple[np.ndarray, np.ndarray, np.ndarray], nid: int, row, at: Point,
+                     version: str) -> None:
+    """Give the other crossing nodes of ``ways`` (``crossing_ll``: :func:`_crossing_nodes_ll`) under
+    the painted band of ``row`` (at ``at``, lon/lat, matched to node ``nid``; within
+    :data:`_BAND_NODE_M` beside its walking line over ``crossing_length_m``) what a matched node gets
+    (:func:`_mark_node`; counted in ``carriageways`` too): one band painted over both carriageways
+    of a dual carriageway, mapped as a crossing node on each (the other was left unmarked)."""
+    from zebra_gis.geo import utm_crs_for
+
+    try:
+        half = float(row.get("crossing_length_m")) / 2 + _BAND_NODE_M
+    except (TypeError, ValueError):
+        return
+    ids, lon, lat = crossing_ll
+    if not math.isfinite(half) or not len(ids):
+        return
+    lat_m = 111_320.0
+    lon_m = lat_m * max(math.cos(math.radians(at.y)), 0.01)
+    box = (np.abs(lat - at.y) * lat_m <= half) & (np.abs(lon - at.x) * lon_m <= half)
+    near = [n for n in ids[box].tolist() if n != nid and n not in tagged]
+    if not near:
+        return
+    c = at
+    crs = utm_crs_for(c.x, c.y)
+    to_xy = pyproj.Transformer.from_crs(4326, crs, always_xy=True)
+    band = _walking_band(Point(to_xy.transform(c.x, c.y)), row, crs)
+    if band is None:
+        return
+    for n in sorted(near):
+        q = Point(to_xy.transform(*ways.nodes[n][:2]))
+        # beside the band, not beyond its ends: the paint does not reach a node past them
+        if band.distance(q) <= _BAND_NODE_M and 0.0 < band.project(q) < band.length:
+            before = stats["nodes_marked"] + stats["nodes_flagged"]
+            _mark_node(tagged, stats, n, ways.nodes[n][3], row, version)
+            stats["carriageways"] += stats["nodes_marked"] + stats["nodes_flagged"] - before
 
 
 def _walking_band(p: Point, row, crs) -> LineString | None:
