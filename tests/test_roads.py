@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import bz2
+import itertools
 import json
 import math
 import xml.etree.ElementTree as ET
@@ -547,3 +548,57 @@ def test_width_lanes_total_up_to_60_m_is_kept():
     assert R.parse_width_lanes("12|12|12") == pytest.approx(36.0)
     assert R.parse_width_lanes("20|20|20") == pytest.approx(60.0)
     assert R.parse_width_lanes("20|20|20.5") is None
+
+
+def test_segments_of_several_ways_say_which_part_is_which_way(paris):
+    """A segment may join ways of different names (a name change ends no segment): its ``name`` is
+    one of theirs, its ``osmid`` the first way id. ``osm_way_pieces`` says which vertices are which
+    way, and :func:`ways_at` gives each point its own way: the sample's OSM crossing nodes on its
+    one such segment (Rue des Vertus + Rue au Maire + Rue Volta) get the way that holds them, 5 of
+    5, where the segment's ``osmid`` is that way for 1 and its ``name`` that way's name for 2."""
+    import geopandas as gpd
+    import osmnx as ox
+
+    from zebra_gis.osm import read_osm
+
+    rd = paris.roads
+    for pieces, g, ids in zip(rd.osm_way_pieces, rd.geometry, rd.osm_way_ids, strict=True):  # contiguous, end to end
+        assert pieces[0][1] == 0 and pieces[-1][2] == len(g.coords) - 1 and {p[0] for p in pieces} == set(ids)
+        assert all(a[2] == b[1] for a, b in itertools.pairwise(pieces))
+    multi = rd[rd.osm_way_ids.map(len) > 1]
+    assert len(multi) == 1 and multi.name.iloc[0] == "Rue Volta" and multi.osmid.iloc[0] == 4574306
+    assert multi.osm_way_pieces.iloc[0] == [[26443111, 0, 4, "Rue des Vertus"], [4574306, 4, 11, "Rue au Maire"],
+                                            [26443114, 11, 16, "Rue Volta"]]
+    e = int(multi.edge_id.iloc[0])
+    data = read_osm(PARIS)
+    holds: dict[int, set[int]] = {}
+    for wid, (nodes, _) in data.ways.items():
+        for n in nodes:
+            holds.setdefault(n, set()).add(data.split_from.get(wid, wid))
+    cr = paris.osm_crossings[paris.osm_crossings.osm_type == "node"]
+    _, j = rd.sindex.nearest(cr.geometry.values, return_all=False)
+    on = cr[(rd.edge_id.to_numpy()[j] == e) & [bool(holds.get(int(i), set()) & set(multi.osm_way_ids.iloc[0]))
+                                               for i in cr.osm_id]]
+    assert len(on) == 5
+    truth = [holds[int(i)] for i in on.osm_id]
+    names = {w: data.ways[w][1].get("name") for w in multi.osm_way_ids.iloc[0]}
+    way, name = R.ways_at(rd, np.full(len(on), e), on.geometry)
+    assert [w in t for w, t in zip(way, truth, strict=True)] == [True] * 5
+    assert [nm == names[w] for w, nm in zip(way, name, strict=True)] == [True] * 5
+    assert sum(4574306 in t for t in truth) == 1 and sum("Rue Volta" in {names[w] for w in t} for t in truth) == 2
+    # as a GeoPackage gives the lists (JSON text), in another CRS: the same
+    as_text = rd.assign(osm_way_pieces=rd.osm_way_pieces.map(json.dumps), osm_way_ids=rd.osm_way_ids.map(json.dumps))
+    way2, name2 = R.ways_at(as_text, np.full(len(on), e), on.geometry.to_crs(4326))
+    assert way2.tolist() == way.tolist() and name2.tolist() == name.tolist()
+    # no segment: -1 and no name
+    w3, n3 = R.ways_at(rd, np.array([-1]), gpd.GeoSeries(on.geometry.iloc[:1].values, crs=rd.crs))
+    assert w3.tolist() == [-1] and n3.tolist() == [""]
+    # a graph simplified by osmnx itself records no pieces: the way of a point on a segment of
+    # several ways is not known (-1, no name), not the first way's
+    G0 = data.graph(network="drive", simplify=False, retain_all=True)
+    plain = R.roads_from_graph(ox.simplify_graph(G0, remove_rings=False, edge_attrs_differ=["highway", "lanes"]))
+    several = plain.osm_way_ids.map(len) > 1
+    assert several.any() and (plain.osm_way_pieces[several].map(len) == 0).all()
+    p = plain[several & plain.osm_way_ids.map(lambda ids: 4574306 in ids)]
+    w4, n4 = R.ways_at(p, p.edge_id.to_numpy(), p.geometry.interpolate(0.5, normalized=True))
+    assert w4.tolist() == [-1] and n4.tolist() == [""]

@@ -1376,7 +1376,8 @@ def _network_query(network_type: str) -> dict[str, Any]:
 def simplify_streets(G: nx.MultiDiGraph) -> nx.MultiDiGraph:
     """osmnx's topological simplification as zebra_gis makes it: rings kept (a roundabout alone,
     its arms clipped off, is a street; osmnx drops such rings) and segments ended where a way's
-    :data:`SEGMENT_TAGS` change (each segment has its own ways' width).
+    :data:`SEGMENT_TAGS` change (each segment has its own ways' width). A name change ends no
+    segment: a segment of several ways gets :data:`WAY_PIECES_ATTR`, which part of it is which way.
 
     Parameters
     ----------
@@ -1390,7 +1391,35 @@ def simplify_streets(G: nx.MultiDiGraph) -> nx.MultiDiGraph:
     """
     import osmnx as ox
 
-    return ox.simplify_graph(G, remove_rings=False, edge_attrs_differ=list(SEGMENT_TAGS))
+    Gs = ox.simplify_graph(G, remove_rings=False, edge_attrs_differ=list(SEGMENT_TAGS), track_merged=True)
+    for _, _, d in Gs.edges(data=True):
+        merged = d.pop("merged_edges", None)
+        if merged and isinstance(d.get("osmid"), list):  # a segment of several ways: where each lies
+            d[WAY_PIECES_ATTR] = _way_pieces(G, merged)
+    return Gs
+
+
+#: Edge attribute :func:`simplify_streets` gives a segment merged from several OSM ways: the ways'
+#: pieces in the order of its geometry, each ``[way_id, first_vertex, last_vertex, name]`` (vertex
+#: indices of the segment's LineString; ``name`` None when the way has none). osmnx keeps only the
+#: set of the merged ways' ids and names, which does not say which part of the segment is which.
+WAY_PIECES_ATTR = "zebra_gis_way_pieces"
+
+
+def _way_pieces(G: nx.MultiDiGraph, merged: list[tuple[Any, Any]]) -> list[list[Any]]:
+    pieces: list[list[Any]] = []
+    for i, (a, b) in enumerate(merged):
+        # the edge osmnx took for this step (the first of parallel ones)
+        e = next(iter(G.get_edge_data(a, b).values()))
+        way, name = e.get("osmid"), e.get("name")
+        way = int(way[0] if isinstance(way, list) else way)
+        name = name[0] if isinstance(name, list) else name
+        name = None if name is None or (isinstance(name, float) and name != name) else str(name)
+        if pieces and pieces[-1][0] == way:
+            pieces[-1][2] = i + 1
+        else:
+            pieces.append([way, i, i + 1, name])
+    return pieces
 
 
 def graph_from_bbox(

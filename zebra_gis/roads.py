@@ -47,6 +47,7 @@ __all__ = [
     "normalise_crossing",
     "geodesic_bearings",
     "roads_from_graph",
+    "ways_at",
     "intersections_from_graph",
     "crossings_from_osm",
     "crossings_from_file",
@@ -544,6 +545,9 @@ def roads_from_graph(G: nx.MultiDiGraph, *, tram_lines: gpd.GeoSeries | gpd.GeoD
         Columns ``edge_id``, ``u``, ``v``, ``osmid`` (first OSM way id), ``osm_way_ids`` (list),
         ``highway``, ``name``, ``lanes`` (float/NaN), ``oneway`` (bool), ``bearing_deg``
         ([0, 180) geographic, end to end), ``length_m``, ``width_m``, ``width_source``, ``tram``,
+        ``osm_way_pieces`` (list of ``[way_id, first_vertex, last_vertex, name]``: which part of
+        the geometry, by vertex index, is which OSM way; empty for a segment of several ways whose
+        graph was not simplified by :func:`zebra_gis.osm.simplify_streets`, which records them),
         geometry (LineString).
     """
     import osmnx as ox
@@ -552,7 +556,7 @@ def roads_from_graph(G: nx.MultiDiGraph, *, tram_lines: gpd.GeoSeries | gpd.GeoD
     crs = _graph_crs(G)
     cols = [
         "edge_id", "u", "v", "osmid", "osm_way_ids", "highway", "name", "lanes", "oneway",
-        "bearing_deg", "length_m", "width_m", "width_source", "tram",
+        "bearing_deg", "length_m", "width_m", "width_source", "tram", "osm_way_pieces",
     ]
     if G.number_of_edges() == 0:
         return gpd.GeoDataFrame({c: [] for c in cols}, geometry=[], crs=crs)
@@ -565,7 +569,7 @@ def roads_from_graph(G: nx.MultiDiGraph, *, tram_lines: gpd.GeoSeries | gpd.GeoD
         # a segment merged from several ways holds lists, which osmnx builds from sets: their order
         # follows Python's string hashing and changed from run to run (a width of 6.5 or 6.0 m)
         vals = list(edges[name]) if name in edges.columns else [None] * n
-        return [sorted(v, key=str) if isinstance(v, list) and name != "osmid" else v for v in vals]
+        return [sorted(v, key=str) if isinstance(v, list) and name not in ("osmid", osm.WAY_PIECES_ATTR) else v for v in vals]
 
     # of a merged segment's classes the widest (unclassified + residential: unclassified)
     highway = [max(h, key=lambda c: (DEFAULT_WIDTHS_M.get(str(c), 0.0), str(c))) if isinstance(h, list) and h
@@ -582,6 +586,23 @@ def roads_from_graph(G: nx.MultiDiGraph, *, tram_lines: gpd.GeoSeries | gpd.GeoD
         ids = [int(x) for x in (o if isinstance(o, list | tuple) else [o]) if not _is_missing(x)]
         ids = list(dict.fromkeys(int(split_from.get(x, x)) for x in ids))  # pieces of split ways -> original id
         osm_ids.append(ids)
+    names = [_str_or_none(x) for x in col("name")]
+    geoms = np.asarray(edges.geometry.values, dtype=object)
+    pieces: list[list[list[Any]]] = []
+    for ids, name, tracked, g in zip(osm_ids, names, col(osm.WAY_PIECES_ATTR), geoms, strict=True):
+        if isinstance(tracked, list):  # [way_id, first_vertex, last_vertex, name] in geometry order
+            merged: list[list[Any]] = []
+            for w, a, b, nm in tracked:
+                w = int(split_from.get(w, w))  # pieces of a split way: the original way, one piece
+                if merged and merged[-1][0] == w:
+                    merged[-1][2] = int(b)
+                else:
+                    merged.append([w, int(a), int(b), nm])
+            pieces.append(merged)
+        elif len(ids) == 1:
+            pieces.append([[ids[0], 0, len(g.coords) - 1, name]])
+        else:  # several ways, simplified elsewhere: which part is which is not known
+            pieces.append([])
     lanes = [parse_lanes(x) for x in col("lanes")]
     u = edges["from"] if "from" in edges.columns else edges["u"]
     v = edges["to"] if "to" in edges.columns else edges["v"]
@@ -590,7 +611,6 @@ def roads_from_graph(G: nx.MultiDiGraph, *, tram_lines: gpd.GeoSeries | gpd.GeoD
         or any("tram" in str(e) for e in (er if isinstance(er, list) else [er]) if not _is_missing(e))
         for rw, er in zip(col("railway"), col("embedded_rails"), strict=True)
     ]
-    geoms = np.asarray(edges.geometry.values, dtype=object)
     length = _geodesic_lengths(geoms, crs)
     roads = gpd.GeoDataFrame(
         {
@@ -600,7 +620,7 @@ def roads_from_graph(G: nx.MultiDiGraph, *, tram_lines: gpd.GeoSeries | gpd.GeoD
             "osmid": np.array([ids[0] if ids else -1 for ids in osm_ids], dtype="int64"),
             "osm_way_ids": osm_ids,
             "highway": highway,
-            "name": [_str_or_none(x) for x in col("name")],
+            "name": names,
             "lanes": np.array([np.nan if x is None else x for x in lanes], dtype="float64"),
             "oneway": [_to_bool(x) for x in col("oneway")],
             "bearing_deg": _line_bearings(geoms, crs),
@@ -608,6 +628,7 @@ def roads_from_graph(G: nx.MultiDiGraph, *, tram_lines: gpd.GeoSeries | gpd.GeoD
             "width_m": np.asarray(widths, dtype="float64"),
             "width_source": sources,
             "tram": tram_tag,
+            "osm_way_pieces": pieces,
         },
         geometry=list(geoms),
         crs=crs,
@@ -615,6 +636,69 @@ def roads_from_graph(G: nx.MultiDiGraph, *, tram_lines: gpd.GeoSeries | gpd.GeoD
     if tram_lines is not None and len(tram_lines):
         roads["tram"] = roads["tram"].to_numpy() | _near_tram(roads, tram_lines)
     return roads
+
+
+def ways_at(roads: gpd.GeoDataFrame, edge_ids: Sequence[int] | np.ndarray,
+            points: gpd.GeoSeries) -> tuple[np.ndarray, np.ndarray]:
+    """The OSM way each point lies on, of the road segment given for it, and that way's name.
+
+    A segment (a row of :func:`roads_from_graph`) may join several OSM ways, with different names:
+    its ``name`` is one of theirs, its ``osmid`` the first. The way of a point is the one of the
+    segment's ``osm_way_pieces`` with the nearest part of the segment's line.
+
+    Parameters
+    ----------
+    roads : geopandas.GeoDataFrame
+        The roads layer (``edge_id``, ``osm_way_pieces``, ``osm_way_ids``, ``name``; a GeoPackage's
+        JSON text of the lists is read too).
+    edge_ids : array-like of int
+        The ``edge_id`` of each point's segment (``-1``: none).
+    points : geopandas.GeoSeries
+        The points (reprojected to the roads' CRS when in another).
+
+    Returns
+    -------
+    osm_way_id : numpy.ndarray of int64
+        The way's id; ``-1`` without a segment, and on a segment of several ways that does not say
+        which part is which (an empty ``osm_way_pieces``).
+    name : numpy.ndarray of object
+        The way's ``name``; ``""`` when it has none or the way is not known.
+    """
+    n = len(points)
+    way_ids = np.full(n, -1, dtype=np.int64)
+    names = np.full(n, "", dtype=object)
+    if n == 0 or len(roads) == 0:
+        return way_ids, names
+    if points.crs is not None and roads.crs is not None and points.crs != roads.crs:
+        points = points.to_crs(roads.crs)
+    pos = {int(e): i for i, e in enumerate(roads["edge_id"] if "edge_id" in roads else range(len(roads)))}
+
+    def listed(column: str, i: int) -> list[Any]:
+        v = roads[column].iloc[i] if column in roads else None
+        if isinstance(v, str):
+            v = json.loads(v)
+        return list(v) if isinstance(v, list | tuple | np.ndarray) else []
+
+    for k, (e, p) in enumerate(zip(np.asarray(edge_ids), points.values, strict=True)):
+        i = pos.get(int(e))
+        if i is None or p is None or p.is_empty:
+            continue
+        pieces = listed("osm_way_pieces", i)
+        if not pieces:
+            ids = listed("osm_way_ids", i)
+            if len(ids) != 1:
+                continue
+            way, name = ids[0], roads["name"].iloc[i] if "name" in roads else None
+        elif len(pieces) == 1:
+            way, name = pieces[0][0], pieces[0][3]
+        else:
+            xy = np.asarray(roads.geometry.iloc[i].coords)[:, :2]
+            steps = shapely.linestrings(np.stack([xy[:-1], xy[1:]], axis=1))
+            s_ = int(np.argmin(shapely.distance(steps, p)))  # step s_ joins vertices s_ and s_ + 1
+            way, name = next(((pc[0], pc[3]) for pc in pieces if pc[1] <= s_ < pc[2]), (-1, None))
+        way_ids[k] = int(way)
+        names[k] = "" if _is_missing(name) else str(name)
+    return way_ids, names
 
 
 def _near_tram(roads: gpd.GeoDataFrame, tram_lines: gpd.GeoSeries | gpd.GeoDataFrame) -> np.ndarray:
