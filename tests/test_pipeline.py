@@ -242,6 +242,48 @@ def test_crossings_join_the_road_edge_they_lie_on(result, tmp_path):
     assert pyogrio.read_dataframe(out, layer="crossing_footprints").road_edge_id.tolist() == c.road_edge_id.tolist()
 
 
+#: the part of the sample around segment 146 of the whole sample's road model (the demo's), one
+#: segment of three OSM ways: Rue des Vertus, Rue au Maire, Rue Volta
+RUE_AU_MAIRE_BBOX = (2.3564, 48.8642, 2.3574, 48.8654)
+
+
+def test_crossings_name_the_osm_way_they_lie_on_not_their_segments_first(tmp_path):
+    """A segment joining Rue des Vertus, Rue au Maire (way 4574306) and Rue Volta (26443114) has
+    ``name`` "Rue Volta" and ``osmid`` Rue au Maire's (the demo's segment 146 and crossing 32):
+    the crossing on Rue au Maire was announced as Rue Volta, those on Rue Volta by Rue au Maire's
+    way. Each carries its own way and name, its link and footprint too, also in the GeoPackage,
+    with ``road_edge_id`` still the segment."""
+    res = detect_crossings(osm=OSM, imagery=ORTHO, mode="corridors", bbox=RUE_AU_MAIRE_BBOX, crs=None)
+    roads = res.layers["roads"].set_index("edge_id")
+    seg = roads[roads.osm_way_ids.map(lambda ids: 4574306 in ids)]
+    assert len(seg) == 1
+    e = seg.index[0]
+    assert seg.name.iloc[0] == "Rue Volta" and seg.osmid.iloc[0] == 4574306
+    assert seg.osm_way_pieces.iloc[0] == [[26443111, 0, 4, "Rue des Vertus"], [4574306, 4, 11, "Rue au Maire"],
+                                          [26443114, 11, 16, "Rue Volta"]]
+    c = res.layers["crossings"].set_index("crossing_id")
+    on = c[c.road_edge_id == e]
+    assert len(on) == 3 and on.verified.all()
+    # the crossing on Rue au Maire lies on its way (0.0 m) and 6-9 m off Rue Volta's
+    assert sorted(on.road_name) == ["Rue Volta", "Rue Volta", "Rue au Maire"]
+    assert sorted(on.osm_way_id) == [4574306, 26443114, 26443114]
+    assert (on.road_name == "Rue au Maire").equals(on.osm_way_id == 4574306)
+    maire = int(on.index[on.osm_way_id == 4574306][0])
+    # elsewhere (segments of one way) the way and name are the segment's
+    rest = c[c.road_edge_id != e]
+    assert len(rest) == 6
+    assert (rest.osm_way_id.to_numpy() == roads.osmid.loc[rest.road_edge_id].to_numpy()).all()
+    assert (rest.road_name.to_numpy() == roads.name.loc[rest.road_edge_id].fillna("").to_numpy()).all()
+    links = res.layers["crossing_links"].set_index("crossing_id")
+    assert links.loc[maire, "osm_way_id"] == 4574306 and links.loc[maire, "road_name"] == "Rue au Maire"
+    fp = res.layers["crossing_footprints"]
+    assert fp.road_name.tolist() == c.road_name.tolist() and fp.osm_way_id.tolist() == c.osm_way_id.tolist()
+    out = write_result(res, tmp_path / "ways.gpkg")
+    for layer in ("crossings", "crossing_links", "crossing_footprints"):
+        df = pyogrio.read_dataframe(out, layer=layer).set_index("crossing_id")
+        assert df.loc[maire, "osm_way_id"] == 4574306 and df.loc[maire, "road_name"] == "Rue au Maire", layer
+
+
 def test_intersection_mode_finds_the_same_crossings(result):
     res = detect_crossings(osm=OSM, imagery=ORTHO, mode="intersections", bbox=BBOX, crs=None)
     ci = res.layers["crossings"]

@@ -93,7 +93,8 @@ def links_from_crossings(
         naming another block gets none, with a warning naming the blocks).
         ``crossing_id``, ``block_a``, ``block_b``, ``road_edge_id`` (the street crossed: the
         crossings' ``road_edge_id``, the ``roads`` layer's ``edge_id``; ``-1`` when the crossings
-        have no such column), ``crossing_bearing_deg``, ``length_m`` (along
+        have no such column), ``osm_way_id`` and ``road_name`` (the OSM way crossed and its name:
+        the crossings'; ``-1`` / ``""`` when they have none), ``crossing_bearing_deg``, ``length_m`` (along
         the line: kerb to kerb when ``ends_on_kerb`` is 2), ``ends_on_kerb`` (0–2: link ends on a
         kerb of their block; the others lie on the walking line beside their block's corner) and a
         LineString kerb of ``block_b`` → centre → kerb of ``block_a``, in the blocks' CRS.
@@ -169,6 +170,9 @@ def links_from_crossings(
                 "block_b": b,
                 # the street crossed, for a route's instructions ("cross <name>") through the roads layer
                 "road_edge_id": int(r.get("road_edge_id", -1)),
+                # the OSM way crossed and its name (the segment may join several ways and names)
+                "osm_way_id": int(r.get("osm_way_id", -1)),
+                "road_name": r.get("road_name") if isinstance(r.get("road_name"), str) else "",
                 "crossing_bearing_deg": bearing,
                 "length_m": float(line.length),
                 "ends_on_kerb": on_kerb,
@@ -187,6 +191,8 @@ def links_from_crossings(
                 "block_a": np.array([], dtype=np.int64),
                 "block_b": np.array([], dtype=np.int64),
                 "road_edge_id": np.array([], dtype=np.int64),
+                "osm_way_id": np.array([], dtype=np.int64),
+                "road_name": np.array([], dtype=object),
                 "crossing_bearing_deg": np.array([], dtype=float),
                 "length_m": np.array([], dtype=float),
                 "ends_on_kerb": np.array([], dtype=np.int64),
@@ -224,6 +230,7 @@ def pedestrian_graph(blocks: gpd.GeoDataFrame, links: gpd.GeoDataFrame) -> nx.Mu
         ``crossing_bearing_deg``, degrees from true north, leads from ``block_b`` to ``block_a``:
         the edge's direction, which an undirected graph's end order does not keep),
         ``road_edge_id`` (the street crossed, the ``roads`` layer's ``edge_id``; ``-1`` none),
+        ``osm_way_id``, ``road_name`` (the OSM way crossed and its name; ``-1`` / ``""`` none),
         ``length_m`` (the link's length: kerb to kerb when ``ends_on_kerb`` is 2),
         ``ends_on_kerb`` and ``wkt`` (the link's LineString, in the blocks' CRS like ``x``, ``y``).
         Attributes are typed in the GraphML file (``int``, ``double``): read it with
@@ -280,6 +287,8 @@ def pedestrian_graph(blocks: gpd.GeoDataFrame, links: gpd.GeoDataFrame) -> nx.Mu
             block_a=int(r.block_a),
             block_b=int(r.block_b),
             road_edge_id=int(getattr(r, "road_edge_id", -1)),
+            osm_way_id=int(getattr(r, "osm_way_id", -1)),
+            road_name=getattr(r, "road_name", "") if isinstance(getattr(r, "road_name", ""), str) else "",
             crossing_bearing_deg=float(r.crossing_bearing_deg),
             length_m=float(r.length_m),
             ends_on_kerb=int(getattr(r, "ends_on_kerb", 2)),

@@ -62,7 +62,13 @@ from zebra_gis.orientation import (
 )
 from zebra_gis.orientation import check_method as check_orientation_method
 from zebra_gis.progress import ProgressCallback, check_progress, report
-from zebra_gis.roads import RoadModel, osm_crossing_geometry_types, output_crs, road_model_from_file
+from zebra_gis.roads import (
+    RoadModel,
+    osm_crossing_geometry_types,
+    output_crs,
+    road_model_from_file,
+    ways_at,
+)
 from zebra_gis.verify import (
     check_location_rule,
     check_rule,
@@ -124,6 +130,8 @@ CROSSING_COLUMNS = (
     "block_b",
     "n_blocks_near",
     "road_edge_id",
+    "osm_way_id",
+    "road_name",
     "road_width_m",
     "road_width_source",
     "dist_to_road_m",
@@ -637,6 +645,9 @@ def detect_crossings(
         crossings = verify_location(crossings, blocks=model.blocks, roads=model.roads, rule=location_rule,
                                     extent=model.data_extent_polygon())
         _bearings_from_road(crossings, unmeasured)
+        # the OSM way the crossing lies on, of its segment's ways (a segment may join several names)
+        crossings["osm_way_id"], crossings["road_name"] = ways_at(
+            model.roads, crossings["road_edge_id"].to_numpy(), crossings.geometry)
         crossings["cls_valid"] = (classifier_decision(crossings["cls_score"], threshold=cls_threshold)
                                   if cls_model is not None else True)
         crossings = decide(crossings, rule=rule)
@@ -665,7 +676,7 @@ def detect_crossings(
         )
         # road_edge_id: the roads layer's edge_id of the street the crossing lies on (a route planner's join)
         footprints = footprints[["crossing_id", "score", "cls_score", "status", "verified", "crossing_bearing_deg",
-                                 "road_edge_id", "geometry"]]
+                                 "road_edge_id", "osm_way_id", "road_name", "geometry"]]
         layers = {
             "crossings": crossings[list(CROSSING_COLUMNS) + ["geometry"]],
             "crossing_footprints": footprints,
@@ -947,9 +958,9 @@ def _input_name(x: Any) -> str:
 #: Column types of a crossings layer without rows (the others are float): the same schema as a run
 #: that found crossings, so layers of several runs can be appended and QGIS filters keep working
 _EMPTY_CROSSING_DTYPES = {
-    **dict.fromkeys(("crossing_id", "stripe_count", "n_chips", "road_edge_id"), "int64"),
+    **dict.fromkeys(("crossing_id", "stripe_count", "n_chips", "road_edge_id", "osm_way_id"), "int64"),
     "band_measured": "bool",
-    **dict.fromkeys(("orientation_method", "loc_rule", "osm_status", "osm_match_type", "osm_crossing",
+    **dict.fromkeys(("orientation_method", "road_name", "loc_rule", "osm_status", "osm_match_type", "osm_crossing",
                      "crossing_control", "chip_id", "source_image", "model_version"), "str"),
 }
 
