@@ -549,6 +549,34 @@ def test_training_is_deterministic(synth_folder):
     assert not np.array_equal(a[0], c[0])
 
 
+def _weights_sha256(path: Path) -> str:
+    """sha256 of an ONNX file's graph (initialisers and nodes), the metadata (timestamps) left out."""
+    import onnx
+
+    return hashlib.sha256(onnx.load(str(path)).graph.SerializeToString()).hexdigest()
+
+
+def test_seeded_runs_write_identical_weights_and_state_files(synth_folder, tmp_path):
+    """Two runs of one seed give the same ONNX graph and the same --save-state bytes; another seed
+    differs. The .pt files differed although their tensors were equal: torch named the zip records
+    after the random temporary file (so a --init .pt's recorded sha256 could not be matched)."""
+    from zebra_gis.training.classifier import train_classifier
+    from zebra_gis.training.detector import train_detector
+
+    kw = dict(synthetic=[synth_folder], epochs=1, max_steps=2, batch_size=2, crop=96, threads=1, save_state=True)
+    for name, seed in (("a", 0), ("b", 0), ("c", 1)):
+        train_detector(out=tmp_path / name / "detector.onnx", seed=seed, **kw)
+    graph = {n: _weights_sha256(tmp_path / n / "detector.onnx") for n in "abc"}
+    state = {n: hashlib.sha256((tmp_path / n / "detector.pt").read_bytes()).hexdigest() for n in "abc"}
+    assert graph["a"] == graph["b"] and graph["a"] != graph["c"]
+    assert state["a"] == state["b"] and state["a"] != state["c"]
+    ckw = dict(synthetic=[synth_folder], epochs=1, max_steps=2, batch_size=8, threads=1)
+    for name, seed in (("a", 0), ("b", 0), ("c", 1)):
+        train_classifier(out=tmp_path / name / "classifier.onnx", seed=seed, **ckw)
+    cls = {n: _weights_sha256(tmp_path / n / "classifier.onnx") for n in "abc"}
+    assert cls["a"] == cls["b"] and cls["a"] != cls["c"]
+
+
 def test_separation_map_marks_the_gap_between_nearby_crossings():
     """U-Net border weight: high on the background between two zebras 1.5 m apart (and between a
     zebra and its cycle crossing), zero inside the crossings and far away, none for a lone crossing;

@@ -867,8 +867,15 @@ def _save_state(net, path: Path) -> None:
 
     from zebra_gis.export.atomic import write_atomically
 
+    def write(tmp: Path) -> None:
+        # through a file object: torch names the records of the zip archive after a path it is given
+        # (the temporary file's random name), so two runs of identical weights wrote different bytes
+        # and a --init .pt's recorded sha256 could not be matched by a rerun
+        with open(tmp, "wb") as fh:
+            torch.save(net.state_dict(), fh)
+
     # torch reports write errors as RuntimeError
-    write_atomically(path, lambda t: torch.save(net.state_dict(), str(t)), errors=(OSError, RuntimeError))
+    write_atomically(path, write, errors=(OSError, RuntimeError))
 
 
 
