@@ -463,6 +463,26 @@ def test_training_without_the_train_extra_says_how_to_install_it(tmp_path, args)
     assert lean.returncode == 0, lean.stderr
 
 
+@pytest.mark.parametrize("args", [["train-detector", "--synthetic", "x", "--out", "m.onnx"],
+                                  ["train-classifier", "--synthetic", "x", "--out", "c.onnx"],
+                                  ["average-detectors", "a.pt", "b.pt", "--like", "a.onnx", "--out", "m.onnx"]])
+def test_training_without_onnx_fails_before_the_data_are_read(tmp_path, args):
+    """torch without onnx (a partial [train] install): the export's import of onnx failed only
+    after the whole training run; now the command stops first (here before it finds that the
+    folder ``x`` or the ``.pt`` files do not exist, which it said before)."""
+    import sys
+
+    code = ("import sys; sys.modules['onnx'] = None\n"  # as if onnx were not installed
+            "from zebra_gis.cli import run\n"
+            f"sys.argv = ['zebra-gis'] + {args!r}\n"
+            "run()\n")
+    r = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 1, r.stderr
+    assert r.stderr.strip().splitlines() == [
+        'Error: this command needs onnx, which is not installed; install the [train] extra: pip install '
+        '"zebra_gis[train]" (or pip install -e ".[train]" in a source checkout)']
+
+
 def test_set_metadata_rewrites_the_model_atomically_and_names_bad_input(tmp_path, notes, monkeypatch):
     """The fix ModelError suggests must not destroy the model: a failed save (a full disk) left 7
     bytes of a 770 kB detector; a text file or a value JSON cannot hold were library tracebacks."""

@@ -428,6 +428,7 @@ def train_classifier(
     EmptyAreaError
         The folders hold no training image, or ``poznan``'s labels no polygon of ``crossing_class``.
     """
+    import onnx  # noqa: F401  (the export needs it: a partial [train] install fails now, not after training)
     import torch
 
     from zebra_gis.detect import Detector

@@ -484,6 +484,7 @@ def train_detector(
         ``init`` is not a detector state file (``.pt`` of ``save_state``) or detector ``.onnx``,
         or does not fit the net.
     """
+    import onnx  # noqa: F401  (the export needs it: a partial [train] install fails now, not after training)
     import torch
 
     from zebra_gis.export.atomic import check_output_path
@@ -1037,6 +1038,7 @@ def average_detectors(states: list[str | os.PathLike], *, out: str | os.PathLike
         detector (a crossing classifier, say) or names another width or stride. All checked
         before anything is written.
     """
+    import onnx  # noqa: F401  (the export needs it: a partial [train] install fails now, not after training)
     import torch
 
     from zebra_gis.training.export import export_onnx
