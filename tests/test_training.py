@@ -1297,3 +1297,38 @@ def test_a_fractional_class_id_is_refused_naming_the_line(tmp_path):
     lab.write_text("0 0.1 0.1 0.5 0.1 0.5 0.5\n1.5 0.1 0.1 0.5 0.1 0.5 0.5\n")
     with pytest.raises(CorruptFileError, match=r"t\.txt:2: class '1\.5' is not a class id"):
         read_yolo_labels(lab, 100, 100)
+
+
+def test_poznan_folder_mistakes_are_one_line_naming_the_problem(synth_folder, tmp_path):
+    """A wrong --poznan path said "has no images/ folder" of a folder that does not exist; a folder
+    without labels/ was split and loaded, then said "no crossing label"; a folder whose tiles the
+    spatial split put in validation whole said "no training images ... check the paths"."""
+    import shutil
+
+    from zebra_gis.errors import EmptyAreaError, InputFileNotFoundError
+    from zebra_gis.training.classifier import train_classifier
+    from zebra_gis.training.detector import train_detector
+
+    kw = dict(epochs=1, max_steps=1, batch_size=2, crop=96, model_gsd=0.1, threads=1)
+    with pytest.raises(InputFileNotFoundError, match=r"the dataset folder \S+nope does not exist; check the --poznan"):
+        train_detector(out=tmp_path / "x.onnx", poznan=tmp_path / "nope", **kw)
+    root = _own_city(synth_folder, tmp_path / "city", cls=2, suffix=".jpg")
+    with pytest.raises(InputFileNotFoundError, match="an images/ folder itself: pass the folder above it"):
+        train_detector(out=tmp_path / "x.onnx", poznan=root / "images", **kw)
+    shutil.rmtree(root / "labels")
+    for train, extra in ((train_detector, {"crop": 96}), (train_classifier, {})):
+        with pytest.raises(InputFileNotFoundError, match=r"city has no labels/ folder \(YOLO-seg, e\.g\. "
+                                                         r"labels/train/p000001\.txt for images/train/p000001\.jpg\)"):
+            train(out=tmp_path / "x.onnx", poznan=root, epochs=1, max_steps=1, batch_size=2, model_gsd=0.1, **extra)
+    (root / "labels").mkdir()  # an empty labels/ folder: negative tiles only, refused for want of a crossing
+    with pytest.raises(EmptyAreaError, match="no crossing label"):
+        train_detector(out=tmp_path / "x.onnx", poznan=root, **kw)
+    one = _own_city(synth_folder, tmp_path / "one", cls=2, suffix=".jpg")
+    for p in sorted((one / "images" / "train").iterdir()):
+        p.unlink()
+    with pytest.raises(EmptyAreaError, match=r"the split of --poznan \S+one leaves no training tile: its 1 tile\(s\) "
+                                             r"in 1 spatial group\(s\) all went to validation"):
+        train_detector(out=tmp_path / "x.onnx", poznan=one, **kw)
+    # with renders to train on, the lone tile validates
+    s = train_detector(out=tmp_path / "y.onnx", poznan=one, synthetic=[synth_folder], **kw)
+    assert s["data"]["poznan"]["train_tiles"] == 0 and s["data"]["poznan"]["val_tiles"] == 1

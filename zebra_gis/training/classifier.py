@@ -35,6 +35,7 @@ from zebra_gis.training.data import (
     load_synthetic,
     merge_touching,
     require_crossings,
+    require_training_tiles,
     summary_key,
     tile_split,
 )
@@ -491,6 +492,7 @@ def train_classifier(
         split = tile_split(poznan, keep_split=keep_split, val_fraction=val_fraction, seed=split_seed,
                            cache=Path(split_cache) if split_cache else None, max_images=max_images,
                            crossing_class=int(crossing_class))
+        require_training_tiles(split, poznan, others=bool(synthetic))
         kw = {"model_gsd": model_gsd, "pos_class": int(crossing_class), "tile_gsd": tile_gsd}
         train += load_poznan(poznan, images=[Path(p) for p in split["train"]], **kw)
         val += load_poznan(poznan, images=[Path(p) for p in split["val"]], **kw)

@@ -22,7 +22,7 @@ from zebra_gis.errors import CorruptFileError, EmptyAreaError, InputFileNotFound
 
 __all__ = ["Sample", "read_yolo_labels", "load_yolo_folder", "load_poznan", "load_synthetic",
            "rasterise", "poznan_images", "merge_touching", "scan_yolo_labels", "check_crossing_labels",
-           "tile_split", "TILE_SUFFIXES"]
+           "tile_split", "require_training_tiles", "TILE_SUFFIXES"]
 
 log = logging.getLogger(__name__)
 
@@ -488,8 +488,12 @@ def poznan_images(root: str | os.PathLike) -> list[Path]:
         If ``root`` has no ``images/`` folder, or no tile image in its split folders.
     """
     root = Path(root)
+    if not root.is_dir():
+        raise InputFileNotFoundError(f"the dataset folder {root} does not exist; check the --poznan path (a folder "
+                                     "laid out as images/{train,val}/ + labels/{train,val}/, YOLO-seg)")
     if not (root / "images").is_dir():
-        raise InputFileNotFoundError(f"{root} has no images/ folder; pass a dataset folder laid out as "
+        hint = " (this is an images/ folder itself: pass the folder above it)" if root.name.lower() == "images" else ""
+        raise InputFileNotFoundError(f"{root} has no images/ folder{hint}; pass a dataset folder laid out as "
                                      "images/{train,val}/ + labels/{train,val}/ (YOLO-seg)")
     imgs = sorted(p for p in root.glob("images/*/*") if p.suffix.lower() in TILE_SUFFIXES)
     if not imgs:
@@ -544,6 +548,11 @@ def tile_split(root: str | os.PathLike, *, keep_split: bool, val_fraction: float
     from zebra_gis.training.split import spatial_split
 
     imgs = poznan_images(root)
+    if not (Path(root) / "labels").is_dir():  # before the split: on 990 tiles it takes minutes
+        first = _poznan_label(imgs[0]).relative_to(Path(root))
+        raise InputFileNotFoundError(f"{root} has no labels/ folder (YOLO-seg, e.g. {first.as_posix()} for "
+                                     f"{imgs[0].relative_to(Path(root)).as_posix()}); add the labels (an empty "
+                                     "labels/<split>/ folder for negative tiles only) or check the --poznan path")
     if max_images:
         imgs = imgs[:max_images]
     check_crossing_labels([_poznan_label(p) for p in imgs], crossing_class, where=str(root))
@@ -562,6 +571,37 @@ def tile_split(root: str | os.PathLike, *, keep_split: bool, val_fraction: float
     names = "\n".join(sorted(f"{Path(v).parent.name}/{Path(v).name}" for v in split["val"]))
     split["summary"]["val_sha256_16"] = hashlib.sha256(names.encode()).hexdigest()[:16]
     return split
+
+
+def require_training_tiles(split: dict, root: str | os.PathLike, *, others: bool) -> None:
+    """Refuse a :func:`tile_split` that leaves no training tile when no other training data are given.
+
+    A small folder whose tiles overlap forms one spatial group, which the split puts in validation
+    whole; the run then stopped on "no training images ... check the paths", naming neither.
+
+    Parameters
+    ----------
+    split : dict
+        The result of :func:`tile_split`.
+    root : str or os.PathLike
+        The dataset folder (for the message).
+    others : bool, keyword-only
+        Other training images are given (``--synthetic``): an all-validation split is then allowed.
+
+    Raises
+    ------
+    EmptyAreaError
+        If ``split`` has no training tile and ``others`` is False.
+    """
+    from zebra_gis.errors import EmptyAreaError
+
+    if split["train"] or others:
+        return
+    summ = split.get("summary") or {}
+    groups = f" in {summ['groups']} spatial group(s)" if "groups" in summ else ""
+    raise EmptyAreaError(f"the split of --poznan {root} leaves no training tile: its {len(split['val'])} tile(s)"
+                         f"{groups} all went to validation; add tiles (overlapping ones count as one group), "
+                         "pass --synthetic folders, or --keep-split with tiles in images/train/")
 
 
 def load_poznan(root: str | os.PathLike, *, model_gsd: float, images: list[Path] | None = None,
