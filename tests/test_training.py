@@ -704,6 +704,7 @@ def test_hard_negatives_mined_by_a_detector_in_batches_and_training(synth_folder
                    model_gsd=0.1, hard_negatives_from=[detector, out], hard_negatives_on="synthetic")
     hu = Detector(union).metadata["training_data"]["hard_negatives"]
     assert hu["from"] == ["detector.onnx", "hard.onnx"] and len(hu["version"]) == 2
+    assert hu["sha256_16"] == [hashlib.sha256(Path(p).read_bytes()).hexdigest()[:16] for p in (detector, out)]
     assert hu["fp_regions_by_detector"][0] == n_found
     assert hu["by_domain"]["synthetic"]["fp_regions"] == n_found + hu["fp_regions_by_detector"][1]
     assert hu["by_domain"]["synthetic"]["images_with_fp"] >= len(marked)
@@ -1332,3 +1333,19 @@ def test_poznan_folder_mistakes_are_one_line_naming_the_problem(synth_folder, tm
     # with renders to train on, the lone tile validates
     s = train_detector(out=tmp_path / "y.onnx", poznan=one, synthetic=[synth_folder], **kw)
     assert s["data"]["poznan"]["train_tiles"] == 0 and s["data"]["poznan"]["val_tiles"] == 1
+
+
+def test_classifier_metadata_name_the_mining_detector_by_version_and_hash(synth_folder, tmp_path):
+    """The hard negatives' detector was recorded by file name only ("detector.onnx": any release of
+    the shipped detector); now its version and sha256 as well, as ``training.init`` records a start."""
+    from zebra_gis.models.runtime import package_model_path
+    from zebra_gis.training.classifier import train_classifier
+
+    shipped = package_model_path("detector.onnx")
+    out = tmp_path / "cls.onnx"
+    train_classifier(out=out, synthetic=[synth_folder], detector=shipped, epochs=1, max_steps=1, batch_size=8,
+                     threads=1)
+    tr = Classifier(out).metadata["training"]
+    assert tr["hard_negatives_from"] == "detector.onnx"
+    assert tr["hard_negatives_from_version"] == Detector(shipped).version
+    assert tr["hard_negatives_from_sha256_16"] == hashlib.sha256(shipped.read_bytes()).hexdigest()[:16]

@@ -14,6 +14,7 @@ Augmentation: rotation, flip, scale ±20 %, centre jitter (σ 0.5 m), photometri
 from __future__ import annotations
 
 import datetime as _dt
+import hashlib
 import logging
 import math
 import os
@@ -289,6 +290,11 @@ def _settings(start: dict[str, Any] | None, **given: Any) -> tuple[Any, Any, Any
                 log.info("%s %s from --init %s", key, value, start["info"]["init"])
         out.append(value)
     return tuple(out)
+
+
+def _sha256_16(path: Path) -> str:
+    """The first 16 hex digits of the sha256 of a file (as ``training.init`` records its start)."""
+    return hashlib.sha256(path.read_bytes()).hexdigest()[:16]
 
 
 def train_classifier(
@@ -630,6 +636,9 @@ def train_classifier(
         "training": {"epochs": epochs, "steps": step, "batch_size": batch_size, "lr": lr,
                      "pos_weight": round(float(pos_weight), 3), "train_seconds": round(train_s, 1),
                      "hard_negatives_from": Path(detector).name if detector else None,
+                     # which detector: its name alone ("detector.onnx") did not tell the shipped releases apart
+                     "hard_negatives_from_version": det.version if det is not None else None,
+                     "hard_negatives_from_sha256_16": _sha256_16(Path(detector)) if detector else None,
                      "hard_negatives_mined_at": mine_at if detector else None,
                      "hard_negative_weight": hard_negative_weight, "threads": threads, "init": init_info},
         "trained_at": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),

@@ -10,6 +10,7 @@ the ONNX model with metadata. Seeded and deterministic for a given seed and thre
 from __future__ import annotations
 
 import datetime as _dt
+import hashlib
 import json
 import logging
 import math
@@ -51,8 +52,8 @@ from zebra_gis.training.data import (
     load_synthetic,
     merge_touching,
     require_crossings,
-    separation_map,
     require_training_tiles,
+    separation_map,
     summary_key,
     tile_split,
 )
@@ -806,6 +807,7 @@ def _mine_hard_negatives(train: list[Sample], dets: list[Any], *, gsd: float, sc
 
     t0 = time.perf_counter()
     names = [Path(det.model.path).name for det in dets]
+    digests = [hashlib.sha256(Path(det.model.path).read_bytes()).hexdigest()[:16] for det in dets]
     for det, name in zip(dets, names, strict=True):
         if abs(float(det.gsd) - gsd) > 1e-6:
             log.warning("--hard-negatives-from %s runs at %g m/px; training at %g m/px: its maps are made on the "
@@ -835,6 +837,7 @@ def _mine_hard_negatives(train: list[Sample], dets: list[Any], *, gsd: float, sc
     out: dict[str, Any] = {
         "from": names[0] if len(dets) == 1 else names,
         "version": dets[0].version if len(dets) == 1 else [det.version for det in dets],
+        "sha256_16": digests[0] if len(dets) == 1 else digests,  # which file, whatever its name and version
         "weight": weight, "score": score, "on": on,
         "by_domain": {d: {"images": c[0], "images_with_fp": c[1], "fp_regions": c[2]} for d, c in by_domain.items()},
         "seconds": round(time.perf_counter() - t0, 1)}
