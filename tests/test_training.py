@@ -360,7 +360,7 @@ def test_fine_tune_and_average_from_the_shipped_onnx(synth_folder, tmp_path):
     kw = dict(synthetic=[synth_folder], epochs=1, max_steps=1, batch_size=2, crop=96, seed=3, save_state=True)
     train_detector(out=tmp_path / "ft.onnx", init=shipped, lr=1e-12, **kw)
     init = Detector(tmp_path / "ft.onnx").metadata["training"]["init"]
-    assert init["init"] == "detector.onnx"
+    assert init["init"] == "detector.onnx" and init["version"] == Detector(shipped).version  # which release
     assert init["batchnorm_calibration"]["batches"] == 8 and init["batchnorm_calibration"]["layers"] == 12
     img = _crossing_crop(0, 256)
     p_ship = Detector(shipped, tta=1).probability(img)

@@ -982,6 +982,10 @@ def _load_init(net, init: str | os.PathLike, *, widen: bool = False, option: str
                          "start a stride-2 one)")
     digest = hashlib.sha256(path.read_bytes()).hexdigest()[:16]
     info: dict[str, Any] = {"init": path.name, "sha256_16": digest}
+    if path.suffix.lower() == ".onnx":  # which release (the classifier's init records it too)
+        import onnx
+
+        info["version"] = {p.key: p.value for p in onnx.load(str(path)).metadata_props}.get("version")
     if widened is not None:
         info["widened_from"] = widened
     if old_stride != net.out_stride:
