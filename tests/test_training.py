@@ -491,6 +491,10 @@ def test_tiny_classifier_training_exports_onnx(synth_folder, tmp_path):
     cls = Classifier(out)
     tr = cls.metadata["training"]
     assert tr["hard_negative_weight"] == 3.0 and tr["hard_negatives_mined_at"] is None
+    # the data summary counts the crossings, as the detector's does
+    n_cross = sum(len(s.pos) for s in load_synthetic(synth_folder, model_gsd=0.2))
+    assert cls.metadata["training_data"]["synthetic:" + synth_folder.name] == {"train_patches": len(rendered_chips()),
+                                                                            "crossings": n_cross}
     for bad in ({"hard_negative_weight": 0.0}, {"mine_at": "tile"}):
         with pytest.raises(OptionError, match=next(iter(bad))):
             train_classifier(out=tmp_path / "bad.onnx", synthetic=[synth_folder], max_steps=1, **bad)
@@ -1078,6 +1082,8 @@ def test_a_city_of_ones_own_trains_with_its_class_id_split_and_version(synth_fol
     c = train_classifier(out=tmp_path / "c.onnx", poznan=root, epochs=1, max_steps=1, batch_size=4,
                          crossing_class=0, keep_split=True, model_version="city-cls-0.1")
     assert c["data"]["poznan"]["val_tiles"] == 1
+    assert (c["data"]["poznan"]["train_crossings"], c["data"]["poznan"]["val_crossings"]) == (
+        pz["train_crossings"], pz["val_crossings"])  # the classifier's summary counts them as the detector's
     assert c["data"]["poznan"]["split"]["val_sha256_16"] == pz["split"]["val_sha256_16"]
     assert Classifier(tmp_path / "c.onnx").metadata["software"] == md["software"]
     # box labels (YOLO detection format) are not polygons: said so, not trained on as no crossing

@@ -504,11 +504,14 @@ def train_classifier(
         val += load_poznan(poznan, images=[Path(p) for p in split["val"]], **kw)
         data_summary["poznan"] = {"folder": Path(poznan).name, "crossing_class": int(crossing_class),
                                   "tile_gsd_m": tile_gsd, "train_tiles": len(train), "val_tiles": len(val),
+                                  "train_crossings": sum(len(s.pos) for s in train),
+                                  "val_crossings": sum(len(s.pos) for s in val),
                                   "split": split["summary"]}
     for d in synthetic:
         ss = load_synthetic(d, model_gsd=model_gsd, limit=max_images)
         train += ss
-        data_summary[summary_key(data_summary, d, prefix="synthetic:")] = {"train_patches": len(ss)}
+        data_summary[summary_key(data_summary, d, prefix="synthetic:")] = {"train_patches": len(ss),
+                                                                   "crossings": sum(len(s.pos) for s in ss)}
     sval = [s for d in synthetic_val for s in load_synthetic(d, model_gsd=model_gsd, limit=max_images)]
     if not train:
         raise EmptyAreaError("no training images in the given --poznan/--synthetic folders; check the paths")
