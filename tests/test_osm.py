@@ -516,3 +516,29 @@ def test_the_pbf_scan_reads_no_oversized_blob_header(tmp_path, monkeypatch):
     monkeypatch.setattr(osm, "open", lambda *a, **k: Recording(builtins.open(*a, **k)), raising=False)
     assert osm.pbf_nul_string_block(bad) is None
     assert asked == [4], asked  # the length prefix only, no read of 4,294,967,280 bytes
+
+
+def test_the_nodes_where_the_data_cuts_a_street_are_kept(helsinki_root: ET.Element) -> None:
+    # a clipped file: each node next to an absent one (an independent count from the XML)
+    node_ids = {int(n.get("id")) for n in helsinki_root.iter("node")}
+    expect: set[int] = set()
+    for w in helsinki_root.iter("way"):
+        refs = [int(nd.get("ref")) for nd in w.iter("nd")]
+        for a, b in zip(refs[:-1], refs[1:], strict=True):
+            if (a in node_ids) != (b in node_ids):
+                expect.add(a if a in node_ids else b)
+    d = osm.read_osm(HELSINKI)
+    assert set(d.cut) == expect and len(expect) == 117
+    G = d.graph()
+    cut = G.graph["zebra_gis_cut_nodes"]  # of the drive network: 15, with their lon/lat
+    assert len(cut) == 15 and all(cut[n] == d.nodes[n] for n in cut)
+    # a bbox clip adds the nodes a way it leaves out shares with a kept way: Lönnrotinkatu goes on
+    # from 292725458, beyond the box (a way the clip leaves out)
+    clip = osm.read_osm(HELSINKI, bbox=(24.9380, 60.1675, 24.9434, 60.1702))
+    assert [t.get("name") for t in clip.cut[292725458]] == ["Lönnrotinkatu"]
+    assert len([w for w, (refs, _) in d.ways.items() if 292725458 in refs and w not in clip.ways]) == 1
+    assert set(clip.cut) >= {n for n in expect if n in clip.nodes}
+    for n in clip.cut:
+        assert any(n in refs for wid, (refs, _) in d.ways.items() if wid not in clip.ways) or n in d.cut
+    Gc = clip.graph()
+    assert 292725458 in Gc.graph["zebra_gis_cut_nodes"] and len(Gc.graph["zebra_gis_cut_nodes"]) == 13

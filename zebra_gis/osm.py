@@ -373,6 +373,11 @@ class OsmData:
     stats
         Counts: ``nodes``, ``ways``, ``relations``, ``ways_trimmed``, ``ways_split``,
         ``ways_dropped``, ``missing_node_refs``, ``source``, ``bbox``...
+    cut
+        ``{node_id: [tags, ...]}``: the nodes of the data where a way goes on beyond it, with the
+        tags of each such way: a way the ``bbox`` clip left out (it shares the node with a kept
+        way), or a way of a clipped file whose next node is absent. A street ending at such a node
+        is a dead end of the data, not of the streets (see :meth:`graph`).
     """
 
     nodes: dict[int, tuple[float, float]]
@@ -381,6 +386,7 @@ class OsmData:
     relations: dict[int, tuple[list[tuple[str, int, str]], dict[str, str]]]
     split_from: dict[int, int] = field(default_factory=dict)
     stats: dict[str, Any] = field(default_factory=dict)
+    cut: dict[int, list[dict[str, str]]] = field(default_factory=dict)
 
     # -- building blocks ----------------------------------------------------------------------
 
@@ -508,6 +514,14 @@ class OsmData:
         G.graph["zebra_gis_source"] = str(self.stats.get("source", ""))
         # pieces of split ways carry new negative way ids: remember their original ids
         G.graph["zebra_gis_split_from"] = dict(self.split_from)
+        # the nodes of the network's ways where a street of the network goes on beyond the data (the
+        # bbox or the extract cut it), {node: (lon, lat)}: graph nodes (a street cut there ends) and
+        # nodes simplification removed (a side street cut off a street that goes on)
+        on_network = {r for refs, tags in self.ways.values() if way_filter(tags) for r in refs}
+        G.graph["zebra_gis_cut_nodes"] = {
+            n: self.nodes[n] for n, cut_tags in sorted(self.cut.items())
+            if n in on_network and any(way_filter(t) for t in cut_tags)
+        }
         log.info("street graph: %d nodes, %d edges from %d ways", len(G), G.number_of_edges(), n_ways)
         return G
 
@@ -915,6 +929,7 @@ def read_osm(path: str | os.PathLike[str], *, bbox: BBox | None = None) -> OsmDa
     }
     ways: dict[int, tuple[list[int], dict[str, str]]] = {}
     split_from: dict[int, int] = {}
+    cut: dict[int, list[dict[str, str]]] = {}
     next_id = -1
     for wid, (refs, tags) in raw_ways.items():
         missing = sum(1 for r in refs if r not in nodes)
@@ -925,6 +940,9 @@ def read_osm(path: str | os.PathLike[str], *, bbox: BBox | None = None) -> OsmDa
                 stats["ways_dropped"] += 1
             continue
         stats["missing_node_refs"] += missing
+        for a, b in zip(refs[:-1], refs[1:], strict=True):  # the way goes on to an absent node
+            if (a in nodes) != (b in nodes):
+                cut.setdefault(a if a in nodes else b, []).append(tags)
         runs = [r for r in _split_runs(refs, nodes) if len(r) >= 2]
         if not runs:
             stats["ways_dropped"] += 1
@@ -952,7 +970,7 @@ def read_osm(path: str | os.PathLike[str], *, bbox: BBox | None = None) -> OsmDa
             stats["ways_dropped"],
         )
 
-    data = OsmData(nodes, node_tags, ways, {}, split_from, stats)
+    data = OsmData(nodes, node_tags, ways, {}, split_from, stats, cut)
     data.relations = _clean_relations(relations, data)
     if bbox is not None:
         data = _clip(data, bbox, p)
@@ -1087,7 +1105,14 @@ def _clip(data: OsmData, bbox: BBox, p: Path) -> OsmData:
         used.update(refs)
     nodes = {i: data.nodes[i] for i in used}
     node_tags = {i: t for i, t in data.node_tags.items() if i in used}
-    clipped = OsmData(nodes, node_tags, ways, {}, {k: v for k, v in data.split_from.items() if k in ways}, data.stats)
+    # the nodes where a way left out goes on from a kept one (and the file's own cuts)
+    cut = {i: list(t) for i, t in data.cut.items() if i in used}
+    for wid, (refs, tags) in data.ways.items():
+        if wid not in ways:
+            for r in set(refs) & used:
+                cut.setdefault(r, []).append(tags)
+    clipped = OsmData(nodes, node_tags, ways, {}, {k: v for k, v in data.split_from.items() if k in ways}, data.stats,
+                      cut)
     clipped.relations = {
         rid: ([(t, ref, role) for t, ref, role in members if (t == "n" and ref in nodes) or (t == "w" and ref in ways) or (t == "r" and ref in rel_keep)], tags)
         for rid, (members, tags) in rel_keep.items()
