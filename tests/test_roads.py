@@ -602,3 +602,79 @@ def test_segments_of_several_ways_say_which_part_is_which_way(paris):
     p = plain[several & plain.osm_way_ids.map(lambda ids: 4574306 in ids)]
     w4, n4 = R.ways_at(p, p.edge_id.to_numpy(), p.geometry.interpolate(0.5, normalized=True))
     assert w4.tolist() == [-1] and n4.tolist() == [""]
+
+
+# --- the edge of the data: bbox clips and clipped files ------------------------------------------
+
+#: the QGIS user's bbox: it cuts Lönnrotinkatu 10.6 m west of its junction with Mannerheimintie's
+#: two carriageways and Pohjoisesplanadi (Helsinki); the rest of the street (way 62212736) is left out
+_HELSINKI_CUT = (24.9380, 60.1675, 24.9434, 60.1702)
+_JUNCTION = [317703803, 317703805, 1372470119]
+
+
+def _junction(model: R.RoadModel):
+    rows = model.intersections[model.intersections["osm_node_ids"].map(lambda ids: 317703803 in ids)]
+    assert len(rows) == 1
+    return rows.iloc[0]
+
+
+def test_a_street_the_bbox_cuts_next_to_a_junction_is_an_arm_of_it_not_a_node_merged_into_it() -> None:
+    clip = R.road_model_from_file(HELSINKI, bbox=_HELSINKI_CUT)
+    full = R.road_model_from_file(HELSINKI)
+    c, f = _junction(clip), _junction(full)
+    # before: the cut end 292725458 merged into the junction, moving it 5.4 m: 5 arms, the cut
+    # street lost, and three arms at 67.0 degrees (the line from the moved centre to 317703803)
+    assert c["osm_node_ids"] == f["osm_node_ids"] == _JUNCTION
+    assert c["street_count"] == f["street_count"] == 6
+    assert c.geometry.distance(f.geometry) < 0.01
+    # each arm points the way its street goes from the node it leaves: Pohjoisesplanadi east,
+    # both carriageways of Mannerheimintie south-east and north-west, Lönnrotinkatu south-west
+    # (before, without a bbox too: 44.3, 70.8, 88.7, 227.0, 246.9, 267.2)
+    assert np.allclose(f["approach_bearings_deg"], [76.2, 142.5, 143.0, 237.9, 322.2, 323.3], atol=0.1)
+    # the cut street's arm is its 10.6 m stub (its end, not 15 m along): flagged
+    assert np.allclose(c["approach_bearings_deg"], [76.2, 142.5, 143.0, 239.0, 322.2, 323.3], atol=0.1)
+    assert c["at_data_edge"] and not f["at_data_edge"]
+    assert R.intersections_from_graph(full.graph).columns[-2:].tolist() == ["at_data_edge", "geometry"]
+
+
+def test_no_two_arms_of_an_intersection_share_a_bearing() -> None:
+    # the arms of a junction merged from several nodes were measured from the cluster's centre
+    # along osmnx's straight link to each node: where that link is longer than the 15 m sample,
+    # every arm leaving that node had the link's bearing (Helsinki: Mannerheimintie / Bulevardi,
+    # two arms at 61.8 degrees)
+    for path in (HELSINKI, PARIS, MONACO):
+        model = R.road_model_from_file(path)
+        gaps = [np.diff(sorted(b) + [sorted(b)[0] + 360]).min() for b in model.intersections["approach_bearings_deg"]]
+        assert min(gaps) > 0.2, path.name  # the closest: two parallel one-way carriageways
+    # a stub cut within 15 m of the data edge still has its own bearing, not the link's
+    clip = R.road_model_from_file(HELSINKI, bbox=_HELSINKI_CUT)
+    assert all(len({round(x, 1) for x in b}) == len(b) for b in clip.intersections["approach_bearings_deg"])
+
+
+def test_only_intersections_at_the_data_edge_differ_from_the_unclipped_ones() -> None:
+    bbox = (2.3578, 48.8587, 2.3668, 48.8619)  # Paris sample: cuts the streets around the Rue au Maire
+    clip = R.road_model_from_file(PARIS, bbox=bbox)
+    full = R.road_model_from_file(PARIS)
+    ref = {tuple(r.osm_node_ids): r for r in full.intersections.itertuples()}
+    inter = clip.intersections
+    assert len(inter) == 21 and inter["street_count"].sum() == 73
+    flagged = inter[inter["at_data_edge"]]
+    # 26401983: a street leaving it is left out (3 arms of 4); 178888999 lies on
+    # the run-on of a complete way, its cross street left out (no such junction in the full data)
+    assert sorted(n for ids in flagged["osm_node_ids"] for n in ids) == [26401983, 178888999]
+    assert ref[(26401983,)].street_count == 4 and (178888999,) not in ref
+    box = R.extent_polygon(bbox, clip.crs)
+    assert not flagged.within(box).any()
+    for r in inter[~inter["at_data_edge"]].itertuples():  # the rest: as without the bbox
+        f = ref[tuple(r.osm_node_ids)]
+        assert r.street_count == f.street_count
+        assert np.allclose(r.approach_bearings_deg, f.approach_bearings_deg, atol=0.01)
+        assert r.geometry.distance(f.geometry) < 0.01
+    assert not full.intersections["at_data_edge"].any() and not full.roads["at_data_edge"].any()
+    # roads: the 13 ending where the bbox cut a street; every segment that differs from the
+    # unclipped model's (a complete way ending beyond the box) is among them
+    roads = clip.roads
+    assert int(roads["at_data_edge"].sum()) == 13
+    seg = {(min(r.u, r.v), max(r.u, r.v), r.osmid): r.length_m for r in full.roads.itertuples()}
+    differ = [abs(seg.get((min(r.u, r.v), max(r.u, r.v), r.osmid), -1.0) - r.length_m) > 0.01 for r in roads.itertuples()]
+    assert sum(differ) == 4 and roads["at_data_edge"][differ].all()

@@ -548,7 +548,10 @@ def roads_from_graph(G: nx.MultiDiGraph, *, tram_lines: gpd.GeoSeries | gpd.GeoD
         ``osm_way_pieces`` (list of ``[way_id, first_vertex, last_vertex, name]``: which part of
         the geometry, by vertex index, is which OSM way; empty for a segment of several ways whose
         graph was not simplified by :func:`zebra_gis.osm.simplify_streets`, which records them),
-        geometry (LineString).
+        ``at_data_edge`` (bool: an end of the segment is a node where the edge of the data, the
+        bbox or a clipped file, cut a street off, this one or one meeting it there, so the
+        segment or its junction is partial; ``G.graph["zebra_gis_cut_nodes"]``, set by
+        :meth:`zebra_gis.osm.OsmData.graph`), geometry (LineString).
     """
     import osmnx as ox
 
@@ -556,7 +559,7 @@ def roads_from_graph(G: nx.MultiDiGraph, *, tram_lines: gpd.GeoSeries | gpd.GeoD
     crs = _graph_crs(G)
     cols = [
         "edge_id", "u", "v", "osmid", "osm_way_ids", "highway", "name", "lanes", "oneway",
-        "bearing_deg", "length_m", "width_m", "width_source", "tram", "osm_way_pieces",
+        "bearing_deg", "length_m", "width_m", "width_source", "tram", "osm_way_pieces", "at_data_edge",
     ]
     if G.number_of_edges() == 0:
         return gpd.GeoDataFrame({c: [] for c in cols}, geometry=[], crs=crs)
@@ -612,6 +615,7 @@ def roads_from_graph(G: nx.MultiDiGraph, *, tram_lines: gpd.GeoSeries | gpd.GeoD
         for rw, er in zip(col("railway"), col("embedded_rails"), strict=True)
     ]
     length = _geodesic_lengths(geoms, crs)
+    cut = np.fromiter(_cut_nodes(G), dtype="int64")
     roads = gpd.GeoDataFrame(
         {
             "edge_id": np.arange(n, dtype="int64"),
@@ -629,6 +633,7 @@ def roads_from_graph(G: nx.MultiDiGraph, *, tram_lines: gpd.GeoSeries | gpd.GeoD
             "width_source": sources,
             "tram": tram_tag,
             "osm_way_pieces": pieces,
+            "at_data_edge": np.isin(np.asarray(u, dtype="int64"), cut) | np.isin(np.asarray(v, dtype="int64"), cut),
         },
         geometry=list(geoms),
         crs=crs,
@@ -733,15 +738,20 @@ def intersections_from_graph(
     """Street intersections: nodes consolidated within ``tolerance_m`` with >= 3 streets.
 
     Uses :func:`osmnx.consolidate_intersections` (``rebuild_graph=True``, ``dead_ends=True`` so
-    that dead-end arms still count), then counts the arms of each consolidated node on the
-    undirected rebuilt graph (a self-loop gives two arms).
+    that dead-end arms still count) for the clusters of nodes; each cluster's arms are the
+    undirected street segments that leave its nodes for a node outside it (a self-loop gives
+    two arms). A street that ends at the edge of the data (a node of the graph's
+    ``zebra_gis_cut_nodes``, set by :meth:`zebra_gis.osm.OsmData.graph`: the bbox or a clipped
+    file cut it there) takes no part in the clusters: a stub cut a few metres from a junction
+    is an arm of it, not a node merged into it.
 
     Parameters
     ----------
     G
         osmnx MultiDiGraph (projected to UTM first if geographic).
     tolerance_m
-        Consolidation tolerance (metres): nodes within it merge.
+        Consolidation tolerance (metres): osmnx's buffer radius around each node; nodes whose
+        buffers overlap merge.
     signals
         Optional traffic-signal points (OSM nodes with ``highway=traffic_signals`` or
         ``crossing=traffic_signals``, any CRS).
@@ -750,31 +760,56 @@ def intersections_from_graph(
         point of ``signals`` lies within this radius. Default ``1.5 * tolerance_m`` (signals are
         often mapped at stop lines a few metres before the junction node).
     arm_sample_m
-        Each arm's bearing points from the intersection to the point this far along the arm (or
-        its end if shorter). Default ``max(15, 1.5 * tolerance_m)``.
+        Each arm's bearing points from the node the arm leaves (one of the nodes merged into the
+        intersection) to the point this far along the arm (or its end if shorter). Default
+        ``max(15, 1.5 * tolerance_m)``.
 
     Returns
     -------
     geopandas.GeoDataFrame
         Columns ``intersection_id``, ``street_count``, ``approach_bearings_deg`` (sorted list of
         [0, 360) bearings of the arms leaving the intersection), ``highway_classes`` (sorted list),
-        ``traffic_signals`` (bool), ``osm_node_ids`` (list of int), Point geometry.
+        ``traffic_signals`` (bool), ``osm_node_ids`` (list of int), ``at_data_edge`` (bool: the
+        edge of the data cut a street of the network at one of its nodes or within
+        ``2 * tolerance_m`` of one, or on an arm within ``arm_sample_m`` of the intersection, or
+        on a segment between two of its nodes; its arms or their bearings may then differ from
+        the full data's), Point geometry (the cluster's centroid).
     """
     import osmnx as ox
 
     G = _projected(G)
     crs = _graph_crs(G)
-    cols = ["intersection_id", "street_count", "approach_bearings_deg", "highway_classes", "traffic_signals", "osm_node_ids"]
+    cols = ["intersection_id", "street_count", "approach_bearings_deg", "highway_classes", "traffic_signals",
+            "osm_node_ids", "at_data_edge"]
     if G.number_of_edges() == 0:
         return gpd.GeoDataFrame({c: [] for c in cols}, geometry=[], crs=crs)
     radius = 1.5 * tolerance_m if signal_radius_m is None else signal_radius_m
     sample = max(15.0, 1.5 * tolerance_m) if arm_sample_m is None else arm_sample_m
-    Gc = ox.consolidate_intersections(
-        G, tolerance=tolerance_m, rebuild_graph=True, dead_ends=True, reconnect_edges=True
-    )
-    if Gc.number_of_edges() == 0:  # every street within the tolerance: one node, no junction
+    Gu = ox.convert.to_undirected(G)
+    cut_lonlat = _cut_nodes(G)
+    cut = {n for n in cut_lonlat if n in Gu.nodes}
+    # the dead ends the edge of the data made are no junction nodes: left out of the clusters
+    # (a street cut 10 m from a junction merged into it: its arm was lost, the centroid moved)
+    cut_ends = [n for n in cut if Gu.degree(n) == 1]
+    Gk = G
+    if cut_ends:
+        Gk = G.copy()
+        Gk.remove_nodes_from(cut_ends)
+    if Gk.number_of_nodes() == 0:
         return gpd.GeoDataFrame({c: [] for c in cols}, geometry=[], crs=crs)
-    Gu = ox.convert.to_undirected(Gc)
+    Gc = ox.consolidate_intersections(
+        Gk, tolerance=tolerance_m, rebuild_graph=True, dead_ends=True, reconnect_edges=False
+    )
+    cluster_of: dict[Any, Any] = {}
+    members_of: dict[Any, list[int]] = {}
+    for c, data in Gc.nodes(data=True):
+        orig = data.get("osmid_original", c)
+        if isinstance(orig, str):  # osmnx may stringify lists when saving
+            orig = json.loads(orig) if orig.startswith("[") else int(orig)
+        members = [int(o) for o in (orig if isinstance(orig, list | tuple) else [orig])]
+        members_of[c] = members
+        for o in members:
+            cluster_of[o] = c
     ids: list[int] = []
     pts: list[Any] = []  # shapely Points
     counts: list[int] = []
@@ -782,38 +817,55 @@ def intersections_from_graph(
     classes: list[list[str]] = []
     sig_tag: list[bool] = []
     node_ids: list[list[int]] = []
+    edge_flags: list[bool] = []
     tr = _to_lonlat(crs)
-    for node, data in Gu.nodes(data=True):
-        p = shapely.Point(data["x"], data["y"])
-        arm_pts: list[tuple[float, float]] = []
+    cut_tree = None
+    cut_pts = np.zeros(0, dtype=object)
+    if cut_lonlat:
+        lon_c, lat_c = np.asarray(list(cut_lonlat.values()), dtype="float64").T
+        cx, cy = pyproj.Transformer.from_crs(4326, crs, always_xy=True).transform(lon_c, lat_c)
+        cut_pts = shapely.points(np.column_stack([cx, cy]))
+        cut_tree = shapely.STRtree(cut_pts)
+    for c, data in Gc.nodes(data=True):
+        members = members_of[c]
+        starts: list[tuple[float, float]] = []  # the node each arm leaves
+        arm_pts: list[tuple[float, float]] = []  # the point `sample` along it
         hw: set[str] = set()
-        for _, nbr, d in Gu.edges(node, data=True):
-            geom = d.get("geometry")
-            if geom is None:
-                geom = shapely.LineString([(data["x"], data["y"]), (Gu.nodes[nbr]["x"], Gu.nodes[nbr]["y"])])
-            ends = [geom, shapely.reverse(geom)] if nbr == node else [_oriented_from(geom, p)]
-            for g in ends:
-                length = g.length
-                if length == 0:
+        stub = False
+        for m in members:
+            mx, my = Gu.nodes[m]["x"], Gu.nodes[m]["y"]
+            pm = shapely.Point(mx, my)
+            for _, nbr, d in Gu.edges(m, data=True):
+                geom = d.get("geometry")
+                if geom is None:
+                    geom = shapely.LineString([(mx, my), (Gu.nodes[nbr]["x"], Gu.nodes[nbr]["y"])])
+                # the edge of the data on the segment: a street cut off at a node simplification
+                # removed (where the full data has a junction), or at the segment's end
+                on_cut = cut_tree.query(geom, predicate="dwithin", distance=0.01) if cut_tree is not None else []
+                if nbr != m and cluster_of.get(nbr) == c:
+                    stub = stub or len(on_cut) > 0  # inside the intersection: its junctions are lost
                     continue
-                q = g.interpolate(min(sample, length))
-                arm_pts.append((q.x, q.y))
-            for h in d.get("highway") if isinstance(d.get("highway"), list) else [d.get("highway")]:
-                if not _is_missing(h):
-                    hw.add(str(h))
+                ends = [geom, shapely.reverse(geom)] if nbr == m else [_oriented_from(geom, pm)]
+                for g in ends:
+                    length = g.length
+                    if length == 0:
+                        continue
+                    q = g.interpolate(min(sample, length))
+                    starts.append((mx, my))
+                    arm_pts.append((q.x, q.y))
+                    stub = stub or any(g.project(cut_pts[i]) <= sample for i in on_cut)
+                for h in d.get("highway") if isinstance(d.get("highway"), list) else [d.get("highway")]:
+                    if not _is_missing(h):
+                        hw.add(str(h))
         if len(arm_pts) < 3:
             continue
-        arr = np.asarray(arm_pts)
-        lon0, lat0 = tr.transform(data["x"], data["y"])
-        lon1, lat1 = tr.transform(arr[:, 0], arr[:, 1])
-        b = geodesic_bearings(np.full(len(arr), lon0), np.full(len(arr), lat0), lon1, lat1, undirected=False)
+        a0, a1 = np.asarray(starts), np.asarray(arm_pts)
+        lon0, lat0 = tr.transform(a0[:, 0], a0[:, 1])
+        lon1, lat1 = tr.transform(a1[:, 0], a1[:, 1])
+        b = geodesic_bearings(lon0, lat0, lon1, lat1, undirected=False)
         arms = sorted(float(x) for x in b if not math.isnan(x))
-        orig = data.get("osmid_original", node)
-        if isinstance(orig, str):  # osmnx may stringify lists when saving
-            orig = json.loads(orig) if orig.startswith("[") else int(orig)
-        orig_list = [int(o) for o in (orig if isinstance(orig, list | tuple) else [orig])]
         tagged = False
-        for o in orig_list:
+        for o in members:
             nd = G.nodes[o] if o in G.nodes else {}
             vals: list[Any] = []
             for key in ("highway", "crossing"):
@@ -822,12 +874,17 @@ def intersections_from_graph(
             if any(str(v) == "traffic_signals" for v in vals if not _is_missing(v)):
                 tagged = True
         ids.append(len(ids))
-        pts.append(p)
+        pts.append(shapely.Point(data["x"], data["y"]))
         counts.append(len(arms))
         bearings.append(arms)
         classes.append(sorted(hw))
         sig_tag.append(tagged)
-        node_ids.append(sorted(orig_list))
+        node_ids.append(sorted(members))
+        near_cut = False  # a street cut off at (or within osmnx's merging distance of) one of its nodes
+        if cut_tree is not None:
+            mp = shapely.points([(Gu.nodes[m]["x"], Gu.nodes[m]["y"]) for m in members])
+            near_cut = len(cut_tree.query(mp, predicate="dwithin", distance=2 * tolerance_m)[0]) > 0
+        edge_flags.append(stub or near_cut)
     out = gpd.GeoDataFrame(
         {
             "intersection_id": np.asarray(ids, dtype="int64"),
@@ -836,6 +893,7 @@ def intersections_from_graph(
             "highway_classes": classes,
             "traffic_signals": np.asarray(sig_tag, dtype=bool),
             "osm_node_ids": node_ids,
+            "at_data_edge": np.asarray(edge_flags, dtype=bool),
         },
         geometry=pts,
         crs=crs,
@@ -849,6 +907,15 @@ def intersections_from_graph(
         flags[np.unique(hit)] = True
         out["traffic_signals"] = flags
     return out
+
+
+def _cut_nodes(G: nx.MultiDiGraph) -> dict[int, tuple[float, float]]:
+    """``G.graph["zebra_gis_cut_nodes"]``: ``{node: (lon, lat)}`` of the nodes where a street goes on
+    beyond the data (:meth:`zebra_gis.osm.OsmData.graph`); empty for a graph from elsewhere."""
+    cut = G.graph.get("zebra_gis_cut_nodes") or {}
+    if not isinstance(cut, Mapping):  # (a graph saved and read back: no coordinates)
+        return {}
+    return {int(n): (float(xy[0]), float(xy[1])) for n, xy in cut.items()}
 
 
 def _oriented_from(geom: Any, p: Any) -> Any:
