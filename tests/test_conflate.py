@@ -392,3 +392,31 @@ def test_a_detection_where_a_crossing_way_meets_another_road_is_the_ways_not_its
     # off the way (a crossing of the first road 5.7 m down it) the bearing rule still gives the node
     det, osm2 = conflate_with_osm(_det([(X0, Y0 + 5.7)], [90.0]), osm)
     assert det.osm_match_type.tolist() == ["node"] and det.osm_match_id.tolist() == [8]
+
+
+def test_the_other_carriageways_node_under_a_matched_band_is_seen():
+    """A crossing way over a dual carriageway with a crossing node on each (10 m apart along the
+    walk) and one band painted over both (12 m long, its centre 2 m from the first node): the
+    detection holds the first node, and the second, under the same paint (within 1.5 m beside the
+    band, not beyond its ends), is seen too, as export-osm marks it; it was not_seen, a false lead
+    "mapped but not painted" (the /work/shared Monaco extract, a 12 m band between the two nodes of
+    each of its 31 crossing ways with two: 18 of 62 not_seen, 16 of them marked by export-osm; now 2, none
+    marked). A band of 8 m, ending 2 m short
+    of it, or one without a length, leaves it not_seen; so does one 1.6 m beside it."""
+    way = gpd.GeoDataFrame({"osm_id": [7], "osm_type": ["way"], "bearing_deg": [0.0]},
+                           geometry=[LineString([(X0, Y0 - 3), (X0, Y0 + 13)])], crs=CRS)
+    nodes = gpd.GeoDataFrame({"osm_id": [1, 2], "osm_type": ["node", "node"], "bearing_deg": [0.0, 0.0]},
+                             geometry=[Point(X0, Y0), Point(X0, Y0 + 10)], crs=CRS)
+    osm = pd.concat([nodes, way], ignore_index=True)
+
+    def status(length, dx=0.0):
+        det = _det([(X0 + dx, Y0 + 4)], [0.0]).assign(crossing_length_m=[length])
+        d, o = conflate_with_osm(det, osm)
+        assert (d.osm_status.iloc[0], d.osm_match_id.iloc[0]) == ("mapped", 1)  # the nearer node
+        return o.status.tolist(), o.match_count.tolist()
+
+    assert status(13.0) == (["seen", "seen", "seen"], [1, 0, 0])
+    assert status(8.0)[0] == ["seen", "not_seen", "seen"]
+    assert status(float("nan"))[0] == ["seen", "not_seen", "seen"]
+    assert status(13.0, dx=1.6)[0] == ["seen", "not_seen", "seen"]
+    assert status(13.0, dx=1.4)[0] == ["seen", "seen", "seen"]

@@ -29,7 +29,12 @@ direction at the node (when ``roads`` are given), which is what a mapper means b
 ``bearing_deg`` (NaN where neither the way nor a road gives one).
 
 Each OSM crossing is marked ``seen`` when some detection matched it, ``not_seen`` otherwise —
-useful to find crossings that are mapped but no longer painted (or hidden in the imagery).
+useful to find crossings that are mapped but no longer painted (or hidden in the imagery). A
+crossing node under a matched detection's painted band (within :data:`BAND_NODE_M`, 1.5 m, beside
+its walking line over ``crossing_length_m``, not beyond its ends: :func:`under_band`) is ``seen``
+too: one band painted over both carriageways of a dual carriageway, mapped as a node on each (the
+second was ``not_seen``, a false lead, while ``export-osm`` marks it by this rule; Monaco, a 12 m
+band between the two nodes of each crossing way with two: 18 of 62 ``not_seen`` → 2).
 
 :func:`crossing_control` tells, for each detection, whether it is signal-controlled, which an
 orthophoto cannot show: the matched OSM crossing's own ``crossing`` tag, else the tag most OSM
@@ -59,7 +64,7 @@ from zebra_gis.geo import angle_diff_undirected, require_metric
 
 log = logging.getLogger(__name__)
 
-__all__ = ["conflate_with_osm", "crossing_control", "mark_not_imaged"]
+__all__ = ["BAND_NODE_M", "conflate_with_osm", "crossing_control", "mark_not_imaged", "under_band", "walking_band"]
 
 #: The conflation's radius (m): a detection within it of an OSM crossing is that crossing, whatever
 #: the bearings (``near_m`` of :func:`conflate_with_osm`). The export's "mapped already" distance
@@ -103,6 +108,60 @@ def _osm_bearings(osm: gpd.GeoDataFrame, roads: gpd.GeoDataFrame | None, *, max_
 
 #: A crossing node this close (m) to a crossing way lies on it: the two map one crossing.
 _TWIN_M = 0.5
+
+#: A crossing node this close (m) beside a detection's painted band, and not beyond its ends, is
+#: under that paint (the other carriageway's node of a crossing over a dual carriageway): the
+#: conflation's ``seen`` and the export's markings (:mod:`zebra_gis.export.osm`) use this one rule.
+BAND_NODE_M = 1.5
+
+
+def walking_band(x: float, y: float, bearing_deg: float, length_m: float, crs: Any) -> shapely.LineString | None:
+    """A detection's painted band as a line: through ``(x, y)`` along its walking bearing
+    (``bearing_deg``, true north, turned to ``crs``'s grid) over ``length_m``; None where either is
+    missing (NaN) or the length is not positive."""
+    from zebra_gis.geo import true_to_grid_bearing
+
+    try:
+        bearing, length = float(bearing_deg), float(length_m)
+    except (TypeError, ValueError):
+        return None
+    if not (np.isfinite(bearing) and np.isfinite(length)) or length <= 0:
+        return None
+    a = np.radians(float(true_to_grid_bearing(bearing, x, y, crs)))
+    dx, dy = length / 2 * np.sin(a), length / 2 * np.cos(a)
+    return shapely.LineString([(x - dx, y - dy), (x + dx, y + dy)])
+
+
+def under_band(band: shapely.LineString, q: shapely.Point) -> bool:
+    """Whether point ``q`` lies under ``band`` (:func:`walking_band`): within :data:`BAND_NODE_M`
+    beside it and not beyond its ends (the paint does not reach a node past them)."""
+    return bool(band.distance(q) <= BAND_NODE_M and 0.0 < band.project(q) < band.length)
+
+
+def _band_nodes(det: gpd.GeoDataFrame, osm: gpd.GeoDataFrame, rows: np.ndarray, *, bearing_column: str,
+                has_bearing: bool) -> list[int]:
+    """Rows of the OSM crossing nodes under the painted band (:func:`under_band`) of the detections
+    at ``rows`` (their ``bearing_column`` and ``crossing_length_m``), other than the one each matched."""
+    if not has_bearing or "crossing_length_m" not in det.columns or "osm_type" not in osm.columns or not len(rows):
+        return []
+    nodes = np.flatnonzero(osm["osm_type"].astype(str).to_numpy() == "node")
+    if not len(nodes):
+        return []
+    geoms = osm.geometry.to_numpy()
+    bearing = column_values(det, bearing_column, "the detections")
+    length = column_values(det, "crossing_length_m", "the detections")
+    pts = det.geometry.centroid.to_numpy()
+    tree = shapely.STRtree(geoms[nodes])
+    out: set[int] = set()
+    for i, own in rows.tolist():
+        band = walking_band(pts[i].x, pts[i].y, bearing[i], length[i], det.crs)
+        if band is None:
+            continue
+        for k in tree.query(band, predicate="dwithin", distance=BAND_NODE_M).tolist():
+            j = int(nodes[k])
+            if j != own and under_band(band, geoms[j]):
+                out.add(j)
+    return sorted(out)
 
 
 def _twins(osm: gpd.GeoDataFrame) -> list[list[int]]:
@@ -323,6 +382,15 @@ def conflate_with_osm(
                             key=lambda t: (float(shapely.distance(pts[i], geoms[t])), t), default=j)
                 status[i], match_id[i], match_row[i] = "mapped", int(osm_ids[j]), j
                 osm_count[j] += 1
+        # one band painted over both carriageways of a dual carriageway, mapped as a crossing node on
+        # each: the other carriageway's node under a matched detection's band is seen too, and the
+        # way through it (it was not_seen, a false lead "mapped but not painted", while export-osm
+        # gives it the matched node's markings)
+        matched = np.flatnonzero(match_row >= 0)
+        rows = np.column_stack([matched, match_row[matched]]).astype(np.int64)
+        for j in _band_nodes(det, osm, rows, bearing_column=bearing_column, has_bearing=has_bearing):
+            osm_seen[j] = True
+            osm_seen[twins[j]] = True
     osm["bearing_deg"] = osm_b
     det["osm_status"] = status
     det["osm_match_id"] = match_id

@@ -53,7 +53,7 @@ import pyproj
 import shapely
 from shapely.geometry import LineString, Point
 
-from zebra_gis.conflate import NEAR_M
+from zebra_gis.conflate import BAND_NODE_M, NEAR_M, under_band, walking_band
 from zebra_gis.errors import (
     Cancelled,
     CorruptFileError,
@@ -705,8 +705,8 @@ def _place(crossings, ways, visible, tagged, new_nodes, inserts, stats, *, max_d
 
 #: A crossing node of the OSM file this close (m) beside a matched crossing's painted band (not
 #: beyond its ends), other than the node it was matched to, is under the same paint (the other
-#: carriageway's node of a crossing way).
-_BAND_NODE_M = 1.5
+#: carriageway's node of a crossing way): the conflation's rule (it marks that node ``seen``).
+_BAND_NODE_M = BAND_NODE_M
 
 
 def _crossing_nodes_ll(ways: OsmWays) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -748,28 +748,17 @@ def _mark_band_nodes(tagged: dict[int, dict[str, str]], stats: dict[str, int], w
     for n in sorted(near):
         q = Point(to_xy.transform(*ways.nodes[n][:2]))
         # beside the band, not beyond its ends: the paint does not reach a node past them
-        if band.distance(q) <= _BAND_NODE_M and 0.0 < band.project(q) < band.length:
+        if under_band(band, q):
             before = stats["nodes_marked"] + stats["nodes_flagged"]
             _mark_node(tagged, stats, n, ways.nodes[n][3], row, version)
             stats["carriageways"] += stats["nodes_marked"] + stats["nodes_flagged"] - before
 
 
 def _walking_band(p: Point, row, crs) -> LineString | None:
-    """The crossing's painted band as a line: through ``p`` along its walking direction
-    (``crossing_bearing_deg``, true north, turned to ``crs``'s grid) over ``crossing_length_m``;
-    None without both columns."""
-    from zebra_gis.geo import true_to_grid_bearing
-
-    try:
-        bearing = float(row.get("crossing_bearing_deg"))
-        length = float(row.get("crossing_length_m"))
-    except (TypeError, ValueError):
-        return None
-    if not (math.isfinite(bearing) and math.isfinite(length)) or length <= 0:
-        return None
-    a = math.radians(float(true_to_grid_bearing(bearing, p.x, p.y, crs)))
-    dx, dy = length / 2 * math.sin(a), length / 2 * math.cos(a)
-    return LineString([(p.x - dx, p.y - dy), (p.x + dx, p.y + dy)])
+    """The crossing's painted band as a line (:func:`zebra_gis.conflate.walking_band`): through
+    ``p`` along its walking direction (``crossing_bearing_deg``, true north, turned to ``crs``'s
+    grid) over ``crossing_length_m``; None without both columns."""
+    return walking_band(p.x, p.y, row.get("crossing_bearing_deg"), row.get("crossing_length_m"), crs)
 
 
 def _band_meetings(band: LineString | None, p: Point, segs, seg_way, tree) -> dict[int, tuple[int, Point]]:
