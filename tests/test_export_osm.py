@@ -763,10 +763,10 @@ def test_a_mapped_crossing_is_marked_only_when_its_own_node_is_within_5_m(tmp_pa
         assert (stats["nodes_marked"], stats["mapped_far"]) == (marked, 1 - marked), east_m
         from zebra_gis.export.osm import review_summary
 
-        assert ("1 matched farther than 5 m from their OSM node left alone" in review_summary(stats, "r.osm")) \
-            == (not marked)
-        tags = _tags(next(n for n in ET.fromstring(xml).iter("node") if n.get("id") == "2")) if marked else {}
-        assert tags.get("crossing:markings") == ("zebra" if marked else None)
+        assert ("1 matched farther than 5 m from their OSM node placed as new ones (a fixme names that node)"
+                in review_summary(stats, "r.osm")) == (not marked)
+        node2 = _tags(next(n for n in ET.fromstring(xml).iter("node") if n.get("id") == "2"))
+        assert node2.get("crossing:markings") == ("zebra" if marked else None)  # 8 m: node 2 not marked
     from zebra_gis.conflate import NEAR_M
     from zebra_gis.verification_report import OSM_MATCH_DISTANCE_M
 
@@ -1069,3 +1069,54 @@ def test_one_band_over_both_carriageways_marks_the_crossing_node_on_each(tmp_pat
     nodes, stats = marked(12.0)
     assert nodes == [2, 12] and (stats["nodes_marked"], stats["carriageways"]) == (2, 1)
     assert marked(8.0)[0] == [2] and marked(9.0)[0] == [2]  # node 12 5.6 m off: beyond a 4.5 m half
+
+
+def test_a_crossing_matched_to_a_node_down_the_road_is_proposed_naming_it_not_dropped(tmp_path):
+    """The conflation's 15 m bearing rule matches a detection 12.2 m along the carriageway from OSM
+    crossing node 25177986 (Monaco, a synth render of a 300 m block: a crossing of its own, on a
+    junction arm) to that node; the export counted it in ``mapped_far`` and wrote nothing, a real
+    crossing dropped silently. Now it is placed as a new crossing is, its fixme naming the node and
+    its distance and saying what to do if it is the same crossing (the /work/shared Monaco extract,
+    a detection 8 m along the road from each of its 434 crossing nodes: 429 ``mapped_far``, 3 nodes
+    proposed before, 408 now, 405 naming the node). The far half of a crossing, 8 m along its
+    walking line over a wide road (matched by bearing too), lands on that node: marked, no new one."""
+    from zebra_gis.export.osm import review_summary
+
+    g = pyproj.Geod(ellps="WGS84")
+    osm = _one_street(tmp_path / "m.osm", '<tag k="highway" v="crossing"/>')
+    ways = read_road_ways(osm)
+    lon, lat, _ = g.fwd(2.351, 48.86, 90.0, 12.2)  # 12.2 m east along the street of node 2
+    mapped = gpd.GeoDataFrame({"crossing_id": [7], "osm_match_id": [2], "osm_match_type": ["node"], "score": [0.95],
+                               "crossing_bearing_deg": [0.0], "crossing_length_m": [4.0],
+                               "crossing_control": ["uncontrolled"]}, geometry=[Point(lon, lat)], crs=4326)
+    xml, stats = osm_review_xml(mapped.iloc[:0], ways, mapped=mapped)
+    assert (stats["mapped_far"], stats["nodes_new"], stats["nodes_marked"], stats["ways_modified"]) == (1, 1, 0, 1)
+    new = [n for n in ET.fromstring(xml).iter("node") if int(n.get("id")) < 0]
+    assert len(new) == 1
+    tags = _tags(new[0])
+    assert (tags["highway"], tags["crossing:markings"]) == ("crossing", "zebra")
+    assert "crossing node 2 12.2 m off: if the same crossing, delete this node (move 2 here if off the paint)" \
+        in tags["fixme"]
+    assert len(tags["fixme"]) <= 255 and tags["fixme"].endswith("check imagery, delete this fixme")
+    assert abs(g.inv(float(new[0].get("lon")), float(new[0].get("lat")), lon, 48.86)[2]) < 0.05  # on the street
+    assert "1 matched farther than 5 m from their OSM node placed as new ones" in review_summary(stats, "r.osm")
+    # the far half of node 2's crossing, 8 m north along its walking line: its foot on the street is node 2
+    lon8, lat8, _ = g.fwd(2.351, 48.86, 0.0, 8.0)
+    half = mapped.assign(geometry=[Point(lon8, lat8)])
+    xml, stats = osm_review_xml(half.iloc[:0], ways, mapped=half)
+    assert (stats["mapped_far"], stats["nodes_new"], stats["nodes_marked"], stats["skipped_mapped"]) == (1, 0, 1, 1)
+    assert _tags(next(n for n in ET.fromstring(xml).iter("node") if n.get("id") == "2"))["crossing:markings"] == "zebra"
+
+
+def test_the_summary_says_the_second_carriageway_nodes_are_new_or_marked():
+    """``carriageways`` counts new nodes on a second carriageway and existing crossing nodes there
+    only given markings; the line said "crossings painted over both carriageways given a node on
+    each", untrue of the marked ones."""
+    from zebra_gis.export.osm import review_summary
+
+    stats = {"nodes_new": 0, "ways_modified": 0, "nodes_tagged": 0, "nodes_marked": 2, "nodes_flagged": 0,
+             "duplicates": 0, "skipped_far": 0, "carriageways": 1}
+    line = review_summary(stats, "r.osm")
+    assert "2 OSM crossings given crossing:markings=zebra, 1 of these nodes (new or marked) on a second " \
+           "carriageway under the band of a crossing painted over both, " in line
+    assert "given a node on each" not in line

@@ -396,7 +396,12 @@ def osm_review_xml(
         Verified crossings matched to OSM (``osm_match_id``, ``osm_match_type``), with a CRS: each
         matched OSM crossing node within ``mapped_m`` of its detection and without
         ``crossing:markings`` gets ``crossing:markings=zebra``; one tagged unmarked gets a ``fixme``
-        only.
+        only. One matched to a crossing node farther away (by the conflation's bearing rule, up to
+        its ``far_m``) is placed as a new crossing is (on the node where its walking line meets
+        the road: its own node, for the far half of that crossing), with a ``fixme`` naming that
+        node and its distance: if the same crossing, delete the new node (and move the mapped one
+        onto the paint if it is off it). It was left out (a crossing 12 m down the carriageway from
+        the node it was matched to was dropped).
     max_dist_m : float, keyword-only
         A crossing farther than this from every visible road way is skipped (and counted).
     snap_m : float, keyword-only
@@ -435,12 +440,14 @@ def osm_review_xml(
         ``stats``: ``crossings``, ``nodes_new``, ``nodes_tagged`` (existing nodes made crossings),
         ``nodes_marked`` (mapped crossings given ``crossing:markings``), ``nodes_flagged``
         (mapped crossings tagged unmarked, given a ``fixme``), ``duplicates``, ``skipped_far``,
-        ``ways_modified``, ``carriageways`` (second nodes of crossings painted over both
-        carriageways of a dual carriageway: one on each way, counted in the nodes too; of a matched
-        one, the other crossing node its band covers, within 1.5 m beside it, marked),
+        ``ways_modified``, ``carriageways`` (nodes on a second carriageway under the band of a
+        crossing painted over both carriageways of a dual carriageway, counted among the nodes too:
+        a new or tagged node on the second way, or, of a matched crossing, the other crossing node
+        its band covers, within 1.5 m beside it, marked),
         ``skipped_mapped`` (a crossing node of ``ways`` within ``mapped_m``), ``skipped_motorway``,
-        ``mapped_far`` (matched crossings farther than ``mapped_m`` from their OSM node, left
-        alone: a match by bearing reaches the conflation's ``far_m``), ``crossing_ways``
+        ``mapped_far`` (matched crossings farther than ``mapped_m`` from their OSM node: a match by
+        bearing reaches the conflation's ``far_m``; placed as new ones, see ``mapped``, and counted
+        in the placing counts too), ``crossing_ways``
         (crossings among ``crossings`` with a ``_crossing_way`` id: OSM maps them only as a crossing
         way, and their node on the road is proposed, with the way's ``crossing`` value from the
         ``osm_crossing`` column unless it is ``unknown``) and
@@ -467,7 +474,9 @@ def osm_review_xml(
         if mapped.crs is None:
             raise CRSError("the mapped crossings have no CRS; set it (GeoDataFrame.set_crs) before exporting")
         mapped = mapped.to_crs(4326)
-    for row in ([] if mapped is None else (r for _, r in mapped.iterrows())):
+    far: list[int] = []  # rows of mapped matched to a crossing node farther than mapped_m: placed as new
+    far_node: list[tuple[int, float]] = []
+    for k, row in enumerate([] if mapped is None else (r for _, r in mapped.iterrows())):
         nid = row.get("osm_match_id")
         if row.get("osm_match_type", "node") != "node" or nid is None or int(nid) not in ways.nodes:
             continue
@@ -477,8 +486,15 @@ def osm_review_xml(
             c = g.centroid
             # the matched node itself within mapped_m (a match by bearing reaches 15 m: the
             # detection may be another crossing beside the mapped one)
-            if abs(_GEOD.inv(c.x, c.y, lon, lat)[2]) > mapped_m:
+            d = abs(_GEOD.inv(c.x, c.y, lon, lat)[2])
+            if d > mapped_m:
                 stats["mapped_far"] += 1
+                if is_crossing_node(node_tags):
+                    # no silent drop: placed as a new crossing is (on its road where its walking
+                    # line meets it: the node itself, where the detection is the far half of
+                    # that crossing), its fixme naming the node (a crossing down the road, say)
+                    far.append(k)
+                    far_node.append((int(nid), d))
                 continue
         if not is_crossing_node(node_tags):  # an id shared with a crossing way (an old GeoPackage)
             continue
@@ -487,9 +503,15 @@ def osm_review_xml(
             _mark_band_nodes(tagged, stats, ways, crossing_ll, int(nid), row, g.centroid, __version__)
     new_nodes: dict[int, tuple[float, float, dict[str, str]]] = {}
     inserts: dict[int, list[tuple[int, float, int]]] = {}
+    if len(crossings) and crossings.crs is None:
+        raise CRSError("the crossings have no CRS; set it (GeoDataFrame.set_crs) before exporting")
+    if far and mapped is not None:
+        extra = mapped.iloc[far].copy()
+        extra["_near_node"] = [n for n, _d in far_node]
+        extra["_near_node_m"] = [d for _n, d in far_node]
+        crossings = (extra if not len(crossings)
+                     else gpd.GeoDataFrame(pd.concat([crossings.to_crs(4326), extra]), crs=4326))
     if len(crossings):
-        if crossings.crs is None:
-            raise CRSError("the crossings have no CRS; set it (GeoDataFrame.set_crs) before exporting")
         visible = {w: v for w, v in ways.ways.items() if w not in ways.hidden}
         if not visible:
             raise EmptyAreaError("the OSM file has no complete road ways (outside tunnels) to insert crossings into")
@@ -691,6 +713,13 @@ def _place(crossings, ways, visible, tagged, new_nodes, inserts, stats, *, max_d
             unjoined = f"{but}; {lone}" if but else lone
             but = f"{but}; {note}" if but else note
             stats["crossing_ways"] += 1
+        near_node = row.get("_near_node")
+        if near_node is not None and not (isinstance(near_node, float) and math.isnan(near_node)):
+            # matched to a crossing node farther than mapped_m (by the bearing rule), and its node on
+            # the road is not that one: another crossing, or that one mapped off its paint
+            note = (f"crossing node {int(near_node)} {float(row.get('_near_node_m')):.1f} m off: if the same "
+                    f"crossing, delete this node (move {int(near_node)} here if off the paint)")
+            but = f"{but}; {note}" if but else note
         tags = _crossing_tags(row, version, but=but, control=control, said_by=said_by)
         new_tags = (None if unjoined is None
                     else _crossing_tags(row, version, but=unjoined, control=control, said_by=said_by))
@@ -892,10 +921,11 @@ def write_osm_review(
     dict
         Counts (see :func:`osm_review_xml`): ``crossings`` exported, ``nodes_new``,
         ``nodes_tagged``, ``nodes_marked``, ``nodes_flagged``, ``duplicates``, ``ways_modified``,
-        ``skipped_far``, ``carriageways`` (second nodes of crossings painted over both
-        carriageways of a dual carriageway), ``skipped_mapped`` (a crossing node of the OSM file
-        within 5 m: mapped since the run), ``skipped_motorway`` (the nearest road a motorway) and
-        ``mapped_far`` (matched crossings farther than 5 m from their node, left alone).
+        ``skipped_far``, ``carriageways`` (nodes on a second carriageway under the band of a
+        crossing painted over both, new or marked), ``skipped_mapped`` (a crossing node of the OSM
+        file within 5 m: mapped since the run), ``skipped_motorway`` (the nearest road a motorway)
+        and ``mapped_far`` (matched crossings farther than 5 m from their node, placed as new ones
+        with a ``fixme`` naming it).
 
     Raises
     ------
@@ -963,7 +993,8 @@ def write_osm_review(
     header = _header(gpkg, kv, ways, synthetic=synthetic)
     xml, stats = osm_review_xml(sel, ways, mapped=matched, max_dist_m=max_dist_m, mark_mapped=mapped, header=header,
                                 progress=progress)
-    if len(sel) and stats.get("skipped_far", 0) == len(sel):
+    # (the crossings matched farther than 5 m from their node are placed too: mapped_far)
+    if len(sel) and stats.get("skipped_far", 0) >= len(sel) + stats.get("mapped_far", 0):
         raise EmptyAreaError(f"none of the {len(sel)} crossings to export lies within {max_dist_m:g} m of a road of "
                              f"{Path(osm).name}; give the OSM file the detection ran on (--osm)")
     data = xml.encode("utf-8")
@@ -1027,13 +1058,13 @@ def review_summary(stats: dict[str, int], out: str | os.PathLike[str]) -> str:
     return (
         f"{out}: {stats['nodes_new']} new crossing nodes in {stats['ways_modified']} ways, {stats['nodes_tagged']} "
         f"existing nodes made crossings, {stats['nodes_marked']} OSM crossings given crossing:markings=zebra, "
-        + (f"{stats['carriageways']} crossings painted over both carriageways given a node on each, "
-           if stats.get("carriageways") else "")
+        + (f"{stats['carriageways']} of these nodes (new or marked) on a second carriageway under the band of "
+           "a crossing painted over both, " if stats.get("carriageways") else "")
         + f"{stats['nodes_flagged']} tagged unmarked flagged (fixme), {stats['duplicates']} duplicates"
         + (f", {stats['skipped_mapped']} already mapped in the OSM file" if stats.get("skipped_mapped") else "")
         + (f", {stats['skipped_motorway']} on a motorway" if stats.get("skipped_motorway") else "")
-        + (f", {stats['mapped_far']} matched farther than {MAPPED_M:g} m from their OSM node left alone"
-           if stats.get("mapped_far") else "")
+        + (f", {stats['mapped_far']} matched farther than {MAPPED_M:g} m from their OSM node placed as new ones "
+           "(a fixme names that node)" if stats.get("mapped_far") else "")
         + (f", {stats['crossing_ways']} on crossing ways OSM maps given their node on the road"
            if stats.get("crossing_ways") else "")
         + (f", {stats['crossing_ways_unmarked']} on crossing ways tagged unmarked left alone"
