@@ -1120,3 +1120,53 @@ def test_the_summary_says_the_second_carriageway_nodes_are_new_or_marked():
     assert "2 OSM crossings given crossing:markings=zebra, 1 of these nodes (new or marked) on a second " \
            "carriageway under the band of a crossing painted over both, " in line
     assert "given a node on each" not in line
+
+
+def test_a_crossing_way_over_one_carriageway_names_the_other_carriageways_crossing_way(tmp_path):
+    """A crossing over a dual carriageway mapped as two crossing ways, one per carriageway, meeting
+    on the median (way 20 over way 10 through node 2, way 21 over way 14 through node 12), no
+    crossing node; one band painted over both, matched to way 20. Its node on the other carriageway
+    is way 21's junction, and its fixme said "this node is not on OSM's crossing way 20: join the
+    two" (a wrong edit: way 20 ends on the median). It names way 21; where a plain footway meets
+    that carriageway nearer the walking line (node 15, 0.4 m; node 12 1.5 m), the crossing way's
+    junction is still taken (node 15 was, with the "join" fixme)."""
+
+    def review(lon12: str, footway: str = "") -> dict[int, str]:
+        path = tmp_path / f"dual{lon12}.osm"
+        path.write_text(stamped(f"""<?xml version='1.0' encoding='UTF-8'?>
+<osm version="0.6" generator="test">
+  <node id="1" version="1" lat="48.8600000" lon="2.3500000"/>
+  <node id="2" version="1" lat="48.8600000" lon="2.3510000"/>
+  <node id="3" version="1" lat="48.8600000" lon="2.3520000"/>
+  <node id="11" version="1" lat="48.8600900" lon="2.3520000"/>
+  <node id="12" version="1" lat="48.8600900" lon="{lon12}"/>
+  <node id="15" version="1" lat="48.8600900" lon="2.3510050"/>
+  <node id="13" version="1" lat="48.8600900" lon="2.3500000"/>
+  <node id="16" version="1" lat="48.8601400" lon="2.3510050"/>
+  <way id="10" version="1"><nd ref="1"/><nd ref="2"/><nd ref="3"/><tag k="highway" v="primary"/><tag k="oneway" v="yes"/></way>
+  <way id="14" version="1"><nd ref="11"/><nd ref="12"/>{footway and '<nd ref="15"/>'}<nd ref="13"/><tag k="highway" v="primary"/>
+    <tag k="oneway" v="yes"/></way>
+  <node id="4" version="1" lat="48.8599500" lon="2.3510000"/>
+  <node id="6" version="1" lat="48.8600450" lon="2.3510000"/>
+  <node id="5" version="1" lat="48.8601400" lon="2.3510000"/>
+  <way id="20" version="1"><nd ref="4"/><nd ref="2"/><nd ref="6"/><tag k="highway" v="footway"/><tag k="footway" v="crossing"/></way>
+  <way id="21" version="1"><nd ref="6"/><nd ref="12"/><nd ref="5"/><tag k="highway" v="footway"/><tag k="footway" v="crossing"/></way>
+  {footway}
+</osm>
+"""))
+        cr = gpd.GeoDataFrame({"verified": [True], "osm_status": ["mapped"], "osm_match_id": [20],
+                               "osm_match_type": ["way"], "_crossing_way": [20], "osm_crossing": [""],
+                               "crossing_control": ["uncontrolled"], "crossing_bearing_deg": [0.0],
+                               "crossing_length_m": [12.0], "score": [0.9]},
+                              geometry=[Point(2.351, 48.860045)], crs=4326)
+        xml, stats = osm_review_xml(cr, read_road_ways(path))
+        assert (stats["crossing_ways"], stats["nodes_tagged"], stats["nodes_new"], stats["carriageways"]) == (1, 2, 0, 1)
+        return {int(n.get("id")): _tags(n)["fixme"] for n in ET.fromstring(xml).iter("node") if n.get("action")}
+
+    fixme = review("2.3510000")
+    assert sorted(fixme) == [2, 12]
+    assert "OSM maps it as crossing way 20: this is its node on the road" in fixme[2]
+    assert "OSM maps it as crossing way 21: this is its node on the road" in fixme[12]
+    assert "join the two" not in fixme[12]
+    fixme = review("2.3510200", footway='<way id="30" version="1"><nd ref="15"/><nd ref="16"/><tag k="highway" v="footway"/></way>')
+    assert sorted(fixme) == [2, 12] and "OSM maps it as crossing way 21: this is its node on the road" in fixme[12]

@@ -16,8 +16,9 @@ crossings matched to an OSM crossing node that does not describe its markings ge
 ``crossing:markings=zebra`` added; one tagged as unmarked, or with markings of another kind
 (``crossing:markings=lines``, ``dots``...), gets only a ``fixme`` naming the contradiction. A
 crossing OSM maps only as a crossing way gets its node on the road, the way's own junction node
-where it has one within 3 m; a node not on the way (a new one, or another footway's junction) has a
-``fixme`` saying to join it to the way. The file carries ``upload="false"``: JOSM asks before uploading it, and a layer it is
+where it has one within 3 m (on the other carriageway of a dual carriageway, that carriageway's
+crossing way's, whose ``fixme`` names it); a node on no crossing way (a new one, or another
+footway's junction) has a ``fixme`` saying to join it to the way. The file carries ``upload="false"``: JOSM asks before uploading it, and a layer it is
 merged into asks too. Not ``upload="never"``: JOSM gives the stricter policy of a merged layer to the
 layer it is merged into (``DataSetMerger``), so merging a "never" file onto freshly downloaded data,
 as the review steps say, blocked the upload of that layer for good. A comment at the file's top says
@@ -43,7 +44,9 @@ import gzip
 import logging
 import math
 import os
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 
 import geopandas as gpd
@@ -595,24 +598,31 @@ def _place(crossings, ways, visible, tagged, new_nodes, inserts, stats, *, max_d
             neighbours.setdefault(a, set()).add(b)
             neighbours.setdefault(b, set()).add(a)
     proposed: list[Point] = []  # where crossings are already proposed (on any way: a split road has two)
+    crossing_at: dict[int, set[int]] = {}  # the crossing ways through each node
+    for cw, cw_refs in ways.crossing_ways.items():
+        for n in cw_refs:
+            crossing_at.setdefault(n, set()).add(cw)
 
     def taggable(n: int) -> bool:
         return n not in tagged and _can_tag(ways.nodes[n][3], len(neighbours.get(n, ())))
 
     next_id = -1
 
-    def put(j: int, foot: Point, tags: dict[str, str], new_tags: dict[str, str] | None = None,
-            own: frozenset[int] | None = None) -> None:
+    def put(j: int, foot: Point, tags: dict[str, str],
+            off_way: Callable[[int | None], dict[str, str]] | None = None,
+            own: frozenset[int] | None = None, prefer: frozenset[int] | None = None) -> None:
         """Put a crossing whose walking line meets road segment ``j`` at ``foot`` on that way;
-        with ``own`` (the node ids of the crossing way OSM maps it as) on that way's node where it
-        meets the road within ``path_m``, and ``new_tags`` instead of ``tags`` on a node not on it."""
+        with ``own`` (the node ids of the crossing way OSM maps it as) and ``prefer`` (those and
+        the nodes of the crossing ways joined to it: the other carriageway's piece of the crossing)
+        on a node of ``prefer`` where it meets the road within ``path_m``, and ``off_way(node)``
+        instead of ``tags`` on a node not on the way (``None``: a new node)."""
         nonlocal next_id
         seg, wid, k = segs[j], seg_way[j], seg_idx[j]
         refs = ways.ways[wid][0]
         on_path = sorted((foot.distance(Point(node_xy[n])), n) for n in set(refs)
                          if n in ways.path_nodes and taggable(n))
-        if own:  # the crossing way's own junction first (another footway's may be nearer)
-            on_path.sort(key=lambda e: (e[1] not in own or e[0] > path_m, e[0], e[1]))
+        if prefer:  # the crossing way's own junction first (another footway's may be nearer)
+            on_path.sort(key=lambda e: (e[1] not in prefer or e[0] > path_m, e[0], e[1]))
         ends = (refs[k], refs[k + 1])
         d_end = [foot.distance(Point(node_xy[e])) for e in ends]
         near = int(np.argmin(d_end))
@@ -625,8 +635,8 @@ def _place(crossings, ways, visible, tagged, new_nodes, inserts, stats, *, max_d
         if nid is not None:
             # the node's own tags win: an existing crossing=* or kerb=* stays as it is (a fixme of its
             # own is kept beside ours)
-            off_way = new_tags is not None and own is not None and nid not in own
-            tagged[nid] = with_own_fixme(ways.nodes[nid][3], new_tags if off_way and new_tags is not None else tags)
+            off = off_way is not None and own is not None and nid not in own
+            tagged[nid] = with_own_fixme(ways.nodes[nid][3], off_way(nid) if off and off_way is not None else tags)
             proposed.append(Point(node_xy[nid]))
             stats["nodes_tagged"] += 1
             return
@@ -637,7 +647,7 @@ def _place(crossings, ways, visible, tagged, new_nodes, inserts, stats, *, max_d
             t = step if near == 0 else 1.0 - step
             foot = seg.interpolate(t, normalized=True)
         lon, lat = to_ll.transform(foot.x, foot.y)
-        new_nodes[next_id] = (lon, lat, tags if new_tags is None else new_tags)
+        new_nodes[next_id] = (lon, lat, tags if off_way is None else off_way(None))
         inserts.setdefault(wid, []).append((k, t, next_id))
         proposed.append(foot)
         next_id -= 1
@@ -695,7 +705,7 @@ def _place(crossings, ways, visible, tagged, new_nodes, inserts, stats, *, max_d
         but = (f"but node {near_no[0][1]}, {near_no[0][0]:.1f} m from the detection, says "
                f"crossing={ways.nodes[near_no[0][1]][3]['crossing']}" if near_no else "")
         way_id = row.get("_crossing_way")
-        control, said_by, unjoined, own = None, "", None, None
+        control, said_by, off_way, own, prefer = None, "", None, None, None
         if way_id is not None and not (isinstance(way_id, float) and math.isnan(way_id)):
             said = row.get("osm_crossing")  # (NaN where the GeoPackage has NULL: a string column's missing value)
             said = said.strip().lower() if isinstance(said, str) else ""
@@ -706,11 +716,16 @@ def _place(crossings, ways, visible, tagged, new_nodes, inserts, stats, *, max_d
                 # the way's own statement (node and way agree), not a guess from its neighbours
                 control, said_by = said, f"as crossing way {int(way_id)} says"
             note = f"OSM maps it as crossing way {int(way_id)}: this is its node on the road"
-            # a new node is on no footway: the way crosses the road without a node there, or meets
-            # it at a road junction (no place for a crossing node); the mapper joins the two
-            lone = f"this node is not on OSM's crossing way {int(way_id)}: join the two"
             own = frozenset(ways.crossing_ways[int(way_id)]) if int(way_id) in ways.crossing_ways else None
-            unjoined = f"{but}; {lone}" if but else lone
+            # with the crossing ways joined to it (one per carriageway of a dual carriageway, meeting
+            # on the median): the crossing's junctions with the other carriageway
+            prefer = None if own is None else own.union(
+                *(ways.crossing_ways[w] for n in own for w in crossing_at.get(n, ())))
+            # a node not on the way: on another crossing way (the other carriageway's piece of the
+            # crossing) it names that way; on none (a new node, another footway's junction) it says
+            # to join it to the way
+            off_way = partial(_off_way_tags, row, version, but=but, way_id=int(way_id), crossing_at=crossing_at,
+                              control=control, said_by=said_by)
             but = f"{but}; {note}" if but else note
             stats["crossing_ways"] += 1
         near_node = row.get("_near_node")
@@ -721,15 +736,25 @@ def _place(crossings, ways, visible, tagged, new_nodes, inserts, stats, *, max_d
                     f"crossing, delete this node (move {int(near_node)} here if off the paint)")
             but = f"{but}; {note}" if but else note
         tags = _crossing_tags(row, version, but=but, control=control, said_by=said_by)
-        new_tags = (None if unjoined is None
-                    else _crossing_tags(row, version, but=unjoined, control=control, said_by=said_by))
-        put(j, foot, tags, new_tags, own)
+        put(j, foot, tags, off_way, own, prefer)
         # one painted band over both carriageways of a dual carriageway: a node on each (none where
         # OSM has a crossing node already)
         for j2, foot2 in meets.values():
             if not any(foot2.distance(q) <= path_m for q in proposed) and mapped_at(foot2, path_m) is None:
-                put(j2, foot2, tags, new_tags, own)
+                put(j2, foot2, tags, off_way, own, prefer)
                 stats["carriageways"] += 1
+
+
+def _off_way_tags(row, version: str, nid: int | None, *, but: str, way_id: int,
+                  crossing_at: dict[int, set[int]], control: str | None, said_by: str) -> dict[str, str]:
+    """Tags of the node ``nid`` (``None``: a new node) that is not on ``row``'s crossing way
+    ``way_id``: on another crossing way (``crossing_at``: the crossing ways through each node), the
+    other carriageway's piece of the crossing, it names that way as the crossing's; on none it says
+    to join it to ``way_id``."""
+    others = sorted(crossing_at.get(nid, set()) - {way_id}) if nid is not None else []
+    text = (f"OSM maps it as crossing way {others[0]}: this is its node on the road" if others
+            else f"this node is not on OSM's crossing way {way_id}: join the two")
+    return _crossing_tags(row, version, but=f"{but}; {text}" if but else text, control=control, said_by=said_by)
 
 
 #: A crossing node of the OSM file this close (m) beside a matched crossing's painted band (not
