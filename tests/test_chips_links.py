@@ -357,3 +357,28 @@ def test_links_say_when_the_crossings_name_blocks_not_given(caplog):
     with caplog.at_level("WARNING", logger="zebra_gis.links"):
         assert len(links_from_crossings(cr.iloc[:1], _blocks())) == 1
     assert caplog.text == ""
+
+
+def test_links_of_crossings_appended_from_a_run_without_the_way_columns_say_none(tmp_path):
+    """A crossings layer appended from an earlier run's (no ``osm_way_id``: NaN there once
+    concatenated) gave links_from_crossings a raw ``ValueError: cannot convert float NaN to integer``
+    (this session's demo crossings 3 after 3 of the thirty-eighth's); links appended likewise (no
+    ``road_edge_id``) did the same in pedestrian_graph. A missing id is -1, as without the column."""
+    import pandas as pd
+
+    cr = gpd.GeoDataFrame(
+        {"crossing_id": [1, 2], "block_a": [1, 1], "block_b": [2, 2], "crossing_bearing_deg": [0.0, 0.0],
+         "road_edge_id": [7, 12], "osm_way_id": [np.nan, 4574306.0], "road_name": [np.nan, "Rue au Maire"]},
+        geometry=[Point(X0 + 10, Y0 + 1), Point(X0 + 40, Y0 + 1)],
+        crs=CRS,
+    )
+    links = links_from_crossings(cr, _blocks())
+    assert links.osm_way_id.tolist() == [-1, 4574306] and links.road_name.tolist() == ["", "Rue au Maire"]
+    older = links.drop(columns=["road_edge_id", "osm_way_id", "road_name"])
+    both = pd.concat([older.iloc[:1], links.iloc[1:]], ignore_index=True)
+    assert both.road_edge_id.isna().tolist() == [True, False]
+    G = pedestrian_graph(_blocks(), both)
+    edges = sorted((d["crossing_id"], d["road_edge_id"], d["osm_way_id"], d["road_name"]) for _, _, d in G.edges(data=True))
+    assert edges == [(1, -1, -1, ""), (2, 12, 4574306, "Rue au Maire")]
+    H = nx.read_graphml(write_graphml(G, tmp_path / "ped.graphml"), node_type=int)
+    assert sorted(int(d["osm_way_id"]) for _, _, d in H.edges(data=True)) == [-1, 4574306]

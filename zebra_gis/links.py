@@ -28,6 +28,18 @@ log = logging.getLogger(__name__)
 __all__ = ["links_from_crossings", "pedestrian_graph"]
 
 
+def _id(value: object) -> int:
+    """An integer id column's value, ``-1`` where it is missing (None, NaN: a crossings layer
+    appended from a run that had no such column)."""
+    if value is None:
+        return -1
+    try:
+        f = float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        return -1
+    return int(f) if math.isfinite(f) else -1
+
+
 def _ray_hit(p: Point, ux: float, uy: float, block, max_len: float) -> tuple[float, float] | None:
     """First point where the ray p + t*u (t > 0) meets ``block``, else None."""
     ray = LineString([(p.x, p.y), (p.x + ux * max_len, p.y + uy * max_len)])
@@ -169,9 +181,9 @@ def links_from_crossings(
                 "block_a": a,
                 "block_b": b,
                 # the street crossed, for a route's instructions ("cross <name>") through the roads layer
-                "road_edge_id": int(r.get("road_edge_id", -1)),
+                "road_edge_id": _id(r.get("road_edge_id", -1)),
                 # the OSM way crossed and its name (the segment may join several ways and names)
-                "osm_way_id": int(r.get("osm_way_id", -1)),
+                "osm_way_id": _id(r.get("osm_way_id", -1)),
                 "road_name": r.get("road_name") if isinstance(r.get("road_name"), str) else "",
                 "crossing_bearing_deg": bearing,
                 "length_m": float(line.length),
@@ -286,8 +298,8 @@ def pedestrian_graph(blocks: gpd.GeoDataFrame, links: gpd.GeoDataFrame) -> nx.Mu
             crossing_id=int(r.crossing_id),  # an integer, as in the GeoPackage layers (a join key)
             block_a=int(r.block_a),
             block_b=int(r.block_b),
-            road_edge_id=int(getattr(r, "road_edge_id", -1)),
-            osm_way_id=int(getattr(r, "osm_way_id", -1)),
+            road_edge_id=_id(getattr(r, "road_edge_id", -1)),
+            osm_way_id=_id(getattr(r, "osm_way_id", -1)),
             road_name=getattr(r, "road_name", "") if isinstance(getattr(r, "road_name", ""), str) else "",
             crossing_bearing_deg=float(r.crossing_bearing_deg),
             length_m=float(r.length_m),
