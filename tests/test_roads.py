@@ -678,3 +678,14 @@ def test_only_intersections_at_the_data_edge_differ_from_the_unclipped_ones() ->
     seg = {(min(r.u, r.v), max(r.u, r.v), r.osmid): r.length_m for r in full.roads.itertuples()}
     differ = [abs(seg.get((min(r.u, r.v), max(r.u, r.v), r.osmid), -1.0) - r.length_m) > 0.01 for r in roads.itertuples()]
     assert sum(differ) == 4 and roads["at_data_edge"][differ].all()
+
+
+def test_ways_at_takes_a_missing_edge_id_for_none(paris):
+    """A missing ``road_edge_id`` (NaN: a crossings layer appended from another run's, read back as
+    float) raised ``ValueError: cannot convert float NaN to integer``; it is no segment: -1, no name."""
+    rd = paris.roads
+    one = rd[rd.osm_way_pieces.map(len) == 1].iloc[:2]
+    pts = one.geometry.interpolate(0.5, normalized=True)
+    way, name = R.ways_at(rd, np.array([np.nan, float(one.edge_id.iloc[1])]), pts)
+    assert way.tolist() == [-1, one.osm_way_pieces.iloc[1][0][0]]
+    assert name.tolist() == ["", one.osm_way_pieces.iloc[1][0][3] or ""]

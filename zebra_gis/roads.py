@@ -657,7 +657,7 @@ def ways_at(roads: gpd.GeoDataFrame, edge_ids: Sequence[int] | np.ndarray,
         The roads layer (``edge_id``, ``osm_way_pieces``, ``osm_way_ids``, ``name``; a GeoPackage's
         JSON text of the lists is read too).
     edge_ids : array-like of int
-        The ``edge_id`` of each point's segment (``-1``: none).
+        The ``edge_id`` of each point's segment (``-1`` or NaN: none).
     points : geopandas.GeoSeries
         The points (reprojected to the roads' CRS when in another).
 
@@ -684,8 +684,9 @@ def ways_at(roads: gpd.GeoDataFrame, edge_ids: Sequence[int] | np.ndarray,
             v = json.loads(v)
         return list(v) if isinstance(v, list | tuple | np.ndarray) else []
 
-    for k, (e, p) in enumerate(zip(np.asarray(edge_ids), points.values, strict=True)):
-        i = pos.get(int(e))
+    edges = np.asarray(edge_ids, dtype=float)  # a missing id (NaN: a layer appended from another run) is none
+    for k, (e, p) in enumerate(zip(edges, points.values, strict=True)):
+        i = pos.get(int(e)) if np.isfinite(e) else None
         if i is None or p is None or p.is_empty:
             continue
         pieces = listed("osm_way_pieces", i)
