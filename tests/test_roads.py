@@ -689,3 +689,24 @@ def test_ways_at_takes_a_missing_edge_id_for_none(paris):
     way, name = R.ways_at(rd, np.array([np.nan, float(one.edge_id.iloc[1])]), pts)
     assert way.tolist() == [-1, one.osm_way_pieces.iloc[1][0][0]]
     assert name.tolist() == ["", one.osm_way_pieces.iloc[1][0][3] or ""]
+
+
+def test_a_graph_saved_to_graphml_and_read_back_keeps_its_data_edge(tmp_path: Path) -> None:
+    # osmnx writes the graph's dicts (zebra_gis_cut_nodes, zebra_gis_split_from) as their str:
+    # read back, the cut nodes were ignored (the cut end 292725458 of Lönnrotinkatu merged into
+    # the junction again: 20 arms instead of 21, no intersection at_data_edge) and
+    # roads_from_graph failed ('str' object has no attribute 'get')
+    import osmnx as ox
+
+    clip = R.road_model_from_file(HELSINKI, bbox=_HELSINKI_CUT)
+    path = tmp_path / "streets.graphml"
+    ox.save_graphml(clip.graph, path)
+    G = ox.load_graphml(path)
+    assert isinstance(G.graph["zebra_gis_cut_nodes"], str)
+    a, b = R.intersections_from_graph(clip.graph), R.intersections_from_graph(G)
+    assert (len(b), int(b["street_count"].sum()), int(b["at_data_edge"].sum())) == (len(a), 21, 1) == (4, 21, 1)
+    assert b["osm_node_ids"].tolist() == a["osm_node_ids"].tolist()
+    assert [317703803, 317703805, 1372470119] in b["osm_node_ids"].tolist()
+    ra, rb = R.roads_from_graph(clip.graph), R.roads_from_graph(G)
+    assert int(rb["at_data_edge"].sum()) == int(ra["at_data_edge"].sum()) == 13
+    assert rb["osm_way_ids"].tolist() == ra["osm_way_ids"].tolist()

@@ -11,6 +11,7 @@ true north by the meridian convergence, up to ~2 degrees at a UTM zone edge in P
 
 from __future__ import annotations
 
+import ast
 import json
 import logging
 import math
@@ -583,7 +584,7 @@ def roads_from_graph(G: nx.MultiDiGraph, *, tram_lines: gpd.GeoSeries | gpd.GeoD
         wv, src = estimate_width(hw, wc if parse_width_m(wc) is not None else w, ln, width_lanes=wl)
         widths.append(wv)
         sources.append(src)
-    split_from = G.graph.get("zebra_gis_split_from") or {}
+    split_from = {int(k): int(v) for k, v in _graph_mapping(G, "zebra_gis_split_from").items()}
     osm_ids = []
     for o in col("osmid"):
         ids = [int(x) for x in (o if isinstance(o, list | tuple) else [o]) if not _is_missing(x)]
@@ -910,12 +911,23 @@ def intersections_from_graph(
     return out
 
 
+def _graph_mapping(G: nx.MultiDiGraph, key: str) -> Mapping[Any, Any]:
+    """The dict ``G.graph[key]``, also where :func:`osmnx.save_graphml` wrote it as its ``str``
+    and :func:`osmnx.load_graphml` read that string back; ``{}`` if absent or not a dict."""
+    value = G.graph.get(key) or {}
+    if isinstance(value, str):  # a graph saved to GraphML and read back: the dict's repr
+        try:
+            value = ast.literal_eval(value)
+        except (ValueError, SyntaxError, MemoryError, RecursionError):
+            return {}
+    return value if isinstance(value, Mapping) else {}
+
+
 def _cut_nodes(G: nx.MultiDiGraph) -> dict[int, tuple[float, float]]:
     """``G.graph["zebra_gis_cut_nodes"]``: ``{node: (lon, lat)}`` of the nodes where a street goes on
-    beyond the data (:meth:`zebra_gis.osm.OsmData.graph`); empty for a graph from elsewhere."""
-    cut = G.graph.get("zebra_gis_cut_nodes") or {}
-    if not isinstance(cut, Mapping):  # (a graph saved and read back: no coordinates)
-        return {}
+    beyond the data (:meth:`zebra_gis.osm.OsmData.graph`), also of a graph saved to GraphML by
+    osmnx and read back; empty for a graph from elsewhere."""
+    cut = _graph_mapping(G, "zebra_gis_cut_nodes")
     return {int(n): (float(xy[0]), float(xy[1])) for n, xy in cut.items()}
 
 
