@@ -1170,3 +1170,36 @@ def test_a_crossing_way_over_one_carriageway_names_the_other_carriageways_crossi
     assert "join the two" not in fixme[12]
     fixme = review("2.3510200", footway='<way id="30" version="1"><nd ref="15"/><nd ref="16"/><tag k="highway" v="footway"/></way>')
     assert sorted(fixme) == [2, 12] and "OSM maps it as crossing way 21: this is its node on the road" in fixme[12]
+
+
+def test_a_fixme_of_many_notes_keeps_to_the_255_characters_of_the_osm_api(tmp_path):
+    """A crossing matched 12.2 m from crossing node 11000000002 (mapped_far: placed, its fixme
+    naming the node) 1 m from a node of the street mapped ``crossing=no`` (node ids of today's
+    length, 11 digits): the fixme was 294 characters (the notes were not shortened, only the
+    detection's description, to "…"), which the OSM API refuses on upload; now it is cut to 255,
+    both node ids and the instruction to delete it kept."""
+    g = pyproj.Geod(ellps="WGS84")
+    lon, lat, _ = g.fwd(2.351, 48.86, 90.0, 12.2)  # 12.2 m east along the street of the crossing node
+    lon_no, _, _ = g.fwd(2.351, 48.86, 90.0, 13.2)  # a node of the street 1 m on: crossing=no
+    osm = tmp_path / "m.osm"
+    osm.write_text(stamped(f"""<?xml version='1.0' encoding='UTF-8'?>
+<osm version="0.6" generator="test">
+  <node id="11000000001" version="1" lat="48.8600000" lon="2.3500000"/>
+  <node id="11000000002" version="1" lat="48.8600000" lon="2.3510000"><tag k="highway" v="crossing"/></node>
+  <node id="11000000004" version="1" lat="48.8600000" lon="{lon_no:.7f}"><tag k="crossing" v="no"/></node>
+  <node id="11000000003" version="1" lat="48.8600000" lon="2.3520000"/>
+  <way id="10" version="1"><nd ref="11000000001"/><nd ref="11000000002"/><nd ref="11000000004"/>
+    <nd ref="11000000003"/><tag k="highway" v="residential"/></way>
+</osm>
+"""))
+    ways = read_road_ways(osm)
+    mapped = gpd.GeoDataFrame({"crossing_id": [7], "osm_match_id": [11000000002], "osm_match_type": ["node"],
+                               "score": [0.95], "crossing_bearing_deg": [0.0], "crossing_length_m": [4.0],
+                               "crossing_control": ["uncontrolled"]}, geometry=[Point(lon, lat)], crs=4326)
+    xml, stats = osm_review_xml(mapped.iloc[:0], ways, mapped=mapped)
+    assert (stats["mapped_far"], stats["nodes_new"]) == (1, 1)
+    new = [n for n in ET.fromstring(xml).iter("node") if int(n.get("id")) < 0]
+    fixme = _tags(new[0])["fixme"]
+    assert len(fixme) == 255 and fixme.endswith("; check imagery, delete this fixme")
+    assert "but node 11000000004, 1.0 m from the detection, says crossing=no; crossing node 11000000002 12.2 m " \
+           "off: if the same crossing, delete this node" in fixme

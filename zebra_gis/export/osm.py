@@ -278,9 +278,11 @@ def fit_tag_value(text: str, *, limit: int = MAX_TAG_CHARS) -> str:
 
 def _fixme(version: str, what: str, *, then: str = "") -> str:
     """A review fixme within :data:`MAX_TAG_CHARS`: ``zebra_gis <version>: <what>; [<then>; ]check...``
-    (``what`` is shortened first, the instruction to delete it always kept)."""
-    tail = f"; {then}; {_CHECK}" if then else f"; {_CHECK}"
+    (``what`` is shortened first, then ``then``, the instruction to delete it always kept)."""
     head = f"zebra_gis {version}: "
+    if then:  # what's notes (a crossing=no nearby, a crossing way, a node far off...) may fill it all
+        then = fit_tag_value(then, limit=max(MAX_TAG_CHARS - len(head) - 1 - 4 - len(_CHECK), 1))
+    tail = f"; {then}; {_CHECK}" if then else f"; {_CHECK}"
     return head + fit_tag_value(what, limit=max(MAX_TAG_CHARS - len(head) - len(tail), 1)) + tail
 
 
