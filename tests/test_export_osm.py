@@ -1069,6 +1069,13 @@ def test_one_band_over_both_carriageways_marks_the_crossing_node_on_each(tmp_pat
     nodes, stats = marked(12.0)
     assert nodes == [2, 12] and (stats["nodes_marked"], stats["carriageways"]) == (2, 1)
     assert marked(8.0)[0] == [2] and marked(9.0)[0] == [2]  # node 12 5.6 m off: beyond a 4.5 m half
+    # a cycle crossing mapped on the same carriageway 1.5 m beside the zebra's node, under its band:
+    # another crossing, not the zebra's second node (it was given crossing:markings=zebra)
+    cycle = '<node id="6" version="1" lat="48.8600000" lon="2.3510200"><tag k="highway" v="crossing"/></node>'
+    path.write_text(path.read_text().replace('<nd ref="2"/><nd ref="3"/>', '<nd ref="2"/><nd ref="6"/><nd ref="3"/>')
+                    .replace("</osm>", stamped(cycle) + "\n</osm>"))
+    ways = read_road_ways(path)
+    assert 6 in ways.nodes and marked(12.0)[0] == [2, 12]
 
 
 def test_a_crossing_matched_to_a_node_down_the_road_is_proposed_naming_it_not_dropped(tmp_path):

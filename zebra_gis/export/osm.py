@@ -779,7 +779,9 @@ def _mark_band_nodes(tagged: dict[int, dict[str, str]], stats: dict[str, int], w
     the painted band of ``row`` (at ``at``, lon/lat, matched to node ``nid``; within
     :data:`_BAND_NODE_M` beside its walking line over ``crossing_length_m``) what a matched node gets
     (:func:`_mark_node`; counted in ``carriageways`` too): one band painted over both carriageways
-    of a dual carriageway, mapped as a crossing node on each (the other was left unmarked)."""
+    of a dual carriageway, mapped as a crossing node on each (the other was left unmarked). A node
+    on a road way of ``nid`` (the same carriageway) is left alone: beside the matched node there it
+    is another crossing, such as a cycle crossing painted next to the zebra."""
     from zebra_gis.geo import utm_crs_for
 
     try:
@@ -793,6 +795,13 @@ def _mark_band_nodes(tagged: dict[int, dict[str, str]], stats: dict[str, int], w
     lon_m = lat_m * max(math.cos(math.radians(at.y)), 0.01)
     box = (np.abs(lat - at.y) * lat_m <= half) & (np.abs(lon - at.x) * lon_m <= half)
     near = [n for n in ids[box].tolist() if n != nid and n not in tagged]
+    if near:  # not on the matched node's own carriageway: a node beside it there is another crossing
+        # (a cycle crossing painted beside the zebra), the other carriageway is another road way
+        same = set()
+        for refs, _tags, _v in ways.ways.values():
+            if nid in refs:
+                same.update(refs)
+        near = [n for n in near if n not in same]
     if not near:
         return
     c = at
