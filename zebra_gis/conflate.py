@@ -116,9 +116,25 @@ BAND_NODE_M = 1.5
 
 
 def walking_band(x: float, y: float, bearing_deg: float, length_m: float, crs: Any) -> shapely.LineString | None:
-    """A detection's painted band as a line: through ``(x, y)`` along its walking bearing
-    (``bearing_deg``, true north, turned to ``crs``'s grid) over ``length_m``; None where either is
-    missing (NaN) or the length is not positive."""
+    """A detection's painted band as a line along its walking direction.
+
+    Parameters
+    ----------
+    x, y
+        The detection's centre, in ``crs`` (projected, metres).
+    bearing_deg
+        Its walking bearing, degrees clockwise from true north (turned to ``crs``'s grid).
+    length_m
+        The band's length along the walking direction (``crossing_length_m``), metres.
+    crs
+        The CRS of ``x, y``.
+
+    Returns
+    -------
+    shapely.LineString or None
+        The line through ``(x, y)`` over ``length_m``; None where the bearing or the length is
+        missing (NaN) or the length is not positive.
+    """
     from zebra_gis.geo import true_to_grid_bearing
 
     try:
@@ -133,8 +149,21 @@ def walking_band(x: float, y: float, bearing_deg: float, length_m: float, crs: A
 
 
 def under_band(band: shapely.LineString, q: shapely.Point) -> bool:
-    """Whether point ``q`` lies under ``band`` (:func:`walking_band`): within :data:`BAND_NODE_M`
-    beside it and not beyond its ends (the paint does not reach a node past them)."""
+    """Whether a point lies under a painted band.
+
+    Parameters
+    ----------
+    band
+        The band as a line (:func:`walking_band`).
+    q
+        The point, in the band's CRS.
+
+    Returns
+    -------
+    bool
+        True when ``q`` lies within :data:`BAND_NODE_M` beside ``band`` and not beyond its ends
+        (the paint does not reach a node past them).
+    """
     return bool(band.distance(q) <= BAND_NODE_M and 0.0 < band.project(q) < band.length)
 
 
