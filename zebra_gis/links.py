@@ -40,6 +40,11 @@ def _id(value: object) -> int:
     return int(f) if math.isfinite(f) else -1
 
 
+def _text(value: object) -> str:
+    """A text column's value, ``""`` where it is missing (None, NaN)."""
+    return value if isinstance(value, str) else ""
+
+
 def _ray_hit(p: Point, ux: float, uy: float, block, max_len: float) -> tuple[float, float] | None:
     """First point where the ray p + t*u (t > 0) meets ``block``, else None."""
     ray = LineString([(p.x, p.y), (p.x + ux * max_len, p.y + uy * max_len)])
@@ -184,7 +189,7 @@ def links_from_crossings(
                 "road_edge_id": _id(r.get("road_edge_id", -1)),
                 # the OSM way crossed and its name (the segment may join several ways and names)
                 "osm_way_id": _id(r.get("osm_way_id", -1)),
-                "road_name": r.get("road_name") if isinstance(r.get("road_name"), str) else "",
+                "road_name": _text(r.get("road_name")),
                 "crossing_bearing_deg": bearing,
                 "length_m": float(line.length),
                 "ends_on_kerb": on_kerb,
@@ -300,7 +305,7 @@ def pedestrian_graph(blocks: gpd.GeoDataFrame, links: gpd.GeoDataFrame) -> nx.Mu
             block_b=int(r.block_b),
             road_edge_id=_id(getattr(r, "road_edge_id", -1)),
             osm_way_id=_id(getattr(r, "osm_way_id", -1)),
-            road_name=getattr(r, "road_name", "") if isinstance(getattr(r, "road_name", ""), str) else "",
+            road_name=_text(getattr(r, "road_name", "")),
             crossing_bearing_deg=float(r.crossing_bearing_deg),
             length_m=float(r.length_m),
             ends_on_kerb=int(getattr(r, "ends_on_kerb", 2)),

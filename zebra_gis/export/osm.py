@@ -759,12 +759,6 @@ def _off_way_tags(row, version: str, nid: int | None, *, but: str, way_id: int,
     return _crossing_tags(row, version, but=f"{but}; {text}" if but else text, control=control, said_by=said_by)
 
 
-#: A crossing node of the OSM file this close (m) beside a matched crossing's painted band (not
-#: beyond its ends), other than the node it was matched to, is under the same paint (the other
-#: carriageway's node of a crossing way): the conflation's rule (it marks that node ``seen``).
-_BAND_NODE_M = BAND_NODE_M
-
-
 def _crossing_nodes_ll(ways: OsmWays) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Ids, longitudes and latitudes of the crossing nodes of ``ways`` (:func:`is_crossing_node`)."""
     ids = [n for n, v in ways.nodes.items() if is_crossing_node(v[3])]
@@ -777,7 +771,7 @@ def _mark_band_nodes(tagged: dict[int, dict[str, str]], stats: dict[str, int], w
                      version: str) -> None:
     """Give the other crossing nodes of ``ways`` (``crossing_ll``: :func:`_crossing_nodes_ll`) under
     the painted band of ``row`` (at ``at``, lon/lat, matched to node ``nid``; within
-    :data:`_BAND_NODE_M` beside its walking line over ``crossing_length_m``) what a matched node gets
+    :data:`~zebra_gis.conflate.BAND_NODE_M` beside its walking line over ``crossing_length_m``) what a matched node gets
     (:func:`_mark_node`; counted in ``carriageways`` too): one band painted over both carriageways
     of a dual carriageway, mapped as a crossing node on each (the other was left unmarked). A node
     on a road way of ``nid`` (the same carriageway) is left alone: beside the matched node there it
@@ -785,7 +779,7 @@ def _mark_band_nodes(tagged: dict[int, dict[str, str]], stats: dict[str, int], w
     from zebra_gis.geo import utm_crs_for
 
     try:
-        half = float(row.get("crossing_length_m")) / 2 + _BAND_NODE_M
+        half = float(row.get("crossing_length_m")) / 2 + BAND_NODE_M
     except (TypeError, ValueError):
         return
     ids, lon, lat = crossing_ll
@@ -804,10 +798,9 @@ def _mark_band_nodes(tagged: dict[int, dict[str, str]], stats: dict[str, int], w
         near = [n for n in near if n not in same]
     if not near:
         return
-    c = at
-    crs = utm_crs_for(c.x, c.y)
+    crs = utm_crs_for(at.x, at.y)
     to_xy = pyproj.Transformer.from_crs(4326, crs, always_xy=True)
-    band = _walking_band(Point(to_xy.transform(c.x, c.y)), row, crs)
+    band = _walking_band(Point(to_xy.transform(at.x, at.y)), row, crs)
     if band is None:
         return
     for n in sorted(near):
