@@ -441,6 +441,17 @@ def test_api_arguments_of_the_wrong_kind_are_one_zebra_gis_error():
     assert opened == []
 
 
+def _cli_without(module: str, args: list[str], *, cwd) -> subprocess.CompletedProcess:
+    """``zebra-gis ARGS`` in a fresh interpreter as if ``module`` were not installed."""
+    import sys
+
+    code = (f"import sys; sys.modules[{module!r}] = None\n"
+            "from zebra_gis.cli import run\n"
+            f"sys.argv = ['zebra-gis'] + {args!r}\n"
+            "run()\n")
+    return subprocess.run([sys.executable, "-c", code], cwd=cwd, capture_output=True, text=True, timeout=120)
+
+
 @pytest.mark.parametrize("args", [["train-detector", "--synthetic", "x", "--out", "m.onnx"],
                                   ["train-classifier", "--synthetic", "x", "--out", "c.onnx"]])
 def test_training_without_the_train_extra_says_how_to_install_it(tmp_path, args):
@@ -448,11 +459,7 @@ def test_training_without_the_train_extra_says_how_to_install_it(tmp_path, args)
     ModuleNotFoundError traceback; the runtime commands do not need torch at all."""
     import sys
 
-    code = ("import sys; sys.modules['torch'] = None\n"  # as if torch were not installed
-            "from zebra_gis.cli import run\n"
-            f"sys.argv = ['zebra-gis'] + {args!r}\n"
-            "run()\n")
-    r = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    r = _cli_without("torch", args, cwd=tmp_path)
     assert r.returncode == 1, r.stderr
     assert r.stderr.strip().splitlines() == [
         'Error: this command needs torch, which is not installed; install the [train] extra: pip install '
@@ -470,13 +477,7 @@ def test_training_without_onnx_fails_before_the_data_are_read(tmp_path, args):
     """torch without onnx (a partial [train] install): the export's import of onnx failed only
     after the whole training run; now the command stops first (here before it finds that the
     folder ``x`` or the ``.pt`` files do not exist, which it said before)."""
-    import sys
-
-    code = ("import sys; sys.modules['onnx'] = None\n"  # as if onnx were not installed
-            "from zebra_gis.cli import run\n"
-            f"sys.argv = ['zebra-gis'] + {args!r}\n"
-            "run()\n")
-    r = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    r = _cli_without("onnx", args, cwd=tmp_path)
     assert r.returncode == 1, r.stderr
     assert r.stderr.strip().splitlines() == [
         'Error: this command needs onnx, which is not installed; install the [train] extra: pip install '
