@@ -14,7 +14,6 @@ Augmentation: rotation, flip, scale ±20 %, centre jitter (σ 0.5 m), photometri
 from __future__ import annotations
 
 import datetime as _dt
-import hashlib
 import logging
 import math
 import os
@@ -32,6 +31,7 @@ from zebra_gis.progress import ProgressCallback, report
 from zebra_gis.training.augment import AugmentConfig, geometric_matrix, photometric, warp_sample
 from zebra_gis.training.data import (
     Sample,
+    file_sha256_16,
     load_poznan,
     load_synthetic,
     merge_touching,
@@ -256,7 +256,6 @@ _SETTING_DEFAULTS = {"model_gsd": 0.2, "crop_size_m": 16.0, "width": (16, 32, 48
 
 def _read_init(init: str | os.PathLike) -> dict[str, Any]:
     """The state, width, settings and provenance of a classifier ONNX to start from."""
-    import hashlib
 
     from zebra_gis.models.runtime import OnnxModel
     from zebra_gis.training.nets import classifier_state_from_onnx
@@ -273,7 +272,7 @@ def _read_init(init: str | os.PathLike) -> dict[str, Any]:
             settings[key] = get()
         except (KeyError, TypeError, ValueError):
             pass
-    info = {"init": path.name, "sha256_16": hashlib.sha256(path.read_bytes()).hexdigest()[:16],
+    info = {"init": path.name, "sha256_16": file_sha256_16(path),
             "version": md.get("version")}
     return {"state": state, "width": width, "settings": settings, "info": info}
 
@@ -290,11 +289,6 @@ def _settings(start: dict[str, Any] | None, **given: Any) -> tuple[Any, Any, Any
                 log.info("%s %s from --init %s", key, value, start["info"]["init"])
         out.append(value)
     return tuple(out)
-
-
-def _sha256_16(path: Path) -> str:
-    """The first 16 hex digits of the sha256 of a file (as ``training.init`` records its start)."""
-    return hashlib.sha256(path.read_bytes()).hexdigest()[:16]
 
 
 def train_classifier(
@@ -641,7 +635,7 @@ def train_classifier(
                      "hard_negatives_from": Path(detector).name if detector else None,
                      # which detector: its name alone ("detector.onnx") did not tell the shipped releases apart
                      "hard_negatives_from_version": det.version if det is not None else None,
-                     "hard_negatives_from_sha256_16": _sha256_16(Path(detector)) if detector else None,
+                     "hard_negatives_from_sha256_16": file_sha256_16(detector) if detector else None,
                      "hard_negatives_mined_at": mine_at if detector else None,
                      "hard_negative_weight": hard_negative_weight, "threads": threads, "init": init_info},
         "trained_at": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),

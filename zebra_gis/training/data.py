@@ -506,6 +506,12 @@ def _poznan_label(p: Path) -> Path:
     return p.parents[2] / "labels" / p.parent.name / (p.stem + ".txt")
 
 
+def file_sha256_16(path: str | os.PathLike) -> str:
+    """The first 16 hex digits of a file's SHA-256: how training metadata name a model file (an
+    ``--init`` start, a detector mining hard negatives or averaged), whatever its name."""
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()[:16]
+
+
 def tile_split(root: str | os.PathLike, *, keep_split: bool, val_fraction: float, seed: int,
                cache: Path | None, max_images: int | None, crossing_class: int) -> dict:
     """Train/validation tiles of a dataset folder, after checking its labels hold crossings.

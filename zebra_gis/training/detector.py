@@ -10,7 +10,6 @@ the ONNX model with metadata. Seeded and deterministic for a given seed and thre
 from __future__ import annotations
 
 import datetime as _dt
-import hashlib
 import json
 import logging
 import math
@@ -48,6 +47,7 @@ from zebra_gis.training.augment import (
 from zebra_gis.training.data import (
     LABEL_MERGE_TOL_M,
     Sample,
+    file_sha256_16,
     load_poznan,
     load_synthetic,
     merge_touching,
@@ -807,7 +807,7 @@ def _mine_hard_negatives(train: list[Sample], dets: list[Any], *, gsd: float, sc
 
     t0 = time.perf_counter()
     names = [Path(det.model.path).name for det in dets]
-    digests = [hashlib.sha256(Path(det.model.path).read_bytes()).hexdigest()[:16] for det in dets]
+    digests = [file_sha256_16(det.model.path) for det in dets]
     for det, name in zip(dets, names, strict=True):
         if abs(float(det.gsd) - gsd) > 1e-6:
             log.warning("--hard-negatives-from %s runs at %g m/px; training at %g m/px: its maps are made on the "
@@ -945,7 +945,6 @@ def _load_init(net, init: str | os.PathLike, *, widen: bool = False, option: str
     messages name the file by (``--init``); None names the file alone (``average-detectors``'
     arguments).
     """
-    import hashlib
 
     from zebra_gis.training.nets import stride_of_state, width_of_state
 
@@ -980,8 +979,7 @@ def _load_init(net, init: str | os.PathLike, *, widen: bool = False, option: str
         raise ModelError(f"{label} is a stride-{old_stride} net of width {list(old_w)}; this net is stride "
                          f"{net.out_stride}, width {list(net.width)} (only a stride-4 net of the same width can "
                          "start a stride-2 one)")
-    digest = hashlib.sha256(path.read_bytes()).hexdigest()[:16]
-    info: dict[str, Any] = {"init": path.name, "sha256_16": digest}
+    info: dict[str, Any] = {"init": path.name, "sha256_16": file_sha256_16(path)}
     if path.suffix.lower() == ".onnx":  # which release (the classifier's init records it too)
         import onnx
 
