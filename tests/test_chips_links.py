@@ -382,3 +382,39 @@ def test_links_of_crossings_appended_from_a_run_without_the_way_columns_say_none
     assert edges == [(1, -1, -1, ""), (2, 12, 4574306, "Rue au Maire")]
     H = nx.read_graphml(write_graphml(G, tmp_path / "ped.graphml"), node_type=int)
     assert sorted(int(d["osm_way_id"]) for _, _, d in H.edges(data=True)) == [-1, 4574306]
+
+
+def test_links_say_which_end_is_on_a_kerb(tmp_path):
+    """A robot stops at a link's ends: ``ends_on_kerb`` 1 did not say which end lies beside a
+    block's corner, possibly in a cross street (the demo's crossing 8: its end at block_a lies
+    2.98 m from that block, 0.03 m from another street's centre line). Per-end flags, in the
+    layer and on the GraphML edges; links of an earlier run (no flags) read as both False."""
+    blocks = gpd.GeoDataFrame(
+        {"block_id": [1, 2], "area_m2": [1.0, 1.0]},
+        geometry=[box(X0 - 100, Y0 + 5, X0 + 100, Y0 + 80), box(X0 - 100, Y0 - 80, X0 + 8, Y0 - 5)],
+        crs=CRS,
+    )
+    # walking due north from block 2 (its corner 2 m west of the line) to block 1 (its kerb crossed)
+    cr = gpd.GeoDataFrame({"crossing_id": [1], "block_a": [1], "block_b": [2], "crossing_bearing_deg": [0.0]},
+                          geometry=[Point(X0 + 10, Y0 + 1)], crs=CRS)
+    link = links_from_crossings(cr, blocks).iloc[0]
+    (xb, yb), _centre, (xa, ya) = link.geometry.coords
+    assert Point(xa, ya).distance(blocks.geometry.iloc[0].boundary) < 1e-6  # block_a's end: on its kerb
+    assert Point(xb, yb).distance(blocks.geometry.iloc[1]) == pytest.approx(2.0, abs=0.1)  # beside the corner (true north 0.5 deg off the grid's)
+    assert (link.ends_on_kerb, link.end_a_on_kerb, link.end_b_on_kerb) == (1, True, False)
+    # turned round (walking due south is 180, the link from block 1 to block 2 reversed): the flags follow
+    flipped = links_from_crossings(cr.assign(block_a=[2], block_b=[1], crossing_bearing_deg=[180.0]), blocks).iloc[0]
+    assert (flipped.end_a_on_kerb, flipped.end_b_on_kerb) == (False, True)
+    both = links_from_crossings(cr, _blocks()).iloc[0]
+    assert (both.ends_on_kerb, both.end_a_on_kerb, both.end_b_on_kerb) == (2, True, True)
+    links = links_from_crossings(cr, blocks)
+    assert links.end_a_on_kerb.dtype == bool and links.end_b_on_kerb.dtype == bool
+    empty = links_from_crossings(cr.assign(block_b=[-1]), blocks)
+    assert list(empty.columns) == list(links.columns) and empty.end_a_on_kerb.dtype == bool
+    H = nx.read_graphml(write_graphml(pedestrian_graph(blocks, links), tmp_path / "ped.graphml"), node_type=int)
+    e = next(iter(H.edges(data=True)))[2]
+    assert (e["end_a_on_kerb"], e["end_b_on_kerb"]) == (True, False) and isinstance(e["end_a_on_kerb"], bool)
+    old = pedestrian_graph(blocks, links.drop(columns=["end_a_on_kerb", "end_b_on_kerb"]))
+    assert [(d["end_a_on_kerb"], d["end_b_on_kerb"]) for *_, d in old.edges(data=True)] == [(False, False)]
+    old2 = pedestrian_graph(_blocks(), links_from_crossings(cr, _blocks()).drop(columns=["end_a_on_kerb", "end_b_on_kerb"]))
+    assert [(d["end_a_on_kerb"], d["end_b_on_kerb"]) for *_, d in old2.edges(data=True)] == [(True, True)]

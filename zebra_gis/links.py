@@ -45,6 +45,13 @@ def _text(value: object) -> str:
     return value if isinstance(value, str) else ""
 
 
+def _flag(value: object, default: bool) -> bool:
+    """A boolean column's value, ``default`` where it is missing (None, NaN: an earlier run's)."""
+    if value is None or (isinstance(value, float) and math.isnan(value)):
+        return default
+    return bool(value)
+
+
 def _ray_hit(p: Point, ux: float, uy: float, block, max_len: float) -> tuple[float, float] | None:
     """First point where the ray p + t*u (t > 0) meets ``block``, else None."""
     ray = LineString([(p.x, p.y), (p.x + ux * max_len, p.y + uy * max_len)])
@@ -113,8 +120,11 @@ def links_from_crossings(
         have no such column), ``osm_way_id`` and ``road_name`` (the OSM way crossed and its name:
         the crossings'; ``-1`` / ``""`` when they have none), ``crossing_bearing_deg``, ``length_m`` (along
         the line: kerb to kerb when ``ends_on_kerb`` is 2), ``ends_on_kerb`` (0–2: link ends on a
-        kerb of their block; the others lie on the walking line beside their block's corner) and a
-        LineString kerb of ``block_b`` → centre → kerb of ``block_a``, in the blocks' CRS.
+        kerb of their block; the others lie on the walking line beside their block's corner, which
+        may be in a carriageway: a cross street at a junction), ``end_a_on_kerb`` /
+        ``end_b_on_kerb`` (which ends: the last vertex, at ``block_a``, and the first, at
+        ``block_b``) and a LineString kerb of ``block_b`` → centre → kerb of ``block_a``, in the
+        blocks' CRS.
 
     Raises
     ------
@@ -147,7 +157,7 @@ def links_from_crossings(
         p = r.geometry.centroid
         bearing = float(r.get(bearing_column, math.nan))
         ends: list[tuple[float, float]] = []
-        on_kerb = 0
+        kerb: list[bool] = []  # per end (block_a's, then block_b's): on a kerb of its block
         for sign, bid in ((1.0, a), (-1.0, b)):
             hit = None
             if math.isfinite(bearing):
@@ -166,6 +176,7 @@ def links_from_crossings(
                         along = _along_nearest_ahead(p, sign * ux, sign * uy, by_id[bid], max_len_m)
                     if 0 < along <= max_len_m:
                         ends.append((p.x + sign * ux * along, p.y + sign * uy * along))
+                        kerb.append(False)
                         continue
             elif ends and bid == a:
                 # one block on both kerbs, no bearing: the far kerb lies away from the near one
@@ -177,7 +188,7 @@ def links_from_crossings(
                 q = shapely.shortest_line(p, by_id[bid]).coords[-1]
                 hit = (float(q[0]), float(q[1]))
             ends.append(hit)
-            on_kerb += 1
+            kerb.append(True)
         # kerb of block_b → centre → kerb of block_a: from the block behind to the one ahead, along the bearing
         line = LineString([ends[1], (p.x, p.y), ends[0]])
         rows.append(
@@ -192,7 +203,10 @@ def links_from_crossings(
                 "road_name": _text(r.get("road_name")),
                 "crossing_bearing_deg": bearing,
                 "length_m": float(line.length),
-                "ends_on_kerb": on_kerb,
+                "ends_on_kerb": int(sum(kerb)),
+                # which end: the one beside a block's corner may lie in a carriageway (a cross street)
+                "end_a_on_kerb": kerb[0],
+                "end_b_on_kerb": kerb[1],
                 "geometry": line,
             }
         )
@@ -213,6 +227,8 @@ def links_from_crossings(
                 "crossing_bearing_deg": np.array([], dtype=float),
                 "length_m": np.array([], dtype=float),
                 "ends_on_kerb": np.array([], dtype=np.int64),
+                "end_a_on_kerb": np.array([], dtype=bool),
+                "end_b_on_kerb": np.array([], dtype=bool),
             },
             geometry=gpd.GeoSeries([], crs=crs),
             crs=crs,
@@ -249,7 +265,8 @@ def pedestrian_graph(blocks: gpd.GeoDataFrame, links: gpd.GeoDataFrame) -> nx.Mu
         ``road_edge_id`` (the street crossed, the ``roads`` layer's ``edge_id``; ``-1`` none),
         ``osm_way_id``, ``road_name`` (the OSM way crossed and its name; ``-1`` / ``""`` none),
         ``length_m`` (the link's length: kerb to kerb when ``ends_on_kerb`` is 2),
-        ``ends_on_kerb`` and ``wkt`` (the link's LineString, in the blocks' CRS like ``x``, ``y``).
+        ``ends_on_kerb``, ``end_a_on_kerb``, ``end_b_on_kerb`` (booleans; for links without them,
+        an earlier run's, both True when ``ends_on_kerb`` is 2, else both False) and ``wkt`` (the link's LineString, in the blocks' CRS like ``x``, ``y``).
         Attributes are typed in the GraphML file (``int``, ``double``): read it with
         ``networkx.read_graphml(path, node_type=int)``; ``osmnx.load_graphml`` expects osmnx's
         own all-string files.
@@ -296,6 +313,7 @@ def pedestrian_graph(blocks: gpd.GeoDataFrame, links: gpd.GeoDataFrame) -> nx.Mu
             at_data_edge=bool(getattr(r, "at_data_edge", False)),
         )
     for r in links.itertuples(index=False):
+        on_kerb = int(getattr(r, "ends_on_kerb", 2))
         G.add_edge(
             int(r.block_b),
             int(r.block_a),
@@ -308,7 +326,10 @@ def pedestrian_graph(blocks: gpd.GeoDataFrame, links: gpd.GeoDataFrame) -> nx.Mu
             road_name=_text(getattr(r, "road_name", "")),
             crossing_bearing_deg=float(r.crossing_bearing_deg),
             length_m=float(r.length_m),
-            ends_on_kerb=int(getattr(r, "ends_on_kerb", 2)),
+            ends_on_kerb=on_kerb,
+            # links of an earlier run lack the per-end flags: both ends on kerbs only when both are
+            end_a_on_kerb=_flag(getattr(r, "end_a_on_kerb", None), on_kerb == 2),
+            end_b_on_kerb=_flag(getattr(r, "end_b_on_kerb", None), on_kerb == 2),
             wkt=r.geometry.wkt,
         )
     return G
