@@ -452,6 +452,12 @@ def test_bad_inputs_one_line_errors(tmp_path):
     with pytest.raises(EmptyAreaError, match=r"the bbox 2\.41220,.* does not overlap the imagery \(lon 2\.3"):
         detect_crossings(osm=OSM, imagery=ORTHO, bbox=east, progress=lambda d, t, m, s=seen: s.append(m))
     assert seen == []
+    # latitude first (lat, lon: GPS's order, a robot's waypoint files): the message says so and gives
+    # the bbox the right way round; it said only "does not overlap" and named both extents
+    lat_first = (BBOX[1], BBOX[0], BBOX[3], BBOX[2])
+    with pytest.raises(EmptyAreaError, match=r"does not overlap the imagery .*latitude before longitude: the bbox is "
+                       r"W,S,E,N, longitude first \(" + ",".join(f"{v:.5f}" for v in BBOX).replace(".", r"\.") + r"\)$"):
+        detect_crossings(osm=OSM, imagery=ORTHO, bbox=lat_first)
     bad = tmp_path / "corrupt.tif"
     bad.write_bytes(ORTHO.read_bytes()[:5000])
     with pytest.raises(ImageryError):

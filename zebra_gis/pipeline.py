@@ -450,10 +450,14 @@ def detect_crossings(
         iw, is_, ie, in_ = img_bounds
         if bbox is not None and iw < ie and not (bbox[0] < ie and bbox[2] > iw and bbox[1] < in_ and bbox[3] > is_):
             # before the OSM data are read: the error is the bbox's, not the OSM file's
+            sw = (bbox[1], bbox[0], bbox[3], bbox[2])  # latitude first (lat, lon is GPS's and many tools' order)
+            swapped = (sw[0] < ie and sw[2] > iw and sw[1] < in_ and sw[3] > is_)
             raise EmptyAreaError(
                 f"the bbox {','.join(f'{v:.5f}' for v in bbox)} does not overlap the imagery (lon "
-                f"{iw:.5f}..{ie:.5f}, lat {is_:.5f}..{in_:.5f}); give a bbox (W,S,E,N in degrees) inside the "
-                "imagery, or leave --bbox out to process all of it")
+                f"{iw:.5f}..{ie:.5f}, lat {is_:.5f}..{in_:.5f}); "
+                + (f"it gives latitude before longitude: the bbox is W,S,E,N, longitude first "
+                   f"({','.join(f'{v:.5f}' for v in sw)})" if swapped else
+                   "give a bbox (W,S,E,N in degrees) inside the imagery, or leave --bbox out to process all of it"))
         if bbox is not None and not isinstance(osm, RoadModel):
             # the streets bounding the bbox need the blocks beyond it: without them a crossing on
             # such a street has a block on one side only and fails the location check
