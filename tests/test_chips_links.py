@@ -418,3 +418,57 @@ def test_links_say_which_end_is_on_a_kerb(tmp_path):
     assert [(d["end_a_on_kerb"], d["end_b_on_kerb"]) for *_, d in old.edges(data=True)] == [(False, False)]
     old2 = pedestrian_graph(_blocks(), links_from_crossings(cr, _blocks()).drop(columns=["end_a_on_kerb", "end_b_on_kerb"]))
     assert [(d["end_a_on_kerb"], d["end_b_on_kerb"]) for *_, d in old2.edges(data=True)] == [(True, True)]
+
+
+def test_a_missing_at_data_edge_is_unknown_not_partial(caplog):
+    """``bool(NaN)`` is True: the demo's blocks with its last 20 appended from a run without
+    ``at_data_edge`` (NaN there once concatenated) gave 24 of 45 graph nodes marked partial instead
+    of 4, and a router distrusted 20 whole blocks' kerbs. A missing value is read as False, as
+    without the column, with a warning counting the blocks."""
+    import pandas as pd
+
+    known = _blocks().assign(at_data_edge=[True, False])
+    older = _blocks().iloc[1:].drop(columns="at_data_edge", errors="ignore").assign(block_id=3)
+    blocks = gpd.GeoDataFrame(pd.concat([known, older], ignore_index=True), geometry="geometry", crs=CRS)
+    assert blocks.at_data_edge.isna().tolist() == [False, False, True]
+    cr = gpd.GeoDataFrame({"crossing_id": [1], "block_a": [1], "block_b": [2], "crossing_bearing_deg": [0.0]},
+                          geometry=[Point(X0 + 10, Y0 + 1)], crs=CRS)
+    with caplog.at_level("WARNING", logger="zebra_gis.links"):
+        G = pedestrian_graph(blocks, links_from_crossings(cr, blocks))
+    assert [G.nodes[i]["at_data_edge"] for i in (1, 2, 3)] == [True, False, False]
+    assert "1 of 3 block(s) have no at_data_edge (NaN" in caplog.text and "read as False" in caplog.text
+    caplog.clear()
+    with caplog.at_level("WARNING", logger="zebra_gis.links"):
+        # 0 / 1 floats (a layer read back as numbers) are read as they are, without a warning
+        G = pedestrian_graph(known.assign(at_data_edge=[1.0, 0.0]), links_from_crossings(cr, known))
+    assert [G.nodes[i]["at_data_edge"] for i in (1, 2)] == [True, False] and caplog.text == ""
+
+
+def test_a_crossing_with_a_missing_block_gives_no_link_and_a_warning(caplog):
+    """Crossings appended from a run without ``block_a`` / ``block_b`` (NaN there once
+    concatenated; the demo's first 30 of 102) made links_from_crossings fail with a raw
+    ``ValueError: cannot convert float NaN to integer``. Such a crossing gets no link, like one
+    with ``-1`` ("no block"), and a warning counts them; the others keep theirs (72 on the demo)."""
+    import pandas as pd
+
+    cr = gpd.GeoDataFrame({"crossing_id": [1, 2, 3], "block_a": [1, 1, -1], "block_b": [2, 2, 2],
+                           "crossing_bearing_deg": [0.0, 0.0, 0.0]},
+                          geometry=[Point(X0 + 10, Y0 + 1), Point(X0 + 40, Y0 + 1), Point(X0 + 70, Y0 + 1)],
+                          crs=CRS)
+    older = cr.iloc[:1].drop(columns=["block_a", "block_b"]).assign(crossing_id=0)
+    both = gpd.GeoDataFrame(pd.concat([older, cr], ignore_index=True), geometry="geometry", crs=CRS)
+    assert both.block_a.isna().tolist() == [True, False, False, False]
+    with caplog.at_level("WARNING", logger="zebra_gis.links"):
+        links = links_from_crossings(both, _blocks())
+    assert links.crossing_id.tolist() == [1, 2] and links.block_a.dtype == np.int64
+    assert "1 of 4 crossing(s) have no block_a / block_b (NaN" in caplog.text and "no link for them" in caplog.text
+    caplog.clear()
+    with caplog.at_level("WARNING", logger="zebra_gis.links"):
+        # crossings never verified (no such columns): no links, and a warning saying why
+        assert len(links_from_crossings(cr.drop(columns=["block_a", "block_b"]), _blocks())) == 0
+    assert "3 of 3 crossing(s) have no block_a / block_b" in caplog.text
+    caplog.clear()
+    with caplog.at_level("WARNING", logger="zebra_gis.links"):
+        # -1 is the verification's own "no block": no link, as before, and nothing to warn of
+        assert links_from_crossings(cr, _blocks()).crossing_id.tolist() == [1, 2]
+    assert caplog.text == ""

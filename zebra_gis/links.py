@@ -15,6 +15,7 @@ import math
 import geopandas as gpd
 import networkx as nx
 import numpy as np
+import pandas as pd
 import pyproj
 import shapely
 from shapely.geometry import LineString, Point, Polygon
@@ -38,6 +39,33 @@ def _id(value: object) -> int:
     except (TypeError, ValueError):
         return -1
     return int(f) if math.isfinite(f) else -1
+
+
+def _block(value: object) -> int | None:
+    """A ``block_a`` / ``block_b`` value: the block id, ``-1`` for the crossings' own "none", and
+    ``None`` where it is missing (None, NaN: a crossings layer appended from a run without the
+    columns, or crossings never verified)."""
+    if value is None:
+        return None
+    try:
+        f = float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        return None
+    return int(f) if math.isfinite(f) else None
+
+
+def _flag(value: object) -> bool | None:
+    """A boolean column's value, ``None`` where it is missing (None, NaN: a blocks layer appended
+    from a run without the column)."""
+    if value is None or value is pd.NA:
+        return None
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    try:
+        f = float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        return None
+    return bool(f) if math.isfinite(f) else None
 
 
 def _text(value: object) -> str:
@@ -114,7 +142,10 @@ def links_from_crossings(
     -------
     geopandas.GeoDataFrame
         One link per crossing whose ``block_a`` and ``block_b`` are among the blocks (a crossing
-        naming another block gets none, with a warning naming the blocks).
+        naming another block gets none, with a warning naming the blocks; one with ``-1``, the
+        verification's "no block", gets none; one whose ``block_a`` or ``block_b`` is missing, NaN
+        in a layer appended from a run without them or no such column, gets none, with a warning
+        counting them).
         ``crossing_id``, ``block_a``, ``block_b``, ``road_edge_id`` (the street crossed: the
         crossings' ``road_edge_id``, the ``roads`` layer's ``edge_id``; ``-1`` when the crossings
         have no such column), ``osm_way_id`` and ``road_name`` (the OSM way crossed and its name:
@@ -147,8 +178,13 @@ def links_from_crossings(
     by_id = dict(zip(blocks["block_id"].to_numpy(), blocks.geometry.to_numpy(), strict=False))
     rows = []
     unknown: set[int] = set()  # blocks the crossings name that the blocks lack (another run's, a part)
+    no_blocks = 0  # crossings whose block_a / block_b is missing (NaN, no column), not -1 "none"
     for idx, r in crossings.iterrows():
-        a, b = int(r.get("block_a", -1)), int(r.get("block_b", -1))
+        a_or_none, b_or_none = _block(r.get("block_a")), _block(r.get("block_b"))
+        if a_or_none is None or b_or_none is None:
+            no_blocks += 1
+            continue
+        a, b = a_or_none, b_or_none
         if a < 0 or b < 0:
             continue
         if a not in by_id or b not in by_id:
@@ -215,6 +251,10 @@ def links_from_crossings(
         log.warning("the crossings name %d block(s) that the blocks do not have (block_id %s): no link for "
                     "them; give the whole blocks layer of the run the crossings come from", len(ids),
                     ", ".join(map(str, ids[:5])) + (", ..." if len(ids) > 5 else ""))
+    if no_blocks:
+        log.warning("%d of %d crossing(s) have no block_a / block_b (NaN or no such column: a layer appended "
+                    "from a run without them, or crossings never verified): no link for them; verify them "
+                    "against these blocks first (zebra_gis.verify.verify_location)", no_blocks, len(crossings))
     if not rows:
         return gpd.GeoDataFrame(
             {
@@ -257,7 +297,9 @@ def pedestrian_graph(blocks: gpd.GeoDataFrame, links: gpd.GeoDataFrame) -> nx.Mu
         Node ids are the ``block_id`` values; node attributes ``x``, ``y`` (the block's
         representative point in the blocks' CRS, the graph's ``crs`` attribute), ``lon``,
         ``lat`` (the same point in degrees, WGS 84), ``area_m2`` and ``at_data_edge`` (the block is
-        closed by the edge of the data, so partial; False when the blocks have no such column).
+        closed by the edge of the data, so partial; False when the blocks have no such column, and
+        where its value is missing, NaN in a layer appended from a run without it, with a warning
+        counting those blocks: unknown is read as "not known to be partial", as without the column).
         One edge per link, keyed by
         ``crossing_id``, with ``crossing_id``, ``block_a``, ``block_b`` (walking along
         ``crossing_bearing_deg``, degrees from true north, leads from ``block_b`` to ``block_a``:
@@ -299,7 +341,11 @@ def pedestrian_graph(blocks: gpd.GeoDataFrame, links: gpd.GeoDataFrame) -> nx.Mu
                           "whole blocks layer of the run the links come from, or only the links between the "
                           "blocks given")
     to_lonlat = pyproj.Transformer.from_crs(crs, 4326, always_xy=True)
+    unknown_edge = 0  # blocks whose at_data_edge is missing (NaN): read as False, with a warning
     for r in blocks.itertuples(index=False):
+        edge = _flag(getattr(r, "at_data_edge", False))
+        if edge is None:
+            unknown_edge += 1
         rp = r.geometry.representative_point()
         lon, lat = to_lonlat.transform(rp.x, rp.y)
         G.add_node(
@@ -310,8 +356,14 @@ def pedestrian_graph(blocks: gpd.GeoDataFrame, links: gpd.GeoDataFrame) -> nx.Mu
             lat=float(lat),
             area_m2=float(getattr(r, "area_m2", r.geometry.area)),
             # a block closed by the edge of the data is partial: its kerb there is no street
-            at_data_edge=bool(getattr(r, "at_data_edge", False)),
+            # (bool(NaN) is True: a missing value, a layer appended from a run without the column,
+            # marked 20 of the demo's 45 blocks partial instead of 4)
+            at_data_edge=bool(edge),
         )
+    if unknown_edge:
+        log.warning("%d of %d block(s) have no at_data_edge (NaN: a layer appended from a run without it): read "
+                    "as False, not known to be partial; rebuild the blocks (zebra-gis roads) to know which the "
+                    "edge of the data closes", unknown_edge, len(blocks))
     for r in links.itertuples(index=False):
         on_kerb = int(getattr(r, "ends_on_kerb", 2))
         G.add_edge(
