@@ -420,3 +420,35 @@ def test_the_other_carriageways_node_under_a_matched_band_is_seen():
     assert status(float("nan"))[0] == ["seen", "not_seen", "seen"]
     assert status(13.0, dx=1.6)[0] == ["seen", "not_seen", "seen"]
     assert status(13.0, dx=1.4)[0] == ["seen", "seen", "seen"]
+
+
+def test_a_node_beside_the_matched_one_on_its_own_road_is_not_seen_by_its_band():
+    """Another crossing node under a matched detection's band but on the matched node's own road
+    (a cycle crossing mapped 1.2 m beside the zebra, on the same carriageway) is another crossing,
+    which export-osm leaves alone: the conflation marked it seen (the /work/shared Helsinki extract,
+    two crossing nodes 1.4 m apart on one road way, a detection at either: 2 of 2 seen, 0 marked
+    by the export; now 0 seen). The other carriageway's node under the band stays seen (a road of
+    its own, or another OSM way of one road segment: a one-way pair joined at a U-turn); so does
+    the cycle node without roads, where the conflation cannot tell the carriageways apart."""
+    nodes = gpd.GeoDataFrame({"osm_id": [1, 2, 3], "osm_type": ["node"] * 3, "bearing_deg": [0.0] * 3},
+                             geometry=[Point(X0, Y0), Point(X0, Y0 + 10), Point(X0 + 1.2, Y0)], crs=CRS)
+    det = _det([(X0, Y0 + 4)], [0.0]).assign(crossing_length_m=[13.0])
+    two = gpd.GeoDataFrame({"edge_id": [5, 6], "bearing_deg": [90.0, 90.0]},
+                           geometry=[LineString([(X0 - 50, Y0), (X0 + 50, Y0)]),
+                                     LineString([(X0 + 50, Y0 + 10), (X0 - 50, Y0 + 10)])], crs=CRS)
+    # one segment of two one-way ways joined at a U-turn: east along y = Y0, back west along Y0 + 10
+    u_turn = gpd.GeoDataFrame(
+        {"edge_id": [5], "bearing_deg": [90.0], "osm_way_ids": [[101, 102]],
+         "osm_way_pieces": [[[101, 0, 2, "Avenue"], [102, 2, 3, "Avenue"]]]},
+        geometry=[LineString([(X0 - 50, Y0), (X0 + 50, Y0), (X0 + 50, Y0 + 10), (X0 - 50, Y0 + 10)])], crs=CRS)
+
+    def seen(roads):
+        d, o = conflate_with_osm(det, nodes, roads=roads)
+        assert (d.osm_status.iloc[0], d.osm_match_id.iloc[0]) == ("mapped", 1)
+        return o.status.tolist()
+
+    assert seen(two) == ["seen", "seen", "not_seen"]
+    assert seen(u_turn) == ["seen", "seen", "not_seen"]
+    assert seen(None) == ["seen", "seen", "seen"]
+    # the segment without its pieces does not say which way is which: one carriageway as far as known
+    assert seen(u_turn.drop(columns="osm_way_pieces")) == ["seen", "not_seen", "not_seen"]

@@ -34,7 +34,11 @@ crossing node under a matched detection's painted band (within :data:`BAND_NODE_
 its walking line over ``crossing_length_m``, not beyond its ends: :func:`under_band`) is ``seen``
 too: one band painted over both carriageways of a dual carriageway, mapped as a node on each (the
 second was ``not_seen``, a false lead, while ``export-osm`` marks it by this rule; Monaco, a 12 m
-band between the two nodes of each crossing way with two: 18 of 62 ``not_seen`` → 2).
+band between the two nodes of each crossing way with two: 18 of 62 ``not_seen`` → 2). A node on
+the matched node's own road way (by ``roads``: a line through both and the same OSM way of it) is
+not: beside the matched node on its carriageway it is another crossing, such as a cycle crossing
+beside the zebra, which ``export-osm`` leaves alone too (Helsinki, two nodes 1.4 m apart on one
+road: seen through either's band before).
 
 :func:`crossing_control` tells, for each detection, whether it is signal-controlled, which an
 orthophoto cannot show: the matched OSM crossing's own ``crossing`` tag, else the tag most OSM
@@ -167,13 +171,24 @@ def under_band(band: shapely.LineString, q: shapely.Point) -> bool:
     return bool(band.distance(q) <= BAND_NODE_M and 0.0 < band.project(q) < band.length)
 
 
+#: A crossing node this close (m) to a road centre line lies on that road (crossing nodes are
+#: vertices of their road ways; the lines of the road model run through them, apart from the ends
+#: moved to a consolidated junction). Dual carriageways lie farther apart than this.
+_ON_ROAD_M = 0.05
+
+
 def _band_nodes(det: gpd.GeoDataFrame, osm: gpd.GeoDataFrame, rows: np.ndarray, *, bearing_column: str,
-                has_bearing: bool) -> list[int]:
+                has_bearing: bool, roads: gpd.GeoDataFrame | None = None) -> list[int]:
     """Rows of the OSM crossing nodes under the painted band (:func:`under_band`) of the detections
-    at ``rows`` (their ``bearing_column`` and ``crossing_length_m``), other than the one each matched."""
+    at ``rows`` (their ``bearing_column`` and ``crossing_length_m``), other than the one each matched
+    and, with ``roads``, other than those on a road way of the matched node (on a road line through
+    it, within :data:`_ON_ROAD_M`, and on the same OSM way of that line's: the same carriageway, where
+    a node beside the matched one is another crossing, such as a cycle crossing beside the zebra,
+    as ``export-osm`` reads it)."""
     if not has_bearing or "crossing_length_m" not in det.columns or "osm_type" not in osm.columns or not len(rows):
         return []
-    nodes = np.flatnonzero(osm["osm_type"].astype(str).to_numpy() == "node")
+    is_node = osm["osm_type"].astype(str).to_numpy() == "node"
+    nodes = np.flatnonzero(is_node)
     if not len(nodes):
         return []
     geoms = osm.geometry.to_numpy()
@@ -181,14 +196,33 @@ def _band_nodes(det: gpd.GeoDataFrame, osm: gpd.GeoDataFrame, rows: np.ndarray, 
     length = column_values(det, "crossing_length_m", "the detections")
     pts = det.geometry.centroid.to_numpy()
     tree = shapely.STRtree(geoms[nodes])
+    road_tree = shapely.STRtree(roads.geometry.to_numpy()) if roads is not None and len(roads) else None
+
+    def on_roads(j: int) -> set[tuple[int, int]]:
+        """The road lines within :data:`_ON_ROAD_M` of the OSM node at row ``j``, each with the OSM
+        way of its own there (:func:`zebra_gis.roads.ways_at`; ``-1`` not known): a segment may join
+        ways, the two carriageways of a one-way pair meeting at a U-turn among them (Monaco's
+        Avenue des Guelfes, one segment of three ways)."""
+        if road_tree is None or roads is None:
+            return set()
+        from zebra_gis.roads import ways_at
+
+        lines = road_tree.query(geoms[j], predicate="dwithin", distance=_ON_ROAD_M).tolist()
+        if not lines:
+            return set()
+        ids = roads["edge_id"].to_numpy()[lines] if "edge_id" in roads.columns else np.asarray(lines)
+        way, _name = ways_at(roads, ids, gpd.GeoSeries([geoms[j]] * len(lines), crs=roads.crs))
+        return {(int(k), int(w)) for k, w in zip(lines, way.tolist(), strict=True)}
+
     out: set[int] = set()
     for i, own in rows.tolist():
         band = walking_band(pts[i].x, pts[i].y, bearing[i], length[i], det.crs)
         if band is None:
             continue
+        own_roads = on_roads(own) if is_node[own] else set()
         for k in tree.query(band, predicate="dwithin", distance=BAND_NODE_M).tolist():
             j = int(nodes[k])
-            if j != own and under_band(band, geoms[j]):
+            if j != own and under_band(band, geoms[j]) and not (own_roads & on_roads(j)):
                 out.add(j)
     return sorted(out)
 
@@ -282,7 +316,10 @@ def conflate_with_osm(
         same CRS; ``osm_id`` and, for ways, ``bearing_deg`` are used.
     roads : geopandas.GeoDataFrame, optional
         Road centre lines, same CRS: give crossing *nodes* a bearing, ⟂ the nearest road's
-        direction at the node (its ``bearing_deg``, end to end, only where the line gives none).
+        direction at the node (its ``bearing_deg``, end to end, only where the line gives none),
+        and tell a node under a matched band on the matched node's own road way (not seen through
+        the band) from the other carriageway's (seen; its ``osm_way_pieces`` / ``osm_way_ids``
+        name the OSM way of each part of a line).
     near_m, far_m, bearing_tol_deg : float, keyword-only
         The matching rule (see the module docstring).
     bearing_column : str, keyword-only
@@ -414,10 +451,12 @@ def conflate_with_osm(
         # one band painted over both carriageways of a dual carriageway, mapped as a crossing node on
         # each: the other carriageway's node under a matched detection's band is seen too, and the
         # way through it (it was not_seen, a false lead "mapped but not painted", while export-osm
-        # gives it the matched node's markings)
+        # gives it the matched node's markings); not a node on the matched node's own road (another
+        # crossing beside it on the same carriageway, which export-osm leaves alone: Helsinki's
+        # crossing nodes 1.4 m apart on one road were seen by a detection of either)
         matched = np.flatnonzero(match_row >= 0)
         rows = np.column_stack([matched, match_row[matched]]).astype(np.int64)
-        for j in _band_nodes(det, osm, rows, bearing_column=bearing_column, has_bearing=has_bearing):
+        for j in _band_nodes(det, osm, rows, bearing_column=bearing_column, has_bearing=has_bearing, roads=roads):
             osm_seen[j] = True
             osm_seen[twins[j]] = True
     osm["bearing_deg"] = osm_b
