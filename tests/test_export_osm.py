@@ -7,6 +7,7 @@ import re
 import xml.etree.ElementTree as ET
 
 import geopandas as gpd
+import pandas as pd
 import pyproj
 import pytest
 from shapely.geometry import Point
@@ -1102,8 +1103,9 @@ def test_a_crossing_matched_to_a_node_down_the_road_is_proposed_naming_it_not_dr
     assert len(new) == 1
     tags = _tags(new[0])
     assert (tags["highway"], tags["crossing:markings"]) == ("crossing", "zebra")
-    assert "crossing node 2 12.2 m off: if the same crossing, delete this node (move 2 here if off the paint)" \
-        in tags["fixme"]
+    # (the whole wording would be 260 characters: the shorter one of each part, every part kept)
+    assert "crossing node 2 12.2 m off: if the same, delete this node (or move 2 here)" in tags["fixme"]
+    assert "(crossing 7, score 0.95, classifier nan, walking bearing 0.0 deg)" in tags["fixme"]
     assert len(tags["fixme"]) <= 255 and tags["fixme"].endswith("check imagery, delete this fixme")
     assert abs(g.inv(float(new[0].get("lon")), float(new[0].get("lat")), lon, 48.86)[2]) < 0.05  # on the street
     assert "1 matched farther than 5 m from their OSM node placed as new ones" in review_summary(stats, "r.osm")
@@ -1183,8 +1185,9 @@ def test_a_fixme_of_many_notes_keeps_to_the_255_characters_of_the_osm_api(tmp_pa
     """A crossing matched 12.2 m from crossing node 11000000002 (mapped_far: placed, its fixme
     naming the node) 1 m from a node of the street mapped ``crossing=no`` (node ids of today's
     length, 11 digits): the fixme was 294 characters (the notes were not shortened, only the
-    detection's description, to "…"), which the OSM API refuses on upload; now it is cut to 255,
-    both node ids and the instruction to delete it kept."""
+    detection's description, to "…"), which the OSM API refuses on upload; now it keeps to 255 in
+    the shorter wordings, both node ids and the instruction to delete it kept, and the crossing's own
+    description (once cut to "z…")."""
     g = pyproj.Geod(ellps="WGS84")
     lon, lat, _ = g.fwd(2.351, 48.86, 90.0, 12.2)  # 12.2 m east along the street of the crossing node
     lon_no, _, _ = g.fwd(2.351, 48.86, 90.0, 13.2)  # a node of the street 1 m on: crossing=no
@@ -1207,6 +1210,58 @@ def test_a_fixme_of_many_notes_keeps_to_the_255_characters_of_the_osm_api(tmp_pa
     assert (stats["mapped_far"], stats["nodes_new"]) == (1, 1)
     new = [n for n in ET.fromstring(xml).iter("node") if int(n.get("id")) < 0]
     fixme = _tags(new[0])["fixme"]
-    assert len(fixme) == 255 and fixme.endswith("; check imagery, delete this fixme")
-    assert "but node 11000000004, 1.0 m from the detection, says crossing=no; crossing node 11000000002 12.2 m " \
-           "off: if the same crossing, delete this node" in fixme
+    assert len(fixme) <= 255 and fixme.endswith("; check imagery, delete this fixme") and "…" not in fixme
+    assert "but node 11000000004 1.0 m off says crossing=no; crossing node 11000000002 12.2 m " \
+           "off: if the same, delete this node" in fixme and "(crossing 7, score 0.95" in fixme
+
+
+def test_a_fixme_keeps_the_crossings_own_description_and_each_notes_instruction():
+    """The notes (a crossing node far off, a crossing=no node nearby, a crossing way) took the
+    fixme's 255 characters first and the crossing's own description was cut: the demo's crossing 71,
+    13.2 m from crossing node 3924345459, read "zebra markings detected (cros…", and with a
+    crossing=no node beside it too (11-digit ids) "z…", a crossing way's "…". Now the parts take
+    shorter wordings in turn: the crossing's id and score, each node and way named and what the
+    mapper is to do are kept, nothing cut, in the longest cases the export writes (255 at most)."""
+    from zebra_gis.export.osm import _crossing_tags, _off_way_tags
+
+    row = pd.Series({"crossing_id": 12345, "score": 0.951, "cls_score": 0.998, "crossing_bearing_deg": 161.04,
+                     "orientation_method": "road", "crossing_control": "uncontrolled"})
+    no = "but node 11000000004, 1.0 m from the detection, says crossing=no"
+    far = ("crossing node 11000000002 12.2 m off: if the same crossing, delete this node "
+           "(move 11000000002 here if off the paint)")
+    way = "OSM maps it as crossing way 1100000000: this is its node on the road"
+    said = "as crossing way 1100000000 says"
+    cases = {
+        "far": (_crossing_tags(row, "0.1.0", but=far), ["crossing node 11000000002 12.2 m off: if the same, "
+                                                        "delete this node (or move 11000000002 here)"]),
+        "far, no": (_crossing_tags(row, "0.1.0", but=f"{no}; {far}"),
+                    ["but node 11000000004 1.0 m off says crossing=no",
+                     "crossing node 11000000002 12.2 m off: if the same, delete this node"]),
+        "far, no, signals": (_crossing_tags(row.drop("crossing_control"), "0.1.0", but=f"{no}; {far}", control="x"),
+                             ["crossing=traffic_signals?", "but node 11000000004 1.0 m off says crossing=no",
+                              "crossing node 11000000002 12.2 m off: if the same, delete this node"]),
+        "way, no": (_crossing_tags(row, "0.1.0", but=f"{no}; {way}", control="traffic_signals", said_by=said),
+                    ["crossing tag as way 1100000000 says", "but node 11000000004 1.0 m off says crossing=no",
+                     "node of OSM crossing way 1100000000"]),
+        "way, no, join": (_off_way_tags(row, "0.1.0", None, but=no, way_id=1100000000, crossing_at={},
+                                        control="traffic_signals", said_by=said),
+                          ["but node 11000000004 1.0 m off says crossing=no", "join it to OSM crossing way 1100000000"]),
+        "way, no, other way": (_off_way_tags(row, "0.1.0", 11000000009, but=no, way_id=1100000000,
+                                             crossing_at={11000000009: {1100000001}}, control="traffic_signals",
+                                             said_by=said),
+                               ["but node 11000000004 1.0 m off says crossing=no", "node of OSM crossing way 1100000001"]),
+    }
+    lengths = {}
+    for name, (tags, notes) in cases.items():
+        fixme = tags["fixme"]
+        lengths[name] = len(fixme)
+        assert fixme.startswith("zebra_gis 0.1.0: zebra markings detected (crossing 12345, score 0.95"), (name, fixme)
+        assert fixme.endswith("; check imagery, delete this fixme") and "…" not in fixme, (name, fixme)
+        assert all(n in fixme for n in notes), (name, fixme)
+    assert lengths == {"far": 248, "far, no": 253, "far, no, signals": 248, "way, no": 253, "way, no, join": 239,
+                       "way, no, other way": 253}
+    # a fixme that fits keeps its whole wording
+    short = _crossing_tags(row.drop(["orientation_method"]), "0.1.0")["fixme"]
+    assert short == ("zebra_gis 0.1.0: zebra markings detected (crossing 12345, score 0.95, classifier 1.00, walking "
+                     "bearing 161.0 deg); crossing=uncontrolled guessed from nearby OSM crossings; check imagery, "
+                     "delete this fixme")

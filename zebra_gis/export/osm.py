@@ -34,7 +34,8 @@ Tags written on each proposed crossing::
     crossing:markings=zebra
     fixme=zebra_gis <version>: zebra markings detected (crossing 12, score 0.97, classifier 0.99,
           walking bearing 12.3 deg); crossing=uncontrolled guessed from nearby OSM crossings;
-          check imagery, delete this fixme       (at most 255 characters, the OSM API's limit)
+          check imagery, delete this fixme       (at most 255 characters, the OSM API's limit:
+                                                  longer ones take shorter wordings, _SHORTER)
 """
 
 from __future__ import annotations
@@ -44,6 +45,7 @@ import gzip
 import logging
 import math
 import os
+import re
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import partial
@@ -276,13 +278,54 @@ def fit_tag_value(text: str, *, limit: int = MAX_TAG_CHARS) -> str:
     return text if len(text) <= limit else text[: limit - 1].rstrip(" ;,") + "…"
 
 
+#: Shorter wordings of a fixme's parts, tried in turn (the least telling first) where the whole
+#: does not fit in :data:`MAX_TAG_CHARS`: what each note asks of the mapper, the node and way ids
+#: it names and the crossing's own description (its id, score, classifier) are kept. A note cut
+#: at the end lost its instruction, and the description was cut first: the demo's crossing 71,
+#: 13.2 m from crossing node 3924345459, had "zebra markings detected (cros…".
+_SHORTER: tuple[tuple[re.Pattern[str], str], ...] = (
+    (re.compile(r" guessed from nearby OSM crossings"), " guessed"),
+    (re.compile(r"but node (\d+), ([\d.]+) m from the detection, says"), r"but node \1 \2 m off says"),
+    (re.compile(r"OSM maps it as crossing way (\d+): this is its node on the road"), r"node of OSM crossing way \1"),
+    (re.compile(r"this node is not on OSM's crossing way (\d+): join the two"), r"join it to OSM crossing way \1"),
+    (re.compile(r"signalised junction: check for crossing=traffic_signals"), "crossing=traffic_signals?"),
+    (re.compile(r"\(move (\d+) here if off the paint\)"), r"(or move \1 here)"),
+    (re.compile(r"if the same crossing, delete this node"), "if the same, delete this node"),
+    (re.compile(r"walking bearing ([\d.]+) deg"), r"bearing \1"),
+    (re.compile(r", square to the road: no stripes seen"), ", no stripes seen"),
+    (re.compile(r"classifier "), "cls "),
+    # (the crossing tag's value is the node's crossing=*: the note says where it comes from)
+    (re.compile(r"crossing=\w+ guessed"), "crossing tag guessed"),
+    (re.compile(r"crossing=\w+ as crossing way (\d+) says"), r"crossing tag as way \1 says"),
+    (re.compile(r", bearing [\d.]+"), ""),
+    (re.compile(r" \(or move \d+ here\)"), ""),
+    (re.compile(r", no stripes seen"), ""),
+    (re.compile(r", cls [\d.]+"), ""),
+)
+
+
 def _fixme(version: str, what: str, *, then: str = "") -> str:
-    """A review fixme within :data:`MAX_TAG_CHARS`: ``zebra_gis <version>: <what>; [<then>; ]check...``
-    (``what`` is shortened first, then ``then``, the instruction to delete it always kept)."""
-    head = f"zebra_gis {version}: "
-    if then:  # what's notes (a crossing=no nearby, a crossing way, a node far off...) may fill it all
-        then = fit_tag_value(then, limit=max(MAX_TAG_CHARS - len(head) - 1 - 4 - len(_CHECK), 1))
-    tail = f"; {then}; {_CHECK}" if then else f"; {_CHECK}"
+    """A review fixme within :data:`MAX_TAG_CHARS`: ``zebra_gis <version>: <what>; [<then>; ]check...``.
+
+    Where it is longer, the wordings of :data:`_SHORTER` are tried in turn; where it still is, the
+    notes ``then`` are cut ("…"), then ``what`` (the crossing's description, kept whole before
+    them); the instruction to delete it is always kept."""
+    head, tail = f"zebra_gis {version}: ", f"; {_CHECK}"
+
+    def whole(w: str, t: str) -> str:
+        return head + w + (f"; {t}" if t else "") + tail
+
+    text = whole(what, then)
+    for pattern, short in _SHORTER:
+        if len(text) <= MAX_TAG_CHARS:
+            return text
+        what, then = pattern.sub(short, what), pattern.sub(short, then)
+        text = whole(what, then)
+    if len(text) <= MAX_TAG_CHARS:
+        return text
+    room = MAX_TAG_CHARS - len(head) - len(what) - len(tail) - 2
+    if then and room >= 8:  # the notes cut, the description whole
+        return head + what + "; " + fit_tag_value(then, limit=room) + tail
     return head + fit_tag_value(what, limit=max(MAX_TAG_CHARS - len(head) - len(tail), 1)) + tail
 
 
