@@ -219,10 +219,14 @@ def _band_nodes(det: gpd.GeoDataFrame, osm: gpd.GeoDataFrame, rows: np.ndarray, 
         band = walking_band(pts[i].x, pts[i].y, bearing[i], length[i], det.crs)
         if band is None:
             continue
-        own_roads = on_roads(own) if is_node[own] else set()
+        own_roads: set[tuple[int, int]] | None = None  # (read once a node lies under the band)
         for k in tree.query(band, predicate="dwithin", distance=BAND_NODE_M).tolist():
             j = int(nodes[k])
-            if j != own and under_band(band, geoms[j]) and not (own_roads & on_roads(j)):
+            if j == own or not under_band(band, geoms[j]):
+                continue
+            if own_roads is None:
+                own_roads = on_roads(own) if is_node[own] else set()
+            if not (own_roads & on_roads(j)):
                 out.add(j)
     return sorted(out)
 
