@@ -54,30 +54,23 @@ def _block(value: object) -> int | None:
     return int(f) if math.isfinite(f) else None
 
 
-def _flag(value: object) -> bool | None:
-    """A boolean column's value, ``None`` where it is missing (None, NaN: a blocks layer appended
+def _flag(value: object, default: bool | None = None) -> bool | None:
+    """A boolean column's value, ``default`` where it is missing (None, NaN: a layer appended
     from a run without the column)."""
     if value is None or value is pd.NA:
-        return None
+        return default
     if isinstance(value, (bool, np.bool_)):
         return bool(value)
     try:
         f = float(value)  # type: ignore[arg-type]
     except (TypeError, ValueError):
-        return None
-    return bool(f) if math.isfinite(f) else None
+        return default
+    return bool(f) if math.isfinite(f) else default
 
 
 def _text(value: object) -> str:
     """A text column's value, ``""`` where it is missing (None, NaN)."""
     return value if isinstance(value, str) else ""
-
-
-def _flag(value: object, default: bool) -> bool:
-    """A boolean column's value, ``default`` where it is missing (None, NaN: an earlier run's)."""
-    if value is None or (isinstance(value, float) and math.isnan(value)):
-        return default
-    return bool(value)
 
 
 def _ray_hit(p: Point, ux: float, uy: float, block, max_len: float) -> tuple[float, float] | None:
