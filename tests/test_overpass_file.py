@@ -13,6 +13,7 @@ from urllib.parse import unquote_plus
 import pyogrio
 import pytest
 from click.testing import CliRunner
+from overpass_answer import overpass_answer
 from tileserver import TileServer
 
 from zebra_gis.cli import main
@@ -21,6 +22,7 @@ from zebra_gis.overpass import osm_file_from_overpass, overpass_query
 from zebra_gis.roads import road_model_from_file
 
 SAMPLE = Path(__file__).parent.parent / "sample_data" / "paris_sample.osm.bz2"
+MONACO = Path(__file__).parent / "data" / "monaco_clip.osm.bz2"
 BBOX = (2.358, 48.861, 2.364, 48.865)
 
 
@@ -40,10 +42,14 @@ def overpass():
 
 def test_the_query_asks_for_complete_streets_crossings_and_metadata():
     q = overpass_query(BBOX, timeout_s=90)
-    assert q.startswith("[out:xml][timeout:90][bbox:48.8610000,2.3580000,48.8650000,2.3640000];")
-    for part in ('way["highway"];', 'node["crossing"];', 'node["highway"~"^(crossing|traffic_signals)$"];',
-                 "(._;>;);", "out meta;"):
+    box = "(48.8610000,2.3580000,48.8650000,2.3640000)"
+    # the box on each query (a global [bbox:] would also restrict the ways beyond it, way(bn))
+    assert q.startswith("[out:xml][timeout:90];") and "[bbox:" not in q
+    for part in (f'way["highway"]{box};', f'node["crossing"]{box};',
+                 f'node["highway"~"^(crossing|traffic_signals)$"]{box};', "(._;>;)->.streets;", ".streets out meta;",
+                 '(way(bn.streets)["highway"]; - .streets;);'):
         assert part in q
+    assert q.count("out meta;") == 2
 
 
 def test_cli_roads_from_overpass_equals_the_file_and_is_cached(overpass, tmp_path, monkeypatch):
@@ -70,6 +76,65 @@ def test_cli_roads_from_overpass_equals_the_file_and_is_cached(overpass, tmp_pat
     # without a bbox there is no area to ask for
     nobox = CliRunner().invoke(main, ["-q", "roads", "--osm", "overpass", "--out", str(tmp_path / "c.gpkg")])
     assert nobox.exit_code == 2 and "--osm overpass needs --bbox" in nobox.output
+
+
+def _answering(srv: TileServer, extract: Path) -> None:
+    """Let ``srv`` answer each query as Overpass would over the data of ``extract``."""
+    srv.route("/api/interpreter", lambda body: overpass_answer(extract, unquote_plus(body.decode()).removeprefix("data=")),
+              content_type="application/osm3s+xml")
+
+
+def _junctions(model) -> dict:
+    """Each intersection by its OSM nodes: position (cm), its arms' bearings (0.1°), at_data_edge."""
+    it = model.intersections
+    return {tuple(sorted(ids)): (round(p.x, 2), round(p.y, 2), tuple(round(b, 1) for b in bb), bool(edge))
+            for ids, p, bb, edge in zip(it["osm_node_ids"], it.geometry, it["approach_bearings_deg"],
+                                        it["at_data_edge"], strict=True)}
+
+
+def _edge_counts(model) -> tuple[int, int, int, int]:
+    """(intersections, their arms, intersections at_data_edge, roads at_data_edge)."""
+    it = model.intersections
+    return len(it), int(it["street_count"].sum()), int(it["at_data_edge"].sum()), int(model.roads["at_data_edge"].sum())
+
+
+def test_junctions_at_the_edge_of_an_overpass_answer_equal_the_clipped_file(tmp_path):
+    """Overpass leaves out every way that does not touch the box, so a street meeting a downloaded one
+    just outside it was simply absent: nothing marked the edge of the data (no cut nodes), a junction
+    near the edge merged with the dead end its lost arm left and lost arms, and ``at_data_edge``
+    was never set. The answer now names those ways without their nodes, as a clipped file does: the
+    same bbox gives the same junctions (position, bearings, flags) as the OSM file clipped to it
+    (before: 9 intersections with 31 arms, none flagged, against the file's 10 with 34, 1 flagged)."""
+    bbox = (7.4185, 43.7305, 7.4225, 43.7335)
+    with TileServer() as srv:
+        _answering(srv, MONACO)
+        cached = osm_file_from_overpass(bbox, endpoint=srv.url + "/api/interpreter", cache_dir=tmp_path)
+    want = road_model_from_file(MONACO, bbox=bbox)
+    got = road_model_from_file(cached, bbox=bbox)
+    assert _edge_counts(want) == (10, 34, 1, 9)
+    assert _edge_counts(got) == (10, 34, 1, 9)
+    assert _junctions(got) == _junctions(want)
+    assert len(got.graph.graph["zebra_gis_cut_nodes"]) == 19
+    assert got.graph.graph["zebra_gis_cut_nodes"] == want.graph.graph["zebra_gis_cut_nodes"]
+    key = ["u", "v", "at_data_edge"]
+    assert sorted(map(tuple, got.roads[key].to_numpy().tolist())) == sorted(map(tuple, want.roads[key].to_numpy().tolist()))
+
+
+def test_cli_roads_from_overpass_flags_the_edge_as_the_clipped_file_does(tmp_path, monkeypatch):
+    """``roads --osm overpass --bbox`` on the sample's data: the junction and the 19 roads the box cuts
+    are flagged as from the file clipped to the bbox (none were before)."""
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+    with TileServer() as srv:
+        _answering(srv, SAMPLE)
+        r = CliRunner().invoke(main, ["-q", "roads", "--osm", "overpass", "--bbox", ",".join(map(str, BBOX)),
+                                      "--overpass-url", srv.url + "/api/interpreter", "--out", str(tmp_path / "a.gpkg")])
+    assert r.exit_code == 0, r.output
+    want = road_model_from_file(SAMPLE, bbox=BBOX)
+    assert _edge_counts(want) == (32, 108, 1, 19)
+    it = pyogrio.read_dataframe(tmp_path / "a.gpkg", layer="intersections")
+    roads = pyogrio.read_dataframe(tmp_path / "a.gpkg", layer="roads")
+    assert (len(it), int(it["street_count"].sum()), int(it["at_data_edge"].sum()),
+            int(roads["at_data_edge"].sum())) == (32, 108, 1, 19)
 
 
 def test_overpass_errors_are_one_line_with_the_fix(overpass, tmp_path):
@@ -137,6 +202,7 @@ def test_detect_from_overpass_then_export_osm_finds_the_downloaded_file(overpass
     import sqlite3
 
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+    _answering(overpass, SAMPLE)  # Overpass's answer to the query: the streets beyond the box without their nodes
     ortho = SAMPLE.parent / "paris_sample_ortho.tif"
     gpkg = tmp_path / "d.gpkg"
     r = CliRunner().invoke(main, ["-q", "detect", "--osm", "overpass", "--overpass-url", overpass.url + "/api/interpreter",
@@ -145,7 +211,7 @@ def test_detect_from_overpass_then_export_osm_finds_the_downloaded_file(overpass
     assert r.exit_code == 0, r.output
     query = unquote_plus(overpass.bodies[0].decode())
     # the bbox grown by 100 m: about 0.0014 degrees of latitude each side
-    s, w, n, e = (float(v) for v in re.search(r"\[bbox:([^\]]+)\]", query).group(1).split(","))
+    s, w, n, e = (float(v) for v in re.search(r'way\["highway"\]\(([^)]+)\)', query).group(1).split(","))
     assert 48.8620 - s == pytest.approx(100 / 111_200, rel=0.02) and n - 48.8640 == pytest.approx(100 / 111_200, rel=0.02)
     with sqlite3.connect(gpkg) as con:
         info = dict(con.execute("SELECT key, value FROM run_info").fetchall())

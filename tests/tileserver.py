@@ -5,7 +5,8 @@ Bound to 127.0.0.1 on a free port (port 0). Not a mock: real sockets, real HTTP/
 
 * ``/tiles/{z}/{x}/{y}.png`` serves ``<tile_dir>/{z}/{x}/{y}.png`` (404 when absent).
 * :meth:`TileServer.route` adds a fixed response for a path (any method), e.g. an Overpass
-  ``/api/interpreter`` JSON or ``/api/status`` text.
+  ``/api/interpreter`` JSON or ``/api/status`` text, or one a function computes from the
+  request's body (an Overpass answer to the query sent).
 * :meth:`TileServer.inject` queues faults for a path, consumed one per request (then normal
   service resumes): an int status (``500``, ``404``...), ``("status", code, headers)``,
   ``("slow", seconds)`` (sleep before answering), ``"truncate"`` (serve the first half of the
@@ -23,6 +24,7 @@ from __future__ import annotations
 import threading
 import time
 from collections import defaultdict, deque
+from collections.abc import Callable
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
 from typing import Any
@@ -82,12 +84,12 @@ class _Handler(BaseHTTPRequestHandler):
             srv._inflight += 1
             srv.max_inflight = max(srv.max_inflight, srv._inflight)
         try:
-            self._answer(srv, path)
+            self._answer(srv, path, body)
         finally:
             with srv._lock:
                 srv._inflight -= 1
 
-    def _answer(self, srv: TileServer, path: str) -> None:
+    def _answer(self, srv: TileServer, path: str, request: bytes = b"") -> None:
         fault = srv._next_fault(path)
         truncate = short_read = no_length = False
         drip, declare = 0.0, None
@@ -119,6 +121,9 @@ class _Handler(BaseHTTPRequestHandler):
                 return
         if path in srv.routes:
             code, ctype, data = srv.routes[path]
+            if callable(data):
+                got = data(request)
+                data = got.encode("utf-8") if isinstance(got, str) else got
             self._send(code, data, {"Content-Type": ctype}, truncate=truncate, short_read=short_read, drip=drip,
                        declare=declare, no_length=no_length)
             return
@@ -151,7 +156,7 @@ class TileServer:
 
     def __init__(self, tile_dir: str | Path | None = None):
         self.tile_dir = Path(tile_dir) if tile_dir is not None else None
-        self.routes: dict[str, tuple[int, str, bytes]] = {}
+        self.routes: dict[str, tuple[int, str, Any]] = {}
         self.log: list[tuple[str, str, float, dict[str, str]]] = []
         self.bodies: list[bytes] = []
         self._faults: dict[str, deque] = defaultdict(deque)
@@ -175,8 +180,9 @@ class TileServer:
         """The XYZ template of the served tile folder."""
         return f"{self.url}/tiles/{{z}}/{{x}}/{{y}}.png"
 
-    def route(self, path: str, body: bytes | str, *, content_type: str = "application/json", code: int = 200) -> None:
-        """Answer ``path`` with a fixed body."""
+    def route(self, path: str, body: bytes | str | Callable[[bytes], bytes | str], *,
+              content_type: str = "application/json", code: int = 200) -> None:
+        """Answer ``path`` with a fixed body, or with what ``body(request_body)`` returns."""
         data = body.encode("utf-8") if isinstance(body, str) else body
         self.routes[path] = (code, content_type, data)
 

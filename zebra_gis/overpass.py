@@ -4,6 +4,11 @@
 model and the mapper export read from a file: the ``highway`` ways with all their nodes (ways
 reaching out of the box are complete), crossing and signal nodes, and tram/light-rail tracks,
 *with metadata* (``out meta``: versions and timestamps, which a JOSM review file must repeat).
+Overpass leaves out every way that does not touch the box, also a street meeting a downloaded one
+just outside it; the answer therefore also names the ``highway`` ways at the downloaded ways'
+nodes, without their further nodes, as a clipped extract does: read with the bbox, they are the
+edge of the data (:attr:`zebra_gis.osm.OsmData.cut`), so a junction near the box's edge is built
+(its arms, ``at_data_edge``, the consolidation) as from an OSM file clipped to the same bbox.
 The answer is kept in the Overpass cache (:func:`zebra_gis.osm.default_overpass_cache`) under a
 name made from the query, so a rerun over the same bbox sends nothing; ``refresh=True`` asks
 again. Only this module talks to Overpass for files; nothing here runs unless called.
@@ -53,18 +58,25 @@ def overpass_query(bbox: tuple[float, float, float, float], *, timeout_s: float 
     str
         The Overpass QL text (``[out:xml]``, ``out meta``): ``highway`` ways, tram / light-rail
         ways, ``highway=crossing|traffic_signals`` and ``crossing=*`` nodes, and every node of
-        those ways.
+        those ways; then the other ``highway`` ways at those nodes (ways that do not touch the
+        box), without their nodes: the file marks where the box cut a street off, as the
+        absent nodes of a clipped extract do.
     """
     w, s, e, n = bbox
+    # the box on each query, not as a global [bbox:]: that one would also restrict way(bn), which
+    # asks for the ways beyond the box
+    box = f"({s:.7f},{w:.7f},{n:.7f},{e:.7f})"
     return (
-        f"[out:xml][timeout:{int(math.ceil(timeout_s))}][bbox:{s:.7f},{w:.7f},{n:.7f},{e:.7f}];\n"
+        f"[out:xml][timeout:{int(math.ceil(timeout_s))}];\n"
         "(\n"
-        '  way["highway"];\n'
-        '  way["railway"~"^(tram|light_rail)$"];\n'
-        '  node["highway"~"^(crossing|traffic_signals)$"];\n'
-        '  node["crossing"];\n'
+        f'  way["highway"]{box};\n'
+        f'  way["railway"~"^(tram|light_rail)$"]{box};\n'
+        f'  node["highway"~"^(crossing|traffic_signals)$"]{box};\n'
+        f'  node["crossing"]{box};\n'
         ");\n"
-        "(._;>;);\n"
+        "(._;>;)->.streets;\n"
+        ".streets out meta;\n"
+        "(way(bn.streets)[\"highway\"]; - .streets;);\n"
         "out meta;\n"
     )
 

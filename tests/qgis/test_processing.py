@@ -1195,7 +1195,7 @@ def test_roads_and_detect_from_overpass_instead_of_a_file(qgis_app, overpass_ser
                                                     "OSM_MARGIN": 50.0, "OUTPUT": det})
     (post,) = overpass_server.requests_for("/api/interpreter")
     query = unquote_plus(overpass_server.bodies[overpass_server.log.index(post)].decode())
-    qs, qw, qn, qe = (float(v) for v in re.search(r"\[bbox:([^\]]+)\]", query).group(1).split(","))
+    qs, qw, qn, qe = (float(v) for v in re.search(r'way\["highway"\]\(([^)]+)\)', query).group(1).split(","))
     assert (s - qs) * 111_200 == pytest.approx(50, rel=0.03) and (qn - n) * 111_200 == pytest.approx(50, rel=0.03)
     assert qw < w < e < qe
     assert res["N_CROSSINGS"] >= 1 and "zebra_gis/overpass/osm_" in run_info(det)["osm"]
