@@ -153,3 +153,34 @@ def test_overpass_server_error_is_a_service_error(overpass, recorded, tmp_path):
         osm.graph_from_bbox(recorded["bbox"], endpoint=overpass.url + "/api", timeout=5,
                             cache_folder=tmp_path / "ox")
     assert "\n" not in str(ei.value)
+
+
+def test_graph_from_bbox_marks_the_streets_its_truncation_cut(overpass, file_model, tmp_path):
+    """osmnx cuts its download to the bbox: a junction there lost arms, a street ended in a dead end
+    that the consolidation merged into the junction beside it, and nothing said so (no cut nodes,
+    ``at_data_edge`` never set; one junction of this bbox differed from the full data's unflagged).
+    The nodes whose streets osmnx counted before cutting (``street_count``) above those left are
+    the edge of the data now, as a clipped file's are."""
+    bbox = (7.4185, 43.7305, 7.4225, 43.7335)
+    G = osm.graph_from_bbox(bbox, endpoint=overpass.url + "/api", timeout=10, cache_folder=tmp_path / "ox",
+                            retain_all=True)
+    cut = G.graph.get("zebra_gis_cut_nodes", {})
+    assert len(cut) == 19  # none before
+    w, s, e, n = bbox
+    assert all(w <= x <= e and s <= y <= n for x, y in cut.values())  # osmnx kept the nodes inside the box only
+    model = road_model_from_graph(G)
+    it = model.intersections
+    assert (len(it), int(it["street_count"].sum()), int(it["at_data_edge"].sum()),
+            int(model.roads["at_data_edge"].sum())) == (12, 41, 4, 19)
+    full = {tuple(sorted(ids)): sorted(bb) for ids, bb in zip(file_model.intersections["osm_node_ids"],
+                                                             file_model.intersections["approach_bearings_deg"],
+                                                             strict=True)}
+
+    def as_in_full(ids, bearings) -> bool:
+        ref = full.get(tuple(sorted(ids)))
+        return ref is not None and len(ref) == len(bearings) and all(
+            abs((a - b + 180) % 360 - 180) <= 1.0 for a, b in zip(ref, sorted(bearings), strict=True))
+
+    differ = [not as_in_full(ids, bb) for ids, bb in zip(it["osm_node_ids"], it["approach_bearings_deg"], strict=True)]
+    assert sum(differ) == 1
+    assert all(edge for d, edge in zip(differ, it["at_data_edge"], strict=True) if d)  # every one that differs is flagged

@@ -1483,7 +1483,9 @@ def graph_from_bbox(
     Returns
     -------
     networkx.MultiDiGraph
-        osmnx's street graph, unprojected (EPSG:4326).
+        osmnx's street graph, unprojected (EPSG:4326), cut to the area; ``G.graph["zebra_gis_cut_nodes"]``
+        names the nodes where the cut took streets off (as for a clipped file, see
+        :meth:`OsmData.graph`).
 
     Raises
     ------
@@ -1495,10 +1497,10 @@ def graph_from_bbox(
     _check_bbox(bbox)
     with _overpass_settings(endpoint, timeout, cache_folder) as ox:
         try:
-            return simplify_streets(ox.graph_from_bbox(tuple(bbox), retain_all=retain_all, simplify=False,
-                                                       **_network_query(network_type)))
+            G = ox.graph_from_bbox(tuple(bbox), retain_all=retain_all, simplify=False, **_network_query(network_type))
         except Exception as exc:
             raise _online_error(exc, f"bbox {tuple(bbox)}") from exc
+    return simplify_streets(_mark_truncated(G))
 
 
 def graph_from_place(
@@ -1536,7 +1538,9 @@ def graph_from_place(
     Returns
     -------
     networkx.MultiDiGraph
-        osmnx's street graph, unprojected (EPSG:4326).
+        osmnx's street graph, unprojected (EPSG:4326), cut to the area; ``G.graph["zebra_gis_cut_nodes"]``
+        names the nodes where the cut took streets off (as for a clipped file, see
+        :meth:`OsmData.graph`).
 
     Raises
     ------
@@ -1548,7 +1552,23 @@ def graph_from_place(
     """
     with _overpass_settings(endpoint, timeout, cache_folder, nominatim_endpoint) as ox:
         try:
-            return simplify_streets(ox.graph_from_place(place, retain_all=retain_all, simplify=False,
-                                                        **_network_query(network_type)))
+            G = ox.graph_from_place(place, retain_all=retain_all, simplify=False, **_network_query(network_type))
         except Exception as exc:
             raise _online_error(exc, f"place {place!r}") from exc
+    return simplify_streets(_mark_truncated(G))
+
+
+def _mark_truncated(G: nx.MultiDiGraph) -> nx.MultiDiGraph:
+    """Set ``G.graph["zebra_gis_cut_nodes"]`` of an unsimplified osmnx download: the nodes where its
+    truncation to the bbox or place cut a street off. osmnx counts each node's streets
+    (``street_count``) in the graph of the area grown by 500 m, before cutting it to the area; a
+    node with fewer streets left is the edge of the data, as a clipped file's cut nodes are (a dead
+    end there takes no part in the consolidation; ``at_data_edge``)."""
+    import osmnx as ox
+
+    left = ox.stats.count_streets_per_node(G)
+    G.graph["zebra_gis_cut_nodes"] = {
+        int(n): (float(d["x"]), float(d["y"])) for n, d in G.nodes(data=True)
+        if int(d.get("street_count", 0)) > int(left.get(n, 0))
+    }
+    return G
