@@ -111,8 +111,8 @@ def test_junctions_at_the_edge_of_an_overpass_answer_equal_the_clipped_file(tmp_
         cached = osm_file_from_overpass(bbox, endpoint=srv.url + "/api/interpreter", cache_dir=tmp_path)
     want = road_model_from_file(MONACO, bbox=bbox)
     got = road_model_from_file(cached, bbox=bbox)
-    assert _edge_counts(want) == (10, 34, 1, 9)
-    assert _edge_counts(got) == (10, 34, 1, 9)
+    assert _edge_counts(want) == (10, 34, 1, 10)
+    assert _edge_counts(got) == (10, 34, 1, 10)
     assert _junctions(got) == _junctions(want)
     assert len(got.graph.graph["zebra_gis_cut_nodes"]) == 19
     assert got.graph.graph["zebra_gis_cut_nodes"] == want.graph.graph["zebra_gis_cut_nodes"]
@@ -121,7 +121,7 @@ def test_junctions_at_the_edge_of_an_overpass_answer_equal_the_clipped_file(tmp_
 
 
 def test_cli_roads_from_overpass_flags_the_edge_as_the_clipped_file_does(tmp_path, monkeypatch):
-    """``roads --osm overpass --bbox`` on the sample's data: the junction and the 19 roads the box cuts
+    """``roads --osm overpass --bbox`` on the sample's data: the junction and the 22 roads the box cuts
     are flagged as from the file clipped to the bbox (none were before)."""
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
     with TileServer() as srv:
@@ -130,11 +130,11 @@ def test_cli_roads_from_overpass_flags_the_edge_as_the_clipped_file_does(tmp_pat
                                       "--overpass-url", srv.url + "/api/interpreter", "--out", str(tmp_path / "a.gpkg")])
     assert r.exit_code == 0, r.output
     want = road_model_from_file(SAMPLE, bbox=BBOX)
-    assert _edge_counts(want) == (32, 108, 1, 19)
+    assert _edge_counts(want) == (32, 108, 1, 22)
     it = pyogrio.read_dataframe(tmp_path / "a.gpkg", layer="intersections")
     roads = pyogrio.read_dataframe(tmp_path / "a.gpkg", layer="roads")
     assert (len(it), int(it["street_count"].sum()), int(it["at_data_edge"].sum()),
-            int(roads["at_data_edge"].sum())) == (32, 108, 1, 19)
+            int(roads["at_data_edge"].sum())) == (32, 108, 1, 22)
 
 
 def test_overpass_errors_are_one_line_with_the_fix(overpass, tmp_path):

@@ -680,6 +680,29 @@ def test_only_intersections_at_the_data_edge_differ_from_the_unclipped_ones() ->
     assert sum(differ) == 4 and roads["at_data_edge"][differ].all()
 
 
+def test_a_segment_through_a_junction_whose_cross_street_the_bbox_left_out_is_at_the_data_edge() -> None:
+    """A street running on beyond the bbox through a junction whose cross street touches the bbox
+    nowhere: the junction node is cut (the cross street left out) but simplification removed it,
+    so the segment runs through it (Rue Vieille du Temple, 227.6 m, where the full data has
+    segments ending at that junction). Only its ends were checked: 3 such segments were not flagged."""
+    bbox = (2.358, 48.861, 2.364, 48.865)
+    clip = R.road_model_from_file(PARIS, bbox=bbox)
+    full = R.road_model_from_file(PARIS)
+    roads = clip.roads
+    assert len(roads) == 68 and int(roads["at_data_edge"].sum()) == 22  # 19 before
+    through = {frozenset(p) for p in ((26401951, 26401067), (26401935, 26401946), (338481508, 26401959))}
+    picked = roads[[frozenset((u, v)) in through for u, v in zip(roads["u"], roads["v"], strict=True)]]
+    assert len(picked) == 3 and picked["at_data_edge"].all()
+    assert round(float(picked[picked["name"] == "Rue Vieille du Temple"]["length_m"].max()), 1) == 227.6
+    cut = clip.graph.graph["zebra_gis_cut_nodes"]
+    assert all(n in cut for n in (26401071, 26402043, 178888999))  # the junctions inside them
+    pairs = {frozenset((u, v)) for u, v in zip(full.roads["u"], full.roads["v"], strict=True)}
+    assert not any(p in pairs for p in through)  # the full data's segments end at those junctions
+    # every segment the full data does not have (other ends) is flagged
+    absent = [frozenset((u, v)) not in pairs for u, v in zip(roads["u"], roads["v"], strict=True)]
+    assert sum(absent) > 3 and roads["at_data_edge"][absent].all()
+
+
 def test_ways_at_takes_a_missing_edge_id_for_none(paris):
     """A missing ``road_edge_id`` (NaN: a crossings layer appended from another run's, read back as
     float) raised ``ValueError: cannot convert float NaN to integer``; it is no segment: -1, no name."""

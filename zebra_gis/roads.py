@@ -549,9 +549,10 @@ def roads_from_graph(G: nx.MultiDiGraph, *, tram_lines: gpd.GeoSeries | gpd.GeoD
         ``osm_way_pieces`` (list of ``[way_id, first_vertex, last_vertex, name]``: which part of
         the geometry, by vertex index, is which OSM way; empty for a segment of several ways whose
         graph was not simplified by :func:`zebra_gis.osm.simplify_streets`, which records them),
-        ``at_data_edge`` (bool: an end of the segment is a node where the edge of the data, the
-        bbox or a clipped file, cut a street off, this one or one meeting it there, so the
-        segment or its junction is partial; ``G.graph["zebra_gis_cut_nodes"]``, set by
+        ``at_data_edge`` (bool: an end of the segment, or a point of it, is a node where the edge
+        of the data, the bbox or a clipped file, cut a street off, this one or one meeting it
+        there, so the segment or its junction is partial, or the full data's segment ends at a
+        junction there; ``G.graph["zebra_gis_cut_nodes"]``, set by
         :meth:`zebra_gis.osm.OsmData.graph`), geometry (LineString).
     """
     import osmnx as ox
@@ -616,7 +617,17 @@ def roads_from_graph(G: nx.MultiDiGraph, *, tram_lines: gpd.GeoSeries | gpd.GeoD
         for rw, er in zip(col("railway"), col("embedded_rails"), strict=True)
     ]
     length = _geodesic_lengths(geoms, crs)
-    cut = np.fromiter(_cut_nodes(G), dtype="int64")
+    cut_lonlat = _cut_nodes(G)
+    cut = np.fromiter(cut_lonlat, dtype="int64")
+    on_cut = np.zeros(n, dtype=bool)
+    if cut_lonlat:
+        # a cut node inside the segment (simplification removed it: a street through a junction
+        # whose cross street the edge of the data left out): in the full data the segment ends there
+        lon_c, lat_c = np.asarray(list(cut_lonlat.values()), dtype="float64").T
+        cx, cy = pyproj.Transformer.from_crs(4326, crs, always_xy=True).transform(lon_c, lat_c)
+        hit = shapely.STRtree(shapely.points(np.column_stack([cx, cy]))).query(
+            geoms, predicate="dwithin", distance=0.01)
+        on_cut[np.unique(hit[0])] = True
     roads = gpd.GeoDataFrame(
         {
             "edge_id": np.arange(n, dtype="int64"),
@@ -634,7 +645,8 @@ def roads_from_graph(G: nx.MultiDiGraph, *, tram_lines: gpd.GeoSeries | gpd.GeoD
             "width_source": sources,
             "tram": tram_tag,
             "osm_way_pieces": pieces,
-            "at_data_edge": np.isin(np.asarray(u, dtype="int64"), cut) | np.isin(np.asarray(v, dtype="int64"), cut),
+            "at_data_edge": np.isin(np.asarray(u, dtype="int64"), cut) | np.isin(np.asarray(v, dtype="int64"), cut)
+            | on_cut,
         },
         geometry=list(geoms),
         crs=crs,
