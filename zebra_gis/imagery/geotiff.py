@@ -59,6 +59,7 @@ __all__ = [
     "is_paletted",
     "sidecar_crs",
     "with_crs_vrt",
+    "vrt_gap_mask",
     "uint8_stretch",
     "percentile_stretch",
     "to_uint8",
@@ -504,6 +505,79 @@ def with_crs_vrt(ds: Any, crs: CRS) -> str:
     return "".join(parts)
 
 
+#: The source elements of a VRT band.
+_VRT_SOURCES = ("SimpleSource", "ComplexSource", "AveragedSource", "KernelFilteredSource")
+
+
+def vrt_gap_mask(path: str | os.PathLike, ds: Any) -> tuple[str, float] | None:
+    """A virtual raster of a VRT mosaic whose tiles leave gaps, with a mask that is 0 in the gaps.
+
+    ``gdalbuildvrt`` of tiles without nodata or alpha writes a VRT without either: where no tile
+    lies (a tile missing from a delivery, the space between two blocks of tiles) GDAL reads 0 and
+    calls it valid, and chips there were read as black imagery. The mask made here is each tile's
+    own mask (``mask,1``: 255 for a tile without one) where its ``DstRect`` lies, 0 elsewhere.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The ``.vrt`` file.
+    ds : rasterio.io.DatasetReader
+        It, open; it should declare no mask (:func:`declares_mask`) and have a CRS.
+
+    Returns
+    -------
+    (str, float) or None
+        The XML of the masked virtual raster (open it with :class:`rasterio.io.MemoryFile`) and
+        the share of its extent that no source covers; None when its sources cover it all or the
+        file cannot be parsed as a VRT of sources.
+    """
+    import xml.etree.ElementTree as ET
+    from xml.sax.saxutils import escape
+
+    from shapely.geometry import box
+    from shapely.ops import unary_union
+
+    try:
+        root = ET.parse(path).getroot()
+        band = next(b for b in root.iter("VRTRasterBand") if b.get("band", "1") == "1")
+    except (ET.ParseError, OSError, StopIteration):
+        return None
+    width, height = int(ds.width), int(ds.height)
+    rects, parts = [], []
+    for el in band:
+        if el.tag not in _VRT_SOURCES:
+            continue
+        fn = el.find("SourceFilename")
+        if fn is None or not (fn.text or "").strip():
+            return None
+        name = fn.text.strip()
+        if fn.get("relativeToVRT") == "1":
+            name = str((Path(path).parent / name).resolve())
+        dst = el.find("DstRect")
+        if dst is None:  # the whole raster
+            rects.append(box(0, 0, width, height))
+        else:
+            x, y = float(dst.get("xOff", 0)), float(dst.get("yOff", 0))
+            rects.append(box(x, y, x + float(dst.get("xSize", width)), y + float(dst.get("ySize", height))))
+        sb = (el.findtext("SourceBand") or "1").strip()
+        rect_xml = "".join(ET.tostring(r, encoding="unicode").strip() for r in (el.find("SrcRect"), dst)
+                           if r is not None)
+        parts.append(f'<SimpleSource><SourceFilename relativeToVRT="0">{escape(name)}</SourceFilename>'
+                     f"<SourceBand>mask,{escape(sb)}</SourceBand>{rect_xml}</SimpleSource>")
+    if not rects:
+        return None
+    covered = unary_union(rects).intersection(box(0, 0, width, height)).area
+    gap = 1.0 - covered / float(width * height)
+    if gap <= 1e-9:
+        return None
+    try:
+        xml = with_crs_vrt(ds, _to_pyproj(ds.crs))
+    except ImageryError:
+        return None
+    mask = '<MaskBand><VRTRasterBand dataType="Byte">' + "".join(parts) + "</VRTRasterBand></MaskBand>"
+    return xml.replace("</VRTDataset>", mask + "</VRTDataset>"), gap
+
+
 def is_paletted(ds: Any) -> bool:
     """True when band 1 of an open rasterio dataset holds indices into a colour table.
 
@@ -843,6 +917,22 @@ class GeoTiffSource:
                     self._crs_vrt.close()
                     raise
                 log.info("%s: CRS %s from its .prj file", self.name, prj.name)
+            elif (self.path.suffix.lower() == ".vrt" and self.path.is_file() and ds.crs is not None
+                  and not declares_mask(ds)):
+                gaps = vrt_gap_mask(self.path, ds)
+                if gaps is not None:  # a VRT of tiles with gaps and no nodata: the gaps are no data
+                    from rasterio.io import MemoryFile
+
+                    self._crs_vrt = MemoryFile(gaps[0].encode("utf-8"),
+                                               filename=f"zebra_gaps_{uuid.uuid4().hex[:8]}.vrt")
+                    ds.close()
+                    try:
+                        ds = self._ds = self._crs_vrt.open()
+                    except Exception:
+                        self._crs_vrt.close()
+                        raise
+                    log.warning("%s: %.1f %% of its extent has no source raster and it declares no nodata; those "
+                                "parts are read as no data, not as black imagery", self.path.name, 100 * gaps[1])
             if ds.crs is None and not ds.transform.is_identity:
                 raise NoGeoreferenceError(
                     f"{str(path)!r} has a position (a world file?) but no CRS; put its CRS in a .prj beside it "
