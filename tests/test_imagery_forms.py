@@ -103,3 +103,54 @@ def test_vrt_gap_share_and_tile_masks(tmp_path):
         assert int((m[TILE:, TILE:] == 0).sum()) == TILE * TILE and bool((m[:TILE] == 255).all())
         assert np.array_equal(src.dataset.read(1, window=Window(0, 0, TILE, TILE)),
                               rasterio.open(tmp_path / "t" / "a.tif").read(1))
+
+
+def test_the_pipeline_reads_a_vrt_gap_as_no_imagery(tmp_path):
+    """The pipeline on a ``gdalbuildvrt``-style VRT of two tiles with a 30 m gap between them (a
+    part of the sample with several crossings) gives the chips and OSM crossing statuses that the
+    same tiles given as a list (the folder mosaic, which masks the gap) give: the OSM crossings in
+    the gap are ``not_imaged``. Before, the gap was black imagery: fewer chips without imagery and
+    those crossings ``not_seen`` (12 chips processed whole, 15 ``not_seen`` for 10)."""
+    from rasterio.warp import transform_bounds
+    from rasterio.windows import from_bounds
+
+    from zebra_gis.pipeline import detect_crossings
+
+    bbox = (2.3622, 48.8609, 2.3649, 48.8623)  # as in test_alpha_band / test_pipeline
+    osm = ROOT / "sample_data" / "paris_sample.osm.bz2"
+    with rasterio.open(ORTHO) as src:
+        win = from_bounds(*transform_bounds(4326, src.crs, *bbox), transform=src.transform)
+        win = Window(int(win.col_off) - 300, int(win.row_off) - 300, int(win.width) + 600, int(win.height) + 600)
+        data, t0, crs = src.read(window=win), src.window_transform(win), src.crs
+    h, w = data.shape[1:]
+    half, gap = w // 2 - 150, 300
+    folder = tmp_path / "t"
+    folder.mkdir()
+    parts = {"west": (0, half), "east": (half + gap, w)}
+    for name, (c0, c1) in parts.items():
+        with rasterio.open(folder / f"{name}.tif", "w", driver="GTiff", width=c1 - c0, height=h, count=3,
+                           dtype="uint8", crs=crs, transform=t0 * Affine.translation(c0, 0), photometric="RGB",
+                           compress="deflate") as dst:
+            dst.write(data[:, :, c0:c1])
+    bands = "".join(
+        f'<VRTRasterBand dataType="Byte" band="{k}"><ColorInterp>{ci}</ColorInterp>' + "".join(
+            f'<SimpleSource><SourceFilename relativeToVRT="1">{n}.tif</SourceFilename><SourceBand>{k}</SourceBand>'
+            f'<SrcRect xOff="0" yOff="0" xSize="{c1 - c0}" ySize="{h}"/>'
+            f'<DstRect xOff="{c0}" yOff="0" xSize="{c1 - c0}" ySize="{h}"/></SimpleSource>'
+            for n, (c0, c1) in parts.items()) + "</VRTRasterBand>"
+        for k, ci in enumerate(("Red", "Green", "Blue"), start=1))
+    gt = ", ".join(repr(v) for v in (t0.c, t0.a, t0.b, t0.f, t0.d, t0.e))
+    vrt = folder / "mosaic.vrt"
+    vrt.write_text(f'<VRTDataset rasterXSize="{w}" rasterYSize="{h}"><SRS>{crs.to_wkt()}</SRS>'
+                   f"<GeoTransform>{gt}</GeoTransform>{bands}</VRTDataset>")
+    rv = detect_crossings(osm=osm, imagery=vrt, mode="corridors", bbox=bbox, crs=None)
+    rm = detect_crossings(osm=osm, imagery=[folder / "west.tif", folder / "east.tif"], mode="corridors",
+                          bbox=bbox, crs=None)
+    chips_v = rv.layers["chips"]["status"].value_counts().to_dict()
+    chips_m = rm.layers["chips"]["status"].value_counts().to_dict()
+    osm_v = rv.layers["osm_crossings"]["status"].value_counts().to_dict()
+    osm_m = rm.layers["osm_crossings"]["status"].value_counts().to_dict()
+    assert chips_v == chips_m and osm_v == osm_m
+    # before: {"processed": 12}, and 15 not_seen (5 of them in the gap) for 10
+    assert chips_v.get("partial") == 6 and osm_v.get("not_seen") == 10 and osm_v.get("not_imaged") == 166
+    assert len(rv.layers["crossings"]) == len(rm.layers["crossings"])

@@ -548,9 +548,9 @@ def vrt_gap_mask(path: str | os.PathLike, ds: Any) -> tuple[str, float] | None:
         if el.tag not in _VRT_SOURCES:
             continue
         fn = el.find("SourceFilename")
-        if fn is None or not (fn.text or "").strip():
+        name = (fn.text or "").strip() if fn is not None else ""
+        if fn is None or not name:
             return None
-        name = fn.text.strip()
         if fn.get("relativeToVRT") == "1":
             name = str((Path(path).parent / name).resolve())
         dst = el.find("DstRect")
