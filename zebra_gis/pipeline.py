@@ -67,7 +67,6 @@ from zebra_gis.roads import (
     osm_crossing_geometry_types,
     output_crs,
     road_model_from_file,
-    ways_at,
 )
 from zebra_gis.verify import (
     check_location_rule,
@@ -645,13 +644,11 @@ def detect_crossings(
         t0 = time.perf_counter()
         crossings = _crossings_frame(rows, mcrs, source=str(getattr(src, "name", imagery)), model_version=model_version)
         unmeasured = _drop_unmeasured_bearings(crossings)  # the location check then walks square to the road
-        # the extent of the street data: a crossing on a street along its edge passes (data_edge)
+        # the extent of the street data: a crossing on a street along its edge passes (data_edge); with
+        # osm_way_id / road_name, the OSM way the crossing lies on, of its segment's ways (roads.ways_at)
         crossings = verify_location(crossings, blocks=model.blocks, roads=model.roads, rule=location_rule,
                                     extent=model.data_extent_polygon())
         _bearings_from_road(crossings, unmeasured)
-        # the OSM way the crossing lies on, of its segment's ways (a segment may join several names)
-        crossings["osm_way_id"], crossings["road_name"] = ways_at(
-            model.roads, crossings["road_edge_id"].to_numpy(), crossings.geometry)
         crossings["cls_valid"] = (classifier_decision(crossings["cls_score"], threshold=cls_threshold)
                                   if cls_model is not None else True)
         crossings = decide(crossings, rule=rule)

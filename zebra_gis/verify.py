@@ -46,6 +46,7 @@ from zebra_gis.geo import (
     width_sources,
 )
 from zebra_gis.progress import ProgressCallback, report
+from zebra_gis.roads import ways_at
 
 log = logging.getLogger(__name__)
 
@@ -221,7 +222,9 @@ def verify_location(
     -------
     geopandas.GeoDataFrame
         A copy of ``crossings`` (in its original CRS) with columns ``road_edge_id``,
-        ``road_width_m``, ``road_width_source`` (the road's ``width_source``: ``osm_width``,
+        ``osm_way_id`` and ``road_name`` (the OSM way of the road segment the crossing lies on, and
+        its name, by :func:`zebra_gis.roads.ways_at`: ``-1`` / ``""`` when not known, as for roads
+        without ``osm_way_pieces`` / ``osm_way_ids``), ``road_width_m``, ``road_width_source`` (the road's ``width_source``: ``osm_width``,
         ``osm_width_lanes``, ``lanes``, ``default``; ``assumed`` for a road without ``width_m``;
         empty when the roads have no such column), ``road_bearing_deg``, ``dist_to_road_m``,
         ``search_radius_m``,
@@ -255,6 +258,8 @@ def verify_location(
     n = len(out)
     cols = {
         "road_edge_id": np.full(n, -1, dtype=np.int64),
+        "osm_way_id": np.full(n, -1, dtype=np.int64),
+        "road_name": np.full(n, "", dtype=object),
         "road_width_m": np.full(n, np.nan),
         "road_width_source": np.full(n, "", dtype=object),
         "road_bearing_deg": np.full(n, np.nan),
@@ -359,6 +364,8 @@ def verify_location(
                 cols["loc_rule"][i] = "data_edge" if -1 in ends else "across_carriageways"
                 cols["block_a"][i], cols["block_b"][i] = ends
     report(progress, n, n, "verifying crossings against the blocks")
+    # the OSM way the crossing lies on, of its segment's ways (a segment may join several names)
+    cols["osm_way_id"], cols["road_name"] = ways_at(roads_m, cols["road_edge_id"], pts)
     # loc_rule names the rule that accepted a detection: none for one off the carriageway
     cols["loc_rule"][~cols["on_street"]] = ""
     cols["loc_valid"] = cols["loc_rule"] != ""

@@ -461,6 +461,41 @@ def test_verify_with_osm_and_with_block_layers_agree(roads_gpkg, sample_osm, tmp
     assert valid["on_street"].all()
 
 
+def test_verify_names_the_osm_way_and_street_of_each_crossing_as_the_library(roads_gpkg, sample_osm, tmp_path):
+    """verify gives each crossing the osm_way_id and road_name of the OSM way it lies on, of its
+    segment's ways, as detect (the library's verify path) does: it called verify_location and wrote
+    neither. Segment 146 joins Rue des Vertus, Rue au Maire and Rue Volta (its name: Rue Volta); its
+    five OSM crossing nodes lie on three ways."""
+    import processing
+
+    from zebra_gis.roads import ways_at
+
+    out, _ = roads_gpkg
+    crossings_uri = f"{out}|layername=osm_crossings"
+    roads = read(out, "roads")
+    results = {}
+    for how, params in (("layers", {"BLOCKS": f"{out}|layername=blocks", "ROADS": f"{out}|layername=roads"}),
+                        ("osm", {"OSM": sample_osm})):
+        processing.run("zebra_crossings:verify",
+                       {"INPUT": crossings_uri, **params, "OUTPUT": str(tmp_path / f"{how}.gpkg")})
+        v = read(str(tmp_path / f"{how}.gpkg"), "crossings")
+        assert len(v) == 262 and {"osm_way_id", "road_name"} <= set(v.columns), how
+        assert (v["osm_way_id"] >= 0).sum() == 262 and (v["road_name"] != "").sum() == 262, how
+        assert v["road_name"].nunique() == 53, how
+        way, name = ways_at(roads, v["road_edge_id"].to_numpy(), v.geometry)  # the library's own
+        assert (v["osm_way_id"].to_numpy() == way).all() and (v["road_name"].to_numpy() == name).all(), how
+        results[how] = v
+    assert (results["layers"]["osm_way_id"] == results["osm"]["osm_way_id"]).all()
+    on_146 = results["layers"][results["layers"]["road_edge_id"] == 146].sort_values("osm_id")
+    assert on_146["osm_id"].tolist() == [602488249, 708000015, 3889454158, 5526534271, 5526534272]
+    assert on_146["osm_way_id"].tolist() == [26443111, 26443114, 26443111, 4574306, 26443114]
+    assert on_146["road_name"].tolist() == ["Rue des Vertus", "Rue Volta", "Rue des Vertus", "Rue au Maire",
+                                            "Rue Volta"]
+    # the segment's own name would be wrong for three of the 262
+    seg_name = results["layers"]["road_edge_id"].map(roads.set_index("edge_id")["name"])
+    assert (results["layers"]["road_name"] != seg_name).sum() == 3
+
+
 def test_verify_needs_osm_or_both_layers(roads_gpkg, tmp_path, feedback_factory):
     import processing
     from qgis.core import QgsProcessingException

@@ -45,7 +45,10 @@ class VerifyCrossingsAlgorithm(ZebraAlgorithm):
         "<i>data_edge</i> for a street along the edge of the OSM data, whose far kerb lies beyond "
         "it: known from the OSM file only, not from layers), <i>on_street</i>, "
         "<i>n_blocks_near</i>, <i>block_a</i> / <i>block_b</i> (the blocks on either side, -1 "
-        "when none or beyond the data), <i>road_edge_id</i>, <i>road_width_m</i>, <i>road_width_source</i>, <i>road_bearing_deg</i>, "
+        "when none or beyond the data), <i>road_edge_id</i>, <i>osm_way_id</i> and <i>road_name</i> "
+        "(the OSM way the crossing lies on and its name, as in 'Detect zebra crossings': a street "
+        "segment may join ways of several names; -1 / empty for roads layers without OSM ways), "
+        "<i>road_width_m</i>, <i>road_width_source</i>, <i>road_bearing_deg</i>, "
         "<i>dist_to_road_m</i> and <i>search_radius_m</i>."
     )
 
