@@ -496,6 +496,30 @@ def test_verify_names_the_osm_way_and_street_of_each_crossing_as_the_library(roa
     assert (results["layers"]["road_name"] != seg_name).sum() == 3
 
 
+def test_verify_with_the_osm_file_builds_the_streets_asked_for(qgis_app, roads_gpkg, sample_osm, tmp_path):
+    """verify's road model from the OSM file takes the Streets choice of detect and roads (NETWORK):
+    it always built public streets only, so a detection run with service roads could not be checked
+    against the same model. The sample's 262 OSM crossings: 249 location-valid on public streets,
+    256 with service roads (168 roads, 49 blocks)."""
+    import processing
+    from qgis.core import QgsApplication
+
+    out, _ = roads_gpkg
+    registry = QgsApplication.processingRegistry()
+    mine = registry.algorithmById("zebra_crossings:verify").parameterDefinition("NETWORK")
+    roads = registry.algorithmById("zebra_crossings:roads").parameterDefinition("NETWORK")
+    assert mine is not None and mine.options() == roads.options() and mine.defaultValue() == roads.defaultValue() == 0
+    n_valid = {}
+    for network in (0, 1):
+        target = tmp_path / f"v{network}.gpkg"
+        res = processing.run("zebra_crossings:verify", {"INPUT": f"{out}|layername=osm_crossings", "OSM": sample_osm,
+                                                        "NETWORK": network, "OUTPUT": str(target)})
+        n_valid[network] = res["N_VALID"]
+        assert res["N_CROSSINGS"] == 262
+        assert run_info(str(target))["network"] == ("drive", "drive_service")[network]
+    assert n_valid == {0: 249, 1: 256}
+
+
 def test_verify_needs_osm_or_both_layers(roads_gpkg, tmp_path, feedback_factory):
     import processing
     from qgis.core import QgsProcessingException
@@ -1058,7 +1082,7 @@ SHARED_CHOICES = [
 #: always both checks), --tta, --tile-size (an XYZ layer's tile pixel ratio)
 CLI_ONLY_CHOICES = {("detect", "rule"), ("detect", "tta"), ("detect", "tile_size")}
 #: enum parameters of algorithms without a command of their own
-QGIS_ONLY_CHOICES = {("orientation", "METHOD"), ("verify", "RULE")}
+QGIS_ONLY_CHOICES = {("orientation", "METHOD"), ("verify", "RULE"), ("verify", "NETWORK")}
 
 
 def test_choice_parameters_offer_the_command_lines_choices_with_its_default(qgis_app):

@@ -204,8 +204,9 @@ class ZebraAlgorithm(QgsProcessingAlgorithm):
         feedback.pushInfo(f"OSM data: {path}")
         return str(path)
 
-    def add_network_parameter(self, name="NETWORK"):
-        """Which OSM ways are streets (the command line's ``--network``; see :meth:`network`)."""
+    def add_network_parameter(self, name="NETWORK", note=""):
+        """Which OSM ways are streets (the command line's ``--network``; see :meth:`network`);
+        ``note`` ends the help text."""
         return self.add(
             QgsProcessingParameterEnum(
                 name,
@@ -214,7 +215,8 @@ class ZebraAlgorithm(QgsProcessingAlgorithm):
                 defaultValue=0,
             ),
             "Which OSM ways are streets: public streets (the command line's --network drive), or also "
-            "service roads (drive_service: crossings at car park entrances, campus and hospital roads).",
+            "service roads (drive_service: crossings at car park entrances, campus and hospital roads)."
+            + (f" {note}" if note else ""),
             advanced=True,
         )
 

@@ -141,6 +141,10 @@ class VerifyCrossingsAlgorithm(ZebraAlgorithm):
             "Algorithm 1 alone needs the blocks required (loc_rule two_blocks).",
             advanced=True,
         )
+        self.add_network_parameter(
+            note="With the OpenStreetMap file: choose the Streets 'Detect zebra crossings' or 'Extract "
+                 "intersections and city blocks' ran with, for the same road model (the City blocks and "
+                 "Roads layers carry their own).")
         self.add(
             QgsProcessingParameterVectorDestination("OUTPUT", self.tr("Verified crossings")),
             "GeoPackage layer to write (named 'crossings' unless a layer name is given).",
@@ -174,6 +178,7 @@ class VerifyCrossingsAlgorithm(ZebraAlgorithm):
         blocks_source = self.parameterAsSource(parameters, "BLOCKS", context)
         roads_source = self.parameterAsSource(parameters, "ROADS", context)
         rule = RULES[self.parameterAsEnum(parameters, "RULE", context)]
+        network = None  # (the OSM file's road model only)
 
         if blocks_source is not None and roads_source is not None:
             if osm_path:
@@ -197,8 +202,9 @@ class VerifyCrossingsAlgorithm(ZebraAlgorithm):
 
             given = extent_bbox_wgs84(self, parameters, "BBOX", context)
             bbox = given or _around(crossings)
+            network = self.network(parameters, context)
             try:
-                model = road_model_from_file(osm_path, bbox=bbox, progress=progress)
+                model = road_model_from_file(osm_path, bbox=bbox, network=network, progress=progress)
             except EmptyAreaError as exc:
                 if given is not None or bbox is None:
                     raise
@@ -232,7 +238,7 @@ class VerifyCrossingsAlgorithm(ZebraAlgorithm):
         n_valid = int(verified["loc_valid"].sum()) if len(verified) else 0
         feedback.pushInfo(f"{n_valid} of {len(verified)} crossings are location-valid")
         run_info = collect_run_info(tool="qgis:zebra_crossings:verify", road_model=source,
-                                    rule=rule)
+                                    rule=rule, **({"network": network} if network else {}))
         from zebra_gis.export.gpkg import OSM_ATTRIBUTION
 
         uri = write_crossing_layer(
