@@ -129,6 +129,8 @@ _QGIS_WORDS = (
     (re.compile(r"--osm overpass"), "'Download the OpenStreetMap data from Overpass' (OVERPASS)"),
     (re.compile(r"--osm FILE|--osm(?![\w-])"), "the OpenStreetMap file (OSM)"),
     (re.compile(r"--(detector|classifier)\b"), lambda m: m.group(1).upper()),
+    # a check box is ticked, not passed
+    (re.compile(r"pass --allow-synthetic"), "tick 'Allow a run on synthetic imagery' (ALLOW_SYNTHETIC)"),
     (re.compile(r"--allow-synthetic"), "'Allow a run on synthetic imagery' (ALLOW_SYNTHETIC)"),
     (re.compile(r"run again with --overpass-refresh, or delete it"), "delete it (the plugin then downloads it again)"),
     # a value the library's range check refuses (zebra_gis.ranges: QGIS's bounds are inclusive, an

@@ -262,6 +262,9 @@ def test_library_messages_name_the_processing_parameters(qgis_app, sample_osm, s
     assert qgis_wording("give the OSM file the detection ran on (--osm); or a local OSM file (--osm FILE), "
                         "(--overpass-url), (--allow-synthetic)") == (
         "give the OSM file the detection ran on (OSM); or a local OSM file (OSM), (OVERPASS_URL), (ALLOW_SYNTHETIC)")
+    # a check box is ticked: export_osm on a synth render said "pass 'Allow a run on synthetic imagery'"
+    assert qgis_wording("run detect on real imagery, or pass --allow-synthetic to test the export") == (
+        "run detect on real imagery, or tick 'Allow a run on synthetic imagery' (ALLOW_SYNTHETIC) to test the export")
     with pytest.raises(QgsProcessingException) as ei:  # a bbox beside the imagery
         processing.run("zebra_crossings:detect", {"OSM": sample_osm, "IMAGERY": sample_ortho,
                                                   "BBOX": "2.4122,2.4222,48.8605,48.8645 [EPSG:4326]",
@@ -900,6 +903,7 @@ def test_export_osm_writes_the_review_file_the_library_writes(qgis_app, sample_o
     with pytest.raises(QgsProcessingException, match="synth") as ei:
         processing.run("zebra_crossings:export_osm", params)
     assert "\n" not in str(ei.value) and "Traceback" not in str(ei.value)
+    assert "or tick 'Allow a run on synthetic imagery' (ALLOW_SYNTHETIC) to test" in str(ei.value), str(ei.value)
     fb = feedback_factory()
     res = processing.run("zebra_crossings:export_osm", {**params, "ALLOW_SYNTHETIC": True}, feedback=fb)
     want = write_osm_review(gpkg, tmp_path / "lib.osm", osm=stamped, allow_synthetic=True)
