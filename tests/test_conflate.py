@@ -452,3 +452,51 @@ def test_a_node_beside_the_matched_one_on_its_own_road_is_not_seen_by_its_band()
     assert seen(None) == ["seen", "seen", "seen"]
     # the segment without its pieces does not say which way is which: one carriageway as far as known
     assert seen(u_turn.drop(columns="osm_way_pieces")) == ["seen", "not_seen", "not_seen"]
+
+
+# --- cases found by mutation testing (fortieth session): each fails on a plausible slip
+
+
+def test_walking_band_runs_along_the_grid_bearing_at_the_detection():
+    """The band is ``length_m`` long through the centre, along the true bearing turned to the grid
+    (UTM 31N 50 km west of its central meridian at 48.9° N: grid north is 0.51° off true north)."""
+    from zebra_gis.conflate import walking_band
+    from zebra_gis.geo import grid_convergence_deg
+
+    gamma = float(grid_convergence_deg(X0, Y0, CRS))
+    assert gamma == pytest.approx(-0.51, abs=0.01)
+    for bearing in (0.0, 30.0, 90.0):
+        band = walking_band(X0, Y0, bearing, 12.0, CRS)
+        (xa, ya), (xb, yb) = band.coords
+        assert band.length == pytest.approx(12.0)
+        assert ((xa + xb) / 2, (ya + yb) / 2) == pytest.approx((X0, Y0))
+        grid = np.degrees(np.arctan2(xb - xa, yb - ya)) % 360.0
+        assert grid == pytest.approx((bearing - gamma) % 360.0, abs=1e-6)   # e.g. 0 → 0.51°, 90 → 90.51°
+    assert walking_band(X0, Y0, float("nan"), 12.0, CRS) is None
+    assert walking_band(X0, Y0, 0.0, 0.0, CRS) is None
+
+
+def test_under_band_is_within_1_5_m_beside_it_and_not_beyond_its_ends():
+    from zebra_gis.conflate import BAND_NODE_M, under_band
+
+    assert BAND_NODE_M == 1.5
+    band = LineString([(X0, Y0 - 6), (X0, Y0 + 6)])
+    assert under_band(band, Point(X0 + 1.4, Y0 + 5.9))
+    assert not under_band(band, Point(X0 + 1.6, Y0))          # beside it, 1.6 m off
+    assert not under_band(band, Point(X0, Y0 + 6.5))          # on its line 0.5 m past the end
+    assert not under_band(band, Point(X0 + 0.5, Y0 - 7.0))    # past the other end
+
+
+def test_mark_not_imaged_leaves_seen_crossings_seen_even_outside_the_searched_area():
+    """Only a crossing no detection matched and no chip looked at becomes not_imaged; one that
+    was matched keeps ``seen`` (a detection's chip may reach past the searched area's edge)."""
+    from shapely.geometry import box
+
+    from zebra_gis.conflate import mark_not_imaged
+
+    osm = gpd.GeoDataFrame({"seen": [True, False, False], "status": ["seen", "not_seen", "not_seen"]},
+                           geometry=[Point(X0 + 50, Y0), Point(X0 + 60, Y0), Point(X0 + 5, Y0)], crs=CRS)
+    out = mark_not_imaged(osm, box(X0, Y0 - 10, X0 + 20, Y0 + 10))
+    assert out.status.tolist() == ["seen", "not_imaged", "not_seen"]
+    assert out.seen.tolist() == [True, False, False]
+    assert mark_not_imaged(osm, None).status.tolist() == ["seen", "not_seen", "not_seen"]

@@ -372,3 +372,71 @@ def test_is_duplicate_containment_rule_alone():
     assert not is_duplicate(a, c)
     assert not is_duplicate(a, b, contain_share=0.8)   # 75 % < 80 %
     assert is_duplicate(a, c, contain_share=1 / 3)
+
+
+# --- cases found by mutation testing (fortieth session): each fails on a plausible slip
+
+
+def test_utm_zone_at_exactly_the_ups_limits():
+    """osmnx (geopandas' estimate_utm_crs) keeps UTM at exactly 84° N and 80° S; UPS only beyond."""
+    for lat, utm in ((84.0, 32631), (-80.0, 32731)):
+        want = gpd.GeoSeries([Point(3.0, lat)], crs=4326).estimate_utm_crs().to_epsg()
+        assert want == utm and geo.utm_crs_for(3.0, lat).to_epsg() == utm
+    assert geo.utm_crs_for(3.0, 84.0001).to_epsg() == 32661
+    assert geo.utm_crs_for(3.0, -80.0001).to_epsg() == 32761
+
+
+def test_bearings_just_below_zero_fold_to_zero_not_360():
+    """np.mod(-1e-14, 360) is 360.0: the documented range is [0, 360) (a geographic CRS has γ = 0)."""
+    out = geo.grid_to_true_bearing(np.array([-1e-14, -90.0, 360.0]), 2.0, 48.0, "EPSG:4326")
+    assert out.tolist() == [0.0, 270.0, 0.0]
+    assert float(geo.true_to_grid_bearing(-1e-14, 2.0, 48.0, "EPSG:4326")) == 0.0
+    assert float(geo.grid_to_true_bearing(-1e-14, 2.0, 48.0, "EPSG:4326", undirected_result=True)) == 0.0
+
+
+def test_boxes_that_only_touch_do_not_overlap():
+    """A shared edge or corner is no overlap (a zero-area box would be a bbox of nothing)."""
+    assert geo.bbox_intersection((0.0, 0.0, 1.0, 1.0), (1.0, 0.0, 2.0, 1.0)) is None
+    assert geo.bbox_intersection((0.0, 0.0, 1.0, 1.0), (0.0, 1.0, 1.0, 2.0)) is None
+    assert geo.bbox_intersection((0.0, 0.0, 1.0, 1.0), (0.5, 0.25, 2.0, 0.75)) == (0.5, 0.25, 1.0, 0.75)
+
+
+def test_bbox_buffered_m_holds_the_margin_at_its_own_poleward_edge():
+    """The grown box reaches dlat further poleward, where a degree of longitude is shorter: the
+    longitude margin holds there too (converted at the box's latitude alone it is 47.9 km of 50)."""
+    g = Geod(ellps="WGS84")
+    for box_ in ((10.0, 80.0, 10.1, 80.1), (10.0, -80.1, 10.1, -80.0)):
+        W, S, E, N = geo.bbox_buffered_m(box_, 50_000.0)
+        lat = N if abs(N) > abs(S) else S
+        assert abs(lat) == pytest.approx(80.1 + 50_000.0 / 110_574.0)
+        for a, b in ((W, box_[0]), (box_[2], E)):
+            assert 50_000.0 <= g.inv(a, lat, b, lat)[2] <= 50_500.0   # 50,159 m
+
+
+def test_road_bearing_at_takes_the_part_of_a_multilinestring_nearest_the_point():
+    from shapely.geometry import LineString, MultiLineString
+
+    crs = "EPSG:32633"
+    x0, y0 = 500_000.0, 5_800_000.0   # UTM 33N central meridian: grid north = true north
+    multi = MultiLineString([LineString([(x0, y0), (x0 + 100, y0)]),                  # east-west
+                             LineString([(x0 + 300, y0), (x0 + 300, y0 + 100)])])    # north-south
+    assert geo.road_bearing_at(multi, Point(x0 + 299, y0 + 50), crs) == pytest.approx(0.0, abs=0.01)
+    assert geo.road_bearing_at(multi, Point(x0 + 50, y0 + 1), crs) == pytest.approx(90.0, abs=0.01)
+
+
+def test_metric_problem_names_a_non_conformal_crs_by_its_worse_scale_and_other_units():
+    """Plate Carrée in metres (EPSG:4087) has true scale along the meridians and 1 / cos(lat) =
+    1.52 along the parallels at Paris: its distances are not ground metres; nor are yards."""
+    at = gpd.GeoSeries([Point(*PARIS)], crs=4326).to_crs(4087)
+    f = Proj("EPSG:4087").get_factors(*PARIS)
+    assert f.meridional_scale == pytest.approx(1.0) and f.parallel_scale == pytest.approx(1.5197, abs=1e-4)
+    assert geo.metric_problem("EPSG:4087", at) == ("WGS 84 / World Equidistant Cylindrical, whose scale there "
+                                                   "is 1.52 (its metres are not ground metres)")
+    assert geo.metric_problem("EPSG:4087", gpd.GeoSeries([Point(2.35, 0.0)], crs=4326).to_crs(4087)) is None
+    assert geo.metric_problem("+proj=tmerc +lon_0=15 +units=yd +ellps=WGS84") == "unknown, whose unit is 0.9144 m"
+
+
+def test_a_road_of_width_zero_takes_the_unknown_width():
+    roads = gpd.GeoDataFrame({"width_m": [0.0, -3.0, 5.0]}, geometry=[Point(0, 0)] * 3, crs="EPSG:32631")
+    assert geo.carriageway_widths_m(roads, purpose="here").tolist() == [7.0, 7.0, 5.0]
+    assert geo.width_sources(roads).tolist() == ["assumed", "assumed", ""]

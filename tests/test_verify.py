@@ -512,3 +512,53 @@ def test_classifier_decision_accepts_the_threshold_itself():
     got = classifier_decision([0.5, 0.4999, 0.51, np.nan, 1.0], threshold=0.5)
     assert got.tolist() == [True, False, True, False, True]
     assert classifier_decision([0.0, np.nan], threshold=0.0).tolist() == [True, True]
+
+
+# --- cases found by mutation testing (fortieth session): each fails on a plausible slip
+
+
+def test_both_sides_reaches_at_least_a_metre_beyond_each_kerb_with_a_small_radius():
+    """With width_factor 0.5 a 10 m road has a 5 m radius, which ends at the kerbs; the both-sides
+    probe 0.5 m beyond each kerb still looks 1 m around it (radius - 5.5 m would be -0.5 m)."""
+    roads = _mt_roads(LineString([(X0 - 200, Y0), (X0 + 200, Y0)]))
+    blocks = _mt_blocks(box(X0 - 200, Y0 + 5, X0 + 200, Y0 + 100), box(X0 - 200, Y0 - 100, X0 + 200, Y0 - 5),
+                        ids=[4, 4])   # one block wrapping round (two rows of one block_id)
+    r = verify_location(_pts([(X0, Y0 + 0.5)], [0.0]), blocks=blocks, roads=roads, width_factor=0.5).iloc[0]
+    assert r.search_radius_m == 5.0 and r.n_blocks_near == 1
+    assert r.loc_rule == "both_sides" and (r.block_a, r.block_b) == (4, 4)
+
+
+def test_walk_across_refuses_two_metres_of_land_between_carriageways():
+    """WALK_OFF_ROAD_M is 1 m: 2 m of land between two carriageways is refused as well as 3 m."""
+    north_cw = LineString([(X0 - 200, Y0), (X0 + 200, Y0)])            # carriageway with slack to Y0-5
+    south_cw = LineString([(X0 - 200, Y0 - 12), (X0 + 200, Y0 - 12)])  # from Y0-7: 2 m of land between
+    blocks = _mt_blocks(box(X0 - 200, Y0 + 4, X0 + 200, Y0 + 80), box(X0 - 200, Y0 - 90, X0 + 200, Y0 - 16))
+    r = verify_location(_pts([(X0, Y0 + 0.5)], [0.0]), blocks=blocks,
+                        roads=_mt_roads(north_cw, south_cw, width=8.0)).iloc[0]
+    assert r.on_street and r.n_blocks_near == 1 and not r.loc_valid and r.loc_rule == ""
+
+
+def test_walk_across_from_a_centre_inside_a_block_is_refused():
+    """A centre inside a block (a block drawn over the carriageway) is not on a street: the walk
+    from it does not count the block as reached at 0 m (with it, a second carriageway leading to a
+    block 12 m south made it across_carriageways)."""
+    roads = _mt_roads(LineString([(X0 - 200, Y0), (X0 + 200, Y0)]),
+                      LineString([(X0 - 200, Y0 - 8), (X0 + 200, Y0 - 8)]), width=6.0)
+    blocks = _mt_blocks(box(X0 - 200, Y0 - 0.5, X0 + 200, Y0 + 100), box(X0 - 200, Y0 - 100, X0 + 200, Y0 - 12))
+    r = verify_location(_pts([(X0, Y0)], [0.0]), blocks=blocks, roads=roads, min_radius_m=4.0).iloc[0]
+    assert r.on_street and r.n_blocks_near == 1 and not r.loc_valid and r.loc_rule == ""
+    # the same crossing 1.5 m south, 1 m out of the block: across the carriageways
+    r2 = verify_location(_pts([(X0, Y0 - 1.5)], [0.0]), blocks=blocks, roads=roads, min_radius_m=4.0).iloc[0]
+    assert r2.loc_rule == "across_carriageways" and (r2.block_a, r2.block_b) == (1, 2)
+
+
+def test_a_crossing_outside_the_data_is_not_at_its_edge():
+    """The data's extent lies east of the scene's north-south street, its grown edge 1 m east of the
+    crossing: the walk east meets that edge first, but a crossing outside the data is at no edge of it."""
+    import shapely
+
+    roads, blocks = _scene()
+    east_of_street = shapely.box(X0 + 152, Y0 - 100, X0 + 400, Y0 + 100)
+    r = verify_location(_pts([(X0 + 150, Y0 + 50)], [90.0]), blocks=blocks, roads=roads,
+                        extent=east_of_street).iloc[0]
+    assert r.on_street and r.n_blocks_near == 1 and not r.loc_valid and r.loc_rule == ""
