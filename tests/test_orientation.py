@@ -1198,3 +1198,33 @@ def test_a_point_off_centre_beside_other_markings_is_measured_like_a_footprint(t
     out_fp = orient_crossings(gpd.GeoDataFrame(geometry=[fp], crs=32631), path)
     assert out_fp.stripe_count.iloc[0] == 8
     assert angle_error(out_fp.crossing_bearing_deg.iloc[0], expected) < 0.5
+
+
+# --- cases found by mutation testing (fortieth session)
+
+
+def test_linescan_tie_arc_must_be_under_45_degrees():
+    """_TIE_ARC_DEG is a strict bound: two equal runs whose arc spans 44° give its centre, 45°
+    the first run's."""
+    from zebra_gis.orientation import _TIE_ARC_DEG, _tie_centre
+
+    assert _TIE_ARC_DEG == 45.0
+    a = np.arange(180.0)
+    t44, t45 = np.zeros(180, bool), np.zeros(180, bool)
+    t44[[10, 11, 12, 52, 53, 54]] = True    # from 10° to 54°
+    t45[[10, 11, 12, 53, 54, 55]] = True    # from 10° to 55°
+    assert _tie_centre(a, t44) == 32.0
+    assert _tie_centre(a, t45) == 11.0
+
+
+def test_linescan_period_is_the_median_step_over_a_missing_stripe():
+    """Eight stripes of period 1 m (20 px at 0.05 m) with the third worn away: the steps between
+    stripe starts are 1, 2, 1, 1, 1, 1 m; the period is their median, 1 m (the mean is 1.33 m)."""
+    binary = _stripe_image(0.0, n=8, width=10, gap=10, length=80)
+    binary[:, 60:80] = False      # the third stripe (columns 65-74)
+    img = np.where(binary, 220, 80).astype(np.uint8)
+    res = estimate_orientation(img, gsd=0.05, method="linescan")
+    assert angle_error(res.stripe_angle_deg, 0.0) <= 1.0
+    assert res.stripe_count == 7
+    assert res.stripe_period_m == pytest.approx(1.0, abs=0.05)
+    assert res.crossing_length_m == pytest.approx(7.5, abs=0.1)
