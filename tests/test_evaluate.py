@@ -1467,3 +1467,70 @@ def test_a_vrt_orthos_fingerprint_hashes_the_tiles_it_reads(tmp_path, caplog):
     tif = a.parent / "t0.tif"
     ft = imagery_fingerprint({tif.name: tif}, kind="ortho")
     assert ft["sha256"] == hashlib.sha256(tif.read_bytes()).hexdigest() and "sources" not in ft
+
+
+# --- cases found by mutation testing (fortieth session)
+
+
+def test_match_at_exactly_the_centre_tolerance():
+    """Centres within center_tol_m match, the bound included: 1 m boxes 1.5 m apart (IoU 0)
+    match with the default 1.5 m, and 1.5 m at 0.1 m per pixel is 15 px."""
+    from zebra_gis.evaluate import match_detections
+
+    truth, pred = box(0, 0, 1, 1), box(1.5, 0, 2.5, 1)
+    m = match_detections([pred], [0.9], [truth], gsd=1.0)
+    assert m["tp"].tolist() == [True] and m["iou"][0] == 0.0 and m["center_error_m"][0] == pytest.approx(1.5)
+    assert match_detections([pred], [0.9], [truth], gsd=1.0, center_tol_m=1.49)["n_tp"] == 0
+    px = match_detections([box(15, 0, 25, 10)], [0.9], [box(0, 0, 10, 10)], gsd=0.1)
+    assert px["n_tp"] == 1 and px["center_error_m"][0] == pytest.approx(1.5)
+
+
+def test_pr_curve_keeps_tied_scores_in_input_order():
+    """Ties are taken in input order (documented), which decides AP: a true positive listed before
+    an equal-scored false positive gives AP 1.0, after it 0.5."""
+    from zebra_gis.evaluate import average_precision, pr_curve
+
+    prec, rec, thr = pr_curve([0.5, 0.5, 0.9], [True, False, True], 2)
+    assert thr.tolist() == [0.9, 0.5, 0.5]
+    assert prec.tolist() == pytest.approx([1.0, 1.0, 2 / 3]) and rec.tolist() == [0.5, 1.0, 1.0]
+    assert average_precision([0.5, 0.5], [True, False], 1) == 1.0
+    assert average_precision([0.5, 0.5], [False, True], 1) == 0.5
+
+
+def test_a_detection_exactly_half_inside_a_dont_care_truth_is_a_piece_of_it():
+    """DONT_CARE_COVER (0.5) is "at least": a 2 x 1 detection with 1 m² of its 2 m² inside a
+    don't-care truth is dropped; with 0.9 m² inside it is kept."""
+    from zebra_gis.evaluate import DONT_CARE_COVER, pieces_of_dont_care
+
+    assert DONT_CARE_COVER == 0.5
+    dont_care = box(0, 0, 4, 4)
+    half, less = box(3, 0, 5, 1), box(3.1, 0, 5.1, 1)
+    assert pieces_of_dont_care([half, less], [dont_care], [False]).tolist() == [True, False]
+    assert pieces_of_dont_care([half, less], [dont_care], [True]).tolist() == [False, False]
+
+
+def test_a_detection_60_percent_inside_the_matched_one_is_a_duplicate_not_a_split_part():
+    """A split part lies less than half inside the detection that matched its truth; one 60 %
+    inside it is a duplicate (a false positive), one outside it a split part."""
+    from zebra_gis.evaluate import granularity_matches, match_detections
+
+    truth = [box(0, 0, 10, 2)]
+    a = box(0, 0, 6, 2)            # matched: IoU 0.6
+    dup = box(3.6, 0, 7.6, 2)      # all inside the truth, 4.8 of its 8 m² inside a
+    part = box(6.5, 0, 10, 2)      # inside the truth, none of it inside a
+    for preds, split in (([a, dup], 0), ([a, part], 1)):
+        m = match_detections(preds, [0.9, 0.5], truth, gsd=1.0)
+        assert m["tp"].tolist() == [True, False]
+        g = granularity_matches(preds, truth, m)
+        assert (g["split_parts"], g["tp_pred"], g["found_truth"]) == (split, 1 + split, 1)
+
+
+def test_bootstrap_intervals_of_one_image_are_its_own_rates():
+    """One image is drawn every time: the intervals collapse to its P = 8/10, R = 8/12 and
+    F1 = 2·8 / (2·8 + 2 + 4) = 0.727."""
+    from zebra_gis.evaluate import bootstrap_intervals
+
+    ci = bootstrap_intervals([{"tp": 8, "fp": 2, "fn": 4}], resamples=50)
+    assert ci["precision"] == pytest.approx([0.8, 0.8])
+    assert ci["recall"] == pytest.approx([8 / 12, 8 / 12])
+    assert ci["f1"] == pytest.approx([16 / 22, 16 / 22])
