@@ -472,3 +472,82 @@ def test_a_crossing_with_a_missing_block_gives_no_link_and_a_warning(caplog):
         # -1 is the verification's own "no block": no link, as before, and nothing to warn of
         assert links_from_crossings(cr, _blocks()).crossing_id.tolist() == [1, 2]
     assert caplog.text == ""
+
+
+def _dual_carriageway():
+    """Blocks 1 (north) and 2 (south) 24 m apart across a dual carriageway: edge 20 (way 1002) at
+    y = -6 and the other carriageway at y = +6, split at x = 30 into edges 22 (west, way 1001) and
+    21 (east, way 1001); a cross street, edge 30, runs north-south at x = 60, clear of the links."""
+    import json
+
+    blocks = gpd.GeoDataFrame(
+        {"block_id": [1, 2], "area_m2": [1.0, 1.0]},
+        geometry=[box(X0 - 100, Y0 + 12, X0 + 50, Y0 + 80), box(X0 - 100, Y0 - 80, X0 + 50, Y0 - 12)],
+        crs=CRS,
+    )
+    name = "Boulevard Albert 1er"
+    lines = {20: ((X0 - 100, Y0 - 6), (X0 + 100, Y0 - 6)), 22: ((X0 - 100, Y0 + 6), (X0 + 30, Y0 + 6)),
+             21: ((X0 + 30, Y0 + 6), (X0 + 100, Y0 + 6)), 30: ((X0 + 60, Y0 - 80), (X0 + 60, Y0 + 80))}
+    ways = {20: (1002, name), 21: (1001, name), 22: (1001, name), 30: (1003, "Rue Grimaldi")}
+    roads = gpd.GeoDataFrame(
+        {"edge_id": list(lines), "name": [ways[e][1] for e in lines],
+         "osm_way_ids": [json.dumps([ways[e][0]]) for e in lines],
+         "osm_way_pieces": [json.dumps([[ways[e][0], 0, 1, ways[e][1]]]) for e in lines]},
+        geometry=[LineString(c) for c in lines.values()], crs=CRS,
+    )
+    # crossing 1 on edge 20 walking north (block 2 -> block 1); crossing 2 on edge 22 walking south,
+    # over the node where edges 22 and 21 meet (x = 30): one road line, not two
+    cr = gpd.GeoDataFrame(
+        {"crossing_id": [1, 2], "block_a": [1, 2], "block_b": [2, 1], "crossing_bearing_deg": [0.0, 180.0],
+         "road_edge_id": [20, 22], "osm_way_id": [1002, 1001], "road_name": [name, name]},
+        geometry=[Point(X0 + 10, Y0 - 5.5), Point(X0 + 30, Y0 + 5.8)], crs=CRS,
+    )
+    return blocks, roads, cr
+
+
+def test_links_list_every_road_line_they_cross_in_walking_order(tmp_path):
+    """Each link named one road; on a Monaco render 5 of 19 links crossed 2-3 road lines (one
+    28.1 m over a 6 m carriageway): a route's "cross X" or a robot's map missed the other
+    carriageway. With the roads, each link lists every road line it meets, from block_b to block_a,
+    in the layer and on the GraphML edges; the single-road fields stay the crossing's own."""
+    import json
+
+    blocks, roads, cr = _dual_carriageway()
+    links = links_from_crossings(cr, blocks, roads=roads).set_index("crossing_id")
+    assert links.length_m.tolist() == pytest.approx([24.0, 24.0], abs=0.01)
+    # north from block 2: edge 20 (y = -6) first, then the other carriageway (y = +6)
+    assert links.loc[1, "road_edge_ids"] == [20, 22] and links.loc[1, "osm_way_ids"] == [1002, 1001]
+    assert links.loc[1, "road_names"] == ["Boulevard Albert 1er"] * 2
+    # south from block 1 over the node of edges 22 and 21: the crossing's own edge, once; then edge 20
+    assert links.loc[2, "road_edge_ids"] == [22, 20] and links.loc[2, "osm_way_ids"] == [1001, 1002]
+    assert links.n_roads_crossed.tolist() == [2, 2] and links.n_roads_crossed.dtype == np.int64
+    # the single-road fields unchanged: the crossing's own
+    assert links.road_edge_id.tolist() == [20, 22] and links.osm_way_id.tolist() == [1002, 1001]
+    # without the roads: the crossing's own road only, not counted
+    plain = links_from_crossings(cr, blocks).set_index("crossing_id")
+    assert plain.loc[1, "road_edge_ids"] == [20] and plain.n_roads_crossed.tolist() == [-1, -1]
+    empty = links_from_crossings(cr.iloc[:0], blocks, roads=roads)
+    assert list(empty.columns) == list(links.reset_index().columns) and empty.n_roads_crossed.dtype == np.int64
+    # roads in degrees are reprojected, aloud; roads without edge_id are refused
+    with pytest.warns(UserWarning, match="reprojecting the roads"):
+        again = links_from_crossings(cr, blocks, roads=roads.to_crs(4326))
+    assert again.road_edge_ids.tolist() == [[20, 22], [22, 20]]
+    from zebra_gis.errors import OptionError
+    with pytest.raises(OptionError, match="the roads have no edge_id column"):
+        links_from_crossings(cr, blocks, roads=roads.drop(columns="edge_id"))
+    # GraphML: JSON text, as in the GeoPackage
+    H = nx.read_graphml(write_graphml(pedestrian_graph(blocks, links.reset_index()), tmp_path / "ped.graphml"),
+                        node_type=int)
+    e = {int(d["crossing_id"]): d for *_, d in H.edges(data=True)}
+    assert json.loads(e[1]["road_edge_ids"]) == [20, 22] and json.loads(e[2]["osm_way_ids"]) == [1001, 1002]
+    assert json.loads(e[1]["road_names"]) == ["Boulevard Albert 1er"] * 2
+    assert (e[1]["n_roads_crossed"], e[2]["n_roads_crossed"]) == (2, 2)
+    # links read back from a GeoPackage (JSON text) give the same edges; an earlier run's (no
+    # lists) give the crossing's own road, not counted
+    as_text = links.reset_index().assign(road_edge_ids=lambda d: d.road_edge_ids.map(json.dumps))
+    G = pedestrian_graph(blocks, as_text)
+    assert sorted(d["road_edge_ids"] for *_, d in G.edges(data=True)) == ["[20, 22]", "[22, 20]"]
+    old = pedestrian_graph(blocks, links.reset_index().drop(columns=["road_edge_ids", "osm_way_ids", "road_names",
+                                                                      "n_roads_crossed"]))
+    assert sorted((d["road_edge_ids"], d["n_roads_crossed"]) for *_, d in old.edges(data=True)) == [
+        ("[20]", -1), ("[22]", -1)]

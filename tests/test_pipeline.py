@@ -167,6 +167,13 @@ def test_geopackage_layers_fields_styles(result, tmp_path):
     by_id = cr.set_index("crossing_id").road_edge_id
     assert links.road_edge_id.tolist() == by_id.loc[links.crossing_id].tolist()
     assert set(links.road_edge_id) <= set(pyogrio.read_dataframe(out, layer="roads").edge_id)
+    # and every road line it crosses, in walking order (JSON text of the lists), its own among them
+    import json
+
+    crossed = links.road_edge_ids.map(json.loads)
+    assert all(own in edges for own, edges in zip(links.road_edge_id, crossed, strict=True))
+    assert (links.n_roads_crossed == crossed.map(len)).all() and links.road_names.map(json.loads).map(len).eq(crossed.map(len)).all()
+    assert links.n_roads_crossed.tolist() == [1] * 14  # the sample's bbox: 14 links, each over one street
     with sqlite3.connect(out) as con:
         ver = con.execute("PRAGMA user_version").fetchone()[0]
         styled = {r[0] for r in con.execute("SELECT f_table_name FROM layer_styles")}

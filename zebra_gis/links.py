@@ -9,6 +9,7 @@ street can be crossed and towards which block, to join to a sidewalk network for
 
 from __future__ import annotations
 
+import json
 import logging
 import math
 
@@ -22,6 +23,7 @@ from shapely.geometry import LineString, Point, Polygon
 
 from zebra_gis.errors import POLYGONS, OptionError, check_geodataframe, check_number, has_column
 from zebra_gis.geo import in_crs_of_blocks, require_metric
+from zebra_gis.roads import ways_at
 from zebra_gis.verify import direction_vector
 
 log = logging.getLogger(__name__)
@@ -73,6 +75,59 @@ def _text(value: object) -> str:
     return value if isinstance(value, str) else ""
 
 
+#: Road lines a link meets within this distance of each other along it are one road line crossed
+#: (the segments meeting at a street-graph node the link passes over).
+_SAME_CROSSING_M = 0.5
+
+
+def _roads_crossed(line: LineString, roads: gpd.GeoDataFrame, named: tuple[int, int, str]
+                   ) -> tuple[list[int], list[int], list[str]]:
+    """The road lines of ``roads`` that ``line`` meets, in its vertex order: their ``edge_id``, OSM
+    way and name (``named``, the crossing's own edge, way and name, for its edge)."""
+    hits: dict[int, tuple[float, tuple[float, float]]] = {}  # edge_id: first (along, point) on the line
+    for i in roads.sindex.query(line, predicate="intersects"):
+        edge = _id(roads["edge_id"].iloc[i])
+        for x, y in shapely.get_coordinates(line.intersection(roads.geometry.iloc[i])):
+            along = float(line.project(Point(x, y)))
+            if edge not in hits or along < hits[edge][0]:
+                hits[edge] = (along, (float(x), float(y)))
+    order = sorted(hits, key=lambda e: (hits[e][0], e))
+    groups: list[list[int]] = []  # the segments meeting at one point of the line are one road line
+    for e in order:
+        if groups and hits[e][0] - hits[groups[-1][0]][0] < _SAME_CROSSING_M:
+            groups[-1].append(e)
+        else:
+            groups.append([e])
+    own = roads.geometry[(roads["edge_id"] == named[0]).to_numpy()]  # the crossing's own segment
+
+    own_met = any(named[0] in g for g in groups)
+    edges: list[int] = []
+    for g in groups:
+        # the crossing's own where the line meets it, also just beside the node it ends at (the
+        # line passing 1 mm off the node meets only the segment beyond it), once
+        near = (not own_met and len(own) > 0
+                and float(own.distance(Point(hits[g[0]][1])).min()) < _SAME_CROSSING_M)
+        own_met = own_met or near
+        edges.append(named[0] if named[0] in g or near else min(g))
+    ways, names = ways_at(roads, edges, gpd.GeoSeries([Point(hits[g[0]][1]) for g in groups], crs=roads.crs))
+    way_ids = [named[1] if e == named[0] else int(w) for e, w in zip(edges, ways, strict=True)]
+    road_names = [named[2] if e == named[0] else str(n) for e, n in zip(edges, names, strict=True)]
+    return edges, way_ids, road_names
+
+
+def _listed(value: object) -> list | None:
+    """A list column's value as a list: a list or array, or JSON text of one (a GeoPackage's);
+    None where it is missing (None, NaN: a layer from a run without the column)."""
+    if isinstance(value, str):
+        try:
+            value = json.loads(value)
+        except ValueError:
+            return None
+    if isinstance(value, (list, tuple, np.ndarray)):
+        return list(value)
+    return None
+
+
 def _ray_hit(p: Point, ux: float, uy: float, block, max_len: float) -> tuple[float, float] | None:
     """First point where the ray p + t*u (t > 0) meets ``block``, else None."""
     ray = LineString([(p.x, p.y), (p.x + ux * max_len, p.y + uy * max_len)])
@@ -108,6 +163,7 @@ def links_from_crossings(
     bearing_column: str = "crossing_bearing_deg",
     id_column: str = "crossing_id",
     max_len_m: float = 60.0,
+    roads: gpd.GeoDataFrame | None = None,
 ) -> gpd.GeoDataFrame:
     """Block-to-block links through each crossing that has both ``block_a`` and ``block_b``.
 
@@ -130,6 +186,11 @@ def links_from_crossings(
         the default column is absent). Another name must be a column.
     max_len_m : float, keyword-only
         Longest half-link searched along the bearing.
+    roads : geopandas.GeoDataFrame, optional, keyword-only
+        The road model's ``roads`` layer (``edge_id``; ``osm_way_pieces`` / ``osm_way_ids`` and
+        ``name`` for the ways and names), reprojected to the blocks' CRS when in another: every
+        road line each link crosses is listed (``road_edge_ids``, ...). Without it, the lists hold
+        the crossing's own road only and ``n_roads_crossed`` is ``-1``.
 
     Returns
     -------
@@ -147,8 +208,15 @@ def links_from_crossings(
         kerb of their block; the others lie on the walking line beside their block's corner, which
         may be in a carriageway: a cross street at a junction), ``end_a_on_kerb`` /
         ``end_b_on_kerb`` (which ends: the last vertex, at ``block_a``, and the first, at
-        ``block_b``) and a LineString kerb of ``block_b`` → centre → kerb of ``block_a``, in the
-        blocks' CRS.
+        ``block_b``), ``road_edge_ids``, ``osm_way_ids``, ``road_names`` (lists: every road line of
+        ``roads`` the link meets, in walking order, from ``block_b`` to ``block_a``, with its OSM way
+        and name, of the crossing's own road the single fields above; a dual carriageway or a cross
+        street at a junction is more than one; road lines meeting within 0.5 m of
+        each other along the link, the segments at a node it passes over, are one, the crossing's
+        own or else the lowest ``edge_id``; the GeoPackage holds them as JSON text),
+        ``n_roads_crossed`` (their number; ``-1`` without ``roads``, when the lists hold the
+        crossing's own road only, none when its ``road_edge_id`` is ``-1``) and a LineString kerb
+        of ``block_b`` → centre → kerb of ``block_a``, in the blocks' CRS.
 
     Raises
     ------
@@ -158,8 +226,8 @@ def links_from_crossings(
         The blocks are not in ground metres, or the crossings have no CRS (crossings in
         another CRS are reprojected to the blocks', with a warning).
     OptionError
-        ``max_len_m`` not a positive number, or a ``bearing_column`` / ``id_column`` other than
-        the default that the crossings do not have.
+        ``max_len_m`` not a positive number, a ``bearing_column`` / ``id_column`` other than
+        the default that the crossings do not have, or ``roads`` without an ``edge_id`` column.
     """
     crs = require_metric(blocks, "the blocks", geom_types=POLYGONS)
     check_geodataframe(crossings, "the crossings")
@@ -168,6 +236,12 @@ def links_from_crossings(
     has_column(crossings, id_column, "the crossings", option="id_column", default="crossing_id")
     crossings = in_crs_of_blocks(crossings, crs, "the crossings")
     max_len_m = check_number("max_len_m", max_len_m, low=0, low_open=True)
+    if roads is not None:
+        check_geodataframe(roads, "the roads")
+        if "edge_id" not in roads.columns:
+            raise OptionError("the roads have no edge_id column; give the road model's roads layer "
+                              "(zebra_gis.roads.build_road_model(...).roads, or the roads layer of a run)")
+        roads = in_crs_of_blocks(roads, crs, "the roads")
     by_id = dict(zip(blocks["block_id"].to_numpy(), blocks.geometry.to_numpy(), strict=False))
     rows = []
     unknown: set[int] = set()  # blocks the crossings name that the blocks lack (another run's, a part)
@@ -220,6 +294,11 @@ def links_from_crossings(
             kerb.append(True)
         # kerb of block_b → centre → kerb of block_a: from the block behind to the one ahead, along the bearing
         line = LineString([ends[1], (p.x, p.y), ends[0]])
+        named = (_id(r.get("road_edge_id", -1)), _id(r.get("osm_way_id", -1)), _text(r.get("road_name")))
+        if roads is not None:
+            edges, way_ids, names = _roads_crossed(line, roads, named)
+        else:  # not counted: the crossing's own road only
+            edges, way_ids, names = ([named[0]], [named[1]], [named[2]]) if named[0] >= 0 else ([], [], [])
         rows.append(
             {
                 "crossing_id": r.get(id_column, idx),
@@ -236,6 +315,11 @@ def links_from_crossings(
                 # which end: the one beside a block's corner may lie in a carriageway (a cross street)
                 "end_a_on_kerb": kerb[0],
                 "end_b_on_kerb": kerb[1],
+                # every road line crossed, in walking order: a dual carriageway, a cross street
+                "road_edge_ids": edges,
+                "osm_way_ids": way_ids,
+                "road_names": names,
+                "n_roads_crossed": len(edges) if roads is not None else -1,
                 "geometry": line,
             }
         )
@@ -262,6 +346,10 @@ def links_from_crossings(
                 "ends_on_kerb": np.array([], dtype=np.int64),
                 "end_a_on_kerb": np.array([], dtype=bool),
                 "end_b_on_kerb": np.array([], dtype=bool),
+                "road_edge_ids": np.array([], dtype=object),
+                "osm_way_ids": np.array([], dtype=object),
+                "road_names": np.array([], dtype=object),
+                "n_roads_crossed": np.array([], dtype=np.int64),
             },
             geometry=gpd.GeoSeries([], crs=crs),
             crs=crs,
@@ -301,7 +389,11 @@ def pedestrian_graph(blocks: gpd.GeoDataFrame, links: gpd.GeoDataFrame) -> nx.Mu
         ``osm_way_id``, ``road_name`` (the OSM way crossed and its name; ``-1`` / ``""`` none),
         ``length_m`` (the link's length: kerb to kerb when ``ends_on_kerb`` is 2),
         ``ends_on_kerb``, ``end_a_on_kerb``, ``end_b_on_kerb`` (booleans; for links without them,
-        an earlier run's, both True when ``ends_on_kerb`` is 2, else both False) and ``wkt`` (the link's LineString, in the blocks' CRS like ``x``, ``y``).
+        an earlier run's, both True when ``ends_on_kerb`` is 2, else both False),
+        ``road_edge_ids``, ``osm_way_ids``, ``road_names`` (JSON text of the lists: every road line
+        crossed, in walking order; for links without them, an earlier run's, the crossing's own
+        road only), ``n_roads_crossed`` (``-1``: not counted) and ``wkt`` (the link's LineString,
+        in the blocks' CRS like ``x``, ``y``).
         Attributes are typed in the GraphML file (``int``, ``double``): read it with
         ``networkx.read_graphml(path, node_type=int)``; ``osmnx.load_graphml`` expects osmnx's
         own all-string files.
@@ -359,6 +451,21 @@ def pedestrian_graph(blocks: gpd.GeoDataFrame, links: gpd.GeoDataFrame) -> nx.Mu
                     "edge of the data closes", unknown_edge, len(blocks))
     for r in links.itertuples(index=False):
         on_kerb = int(getattr(r, "ends_on_kerb", 2))
+        own = _id(getattr(r, "road_edge_id", -1))
+        edges = _listed(getattr(r, "road_edge_ids", None))
+        way_ids = _listed(getattr(r, "osm_way_ids", None))
+        names = _listed(getattr(r, "road_names", None))
+        if edges is None or way_ids is None or names is None:  # an earlier run's links: their own road only
+            edges, way_ids, names = (([own], [_id(getattr(r, "osm_way_id", -1))], [_text(getattr(r, "road_name", ""))])
+                                     if own >= 0 else ([], [], []))
+            n_crossed = -1
+        else:
+            n_crossed = _id(getattr(r, "n_roads_crossed", -1))
+        crossed = {  # GraphML holds no lists: JSON text, as in the GeoPackage
+            "road_edge_ids": [_id(v) for v in edges],
+            "osm_way_ids": [_id(v) for v in way_ids],
+            "road_names": [_text(v) for v in names],
+        }
         G.add_edge(
             int(r.block_b),
             int(r.block_a),
@@ -375,6 +482,8 @@ def pedestrian_graph(blocks: gpd.GeoDataFrame, links: gpd.GeoDataFrame) -> nx.Mu
             # links of an earlier run lack the per-end flags: both ends on kerbs only when both are
             end_a_on_kerb=_flag(getattr(r, "end_a_on_kerb", None), on_kerb == 2),
             end_b_on_kerb=_flag(getattr(r, "end_b_on_kerb", None), on_kerb == 2),
+            **{k: json.dumps(v, ensure_ascii=False) for k, v in crossed.items()},
+            n_roads_crossed=n_crossed,
             wkt=r.geometry.wkt,
         )
     return G

@@ -658,7 +658,7 @@ def detect_crossings(
         _attach_intersections(crossings, model.intersections)
         crossings, osm_cr = conflate_with_osm(crossings, model.osm_crossings, roads=model.roads)
         crossings["crossing_control"] = crossing_control(crossings, model.osm_crossings)
-        links = links_from_crossings(crossings[crossings["verified"]], model.blocks)
+        links = links_from_crossings(crossings[crossings["verified"]], model.blocks, roads=model.roads)
         times["verify_s"] += time.perf_counter() - t0
 
         chips = chips.assign(status=chip_status + ["skipped"] * (len(chips) - len(chip_status)))
