@@ -954,3 +954,46 @@ def test_a_jpeg_header_with_fill_bytes_before_its_frame_is_read():
     padded = jpg[:at] + b"\xff\xff\xff" + jpg[at:]
     assert cv2.imdecode(np.frombuffer(padded, np.uint8), cv2.IMREAD_COLOR).shape == (30, 70, 3)
     assert declared_image_size(padded) == (70, 30)
+
+
+def test_a_chip_inside_the_mosaic_skips_the_mask_warp_and_reads_as_the_general_path(ortho, monkeypatch):
+    """A chip whose tiles all came with data everywhere, lying inside their mosaic (a kernel's margin
+    to spare), skips the mask's warp: on 256 random chips (8-40 m, 0.05-0.6 m/px, four resamplings,
+    three CRSs incl. a UTM zone 3 deg off, forced zoom 20 so coarse chips downsample) image and valid
+    equal the general path's bit for bit (the shortcut disabled by an infinite margin); chips over
+    the raster's edge (tiles with alpha 0) or over missing tiles still warp their mask."""
+    import zebra_gis.imagery.xyz as xyz
+
+    calls = []
+    real = xyz._warped_valid
+
+    def counted(*a, **k):
+        calls.append(1)
+        return real(*a, **k)
+
+    monkeypatch.setattr(xyz, "_warped_valid", counted)
+    rng = np.random.default_rng(510)
+    to = {c: rasterio.warp.transform(UTM, c, [CX], [CY]) for c in ("EPSG:32631", "EPSG:2154", "EPSG:32630")}
+    cases = []
+    for _ in range(64):
+        crs = str(rng.choice(list(to)))
+        size_m, gsd = float(rng.uniform(8, 40)), float(rng.uniform(0.05, 0.6))
+        dx, dy = rng.uniform(-40, 40, 2)
+        cases.append((crs, (to[crs][0][0] + dx, to[crs][1][0] + dy), size_m, gsd))
+    shortcut = 0
+    with XYZSource(ortho["tiles"], max_zoom=ZOOM, min_zoom=ZOOM, max_tiles=4096) as src:
+        for crs, c, size_m, gsd in cases:
+            for rs in ("bilinear", "nearest", "cubic", "lanczos"):
+                calls.clear()
+                fast = src.read_chip(c, size_m=size_m, gsd=gsd, crs=crs, resampling=rs)
+                skipped = not calls
+                monkeypatch.setattr(xyz, "_KERNEL_MARGIN_PX", float("inf"))
+                ref = src.read_chip(c, size_m=size_m, gsd=gsd, crs=crs, resampling=rs)
+                monkeypatch.setattr(xyz, "_KERNEL_MARGIN_PX", 4.0)
+                assert calls, "the general path warps the mask"
+                assert np.array_equal(fast.valid, ref.valid) and np.array_equal(fast.image, ref.image), (crs, c, rs)
+                if skipped:
+                    shortcut += 1
+                    assert ref.valid.all()
+    # both paths are exercised: chips inside the data and chips over its edge
+    assert 60 <= shortcut <= 256 - 40, shortcut

@@ -125,6 +125,46 @@ _MERCATOR_180 = CRS.from_proj4(
 )
 
 
+#: Mosaic pixels kept between a chip's outline and the mosaic's edge for the mask warp's shortcut
+#: in :meth:`XYZSource.read_chip` (the widest kernel, lanczos, reaches 3 pixels, plus one)
+_KERNEL_MARGIN_PX = 4.0
+
+
+def _warped_valid(mvalid: np.ndarray, src_t: Affine, src_crs: Any, dst_transform: Affine, dst_wkt: str,
+                  size_px: int, rs: Resampling) -> np.ndarray:
+    """The chip's validity: the mosaic's 0/1 mask warped as the image is, valid where it stays above 0.999.
+
+    Parameters
+    ----------
+    mvalid : numpy.ndarray
+        The mosaic's mask, float32 (1 where a tile delivered a valid pixel).
+    src_t : affine.Affine
+        The mosaic's transform.
+    src_crs : CRS-like
+        The mosaic's CRS (Web Mercator, or Mercator centred on lon 180 across the antimeridian).
+    dst_transform : affine.Affine
+        The chip's transform.
+    dst_wkt : str
+        The chip's CRS as WKT.
+    size_px : int
+        The chip's side in pixels.
+    rs : rasterio.enums.Resampling
+        The resampling the image was warped with.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``(size_px, size_px)`` bool.
+    """
+    m = np.zeros((size_px, size_px), np.float32)
+    rasterio.warp.reproject(
+        source=mvalid, destination=m, src_transform=src_t, src_crs=src_crs,
+        dst_transform=dst_transform, dst_crs=dst_wkt, resampling=rs, src_nodata=None, dst_nodata=None,
+        init_dest_nodata=False,
+    )
+    return m > 0.999
+
+
 def _unwrap(values: np.ndarray, period: float) -> tuple[np.ndarray, bool]:
     """A footprint's longitudes (or Mercator x) made continuous across the antimeridian.
 
@@ -1405,15 +1445,32 @@ class XYZSource:
             source=mosaic, destination=image, src_transform=src_t, src_crs=src_crs,
             dst_transform=dst_transform, dst_crs=dst_wkt, resampling=rs, src_nodata=None, dst_nodata=None,
         )
-        m = np.zeros((size_px, size_px), np.float32)
-        rasterio.warp.reproject(
-            source=mvalid, destination=m, src_transform=src_t, src_crs=src_crs,
-            dst_transform=dst_transform, dst_crs=dst_wkt, resampling=rs, src_nodata=None, dst_nodata=None,
-            init_dest_nodata=False,
-        )
-        valid = m > 0.999
-        image[:, ~valid] = 0
+        if not crossed and self._inside_mosaic(center, size_m, dst_crs, size_px, left=left, top=top, res=res,
+                                               width=nx * T, height=ny * T) and bool(mvalid.min() >= 1.0):
+            # every mosaic pixel has data and the chip lies inside the mosaic (a kernel's margin to
+            # spare): the warped mask would be 1 on every chip pixel, so its warp is skipped (as
+            # GeoTiffSource.read_chip does for a chip inside its raster)
+            valid = np.ones((size_px, size_px), dtype=bool)
+        else:
+            valid = _warped_valid(mvalid, src_t, src_crs, dst_transform, dst_wkt, size_px, rs)
+            image[:, ~valid] = 0
         return Chip(image=np.ascontiguousarray(image.transpose(1, 2, 0)), valid=valid, **chip_kw)
+
+    def _inside_mosaic(self, center: tuple[float, float], size_m: float, crs: CRS, size_px: int, *, left: float,
+                       top: float, res: float, width: int, height: int) -> bool:
+        """True when the chip's outline lies inside a Web-Mercator mosaic with a resampling kernel to spare.
+
+        The margin is :data:`_KERNEL_MARGIN_PX` mosaic pixels, times the chip pixel's size in mosaic
+        pixels where the chip is coarser (GDAL widens the kernel when it downsamples).
+        """
+        mx, my = self._footprint_merc(center, size_m, crs)
+        if not (np.all(np.isfinite(mx)) and np.all(np.isfinite(my))):
+            return False
+        col, row = (mx - left) / res, (top - my) / res
+        scale = max(float(col.max() - col.min()), float(row.max() - row.min())) / size_px
+        margin = _KERNEL_MARGIN_PX * max(1.0, scale)
+        return bool(col.min() >= margin and row.min() >= margin
+                    and col.max() <= width - margin and row.max() <= height - margin)
 
     def _report_empty_chip(self, id: str, z: int, results: list[TileFetchResult]) -> None:
         """Count a chip none of whose tiles could be used; warn (once per source) naming the template."""
