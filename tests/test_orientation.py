@@ -1228,3 +1228,89 @@ def test_linescan_period_is_the_median_step_over_a_missing_stripe():
     assert res.stripe_count == 7
     assert res.stripe_period_m == pytest.approx(1.0, abs=0.05)
     assert res.crossing_length_m == pytest.approx(7.5, abs=0.1)
+
+
+def _stripe_model_raw_reference(model, th, ks):
+    """The stripe model's columns as computed before its parts were kept (the formula verbatim)."""
+    import zebra_gis.orientation as O
+
+    f32 = np.float32
+
+    def step(z):
+        return 0.5 * (1.0 + np.tanh(0.7978846 * (z + 0.044715 * z * z * z)))
+
+    ux, uy = O._direction(th[O._PHI])
+    vx, vy = O._direction(th[O._PHI] + 90.0)
+    t = model.x * f32(vx) + model.y * f32(vy)
+    u = model.x * f32(ux) + model.y * f32(uy) - f32(th[O._SHEAR]) * t
+    s = f32(1.0 / math.exp(th[O._LSIG]))
+    eu = step((u - f32(th[O._U0])) * s) - step((u - f32(th[O._U1])) * s)
+    per, wid, sig = float(th[O._PER]), float(th[O._WID]), 1.0 / float(s)
+    reach = int(math.ceil((wid + 8.0 * sig) / per)) + 1
+    K = len(ks)
+    if reach >= K:
+        ta = (t[:, None] - (th[O._T0] + ks * th[O._PER]).astype(f32)[None, :]) * s
+        S = (step(ta) - step(ta - f32(wid) * s)) * eu[:, None]
+        tot = S.sum(axis=1)
+        return np.concatenate([S, (tot * t / f32(50.0))[:, None], (tot * u / f32(50.0))[:, None]], axis=1)
+    S = np.zeros((len(t), K + 2), np.float32)
+    kmin = np.floor((t - f32(th[O._T0] + wid + 4.0 * sig)) / f32(per)).astype(np.int64)
+    rows = np.arange(len(t))
+    for o in range(reach + 1):
+        k = kmin + o
+        j = k - int(ks[0])
+        ok = (j >= 0) & (j < K)
+        ta = (t[ok] - (f32(th[O._T0]) + k[ok].astype(f32) * f32(per))) * s
+        S[rows[ok], j[ok]] = (step(ta) - step(ta - f32(wid) * s)) * eu[ok]
+    tot = S[:, :K].sum(axis=1)
+    S[:, K] = tot * t / f32(50.0)
+    S[:, K + 1] = tot * u / f32(50.0)
+    return S
+
+
+def test_stripe_model_parts_are_reused_and_its_columns_equal_the_formula_bit_for_bit(monkeypatch):
+    """The stripe model keeps the parts a Jacobian sweep repeats (frame, envelope, stripe
+    profiles): on 600 parameter sets (40 random bases, each with a sweep of its eight parameters
+    and a repeat, shear 0.0 / -0.0 / skewed, few and many stripes: both the dense and the
+    per-pixel branch) its columns, the high-passed columns and the smooth step equal the formula
+    computed afresh, bit for bit; a sweep evaluates the smooth step at most 2/3 as often."""
+    import zebra_gis.orientation as O
+
+    rng = np.random.default_rng(40)
+    h, w = 90, 120
+    gray = np.clip(rng.normal(110, 25, (h, w)), 0, 255).astype(np.uint8)
+    yy, xx = np.mgrid[0:h, 0:w]
+    win = np.clip(1.2 - np.hypot((xx - 60) / 50, (yy - 45) / 36), 0, 1).astype(np.float32)
+    model = O._StripeModel(gray, win, 60.0, 45.0, 0.1)
+    steps = []
+    real = O._smooth_step
+    monkeypatch.setattr(O, "_smooth_step", lambda z: steps.append(1) or real(z))
+    n_dense = n_sparse = 0
+    ratios = []
+    for b in range(40):
+        per = float(rng.uniform(6, 14))
+        th = np.array([rng.uniform(0, 180), rng.uniform(-per, 0), per, per * rng.uniform(0.3, 0.7),
+                       rng.uniform(-40, -10), rng.uniform(10, 40), math.log(rng.uniform(0.4, 2.0)),
+                       [0.0, -0.0, float(rng.uniform(-0.5, 0.5))][b % 3]])
+        ks = np.arange(-int(rng.integers(1, 7)), int(rng.integers(1, 7))) if b % 2 else np.arange(int(rng.integers(1, 3)))
+        steps.clear()
+        afresh = 0  # the smooth steps the formula evaluates for these sets
+        sets = [th] + [th + O._MODEL_STEPS * (np.arange(8) == k) for k in range(8)] + [th.copy()]
+        for th_k in sets:
+            got = model.raw(th_k, ks)
+            ref = _stripe_model_raw_reference(model, th_k, ks)
+            assert got.dtype == ref.dtype and np.array_equal(got.view(np.uint32), ref.view(np.uint32)), (b, th_k)
+            reach = int(math.ceil((th_k[O._WID] + 8.0 * math.exp(th_k[O._LSIG])) / th_k[O._PER])) + 1
+            n_dense += reach >= len(ks)
+            n_sparse += reach < len(ks)
+            afresh += 4 if reach >= len(ks) else 2 + 2 * (reach + 1)
+        ratios.append(len(steps) / afresh)
+        for j in range(0, got.shape[1], 3):
+            model._img[:] = 0.0
+            model._img[model.sel] = got[:, j]
+            assert np.array_equal(model._hp_sel(got[:, j]), model._hp(model._img * model.m)[model.sel])
+    assert n_dense >= 60 and n_sparse >= 60, (n_dense, n_sparse)
+    z = rng.normal(0, 3, 10_001).astype(np.float32)
+    assert np.array_equal(real(z), 0.5 * (1.0 + np.tanh(0.7978846 * (z + 0.044715 * z * z * z))))
+    # a sweep (base, eight parameters, a repeat) evaluates the step at most 2/3 as often as afresh
+    assert max(ratios) <= 0.67, ratios

@@ -1279,14 +1279,31 @@ def _end_sharpness(n: np.ndarray, win: np.ndarray, cx: float, cy: float, phi: fl
 
 
 def _smooth_step(z: np.ndarray) -> np.ndarray:
-    """Gaussian CDF (tanh approximation, error < 2e-4): a step blurred by the pixel and PSF."""
-    return 0.5 * (1.0 + np.tanh(0.7978846 * (z + 0.044715 * z * z * z)))
+    """Gaussian CDF (tanh approximation, error < 2e-4): a step blurred by the pixel and PSF.
+
+    ``0.5 * (1 + tanh(0.7978846 * (z + 0.044715 * z * z * z)))`` evaluated in one buffer, the
+    operations in the same order (the same bits as the expression, without its temporaries).
+    """
+    a = np.multiply(z, 0.044715)
+    a *= z
+    a *= z
+    a += z
+    a *= 0.7978846
+    np.tanh(a, out=a)
+    a += 1.0
+    a *= 0.5
+    return a
 
 
 # parameter indices of the stripe model
 _PHI, _T0, _PER, _WID, _U0, _U1, _LSIG, _SHEAR = range(8)
 #: Finite-difference steps (degrees, px, px, px, px, px, log px, shear).
 _MODEL_STEPS = np.array([0.03, 0.05, 0.03, 0.05, 0.1, 0.1, 0.03, 0.002])
+
+
+#: Parts of the stripe model kept for reuse, by part (see :meth:`_StripeModel._memo`): the base
+#: parameter set's, those of one Jacobian sweep (eight parameters) and of a trial step
+_MODEL_PARTS_KEPT = {"t": 3, "u": 4, "eu": 8, "stripes": 8}
 
 
 class _StripeModel:
@@ -1319,48 +1336,116 @@ class _StripeModel:
         self.y = (yy + 0.5 - cy)[self.sel].astype(np.float32)
         self.w0 = win[sl][self.sel].astype(np.float64)
         self._img = np.zeros(self.m.shape, np.float32)
+        self._wm_sel = self.wm[self.sel]
         self._key: bytes | None = None
         self._cols = np.empty((0, 0))
+        self._raw_key: bytes | None = None
+        self._raw = np.empty((0, 0), np.float32)
+        self._parts: dict[str, dict[tuple, Any]] = {}
 
     def _hp(self, img: np.ndarray) -> np.ndarray:
         return img - _gauss(img * self.m, self.sig) / self.wm
 
     def raw(self, th: np.ndarray, ks: np.ndarray) -> np.ndarray:
-        """Unfiltered model columns at the footprint pixels: one per stripe, two gain gradients."""
+        """Unfiltered model columns at the footprint pixels: one per stripe, two gain gradients.
+
+        The last parameter set's columns are kept (the fit asks for them again for the Jacobian's
+        base model); the returned array is not to be written to.
+        """
+        key = np.asarray(th, float).tobytes() + np.asarray(ks).tobytes()
+        if key != self._raw_key:
+            self._raw = self._raw_columns(th, ks)
+            self._raw_key = key
+        return self._raw
+
+    def _memo(self, key: tuple, make: Any) -> Any:
+        """``make()``, kept under ``key`` (the part's name and the exact bits of the parameters it
+        depends on) for the next calls.
+
+        The Jacobian varies one parameter at a time, so most of a model's parts (the pixels'
+        frame, the along-stripe envelope, the across-stripe profiles) recur bit for bit; of each
+        part the :data:`_MODEL_PARTS_KEPT` last used are kept.
+        """
+        cache = self._parts.setdefault(key[0], {})
+        v = cache.pop(key, None)
+        if v is None:
+            v = make()
+        cache[key] = v
+        while len(cache) > _MODEL_PARTS_KEPT[key[0]]:
+            del cache[next(iter(cache))]
+        return v
+
+    def _raw_columns(self, th: np.ndarray, ks: np.ndarray) -> np.ndarray:
         f32 = np.float32
-        ux, uy = _direction(th[_PHI])
-        vx, vy = _direction(th[_PHI] + 90.0)
-        t = self.x * f32(vx) + self.y * f32(vy)
-        u = self.x * f32(ux) + self.y * f32(uy) - f32(th[_SHEAR]) * t
-        s = f32(1.0 / math.exp(th[_LSIG]))
-        eu = _smooth_step((u - f32(th[_U0])) * s) - _smooth_step((u - f32(th[_U1])) * s)
+        th = np.asarray(th, float)
+        phi, shear, lsig = float(th[_PHI]), float(th[_SHEAR]), float(th[_LSIG])
+
+        def bits(*idx: int) -> bytes:  # the parameters' exact bits (0.0 and -0.0 differ)
+            return th[list(idx)].tobytes()
+
+        def frame_t() -> np.ndarray:
+            vx, vy = _direction(phi + 90.0)
+            return self.x * f32(vx) + self.y * f32(vy)
+
+        t = self._memo(("t", bits(_PHI)), frame_t)
+
+        def frame_u() -> np.ndarray:
+            ux, uy = _direction(phi)
+            return self.x * f32(ux) + self.y * f32(uy) - f32(shear) * t
+
+        u = self._memo(("u", bits(_PHI, _SHEAR)), frame_u)
+        s = f32(1.0 / math.exp(lsig))
+        u0, u1 = float(th[_U0]), float(th[_U1])
+        eu = self._memo(("eu", bits(_PHI, _SHEAR, _LSIG, _U0, _U1)),
+                        lambda: _smooth_step((u - f32(u0)) * s) - _smooth_step((u - f32(u1)) * s))
         per, wid, sig = float(th[_PER]), float(th[_WID]), 1.0 / float(s)
         reach = int(math.ceil((wid + 8.0 * sig) / per)) + 1  # stripes within 4 σ of a pixel
         K = len(ks)
+        t0 = float(th[_T0])
+        key = ("stripes", bits(_PHI, _LSIG, _T0, _PER, _WID), np.asarray(ks).tobytes())
         if reach >= K:
-            ta = (t[:, None] - (th[_T0] + ks * th[_PER]).astype(f32)[None, :]) * s
-            S = (_smooth_step(ta) - _smooth_step(ta - f32(wid) * s)) * eu[:, None]
-        else:  # only the stripes next to each pixel (the others contribute < 1e-4)
-            S = np.zeros((len(t), K + 2), np.float32)
-            kmin = np.floor((t - f32(th[_T0] + wid + 4.0 * sig)) / f32(per)).astype(np.int64)
+            def dense() -> np.ndarray:
+                ta = (t[:, None] - (th[_T0] + ks * th[_PER]).astype(f32)[None, :]) * s
+                return _smooth_step(ta) - _smooth_step(ta - f32(wid) * s)
+
+            S = self._memo(key, dense) * eu[:, None]
+            tot = S.sum(axis=1)
+            return np.concatenate([S, (tot * t / f32(50.0))[:, None], (tot * u / f32(50.0))[:, None]],
+                                  axis=1)
+
+        # only the stripes next to each pixel (the others contribute < 1e-4): per offset, the
+        # flat indices into S, the pixels concerned and their across-stripe profile
+        def sparse() -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+            kmin = np.floor((t - f32(t0 + wid + 4.0 * sig)) / f32(per)).astype(np.int64)
             rows = np.arange(len(t))
+            parts = []
             for o in range(reach + 1):
                 k = kmin + o
                 j = k - int(ks[0])
                 ok = (j >= 0) & (j < K)
-                ta = (t[ok] - (f32(th[_T0]) + k[ok].astype(f32) * f32(per))) * s
-                S[rows[ok], j[ok]] = (_smooth_step(ta) - _smooth_step(ta - f32(wid) * s)) * eu[ok]
-            tot = S[:, :K].sum(axis=1)
-            S[:, K] = tot * t / f32(50.0)
-            S[:, K + 1] = tot * u / f32(50.0)
-            return S
-        tot = S.sum(axis=1)
-        return np.concatenate([S, (tot * t / f32(50.0))[:, None], (tot * u / f32(50.0))[:, None]],
-                              axis=1)
+                ta = (t[ok] - (f32(t0) + k[ok].astype(f32) * f32(per))) * s
+                parts.append((rows[ok] * (K + 2) + j[ok], ok,
+                              _smooth_step(ta) - _smooth_step(ta - f32(wid) * s)))
+            return parts
+
+        S = np.zeros((len(t), K + 2), np.float32)
+        flat_s = S.reshape(-1)
+        for flat, ok, prof in self._memo(key, sparse):
+            flat_s[flat] = prof * eu[ok]
+        tot = S[:, :K].sum(axis=1)
+        S[:, K] = tot * t / f32(50.0)
+        S[:, K + 1] = tot * u / f32(50.0)
+        return S
 
     def _hp_sel(self, v: np.ndarray) -> np.ndarray:
+        """:meth:`_hp` of footprint values ``v``, at the footprint pixels.
+
+        The image is 0 off the footprint and ``v`` on it, so ``img * m`` is ``img`` itself (to the
+        bit), and only the footprint's pixels of ``img - blur / wm`` are computed.
+        """
         self._img[self.sel] = v
-        return self._hp(self._img)[self.sel]
+        blur = _gauss(self._img, self.sig)
+        return self._img[self.sel] - blur[self.sel] / self._wm_sel
 
     def columns(self, th: np.ndarray, ks: np.ndarray) -> np.ndarray:
         """High-passed model columns (one per stripe, two gain gradients) and a constant; the
