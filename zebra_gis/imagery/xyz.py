@@ -1445,8 +1445,8 @@ class XYZSource:
             source=mosaic, destination=image, src_transform=src_t, src_crs=src_crs,
             dst_transform=dst_transform, dst_crs=dst_wkt, resampling=rs, src_nodata=None, dst_nodata=None,
         )
-        if not crossed and self._inside_mosaic(center, size_m, dst_crs, size_px, left=left, top=top, res=res,
-                                               width=nx * T, height=ny * T) and bool(mvalid.min() >= 1.0):
+        if bool(mvalid.min() >= 1.0) and not crossed and self._inside_mosaic(
+                center, size_px * gsd, dst_crs, size_px, left=left, top=top, res=res, width=nx * T, height=ny * T):
             # every mosaic pixel has data and the chip lies inside the mosaic (a kernel's margin to
             # spare): the warped mask would be 1 on every chip pixel, so its warp is skipped (as
             # GeoTiffSource.read_chip does for a chip inside its raster)
@@ -1459,6 +1459,9 @@ class XYZSource:
     def _inside_mosaic(self, center: tuple[float, float], size_m: float, crs: CRS, size_px: int, *, left: float,
                        top: float, res: float, width: int, height: int) -> bool:
         """True when the chip's outline lies inside a Web-Mercator mosaic with a resampling kernel to spare.
+
+        ``size_m`` is the chip's side as its grid has it (``size_px * gsd``, not the side asked for,
+        which rounding to whole pixels may make half a pixel shorter).
 
         The margin is :data:`_KERNEL_MARGIN_PX` mosaic pixels, times the chip pixel's size in mosaic
         pixels where the chip is coarser (GDAL widens the kernel when it downsamples).
