@@ -539,6 +539,30 @@ def test_an_image_that_is_all_nodata_is_an_error_not_zero_crossings(tmp_path):
     assert read_image(p)[0].shape == (64, 64, 3)
 
 
+def test_a_float_image_that_is_all_nan_is_an_error_not_zero_crossings(tmp_path):
+    """NaN is no data, declared or not: a float raster of NaN only has no valid pixel (detect-image
+    wrote a GeoJSON of 0 crossings and exited 0; `detect` said the chips had no imagery)."""
+    from zebra_gis.detect import read_image
+    from zebra_gis.errors import ImageryError
+
+    p = tmp_path / "nan.tif"
+    with rasterio.open(p, "w", driver="GTiff", width=64, height=64, count=1, dtype="float32") as ds:
+        ds.write(np.full((1, 64, 64), np.nan, np.float32))
+    with pytest.raises(ImageryError, match="has no valid pixel"):
+        read_image(p, gsd=0.1)
+    out = tmp_path / "out.geojson"
+    r = CliRunner().invoke(main, ["-q", "detect-image", str(p), "--gsd", "0.1", "--out", str(out)])
+    assert r.exit_code == 1 and "has no valid pixel" in r.output and "Traceback" not in r.output, r.output
+    assert not out.exists()
+    # a float image with some NaN still reads, its NaN pixels blank
+    with rasterio.open(p, "r+") as ds:
+        a = np.tile(np.linspace(0.0, 1.0, 64, dtype=np.float32), (1, 64, 1))
+        a[0, :8] = np.nan
+        ds.write(a)
+    img = read_image(p, gsd=0.1)[0]
+    assert img.shape == (64, 64, 3) and int(img[:8].max()) == 0 and int(img[8:, -1].min()) == 255
+
+
 def test_pipes_and_links_as_outputs(tmp_path):
     from zebra_gis.export.gpkg import write_geopackage
 

@@ -543,8 +543,8 @@ def read_image(path: str | os.PathLike, *, gsd: float | None = None,
             raise CorruptFileError(
                 f"cannot read the pixels of {p.name} ({str(exc)[:120]}): truncated or corrupt image; re-export it"
             ) from None
-        if not has_valid_pixels(ds):
-            raise ImageryError(f"{p.name} has no valid pixel (every pixel is nodata or masked); give an image "
+        if not has_valid_pixels(ds) or (valid is not None and not valid.any()):  # (all NaN: no data too)
+            raise ImageryError(f"{p.name} has no valid pixel (every pixel is nodata, masked or NaN); give an image "
                                "with content")
     return np.ascontiguousarray(np.moveaxis(arr, 0, -1)), info
 
