@@ -372,6 +372,24 @@ def test_scene_evaluation_of_a_truncated_ortho_or_far_truth(tmp_path):
     assert "truncated or damaged" in str(ei.value) or "cannot open" in str(ei.value), str(ei.value)
 
 
+def test_a_scene_truth_of_points_is_refused_not_scored_as_misses(tmp_path):
+    """Crossing centroids as the truth (a Point layer) were each a miss (IoU 0): on the sample's
+    ortho, recall 0.0099 (101 truths, 1 found) with exit status 0. Refused, naming the geometries."""
+    from zebra_gis.errors import InputTypeError
+    from zebra_gis.evaluate import evaluate_scene
+
+    o = _ortho(tmp_path)
+    pts = tmp_path / "pts.gpkg"
+    gpd.GeoDataFrame({"crossing_bearing_deg": [0.0, 90.0]}, geometry=[Point(452012, 5411982), Point(452015, 5411990)],
+                     crs="EPSG:32631").to_file(pts, layer="crossings")
+    with pytest.raises(InputTypeError, match="layer 'crossings' holds Point geometries; the truth must be crossing "
+                                             "polygons"):
+        evaluate_scene(o, pts, orientation=False)
+    r = _cli("evaluate", "--ortho", o, "--truth", pts, "--out", tmp_path / "ev")
+    assert r.exit_code == 1 and "holds Point geometries" in r.output, r.output
+    assert not (tmp_path / "ev" / "metrics.json").exists()
+
+
 def test_scene_evaluation_refuses_grids_it_would_mis_measure(tmp_path):
     """A rotated, non-square or Web Mercator ortho would give tiles, tolerances and errors in the
     wrong metres (a 30° rotation scored 3 truths outside the image as misses, Web Mercator at

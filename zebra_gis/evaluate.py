@@ -39,6 +39,7 @@ from zebra_gis.errors import (
     EmptyAreaError,
     ImageryError,
     InputFileNotFoundError,
+    InputTypeError,
     OptionError,
     OutputError,
     exception_summary,
@@ -1819,6 +1820,8 @@ def evaluate_scene(
         The truth layer cannot be read, or the ortho cannot be opened or read.
     CRSError
         The truth has no CRS, or the ortho's CRS is not projected in ground metres.
+    InputTypeError
+        The truth layer holds other geometries than polygons (points, lines).
     ImageryError
         The ortho is rotated or has non-square pixels.
     EmptyAreaError
@@ -1846,6 +1849,10 @@ def evaluate_scene(
                                "must be a GeoPackage with a crossings layer, as zebra-gis synth --labels writes") from None
     if gt.crs is None:
         raise CRSError(f"{truth.name} layer '{layer}' has no CRS; assign one (e.g. ogr2ogr -a_srs) first")
+    kinds = set(gt.geometry[~(gt.geometry.isna() | gt.geometry.is_empty)].geom_type) - {"Polygon", "MultiPolygon"}
+    if kinds:  # points were each a miss (the IoU of a point is 0): recall 0.01 on a truth of centroids
+        raise InputTypeError(f"{truth.name} layer '{layer}' holds {', '.join(sorted(kinds))} geometries; the truth "
+                             "must be crossing polygons (their painted footprints), as zebra-gis synth --labels writes")
     from zebra_gis.imagery.geotiff import GeoTiffSource
 
     try:
