@@ -620,6 +620,44 @@ def test_a_crossing_without_a_point_is_a_clear_error_not_a_geos_traceback(tmp_pa
     assert not (tmp_path / "r.osm").exists()
 
 
+def test_a_null_or_text_verified_is_read_as_a_flag_not_as_true(tmp_path):
+    """A NULL in the boolean ``verified`` column (a crossing added by hand in QGIS; read as NaN)
+    and the text "false" were True to ``astype(bool)``: the unverified crossing was proposed to
+    OSM (the demo's output with its one unverified new crossing NULLed: 7 new nodes became 9).
+    NULL is not verified, the words true/false are read, any other value is a one-line error."""
+    import xml.etree.ElementTree as ET
+
+    import numpy as np
+    from click.testing import CliRunner
+
+    from zebra_gis.cli import main
+    from zebra_gis.errors import OptionError, flag_values
+    from zebra_gis.export.gpkg import write_geopackage
+    from zebra_gis.export.osm import write_osm_review
+
+    osm = tmp_path / "t.osm"
+    osm.write_text(stamped(OSM))
+    pts = [Point(2.3503, 48.86003), Point(2.3513, 48.86003), Point(2.3507, 48.85997)]
+
+    def new_nodes(verified) -> int:
+        g = tmp_path / "det.gpkg"
+        layer = gpd.GeoDataFrame({"crossing_id": [1, 2, 3], "verified": verified, "osm_status": ["new"] * 3,
+                                  "crossing_bearing_deg": [0.5] * 3}, geometry=pts, crs=4326)
+        write_geopackage(g, {"crossings": layer}, run_info={"osm": str(osm)}, overwrite=True)
+        write_osm_review(g, tmp_path / "r.osm", overwrite=True)
+        return sum(int(n.get("id")) < 0 for n in ET.parse(tmp_path / "r.osm").getroot().iter("node"))
+
+    assert new_nodes([True, False, False]) == 1
+    assert new_nodes([1.0, np.nan, np.nan]) == 1  # a GeoPackage boolean with NULLs reads as float
+    assert new_nodes(["true", "false", ""]) == 1
+    with pytest.raises(OptionError, match="column 'verified' must hold true / false .*it holds 'maybe'"):
+        new_nodes(["true", "maybe", "false"])
+    res = CliRunner().invoke(main, ["export-osm", str(tmp_path / "det.gpkg"), "--out", str(tmp_path / "r2.osm")])
+    assert res.exit_code == 1 and "'maybe'" in res.output and len(res.output.strip().splitlines()) == 1, res.output
+    assert not (tmp_path / "r2.osm").exists()
+    assert flag_values(gpd.GeoDataFrame({"v": [True, None, 0, "Yes"]}), "v", "t").tolist() == [True, False, False, True]
+
+
 def _road_of(n_nodes: int, first_id: int) -> str:
     """A residential way of ``n_nodes`` nodes, 2 m apart eastwards from (2.35, 48.86), ids from
     ``first_id`` on, with versions and timestamps."""

@@ -26,6 +26,7 @@ __all__ = [
     "check_number",
     "check_geodataframe",
     "column_values",
+    "flag_values",
     "has_column",
     "check_path",
     "InputTypeError",
@@ -205,6 +206,55 @@ def column_values(df: Any, column: str, what: str, *, dtype: Any = float) -> Any
     shown = (repr(bad) if isinstance(bad, str) else str(bad))[:40]
     raise OptionError(f"{what}: column {column!r} must hold {kind}, it holds {shown} "
                       f"({col.dtype}); convert it, e.g. with pandas.to_numeric")
+
+
+def flag_values(df: Any, column: str, what: str) -> Any:
+    """``df[column]`` as a numpy bool array, a missing value (NULL) False, else an
+    :class:`OptionError` naming the column and the value.
+
+    ``astype(bool)`` made a NULL of a GeoPackage boolean column (read as NaN: a feature added or
+    cleared by hand in QGIS) and the text ``"false"`` True.
+
+    Parameters
+    ----------
+    df : pandas.DataFrame
+        The table (a GeoDataFrame).
+    column : str
+        The column; it must exist.
+    what : str
+        What the message calls the table, e.g. ``"the crossings layer of out.gpkg"``.
+
+    Returns
+    -------
+    numpy.ndarray
+        True where the value is true (True, 1, ``"true"``, ``"1"``, ``"yes"``), False where it is
+        false (False, 0, ``"false"``, ``"0"``, ``"no"``, ``""``) or missing.
+    """
+    import numpy as np
+    import pandas as pd
+
+    col = df[column]
+    if pd.api.types.is_bool_dtype(col) and not col.isna().any():
+        return col.to_numpy(dtype=bool)
+    words = {"true": True, "1": True, "yes": True, "false": False, "0": False, "no": False, "": False}
+
+    def flag(v: Any) -> bool | None:
+        if v is None or v is pd.NA or (isinstance(v, float) and math.isnan(v)):
+            return False
+        if isinstance(v, (bool, np.bool_)):
+            return bool(v)
+        if isinstance(v, (int, float, np.integer, np.floating)) and v in (0, 1):
+            return bool(v)
+        if isinstance(v, str):
+            return words.get(v.strip().lower())
+        return None
+
+    out = [flag(v) for v in col]
+    if None in out:
+        bad = col.iloc[out.index(None)]
+        raise OptionError(f"{what}: column {column!r} must hold true / false (or NULL), it holds "
+                          f"{(repr(bad) if isinstance(bad, str) else str(bad))[:40]}; set it to true or false")
+    return np.array(out, dtype=bool)
 
 
 def has_column(df: Any, column: Any, what: str, *, option: str, default: str) -> bool:

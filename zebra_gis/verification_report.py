@@ -19,6 +19,7 @@ import pandas as pd
 import pyproj
 
 from zebra_gis.conflate import NEAR_M
+from zebra_gis.errors import flag_values
 from zebra_gis.export.atomic import move_into_place
 from zebra_gis.geo import angle_diff_undirected
 
@@ -351,7 +352,7 @@ def score_against_truth(
     fp = _metric(footprints, crs, "the detections")
     tr = _metric(truth, crs, "the truth")
     if verified_only and "verified" in fp:
-        fp = fp[fp["verified"].astype(bool)]
+        fp = fp[flag_values(fp, "verified", "the detections")]  # (astype(bool) took a NULL for True)
     tr, m, care, ignored = _match_scored(fp, tr, extent=extent, min_visible=min_visible,
                                          iou_threshold=iou_threshold, center_tol_m=center_tol_m)
     m = np.where(ignored, -2, m)  # -2: matched a don't-care crossing

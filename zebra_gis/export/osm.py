@@ -66,6 +66,7 @@ from zebra_gis.errors import (
     EmptyAreaError,
     OSMError,
     exception_summary,
+    flag_values,
 )
 from zebra_gis.osm import xml_attr, xml_text
 from zebra_gis.progress import ProgressCallback, check_progress, report, track
@@ -1046,7 +1047,8 @@ def write_osm_review(
     for col in ("verified", "osm_status"):
         if col not in cr.columns:
             raise OSMError(f"the crossings layer of {gpkg.name} has no {col!r} column; is it a zebra-gis detect output?")
-    verified = cr["verified"].astype(bool)
+    # (a NULL, read as NaN, was True: an unverified crossing added by hand went to OSM)
+    verified = pd.Series(flag_values(cr, "verified", f"the crossings layer of {gpkg.name}"), index=cr.index)
     sel = cr[verified & (cr["osm_status"] == "new")]
     if mapped and "osm_match_type" in cr.columns and "osm_match_id" in cr.columns:
         # a crossing OSM maps only as a crossing way (footway=crossing): its node on the road is
