@@ -392,8 +392,8 @@ def test_api_arguments_of_the_wrong_kind_are_one_zebra_gis_error():
     from zebra_gis.export.gpkg import write_geopackage
     from zebra_gis.imagery.geotiff import open_imagery
     from zebra_gis.links import links_from_crossings
-    from zebra_gis.orientation import orient_crossings
-    from zebra_gis.pipeline import detect_crossings
+    from zebra_gis.orientation import estimate_orientation, orient_crossings
+    from zebra_gis.pipeline import detect_crossings, write_result
     from zebra_gis.roads import road_model_from_file
     from zebra_gis.verify import verify_location
 
@@ -416,12 +416,27 @@ def test_api_arguments_of_the_wrong_kind_are_one_zebra_gis_error():
         (lambda: detect_crossings(osm="x.osm", imagery=ortho, progress=1), "progress must be a callable"),
         (lambda: open_imagery(None), "the imagery must be a raster path"),
         (lambda: open_imagery(np.zeros((4, 4))), "got ndarray"),
+        # AttributeError 'run_info' / shapely's "Please provide only Geometry objects" before
+        (lambda: write_result(None, "/tmp/never.gpkg"), "result must be the DetectionResult of detect_crossings, got "
+                                                        "NoneType"),
+        (lambda: write_result("out.gpkg", "/tmp/never.gpkg"), "got str"),
+        (lambda: estimate_orientation(np.zeros((64, 64, 3), np.uint8), gsd=0.1, footprint="POLYGON ((0 0, 1 0, 1 1))"),
+         "footprint must be a shapely geometry in pixel coordinates, got str"),
     ]
     for call, message in cases:
         with pytest.raises(InputTypeError, match=re.escape(message)):
             call()
     with pytest.raises(ZebraGisError, match="layers must be a mapping"):
         write_geopackage("/tmp/never.gpkg", gdf)
+    # a column twice (pandas: AttributeError 'DataFrame' has no 'dtype'), or twice but for case (GDAL:
+    # "Error adding field", told to check the column types): one OptionError naming them, nothing written
+    from zebra_gis.errors import OptionError
+
+    for cols, named in ((["x", "x"], "'x', 'x'"), (["x", "X"], "'x', 'X'")):
+        twice = gpd.GeoDataFrame(pd.DataFrame([[1, 2]], columns=cols), geometry=[Point(0, 0)], crs=4326)
+        with pytest.raises(OptionError, match=f"has the columns {named}: GeoPackage field names must differ"):
+            write_geopackage("/tmp/never.gpkg", {"a": twice})
+        assert not Path("/tmp/never.gpkg").exists()
     # every check comes before the raster is opened: an error leaves no file handle open
     import zebra_gis.imagery.geotiff as geotiff
 

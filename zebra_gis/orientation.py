@@ -336,6 +336,8 @@ def orientation_window(
     H, W = arr.shape[:2]
     if H < 4 or W < 4:
         raise OptionError(f"image is too small ({W}x{H} px) to estimate an orientation")
+    if footprint is not None and not isinstance(footprint, shapely.Geometry):  # (a TypeError inside shapely)
+        raise InputTypeError(f"footprint must be a shapely geometry in pixel coordinates, got {type(footprint).__name__}")
     if footprint is not None and not np.isfinite(shapely.get_coordinates(footprint)).all():
         raise OptionError(f"the footprint has a non-finite vertex ({footprint.wkt[:80]}); give pixel coordinates")
     if footprint is not None and not footprint.is_empty:

@@ -44,6 +44,7 @@ from zebra_gis.errors import (
     CRSError,
     EmptyAreaError,
     ImageryError,
+    InputTypeError,
     NoGeoreferenceError,
     OptionError,
     check_number,
@@ -1030,6 +1031,9 @@ def write_result(
     from zebra_gis.export.atomic import check_output_path, same_file, write_both
     from zebra_gis.export.gpkg import collect_run_info, layer_descriptions, write_geopackage
 
+    if not isinstance(result, DetectionResult):  # (None, a path: AttributeError 'run_info')
+        raise InputTypeError(f"result must be the DetectionResult of detect_crossings, got {type(result).__name__}; "
+                             "for layers of your own use zebra_gis.write_geopackage")
     # the run's inputs (recorded in run_info) are not outputs: `--out` naming the OSM file or the
     # orthophoto would replace the data the result came from
     from zebra_gis.imagery.mosaic import imagery_files

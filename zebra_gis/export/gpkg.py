@@ -485,6 +485,11 @@ def write_geopackage(
         for name, df in layers.items():
             if not isinstance(df, pd.DataFrame):
                 raise OptionError(f"layer {name!r} must be a (Geo)DataFrame, got {type(df).__name__}")
+            folded = pd.Index([str(c).lower() for c in df.columns])
+            if folded.has_duplicates:  # (pandas: an AttributeError; GDAL: "Error adding field", x beside X)
+                twice = [str(c) for c, d in zip(df.columns, folded.duplicated(keep=False)) if d]
+                raise OptionError(f"layer {name!r} has the columns {', '.join(map(repr, twice[:4]))}: GeoPackage field "
+                                  "names must differ (ignoring case); rename or drop the duplicates")
             frame = _prepare_frame(name, df)
             kw: dict[str, Any] = {"layer": name, "driver": "GPKG"}
             if descriptions and descriptions.get(name):
