@@ -487,7 +487,7 @@ def write_geopackage(
                 raise OptionError(f"layer {name!r} must be a (Geo)DataFrame, got {type(df).__name__}")
             folded = pd.Index([str(c).lower() for c in df.columns])
             if folded.has_duplicates:  # (pandas: an AttributeError; GDAL: "Error adding field", x beside X)
-                twice = [str(c) for c, d in zip(df.columns, folded.duplicated(keep=False)) if d]
+                twice = [str(c) for c, d in zip(df.columns, folded.duplicated(keep=False), strict=True) if d]
                 raise OptionError(f"layer {name!r} has the columns {', '.join(map(repr, twice[:4]))}: GeoPackage field "
                                   "names must differ (ignoring case); rename or drop the duplicates")
             frame = _prepare_frame(name, df)
