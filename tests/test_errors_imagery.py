@@ -214,6 +214,26 @@ def test_host_without_scheme_is_an_option_error(tmp_path, monkeypatch):
         assert f"'http://{s}'" in str(ei.value)
 
 
+def test_urls_and_headers_urllib_and_http_client_reject_are_option_errors(tmp_path):
+    """An unclosed IPv6 bracket (urllib: "ValueError: Invalid IPv6 URL") and a User-Agent with a line
+    break (http.client: "Invalid header value", at the first tile) were tracebacks on the CLI; they
+    are OptionErrors before any request, naming the URL or the header."""
+    from zebra_gis.overpass import osm_file_from_overpass
+
+    with pytest.raises(OptionError, match=r"tile URL template 'http://\[::1/\{z\}/\{x\}/\{y\}.png' is not a valid URL"):
+        open_imagery("http://[::1/{z}/{x}/{y}.png")
+    with pytest.raises(OptionError, match=r"invalid Overpass endpoint 'http://\[::1/api'"):
+        osm_file_from_overpass((2.358, 48.861, 2.364, 48.865), endpoint="http://[::1/api", cache_dir=tmp_path)
+    for kw in ({"user_agent": "zebra\r\nX-Evil: 1"}, {"headers": {"Referer": "a\nb"}}):
+        with pytest.raises(OptionError, match="has a line break or NUL in its name or value"):
+            XYZSource("http://127.0.0.1:9/{z}/{x}/{y}.png", **kw)
+    r = CliRunner().invoke(main, ["-q", "detect", "--osm", str(OSM), "--imagery", "http://127.0.0.1:9/{z}/{x}/{y}.png",
+                                  "--bbox", "2.3590,48.8622,2.3615,48.8638", "--user-agent", "a\r\nb",
+                                  "--out", str(tmp_path / "o.gpkg")])
+    assert r.exit_code == 1 and "line break" in r.output and "Traceback" not in r.output, r.output
+    assert list(tmp_path.glob("o.gpkg*")) == []
+
+
 def test_local_tile_that_is_not_an_image_names_the_file(tmp_path):
     root = tmp_path / "tiles"
     root.mkdir()

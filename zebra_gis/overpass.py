@@ -196,8 +196,12 @@ def osm_file_from_overpass(
                           f"once ({MAX_AREA_KM2:g} km²); choose a smaller bbox{' or margin' if margin_note else ''}, "
                           "or download an extract (e.g. from Geofabrik) and pass it as --osm")
     url = endpoint or DEFAULT_ENDPOINT
-    parts = urllib.parse.urlsplit(url)
-    if parts.scheme not in ("http", "https") or not parts.hostname:
+    try:
+        parts = urllib.parse.urlsplit(url)
+        host = parts.hostname
+    except ValueError:  # "Invalid IPv6 URL" (an unclosed bracket): a traceback from urllib
+        host = None
+    if not host or parts.scheme not in ("http", "https"):
         raise OptionError(f"invalid Overpass endpoint {url!r}; give a URL like {DEFAULT_ENDPOINT}")
     query = overpass_query((w, s, e, n), timeout_s=timeout_s)
     key = hashlib.sha256(f"{url}\n{query}".encode()).hexdigest()[:16]

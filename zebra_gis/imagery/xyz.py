@@ -828,7 +828,13 @@ class XYZSource:
             raise OptionError(problem)
         if is_xyz_template(src):
             template = src
-            parts = urllib.parse.urlsplit(src)
+            try:
+                parts = urllib.parse.urlsplit(src)
+                parts.hostname  # noqa: B018  (raises on a bad host, e.g. an unclosed IPv6 bracket)
+            except ValueError as exc:  # ("Invalid IPv6 URL": a traceback from urllib)
+                raise OptionError(f"the tile URL template {redact_url(src)!r} is not a valid URL ({exc}); give one "
+                                  "like https://host/{z}/{x}/{y}.png (an IPv6 host in brackets: http://[::1]:8080/...)"
+                                  ) from None
             scheme = parts.scheme.lower()
             if scheme == "file":
                 template = urllib.parse.unquote(parts.path)
@@ -883,6 +889,10 @@ class XYZSource:
         self.resampling = resampling_from(resampling)
         self.user_agent = user_agent or default_user_agent()
         self.headers = {"User-Agent": self.user_agent, **(headers or {})}
+        for key, value in self.headers.items():  # (http.client: a ValueError traceback at the first tile)
+            if any(c in f"{key}{value}" for c in "\r\n\0"):
+                raise OptionError(f"the HTTP header {key!r} has a line break or NUL in its name or value "
+                                  f"({str(value)[:60]!r}); give it on one line")
         self.subdomains = list(subdomains) if subdomains else ["a"]
         self.host = "" if self._local else (urllib.parse.urlsplit(template).hostname or "")
         #: folder whose size ``cache_max_mb`` bounds, and the bound in MB (None: no bound)
