@@ -66,6 +66,16 @@ def test_score_against_truth_numbers():
     assert s["n_band_not_measured"] == 0 and np.isnan(s["bearing_err_max_band_not_measured_deg"])
 
 
+def test_a_null_verified_is_not_verified():
+    """A NULL ``verified`` (NaN) was True to ``astype(bool)``: the detection at X0 + 300 scored as a
+    verified false positive (fp 1 where it is 0)."""
+    truth = gpd.GeoDataFrame({"crossing_bearing_deg": [10.0]}, geometry=[_fp(X0, Y0)], crs=CRS)
+    pred = gpd.GeoDataFrame({"score": [0.9, 0.7], "verified": [1.0, np.nan], "crossing_bearing_deg": [11.0, 0.0]},
+                            geometry=[_fp(X0 + 0.3, Y0), _fp(X0 + 300, Y0)], crs=CRS)
+    s = score_against_truth(pred, truth, crs=CRS)
+    assert (s["tp"], s["fp"], s["fn"]) == (1, 0, 0)
+
+
 def test_sweep_and_report(tmp_path):
     roads = gpd.GeoDataFrame(
         {"edge_id": [0], "width_m": [10.0], "bearing_deg": [90.0]},
