@@ -967,3 +967,32 @@ def test_merged_duplicates_count_the_chips_that_saw_them():
     one, other = sorted(merged, key=lambda r: r["footprint"].bounds[0])
     assert one["n_chips"] == 2 and one["score"] == 0.9 and one["cls_score"] == 0.95
     assert other["n_chips"] == 1 and other["score"] == 0.6
+
+
+#: around the sample's label 40, a diagonal crossing (skew 33°) under a vehicle: the demo's crossing 87
+DIAGONAL_HIDDEN_BBOX = (2.3586, 48.8598, 2.3611, 48.8611)
+
+
+def test_footprint_diff_flags_a_walking_direction_off_by_the_skew():
+    """``orientation_confidence`` rates the stripe angle only: on label 40 (a diagonal crossing
+    whose band is hidden) the walking direction is the stripes' perpendicular, 32.8° off, at
+    confidence 0.96. ``footprint_diff_deg``, the angle to the detector footprint's axis, shows
+    it; on crossings whose band was measured it stays small."""
+    from zebra_gis.geo import angle_diff_undirected
+    from zebra_gis.pipeline import FOOTPRINT_DIFF_FLAG_DEG
+
+    res = detect_crossings(osm=OSM, imagery=ORTHO, mode="corridors", bbox=DIAGONAL_HIDDEN_BBOX, crs=None)
+    cr = res.layers["crossings"].to_crs(32631)
+    truth = gpd.read_file(LABELS, layer="crossings").to_crs(32631)
+    t40 = truth[truth["crossing_id"] == 40].iloc[0]
+    near = cr[cr.distance(t40.geometry.centroid) < 2.0]
+    assert len(near) == 1
+    c = near.iloc[0]
+    err = float(angle_diff_undirected(c["crossing_bearing_deg"], t40["crossing_bearing_deg"]))
+    assert not c["band_measured"] and c["orientation_confidence"] > 0.9 and err > 30.0
+    assert c["footprint_diff_deg"] > 30.0 > FOOTPRINT_DIFF_FLAG_DEG
+    # the footprint's axis itself is within 6° of the true walking direction
+    assert abs(c["footprint_diff_deg"] - err) < 6.0
+    measured = cr[cr["band_measured"].astype(bool)]
+    assert (measured["footprint_diff_deg"] < 7.0).all()
+    assert ((cr["footprint_diff_deg"] >= 0) & (cr["footprint_diff_deg"] <= 45)).all()

@@ -52,7 +52,7 @@ from zebra_gis.errors import (
     exception_summary,
 )
 from zebra_gis.export.gpkg import OSM_ATTRIBUTION
-from zebra_gis.geo import bbox_buffered_m, is_duplicate
+from zebra_gis.geo import angle_diff_undirected, bbox_buffered_m, grid_to_true_bearing, is_duplicate
 from zebra_gis.links import links_from_crossings
 from zebra_gis.orientation import (
     ORIENTATION_COLUMNS,
@@ -120,6 +120,7 @@ LAYER_ORDER = (
 CROSSING_COLUMNS = (
     "crossing_id",
     *ORIENTATION_COLUMNS,
+    "footprint_diff_deg",
     "score",
     "cls_score",
     "cls_valid",
@@ -650,6 +651,8 @@ def detect_crossings(
         crossings = verify_location(crossings, blocks=model.blocks, roads=model.roads, rule=location_rule,
                                     extent=model.data_extent_polygon())
         _bearings_from_road(crossings, unmeasured)
+        crossings["footprint_diff_deg"] = _footprint_diff_deg(
+            [r["footprint"] for r in rows], crossings["crossing_bearing_deg"].to_numpy(dtype=float), mcrs)
         crossings["cls_valid"] = (classifier_decision(crossings["cls_score"], threshold=cls_threshold)
                                   if cls_model is not None else True)
         crossings = decide(crossings, rule=rule)
@@ -878,6 +881,37 @@ def _bearings_from_road(crossings: gpd.GeoDataFrame, unmeasured: np.ndarray) -> 
         crossings.loc[take, "orientation_method"] = "road"
         crossings.loc[take, "band_measured"] = False
         log.info("%d detection(s) without measurable stripes: walking direction square to the road", int(take.sum()))
+
+
+#: Above this ``footprint_diff_deg`` (degrees) a walking direction not checked against the band
+#: (``band_measured`` False) is flagged as unreliable in the docs: on the demo it flags all 8 such
+#: crossings more than 5° off (6 diagonal crossings 10.7-32.8° off, 2 faint zebras 6.9° and 7.3°)
+#: and 2 of the 21 others (0.4° and 0.6° off; the 19 not flagged are at most 1.8° off)
+FOOTPRINT_DIFF_FLAG_DEG = 5.0
+
+
+def _footprint_diff_deg(footprints: list[Any], bearings: np.ndarray, crs: Any) -> np.ndarray:
+    """Angle (degrees, ``[0, 45]``) between each walking bearing and the nearer axis of its
+    detector footprint's minimum-area rectangle (metric ``crs``; axes taken to true north at the
+    footprint's centre); NaN where the bearing is NaN or the footprint is degenerate. The detector
+    draws the box round the paint, whatever the stripe analysis found: an independent check of
+    the walking direction (a diagonal crossing's box follows its band)."""
+    out = np.full(len(footprints), np.nan)
+    for i, (fp, b) in enumerate(zip(footprints, bearings, strict=True)):
+        if fp is None or fp.is_empty or not np.isfinite(b):
+            continue
+        rect = fp.minimum_rotated_rectangle
+        if rect.geom_type != "Polygon":
+            continue
+        x, y = np.asarray(rect.exterior.coords, dtype=float).T[:2]
+        dx, dy = x[1] - x[0], y[1] - y[0]
+        if not (np.hypot(dx, dy) > 0 and rect.area > 0):
+            continue
+        c = rect.centroid
+        axis = float(grid_to_true_bearing(np.degrees(np.arctan2(dx, dy)), c.x, c.y, crs, undirected_result=True))
+        d = float(angle_diff_undirected(b, axis))
+        out[i] = min(d, 90.0 - d)
+    return out
 
 
 #: A detection row's orientation window (with its chip's transform, CRS and the footprint's
