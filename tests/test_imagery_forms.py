@@ -154,3 +154,33 @@ def test_the_pipeline_reads_a_vrt_gap_as_no_imagery(tmp_path):
     # before: {"processed": 12}, and 15 not_seen (5 of them in the gap) for 10
     assert chips_v.get("partial") == 6 and osm_v.get("not_seen") == 10 and osm_v.get("not_imaged") == 166
     assert len(rv.layers["crossings"]) == len(rm.layers["crossings"])
+
+
+def test_a_gappy_vrt_in_a_folder_mosaic_reads_its_gaps_as_no_data(tmp_path):
+    """``gdalbuildvrt`` writes its VRT beside the tiles, and ``--imagery`` names the folder: the
+    mosaic read the VRT as a tile by its own mask (all valid), so the gap was black imagery again
+    (valid 1.0 for 16 / 36), and a gappy VRT listed after a tile under its gap covered that tile
+    with black (mean 0 there)."""
+    from zebra_gis.imagery.geotiff import open_imagery
+
+    folder = tmp_path / "t"
+    vrt = _tiles_and_vrt(folder, layout={"a": (0, 0), "b": (TILE + 200, 0)}, size=(2 * TILE + 200, TILE))
+    with open_imagery(folder) as src:  # a.tif, b.tif, mosaic.vrt
+        x0, y1 = src.bounds[0], src.bounds[3]
+        chip = src.read_chip((x0 + 50.0, y1 - 20.0), size_m=36.0, gsd=0.1, crs=src.crs)
+        assert abs(chip.valid.mean() - 16 / 36) < 0.01
+        assert not chip.valid[:, 85:275].any() and chip.valid[:, :75].all()
+    # a tile under the VRT's gap (columns 200-600), listed first: the VRT's gap leaves it visible
+    with rasterio.open(ORTHO) as s:
+        data = s.read(window=Window(2200, 2000, TILE, TILE))
+        t = s.transform * Affine.translation(2200, 2000)
+        with rasterio.open(tmp_path / "g.tif", "w", driver="GTiff", width=TILE, height=TILE, count=3, dtype="uint8",
+                           crs=s.crs, transform=t, photometric="RGB") as dst:
+            dst.write(data)
+    with open_imagery([tmp_path / "g.tif", vrt]) as src, GeoTiffSource(tmp_path / "g.tif") as g:
+        centre = (x0 + 40.0, y1 - 20.0)  # 25-55 m: a's pixels (the same as g's), then the gap over g
+        chip = src.read_chip(centre, size_m=30.0, gsd=0.1, crs=src.crs)
+        alone = g.read_chip(centre, size_m=30.0, gsd=0.1, crs=g.crs)
+        assert bool(chip.valid.all()) and bool(alone.valid.all())
+        assert chip.image[:, 160:].mean() > 60  # the gap's columns show g (they were 0)
+        assert np.array_equal(chip.image, alone.image)

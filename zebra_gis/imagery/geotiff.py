@@ -885,6 +885,8 @@ class GeoTiffSource:
                 "check the file or re-export it as GeoTIFF"
             ) from None
         ds = self._ds
+        #: the masked virtual raster (XML) of a VRT whose sources leave gaps (:func:`vrt_gap_mask`), or None
+        self.gap_vrt_xml: str | None = None
         try:
             # GCP-only rasters report crs None (their CRS is the GCPs'): check them first
             if ds.transform.is_identity and ds.gcps[0]:
@@ -922,6 +924,8 @@ class GeoTiffSource:
                 gaps = vrt_gap_mask(self.path, ds)
                 if gaps is not None:  # a VRT of tiles with gaps and no nodata: the gaps are no data
                     from rasterio.io import MemoryFile
+
+                    self.gap_vrt_xml = gaps[0]
 
                     self._crs_vrt = MemoryFile(gaps[0].encode("utf-8"),
                                                filename=f"zebra_gaps_{uuid.uuid4().hex[:8]}.vrt")

@@ -74,6 +74,7 @@ class _Tile:
     attribution: str | None = None  # its TIFFTAG_COPYRIGHT
     alpha: int | None = None  # an alpha band GDAL does not take as the mask (RGB + NIR + alpha, int16 / float)
     source: str | None = None  # what the virtual raster reads, when not ``path`` (an RGB view masked by it)
+    gap_vrt_xml: str | None = None  # a VRT tile whose sources leave gaps: it with their mask (vrt_gap_mask)
 
     @property
     def bounds(self) -> tuple[float, float, float, float]:
@@ -212,7 +213,7 @@ def _read_tile(path: Path) -> _Tile:
         b = tuple(src._bands)
         return _Tile(path=str(path.resolve()), crs=src.crs, transform=t, width=src.width, height=src.height,
                      bands=(b[0], b[1], b[2]), dtype=dtype, pixel=float(t.a), synthetic=src.synthetic,
-                     attribution=src.attribution, alpha=unused_alpha_band(src.dataset))
+                     attribution=src.attribution, alpha=unused_alpha_band(src.dataset), gap_vrt_xml=src.gap_vrt_xml)
     finally:
         src.close()
 
@@ -341,6 +342,10 @@ class MosaicSource:
                                          filename=f"zebra_tile_{uuid.uuid4().hex[:8]}.vrt")
                         self._tile_memfiles.append(mem)
                         g[k] = replace(t, source=mem.name, bands=(1, 2, 3))
+                    elif t.gap_vrt_xml is not None:  # else its gaps (read as 0, valid) would cover the tiles below
+                        mem = MemoryFile(t.gap_vrt_xml.encode("utf-8"), filename=f"zebra_tile_{uuid.uuid4().hex[:8]}.vrt")
+                        self._tile_memfiles.append(mem)
+                        g[k] = replace(t, source=mem.name)
             built = []
             for g in groups.values():
                 xml = _vrt_xml(g, resampling=rs.name)
