@@ -184,3 +184,47 @@ def test_a_gappy_vrt_in_a_folder_mosaic_reads_its_gaps_as_no_data(tmp_path):
         assert bool(chip.valid.all()) and bool(alone.valid.all())
         assert chip.image[:, 160:].mean() > 60  # the gap's columns show g (they were 0)
         assert np.array_equal(chip.image, alone.image)
+
+
+def test_a_tiles_nodata_collar_over_another_tile_stays_transparent_in_the_gap_mask(tmp_path):
+    """``gdalbuildvrt -hidenodata`` of tiles with nodata collars (nodata 0, overlapping tiles, a gap
+    to the third): the image shows tile a where b's collar lies over it (b's nodata is transparent,
+    ``<NODATA>``), so the gap mask must too. b's mask (0 in its collar) covered a's: a 15 m chip
+    over the overlap was all invalid (valid 0.0) for the 10 m of it that a images (0.667, as the
+    same tiles given as a list read)."""
+    from zebra_gis.imagery.geotiff import open_imagery
+
+    folder = tmp_path / "o"
+    folder.mkdir()
+    cols = {"a": 0, "b": 300, "c": 900}
+    with rasterio.open(ORTHO) as s:
+        crs, t0 = s.crs, s.transform * Affine.translation(2000, 2000)
+        for name, c in cols.items():
+            d = s.read(window=Window(2000 + c, 2000, TILE, TILE))
+            d[d == 0] = 1
+            if name == "b":
+                d[:, :, :150] = 0  # its collar: a's columns 300-450
+            with rasterio.open(folder / f"{name}.tif", "w", driver="GTiff", width=TILE, height=TILE, count=3,
+                               dtype="uint8", crs=crs, transform=t0 * Affine.translation(c, 0), photometric="RGB",
+                               nodata=0) as dst:
+                dst.write(d)
+    bands = "".join(
+        f'<VRTRasterBand dataType="Byte" band="{k}"><NoDataValue>0</NoDataValue><HideNoDataValue>1</HideNoDataValue>'
+        f"<ColorInterp>{ci}</ColorInterp>" + "".join(
+            f'<ComplexSource><SourceFilename relativeToVRT="1">{n}.tif</SourceFilename><SourceBand>{k}</SourceBand>'
+            f'<SrcRect xOff="0" yOff="0" xSize="{TILE}" ySize="{TILE}"/>'
+            f'<DstRect xOff="{c}" yOff="0" xSize="{TILE}" ySize="{TILE}"/><NODATA>0</NODATA></ComplexSource>'
+            for n, c in cols.items()) + "</VRTRasterBand>"
+        for k, ci in enumerate(("Red", "Green", "Blue"), start=1))
+    gt = ", ".join(repr(v) for v in (t0.c, t0.a, t0.b, t0.f, t0.d, t0.e))
+    vrt = folder / "hide.vrt"
+    vrt.write_text(f'<VRTDataset rasterXSize="{900 + TILE}" rasterYSize="{TILE}"><SRS>{crs.to_wkt()}</SRS>'
+                   f"<GeoTransform>{gt}</GeoTransform>{bands}</VRTDataset>")
+    centre = (t0.c + 37.5, t0.f - 20.0)
+    with GeoTiffSource(vrt) as src, open_imagery([folder / f"{n}.tif" for n in cols]) as tiles:
+        assert src.gap_vrt_xml is not None  # 200 of 1300 columns have no source
+        chip = src.read_chip(centre, size_m=15.0, gsd=0.1, crs=src.crs)
+        listed = tiles.read_chip(centre, size_m=15.0, gsd=0.1, crs=src.crs)
+        assert abs(chip.valid.mean() - 10 / 15) < 0.01
+        assert bool(chip.valid[:, :95].all()) and not chip.valid[:, 105:].any()
+        assert np.array_equal(chip.valid, listed.valid) and np.array_equal(chip.image, listed.image)

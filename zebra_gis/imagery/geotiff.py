@@ -562,8 +562,14 @@ def vrt_gap_mask(path: str | os.PathLike, ds: Any) -> tuple[str, float] | None:
         sb = (el.findtext("SourceBand") or "1").strip()
         rect_xml = "".join(ET.tostring(r, encoding="unicode").strip() for r in (el.find("SrcRect"), dst)
                            if r is not None)
-        parts.append(f'<SimpleSource><SourceFilename relativeToVRT="0">{escape(name)}</SourceFilename>'
-                     f"<SourceBand>mask,{escape(sb)}</SourceBand>{rect_xml}</SimpleSource>")
+        # a source whose no-data pixels are transparent in the image (NODATA, UseMaskBand: what
+        # gdalbuildvrt -hidenodata writes) leaves the sources below visible there: its mask's 0
+        # must not cover their 255 either (it made the overlap of a tile's nodata collar invalid)
+        clear = el.find("NODATA") is not None or (el.findtext("UseMaskBand") or "").strip().lower() in ("true", "1")
+        tag = "ComplexSource" if clear else "SimpleSource"
+        parts.append(f'<{tag}><SourceFilename relativeToVRT="0">{escape(name)}</SourceFilename>'
+                     f"<SourceBand>mask,{escape(sb)}</SourceBand>{rect_xml}"
+                     f"{'<NODATA>0</NODATA>' if clear else ''}</{tag}>")
     if not rects:
         return None
     covered = unary_union(rects).intersection(box(0, 0, width, height)).area
