@@ -228,3 +228,34 @@ def test_a_tiles_nodata_collar_over_another_tile_stays_transparent_in_the_gap_ma
         assert abs(chip.valid.mean() - 10 / 15) < 0.01
         assert bool(chip.valid[:, :95].all()) and not chip.valid[:, 105:].any()
         assert np.array_equal(chip.valid, listed.valid) and np.array_equal(chip.image, listed.image)
+
+
+def test_a_vrt_of_a_gappy_vrt_reads_the_inner_gaps_as_no_data(tmp_path):
+    """A VRT whose one source is the gappy VRT (``gdalbuildvrt all.vrt blocks/mosaic.vrt``): its
+    own sources cover it, and the inner VRT's mask is all valid to GDAL, so the gap was black
+    imagery (valid 1.0 for 16 / 36); now the inner VRT's gap mask is its source's mask."""
+    from zebra_gis.imagery.geotiff import vrt_gap_mask
+
+    inner = _tiles_and_vrt(tmp_path / "blocks", layout={"a": (0, 0), "b": (TILE + 200, 0)},
+                           size=(2 * TILE + 200, TILE))
+    w, h = 2 * TILE + 200, TILE
+    with rasterio.open(inner) as ds:
+        gt = ", ".join(repr(v) for v in (ds.transform.c, ds.transform.a, 0.0, ds.transform.f, 0.0, ds.transform.e))
+        wkt = ds.crs.to_wkt()
+    bands = "".join(
+        f'<VRTRasterBand dataType="Byte" band="{k}"><ColorInterp>{ci}</ColorInterp><SimpleSource>'
+        f'<SourceFilename relativeToVRT="1">blocks/mosaic.vrt</SourceFilename><SourceBand>{k}</SourceBand>'
+        f'<SrcRect xOff="0" yOff="0" xSize="{w}" ySize="{h}"/><DstRect xOff="0" yOff="0" xSize="{w}" ySize="{h}"/>'
+        "</SimpleSource></VRTRasterBand>" for k, ci in enumerate(("Red", "Green", "Blue"), start=1))
+    outer = tmp_path / "all.vrt"
+    outer.write_text(f'<VRTDataset rasterXSize="{w}" rasterYSize="{h}"><SRS>{wkt}</SRS>'
+                     f"<GeoTransform>{gt}</GeoTransform>{bands}</VRTDataset>")
+    with rasterio.open(outer) as ds:
+        found = vrt_gap_mask(outer, ds)
+    assert found is not None and abs(found[1] - 0.2) < 1e-9  # 200 of 1000 columns
+    with GeoTiffSource(outer) as src:
+        x0, y1 = src.transform.c, src.transform.f
+        chip = src.read_chip((x0 + 50.0, y1 - 20.0), size_m=36.0, gsd=0.1, crs=src.crs)
+        assert abs(chip.valid.mean() - 16 / 36) < 0.01
+        assert not chip.valid[:, 85:275].any() and chip.valid[:, :75].all() and chip.valid[:, -75:].all()
+        assert chip.image[chip.valid].mean() > 60

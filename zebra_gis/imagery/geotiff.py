@@ -509,13 +509,14 @@ def with_crs_vrt(ds: Any, crs: CRS) -> str:
 _VRT_SOURCES = ("SimpleSource", "ComplexSource", "AveragedSource", "KernelFilteredSource")
 
 
-def vrt_gap_mask(path: str | os.PathLike, ds: Any) -> tuple[str, float] | None:
+def vrt_gap_mask(path: str | os.PathLike, ds: Any, *, _depth: int = 0) -> tuple[str, float] | None:
     """A virtual raster of a VRT mosaic whose tiles leave gaps, with a mask that is 0 in the gaps.
 
     ``gdalbuildvrt`` of tiles without nodata or alpha writes a VRT without either: where no tile
     lies (a tile missing from a delivery, the space between two blocks of tiles) GDAL reads 0 and
     calls it valid, and chips there were read as black imagery. The mask made here is each tile's
-    own mask (``mask,1``: 255 for a tile without one) where its ``DstRect`` lies, 0 elsewhere.
+    own mask (``mask,1``: 255 for a tile without one) where its ``DstRect`` lies, 0 elsewhere; a
+    source that is itself such a VRT (a VRT of VRTs, three levels deep) gives its own gap mask.
 
     Parameters
     ----------
@@ -523,13 +524,16 @@ def vrt_gap_mask(path: str | os.PathLike, ds: Any) -> tuple[str, float] | None:
         The ``.vrt`` file.
     ds : rasterio.io.DatasetReader
         It, open; it should declare no mask (:func:`declares_mask`) and have a CRS.
+    _depth : int, keyword-only
+        Internal: how many VRTs above this one read it (inner VRTs are looked into to 3 levels).
 
     Returns
     -------
     (str, float) or None
         The XML of the masked virtual raster (open it with :class:`rasterio.io.MemoryFile`) and
-        the share of its extent that no source covers; None when its sources cover it all or the
-        file cannot be parsed as a VRT of sources.
+        the share of its extent that no source covers (of an inner VRT's gaps, as far as its
+        ``DstRect`` shows of it); None when its sources cover it all or the file cannot be parsed
+        as a VRT of sources.
     """
     import xml.etree.ElementTree as ET
     from xml.sax.saxutils import escape
@@ -543,7 +547,9 @@ def vrt_gap_mask(path: str | os.PathLike, ds: Any) -> tuple[str, float] | None:
     except (ET.ParseError, OSError, StopIteration):
         return None
     width, height = int(ds.width), int(ds.height)
+    full = box(0, 0, width, height)
     rects, parts = [], []
+    inner_gaps = 0.0  # the gaps of inner VRTs, in pixels of this one
     for el in band:
         if el.tag not in _VRT_SOURCES:
             continue
@@ -560,6 +566,10 @@ def vrt_gap_mask(path: str | os.PathLike, ds: Any) -> tuple[str, float] | None:
             x, y = float(dst.get("xOff", 0)), float(dst.get("yOff", 0))
             rects.append(box(x, y, x + float(dst.get("xSize", width)), y + float(dst.get("ySize", height))))
         sb = (el.findtext("SourceBand") or "1").strip()
+        inner = _inner_vrt_gaps(name, _depth) if name.lower().endswith(".vrt") else None
+        if inner is not None:  # its gap mask is the source of this part (GDAL opens VRT XML text)
+            name = inner[0]
+            inner_gaps += inner[1] * rects[-1].intersection(full).area
         rect_xml = "".join(ET.tostring(r, encoding="unicode").strip() for r in (el.find("SrcRect"), dst)
                            if r is not None)
         # a source whose no-data pixels are transparent in the image (NODATA, UseMaskBand: what
@@ -572,8 +582,8 @@ def vrt_gap_mask(path: str | os.PathLike, ds: Any) -> tuple[str, float] | None:
                      f"{'<NODATA>0</NODATA>' if clear else ''}</{tag}>")
     if not rects:
         return None
-    covered = unary_union(rects).intersection(box(0, 0, width, height)).area
-    gap = 1.0 - covered / float(width * height)
+    covered = unary_union(rects).intersection(full).area
+    gap = 1.0 - (covered - inner_gaps) / float(width * height)
     if gap <= 1e-9:
         return None
     try:
@@ -582,6 +592,22 @@ def vrt_gap_mask(path: str | os.PathLike, ds: Any) -> tuple[str, float] | None:
         return None
     mask = '<MaskBand><VRTRasterBand dataType="Byte">' + "".join(parts) + "</VRTRasterBand></MaskBand>"
     return xml.replace("</VRTDataset>", mask + "</VRTDataset>"), gap
+
+
+def _inner_vrt_gaps(name: str, depth: int) -> tuple[str, float] | None:
+    """:func:`vrt_gap_mask` of a VRT file that a VRT reads (``depth`` levels down; None at 3, or
+    when it declares a mask, has no CRS or cannot be opened)."""
+    if depth >= 2 or not Path(name).is_file():
+        return None
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", rasterio.errors.NotGeoreferencedWarning)
+            with rasterio.open(name) as ids:
+                if ids.crs is None or declares_mask(ids):
+                    return None
+                return vrt_gap_mask(name, ids, _depth=depth + 1)
+    except rasterio.errors.RasterioIOError:
+        return None
 
 
 def is_paletted(ds: Any) -> bool:
