@@ -259,3 +259,27 @@ def test_a_vrt_of_a_gappy_vrt_reads_the_inner_gaps_as_no_data(tmp_path):
         assert abs(chip.valid.mean() - 16 / 36) < 0.01
         assert not chip.valid[:, 85:275].any() and chip.valid[:, :75].all() and chip.valid[:, -75:].all()
         assert chip.image[chip.valid].mean() > 60
+
+
+def test_a_vrt_with_a_source_kind_not_known_or_bands_laid_out_apart_gets_no_gap_mask(tmp_path):
+    """The gap mask counts only the source elements it knows: a band holding another kind (a newer
+    GDAL's ``ArraySource``, say) would have its area counted as gap and its imagery dropped; and a
+    VRT whose bands' sources lie in different places (``gdalbuildvrt -separate`` of files of other
+    extents) would give every band band 1's gaps. Either VRT is read as GDAL reads it (no mask)."""
+    from zebra_gis.imagery.geotiff import vrt_gap_mask
+
+    vrt = _tiles_and_vrt(tmp_path / "t", layout={"a": (0, 0), "b": (TILE + 200, 0)}, size=(2 * TILE + 200, TILE))
+    with rasterio.open(vrt) as ds:
+        assert abs(vrt_gap_mask(vrt, ds)[1] - 0.2) < 1e-9  # the plain case: 200 of 1000 columns masked
+    text = vrt.read_text()
+    # an unknown source element beside the known ones (GDAL 3.6 ignores it when opening)
+    odd = tmp_path / "t" / "odd.vrt"
+    odd.write_text(text.replace("</VRTRasterBand>", "<FutureSource/></VRTRasterBand>", 1))
+    # band 3 reads only tile a: its sources lie elsewhere than band 1's
+    head, sep, band3 = text.rpartition('<VRTRasterBand dataType="Byte" band="3">')
+    first = band3.index("</SimpleSource>") + len("</SimpleSource>")
+    apart = tmp_path / "t" / "apart.vrt"
+    apart.write_text(head + sep + band3[:first] + band3[band3.index("</VRTRasterBand>"):])
+    for path in (odd, apart):
+        with rasterio.open(path) as ds:
+            assert vrt_gap_mask(path, ds) is None, path.name

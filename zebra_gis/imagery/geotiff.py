@@ -546,6 +546,19 @@ def vrt_gap_mask(path: str | os.PathLike, ds: Any, *, _depth: int = 0) -> tuple[
         band = next(b for b in root.iter("VRTRasterBand") if b.get("band", "1") == "1")
     except (ET.ParseError, OSError, StopIteration):
         return None
+    # a source element this reading does not know (a newer GDAL's ArraySource, ...) would count
+    # as gap and drop its imagery; bands whose sources lie elsewhere (gdalbuildvrt -separate of
+    # files of other extents) would take band 1's gaps: no mask then, the VRT read as GDAL does
+    layouts = set()
+    for b in root.iter("VRTRasterBand"):
+        if any(el.tag.endswith("Source") and el.tag not in _VRT_SOURCES for el in b):
+            return None
+        layouts.add(tuple(sorted(
+            (el.findtext("SourceFilename") or "", ET.tostring(el.find("DstRect"), encoding="unicode").strip()
+             if el.find("DstRect") is not None else "")
+            for el in b if el.tag in _VRT_SOURCES)))
+    if len(layouts) > 1:
+        return None
     width, height = int(ds.width), int(ds.height)
     full = box(0, 0, width, height)
     rects, parts = [], []
