@@ -551,3 +551,39 @@ def test_links_list_every_road_line_they_cross_in_walking_order(tmp_path):
                                                                       "n_roads_crossed"]))
     assert sorted((d["road_edge_ids"], d["n_roads_crossed"]) for *_, d in old.edges(data=True)) == [
         ("[20]", -1), ("[22]", -1)]
+
+
+def _with_far_roads(roads: gpd.GeoDataFrame, copies: int) -> gpd.GeoDataFrame:
+    """``roads`` and ``copies`` copies of them 10 km east and beyond, with other edge ids: a city's
+    road layer around the same links."""
+    n = len(roads)
+    j = np.repeat(np.arange(copies + 1), n)  # 0: the roads themselves
+    far = roads.iloc[np.tile(np.arange(n), copies + 1)].reset_index(drop=True)
+    shift = np.where(j > 0, 10_000.0 + 30.0 * j, 0.0)
+    geoms = shapely.transform(far.geometry.to_numpy(), lambda xy: xy + np.repeat(
+        np.column_stack([shift, np.zeros_like(shift)]), [len(g.coords) for g in far.geometry], axis=0))
+    return far.assign(edge_id=far.edge_id + 1000 * j).set_geometry(gpd.GeoSeries(geoms, crs=roads.crs))
+
+
+def test_listing_the_roads_crossed_does_not_visit_every_road_for_each_link():
+    """Each link compared its crossing's edge_id with every road and ways_at indexed every road:
+    O(links x roads), 614 Helsinki links with its road layer copied to 48,640 roads took 11.2 s of
+    CPU against 1.3 s with its own 304 (0.6 s without roads). The lists are the same with the far
+    roads and the time no longer grows with them (100 links, 4 -> 40,004 roads: CPU 5.3-6.2x -> 1.2-1.4x)."""
+    import time
+
+    blocks, roads, cr = _dual_carriageway()
+    many = gpd.GeoDataFrame(
+        __import__("pandas").concat([cr.assign(crossing_id=cr.crossing_id + 10 * k) for k in range(50)],
+                                    ignore_index=True), crs=cr.crs)
+    city = _with_far_roads(roads, 10_000)
+    assert len(city) == 40_004
+    assert city.sindex.size == len(city)  # (built once, as the road model's)
+    times = {}
+    for label, rr in (("own", roads), ("city", city)):
+        t0 = time.process_time()
+        times[label] = (links_from_crossings(many, blocks, roads=rr), time.process_time() - t0)
+    own, city_links = times["own"][0], times["city"][0]
+    assert len(own) == 100 and city_links.road_edge_ids.tolist() == own.road_edge_ids.tolist()
+    assert city_links.osm_way_ids.tolist() == own.osm_way_ids.tolist() == [[1002, 1001], [1001, 1002]] * 50
+    assert times["city"][1] < 1.8 * times["own"][1] + 0.1, times

@@ -80,12 +80,14 @@ def _text(value: object) -> str:
 _SAME_CROSSING_M = 0.5
 
 
-def _roads_crossed(line: LineString, roads: gpd.GeoDataFrame, named: tuple[int, int, str]
-                   ) -> tuple[list[int], list[int], list[str]]:
+def _roads_crossed(line: LineString, roads: gpd.GeoDataFrame, named: tuple[int, int, str],
+                   rows_of: dict[int, list[int]]) -> tuple[list[int], list[int], list[str]]:
     """The road lines of ``roads`` that ``line`` meets, in its vertex order: their ``edge_id``, OSM
-    way and name (``named``, the crossing's own edge, way and name, for its edge)."""
+    way and name (``named``, the crossing's own edge, way and name, for its edge; ``rows_of``, the
+    rows of ``roads`` of each ``edge_id``, built once for all links)."""
     hits: dict[int, tuple[float, tuple[float, float]]] = {}  # edge_id: first (along, point) on the line
-    for i in roads.sindex.query(line, predicate="intersects"):
+    met = roads.sindex.query(line, predicate="intersects")
+    for i in met:
         edge = _id(roads["edge_id"].iloc[i])
         for x, y in shapely.get_coordinates(line.intersection(roads.geometry.iloc[i])):
             along = float(line.project(Point(x, y)))
@@ -98,7 +100,8 @@ def _roads_crossed(line: LineString, roads: gpd.GeoDataFrame, named: tuple[int, 
             groups[-1].append(e)
         else:
             groups.append([e])
-    own = roads.geometry[(roads["edge_id"] == named[0]).to_numpy()]  # the crossing's own segment
+    # the crossing's own segment (looked up, not compared with every road: a city has 10^5 of them)
+    own = roads.geometry.iloc[rows_of.get(named[0], []) if named[0] >= 0 else []]
 
     own_met = any(named[0] in g for g in groups)
     edges: list[int] = []
@@ -109,7 +112,10 @@ def _roads_crossed(line: LineString, roads: gpd.GeoDataFrame, named: tuple[int, 
                 and float(own.distance(Point(hits[g[0]][1])).min()) < _SAME_CROSSING_M)
         own_met = own_met or near
         edges.append(named[0] if named[0] in g or near else min(g))
-    ways, names = ways_at(roads, edges, gpd.GeoSeries([Point(hits[g[0]][1]) for g in groups], crs=roads.crs))
+    # of the road lines met only (ways_at indexes the roads it is given: all of them for each link took
+    # 16 ms a link with 48,640 roads; the crossing's own, when not met, takes ``named`` below)
+    ways, names = ways_at(roads.iloc[met], edges,
+                          gpd.GeoSeries([Point(hits[g[0]][1]) for g in groups], crs=roads.crs))
     way_ids = [named[1] if e == named[0] else int(w) for e, w in zip(edges, ways, strict=True)]
     road_names = [named[2] if e == named[0] else str(n) for e, n in zip(edges, names, strict=True)]
     return edges, way_ids, road_names
@@ -242,6 +248,12 @@ def links_from_crossings(
             raise OptionError("the roads have no edge_id column; give the road model's roads layer "
                               "(zebra_gis.roads.build_road_model(...).roads, or the roads layer of a run)")
         roads = in_crs_of_blocks(roads, crs, "the roads")
+        # the columns read (ways_at's among them): each link takes the rows it meets
+        roads = roads[[c for c in ("edge_id", "osm_way_pieces", "osm_way_ids", "name") if c in roads.columns]
+                      + [roads.geometry.name]]
+        rows_of: dict[int, list[int]] = {}
+        for i, e in enumerate(roads["edge_id"].tolist()):
+            rows_of.setdefault(_id(e), []).append(i)
     by_id = dict(zip(blocks["block_id"].to_numpy(), blocks.geometry.to_numpy(), strict=False))
     rows = []
     unknown: set[int] = set()  # blocks the crossings name that the blocks lack (another run's, a part)
@@ -296,7 +308,7 @@ def links_from_crossings(
         line = LineString([ends[1], (p.x, p.y), ends[0]])
         named = (_id(r.get("road_edge_id", -1)), _id(r.get("osm_way_id", -1)), _text(r.get("road_name")))
         if roads is not None:
-            edges, way_ids, names = _roads_crossed(line, roads, named)
+            edges, way_ids, names = _roads_crossed(line, roads, named, rows_of)
         else:  # not counted: the crossing's own road only
             edges, way_ids, names = ([named[0]], [named[1]], [named[2]]) if named[0] >= 0 else ([], [], [])
         rows.append(
