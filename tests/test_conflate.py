@@ -500,3 +500,42 @@ def test_mark_not_imaged_leaves_seen_crossings_seen_even_outside_the_searched_ar
     assert out.status.tolist() == ["seen", "not_imaged", "not_seen"]
     assert out.seen.tolist() == [True, False, False]
     assert mark_not_imaged(osm, None).status.tolist() == ["seen", "not_seen", "not_seen"]
+
+
+def test_telling_the_matched_node_s_road_does_not_visit_every_road_for_each_node():
+    """Each crossing node under a matched band had ways_at index every road (O(nodes x roads)):
+    624 Helsinki detections with its road layer copied to 48,640 roads took 3.1-3.3 s of CPU
+    against 0.7 s with its own 304. With 40,000 roads far away the statuses are the same and the
+    time no longer grows with them (100 detections, 200 -> 40,200 roads)."""
+    import time
+
+    import shapely
+
+    k = np.arange(100)
+    dx = np.repeat(100.0 * k, 3)
+    nodes = gpd.GeoDataFrame({"osm_id": np.arange(300) + 1, "osm_type": ["node"] * 300, "bearing_deg": [0.0] * 300},
+                             geometry=shapely.points(X0 + dx + np.tile([0.0, 0.0, 1.2], 100),
+                                                     Y0 + np.tile([0.0, 10.0, 0.0], 100)), crs=CRS)
+    det = _det([(X0 + 100.0 * i, Y0 + 4) for i in k], [0.0] * 100).assign(crossing_length_m=13.0)
+
+    def carriageways(n: int, x: float) -> gpd.GeoDataFrame:
+        """``n`` pairs of carriageways (y = Y0 and Y0 + 10, 100 m long) from ``x``, 100 m apart."""
+        xs = x + 100.0 * np.repeat(np.arange(n), 2)
+        ys = Y0 + np.tile([0.0, 10.0], n)
+        return gpd.GeoDataFrame({"edge_id": np.arange(2 * n) + (0 if x == X0 else 10_000), "bearing_deg": 90.0},
+                                geometry=shapely.linestrings(np.stack([np.column_stack([xs - 50, ys]),
+                                                                       np.column_stack([xs + 50, ys])], axis=1)),
+                                crs=CRS)
+
+    own = carriageways(100, X0)
+    city = gpd.GeoDataFrame(pd.concat([own, carriageways(20_000, X0 + 50_000.0)], ignore_index=True), crs=CRS)
+    assert len(city) == 40_200
+    assert city.sindex.size == len(city)  # (built once, as the road model's)
+    times, status = {}, {}
+    for label, roads in (("own", own), ("city", city)):
+        t0 = time.process_time()
+        d, o = conflate_with_osm(det, nodes, roads=roads)
+        times[label] = time.process_time() - t0
+        status[label] = o.status.tolist()
+    assert status["own"] == status["city"] == ["seen", "seen", "not_seen"] * 100
+    assert times["city"] < 1.8 * times["own"] + 0.1, times

@@ -210,8 +210,11 @@ def _band_nodes(det: gpd.GeoDataFrame, osm: gpd.GeoDataFrame, rows: np.ndarray, 
         lines = road_tree.query(geoms[j], predicate="dwithin", distance=_ON_ROAD_M).tolist()
         if not lines:
             return set()
-        ids = roads["edge_id"].to_numpy()[lines] if "edge_id" in roads.columns else np.asarray(lines)
-        way, _name = ways_at(roads, ids, gpd.GeoSeries([geoms[j]] * len(lines), crs=roads.crs))
+        # of the lines near only: ways_at indexes the roads it is given (all of them for each node
+        # took 5 ms a node with 48,640 roads); without edge_id, by their rows there
+        near = roads.iloc[lines]
+        ids = near["edge_id"].to_numpy() if "edge_id" in near.columns else np.arange(len(lines))
+        way, _name = ways_at(near, ids, gpd.GeoSeries([geoms[j]] * len(lines), crs=roads.crs))
         return {(int(k), int(w)) for k, w in zip(lines, way.tolist(), strict=True)}
 
     out: set[int] = set()
