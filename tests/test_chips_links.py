@@ -587,3 +587,22 @@ def test_listing_the_roads_crossed_does_not_visit_every_road_for_each_link():
     assert len(own) == 100 and city_links.road_edge_ids.tolist() == own.road_edge_ids.tolist()
     assert city_links.osm_way_ids.tolist() == own.osm_way_ids.tolist() == [[1002, 1001], [1001, 1002]] * 50
     assert times["city"][1] < 1.8 * times["own"][1] + 0.1, times
+
+
+def test_links_appended_from_a_run_without_ends_on_kerb_read_as_without_the_column():
+    """pedestrian_graph read a link without ends_on_kerb as 2 (both ends on kerbs) but one whose
+    value is missing, NaN in a links layer appended from such a run, raised ValueError: cannot
+    convert float NaN to integer. It reads as without the column now; the other links keep theirs."""
+    import pandas as pd
+
+    blocks, roads, cr = _dual_carriageway()
+    links = links_from_crossings(cr, blocks, roads=roads)
+    old = links.iloc[:1].drop(columns=["ends_on_kerb", "end_a_on_kerb", "end_b_on_kerb", "road_edge_ids",
+                                       "osm_way_ids", "road_names", "n_roads_crossed"])
+    alone = [(d["ends_on_kerb"], d["end_a_on_kerb"]) for *_, d in pedestrian_graph(blocks, old).edges(data=True)]
+    assert alone == [(2, True)]
+    mixed = gpd.GeoDataFrame(pd.concat([old, links.iloc[1:]], ignore_index=True), crs=links.crs)
+    assert np.isnan(mixed.ends_on_kerb.iloc[0])
+    edges = sorted((d["crossing_id"], d["ends_on_kerb"], d["end_a_on_kerb"], d["end_b_on_kerb"], d["n_roads_crossed"])
+                   for *_, d in pedestrian_graph(blocks, mixed).edges(data=True))
+    assert edges == [(1, 2, True, True, -1), (2, 2, True, True, 2)]

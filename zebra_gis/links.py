@@ -400,8 +400,10 @@ def pedestrian_graph(blocks: gpd.GeoDataFrame, links: gpd.GeoDataFrame) -> nx.Mu
         ``road_edge_id`` (the street crossed, the ``roads`` layer's ``edge_id``; ``-1`` none),
         ``osm_way_id``, ``road_name`` (the OSM way crossed and its name; ``-1`` / ``""`` none),
         ``length_m`` (the link's length: kerb to kerb when ``ends_on_kerb`` is 2),
-        ``ends_on_kerb``, ``end_a_on_kerb``, ``end_b_on_kerb`` (booleans; for links without them,
-        an earlier run's, both True when ``ends_on_kerb`` is 2, else both False),
+        ``ends_on_kerb`` (2 for links without it, an earlier run's, also where its value is
+        missing, NaN in a layer appended from such a run), ``end_a_on_kerb``, ``end_b_on_kerb``
+        (booleans; for links without them, an earlier run's, both True when ``ends_on_kerb`` is 2,
+        else both False),
         ``road_edge_ids``, ``osm_way_ids``, ``road_names`` (JSON text of the lists: every road line
         crossed, in walking order; for links without them, an earlier run's, the crossing's own
         road only), ``n_roads_crossed`` (``-1``: not counted) and ``wkt`` (the link's LineString,
@@ -462,7 +464,9 @@ def pedestrian_graph(blocks: gpd.GeoDataFrame, links: gpd.GeoDataFrame) -> nx.Mu
                     "as False, not known to be partial; rebuild the blocks (zebra-gis roads) to know which the "
                     "edge of the data closes", unknown_edge, len(blocks))
     for r in links.itertuples(index=False):
-        on_kerb = int(getattr(r, "ends_on_kerb", 2))
+        # missing (NaN: links appended from a run before the column) as without the column: int(NaN) raised
+        on_kerb = _id(getattr(r, "ends_on_kerb", 2))
+        on_kerb = 2 if on_kerb < 0 else on_kerb
         own = _id(getattr(r, "road_edge_id", -1))
         edges = _listed(getattr(r, "road_edge_ids", None))
         way_ids = _listed(getattr(r, "osm_way_ids", None))
