@@ -565,13 +565,23 @@ def _with_far_roads(roads: gpd.GeoDataFrame, copies: int) -> gpd.GeoDataFrame:
     return far.assign(edge_id=far.edge_id + 1000 * j).set_geometry(gpd.GeoSeries(geoms, crs=roads.crs))
 
 
-def test_listing_the_roads_crossed_does_not_visit_every_road_for_each_link():
+def test_listing_the_roads_crossed_does_not_visit_every_road_for_each_link(monkeypatch):
     """Each link compared its crossing's edge_id with every road and ways_at indexed every road:
     O(links x roads), 614 Helsinki links with its road layer copied to 48,640 roads took 11.2 s of
     CPU against 1.3 s with its own 304 (0.6 s without roads). The lists are the same with the far
-    roads and the time no longer grows with them (100 links, 4 -> 40,004 roads: CPU 5.3-6.2x -> 1.2-1.4x)."""
-    import time
+    roads, and ways_at is asked about the road lines a link meets only (100 links, 4 -> 40,004 roads:
+    CPU 5.3-6.2x -> 1.2-1.4x; benchmarks/links_roads.py prints the figures)."""
+    import zebra_gis.links as links_module
 
+    real = links_module.ways_at
+
+    asked: list[int] = []
+
+    def counted(rows, *args, **kwargs):
+        asked.append(len(rows))
+        return real(rows, *args, **kwargs)
+
+    monkeypatch.setattr(links_module, "ways_at", counted)
     blocks, roads, cr = _dual_carriageway()
     many = gpd.GeoDataFrame(
         __import__("pandas").concat([cr.assign(crossing_id=cr.crossing_id + 10 * k) for k in range(50)],
@@ -579,14 +589,12 @@ def test_listing_the_roads_crossed_does_not_visit_every_road_for_each_link():
     city = _with_far_roads(roads, 10_000)
     assert len(city) == 40_004
     assert city.sindex.size == len(city)  # (built once, as the road model's)
-    times = {}
-    for label, rr in (("own", roads), ("city", city)):
-        t0 = time.process_time()
-        times[label] = (links_from_crossings(many, blocks, roads=rr), time.process_time() - t0)
-    own, city_links = times["own"][0], times["city"][0]
+    own = links_from_crossings(many, blocks, roads=roads)
+    asked.clear()
+    city_links = links_from_crossings(many, blocks, roads=city)
     assert len(own) == 100 and city_links.road_edge_ids.tolist() == own.road_edge_ids.tolist()
     assert city_links.osm_way_ids.tolist() == own.osm_way_ids.tolist() == [[1002, 1001], [1001, 1002]] * 50
-    assert times["city"][1] < 1.8 * times["own"][1] + 0.1, times
+    assert asked and max(asked) <= 2, max(asked)  # the two carriageways met, not the 40,004 roads
 
 
 def test_links_appended_from_a_run_without_ends_on_kerb_read_as_without_the_column():

@@ -502,14 +502,23 @@ def test_mark_not_imaged_leaves_seen_crossings_seen_even_outside_the_searched_ar
     assert mark_not_imaged(osm, None).status.tolist() == ["seen", "not_seen", "not_seen"]
 
 
-def test_telling_the_matched_node_s_road_does_not_visit_every_road_for_each_node():
+def test_telling_the_matched_node_s_road_does_not_visit_every_road_for_each_node(monkeypatch):
     """Each crossing node under a matched band had ways_at index every road (O(nodes x roads)):
     624 Helsinki detections with its road layer copied to 48,640 roads took 3.1-3.3 s of CPU
     against 0.7 s with its own 304. With 40,000 roads far away the statuses are the same and the
-    time no longer grows with them (100 detections, 200 -> 40,200 roads)."""
-    import time
-
+    roads near the node only are asked about (100 detections, 200 -> 40,200 roads)."""
     import shapely
+
+    import zebra_gis.roads as roads_module
+
+    asked: list[int] = []
+    real = roads_module.ways_at
+
+    def counted(rows, *args, **kwargs):
+        asked.append(len(rows))
+        return real(rows, *args, **kwargs)
+
+    monkeypatch.setattr(roads_module, "ways_at", counted)
 
     k = np.arange(100)
     dx = np.repeat(100.0 * k, 3)
@@ -531,11 +540,10 @@ def test_telling_the_matched_node_s_road_does_not_visit_every_road_for_each_node
     city = gpd.GeoDataFrame(pd.concat([own, carriageways(20_000, X0 + 50_000.0)], ignore_index=True), crs=CRS)
     assert len(city) == 40_200
     assert city.sindex.size == len(city)  # (built once, as the road model's)
-    times, status = {}, {}
+    status = {}
     for label, roads in (("own", own), ("city", city)):
-        t0 = time.process_time()
+        asked.clear()
         d, o = conflate_with_osm(det, nodes, roads=roads)
-        times[label] = time.process_time() - t0
         status[label] = o.status.tolist()
     assert status["own"] == status["city"] == ["seen", "seen", "not_seen"] * 100
-    assert times["city"] < 1.8 * times["own"] + 0.1, times
+    assert asked and max(asked) <= 4, max(asked)  # the carriageways near the node, not the 40,200 roads
