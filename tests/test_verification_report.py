@@ -64,6 +64,24 @@ def test_score_against_truth_numbers():
     pred["band_measured"] = True
     s = score_against_truth(pred, truth, crs=CRS)
     assert s["n_band_not_measured"] == 0 and np.isnan(s["bearing_err_max_band_not_measured_deg"])
+    assert "n_band_not_measured_flagged" not in s  # without footprint_diff_deg, no flag count
+
+
+def test_score_counts_the_unmeasured_bearings_footprint_diff_flags():
+    """Of the detections whose band was not measured, those ``footprint_diff_deg`` flags (over 5
+    deg: likely off) are counted, and the largest error of the others is given apart: the demo's
+    summary tells a user how far an unflagged unchecked bearing went."""
+    truth = gpd.GeoDataFrame(
+        {"crossing_bearing_deg": [10.0, 100.0, 0.0]},
+        geometry=[_fp(X0, Y0), _fp(X0 + 50, Y0), _fp(X0 + 100, Y0)], crs=CRS)
+    pred = gpd.GeoDataFrame(
+        {"score": [0.9, 0.8, 0.7], "verified": [True] * 3, "crossing_bearing_deg": [40.0, 101.5, 0.5],
+         "band_measured": [False, False, True], "footprint_diff_deg": [28.0, 1.0, 9.0]},
+        geometry=[_fp(X0, Y0), _fp(X0 + 50, Y0), _fp(X0 + 100, Y0)], crs=CRS)
+    s = score_against_truth(pred, truth, crs=CRS)
+    assert (s["n_band_not_measured"], s["n_band_not_measured_flagged"]) == (2, 1)  # the measured one's 9 not counted
+    assert s["bearing_err_max_band_not_measured_deg"] == pytest.approx(30.0)
+    assert s["bearing_err_max_band_not_measured_unflagged_deg"] == pytest.approx(1.5)
 
 
 def test_a_null_verified_is_not_verified():

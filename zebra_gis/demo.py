@@ -92,7 +92,7 @@ def run_demo(out: str | os.PathLike = "demo.gpkg", *, mode: str = "corridors",
         lies in a missing or unwritable folder, or is one of the sample's files.
     """
     from zebra_gis.export.atomic import check_output_path
-    from zebra_gis.pipeline import detect_crossings, write_result
+    from zebra_gis.pipeline import FOOTPRINT_DIFF_FLAG_DEG, detect_crossings, write_result
 
     t0 = time.perf_counter()
     p = sample_paths()
@@ -117,7 +117,9 @@ def run_demo(out: str | os.PathLike = "demo.gpkg", *, mode: str = "corridors",
         f"{sc['bearing_err_median_deg']:.2f} deg, max {sc['bearing_err_max_deg']:.2f} deg",
         f"  bearing checked against the painted band on {sc['n_band_measured']}: max "
         f"{sc['bearing_err_max_band_measured_deg']:.2f} deg; unchecked on {sc['n_band_not_measured']} "
-        f"(band_measured false): max {sc['bearing_err_max_band_not_measured_deg']:.2f} deg",
+        f"(band_measured false): max {sc['bearing_err_max_band_not_measured_deg']:.2f} deg; of these "
+        f"{sc['n_band_not_measured_flagged']} flagged (footprint_diff_deg > {FOOTPRINT_DIFF_FLAG_DEG:g}), "
+        f"the others max {sc['bearing_err_max_band_not_measured_unflagged_deg']:.2f} deg",
         f"  wrote {out} in {dt:.1f} s",
     ]
     return "\n".join(lines)
@@ -150,7 +152,8 @@ def score_on_labels(res: Any, labels: str | os.PathLike[str], *, min_visible: fl
     truth = pyogrio.read_dataframe(labels, layer="crossings")
     truth = gpd.GeoDataFrame(truth, geometry="geometry", crs=truth.crs)
     c = res.layers["crossings"]
-    fp = res.layers["crossing_footprints"].merge(c[["crossing_id", "band_measured"]], on="crossing_id", how="left")
+    cols = ["crossing_id", "band_measured"] + (["footprint_diff_deg"] if "footprint_diff_deg" in c else [])
+    fp = res.layers["crossing_footprints"].merge(c[cols], on="crossing_id", how="left")
     ext = scene_extent(labels)
     extent = gpd.GeoSeries([ext], crs=truth.crs).to_crs(res.crs).iloc[0] if ext is not None else None
     return score_against_truth(fp, truth, crs=res.crs, min_visible=float(min_visible), extent=extent)

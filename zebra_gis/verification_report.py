@@ -329,7 +329,11 @@ def score_against_truth(
         With a ``band_measured`` column (the ``crossings`` layer's), the largest bearing error
         is also given apart for the detections whose walking direction was checked against the
         painted band and for the others (``n_band_measured``, ``n_band_not_measured``,
-        ``bearing_err_max_band_measured_deg``, ``bearing_err_max_band_not_measured_deg``).
+        ``bearing_err_max_band_measured_deg``, ``bearing_err_max_band_not_measured_deg``);
+        with ``footprint_diff_deg`` too, how many of the others it flags (over
+        :data:`zebra_gis.pipeline.FOOTPRINT_DIFF_FLAG_DEG`: likely off,
+        ``n_band_not_measured_flagged``) and the largest error of those it does not
+        (``bearing_err_max_band_not_measured_unflagged_deg``).
     truth : geopandas.GeoDataFrame
         Truth footprints with ``crossing_bearing_deg`` (a synthetic scene's ``crossings`` layer).
     crs : CRS-like
@@ -363,6 +367,7 @@ def score_against_truth(
     f1 = 2 * prec * rec / (prec + rec) if tp else 0.0
     ce = be = np.array([])
     measured = np.zeros(0, dtype=bool)
+    flagged = None  # band not measured and far from the detector box's axis: likely off
     if tp:
         sel = np.flatnonzero(m >= 0)
         ce = np.array(
@@ -375,6 +380,11 @@ def score_against_truth(
             )
             if "band_measured" in fp:
                 measured = fp["band_measured"].fillna(False).to_numpy(dtype=bool)[sel][np.isfinite(be)]
+            if "footprint_diff_deg" in fp:  # the walking bearing against the detector box's axis
+                from zebra_gis.pipeline import FOOTPRINT_DIFF_FLAG_DEG
+
+                diff = fp["footprint_diff_deg"].to_numpy(dtype=float)[sel][np.isfinite(be)]
+                flagged = diff > FOOTPRINT_DIFF_FLAG_DEG
             be = be[np.isfinite(be)]
     def _q(a, f):
         return float(f(a)) if len(a) else float("nan")
@@ -384,6 +394,10 @@ def score_against_truth(
         band = {"n_band_measured": int(measured.sum()), "n_band_not_measured": int((~measured).sum()),
                 "bearing_err_max_band_measured_deg": _q(be[measured], np.max),
                 "bearing_err_max_band_not_measured_deg": _q(be[~measured], np.max)}
+        if "footprint_diff_deg" in fp:
+            f = (~measured & flagged) if flagged is not None else np.zeros(0, dtype=bool)
+            band.update({"n_band_not_measured_flagged": int(f.sum()),
+                         "bearing_err_max_band_not_measured_unflagged_deg": _q(be[~measured & ~f], np.max)})
     return {
         "n_pred": n_pred,
         "n_truth": n_truth,
