@@ -234,6 +234,27 @@ def test_urls_and_headers_urllib_and_http_client_reject_are_option_errors(tmp_pa
     assert list(tmp_path.glob("o.gpkg*")) == []
 
 
+def test_empty_subdomains_are_option_errors_not_a_silent_a(tmp_path):
+    """``--subdomains ",,"`` was read as no value and the source fell back to ``{s}="a"``; the library
+    took ``subdomains=""`` as ``["a"]``, ``["a", ""]`` as is and ``"a,b"`` as ``["a", ",", "b"]``."""
+    url = "http://{s}.tile.example.org/{z}/{x}/{y}.png"
+    assert XYZSource(url, cache_dir=False).subdomains == ["a", "b", "c"]  # the default, "abc"
+    assert XYZSource(url, subdomains="a,b", cache_dir=False).subdomains == ["a", "b"]
+    assert XYZSource(url, subdomains=[" mt0", "mt1 "], cache_dir=False).subdomains == ["mt0", "mt1"]
+    for bad, why in (("", "gives no {s} value"), ([], "gives no {s} value"), (",,", "has an empty {s} value"),
+                     (["a", " "], "has an empty {s} value"), ([1, 2], "is not a string")):
+        with pytest.raises(OptionError, match=re.escape(why) + r'.*e\.g\. subdomains="abc"'):
+            XYZSource(url, subdomains=bad, cache_dir=False)
+    for value in (",,", "", "a,,b", "a,b,"):
+        r = CliRunner().invoke(main, ["-q", "detect", "--osm", str(OSM), "--imagery", "http://127.0.0.1:9/{s}/{z}/{x}/{y}.png",
+                                      "--bbox", BBOX, "--subdomains", value, "--out", str(tmp_path / "o.gpkg")])
+        assert r.exit_code == 1 and "Traceback" not in r.output, r.output
+        lines = [ln for ln in r.output.splitlines() if ln.strip()]
+        assert lines == [f"Error: --subdomains {value!r} has an empty {{s}} value; give non-empty values, "
+                         "comma-separated, e.g. --subdomains a,b,c"], r.output
+    assert list(tmp_path.glob("o.gpkg*")) == []
+
+
 def test_local_tile_that_is_not_an_image_names_the_file(tmp_path):
     root = tmp_path / "tiles"
     root.mkdir()

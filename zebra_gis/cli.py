@@ -421,7 +421,7 @@ def detect_command(ctx, osm_path, overpass_url, overpass_refresh, imagery, bbox,
     """Detect, verify and orient zebra crossings; write the GeoPackage layers."""
 
     from zebra_gis.export.atomic import check_output_path, same_file
-    from zebra_gis.imagery.xyz import is_tile_folder, is_xyz_template, open_xyz
+    from zebra_gis.imagery.xyz import is_tile_folder, is_xyz_template, open_xyz, subdomain_list
     from zebra_gis.pipeline import detect_crossings, write_result
 
     if osm_margin.strip().lower() in ("all", "none"):
@@ -435,6 +435,8 @@ def detect_command(ctx, osm_path, overpass_url, overpass_refresh, imagery, bbox,
             r = _ranges.OSM_MARGIN_M
             raise click.BadParameter(f"{osm_margin!r} is neither metres ({r.low:g} to {r.high:g}) nor 'all'",
                                      param_hint="--osm-margin")
+    if subdomains is not None:  # before any download ("a,,b": a one-line error, not a silent "a")
+        subdomains = subdomain_list(subdomains, option="--subdomains")
     # before minutes of work: both outputs can be written, and neither is an input
     inputs = _run_inputs(osm=osm_path, imagery=imagery, detector=detector, classifier=classifier)
     check_output_path(out, overwrite=overwrite, option="--out", regular_file=True, suffixes=(".gpkg",),
@@ -449,7 +451,7 @@ def detect_command(ctx, osm_path, overpass_url, overpass_refresh, imagery, bbox,
         opts = {"max_tiles": max_tiles, "cache_dir": tile_cache, "cache_max_mb": tile_cache_max_mb, "user_agent": user_agent,
                 "attribution": attribution, "max_zoom": max_zoom, "timeout_s": timeout_s,
                 "tile_size": None if tile_size is None else int(tile_size),
-                "subdomains": None if subdomains is None else [v.strip() for v in subdomains.split(",") if v.strip()]}
+                "subdomains": subdomains}
         imagery = open_xyz(imagery, **{k: v for k, v in opts.items() if v is not None})
     # an XYZ source is closed at the end, also on Ctrl-C / SIGTERM: the download threads stop retrying
     # at once (its __exit__ cuts the cache to its bound unless interrupted)

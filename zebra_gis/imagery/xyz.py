@@ -101,6 +101,7 @@ __all__ = [
     "is_xyz_template",
     "is_tile_folder",
     "open_xyz",
+    "subdomain_list",
     "template_problem",
     "ground_resolution",
     "zoom_for_gsd",
@@ -325,6 +326,52 @@ def is_tile_folder(path: Any) -> bool:
                 if x.is_dir() and x.name.isdigit():
                     return True
     return False
+
+
+def subdomain_list(value: Any, *, option: str | None = None) -> list[str]:
+    """The ``{s}`` values of a tile URL template, checked: a one-line :class:`OptionError` for an
+    empty list or an empty value (``",,"`` was read as ``["a"]`` and an empty entry as ``""``).
+
+    Parameters
+    ----------
+    value : str or sequence of str or None
+        A string with commas is split at them (``"a,b,c"``, ``"mt0, mt1"``); one without is one
+        value per character (``"abc"``, as Leaflet reads it); a sequence gives the values
+        themselves. Each is stripped of spaces. None: the default ``"abc"``.
+    option : str, optional
+        The CLI option whose value this is (``--subdomains``): a string is then always split at
+        commas (``mt0`` is one value) and the message names the option; default ``subdomains=``.
+
+    Returns
+    -------
+    list of str
+        The values, in order.
+
+    Raises
+    ------
+    OptionError
+        If there is no value, a value is empty, or one is not a string.
+    """
+    if value is None:
+        value = "abc"
+    if isinstance(value, str):
+        values: list[Any] = value.split(",") if "," in value or option else list(value.strip())
+    else:
+        try:
+            values = list(value)
+        except TypeError:
+            values = [value]
+    example = f"{option} a,b,c" if option else 'subdomains="abc" or subdomains=["mt0", "mt1"]'
+    shown = f"{option} {value!r}" if option else f"subdomains={value!r}"
+    if not values:
+        raise OptionError(f"{shown} gives no {{s}} value; give at least one, e.g. {example}")
+    for v in values:
+        if not isinstance(v, str):
+            raise OptionError(f"{shown}: the {{s}} value {v!r} is not a string; give strings, e.g. {example}")
+    out = [v.strip() for v in values]
+    if not all(out):
+        raise OptionError(f"{shown} has an empty {{s}} value; give non-empty values, comma-separated, e.g. {example}")
+    return out
 
 
 def open_xyz(s: str | os.PathLike, **options: Any) -> XYZSource:
@@ -766,7 +813,9 @@ class XYZSource:
     headers : mapping, optional
         Extra HTTP headers (e.g. ``{"Referer": ...}`` or an API key header).
     subdomains : str or sequence of str
-        Values of ``{s}`` used in turn (default ``"abc"``).
+        Values of ``{s}`` used in turn (default ``"abc"``; ``"a,b,c"`` is split at the commas,
+        ``"abc"`` gives one value per character): an empty one raises :class:`OptionError`
+        (:func:`subdomain_list`).
     bounds : (W, S, E, N), optional
         Extent of the imagery in degrees, if known (URLs default to the whole Web-Mercator world,
         folders to the extent of their deepest zoom).
@@ -893,7 +942,7 @@ class XYZSource:
             if any(c in f"{key}{value}" for c in "\r\n\0"):
                 raise OptionError(f"the HTTP header {key!r} has a line break or NUL in its name or value "
                                   f"({str(value)[:60]!r}); give it on one line")
-        self.subdomains = list(subdomains) if subdomains else ["a"]
+        self.subdomains = subdomain_list(subdomains)
         self.host = "" if self._local else (urllib.parse.urlsplit(template).hostname or "")
         #: folder whose size ``cache_max_mb`` bounds, and the bound in MB (None: no bound)
         self._prune_root: Path | None = None
