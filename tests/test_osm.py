@@ -168,6 +168,68 @@ def test_a_changeset_in_the_file_is_skipped(tmp_path: Path) -> None:
     assert d.nodes == {1: (2.0, 48.0), 2: (2.001, 48.0)}
 
 
+_DELETED_XML = """<?xml version="1.0" encoding="UTF-8"?>
+<osm version="0.6" generator="test">
+  <node id="1" version="1" visible="true" lat="48.8600" lon="2.3500"/>
+  <node id="2" version="1" visible="true" lat="48.8600" lon="2.3520"/>
+  <node id="3" version="1" visible="true" lat="48.8600" lon="2.3540"/>
+  <node id="4" version="1" visible="true" lat="48.8590" lon="2.3520"/>
+  <node id="5" version="1" visible="true" lat="48.8610" lon="2.3520"/>
+  <node id="6" version="1" visible="true" lat="48.8610" lon="2.3540"/>
+  <node id="7" version="2" visible="false"/>
+  <node id="8" version="1" visible="true" lat="48.8600" lon="2.3510"><tag k="highway" v="crossing"/></node>
+  <node id="8" version="2" visible="false" lat="48.8600" lon="2.3510"><tag k="highway" v="crossing"/></node>
+  <way id="1" version="1" visible="true"><nd ref="1"/><nd ref="2"/><nd ref="3"/><tag k="highway" v="residential"/></way>
+  <way id="2" version="1" visible="true"><nd ref="4"/><nd ref="2"/><nd ref="5"/><tag k="highway" v="residential"/></way>
+  <way id="3" version="3" visible="false"><nd ref="5"/><nd ref="6"/><nd ref="3"/><tag k="highway" v="residential"/></way>
+  <way id="4" version="1" visible="true"><nd ref="1"/><nd ref="4"/><tag k="highway" v="service"/></way>
+  <way id="4" version="2" visible="false"/>
+</osm>
+"""
+
+
+def test_objects_marked_deleted_are_not_read(tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
+    """``visible="false"`` (a history file, one derived from an osmChange; PBF: the visible flag of
+    DenseInfo / Info) is a deleted object: skipped and counted. They were read as roads (ways 1-4,
+    a 3-node graph of 6 edges) and as a crossing (node 8)."""
+    import logging
+
+    import osmium
+
+    from zebra_gis.export.osm import read_road_ways
+
+    xml = tmp_path / "deleted.osm"
+    xml.write_text(_DELETED_XML)
+    bz = tmp_path / "deleted.osm.bz2"
+    bz.write_bytes(bz2.compress(_DELETED_XML.encode()))
+    pbf = tmp_path / "deleted.osm.pbf"
+    f = osmium.io.File(str(pbf), "pbf,history=true")
+    f.has_multiple_object_versions = True
+    writer = osmium.SimpleWriter(f)
+    for obj in osmium.FileProcessor(str(xml)):
+        writer.add(obj)
+    writer.close()
+    assert sum(not o.visible for o in osmium.FileProcessor(str(pbf))) == 4  # the flag is in the PBF
+    for p in (xml, bz, pbf):
+        caplog.clear()
+        with caplog.at_level(logging.INFO, logger="zebra_gis.osm"):
+            d = osm.read_osm(p)
+        assert sorted(d.ways) == [1, 2], p.name
+        assert sorted(d.nodes) == [1, 2, 3, 4, 5, 6] and d.node_tags == {}, p.name
+        assert d.stats["deleted_skipped"] == {"node": 2, "way": 2, "relation": 0}
+        said = [r.getMessage() for r in caplog.records if "marked deleted" in r.getMessage()]
+        assert said == [f"{p.name}: skipped 2 nodes, 2 ways and 0 relations marked deleted (visible=\"false\": a "
+                        "history or osmChange-derived file)"]
+        G = osm.graph_from_file(p, network="all")
+        assert (G.number_of_nodes(), G.number_of_edges()) == (5, 8), p.name
+        assert osm.elements_from_file(p, node_filter=lambda t: t.get("highway") == "crossing").empty
+        ways = read_road_ways(p)  # export-osm's reader: no deleted road to tag, no deleted crossing
+        assert sorted(ways.ways) == [1, 2] and sorted(ways.nodes) == [1, 2, 3, 4, 5], p.name
+    out = tmp_path / "clip.osm"
+    osm.clip_osm_file(xml, out, bbox=(2.349, 48.858, 2.355, 48.862))
+    assert sorted(osm.read_osm(out).ways) == [1, 2] and '<way id="3"' not in out.read_text()
+
+
 def test_bbox_outside_data_is_empty_area() -> None:
     with pytest.raises(EmptyAreaError, match="outside the data"):
         osm.read_osm(MONACO, bbox=(10.0, 10.0, 10.1, 10.1))

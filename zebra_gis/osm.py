@@ -819,8 +819,15 @@ def check_pbf_strings(path: str | os.PathLike[str]) -> None:
         )
 
 
-def _parse_raw(path: Path) -> tuple[dict, dict, dict, dict]:
-    """Read every node/way/relation with pyosmium (no repair)."""
+def _parse_raw(path: Path, *, skipped: dict[str, int] | None = None) -> tuple[dict, dict, dict, dict]:
+    """Read every node/way/relation with pyosmium (no repair), without deleted ones.
+
+    An object whose last version in the file has ``visible="false"`` (a history file, one derived
+    from an osmChange; PBF: the ``visible`` flag of ``Info`` / ``DenseInfo``) is deleted from OSM and
+    skipped, as pyosmium handlers do (``if not o.visible``); osmnx's XML reader does not look at the
+    flag and would read a deleted road. ``skipped``, when given, receives their counts by kind
+    (``node``, ``way``, ``relation``).
+    """
     import osmium
 
     check_pbf_strings(path)
@@ -828,20 +835,41 @@ def _parse_raw(path: Path) -> tuple[dict, dict, dict, dict]:
     node_tags: dict[int, dict[str, str]] = {}
     ways: dict[int, tuple[list[int], dict[str, str]]] = {}
     relations: dict[int, tuple[list[tuple[str, int, str]], dict[str, str]]] = {}
+    # ids whose latest version read so far is deleted (a history file lists an object's versions in
+    # order: a later visible one, an undelete, brings it back)
+    deleted: dict[str, set[int]] = {"node": set(), "way": set(), "relation": set()}
     try:
         for obj in osmium.FileProcessor(osmium_file(path)):
             # (isinstance, not obj.is_node() etc.: it narrows the type, and a file's changesets
             # have no is_node)
             if isinstance(obj, osmium.osm.Node):
+                if not obj.visible:
+                    nodes.pop(obj.id, None)
+                    node_tags.pop(obj.id, None)
+                    deleted["node"].add(obj.id)
+                    continue
+                deleted["node"].discard(obj.id)
                 loc = obj.location
                 if not loc.valid():
                     continue
                 nodes[obj.id] = (loc.lon, loc.lat)
                 if len(obj.tags):
                     node_tags[obj.id] = {t.k: t.v for t in obj.tags}
+                else:
+                    node_tags.pop(obj.id, None)  # (an earlier version's tags)
             elif isinstance(obj, osmium.osm.Way):
+                if not obj.visible:
+                    ways.pop(obj.id, None)
+                    deleted["way"].add(obj.id)
+                    continue
+                deleted["way"].discard(obj.id)
                 ways[obj.id] = ([n.ref for n in obj.nodes], {t.k: t.v for t in obj.tags})
             elif isinstance(obj, osmium.osm.Relation):
+                if not obj.visible:
+                    relations.pop(obj.id, None)
+                    deleted["relation"].add(obj.id)
+                    continue
+                deleted["relation"].discard(obj.id)
                 relations[obj.id] = (
                     [(m.type, m.ref, m.role) for m in obj.members],
                     {t.k: t.v for t in obj.tags},
@@ -855,6 +883,12 @@ def _parse_raw(path: Path) -> tuple[dict, dict, dict, dict]:
         raise CorruptFileError(
             f"cannot parse OSM file {path.name}: {exception_summary(exc)}; the file is corrupt or truncated, {again}"
         ) from None
+    counts = {k: len(v) for k, v in deleted.items()}
+    if skipped is not None:
+        skipped.update(counts)
+    if any(counts.values()):
+        log.info("%s: skipped %d nodes, %d ways and %d relations marked deleted (visible=\"false\": a history or "
+                 "osmChange-derived file)", path.name, counts["node"], counts["way"], counts["relation"])
     return nodes, node_tags, ways, relations
 
 
@@ -899,14 +933,17 @@ def read_osm(path: str | os.PathLike[str], *, bbox: BBox | None = None) -> OsmDa
     OsmData
         With ``stats`` counting ``ways_trimmed`` (lost nodes at one or both ends), ``ways_split``
         (broken into several pieces), ``split_pieces``, ``ways_dropped`` (fewer than 2 present
-        nodes) and ``missing_node_refs``.
+        nodes) and ``missing_node_refs``; ``deleted_skipped`` counts the objects marked deleted
+        (``visible="false"``, in history or osmChange-derived files), which are not read, by kind
+        (``{"node": 1, "way": 2, "relation": 0}``).
 
     Raises
     ------
     InputFileNotFoundError, UnsupportedFormatError, CorruptFileError, EmptyAreaError
     """
     p = check_osm_path(path)
-    nodes, node_tags, raw_ways, relations = _parse_raw(p)
+    deleted: dict[str, int] = {}
+    nodes, node_tags, raw_ways, relations = _parse_raw(p, skipped=deleted)
     if not nodes:
         if not raw_ways:
             raise CorruptFileError(
@@ -926,6 +963,7 @@ def read_osm(path: str | os.PathLike[str], *, bbox: BBox | None = None) -> OsmDa
         "split_pieces": 0,
         "ways_dropped": 0,
         "missing_node_refs": 0,
+        "deleted_skipped": deleted,
     }
     ways: dict[int, tuple[list[int], dict[str, str]]] = {}
     split_from: dict[int, int] = {}

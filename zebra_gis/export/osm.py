@@ -188,6 +188,7 @@ def read_road_ways(path: str | os.PathLike[str], *, progress: ProgressCallback |
     node_all: dict[int, tuple[float, float, int, dict[str, str]]] = {}
     path_refs: set[int] = set()
     newest = 0.0
+    deleted = 0
 
     def version(obj) -> int:  # 0: the file has no versions, or placeholders
         nonlocal newest
@@ -202,6 +203,15 @@ def read_road_ways(path: str | os.PathLike[str], *, progress: ProgressCallback |
         for k, obj in enumerate(osmium.FileProcessor(osmium_file(p), osmium.osm.NODE | osmium.osm.WAY), 1):
             if progress is not None and k % PROGRESS_EVERY_OBJECTS == 0:
                 report(progress, 0, 1, what)
+            # deleted (visible="false": a history or osmChange-derived file): skipped
+            if isinstance(obj, osmium.osm.Node | osmium.osm.Way) and not obj.visible:
+                deleted += 1
+                if isinstance(obj, osmium.osm.Node):
+                    node_all.pop(obj.id, None)
+                else:
+                    out.ways.pop(obj.id, None)
+                    out.crossing_ways.pop(obj.id, None)
+                continue
             if isinstance(obj, osmium.osm.Node):  # (isinstance, not is_node(): it narrows the type)
                 if obj.location.valid():
                     node_all[obj.id] = (obj.location.lon, obj.location.lat, version(obj),
@@ -218,6 +228,8 @@ def read_road_ways(path: str | os.PathLike[str], *, progress: ProgressCallback |
         raise  # (a RuntimeError too: not "cannot read" the file)
     except (RuntimeError, OSError, ValueError) as exc:
         raise OSMError(f"cannot read {p.name}: {exception_summary(exc)}; check the OSM file") from None
+    if deleted:
+        log.info("%s: skipped %d objects marked deleted (visible=\"false\")", p.name, deleted)
     complete = {}
     for wid, (refs, tags, ver) in out.ways.items():
         if len(refs) >= 2 and all(r in node_all for r in refs):
