@@ -1534,3 +1534,60 @@ def test_bootstrap_intervals_of_one_image_are_its_own_rates():
     assert ci["precision"] == pytest.approx([0.8, 0.8])
     assert ci["recall"] == pytest.approx([8 / 12, 8 / 12])
     assert ci["f1"] == pytest.approx([16 / 22, 16 / 22])
+
+
+def test_an_empty_truth_is_scored_with_a_warning_and_no_recall(tmp_path, caplog):
+    """A truth without crossings (a scene without any: allowed) is scored with exit status 0, but a
+    WARNING line says so and what the figures mean: recall n/a (null), every detection a false
+    positive (P 0, F1 0, AP50 0). Until the fortieth session nothing said so (the same figures).
+    Scene mode on a 102 m window of the sample ortho (1 detection), and YOLO label files without a
+    crossing (an empty grey image and a crop over crossings)."""
+    import logging
+
+    import pyogrio
+    import rasterio
+    from click.testing import CliRunner
+    from rasterio.windows import Window
+
+    from zebra_gis.cli import main
+    from zebra_gis.evaluate import evaluate_yolo_folder
+
+    clip = tmp_path / "clip.tif"
+    with rasterio.open(ROOT / "sample_data" / "paris_sample_ortho.tif") as ds:
+        win = Window(5000, 3800, 1024, 1024)
+        prof = ds.profile | {"width": win.width, "height": win.height, "transform": ds.window_transform(win),
+                             "driver": "GTiff"}
+        for k in ("blockxsize", "blockysize", "tiled"):
+            prof.pop(k, None)
+        data = ds.read(window=win)
+    with rasterio.open(clip, "w", **prof) as out:
+        out.write(data)
+    truth = pyogrio.read_dataframe(ROOT / "sample_data" / "paris_sample_labels.gpkg", layer="crossings")
+    empty = tmp_path / "empty_truth.gpkg"
+    pyogrio.write_dataframe(truth.iloc[:0], empty, layer="crossings")
+    with caplog.at_level(logging.WARNING, logger="zebra_gis.evaluate"):
+        res = CliRunner().invoke(main, ["evaluate", "--ortho", str(clip), "--truth", str(empty), "--out",
+                                        str(tmp_path / "rep")])
+    assert res.exit_code == 0, res.output
+    s = json.loads((tmp_path / "rep" / "metrics.json").read_text())["summary"]
+    assert (s["n_truth"], s["n_pred"], s["n_tp"]) == (0, 1, 0)
+    assert (s["precision"], s["recall"], s["f1"], s["ap50"]) == (0.0, None, 0.0, 0.0)
+    assert "0 crossings: P=0.000 R=n/a F1=0.000 AP50=0.000" in res.output
+    said = [r.getMessage() for r in caplog.records if "no truth crossing" in r.getMessage()]
+    assert said == ["empty_truth.gpkg: no truth crossing to score against (an empty truth layer: a scene without "
+                    "crossings); recall is n/a (0 / 0: null in metrics.json) and the 1 detection is a false "
+                    "positive (precision 0, F1 0, AP50 0)"]
+
+    img, lab = _four_image_folder(tmp_path / "data")
+    for name in ("missed", "hit"):
+        (img / f"{name}.png").unlink()
+        (lab / f"{name}.txt").unlink()
+    caplog.clear()
+    with caplog.at_level(logging.WARNING, logger="zebra_gis.evaluate"):
+        r = evaluate_yolo_folder(img, lab, gsd=0.1, classifier=False)
+    s = r["summary"]
+    assert s["n_truth"] == 0 and s["n_pred"] >= 1 and (s["precision"], s["recall"], s["f1"]) == (0.0, None, 0.0)
+    said = [r.getMessage() for r in caplog.records if "no truth crossing" in r.getMessage()]
+    assert said == [f"labels/ (crossing class 2): no truth crossing to score against (no crossing label: images "
+                    f"without crossings); recall is n/a (0 / 0: null in metrics.json) and all {s['n_pred']} "
+                    "detections are false positives (precision 0, F1 0, AP50 0)"]

@@ -441,3 +441,34 @@ def test_osm_truth_without_zebra_tags_leaves_out_the_crossings_tagged_unmarked(t
     run = r["as_run"]
     assert r["truth"] == "OSM crossings" and r["n_truth"] == 2 and r["osm_maybe"] == 0
     assert (run["tp"], run["fp"], run["fn"]) == (1, 1, 1)
+
+
+def test_an_empty_truth_layer_is_reported_with_a_warning(tmp_path, caplog):
+    """`evaluate --detections --truth` with a truth layer without crossings (allowed) scores every
+    detection a false positive and has no recall (empty in verification.csv, as_run empty): a WARNING
+    line says so (until the fortieth session nothing did). The 9 detections of a corner of the sample."""
+    import logging
+    from pathlib import Path
+
+    import pyogrio
+
+    from zebra_gis import detect_crossings, write_result
+    from zebra_gis.verification_report import evaluate_verification
+
+    sample = Path(__file__).resolve().parents[1] / "sample_data"
+    res = detect_crossings(osm=sample / "paris_sample.osm.bz2", imagery=sample / "paris_sample_ortho.tif",
+                           mode="corridors", bbox=(2.3625, 48.8605, 2.364625, 48.8625))
+    gpkg = write_result(res, tmp_path / "corner.gpkg")
+    empty = tmp_path / "empty_truth.gpkg"
+    truth = pyogrio.read_dataframe(sample / "paris_sample_labels.gpkg", layer="crossings")
+    pyogrio.write_dataframe(truth.iloc[:0], empty, layer="crossings")
+    with caplog.at_level(logging.WARNING, logger="zebra_gis.evaluate"):
+        r = evaluate_verification(gpkg, tmp_path / "report", truth=empty)
+    assert (r["n_truth"], r["n_detections"], r["as_run"]) == (0, 9, {})
+    base = r["sweep"][r["sweep"].method == "none"].iloc[0]
+    assert base.precision == 0.0 and np.isnan(base.recall)
+    said = [m.getMessage() for m in caplog.records if "no truth crossing" in m.getMessage()]
+    assert said == ["empty_truth.gpkg:crossings: no truth crossing to score against (an empty truth layer: a scene "
+                    "without crossings; the run's verified decision is not scored (as_run empty)); recall is n/a "
+                    "(0 / 0: null in metrics.json) and all 9 detections are false positives (precision 0, F1 0 at "
+                    "every threshold)"]

@@ -441,6 +441,21 @@ def axis_angle_deg(poly: Any) -> tuple[float, float, float]:
 angle_diff_deg = angle_diff_undirected
 
 
+def _warn_without_truth(what: str, *, n_pred: int, n_dont_care: int = 0,
+                        empty: str = "an empty truth layer: a scene without crossings",
+                        zeros: str = "precision 0, F1 0, AP50 0") -> None:
+    """Log, at WARNING, that ``what`` gave no truth crossing to score (allowed: a scene without
+    crossings), and what the metrics then are (the conventions of :func:`summarise`)."""
+    why = (f"its {n_dont_care} crossings are all don't care (too little paint visible, see min_visible)"
+           if n_dont_care else empty)
+    if n_pred:
+        each = "the 1 detection is a false positive" if n_pred == 1 else f"all {n_pred} detections are false positives"
+        then = f"recall is n/a (0 / 0: null in metrics.json) and {each} ({zeros})"
+    else:
+        then = "nothing was detected either: precision, recall, F1 (and AP50) are n/a (0 / 0: null in metrics.json)"
+    log.warning("%s: no truth crossing to score against (%s); %s", what, why, then)
+
+
 def summarise(per_image: list[dict], all_scores: list[float], all_tp: list[bool], n_truth: int,
               center_errors: list[float], orient_errors: list[float], axis_errors: list[float]) -> dict:
     """Pool per-image matches into the summary metrics.
@@ -1266,6 +1281,9 @@ def evaluate_yolo_folder(
     fingerprint = imagery_fingerprint({(p.name if unique else f"{p.parent.name}/{p.name}"): p for p in paths})
     log.debug("imagery fingerprint of %d images in %.2f s", len(paths), time.perf_counter() - t0)
     summary = summarise(per_image, all_scores, all_tp, n_truth, cerrs, oerrs, aerrs)
+    if n_truth == 0:
+        _warn_without_truth(f"{Path(labels).name}/ (crossing class {crossing_class})", n_pred=len(all_scores),
+                            n_dont_care=n_dont_care, empty="no crossing label: images without crossings")
     summary.update({"gsd_m": next(iter(gsds)) if len(gsds) == 1 else None, "crossing_class": crossing_class,
                     "merge_tol_m": merge_tol_m,
                     "iou_threshold": iou_threshold, "center_tol_m": center_tol_m,
@@ -2041,6 +2059,9 @@ def evaluate_scene(
     report(progress, len(windows), len(windows), "evaluating scene")
     _label_false_positives(errors, truth, crs)
     summary = summarise(per_image, all_scores, all_tp, n_truth, cerrs, oerrs, aerrs)
+    if n_truth == 0:
+        _warn_without_truth(truth.name, n_pred=len(all_scores),
+                            n_dont_care=sum(int(r["dont_care_truth"]) for r in per_image))
     summary.update({"gsd_m": gsd, "classifier": cls is not None, "cls_threshold": cthr if cls is not None else None,
                     "classify_border_cuts": bool(classify_border_cuts) if cls is not None else None,
                     "seconds_per_tile": t_det / max(len(windows), 1), "tile_m": tile_m,

@@ -720,6 +720,12 @@ def evaluate_verification(
         data_extent = extent_polygon(de, metric)
     sweep = verification_sweep(det.to_crs(metric), tr, blocks=blocks, roads=roads, min_visible=float(min_visible),
                                extent=extent, data_extent=data_extent, center_tol_m=tol)
+    if int(len(tr)) - n_maybe == 0:
+        from zebra_gis.evaluate import _warn_without_truth
+
+        _warn_without_truth(used, n_pred=int(len(det)), empty="an empty truth layer: a scene without crossings; "
+                            "the run's verified decision is not scored (as_run empty)" if truth is not None
+                            else "no OSM crossing a chip looked at", zeros="precision 0, F1 0 at every threshold")
     files = write_verification_report(sweep, out_dir, title=f"verification vs {used}")
     # the run's own decision (its `verified` column): counts, centre and bearing errors
     as_run = score_against_truth(det, tr, crs=metric, verified_only=True, min_visible=float(min_visible),
