@@ -230,6 +230,37 @@ def test_objects_marked_deleted_are_not_read(tmp_path: Path, caplog: pytest.LogC
     assert sorted(osm.read_osm(out).ways) == [1, 2] and '<way id="3"' not in out.read_text()
 
 
+
+_RETAGGED_XML = """<?xml version="1.0" encoding="UTF-8"?>
+<osm version="0.6" generator="test">
+  <node id="1" version="1" visible="true" lat="48.8600" lon="2.3500"/>
+  <node id="2" version="1" visible="true" lat="48.8600" lon="2.3520"/>
+  <node id="3" version="1" visible="true" lat="48.8600" lon="2.3540"/>
+  <way id="1" version="1" visible="true"><nd ref="1"/><nd ref="2"/><tag k="highway" v="residential"/></way>
+  <way id="2" version="1" visible="true"><nd ref="2"/><nd ref="3"/><tag k="highway" v="residential"/></way>
+  <way id="2" version="2" visible="true"><nd ref="2"/><nd ref="3"/><tag k="highway" v="footway"/><tag k="footway" v="crossing"/></way>
+  <way id="3" version="1" visible="true"><nd ref="1"/><nd ref="3"/><tag k="highway" v="footway"/><tag k="footway" v="crossing"/></way>
+  <way id="3" version="2" visible="true"><nd ref="1"/><nd ref="3"/><tag k="highway" v="residential"/></way>
+</osm>
+"""
+
+
+def test_road_ways_of_a_history_file_take_the_last_version(tmp_path: Path) -> None:
+    """export-osm's reader, on a history file: a way's later version replaces the earlier one.
+    A road retagged as a crossing footway (way 2) stayed a road, and a crossing footway retagged
+    as a road (way 3) stayed a crossing way (ways [1, 2, 3], crossing ways [2, 3], path nodes
+    [1, 2, 3])."""
+    from zebra_gis.export.osm import read_road_ways
+
+    p = tmp_path / "retagged.osm"
+    p.write_text(_RETAGGED_XML)
+    ways = read_road_ways(p)
+    assert sorted(ways.ways) == [1, 3]
+    assert ways.ways[3][1] == {"highway": "residential"}
+    assert sorted(ways.crossing_ways) == [2]
+    assert sorted(ways.path_nodes) == [2, 3]
+
+
 def test_bbox_outside_data_is_empty_area() -> None:
     with pytest.raises(EmptyAreaError, match="outside the data"):
         osm.read_osm(MONACO, bbox=(10.0, 10.0, 10.1, 10.1))

@@ -186,7 +186,7 @@ def read_road_ways(path: str | os.PathLike[str], *, progress: ProgressCallback |
     check_pbf_strings(p)  # (a NUL byte in a string crashes pyosmium's reader)
     out = OsmWays(name=p.name)
     node_all: dict[int, tuple[float, float, int, dict[str, str]]] = {}
-    path_refs: set[int] = set()
+    path_ways: dict[int, list[int]] = {}  # (by way: a history file's later version replaces an earlier one)
     newest = 0.0
     deleted = 0
 
@@ -211,6 +211,7 @@ def read_road_ways(path: str | os.PathLike[str], *, progress: ProgressCallback |
                 else:
                     out.ways.pop(obj.id, None)
                     out.crossing_ways.pop(obj.id, None)
+                    path_ways.pop(obj.id, None)
                 continue
             if isinstance(obj, osmium.osm.Node):  # (isinstance, not is_node(): it narrows the type)
                 if obj.location.valid():
@@ -218,10 +219,15 @@ def read_road_ways(path: str | os.PathLike[str], *, progress: ProgressCallback |
                                         {t.k: t.v for t in obj.tags})
             elif isinstance(obj, osmium.osm.Way):
                 tags = {t.k: t.v for t in obj.tags}
+                # a history file's later version of a way replaces the earlier one (a road retagged
+                # as a footway is no longer a road)
+                out.ways.pop(obj.id, None)
+                out.crossing_ways.pop(obj.id, None)
+                path_ways.pop(obj.id, None)
                 if tags.get("highway") in ROAD_CLASSES and tags.get("area") != "yes":
                     out.ways[obj.id] = ([n.ref for n in obj.nodes], tags, version(obj))
                 elif tags.get("highway") in PATH_CLASSES:
-                    path_refs.update(n.ref for n in obj.nodes)
+                    path_ways[obj.id] = [n.ref for n in obj.nodes]
                     if "crossing" in (tags.get("footway"), tags.get("cycleway"), tags.get("path")):
                         out.crossing_ways[obj.id] = [n.ref for n in obj.nodes]
     except Cancelled:
@@ -240,7 +246,7 @@ def read_road_ways(path: str | os.PathLike[str], *, progress: ProgressCallback |
     out.hidden = {w for w, (_, tags, _) in complete.items() if hidden_way(tags)}
     used = {r for refs, _, _ in complete.values() for r in refs}
     out.nodes = {n: v for n, v in node_all.items() if n in used or v[3].get("highway") == "crossing"}
-    out.path_nodes = used & path_refs
+    out.path_nodes = used & {r for refs in path_ways.values() for r in refs}
     if newest > 0:
         import datetime as dt
 
