@@ -554,8 +554,8 @@ def vrt_gap_mask(path: str | os.PathLike, ds: Any, *, _depth: int = 0) -> tuple[
         if any(el.tag.endswith("Source") and el.tag not in _VRT_SOURCES for el in b):
             return None
         layouts.add(tuple(sorted(
-            (el.findtext("SourceFilename") or "", ET.tostring(el.find("DstRect"), encoding="unicode").strip()
-             if el.find("DstRect") is not None else "")
+            (el.findtext("SourceFilename") or "",
+             "" if (rect := el.find("DstRect")) is None else ET.tostring(rect, encoding="unicode").strip())
             for el in b if el.tag in _VRT_SOURCES)))
     if len(layouts) > 1:
         return None
