@@ -261,6 +261,19 @@ def test_road_ways_of_a_history_file_take_the_last_version(tmp_path: Path) -> No
     assert sorted(ways.path_nodes) == [2, 3]
 
 
+
+def test_a_file_of_deleted_objects_only_says_so(tmp_path: Path) -> None:
+    """A history file whose objects are all marked deleted was "holds no OSM nodes or ways; it is
+    empty or not OSM data, export it again" (CorruptFileError): its nodes were skipped."""
+    p = tmp_path / "all_deleted.osm"
+    p.write_text('<?xml version="1.0" encoding="UTF-8"?><osm version="0.6" generator="test">'
+                 '<node id="1" version="2" visible="false"/><node id="2" version="2" visible="false"/>'
+                 '<way id="1" version="2" visible="false"/></osm>')
+    with pytest.raises(EmptyAreaError, match=r'no node that is not marked deleted \(2 nodes and 1 ways with '
+                                             r'visible="false"\)'):
+        osm.read_osm(p)
+
+
 def test_bbox_outside_data_is_empty_area() -> None:
     with pytest.raises(EmptyAreaError, match="outside the data"):
         osm.read_osm(MONACO, bbox=(10.0, 10.0, 10.1, 10.1))

@@ -945,6 +945,11 @@ def read_osm(path: str | os.PathLike[str], *, bbox: BBox | None = None) -> OsmDa
     deleted: dict[str, int] = {}
     nodes, node_tags, raw_ways, relations = _parse_raw(p, skipped=deleted)
     if not nodes:
+        if deleted.get("node"):  # (not "empty or not OSM data": its nodes are marked deleted)
+            raise EmptyAreaError(
+                f"{p.name} holds no node that is not marked deleted ({deleted['node']} nodes and {deleted['way']} ways "
+                "with visible=\"false\"); give an extract of current OSM data, not of deleted objects"
+            )
         if not raw_ways:
             raise CorruptFileError(
                 f"{p.name} holds no OSM nodes or ways{_bounds_note(p)}; it is empty or not OSM data, export it "
