@@ -897,3 +897,40 @@ def test_a_chip_inside_the_raster_skips_the_mask_warp_and_keeps_its_validity(ras
     assert calls == ["uint8", "float32"]
     off = ~edge.valid
     assert 0.15 < off.mean() < 0.35 and not edge.image[off].any()
+
+
+def test_a_chip_in_the_nodata_border_skips_the_read_and_a_sliver_of_data_is_read(tmp_path, monkeypatch):
+    """A chip whose window has no valid pixel (a reprojected raster's nodata border) returns at once
+    after the mask: no band read, no warp, every pixel invalid and 0 — what the full read gave; a
+    chip whose window holds a sliver of data (2 m of 30 m) is read and warped as before."""
+    import zebra_gis.imagery.geotiff as gt
+
+    img = _paint(*np.meshgrid(np.arange(1000) * 0.1 + CX - 50, CY + 50 - np.arange(1000) * 0.1))
+    img[:, :600] = 0  # the west 60 m (x < CX + 10) are nodata
+    t = from_origin(CX - 50.0, CY + 50.0, 0.1, 0.1)
+    path = write_geotiff(tmp_path / "border.tif", img, t, UTM.to_epsg(), nodata=0)
+    real_reproject, real_read = rasterio.warp.reproject, gt.read_bands
+    calls: list[str] = []
+
+    def reproject(*a, **kw):
+        calls.append("warp")
+        return real_reproject(*a, **kw)
+
+    def read_bands(*a, **kw):
+        calls.append("read")
+        return real_read(*a, **kw)
+
+    monkeypatch.setattr(rasterio.warp, "reproject", reproject)
+    monkeypatch.setattr(gt, "read_bands", read_bands)
+    with open_imagery(path) as src:
+        empty = src.read_chip((CX - 30.0, CY), size_m=30.0, gsd=0.1, crs=UTM)  # x -45..-15 m: nodata
+        assert calls == []
+        assert empty.valid.shape == (300, 300) and not empty.valid.any() and not empty.image.any()
+        assert empty.image.shape == (300, 300, 3) and empty.image.flags.c_contiguous
+        sliver = src.read_chip((CX + 5.0, CY), size_m=30.0, gsd=0.1, crs=UTM)  # x -10..+20 m: 10 m of data
+        assert calls == ["read", "warp", "warp"]
+        assert sliver.valid.mean() == pytest.approx(1 / 3, abs=0.01)
+        calls.clear()
+        edge = src.read_chip((CX - 4.0, CY), size_m=30.0, gsd=0.1, crs=UTM)  # x -19..+11 m: 1 m of data
+        assert calls == ["read", "warp", "warp"]
+        assert edge.valid.mean() == pytest.approx(1 / 30, abs=0.005)

@@ -1216,8 +1216,13 @@ class GeoTiffSource:
         read_rs = Resampling.average if factor > 1.0 else Resampling.nearest
         ds = self._ds
         try:
-            bands = read_bands(ds, self._bands, window=win, out_shape=(out_h, out_w), resampling=read_rs)
+            # the mask first: a window without a valid pixel (a reprojected or rotated raster's
+            # nodata border) gives a chip with none, so its bands' read and both warps are skipped
             mask = dataset_mask(ds, window=win, out_shape=(out_h, out_w))
+            if not mask.any():  # (a raster without nodata, mask or alpha has a mask of 255 everywhere)
+                log.debug("chip %s at %s has no valid pixel in %s", id, tuple(center), self.name)
+                return Chip(image=np.ascontiguousarray(image.transpose(1, 2, 0)), valid=valid, **chip_kw)
+            bands = read_bands(ds, self._bands, window=win, out_shape=(out_h, out_w), resampling=read_rs)
         except rasterio.errors.RasterioIOError as exc:
             raise ImageryError(
                 f"reading {self.name!r} failed there ({exception_summary(exc).rstrip('.')}): a corrupt or "
