@@ -953,33 +953,14 @@ class GeoTiffSource:
                 )
             prj = sidecar_crs(self.path) if ds.crs is None and not ds.transform.is_identity else None
             if prj is not None:  # TIFF + world file + .prj: the CRS GDAL does not read, added in a VRT
-                from rasterio.io import MemoryFile
-
-                self._crs_vrt = MemoryFile(with_crs_vrt(ds, prj).encode("utf-8"),
-                                           filename=f"zebra_crs_{uuid.uuid4().hex[:8]}.vrt")
-                ds.close()
-                try:
-                    ds = self._ds = self._crs_vrt.open()
-                except Exception:
-                    self._crs_vrt.close()
-                    raise
+                ds = self._reopen_as_vrt(ds, with_crs_vrt(ds, prj), "zebra_crs")
                 log.info("%s: CRS %s from its .prj file", self.name, prj.name)
             elif (self.path.suffix.lower() == ".vrt" and self.path.is_file() and ds.crs is not None
                   and not declares_mask(ds)):
                 gaps = vrt_gap_mask(self.path, ds)
                 if gaps is not None:  # a VRT of tiles with gaps and no nodata: the gaps are no data
-                    from rasterio.io import MemoryFile
-
                     self.gap_vrt_xml = gaps[0]
-
-                    self._crs_vrt = MemoryFile(gaps[0].encode("utf-8"),
-                                               filename=f"zebra_gaps_{uuid.uuid4().hex[:8]}.vrt")
-                    ds.close()
-                    try:
-                        ds = self._ds = self._crs_vrt.open()
-                    except Exception:
-                        self._crs_vrt.close()
-                        raise
+                    ds = self._reopen_as_vrt(ds, gaps[0], "zebra_gaps")
                     log.warning("%s: %.1f %% of its extent has no source raster and it declares no nodata; those "
                                 "parts are read as no data, not as black imagery", self.path.name, 100 * gaps[1])
             if ds.crs is None and not ds.transform.is_identity:
@@ -1257,6 +1238,20 @@ class GeoTiffSource:
         return Chip(image=np.ascontiguousarray(image.transpose(1, 2, 0)), valid=valid, **chip_kw)
 
     # -- lifecycle --------------------------------------------------------------------------------
+    def _reopen_as_vrt(self, ds: Any, xml: str, prefix: str) -> Any:
+        """Close ``ds`` and open the virtual raster ``xml`` in its place (kept in memory as
+        ``self._crs_vrt``, closed with the source); returns the new dataset."""
+        from rasterio.io import MemoryFile
+
+        self._crs_vrt = MemoryFile(xml.encode("utf-8"), filename=f"{prefix}_{uuid.uuid4().hex[:8]}.vrt")
+        ds.close()
+        try:
+            ds = self._ds = self._crs_vrt.open()
+        except Exception:
+            self._crs_vrt.close()
+            raise
+        return ds
+
     def close(self) -> None:
         """Close the dataset."""
         self._ds.close()
