@@ -97,9 +97,9 @@ def test_link_goes_kerb_to_kerb_along_bearing():
     assert links.length_m.iloc[0] == pytest.approx(10.0, abs=0.01)
 
 
-def test_link_beside_a_block_corner_stays_straight_along_the_bearing():
-    # block_b ends 2 m west of the walking line: the line due south passes its corner; the end
-    # lies on the line abreast of the corner (the kerb line, 6 m south), not bent to the corner
+def _beside_a_corner():
+    """Blocks 1 (north) and 2 (south, its corner 2 m west of the walking line) and crossing 1
+    walking due north from block 2 to block 1 at X0 + 10."""
     blocks = gpd.GeoDataFrame(
         {"block_id": [1, 2], "area_m2": [1.0, 1.0]},
         geometry=[box(X0 - 100, Y0 + 5, X0 + 100, Y0 + 80), box(X0 - 100, Y0 - 80, X0 + 8, Y0 - 5)],
@@ -107,6 +107,13 @@ def test_link_beside_a_block_corner_stays_straight_along_the_bearing():
     )
     cr = gpd.GeoDataFrame({"crossing_id": [1], "block_a": [1], "block_b": [2], "crossing_bearing_deg": [0.0]},
                           geometry=[Point(X0 + 10, Y0 + 1)], crs=CRS)
+    return blocks, cr
+
+
+def test_link_beside_a_block_corner_stays_straight_along_the_bearing():
+    # block_b ends 2 m west of the walking line: the line due south passes its corner; the end
+    # lies on the line abreast of the corner (the kerb line, 6 m south), not bent to the corner
+    blocks, cr = _beside_a_corner()
     link = links_from_crossings(cr, blocks).iloc[0]
     coords = np.array(link.geometry.coords)
     seg = np.diff(coords, axis=0)
@@ -389,14 +396,8 @@ def test_links_say_which_end_is_on_a_kerb(tmp_path):
     block's corner, possibly in a cross street (the demo's crossing 8: its end at block_a lies
     2.98 m from that block, 0.03 m from another street's centre line). Per-end flags, in the
     layer and on the GraphML edges; links of an earlier run (no flags) read as both False."""
-    blocks = gpd.GeoDataFrame(
-        {"block_id": [1, 2], "area_m2": [1.0, 1.0]},
-        geometry=[box(X0 - 100, Y0 + 5, X0 + 100, Y0 + 80), box(X0 - 100, Y0 - 80, X0 + 8, Y0 - 5)],
-        crs=CRS,
-    )
     # walking due north from block 2 (its corner 2 m west of the line) to block 1 (its kerb crossed)
-    cr = gpd.GeoDataFrame({"crossing_id": [1], "block_a": [1], "block_b": [2], "crossing_bearing_deg": [0.0]},
-                          geometry=[Point(X0 + 10, Y0 + 1)], crs=CRS)
+    blocks, cr = _beside_a_corner()
     link = links_from_crossings(cr, blocks).iloc[0]
     (xb, yb), _centre, (xa, ya) = link.geometry.coords
     assert Point(xa, ya).distance(blocks.geometry.iloc[0].boundary) < 1e-6  # block_a's end: on its kerb
