@@ -274,6 +274,125 @@ def test_a_file_of_deleted_objects_only_says_so(tmp_path: Path) -> None:
         osm.read_osm(p)
 
 
+# an object's versions out of order: node 8 and way 2 deleted in version 2, listed before their
+# visible version 1; way 3 retagged from a road (v1) to a crossing footway (v2), v2 listed first;
+# way 4 without versions, a footway then a road (the file's order: the road)
+_OUT_OF_ORDER_XML = """<?xml version="1.0" encoding="UTF-8"?>
+<osm version="0.6" generator="test">
+  <node id="1" version="1" visible="true" lat="48.8600" lon="2.3500"/>
+  <node id="2" version="1" visible="true" lat="48.8600" lon="2.3520"/>
+  <node id="3" version="1" visible="true" lat="48.8600" lon="2.3540"/>
+  <node id="4" version="1" visible="true" lat="48.8590" lon="2.3520"/>
+  <node id="5" version="1" visible="true" lat="48.8610" lon="2.3520"/>
+  <node id="8" version="2" visible="false"/>
+  <node id="8" version="1" visible="true" lat="48.8600" lon="2.3510"><tag k="highway" v="crossing"/></node>
+  <way id="1" version="1" visible="true"><nd ref="1"/><nd ref="2"/><nd ref="3"/><tag k="highway" v="residential"/></way>
+  <way id="2" version="2" visible="false"/>
+  <way id="2" version="1" visible="true"><nd ref="4"/><nd ref="2"/><nd ref="5"/><tag k="highway" v="residential"/></way>
+  <way id="3" version="2" visible="true"><nd ref="1"/><nd ref="4"/><tag k="highway" v="footway"/><tag k="footway" v="crossing"/></way>
+  <way id="3" version="1" visible="true"><nd ref="1"/><nd ref="4"/><tag k="highway" v="residential"/></way>
+  <way id="4"><nd ref="3"/><nd ref="5"/><tag k="highway" v="footway"/></way>
+  <way id="4"><nd ref="3"/><nd ref="5"/><tag k="highway" v="residential"/></way>
+</osm>
+"""
+
+
+def _history_pbf(src: Path, dst: Path) -> Path:
+    """``src`` written as a PBF history file, in the same order (versions and visible flags kept)."""
+    import osmium
+
+    f = osmium.io.File(str(dst), "pbf,history=true")
+    f.has_multiple_object_versions = True
+    writer = osmium.SimpleWriter(f)
+    for obj in osmium.FileProcessor(str(src)):
+        writer.add(obj)
+    writer.close()
+    return dst
+
+
+def test_the_highest_version_wins_not_the_last_in_the_file(tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
+    """Versions out of order: the last one in the file won, so a deleted v2 listed before a visible
+    v1 brought the object back (ways [1, 2, 3, 4] read, way 3 a residential road, crossing node
+    8 read; export-osm's reader: roads [1, 2, 3, 4], crossing node 8, no crossing way; nothing
+    counted as deleted). Now the highest version wins; without versions, the file's order."""
+    import logging
+
+    import osmium
+
+    from zebra_gis.export.osm import read_road_ways
+
+    xml = tmp_path / "ooo.osm"
+    xml.write_text(_OUT_OF_ORDER_XML)
+    bz = tmp_path / "ooo.osm.bz2"
+    bz.write_bytes(bz2.compress(_OUT_OF_ORDER_XML.encode()))
+    pbf = _history_pbf(xml, tmp_path / "ooo.osm.pbf")
+    # the PBF keeps the order and the versions (Info / DenseInfo)
+    assert [(o.id, o.version, o.visible) for o in osmium.FileProcessor(str(pbf), osmium.osm.WAY)] == [
+        (1, 1, True), (2, 2, False), (2, 1, True), (3, 2, True), (3, 1, True), (4, 0, True), (4, 0, True)]
+    for p in (xml, bz, pbf):
+        caplog.clear()
+        with caplog.at_level(logging.INFO, logger="zebra_gis"):
+            d = osm.read_osm(p)
+        assert sorted(d.ways) == [1, 3, 4], p.name
+        assert d.ways[3][1] == {"highway": "footway", "footway": "crossing"}, p.name
+        assert d.ways[4][1] == {"highway": "residential"}, p.name
+        assert sorted(d.nodes) == [1, 2, 3, 4, 5] and d.node_tags == {}, p.name
+        assert d.stats["deleted_skipped"] == {"node": 1, "way": 1, "relation": 0}, p.name
+        assert d.stats["older_versions_skipped"] == 3 and d.stats["same_version_repeats"] == 0, p.name
+        assert (f"{p.name}: 3 versions of objects listed after a higher version of them were passed over (the "
+                "highest version wins, not the last one in the file)") in caplog.messages
+        G = osm.graph_from_file(p, network="all", simplify=False)
+        assert sorted(G.nodes) == [1, 2, 3, 4, 5] and G.number_of_edges() == 8, p.name  # ways 1, 3, 4
+        assert osm.elements_from_file(p, node_filter=lambda t: t.get("highway") == "crossing").empty
+        with caplog.at_level(logging.INFO, logger="zebra_gis"):
+            ways = read_road_ways(p)  # export-osm's reader
+        assert sorted(ways.ways) == [1, 4] and sorted(ways.crossing_ways) == [3], p.name
+        assert sorted(ways.nodes) == [1, 2, 3, 5], p.name  # (no crossing node 8)
+        assert f"{p.name}: skipped 2 objects marked deleted (visible=\"false\")" in caplog.messages
+    out = tmp_path / "clip.osm"
+    osm.clip_osm_file(xml, out, bbox=(2.349, 48.858, 2.355, 48.862))
+    assert sorted(osm.read_osm(out).ways) == [1, 3, 4] and '<way id="2"' not in out.read_text()
+
+
+def test_the_newest_versions_rule() -> None:
+    """:class:`NewestVersions`: the highest version wins, equal or absent ones go by the file's order."""
+    v = osm.NewestVersions()
+    assert [v.read("way", 7, 3), v.read("way", 7, 1), v.read("way", 7, 0), v.read("way", 7, 3), v.read("node", 7, 1),
+            v.read("way", 7, 2), v.read("way", 7, 4)] == [True, False, True, True, True, False, True]
+    assert (v.older, v.repeated, v.first_repeated) == (2, 1, "way 7")
+
+
+_SAME_VERSION_XML = """<?xml version="1.0" encoding="UTF-8"?>
+<osm version="0.6" generator="test">
+  <node id="1" version="1" lat="48.8600" lon="2.3500"/>
+  <node id="2" version="3" lat="48.8600" lon="2.3520"/>
+  <node id="3" version="1" lat="48.8600" lon="2.3540"/>
+  <node id="2" version="3" lat="48.8620" lon="2.3520"/>
+  <node id="3" version="1" lat="48.8600" lon="2.3540"/>
+  <way id="1" version="1"><nd ref="1"/><nd ref="2"/><nd ref="3"/><tag k="highway" v="residential"/></way>
+</osm>
+"""
+
+
+def test_nodes_listed_twice_with_the_same_version_are_counted(tmp_path: Path,
+                                                              caplog: pytest.LogCaptureFixture) -> None:
+    """Node 2 listed twice with version 3 at two places, node 3 twice the same (a file concatenated
+    from overlapping extracts): the later copy is read, as before, but it was silent; now counted
+    and logged as a warning."""
+    import logging
+
+    p = tmp_path / "twice.osm"
+    p.write_text(_SAME_VERSION_XML)
+    with caplog.at_level(logging.WARNING, logger="zebra_gis.osm"):
+        d = osm.read_osm(p)
+    assert d.nodes[2] == (2.352, 48.862) and sorted(d.ways) == [1]
+    assert d.stats["same_version_repeats"] == 2 and d.stats["older_versions_skipped"] == 0
+    assert caplog.messages == [
+        "twice.osm: 2 objects are listed again with the same version (node 2 first); the later copy is read. The "
+        "file was concatenated from overlapping extracts or edited by hand: merge extracts with osmium merge, or "
+        "export the area again"]
+
+
 def test_bbox_outside_data_is_empty_area() -> None:
     with pytest.raises(EmptyAreaError, match="outside the data"):
         osm.read_osm(MONACO, bbox=(10.0, 10.0, 10.1, 10.1))

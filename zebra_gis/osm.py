@@ -819,14 +819,96 @@ def check_pbf_strings(path: str | os.PathLike[str]) -> None:
         )
 
 
+class NewestVersions:
+    """Which of an object's versions in an OSM file to read: the one with the highest ``version``.
+
+    A history file (or one derived from an osmChange) holds several versions of an object. OSM's
+    tools write them in version order, but a merged or hand-made file need not: a deleted version 2
+    listed before a visible version 1 brought the object back when the last one read won.
+    :meth:`read` says whether a version is to be read: not when a higher version of the same
+    object came earlier in the file. Versions that are absent (0: the file has none) or equal are
+    taken in the file's order, the later one winning.
+
+    An object listed again with the same version (a file concatenated from overlapping extracts,
+    or edited by hand) is read from its later copy too, and counted in :attr:`repeated`.
+
+    Attributes
+    ----------
+    older : int
+        Versions passed over: a higher version of their object came earlier in the file.
+    repeated : int
+        Copies of an object listed again with the version already read (the later copy is read).
+    first_repeated : str
+        The first of them, as ``"node 12"`` ("" when none).
+    """
+
+    def __init__(self) -> None:
+        self._top: dict[str, dict[int, int]] = {"node": {}, "way": {}, "relation": {}}
+        self.older = 0
+        self.repeated = 0
+        self.first_repeated = ""
+
+    def read(self, kind: str, oid: int, version: int) -> bool:
+        """Whether this version of an object is to be read (it replaces what was read of it).
+
+        Parameters
+        ----------
+        kind : str
+            ``"node"``, ``"way"`` or ``"relation"``.
+        oid : int
+            The object's id.
+        version : int
+            Its ``version`` attribute (0: none).
+
+        Returns
+        -------
+        bool
+            False when a higher version of the object was read already (the version is counted in
+            :attr:`older`), True otherwise.
+        """
+        if version <= 0:  # (no version: the file's order)
+            return True
+        top = self._top[kind]
+        prev = top.get(oid, 0)
+        if version < prev:
+            self.older += 1
+            return False
+        if version == prev:
+            self.repeated += 1
+            self.first_repeated = self.first_repeated or f"{kind} {oid}"
+        top[oid] = version
+        return True
+
+    def log(self, name: str, logger: logging.Logger) -> None:
+        """Log how many versions were passed over (INFO) and copies listed again (WARNING), if any.
+
+        Parameters
+        ----------
+        name : str
+            The file's name, for the message.
+        logger : logging.Logger
+            Where the messages go.
+        """
+        if self.older:
+            logger.info("%s: %d versions of objects listed after a higher version of them were passed over (the "
+                        "highest version wins, not the last one in the file)", name, self.older)
+        if self.repeated:
+            logger.warning("%s: %d objects are listed again with the same version (%s first); the later copy is "
+                           "read. The file was concatenated from overlapping extracts or edited by hand: merge "
+                           "extracts with osmium merge, or export the area again", name, self.repeated,
+                           self.first_repeated)
+
+
 def _parse_raw(path: Path, *, skipped: dict[str, int] | None = None) -> tuple[dict, dict, dict, dict]:
     """Read every node/way/relation with pyosmium (no repair), without deleted ones.
 
-    An object whose last version in the file has ``visible="false"`` (a history file, one derived
-    from an osmChange; PBF: the ``visible`` flag of ``Info`` / ``DenseInfo``) is deleted from OSM and
-    skipped, as pyosmium handlers do (``if not o.visible``); osmnx's XML reader does not look at the
-    flag and would read a deleted road. ``skipped``, when given, receives their counts by kind
-    (``node``, ``way``, ``relation``).
+    Of an object's versions, the one with the highest ``version`` is read (:class:`NewestVersions`;
+    the file's order where versions are absent or equal). An object whose newest version has
+    ``visible="false"`` (a history file, one derived from an osmChange; PBF: the ``visible`` flag of
+    ``Info`` / ``DenseInfo``) is deleted from OSM and skipped, as pyosmium handlers do
+    (``if not o.visible``); osmnx's XML reader does not look at the flag and would read a deleted
+    road. ``skipped``, when given, receives their counts by kind (``node``, ``way``, ``relation``)
+    and, as ``older_versions``, the versions passed over for a higher one.
     """
     import osmium
 
@@ -835,14 +917,17 @@ def _parse_raw(path: Path, *, skipped: dict[str, int] | None = None) -> tuple[di
     node_tags: dict[int, dict[str, str]] = {}
     ways: dict[int, tuple[list[int], dict[str, str]]] = {}
     relations: dict[int, tuple[list[tuple[str, int, str]], dict[str, str]]] = {}
-    # ids whose latest version read so far is deleted (a history file lists an object's versions in
-    # order: a later visible one, an undelete, brings it back)
+    # ids whose newest version read so far is deleted (a higher visible one, an undelete, brings it
+    # back; a lower one listed after it is passed over)
     deleted: dict[str, set[int]] = {"node": set(), "way": set(), "relation": set()}
+    newest = NewestVersions()
     try:
         for obj in osmium.FileProcessor(osmium_file(path)):
             # (isinstance, not obj.is_node() etc.: it narrows the type, and a file's changesets
             # have no is_node)
             if isinstance(obj, osmium.osm.Node):
+                if not newest.read("node", obj.id, obj.version):
+                    continue
                 if not obj.visible:
                     nodes.pop(obj.id, None)
                     node_tags.pop(obj.id, None)
@@ -851,6 +936,8 @@ def _parse_raw(path: Path, *, skipped: dict[str, int] | None = None) -> tuple[di
                 deleted["node"].discard(obj.id)
                 loc = obj.location
                 if not loc.valid():
+                    nodes.pop(obj.id, None)  # (an earlier version's location)
+                    node_tags.pop(obj.id, None)
                     continue
                 nodes[obj.id] = (loc.lon, loc.lat)
                 if len(obj.tags):
@@ -858,6 +945,8 @@ def _parse_raw(path: Path, *, skipped: dict[str, int] | None = None) -> tuple[di
                 else:
                     node_tags.pop(obj.id, None)  # (an earlier version's tags)
             elif isinstance(obj, osmium.osm.Way):
+                if not newest.read("way", obj.id, obj.version):
+                    continue
                 if not obj.visible:
                     ways.pop(obj.id, None)
                     deleted["way"].add(obj.id)
@@ -865,6 +954,8 @@ def _parse_raw(path: Path, *, skipped: dict[str, int] | None = None) -> tuple[di
                 deleted["way"].discard(obj.id)
                 ways[obj.id] = ([n.ref for n in obj.nodes], {t.k: t.v for t in obj.tags})
             elif isinstance(obj, osmium.osm.Relation):
+                if not newest.read("relation", obj.id, obj.version):
+                    continue
                 if not obj.visible:
                     relations.pop(obj.id, None)
                     deleted["relation"].add(obj.id)
@@ -885,7 +976,8 @@ def _parse_raw(path: Path, *, skipped: dict[str, int] | None = None) -> tuple[di
         ) from None
     counts = {k: len(v) for k, v in deleted.items()}
     if skipped is not None:
-        skipped.update(counts)
+        skipped.update(counts, older_versions=newest.older, repeated=newest.repeated)
+    newest.log(path.name, log)
     if any(counts.values()):
         log.info("%s: skipped %d nodes, %d ways and %d relations marked deleted (visible=\"false\": a history or "
                  "osmChange-derived file)", path.name, counts["node"], counts["way"], counts["relation"])
@@ -935,7 +1027,10 @@ def read_osm(path: str | os.PathLike[str], *, bbox: BBox | None = None) -> OsmDa
         (broken into several pieces), ``split_pieces``, ``ways_dropped`` (fewer than 2 present
         nodes) and ``missing_node_refs``; ``deleted_skipped`` counts the objects marked deleted
         (``visible="false"``, in history or osmChange-derived files), which are not read, by kind
-        (``{"node": 1, "way": 2, "relation": 0}``).
+        (``{"node": 1, "way": 2, "relation": 0}``), and ``older_versions_skipped`` the versions of
+        objects passed over because a higher version of them came earlier in the file (of an
+        object's versions the highest is read: :class:`NewestVersions`), ``same_version_repeats``
+        the objects listed again with the same version (the later copy read; logged as a warning).
 
     Raises
     ------
@@ -944,6 +1039,7 @@ def read_osm(path: str | os.PathLike[str], *, bbox: BBox | None = None) -> OsmDa
     p = check_osm_path(path)
     deleted: dict[str, int] = {}
     nodes, node_tags, raw_ways, relations = _parse_raw(p, skipped=deleted)
+    older, repeated = deleted.pop("older_versions", 0), deleted.pop("repeated", 0)
     if not nodes:
         if deleted.get("node"):  # (not "empty or not OSM data": its nodes are marked deleted)
             raise EmptyAreaError(
@@ -969,6 +1065,8 @@ def read_osm(path: str | os.PathLike[str], *, bbox: BBox | None = None) -> OsmDa
         "ways_dropped": 0,
         "missing_node_refs": 0,
         "deleted_skipped": deleted,
+        "older_versions_skipped": older,
+        "same_version_repeats": repeated,
     }
     ways: dict[int, tuple[list[int], dict[str, str]]] = {}
     split_from: dict[int, int] = {}

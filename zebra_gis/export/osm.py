@@ -178,7 +178,13 @@ def read_road_ways(path: str | os.PathLike[str], *, progress: ProgressCallback |
     """
     import osmium
 
-    from zebra_gis.osm import check_osm_path, check_pbf_strings, hidden_way, osmium_file
+    from zebra_gis.osm import (
+        NewestVersions,
+        check_osm_path,
+        check_pbf_strings,
+        hidden_way,
+        osmium_file,
+    )
 
     check_progress(progress)
     what = "reading the OSM file"
@@ -188,7 +194,9 @@ def read_road_ways(path: str | os.PathLike[str], *, progress: ProgressCallback |
     node_all: dict[int, tuple[float, float, int, dict[str, str]]] = {}
     path_ways: dict[int, list[int]] = {}  # (by way: a history file's later version replaces an earlier one)
     newest = 0.0
-    deleted = 0
+    # (of an object's versions the highest is read; the ids whose newest version is deleted)
+    latest = NewestVersions()
+    deleted: set[tuple[str, int]] = set()
 
     def version(obj) -> int:  # 0: the file has no versions, or placeholders
         nonlocal newest
@@ -203,9 +211,14 @@ def read_road_ways(path: str | os.PathLike[str], *, progress: ProgressCallback |
         for k, obj in enumerate(osmium.FileProcessor(osmium_file(p), osmium.osm.NODE | osmium.osm.WAY), 1):
             if progress is not None and k % PROGRESS_EVERY_OBJECTS == 0:
                 report(progress, 0, 1, what)
+            if not isinstance(obj, osmium.osm.Node | osmium.osm.Way):
+                continue
+            kind = "node" if isinstance(obj, osmium.osm.Node) else "way"
+            if not latest.read(kind, obj.id, obj.version):
+                continue  # (a higher version of it came earlier in the file)
             # deleted (visible="false": a history or osmChange-derived file): skipped
-            if isinstance(obj, osmium.osm.Node | osmium.osm.Way) and not obj.visible:
-                deleted += 1
+            if not obj.visible:
+                deleted.add((kind, obj.id))
                 if isinstance(obj, osmium.osm.Node):
                     node_all.pop(obj.id, None)
                 else:
@@ -213,10 +226,14 @@ def read_road_ways(path: str | os.PathLike[str], *, progress: ProgressCallback |
                     out.crossing_ways.pop(obj.id, None)
                     path_ways.pop(obj.id, None)
                 continue
+            if deleted:
+                deleted.discard((kind, obj.id))  # (a higher visible version: an undelete)
             if isinstance(obj, osmium.osm.Node):  # (isinstance, not is_node(): it narrows the type)
                 if obj.location.valid():
                     node_all[obj.id] = (obj.location.lon, obj.location.lat, version(obj),
                                         {t.k: t.v for t in obj.tags})
+                else:
+                    node_all.pop(obj.id, None)  # (an earlier version's location)
             elif isinstance(obj, osmium.osm.Way):
                 tags = {t.k: t.v for t in obj.tags}
                 # a history file's later version of a way replaces the earlier one (a road retagged
@@ -235,7 +252,8 @@ def read_road_ways(path: str | os.PathLike[str], *, progress: ProgressCallback |
     except (RuntimeError, OSError, ValueError) as exc:
         raise OSMError(f"cannot read {p.name}: {exception_summary(exc)}; check the OSM file") from None
     if deleted:
-        log.info("%s: skipped %d objects marked deleted (visible=\"false\")", p.name, deleted)
+        log.info("%s: skipped %d objects marked deleted (visible=\"false\")", p.name, len(deleted))
+    latest.log(p.name, log)
     complete = {}
     for wid, (refs, tags, ver) in out.ways.items():
         if len(refs) >= 2 and all(r in node_all for r in refs):
