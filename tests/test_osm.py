@@ -393,6 +393,64 @@ def test_nodes_listed_twice_with_the_same_version_are_counted(tmp_path: Path,
         "export the area again"]
 
 
+_OSMCHANGE_XML = """<?xml version="1.0" encoding="UTF-8"?>
+<!-- a replication diff -->
+<osmChange version="0.6" generator="test">
+<create>
+  <node id="1" version="1" lat="48.8600" lon="2.3500"/>
+  <node id="2" version="1" lat="48.8600" lon="2.3520"/>
+  <way id="1" version="1"><nd ref="1"/><nd ref="2"/><tag k="highway" v="residential"/></way>
+</create>
+<modify>
+  <node id="8" version="2" lat="48.8600" lon="2.3510"><tag k="highway" v="crossing"/></node>
+</modify>
+<delete>
+  <way id="2" version="3"/>
+</delete>
+</osmChange>
+"""
+
+
+def test_an_osmchange_file_is_refused_with_the_fix(tmp_path: Path) -> None:
+    """An osmChange file (.osc, .osc.gz) was refused with "rename it to change.osm" (or
+    change.osc.osm.gz), and read under that name it gave the edited objects only as the roads
+    (way 1 and crossing node 8, silently). Now refused, naming osmium apply-changes."""
+    from click.testing import CliRunner
+
+    from zebra_gis.cli import main
+    from zebra_gis.errors import OSMError
+    from zebra_gis.export.osm import read_road_ways
+
+    osc = tmp_path / "change.osc"
+    osc.write_text(_OSMCHANGE_XML)
+    (tmp_path / "change.osc.gz").write_bytes(gzip.compress(_OSMCHANGE_XML.encode()))
+    (tmp_path / "change.osm").write_text(_OSMCHANGE_XML)
+    (tmp_path / "change.osm.bz2").write_bytes(bz2.compress(_OSMCHANGE_XML.encode()))
+    for name in ("change.osc", "change.osc.gz", "change.osm", "change.osm.bz2"):
+        said = (f"{name} is an osmChange file (<create>/<modify>/<delete>: a diff or a changeset's edits), not a "
+                "snapshot of OSM data: it holds the edited objects only, not the roads around them; apply it to "
+                f"an extract (osmium apply-changes EXTRACT.osm.pbf {name} -o NEW.osm.pbf) and give NEW.osm.pbf, "
+                "or give a snapshot extract (.osm, .osm.pbf)")
+        for read in (osm.read_osm, osm.graph_from_file, read_road_ways):
+            with pytest.raises(UnsupportedFormatError) as err:
+                read(tmp_path / name)
+            assert str(err.value) == said, (name, read)
+    res = CliRunner().invoke(main, ["-q", "roads", "--osm", str(osc), "--out", str(tmp_path / "r.gpkg")])
+    assert res.exit_code != 0 and "is an osmChange file" in res.output and "Traceback" not in res.output
+    # <delete> etc. inside <osm>: libosmium's "<delete> only allowed in OSM change files", said as corrupt
+    mixed = tmp_path / "mixed.osm"
+    mixed.write_text(_DELETED_XML.replace("</osm>", '<delete><way id="1" version="2"/></delete></osm>'))
+    said = ("mixed.osm holds <create>/<modify>/<delete> blocks inside <osm>, which only an osmChange file has: it "
+            "mixes OSM data with edits; give a snapshot extract (.osm, .osm.pbf), or an osmChange file (root "
+            "<osmChange>) applied to one with osmium apply-changes")
+    with pytest.raises(UnsupportedFormatError) as err:
+        osm.read_osm(mixed)
+    assert str(err.value) == said
+    with pytest.raises(OSMError) as err2:
+        read_road_ways(mixed)
+    assert str(err2.value) == said
+
+
 def test_bbox_outside_data_is_empty_area() -> None:
     with pytest.raises(EmptyAreaError, match="outside the data"):
         osm.read_osm(MONACO, bbox=(10.0, 10.0, 10.1, 10.1))

@@ -293,6 +293,8 @@ def check_osm_path(path: str | os.PathLike[str]) -> Path:
             "--bbox W,S,E,N to download the area as OSM XML, ask Overpass for [out:xml] with 'out meta;' and save "
             "it as .osm, or export the area as .osm/.osm.pbf"
         )
+    if found in ("xml", "bz2", "gz") and _xml_root(p, found) == "osmChange":
+        raise UnsupportedFormatError(osmchange_message(p.name))
     if not name.endswith(SUPPORTED_SUFFIXES):
         if found is not None:
             raise UnsupportedFormatError(f"{p.name} holds {_OSM_KINDS[found][0]} by its content; rename it to "
@@ -322,6 +324,47 @@ def _head(p: Path) -> bytes:
             return fh.read(64)
     except OSError:
         return b""
+
+
+def _xml_root(p: Path, kind: str) -> str:
+    """The name of the root element of the OSM XML file ``p`` (``kind``: ``"xml"``, ``"bz2"`` or
+    ``"gz"``, as :func:`_sniff_osm` found it), from its first 8 KiB; "" when unreadable or not found."""
+    opener: Any = {"bz2": bz2.open, "gz": gzip.open}.get(kind, open)
+    try:
+        with opener(p, "rb") as fh:
+            text = fh.read(8192)
+    except (OSError, EOFError, ValueError):
+        return ""
+    # (after the XML declaration, comments, a DOCTYPE and processing instructions)
+    text = re.sub(rb"<!--.*?-->|<\?.*?\?>|<!DOCTYPE[^>]*>", b"", text, flags=re.DOTALL)
+    m = re.search(rb"<([A-Za-z_][\w.:-]*)", text)
+    return m.group(1).decode("ascii", "replace") if m else ""
+
+
+def osmchange_message(name: str, *, inside_osm: bool = False) -> str:
+    """The message refusing an osmChange file (or ``<create>``/``<modify>``/``<delete>`` blocks
+    inside ``<osm>``, ``inside_osm``): it names the problem and the fix.
+
+    Parameters
+    ----------
+    name : str
+        The file's name.
+    inside_osm : bool, keyword-only
+        The blocks are inside an ``<osm>`` root (libosmium: "only allowed in OSM change files").
+
+    Returns
+    -------
+    str
+        One line.
+    """
+    if inside_osm:
+        return (f"{name} holds <create>/<modify>/<delete> blocks inside <osm>, which only an osmChange file has: it "
+                "mixes OSM data with edits; give a snapshot extract (.osm, .osm.pbf), or an osmChange file (root "
+                "<osmChange>) applied to one with osmium apply-changes")
+    return (f"{name} is an osmChange file (<create>/<modify>/<delete>: a diff or a changeset's edits), not a "
+            "snapshot of OSM data: it holds the edited objects only, not the roads around them; apply it to an "
+            f"extract (osmium apply-changes EXTRACT.osm.pbf {name} -o NEW.osm.pbf) and give NEW.osm.pbf, or give "
+            "a snapshot extract (.osm, .osm.pbf)")
 
 
 def swapped_bbox_hint(bbox: BBox, bounds: BBox) -> str:
@@ -971,6 +1014,8 @@ def _parse_raw(path: Path, *, skipped: dict[str, int] | None = None) -> tuple[di
         again = ("it is a cached Overpass answer: run again with --overpass-refresh, or delete it"
                  if path.name.startswith("osm_") and path.suffix == ".osm" and _in_overpass_cache(path)
                  else "download or export it again")
+        if "only allowed in OSM change files" in str(exc):  # (libosmium: <delete> etc. inside <osm>)
+            raise UnsupportedFormatError(osmchange_message(path.name, inside_osm=True)) from None
         raise CorruptFileError(
             f"cannot parse OSM file {path.name}: {exception_summary(exc)}; the file is corrupt or truncated, {again}"
         ) from None

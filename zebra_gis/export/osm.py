@@ -183,6 +183,7 @@ def read_road_ways(path: str | os.PathLike[str], *, progress: ProgressCallback |
         check_osm_path,
         check_pbf_strings,
         hidden_way,
+        osmchange_message,
         osmium_file,
     )
 
@@ -250,6 +251,8 @@ def read_road_ways(path: str | os.PathLike[str], *, progress: ProgressCallback |
     except Cancelled:
         raise  # (a RuntimeError too: not "cannot read" the file)
     except (RuntimeError, OSError, ValueError) as exc:
+        if "only allowed in OSM change files" in str(exc):  # (libosmium: <delete> etc. inside <osm>)
+            raise OSMError(osmchange_message(p.name, inside_osm=True)) from None
         raise OSMError(f"cannot read {p.name}: {exception_summary(exc)}; check the OSM file") from None
     if deleted:
         log.info("%s: skipped %d objects marked deleted (visible=\"false\")", p.name, len(deleted))
