@@ -451,6 +451,31 @@ def test_an_osmchange_file_is_refused_with_the_fix(tmp_path: Path) -> None:
     assert str(err2.value) == said
 
 
+def test_a_file_with_bounds_and_no_highway_way_says_so(tmp_path: Path) -> None:
+    """A file with a <bounds> and a building, no highway way (a crossing node only): "no roads of
+    network 'drive' in ...; choose an area (bbox) that contains streets", although no bbox was
+    given. Now it says the file holds no highway way, with its bounds."""
+    p = tmp_path / "buildings.osm"
+    p.write_text(
+        '<?xml version="1.0"?><osm version="0.6">'
+        '<bounds minlat="48.8590" minlon="2.3500" maxlat="48.8610" maxlon="2.3540"/>'
+        '<node id="1" lat="48.86" lon="2.35"/><node id="2" lat="48.86" lon="2.352"/>'
+        '<node id="3" lat="48.861" lon="2.352"/>'
+        '<node id="8" lat="48.86" lon="2.351"><tag k="highway" v="crossing"/></node>'
+        '<way id="10"><nd ref="1"/><nd ref="2"/><nd ref="3"/><nd ref="1"/><tag k="building" v="yes"/></way>'
+        "</osm>"
+    )
+    said = (f"{p} holds no highway way (its header's bounds 2.35,48.859,2.354,48.861 hold none): its 1 ways are "
+            "other features (buildings, land use...), it is no street extract; export the area with its highway=* "
+            "ways")
+    for network in ("drive", "all"):
+        with pytest.raises(EmptyAreaError) as err:
+            osm.graph_from_file(p, network=network)
+        assert str(err.value) == said
+    with pytest.raises(EmptyAreaError, match="no roads of network 'drive' in .* inside bbox"):  # (a bbox: as before)
+        osm.graph_from_file(p, bbox=(2.349, 48.858, 2.355, 48.862))
+
+
 def test_bbox_outside_data_is_empty_area() -> None:
     with pytest.raises(EmptyAreaError, match="outside the data"):
         osm.read_osm(MONACO, bbox=(10.0, 10.0, 10.1, 10.1))
@@ -465,7 +490,7 @@ def test_no_roads_is_empty_area(tmp_path: Path) -> None:
         '<way id="10"><nd ref="1"/><nd ref="2"/><nd ref="3"/><nd ref="1"/><tag k="building" v="yes"/></way>'
         "</osm>"
     )
-    with pytest.raises(EmptyAreaError, match="no roads"):
+    with pytest.raises(EmptyAreaError, match=r"building.osm holds no highway way: its 1 ways are other features"):
         osm.graph_from_file(p)
 
 

@@ -535,6 +535,14 @@ class OsmData:
         way_filter = resolve_way_filter(network) or _has_highway
         n_ways = sum(1 for _, tags in self.ways.values() if way_filter(tags))
         if n_ways == 0:
+            src = self.stats.get("source")
+            if src and not self.stats.get("bbox") and not any(_has_highway(t) for _, t in self.ways.values()):
+                # (not "choose an area": the whole file was read, and it holds no street at all)
+                raise EmptyAreaError(
+                    f"{src} holds no highway way{_bounds_note(Path(src))}: its {len(self.ways)} ways are other "
+                    "features (buildings, land use...), it is no street extract; export the area with its "
+                    "highway=* ways"
+                )
             raise EmptyAreaError(
                 f"no roads of network {getattr(network, '__name__', network)!r} in {self.stats.get('source', 'the data')}"
                 f"{_bbox_note(self.stats.get('bbox'))}; choose an area (bbox) that contains streets"
