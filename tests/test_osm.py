@@ -451,6 +451,64 @@ def test_an_osmchange_file_is_refused_with_the_fix(tmp_path: Path) -> None:
     assert str(err2.value) == said
 
 
+# a JOSM layer saved with local edits (JOSM's own quoting): way 2 and its end node 4 deleted in the
+# editor, way 1 modified, node -1 new
+_JOSM_XML = """<?xml version='1.0' encoding='UTF-8'?>
+<osm version='0.6' upload='false' generator='JOSM'>
+  <bounds minlat='48.8590' minlon='2.3500' maxlat='48.8610' maxlon='2.3560' origin='OpenStreetMap server' />
+  <node id='-1' action='modify' visible='true' lat='48.8600' lon='2.3510'>
+    <tag k='highway' v='crossing' />
+  </node>
+  <node id='1' timestamp='2020-01-01T00:00:00Z' visible='true' version='1' lat='48.8600' lon='2.3500' />
+  <node id='2' timestamp='2020-01-01T00:00:00Z' visible='true' version='1' lat='48.8600' lon='2.3520' />
+  <node id='3' timestamp='2020-01-01T00:00:00Z' visible='true' version='1' lat='48.8600' lon='2.3540' />
+  <node id='4' action='delete' timestamp='2020-01-01T00:00:00Z' visible='true' version='1' lat='48.8600' lon='2.3560'>
+    <tag k='highway' v='crossing' />
+  </node>
+  <way id='1' action='modify' timestamp='2020-01-01T00:00:00Z' visible='true' version='1'>
+    <nd ref='1' /><nd ref='-1' /><nd ref='2' /><nd ref='3' />
+    <tag k='highway' v='residential' />
+  </way>
+  <way id='2' action='delete' timestamp='2020-01-01T00:00:00Z' visible='true' version='1'>
+    <nd ref='3' /><nd ref='4' />
+    <tag k='highway' v='residential' />
+  </way>
+</osm>
+"""
+
+
+def test_objects_deleted_in_a_josm_layer_are_not_read(tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
+    """JOSM saves a layer's deletions not uploaded yet as action='delete' (visible='true'), which
+    pyosmium does not read: way 2 and crossing node 4 were read as a road and a crossing (ways
+    [1, 2], nodes [-1, 1, 2, 3, 4], 2 crossing nodes; export-osm's reader roads [1, 2])."""
+    import logging
+
+    from zebra_gis.export.osm import read_road_ways
+
+    xml = tmp_path / "layer.osm"
+    xml.write_text(_JOSM_XML)
+    gz = tmp_path / "layer.osm.gz"
+    gz.write_bytes(gzip.compress(_JOSM_XML.encode()))
+    for p in (xml, gz):
+        caplog.clear()
+        with caplog.at_level(logging.INFO, logger="zebra_gis.osm"):
+            d = osm.read_osm(p)
+        assert sorted(d.ways) == [1] and d.ways[1][0] == [1, -1, 2, 3], p.name
+        assert sorted(d.nodes) == [-1, 1, 2, 3] and d.node_tags == {-1: {"highway": "crossing"}}, p.name
+        assert d.stats["editor_deleted_skipped"] == {"node": 1, "way": 1, "relation": 0}, p.name
+        assert d.stats["deleted_skipped"] == {"node": 0, "way": 0, "relation": 0}, p.name
+        assert caplog.messages == [f'{p.name}: skipped 1 nodes, 1 ways and 0 relations marked action="delete" '
+                                   "(deleted in the editor, not uploaded)"]
+        G = osm.graph_from_file(p, network="all", simplify=False)
+        assert sorted(G.nodes) == [-1, 1, 2, 3], p.name
+        ways = read_road_ways(p)
+        assert sorted(ways.ways) == [1] and sorted(ways.nodes) == [-1, 1, 2, 3], p.name
+    assert osm.editor_deleted(xml) == {"node": {4}, "way": {2}, "relation": set()}
+    # an extract without editor attributes is not searched (nor read twice)
+    assert osm.editor_deleted(MONACO) == {} and osm.editor_deleted(MONACO_PBF) == {}
+    assert osm.read_osm(MONACO).stats["editor_deleted_skipped"] == {"node": 0, "way": 0, "relation": 0}
+
+
 def test_a_file_with_bounds_and_no_highway_way_says_so(tmp_path: Path) -> None:
     """A file with a <bounds> and a building, no highway way (a crossing node only): "no roads of
     network 'drive' in ...; choose an area (bbox) that contains streets", although no bbox was

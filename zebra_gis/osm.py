@@ -341,6 +341,59 @@ def _xml_root(p: Path, kind: str) -> str:
     return m.group(1).decode("ascii", "replace") if m else ""
 
 
+_ACTION_DELETE = re.compile(rb"""<(node|way|relation)\s[^>]*?\baction\s*=\s*["']delete["'][^>]*>""")
+_ID_ATTR = re.compile(rb"""\bid\s*=\s*["'](-?\d+)["']""")
+_EDITOR_ROOT = re.compile(rb"""<osm\s[^>]*\bgenerator\s*=\s*["'](?:JOSM|Vespucci)""")
+_ACTION_ATTR = re.compile(rb"""\saction\s*=\s*["'](?:modify|delete)["']""")
+
+
+def editor_deleted(path: str | os.PathLike[str]) -> dict[str, set[int]]:
+    """The objects an OSM editor's saved layer marks ``action="delete"``, by kind.
+
+    JOSM (and editors writing its file format, as Vespucci) save a layer's local deletions, not uploaded yet, as the objects with
+    ``action="delete"`` (and ``visible="true"``); pyosmium does not read the attribute, so they
+    were read as present. The file is searched when its root names JOSM or Vespucci as the
+    generator, or its first 8 KiB hold an ``action="modify"`` or ``"delete"`` attribute (other OSM
+    XML is not read twice), 16 MiB at a time.
+
+    Parameters
+    ----------
+    path : str or Path
+        An OSM file; other formats than OSM XML (plain, bz2, gzip) give no object.
+
+    Returns
+    -------
+    dict of str to set of int
+        ``{"node": {...}, "way": {...}, "relation": {...}}``; empty when the file is not searched.
+    """
+    p = Path(path)
+    kind = _sniff_osm(_head(p))
+    if kind not in ("xml", "bz2", "gz"):
+        return {}
+    opener: Any = {"bz2": bz2.open, "gz": gzip.open}.get(kind, open)
+    out: dict[str, set[int]] = {"node": set(), "way": set(), "relation": set()}
+    try:
+        with opener(p, "rb") as fh:
+            buf = fh.read(8192)
+            if not _ACTION_ATTR.search(buf) and not _EDITOR_ROOT.search(buf):
+                return {}
+            while True:
+                chunk = fh.read(1 << 24)
+                buf += chunk
+                # (every start tag before the last "<" is whole: "<" cannot be in an attribute)
+                cut = max(buf.rfind(b"<"), 0) if chunk else len(buf)
+                for m in _ACTION_DELETE.finditer(buf, 0, cut):
+                    i = _ID_ATTR.search(m.group(0))
+                    if i:
+                        out[m.group(1).decode()].add(int(i.group(1)))
+                if not chunk:
+                    break
+                buf = buf[cut:]
+    except (OSError, EOFError, ValueError):
+        return {}  # (the reader reports an unreadable file)
+    return out
+
+
 def osmchange_message(name: str, *, inside_osm: bool = False) -> str:
     """The message refusing an osmChange file (or ``<create>``/``<modify>``/``<delete>`` blocks
     inside ``<osm>``, ``inside_osm``): it names the problem and the fix.
@@ -950,7 +1003,8 @@ class NewestVersions:
                            self.first_repeated)
 
 
-def _parse_raw(path: Path, *, skipped: dict[str, int] | None = None) -> tuple[dict, dict, dict, dict]:
+def _parse_raw(path: Path, *, skipped: dict[str, int] | None = None,
+               editor_skipped: dict[str, int] | None = None) -> tuple[dict, dict, dict, dict]:
     """Read every node/way/relation with pyosmium (no repair), without deleted ones.
 
     Of an object's versions, the one with the highest ``version`` is read (:class:`NewestVersions`;
@@ -958,8 +1012,11 @@ def _parse_raw(path: Path, *, skipped: dict[str, int] | None = None) -> tuple[di
     ``visible="false"`` (a history file, one derived from an osmChange; PBF: the ``visible`` flag of
     ``Info`` / ``DenseInfo``) is deleted from OSM and skipped, as pyosmium handlers do
     (``if not o.visible``); osmnx's XML reader does not look at the flag and would read a deleted
-    road. ``skipped``, when given, receives their counts by kind (``node``, ``way``, ``relation``)
-    and, as ``older_versions``, the versions passed over for a higher one.
+    road. An object an editor's saved layer marks ``action="delete"`` (:func:`editor_deleted`) is
+    skipped too. ``skipped``, when given, receives their counts by kind (``node``, ``way``,
+    ``relation``), as ``older_versions`` the versions passed over for a higher one, as ``repeated``
+    the objects listed again with the same version; ``editor_skipped`` the counts by kind of the
+    objects marked ``action="delete"``.
     """
     import osmium
 
@@ -972,12 +1029,14 @@ def _parse_raw(path: Path, *, skipped: dict[str, int] | None = None) -> tuple[di
     # back; a lower one listed after it is passed over)
     deleted: dict[str, set[int]] = {"node": set(), "way": set(), "relation": set()}
     newest = NewestVersions()
+    gone = editor_deleted(path)  # (JOSM's action="delete": deleted in the editor, not uploaded)
+    gone_n, gone_w, gone_r = (gone.get(k, set()) for k in ("node", "way", "relation"))
     try:
         for obj in osmium.FileProcessor(osmium_file(path)):
             # (isinstance, not obj.is_node() etc.: it narrows the type, and a file's changesets
             # have no is_node)
             if isinstance(obj, osmium.osm.Node):
-                if not newest.read("node", obj.id, obj.version):
+                if obj.id in gone_n or not newest.read("node", obj.id, obj.version):
                     continue
                 if not obj.visible:
                     nodes.pop(obj.id, None)
@@ -996,7 +1055,7 @@ def _parse_raw(path: Path, *, skipped: dict[str, int] | None = None) -> tuple[di
                 else:
                     node_tags.pop(obj.id, None)  # (an earlier version's tags)
             elif isinstance(obj, osmium.osm.Way):
-                if not newest.read("way", obj.id, obj.version):
+                if obj.id in gone_w or not newest.read("way", obj.id, obj.version):
                     continue
                 if not obj.visible:
                     ways.pop(obj.id, None)
@@ -1005,7 +1064,7 @@ def _parse_raw(path: Path, *, skipped: dict[str, int] | None = None) -> tuple[di
                 deleted["way"].discard(obj.id)
                 ways[obj.id] = ([n.ref for n in obj.nodes], {t.k: t.v for t in obj.tags})
             elif isinstance(obj, osmium.osm.Relation):
-                if not newest.read("relation", obj.id, obj.version):
+                if obj.id in gone_r or not newest.read("relation", obj.id, obj.version):
                     continue
                 if not obj.visible:
                     relations.pop(obj.id, None)
@@ -1030,6 +1089,11 @@ def _parse_raw(path: Path, *, skipped: dict[str, int] | None = None) -> tuple[di
     counts = {k: len(v) for k, v in deleted.items()}
     if skipped is not None:
         skipped.update(counts, older_versions=newest.older, repeated=newest.repeated)
+    if editor_skipped is not None:
+        editor_skipped.update({k: len(gone.get(k, ())) for k in ("node", "way", "relation")})
+    if any(gone.values()):
+        log.info("%s: skipped %d nodes, %d ways and %d relations marked action=\"delete\" (deleted in the editor, "
+                 "not uploaded)", path.name, len(gone_n), len(gone_w), len(gone_r))
     newest.log(path.name, log)
     if any(counts.values()):
         log.info("%s: skipped %d nodes, %d ways and %d relations marked deleted (visible=\"false\": a history or "
@@ -1083,7 +1147,9 @@ def read_osm(path: str | os.PathLike[str], *, bbox: BBox | None = None) -> OsmDa
         (``{"node": 1, "way": 2, "relation": 0}``), and ``older_versions_skipped`` the versions of
         objects passed over because a higher version of them came earlier in the file (of an
         object's versions the highest is read: :class:`NewestVersions`), ``same_version_repeats``
-        the objects listed again with the same version (the later copy read; logged as a warning).
+        the objects listed again with the same version (the later copy read; logged as a warning),
+        ``editor_deleted_skipped`` the objects an editor's saved layer marks ``action="delete"``
+        (:func:`editor_deleted`), which are not read, by kind.
 
     Raises
     ------
@@ -1091,7 +1157,8 @@ def read_osm(path: str | os.PathLike[str], *, bbox: BBox | None = None) -> OsmDa
     """
     p = check_osm_path(path)
     deleted: dict[str, int] = {}
-    nodes, node_tags, raw_ways, relations = _parse_raw(p, skipped=deleted)
+    by_editor: dict[str, int] = {}
+    nodes, node_tags, raw_ways, relations = _parse_raw(p, skipped=deleted, editor_skipped=by_editor)
     older, repeated = deleted.pop("older_versions", 0), deleted.pop("repeated", 0)
     if not nodes:
         if deleted.get("node"):  # (not "empty or not OSM data": its nodes are marked deleted)
@@ -1120,6 +1187,7 @@ def read_osm(path: str | os.PathLike[str], *, bbox: BBox | None = None) -> OsmDa
         "deleted_skipped": deleted,
         "older_versions_skipped": older,
         "same_version_repeats": repeated,
+        "editor_deleted_skipped": by_editor,
     }
     ways: dict[int, tuple[list[int], dict[str, str]]] = {}
     split_from: dict[int, int] = {}

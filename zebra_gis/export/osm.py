@@ -182,6 +182,7 @@ def read_road_ways(path: str | os.PathLike[str], *, progress: ProgressCallback |
         NewestVersions,
         check_osm_path,
         check_pbf_strings,
+        editor_deleted,
         hidden_way,
         osmchange_message,
         osmium_file,
@@ -193,11 +194,12 @@ def read_road_ways(path: str | os.PathLike[str], *, progress: ProgressCallback |
     check_pbf_strings(p)  # (a NUL byte in a string crashes pyosmium's reader)
     out = OsmWays(name=p.name)
     node_all: dict[int, tuple[float, float, int, dict[str, str]]] = {}
-    path_ways: dict[int, list[int]] = {}  # (by way: a history file's later version replaces an earlier one)
+    path_ways: dict[int, list[int]] = {}  # (by way: a history file's higher version replaces a lower one)
     newest = 0.0
     # (of an object's versions the highest is read; the ids whose newest version is deleted)
     latest = NewestVersions()
     deleted: set[tuple[str, int]] = set()
+    gone = editor_deleted(p)  # (JOSM's action="delete": deleted in the editor, not uploaded)
 
     def version(obj) -> int:  # 0: the file has no versions, or placeholders
         nonlocal newest
@@ -215,8 +217,8 @@ def read_road_ways(path: str | os.PathLike[str], *, progress: ProgressCallback |
             if not isinstance(obj, osmium.osm.Node | osmium.osm.Way):
                 continue
             kind = "node" if isinstance(obj, osmium.osm.Node) else "way"
-            if not latest.read(kind, obj.id, obj.version):
-                continue  # (a higher version of it came earlier in the file)
+            if (gone and obj.id in gone[kind]) or not latest.read(kind, obj.id, obj.version):
+                continue  # (deleted in the editor, or a higher version of it came earlier in the file)
             # deleted (visible="false": a history or osmChange-derived file): skipped
             if not obj.visible:
                 deleted.add((kind, obj.id))
@@ -237,7 +239,7 @@ def read_road_ways(path: str | os.PathLike[str], *, progress: ProgressCallback |
                     node_all.pop(obj.id, None)  # (an earlier version's location)
             elif isinstance(obj, osmium.osm.Way):
                 tags = {t.k: t.v for t in obj.tags}
-                # a history file's later version of a way replaces the earlier one (a road retagged
+                # a history file's higher version of a way replaces the lower one (a road retagged
                 # as a footway is no longer a road)
                 out.ways.pop(obj.id, None)
                 out.crossing_ways.pop(obj.id, None)
