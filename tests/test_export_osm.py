@@ -53,7 +53,9 @@ def test_read_road_ways_keeps_complete_road_ways_only(osm_file):
     w = read_road_ways(osm_file)
     assert set(w.ways) == {10}  # 11 is clipped (node 999 absent), 12 is a footway
     assert w.ways[10][2] == 7 and w.ways[10][1]["name"] == "Rue Test"
-    assert set(w.nodes) == {1, 2, 3}
+    # the clipped road is kept apart, never modified, with the nodes of it the file has
+    assert w.clipped == {11: [4, 5, 999]}
+    assert set(w.nodes) == {1, 2, 3, 4, 5}
 
 
 def test_crossing_inserted_into_way(osm_file):
@@ -69,7 +71,7 @@ def test_crossing_inserted_into_way(osm_file):
     assert stats == {"crossings": 1, "nodes_new": 1, "nodes_tagged": 0, "nodes_marked": 0, "nodes_flagged": 0,
                      "duplicates": 0, "skipped_far": 0, "ways_modified": 1, "carriageways": 0,
                      "skipped_mapped": 0, "skipped_motorway": 0, "mapped_far": 0, "crossing_ways": 0,
-                     "crossing_ways_unmarked": 0}
+                     "crossing_ways_unmarked": 0, "skipped_clipped": 0}
     root = ET.fromstring(xml)
     # "false" (JOSM asks before an upload), not "never": JOSM gives a merged layer's stricter policy
     # to the layer it is merged into, so "never" blocked the upload of the downloaded data the
@@ -1303,3 +1305,79 @@ def test_a_fixme_keeps_the_crossings_own_description_and_each_notes_instruction(
     assert short == ("zebra_gis 0.1.0: zebra markings detected (crossing 12345, score 0.95, classifier 1.00, walking "
                      "bearing 161.0 deg); crossing=uncontrolled guessed from nearby OSM crossings; check imagery, "
                      "delete this fixme")
+
+
+CLIPPED = """<?xml version='1.0' encoding='UTF-8'?>
+<osm version="0.6" generator="test">
+  <node id="1" version="2" lat="48.8600000" lon="2.3500000"/>
+  <node id="2" version="2" lat="48.8600000" lon="2.3510000"/>
+  <node id="3" version="2" lat="48.8600000" lon="2.3520000"/>
+  <node id="4" version="2" lat="48.8601200" lon="2.3500000"/>
+  <node id="5" version="2" lat="48.8601200" lon="2.3520000"/>
+  <node id="6" version="2" lat="48.8599000" lon="2.3510000"/>
+  <way id="10" version="4"><nd ref="1"/><nd ref="2"/><nd ref="3"/><tag k="highway" v="service"/></way>
+  <way id="11" version="9"><nd ref="998"/><nd ref="4"/><nd ref="5"/><nd ref="999"/>
+    <tag k="highway" v="secondary"/><tag k="name" v="Rue Coupée"/></way>
+  <way id="12" version="3"><nd ref="2"/><nd ref="997"/><tag k="highway" v="residential"/></way>
+  <way id="13" version="1"><nd ref="2"/><nd ref="6"/><tag k="highway" v="footway"/></way>
+</osm>
+"""
+
+
+def test_a_crossing_on_a_road_the_extract_clipped_is_skipped_not_put_on_the_next_road(tmp_path):
+    """A road way of a clipped extract that references nodes the file lacks is never modified; a
+    crossing on it went to the nearest complete way instead: in the /work/shared Helsinki extract
+    (60 such road ways), a detection on each of 16 of them gave 2 new nodes and 2 tagged ones on
+    other roads 4.3-14.9 m off (Aleksanterinkatu's crossing a node of a service way 14.9 m away).
+    Here the secondary way 11 is clipped at both ends, 13.3 m north of a complete service way: a
+    crossing 1.1 m from it was inserted into the service way 12.2 m off. It is now skipped
+    (``skipped_clipped``) and no way is modified."""
+    from zebra_gis.export.gpkg import write_geopackage
+    from zebra_gis.export.osm import review_summary, write_osm_review
+
+    osm = tmp_path / "clipped.osm"
+    osm.write_text(stamped(CLIPPED))
+    g = tmp_path / "det.gpkg"
+    on_clipped = Point(2.3515, 48.86011)  # 1.1 m south of the clipped way 11, 12.2 m north of way 10
+    layer = gpd.GeoDataFrame({"crossing_id": [1], "verified": [True], "osm_status": ["new"],
+                              "crossing_bearing_deg": [0.5]}, geometry=[on_clipped], crs=4326)
+    write_geopackage(g, {"crossings": layer}, run_info={"osm": str(osm)})
+    stats = write_osm_review(g, tmp_path / "r.osm")
+    assert stats["nodes_new"] == 0 and stats["ways_modified"] == 0 and stats["skipped_clipped"] == 1
+    ways = read_road_ways(osm)
+    assert set(ways.ways) == {10} and set(ways.clipped) == {11, 12}
+    root = ET.parse(tmp_path / "r.osm").getroot()
+    assert root.get("upload") == "false"
+    assert not list(root.iter("way")) and not [n for n in root.iter("node") if n.get("action")]
+    assert "1 on road ways the OSM file clipped skipped" in review_summary(stats, "r.osm")
+    # the same crossing on the complete way is proposed on it, as before
+    layer.geometry = [Point(2.3515, 48.860005)]
+    write_geopackage(g, {"crossings": layer}, run_info={"osm": str(osm)}, overwrite=True)
+    stats = write_osm_review(g, tmp_path / "r.osm", overwrite=True)
+    assert stats["skipped_clipped"] == 0 and stats["nodes_new"] == 1
+    way = next(ET.parse(tmp_path / "r.osm").getroot().iter("way"))
+    assert way.get("id") == "10" and way.get("version") == "4" and way.get("action") == "modify"
+
+
+def test_a_junction_with_a_clipped_road_is_a_junction(tmp_path):
+    """Node 2 joins the complete service way 10, the footway 13 and the residential way 12, which
+    the extract clipped (node 997 absent): three road segments, a junction, where no crossing node
+    goes (JOSM's validator, and a crossing of which road?). Counted from the complete ways only, it
+    had two, and a crossing 1 m beside it was put on it, as on a footway's node. Now a new node is
+    inserted into way 10 beside it, 1 m from the junction."""
+    osm = tmp_path / "clipped.osm"
+    osm.write_text(stamped(CLIPPED))
+    g = pyproj.Geod(ellps="WGS84")
+    lon, lat, _ = g.fwd(2.3510, 48.86, 90.0, 1.0)  # 1 m east of node 2, on way 10
+    cr = gpd.GeoDataFrame({"score": [0.9], "cls_score": [0.95], "crossing_bearing_deg": [0.5]},
+                          geometry=[Point(lon, lat)], crs=4326)
+    xml, stats = osm_review_xml(cr, read_road_ways(osm))
+    assert stats["nodes_tagged"] == 0 and stats["nodes_new"] == 1 and stats["ways_modified"] == 1
+    root = ET.fromstring(xml)
+    node2 = next(n for n in root.iter("node") if n.get("id") == "2")
+    assert node2.get("action") is None and not list(node2.iter("tag"))
+    new = next(n for n in root.iter("node") if int(n.get("id")) < 0)
+    d = g.inv(float(new.get("lon")), float(new.get("lat")), 2.3510, 48.86)[2]
+    assert d == pytest.approx(1.0, abs=0.05)
+    way = next(root.iter("way"))
+    assert [int(nd.get("ref")) for nd in way.iter("nd")] == [1, 2, int(new.get("id")), 3]

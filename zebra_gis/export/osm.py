@@ -128,6 +128,9 @@ class OsmWays:
     #: The file's node ids run 1, 2, ... N (an extract renumbered by ``osmium renumber``, as some
     #: routing test data is): its ids are not OSM's, so a modification would name other objects.
     renumbered: bool = False
+    #: Road ways of the file that reference nodes it lacks (clipped at the extract's edge: never
+    #: modified), id to their node ids; :attr:`nodes` holds the nodes of theirs the file has.
+    clipped: dict[int, list[int]] = field(default_factory=dict)
 
 
 #: OpenStreetMap's first day (2004-08-09, POSIX seconds): an object stamped earlier carries a
@@ -145,8 +148,10 @@ PROGRESS_EVERY_OBJECTS = 50_000
 def read_road_ways(path: str | os.PathLike[str], *, progress: ProgressCallback | None = None) -> OsmWays:
     """Read road ways (complete ones only) and their nodes, with versions and tags, via pyosmium.
 
-    Ways of a clipped extract that reference absent nodes cannot be modified safely and are left
-    out (a crossing near one goes to the nearest complete way). A version 1 stamped before OSM
+    Ways of a clipped extract that reference absent nodes cannot be modified safely: they are kept
+    apart (``clipped``), with the nodes of theirs the file has, so that a crossing on one is
+    skipped, not put on the next complete road (:func:`osm_review_xml`), and a complete way's node
+    they join counts as the junction it is. A version 1 stamped before OSM
     began (2004-08-09; tools write 1970-01-01, at any second of it) is read as no version (a
     placeholder, not the object's history).
 
@@ -165,7 +170,8 @@ def read_road_ways(path: str | os.PathLike[str], *, progress: ProgressCallback |
         The complete :data:`ROAD_CLASSES` ways (``area=yes`` left out), their nodes and the file's
         ``highway=crossing`` nodes, with the road nodes a :data:`PATH_CLASSES` way also uses
         (``path_nodes``), the node ids of its crossing ways (``crossing_ways``), the tunnel /
-        covered ways (``hidden``) and the newest timestamp.
+        covered ways (``hidden``), the clipped road ways outside tunnels (``clipped``: node ids,
+        their present nodes in ``nodes``) and the newest timestamp.
 
     Raises
     ------
@@ -263,13 +269,20 @@ def read_road_ways(path: str | os.PathLike[str], *, progress: ProgressCallback |
     for wid, (refs, tags, ver) in out.ways.items():
         if len(refs) >= 2 and all(r in node_all for r in refs):
             complete[wid] = (refs, tags, ver)
+        elif not hidden_way(tags):
+            # clipped: not to be modified, but its road is there (a crossing on it is not another road's)
+            out.clipped[wid] = refs
     out.ways = complete
     # (a hand-made file of a few nodes numbers them 1..N too: only a real extract's size counts)
     out.renumbered = len(node_all) >= RENUMBERED_MIN_NODES and min(node_all) == 1 and max(node_all) == len(node_all)
     out.hidden = {w for w, (_, tags, _) in complete.items() if hidden_way(tags)}
     used = {r for refs, _, _ in complete.values() for r in refs}
+    used |= {r for refs in out.clipped.values() for r in refs}
     out.nodes = {n: v for n, v in node_all.items() if n in used or v[3].get("highway") == "crossing"}
     out.path_nodes = used & {r for refs in path_ways.values() for r in refs}
+    if out.clipped:
+        log.info("%s: %d road ways reference nodes the file lacks (clipped at its edge): not modified, and a "
+                 "crossing on one is skipped", p.name, len(out.clipped))
     if newest > 0:
         import datetime as dt
 
@@ -493,7 +506,10 @@ def osm_review_xml(
         onto the paint if it is off it). It was left out (a crossing 12 m down the carriageway from
         the node it was matched to was dropped).
     max_dist_m : float, keyword-only
-        A crossing farther than this from every visible road way is skipped (and counted).
+        A crossing farther than this from every visible road way is skipped (and counted). One
+        nearer to a road way the file clipped (:attr:`OsmWays.clipped`: it references nodes the
+        file lacks, and is never modified) than to every complete one is skipped too
+        (``skipped_clipped``): it was put on the next complete road, up to ``max_dist_m`` off.
     snap_m : float, keyword-only
         A crossing whose foot on the way is this close to a node of the way that is nothing else
         (see ``path_m``; not a junction of three or more road segments) goes on that node.
@@ -541,7 +557,8 @@ def osm_review_xml(
         (crossings among ``crossings`` with a ``_crossing_way`` id: OSM maps them only as a crossing
         way, and their node on the road is proposed, with the way's ``crossing`` value from the
         ``osm_crossing`` column unless it is ``unknown``) and
-        ``crossing_ways_unmarked`` (such a way tagged unmarked / no / informal: nothing proposed).
+        ``crossing_ways_unmarked`` (such a way tagged unmarked / no / informal: nothing proposed);
+        ``skipped_clipped`` (nearest to a road way the OSM file clipped, see ``max_dist_m``).
 
     Raises
     ------
@@ -557,7 +574,7 @@ def osm_review_xml(
     stats = {"crossings": len(crossings), "nodes_new": 0, "nodes_tagged": 0, "nodes_marked": 0, "nodes_flagged": 0,
              "duplicates": 0, "skipped_far": 0, "ways_modified": 0, "carriageways": 0,
              "skipped_mapped": 0, "skipped_motorway": 0, "mapped_far": 0, "crossing_ways": 0,
-             "crossing_ways_unmarked": 0}
+             "crossing_ways_unmarked": 0, "skipped_clipped": 0}
     tagged: dict[int, dict[str, str]] = {}
     crossing_ll = _crossing_nodes_ll(ways)
     if mapped is not None and len(mapped):
@@ -672,6 +689,12 @@ def _place(crossings, ways, visible, tagged, new_nodes, inserts, stats, *, max_d
                 seg_idx.append(k)
                 segs.append(LineString([a, b]))
     tree = shapely.STRtree(segs)
+    # the clipped road ways' segments the file has both nodes of: a crossing nearer to one than to
+    # every complete way is on a road that cannot be modified, not on the next road along
+    clipped_segs = [LineString([node_xy[a], node_xy[b]]) for refs in ways.clipped.values()
+                    for a, b in zip(refs[:-1], refs[1:], strict=True)
+                    if a in node_xy and b in node_xy and node_xy[a] != node_xy[b]]
+    clipped_tree = shapely.STRtree(clipped_segs)
     no_foot = {w for w in visible if visible[w][1].get("highway") in NO_PEDESTRIAN_CLASSES}
     # the OSM file's crossing nodes (mapped since the run when it is fresher), and its nodes that
     # say "no crossing here" (a zebra beside one contradicts it: the fixme says so)
@@ -680,7 +703,8 @@ def _place(crossings, ways, visible, tagged, new_nodes, inserts, stats, *, max_d
     refused = [n for n, v in ways.nodes.items() if v[3].get("crossing") in NOT_A_CROSSING]
     refused_tree = shapely.STRtree([Point(node_xy[n]) for n in refused])
     neighbours: dict[int, set[int]] = {}  # road segments at each node: 3 or more is a junction
-    for refs, _tags, _v in ways.ways.values():
+    # (a clipped way's segments count: its junction with a complete way is a junction all the same)
+    for refs in [r for r, _tags, _v in ways.ways.values()] + list(ways.clipped.values()):
         for a, b in zip(refs[:-1], refs[1:], strict=True):
             neighbours.setdefault(a, set()).add(b)
             neighbours.setdefault(b, set()).add(a)
@@ -761,6 +785,11 @@ def _place(crossings, ways, visible, tagged, new_nodes, inserts, stats, *, max_d
         x, y = to_xy.transform(p_ll.x, p_ll.y)
         p = Point(x, y)
         j = tree.nearest(p)
+        if clipped_segs and clipped_segs[int(clipped_tree.nearest(p))].distance(p) < segs[j].distance(p):
+            # nearest to a road the extract clipped: it was put on the next complete road instead (a
+            # crossing of a clipped Aleksanterinkatu became a node of a service way 14.9 m off)
+            stats["skipped_clipped"] += 1
+            continue
         if segs[j].distance(p) > max_dist_m:
             stats["skipped_far"] += 1
             continue
@@ -1161,8 +1190,8 @@ def review_summary(stats: dict[str, int], out: str | os.PathLike[str]) -> str:
     stats : dict of str to int
         The counts :func:`write_osm_review` returned (``nodes_new``, ``ways_modified``,
         ``nodes_tagged``, ``nodes_marked``, ``nodes_flagged``, ``duplicates``, ``skipped_far``;
-        ``carriageways``, ``skipped_mapped``, ``skipped_motorway``, ``crossing_ways`` and
-        ``crossing_ways_unmarked`` optional).
+        ``carriageways``, ``skipped_mapped``, ``skipped_motorway``, ``crossing_ways``,
+        ``crossing_ways_unmarked`` and ``skipped_clipped`` optional).
     out : path
         The review file written, as the line names it.
 
@@ -1184,6 +1213,8 @@ def review_summary(stats: dict[str, int], out: str | os.PathLike[str]) -> str:
            if stats.get("crossing_ways") else "")
         + (f", {stats['crossing_ways_unmarked']} on crossing ways tagged unmarked left alone"
            if stats.get("crossing_ways_unmarked") else "")
+        + (f", {stats['skipped_clipped']} on road ways the OSM file clipped skipped (pass an extract of "
+           "complete ways)" if stats.get("skipped_clipped") else "")
         + f" and {stats['skipped_far']} far from a road skipped; open it in JOSM and read the comment at its top"
     )
 
