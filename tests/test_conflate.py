@@ -547,3 +547,31 @@ def test_telling_the_matched_node_s_road_does_not_visit_every_road_for_each_node
         status[label] = o.status.tolist()
     assert status["own"] == status["city"] == ["seen", "seen", "not_seen"] * 100
     assert asked and max(asked) <= 4, max(asked)  # the carriageways near the node, not the 40,200 roads
+
+
+def test_the_signal_node_beside_a_matched_crossing_node_on_its_road_is_seen():
+    """Paris maps a signalled crossing as a ``highway=crossing`` node on the paint and a
+    ``highway=traffic_signals`` + ``crossing=traffic_signals`` node 2-5 m before it at the stop
+    line (19 of the /work/shared Paris extract's 31 such signal nodes): both OSM crossings of one
+    crossing. A detection holds the crossing node and the signal node stayed not_seen, a false lead
+    "mapped but not painted" (the demo: 7 of its 120 not_seen, 2.8-4.4 m from the matched node; now
+    seen). A signal node on another road (the cross street's, 3 m away at the junction), one 5.5 m
+    off, and any without roads (which road each is on is not known) stay not_seen."""
+    sig = json.dumps({"crossing": "traffic_signals", "highway": "traffic_signals"})
+    cro = json.dumps({"crossing": "uncontrolled", "highway": "crossing"})
+    nodes = gpd.GeoDataFrame(
+        {"osm_id": [1, 2, 3, 4], "osm_type": ["node"] * 4, "tags": [cro, sig, sig, sig]},
+        geometry=[Point(X0, Y0), Point(X0 + 3.5, Y0), Point(X0 - 3, Y0 + 3), Point(X0 - 5.5, Y0)], crs=CRS)
+    roads = gpd.GeoDataFrame({"edge_id": [5, 6], "osm_way_ids": [[101], [102]]},
+                             geometry=[LineString([(X0 - 50, Y0), (X0 + 50, Y0)]),
+                                       LineString([(X0 - 3, Y0 + 1), (X0 - 3, Y0 + 50)])], crs=CRS)
+    det = _det([(X0 + 0.2, Y0 + 0.3)], [0.0]).assign(crossing_length_m=[8.0])
+    d, o = conflate_with_osm(det, nodes, roads=roads)
+    assert (d.osm_status.iloc[0], d.osm_match_id.iloc[0]) == ("mapped", 1)
+    assert o.status.tolist() == ["seen", "seen", "not_seen", "not_seen"]
+    assert o.match_count.tolist() == [1, 0, 0, 0]
+    _, o = conflate_with_osm(det, nodes, roads=None)
+    assert o.status.tolist() == ["seen", "not_seen", "not_seen", "not_seen"]
+    # a highway=crossing node beside it is another crossing (a cycle crossing), not seen by this rule
+    _, o = conflate_with_osm(det, nodes.assign(tags=[cro, cro, sig, sig]), roads=roads)
+    assert o.status.tolist() == ["seen", "not_seen", "not_seen", "not_seen"]

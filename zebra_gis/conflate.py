@@ -199,23 +199,7 @@ def _band_nodes(det: gpd.GeoDataFrame, osm: gpd.GeoDataFrame, rows: np.ndarray, 
     road_tree = shapely.STRtree(roads.geometry.to_numpy()) if roads is not None and len(roads) else None
 
     def on_roads(j: int) -> set[tuple[int, int]]:
-        """The road lines within :data:`_ON_ROAD_M` of the OSM node at row ``j``, each with the OSM
-        way of its own there (:func:`zebra_gis.roads.ways_at`; ``-1`` not known): a segment may join
-        ways, the two carriageways of a one-way pair meeting at a U-turn among them (Monaco's
-        Avenue des Guelfes, one segment of three ways)."""
-        if road_tree is None or roads is None:
-            return set()
-        from zebra_gis.roads import ways_at
-
-        lines = road_tree.query(geoms[j], predicate="dwithin", distance=_ON_ROAD_M).tolist()
-        if not lines:
-            return set()
-        # of the lines near only: ways_at indexes the roads it is given (all of them for each node
-        # took 5 ms a node with 48,640 roads); without edge_id, by their rows there
-        near = roads.iloc[lines]
-        ids = near["edge_id"].to_numpy() if "edge_id" in near.columns else np.arange(len(lines))
-        way, _name = ways_at(near, ids, gpd.GeoSeries([geoms[j]] * len(lines), crs=roads.crs))
-        return {(int(k), int(w)) for k, w in zip(lines, way.tolist(), strict=True)}
+        return _road_ways_at(geoms[j], roads, road_tree)
 
     out: set[int] = set()
     for i, own in rows.tolist():
@@ -231,6 +215,54 @@ def _band_nodes(det: gpd.GeoDataFrame, osm: gpd.GeoDataFrame, rows: np.ndarray, 
                 own_roads = on_roads(own) if is_node[own] else set()
             if not (own_roads & on_roads(j)):
                 out.add(j)
+    return sorted(out)
+
+
+def _road_ways_at(q: Any, roads: gpd.GeoDataFrame | None, road_tree: Any) -> set[tuple[int, int]]:
+    """The road lines within :data:`_ON_ROAD_M` of the point ``q``, each with the OSM way of its own
+    there (:func:`zebra_gis.roads.ways_at`; ``-1`` not known): a segment may join ways, the two
+    carriageways of a one-way pair meeting at a U-turn among them (Monaco's Avenue des Guelfes, one
+    segment of three ways). Empty without ``roads`` (and ``road_tree``, their STRtree)."""
+    if road_tree is None or roads is None:
+        return set()
+    from zebra_gis.roads import ways_at
+
+    lines = road_tree.query(q, predicate="dwithin", distance=_ON_ROAD_M).tolist()
+    if not lines:
+        return set()
+    # of the lines near only: ways_at indexes the roads it is given (all of them for each node
+    # took 5 ms a node with 48,640 roads); without edge_id, by their rows there
+    near = roads.iloc[lines]
+    ids = near["edge_id"].to_numpy() if "edge_id" in near.columns else np.arange(len(lines))
+    way, _name = ways_at(near, ids, gpd.GeoSeries([q] * len(lines), crs=roads.crs))
+    return {(int(k), int(w)) for k, w in zip(lines, way.tolist(), strict=True)}
+
+
+def _signal_twins(osm: gpd.GeoDataFrame, held: np.ndarray, *, roads: gpd.GeoDataFrame | None,
+                  near_m: float) -> list[int]:
+    """Rows of the signal nodes among the OSM crossings (``highway=traffic_signals`` with a
+    ``crossing=*`` tag, :func:`_signal_nodes`) within ``near_m`` of a held ``highway=crossing``
+    node (rows ``held``) on a road way of it: the signal of that crossing, mapped beside its node
+    at the stop line (Paris maps 19 of its extract's 31 so, 2.1-5.0 m from the crossing node), seen
+    with it. Without ``roads`` none (which road each is on is not known)."""
+    if roads is None or not len(roads) or "osm_type" not in osm.columns or not len(held):
+        return []
+    signals = _signal_nodes(osm) & (osm["osm_type"].astype(str).to_numpy() == "node")
+    if not signals.any():
+        return []
+    geoms = osm.geometry.to_numpy()
+    rows = np.flatnonzero(signals)
+    tree = shapely.STRtree(geoms[rows])
+    road_tree = shapely.STRtree(roads.geometry.to_numpy())
+    out: set[int] = set()
+    for h in sorted(set(held.tolist())):
+        if signals[h] or str(osm["osm_type"].iloc[h]) != "node":
+            continue
+        near = [int(rows[k]) for k in tree.query(geoms[h], predicate="dwithin", distance=near_m).tolist()]
+        if not near:
+            continue
+        own = _road_ways_at(geoms[h], roads, road_tree)
+        out.update(j for j in near if own & _road_ways_at(geoms[j], roads, road_tree))
     return sorted(out)
 
 
@@ -466,6 +498,11 @@ def conflate_with_osm(
         for j in _band_nodes(det, osm, rows, bearing_column=bearing_column, has_bearing=has_bearing, roads=roads):
             osm_seen[j] = True
             osm_seen[twins[j]] = True
+        # the signal node of a matched crossing node, beside it on its road (at the stop line, its
+        # crossing=traffic_signals describing that crossing): seen too. It was not_seen, a false lead
+        # "mapped but not painted" (the demo: 7 of its 120 not_seen, 2.8-4.4 m from the node)
+        for j in _signal_twins(osm, match_row[matched], roads=roads, near_m=near_m):
+            osm_seen[j] = True
     osm["bearing_deg"] = osm_b
     det["osm_status"] = status
     det["osm_match_id"] = match_id
