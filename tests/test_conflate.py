@@ -556,7 +556,9 @@ def test_the_signal_node_beside_a_matched_crossing_node_on_its_road_is_seen():
     crossing. A detection holds the crossing node and the signal node stayed not_seen, a false lead
     "mapped but not painted" (the demo: 7 of its 120 not_seen, 2.8-4.4 m from the matched node; now
     seen). A signal node on another road (the cross street's, 3 m away at the junction), one 5.5 m
-    off, and any without roads (which road each is on is not known) stay not_seen."""
+    off, and any without roads (which road each is on is not known) stay not_seen. A detection
+    nearer to the signal node than to the crossing node is the crossing node's (it took the signal
+    node, whose traffic_signals node export-osm marked)."""
     sig = json.dumps({"crossing": "traffic_signals", "highway": "traffic_signals"})
     cro = json.dumps({"crossing": "uncontrolled", "highway": "crossing"})
     nodes = gpd.GeoDataFrame(
@@ -575,3 +577,11 @@ def test_the_signal_node_beside_a_matched_crossing_node_on_its_road_is_seen():
     # a highway=crossing node beside it is another crossing (a cycle crossing), not seen by this rule
     _, o = conflate_with_osm(det, nodes.assign(tags=[cro, cro, sig, sig]), roads=roads)
     assert o.status.tolist() == ["seen", "not_seen", "not_seen", "not_seen"]
+    # a detection nearer to the signal node (1.5 m) than to the crossing node (2.0 m) took the
+    # signal node (and export-osm gave the traffic_signals node the crossing's markings): the
+    # crossing node holds it, the signal node is seen with it
+    d, o = conflate_with_osm(_det([(X0 + 2.0, Y0)], [0.0]), nodes, roads=roads)
+    assert (d.osm_status.iloc[0], d.osm_match_id.iloc[0]) == ("mapped", 1)
+    assert o.status.tolist() == ["seen", "seen", "not_seen", "not_seen"]
+    _, o = conflate_with_osm(_det([(X0 + 2.0, Y0)], [0.0]), nodes, roads=None)  # without roads: the nearer
+    assert o.status.tolist() == ["not_seen", "seen", "not_seen", "not_seen"]

@@ -38,7 +38,11 @@ band between the two nodes of each crossing way with two: 18 of 62 ``not_seen`` 
 the matched node's own road way (by ``roads``: a line through both and the same OSM way of it) is
 not: beside the matched node on its carriageway it is another crossing, such as a cycle crossing
 beside the zebra, which ``export-osm`` leaves alone too (Helsinki, two nodes 1.4 m apart on one
-road: seen through either's band before).
+road: seen through either's band before). A signalled crossing mapped as its ``highway=crossing``
+node and a ``highway=traffic_signals`` + ``crossing=*`` node beside it at the stop line (within
+``near_m``, on a road way of it; with ``roads`` only) is one crossing too, held by its crossing
+node: a detection within ``near_m`` of that node is no candidate for the signal node, which is
+``seen`` with it (it was ``not_seen``, and a detection nearer to it took it: Paris, 21 such pairs).
 
 :func:`crossing_control` tells, for each detection, whether it is signal-controlled, which an
 orthophoto cannot show: the matched OSM crossing's own ``crossing`` tag, else the tag most OSM
@@ -238,32 +242,33 @@ def _road_ways_at(q: Any, roads: gpd.GeoDataFrame | None, road_tree: Any) -> set
     return {(int(k), int(w)) for k, w in zip(lines, way.tolist(), strict=True)}
 
 
-def _signal_twins(osm: gpd.GeoDataFrame, held: np.ndarray, *, roads: gpd.GeoDataFrame | None,
-                  near_m: float) -> list[int]:
+def _signal_pairs(osm: gpd.GeoDataFrame, *, roads: gpd.GeoDataFrame | None, near_m: float) -> dict[int, list[int]]:
     """Rows of the signal nodes among the OSM crossings (``highway=traffic_signals`` with a
-    ``crossing=*`` tag, :func:`_signal_nodes`) within ``near_m`` of a held ``highway=crossing``
-    node (rows ``held``) on a road way of it: the signal of that crossing, mapped beside its node
-    at the stop line (Paris maps 19 of its extract's 31 so, 2.1-5.0 m from the crossing node), seen
-    with it. Without ``roads`` none (which road each is on is not known)."""
-    if roads is None or not len(roads) or "osm_type" not in osm.columns or not len(held):
-        return []
-    signals = _signal_nodes(osm) & (osm["osm_type"].astype(str).to_numpy() == "node")
-    if not signals.any():
-        return []
+    ``crossing=*`` tag, :func:`_signal_nodes`), each with the rows of the other crossing nodes
+    within ``near_m`` of it on a road way of it: a signalled crossing mapped as its node on the
+    paint and the signal node at the stop line beside it (Paris maps 19 of its extract's 31 so,
+    2.1-5.0 m from the crossing node), one crossing. Without ``roads`` none (which road each is on
+    is not known)."""
+    if roads is None or not len(roads) or "osm_type" not in osm.columns or not len(osm):
+        return {}
+    is_node = osm["osm_type"].astype(str).to_numpy() == "node"
+    signals = _signal_nodes(osm) & is_node
+    others = np.flatnonzero(is_node & ~signals)
+    if not signals.any() or not len(others):
+        return {}
     geoms = osm.geometry.to_numpy()
-    rows = np.flatnonzero(signals)
-    tree = shapely.STRtree(geoms[rows])
+    tree = shapely.STRtree(geoms[others])
     road_tree = shapely.STRtree(roads.geometry.to_numpy())
-    out: set[int] = set()
-    for h in sorted(set(held.tolist())):
-        if signals[h] or str(osm["osm_type"].iloc[h]) != "node":
-            continue
-        near = [int(rows[k]) for k in tree.query(geoms[h], predicate="dwithin", distance=near_m).tolist()]
+    out: dict[int, list[int]] = {}
+    for j in np.flatnonzero(signals).tolist():
+        near = [int(others[k]) for k in tree.query(geoms[j], predicate="dwithin", distance=near_m).tolist()]
         if not near:
             continue
-        own = _road_ways_at(geoms[h], roads, road_tree)
-        out.update(j for j in near if own & _road_ways_at(geoms[j], roads, road_tree))
-    return sorted(out)
+        own = _road_ways_at(geoms[j], roads, road_tree)
+        pair = [h for h in near if own & _road_ways_at(geoms[h], roads, road_tree)]
+        if pair:
+            out[j] = sorted(pair)
+    return out
 
 
 def _twins(osm: gpd.GeoDataFrame) -> list[list[int]]:
@@ -457,9 +462,17 @@ def conflate_with_osm(
         # node 5.7 m off on another road, and export-osm left that road's crossing out as mapped_far)
         on_way = {(i, j) for i, j, d in zip(in_idx.tolist(), tree_idx.tolist(), d_all.tolist(), strict=True)
                   if with_node[j] and d <= near_m}
+        # a signal node beside a crossing node of its road is that crossing's (at its stop line): a
+        # detection within near_m of the crossing node is no candidate for it (it took the signal
+        # node, nearer, and export-osm gave the traffic_signals node the markings, not the crossing's)
+        signal_pairs = _signal_pairs(osm, roads=roads, near_m=near_m)
+        near_pairs = {(i, j) for i, j, d in zip(in_idx.tolist(), tree_idx.tolist(), d_all.tolist(), strict=True)
+                      if d <= near_m}
         cand: dict[tuple[int, int], float] = {}
         for i, j, d in zip(in_idx[ok].tolist(), tree_idx[ok].tolist(), d_all[ok].tolist(), strict=True):
             if with_node[j] and (d > near_m or at_node[i]):
+                continue
+            if j in signal_pairs and any((i, h) in near_pairs for h in signal_pairs[j]):
                 continue
             if d > near_m and not at_node[i] and any((i, w) in on_way for w in twins[j]):
                 continue  # on a way through this node, farther than near_m from every crossing node
@@ -501,8 +514,10 @@ def conflate_with_osm(
         # the signal node of a matched crossing node, beside it on its road (at the stop line, its
         # crossing=traffic_signals describing that crossing): seen too. It was not_seen, a false lead
         # "mapped but not painted" (the demo: 7 of its 120 not_seen, 2.8-4.4 m from the node)
-        for j in _signal_twins(osm, match_row[matched], roads=roads, near_m=near_m):
-            osm_seen[j] = True
+        held = set(match_row[matched].tolist())
+        for j, pair in signal_pairs.items():
+            if held.intersection(pair):
+                osm_seen[j] = True
     osm["bearing_deg"] = osm_b
     det["osm_status"] = status
     det["osm_match_id"] = match_id
