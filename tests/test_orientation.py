@@ -19,6 +19,7 @@ from shapely.geometry import LineString, Point, Polygon
 
 from zebra_gis.imagery.chip import Chip
 from zebra_gis.orientation import (
+    ORIENTATION_COLUMNS,
     OrientationResult,
     bearing_to_image_angle,
     estimate_orientation,
@@ -1314,3 +1315,29 @@ def test_stripe_model_parts_are_reused_and_its_columns_equal_the_formula_bit_for
     assert np.array_equal(real(z), 0.5 * (1.0 + np.tanh(0.7978846 * (z + 0.044715 * z * z * z))))
     # a sweep (base, eight parameters, a repeat) evaluates the step at most 2/3 as often as afresh
     assert max(ratios) <= 0.67, ratios
+
+
+def test_orient_crossings_gives_footprint_diff_against_the_polygon_axis(crossing_tif):
+    """``footprint_diff_deg`` from ``orient_crossings`` (it was the pipeline's only): for the
+    painted footprint about 0°; for the same footprint turned 12° about its centre about 12°
+    (the walking bearing is the paint's, the polygon's axis 12° away, both true bearings: the
+    grid convergence, 2.5° here, taken off); NaN for a point, which has no footprint."""
+    from shapely import affinity
+
+    path, spec, (cx, cy), fp_world = crossing_tif
+    lon, lat = Transformer.from_crs(32631, 4326, always_xy=True).transform(cx, cy)
+    conv = Proj("EPSG:32631").get_factors(lon, lat).meridian_convergence
+    expected_walk = (spec.crossing_angle_deg + conv) % 180
+    turned = affinity.rotate(fp_world, -12.0, origin=fp_world.centroid)  # clockwise, as bearings run
+    gdf = gpd.GeoDataFrame(geometry=[fp_world, turned, Point(cx, cy)], crs=32631)
+    out = orient_crossings(gdf, path, crop_m=16.0)
+    b = out["crossing_bearing_deg"].to_numpy()
+    assert angle_error(b[0], expected_walk) < 0.5 and angle_error(b[1], expected_walk) < 1.0
+    diff = out["footprint_diff_deg"].to_numpy()
+    assert diff[0] < 0.5 and abs(diff[1] - 12.0) < 1.0 and np.isnan(diff[2])
+    # the number itself: the bearing against the turned rectangle's true axis, worked out here
+    x, y = np.asarray(turned.minimum_rotated_rectangle.exterior.coords).T
+    axis = (math.degrees(math.atan2(x[1] - x[0], y[1] - y[0])) + conv) % 180
+    d = angle_error(b[1], axis)
+    assert diff[1] == pytest.approx(min(d, 90.0 - d), abs=0.05)
+    assert list(out.columns[-len(ORIENTATION_COLUMNS):]) == list(ORIENTATION_COLUMNS)

@@ -996,3 +996,32 @@ def test_footprint_diff_flags_a_walking_direction_off_by_the_skew():
     measured = cr[cr["band_measured"].astype(bool)]
     assert (measured["footprint_diff_deg"] < 7.0).all()
     assert ((cr["footprint_diff_deg"] >= 0) & (cr["footprint_diff_deg"] <= 45)).all()
+
+
+def test_footprint_diff_is_on_the_footprints_layer_and_equal_to_the_crossings(result, tmp_path):
+    """``footprint_diff_deg`` is written on ``crossing_footprints`` too (it was on ``crossings``
+    only), the same number for the same crossing, in memory and in the GeoPackage; and
+    ``orient_crossings`` on those footprint polygons gives it against their axes, as the library's
+    one computation does for its own bearings."""
+    res = result
+    cr = res.layers["crossings"].set_index("crossing_id")
+    fp = res.layers["crossing_footprints"].set_index("crossing_id")
+    assert len(cr) >= 10 and list(fp.index) == list(cr.index)
+    np.testing.assert_array_equal(fp["footprint_diff_deg"].to_numpy(), cr["footprint_diff_deg"].to_numpy())
+    assert np.isfinite(fp["footprint_diff_deg"]).all()
+    assert fp["footprint_diff_deg"].max() < 5.0  # (0.04-3.68 on these 14: none flagged)
+    out = write_result(res, tmp_path / "d.gpkg")
+    back = pyogrio.read_dataframe(out, layer="crossing_footprints")
+    np.testing.assert_allclose(back["footprint_diff_deg"], cr["footprint_diff_deg"].to_numpy(), atol=1e-9)
+    # orient_crossings on the written footprints: its own bearings against the same boxes
+    from zebra_gis.orientation import _footprint_diff_deg, orient_crossings
+
+    lib = orient_crossings(back[["crossing_id", "geometry"]], ORTHO)
+    metric = fp.to_crs(32631)
+    want = _footprint_diff_deg(list(metric.geometry), lib["crossing_bearing_deg"].to_numpy(float), metric.crs)
+    np.testing.assert_allclose(lib["footprint_diff_deg"], want, atol=1e-6)
+    # where both measured the band the two bearings agree, and so do the two differences
+    both = (cr["band_measured"].to_numpy(bool) & lib["band_measured"].to_numpy(bool))
+    assert both.sum() >= 2
+    np.testing.assert_allclose(lib["footprint_diff_deg"].to_numpy()[both],
+                               cr["footprint_diff_deg"].to_numpy()[both], atol=1.0)

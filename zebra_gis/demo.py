@@ -152,8 +152,8 @@ def score_on_labels(res: Any, labels: str | os.PathLike[str], *, min_visible: fl
     truth = pyogrio.read_dataframe(labels, layer="crossings")
     truth = gpd.GeoDataFrame(truth, geometry="geometry", crs=truth.crs)
     c = res.layers["crossings"]
-    cols = ["crossing_id", "band_measured"] + (["footprint_diff_deg"] if "footprint_diff_deg" in c else [])
-    fp = res.layers["crossing_footprints"].merge(c[cols], on="crossing_id", how="left")
+    fp = res.layers["crossing_footprints"]  # (with footprint_diff_deg; band_measured is the crossings')
+    fp = fp.merge(c[["crossing_id", "band_measured"]], on="crossing_id", how="left")
     ext = scene_extent(labels)
     extent = gpd.GeoSeries([ext], crs=truth.crs).to_crs(res.crs).iloc[0] if ext is not None else None
     return score_against_truth(fp, truth, crs=res.crs, min_visible=float(min_visible), extent=extent)

@@ -63,7 +63,7 @@ from zebra_gis.errors import (
     check_geodataframe,
     check_number,
 )
-from zebra_gis.geo import road_bearing_at
+from zebra_gis.geo import angle_diff_undirected, grid_to_true_bearing, road_bearing_at
 from zebra_gis.imagery.chip import Chip
 from zebra_gis.progress import ProgressCallback, report
 
@@ -2346,8 +2346,35 @@ ORIENTATION_COLUMNS = (
     "stripe_period_m",
     "crossing_length_m",
     "crossing_width_m",
+    "footprint_diff_deg",
 )
 _OUT_COLS = list(ORIENTATION_COLUMNS)
+
+
+def _footprint_diff_deg(footprints: list[Any], bearings: np.ndarray, crs: Any) -> np.ndarray:
+    """Angle (degrees, ``[0, 45]``) between each walking bearing and the nearer axis of its
+    footprint's minimum-area rectangle (metric ``crs``; axes taken to true north at the
+    footprint's centre); NaN where the bearing is NaN or the footprint is None, empty or
+    degenerate. The detector draws the box round the paint, whatever the stripe analysis found:
+    an independent check of the walking direction (a diagonal crossing's box follows its band).
+    The one computation of ``footprint_diff_deg``: the pipeline's ``crossings`` and
+    ``crossing_footprints`` layers and :func:`orient_crossings` (polygon input) call it."""
+    out = np.full(len(footprints), np.nan)
+    for i, (fp, b) in enumerate(zip(footprints, bearings, strict=True)):
+        if fp is None or fp.is_empty or not np.isfinite(b):
+            continue
+        rect = fp.minimum_rotated_rectangle
+        if rect.geom_type != "Polygon":
+            continue
+        x, y = np.asarray(rect.exterior.coords, dtype=float).T[:2]
+        dx, dy = x[1] - x[0], y[1] - y[0]
+        if not (np.hypot(dx, dy) > 0 and rect.area > 0):
+            continue
+        c = rect.centroid
+        axis = float(grid_to_true_bearing(np.degrees(np.arctan2(dx, dy)), c.x, c.y, crs, undirected_result=True))
+        d = float(angle_diff_undirected(b, axis))
+        out[i] = min(d, 90.0 - d)
+    return out
 
 
 def _metric_crs(gdf) -> CRS:
@@ -2418,7 +2445,10 @@ def orient_crossings(
         perpendicular, in ``(-90, 90]``), ``band_measured`` (the walking direction checked
         against the painted band; see :class:`OrientationResult`), ``orientation_method``,
         ``orientation_confidence``,
-        ``stripe_count``, ``stripe_period_m``, ``crossing_length_m``, ``crossing_width_m``.
+        ``stripe_count``, ``stripe_period_m``, ``crossing_length_m``, ``crossing_width_m`` and
+        ``footprint_diff_deg`` (polygons only, NaN for points: the angle in ``[0, 45]`` between
+        ``crossing_bearing_deg`` and the nearer axis of the polygon's minimum-area rectangle, as
+        the pipeline's ``crossings`` give it against the detector's box; see ``docs/pipeline.md``).
         Crossings whose chip cannot be read, or where the imagery has no pixel, get NaN values (a
         warning is logged).
 
@@ -2528,6 +2558,10 @@ def orient_crossings(
     finally:
         if owns:
             source.close()
+    # the walking bearing against the footprint polygon's axes (no footprint for a point: NaN)
+    cols["footprint_diff_deg"] = _footprint_diff_deg(
+        [g if g is not None and g.geom_type in ("Polygon", "MultiPolygon") else None for g in geoms],
+        cols["crossing_bearing_deg"], mcrs)
     if outside:
         log.warning("%d of %d crossings lie where the imagery has no pixel (%s%s): no orientation",
                     len(outside), n, ", ".join(map(str, outside[:5])), ", ..." if len(outside) > 5 else "")

@@ -52,10 +52,11 @@ from zebra_gis.errors import (
     exception_summary,
 )
 from zebra_gis.export.gpkg import OSM_ATTRIBUTION
-from zebra_gis.geo import angle_diff_undirected, bbox_buffered_m, grid_to_true_bearing, is_duplicate
+from zebra_gis.geo import bbox_buffered_m, is_duplicate
 from zebra_gis.links import links_from_crossings
 from zebra_gis.orientation import (
     ORIENTATION_COLUMNS,
+    _footprint_diff_deg,
     image_angle_to_bearing,
     orient_window,
     orientation_window,
@@ -119,8 +120,7 @@ LAYER_ORDER = (
 #: Attribute columns of the ``crossings`` layer (besides the geometry), in order.
 CROSSING_COLUMNS = (
     "crossing_id",
-    *ORIENTATION_COLUMNS,
-    "footprint_diff_deg",
+    *ORIENTATION_COLUMNS,  # (its last, footprint_diff_deg: the walking bearing against the detector box)
     "score",
     "cls_score",
     "cls_valid",
@@ -681,7 +681,7 @@ def detect_crossings(
         )
         # road_edge_id: the roads layer's edge_id of the street the crossing lies on (a route planner's join)
         footprints = footprints[["crossing_id", "score", "cls_score", "status", "verified", "crossing_bearing_deg",
-                                 "road_edge_id", "osm_way_id", "road_name", "geometry"]]
+                                 "footprint_diff_deg", "road_edge_id", "osm_way_id", "road_name", "geometry"]]
         layers = {
             "crossings": crossings[list(CROSSING_COLUMNS) + ["geometry"]],
             "crossing_footprints": footprints,
@@ -888,30 +888,6 @@ def _bearings_from_road(crossings: gpd.GeoDataFrame, unmeasured: np.ndarray) -> 
 #: crossings more than 5° off (6 diagonal crossings 10.7-32.8° off, 2 faint zebras 6.9° and 7.3°)
 #: and 2 of the 21 others (0.4° and 0.6° off; the 19 not flagged are at most 1.8° off)
 FOOTPRINT_DIFF_FLAG_DEG = 5.0
-
-
-def _footprint_diff_deg(footprints: list[Any], bearings: np.ndarray, crs: Any) -> np.ndarray:
-    """Angle (degrees, ``[0, 45]``) between each walking bearing and the nearer axis of its
-    detector footprint's minimum-area rectangle (metric ``crs``; axes taken to true north at the
-    footprint's centre); NaN where the bearing is NaN or the footprint is degenerate. The detector
-    draws the box round the paint, whatever the stripe analysis found: an independent check of
-    the walking direction (a diagonal crossing's box follows its band)."""
-    out = np.full(len(footprints), np.nan)
-    for i, (fp, b) in enumerate(zip(footprints, bearings, strict=True)):
-        if fp is None or fp.is_empty or not np.isfinite(b):
-            continue
-        rect = fp.minimum_rotated_rectangle
-        if rect.geom_type != "Polygon":
-            continue
-        x, y = np.asarray(rect.exterior.coords, dtype=float).T[:2]
-        dx, dy = x[1] - x[0], y[1] - y[0]
-        if not (np.hypot(dx, dy) > 0 and rect.area > 0):
-            continue
-        c = rect.centroid
-        axis = float(grid_to_true_bearing(np.degrees(np.arctan2(dx, dy)), c.x, c.y, crs, undirected_result=True))
-        d = float(angle_diff_undirected(b, axis))
-        out[i] = min(d, 90.0 - d)
-    return out
 
 
 #: A detection row's orientation window (with its chip's transform, CRS and the footprint's

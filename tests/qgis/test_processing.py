@@ -664,6 +664,7 @@ def test_orientation_of_a_memory_layer_matches_the_painted_stripes(
     assert a.stripe_count == 8
     assert a.stripe_period_m == pytest.approx(1.1, abs=0.1)
     assert math.isnan(got.iloc[1].crossing_bearing_deg)  # outside the imagery: empty, not a failure
+    assert "footprint_diff_deg" in got.columns and got["footprint_diff_deg"].isna().all()  # points: no footprint
     del points, roads
 
 
@@ -852,6 +853,11 @@ def test_orientation_of_the_sample_footprints_matches_the_library_and_the_truth(
     assert (got.geom_type == "Polygon").all()
     lib = orient_crossings(truth.drop(columns=["crossing_bearing_deg"]), sample_ortho)
     np.testing.assert_allclose(got["crossing_bearing_deg"], lib["crossing_bearing_deg"], atol=1e-6)
+    # the walking bearing against each polygon's axis, as the library gives it (it lacked the field)
+    np.testing.assert_allclose(got["footprint_diff_deg"], lib["footprint_diff_deg"], atol=1e-6)
+    ok = np.isfinite(got["crossing_bearing_deg"])
+    assert np.isfinite(got["footprint_diff_deg"][ok]).all()
+    assert ((got["footprint_diff_deg"][ok] >= 0) & (got["footprint_diff_deg"][ok] <= 45)).all()
     err = np.abs((got["crossing_bearing_deg"] - truth["crossing_bearing_deg"] + 90) % 180 - 90)
     assert np.nanmedian(err) < 2.0  # degrees
     assert (err < 10).mean() > 0.5

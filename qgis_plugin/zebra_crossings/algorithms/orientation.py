@@ -71,7 +71,10 @@ class OrientationAlgorithm(ZebraAlgorithm):
         "<i>band_measured</i> (false: the walking direction could not be checked against the "
         "painted band and is taken perpendicular to the stripes), "
         "<i>orientation_confidence</i>, <i>stripe_count</i>, <i>stripe_period_m</i>, "
-        "<i>crossing_length_m</i>, <i>crossing_width_m</i>. Crossings outside the imagery get "
+        "<i>crossing_length_m</i>, <i>crossing_width_m</i> and, for polygons, "
+        "<i>footprint_diff_deg</i> (the angle between the walking direction and the polygon's "
+        "nearer axis, 0-45 degrees: above 5 with band_measured false the walking direction is "
+        "likely off; empty for points). Crossings outside the imagery get "
         "empty (NaN) values."
     )
 
