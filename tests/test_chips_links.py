@@ -615,3 +615,46 @@ def test_links_appended_from_a_run_without_ends_on_kerb_read_as_without_the_colu
     edges = sorted((d["crossing_id"], d["ends_on_kerb"], d["end_a_on_kerb"], d["end_b_on_kerb"], d["n_roads_crossed"])
                    for *_, d in pedestrian_graph(blocks, mixed).edges(data=True))
     assert edges == [(1, 2, True, True, -1), (2, 2, True, True, 2)]
+
+
+def test_links_always_list_the_crossings_own_road_in_walking_order():
+    """``road_edge_ids`` listed only the road lines the link meets, and missed the crossing's own road
+    where it does not: 7 of 420 links of Helsinki's OSM crossing nodes (walking square to the road),
+    all one-block links 0.02-6 m long: a point off the carriageway, whose link stays in its block,
+    or a link passing 0.035 m beside a dead end's last vertex. The own road is now always listed,
+    in walking order, where the line passes nearest to it; the single fields are unchanged."""
+    import json
+
+    blocks = gpd.GeoDataFrame(
+        {"block_id": [1, 2], "area_m2": [1.0, 1.0]},
+        geometry=[box(X0 - 100, Y0 + 12, X0 + 50, Y0 + 80), box(X0 - 100, Y0 - 80, X0 + 50, Y0 - 12)], crs=CRS,
+    )
+    # edge 40 a dead end stopping 0.03 m west of the walking line (x ~ X0), edge 41 across at y = +6
+    lines = {40: ((X0 - 100, Y0), (X0 - 0.03, Y0)), 41: ((X0 - 100, Y0 + 6), (X0 + 100, Y0 + 6))}
+    ways = {40: (1040, "Impasse"), 41: (1041, "Rue Longue")}
+    roads = gpd.GeoDataFrame(
+        {"edge_id": list(lines), "name": [ways[e][1] for e in lines],
+         "osm_way_ids": [json.dumps([ways[e][0]]) for e in lines],
+         "osm_way_pieces": [json.dumps([[ways[e][0], 0, 1, ways[e][1]]]) for e in lines]},
+        geometry=[LineString(c) for c in lines.values()], crs=CRS,
+    )
+    # 1 and 2: on the dead end's carriageway, 1.3 m beyond its last vertex, walking north and south;
+    # 3: a point 0.5 m into block 1 (6.5 m from edge 41), its link 0.5 m long within the block
+    cr = gpd.GeoDataFrame(
+        {"crossing_id": [1, 2, 3], "block_a": [1, 2, 1], "block_b": [2, 1, 1],
+         "crossing_bearing_deg": [0.0, 180.0, 0.0], "road_edge_id": [40, 40, 41],
+         "osm_way_id": [1040, 1040, 1041], "road_name": ["Impasse", "Impasse", "Rue Longue"]},
+        geometry=[Point(X0, Y0 + 1.3), Point(X0, Y0 + 1.3), Point(X0 + 20, Y0 + 12.5)], crs=CRS,
+    )
+    links = links_from_crossings(cr, blocks, roads=roads).set_index("crossing_id")
+    assert links.length_m.tolist() == pytest.approx([24.0, 24.0, 0.5], abs=0.01)
+    assert links.geometry.distance(roads.geometry.iloc[0]).iloc[:2].min() > 0.01  # (the lines miss edge 40)
+    # before: [41], [41], []
+    assert links.road_edge_ids.tolist() == [[40, 41], [41, 40], [41]]
+    assert links.osm_way_ids.tolist() == [[1040, 1041], [1041, 1040], [1041]]
+    assert links.road_names.tolist() == [["Impasse", "Rue Longue"], ["Rue Longue", "Impasse"], ["Rue Longue"]]
+    assert links.n_roads_crossed.tolist() == [2, 2, 1]
+    assert links.road_edge_id.tolist() == [40, 40, 41] and links.osm_way_id.tolist() == [1040, 1040, 1041]
+    # a crossing whose road_edge_id the roads lack (another run's layer) lists none of it, as before
+    other = links_from_crossings(cr.assign(road_edge_id=[99, 99, 41]), blocks, roads=roads).set_index("crossing_id")
+    assert other.road_edge_ids.tolist() == [[41], [41], [41]]

@@ -84,7 +84,9 @@ def _roads_crossed(line: LineString, roads: gpd.GeoDataFrame, named: tuple[int, 
                    rows_of: dict[int, list[int]]) -> tuple[list[int], list[int], list[str]]:
     """The road lines of ``roads`` that ``line`` meets, in its vertex order: their ``edge_id``, OSM
     way and name (``named``, the crossing's own edge, way and name, for its edge; ``rows_of``, the
-    rows of ``roads`` of each ``edge_id``, built once for all links)."""
+    rows of ``roads`` of each ``edge_id``, built once for all links). The crossing's own edge, when
+    among ``roads``, is always listed: where the line does not meet it, at the point of the line
+    nearest to it."""
     hits: dict[int, tuple[float, tuple[float, float]]] = {}  # edge_id: first (along, point) on the line
     met = roads.sindex.query(line, predicate="intersects")
     for i in met:
@@ -104,18 +106,25 @@ def _roads_crossed(line: LineString, roads: gpd.GeoDataFrame, named: tuple[int, 
     own = roads.geometry.iloc[rows_of.get(named[0], []) if named[0] >= 0 else []]
 
     own_met = any(named[0] in g for g in groups)
-    edges: list[int] = []
+    crossed: list[tuple[float, int, tuple[float, float]]] = []  # (along, edge_id, point) of each road line
     for g in groups:
         # the crossing's own where the line meets it, also just beside the node it ends at (the
         # line passing 1 mm off the node meets only the segment beyond it), once
         near = (not own_met and len(own) > 0
                 and float(own.distance(Point(hits[g[0]][1])).min()) < _SAME_CROSSING_M)
         own_met = own_met or near
-        edges.append(named[0] if named[0] in g or near else min(g))
+        crossed.append((hits[g[0]][0], named[0] if named[0] in g or near else min(g), hits[g[0]][1]))
+    if not own_met and len(own) > 0:
+        # the line does not meet the crossing's own road: a link within one block (a crossing point
+        # off the carriageway, 0.02-5.6 m links in Helsinki) or one passing a dead end's last vertex
+        # (0.035 m beside it). Listed all the same, in walking order where the line is nearest to it
+        at = shapely.shortest_line(line, shapely.union_all(own.to_numpy())).coords[0]
+        crossed.append((float(line.project(Point(at))), named[0], (float(at[0]), float(at[1]))))
+        crossed.sort(key=lambda c: c[0])
+    edges = [e for _, e, _ in crossed]
     # of the road lines met only (ways_at indexes the roads it is given: all of them for each link took
     # 16 ms a link with 48,640 roads; the crossing's own, when not met, takes ``named`` below)
-    ways, names = ways_at(roads.iloc[met], edges,
-                          gpd.GeoSeries([Point(hits[g[0]][1]) for g in groups], crs=roads.crs))
+    ways, names = ways_at(roads.iloc[met], edges, gpd.GeoSeries([Point(q) for _, _, q in crossed], crs=roads.crs))
     way_ids = [named[1] if e == named[0] else int(w) for e, w in zip(edges, ways, strict=True)]
     road_names = [named[2] if e == named[0] else str(n) for e, n in zip(edges, names, strict=True)]
     return edges, way_ids, road_names
@@ -216,7 +225,9 @@ def links_from_crossings(
         ``end_b_on_kerb`` (which ends: the last vertex, at ``block_a``, and the first, at
         ``block_b``), ``road_edge_ids``, ``osm_way_ids``, ``road_names`` (lists: every road line of
         ``roads`` the link meets, in walking order, from ``block_b`` to ``block_a``, with its OSM way
-        and name, of the crossing's own road the single fields above; a dual carriageway or a cross
+        and name, of the crossing's own road the single fields above; the crossing's own road, when
+        among ``roads``, always: where the link does not meet it, a one-block link of a point off
+        the carriageway, at the link's point nearest to it; a dual carriageway or a cross
         street at a junction is more than one; road lines meeting within 0.5 m of
         each other along the link, the segments at a node it passes over, are one, the crossing's
         own or else the lowest ``edge_id``; the GeoPackage holds them as JSON text),
