@@ -270,8 +270,13 @@ def _to_json(v: Any) -> Any:
 _CONTAINERS = (list, tuple, dict, set, frozenset, np.ndarray)
 
 
+def _is_bool(v: Any) -> bool:
+    return isinstance(v, (bool, np.bool_))
+
+
 def _prepare_frame(name: str, df: pd.DataFrame) -> pd.DataFrame:
-    """Copy of ``df`` with container columns as JSON text and a plain index."""
+    """Copy of ``df`` with container columns as JSON text, flag columns with missing values as
+    nullable booleans, and a plain index."""
     geom_name = getattr(df, "_geometry_column_name", None) if hasattr(df, "geometry") else None
     out = df
     if not isinstance(df.index, pd.RangeIndex) and any(n is not None for n in df.index.names):
@@ -284,6 +289,10 @@ def _prepare_frame(name: str, df: pd.DataFrame) -> pd.DataFrame:
         if s.dtype == object and s.map(lambda v: isinstance(v, _CONTAINERS)).any():
             changed[col] = s.map(lambda v: _to_json(v) if isinstance(v, _CONTAINERS) else v)
             log.debug("layer %s: column %s written as JSON text", name, col)
+        elif s.dtype == object and s.notna().any() and s[s.notna()].map(_is_bool).all():
+            # True / False with None or NaN (a concat of frames, a flag unknown for some rows):
+            # GDAL would write TEXT 'True' / 'False'; a nullable boolean stays BOOLEAN with NULLs
+            changed[col] = s.astype("boolean")
     if changed:
         out = out.copy()
         for col, s in changed.items():
@@ -300,6 +309,30 @@ def _geometry_type_for(name: str, hint: str | None) -> str:
         if name.endswith(suffix):
             return gt
     return "Unknown"
+
+
+_GENERIC_TYPES = {"unknown", "geometry"}
+
+
+def _check_declared_type(name: str, declared: str, frame: pd.DataFrame) -> bool:
+    """Whether the geometries of ``frame`` go in promoted to multi (``declared`` a Multi type);
+    raise when they do not fit the type ``declared`` for the layer ``name``.
+
+    GDAL would write them anyway: a MultiPolygon block in a layer declared Polygon made every
+    feature a MultiPolygon under a ``POLYGON`` ``gpkg_geometry_columns`` entry (the GeoPackage
+    standard's requirement 32; QGIS and GDAL then read another type than declared)."""
+    kinds = set(frame.geometry.dropna().geom_type)
+    want = declared.replace(" ", "").lower()
+    if not kinds or want in _GENERIC_TYPES:
+        return False
+    multi = want.startswith("multi")
+    fits = {want, want[5:]} if multi else {want}
+    bad = sorted(k for k in kinds if k.lower() not in fits)
+    if bad:
+        raise OptionError(f"layer {name!r} is declared {declared} (geometry_types) but holds {', '.join(bad)} "
+                          "geometries; declare their type (a Multi type for single and multi parts, "
+                          "'Unknown' for a mix of kinds) or leave the layer out of geometry_types")
+    return multi
 
 
 def _is_spatial(df: pd.DataFrame) -> bool:
@@ -406,7 +439,8 @@ def write_geopackage(
         with its columns; the geometry type comes from ``geometry_types``, else
         :data:`DEFAULT_GEOMETRY_TYPES` / the name's suffix (``_points``, ``_lines``...), else
         "Unknown". Columns of lists / tuples / dicts / sets / numpy arrays are stored as JSON
-        text; bool columns stay boolean. A *named* index (a MultiIndex with a named level) is written as
+        text; bool columns stay boolean, also with missing values (True / False with None or NaN:
+        BOOLEAN with NULLs, not the text 'True' / 'False'). A *named* index (a MultiIndex with a named level) is written as
         columns; an unnamed one is not written (unlike ``GeoDataFrame.to_file``, which writes a
         non-default unnamed index as ``index``): name it (``df.rename_axis("id")``) or
         ``reset_index()`` first to keep it.
@@ -422,7 +456,10 @@ def write_geopackage(
     default_styles : bool
         Use the packaged ``zebra_gis/styles/<layer>.qml`` for layers not in ``styles``.
     geometry_types : mapping of str to str, optional
-        Geometry type for (empty) layers, e.g. ``{"crossings": "Point"}``.
+        Geometry type for (empty) layers, e.g. ``{"crossings": "Point"}``. For a layer with
+        geometries it must fit them (a Multi type also takes single parts, promoted; ``"Unknown"``
+        any mix), else :class:`~zebra_gis.errors.OptionError`: GDAL would declare one type and
+        store another, against the GeoPackage standard.
     gpkg_version : {"1.2", "1.3"}
         GeoPackage version (QGIS 3.22 warns about 1.4).
     update : bool
@@ -501,6 +538,7 @@ def write_geopackage(
                     log.warning("layer %s has no CRS; QGIS will ask for one", name)
                 if name in geometry_types or len(frame) == 0 or frame.geometry.isna().all():
                     kw["geometry_type"] = _geometry_type_for(name, geometry_types.get(name))
+                    kw["promote_to_multi"] = _check_declared_type(name, kw["geometry_type"], frame)
                 else:
                     kw["promote_to_multi"] = None
             else:
@@ -643,12 +681,38 @@ def _has_table(con: sqlite3.Connection, name: str) -> bool:
     return con.execute("SELECT 1 FROM sqlite_master WHERE type='table' AND name=?", (name,)).fetchone() is not None
 
 
+# GDAL's own triggers on a table it creates, which keep ``gpkg_ogr_contents`` right whoever adds
+# or deletes rows (GDAL trusts that count: ogrinfo, QGIS' feature count)
+_COUNT_TRIGGERS = (
+    'CREATE TRIGGER IF NOT EXISTS "trigger_insert_feature_count_layer_styles" AFTER INSERT ON "layer_styles" '
+    "BEGIN UPDATE gpkg_ogr_contents SET feature_count = feature_count + 1 "
+    "WHERE lower(table_name) = lower('layer_styles'); END",
+    'CREATE TRIGGER IF NOT EXISTS "trigger_delete_feature_count_layer_styles" AFTER DELETE ON "layer_styles" '
+    "BEGIN UPDATE gpkg_ogr_contents SET feature_count = feature_count - 1 "
+    "WHERE lower(table_name) = lower('layer_styles'); END",
+)
+
+
+def _count_layer_styles(con: sqlite3.Connection) -> None:
+    """Set ``layer_styles``' row of ``gpkg_ogr_contents`` (when the file has that table) to its
+    row count and add GDAL's triggers that keep it so: without them a style added by another
+    program than GDAL (sqlite3, a script) left the count GDAL reports one short."""
+    if not _has_table(con, "gpkg_ogr_contents"):
+        return
+    n = con.execute("SELECT COUNT(*) FROM layer_styles").fetchone()[0]
+    con.execute("DELETE FROM gpkg_ogr_contents WHERE lower(table_name) = 'layer_styles'")
+    con.execute("INSERT INTO gpkg_ogr_contents (table_name, feature_count) VALUES ('layer_styles', ?)", (n,))
+    for ddl in _COUNT_TRIGGERS:
+        con.execute(ddl)
+
+
 def _drop_styles(gpkg: Path, names: list[str]) -> None:
     """Remove the stored styles of layers ``names`` (about to be replaced) from ``gpkg``."""
     con = sqlite3.connect(gpkg)
     try:
         with con:
             if _has_table(con, "layer_styles"):
+                _count_layer_styles(con)  # (a file of an earlier version has no triggers yet)
                 con.executemany("DELETE FROM layer_styles WHERE f_table_name = ?", [(n,) for n in names])
     finally:
         con.close()
@@ -671,7 +735,6 @@ def _write_layer_styles(gpkg: Path, qml: Mapping[str, str]) -> None:
                     "last_change, srs_id) VALUES ('layer_styles', 'attributes', 'layer_styles', '', ?, 0)",
                     (now,),
                 )
-            has_ogr_contents = _has_table(con, "gpkg_ogr_contents")
             for name, text in qml.items():
                 con.execute(
                     'INSERT INTO layer_styles (f_table_catalog, f_table_schema, f_table_name, '
@@ -680,10 +743,6 @@ def _write_layer_styles(gpkg: Path, qml: Mapping[str, str]) -> None:
                     ("", "", name, geom_cols.get(name, ""), name, text, "",
                      "zebra_gis default style", "", now),
                 )
-            if has_ogr_contents:
-                n = con.execute("SELECT COUNT(*) FROM layer_styles").fetchone()[0]
-                con.execute("DELETE FROM gpkg_ogr_contents WHERE table_name = 'layer_styles'")
-                con.execute(
-                    "INSERT INTO gpkg_ogr_contents (table_name, feature_count) VALUES ('layer_styles', ?)", (n,))
+            _count_layer_styles(con)
     finally:
         con.close()
