@@ -440,3 +440,35 @@ def test_a_road_of_width_zero_takes_the_unknown_width():
     roads = gpd.GeoDataFrame({"width_m": [0.0, -3.0, 5.0]}, geometry=[Point(0, 0)] * 3, crs="EPSG:32631")
     assert geo.carriageway_widths_m(roads, purpose="here").tolist() == [7.0, 7.0, 5.0]
     assert geo.width_sources(roads).tolist() == ["assumed", "assumed", ""]
+
+
+def test_transformer_looks_up_a_crs_object_given_again_by_identity(monkeypatch):
+    """The location check and the links ask ``transformer(crs, 4326)`` for every crossing with
+    one CRS object: each call parsed both CRSs and wrote their WKT (about 50 us; 7,600 calls, 0.4 s
+    of a Paris extract's location check and links). Given again, the same objects are found by
+    identity: no CRS is parsed, and the transformer is the WKT-cached one."""
+    crs, twin = CRS.from_epsg(32631), CRS.from_epsg(32631)
+    first = geo.transformer(crs, 4326)
+    parsed: list[object] = []
+    real = CRS.from_user_input
+
+    def counted(value, **kwargs):
+        parsed.append(value)
+        return real(value, **kwargs)
+
+    monkeypatch.setattr(geo.CRS, "from_user_input", staticmethod(counted))
+    for _ in range(5):
+        assert geo.transformer(crs, 4326) is first
+    assert parsed == []
+    # another object of the same CRS: parsed, and the same transformer (by its WKT)
+    assert geo.transformer(twin, 4326) is first
+    assert len(parsed) == 2
+
+
+def test_transformer_does_not_keep_a_mutable_crs_by_identity():
+    """A dict (PROJ parameters) may change between calls: it is parsed each time."""
+    d = {"proj": "utm", "zone": 31, "ellps": "WGS84"}
+    x31, _ = geo.transformer(d, 4326).transform(500000.0, 5400000.0)
+    d["zone"] = 32
+    x32, _ = geo.transformer(d, 4326).transform(500000.0, 5400000.0)
+    assert round(x31, 6) == 3.0 and round(x32, 6) == 9.0

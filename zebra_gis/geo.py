@@ -229,9 +229,27 @@ def transformer(src_crs: Any, dst_crs: Any) -> Transformer:
     pyproj.Transformer
         Its ``transform(x, y)`` takes x/lon first and returns x/lon first.
     """
+    key = (id(src_crs), id(dst_crs), threading.get_ident())
+    hit = _BY_OBJECT.get(key)
+    if hit is not None and hit[0] is src_crs and hit[1] is dst_crs:
+        return hit[2]
     src = CRS.from_user_input(src_crs)
     dst = CRS.from_user_input(dst_crs)
-    return _transformer_cached(src.to_wkt(), dst.to_wkt(), threading.get_ident())
+    t = _transformer_cached(src.to_wkt(), dst.to_wkt(), threading.get_ident())
+    if isinstance(src_crs, _IMMUTABLE_CRS) and isinstance(dst_crs, _IMMUTABLE_CRS):
+        if len(_BY_OBJECT) >= 512:
+            _BY_OBJECT.clear()
+        # (the objects are kept: their ids are not reused while they are in the dict)
+        _BY_OBJECT[key] = (src_crs, dst_crs, t)
+    return t
+
+
+#: The CRS inputs :func:`transformer` looks up by identity: objects that cannot change. The
+#: look-up by WKT costs two ``CRS.to_wkt`` (about 50 us a call: 7,600 calls, 0.4 s, in the location
+#: check and links of a Paris extract), the look-up by identity 0.3 us.
+_IMMUTABLE_CRS = (CRS, int, str)
+#: ``(id(src), id(dst), thread)``: ``(src, dst, transformer)``, for CRS objects passed again and again.
+_BY_OBJECT: dict[tuple[int, int, int], tuple[Any, Any, Transformer]] = {}
 
 
 def _f(a) -> np.ndarray:
