@@ -570,19 +570,29 @@ def test_listing_the_roads_crossed_does_not_visit_every_road_for_each_link(monke
     """Each link compared its crossing's edge_id with every road and ways_at indexed every road:
     O(links x roads), 614 Helsinki links with its road layer copied to 48,640 roads took 11.2 s of
     CPU against 1.3 s with its own 304 (0.6 s without roads). The lists are the same with the far
-    roads, and ways_at is asked about the road lines a link meets only (100 links, 4 -> 40,004 roads:
-    CPU 5.3-6.2x -> 1.2-1.4x; benchmarks/links_roads.py prints the figures)."""
+    roads, and the ways are asked of the road lines a link meets only (100 links, 4 -> 40,004 roads:
+    CPU 5.3-6.2x -> 1.2-1.4x; benchmarks/links_roads.py prints the figures). The roads' columns
+    are read once for all links (a link's own look-ups by iloc and ways_at took 3.1 of the 4.7 s
+    of CPU of 947 Paris links)."""
     import zebra_gis.links as links_module
+    import zebra_gis.roads as roads_module
 
-    real = links_module.ways_at
-
+    real_way_at = roads_module._WayTable.way_at
+    real_init = roads_module._WayTable.__init__
     asked: list[int] = []
+    tables: list[int] = []
 
-    def counted(rows, *args, **kwargs):
-        asked.append(len(rows))
-        return real(rows, *args, **kwargs)
+    def counted(self, i, p):
+        asked.append(int(i))
+        return real_way_at(self, i, p)
 
-    monkeypatch.setattr(links_module, "ways_at", counted)
+    def built(self, roads):
+        tables.append(len(roads))
+        real_init(self, roads)
+
+    monkeypatch.setattr(roads_module._WayTable, "way_at", counted)
+    monkeypatch.setattr(roads_module._WayTable, "__init__", built)
+    assert links_module._WayTable is roads_module._WayTable
     blocks, roads, cr = _dual_carriageway()
     many = gpd.GeoDataFrame(
         __import__("pandas").concat([cr.assign(crossing_id=cr.crossing_id + 10 * k) for k in range(50)],
@@ -592,10 +602,14 @@ def test_listing_the_roads_crossed_does_not_visit_every_road_for_each_link(monke
     assert city.sindex.size == len(city)  # (built once, as the road model's)
     own = links_from_crossings(many, blocks, roads=roads)
     asked.clear()
+    tables.clear()
     city_links = links_from_crossings(many, blocks, roads=city)
     assert len(own) == 100 and city_links.road_edge_ids.tolist() == own.road_edge_ids.tolist()
     assert city_links.osm_way_ids.tolist() == own.osm_way_ids.tolist() == [[1002, 1001], [1001, 1002]] * 50
-    assert asked and max(asked) <= 2, max(asked)  # the two carriageways met, not the 40,004 roads
+    # the roads read once for the 100 links; the ways asked of the two carriageways met (rows of the
+    # 4 own roads), not of the 40,004 roads
+    assert tables == [40_004]
+    assert 0 < len(asked) <= 200 and set(asked) <= {0, 1, 2, 3}, (len(asked), sorted(set(asked)))
 
 
 def test_links_appended_from_a_run_without_ends_on_kerb_read_as_without_the_column():

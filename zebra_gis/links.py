@@ -23,7 +23,7 @@ from shapely.geometry import LineString, Point, Polygon
 
 from zebra_gis.errors import POLYGONS, OptionError, check_geodataframe, check_number, has_column
 from zebra_gis.geo import in_crs_of_blocks, require_metric
-from zebra_gis.roads import ways_at
+from zebra_gis.roads import _WayTable
 from zebra_gis.verify import direction_vector
 
 log = logging.getLogger(__name__)
@@ -80,18 +80,33 @@ def _text(value: object) -> str:
 _SAME_CROSSING_M = 0.5
 
 
-def _roads_crossed(line: LineString, roads: gpd.GeoDataFrame, named: tuple[int, int, str],
-                   rows_of: dict[int, list[int]]) -> tuple[list[int], list[int], list[str]]:
+class _Roads:
+    """The roads layer of :func:`links_from_crossings` as arrays, read once for all links: its
+    ``edge_id`` values, lines, spatial index, the rows of each ``edge_id`` and the OSM ways
+    (:class:`zebra_gis.roads._WayTable`). A link's look-ups by ``iloc`` and ``ways_at`` of the rows it
+    meets took 3.1 of the 4.7 s of CPU of 947 Paris links."""
+
+    def __init__(self, roads: gpd.GeoDataFrame) -> None:
+        self.crs = roads.crs
+        self.sindex = roads.sindex
+        self.edge_values = roads["edge_id"].to_numpy()
+        self.geoms = roads.geometry.to_numpy()
+        self.rows_of: dict[int, list[int]] = {}
+        for i, e in enumerate(roads["edge_id"].tolist()):
+            self.rows_of.setdefault(_id(e), []).append(i)
+        self.ways = _WayTable(roads)
+
+
+def _roads_crossed(line: LineString, roads: _Roads, named: tuple[int, int, str]) -> tuple[list[int], list[int], list[str]]:
     """The road lines of ``roads`` that ``line`` meets, in its vertex order: their ``edge_id``, OSM
-    way and name (``named``, the crossing's own edge, way and name, for its edge; ``rows_of``, the
-    rows of ``roads`` of each ``edge_id``, built once for all links). The crossing's own edge, when
-    among ``roads``, is always listed: where the line does not meet it, at the point of the line
-    nearest to it."""
+    way and name (``named``, the crossing's own edge, way and name, for its edge). The crossing's own
+    edge, when among ``roads``, is always listed: where the line does not meet it, at the point of the
+    line nearest to it."""
     hits: dict[int, tuple[float, tuple[float, float]]] = {}  # edge_id: first (along, point) on the line
     met = roads.sindex.query(line, predicate="intersects")
     for i in met:
-        edge = _id(roads["edge_id"].iloc[i])
-        for x, y in shapely.get_coordinates(line.intersection(roads.geometry.iloc[i])):
+        edge = _id(roads.edge_values[i])
+        for x, y in shapely.get_coordinates(line.intersection(roads.geoms[i])):
             along = float(line.project(Point(x, y)))
             if edge not in hits or along < hits[edge][0]:
                 hits[edge] = (along, (float(x), float(y)))
@@ -103,30 +118,44 @@ def _roads_crossed(line: LineString, roads: gpd.GeoDataFrame, named: tuple[int, 
         else:
             groups.append([e])
     # the crossing's own segment (looked up, not compared with every road: a city has 10^5 of them)
-    own = roads.geometry.iloc[rows_of.get(named[0], []) if named[0] >= 0 else []]
+    own = roads.geoms[roads.rows_of.get(named[0], []) if named[0] >= 0 else []]
 
     own_met = any(named[0] in g for g in groups)
     crossed: list[tuple[float, int, tuple[float, float]]] = []  # (along, edge_id, point) of each road line
     for g in groups:
         # the crossing's own where the line meets it, also just beside the node it ends at (the
         # line passing 1 mm off the node meets only the segment beyond it), once
-        near = (not own_met and len(own) > 0
-                and float(own.distance(Point(hits[g[0]][1])).min()) < _SAME_CROSSING_M)
+        if not own_met and len(own) > 0:
+            d = shapely.distance(own, Point(hits[g[0]][1]))
+            d = d[~np.isnan(d)]  # (as Series.min: a missing line is left out)
+            near = bool(len(d)) and float(d.min()) < _SAME_CROSSING_M
+        else:
+            near = False
         own_met = own_met or near
         crossed.append((hits[g[0]][0], named[0] if named[0] in g or near else min(g), hits[g[0]][1]))
     if not own_met and len(own) > 0:
         # the line does not meet the crossing's own road: a link within one block (a crossing point
         # off the carriageway, 0.02-5.6 m links in Helsinki) or one passing a dead end's last vertex
         # (0.035 m beside it). Listed all the same, in walking order where the line is nearest to it
-        at = shapely.shortest_line(line, shapely.union_all(own.to_numpy())).coords[0]
+        at = shapely.shortest_line(line, shapely.union_all(own)).coords[0]
         crossed.append((float(line.project(Point(at))), named[0], (float(at[0]), float(at[1]))))
         crossed.sort(key=lambda c: c[0])
     edges = [e for _, e, _ in crossed]
-    # of the road lines met only (ways_at indexes the roads it is given: all of them for each link took
-    # 16 ms a link with 48,640 roads; the crossing's own, when not met, takes ``named`` below)
-    ways, names = ways_at(roads.iloc[met], edges, gpd.GeoSeries([Point(q) for _, _, q in crossed], crs=roads.crs))
-    way_ids = [named[1] if e == named[0] else int(w) for e, w in zip(edges, ways, strict=True)]
-    road_names = [named[2] if e == named[0] else str(n) for e, n in zip(edges, names, strict=True)]
+    # of the road lines met only (as ways_at given those rows: the last row met of an edge_id); the
+    # crossing's own takes ``named``
+    pos = {int(roads.edge_values[i]): int(i) for i in met}
+    way_ids: list[int] = []
+    road_names: list[str] = []
+    for _, e, q in crossed:
+        if e == named[0]:
+            way_ids.append(named[1])
+            road_names.append(named[2])
+            continue
+        i = pos.get(int(float(e)))  # (ways_at's float ids)
+        found = roads.ways.way_at(i, Point(q)) if i is not None else None
+        way, name = found if found is not None else (-1, "")
+        way_ids.append(way)
+        road_names.append(name)
     return edges, way_ids, road_names
 
 
@@ -259,12 +288,8 @@ def links_from_crossings(
             raise OptionError("the roads have no edge_id column; give the road model's roads layer "
                               "(zebra_gis.roads.build_road_model(...).roads, or the roads layer of a run)")
         roads = in_crs_of_blocks(roads, crs, "the roads")
-        # the columns read (ways_at's among them): each link takes the rows it meets
-        roads = roads[[c for c in ("edge_id", "osm_way_pieces", "osm_way_ids", "name") if c in roads.columns]
-                      + [roads.geometry.name]]
-        rows_of: dict[int, list[int]] = {}
-        for i, e in enumerate(roads["edge_id"].tolist()):
-            rows_of.setdefault(_id(e), []).append(i)
+        # read once: each link takes the rows it meets
+        table = _Roads(roads)
     by_id = dict(zip(blocks["block_id"].to_numpy(), blocks.geometry.to_numpy(), strict=False))
     rows = []
     unknown: set[int] = set()  # blocks the crossings name that the blocks lack (another run's, a part)
@@ -319,7 +344,7 @@ def links_from_crossings(
         line = LineString([ends[1], (p.x, p.y), ends[0]])
         named = (_id(r.get("road_edge_id", -1)), _id(r.get("osm_way_id", -1)), _text(r.get("road_name")))
         if roads is not None:
-            edges, way_ids, names = _roads_crossed(line, roads, named, rows_of)
+            edges, way_ids, names = _roads_crossed(line, table, named)
         else:  # not counted: the crossing's own road only
             edges, way_ids, names = ([named[0]], [named[1]], [named[2]]) if named[0] >= 0 else ([], [], [])
         rows.append(

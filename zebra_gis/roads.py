@@ -690,34 +690,56 @@ def ways_at(roads: gpd.GeoDataFrame, edge_ids: Sequence[int] | np.ndarray,
     if points.crs is not None and roads.crs is not None and points.crs != roads.crs:
         points = points.to_crs(roads.crs)
     pos = {int(e): i for i, e in enumerate(roads["edge_id"] if "edge_id" in roads else range(len(roads)))}
-
-    def listed(column: str, i: int) -> list[Any]:
-        v = roads[column].iloc[i] if column in roads else None
-        if isinstance(v, str):
-            v = json.loads(v)
-        return list(v) if isinstance(v, list | tuple | np.ndarray) else []
-
+    table = _WayTable(roads)
     edges = np.asarray(edge_ids, dtype=float)  # a missing id (NaN: a layer appended from another run) is none
     for k, (e, p) in enumerate(zip(edges, points.values, strict=True)):
         i = pos.get(int(e)) if np.isfinite(e) else None
         if i is None or p is None or p.is_empty:
             continue
-        pieces = listed("osm_way_pieces", i)
+        found = table.way_at(i, p)
+        if found is not None:
+            way_ids[k], names[k] = found
+    return way_ids, names
+
+
+class _WayTable:
+    """The columns :func:`ways_at` reads of a roads layer, taken once (a row's values by
+    ``Series.iloc`` cost about 20 us each; a link's or a crossing's look-up reads several), and
+    the look-up of one row."""
+
+    def __init__(self, roads: gpd.GeoDataFrame) -> None:
+        def column(name: str) -> list[Any] | None:
+            return roads[name].tolist() if name in roads else None
+
+        self.pieces = column("osm_way_pieces")
+        self.ids = column("osm_way_ids")
+        self.names = column("name")
+        self.geoms = roads.geometry.to_numpy()
+
+    @staticmethod
+    def _listed(values: list[Any] | None, i: int) -> list[Any]:
+        v = values[i] if values is not None else None
+        if isinstance(v, str):
+            v = json.loads(v)
+        return list(v) if isinstance(v, list | tuple | np.ndarray) else []
+
+    def way_at(self, i: int, p: shapely.Geometry) -> tuple[int, str] | None:
+        """``(way id, name)`` of the road at row ``i`` where point ``p`` lies on it; None where not
+        known (a segment of several ways that does not say which part is which)."""
+        pieces = self._listed(self.pieces, i)
         if not pieces:
-            ids = listed("osm_way_ids", i)
+            ids = self._listed(self.ids, i)
             if len(ids) != 1:
-                continue
-            way, name = ids[0], roads["name"].iloc[i] if "name" in roads else None
+                return None
+            way, name = ids[0], self.names[i] if self.names is not None else None
         elif len(pieces) == 1:
             way, name = pieces[0][0], pieces[0][3]
         else:
-            xy = np.asarray(roads.geometry.iloc[i].coords)[:, :2]
+            xy = np.asarray(self.geoms[i].coords)[:, :2]
             steps = shapely.linestrings(np.stack([xy[:-1], xy[1:]], axis=1))
             s_ = int(np.argmin(shapely.distance(steps, p)))  # step s_ joins vertices s_ and s_ + 1
             way, name = next(((pc[0], pc[3]) for pc in pieces if pc[1] <= s_ < pc[2]), (-1, None))
-        way_ids[k] = int(way)
-        names[k] = "" if _is_missing(name) else str(name)
-    return way_ids, names
+        return int(way), "" if _is_missing(name) else str(name)
 
 
 def _near_tram(roads: gpd.GeoDataFrame, tram_lines: gpd.GeoSeries | gpd.GeoDataFrame) -> np.ndarray:
