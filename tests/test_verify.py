@@ -562,3 +562,40 @@ def test_a_crossing_outside_the_data_is_not_at_its_edge():
     r = verify_location(_pts([(X0 + 150, Y0 + 50)], [90.0]), blocks=blocks, roads=roads,
                         extent=east_of_street).iloc[0]
     assert r.on_street and r.n_blocks_near == 1 and not r.loc_valid and r.loc_rule == ""
+
+
+def test_the_location_check_reads_the_layers_once_not_per_crossing(monkeypatch):
+    """Each crossing read its point, its road's line (up to three times) and the blocks' index
+    through ``iloc`` / ``.geometry`` / ``.sindex`` (20-50 us each: 0.3 s of the 1.0 s of CPU of 952
+    Paris crossings), and ``ways_at`` its road's columns by ``iloc``. Now no row is taken by
+    ``iloc`` and the blocks' index is read once, for 1 crossing as for 200; the results are the
+    same as one crossing at a time."""
+    import pandas as pd
+
+    roads, blocks = _scene()
+    roads["osm_way_ids"] = [[11], [12]]
+    roads["name"] = ["Rue A", "Rue B"]
+    xs = X0 - 150 + np.arange(200) * 1.5
+    pts = _pts([(x, Y0 + 0.7) for x in xs], [0.0] * 200)
+    counts = {"iloc": 0, "sindex": 0}
+    real_iloc = pd.core.indexing._iLocIndexer.__getitem__
+    real_sindex = gpd.GeoDataFrame.sindex.fget
+
+    def iloc(self, key):
+        counts["iloc"] += 1
+        return real_iloc(self, key)
+
+    def sindex(self):
+        counts["sindex"] += 1 if self is blocks else 0
+        return real_sindex(self)
+
+    monkeypatch.setattr(pd.core.indexing._iLocIndexer, "__getitem__", iloc)
+    monkeypatch.setattr(gpd.GeoDataFrame, "sindex", property(sindex))
+    res = verify_location(pts, blocks=blocks, roads=roads)
+    assert counts == {"iloc": 0, "sindex": 1}, counts
+    monkeypatch.undo()
+    assert res.loc_valid.all() and res.osm_way_id.tolist() == [11] * 200 and set(res.road_name) == {"Rue A"}
+    one = pd.concat([verify_location(pts.iloc[[i]], blocks=blocks, roads=roads) for i in (0, 99, 199)])
+    cols = ["road_edge_id", "osm_way_id", "road_name", "road_bearing_deg", "dist_to_road_m", "block_a", "block_b",
+            "loc_rule"]
+    assert one[cols].to_dict("records") == res.iloc[[0, 99, 199]][cols].to_dict("records")

@@ -106,7 +106,8 @@ def _osm_bearings(osm: gpd.GeoDataFrame, roads: gpd.GeoDataFrame | None, *, max_
         edge_b = (column_values(roads, "bearing_deg", "the roads") if "bearing_deg" in roads.columns
                   else np.full(len(roads), np.nan))
         lines = roads.geometry.to_numpy()
-        rb = np.array([road_bearing_at(lines[j], geoms[i], roads.crs, fallback_deg=edge_b[j])
+        crs = roads.crs  # (read once: a GeoDataFrame's .crs reads its geometry column, ~20 us)
+        rb = np.array([road_bearing_at(lines[j], geoms[i], crs, fallback_deg=edge_b[j])
                        for i, j in zip(in_idx, tree_idx, strict=True)], dtype=float)
         sub = out[missing]
         sub[in_idx] = (rb + 90.0) % 180.0

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import logging
 import math
+from typing import Any
 
 import geopandas as gpd
 import numpy as np
@@ -284,6 +285,11 @@ def verify_location(
         blocks["block_id"].to_numpy() if "block_id" in blocks.columns else np.arange(len(blocks))
     )
     block_geoms = blocks.geometry.to_numpy()
+    # (read once: a GeoDataFrame's .geometry, .sindex and a row's .iloc cost 20-50 us each, about
+    # 0.3 s of the 1.0 s of CPU of 952 Paris crossings)
+    block_tree = blocks.sindex
+    road_geoms = roads_m.geometry.to_numpy()
+    pt_geoms = pts.to_numpy()
     sides = rule == "sides"
     widths = carriageway_widths_m(roads_m, purpose="for the location check")
     sources = width_sources(roads_m)
@@ -306,25 +312,26 @@ def verify_location(
     )
     for i in range(n):
         report(progress, i, n, "verifying crossings against the blocks")
-        p: Point = pts.iloc[i]
+        p: Point = pt_geoms[i]
         j = nearest[i]
         if p is None or p.is_empty or j < 0:
             continue
         w = float(widths[j])
-        d_road = float(shapely.distance(p, roads_m.geometry.iloc[j]))
+        road = road_geoms[j]
+        d_road = float(shapely.distance(p, road))
         radius = max(width_factor * w, min_radius_m)
         cols["road_edge_id"][i] = int(edge_ids[j])
         cols["road_width_m"][i] = w
         cols["road_width_source"][i] = sources[j]
         # the road's direction at the crossing, not the end-to-end bearing of a (curved) edge
-        cols["road_bearing_deg"][i] = road_bearing_at(roads_m.geometry.iloc[j], p, crs, fallback_deg=bearings[j])
+        cols["road_bearing_deg"][i] = road_bearing_at(road, p, crs, fallback_deg=bearings[j])
         cols["dist_to_road_m"][i] = d_road
         cols["search_radius_m"][i] = radius
         cols["on_street"][i] = d_road <= w / 2.0 + on_street_tolerance_m
         # the walking direction the blocks are ordered by: the crossing's, else square to the road
         # (the direction the pipeline then gives a crossing without a measured one)
         walk_i = float(walk[i]) if np.isfinite(walk[i]) else float((cols["road_bearing_deg"][i] + 90.0) % 180.0)
-        cand = blocks.sindex.query(p, predicate="dwithin", distance=radius)
+        cand = block_tree.query(p, predicate="dwithin", distance=radius)
         uniq: list[tuple[int, float, int]] = []
         if len(cand):
             dists = shapely.distance(p, block_geoms[cand])
@@ -341,7 +348,7 @@ def verify_location(
         cols["block_b"][i] = b
         if len(uniq) >= min_blocks:
             cols["loc_rule"][i] = "two_blocks"
-        elif sides and uniq and (kerbs := _both_sides(p, roads_m.geometry.iloc[j], w, radius, blocks,
+        elif sides and uniq and (kerbs := _both_sides(p, road, w, radius, block_tree,
                                                       block_geoms, block_ids, walk_i, crs)):
             cols["loc_rule"][i] = "both_sides"
             # the blocks beyond the two kerbs (one block wrapping round the street: its link leads
@@ -356,7 +363,7 @@ def verify_location(
             if np.isfinite(walk_i):
                 direction = direction_vector(p.x, p.y, walk_i, crs)
             else:
-                direction = _road_normal(roads_m.geometry.iloc[j], p)
+                direction = _road_normal(road, p)
             ends = (_walk_reaches_blocks(p, direction, roads_m, widths, blocks, block_ids, extent=edge)
                     if direction is not None else None)
             if ends is not None:
@@ -395,7 +402,7 @@ def _checked_extent(extent: shapely.Geometry | None, blocks: gpd.GeoDataFrame) -
     return grown
 
 
-def _both_sides(p: Point, road, width: float, radius: float, blocks: gpd.GeoDataFrame, block_geoms: np.ndarray,
+def _both_sides(p: Point, road, width: float, radius: float, block_tree: Any, block_geoms: np.ndarray,
                 block_ids: np.ndarray, walk_bearing: float, crs: pyproj.CRS) -> tuple[int, int] | None:
     """The nearest block just beyond each kerb of the road at ``p`` (``block_id`` ahead along
     ``walk_bearing`` and behind, as :func:`_pick_sides`; left and right of the road without a
@@ -417,7 +424,7 @@ def _both_sides(p: Point, road, width: float, radius: float, blocks: gpd.GeoData
     found = []
     for sign in (1.0, -1.0):
         q = Point(foot.x + sign * nx_ * off, foot.y + sign * ny_ * off)
-        near = blocks.sindex.query(q, predicate="dwithin", distance=reach)
+        near = block_tree.query(q, predicate="dwithin", distance=reach)
         if len(near) == 0:
             return None
         found.append(int(block_ids[near[int(np.argmin(shapely.distance(q, block_geoms[near])))]]))
