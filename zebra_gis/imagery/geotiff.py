@@ -15,6 +15,7 @@ import os
 import re
 import uuid
 import warnings
+import weakref
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any, cast
@@ -54,6 +55,8 @@ __all__ = [
     "has_valid_pixels",
     "dataset_mask",
     "unused_alpha_band",
+    "alpha_not_mask_share",
+    "ALPHA_NOT_MASK_SHARE",
     "rgb_bands",
     "read_bands",
     "is_paletted",
@@ -240,6 +243,69 @@ def unused_alpha_band(ds: Any) -> int | None:
     return ci.index(ColorInterp.alpha) + 1
 
 
+#: Share of an RGBA raster's alpha pixels that are neither 0 nor the full value above which the
+#: alpha is read as a data band, not as transparency (:func:`alpha_not_mask_share`): an NIR band
+#: that GDAL's defaults marked alpha has 98 % such pixels on the sample; a feathered or
+#: anti-aliased alpha a few per cent, on its edges.
+ALPHA_NOT_MASK_SHARE = 0.5
+
+_ALPHA_SHARE_CACHE: weakref.WeakKeyDictionary[Any, float | None] = weakref.WeakKeyDictionary()
+_ALPHA_WARNED: set[str] = set()
+
+
+def alpha_not_mask_share(ds: Any, name: str = "") -> float | None:
+    """Of an RGBA raster whose fourth band GDAL takes as its alpha mask, the share of that band's
+    pixels that are neither 0 nor full (255 for uint8) when it is over :data:`ALPHA_NOT_MASK_SHARE`
+    (then it is no transparency mask but a data band: a uint8 RGB + NIR GeoTIFF written with GDAL's
+    defaults, ``PHOTOMETRIC=RGB`` with an extra sample, has its NIR marked alpha), else None.
+
+    Such a band is read as data: every pixel is valid (:func:`dataset_mask`), with a warning once per
+    raster naming the fix. Looked at on a copy of at most about 1024 px a side; cached per dataset.
+
+    Parameters
+    ----------
+    ds : rasterio.io.DatasetReader
+        An open dataset.
+    name : str
+        How the warning names the raster (its file name by default).
+
+    Returns
+    -------
+    float or None
+        The share, or None for an alpha that is a mask (or no alpha GDAL uses).
+    """
+    from rasterio.enums import MaskFlags
+
+    try:
+        return _ALPHA_SHARE_CACHE[ds]
+    except (KeyError, TypeError):
+        pass
+    share: float | None = None
+    ci = list(ds.colorinterp)
+    if (ds.count == 4 and ci[3] == ColorInterp.alpha and np.dtype(ds.dtypes[3]).kind == "u"
+            and any(f & MaskFlags.alpha for f in ds.mask_flag_enums[0])):
+        step = max(1, max(ds.width, ds.height) // 1024)
+        a = ds.read(4, out_shape=(max(1, ds.height // step), max(1, ds.width // step)),
+                    resampling=Resampling.nearest)
+        full = np.iinfo(a.dtype).max
+        s = float(((a > 0) & (a < full) & (a != 255)).mean())
+        if s > ALPHA_NOT_MASK_SHARE:
+            share = s
+            label = name or Path(str(ds.name)).name
+            if str(ds.name) not in _ALPHA_WARNED:  # once per file
+                _ALPHA_WARNED.add(str(ds.name))
+                log.warning("%s: band 4 is marked alpha, but %.0f %% of its pixels are neither 0 nor %d, so it is not "
+                            "a transparency mask (an NIR band written with GDAL's defaults, PHOTOMETRIC=RGB?): it is "
+                            "read as a data band and every pixel as valid; mark it so (gdal_edit.py -colorinterp_4 "
+                            "undefined %s), or make a real alpha of 0 and %d", label, 100 * s, full,
+                            Path(str(ds.name)).name, full)
+    try:
+        _ALPHA_SHARE_CACHE[ds] = share
+    except TypeError:
+        pass
+    return share
+
+
 def dataset_mask(ds: Any, *, window: Any = None, out_shape: tuple[int, ...] | None = None,
                  resampling: Resampling = Resampling.nearest) -> np.ndarray:
     """``uint8`` ``(H, W)`` mask of an open dataset, 0 where there is no data: ``ds.dataset_mask``
@@ -266,6 +332,8 @@ def dataset_mask(ds: Any, *, window: Any = None, out_shape: tuple[int, ...] | No
     if out_shape is not None:
         kw["out_shape"] = tuple(out_shape[-2:])
     mask = ds.dataset_mask(**kw)
+    if alpha_not_mask_share(ds) is not None:  # an NIR band marked alpha: no mask
+        return np.full_like(mask, 255)
     keep = _unused_alpha_keep(ds, **kw)
     return mask if keep is None else np.where(keep, mask, 0).astype(np.uint8)
 
@@ -285,7 +353,7 @@ def _unused_alpha_keep(ds: Any, **read_kw: Any) -> np.ndarray | None:
 def _valid_values(ds: Any, bands: list[int], **read_kw: Any) -> np.ndarray:
     """The values of ``bands`` (``ds.read(bands, **read_kw)``) at pixels with data, flattened:
     GDAL's per-band masks and an alpha band it does not use (:func:`unused_alpha_band`)."""
-    arr = ds.read(bands, masked=True, **read_kw)
+    arr = ds.read(bands, masked=alpha_not_mask_share(ds) is None, **read_kw)
     keep = _unused_alpha_keep(ds, **read_kw)
     if keep is not None:
         arr = np.ma.masked_array(arr, mask=np.ma.getmaskarray(arr) | ~keep[None])
@@ -452,7 +520,7 @@ def vrt_remote_sources(path: str | os.PathLike, *, _depth: int = 0) -> list[str]
     return found
 
 
-def with_crs_vrt(ds: Any, crs: CRS) -> str:
+def with_crs_vrt(ds: Any, crs: CRS, *, alpha_as_data: bool = False) -> str:
     """A virtual raster of an open dataset with ``crs`` added: the same pixels, geotransform,
     bands (type, colour interpretation, nodata, colour table) and mask.
 
@@ -462,6 +530,9 @@ def with_crs_vrt(ds: Any, crs: CRS) -> str:
         An open dataset on a file (the VRT refers to ``ds.name``, resolved to an absolute path).
     crs : pyproj.CRS
         The CRS to give it (e.g. from :func:`sidecar_crs`).
+    alpha_as_data : bool, keyword-only
+        Mark an alpha band undefined, a data band (:func:`alpha_not_mask_share`): the VRT then has
+        no mask.
 
     Returns
     -------
@@ -488,8 +559,10 @@ def with_crs_vrt(ds: Any, crs: CRS) -> str:
              f"<SRS>{escape(crs.to_wkt())}</SRS>",
              f"<GeoTransform>{t.c!r}, {t.a!r}, {t.b!r}, {t.f!r}, {t.d!r}, {t.e!r}</GeoTransform>"]
     for k in range(1, ds.count + 1):
+        interp = ds.colorinterp[k - 1]
+        interp = ColorInterp.undefined if alpha_as_data and interp == ColorInterp.alpha else interp
         parts.append(f'<VRTRasterBand dataType="{gdal_types[ds.dtypes[k - 1]]}" band="{k}">'
-                     f"<ColorInterp>{ds.colorinterp[k - 1].name.capitalize()}</ColorInterp>")
+                     f"<ColorInterp>{interp.name.capitalize()}</ColorInterp>")
         if ds.nodatavals[k - 1] is not None:
             parts.append(f"<NoDataValue>{ds.nodatavals[k - 1]!r}</NoDataValue>")
         if k == 1 and is_paletted(ds):

@@ -37,10 +37,12 @@ from zebra_gis.geo import transformer
 from zebra_gis.imagery.chip import Chip
 from zebra_gis.imagery.geotiff import (
     GeoTiffSource,
+    alpha_not_mask_share,
     chip_footprint,
     is_paletted,
     resampling_from,
     unused_alpha_band,
+    with_crs_vrt,
 )
 
 __all__ = ["MosaicSource", "open_mosaic", "is_mosaic_spec", "mosaic_files", "imagery_files", "georeferenced_image",
@@ -211,9 +213,13 @@ def _read_tile(path: Path) -> _Tile:
             raise ImageryError(f"the tile {str(path)!r} has {dtype} pixels, which a mosaic cannot join; "
                                "convert it (gdal_translate -ot Byte -scale)")
         b = tuple(src._bands)
+        gap_vrt_xml = src.gap_vrt_xml
+        if gap_vrt_xml is None and alpha_not_mask_share(src.dataset, Path(src.name).name) is not None:
+            # an NIR band marked alpha: the tile read through a VRT that marks it a data band (no mask)
+            gap_vrt_xml = with_crs_vrt(src.dataset, src.crs, alpha_as_data=True)
         return _Tile(path=str(path.resolve()), crs=src.crs, transform=t, width=src.width, height=src.height,
                      bands=(b[0], b[1], b[2]), dtype=dtype, pixel=float(t.a), synthetic=src.synthetic,
-                     attribution=src.attribution, alpha=unused_alpha_band(src.dataset), gap_vrt_xml=src.gap_vrt_xml)
+                     attribution=src.attribution, alpha=unused_alpha_band(src.dataset), gap_vrt_xml=gap_vrt_xml)
     finally:
         src.close()
 
