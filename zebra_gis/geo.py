@@ -31,6 +31,10 @@ from zebra_gis.errors import CRSError, OptionError
 
 __all__ = [
     "utm_crs_for",
+    "utm_crs_for_lonlat",
+    "lon_range",
+    "lon_mid",
+    "crosses_antimeridian",
     "map_crs",
     "transformer",
     "pixel_to_world_exact",
@@ -135,6 +139,96 @@ def utm_crs_for(lon: float, lat: float) -> CRS:
     return CRS.from_epsg((32600 if lat >= 0 else 32700) + zone)
 
 
+def lon_range(lon: Any) -> tuple[float, float]:
+    """The narrowest range of longitudes ``(west, east)`` holding every one of ``lon``, in degrees
+    in [-180, 180]: ``west > east`` when it crosses the antimeridian (lon 179.99 and -179.99 give
+    ``(179.99, -179.99)``, 0.02° wide, not 359.98°), else ``(min, max)``.
+
+    Parameters
+    ----------
+    lon : array-like of float
+        Longitudes in degrees (any turn: wrapped to [-180, 180)); at least one, finite.
+
+    Returns
+    -------
+    tuple of float
+        ``(west, east)``.
+
+    Raises
+    ------
+    OptionError
+        No longitude, or one that is not finite.
+    """
+    a = np.asarray(lon, dtype=float).ravel()
+    if a.size == 0 or not np.isfinite(a).all():
+        raise OptionError(f"lon_range needs finite longitudes in degrees, got {a.size} values"
+                          + (" with NaN or inf" if a.size else ""))
+    inside = (a >= -180.0) & (a <= 180.0)
+    a = np.sort(np.where(inside, a, np.mod(a + 180.0, 360.0) - 180.0))
+    gaps = np.diff(a)
+    across = a[0] + 360.0 - a[-1]  # the gap that holds the antimeridian
+    if gaps.size and gaps.max() > across:  # the widest gap lies elsewhere: the range crosses 180
+        k = int(np.argmax(gaps))
+        return float(a[k + 1]), float(a[k])
+    return float(a[0]), float(a[-1])
+
+
+def lon_mid(west: float, east: float) -> float:
+    """The longitude half-way from ``west`` eastwards to ``east`` (degrees): ``(west + east) / 2``,
+    or across the antimeridian when ``west > east`` (179.9, -179.7 give -179.9), in [-180, 180).
+
+    Parameters
+    ----------
+    west, east : float
+        A range of longitudes in degrees, as :func:`lon_range` gives it.
+
+    Returns
+    -------
+    float
+    """
+    w, e = float(west), float(east)
+    if w <= e:
+        return (w + e) / 2.0
+    return float(np.mod((w + e + 360.0) / 2.0 + 180.0, 360.0) - 180.0)
+
+
+def utm_crs_for_lonlat(lon: Any, lat: Any) -> CRS:
+    """The UTM (or UPS) zone of points spread over an area, as :func:`utm_crs_for` chooses it for
+    their centre: the middle of their bounds, whose longitude is that of :func:`lon_range` (points
+    either side of the antimeridian, Fiji or Chukotka, get the zone there, 60 or 1, not the zone of
+    longitude 0 that the mean of -180 and 180 gives).
+
+    Parameters
+    ----------
+    lon, lat : array-like of float
+        Longitudes and latitudes in degrees (EPSG:4326).
+
+    Returns
+    -------
+    pyproj.CRS
+    """
+    la = np.asarray(lat, dtype=float).ravel()
+    if la.size == 0 or not np.isfinite(la).all():
+        raise OptionError("utm_crs_for_lonlat needs finite latitudes in degrees")
+    return utm_crs_for(lon_mid(*lon_range(lon)), (float(la.min()) + float(la.max())) / 2.0)
+
+
+def crosses_antimeridian(lon: Any) -> bool:
+    """True when the narrowest range holding the longitudes ``lon`` crosses 180° (:func:`lon_range`).
+
+    Parameters
+    ----------
+    lon : array-like of float
+        Longitudes in degrees.
+
+    Returns
+    -------
+    bool
+    """
+    w, e = lon_range(lon)
+    return w > e
+
+
 def linear_unit_m(crs: Any) -> float:
     """Metres per unit of a projected CRS's first axis (1 for metres, 0.3048 for international feet)."""
     info = CRS.from_user_input(crs.to_wkt() if hasattr(crs, "to_wkt") else crs).axis_info
@@ -202,10 +296,18 @@ def require_metric(gdf: Any, what: str, *, geom_types: tuple[str, ...] | None = 
 
 def metric_crs_for(gdf: Any) -> CRS:
     """The CRS of ``gdf`` when its distances are ground metres, else the UTM zone of its centre
-    (:func:`utm_crs_for`, as osmnx chooses it)."""
+    (:func:`utm_crs_for`, as osmnx chooses it; for data either side of the antimeridian the centre
+    of its narrowest range of longitudes, :func:`utm_crs_for_lonlat`)."""
     if metric_problem(gdf.crs, gdf) is None:
         return CRS.from_user_input(gdf.crs)
-    w, s, e, n = gdf.to_crs(4326).total_bounds
+    ll = gdf.to_crs(4326)
+    w, s, e, n = ll.total_bounds
+    if e - w > 180.0:  # perhaps either side of the antimeridian: the narrowest range of its points
+        import shapely
+
+        xy = shapely.get_coordinates(ll.geometry.to_numpy())
+        if len(xy):
+            return utm_crs_for_lonlat(xy[:, 0], xy[:, 1])
     return utm_crs_for((w + e) / 2.0, (s + n) / 2.0)
 
 

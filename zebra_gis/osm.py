@@ -1294,7 +1294,13 @@ def as_bbox(bbox: Any) -> BBox:
 def _check_bbox(bbox: BBox) -> None:
     w, s, e, n = bbox
     if not all(math.isfinite(v) for v in bbox) or not (w < e and s < n):
-        raise EmptyAreaError(f"invalid bbox {bbox}: need W < E and S < N in degrees (order W,S,E,N)")
+        across = (all(math.isfinite(v) for v in bbox) and w > e and s < n and w > 0 > e
+                  and w - e > 180)  # e.g. 179.9,-17,-179.9,-16: a box across 180°
+        raise EmptyAreaError(f"invalid bbox {bbox}: need W < E and S < N in degrees (order W,S,E,N)"
+                             + ("; a box across the antimeridian is not supported: give the part on each side "
+                                f"of it in turn ({w:g},{s:g},180,{n:g} and -180,{s:g},{e:g},{n:g}) or leave the "
+                                "bbox out (streets either side of 180° are computed in the UTM zone there)"
+                                if across else ""))
 
 
 def _relations_touching(relations: dict, inside: set[int], kept_ways: dict, source_ways: dict) -> dict:

@@ -487,16 +487,20 @@ def _graph_crs(G: nx.MultiDiGraph) -> pyproj.CRS:
 
 def _projected(G: nx.MultiDiGraph) -> nx.MultiDiGraph:
     """``G`` in a CRS of ground metres: a graph in degrees (or in feet, or Web Mercator away from
-    the equator) is projected to its UTM zone, as osmnx chooses it."""
+    the equator) is projected to its UTM zone, as osmnx chooses it, except for streets either side
+    of the antimeridian: the zone there (:func:`zebra_gis.geo.utm_crs_for_lonlat`), not lon 0's."""
     import osmnx as ox
 
-    from zebra_gis.geo import metric_problem
+    from zebra_gis.geo import crosses_antimeridian, metric_problem, utm_crs_for_lonlat
 
     crs = _graph_crs(G)
     xs = [d["x"] for _, d in G.nodes(data=True)]
     ys = [d["y"] for _, d in G.nodes(data=True)]
     at = shapely.box(min(xs), min(ys), max(xs), max(ys)) if xs else None
-    if crs.is_geographic:
+    if crs.is_geographic and xs and crosses_antimeridian(xs):
+        # osmnx takes the zone of the bounds' middle, lon 0 for streets either side of 180°
+        G = ox.project_graph(G, to_crs=utm_crs_for_lonlat(xs, ys))
+    elif crs.is_geographic:
         G = ox.project_graph(G)
     elif metric_problem(crs, at) is not None:
         G = ox.project_graph(ox.project_graph(G, to_latlong=True))
@@ -1190,7 +1194,8 @@ def extent_polygon(extent_lonlat: Sequence[float], crs: Any) -> shapely.Polygon:
     Parameters
     ----------
     extent_lonlat : sequence of float
-        ``(W, S, E, N)`` in degrees (WGS 84).
+        ``(W, S, E, N)`` in degrees (WGS 84); ``W > E`` is a box across the antimeridian (as
+        :func:`_data_extent` gives for streets either side of it).
     crs : CRS-like
         The CRS of the polygon (the model's metric CRS).
 
@@ -1200,6 +1205,8 @@ def extent_polygon(extent_lonlat: Sequence[float], crs: Any) -> shapely.Polygon:
         The box in ``crs``.
     """
     w, s_, e, n = (float(v) for v in extent_lonlat)
+    if w > e:  # across the antimeridian: east one turn further, so that the box runs east from w to e
+        e += 360.0
     tr = pyproj.Transformer.from_crs(4326, crs, always_xy=True)
     lon = np.concatenate([np.linspace(w, e, 21), np.full(21, e), np.linspace(e, w, 21), np.full(21, w)])
     lat = np.concatenate([np.full(21, s_), np.linspace(s_, n, 21), np.full(21, n), np.linspace(n, s_, 21)])
@@ -1216,15 +1223,19 @@ def _data_extent(data: osm.OsmData, bbox: osm.BBox | None) -> osm.BBox:
     ways far from the streets (a maritime border, a ferry route, a coastline): Monaco's national
     border reaches 20 km into the sea, which became a 209 km² block of sea.
     """
-    from zebra_gis.geo import bbox_intersection
+    from zebra_gis.geo import bbox_intersection, lon_range
 
     refs = {n for nodes, tags in data.ways.values() if "highway" in tags for n in nodes}
     if refs:
         xy = np.array([data.nodes[n] for n in refs if n in data.nodes])
-        bounds = (float(xy[:, 0].min()), float(xy[:, 1].min()), float(xy[:, 0].max()), float(xy[:, 1].max()))
     else:
-        bounds = data.bounds()
-    if bbox is None:
+        data.bounds()  # (no node: its EmptyAreaError)
+        xy = np.array(list(data.nodes.values()))
+    # across the antimeridian (streets at lon 179.99 and -179.99): W > E, the narrow box there,
+    # not the band round the world that min and max give
+    w, e = lon_range(xy[:, 0])
+    bounds = (w, float(xy[:, 1].min()), e, float(xy[:, 1].max()))
+    if bbox is None or w > e:  # (a bbox is W < E: it cannot hold such streets)
         return bounds
     return bbox_intersection(bounds, bbox) or cast(osm.BBox, tuple(bbox))
 
