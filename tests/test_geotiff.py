@@ -243,7 +243,8 @@ def test_detect_image_reads_a_raster_as_the_pipeline_does(tmp_path):
 
     t = from_origin(CX - 10, CY + 10, 0.1, 0.1)
     ramp = np.tile(np.linspace(0.0, 1.0, 200), (200, 1))
-    nir, blue, green, red = 9000 + 0 * ramp, 500 + 1000 * ramp, 1000 + 1500 * ramp, 2000 + 2000 * ramp
+    # (each band is stretched on its own: their shapes, not their levels, tell them apart)
+    nir, blue, green, red = 9000 + 0 * ramp, 1500 - 1000 * ramp, 1000 + 1500 * ramp ** 2, 2000 + 2000 * ramp
     path = tmp_path / "nbgr.tif"
     with rasterio.open(path, "w", driver="GTiff", width=200, height=200, count=4, dtype="uint16",
                        crs=UTM.to_wkt(), transform=t) as dst:
@@ -251,9 +252,11 @@ def test_detect_image_reads_a_raster_as_the_pipeline_does(tmp_path):
         dst.colorinterp = [ColorInterp.undefined, ColorInterp.blue, ColorInterp.green, ColorInterp.red]
     img, info = read_image(path)
     assert img.shape == (200, 200, 3) and img.dtype == np.uint8 and info["gsd"] == pytest.approx(0.1)
-    # the NIR band (the brightest, constant) is not read; red > green > blue at the bright end
+    # the NIR band (the brightest, constant) is not read; red rises, blue falls, green rises late
     r, g, b = (img[:, -5:, k].mean() for k in range(3))
-    assert r > g + 50 > b + 100 and img[:, :5].mean() < img[:, -5:].mean() - 60
+    assert r > 240 and g > 240 and b < 15
+    r, g, b = (img[:, 95:105, k].mean() for k in range(3))
+    assert abs(r - 128) < 10 and abs(g - 64) < 10 and abs(b - 128) < 10
     with open_imagery(path) as src:
         chip = src.read_chip((CX, CY), size_m=20, gsd=0.1, crs=UTM, resampling="nearest")
     assert np.abs(chip.image.astype(int) - img.astype(int)).max() <= 1

@@ -406,7 +406,7 @@ def read_image(path: str | os.PathLike, *, gsd: float | None = None,
     """Read an RGB uint8 image (JPEG/PNG via OpenCV, any other raster via rasterio).
 
     A raster is read as ``zebra-gis detect`` reads it (:func:`zebra_gis.imagery.geotiff.rgb_bands`,
-    :func:`~zebra_gis.imagery.geotiff.uint8_stretch`): the red, green and blue bands by their colour
+    :func:`~zebra_gis.imagery.geotiff.uint8_band_stretch`): the red, green and blue bands by their colour
     interpretation (a BGR or NIR-first file, an alpha band: the right three), gray for one or two
     bands, other pixel types than uint8 stretched from their 2nd–99.8th percentile to 0–255. Pixels
     without data (a raster's nodata value or mask, a PNG's alpha 0) are 0, as in the pipeline's chips.
@@ -495,10 +495,14 @@ def read_image(path: str | os.PathLike, *, gsd: float | None = None,
         if img.dtype != np.uint8:
             from zebra_gis.imagery.geotiff import percentile_stretch, to_uint8
 
-            sample = img[::4, ::4] if transparent is None else img[::4, ::4][~transparent[::4, ::4]]
-            scale = percentile_stretch(sample)  # of the pixels with data, as for a GeoTIFF
-            log.warning("%s has %s pixels; stretching %g..%g to 0..255", p.name, img.dtype, *scale)
-            img = to_uint8(img, scale)
+            # per band, of the pixels with data, as for a GeoTIFF (uint8_band_stretch: a copy at
+            # most about 512 px a side)
+            f = max(1, -(-max(img.shape[:2]) // 512))
+            sample = img[::f, ::f] if transparent is None else img[::f, ::f][~transparent[::f, ::f]]
+            scale = [percentile_stretch(sample[..., k]) for k in range(3)]
+            log.warning("%s has %s pixels; stretching %s to 0..255", p.name, img.dtype,
+                        ", ".join(f"{lo:g}..{hi:g}" for lo, hi in scale))
+            img = np.ascontiguousarray(np.moveaxis(to_uint8(np.moveaxis(img, -1, 0), scale), 0, -1))
         if transparent is not None:  # blank, as `zebra-gis detect` blanks pixels without data
             img[transparent] = 0
         return img, info
@@ -521,7 +525,7 @@ def read_image(path: str | os.PathLike, *, gsd: float | None = None,
             rgb_bands,
             sidecar_crs,
             to_uint8,
-            uint8_stretch,
+            uint8_band_stretch,
             valid_pixels,
         )
 
@@ -536,7 +540,7 @@ def read_image(path: str | os.PathLike, *, gsd: float | None = None,
             if arr.dtype.kind == "f" and not np.isfinite(arr).all():  # NaN is no data, declared or not
                 valid = np.isfinite(arr).all(axis=0) & (True if valid is None else valid)
             if arr.dtype != np.uint8:
-                arr = to_uint8(arr, uint8_stretch(ds, bands, p.name))
+                arr = to_uint8(arr, uint8_band_stretch(ds, bands, p.name))
             if valid is not None:  # nodata / masked pixels blank, as in the pipeline's chips
                 arr[:, ~valid] = 0
         except rasterio.errors.RasterioIOError as exc:

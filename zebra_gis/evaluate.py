@@ -1938,12 +1938,12 @@ def evaluate_scene(
             read_bands,
             rgb_bands,
             to_uint8,
-            uint8_stretch,
+            uint8_band_stretch,
             valid_pixels,
         )
 
         bands = rgb_bands(ds, ortho.name)          # the bands and stretch `zebra-gis detect` reads
-        stretch = uint8_stretch(ds, bands, ortho.name) if ds.dtypes[0] != "uint8" else None
+        stretch = uint8_band_stretch(ds, bands, ortho.name) if ds.dtypes[0] != "uint8" else None
         for k, (r, c) in enumerate(windows):
             report(progress, k, len(windows), "evaluating scene")
             h, w = min(tile, ds.height - r), min(tile, ds.width - c)
