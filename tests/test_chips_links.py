@@ -672,3 +672,47 @@ def test_links_always_list_the_crossings_own_road_in_walking_order():
     # a crossing whose road_edge_id the roads lack (another run's layer) lists none of it, as before
     other = links_from_crossings(cr.assign(road_edge_id=[99, 99, 41]), blocks, roads=roads).set_index("crossing_id")
     assert other.road_edge_ids.tolist() == [[41], [41], [41]]
+
+
+def test_the_graph_leaves_out_links_and_blocks_edited_to_null(tmp_path, caplog):
+    """A links or blocks layer edited by hand (a value cleared in QGIS: NULL, read back as NaN or
+    None) gave raw tracebacks: ``ValueError: cannot convert float NaN to integer`` (block_a,
+    block_b, crossing_id, block_id), ``AttributeError: 'NoneType' object has no attribute 'wkt'``
+    (a link's geometry) or ``... 'representative_point'`` (a block's), and a links table without
+    ``crossing_bearing_deg`` ``AttributeError: 'Pandas' object has no attribute ...``. Now the rows
+    are left out with a warning counting them (a link without geometry keeps its edge), and a
+    missing column is an OptionError naming it."""
+    import logging
+
+    from zebra_gis.errors import OptionError
+
+    cr = gpd.GeoDataFrame({"crossing_id": [1, 2, 3], "block_a": [1, 1, 1], "block_b": [2, 2, 2],
+                           "crossing_bearing_deg": [0.0, 0.0, 0.0]},
+                          geometry=[Point(X0 + 10, Y0 + 1), Point(X0 + 40, Y0 + 1), Point(X0 + 25, Y0 + 1)], crs=CRS)
+    links = links_from_crossings(cr, _blocks())
+    assert len(links) == 3
+    edited = links.astype({"block_a": float, "crossing_id": float})
+    edited.loc[0, "block_a"] = np.nan        # a cleared block_a
+    edited.loc[1, "crossing_id"] = np.nan    # a cleared crossing_id
+    edited.loc[2, "geometry"] = None         # a cleared geometry
+    with caplog.at_level(logging.WARNING, logger="zebra_gis.links"):
+        G = pedestrian_graph(_blocks(), edited)
+    assert G.number_of_edges() == 1 and G.number_of_nodes() == 2
+    (_, _, d), = G.edges(data=True)
+    assert (d["crossing_id"], d["wkt"]) == (3, "")
+    assert "2 of 3 link(s) have no crossing_id, block_a or block_b" in caplog.text
+    assert "crossing_id 1" in caplog.text
+    # the GraphML of it is written and read back
+    H = nx.read_graphml(write_graphml(G, tmp_path / "ped.graphml"), node_type=int)
+    assert H.number_of_edges() == 1
+    blocks = _blocks().astype({"block_id": float})
+    blocks.loc[0, "block_id"] = np.nan
+    caplog.clear()
+    with caplog.at_level(logging.WARNING, logger="zebra_gis.links"):
+        G = pedestrian_graph(blocks, links.iloc[:0])
+    assert list(G.nodes) == [2] and "1 of 2 block(s) have no block_id or no geometry" in caplog.text
+    blocks = _blocks()
+    blocks.loc[1, "geometry"] = None
+    assert list(pedestrian_graph(blocks, links.iloc[:0]).nodes) == [1]
+    with pytest.raises(OptionError, match=r"the links have no column 'crossing_bearing_deg'"):
+        pedestrian_graph(_blocks(), links.drop(columns="crossing_bearing_deg"))

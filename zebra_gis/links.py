@@ -405,6 +405,45 @@ def links_from_crossings(
     return gpd.GeoDataFrame(rows, geometry="geometry", crs=crs)
 
 
+#: The columns :func:`pedestrian_graph` needs of each layer (the others have defaults).
+_GRAPH_COLUMNS = {"the blocks": ("block_id",),
+                  "the links": ("crossing_id", "block_a", "block_b", "crossing_bearing_deg", "length_m")}
+
+
+def _usable_rows(blocks: gpd.GeoDataFrame, links: gpd.GeoDataFrame) -> tuple[gpd.GeoDataFrame, gpd.GeoDataFrame]:
+    """``blocks`` and ``links`` without the rows a graph cannot hold, with a warning counting them.
+
+    A layer edited by hand (a value cleared in QGIS: NULL, read as NaN / None) gave a raw
+    ``ValueError: cannot convert float NaN to integer`` or ``AttributeError: 'NoneType' object has
+    no attribute 'wkt'``. A block without ``block_id`` or geometry has no node; a link without
+    ``crossing_id``, ``block_a`` or ``block_b`` has no edge (its key or ends are unknown); a link
+    without geometry keeps its edge, with ``wkt`` ``""``. A missing column is an
+    :class:`OptionError` naming it.
+    """
+    for what, df in (("the blocks", blocks), ("the links", links)):
+        gone = [c for c in _GRAPH_COLUMNS[what] if c not in df.columns]
+        if gone:
+            raise OptionError(f"{what} have no column {', '.join(map(repr, gone))}; give the {what[4:]} layer of a "
+                              "zebra-gis run (crossing_links and blocks of its GeoPackage), not another table")
+
+    def no_id(col: pd.Series) -> np.ndarray:
+        return np.array([_block(v) is None for v in col], dtype=bool)
+
+    bad_block = no_id(blocks["block_id"]) | blocks.geometry.isna().to_numpy() | blocks.geometry.is_empty.to_numpy()
+    if bad_block.any():
+        log.warning("%d of %d block(s) have no block_id or no geometry (NULL: the layer edited by hand): left out of "
+                    "the graph; rebuild the blocks (zebra-gis roads) to have them", int(bad_block.sum()), len(blocks))
+        blocks = blocks[~bad_block]
+    bad_link = no_id(links["crossing_id"]) | no_id(links["block_a"]) | no_id(links["block_b"])
+    if bad_link.any():
+        ids = [str(_id(v)) for v in links["crossing_id"][bad_link] if _id(v) >= 0][:5]
+        log.warning("%d of %d link(s) have no crossing_id, block_a or block_b (NULL: the layer edited by hand%s): no "
+                    "edge for them; set the value again or run the detection again", int(bad_link.sum()), len(links),
+                    f"; crossing_id {', '.join(ids)}" if ids else "")
+        links = links[~bad_link]
+    return blocks, links
+
+
 def pedestrian_graph(blocks: gpd.GeoDataFrame, links: gpd.GeoDataFrame) -> nx.MultiGraph:
     """A networkx graph with one node per block and one edge per crossing link.
 
@@ -457,7 +496,15 @@ def pedestrian_graph(blocks: gpd.GeoDataFrame, links: gpd.GeoDataFrame) -> nx.Mu
         reprojected to the blocks', with a warning).
     OptionError
         A link names a ``block_a`` / ``block_b`` that is not among the blocks (blocks of another
-        run, or a part of them): its node would have no position.
+        run, or a part of them): its node would have no position; or a layer lacks a column the
+        graph needs (``block_id``; ``crossing_id``, ``block_a``, ``block_b``,
+        ``crossing_bearing_deg``, ``length_m``).
+
+    Notes
+    -----
+    Rows a graph cannot hold, NULLs of a layer edited by hand, are left out with a warning
+    counting them: a block without ``block_id`` or geometry, a link without ``crossing_id``,
+    ``block_a`` or ``block_b``. A link without geometry keeps its edge, with ``wkt`` ``""``.
     """
     G = nx.MultiGraph()
     crs = require_metric(blocks, "the blocks")
@@ -466,6 +513,7 @@ def pedestrian_graph(blocks: gpd.GeoDataFrame, links: gpd.GeoDataFrame) -> nx.Mu
     G.graph["crs"] = crs.to_string()
     G.graph["description"] = ("zebra_gis pedestrian graph: blocks as nodes, crossings as edges; walking along "
                               "crossing_bearing_deg leads from block_b to block_a")
+    blocks, links = _usable_rows(blocks, links)
     # every block a link names must be a node with its position: networkx would add the missing
     # ones bare (no x, y, lon, lat: 24 of 44 nodes with the demo's blocks 0-19 and all its links)
     named = {int(v) for col in ("block_a", "block_b") for v in links[col]} if len(links) else set()
@@ -536,6 +584,6 @@ def pedestrian_graph(blocks: gpd.GeoDataFrame, links: gpd.GeoDataFrame) -> nx.Mu
             end_b_on_kerb=_flag(getattr(r, "end_b_on_kerb", None), on_kerb == 2),
             **{k: json.dumps(v, ensure_ascii=False) for k, v in crossed.items()},
             n_roads_crossed=n_crossed,
-            wkt=r.geometry.wkt,
+            wkt=r.geometry.wkt if r.geometry is not None else "",
         )
     return G
