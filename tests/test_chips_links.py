@@ -716,3 +716,27 @@ def test_the_graph_leaves_out_links_and_blocks_edited_to_null(tmp_path, caplog):
     assert list(pedestrian_graph(blocks, links.iloc[:0]).nodes) == [1]
     with pytest.raises(OptionError, match=r"the links have no column 'crossing_bearing_deg'"):
         pedestrian_graph(_blocks(), links.drop(columns="crossing_bearing_deg"))
+
+
+def test_graphml_with_a_control_character_in_a_name_reads_back(tmp_path, caplog):
+    """A road name with a control character (U+0001: a PBF's name, a layer edited by hand) was
+    written into the GraphML as it was, and the file could not be read back (``ParseError: not
+    well-formed (invalid token)``: the demo's graph with one link's road_name so edited). Now the
+    character is U+FFFD, with a warning; the graph given is unchanged; not a graph is an
+    InputTypeError."""
+    import logging
+
+    from zebra_gis.errors import InputTypeError
+
+    cr = gpd.GeoDataFrame({"crossing_id": [1, 2], "block_a": [1, 1], "block_b": [2, 2],
+                           "crossing_bearing_deg": [0.0, 0.0], "road_name": ["Rue\x01 du Temple", "Rue d'Ülm\t道"]},
+                          geometry=[Point(X0 + 10, Y0 + 1), Point(X0 + 40, Y0 + 1)], crs=CRS)
+    G = pedestrian_graph(_blocks(), links_from_crossings(cr, _blocks()))
+    with caplog.at_level(logging.WARNING, logger="zebra_gis.export.graph"):
+        p = write_graphml(G, tmp_path / "ped.graphml")
+    H = nx.read_graphml(p, node_type=int)
+    assert sorted(d["road_name"] for _, _, d in H.edges(data=True)) == ["Rue d'Ülm\t道", "Rue\ufffd du Temple"]
+    assert "1 text attribute(s) of the graph hold characters XML cannot hold" in caplog.text
+    assert G.edges[2, 1, 1]["road_name"] == "Rue\x01 du Temple"
+    with pytest.raises(InputTypeError, match="must be a networkx graph, got dict"):
+        write_graphml({"a": 1}, tmp_path / "x.graphml")

@@ -2,12 +2,40 @@
 
 from __future__ import annotations
 
+import logging
 import os
+import re
 from pathlib import Path
+from typing import Any
 
 import networkx as nx
 
 __all__ = ["write_graphml"]
+
+log = logging.getLogger(__name__)
+
+#: Characters XML 1.0 cannot hold (C0 controls but tab, newline and carriage return; surrogates;
+#: U+FFFE, U+FFFF): a GraphML file with one is not well-formed and no reader opens it.
+_NOT_XML = re.compile(r"[\x00-\x08\x0b\x0c\x0e-\x1f\ud800-\udfff\ufffe\uffff]")
+
+
+def _xml_safe(G: nx.Graph) -> tuple[nx.Graph, int]:
+    """``G``, or a copy of it whose text attributes have each character XML cannot hold replaced
+    by U+FFFD, and the number of values changed."""
+    def bad(d: dict[Any, Any]) -> list[Any]:
+        return [k for k, v in d.items() if isinstance(v, str) and _NOT_XML.search(v)]
+
+    if not (bad(G.graph) or any(bad(d) for _, d in G.nodes(data=True))
+            or any(bad(e[-1]) for e in G.edges(data=True))):
+        return G, 0
+    H = G.copy()
+    n = 0
+    dicts = [H.graph, *(d for _, d in H.nodes(data=True)), *(e[-1] for e in H.edges(data=True))]
+    for d in dicts:
+        for k in bad(d):
+            d[k] = _NOT_XML.sub("\ufffd", d[k])
+            n += 1
+    return H, n
 
 
 def write_graphml(G: nx.Graph, path: str | os.PathLike, *, overwrite: bool = False) -> Path:
@@ -36,9 +64,26 @@ def write_graphml(G: nx.Graph, path: str | os.PathLike, *, overwrite: bool = Fal
     OutputError
         When ``path`` cannot be written (a folder, an unwritable folder...); an existing file is
         left as it was.
+    InputTypeError
+        When ``G`` is not a networkx graph.
+
+    Notes
+    -----
+    A text attribute holding a character XML cannot hold (a control character such as U+0001,
+    in an OSM name of a PBF file or a layer edited by hand) is written with U+FFFD in its place,
+    with a warning counting them: networkx wrote it as it was, and the file could not be read
+    back (``ParseError: not well-formed (invalid token)``). The graph given is not changed.
     """
+    from zebra_gis.errors import InputTypeError
     from zebra_gis.export.atomic import check_output_path, write_atomically
 
+    if not isinstance(G, nx.Graph):
+        raise InputTypeError(f"the graph to write as GraphML must be a networkx graph, got {type(G).__name__}; give "
+                             "the graph of zebra_gis.links.pedestrian_graph or an osmnx graph")
     out = check_output_path(path, overwrite=overwrite, option="the GraphML file", create_parent=True)
-    return write_atomically(out, lambda t: nx.write_graphml(G, t), fix="choose a writable path", overwrite=overwrite,
+    H, changed = _xml_safe(G)
+    if changed:
+        log.warning("%d text attribute(s) of the graph hold characters XML cannot hold (control characters): "
+                    "written to %s with U+FFFD in their place", changed, out.name)
+    return write_atomically(out, lambda t: nx.write_graphml(H, t), fix="choose a writable path", overwrite=overwrite,
                             option="the GraphML file")
