@@ -1025,3 +1025,21 @@ def test_footprint_diff_is_on_the_footprints_layer_and_equal_to_the_crossings(re
     assert both.sum() >= 2
     np.testing.assert_allclose(lib["footprint_diff_deg"].to_numpy()[both],
                                cr["footprint_diff_deg"].to_numpy()[both], atol=1.0)
+
+
+def test_graphml_of_a_road_name_with_a_control_character_reads_back(result, tmp_path):
+    """write_result's GraphML (detect --graphml) wrote a control character of a road name as it
+    was (networkx), and the file could not be read back (ParseError: not well-formed): it is U+FFFD
+    there now, the GeoPackage keeps the name."""
+    import copy
+
+    edited = copy.copy(result)
+    edited.layers = dict(result.layers)
+    links = result.layers["crossing_links"].copy()
+    assert len(links)
+    links["road_name"] = "Rue\x01 du Temple"
+    edited.layers["crossing_links"] = links
+    out = write_result(edited, tmp_path / "out.gpkg", graphml=tmp_path / "ped.graphml")
+    G = nx.read_graphml(tmp_path / "ped.graphml")
+    assert {d["road_name"] for _, _, d in G.edges(data=True)} == {"Rue\ufffd du Temple"}
+    assert set(pyogrio.read_dataframe(out, layer="crossing_links").road_name) == {"Rue\x01 du Temple"}

@@ -1065,6 +1065,7 @@ def write_result(
         return gpkg()
     import networkx as nx
 
+    from zebra_gis.export.graph import xml_safe_graph
     from zebra_gis.links import pedestrian_graph
 
     # both outputs or neither: check both paths first (the GeoPackage's above), then the graph
@@ -1074,5 +1075,6 @@ def write_result(
     gpath = check_output_path(graphml, overwrite=overwrite, option="the GraphML file", create_parent=True,
                               inputs=inputs)
     G = pedestrian_graph(result.layers["blocks"].to_crs(result.crs), result.layers["crossing_links"].to_crs(result.crs))
+    G = xml_safe_graph(G, name=gpath.name)  # (a control character in a name made it unreadable)
     return write_both(path, gpkg, gpath, lambda t: nx.write_graphml(G, t), what="the GraphML file",
                       fix="choose a writable path for the GraphML file", overwrite=overwrite)

@@ -10,7 +10,7 @@ from typing import Any
 
 import networkx as nx
 
-__all__ = ["write_graphml"]
+__all__ = ["write_graphml", "xml_safe_graph"]
 
 log = logging.getLogger(__name__)
 
@@ -19,23 +19,40 @@ log = logging.getLogger(__name__)
 _NOT_XML = re.compile(r"[\x00-\x08\x0b\x0c\x0e-\x1f\ud800-\udfff\ufffe\uffff]")
 
 
-def _xml_safe(G: nx.Graph) -> tuple[nx.Graph, int]:
+def xml_safe_graph(G: nx.Graph, *, name: str = "the GraphML file") -> nx.Graph:
     """``G``, or a copy of it whose text attributes have each character XML cannot hold replaced
-    by U+FFFD, and the number of values changed."""
+    by U+FFFD (with a warning counting them), for :func:`networkx.write_graphml`.
+
+    networkx writes a control character (U+0001 in a road name: a PBF's, a layer edited by hand)
+    as it is, and the file cannot be read back (``ParseError: not well-formed (invalid token)``).
+
+    Parameters
+    ----------
+    G : networkx.Graph
+        The graph; it is not changed.
+    name : str, keyword-only
+        The file it is written to, for the warning.
+
+    Returns
+    -------
+    networkx.Graph
+        ``G`` itself when no text needs it, else the copy.
+    """
     def bad(d: dict[Any, Any]) -> list[Any]:
         return [k for k, v in d.items() if isinstance(v, str) and _NOT_XML.search(v)]
 
     if not (bad(G.graph) or any(bad(d) for _, d in G.nodes(data=True))
             or any(bad(e[-1]) for e in G.edges(data=True))):
-        return G, 0
+        return G
     H = G.copy()
     n = 0
-    dicts = [H.graph, *(d for _, d in H.nodes(data=True)), *(e[-1] for e in H.edges(data=True))]
-    for d in dicts:
+    for d in [H.graph, *(d for _, d in H.nodes(data=True)), *(e[-1] for e in H.edges(data=True))]:
         for k in bad(d):
             d[k] = _NOT_XML.sub("\ufffd", d[k])
             n += 1
-    return H, n
+    log.warning("%d text attribute(s) of the graph hold characters XML cannot hold (control characters): written "
+                "to %s with U+FFFD in their place", n, name)
+    return H
 
 
 def write_graphml(G: nx.Graph, path: str | os.PathLike, *, overwrite: bool = False) -> Path:
@@ -81,9 +98,6 @@ def write_graphml(G: nx.Graph, path: str | os.PathLike, *, overwrite: bool = Fal
         raise InputTypeError(f"the graph to write as GraphML must be a networkx graph, got {type(G).__name__}; give "
                              "the graph of zebra_gis.links.pedestrian_graph or an osmnx graph")
     out = check_output_path(path, overwrite=overwrite, option="the GraphML file", create_parent=True)
-    H, changed = _xml_safe(G)
-    if changed:
-        log.warning("%d text attribute(s) of the graph hold characters XML cannot hold (control characters): "
-                    "written to %s with U+FFFD in their place", changed, out.name)
+    H = xml_safe_graph(G, name=out.name)
     return write_atomically(out, lambda t: nx.write_graphml(H, t), fix="choose a writable path", overwrite=overwrite,
                             option="the GraphML file")
