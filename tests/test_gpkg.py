@@ -346,3 +346,38 @@ def test_a_semicolon_in_a_geopackage_name_is_named_before_the_work(tmp_path):
     (folder / "run.gpkg").rename(tmp_path / "x;1.gpkg")  # made by another program
     with pytest.raises(OptionError, match=r"cannot read .*x;1\.gpkg.*rename the file without ';'"):
         read_gpkg_layer(tmp_path / "x;1.gpkg", "pts")
+
+
+def test_a_layer_without_a_crs_on_the_earth_is_a_crs_error(tmp_path):
+    """A detect output whose crossings layer has srs_id -1 (GeoPackage's "Undefined Cartesian SRS",
+    set by hand) or a truth layer written without a CRS gave raw tracebacks: export-osm pyproj's
+    'ProjError: Error creating Transformer from CRS', evaluate --truth geopandas' 'ValueError: Cannot
+    transform naive geometries'. read_gpkg_layer now says which layer lacks what."""
+    import sqlite3
+
+    import geopandas as gpd
+    from shapely.geometry import Point
+
+    from zebra_gis.errors import CRSError
+    from zebra_gis.export.gpkg import read_gpkg_layer, write_geopackage
+    from zebra_gis.export.osm import write_osm_review
+
+    layer = gpd.GeoDataFrame({"verified": [True], "osm_status": ["new"], "crossing_bearing_deg": [0.5]},
+                             geometry=[Point(2.3503, 48.86003)], crs=4326)
+    g = write_geopackage(tmp_path / "det.gpkg", {"crossings": layer}, run_info={"imagery": "/x/a.tif"})
+    assert read_gpkg_layer(g, "crossings").crs.to_epsg() == 4326
+    with sqlite3.connect(g) as con:  # (no trigger on this table)
+        con.execute("UPDATE gpkg_geometry_columns SET srs_id = -1 WHERE table_name = 'crossings'")
+    with pytest.raises(CRSError, match=r"layer 'crossings' of det.gpkg has no CRS on the Earth \(Undefined "
+                                       r"Cartesian SRS\), so its features cannot be placed; set its CRS"):
+        read_gpkg_layer(g, "crossings")
+    osm = tmp_path / "t.osm"
+    osm.write_text('<?xml version="1.0"?>\n<osm version="0.6"/>\n')
+    with pytest.raises(CRSError, match="layer 'crossings' of det.gpkg has no CRS on the Earth"):
+        write_osm_review(g, tmp_path / "r.osm", osm=osm)
+    bare = tmp_path / "bare.gpkg"
+    gpd.GeoDataFrame({"a": [1]}, geometry=[Point(0, 0)]).to_file(bare, layer="crossings")
+    with pytest.raises(CRSError, match=r"layer 'crossings' of bare.gpkg has no CRS, so"):
+        read_gpkg_layer(bare, "crossings")
+    # attribute tables have no CRS to have
+    assert read_gpkg_layer(g, "run_info").shape[0] == 1

@@ -32,6 +32,7 @@ import pandas as pd
 
 from zebra_gis.errors import (
     CorruptFileError,
+    CRSError,
     InputFileNotFoundError,
     OptionError,
     OutputError,
@@ -400,6 +401,9 @@ def read_gpkg_layer(path: str | os.PathLike, layer: str, *, expected: str = "a G
         Naming the layer, when it is missing or cannot be read (and the errors of
         :func:`gpkg_layers`: :class:`~zebra_gis.errors.InputFileNotFoundError`,
         :class:`~zebra_gis.errors.CorruptFileError`).
+    CRSError
+        A layer with geometries has no CRS, or none on the Earth (``srs_id`` -1, GeoPackage's
+        "Undefined Cartesian SRS"): its features cannot be placed.
     """
     import pyogrio
 
@@ -407,10 +411,19 @@ def read_gpkg_layer(path: str | os.PathLike, layer: str, *, expected: str = "a G
     if layer not in gpkg_layers(p, expected=expected):
         raise CorruptFileError(f"{p.name} has no layer {layer!r}; give {expected}")
     try:
-        return pyogrio.read_dataframe(p, layer=layer)
+        df = pyogrio.read_dataframe(p, layer=layer)
     except Exception as exc:
         raise CorruptFileError(f"cannot read layer {layer!r} of {p.name} ({exception_summary(exc, limit=120)}); "
                                f"the file may be damaged: give {expected}") from None
+    # a layer without a CRS (written so, or its srs_id set to -1, "Undefined Cartesian SRS", by
+    # hand) cannot be placed on the Earth: geopandas' 'Cannot transform naive geometries' or
+    # pyproj's 'Error creating Transformer from CRS' were raw tracebacks of export-osm / evaluate
+    crs = getattr(df, "crs", None) if hasattr(df, "geometry") and "geometry" in df.columns else False
+    if crs is None or (crs is not False and not (crs.is_geographic or crs.is_projected)):
+        what = "no CRS" if crs is None else f"no CRS on the Earth ({crs.name})"
+        raise CRSError(f"layer {layer!r} of {p.name} has {what}, so its features cannot be placed; set its CRS "
+                       f"(QGIS: Layer CRS; ogr2ogr -a_srs EPSG:4326), or give {expected}")
+    return df
 
 
 # -- main entry point -------------------------------------------------------------------------------
