@@ -300,6 +300,18 @@ def test_template_with_a_placeholder_it_cannot_fill_is_an_option_error(s, unknow
         assert "does not fill in" in str(ei.value) and "{s}" in str(ei.value)
 
 
+def test_josm_server_switch_is_an_option_error_naming_subdomains():
+    """JOSM's {switch:a,b,c} (its imagery entries are copied as they are) passed the template checks
+    and was sent as the host name of every tile ('https://{switch:a,b,c}.tile.example/3/1/2.png'):
+    a run of unreachable tiles. Now it says to write {s} and --subdomains a,b,c."""
+    s = "https://{switch:a,b,c}.tile.example/{z}/{x}/{y}.png"
+    for opener in (open_imagery, XYZSource):
+        with pytest.raises(OptionError, match=re.escape("has {switch:a,b,c}, JOSM's list of servers, which zebra_gis "
+                                                        "writes as {s}: put {s} in its place and pass --subdomains "
+                                                        "a,b,c")):
+            opener(s)
+
+
 def test_remote_tif_and_files_with_braces_are_not_templates(tmp_path):
     assert template_problem("https://host/ortho.tif") is None  # a COG URL goes to GDAL
     assert template_problem("https://host/{z}/{x}/{y}.png") is None

@@ -227,6 +227,7 @@ def is_xyz_template(s: Any) -> bool:
 #: ``{name}`` placeholders of tile URL templates (ours and other conventions, e.g. WMTS's ``{TileCol}``).
 _PLACEHOLDER = re.compile(r"\{-?[A-Za-z_]+\}")
 _KNOWN_PLACEHOLDERS = ("{z}", "{x}", "{y}", "{-y}", "{q}", "{s}")
+_JOSM_SWITCH = re.compile(r"\{switch:([^}]*)\}")
 _HOST_LIKE = re.compile(
     r"^(localhost|\d{1,3}(\.\d{1,3}){3}|\[[0-9A-Fa-f:.]+\]|([A-Za-z0-9-]+\.)+[A-Za-z]{2,})(:\d+)?$"
 )
@@ -248,8 +249,8 @@ def template_problem(s: Any) -> str | None:
         A one-line message (problem and fix) when ``s`` has ``{...}`` placeholders but lacks
         ``{z}``/``{x}``/``{y}`` (e.g. ``https://host/{z}/{x}.png``), or is an ``http(s)://`` URL
         of a single PNG/JPEG/WebP image without placeholders, or is a template with a placeholder it
-        does not fill in (Leaflet's ``{r}``, a typo such as ``{zoom}``); None otherwise (also for an
-        existing file, whatever its name).
+        does not fill in (Leaflet's ``{r}``, a typo such as ``{zoom}``, JOSM's ``{switch:a,b,c}``);
+        None otherwise (also for an existing file, whatever its name).
     """
     if not isinstance(s, str | os.PathLike):
         return None
@@ -260,6 +261,12 @@ def template_problem(s: Any) -> str | None:
         return None
     found = _PLACEHOLDER.findall(s)
     if is_xyz_template(s):
+        switch = _JOSM_SWITCH.search(s)
+        if switch:  # (left in the URL: a request to the host '{switch:a,b,c}.tile.example')
+            values = switch.group(1)
+            return (f"the tile URL template {redact_url(s)!r} has {switch.group(0)}, JOSM's list of servers, which "
+                    f"zebra_gis writes as {{s}}: put {{s}} in its place and pass --subdomains {values} "
+                    f"(subdomains={values!r})")
         unknown = [p for p in dict.fromkeys(found) if p not in _KNOWN_PLACEHOLDERS]
         if not unknown:
             return None
