@@ -591,3 +591,17 @@ def test_a_truncated_orthophoto_s_chips_are_unreadable_not_holes(tmp_path, caplo
     assert f"{status['read_error']} of {len(res.layers['chips'])} chips could not be read" in " ".join(said)
     assert res.stats["chips_read_error"] == status["read_error"]
     assert f"{status['read_error']} unreadable" in res.summary()
+
+
+def test_an_empty_imagery_path_is_an_option_error(tmp_path, monkeypatch):
+    """open_imagery("") (--imagery "" from a script whose variable was unset) read the current
+    folder as a mosaic of its rasters (Path("") is "."): a run on whatever lay there."""
+    from zebra_gis.imagery.geotiff import write_geotiff
+
+    write_geotiff(tmp_path / "other.tif", np.full((64, 64, 3), 90, np.uint8), Affine(0.1, 0, 452800, 0, -0.1, 5412700),
+                  "EPSG:32631", cog=False, overviews=False)
+    assert type(open_imagery(str(tmp_path))).__name__ == "MosaicSource"  # (what "" opened)
+    monkeypatch.chdir(tmp_path)
+    for s in ("", "  "):
+        with pytest.raises(OptionError, match=r"the imagery path is empty \('\s*'\); give a raster file"):
+            open_imagery(s)

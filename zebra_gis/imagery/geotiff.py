@@ -1432,6 +1432,9 @@ def open_imagery(
         )
 
         s = os.fspath(path_or_source)
+        if isinstance(s, str) and not s.strip():  # (Path("") is ".": the current folder was read as a mosaic)
+            raise OptionError(f"the imagery path is empty ({s!r}); give a raster file, a folder of tiles or a tile "
+                              "URL template, e.g. --imagery ortho.tif")
         if is_xyz_template(s) or is_tile_folder(s):
             return open_xyz(s, resampling=resampling)
         problem = template_problem(s)
