@@ -280,6 +280,10 @@ def test_a_vrt_with_a_source_kind_not_known_or_bands_laid_out_apart_gets_no_gap_
     first = band3.index("</SimpleSource>") + len("</SimpleSource>")
     apart = tmp_path / "t" / "apart.vrt"
     apart.write_text(head + sep + band3[:first] + band3[band3.index("</VRTRasterBand>"):])
-    for path in (odd, apart):
+    # a DstRect offset that is no number (GDAL reads xOff="abc" as 0 and opens the VRT): it was a raw
+    # 'ValueError: could not convert string to float' from open_imagery
+    nan_rect = tmp_path / "t" / "nan_rect.vrt"
+    nan_rect.write_text(text.replace(f'<DstRect xOff="{TILE + 200}"', '<DstRect xOff="abc"'))
+    for path in (odd, apart, nan_rect):
         with rasterio.open(path) as ds:
             assert vrt_gap_mask(path, ds) is None, path.name

@@ -650,8 +650,12 @@ def vrt_gap_mask(path: str | os.PathLike, ds: Any, *, _depth: int = 0) -> tuple[
         if dst is None:  # the whole raster
             rects.append(box(0, 0, width, height))
         else:
-            x, y = float(dst.get("xOff", 0)), float(dst.get("yOff", 0))
-            rects.append(box(x, y, x + float(dst.get("xSize", width)), y + float(dst.get("ySize", height))))
+            try:
+                x, y = float(dst.get("xOff", 0)), float(dst.get("yOff", 0))
+                x1, y1 = x + float(dst.get("xSize", width)), y + float(dst.get("ySize", height))
+            except ValueError:  # (xOff="abc": GDAL reads it as 0 and opens the VRT) read as GDAL does
+                return None
+            rects.append(box(x, y, x1, y1))
         sb = (el.findtext("SourceBand") or "1").strip()
         inner = _inner_vrt_gaps(name, _depth) if name.lower().endswith(".vrt") else None
         if inner is not None:  # its gap mask is the source of this part (GDAL opens VRT XML text)
