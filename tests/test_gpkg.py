@@ -381,3 +381,20 @@ def test_a_layer_without_a_crs_on_the_earth_is_a_crs_error(tmp_path):
         read_gpkg_layer(bare, "crossings")
     # attribute tables have no CRS to have
     assert read_gpkg_layer(g, "run_info").shape[0] == 1
+
+
+def test_a_long_layer_name_is_written_and_only_packaged_styles_are_read(tmp_path):
+    """write_geopackage of a layer named with 300 characters failed with a raw 'OSError: [Errno 36]
+    File name too long' (its default style was looked up as <name>.qml). Only the packaged styles
+    are read, by their names."""
+    import geopandas as gpd
+    import pyogrio
+    from shapely.geometry import Point
+
+    from zebra_gis.export.gpkg import default_style, write_geopackage
+
+    name = "x" * 300
+    p = write_geopackage(tmp_path / "o.gpkg", {name: gpd.GeoDataFrame({"a": [1]}, geometry=[Point(0, 0)], crs=32631)})
+    assert [str(n) for n, _ in pyogrio.list_layers(p)] == [name]
+    assert default_style("../styles/crossings") is None and default_style(name) is None
+    assert default_style("crossings").lstrip().startswith("<")

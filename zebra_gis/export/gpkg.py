@@ -231,8 +231,10 @@ def default_style(layer: str) -> str | None:
     -------
     str or None
     """
-    p = STYLES_DIR / f"{layer}.qml"
-    return p.read_text(encoding="utf-8") if p.is_file() else None
+    # only the packaged files, by name: a layer name of 300 characters made is_file() a raw
+    # 'OSError: [Errno 36] File name too long'
+    styles = {q.stem: q for q in STYLES_DIR.glob("*.qml")}
+    return styles[layer].read_text(encoding="utf-8") if layer in styles else None
 
 
 # -- value conversion -------------------------------------------------------------------------------
