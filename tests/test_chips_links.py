@@ -740,3 +740,30 @@ def test_graphml_with_a_control_character_in_a_name_reads_back(tmp_path, caplog)
     assert G.edges[2, 1, 1]["road_name"] == "Rue\x01 du Temple"
     with pytest.raises(InputTypeError, match="must be a networkx graph, got dict"):
         write_graphml({"a": 1}, tmp_path / "x.graphml")
+
+
+def test_road_lists_edited_into_no_list_are_read_as_the_own_road_with_a_warning(caplog):
+    """A link's road_edge_ids edited by hand into text that is no JSON list ('[1,', '5') or lists of
+    other lengths were read as an earlier run's links (their own road only, n_roads_crossed -1)
+    without a word (the demo's links, one link's road_edge_ids set to '[1,'). Now a warning names
+    the links; NULL (an earlier run's) stays silent."""
+    import logging
+
+    cr = gpd.GeoDataFrame({"crossing_id": [1, 2, 3, 4], "block_a": [1, 1, 1, 1], "block_b": [2, 2, 2, 2],
+                           "crossing_bearing_deg": [0.0] * 4, "road_edge_id": [7, 7, 7, 7]},
+                          geometry=[Point(X0 + x, Y0 + 1) for x in (10, 20, 30, 40)], crs=CRS)
+    links = links_from_crossings(cr, _blocks())
+    links["road_edge_ids"] = ["[1,", "5", "[7, 8]", None]   # bad JSON, no list, 2 edges for 1 way / name
+    links["osm_way_ids"] = ["[70]", "[70]", "[70]", None]
+    links["road_names"] = ['["A"]', '["A"]', '["A"]', None]
+    links["n_roads_crossed"] = [1, 1, 2, -1]
+    with caplog.at_level(logging.WARNING, logger="zebra_gis.links"):
+        G = pedestrian_graph(_blocks(), links)
+    got = {d["crossing_id"]: (d["road_edge_ids"], d["n_roads_crossed"]) for _, _, d in G.edges(data=True)}
+    assert got == {1: ("[7]", -1), 2: ("[7]", -1), 3: ("[7]", -1), 4: ("[7]", -1)}
+    assert "3 link(s) have road_edge_ids / osm_way_ids / road_names that are not JSON lists of one length" in caplog.text
+    assert "crossing_id 1, 2, 3" in caplog.text
+    caplog.clear()
+    with caplog.at_level(logging.WARNING, logger="zebra_gis.links"):
+        pedestrian_graph(_blocks(), links.iloc[3:])
+    assert "not JSON lists" not in caplog.text

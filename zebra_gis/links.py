@@ -159,6 +159,13 @@ def _roads_crossed(line: LineString, roads: _Roads, named: tuple[int, int, str])
     return edges, way_ids, road_names
 
 
+def _present(value: object) -> bool:
+    """Whether a column's value is there: not None, NaN or blank text."""
+    if value is None or value is pd.NA or (isinstance(value, float) and math.isnan(value)):
+        return False
+    return not (isinstance(value, str) and not value.strip())
+
+
 def _listed(value: object) -> list | None:
     """A list column's value as a list: a list or array, or JSON text of one (a GeoPackage's);
     None where it is missing (None, NaN: a layer from a run without the column)."""
@@ -547,14 +554,20 @@ def pedestrian_graph(blocks: gpd.GeoDataFrame, links: gpd.GeoDataFrame) -> nx.Mu
         log.warning("%d of %d block(s) have no at_data_edge (NaN: a layer appended from a run without it): read "
                     "as False, not known to be partial; rebuild the blocks (zebra-gis roads) to know which the "
                     "edge of the data closes", unknown_edge, len(blocks))
+    unreadable: list[int] = []  # links whose road lists are there but not lists of one length
     for r in links.itertuples(index=False):
         # missing (NaN: links appended from a run before the column) as without the column: int(NaN) raised
         on_kerb = _id(getattr(r, "ends_on_kerb", 2))
         on_kerb = 2 if on_kerb < 0 else on_kerb
         own = _id(getattr(r, "road_edge_id", -1))
-        edges = _listed(getattr(r, "road_edge_ids", None))
-        way_ids = _listed(getattr(r, "osm_way_ids", None))
-        names = _listed(getattr(r, "road_names", None))
+        given = [getattr(r, c, None) for c in ("road_edge_ids", "osm_way_ids", "road_names")]
+        edges, way_ids, names = (_listed(v) for v in given)
+        if ((edges is None or way_ids is None or names is None or not len(edges) == len(way_ids) == len(names))
+                and any(_present(v) for v in given)):
+            # a value there but no list (bad JSON, a number: the layer edited by hand) or lists of
+            # other lengths: read as an earlier run's, with a warning (it was silent)
+            unreadable.append(_id(getattr(r, "crossing_id", -1)))
+            edges = None
         if edges is None or way_ids is None or names is None:  # an earlier run's links: their own road only
             edges, way_ids, names = (([own], [_id(getattr(r, "osm_way_id", -1))], [_text(getattr(r, "road_name", ""))])
                                      if own >= 0 else ([], [], []))
@@ -586,4 +599,9 @@ def pedestrian_graph(blocks: gpd.GeoDataFrame, links: gpd.GeoDataFrame) -> nx.Mu
             n_roads_crossed=n_crossed,
             wkt=r.geometry.wkt if r.geometry is not None else "",
         )
+    if unreadable:
+        log.warning("%d link(s) have road_edge_ids / osm_way_ids / road_names that are not JSON lists of one length "
+                    "(the layer edited by hand; crossing_id %s): read as their own road only (n_roads_crossed -1); "
+                    "write them as [118, 119], [4574306, 4574311], [\"Rue A\", \"Rue B\"] or clear all three",
+                    len(unreadable), ", ".join(map(str, unreadable[:5])) + (", ..." if len(unreadable) > 5 else ""))
     return G
