@@ -420,8 +420,9 @@ def read_gpkg_layer(path: str | os.PathLike, layer: str, *, expected: str = "a G
     # a layer without a CRS (written so, or its srs_id set to -1, "Undefined Cartesian SRS", by
     # hand) cannot be placed on the Earth: geopandas' 'Cannot transform naive geometries' or
     # pyproj's 'Error creating Transformer from CRS' were raw tracebacks of export-osm / evaluate
-    crs = getattr(df, "crs", None) if hasattr(df, "geometry") and "geometry" in df.columns else False
-    if crs is None or (crs is not False and not (crs.is_geographic or crs.is_projected)):
+    placed = hasattr(df, "geometry") and "geometry" in df.columns  # (attribute tables have no CRS to have)
+    crs: Any = getattr(df, "crs", None) if placed else None
+    if placed and (crs is None or not (crs.is_geographic or crs.is_projected)):
         what = "no CRS" if crs is None else f"no CRS on the Earth ({crs.name})"
         raise CRSError(f"layer {layer!r} of {p.name} has {what}, so its features cannot be placed; set its CRS "
                        f"(QGIS: Layer CRS; ogr2ogr -a_srs EPSG:4326), or give {expected}")
