@@ -287,3 +287,29 @@ def test_a_vrt_with_a_source_kind_not_known_or_bands_laid_out_apart_gets_no_gap_
     for path in (odd, apart, nan_rect):
         with rasterio.open(path) as ds:
             assert vrt_gap_mask(path, ds) is None, path.name
+
+
+def test_a_vrt_whose_source_files_are_missing_names_them(tmp_path, caplog):
+    """A VRT of tiles one of which was deleted opened without a word, and each chip over the tile
+    failed with 'Read failed: a corrupt or truncated file or tile' (detect on a gdalbuildvrt VRT of
+    two tiles, one renamed away: a warning per chip, the file never named); with every tile gone
+    'no chip could be read'. Now the missing files are named as the VRT opens."""
+    import logging
+
+    import pytest
+
+    from zebra_gis.errors import ImageryError
+    from zebra_gis.imagery.geotiff import open_imagery, vrt_missing_sources
+
+    vrt = _tiles_and_vrt(tmp_path / "t", layout={"a": (0, 0), "b": (TILE + 200, 0)}, size=(2 * TILE + 200, TILE))
+    assert vrt_missing_sources(vrt) == ([], 2)
+    (tmp_path / "t" / "b.tif").rename(tmp_path / "b.tif")
+    assert vrt_missing_sources(vrt) == (["b.tif"], 2)
+    with caplog.at_level(logging.WARNING, logger="zebra_gis.imagery.geotiff"):
+        src = open_imagery(vrt)
+    assert "mosaic.vrt: 1 of its 2 source files do not exist (b.tif): chips over them cannot be read" in caplog.text
+    src.close()
+    (tmp_path / "t" / "a.tif").rename(tmp_path / "a.tif")
+    with pytest.raises(ImageryError, match=r"mosaic.vrt: none of its 2 source file\(s\) exists \(a.tif, b.tif\); "
+                                           r"restore them"):
+        open_imagery(vrt)

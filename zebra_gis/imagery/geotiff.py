@@ -521,6 +521,39 @@ def vrt_remote_sources(path: str | os.PathLike, *, _depth: int = 0) -> list[str]
     return found
 
 
+def vrt_missing_sources(path: str | os.PathLike) -> tuple[list[str], int]:
+    """The local source files a VRT names that do not exist, and how many it names.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        A ``.vrt`` file (its first 16 MB are read).
+
+    Returns
+    -------
+    (list of str, int)
+        The missing files' names as the VRT gives them, once each, in order (a name not marked
+        ``relativeToVRT="1"`` is relative to the current folder, as GDAL reads it), and the number
+        of distinct local files it names; ``([], 0)`` for an unreadable file. Network and
+        ``/vsi...`` sources are not checked.
+    """
+    import html
+
+    try:
+        with open(path, "rb") as fh:
+            text = fh.read(16 * 1024 * 1024).decode("utf-8", "replace")
+    except OSError:
+        return [], 0
+    named: dict[str, bool] = {}
+    for m in re.finditer(r"<SourceFilename([^>]*)>([^<]*)</SourceFilename>", text):
+        ref = html.unescape(m.group(2).strip())
+        if not ref or _REMOTE_SOURCE.match(ref) or ref.lower().startswith("/vsi") or "<" in ref:
+            continue
+        relative = 'relativeToVRT="1"' in m.group(1).replace("'", '"')
+        named.setdefault(ref, (Path(path).parent / ref if relative else Path(ref)).exists())
+    return [n for n, there in named.items() if not there], len(named)
+
+
 def with_crs_vrt(ds: Any, crs: CRS, *, alpha_as_data: bool = False) -> str:
     """A virtual raster of an open dataset with ``crs`` added: the same pixels, geotransform,
     bands (type, colour interpretation, nodata, colour table) and mask.
@@ -1040,6 +1073,14 @@ class GeoTiffSource:
                 log.warning("%s reads %d source(s) over the network (%s%s): GDAL requests them while reading it; "
                             "if that is not meant, use a VRT of local files (gdalbuildvrt)", self.path.name,
                             len(remote), ", ".join(remote[:3]), ", ..." if len(remote) > 3 else "")
+            missing, n_local = vrt_missing_sources(self.path)
+            if missing:  # (each chip over them failed with 'Read failed: a corrupt or truncated file')
+                shown = ", ".join(missing[:3]) + (", ..." if len(missing) > 3 else "")
+                if len(missing) == n_local:
+                    raise ImageryError(f"{self.path.name}: none of its {n_local} source file(s) exists ({shown}); "
+                                       "restore them beside it, or rebuild the VRT (gdalbuildvrt) from the tiles")
+                log.warning("%s: %d of its %d source files do not exist (%s): chips over them cannot be read; restore "
+                            "them or rebuild the VRT (gdalbuildvrt)", self.path.name, len(missing), n_local, shown)
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", rasterio.errors.NotGeoreferencedWarning)
