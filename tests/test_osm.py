@@ -908,3 +908,20 @@ def test_the_nodes_where_the_data_cuts_a_street_are_kept(helsinki_root: ET.Eleme
         assert any(n in refs for wid, (refs, _) in d.ways.items() if wid not in clip.ways) or n in d.cut
     Gc = clip.graph()
     assert 292725458 in Gc.graph["zebra_gis_cut_nodes"] and len(Gc.graph["zebra_gis_cut_nodes"]) == 13
+
+
+def test_a_clip_onto_its_own_extract_is_refused(tmp_path: Path) -> None:
+    """clip_osm_file(a, a, bbox) replaced the extract with its clip (the Paris sample, 850 nodes,
+    clipped onto itself to a 200 m box: the file then held the clip alone, 103 nodes)."""
+    import shutil
+
+    from zebra_gis.errors import OutputError
+    from zebra_gis.osm import clip_osm_file
+
+    src = tmp_path / "p.osm.bz2"
+    shutil.copy(PARIS, src)
+    before = src.read_bytes()
+    with pytest.raises(OutputError, match="is the OSM file it is clipped from"):
+        clip_osm_file(src, src, bbox=(2.359, 48.862, 2.362, 48.864))
+    assert src.read_bytes() == before
+    assert clip_osm_file(src, tmp_path / "c.osm", bbox=(2.359, 48.862, 2.362, 48.864))["nodes"] > 0

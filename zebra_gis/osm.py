@@ -1545,9 +1545,15 @@ def clip_osm_file(
         ``src`` is missing, of an unsupported format or unreadable.
     EmptyAreaError
         ``bbox`` has W ≥ E or S ≥ N, or holds no node of ``src``.
+    OutputError
+        ``dst`` is ``src`` (the extract would be replaced by its clip) or cannot be written.
     """
     p = check_osm_path(src)
     _check_bbox(bbox)
+    from zebra_gis.export.atomic import check_output_path
+
+    # (clip_osm_file(a, a, ...) replaced the extract with its clip)
+    check_output_path(dst, option="the clipped file", inputs=[("the OSM file it is clipped from", p)])
     nodes, node_tags, ways, relations = _parse_raw(p)
     w, s, e, n = bbox
     inside = {i for i, (x, y) in nodes.items() if w <= x <= e and s <= y <= n}
