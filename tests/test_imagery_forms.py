@@ -313,3 +313,7 @@ def test_a_vrt_whose_source_files_are_missing_names_them(tmp_path, caplog):
     with pytest.raises(ImageryError, match=r"mosaic.vrt: none of its 2 source file\(s\) exists \(a.tif, b.tif\); "
                                            r"restore them"):
         open_imagery(vrt)
+    # a GDAL connection string names no file: not counted as missing
+    conn = tmp_path / "t" / "conn.vrt"
+    conn.write_text(vrt.read_text().replace(">a.tif<", '>GPKG:/data/o.gpkg:tiles<'))
+    assert vrt_missing_sources(conn) == (["b.tif"], 1)

@@ -535,7 +535,7 @@ def vrt_missing_sources(path: str | os.PathLike) -> tuple[list[str], int]:
         The missing files' names as the VRT gives them, once each, in order (a name not marked
         ``relativeToVRT="1"`` is relative to the current folder, as GDAL reads it), and the number
         of distinct local files it names; ``([], 0)`` for an unreadable file. Network and
-        ``/vsi...`` sources are not checked.
+        ``/vsi...`` sources and GDAL connection strings (``NETCDF:"f.nc":band``) are not checked.
     """
     import html
 
@@ -547,7 +547,8 @@ def vrt_missing_sources(path: str | os.PathLike) -> tuple[list[str], int]:
     named: dict[str, bool] = {}
     for m in re.finditer(r"<SourceFilename([^>]*)>([^<]*)</SourceFilename>", text):
         ref = html.unescape(m.group(2).strip())
-        if not ref or _REMOTE_SOURCE.match(ref) or ref.lower().startswith("/vsi") or "<" in ref:
+        if (not ref or _REMOTE_SOURCE.match(ref) or ref.lower().startswith("/vsi") or "<" in ref
+                or is_gdal_connection(ref)):  # (NETCDF:"f.nc":band, MEM:::..., a VRT's inline XML: no file name)
             continue
         relative = 'relativeToVRT="1"' in m.group(1).replace("'", '"')
         named.setdefault(ref, (Path(path).parent / ref if relative else Path(ref)).exists())
