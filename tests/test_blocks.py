@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
+import geopandas as gpd
 import numpy as np
 import pytest
 import shapely
+from shapely.geometry import LineString
 from test_roads import write_grid_osm
 
 from zebra_gis import roads as R
@@ -135,3 +138,34 @@ def test_a_bbox_beyond_the_data_closes_the_blocks_at_the_data_edge() -> None:
     w, s, e, n = inner.blocks.to_crs(4326).total_bounds
     assert w == pytest.approx(2.359, abs=2e-5) and e == pytest.approx(2.362, abs=2e-5)
     assert s == pytest.approx(48.861, abs=2e-5) and n == pytest.approx(48.863, abs=2e-5)
+
+
+def _ring(x0: float, y0: float, x1: float, y1: float) -> LineString:
+    return LineString([(x0, y0), (x1, y0), (x1, y1), (x0, y1), (x0, y0)])
+
+
+def test_block_ids_by_area_slivers_dead_end_caps_and_the_data_edge_in_metres() -> None:
+    """A 100 x 60 m frame of 6 m streets split at x = 30, a dead end (6 m) into the west block and
+    an 8 m ring of 4 m service road 100 m away: block 0 is the largest (64 x 54 = 3456 m2), block 1
+    the west one (24 x 54 = 1296 m2 less the dead end's 6 x 27 m and its round end, 14.14 m2); the
+    ring's 4 x 4 m face (16 m2) is a sliver under the default 20 m2. An extent 1 m beyond the frame
+    street: no block lies within 0.5 m of its edge (the kerbs are 4 m from it), none is partial."""
+    X0, Y0 = 450_000.0, 5_411_000.0
+    lines = [_ring(X0, Y0, X0 + 100, Y0 + 60), LineString([(X0 + 30, Y0), (X0 + 30, Y0 + 60)]),
+             LineString([(X0 + 15, Y0), (X0 + 15, Y0 + 30)]), _ring(X0 + 200, Y0, X0 + 208, Y0 + 8)]
+    roads = gpd.GeoDataFrame({"highway": ["residential"] * 3 + ["service"], "width_m": [6.0, 6.0, 6.0, 4.0]},
+                             geometry=lines, crs="EPSG:32631")
+    west = 1296.0 - 6 * 27 - math.pi * 9 / 2
+    b = blocks_from_roads(roads)
+    assert b.block_id.tolist() == [0, 1]
+    assert b.area_m2.tolist() == pytest.approx([3456.0, west], abs=0.2)  # (8 segments a quarter circle)
+    assert b.geometry.iloc[0].centroid.x == pytest.approx(X0 + 65.0)
+    assert blocks_from_roads(roads, min_area_m2=2.0).area_m2.tolist() == pytest.approx([3456.0, west, 16.0], abs=0.2)
+    e = blocks_from_roads(roads, extent=shapely.box(X0 - 1, Y0 - 1, X0 + 101, Y0 + 61))
+    assert e.area_m2.tolist() == pytest.approx([3456.0, west], abs=0.2)
+    assert e.at_data_edge.tolist() == [False, False]
+    # an extent 20 m out: the land between the frame street and its edge is a partial block, the largest
+    wide = blocks_from_roads(roads, extent=shapely.box(X0 - 20, Y0 - 20, X0 + 120, Y0 + 80))
+    assert wide.at_data_edge.tolist() == [True, False, False]
+    # (the frame carriageway's 4 outer corners are round: 3 m radius)
+    assert wide.area_m2.iloc[0] == pytest.approx(140 * 100 - 106 * 66 + 4 * (9 - math.pi * 9 / 4), abs=0.3)

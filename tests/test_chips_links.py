@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import geopandas as gpd
 import networkx as nx
 import numpy as np
@@ -767,3 +769,105 @@ def test_road_lists_edited_into_no_list_are_read_as_the_own_road_with_a_warning(
     with caplog.at_level(logging.WARNING, logger="zebra_gis.links"):
         pedestrian_graph(_blocks(), links.iloc[3:])
     assert "not JSON lists" not in caplog.text
+
+
+def _ways_roads(lines: dict[int, list[tuple[float, float]]]) -> gpd.GeoDataFrame:
+    """A roads layer of ``lines`` (edge_id: coordinates), each edge one way (1000 + its id)."""
+    import json
+
+    return gpd.GeoDataFrame(
+        {"edge_id": list(lines), "name": [f"road {e}" for e in lines],
+         "osm_way_ids": [json.dumps([1000 + e]) for e in lines],
+         "osm_way_pieces": [json.dumps([[1000 + e, 0, len(c) - 1, f"road {e}"]]) for e, c in lines.items()]},
+        geometry=[LineString(c) for c in lines.values()], crs=CRS,
+    )
+
+
+def test_a_link_passing_inside_a_road_corner_crosses_one_road_line_not_two():
+    """A link walking NE passes 0.14 m inside the corner where edge 40 (from the west) turns north
+    as edge 41: it meets both segments 0.28 m apart along it, one road line (within 0.5 m). The
+    crossing on edge 40 lists its own edge; one without a road_edge_id lists the lowest, 40."""
+    blocks = gpd.GeoDataFrame(
+        {"block_id": [1, 2], "area_m2": [1.0, 1.0]},
+        geometry=[box(X0 + 8, Y0 + 8, X0 + 40, Y0 + 40), box(X0 - 40, Y0 - 40, X0 - 8, Y0 - 8)], crs=CRS)
+    roads = _ways_roads({40: [(X0 - 50, Y0), (X0, Y0)], 41: [(X0, Y0), (X0, Y0 + 50)]})
+    p = Point(X0 - 0.1, Y0 + 0.1)
+    cr = gpd.GeoDataFrame({"crossing_id": [1, 2], "block_a": [1, 1], "block_b": [2, 2],
+                           "crossing_bearing_deg": [45.0, 45.0], "road_edge_id": [40, -1],
+                           "osm_way_id": [1040, -1]},
+                          geometry=[p, p], crs=CRS)
+    links = links_from_crossings(cr, blocks, roads=roads).set_index("crossing_id")
+    line = links.loc[1, "geometry"]
+    a, b = line.intersection(roads.geometry.iloc[0]), line.intersection(roads.geometry.iloc[1])
+    assert 0.2 < abs(line.project(a) - line.project(b)) < 0.4  # two points 0.28 m apart: one road line
+    assert links.loc[1, "road_edge_ids"] == [40] and links.loc[1, "osm_way_ids"] == [1040]
+    assert links.loc[2, "road_edge_ids"] == [40] and links.loc[2, "osm_way_ids"] == [1040]
+    assert links.n_roads_crossed.tolist() == [1, 1]
+
+
+def test_a_road_line_met_twice_is_listed_at_its_first_meeting_in_walking_order():
+    """A U-shaped edge 50 crosses a northward link at y = -10 and y = +10, the crossing's own edge
+    51 at y = 0: walking from block_b (south), 50 comes first (its first meeting), then 51."""
+    blocks = gpd.GeoDataFrame(
+        {"block_id": [1, 2], "area_m2": [1.0, 1.0]},
+        geometry=[box(X0 - 20, Y0 + 15, X0 + 20, Y0 + 40), box(X0 - 20, Y0 - 40, X0 + 20, Y0 - 15)], crs=CRS)
+    roads = _ways_roads({50: [(X0 - 30, Y0 - 10), (X0 + 10, Y0 - 10), (X0 + 10, Y0 + 10), (X0 - 30, Y0 + 10)],
+                         51: [(X0 - 30, Y0), (X0 + 30, Y0)]})
+    cr = gpd.GeoDataFrame({"crossing_id": [1], "block_a": [1], "block_b": [2], "crossing_bearing_deg": [0.0],
+                           "road_edge_id": [51], "osm_way_id": [1051]}, geometry=[Point(X0, Y0)], crs=CRS)
+    links = links_from_crossings(cr, blocks, roads=roads)
+    assert links.road_edge_ids.tolist() == [[50, 51]] and links.osm_way_ids.tolist() == [[1050, 1051]]
+    assert links.n_roads_crossed.tolist() == [2]
+
+
+def test_a_link_without_a_bearing_ends_on_the_nearest_kerb_of_each_of_two_blocks():
+    """No bearing: each end is its block's nearest kerb point. Block 2's kerb slopes (y = -5 at
+    x = -20 to -9 at x = 20): its nearest point is (-0.69, -6.93), not (0, -7) straight across
+    from block 1's nearest point (the far-kerb rule is for one block on both kerbs only)."""
+    a = box(X0 - 20, Y0 + 5, X0 + 20, Y0 + 50)
+    b = shapely.Polygon([(X0 - 20, Y0 - 5), (X0 + 20, Y0 - 9), (X0 + 20, Y0 - 50), (X0 - 20, Y0 - 50)])
+    blocks = gpd.GeoDataFrame({"block_id": [1, 2], "area_m2": [1.0, 1.0]}, geometry=[a, b], crs=CRS)
+    p = Point(X0, Y0)
+    cr = gpd.GeoDataFrame({"crossing_id": [1], "block_a": [1], "block_b": [2],
+                           "crossing_bearing_deg": [np.nan]}, geometry=[p], crs=CRS)
+    line = links_from_crossings(cr, blocks).geometry.iloc[0]
+    (bx, by), _, (ax, ay) = line.coords
+    assert (ax - X0, ay - Y0) == pytest.approx((0.0, 5.0), abs=1e-6)
+    assert (bx - X0, by - Y0) == pytest.approx((-0.693, -6.931), abs=1e-3)
+    assert line.length == pytest.approx(5.0 + 6.966, abs=1e-3)
+
+
+def test_chip_defaults_and_the_corridor_grid_in_metres():
+    """Defaults: 72 m intersection chips; corridor chips of 64 m every 48 m (16 m overlap) over
+    the carriageway buffered 2 m. An L of 6 m streets, 200 m east and 100 m north from (X0, Y0):
+    the buffered corridor spans 210 x 110 m, so 5 x 2 grid cells centred on it (x0 + 4, 52 ... 196;
+    y0 + 74, 26), of which the 5 of the southern row and the north-west one touch it."""
+    inter = gpd.GeoDataFrame({"intersection_id": [1]}, geometry=[Point(X0, Y0)], crs=CRS)
+    minx, miny, maxx, maxy = intersection_chips(inter).geometry.iloc[0].bounds
+    assert (maxx - minx, maxy - miny) == pytest.approx((72.0, 72.0))
+    roads = gpd.GeoDataFrame({"width_m": [6.0, 6.0]},
+                             geometry=[LineString([(X0, Y0), (X0 + 200, Y0)]), LineString([(X0, Y0), (X0, Y0 + 100)])],
+                             crs=CRS)
+    ch = corridor_chips(roads)
+    got = sorted(zip((ch["cx"] - X0).round(6), (ch["cy"] - Y0).round(6), strict=True))
+    assert got == [(4.0, 26.0), (4.0, 74.0), (52.0, 26.0), (100.0, 26.0), (148.0, 26.0), (196.0, 26.0)]
+    assert ch.size_m.tolist() == [64.0] * 6
+    # without the 2 m margin the corridor is 206 m wide: 4 columns
+    assert len(corridor_chips(roads, margin_m=0.0)) == 5
+
+
+def test_a_half_link_beside_a_block_corner_is_no_longer_than_max_len_m():
+    """Walking north with ``max_len_m=10``: block 1 is a sliver north-east whose nearest kerb point
+    (1.72, 10.30) lies 10.3 m along the line, beyond the 10 m searched, and the line passes it.
+    The end lies on the line abreast of its nearest point within the 10 m, 10.0 m from the
+    crossing and off a kerb; it was not the kerb point beyond the search."""
+    tri = shapely.Polygon([(X0 + 0.5, Y0 + 10.5), (X0 + 9.5, Y0 + 9), (X0 + 9.5, Y0 + 10.5)])
+    blocks = gpd.GeoDataFrame({"block_id": [1, 2], "area_m2": [1.0, 1.0]},
+                              geometry=[tri, box(X0 - 5, Y0 - 8, X0 + 5, Y0 - 3)], crs=CRS)
+    cr = gpd.GeoDataFrame({"crossing_id": [1], "block_a": [1], "block_b": [2], "crossing_bearing_deg": [0.0]},
+                          geometry=[Point(X0, Y0)], crs=CRS)
+    link = links_from_crossings(cr, blocks, max_len_m=10.0).iloc[0]
+    (bx, by), _, (ax, ay) = link.geometry.coords
+    assert math.hypot(ax - X0, ay - Y0) == pytest.approx(10.0, abs=1e-3)
+    assert abs(ax - X0) < 0.1 and not link.end_a_on_kerb and link.end_b_on_kerb
+    assert link.length_m == pytest.approx(13.0, abs=1e-3)
