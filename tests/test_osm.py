@@ -925,3 +925,12 @@ def test_a_clip_onto_its_own_extract_is_refused(tmp_path: Path) -> None:
         clip_osm_file(src, src, bbox=(2.359, 48.862, 2.362, 48.864))
     assert src.read_bytes() == before
     assert clip_osm_file(src, tmp_path / "c.osm", bbox=(2.359, 48.862, 2.362, 48.864))["nodes"] > 0
+
+
+def test_visible_without_a_filter_keeps_highway_ways_in_sight_only() -> None:
+    """visible(None): every way with a highway tag that is not hidden; a building (no highway)
+    is no street, a tunnel is out of sight."""
+    keep = osm.visible(None)
+    assert keep({"highway": "residential"}) and keep({"highway": "footway", "covered": "no"})
+    assert not keep({"building": "yes"}) and not keep({"highway": "residential", "tunnel": "yes"})
+    assert keep.__name__ == "all (tunnels and covered ways left out)"

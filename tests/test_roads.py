@@ -733,3 +733,95 @@ def test_a_graph_saved_to_graphml_and_read_back_keeps_its_data_edge(tmp_path: Pa
     ra, rb = R.roads_from_graph(clip.graph), R.roads_from_graph(G)
     assert int(rb["at_data_edge"].sum()) == int(ra["at_data_edge"].sum()) == 13
     assert rb["osm_way_ids"].tolist() == ra["osm_way_ids"].tolist()
+
+
+@pytest.mark.parametrize(("value", "metres"), [("20'", 6.096), ("20 ft", 6.096), ("20 feet", 6.096), ('6\'6"', 1.9812)])
+def test_parse_width_in_feet_with_the_foot_mark(value, metres):
+    """``20'`` (the foot mark, as US mappers write it) is 20 feet, 6.096 m, not 20 m."""
+    assert R.parse_width_m(value) == pytest.approx(metres)
+
+
+def test_widths_of_classes_without_a_table_entry_are_the_documented_6_m():
+    """docs/road_model.md's table: other classes (and no class) 6 m, a lane 3 m."""
+    assert R.estimate_width("weird_class", None, None) == (6.0, "default")
+    assert R.estimate_width(None) == (6.0, "default")
+    assert R.estimate_width("residential", None, "3") == (9.0, "lanes")
+
+
+def test_crossing_informal_overrules_a_zebra_crossing_ref_beside_it():
+    """crossing=informal (a place people cross, no paint) with crossing_ref=zebra: the explicit
+    tag wins, as for unmarked and no: unmarked, markings "no", not a zebra."""
+    got = R.normalise_crossing({"crossing": "informal", "crossing_ref": "zebra"})
+    assert got == {"crossing": "unmarked", "crossing_markings": "no", "crossing_ref": "zebra", "zebra": False}
+
+
+def test_bearings_a_hair_west_of_north_fold_to_0_not_180_or_360():
+    """A line 1e-12 deg of longitude west of due north has an azimuth of -3.8e-11 deg: folded it
+    is 0 (in [0, 180) / [0, 360)), not 180 or 360; one a hair east of due south is 0 undirected."""
+    und = R.geodesic_bearings([2.0, 2.0], [48.0, 49.0], [2.0 - 1e-12, 2.0 + 1e-12], [49.0, 48.0])
+    assert und.tolist() == [0.0, 0.0]
+    directed = R.geodesic_bearings(2.0, 48.0, 2.0 - 1e-12, 49.0, undirected=False)
+    assert directed.tolist() == [0.0]
+
+
+def test_crossing_no_or_informal_alone_does_not_make_a_node_a_crossing():
+    """crossing=no / informal without highway=crossing is a mapper's "no crossing here", not a
+    crossing node; with highway=crossing the node is one (its value read by normalise_crossing)."""
+    assert not R.is_crossing_node({"crossing": "informal"}) and not R.is_crossing_node({"crossing": "no"})
+    assert R.is_crossing_node({"crossing": "uncontrolled"}) and R.is_crossing_node({"crossing_ref": "zebra"})
+    assert R.is_crossing_node({"highway": "crossing", "crossing": "informal"})
+    assert not R.is_crossing_node({"railway": "level_crossing", "crossing": "uncontrolled"})
+
+
+def _plus_junction_osm(path: Path, *, clipped: bool = False) -> None:
+    """A + junction of four 100 m residential streets at (2.36, 48.86): the east one has a node
+    17 m from the junction, the north one bends 45 deg east 12 m north of it. ``clipped``: the
+    east street's end node (100 m) is not in the file (an extract cut it after the 17 m node)."""
+    lon0, lat0 = 2.36, 48.86
+
+    def at(east: float, north: float) -> tuple[float, float]:
+        lon, _, _ = GEOD.fwd(lon0, lat0, 90.0, east)
+        _, lat, _ = GEOD.fwd(lon0, lat0, 0.0, north)
+        return lon, lat
+
+    nodes = {1: at(0, 0), 2: at(100, 0), 3: at(17, 0), 4: at(-100, 0), 5: at(0, -100), 6: at(0, 12),
+             7: at(50 * math.sin(math.radians(45)), 12 + 50 * math.cos(math.radians(45)))}
+    ways = {10: [1, 3, 2], 11: [1, 4], 12: [1, 5], 13: [1, 6, 7]}
+    xml = ['<?xml version="1.0" encoding="UTF-8"?>\n<osm version="0.6" generator="test">']
+    xml += [f'<node id="{k}" lat="{lat:.9f}" lon="{lon:.9f}"/>' for k, (lon, lat) in nodes.items()
+            if not (clipped and k == 2)]
+    xml += [f'<way id="{w}">' + "".join(f'<nd ref="{r}"/>' for r in refs) + '<tag k="highway" v="residential"/></way>'
+            for w, refs in ways.items()]
+    path.write_text("\n".join(xml) + "\n</osm>\n")
+
+
+def test_an_intersection_is_at_the_data_edge_with_a_cut_node_within_twice_the_tolerance(tmp_path):
+    """An extract cuts the east street at its node 17 m from the junction: beyond the 15 m arm
+    sample, but within 2 x 10 m (osmnx's merging distance twice) of the junction node: flagged.
+    Its four arms stay; the north arm's bearing is taken 15 m along (3 m past the bend: 8.56 deg),
+    also with a 5 m tolerance (the sample is max(15, 1.5 x tolerance), not 10 m: 0 deg)."""
+    _plus_junction_osm(tmp_path / "clip.osm", clipped=True)
+    _plus_junction_osm(tmp_path / "full.osm")
+    clip, full = R.road_model_from_file(tmp_path / "clip.osm"), R.road_model_from_file(tmp_path / "full.osm")
+    (c,), (f,) = clip.intersections.itertuples(), full.intersections.itertuples()
+    assert c.osm_node_ids == f.osm_node_ids == [1] and c.street_count == f.street_count == 4
+    assert c.at_data_edge and not f.at_data_edge
+    for inter in (full.intersections, R.intersections_from_graph(full.graph, tolerance_m=5.0)):
+        assert np.allclose(inter.approach_bearings_deg.iloc[0], [8.56, 90.0, 180.0, 270.0], atol=0.01)
+
+
+def test_footway_cycleway_and_path_crossing_ways_are_crossings(tmp_path):
+    """A crossing mapped as a way: footway=crossing, cycleway=crossing and path=crossing (a
+    highway=path across the road) are each a crossing; a plain footway beside them is not."""
+    xml = ['<?xml version="1.0" encoding="UTF-8"?>\n<osm version="0.6" generator="test">']
+    for k in range(8):
+        xml.append(f'<node id="{k + 1}" lat="48.86" lon="{2.36 + 0.0005 * k:.4f}"/>')
+        xml.append(f'<node id="{k + 101}" lat="48.8601" lon="{2.36 + 0.0005 * k:.4f}"/>')
+    kinds = [("footway", "footway", "crossing"), ("cycleway", "cycleway", "crossing"), ("path", "path", "crossing"),
+             ("footway", "footway", "sidewalk")]
+    for w, (hw, key, value) in enumerate(kinds):
+        xml.append(f'<way id="{w + 10}"><nd ref="{w + 1}"/><nd ref="{w + 101}"/><tag k="highway" v="{hw}"/>'
+                   f'<tag k="{key}" v="{value}"/></way>')
+    (tmp_path / "ways.osm").write_text("\n".join(xml) + "\n</osm>\n")
+    got = R.crossings_from_file(tmp_path / "ways.osm")
+    assert sorted(got.osm_id.tolist()) == [10, 11, 12]
