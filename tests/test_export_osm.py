@@ -1381,3 +1381,57 @@ def test_a_junction_with_a_clipped_road_is_a_junction(tmp_path):
     assert d == pytest.approx(1.0, abs=0.05)
     way = next(root.iter("way"))
     assert [int(nd.get("ref")) for nd in way.iter("nd")] == [1, 2, int(new.get("id")), 3]
+
+
+def test_tag_values_cut_at_255_characters_and_a_mappers_fixme_joined_up_to_exactly_255():
+    """fit_tag_value keeps 255 characters (the OSM API's limit), the last "…", separators before
+    it dropped; with_own_fixme joins the node's fixme and ours with "; " up to 255 characters
+    exactly, puts ours in fixme:zebra_gis at 256, keeps the node's own other values and does not
+    repeat a fixme that is already the node's."""
+    from zebra_gis.export.osm import MAX_TAG_CHARS, fit_tag_value, with_own_fixme
+
+    assert MAX_TAG_CHARS == 255
+    assert fit_tag_value("a" * 255) == "a" * 255
+    cut = fit_tag_value("a" * 300)
+    assert len(cut) == 255 and cut == "a" * 254 + "…"
+    assert fit_tag_value("ab; cdef", limit=5) == "ab…"
+    ours = {"highway": "crossing", "crossing": "uncontrolled", "fixme": "z" * 100}
+    own = {"crossing": "traffic_signals", "fixme": "m" * 153}  # 153 + 2 + 100 = 255
+    tags = with_own_fixme(own, ours)
+    assert tags["fixme"] == "m" * 153 + "; " + "z" * 100 and "fixme:zebra_gis" not in tags
+    assert tags["crossing"] == "traffic_signals" and tags["highway"] == "crossing"
+    longer = with_own_fixme({"fixme": "m" * 154}, ours)
+    assert longer["fixme"] == "m" * 154 and longer["fixme:zebra_gis"] == "z" * 100
+    assert with_own_fixme({"fixme": "z" * 100}, ours)["fixme"] == "z" * 100
+
+
+def test_a_fixme_too_long_keeps_the_description_whole_and_cuts_the_notes_to_exactly_255():
+    """A 150-character description and 200 characters of notes no shorter wording applies to:
+    the notes are cut to the 54 characters left (53 and "…"), the whole 255 characters long,
+    the description and the instruction to delete it whole; with 7 characters left the notes go."""
+    from zebra_gis.export.osm import _fixme
+
+    text = _fixme("1.0", "w" * 150, then="x" * 200)
+    assert text == "zebra_gis 1.0: " + "w" * 150 + "; " + "x" * 53 + "…" + "; check imagery, delete this fixme"
+    assert len(text) == 255
+    tight = _fixme("1.0", "w" * 197, then="x" * 200)  # 7 left: no room for a telling part of the notes
+    assert tight == "zebra_gis 1.0: " + "w" * 197 + "; check imagery, delete this fixme"
+
+
+def test_a_crossing_way_tagged_crossing_marked_gives_its_node_that_value_as_the_way_says(tmp_path):
+    """A zebra matched to crossing way 20 tagged crossing=marked: its node on the road gets
+    crossing=marked, "as crossing way 20 says" (the way's own statement, any value but unmarked),
+    not the guess for a signalised junction."""
+    from zebra_gis.export.osm import write_osm_review
+
+    g = tmp_path / "det.gpkg"
+    gpd.GeoDataFrame({"verified": [True], "osm_status": ["mapped"], "osm_match_id": [20], "osm_match_type": ["way"],
+                      "osm_crossing": ["marked"], "crossing_control": ["unknown"], "crossing_bearing_deg": [0.0],
+                      "score": [0.9]}, geometry=[Point(2.35101, 48.86)], crs=4326).to_file(g, layer="crossings")
+    src = _one_street(tmp_path / "w.osm", "", crossing_way='<tag k="crossing" v="marked"/>')
+    stats = write_osm_review(g, tmp_path / "r.osm", osm=src)
+    assert (stats["crossing_ways"], stats["nodes_tagged"], stats["nodes_new"]) == (1, 1, 0)
+    node2 = next(n for n in ET.parse(tmp_path / "r.osm").getroot().iter("node") if n.get("id") == "2")
+    tags = _tags(node2)
+    assert (tags["highway"], tags["crossing"], tags["crossing:markings"]) == ("crossing", "marked", "zebra")
+    assert "crossing=marked as crossing way 20 says" in tags["fixme"] and "signalised" not in tags["fixme"]

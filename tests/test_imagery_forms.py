@@ -317,3 +317,37 @@ def test_a_vrt_whose_source_files_are_missing_names_them(tmp_path, caplog):
     conn = tmp_path / "t" / "conn.vrt"
     conn.write_text(vrt.read_text().replace(">a.tif<", '>GPKG:/data/o.gpkg:tiles<'))
     assert vrt_missing_sources(conn) == (["b.tif"], 1)
+
+
+def _vrt_of(path: Path, inner: str, w: int, h: int, gt: str, wkt: str) -> Path:
+    """A VRT of one source, the VRT ``inner`` (relative to ``path``), covering it whole."""
+    bands = "".join(
+        f'<VRTRasterBand dataType="Byte" band="{k}"><ColorInterp>{ci}</ColorInterp><SimpleSource>'
+        f'<SourceFilename relativeToVRT="1">{inner}</SourceFilename><SourceBand>{k}</SourceBand>'
+        f'<SrcRect xOff="0" yOff="0" xSize="{w}" ySize="{h}"/><DstRect xOff="0" yOff="0" xSize="{w}" ySize="{h}"/>'
+        "</SimpleSource></VRTRasterBand>" for k, ci in enumerate(("Red", "Green", "Blue"), start=1))
+    path.write_text(f'<VRTDataset rasterXSize="{w}" rasterYSize="{h}"><SRS>{wkt}</SRS>'
+                    f"<GeoTransform>{gt}</GeoTransform>{bands}</VRTDataset>")
+    return path
+
+
+def test_a_vrt_of_a_vrt_of_a_gappy_vrt_three_levels_deep_reads_the_gap_as_no_data(tmp_path):
+    """all.vrt -> mid.vrt -> blocks/mosaic.vrt (two tiles, a 200 px gap): the gap is found three
+    levels down (the documented depth), 200 of 1000 columns, and a 36 m chip over it is 16 / 36 valid."""
+    from zebra_gis.imagery.geotiff import vrt_gap_mask
+
+    _tiles_and_vrt(tmp_path / "blocks", layout={"a": (0, 0), "b": (TILE + 200, 0)}, size=(2 * TILE + 200, TILE))
+    w, h = 2 * TILE + 200, TILE
+    with rasterio.open(tmp_path / "blocks" / "mosaic.vrt") as ds:
+        gt = ", ".join(repr(v) for v in (ds.transform.c, ds.transform.a, 0.0, ds.transform.f, 0.0, ds.transform.e))
+        wkt = ds.crs.to_wkt()
+    _vrt_of(tmp_path / "mid.vrt", "blocks/mosaic.vrt", w, h, gt, wkt)
+    outer = _vrt_of(tmp_path / "all.vrt", "mid.vrt", w, h, gt, wkt)
+    with rasterio.open(outer) as ds:
+        found = vrt_gap_mask(outer, ds)
+    assert found is not None and abs(found[1] - 0.2) < 1e-9
+    with GeoTiffSource(outer) as src:
+        x0, y1 = src.transform.c, src.transform.f
+        chip = src.read_chip((x0 + 50.0, y1 - 20.0), size_m=36.0, gsd=0.1, crs=src.crs)
+        assert abs(chip.valid.mean() - 16 / 36) < 0.01 and not chip.valid[:, 85:275].any()
+

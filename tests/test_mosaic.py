@@ -360,3 +360,15 @@ def test_a_coarser_tile_of_a_mosaic_is_upsampled_with_the_chips_resampling(tmp_p
         chip = m.read_chip((X0 + 5, Y0 - 10), size_m=6, gsd=0.1, crs=UTM)
     steps = np.diff(chip.image[30, :, 0].astype(int))
     assert chip.valid.all() and steps.min() >= 2 and steps.max() <= 3
+
+
+def test_a_chip_reaching_a_fifth_of_a_metre_past_the_mosaic_is_not_covered(crop, tmp_path):
+    """covers() is "wholly inside" (to 1e-6): a 48 m chip whose west 0.2 m lies beyond the tiles
+    (99.58 % inside) is not covered; one 0.2 m inside the edge is."""
+    path, data, tr, crs = crop
+    with MosaicSource(_cut(tmp_path / "t", data, tr, crs, [300], [250])) as m:
+        y = tr.f - 60.0
+        out = (tr.c + 24.0 - 0.2, y)
+        assert m.coverage_fraction(out, 48, m.crs) == pytest.approx(1 - 0.2 / 48, abs=1e-6)
+        assert not m.covers(out, 48, m.crs)
+        assert m.covers((tr.c + 24.0 + 0.2, y), 48, m.crs)
