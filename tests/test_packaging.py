@@ -5,6 +5,7 @@ from __future__ import annotations
 import shutil
 import subprocess
 import sys
+import tarfile
 import zipfile
 from pathlib import Path
 
@@ -13,22 +14,56 @@ import pytest
 ROOT = Path(__file__).resolve().parent.parent
 
 
+def _git_files() -> list[str]:
+    """The files git keeps, as they are now (no .venv, runs/...)."""
+    files = subprocess.run(["git", "ls-files", "-z", "--cached", "--others", "--exclude-standard"], cwd=ROOT,
+                           capture_output=True, check=True).stdout
+    return [rel for rel in filter(None, files.decode().split("\0")) if (ROOT / rel).is_file()]
+
+
 @pytest.fixture(scope="module")
-def wheel(tmp_path_factory) -> Path:
+def sdist(tmp_path_factory) -> Path:
+    """The source archive, built (as ``python -m build`` does) from a copy of the tracked files."""
     if shutil.which("git") is None or not (ROOT / ".git").exists():
-        pytest.skip("needs the git checkout (the wheel is built from its tracked files)")
+        pytest.skip("needs the git checkout (the sdist is built from its tracked files)")
     src = tmp_path_factory.mktemp("src")
-    files = subprocess.run(["git", "ls-files", "-z", "--cached", "--others", "--exclude-standard"], cwd=ROOT, capture_output=True, check=True).stdout
-    for rel in filter(None, files.decode().split("\0")):
-        if (ROOT / rel).is_file():  # the files git keeps, as they are now (no .venv, runs/...)
-            (src / rel).parent.mkdir(parents=True, exist_ok=True)
-            shutil.copy2(ROOT / rel, src / rel)
+    for rel in _git_files():
+        (src / rel).parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy2(ROOT / rel, src / rel)
+    out = tmp_path_factory.mktemp("sdist")
+    code = f"from setuptools import build_meta; print(build_meta.build_sdist({str(out)!r}))"
+    r = subprocess.run([sys.executable, "-c", code], cwd=src, capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr[-2000:]
+    (tgz,) = out.glob("zebra_gis-*.tar.gz")
+    return tgz
+
+
+@pytest.fixture(scope="module")
+def wheel(sdist, tmp_path_factory) -> Path:
+    """The wheel, built from the unpacked sdist (as ``python -m build`` and ``pip install`` of an
+    sdist do): a file that MANIFEST.in leaves out of the sdist is missing from this wheel too."""
+    unpacked = tmp_path_factory.mktemp("unpacked")
+    with tarfile.open(sdist) as tar:
+        tar.extractall(unpacked, filter="data")
+    (src,) = unpacked.iterdir()
     out = tmp_path_factory.mktemp("dist")
     r = subprocess.run([sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "--no-build-isolation",
                         "-w", str(out), str(src)], capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr[-2000:]
     (whl,) = out.glob("zebra_gis-*.whl")
     return whl
+
+
+def test_the_sdist_carries_every_tracked_file(sdist):
+    """Every file git keeps is in the source archive (docs/verification.csv, which docs/pipeline.md
+    names, was not: MANIFEST.in took only docs/*.md and *.png)."""
+    with tarfile.open(sdist) as tar:
+        names = {n.split("/", 1)[1] for n in tar.getnames() if "/" in n}
+    missing = sorted(set(_git_files()) - names - {".gitignore"})
+    assert missing == []
+    assert {"PKG-INFO", "qgis_plugin/zebra_crossings/metadata.txt", "scripts/build_qgis_plugin.py",
+            "docs/verification.csv", "sample_data/paris_sample_ortho.tif"} <= names
+    assert not [n for n in names if "__pycache__" in n or n.endswith((".pyc", ".aux.xml"))]
 
 
 def test_the_wheel_carries_models_styles_sample_data_and_licence(wheel):
