@@ -107,3 +107,49 @@ def test_the_command_line_starts_without_the_heavy_libraries():
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
     assert r.stdout.splitlines() == ["[]", "zebra_gis.synth.ortho True"]
+
+
+# metadata.txt fields the QGIS plugin repository (plugins.qgis.org) requires of an upload
+QGIS_REPOSITORY_FIELDS = ("name", "qgisMinimumVersion", "description", "about", "version", "author", "email",
+                          "repository", "tracker", "homepage")
+
+
+def test_one_version_everywhere_and_the_plugin_zip_has_the_repository_fields(wheel, tmp_path):
+    """pyproject, ``__version__``, the wheel, the plugin's metadata.txt (in the zip) agree; the plugin
+    asks for no newer library than this one; its changelog names every algorithm (export_osm was
+    missing from it)."""
+    import configparser
+    import importlib.util
+    import re
+    import tomllib
+
+    import zebra_gis
+
+    version = tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))["project"]["version"]
+    assert version == zebra_gis.__version__
+    assert wheel.name == f"zebra_gis-{version}-py3-none-any.whl"
+    meta = zipfile.ZipFile(wheel).read(f"zebra_gis-{version}.dist-info/METADATA").decode()
+    assert f"\nVersion: {version}\n" in meta
+
+    spec = importlib.util.spec_from_file_location("build_qgis_plugin", ROOT / "scripts" / "build_qgis_plugin.py")
+    build = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(build)
+    target = build.build(tmp_path)
+    assert target.name == f"zebra_crossings-{version}.zip"
+    plugin = configparser.ConfigParser(interpolation=None)
+    plugin.read_string(zipfile.ZipFile(target).read("zebra_crossings/metadata.txt").decode("utf-8"))
+    general = plugin["general"]
+    assert [f for f in QGIS_REPOSITORY_FIELDS if not general.get(f, "").strip()] == []
+    assert general["version"] == version
+    assert re.fullmatch(r"3\.\d+", general["qgisMinimumVersion"])
+    assert (build.PLUGIN_DIR / general["icon"]).is_file()
+    assert "© OpenStreetMap contributors (ODbL)" in general["about"]
+
+    deps = (build.PLUGIN_DIR / "deps.py").read_text(encoding="utf-8")
+    (minimum,) = re.findall(r'^MIN_ZEBRA_GIS = "([\d.]+)"$', deps, flags=re.M)
+    assert tuple(map(int, minimum.split("."))) <= tuple(map(int, version.split(".")))
+
+    algorithms = sorted(p.stem for p in (build.PLUGIN_DIR / "algorithms").glob("*.py")
+                        if p.stem not in ("__init__", "base"))
+    assert algorithms == ["detect", "export_osm", "orientation", "roads", "verify"]
+    assert [a for a in algorithms if a not in general["changelog"]] == []
