@@ -153,3 +153,21 @@ def test_one_version_everywhere_and_the_plugin_zip_has_the_repository_fields(whe
                         if p.stem not in ("__init__", "base"))
     assert algorithms == ["detect", "export_osm", "orientation", "roads", "verify"]
     assert [a for a in algorithms if a not in general["changelog"]] == []
+
+
+def test_no_library_module_outside_training_imports_torch_or_qgis():
+    """Every module but ``zebra_gis.training`` imports without torch, onnx, onnxscript or QGIS (a user
+    without the [train] extra runs the demo); ``import zebra_gis`` loads only the error classes."""
+    code = ("import sys, pkgutil, importlib, zebra_gis\n"
+            "print(sorted(m for m in sys.modules if m.startswith('zebra_gis')))\n"
+            "names = [m.name for m in pkgutil.walk_packages(zebra_gis.__path__, 'zebra_gis.')\n"
+            "         if not m.name.startswith('zebra_gis.training')]\n"
+            "for name in names: importlib.import_module(name)\n"
+            "print(len(names), [m for m in ('torch', 'onnx', 'onnxscript', 'qgis', 'PyQt5', 'processing') "
+            "if m in sys.modules])\n")
+    r = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    light, imported = r.stdout.splitlines()
+    assert light == "['zebra_gis', 'zebra_gis.errors']"
+    n, heavy = imported.split(" ", 1)
+    assert int(n) >= 40 and heavy == "[]"
