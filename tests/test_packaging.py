@@ -46,6 +46,10 @@ def wheel(sdist, tmp_path_factory) -> Path:
     with tarfile.open(sdist) as tar:
         tar.extractall(unpacked, filter="data")
     (src,) = unpacked.iterdir()
+    # what an earlier build of this checkout left behind: a module since deleted from zebra_gis/
+    stale = src / "build" / "lib" / "zebra_gis" / "_deleted_module.py"
+    stale.parent.mkdir(parents=True)
+    stale.write_text("X = 1\n")
     out = tmp_path_factory.mktemp("dist")
     r = subprocess.run([sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "--no-build-isolation",
                         "-w", str(out), str(src)], capture_output=True, text=True, timeout=600)
@@ -75,6 +79,10 @@ def test_the_wheel_carries_models_styles_sample_data_and_licence(wheel):
         assert need in names, need
     assert any(n.endswith(".dist-info/licenses/LICENSE") for n in names)
     assert not any(n.startswith(("tests/", "sample_data/", "qgis_plugin/", "benchmarks/")) for n in names)
+    # only the sources as they are: not a module an earlier build in the same checkout left in build/lib
+    assert "zebra_gis/_deleted_module.py" not in names
+    assert sorted(n for n in names if n.endswith(".py")) == sorted(
+        p.relative_to(ROOT).as_posix() for p in (ROOT / "zebra_gis").rglob("*.py") if "__pycache__" not in p.parts)
     z = zipfile.ZipFile(wheel)
     for name in ("paris_sample.osm.bz2", "paris_sample_ortho.tif", "paris_sample_labels.gpkg"):
         assert z.read(f"zebra_gis/sample_data/{name}") == (ROOT / "sample_data" / name).read_bytes()
