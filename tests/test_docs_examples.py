@@ -68,6 +68,19 @@ def test_the_readme_python_example_runs_on_the_sample(tmp_path):
     assert listed is not None
     names = re.findall(r"`(\w+)`", listed.group(1))
     assert [n for n in pyogrio.list_layers(out)[:, 0] if n != "layer_styles"] == names
+    # docs/pipeline.md's layers table names every field of the detected layers (crossings: with "Fields")
+    pipeline = (ROOT / "docs" / "pipeline.md").read_text(encoding="utf-8")
+    section = pipeline[pipeline.index("## Layers (GeoPackage"):pipeline.index("### A crossing for a robot")]
+    cells = [re.match(r"\|([^|]*)\|[^|]*\|(.*)", line) for line in section.splitlines() if line.startswith("| `")]
+    rows = {layer: set(re.findall(r"`([a-z_][a-z0-9_]*)`", c.group(2)))
+            for c in cells if c is not None for layer in re.findall(r"`(\w+)`", c.group(1))}
+    rows["crossings"] |= set(re.findall(r"`([a-z_][a-z0-9_]*)`", section[section.index("### Fields"):]))
+    for layer in ("crossings", "crossing_footprints", "crossing_links", "chips", "osm_crossings"):
+        fields = list(pyogrio.read_info(out, layer=layer)["fields"])
+        assert [f for f in fields if f not in rows[layer]] == [], layer
+    # and every field its crossings row lists is in the file
+    listed = re.findall(r"`([a-z_][a-z0-9_]*)`", next(ln for ln in section.splitlines() if ln.startswith("| `crossings`")))
+    assert set(listed[1:]) <= set(pyogrio.read_info(out, layer="crossings")["fields"])
     # run_info as docs/pipeline.md describes it: key / value rows, text as is, the rest JSON, NULL for none
     with closing(sqlite3.connect(out)) as con:
         assert [r[1] for r in con.execute("PRAGMA table_info(run_info)")][-2:] == ["key", "value"]
@@ -122,3 +135,140 @@ def test_the_sample_readme_describes_the_shipped_render():
     with rasterio.open(ORTHO) as src:
         assert (src.width, src.height, src.count, src.res, src.crs.to_epsg()) == (width, height, 3, (0.1, 0.1), 32631)
         assert src.tags(ns="IMAGE_STRUCTURE")["COMPRESSION"] == "YCbCr JPEG" and src.overviews(1)
+
+
+# the pages whose commands, names and paths are checked below (the model card's training history is
+# mostly past sessions' commands, checked too: its options must still exist)
+DOCS = [ROOT / "README.md"] + [ROOT / "docs" / f"{n}.md" for n in
+                               ("pipeline", "road_model", "orientation", "qgis", "xyz", "realism", "model_card")]
+
+
+def _doc_commands() -> list[tuple[str, str, str, str]]:
+    """(page, command, global options, rest of the line) of every ``zebra-gis CMD ...`` in the docs."""
+    found = []
+    for page in DOCS:
+        # continuation lines joined; a `$(python -c ...)` inside a command is not its option
+        text = re.sub(r"\$\([^)]*\)", "X", re.sub(r"\\\n\s*", " ", page.read_text(encoding="utf-8")))
+        for m in re.finditer(r"zebra-gis((?:\s+-[qv]+|\s+--debug)*)\s+([a-z][a-z-]*)([^`\n]*)", text):
+            rest = re.split(r"\s#|&&|\||;", m.group(3))[0]  # up to a comment or the next command
+            found.append((page.name, m.group(2), m.group(1), rest))
+    return found
+
+
+def test_every_documented_cli_command_option_and_choice_exists():
+    import click
+
+    from zebra_gis.cli import main
+
+    def opts(cmd: click.Command) -> set[str]:
+        return {o for p in cmd.params for o in (*p.opts, *p.secondary_opts)} | {"-h", "--help"}
+
+    found = _doc_commands()
+    assert len(found) > 100  # README, pipeline, model card ...: the regex still finds them
+    bad, n = [], 0
+    for page, name, glob, rest in found:
+        cmd = main.commands.get(name)
+        if cmd is None:
+            bad.append(f"{page}: no command {name!r}")
+            continue
+        for o in re.findall(r"(?<![\w-])(--?[a-zA-Z][\w-]*)", glob):
+            n += 1
+            if o not in opts(main):
+                bad.append(f"{page}: zebra-gis {o} (before the command)")
+        for o in re.findall(r"(?<![\w-])(--?[a-zA-Z][\w-]*)", rest):
+            n += 1
+            if o not in opts(cmd):
+                bad.append(f"{page}: zebra-gis {name} {o}")
+        for p in cmd.params:  # `--mode intersections|corridors`: every value shown is a choice
+            if isinstance(p.type, click.Choice):
+                for o in p.opts:
+                    for v in re.findall(re.escape(o) + r"[ =]([A-Za-z0-9_|]+)", rest):
+                        bad += [f"{page}: {name} {o} {c}" for c in v.split("|") if c not in p.type.choices]
+    # an option named on its own (`--location-rule paper`) is some command's
+    every = set().union(opts(main), *(opts(c) for c in main.commands.values()))
+    others = {"--no-deps", "--no-binary", "--system-site-packages", "--file", "--xyz"}  # pip, pyproj, gdal2tiles
+    others |= {o for script in [*(ROOT / "benchmarks").glob("*.py"), *(ROOT / "scripts").glob("*.py")]
+               for o in re.findall(r"[\"'](--[a-z][\w-]*)[\"']", script.read_text(encoding="utf-8"))}
+    for page in DOCS:
+        text = page.read_text(encoding="utf-8")
+        bad += [f"{page.name}: {o}" for o in sorted(set(re.findall(r"`(--[a-z][\w-]*)(?![\w<-])", text)) - every - others)]
+    # realism.md: "Every degradation has a `--no-<name>` switch (`wear`, `shadows`, ...)"
+    switches = re.search(r"`--no-<name>` switch \((.*?)\)", (ROOT / "docs" / "realism.md").read_text(encoding="utf-8"),
+                         flags=re.S)
+    assert switches is not None
+    for cmd in ("synth", "synth-patches"):
+        bad += [f"synth: --no-{s}" for s in re.findall(r"`([a-z-]+)`", switches.group(1))
+                if f"--no-{s}" not in opts(main.commands[cmd])]
+    assert not bad, bad
+    assert n > 200
+
+
+def test_documented_benchmark_options_and_paths_exist():
+    bad = []
+    for page in DOCS:
+        text = re.sub(r"\\\n\s*", " ", page.read_text(encoding="utf-8"))
+        for m in re.finditer(r"((?:benchmarks|scripts)/[\w/]+\.py)([^`\n]*)", text):
+            script = ROOT / m.group(1)
+            if not script.exists():
+                bad.append(f"{page.name}: {m.group(1)}")
+                continue
+            src = script.read_text(encoding="utf-8")
+            for o in re.findall(r"(?<![\w-])(--[a-z][\w-]*)", re.split(r"\s#|&&|\|", m.group(2))[0]):
+                if f'"{o}"' not in src and f"'{o}'" not in src:
+                    bad.append(f"{page.name}: {m.group(1)} {o}")
+        # repository paths and relative links
+        paths = re.findall(r"(?<![\w/.$-])((?:sample_data|benchmarks|scripts|tests|zebra_gis|docs|qgis_plugin)"
+                           r"/[\w./-]*\w)", text)
+        links = [page.parent / t.split("#")[0] for t in re.findall(r"\]\(([^)\s]+)\)", text)
+                 if not t.startswith(("http", "#", "mailto"))]
+        bad += [f"{page.name}: {p}" for p in paths if not (ROOT / p).exists() and not p.endswith("_")]
+        bad += [f"{page.name}: link {p}" for p in links if not p.exists()]
+    assert not bad, bad
+
+
+def test_every_dotted_zebra_gis_name_in_the_docs_exists():
+    import importlib
+
+    bad, n = [], 0
+    for page in DOCS:
+        for ref in sorted(set(re.findall(r"\b(zebra_gis(?:\.[A-Za-z_]\w*)+)", page.read_text(encoding="utf-8")))):
+            n += 1
+            parts = ref.split(".")
+            for i in range(len(parts), 0, -1):
+                try:
+                    obj = importlib.import_module(".".join(parts[:i]))
+                except ImportError:
+                    continue
+                break
+            for attr in parts[i:]:
+                if not hasattr(obj, attr):
+                    bad.append(f"{page.name}: {ref}")
+                    break
+                obj = getattr(obj, attr)
+    assert not bad, bad
+    assert n > 50
+
+
+def test_the_road_model_page_documents_every_column_of_its_layers(tmp_path):
+    import zebra_gis
+
+    text = (ROOT / "docs" / "road_model.md").read_text(encoding="utf-8")
+    model = zebra_gis.road_model_from_file(str(OSM), bbox=BBOX)
+    layers = ["roads", "intersections", "osm_crossings", "blocks"]
+    heads = [f"## `{name}`" for name in layers] + ["## Numbers"]
+    for i, layer in enumerate(layers):
+        section = text[text.index(heads[i]):text.index(heads[i + 1])]
+        named = set(re.findall(r"`([a-z_][a-z0-9_]*)`", section))
+        columns = [c for c in getattr(model, layer).columns if c != "geometry"]
+        assert [c for c in columns if c not in named] == [], layer
+
+
+def test_the_model_card_names_every_metadata_key_of_the_shipped_models():
+    from zebra_gis.models.runtime import OnnxModel, package_model_path
+
+    card = (ROOT / "docs" / "model_card.md").read_text(encoding="utf-8")
+    summary = card[:card.index("**Shipped detector")]  # the paragraph listing the keys
+    named = set(re.findall(r"`(\w+)`", summary))
+    for name in ("detector.onnx", "classifier.onnx"):
+        keys = OnnxModel(package_model_path(name), threads=1).metadata
+        assert sorted(k for k in keys if k not in named) == [], name
