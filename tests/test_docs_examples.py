@@ -272,3 +272,38 @@ def test_the_model_card_names_every_metadata_key_of_the_shipped_models():
     for name in ("detector.onnx", "classifier.onnx"):
         keys = OnnxModel(package_model_path(name), threads=1).metadata
         assert sorted(k for k in keys if k not in named) == [], name
+
+
+def test_the_keywords_the_docs_pass_to_zebra_gis_functions_exist():
+    import importlib
+    import inspect
+    import pkgutil
+
+    import zebra_gis
+
+    modules = [zebra_gis] + [importlib.import_module(m.name) for m in
+                             pkgutil.walk_packages(zebra_gis.__path__, "zebra_gis.")
+                             if not m.name.startswith("zebra_gis.training") and "._" not in m.name]
+
+    def resolve(name: str):
+        head, _, attr = name.rpartition(".")
+        if head:  # zebra_gis.detect_crossings, networkx.read_graphml, osmnx.consolidate_intersections
+            try:
+                return getattr(importlib.import_module(head), attr, None)
+            except ImportError:
+                return None
+        return next((getattr(m, attr) for m in modules if hasattr(m, attr)), None)
+
+    bad, n = [], 0
+    for page in DOCS[:-1]:  # not the model card's history
+        text = re.sub(r"\s+", " ", page.read_text(encoding="utf-8"))
+        for m in re.finditer(r"([A-Za-z_][\w.]*)\(([^()`]*(?:\([^()`]*\)[^()`]*)*)\)", text):
+            keywords = re.findall(r"(?:^|,|\()\s*([a-z_]\w*)\s*=(?!=)", m.group(2))
+            func = resolve(m.group(1)) if keywords else None
+            if func is None:
+                continue  # `con.create_function(...)`, `src.read_chip(...)`: not a module's function
+            params = inspect.signature(func).parameters
+            n += len(keywords)
+            bad += [f"{page.name}: {m.group(1)}({k}=)" for k in keywords if k not in params]
+    assert not bad, bad
+    assert n >= 30
