@@ -307,3 +307,15 @@ def test_the_keywords_the_docs_pass_to_zebra_gis_functions_exist():
             bad += [f"{page.name}: {m.group(1)}({k}=)" for k in keywords if k not in params]
     assert not bad, bad
     assert n >= 30
+
+
+def test_the_xyz_example_lists_every_stats_key(tmp_path):
+    from zebra_gis.imagery.xyz import XYZSource
+
+    (code,) = _python_blocks(ROOT / "docs" / "xyz.md")
+    comment = re.search(r"print\(src\.stats\)\s*#(.*?)```", code + "```", flags=re.S)
+    assert comment is not None
+    listed = re.findall(r"[a-z_]+", re.sub(r"\n\s*#", " ", comment.group(1)))
+    (tmp_path / "18").mkdir()  # a local tile folder: nothing fetched
+    with XYZSource(str(tmp_path / "{z}" / "{x}" / "{y}.png"), max_zoom=18) as src:
+        assert listed == list(src.stats)
