@@ -78,6 +78,17 @@ def test_the_readme_python_example_runs_on_the_sample(tmp_path):
     for layer in ("crossings", "crossing_footprints", "crossing_links", "chips", "osm_crossings"):
         fields = list(pyogrio.read_info(out, layer=layer)["fields"])
         assert [f for f in fields if f not in rows[layer]] == [], layer
+    # docs/pipeline.md's sqlite3 example: with its functions defined, a plain UPDATE passes the R-tree triggers
+    (edit,) = [re.sub(r"(?m)^  ", "", b) for b in _python_blocks(ROOT / "docs" / "pipeline.md")]
+    edited = tmp_path / "edited.gpkg"
+    edited.write_bytes(out.read_bytes())
+    ens: dict = {}
+    exec(compile(_substitute(edit, {'"crossings.gpkg"': repr(str(edited))}), "pipeline.md", "exec"), ens)
+    with closing(ens["con"]) as con:
+        geom = [r[1] for r in con.execute("PRAGMA table_info(crossings)") if r[2] == "POINT"][0]
+        con.execute(f"UPDATE crossings SET verified = 0, {geom} = {geom} WHERE crossing_id = 1")
+        con.commit()
+        assert con.execute("SELECT COUNT(*) FROM crossings WHERE verified = 1").fetchone() == (13,)
     # and every field its crossings row lists is in the file
     listed = re.findall(r"`([a-z_][a-z0-9_]*)`", next(ln for ln in section.splitlines() if ln.startswith("| `crossings`")))
     assert set(listed[1:]) <= set(pyogrio.read_info(out, layer="crossings")["fields"])
