@@ -248,11 +248,14 @@ def test_every_dotted_zebra_gis_name_in_the_docs_exists():
             for i in range(len(parts), 0, -1):
                 try:
                     obj = importlib.import_module(".".join(parts[:i]))
-                except ImportError:
+                except ModuleNotFoundError as e:
+                    if not (e.name or "").startswith("zebra_gis"):  # torch, without the [train] extra
+                        obj, i = None, len(parts)
+                        break
                     continue
                 break
             for attr in parts[i:]:
-                if not hasattr(obj, attr):
+                if not hasattr(obj, attr):  # (the loop is empty where an optional dependency is missing)
                     bad.append(f"{page.name}: {ref}")
                     break
                 obj = getattr(obj, attr)
