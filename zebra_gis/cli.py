@@ -521,6 +521,9 @@ def _synth_options(func: Callable[..., Any]) -> Callable[..., Any]:
                         help="Share of intersection arms without an OSM crossing that get a zebra.")(func)
     func = click.option("--diagonal-share", type=FiniteRange(0, 1), default=0.15, show_default=True,
                         help="Share of crossings drawn skewed (up to ±35°).")(func)
+    func = click.option("--driving-side", type=click.Choice(["right", "left"]), default="right", show_default=True,
+                        help="Side vehicles drive on: stop lines and lane arrows go on the incoming half "
+                             "(left: Singapore, Japan, UK, Australia, India...).")(func)
     func = click.option("--sun-azimuth", type=FiniteRange(), default=None, help="Sun azimuth in degrees (default: random).")(func)
     func = click.option("--sun-elevation", type=FiniteRange(5, 90), default=None,
                         help="Sun elevation in degrees (default: random 35–62).")(func)
@@ -532,7 +535,7 @@ def _make_synth_options(kw: dict):
 
     return SynthOptions(arm_crossings=kw["arm_crossings"], diagonal_share=kw["diagonal_share"],
                         negatives=kw["negatives"], sun_azimuth_deg=kw["sun_azimuth"],
-                        sun_elevation_deg=kw["sun_elevation"], **{f: kw[f] for f in DEGRADATION_FLAGS})
+                        sun_elevation_deg=kw["sun_elevation"], driving_side=kw["driving_side"], **{f: kw[f] for f in DEGRADATION_FLAGS})
 
 
 @main.command("synth")

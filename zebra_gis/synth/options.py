@@ -63,6 +63,10 @@ class SynthOptions:
         Fixed sun position, or ``None`` to draw it from the seed (azimuth 110–250°, elevation 35–62°).
     supersample : int
         Supersampling factor of the anti-aliased rasteriser for markings (≥ 2).
+    driving_side : str
+        ``"right"`` (continental Europe, the Americas) or ``"left"`` (Singapore, Japan, the UK,
+        Australia, India ...): the half of a two-way street the stop lines and lane arrows of an
+        arm are painted on (the incoming lane's).
     """
 
     arm_crossings: float = 0.35
@@ -89,6 +93,7 @@ class SynthOptions:
     sun_azimuth_deg: float | None = None
     sun_elevation_deg: float | None = None
     supersample: int = 4
+    driving_side: str = "right"
     extra: dict = field(default_factory=dict, compare=False, hash=False)
 
     def __post_init__(self) -> None:
@@ -106,6 +111,8 @@ class SynthOptions:
             raise OptionError(f"SynthOptions.sun_elevation_deg must be in (0, 90] degrees, got {el}")
         if int(self.supersample) < 1 or int(self.supersample) > 8:
             raise OptionError(f"SynthOptions.supersample must be 1..8, got {self.supersample}")
+        if self.driving_side not in ("right", "left"):
+            raise OptionError(f"SynthOptions.driving_side must be 'right' or 'left', got {self.driving_side!r}")
         for name in ("stripe_width_m", "gap_m", "stripe_length_m"):
             lo, hi = getattr(self, name)
             if not 0 < lo <= hi:

@@ -646,6 +646,8 @@ class _Builder:
             u = _tangent(line, s_stop)
             heading = -u if at_start else u  # vehicles drive towards the intersection
             right = np.array([heading[1], -heading[0]])
+            if o.driving_side == "left":  # the incoming lane is on the heading's left
+                right = -right
             width = g.uniform(0.3, 0.5)
             oneway = bool(self.drv["oneway"].iloc[i])
             if oneway:
