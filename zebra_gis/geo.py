@@ -19,6 +19,7 @@ from __future__ import annotations
 import functools
 import logging
 import threading
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -36,6 +37,7 @@ __all__ = [
     "lon_mid",
     "crosses_antimeridian",
     "map_crs",
+    "crs_area_warning",
     "transformer",
     "pixel_to_world_exact",
     "world_to_pixel_exact",
@@ -91,6 +93,49 @@ def map_crs(crs: Any) -> CRS:
         raise CRSError(f"the output CRS {out.name!r} is neither geographic nor projected (a map layer needs one); "
                        "pass e.g. EPSG:4326 or a UTM zone such as EPSG:32633")
     return out
+
+
+def crs_area_warning(crs: Any, layer_bounds: Sequence[float], layer_crs: Any) -> str | None:
+    """A warning when data lie outside the area a projected output CRS is defined for.
+
+    A national or zone CRS far from its area (EPSG:6677, Japan zone IX, for Singapore; a UTM zone
+    for another continent) writes coordinates whose grid lengths and angles are distorted (the
+    Singapore extract's roads 24 % too long in EPSG:6677), with no error from the transformation.
+
+    Parameters
+    ----------
+    crs : CRS-like
+        The output CRS.
+    layer_bounds : sequence of float
+        ``(minx, miny, maxx, maxy)`` of the data in ``layer_crs``.
+    layer_crs : CRS-like
+        The CRS of ``layer_bounds``.
+
+    Returns
+    -------
+    str or None
+        The message (naming the CRS, its area and the data's centre), or None where the CRS is
+        geographic, states no area of use, the bounds are not finite, or the data's centre lies
+        inside its area (0.5 degrees of slack).
+    """
+    out = CRS.from_user_input(crs)
+    area = out.area_of_use
+    b = [float(v) for v in layer_bounds]
+    if out.is_geographic or area is None or len(b) != 4 or not np.all(np.isfinite(b)):
+        return None
+    cx, cy = (b[0] + b[2]) / 2.0, (b[1] + b[3]) / 2.0
+    lon, lat = transformer(layer_crs, "EPSG:4326").transform(cx, cy)
+    if not (np.isfinite(lon) and np.isfinite(lat)):
+        return None
+    slack = 0.5
+    west, east = area.west, area.east
+    inside_lon = (west - slack <= lon <= east + slack) if west <= east else (lon >= west - slack or lon <= east + slack)
+    if inside_lon and area.south - slack <= lat <= area.north + slack:
+        return None
+    return (f"the output CRS {out.name} ({out.to_string()}) is defined for lon {west:g}..{east:g}, "
+            f"lat {area.south:g}..{area.north:g}, but the data lie at lon {lon:.4f}, lat {lat:.4f}: their "
+            "coordinates there are distorted (lengths and angles off); pass the CRS of the data's area, "
+            "EPSG:4326 or 'utm'")
 
 
 # Same limits as osmnx.projection.project_gdf (UPS beyond them).

@@ -695,6 +695,11 @@ def detect_crossings(
         }
         out_crs = mcrs if out_crs is None else out_crs
         if out_crs != mcrs:
+            from zebra_gis.geo import crs_area_warning
+
+            warning = crs_area_warning(out_crs, model.roads.total_bounds, mcrs) if len(model.roads) else None
+            if warning:
+                log.warning("%s", warning)
             layers = {k: v.to_crs(out_crs) for k, v in layers.items()}
         times["total_s"] = time.perf_counter() - t_start
         stats = {

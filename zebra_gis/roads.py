@@ -1421,8 +1421,13 @@ def export_road_model(
     pathlib.Path
     """
     from zebra_gis.export.gpkg import collect_run_info, layer_descriptions, write_geopackage
+    from zebra_gis.geo import crs_area_warning
 
     out_crs = output_crs(crs) or model.crs
+    if out_crs != model.crs and len(model.roads):
+        warning = crs_area_warning(out_crs, model.roads.total_bounds, model.crs)
+        if warning:
+            log.warning("%s", warning)
     try:
         layers = {name: gdf.to_crs(out_crs) for name, gdf in model.layers().items()}
     except pyproj.exceptions.ProjError as exc:

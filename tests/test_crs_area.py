@@ -1,0 +1,68 @@
+"""Output CRS of another region: a warning, and a national CRS of the data's own area equal to UTM.
+
+Data: a crossroads of two-way streets written by the test at Singapore's Bayfront (103.85 E,
+1.29 N): SVY21 (EPSG:3414) is Singapore's national CRS, JGD2011 plane IX (EPSG:6677) Tsukuba's.
+"""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+import pyogrio
+import pytest
+
+from zebra_gis.geo import crs_area_warning
+from zebra_gis.roads import export_road_model, road_model_from_file
+
+LON0, LAT0, D = 103.8500, 1.2900, 0.0009  # ≈ 100 m arms
+
+
+@pytest.fixture(scope="module")
+def model(tmp_path_factory):
+    nodes = {1: (LON0, LAT0), 2: (LON0, LAT0 + D), 3: (LON0 + D, LAT0), 4: (LON0, LAT0 - D), 5: (LON0 - D, LAT0)}
+    xml = ['<?xml version="1.0" encoding="UTF-8"?>', '<osm version="0.6" generator="zebra_gis test">']
+    xml += [f'<node id="{k}" version="1" lat="{la:.7f}" lon="{lo:.7f}"/>' for k, (lo, la) in nodes.items()]
+    for w, n in zip(range(10, 14), (2, 3, 4, 5), strict=True):
+        xml += [f'<way id="{w}" version="1"><nd ref="1"/><nd ref="{n}"/>',
+                '<tag k="highway" v="secondary"/><tag k="width" v="12"/></way>']
+    xml.append("</osm>")
+    path = tmp_path_factory.mktemp("crs") / "crossroads.osm"
+    path.write_text("\n".join(xml), encoding="utf-8")
+    return road_model_from_file(path)
+
+
+def test_crs_of_another_region_warns(model, tmp_path, caplog):
+    with caplog.at_level(logging.WARNING, logger="zebra_gis"):
+        export_road_model(model, tmp_path / "jgd.gpkg", crs="EPSG:6677")
+    msgs = [r.getMessage() for r in caplog.records if r.levelno == logging.WARNING]
+    assert len(msgs) == 1
+    assert "EPSG:6677" in msgs[0] and "lon 103.8500, lat 1.2900" in msgs[0] and "distorted" in msgs[0]
+    # what it warns of: the grid lengths there are 24 % longer than the geodesic lengths_m
+    roads = pyogrio.read_dataframe(tmp_path / "jgd.gpkg", layer="roads")
+    ratio = float(roads.geometry.length.sum() / roads["length_m"].sum())
+    assert 1.23 < ratio < 1.25
+
+
+def test_crs_of_the_data_area_is_silent_and_equal_to_utm(model, tmp_path, caplog):
+    with caplog.at_level(logging.WARNING, logger="zebra_gis"):
+        export_road_model(model, tmp_path / "svy21.gpkg", crs="EPSG:3414")
+        export_road_model(model, tmp_path / "utm.gpkg", crs="utm")
+    assert [r for r in caplog.records if r.levelno >= logging.WARNING] == []
+    a = pyogrio.read_dataframe(tmp_path / "svy21.gpkg", layer="roads")
+    b = pyogrio.read_dataframe(tmp_path / "utm.gpkg", layer="roads")
+    assert a.crs.to_epsg() == 3414 and b.crs.to_epsg() == 32648
+    d = max(g1.hausdorff_distance(g2) for g1, g2 in zip(a.to_crs(b.crs).geometry, b.geometry, strict=True))
+    assert d < 1e-6
+    # SVY21's scale is ≈ 1 here, UTM zone 48N's 0.9998 (1.2° from its meridian): length_m is geodesic
+    assert a.geometry.length.sum() / a["length_m"].sum() == pytest.approx(1.0, abs=2e-5)
+    assert np.allclose(a["bearing_deg"], b["bearing_deg"])
+
+
+def test_crs_area_warning_cases():
+    bounds_utm = (372000.0, 142500.0, 372100.0, 142600.0)  # Singapore in UTM 48N
+    assert crs_area_warning("EPSG:3414", bounds_utm, "EPSG:32648") is None
+    assert crs_area_warning("EPSG:4326", bounds_utm, "EPSG:32648") is None  # geographic: no distortion
+    assert crs_area_warning("EPSG:3857", bounds_utm, "EPSG:32648") is None  # world-wide
+    assert "EPSG:32654" in crs_area_warning("EPSG:32654", bounds_utm, "EPSG:32648")
+    assert crs_area_warning("EPSG:32648", (np.nan,) * 4, "EPSG:32648") is None
