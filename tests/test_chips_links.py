@@ -674,6 +674,14 @@ def test_links_always_list_the_crossings_own_road_in_walking_order():
     # a crossing whose road_edge_id the roads lack (another run's layer) lists none of it, as before
     other = links_from_crossings(cr.assign(road_edge_id=[99, 99, 41]), blocks, roads=roads).set_index("crossing_id")
     assert other.road_edge_ids.tolist() == [[41], [41], [41]]
+    # its own road line without geometry (NULL: the roads layer edited by hand) is not listed; it was
+    # an AttributeError ('NoneType' object has no attribute 'coords') from shapely.shortest_line
+    for gone in (None, LineString()):
+        bare = roads.assign(geometry=[gone, roads.geometry.iloc[1]])
+        lone = links_from_crossings(cr, blocks, roads=bare).set_index("crossing_id")
+        assert lone.road_edge_ids.tolist() == [[41], [41], [41]]
+        assert lone.osm_way_ids.tolist() == [[1041], [1041], [1041]]
+        assert lone.n_roads_crossed.tolist() == [1, 1, 1]
 
 
 def test_the_graph_leaves_out_links_and_blocks_edited_to_null(tmp_path, caplog):

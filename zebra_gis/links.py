@@ -119,6 +119,9 @@ def _roads_crossed(line: LineString, roads: _Roads, named: tuple[int, int, str])
             groups.append([e])
     # the crossing's own segment (looked up, not compared with every road: a city has 10^5 of them)
     own = roads.geoms[roads.rows_of.get(named[0], []) if named[0] >= 0 else []]
+    # (a line of it without geometry, NULL in a layer edited by hand, is not there: its nearest
+    # point to the link is none, and shortest_line gave None, an AttributeError)
+    own = own[~(shapely.is_missing(own) | shapely.is_empty(own))]
 
     own_met = any(named[0] in g for g in groups)
     crossed: list[tuple[float, int, tuple[float, float]]] = []  # (along, edge_id, point) of each road line
@@ -126,9 +129,7 @@ def _roads_crossed(line: LineString, roads: _Roads, named: tuple[int, int, str])
         # the crossing's own where the line meets it, also just beside the node it ends at (the
         # line passing 1 mm off the node meets only the segment beyond it), once
         if not own_met and len(own) > 0:
-            d = shapely.distance(own, Point(hits[g[0]][1]))
-            d = d[~np.isnan(d)]  # (as Series.min: a missing line is left out)
-            near = bool(len(d)) and float(d.min()) < _SAME_CROSSING_M
+            near = float(shapely.distance(own, Point(hits[g[0]][1])).min()) < _SAME_CROSSING_M
         else:
             near = False
         own_met = own_met or near
