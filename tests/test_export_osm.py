@@ -1359,6 +1359,32 @@ def test_a_crossing_on_a_road_the_extract_clipped_is_skipped_not_put_on_the_next
     assert way.get("id") == "10" and way.get("version") == "4" and way.get("action") == "modify"
 
 
+def test_a_crossing_node_mapped_on_a_clipped_road_is_still_marked(tmp_path):
+    """A crossing on a crossing node the file maps on a clipped road way is mapped: the node gets
+    crossing:markings=zebra (only its tags change, no way). The clipped-way skip of 23c5ada came
+    first and counted it skipped_clipped, the node left unmarked (cc022f7: marked)."""
+    xml = CLIPPED.replace('  <node id="5"', '  <node id="7" version="2" lat="48.8601200" lon="2.3515000">'
+                          '<tag k="highway" v="crossing"/></node>\n  <node id="5"')
+    xml = xml.replace('<nd ref="4"/><nd ref="5"/>', '<nd ref="4"/><nd ref="7"/><nd ref="5"/>')
+    osm = tmp_path / "clipped7.osm"
+    osm.write_text(stamped(xml))
+    ways = read_road_ways(osm)
+    assert set(ways.clipped) == {11, 12} and ways.clipped[11] == [998, 4, 7, 5, 999]
+    cr = gpd.GeoDataFrame({"score": [0.9], "cls_score": [0.95], "crossing_bearing_deg": [0.5]},
+                          geometry=[Point(2.3515, 48.860115)], crs=4326)  # 0.6 m south of node 7
+    out, stats = osm_review_xml(cr, ways)
+    assert (stats["skipped_mapped"], stats["nodes_marked"], stats["skipped_clipped"]) == (1, 1, 0)
+    assert stats["nodes_new"] == 0 and stats["ways_modified"] == 0
+    root = ET.fromstring(out)
+    node7 = next(n for n in root.iter("node") if n.get("id") == "7")
+    assert node7.get("action") == "modify"
+    assert {t.get("k"): t.get("v") for t in node7.iter("tag")}["crossing:markings"] == "zebra"
+    assert not list(root.iter("way"))
+    # not marking: still mapped, nothing changed
+    out, stats = osm_review_xml(cr, ways, mark_mapped=False)
+    assert (stats["skipped_mapped"], stats["nodes_marked"], stats["skipped_clipped"]) == (1, 0, 0)
+
+
 def test_a_junction_with_a_clipped_road_is_a_junction(tmp_path):
     """Node 2 joins the complete service way 10, the footway 13 and the residential way 12, which
     the extract clipped (node 997 absent): three road segments, a junction, where no crossing node

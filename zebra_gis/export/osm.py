@@ -509,7 +509,9 @@ def osm_review_xml(
         A crossing farther than this from every visible road way is skipped (and counted). One
         nearer to a road way the file clipped (:attr:`OsmWays.clipped`: it references nodes the
         file lacks, and is never modified) than to every complete one is skipped too
-        (``skipped_clipped``): it was put on the next complete road, up to ``max_dist_m`` off.
+        (``skipped_clipped``): it was put on the next complete road, up to ``max_dist_m`` off;
+        one within ``mapped_m`` of a crossing node the file maps there is mapped (see
+        ``mapped_m``), its node marked as ``mark_mapped`` says (its tags change, no way does).
     snap_m : float, keyword-only
         A crossing whose foot on the way is this close to a node of the way that is nothing else
         (see ``path_m``; not a junction of three or more road segments) goes on that node.
@@ -787,8 +789,13 @@ def _place(crossings, ways, visible, tagged, new_nodes, inserts, stats, *, max_d
         j = tree.nearest(p)
         if clipped_segs and clipped_segs[int(clipped_tree.nearest(p))].distance(p) < segs[j].distance(p):
             # nearest to a road the extract clipped: it was put on the next complete road instead (a
-            # crossing of a clipped Aleksanterinkatu became a node of a service way 14.9 m off)
-            stats["skipped_clipped"] += 1
+            # crossing of a clipped Aleksanterinkatu became a node of a service way 14.9 m off). A
+            # crossing node the file maps there is still marked (its tags change, no way does)
+            nid = mapped_at(p, mapped_m)
+            if nid is not None:
+                as_mapped(row, nid, p_ll)
+            else:
+                stats["skipped_clipped"] += 1
             continue
         if segs[j].distance(p) > max_dist_m:
             stats["skipped_far"] += 1
