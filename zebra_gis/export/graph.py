@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import logging
 import os
-import re
 from pathlib import Path
 from typing import Any
 
@@ -13,11 +12,6 @@ import networkx as nx
 __all__ = ["write_graphml", "xml_safe_graph"]
 
 log = logging.getLogger(__name__)
-
-#: Characters XML 1.0 cannot hold (C0 controls but tab, newline and carriage return; surrogates;
-#: U+FFFE, U+FFFF): a GraphML file with one is not well-formed and no reader opens it.
-_NOT_XML = re.compile(r"[\x00-\x08\x0b\x0c\x0e-\x1f\ud800-\udfff\ufffe\uffff]")
-
 
 def xml_safe_graph(G: nx.Graph, *, name: str = "the GraphML file") -> nx.Graph:
     """``G``, or a copy of it whose text attributes have each character XML cannot hold replaced
@@ -38,8 +32,11 @@ def xml_safe_graph(G: nx.Graph, *, name: str = "the GraphML file") -> nx.Graph:
     networkx.Graph
         ``G`` itself when no text needs it, else the copy.
     """
+    # (the characters XML 1.0 cannot hold, as the OSM review file's text: zebra_gis.osm.xml_text)
+    from zebra_gis.osm import xml_text
+
     def bad(d: dict[Any, Any]) -> list[Any]:
-        return [k for k, v in d.items() if isinstance(v, str) and _NOT_XML.search(v)]
+        return [k for k, v in d.items() if isinstance(v, str) and xml_text(v) != v]
 
     if not (bad(G.graph) or any(bad(d) for _, d in G.nodes(data=True))
             or any(bad(e[-1]) for e in G.edges(data=True))):
@@ -48,7 +45,7 @@ def xml_safe_graph(G: nx.Graph, *, name: str = "the GraphML file") -> nx.Graph:
     n = 0
     for d in [H.graph, *(d for _, d in H.nodes(data=True)), *(e[-1] for e in H.edges(data=True))]:
         for k in bad(d):
-            d[k] = _NOT_XML.sub("\ufffd", d[k])
+            d[k] = xml_text(d[k])
             n += 1
     log.warning("%d text attribute(s) of the graph hold characters XML cannot hold (control characters): written "
                 "to %s with U+FFFD in their place", n, name)
