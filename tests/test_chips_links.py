@@ -682,6 +682,13 @@ def test_links_always_list_the_crossings_own_road_in_walking_order():
         assert lone.road_edge_ids.tolist() == [[41], [41], [41]]
         assert lone.osm_way_ids.tolist() == [[1041], [1041], [1041]]
         assert lone.n_roads_crossed.tolist() == [1, 1, 1]
+    # a road line met without edge_id (NULL: the layer edited by hand) is listed as -1, with its way;
+    # it was a raw ValueError 'cannot convert float NaN to integer' (cc022f7 too)
+    unnamed = links_from_crossings(cr, blocks, roads=roads.assign(edge_id=[40.0, np.nan])).set_index("crossing_id")
+    # (crossing 3's link meets no line, and its own edge 41 is no edge_id of the roads now: none)
+    assert unnamed.road_edge_ids.tolist() == [[40, -1], [-1, 40], []]
+    assert unnamed.osm_way_ids.tolist() == [[1040, 1041], [1041, 1040], []]
+    assert unnamed.road_names.tolist() == [["Impasse", "Rue Longue"], ["Rue Longue", "Impasse"], []]
 
 
 def test_the_graph_leaves_out_links_and_blocks_edited_to_null(tmp_path, caplog):

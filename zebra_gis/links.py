@@ -144,7 +144,8 @@ def _roads_crossed(line: LineString, roads: _Roads, named: tuple[int, int, str])
     edges = [e for _, e, _ in crossed]
     # of the road lines met only (as ways_at given those rows: the last row met of an edge_id); the
     # crossing's own takes ``named``
-    pos = {int(roads.edge_values[i]): int(i) for i in met}
+    # (a line without edge_id, NULL in a layer edited by hand, is -1 as in ``hits``: int(NaN) raised)
+    pos = {_id(roads.edge_values[i]): int(i) for i in met}
     way_ids: list[int] = []
     road_names: list[str] = []
     for _, e, q in crossed:
@@ -267,7 +268,7 @@ def links_from_crossings(
         the carriageway, at the link's point nearest to it; a dual carriageway or a cross
         street at a junction is more than one; road lines meeting within 0.5 m of
         each other along the link, the segments at a node it passes over, are one, the crossing's
-        own or else the lowest ``edge_id``; the GeoPackage holds them as JSON text),
+        own or else the lowest ``edge_id``; -1 a road line without ``edge_id``, NULL in a layer edited by hand; the GeoPackage holds them as JSON text),
         ``n_roads_crossed`` (their number; ``-1`` without ``roads``, when the lists hold the
         crossing's own road only, none when its ``road_edge_id`` is ``-1``) and a LineString kerb
         of ``block_b`` → centre → kerb of ``block_a``, in the blocks' CRS.
