@@ -10,6 +10,7 @@ a data band, with a warning naming the fix (``gdal_edit.py -colorinterp_4 undefi
 from __future__ import annotations
 
 import logging
+import time
 from pathlib import Path
 
 import numpy as np
@@ -119,3 +120,32 @@ def test_the_pipeline_on_rgb_nir_reads_what_it_reads_on_rgb(pair):
     pa = np.sort(np.c_[ca.geometry.x, ca.geometry.y], axis=0)
     pb = np.sort(np.c_[cb.geometry.x, cb.geometry.y], axis=0)
     assert np.abs(pa - pb).max() < 0.01  # metres (old: one crossing 1.10 m off)
+
+
+def test_the_alpha_check_of_a_large_raster_without_overviews_reads_a_sample_of_its_tiles(tmp_path):
+    # A 6,144 px RGBA GeoTIFF (576 tiles, no overviews) whose band 4 is an NIR (random values):
+    # the check read the band decimated to 1,024 px, which decompresses every tile (as long as a
+    # read of the whole band decimated so: 3.2 s on a 16,384 px file); it reads 144 tiles now (0.16 s).
+    from rasterio.enums import Resampling
+    from rasterio.windows import Window
+
+    n, p = 6144, tmp_path / "big_rgbn.tif"
+    tile = np.random.default_rng(0).integers(0, 256, (4, 512, 512), dtype=np.uint8)
+    with rasterio.open(p, "w", driver="GTiff", width=n, height=n, count=4, dtype="uint8", tiled=True,
+                       compress="deflate", zlevel=1, crs="EPSG:2154",
+                       transform=rasterio.transform.from_origin(650000, 6860000, 0.2, 0.2)) as dst:
+        for r in range(0, n, 512):
+            for c in range(0, n, 512):
+                dst.write(tile, window=Window(c, r, 512, 512))
+    t_share, t_read = [], []
+    for _ in range(3):
+        with rasterio.open(p) as ds:
+            t0 = time.perf_counter()
+            share = alpha_not_mask_share(ds)
+            t_share.append(time.perf_counter() - t0)
+        with rasterio.open(p) as ds:
+            t0 = time.perf_counter()
+            ds.read(4, out_shape=(1024, 1024), resampling=Resampling.nearest)
+            t_read.append(time.perf_counter() - t0)
+    assert share == pytest.approx(254 / 256, abs=0.01)  # still told from a mask
+    assert min(t_share) < 0.5 * min(t_read), (t_share, t_read)  # (measured 0.05-0.2 s vs 0.1-0.9 s; old: the same)

@@ -261,7 +261,9 @@ def alpha_not_mask_share(ds: Any, name: str = "") -> float | None:
     defaults, ``PHOTOMETRIC=RGB`` with an extra sample, has its NIR marked alpha), else None.
 
     Such a band is read as data: every pixel is valid (:func:`dataset_mask`), with a warning once per
-    raster naming the fix. Looked at on a copy of at most about 1024 px a side; cached per dataset.
+    raster naming the fix. Looked at on a copy of at most about 1024 px a side (from its overviews;
+    a raster over :data:`STRETCH_WHOLE_MAX_PX` px without them: 144 windows of 32 px spread over
+    it, each in one tile); cached per dataset.
 
     Parameters
     ----------
@@ -285,9 +287,14 @@ def alpha_not_mask_share(ds: Any, name: str = "") -> float | None:
     ci = list(ds.colorinterp)
     if (ds.count == 4 and ci[3] == ColorInterp.alpha and np.dtype(ds.dtypes[3]).kind == "u"
             and any(f & MaskFlags.alpha for f in ds.mask_flag_enums[0])):
-        step = max(1, max(ds.width, ds.height) // 1024)
-        a = ds.read(4, out_shape=(max(1, ds.height // step), max(1, ds.width // step)),
-                    resampling=Resampling.nearest)
+        if max(ds.width, ds.height) > STRETCH_WHOLE_MAX_PX and not ds.overviews(4):
+            # (a decimated read of a file without overviews decompresses every tile: 3.2 s for a
+            # 16,384 px RGBA GeoTIFF) 144 windows of 32 px, each in one tile
+            a = np.concatenate([ds.read(4, window=w).ravel() for w in _sample_windows(ds, n=12, in_blocks=True)])
+        else:
+            step = max(1, max(ds.width, ds.height) // 1024)
+            a = ds.read(4, out_shape=(max(1, ds.height // step), max(1, ds.width // step)),
+                        resampling=Resampling.nearest)
         full = np.iinfo(a.dtype).max
         s = float(((a > 0) & (a < full) & (a != 255)).mean())
         if s > ALPHA_NOT_MASK_SHARE:
@@ -831,20 +838,28 @@ def uint8_band_stretch(ds: Any, bands: list[int], name: str = "") -> tuple[tuple
     return scale
 
 
+def _sample_windows(ds: Any, *, n: int = 16, side: int = 32, in_blocks: bool = False) -> list[Window]:
+    """``n`` x ``n`` windows of ``side`` px, one at the centre of each cell of an ``n`` x ``n`` grid
+    over the raster (no edge weighs more): a sample of a large raster without overviews that reads
+    a few hundred of its tiles, not all of them. ``in_blocks``: each moved to the start of the
+    block (tile) it starts in, so that it reads that one block."""
+    side = min(side, ds.width, ds.height)
+    bh, bw = ds.block_shapes[0] if in_blocks and ds.block_shapes else (1, 1)
+
+    def starts(size: int, block: int) -> np.ndarray:
+        at = np.clip((np.arange(n) + 0.5) * size / n - side / 2, 0, size - side).astype(int)
+        return at // block * block if block >= side else at
+
+    return [Window(int(col), int(row), side, side)
+            for row in starts(ds.height, bh) for col in starts(ds.width, bw)]
+
+
 def _stretch_sample(ds: Any, uniq: list[int]) -> list[np.ndarray]:
     """The valid values of each of the bands ``uniq`` that :func:`uint8_stretch` takes its
     percentiles from, one flat array per band."""
     kw: dict[str, Any]
     if max(ds.width, ds.height) > STRETCH_WHOLE_MAX_PX and not ds.overviews(uniq[0]):
-        from rasterio.windows import Window
-
-        n, side = 16, min(32, ds.width, ds.height)
-
-        def starts(size: int) -> np.ndarray:  # a window at the centre of each of n cells: no edge weighs more
-            return np.clip((np.arange(n) + 0.5) * size / n - side / 2, 0, size - side).astype(int)
-
-        parts = [[_valid_values(ds, [b], window=Window(int(col), int(row), side, side)) for b in uniq]
-                 for row in starts(ds.height) for col in starts(ds.width)]
+        parts = [[_valid_values(ds, [b], window=w) for b in uniq] for w in _sample_windows(ds)]
         values = [np.concatenate([p[k] for p in parts]) for k in range(len(uniq))]
         if sum(v.size for v in values) >= STRETCH_MIN_SAMPLES:
             return values
