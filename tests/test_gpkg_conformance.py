@@ -174,3 +174,22 @@ def test_the_docs_sqlite3_snippet_edits_a_layer(tmp_path):
     assert box2 == pytest.approx((X0, X0, Y0, Y0), abs=0.5)  # (float32 boxes)
     back = pyogrio.read_dataframe(p, layer="crossings")
     assert back["verified"].tolist() == [True, False] and back.geometry.x.tolist() == [X0, X0]
+
+
+def test_a_declared_z_type_fits_its_3d_geometries(tmp_path):
+    # 'Point Z' / 'MultiPolygon Z' (pyogrio's names of the 3D types) hold what shapely calls Point and
+    # MultiPolygon: the check refused them (OptionError 'declared Point Z ... but holds Point'); the
+    # old code wrote them, as GDAL does
+    pts = gpd.GeoDataFrame({"a": [1, 2]}, geometry=[Point(X0, Y0, 35.0), Point(X0 + 1, Y0, 36.5)], crs=CRS)
+    blocks = gpd.GeoDataFrame({"block_id": [1]}, geometry=[Polygon([(0, 0, 1), (1, 0, 1), (1, 1, 2)])], crs=CRS)
+    p = write_geopackage(tmp_path / "z.gpkg", {"pts": pts, "blocks": blocks}, default_styles=False,
+                         geometry_types={"pts": "Point Z", "blocks": "MultiPolygon Z"})
+    con = sqlite3.connect(p)
+    assert dict(con.execute("SELECT table_name, geometry_type_name FROM gpkg_geometry_columns")) == {
+        "pts": "POINT", "blocks": "MULTIPOLYGON"}
+    assert dict(con.execute("SELECT table_name, z FROM gpkg_geometry_columns")) == {"pts": 1, "blocks": 1}
+    con.close()
+    back = pyogrio.read_dataframe(p, layer="pts")
+    assert back.geometry.has_z.all() and list(back.geometry.z) == [35.0, 36.5]
+    with pytest.raises(OptionError, match=r"declared LineString Z \(geometry_types\) but holds Point"):
+        write_geopackage(tmp_path / "bad.gpkg", {"pts": pts}, geometry_types={"pts": "LineString Z"})

@@ -19,6 +19,7 @@ import logging
 import math
 import os
 import platform
+import re
 import sqlite3
 import sys
 import urllib.parse
@@ -325,7 +326,8 @@ def _check_declared_type(name: str, declared: str, frame: pd.DataFrame) -> bool:
     feature a MultiPolygon under a ``POLYGON`` ``gpkg_geometry_columns`` entry (the GeoPackage
     standard's requirement 32; QGIS and GDAL then read another type than declared)."""
     kinds = set(frame.geometry.dropna().geom_type)
-    want = declared.replace(" ", "").lower()
+    # (a Z / M / ZM type, "Point Z" or "Multi Polygon Z", holds what shapely calls Point, MultiPolygon)
+    want = re.sub(r"\s+(zm|z|m)$", "", declared.strip(), flags=re.IGNORECASE).replace(" ", "").lower()
     if not kinds or want in _GENERIC_TYPES:
         return False
     multi = want.startswith("multi")
