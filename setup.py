@@ -20,11 +20,14 @@ SAMPLE_FILES = ("paris_sample.osm.bz2", "paris_sample_ortho.tif",
 class BuildPyWithSampleData(build_py):
     def run(self) -> None:
         # setuptools copies into build/lib but never deletes there: a module removed or renamed
-        # since an earlier build in this checkout went on into every later wheel. Start clean.
-        if not getattr(self, "editable_mode", False):
-            shutil.rmtree(Path(self.build_lib) / "zebra_gis", ignore_errors=True)
+        # since an earlier build in this checkout went on into every later wheel. Start clean,
+        # unless the build goes into the sources themselves (build_py --build-lib . removed them all).
+        here = Path(__file__).resolve().parent
+        out = Path(self.build_lib).resolve() / "zebra_gis"
+        if not getattr(self, "editable_mode", False) and out != here / "zebra_gis":
+            shutil.rmtree(out, ignore_errors=True)
         super().run()
-        src = Path(__file__).resolve().parent / "sample_data"
+        src = here / "sample_data"
         if not (src / SAMPLE_FILES[0]).exists():  # e.g. a trimmed source tree: the demo then says so
             return
         dst = Path(self.build_lib) / "zebra_gis" / "sample_data"

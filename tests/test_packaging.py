@@ -179,3 +179,18 @@ def test_no_library_module_outside_training_imports_torch_or_qgis():
     assert light == "['zebra_gis', 'zebra_gis.errors']"
     n, heavy = imported.split(" ", 1)
     assert int(n) >= 40 and heavy == "[]"
+
+
+def test_a_build_into_the_sources_leaves_them(sdist, tmp_path):
+    """``setup.py build_py --build-lib .`` (the build directory the source tree itself): the clean
+    start of build_py removed zebra_gis/ whole (every module, then 'package directory 'zebra_gis' does
+    not exist'); it leaves the sources as they are."""
+    with tarfile.open(sdist) as tar:
+        tar.extractall(tmp_path, filter="data")
+    (src,) = tmp_path.iterdir()
+    before = sorted(p.relative_to(src).as_posix() for p in (src / "zebra_gis").rglob("*.py"))
+    r = subprocess.run([sys.executable, "setup.py", "-q", "build_py", "--build-lib", "."], cwd=src,
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    after = sorted(p.relative_to(src).as_posix() for p in (src / "zebra_gis").rglob("*.py"))
+    assert len(before) > 40 and after == before
