@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import logging
 from pathlib import Path
+from xml.sax.saxutils import escape
 
 import numpy as np
 import rasterio
@@ -351,3 +352,26 @@ def test_a_vrt_of_a_vrt_of_a_gappy_vrt_three_levels_deep_reads_the_gap_as_no_dat
         chip = src.read_chip((x0 + 50.0, y1 - 20.0), size_m=36.0, gsd=0.1, crs=src.crs)
         assert abs(chip.valid.mean() - 16 / 36) < 0.01 and not chip.valid[:, 85:275].any()
 
+
+
+def test_a_vrt_of_a_vrt_url_source_is_not_missing_it(tmp_path):
+    """GDAL's ``vrt://f.tif?bands=1`` (a source file with options) names a file that exists: it was
+    counted missing and a readable VRT whose only source it is was an ImageryError ('none of its
+    1 source file(s) exists (vrt://...)'); the code before vrt_missing_sources opened it."""
+    from zebra_gis.imagery.geotiff import open_imagery, vrt_missing_sources
+
+    ortho = ROOT / "sample_data" / "paris_sample_ortho.tif"
+    with rasterio.open(ortho) as ds:
+        t, wkt = ds.transform, ds.crs.to_wkt()
+    bands = "".join(
+        f'<VRTRasterBand dataType="Byte" band="{k}"><SimpleSource><SourceFilename relativeToVRT="0">'
+        f"vrt://{ortho}?bands={k}</SourceFilename><SourceBand>1</SourceBand></SimpleSource></VRTRasterBand>"
+        for k in (1, 2, 3))
+    vrt = tmp_path / "url.vrt"
+    vrt.write_text(f'<VRTDataset rasterXSize="300" rasterYSize="200"><SRS>{escape(wkt)}</SRS>'
+                   f"<GeoTransform>{t.c}, {t.a}, 0, {t.f}, 0, {t.e}</GeoTransform>{bands}</VRTDataset>")
+    assert vrt_missing_sources(vrt) == ([], 0)
+    with open_imagery(vrt) as src:
+        assert (src.width, src.height) == (300, 200)
+    with rasterio.open(vrt) as ds, rasterio.open(ortho) as o:
+        assert np.array_equal(ds.read(), o.read(window=((0, 200), (0, 300))))

@@ -528,6 +528,10 @@ def vrt_remote_sources(path: str | os.PathLike, *, _depth: int = 0) -> list[str]
     return found
 
 
+#: A source named by a URL (GDAL's ``vrt://f.tif?bands=1``...): no file name to look for.
+_URL_SCHEME = re.compile(r"[A-Za-z][A-Za-z0-9+.-]+://")
+
+
 def vrt_missing_sources(path: str | os.PathLike) -> tuple[list[str], int]:
     """The local source files a VRT names that do not exist, and how many it names.
 
@@ -542,7 +546,8 @@ def vrt_missing_sources(path: str | os.PathLike) -> tuple[list[str], int]:
         The missing files' names as the VRT gives them, once each, in order (a name not marked
         ``relativeToVRT="1"`` is relative to the current folder, as GDAL reads it), and the number
         of distinct local files it names; ``([], 0)`` for an unreadable file. Network and
-        ``/vsi...`` sources and GDAL connection strings (``NETCDF:"f.nc":band``) are not checked.
+        ``/vsi...`` sources, GDAL connection strings (``NETCDF:"f.nc":band``) and ``vrt://``
+        URLs are not checked.
     """
     import html
 
@@ -555,7 +560,8 @@ def vrt_missing_sources(path: str | os.PathLike) -> tuple[list[str], int]:
     for m in re.finditer(r"<SourceFilename([^>]*)>([^<]*)</SourceFilename>", text):
         ref = html.unescape(m.group(2).strip())
         if (not ref or _REMOTE_SOURCE.match(ref) or ref.lower().startswith("/vsi") or "<" in ref
-                or is_gdal_connection(ref)):  # (NETCDF:"f.nc":band, MEM:::..., a VRT's inline XML: no file name)
+                or _URL_SCHEME.match(ref) or is_gdal_connection(ref)):
+            # (NETCDF:"f.nc":band, MEM:::..., vrt://f.tif?bands=1, a VRT's inline XML: no file name)
             continue
         relative = 'relativeToVRT="1"' in m.group(1).replace("'", '"')
         named.setdefault(ref, (Path(path).parent / ref if relative else Path(ref)).exists())
