@@ -605,3 +605,19 @@ def test_an_empty_imagery_path_is_an_option_error(tmp_path, monkeypatch):
     for s in ("", "  "):
         with pytest.raises(OptionError, match=r"the imagery path is empty \('\s*'\); give a raster file"):
             open_imagery(s)
+
+
+def test_a_josm_imagery_entry_as_copied_says_the_template_to_give():
+    """A JOSM imagery entry copied as it is, 'tms[20]:https://{switch:a,b,c}.../{zoom}/{x}/{y}.png':
+    the old code said it lacks {z}, then (with {z}) that it has {switch:...}, then (with {s}) that the
+    tile folder 'tms[20]:https:' does not exist, 'add http:// or https://'. Now one message gives
+    the template and the options in one go."""
+    josm = "tms[20]:https://{switch:a,b,c}.tile.example/{zoom}/{x}/{y}.png"
+    want = ("lacks {z} (it has JOSM's {zoom}), starts with JOSM's 'tms[20]:', has JOSM's {switch:a,b,c}: "
+            "give 'https://{s}.tile.example/{z}/{x}/{y}.png' with --subdomains a,b,c --max-zoom 20")
+    for s, end in ((josm, want), ("tms[2,19]:https://{s}.t.example/{z}/{x}/{-y}.png",
+                                  "starts with JOSM's 'tms[2,19]:': give 'https://{s}.t.example/{z}/{x}/{-y}.png' "
+                                  "with --max-zoom 19")):
+        for opener in (open_imagery, XYZSource):
+            with pytest.raises(OptionError, match=re.escape(end)):
+                opener(s)

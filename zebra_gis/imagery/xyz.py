@@ -228,11 +228,37 @@ def is_xyz_template(s: Any) -> bool:
 _PLACEHOLDER = re.compile(r"\{-?[A-Za-z_]+\}")
 _KNOWN_PLACEHOLDERS = ("{z}", "{x}", "{y}", "{-y}", "{q}", "{s}")
 _JOSM_SWITCH = re.compile(r"\{switch:([^}]*)\}")
+#: JOSM's ``tms:`` / ``tms[max]:`` / ``tms[min,max]:`` before the URL of its imagery entries
+_JOSM_PREFIX = re.compile(r"tms(?:\[(\d+)(?:,(\d+))?\])?:(?=[A-Za-z][A-Za-z0-9+.-]*://)", re.IGNORECASE)
 _HOST_LIKE = re.compile(
     r"^(localhost|\d{1,3}(\.\d{1,3}){3}|\[[0-9A-Fa-f:.]+\]|([A-Za-z0-9-]+\.)+[A-Za-z]{2,})(:\d+)?$"
 )
 _IMAGE_MAGIC = (b"\x89PNG", b"\xff\xd8\xff", b"GIF8", b"II*\x00", b"MM\x00*", b"BM", b"\x00\x00\x00\x0cjP")
 TEMPLATE_HELP = "{z}, {x} and {y} (or {-y} for TMS row order, or {q} for a Bing quadkey)"
+
+
+def _josm_problem(s: str) -> str | None:
+    """The message for a tile URL template as JOSM writes it (a ``tms[20]:`` prefix, ``{zoom}``),
+    with the template zebra_gis takes and its options; None for another string."""
+    prefix = _JOSM_PREFIX.match(s)
+    zoom = "{zoom}" in s and "{x}" in s and ("{y}" in s or "{-y}" in s)
+    if not (prefix or (zoom and _JOSM_SWITCH.search(s))):  # ({zoom} alone: template_problem's 'lacks {z}')
+        return None
+    fixed = (s[prefix.end():] if prefix else s).replace("{zoom}", "{z}")
+    what, opts = [], []
+    if zoom:
+        what.append("lacks {z} (it has JOSM's {zoom})")
+    if prefix:
+        what.append(f"starts with JOSM's {prefix.group(0)!r}")
+        if prefix.group(2) or prefix.group(1):
+            opts.append(f"--max-zoom {prefix.group(2) or prefix.group(1)}")
+    switch = _JOSM_SWITCH.search(fixed)
+    if switch:
+        what.append(f"has JOSM's {switch.group(0)}")
+        fixed = fixed.replace(switch.group(0), "{s}")
+        opts.insert(0, f"--subdomains {switch.group(1)}")
+    return (f"the tile URL template {redact_url(s)!r} {', '.join(what)}: give {redact_url(fixed)!r}"
+            + (f" with {' '.join(opts)}" if opts else ""))
 
 
 def template_problem(s: Any) -> str | None:
@@ -249,7 +275,8 @@ def template_problem(s: Any) -> str | None:
         A one-line message (problem and fix) when ``s`` has ``{...}`` placeholders but lacks
         ``{z}``/``{x}``/``{y}`` (e.g. ``https://host/{z}/{x}.png``), or is an ``http(s)://`` URL
         of a single PNG/JPEG/WebP image without placeholders, or is a template with a placeholder it
-        does not fill in (Leaflet's ``{r}``, a typo such as ``{zoom}``, JOSM's ``{switch:a,b,c}``);
+        does not fill in (Leaflet's ``{r}``, JOSM's ``{switch:a,b,c}``), or is written as JOSM writes
+        it (``tms[20]:https://.../{zoom}/{x}/{y}.png``: the template to give instead);
         None otherwise (also for an existing file, whatever its name).
     """
     if not isinstance(s, str | os.PathLike):
@@ -260,6 +287,9 @@ def template_problem(s: Any) -> str | None:
     if "://" not in s and Path(s).exists():
         return None
     found = _PLACEHOLDER.findall(s)
+    josm = _josm_problem(s)
+    if josm:
+        return josm
     if is_xyz_template(s):
         switch = _JOSM_SWITCH.search(s)
         if switch:  # (left in the URL: a request to the host '{switch:a,b,c}.tile.example')
