@@ -10,7 +10,6 @@ a data band, with a warning naming the fix (``gdal_edit.py -colorinterp_4 undefi
 from __future__ import annotations
 
 import logging
-import time
 from pathlib import Path
 
 import numpy as np
@@ -126,7 +125,6 @@ def test_the_alpha_check_of_a_large_raster_without_overviews_reads_a_sample_of_i
     # A 6,144 px RGBA GeoTIFF (576 tiles, no overviews) whose band 4 is an NIR (random values):
     # the check read the band decimated to 1,024 px, which decompresses every tile (as long as a
     # read of the whole band decimated so: 3.2 s on a 16,384 px file); it reads 144 tiles now (0.16 s).
-    from rasterio.enums import Resampling
     from rasterio.windows import Window
 
     n, p = 6144, tmp_path / "big_rgbn.tif"
@@ -137,15 +135,28 @@ def test_the_alpha_check_of_a_large_raster_without_overviews_reads_a_sample_of_i
         for r in range(0, n, 512):
             for c in range(0, n, 512):
                 dst.write(tile, window=Window(c, r, 512, 512))
-    t_share, t_read = [], []
-    for _ in range(3):
-        with rasterio.open(p) as ds:
-            t0 = time.perf_counter()
-            share = alpha_not_mask_share(ds)
-            t_share.append(time.perf_counter() - t0)
-        with rasterio.open(p) as ds:
-            t0 = time.perf_counter()
-            ds.read(4, out_shape=(1024, 1024), resampling=Resampling.nearest)
-            t_read.append(time.perf_counter() - t0)
+    class Reads:
+        """The dataset, with each ``read`` call's tiles counted (a window: the tiles it meets; a
+        read without one: all of them, decimated or not)."""
+
+        def __init__(self, ds):
+            self._ds, self.tiles = ds, set()
+
+        def __getattr__(self, name):
+            return getattr(self._ds, name)
+
+        def read(self, *args, window=None, **kw):
+            w = window or Window(0, 0, self._ds.width, self._ds.height)
+            bh, bw = self._ds.block_shapes[0]  # (256 px tiles)
+            c0, r0 = int(w.col_off) // bw, int(w.row_off) // bh
+            c1, r1 = (int(w.col_off + w.width) - 1) // bw, (int(w.row_off + w.height) - 1) // bh
+            self.tiles |= {(r, c) for r in range(r0, r1 + 1) for c in range(c0, c1 + 1)}
+            return self._ds.read(*args, window=window, **kw)
+
+    with rasterio.open(p) as ds:
+        spy = Reads(ds)
+        share = alpha_not_mask_share(spy)
+        assert ds.block_shapes[0] == (256, 256)
     assert share == pytest.approx(254 / 256, abs=0.01)  # still told from a mask
-    assert min(t_share) < 0.5 * min(t_read), (t_share, t_read)  # (measured 0.05-0.2 s vs 0.1-0.9 s; old: the same)
+    # old: every one of the 576 tiles decompressed (a decimated read of the band); now 144 of them
+    assert len(spy.tiles) <= 144, len(spy.tiles)
