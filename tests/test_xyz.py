@@ -281,6 +281,44 @@ def test_edge_of_imagery_alpha_is_invalid(ortho, server, tmp_path):
     assert (c_x.image[~c_x.valid] == 0).all()
 
 
+def _tiff_tiles(src_dir, out_dir, *, grey_alpha: bool) -> None:
+    """Re-encode the RGBA PNG tiles as TIFFs (named .png: the server and the decoder go by the bytes):
+    2 samples (grey + alpha) or 4 (RGBA)."""
+    from rasterio.io import MemoryFile
+
+    for f in src_dir.rglob("*.png"):
+        bgra = cv2.imread(str(f), cv2.IMREAD_UNCHANGED)
+        grey = cv2.cvtColor(bgra[:, :, :3], cv2.COLOR_BGR2GRAY)
+        bands = [grey, bgra[:, :, 3]] if grey_alpha else [bgra[:, :, 2], bgra[:, :, 1], bgra[:, :, 0], bgra[:, :, 3]]
+        with MemoryFile() as mem:
+            with pytest.warns(rasterio.errors.NotGeoreferencedWarning), mem.open(
+                    driver="GTiff", width=256, height=256, count=len(bands), dtype="uint8",
+                    photometric="MINISBLACK" if grey_alpha else "RGB") as ds:
+                ds.write(np.stack(bands))
+            data = mem.read()
+        out = out_dir / f.relative_to(src_dir)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_bytes(data)
+
+
+def test_grey_alpha_tiff_tiles_keep_their_alpha(ortho, tmp_path):
+    """2-sample TIFF tiles (grey + alpha): OpenCV decodes them as one grey channel; the alpha was
+    dropped and a chip half outside the imagery was 97.8 % valid (the RGBA TIFF tiles: 49.8 %)."""
+    fracs = {}
+    for grey_alpha in (True, False):
+        tiles = tmp_path / f"tiff{int(grey_alpha)}"
+        _tiff_tiles(ortho["tiles"], tiles, grey_alpha=grey_alpha)
+        with TileServer(tiles) as srv, _src(srv, tmp_path / f"c{int(grey_alpha)}") as xyz:
+            chip = xyz.read_chip((X0, CY), size_m=20.0, gsd=GSD, crs=UTM)
+            st = xyz.stats
+            assert (st["requests"], st["missing"], st["corrupt"]) == (4, 2, 0)  # 2 tiles lie beyond the imagery
+        fracs[grey_alpha] = chip.valid.mean()
+        if grey_alpha:
+            assert (chip.image[~chip.valid] == 0).all()
+            assert (chip.image[:, :, 0] == chip.image[:, :, 2]).all()  # grey
+    assert 0.45 < fracs[True] < 0.52 and fracs[True] == fracs[False]  # 0.498 both; 0.978 before
+
+
 # --------------------------------------------------------------------------------------------
 # cache, guard, headers, concurrency
 

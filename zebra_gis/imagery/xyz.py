@@ -739,6 +739,28 @@ MAX_TILE_BYTES = 16 * 1024 * 1024
 MAX_TILE_SIDES = 4
 
 
+def _tiff_grey_alpha(data: bytes, grey: np.ndarray) -> np.ndarray:
+    """Grey + alpha of a 2-sample TIFF tile as ``(H, W, 2)``; ``grey`` unchanged for any other TIFF.
+
+    OpenCV decodes a 2-sample (grey + alpha) TIFF as one grey channel and drops the alpha (an 8x8
+    tile with alpha on 32 pixels gave 64 valid pixels); GDAL reads both samples."""
+    import warnings
+
+    from rasterio.errors import NotGeoreferencedWarning, RasterioError
+    from rasterio.io import MemoryFile
+
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", NotGeoreferencedWarning)
+            with MemoryFile(data) as mem, mem.open() as ds:
+                if ds.count != 2 or (ds.height, ds.width) != grey.shape:
+                    return grey
+                bands = ds.read()
+    except RasterioError:
+        return grey
+    return np.ascontiguousarray(np.moveaxis(bands, 0, -1))
+
+
 def _decode(data: bytes, *, max_pixels: int) -> tuple[np.ndarray, np.ndarray] | None:
     """Decode tile bytes to ``(rgb uint8 (H, W, 3), valid (H, W))``; None when undecodable, of a
     format whose header :func:`~zebra_gis.limits.declared_image_size` does not read (OpenCV would
@@ -753,6 +775,8 @@ def _decode(data: bytes, *, max_pixels: int) -> tuple[np.ndarray, np.ndarray] | 
         return None
     if arr is None or arr.size == 0:
         return None
+    if arr.ndim == 2 and data[:4] in (b"II*\x00", b"MM\x00*"):
+        arr = _tiff_grey_alpha(data, arr)
     if arr.dtype != np.uint8:
         arr = (arr.astype(np.float32) * (255.0 / float(np.iinfo(arr.dtype).max if arr.dtype.kind in "ui" else 1.0)))
         arr = np.clip(arr, 0, 255).astype(np.uint8)
