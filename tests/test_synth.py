@@ -395,19 +395,28 @@ def test_patch_angles_follow_rotation():
     assert T30 @ (50, 50) == pytest.approx((0.0, 0.0))
 
 
-def test_a_bbox_far_beyond_the_data_renders_the_data():
+def test_a_bbox_far_beyond_the_data_renders_the_data(caplog):
     # a world bbox (its UTM corners are nonsense) or a degree around a district: the scene covers
-    # the extract's roads grown by 500 m, not "no roads" and not 250,000 x 370,000 px of empty land
+    # the extract's roads as with no bbox, not "no roads", not 250,000 x 370,000 px of empty land,
+    # and not the roads grown by 500 m (the world bbox rendered 4127 x 4193 px at 0.5 m, no bbox 2097 x 2145)
+    import logging
+
     from zebra_gis.roads import road_model_from_file
+    from zebra_gis.synth.ortho import _grid
 
     m = road_model_from_file(OSM)
     rw, rs, re_, rn = m.roads.to_crs(4326).total_bounds
-    for bbox in ((-179.0, -89.0, 179.0, 89.0), (2.0, 48.0, 3.0, 49.0)):
-        inp = scene_inputs(m, bbox=bbox)
-        w, s, e, n = inp.extent
-        roads = inp.roads.total_bounds
-        assert 400 < roads[0] - w < 600 and 400 < e - roads[2] < 600  # metres beyond the roads
-        assert 400 < roads[1] - s < 600 and 400 < n - roads[3] < 600
+    whole = scene_inputs(m).extent
+    assert _grid(whole, 0.5)[1:] == (2097, 2145)
+    for bbox in ((-180.0, -90.0, 180.0, 90.0), (-179.0, -89.0, 179.0, 89.0), (2.0, 48.0, 3.0, 49.0)):
+        caplog.clear()
+        with caplog.at_level(logging.INFO, logger="zebra_gis"):
+            inp = scene_inputs(m, bbox=bbox)
+        assert inp.extent == pytest.approx(whole, abs=1e-6)
+        assert _grid(inp.extent, 0.5)[1:] == (2097, 2145)
+        assert "reaches beyond the data" in caplog.text
+    inner = scene_inputs(m, bbox=BBOX)  # inside the data: the bbox itself, no message
+    assert inner.extent[2] - inner.extent[0] < whole[2] - whole[0] - 100
     from zebra_gis.errors import EmptyAreaError
 
     with pytest.raises(EmptyAreaError, match="does not overlap the roads"):

@@ -241,22 +241,32 @@ def scene_inputs(
     roads = _normalise_roads(model.roads.to_crs(crs), crs)
     if len(roads) == 0:
         raise EmptyAreaError("no roads in the area; choose a bbox inside the OSM extract")
+    data_extent = cast("tuple[float, float, float, float]", tuple(float(v) for v in roads.total_bounds))
     if bbox is not None:
-        # the bbox within the data (roads grown by 500 m): a bbox far larger than the extract (a
-        # world one, a degree around a district) renders the district, not empty land or nothing
+        # the bbox within the data: a bbox far larger than the extract (a world one, a degree
+        # around a district) renders the district as with no bbox, not empty land or nothing.
+        # First in degrees, against the roads grown by 500 m (a world bbox's UTM corners are
+        # nonsense), then in metres against the roads' own extent (the extent without a bbox)
         rw, rs, re_, rn = (float(v) for v in roads.to_crs(4326).total_bounds)
         clipped = bbox_intersection(bbox, bbox_buffered_m((rw, rs, re_, rn), 500.0))
         if clipped is None:
             raise EmptyAreaError(f"the bbox does not overlap the roads (lon {rw:.5f}..{re_:.5f}, lat {rs:.5f}.."
                                  f"{rn:.5f}); check W,S,E,N order and that it overlaps the data")
         w, s, e, n = clipped
-        if clipped != tuple(bbox):
-            log.info("bbox clipped to the data: %s", ",".join(f"{v:.5f}" for v in (w, s, e, n)))
         tr = Transformer.from_crs(4326, crs, always_xy=True)
         xs, ys = tr.transform([w, e, e, w], [s, s, n, n])
-        extent = (min(xs), min(ys), max(xs), max(ys))
+        asked = (min(xs), min(ys), max(xs), max(ys))
+        extent = (max(asked[0], data_extent[0]), max(asked[1], data_extent[1]),
+                  min(asked[2], data_extent[2]), min(asked[3], data_extent[3]))
+        if extent[0] >= extent[2] or extent[1] >= extent[3]:
+            raise EmptyAreaError(f"the bbox does not overlap the roads (lon {rw:.5f}..{re_:.5f}, lat {rs:.5f}.."
+                                 f"{rn:.5f}); check W,S,E,N order and that it overlaps the data")
+        if extent != asked:
+            log.info("the bbox reaches beyond the data: rendering its overlap with the roads' extent, "
+                     "%.0f x %.0f m (the bbox: %.0f x %.0f m)", extent[2] - extent[0], extent[3] - extent[1],
+                     asked[2] - asked[0], asked[3] - asked[1])
     else:
-        extent = cast("tuple[float, float, float, float]", tuple(float(v) for v in roads.total_bounds))
+        extent = data_extent
     ext_poly = box(*extent)
     keep = roads.intersects(ext_poly.buffer(60))
     roads = roads[keep].reset_index(drop=True)
