@@ -274,6 +274,43 @@ def test_a_file_of_deleted_objects_only_says_so(tmp_path: Path) -> None:
         osm.read_osm(p)
 
 
+_DELETED_WAYS_XML = """<?xml version="1.0" encoding="UTF-8"?>
+<osm version="0.6" generator="test">
+  <node id="1" version="1" visible="true" lat="48.8600" lon="2.3500"/>
+  <node id="2" version="1" visible="true" lat="48.8610" lon="2.3500"/>
+  <node id="3" version="1" visible="true" lat="48.8610" lon="2.3515"/>
+  <way id="10" version="2" visible="false"><nd ref="1"/><nd ref="2"/><tag k="highway" v="residential"/></way>
+  <way id="11" version="2" visible="false"><nd ref="2"/><nd ref="3"/><tag k="highway" v="residential"/></way>
+</osm>
+"""
+
+
+def test_a_file_whose_ways_are_all_deleted_says_so(tmp_path: Path) -> None:
+    """Visible nodes, every way marked deleted: the road model said "holds no highway way: its 0 ways
+    are other features" (or "choose an area that contains streets"), synth the same, export-osm
+    "no complete road ways"; now each says the 2 ways are marked deleted."""
+    import geopandas as gpd
+    from shapely.geometry import Point
+
+    from zebra_gis.export.osm import osm_review_xml, read_road_ways
+    from zebra_gis.roads import road_model_from_file
+    from zebra_gis.synth.inputs import scene_inputs
+
+    p = tmp_path / "deleted_ways.osm"
+    p.write_text(_DELETED_WAYS_XML)
+    said = r'2 ways marked deleted \(visible="false"'
+    for bbox in (None, (2.349, 48.859, 2.352, 48.862)):
+        with pytest.raises(EmptyAreaError, match=said):
+            road_model_from_file(p, bbox=bbox)
+        with pytest.raises(EmptyAreaError, match=said):
+            scene_inputs(p, bbox=bbox)
+    ways = read_road_ways(p)
+    assert ways.deleted_ways == 2 and ways.ways == {}
+    cr = gpd.GeoDataFrame({"score": [0.9]}, geometry=[Point(2.3501, 48.8605)], crs=4326)
+    with pytest.raises(EmptyAreaError, match=r'no road way that is not marked deleted \(2 ways with visible="false"\)'):
+        osm_review_xml(cr, ways)
+
+
 # an object's versions out of order: node 8 and way 2 deleted in version 2, listed before their
 # visible version 1; way 3 retagged from a road (v1) to a crossing footway (v2), v2 listed first;
 # way 4 without versions, a footway then a road (the file's order: the road)

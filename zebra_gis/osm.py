@@ -589,6 +589,14 @@ class OsmData:
         n_ways = sum(1 for _, tags in self.ways.values() if way_filter(tags))
         if n_ways == 0:
             src = self.stats.get("source")
+            n_deleted = (self.stats.get("deleted_skipped") or {}).get("way", 0)
+            if n_deleted and not any(_has_highway(t) for _, t in self.ways.values()):
+                # (not "choose an area" nor "no street extract": its streets are deleted ones)
+                raise EmptyAreaError(
+                    f"no roads of network {getattr(network, '__name__', network)!r} in {src or 'the data'}: its "
+                    f"{n_deleted} ways marked deleted (visible=\"false\": a history or osmChange-derived file) are not "
+                    "read; give an extract of current OSM data, not of deleted objects"
+                )
             if src and not self.stats.get("bbox") and not any(_has_highway(t) for _, t in self.ways.values()):
                 # (not "choose an area": the whole file was read, and it holds no street at all)
                 raise EmptyAreaError(

@@ -131,6 +131,8 @@ class OsmWays:
     #: Road ways of the file that reference nodes it lacks (clipped at the extract's edge: never
     #: modified), id to their node ids; :attr:`nodes` holds the nodes of theirs the file has.
     clipped: dict[int, list[int]] = field(default_factory=dict)
+    #: Ways of the file marked deleted (``visible="false"``: a history or osmChange-derived file), not read.
+    deleted_ways: int = 0
 
 
 #: OpenStreetMap's first day (2004-08-09, POSIX seconds): an object stamped earlier carries a
@@ -264,6 +266,7 @@ def read_road_ways(path: str | os.PathLike[str], *, progress: ProgressCallback |
         raise OSMError(f"cannot read {p.name}: {exception_summary(exc)}; check the OSM file") from None
     if deleted:
         log.info("%s: skipped %d objects marked deleted (visible=\"false\")", p.name, len(deleted))
+    out.deleted_ways = sum(1 for kind, _ in deleted if kind == "way")
     latest.log(p.name, log)
     complete = {}
     for wid, (refs, tags, ver) in out.ways.items():
@@ -622,6 +625,10 @@ def osm_review_xml(
                      else gpd.GeoDataFrame(pd.concat([crossings.to_crs(4326), extra]), crs=4326))
     if len(crossings):
         visible = {w: v for w, v in ways.ways.items() if w not in ways.hidden}
+        if not visible and not ways.ways and ways.deleted_ways:
+            raise EmptyAreaError(
+                f"{ways.name or 'the OSM file'} has no road way that is not marked deleted ({ways.deleted_ways} ways "
+                "with visible=\"false\"); give an extract of current OSM data, not of deleted objects")
         if not visible:
             raise EmptyAreaError("the OSM file has no complete road ways (outside tunnels) to insert crossings into")
         _place(crossings, ways, visible, tagged, new_nodes, inserts, stats,
