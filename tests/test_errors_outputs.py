@@ -521,7 +521,11 @@ def test_osm_files_named_for_another_format_say_how_to_rename(tmp_path):
 
 def test_yolo_only_options_are_refused_in_scene_mode(tmp_path):
     r = _cli("evaluate", "--ortho", "o.tif", "--truth", "t.gpkg", "--review", "r.json", "--out", tmp_path)
-    assert r.exit_code == 2 and "--review apply to --images/--labels folders only" in r.output, r.output
+    assert r.exit_code == 2 and "--review applies to --images/--labels folders only" in r.output, r.output
+    r = _cli("evaluate", "--ortho", "o.tif", "--truth", "t.gpkg", "--review", "r.json", "--merge-tol", "0.5",
+             "--image-list", "l.txt", "--out", tmp_path)
+    assert r.exit_code == 2, r.output
+    assert "--image-list, --review and --merge-tol apply to --images/--labels folders only" in r.output, r.output
 
 
 def test_yolo_coordinates_in_pixels_are_named(tmp_path):

@@ -716,7 +716,9 @@ def evaluate_command(ctx, images, labels, gsd, crossing_class, ortho, truth, det
         yolo_only = [o for o, v in (("--image-list", image_list), ("--review", review), ("--merge-tol", merge_tol))
                      if v is not None]
         if yolo_only:
-            raise click.UsageError(f"{', '.join(yolo_only)} apply to --images/--labels folders only")
+            said = " and ".join([", ".join(yolo_only[:-1]), yolo_only[-1]] if len(yolo_only) > 1 else yolo_only)
+            raise click.UsageError(f"{said} {'apply' if len(yolo_only) > 1 else 'applies'} to --images/--labels "
+                                   "folders only")
     if match_distance is not None and not (detections and not truth):
         raise click.UsageError("--match-distance applies to --detections without --truth (OSM crossings as the "
                                "truth); labelled footprints match at IoU >= 0.3 or centres within 1.5 m")
