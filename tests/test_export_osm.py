@@ -1461,3 +1461,26 @@ def test_a_crossing_way_tagged_crossing_marked_gives_its_node_that_value_as_the_
     tags = _tags(node2)
     assert (tags["highway"], tags["crossing"], tags["crossing:markings"]) == ("crossing", "marked", "zebra")
     assert "crossing=marked as crossing way 20 says" in tags["fixme"] and "signalised" not in tags["fixme"]
+
+
+def test_the_metric_zone_of_crossings_across_the_antimeridian(tmp_path):
+    """Crossings either side of 180° (Fiji): _place measured in the zone of their centroid, lon 0
+    (EPSG:32730, zone 30S, for points at lat -17); now that of their middle, 180° (zone 1 there, EPSG:32701; 60 would do). Both place the 2
+    crossings on their roads (the transverse Mercator of zone 31 is still about right there)."""
+    from zebra_gis.export.osm import _metric_crs
+
+    g = pyproj.Geod(ellps="WGS84")
+    pts = [Point(*g.fwd(lon, -17.0, 0.0, 3.0)[:2]) for lon in (179.99, -179.99)]
+    assert _metric_crs(gpd.GeoSeries(pts, crs=4326)).to_epsg() in (32760, 32701)  # 180°: zone 60 or 1
+    assert _metric_crs(gpd.GeoSeries([Point(-179.99, 65.0), Point(-179.98, 65.0)], crs=4326)).to_epsg() == 32601
+    assert _metric_crs(gpd.GeoSeries([Point(2.35, 48.86), None, Point(2.36, 48.87)], crs=4326)).to_epsg() == 32631
+    nodes = "".join(f'<node id="{i}" version="3" timestamp="2020-01-01T00:00:00Z" lat="-17.0" lon="{lon}"/>'
+                    for i, lon in enumerate((179.985, 179.995, -179.995, -179.985), 1))
+    ways = "".join(f'<way id="{w}" version="3" timestamp="2020-01-01T00:00:00Z"><nd ref="{a}"/><nd ref="{b}"/>'
+                   '<tag k="highway" v="residential"/></way>' for w, a, b in ((1, 1, 2), (2, 3, 4)))
+    p = tmp_path / "fiji.osm"
+    p.write_text(f'<?xml version="1.0" encoding="UTF-8"?><osm version="0.6" generator="test">{nodes}{ways}</osm>')
+    cr = gpd.GeoDataFrame({"score": [0.9] * 2, "cls_score": [0.95] * 2, "crossing_bearing_deg": [0.5] * 2,
+                           "traffic_signals": [False] * 2}, geometry=pts, crs=4326)
+    _xml, stats = osm_review_xml(cr, read_road_ways(p))
+    assert (stats["nodes_new"], stats["ways_modified"], stats["skipped_far"]) == (2, 2, 0)

@@ -472,3 +472,18 @@ def test_an_empty_truth_layer_is_reported_with_a_warning(tmp_path, caplog):
                     "without crossings; the run's verified decision is not scored (as_run empty)); recall is n/a "
                     "(0 / 0: null in metrics.json) and all 9 detections are false positives (precision 0, F1 0 at "
                     "every threshold)"]
+
+
+def test_the_fallback_zone_of_an_output_across_the_antimeridian():
+    """An output whose run_info names no metric CRS is scored in the zone of its footprints: of
+    their centroid before, lon 0 for footprints at lon 179.99 and -179.99 (EPSG:32730 at lat -17);
+    now of their bounds' middle, 180° (zone 1 there; 60 would do)."""
+    from zebra_gis.verification_report import _fallback_metric_crs
+
+    fiji = gpd.GeoDataFrame(geometry=[box(179.99, -17.0, 179.9901, -16.9999), box(-179.9901, -17.0, -179.99, -16.9999)],
+                            crs=4326)
+    assert _fallback_metric_crs(fiji).to_epsg() in (32760, 32701)  # 180°: zone 60 or 1
+    chukotka = gpd.GeoDataFrame(geometry=[Point(-179.99, 65.0), Point(-179.97, 65.1)], crs=4326)
+    assert _fallback_metric_crs(chukotka).to_epsg() == 32601
+    paris = gpd.GeoDataFrame(geometry=[box(2.35, 48.86, 2.351, 48.861)], crs=4326).to_crs(32631)
+    assert _fallback_metric_crs(paris).to_epsg() == 32631

@@ -572,6 +572,16 @@ def write_verification_report(sweep: pd.DataFrame, out_dir: str | os.PathLike, *
     return {"csv": csv, "png": png}
 
 
+def _fallback_metric_crs(where: gpd.GeoDataFrame) -> pyproj.CRS:
+    """The UTM zone of an output whose run_info names none: that of the middle of ``where``'s
+    bounds, across the antimeridian too (:func:`zebra_gis.geo.utm_crs_for_lonlat`; the centroid of
+    footprints at lon 179.99 and -179.99 is at lon 0, zone 30 or 31)."""
+    from zebra_gis.geo import utm_crs_for_lonlat
+
+    corners = where.to_crs(4326).bounds
+    return utm_crs_for_lonlat(np.r_[corners["minx"], corners["maxx"]], np.r_[corners["miny"], corners["maxy"]])
+
+
 def evaluate_verification(
     detections_gpkg: str | os.PathLike,
     out_dir: str | os.PathLike,
@@ -661,15 +671,12 @@ def evaluate_verification(
     blocks = read_gpkg_layer(p, "blocks", expected=what)
     metric = info.get("metric_crs")
     if not metric:
-        from zebra_gis.geo import utm_crs_for
-
         where = det if len(det) else blocks  # an output without detections still has blocks
-        c = where.to_crs(4326).union_all().centroid if len(where) else None
-        if c is None:
+        if not len(where):
             from zebra_gis.errors import EmptyAreaError
 
             raise EmptyAreaError(f"{p.name} has neither detections nor blocks: nothing to score")
-        metric = utm_crs_for(c.x, c.y)
+        metric = _fallback_metric_crs(where)
     blocks = blocks.to_crs(metric)
     roads = read_gpkg_layer(p, "roads", expected=what).to_crs(metric)
     extent = None
