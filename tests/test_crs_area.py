@@ -66,3 +66,29 @@ def test_crs_area_warning_cases():
     assert crs_area_warning("EPSG:3857", bounds_utm, "EPSG:32648") is None  # world-wide
     assert "EPSG:32654" in crs_area_warning("EPSG:32654", bounds_utm, "EPSG:32648")
     assert crs_area_warning("EPSG:32648", (np.nan,) * 4, "EPSG:32648") is None
+
+
+def test_crs_area_warning_at_the_antimeridian():
+    """Data at lon ±180 (Fiji, Taveuni): UTM 60S (174..180) and 1S (-180..-174) both fit them."""
+    from zebra_gis.geo import transformer
+
+    t = transformer("EPSG:4326", "EPSG:32760")
+    (x1, x2), (y1, y2) = t.transform([179.9, -179.9], [-17.0, -16.9])
+    fiji = (min(x1, x2), min(y1, y2), max(x1, x2), max(y1, y2))  # centre: lon -180.0000
+    assert crs_area_warning("EPSG:32760", fiji, "EPSG:32760") is None  # (warned: 'lon -180.0000')
+    assert crs_area_warning("EPSG:32701", fiji, "EPSG:32760") is None
+    assert crs_area_warning("EPSG:3460", fiji, "EPSG:32760") is None  # Fiji 1986 map grid, 176.81..-178.15
+    assert crs_area_warning("EPSG:32701", (*t.transform(179.8, -17.0),) * 2, "EPSG:32760") is None  # 0.2° west
+    assert "EPSG:32660" in crs_area_warning("EPSG:32660", fiji, "EPSG:32760")  # the northern zone
+    assert "EPSG:32758" in crs_area_warning("EPSG:32758", fiji, "EPSG:32760")  # 162..168 E: 12° away
+    bounds_utm = (372000.0, 142500.0, 372100.0, 142600.0)  # Singapore: outside PDC Mercator's 98.69..-68
+    assert crs_area_warning("EPSG:3832", bounds_utm, "EPSG:32648") is None  # (103.85 E: inside)
+    assert "EPSG:3832" in crs_area_warning("EPSG:3832", (448000.0, 5410000.0, 449000.0, 5411000.0), "EPSG:32631")
+
+
+def test_crs_area_warning_compound_crs():
+    """A compound CRS (plane IX + JGD2011 height) states no area: its horizontal CRS's is used."""
+    bounds_utm = (372000.0, 142500.0, 372100.0, 142600.0)  # Singapore in UTM 48N
+    msg = crs_area_warning("EPSG:6677+6695", bounds_utm, "EPSG:32648")
+    assert msg is not None and "lon 138.4..141.11" in msg and "lon 103.8499, lat 1.2894" in msg
+    assert crs_area_warning("EPSG:3414+5773", bounds_utm, "EPSG:32648") is None  # SVY21 + EGM96 height

@@ -115,11 +115,14 @@ def crs_area_warning(crs: Any, layer_bounds: Sequence[float], layer_crs: Any) ->
     -------
     str or None
         The message (naming the CRS, its area and the data's centre), or None where the CRS is
-        geographic, states no area of use, the bounds are not finite, or the data's centre lies
-        inside its area (0.5 degrees of slack).
+        geographic, states no area of use (a compound CRS: its horizontal CRS's), the bounds are
+        not finite, or the data's centre lies inside its area (0.5 degrees of slack, longitudes
+        taken modulo 360 at the antimeridian).
     """
     out = CRS.from_user_input(crs)
     area = out.area_of_use
+    if area is None and out.is_compound and out.sub_crs_list:  # EPSG:6677+6695: its horizontal CRS's area
+        area = out.sub_crs_list[0].area_of_use
     b = [float(v) for v in layer_bounds]
     if out.is_geographic or area is None or len(b) != 4 or not np.all(np.isfinite(b)):
         return None
@@ -129,7 +132,10 @@ def crs_area_warning(crs: Any, layer_bounds: Sequence[float], layer_crs: Any) ->
         return None
     slack = 0.5
     west, east = area.west, area.east
-    inside_lon = (west - slack <= lon <= east + slack) if west <= east else (lon >= west - slack or lon <= east + slack)
+    # longitudes east of west, modulo 360: an area or data at the antimeridian (UTM 60 at lon -180)
+    width = (east - west) % 360.0 if east - west < 360.0 else 360.0
+    past_west = (lon - west) % 360.0
+    inside_lon = width >= 360.0 - 2 * slack or past_west <= width + slack or past_west >= 360.0 - slack
     if inside_lon and area.south - slack <= lat <= area.north + slack:
         return None
     return (f"the output CRS {out.name} ({out.to_string()}) is defined for lon {west:g}..{east:g}, "
