@@ -621,3 +621,30 @@ def test_a_josm_imagery_entry_as_copied_says_the_template_to_give():
         for opener in (open_imagery, XYZSource):
             with pytest.raises(OptionError, match=re.escape(end)):
                 opener(s)
+
+
+def test_a_josm_imagery_entry_keeps_its_password_out_and_names_what_the_template_still_lacks():
+    """'tms[20]:https://user:secret@host/...': the entry was echoed with its password (redact_url
+    parses no 'tms[20]:https://' as a URL); a suggested template with JOSM's {apikey}, {quadkey}
+    or no {y} was given as the one to use, then refused."""
+    cases = {
+        "tms[20]:https://user:secret@t.example/{zoom}/{x}/{y}.png":
+            "'tms[20]:https://***@t.example/{zoom}/{x}/{y}.png' lacks {z} (it has JOSM's {zoom}), starts with "
+            "JOSM's 'tms[20]:': give 'https://***@t.example/{z}/{x}/{y}.png' with --max-zoom 20",
+        "tms[19]:https://t.example/{zoom}/{x}/{y}.png?key={apikey}":
+            "give 'https://t.example/{z}/{x}/{y}.png?key={apikey}' with --max-zoom 19; zebra_gis does not fill in "
+            "its {apikey}: write the value(s) in its place",
+        "tms:https://ecn.t{switch:0,1}.t.example/tiles/a{quadkey}.jpeg":
+            "has {quadkey} (zebra_gis's Bing quadkey is {q}): give 'https://ecn.t{s}.t.example/tiles/a{q}.jpeg' "
+            "with --subdomains 0,1",
+        "tms[22]:https://t.example/{zoom}/{x}.png":
+            "give 'https://t.example/{z}/{x}.png' with --max-zoom 22; it lacks {y} too",
+    }
+    for s, want in cases.items():
+        for opener in (open_imagery, XYZSource):
+            with pytest.raises(OptionError) as exc:
+                opener(s)
+            assert want in str(exc.value) and "secret" not in str(exc.value), str(exc.value)
+    with pytest.raises(OptionError) as exc:  # a quadkey template lacks no {z}/{x}/{y}
+        XYZSource("tms[20]:https://t.example/tiles/{q}.jpeg")
+    assert str(exc.value).endswith("give 'https://t.example/tiles/{q}.jpeg' with --max-zoom 20")

@@ -228,6 +228,7 @@ def is_xyz_template(s: Any) -> bool:
 _PLACEHOLDER = re.compile(r"\{-?[A-Za-z_]+\}")
 _KNOWN_PLACEHOLDERS = ("{z}", "{x}", "{y}", "{-y}", "{q}", "{s}")
 _JOSM_SWITCH = re.compile(r"\{switch:([^}]*)\}")
+_ANY_PLACEHOLDER = re.compile(r"\{[^{}]*\}")  # also JOSM's {!y}, {19-zoom}, {apikey}
 #: JOSM's ``tms:`` / ``tms[max]:`` / ``tms[min,max]:`` before the URL of its imagery entries
 _JOSM_PREFIX = re.compile(r"tms(?:\[(\d+)(?:,(\d+))?\])?:(?=[A-Za-z][A-Za-z0-9+.-]*://)", re.IGNORECASE)
 _HOST_LIKE = re.compile(
@@ -257,8 +258,19 @@ def _josm_problem(s: str) -> str | None:
         what.append(f"has JOSM's {switch.group(0)}")
         fixed = fixed.replace(switch.group(0), "{s}")
         opts.insert(0, f"--subdomains {switch.group(1)}")
-    return (f"the tile URL template {redact_url(s)!r} {', '.join(what)}: give {redact_url(fixed)!r}"
-            + (f" with {' '.join(opts)}" if opts else ""))
+    # (redact_url parses no 'tms[20]:https://user:pw@host' as a URL: the prefix goes around it)
+    shown = prefix.group(0) + redact_url(s[prefix.end():]) if prefix else redact_url(s)
+    still = [p for p in dict.fromkeys(_ANY_PLACEHOLDER.findall(fixed)) if p not in _KNOWN_PLACEHOLDERS]
+    if "{quadkey}" in still:  # a Bing quadkey: zebra_gis's {q}
+        fixed = fixed.replace("{quadkey}", "{q}")
+        still.remove("{quadkey}")
+        what.append("has {quadkey} (zebra_gis's Bing quadkey is {q})")
+    missing = [] if "{q}" in fixed else [p for p in ("{z}", "{x}", "{y}")  # ({q} names z, x and y)
+                                         if p not in fixed and not (p == "{y}" and "{-y}" in fixed)]
+    after = f"; zebra_gis does not fill in its {', '.join(still)}: write the value(s) in its place" if still else ""
+    after += (f"; it lacks {', '.join(missing)} too: a tile URL template needs {TEMPLATE_HELP}" if missing else "")
+    return (f"the tile URL template {shown!r} {', '.join(what)}: give {redact_url(fixed)!r}"
+            + (f" with {' '.join(opts)}" if opts else "") + after)
 
 
 def template_problem(s: Any) -> str | None:
