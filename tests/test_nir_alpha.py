@@ -160,3 +160,21 @@ def test_the_alpha_check_of_a_large_raster_without_overviews_reads_a_sample_of_i
     assert share == pytest.approx(254 / 256, abs=0.01)  # still told from a mask
     # old: every one of the 576 tiles decompressed (a decimated read of the band); now 144 of them
     assert len(spy.tiles) <= 144, len(spy.tiles)
+
+
+def test_the_alpha_check_of_a_large_striped_raster_samples_all_of_it(tmp_path):
+    # GDAL's default GeoTIFF is striped (each block a row of the full width): moving each window to
+    # the start of its block put all 144 on column 0, the sample one 32 px strip of the left edge.
+    # An RGB + NIR file, 2,400 px, whose left quarter has band 4 at 255 and the rest an NIR: the
+    # share was None there (the NIR became the mask of 75 % of the file); 0.75, as a decimated read.
+    n, p = 2400, tmp_path / "striped_rgbn.tif"
+    data = np.full((4, n, n), 120, np.uint8)
+    data[3] = 255
+    data[3][:, n // 4:] = np.random.default_rng(0).integers(1, 255, (n, n - n // 4), dtype=np.uint8)
+    with rasterio.open(p, "w", driver="GTiff", width=n, height=n, count=4, dtype="uint8", compress="deflate",
+                       crs="EPSG:2154", transform=rasterio.transform.from_origin(650000, 6860000, 0.2, 0.2)) as dst:
+        dst.write(data)
+    with rasterio.open(p) as ds:
+        assert ds.block_shapes[0][1] == n and ds.colorinterp[3] == ColorInterp.alpha and not ds.overviews(4)
+        share = alpha_not_mask_share(ds)
+    assert share == pytest.approx(0.75, abs=0.03)

@@ -848,13 +848,14 @@ def _sample_windows(ds: Any, *, n: int = 16, side: int = 32, in_blocks: bool = F
     """``n`` x ``n`` windows of ``side`` px, one at the centre of each cell of an ``n`` x ``n`` grid
     over the raster (no edge weighs more): a sample of a large raster without overviews that reads
     a few hundred of its tiles, not all of them. ``in_blocks``: each moved to the start of the
-    block (tile) it starts in, so that it reads that one block."""
+    block (tile) it starts in, so that it reads that one block (not along a strip's full width: a
+    striped file's windows would all be moved to column 0)."""
     side = min(side, ds.width, ds.height)
     bh, bw = ds.block_shapes[0] if in_blocks and ds.block_shapes else (1, 1)
 
     def starts(size: int, block: int) -> np.ndarray:
         at = np.clip((np.arange(n) + 0.5) * size / n - side / 2, 0, size - side).astype(int)
-        return at // block * block if block >= side else at
+        return at // block * block if side <= block < size else at
 
     return [Window(int(col), int(row), side, side)
             for row in starts(ds.height, bh) for col in starts(ds.width, bw)]
