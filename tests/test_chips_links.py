@@ -689,6 +689,13 @@ def test_links_always_list_the_crossings_own_road_in_walking_order():
     assert unnamed.road_edge_ids.tolist() == [[40, -1], [-1, 40], []]
     assert unnamed.osm_way_ids.tolist() == [[1040, 1041], [1041, 1040], []]
     assert unnamed.road_names.tolist() == [["Impasse", "Rue Longue"], ["Rue Longue", "Impasse"], []]
+    # a crossing off every road (road_edge_id -1) whose link meets that line: its way and name, not the
+    # crossing's -1 and '' (the -1 of the line was taken for the crossing's own road)
+    off = cr.assign(road_edge_id=-1, osm_way_id=-1, road_name="")
+    unnamed = links_from_crossings(off, blocks, roads=roads.assign(edge_id=[40.0, np.nan])).set_index("crossing_id")
+    assert unnamed.road_edge_ids.tolist() == [[-1], [-1], []]
+    assert unnamed.osm_way_ids.tolist() == [[1041], [1041], []]
+    assert unnamed.road_names.tolist() == [["Rue Longue"], ["Rue Longue"], []]
 
 
 def test_the_graph_leaves_out_links_and_blocks_edited_to_null(tmp_path, caplog):

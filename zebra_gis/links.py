@@ -149,7 +149,7 @@ def _roads_crossed(line: LineString, roads: _Roads, named: tuple[int, int, str])
     way_ids: list[int] = []
     road_names: list[str] = []
     for _, e, q in crossed:
-        if e == named[0]:
+        if e == named[0] and e >= 0:  # (-1: a line without edge_id, not a crossing's lack of a road)
             way_ids.append(named[1])
             road_names.append(named[2])
             continue
