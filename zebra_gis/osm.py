@@ -1039,19 +1039,27 @@ def _parse_raw(path: Path, *, skipped: dict[str, int] | None = None,
     newest = NewestVersions()
     gone = editor_deleted(path)  # (JOSM's action="delete": deleted in the editor, not uploaded)
     gone_n, gone_w, gone_r = (gone.get(k, set()) for k in ("node", "way", "relation"))
+
+    def current(kind: str, obj: Any, gone_ids: set[int], *stores: dict) -> bool:
+        """Whether ``obj`` is to be read: not deleted in the editor, not passed over for a higher
+        version, and visible (a deleted version takes what was read of it out of ``stores``)."""
+        if obj.id in gone_ids or not newest.read(kind, obj.id, obj.version):
+            return False
+        if not obj.visible:
+            for store in stores:
+                store.pop(obj.id, None)
+            deleted[kind].add(obj.id)
+            return False
+        deleted[kind].discard(obj.id)  # (a higher visible version: an undelete)
+        return True
+
     try:
         for obj in osmium.FileProcessor(osmium_file(path)):
             # (isinstance, not obj.is_node() etc.: it narrows the type, and a file's changesets
             # have no is_node)
             if isinstance(obj, osmium.osm.Node):
-                if obj.id in gone_n or not newest.read("node", obj.id, obj.version):
+                if not current("node", obj, gone_n, nodes, node_tags):
                     continue
-                if not obj.visible:
-                    nodes.pop(obj.id, None)
-                    node_tags.pop(obj.id, None)
-                    deleted["node"].add(obj.id)
-                    continue
-                deleted["node"].discard(obj.id)
                 loc = obj.location
                 if not loc.valid():
                     nodes.pop(obj.id, None)  # (an earlier version's location)
@@ -1063,22 +1071,12 @@ def _parse_raw(path: Path, *, skipped: dict[str, int] | None = None,
                 else:
                     node_tags.pop(obj.id, None)  # (an earlier version's tags)
             elif isinstance(obj, osmium.osm.Way):
-                if obj.id in gone_w or not newest.read("way", obj.id, obj.version):
+                if not current("way", obj, gone_w, ways):
                     continue
-                if not obj.visible:
-                    ways.pop(obj.id, None)
-                    deleted["way"].add(obj.id)
-                    continue
-                deleted["way"].discard(obj.id)
                 ways[obj.id] = ([n.ref for n in obj.nodes], {t.k: t.v for t in obj.tags})
             elif isinstance(obj, osmium.osm.Relation):
-                if obj.id in gone_r or not newest.read("relation", obj.id, obj.version):
+                if not current("relation", obj, gone_r, relations):
                     continue
-                if not obj.visible:
-                    relations.pop(obj.id, None)
-                    deleted["relation"].add(obj.id)
-                    continue
-                deleted["relation"].discard(obj.id)
                 relations[obj.id] = (
                     [(m.type, m.ref, m.role) for m in obj.members],
                     {t.k: t.v for t in obj.tags},
