@@ -16,8 +16,7 @@ import numpy as np
 import pytest
 import rasterio
 from rasterio.enums import ColorInterp
-from rasterio.warp import transform_bounds
-from rasterio.windows import from_bounds
+from sample_crop import read_sample_crop
 
 from zebra_gis.detect import read_image
 from zebra_gis.errors import ImageryError
@@ -45,10 +44,7 @@ RGBNA = [ColorInterp.red, ColorInterp.green, ColorInterp.blue, ColorInterp.undef
 @pytest.fixture(scope="module")
 def crop():
     """The BBOX part of the sample ortho: (pixels, transform, crs)."""
-    with rasterio.open(ORTHO) as src:
-        win = from_bounds(*transform_bounds(4326, src.crs, *BBOX), transform=src.transform)
-        win = win.round_offsets().round_lengths()
-        return src.read(window=win), src.window_transform(win), src.crs
+    return read_sample_crop(BBOX)
 
 
 def _write(path: Path, rgb: np.ndarray, alpha: np.ndarray, transform, crs, *, nir: bool) -> Path:

@@ -11,24 +11,15 @@ import logging
 import numpy as np
 import pyogrio
 import pytest
+from crossroads import write_crossroads_osm
 
 from zebra_gis.geo import crs_area_warning
 from zebra_gis.roads import export_road_model, road_model_from_file
 
-LON0, LAT0, D = 103.8500, 1.2900, 0.0009  # ≈ 100 m arms
-
 
 @pytest.fixture(scope="module")
 def model(tmp_path_factory):
-    nodes = {1: (LON0, LAT0), 2: (LON0, LAT0 + D), 3: (LON0 + D, LAT0), 4: (LON0, LAT0 - D), 5: (LON0 - D, LAT0)}
-    xml = ['<?xml version="1.0" encoding="UTF-8"?>', '<osm version="0.6" generator="zebra_gis test">']
-    xml += [f'<node id="{k}" version="1" lat="{la:.7f}" lon="{lo:.7f}"/>' for k, (lo, la) in nodes.items()]
-    for w, n in zip(range(10, 14), (2, 3, 4, 5), strict=True):
-        xml += [f'<way id="{w}" version="1"><nd ref="1"/><nd ref="{n}"/>',
-                '<tag k="highway" v="secondary"/><tag k="width" v="12"/></way>']
-    xml.append("</osm>")
-    path = tmp_path_factory.mktemp("crs") / "crossroads.osm"
-    path.write_text("\n".join(xml), encoding="utf-8")
+    path = write_crossroads_osm(tmp_path_factory.mktemp("crs") / "crossroads.osm")
     return road_model_from_file(path)
 
 

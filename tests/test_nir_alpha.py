@@ -16,8 +16,7 @@ import numpy as np
 import pytest
 import rasterio
 from rasterio.enums import ColorInterp
-from rasterio.warp import transform_bounds
-from rasterio.windows import from_bounds
+from sample_crop import read_sample_crop
 
 from zebra_gis.detect import read_image
 from zebra_gis.imagery.geotiff import (
@@ -38,10 +37,7 @@ BBOX = (2.3622, 48.8609, 2.3649, 48.8623)  # as in test_pipeline and test_alpha_
 
 @pytest.fixture(scope="module")
 def crop():
-    with rasterio.open(ORTHO) as src:
-        win = from_bounds(*transform_bounds(4326, src.crs, *BBOX), transform=src.transform)
-        win = win.round_offsets().round_lengths()
-        return src.read(window=win), src.window_transform(win), src.crs
+    return read_sample_crop(BBOX)
 
 
 def _nir(rgb: np.ndarray) -> np.ndarray:

@@ -13,8 +13,7 @@ import numpy as np
 import pytest
 import rasterio
 from rasterio.enums import ColorInterp
-from rasterio.warp import transform_bounds
-from rasterio.windows import from_bounds
+from sample_crop import read_sample_crop
 
 from zebra_gis.detect import read_image
 from zebra_gis.imagery.geotiff import (
@@ -33,10 +32,7 @@ BBOX = (2.3622, 48.8609, 2.3649, 48.8623)  # as in test_pipeline
 
 @pytest.fixture(scope="module")
 def crop():
-    with rasterio.open(ORTHO) as src:
-        win = from_bounds(*transform_bounds(4326, src.crs, *BBOX), transform=src.transform)
-        win = win.round_offsets().round_lengths()
-        return src.read(window=win), src.window_transform(win), src.crs
+    return read_sample_crop(BBOX)
 
 
 def _u12(path: Path, rgb: np.ndarray, tr, crs, gains) -> Path:
