@@ -483,6 +483,25 @@ _REMOTE_SOURCE = re.compile(r"(?:/vsi(?:curl|curl_streaming|s3|gs|az|adls|oss|sw
                             r"[^<\"'\s]*|(?:https?|ftp)://[^<\"'\s]+)", re.IGNORECASE)
 
 
+def _vrt_source_names(path: str | os.PathLike) -> list[tuple[str, Path]] | None:
+    """The ``SourceFilename`` elements of a VRT file (its first 16 MB): each name as given
+    (unescaped) and the path GDAL reads it from (beside the VRT when ``relativeToVRT="1"``, else
+    from the current folder); None for an unreadable file."""
+    import html
+
+    try:
+        with open(path, "rb") as fh:
+            text = fh.read(16 * 1024 * 1024).decode("utf-8", "replace")
+    except OSError:
+        return None
+    out: list[tuple[str, Path]] = []
+    for m in re.finditer(r"<SourceFilename([^>]*)>([^<]*)</SourceFilename>", text):
+        ref = html.unescape(m.group(2).strip())
+        relative = 'relativeToVRT="1"' in m.group(1).replace("'", '"')
+        out.append((ref, Path(path).parent / ref if relative else Path(ref)))
+    return out
+
+
 def vrt_remote_sources(path: str | os.PathLike, *, _depth: int = 0) -> list[str]:
     """The network sources a VRT file reads (its ``SourceFilename`` elements naming
     ``/vsicurl/``, ``/vsis3/``..., ``http(s)://`` or ``ftp://``; a local VRT it reads is looked
@@ -499,17 +518,10 @@ def vrt_remote_sources(path: str | os.PathLike, *, _depth: int = 0) -> list[str]
         E.g. ``["https://tiles.example.org"]``; empty for a VRT of local files or an unreadable
         file. A URL elsewhere in the file (a licence in its metadata) is no source.
     """
-    import html
     import urllib.parse
 
-    try:
-        with open(path, "rb") as fh:
-            text = fh.read(16 * 1024 * 1024).decode("utf-8", "replace")
-    except OSError:
-        return []
     found: list[str] = []
-    for m in re.finditer(r"<SourceFilename([^>]*)>([^<]*)</SourceFilename>", text):
-        ref = html.unescape(m.group(2).strip())
+    for ref, where in _vrt_source_names(path) or []:
         if _REMOTE_SOURCE.match(ref):
             prefix = re.match(r"/vsi[a-z0-9_]+/", ref, re.IGNORECASE)
             rest = ref[prefix.end():] if prefix else ref
@@ -519,9 +531,7 @@ def vrt_remote_sources(path: str | os.PathLike, *, _depth: int = 0) -> list[str]
             else:  # a cloud store: /vsis3/bucket/key
                 names = [f"{prefix.group(0) if prefix else ''}{rest.split('/')[0]}"]
         elif ref.lower().endswith(".vrt") and _depth < 3:  # a VRT of VRTs
-            relative = 'relativeToVRT="1"' in m.group(1).replace("'", '"')
-            inner = Path(path).parent / ref if relative else Path(ref)
-            names = vrt_remote_sources(inner, _depth=_depth + 1)
+            names = vrt_remote_sources(where, _depth=_depth + 1)
         else:
             names = []
         found.extend(n for n in names if n not in found)
@@ -549,22 +559,16 @@ def vrt_missing_sources(path: str | os.PathLike) -> tuple[list[str], int]:
         ``/vsi...`` sources, GDAL connection strings (``NETCDF:"f.nc":band``) and ``vrt://``
         URLs are not checked.
     """
-    import html
-
-    try:
-        with open(path, "rb") as fh:
-            text = fh.read(16 * 1024 * 1024).decode("utf-8", "replace")
-    except OSError:
+    sources = _vrt_source_names(path)
+    if sources is None:
         return [], 0
     named: dict[str, bool] = {}
-    for m in re.finditer(r"<SourceFilename([^>]*)>([^<]*)</SourceFilename>", text):
-        ref = html.unescape(m.group(2).strip())
+    for ref, where in sources:
         if (not ref or _REMOTE_SOURCE.match(ref) or ref.lower().startswith("/vsi") or "<" in ref
                 or _URL_SCHEME.match(ref) or is_gdal_connection(ref)):
             # (NETCDF:"f.nc":band, MEM:::..., vrt://f.tif?bands=1, a VRT's inline XML: no file name)
             continue
-        relative = 'relativeToVRT="1"' in m.group(1).replace("'", '"')
-        named.setdefault(ref, (Path(path).parent / ref if relative else Path(ref)).exists())
+        named.setdefault(ref, where.exists())
     return [n for n, there in named.items() if not there], len(named)
 
 
