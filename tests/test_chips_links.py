@@ -477,11 +477,24 @@ def test_a_crossing_with_a_missing_block_gives_no_link_and_a_warning(caplog):
     assert caplog.text == ""
 
 
+def _ways_roads(lines: dict, ways: dict[int, tuple[int, str]] | None = None) -> gpd.GeoDataFrame:
+    """A roads layer of ``lines`` (edge_id: coordinates), each edge one OSM way: ``ways`` (edge_id:
+    (way id, name)), by default way 1000 + its id named "road <id>"."""
+    import json
+
+    ways = ways or {e: (1000 + e, f"road {e}") for e in lines}
+    return gpd.GeoDataFrame(
+        {"edge_id": list(lines), "name": [ways[e][1] for e in lines],
+         "osm_way_ids": [json.dumps([ways[e][0]]) for e in lines],
+         "osm_way_pieces": [json.dumps([[ways[e][0], 0, len(c) - 1, ways[e][1]]]) for e, c in lines.items()]},
+        geometry=[LineString(c) for c in lines.values()], crs=CRS,
+    )
+
+
 def _dual_carriageway():
     """Blocks 1 (north) and 2 (south) 24 m apart across a dual carriageway: edge 20 (way 1002) at
     y = -6 and the other carriageway at y = +6, split at x = 30 into edges 22 (west, way 1001) and
     21 (east, way 1001); a cross street, edge 30, runs north-south at x = 60, clear of the links."""
-    import json
 
     blocks = gpd.GeoDataFrame(
         {"block_id": [1, 2], "area_m2": [1.0, 1.0]},
@@ -492,12 +505,7 @@ def _dual_carriageway():
     lines = {20: ((X0 - 100, Y0 - 6), (X0 + 100, Y0 - 6)), 22: ((X0 - 100, Y0 + 6), (X0 + 30, Y0 + 6)),
              21: ((X0 + 30, Y0 + 6), (X0 + 100, Y0 + 6)), 30: ((X0 + 60, Y0 - 80), (X0 + 60, Y0 + 80))}
     ways = {20: (1002, name), 21: (1001, name), 22: (1001, name), 30: (1003, "Rue Grimaldi")}
-    roads = gpd.GeoDataFrame(
-        {"edge_id": list(lines), "name": [ways[e][1] for e in lines],
-         "osm_way_ids": [json.dumps([ways[e][0]]) for e in lines],
-         "osm_way_pieces": [json.dumps([[ways[e][0], 0, 1, ways[e][1]]]) for e in lines]},
-        geometry=[LineString(c) for c in lines.values()], crs=CRS,
-    )
+    roads = _ways_roads(lines, ways)
     # crossing 1 on edge 20 walking north (block 2 -> block 1); crossing 2 on edge 22 walking south,
     # over the node where edges 22 and 21 meet (x = 30): one road line, not two
     cr = gpd.GeoDataFrame(
@@ -639,7 +647,6 @@ def test_links_always_list_the_crossings_own_road_in_walking_order():
     all one-block links 0.02-6 m long: a point off the carriageway, whose link stays in its block,
     or a link passing 0.035 m beside a dead end's last vertex. The own road is now always listed,
     in walking order, where the line passes nearest to it; the single fields are unchanged."""
-    import json
 
     blocks = gpd.GeoDataFrame(
         {"block_id": [1, 2], "area_m2": [1.0, 1.0]},
@@ -648,12 +655,7 @@ def test_links_always_list_the_crossings_own_road_in_walking_order():
     # edge 40 a dead end stopping 0.03 m west of the walking line (x ~ X0), edge 41 across at y = +6
     lines = {40: ((X0 - 100, Y0), (X0 - 0.03, Y0)), 41: ((X0 - 100, Y0 + 6), (X0 + 100, Y0 + 6))}
     ways = {40: (1040, "Impasse"), 41: (1041, "Rue Longue")}
-    roads = gpd.GeoDataFrame(
-        {"edge_id": list(lines), "name": [ways[e][1] for e in lines],
-         "osm_way_ids": [json.dumps([ways[e][0]]) for e in lines],
-         "osm_way_pieces": [json.dumps([[ways[e][0], 0, 1, ways[e][1]]]) for e in lines]},
-        geometry=[LineString(c) for c in lines.values()], crs=CRS,
-    )
+    roads = _ways_roads(lines, ways)
     # 1 and 2: on the dead end's carriageway, 1.3 m beyond its last vertex, walking north and south;
     # 3: a point 0.5 m into block 1 (6.5 m from edge 41), its link 0.5 m long within the block
     cr = gpd.GeoDataFrame(
@@ -793,16 +795,6 @@ def test_road_lists_edited_into_no_list_are_read_as_the_own_road_with_a_warning(
     assert "not JSON lists" not in caplog.text
 
 
-def _ways_roads(lines: dict[int, list[tuple[float, float]]]) -> gpd.GeoDataFrame:
-    """A roads layer of ``lines`` (edge_id: coordinates), each edge one way (1000 + its id)."""
-    import json
-
-    return gpd.GeoDataFrame(
-        {"edge_id": list(lines), "name": [f"road {e}" for e in lines],
-         "osm_way_ids": [json.dumps([1000 + e]) for e in lines],
-         "osm_way_pieces": [json.dumps([[1000 + e, 0, len(c) - 1, f"road {e}"]]) for e, c in lines.items()]},
-        geometry=[LineString(c) for c in lines.values()], crs=CRS,
-    )
 
 
 def test_a_link_passing_inside_a_road_corner_crosses_one_road_line_not_two():
