@@ -1467,7 +1467,7 @@ def test_the_metric_zone_of_crossings_across_the_antimeridian(tmp_path):
     """Crossings either side of 180° (Fiji): _place measured in the zone of their centroid, lon 0
     (EPSG:32730, zone 30S, for points at lat -17); now that of their middle, 180° (zone 1 there, EPSG:32701; 60 would do). Both place the 2
     crossings on their roads (the transverse Mercator of zone 31 is still about right there)."""
-    from zebra_gis.export.osm import _metric_crs
+    from zebra_gis.geo import utm_crs_of_data as _metric_crs  # (the zone _place measures in)
 
     g = pyproj.Geod(ellps="WGS84")
     pts = [Point(*g.fwd(lon, -17.0, 0.0, 3.0)[:2]) for lon in (179.99, -179.99)]

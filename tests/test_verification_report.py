@@ -478,7 +478,7 @@ def test_the_fallback_zone_of_an_output_across_the_antimeridian():
     """An output whose run_info names no metric CRS is scored in the zone of its footprints: of
     their centroid before, lon 0 for footprints at lon 179.99 and -179.99 (EPSG:32730 at lat -17);
     now of their bounds' middle, 180° (zone 1 there; 60 would do)."""
-    from zebra_gis.verification_report import _fallback_metric_crs
+    from zebra_gis.geo import utm_crs_of_data as _fallback_metric_crs  # (the report's zone)
 
     fiji = gpd.GeoDataFrame(geometry=[box(179.99, -17.0, 179.9901, -16.9999), box(-179.9901, -17.0, -179.99, -16.9999)],
                             crs=4326)

@@ -33,6 +33,7 @@ from zebra_gis.errors import CRSError, OptionError
 __all__ = [
     "utm_crs_for",
     "utm_crs_for_lonlat",
+    "utm_crs_of_data",
     "lon_range",
     "lon_mid",
     "crosses_antimeridian",
@@ -351,6 +352,24 @@ def metric_crs_for(gdf: Any) -> CRS:
     of its narrowest range of longitudes, :func:`utm_crs_for_lonlat`)."""
     if metric_problem(gdf.crs, gdf) is None:
         return CRS.from_user_input(gdf.crs)
+    return utm_crs_of_data(gdf)
+
+
+def utm_crs_of_data(gdf: Any) -> CRS:
+    """The UTM zone of the centre of ``gdf``'s data, whatever its CRS (:func:`utm_crs_for` of the
+    middle of its lon/lat bounds; for data either side of the antimeridian, the centre of its
+    narrowest range of longitudes, :func:`utm_crs_for_lonlat`: the mean of -180 and 180 would give
+    the zone of longitude 0).
+
+    Parameters
+    ----------
+    gdf : geopandas.GeoDataFrame or geopandas.GeoSeries
+        Data with a CRS (missing geometries are left out).
+
+    Returns
+    -------
+    pyproj.CRS
+    """
     ll = gdf.to_crs(4326)
     w, s, e, n = ll.total_bounds
     if e - w > 180.0:  # perhaps either side of the antimeridian: the narrowest range of its points

@@ -21,7 +21,7 @@ import pyproj
 from zebra_gis.conflate import NEAR_M
 from zebra_gis.errors import flag_values
 from zebra_gis.export.atomic import move_into_place
-from zebra_gis.geo import angle_diff_undirected
+from zebra_gis.geo import angle_diff_undirected, utm_crs_of_data
 
 log = logging.getLogger(__name__)
 
@@ -572,16 +572,6 @@ def write_verification_report(sweep: pd.DataFrame, out_dir: str | os.PathLike, *
     return {"csv": csv, "png": png}
 
 
-def _fallback_metric_crs(where: gpd.GeoDataFrame) -> pyproj.CRS:
-    """The UTM zone of an output whose run_info names none: that of the middle of ``where``'s
-    bounds, across the antimeridian too (:func:`zebra_gis.geo.utm_crs_for_lonlat`; the centroid of
-    footprints at lon 179.99 and -179.99 is at lon 0, zone 30 or 31)."""
-    from zebra_gis.geo import utm_crs_for_lonlat
-
-    corners = where.to_crs(4326).bounds
-    return utm_crs_for_lonlat(np.r_[corners["minx"], corners["maxx"]], np.r_[corners["miny"], corners["maxy"]])
-
-
 def evaluate_verification(
     detections_gpkg: str | os.PathLike,
     out_dir: str | os.PathLike,
@@ -676,7 +666,7 @@ def evaluate_verification(
             from zebra_gis.errors import EmptyAreaError
 
             raise EmptyAreaError(f"{p.name} has neither detections nor blocks: nothing to score")
-        metric = _fallback_metric_crs(where)
+        metric = utm_crs_of_data(where)  # (across the antimeridian too)
     blocks = blocks.to_crs(metric)
     roads = read_gpkg_layer(p, "roads", expected=what).to_crs(metric)
     extent = None

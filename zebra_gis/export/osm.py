@@ -68,6 +68,7 @@ from zebra_gis.errors import (
     exception_summary,
     flag_values,
 )
+from zebra_gis.geo import utm_crs_of_data
 from zebra_gis.osm import xml_attr, xml_text
 from zebra_gis.progress import ProgressCallback, check_progress, report, track
 from zebra_gis.roads import NOT_A_CROSSING, is_crossing_node
@@ -676,23 +677,14 @@ def osm_review_xml(
 _PLACING = "placing the crossings on the roads"
 
 
-def _metric_crs(pts_ll: gpd.GeoSeries) -> pyproj.CRS:
-    """The UTM zone :func:`_place` measures in: that of the points' (lon/lat) middle, across the
-    antimeridian too (:func:`zebra_gis.geo.utm_crs_for_lonlat`; the centroid of points at lon 179.99
-    and -179.99 is at lon 0, zone 30 or 31)."""
-    from zebra_gis.geo import utm_crs_for_lonlat
-
-    here = [(g.x, g.y) for g in pts_ll if g is not None and not g.is_empty]
-    return utm_crs_for_lonlat([x for x, _ in here], [y for _, y in here])
-
-
 def _place(crossings, ways, visible, tagged, new_nodes, inserts, stats, *, max_dist_m, snap_m, path_m,
            mapped_m, mark_mapped, version, crossing_ll, progress: ProgressCallback | None = None) -> None:
     """Put each crossing on a node of its road way (see :func:`osm_review_xml`), in place."""
     # footprints → their centroid (a few metres across: lon/lat centroids are exact enough)
     pts_ll = gpd.GeoSeries([g if g is None or g.geom_type == "Point" else g.centroid
                             for g in crossings.geometry.to_crs(4326)], crs=4326)
-    crs = _metric_crs(pts_ll)
+    # (the centroid of points at lon 179.99 and -179.99 is at lon 0, zone 30 or 31)
+    crs = utm_crs_of_data(pts_ll)
     to_xy = pyproj.Transformer.from_crs(4326, crs, always_xy=True)
     to_ll = pyproj.Transformer.from_crs(crs, 4326, always_xy=True)
     node_xy = {n: to_xy.transform(v[0], v[1]) for n, v in ways.nodes.items()}
